@@ -1,0 +1,212 @@
+"""``iwip-lab``: the lab's command line.
+
+    iwip-lab simulate --preset NAME [--controller NAME] [--duration S] [--set KEY=VALUE ...]
+                      [--variant N] [--out run.csv] [--json] [--print-config]
+                      [--config run-config.json] [--replay run.json]
+    iwip-lab presets [--json]          list the presets
+    iwip-lab controllers [--json]      list the controllers and their parameter schemas
+    iwip-lab params [--json]           list every configuration key
+    iwip-lab bench [--quick]           speed benchmark of the simulation core
+    iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+
+Bad input exits with status 2 and a message naming the offending key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay
+from sim_core import metrics as metrics_mod
+from sim_core.config import to_json
+from sim_core.logio import write_csv
+from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+
+
+class CliError(Exception):
+    """A user error: printed as ``error: ...`` with exit status 2."""
+
+
+def _parse_sets(items: Sequence[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        if "=" not in item:
+            raise CliError(f"--set {item!r}: expected KEY=VALUE")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        REGISTRY.spec(key)  # unknown key -> ConfigError naming it
+        out[key] = value
+    return out
+
+
+def build_simulation(args: argparse.Namespace) -> Simulation:
+    """The run the ``simulate`` arguments describe (preset, variant, overrides)."""
+    layers: list[dict[str, Any]] = []
+    preset_name = args.preset
+    if args.config:
+        try:
+            doc = json.loads(Path(args.config).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise CliError(f"--config {args.config}: {exc}") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
+            raise CliError(f"--config {args.config}: expected an object with a 'config' object")
+        layers.append(doc["config"])
+        preset_name = doc.get("preset") or preset_name
+    else:
+        preset = load_preset(preset_name or DEFAULT_PRESET)
+        preset_name = preset.name
+        layers.append(preset.overrides)
+        if args.variant is not None:
+            if not 0 <= args.variant < len(preset.variants):
+                raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
+            layers.append(preset.variants[args.variant].overrides)
+    extra: dict[str, Any] = {}
+    if args.controller:
+        extra["controller.name"] = args.controller
+    if args.duration is not None:
+        extra["sim.duration"] = args.duration
+    extra.update(_parse_sets(args.set or []))
+    merged: dict[str, Any] = {}
+    for layer in (*layers, extra):
+        merged.update(layer)
+    return Simulation(merged, preset=preset_name)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run one simulation headless."""
+    if args.replay:
+        try:
+            doc = json.loads(Path(args.replay).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise CliError(f"--replay {args.replay}: {exc}") from None
+        sim = replay(doc)
+    else:
+        sim = build_simulation(args)
+        if args.print_config:
+            print(json.dumps({"preset": sim.preset, "config": to_json(sim.config)}, indent=2))
+            return 0
+        sim.run()
+    if args.out:
+        with open(args.out, "w", newline="") as fh:
+            write_csv(sim.log, fh)
+    m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt))
+    status = "diverged" if sim.diverged else "ok"
+    message = sim.diverged_reason if sim.diverged else f"ran to t = {sim.t:.4f} s"
+    if args.json:
+        print(json.dumps({"preset": sim.preset, "controller": sim.config["controller.name"], "status": status, "message": message, "t_end": sim.t, "steps": sim.k, "metrics": m}, indent=2))
+    else:
+        print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
+        for key, value in m.items():
+            print(f"  {key:18s} {value:.6g}" if isinstance(value, float) else f"  {key:18s} {value}")
+        if args.out:
+            print(f"  wrote {sim.k} rows to {args.out}")
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    """List the presets."""
+    items = [load_preset(n).summary() for n in list_presets()]
+    if args.json:
+        print(json.dumps(items, indent=2))
+    else:
+        for it in items:
+            print(f"{it['name']:20s} {it['controller']:5s} {it['title']}")
+    return 0
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    """List the controllers with their parameter schemas."""
+    items = [c.schema_json() for c in CONTROLLERS.values()]
+    if args.json:
+        print(json.dumps(items, indent=2))
+    else:
+        for c in CONTROLLERS.values():
+            print(f"{c.name:5s} {c.title}: {c.description}")
+            for s in c.specs:
+                steps = f" [tuning steps {','.join(map(str, s.tuning_steps))}]" if s.tuning_steps else ""
+                print(f"      {s.key:32s} {s.symbol:8s} default {s.default!s:10s} {s.unit}{steps}")
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    """List every configuration key."""
+    if args.json:
+        print(json.dumps([s.to_json() for s in REGISTRY.specs.values()], indent=2))
+    else:
+        for s in REGISTRY.specs.values():
+            rng = f"[{s.minimum}, {s.maximum}]" if s.kind in ("float", "int") else (str(list(s.choices)) if s.choices else "")
+            print(f"{s.key:34s} {s.kind:6s} default {s.default!s:12s} {s.unit:10s} {rng}  {s.description}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Speed benchmark of the simulation core."""
+    from . import bench
+
+    return bench.main(quick=args.quick)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Start the browser lab."""
+    try:
+        from server.main import serve
+    except ImportError as exc:  # the server extra is not installed
+        raise CliError(f"the server is not available: {exc}") from None
+    return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``iwip-lab``."""
+    ap = argparse.ArgumentParser(prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    sp = sub.add_parser("simulate", help="run one simulation headless")
+    sp.add_argument("--preset", help=f"preset name (default {DEFAULT_PRESET}; see `iwip-lab presets`)")
+    sp.add_argument("--controller", choices=list(CONTROLLERS), help="override the preset's controller")
+    sp.add_argument("--duration", type=float, help="simulated seconds (sim.duration)")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
+    sp.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
+    sp.add_argument("--out", help="write the log as CSV to this file")
+    sp.add_argument("--json", action="store_true", help="print status and metrics as JSON")
+    sp.add_argument("--print-config", action="store_true", help="print the resolved configuration as JSON and exit")
+    sp.add_argument("--config", help="run a configuration printed by --print-config")
+    sp.add_argument("--replay", help="re-run a live run's replay document (config + events JSON)")
+    sp.set_defaults(func=cmd_simulate)
+
+    for name, func, text in (("presets", cmd_presets, "list the presets"), ("controllers", cmd_controllers, "list controllers and schemas"), ("params", cmd_params, "list every configuration key")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--json", action="store_true")
+        p.set_defaults(func=func)
+
+    bp = sub.add_parser("bench", help="speed benchmark of the simulation core")
+    bp.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bp.set_defaults(func=cmd_bench)
+
+    sv = sub.add_parser("serve", help="start the browser lab")
+    sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
+    sv.add_argument("--port", type=int, default=8000)
+    sv.add_argument("--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback")
+    sv.set_defaults(func=cmd_serve)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ConfigError, PresetError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""IWIP Lab's simulation core: pure numerics, no server, no web.
+
+Numba compiles the kernel on first use and caches the machine code. The cache lives in a
+folder named after a hash of this package's sources, so an edit to any module (numba only
+tracks the file of the function it compiles) never runs stale code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+
+def _numba_cache_dir() -> str:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(here.rglob("*.py")):
+        digest.update(path.relative_to(here).as_posix().encode())
+        digest.update(path.read_bytes())
+    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "iwip-lab" / "numba"
+    return str(root / digest.hexdigest()[:16])
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
+
+from .config import REGISTRY, pack, resolve, validate  # noqa: E402
+from .controllers import CONTROLLER_NAMES, CONTROLLERS  # noqa: E402
+from .layout import COLUMNS  # noqa: E402
+from .schema import ConfigError, ParamSpec  # noqa: E402
+from .simulation import Event, Simulation, replay  # noqa: E402
+
+__all__ = [
+    "COLUMNS",
+    "CONTROLLERS",
+    "CONTROLLER_NAMES",
+    "REGISTRY",
+    "ConfigError",
+    "Event",
+    "ParamSpec",
+    "Simulation",
+    "pack",
+    "replay",
+    "resolve",
+    "validate",
+]

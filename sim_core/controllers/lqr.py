@@ -1,0 +1,83 @@
+"""``lqr``: a linear baseline, discrete LQR on the model linearised about the upright.
+
+State x = [theta1, theta1_dot, theta2_dot] (the wheel angle does not enter the dynamics),
+input tau. From (22) linearised at theta1 = 0:
+
+    theta1_ddot = (m0 g theta1 - tau) / I,   theta2_ddot = tau / i2 - theta1_ddot
+
+discretised by zero-order hold at the control period, gains from scipy's discrete
+algebraic Riccati equation with Q = diag(q_theta1, q_theta1_dot, q_wheel), R = r. The law
+is tau = -K x on the measured state; no change of control is used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+from numba import njit
+
+from .. import layout as Lo
+from ..plant import PlantParams
+from ..schema import fspec
+from .base import ControllerInfo
+
+SPECS = (
+    fspec("controller.lqr.q_theta1", 100.0, "weight on theta1^2", "1/rad^2", "Q11", 0.0, 1e9, log_scale=True),
+    fspec("controller.lqr.q_theta1_dot", 1.0, "weight on theta1_dot^2", "s^2/rad^2", "Q22", 0.0, 1e9, log_scale=True),
+    fspec("controller.lqr.q_wheel", 1e-3, "weight on theta2_dot^2", "s^2/rad^2", "Q33", 0.0, 1e9, log_scale=True),
+    fspec("controller.lqr.r", 1.0, "weight on tau^2", "1/(N m)^2", "R", 1e-12, 1e9, log_scale=True),
+)
+
+
+def linearised(model: PlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the continuous linearisation about the upright."""
+    a = model.m0 * model.g / model.I
+    A = np.array([[0.0, 1.0, 0.0], [a, 0.0, 0.0], [-a, 0.0, 0.0]])
+    B = np.array([[0.0], [-1.0 / model.I], [1.0 / model.I + 1.0 / model.i2]])
+    return A, B
+
+
+def lqr_gain(model: PlantParams, dt: float, q: tuple[float, float, float], r: float) -> np.ndarray:
+    """Discrete LQR gain K (1x3) for the ZOH discretisation at ``dt``."""
+    A, B = linearised(model)
+    Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), dt, method="zoh")
+    Q = np.diag(q)
+    R = np.array([[r]])
+    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    return K.reshape(3)
+
+
+@njit(cache=True)
+def output(p: Any, c: Any, m: Any, d: Any) -> float:
+    """tau_cmd = -K x at t_k."""
+    g = Lo.P_C0
+    tau = -(p[g] * m[0] + p[g + 1] * m[1] + p[g + 2] * m[3])
+    d[Lo.D_SIGMA] = np.nan
+    d[Lo.D_TH1D] = 0.0
+    d[Lo.D_U] = np.nan
+    d[Lo.D_K1] = np.nan
+    d[Lo.D_K2] = np.nan
+    d[Lo.D_W] = np.nan
+    return tau
+
+
+def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:
+    k = "controller.lqr."
+    K = lqr_gain(model, dt, (cfg[k + "q_theta1"], cfg[k + "q_theta1_dot"], cfg[k + "q_wheel"]), cfg[k + "r"])
+    return [float(v) for v in K], 0.0, 0.0
+
+
+INFO = ControllerInfo(
+    name="lqr",
+    id=5,
+    title="LQR (linear baseline)",
+    description="Discrete LQR on the linearisation about the upright, tau = -K [theta1, theta1_dot, theta2_dot].",
+    specs=SPECS,
+    pack=_pack,
+    initial_state=lambda cfg: np.zeros(Lo.N_C),
+    uses_pfl=False,
+)

@@ -1,0 +1,152 @@
+"""Presets: data files in ``presets/`` holding the paper's scenarios and gain sets.
+
+A preset is a TOML file::
+
+    title = "..."
+    description = "..."
+    extends = "_sim-plant"          # optional: a base file whose values come first
+    [set]                           # configuration keys and values
+    "controller.astw.omega1" = 105.0
+    [source]                        # where each number comes from, one entry per key
+    "controller.astw.omega1" = "paper, Scenario 1 case 1: best (omega1, gamma1) = (105, 57)"
+    [[variants]]                    # optional: the paper's sweeps over this scenario
+    label = "..."
+    set = { ... }
+    source = "..."
+
+Every key under ``set`` must have a ``source`` entry (the paper's equation or section, or
+"assumption: ..."); the loader refuses a preset that lacks one, naming the key. Files whose
+name starts with ``_`` are bases, not listed.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .config import resolve, validate
+from .schema import ConfigError
+
+ALLOWED_TOP = {"title", "description", "extends", "set", "source", "variants"}
+
+
+def presets_dir() -> Path:
+    """The folder of preset files (``IWIP_PRESETS_DIR`` or the repository's ``presets/``)."""
+    env = os.environ.get("IWIP_PRESETS_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "presets"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One point of a preset's sweep: extra overrides with their source."""
+
+    label: str
+    overrides: dict[str, Any]
+    source: str
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A scenario: its overrides (bases applied first), their sources and its variants."""
+
+    name: str
+    title: str
+    description: str
+    overrides: dict[str, Any]
+    sources: dict[str, str]
+    variants: tuple[Variant, ...] = field(default_factory=tuple)
+
+    def config(self, *extra: dict[str, Any]) -> dict[str, Any]:
+        """The resolved configuration of this preset with ``extra`` overrides on top."""
+        return resolve(self.overrides, *extra)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary for listings."""
+        return {
+            "name": self.name,
+            "title": self.title,
+            "description": self.description,
+            "controller": self.overrides.get("controller.name", "astw"),
+            "variants": [v.label for v in self.variants],
+        }
+
+
+class PresetError(ConfigError):
+    """A preset file is missing or malformed; ``key`` names the preset and field."""
+
+
+def _read(name: str, directory: Path, seen: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+    if name in seen:
+        raise PresetError(f"preset {name}", f"circular extends: {' -> '.join((*seen, name))}")
+    path = directory / f"{name}.toml"
+    if not path.is_file():
+        raise PresetError("preset", f"unknown preset {name!r} (see `iwip-lab presets`)")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise PresetError(f"preset {name}", f"invalid TOML: {exc}") from None
+    unknown = set(data) - ALLOWED_TOP
+    if unknown:
+        raise PresetError(f"preset {name}.{sorted(unknown)[0]}", "unknown top-level field")
+    overrides: dict[str, Any] = {}
+    sources: dict[str, str] = {}
+    if "extends" in data:
+        overrides, sources, _ = _read(str(data["extends"]), directory, (*seen, name))
+    own = data.get("set", {})
+    own_sources = data.get("source", {})
+    for key, value in own.items():
+        try:
+            overrides[key] = validate(key, value)
+        except ConfigError as exc:
+            raise PresetError(f"preset {name}: {exc.key}", exc.message) from None
+        if not isinstance(own_sources.get(key), str) or not own_sources[key].strip():
+            raise PresetError(f"preset {name}: {key}", "has no source (cite the paper or say 'assumption: ...')")
+        sources[key] = own_sources[key]
+    for key in own_sources:
+        if key not in own:
+            raise PresetError(f"preset {name}: source.{key}", "cites a key that the preset does not set")
+    return overrides, sources, data
+
+
+def load_preset(name: str, directory: Path | None = None) -> Preset:
+    """Load and validate the preset ``name``; raises :class:`PresetError` naming the field."""
+    directory = directory or presets_dir()
+    overrides, sources, data = _read(name, directory)
+    variants = []
+    for i, v in enumerate(data.get("variants", [])):
+        where = f"preset {name}: variants[{i}]"
+        if not isinstance(v, dict) or not isinstance(v.get("label"), str) or not isinstance(v.get("source"), str):
+            raise PresetError(where, "needs a label, a set table and a source")
+        clean = {}
+        for key, value in dict(v.get("set", {})).items():
+            try:
+                clean[key] = validate(key, value)
+            except ConfigError as exc:
+                raise PresetError(f"{where}.{exc.key}", exc.message) from None
+        variants.append(Variant(v["label"], clean, v["source"]))
+    try:
+        resolve(overrides)
+    except ConfigError as exc:
+        raise PresetError(f"preset {name}: {exc.key}", exc.message) from None
+    return Preset(
+        name=name,
+        title=str(data.get("title", name)),
+        description=str(data.get("description", "")),
+        overrides=overrides,
+        sources=sources,
+        variants=tuple(variants),
+    )
+
+
+def list_presets(directory: Path | None = None) -> list[str]:
+    """Names of the listed presets (not the ``_`` bases), sorted."""
+    directory = directory or presets_dir()
+    return sorted(p.stem for p in directory.glob("*.toml") if not p.stem.startswith("_"))
+
+
+DEFAULT_PRESET = "sim-s1-case1"

@@ -1,0 +1,223 @@
+"""A simulation run: configuration, state, the complete log and the list of live changes.
+
+This is the one object the CLI, the tuner, the sweeps and the server's sessions drive. It
+advances only in whole control steps (the kernel's contract), takes changes between any
+two steps without resetting the controller's internal state, and records each change with
+the step it took effect at, so :func:`replay` repeats a live run exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import layout as Lo
+from .config import REGISTRY, pack, resolve, to_json, validate
+from .controllers import CONTROLLERS
+from .kernel import run_steps
+from .plant import PlantParams, derive_plant, true_plant
+from .schema import ConfigError
+
+STATUS_TEXT = {
+    Lo.STATUS_NONFINITE: "the state became non-finite",
+    Lo.STATUS_THETA1: "|theta1| exceeded sim.theta1_limit",
+    Lo.STATUS_WHEEL: "|theta2_dot| exceeded sim.wheel_speed_limit",
+}
+REPLAY_VERSION = 1
+
+
+@dataclass
+class Event:
+    """A change applied from control step ``step`` (time ``t`` = step dt, s)."""
+
+    step: int
+    t: float
+    kind: str  # "set" or "push"
+    changes: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"step": self.step, "t": self.t, "kind": self.kind, "changes": to_json(self.changes)}
+
+
+class Simulation:
+    """One run of the IWIP under one configuration.
+
+    ``config`` are overrides on the registry's defaults (a preset's values, CLI ``--set``
+    values...). Keys marked not live (``sim.dt``, ``init.*``, ``sim.seed``, gains' initial
+    values) take effect at the next :meth:`reset`.
+    """
+
+    def __init__(self, config: Mapping[str, Any] | None = None, preset: str | None = None) -> None:
+        self.preset = preset
+        self.config: dict[str, Any] = resolve(config or {})
+        self.pending: dict[str, Any] = {}
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Back to t = 0 with the current configuration (pending changes applied)."""
+        if self.pending:
+            self.config = resolve(self.config, self.pending)
+            self.pending = {}
+        cfg = self.config
+        self._p = pack(cfg)
+        self.x = np.array([cfg["init.theta1"], cfg["init.theta1_dot"], cfg["init.theta2"], cfg["init.theta2_dot"]])
+        self.c = CONTROLLERS[cfg["controller.name"]].initial_state(cfg).astype(np.float64)
+        self.s = np.zeros(Lo.N_S)
+        self.rng = np.array([cfg["sim.seed"]], dtype=np.uint64)
+        self.k = 0
+        self._log = np.empty((1024, Lo.N_L))
+        self.status = "ok"
+        self.diverged_reason: str | None = None
+        self.diverged_t: float | None = None
+        self.events: list[Event] = []
+        self.reset_config = dict(cfg)
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return float(self._p[Lo.P_DT])
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the next control step, s."""
+        return self.k * self.dt
+
+    @property
+    def diverged(self) -> bool:
+        """True once the run left sane bounds; :meth:`reset` recovers."""
+        return self.status == "diverged"
+
+    @property
+    def log(self) -> np.ndarray:
+        """Every row since the last reset (a view: rows x ``layout.COLUMNS``)."""
+        return self._log[: self.k]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Names of the log's columns."""
+        return Lo.COLUMNS
+
+    @property
+    def model(self) -> PlantParams:
+        """The controller's model of the plant."""
+        return derive_plant(self.config)
+
+    @property
+    def plant(self) -> PlantParams:
+        """The simulated plant (model plus uncertainty)."""
+        return true_plant(self.config)
+
+    def state(self) -> dict[str, float]:
+        """The plant state at the current time."""
+        return {
+            "t": self.t,
+            "theta1": float(self.x[0]),
+            "theta1_dot": float(self.x[1]),
+            "theta2": float(self.x[2]),
+            "theta2_dot": float(self.x[3]),
+        }
+
+    # ------------------------------------------------------------------ changes
+    def set(self, changes: Mapping[str, Any], kind: str = "set") -> dict[str, Any]:
+        """Validate and apply ``changes`` from the next control step on.
+
+        All keys are validated before any is applied: on :class:`ConfigError` nothing
+        changes. Returns the canonical values applied (non-live keys go to ``pending``).
+        """
+        clean: dict[str, Any] = {}
+        for key, value in changes.items():
+            clean[key] = validate(key, value)
+        live = {k: v for k, v in clean.items() if REGISTRY[k].live}
+        later = {k: v for k, v in clean.items() if not REGISTRY[k].live}
+        candidate = resolve(self.config, live)
+        p = pack(candidate)
+        old_ctrl = self.config["controller.name"]
+        self.config = candidate
+        self.pending.update(later)
+        self._p = p
+        if candidate["controller.name"] != old_ctrl:
+            self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
+        self.events.append(Event(self.k, self.t, kind, clean))
+        return clean
+
+    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
+        """Trigger the punctual push now (at the next control step's time)."""
+        changes: dict[str, Any] = {"push.t": self.t}
+        if force is not None:
+            changes["push.force"] = force
+        if duration is not None:
+            changes["push.duration"] = duration
+        return self.set(changes, kind="push")
+
+    # ------------------------------------------------------------------ running
+    def step(self, n: int = 1) -> np.ndarray:
+        """Advance ``n`` control steps (fewer if the run diverges); return the new rows."""
+        if n < 0:
+            raise ValueError("n must be >= 0")
+        if self.diverged or n == 0:
+            return self._log[self.k : self.k]
+        need = self.k + n
+        if need > self._log.shape[0]:
+            cap = max(need, 2 * self._log.shape[0])
+            grown = np.empty((cap, Lo.N_L))
+            grown[: self.k] = self._log[: self.k]
+            self._log = grown
+        k0 = self.k
+        done, status = run_steps(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
+        self.k = k0 + done
+        if status != Lo.STATUS_OK:
+            self.status = "diverged"
+            self.diverged_t = self.k * self.dt
+            self.diverged_reason = f"diverged at t = {self.diverged_t:.4f} s: {STATUS_TEXT[status]}"
+        return self._log[k0 : self.k]
+
+    def run(self, duration: float | None = None, events: Iterable[Event] = ()) -> None:
+        """Run until ``duration`` (default ``sim.duration``), applying ``events`` at their steps."""
+        if duration is None:
+            duration = float(self.config["sim.duration"])
+        n_total = int(round(duration / self.dt))
+        queue = sorted(events, key=lambda e: e.step)
+        for ev in queue:
+            if ev.step > self.k:
+                self.step(min(ev.step, n_total) - self.k)
+            if self.diverged or ev.step > n_total:
+                break
+            self.set(ev.changes, kind=ev.kind)
+        if not self.diverged and n_total > self.k:
+            self.step(n_total - self.k)
+
+    # ------------------------------------------------------------------ replay
+    def replay_document(self) -> dict[str, Any]:
+        """The configuration at the last reset plus every change since: repeats this run."""
+        return {
+            "version": REPLAY_VERSION,
+            "preset": self.preset,
+            "config": to_json(self.reset_config),
+            "events": [e.to_json() for e in self.events],
+            "steps": self.k,
+            "duration": self.t,
+        }
+
+
+def replay(doc: Mapping[str, Any]) -> Simulation:
+    """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original."""
+    if doc.get("version") != REPLAY_VERSION:
+        raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
+    if not isinstance(doc.get("config"), dict):
+        raise ConfigError("config", "missing or not an object")
+    sim = Simulation(doc["config"], preset=doc.get("preset"))
+    events = []
+    for i, e in enumerate(doc.get("events", [])):
+        try:
+            events.append(Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"])))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"events[{i}]", f"malformed event: {exc}") from None
+    steps = int(doc.get("steps", 0))
+    sim.run(duration=steps * sim.dt, events=events)
+    return sim
+
