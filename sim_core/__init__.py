@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 
@@ -24,6 +25,10 @@ def _numba_cache_dir() -> str:
 
 if "NUMBA_CACHE_DIR" not in os.environ:
     os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
+    if "numba" in sys.modules:  # imported before us: make it read the variable again
+        import numba.core.config
+
+        numba.core.config.reload_config()
 
 from .config import REGISTRY, pack, resolve, validate  # noqa: E402
 from .controllers import CONTROLLER_NAMES, CONTROLLERS  # noqa: E402

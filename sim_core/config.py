@@ -84,6 +84,9 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_I2] = plant.i2
     p[Lo.P_M0] = plant.m0
     p[Lo.P_G] = plant.g
+    p[Lo.P_M0G] = plant.m0 * plant.g
+    p[Lo.P_INV_I] = 1.0 / plant.I
+    p[Lo.P_INV_I2] = 1.0 / plant.i2
     p[Lo.P_B_VISC] = c["plant.b_wheel"]
     p[Lo.P_F_COUL] = c["plant.fc_wheel"]
     p[Lo.P_V_COUL] = c["plant.fc_speed"]

@@ -57,7 +57,10 @@ P_THETA = 37  # Theta of the change of control tau = Theta u + Upsilon, kg m^2
 P_UPS = 38  # Upsilon = P_UPS sin(theta1), N m
 P_ANTIWINDUP = 39  # 1: conditioned integration while the actuator saturates
 P_CMD_VOLT = 40  # 1: the controller's output is the motor voltage (V), not a torque
-P_C0 = 41  # first of the active controller's gains, in its schema's order
+P_M0G = 41  # m0 g of the simulated plant, N m (derived)
+P_INV_I = 42  # 1 / I of the simulated plant (derived)
+P_INV_I2 = 43  # 1 / i2 of the simulated plant (derived)
+P_C0 = 44  # first of the active controller's gains, in its schema's order
 N_CTRL_SLOTS = 24
 N_P = P_C0 + N_CTRL_SLOTS
 

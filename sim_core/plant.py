@@ -122,46 +122,67 @@ def strict_feedback(pp: PlantParams, theta1: float, theta1_dot: float, theta2_do
 
 
 # ------------------------------------------------------------------ compiled dynamics
-@njit(cache=True, fastmath=False)
+@njit(cache=True, inline="always", error_model="numpy")
 def wheel_friction(p: Any, theta2_dot: float) -> float:
     """Friction torque opposing the wheel's relative speed, N m."""
-    return p[Lo.P_B_VISC] * theta2_dot + p[Lo.P_F_COUL] * math.tanh(theta2_dot / p[Lo.P_V_COUL])
+    f = p[Lo.P_B_VISC] * theta2_dot
+    if p[Lo.P_F_COUL] != 0.0:
+        f += p[Lo.P_F_COUL] * math.tanh(theta2_dot / p[Lo.P_V_COUL])
+    return f
 
 
-@njit(cache=True, fastmath=False)
-def accelerations(p: Any, t: float, th1: float, th1d: float, th2d: float, tau: float) -> tuple[float, float]:
-    """(theta1_ddot, theta2_ddot) in rad/s^2 of (22) with disturbances and friction."""
-    tau_w = tau + matched_disturbance(p, t, th1) - wheel_friction(p, th2d)
-    q1 = pendulum_disturbance(p, t, th1)
-    th1dd = (p[Lo.P_M0] * p[Lo.P_G] * math.sin(th1) + q1 - tau_w) / p[Lo.P_I]
-    th2dd = tau_w / p[Lo.P_I2] - th1dd
+@njit(cache=True, inline="always", error_model="numpy")
+def accelerations(p: Any, t: float, th1: float, th1d: float, th2d: float, tau: float, full: bool) -> tuple[float, float]:
+    """(theta1_ddot, theta2_ddot) in rad/s^2 of (22) with disturbances and friction.
+
+    ``full = False`` is the fast path for intervals with no friction, push or D(z2, t)
+    (only the constant external torque acts); it gives the same numbers there."""
+    if full:
+        tau_w = tau + matched_disturbance(p, t, th1) - wheel_friction(p, th2d)
+        q1 = pendulum_disturbance(p, t, th1)
+    else:
+        tau_w = tau
+        q1 = p[Lo.P_EXT_TORQUE]
+    th1dd = (p[Lo.P_M0G] * math.sin(th1) + q1 - tau_w) * p[Lo.P_INV_I]
+    th2dd = tau_w * p[Lo.P_INV_I2] - th1dd
     return th1dd, th2dd
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, inline="always", error_model="numpy")
+def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
+    """True if friction, the push or D(z2, t) may act during [t0, t1]."""
+    if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0:
+        return True
+    if t1 >= p[Lo.P_PUSH_T] and t0 <= p[Lo.P_PUSH_T] + p[Lo.P_PUSH_DUR]:
+        return True
+    return p[Lo.P_D_ON] != 0.0 and t1 >= p[Lo.P_D_T0] and t0 <= p[Lo.P_D_T1]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def rk4_interval(p: Any, x: Any, t0: float, dt: float, n_sub: int, tau: float) -> None:
     """Advance the plant state ``x`` in place over [t0, t0 + dt) with ``tau`` held,
     by ``n_sub`` classical RK4 steps."""
     h = dt / n_sub
+    full = needs_full_dynamics(p, t0, t0 + dt)
     a1 = x[0]
     a2 = x[1]
     a3 = x[2]
     a4 = x[3]
     for j in range(n_sub):
         t = t0 + j * h
-        k1a, k1b = accelerations(p, t, a1, a2, a4, tau)
+        k1a, k1b = accelerations(p, t, a1, a2, a4, tau, full)
         b1 = a1 + 0.5 * h * a2
         b2 = a2 + 0.5 * h * k1a
         b4 = a4 + 0.5 * h * k1b
-        k2a, k2b = accelerations(p, t + 0.5 * h, b1, b2, b4, tau)
+        k2a, k2b = accelerations(p, t + 0.5 * h, b1, b2, b4, tau, full)
         c1 = a1 + 0.5 * h * b2
         c2 = a2 + 0.5 * h * k2a
         c4 = a4 + 0.5 * h * k2b
-        k3a, k3b = accelerations(p, t + 0.5 * h, c1, c2, c4, tau)
+        k3a, k3b = accelerations(p, t + 0.5 * h, c1, c2, c4, tau, full)
         d1 = a1 + h * c2
         d2 = a2 + h * k3a
         d4 = a4 + h * k3b
-        k4a, k4b = accelerations(p, t + h, d1, d2, d4, tau)
+        k4a, k4b = accelerations(p, t + h, d1, d2, d4, tau, full)
         a1 = a1 + h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
         a3 = a3 + h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
         a2 = a2 + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)

@@ -51,7 +51,7 @@ def lqr_gain(model: PlantParams, dt: float, q: tuple[float, float, float], r: fl
     return K.reshape(3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd = -K x at t_k."""
     g = Lo.P_C0
