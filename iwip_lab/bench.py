@@ -64,10 +64,7 @@ def batch_speed(n_runs: int = 1000, workers: int | None = None) -> tuple[float, 
 
 def python_loop_speed(duration: float = 1.0) -> float:
     """Simulated s per wall s of the same model with numba disabled (plain Python)."""
-    code = (
-        "import time; from iwip_lab.bench import _one_run; _one_run(0.05); "
-        f"print({duration} / _one_run({duration}))"
-    )
+    code = f"import time; from iwip_lab.bench import _one_run; _one_run(0.05); print({duration} / _one_run({duration}))"
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -78,12 +75,16 @@ def main(quick: bool = False) -> int:
     repeats = 3 if quick else 7
     print(f"IWIP Lab core benchmark: preset {PRESET} (testbed sensors, dt 6 ms, 6 RK4 substeps of 1 ms)")
     median, samples = single_run_speed(repeats=repeats)
-    print(f"  one 60 s run:        median {median:,.0f}x real time  (samples: {', '.join(f'{s:,.0f}' for s in samples)}; target >= 5,000x)")
+    print(
+        f"  one 60 s run:        median {median:,.0f}x real time  (samples: {', '.join(f'{s:,.0f}' for s in samples)}; target >= 5,000x)"
+    )
     batch_runs: list[tuple[float, float]] = [batch_speed() for _ in range(1 if quick else 3)]
     walls = [w for w, _ in batch_runs]
     wall = statistics.median(walls)
     simulated = batch_runs[0][1]
-    print(f"  batch 1,000 x 10 s:  median {wall:.2f} s wall on {os.cpu_count()} processes = {simulated / wall:,.0f}x real time (target <= 10 s)")
+    print(
+        f"  batch 1,000 x 10 s:  median {wall:.2f} s wall on {os.cpu_count()} processes = {simulated / wall:,.0f}x real time (target <= 10 s)"
+    )
     py = python_loop_speed()
     print(f"  plain Python loop:   {py:,.1f}x real time (numba disabled, same code)")
     print(f"  compiled / Python:   {median / py:,.0f}x")

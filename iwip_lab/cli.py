@@ -98,7 +98,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     status = "diverged" if sim.diverged else "ok"
     message = sim.diverged_reason if sim.diverged else f"ran to t = {sim.t:.4f} s"
     if args.json:
-        print(json.dumps({"preset": sim.preset, "controller": sim.config["controller.name"], "status": status, "message": message, "t_end": sim.t, "steps": sim.k, "metrics": m}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "preset": sim.preset,
+                    "controller": sim.config["controller.name"],
+                    "status": status,
+                    "message": message,
+                    "t_end": sim.t,
+                    "steps": sim.k,
+                    "metrics": m,
+                },
+                indent=2,
+            )
+        )
     else:
         print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
@@ -139,7 +152,11 @@ def cmd_params(args: argparse.Namespace) -> int:
         print(json.dumps([s.to_json() for s in REGISTRY.specs.values()], indent=2))
     else:
         for s in REGISTRY.specs.values():
-            rng = f"[{s.minimum}, {s.maximum}]" if s.kind in ("float", "int") else (str(list(s.choices)) if s.choices else "")
+            rng = (
+                f"[{s.minimum}, {s.maximum}]"
+                if s.kind in ("float", "int")
+                else (str(list(s.choices)) if s.choices else "")
+            )
             print(f"{s.key:34s} {s.kind:6s} default {s.default!s:12s} {s.unit:10s} {rng}  {s.description}")
     return 0
 
@@ -162,7 +179,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``iwip-lab``."""
-    ap = argparse.ArgumentParser(prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum")
+    ap = argparse.ArgumentParser(
+        prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum"
+    )
     sub = ap.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("simulate", help="run one simulation headless")
@@ -178,7 +197,11 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--replay", help="re-run a live run's replay document (config + events JSON)")
     sp.set_defaults(func=cmd_simulate)
 
-    for name, func, text in (("presets", cmd_presets, "list the presets"), ("controllers", cmd_controllers, "list controllers and schemas"), ("params", cmd_params, "list every configuration key")):
+    for name, func, text in (
+        ("presets", cmd_presets, "list the presets"),
+        ("controllers", cmd_controllers, "list controllers and schemas"),
+        ("params", cmd_params, "list every configuration key"),
+    ):
         p = sub.add_parser(name, help=text)
         p.add_argument("--json", action="store_true")
         p.set_defaults(func=func)
@@ -190,7 +213,9 @@ def make_parser() -> argparse.ArgumentParser:
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
     sv.add_argument("--port", type=int, default=8000)
-    sv.add_argument("--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback")
+    sv.add_argument(
+        "--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback"
+    )
     sv.set_defaults(func=cmd_serve)
     return ap
 

@@ -21,10 +21,24 @@ from . import layout as Lo
 from .schema import ParamSpec, fspec
 
 ACTUATOR_SPECS: tuple[ParamSpec, ...] = (
-    fspec("actuator.tau_max", math.inf, "torque limit (inf: none, as the paper's simulations)", "N m", "tau_max", 0.0, math.inf),
+    fspec(
+        "actuator.tau_max",
+        math.inf,
+        "torque limit (inf: none, as the paper's simulations)",
+        "N m",
+        "tau_max",
+        0.0,
+        math.inf,
+    ),
     ParamSpec("actuator.motor", "bool", False, "DC-motor model driven by voltage (testbed)"),
     fspec("actuator.v_supply", 12.0, "supply voltage (paper: 12 V)", "V", "V_s", 0.1, 1000.0),
-    ParamSpec("actuator.command", "choice", "torque", "with the motor: the controller's output is a torque (N m, the drive converts it) or the motor voltage (V)", choices=("torque", "voltage")),
+    ParamSpec(
+        "actuator.command",
+        "choice",
+        "torque",
+        "with the motor: the controller's output is a torque (N m, the drive converts it) or the motor voltage (V)",
+        choices=("torque", "voltage"),
+    ),
     fspec("actuator.kt", 0.0302, "torque constant (assumption: a 150 W brushed DC motor)", "N m/A", "K_t", 1e-6, 100.0),
     fspec("actuator.ke", 0.0302, "back-EMF constant (equal to K_t in SI units)", "V s/rad", "K_e", 0.0, 100.0),
     fspec("actuator.resistance", 0.3, "winding resistance (assumption)", "ohm", "R", 1e-4, 1000.0),

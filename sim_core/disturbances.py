@@ -28,7 +28,15 @@ D_CHANNELS = ("wheel", "pendulum")
 
 DISTURBANCE_SPECS: tuple[ParamSpec, ...] = (
     fspec("push.t", math.inf, "start time of the punctual push (inf: none)", "s", "t1", 0.0, math.inf),
-    fspec("push.force", 8.0, "peak force of the push (assumption: a 0.2 kg mass at ~1 m/s stopped in 25 ms)", "N", "F_ext", -1e4, 1e4),
+    fspec(
+        "push.force",
+        8.0,
+        "peak force of the push (assumption: a 0.2 kg mass at ~1 m/s stopped in 25 ms)",
+        "N",
+        "F_ext",
+        -1e4,
+        1e4,
+    ),
     fspec("push.duration", 0.025, "duration of the push's contact", "s", "", 1e-4, 5.0),
     ParamSpec("push.shape", "choice", "half-sine", "pulse shape of the push", choices=PUSH_SHAPES),
     fspec("push.height", 0.25, "impact height above the pivot", "m", "h", 0.0, 10.0),
@@ -36,7 +44,9 @@ DISTURBANCE_SPECS: tuple[ParamSpec, ...] = (
     fspec("disturbance.d_t0", 0.0, "D(z2, t) applied from", "s", "", 0.0, math.inf),
     fspec("disturbance.d_t1", 60.0, "D(z2, t) applied until (paper: 60 s)", "s", "", 0.0, math.inf),
     fspec("disturbance.d_gain", 1.0, "scale of D (paper: 1)", "N m", "", -1e3, 1e3),
-    ParamSpec("disturbance.d_channel", "choice", "wheel", "where D enters (assumption: the wheel torque)", choices=D_CHANNELS),
+    ParamSpec(
+        "disturbance.d_channel", "choice", "wheel", "where D enters (assumption: the wheel torque)", choices=D_CHANNELS
+    ),
     fspec("disturbance.ext_torque", 0.0, "constant external torque on the pendulum joint", "N m", "", -1e3, 1e3),
 )
 

@@ -37,22 +37,58 @@ from .schema import ParamSpec, fspec
 # ASTW's gain grows too slowly and the body falls through the bottom before it is caught.
 PLANT_SPECS: tuple[ParamSpec, ...] = (
     fspec("plant.m", 1.0, "pendulum body mass (assumption)", "kg", "m", 1e-6, 1e4),
-    fspec("plant.l", -0.25, "pivot to the body's centre of mass, negative below the pivot (assumption)", "m", "l", -10.0, 10.0),
+    fspec(
+        "plant.l",
+        -0.25,
+        "pivot to the body's centre of mass, negative below the pivot (assumption)",
+        "m",
+        "l",
+        -10.0,
+        10.0,
+    ),
     fspec("plant.i1", 0.01, "body inertia about its centre of mass (assumption)", "kg m^2", "i1", 0.0, 1e3),
     fspec("plant.M", 1.0, "wheel mass (assumption)", "kg", "M", 1e-6, 1e4),
     fspec("plant.L1", 0.3, "pivot to the wheel's axis (assumption)", "m", "L1", 0.0, 10.0),
     fspec("plant.wheel_r_outer", 0.14, "wheel outer radius (assumption)", "m", "r_o", 1e-4, 5.0),
     fspec("plant.wheel_r_inner", 0.0, "wheel inner radius, 0 for a solid disc", "m", "r_i", 0.0, 5.0),
     fspec("plant.wheel_width", 0.02, "wheel width, drawn in 3D only", "m", "", 1e-4, 1.0),
-    fspec("plant.I", None, "pendulum inertia I = m l^2 + M L1^2 + i1; null: derived", "kg m^2", "I", 1e-9, 1e4, nullable=True),
-    fspec("plant.i2", None, "wheel inertia i2 = M (r_o^2 + r_i^2)/2; null: derived", "kg m^2", "i2", 1e-9, 1e3, nullable=True),
+    fspec(
+        "plant.I",
+        None,
+        "pendulum inertia I = m l^2 + M L1^2 + i1; null: derived",
+        "kg m^2",
+        "I",
+        1e-9,
+        1e4,
+        nullable=True,
+    ),
+    fspec(
+        "plant.i2",
+        None,
+        "wheel inertia i2 = M (r_o^2 + r_i^2)/2; null: derived",
+        "kg m^2",
+        "i2",
+        1e-9,
+        1e3,
+        nullable=True,
+    ),
     fspec("plant.m0", None, "m0 = m l + M L1; null: derived", "kg m", "m0", 0.0, 1e4, nullable=True),
     fspec("plant.g", 9.81, "gravity", "m/s^2", "g", 0.0, 100.0),
     fspec("plant.b_wheel", 0.0, "viscous friction on the wheel joint (off in the paper)", "N m s/rad", "b", 0.0, 10.0),
     fspec("plant.fc_wheel", 0.0, "Coulomb friction on the wheel joint (off in the paper)", "N m", "Fc", 0.0, 10.0),
     fspec("plant.fc_speed", 0.05, "speed below which Coulomb friction is smoothed (tanh)", "rad/s", "", 1e-6, 100.0),
-    fspec("uncertainty.dI", 0.0, "plant's I differs from the model's by this (scenario 2)", "%", "Delta_I", -90.0, 1000.0),
-    fspec("uncertainty.dm0", 0.0, "plant's m0 differs from the model's by this (scenario 2)", "%", "Delta_m0", -100.0, 1000.0),
+    fspec(
+        "uncertainty.dI", 0.0, "plant's I differs from the model's by this (scenario 2)", "%", "Delta_I", -90.0, 1000.0
+    ),
+    fspec(
+        "uncertainty.dm0",
+        0.0,
+        "plant's m0 differs from the model's by this (scenario 2)",
+        "%",
+        "Delta_m0",
+        -100.0,
+        1000.0,
+    ),
 )
 
 
@@ -104,11 +140,7 @@ def true_plant(cfg: dict[str, Any]) -> PlantParams:
 # ------------------------------------------------------------------ pure-Python oracles
 def energy(pp: PlantParams, theta1: float, theta1_dot: float, theta2_dot: float) -> float:
     """Total mechanical energy (J), conserved when tau = 0 and nothing else acts."""
-    return (
-        0.5 * pp.I * theta1_dot**2
-        + 0.5 * pp.i2 * (theta1_dot + theta2_dot) ** 2
-        + pp.m0 * pp.g * math.cos(theta1)
-    )
+    return 0.5 * pp.I * theta1_dot**2 + 0.5 * pp.i2 * (theta1_dot + theta2_dot) ** 2 + pp.m0 * pp.g * math.cos(theta1)
 
 
 def momentum_z1(pp: PlantParams, theta1_dot: float, theta2_dot: float) -> float:
@@ -132,7 +164,9 @@ def wheel_friction(p: Any, theta2_dot: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def accelerations(p: Any, t: float, th1: float, th1d: float, th2d: float, tau: float, full: bool) -> tuple[float, float]:
+def accelerations(
+    p: Any, t: float, th1: float, th1d: float, th2d: float, tau: float, full: bool
+) -> tuple[float, float]:
     """(theta1_ddot, theta2_ddot) in rad/s^2 of (22) with disturbances and friction.
 
     ``full = False`` is the fast path for intervals with no friction, push or D(z2, t)

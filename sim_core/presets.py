@@ -80,7 +80,9 @@ class PresetError(ConfigError):
     """A preset file is missing or malformed; ``key`` names the preset and field."""
 
 
-def _read(name: str, directory: Path, seen: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+def _read(
+    name: str, directory: Path, seen: tuple[str, ...] = ()
+) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
     if name in seen:
         raise PresetError(f"preset {name}", f"circular extends: {' -> '.join((*seen, name))}")
     path = directory / f"{name}.toml"

@@ -24,11 +24,35 @@ from .schema import ParamSpec, fspec
 SENSOR_MODES = ("ideal", "testbed")
 
 SENSOR_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("sensors.mode", "choice", "ideal", "ideal: true state; testbed: encoder, inclinometer, differentiation", choices=SENSOR_MODES),
-    fspec("sensors.encoder_cpr", 4096.0, "encoder counts per wheel revolution (assumption: 1024 lines x4)", "1/rev", "", 1.0, 1e9),
-    fspec("sensors.inclinometer_resolution", 1.745e-4, "inclinometer quantum (assumption: 0.01 deg)", "rad", "", 0.0, 1.0),
+    ParamSpec(
+        "sensors.mode",
+        "choice",
+        "ideal",
+        "ideal: true state; testbed: encoder, inclinometer, differentiation",
+        choices=SENSOR_MODES,
+    ),
+    fspec(
+        "sensors.encoder_cpr",
+        4096.0,
+        "encoder counts per wheel revolution (assumption: 1024 lines x4)",
+        "1/rev",
+        "",
+        1.0,
+        1e9,
+    ),
+    fspec(
+        "sensors.inclinometer_resolution", 1.745e-4, "inclinometer quantum (assumption: 0.01 deg)", "rad", "", 0.0, 1.0
+    ),
     fspec("sensors.inclinometer_noise", 8.7e-4, "inclinometer noise std (assumption: 0.05 deg)", "rad", "", 0.0, 1.0),
-    fspec("sensors.velocity_tau", 0.0, "first-order filter on differentiated speeds (0: raw difference)", "s", "", 0.0, 10.0),
+    fspec(
+        "sensors.velocity_tau",
+        0.0,
+        "first-order filter on differentiated speeds (0: raw difference)",
+        "s",
+        "",
+        0.0,
+        10.0,
+    ),
     ParamSpec("sim.seed", "int", 1, "seed of the sensor-noise generator", minimum=0, maximum=2**63 - 1, live=False),
 )
 

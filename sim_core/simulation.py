@@ -180,7 +180,7 @@ class Simulation:
         """Run until ``duration`` (default ``sim.duration``), applying ``events`` at their steps."""
         if duration is None:
             duration = float(self.config["sim.duration"])
-        n_total = int(round(duration / self.dt))
+        n_total = round(duration / self.dt)
         queue = sorted(events, key=lambda e: e.step)
         for ev in queue:
             if ev.step > self.k:
@@ -220,4 +220,3 @@ def replay(doc: Mapping[str, Any]) -> Simulation:
     steps = int(doc.get("steps", 0))
     sim.run(duration=steps * sim.dt, events=events)
     return sim
-

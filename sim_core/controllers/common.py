@@ -56,13 +56,50 @@ def change_of_control(p: Any, m: Any, u: float) -> float:
     return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(m[0])
 
 
-def pfl_specs(name: str, alpha1: float, theta: float | None = None, upsilon: float | None = None) -> tuple[ParamSpec, ...]:
+def pfl_specs(
+    name: str, alpha1: float, theta: float | None = None, upsilon: float | None = None
+) -> tuple[ParamSpec, ...]:
     """The keys every PFL-based controller has: alpha1, Theta, Upsilon, antiwindup."""
     return (
-        fspec(f"controller.{name}.alpha1", alpha1, "weight of the rate error in the sliding variable (31)", "s", "alpha1", 0.0, 100.0, log_scale=True),
-        fspec(f"controller.{name}.Theta", theta, "Theta of tau = Theta u + Upsilon; null: i2 I/(I+i2) from the model", "kg m^2", "Theta", 1e-9, 1e3, nullable=True, log_scale=True, tuning_steps=(1, 4)),
-        fspec(f"controller.{name}.Upsilon", upsilon, "Upsilon = Upsilon sin(theta1); null: i2 m0 g/(I+i2) from the model", "N m", "Upsilon", -1e3, 1e3, nullable=True, tuning_steps=(1,)),
-        ParamSpec(f"controller.{name}.antiwindup", "bool", False, "stop integrating while the actuator saturates in the direction the integral pushes"),
+        fspec(
+            f"controller.{name}.alpha1",
+            alpha1,
+            "weight of the rate error in the sliding variable (31)",
+            "s",
+            "alpha1",
+            0.0,
+            100.0,
+            log_scale=True,
+        ),
+        fspec(
+            f"controller.{name}.Theta",
+            theta,
+            "Theta of tau = Theta u + Upsilon; null: i2 I/(I+i2) from the model",
+            "kg m^2",
+            "Theta",
+            1e-9,
+            1e3,
+            nullable=True,
+            log_scale=True,
+            tuning_steps=(1, 4),
+        ),
+        fspec(
+            f"controller.{name}.Upsilon",
+            upsilon,
+            "Upsilon = Upsilon sin(theta1); null: i2 m0 g/(I+i2) from the model",
+            "N m",
+            "Upsilon",
+            -1e3,
+            1e3,
+            nullable=True,
+            tuning_steps=(1,),
+        ),
+        ParamSpec(
+            f"controller.{name}.antiwindup",
+            "bool",
+            False,
+            "stop integrating while the actuator saturates in the direction the integral pushes",
+        ),
     )
 
 

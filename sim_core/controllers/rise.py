@@ -34,9 +34,29 @@ C_STARTED = 2
 
 SPECS = (
     *pfl_specs("rise", alpha1=0.05),
-    fspec("controller.rise.ks", 400.0, "proportional gain (ks + 1) (assumption)", "1/s per rad", "ks", 0.0, 1e7, log_scale=True),
-    fspec("controller.rise.alpha2", 5.0, "integral weight alpha2 (assumption)", "1/s", "alpha2", 0.0, 1e4, log_scale=True),
-    fspec("controller.rise.beta", 50.0, "gain of the integral of sign(sigma) (assumption)", "1/s^3", "beta", 0.0, 1e7, log_scale=True),
+    fspec(
+        "controller.rise.ks",
+        400.0,
+        "proportional gain (ks + 1) (assumption)",
+        "1/s per rad",
+        "ks",
+        0.0,
+        1e7,
+        log_scale=True,
+    ),
+    fspec(
+        "controller.rise.alpha2", 5.0, "integral weight alpha2 (assumption)", "1/s", "alpha2", 0.0, 1e4, log_scale=True
+    ),
+    fspec(
+        "controller.rise.beta",
+        50.0,
+        "gain of the integral of sign(sigma) (assumption)",
+        "1/s^3",
+        "beta",
+        0.0,
+        1e7,
+        log_scale=True,
+    ),
 )
 
 

@@ -35,10 +35,40 @@ C_K = 1
 
 SPECS = (
     *pfl_specs("smc", alpha1=0.05),
-    fspec("controller.smc.k1_0", 200.0, "initial switching gain K(0) (assumption)", "1/s^2", "K(0)", 0.0, 1e7, log_scale=True, live=False),
-    fspec("controller.smc.gamma", 2000.0, "adaptation rate of K (assumption)", "1/s^3 per rad", "gamma_s", 0.0, 1e8, log_scale=True),
-    fspec("controller.smc.phi", 0.01, "width of tanh(sigma/phi) replacing sign (assumption)", "rad", "phi", 1e-9, 10.0, log_scale=True),
-    fspec("controller.smc.mu", 1e-3, "dead zone of the adaptation (assumption)", "rad", "mu", 0.0, 10.0, log_scale=True),
+    fspec(
+        "controller.smc.k1_0",
+        200.0,
+        "initial switching gain K(0) (assumption)",
+        "1/s^2",
+        "K(0)",
+        0.0,
+        1e7,
+        log_scale=True,
+        live=False,
+    ),
+    fspec(
+        "controller.smc.gamma",
+        2000.0,
+        "adaptation rate of K (assumption)",
+        "1/s^3 per rad",
+        "gamma_s",
+        0.0,
+        1e8,
+        log_scale=True,
+    ),
+    fspec(
+        "controller.smc.phi",
+        0.01,
+        "width of tanh(sigma/phi) replacing sign (assumption)",
+        "rad",
+        "phi",
+        1e-9,
+        10.0,
+        log_scale=True,
+    ),
+    fspec(
+        "controller.smc.mu", 1e-3, "dead zone of the adaptation (assumption)", "rad", "mu", 0.0, 10.0, log_scale=True
+    ),
     fspec("controller.smc.k_max", 1e5, "upper bound of K", "1/s^2", "K_max", 0.0, 1e9, log_scale=True),
 )
 

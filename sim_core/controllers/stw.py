@@ -29,8 +29,26 @@ C_W = 0
 
 SPECS = (
     *pfl_specs("stw", alpha1=0.05),
-    fspec("controller.stw.k1", 195.0, "proportional gain of (6) (paper, scenario 3: 195)", "1/s^2 per sqrt(rad)", "k1", 0.0, 1e6, log_scale=True),
-    fspec("controller.stw.k2", 2.43, "integral gain of (7) (paper, scenario 3: 2.43)", "1/s^3", "k2", 0.0, 1e6, log_scale=True),
+    fspec(
+        "controller.stw.k1",
+        195.0,
+        "proportional gain of (6) (paper, scenario 3: 195)",
+        "1/s^2 per sqrt(rad)",
+        "k1",
+        0.0,
+        1e6,
+        log_scale=True,
+    ),
+    fspec(
+        "controller.stw.k2",
+        2.43,
+        "integral gain of (7) (paper, scenario 3: 2.43)",
+        "1/s^3",
+        "k2",
+        0.0,
+        1e6,
+        log_scale=True,
+    ),
 )
 
 
