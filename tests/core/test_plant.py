@@ -131,3 +131,19 @@ def test_lemma1_change_of_control_linearises_the_wheel() -> None:
 
 def test_simulation_plant_theta_is_remark7s() -> None:
     assert derive_plant(resolve({})).Theta == pytest.approx(0.0092, rel=0.01)
+
+
+def test_wheel_friction_dissipates_energy_but_not_momentum_z1() -> None:
+    # Friction acts between body and wheel: internal, so dz1/dt = m0 g sin(theta1) still holds,
+    # while the energy falls at the rate b theta2_dot^2 (+ Coulomb's share).
+    sim = run({**OPEN_LOOP, "plant.b_wheel": 2e-3, "plant.fc_wheel": 1e-3, "sim.dt": 1e-3}, duration=2.0)
+    pp = sim.plant
+    t, th1, th1d, th2d = (col(sim, c) for c in ("t", "theta1", "theta1_dot", "theta2_dot"))
+    e = np.array([energy(pp, a, b, c) for a, b, c in zip(th1, th1d, th2d, strict=True)])
+    assert np.all(np.diff(e) < 0)
+    loss = np.sum((2e-3 * th2d**2 + 1e-3 * np.tanh(th2d / 0.05) * th2d)[:-1] * np.diff(t))
+    assert e[0] - e[-1] == pytest.approx(loss, rel=2e-3)
+    z1 = np.array([momentum_z1(pp, a, b) for a, b in zip(th1d, th2d, strict=True)])
+    rhs = pp.m0 * pp.g * np.sin(th1)
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (rhs[1:] + rhs[:-1]) * np.diff(t))])
+    assert np.max(np.abs((z1 - z1[0]) - integral)) < 1e-6
