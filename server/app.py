@@ -1,0 +1,64 @@
+"""The FastAPI application: ``create_app(settings)`` wires settings, sessions, routers and the web page."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+
+from . import __version__, web_mount
+from .errors import SessionError
+from .manager import SessionManager
+from .routers import export, meta, sessions, stream
+from .security import AccessGuard, is_loopback
+from .settings import Settings
+from .stream import dumps
+from .validation import validation_error
+
+
+def _json(status: int, content: object) -> Response:
+    """A JSON response whose non-finite floats are written as null."""
+    return Response(dumps(content), status_code=status, media_type="application/json")
+
+
+def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
+    """The lab's ASGI application. Refuses to bind beyond loopback without a token."""
+    settings = settings or Settings()
+    if not settings.token and not is_loopback(settings.host):
+        raise ValueError(f"host {settings.host!r} is beyond loopback: a token is required (--token or IWIP_TOKEN)")
+    manager = manager or SessionManager(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await manager.start()
+        try:
+            yield
+        finally:
+            await manager.stop()
+
+    app = FastAPI(
+        title="IWIP Lab",
+        version=__version__,
+        description="Real-time lab server of the inertia wheel inverted pendulum: sessions, live tuning, streaming, export. See docs/api.md.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.manager = manager
+    app.add_middleware(AccessGuard, settings=settings)
+
+    @app.exception_handler(SessionError)
+    async def session_error(request: Request, exc: SessionError) -> Response:
+        return _json(exc.status_code, {"detail": str(exc)})
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> Response:
+        clean = validation_error(exc.errors(), ()).errors()
+        return _json(422, {"detail": clean})
+
+    for router in (meta.router, sessions.router, export.router, stream.router):
+        app.include_router(router)
+    web_mount.mount_web(app, manager, settings)
+    return app

@@ -1,0 +1,27 @@
+"""Errors of the session layer, each with the HTTP status the API answers it with."""
+
+from __future__ import annotations
+
+
+class SessionError(Exception):
+    """A request that cannot be carried out in the session's current state (HTTP 409)."""
+
+    status_code = 409
+
+
+class UnknownSessionError(SessionError):
+    """No session has this id (HTTP 404)."""
+
+    status_code = 404
+
+    def __init__(self, session_id: str) -> None:
+        super().__init__(f"unknown session {session_id!r}")
+        self.session_id = session_id
+
+
+class SessionLimitError(SessionError):
+    """The server already holds its maximum number of sessions (HTTP 409)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"session limit reached: {limit} sessions exist (IWIP_MAX_SESSIONS); delete one first")
+        self.limit = limit

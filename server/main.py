@@ -1,0 +1,72 @@
+"""``iwip-lab serve``: run the lab under uvicorn and print the URL to open."""
+
+from __future__ import annotations
+
+import socket
+import sys
+import webbrowser
+
+import uvicorn
+
+from .app import create_app
+from .security import is_loopback, resolve_token
+from .settings import Settings
+
+
+def _url_host(host: str) -> str:
+    return f"[{host}]" if ":" in host and not host.startswith("[") else host
+
+
+def urls(host: str, port: int, token: str | None) -> list[str]:
+    """The URLs to open (with ``?token=`` when there is a token); for a wildcard bind, this
+    machine's name and loopback."""
+    query = f"?token={token}" if token else ""
+    hosts = [socket.gethostname(), "127.0.0.1"] if host in ("0.0.0.0", "::", "") else [host]
+    return [f"http://{_url_host(h)}:{port}/{query}" for h in hosts]
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on (host, port); port 0 picks a free one."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    if family == socket.AF_INET6:
+        sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
+    sock.bind((host, port))
+    sock.listen(2048)
+    sock.set_inheritable(True)
+    return sock
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, open_browser: bool = False) -> int:
+    """Start the lab on ``host:port`` and block until stopped (Ctrl-C). Returns the exit status.
+
+    Loopback needs no token; any other host requires one: ``token``, else ``IWIP_TOKEN``,
+    else a generated one (192 random bits), printed with the URL.
+    """
+    env = Settings()
+    token, generated = resolve_token(host, token or env.token)
+    settings = env.model_copy(update={"host": host, "port": port, "token": token})
+    app = create_app(settings)
+    try:
+        sock = bind(host, port)
+    except OSError as exc:
+        print(f"error: cannot listen on {host}:{port}: {exc}", file=sys.stderr)
+        return 2
+    actual = sock.getsockname()[1]
+    addresses = urls(host, actual, token)
+    print("IWIP Lab is running. Open:", flush=True)
+    for url in addresses:
+        print(f"    {url}", flush=True)
+    if generated:
+        print(
+            "(a token was generated because the lab listens beyond loopback; pass --token or IWIP_TOKEN to choose one)",
+            flush=True,
+        )
+    if not is_loopback(host):
+        print("Anyone who can reach this address and knows the token can use the lab.", flush=True)
+    if open_browser:
+        webbrowser.open(addresses[-1])
+    config = uvicorn.Config(app, log_level="warning", ws_per_message_deflate=settings.ws_deflate, lifespan="on")
+    uvicorn.Server(config).run(sockets=[sock])
+    return 0

@@ -1,0 +1,45 @@
+"""Read-only facts: health, presets, controllers and every configuration key."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+
+from sim_core import CONTROLLERS, REGISTRY
+from sim_core.presets import PresetError, list_presets, load_preset
+
+from .. import __version__
+from ..deps import ManagerDep
+
+router = APIRouter(prefix="/api", tags=["meta"])
+
+
+@router.get("/health")
+def health(manager: ManagerDep) -> dict[str, Any]:
+    """Liveness: ``{"status": "ok", "sessions": n, "version": ...}``."""
+    return {"status": "ok", "sessions": len(manager.ids()), "version": __version__}
+
+
+@router.get("/presets")
+def presets() -> list[dict[str, Any]]:
+    """Every preset: name, title, description, controller and its variants' labels."""
+    out = []
+    for name in list_presets():
+        try:
+            out.append(load_preset(name).summary())
+        except PresetError as exc:
+            raise HTTPException(500, f"preset {name}: {exc}") from None
+    return out
+
+
+@router.get("/controllers")
+def controllers() -> list[dict[str, Any]]:
+    """Every controller with its parameter schema (ParamSpec of each gain)."""
+    return [c.schema_json() for c in CONTROLLERS.values()]
+
+
+@router.get("/params")
+def params() -> list[dict[str, Any]]:
+    """The ParamSpec of every configuration key (type, default, bounds, unit, live or not)."""
+    return [s.to_json() for s in REGISTRY.specs.values()]

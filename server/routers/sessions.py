@@ -1,0 +1,109 @@
+"""Sessions: create, list, read, delete; live parameter changes, run control and the push."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Body, Response, status
+
+from sim_core import ConfigError, Simulation
+from sim_core.presets import PresetError
+
+from ..deps import ManagerDep, SessionDep
+from ..manager import build_simulation
+from ..validation import (
+    ControlRequest,
+    CreateSessionRequest,
+    DisturbanceRequest,
+    ParamsPatch,
+    config_error,
+    parse_params,
+)
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+_PARAMS_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": ParamsPatch.model_json_schema(ref_template="#/components/schemas/{model}")}
+        },
+    }
+}
+
+
+@router.get("")
+def list_sessions(manager: ManagerDep) -> list[dict[str, Any]]:
+    """Every session's SessionInfo."""
+    return [s.info() for s in manager.sessions()]
+
+
+@router.post("", status_code=status.HTTP_201_CREATED)
+def create_session(req: CreateSessionRequest, manager: ManagerDep) -> dict[str, Any]:
+    """A new session of a preset (default: the server's), optional controller and overrides."""
+    params = parse_params(req.params, ("body", "params")) if req.params is not None else None
+    try:
+        session = manager.create(req.id, req.preset, req.controller, params, start=req.start, speed=req.speed)
+    except PresetError as exc:
+        raise config_error(ConfigError("preset", exc.message)) from None
+    except ConfigError as exc:
+        raise config_error(exc, ("body", "params")) from None
+    return session.info()
+
+
+@router.get("/{session_id}")
+def get_session(session: SessionDep) -> dict[str, Any]:
+    """One session's SessionInfo."""
+    return session.info()
+
+
+@router.delete("/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_session(session: SessionDep, manager: ManagerDep) -> Response:
+    """Delete a session; its stream clients get a ``closed`` message (the ``default`` session stays)."""
+    manager.delete(session.id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.patch("/{session_id}/params", openapi_extra=_PARAMS_BODY)
+def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
+    """Change configuration keys live (dotted keys, e.g. ``{"controller.astw.mu": 0.01}``).
+
+    Applied from the next control step and recorded as an event; keys that only make sense
+    at t = 0 (``sim.dt``, ``init.*``...) come back under ``pending`` and apply at the next
+    reset. Any bad key or value: 422 naming it, and nothing changes.
+    """
+    changes = parse_params(body)
+    try:
+        return session.set_params(changes)
+    except ConfigError as exc:
+        raise config_error(exc) from None
+
+
+@router.post("/{session_id}/control")
+def control(req: ControlRequest, session: SessionDep) -> dict[str, Any]:
+    """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
+    preset or switch controller (both restart the log, clients get a ``reset`` message)."""
+    new_sim: Simulation | None = None
+    if req.preset is not None or req.controller is not None:
+        try:
+            if req.preset is not None:
+                new_sim = build_simulation(req.preset, req.controller)
+            else:
+                with session.lock:
+                    cfg = {**session.sim.config, **session.sim.pending, "controller.name": req.controller}
+                    new_sim = Simulation(cfg, preset=session.sim.preset)
+        except PresetError as exc:
+            raise config_error(ConfigError("preset", exc.message)) from None
+        except ConfigError as exc:
+            raise config_error(exc) from None
+    changes = req.model_dump(exclude_none=True)
+    session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes)
+    return session.info()
+
+
+@router.post("/{session_id}/disturbance")
+def disturbance(session: SessionDep, req: DisturbanceRequest | None = None) -> dict[str, Any]:
+    """Trigger the punctual push now (optional peak ``force`` in N and ``duration`` in s);
+    it shows in the log (``push_force``), the events and the stream."""
+    req = req or DisturbanceRequest()
+    return session.push(force=req.force, duration=req.duration)

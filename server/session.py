@@ -1,0 +1,428 @@
+"""A session: one simulation run in real time, its log, its events and its stream clients.
+
+Every change reaches the simulation through this one door, under the session's lock, so it
+takes effect at a control-step boundary: the loop's :meth:`Session.tick` holds the same lock
+while it steps. The loop only ever *tries* the lock, so a long request (stepping many
+steps, say) makes that session skip ticks but never stalls the loop or other sessions.
+
+Times: ``t`` is simulation time (s); ``lag`` and ``jitter`` are wall-clock seconds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sim_core import REGISTRY, Simulation
+from sim_core import layout as Lo
+from sim_core.config import to_json
+
+from .errors import SessionError
+from .live_metrics import RunningMetrics
+from .pacing import Pacer
+from .settings import Settings
+from .stream import Batch, Close, Subscriber, dumps
+
+log = logging.getLogger("iwip.server")
+
+Listener = Callable[[str, dict[str, Any]], None]
+"""``listener(session_id, message)``: called on the thread that made the change; must not block."""
+
+HEARTBEAT = 0.5  # s between status-only batches while nothing changes
+WS_GONE = 4410  # close code: the session was deleted
+
+
+@dataclass(frozen=True)
+class History:
+    """What a new client asked to see of the past: rows ``first_step...`` and their events."""
+
+    first_step: int
+    rows: np.ndarray
+    events: list[dict[str, Any]]
+    status: dict[str, Any]
+
+    def batches(self, chunk: int) -> Iterator[Batch]:
+        """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""
+        n = self.rows.shape[0]
+        starts = list(range(0, n, chunk)) or [0]
+        pending = sorted(self.events, key=lambda e: int(e["step"]))
+        for i, a in enumerate(starts):
+            b = min(n, a + chunk)
+            last = i == len(starts) - 1
+            end_step = self.first_step + b
+            evs = [e for e in pending if last or int(e["step"]) < end_step]
+            pending = pending[len(evs) :]
+            yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status)
+
+
+class Session:
+    """One simulation run paced against the wall clock (see the module docstring)."""
+
+    def __init__(
+        self,
+        session_id: str,
+        sim: Simulation,
+        settings: Settings,
+        listeners: list[Listener] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.id = session_id
+        self.settings = settings
+        self.sim = sim
+        self.lock = threading.RLock()
+        self.running = False
+        self.note: str | None = None  # why the session paused itself (other than divergence)
+        self.created = time.time()
+        self.subscribers: set[Subscriber] = set()
+        self.lag = 0.0
+        self.jitter = 0.0
+        self._clock = clock
+        self._listeners = listeners if listeners is not None else []
+        self._own_listeners: list[Listener] = []
+        self.pacer = Pacer(sim.dt)
+        self.last_active = clock()
+        self._last_flush = -math.inf
+        self._restarted(announce=False)
+
+    # ------------------------------------------------------------------ read
+    @property
+    def state(self) -> str:
+        """``running``, ``paused`` or ``diverged``."""
+        if self.sim.diverged:
+            return "diverged"
+        return "running" if self.running else "paused"
+
+    @property
+    def reason(self) -> str | None:
+        """Why the session is not running on its own: the divergence or another pause reason."""
+        return self.sim.diverged_reason if self.sim.diverged else self.note
+
+    def status(self) -> dict[str, Any]:
+        """The stream's Status object (``docs/api.md``)."""
+        with self.lock:
+            sim = self.sim
+            saturated = bool(sim.log[-1, Lo.L_SAT]) if sim.k else False
+            return {
+                "t": sim.t,
+                "step": sim.k,
+                "state": self.state,
+                "speed": self.pacer.speed,
+                "rtf": self.pacer.rtf() if self.running else 0.0,
+                "lag": self.lag,
+                "jitter": self.jitter,
+                "resyncs": self.pacer.resyncs,
+                "saturated": saturated,
+                "reason": self.reason,
+                "diverged_t": sim.diverged_t,
+                "clients": len(self.subscribers),
+                "metrics": self.metrics.to_json(),
+            }
+
+    def info(self) -> dict[str, Any]:
+        """SessionInfo (``docs/api.md``): the status plus identity and configuration."""
+        with self.lock:
+            st = self.status()
+            return {
+                "id": self.id,
+                "preset": self.sim.preset,
+                "controller": self.sim.config["controller.name"],
+                "dt": self.sim.dt,
+                "created": self.created,
+                **st,
+                "config": to_json(self.sim.config),
+                "pending": to_json(self.sim.pending),
+            }
+
+    def state_now(self) -> dict[str, float]:
+        """The plant state at the current simulation time (``Simulation.state()``), for the 3D scene."""
+        with self.lock:
+            return self.sim.state()
+
+    def config(self) -> dict[str, Any]:
+        """A copy of the resolved configuration in force (JSON-safe)."""
+        with self.lock:
+            return to_json(self.sim.config)
+
+    def latest_row(self) -> dict[str, float] | None:
+        """The newest log row as ``{column: value}`` (None before the first step)."""
+        with self.lock:
+            if self.sim.k == 0:
+                return None
+            return dict(zip(Lo.COLUMNS, self.sim.log[-1].tolist(), strict=True))
+
+    def log_snapshot(self) -> tuple[np.ndarray, float]:
+        """(every row since the last reset, dt in s). The rows never change once written, so
+        the view stays valid while the run goes on (streamed exports read it off the lock)."""
+        with self.lock:
+            return self.sim.log, self.sim.dt
+
+    def replay_document(self) -> dict[str, Any]:
+        """The run's configuration at its last reset plus every change since (``sim_core.replay``)."""
+        with self.lock:
+            return self.sim.replay_document()
+
+    # ------------------------------------------------------------------ listeners
+    def add_listener(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(session_id, message)`` on this session's events; returns a remover."""
+        self._own_listeners.append(listener)
+        return lambda: self._own_listeners.remove(listener) if listener in self._own_listeners else None
+
+    def _emit(self, message: dict[str, Any]) -> None:
+        for listener in (*self._listeners, *self._own_listeners):
+            try:
+                listener(self.id, message)
+            except Exception:
+                log.exception("session %s: listener failed", self.id)
+
+    def _event(self, event: dict[str, Any]) -> None:
+        self._events.append(event)
+        self._emit({"type": "event", "event": event})
+
+    def _control_event(self, changes: dict[str, Any]) -> None:
+        self._event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
+
+    # ------------------------------------------------------------------ changes
+    def touch(self) -> None:
+        """Note activity (requests and clients keep a session from being reaped)."""
+        self.last_active = self._clock()
+
+    def set_params(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """Apply validated ``changes`` from the next control step (non-live keys at the next reset).
+
+        Raises :class:`sim_core.ConfigError` (nothing changed) on a value the simulation refuses.
+        """
+        with self.lock:
+            clean = self.sim.set(changes)
+            self._event(self.sim.events[-1].to_json())
+            self._dirty = True
+            live = {k: v for k, v in clean.items() if REGISTRY[k].live}
+            pending = {k: v for k, v in clean.items() if not REGISTRY[k].live}
+            return {"applied": to_json(live), "pending": to_json(pending), "step": self.sim.k, "t": self.sim.t}
+
+    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
+        """Trigger the punctual push at the next control step (force in N, duration in s)."""
+        with self.lock:
+            if self.sim.diverged:
+                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            clean = self.sim.push(force=force, duration=duration)
+            self._event(self.sim.events[-1].to_json())
+            return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
+
+    def control(
+        self,
+        action: str,
+        speed: float | None = None,
+        new_sim: Simulation | None = None,
+        steps: int | None = None,
+        changes: dict[str, Any] | None = None,
+    ) -> None:
+        """Run control: ``action`` start/pause/reset/step, an optional speed factor and an optional
+        replacement simulation (new preset or controller: the log restarts). All checks come first."""
+        with self.lock:
+            fresh = new_sim is not None or action == "reset"
+            if action in ("start", "step") and self.sim.diverged and not fresh:
+                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            if new_sim is not None:
+                self._flush(force=True)
+                self.sim = new_sim
+                self._restarted()
+            elif action == "reset":
+                self._flush(force=True)
+                self.sim.reset()
+                self._restarted()
+            if speed is not None:
+                self.pacer.anchor(self._clock(), self.sim.k, speed=speed)
+            if action == "start":
+                self.running = True
+                self.note = None
+                self._needs_anchor = True
+            elif action == "pause":
+                self.running = False
+            elif action == "step":
+                self.running = False
+                n = self._cap_steps(steps or 1)
+                if n > 0:
+                    self._advance(n, deadline=math.inf)
+            self._dirty = True
+            self._control_event(changes or {"action": action})
+
+    def pause(self, note: str | None = None) -> None:
+        """Pause the session, saying why (shown as its ``reason``)."""
+        with self.lock:
+            if self.running:
+                self.running = False
+                self.note = note
+                self._dirty = True
+                self._control_event({"action": "pause", "reason": note})
+
+    def fail(self, exc: BaseException) -> None:
+        """An unexpected error while stepping: pause with the error as the reason."""
+        with self.lock:
+            self.running = False
+            self.note = f"internal error: {exc!r}"
+            self._dirty = True
+
+    def _restarted(self, announce: bool = True) -> None:
+        """Bookkeeping after the log restarted (reset, new simulation)."""
+        sim = self.sim
+        self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
+        self.metrics = RunningMetrics(sim.dt)
+        self._published = 0
+        self._events: list[dict[str, Any]] = []
+        self._events_published = 0
+        self._needs_anchor = True
+        self._cost: float | None = None
+        self._dirty = True
+        self.note = None
+        self.lag = 0.0
+        if not announce:
+            return
+        if self.subscribers:
+            msg = dumps({"type": "reset", "status": self.status(), "config": to_json(sim.config)})
+            for sub in list(self.subscribers):
+                sub.offer(msg)
+        self._emit({"type": "reset"})
+
+    # ------------------------------------------------------------------ the loop
+    def _cap_steps(self, n: int) -> int:
+        """``n`` limited by the server's ``max_run_time``; pauses the session at the limit."""
+        limit = math.floor(self.settings.max_run_time / self.sim.dt + 1e-9)
+        room = max(0, limit - self.sim.k)
+        if room == 0 and n > 0:
+            self.running = False
+            self.note = f"reached the server's max_run_time of {self.settings.max_run_time:g} s of simulation; reset to continue"
+            self._dirty = True
+        return min(n, room)
+
+    def _advance(self, n: int, deadline: float) -> int:
+        """Step up to ``n`` whole control steps, stopping early at wall time ``deadline``."""
+        done = 0
+        sim = self.sim
+        while done < n and not sim.diverged:
+            left = n - done
+            if self._cost is None:
+                chunk = min(left, 16)
+            else:
+                room = deadline - self._clock()
+                chunk = left if room == math.inf else max(1, min(left, int(room / self._cost)))
+            t0 = self._clock()
+            rows = sim.step(chunk)
+            elapsed = self._clock() - t0
+            m = rows.shape[0]
+            if m:
+                per = elapsed / m
+                self._cost = per if self._cost is None else 0.7 * self._cost + 0.3 * per
+                self.metrics.update(rows)
+            done += m
+            if m < chunk or self._clock() >= deadline:
+                break
+        if sim.diverged:
+            self.running = False
+            self._dirty = True
+            self._control_event({"state": "diverged", "reason": sim.diverged_reason})
+            self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
+        return done
+
+    def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
+        """One pass of the loop: step what the wall clock says is due (within ``budget`` s of
+        compute), re-sync if more than ``resync_threshold`` s of simulation behind, and flush a
+        batch to the clients when one is due. Skipped if a request holds the lock."""
+        if not self.lock.acquire(blocking=False):
+            return
+        try:
+            now = self._clock()
+            if self.running:
+                pacer = self.pacer
+                if self._needs_anchor:
+                    pacer.anchor(now - tick_period, self.sim.k)
+                    self._needs_anchor = False
+                threshold = self.settings.resync_threshold
+                excess = pacer.behind(now, self.sim.k) - pacer.speed * tick_period
+                if excess > threshold:  # the loop was held up: skip, don't race
+                    skipped = pacer.resync(now - tick_period, self.sim.k)
+                    self._control_event({"resync": skipped})
+                n = self._cap_steps(pacer.due(now) - self.sim.k)
+                if n > 0:
+                    self._advance(n, deadline=now + budget)
+                done = self._clock()
+                self.lag = pacer.lag(done, self.sim.k)
+                self.jitter = jitter
+                if self.running and pacer.behind(done, self.sim.k) > threshold:  # cannot keep up
+                    skipped = pacer.resync(done, self.sim.k)
+                    self._control_event({"resync": skipped})
+                pacer.record(done, self.sim.k)
+            else:
+                self.lag = 0.0
+            has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
+            period = 1.0 / self.settings.stream_hz if has_new else HEARTBEAT
+            if now - self._last_flush >= period - 0.5 * tick_period:
+                self._flush(force=True)
+                self._last_flush = now
+        finally:
+            self.lock.release()
+
+    def _flush(self, force: bool = False) -> None:
+        """Send the rows and events not yet sent as one batch to every client."""
+        k = self.sim.k
+        events = self._events[self._events_published :]
+        if not force and k == self._published and not events:
+            return
+        if self.subscribers:
+            batch = Batch.build(self._published, self.sim.log[self._published : k], events, self.status())
+            for sub in list(self.subscribers):
+                sub.offer(batch)
+        self._published = k
+        self._events_published = len(self._events)
+        self._dirty = False
+
+    # ------------------------------------------------------------------ clients
+    def subscribe(self, loop: asyncio.AbstractEventLoop, history: bool) -> tuple[Subscriber, str, History | None]:
+        """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
+        with self.lock:
+            sub = Subscriber(self.settings.client_queue, loop)
+            self.subscribers.add(sub)
+            self.touch()
+            self._dirty = True
+            status = self.status()
+            hello = dumps(
+                {
+                    "type": "hello",
+                    "session": self.id,
+                    "columns": list(Lo.COLUMNS),
+                    "dt": self.sim.dt,
+                    "status": status,
+                    "config": to_json(self.sim.config),
+                }
+            )
+            past: History | None = None
+            if history:
+                first = max(0, self._published - self.settings.history_rows)
+                past = History(
+                    first, self.sim.log[first : self._published], list(self._events[: self._events_published]), status
+                )
+            return sub, hello, past
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        """Forget a client."""
+        with self.lock:
+            self.subscribers.discard(sub)
+            self.touch()
+            self._dirty = True
+
+    def close(self, reason: str, code: int = WS_GONE) -> None:
+        """Close every client's stream (the session is going away)."""
+        with self.lock:
+            self._flush(force=True)
+            msg = dumps({"type": "closed", "reason": reason})
+            for sub in list(self.subscribers):
+                sub.offer(Close(code, reason, msg))
+            self.subscribers.clear()
+            self._emit({"type": "deleted", "reason": reason})

@@ -1,0 +1,56 @@
+"""Server settings (pydantic-settings): every field can be set by an ``IWIP_*`` environment variable.
+
+Times are in seconds of wall-clock time unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Configuration of the lab server (``IWIP_HOST``, ``IWIP_TOKEN``, ``IWIP_MAX_SESSIONS``...)."""
+
+    model_config = SettingsConfigDict(env_prefix="IWIP_", extra="ignore")
+
+    host: str = Field(default="127.0.0.1", description="bind address; anything but loopback needs a token")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port (0: any free port)")
+    token: str | None = Field(default=None, description="access token (IWIP_TOKEN); None: no check (loopback only)")
+    allowed_origins: list[str] = Field(
+        default_factory=list, description="extra Origins accepted on WebSocket handshakes"
+    )
+    allowed_hosts: list[str] = Field(
+        default_factory=list, description="extra Host names accepted without a token (besides loopback)"
+    )
+
+    max_sessions: int = Field(default=16, ge=1, le=1024, description="most sessions at once")
+    idle_timeout: float = Field(
+        default=900.0, gt=0, description="a session with no client and no request for this long is reaped, s"
+    )
+    reap_interval: float = Field(default=5.0, gt=0, description="how often idle sessions are looked for, s")
+    default_preset: str = Field(
+        default="sim-s1-case1", description="preset of the `default` session and of new sessions"
+    )
+    default_autostart: bool = Field(default=True, description="the `default` session starts running")
+
+    tick_hz: float = Field(default=60.0, ge=30.0, le=1000.0, description="loop rate: pacing ticks per second")
+    stream_hz: float = Field(
+        default=30.0, ge=30.0, le=1000.0, description="stream rate: batches per second (<= tick_hz)"
+    )
+    step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
+    resync_threshold: float = Field(
+        default=0.1, gt=0, description="simulation seconds behind the wall clock that trigger a re-sync"
+    )
+    max_run_time: float = Field(
+        default=3600.0,
+        gt=0,
+        description="simulated seconds after which a running session pauses (bounds the log's memory)",
+    )
+
+    client_queue: int = Field(
+        default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"
+    )
+    history_rows: int = Field(default=120_000, ge=0, description="most rows sent to a client that asks ?history=1")
+    history_chunk: int = Field(default=2_000, ge=1, description="rows per batch when sending history")
+    ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
