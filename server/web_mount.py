@@ -1,15 +1,132 @@
 """Where the browser dashboard (web/) and the viser 3D view are mounted on the app.
 
 Owned by the web/3D work; the API work only calls :func:`mount_web` from ``create_app``.
+
+Routes added here, all on the one public port:
+
+- ``/`` the dashboard (``web/index.html``). Access is the business of the app's
+  ``AccessGuard`` (``server/security.py``), which covers these routes too: with a token,
+  ``/?token=TOKEN`` answers with the ``iwip_token`` cookie, so the page's requests, its
+  stream and the 3D view's iframe and WebSocket (all on this origin) carry the token from
+  then on without the user pasting it again;
+- ``/js/*``, ``/css/*`` the page's modules and styles; ``/vendor/uplot/*`` uPlot's files
+  from ``web/node_modules`` (installed from the npm registry by ``./lab``);
+- ``/viser/<session>/`` viser's client page, and the WebSocket ``/viser/<session>`` relayed
+  to viser on 127.0.0.1 (:mod:`server.viser_proxy`); the 3D scene (:mod:`server.scene`) is
+  started with the app's lifespan and stopped with it.
 """
 
 from __future__ import annotations
 
+import math
+import os
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Any
+from urllib.parse import quote, urlencode
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request, WebSocket
+from fastapi.responses import FileResponse, PlainTextResponse, RedirectResponse, Response
+from fastapi.staticfiles import StaticFiles
+
+from .manager import SessionManager
+from .scene import Geometry, Reader, SceneInput, SceneManager
+from .settings import Settings
+from .viser_proxy import ViserProxy, client_page
+
+WEB_DIR = Path(os.environ.get("IWIP_WEB_DIR", Path(__file__).resolve().parent.parent / "web"))
+UPLOT_DIR = WEB_DIR / "node_modules" / "uplot" / "dist"
+SCENE_HZ = 60.0  # 3D display rate, frames per second
 
 
-def mount_web(app: FastAPI, manager: Any, settings: Any) -> None:
+def make_reader(manager: SessionManager) -> Reader:
+    """The scene's reader: a session's latest state, torque and configuration, or None.
+
+    Uses the manager's in-process interface (``server/manager.py``): ``find``,
+    ``Session.state_now``, ``Session.latest_row`` and ``Session.config``, all thread-safe.
+    """
+
+    def read(session_id: str) -> SceneInput | None:
+        session = manager.find(session_id)
+        if session is None:
+            return None
+        state = session.state_now()
+        row = session.latest_row()
+        tau = float(row["tau"]) if row is not None else 0.0
+        return SceneInput(
+            t=float(state["t"]),
+            theta1=float(state["theta1"]),
+            theta2=float(state["theta2"]),
+            theta2_dot=float(state["theta2_dot"]),
+            tau=tau if math.isfinite(tau) else 0.0,
+            config=session.config(),
+        )
+
+    return read
+
+
+def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None:
     """Mount the dashboard at ``/`` and the proxied viser view; start the 3D scene."""
-    return None
+    scenes = SceneManager(make_reader(manager), hz=float(getattr(settings, "scene_hz", SCENE_HZ)))
+    proxy = ViserProxy(scenes)
+    app.state.scenes = scenes
+    app.state.viser_proxy = proxy
+
+    # viser starts and stops with the app: wrap the app's lifespan.
+    inner = app.router.lifespan_context
+
+    @asynccontextmanager
+    async def lifespan(a: Any) -> AsyncIterator[Any]:
+        async with inner(a) as state:
+            scenes.start()
+            try:
+                yield state
+            finally:
+                scenes.stop()
+
+    app.router.lifespan_context = lifespan
+
+    index = WEB_DIR / "index.html"
+
+    @app.get("/", include_in_schema=False)
+    async def dashboard() -> Response:
+        return FileResponse(index, media_type="text/html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/js", StaticFiles(directory=WEB_DIR / "js"), name="web-js")
+    app.mount("/css", StaticFiles(directory=WEB_DIR / "css"), name="web-css")
+    if UPLOT_DIR.is_dir():
+        app.mount("/vendor/uplot", StaticFiles(directory=UPLOT_DIR), name="web-uplot")
+    else:
+
+        @app.get("/vendor/uplot/{path:path}", include_in_schema=False)
+        async def uplot_missing(path: str) -> Response:
+            return PlainTextResponse(
+                "uPlot is not installed: run `./lab start` (it runs npm ci in web/)", status_code=503
+            )
+
+    @app.get("/viser/{session_id}", include_in_schema=False)
+    async def viser_slash(session_id: str) -> Response:
+        return RedirectResponse(f"/viser/{quote(session_id, safe='')}/", status_code=307)
+
+    @app.get("/viser/{session_id}/", include_in_schema=False)
+    async def viser_page(session_id: str, request: Request) -> Response:
+        if "initialCameraPosition" not in request.query_params:
+            # frame this session's testbed: the camera depends on the plant's size
+            session = manager.find(session_id)
+            pos, look = Geometry.from_config(session.config() if session is not None else {}).camera()
+            params = dict(request.query_params)
+            params["initialCameraPosition"] = ",".join(f"{v:.3f}" for v in pos)
+            params["initialCameraLookAt"] = ",".join(f"{v:.3f}" for v in look)
+            return RedirectResponse(f"/viser/{quote(session_id, safe='')}/?{urlencode(params)}", status_code=307)
+        raw, gz = client_page()
+        headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
+        if "gzip" in request.headers.get("accept-encoding", ""):
+            headers["Content-Encoding"] = "gzip"
+            return Response(gz, media_type="text/html", headers=headers)
+        return Response(raw, media_type="text/html", headers=headers)
+
+    @app.websocket("/viser/{session_id}")
+    async def viser_socket(ws: WebSocket, session_id: str) -> None:
+        # the app's AccessGuard has already checked the token and the handshake's Origin
+        await proxy.relay(ws, session_id)

@@ -1,0 +1,380 @@
+// IWIP Lab's page: wires the API, the stream, the plots, the parameter panels and the 3D view.
+
+import { api, ApiError, sessionFromUrl, sessionPath, token } from "./api.js";
+import { fmt, ParamPanel, Patcher } from "./params.js";
+import { PLOT_COLUMNS, Plots } from "./plots.js";
+import { Ring } from "./ring.js";
+import { Stream } from "./stream.js";
+
+const $ = (id) => document.getElementById(id);
+const MAX_WINDOW = 30; // s, the longest plot window
+const PLANT_KEYS = ["uncertainty.dI", "uncertainty.dm0"];
+
+/** Everything the page knows; exposed as `window.iwipLab` for tests and the benchmark. */
+const lab = {
+  session: sessionFromUrl(),
+  info: null, // SessionInfo
+  config: {},
+  status: null,
+  controllers: [],
+  presets: [],
+  paramSpecs: {},
+  ring: new Ring(PLOT_COLUMNS, 30000),
+  plots: null,
+  stream: null,
+  events: [], // last events seen in the stream (bounded)
+  listeners: new Set(), // (kind, payload) callbacks: "event", "batch", "reset"
+  stats: { frames: 0, fps: 0, drawMs: 0, batches: 0, rows: 0, missed: 0 },
+  tLatest: 0,
+  receivedAt: 0, // performance.now() of the last batch with rows
+};
+window.iwipLab = lab;
+
+function emit(kind, payload) {
+  for (const cb of lab.listeners) {
+    try {
+      cb(kind, payload);
+    } catch (err) {
+      console.warn("listener failed", err);
+    }
+  }
+}
+
+// ------------------------------------------------------------------ small UI helpers
+let toastTimer = 0;
+function toast(msg, kind = "error") {
+  const t = $("toast");
+  t.textContent = msg;
+  t.className = `toast ${kind}`;
+  t.hidden = false;
+  clearTimeout(toastTimer);
+  toastTimer = setTimeout(() => (t.hidden = true), kind === "error" ? 6000 : 2500);
+}
+
+async function call(method, path, body) {
+  try {
+    return await api(method, path, body);
+  } catch (err) {
+    toast(err instanceof ApiError ? err.message : `request failed: ${err.message || err}`);
+    throw err;
+  }
+}
+
+function control(action, extra = {}) {
+  return call("POST", sessionPath(lab.session, "/control"), { action, ...extra }).then((info) => {
+    applyInfo(info);
+    return info;
+  });
+}
+
+/** A download link that also works without cookies (the token rides in the query). */
+function withToken(path) {
+  if (!token) return path;
+  return path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(token);
+}
+
+// ------------------------------------------------------------------ parameters
+const patcher = new Patcher(
+  (changes) => api("PATCH", sessionPath(lab.session, "/params"), changes),
+  (changes, answer) => {
+    for (const key of Object.keys(changes)) {
+      gainPanel.clearError(key);
+      plantPanel.clearError(key);
+    }
+    const applied = { ...(answer?.applied || {}), ...(answer?.pending || {}) };
+    Object.assign(lab.config, answer?.applied || {});
+    gainPanel.update(applied);
+    plantPanel.update(applied);
+    if ("push.force" in applied) $("push-force").value = applied["push.force"];
+  },
+  (changes, err) => {
+    const msg = err instanceof ApiError ? err.message : String(err);
+    for (const key of Object.keys(changes)) {
+      gainPanel.error(key, msg);
+      plantPanel.error(key, msg);
+      gainPanel.update({ [key]: lab.config[key] });
+      plantPanel.update({ [key]: lab.config[key] });
+    }
+    toast(msg);
+  },
+);
+const onParam = (key, value) => patcher.set(key, value);
+const gainPanel = new ParamPanel($("params"), onParam);
+const plantPanel = new ParamPanel($("plant-params"), onParam);
+
+function buildParamPanels() {
+  const name = lab.config["controller.name"];
+  const ctrl = lab.controllers.find((c) => c.name === name);
+  $("gains-controller").textContent = ctrl ? `· ${ctrl.title}` : "";
+  gainPanel.build(ctrl ? ctrl.params : [], lab.config);
+  plantPanel.build(
+    PLANT_KEYS.map((k) => lab.paramSpecs[k]).filter(Boolean),
+    lab.config,
+  );
+  gainPanel.name = name;
+}
+
+// ------------------------------------------------------------------ session state
+function applyConfig(config) {
+  if (!config) return;
+  const oldController = lab.config["controller.name"];
+  lab.config = { ...config };
+  if (config["controller.name"] !== oldController || gainPanel.name !== config["controller.name"]) buildParamPanels();
+  else {
+    gainPanel.update(config);
+    plantPanel.update(config);
+  }
+  $("controller").value = config["controller.name"];
+  if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
+  $("push-height").textContent = fmt(config["push.height"]);
+  $("push-duration").textContent = fmt(config["push.duration"]);
+  const dt = Number(config["sim.dt"]) || 1e-3;
+  lab.ring.resize(Math.ceil(MAX_WINDOW / dt) + 64);
+  lab.plots?.configure(config);
+}
+
+function applyInfo(info) {
+  if (!info) return;
+  lab.info = info;
+  if (info.preset) {
+    $("preset").value = info.preset;
+    const p = lab.presets.find((x) => x.name === info.preset);
+    $("preset-description").textContent = p ? p.description : "";
+  }
+  applyConfig(info.config);
+  applyStatus(info);
+}
+
+function num(v, digits = 4) {
+  return typeof v === "number" && Number.isFinite(v) ? fmt(+v.toPrecision(digits)) : "–";
+}
+
+function applyStatus(st) {
+  if (!st) return;
+  lab.status = st;
+  $("status-time").textContent = typeof st.t === "number" ? st.t.toFixed(3) : "–";
+  const state = $("status-state");
+  state.textContent = st.state || "–";
+  state.className = `state ${st.state || ""}`;
+  $("status-rtf").textContent = num(st.rtf, 3);
+  $("metrics-rtf").textContent = num(st.rtf, 3);
+  $("status-lag").textContent = typeof st.lag === "number" ? `${(st.lag * 1000).toFixed(1)} ms` : "–";
+  $("status-sat").hidden = !st.saturated;
+  const m = st.metrics || {};
+  $("metrics-ise").textContent = num(m.ise);
+  $("metrics-iae").textContent = num(m.iae);
+  $("metrics-settling").textContent = m.settling_time === null || m.settling_time === undefined ? "not yet" : num(m.settling_time);
+  $("metrics-peak").textContent = num(m.peak_tau);
+  $("metrics-chattering").textContent = num(m.chattering);
+  $("start").disabled = st.state === "running" || st.state === "diverged";
+  $("pause").disabled = st.state !== "running";
+  $("step").disabled = st.state === "diverged";
+  const banner = $("banner");
+  banner.hidden = st.state !== "diverged";
+  $("banner-reason").textContent = st.state === "diverged" ? st.reason || "" : "";
+  if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
+    const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
+    if (opt) $("speed").value = opt.value;
+  }
+}
+
+// ------------------------------------------------------------------ stream
+function startStream() {
+  lab.stream = new Stream(lab.session, {
+    onState: (state) => {
+      $("conn").className = `conn ${state}`;
+      $("conn").title = `stream ${state}`;
+    },
+    onHello: (msg) => {
+      lab.ring.clear();
+      applyConfig(msg.config);
+      applyStatus(msg.status);
+    },
+    onBatch: (msg, index) => {
+      if (msg.rows?.length) {
+        lab.ring.push(msg.rows, index);
+        lab.tLatest = lab.ring.last("t");
+        lab.receivedAt = performance.now();
+      }
+      lab.stats.batches++;
+      lab.stats.rows += msg.rows?.length || 0;
+      lab.stats.missed += msg.missed || 0;
+      for (const ev of msg.events || []) {
+        lab.events.push(ev);
+        if (lab.events.length > 200) lab.events.shift();
+        if (ev.kind === "set" || ev.kind === "push") {
+          Object.assign(lab.config, ev.changes);
+          gainPanel.update(ev.changes);
+          plantPanel.update(ev.changes);
+        }
+        emit("event", ev);
+      }
+      applyStatus(msg.status);
+      emit("batch", msg);
+    },
+    onReset: (msg) => {
+      lab.ring.clear();
+      lab.tLatest = 0;
+      applyConfig(msg.config);
+      applyStatus(msg.status);
+      emit("reset", msg);
+    },
+  });
+}
+
+// ------------------------------------------------------------------ drawing loop
+// Every animation frame redraws while the run goes on: between two batches (the stream
+// sends at 30 Hz or more) the window's right edge advances with the wall clock at the run's
+// speed, so the plots scroll smoothly at the display's rate. Paused, a frame is drawn only
+// when something changed.
+let lastVersion = -1;
+let lastWindow = 0;
+let lastEnd = -1;
+let fpsFrames = 0;
+let fpsT0 = performance.now();
+function viewEnd(now) {
+  if (!lab.ring.length) return 0;
+  const tLast = lab.ring.last("t");
+  const st = lab.status;
+  if (!st || st.state !== "running") return tLast;
+  const ahead = Math.min((now - lab.receivedAt) / 1000, 0.1) * (st.speed || 1);
+  return tLast + Math.max(0, ahead);
+}
+function frame(now) {
+  requestAnimationFrame(frame);
+  const win = Number($("window").value);
+  let tEnd = viewEnd(now);
+  if (tEnd < lastEnd && tEnd > lastEnd - 0.2) tEnd = lastEnd; // never scroll back by jitter
+  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd) {
+    const t0 = performance.now();
+    lastVersion = lab.ring.version;
+    lastWindow = win;
+    lastEnd = tEnd;
+    lab.plots.draw(lab.ring, tEnd);
+    lab.stats.drawMs = performance.now() - t0;
+    lab.stats.frames++;
+    fpsFrames++;
+  }
+  if (now - fpsT0 >= 1000) {
+    lab.stats.fps = (fpsFrames * 1000) / (now - fpsT0);
+    fpsFrames = 0;
+    fpsT0 = now;
+    $("fps").textContent = `${lab.stats.fps.toFixed(0)} fps`;
+    $("stream-info").textContent =
+      `${lab.ring.length} samples in view · ${lab.stats.rows} received` + (lab.stats.missed ? ` · ${lab.stats.missed} missed (slow client)` : "");
+  }
+}
+
+// ------------------------------------------------------------------ actions
+function push() {
+  const force = Number($("push-force").value);
+  const body = Number.isFinite(force) ? { force } : {};
+  return call("POST", sessionPath(lab.session, "/disturbance"), body);
+}
+
+function toggleRun() {
+  if (!lab.status) return;
+  if (lab.status.state === "running") control("pause");
+  else if (lab.status.state === "paused") control("start");
+}
+
+function reset() {
+  return control("reset");
+}
+
+function bindControls() {
+  $("start").addEventListener("click", () => control("start"));
+  $("pause").addEventListener("click", () => control("pause"));
+  $("step").addEventListener("click", () => control("step", { steps: 1 }));
+  $("reset").addEventListener("click", reset);
+  $("banner-reset").addEventListener("click", reset);
+  $("push").addEventListener("click", push);
+  $("speed").addEventListener("change", () => {
+    const action = lab.status?.state === "running" ? "start" : "pause";
+    control(action, { speed: Number($("speed").value) });
+  });
+  $("controller").addEventListener("change", () => control("reset", { controller: $("controller").value }));
+  $("preset").addEventListener("change", () => control("reset", { preset: $("preset").value }));
+  $("new-session").addEventListener("click", async () => {
+    const body = lab.info?.preset ? { preset: lab.info.preset } : {};
+    const info = await call("POST", "/api/sessions", body);
+    const url = new URL(window.location.href);
+    url.searchParams.set("session", info.id);
+    window.location.assign(url.toString());
+  });
+  $("toggle-3d").addEventListener("click", () => setViewer(!viewerShown));
+  document.addEventListener("keydown", (e) => {
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
+    const t = e.target;
+    const typing =
+      t instanceof HTMLElement &&
+      (t.isContentEditable || t.tagName === "SELECT" || t.tagName === "TEXTAREA" || (t.tagName === "INPUT" && !["range", "checkbox"].includes(t.type)));
+    if (typing) return;
+    if (e.key === " ") {
+      e.preventDefault();
+      toggleRun();
+    } else if (e.key === "d" || e.key === "D") {
+      e.preventDefault();
+      push();
+    } else if (e.key === "r" || e.key === "R") {
+      e.preventDefault();
+      reset();
+    }
+  });
+}
+
+// ------------------------------------------------------------------ 3D view
+let viewerShown = true;
+function viewerUrl() {
+  return `/viser/${encodeURIComponent(lab.session)}/`;
+}
+function setViewer(show) {
+  viewerShown = show;
+  const frame = $("viewer");
+  frame.hidden = !show;
+  // Hidden: unload the viewer, so that it costs nothing (no WebGL, no socket).
+  if (show) {
+    if (frame.getAttribute("src") !== viewerUrl()) frame.src = viewerUrl();
+  } else frame.removeAttribute("src");
+  $("toggle-3d").textContent = show ? "Hide" : "Show";
+  document.body.classList.toggle("no-3d", !show);
+}
+
+// ------------------------------------------------------------------ start
+async function main() {
+  $("session-id").textContent = lab.session;
+  const url = new URL(window.location.href);
+  const show3d = url.searchParams.get("view3d") !== "0";
+  lab.plots = new Plots($("plots"), () => Number($("window").value));
+  bindControls();
+  const [controllers, presets, params, info] = await Promise.all([
+    call("GET", "/api/controllers"),
+    call("GET", "/api/presets"),
+    call("GET", "/api/params"),
+    call("GET", sessionPath(lab.session)).catch((err) => {
+      if (err instanceof ApiError && err.status === 404) {
+        $("banner").hidden = false;
+        $("banner-reason").textContent = `there is no session ${lab.session} (it may have been reaped); open / for the default session.`;
+      }
+      throw err;
+    }),
+  ]);
+  lab.controllers = controllers;
+  lab.presets = presets;
+  lab.paramSpecs = Array.isArray(params) ? Object.fromEntries(params.map((p) => [p.key, p])) : params;
+  $("controller").replaceChildren(...controllers.map((c) => new Option(`${c.title} (${c.name})`, c.name)));
+  $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
+  $("export-csv").href = withToken(sessionPath(lab.session, "/export.csv"));
+  $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
+  $("export-config").href = withToken(sessionPath(lab.session, "/config"));
+  $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
+  applyInfo(info);
+  startStream();
+  setViewer(show3d);
+  requestAnimationFrame(frame);
+  document.body.dataset.ready = "1";
+}
+
+main().catch((err) => {
+  console.warn("the lab did not start:", err);
+});
