@@ -7,6 +7,8 @@
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
+    iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
+                                       the paper's 8-step tuning algorithm on headless runs
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -168,6 +170,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench.main(quick=args.quick)
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Tune the ASTW by the paper's 8-step algorithm."""
+    from . import tune
+
+    return tune.main(args)
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
     try:
@@ -209,6 +218,10 @@ def make_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bench", help="speed benchmark of the simulation core")
     bp.add_argument("--quick", action="store_true", help="fewer repetitions")
     bp.set_defaults(func=cmd_bench)
+
+    from . import tune
+
+    tune.add_parser(sub).set_defaults(func=cmd_tune)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")

@@ -118,7 +118,12 @@ class TuneResult:
 
     @property
     def satisfactory(self) -> bool:
-        """True if every step was met (step 8: satisfactory behaviour)."""
+        """True if the tuner reached step 8 and met it (satisfactory behaviour)."""
+        return self.completed and self.steps[-1].number == 8 and self.steps[-1].met
+
+    @property
+    def all_met(self) -> bool:
+        """True if every step's criterion was met."""
         return self.completed and all(s.met for s in self.steps)
 
     @property
@@ -159,6 +164,7 @@ class TuneResult:
             },
             "completed": self.completed,
             "satisfactory": self.satisfactory,
+            "all_steps_met": self.all_met,
             "tuned": T._jsonable(self.tuned),
             "preset_values": T._jsonable({k: self.state.base.get(k) for k in self.tuned}),
             "steps": [s.to_json() for s in self.steps],
@@ -418,12 +424,14 @@ def _cell(text: Any) -> str:
 
 def _markdown(r: TuneResult) -> str:
     verdict = "satisfactory" if r.satisfactory else "NOT satisfactory"
+    not_met = [str(s.number) for s in r.steps if not s.met]
     lines = [
         f"# 8-step tuning of the ASTW on preset `{r.preset}`",
         "",
         f"Seed {r.seed}: every try runs the preset's scenario on the noise seeds "
         f"{r.seed}..{r.seed + r.budget.seeds - 1} and is judged on their medians. Budget `{r.budget.name}`: "
-        f"geometric ratio {r.budget.ratio:g}, at most {r.budget.max_tries} tries per sweep. Result: {verdict}{'' if r.completed else ' (stopped early)'}. "
+        f"geometric ratio {r.budget.ratio:g}, at most {r.budget.max_tries} tries per sweep. Result: {verdict}"
+        f"{'' if r.completed else ' (stopped early)'}; steps not met: {', '.join(not_met) or 'none'}. "
         "alpha1 and mu are not part of the algorithm and keep the preset's values.",
         "",
         "## Tuned values",
