@@ -143,7 +143,7 @@ def aggregate(runs: Sequence[Metrics]) -> dict[str, Any]:
     """Medians over several seeds' :func:`run_metrics` (a never-settled run counts as
     infinitely late); ``diverged`` if any diverged, ``balanced``/``moved`` if all are."""
     if len(runs) == 1:
-        return dict(runs[0])
+        return {**runs[0], "seeds": 1}
     out: dict[str, Any] = {}
     for key in runs[0]:
         vals = [r.get(key) for r in runs]
@@ -501,7 +501,15 @@ def sweep_criterion(step: int, keys: tuple[str, ...]) -> Criterion:
             text = f"J = {j:.4g} vs {kept.cost:.4g} kept ({change}): it pays, raise {names} further."
             return Readout(step, False, values, text)
         if not kept.raised:
-            idle = 1 + len(earlier) - 1 - earlier.index(kept.record)
+            # raises of the same key(s) since the kept try (step 7 sweeps eps, then eta)
+            base = kept.record.values
+
+            def raised_keys(v: Mapping[str, Any]) -> set[str]:
+                return {k for k in keys if v.get(k) != base.get(k)}
+
+            mine = raised_keys(config)
+            after = earlier[earlier.index(kept.record) + 1 :]
+            idle = 1 + sum(1 for h in after if raised_keys(h.values) == mine)
             if idle < PATIENCE:
                 text = (
                     f"J = {j:.4g} vs {kept.cost:.4g} kept ({change}): no raise has paid yet "
@@ -775,8 +783,10 @@ class WizardState:
         return resolve(self.base, *layers)
 
     def choose(self, values: Mapping[str, Any], number: int | None = None) -> dict[str, Any]:
-        """Keep ``values`` at step ``number`` (default: the current one). Only the step's
-        unlocked and derived keys are accepted; raises :class:`ConfigError` otherwise."""
+        """Keep ``values`` at step ``number`` (default: the current one) and return them
+        validated. Only the step's unlocked and derived keys are accepted (else
+        :class:`ConfigError`); at step 8 a km without k1(0) also sets k1(0) by
+        :func:`k1_0_for_km`."""
         n = self.current if number is None else number
         st = step(n)
         clean: dict[str, Any] = {}
@@ -784,6 +794,8 @@ class WizardState:
             if key not in st.unlocks and key not in st.derived:
                 raise ConfigError(key, f"locked at step {n} (it unlocks {', '.join(st.unlocks)})")
             clean[key] = validate(key, value)
+        if n == 8 and K_KM in clean and K_K1_0 not in clean:
+            clean[K_K1_0] = k1_0_for_km(clean[K_KM], self.chosen.get(2, {}))
         self.chosen[n] = {**self.chosen.get(n, {}), **clean}
         return clean
 
