@@ -318,7 +318,7 @@ class Session:
             elapsed = self._clock() - t0
             m = rows.shape[0]
             if m:
-                per = elapsed / m
+                per = max(elapsed / m, 1e-9)
                 self._cost = per if self._cost is None else 0.7 * self._cost + 0.3 * per
                 self.metrics.update(rows)
             done += m
@@ -396,6 +396,7 @@ class Session:
                 {
                     "type": "hello",
                     "session": self.id,
+                    "first_step": self._published,
                     "columns": list(Lo.COLUMNS),
                     "dt": self.sim.dt,
                     "status": status,

@@ -74,6 +74,12 @@ async def stream(
                 log.warning("stream of session %s: %r", session_id, exc)
     finally:
         session.unsubscribe(sub)
-        for task in tasks:
+        for task in tasks:  # no await here: the handler may itself be cancelled by now
+            task.add_done_callback(_retrieve)
             task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+
+
+def _retrieve(task: asyncio.Task[None]) -> None:
+    """Collect a finished task's exception so asyncio does not report it as lost."""
+    if not task.cancelled() and task.exception() is not None:
+        log.debug("stream task ended with %r", task.exception())

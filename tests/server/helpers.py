@@ -1,0 +1,104 @@
+"""Helpers of the server tests: settings, headless twins, exact comparison, a real uvicorn on loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import uvicorn
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.main import bind
+from server.manager import SessionManager
+from server.settings import Settings
+from sim_core import Simulation
+from sim_core import layout as Lo
+from sim_core.presets import load_preset
+
+PRESET = "sim-s1-case1"
+
+
+def lab_settings(**overrides: Any) -> Settings:
+    """Settings for tests: default session paused, TestClient's host allowed."""
+    values: dict[str, Any] = {"default_autostart": False, "allowed_hosts": ["testserver"], "default_preset": PRESET}
+    values.update(overrides)
+    return Settings(**values)
+
+
+def manager_of(client: TestClient) -> SessionManager:
+    """The app's session manager (to read a session's exact log)."""
+    manager: SessionManager = client.app.state.manager  # type: ignore[attr-defined]
+    return manager
+
+
+def headless(preset: str = PRESET, **overrides: Any) -> Simulation:
+    """A fresh headless simulation of ``preset`` (the live session's independent twin)."""
+    cfg = dict(load_preset(preset).overrides)
+    cfg.update(overrides)
+    return Simulation(cfg, preset=preset)
+
+
+def same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Exactly equal arrays (NaN equal to NaN)."""
+    return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
+
+
+def rows_of(batches: list[dict[str, Any]]) -> np.ndarray:
+    """The rows of stream batches as one float array (null -> NaN)."""
+    rows = [r for b in batches for r in b["rows"]]
+    return np.array(rows, dtype=float).reshape(len(rows), len(Lo.COLUMNS))
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 5.0, interval: float = 0.01) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
+
+
+class LiveServer:
+    """The app under a real uvicorn on 127.0.0.1, a free port, in a thread."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.app = create_app(settings)
+        self.sock = bind("127.0.0.1", 0)
+        self.port = self.sock.getsockname()[1]
+        config = uvicorn.Config(self.app, log_level="warning", ws_per_message_deflate=False, lifespan="on")
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
+
+    @property
+    def http(self) -> str:
+        """Base URL for HTTP."""
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def ws(self) -> str:
+        """Base URL for WebSockets."""
+        return f"ws://127.0.0.1:{self.port}"
+
+    @property
+    def manager(self) -> SessionManager:
+        """The app's session manager."""
+        manager: SessionManager = self.app.state.manager
+        return manager
+
+    def start(self) -> LiveServer:
+        """Start serving; returns once uvicorn listens."""
+        self.thread.start()
+        if not wait_for(lambda: self.server.started, timeout=20):
+            raise RuntimeError("uvicorn did not start")
+        return self
+
+    def stop(self) -> None:
+        """Stop serving."""
+        self.server.should_exit = True
+        self.thread.join(timeout=10)
+        self.sock.close()
