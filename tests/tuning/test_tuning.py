@@ -187,6 +187,23 @@ def test_steps5_to_7_report_whether_raising_still_pays() -> None:
     assert ro.values["keep"] == {A + "eps": 1e-3, A + "eta": 1e-3}
 
 
+def test_a_sweep_that_never_pays_stops_after_patience_raises_of_the_same_key() -> None:
+    # Pure logic, on hand-made metrics: every try measures the same (an admissible run).
+    same = {"ise": 0.01, "iae": 0.2, "convergence_time": 3.0, "chattering": 10.0, "saturated_fraction": 0.0}
+    same |= {"balanced": True, "diverged": False, "tail_max_abs_theta1": 0.001}
+    w = T.WizardState(base=dict(STEP3), current=7)
+    cfg = T.resolve(STEP3)
+    w.record(cfg, same)
+    verdicts = []
+    for k in range(1, T.PATIENCE + 1):
+        ro = w.record({**cfg, A + "eps": 1e-3 * 2**k}, same).readout
+        assert ro is not None
+        verdicts.append(ro.met)
+    assert verdicts == [False] * (T.PATIENCE - 1) + [True]
+    ro = w.record({**cfg, A + "eta": 2e-3}, same).readout  # a new key: its own count starts
+    assert ro is not None and not ro.met and "no raise has paid yet" in ro.explanation
+
+
 def test_step8_is_not_met_by_the_papers_gains_and_met_by_the_tuned_ones(quick: AT.TuneResult) -> None:
     sim = Simulation(EXP2)
     sim.run()
@@ -291,6 +308,9 @@ def test_the_wizard_state_survives_json_and_exports_a_preset(tmp_path: Path) -> 
     assert p.overrides[A + "Theta"] == 0.2915 and p.sources[A + "Theta"] == "tuned by the 8-step wizard, step 4"
     assert p.sources[A + "km"] == "tuned by the 8-step wizard, step 2"
     assert set(p.sources) == set(p.overrides)
+    for _ in range(4):
+        back.next()
+    assert back.choose({A + "km": 4.0}) == {A + "km": 4.0, A + "k1_0": 5.0}  # k1(0) = km + step 2's margin
     with pytest.raises(ConfigError):
         T.WizardState.from_json({**w.to_json(), "chosen": {"5": {A + "omega1": -1.0}}})
 
