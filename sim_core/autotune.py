@@ -292,17 +292,17 @@ def autotune(
                 if rec.readout and rec.readout.met:
                     met_key = True
                     break
-            stopped.append(met_key)
             kept_try = T.sweep_kept(step_tries(number))
             if kept_try is not None:
                 state.choose({key: kept_try.record.values[key]}, number)
-            if not met_key:
-                # the budget ran out: met if no raise ever paid (raising does not pay), not if it still paid
-                met_key = kept_try is not None and kept_try.record is not step_tries(number)[-1]
-                notes.append(
-                    f"{key.removeprefix(T.A)}: no stop within {b.max_tries} raises; "
-                    + ("no raise paid, the kept value stays." if met_key else "it still paid at the last raise.")
-                )
+            if not met_key:  # the budget ran out before the criterion stopped the sweep
+                if kept_try is None:
+                    why = "no try was admissible; the value before the step stays"
+                elif kept_try.record is step_tries(number)[-1] and kept_try.raised:
+                    why = "the last raise still paid"
+                else:
+                    met_key, why = True, "the later raises did not pay; the kept value stays"
+                notes.append(f"{key.removeprefix(T.A)}: no stop within {b.max_tries} tries: {why}.")
             stopped.append(met_key)
         tries = step_tries(number)
         met = all(stopped)

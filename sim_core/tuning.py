@@ -543,7 +543,8 @@ def _fmt_values(values: Mapping[str, Any] | None) -> str:
     if not values:
         return "-"
     return ", ".join(
-        f"{k.removeprefix(A)} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in values.items()
+        f"{k.removeprefix(A)} = {v:.6g}" if isinstance(v, float) else f"{k.removeprefix(A)} = {v}"
+        for k, v in values.items()
     )
 
 
@@ -553,13 +554,22 @@ def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: Histo
         return Readout(8, False, {}, "Needs a run.")
     checks = SATISFACTORY.check(m)
     failed = [k for k, c in checks.items() if not c["ok"]]
-    values = {"km": config[K_KM], "checks": checks}
+    trend = []
+    for h in [*_step_tries(history, 8), None]:
+        hm = m if h is None else h.metrics
+        assert hm is not None
+        row = {"km": config[K_KM] if h is None else h.values.get(K_KM)}
+        row.update({k: hm.get(k) for k in ("settling_time", "recovery_time", "ise", "iae", "chattering")})
+        row["saturated_fraction"] = hm.get("saturated_fraction")
+        row["met"] = all(c["ok"] for c in SATISFACTORY.check(hm).values())
+        trend.append(row)
+    values = {"km": config[K_KM], "checks": checks, "trend": trend}
     if not failed:
         return Readout(8, True, values, f"Satisfactory with km = {config[K_KM]:.6g}: every criterion holds.")
     parts = []
     for k in failed:
         c = checks[k]
-        parts.append(f"{k} = {c['value']!r} (limit {c['limit']!r})" if k != "diverged" else "diverged")
+        parts.append("diverged" if k == "diverged" else f"{k} = {_fmt_num(c['value'])} (limit {_fmt_num(c['limit'])})")
     return Readout(8, False, values, "Not satisfactory: " + "; ".join(parts) + ". Increase km.")
 
 
