@@ -9,18 +9,23 @@ step's criterion of :mod:`sim_core.tuning` on the seeds' median metrics. Step by
 2. k1(0) := 2, km := 1;
 3. omega1 := 1, gamma1 := 1, eps := 1e-3, eta := 1e-3 (the "small" values);
 4. Theta := Theta_1 r^k, k = 0, 1, ... until the pendulum moves from its initial
-   condition towards the upright (|theta1| reaches half of |theta1(0)| before exceeding
-   twice it); that Theta is kept. If it never does, tuning stops there;
-5. omega1 := omega1_3 r^k until raising no longer pays (a raise that lowers
-   J = ISE/ISE_first + IAE/IAE_first by less than 5 %, or that is not admissible:
-   diverged, |theta1| >= 0.05 rad over the last 3 s, chattering > 50 N m/s, saturated
-   > 1 % of the time); the best admissible try is kept;
+   condition to the upright and stays up (before the push, |theta1| reaches half of
+   |theta1(0)| and never exceeds twice it); that Theta is kept. If none does within the
+   budget, tuning stops there;
+5. omega1 := omega1_3 r^k, k = 0, 1, ... until raising no longer pays (see
+   :mod:`sim_core.tuning`: J = ISE/ISE_f + IAE/IAE_f + T_c/T_c,f must fall by 5 % per
+   raise; a raise that diverges, leaves |theta1| >= 0.05 rad over the last 3 s, chatters
+   over 50 N m/s or saturates over 1 % of the time stops the sweep; so do 8 raises in a
+   row that change nothing); the kept try's value is kept;
 6. the same for gamma1;  7. the same for eps, then for eta;
-8. km := km_2 r^k (with k1(0) = km + 1 so that (20)'s k1(0) > km holds) until the
+8. km := km_2 r^k with k1(0) = km + 1 (so that (20)'s k1(0) > km holds) until the
    behaviour is satisfactory (:class:`sim_core.tuning.Satisfactory`); the first
    satisfactory km is kept. If none is, the try failing the fewest criteria is kept
-   (lowest J among those) and the step is reported not met.
+   (lowest ISE + IAE among those) and the step is reported not met.
 
+The budgets: ``quick`` (3 seeds per try, for tests and a first look) and ``full`` (9
+seeds: a raise's 5 % must stand out of the seed-to-seed spread of J, about 2 % with 9
+seeds and 6 % with 5 on the testbed model). Each try is a few milliseconds per seed.
 alpha1 and mu are not part of the algorithm: they keep the preset's values. The same
 seed gives the same tries, the same preset and the same report, byte for byte.
 """
@@ -36,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from . import tuning as T
+from .config import resolve, validate
 from .metrics import compute
 from .presets import load_preset
 from .simulation import Simulation
@@ -97,7 +103,7 @@ class StepReport:
             "met_means": st.met_means,
             "unlocks": list(st.unlocks),
             "met": self.met,
-            "kept": T._jsonable(self.kept),
+            "kept": T.jsonable(self.kept),
             "note": self.note,
             "tries": [t.to_json() for t in self.tries],
         }
@@ -165,8 +171,8 @@ class TuneResult:
             "completed": self.completed,
             "satisfactory": self.satisfactory,
             "all_steps_met": self.all_met,
-            "tuned": T._jsonable(self.tuned),
-            "preset_values": T._jsonable({k: self.state.base.get(k) for k in self.tuned}),
+            "tuned": T.jsonable(self.tuned),
+            "preset_values": T.jsonable({k: self.state.base.get(k) for k in self.tuned}),
             "steps": [s.to_json() for s in self.steps],
             "comparison": self.comparison,
         }
@@ -213,8 +219,10 @@ def autotune(
     progress: Callable[[Progress], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
     compare: bool = True,
+    overrides: Mapping[str, Any] | None = None,
 ) -> TuneResult:
-    """Carry out the 8 steps on preset ``preset`` (see the module docstring).
+    """Carry out the 8 steps on preset ``preset`` (see the module docstring), with
+    ``overrides`` (e.g. a live session's push force) on top of the preset's values.
 
     ``progress`` is called after every try; ``cancelled`` is polled before every try
     (True raises :class:`TuneCancelledError`). ``compare`` runs the tuned gains and the
@@ -222,6 +230,10 @@ def autotune(
     """
     b = BUDGETS[budget] if isinstance(budget, str) else budget
     state = T.WizardState.for_preset(preset)
+    for key, value in (overrides or {}).items():
+        state.base[key] = validate(key, value)
+        state.sources[key] = "set for this tuning run (overrides on the preset)"
+    resolve(state.base)
     trials = _Trials([seed + i for i in range(b.seeds)])
     reports: list[StepReport] = []
 
@@ -230,7 +242,7 @@ def autotune(
             raise TuneCancelledError(f"cancelled at step {number}")
         cfg = state.config()
         cfg.update(overrides)
-        cfg = T.resolve(cfg)
+        cfg = resolve(cfg)
         rec = state.record(cfg, trials.metrics(cfg), label)
         if progress is not None:
             ro = rec.readout
@@ -336,7 +348,7 @@ def autotune(
     result = TuneResult(preset, seed, b, state, reports, completed=True)
     if compare:
         result.comparison = compare_gains(
-            preset, result.tuned, [seed + COMPARE_SEED_OFFSET + i for i in range(b.compare_seeds)]
+            state.base, result.tuned, [seed + COMPARE_SEED_OFFSET + i for i in range(b.compare_seeds)]
         )
     if progress is not None:
         progress(Progress(8, trials.count, "done", 1.0, "done"))
@@ -365,14 +377,13 @@ def _step8_rank(t: T.TryRecord) -> tuple[int, float]:
 
 
 # ---------------------------------------------------------------- the comparison
-def compare_gains(preset: str, tuned: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, Any]:
-    """ISE and IAE (whole run, and from the push on if there is one) of the preset's own
-    gains and of ``tuned`` on the same ``seeds``: per seed and medians."""
-    base = load_preset(preset)
-    cfg_preset = dict(base.overrides)
-    cfg_preset["controller.name"] = "astw"
+def compare_gains(base: Mapping[str, Any], tuned: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, Any]:
+    """ISE and IAE (whole run, and from the push on if there is one) of the scenario
+    ``base`` with its own ASTW gains and with ``tuned`` on top, on the same ``seeds``:
+    per seed and medians."""
+    cfg_preset = {**base, "controller.name": "astw"}
     cfg_tuned = {**cfg_preset, **tuned}
-    push_t = float(base.config().get("push.t", math.inf))
+    push_t = float(resolve(cfg_preset)["push.t"])
     out: dict[str, Any] = {"seeds": list(seeds), "push_t": None if math.isinf(push_t) else push_t}
     for name, cfg in (("preset", cfg_preset), ("tuned", cfg_tuned)):
         rows = []

@@ -174,7 +174,7 @@ class Readout:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {"step": self.step, "met": self.met, "values": _jsonable(self.values), "explanation": self.explanation}
+        return {"step": self.step, "met": self.met, "values": jsonable(self.values), "explanation": self.explanation}
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Readout:
@@ -197,8 +197,8 @@ class TryRecord:
         return {
             "step": self.step,
             "label": self.label,
-            "values": _jsonable(self.values),
-            "metrics": None if self.metrics is None else _jsonable(self.metrics),
+            "values": jsonable(self.values),
+            "metrics": None if self.metrics is None else jsonable(self.metrics),
             "readout": None if self.readout is None else self.readout.to_json(),
         }
 
@@ -215,11 +215,12 @@ class TryRecord:
         )
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """``x`` with mappings and sequences made JSON-ready (infinities as "inf", NaN as None)."""
     if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, float):
         return to_json_value(x) if not math.isnan(x) else None
     return x

@@ -284,6 +284,20 @@ def test_the_report_says_what_each_step_tried_measured_and_kept(quick: AT.TuneRe
     assert md.count("\n## Step ") == 8 and "Tuned gains vs the preset's own gains" in md
 
 
+def test_overrides_tune_a_changed_scenario_and_are_exported_with_their_source(tmp_path: Path) -> None:
+    r = AT.autotune("exp2-astw", seed=3, budget=AT.Budget("t", 1, 2.0, 12, 1), overrides={"push.force": 6.0})
+    assert r.comparison is not None
+    sim = Simulation({**EXP2, "push.force": 6.0, "sim.seed": r.comparison["seeds"][0]})
+    sim.run()
+    assert 5.0 < float(np.max(sim.log[:, L["push_force"]])) <= 6.0  # sampled half-sine of 6 N (preset: 8 N)
+    after = metrics_mod.compute(sim.log, sim.dt, (20.0, 30.0))["ise"]
+    first = r.comparison["preset"]["runs"][0]["ise_after_push"]
+    assert first == pytest.approx(after, rel=1e-12)  # the comparison ran the 6 N push too
+    (tmp_path / "soft.toml").write_text(r.preset_toml())
+    p = load_preset("soft", tmp_path)
+    assert p.overrides["push.force"] == 6.0 and "overrides" in p.sources["push.force"]
+
+
 # ---------------------------------------------------------------- the wizard's state
 def test_the_wizard_state_survives_json_and_exports_a_preset(tmp_path: Path) -> None:
     w = T.WizardState.for_preset("exp2-astw")
