@@ -105,8 +105,16 @@ class StepReport:
             "met": self.met,
             "kept": T.jsonable(self.kept),
             "note": self.note,
-            "tries": [t.to_json() for t in self.tries],
+            "tries": [_without_trend(t.to_json()) for t in self.tries],
         }
+
+
+def _without_trend(d: dict[str, Any]) -> dict[str, Any]:
+    """A try's JSON without its readout's ``trend`` (the report lists every try already)."""
+    ro = d.get("readout")
+    if ro is not None and "trend" in ro["values"]:
+        d["readout"] = {**ro, "values": {k: v for k, v in ro["values"].items() if k != "trend"}}
+    return d
 
 
 @dataclass
