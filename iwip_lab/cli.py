@@ -7,6 +7,8 @@
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
+    iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
+                                       the lab server under WebSocket load (about 70 s)
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
@@ -164,7 +166,11 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """Speed benchmark of the simulation core."""
+    """Speed benchmark of the simulation core, or of the lab server with ``--server``."""
+    if args.server:
+        from . import bench_server
+
+        return bench_server.main(duration=args.duration, clients=args.clients, speed=args.speed, stalled=args.stalled)
     from . import bench
 
     return bench.main(quick=args.quick)
@@ -217,6 +223,13 @@ def make_parser() -> argparse.ArgumentParser:
 
     bp = sub.add_parser("bench", help="speed benchmark of the simulation core")
     bp.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bp.add_argument("--server", action="store_true", help="benchmark the lab server: WebSocket clients, pacing, CPU")
+    bp.add_argument("--duration", type=float, default=60.0, help="--server: measured seconds (default 60)")
+    bp.add_argument(
+        "--clients", type=int, default=20, help="--server: WebSocket clients that read every frame (default 20)"
+    )
+    bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
+    bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
     bp.set_defaults(func=cmd_bench)
 
     from . import tune

@@ -90,6 +90,7 @@ class Session:
         self.pacer = Pacer(sim.dt)
         self.last_active = clock()
         self._last_flush = -math.inf
+        self._next_flush = -math.inf  # wall time the next batch is due, s
         self._restarted(announce=False)
 
     # ------------------------------------------------------------------ read
@@ -362,10 +363,18 @@ class Session:
             else:
                 self.lag = 0.0
             has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
-            period = 1.0 / self.settings.stream_hz if has_new else HEARTBEAT
-            if now - self._last_flush >= period - 0.5 * tick_period:
+            if has_new:  # batches on a fixed schedule, so late ticks do not lower the average rate
+                period = 1.0 / self.settings.stream_hz
+                due = now >= self._next_flush - 0.5 * tick_period
+            else:
+                period = HEARTBEAT
+                due = now - self._last_flush >= HEARTBEAT
+            if due:
                 self._flush(force=True)
                 self._last_flush = now
+                self._next_flush += period
+                if not now - period <= self._next_flush <= now + period:  # first batch, or far off: restart
+                    self._next_flush = now + period
         finally:
             self.lock.release()
 
