@@ -11,6 +11,9 @@
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
+    iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
+    iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
+                   [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -98,6 +101,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.out:
         with open(args.out, "w", newline="") as fh:
             write_csv(sim.log, fh)
+    if args.mat:
+        from .matio import save_log
+
+        meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
+        save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt))
     status = "diverged" if sim.diverged else "ok"
     message = sim.diverged_reason if sim.diverged else f"ran to t = {sim.t:.4f} s"
@@ -183,6 +191,20 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return tune.main(args)
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Reproduce the paper: scenarios, figures, Table 1, claims."""
+    from . import reproduce
+
+    return reproduce.main(args)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Grid or Monte Carlo study over configuration keys."""
+    from . import sweep
+
+    return sweep.main(args)
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
     try:
@@ -206,6 +228,7 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     sp.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
     sp.add_argument("--out", help="write the log as CSV to this file")
+    sp.add_argument("--mat", help="write the log as a MATLAB .mat file (same column names as the CSV)")
     sp.add_argument("--json", action="store_true", help="print status and metrics as JSON")
     sp.add_argument("--print-config", action="store_true", help="print the resolved configuration as JSON and exit")
     sp.add_argument("--config", help="run a configuration printed by --print-config")
@@ -235,6 +258,28 @@ def make_parser() -> argparse.ArgumentParser:
     from . import tune
 
     tune.add_parser(sub).set_defaults(func=cmd_tune)
+
+    rp = sub.add_parser("reproduce", help="the paper's scenarios, figures, Table 1 and claims, with a report")
+    rp.add_argument("--out", required=True, help="output folder")
+    rp.add_argument("--quick", action="store_true", help="fewer and shorter runs")
+    rp.add_argument("--workers", type=int, default=None, help="worker processes (default: all local cores)")
+    rp.set_defaults(func=cmd_reproduce)
+
+    sw = sub.add_parser("sweep", help="grid or Monte Carlo study over configuration keys")
+    sw.add_argument("--preset", required=True, help="preset the study starts from")
+    sw.add_argument("--controller", help="comma-separated controllers to compare (default: the preset's)")
+    sw.add_argument("--grid", action="append", metavar="KEY=v1,v2", help="grid values of a key (repeatable)")
+    sw.add_argument("--monte-carlo", type=int, dest="monte_carlo", metavar="N", help="N uniform random samples")
+    sw.add_argument(
+        "--uniform", action="append", metavar="KEY=lo,hi", help="range of a key for --monte-carlo (repeatable)"
+    )
+    sw.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo draws")
+    sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed override for every run (repeatable)")
+    sw.add_argument("--out", required=True, help="output folder")
+    sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")
+    sw.add_argument("--no-plots", action="store_true", help="skip the summary plots")
+    sw.set_defaults(func=cmd_sweep)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
