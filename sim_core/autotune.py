@@ -182,7 +182,7 @@ class TuneResult:
             "tuned": T.jsonable(self.tuned),
             "preset_values": T.jsonable({k: self.state.base.get(k) for k in self.tuned}),
             "steps": [s.to_json() for s in self.steps],
-            "comparison": self.comparison,
+            "comparison": T.jsonable(self.comparison),
         }
 
     def report_json(self) -> str:
