@@ -170,3 +170,16 @@ def test_history_batches_carry_every_row_and_each_event_once() -> None:
     decoded = [json.loads("{" + b.body + "}") for b in batches]
     assert sum(len(d["rows"]) for d in decoded) == 25
     assert [[e["step"] for e in d["events"]] for d in decoded] == [[103], [110, 110], [124, 125]]
+
+
+def test_a_running_session_pauses_at_the_servers_max_run_time() -> None:
+    manager, clock = make_manager(tick_hz=50.0, max_run_time=0.1)
+    s = manager.create("a", start=True, speed=10.0)
+    for _ in range(10):
+        manager.tick_all()
+        clock.now += 0.02
+    assert s.sim.k == 100 and s.state == "paused"
+    assert s.reason is not None and "max_run_time" in s.reason
+    s.control("reset")
+    s.control("start")
+    assert s.reason is None and s.state == "running"
