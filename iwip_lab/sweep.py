@@ -205,7 +205,7 @@ def _run_dask(specs: Sequence[RunSpec], address: str, progress: Progress | None)
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         chunks = chunked(specs, n_workers)
         futures = client.map(execute_chunk, chunks, pure=False)
-        for fut in dask_as_completed(futures):
+        for fut in dask_as_completed(futures, loop=client.loop):
             for o in fut.result():
                 out.append(o)
                 if progress:
