@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from .helpers import headless, manager_of, same
+from .helpers import headless, manager_of, same, wait_for
 
 JSON = {"content-type": "application/json"}
 
@@ -90,7 +89,7 @@ def test_every_bad_input_is_refused_naming_the_field_while_the_run_goes_on(clien
     r = client.get("/api/sessions/nobody")
     assert r.status_code == 404 and "nobody" in r.json()["detail"]
     assert client.post("/api/sessions/nobody/control", json={"action": "start"}).status_code == 404
-    time.sleep(0.05)
+    assert wait_for(lambda: session.sim.k > 0)
     end = client.post("/api/sessions/default/control", json={"action": "pause"}).json()
 
     assert end["state"] == "paused" and end["step"] > 0  # the run went on meanwhile

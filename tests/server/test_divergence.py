@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from fastapi.testclient import TestClient
 
 from .helpers import headless, manager_of, same, wait_for
@@ -24,8 +22,8 @@ def test_divergence_pauses_one_session_and_not_another_and_reset_recovers(client
     assert info["t"] == info["diverged_t"]
     step_then = info["step"]
     t_stands = client.get("/api/sessions/stands").json()["t"]
-    time.sleep(0.15)
-    assert client.get("/api/sessions/falls").json()["step"] == step_then  # paused for good
+    assert wait_for(lambda: manager.get("stands").sim.t > t_stands + 0.2)  # many ticks later ...
+    assert client.get("/api/sessions/falls").json()["step"] == step_then  # ... still where it stopped
     stands = client.get("/api/sessions/stands").json()
     assert stands["state"] == "running" and stands["t"] > t_stands and stands["reason"] is None
 

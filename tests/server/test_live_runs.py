@@ -9,7 +9,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ from iwip_lab import cli
 from sim_core import layout as Lo
 from sim_core.logio import header, iter_csv
 
-from .helpers import headless, manager_of, same
+from .helpers import headless, manager_of, same, wait_for
 
 GAIN = {"controller.astw.alpha1": 0.1}
 
@@ -56,12 +55,13 @@ def test_live_gain_change_alters_the_trajectory_from_the_next_step_like_headless
 
 def test_realtime_run_with_changes_matches_headless_at_the_reported_steps(client: TestClient) -> None:
     """Paced by the loop (ticks of varying step counts), changes land where the API said."""
+    session = manager_of(client).get("default")
     client.post("/api/sessions/default/control", json={"action": "start", "speed": 5.0})
-    time.sleep(0.15)
+    assert wait_for(lambda: session.sim.k > 500)
     k1 = client.patch("/api/sessions/default/params", json=GAIN).json()["step"]
-    time.sleep(0.15)
+    assert wait_for(lambda: session.sim.k > k1 + 500)
     push = client.post("/api/sessions/default/disturbance", json={"force": 6.0, "duration": 0.04}).json()
-    time.sleep(0.1)
+    assert wait_for(lambda: session.sim.k > push["step"] + 300)
     end = client.post("/api/sessions/default/control", json={"action": "pause"}).json()["step"]
     k2 = push["step"]
     assert 0 < k1 < k2 < end
@@ -127,7 +127,7 @@ def test_export_has_one_row_per_control_step_and_the_core_csv_bytes(client: Test
 
 def test_export_while_running_is_a_gapless_snapshot(client: TestClient) -> None:
     client.post("/api/sessions/default/control", json={"action": "start", "speed": 10.0})
-    time.sleep(0.2)
+    assert wait_for(lambda: manager_of(client).get("default").sim.k > 1000)
     rows = parse_csv(client.get("/api/sessions/default/export.csv").text)
     client.post("/api/sessions/default/control", json={"action": "pause"})
     n = rows.shape[0]
@@ -143,10 +143,13 @@ def test_replay_document_reproduces_the_exported_csv_byte_for_byte(client: TestC
     client.patch("/api/sessions/default/params", json={"controller.astw.omega1": 80.0, "push.height": 0.3})
     step(client, 100)
     client.post("/api/sessions/default/disturbance", json={"force": -5.0})
+    session = manager_of(client).get("default")
     client.post("/api/sessions/default/control", json={"action": "start", "speed": 4.0})
-    time.sleep(0.1)
-    client.patch("/api/sessions/default/params", json={"controller.name": "stw", "actuator.tau_max": "inf"})
-    time.sleep(0.1)
+    assert wait_for(lambda: session.sim.k > 500)
+    k = client.patch("/api/sessions/default/params", json={"controller.name": "stw", "actuator.tau_max": "inf"}).json()[
+        "step"
+    ]
+    assert wait_for(lambda: session.sim.k > k + 300)
     client.post("/api/sessions/default/control", json={"action": "pause"})
 
     doc = client.get("/api/sessions/default/config").json()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -34,7 +35,7 @@ def test_requests_count_as_activity(make_client: Callable[..., TestClient]) -> N
     client.post("/api/sessions", json={"id": "busy"})
     for _ in range(12):
         assert client.get("/api/sessions/busy").status_code == 200
-        wait_for(lambda: False, timeout=0.05)
+        time.sleep(0.05)
     assert manager_of(client).find("busy") is not None
 
 
