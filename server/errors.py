@@ -9,8 +9,8 @@ class SessionError(Exception):
     status_code = 409
 
 
-class UnknownSessionError(SessionError):
-    """No session has this id (HTTP 404)."""
+class UnknownSessionError(SessionError, LookupError):
+    """No session has this id (HTTP 404; also a LookupError for in-process callers)."""
 
     status_code = 404
 
