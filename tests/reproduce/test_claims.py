@@ -1,0 +1,251 @@
+"""The claim checks on synthetic runs: each verdict follows the numbers, in both directions."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from iwip_lab import claims as C
+from iwip_lab.reproduce import Heading, report_blocks, to_html, to_markdown
+from iwip_lab.sweep import RunOutcome
+from sim_core import layout as Lo
+from sim_core import metrics as metrics_mod
+
+Signal = Callable[[np.ndarray], np.ndarray] | float
+
+
+def outcome(
+    controller: str = "astw",
+    config: dict[str, Any] | None = None,
+    *,
+    t_end: float = 10.0,
+    dt: float = 0.01,
+    status: str = "ok",
+    label: str = "run",
+    **signals: Signal,
+) -> RunOutcome:
+    """A finished run whose log columns are the given functions of t (others zero)."""
+    n = round(t_end / dt)
+    t = np.arange(n) * dt
+    log = np.zeros((n, Lo.N_L))
+    log[:, Lo.L_T] = t
+    for name, sig in signals.items():
+        log[:, Lo.L[name]] = sig(t) if callable(sig) else sig
+    tail_n = round(2.0 / dt)
+    tail = float(np.max(np.abs(log[-tail_n:, Lo.L_TH1])))
+    return RunOutcome(
+        index=0,
+        label=label,
+        group="",
+        preset=None,
+        controller=controller,
+        values={},
+        status=status,
+        message="",
+        t_end=n * dt,
+        dt=dt,
+        metrics=metrics_mod.compute(log, dt),
+        tail_max_abs_theta1=tail,
+        stable=status == "ok" and tail < 0.05,  # the criterion stated in the report
+        config=config or {},
+        wall=0.0,
+        log=log,
+    )
+
+
+def decaying(t: np.ndarray) -> np.ndarray:
+    return 1.5 * np.exp(-2.0 * t)
+
+
+def swinging(t: np.ndarray) -> np.ndarray:
+    return 1.0 * np.sin(3.0 * t)
+
+
+def scaled(a: float, bump: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+    """a * decaying(t), plus ``bump`` rad on [20, 21) s (a push's response)."""
+    return lambda t: a * decaying(t) + bump * np.where((t >= 20.0) & (t < 21.0), 1.0, 0.0)
+
+
+def square(a: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A 100/pi Hz square wave of amplitude ``a``: its total variation scales with ``a``."""
+    return lambda t: a * np.sign(np.sin(200.0 * t))
+
+
+def results(**groups: Any) -> C.Results:
+    base: dict[str, Any] = {"s1_case1": [], "s1_case2": [], "s2": [], "s3": {}, "exp1": {}, "exp2": {}}
+    base.update(groups)
+    return C.Results(**base)
+
+
+def test_verdict_of_counts_conditions() -> None:
+    assert C.verdict_of(3, 3) == "reproduced"
+    assert C.verdict_of(1, 3) == "partly"
+    assert C.verdict_of(0, 3) == "not reproduced"
+    assert C.verdict_of(0, 0) == "not checked"
+
+
+def test_reaching_time_is_the_entry_into_the_band_for_good() -> None:
+    o = outcome(sigma=lambda t: np.exp(-t))  # |sigma| < 0.01 from t = ln 100 = 4.605 s on
+    assert C.reaching_time(o) == pytest.approx(math.log(100.0), abs=0.011)
+    assert C.reaching_time(outcome(sigma=lambda t: 0.5 * np.sin(t))) == math.inf
+    # a late excursion out of the band moves the reaching time past it
+    late = outcome(sigma=lambda t: np.where((t > 7.0) & (t < 7.5), 0.1, 0.0))
+    assert C.reaching_time(late) == pytest.approx(7.5, abs=0.011)
+
+
+def test_k1_bounded_means_stopped_growing() -> None:
+    assert not C.k1_bounded(outcome(k1=lambda t: 50.0 + 100.0 * t))  # still growing at the end
+    assert C.k1_bounded(outcome(k1=lambda t: 50.0 + 1000.0 * t * np.exp(-t)))  # rose, then fell
+    assert C.k1_bounded(outcome(k1=17.5))  # constant
+    assert not C.k1_bounded(outcome(k1=lambda t: np.where(t > 5.0, np.nan, 1.0)))
+
+
+MU_EPS = {(1e-3, 1e-2), (1e-3, 1e-1), (5.0, 1.0), (0.5, 1e-2)}
+
+
+def case2(unstable: set[tuple[float, float]]) -> list[RunOutcome]:
+    return [
+        outcome(
+            config={"controller.astw.mu": mu, "controller.astw.eps": eps},
+            theta1=swinging if (mu, eps) in unstable else scaled(1.0 + mu + eps),
+            label=f"sim-s1-case2: mu={mu}, eps={eps}",
+        )
+        for mu, eps in sorted(MU_EPS)
+    ]
+
+
+def test_unstable_mu_eps_verdict_follows_the_runs() -> None:
+    both = {(5.0, 1.0), (0.5, 1e-2)}
+    assert C.check_s1_unstable_mu_eps(results(s1_case2=case2(both))).verdict == "reproduced"
+    assert C.check_s1_unstable_mu_eps(results(s1_case2=case2({(5.0, 1.0)}))).verdict == "partly"
+    assert C.check_s1_unstable_mu_eps(results(s1_case2=case2(set()))).verdict == "not reproduced"
+    # and the paper's best pairs: stable and the two lowest ISE (they decay from the smallest amplitude)
+    assert C.check_s1_best_mu_eps(results(s1_case2=case2(both))).verdict == "reproduced"
+    partly = C.check_s1_best_mu_eps(results(s1_case2=case2({(1e-3, 1e-1)})))
+    assert partly.verdict == "partly" and "not stable" in partly.evidence
+
+
+def test_missing_runs_are_not_checked() -> None:
+    claims = C.evaluate(results())
+    assert len(claims) == len(C.CHECKS) >= 12
+    assert {c.verdict for c in claims} == {"not checked"}
+
+
+def s2(levels: dict[float, tuple[Signal, Signal, Signal]]) -> list[RunOutcome]:
+    return [
+        outcome(config={"uncertainty.dI": lvl, "uncertainty.dm0": lvl}, theta1=th, sigma=sg, k1=k1, label=f"{lvl:g} %")
+        for lvl, (th, sg, k1) in levels.items()
+    ]
+
+
+def entering(at: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda t: np.where(t < at, 0.5, 0.0)
+
+
+def test_s2_200_needs_stability_and_bounded_gains() -> None:
+    rise_fall: Signal = lambda t: 1000.0 * t * np.exp(-t)  # noqa: E731
+    ramp: Signal = lambda t: 100.0 * t  # noqa: E731
+    ok = results(s2=s2({200.0: (decaying, entering(2.0), rise_fall)}))
+    assert C.check_s2_200(ok).verdict == "reproduced"
+    growing = results(s2=s2({200.0: (decaying, entering(2.0), ramp)}))
+    assert C.check_s2_200(growing).verdict == "partly"
+    fallen = results(s2=s2({200.0: (swinging, swinging, rise_fall)}))
+    claim = C.check_s2_200(fallen)
+    assert claim.verdict == "not reproduced" and claim.numbers["stable"] is False
+
+
+def test_s2_reaching_time_must_grow_with_the_level() -> None:
+    def study(times: list[float | None]) -> C.Results:
+        levels: dict[float, tuple[Signal, Signal, Signal]] = {}
+        for lvl, at in zip((0.0, 50.0, 100.0, 200.0), times, strict=True):
+            levels[lvl] = (decaying, entering(at) if at is not None else swinging, 1.0)
+        return results(s2=s2(levels))
+
+    assert C.check_s2_reaching(study([1.0, 2.0, 3.0, 5.0])).verdict == "reproduced"
+    assert C.check_s2_reaching(study([1.0, 2.0, None, None])).verdict == "partly"
+    assert C.check_s2_reaching(study([3.0, 2.0, 4.0, 5.0])).verdict == "not reproduced"
+    assert C.check_s2_reaching(study([1.0, None, None, None])).verdict == "not reproduced"
+    assert C.check_s2_reaching(study([1.0, None, 3.0, 4.0])).verdict == "not reproduced"
+
+
+def experiment(amplitude: dict[str, float], chatter: dict[str, float], push: dict[str, float] | None = None) -> dict:
+    """Four runs: theta1 = amplitude * decay (+ a bump after t = 20 s of height push[c]),
+    tau a square wave of amplitude chatter[c]."""
+    out = {}
+    for c in C.PAPER_CONTROLLERS:
+        bump = (push or {}).get(c, 0.0)
+        out[c] = outcome(
+            c,
+            config={"push.t": 20.0 if push else math.inf},
+            t_end=24.0,
+            theta1=scaled(amplitude[c], bump),
+            tau=square(chatter[c]),
+        )
+    return out
+
+
+EVEN = {"smc": 1.0, "stw": 1.0, "rise": 1.0, "astw": 1.0}
+
+
+def test_table1_claim_counts_ise_and_iae_in_both_experiments() -> None:
+    astw_best = {"smc": 3.0, "stw": 2.0, "rise": 4.0, "astw": 1.0}
+    astw_worst = {"smc": 3.0, "stw": 2.0, "rise": 4.0, "astw": 5.0}
+    good = C.check_exp_table1(results(exp1=experiment(astw_best, EVEN), exp2=experiment(astw_best, EVEN)))
+    assert good.verdict == "reproduced"
+    half = C.check_exp_table1(results(exp1=experiment(astw_best, EVEN), exp2=experiment(astw_worst, EVEN)))
+    assert half.verdict == "partly" and "ASTW rank 4/4" in half.evidence
+    bad = C.check_exp_table1(results(exp1=experiment(astw_worst, EVEN), exp2=experiment(astw_worst, EVEN)))
+    assert bad.verdict == "not reproduced"
+
+
+def test_chattering_claim_compares_smc_with_stw_and_astw() -> None:
+    def verdict(chatter: dict[str, float]) -> str:
+        return C.check_exp1_chattering(results(exp1=experiment(EVEN, chatter))).verdict
+
+    assert verdict({"smc": 3.0, "stw": 1.0, "rise": 5.0, "astw": 2.0}) == "reproduced"  # RISE not compared
+    assert verdict({"smc": 3.0, "stw": 1.0, "rise": 0.5, "astw": 4.0}) == "partly"
+    assert verdict({"smc": 1.0, "stw": 2.0, "rise": 0.5, "astw": 4.0}) == "not reproduced"
+
+
+def test_push_claims_use_the_window_after_the_push() -> None:
+    def exp2(push: dict[str, float]) -> C.Results:
+        # the before-push error favours the opposite order: only the window may decide
+        before = {"smc": 0.1, "stw": 5.0, "rise": 0.1, "astw": 5.0}
+        return results(exp2=experiment(before, EVEN, push))
+
+    good = exp2({"astw": 0.01, "stw": 0.02, "rise": 0.05, "smc": 0.04})
+    assert C.check_exp2_push(good).verdict == "reproduced"
+    assert C.check_exp2_astw_vs_stw(good).verdict == "reproduced"
+    mixed = exp2({"astw": 0.01, "stw": 0.045, "rise": 0.05, "smc": 0.04})
+    assert C.check_exp2_push(mixed).verdict == "partly"
+    assert C.check_exp2_push(exp2({"astw": 0.06, "stw": 0.07, "rise": 0.05, "smc": 0.04})).verdict == "not reproduced"
+    assert C.check_exp2_astw_vs_stw(exp2({"astw": 0.06, "stw": 0.02, "rise": 0.05, "smc": 0.04})).verdict == (
+        "not reproduced"
+    )
+
+
+def test_a_claim_that_does_not_reproduce_stays_in_the_report() -> None:
+    claim = C.Claim("k", "ASTW is best at everything.", "Table 1", "lowest ISE", "not reproduced", "ISE 3 vs 1")
+    table = [
+        [e, c, f"exp{e}-{c}", 30.0, "ok", 1.0 + i, 2.0 + i] for e in (1, 2) for i, c in enumerate(C.PAPER_CONTROLLERS)
+    ]
+    meta = {
+        "command": "iwip-lab reproduce --out x",
+        "date": "today",
+        "runs": 0,
+        "wall": 1.0,
+        "workers": 2,
+        "quick": False,
+    }
+    blocks = report_blocks([claim], table, [], [], meta)
+    md, page = to_markdown(blocks), to_html(blocks, "t")
+    assert isinstance(blocks[0], Heading)
+    for text in (md, page):
+        assert "ASTW is best at everything." in text and "not reproduced" in text and "ISE 3 vs 1" in text
+    assert "0 reproduced, 0 partly, 1 not reproduced" in md
+    assert '<strong class="not-reproduced">not reproduced</strong>' in page
+    assert "| SMC | **1** | **2** | **1** | **2** |" in md  # lowest of each column in bold

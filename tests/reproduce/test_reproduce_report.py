@@ -1,0 +1,136 @@
+"""``iwip-lab reproduce --quick`` end to end: files, report, progress, Table 1 against the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image
+import pytest
+
+from iwip_lab.cli import main
+from iwip_lab.reproduce import QUICK_DURATION
+
+FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig8", "fig9")
+CONTROLLERS = ("smc", "stw", "rise", "astw")
+N_RUNS = 22  # 4 + 4 + 4 variants of scenarios 1-2, 2 runs of scenario 3, 2 x 4 experiment runs
+
+
+@pytest.fixture(scope="module")
+def repro(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("repro")
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["reproduce", "--out", str(out), "--quick", "--workers", "2"]) == 0
+    return out, err.getvalue()
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_every_output_is_written(repro: tuple[Path, str]) -> None:
+    out, _ = repro
+    for name in ("report.md", "report.html", "table1.csv", "table1.md", "claims.json", "runs.csv"):
+        assert (out / name).stat().st_size > 100, name
+    for key in (*FIGURES, "gains"):
+        img = matplotlib.image.imread(out / "figures" / f"{key}.png")
+        assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 300, key
+        assert img[..., :3].std() > 0.05, f"{key} looks blank"
+    runs = read_csv(out / "runs.csv")
+    assert len(runs) == N_RUNS
+    assert {r["preset"] for r in runs} >= {f"exp{e}-{c}" for e in (1, 2) for c in CONTROLLERS} | {
+        "sim-s1-case1",
+        "sim-s1-case2",
+        "sim-s2",
+        "sim-s3-astw",
+        "sim-s3-stw",
+    }
+
+
+def test_progress_is_one_line_per_run(repro: tuple[Path, str]) -> None:
+    _, err = repro
+    lines = [ln for ln in err.splitlines() if re.match(r"\[\s*\d+/22\]", ln)]
+    assert len(lines) == N_RUNS
+    assert sorted(int(re.match(r"\[\s*(\d+)/", ln).group(1)) for ln in lines) == list(range(1, N_RUNS + 1))  # type: ignore[union-attr]
+
+
+def test_report_lists_every_claim_with_its_verdict_and_links_resolve(repro: tuple[Path, str]) -> None:
+    out, _ = repro
+    claims = json.loads((out / "claims.json").read_text())
+    md = (out / "report.md").read_text()
+    page = (out / "report.html").read_text()
+    assert len(claims) >= 12
+    assert {c["verdict"] for c in claims} <= {"reproduced", "partly", "not reproduced"}
+    counts = {v: sum(c["verdict"] == v for c in claims) for v in ("reproduced", "partly", "not reproduced")}
+    assert (
+        f"{counts['reproduced']} reproduced, {counts['partly']} partly, {counts['not reproduced']} not reproduced" in md
+    )
+    summary = {}
+    for ln in md.splitlines():
+        m = re.match(r"\| (\d+) \| (.+?) \| .+? \| \*\*(.+?)\*\* \|", ln)
+        if m:
+            summary[int(m.group(1))] = (m.group(2), m.group(3))
+    assert [summary[i + 1] for i in range(len(claims))] == [(c["statement"], c["verdict"]) for c in claims]
+    for c in claims:
+        assert c["criterion"] in md and c["evidence"] in md
+    # every relative link of both reports points at a file that exists
+    targets = set(re.findall(r"\]\(([^)]+)\)", md)) | set(re.findall(r'(?:href|src)="([^"]+)"', page))
+    assert {f"figures/{k}.png" for k in FIGURES} <= targets and "table1.csv" in targets
+    for target in targets:
+        assert (out / target).is_file(), target
+
+
+def cli_json(preset: str, duration: float) -> dict[str, Any]:
+    """The independent path: the CLI's own run of a preset, in a subprocess."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "iwip_lab.cli", "simulate", "--preset", preset, "--duration", repr(duration), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    return json.loads(proc.stdout)
+
+
+def test_table1_equals_iwip_lab_simulate(repro: tuple[Path, str]) -> None:
+    out, _ = repro
+    rows = read_csv(out / "table1.csv")
+    assert [(int(r["experiment"]), r["controller"]) for r in rows] == [(e, c) for e in (1, 2) for c in CONTROLLERS]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        cli = list(pool.map(lambda r: cli_json(r["preset"], QUICK_DURATION[f"exp{r['experiment']}"]), rows))
+    for row, ref in zip(rows, cli, strict=True):
+        assert row["preset"] == f"exp{row['experiment']}-{row['controller']}"
+        assert float(row["t_end"]) == ref["t_end"]  # whole 6 ms steps: 8 s runs to 1333 x 6 ms = 7.998 s
+        assert abs(ref["t_end"] - QUICK_DURATION[f"exp{row['experiment']}"]) < 0.006
+        assert row["status"] == ref["status"]
+        assert float(row["ise"]) == ref["metrics"]["ise"], row  # exact: both print the shortest round-trip repr
+        assert float(row["iae"]) == ref["metrics"]["iae"], row
+    md = (out / "table1.md").read_text()
+    for ref, row in zip(cli, rows, strict=True):
+        assert f"{ref['metrics']['ise']:.4g}" in md and f"{ref['metrics']['iae']:.4g}" in md, row
+
+
+def test_table1_claim_agrees_with_table1_csv(repro: tuple[Path, str]) -> None:
+    """The verdict recomputed from the CSV, independently of the claim's own code."""
+    out, _ = repro
+    rows = read_csv(out / "table1.csv")
+    held = 0
+    for e in ("1", "2"):
+        for m in ("ise", "iae"):
+            vals = {r["controller"]: float(r[m]) for r in rows if r["experiment"] == e}
+            held += min(vals, key=vals.__getitem__) == "astw"
+    expected = {4: "reproduced", 0: "not reproduced"}.get(held, "partly")
+    claim = next(c for c in json.loads((out / "claims.json").read_text()) if c["key"] == "exp-table1")
+    assert claim["verdict"] == expected
