@@ -168,6 +168,11 @@ class Geometry:
         return self.body_w / 2 + self.bob_r
 
     @property
+    def hammer_y(self) -> float:
+        """Plane of the swinging mass: just behind the body (+y), clear of the wheel in front, m."""
+        return self.body_d / 2 + self.bob_r
+
+    @property
     def hammer_z(self) -> float:
         """Height of the swinging mass's pivot above the floor, m."""
         return self.pivot_height + self.push_height + self.hammer_len
@@ -177,7 +182,9 @@ class Geometry:
         top = self.hammer_z
         look = (0.0, 0.0, 0.5 * top)
         d = 1.25 * top
-        pos = (0.3 * d, -0.95 * d, 0.5 * top + 0.15 * d)  # in front (-y), +x to the right
+        # in front (-y) and to the side the swinging mass comes from (-x), so that both the
+        # wheel's face and the mass hitting the body are in view; +x is to the right
+        pos = (-0.6 * d, -0.8 * d, 0.5 * top + 0.2 * d)
         return pos, look
 
 
@@ -409,11 +416,14 @@ class ClientScene:
                     dimensions=(g.cw_size,) * 3,
                     position=(0.0, 0.0, g.l),
                 )
+            # the striker plate the mass hits: on the body at the push height, reaching back
+            # into the mass's plane
+            pad_d = g.body_d + 2 * g.bob_r
             h["impact"] = sc.add_box(
                 "/iwip/pendulum/impact-pad",
                 color=PUSH,
-                dimensions=(g.body_w * 1.15, g.body_d * 1.2, 0.012),
-                position=(0.0, 0.0, g.push_height),
+                dimensions=(g.body_w, pad_d, max(0.012, 1.2 * g.bob_r)),
+                position=(0.0, pad_d / 2 - g.body_d / 2, g.push_height),
             )
             # wheel: frame at the axis, rotated by theta2 about +y relative to the body
             h["wheel"] = sc.add_frame("/iwip/pendulum/wheel", show_axes=False, position=(0.0, g.wheel_y, g.L1))
@@ -461,8 +471,10 @@ class ClientScene:
                 position=(0.0, g.wheel_y - ww / 2 - 0.01, g.L1),
             )
             # swinging mass on its gantry
-            h["hammer_root"] = sc.add_frame("/iwip/hammer", show_axes=False, position=(-g.hammer_x, 0.0, g.hammer_z))
-            gy = g.post_y + 0.1
+            h["hammer_root"] = sc.add_frame(
+                "/iwip/hammer", show_axes=False, position=(-g.hammer_x, g.hammer_y, g.hammer_z)
+            )
+            gy = g.post_y + 0.1 - g.hammer_y  # gantry post behind, relative to the mass's plane
             h["gantry"] = sc.add_box(
                 "/iwip/hammer/gantry",
                 color=STEEL,
@@ -510,7 +522,7 @@ class ClientScene:
             h["pendulum"].wxyz = _quat_y(pose.theta1)
             h["wheel"].wxyz = _quat_y(pose.wheel)
             h["torque"].points = torque_arc(pose.tau, g)
-            h["hammer_root"].position = (pose.hammer_side * g.hammer_x, 0.0, g.hammer_z)
+            h["hammer_root"].position = (pose.hammer_side * g.hammer_x, g.hammer_y, g.hammer_z)
             h["hammer"].wxyz = _quat_y(-pose.hammer_phi)
             if pose.push_force:
                 # arrow ending at the impact point, along the push
@@ -583,16 +595,21 @@ class SceneManager:
         self._views: dict[int, ClientScene] = {}
         self._tracks: dict[str, Track] = {}
         self._tickets: deque[Ticket] = deque()
+        self._session_of: dict[int, str] = {}  # viser client id -> session id
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._start_lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self.frames = 0
 
     # lifecycle ------------------------------------------------------------------------
     def start(self) -> None:
-        """Start viser (loopback only, any free port) and the display thread."""
-        if self.server is not None:
-            return
+        """Start viser (loopback only, any free port) and the display thread; idempotent."""
+        with self._start_lock:
+            if self.server is None:
+                self._start()
+
+    def _start(self) -> None:
         # viser prints a banner with its own address; users open the lab's, so keep it quiet
         with contextlib.redirect_stdout(io.StringIO()):
             server = viser.ViserServer(host="127.0.0.1", port=0, label="IWIP Lab", verbose=False)
@@ -602,6 +619,16 @@ class SceneManager:
         # shadows cost much where WebGL runs in software, and add little here
         server.scene.configure_default_lights(enabled=True, cast_shadow=False)
 
+        # ViserServer.on_client_connect fires only once the client has sent its first camera
+        # message, in no particular order among clients; the WebSocket layer under it reports
+        # each connection right after its handshake, while the proxy holds its connect lock,
+        # which is what ties a connection to the session the proxy announced. (A private
+        # attribute of viser: pyproject pins viser==1.1.1.)
+        infra = getattr(server, "_websock_server", None)
+        if infra is None or not hasattr(infra, "on_client_connect"):
+            server.stop()
+            raise RuntimeError("viser's WebSocket layer is not where viser 1.1.1 has it: pin viser==1.1.1")
+        infra.on_client_connect(self._on_handshake)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.server = server
@@ -610,15 +637,21 @@ class SceneManager:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the display thread and viser."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        if self.server is not None:
-            with contextlib.suppress(Exception):
-                self.server.stop()
-            self.server = None
+        """Stop the display thread and viser (start may be called again)."""
+        with self._start_lock:
+            self._stop.set()
+            if self._thread is not None:
+                self._thread.join(timeout=2.0)
+                self._thread = None
+            if self.server is not None:
+                with contextlib.suppress(Exception):
+                    self.server.stop()
+                self.server = None
+            with self._lock:
+                self._views.clear()
+                self._tracks.clear()
+                self._tickets.clear()
+                self._session_of.clear()
 
     @property
     def port(self) -> int:
@@ -627,11 +660,11 @@ class SceneManager:
 
     # client <-> session ---------------------------------------------------------------
     def expect(self, session: str) -> Ticket:
-        """Announce that the next client viser reports belongs to ``session``.
+        """Announce that the next connection viser accepts belongs to ``session``.
 
         The proxy calls this just before it opens its upstream WebSocket to viser, one
-        connection at a time, and waits on ``ticket.claimed``: viser calls
-        :meth:`_on_connect` for that connection, which takes the ticket.
+        connection at a time, and waits on ``ticket.claimed``: viser's WebSocket layer calls
+        :meth:`_on_handshake` for that connection, which takes the ticket.
         """
         ticket = Ticket(session)
         with self._lock:
@@ -658,23 +691,31 @@ class SceneManager:
         with self._lock:
             return {cid: v.session for cid, v in self._views.items()}
 
-    def _on_connect(self, client: viser.ClientHandle) -> None:
+    def _on_handshake(self, conn: Any) -> None:
+        """A WebSocket connection was accepted by viser (viser's thread, right after the handshake)."""
         with self._lock:
             ticket = self._tickets.popleft() if self._tickets else None
-        session = ticket.session if ticket is not None else "default"
+            session = ticket.session if ticket is not None else "default"
+            self._session_of[int(conn.client_id)] = session
+        if ticket is not None:
+            ticket.client_id = int(conn.client_id)
+            ticket.claimed.set()
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        """viser reports a client ready (its first camera message): build its scene."""
+        with self._lock:
+            session = self._session_of.get(client.client_id, "default")
         view = ClientScene(client, session)
         inp = self._read(session)
         if inp is not None:
             view.build(Geometry.from_config(inp.config))
         with self._lock:
             self._views[client.client_id] = view
-        if ticket is not None:
-            ticket.client_id = client.client_id
-            ticket.claimed.set()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             self._views.pop(client.client_id, None)
+            self._session_of.pop(client.client_id, None)
 
     # display --------------------------------------------------------------------------
     def _read(self, session: str) -> SceneInput | None:
@@ -712,7 +753,7 @@ class SceneManager:
                 continue
             track = self._tracks.get(session)
             if track is None:
-                track = self._tracks[session] = Track(self.delay)
+                track = self._tracks[session] = Track(self.delay, swing_in=self.delay)
             track.observe(now, inp)
             geom = Geometry.from_config(inp.config)
             pose = track.pose(now, geom)

@@ -12,8 +12,8 @@ Routes added here, all on the one public port:
 - ``/js/*``, ``/css/*`` the page's modules and styles; ``/vendor/uplot/*`` uPlot's files
   from ``web/node_modules`` (installed from the npm registry by ``./lab``);
 - ``/viser/<session>/`` viser's client page, and the WebSocket ``/viser/<session>`` relayed
-  to viser on 127.0.0.1 (:mod:`server.viser_proxy`); the 3D scene (:mod:`server.scene`) is
-  started with the app's lifespan and stopped with it.
+  to viser on 127.0.0.1 (:mod:`server.viser_proxy`); the 3D scene (:mod:`server.scene`)
+  starts with the first request for it and stops with the app's lifespan.
 """
 
 from __future__ import annotations
@@ -73,13 +73,13 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
     app.state.scenes = scenes
     app.state.viser_proxy = proxy
 
-    # viser starts and stops with the app: wrap the app's lifespan.
+    # viser starts when a page first asks for the 3D view (apps that never show it, such as
+    # the API's tests, never start it) and stops with the app: wrap the app's lifespan.
     inner = app.router.lifespan_context
 
     @asynccontextmanager
     async def lifespan(a: Any) -> AsyncIterator[Any]:
         async with inner(a) as state:
-            scenes.start()
             try:
                 yield state
             finally:
@@ -119,6 +119,7 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             params["initialCameraPosition"] = ",".join(f"{v:.3f}" for v in pos)
             params["initialCameraLookAt"] = ",".join(f"{v:.3f}" for v in look)
             return RedirectResponse(f"/viser/{quote(session_id, safe='')}/?{urlencode(params)}", status_code=307)
+        scenes.start()
         raw, gz = client_page()
         headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
         if "gzip" in request.headers.get("accept-encoding", ""):
@@ -129,4 +130,5 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
     @app.websocket("/viser/{session_id}")
     async def viser_socket(ws: WebSocket, session_id: str) -> None:
         # the app's AccessGuard has already checked the token and the handshake's Origin
+        scenes.start()
         await proxy.relay(ws, session_id)

@@ -60,11 +60,15 @@ async function call(method, path, body) {
   }
 }
 
+/** Run control; resolves to the SessionInfo, or null when refused (the toast says why). */
 function control(action, extra = {}) {
-  return call("POST", sessionPath(lab.session, "/control"), { action, ...extra }).then((info) => {
-    applyInfo(info);
-    return info;
-  });
+  return call("POST", sessionPath(lab.session, "/control"), { action, ...extra }).then(
+    (info) => {
+      applyInfo(info);
+      return info;
+    },
+    () => null,
+  );
 }
 
 /** A download link that also works without cookies (the token rides in the query). */
@@ -269,13 +273,18 @@ function frame(now) {
 function push() {
   const force = Number($("push-force").value);
   const body = Number.isFinite(force) ? { force } : {};
-  return call("POST", sessionPath(lab.session, "/disturbance"), body);
+  return call("POST", sessionPath(lab.session, "/disturbance"), body).catch(() => null);
 }
 
+// A second key press may come before the answer to the first: toggle what was asked last.
+let requestedRunning = null;
 function toggleRun() {
-  if (!lab.status) return;
-  if (lab.status.state === "running") control("pause");
-  else if (lab.status.state === "paused") control("start");
+  if (!lab.status || lab.status.state === "diverged") return;
+  const running = requestedRunning ?? lab.status.state === "running";
+  requestedRunning = !running;
+  control(running ? "pause" : "start").finally(() => {
+    if (requestedRunning === !running) requestedRunning = null;
+  });
 }
 
 function reset() {
@@ -296,8 +305,14 @@ function bindControls() {
   $("controller").addEventListener("change", () => control("reset", { controller: $("controller").value }));
   $("preset").addEventListener("change", () => control("reset", { preset: $("preset").value }));
   $("new-session").addEventListener("click", async () => {
-    const body = lab.info?.preset ? { preset: lab.info.preset } : {};
-    const info = await call("POST", "/api/sessions", body);
+    // same preset as the page shows, running at once like the default session
+    const body = { start: true, ...(lab.info?.preset ? { preset: lab.info.preset } : {}) };
+    let info;
+    try {
+      info = await call("POST", "/api/sessions", body);
+    } catch {
+      return; // the toast says why (e.g. the session limit)
+    }
     const url = new URL(window.location.href);
     url.searchParams.set("session", info.id);
     window.location.assign(url.toString());
