@@ -687,9 +687,9 @@ class SceneManager:
         return True
 
     def sessions_of_clients(self) -> dict[int, str]:
-        """Client id -> session id of every connected client (for tests and status)."""
+        """viser client id -> session id of every connected client (for tests and status)."""
         with self._lock:
-            return {cid: v.session for cid, v in self._views.items()}
+            return dict(self._session_of)
 
     def _on_handshake(self, conn: Any) -> None:
         """A WebSocket connection was accepted by viser (viser's thread, right after the handshake)."""
