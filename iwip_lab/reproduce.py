@@ -374,7 +374,7 @@ def _verdict(v: str) -> Strong:
 def _git_commit() -> str | None:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
+            ["git", "describe", "--always", "--dirty"],  # "-dirty": the work tree differs from the commit
             cwd=Path(__file__).resolve().parent,
             capture_output=True,
             text=True,
