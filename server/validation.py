@@ -109,24 +109,24 @@ ParamsPatch = _params_model()
 """Request model of ``PATCH /api/sessions/{id}/params``: every configuration key optional."""
 
 
-def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int]) -> dict[str, Any]:
+def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_keys: bool) -> dict[str, Any]:
+    """``loc``, ``msg`` and ``type`` only (the input may be NaN, which JSON cannot carry)."""
     loc = [*prefix, *err.get("loc", ())]
     msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
     kind = str(err.get("type", "value_error"))
-    if kind == "extra_forbidden" and err.get("loc"):
-        key = str(err["loc"][-1])
+    if config_keys and kind == "extra_forbidden" and err.get("loc"):
         try:
-            REGISTRY.spec(key)
+            REGISTRY.spec(str(err["loc"][-1]))
         except ConfigError as exc:
-            msg = exc.message
+            msg = exc.message  # "unknown configuration key (did you mean ...?)"
     return {"loc": loc, "msg": msg, "type": kind}
 
 
 def validation_error(
-    errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",)
+    errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",), config_keys: bool = False
 ) -> RequestValidationError:
     """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``."""
-    return RequestValidationError([_clean_error(e, prefix) for e in errors])
+    return RequestValidationError([_clean_error(e, prefix, config_keys) for e in errors])
 
 
 def config_error(exc: ConfigError, prefix: Sequence[str | int] = ("body",)) -> RequestValidationError:
@@ -147,7 +147,7 @@ def parse_params(body: Any, prefix: Sequence[str | int] = ("body",)) -> dict[str
     try:
         model = ParamsPatch.model_validate(body)
     except ValidationError as exc:
-        raise validation_error(exc.errors(), prefix) from None
+        raise validation_error(exc.errors(), prefix, config_keys=True) from None
     clean = model.model_dump(by_alias=True, exclude_unset=True)
     return {key: clean[key] for key in body}
 

@@ -124,3 +124,16 @@ def test_diverged_session_refuses_start_step_and_push_until_reset(client: TestCl
         r = send(client, method, f"/api/sessions/default/{path}", body)
         assert r.status_code == 409 and "diverged" in r.json()["detail"], r.text
     assert np.array_equal(manager_of(client).get("default").sim.log, log_before, equal_nan=True)
+
+
+def test_messages_say_what_is_wrong(client: TestClient) -> None:
+    detail = client.patch("/api/sessions/default/params", json={"mu": 1.0}).json()["detail"][0]
+    assert detail["loc"] == ["body", "mu"] and "controller.astw.mu" in detail["msg"]  # did you mean ...
+    detail = client.patch("/api/sessions/default/params", json={"controller.astw.mu": -1.0}).json()["detail"][0]
+    assert "minimum" in detail["msg"]
+    detail = client.post("/api/sessions/default/control", json={"action": "start", "turbo": 1}).json()["detail"][0]
+    assert detail["loc"] == ["body", "turbo"] and "configuration" not in detail["msg"]
+    detail = client.post("/api/sessions/default/control", json={"action": "start", "preset": "nope"}).json()["detail"][
+        0
+    ]
+    assert "unknown preset 'nope'" in detail["msg"]
