@@ -5,7 +5,7 @@ Times are in seconds of wall-clock time unless a name says otherwise.
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -54,3 +54,9 @@ class Settings(BaseSettings):
     history_rows: int = Field(default=120_000, ge=0, description="most rows sent to a client that asks ?history=1")
     history_chunk: int = Field(default=2_000, ge=1, description="rows per batch when sending history")
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
+
+    @model_validator(mode="after")
+    def _stream_within_loop(self) -> Settings:
+        if self.stream_hz > self.tick_hz:
+            raise ValueError(f"stream_hz ({self.stream_hz}) cannot exceed tick_hz ({self.tick_hz})")
+        return self
