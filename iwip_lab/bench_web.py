@@ -1,0 +1,290 @@
+"""Speed of the browser lab, measured in headless Chromium (issue 4, section 5).
+
+    .venv/bin/python -m iwip_lab.bench_web [--minutes 10] [--samples 30] [--quick]
+
+Starts the lab server (what ``iwip-lab serve --port 0`` runs) and Debian's Chromium, then
+measures, inside the page (``performance.now()``, milliseconds):
+
+- slider -> gain effective in the stream: from a slider's ``input`` event to the stream
+  batch carrying the ``set`` event with the slider's value (from then on the log's rows use
+  it); target median < 50 ms;
+- push button -> push in the stream: from the button's click to the first streamed row whose
+  ``push_force`` is not zero; target median < 50 ms;
+- plot frame rate with all plots live (frames redrawn per second), with the 3D view shown
+  and hidden (this machine renders WebGL in software); target >= 30 fps;
+- the page's memory over a run of ``--minutes`` (JS heap after a forced garbage collection,
+  and DOM nodes, every 30 s): flat means no growth beyond noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--enable-precise-memory-info",
+]
+URL_LINE = re.compile(r"http://127\.0\.0\.1:(\d+)/")
+
+
+def chromium_path() -> str:
+    """Debian's Chromium binary (``IWIP_CHROMIUM`` overrides); never a downloaded browser."""
+    return os.environ.get("IWIP_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+
+
+@dataclass
+class LabProcess:
+    """A lab server in a subprocess on 127.0.0.1."""
+
+    proc: subprocess.Popen[str]
+    base: str
+    token: str | None = None
+    output: list[str] = field(default_factory=list)
+
+    def client(self) -> httpx.Client:
+        """An HTTP client on the server (with the token when there is one)."""
+        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
+        return httpx.Client(base_url=self.base, headers=headers, timeout=10.0)
+
+    def stop(self) -> None:
+        """Terminate the server and wait for it."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+
+
+def start_server(token: str | None = None, timeout: float = 180.0) -> LabProcess:
+    """Start what ``iwip-lab serve --port 0 [--token T]`` runs; wait until it answers."""
+    code = f"import sys; from server.main import serve; sys.exit(serve(host='127.0.0.1', port=0, token={token!r}))"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k == "IWIP_CHROMIUM"}
+    env["PYTHONUNBUFFERED"] = "1"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    lines: list[str] = []
+    port: list[str] = []
+    seen = threading.Event()
+
+    def pump() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            m = URL_LINE.search(line)
+            if m and not port:
+                port.append(m.group(1))
+                seen.set()
+        seen.set()
+
+    threading.Thread(target=pump, daemon=True).start()
+    if not seen.wait(timeout) or not port:
+        proc.kill()
+        raise RuntimeError("the lab server did not start:\n" + "\n".join(lines[-40:]))
+    lab = LabProcess(proc, f"http://127.0.0.1:{port[0]}", token, lines)
+    deadline = time.monotonic() + timeout
+    with lab.client() as client:
+        while True:
+            try:
+                if client.get("/api/health").status_code == 200:
+                    return lab
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline or proc.poll() is not None:
+                lab.stop()
+                raise RuntimeError("the lab server did not answer:\n" + "\n".join(lines[-40:]))
+            time.sleep(0.1)
+
+
+# JavaScript run in the page: each returns a latency in ms (performance.now()).
+SLIDER_JS = """async ([key, name]) => {
+  const lab = window.iwipLab;
+  const slider = document.querySelector(`[data-testid="param-${name}"]`);
+  const up = Number(slider.value) < 500;
+  slider.value = String(Number(slider.value) + (up ? 7 : -7));
+  let want = null;
+  const got = new Promise((resolve) => {
+    const cb = (kind, ev) => {
+      if (kind === "event" && ev.kind === "set" && want !== null && ev.changes[key] === want) {
+        lab.listeners.delete(cb);
+        resolve(performance.now());
+      }
+    };
+    lab.listeners.add(cb);
+  });
+  const t0 = performance.now();
+  slider.dispatchEvent(new Event("input", { bubbles: true }));
+  want = Number(document.querySelector(`[data-testid="param-${name}-value"]`).value);
+  const t1 = await got;
+  return t1 - t0;
+}"""
+
+PUSH_JS = """async () => {
+  const lab = window.iwipLab;
+  const col = lab.stream.index.push_force;
+  const got = new Promise((resolve) => {
+    const cb = (kind, msg) => {
+      if (kind === "batch" && msg.rows && msg.rows.some((r) => r[col] !== 0 && r[col] !== null)) {
+        lab.listeners.delete(cb);
+        resolve(performance.now());
+      }
+    };
+    lab.listeners.add(cb);
+  });
+  const t0 = performance.now();
+  document.querySelector('[data-testid="disturbance-button"]').click();
+  return (await got) - t0;
+}"""
+
+
+def median_ms(values: list[float]) -> dict[str, float]:
+    """Median, 10th and 90th percentiles of ``values`` (ms)."""
+    q = statistics.quantiles(values, n=10) if len(values) >= 2 else [values[0]] * 9
+    return {"median": statistics.median(values), "p10": q[0], "p90": q[-1], "n": float(len(values))}
+
+
+def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
+    """A page on ``session`` with data flowing."""
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(f"{lab.base}/?session={session}" + ("" if view3d else "&view3d=0"))
+    page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+    page.wait_for_function("window.iwipLab.ring.length > 100", timeout=30_000)
+    if view3d:
+        page.frame_locator("[data-testid=viewer-3d]").get_by_text("IWIP Lab").wait_for(timeout=30_000)
+    return page
+
+
+def fps_over(page: Any, seconds: float) -> dict[str, float]:
+    """Plot frames redrawn per second over ``seconds``, and the page's animation-frame rate."""
+    return dict(
+        page.evaluate(
+            """async (ms) => {
+              const lab = window.iwipLab;
+              const f0 = lab.stats.frames;
+              let raf = 0;
+              let on = true;
+              const tick = () => { raf++; if (on) requestAnimationFrame(tick); };
+              requestAnimationFrame(tick);
+              const t0 = performance.now();
+              await new Promise((r) => setTimeout(r, ms));
+              on = false;
+              const dt = (performance.now() - t0) / 1000;
+              return { plot_fps: (lab.stats.frames - f0) / dt, raf_fps: raf / dt, draw_ms: lab.stats.drawMs };
+            }""",
+            seconds * 1000,
+        )
+    )
+
+
+def run(minutes: float, samples: int) -> dict[str, Any]:
+    """Run every measurement; returns the figures."""
+    from playwright.sync_api import sync_playwright
+
+    lab = start_server()
+    out: dict[str, Any] = {}
+    try:
+        with lab.client() as client:
+            sid = client.post("/api/sessions", json={"preset": "sim-s1-case1", "start": True}).json()["id"]
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
+            page = open_lab(browser, lab, sid, view3d=False)
+            page.wait_for_timeout(1000)
+            slider = []
+            for _ in range(samples):
+                slider.append(float(page.evaluate(SLIDER_JS, ["controller.astw.mu", "mu"])))
+                page.wait_for_timeout(120)
+            out["slider_to_stream_ms"] = median_ms(slider)
+            page.get_by_test_id("disturbance-force").fill("1")
+            push = []
+            for _ in range(samples):
+                push.append(float(page.evaluate(PUSH_JS)))
+                page.wait_for_timeout(250)
+            out["push_to_stream_ms"] = median_ms(push)
+            out["fps_3d_hidden"] = fps_over(page, 10)
+            page.close()
+            page = open_lab(browser, lab, sid, view3d=True)
+            page.wait_for_timeout(3000)  # let the 3D view settle (adaptive resolution)
+            out["fps_3d_shown"] = fps_over(page, 10)
+            # memory over a long run, 3D view shown
+            cdp = page.context.new_cdp_session(page)
+            mem = []
+            t_end = time.monotonic() + minutes * 60
+            while True:
+                cdp.send("HeapProfiler.collectGarbage")
+                heap = cdp.send("Runtime.getHeapUsage")
+                nodes = page.evaluate("document.getElementsByTagName('*').length")
+                rows = page.evaluate("window.iwipLab.stats.rows")
+                mem.append(
+                    {
+                        "t_s": round(minutes * 60 - (t_end - time.monotonic()), 1),
+                        "heap_mb": heap["usedSize"] / 2**20,
+                        "dom_nodes": nodes,
+                        "rows": rows,
+                    }
+                )
+                if time.monotonic() >= t_end:
+                    break
+                time.sleep(min(30.0, max(0.0, t_end - time.monotonic())))
+            out["memory"] = mem
+            browser.close()
+    finally:
+        lab.stop()
+    return out
+
+
+def report(fig: dict[str, Any]) -> str:
+    """The figures as text, with the targets."""
+    s, p = fig["slider_to_stream_ms"], fig["push_to_stream_ms"]
+    h, v = fig["fps_3d_hidden"], fig["fps_3d_shown"]
+    mem = fig["memory"]
+    heaps = [m["heap_mb"] for m in mem]
+    lines = [
+        "IWIP Lab browser benchmark (headless Chromium, software WebGL)",
+        f"  slider -> new gain in the stream: median {s['median']:.1f} ms (p10 {s['p10']:.1f}, p90 {s['p90']:.1f}, n={s['n']:.0f})   target < 50 ms",
+        f"  push button -> push in the stream: median {p['median']:.1f} ms (p10 {p['p10']:.1f}, p90 {p['p90']:.1f}, n={p['n']:.0f})   target < 50 ms",
+        f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (animation frames {h['raf_fps']:.1f}/s, last draw {h['draw_ms']:.1f} ms)   target >= 30",
+        f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (animation frames {v['raf_fps']:.1f}/s, last draw {v['draw_ms']:.1f} ms)   target >= 30",
+        f"  memory over {mem[-1]['t_s'] / 60:.1f} min (3D shown, after GC): JS heap {heaps[0]:.1f} -> {heaps[-1]:.1f} MB"
+        f" (min {min(heaps):.1f}, max {max(heaps):.1f}); DOM nodes {mem[0]['dom_nodes']} -> {mem[-1]['dom_nodes']}; rows received {mem[-1]['rows']}",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run, print the report (and the raw figures with --json)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=10.0, help="length of the memory run (default 10)")
+    ap.add_argument("--samples", type=int, default=30, help="latency samples of each kind (default 30)")
+    ap.add_argument("--quick", action="store_true", help="1-minute memory run, 15 samples")
+    ap.add_argument("--json", type=Path, help="also write the raw figures to this file")
+    args = ap.parse_args(argv)
+    minutes, samples = (1.0, 15) if args.quick else (args.minutes, args.samples)
+    fig = run(minutes, samples)
+    print(report(fig))
+    if args.json:
+        args.json.write_text(json.dumps(fig, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
