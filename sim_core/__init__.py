@@ -1,8 +1,9 @@
 """IWIP Lab's simulation core: pure numerics, no server, no web.
 
 Numba compiles the kernel on first use and caches the machine code. The cache lives in a
-folder named after a hash of this package's sources, so an edit to any module (numba only
-tracks the file of the function it compiles) never runs stale code.
+folder named after a hash of the sources of compiled code (every module using ``njit``, and
+the slot layout), so an edit to any of them (numba itself only tracks the file of the
+function it compiles, not what it inlines) never runs stale code.
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ def _numba_cache_dir() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(here.rglob("*.py")):
-        digest.update(path.relative_to(here).as_posix().encode())
-        digest.update(path.read_bytes())
+        source = path.read_bytes()
+        if b"njit" in source or path.name == "layout.py":
+            digest.update(path.relative_to(here).as_posix().encode())
+            digest.update(source)
     root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "iwip-lab" / "numba"
     return str(root / digest.hexdigest()[:16])
 

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numba import njit
 
 from .. import layout as Lo
@@ -42,8 +41,10 @@ def linearised(model: PlantParams) -> tuple[np.ndarray, np.ndarray]:
 
 def lqr_gain(model: PlantParams, dt: float, q: tuple[float, float, float], r: float) -> np.ndarray:
     """Discrete LQR gain K (1x3) for the ZOH discretisation at ``dt``."""
+    from scipy.signal import cont2discrete  # imported here: it costs ~0.5 s at start-up
+
     A, B = linearised(model)
-    Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), dt, method="zoh")
+    Ad, Bd, *_ = cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), dt, method="zoh")
     Q = np.diag(q)
     R = np.array([[r]])
     P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
