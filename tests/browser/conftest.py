@@ -8,104 +8,22 @@ go to ``artifacts/screenshots/``.
 
 from __future__ import annotations
 
-import os
-import re
-import shutil
-import subprocess
-import sys
-import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 from PIL import Image
 from playwright import sync_api as playwright_sync
 
+from iwip_lab.bench_web import CHROMIUM_ARGS, chromium_path, start_server
+from iwip_lab.bench_web import LabProcess as LabServer
+
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "artifacts" / "screenshots"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-background-networking"]
-URL_LINE = re.compile(r"(http://127\.0\.0\.1:(\d+)/\S*)")
-
-
-def chromium_path() -> str:
-    """Debian's Chromium binary (``IWIP_CHROMIUM`` overrides)."""
-    env = os.environ.get("IWIP_CHROMIUM")
-    if env:
-        return env
-    found = shutil.which("chromium") or "/usr/bin/chromium"
-    return found
-
-
-@dataclass
-class LabServer:
-    """A running ``iwip-lab serve`` subprocess."""
-
-    proc: subprocess.Popen[str]
-    base: str  # http://127.0.0.1:PORT
-    token: str | None = None
-    output: list[str] = field(default_factory=list)
-
-    def api(self) -> httpx.Client:
-        """An HTTP client on the server's API (with the token when there is one)."""
-        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
-        return httpx.Client(base_url=self.base, headers=headers, timeout=10.0)
-
-    def stop(self) -> None:
-        """Stop the server and wait for it."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-
-
-def start_server(token: str | None = None, timeout: float = 180.0) -> LabServer:
-    """Start the lab server on 127.0.0.1 and a free port; wait until it answers."""
-    # what `iwip-lab serve --port 0 [--token T]` runs
-    code = f"import sys; from server.main import serve; sys.exit(serve(host='127.0.0.1', port=0, token={token!r}))"
-    cmd = [sys.executable, "-c", code]
-    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k == "IWIP_CHROMIUM"}
-    env["PYTHONUNBUFFERED"] = "1"
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    found: dict[str, str] = {}
-    ready = threading.Event()
-
-    def pump() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.append(line.rstrip())
-            m = URL_LINE.search(line)
-            if m and "base" not in found:
-                found["base"] = f"http://127.0.0.1:{m.group(2)}"
-                ready.set()
-        ready.set()
-
-    threading.Thread(target=pump, daemon=True).start()
-    if not ready.wait(timeout) or "base" not in found:
-        proc.kill()
-        raise RuntimeError("the lab server did not start:\n" + "\n".join(lines[-40:]))
-    server = LabServer(proc, found["base"], token, lines)
-    deadline = time.monotonic() + timeout
-    with server.api() as client:
-        while True:
-            try:
-                if client.get("/api/health").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline or proc.poll() is not None:
-                server.stop()
-                raise RuntimeError("the lab server did not answer:\n" + "\n".join(lines[-40:]))
-            time.sleep(0.1)
-    return server
+__all__ = ["LabServer", "start_server"]
 
 
 @pytest.fixture(scope="session")
@@ -157,17 +75,33 @@ def open_page(browser: Any) -> Iterator[Callable[..., tuple[Any, Console]]]:
         ctx.close()
 
 
+CREATED: list[tuple[LabServer, str]] = []
+
+
 def new_session(lab: LabServer, **body: Any) -> str:
-    """Create a session through the API; returns its id."""
-    with lab.api() as client:
+    """Create a session through the API (deleted after the test); returns its id."""
+    with lab.client() as client:
         r = client.post("/api/sessions", json=body)
         assert r.status_code == 201, r.text
-        return str(r.json()["id"])
+        sid = str(r.json()["id"])
+    CREATED.append((lab, sid))
+    return sid
+
+
+@pytest.fixture(autouse=True)
+def _delete_sessions() -> Iterator[None]:
+    """Each test's sessions go when it ends, so that they do not load the server for the next."""
+    yield
+    while CREATED:
+        lab, sid = CREATED.pop()
+        if lab.proc.poll() is None:
+            with lab.client() as client:
+                client.delete(f"/api/sessions/{sid}")
 
 
 def session_info(lab: LabServer, session: str) -> dict[str, Any]:
     """GET /api/sessions/{id}."""
-    with lab.api() as client:
+    with lab.client() as client:
         r = client.get(f"/api/sessions/{session}")
         assert r.status_code == 200, r.text
         return dict(r.json())

@@ -20,6 +20,7 @@ from playwright.sync_api import expect as playwright_expect
 from sim_core.layout import COLUMNS
 
 from .conftest import (
+    CREATED,
     LabServer,
     body_angle,
     body_pixels,
@@ -70,7 +71,7 @@ def wait_body(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 200
 def wait_server(lab: LabServer, session: str, cond: Any, timeout: float = 10.0) -> dict[str, Any]:
     """Poll GET /api/sessions/{id} until ``cond(info)``; returns the info."""
     deadline = time.monotonic() + timeout
-    with lab.api() as client:
+    with lab.client() as client:
         while True:
             info = client.get(f"/api/sessions/{session}").json()
             if cond(info):
@@ -102,7 +103,7 @@ def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> No
     for tid in TEST_IDS:
         assert page.get_by_test_id(tid).count() == 1, tid
     info = session_info(lab, "default")
-    controllers = {c["name"]: c for c in lab.api().get("/api/controllers").json()}
+    controllers = {c["name"]: c for c in lab.client().get("/api/controllers").json()}
     for spec in controllers[info["controller"]]["params"]:
         name = spec["key"].split(".")[-1]
         assert page.get_by_test_id(f"param-{name}").count() == 1, name
@@ -144,6 +145,7 @@ def test_slider_changes_the_gain_the_server_reports_within_200_ms(lab: LabServer
     shown = float(page.get_by_test_id("param-mu-value").input_value())
     assert info["config"][key] == pytest.approx(shown, rel=1e-9)
     assert shown == pytest.approx(before * 10**0.6, rel=0.02)
+    print(f"slider -> server: {elapsed * 1000:.0f} ms")
     assert elapsed < 0.2, f"the server reported the new gain after {elapsed * 1000:.0f} ms"
     # numeric entry, then reset to the schema's default
     entry = page.get_by_test_id("param-mu-value")
@@ -151,7 +153,7 @@ def test_slider_changes_the_gain_the_server_reports_within_200_ms(lab: LabServer
     entry.press("Enter")
     wait_server(lab, sid, lambda i: i["config"][key] == pytest.approx(0.002), timeout=2.0)
     page.get_by_test_id("param-mu-reset").click()
-    default = next(p for p in lab.api().get("/api/params").json() if p["key"] == key)["default"]
+    default = next(p for p in lab.client().get("/api/params").json() if p["key"] == key)["default"]
     wait_server(lab, sid, lambda i: i["config"][key] == pytest.approx(default), timeout=2.0)
     assert console.errors == []
 
@@ -308,6 +310,7 @@ def test_private_session_button_opens_a_new_running_session(lab: LabServer, open
     page.wait_for_url("**session=*")
     page.wait_for_selector("body[data-ready='1']")
     sid = page.get_by_test_id("session-id").inner_text()
+    CREATED.append((lab, sid))
     assert sid != "default" and f"session={sid}" in page.url
     wait_server(lab, sid, lambda i: i["state"] == "running" and i["t"] > 0)
     wait_rows(page, 50)
@@ -338,3 +341,35 @@ def test_token_in_the_printed_url_is_enough(open_page: Any, browser: Any) -> Non
             other.close()
     finally:
         server.stop()
+
+
+def test_speed_and_single_step(lab: LabServer, open_page: Any) -> None:
+    """The speed selector sets the session's speed factor; paused, Step advances one control step."""
+    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    page, console = open_page(url(lab, sid))
+    wait_rows(page, 50)
+    page.get_by_test_id("run-speed").select_option("2")
+    info = wait_server(lab, sid, lambda i: i["speed"] == 2.0)
+    assert info["state"] == "running"
+    page.get_by_test_id("run-pause").click()
+    step = wait_server(lab, sid, lambda i: i["state"] == "paused")["step"]
+    page.get_by_test_id("run-step").click()
+    wait_server(lab, sid, lambda i: i["step"] == step + 1)
+    page.get_by_test_id("run-step").click()
+    wait_server(lab, sid, lambda i: i["step"] == step + 2)
+    assert console.errors == []
+
+
+def test_a_deleted_session_says_so(lab: LabServer, open_page: Any) -> None:
+    """When its session is deleted, the page says so and stops reconnecting."""
+    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    page, console = open_page(url(lab, sid))
+    wait_rows(page, 50)
+    with lab.client() as client:
+        assert client.delete(f"/api/sessions/{sid}").status_code == 204
+    CREATED.remove((lab, sid))
+    banner = page.get_by_test_id("diverged-banner")
+    banner.wait_for(state="visible", timeout=5000)
+    assert "gone" in banner.inner_text()
+    assert not page.get_by_test_id("banner-reset").is_visible()
+    assert console.errors == []

@@ -77,6 +77,20 @@ function withToken(path) {
   return path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(token);
 }
 
+/** The banner under the top bar: a diverged run (with reset) or a session that is gone. */
+let bannerKind = null;
+function showBanner(title, reason, withReset, kind = "diverged") {
+  bannerKind = kind;
+  $("banner").querySelector("strong").textContent = title;
+  $("banner-reason").textContent = reason;
+  $("banner-reset").hidden = !withReset;
+  $("banner").hidden = false;
+}
+function hideBanner() {
+  bannerKind = null;
+  $("banner").hidden = true;
+}
+
 // ------------------------------------------------------------------ parameters
 const patcher = new Patcher(
   (changes) => api("PATCH", sessionPath(lab.session, "/params"), changes),
@@ -173,9 +187,8 @@ function applyStatus(st) {
   $("start").disabled = st.state === "running" || st.state === "diverged";
   $("pause").disabled = st.state !== "running";
   $("step").disabled = st.state === "diverged";
-  const banner = $("banner");
-  banner.hidden = st.state !== "diverged";
-  $("banner-reason").textContent = st.state === "diverged" ? st.reason || "" : "";
+  if (st.state === "diverged") showBanner("The run diverged.", st.reason || "", true);
+  else if (bannerKind === "diverged") hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
@@ -215,6 +228,9 @@ function startStream() {
       }
       applyStatus(msg.status);
       emit("batch", msg);
+    },
+    onGone: (reason) => {
+      showBanner(`Session ${lab.session} is gone.`, `${reason}: open / for the default session, or create a new one.`, false, "gone");
     },
     onReset: (msg) => {
       lab.ring.clear();
@@ -368,8 +384,8 @@ async function main() {
     call("GET", "/api/params"),
     call("GET", sessionPath(lab.session)).catch((err) => {
       if (err instanceof ApiError && err.status === 404) {
-        $("banner").hidden = false;
-        $("banner-reason").textContent = `there is no session ${lab.session} (it may have been reaped); open / for the default session.`;
+        const why = "It may have been deleted or reaped: open / for the default session, or create a new one.";
+        showBanner(`There is no session ${lab.session}.`, why, false, "gone");
       }
       throw err;
     }),

@@ -3,6 +3,8 @@
 
 import { sessionPath, wsUrl } from "./api.js";
 
+const GONE = new Set([4404, 4410]); // close codes: unknown session, session deleted
+
 export class Stream {
   /**
    * @param {string} session
@@ -36,6 +38,10 @@ export class Stream {
     ws.onclose = (ev) => {
       if (this.ws !== ws) return;
       this.h.onState?.("closed", ev);
+      if (GONE.has(ev.code)) {
+        this.closed = true; // the session no longer exists: no point in retrying
+        this.h.onGone?.(ev.reason || "the session is gone");
+      }
       if (this.closed) return;
       setTimeout(() => this.connect(), this.delay);
       this.delay = Math.min(5000, this.delay * 2);
