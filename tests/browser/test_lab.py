@@ -113,6 +113,11 @@ def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> No
     wait_body(page, "viewer-default")
     page.wait_for_timeout(500)
     shot(page, "lab-default")
+    # viser's panel, opened: its header is there, its share button (an external tunnel) is not
+    viewer = page.frame_locator("[data-testid=viewer-3d]")
+    viewer.locator("svg.tabler-icon-plus").click()
+    viewer.locator("svg.tabler-icon-adjustments").wait_for(state="attached")
+    assert viewer.locator("svg.tabler-icon-share").count() == 0
     assert console.errors == []
 
 
@@ -275,7 +280,14 @@ def test_divergence_shows_a_banner_and_reset_recovers(lab: LabServer, open_page:
     banner = page.get_by_test_id("diverged-banner")
     banner.wait_for(state="visible", timeout=10_000)
     assert "theta1" in banner.inner_text()
-    assert session_info(lab, sid)["state"] == "diverged"
+    info = session_info(lab, sid)
+    assert info["state"] == "diverged"
+    # the page joined after the run ended: the plots show it all the same (the window's past
+    # comes from the CSV export)
+    page.wait_for_function("window.iwipLab.ring.length > 100")
+    ring = page.evaluate("[window.iwipLab.ring.at('t', 0), window.iwipLab.ring.last('t'), window.iwipLab.ring.length]")
+    assert ring[0] == 0.0 and ring[2] == info["step"]
+    assert ring[1] == pytest.approx((info["step"] - 1) * info["dt"])
     shot(page, "lab-diverged")
     page.get_by_test_id("banner-reset").click()
     banner.wait_for(state="hidden", timeout=5000)

@@ -1,6 +1,6 @@
 // IWIP Lab's page: wires the API, the stream, the plots, the parameter panels and the 3D view.
 
-import { api, ApiError, sessionFromUrl, sessionPath, token } from "./api.js";
+import { api, ApiError, sessionFromUrl, sessionPath } from "./api.js";
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
@@ -71,11 +71,6 @@ function control(action, extra = {}) {
   );
 }
 
-/** A download link that also works without cookies (the token rides in the query). */
-function withToken(path) {
-  if (!token) return path;
-  return path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(token);
-}
 
 /** The banner under the top bar: a diverged run (with reset) or a session that is gone. */
 let bannerKind = null;
@@ -196,22 +191,67 @@ function applyStatus(st) {
 }
 
 // ------------------------------------------------------------------ stream
+function pushRows(rows, index) {
+  lab.ring.push(rows, index);
+  lab.tLatest = lab.ring.last("t");
+  lab.receivedAt = performance.now();
+}
+
+/**
+ * The stream brings the rows from the moment the page joined (hello's `first_step`); the
+ * plot window before that comes once from the CSV export's time window, so that a page opened
+ * on a paused, diverged or long-running session shows its recent past. Streamed rows that
+ * arrive meanwhile wait, then follow in order.
+ */
+const past = { loading: false, queued: [], generation: 0 };
+async function backfill(hello, streamIndex) {
+  const gen = ++past.generation;
+  const dt = Number(hello.dt || lab.config["sim.dt"]);
+  const first = Number(hello.first_step);
+  past.queued = [];
+  if (!(first > 0) || !(dt > 0)) return;
+  past.loading = true;
+  try {
+    const t1 = (first - 0.5) * dt;
+    const t0 = Math.max(0, t1 - Number($("window").value));
+    const res = await fetch(sessionPath(lab.session, `/export.csv?t0=${t0}&t1=${t1}`), { credentials: "same-origin" });
+    if (!res.ok) throw new Error(`HTTP ${res.status}`);
+    const text = await res.text();
+    if (gen !== past.generation) return; // a newer hello or a reset superseded this one
+    const lines = text.split("\n");
+    const names = lines[0].split(",");
+    const index = Object.fromEntries(names.map((n, i) => [n, i]));
+    const rows = [];
+    for (let i = 1; i < lines.length; i++) if (lines[i]) rows.push(lines[i].split(",").map(Number));
+    pushRows(rows, index);
+  } catch (err) {
+    console.warn("could not load the plot window's past:", err);
+  } finally {
+    if (gen === past.generation) {
+      past.loading = false;
+      for (const rows of past.queued) pushRows(rows, streamIndex);
+      past.queued = [];
+    }
+  }
+}
+
 function startStream() {
   lab.stream = new Stream(lab.session, {
     onState: (state) => {
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
     },
-    onHello: (msg) => {
+    onHello: (msg, index) => {
       lab.ring.clear();
+      lastEnd = -1;
       applyConfig(msg.config);
       applyStatus(msg.status);
+      backfill(msg, index);
     },
     onBatch: (msg, index) => {
       if (msg.rows?.length) {
-        lab.ring.push(msg.rows, index);
-        lab.tLatest = lab.ring.last("t");
-        lab.receivedAt = performance.now();
+        if (past.loading) past.queued.push(msg.rows);
+        else pushRows(msg.rows, index);
       }
       lab.stats.batches++;
       lab.stats.rows += msg.rows?.length || 0;
@@ -233,8 +273,14 @@ function startStream() {
       showBanner(`Session ${lab.session} is gone.`, `${reason}: open / for the default session, or create a new one.`, false, "gone");
     },
     onReset: (msg) => {
+      past.generation++; // a past being loaded belongs to the old log
+      if (past.loading) {
+        past.loading = false;
+        past.queued = [];
+      }
       lab.ring.clear();
       lab.tLatest = 0;
+      lastEnd = -1; // the time axis starts again
       applyConfig(msg.config);
       applyStatus(msg.status);
       emit("reset", msg);
@@ -395,9 +441,10 @@ async function main() {
   lab.paramSpecs = Array.isArray(params) ? Object.fromEntries(params.map((p) => [p.key, p])) : params;
   $("controller").replaceChildren(...controllers.map((c) => new Option(`${c.title} (${c.name})`, c.name)));
   $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
-  $("export-csv").href = withToken(sessionPath(lab.session, "/export.csv"));
+  // downloads ride on the iwip_token cookie: no token in links that could be copied
+  $("export-csv").href = sessionPath(lab.session, "/export.csv");
   $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
-  $("export-config").href = withToken(sessionPath(lab.session, "/config"));
+  $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
   applyInfo(info);
   startStream();
