@@ -26,15 +26,15 @@ SHOTS = ROOT / "artifacts" / "screenshots"
 __all__ = ["LabServer", "start_server"]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def lab() -> Iterator[LabServer]:
-    """One lab server (no token) for the whole browser session."""
+    """One lab server (no token) for the browser tests."""
     server = start_server()
     yield server
     server.stop()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Any]:
     """Debian's Chromium, headless, software WebGL."""
     path = chromium_path()
