@@ -45,12 +45,31 @@ def make_reader(manager: SessionManager) -> Reader:
 
     Uses the manager's in-process interface (``server/manager.py``): ``find``,
     ``Session.state_now``, ``Session.latest_row`` and ``Session.config``, all thread-safe.
+    The configuration is copied only after it changed (the manager's listeners say when), so
+    that each frame holds a session's lock as briefly as possible (the loop skips a tick of a
+    session whose lock is taken).
     """
+    configs: dict[str, dict[str, Any]] = {}
+    versions: dict[str, int] = {}
+
+    def changed(session_id: str, message: dict[str, Any]) -> None:
+        # any event, reset or deletion: read it afresh (called under the session's lock)
+        versions[session_id] = versions.get(session_id, 0) + 1
+        configs.pop(session_id, None)
+
+    manager.add_listener(changed)
 
     def read(session_id: str) -> SceneInput | None:
         session = manager.find(session_id)
         if session is None:
+            configs.pop(session_id, None)
             return None
+        cfg = configs.get(session_id)
+        if cfg is None:
+            version = versions.get(session_id, 0)
+            cfg = session.config()
+            if versions.get(session_id, 0) == version:  # no change while copying
+                configs[session_id] = cfg
         state = session.state_now()
         row = session.latest_row()
         tau = float(row["tau"]) if row is not None else 0.0
@@ -60,7 +79,7 @@ def make_reader(manager: SessionManager) -> Reader:
             theta2=float(state["theta2"]),
             theta2_dot=float(state["theta2_dot"]),
             tau=tau if math.isfinite(tau) else 0.0,
-            config=session.config(),
+            config=cfg,
         )
 
     return read

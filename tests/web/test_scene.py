@@ -145,3 +145,26 @@ def test_each_proxied_viewer_is_tied_to_its_session() -> None:
             while len(scenes.sessions_of_clients()) < 2 and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert sorted(scenes.sessions_of_clients().values()) == sorted(ids)
+
+
+def test_the_scene_reads_a_session_s_state_and_sees_its_changes() -> None:
+    """The reader follows the session: its state, and its configuration after a live change
+    or a preset change (the geometry the clients are rebuilt with)."""
+    from server.web_mount import make_reader
+
+    settings = Settings(default_autostart=False, allowed_hosts=["testserver"], default_preset="sim-s1-case1")
+    with TestClient(create_app(settings)) as client:
+        manager = client.app.state.manager  # type: ignore[attr-defined]
+        read = make_reader(manager)
+        first = read("default")
+        assert first is not None and first.t == 0.0 and first.theta1 == pytest.approx(math.pi / 2)
+        assert first.config["push.height"] == 0.25
+        assert client.patch("/api/sessions/default/params", json={"push.height": 0.1}).status_code == 200
+        assert read("default").config["push.height"] == 0.1  # type: ignore[union-attr]
+        client.post("/api/sessions/default/control", json={"action": "step", "steps": 50})
+        moved = read("default")
+        assert moved is not None and moved.t == pytest.approx(0.05) and moved.theta1 != first.theta1
+        client.post("/api/sessions/default/control", json={"action": "reset", "preset": "exp1-astw"})
+        testbed = read("default")
+        assert testbed is not None and testbed.config["plant.L1"] == 0.18 and testbed.t == 0.0
+        assert read("no-such-session") is None
