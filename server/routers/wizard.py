@@ -119,10 +119,13 @@ def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dic
     return ro.to_json(), metrics
 
 
-def view(state: T.WizardState, session: Session) -> dict[str, Any]:
-    """The wizard's JSON view (see ``docs/api.md``)."""
+def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = None) -> dict[str, Any]:
+    """The wizard's JSON view (see ``docs/api.md``): the live readout, or the ``recorded`` try's."""
     st = state.step
-    ro, metrics = readout(state, session)
+    if recorded is not None and recorded.readout is not None:
+        ro, metrics = recorded.readout.to_json(), recorded.metrics
+    else:
+        ro, metrics = readout(state, session)
     cfg = _live_config(session)
     return T.jsonable(
         {
@@ -266,10 +269,10 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
     if state.step.needs_run:
         if log.shape[0] == 0:
             raise SessionError(f"step {state.current} judges a run: start the session first")
-        state.evaluate(cfg, log, dt, diverged, req.label)
+        rec = state.evaluate(cfg, log, dt, diverged, req.label)
     else:
-        state.evaluate(cfg, None, None, False, req.label)
-    return view(state, session)
+        rec = state.evaluate(cfg, None, None, False, req.label)
+    return view(state, session, rec)
 
 
 @router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)

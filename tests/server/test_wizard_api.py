@@ -1,0 +1,214 @@
+"""The wizard's and the tuner's endpoints (issue 5, sections 1-3): state per session that
+survives re-reading, locks, readouts judged on real runs, saving and exporting presets,
+and "tune for me" in the background while the live run goes on."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from sim_core import tuning as T
+from sim_core.presets import load_preset, presets_dir
+
+from .helpers import wait_for
+
+PRESET = "exp2-astw"
+A = "controller.astw."
+
+
+@pytest.fixture(autouse=True)
+def _presets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A private copy of the presets folder, so that saving never touches the repository's."""
+    folder = tmp_path / "presets"
+    shutil.copytree(presets_dir(), folder)
+    monkeypatch.setenv("IWIP_PRESETS_DIR", str(folder))
+    return folder
+
+
+def session(client: TestClient, **body: Any) -> str:
+    r = client.post("/api/sessions", json={"preset": PRESET, **body})
+    assert r.status_code == 201, r.text
+    return str(r.json()["id"])
+
+
+def wiz(client: TestClient, sid: str, action: str = "", method: str = "POST", **body: Any) -> dict[str, Any]:
+    path = f"/api/sessions/{sid}/wizard" + (f"/{action}" if action else "")
+    r = client.request(method, path, json=body if body or method == "PUT" else None)
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def run(client: TestClient, sid: str, steps: int) -> None:
+    """Restart the session's run (pending values applied) and advance it ``steps`` control steps."""
+    for body in ({"action": "reset"}, {"action": "step", "steps": steps}):
+        r = client.post(f"/api/sessions/{sid}/control", json=body)
+        assert r.status_code == 200, r.text
+
+
+def walk_to_4(client: TestClient, sid: str) -> dict[str, Any]:
+    """Steps 1-3 with the paper's prescribed values, then step 4."""
+    wiz(client, sid, method="PUT")
+    for _ in range(3):
+        wiz(client, sid, "choose", prescribed=True)
+        view = wiz(client, sid, "next")
+    return view
+
+
+def test_steps_in_the_papers_order_and_state_survives_rereading(client: TestClient) -> None:
+    sid = session(client)
+    before = wiz(client, sid, method="GET")
+    assert before["active"] is False
+    assert [s["number"] for s in before["steps"]] == list(range(1, 9))
+    assert before["steps"][0]["instruction"].startswith("Compute the expressions of Θ and Υ")
+    view = wiz(client, sid, method="PUT")
+    assert view["current"] == 1 and view["unlocked"] == [A + "Theta", A + "Upsilon"]
+    assert A + "km" in view["locked"] and A + "Theta" not in view["locked"]
+    assert view["readout"]["met"] is False  # exp2-astw's Theta = 0.795 is not Lemma 1's
+    view = wiz(client, sid, "choose", prescribed=True)
+    assert view["readout"]["met"] is True
+    assert view["readout"]["values"]["Theta"] == pytest.approx(view["values"][A + "Theta"])
+    wiz(client, sid, "next")
+    again = wiz(client, sid, method="GET")  # a page reload reads the same state
+    assert again["current"] == 2 and again["unlocked"] == [A + "k1_0", A + "km"]
+    lemma1 = T.lemma1_values(T.WizardState.for_preset(PRESET).config())
+    assert again["chosen"]["1"][A + "Theta"] == pytest.approx(lemma1["Theta"])
+    assert wiz(client, sid, "back")["current"] == 1
+    assert wiz(client, sid, method="GET")["chosen"]["1"] == again["chosen"]["1"]
+
+
+def test_two_sessions_tune_independently(client: TestClient) -> None:
+    a, b = session(client), session(client)
+    wiz(client, a, method="PUT")
+    wiz(client, b, method="PUT")
+    wiz(client, a, "choose", prescribed=True)
+    wiz(client, a, "next")
+    wiz(client, a, "next")
+    va, vb = wiz(client, a, method="GET"), wiz(client, b, method="GET")
+    assert (va["current"], vb["current"]) == (3, 1)
+    assert "1" in va["chosen"] and vb["chosen"] == {}
+    assert vb["values"][A + "Theta"] == 0.795  # b's run still has its preset's Theta
+
+
+def test_locked_keys_are_refused_naming_the_key(client: TestClient) -> None:
+    sid = session(client)
+    wiz(client, sid, method="PUT")
+    r = client.post(f"/api/sessions/{sid}/wizard/choose", json={"values": {A + "km": 1.0}})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "values", A + "km"]
+    assert "locked at step 1" in r.json()["detail"][0]["msg"]
+    assert client.get(f"/api/sessions/{sid}").json()["config"][A + "km"] == 17.5  # nothing changed
+    r = client.post(f"/api/sessions/{sid}/wizard/choose", json={"values": {A + "Theta": -1.0}})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == A + "Theta"
+    r = client.post(f"/api/sessions/{sid}/wizard/choose", json={"values": {A + "Theta": 0.5}, "bogus": 1})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "bogus"
+    for _ in range(3):
+        wiz(client, sid, "next")
+    r = client.post(f"/api/sessions/{sid}/wizard/choose", json={"prescribed": True})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "prescribed"]
+
+
+def test_step4_unmet_then_met_on_real_runs_and_tries_kept(client: TestClient) -> None:
+    sid = session(client)
+    view = walk_to_4(client, sid)
+    assert view["current"] == 4 and view["unlocked"] == [A + "Theta"]
+    assert view["values"][A + "km"] == 1.0 and view["values"][A + "omega1"] == 1.0
+    run(client, sid, 3000)  # 3 s with Lemma 1's small Theta: the pendulum does not come up
+    low = wiz(client, sid, "evaluate", label="Lemma 1")
+    assert low["readout"]["met"] is False and "increase Theta" in low["readout"]["explanation"]
+    wiz(client, sid, "choose", values={A + "Theta": 0.3})
+    run(client, sid, 3000)
+    live = wiz(client, sid, method="GET")["readout"]  # the live readout, before recording
+    assert live["met"] is True
+    high = wiz(client, sid, "evaluate", label="Theta 0.3")
+    assert high["readout"]["met"] is True and high["readout"]["values"]["moved_at"] > 0
+    assert [t["readout"]["met"] for t in high["tries"]] == [False, True]
+    assert [row["moved"] for row in high["readout"]["values"]["trend"]] == [False, True]
+
+
+def test_steps_5_to_7_keep_the_trend_of_earlier_tries(client: TestClient) -> None:
+    sid = session(client)
+    walk_to_4(client, sid)
+    wiz(client, sid, "choose", values={A + "Theta": 0.3})
+    view = wiz(client, sid, "next")
+    assert view["current"] == 5 and view["unlocked"] == [A + "omega1"]
+    assert A + "gamma1" in view["locked"]
+    for omega in (1.0, 8.0):
+        wiz(client, sid, "choose", values={A + "omega1": omega})
+        run(client, sid, 4000)
+        view = wiz(client, sid, "evaluate")
+    trend = view["readout"]["values"]["trend"]
+    assert [row["omega1"] for row in trend] == [1.0, 8.0]
+    assert all(row["ise"] > 0 and row["chattering"] >= 0 for row in trend)
+    assert len(view["tries"]) == 2
+
+
+def test_evaluate_needs_a_run_and_unknown_wizard_is_409(client: TestClient) -> None:
+    sid = session(client)
+    assert client.post(f"/api/sessions/{sid}/wizard/next").status_code == 409
+    walk_to_4(client, sid)
+    r = client.post(f"/api/sessions/{sid}/wizard/evaluate", json={})
+    assert r.status_code == 409 and "judges a run" in r.json()["detail"]
+    assert client.delete(f"/api/sessions/{sid}/wizard").status_code == 204
+    assert wiz(client, sid, method="GET")["active"] is False
+
+
+def test_save_validates_the_name_and_writes_a_loadable_preset(client: TestClient, _presets: Path) -> None:
+    sid = session(client)
+    walk_to_4(client, sid)
+    wiz(client, sid, "choose", values={A + "Theta": 0.3})
+    url = f"/api/sessions/{sid}/wizard/save"
+    for bad in ("Bad_Name", "-lead", "", "a" * 42, "x/../y"):
+        r = client.post(url, json={"name": bad})
+        assert r.status_code == 422, bad
+        assert r.json()["detail"][0]["loc"] == ["body", "name"]
+    r = client.post(url, json={"name": "exp1-astw"})
+    assert r.status_code == 422 and "paper" in r.json()["detail"][0]["msg"]
+    assert client.post(url, json={"nam": "x"}).status_code == 422
+    r = client.post(url, json={"name": "my-tuned", "title": "Mine"})
+    assert r.status_code == 201, r.text
+    assert (_presets / "my-tuned.toml").exists()
+    p = load_preset("my-tuned")
+    assert p.title == "Mine"
+    assert p.overrides[A + "Theta"] == 0.3 and p.overrides[A + "km"] == 1.0
+    assert "my-tuned" in [x["name"] for x in client.get("/api/presets").json()]
+    r = client.post(url, json={"name": "my-tuned"})
+    assert r.status_code == 422 and "overwrite" in r.json()["detail"][0]["msg"]
+    assert client.post(url, json={"name": "my-tuned", "overwrite": True}).status_code == 201
+    assert client.post(url, json={"name": "exp1-astw", "overwrite": True}).status_code == 422
+    ex = client.get(f"/api/sessions/{sid}/wizard/export", params={"name": "mine"})
+    assert ex.status_code == 200 and 'filename="mine.toml"' in ex.headers["content-disposition"]
+    assert '"controller.astw.Theta" = 0.3' in ex.text
+    assert client.get(f"/api/sessions/{sid}/wizard/export", params={"name": "Bad!"}).status_code == 422
+
+
+def test_tune_for_me_runs_in_the_background_with_progress(client: TestClient) -> None:
+    sid = session(client, start=True)
+    assert client.get(f"/api/sessions/{sid}/tune").json()["state"] == "idle"
+    assert client.post(f"/api/sessions/{sid}/tune", json={"budget": "huge"}).status_code == 422
+    t0_sim = client.get(f"/api/sessions/{sid}").json()["t"]
+    t0 = time.monotonic()
+    r = client.post(f"/api/sessions/{sid}/tune", json={"budget": "quick", "seed": 0})
+    assert r.status_code == 202 and r.json()["state"] == "running"
+    assert client.post(f"/api/sessions/{sid}/tune", json={}).status_code == 409  # one at a time
+    seen: list[float] = []
+
+    def finished() -> bool:
+        job = client.get(f"/api/sessions/{sid}/tune").json()
+        seen.append(float(job["progress"]["fraction"]))
+        return job["state"] != "running"
+
+    assert wait_for(finished, timeout=25, interval=0.05)
+    wall = time.monotonic() - t0
+    job = client.get(f"/api/sessions/{sid}/tune").json()
+    assert job["state"] == "done", job["error"]
+    assert job["updates"] > 8 and any(0 < f < 1 for f in seen)
+    res = job["result"]
+    assert set(res["tuned"]) == set(T.TUNED_KEYS)
+    assert res["satisfactory"] is True and "[set]" in res["preset_toml"]
+    advanced = client.get(f"/api/sessions/{sid}").json()["t"] - t0_sim
+    assert advanced > 0.5 * wall  # the live run went on at about real time meanwhile
