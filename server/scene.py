@@ -762,6 +762,9 @@ class SceneManager:
             geom = Geometry.from_config(inp.config)
             pose = track.pose(now, geom)
             for v in group:
+                with self._lock:
+                    if self._views.get(v.client.client_id) is not v:
+                        continue  # disconnected during this frame
                 try:
                     v.apply(geom, pose, now)
                 except Exception as exc:

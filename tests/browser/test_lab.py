@@ -111,7 +111,6 @@ def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> No
     page.wait_for_function(f"Number(document.querySelector('[data-testid=status-time]').textContent) > {t0 + 0.2}")
     assert page.get_by_test_id("metrics-ise").inner_text() not in ("", "–")
     wait_body(page, "viewer-default")
-    page.wait_for_timeout(500)
     shot(page, "lab-default")
     # viser's panel, opened: its header is there, its share button (an external tunnel) is not
     viewer = page.frame_locator("[data-testid=viewer-3d]")
@@ -239,7 +238,7 @@ def test_two_pages_on_two_sessions_do_not_affect_each_other(lab: LabServer, open
     page_a.get_by_test_id("param-mu").focus()
     page_a.get_by_test_id("param-mu").press("PageUp")
     wait_server(lab, a, lambda i: i["config"][key] != mu_b)
-    page_a.wait_for_timeout(300)
+    page_a.wait_for_timeout(300)  # a change leaking into the other session would show by now
     info_a, info_b = session_info(lab, a), session_info(lab, b)
     assert info_a["config"]["push.t"] in ("inf", None)  # no push in A
     assert math.isfinite(float(info_b["config"]["push.t"]))
