@@ -5,6 +5,7 @@ import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { initWizard } from "./wizard.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -451,6 +452,7 @@ async function main() {
   setViewer(show3d);
   requestAnimationFrame(frame);
   document.body.dataset.ready = "1";
+  initWizard(lab);
 }
 
 main().catch((err) => {

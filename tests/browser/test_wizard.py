@@ -1,0 +1,152 @@
+"""The tuning wizard in the browser (issue 5, sections 1 and 3): walking steps 1 to 8 locks
+what each step should, the readout appears and judges the running simulation, the state
+survives a reload, the preset exports; "tune for me" shows progress and a result while
+the live run goes on."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from playwright.sync_api import expect
+
+from sim_core import tuning as T
+
+from .conftest import LabServer, new_session, session_info
+
+PRESET = "exp2-astw"
+TIMEOUT = 15_000  # ms
+
+LOCKS_JS = """() => Object.fromEntries([...document.querySelectorAll('#params .param')].map((row) => [
+  row.dataset.key,
+  {locked: row.classList.contains('wizard-locked'), lit: row.classList.contains('wizard-unlocked'),
+   disabled: [...row.querySelectorAll('input, select, button')].every((i) => i.disabled),
+   number: row.querySelector('.param-number')?.disabled ?? null}])) """
+
+
+def page_url(lab: LabServer, sid: str) -> str:
+    return f"{lab.base}/?session={sid}&view3d=0"
+
+
+def wait_step(page: Any, n: int) -> None:
+    expect(page.locator(f"[data-testid=wizard-step][data-step='{n}']")).to_be_visible(timeout=TIMEOUT)
+    expect(page.locator(f"[data-testid=wizard-readout][data-step='{n}']")).to_be_visible(timeout=TIMEOUT)
+
+
+def check_locks(page: Any, n: int) -> None:
+    """Every parameter row but the step's is locked (disabled, marked); the step's are lit."""
+    unlocked = set(T.step(n).unlocks)
+    page.wait_for_function(
+        """(keys) => { const rows = [...document.querySelectorAll('#params .param')];
+          return rows.length > 0 && rows.every((r) => keys.includes(r.dataset.key)
+            ? r.classList.contains('wizard-unlocked') && !r.classList.contains('wizard-locked')
+            : r.classList.contains('wizard-locked')); }""",
+        arg=sorted(unlocked),
+        timeout=TIMEOUT,
+    )
+    rows = page.evaluate(LOCKS_JS)
+    assert unlocked <= set(rows), f"step {n}: rows {sorted(rows)}"
+    for key, row in rows.items():
+        if key in unlocked:
+            assert row["lit"] and not row["locked"] and row["number"] in (False, None), (n, key, row)
+        else:
+            assert row["locked"] and not row["lit"] and row["disabled"] is True, (n, key, row)
+
+
+def met(page: Any, value: bool) -> None:
+    expect(page.get_by_test_id("wizard-met")).to_have_attribute(
+        "data-met", "true" if value else "false", timeout=TIMEOUT
+    )
+
+
+def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
+    sid = new_session(lab, preset=PRESET, start=True, speed=5.0)
+    page, console = open_page(page_url(lab, sid))
+    page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
+    page.get_by_test_id("wizard-start").click()
+    for n in range(1, 9):
+        wait_step(page, n)
+        expect(page.get_by_test_id("wizard-instruction")).to_have_text(T.step(n).instruction)
+        expect(page.locator(f"[data-testid=wizard-step-list] li[data-step='{n}']")).to_have_class("current")
+        check_locks(page, n)
+        assert page.get_by_test_id("wizard-met").inner_text() in ("✓ met", "✗ not met")
+        expect(page.get_by_test_id("wizard-explanation")).not_to_be_empty(timeout=TIMEOUT)
+        if n <= 3:
+            expect(page.get_by_test_id("wizard-prescribed")).to_be_visible()
+            if n == 1:
+                met(page, False)  # the preset's Theta = 0.795 is not Lemma 1's
+            page.get_by_test_id("wizard-prescribed").click()
+            met(page, True)
+        else:
+            expect(page.get_by_test_id("wizard-prescribed")).to_be_hidden()
+        if n == 4:
+            # the run from t = 0 with Lemma 1's small Theta: the pendulum does not come up
+            page.get_by_test_id("run-reset").click()
+            met(page, False)
+            expect(page.get_by_test_id("wizard-explanation")).to_contain_text("increase Theta", timeout=TIMEOUT)
+            page.get_by_test_id("param-Theta-value").fill("0.3")
+            page.get_by_test_id("param-Theta-value").press("Enter")
+            page.wait_for_function("() => window.iwipLab.config['controller.astw.Theta'] === 0.3", timeout=TIMEOUT)
+            page.get_by_test_id("run-reset").click()
+            met(page, True)
+            expect(page.get_by_test_id("wizard-explanation")).to_contain_text("moves from", timeout=TIMEOUT)
+        if n >= 4:
+            page.wait_for_function("() => window.iwipLab.status && window.iwipLab.status.t > 0.5", timeout=TIMEOUT)
+            page.get_by_test_id("wizard-evaluate").click()
+            expect(page.get_by_test_id("wizard-try")).to_have_count(1, timeout=TIMEOUT)
+        if n == 8:
+            expect(page.get_by_test_id("wizard-readout")).to_contain_text("chattering", timeout=TIMEOUT)
+            expect(page.get_by_test_id("wizard-next")).to_be_disabled()
+        else:
+            page.get_by_test_id("wizard-next").click()
+    # back and next, the choices recorded; the state survives a reload
+    page.get_by_test_id("wizard-back").click()
+    wait_step(page, 7)
+    check_locks(page, 7)
+    page.get_by_test_id("wizard-next").click()
+    wait_step(page, 8)
+    page.reload()
+    page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
+    wait_step(page, 8)
+    check_locks(page, 8)
+    for n in range(1, 8):
+        expect(page.locator(f"[data-testid=wizard-step-list] li[data-step='{n}']")).to_have_class("done")
+    with lab.client() as client:
+        chosen = client.get(f"/api/sessions/{sid}/wizard").json()["chosen"]
+    assert chosen["4"] == {"controller.astw.Theta": 0.3}
+    assert chosen["2"]["controller.astw.km"] == 1.0
+    # export the walk as a preset
+    page.get_by_test_id("wizard-save-name").fill("walked")
+    with page.expect_download() as dl:
+        page.get_by_test_id("wizard-export").click()
+    download = dl.value
+    assert download.suggested_filename == "walked.toml"
+    text = open(download.path(), encoding="utf-8").read()
+    assert "[set]" in text and '"controller.astw.Theta" = 0.3' in text
+    assert not [e for e in console.errors if "wizard" in e or "pageerror" in e], console.errors
+
+
+def test_tune_for_me_shows_progress_and_a_result_while_the_run_goes_on(lab: LabServer, open_page: Any) -> None:
+    sid = new_session(lab, preset=PRESET, start=True)
+    page, _console = open_page(page_url(lab, sid))
+    page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
+    t0 = session_info(lab, sid)["t"]
+    page.get_by_test_id("tune-button").click()
+    expect(page.get_by_test_id("tune-progress")).to_be_visible(timeout=TIMEOUT)
+    expect(page.get_by_test_id("tune-button")).to_be_disabled(timeout=TIMEOUT)
+    page.wait_for_function(
+        "() => { const b = document.querySelector('[data-testid=tune-progress-bar]'); return b.value > 0 && b.value < 1; }",
+        timeout=30_000,
+    )
+    expect(page.get_by_test_id("tune-verdict")).to_have_attribute("data-satisfactory", "true", timeout=30_000)
+    expect(page.get_by_test_id("tune-message")).to_have_text("done")
+    expect(page.get_by_test_id("tune-result")).to_contain_text("omega1")
+    with lab.client() as client:
+        job = client.get(f"/api/sessions/{sid}/tune").json()
+    assert job["state"] == "done" and job["updates"] > 8
+    wall = float(job["finished"]) - float(job["started"])
+    assert session_info(lab, sid)["t"] - t0 > 0.5 * wall  # the live run kept going meanwhile
+    page.get_by_test_id("tune-apply").click()
+    page.wait_for_function(
+        f"() => window.iwipLab.config['controller.astw.omega1'] === {job['result']['tuned']['controller.astw.omega1']}",
+        timeout=TIMEOUT,
+    )

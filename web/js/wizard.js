@@ -1,0 +1,374 @@
+// The 8-step tuning wizard panel and "tune for me" (issue 5; API in docs/api.md).
+//
+// The wizard's state lives on the server (GET/PUT /api/sessions/{id}/wizard ...), so a
+// reload shows the same step. While a walk is active, the panel locks every parameter
+// row the current step does not concern (disabled inputs + the `wizard-locked` mark) and
+// highlights the ones it unlocks (`wizard-unlocked`); the readout is the server's verdict
+// on the session's running simulation, refreshed every second.
+
+import { api, ApiError, sessionPath } from "./api.js";
+import { fmt } from "./params.js";
+
+const POLL_MS = 1000; // live readout refresh
+const TUNE_POLL_MS = 250; // tuner progress refresh
+const NAME_RE = /^[a-z0-9][a-z0-9-]{0,40}$/;
+
+function el(tag, attrs = {}, ...kids) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k === "text") e.textContent = v;
+    else if (k.startsWith("data-")) e.setAttribute(k, v);
+    else e[k] = v;
+  }
+  e.append(...kids);
+  return e;
+}
+
+function short(key) {
+  return key.split(".").pop();
+}
+
+function num(v) {
+  if (v === null || v === undefined) return "–";
+  if (typeof v === "boolean") return v ? "yes" : "no";
+  if (typeof v === "number") return fmt(v);
+  return String(v);
+}
+
+/** The wizard panel of the page `lab` (window.iwipLab), mounted in `root`. */
+class Wizard {
+  constructor(lab, root) {
+    this.lab = lab;
+    this.root = root;
+    this.view = null; // the server's wizard view
+    this.timer = 0;
+    this.tuneTimer = 0;
+    this.tuneJob = null;
+    this.busy = false;
+    this.build();
+    lab.listeners.add((kind) => {
+      if (kind === "batch" || kind === "reset") this.applyLocks();
+    });
+  }
+
+  path(rest = "") {
+    return sessionPath(this.lab.session, rest);
+  }
+
+  async call(method, rest, body) {
+    try {
+      this.say("");
+      return await api(method, this.path(rest), body);
+    } catch (err) {
+      this.say(err instanceof ApiError ? err.message : String(err.message || err), true);
+      throw err;
+    }
+  }
+
+  say(msg, error = false) {
+    this.msg.textContent = msg;
+    this.msg.className = `wizard-msg small ${error ? "error" : "muted"}`;
+  }
+
+  // -------------------------------------------------------------- layout
+  build() {
+    const b = (text, testid, onClick, cls = "") => {
+      const btn = el("button", { text, "data-testid": testid, class: cls });
+      btn.addEventListener("click", () => onClick().catch(() => null));
+      return btn;
+    };
+    this.startBtn = b("Start the 8-step wizard", "wizard-start", () => this.start(), "accent");
+    this.endBtn = b("End", "wizard-end", () => this.end(), "small");
+    this.stepList = el("ol", { class: "wizard-steps", "data-testid": "wizard-step-list" });
+    this.stepTitle = el("div", { class: "wizard-step-title", "data-testid": "wizard-step" });
+    this.instruction = el("p", { class: "wizard-instruction", "data-testid": "wizard-instruction" });
+    this.metMeans = el("p", { class: "muted small", "data-testid": "wizard-met-means" });
+    this.prescribedBtn = b("Use the paper's values", "wizard-prescribed", () => this.prescribed(), "small");
+    this.evaluateBtn = b("Record this try", "wizard-evaluate", () => this.evaluate(), "small");
+    this.backBtn = b("◀ Back", "wizard-back", () => this.move("back"));
+    this.nextBtn = b("Next ▶", "wizard-next", () => this.move("next"), "accent");
+    this.met = el("span", { class: "wizard-met", "data-testid": "wizard-met" });
+    this.explanation = el("p", { class: "wizard-explanation small", "data-testid": "wizard-explanation" });
+    this.values = el("dl", { class: "wizard-values small" });
+    this.tries = el("div", { class: "wizard-tries small", "data-testid": "wizard-tries" });
+    this.readout = el(
+      "div",
+      { class: "wizard-readout", "data-testid": "wizard-readout" },
+      el("div", { class: "wizard-readout-head" }, el("b", { text: "Live readout " }), this.met),
+      this.explanation,
+      this.values,
+      this.tries,
+    );
+    this.saveName = el("input", { type: "text", value: "my-tuned", "data-testid": "wizard-save-name", class: "wizard-name" });
+    this.saveName.setAttribute("aria-label", "preset name");
+    this.saveName.addEventListener("input", () => this.updateExport());
+    this.saveBtn = b("Save as preset", "wizard-save", () => this.save(), "small");
+    this.exportLink = el("a", { class: "button small", text: "Export", "data-testid": "wizard-export" });
+    this.active = el(
+      "div",
+      { class: "wizard-active" },
+      this.stepList,
+      this.stepTitle,
+      this.instruction,
+      this.metMeans,
+      el("div", { class: "buttons" }, this.prescribedBtn, this.evaluateBtn),
+      this.readout,
+      el("div", { class: "buttons wizard-nav" }, this.backBtn, this.nextBtn, this.endBtn),
+      el("div", { class: "wizard-save-line" }, this.saveName, this.saveBtn, this.exportLink),
+    );
+    this.tuneBtn = b("Tune for me", "tune-button", () => this.tune());
+    this.tuneBar = el("progress", { max: 1, value: 0, "data-testid": "tune-progress-bar" });
+    this.tuneText = el("span", { class: "small muted", "data-testid": "tune-message" });
+    this.tuneProgress = el("div", { class: "tune-progress", "data-testid": "tune-progress", hidden: true }, this.tuneBar, this.tuneText);
+    this.tuneResult = el("div", { class: "tune-result small", "data-testid": "tune-result", hidden: true });
+    this.msg = el("div", { class: "wizard-msg small muted", "data-testid": "wizard-message" });
+    this.root.replaceChildren(
+      el("h2", { text: "Tuning wizard" }),
+      el("p", { class: "muted small", text: "The paper's 8-step algorithm for the ASTW, on this session's run." }),
+      el("div", { class: "buttons" }, this.startBtn, this.tuneBtn),
+      this.active,
+      this.tuneProgress,
+      this.tuneResult,
+      this.msg,
+    );
+    this.active.hidden = true;
+  }
+
+  // -------------------------------------------------------------- state
+  async load() {
+    const [view, job] = await Promise.all([this.call("GET", "/wizard"), this.call("GET", "/tune")]);
+    this.render(view);
+    this.showJob(job);
+    if (job.state === "running") this.pollTune();
+  }
+
+  schedule() {
+    clearTimeout(this.timer);
+    if (!this.view?.active) return;
+    this.timer = setTimeout(async () => {
+      if (!this.busy) {
+        try {
+          this.render(await api("GET", this.path("/wizard")));
+        } catch {
+          /* the next poll tries again */
+        }
+      }
+      this.schedule();
+    }, POLL_MS);
+  }
+
+  async act(method, rest, body) {
+    this.busy = true;
+    try {
+      const view = await this.call(method, rest, body);
+      this.render(view);
+      return view;
+    } finally {
+      this.busy = false;
+    }
+  }
+
+  start() {
+    return this.act("PUT", "/wizard", {});
+  }
+
+  async end() {
+    await this.call("DELETE", "/wizard");
+    this.render({ active: false, steps: this.view?.steps || [] });
+  }
+
+  prescribed() {
+    return this.act("POST", "/wizard/choose", { prescribed: true });
+  }
+
+  evaluate() {
+    return this.act("POST", "/wizard/evaluate", { label: `try at t = ${fmt(this.lab.status?.t ?? 0)} s` });
+  }
+
+  move(dir) {
+    return this.act("POST", `/wizard/${dir}`);
+  }
+
+  async save() {
+    const name = this.saveName.value.trim();
+    const res = await this.call("POST", "/wizard/save", { name });
+    this.say(`saved preset ${res.name}`);
+  }
+
+  updateExport() {
+    const name = this.saveName.value.trim();
+    const ok = NAME_RE.test(name);
+    this.saveName.classList.toggle("invalid", !ok);
+    this.exportLink.href = this.path(`/wizard/export?name=${encodeURIComponent(ok ? name : "tuned")}`);
+    this.exportLink.setAttribute("download", `${ok ? name : "tuned"}.toml`);
+  }
+
+  // -------------------------------------------------------------- rendering
+  render(view) {
+    this.view = view;
+    const on = !!view.active;
+    this.active.hidden = !on;
+    this.startBtn.textContent = on ? "Restart the wizard" : "Start the 8-step wizard";
+    this.root.classList.toggle("wizard-on", on);
+    if (on) {
+      const n = view.current;
+      this.stepList.replaceChildren(
+        ...view.steps.map((s) => {
+          const chosen = view.chosen[String(s.number)];
+          const cls = s.number === n ? "current" : chosen ? "done" : "";
+          return el("li", { class: cls, "data-step": String(s.number), text: `${s.number}. ${s.instruction}` });
+        }),
+      );
+      this.stepTitle.textContent = `Step ${n} of ${view.steps.length} · unlocks ${view.unlocked.map(short).join(", ")}`;
+      this.stepTitle.dataset.step = String(n);
+      this.instruction.textContent = view.step.instruction;
+      this.metMeans.textContent = `Met when: ${view.step.met_means}`;
+      this.prescribedBtn.hidden = Object.keys(view.prescribed || {}).length === 0;
+      this.backBtn.disabled = n <= 1;
+      this.nextBtn.disabled = n >= view.steps.length;
+      this.renderReadout(view);
+      this.updateExport();
+    }
+    this.applyLocks();
+    this.schedule();
+  }
+
+  renderReadout(view) {
+    const ro = view.readout;
+    const met = !!ro?.met;
+    this.met.textContent = met ? "✓ met" : "✗ not met";
+    this.met.dataset.met = String(met);
+    this.met.className = `wizard-met ${met ? "ok" : "no"}`;
+    this.readout.dataset.step = String(ro?.step ?? view.current);
+    this.explanation.textContent = ro?.explanation || "";
+    const rows = [];
+    for (const [k, v] of Object.entries(ro?.values || {})) {
+      if (v !== null && typeof v === "object") continue; // trend, checks, keep: shown below
+      rows.push(el("div", {}, el("dt", { text: k }), el("dd", { text: num(v) })));
+    }
+    const checks = ro?.values?.checks;
+    if (checks) {
+      for (const [k, c] of Object.entries(checks)) {
+        rows.push(el("div", { class: c.ok ? "ok" : "no" }, el("dt", { text: k }), el("dd", { text: `${num(c.value)} (limit ${num(c.limit)}) ${c.ok ? "✓" : "✗"}` })));
+      }
+    }
+    this.values.replaceChildren(...rows);
+    this.renderTries(view);
+  }
+
+  renderTries(view) {
+    const tries = view.tries || [];
+    if (!tries.length) {
+      this.tries.replaceChildren(el("span", { class: "muted", text: view.step.needs_run ? "No try recorded at this step yet." : "" }));
+      return;
+    }
+    const keys = view.unlocked;
+    const cols = ["settling_time", "recovery_time", "ise", "iae", "chattering"];
+    const head = el("tr", {}, el("th", { text: "#" }), ...keys.map((k) => el("th", { text: short(k) })));
+    if (view.step.needs_run) head.append(...["settling s", "recovery s", "ISE", "IAE", "chatter"].map((t) => el("th", { text: t })));
+    head.append(el("th", { text: "met" }));
+    const body = tries.map((t, i) => {
+      const tr = el("tr", { "data-testid": "wizard-try" }, el("td", { text: String(i + 1) }), ...keys.map((k) => el("td", { text: num(t.values[k]) })));
+      if (view.step.needs_run) tr.append(...cols.map((c) => el("td", { text: num(t.metrics?.[c]) })));
+      tr.append(el("td", { text: t.readout?.met ? "✓" : "✗" }));
+      return tr;
+    });
+    this.tries.replaceChildren(el("table", {}, el("thead", {}, head), el("tbody", {}, ...body)));
+  }
+
+  /** Lock every parameter row the current step does not unlock; highlight those it does. */
+  applyLocks() {
+    const view = this.view;
+    const on = !!view?.active;
+    const unlocked = new Set(on ? view.unlocked : []);
+    for (const row of document.querySelectorAll("#params .param, #plant-params .param")) {
+      const key = row.dataset.key;
+      const locked = on && !unlocked.has(key);
+      const lit = on && unlocked.has(key);
+      const was = row.classList.contains("wizard-locked");
+      row.classList.toggle("wizard-locked", locked);
+      row.classList.toggle("wizard-unlocked", lit);
+      const inputs = row.querySelectorAll("input, select, button");
+      if (locked) {
+        for (const i of inputs) i.disabled = true;
+        row.title = `locked by the wizard at step ${view.current}`;
+      } else if (was) {
+        for (const i of inputs) {
+          if (i.type === "range") {
+            const text = row.querySelector(".param-number")?.value ?? "";
+            i.disabled = text === "auto" || /inf/.test(text);
+          } else i.disabled = false;
+        }
+        row.title = key;
+      }
+    }
+  }
+
+  // -------------------------------------------------------------- tune for me
+  async tune() {
+    const job = await this.call("POST", "/tune", { budget: "quick" });
+    this.showJob(job);
+    this.pollTune();
+  }
+
+  pollTune() {
+    clearTimeout(this.tuneTimer);
+    this.tuneTimer = setTimeout(async () => {
+      let job;
+      try {
+        job = await api("GET", this.path("/tune"));
+      } catch {
+        this.pollTune();
+        return;
+      }
+      this.showJob(job);
+      if (job.state === "running") this.pollTune();
+    }, TUNE_POLL_MS);
+  }
+
+  showJob(job) {
+    this.tuneJob = job;
+    if (!job || job.state === "idle") return;
+    const p = job.progress || {};
+    this.tuneProgress.hidden = false;
+    this.tuneProgress.dataset.state = job.state;
+    this.tuneBar.value = job.state === "done" ? 1 : Number(p.fraction) || 0;
+    this.tuneText.textContent = job.state === "running" ? `${Math.round(100 * (Number(p.fraction) || 0))} % · ${p.message || ""}` : job.state === "done" ? "done" : `${job.state}: ${job.error || ""}`;
+    this.tuneBtn.disabled = job.state === "running";
+    if (job.state !== "done" || !job.result) {
+      this.tuneResult.hidden = true;
+      return;
+    }
+    const r = job.result;
+    const rows = Object.entries(r.tuned).map(([k, v]) => el("tr", {}, el("td", { text: short(k) }), el("td", { text: num(v) }), el("td", { class: "muted", text: num(r.preset_values?.[k]) })));
+    const apply = el("button", { class: "small", text: "Apply to this run", "data-testid": "tune-apply" });
+    apply.addEventListener("click", () => this.applyTuned(r.tuned).catch(() => null));
+    const blob = new Blob([r.preset_toml], { type: "application/toml" });
+    const exp = el("a", { class: "button small", text: "Export tuned preset", "data-testid": "tune-export", download: "tuned.toml", href: URL.createObjectURL(blob) });
+    this.tuneResult.replaceChildren(
+      el("p", { "data-testid": "tune-verdict", "data-satisfactory": String(!!r.satisfactory), text: r.satisfactory ? "Satisfactory by step 8's criteria." : "Not satisfactory by step 8's criteria." }),
+      el("table", {}, el("thead", {}, el("tr", {}, el("th", { text: "gain" }), el("th", { text: "tuned" }), el("th", { text: "preset" }))), el("tbody", {}, ...rows)),
+      el("div", { class: "buttons" }, apply, exp),
+    );
+    this.tuneResult.hidden = false;
+  }
+
+  async applyTuned(tuned) {
+    const changes = Object.fromEntries(Object.entries(tuned).filter(([, v]) => v !== null));
+    await this.call("PATCH", "/params", changes);
+    await this.call("POST", "/control", { action: "reset" });
+    this.say("tuned gains applied; the run restarted");
+  }
+}
+
+/** Mount the wizard panel in `#wizard` for the page `lab`; resolves once its state is loaded. */
+export async function initWizard(lab) {
+  const root = document.getElementById("wizard");
+  if (!root) return null;
+  const wizard = new Wizard(lab, root);
+  lab.wizard = wizard;
+  await wizard.load().catch((err) => console.warn("the wizard did not load:", err));
+  root.dataset.ready = "1";
+  return wizard;
+}
