@@ -59,10 +59,16 @@ class Simulation:
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Back to t = 0 with the current configuration (pending changes applied)."""
-        if self.pending:
-            self.config = resolve(self.config, self.pending)
+        """Back to t = 0 with the current configuration (pending changes applied).
+
+        A push triggered by :meth:`push` is a one-off: its keys go back to what they were
+        before it, so a reset does not repeat it (a push scheduled with :meth:`set` stays).
+        """
+        restore = getattr(self, "_before_push", {})
+        if self.pending or restore:
+            self.config = resolve(self.config, restore, self.pending)
             self.pending = {}
+        self._before_push: dict[str, Any] = {}
         cfg = self.config
         self._p = pack(cfg)
         self.x = np.array([cfg["init.theta1"], cfg["init.theta1_dot"], cfg["init.theta2"], cfg["init.theta2_dot"]])
@@ -137,11 +143,17 @@ class Simulation:
         candidate = resolve(self.config, live)
         p = pack(candidate)
         old_ctrl = self.config["controller.name"]
+        old_config = self.config
         self.config = candidate
         self.pending.update(later)
         self._p = p
         if candidate["controller.name"] != old_ctrl:
             self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
+        for key in clean:
+            if kind == "push":
+                self._before_push.setdefault(key, old_config[key])
+            else:
+                self._before_push.pop(key, None)  # an explicit setting wins over the push
         self.events.append(Event(self.k, self.t, kind, clean))
         return clean
 

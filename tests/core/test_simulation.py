@@ -220,3 +220,18 @@ def test_paper_nominal_claim_astw_from_pi_over_2() -> None:
     assert last_out < len(th1) - 1000  # settled at least 1 s before the end
     assert np.all(np.abs(th1[last_out + 1 :]) < 0.01)
     assert not sim.diverged
+
+
+def test_reset_does_not_repeat_a_push_triggered_now_but_keeps_a_scheduled_one() -> None:
+    sim = Simulation(load_preset("exp2-stw").overrides)
+    sim.step(100)
+    sim.push(force=3.0)
+    sim.step(50)
+    assert np.any(col(sim, "push_force") != 0.0)
+    sim.reset()
+    assert sim.config["push.t"] == 20.0 and sim.config["push.force"] == 8.0  # the preset's schedule
+    sim.step(200)
+    assert np.all(col(sim, "push_force") == 0.0)
+    sim.set({"push.t": 0.3})  # scheduled explicitly: survives a reset
+    sim.reset()
+    assert sim.config["push.t"] == 0.3
