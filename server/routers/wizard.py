@@ -13,8 +13,10 @@ Times in s, angles in rad, torques in N m (see ``docs/api.md``).
 
 from __future__ import annotations
 
+import functools
 import re
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -41,11 +43,26 @@ WIZARD_MARK = "# written by the IWIP Lab tuning wizard"  # first line of a prese
 _lock = threading.Lock()
 _walks: dict[tuple[str, float], T.WizardState] = {}
 _jobs: dict[tuple[str, float], TuneJob] = {}
+_walk_locks: dict[tuple[str, float], threading.Lock] = {}
 
 
 def _key(session: Session) -> tuple[str, float]:
     """A session's identity: its id and creation time (a new session of the same id starts afresh)."""
     return (session.id, session.created)
+
+
+def serialised(fn: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
+    """Run a request on a session's walk under that walk's lock (one change at a time)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        key = _key(kwargs["session"])
+        with _lock:
+            lock = _walk_locks.setdefault(key, threading.Lock())
+        with lock:
+            return fn(*args, **kwargs)
+
+    return wrapper
 
 
 # ------------------------------------------------------------------ request models
@@ -183,6 +200,7 @@ def get_wizard(session: SessionDep) -> dict[str, Any]:
 
 
 @router.put("/{session_id}/wizard")
+@serialised
 def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[str, Any]:
     """Start a fresh walk at step 1 on ``preset`` (default: the session's); with ``apply``
     the session runs the walk's configuration (its controller becomes the ASTW)."""
@@ -216,6 +234,7 @@ def end_wizard(session: SessionDep) -> Response:
 
 
 @router.post("/{session_id}/wizard/choose")
+@serialised
 def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
     """Keep values at the current step (only its unlocked keys: a locked key is a 422
     naming it) and, with ``apply``, set them live in the session."""
@@ -240,6 +259,7 @@ def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
 
 
 @router.post("/{session_id}/wizard/next")
+@serialised
 def next_step(session: SessionDep) -> dict[str, Any]:
     """Keep the current step's values (steps 5-7: the criterion's kept try) and go to the next step."""
     state = _walk(session)
@@ -249,6 +269,7 @@ def next_step(session: SessionDep) -> dict[str, Any]:
 
 
 @router.post("/{session_id}/wizard/back")
+@serialised
 def back_step(session: SessionDep) -> dict[str, Any]:
     """Go back one step (the values kept later stay recorded)."""
     state = _walk(session)
@@ -257,6 +278,7 @@ def back_step(session: SessionDep) -> dict[str, Any]:
 
 
 @router.post("/{session_id}/wizard/evaluate")
+@serialised
 def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[str, Any]:
     """Record the session's run (log since the last reset) as a try at the current step;
     the answer's ``tries`` list every try of the step with its metrics and verdict."""
@@ -276,6 +298,7 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
 
 
 @router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)
+@serialised
 def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
     """Write the walk's kept values as the preset ``name`` in the presets folder. A paper's
     preset is never replaced; one this wizard saved only with ``overwrite``."""

@@ -84,6 +84,7 @@ class Wizard {
     this.stepTitle = el("div", { class: "wizard-step-title", "data-testid": "wizard-step" });
     this.instruction = el("p", { class: "wizard-instruction", "data-testid": "wizard-instruction" });
     this.metMeans = el("p", { class: "muted small", "data-testid": "wizard-met-means" });
+    this.metDetails = el("details", { class: "wizard-met-details" }, el("summary", { class: "small", text: "What “met” means" }), this.metMeans);
     this.prescribedBtn = b("Use the paper's values", "wizard-prescribed", () => this.prescribed(), "small");
     this.evaluateBtn = b("Record this try", "wizard-evaluate", () => this.evaluate(), "small");
     this.backBtn = b("◀ Back", "wizard-back", () => this.move("back"));
@@ -111,7 +112,7 @@ class Wizard {
       this.stepList,
       this.stepTitle,
       this.instruction,
-      this.metMeans,
+      this.metDetails,
       el("div", { class: "buttons" }, this.prescribedBtn, this.evaluateBtn),
       this.readout,
       el("div", { class: "buttons wizard-nav" }, this.backBtn, this.nextBtn, this.endBtn),
@@ -217,13 +218,13 @@ class Wizard {
         ...view.steps.map((s) => {
           const chosen = view.chosen[String(s.number)];
           const cls = s.number === n ? "current" : chosen ? "done" : "";
-          return el("li", { class: cls, "data-step": String(s.number), text: `${s.number}. ${s.instruction}` });
+          return el("li", { class: cls, "data-step": String(s.number), text: s.instruction });
         }),
       );
       this.stepTitle.textContent = `Step ${n} of ${view.steps.length} · unlocks ${view.unlocked.map(short).join(", ")}`;
       this.stepTitle.dataset.step = String(n);
       this.instruction.textContent = view.step.instruction;
-      this.metMeans.textContent = `Met when: ${view.step.met_means}`;
+      this.metMeans.textContent = view.step.met_means;
       this.prescribedBtn.hidden = Object.keys(view.prescribed || {}).length === 0;
       this.backBtn.disabled = n <= 1;
       this.nextBtn.disabled = n >= view.steps.length;
