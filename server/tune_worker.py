@@ -12,6 +12,7 @@ import multiprocessing as mp
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -98,6 +99,7 @@ class TuneJob:
     error: str | None = None
     started: float = field(default_factory=time.time)
     finished: float | None = None
+    on_finish: Callable[[], None] | None = None  # called once the job has ended (on the reader thread)
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
@@ -131,6 +133,9 @@ class TuneJob:
             self.finished = time.time()
             if state == "done":
                 self.progress = {**self.progress, "fraction": 1.0, "message": "done"}
+        done, self.on_finish = self.on_finish, None  # drop the reference to the session
+        if done is not None:
+            done()
 
     def _read(self) -> None:
         while True:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import re
 import threading
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -41,14 +42,15 @@ PRESET_NAME = re.compile(r"^[a-z0-9][a-z0-9-]{0,40}$")
 WIZARD_MARK = "# written by the IWIP Lab tuning wizard"  # first line of a preset the wizard saved
 
 _lock = threading.Lock()
-_walks: dict[tuple[str, float], T.WizardState] = {}
-_jobs: dict[tuple[str, float], TuneJob] = {}
-_walk_locks: dict[tuple[str, float], threading.Lock] = {}
+# keyed by the Session object: a deleted session's walk goes with it, a new session of the same id starts afresh
+_walks: weakref.WeakKeyDictionary[Session, T.WizardState] = weakref.WeakKeyDictionary()
+_jobs: weakref.WeakKeyDictionary[Session, TuneJob] = weakref.WeakKeyDictionary()
+_walk_locks: weakref.WeakKeyDictionary[Session, threading.Lock] = weakref.WeakKeyDictionary()
 
 
-def _key(session: Session) -> tuple[str, float]:
-    """A session's identity: its id and creation time (a new session of the same id starts afresh)."""
-    return (session.id, session.created)
+def _key(session: Session) -> Session:
+    """The registries' key of a session: the session itself (weakly held)."""
+    return session
 
 
 def serialised(fn: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
@@ -378,6 +380,8 @@ def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str,
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
         job = TuneJob(preset, req.seed, req.budget, req.compare).start()
         _jobs[_key(session)] = job
+    remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
+    job.on_finish = remove
     return job.to_json()
 
 

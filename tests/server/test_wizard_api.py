@@ -212,3 +212,24 @@ def test_tune_for_me_runs_in_the_background_with_progress(client: TestClient) ->
     assert res["satisfactory"] is True and "[set]" in res["preset_toml"]
     advanced = client.get(f"/api/sessions/{sid}").json()["t"] - t0_sim
     assert advanced > 0.5 * wall  # the live run went on at about real time meanwhile
+
+
+def test_a_new_session_of_a_deleted_one_s_id_starts_afresh(client: TestClient) -> None:
+    sid = session(client, id="again")
+    wiz(client, sid, method="PUT")
+    wiz(client, sid, "next")
+    assert client.delete(f"/api/sessions/{sid}").status_code == 204
+    assert client.get(f"/api/sessions/{sid}/wizard").status_code == 404
+    assert session(client, id="again") == sid
+    assert wiz(client, sid, method="GET")["active"] is False
+
+
+def test_tune_can_be_cancelled(client: TestClient) -> None:
+    sid = session(client)
+    assert client.delete(f"/api/sessions/{sid}/tune").status_code == 409  # nothing to cancel
+    assert client.post(f"/api/sessions/{sid}/tune", json={"budget": "full"}).status_code == 202
+    assert wait_for(lambda: client.get(f"/api/sessions/{sid}/tune").json()["updates"] > 0, timeout=20)
+    assert client.delete(f"/api/sessions/{sid}/tune").status_code == 200
+    assert wait_for(lambda: client.get(f"/api/sessions/{sid}/tune").json()["state"] != "running", timeout=20)
+    job = client.get(f"/api/sessions/{sid}/tune").json()
+    assert job["state"] == "cancelled" and job["result"] is None and "cancelled at step" in job["error"]
