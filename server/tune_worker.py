@@ -1,79 +1,94 @@
-"""The automatic tuner as a background job: one spawned process per run, progress over a queue.
+"""The automatic tuner as a background job: one child process per run, progress as JSON lines.
 
 ``sim_core.autotune.autotune`` is CPU-bound (about 0.4-2 s of compute once the kernel is
-compiled), so it runs in a separate process started with the ``spawn`` context: the
-server's live loop keeps its thread and its GIL. A reader thread in the server turns the
-child's messages into the :class:`TuneJob`'s progress and result.
+compiled), so it runs in a separate Python process (``python -m server.tune_worker``, a
+fresh interpreter: nothing of the server's is inherited or re-imported): the server's live
+loop keeps its thread and its GIL. The child reads its arguments as one JSON line on
+stdin, writes one JSON line per message on stdout (``progress``, then ``done``,
+``cancelled`` or ``failed``) and stops before its next try when it reads ``cancel`` on
+stdin. A reader thread in the server turns those lines into the :class:`TuneJob`'s
+progress and result.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import queue
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import IO, Any
 
-_CTX = mp.get_context("spawn")
-POLL = 0.05  # s: the reader thread's queue timeout
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(preset: str, seed: int, budget: str, compare: bool, overrides: dict[str, Any], out: Any, stop: Any) -> None:
-    """The child process: run the tuner, send ``progress`` messages, then ``done`` or ``failed``."""
+def _send(kind: str, data: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps([kind, data]) + "\n")
+    sys.stdout.flush()
+
+
+def child() -> int:
+    """The child process: run the tuner on the arguments read from stdin, report on stdout."""
+    args = json.loads(sys.stdin.readline())
+    stop = threading.Event()
+
+    def watch() -> None:
+        for line in sys.stdin:
+            if line.strip() == "cancel":
+                stop.set()
+                return
+        stop.set()  # the server went away: stop too
+
+    threading.Thread(target=watch, daemon=True).start()
     try:
         from sim_core.autotune import Progress, TuneCancelledError, autotune
 
         def progress(p: Progress) -> None:
-            out.put(
-                (
-                    "progress",
-                    {"step": p.step, "tries": p.tries, "label": p.label, "fraction": p.fraction, "message": p.message},
-                )
+            _send(
+                "progress",
+                {"step": p.step, "tries": p.tries, "label": p.label, "fraction": p.fraction, "message": p.message},
             )
 
         try:
             result = autotune(
-                preset,
-                seed=seed,
-                budget=budget,
+                args["preset"],
+                seed=int(args["seed"]),
+                budget=str(args["budget"]),
                 progress=progress,
                 cancelled=stop.is_set,
-                compare=compare,
-                overrides=overrides or None,
+                compare=bool(args["compare"]),
+                overrides=args.get("overrides") or None,
             )
         except TuneCancelledError as exc:
-            out.put(("cancelled", {"message": str(exc)}))
-            return
+            _send("cancelled", {"message": str(exc)})
+            return 0
         report = result.to_json()
-        out.put(
-            (
-                "done",
-                {
-                    "tuned": report["tuned"],
-                    "preset_values": report["preset_values"],
-                    "satisfactory": result.satisfactory,
-                    "all_steps_met": result.all_met,
-                    "completed": result.completed,
-                    "steps": [
-                        {
-                            "number": s["number"],
-                            "met": s["met"],
-                            "kept": s["kept"],
-                            "note": s["note"],
-                            "tries": len(s["tries"]),
-                        }
-                        for s in report["steps"]
-                    ],
-                    "comparison": report["comparison"],
-                    "preset_toml": result.preset_toml(),
-                    "report_markdown": result.report_markdown(),
-                },
-            )
+        steps = [
+            {"number": s["number"], "met": s["met"], "kept": s["kept"], "note": s["note"], "tries": len(s["tries"])}
+            for s in report["steps"]
+        ]
+        _send(
+            "done",
+            {
+                "tuned": report["tuned"],
+                "preset_values": report["preset_values"],
+                "satisfactory": result.satisfactory,
+                "all_steps_met": result.all_met,
+                "completed": result.completed,
+                "steps": steps,
+                "comparison": report["comparison"],
+                "preset_toml": result.preset_toml(),
+                "report_markdown": result.report_markdown(),
+            },
         )
     except Exception as exc:  # reported to the client, not raised in a child nobody watches
-        out.put(("failed", {"message": f"{type(exc).__name__}: {exc}"}))
+        _send("failed", {"message": f"{type(exc).__name__}: {exc}"})
+    return 0
 
 
 @dataclass
@@ -81,8 +96,9 @@ class TuneJob:
     """One tuner run for one session: ``state`` is ``running``, ``done``, ``failed`` or ``cancelled``.
 
     ``progress``: the last report (``step`` 1-8, ``tries``, ``label``, ``fraction`` 0-1,
-    ``message``); ``result``: the tuned values, verdicts and the tuned preset's TOML once
-    ``done``; ``started``/``finished``: wall-clock times (s since the epoch).
+    ``message``); ``updates``: reports so far; ``result``: the tuned values, verdicts and
+    the tuned preset's TOML once ``done``; ``started``/``finished``: wall-clock times (s
+    since the epoch).
     """
 
     preset: str
@@ -103,20 +119,42 @@ class TuneJob:
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
-        self._queue: Any = _CTX.Queue()
-        self._stop: Any = _CTX.Event()
-        self._proc = _CTX.Process(
-            target=_run,
-            args=(self.preset, self.seed, self.budget, self.compare, dict(self.overrides), self._queue, self._stop),
-            daemon=True,
-            name="iwip-tune",
-        )
+        self._proc: subprocess.Popen[str] | None = None
+        self._stderr: IO[str] = tempfile.TemporaryFile(mode="w+", encoding="utf-8")  # closed by _read
 
     def start(self) -> TuneJob:
         """Start the child process and the reader thread."""
-        self._proc.start()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "server.tune_worker"],
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            text=True,
+        )
+        args = {
+            "preset": self.preset,
+            "seed": self.seed,
+            "budget": self.budget,
+            "compare": self.compare,
+            "overrides": self.overrides,
+        }
+        self._write(json.dumps(args))
         threading.Thread(target=self._read, daemon=True, name="iwip-tune-reader").start()
         return self
+
+    def _write(self, line: str) -> None:
+        stdin: IO[str] | None = self._proc.stdin if self._proc is not None else None
+        if stdin is None:
+            return
+        try:
+            stdin.write(line + "\n")
+            stdin.flush()
+        except (BrokenPipeError, ValueError, OSError):
+            pass  # the child has ended already
 
     @property
     def active(self) -> bool:
@@ -125,10 +163,13 @@ class TuneJob:
 
     def cancel(self) -> None:
         """Ask the tuner to stop before its next try (it answers ``cancelled``)."""
-        self._stop.set()
+        if self.active:
+            self._write("cancel")
 
     def _finish(self, state: str, result: dict[str, Any] | None = None, error: str | None = None) -> None:
         with self._lock:
+            if self.state != "running":
+                return
             self.state, self.result, self.error = state, result, error
             self.finished = time.time()
             if state == "done":
@@ -138,28 +179,31 @@ class TuneJob:
             done()
 
     def _read(self) -> None:
-        while True:
+        proc = self._proc
+        assert proc is not None and proc.stdout is not None
+        for line in proc.stdout:
             try:
-                kind, data = self._queue.get(timeout=POLL)
-            except queue.Empty:
-                if not self._proc.is_alive() and self._queue.empty():
-                    code = self._proc.exitcode
-                    self._finish("failed", error=f"the tuner's process ended (exit code {code}) without a result")
-                    return
-                continue
+                kind, data = json.loads(line)
+            except ValueError:
+                continue  # not one of ours (a library printing)
             if kind == "progress":
                 with self._lock:
                     self.progress = dict(data)
                     self.updates += 1
-                continue
-            if kind == "done":
+            elif kind == "done":
                 self._finish("done", result=dict(data))
             elif kind == "cancelled":
                 self._finish("cancelled", error=str(data["message"]))
             else:
                 self._finish("failed", error=str(data["message"]))
-            self._proc.join(timeout=5)
-            return
+        code = proc.wait()
+        self._stderr.seek(0)
+        err = self._stderr.read()[-2000:]
+        self._stderr.close()
+        self._finish("failed", error=f"the tuner's process ended (exit code {code}) without a result: {err}")
+        for pipe in (proc.stdin, proc.stdout):
+            if pipe is not None:
+                pipe.close()
 
     def to_json(self) -> dict[str, Any]:
         """The job's JSON view (``GET /api/sessions/{id}/tune``)."""
@@ -177,3 +221,7 @@ class TuneJob:
                 "started": self.started,
                 "finished": self.finished,
             }
+
+
+if __name__ == "__main__":
+    sys.exit(child())
