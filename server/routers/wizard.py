@@ -5,7 +5,7 @@ step, every try) lives on the server, one per session, so it survives a page rel
 two sessions tune independently. The live readout judges the session's own run (its log
 since the last reset and its configuration) by the current step's criterion; ``evaluate``
 records that run as a try, so that steps 5-7 show the trend of settling time, ISE and
-chattering over the tries. "Tune for me" runs ``sim_core.autotune`` in a spawned process
+chattering over the tries. "Tune for me" runs ``sim_core.autotune`` in a child process
 (``server/tune_worker.py``) so the live loop never stalls.
 
 Times in s, angles in rad, torques in N m (see ``docs/api.md``).
