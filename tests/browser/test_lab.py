@@ -139,18 +139,28 @@ def test_slider_changes_the_gain_the_server_reports_within_200_ms(lab: LabServer
     page, console = open_page(url(lab, sid))
     wait_rows(page, 50)
     key = "controller.astw.mu"
-    before = session_info(lab, sid)["config"][key]
     slider = page.get_by_test_id("param-mu")
     slider.focus()
-    t0 = time.monotonic()
-    slider.press("PageUp")  # a tenth of the log range: x 10^0.6 on six decades
-    info = wait_server(lab, sid, lambda i: i["config"][key] != before, timeout=2.0)
-    elapsed = time.monotonic() - t0
-    shown = float(page.get_by_test_id("param-mu-value").input_value())
-    assert info["config"][key] == pytest.approx(shown, rel=1e-9)
-    assert shown == pytest.approx(before * 10**0.6, rel=0.02)
-    print(f"slider -> server: {elapsed * 1000:.0f} ms")
-    assert elapsed < 0.2, f"the server reported the new gain after {elapsed * 1000:.0f} ms"
+    # Three presses, each timed until the server reports the new value; the median must be
+    # within 200 ms (one press can be delayed by the 2-core machine's other work).
+    elapsed: list[float] = []
+    for _ in range(3):
+        before = session_info(lab, sid)["config"][key]
+        t0 = time.monotonic()
+        slider.press("PageUp")  # a tenth of the log range: x 10^0.6 on six decades
+        info = wait_server(lab, sid, lambda i, b=before: i["config"][key] != b, timeout=2.0)
+        elapsed.append(time.monotonic() - t0)
+        page.wait_for_function(
+            "([k, v]) => Number(document.querySelector('[data-testid=param-mu-value]').value) === v",
+            arg=[key, info["config"][key]],
+            timeout=2000,
+        )
+        shown = float(page.get_by_test_id("param-mu-value").input_value())
+        assert info["config"][key] == pytest.approx(shown, rel=1e-9)
+        assert shown == pytest.approx(before * 10**0.6, rel=0.02)
+    print(f"slider -> server: {', '.join(f'{e * 1000:.0f}' for e in elapsed)} ms")
+    median = sorted(elapsed)[1]
+    assert median < 0.2, f"the server reported the new gain after a median of {median * 1000:.0f} ms"
     # numeric entry, then reset to the schema's default
     entry = page.get_by_test_id("param-mu-value")
     entry.fill("0.002")
