@@ -107,7 +107,8 @@ export class Patcher {
   }
 }
 
-function el(tag, attrs = {}, ...kids) {
+/** Create an element with attributes (`class`, `text`, `data-*`, properties) and children. */
+export function el(tag, attrs = {}, ...kids) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
     if (k === "class") e.className = v;

@@ -7,27 +7,13 @@
 // on the session's running simulation, refreshed every second.
 
 import { api, ApiError, sessionPath } from "./api.js";
-import { fmt } from "./params.js";
+import { el, fmt, shortName } from "./params.js";
 
 const POLL_MS = 1000; // live readout refresh
 const TUNE_POLL_MS = 250; // tuner progress refresh
 const NAME_RE = /^[a-z0-9][a-z0-9-]{0,40}$/;
 
-function el(tag, attrs = {}, ...kids) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "class") e.className = v;
-    else if (k === "text") e.textContent = v;
-    else if (k.startsWith("data-")) e.setAttribute(k, v);
-    else e[k] = v;
-  }
-  e.append(...kids);
-  return e;
-}
-
-function short(key) {
-  return key.split(".").pop();
-}
+const short = shortName;
 
 function num(v) {
   if (v === null || v === undefined) return "–";
