@@ -1,0 +1,199 @@
+"""Compare controllers: run several controllers headless on the same scenario and push.
+
+``POST /api/compare`` runs each controller on one preset (or a live session's current
+configuration), for ``duration`` s of simulated time, with the same optional push, and
+answers each one's metrics (``sim_core.metrics.compute`` over the whole run) and a trace
+decimated for the response only (min/max preserving, at most ``MAX_POINTS`` points per
+series; the metrics are computed from the full-rate log). The runs are headless (about
+10^4 x real time) and happen in FastAPI's thread pool, so the event loop and the live
+sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under an
+id, so a session's 3D view can show them as ghost pendulums (``server/ghosts.py``).
+
+Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from collections import OrderedDict
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim_core import CONTROLLERS, ConfigError, Simulation
+from sim_core import layout as Lo
+from sim_core import metrics as M
+from sim_core.config import to_json
+from sim_core.presets import PresetError, load_preset
+
+from ..deps import ManagerDep
+from ..errors import SessionError
+from ..validation import _preset_name, config_error, parse_params, validation_error
+
+router = APIRouter(prefix="/api", tags=["compare"])
+
+MAX_CONTROLLERS = 6
+MAX_DURATION = 120.0  # s of simulated time per controller
+MAX_POINTS = 2000  # points per series in the response
+KEEP = 32  # results kept for the ghosts
+TRACE = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "sigma")
+
+_lock = threading.Lock()
+_results: OrderedDict[str, dict[str, Any]] = OrderedDict()
+_ids = itertools.count(1)
+
+
+class PushSpec(BaseModel):
+    """The punctual push of every run: at ``t`` s, peak ``force`` N, for ``duration`` s."""
+
+    model_config = ConfigDict(extra="forbid")
+    t: float = Field(..., ge=0.0, allow_inf_nan=False, description="time of the push, s")
+    force: float | None = Field(default=None, ge=-1e4, le=1e4, allow_inf_nan=False, description="peak force, N")
+    duration: float | None = Field(default=None, ge=1e-4, le=5.0, allow_inf_nan=False, description="contact, s")
+
+
+class CompareRequest(BaseModel):
+    """``POST /api/compare``: the scenario and the controllers to run on it."""
+
+    model_config = ConfigDict(extra="forbid")
+    preset: str | None = Field(default=None, description="preset (GET /api/presets); default: the session's")
+    session: str | None = Field(default=None, description="start from this live session's current configuration")
+    controllers: Annotated[list[str], Field(min_length=1, max_length=MAX_CONTROLLERS)]
+    duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION, allow_inf_nan=False, description="s per run")
+    push: PushSpec | None = None
+    params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
+
+    @field_validator("preset")
+    @classmethod
+    def _preset(cls, v: str | None) -> str | None:
+        return _preset_name(v)
+
+    @field_validator("controllers")
+    @classmethod
+    def _controllers(cls, v: list[str]) -> list[str]:
+        for name in v:
+            if name not in CONTROLLERS:
+                raise ValueError(f"unknown controller {name!r}; expected some of {list(CONTROLLERS)}")
+        if len(set(v)) != len(v):
+            raise ValueError("each controller at most once")
+        return v
+
+
+def decimate(t: np.ndarray, ys: dict[str, np.ndarray], max_points: int = MAX_POINTS) -> dict[str, list[float]]:
+    """At most ``max_points`` points per series, keeping every bucket's min and max.
+
+    The rows are cut into ``max_points // 2`` buckets of consecutive samples; each bucket
+    gives two points at its first and last time, carrying each series' min and max in the
+    order they occur (so peaks survive; a point's time is off by at most one bucket). The
+    last sample is kept as is. Fewer rows than ``max_points``: returned unchanged.
+    """
+    n = len(t)
+    if n <= max_points:
+        return {"t": t.tolist(), **{k: y.tolist() for k, y in ys.items()}}
+    nb = (max_points - 1) // 2
+    edges = np.linspace(0, n - 1, nb + 1).astype(int)  # buckets [edges[i], edges[i+1])
+    starts, ends = edges[:-1], edges[1:]
+    tt = np.empty(2 * nb + 1)
+    tt[0:-1:2], tt[1:-1:2], tt[-1] = t[starts], t[ends - 1], t[-1]
+    out: dict[str, list[float]] = {"t": tt.tolist()}
+    for key, y in ys.items():
+        lo = np.minimum.reduceat(y[: n - 1], starts)
+        hi = np.maximum.reduceat(y[: n - 1], starts)
+        # index of the first occurrence of each bucket's min and max
+        first_lo = np.array([s + int(np.argmin(y[s:e])) for s, e in zip(starts, ends, strict=True)])
+        first_hi = np.array([s + int(np.argmax(y[s:e])) for s, e in zip(starts, ends, strict=True)])
+        lo_first = first_lo <= first_hi
+        v = np.empty(2 * nb + 1)
+        v[0:-1:2] = np.where(lo_first, lo, hi)
+        v[1:-1:2] = np.where(lo_first, hi, lo)
+        v[-1] = y[-1]
+        out[key] = v.tolist()
+    return out
+
+
+def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
+    """(preset, overrides) of the scenario: the session's configuration or the preset's."""
+    if req.session is not None:
+        session = manager.get(req.session)
+        if req.preset is not None and req.preset != session.sim.preset:
+            raise validation_error(
+                [{"loc": ("preset",), "msg": "differs from the session's preset", "type": "value_error"}]
+            )
+        with session.lock:
+            cfg = {**session.sim.config, **session.sim.pending}
+            preset = session.sim.preset
+        return str(preset), dict(cfg)
+    if req.preset is None:
+        raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
+    try:
+        return req.preset, dict(load_preset(req.preset).overrides)
+    except PresetError as exc:
+        raise config_error(ConfigError("preset", exc.message)) from None
+
+
+def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) -> dict[str, Any]:
+    """Run ``controller`` headless for ``duration`` s; its metrics and decimated trace."""
+    sim = Simulation({**cfg, "controller.name": controller}, preset=preset)
+    sim.run(duration)
+    log = sim.log
+    metrics = to_json(M.compute(log, sim.dt))
+    cols = {k: np.asarray(log[:, Lo.COLUMNS.index(k)], dtype=float) for k in TRACE}
+    return {
+        "controller": controller,
+        "metrics": metrics,
+        "samples": len(log),
+        "dt": sim.dt,
+        "diverged": sim.diverged,
+        "trace": decimate(cols["t"], {k: v for k, v in cols.items() if k != "t"}),
+    }
+
+
+@router.post("/compare")
+def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
+    """Run each controller on the same scenario and push; metrics and decimated traces.
+
+    A sync endpoint: FastAPI runs it in its thread pool (the live loop goes on).
+    """
+    preset, cfg = _base_config(req, manager)
+    if req.params:
+        cfg.update(parse_params(req.params, ("body", "params")))
+    if req.push is not None:
+        cfg["push.t"] = req.push.t
+        if req.push.force is not None:
+            cfg["push.force"] = req.push.force
+        if req.push.duration is not None:
+            cfg["push.duration"] = req.push.duration
+    runs = []
+    for name in req.controllers:
+        try:
+            runs.append(run_one(preset, cfg, name, req.duration))
+        except ConfigError as exc:
+            raise config_error(exc, ("body", "params")) from None
+    with _lock:
+        rid = f"c{next(_ids)}"
+        result = {
+            "id": rid,
+            "preset": preset,
+            "duration": req.duration,
+            "max_points": MAX_POINTS,
+            "push": req.push.model_dump() if req.push else None,
+            "runs": runs,
+        }
+        _results[rid] = result
+        while len(_results) > KEEP:
+            _results.popitem(last=False)
+    return result
+
+
+def get_result(rid: str) -> dict[str, Any]:
+    """A kept compare result by id (409-style SessionError with 404 if gone)."""
+    with _lock:
+        result = _results.get(rid)
+    if result is None:
+        err = SessionError(f"unknown compare result {rid!r} (only the newest {KEEP} are kept)")
+        err.status_code = 404
+        raise err
+    return result

@@ -1,0 +1,146 @@
+"""``POST /api/compare``: headless runs of several controllers on one scenario and push."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.routers.compare import MAX_POINTS, decimate
+from sim_core import Simulation
+from sim_core import metrics as M
+from sim_core.presets import load_preset
+
+from .helpers import LiveServer
+
+PRESET = "sim-s1-case1"
+PUSH = {"t": 2.0, "force": 6.0, "duration": 0.03}
+
+
+def _headless_metrics(preset: str, controller: str, duration: float, push: dict[str, float]) -> dict[str, Any]:
+    cfg = {
+        **load_preset(preset).overrides,
+        "controller.name": controller,
+        "push.t": push["t"],
+        "push.force": push["force"],
+        "push.duration": push["duration"],
+    }
+    sim = Simulation(cfg, preset=preset)
+    sim.run(duration)
+    return M.compute(sim.log, sim.dt)
+
+
+def _close(a: Any, b: Any) -> bool:
+    if isinstance(b, float) and not math.isfinite(b):
+        return a is None
+    if isinstance(b, float):
+        return isinstance(a, float) and a == pytest.approx(b, rel=1e-12, abs=1e-15)
+    return bool(a == b)
+
+
+def test_metrics_equal_an_independent_headless_run(client: TestClient) -> None:
+    body = {"preset": PRESET, "controllers": ["smc", "astw"], "duration": 8.0, "push": PUSH}
+    r = client.post("/api/compare", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert [run["controller"] for run in out["runs"]] == ["smc", "astw"]
+    for run in out["runs"]:
+        ref = _headless_metrics(PRESET, run["controller"], 8.0, PUSH)
+        assert set(run["metrics"]) == set(ref)
+        for key, value in ref.items():
+            assert _close(run["metrics"][key], value), (run["controller"], key, run["metrics"][key], value)
+        trace = run["trace"]
+        assert run["samples"] > MAX_POINTS  # so it was decimated
+        assert all(len(trace[k]) == len(trace["t"]) <= MAX_POINTS for k in trace)
+        # min/max preserving: the peak |tau| of the trace is the metric's
+        assert max(abs(v) for v in trace["tau"]) == pytest.approx(ref["peak_tau"], rel=1e-12)
+        assert abs(trace["t"][-1] - ref["t1"]) <= 1.01 * run["dt"]
+    # the two controllers really differ
+    assert out["runs"][0]["metrics"]["ise"] != out["runs"][1]["metrics"]["ise"]
+
+
+def test_decimate_keeps_extremes_and_order() -> None:
+    t = np.arange(10_000) * 0.001
+    y = np.sin(t * 7.0)
+    y[4321] = 5.0
+    y[777] = -4.0
+    out = decimate(t, {"y": y}, max_points=101)
+    assert len(out["t"]) <= 101 and len(out["y"]) == len(out["t"])
+    assert max(out["y"]) == 5.0 and min(out["y"]) == -4.0
+    assert all(a <= b for a, b in zip(out["t"], out["t"][1:], strict=False))
+    small = decimate(t[:50], {"y": y[:50]}, max_points=101)
+    assert small["y"] == y[:50].tolist()
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"preset": PRESET, "controllers": ["smc", "nope"]}, "controllers"),
+        ({"preset": PRESET, "controllers": ["smc"] * 2}, "controllers"),
+        ({"preset": PRESET, "controllers": ["smc", "stw", "rise", "astw", "lqr", "none", "smc"]}, "controllers"),
+        ({"preset": PRESET, "controllers": []}, "controllers"),
+        ({"preset": PRESET, "controllers": ["smc"], "duration": 121}, "duration"),
+        ({"preset": PRESET, "controllers": ["smc"], "duration": -1}, "duration"),
+        ({"preset": "no-such", "controllers": ["smc"]}, "preset"),
+        ({"controllers": ["smc"]}, "preset"),
+        ({"preset": PRESET, "controllers": ["smc"], "push": {"t": 1, "force": 1e6}}, "force"),
+        ({"preset": PRESET, "controllers": ["smc"], "params": {"plant.nope": 1}}, "plant.nope"),
+        ({"preset": PRESET, "controllers": ["smc"], "bogus": 1}, "bogus"),
+    ],
+)
+def test_bad_input_is_4xx_naming_the_field(client: TestClient, body: dict[str, Any], field: str) -> None:
+    r = client.post("/api/compare", json=body)
+    assert 400 <= r.status_code < 500, r.text
+    assert field in str(r.json()["detail"])
+
+
+def test_unknown_session_is_404(client: TestClient) -> None:
+    r = client.post("/api/compare", json={"session": "nobody", "controllers": ["smc"]})
+    assert r.status_code == 404 and "nobody" in r.text
+
+
+def test_from_a_session_uses_its_configuration(client: TestClient) -> None:
+    client.patch("/api/sessions/default/params", json={"controller.smc.alpha1": 0.2}).raise_for_status()
+    r = client.post("/api/compare", json={"session": "default", "controllers": ["smc"], "duration": 3.0})
+    assert r.status_code == 200, r.text
+    cfg = {**load_preset(PRESET).overrides, "controller.name": "smc", "controller.smc.alpha1": 0.2}
+    sim = Simulation(cfg, preset=PRESET)
+    sim.run(3.0)
+    assert r.json()["runs"][0]["metrics"]["ise"] == pytest.approx(M.compute(sim.log, sim.dt)["ise"], rel=1e-12)
+
+
+def test_a_live_session_keeps_running_during_a_compare(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server()
+    with httpx.Client(base_url=srv.http, timeout=30) as http:
+        http.post("/api/sessions/default/control", json={"action": "start"}).raise_for_status()
+        session = srv.manager.get("default")
+        done = threading.Event()
+        seen: list[float] = []
+
+        def watch() -> None:
+            while not done.is_set():
+                seen.append(session.sim.t)
+                time.sleep(0.02)
+
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+        t0 = time.monotonic()
+        r = http.post(
+            "/api/compare", json={"session": "default", "controllers": ["smc", "stw", "rise", "astw"], "duration": 30}
+        )
+        elapsed = time.monotonic() - t0
+        done.set()
+        watcher.join()
+        assert r.status_code == 200, r.text
+        assert len(r.json()["runs"]) == 4
+        # the live session advanced while the compare ran (about real time)
+        assert seen[-1] - seen[0] > 0.3 * elapsed
+        health = http.get("/api/health")
+        assert health.status_code == 200
