@@ -41,6 +41,8 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
+from . import ghosts
+
 # Colours (RGB 0-255).
 BASE = (73, 80, 87)
 STEEL = (173, 181, 189)
@@ -720,6 +722,7 @@ class SceneManager:
         with self._lock:
             self._views.pop(client.client_id, None)
             self._session_of.pop(client.client_id, None)
+        ghosts.forget(client.client_id)
 
     # display --------------------------------------------------------------------------
     def _read(self, session: str) -> SceneInput | None:
@@ -767,6 +770,7 @@ class SceneManager:
                         continue  # disconnected during this frame
                 try:
                     v.apply(geom, pose, now)
+                    ghosts.draw(v.client, session, geom, now)  # compare runs, faint, beside it
                 except Exception as exc:
                     print(f"iwip scene: client {v.client.client_id} update failed: {exc!r}")
         for session in list(self._tracks):

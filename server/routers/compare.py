@@ -29,7 +29,8 @@ from sim_core import metrics as M
 from sim_core.config import to_json
 from sim_core.presets import PresetError, load_preset
 
-from ..deps import ManagerDep
+from .. import ghosts
+from ..deps import ManagerDep, SessionDep
 from ..errors import SessionError
 from ..validation import _preset_name, config_error, parse_params, validation_error
 
@@ -197,3 +198,31 @@ def get_result(rid: str) -> dict[str, Any]:
         err.status_code = 404
         raise err
     return result
+
+
+class GhostsRequest(BaseModel):
+    """``POST /api/sessions/{id}/ghosts``: show a compare result's runs as ghost pendulums."""
+
+    model_config = ConfigDict(extra="forbid")
+    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer")
+
+
+@router.post("/sessions/{session_id}/ghosts")
+def set_ghosts(req: GhostsRequest, session: SessionDep) -> dict[str, Any]:
+    """Every 3D view of the session draws the result's runs faintly beside the live pendulum,
+    looping over the compare's duration from now (404 if the result is not kept)."""
+    ghosts.set_ghosts(session.id, get_result(req.result))
+    return ghosts.status(session.id)
+
+
+@router.get("/sessions/{session_id}/ghosts")
+def get_ghosts(session: SessionDep) -> dict[str, Any]:
+    """The session's ghosts: result id (None: none), controllers, loop duration s, frames drawn."""
+    return ghosts.status(session.id)
+
+
+@router.delete("/sessions/{session_id}/ghosts")
+def delete_ghosts(session: SessionDep) -> dict[str, Any]:
+    """Remove the session's ghosts (idempotent)."""
+    ghosts.clear_ghosts(session.id)
+    return ghosts.status(session.id)

@@ -144,3 +144,38 @@ def test_a_live_session_keeps_running_during_a_compare(live_server: Callable[...
         assert seen[-1] - seen[0] > 0.3 * elapsed
         health = http.get("/api/health")
         assert health.status_code == 200
+
+
+def test_ghosts_set_read_and_clear(client: TestClient) -> None:
+    r = client.post("/api/compare", json={"preset": PRESET, "controllers": ["smc", "stw"], "duration": 2.0})
+    rid = r.json()["id"]
+    assert client.get("/api/sessions/default/ghosts").json()["result"] is None
+    g = client.post("/api/sessions/default/ghosts", json={"result": rid})
+    assert g.status_code == 200, g.text
+    assert g.json()["result"] == rid and g.json()["controllers"] == ["smc", "stw"]
+    assert g.json()["duration"] == 2.0
+    assert client.get("/api/sessions/default/ghosts").json()["result"] == rid
+    bad = client.post("/api/sessions/default/ghosts", json={"result": "c999999"})
+    assert bad.status_code == 404 and "c999999" in bad.text
+    assert client.post("/api/sessions/nobody/ghosts", json={"result": rid}).status_code == 404
+    assert client.delete("/api/sessions/default/ghosts").json()["result"] is None
+    assert client.get("/api/sessions/default/ghosts").json()["result"] is None
+
+
+def test_ghost_pose_follows_the_trace_in_a_loop() -> None:
+    from server import ghosts
+
+    result = {
+        "id": "cx",
+        "duration": 2.0,
+        "runs": [
+            {"controller": "smc", "trace": {"t": [0.0, 1.0, 2.0], "theta1": [0.0, 1.0, 0.0], "theta2": [0, 2, 4]}}
+        ],
+    }
+    gs = ghosts.set_ghosts("unit-test", result)
+    try:
+        t, states = gs.at(gs.started + 2.5)  # 0.5 s into the second loop
+        assert t == pytest.approx(0.5)
+        assert states == [(pytest.approx(0.5), pytest.approx(1.0))]
+    finally:
+        assert ghosts.clear_ghosts("unit-test")
