@@ -5,6 +5,7 @@ import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { initCompare } from "./compare.js";
 import { initWizard } from "./wizard.js";
 
 const $ = (id) => document.getElementById(id);
@@ -453,6 +454,7 @@ async function main() {
   requestAnimationFrame(frame);
   document.body.dataset.ready = "1";
   initWizard(lab);
+  initCompare(lab);
 }
 
 main().catch((err) => {
