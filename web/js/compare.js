@@ -36,8 +36,8 @@ class Overlay {
     const width = Math.max(240, this.body.clientWidth || 300);
     const opts = {
       width,
-      height: 180,
-      legend: { show: true },
+      height: 150,
+      legend: { show: false }, // the metrics table's coloured names are the legend
       scales: { x: { time: false } },
       axes: [{ label: "t [s]" }, {}],
       series: [{ label: "t" }, ...runs.map((r, i) => ({ label: r.controller, stroke: COLOURS[i % COLOURS.length], width: 1.5 }))],
@@ -146,7 +146,7 @@ class Compare {
   show(result) {
     this.theta1.show(result.runs, "theta1");
     this.tau.show(result.runs, "tau");
-    const head = el("tr", {}, el("th", { text: "controller" }), ...METRICS.map(([, label, unit]) => el("th", { text: `${label} [${unit}]` })));
+    const head = el("tr", {}, el("th", { text: "run" }), ...METRICS.map(([, label, unit]) => el("th", { text: label, title: `${label} [${unit}]` })));
     const rows = result.runs.map((r, i) => {
       const cells = METRICS.map(([key]) => {
         const v = r.metrics[key];
