@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi.exceptions import RequestValidationError
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -164,6 +165,11 @@ def _controller_name(value: str | None) -> str | None:
     return value
 
 
+PresetName = Annotated[str | None, AfterValidator(_preset_name)]
+"""A preset's name, or None; an unknown one is a validation error naming the field."""
+ControllerName = Annotated[str | None, AfterValidator(_controller_name)]
+"""A controller's name, or None; an unknown one is a validation error naming the field."""
+
 Speed = Annotated[
     float,
     Field(ge=MIN_SPEED, le=MAX_SPEED, allow_inf_nan=False, description="speed factor (simulated s per wall-clock s)"),
@@ -177,21 +183,11 @@ class ControlRequest(BaseModel):
 
     action: Literal["start", "pause", "reset", "step"]
     speed: Speed | None = None
-    preset: str | None = Field(default=None, description="load this preset (restarts the log)")
-    controller: str | None = Field(default=None, description="switch to this controller (restarts the log)")
+    preset: PresetName = Field(default=None, description="load this preset (restarts the log)")
+    controller: ControllerName = Field(default=None, description="switch to this controller (restarts the log)")
     steps: int | None = Field(
         None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
     )
-
-    @field_validator("preset")
-    @classmethod
-    def _preset(cls, v: str | None) -> str | None:
-        return _preset_name(v)
-
-    @field_validator("controller")
-    @classmethod
-    def _controller(cls, v: str | None) -> str | None:
-        return _controller_name(v)
 
     @field_validator("steps")
     @classmethod
@@ -225,21 +221,11 @@ class CreateSessionRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     id: str | None = Field(default=None, description="session id (letters, digits, '-', '_'; generated if absent)")
-    preset: str | None = Field(default=None, description="preset name (default: the server's default preset)")
-    controller: str | None = Field(default=None, description="controller name (overrides the preset's)")
+    preset: PresetName = Field(default=None, description="preset name (default: the server's default preset)")
+    controller: ControllerName = Field(default=None, description="controller name (overrides the preset's)")
     params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
     start: bool = Field(default=False, description="start running at once")
     speed: Speed = 1.0
-
-    @field_validator("preset")
-    @classmethod
-    def _preset(cls, v: str | None) -> str | None:
-        return _preset_name(v)
-
-    @field_validator("controller")
-    @classmethod
-    def _controller(cls, v: str | None) -> str | None:
-        return _controller_name(v)
 
     @field_validator("id")
     @classmethod
