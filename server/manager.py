@@ -139,11 +139,11 @@ class SessionManager:
         return remove
 
     def reap(self) -> list[str]:
-        """Delete sessions idle (no client, no request) for ``idle_timeout``; the default one is paused instead."""
+        """Delete sessions idle (no reading client, no request) for ``idle_timeout``; the default one is paused instead."""
         now = self._clock()
         gone = []
         for session in self.sessions():
-            if session.subscribers or now - session.last_active < self.settings.idle_timeout:
+            if session.has_live_client() or now - session.last_active < self.settings.idle_timeout:
                 continue
             if session.id == DEFAULT_ID:
                 session.pause(f"paused after {self.settings.idle_timeout:g} s without clients or requests")

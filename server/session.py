@@ -29,7 +29,8 @@ from .errors import SessionError
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
 from .settings import Settings
-from .stream import Batch, Close, Subscriber, dumps
+from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
+from .stream_view import StreamView
 
 log = logging.getLogger("iwip.server")
 
@@ -48,6 +49,7 @@ class History:
     rows: np.ndarray
     events: list[dict[str, Any]]
     status: dict[str, Any]
+    dt: float = 1.0  # control period, s
 
     def batches(self, chunk: int) -> Iterator[Batch]:
         """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""
@@ -60,7 +62,7 @@ class History:
             end_step = self.first_step + b
             evs = [e for e in pending if last or int(e["step"]) < end_step]
             pending = pending[len(evs) :]
-            yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status)
+            yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
 
 
 class Session:
@@ -385,7 +387,9 @@ class Session:
         if not force and k == self._published and not events:
             return
         if self.subscribers:
-            batch = Batch.build(self._published, self.sim.log[self._published : k], events, self.status())
+            batch = Batch.build(
+                self._published, self.sim.log[self._published : k], events, self.status(), dt=self.sim.dt
+            )
             for sub in list(self.subscribers):
                 sub.offer(batch)
         self._published = k
@@ -393,10 +397,12 @@ class Session:
         self._dirty = False
 
     # ------------------------------------------------------------------ clients
-    def subscribe(self, loop: asyncio.AbstractEventLoop, history: bool) -> tuple[Subscriber, str, History | None]:
+    def subscribe(
+        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
+    ) -> tuple[Subscriber, str, History | None]:
         """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
         with self.lock:
-            sub = Subscriber(self.settings.client_queue, loop)
+            sub = Subscriber(self.settings.client_queue, loop, view=view, clock=self._clock)
             self.subscribers.add(sub)
             self.touch()
             self._dirty = True
@@ -410,22 +416,35 @@ class Session:
                     "dt": self.sim.dt,
                     "status": status,
                     "config": to_json(self.sim.config),
+                    **view.hello_fields(),
                 }
             )
             past: History | None = None
             if history:
                 first = max(0, self._published - self.settings.history_rows)
                 past = History(
-                    first, self.sim.log[first : self._published], list(self._events[: self._events_published]), status
+                    first,
+                    self.sim.log[first : self._published],
+                    list(self._events[: self._events_published]),
+                    status,
+                    dt=self.sim.dt,
                 )
             return sub, hello, past
 
     def unsubscribe(self, sub: Subscriber) -> None:
-        """Forget a client."""
+        """Forget a client (a stalled one was last active when it stopped reading)."""
         with self.lock:
             self.subscribers.discard(sub)
-            self.touch()
+            if sub.stalled_for() > 0:
+                self.last_active = max(self.last_active, sub.last_progress)
+            else:
+                self.touch()
             self._dirty = True
+
+    def has_live_client(self) -> bool:
+        """True if a stream client is reading (stalled ones do not count: ``stalled_client_timeout``)."""
+        timeout = self.settings.stalled_client_timeout
+        return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
 
     def close(self, reason: str, code: int = WS_GONE) -> None:
         """Close every client's stream (the session is going away)."""

@@ -51,6 +51,12 @@ class Settings(BaseSettings):
     client_queue: int = Field(
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"
     )
+    stalled_client_timeout: float = Field(
+        default=10.0,
+        gt=0,
+        le=3600,
+        description="a client whose queue stays full with nothing sent for this long is dropped (close 4408), s",
+    )
     history_rows: int = Field(default=120_000, ge=0, description="most rows sent to a client that asks ?history=1")
     history_chunk: int = Field(default=2_000, ge=1, description="rows per batch when sending history")
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")

@@ -1,10 +1,13 @@
 """The stream's frames and each client's bounded queue.
 
-A batch is encoded once per session (its rows, events and status as JSON text) and shared
-by every client; only ``seq`` and ``missed`` are added per client. Each client has its own
-:class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
+A batch holds a session's new rows, events and status; it is encoded once per stream view
+(columns, decimation, format: ``server/stream_view.py``) on first use and shared by every
+client with that view; only ``seq`` and ``missed`` are added per client. Each client has its
+own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
-or stalled client never slows the loop or the other clients. Message format: ``docs/api.md``.
+or stalled client never slows the loop or the other clients. A client whose queue stays
+full with no frame sent for ``stalled_client_timeout`` s is *stalled* (:meth:`Subscriber.stalled_for`):
+its stream is dropped and it keeps no session alive. Message format: ``docs/api.md``.
 """
 
 from __future__ import annotations
@@ -13,12 +16,15 @@ import asyncio
 import json
 import math
 import threading
+import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from .stream_view import StreamView, binary_frame, kept_rows, stamp
 
 
 def dumps(obj: Any) -> str:
@@ -48,19 +54,84 @@ def rows_json(rows: np.ndarray) -> str:
     return text
 
 
-@dataclass(frozen=True)
-class Batch:
-    """One batch of a session's stream: rows from ``first_step`` on, pre-encoded."""
+FULL_VIEW = StreamView()
 
-    first_step: int
+
+@dataclass(frozen=True)
+class Encoded:
+    """A batch as one view sends it: ``n_rows`` rows kept with ``stride``, ``body`` without the per-client part."""
+
     n_rows: int
-    body: str  # the frame's JSON members except "seq" and "missed", without braces
+    stride: int
+    body: str | bytes  # JSON: the frame's members except "seq" and "missed", without braces; binary: the frame
+
+
+class Batch:
+    """One batch of a session's stream: log rows ``first_step ... first_step + steps - 1`` with
+    their events and the status, encoded per view on first use (thread-safe)."""
+
+    def __init__(
+        self, first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], dt: float
+    ) -> None:
+        self.first_step = first_step
+        self.steps = int(rows.shape[0])
+        self.dt = dt
+        self._rows = rows  # never written again (the log only grows; a reset makes a new one)
+        self._events = list(events)
+        self._status = status
+        self._lock = threading.Lock()
+        self._meta: tuple[str, str] | None = None
+        self._encoded: dict[tuple[tuple[int, ...], int, str, str], Encoded] = {}
+
+    @property
+    def n_rows(self) -> int:
+        """Control steps (log rows) the batch covers (what a client misses if it is dropped)."""
+        return self.steps
 
     @staticmethod
-    def build(first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any]) -> Batch:
-        """Encode a batch of ``rows`` (n x columns) with its ``events`` and ``status``."""
-        body = f'"type":"batch","first_step":{first_step},"rows":{rows_json(rows)},"events":{dumps(list(events))},"status":{dumps(status)}'
-        return Batch(first_step, int(rows.shape[0]), body)
+    def build(
+        first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], dt: float = 1.0
+    ) -> Batch:
+        """A batch of ``rows`` (n x columns) from step ``first_step``, with ``events`` and ``status``; dt in s."""
+        return Batch(first_step, rows, events, status, dt)
+
+    @property
+    def body(self) -> str:
+        """The full-rate JSON body (every column, every row)."""
+        body = self.encode(FULL_VIEW).body
+        assert isinstance(body, str)
+        return body
+
+    def _events_status(self) -> tuple[str, str]:
+        if self._meta is None:
+            self._meta = (dumps(self._events), dumps(self._status))
+        return self._meta
+
+    def encode(self, view: StreamView) -> Encoded:
+        """This batch as ``view`` sends it (made once per view key, then shared)."""
+        key = view.cache_key(self.dt)
+        with self._lock:
+            done = self._encoded.get(key)
+            if done is not None:
+                return done
+            stride = key[1]
+            idx = kept_rows(self.first_step, self.steps, stride)
+            values = self._rows if stride == 1 else self._rows[idx]
+            if view.column_ids != FULL_VIEW.column_ids:
+                values = values[:, list(view.column_ids)]
+            events, status = self._events_status()
+            body: str | bytes
+            if view.fmt == "binary":
+                meta = f'{{"events":{events},"status":{status}}}'.encode()
+                body = binary_frame(self.first_step, self.steps, stride, values, view.column_ids, view.dtype, meta)
+            else:
+                body = (
+                    f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
+                    f'"rows":{rows_json(values)},"events":{events},"status":{status}'
+                )
+            done = Encoded(int(idx.size), stride, body)
+            self._encoded[key] = done
+            return done
 
 
 @dataclass(frozen=True)
@@ -79,11 +150,19 @@ class Subscriber:
     """One client's bounded outgoing queue (thread-safe producers, one asyncio consumer).
 
     ``limit`` bounds the number of queued batches; other messages (hello, reset, closed) are
-    never dropped. ``missed`` counts every row dropped for this client since it connected.
+    never dropped. ``missed`` counts every control step dropped for this client since it
+    connected. ``view`` is what the client asked to receive; ``clock`` (s) times stalls.
     """
 
-    def __init__(self, limit: int, loop: asyncio.AbstractEventLoop | None = None) -> None:
+    def __init__(
+        self,
+        limit: int,
+        loop: asyncio.AbstractEventLoop | None = None,
+        view: StreamView = FULL_VIEW,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.limit = limit
+        self.view = view
         self.missed = 0
         self.dropped_batches = 0
         self.seq = 0
@@ -93,6 +172,9 @@ class Subscriber:
         self._lock = threading.Lock()
         self._loop = loop or asyncio.get_running_loop()
         self._ready = asyncio.Event()
+        self._clock = clock
+        self.last_progress = clock()  # when the client last took a frame (or connected), s
+        self._full_since: float | None = None  # when the queue became full, s
 
     def _wake(self) -> None:
         try:
@@ -114,6 +196,8 @@ class Subscriber:
                 self._n_batches += 1
                 while self._n_batches > self.limit:
                     self._drop_oldest_batch()
+                if self._n_batches >= self.limit and self._full_since is None:
+                    self._full_since = self._clock()
             elif isinstance(item, Close):
                 self.closed = True
         self._wake()
@@ -132,6 +216,19 @@ class Subscriber:
         with self._lock:
             return len(self._items)
 
+    def progressed(self) -> None:
+        """The client took a frame (the sender finished sending one)."""
+        with self._lock:
+            self.last_progress = self._clock()
+
+    def stalled_for(self, now: float | None = None) -> float:
+        """Seconds the queue has been full with no frame taken (0 while it is not full)."""
+        with self._lock:
+            if self._full_since is None:
+                return 0.0
+            now = self._clock() if now is None else now
+            return max(0.0, now - max(self._full_since, self.last_progress))
+
     async def get(self) -> Item:
         """Wait for the next item."""
         while True:
@@ -140,16 +237,21 @@ class Subscriber:
                     item = self._items.popleft()
                     if isinstance(item, Batch):
                         self._n_batches -= 1
+                        if self._n_batches < self.limit:
+                            self._full_since = None
                     return item
                 self._ready.clear()
             await self._ready.wait()
 
-    def render(self, item: Batch | str) -> str:
-        """The text frame for ``item``: a batch gets this client's ``seq`` and ``missed``."""
+    def render(self, item: Batch | str) -> str | bytes:
+        """The frame for ``item`` in this client's view: a batch gets this client's ``seq`` and ``missed``."""
         if isinstance(item, str):
             return item
         with self._lock:
             missed = self.missed
-        frame = f'{{"seq":{self.seq},"missed":{missed},{item.body}}}'
+        encoded = item.encode(self.view)
+        seq = self.seq
         self.seq += 1
-        return frame
+        if isinstance(encoded.body, bytes):
+            return stamp(encoded.body, seq, missed)
+        return f'{{"seq":{seq},"missed":{missed},{encoded.body}}}'

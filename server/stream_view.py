@@ -1,0 +1,167 @@
+"""What one stream client asked for: columns, decimation and frame format (``?columns=&max_rate=&format=&dtype=``).
+
+A :class:`StreamView` turns a batch of log rows into the bytes a client gets. Decimation is
+**every k-th control step plus the batch's last row**: a row is sent when its step index is
+a multiple of ``k = max(1, ceil(1 / (dt max_rate)))`` (``max_rate`` in Hz of *simulation*
+time, so the rows sent do not depend on the speed or on how the run is batched), and the
+newest row of every batch is always sent, so a client always holds the latest sample.
+Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
+(``BINARY_HEADER`` below is that layout); every multi-byte number is little-endian.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_core import layout as Lo
+
+FORMATS = ("json", "binary")
+DTYPES = {"float64": "<f8", "float32": "<f4"}
+MAGIC = b"IWB1"
+# magic, header bytes, value bytes, flags, seq, n_rows, first_step, steps, missed, stride, n_cols, reserved, meta bytes
+BINARY_HEADER = struct.Struct("<4sHBBIIQQQIHHI")
+SEQ_OFFSET = 8  # uint32 seq, written per client
+MISSED_OFFSET = 32  # uint64 missed, written per client
+MAX_RATE_LIMIT = 1e9  # Hz; anything above means "every row"
+
+
+class StreamQueryError(ValueError):
+    """A stream query parameter that cannot be honoured; ``field`` names it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+        self.message = message
+
+
+@dataclass(frozen=True)
+class StreamView:
+    """One client's choice: ``column_ids`` (positions in ``layout.COLUMNS``), ``max_rate``
+    (Hz of simulation time, None: every row), ``fmt`` (json or binary), ``dtype`` (binary values)."""
+
+    column_ids: tuple[int, ...] = tuple(range(len(Lo.COLUMNS)))
+    max_rate: float | None = None
+    fmt: str = "json"
+    dtype: str = "float64"
+
+    @property
+    def columns(self) -> list[str]:
+        """Names of the columns sent, in the order sent."""
+        return [Lo.COLUMNS[i] for i in self.column_ids]
+
+    def stride(self, dt: float) -> int:
+        """k: every k-th control step is sent (dt is the control period, s)."""
+        if self.max_rate is None:
+            return 1
+        return max(1, math.ceil(1.0 / (dt * self.max_rate) - 1e-9))
+
+    def cache_key(self, dt: float) -> tuple[tuple[int, ...], int, str, str]:
+        """Clients with the same key get the same bytes (the encoding is shared)."""
+        return (self.column_ids, self.stride(dt), self.fmt, self.dtype)
+
+    def hello_fields(self) -> dict[str, object]:
+        """What the hello frame says about this view."""
+        return {
+            "columns": self.columns,
+            "stream": {
+                "format": self.fmt,
+                "dtype": self.dtype if self.fmt == "binary" else None,
+                "max_rate": self.max_rate,
+                "column_ids": list(self.column_ids),
+            },
+        }
+
+
+def kept_rows(first_step: int, n_rows: int, stride: int) -> np.ndarray:
+    """Positions (0-based in the batch) of the rows sent: steps that are multiples of ``stride``, plus the last."""
+    if n_rows == 0:
+        return np.arange(0, dtype=np.intp)
+    if stride == 1:
+        return np.arange(n_rows, dtype=np.intp)
+    start = (-first_step) % stride
+    idx = np.arange(start, n_rows, stride, dtype=np.intp)
+    if idx.size == 0 or idx[-1] != n_rows - 1:
+        idx = np.append(idx, n_rows - 1)
+    return idx
+
+
+def binary_frame(
+    first_step: int, steps: int, stride: int, values: np.ndarray, column_ids: Sequence[int], dtype: str, meta: bytes
+) -> bytes:
+    """A binary batch frame with seq = missed = 0 (see :func:`stamp`); ``values`` is rows x columns."""
+    n_rows, n_cols = values.shape
+    size = 8 if dtype == "float64" else 4
+    ids = np.asarray(column_ids, dtype="<u2").tobytes()
+    header_bytes = BINARY_HEADER.size + len(ids)
+    header_bytes += (-header_bytes) % 8
+    head = BINARY_HEADER.pack(
+        MAGIC, header_bytes, size, 0, 0, n_rows, first_step, steps, 0, stride, n_cols, 0, len(meta)
+    )
+    pad = b"\0" * (header_bytes - BINARY_HEADER.size - len(ids))
+    arrays = np.ascontiguousarray(values.T, dtype=DTYPES[dtype]).tobytes()
+    return b"".join((head, ids, pad, arrays, meta))
+
+
+def stamp(frame: bytes, seq: int, missed: int) -> bytes:
+    """``frame`` with this client's ``seq`` (mod 2^32) and ``missed`` written in."""
+    out = bytearray(frame)
+    struct.pack_into("<I", out, SEQ_OFFSET, seq & 0xFFFFFFFF)
+    struct.pack_into("<Q", out, MISSED_OFFSET, missed)
+    return bytes(out)
+
+
+def _single(params: Mapping[str, list[str]], name: str) -> str | None:
+    values = params.get(name) or []
+    if len(values) > 1:
+        raise StreamQueryError(name, f"{name} is given {len(values)} times; give it once")
+    return values[0] if values else None
+
+
+def parse_view(params: Mapping[str, list[str]]) -> StreamView:
+    """The view a stream URL's query asks for (``params``: name -> every value given).
+
+    Raises :class:`StreamQueryError` naming the parameter: an unknown or repeated column, a
+    rate that is not a finite number > 0, an unknown format or dtype, a dtype without binary.
+    """
+    cols_text = _single(params, "columns")
+    ids: tuple[int, ...] = tuple(range(len(Lo.COLUMNS)))
+    if cols_text is not None:
+        names = [c.strip() for c in cols_text.split(",")]
+        if not names or any(not c for c in names):
+            raise StreamQueryError("columns", "columns must be a comma-separated list of column names")
+        chosen: list[int] = []
+        for name in names:
+            if name not in Lo.L:
+                raise StreamQueryError(
+                    "columns", f"unknown column {name[:40]!r}; the columns are {', '.join(Lo.COLUMNS)}"
+                )
+            if Lo.L[name] in chosen:
+                raise StreamQueryError("columns", f"column {name!r} is listed twice")
+            chosen.append(Lo.L[name])
+        ids = tuple(chosen)
+    rate_text = _single(params, "max_rate")
+    max_rate: float | None = None
+    if rate_text is not None:
+        try:
+            max_rate = float(rate_text)
+        except ValueError:
+            raise StreamQueryError("max_rate", f"max_rate must be a number of Hz, not {rate_text[:40]!r}") from None
+        if not math.isfinite(max_rate) or max_rate <= 0:
+            raise StreamQueryError("max_rate", f"max_rate must be a finite number of Hz > 0, not {rate_text[:40]!r}")
+        if max_rate >= MAX_RATE_LIMIT:
+            max_rate = None
+    fmt = _single(params, "format") or "json"
+    if fmt not in FORMATS:
+        raise StreamQueryError("format", f"format must be one of {', '.join(FORMATS)}, not {fmt[:40]!r}")
+    dtype_text = _single(params, "dtype")
+    if dtype_text is not None and fmt != "binary":
+        raise StreamQueryError("dtype", "dtype applies to format=binary only")
+    dtype = dtype_text or "float64"
+    if dtype not in DTYPES:
+        raise StreamQueryError("dtype", f"dtype must be one of {', '.join(DTYPES)}, not {dtype[:40]!r}")
+    return StreamView(column_ids=ids, max_rate=max_rate, fmt=fmt, dtype=dtype)
