@@ -15,7 +15,7 @@ from .manager import SessionManager
 from .routers import compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
-from .stalled import TransportAbort
+from .stalled import TransportHandle
 from .stream import dumps
 from .validation import validation_error
 
@@ -49,7 +49,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.add_middleware(AccessGuard, settings=settings)
-    app.add_middleware(TransportAbort)  # outermost: it needs the server's own send
+    app.add_middleware(TransportHandle)  # outermost: it needs the server's own send
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:

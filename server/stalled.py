@@ -1,11 +1,13 @@
 """Dropping stream clients that stopped reading: the watchdog, the close (4408) and the connection abort.
 
 A client is stalled when its queue has stayed full for ``stalled_client_timeout`` s with no
-frame sent (``Subscriber.stalled_for``). Its stream is then closed with code 4408; as a client
-that does not read cannot read a close frame either, and the TCP connection would otherwise
-stay open for as long as the unsent bytes wait, the connection is then aborted. The abort
-comes from the ASGI server's transport, handed to the handler by :class:`TransportAbort`
-(uvicorn's WebSocket protocols expose it; under other servers only the close is tried).
+frame sent (``Subscriber.stalled_for``). Its stream is then closed with code 4408. A client
+that does not read cannot read a close frame either, and a TCP connection closed the
+graceful way stays open for as long as unsent bytes wait, so whenever a stream ends (stall,
+session deleted, shutdown) the connection is aborted if it is still open, or bytes are
+still unsent, ``LINGER`` s later. The transport comes from the ASGI server, handed to the handler by
+:class:`TransportHandle` (uvicorn's WebSocket protocols have one; under other servers only
+the close is done).
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import Callable
 from typing import Any
 
 from starlette.types import ASGIApp, Receive, Scope, Send
@@ -24,11 +25,12 @@ from .stream import Subscriber
 log = logging.getLogger("iwip.server")
 
 WS_STALLED = 4408  # close code: the client stopped reading
-ABORT_KEY = "iwip.abort"  # scope key of the connection's abort callable
+TRANSPORT_KEY = "iwip.transport"  # scope key of the connection's asyncio transport
+LINGER = 2.0  # s a closed stream's unsent bytes may wait before the connection is aborted
 
 
-class TransportAbort:
-    """ASGI middleware: puts the connection's ``abort()`` into a WebSocket scope (``scope["iwip.abort"]``)."""
+class TransportHandle:
+    """ASGI middleware: puts the connection's transport into a WebSocket scope (``scope["iwip.transport"]``)."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -36,10 +38,29 @@ class TransportAbort:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "websocket":
             transport = getattr(getattr(send, "__self__", None), "transport", None)
-            abort = getattr(transport, "abort", None)
-            if callable(abort):
-                scope = {**scope, ABORT_KEY: abort}
+            if all(callable(getattr(transport, m, None)) for m in ("abort", "get_write_buffer_size", "is_closing")):
+                scope = {**scope, TRANSPORT_KEY: transport}
         await self.app(scope, receive, send)
+
+
+def abort_unread_later(websocket: WebSocket, linger: float = LINGER) -> None:
+    """In ``linger`` s, abort the connection if it is still open or bytes for it still wait.
+
+    By then a client that reads has answered the close frame (the server then closes the
+    connection) and has read what was sent; one that does not would keep the connection for
+    the ASGI server's close timeout, or for ever while unsent bytes wait.
+    """
+    transport: Any = websocket.scope.get(TRANSPORT_KEY)
+    if transport is None:
+        return
+
+    def check() -> None:
+        unsent = transport.get_write_buffer_size()
+        if unsent > 0 or not transport.is_closing():
+            log.info("stream connection aborted %g s after its end (%d bytes unsent)", linger, unsent)
+            transport.abort()
+
+    asyncio.get_running_loop().call_later(linger, check)
 
 
 async def watch(sub: Subscriber, timeout: float) -> None:
@@ -49,18 +70,10 @@ async def watch(sub: Subscriber, timeout: float) -> None:
         await asyncio.sleep(period)
 
 
-async def drop(websocket: WebSocket, receiver: asyncio.Task[Any], timeout: float) -> None:
-    """Close a stalled client's stream with 4408, then abort its connection unless it closed within a grace time."""
-    grace = min(1.0, timeout)
+async def drop(websocket: WebSocket, timeout: float) -> None:
+    """Close a stalled client's stream with 4408 (if the close frame can still be queued within a second)."""
     reason = f"the client read nothing for {timeout:g} s with a full queue"
-    closed = False
-    # the close frame cannot be written while the client reads nothing: the wait times out
+    # the close frame cannot be queued while the connection's buffer is full: the wait times out
     with contextlib.suppress(TimeoutError, OSError, RuntimeError, WebSocketDisconnect):
-        await asyncio.wait_for(websocket.close(code=WS_STALLED, reason=reason), timeout=grace)
-        closed = True
-    if closed and not receiver.done():
-        await asyncio.wait({receiver}, timeout=grace)  # a client that still reads answers the close
-    abort: Callable[[], None] | None = websocket.scope.get(ABORT_KEY)
-    if not receiver.done() and abort is not None:
-        abort()
+        await asyncio.wait_for(websocket.close(code=WS_STALLED, reason=reason), timeout=min(1.0, timeout))
     log.info("stream client dropped: %s", reason)

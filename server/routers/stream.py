@@ -9,7 +9,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from ..deps import ManagerDep, SettingsDep
 from ..session import History
-from ..stalled import drop, watch
+from ..stalled import abort_unread_later, drop, watch
 from ..stream import Batch, Close, Subscriber, dumps
 from ..stream_view import StreamQueryError, parse_view
 
@@ -98,13 +98,14 @@ async def stream(
         if watchdog in done and not receiver.done():
             sender.cancel()
             session.unsubscribe(sub)  # at once: a stalled client keeps no session alive
-            await drop(websocket, receiver, settings.stalled_client_timeout)
+            await drop(websocket, settings.stalled_client_timeout)
         for task in done:
             exc = task.exception()
             if exc is not None and not isinstance(exc, WebSocketDisconnect | RuntimeError | OSError):
                 log.warning("stream of session %s: %r", session_id, exc)
     finally:
         session.unsubscribe(sub)
+        abort_unread_later(websocket)
         for task in tasks:  # no await here: the handler may itself be cancelled by now
             task.add_done_callback(_retrieve)
             task.cancel()
