@@ -8,8 +8,8 @@ measures, inside the page (``performance.now()``, milliseconds):
 - slider -> gain effective in the stream: from a slider's ``input`` event to the stream
   batch carrying the ``set`` event with the slider's value (from then on the log's rows use
   it); target median < 50 ms;
-- push button -> push in the stream: from the button's click to the first streamed row whose
-  ``push_force`` is not zero; target median < 50 ms;
+- push button -> push in the stream: from the button's click to the first stream batch that
+  covers the control step of the ``push`` event (the first row pushed); target median < 50 ms;
 - plot frame rate with all plots live (frames redrawn per second), with the 3D view shown
   and hidden (this machine renders WebGL in software); target >= 30 fps;
 - the page's memory over a run of ``--minutes`` (JS heap after a forced garbage collection,
@@ -141,10 +141,13 @@ SLIDER_JS = """async ([key, name]) => {
 
 PUSH_JS = """async () => {
   const lab = window.iwipLab;
-  const col = lab.stream.index.push_force;
+  let pushStep = null;
   const got = new Promise((resolve) => {
     const cb = (kind, msg) => {
-      if (kind === "batch" && msg.rows && msg.rows.some((r) => r[col] !== 0 && r[col] !== null)) {
+      if (kind !== "batch") return;
+      const ev = (msg.events || []).find((e) => e.kind === "push");
+      if (ev && pushStep === null) pushStep = ev.step;
+      if (pushStep !== null && msg.first_step + msg.steps > pushStep) {
         lab.listeners.delete(cb);
         resolve(performance.now());
       }

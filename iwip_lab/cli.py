@@ -7,7 +7,7 @@
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
-    iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
+    iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
@@ -33,6 +33,8 @@ from sim_core import metrics as metrics_mod
 from sim_core.config import to_json
 from sim_core.logio import write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+
+from .bench_server import bench_server_arguments
 
 
 class CliError(Exception):
@@ -178,7 +180,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.server:
         from . import bench_server
 
-        return bench_server.main(duration=args.duration, clients=args.clients, speed=args.speed, stalled=args.stalled)
+        return bench_server.cli_main(args)
     from . import bench
 
     return bench.main(quick=args.quick)
@@ -253,6 +255,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
+    bench_server_arguments(bp)
     bp.set_defaults(func=cmd_bench)
 
     from . import tune

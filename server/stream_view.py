@@ -68,6 +68,7 @@ class StreamView:
         """What the hello frame says about this view."""
         return {
             "columns": self.columns,
+            "all_columns": list(Lo.COLUMNS),
             "stream": {
                 "format": self.fmt,
                 "dtype": self.dtype if self.fmt == "binary" else None,

@@ -10,6 +10,9 @@ import { initWizard } from "./wizard.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
+// The stream's compact form: binary frames with the plotted columns only, at most MAX_RATE
+// rows per simulated second (every row at the usual 1 ms and slower; docs/api.md).
+const MAX_RATE = 1000; // Hz of simulation time
 const PLANT_KEYS = ["uncertainty.dI", "uncertainty.dm0"];
 
 /** Everything the page knows; exposed as `window.iwipLab` for tests and the benchmark. */
@@ -144,7 +147,8 @@ function applyConfig(config) {
   $("push-height").textContent = fmt(config["push.height"]);
   $("push-duration").textContent = fmt(config["push.duration"]);
   const dt = Number(config["sim.dt"]) || 1e-3;
-  lab.ring.resize(Math.ceil(MAX_WINDOW / dt) + 64);
+  // rows per simulated second: 1/dt, or about MAX_RATE plus each batch's newest row when decimated
+  lab.ring.resize(Math.ceil(MAX_WINDOW * Math.min(1 / dt, 2 * MAX_RATE)) + 64);
   lab.plots?.configure(config);
 }
 
@@ -199,6 +203,13 @@ function pushRows(rows, index) {
   lab.receivedAt = performance.now();
 }
 
+/** A stream batch's columns into the ring. */
+function pushBatch(msg) {
+  lab.ring.pushColumns(msg.cols, msg.n);
+  lab.tLatest = lab.ring.last("t");
+  lab.receivedAt = performance.now();
+}
+
 /**
  * The stream brings the rows from the moment the page joined (hello's `first_step`); the
  * plot window before that comes once from the CSV export's time window, so that a page opened
@@ -206,7 +217,7 @@ function pushRows(rows, index) {
  * arrive meanwhile wait, then follow in order.
  */
 const past = { loading: false, queued: [], generation: 0 };
-async function backfill(hello, streamIndex) {
+async function backfill(hello) {
   const gen = ++past.generation;
   const dt = Number(hello.dt || lab.config["sim.dt"]);
   const first = Number(hello.first_step);
@@ -231,33 +242,36 @@ async function backfill(hello, streamIndex) {
   } finally {
     if (gen === past.generation) {
       past.loading = false;
-      for (const rows of past.queued) pushRows(rows, streamIndex);
+      for (const msg of past.queued) pushBatch(msg);
       past.queued = [];
     }
   }
 }
 
+let connectionMissed = 0; // the stream's `missed` counts per connection
 function startStream() {
   lab.stream = new Stream(lab.session, {
     onState: (state) => {
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
     },
-    onHello: (msg, index) => {
+    onHello: (msg) => {
       lab.ring.clear();
       lastEnd = -1;
+      connectionMissed = 0;
       applyConfig(msg.config);
       applyStatus(msg.status);
-      backfill(msg, index);
+      backfill(msg);
     },
-    onBatch: (msg, index) => {
-      if (msg.rows?.length) {
-        if (past.loading) past.queued.push(msg.rows);
-        else pushRows(msg.rows, index);
+    onBatch: (msg) => {
+      if (msg.n) {
+        if (past.loading) past.queued.push(msg);
+        else pushBatch(msg);
       }
       lab.stats.batches++;
-      lab.stats.rows += msg.rows?.length || 0;
-      lab.stats.missed += msg.missed || 0;
+      lab.stats.rows += msg.n;
+      lab.stats.missed += msg.missed - connectionMissed;
+      connectionMissed = msg.missed;
       for (const ev of msg.events || []) {
         lab.events.push(ev);
         if (lab.events.length > 200) lab.events.shift();
@@ -287,7 +301,7 @@ function startStream() {
       applyStatus(msg.status);
       emit("reset", msg);
     },
-  });
+  }, { format: "binary", columns: PLOT_COLUMNS, maxRate: MAX_RATE });
 }
 
 // ------------------------------------------------------------------ drawing loop

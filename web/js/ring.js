@@ -64,6 +64,27 @@ export class Ring {
     this.version++;
   }
 
+  /**
+   * Append `n` rows given column by column (typed arrays of the stream's batch; a column
+   * the batch lacks is NaN).
+   * @param {Record<string, ArrayLike<number>>} cols
+   * @param {number} n
+   */
+  pushColumns(cols, n) {
+    const cap = this.capacity;
+    const from = Math.max(0, n - cap); // rows before `from` would be overwritten in this same batch
+    const write0 = this.start + this.length; // row i goes to (write0 + i) % cap, as pushed one by one
+    for (const name of this.names) {
+      const dst = this.cols[name];
+      const src = cols[name];
+      for (let i = from; i < n; i++) dst[(write0 + i) % cap] = src ? src[i] : NaN;
+    }
+    this.length = Math.min(cap, this.length + n);
+    this.start = (((write0 + n - this.length) % cap) + cap) % cap;
+    this.total += n;
+    this.version++;
+  }
+
   /** Value of column `name` at logical position i (0 = oldest). */
   at(name, i) {
     return this.cols[name][(this.start + i) % this.capacity];

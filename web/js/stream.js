@@ -1,33 +1,103 @@
-// The session's WebSocket stream (docs/api.md): hello, then batches of every control step,
-// and reset when the log restarts. Reconnects by itself with a growing delay.
+// The session's WebSocket stream (docs/api.md): hello, then batches, and reset when the log
+// restarts. Reconnects by itself with a growing delay. The page asks for the compact form:
+// binary frames (little-endian float64 column arrays) holding only the columns it needs.
+// Every batch reaches the handlers in one shape, whatever the frame format:
+//   {type: "batch", seq, first_step, steps, stride, missed, n, cols: {name: Float64Array}, events, status}
+// (`n` rows were sent out of the `steps` control steps from `first_step`).
 
 import { sessionPath, wsUrl } from "./api.js";
 
 const GONE = new Set([4404, 4410]); // close codes: unknown session, session deleted
+const MAGIC = 0x31425749; // "IWB1" read as a little-endian uint32
+
+/**
+ * Decode a binary batch frame (layout: docs/api.md, "Binary frames").
+ * @param {ArrayBuffer} buf
+ * @param {string[]} names  every column of the log, in layout order (hello's `all_columns`)
+ */
+export function decodeBinary(buf, names) {
+  const v = new DataView(buf);
+  if (v.getUint32(0, true) !== MAGIC) throw new Error("not a stream batch frame");
+  const headerBytes = v.getUint16(4, true);
+  const size = v.getUint8(6);
+  const u64 = (at) => v.getUint32(at, true) + v.getUint32(at + 4, true) * 2 ** 32;
+  const n = v.getUint32(12, true);
+  const nCols = v.getUint16(44, true);
+  const metaBytes = v.getUint32(48, true);
+  const Arr = size === 8 ? Float64Array : Float32Array;
+  const cols = {};
+  let at = headerBytes;
+  for (let i = 0; i < nCols; i++) {
+    const id = v.getUint16(52 + 2 * i, true);
+    cols[names[id] ?? `#${id}`] = new Arr(buf, at, n);
+    at += n * size;
+  }
+  const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, at, metaBytes)));
+  return {
+    type: "batch",
+    seq: v.getUint32(8, true),
+    first_step: u64(16),
+    steps: u64(24),
+    missed: u64(32),
+    stride: v.getUint32(40, true),
+    n,
+    cols,
+    events: meta.events || [],
+    status: meta.status,
+  };
+}
+
+/** A JSON batch in the same shape as a decoded binary one (null -> NaN). */
+function fromJson(msg, columns) {
+  const n = msg.rows.length;
+  const cols = {};
+  columns.forEach((name, j) => {
+    const a = new Float64Array(n);
+    for (let i = 0; i < n; i++) {
+      const x = msg.rows[i][j];
+      a[i] = x === null ? NaN : x;
+    }
+    cols[name] = a;
+  });
+  return { ...msg, steps: msg.steps ?? n, stride: msg.stride ?? 1, n, cols };
+}
 
 export class Stream {
   /**
    * @param {string} session
-   * @param {{onHello, onBatch, onReset, onState}} handlers
+   * @param {{onHello, onBatch, onReset, onState, onGone}} handlers
+   * @param {{columns?: string[], maxRate?: number, format?: "binary"|"json"}} view
    */
-  constructor(session, handlers) {
+  constructor(session, handlers, view = {}) {
     this.session = session;
     this.h = handlers;
+    this.view = { format: "binary", ...view };
     this.ws = null;
     this.delay = 250;
     this.closed = false;
-    this.index = {};
     this.columns = [];
+    this.allColumns = [];
     this.seq = -1;
     this.missed = 0;
     this.batches = 0;
     this.rows = 0;
+    this.bytes = 0;
     this.connect();
+  }
+
+  url() {
+    const q = new URLSearchParams();
+    if (this.view.format === "binary") q.set("format", "binary");
+    if (this.view.columns) q.set("columns", this.view.columns.join(","));
+    if (this.view.maxRate) q.set("max_rate", String(this.view.maxRate));
+    const qs = q.toString();
+    return wsUrl(sessionPath(this.session, "/stream") + (qs ? `?${qs}` : ""));
   }
 
   connect() {
     if (this.closed) return;
-    const ws = new WebSocket(wsUrl(sessionPath(this.session, "/stream")));
+    const ws = new WebSocket(this.url());
+    ws.binaryType = "arraybuffer";
     this.ws = ws;
     this.h.onState?.("connecting");
     ws.onopen = () => {
@@ -48,25 +118,35 @@ export class Stream {
     };
   }
 
-  receive(text) {
+  receive(data) {
     let msg;
     try {
-      msg = JSON.parse(text);
-    } catch {
+      if (data instanceof ArrayBuffer) {
+        this.bytes += data.byteLength;
+        msg = decodeBinary(data, this.allColumns);
+      } else {
+        this.bytes += data.length;
+        msg = JSON.parse(data);
+        if (msg.type === "batch") msg = fromJson(msg, this.columns);
+      }
+    } catch (err) {
+      console.warn("bad stream frame:", err);
       return;
     }
     if (msg.type === "hello") {
       this.columns = msg.columns;
-      this.index = Object.fromEntries(msg.columns.map((c, i) => [c, i]));
-      this.h.onHello?.(msg, this.index);
+      this.allColumns = msg.all_columns || msg.columns;
+      this.h.onHello?.(msg);
     } else if (msg.type === "batch") {
       this.seq = msg.seq;
       this.batches++;
-      this.rows += msg.rows?.length || 0;
-      this.missed += msg.missed || 0;
-      this.h.onBatch?.(msg, this.index);
+      this.rows += msg.n;
+      this.missed = msg.missed;
+      this.h.onBatch?.(msg);
     } else if (msg.type === "reset") {
       this.h.onReset?.(msg);
+    } else if (msg.type === "error") {
+      console.warn("stream refused:", msg.detail);
     }
   }
 
