@@ -213,3 +213,24 @@ def test_history_comes_in_the_client_s_view(client: TestClient) -> None:
     twin.step(450)
     assert past[0]["first_step"] == 0
     assert np.array_equal(np.concatenate([b["cols"]["tau"] for b in past]), twin.log[:, Lo.L["tau"]])
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--columns", "t,nope"], "--columns: unknown column 'nope'"),
+        (["--max-rate", "0"], "--max-rate: max_rate must be a finite number"),
+        (["--format", "json", "--dtype", "float32"], "--dtype: dtype applies to format=binary only"),
+        (["--speed", "20"], "--speed must be within 0.1-10"),
+        (["--clients", "0"], "--clients must be >= 1"),
+        (["--duration", "nan"], "--duration must be a finite number > 0"),
+    ],
+)
+def test_bench_server_refuses_bad_options_before_starting(
+    args: list[str], words: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from iwip_lab.cli import main
+
+    assert main(["bench", "--server", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1

@@ -82,6 +82,7 @@ export class Stream {
     this.batches = 0;
     this.rows = 0;
     this.bytes = 0;
+    this.frames = { binary: 0, text: 0 };
     this.connect();
   }
 
@@ -122,9 +123,11 @@ export class Stream {
     let msg;
     try {
       if (data instanceof ArrayBuffer) {
+        this.frames.binary++;
         this.bytes += data.byteLength;
         msg = decodeBinary(data, this.allColumns);
       } else {
+        this.frames.text++;
         this.bytes += data.length;
         msg = JSON.parse(data);
         if (msg.type === "batch") msg = fromJson(msg, this.columns);
