@@ -9,10 +9,10 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, web_mount
+from . import __version__, privacy, web_mount
 from .errors import SessionError
 from .manager import SessionManager
-from .routers import compare, export, meta, sessions, stream, wizard
+from .routers import access, compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stream import dumps
@@ -47,6 +47,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )
     app.state.settings = settings
     app.state.manager = manager
+    privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
 
     @app.exception_handler(SessionError)
@@ -62,5 +63,6 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(compare.router)
+    app.include_router(access.router)
     web_mount.mount_web(app, manager, settings)
     return app

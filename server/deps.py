@@ -8,6 +8,7 @@ from fastapi import Depends
 from starlette.requests import HTTPConnection
 
 from .manager import SessionManager
+from .privacy import SCOPE_KEY, Access
 from .session import Session
 from .settings import Settings
 
@@ -24,13 +25,26 @@ def get_manager(conn: HTTPConnection) -> SessionManager:
     return manager
 
 
+def get_access(conn: HTTPConnection) -> Access:
+    """Who may reach which session (``server/privacy.py``)."""
+    access: Access = conn.app.state.access
+    return access
+
+
+def get_owner(conn: HTTPConnection) -> str:
+    """The browser identity of the request (its ``iwip_owner`` cookie; "" outside the middleware)."""
+    return str(conn.scope.get(SCOPE_KEY, ""))
+
+
 ManagerDep = Annotated[SessionManager, Depends(get_manager)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+AccessDep = Annotated[Access, Depends(get_access)]
+OwnerDep = Annotated[str, Depends(get_owner)]
 
 
-def get_session(session_id: str, manager: ManagerDep) -> Session:
-    """The session named in the path (404 if unknown); counts as activity."""
-    session = manager.get(session_id)
+def get_session(session_id: str, access: AccessDep, owner: OwnerDep) -> Session:
+    """The session named in the path (404 if unknown or another browser's private one); counts as activity."""
+    session = access.get(session_id, owner)
     session.touch()
     return session
 

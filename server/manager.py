@@ -85,9 +85,9 @@ class SessionManager:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
             if session_id is None:
-                session_id = secrets.token_hex(4)
+                session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
-                    session_id = secrets.token_hex(4)
+                    session_id = secrets.token_urlsafe(16)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
             session = Session(session_id, sim, self.settings, self._listeners, self._clock)

@@ -42,6 +42,7 @@ import viser
 import viser.transforms as vtf
 
 from . import ghosts
+from .viser_socket import PrivateEndpoint, start_viser
 
 # Colours (RGB 0-255).
 BASE = (73, 80, 87)
@@ -594,6 +595,7 @@ class SceneManager:
         self.hz = hz
         self.delay = delay
         self.server: viser.ViserServer | None = None
+        self.endpoint: PrivateEndpoint | None = None  # viser's private socket (no TCP port)
         self._views: dict[int, ClientScene] = {}
         self._tracks: dict[str, Track] = {}
         self._tickets: deque[Ticket] = deque()
@@ -606,7 +608,7 @@ class SceneManager:
 
     # lifecycle ------------------------------------------------------------------------
     def start(self) -> None:
-        """Start viser (loopback only, any free port) and the display thread; idempotent."""
+        """Start viser (on a private Unix socket, :mod:`server.viser_socket`) and the display thread; idempotent."""
         with self._start_lock:
             if self.server is None:
                 self._start()
@@ -614,7 +616,7 @@ class SceneManager:
     def _start(self) -> None:
         # viser prints a banner with its own address; users open the lab's, so keep it quiet
         with contextlib.redirect_stdout(io.StringIO()):
-            server = viser.ViserServer(host="127.0.0.1", port=0, label="IWIP Lab", verbose=False)
+            server, endpoint = start_viser(label="IWIP Lab", verbose=False)
         server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="small")
         server.gui.main_panel.minimize()
         server.scene.set_up_direction("+z")
@@ -633,11 +635,13 @@ class SceneManager:
         infra = getattr(server, "_websock_server", None)
         if infra is None or not hasattr(infra, "on_client_connect"):
             server.stop()
+            endpoint.remove()
             raise RuntimeError("viser's WebSocket layer is not where viser 1.1.1 has it: pin viser==1.1.1")
         infra.on_client_connect(self._on_handshake)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.server = server
+        self.endpoint = endpoint
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="iwip-scene", daemon=True)
         self._thread.start()
@@ -653,16 +657,14 @@ class SceneManager:
                 with contextlib.suppress(Exception):
                     self.server.stop()
                 self.server = None
+            if self.endpoint is not None:
+                self.endpoint.remove()
+                self.endpoint = None
             with self._lock:
                 self._views.clear()
                 self._tracks.clear()
                 self._tickets.clear()
                 self._session_of.clear()
-
-    @property
-    def port(self) -> int:
-        """viser's port on 127.0.0.1 (0 when not started)."""
-        return self.server.get_port() if self.server is not None else 0
 
     # client <-> session ---------------------------------------------------------------
     def expect(self, session: str) -> Ticket:

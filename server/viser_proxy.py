@@ -1,7 +1,9 @@
 """viser's client page and WebSocket, served under the lab's one public port.
 
-viser runs its own HTTP + WebSocket server on 127.0.0.1 (any free port) in its own thread;
-it is not an ASGI app. The lab serves viser's built client page (one self-contained
+viser runs its own HTTP + WebSocket server in its own thread, on a private Unix socket that
+refuses any handshake without the lab's secret header (:mod:`server.viser_socket`: no TCP
+port, so nothing bypasses the token, Host and Origin checks of the public port); it is not
+an ASGI app. The lab serves viser's built client page (one self-contained
 ``index.html`` inside the installed package) at ``/viser/<session>/`` and relays the page's
 WebSocket, which the client opens at ``/viser/<session>`` (its page address without the
 query and the trailing slash), to viser: subprotocol ``viser-v<version>`` passed through,
@@ -56,16 +58,18 @@ class ViserProxy:
 
     async def relay(self, ws: WebSocket, session: str) -> None:
         """Accept ``ws`` and copy frames between it and a new upstream connection to viser."""
-        port = self.scenes.port
-        if not port:
+        endpoint = self.scenes.endpoint
+        if endpoint is None:
             await ws.close(code=1013, reason="the 3D view is not running")
             return
         offered = [p for p in ws.scope.get("subprotocols", []) if p.startswith(SUBPROTOCOL_PREFIX)]
         async with self._lock():
             ticket = self.scenes.expect(session)
             try:
-                upstream = await websockets.asyncio.client.connect(
-                    f"ws://127.0.0.1:{port}/",
+                upstream = await websockets.asyncio.client.unix_connect(
+                    endpoint.path,
+                    "ws://localhost/",
+                    additional_headers=endpoint.headers,
                     subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
                     max_size=None,
                     compression=None,

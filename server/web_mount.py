@@ -30,7 +30,9 @@ from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import FileResponse, PlainTextResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from .deps import get_owner
 from .manager import SessionManager
+from .privacy import Access
 from .scene import Geometry, Reader, SceneInput, SceneManager
 from .settings import Settings
 from .viser_proxy import ViserProxy, client_page
@@ -128,8 +130,15 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
     async def viser_slash(session_id: str) -> Response:
         return RedirectResponse(f"/viser/{quote(session_id, safe='')}/", status_code=307)
 
+    def reachable(conn: Request | WebSocket, session_id: str) -> bool:
+        # another browser's private session is as unknown here as in the API (server/privacy.py)
+        access: Access = app.state.access
+        return access.find(session_id, get_owner(conn)) is not None
+
     @app.get("/viser/{session_id}/", include_in_schema=False)
     async def viser_page(session_id: str, request: Request) -> Response:
+        if not reachable(request, session_id):
+            return PlainTextResponse(f"unknown session {session_id!r}", status_code=404)
         if "initialCameraPosition" not in request.query_params:
             # frame this session's testbed: the camera depends on the plant's size
             session = manager.find(session_id)
@@ -148,6 +157,9 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
 
     @app.websocket("/viser/{session_id}")
     async def viser_socket(ws: WebSocket, session_id: str) -> None:
-        # the app's AccessGuard has already checked the token and the handshake's Origin
+        # the app's AccessGuard has already checked the token, the Host and the handshake's Origin
+        if not reachable(ws, session_id):
+            await ws.close(code=4404, reason="unknown session")  # before accept: the handshake is refused
+            return
         scenes.start()
         await proxy.relay(ws, session_id)

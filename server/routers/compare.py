@@ -6,15 +6,16 @@ answers each one's metrics (``sim_core.metrics.compute`` over the whole run) and
 decimated for the response only (min/max preserving, at most ``MAX_POINTS`` points per
 series; the metrics are computed from the full-rate log). The runs are headless (about
 10^4 x real time) and happen in FastAPI's thread pool, so the event loop and the live
-sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under an
-id, so a session's 3D view can show them as ghost pendulums (``server/ghosts.py``).
+sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under a
+random 128-bit id, so a session's 3D view can show them as ghost pendulums
+(``server/ghosts.py``); a result is reachable only through its own session (or, without one,
+the browser that asked for it), see ``server/privacy.py``.
 
 Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
 """
 
 from __future__ import annotations
 
-import itertools
 import threading
 from collections import OrderedDict
 from typing import Annotated, Any
@@ -30,8 +31,9 @@ from sim_core.config import to_json
 from sim_core.presets import PresetError, load_preset
 
 from .. import ghosts
-from ..deps import ManagerDep, SessionDep
+from ..deps import AccessDep, OwnerDep, SessionDep
 from ..errors import SessionError
+from ..privacy import new_secret
 from ..validation import _preset_name, config_error, parse_params, validation_error
 
 router = APIRouter(prefix="/api", tags=["compare"])
@@ -44,7 +46,7 @@ TRACE = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "sigma")
 
 _lock = threading.Lock()
 _results: OrderedDict[str, dict[str, Any]] = OrderedDict()
-_ids = itertools.count(1)
+_scopes: dict[str, str] = {}  # result id -> "session:<id>" or "browser:<owner>"
 
 
 class PushSpec(BaseModel):
@@ -153,12 +155,12 @@ def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) 
 
 
 @router.post("/compare")
-def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
+def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep) -> dict[str, Any]:
     """Run each controller on the same scenario and push; metrics and decimated traces.
 
     A sync endpoint: FastAPI runs it in its thread pool (the live loop goes on).
     """
-    preset, cfg = _base_config(req, manager)
+    preset, cfg = _base_config(req, access.scoped(owner))
     if req.params:
         cfg.update(parse_params(req.params, ("body", "params")))
     if req.push is not None:
@@ -174,7 +176,8 @@ def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
         except ConfigError as exc:
             raise config_error(exc, ("body", "params")) from None
     with _lock:
-        rid = f"c{next(_ids)}"
+        rid = new_secret()
+        _scopes[rid] = f"session:{req.session}" if req.session is not None else f"browser:{owner}"
         result = {
             "id": rid,
             "preset": preset,
@@ -185,15 +188,18 @@ def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
         }
         _results[rid] = result
         while len(_results) > KEEP:
-            _results.popitem(last=False)
+            gone, _ = _results.popitem(last=False)
+            _scopes.pop(gone, None)
     return result
 
 
-def get_result(rid: str) -> dict[str, Any]:
-    """A kept compare result by id (409-style SessionError with 404 if gone)."""
+def get_result(rid: str, session_id: str, owner: str) -> dict[str, Any]:
+    """A kept compare result of session ``session_id`` (or asked for without a session by the
+    browser ``owner``); SessionError with 404 if gone or another's (the same answer)."""
     with _lock:
         result = _results.get(rid)
-    if result is None:
+        scope = _scopes.get(rid)
+    if result is None or scope not in (f"session:{session_id}", f"browser:{owner}"):
         err = SessionError(f"unknown compare result {rid!r} (only the newest {KEEP} are kept)")
         err.status_code = 404
         raise err
@@ -204,14 +210,15 @@ class GhostsRequest(BaseModel):
     """``POST /api/sessions/{id}/ghosts``: show a compare result's runs as ghost pendulums."""
 
     model_config = ConfigDict(extra="forbid")
-    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer")
+    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer (of this session)")
 
 
 @router.post("/sessions/{session_id}/ghosts")
-def set_ghosts(req: GhostsRequest, session: SessionDep) -> dict[str, Any]:
+def set_ghosts(req: GhostsRequest, session: SessionDep, owner: OwnerDep) -> dict[str, Any]:
     """Every 3D view of the session draws the result's runs faintly beside the live pendulum,
-    looping over the compare's duration from now (404 if the result is not kept)."""
-    ghosts.set_ghosts(session.id, get_result(req.result))
+    looping over the compare's duration from now (404 if the result is not kept, or is
+    another session's)."""
+    ghosts.set_ghosts(session.id, get_result(req.result, session.id, owner))
     return ghosts.status(session.id)
 
 

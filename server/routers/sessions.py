@@ -9,7 +9,7 @@ from fastapi import APIRouter, Body, Response, status
 from sim_core import ConfigError, Simulation
 from sim_core.presets import PresetError
 
-from ..deps import ManagerDep, SessionDep
+from ..deps import AccessDep, ManagerDep, OwnerDep, SessionDep
 from ..manager import build_simulation
 from ..validation import (
     ControlRequest,
@@ -33,14 +33,17 @@ _PARAMS_BODY = {
 
 
 @router.get("")
-def list_sessions(manager: ManagerDep) -> list[dict[str, Any]]:
-    """Every session's SessionInfo."""
-    return [s.info() for s in manager.sessions()]
+def list_sessions(access: AccessDep, owner: OwnerDep) -> list[dict[str, Any]]:
+    """SessionInfo of ``default`` and of this browser's private sessions (its own and those it joined)."""
+    return [s.info() for s in access.visible(owner)]
 
 
 @router.post("", status_code=status.HTTP_201_CREATED)
-def create_session(req: CreateSessionRequest, manager: ManagerDep) -> dict[str, Any]:
-    """A new session of a preset (default: the server's), optional controller and overrides."""
+def create_session(
+    req: CreateSessionRequest, manager: ManagerDep, access: AccessDep, owner: OwnerDep
+) -> dict[str, Any]:
+    """A new private session (this browser's) of a preset (default: the server's), optional
+    controller and overrides."""
     params = parse_params(req.params, ("body", "params")) if req.params is not None else None
     try:
         session = manager.create(req.id, req.preset, req.controller, params, start=req.start, speed=req.speed)
@@ -48,6 +51,7 @@ def create_session(req: CreateSessionRequest, manager: ManagerDep) -> dict[str, 
         raise config_error(ConfigError("preset", exc.message)) from None
     except ConfigError as exc:
         raise config_error(exc, ("body", "params")) from None
+    access.claim(session.id, owner)
     return session.info()
 
 

@@ -7,7 +7,7 @@ import logging
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from ..deps import ManagerDep, SettingsDep
+from ..deps import AccessDep, OwnerDep, SettingsDep
 from ..session import History
 from ..stream import Batch, Close, Subscriber, dumps
 
@@ -50,12 +50,17 @@ async def _receiver(websocket: WebSocket) -> None:
 
 @router.websocket("/{session_id}/stream")
 async def stream(
-    websocket: WebSocket, session_id: str, manager: ManagerDep, settings: SettingsDep, history: bool = False
+    websocket: WebSocket,
+    session_id: str,
+    access: AccessDep,
+    owner: OwnerDep,
+    settings: SettingsDep,
+    history: bool = False,
 ) -> None:
     """Stream a session: ``hello``, the past rows if ``?history=1``, then a ``batch`` at the
     stream rate with every new control step; ``reset`` when the log restarts; ``closed``
     before the server closes the stream (session deleted: code 4410)."""
-    session = manager.find(session_id)
+    session = access.find(session_id, owner)  # another browser's private session: unknown
     await websocket.accept()
     if session is None:
         await websocket.send_text(dumps({"type": "error", "detail": f"unknown session {session_id!r}"}))

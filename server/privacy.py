@@ -1,0 +1,210 @@
+"""Private sessions: a browser identity cookie, who may reach which session, and share links.
+
+- **Browser identity.** Every HTTP response to a request without a valid ``iwip_owner``
+  cookie sets one: 128 random bits (:func:`secrets.token_urlsafe`), ``HttpOnly;
+  SameSite=Strict; Path=/`` (plus ``Secure`` over https). Pages, their fetches, streams,
+  downloads and the 3D view's iframe all carry it; tools keep it in a cookie jar.
+- **Who may reach a session.** ``default`` is shared with everybody who passes the
+  :class:`~server.security.AccessGuard`. Any other session is private: only the browser
+  that created it, and browsers that joined it with its share key, may list, read, drive,
+  export, stream, view in 3D or delete it. To anybody else it does not exist (404, the
+  same answer as for an id nobody uses). A session created in-process (not through the
+  API) has no members.
+- **Sharing.** A member asks for the session's share key (128 bits); the link
+  ``/?session=ID#share=KEY`` carries it in the fragment (never sent to the server, never in
+  a log or a Referer); the page posts it to ``/join``, which makes that browser a member.
+  The creator can revoke the key, which also removes every member but the creator.
+"""
+
+from __future__ import annotations
+
+import hmac
+import re
+import secrets
+import threading
+from dataclasses import dataclass, field
+from http.cookies import SimpleCookie
+from typing import Any
+
+from starlette.datastructures import Headers
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from . import ghosts
+from .errors import UnknownSessionError
+from .manager import DEFAULT_ID, SessionManager
+from .session import Session
+
+OWNER_COOKIE = "iwip_owner"
+SCOPE_KEY = "iwip.owner"  # where the middleware puts the browser's identity in the ASGI scope
+SECRET_BYTES = 16  # 128 bits: browser identities, share keys and generated session ids
+COOKIE_MAX_AGE = 30 * 24 * 3600  # s
+_SECRET = re.compile(r"^[A-Za-z0-9_-]{22}$")  # what token_urlsafe(16) makes
+
+
+def new_secret() -> str:
+    """128 random bits from :mod:`secrets`, URL-safe (22 characters)."""
+    return secrets.token_urlsafe(SECRET_BYTES)
+
+
+def owner_of_headers(headers: Headers) -> str | None:
+    """The browser identity an ``iwip_owner`` cookie carries, if well formed."""
+    raw = headers.get("cookie")
+    if not raw:
+        return None
+    jar: SimpleCookie = SimpleCookie()
+    try:
+        jar.load(raw)
+    except Exception:  # a malformed Cookie header: treated as no cookie
+        return None
+    morsel = jar.get(OWNER_COOKIE)
+    value = morsel.value if morsel is not None else ""
+    return value if _SECRET.match(value) else None
+
+
+class OwnerCookie:
+    """ASGI middleware: put the browser identity in ``scope["iwip.owner"]``, set the cookie when new."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        owner = owner_of_headers(Headers(scope=scope))
+        if owner is None:
+            owner = new_secret()
+            if scope["type"] == "http":
+                send = self._with_cookie(send, owner, secure=scope.get("scheme") == "https")
+        scope[SCOPE_KEY] = owner
+        await self.app(scope, receive, send)
+
+    @staticmethod
+    def _with_cookie(send: Send, owner: str, secure: bool) -> Send:
+        attrs = f"; Path=/; Max-Age={COOKIE_MAX_AGE}; HttpOnly; SameSite=Strict" + ("; Secure" if secure else "")
+        cookie = f"{OWNER_COOKIE}={owner}{attrs}".encode("latin-1")
+
+        async def send_with_cookie(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                message = dict(message)
+                message["headers"] = [*message.get("headers", []), (b"set-cookie", cookie)]
+            await send(message)
+
+        return send_with_cookie
+
+
+@dataclass
+class Grant:
+    """Who may reach one private session: its creator and the browsers that joined it."""
+
+    owner: str
+    members: set[str] = field(default_factory=set)
+    share_key: str | None = None
+
+
+class Access:
+    """The private sessions' grants (thread-safe); forgets a session when it is deleted."""
+
+    def __init__(self, manager: SessionManager) -> None:
+        self.manager = manager
+        self._grants: dict[str, Grant] = {}
+        self._lock = threading.Lock()
+        manager.add_listener(self._on_message)
+
+    def _on_message(self, session_id: str, message: dict[str, Any]) -> None:
+        if message.get("type") == "deleted":
+            with self._lock:
+                self._grants.pop(session_id, None)
+            ghosts.clear_ghosts(session_id)  # an id reused later must not show these traces
+
+    # grants ---------------------------------------------------------------------------
+    def claim(self, session_id: str, owner: str) -> None:
+        """Make ``owner`` the creator (and only member) of the new session ``session_id``."""
+        with self._lock:
+            self._grants[session_id] = Grant(owner, {owner})
+
+    def allowed(self, session_id: str, owner: str) -> bool:
+        """May ``owner`` reach ``session_id``? (``default``: everybody.)"""
+        if session_id == DEFAULT_ID:
+            return True
+        with self._lock:
+            grant = self._grants.get(session_id)
+            return grant is not None and owner in grant.members
+
+    def is_creator(self, session_id: str, owner: str) -> bool:
+        """Did ``owner`` create ``session_id``?"""
+        with self._lock:
+            grant = self._grants.get(session_id)
+            return grant is not None and grant.owner == owner
+
+    def share_key(self, session_id: str) -> str:
+        """The session's share key (made on first use, the same afterwards until revoked)."""
+        with self._lock:
+            grant = self._grants[session_id]
+            if grant.share_key is None:
+                grant.share_key = new_secret()
+            return grant.share_key
+
+    def revoke(self, session_id: str) -> None:
+        """Forget the share key and every member but the creator."""
+        with self._lock:
+            grant = self._grants[session_id]
+            grant.share_key = None
+            grant.members = {grant.owner}
+
+    def join(self, session_id: str, owner: str, key: str) -> bool:
+        """Make ``owner`` a member if ``key`` is the session's share key (constant-time check)."""
+        with self._lock:
+            grant = self._grants.get(session_id)
+            if grant is None or grant.share_key is None:
+                return False
+            if not hmac.compare_digest(grant.share_key.encode(), key.encode("utf-8", "replace")):
+                return False
+            grant.members.add(owner)
+            return True
+
+    # sessions as one browser sees them -------------------------------------------------
+    def find(self, session_id: str, owner: str) -> Session | None:
+        """The session if it exists and ``owner`` may reach it, else None."""
+        session = self.manager.find(session_id)
+        return session if session is not None and self.allowed(session_id, owner) else None
+
+    def get(self, session_id: str, owner: str) -> Session:
+        """The session, or :class:`UnknownSessionError` (404) whether it is absent or private."""
+        session = self.find(session_id, owner)
+        if session is None:
+            raise UnknownSessionError(session_id)
+        return session
+
+    def visible(self, owner: str) -> list[Session]:
+        """The sessions ``owner`` may reach (``default`` first), oldest first."""
+        return [s for s in self.manager.sessions() if self.allowed(s.id, owner)]
+
+    def scoped(self, owner: str) -> ScopedSessions:
+        """A manager-like view (``get``, ``find``) restricted to what ``owner`` may reach."""
+        return ScopedSessions(self, owner)
+
+
+@dataclass
+class ScopedSessions:
+    """``get``/``find`` of the sessions one browser may reach (for code written against the manager)."""
+
+    access: Access
+    owner: str
+
+    def get(self, session_id: str) -> Session:
+        """As :meth:`SessionManager.get`, private sessions of others being unknown."""
+        return self.access.get(session_id, self.owner)
+
+    def find(self, session_id: str) -> Session | None:
+        """As :meth:`SessionManager.find`, private sessions of others being None."""
+        return self.access.find(session_id, self.owner)
+
+
+def install(app: Any, manager: SessionManager) -> Access:
+    """Add the cookie middleware and the grants to ``app`` (call before the AccessGuard is added,
+    so that the guard runs first and refused requests get no identity)."""
+    access = Access(manager)
+    app.state.access = access
+    app.add_middleware(OwnerCookie)
+    return access
