@@ -34,6 +34,8 @@ from typing import Any
 
 import httpx
 
+from server.privacy import OWNER_COOKIE, new_secret
+
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM_ARGS = [
     "--no-sandbox",
@@ -58,11 +60,16 @@ class LabProcess:
     base: str
     token: str | None = None
     output: list[str] = field(default_factory=list)
+    owner: str = field(default_factory=new_secret)  # one browser identity for the clients and pages
 
     def client(self) -> httpx.Client:
-        """An HTTP client on the server (with the token when there is one)."""
+        """An HTTP client on the server (with the token when there is one), as the browser ``owner``."""
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
-        return httpx.Client(base_url=self.base, headers=headers, timeout=10.0)
+        return httpx.Client(base_url=self.base, headers=headers, cookies={OWNER_COOKIE: self.owner}, timeout=10.0)
+
+    def browser_cookie(self) -> dict[str, Any]:
+        """The ``iwip_owner`` cookie for a Playwright context, so its pages reach this client's private sessions."""
+        return {"name": OWNER_COOKIE, "value": self.owner, "url": self.base, "httpOnly": True, "sameSite": "Strict"}
 
     def stop(self) -> None:
         """Terminate the server and wait for it."""
@@ -166,6 +173,7 @@ def median_ms(values: list[float]) -> dict[str, float]:
 def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
     """A page on ``session`` with data flowing."""
     page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.context.add_cookies([lab.browser_cookie()])
     page.goto(f"{lab.base}/?session={session}" + ("" if view3d else "&view3d=0"))
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
     page.wait_for_function("window.iwipLab.ring.length > 100", timeout=30_000)

@@ -54,12 +54,19 @@ class Console:
 
 
 @pytest.fixture
-def open_page(browser: Any) -> Iterator[Callable[..., tuple[Any, Console]]]:
-    """``open_page(url)``: a fresh browser context and page at ``url``, ready (data loaded)."""
+def open_page(browser: Any, lab: LabServer) -> Iterator[Callable[..., tuple[Any, Console]]]:
+    """``open_page(url)``: a fresh browser context and page at ``url``, ready (data loaded).
+
+    The context is the same browser as ``lab.client()`` (its ``iwip_owner`` cookie), so that
+    it reaches the private sessions the tests create; ``as_owner=False``: a stranger."""
     contexts: list[Any] = []
 
-    def open_(url: str, wait_ready: bool = True, viewport: tuple[int, int] = (1600, 1000)) -> tuple[Any, Console]:
+    def open_(
+        url: str, wait_ready: bool = True, viewport: tuple[int, int] = (1600, 1000), as_owner: bool = True
+    ) -> tuple[Any, Console]:
         ctx = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]}, accept_downloads=True)
+        if as_owner:
+            ctx.add_cookies([lab.browser_cookie()])
         contexts.append(ctx)
         page = ctx.new_page()
         console = Console()

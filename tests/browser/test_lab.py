@@ -338,6 +338,31 @@ def test_private_session_button_opens_a_new_running_session(lab: LabServer, open
     assert console.errors == []
 
 
+def test_a_private_session_opens_elsewhere_only_by_its_share_link(lab: LabServer, open_page: Any) -> None:
+    """Another browser without the link finds no such session; with the link it watches and
+    drives it; the key leaves the address bar."""
+    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    stranger, stranger_console = open_page(url(lab, sid), wait_ready=False, as_owner=False)
+    banner = stranger.get_by_test_id("diverged-banner")
+    banner.wait_for(state="visible", timeout=10_000)
+    assert "no session" in banner.inner_text()
+    page, console = open_page(url(lab, sid))
+    assert page.get_by_test_id("share-session").is_visible()
+    page.get_by_test_id("share-session").click()
+    field = page.get_by_test_id("share-link")
+    field.wait_for(state="visible")
+    link = field.input_value()
+    assert link.startswith(lab.base + f"/?session={sid}#share=")
+    friend, friend_console = open_page(link.replace("#", "&view3d=0#"), as_owner=False)
+    assert "share=" not in friend.url
+    wait_rows(friend, 50)
+    friend.get_by_test_id("run-pause").click()
+    wait_server(lab, sid, lambda i: i["state"] == "paused")
+    assert friend.get_by_test_id("session-id").inner_text() == sid
+    assert console.errors == [] and friend_console.errors == []
+    assert all("404" in e for e in stranger_console.errors)  # only the refused requests
+
+
 def test_token_in_the_printed_url_is_enough(open_page: Any, browser: Any) -> None:
     """With a token, the URL the server prints opens the lab; the page, its API calls, its
     stream and its 3D view keep working without the token in the address bar."""

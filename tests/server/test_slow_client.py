@@ -71,9 +71,9 @@ class RawWebSocket:
 
 def test_a_stalled_client_does_not_cost_a_fast_client_any_sample(live_server: Callable[..., LiveServer]) -> None:
     server = live_server(client_queue=4)
-    httpx.post(f"{server.http}/api/sessions", json={"id": "s"}).raise_for_status()
-    stalled = RawWebSocket(server.port, "/api/sessions/s/stream")
-    fast = connect(f"{server.ws}/api/sessions/s/stream", compression=None, max_size=None)
+    # the shared session: a private one would need this test's cookie on the raw socket too
+    stalled = RawWebSocket(server.port, "/api/sessions/default/stream")
+    fast = connect(f"{server.ws}/api/sessions/default/stream", compression=None, max_size=None)
     received: list[dict[str, Any]] = []
 
     def read_fast() -> None:
@@ -85,11 +85,13 @@ def test_a_stalled_client_does_not_cost_a_fast_client_any_sample(live_server: Ca
 
     reader = threading.Thread(target=read_fast, daemon=True)
     reader.start()
-    session = server.manager.get("s")
+    session = server.manager.get("default")
     assert wait_for(lambda: len(session.subscribers) == 2)
-    httpx.post(f"{server.http}/api/sessions/s/control", json={"action": "start", "speed": 10.0}).raise_for_status()
+    httpx.post(
+        f"{server.http}/api/sessions/default/control", json={"action": "start", "speed": 10.0}
+    ).raise_for_status()
     time.sleep(2.5)
-    end = httpx.post(f"{server.http}/api/sessions/s/control", json={"action": "pause"}).json()["step"]
+    end = httpx.post(f"{server.http}/api/sessions/default/control", json={"action": "pause"}).json()["step"]
     assert end > 2000  # the loop kept going (no speed claim here: see iwip-lab bench --server)
 
     assert wait_for(lambda: any(m["type"] == "batch" and m["first_step"] + len(m["rows"]) >= end for m in received))

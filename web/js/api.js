@@ -32,6 +32,32 @@ function takeToken() {
 
 export const token = takeToken();
 
+// Private sessions (docs/api.md, "Sessions and privacy"): the server's HttpOnly `iwip_owner`
+// cookie says which browser this is; a session this browser created is listed and reachable
+// only here. A share link `/?session=ID#share=KEY` carries the session's key in the fragment,
+// which the browser never sends to the server; the page posts it to `/join` once (this browser
+// becomes a member, the cookie does the rest) and removes it from the address bar.
+
+/** A share link's key (`#share=KEY`), read once and removed from the address bar. */
+function takeShareKey() {
+  const params = new URLSearchParams(window.location.hash.slice(1));
+  const key = params.get("share");
+  if (!key) return null;
+  params.delete("share");
+  const rest = params.toString();
+  const url = new URL(window.location.href);
+  window.history.replaceState(null, "", url.pathname + url.search + (rest ? `#${rest}` : ""));
+  return key;
+}
+
+export const shareKey = takeShareKey();
+
+/** Join `session` with the share link's key, if the page was opened with one (else nothing). */
+export async function joinShared(session) {
+  if (!shareKey || session === "default") return null;
+  return api("POST", sessionPath(session, "/join"), { key: shareKey });
+}
+
 /** The session this page shows: `?session=ID`, or the server's `default` session. */
 export function sessionFromUrl() {
   const id = new URL(window.location.href).searchParams.get("session");

@@ -1,6 +1,6 @@
 // IWIP Lab's page: wires the API, the stream, the plots, the parameter panels and the 3D view.
 
-import { api, ApiError, sessionFromUrl, sessionPath } from "./api.js";
+import { api, ApiError, joinShared, sessionFromUrl, sessionPath } from "./api.js";
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
@@ -381,6 +381,8 @@ function bindControls() {
     url.searchParams.set("session", info.id);
     window.location.assign(url.toString());
   });
+  $("share-session").hidden = lab.session === "default"; // default is everybody's already
+  $("share-session").addEventListener("click", shareLink);
   $("toggle-3d").addEventListener("click", () => setViewer(!viewerShown));
   document.addEventListener("keydown", (e) => {
     if (e.ctrlKey || e.metaKey || e.altKey) return;
@@ -400,6 +402,27 @@ function bindControls() {
       reset();
     }
   });
+}
+
+/** Show (and copy) a link that lets another browser open and drive this private session. */
+async function shareLink() {
+  let shared;
+  try {
+    shared = await call("POST", sessionPath(lab.session, "/share"));
+  } catch {
+    return; // the toast says why
+  }
+  const link = new URL(shared.link, window.location.origin).toString();
+  const field = $("share-link");
+  field.value = link;
+  field.hidden = false;
+  field.select();
+  try {
+    await navigator.clipboard.writeText(link);
+    toast("Share link copied: whoever opens it can watch and drive this session", "info");
+  } catch {
+    toast("Share link shown: whoever opens it can watch and drive this session", "info");
+  }
 }
 
 // ------------------------------------------------------------------ 3D view
@@ -426,6 +449,8 @@ async function main() {
   const show3d = url.searchParams.get("view3d") !== "0";
   lab.plots = new Plots($("plots"), () => Number($("window").value));
   bindControls();
+  // opened from a share link: become a member first (a wrong or revoked key: "no session")
+  await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info] = await Promise.all([
     call("GET", "/api/controllers"),
     call("GET", "/api/presets"),
