@@ -53,8 +53,9 @@ def unshare(session: SessionDep, access: AccessDep, owner: OwnerDep) -> Response
 def join(session_id: str, req: JoinRequest, access: AccessDep, owner: OwnerDep) -> dict[str, Any]:
     """Become a member of a shared private session with its share key; its SessionInfo.
 
-    A wrong key, a revoked one and an unknown session all answer the same 404."""
-    if session_id != DEFAULT_ID and not access.join(session_id, owner, req.key):
+    A wrong key, a revoked one and an unknown session all answer the same 404 (a browser that
+    is a member already, e.g. the creator opening an old link, just gets the SessionInfo)."""
+    if not access.allowed(session_id, owner) and not access.join(session_id, owner, req.key):
         raise UnknownSessionError(session_id)
     session = access.get(session_id, owner)
     session.touch()

@@ -144,6 +144,7 @@ def test_a_share_link_admits_another_browser_until_revoked(client: TestClient) -
     assert other.get(f"/api/sessions/{sid}").status_code == 404  # membership went with the key
     assert third.post(f"/api/sessions/{sid}/join", json={"key": key}).status_code == 404
     assert client.get(f"/api/sessions/{sid}").json()["step"] == 3  # the creator keeps it
+    assert client.post(f"/api/sessions/{sid}/join", json={"key": key}).status_code == 200  # even with an old link
     assert client.post(f"/api/sessions/{sid}/share").json()["key"] != key  # a fresh key
 
 
