@@ -3,7 +3,10 @@
 - **Browser identity.** Every HTTP response to a request without a valid ``iwip_owner``
   cookie sets one: 128 random bits (:func:`secrets.token_urlsafe`), ``HttpOnly;
   SameSite=Strict; Path=/`` (plus ``Secure`` over https). Pages, their fetches, streams,
-  downloads and the 3D view's iframe all carry it; tools keep it in a cookie jar.
+  downloads and the 3D view's iframe all carry it; tools keep it in a cookie jar. Not on a
+  cross-site request (``Sec-Fetch-Site: cross-site``, e.g. a share link clicked on another
+  site): the browser withholds a Strict cookie there, and a new one would replace the
+  identity it has; the page's own requests that follow carry it.
 - **Who may reach a session.** ``default`` is shared with everybody who passes the
   :class:`~server.security.AccessGuard`. Any other session is private: only the browser
   that created it, and browsers that joined it with its share key, may list, read, drive,
@@ -71,10 +74,11 @@ class OwnerCookie:
         if scope["type"] not in ("http", "websocket"):
             await self.app(scope, receive, send)
             return
-        owner = owner_of_headers(Headers(scope=scope))
+        headers = Headers(scope=scope)
+        owner = owner_of_headers(headers)
         if owner is None:
-            owner = new_secret()
-            if scope["type"] == "http":
+            owner = new_secret()  # this request's identity; kept only if the cookie is set
+            if scope["type"] == "http" and headers.get("sec-fetch-site") != "cross-site":
                 send = self._with_cookie(send, owner, secure=scope.get("scheme") == "https")
         scope[SCOPE_KEY] = owner
         await self.app(scope, receive, send)

@@ -52,6 +52,11 @@ def test_first_contact_sets_an_httponly_strict_identity_cookie(client: TestClien
     renewed = client.get("/api/health", headers={"Cookie": f"{OWNER_COOKIE}=short"})  # malformed: replaced
     assert renewed.headers["set-cookie"].startswith(f"{OWNER_COOKIE}=")
     assert client.cookies[OWNER_COOKIE] not in ("short", value)
+    # a link followed from another site comes without the (Strict) cookie: none is set, so
+    # the identity the browser has is not replaced; the page's own requests carry it
+    client.cookies.clear()
+    assert "set-cookie" not in client.get("/", headers={"Sec-Fetch-Site": "cross-site"}).headers
+    assert client.get("/", headers={"Sec-Fetch-Site": "none"}).headers["set-cookie"].startswith(OWNER_COOKIE)
 
 
 def test_a_refused_request_gets_no_identity(make_client: Callable[..., TestClient]) -> None:
