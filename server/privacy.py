@@ -26,7 +26,6 @@ import re
 import secrets
 import threading
 from dataclasses import dataclass, field
-from http.cookies import SimpleCookie
 from typing import Any
 
 from starlette.datastructures import Headers
@@ -50,18 +49,16 @@ def new_secret() -> str:
 
 
 def owner_of_headers(headers: Headers) -> str | None:
-    """The browser identity an ``iwip_owner`` cookie carries, if well formed."""
-    raw = headers.get("cookie")
-    if not raw:
-        return None
-    jar: SimpleCookie = SimpleCookie()
-    try:
-        jar.load(raw)
-    except Exception:  # a malformed Cookie header: treated as no cookie
-        return None
-    morsel = jar.get(OWNER_COOKIE)
-    value = morsel.value if morsel is not None else ""
-    return value if _SECRET.match(value) else None
+    """The browser identity an ``iwip_owner`` cookie carries, if well formed.
+
+    Parsed by hand rather than with :class:`http.cookies.SimpleCookie`, which stops at the
+    first cookie it finds malformed: cookies ignore ports, so other apps on localhost may
+    well have set such cookies, and they must not cost this browser its identity."""
+    for part in headers.get("cookie", "").split(";"):
+        name, _, value = part.strip().partition("=")
+        if name == OWNER_COOKIE and _SECRET.match(value.strip('"')):
+            return value.strip('"')
+    return None
 
 
 class OwnerCookie:

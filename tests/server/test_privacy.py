@@ -52,6 +52,10 @@ def test_first_contact_sets_an_httponly_strict_identity_cookie(client: TestClien
     renewed = client.get("/api/health", headers={"Cookie": f"{OWNER_COOKIE}=short"})  # malformed: replaced
     assert renewed.headers["set-cookie"].startswith(f"{OWNER_COOKIE}=")
     assert client.cookies[OWNER_COOKIE] not in ("short", value)
+    # other apps' cookies on this host (ports do not separate cookies), malformed or not
+    client.cookies.clear()
+    noisy = f'junk="a b\\"c; {{x}}=1; {OWNER_COOKIE}={value}; z=2'
+    assert "set-cookie" not in client.get("/api/health", headers={"Cookie": noisy}).headers
     # a link followed from another site comes without the (Strict) cookie: none is set, so
     # the identity the browser has is not replaced; the page's own requests carry it
     client.cookies.clear()
