@@ -13,11 +13,18 @@ Shared criteria (SI units):
 - *reaching time*: the first time after which |sigma| stays below 0.01 rad to the end;
 - *k1 bounded*: k1 stays finite and stopped growing: its maximum over the last quarter of
   the run is at most its maximum before;
-- *settling time*: the first time after which |theta1| stays below 0.01 rad
-  (:func:`sim_core.metrics.compute`);
-- *chattering index*: total variation of the torque per second, N m/s
-  (:func:`sim_core.metrics.compute`);
-- *push response*: ISE of theta1 over [t_push, t_push + 3 s] (the paper zooms on [19, 23] s).
+- *settling time*: the first time after which |theta1| stays below 0.01 rad to the end of
+  the run, provided that lasts at least 1 s; otherwise never (:func:`sim_core.metrics.compute`,
+  ``metrics.settling_band``, ``metrics.settling_dwell``);
+- *chattering index*: total variation per second of the controller's output u_cmd (N m/s, or
+  V/s when it commands the motor voltage) and of the applied torque, with the testbed's
+  sensors and with ideal ones (:func:`sim_core.metrics.compute`): what the ideal-sensor run
+  shows is the law's own switching, the rest is sensor noise the law amplifies;
+- *push response*: ISE, IAE and peak |theta1| over [t_push, t_push + 3 s] (the paper zooms on
+  [19, 23] s), raw and corrected for the error over the 1 s before the push
+  (:func:`sim_core.metrics.push_response`); the corrected figures decide;
+- *after the initial transient* (scenario 3): from the later of the two runs' first time at
+  which |theta1| < 0.05 rad holds for 1 s (:func:`sim_core.metrics.hold_time`).
 """
 
 from __future__ import annotations
@@ -32,12 +39,15 @@ import numpy as np
 
 from sim_core import layout as Lo
 from sim_core import metrics as metrics_mod
+from sim_core.actuator import command_unit
 
 from .sweep import STABLE_BAND, STABLE_WINDOW, RunOutcome, tail_max_abs
 
 Verdict = Literal["reproduced", "partly", "not reproduced", "not checked"]
 REACH_BAND = 0.01  # rad
-PUSH_WINDOW = 3.0  # s
+PUSH_WINDOW = metrics_mod.PUSH_WINDOW  # s
+PUSH_BASELINE = metrics_mod.PUSH_BASELINE  # s
+TRANSIENT_HOLD = 1.0  # s: scenario 3's initial transient ends when |theta1| < STABLE_BAND holds this long
 TAU_ZERO_FRACTION = 0.01  # |tau| over the last 2 s below 1 % of its peak: "converged to zero"
 PAPER_CONTROLLERS = ("smc", "stw", "rise", "astw")
 
@@ -80,6 +90,7 @@ class Results:
     s3: dict[str, RunOutcome]
     exp1: dict[str, RunOutcome]
     exp2: dict[str, RunOutcome]
+    exp1_ideal: dict[str, RunOutcome] = field(default_factory=dict)  # experiment 1 with ideal sensors
 
 
 def verdict_of(passed: int, total: int) -> Verdict:
@@ -121,8 +132,19 @@ def k1_bounded(o: RunOutcome) -> bool:
 
 
 def window_metrics(o: RunOutcome, t0: float, t1: float) -> dict[str, Any]:
-    """:func:`sim_core.metrics.compute` over [t0, t1) s."""
-    return metrics_mod.compute(_log(o), o.dt, window=(t0, t1))
+    """:func:`sim_core.metrics.compute` over [t0, t1) s (the run's settling band and dwell)."""
+    return metrics_mod.compute(_log(o), o.dt, window=(t0, t1), **metrics_mod.options(o.config))
+
+
+def transient_end(o: RunOutcome) -> float | None:
+    """End of the initial transient (s): first time |theta1| < STABLE_BAND holds for TRANSIENT_HOLD s."""
+    log = _log(o)
+    return metrics_mod.hold_time(log[:, Lo.L_T], log[:, Lo.L_TH1], o.dt, STABLE_BAND, TRANSIENT_HOLD)
+
+
+def push_figures(o: RunOutcome) -> dict[str, float]:
+    """:func:`sim_core.metrics.push_response` of the run's push (``push.t``)."""
+    return metrics_mod.push_response(_log(o), o.dt, float(o.config["push.t"]), PUSH_WINDOW, PUSH_BASELINE)
 
 
 def tail_peak_tau(o: RunOutcome) -> float:
@@ -161,6 +183,10 @@ def _missing(key: str, statement: str, source: str, criterion: str, what: str) -
 
 
 STABLE_TEXT = f"stable = not diverged and |theta1| < {STABLE_BAND} rad over the last {STABLE_WINDOW:g} s"
+SETTLING_TEXT = (
+    f"settling time = the first time after which |theta1| < {metrics_mod.SETTLING_BAND} rad holds to the end of "
+    f"the run, for at least {metrics_mod.SETTLING_DWELL:g} s (never otherwise)"
+)
 
 
 # ---------------------------------------------------------------------- scenario 1
@@ -190,7 +216,8 @@ def check_s1_stabilises(r: Results) -> Claim:
         source,
         criterion,
         verdict,
-        f"{o.status}; max |theta1| over the last 2 s = {_g(o.tail_max_abs_theta1)} rad; settling time (0.01 rad) "
+        f"{o.status}; max |theta1| over the last 2 s = {_g(o.tail_max_abs_theta1)} rad; settling time ({metrics_mod.SETTLING_BAND} rad, "
+        f"{metrics_mod.SETTLING_DWELL:g} s dwell) "
         f"{_s(o.metrics['settling_time'])}; peak |tau| {_g(peak)} N m, max |tau| over the last 2 s {_g(tail_tau)} N m",
         {
             "tail_max_abs_theta1": o.tail_max_abs_theta1,
@@ -367,42 +394,69 @@ def check_s2_reaching(r: Results) -> Claim:
 
 
 def check_s3_rejection(r: Results) -> Claim:
-    """Scenario 3: the ASTW rejects D(z2, t) better than the STW."""
+    """Scenario 3: the ASTW rejects D(z2, t) better than the STW (judged after the initial transient)."""
     statement = "The ASTW compensates the state- and time-dependent disturbance D(z2, t) better than the STW."
     source = "Scenario 3, Fig. 6"
     criterion = (
-        "the ASTW's ISE and IAE over the whole run are lower than the STW's, and so is its max |theta1| over the "
-        "second half of the run (the disturbed steady state); the verdict counts the three conditions"
+        f"over the window [t_w, t_end] after the initial transient, t_w = the later of the two runs' first time at "
+        f"which |theta1| < {STABLE_BAND} rad holds for {TRANSIENT_HOLD:g} s (the swing from pi/2 is over; the whole "
+        "run's ISE is dominated by it, not by D): the ASTW's ISE, IAE and max |theta1| are below the STW's; the "
+        "verdict counts the three conditions. A run whose transient never ends fails all three."
     )
     a, s = r.s3.get("astw"), r.s3.get("stw")
     if a is None or s is None:
         return _missing("s3-rejection", statement, source, criterion, "sim-s3-astw and sim-s3-stw")
-    wa, ws = window_metrics(a, a.t_end / 2, a.t_end), window_metrics(s, s.t_end / 2, s.t_end)
-    half_a, half_s = wa["max_abs_theta1"], ws["max_abs_theta1"]
-    conds = [
-        a.metrics["ise"] < s.metrics["ise"],
-        a.metrics["iae"] < s.metrics["iae"],
-        half_a < half_s,
-    ]
+    ends = {"astw": transient_end(a), "stw": transient_end(s)}
+    whole = (
+        f"for information, not a condition: whole-run ISE ASTW {_g(a.metrics['ise'])} vs STW "
+        f"{_g(s.metrics['ise'])} rad^2 s"
+    )
+    numbers: dict[str, Any] = {
+        "transient_end_astw": _inf(ends["astw"]),
+        "transient_end_stw": _inf(ends["stw"]),
+        "ise_whole_astw": a.metrics["ise"],
+        "ise_whole_stw": s.metrics["ise"],
+    }
+    if ends["astw"] is None or ends["stw"] is None:
+        passed = 3 if ends["astw"] is not None else 0
+        evidence = "; ".join(
+            f"{c.upper()}: transient " + ("never ends" if t is None else f"ends at {t:.3g} s") for c, t in ends.items()
+        )
+        return Claim(
+            "s3-rejection",
+            statement,
+            source,
+            criterion,
+            verdict_of(passed, 3),
+            f"{evidence}; {whole}",
+            numbers,
+            ("fig6",),
+        )
+    t_w = max(ends["astw"], ends["stw"])
+    t_end = min(a.t_end, s.t_end)
+    wa, ws = window_metrics(a, t_w, t_end), window_metrics(s, t_w, t_end)
+    conds = [wa["ise"] < ws["ise"], wa["iae"] < ws["iae"], wa["max_abs_theta1"] < ws["max_abs_theta1"]]
+    numbers.update(
+        {
+            "t_w": t_w,
+            "ise_astw": wa["ise"],
+            "ise_stw": ws["ise"],
+            "iae_astw": wa["iae"],
+            "iae_stw": ws["iae"],
+            "max_abs_theta1_astw": wa["max_abs_theta1"],
+            "max_abs_theta1_stw": ws["max_abs_theta1"],
+        }
+    )
     return Claim(
         "s3-rejection",
         statement,
         source,
         criterion,
         verdict_of(sum(conds), 3),
-        f"ISE ASTW {_g(a.metrics['ise'])} vs STW {_g(s.metrics['ise'])} rad^2 s; IAE {_g(a.metrics['iae'])} vs "
-        f"{_g(s.metrics['iae'])} rad s; max |theta1| over [{a.t_end / 2:g}, {a.t_end:g}] s {_g(half_a)} vs {_g(half_s)} rad "
-        f"(for information, not a condition: ISE over that half {_g(wa['ise'])} vs {_g(ws['ise'])} rad^2 s)",
-        {
-            "ise_astw": a.metrics["ise"],
-            "ise_stw": s.metrics["ise"],
-            "iae_astw": a.metrics["iae"],
-            "iae_stw": s.metrics["iae"],
-            "half_max_abs_theta1_astw": half_a,
-            "half_max_abs_theta1_stw": half_s,
-            "half_ise_astw": wa["ise"],
-            "half_ise_stw": ws["ise"],
-        },
+        f"transient ends ASTW {ends['astw']:.3g} s, STW {ends['stw']:.3g} s; over [{t_w:.3g}, {t_end:g}] s: ISE ASTW "
+        f"{_g(wa['ise'])} vs STW {_g(ws['ise'])} rad^2 s, IAE {_g(wa['iae'])} vs {_g(ws['iae'])} rad s, max |theta1| "
+        f"{_g(wa['max_abs_theta1'])} vs {_g(ws['max_abs_theta1'])} rad ({whole})",
+        numbers,
         ("fig6",),
     )
 
@@ -453,7 +507,10 @@ def check_exp1_convergence(r: Results) -> Claim:
     """Experiment 1: the ASTW converges faster than STW, SMC and RISE."""
     statement = "In experiment 1 the ASTW converges faster to the equilibrium than the STW, SMC and RISE."
     source = "Experiment 1, Fig. 8(a, c, e)"
-    criterion = "settling time (|theta1| stays below 0.01 rad) of the ASTW below each other controller's; the verdict counts the three comparisons"
+    criterion = (
+        f"{SETTLING_TEXT}: the ASTW's below each other controller's (never counts as infinite); the verdict counts "
+        "the three comparisons"
+    )
     if not _have(r.exp1):
         return _missing("exp1-convergence", statement, source, criterion, "the exp1-* runs")
     ts = {c: _inf(r.exp1[c].metrics["settling_time"]) for c in PAPER_CONTROLLERS}
@@ -464,50 +521,85 @@ def check_exp1_convergence(r: Results) -> Claim:
         source,
         criterion,
         verdict_of(sum(conds), 3),
-        "settling time: " + ", ".join(f"{c.upper()} {_s(ts[c])}" for c in PAPER_CONTROLLERS),
-        {f"settling_time {c}": ts[c] for c in PAPER_CONTROLLERS},
+        "settling time: "
+        + ", ".join(f"{c.upper()} {_s(ts[c])}" for c in PAPER_CONTROLLERS)
+        + "; max |theta1| over the last 2 s (rad): "
+        + ", ".join(f"{c.upper()} {_g(r.exp1[c].tail_max_abs_theta1)}" for c in PAPER_CONTROLLERS),
+        {
+            **{f"settling_time {c}": ts[c] for c in PAPER_CONTROLLERS},
+            **{f"tail_max_abs_theta1 {c}": r.exp1[c].tail_max_abs_theta1 for c in PAPER_CONTROLLERS},
+        },
         ("fig8",),
     )
 
 
+def _chatter(exp: dict[str, RunOutcome], key: str) -> dict[str, float]:
+    return {c: float(exp[c].metrics[key]) for c in PAPER_CONTROLLERS}
+
+
 def check_exp1_chattering(r: Results) -> Claim:
-    """Experiment 1: the SMC chatters more than the STW and the ASTW."""
+    """Experiment 1: the SMC chatters more than the STW and the ASTW (testbed and ideal sensors)."""
     statement = "More chattering is observed for the SMC than for the STW and the ASTW."
     source = "Experiment 1, Fig. 8(f)"
     criterion = (
-        "chattering index (total variation of the torque per second, N m/s) of the SMC above the STW's and above "
-        "the ASTW's. Both: reproduced; one: partly. (RISE is shown, not compared: the paper does not.)"
+        "chattering index of the controller's output u_cmd (total variation per second: N m/s, V/s when it "
+        "commands the motor voltage): the SMC's above the STW's and above the ASTW's, with the testbed's sensors "
+        "and again on the same runs with ideal sensors; the verdict counts the four conditions (two if the "
+        "ideal-sensor runs are missing). With ideal sensors it is the law's own switching; testbed minus ideal is "
+        "the sensor noise the law amplifies. The applied torque's index is shown; RISE is shown, not compared "
+        "(the paper does not)."
     )
     if not _have(r.exp1):
         return _missing("exp1-chattering", statement, source, criterion, "the exp1-* runs")
-    ch = {c: float(r.exp1[c].metrics["chattering"]) for c in PAPER_CONTROLLERS}
-    conds = [ch["smc"] > ch["stw"], ch["smc"] > ch["astw"]]
-    most = max(ch, key=ch.__getitem__)
+    unit = command_unit(r.exp1["smc"].config)
+    sets = [("testbed sensors", r.exp1)] + ([("ideal sensors", r.exp1_ideal)] if _have(r.exp1_ideal) else [])
+    conds: list[bool] = []
+    parts: list[str] = []
+    numbers: dict[str, Any] = {}
+    for name, exp in sets:
+        ch, ch_tau = _chatter(exp, "chattering_cmd"), _chatter(exp, "chattering")
+        conds += [ch["smc"] > ch["stw"], ch["smc"] > ch["astw"]]
+        parts.append(
+            f"{name}: u_cmd "
+            + ", ".join(f"{c.upper()} {_g(ch[c])}" for c in PAPER_CONTROLLERS)
+            + f" {unit}/s (most: {max(ch, key=ch.__getitem__).upper()}); applied tau "
+            + ", ".join(f"{c.upper()} {_g(ch_tau[c])}" for c in PAPER_CONTROLLERS)
+            + " N m/s"
+        )
+        tag = name.split()[0]
+        numbers.update({f"chattering_cmd {tag} {c}": ch[c] for c in PAPER_CONTROLLERS})
+        numbers.update({f"chattering_tau {tag} {c}": ch_tau[c] for c in PAPER_CONTROLLERS})
+    if len(sets) == 1:
+        parts.append("ideal-sensor runs missing: switching and noise amplification not told apart")
     return Claim(
         "exp1-chattering",
         statement,
         source,
         criterion,
-        verdict_of(sum(conds), 2),
-        "chattering index (N m/s): "
-        + ", ".join(f"{c.upper()} {_g(ch[c])}" for c in PAPER_CONTROLLERS)
-        + f"; most: {most.upper()}",
-        {f"chattering {c}": ch[c] for c in PAPER_CONTROLLERS},
+        verdict_of(sum(conds), len(conds)),
+        "; ".join(parts),
+        numbers,
         ("fig8",),
     )
 
 
-def _push_window(o: RunOutcome) -> tuple[float, float]:
-    t0 = float(o.config["push.t"])
-    return t0, min(t0 + PUSH_WINDOW, o.t_end)
-
-
-def _push_metrics(r: Results) -> dict[str, dict[str, Any]]:
-    return {c: window_metrics(r.exp2[c], *_push_window(r.exp2[c])) for c in PAPER_CONTROLLERS}
+def _push_metrics(r: Results) -> dict[str, dict[str, float]]:
+    return {c: push_figures(r.exp2[c]) for c in PAPER_CONTROLLERS}
 
 
 def _push_ok(r: Results) -> bool:
     return _have(r.exp2) and all(math.isfinite(float(r.exp2[c].config["push.t"])) for c in PAPER_CONTROLLERS)
+
+
+PUSH_TEXT = (
+    f"push response over [t_push, t_push + {PUSH_WINDOW:g} s], corrected for the error before the push: with b the "
+    f"mean and s the RMS of theta1 - b over the {PUSH_BASELINE:g} s before it, corrected ISE = ISE of theta1 - b "
+    "minus s^2 times the window's length, corrected peak = max |theta1 - b| (raw figures shown)"
+)
+
+
+def _push_line(pm: dict[str, dict[str, float]], key: str, unit: str, order: Sequence[str]) -> str:
+    return ", ".join(f"{c.upper()} {_g(pm[c][key + '_corrected'])} (raw {_g(pm[c][key])})" for c in order) + f" {unit}"
 
 
 def check_exp2_push(r: Results) -> Claim:
@@ -515,28 +607,31 @@ def check_exp2_push(r: Results) -> Claim:
     statement = "The ASTW and STW react better to the punctual push than the RISE and SMC."
     source = "Experiment 2, Fig. 9"
     criterion = (
-        f"push response = ISE of theta1 over [t_push, t_push + {PUSH_WINDOW:g} s]; each of ASTW and STW below each of "
-        "RISE and SMC; the verdict counts the four comparisons"
+        f"{PUSH_TEXT}; the corrected ISE of each of ASTW and STW below each of RISE and SMC; the verdict counts the "
+        "four comparisons"
     )
     if not _push_ok(r):
         return _missing("exp2-push", statement, source, criterion, "exp2-* runs with a push")
     pm = _push_metrics(r)
-    ise = {c: float(pm[c]["ise"]) for c in PAPER_CONTROLLERS}
+    ise = {c: pm[c]["ise_corrected"] for c in PAPER_CONTROLLERS}
     conds = [ise[a] < ise[b] for a in ("astw", "stw") for b in ("rise", "smc")]
-    w = _push_window(r.exp2["astw"])
+    w = pm["astw"]
     return Claim(
         "exp2-push",
         statement,
         source,
         criterion,
         verdict_of(sum(conds), 4),
-        f"ISE over [{w[0]:g}, {w[1]:g}] s (rad^2 s): "
-        + ", ".join(f"{c.upper()} {_g(ise[c])}" for c in sorted(ise, key=ise.__getitem__))
-        + "; peak |theta1| (rad): "
-        + ", ".join(f"{c.upper()} {_g(pm[c]['max_abs_theta1'])}" for c in PAPER_CONTROLLERS),
+        f"over [{w['t_push']:g}, {w['t_push'] + w['window']:g}] s, corrected ISE: "
+        + _push_line(pm, "ise", "rad^2 s", sorted(ise, key=ise.__getitem__))
+        + "; corrected peak |theta1|: "
+        + _push_line(pm, "peak", "rad", PAPER_CONTROLLERS),
         {
-            **{f"push_ise {c}": ise[c] for c in PAPER_CONTROLLERS},
-            **{f"push_peak {c}": pm[c]["max_abs_theta1"] for c in PAPER_CONTROLLERS},
+            **{f"push_ise_corrected {c}": ise[c] for c in PAPER_CONTROLLERS},
+            **{f"push_ise {c}": pm[c]["ise"] for c in PAPER_CONTROLLERS},
+            **{f"push_peak_corrected {c}": pm[c]["peak_corrected"] for c in PAPER_CONTROLLERS},
+            **{f"push_peak {c}": pm[c]["peak"] for c in PAPER_CONTROLLERS},
+            **{f"push_baseline_mean {c}": pm[c]["baseline_mean"] for c in PAPER_CONTROLLERS},
         },
         ("fig9",),
     )
@@ -547,26 +642,29 @@ def check_exp2_astw_vs_stw(r: Results) -> Claim:
     statement = "The push is better compensated by the ASTW; more oscillations are observed with the STW."
     source = "Experiment 2, Fig. 9"
     criterion = (
-        f"over [t_push, t_push + {PUSH_WINDOW:g} s] the ASTW's ISE and peak |theta1| are below the STW's. "
-        "Both: reproduced; one: partly."
+        f"{PUSH_TEXT}; the ASTW's corrected ISE and corrected peak below the STW's. Both: reproduced; one: partly."
     )
     if not _push_ok(r):
         return _missing("exp2-astw-vs-stw", statement, source, criterion, "exp2-* runs with a push")
     pm = _push_metrics(r)
-    conds = [pm["astw"]["ise"] < pm["stw"]["ise"], pm["astw"]["max_abs_theta1"] < pm["stw"]["max_abs_theta1"]]
+    a, s = pm["astw"], pm["stw"]
+    conds = [a["ise_corrected"] < s["ise_corrected"], a["peak_corrected"] < s["peak_corrected"]]
+    pair = ("astw", "stw")
     return Claim(
         "exp2-astw-vs-stw",
         statement,
         source,
         criterion,
         verdict_of(sum(conds), 2),
-        f"push-window ISE ASTW {_g(pm['astw']['ise'])} vs STW {_g(pm['stw']['ise'])} rad^2 s; peak |theta1| "
-        f"{_g(pm['astw']['max_abs_theta1'])} vs {_g(pm['stw']['max_abs_theta1'])} rad",
+        "push window, corrected ISE: "
+        + _push_line(pm, "ise", "rad^2 s", pair)
+        + "; corrected peak |theta1|: "
+        + _push_line(pm, "peak", "rad", pair),
         {
-            "push_ise astw": pm["astw"]["ise"],
-            "push_ise stw": pm["stw"]["ise"],
-            "push_peak astw": pm["astw"]["max_abs_theta1"],
-            "push_peak stw": pm["stw"]["max_abs_theta1"],
+            **{f"push_ise_corrected {c}": pm[c]["ise_corrected"] for c in pair},
+            **{f"push_ise {c}": pm[c]["ise"] for c in pair},
+            **{f"push_peak_corrected {c}": pm[c]["peak_corrected"] for c in pair},
+            **{f"push_peak {c}": pm[c]["peak"] for c in pair},
         },
         ("fig9",),
     )

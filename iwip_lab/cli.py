@@ -30,8 +30,9 @@ from typing import Any
 
 from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay
 from sim_core import metrics as metrics_mod
+from sim_core.actuator import command_unit
 from sim_core.config import to_json
-from sim_core.logio import write_csv
+from sim_core.logio import column_units, write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
 
 
@@ -106,7 +107,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
         save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
-    m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt))
+    m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
+    cmd_unit = command_unit(sim.config)
+    m_units = metrics_mod.units(cmd_unit)
     status = "diverged" if sim.diverged else "ok"
     message = sim.diverged_reason if sim.diverged else f"ran to t = {sim.t:.4f} s"
     if args.json:
@@ -120,6 +123,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                     "t_end": sim.t,
                     "steps": sim.k,
                     "metrics": m,
+                    "units": {"metrics": m_units, "columns": column_units(cmd_unit)},
                 },
                 indent=2,
             )
@@ -127,7 +131,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
-            print(f"  {key:18s} {value:.6g}" if isinstance(value, float) else f"  {key:18s} {value}")
+            unit = f" {m_units[key]}" if m_units.get(key) else ""
+            print(f"  {key:18s} {value:.6g}{unit}" if isinstance(value, float) else f"  {key:18s} {value}")
         if args.out:
             print(f"  wrote {sim.k} rows to {args.out}")
     return 0

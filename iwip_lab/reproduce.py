@@ -7,7 +7,8 @@ Runs (from the presets, through :func:`iwip_lab.sweep.run_batch`'s process pool)
 - scenario 2: the variants of ``sim-s2`` (uncertainty on I and m0), Fig. 5;
 - scenario 3: ``sim-s3-astw`` and ``sim-s3-stw`` under D(z2, t), Fig. 6;
 - experiment 1: ``exp1-{smc,stw,rise,astw}`` on the testbed model, Fig. 8;
-- experiment 2: ``exp2-*``, the same with the push at 20 s, Fig. 9.
+- experiment 2: ``exp2-*``, the same with the push at 20 s, Fig. 9;
+- experiment 1 again with ideal sensors (the chattering claim tells switching from noise).
 
 Writes to ``--out``: ``report.md`` and ``report.html`` (the claims with their verdicts,
 criteria and numbers, Table 1, the figures, every run), ``table1.csv`` and ``table1.md``
@@ -39,8 +40,8 @@ from .claims import Claim, Results
 from .sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, run_batch, write_table_csv
 
 EXPERIMENT_CONTROLLERS = ("smc", "stw", "rise", "astw")
-GROUPS = ("s1-case1", "s1-case2", "s2", "s3", "exp1", "exp2")
-QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1": 8.0, "exp2": 22.0}
+GROUPS = ("s1-case1", "s1-case2", "s2", "s3", "exp1", "exp2", "exp1-ideal")
+QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1": 8.0, "exp2": 22.0, "exp1-ideal": 8.0}
 """Seconds simulated per group under ``--quick`` (experiment 2 must pass its push at 20 s)."""
 
 
@@ -61,6 +62,10 @@ def plan(quick: bool = False) -> list[RunSpec]:
         for c in EXPERIMENT_CONTROLLERS:
             name = f"{exp}-{c}"
             items.append((exp, name, name, dict(load_preset(name).overrides), {}))
+    ideal = {"sensors.mode": "ideal"}
+    for c in EXPERIMENT_CONTROLLERS:
+        name = f"exp1-{c}"
+        items.append(("exp1-ideal", name, f"{name} (ideal sensors)", {**load_preset(name).overrides, **ideal}, ideal))
     specs = []
     for i, (group, preset, label, config, values) in enumerate(items):
         if quick:
@@ -81,6 +86,7 @@ def collect(outcomes: Sequence[RunOutcome]) -> Results:
         s3={o.controller: o for o in by["s3"]},
         exp1={o.controller: o for o in by["exp1"]},
         exp2={o.controller: o for o in by["exp2"]},
+        exp1_ideal={o.controller: o for o in by["exp1-ideal"]},
     )
 
 
@@ -486,7 +492,7 @@ def report_blocks(
                 Link("runs.csv", "runs.csv"),
                 "; claims in ",
                 Link("claims.json", "claims.json"),
-                "). stable = not diverged and |theta1| < 0.05 rad over the last 2 s; settling = |theta1| < 0.01 rad from then on.",
+                "). stable = not diverged and |theta1| < 0.05 rad over the last 2 s; settling = |theta1| < 0.01 rad from then on, for at least 1 s (else none).",
             ]
         ),
         Table(

@@ -106,7 +106,7 @@ def execute(spec: RunSpec) -> RunOutcome:
         message=(sim.diverged_reason or "diverged") if sim.diverged else f"ran to t = {sim.t:.4f} s",
         t_end=sim.t,
         dt=sim.dt,
-        metrics=metrics_mod.compute(log, sim.dt),
+        metrics=metrics_mod.compute(log, sim.dt, **metrics_mod.options(sim.config)),
         tail_max_abs_theta1=tail,
         stable=(not sim.diverged) and bool(tail < STABLE_BAND),
         config=dict(sim.config),

@@ -275,7 +275,7 @@ class Session:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim
         self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
-        self.metrics = RunningMetrics(sim.dt)
+        self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
         self._published = 0
         self._events: list[dict[str, Any]] = []
         self._events_published = 0

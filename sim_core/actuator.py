@@ -8,11 +8,17 @@ compensation from the *measured* wheel speed, ``V = R tau_cmd / Kt + Ke theta2_d
 clipped to the supply; the motor then produces ``tau = Kt (V - Ke theta2_dot) / R`` from
 the *true* speed (electrical time constant neglected, so the current is quasi-static).
 The torque computed at t_k is held over the control period like the ideal one.
+
+The log keeps the controller's output as ``u_cmd`` in the command's unit
+(:func:`command_unit`) and ``tau_cmd`` always as a torque: under voltage command, the torque
+that voltage asks for at the measured wheel speed, ``Kt (u_cmd - Ke theta2_dot_meas) / R``
+(the drive's conversion inverted), before the supply clip.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from numba import njit
@@ -43,6 +49,26 @@ ACTUATOR_SPECS: tuple[ParamSpec, ...] = (
     fspec("actuator.ke", 0.0302, "back-EMF constant (equal to K_t in SI units)", "V s/rad", "K_e", 0.0, 100.0),
     fspec("actuator.resistance", 0.3, "winding resistance (assumption)", "ohm", "R", 1e-4, 1000.0),
 )
+
+
+def commands_voltage(cfg: Mapping[str, Any]) -> bool:
+    """True when the controller's output is the motor voltage (motor model on, command voltage).
+
+    A key missing from ``cfg`` counts as its default (no motor, torque command)."""
+    return bool(cfg.get("actuator.motor", False)) and cfg.get("actuator.command", "torque") == "voltage"
+
+
+def command_unit(cfg: Mapping[str, Any]) -> str:
+    """Unit of the controller's output u_cmd (and of Upsilon): "V" or "N m"."""
+    return "V" if commands_voltage(cfg) else "N m"
+
+
+@njit(cache=True, error_model="numpy")
+def commanded_torque(p: Any, u_cmd: float, th2d_meas: float) -> float:
+    """The torque (N m) the controller's output asks for, before any limit (see the module)."""
+    if p[Lo.P_MOTOR_ON] != 0.0 and p[Lo.P_CMD_VOLT] != 0.0:
+        return p[Lo.P_KT] * (u_cmd - p[Lo.P_KE] * th2d_meas) / p[Lo.P_R]
+    return u_cmd
 
 
 @njit(cache=True, error_model="numpy")

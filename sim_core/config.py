@@ -1,9 +1,9 @@
 """A run's configuration: a flat mapping of dotted keys to validated values.
 
 ``REGISTRY`` holds the spec of every key (plant, actuator, sensors, disturbances,
-simulation, initial state and every controller's gains). :func:`resolve` validates a set of
-overrides on top of the defaults; :func:`pack` turns a resolved configuration into the
-parameter vector the compiled kernel reads.
+simulation, initial state, metrics and every controller's gains). :func:`resolve` validates
+a set of overrides on top of the defaults; :func:`pack` turns a resolved configuration into
+the parameter vector the compiled kernel reads.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from . import layout as Lo
 from .actuator import ACTUATOR_SPECS
 from .controllers import CONTROLLER_NAMES, CONTROLLERS
 from .disturbances import D_CHANNELS, DISTURBANCE_SPECS, PUSH_SHAPES
+from .metrics import METRIC_SPECS
 from .plant import PLANT_SPECS, derive_plant, true_plant
 from .schema import ConfigError, ParamSpec, Registry, coerce, fspec
 from .sensors import SENSOR_MODES, SENSOR_SPECS
@@ -65,7 +66,7 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
 )
 
 REGISTRY = Registry()
-REGISTRY.add(*PLANT_SPECS, *ACTUATOR_SPECS, *SENSOR_SPECS, *DISTURBANCE_SPECS, *SIM_SPECS)
+REGISTRY.add(*PLANT_SPECS, *ACTUATOR_SPECS, *SENSOR_SPECS, *DISTURBANCE_SPECS, *SIM_SPECS, *METRIC_SPECS)
 for _info in CONTROLLERS.values():
     REGISTRY.add(*_info.specs)
 

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from . import layout as Lo
-from .actuator import actuate
+from .actuator import actuate, commanded_torque
 from .controllers import astw, lqr, rise, smc, stw
 from .disturbances import matched_disturbance, pendulum_disturbance, push_force
 from .plant import rk4_interval
@@ -72,13 +72,15 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
     cid = p[Lo.P_CTRL]
     m = np.empty(4)
     d = np.empty(Lo.N_D)
-    inertia = p[Lo.P_MI]
-    i2 = p[Lo.P_MI2]
+    inertia_true = p[Lo.P_I] + p[Lo.P_I2]
+    i2_true = p[Lo.P_I2]
+    inertia_model = p[Lo.P_MI] + p[Lo.P_MI2]
+    i2_model = p[Lo.P_MI2]
     for i in range(n):
         t = (k0 + i) * dt
         measure(p, x, s, rng, dt, m)
-        tau_cmd = _controller_output(cid, p, c, m, d)
-        tau, volt, sat = actuate(p, tau_cmd, x[Lo.X_TH2D], m[3])
+        u_cmd = _controller_output(cid, p, c, m, d)
+        tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
         row = log[i]
         row[Lo.L_T] = t
         row[Lo.L_TH1] = x[Lo.X_TH1]
@@ -92,12 +94,12 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
         row[Lo.L_K2] = d[Lo.D_K2]
         row[Lo.L_W] = d[Lo.D_W]
         row[Lo.L_TH1REF] = d[Lo.D_TH1D]
-        row[Lo.L_Z1] = (inertia + i2) * x[Lo.X_TH1D] + i2 * x[Lo.X_TH2D]
+        row[Lo.L_Z1] = inertia_true * x[Lo.X_TH1D] + i2_true * x[Lo.X_TH2D]
         row[Lo.L_Z2] = x[Lo.X_TH1]
         row[Lo.L_Z3] = x[Lo.X_TH2D]
         row[Lo.L_THETA] = p[Lo.P_THETA]
         row[Lo.L_UPS] = p[Lo.P_UPS] * math.sin(m[0])
-        row[Lo.L_TAU_CMD] = tau_cmd
+        row[Lo.L_TAU_CMD] = commanded_torque(p, u_cmd, m[3])
         row[Lo.L_VOLT] = volt
         row[Lo.L_SAT] = abs(sat)
         row[Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
@@ -107,13 +109,15 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
         row[Lo.L_M_TH1D] = m[1]
         row[Lo.L_M_TH2] = m[2]
         row[Lo.L_M_TH2D] = m[3]
+        row[Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
+        row[Lo.L_U_CMD] = u_cmd
         _controller_update(cid, p, c, d, sat, dt)
         rk4_interval(p, x, t, dt, n_sub, tau)
         status = Lo.STATUS_OK
         for j in range(Lo.N_X):
             if not math.isfinite(x[j]):
                 status = Lo.STATUS_NONFINITE
-        if not math.isfinite(tau_cmd):
+        if not math.isfinite(u_cmd):
             status = Lo.STATUS_NONFINITE
         if status == Lo.STATUS_OK and abs(x[Lo.X_TH1]) > p[Lo.P_THETA1_LIMIT]:
             status = Lo.STATUS_THETA1

@@ -120,6 +120,8 @@ COLUMNS: tuple[str, ...] = (
     "theta1_dot_meas",
     "theta2_meas",
     "theta2_dot_meas",
+    "z1_model",
+    "u_cmd",
 )
 L = {name: i for i, name in enumerate(COLUMNS)}
 L_T = 0
@@ -134,12 +136,12 @@ L_K1 = 8
 L_K2 = 9
 L_W = 10
 L_TH1REF = 11
-L_Z1 = 12
+L_Z1 = 12  # true momentum: the simulated plant's I and i2 on the true rates
 L_Z2 = 13
 L_Z3 = 14
 L_THETA = 15
 L_UPS = 16
-L_TAU_CMD = 17
+L_TAU_CMD = 17  # commanded torque, N m, whatever the command type
 L_VOLT = 18
 L_SAT = 19
 L_DIST = 20
@@ -149,6 +151,8 @@ L_M_TH1 = 23
 L_M_TH1D = 24
 L_M_TH2 = 25
 L_M_TH2D = 26
+L_Z1_MODEL = 27  # the controller's z1: the model's I and i2 on the measured rates
+L_U_CMD = 28  # the controller's output in the command's unit (N m, or V under voltage command)
 N_L = len(COLUMNS)
 
 # ---------------------------------------------------------------- kernel status

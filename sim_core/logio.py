@@ -1,10 +1,14 @@
 """The run's log as CSV: a header row, then one row per control step from t = 0.
 
-Columns (``layout.COLUMNS``), SI units: t (s); theta1, theta2 (rad); theta1_dot,
-theta2_dot (rad/s); tau, tau_cmd, Upsilon, disturbance, d_matched (N m); u (rad/s^2);
-sigma, theta1d (rad); k1, k2, w (controller units); z1 (kg m^2/s), z2 = theta1 (rad),
-z3 = theta2_dot (rad/s); Theta (kg m^2); voltage (V, nan without the motor model);
-saturated (0/1); push_force (N); *_meas: what the sensors report.
+Columns (``layout.COLUMNS``), SI units (:func:`column_units`): t (s); theta1, theta2 (rad);
+theta1_dot, theta2_dot (rad/s); tau (applied), tau_cmd (commanded), disturbance, d_matched
+(N m); u (rad/s^2); sigma, theta1d (rad); k1, k2, w (controller units); z1 (the true
+momentum, the simulated plant's I), z1_model (the controller's: the model's I on the
+measured rates) (kg m^2/s); z2 = theta1 (rad), z3 = theta2_dot (rad/s); voltage (V, nan
+without the motor model); saturated (0/1); push_force (N); *_meas: what the sensors report.
+u_cmd is the controller's output, Theta and Upsilon the gains of tau = Theta u + Upsilon
+that produce it: N m, kg m^2 and N m under torque command; V, V s^2/rad and V when the
+controller commands the motor voltage (``actuator.command = "voltage"`` with the motor).
 """
 
 from __future__ import annotations
@@ -18,6 +22,45 @@ import numpy as np
 from .layout import COLUMNS
 
 FLOAT_FORMAT = "%.10g"
+
+_UNITS = {
+    "t": "s",
+    "theta1": "rad",
+    "theta1_dot": "rad/s",
+    "theta2": "rad",
+    "theta2_dot": "rad/s",
+    "tau": "N m",
+    "u": "rad/s^2",
+    "sigma": "rad",
+    "k1": "controller units",
+    "k2": "controller units",
+    "w": "controller units",
+    "theta1d": "rad",
+    "z1": "kg m^2/s",
+    "z2": "rad",
+    "z3": "rad/s",
+    "tau_cmd": "N m",
+    "voltage": "V",
+    "saturated": "0/1",
+    "disturbance": "N m",
+    "push_force": "N",
+    "d_matched": "N m",
+    "theta1_meas": "rad",
+    "theta1_dot_meas": "rad/s",
+    "theta2_meas": "rad",
+    "theta2_dot_meas": "rad/s",
+    "z1_model": "kg m^2/s",
+}
+
+
+def column_units(command_unit: str = "N m") -> dict[str, str]:
+    """Unit of every log column; ``command_unit`` ("N m" or "V") is the controller output's."""
+    per_command = {"N m": ("N m", "kg m^2"), "V": ("V", "V s^2/rad")}
+    if command_unit not in per_command:
+        raise ValueError(f"command unit {command_unit!r}: expected 'N m' or 'V'")
+    out_unit, theta_unit = per_command[command_unit]
+    units = {**_UNITS, "u_cmd": out_unit, "Theta": theta_unit, "Upsilon": out_unit}
+    return {name: units[name] for name in COLUMNS}
 
 
 def header() -> str:

@@ -140,7 +140,7 @@ def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) 
     sim = Simulation({**cfg, "controller.name": controller}, preset=preset)
     sim.run(duration)
     log = sim.log
-    metrics = to_json(M.compute(log, sim.dt))
+    metrics = to_json(M.compute(log, sim.dt, **M.options(sim.config)))
     cols = {k: np.asarray(log[:, Lo.COLUMNS.index(k)], dtype=float) for k in TRACE}
     return {
         "controller": controller,
