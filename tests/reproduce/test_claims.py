@@ -172,18 +172,25 @@ def test_s2_reaching_time_must_grow_with_the_level() -> None:
     assert C.check_s2_reaching(study([1.0, None, 3.0, 4.0])).verdict == "not reproduced"
 
 
-def experiment(amplitude: dict[str, float], chatter: dict[str, float], push: dict[str, float] | None = None) -> dict:
-    """Four runs: theta1 = amplitude * decay (+ a bump after t = 20 s of height push[c]),
-    tau a square wave of amplitude chatter[c]."""
+def experiment(
+    amplitude: dict[str, float],
+    chatter: dict[str, float],
+    push: dict[str, float] | None = None,
+    offset: dict[str, float] | None = None,
+) -> dict:
+    """Four runs: theta1 = amplitude * decay + offset[c] (+ a bump after t = 20 s of height push[c]),
+    the controller's output u_cmd and the torque tau a square wave of amplitude chatter[c]."""
     out = {}
     for c in C.PAPER_CONTROLLERS:
         bump = (push or {}).get(c, 0.0)
+        off = (offset or {}).get(c, 0.0)
         out[c] = outcome(
             c,
             config={"push.t": 20.0 if push else math.inf},
             t_end=24.0,
-            theta1=scaled(amplitude[c], bump),
+            theta1=lambda t, a=amplitude[c], b=bump, o=off: scaled(a, b)(t) + o,
             tau=square(chatter[c]),
+            u_cmd=square(chatter[c]),
         )
     return out
 
@@ -211,6 +218,28 @@ def test_chattering_claim_compares_smc_with_stw_and_astw() -> None:
     assert verdict({"smc": 1.0, "stw": 2.0, "rise": 0.5, "astw": 4.0}) == "not reproduced"
 
 
+def test_chattering_claim_tells_noise_amplification_from_switching() -> None:
+    testbed = {"smc": 3.0, "stw": 1.0, "rise": 0.5, "astw": 2.0}
+    # with ideal sensors the SMC's output is quiet: its chattering on the testbed was amplified noise
+    noise = C.check_exp1_chattering(
+        results(exp1=experiment(EVEN, testbed), exp1_ideal=experiment(EVEN, {**testbed, "smc": 0.01}))
+    )
+    assert noise.verdict == "partly"  # SMC above both with testbed sensors only
+    ideal, real = noise.numbers["chattering_cmd ideal smc"], noise.numbers["chattering_cmd testbed smc"]
+    assert ideal == pytest.approx(real * 0.01 / 3.0, rel=1e-9)  # the total variation scales with the amplitude
+    switching = C.check_exp1_chattering(results(exp1=experiment(EVEN, testbed), exp1_ideal=experiment(EVEN, testbed)))
+    assert switching.verdict == "reproduced" and "ideal sensors" in switching.evidence
+
+
+def test_chattering_claim_reads_the_controller_output_not_the_torque() -> None:
+    exp = experiment(EVEN, {"smc": 3.0, "stw": 1.0, "rise": 0.5, "astw": 2.0})
+    for o in exp.values():  # the same applied torque for all: only u_cmd differs
+        assert o.log is not None
+        o.log[:, Lo.L_TAU] = square(1.0)(o.log[:, Lo.L_T])
+        o.metrics.update(metrics_mod.compute(o.log, o.dt))
+    assert C.check_exp1_chattering(results(exp1=exp)).verdict == "reproduced"
+
+
 def test_push_claims_use_the_window_after_the_push() -> None:
     def exp2(push: dict[str, float]) -> C.Results:
         # the before-push error favours the opposite order: only the window may decide
@@ -226,6 +255,57 @@ def test_push_claims_use_the_window_after_the_push() -> None:
     assert C.check_exp2_astw_vs_stw(exp2({"astw": 0.06, "stw": 0.02, "rise": 0.05, "smc": 0.04})).verdict == (
         "not reproduced"
     )
+
+
+def test_push_claims_are_decided_by_the_figures_corrected_for_the_error_before_the_push() -> None:
+    push = {"astw": 0.01, "stw": 0.02, "rise": 0.05, "smc": 0.04}
+    # ASTW and STW sit 0.1 rad off before and after the push: raw, they lose to RISE and SMC
+    off = {"astw": 0.1, "stw": 0.1, "rise": 0.0, "smc": 0.0}
+    r = results(exp2=experiment(EVEN, EVEN, push, off))
+    claim = C.check_exp2_push(r)
+    assert claim.verdict == "reproduced"
+    assert claim.numbers["push_ise astw"] > claim.numbers["push_ise smc"]  # raw: the offset dominates
+    # corrected: the bump alone, 0.01^2 rad^2 over 1 s (the correction is exact for a constant offset)
+    assert claim.numbers["push_ise_corrected astw"] == pytest.approx(0.01**2 * 1.0, rel=1e-6)
+    assert claim.numbers["push_peak astw"] == pytest.approx(0.11, rel=1e-6)
+    assert claim.numbers["push_peak_corrected astw"] == pytest.approx(0.01, rel=1e-6)
+    assert C.check_exp2_astw_vs_stw(r).verdict == "reproduced"
+
+
+def s3_run(controller: str, theta1: Signal) -> RunOutcome:
+    return outcome(controller, t_end=60.0, theta1=theta1)
+
+
+def test_s3_is_judged_after_the_initial_transient_of_both_runs() -> None:
+    # the ASTW swings longer from pi/2 (larger whole-run ISE) but rejects D better afterwards
+    astw = s3_run("astw", lambda t: np.where(t < 8.0, 1.5, 0.0) + 0.01 * np.sin(5.0 * t))
+    stw = s3_run("stw", lambda t: np.where(t < 2.0, 1.5, 0.0) + 0.03 * np.sin(5.0 * t))
+    claim = C.check_s3_rejection(results(s3={"astw": astw, "stw": stw}))
+    assert astw.metrics["ise"] > stw.metrics["ise"]
+    assert claim.verdict == "reproduced" and claim.numbers["t_w"] == pytest.approx(8.0)
+    assert "[8, 60]" in claim.evidence
+    # the other way round: the STW has the lower error after the transient
+    worse = s3_run("astw", lambda t: np.where(t < 8.0, 1.5, 0.0) + 0.04 * np.sin(5.0 * t))
+    assert C.check_s3_rejection(results(s3={"astw": worse, "stw": stw})).verdict == "not reproduced"
+    # a run that never ends its transient (never holds |theta1| < 0.05 rad for 1 s) fails every condition
+    falls = s3_run("stw", lambda t: 0.5 * np.sin(t))
+    assert C.check_s3_rejection(results(s3={"astw": astw, "stw": falls})).verdict == "reproduced"
+    assert C.check_s3_rejection(results(s3={"astw": falls, "stw": stw})).verdict == "not reproduced"
+
+
+def test_convergence_claim_uses_the_dwell() -> None:
+    # the ASTW enters the 0.01 rad band 0.5 s before the end and no sooner: no settling time at all
+    amp = {"smc": 1.0, "stw": 1.0, "rise": 1.0, "astw": 1.0}
+    exp = experiment(amp, EVEN)
+    log = exp["astw"].log
+    assert log is not None
+    t = log[:, Lo.L_T]
+    log[:, Lo.L_TH1] = np.where(t < 23.5, 0.037 * np.sin(40.0 * t) + 0.02, 0.0)
+    exp["astw"].metrics.update(metrics_mod.compute(log, 0.01))
+    assert metrics_mod.compute(log, 0.01, settling_dwell=0.0)["settling_time"] == pytest.approx(23.5)
+    claim = C.check_exp1_convergence(results(exp1=exp))
+    assert claim.verdict == "not reproduced" and "ASTW never" in claim.evidence
+    assert math.isinf(claim.numbers["settling_time astw"])
 
 
 def test_a_claim_that_does_not_reproduce_stays_in_the_report() -> None:
