@@ -18,7 +18,9 @@ from iwip_lab.reproduce import QUICK_DURATION
 
 FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig8", "fig9")
 CONTROLLERS = ("smc", "stw", "rise", "astw")
-N_RUNS = 22  # 4 + 4 + 4 variants of scenarios 1-2, 2 runs of scenario 3, 2 x 4 experiment runs
+N_RUNS = (
+    26  # 4 + 4 + 4 variants of scenarios 1-2, 2 runs of scenario 3, 3 x 4 experiment runs (exp. 1 twice: ideal sensors)
+)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +61,7 @@ def test_every_output_is_written(repro: tuple[Path, str]) -> None:
 
 def test_progress_is_one_line_per_run(repro: tuple[Path, str]) -> None:
     _, err = repro
-    lines = [ln for ln in err.splitlines() if re.match(r"\[\s*\d+/22\]", ln)]
+    lines = [ln for ln in err.splitlines() if re.match(rf"\[\s*\d+/{N_RUNS}\]", ln)]
     assert len(lines) == N_RUNS
     assert sorted(int(re.match(r"\[\s*(\d+)/", ln).group(1)) for ln in lines) == list(range(1, N_RUNS + 1))  # type: ignore[union-attr]
 
