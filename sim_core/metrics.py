@@ -90,6 +90,15 @@ def settling_time(
     return float(t[start])
 
 
+def hold_time(t: np.ndarray, e: np.ndarray, dt: float, band: float, dwell: float) -> float | None:
+    """First time (s) from which |e| < ``band`` holds for ``dwell`` s in a row; None if never."""
+    inside = np.concatenate(([False], np.abs(e) < band, [False])).astype(np.int8)
+    edges = np.flatnonzero(np.diff(inside))
+    starts, ends = edges[0::2], edges[1::2]  # each run of inside samples: [start, end)
+    long_enough = np.flatnonzero(ends - starts >= dwell_samples(dwell, dt))
+    return float(t[starts[long_enough[0]]]) if long_enough.size else None
+
+
 def total_variation_rate(x: np.ndarray, span: float) -> float:
     """Total variation of ``x`` per second over ``span`` s (unit of x per s); 0 for < 2 samples."""
     if x.size < 2:
@@ -221,12 +230,3 @@ def push_response(
 def json_safe(metrics: dict[str, Any]) -> dict[str, Any]:
     """Replace non-finite floats by None so the metrics serialise as JSON."""
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
-
-
-def hold_time(t: np.ndarray, e: np.ndarray, dt: float, band: float, dwell: float) -> float | None:
-    """First time (s) from which |e| < ``band`` holds for ``dwell`` s in a row; None if never."""
-    inside = np.concatenate(([False], np.abs(e) < band, [False])).astype(np.int8)
-    edges = np.flatnonzero(np.diff(inside))
-    starts, ends = edges[0::2], edges[1::2]  # each run of inside samples: [start, end)
-    long_enough = np.flatnonzero(ends - starts >= dwell_samples(dwell, dt))
-    return float(t[starts[long_enough[0]]]) if long_enough.size else None

@@ -181,6 +181,9 @@ function applyStatus(st) {
   $("metrics-settling").textContent = m.settling_time === null || m.settling_time === undefined ? "not yet" : num(m.settling_time);
   $("metrics-peak").textContent = num(m.peak_tau);
   $("metrics-chattering").textContent = num(m.chattering);
+  $("metrics-chattering-cmd").textContent = num(m.chattering_cmd);
+  const volts = lab.config["actuator.motor"] === true && lab.config["actuator.command"] === "voltage";
+  $("metrics-chattering-cmd-unit").textContent = volts ? "V/s" : "N m/s";
   $("start").disabled = st.state === "running" || st.state === "diverged";
   $("pause").disabled = st.state !== "running";
   $("step").disabled = st.state === "diverged";
