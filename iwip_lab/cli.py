@@ -132,6 +132,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
             unit = f" {m_units[key]}" if m_units.get(key) else ""
+            if value is None and key == "settling_time":
+                value = "never"
             print(f"  {key:18s} {value:.6g}{unit}" if isinstance(value, float) else f"  {key:18s} {value}")
         if args.out:
             print(f"  wrote {sim.k} rows to {args.out}")
