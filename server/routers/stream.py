@@ -7,7 +7,7 @@ import logging
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from ..deps import ManagerDep, SettingsDep
+from ..deps import AccessDep, OwnerDep, SettingsDep
 from ..session import History
 from ..stalled import abort_unread_later, drop, watch
 from ..stream import Batch, Close, Subscriber, dumps
@@ -69,13 +69,18 @@ async def _receiver(websocket: WebSocket) -> None:
 
 @router.websocket("/{session_id}/stream")
 async def stream(
-    websocket: WebSocket, session_id: str, manager: ManagerDep, settings: SettingsDep, history: bool = False
+    websocket: WebSocket,
+    session_id: str,
+    access: AccessDep,
+    owner: OwnerDep,
+    settings: SettingsDep,
+    history: bool = False,
 ) -> None:
     """Stream a session: ``hello``, the past rows if ``?history=1``, then a ``batch`` at the
     stream rate with every new control step (``?columns=``, ``?max_rate=`` Hz, ``?format=binary``,
     ``?dtype=float32`` choose the view); ``reset`` when the log restarts; ``closed`` before
     the server closes the stream (session deleted: code 4410; client stalled: 4408)."""
-    session = manager.find(session_id)
+    session = access.find(session_id, owner)  # another browser's private session: unknown
     await websocket.accept()
     try:
         view = parse_view({k: websocket.query_params.getlist(k) for k in websocket.query_params})

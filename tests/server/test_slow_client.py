@@ -27,14 +27,16 @@ from .helpers import LiveServer, headless, rows_of, same, wait_for
 class RawWebSocket:
     """A minimal client: handshake, then read server frames (unmasked, unfragmented text) only when asked."""
 
-    def __init__(self, port: int, path: str, rcvbuf: int = 4096) -> None:
+    def __init__(self, port: int, path: str, rcvbuf: int = 4096, cookie: str | None = None) -> None:
         self.sock = socket.socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         self.sock.connect(("127.0.0.1", port))
         key = base64.b64encode(os.urandom(16)).decode()
         request = (
             f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+            + (f"Cookie: {cookie}\r\n" if cookie else "")
+            + "\r\n"
         )
         self.sock.sendall(request.encode())
         self.buf = b""
@@ -71,9 +73,9 @@ class RawWebSocket:
 
 def test_a_stalled_client_does_not_cost_a_fast_client_any_sample(live_server: Callable[..., LiveServer]) -> None:
     server = live_server(client_queue=4)
-    httpx.post(f"{server.http}/api/sessions", json={"id": "s"}).raise_for_status()
-    stalled = RawWebSocket(server.port, "/api/sessions/s/stream")
-    fast = connect(f"{server.ws}/api/sessions/s/stream", compression=None, max_size=None)
+    # the shared session: a private one would need this test's cookie on the raw socket too
+    stalled = RawWebSocket(server.port, "/api/sessions/default/stream")
+    fast = connect(f"{server.ws}/api/sessions/default/stream", compression=None, max_size=None)
     received: list[dict[str, Any]] = []
 
     def read_fast() -> None:
@@ -85,11 +87,13 @@ def test_a_stalled_client_does_not_cost_a_fast_client_any_sample(live_server: Ca
 
     reader = threading.Thread(target=read_fast, daemon=True)
     reader.start()
-    session = server.manager.get("s")
+    session = server.manager.get("default")
     assert wait_for(lambda: len(session.subscribers) == 2)
-    httpx.post(f"{server.http}/api/sessions/s/control", json={"action": "start", "speed": 10.0}).raise_for_status()
+    httpx.post(
+        f"{server.http}/api/sessions/default/control", json={"action": "start", "speed": 10.0}
+    ).raise_for_status()
     time.sleep(2.5)
-    end = httpx.post(f"{server.http}/api/sessions/s/control", json={"action": "pause"}).json()["step"]
+    end = httpx.post(f"{server.http}/api/sessions/default/control", json={"action": "pause"}).json()["step"]
     assert end > 2000  # the loop kept going (no speed claim here: see iwip-lab bench --server)
 
     assert wait_for(lambda: any(m["type"] == "batch" and m["first_step"] + len(m["rows"]) >= end for m in received))

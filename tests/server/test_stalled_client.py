@@ -89,6 +89,16 @@ def test_the_reaper_counts_only_clients_that_read() -> None:
         loop.close()
 
 
+def _private_session(server: LiveServer) -> tuple[str, str]:
+    """A private session running at 10x, and the cookie header of the browser that made it."""
+    with httpx.Client(base_url=server.http) as browser:
+        r = browser.post("/api/sessions", json={"start": True, "speed": 10.0})
+        r.raise_for_status()
+        cookie = "; ".join(f"{k}={v}" for k, v in browser.cookies.items())
+    assert cookie, "the server gave the creating browser no cookie"
+    return str(r.json()["id"]), cookie
+
+
 def _ends(sock: socket.socket, within: float) -> bool:
     """True if the peer closes ``sock`` within ``within`` s (after what it had sent is read)."""
     sock.settimeout(within)
@@ -108,9 +118,9 @@ def _ends(sock: socket.socket, within: float) -> bool:
 def test_a_stalled_client_is_dropped_within_the_timeout(live_server: Callable[..., LiveServer]) -> None:
     """The watchdog: queue full (4 batches) with nothing sent for 1 s -> dropped, connection closed."""
     server = live_server(client_queue=4, stalled_client_timeout=1.0, idle_timeout=600.0)
-    httpx.post(f"{server.http}/api/sessions", json={"id": "mine", "start": True, "speed": 10.0}).raise_for_status()
-    session = server.manager.get("mine")
-    stalled = RawWebSocket(server.port, "/api/sessions/mine/stream", rcvbuf=4096)
+    session_id, cookie = _private_session(server)
+    session = server.manager.get(session_id)
+    stalled = RawWebSocket(server.port, f"/api/sessions/{session_id}/stream", rcvbuf=4096, cookie=cookie)
     t0 = time.monotonic()
     assert wait_for(lambda: len(session.subscribers) == 1, timeout=5)
     sub = next(iter(session.subscribers))
@@ -120,14 +130,14 @@ def test_a_stalled_client_is_dropped_within_the_timeout(live_server: Callable[..
     assert session.status()["clients"] == 0
     assert _ends(stalled.sock, within=8), "the server kept the stalled connection open"
     stalled.close()
-    assert server.manager.find("mine") is session  # idle for less than 600 s: kept
+    assert server.manager.find(session_id) is session  # idle for less than 600 s: kept
 
 
 @pytest.mark.timeout(60)
 def test_a_stalled_client_keeps_no_session_alive(live_server: Callable[..., LiveServer]) -> None:
     """The reaper: a session whose only client stopped reading is idle since then and reaped."""
     server = live_server(client_queue=4, stalled_client_timeout=1.0, idle_timeout=1.5, reap_interval=0.1)
-    httpx.post(f"{server.http}/api/sessions", json={"id": "mine", "start": True, "speed": 10.0}).raise_for_status()
+    session_id, cookie = _private_session(server)
     fast = connect(f"{server.ws}/api/sessions/default/stream", compression=None, max_size=None)
     received: list[dict[str, Any]] = []
 
@@ -139,8 +149,9 @@ def test_a_stalled_client_keeps_no_session_alive(live_server: Callable[..., Live
             return
 
     threading.Thread(target=read_fast, daemon=True).start()
-    stalled = RawWebSocket(server.port, "/api/sessions/mine/stream", rcvbuf=4096)
-    assert wait_for(lambda: server.manager.find("mine") is None, timeout=15), "the session was never reaped"
+    stalled = RawWebSocket(server.port, f"/api/sessions/{session_id}/stream", rcvbuf=4096, cookie=cookie)
+    assert wait_for(lambda: len(server.manager.get(session_id).subscribers) == 1, timeout=5)
+    assert wait_for(lambda: server.manager.find(session_id) is None, timeout=15), "the session was never reaped"
     assert _ends(stalled.sock, within=8), "the server kept the stalled connection open"
     stalled.close()
     # a client that reads, on the default session, is kept and missed nothing
