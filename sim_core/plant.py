@@ -28,6 +28,8 @@ from . import layout as Lo
 from .disturbances import matched_disturbance, pendulum_disturbance
 from .schema import ParamSpec, fspec
 
+UNCERTAINTY_TARGETS = ("plant", "model")
+
 # Default plant: the simulation plant. The paper does not publish its parameters; these
 # are an assumption chosen to be physically consistent with Remark 7's Theta = i2 I/(I + i2)
 # = 0.0092 kg m^2 and with the paper's initial gain: a heavy wheel high on a body whose
@@ -78,16 +80,31 @@ PLANT_SPECS: tuple[ParamSpec, ...] = (
     fspec("plant.fc_wheel", 0.0, "Coulomb friction on the wheel joint (off in the paper)", "N m", "Fc", 0.0, 10.0),
     fspec("plant.fc_speed", 0.05, "speed below which Coulomb friction is smoothed (tanh)", "rad/s", "", 1e-6, 100.0),
     fspec(
-        "uncertainty.dI", 0.0, "plant's I differs from the model's by this (scenario 2)", "%", "Delta_I", -90.0, 1000.0
+        "uncertainty.dI",
+        0.0,
+        "I is off by this, in the plant or the model (uncertainty.target; scenario 2)",
+        "%",
+        "Delta_I",
+        -90.0,
+        1000.0,
     ),
     fspec(
         "uncertainty.dm0",
         0.0,
-        "plant's m0 differs from the model's by this (scenario 2)",
+        "m0 is off by this, in the plant or the model (uncertainty.target; scenario 2)",
         "%",
         "Delta_m0",
         -100.0,
         1000.0,
+    ),
+    ParamSpec(
+        "uncertainty.target",
+        "choice",
+        "plant",
+        "where Delta_I and Delta_m0 act: plant = the simulated plant's I, m0 are the configured ones"
+        " times (1 + Delta/100) and the controller's model keeps them; model = the plant keeps them"
+        " and the controller's model is off by (1 + Delta/100)",
+        choices=UNCERTAINTY_TARGETS,
     ),
 )
 
@@ -112,8 +129,8 @@ class PlantParams:
         return self.i2 * self.m0 * self.g / (self.I + self.i2)
 
 
-def derive_plant(cfg: dict[str, Any]) -> PlantParams:
-    """Nominal (model) plant from a resolved configuration: direct values win over physics."""
+def physical_plant(cfg: dict[str, Any]) -> PlantParams:
+    """The configured plant parameters (before any uncertainty): direct values win over physics."""
     inertia = cfg["plant.I"]
     if inertia is None:
         inertia = cfg["plant.m"] * cfg["plant.l"] ** 2 + cfg["plant.M"] * cfg["plant.L1"] ** 2 + cfg["plant.i1"]
@@ -126,15 +143,28 @@ def derive_plant(cfg: dict[str, Any]) -> PlantParams:
     return PlantParams(I=float(inertia), i2=float(i2), m0=float(m0), g=float(cfg["plant.g"]))
 
 
-def true_plant(cfg: dict[str, Any]) -> PlantParams:
-    """The simulated plant: the model with the uncertainties ``uncertainty.dI``/``dm0`` added."""
-    nominal = derive_plant(cfg)
+def _with_uncertainty(pp: PlantParams, cfg: dict[str, Any]) -> PlantParams:
+    """``pp`` with I and m0 scaled by (1 + Delta_I/100) and (1 + Delta_m0/100)."""
     return PlantParams(
-        I=nominal.I * (1.0 + cfg["uncertainty.dI"] / 100.0),
-        i2=nominal.i2,
-        m0=nominal.m0 * (1.0 + cfg["uncertainty.dm0"] / 100.0),
-        g=nominal.g,
+        I=pp.I * (1.0 + cfg["uncertainty.dI"] / 100.0),
+        i2=pp.i2,
+        m0=pp.m0 * (1.0 + cfg["uncertainty.dm0"] / 100.0),
+        g=pp.g,
     )
+
+
+def derive_plant(cfg: dict[str, Any]) -> PlantParams:
+    """The controller's model of the plant: the configured parameters, with the uncertainties
+    ``uncertainty.dI``/``dm0`` applied when ``uncertainty.target`` is ``model``."""
+    physical = physical_plant(cfg)
+    return _with_uncertainty(physical, cfg) if cfg.get("uncertainty.target", "plant") == "model" else physical
+
+
+def true_plant(cfg: dict[str, Any]) -> PlantParams:
+    """The simulated plant: the configured parameters, with the uncertainties applied when
+    ``uncertainty.target`` is ``plant`` (the default, scenario 2 as the lab read it first)."""
+    physical = physical_plant(cfg)
+    return physical if cfg.get("uncertainty.target", "plant") == "model" else _with_uncertainty(physical, cfg)
 
 
 # ------------------------------------------------------------------ pure-Python oracles
