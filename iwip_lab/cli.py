@@ -4,6 +4,8 @@
                       [--variant N] [--out run.csv] [--json] [--print-config]
                       [--config run-config.json] [--replay run.json]
     iwip-lab presets [--json]          list the presets
+    iwip-lab readings [--json]         list the readings of the paper (--reading NAME on simulate,
+                                       sweep, tune, reproduce; reproduce --readings all|a,b: the matrix)
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
@@ -33,6 +35,9 @@ from sim_core import metrics as metrics_mod
 from sim_core.config import to_json
 from sim_core.logio import write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+from sim_core.readings import reading_overrides
+
+from .readings_cli import add_reading_argument, checked_reading, cmd_readings
 
 
 class CliError(Exception):
@@ -55,6 +60,9 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     """The run the ``simulate`` arguments describe (preset, variant, overrides)."""
     layers: list[dict[str, Any]] = []
     preset_name = args.preset
+    reading: str | None = None
+    if args.config and args.reading is not None:
+        raise CliError("--reading: not with --config (its configuration already holds a reading's overrides)")
     if args.config:
         try:
             doc = json.loads(Path(args.config).read_text())
@@ -64,6 +72,7 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
             raise CliError(f"--config {args.config}: expected an object with a 'config' object")
         layers.append(doc["config"])
         preset_name = doc.get("preset") or preset_name
+        reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
     else:
         preset = load_preset(preset_name or DEFAULT_PRESET)
         preset_name = preset.name
@@ -72,6 +81,8 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
             if not 0 <= args.variant < len(preset.variants):
                 raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
             layers.append(preset.variants[args.variant].overrides)
+        reading = checked_reading(args.reading)
+        layers.append(reading_overrides(reading, preset.name))
     extra: dict[str, Any] = {}
     if args.controller:
         extra["controller.name"] = args.controller
@@ -81,7 +92,7 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     merged: dict[str, Any] = {}
     for layer in (*layers, extra):
         merged.update(layer)
-    return Simulation(merged, preset=preset_name)
+    return Simulation(merged, preset=preset_name, reading=reading)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -95,7 +106,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         sim = build_simulation(args)
         if args.print_config:
-            print(json.dumps({"preset": sim.preset, "config": to_json(sim.config)}, indent=2))
+            print(json.dumps({"preset": sim.preset, "reading": sim.reading, "config": to_json(sim.config)}, indent=2))
             return 0
         sim.run()
     if args.out:
@@ -104,7 +115,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.mat:
         from .matio import save_log
 
-        meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
+        meta = {
+            "preset": sim.preset,
+            "reading": sim.reading or "",
+            "controller": sim.config["controller.name"],
+            "dt": sim.dt,
+            "status": sim.status,
+        }
         save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt))
     status = "diverged" if sim.diverged else "ok"
@@ -114,6 +131,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             json.dumps(
                 {
                     "preset": sim.preset,
+                    "reading": sim.reading,
                     "controller": sim.config["controller.name"],
                     "status": status,
                     "message": message,
@@ -125,7 +143,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             )
         )
     else:
-        print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
+        print(f"preset {sim.preset}, reading {sim.reading}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
             print(f"  {key:18s} {value:.6g}" if isinstance(value, float) else f"  {key:18s} {value}")
         if args.out:
@@ -227,6 +245,7 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=float, help="simulated seconds (sim.duration)")
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     sp.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
+    add_reading_argument(sp)
     sp.add_argument("--out", help="write the log as CSV to this file")
     sp.add_argument("--mat", help="write the log as a MATLAB .mat file (same column names as the CSV)")
     sp.add_argument("--json", action="store_true", help="print status and metrics as JSON")
@@ -239,6 +258,7 @@ def make_parser() -> argparse.ArgumentParser:
         ("presets", cmd_presets, "list the presets"),
         ("controllers", cmd_controllers, "list controllers and schemas"),
         ("params", cmd_params, "list every configuration key"),
+        ("readings", cmd_readings, "list the readings of the paper (named sets of overrides)"),
     ):
         p = sub.add_parser(name, help=text)
         p.add_argument("--json", action="store_true")
@@ -263,6 +283,13 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", required=True, help="output folder")
     rp.add_argument("--quick", action="store_true", help="fewer and shorter runs")
     rp.add_argument("--workers", type=int, default=None, help="worker processes (default: all local cores)")
+    add_reading_argument(rp)
+    rp.add_argument(
+        "--readings",
+        default=None,
+        metavar="all|A,B",
+        help="evaluate every claim under each of these readings: the claim x reading matrix",
+    )
     rp.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="grid or Monte Carlo study over configuration keys")
@@ -275,6 +302,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo draws")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed override for every run (repeatable)")
+    add_reading_argument(sw)
     sw.add_argument("--out", required=True, help="output folder")
     sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")

@@ -31,12 +31,14 @@ from typing import Any
 
 import numpy as np
 
+from sim_core import ConfigError
 from sim_core import layout as Lo
 from sim_core.presets import load_preset
+from sim_core.readings import DEFAULT_READING, load_reading, reading_overrides
 
 from . import claims as claims_mod
 from .claims import Claim, Results
-from .sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, run_batch, write_table_csv
+from .sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, write_table_csv
 
 EXPERIMENT_CONTROLLERS = ("smc", "stw", "rise", "astw")
 GROUPS = ("s1-case1", "s1-case2", "s2", "s3", "exp1", "exp2")
@@ -47,8 +49,10 @@ QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1
 # ---------------------------------------------------------------------- plan and run
 
 
-def plan(quick: bool = False) -> list[RunSpec]:
-    """The reproduction's runs, in a fixed order, each keeping its log."""
+def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
+    """The reproduction's runs, in a fixed order, each keeping its log; ``reading``'s overrides
+    (None: the default reading) go on each preset and variant."""
+    reading = load_reading(DEFAULT_READING if reading is None else reading).name
     items: list[tuple[str, str, str, dict[str, Any], dict[str, Any]]] = []
     for group, name in (("s1-case1", "sim-s1-case1"), ("s1-case2", "sim-s1-case2"), ("s2", "sim-s2")):
         p = load_preset(name)
@@ -63,9 +67,10 @@ def plan(quick: bool = False) -> list[RunSpec]:
             items.append((exp, name, name, dict(load_preset(name).overrides), {}))
     specs = []
     for i, (group, preset, label, config, values) in enumerate(items):
+        config = {**config, **reading_overrides(reading, preset)}
         if quick:
             config = {**config, "sim.duration": QUICK_DURATION[group]}
-        specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True))
+        specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
     return specs
 
 
@@ -367,6 +372,12 @@ def to_html(blocks: Sequence[Block], title: str) -> str:
     )
 
 
+def _reading_note(meta: dict[str, Any]) -> list[Inline]:
+    if not meta.get("reading"):
+        return []
+    return [f" Reading: {meta['reading']} (see ", Code("iwip-lab readings"), ")."]
+
+
 def _verdict(v: str) -> Strong:
     return Strong(v, v.replace(" ", "-"))
 
@@ -402,8 +413,10 @@ def report_blocks(
     figs: Sequence[FigureInfo],
     outcomes: Sequence[RunOutcome],
     meta: dict[str, Any],
+    extra: Sequence[Block] = (),
 ) -> list[Block]:
-    """The report's content, rendered by :func:`to_markdown` and :func:`to_html`."""
+    """The report's content, rendered by :func:`to_markdown` and :func:`to_html`; ``extra``
+    (the readings matrix) follows the summary table."""
     counts = {v: sum(c.verdict == v for c in claims) for v in ("reproduced", "partly", "not reproduced", "not checked")}
     fig_by_key = {f.key: f for f in figs}
     blocks: list[Block] = [
@@ -417,6 +430,7 @@ def report_blocks(
                 + f": {meta['runs']} runs, "
                 f"{meta['wall']:.1f} s wall time on {meta['workers']} process(es)."
                 + (" Quick mode: shortened runs, so verdicts may differ from the full run." if meta["quick"] else ""),
+                *_reading_note(meta),
             ]
         ),
         Para(
@@ -441,6 +455,7 @@ def report_blocks(
             ["#", "claim (paper)", "where", "verdict", "numbers"],
             [[str(i + 1), c.statement, c.source, _verdict(c.verdict), c.evidence] for i, c in enumerate(claims)],
         ),
+        *extra,
         Heading(2, "Claims in detail"),
     ]
     for i, c in enumerate(claims):
@@ -550,8 +565,11 @@ def write_outputs(
     table: Sequence[Sequence[Any]],
     figs: Sequence[FigureInfo],
     meta: dict[str, Any],
+    claims_doc: list[dict[str, Any]] | None = None,
+    extra: Sequence[Block] = (),
 ) -> None:
-    """Write the report, Table 1, claims.json and runs.csv into ``out``."""
+    """Write the report, Table 1, claims.json and runs.csv into ``out``; ``claims_doc``
+    replaces the claims' own JSON (the readings matrix), ``extra`` blocks follow the summary."""
     write_table_csv(out / "table1.csv", TABLE1_HEADER, table)
     t1 = table1_markdown_table(table)
     (out / "table1.md").write_text(
@@ -568,40 +586,77 @@ def write_outputs(
             for o in outcomes
         ],
     )
-    (out / "claims.json").write_text(json.dumps([c.to_json() for c in claims], indent=2, default=csv_cell) + "\n")
-    blocks = report_blocks(claims, table, figs, outcomes, meta)
+    doc = claims_doc if claims_doc is not None else [c.to_json() for c in claims]
+    (out / "claims.json").write_text(json.dumps(doc, indent=2, default=csv_cell) + "\n")
+    blocks = report_blocks(claims, table, figs, outcomes, meta, extra)
     (out / "report.md").write_text(to_markdown(blocks))
     (out / "report.html").write_text(to_html(blocks, TITLE))
 
 
 def main(args: Any) -> int:
-    """``iwip-lab reproduce``; ``args`` from the CLI parser (out, quick, workers)."""
+    """``iwip-lab reproduce``; ``args`` from the CLI parser (out, quick, workers, reading, readings)."""
+    from .readings_cli import checked_reading, parse_readings
+    from .readings_matrix import MATRIX_RUNS_HEADER, claims_json, matrix_blocks, matrix_runs_rows, run_readings
+    from .sweep import default_workers
+
+    primary = checked_reading(getattr(args, "reading", None))
+    names = parse_readings(args.readings) if getattr(args, "readings", None) else [primary]
+    if primary not in names:
+        if getattr(args, "reading", None) is not None:
+            raise ConfigError("--reading", f"{primary!r} is not among --readings {','.join(names)}")
+        primary = names[0]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan(quick=args.quick)
     workers = args.workers or None
-    print(f"reproduce: {len(specs)} runs{' (quick)' if args.quick else ''}", file=sys.stderr, flush=True)
+    n_plan = len(plan(quick=args.quick, reading=primary))
+    print(
+        f"reproduce: {n_plan} runs{' (quick)' if args.quick else ''}"
+        + (f" under each of {len(names)} readings" if len(names) > 1 else f", reading {primary}"),
+        file=sys.stderr,
+        flush=True,
+    )
     t0 = time.perf_counter()
-    outcomes = run_batch(specs, workers=workers, progress=progress_printer(every=1))
+    runs = run_readings(names, lambda r: plan(quick=args.quick, reading=r), workers, progress_printer(every=1))
+    claims_by = {r: claims_mod.evaluate(collect(runs.outcomes[r])) for r in names}
+    outcomes = runs.outcomes[primary]
     results = collect(outcomes)
-    claims = claims_mod.evaluate(results)
+    claims = claims_by[primary]
     table = table1(results)
     print("reproduce: figures", file=sys.stderr, flush=True)
     figs = make_figures(results, out, args.quick)
-    from .sweep import default_workers
-
+    command = "iwip-lab reproduce --out " + str(args.out) + (" --quick" if args.quick else "")
+    if getattr(args, "reading", None) is not None:
+        command += f" --reading {primary}"
+    if len(names) > 1:
+        command += f" --readings {args.readings}"
     meta = {
-        "command": "iwip-lab reproduce --out " + str(args.out) + (" --quick" if args.quick else ""),
+        "command": command,
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "commit": _git_commit(),
-        "runs": len(outcomes),
+        "runs": len(runs.unique),
         "workers": workers or default_workers(),
         "quick": bool(args.quick),
         "wall": time.perf_counter() - t0,
+        "reading": primary,
     }
-    write_outputs(out, outcomes, claims, table, figs, meta)
+    write_outputs(
+        out,
+        outcomes,
+        claims,
+        table,
+        figs,
+        meta,
+        claims_doc=claims_json(primary, claims_by),
+        extra=matrix_blocks(primary, claims_by, runs),
+    )
+    if len(names) > 1:
+        write_table_csv(out / "matrix_runs.csv", MATRIX_RUNS_HEADER, matrix_runs_rows(runs))
     wall = time.perf_counter() - t0
-    for c in claims:
-        print(f"  {c.verdict:15s} {c.statement}")
-    print(f"reproduce: {len(outcomes)} runs in {wall:.1f} s; report: {out / 'report.md'} and {out / 'report.html'}")
+    for i, c in enumerate(claims):
+        per = "  ".join(f"{r}: {claims_by[r][i].verdict}" for r in names) if len(names) > 1 else c.verdict
+        print(f"  {c.statement}: {per}")
+    print(
+        f"reproduce: {len(runs.unique)} runs ({runs.planned} planned) in {wall:.1f} s; "
+        f"report: {out / 'report.md'} and {out / 'report.html'}"
+    )
     return 0

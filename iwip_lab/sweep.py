@@ -36,6 +36,7 @@ from sim_core import layout as Lo
 from sim_core import metrics as metrics_mod
 from sim_core.config import REGISTRY, resolve, validate
 from sim_core.presets import load_preset
+from sim_core.readings import DEFAULT_READING, load_reading, reading_overrides
 from sim_core.schema import ConfigError
 
 STABLE_BAND = 0.05  # rad
@@ -55,6 +56,7 @@ class RunSpec:
     preset: str | None = None
     group: str = ""
     keep_log: bool = False
+    reading: str | None = None
 
 
 @dataclass
@@ -90,7 +92,7 @@ def tail_max_abs(log: np.ndarray, dt: float, column: int = Lo.L_TH1, seconds: fl
 def execute(spec: RunSpec) -> RunOutcome:
     """Run ``spec`` to its ``sim.duration`` (or until it diverges) and measure it."""
     t0 = time.perf_counter()
-    sim = Simulation(spec.config, preset=spec.preset)
+    sim = Simulation(spec.config, preset=spec.preset, reading=spec.reading)
     sim.run()
     wall = time.perf_counter() - t0
     log = sim.log
@@ -301,26 +303,32 @@ def build_study(
     controllers: Sequence[str] = (),
     fixed: Mapping[str, Any] | None = None,
     keep_log: bool = False,
+    reading: str | None = None,
 ) -> list[RunSpec]:
     """One spec per (point, controller), point-major; every configuration validated now.
 
     ``controllers`` empty: the preset's own. ``fixed``: overrides applied to every run.
+    ``reading``: whose overrides go between the preset's and ``fixed`` (None: the default).
     """
     p = load_preset(preset)
+    reading = load_reading(DEFAULT_READING if reading is None else reading).name
+    by_reading = reading_overrides(reading, p.name)
     ctrls = [validate("controller.name", c) for c in controllers] or [None]
     specs: list[RunSpec] = []
     for point in points or [{}]:
         if "controller.name" in point and controllers:
             raise ConfigError("controller.name", "vary it with --controller or --grid, not both")
         for ctrl in ctrls:
-            config = {**p.overrides, **(fixed or {}), **point}
+            config = {**p.overrides, **by_reading, **(fixed or {}), **point}
             if ctrl is not None:
                 config["controller.name"] = ctrl
             resolve(config)  # cross-field checks now, naming the key, before any run
             name = ctrl or config.get("controller.name", "astw")
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
             label = f"{preset} {name}" + (f" [{desc}]" if desc else "")
-            specs.append(RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log))
+            specs.append(
+                RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log, reading=reading)
+            )
     return specs
 
 
@@ -408,7 +416,7 @@ def main(args: Any) -> int:
     else:
         points = grid_points(grid)
         value_keys = [k for k, _ in grid]
-    specs = build_study(args.preset, points, controllers, fixed)
+    specs = build_study(args.preset, points, controllers, fixed, reading=args.reading)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -424,6 +432,7 @@ def main(args: Any) -> int:
     write_table_csv(out / "runs.csv", header, rows)
     study = {
         "preset": args.preset,
+        "reading": specs[0].reading if specs else args.reading,
         "controllers": list(dict.fromkeys(o.controller for o in outcomes)),
         "mode": "monte-carlo" if args.monte_carlo is not None else "grid",
         "grid": {k: v for k, v in grid},

@@ -14,6 +14,10 @@ from pathlib import Path
 from typing import TextIO
 
 from sim_core.autotune import BUDGETS, Progress, autotune
+from sim_core.presets import load_preset
+from sim_core.readings import load_reading
+
+from .readings_cli import add_reading_argument, checked_reading
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
@@ -27,6 +31,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     tp.add_argument("--seed", type=int, default=0, help="first noise seed of the tries (default 0)")
     tp.add_argument("--budget", choices=sorted(BUDGETS), default="full", help="quick or full (default full)")
     tp.add_argument("--no-compare", action="store_true", help="skip the comparison with the preset's own gains")
+    add_reading_argument(tp)
     return tp
 
 
@@ -49,12 +54,17 @@ class ProgressLine:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``iwip-lab tune``; returns the exit status."""
+    preset = load_preset(args.preset)
+    reading = load_reading(checked_reading(args.reading))
+    sources = {k: f"reading {reading.name}: {v}" for k, v in reading.sources_for(preset.name).items()}
     result = autotune(
         args.preset,
         seed=args.seed,
         budget=args.budget,
         progress=ProgressLine(sys.stderr),
         compare=not args.no_compare,
+        overrides=reading.overrides_for(preset.name),
+        override_sources=sources,
     )
     report = Path(args.report)
     report_json = report.with_suffix(".json")
@@ -62,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
     report.write_text(result.report_markdown())
     report_json.write_text(result.report_json())
     verdict = "satisfactory" if result.satisfactory else "NOT satisfactory"
-    print(f"tuned preset {args.preset} (seed {args.seed}, budget {args.budget}): {verdict}")
+    print(f"tuned preset {args.preset} (reading {reading.name}, seed {args.seed}, budget {args.budget}): {verdict}")
     for key, value in result.tuned.items():
         print(f"  {key:28s} {value!r:>12}   (preset: {result.state.base.get(key)!r})")
     if result.comparison:

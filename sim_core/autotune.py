@@ -228,6 +228,7 @@ def autotune(
     cancelled: Callable[[], bool] | None = None,
     compare: bool = True,
     overrides: Mapping[str, Any] | None = None,
+    override_sources: Mapping[str, str] | None = None,
 ) -> TuneResult:
     """Carry out the 8 steps on preset ``preset`` (see the module docstring), with
     ``overrides`` (e.g. a live session's push force) on top of the preset's values.
@@ -235,12 +236,13 @@ def autotune(
     ``progress`` is called after every try; ``cancelled`` is polled before every try
     (True raises :class:`TuneCancelledError`). ``compare`` runs the tuned gains and the
     preset's own gains on held-out seeds (``seed + 1000 + i``) and stores the medians.
+    ``override_sources`` cite where an override comes from (a reading's sources).
     """
     b = BUDGETS[budget] if isinstance(budget, str) else budget
     state = T.WizardState.for_preset(preset)
     for key, value in (overrides or {}).items():
         state.base[key] = validate(key, value)
-        state.sources[key] = "set for this tuning run (overrides on the preset)"
+        state.sources[key] = (override_sources or {}).get(key, "set for this tuning run (overrides on the preset)")
     resolve(state.base)
     trials = _Trials([seed + i for i in range(b.seeds)])
     reports: list[StepReport] = []

@@ -47,12 +47,16 @@ class Simulation:
     """One run of the IWIP under one configuration.
 
     ``config`` are overrides on the registry's defaults (a preset's values, CLI ``--set``
-    values...). Keys marked not live (``sim.dt``, ``init.*``, ``sim.seed``, gains' initial
+    values...); ``preset`` and ``reading`` only name where they came from (a reading's
+    overrides are already in ``config``). Keys marked not live (``sim.dt``, ``init.*``, ``sim.seed``, gains' initial
     values) take effect at the next :meth:`reset`.
     """
 
-    def __init__(self, config: Mapping[str, Any] | None = None, preset: str | None = None) -> None:
+    def __init__(
+        self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
+    ) -> None:
         self.preset = preset
+        self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
         self.pending: dict[str, Any] = {}
         self.reset()
@@ -209,6 +213,7 @@ class Simulation:
         return {
             "version": REPLAY_VERSION,
             "preset": self.preset,
+            "reading": self.reading,
             "config": to_json(self.reset_config),
             "events": [e.to_json() for e in self.events],
             "steps": self.k,
@@ -222,7 +227,8 @@ def replay(doc: Mapping[str, Any]) -> Simulation:
         raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
     if not isinstance(doc.get("config"), dict):
         raise ConfigError("config", "missing or not an object")
-    sim = Simulation(doc["config"], preset=doc.get("preset"))
+    reading = doc.get("reading")
+    sim = Simulation(doc["config"], preset=doc.get("preset"), reading=reading if isinstance(reading, str) else None)
     events = []
     for i, e in enumerate(doc.get("events", [])):
         try:
