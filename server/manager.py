@@ -36,6 +36,7 @@ from typing import Any
 
 from sim_core import Simulation
 from sim_core.presets import load_preset
+from sim_core.readings import resolve_reading
 
 from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .session import Listener, Session
@@ -47,13 +48,17 @@ DEFAULT_ID = "default"
 WS_GOING_AWAY = 1001
 
 
-def build_simulation(preset: str, controller: str | None = None, params: dict[str, Any] | None = None) -> Simulation:
-    """A simulation of ``preset`` with an optional controller and overrides (raises ConfigError/PresetError)."""
-    overrides = dict(load_preset(preset).overrides)
+def build_simulation(
+    preset: str, controller: str | None = None, params: dict[str, Any] | None = None, reading: str | None = None
+) -> Simulation:
+    """A simulation of ``preset`` under ``reading`` (None: the default reading) with an optional
+    controller and overrides (raises ConfigError/PresetError/ReadingError)."""
+    r = resolve_reading(reading)
+    overrides = {**load_preset(preset).overrides, **r.overrides_for(preset)}
     if controller is not None:
         overrides["controller.name"] = controller
     overrides.update(params or {})
-    return Simulation(overrides, preset=preset)
+    return Simulation(overrides, preset=preset, reading=r.name)
 
 
 class SessionManager:
@@ -78,9 +83,10 @@ class SessionManager:
         params: dict[str, Any] | None = None,
         start: bool = False,
         speed: float = 1.0,
+        reading: str | None = None,
     ) -> Session:
         """A new session (paused at t = 0 unless ``start``); raises SessionLimitError, SessionError, ConfigError."""
-        sim = build_simulation(preset or self.settings.default_preset, controller, params)
+        sim = build_simulation(preset or self.settings.default_preset, controller, params, reading)
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)

@@ -134,6 +134,7 @@ class Session:
             return {
                 "id": self.id,
                 "preset": self.sim.preset,
+                "reading": self.sim.reading,
                 "controller": self.sim.config["controller.name"],
                 "dt": self.sim.dt,
                 "created": self.created,

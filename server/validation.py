@@ -31,6 +31,7 @@ from pydantic_core import PydanticCustomError
 
 from sim_core import CONTROLLERS, REGISTRY, ConfigError, ParamSpec
 from sim_core.presets import list_presets
+from sim_core.readings import reading_names
 from sim_core.schema import coerce
 
 from .pacing import MAX_SPEED, MIN_SPEED
@@ -159,6 +160,12 @@ def _preset_name(value: str | None) -> str | None:
     return value
 
 
+def _reading_name(value: str | None) -> str | None:
+    if value is not None and value not in reading_names():
+        raise ValueError(f"unknown reading {value!r} (GET /api/readings lists them)")
+    return value
+
+
 def _controller_name(value: str | None) -> str | None:
     if value is not None and value not in CONTROLLERS:
         raise ValueError(f"unknown controller {value!r}; expected one of {list(CONTROLLERS)}")
@@ -167,6 +174,8 @@ def _controller_name(value: str | None) -> str | None:
 
 PresetName = Annotated[str | None, AfterValidator(_preset_name)]
 """A preset's name, or None; an unknown one is a validation error naming the field."""
+ReadingName = Annotated[str | None, AfterValidator(_reading_name)]
+"""A reading's name, or None; an unknown one is a validation error naming the field."""
 ControllerName = Annotated[str | None, AfterValidator(_controller_name)]
 """A controller's name, or None; an unknown one is a validation error naming the field."""
 
@@ -184,6 +193,9 @@ class ControlRequest(BaseModel):
     action: Literal["start", "pause", "reset", "step"]
     speed: Speed | None = None
     preset: PresetName = Field(default=None, description="load this preset (restarts the log)")
+    reading: ReadingName = Field(
+        default=None, description="reload the preset under this reading (restarts the log; default: keep the session's)"
+    )
     controller: ControllerName = Field(default=None, description="switch to this controller (restarts the log)")
     steps: int | None = Field(
         None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
@@ -222,6 +234,9 @@ class CreateSessionRequest(BaseModel):
 
     id: str | None = Field(default=None, description="session id (letters, digits, '-', '_'; generated if absent)")
     preset: PresetName = Field(default=None, description="preset name (default: the server's default preset)")
+    reading: ReadingName = Field(
+        default=None, description="reading of the paper (GET /api/readings; default: the default reading)"
+    )
     controller: ControllerName = Field(default=None, description="controller name (overrides the preset's)")
     params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
     start: bool = Field(default=False, description="start running at once")

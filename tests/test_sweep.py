@@ -30,6 +30,8 @@ GRID = [
     "push.height=0.2,0.3",
     "--set",
     "sim.duration=21",
+    "--reading",
+    "lab-choices",  # the presets as they are: compared below with runs of the preset's own overrides
 ]
 MONTE_CARLO = [
     "--preset",
@@ -44,6 +46,8 @@ MONTE_CARLO = [
     "uncertainty.dm0=0,100",
     "--set",
     "sim.duration=3",
+    "--reading",
+    "lab-choices",
 ]
 
 

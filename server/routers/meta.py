@@ -1,4 +1,4 @@
-"""Read-only facts: health, presets, controllers and every configuration key."""
+"""Read-only facts: health, presets, readings, controllers and every configuration key."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException
 
-from sim_core import CONTROLLERS, REGISTRY
+from sim_core import CONTROLLERS, REGISTRY, ConfigError
 from sim_core.presets import PresetError, list_presets, load_preset
+from sim_core.readings import load_reading, reading_names
 
 from .. import __version__
 from ..deps import ManagerDep
@@ -30,6 +31,19 @@ def presets() -> list[dict[str, Any]]:
             out.append(load_preset(name).summary())
         except PresetError as exc:
             raise HTTPException(500, f"preset {name}: {exc}") from None
+    return out
+
+
+@router.get("/readings")
+def readings() -> list[dict[str, Any]]:
+    """Every reading of the paper: name, title, rationale, whether it is the default, and its
+    rules (preset patterns, overrides with their sources)."""
+    out = []
+    for name in reading_names():
+        try:
+            out.append(load_reading(name).summary())
+        except ConfigError as exc:
+            raise HTTPException(500, f"reading {name}: {exc}") from None
     return out
 
 

@@ -43,7 +43,9 @@ def create_session(req: CreateSessionRequest, manager: ManagerDep) -> dict[str, 
     """A new session of a preset (default: the server's), optional controller and overrides."""
     params = parse_params(req.params, ("body", "params")) if req.params is not None else None
     try:
-        session = manager.create(req.id, req.preset, req.controller, params, start=req.start, speed=req.speed)
+        session = manager.create(
+            req.id, req.preset, req.controller, params, start=req.start, speed=req.speed, reading=req.reading
+        )
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
     except ConfigError as exc:
@@ -80,18 +82,19 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
 
 
 @router.post("/{session_id}/control")
-def control(req: ControlRequest, session: SessionDep) -> dict[str, Any]:
+def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> dict[str, Any]:
     """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
-    preset or switch controller (both restart the log, clients get a ``reset`` message)."""
+    preset, a reading or switch controller (all restart the log, clients get a ``reset`` message)."""
     new_sim: Simulation | None = None
-    if req.preset is not None or req.controller is not None:
+    if req.preset is not None or req.reading is not None or req.controller is not None:
         try:
-            if req.preset is not None:
-                new_sim = build_simulation(req.preset, req.controller)
+            if req.preset is not None or req.reading is not None:
+                preset = req.preset or session.sim.preset or manager.settings.default_preset
+                new_sim = build_simulation(preset, req.controller, reading=req.reading or session.sim.reading)
             else:
                 with session.lock:
                     cfg = {**session.sim.config, **session.sim.pending, "controller.name": req.controller}
-                    new_sim = Simulation(cfg, preset=session.sim.preset)
+                    new_sim = Simulation(cfg, preset=session.sim.preset, reading=session.sim.reading)
         except PresetError as exc:
             raise config_error(ConfigError("preset", exc.message)) from None
         except ConfigError as exc:

@@ -21,7 +21,7 @@ from sim_core.presets import load_preset
 from sim_core.schema import ConfigError
 
 A = "controller.astw."
-PAPER = Path(__file__).resolve().parents[2].parent / "shared" / "paper" / "astw-iwip-paper.md"
+PAPER = Path(__file__).resolve().parent / "paper_tuning_steps.md"  # the paper's 8 steps, quoted with their source
 # Read off the paper's "Parameters' Tuning Algorithm": what each step sets or raises.
 PAPER_UNLOCKS = {
     1: {A + "Theta", A + "Upsilon"},
@@ -335,7 +335,7 @@ def test_cli_tune_writes_the_preset_and_both_reports(
 ) -> None:
     out, report = tmp_path / "t.toml", tmp_path / "r.md"
     args = ["--budget", "quick", "--seed", "3", "--out", str(out), "--report", str(report), "--no-compare"]
-    rc = main(["tune", "--preset", "exp2-astw", *args])
+    rc = main(["tune", "--preset", "exp2-astw", "--reading", "lab-choices", *args])  # as `quick`: the preset as it is
     captured = capsys.readouterr()
     assert rc == 0 and "satisfactory" in captured.out
     assert "step 4/8" in captured.err and "step 8/8" in captured.err  # progress on stderr

@@ -1,0 +1,176 @@
+"""Readings: the files load and validate, their overrides layer between preset and user, the
+default follows the README's rule, and ``uncertainty.target`` moves Delta_I, Delta_m0 between
+the plant and the controller's model."""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from iwip_lab.sweep import build_study
+from sim_core import Simulation
+from sim_core import layout as Lo
+from sim_core.config import pack, resolve
+from sim_core.presets import list_presets, load_preset
+from sim_core.readings import (
+    BASELINE_READING,
+    DEFAULT_READING,
+    ReadingError,
+    default_by_rule,
+    load_reading,
+    reading_names,
+    reading_overrides,
+)
+
+REQUIRED = {
+    "lab-choices",
+    "paper-alpha1",
+    "remark7-plant",
+    "voltage-command",
+    "astw-theta-remark7",
+    "model-uncertainty",
+}
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "iwip_lab.cli", *args], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_every_reading_loads_quotes_the_paper_and_targets_real_presets() -> None:
+    names = reading_names()
+    assert REQUIRED <= set(names)
+    presets = list_presets()
+    for name in names:
+        r = load_reading(name)
+        assert r.name == name and r.title and '"' in r.rationale, name  # a quotation of the paper
+        for rule in r.rules:
+            assert any(fnmatch.fnmatchcase(p, pat) for p in presets for pat in rule.presets), (name, rule.presets)
+            assert set(rule.sources) == set(rule.overrides)
+        for preset in presets:  # every combination is a valid configuration
+            load_preset(preset).config(reading_overrides(name, preset))
+    assert all(reading_overrides(BASELINE_READING, p) == {} for p in presets)
+
+
+def test_each_reading_sets_what_its_title_says() -> None:
+    assert reading_overrides("paper-alpha1", "sim-s2")["controller.astw.alpha1"] == 0.4
+    assert reading_overrides("paper-alpha1", "exp1-astw") == {}
+    assert reading_overrides("voltage-command", "exp2-smc") == {"actuator.command": "voltage"}
+    assert reading_overrides("voltage-command", "sim-s1-case1") == {}
+    assert reading_overrides("astw-theta-remark7", "exp1-astw") == {"controller.astw.Theta": 0.0092}
+    assert reading_overrides("model-uncertainty", "sim-s2") == {"uncertainty.target": "model"}
+    # one plant of Theta = 0.0092 (Remark 7) for simulations and testbed; the plain body keeps its own
+    thetas = []
+    for preset in ("sim-s1-case1", "sim-s2", "exp1-astw", "exp2-stw"):
+        sim = Simulation(load_preset(preset).config(reading_overrides("remark7-plant", preset)))
+        thetas.append(sim.model.Theta)
+        assert sim.model.Theta == pytest.approx(0.0092, rel=0.01)
+    assert max(thetas) == min(thetas)
+    assert reading_overrides("remark7-plant", "sim-s1-plain-body") == {}
+    assert Simulation(load_preset("exp1-astw").overrides).model.Theta == pytest.approx(0.00114, rel=0.01)
+
+
+def test_unknown_or_malformed_readings_are_refused_naming_file_and_key(tmp_path: Path) -> None:
+    for bad in ("nope", "../presets/sim-s2", "", ".hidden"):
+        with pytest.raises(ReadingError) as exc:
+            load_reading(bad)
+        assert exc.value.key == "reading"
+
+    def write(name: str, text: str) -> Path:
+        (tmp_path / f"{name}.toml").write_text(text)
+        return tmp_path
+
+    head = 'title = "t"\nrationale = "r \\"quote\\""\n'
+    rule = '[[rules]]\npresets = ["sim-*"]\n[rules.set]\n'
+    cases = {
+        "badkey": (
+            head + rule + '"controller.astw.alhpa1" = 0.4\n[rules.source]\n"controller.astw.alhpa1" = "x"\n',
+            "controller.astw.alhpa1",
+        ),
+        "badval": (
+            head + rule + '"controller.astw.alpha1" = "big"\n[rules.source]\n"controller.astw.alpha1" = "x"\n',
+            "controller.astw.alpha1",
+        ),
+        "nosrc": (head + rule + '"controller.astw.alpha1" = 0.4\n', "controller.astw.alpha1"),
+        "extra": (head + 'colour = "red"\n', "colour"),
+        "nopat": (
+            head + '[[rules]]\npresets = []\n[rules.set]\n"sim.dt" = 0.001\n[rules.source]\n"sim.dt" = "x"\n',
+            "presets",
+        ),
+    }
+    for name, (text, key) in cases.items():
+        directory = write(name, f'name = "{name}"\n' + text)
+        with pytest.raises(ReadingError) as exc:
+            load_reading(name, directory)
+        assert f"{name}.toml" in exc.value.key and key in exc.value.key, exc.value.key
+    directory = write("mismatch", 'name = "other"\n' + head)
+    with pytest.raises(ReadingError, match="name"):
+        load_reading("mismatch", directory)
+
+
+def test_the_default_reading_is_the_readmes_rule() -> None:
+    assert DEFAULT_READING == default_by_rule()
+    for preset in ("sim-s2", "exp1-astw"):
+        assert reading_overrides(None, preset) == reading_overrides(DEFAULT_READING, preset)
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert f"`{DEFAULT_READING}`" in readme and "fewest invented numbers" in readme
+
+
+def test_uncertainty_target_moves_the_error_between_plant_and_model() -> None:
+    base = load_preset("sim-s2").overrides  # 200 % on I and m0
+    physical = resolve(base)
+    # independent: I = m l^2 + M L1^2 + i1, m0 = m l + M L1, i2 = M (r_o^2 + r_i^2)/2
+    inertia = (
+        physical["plant.m"] * physical["plant.l"] ** 2
+        + physical["plant.M"] * physical["plant.L1"] ** 2
+        + physical["plant.i1"]
+    )
+    m0 = physical["plant.m"] * physical["plant.l"] + physical["plant.M"] * physical["plant.L1"]
+    i2 = 0.5 * physical["plant.M"] * (physical["plant.wheel_r_outer"] ** 2 + physical["plant.wheel_r_inner"] ** 2)
+    on_plant = Simulation({**base, "uncertainty.target": "plant"})
+    on_model = Simulation({**base, "uncertainty.target": "model"})
+    assert on_plant.plant.I == pytest.approx(3 * inertia) and on_plant.plant.m0 == pytest.approx(3 * m0)
+    assert on_plant.model.I == pytest.approx(inertia) and on_plant.model.m0 == pytest.approx(m0)
+    assert on_model.plant.I == pytest.approx(inertia) and on_model.plant.m0 == pytest.approx(m0)
+    assert on_model.model.I == pytest.approx(3 * inertia) and on_model.model.m0 == pytest.approx(3 * m0)
+    assert on_model.plant.i2 == on_model.model.i2 == pytest.approx(i2)
+    # what the kernel gets: the plant's I in the dynamics, the model's in the controller (Theta of Lemma 1)
+    p = pack(on_model.config)
+    assert p[Lo.P_I] == pytest.approx(inertia) and p[Lo.P_MI] == pytest.approx(3 * inertia)
+    assert p[Lo.P_THETA] == pytest.approx(i2 * 3 * inertia / (3 * inertia + i2))
+    assert Simulation(load_preset("sim-s2").overrides).plant.I == on_plant.plant.I  # the default target: plant
+
+
+def test_cli_layers_preset_then_reading_then_set() -> None:
+    def cfg(*args: str) -> dict[str, object]:
+        proc = cli("simulate", "--preset", "sim-s1-case1", "--print-config", *args)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    doc = cfg("--reading", "paper-alpha1")
+    assert doc["reading"] == "paper-alpha1" and doc["config"]["controller.astw.alpha1"] == 0.4
+    assert cfg("--reading", "lab-choices")["config"]["controller.astw.alpha1"] == 0.05
+    user = cfg("--reading", "paper-alpha1", "--set", "controller.astw.alpha1=0.2")
+    assert user["config"]["controller.astw.alpha1"] == 0.2
+    assert cfg()["reading"] == DEFAULT_READING
+    bad = cli("simulate", "--preset", "sim-s2", "--reading", "nope", "--duration", "0.1")
+    assert bad.returncode == 2 and "reading" in bad.stderr and "nope" in bad.stderr
+    listed = cli("readings", "--json")
+    items = json.loads(listed.stdout)
+    assert [i["name"] for i in items] == reading_names()
+    assert [i["name"] for i in items if i["default"]] == [DEFAULT_READING]
+
+
+def test_sweep_applies_the_reading_under_the_fixed_values() -> None:
+    specs = build_study("sim-s2", [{}], fixed={"sim.duration": 1.0}, reading="model-uncertainty")
+    assert specs[0].config["uncertainty.target"] == "model" and specs[0].reading == "model-uncertainty"
+    specs = build_study("sim-s2", [{}], fixed={"uncertainty.target": "plant"}, reading="model-uncertainty")
+    assert specs[0].config["uncertainty.target"] == "plant"
+    with pytest.raises(ReadingError):
+        build_study("sim-s2", [{}], reading="nope")
