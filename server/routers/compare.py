@@ -28,6 +28,7 @@ from sim_core import layout as Lo
 from sim_core import metrics as M
 from sim_core.config import to_json
 from sim_core.presets import PresetError, load_preset
+from sim_core.readings import reading_overrides
 
 from .. import ghosts
 from ..deps import ManagerDep, SessionDep
@@ -116,7 +117,7 @@ def decimate(t: np.ndarray, ys: dict[str, np.ndarray], max_points: int = MAX_POI
 
 
 def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, overrides) of the scenario: the session's configuration or the preset's."""
+    """(preset, overrides) of the scenario: the session's configuration or the preset's under the default reading."""
     if req.session is not None:
         session = manager.get(req.session)
         if req.preset is not None and req.preset != session.sim.preset:
@@ -130,7 +131,7 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
     if req.preset is None:
         raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
     try:
-        return req.preset, dict(load_preset(req.preset).overrides)
+        return req.preset, {**load_preset(req.preset).overrides, **reading_overrides(None, req.preset)}
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
 

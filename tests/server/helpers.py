@@ -18,6 +18,7 @@ from server.settings import Settings
 from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core.presets import load_preset
+from sim_core.readings import DEFAULT_READING, reading_overrides
 
 PRESET = "sim-s1-case1"
 
@@ -35,11 +36,11 @@ def manager_of(client: TestClient) -> SessionManager:
     return manager
 
 
-def headless(preset: str = PRESET, **overrides: Any) -> Simulation:
-    """A fresh headless simulation of ``preset`` (the live session's independent twin)."""
-    cfg = dict(load_preset(preset).overrides)
+def headless(preset: str = PRESET, reading: str = DEFAULT_READING, **overrides: Any) -> Simulation:
+    """A fresh headless simulation of ``preset`` under ``reading`` (the live session's independent twin)."""
+    cfg = {**load_preset(preset).overrides, **reading_overrides(reading, preset)}
     cfg.update(overrides)
-    return Simulation(cfg, preset=preset)
+    return Simulation(cfg, preset=preset, reading=reading)
 
 
 def same(a: np.ndarray, b: np.ndarray) -> bool:

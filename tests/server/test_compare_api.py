@@ -17,6 +17,7 @@ from server.routers.compare import MAX_POINTS, decimate
 from sim_core import Simulation
 from sim_core import metrics as M
 from sim_core.presets import load_preset
+from sim_core.readings import DEFAULT_READING, reading_overrides
 
 from .helpers import LiveServer
 
@@ -27,6 +28,7 @@ PUSH = {"t": 2.0, "force": 6.0, "duration": 0.03}
 def _headless_metrics(preset: str, controller: str, duration: float, push: dict[str, float]) -> dict[str, Any]:
     cfg = {
         **load_preset(preset).overrides,
+        **reading_overrides(DEFAULT_READING, preset),
         "controller.name": controller,
         "push.t": push["t"],
         "push.force": push["force"],
@@ -110,7 +112,12 @@ def test_from_a_session_uses_its_configuration(client: TestClient) -> None:
     client.patch("/api/sessions/default/params", json={"controller.smc.alpha1": 0.2}).raise_for_status()
     r = client.post("/api/compare", json={"session": "default", "controllers": ["smc"], "duration": 3.0})
     assert r.status_code == 200, r.text
-    cfg = {**load_preset(PRESET).overrides, "controller.name": "smc", "controller.smc.alpha1": 0.2}
+    cfg = {
+        **load_preset(PRESET).overrides,
+        **reading_overrides(DEFAULT_READING, PRESET),
+        "controller.name": "smc",
+        "controller.smc.alpha1": 0.2,
+    }
     sim = Simulation(cfg, preset=PRESET)
     sim.run(3.0)
     assert r.json()["runs"][0]["metrics"]["ise"] == pytest.approx(M.compute(sim.log, sim.dt)["ise"], rel=1e-12)
