@@ -20,6 +20,7 @@ const lab = {
   status: null,
   controllers: [],
   presets: [],
+  readings: [],
   paramSpecs: {},
   ring: new Ring(PLOT_COLUMNS, 30000),
   plots: null,
@@ -155,6 +156,12 @@ function applyInfo(info) {
     $("preset").value = info.preset;
     const p = lab.presets.find((x) => x.name === info.preset);
     $("preset-description").textContent = p ? p.description : "";
+  }
+  if (info.reading) {
+    $("reading").value = info.reading;
+    const r = lab.readings.find((x) => x.name === info.reading);
+    $("reading-description").textContent = r ? `Reading: ${r.title}.` : "";
+    $("reading-description").title = r ? r.rationale : "";
   }
   applyConfig(info.config);
   applyStatus(info);
@@ -368,9 +375,14 @@ function bindControls() {
   });
   $("controller").addEventListener("change", () => control("reset", { controller: $("controller").value }));
   $("preset").addEventListener("change", () => control("reset", { preset: $("preset").value }));
+  $("reading").addEventListener("change", () => control("reset", { reading: $("reading").value }));
   $("new-session").addEventListener("click", async () => {
-    // same preset as the page shows, running at once like the default session
-    const body = { start: true, ...(lab.info?.preset ? { preset: lab.info.preset } : {}) };
+    // same preset and reading as the page shows, running at once like the default session
+    const body = {
+      start: true,
+      ...(lab.info?.preset ? { preset: lab.info.preset } : {}),
+      ...(lab.info?.reading ? { reading: lab.info.reading } : {}),
+    };
     let info;
     try {
       info = await call("POST", "/api/sessions", body);
@@ -426,7 +438,7 @@ async function main() {
   const show3d = url.searchParams.get("view3d") !== "0";
   lab.plots = new Plots($("plots"), () => Number($("window").value));
   bindControls();
-  const [controllers, presets, params, info] = await Promise.all([
+  const [controllers, presets, params, info, readings] = await Promise.all([
     call("GET", "/api/controllers"),
     call("GET", "/api/presets"),
     call("GET", "/api/params"),
@@ -437,8 +449,13 @@ async function main() {
       }
       throw err;
     }),
+    call("GET", "/api/readings"),
   ]);
   lab.controllers = controllers;
+  lab.readings = readings;
+  $("reading").replaceChildren(
+    ...readings.map((r) => new Option(`${r.name}${r.default ? " (default)" : ""} — ${r.title}`, r.name)),
+  );
   lab.presets = presets;
   lab.paramSpecs = Array.isArray(params) ? Object.fromEntries(params.map((p) => [p.key, p])) : params;
   $("controller").replaceChildren(...controllers.map((c) => new Option(`${c.title} (${c.name})`, c.name)));
