@@ -16,6 +16,8 @@
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
     iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
+    iwip-lab readme-claims --claims DIR/claims.json [--write] [--readme README.md]
+                                       the README's claims table from a reproduce report
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -223,6 +225,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return sweep.main(args)
 
 
+def cmd_readme_claims(args: argparse.Namespace) -> int:
+    """The README's claims table from a report's claims.json."""
+    from . import readme_claims
+
+    try:
+        return readme_claims.main(args)
+    except readme_claims.ClaimsFileError as exc:
+        raise CliError(str(exc)) from None
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
     try:
@@ -308,6 +320,10 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     sw.add_argument("--no-plots", action="store_true", help="skip the summary plots")
     sw.set_defaults(func=cmd_sweep)
+
+    from . import readme_claims
+
+    readme_claims.add_parser(sub).set_defaults(func=cmd_readme_claims)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")

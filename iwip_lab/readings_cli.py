@@ -6,7 +6,7 @@ import argparse
 import json
 import textwrap
 
-from sim_core.readings import DEFAULT_READING, ReadingError, load_reading, reading_names
+from sim_core.readings import BASELINE_READING, DEFAULT_READING, ReadingError, load_reading, reading_names
 
 
 def add_reading_argument(parser: argparse.ArgumentParser) -> None:
@@ -27,8 +27,9 @@ def checked_reading(name: str | None) -> str:
 
 def parse_readings(text: str) -> list[str]:
     """``all`` or comma-separated reading names -> the list, each validated; raises ReadingError."""
-    if text.strip() == "all":
-        return reading_names()
+    if text.strip() == "all":  # the presets as they are first, then by name
+        names = reading_names()
+        return sorted(names, key=lambda n: (n != BASELINE_READING, n))
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise ReadingError("--readings", "expected 'all' or comma-separated reading names")
