@@ -754,13 +754,19 @@ class WizardState:
     history: list[TryRecord] = field(default_factory=list)
 
     @classmethod
-    def for_preset(cls, name: str) -> WizardState:
-        """A fresh walk on preset ``name`` (its controller becomes the ASTW)."""
+    def for_preset(cls, name: str, reading: str | None = None) -> WizardState:
+        """A fresh walk on preset ``name`` (its controller becomes the ASTW), with the overrides
+        of ``reading`` on it (None: the preset as it is)."""
         from .presets import load_preset
+        from .readings import load_reading
 
         p = load_preset(name)
         base = dict(p.overrides)
         sources = dict(p.sources)
+        if reading is not None:
+            r = load_reading(reading)
+            base.update(r.overrides_for(name))
+            sources.update({k: f"reading {r.name}: {v}" for k, v in r.sources_for(name).items()})
         if base.get("controller.name") != "astw":
             base["controller.name"] = "astw"
             sources["controller.name"] = "the 8-step algorithm tunes the ASTW"

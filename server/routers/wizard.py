@@ -29,6 +29,7 @@ from sim_core import ConfigError
 from sim_core import tuning as T
 from sim_core.config import to_json
 from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
+from sim_core.readings import reading_overrides
 
 from ..deps import SessionDep
 from ..errors import SessionError
@@ -215,13 +216,14 @@ def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[s
     if name not in list_presets():
         raise validation_error([{"loc": ("preset",), "msg": f"unknown preset {name!r}", "type": "value_error"}])
     try:
-        state = T.WizardState.for_preset(name)
+        state = T.WizardState.for_preset(name, reading=session.sim.reading)
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
     if req.apply:
         from sim_core import Simulation
 
-        session.control("reset", new_sim=Simulation(state.config(), preset=name), changes={"wizard": "start"})
+        sim = Simulation(state.config(), preset=name, reading=session.sim.reading)
+        session.control("reset", new_sim=sim, changes={"wizard": "start"})
     with _lock:
         _walks[_key(session)] = state
     return view(state, session)
@@ -378,7 +380,8 @@ def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str,
         job = _jobs.get(_key(session))
         if job is not None and job.active:
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
-        job = TuneJob(preset, req.seed, req.budget, req.compare).start()
+        by_reading = reading_overrides(session.sim.reading, preset) if session.sim.reading else {}
+        job = TuneJob(preset, req.seed, req.budget, req.compare, overrides=by_reading).start()
         _jobs[_key(session)] = job
     remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
     job.on_finish = remove

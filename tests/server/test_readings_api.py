@@ -81,3 +81,12 @@ def test_the_replay_document_names_the_reading_and_repeats_the_run(client: TestC
     twin = headless("exp2-astw", reading="voltage-command")
     twin.step(300)
     assert same(twin.log, manager_of(client).get("default").sim.log[:300])
+
+
+def test_the_wizard_walks_the_sessions_preset_under_its_reading(client: TestClient) -> None:
+    client.post("/api/sessions", json={"id": "w1", "preset": "exp2-astw", "reading": "astw-theta-remark7"})
+    r = client.put("/api/sessions/w1/wizard", json={"apply": True})
+    assert r.status_code == 200, r.text
+    assert r.json()["values"]["controller.astw.Theta"] == 0.0092  # the reading's, not the preset's 0.795
+    info = client.get("/api/sessions/w1").json()
+    assert info["reading"] == "astw-theta-remark7" and info["config"]["controller.astw.Theta"] == 0.0092

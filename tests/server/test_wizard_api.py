@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 
 from sim_core import tuning as T
 from sim_core.presets import load_preset, presets_dir
+from sim_core.readings import DEFAULT_READING
 
 from .helpers import wait_for
 
@@ -75,7 +76,7 @@ def test_steps_in_the_papers_order_and_state_survives_rereading(client: TestClie
     wiz(client, sid, "next")
     again = wiz(client, sid, method="GET")  # a page reload reads the same state
     assert again["current"] == 2 and again["unlocked"] == [A + "k1_0", A + "km"]
-    lemma1 = T.lemma1_values(T.WizardState.for_preset(PRESET).config())
+    lemma1 = T.lemma1_values(T.WizardState.for_preset(PRESET, reading=DEFAULT_READING).config())  # the session's
     assert again["chosen"]["1"][A + "Theta"] == pytest.approx(lemma1["Theta"])
     assert wiz(client, sid, "back")["current"] == 1
     assert wiz(client, sid, method="GET")["chosen"]["1"] == again["chosen"]["1"]
