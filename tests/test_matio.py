@@ -34,7 +34,20 @@ def test_run_mat_equals_the_csv_and_the_log(tmp_path: Path, preset: str) -> None
     duration = "21" if preset.startswith("exp2") else "1.5"
     csv_path, mat_path = tmp_path / "run.csv", tmp_path / "run.mat"
     assert (
-        main(["simulate", "--preset", preset, "--duration", duration, "--out", str(csv_path), "--mat", str(mat_path)])
+        main(
+            [
+                *(
+                    "simulate",
+                    "--preset",
+                    preset,
+                    "--reading",
+                    "lab-choices",
+                    "--duration",
+                    duration,
+                ),  # the preset as is
+                *("--out", str(csv_path), "--mat", str(mat_path)),
+            ]
+        )
         == 0
     )
     mat = load(mat_path)

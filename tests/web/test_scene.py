@@ -164,7 +164,8 @@ def test_the_scene_reads_a_session_s_state_and_sees_its_changes() -> None:
         client.post("/api/sessions/default/control", json={"action": "step", "steps": 50})
         moved = read("default")
         assert moved is not None and moved.t == pytest.approx(0.05) and moved.theta1 != first.theta1
-        client.post("/api/sessions/default/control", json={"action": "reset", "preset": "exp1-astw"})
+        body = {"action": "reset", "preset": "exp1-astw", "reading": "lab-choices"}  # the testbed's own plant
+        client.post("/api/sessions/default/control", json=body)
         testbed = read("default")
         assert testbed is not None and testbed.config["plant.L1"] == 0.18 and testbed.t == 0.0
         assert read("no-such-session") is None
