@@ -66,7 +66,7 @@ def test_compare_overlays_the_runs_and_shows_the_api_s_metrics(lab: LabServer, o
 
 
 def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, open_page: Any) -> None:
-    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    sid = new_session(lab, preset="sim-s1-case1", start=True, reading="lab-choices")  # a visible body (test_lab)
     page, console = open_page(url(lab, sid, view3d=True))
     wait_body(page, "compare-before-ghosts")
     _pick(page, PICK)

@@ -98,6 +98,9 @@ def theta1_peak(page: Any, t_from: float = 0.0) -> float:
 # ------------------------------------------------------------------------------ tests
 def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> None:
     """The default session's page: every hook there, live data, the 3D view, no console errors."""
+    with lab.client() as client:  # the body's blue is what the 3D checks find: the default reading's
+        body = {"action": "start", "reading": "lab-choices"}  # compact wheel hides it, these presets do not
+        assert client.post("/api/sessions/default/control", json=body).status_code == 200
     page, console = open_page(url(lab, view3d=True))
     wait_rows(page, 100)
     for tid in TEST_IDS:
@@ -122,7 +125,7 @@ def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> No
 
 def test_3d_view_draws_the_pendulum_and_follows_it(lab: LabServer, open_page: Any) -> None:
     """Paused at theta1 = pi/2 the body lies across the view; balanced it stands up."""
-    sid = new_session(lab, preset="sim-s1-case1")  # paused at t = 0, theta1(0) = pi/2
+    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices")  # paused at t = 0, theta1(0) = pi/2
     page, console = open_page(url(lab, sid, view3d=True))
     lying = body_angle(wait_body(page, "viewer-lying"))
     page.get_by_test_id("run-start").click()
@@ -227,8 +230,8 @@ def test_export_csv_has_the_run_s_columns_and_rows(lab: LabServer, open_page: An
 
 def test_two_pages_on_two_sessions_do_not_affect_each_other(lab: LabServer, open_page: Any) -> None:
     """Each page's 3D view shows its own session; a push and a gain change stay in their session."""
-    a = new_session(lab, preset="sim-s1-case1", params={"init.theta1": 0.6})
-    b = new_session(lab, preset="sim-s1-case1", params={"init.theta1": -0.6})
+    a = new_session(lab, preset="sim-s1-case1", reading="lab-choices", params={"init.theta1": 0.6})
+    b = new_session(lab, preset="sim-s1-case1", reading="lab-choices", params={"init.theta1": -0.6})
     page_a, console_a = open_page(url(lab, a, view3d=True))
     page_b, console_b = open_page(url(lab, b, view3d=True))
     tilt_a = body_angle(wait_body(page_a, "viewer-session-a"))
@@ -345,6 +348,9 @@ def test_token_in_the_printed_url_is_enough(open_page: Any, browser: Any) -> Non
     server = start_server(token=token)
     try:
         printed = next(line.strip() for line in server.output if "?token=" in line)
+        with server.client() as client:  # a body the 3D check can see (see the first test)
+            body = {"action": "start", "reading": "lab-choices"}
+            assert client.post("/api/sessions/default/control", json=body).status_code == 200
         page, console = open_page(printed)
         assert "token=" not in page.url  # the page removed it from the address bar
         wait_rows(page, 50)
