@@ -40,9 +40,8 @@ from sim_core.logio import column_units, write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
 from sim_core.readings import reading_overrides
 
-from .readings_cli import add_reading_argument, checked_reading, cmd_readings
-
 from .bench_server import bench_server_arguments
+from .readings_cli import add_reading_argument, checked_reading, cmd_readings
 
 
 class CliError(Exception):
