@@ -49,7 +49,7 @@ class History:
     rows: np.ndarray
     events: list[dict[str, Any]]
     status: dict[str, Any]
-    dt: float = 1.0  # control period, s
+    dt: float  # control period, s
 
     def batches(self, chunk: int) -> Iterator[Batch]:
         """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""

@@ -90,7 +90,7 @@ class Batch:
 
     @staticmethod
     def build(
-        first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], dt: float = 1.0
+        first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], *, dt: float
     ) -> Batch:
         """A batch of ``rows`` (n x columns) from step ``first_step``, with ``events`` and ``status``; dt in s."""
         return Batch(first_step, rows, events, status, dt)
