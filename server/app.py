@@ -11,6 +11,7 @@ from fastapi.responses import Response
 
 from . import __version__, web_mount
 from .errors import SessionError
+from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
 from .routers import compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
@@ -48,19 +49,22 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.add_middleware(AccessGuard, settings=settings)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # outermost: before anything reads a body
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, {"detail": str(exc)})
+        return _json(exc.status_code, exc.body())
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:
-        clean = validation_error(exc.errors(), ()).errors()
-        return _json(422, {"detail": clean})
+        errors = exc.errors()
+        clean = validation_error(errors[: settings.max_errors], ()).errors()
+        return _json(422, {"detail": bounded_errors(clean, settings.max_errors, total=len(errors))})
 
     for router in (meta.router, sessions.router, export.router, stream.router):
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(compare.router)
     web_mount.mount_web(app, manager, settings)
+    app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

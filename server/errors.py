@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class SessionError(Exception):
     """A request that cannot be carried out in the session's current state (HTTP 409)."""
 
     status_code = 409
+
+    def body(self) -> dict[str, Any]:
+        """The JSON answer: ``{"detail": message}``."""
+        return {"detail": str(self)}
 
 
 class UnknownSessionError(SessionError, LookupError):
@@ -25,3 +31,15 @@ class SessionLimitError(SessionError):
     def __init__(self, limit: int) -> None:
         super().__init__(f"session limit reached: {limit} sessions exist (IWIP_MAX_SESSIONS); delete one first")
         self.limit = limit
+
+
+class BudgetExceededError(SessionError):
+    """A request whose log or work would exceed a budget (HTTP 409); the answer carries the estimate."""
+
+    def __init__(self, message: str, estimate: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.estimate = estimate
+
+    def body(self) -> dict[str, Any]:
+        """``{"detail": message, "estimate": {rows, bytes, budget, ...}}``."""
+        return {"detail": str(self), "estimate": self.estimate}

@@ -37,6 +37,7 @@ from typing import Any
 from sim_core import Simulation
 from sim_core.presets import load_preset
 
+from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .session import Listener, Session
 from .settings import Settings
@@ -84,6 +85,7 @@ class SessionManager:
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
+            budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
             if session_id is None:
                 session_id = secrets.token_hex(4)
                 while session_id in self._sessions:

@@ -25,6 +25,7 @@ from sim_core import REGISTRY, Simulation
 from sim_core import layout as Lo
 from sim_core.config import to_json
 
+from .budget import row_limit
 from .errors import SessionError
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
@@ -294,12 +295,14 @@ class Session:
 
     # ------------------------------------------------------------------ the loop
     def _cap_steps(self, n: int) -> int:
-        """``n`` limited by the server's ``max_run_time``; pauses the session at the limit."""
-        limit = math.floor(self.settings.max_run_time / self.sim.dt + 1e-9)
+        """``n`` limited by the server's ``max_run_time`` and the session's log budget
+        (``server/budget.py``); pauses the session at the limit, saying which."""
+        limit, note = row_limit(self.settings, self.sim.dt)
+        self.sim.max_rows = limit
         room = max(0, limit - self.sim.k)
         if room == 0 and n > 0:
             self.running = False
-            self.note = f"reached the server's max_run_time of {self.settings.max_run_time:g} s of simulation; reset to continue"
+            self.note = note
             self._dirty = True
         return min(n, room)
 

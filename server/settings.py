@@ -48,6 +48,24 @@ class Settings(BaseSettings):
         description="simulated seconds after which a running session pauses (bounds the log's memory)",
     )
 
+    session_log_budget: int = Field(
+        default=2**30,
+        ge=1_000_000,
+        description="bytes one session's log may hold (216 B per control step); beyond: requests refused, runs pause",
+    )
+    server_log_budget: int = Field(
+        default=12 * 2**30,
+        ge=1_000_000,
+        description="bytes every session's log together may reserve (each reserves its rows x 216 B at its dt)",
+    )
+    max_request_substeps: int = Field(
+        default=100_000_000,
+        ge=1_000,
+        description="most RK4 substeps (steps x sim.substeps) one step or compare request may ask for",
+    )
+    max_body_bytes: int = Field(default=1_048_576, ge=1_024, description="largest HTTP request body, B (413 beyond)")
+    max_errors: int = Field(default=20, ge=1, le=1_000, description="most validation errors listed in one 422 answer")
+
     client_queue: int = Field(
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"
     )

@@ -41,8 +41,13 @@ _INF_WORDS = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -
 
 
 def api_coerce(spec: ParamSpec, value: Any) -> Any:
-    """Validate a JSON value for ``spec``: like :func:`coerce`, but a string is accepted only
-    for a choice, or as ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    """Validate a JSON value for ``spec``: like :func:`coerce`, but booleans are strict (0/1
+    refused), numbers finite, and a string is accepted only for a choice, or as
+    ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    if spec.kind == "bool" and not isinstance(value, bool | str | None):
+        raise ConfigError(spec.key, f"expected a JSON boolean (true or false), got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(spec.key, 'expected a finite JSON number (write "inf" or "-inf" as a string)')
     if isinstance(value, str) and spec.kind != "choice":
         word = value.strip().lower()
         if spec.kind == "float" and word in _INF_WORDS:

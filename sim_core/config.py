@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from . import feasibility
 from . import layout as Lo
 from .actuator import ACTUATOR_SPECS
 from .controllers import CONTROLLER_NAMES, CONTROLLERS
 from .disturbances import D_CHANNELS, DISTURBANCE_SPECS, PUSH_SHAPES
-from .plant import PLANT_SPECS, derive_plant, true_plant
+from .plant import PLANT_SPECS
 from .schema import ConfigError, ParamSpec, Registry, coerce, fspec
 from .sensors import SENSOR_MODES, SENSOR_SPECS
 
@@ -105,8 +106,7 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     """The kernel's parameter vector for a resolved configuration."""
     p = np.zeros(Lo.N_P)
     c = dict(cfg)
-    plant = true_plant(c)
-    model = derive_plant(c)
+    plant, model = feasibility.plants(c)
     p[Lo.P_I] = plant.I
     p[Lo.P_I2] = plant.i2
     p[Lo.P_M0] = plant.m0
@@ -149,7 +149,7 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_WHEEL_LIMIT] = c["sim.wheel_speed_limit"]
     info = CONTROLLERS[c["controller.name"]]
     p[Lo.P_CTRL] = float(info.id)
-    gains, theta, ups = info.pack(c, model, c["sim.dt"])
+    gains, theta, ups = feasibility.controller_gains(info, c, model)
     if len(gains) > Lo.N_CTRL_SLOTS:
         raise RuntimeError(f"controller {info.name} packs {len(gains)} gains > {Lo.N_CTRL_SLOTS}")
     p[Lo.P_C0 : Lo.P_C0 + len(gains)] = gains

@@ -122,8 +122,6 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
     if spec.kind == "bool":
         if isinstance(value, bool):
             return value
-        if isinstance(value, int) and value in (0, 1):
-            return bool(value)
         raise ConfigError(key, f"expected true or false, got {value!r}")
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(key, f"expected a number, got {type(value).__name__} {value!r}")
@@ -133,7 +131,10 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
                 raise ConfigError(key, f"expected a whole number, got {value!r}")
             value = int(value)
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ConfigError(key, f"{value} is beyond the largest float (about 1.8e308)") from None
     if isinstance(value, float) and math.isnan(value):
         raise ConfigError(key, "NaN is not a valid value")
     if spec.minimum is not None and value < spec.minimum:

@@ -55,6 +55,7 @@ class Simulation:
         self.preset = preset
         self.config: dict[str, Any] = resolve(config or {})
         self.pending: dict[str, Any] = {}
+        self.max_rows: int | None = None  # cap on the log's allocated rows (see sim_core.budget)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -65,12 +66,11 @@ class Simulation:
         before it, so a reset does not repeat it (a push scheduled with :meth:`set` stays).
         """
         restore = getattr(self, "_before_push", {})
-        if self.pending or restore:
-            self.config = resolve(self.config, restore, self.pending)
-            self.pending = {}
+        cfg = resolve(self.config, restore, self.pending) if self.pending or restore else self.config
+        self._p = pack(cfg)  # raises ConfigError (nothing changed) for an unsimulatable configuration
+        self.config = cfg
+        self.pending = {}
         self._before_push: dict[str, Any] = {}
-        cfg = self.config
-        self._p = pack(cfg)
         self.x = np.array([cfg["init.theta1"], cfg["init.theta1_dot"], cfg["init.theta2"], cfg["init.theta2_dot"]])
         self.c = CONTROLLERS[cfg["controller.name"]].initial_state(cfg).astype(np.float64)
         self.s = np.zeros(Lo.N_S)
@@ -142,6 +142,8 @@ class Simulation:
         later = {k: v for k, v in clean.items() if not REGISTRY[k].live}
         candidate = resolve(self.config, live)
         p = pack(candidate)
+        if later:  # what the next reset will run must be simulatable too
+            pack(resolve(candidate, self.pending, later))
         old_ctrl = self.config["controller.name"]
         old_config = self.config
         self.config = candidate
@@ -176,6 +178,8 @@ class Simulation:
         need = self.k + n
         if need > self._log.shape[0]:
             cap = max(need, 2 * self._log.shape[0])
+            if self.max_rows is not None and need <= self.max_rows:
+                cap = min(cap, self.max_rows)  # growth stays within the owner's row budget
             grown = np.empty((cap, Lo.N_L))
             grown[: self.k] = self._log[: self.k]
             self._log = grown

@@ -26,10 +26,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sim_core import CONTROLLERS, ConfigError, Simulation
 from sim_core import layout as Lo
 from sim_core import metrics as M
-from sim_core.config import to_json
+from sim_core.config import resolve, to_json
 from sim_core.presets import PresetError, load_preset
 
-from .. import ghosts
+from .. import budget, ghosts
 from ..deps import ManagerDep, SessionDep
 from ..errors import SessionError
 from ..validation import _preset_name, config_error, parse_params, validation_error
@@ -167,6 +167,11 @@ def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
             cfg["push.force"] = req.push.force
         if req.push.duration is not None:
             cfg["push.duration"] = req.push.duration
+    try:
+        resolved = resolve(cfg)
+    except ConfigError as exc:
+        raise config_error(exc, ("body", "params")) from None
+    budget.check_run(manager.settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
     runs = []
     for name in req.controllers:
         try:

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Body, Response, status
 from sim_core import ConfigError, Simulation
 from sim_core.presets import PresetError
 
+from .. import budget
 from ..deps import ManagerDep, SessionDep
 from ..manager import build_simulation
 from ..validation import (
@@ -65,7 +66,7 @@ def delete_session(session: SessionDep, manager: ManagerDep) -> Response:
 
 
 @router.patch("/{session_id}/params", openapi_extra=_PARAMS_BODY)
-def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
+def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Change configuration keys live (dotted keys, e.g. ``{"controller.astw.mu": 0.01}``).
 
     Applied from the next control step and recorded as an event; keys that only make sense
@@ -73,6 +74,7 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
     reset. Any bad key or value: 422 naming it, and nothing changes.
     """
     changes = parse_params(body)
+    budget.check_params(manager.settings, manager.sessions(), session, changes)
     try:
         return session.set_params(changes)
     except ConfigError as exc:
@@ -80,7 +82,7 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
 
 
 @router.post("/{session_id}/control")
-def control(req: ControlRequest, session: SessionDep) -> dict[str, Any]:
+def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> dict[str, Any]:
     """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
     preset or switch controller (both restart the log, clients get a ``reset`` message)."""
     new_sim: Simulation | None = None
@@ -96,6 +98,11 @@ def control(req: ControlRequest, session: SessionDep) -> dict[str, Any]:
             raise config_error(ConfigError("preset", exc.message)) from None
         except ConfigError as exc:
             raise config_error(exc) from None
+    if new_sim is not None:
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the new configuration")
+    elif req.action == "step":
+        budget.check_steps(manager.settings, session, req.steps or 1)
     changes = req.model_dump(exclude_none=True)
     session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes)
     return session.info()

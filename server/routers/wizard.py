@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, status
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from sim_core import ConfigError
 from sim_core import tuning as T
@@ -73,7 +73,9 @@ class StartRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     preset: str | None = Field(default=None, description="preset to tune (GET /api/presets)")
-    apply: bool = Field(default=True, description="load the walk's configuration into the session (restarts its log)")
+    apply: StrictBool = Field(
+        default=True, description="load the walk's configuration into the session (restarts its log)"
+    )
 
 
 class ChooseRequest(BaseModel):
@@ -81,8 +83,8 @@ class ChooseRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     values: dict[str, Any] | None = Field(default=None, description="dotted keys the current step unlocks")
-    prescribed: bool = Field(default=False, description="steps 1-3: take the values the paper prescribes")
-    apply: bool = Field(default=True, description="also set them live in the session")
+    prescribed: StrictBool = Field(default=False, description="steps 1-3: take the values the paper prescribes")
+    apply: StrictBool = Field(default=True, description="also set them live in the session")
 
 
 class EvaluateRequest(BaseModel):
@@ -99,7 +101,9 @@ class SaveRequest(BaseModel):
     name: str = Field(..., pattern=PRESET_NAME.pattern, description="file name without .toml")
     title: str | None = Field(default=None, max_length=200)
     description: str = Field(default="", max_length=2000)
-    overwrite: bool = Field(default=False, description="replace a preset this wizard saved before (never a paper's)")
+    overwrite: StrictBool = Field(
+        default=False, description="replace a preset this wizard saved before (never a paper's)"
+    )
 
 
 class TuneRequest(BaseModel):
@@ -108,7 +112,9 @@ class TuneRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     budget: Literal["quick", "full"] = Field(default="quick", description="the tuner's budget")
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
-    compare: bool = Field(default=False, description="also compare with the preset's gains on held-out seeds (slower)")
+    compare: StrictBool = Field(
+        default=False, description="also compare with the preset's gains on held-out seeds (slower)"
+    )
 
 
 # ------------------------------------------------------------------ helpers

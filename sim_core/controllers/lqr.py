@@ -20,7 +20,7 @@ from numba import njit
 
 from .. import layout as Lo
 from ..plant import PlantParams
-from ..schema import fspec
+from ..schema import ConfigError, fspec
 from .base import ControllerInfo
 
 SPECS = (
@@ -68,7 +68,13 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
 
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:
     k = "controller.lqr."
-    K = lqr_gain(model, dt, (cfg[k + "q_theta1"], cfg[k + "q_theta1_dot"], cfg[k + "q_wheel"]), cfg[k + "r"])
+    q = (cfg[k + "q_theta1"], cfg[k + "q_theta1_dot"], cfg[k + "q_wheel"])
+    try:
+        K = lqr_gain(model, dt, q, cfg[k + "r"])
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        zero = [name for name, v in zip(("q_theta1", "q_theta1_dot", "q_wheel"), q, strict=True) if v == 0.0]
+        key = k + (zero[-1] if zero else "r")
+        raise ConfigError(key, f"the Riccati equation has no stabilising solution with these weights ({exc})") from None
     return [float(v) for v in K], 0.0, 0.0
 
 
