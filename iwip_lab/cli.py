@@ -25,18 +25,19 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay
+from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.config import to_json
 from sim_core.logio import write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+from sim_core.simulation import replay_steps
 
+from . import cli_checks as checks
+from .cli_checks import CliError, OneLineParser
 
-class CliError(Exception):
-    """A user error: printed as ``error: ...`` with exit status 2."""
+__all__ = ["CliError", "build_simulation", "main", "make_parser"]
 
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -56,16 +57,13 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     layers: list[dict[str, Any]] = []
     preset_name = args.preset
     if args.config:
-        try:
-            doc = json.loads(Path(args.config).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--config {args.config}: {exc}") from None
+        doc = checks.read_json(args.config, "--config")
         if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
             raise CliError(f"--config {args.config}: expected an object with a 'config' object")
         layers.append(doc["config"])
         preset_name = doc.get("preset") or preset_name
     else:
-        preset = load_preset(preset_name or DEFAULT_PRESET)
+        preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
         if args.variant is not None:
@@ -86,17 +84,22 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run one simulation headless."""
+    for path, option in ((args.out, "--out"), (args.mat, "--mat")):
+        if path is not None:
+            checks.writable(path, option)
     if args.replay:
-        try:
-            doc = json.loads(Path(args.replay).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--replay {args.replay}: {exc}") from None
+        doc = checks.read_json(args.replay, "--replay")
+        if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
+            steps = replay_steps(doc)
+            dt = float(resolve(doc["config"])["sim.dt"])
+            checks.check_run(steps * dt, dt, key="steps")
         sim = replay(doc)
     else:
         sim = build_simulation(args)
         if args.print_config:
             print(json.dumps({"preset": sim.preset, "config": to_json(sim.config)}, indent=2))
             return 0
+        checks.check_run(float(sim.config["sim.duration"]), sim.dt)
         sim.run()
     if args.out:
         with open(args.out, "w", newline="") as fh:
@@ -175,6 +178,10 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Speed benchmark of the simulation core, or of the lab server with ``--server``."""
+    checks.positive(args.duration, "--duration", maximum=86_400)
+    checks.positive(args.speed, "--speed", maximum=10)
+    checks.positive(args.clients, "--clients", maximum=10_000)
+    checks.positive(args.stalled, "--stalled", allow_zero=True, maximum=10_000)
     if args.server:
         from . import bench_server
 
@@ -188,6 +195,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the ASTW by the paper's 8-step algorithm."""
     from . import tune
 
+    checks.writable(args.out, "--out")
+    if args.report is not None:
+        checks.writable(args.report, "--report")
+    load_preset(args.preset)  # an unknown preset: one line, before any work
     return tune.main(args)
 
 
@@ -195,6 +206,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper: scenarios, figures, Table 1, claims."""
     from . import reproduce
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return reproduce.main(args)
 
 
@@ -202,23 +215,35 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Grid or Monte Carlo study over configuration keys."""
     from . import sweep
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return sweep.main(args)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
+    if not 0 <= args.port <= 65535:
+        raise CliError(f"--port {args.port}: expected 0-65535")
+    if not args.host.strip():
+        raise CliError("--host: empty")
     try:
+        from pydantic import ValidationError
+
         from server.main import serve
+        from server.settings import Settings
     except ImportError as exc:  # the server extra is not installed
         raise CliError(f"the server is not available: {exc}") from None
+    try:
+        Settings()
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise CliError(f"IWIP_{str(err['loc'][0]).upper()}: {err['msg']}") from None
     return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
 
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``iwip-lab``."""
-    ap = argparse.ArgumentParser(
-        prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum"
-    )
+    ap = OneLineParser(prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum")
     sub = ap.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("simulate", help="run one simulation headless")
@@ -302,6 +327,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the arguments name could not be read or written
+        return checks.report(f"{exc.filename or ''}: {exc.strerror or exc}")
 
 
 if __name__ == "__main__":

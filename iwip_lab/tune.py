@@ -11,18 +11,20 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from sim_core.autotune import BUDGETS, Progress, autotune
 
 
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
     """Register ``tune`` on the CLI's subparsers."""
     tp = sub.add_parser("tune", help="tune the ASTW by the paper's 8-step algorithm on headless runs")
     tp.add_argument("--preset", required=True, help="the scenario to tune on (e.g. exp2-astw)")
     tp.add_argument("--out", default="tuned.toml", help="tuned preset (default tuned.toml)")
     tp.add_argument(
-        "--report", default="tune-report.md", help="report, Markdown; the JSON goes next to it (default tune-report.md)"
+        "--report",
+        default=None,
+        help="report, Markdown; the JSON goes next to it (default: tune-report.md in --out's folder)",
     )
     tp.add_argument("--seed", type=int, default=0, help="first noise seed of the tries (default 0)")
     tp.add_argument("--budget", choices=sorted(BUDGETS), default="full", help="quick or full (default full)")
@@ -47,6 +49,11 @@ class ProgressLine:
         self.stream.flush()
 
 
+def report_path(out: str) -> Path:
+    """The default report: ``tune-report.md`` next to the tuned preset ``out`` (never the cwd)."""
+    return Path(out).parent / "tune-report.md"
+
+
 def main(args: argparse.Namespace) -> int:
     """Run ``iwip-lab tune``; returns the exit status."""
     result = autotune(
@@ -56,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
         progress=ProgressLine(sys.stderr),
         compare=not args.no_compare,
     )
-    report = Path(args.report)
+    report = Path(args.report) if args.report is not None else report_path(args.out)
     report_json = report.with_suffix(".json")
     Path(args.out).write_text(result.preset_toml())
     report.write_text(result.report_markdown())

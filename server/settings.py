@@ -50,12 +50,12 @@ class Settings(BaseSettings):
 
     session_log_budget: int = Field(
         default=2**30,
-        ge=1_000_000,
+        ge=10_000,
         description="bytes one session's log may hold (216 B per control step); beyond: requests refused, runs pause",
     )
     server_log_budget: int = Field(
         default=12 * 2**30,
-        ge=1_000_000,
+        ge=10_000,
         description="bytes every session's log together may reserve (each reserves its rows x 216 B at its dt)",
     )
     max_request_substeps: int = Field(

@@ -22,6 +22,7 @@ name starts with ``_`` are bases, not listed.
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ from typing import Any
 from .config import resolve, validate
 from .schema import ConfigError
 
+PRESET_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,79}")
+"""A preset's name: a file stem in the presets folder (no path separator, not starting with a dot)."""
 ALLOWED_TOP = {"title", "description", "extends", "set", "source", "variants"}
 
 
@@ -85,6 +88,8 @@ def _read(
 ) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
     if name in seen:
         raise PresetError(f"preset {name}", f"circular extends: {' -> '.join((*seen, name))}")
+    if not isinstance(name, str) or not PRESET_NAME.fullmatch(name):
+        raise PresetError("preset", f"invalid preset name {name!r}: a file name in the presets folder, without a path")
     path = directory / f"{name}.toml"
     if not path.is_file():
         raise PresetError("preset", f"unknown preset {name!r} (see `iwip-lab presets`)")

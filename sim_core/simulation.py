@@ -222,17 +222,35 @@ class Simulation:
 
 def replay(doc: Mapping[str, Any]) -> Simulation:
     """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original."""
+    if not isinstance(doc, Mapping):
+        raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
     if doc.get("version") != REPLAY_VERSION:
         raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
     if not isinstance(doc.get("config"), dict):
         raise ConfigError("config", "missing or not an object")
     sim = Simulation(doc["config"], preset=doc.get("preset"))
+    steps = replay_steps(doc)
     events = []
-    for i, e in enumerate(doc.get("events", [])):
+    raw_events = doc.get("events", [])
+    if not isinstance(raw_events, list):
+        raise ConfigError("events", "expected a list of events")
+    for i, e in enumerate(raw_events):
         try:
-            events.append(Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"])))
-        except (KeyError, TypeError, ValueError) as exc:
+            ev = Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"]))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"events[{i}]", f"malformed event: {exc}") from None
-    steps = int(doc.get("steps", 0))
+        if ev.step < 0 or ev.kind not in ("set", "push"):
+            raise ConfigError(
+                f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
+            )
+        events.append(ev)
     sim.run(duration=steps * sim.dt, events=events)
     return sim
+
+
+def replay_steps(doc: Mapping[str, Any]) -> int:
+    """The control steps a replay document asks for (a whole number >= 0); raises ConfigError."""
+    steps = doc.get("steps", 0)
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ConfigError("steps", f"expected a whole number of control steps >= 0, got {steps!r}")
+    return steps
