@@ -9,6 +9,8 @@
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
                                        the lab server under WebSocket load (about 70 s)
+    iwip-lab bench --fuzz [--requests N] [--time-limit S]
+                                       schemathesis against the served lab: answers by status, none >= 500
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
@@ -182,6 +184,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     checks.positive(args.speed, "--speed", maximum=10)
     checks.positive(args.clients, "--clients", maximum=10_000)
     checks.positive(args.stalled, "--stalled", allow_zero=True, maximum=10_000)
+    if args.fuzz:
+        from . import fuzz
+
+        checks.positive(args.requests, "--requests", maximum=10_000_000)
+        checks.positive(args.time_limit, "--time-limit", maximum=86_400)
+        return fuzz.main(requests=args.requests, time_limit=args.time_limit)
     if args.server:
         from . import bench_server
 
@@ -278,6 +286,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
+    bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
+    bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
+    bp.add_argument(
+        "--time-limit", type=float, default=900.0, dest="time_limit", help="--fuzz: stop after this many s (900)"
+    )
     bp.set_defaults(func=cmd_bench)
 
     from . import tune

@@ -1,0 +1,18 @@
+"""A short schemathesis run against the served lab: no answer >= 500, no dropped connection
+(the long run is ``iwip-lab bench --fuzz``)."""
+
+from __future__ import annotations
+
+from iwip_lab.fuzz import fuzz, served_lab
+
+
+def test_a_short_fuzz_run_gets_no_5xx_and_leaves_the_presets_alone() -> None:
+    from sim_core.presets import list_presets
+
+    before = list_presets()
+    with served_lab() as url:
+        report = fuzz(url, requests=300, time_limit=240)
+    assert report.requests == 300, report
+    assert report.server_errors == 0, report.failures
+    assert report.by_class().get("4xx", 0) > 0 and report.by_class().get("2xx", 0) > 0  # both kinds were reached
+    assert list_presets() == before  # a fuzzed wizard save wrote into the temporary copy only
