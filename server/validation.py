@@ -37,6 +37,7 @@ from .pacing import MAX_SPEED, MIN_SPEED
 
 SESSION_ID = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
 MAX_STEPS_PER_REQUEST = 1_000_000
+DETAILED_ERRORS = 1_000  # >= the most errors an answer lists (Settings.max_errors <= 1000)
 _INF_WORDS = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -math.inf, "-infinity": -math.inf}
 
 
@@ -131,8 +132,11 @@ def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_key
 def validation_error(
     errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",), config_keys: bool = False
 ) -> RequestValidationError:
-    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``."""
-    return RequestValidationError([_clean_error(e, prefix, config_keys) for e in errors])
+    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``
+    (only the first ``DETAILED_ERRORS`` get a "did you mean" hint: answers list fewer anyway)."""
+    return RequestValidationError(
+        [_clean_error(e, prefix, config_keys and i < DETAILED_ERRORS) for i, e in enumerate(errors)]
+    )
 
 
 def config_error(exc: ConfigError, prefix: Sequence[str | int] = ("body",)) -> RequestValidationError:
