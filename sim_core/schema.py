@@ -134,7 +134,10 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
         try:
             value = float(value)
         except OverflowError:
-            raise ConfigError(key, f"{value} is beyond the largest float (about 1.8e308)") from None
+            digits = len(str(abs(value)))
+            raise ConfigError(
+                key, f"an integer of {digits} digits is beyond the largest float (about 1.8e308)"
+            ) from None
     if isinstance(value, float) and math.isnan(value):
         raise ConfigError(key, "NaN is not a valid value")
     if spec.minimum is not None and value < spec.minimum:
