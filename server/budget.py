@@ -1,7 +1,7 @@
 """The server's log budgets: per-session and server-wide byte limits, checked before any work starts.
 
 Each session may hold at most ``row_limit`` rows: the fewer of ``max_run_time / dt`` and
-``session_log_budget / 216 B``; a running session pauses there with the reason. Each session
+``session_log_budget / sim_core.budget.ROW_BYTES``; a running session pauses there with the reason. Each session
 *reserves* those rows' bytes at the smallest control period it may run (its ``sim.dt`` or a
 pending one), and the reservations of every session together stay within
 ``server_log_budget``: a new session, a preset change or a ``sim.dt`` change that would break

@@ -51,12 +51,12 @@ class Settings(BaseSettings):
     session_log_budget: int = Field(
         default=2**30,
         ge=10_000,
-        description="bytes one session's log may hold (216 B per control step); beyond: requests refused, runs pause",
+        description="bytes one session's log may hold (8 B per log column per control step); beyond: requests refused, runs pause",
     )
     server_log_budget: int = Field(
-        default=12 * 2**30,
+        default=14 * 2**30,
         ge=10_000,
-        description="bytes every session's log together may reserve (each reserves its rows x 216 B at its dt)",
+        description="bytes every session's log together may reserve (each reserves its rows x row bytes at its dt)",
     )
     max_request_substeps: int = Field(
         default=100_000_000,

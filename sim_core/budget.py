@@ -1,6 +1,6 @@
 """Memory of a run's log, estimated before it is allocated: bytes per row x rows, against a budget.
 
-A log row is ``layout.N_L`` float64 columns (216 B). The CLI, the server's sessions and
+A log row is ``layout.N_L`` float64 columns (8 B each: 232 B with 29 columns). The CLI, the server's sessions and
 compare all size their refusals with these functions, so one formula states what a run costs.
 """
 
@@ -57,7 +57,7 @@ def parse_size(text: str) -> int:
 
 
 def describe(rows: int) -> str:
-    """``"2.01 GiB (10,000,000 rows x 216 B)"``: the estimate in words."""
+    """``"2.01 GiB (10,000,000 rows x 232 B)"``: the estimate in words."""
     return f"{human(log_bytes(rows))} ({rows:,} rows x {ROW_BYTES} B)"
 
 

@@ -68,7 +68,7 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--duration", "-1"], "minimum"),
     ([*S, "--duration", "inf"], "maximum"),
     ([*S, "--duration", "1e7"], "maximum"),
-    ([*S, "--duration", "1e6"], "201 GiB"),
+    ([*S, "--duration", "1e6"], "GiB (1,000,000,000 rows x"),
     ([*S, "--set", "sim.dt=1e-5", "--duration", "1000"], "IWIP_CLI_LOG_BUDGET"),
     ([*S, "--set", "plant.m"], "KEY=VALUE"),
     ([*S, "--set", "=1"], "unknown configuration key"),
@@ -179,7 +179,7 @@ def test_a_bad_server_setting_is_one_line(monkeypatch: pytest.MonkeyPatch, capsy
 def test_as_a_process_no_traceback_and_exit_2(tmp_path: Path) -> None:
     env = {**os.environ, "IWIP_CLI_LOG_BUDGET": "1MiB"}
     for argv, word in (
-        (["simulate", "--duration", "10"], "1 MiB"),  # 10,000 rows x 216 B > 1 MiB
+        (["simulate", "--duration", "10"], "1 MiB"),  # 10,000 rows x 232 B > 1 MiB
         (["simulate", "--preset", "../presets/sim-s2"], "invalid preset name"),
         (["simulate", "--duration", "1e6x"], "invalid float"),
     ):

@@ -52,18 +52,21 @@ def test_json_edge_values_are_refused_naming_the_key() -> None:
 
 
 def test_the_log_estimate() -> None:
-    assert B.ROW_BYTES == 8 * len(COLUMNS) == 216
+    row = 8 * len(COLUMNS)  # one float64 per column
+    assert B.ROW_BYTES == row
     assert B.rows_for(1e6, 1e-3) == 10**9
-    assert "201 GiB" in B.describe(10**9) and "1,000,000,000 rows x 216 B" in B.describe(10**9)
-    assert B.rows_within(2**30) == 2**30 // 216
+    assert f"{10**9 * row / 2**30:.3g} GiB" in B.describe(10**9) and f"1,000,000,000 rows x {row} B" in B.describe(
+        10**9
+    )
+    assert B.rows_within(2**30) == 2**30 // row
     assert B.parse_size("4GiB") == 4 * 2**30 and B.parse_size("1.5 MB") == 1_500_000 and B.parse_size("99") == 99
     for bad in ("lots", "4 GiBs", "-1MB", ""):
         with pytest.raises(ValueError):
             B.parse_size(bad)
-    B.check(100, 100 * 216, "k", "a run")
+    B.check(100, 100 * row, "k", "a run")
     with pytest.raises(B.BudgetError) as err:
-        B.check(101, 100 * 216, "k", "a run")
-    assert err.value.estimate() == {"rows": 101, "bytes": 101 * 216, "budget": 21600, "row_bytes": 216}
+        B.check(101, 100 * row, "k", "a run")
+    assert err.value.estimate() == {"rows": 101, "bytes": 101 * row, "budget": 100 * row, "row_bytes": row}
 
 
 def test_max_rows_keeps_the_allocation_within_the_budget() -> None:

@@ -23,7 +23,7 @@ def test_a_session_at_dt_1e_5_is_refused_beyond_its_budget(make_client: Callable
     r = client.post("/api/sessions/fine/control", json={"action": "step", "steps": 100_000})
     assert r.status_code == 409, r.text
     body = r.json()
-    assert "budget" in body["detail"] and "216 B" in body["detail"]
+    assert "budget" in body["detail"] and f"{ROW} B" in body["detail"]
     assert body["estimate"]["rows"] == 100_000 and body["estimate"]["bytes"] == 100_000 * ROW
     assert body["estimate"]["limit_rows"] == budget // ROW
     session = manager_of(client).get("fine")
