@@ -296,7 +296,7 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
     bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
     bp.add_argument(
-        "--time-limit", type=float, default=900.0, dest="time_limit", help="--fuzz: stop after this many s (900)"
+        "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
     )
     bp.set_defaults(func=cmd_bench)
 

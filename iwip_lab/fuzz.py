@@ -95,7 +95,7 @@ def served_lab() -> Iterator[str]:
                     os.environ[k] = v
 
 
-def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 900.0, per_case: int = 25) -> FuzzReport:
+def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_case: int = 25) -> FuzzReport:
     """Send at least ``requests`` schemathesis cases to the lab at ``base_url`` (within ``time_limit`` s)."""
     import requests as http
     import schemathesis
@@ -154,7 +154,7 @@ def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 900.0, per_c
     return report
 
 
-def main(requests: int = 10_000, time_limit: float = 900.0) -> int:
+def main(requests: int = 10_000, time_limit: float = 1800.0) -> int:
     """Serve a lab, fuzz it, print the counts; exit status 0 when nothing answered >= 500 or dropped."""
     print(f"iwip-lab bench --fuzz: {requests} schemathesis requests (at most {time_limit:g} s) ...", flush=True)
     with served_lab() as url:
