@@ -252,7 +252,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         Settings()
     except ValidationError as exc:
         err = exc.errors()[0]
-        raise CliError(f"IWIP_{str(err['loc'][0]).upper()}: {err['msg']}") from None
+        where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
+        raise CliError(f"{where}: {err['msg']}") from None
     return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
 
 

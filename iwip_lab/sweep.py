@@ -38,6 +38,8 @@ from sim_core.config import REGISTRY, resolve, validate
 from sim_core.presets import load_preset
 from sim_core.schema import ConfigError
 
+from .cli_checks import check_run
+
 STABLE_BAND = 0.05  # rad
 STABLE_WINDOW = 2.0  # s
 METRIC_KEYS: tuple[str, ...] = tuple(metrics_mod.compute(np.zeros((2, Lo.N_L)), 1.0))
@@ -316,7 +318,8 @@ def build_study(
             config = {**p.overrides, **(fixed or {}), **point}
             if ctrl is not None:
                 config["controller.name"] = ctrl
-            resolve(config)  # cross-field checks now, naming the key, before any run
+            resolved = resolve(config)  # cross-field checks now, naming the key, before any run
+            check_run(float(resolved["sim.duration"]), float(resolved["sim.dt"]))  # each run's log fits
             name = ctrl or config.get("controller.name", "astw")
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
             label = f"{preset} {name}" + (f" [{desc}]" if desc else "")

@@ -74,7 +74,11 @@ class Settings(BaseSettings):
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")
-    def _stream_within_loop(self) -> Settings:
+    def _consistent(self) -> Settings:
         if self.stream_hz > self.tick_hz:
             raise ValueError(f"stream_hz ({self.stream_hz}) cannot exceed tick_hz ({self.tick_hz})")
+        if self.session_log_budget > self.server_log_budget:
+            raise ValueError(
+                f"session_log_budget ({self.session_log_budget} B) cannot exceed server_log_budget ({self.server_log_budget} B)"
+            )
         return self

@@ -138,6 +138,7 @@ CASES: list[tuple[list[str], str]] = [
     ([*SW, "--monte-carlo", "3", "--uniform", "uncertainty.dI=5,1", "--out", "{tmp}/s"], "uncertainty.dI"),
     ([*SW, "--grid", "push.force=1", "--workers", "0", "--out", "{tmp}/s"], "--workers"),
     ([*SW, "--grid", "push.force=1", "--out", "{tmp}/afile"], "not a folder"),
+    ([*SW, "--grid", "sim.duration=1,1e6", "--out", "{tmp}/s"], "IWIP_CLI_LOG_BUDGET"),
     (["sweep", "--preset", "../x", "--grid", "push.force=1", "--out", "{tmp}/s"], "invalid preset name"),
     (["serve", "--port", "70000"], "--port"),
     (["serve", "--port", "-1"], "--port"),
@@ -169,11 +170,21 @@ def test_the_table_has_at_least_60_cases() -> None:
     assert len(CASES) >= 60
 
 
-def test_a_bad_server_setting_is_one_line(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.setenv("IWIP_MAX_SESSIONS", "lots")
+@pytest.mark.parametrize(
+    ("env", "word"),
+    [
+        ({"IWIP_MAX_SESSIONS": "lots"}, "IWIP_MAX_SESSIONS"),
+        ({"IWIP_SESSION_LOG_BUDGET": str(2**40)}, "server_log_budget"),
+    ],
+)
+def test_a_bad_server_setting_is_one_line(
+    env: dict[str, str], word: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
     assert main(["serve", "--port", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "IWIP_MAX_SESSIONS" in err[0]
+    assert len(err) == 1 and word in err[0], err
 
 
 def test_as_a_process_no_traceback_and_exit_2(tmp_path: Path) -> None:

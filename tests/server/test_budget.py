@@ -54,7 +54,7 @@ def test_a_running_session_pauses_with_budget_reached() -> None:
 def test_the_server_wide_budget_refuses_sessions_and_dt_changes(make_client: Callable[..., TestClient]) -> None:
     # each session at dt = 1e-3 reserves 3600 s / 1e-3 = 3.6e6 rows (max_run_time)
     per = 3_600_000 * ROW
-    client = make_client(server_log_budget=3 * per + per // 2, session_log_budget=10 * per)
+    client = make_client(server_log_budget=3 * per + per // 2, session_log_budget=3 * per + per // 2)
     assert client.post("/api/sessions", json={"id": "b"}).status_code == 201
     assert client.post("/api/sessions", json={"id": "c"}).status_code == 201
     r = client.post("/api/sessions", json={"id": "d"})  # default + b + c already reserve 3 of 3.5
