@@ -105,13 +105,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         checks.check_run(float(sim.config["sim.duration"]), sim.dt)
         sim.run()
     if args.out:
-        with open(args.out, "w", newline="") as fh:
+        with checks.writing(args.out, "--out"), open(args.out, "w", newline="") as fh:
             write_csv(sim.log, fh)
     if args.mat:
         from .matio import save_log
 
         meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
-        save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
+        with checks.writing(args.mat, "--mat"):
+            save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
     cmd_unit = command_unit(sim.config)
     m_units = metrics_mod.units(cmd_unit)

@@ -7,6 +7,8 @@ import json
 import math
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -60,6 +62,15 @@ def writable_dir(path: str, option: str) -> Path:
     if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
         raise CliError(f"{option} {path}: {existing} is not writable")
     return p
+
+
+@contextmanager
+def writing(path: str, option: str) -> Iterator[None]:
+    """Turn an OSError while writing ``path`` (disk full, permissions) into a CliError naming ``option``."""
+    try:
+        yield
+    except OSError as exc:
+        raise CliError(f"{option} {path}: {exc.strerror or exc}") from None
 
 
 def read_json(path: str, option: str) -> Any:

@@ -114,6 +114,7 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--out", "{tmp}/adir"], "directory"),
     ([*S, "--out", "{tmp}/afile/run.csv"], "does not exist"),
     ([*S, "--out", ""], "empty"),
+    ([*S, "--duration", "0.1", "--out", "/dev/full"], "No space left"),
     ([*S, "--mat", "{tmp}/nowhere/run.mat"], "does not exist"),
     (["bench", "--duration", "-1"], "--duration"),
     (["bench", "--duration", "nan"], "--duration"),
