@@ -30,7 +30,8 @@ from sim_core import tuning as T
 from sim_core.config import to_json
 from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
 
-from ..deps import SessionDep
+from .. import budget
+from ..deps import ManagerDep, SessionDep
 from ..errors import SessionError
 from ..session import Session
 from ..tune_worker import TuneJob
@@ -209,7 +210,7 @@ def get_wizard(session: SessionDep) -> dict[str, Any]:
 
 @router.put("/{session_id}/wizard")
 @serialised
-def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[str, Any]:
+def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | None = None) -> dict[str, Any]:
     """Start a fresh walk at step 1 on ``preset`` (default: the session's); with ``apply``
     the session runs the walk's configuration (its controller becomes the ASTW)."""
     req = req or StartRequest()
@@ -227,7 +228,10 @@ def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[s
     if req.apply:
         from sim_core import Simulation
 
-        session.control("reset", new_sim=Simulation(state.config(), preset=name), changes={"wizard": "start"})
+        new_sim = Simulation(state.config(), preset=name)
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the wizard's configuration")
+        session.control("reset", new_sim=new_sim, changes={"wizard": "start"})
     with _lock:
         _walks[_key(session)] = state
     return view(state, session)
