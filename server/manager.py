@@ -87,9 +87,9 @@ class SessionManager:
                 raise SessionLimitError(self.settings.max_sessions)
             budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
             if session_id is None:
-                session_id = secrets.token_hex(4)
+                session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
-                    session_id = secrets.token_hex(4)
+                    session_id = secrets.token_urlsafe(16)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
             session = Session(session_id, sim, self.settings, self._listeners, self._clock)
