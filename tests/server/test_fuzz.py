@@ -11,8 +11,9 @@ def test_a_short_fuzz_run_gets_no_5xx_and_leaves_the_presets_alone() -> None:
 
     before = list_presets()
     with served_lab() as url:
-        report = fuzz(url, requests=300, time_limit=240)
+        report = fuzz(url, requests=300, time_limit=240, per_case=4)  # short rounds: every kind is reached
     assert report.requests == 300, report
     assert report.server_errors == 0, report.failures
+    assert report.rounds >= 3 and report.raw > 0, report
     assert report.by_class().get("4xx", 0) > 0 and report.by_class().get("2xx", 0) > 0  # both kinds were reached
     assert list_presets() == before  # a fuzzed wizard save wrote into the temporary copy only
