@@ -5,7 +5,7 @@ Times are in seconds of wall-clock time unless a name says otherwise.
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from pydantic import ByteSize, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -48,13 +48,13 @@ class Settings(BaseSettings):
         description="simulated seconds after which a running session pauses (bounds the log's memory)",
     )
 
-    session_log_budget: int = Field(
-        default=2**30,
+    session_log_budget: ByteSize = Field(
+        default=ByteSize(2**30),
         ge=10_000,
         description="bytes one session's log may hold (8 B per log column per control step); beyond: requests refused, runs pause",
     )
-    server_log_budget: int = Field(
-        default=14 * 2**30,
+    server_log_budget: ByteSize = Field(
+        default=ByteSize(14 * 2**30),
         ge=10_000,
         description="bytes every session's log together may reserve (each reserves its rows x row bytes at its dt)",
     )
@@ -63,7 +63,9 @@ class Settings(BaseSettings):
         ge=1_000,
         description="most RK4 substeps (steps x sim.substeps) one step or compare request may ask for",
     )
-    max_body_bytes: int = Field(default=1_048_576, ge=1_024, description="largest HTTP request body, B (413 beyond)")
+    max_body_bytes: ByteSize = Field(
+        default=ByteSize(1_048_576), ge=1_024, description="largest HTTP request body, B (413 beyond)"
+    )
     max_errors: int = Field(default=20, ge=1, le=1_000, description="most validation errors listed in one 422 answer")
 
     client_queue: int = Field(
