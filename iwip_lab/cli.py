@@ -4,6 +4,8 @@
                       [--variant N] [--out run.csv] [--json] [--print-config]
                       [--config run-config.json] [--replay run.json]
     iwip-lab presets [--json]          list the presets
+    iwip-lab readings [--json]         list the readings of the paper (--reading NAME on simulate,
+                                       sweep, tune, reproduce; reproduce --readings all|a,b: the matrix)
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
@@ -16,6 +18,8 @@
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
     iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
+    iwip-lab readme-claims --claims DIR/claims.json [--write] [--readme README.md]
+                                       the README's claims table from a reproduce report
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -27,7 +31,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
@@ -35,10 +39,12 @@ from sim_core.actuator import command_unit
 from sim_core.config import to_json
 from sim_core.logio import column_units, write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+from sim_core.readings import reading_overrides
 from sim_core.simulation import replay_steps
 
 from . import cli_checks as checks
 from .cli_checks import CliError, OneLineParser
+from .readings_cli import add_reading_argument, checked_reading, cmd_readings
 
 __all__ = ["CliError", "build_simulation", "main", "make_parser"]
 
@@ -59,16 +65,22 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     """The run the ``simulate`` arguments describe (preset, variant, overrides)."""
     layers: list[dict[str, Any]] = []
     preset_name = args.preset
+    reading: str | None = None
+    if args.config and args.reading is not None:
+        raise CliError("--reading: not with --config (its configuration already holds a reading's overrides)")
     if args.config:
         doc = checks.read_json(args.config, "--config")
         if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
             raise CliError(f"--config {args.config}: expected an object with a 'config' object")
         layers.append(doc["config"])
         preset_name = doc.get("preset") or preset_name
+        reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
     else:
         preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
+        reading = checked_reading(args.reading)
+        layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:
             if not 0 <= args.variant < len(preset.variants):
                 raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
@@ -82,7 +94,7 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     merged: dict[str, Any] = {}
     for layer in (*layers, extra):
         merged.update(layer)
-    return Simulation(merged, preset=preset_name)
+    return Simulation(merged, preset=preset_name, reading=reading)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -100,7 +112,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         sim = build_simulation(args)
         if args.print_config:
-            print(json.dumps({"preset": sim.preset, "config": to_json(sim.config)}, indent=2))
+            print(json.dumps({"preset": sim.preset, "reading": sim.reading, "config": to_json(sim.config)}, indent=2))
             return 0
         checks.check_run(float(sim.config["sim.duration"]), sim.dt)
         sim.run()
@@ -110,7 +122,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.mat:
         from .matio import save_log
 
-        meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
+        meta = {
+            "preset": sim.preset,
+            "reading": sim.reading or "",
+            "controller": sim.config["controller.name"],
+            "dt": sim.dt,
+            "status": sim.status,
+        }
         with checks.writing(args.mat, "--mat"):
             save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
@@ -123,6 +141,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             json.dumps(
                 {
                     "preset": sim.preset,
+                    "reading": sim.reading,
                     "controller": sim.config["controller.name"],
                     "status": status,
                     "message": message,
@@ -135,7 +154,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             )
         )
     else:
-        print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
+        print(f"preset {sim.preset}, reading {sim.reading}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
             unit = f" {m_units[key]}" if m_units.get(key) else ""
             if value is None and key == "settling_time":
@@ -236,6 +255,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return sweep.main(args)
 
 
+def cmd_readme_claims(args: argparse.Namespace) -> int:
+    """The README's claims table from a report's claims.json."""
+    from . import readme_claims
+
+    try:
+        return readme_claims.main(args)
+    except readme_claims.ClaimsFileError as exc:
+        raise CliError(str(exc)) from None
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
     if not 0 <= args.port <= 65535:
@@ -269,6 +298,7 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=float, help="simulated seconds (sim.duration)")
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     sp.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
+    add_reading_argument(sp)
     sp.add_argument("--out", help="write the log as CSV to this file")
     sp.add_argument("--mat", help="write the log as a MATLAB .mat file (same column names as the CSV)")
     sp.add_argument("--json", action="store_true", help="print status and metrics as JSON")
@@ -281,6 +311,7 @@ def make_parser() -> argparse.ArgumentParser:
         ("presets", cmd_presets, "list the presets"),
         ("controllers", cmd_controllers, "list controllers and schemas"),
         ("params", cmd_params, "list every configuration key"),
+        ("readings", cmd_readings, "list the readings of the paper (named sets of overrides)"),
     ):
         p = sub.add_parser(name, help=text)
         p.add_argument("--json", action="store_true")
@@ -310,6 +341,13 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", required=True, help="output folder")
     rp.add_argument("--quick", action="store_true", help="fewer and shorter runs")
     rp.add_argument("--workers", type=int, default=None, help="worker processes (default: all local cores)")
+    add_reading_argument(rp)
+    rp.add_argument(
+        "--readings",
+        default=None,
+        metavar="all|A,B",
+        help="evaluate every claim under each of these readings: the claim x reading matrix",
+    )
     rp.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="grid or Monte Carlo study over configuration keys")
@@ -322,11 +360,16 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo draws")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed override for every run (repeatable)")
+    add_reading_argument(sw)
     sw.add_argument("--out", required=True, help="output folder")
     sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     sw.add_argument("--no-plots", action="store_true", help="skip the summary plots")
     sw.set_defaults(func=cmd_sweep)
+
+    from . import readme_claims
+
+    readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")

@@ -36,6 +36,7 @@ from sim_core import layout as Lo
 from sim_core import metrics as metrics_mod
 from sim_core.config import REGISTRY, resolve, validate
 from sim_core.presets import load_preset
+from sim_core.readings import DEFAULT_READING, load_reading, reading_overrides
 from sim_core.schema import ConfigError
 
 from .cli_checks import check_run
@@ -57,6 +58,7 @@ class RunSpec:
     preset: str | None = None
     group: str = ""
     keep_log: bool = False
+    reading: str | None = None
 
 
 @dataclass
@@ -92,7 +94,7 @@ def tail_max_abs(log: np.ndarray, dt: float, column: int = Lo.L_TH1, seconds: fl
 def execute(spec: RunSpec) -> RunOutcome:
     """Run ``spec`` to its ``sim.duration`` (or until it diverges) and measure it."""
     t0 = time.perf_counter()
-    sim = Simulation(spec.config, preset=spec.preset)
+    sim = Simulation(spec.config, preset=spec.preset, reading=spec.reading)
     sim.run()
     wall = time.perf_counter() - t0
     log = sim.log
@@ -303,19 +305,23 @@ def build_study(
     controllers: Sequence[str] = (),
     fixed: Mapping[str, Any] | None = None,
     keep_log: bool = False,
+    reading: str | None = None,
 ) -> list[RunSpec]:
     """One spec per (point, controller), point-major; every configuration validated now.
 
     ``controllers`` empty: the preset's own. ``fixed``: overrides applied to every run.
+    ``reading``: whose overrides go between the preset's and ``fixed`` (None: the default).
     """
     p = load_preset(preset)
+    reading = load_reading(DEFAULT_READING if reading is None else reading).name
+    by_reading = reading_overrides(reading, p.name)
     ctrls = [validate("controller.name", c) for c in controllers] or [None]
     specs: list[RunSpec] = []
     for point in points or [{}]:
         if "controller.name" in point and controllers:
             raise ConfigError("controller.name", "vary it with --controller or --grid, not both")
         for ctrl in ctrls:
-            config = {**p.overrides, **(fixed or {}), **point}
+            config = {**p.overrides, **by_reading, **(fixed or {}), **point}
             if ctrl is not None:
                 config["controller.name"] = ctrl
             resolved = resolve(config)  # cross-field checks now, naming the key, before any run
@@ -323,7 +329,9 @@ def build_study(
             name = ctrl or config.get("controller.name", "astw")
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
             label = f"{preset} {name}" + (f" [{desc}]" if desc else "")
-            specs.append(RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log))
+            specs.append(
+                RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log, reading=reading)
+            )
     return specs
 
 
@@ -411,7 +419,7 @@ def main(args: Any) -> int:
     else:
         points = grid_points(grid)
         value_keys = [k for k, _ in grid]
-    specs = build_study(args.preset, points, controllers, fixed)
+    specs = build_study(args.preset, points, controllers, fixed, reading=args.reading)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -427,6 +435,7 @@ def main(args: Any) -> int:
     write_table_csv(out / "runs.csv", header, rows)
     study = {
         "preset": args.preset,
+        "reading": specs[0].reading if specs else args.reading,
         "controllers": list(dict.fromkeys(o.controller for o in outcomes)),
         "mode": "monte-carlo" if args.monte_carlo is not None else "grid",
         "grid": {k: v for k, v in grid},
