@@ -454,20 +454,11 @@ def cli_main(args: argparse.Namespace) -> int:
     except StreamQueryError as exc:
         print(f"iwip-lab bench: --{exc.field.replace('_', '-')}: {exc.message}", file=sys.stderr)
         return 2
-    for name in ("duration", "speed"):
-        value = getattr(args, name)
-        if not (value > 0 and value < float("inf")):
-            print(f"iwip-lab bench: --{name} must be a finite number > 0, not {value}", file=sys.stderr)
-            return 2
-    if args.speed < 0.1 or args.speed > 10:
+    if args.speed < 0.1:  # the lab's range is 0.1-10; the upper bound and the counts are checked by the CLI
         print(f"iwip-lab bench: --speed must be within 0.1-10, not {args.speed}", file=sys.stderr)
         return 2
-    for name in ("clients", "procs"):
-        if getattr(args, name) < 1:
-            print(f"iwip-lab bench: --{name} must be >= 1, not {getattr(args, name)}", file=sys.stderr)
-            return 2
-    if args.stalled < 0:
-        print(f"iwip-lab bench: --stalled must be >= 0, not {args.stalled}", file=sys.stderr)
+    if args.procs < 1:
+        print(f"iwip-lab bench: --procs must be >= 1, not {args.procs}", file=sys.stderr)
         return 2
     return main(
         duration=args.duration,

@@ -5,7 +5,7 @@ Times are in seconds of wall-clock time unless a name says otherwise.
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from pydantic import ByteSize, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -48,6 +48,26 @@ class Settings(BaseSettings):
         description="simulated seconds after which a running session pauses (bounds the log's memory)",
     )
 
+    session_log_budget: ByteSize = Field(
+        default=ByteSize(2**30),
+        ge=10_000,
+        description="bytes one session's log may hold (8 B per log column per control step); beyond: requests refused, runs pause",
+    )
+    server_log_budget: ByteSize = Field(
+        default=ByteSize(14 * 2**30),
+        ge=10_000,
+        description="bytes every session's log together may reserve (each reserves its rows x row bytes at its dt)",
+    )
+    max_request_substeps: int = Field(
+        default=100_000_000,
+        ge=1_000,
+        description="most RK4 substeps (steps x sim.substeps) one step or compare request may ask for",
+    )
+    max_body_bytes: ByteSize = Field(
+        default=ByteSize(1_048_576), ge=1_024, description="largest HTTP request body, B (413 beyond)"
+    )
+    max_errors: int = Field(default=20, ge=1, le=1_000, description="most validation errors listed in one 422 answer")
+
     client_queue: int = Field(
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"
     )
@@ -62,7 +82,11 @@ class Settings(BaseSettings):
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")
-    def _stream_within_loop(self) -> Settings:
+    def _consistent(self) -> Settings:
         if self.stream_hz > self.tick_hz:
             raise ValueError(f"stream_hz ({self.stream_hz}) cannot exceed tick_hz ({self.tick_hz})")
+        if self.session_log_budget > self.server_log_budget:
+            raise ValueError(
+                f"session_log_budget ({self.session_log_budget} B) cannot exceed server_log_budget ({self.server_log_budget} B)"
+            )
         return self

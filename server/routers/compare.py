@@ -27,12 +27,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sim_core import CONTROLLERS, ConfigError, Simulation
 from sim_core import layout as Lo
 from sim_core import metrics as M
-from sim_core.config import to_json
+from sim_core.config import resolve, to_json
 from sim_core.presets import PresetError, load_preset
 from sim_core.readings import reading_overrides
 
-from .. import ghosts
-from ..deps import AccessDep, OwnerDep, SessionDep
+from .. import budget, ghosts
+from ..deps import AccessDep, OwnerDep, SessionDep, SettingsDep
 from ..errors import SessionError
 from ..privacy import new_secret
 from ..validation import _preset_name, config_error, parse_params, validation_error
@@ -156,7 +156,7 @@ def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) 
 
 
 @router.post("/compare")
-def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep) -> dict[str, Any]:
+def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep, settings: SettingsDep) -> dict[str, Any]:
     """Run each controller on the same scenario and push; metrics and decimated traces.
 
     A sync endpoint: FastAPI runs it in its thread pool (the live loop goes on).
@@ -170,6 +170,11 @@ def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep) -> dict[str
             cfg["push.force"] = req.push.force
         if req.push.duration is not None:
             cfg["push.duration"] = req.push.duration
+    try:
+        resolved = resolve(cfg)
+    except ConfigError as exc:
+        raise config_error(exc, ("body", "params")) from None
+    budget.check_run(settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
     runs = []
     for name in req.controllers:
         try:

@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, status
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from sim_core import ConfigError
 from sim_core import tuning as T
@@ -31,7 +31,8 @@ from sim_core.config import to_json
 from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
 from sim_core.readings import reading_overrides
 
-from ..deps import SessionDep
+from .. import budget
+from ..deps import ManagerDep, SessionDep
 from ..errors import SessionError
 from ..session import Session
 from ..tune_worker import TuneJob
@@ -74,7 +75,9 @@ class StartRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     preset: str | None = Field(default=None, description="preset to tune (GET /api/presets)")
-    apply: bool = Field(default=True, description="load the walk's configuration into the session (restarts its log)")
+    apply: StrictBool = Field(
+        default=True, description="load the walk's configuration into the session (restarts its log)"
+    )
 
 
 class ChooseRequest(BaseModel):
@@ -82,8 +85,8 @@ class ChooseRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     values: dict[str, Any] | None = Field(default=None, description="dotted keys the current step unlocks")
-    prescribed: bool = Field(default=False, description="steps 1-3: take the values the paper prescribes")
-    apply: bool = Field(default=True, description="also set them live in the session")
+    prescribed: StrictBool = Field(default=False, description="steps 1-3: take the values the paper prescribes")
+    apply: StrictBool = Field(default=True, description="also set them live in the session")
 
 
 class EvaluateRequest(BaseModel):
@@ -100,7 +103,9 @@ class SaveRequest(BaseModel):
     name: str = Field(..., pattern=PRESET_NAME.pattern, description="file name without .toml")
     title: str | None = Field(default=None, max_length=200)
     description: str = Field(default="", max_length=2000)
-    overwrite: bool = Field(default=False, description="replace a preset this wizard saved before (never a paper's)")
+    overwrite: StrictBool = Field(
+        default=False, description="replace a preset this wizard saved before (never a paper's)"
+    )
 
 
 class TuneRequest(BaseModel):
@@ -109,7 +114,9 @@ class TuneRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     budget: Literal["quick", "full"] = Field(default="quick", description="the tuner's budget")
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
-    compare: bool = Field(default=False, description="also compare with the preset's gains on held-out seeds (slower)")
+    compare: StrictBool = Field(
+        default=False, description="also compare with the preset's gains on held-out seeds (slower)"
+    )
 
 
 # ------------------------------------------------------------------ helpers
@@ -204,7 +211,7 @@ def get_wizard(session: SessionDep) -> dict[str, Any]:
 
 @router.put("/{session_id}/wizard")
 @serialised
-def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[str, Any]:
+def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | None = None) -> dict[str, Any]:
     """Start a fresh walk at step 1 on ``preset`` (default: the session's); with ``apply``
     the session runs the walk's configuration (its controller becomes the ASTW)."""
     req = req or StartRequest()
@@ -222,8 +229,10 @@ def start_wizard(session: SessionDep, req: StartRequest | None = None) -> dict[s
     if req.apply:
         from sim_core import Simulation
 
-        sim = Simulation(state.config(), preset=name, reading=session.sim.reading)
-        session.control("reset", new_sim=sim, changes={"wizard": "start"})
+        new_sim = Simulation(state.config(), preset=name, reading=session.sim.reading)
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the wizard's configuration")
+        session.control("reset", new_sim=new_sim, changes={"wizard": "start"})
     with _lock:
         _walks[_key(session)] = state
     return view(state, session)

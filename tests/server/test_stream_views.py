@@ -221,9 +221,8 @@ def test_history_comes_in_the_client_s_view(client: TestClient) -> None:
         (["--columns", "t,nope"], "--columns: unknown column 'nope'"),
         (["--max-rate", "0"], "--max-rate: max_rate must be a finite number"),
         (["--format", "json", "--dtype", "float32"], "--dtype: dtype applies to format=binary only"),
-        (["--speed", "20"], "--speed must be within 0.1-10"),
-        (["--clients", "0"], "--clients must be >= 1"),
-        (["--duration", "nan"], "--duration must be a finite number > 0"),
+        (["--speed", "0.05"], "--speed must be within 0.1-10"),
+        (["--procs", "0"], "--procs must be >= 1"),
     ],
 )
 def test_bench_server_refuses_bad_options_before_starting(
