@@ -9,6 +9,7 @@ from typing import Any
 from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core.presets import load_preset
+from sim_core.readings import reading_overrides
 
 from .conftest import LabServer, new_session, session_info
 
@@ -48,8 +49,14 @@ def test_the_page_plots_exact_samples_from_binary_frames_of_its_columns(lab: Lab
     assert "format=binary" in got["url"] and "max_rate=1000" in got["url"]
     assert got["columns"] == got["names"]  # the stream carries the plotted columns, nothing else
     assert got["frames"]["binary"] > 0 and got["missed"] == 0
-    assert session_info(lab, sid)["step"] == 1500
-    twin = Simulation(load_preset("sim-s1-case1").overrides, preset="sim-s1-case1")  # an independent run
+    info = session_info(lab, sid)
+    assert info["step"] == 1500
+    reading = info["reading"]  # an independent run of the same preset under the same reading
+    twin = Simulation(
+        {**load_preset("sim-s1-case1").overrides, **reading_overrides(reading, "sim-s1-case1")},
+        preset="sim-s1-case1",
+        reading=reading,
+    )
     twin.step(1500)
     for name in got["names"]:  # every sample exact (NaN, e.g. no motor voltage, as NaN)
         want = twin.log[:, Lo.L[name]].tolist()
