@@ -15,6 +15,8 @@
     iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+    iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
+                                       eigenvalues, zero dynamics, inertia margin, sampled poles
 
 Bad input exits with status 2 and a message naming the offending key.
 """
@@ -191,6 +193,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return tune.main(args)
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Stability analysis about the upright."""
+    from . import analyze
+
+    return analyze.main(args, _parse_sets)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper: scenarios, figures, Table 1, claims."""
     from . import reproduce
@@ -258,6 +267,9 @@ def make_parser() -> argparse.ArgumentParser:
     from . import tune
 
     tune.add_parser(sub).set_defaults(func=cmd_tune)
+    from . import analyze
+
+    analyze.add_parser(sub).set_defaults(func=cmd_analyze)
 
     rp = sub.add_parser("reproduce", help="the paper's scenarios, figures, Table 1 and claims, with a report")
     rp.add_argument("--out", required=True, help="output folder")

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -44,9 +44,9 @@ from . import layout as Lo
 from .actuator import actuate
 from .config import pack
 from .controllers import CONTROLLERS, lqr, rise, smc
-from .kernel import _controller_output, _controller_update
-from .plant import accelerations, derive_plant, true_plant
 from .controllers.common import sliding_variable
+from .kernel import _controller_output, _controller_update
+from .plant import accelerations, derive_plant, physical_plant, true_plant
 
 SLIDING_LAWS = ("stw", "astw", "smc", "rise")
 STATE_NAMES = ("theta1", "theta1_dot", "theta2_dot")
@@ -68,9 +68,10 @@ class ZeroDynamics:
 class Margin:
     """Inertia-uncertainty margin: the loop is stable iff dI < ``dI_max`` (kg m^2).
 
-    ``percent`` is 100 dI_max / I_model (the unit of ``uncertainty.dI``); both None when
-    no dI in the key's range stabilises, or when every dI up to the range's end does
-    (``unbounded``)."""
+    ``percent`` is 100 dI_max / I_model; both None when no dI stabilises, or when every
+    dI up to the key's range does (``unbounded``). ``key_limit`` states it on the key
+    ``uncertainty.dI`` (% of the configured I): an upper bound with ``uncertainty.target``
+    = plant, a lower bound with = model (the model's I is then the one scaled)."""
 
     dI_max: float | None
     percent: float | None
@@ -80,6 +81,7 @@ class Margin:
     method: str
     unbounded: bool = False
     note: str = ""
+    key_limit: str = ""
 
 
 @dataclass(frozen=True)
@@ -156,6 +158,7 @@ class Analysis:
                 "unbounded": mg.unbounded,
                 "method": mg.method,
                 "note": mg.note,
+                "key_limit": mg.key_limit,
             },
             "dt": self.dt,
             "sampled_law": self.sampled_law,
@@ -420,6 +423,16 @@ def _exact_lqr_plant(cfg: Mapping[str, Any], I_true: float) -> tuple[np.ndarray,
     return A, B * a_cmd
 
 
+def _key_limit(cfg: Mapping[str, Any], dI_max: float | None) -> str:
+    """The margin as a bound on the key ``uncertainty.dI`` (% of the configured I)."""
+    if dI_max is None:
+        return ""
+    I_conf = physical_plant(dict(cfg)).I
+    if cfg.get("uncertainty.target", "plant") == "model":  # I_true - I_conf (1 + x) < dI_max
+        return f"uncertainty.dI > {-100.0 * dI_max / I_conf:.4g} % (uncertainty.target = model)"
+    return f"uncertainty.dI < {100.0 * dI_max / I_conf:.4g} % (uncertainty.target = plant)"
+
+
 # ------------------------------------------------------------------ entry point
 def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) -> Analysis:
     """Stability analysis of a resolved configuration (``sim_core.config.resolve``).
@@ -448,6 +461,7 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
         zd = zero_dynamics(alpha1, dI, model.m0 * model.g, plant.m0 * plant.g)
         margin = _zero_dynamics_margin(alpha1, dI, model.I, 1.0 + alpha1 * model.m0 * model.g, plant.m0 * plant.g)
+        margin = replace(margin, key_limit=_key_limit(cfg, margin.dI_max))
         notes.append(
             "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
         )
@@ -458,6 +472,7 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         J = Ae - Be @ K
         method = "exact, A - B K of the true plant"
         margin = _lqr_margin(cfg, K, dI)
+        margin = replace(margin, key_limit=_key_limit(cfg, margin.dI_max))
     elif name == "none":
         J = A
         method = "open loop (no controller)"
