@@ -6,6 +6,7 @@ import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
 import { initCompare } from "./compare.js";
+import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
 
 const $ = (id) => document.getElementById(id);
@@ -455,6 +456,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initAnalysis(lab);
 }
 
 main().catch((err) => {

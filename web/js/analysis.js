@@ -1,0 +1,179 @@
+// Stability panel: the session's analysis about the upright (GET /api/sessions/{id}/analysis):
+// closed-loop eigenvalues in the s-plane (signed-log axes, 1/s), the sampled loop's poles in
+// the z-plane with the unit circle, the zero dynamics on sigma = 0 and the inertia margin
+// (kg m^2 and % of the model's I). Refreshed, debounced, whenever a setting changes (the
+// stream's "set" events, from any client) and after every reset.
+
+import { api, sessionPath } from "./api.js";
+import { el, fmt } from "./params.js";
+
+const DEBOUNCE_MS = 150;
+const SIZE = 128; // px, each plane (two side by side in the sidebar)
+
+/** sign(x) log10(1 + |x|): keeps -100 and -1 apart on one axis. */
+function slog(x) {
+  return Math.sign(x) * Math.log10(1 + Math.abs(x));
+}
+
+function cfmt(z) {
+  if (Math.abs(z.im) < 1e-9 * Math.max(1, Math.abs(z.re))) return fmt(Math.abs(z.re) < 1e-9 ? 0 : z.re);
+  return `${fmt(z.re)} ${z.im < 0 ? "−" : "+"} ${fmt(Math.abs(z.im))}j`;
+}
+
+class Plane {
+  constructor(parent, title, testid) {
+    this.canvas = el("canvas", { width: SIZE, height: SIZE, class: "analysis-plane", "data-testid": testid, title });
+    parent.append(el("figure", { class: "analysis-figure" }, this.canvas, el("figcaption", { class: "muted small", text: title })));
+  }
+
+  /** Draw `sets` of points ({points, colour, marker}); `unit`: the unit circle, else the jω axis. */
+  draw(sets, unit) {
+    const ctx = this.canvas.getContext("2d");
+    const w = this.canvas.width;
+    const h = this.canvas.height;
+    ctx.clearRect(0, 0, w, h);
+    const map = unit ? (v) => v : slog;
+    let r = unit ? 1.2 : 0.5;
+    for (const s of sets) for (const z of s.points) r = Math.max(r, 1.1 * Math.abs(map(z.re)), 1.1 * Math.abs(map(z.im)));
+    const sx = (x) => w / 2 + (map(x) / r) * (w / 2 - 4);
+    const sy = (y) => h / 2 - (map(y) / r) * (h / 2 - 4);
+    ctx.strokeStyle = "#ced4da";
+    ctx.lineWidth = 1;
+    ctx.beginPath();
+    ctx.moveTo(0, h / 2);
+    ctx.lineTo(w, h / 2);
+    ctx.moveTo(w / 2, 0);
+    ctx.lineTo(w / 2, h);
+    ctx.stroke();
+    ctx.strokeStyle = "#868e96";
+    ctx.beginPath();
+    if (unit) ctx.arc(w / 2, h / 2, (1 / r) * (w / 2 - 4), 0, 2 * Math.PI);
+    else {
+      ctx.fillStyle = "rgba(201, 42, 42, 0.06)"; // right half-plane: unstable
+      ctx.fillRect(w / 2, 0, w / 2, h);
+    }
+    ctx.stroke();
+    for (const s of sets) {
+      ctx.strokeStyle = s.colour;
+      ctx.lineWidth = 2;
+      for (const z of s.points) {
+        const x = sx(z.re);
+        const y = sy(z.im);
+        ctx.beginPath();
+        if (s.marker === "o") ctx.arc(x, y, 4, 0, 2 * Math.PI);
+        else {
+          ctx.moveTo(x - 4, y - 4);
+          ctx.lineTo(x + 4, y + 4);
+          ctx.moveTo(x + 4, y - 4);
+          ctx.lineTo(x - 4, y + 4);
+        }
+        ctx.stroke();
+      }
+    }
+  }
+}
+
+class StabilityPanel {
+  constructor(lab, root) {
+    this.lab = lab;
+    this.root = root;
+    this.timer = 0;
+    this.busy = false;
+    this.again = false;
+    this.version = 0;
+    const planes = el("div", { class: "analysis-planes" });
+    this.s = new Plane(planes, "s-plane, 1/s (signed log): × closed loop, ○ zero dynamics", "analysis-s-plane");
+    this.z = new Plane(planes, "z-plane at dt: × sampled loop, unit circle", "analysis-z-plane");
+    this.margin = el("dd", { "data-testid": "analysis-margin-abs", text: "–" });
+    this.percent = el("dd", { "data-testid": "analysis-margin-pct", text: "–" });
+    this.now = el("dd", { "data-testid": "analysis-now", text: "–" });
+    this.zero = el("dd", { "data-testid": "analysis-zero-dynamics", text: "–" });
+    this.eig = el("dd", { "data-testid": "analysis-eigenvalues", text: "–" });
+    this.disc = el("dd", { "data-testid": "analysis-discrete", text: "–" });
+    this.note = el("p", { class: "muted small", "data-testid": "analysis-note" });
+    const row = (label, dd, title) => el("div", { title }, el("dt", { text: label }), dd);
+    root.replaceChildren(
+      el("h2", { text: "Stability about the upright" }),
+      planes,
+      el(
+        "dl",
+        { class: "analysis-list" },
+        row("inertia margin dI <", this.margin, "largest I_true − I_model keeping the zero dynamics stable, kg m²"),
+        row("margin, % of I_model", this.percent, "the unit of uncertainty.dI"),
+        row("now", this.now, "the configured dI and whether it is inside the margin"),
+        row("zero dynamics", this.zero, "roots of (dI − α1) s² − (1 + α1 m0_model g) s − m0_true g = 0, 1/s"),
+        row("closed loop", this.eig, "Jacobian eigenvalues, 1/s"),
+        row("sampled loop", this.disc, "poles z at the control period"),
+      ),
+      this.note,
+    );
+    lab.listeners.add((kind, payload) => {
+      if (kind === "reset" || (kind === "event" && payload?.kind === "set")) this.schedule();
+    });
+    this.schedule();
+  }
+
+  schedule() {
+    clearTimeout(this.timer);
+    this.timer = setTimeout(() => this.refresh(), DEBOUNCE_MS);
+  }
+
+  async refresh() {
+    if (this.busy) {
+      this.again = true;
+      return;
+    }
+    this.busy = true;
+    try {
+      this.show(await api("GET", sessionPath(this.lab.session, "/analysis")));
+    } catch (err) {
+      this.note.textContent = `analysis failed: ${err.message || err}`;
+      this.root.dataset.state = "error";
+    } finally {
+      this.busy = false;
+      if (this.again) {
+        this.again = false;
+        this.refresh();
+      }
+    }
+  }
+
+  show(a) {
+    this.data = a;
+    const m = a.margin;
+    const zd = a.zero_dynamics;
+    if (m && typeof m.dI_max === "number") {
+      this.margin.textContent = `${fmt(m.dI_max)} kg m²`;
+      this.percent.textContent = `${fmt(m.percent_of_I_model)} %`;
+    } else {
+      this.margin.textContent = m ? (m.unbounded ? "unbounded" : "none") : "n/a";
+      this.percent.textContent = m ? m.note || "–" : "n/a";
+    }
+    this.margin.dataset.value = m && typeof m.dI_max === "number" ? String(m.dI_max) : "";
+    this.percent.dataset.value = m && typeof m.percent_of_I_model === "number" ? String(m.percent_of_I_model) : "";
+    this.now.textContent = m ? `dI = ${fmt(m.dI)} kg m² (${fmt(m.dI_percent)} %): ${m.stable ? "stable" : "unstable"}` : "–";
+    this.now.className = m ? (m.stable ? "ok" : "bad") : "";
+    this.zero.textContent = zd ? `${zd.eigenvalues.map(cfmt).join(", ")} (${zd.stable ? "stable" : "unstable"})` : "n/a (no sliding variable)";
+    this.eig.textContent = a.eigenvalues.map(cfmt).join(", ");
+    const zmax = Math.max(...a.discrete_poles.map((z) => Math.hypot(z.re, z.im)));
+    this.disc.textContent = `max |z| = ${fmt(zmax)} at dt = ${fmt(a.dt)} s (${a.discrete_stable ? "stable" : "unstable"})`;
+    this.note.textContent = `${a.controller}: Jacobian ${a.jacobian_method}; sampled loop: ${a.sampled_law}. ${a.notes.join("; ")}.`;
+    const sets = [{ points: a.eigenvalues, colour: "#1f6feb", marker: "x" }];
+    if (zd) sets.push({ points: zd.eigenvalues, colour: "#e8590c", marker: "o" });
+    this.s.draw(sets, false);
+    this.z.draw([{ points: a.discrete_poles, colour: "#2f9e44", marker: "x" }], true);
+    this.version++;
+    this.root.dataset.version = String(this.version);
+    this.root.dataset.state = a.stable ? "stable" : "unstable";
+  }
+}
+
+/** Mount the stability panel in `#analysis` for the page `lab`. */
+export function initAnalysis(lab) {
+  const root = document.getElementById("analysis");
+  if (!root) return null;
+  const panel = new StabilityPanel(lab, root);
+  lab.analysis = panel;
+  root.dataset.ready = "1";
+  return panel;
+}
