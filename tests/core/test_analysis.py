@@ -200,3 +200,24 @@ def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli", "analyze", *args], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.startswith("error:") and needle in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_sim_s2_description_states_the_computed_margins() -> None:
+    import re
+
+    from sim_core.readings import reading_overrides
+
+    text = load_preset("sim-s2").description
+    stated = {
+        "lab-choices": float(re.search(r"= ([0-9.]+) % of I, so 200 %", text).group(1)),  # type: ignore[union-attr]
+        "paper-alpha1": float(re.search(r"paper-alpha1 .*? is ([0-9.]+) %", text).group(1)),  # type: ignore[union-attr]
+        "remark7-plant": float(re.search(r"remark7-plant .*? ([0-9.]+) %\.", text).group(1)),  # type: ignore[union-attr]
+    }
+    for reading, pct in stated.items():
+        margin = analyse(load_preset("sim-s2").config(reading_overrides(reading, "sim-s2"))).margin
+        assert margin is not None and margin.percent is not None
+        assert pct == pytest.approx(margin.percent, abs=0.051 if pct < 100 else 0.51), reading
+    zd = analyse(s2()).zero_dynamics
+    assert zd is not None
+    assert "-1.11 and +4.83 1/s" in text
+    np.testing.assert_allclose(sorted(z.real for z in zd.eigenvalues), [-1.11, 4.83], atol=0.006)
