@@ -38,7 +38,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from . import layout as Lo
 from .actuator import actuate
@@ -336,8 +335,24 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     big = np.zeros((n + m, n + m))
     big[:n, :n] = A
     big[:n, n:] = B
-    e = scipy.linalg.expm(big * dt)
+    e = expm_small(big * dt)
     return e[:n, :n], e[:n, n:]
+
+
+def expm_small(M: np.ndarray) -> np.ndarray:
+    """exp(M) by scaling and squaring with an 18-term Taylor series (to rounding for these
+    few-state loops; scipy's expm costs ~20 ms a call on a loaded machine)."""
+    norm = float(np.abs(M).sum(axis=0).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    X = M / 2.0**squarings
+    term = np.eye(M.shape[0])
+    out = term.copy()
+    for k in range(1, 19):
+        term = term @ X / k
+        out = out + term
+    for _ in range(squarings):
+        out = out @ out
+    return out
 
 
 def sampled_loop(A: np.ndarray, B: np.ndarray, law: LinearLaw, dt: float) -> np.ndarray:
@@ -381,23 +396,21 @@ def _zero_dynamics_margin(alpha1: float, dI: float, I_model: float, b: float, c:
     return Margin(None, None, dI, pct, False, "closed form", note="unstable for every dI (m0 g and 1 + alpha1 m0 g)")
 
 
-def _lqr_margin(cfg: Mapping[str, Any], K: np.ndarray, dI: float) -> Margin:
+def _lqr_margin(cfg: Mapping[str, Any], p: np.ndarray, K: np.ndarray, dI: float) -> Margin:
     """Largest dI up to which A(dI) - B(dI) K stays Hurwitz, from dI = 0, by scan and bisection."""
     model = derive_plant(dict(cfg))
-    plant = true_plant(dict(cfg))
     pct = 100.0 * dI / model.I
 
     def stable(d: float) -> bool:
-        A, B = _exact_lqr_plant(cfg, plant.I - dI + d)
+        A, B = _exact_lqr_plant(cfg, p, model.I + d)
         return _hurwitz(_sorted(np.linalg.eigvals(A - B @ K)))
 
     method = "scan and bisection of eig(A - B K) over dI"
     if not stable(0.0):
         return Margin(None, None, dI, pct, False, method, note="unstable at dI = 0")
     hi_end = _DI_PERCENT_RANGE[1] / 100.0 * model.I
-    grid = np.linspace(0.0, hi_end, 401)[1:]
     lo = 0.0
-    for d in grid:
+    for d in np.linspace(0.0, hi_end, 401)[1:]:
         if not stable(float(d)):
             hi = float(d)
             for _ in range(60):
@@ -411,10 +424,10 @@ def _lqr_margin(cfg: Mapping[str, Any], K: np.ndarray, dI: float) -> Margin:
     return Margin(None, None, dI, pct, stable(dI), method, unbounded=True, note="stable up to dI = 1000 %")
 
 
-def _exact_lqr_plant(cfg: Mapping[str, Any], I_true: float) -> tuple[np.ndarray, np.ndarray]:
-    """lqr.linearised of the true plant with wheel friction's slope and the actuator folded in."""
+def _exact_lqr_plant(cfg: Mapping[str, Any], p: np.ndarray, I_true: float) -> tuple[np.ndarray, np.ndarray]:
+    """lqr.linearised of the true plant with inertia ``I_true`` (kg m^2), the wheel friction's
+    slope and the actuator (gains read from the kernel's parameter vector ``p``) folded in."""
     plant = true_plant(dict(cfg))
-    p = _upright_params(cfg)
     A, B = lqr.linearised(type(plant)(I=I_true, i2=plant.i2, m0=plant.m0, g=plant.g))
     slope = float(cfg["plant.b_wheel"]) + float(cfg["plant.fc_wheel"]) / float(cfg["plant.fc_speed"])
     a_cmd, a_w = _actuator_gains(p)
@@ -468,10 +481,10 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
     law = linear_law(cfg, p, c0, keq)
     if name == "lqr":
         K = p[Lo.P_C0 : Lo.P_C0 + 3].reshape(1, 3)
-        Ae, Be = _exact_lqr_plant(cfg, plant.I)
+        Ae, Be = _exact_lqr_plant(cfg, p, plant.I)
         J = Ae - Be @ K
         method = "exact, A - B K of the true plant"
-        margin = _lqr_margin(cfg, K, dI)
+        margin = _lqr_margin(cfg, p, K, dI)
         margin = replace(margin, key_limit=_key_limit(cfg, margin.dI_max))
     elif name == "none":
         J = A

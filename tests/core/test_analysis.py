@@ -221,3 +221,16 @@ def test_sim_s2_description_states_the_computed_margins() -> None:
     assert zd is not None
     assert "-1.11 and +4.83 1/s" in text
     np.testing.assert_allclose(sorted(z.real for z in zd.eigenvalues), [-1.11, 4.83], atol=0.006)
+
+
+@pytest.mark.parametrize("scale", [1e-4, 0.3, 7.0, 300.0])
+def test_matrix_exponential_matches_scipy(scale: float) -> None:
+    import scipy.linalg
+
+    from sim_core.analysis import expm_small
+
+    rng = np.random.default_rng(3)
+    M = scale * rng.standard_normal((4, 4))
+    np.testing.assert_allclose(
+        expm_small(M), scipy.linalg.expm(M), rtol=1e-10, atol=1e-12 * np.abs(scipy.linalg.expm(M)).max()
+    )
