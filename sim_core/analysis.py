@@ -1,9 +1,10 @@
 """Stability analysis about the upright: closed-loop Jacobian, zero dynamics, inertia margin, sampled poles.
 
 Linearisation point: theta1 = theta1_dot = theta2_dot = 0 (theta2 does not enter the
-dynamics), no external disturbance, the actuator unsaturated, the sensors ideal (noise,
-quantisation and numerical differentiation are not modelled). State x = [theta1 (rad),
-theta1_dot (rad/s), theta2_dot (rad/s)], input the applied wheel torque tau (N m).
+dynamics), no external disturbance, the actuator unsaturated; noise and quantisation are
+left out. State x = [theta1 (rad), theta1_dot (rad/s), theta2_dot (rad/s)], input the
+applied wheel torque tau (N m). The continuous-time results take the sensors as ideal; the
+sampled loop includes the testbed's speed estimates when ``sensors.mode`` = testbed.
 
 - **Closed-loop Jacobian** (continuous time). Sliding-mode laws (stw, astw, smc, rise):
   the *equivalent control*, the torque that keeps sigma_dot = 0 along the true plant,
@@ -23,7 +24,8 @@ theta1_dot (rad/s), theta2_dot (rad/s)], input the applied wheel torque tau (N m
   the model's I, which is what ``uncertainty.dI`` is relative to (I_t = I_m (1 + dI/100)).
 - **Sampled loop**: ZOH discretisation of (A, B) at ``sim.dt`` with the linearised law
   held over the period and the controller's own states advanced by forward Euler (the
-  kernel's contract). stw/astw: the super-twisting term is not differentiable at
+  kernel's contract); with testbed sensors, the speeds the law sees are the backward
+  differences (and filter) of ``sim_core.sensors``, as extra states. stw/astw: the super-twisting term is not differentiable at
   sigma = 0, so the discrete equivalent control is used (the held torque that returns sigma
   to 0 at the next sample: one pole at z = 0, the others the sampled zero dynamics); smc: u = -(K/phi) sigma at the
   current K; rise: the linear part, nu_dot = (ks + 1) alpha2 sigma (beta sign(sigma)
@@ -231,24 +233,34 @@ def equivalent_control_gain(A: np.ndarray, B: np.ndarray, c: np.ndarray) -> np.n
     return (c @ A) / float((c @ B)[0, 0])
 
 
-def _actuator_gains(p: np.ndarray) -> tuple[float, float]:
-    """(d tau / d tau_cmd, d tau / d theta2_dot) of the kernel's actuator, measured speed = true."""
+def _actuator_gains(p: np.ndarray) -> tuple[float, float, float]:
+    """(d tau/d tau_cmd, d tau/d theta2_dot true, d tau/d theta2_dot measured) of the kernel's actuator."""
     h = _H
     a_cmd = (actuate(p, h, 0.0, 0.0)[0] - actuate(p, -h, 0.0, 0.0)[0]) / (2 * h)
-    a_w = (actuate(p, 0.0, h, h)[0] - actuate(p, 0.0, -h, -h)[0]) / (2 * h)
-    return float(a_cmd), float(a_w)
+    a_true = (actuate(p, 0.0, h, 0.0)[0] - actuate(p, 0.0, -h, 0.0)[0]) / (2 * h)
+    a_meas = (actuate(p, 0.0, 0.0, h)[0] - actuate(p, 0.0, 0.0, -h)[0]) / (2 * h)
+    return float(a_cmd), float(a_true), float(a_meas)
 
 
 @dataclass(frozen=True)
 class LinearLaw:
-    """tau = -Kx x - Kc xc, xc_dot = Lx x + Lc xc (xc: the controller's own linearised states)."""
+    """tau = -Km m - Kt x - Kc xc, xc_dot = Lm m + Lc xc, about the upright.
 
-    Kx: np.ndarray  # 1x3
+    m: the measured [theta1, theta1_dot, theta2_dot], x: the true ones (the motor's back-EMF
+    acts on the true wheel speed), xc: the controller's own linearised states."""
+
+    Km: np.ndarray  # 1x3
+    Kt: np.ndarray  # 1x3
     Kc: np.ndarray  # 1xn
-    Lx: np.ndarray  # nx3
+    Lm: np.ndarray  # nx3
     Lc: np.ndarray  # nxn
     text: str
     sigma_row: np.ndarray | None = None  # c = d sigma/dx: sampled, the discrete equivalent control
+
+    @property
+    def Kx(self) -> np.ndarray:
+        """The gain on the state when the sensors are ideal (m = x)."""
+        return self.Km + self.Kt
 
 
 def _upright_controller_state(name: str, c0: np.ndarray) -> np.ndarray:
@@ -263,12 +275,12 @@ def _upright_controller_state(name: str, c0: np.ndarray) -> np.ndarray:
 def linear_law(cfg: Mapping[str, Any], p: np.ndarray, c0: np.ndarray, keq: np.ndarray) -> LinearLaw:
     """The law linearised about the upright (see the module's docstring for each controller)."""
     name = cfg["controller.name"]
+    zeros3 = np.zeros((1, 3))
     if name in ("stw", "astw"):
         text = "equivalent control; sampled: the held torque that returns sigma to 0 at the next sample"
-        empty = (np.zeros((1, 0)), np.zeros((0, 3)), np.zeros((0, 0)))
-        return LinearLaw(keq, *empty, text, sigma_row=sigma_gradient(p))
-    if name == "none":
-        return LinearLaw(np.zeros((1, 3)), np.zeros((1, 0)), np.zeros((0, 3)), np.zeros((0, 0)), "tau = 0")
+        return LinearLaw(
+            keq, zeros3, np.zeros((1, 0)), np.zeros((0, 3)), np.zeros((0, 0)), text, sigma_row=sigma_gradient(p)
+        )
     cid = float(CONTROLLERS[name].id)
     c = _upright_controller_state(name, c0)
     states = (rise.C_NU,) if name == "rise" else ()
@@ -280,21 +292,22 @@ def linear_law(cfg: Mapping[str, Any], p: np.ndarray, c0: np.ndarray, keq: np.nd
     def out(x: np.ndarray, cc: np.ndarray) -> float:
         return float(_controller_output(cid, p, cc.copy(), _measurement(x), d))
 
-    a_cmd, a_w = _actuator_gains(p)
-    dtau_dx = np.zeros(3)
+    a_cmd, a_true, a_meas = _actuator_gains(p)
+    dtau_dm = np.zeros(3)
     for j in range(3):
         e = np.zeros(3)
         e[j] = h
-        dtau_dx[j] = (out(e, c) - out(-e, c)) / (2 * h)
+        dtau_dm[j] = (out(e, c) - out(-e, c)) / (2 * h)
     n = len(states)
     dtau_dc = np.zeros(n)
     for i, slot in enumerate(states):
         e = np.zeros(Lo.N_C)
         e[slot] = h
         dtau_dc[i] = (out(np.zeros(3), c + e) - out(np.zeros(3), c - e)) / (2 * h)
-    Kx = -(a_cmd * dtau_dx + np.array([0.0, 0.0, a_w])).reshape(1, 3)
+    Km = -(a_cmd * dtau_dm + np.array([0.0, 0.0, a_meas])).reshape(1, 3)
+    Kt = -np.array([[0.0, 0.0, a_true]])
     Kc = -(a_cmd * dtau_dc).reshape(1, n)
-    Lx = np.zeros((n, 3))
+    Lm = np.zeros((n, 3))
     Lc = np.zeros((n, n))
     if name == "rise":
         # nu_dot of the kernel's update with the discontinuous beta sign(sigma) term dropped
@@ -311,20 +324,22 @@ def linear_law(cfg: Mapping[str, Any], p: np.ndarray, c0: np.ndarray, keq: np.nd
             return float((cc[rise.C_NU] - nu) / dt)
 
         dnu_dsigma = (nu_dot(h, 0.0) - nu_dot(-h, 0.0)) / (2 * h)
-        Lx = dnu_dsigma * sigma_gradient(p)
+        Lm = dnu_dsigma * sigma_gradient(p)
         Lc = np.array([[(nu_dot(0.0, h) - nu_dot(0.0, -h)) / (2 * h)]])
         text = "u = -(ks + 1) sigma - nu, nu_dot = (ks + 1) alpha2 sigma (beta sign(sigma) dropped)"
     elif name == "smc":
         text = f"u = -(K/phi) sigma at K = {c[smc.C_K]:.6g}"
-    else:
+    elif name == "lqr":
         text = "tau = -K x (discrete LQR gain)"
-    return LinearLaw(Kx, Kc, Lx, Lc, text)
+    else:
+        text = "tau_cmd = 0"
+    return LinearLaw(Km, Kt, Kc, Lm, Lc, text)
 
 
 def closed_loop(A: np.ndarray, B: np.ndarray, law: LinearLaw) -> np.ndarray:
-    """Continuous closed loop of the plant (A, B) and the linear law, state [x, xc]."""
+    """Continuous closed loop of the plant (A, B) and the linear law with ideal sensors, state [x, xc]."""
     top = np.hstack([A - B @ law.Kx, -B @ law.Kc])
-    bottom = np.hstack([law.Lx, law.Lc])
+    bottom = np.hstack([law.Lm, law.Lc])
     return np.vstack([top, bottom])
 
 
@@ -355,17 +370,70 @@ def expm_small(M: np.ndarray) -> np.ndarray:
     return out
 
 
-def sampled_loop(A: np.ndarray, B: np.ndarray, law: LinearLaw, dt: float) -> np.ndarray:
+@dataclass(frozen=True)
+class SensorModel:
+    """The testbed's linear part: speeds by backward difference over dt, then the first-order
+    filter of gain ``a`` = dt / (velocity_tau + dt) (1: raw difference). Noise and
+    quantisation are left out (they do not enter a linearisation)."""
+
+    a: float
+
+
+def sensor_model(cfg: Mapping[str, Any]) -> SensorModel | None:
+    """None for ideal sensors, else the testbed's differentiation and filter."""
+    if cfg["sensors.mode"] == "ideal":
+        return None
+    dt = float(cfg["sim.dt"])
+    return SensorModel(a=dt / (float(cfg["sensors.velocity_tau"]) + dt))
+
+
+def sampled_loop(
+    A: np.ndarray, B: np.ndarray, law: LinearLaw, dt: float, sensors: SensorModel | None = None
+) -> np.ndarray:
     """One control period of the sampled loop: ZOH plant, law held, controller states by forward Euler.
 
-    With ``law.sigma_row`` set, the discrete equivalent control tau_k = -(c Ad x_k)/(c Bd)
-    (sigma_{k+1} = 0): one pole at z = 0, the others the sampled zero dynamics."""
+    Ideal sensors: state [x, xc] with x = [theta1, theta1_dot, theta2_dot]. Testbed sensors:
+    state [x, p1, e2, v1, v2, xc] with p1 the previous measured theta1, e2 = theta2_k -
+    theta2_{k-1} and v the previous speed estimates, as ``sim_core.sensors.measure`` keeps
+    them (the wheel angle itself drops out). With ``law.sigma_row`` set, the discrete equivalent control tau_k = -(c Ad m_k)/(c Bd)
+    (sigma_{k+1} = 0 with ideal sensors: one pole at z = 0, the others the sampled zero dynamics)."""
     Ad, Bd = zoh(A, B, dt)
     n = law.Lc.shape[0]
-    kx = law.Kx if law.sigma_row is None else equivalent_control_gain(Ad, Bd, law.sigma_row)
-    top = np.hstack([Ad - Bd @ kx, -Bd @ law.Kc])
-    bottom = np.hstack([dt * law.Lx, np.eye(n) + dt * law.Lc])
-    return np.vstack([top, bottom])
+    km = law.Km if law.sigma_row is None else equivalent_control_gain(Ad, Bd, law.sigma_row)
+    if sensors is None:
+        top = np.hstack([Ad - Bd @ (km + law.Kt), -Bd @ law.Kc])
+        bottom = np.hstack([dt * law.Lm, np.eye(n) + dt * law.Lc])
+        return np.vstack([top, bottom])
+    # the wheel angle's increment over one period, theta2_{k+1} - theta2_k, from the 4-state ZOH
+    idx = [0, 1, 3]
+    A4 = np.zeros((4, 4))
+    A4[np.ix_(idx, idx)] = A
+    A4[2, 3] = 1.0
+    B4 = np.zeros((4, 1))
+    B4[idx, :] = B
+    Ad4, Bd4 = zoh(A4, B4, dt)
+    N = 7 + n
+    a = sensors.a
+    # the measurement m_k = [theta1, v1_new, v2_new] as rows over the state
+    M = np.zeros((3, N))
+    M[0, 0] = 1.0
+    M[1, 0], M[1, 3], M[1, 5] = a / dt, -a / dt, 1.0 - a
+    M[2, 4], M[2, 6] = a / dt, 1.0 - a
+    X = np.zeros((3, N))  # the true [theta1, theta1_dot, theta2_dot]
+    X[0:3, 0:3] = np.eye(3)
+    C = np.zeros((n, N))
+    C[:, 7:] = np.eye(n)
+    tau = -km @ M - law.Kt @ X - law.Kc @ C  # 1 x N
+    F = np.zeros((N, N))
+    F[0:3, 0:3] = Ad
+    F[0:3, :] += Bd @ tau
+    F[3, 0] = 1.0  # p1 <- theta1_k
+    F[4, 0:3] = Ad4[2, idx]  # e2 <- theta2_{k+1} - theta2_k
+    F[4, :] += Bd4[2, 0] * tau[0]
+    F[5, :] = M[1]  # v1 <- the new estimate
+    F[6, :] = M[2]
+    F[7:, :] = C + dt * (law.Lm @ M + law.Lc @ C)
+    return F
 
 
 def zero_dynamics(alpha1: float, dI: float, m0_model_g: float, m0_true_g: float) -> ZeroDynamics:
@@ -430,9 +498,9 @@ def _exact_lqr_plant(cfg: Mapping[str, Any], p: np.ndarray, I_true: float) -> tu
     plant = true_plant(dict(cfg))
     A, B = lqr.linearised(type(plant)(I=I_true, i2=plant.i2, m0=plant.m0, g=plant.g))
     slope = float(cfg["plant.b_wheel"]) + float(cfg["plant.fc_wheel"]) / float(cfg["plant.fc_speed"])
-    a_cmd, a_w = _actuator_gains(p)
-    # tau_w = a_cmd tau_cmd + (a_w - slope) theta2_dot
-    A = A + B @ np.array([[0.0, 0.0, a_w - slope]])
+    a_cmd, a_true, a_meas = _actuator_gains(p)
+    # ideal sensors: tau_w = a_cmd tau_cmd + (a_true + a_meas - slope) theta2_dot
+    A = A + B @ np.array([[0.0, 0.0, a_true + a_meas - slope]])
     return A, B * a_cmd
 
 
@@ -487,10 +555,16 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         margin = _lqr_margin(cfg, p, K, dI)
         margin = replace(margin, key_limit=_key_limit(cfg, margin.dI_max))
     elif name == "none":
-        J = A
-        method = "open loop (no controller)"
+        J = A - B @ law.Kx
+        method = "open loop (no controller; the motor's back-EMF kept)"
     Acl = closed_loop(A, B, law)
-    M = sampled_loop(A, B, law, dt)
+    sensors = sensor_model(cfg)
+    M = sampled_loop(A, B, law, dt, sensors)
+    if sensors is not None:
+        notes[0] = (
+            "sampled loop with the testbed's speed estimates (backward difference and filter);"
+            " noise and quantisation are not modelled; the continuous Jacobian takes the sensors as ideal"
+        )
     return Analysis(
         controller=name,
         I_model=model.I,

@@ -16,7 +16,7 @@ from sim_core import Simulation, resolve
 from sim_core import layout as Lo
 from sim_core.analysis import analyse
 from sim_core.config import pack
-from sim_core.controllers import lqr
+from sim_core.controllers import CONTROLLERS, lqr
 from sim_core.kernel import _controller_output
 from sim_core.plant import PlantParams, accelerations
 from sim_core.presets import load_preset
@@ -234,3 +234,72 @@ def test_matrix_exponential_matches_scipy(scale: float) -> None:
     np.testing.assert_allclose(
         expm_small(M), scipy.linalg.expm(M), rtol=1e-10, atol=1e-12 * np.abs(scipy.linalg.expm(M)).max()
     )
+
+
+def _linear_prediction(a: Any, cfg: dict[str, Any], theta1_0: float, steps: int) -> np.ndarray:
+    """theta1_k of the sampled linear loop from theta1(0) = theta1_0, the rest at rest."""
+    from sim_core.analysis import (
+        linear_law,
+        plant_linearisation,
+        sampled_loop,
+        sensor_model,
+    )
+    from sim_core.config import pack as pack_cfg
+
+    p = pack_cfg(cfg)
+    A, B = plant_linearisation(p)
+    law = linear_law(cfg, p, CONTROLLERS[cfg["controller.name"]].initial_state(cfg), np.zeros((1, 3)))
+    F = sampled_loop(A, B, law, cfg["sim.dt"], sensor_model(cfg))
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(F)), np.sort_complex(np.array(a.discrete_poles)))
+    z = np.zeros(F.shape[0])
+    z[0] = theta1_0
+    z[2] = cfg["init.theta2_dot"]
+    if sensor_model(cfg) is not None:
+        z[3] = theta1_0  # the first sample: previous angle = this one, speed estimates 0
+    out = np.empty(steps)
+    for k in range(steps):
+        out[k] = z[0]
+        z = F @ z
+    return out
+
+
+def _on_the_surface(cfg: dict[str, Any], theta1: float) -> float:
+    """theta2_dot (rad/s) with sigma(theta1, 0, theta2_dot) = 0, on the kernel's own sigma."""
+    import scipy.optimize
+
+    from sim_core.controllers.common import sliding_variable
+
+    p = pack(cfg)
+    d = np.zeros(Lo.N_D)
+    return float(
+        scipy.optimize.brentq(
+            lambda w: sliding_variable(p, np.array([theta1, 0.0, 0.0, w]), d), -10.0, 10.0, xtol=1e-15
+        )
+    )
+
+
+@pytest.mark.parametrize(
+    ("preset", "extra"),
+    [
+        ("exp1-lqr", {}),  # testbed sensors (raw differences), 12 V motor, back-EMF compensation
+        ("exp1-lqr", {"sensors.velocity_tau": 0.02}),
+        ("exp1-rise", {"controller.rise.beta": 0.0, "sensors.mode": "ideal"}),
+        ("exp1-smc", {"controller.smc.gamma": 0.0}),
+        ("exp1-lqr", {"sensors.mode": "ideal"}),
+    ],
+)
+def test_sampled_loop_predicts_the_kernel_step_by_step(preset: str, extra: dict[str, Any]) -> None:
+    # noise and quantisation off: the kernel's own run from a small tilt follows the sampled
+    # linear loop (the sign/adaptive terms switched off where the law has them)
+    quiet = {"sensors.inclinometer_noise": 0.0, "sensors.inclinometer_resolution": 0.0, "sensors.encoder_cpr": 1e9}
+    theta1_0 = 1e-3
+    cfg = load_preset(preset).config({**quiet, **extra, "init.theta1": theta1_0, "sim.duration": 1.2})
+    if cfg["controller.name"] == "rise":  # start on sigma = 0: RISE subtracts sigma(0) (an offset)
+        cfg["init.theta2_dot"] = _on_the_surface(cfg, theta1_0)
+    a = analyse(cfg)
+    sim = Simulation(cfg)
+    sim.run()
+    got = sim.log[:, Lo.L_TH1]
+    want = _linear_prediction(a, cfg, theta1_0, len(got))
+    assert np.abs(got).max() > 0.2 * theta1_0  # something to compare over the whole second
+    np.testing.assert_allclose(got, want, atol=5e-4 * theta1_0)  # ideal-sensor model: off by 2-19 %
