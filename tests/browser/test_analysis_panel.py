@@ -24,12 +24,12 @@ def _shown(page: Any) -> tuple[float, float]:
 
 
 def test_panel_margin_follows_alpha1_and_equals_the_api(lab: LabServer, open_page: Any) -> None:
-    sid = new_session(lab, preset="sim-s2")
+    sid = new_session(lab, preset="sim-s2", reading="lab-choices")  # the preset as it is: 200 % > margin
     page, console = open_page(url(lab, sid))
     page.wait_for_selector("[data-testid=analysis-panel][data-version]", timeout=15_000)
     before = _api_margin(lab, sid)
     assert _shown(page) == pytest.approx((before["dI_max"], before["percent_of_I_model"]))
-    assert page.get_by_test_id("analysis-now").inner_text().endswith("unstable")  # sim-s2: 200 % > margin
+    assert page.get_by_test_id("analysis-now").inner_text().endswith("unstable")
     # the planes are drawn: some non-white pixels on each canvas
     inked = page.evaluate(
         """() => ['analysis-s-plane', 'analysis-z-plane'].map((id) => {

@@ -10,7 +10,7 @@ from sim_core.analysis import analyse
 
 
 def test_analysis_follows_the_live_gains(client: TestClient) -> None:
-    made = client.post("/api/sessions", json={"preset": "sim-s2"})
+    made = client.post("/api/sessions", json={"preset": "sim-s2", "reading": "lab-choices"})
     assert made.status_code == 201, made.text
     sid = made.json()["id"]
     doc = client.get(f"/api/sessions/{sid}/analysis").json()
@@ -33,3 +33,12 @@ def test_analysis_follows_the_live_gains(client: TestClient) -> None:
 
 def test_analysis_of_an_unknown_session_is_404(client: TestClient) -> None:
     assert client.get("/api/sessions/no-such-session/analysis").status_code == 404
+
+
+@pytest.mark.parametrize(("reading", "alpha1", "stable"), [("lab-choices", 0.05, False), ("paper-alpha1", 0.4, True)])
+def test_analysis_follows_the_session_s_reading(client: TestClient, reading: str, alpha1: float, stable: bool) -> None:
+    made = client.post("/api/sessions", json={"preset": "sim-s2", "reading": reading})
+    assert made.status_code == 201, made.text
+    doc = client.get(f"/api/sessions/{made.json()['id']}/analysis").json()
+    assert doc["alpha1"] == alpha1 and doc["margin"]["dI_max"] == pytest.approx(alpha1)
+    assert doc["margin"]["stable"] is stable and doc["zero_dynamics"]["stable"] is stable
