@@ -59,7 +59,7 @@ def render_text(a: Analysis, preset: str, reading: str) -> str:
         f"plant: I_model = {a.I_model:.6g} kg m^2, I_true = {a.I_true:.6g} kg m^2, i2 = {a.i2:.6g} kg m^2, "
         f"m0_model g = {a.m0_model * a.g:.6g} N m, m0_true g = {a.m0_true * a.g:.6g} N m",
         f"closed-loop Jacobian ({a.jacobian_method}), state [theta1, theta1_dot, theta2_dot]:",
-        "  eigenvalues (1/s): " + ", ".join(_c(z) for z in a.eigenvalues),
+        "  eigenvalues (1/s): " + (", ".join(_c(z) for z in a.eigenvalues) or "none"),
     ]
     zd = a.zero_dynamics
     if zd is not None:
@@ -68,7 +68,7 @@ def render_text(a: Analysis, preset: str, reading: str) -> str:
             f"zero dynamics on sigma = 0 (alpha1 = {a.alpha1:.6g} s): ({ca:.6g}) s^2 + ({cb:.6g}) s + ({cc:.6g}) = 0",
             "  eigenvalues (1/s): "
             + ", ".join(_c(z) for z in zd.eigenvalues)
-            + ("  stable" if zd.stable else "  UNSTABLE"),
+            + ("  stable" if zd.stable else "  UNSTABLE" if ca != 0 else "  boundary (dI = alpha1): not stable"),
         ]
     mg = a.margin
     if mg is not None:
@@ -82,13 +82,21 @@ def render_text(a: Analysis, preset: str, reading: str) -> str:
         lines.append(
             f"  now: dI = {mg.dI:.6g} kg m^2 ({mg.dI_percent:.4g} % of I_model): {'stable' if mg.stable else 'UNSTABLE'}"
         )
-    lines += [
-        f"sampled loop at dt = {a.dt:.6g} s ({a.sampled_law}):",
-        "  poles z: " + ", ".join(_c(z) for z in a.discrete_poles),
-        "  |z| max = "
-        + f"{max(abs(z) for z in a.discrete_poles):.6g}"
-        + ("  stable" if a.discrete_stable else "  UNSTABLE"),
-    ]
+    if a.sigma_input_gain is not None:
+        lines.append(
+            f"input gain of sigma d(sigma_dot)/du = {a.sigma_input_gain:.6g} s"
+            + ("" if a.sigma_input_gain > 0 else "  (not positive: the law cannot steer sigma to 0)")
+        )
+    if a.discrete_poles:
+        lines += [
+            f"sampled loop at dt = {a.dt:.6g} s ({a.sampled_law}):",
+            "  poles z: " + ", ".join(_c(z) for z in a.discrete_poles),
+            "  |z| max = "
+            + f"{max(abs(z) for z in a.discrete_poles):.6g}"
+            + ("  stable" if a.discrete_stable else "  UNSTABLE"),
+        ]
+    else:
+        lines.append(f"sampled loop at dt = {a.dt:.6g} s: none (no equivalent control)")
     lines += [f"note: {n}" for n in a.notes]
     return "\n".join(lines)
 

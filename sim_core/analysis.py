@@ -19,7 +19,9 @@ sampled loop includes the testbed's speed estimates when ``sensors.mode`` = test
       (dI - alpha1) s^2 - (1 + alpha1 m0_m g) s - m0_t g = 0       (SI units)
 
   stable iff the three coefficients of (alpha1 - dI) s^2 + (1 + alpha1 m0_m g) s + m0_t g
-  have one strict sign: for m0_t g > 0 that is dI < alpha1, whatever k1 does.
+  have one strict sign: for m0_t g > 0 that is dI < alpha1, whatever k1 does. The input
+  gain of sigma, d(sigma_dot)/du = Theta (alpha1 - dI) / I_t, changes sign at the same
+  place: beyond it the law pushes sigma away from 0.
 - **Inertia margin**: the largest dI keeping them stable (kg m^2), and as a percentage of
   the model's I, which is what ``uncertainty.dI`` is relative to (I_t = I_m (1 + dI/100)).
 - **Sampled loop**: ZOH discretisation of (A, B) at ``sim.dt`` with the linearised law
@@ -97,7 +99,7 @@ class Analysis:
     m0_true: float
     g: float
     alpha1: float | None
-    jacobian: np.ndarray
+    jacobian: np.ndarray | None
     jacobian_method: str
     eigenvalues: tuple[complex, ...]
     zero_dynamics: ZeroDynamics | None
@@ -107,6 +109,7 @@ class Analysis:
     linear_law_eigenvalues: tuple[complex, ...]
     discrete_poles: tuple[complex, ...]
     notes: tuple[str, ...] = field(default_factory=tuple)
+    sigma_input_gain: float | None = None
 
     @property
     def stable(self) -> bool:
@@ -117,8 +120,8 @@ class Analysis:
 
     @property
     def discrete_stable(self) -> bool:
-        """Every sampled-loop pole strictly inside the unit circle."""
-        return all(abs(z) < 1.0 for z in self.discrete_poles)
+        """Every sampled-loop pole strictly inside the unit circle (False when there is no sampled loop)."""
+        return bool(self.discrete_poles) and all(abs(z) < 1.0 for z in self.discrete_poles)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form; complex numbers as ``{"re": .., "im": ..}``."""
@@ -135,8 +138,9 @@ class Analysis:
                 "g": self.g,
             },
             "alpha1": self.alpha1,
+            "sigma_input_gain": self.sigma_input_gain,
             "state": list(STATE_NAMES),
-            "jacobian": [[float(v) for v in row] for row in self.jacobian],
+            "jacobian": None if self.jacobian is None else [[float(v) for v in row] for row in self.jacobian],
             "jacobian_method": self.jacobian_method,
             "eigenvalues": _cjson(self.eigenvalues),
             "stable": self.stable,
@@ -444,7 +448,8 @@ def zero_dynamics(alpha1: float, dI: float, m0_model_g: float, m0_true_g: float)
     roots = np.roots(coeffs) if any(coeffs) else np.array([])
     eig = _sorted(roots)
     a, b, c = -coeffs[0], -coeffs[1], -coeffs[2]
-    stable = (a > 0 and b > 0 and c > 0) or (a < 0 and b < 0 and c < 0) or (a == 0 and b * c > 0)
+    # dI = alpha1 exactly: sigma's relative degree drops (no equivalent control): not stable
+    stable = (a > 0 and b > 0 and c > 0) or (a < 0 and b < 0 and c < 0)
     return ZeroDynamics(coeffs, eig, bool(stable))
 
 
@@ -535,17 +540,35 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
     margin: Margin | None = None
     alpha1: float | None = None
     keq = np.zeros((1, 3))
+    J: np.ndarray | None = None
+    sigma_gain: float | None = None
+    degenerate = False
     if name in SLIDING_LAWS:
         alpha1 = float(cfg[f"controller.{name}.alpha1"])
-        keq = equivalent_control_gain(A, B, sigma_gradient(p))
-        J = A - B @ keq
-        method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
+        c_row = sigma_gradient(p)
+        cB = float((c_row @ B)[0, 0])
+        sigma_gain = cB * _actuator_gains(p)[0] * float(p[Lo.P_THETA])
+        degenerate = abs(cB) <= 1e-12 * float(np.abs(c_row).sum() * np.abs(B).sum())
+        if degenerate:
+            sigma_gain = 0.0
+            method = "none: sigma_dot does not depend on the torque here (c B = 0), no equivalent control"
+            notes.append("dI = alpha1: the torque does not reach sigma_dot (its relative degree drops)")
+        else:
+            keq = equivalent_control_gain(A, B, c_row)
+            J = A - B @ keq
+            method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
+        if sigma_gain < 0 and not degenerate:
+            notes.append(
+                "d(sigma_dot)/du < 0: beyond dI = alpha1 the input gain of sigma changes sign,"
+                " so the law pushes sigma away from 0 instead of towards it"
+            )
         zd = zero_dynamics(alpha1, dI, model.m0 * model.g, plant.m0 * plant.g)
         margin = _zero_dynamics_margin(alpha1, dI, model.I, 1.0 + alpha1 * model.m0 * model.g, plant.m0 * plant.g)
         margin = replace(margin, key_limit=_key_limit(cfg, margin.dI_max))
-        notes.append(
-            "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
-        )
+        if not degenerate:
+            notes.append(
+                "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
+            )
     law = linear_law(cfg, p, c0, keq)
     if name == "lqr":
         K = p[Lo.P_C0 : Lo.P_C0 + 3].reshape(1, 3)
@@ -557,9 +580,13 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
     elif name == "none":
         J = A - B @ law.Kx
         method = "open loop (no controller; the motor's back-EMF kept)"
-    Acl = closed_loop(A, B, law)
     sensors = sensor_model(cfg)
-    M = sampled_loop(A, B, law, dt, sensors)
+    if degenerate and name in ("stw", "astw"):
+        linear_eig: tuple[complex, ...] = ()
+        poles: tuple[complex, ...] = ()
+    else:
+        linear_eig = _sorted(np.linalg.eigvals(closed_loop(A, B, law)))
+        poles = _sorted(np.linalg.eigvals(sampled_loop(A, B, law, dt, sensors)))
     if sensors is not None:
         notes[0] = (
             "sampled loop with the testbed's speed estimates (backward difference and filter);"
@@ -576,12 +603,13 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         alpha1=alpha1,
         jacobian=J,
         jacobian_method=method,
-        eigenvalues=_sorted(np.linalg.eigvals(J)),
+        eigenvalues=() if J is None else _sorted(np.linalg.eigvals(J)),
         zero_dynamics=zd,
         margin=margin,
         dt=dt,
         sampled_law=law.text,
-        linear_law_eigenvalues=_sorted(np.linalg.eigvals(Acl)),
-        discrete_poles=_sorted(np.linalg.eigvals(M)),
+        linear_law_eigenvalues=linear_eig,
+        discrete_poles=poles,
         notes=tuple(notes),
+        sigma_input_gain=sigma_gain,
     )

@@ -303,3 +303,36 @@ def test_sampled_loop_predicts_the_kernel_step_by_step(preset: str, extra: dict[
     want = _linear_prediction(a, cfg, theta1_0, len(got))
     assert np.abs(got).max() > 0.2 * theta1_0  # something to compare over the whole second
     np.testing.assert_allclose(got, want, atol=5e-4 * theta1_0)  # ideal-sensor model: off by 2-19 %
+
+
+@pytest.mark.parametrize("dI_pct", [0.0, 20.0, 40.0, 200.0])
+def test_input_gain_of_sigma_changes_sign_at_the_margin(dI_pct: float) -> None:
+    # by hand: sigma_dot's torque coefficient is (alpha1 - dI)/I_true, times Theta = i2 I/(I + i2)
+    a = analyse(s2(uncertainty__dI=dI_pct))
+    theta = I2_SIM * I_SIM / (I_SIM + I2_SIM)
+    expected = theta * (0.05 - I_SIM * dI_pct / 100) / (I_SIM * (1 + dI_pct / 100))
+    assert a.sigma_input_gain == pytest.approx(expected, rel=1e-6)
+    assert (a.sigma_input_gain > 0) == (a.margin is not None and a.margin.stable)
+
+
+def test_at_the_boundary_there_is_no_equivalent_control_and_no_crash(capsys: pytest.CaptureFixture[str]) -> None:
+    # alpha1 = dI = 0: the torque does not reach sigma_dot; reported, not a division by zero
+    a = analyse(s2(controller__astw__alpha1=0.0, uncertainty__dI=0.0))
+    assert a.jacobian is None and a.eigenvalues == () and a.discrete_poles == () and not a.discrete_stable
+    assert a.zero_dynamics is not None and not a.zero_dynamics.stable
+    json.dumps(a.to_json(), allow_nan=False)
+    argv = ["analyze", "--preset", "sim-s2", "--reading", "lab-choices"]
+    assert main([*argv, "--set", "controller.astw.alpha1=0", "--set", "uncertainty.dI=0"]) == 0
+    assert "boundary (dI = alpha1)" in capsys.readouterr().out
+
+
+def test_every_preset_under_every_reading_analyses_to_strict_json() -> None:
+    from sim_core.presets import list_presets
+    from sim_core.readings import reading_names, reading_overrides
+
+    for name in list_presets():
+        for reading in reading_names():
+            a = analyse(load_preset(name).config(reading_overrides(reading, name)))
+            doc = json.dumps(a.to_json(), allow_nan=False)
+            assert a.eigenvalues and a.discrete_poles, (name, reading)
+            assert '"margin": null' not in doc or a.controller == "none", (name, reading)

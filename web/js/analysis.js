@@ -154,9 +154,11 @@ class StabilityPanel {
     this.now.textContent = m ? `dI = ${fmt(m.dI)} kg m² (${fmt(m.dI_percent)} %): ${m.stable ? "stable" : "unstable"}` : "–";
     this.now.className = m ? (m.stable ? "ok" : "bad") : "";
     this.zero.textContent = zd ? `${zd.eigenvalues.map(cfmt).join(", ")} (${zd.stable ? "stable" : "unstable"})` : "n/a (no sliding variable)";
-    this.eig.textContent = a.eigenvalues.map(cfmt).join(", ");
     const zmax = Math.max(...a.discrete_poles.map((z) => Math.hypot(z.re, z.im)));
-    this.disc.textContent = `max |z| = ${fmt(zmax)} at dt = ${fmt(a.dt)} s (${a.discrete_stable ? "stable" : "unstable"})`;
+    this.disc.textContent = a.discrete_poles.length
+      ? `max |z| = ${fmt(zmax)} at dt = ${fmt(a.dt)} s (${a.discrete_stable ? "stable" : "unstable"})`
+      : "n/a (no equivalent control)";
+    this.eig.textContent = a.eigenvalues.length ? a.eigenvalues.map(cfmt).join(", ") : "n/a";
     this.note.textContent = `${a.controller}: Jacobian ${a.jacobian_method}; sampled loop: ${a.sampled_law}. ${a.notes.join("; ")}.`;
     const sets = [{ points: a.eigenvalues, colour: "#1f6feb", marker: "x" }];
     if (zd) sets.push({ points: zd.eigenvalues, colour: "#e8590c", marker: "o" });
