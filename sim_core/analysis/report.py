@@ -1,0 +1,228 @@
+"""The analysis of one configuration: :func:`analyse` and its JSON form."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .. import layout as Lo
+from ..controllers import CONTROLLERS
+from ..plant import derive_plant, true_plant
+from .linear import (
+    STATE_NAMES,
+    actuator_gains,
+    closed_loop,
+    equivalent_control_gain,
+    hurwitz,
+    linear_law,
+    plant_linearisation,
+    sigma_gradient,
+    sorted_complex,
+    upright_params,
+)
+from .margin import (
+    Margin,
+    ZeroDynamics,
+    exact_lqr_plant,
+    key_limit_text,
+    lqr_margin,
+    zero_dynamics,
+    zero_dynamics_margin,
+)
+from .sampled import sampled_loop, sensor_model
+
+SLIDING_LAWS = ("stw", "astw", "smc", "rise")
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Everything :func:`analyse` finds for one configuration."""
+
+    controller: str
+    I_model: float
+    I_true: float
+    i2: float
+    m0_model: float
+    m0_true: float
+    g: float
+    alpha1: float | None
+    jacobian: np.ndarray | None
+    jacobian_method: str
+    eigenvalues: tuple[complex, ...]
+    zero_dynamics: ZeroDynamics | None
+    margin: Margin | None
+    dt: float
+    sampled_law: str
+    linear_law_eigenvalues: tuple[complex, ...]
+    discrete_poles: tuple[complex, ...]
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    sigma_input_gain: float | None = None
+
+    @property
+    def stable(self) -> bool:
+        """Continuous closed loop stable (the sigma eigenvalue at 0 of the equivalent control excepted)."""
+        if self.zero_dynamics is not None:
+            return self.zero_dynamics.stable
+        return hurwitz(self.eigenvalues)
+
+    @property
+    def discrete_stable(self) -> bool:
+        """Every sampled-loop pole strictly inside the unit circle (False when there is no sampled loop)."""
+        return bool(self.discrete_poles) and all(abs(z) < 1.0 for z in self.discrete_poles)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready form; complex numbers as ``{"re": .., "im": ..}``."""
+        zd = self.zero_dynamics
+        mg = self.margin
+        return {
+            "controller": self.controller,
+            "plant": {
+                "I_model": self.I_model,
+                "I_true": self.I_true,
+                "i2": self.i2,
+                "m0_model": self.m0_model,
+                "m0_true": self.m0_true,
+                "g": self.g,
+            },
+            "alpha1": self.alpha1,
+            "sigma_input_gain": self.sigma_input_gain,
+            "state": list(STATE_NAMES),
+            "jacobian": None if self.jacobian is None else [[float(v) for v in row] for row in self.jacobian],
+            "jacobian_method": self.jacobian_method,
+            "eigenvalues": _cjson(self.eigenvalues),
+            "stable": self.stable,
+            "zero_dynamics": None
+            if zd is None
+            else {
+                "equation": "(dI - alpha1) s^2 - (1 + alpha1 m0_model g) s - m0_true g = 0",
+                "coefficients": list(zd.coefficients),
+                "eigenvalues": _cjson(zd.eigenvalues),
+                "stable": zd.stable,
+            },
+            "margin": None
+            if mg is None
+            else {
+                "dI_max": _finite(mg.dI_max),
+                "percent_of_I_model": _finite(mg.percent),
+                "dI": mg.dI,
+                "dI_percent": mg.dI_percent,
+                "stable": mg.stable,
+                "unbounded": mg.unbounded,
+                "method": mg.method,
+                "note": mg.note,
+                "key_limit": mg.key_limit,
+            },
+            "dt": self.dt,
+            "sampled_law": self.sampled_law,
+            "linear_law_eigenvalues": _cjson(self.linear_law_eigenvalues),
+            "discrete_poles": _cjson(self.discrete_poles),
+            "discrete_stable": self.discrete_stable,
+            "notes": list(self.notes),
+        }
+
+
+def _finite(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _cjson(values: tuple[complex, ...]) -> list[dict[str, float]]:
+    return [{"re": float(z.real), "im": float(z.imag)} for z in values]
+
+
+def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) -> Analysis:
+    """Stability analysis of a resolved configuration (``sim_core.config.resolve``).
+
+    ``controller_state``: the live controller state (e.g. SMC's current K); default the
+    state at t = 0."""
+    cfg = dict(cfg)
+    name = cfg["controller.name"]
+    info = CONTROLLERS[name]
+    model = derive_plant(cfg)
+    plant = true_plant(cfg)
+    dt = float(cfg["sim.dt"])
+    p = upright_params(cfg)
+    A, B = plant_linearisation(p)
+    c0 = info.initial_state(cfg) if controller_state is None else np.asarray(controller_state, dtype=np.float64)
+    dI = plant.I - model.I
+    notes = ["sensors taken as ideal: noise, quantisation and differentiation delays are not modelled"]
+    zd: ZeroDynamics | None = None
+    margin: Margin | None = None
+    alpha1: float | None = None
+    keq = np.zeros((1, 3))
+    J: np.ndarray | None = None
+    sigma_gain: float | None = None
+    degenerate = False
+    if name in SLIDING_LAWS:
+        alpha1 = float(cfg[f"controller.{name}.alpha1"])
+        c_row = sigma_gradient(p)
+        cB = float((c_row @ B)[0, 0])
+        sigma_gain = cB * actuator_gains(p)[0] * float(p[Lo.P_THETA])
+        degenerate = abs(cB) <= 1e-12 * float(np.abs(c_row).sum() * np.abs(B).sum())
+        if degenerate:
+            sigma_gain = 0.0
+            method = "none: sigma_dot does not depend on the torque here (c B = 0), no equivalent control"
+            notes.append("dI = alpha1: the torque does not reach sigma_dot (its relative degree drops)")
+        else:
+            keq = equivalent_control_gain(A, B, c_row)
+            J = A - B @ keq
+            method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
+        if sigma_gain < 0 and not degenerate:
+            notes.append(
+                "d(sigma_dot)/du < 0: beyond dI = alpha1 the input gain of sigma changes sign,"
+                " so the law pushes sigma away from 0 instead of towards it"
+            )
+        zd = zero_dynamics(alpha1, dI, model.m0 * model.g, plant.m0 * plant.g)
+        margin = zero_dynamics_margin(alpha1, dI, model.I, 1.0 + alpha1 * model.m0 * model.g, plant.m0 * plant.g)
+        margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
+        if not degenerate:
+            notes.append(
+                "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
+            )
+    law = linear_law(cfg, p, c0, keq)
+    if name == "lqr":
+        K = p[Lo.P_C0 : Lo.P_C0 + 3].reshape(1, 3)
+        Ae, Be = exact_lqr_plant(cfg, p, plant.I)
+        J = Ae - Be @ K
+        method = "exact, A - B K of the true plant"
+        margin = lqr_margin(cfg, p, K, dI)
+        margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
+    elif name == "none":
+        J = A - B @ law.Kx
+        method = "open loop (no controller; the motor's back-EMF kept)"
+    sensors = sensor_model(cfg)
+    if degenerate and name in ("stw", "astw"):
+        linear_eig: tuple[complex, ...] = ()
+        poles: tuple[complex, ...] = ()
+    else:
+        linear_eig = sorted_complex(np.linalg.eigvals(closed_loop(A, B, law)))
+        poles = sorted_complex(np.linalg.eigvals(sampled_loop(A, B, law, dt, sensors)))
+    if sensors is not None:
+        notes[0] = (
+            "sampled loop with the testbed's speed estimates (backward difference and filter);"
+            " noise and quantisation are not modelled; the continuous Jacobian takes the sensors as ideal"
+        )
+    return Analysis(
+        controller=name,
+        I_model=model.I,
+        I_true=plant.I,
+        i2=plant.i2,
+        m0_model=model.m0,
+        m0_true=plant.m0,
+        g=plant.g,
+        alpha1=alpha1,
+        jacobian=J,
+        jacobian_method=method,
+        eigenvalues=() if J is None else sorted_complex(np.linalg.eigvals(J)),
+        zero_dynamics=zd,
+        margin=margin,
+        dt=dt,
+        sampled_law=law.text,
+        linear_law_eigenvalues=linear_eig,
+        discrete_poles=poles,
+        notes=tuple(notes),
+        sigma_input_gain=sigma_gain,
+    )
