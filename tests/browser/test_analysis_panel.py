@@ -65,6 +65,13 @@ def test_panel_margin_follows_alpha1_and_equals_the_api(lab: LabServer, open_pag
     final = _api_margin(lab, sid)
     assert final["dI_max"] != pytest.approx(0.4)
     assert _shown(page) == pytest.approx((final["dI_max"], final["percent_of_I_model"]))
+    # the reading selector restarts the session under paper-alpha1: the panel shows alpha1 = 0.4 again
+    page.get_by_test_id("reading-select").select_option("paper-alpha1")
+    page.wait_for_function(
+        "Math.abs(Number(document.querySelector('[data-testid=analysis-margin-abs]').dataset.value) - 0.4) < 1e-9",
+        timeout=10_000,
+    )
+    assert _shown(page) == pytest.approx((0.4, _api_margin(lab, sid)["percent_of_I_model"]))
     page.get_by_test_id("analysis-panel").scroll_into_view_if_needed()
     shot(page, "analysis-panel", "analysis-panel")
     assert console.errors == []
