@@ -336,3 +336,19 @@ def test_every_preset_under_every_reading_analyses_to_strict_json() -> None:
             doc = json.dumps(a.to_json(), allow_nan=False)
             assert a.eigenvalues and a.discrete_poles, (name, reading)
             assert '"margin": null' not in doc or a.controller == "none", (name, reading)
+
+
+@pytest.mark.parametrize("preset", ["sim-s2", "exp2-astw"])
+def test_every_controller_analyses_to_strict_json(preset: str) -> None:
+    from sim_core import CONTROLLER_NAMES
+
+    for name in CONTROLLER_NAMES:
+        a = analyse(load_preset(preset).config({"controller.name": name}))
+        json.dumps(a.to_json(), allow_nan=False)
+        assert a.eigenvalues and a.discrete_poles, name
+        assert (a.zero_dynamics is not None) == (name in ("stw", "astw", "smc", "rise")), name
+    # without a controller the upright is unstable (m0 g > 0): an eigenvalue in the right half-plane
+    none = analyse(load_preset(preset).config({"controller.name": "none"}))
+    assert max(z.real for z in none.eigenvalues) > 0 and not none.discrete_stable
+    if preset == "sim-s2":  # the inverted pendulum's own +sqrt(m0 g / I) (both at +200 %)
+        assert max(z.real for z in none.eigenvalues) == pytest.approx(math.sqrt(3 * M0G_SIM / (3 * I_SIM)), rel=1e-6)
