@@ -30,6 +30,7 @@ def test_panel_margin_follows_alpha1_and_equals_the_api(lab: LabServer, open_pag
     before = _api_margin(lab, sid)
     assert _shown(page) == pytest.approx((before["dI_max"], before["percent_of_I_model"]))
     assert page.get_by_test_id("analysis-now").inner_text().endswith("unstable")
+    assert "wrong sign" in page.get_by_test_id("analysis-sigma-gain").inner_text()
     # the planes are drawn: some non-white pixels on each canvas
     inked = page.evaluate(
         """() => ['analysis-s-plane', 'analysis-z-plane'].map((id) => {
@@ -53,6 +54,7 @@ def test_panel_margin_follows_alpha1_and_equals_the_api(lab: LabServer, open_pag
     assert after["dI_max"] == pytest.approx(0.4)
     assert _shown(page) == pytest.approx((after["dI_max"], after["percent_of_I_model"]))
     assert page.get_by_test_id("analysis-now").inner_text().endswith(": stable")
+    assert "wrong sign" not in page.get_by_test_id("analysis-sigma-gain").inner_text()
     # and with the slider itself: a keyboard step moves alpha1 and the panel follows the API again
     slider = page.get_by_test_id("param-alpha1")
     slider.focus()

@@ -88,6 +88,7 @@ class StabilityPanel {
     this.percent = el("dd", { "data-testid": "analysis-margin-pct", text: "–" });
     this.now = el("dd", { "data-testid": "analysis-now", text: "–" });
     this.zero = el("dd", { "data-testid": "analysis-zero-dynamics", text: "–" });
+    this.gain = el("dd", { "data-testid": "analysis-sigma-gain", text: "–" });
     this.eig = el("dd", { "data-testid": "analysis-eigenvalues", text: "–" });
     this.disc = el("dd", { "data-testid": "analysis-discrete", text: "–" });
     this.note = el("p", { class: "muted small", "data-testid": "analysis-note" });
@@ -102,6 +103,7 @@ class StabilityPanel {
         row("margin, % of I_model", this.percent, "the unit of uncertainty.dI"),
         row("now", this.now, "the configured dI and whether it is inside the margin"),
         row("zero dynamics", this.zero, "roots of (dI − α1) s² − (1 + α1 m0_model g) s − m0_true g = 0, 1/s"),
+        row("input gain of σ", this.gain, "d(σ_dot)/du = Θ (α1 − dI) / I_true, s: not positive, the law cannot steer σ to 0"),
         row("closed loop", this.eig, "Jacobian eigenvalues, 1/s"),
         row("sampled loop", this.disc, "poles z at the control period"),
       ),
@@ -158,6 +160,9 @@ class StabilityPanel {
     this.disc.textContent = a.discrete_poles.length
       ? `max |z| = ${fmt(zmax)} at dt = ${fmt(a.dt)} s (${a.discrete_stable ? "stable" : "unstable"})`
       : "n/a (no equivalent control)";
+    const g = a.sigma_input_gain;
+    this.gain.textContent = typeof g === "number" ? `${fmt(g)} s${g > 0 ? "" : " (wrong sign)"}` : "n/a";
+    this.gain.className = typeof g === "number" ? (g > 0 ? "ok" : "bad") : "";
     this.eig.textContent = a.eigenvalues.length ? a.eigenvalues.map(cfmt).join(", ") : "n/a";
     this.note.textContent = `${a.controller}: Jacobian ${a.jacobian_method}; sampled loop: ${a.sampled_law}. ${a.notes.join("; ")}.`;
     const sets = [{ points: a.eigenvalues, colour: "#1f6feb", marker: "x" }];
