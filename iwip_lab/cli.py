@@ -82,12 +82,12 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         preset = load_preset(preset_name or DEFAULT_PRESET)
         preset_name = preset.name
         layers.append(preset.overrides)
+        reading = checked_reading(args.reading)
+        layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:
             if not 0 <= args.variant < len(preset.variants):
                 raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
             layers.append(preset.variants[args.variant].overrides)
-        reading = checked_reading(args.reading)
-        layers.append(reading_overrides(reading, preset.name))
     extra: dict[str, Any] = {}
     if args.controller:
         extra["controller.name"] = args.controller

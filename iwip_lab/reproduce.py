@@ -72,7 +72,8 @@ def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
         items.append(("exp1-ideal", name, f"{name} (ideal sensors)", {**load_preset(name).overrides, **ideal}, ideal))
     specs = []
     for i, (group, preset, label, config, values) in enumerate(items):
-        config = {**config, **reading_overrides(reading, preset)}
+        # the reading goes on the preset; the run's own values (variant, ideal sensors) on top
+        config = {**load_preset(preset).overrides, **reading_overrides(reading, preset), **values}
         if quick:
             config = {**config, "sim.duration": QUICK_DURATION[group]}
         specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
