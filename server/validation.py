@@ -38,12 +38,18 @@ from .pacing import MAX_SPEED, MIN_SPEED
 
 SESSION_ID = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
 MAX_STEPS_PER_REQUEST = 1_000_000
+DETAILED_ERRORS = 1_000  # >= the most errors an answer lists (Settings.max_errors <= 1000)
 _INF_WORDS = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -math.inf, "-infinity": -math.inf}
 
 
 def api_coerce(spec: ParamSpec, value: Any) -> Any:
-    """Validate a JSON value for ``spec``: like :func:`coerce`, but a string is accepted only
-    for a choice, or as ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    """Validate a JSON value for ``spec``: like :func:`coerce`, but booleans are strict (0/1
+    refused), numbers finite, and a string is accepted only for a choice, or as
+    ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    if spec.kind == "bool" and not isinstance(value, bool | str | None):
+        raise ConfigError(spec.key, f"expected a JSON boolean (true or false), got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(spec.key, 'expected a finite JSON number (write "inf" or "-inf" as a string)')
     if isinstance(value, str) and spec.kind != "choice":
         word = value.strip().lower()
         if spec.kind == "float" and word in _INF_WORDS:
@@ -127,8 +133,11 @@ def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_key
 def validation_error(
     errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",), config_keys: bool = False
 ) -> RequestValidationError:
-    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``."""
-    return RequestValidationError([_clean_error(e, prefix, config_keys) for e in errors])
+    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``
+    (only the first ``DETAILED_ERRORS`` get a "did you mean" hint: answers list fewer anyway)."""
+    return RequestValidationError(
+        [_clean_error(e, prefix, config_keys and i < DETAILED_ERRORS) for i, e in enumerate(errors)]
+    )
 
 
 def config_error(exc: ConfigError, prefix: Sequence[str | int] = ("body",)) -> RequestValidationError:

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Body, Response, status
 from sim_core import ConfigError, Simulation
 from sim_core.presets import PresetError
 
+from .. import budget
 from ..deps import AccessDep, ManagerDep, OwnerDep, SessionDep
 from ..manager import build_simulation
 from ..validation import (
@@ -71,7 +72,7 @@ def delete_session(session: SessionDep, manager: ManagerDep) -> Response:
 
 
 @router.patch("/{session_id}/params", openapi_extra=_PARAMS_BODY)
-def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
+def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Change configuration keys live (dotted keys, e.g. ``{"controller.astw.mu": 0.01}``).
 
     Applied from the next control step and recorded as an event; keys that only make sense
@@ -79,6 +80,7 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
     reset. Any bad key or value: 422 naming it, and nothing changes.
     """
     changes = parse_params(body)
+    budget.check_params(manager.settings, manager.sessions(), session, changes)
     try:
         return session.set_params(changes)
     except ConfigError as exc:
@@ -103,6 +105,11 @@ def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> di
             raise config_error(ConfigError("preset", exc.message)) from None
         except ConfigError as exc:
             raise config_error(exc) from None
+    if new_sim is not None:
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the new configuration")
+    elif req.action == "step":
+        budget.check_steps(manager.settings, session, req.steps or 1)
     changes = req.model_dump(exclude_none=True)
     session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes)
     return session.info()
