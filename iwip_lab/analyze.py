@@ -13,7 +13,7 @@ from sim_core.presets import load_preset
 from sim_core.readings import reading_overrides, resolve_reading
 
 
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
     """Register ``analyze`` on the CLI's subparsers."""
     ap = sub.add_parser(
         "analyze", help="closed-loop eigenvalues, zero dynamics, inertia margin and sampled poles about the upright"

@@ -194,6 +194,9 @@ def test_cli_analyze_text_and_set(capsys: pytest.CaptureFixture[str]) -> None:
         (["--preset", "sim-s2", "--set", "controller.astw.alpha1=-1"], "controller.astw.alpha1"),
         (["--preset", "sim-s2", "--set", "uncertainty.dI=nan"], "uncertainty.dI"),
         (["--preset", "sim-s2", "--variant", "9"], "--variant"),
+        (["--preset", "sim-s2", "--set", "plant.i1=0", "--set", "plant.l=0", "--set", "plant.L1=0"], "plant.i1"),
+        (["--preset", "sim-s2", "--bogus"], "unrecognized"),
+        (["--preset"], "--preset"),
     ],
 )
 def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
