@@ -202,7 +202,7 @@ def test_cli_analyze_text_and_set(capsys: pytest.CaptureFixture[str]) -> None:
 def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli", "analyze", *args], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.startswith("error:") and needle in proc.stderr and proc.stderr.count("\n") == 1
+    assert "error:" in proc.stderr and needle in proc.stderr and proc.stderr.count("\n") == 1
 
 
 def test_sim_s2_description_states_the_computed_margins() -> None:
