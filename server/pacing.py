@@ -4,6 +4,10 @@ The simulation advances only in whole control steps; the monotonic wall clock on
 many are due. A :class:`Pacer` holds an anchor (wall time, step index) and a speed factor:
 step ``k`` is due at wall time ``anchor_wall + (k - anchor_step) dt / speed``. It is pure
 arithmetic on the times it is given, so tests drive it with a fake clock.
+
+The re-sync rule is in wall time: a run more than ``resync_threshold`` wall-clock seconds
+behind its schedule drops the backlog, at any speed (at 10x, 0.1 s of simulation is only
+10 ms of wall clock, which a busy machine loses routinely).
 """
 
 from __future__ import annotations
@@ -54,6 +58,11 @@ class Pacer:
     def behind(self, now: float, step: int) -> float:
         """Simulation seconds by which the run trails the schedule at ``now``."""
         return self.lag(now, step) * self.speed
+
+    def overdue(self, now: float, step: int, threshold: float, allowance: float = 0.0) -> bool:
+        """True when step ``step`` trails the schedule at ``now`` by more than ``threshold``
+        plus ``allowance`` seconds of wall clock (the re-sync rule, in wall time at any speed)."""
+        return self.lag(now, step) - allowance > threshold
 
     def resync(self, now: float, step: int) -> float:
         """Drop the backlog (skip, don't race): ``step`` is due now; returns the skipped simulation time, s."""

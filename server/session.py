@@ -334,7 +334,7 @@ class Session:
 
     def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
         """One pass of the loop: step what the wall clock says is due (within ``budget`` s of
-        compute), re-sync if more than ``resync_threshold`` s of simulation behind, and flush a
+        compute), re-sync if more than ``resync_threshold`` s of wall clock behind, and flush a
         batch to the clients when one is due. Skipped if a request holds the lock."""
         if not self.lock.acquire(blocking=False):
             return
@@ -345,9 +345,8 @@ class Session:
                 if self._needs_anchor:
                     pacer.anchor(now - tick_period, self.sim.k)
                     self._needs_anchor = False
-                threshold = self.settings.resync_threshold
-                excess = pacer.behind(now, self.sim.k) - pacer.speed * tick_period
-                if excess > threshold:  # the loop was held up: skip, don't race
+                threshold = self.settings.resync_threshold  # wall s
+                if pacer.overdue(now, self.sim.k, threshold, allowance=tick_period):  # held up: skip, don't race
                     skipped = pacer.resync(now - tick_period, self.sim.k)
                     self._control_event({"resync": skipped})
                 n = self._cap_steps(pacer.due(now) - self.sim.k)
@@ -356,7 +355,7 @@ class Session:
                 done = self._clock()
                 self.lag = pacer.lag(done, self.sim.k)
                 self.jitter = jitter
-                if self.running and pacer.behind(done, self.sim.k) > threshold:  # cannot keep up
+                if self.running and pacer.overdue(done, self.sim.k, threshold):  # cannot keep up
                     skipped = pacer.resync(done, self.sim.k)
                     self._control_event({"resync": skipped})
                 pacer.record(done, self.sim.k)

@@ -40,7 +40,7 @@ class Settings(BaseSettings):
     )
     step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
     resync_threshold: float = Field(
-        default=0.1, gt=0, description="simulation seconds behind the wall clock that trigger a re-sync"
+        default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )
     max_run_time: float = Field(
         default=3600.0,

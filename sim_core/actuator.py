@@ -45,7 +45,7 @@ ACTUATOR_SPECS: tuple[ParamSpec, ...] = (
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def actuate(p: Any, tau_cmd: float, th2d_true: float, th2d_meas: float) -> tuple[float, float, float]:
     """Return (tau applied N m, voltage V, saturation direction -1/0/+1)."""
     sat = 0.0

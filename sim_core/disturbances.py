@@ -51,7 +51,7 @@ DISTURBANCE_SPECS: tuple[ParamSpec, ...] = (
 )
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def push_force(p: Any, t: float) -> float:
     """Force of the punctual push at time ``t``, N."""
     t0 = p[Lo.P_PUSH_T]
@@ -67,7 +67,7 @@ def push_force(p: Any, t: float) -> float:
     return p[Lo.P_PUSH_F] * (1.0 - abs(2.0 * s - 1.0))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def d_scenario3(p: Any, t: float, z2: float) -> float:
     """Scenario 3's D(z2, t) times its gain, N m (0 outside its window or when off)."""
     if p[Lo.P_D_ON] == 0.0 or t < p[Lo.P_D_T0] or t > p[Lo.P_D_T1]:
@@ -77,7 +77,7 @@ def d_scenario3(p: Any, t: float, z2: float) -> float:
     return p[Lo.P_D_GAIN] * (1.0 / (1.0 + a * a) + 1.0 / (1.0 + b * b))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def matched_disturbance(p: Any, t: float, theta1: float) -> float:
     """Disturbance torque added to the wheel torque, N m."""
     if p[Lo.P_D_CHANNEL] == 0.0:
@@ -85,7 +85,7 @@ def matched_disturbance(p: Any, t: float, theta1: float) -> float:
     return 0.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def pendulum_disturbance(p: Any, t: float, theta1: float) -> float:
     """Generalised external torque on the pendulum joint (push, constant torque, D), N m."""
     q = p[Lo.P_EXT_TORQUE]

@@ -30,7 +30,7 @@ from .plant import rk4_interval
 from .sensors import measure
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
     if cid == 1.0:
         return stw.output(p, c, m, d)
@@ -47,7 +47,7 @@ def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
     if cid == 1.0:
         stw.update(p, c, d, sat, dt)
@@ -59,7 +59,7 @@ def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float
         rise.update(p, c, d, sat, dt)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
     """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
 

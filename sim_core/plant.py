@@ -154,7 +154,7 @@ def strict_feedback(pp: PlantParams, theta1: float, theta1_dot: float, theta2_do
 
 
 # ------------------------------------------------------------------ compiled dynamics
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def wheel_friction(p: Any, theta2_dot: float) -> float:
     """Friction torque opposing the wheel's relative speed, N m."""
     f = p[Lo.P_B_VISC] * theta2_dot
@@ -163,7 +163,7 @@ def wheel_friction(p: Any, theta2_dot: float) -> float:
     return f
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def accelerations(
     p: Any, t: float, th1: float, th1d: float, th2d: float, tau: float, full: bool
 ) -> tuple[float, float]:
@@ -182,7 +182,7 @@ def accelerations(
     return th1dd, th2dd
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
     """True if friction, the push or D(z2, t) may act during [t0, t1]."""
     if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0:
@@ -192,7 +192,7 @@ def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
     return p[Lo.P_D_ON] != 0.0 and t1 >= p[Lo.P_D_T0] and t0 <= p[Lo.P_D_T1]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def rk4_interval(p: Any, x: Any, t0: float, dt: float, n_sub: int, tau: float) -> None:
     """Advance the plant state ``x`` in place over [t0, t0 + dt) with ``tau`` held,
     by ``n_sub`` classical RK4 steps."""

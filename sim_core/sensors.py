@@ -61,7 +61,7 @@ _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def next_u64(rng: Any) -> np.uint64:
     """splitmix64: advance ``rng[0]`` and return 64 random bits."""
     z = rng[0] + _GOLDEN
@@ -71,13 +71,13 @@ def next_u64(rng: Any) -> np.uint64:
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def uniform(rng: Any) -> float:
     """Uniform on (0, 1]."""
     return (float(next_u64(rng) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def normal(rng: Any) -> float:
     """Standard normal by Box-Muller (one of the pair)."""
     u1 = uniform(rng)
@@ -85,7 +85,7 @@ def normal(rng: Any) -> float:
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def quantise(x: float, q: float) -> float:
     """Round ``x`` to the nearest multiple of ``q`` (q = 0: unchanged)."""
     if q <= 0.0:
@@ -93,7 +93,7 @@ def quantise(x: float, q: float) -> float:
     return q * math.floor(x / q + 0.5)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def measure(p: Any, x: Any, s: Any, rng: Any, dt: float, out: Any) -> None:
     """Fill ``out`` with the measured (theta1, theta1_dot, theta2, theta2_dot)."""
     if p[Lo.P_SENSOR_MODE] == 0.0:

@@ -124,7 +124,7 @@ SPECS = (
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
     sigma = sliding_variable(p, m, d)
@@ -138,7 +138,7 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     return change_of_control(p, m, u)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
     """Forward-Euler steps of w (30) and k1 (20), k1 projected onto [km, inf)."""
     g = Lo.P_C0

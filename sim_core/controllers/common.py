@@ -24,7 +24,7 @@ from .. import layout as Lo
 from ..schema import ParamSpec, fspec
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     if x > 0.0:
@@ -34,7 +34,7 @@ def sign(x: float) -> float:
     return 0.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def sliding_variable(p: Any, m: Any, d: Any) -> float:
     """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d``."""
     inertia = p[Lo.P_MI]
@@ -50,7 +50,7 @@ def sliding_variable(p: Any, m: Any, d: Any) -> float:
     return sigma
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def change_of_control(p: Any, m: Any, u: float) -> float:
     """tau = Theta u + Upsilon of Lemma 1, N m."""
     return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(m[0])

@@ -52,7 +52,7 @@ def lqr_gain(model: PlantParams, dt: float, q: tuple[float, float, float], r: fl
     return K.reshape(3)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd = -K x at t_k."""
     g = Lo.P_C0

@@ -52,7 +52,7 @@ SPECS = (
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
     sigma = sliding_variable(p, m, d)
@@ -66,7 +66,7 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     return change_of_control(p, m, u)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
     """Forward-Euler step of w, with conditioned integration when anti-windup is on."""
     dw = -p[Lo.P_C0 + G_K2] * sign(d[Lo.D_SIGMA])
