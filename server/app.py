@@ -11,6 +11,7 @@ from fastapi.responses import Response
 
 from . import __version__, web_mount
 from .errors import SessionError
+from .jobs import JobPool
 from .manager import SessionManager
 from .routers import compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
@@ -19,9 +20,9 @@ from .stream import dumps
 from .validation import validation_error
 
 
-def _json(status: int, content: object) -> Response:
+def _json(status: int, content: object, headers: dict[str, str] | None = None) -> Response:
     """A JSON response whose non-finite floats are written as null."""
-    return Response(dumps(content), status_code=status, media_type="application/json")
+    return Response(dumps(content), status_code=status, media_type="application/json", headers=headers)
 
 
 def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
@@ -30,6 +31,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     if not settings.token and not is_loopback(settings.host):
         raise ValueError(f"host {settings.host!r} is beyond loopback: a token is required (--token or IWIP_TOKEN)")
     manager = manager or SessionManager(settings)
+    jobs = JobPool(settings.max_jobs, settings.job_workers)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -37,6 +39,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         try:
             yield
         finally:
+            jobs.shutdown()
             await manager.stop()
 
     app = FastAPI(
@@ -47,11 +50,12 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )
     app.state.settings = settings
     app.state.manager = manager
+    app.state.jobs = jobs
     app.add_middleware(AccessGuard, settings=settings)
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, {"detail": str(exc)})
+        return _json(exc.status_code, {"detail": str(exc)}, getattr(exc, "headers", None))
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:

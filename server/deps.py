@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import Depends
 from starlette.requests import HTTPConnection
 
+from .jobs import JobPool
 from .manager import SessionManager
 from .session import Session
 from .settings import Settings
@@ -24,7 +25,14 @@ def get_manager(conn: HTTPConnection) -> SessionManager:
     return manager
 
 
+def get_jobs(conn: HTTPConnection) -> JobPool:
+    """The application's pool of headless jobs (compare, tuner)."""
+    jobs: JobPool = conn.app.state.jobs
+    return jobs
+
+
 ManagerDep = Annotated[SessionManager, Depends(get_manager)]
+JobsDep = Annotated[JobPool, Depends(get_jobs)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 

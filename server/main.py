@@ -11,6 +11,7 @@ import uvicorn
 from .app import create_app
 from .security import is_loopback, resolve_token
 from .settings import Settings
+from .shutdown import LabServer
 
 
 def _url_host(host: str) -> str:
@@ -67,6 +68,12 @@ def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, o
         print("Anyone who can reach this address and knows the token can use the lab.", flush=True)
     if open_browser:
         webbrowser.open(addresses[-1])
-    config = uvicorn.Config(app, log_level="warning", ws_per_message_deflate=settings.ws_deflate, lifespan="on")
-    uvicorn.Server(config).run(sockets=[sock])
+    config = uvicorn.Config(
+        app,
+        log_level="warning",
+        ws_per_message_deflate=settings.ws_deflate,
+        lifespan="on",
+        timeout_graceful_shutdown=settings.shutdown_grace,
+    )
+    LabServer(config, app.state.manager, app.state.jobs).run(sockets=[sock])
     return 0

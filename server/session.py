@@ -2,8 +2,9 @@
 
 Every change reaches the simulation through this one door, under the session's lock, so it
 takes effect at a control-step boundary: the loop's :meth:`Session.tick` holds the same lock
-while it steps. The loop only ever *tries* the lock, so a long request (stepping many
-steps, say) makes that session skip ticks but never stalls the loop or other sessions.
+while it steps. The loop only ever *tries* the lock, and a long step request takes it one
+chunk of bounded wall time at a time (``server/chunked.py``), sending each chunk's rows to
+the clients itself, so it never stalls the loop, the other sessions or this one's clients.
 
 Times: ``t`` is simulation time (s); ``lag`` and ``jitter`` are wall-clock seconds.
 """
@@ -25,6 +26,7 @@ from sim_core import REGISTRY, Simulation
 from sim_core import layout as Lo
 from sim_core.config import to_json
 
+from .chunked import step_in_chunks
 from .errors import SessionError
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
@@ -91,6 +93,8 @@ class Session:
         self.last_active = clock()
         self._last_flush = -math.inf
         self._next_flush = -math.inf  # wall time the next batch is due, s
+        self.stopping = threading.Event()  # set when the server stops: long requests end early
+        self._step_token = 0  # bumped by every control request: ends an in-flight step request
         self._restarted(announce=False)
 
     # ------------------------------------------------------------------ read
@@ -141,6 +145,17 @@ class Session:
                 "config": to_json(self.sim.config),
                 "pending": to_json(self.sim.pending),
             }
+
+    def peek(self, wait: float = 0.002) -> tuple[dict[str, float], float] | None:
+        """(``state_now()``, the newest row's ``tau`` in N m), or None when the lock is not free
+        within ``wait`` s (a chunk of a step request holds it): readers that must not wait."""
+        if not self.lock.acquire(timeout=wait):
+            return None
+        try:
+            tau = float(self.sim.log[-1, Lo.L_TAU]) if self.sim.k else 0.0
+            return self.sim.state(), tau
+        finally:
+            self.lock.release()
 
     def state_now(self) -> dict[str, float]:
         """The plant state at the current simulation time (``Simulation.state()``), for the 3D scene."""
@@ -226,8 +241,15 @@ class Session:
         changes: dict[str, Any] | None = None,
     ) -> None:
         """Run control: ``action`` start/pause/reset/step, an optional speed factor and an optional
-        replacement simulation (new preset or controller: the log restarts). All checks come first."""
+        replacement simulation (new preset or controller: the log restarts). All checks come first.
+
+        ``step`` runs in chunks of ``step_chunk_time`` s of wall clock, each under the lock and
+        sent to the clients as it is done; any later control request (or the server stopping)
+        ends it at its next chunk."""
+        n = 0
         with self.lock:
+            self._step_token += 1
+            token = self._step_token
             fresh = new_sim is not None or action == "reset"
             if action in ("start", "step") and self.sim.diverged and not fresh:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
@@ -250,10 +272,21 @@ class Session:
             elif action == "step":
                 self.running = False
                 n = self._cap_steps(steps or 1)
-                if n > 0:
-                    self._advance(n, deadline=math.inf)
             self._dirty = True
             self._control_event(changes or {"action": action})
+        if n > 0:
+            step_in_chunks(self, n, token, self.settings.step_chunk_time)
+
+    def step_chunk(self, n: int, token: int) -> int | None:
+        """Under the lock: ``n`` control steps (fewer on divergence), their rows sent to the
+        clients; None (nothing done) once a later control request superseded ``token`` or
+        the server is stopping."""
+        with self.lock:
+            if token != self._step_token or self.stopping.is_set() or self.sim.diverged:
+                return None
+            done = self._advance(n, deadline=math.inf)
+            self._flush()
+            return done
 
     def pause(self, note: str | None = None) -> None:
         """Pause the session, saying why (shown as its ``reason``)."""

@@ -42,11 +42,23 @@ class Settings(BaseSettings):
     resync_threshold: float = Field(
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )
+    step_chunk_time: float = Field(
+        default=0.05,
+        gt=0,
+        le=1.0,
+        description="wall-clock seconds a step request holds a session's lock at a time (stepping and sending)",
+    )
     max_run_time: float = Field(
         default=3600.0,
         gt=0,
         description="simulated seconds after which a running session pauses (bounds the log's memory)",
     )
+
+    max_jobs: int = Field(
+        default=2, ge=1, le=64, description="headless jobs (compares and tuner runs) at once; beyond: 429"
+    )
+    job_workers: int = Field(default=2, ge=1, le=64, description="worker processes of the compare pool")
+    shutdown_grace: int = Field(default=1, ge=1, le=30, description="s a stopping server waits for requests in flight")
 
     client_queue: int = Field(
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"

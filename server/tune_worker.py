@@ -166,6 +166,12 @@ class TuneJob:
         if self.active:
             self._write("cancel")
 
+    def terminate(self) -> None:
+        """End the child process now (the server is stopping); the job ends ``failed``."""
+        proc = self._proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+
     def _finish(self, state: str, result: dict[str, Any] | None = None, error: str | None = None) -> None:
         with self._lock:
             if self.state != "running":

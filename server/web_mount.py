@@ -44,12 +44,14 @@ def make_reader(manager: SessionManager) -> Reader:
     """The scene's reader: a session's latest state, torque and configuration, or None.
 
     Uses the manager's in-process interface (``server/manager.py``): ``find``,
-    ``Session.state_now``, ``Session.latest_row`` and ``Session.config``, all thread-safe.
+    ``Session.peek`` (never waits on a busy session: the previous frame is drawn again) and
+    ``Session.config``, all thread-safe.
     The configuration is copied only after it changed (the manager's listeners say when), so
     that each frame holds a session's lock as briefly as possible (the loop skips a tick of a
     session whose lock is taken).
     """
     configs: dict[str, dict[str, Any]] = {}
+    last: dict[str, SceneInput] = {}
     versions: dict[str, int] = {}
 
     def changed(session_id: str, message: dict[str, Any]) -> None:
@@ -63,6 +65,7 @@ def make_reader(manager: SessionManager) -> Reader:
         session = manager.find(session_id)
         if session is None:
             configs.pop(session_id, None)
+            last.pop(session_id, None)
             return None
         cfg = configs.get(session_id)
         if cfg is None:
@@ -70,10 +73,11 @@ def make_reader(manager: SessionManager) -> Reader:
             cfg = session.config()
             if versions.get(session_id, 0) == version:  # no change while copying
                 configs[session_id] = cfg
-        state = session.state_now()
-        row = session.latest_row()
-        tau = float(row["tau"]) if row is not None else 0.0
-        return SceneInput(
+        peeked = session.peek()
+        if peeked is None:  # a chunk of a long request holds the lock: draw the previous frame
+            return last.get(session_id)
+        state, tau = peeked
+        inp = SceneInput(
             t=float(state["t"]),
             theta1=float(state["theta1"]),
             theta2=float(state["theta2"]),
@@ -81,6 +85,8 @@ def make_reader(manager: SessionManager) -> Reader:
             tau=tau if math.isfinite(tau) else 0.0,
             config=cfg,
         )
+        last[session_id] = inp
+        return inp
 
     return read
 

@@ -5,8 +5,9 @@ configuration), for ``duration`` s of simulated time, with the same optional pus
 answers each one's metrics (``sim_core.metrics.compute`` over the whole run) and a trace
 decimated for the response only (min/max preserving, at most ``MAX_POINTS`` points per
 series; the metrics are computed from the full-rate log). The runs are headless (about
-10^4 x real time) and happen in FastAPI's thread pool, so the event loop and the live
-sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under an
+10^4 x real time) and happen in the server's bounded process pool (``server/jobs.py``:
+429 with ``Retry-After`` beyond its cap, 409 for a second compare of the same session), so
+the event loop and the live sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under an
 id, so a session's 3D view can show them as ghost pendulums (``server/ghosts.py``).
 
 Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
@@ -14,23 +15,21 @@ Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import threading
 from collections import OrderedDict
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim_core import CONTROLLERS, ConfigError, Simulation
-from sim_core import layout as Lo
-from sim_core import metrics as M
-from sim_core.config import to_json
 from sim_core.presets import PresetError, load_preset
 
 from .. import ghosts
-from ..deps import ManagerDep, SessionDep
+from ..compare_runs import MAX_POINTS, TRACE, decimate, run_all, run_one
+from ..deps import JobsDep, ManagerDep, SessionDep
 from ..errors import SessionError
 from ..validation import _preset_name, config_error, parse_params, validation_error
 
@@ -38,9 +37,8 @@ router = APIRouter(prefix="/api", tags=["compare"])
 
 MAX_CONTROLLERS = 6
 MAX_DURATION = 120.0  # s of simulated time per controller
-MAX_POINTS = 2000  # points per series in the response
 KEEP = 32  # results kept for the ghosts
-TRACE = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "sigma")
+__all__ = ["MAX_POINTS", "TRACE", "decimate", "router", "run_one"]
 
 _lock = threading.Lock()
 _results: OrderedDict[str, dict[str, Any]] = OrderedDict()
@@ -83,38 +81,6 @@ class CompareRequest(BaseModel):
         return v
 
 
-def decimate(t: np.ndarray, ys: dict[str, np.ndarray], max_points: int = MAX_POINTS) -> dict[str, list[float]]:
-    """At most ``max_points`` points per series, keeping every bucket's min and max.
-
-    The rows are cut into ``max_points // 2`` buckets of consecutive samples; each bucket
-    gives two points at its first and last time, carrying each series' min and max in the
-    order they occur (so peaks survive; a point's time is off by at most one bucket). The
-    last sample is kept as is. Fewer rows than ``max_points``: returned unchanged.
-    """
-    n = len(t)
-    if n <= max_points:
-        return {"t": t.tolist(), **{k: y.tolist() for k, y in ys.items()}}
-    nb = (max_points - 1) // 2
-    edges = np.linspace(0, n - 1, nb + 1).astype(int)  # buckets [edges[i], edges[i+1])
-    starts, ends = edges[:-1], edges[1:]
-    tt = np.empty(2 * nb + 1)
-    tt[0:-1:2], tt[1:-1:2], tt[-1] = t[starts], t[ends - 1], t[-1]
-    out: dict[str, list[float]] = {"t": tt.tolist()}
-    for key, y in ys.items():
-        lo = np.minimum.reduceat(y[: n - 1], starts)
-        hi = np.maximum.reduceat(y[: n - 1], starts)
-        # index of the first occurrence of each bucket's min and max
-        first_lo = np.array([s + int(np.argmin(y[s:e])) for s, e in zip(starts, ends, strict=True)])
-        first_hi = np.array([s + int(np.argmax(y[s:e])) for s, e in zip(starts, ends, strict=True)])
-        lo_first = first_lo <= first_hi
-        v = np.empty(2 * nb + 1)
-        v[0:-1:2] = np.where(lo_first, lo, hi)
-        v[1:-1:2] = np.where(lo_first, hi, lo)
-        v[-1] = y[-1]
-        out[key] = v.tolist()
-    return out
-
-
 def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
     """(preset, overrides) of the scenario: the session's configuration or the preset's."""
     if req.session is not None:
@@ -135,29 +101,8 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
         raise config_error(ConfigError("preset", exc.message)) from None
 
 
-def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) -> dict[str, Any]:
-    """Run ``controller`` headless for ``duration`` s; its metrics and decimated trace."""
-    sim = Simulation({**cfg, "controller.name": controller}, preset=preset)
-    sim.run(duration)
-    log = sim.log
-    metrics = to_json(M.compute(log, sim.dt))
-    cols = {k: np.asarray(log[:, Lo.COLUMNS.index(k)], dtype=float) for k in TRACE}
-    return {
-        "controller": controller,
-        "metrics": metrics,
-        "samples": len(log),
-        "dt": sim.dt,
-        "diverged": sim.diverged,
-        "trace": decimate(cols["t"], {k: v for k, v in cols.items() if k != "t"}),
-    }
-
-
-@router.post("/compare")
-def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
-    """Run each controller on the same scenario and push; metrics and decimated traces.
-
-    A sync endpoint: FastAPI runs it in its thread pool (the live loop goes on).
-    """
+def _scenario(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
+    """(preset, configuration) of every run, each controller's configuration checked (422)."""
     preset, cfg = _base_config(req, manager)
     if req.params:
         cfg.update(parse_params(req.params, ("body", "params")))
@@ -167,12 +112,28 @@ def compare(req: CompareRequest, manager: ManagerDep) -> dict[str, Any]:
             cfg["push.force"] = req.push.force
         if req.push.duration is not None:
             cfg["push.duration"] = req.push.duration
-    runs = []
     for name in req.controllers:
         try:
-            runs.append(run_one(preset, cfg, name, req.duration))
+            Simulation({**cfg, "controller.name": name}, preset=preset)
         except ConfigError as exc:
             raise config_error(exc, ("body", "params")) from None
+    return preset, cfg
+
+
+@router.post("/compare")
+async def compare(req: CompareRequest, manager: ManagerDep, jobs: JobsDep) -> dict[str, Any]:
+    """Run each controller on the same scenario and push; metrics and decimated traces.
+
+    The checks run in a thread, the runs in the server's process pool (429 with
+    ``Retry-After`` when it is full, 409 while this session has a compare running).
+    """
+    preset, cfg = await asyncio.to_thread(_scenario, req, manager)
+    slot = jobs.acquire("compare", req.session)
+    answer = await jobs.run(slot, run_all, preset, cfg, list(req.controllers), req.duration)
+    if "error" in answer:
+        key, message = answer["error"]
+        raise config_error(ConfigError(key, message), ("body", "params"))
+    runs = answer["runs"]
     with _lock:
         rid = f"c{next(_ids)}"
         result = {

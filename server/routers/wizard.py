@@ -30,7 +30,7 @@ from sim_core import tuning as T
 from sim_core.config import to_json
 from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
 
-from ..deps import SessionDep
+from ..deps import JobsDep, SessionDep
 from ..errors import SessionError
 from ..session import Session
 from ..tune_worker import TuneJob
@@ -367,9 +367,10 @@ def export(
 
 # ------------------------------------------------------------------ the automatic tuner
 @router.post("/{session_id}/tune", status_code=status.HTTP_202_ACCEPTED)
-def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str, Any]:
+def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = None) -> dict[str, Any]:
     """Start the automatic 8-step tuner on the session's preset in a background process
-    (409 while one runs for this session); poll ``GET .../tune`` for progress and result."""
+    (409 while one runs for this session, 429 with ``Retry-After`` when the server runs its
+    maximum of headless jobs); poll ``GET .../tune`` for progress and result."""
     req = req or TuneRequest()
     preset = session.sim.preset
     if preset is None:
@@ -378,10 +379,22 @@ def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str,
         job = _jobs.get(_key(session))
         if job is not None and job.active:
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
-        job = TuneJob(preset, req.seed, req.budget, req.compare).start()
+        slot = jobs.acquire("tune", session.id)
+        job = TuneJob(preset, req.seed, req.budget, req.compare)
+        remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
+
+        def finished() -> None:
+            remove()
+            jobs.release(slot)
+
+        job.on_finish = finished
+        slot.on_stop = job.terminate
+        try:
+            job.start()
+        except BaseException:
+            finished()
+            raise
         _jobs[_key(session)] = job
-    remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
-    job.on_finish = remove
     return job.to_json()
 
 

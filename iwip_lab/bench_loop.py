@@ -1,0 +1,185 @@
+"""``iwip-lab bench --loop``: does the served lab's loop keep time while requests do long work?
+
+Starts ``iwip-lab serve`` on 127.0.0.1 in a subprocess, runs the ``default`` session at 1x
+with one WebSocket client reading its stream, and, one after the other:
+
+- **step**: a second session gets one ``control`` request of ``steps`` control steps
+  (10^6 by default) while a client streams it too;
+- **exports**: that session's log (``steps`` rows) is exported as CSV by 8 parallel clients;
+- **compare**: 3 ``POST /api/compare`` requests at once (beyond the server's cap: 429).
+
+For each phase it prints the wall time of the work, the largest gap between two batches of
+the ``default`` stream during it (30 Hz: 33 ms when nothing stalls), the ``default``
+session's re-syncs during it, and the gap on the busy session's own stream. Takes about a
+minute. Figures are single runs on a shared machine: read them as orders of magnitude.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass, field
+from typing import Any
+
+from websockets.asyncio.client import connect
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _request(base: str, method: str, path: str, body: dict[str, Any] | None = None, timeout: float = 600) -> Any:
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(base + path, data=data, method=method, headers={"content-type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=timeout) as resp:
+            raw = resp.read()
+    except urllib.error.HTTPError as exc:
+        return {"status": exc.code, "retry_after": exc.headers.get("Retry-After")}
+    if resp.headers.get("content-type", "").startswith("application/json"):
+        return json.loads(raw or b"null")
+    return {"bytes": len(raw)}
+
+
+@dataclass
+class Watch:
+    """Arrival times of one client's batches (wall s) and the session's re-sync count."""
+
+    arrivals: list[float] = field(default_factory=list)
+    resyncs: list[tuple[float, int]] = field(default_factory=list)
+
+    def max_gap(self, t0: float, t1: float) -> float:
+        """Largest interval between batches that touches [t0, t1], s."""
+        times = [t for t in self.arrivals if t0 <= t <= t1]
+        before = [t for t in self.arrivals if t < t0]
+        after = [t for t in self.arrivals if t > t1]
+        seq = ([before[-1]] if before else []) + times + ([after[0]] if after else [])
+        if len(seq) < 2:
+            return t1 - t0
+        return max(b - a for a, b in itertools.pairwise(seq))
+
+    def resyncs_during(self, t0: float, t1: float) -> int:
+        """Re-syncs reported between t0 and t1 (from the batches' status)."""
+        inside = [r for t, r in self.resyncs if t0 <= t <= t1 + 0.5]
+        earlier = [r for t, r in self.resyncs if t < t0]
+        if not inside:
+            return 0
+        return inside[-1] - (earlier[-1] if earlier else inside[0])
+
+
+async def _watch(url: str, watch: Watch, stop: asyncio.Event) -> None:
+    async with connect(url, compression=None, max_size=None, ping_interval=None) as ws:
+        while not stop.is_set():
+            try:
+                text = await asyncio.wait_for(ws.recv(), timeout=0.5)
+            except TimeoutError:
+                continue
+            now = time.monotonic()
+            msg = json.loads(text)
+            if msg.get("type") == "batch":
+                watch.arrivals.append(now)
+                watch.resyncs.append((now, int(msg["status"]["resyncs"])))
+
+
+async def _phases(base: str, ws: str, steps: int) -> list[dict[str, Any]]:
+    stop = asyncio.Event()
+    live, busy = Watch(), Watch()
+    tasks = [
+        asyncio.create_task(_watch(f"{ws}/api/sessions/default/stream", live, stop)),
+        asyncio.create_task(_watch(f"{ws}/api/sessions/busy/stream", busy, stop)),
+    ]
+    await asyncio.sleep(2.0)
+    out: list[dict[str, Any]] = []
+
+    async def settle(limit: float = 120.0) -> None:
+        """Wait until both streams flow again (the previous phase's rows all sent)."""
+        end = time.monotonic() + limit
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if all(w.arrivals and now - w.arrivals[-1] < 0.1 for w in (live, busy)):
+                return
+            await asyncio.sleep(0.05)
+
+    async def phase(name: str, *calls: tuple[str, str, dict[str, Any] | None]) -> None:
+        await settle()
+        await asyncio.sleep(1.0)
+        t0 = time.monotonic()
+        answers = await asyncio.gather(*(asyncio.to_thread(_request, base, m, p, b) for m, p, b in calls))
+        t1 = time.monotonic()
+        await asyncio.sleep(0.6)
+        refused = sum(1 for a in answers if isinstance(a, dict) and a.get("status") in (409, 429))
+        out.append(
+            {
+                "phase": name,
+                "wall": t1 - t0,
+                "gap_default": live.max_gap(t0, t1),
+                "resyncs_default": live.resyncs_during(t0, t1),
+                "gap_busy": busy.max_gap(t0, t1),
+                "refused": refused,
+            }
+        )
+
+    await phase("step", ("POST", "/api/sessions/busy/control", {"action": "step", "steps": steps}))
+    export = ("GET", "/api/sessions/busy/export.csv", None)
+    await phase("exports", *([export] * 8))
+    body = {"preset": "sim-s1-case1", "controllers": ["astw", "stw", "smc", "rise", "lqr"], "duration": 60.0}
+    await phase("compare", *([("POST", "/api/compare", body)] * 3))
+    stop.set()
+    await asyncio.gather(*tasks)
+    return out
+
+
+def run(steps: int = 1_000_000) -> list[dict[str, Any]]:
+    """Run the phases against a fresh server; one dict of figures per phase."""
+    port = _free_port()
+    env = {**os.environ, "IWIP_DEFAULT_AUTOSTART": "true"}
+    env.pop("IWIP_TOKEN", None)
+    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                _request(base, "GET", "/api/health", timeout=5)
+                break
+            except OSError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    err = proc.stderr.read().decode() if proc.stderr else ""
+                    raise RuntimeError(f"the server did not start: {err}") from None
+                time.sleep(0.2)
+        _request(base, "POST", "/api/sessions", {"id": "busy"})
+        return asyncio.run(_phases(base, ws, steps))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def main(steps: int = 1_000_000) -> int:
+    """Run and print the benchmark; exit status 0."""
+    print(f"iwip-lab bench --loop: default session at 1x streamed while other requests work ({steps} steps) ...")
+    for r in run(steps):
+        print(
+            f"  {r['phase']:8s} work {r['wall']:6.2f} s; default stream: max gap {r['gap_default'] * 1e3:7.0f} ms, "
+            f"re-syncs {r['resyncs_default']}; busy session's stream: max gap {r['gap_busy'] * 1e3:7.0f} ms; "
+            f"refused {r['refused']}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000))

@@ -1,0 +1,53 @@
+"""An orderly stop: on SIGTERM every stream gets ``closed`` and code 1001 before uvicorn closes connections.
+
+uvicorn's own shutdown closes WebSockets with 1012 and only then runs the application's
+lifespan shutdown. :class:`LabServer` first marks every session as stopping (a step request
+in flight ends at its next chunk), ends the headless jobs (``server/jobs.py``), closes every
+stream as ``docs/api.md`` says (``{"type": "closed"}`` then 1001) and waits, at most
+``grace`` s, until the clients' queues are drained; then uvicorn stops, waiting at most
+``timeout_graceful_shutdown`` s for requests in flight.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+
+import uvicorn
+
+from .jobs import JobPool
+from .manager import WS_GOING_AWAY, SessionManager
+
+SEND_MARGIN = 0.1  # s after the queues are drained, for the last frames to leave
+
+
+async def close_streams(manager: SessionManager, grace: float = 0.5) -> int:
+    """Close every stream with ``closed`` and 1001, stop long requests; returns the clients closed."""
+    subscribers = []
+    for session in manager.sessions():
+        session.stopping.set()
+        subscribers += list(session.subscribers)
+        await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY)
+    end = time.monotonic() + grace
+    while any(sub.pending() for sub in subscribers) and time.monotonic() < end:
+        await asyncio.sleep(0.01)
+    if subscribers:
+        await asyncio.sleep(SEND_MARGIN)
+    return len(subscribers)
+
+
+class LabServer(uvicorn.Server):
+    """uvicorn's server with the lab's orderly stop (see the module docstring)."""
+
+    def __init__(self, config: uvicorn.Config, manager: SessionManager, jobs: JobPool, grace: float = 0.5) -> None:
+        super().__init__(config)
+        self.manager = manager
+        self.jobs = jobs
+        self.grace = grace
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        """Close the streams the documented way, then let uvicorn stop."""
+        self.jobs.shutdown()
+        await close_streams(self.manager, self.grace)
+        await super().shutdown(sockets=sockets)
