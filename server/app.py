@@ -9,7 +9,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, web_mount
+from . import __version__, heavy, web_mount
 from .errors import SessionError
 from .jobs import JobPool
 from .manager import SessionManager
@@ -40,6 +40,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
             yield
         finally:
             jobs.shutdown()
+            heavy.shutdown()
             await manager.stop()
 
     app = FastAPI(

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from .errors import SessionError
+from .heavy import lower_priority
 
 T = TypeVar("T")
 
@@ -112,7 +113,9 @@ class JobPool:
                 raise StoppingError("the server is stopping")
             if self._executor is None:
                 ctx = multiprocessing.get_context("spawn")
-                self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+                self._executor = ProcessPoolExecutor(
+                    max_workers=self.workers, mp_context=ctx, initializer=lower_priority
+                )
             return self._executor
 
     async def run(self, slot: Slot, fn: Callable[..., T], *args: Any) -> T:

@@ -16,6 +16,7 @@ import time
 
 import uvicorn
 
+from . import heavy
 from .jobs import JobPool
 from .manager import WS_GOING_AWAY, SessionManager
 
@@ -49,5 +50,6 @@ class LabServer(uvicorn.Server):
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
         """Close the streams the documented way, then let uvicorn stop."""
         self.jobs.shutdown()
+        heavy.shutdown()
         await close_streams(self.manager, self.grace)
         await super().shutdown(sockets=sockets)

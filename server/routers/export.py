@@ -10,15 +10,15 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
 from sim_core import layout as Lo
-from sim_core.logio import iter_csv
 
 from ..deps import SessionDep
+from ..heavy import iter_csv_offloaded
 from ..validation import validation_error
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
 
 TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
-CHUNK_ROWS = 5000
+CHUNK_ROWS = 2000
 
 
 def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
@@ -37,7 +37,8 @@ def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
 def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> StreamingResponse:
     """Every control step since the last reset (or those with t0 <= t <= t1), columns of
     ``sim_core.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
-    chunks of 5000 rows from a snapshot of the log (the run goes on meanwhile)."""
+    chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile), formatted in
+    a worker process (``server/heavy.py``), so exports never hold the server's GIL."""
     if t0 is not None and t1 is not None and t1 < t0:
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
@@ -46,7 +47,7 @@ def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) 
     rows = window(log, t0, t1)
 
     def chunks() -> Iterator[bytes]:
-        for text in iter_csv(rows, chunk_rows=CHUNK_ROWS):
+        for text in iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS):
             yield text.encode("ascii")
 
     name = f"iwip-{session.id}.csv"

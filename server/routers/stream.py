@@ -8,6 +8,7 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from ..deps import ManagerDep, SettingsDep
+from ..heavy import gated
 from ..session import History
 from ..stream import Batch, Close, Subscriber, dumps
 
@@ -21,7 +22,7 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
     """Send the past rows as ordinary batches, encoded off the event loop."""
     batches = iter(past.batches(chunk))
     while True:
-        batch: Batch | None = await asyncio.to_thread(next, batches, None)
+        batch: Batch | None = await asyncio.to_thread(gated, next, batches, None)
         if batch is None:
             return
         await websocket.send_text(sub.render(batch))

@@ -1,0 +1,218 @@
+"""The loop never waits on a request: long steps, exports and compares run beside it, over real TCP."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+from sim_core.logio import iter_csv
+
+from .helpers import LiveServer, headless, same, wait_for
+
+
+def allowed_gap(watch: StreamWatch, seconds: float = 3.0) -> float:
+    """The largest batch gap the test accepts: 200 ms, or twice what this machine shows with
+    the server idle (measured now, over ``seconds``) when other jobs load it more than that.
+    A loop waiting on the request would show a gap as long as the whole request."""
+    t0 = time.monotonic()
+    time.sleep(seconds)
+    return max(0.2, 2.0 * watch.max_gap(t0, time.monotonic()))
+
+
+class StreamWatch:
+    """A client of one session's stream in a thread: the wall time of every batch and its status."""
+
+    def __init__(self, url: str) -> None:
+        self.arrivals: list[float] = []
+        self.statuses: list[dict[str, Any]] = []
+        self._stop = threading.Event()
+        self._ws = connect(url, max_size=None, compression=None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = json.loads(self._ws.recv(timeout=0.5))
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if msg["type"] == "batch":
+                self.arrivals.append(time.monotonic())
+                self.statuses.append(msg["status"])
+
+    def max_gap(self, t0: float, t1: float) -> float:
+        """Largest interval between batches over [t0, t1] (the interval edges count), s."""
+        seq = [t0, *(t for t in self.arrivals if t0 < t < t1), t1]
+        return max(b - a for a, b in itertools.pairwise(seq))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._ws.close()
+
+
+@pytest.mark.timeout(180)
+def test_a_million_step_request_leaves_another_clients_stream_on_time(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "busy"}).raise_for_status()
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            resyncs0 = watch.statuses[-1]["resyncs"]
+            t0 = time.monotonic()
+            r = http.post("/api/sessions/busy/control", json={"action": "step", "steps": 1_000_000})
+            t1 = time.monotonic()
+            time.sleep(0.3)
+        finally:
+            watch.close()
+    assert r.status_code == 200, r.text
+    assert r.json()["step"] == 1_000_000
+    assert t1 - t0 > 0.5  # long enough to tell
+    gap = watch.max_gap(t0, t1)
+    assert gap < limit, f"the default stream stalled {gap:.3f} s during a {t1 - t0:.1f} s step request"
+    assert gap < 0.25 * (t1 - t0)
+    resyncs = watch.statuses[-1]["resyncs"] - resyncs0
+    assert resyncs <= 0.5 * (t1 - t0), f"{resyncs} re-syncs in {t1 - t0:.1f} s"  # 0 on a quiet machine
+
+
+@pytest.mark.timeout(120)
+def test_a_long_step_request_is_chunked_others_get_the_lock_and_the_rows_are_exact(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    srv = live_server()
+    n = 400_000
+    with httpx.Client(base_url=srv.http, timeout=100) as http:
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        answer: dict[str, Any] = {}
+
+        def step() -> None:
+            answer["r"] = http.post("/api/sessions/default/control", json={"action": "step", "steps": n})
+
+        worker = threading.Thread(target=step)
+        t0 = time.monotonic()
+        worker.start()
+        waits = []
+        while worker.is_alive():
+            a = time.monotonic()
+            info = httpx.get(f"{srv.http}/api/sessions/default", timeout=30)  # takes the session's lock
+            waits.append(time.monotonic() - a)
+            assert info.status_code == 200
+            time.sleep(0.05)
+        worker.join()
+        elapsed = time.monotonic() - t0
+        time.sleep(0.5)
+        watch.close()
+    assert answer["r"].status_code == 200 and answer["r"].json()["step"] == n
+    assert elapsed > 0.5 and len(waits) >= 3
+    assert max(waits) < 0.5 * elapsed  # not held for the whole request
+    # the session's own clients got the rows while the request ran, not all at its end
+    during = [t for t in watch.arrivals if t0 < t < t0 + elapsed]
+    assert len(during) >= 3
+    twin = headless()
+    twin.step(n)
+    assert same(srv.manager.get("default").sim.log, twin.log)  # chunking changes no number
+
+
+def test_a_later_control_request_ends_a_step_request_early(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server()
+    n = 1_000_000
+    with httpx.Client(base_url=srv.http, timeout=100) as http:
+        answer: dict[str, Any] = {}
+
+        def step() -> None:
+            answer["r"] = http.post("/api/sessions/default/control", json={"action": "step", "steps": n})
+
+        worker = threading.Thread(target=step)
+        worker.start()
+        session = srv.manager.get("default")
+        assert wait_for(lambda: session.sim.k > 10_000, timeout=20)
+        t0 = time.monotonic()
+        httpx.post(f"{srv.http}/api/sessions/default/control", json={"action": "pause"}, timeout=30)
+        worker.join(timeout=20)
+        stopped_after = time.monotonic() - t0
+    assert not worker.is_alive() and stopped_after < 2.0
+    k = answer["r"].json()["step"]
+    assert 10_000 <= k < n
+
+
+@pytest.mark.timeout(180)
+def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    n = 60_000
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "big"}).raise_for_status()
+        http.post("/api/sessions/big/control", json={"action": "step", "steps": n}).raise_for_status()
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            resyncs0 = watch.statuses[-1]["resyncs"]
+            bodies: list[bytes] = [b""] * 8
+
+            def export(i: int) -> None:
+                bodies[i] = httpx.get(f"{srv.http}/api/sessions/big/export.csv", timeout=150).content
+
+            workers = [threading.Thread(target=export, args=(i,)) for i in range(8)]
+            t0 = time.monotonic()
+            for w in workers:
+                w.start()
+            for w in workers:
+                w.join()
+            t1 = time.monotonic()
+            time.sleep(0.3)
+        finally:
+            watch.close()
+    twin = headless()
+    twin.step(n)
+    expected = "".join(iter_csv(twin.log)).encode()
+    assert all(b == expected for b in bodies)  # every export complete and exact
+    assert t1 - t0 > 0.5
+    gap = watch.max_gap(t0, t1)
+    assert gap < max(0.25, limit), f"the default stream stalled {gap:.3f} s during {t1 - t0:.1f} s of exports"
+    resyncs = watch.statuses[-1]["resyncs"] - resyncs0
+    assert resyncs <= 0.5 * (t1 - t0), f"{resyncs} re-syncs in {t1 - t0:.1f} s"  # 0 on a quiet machine
+
+
+@pytest.mark.timeout(120)
+def test_a_compare_beyond_the_cap_gets_429_with_retry_after_and_a_second_of_a_session_409(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    srv = live_server(max_jobs=2, job_workers=2)
+    jobs = srv.app.state.jobs
+    slow = {"session": "default", "controllers": ["astw", "stw", "smc", "rise", "lqr", "none"], "duration": 120.0}
+    answers: list[httpx.Response] = []
+
+    def run(body: dict[str, Any]) -> None:
+        answers.append(httpx.post(f"{srv.http}/api/compare", json=body, timeout=100))
+
+    first = threading.Thread(target=run, args=(slow,))
+    first.start()
+    assert wait_for(lambda: len(jobs.active()) == 1, timeout=10)
+    again = httpx.post(f"{srv.http}/api/compare", json={**slow, "duration": 1.0}, timeout=30)
+    assert again.status_code == 409 and "already has a compare" in again.json()["detail"]
+    other = {"preset": "sim-s1-case1", "controllers": [*slow["controllers"]], "duration": 120.0}
+    second = threading.Thread(target=run, args=(other,))
+    second.start()
+    assert wait_for(lambda: len(jobs.active()) == 2, timeout=10)
+    refused = httpx.post(f"{srv.http}/api/compare", json={**other, "duration": 1.0}, timeout=30)
+    assert refused.status_code == 429
+    assert int(refused.headers["Retry-After"]) >= 1
+    assert "retry" in refused.json()["detail"]
+    first.join()
+    second.join()
+    assert [a.status_code for a in answers] == [200, 200]
+    assert jobs.active() == []
+    ok = httpx.post(f"{srv.http}/api/compare", json={**other, "duration": 1.0}, timeout=60)
+    assert ok.status_code == 200  # slots are given back
