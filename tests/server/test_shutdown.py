@@ -44,7 +44,9 @@ def test_sigterm_sends_closed_and_1001_and_stops_within_2_s_during_a_million_ste
         def long_request() -> None:
             try:
                 answer["r"] = httpx.post(
-                    f"http://{url}/api/sessions/default/control", json={"action": "step", "steps": 1_000_000}, timeout=60
+                    f"http://{url}/api/sessions/default/control",
+                    json={"action": "step", "steps": 1_000_000},
+                    timeout=60,
                 )
             except httpx.HTTPError as exc:
                 answer["error"] = exc
