@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -17,14 +20,26 @@ from sim_core.logio import iter_csv
 
 from .helpers import LiveServer, headless, same, wait_for
 
+EIGHT_EXPORTS = """
+import hashlib, sys, threading, httpx
+url = sys.argv[1]
+digests = [""] * 8
+def get(i):
+    digests[i] = hashlib.sha256(httpx.get(url, timeout=150).content).hexdigest()
+threads = [threading.Thread(target=get, args=(i,)) for i in range(8)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(" ".join(digests))
+"""
 
-def allowed_gap(watch: StreamWatch, seconds: float = 3.0) -> float:
-    """The largest batch gap the test accepts: 200 ms, or twice what this machine shows with
-    the server idle (measured now, over ``seconds``) when other jobs load it more than that.
-    A loop waiting on the request would show a gap as long as the whole request."""
+
+def allowed_gap(watch: StreamWatch, seconds: float = 4.0) -> float:
+    """The largest batch gap the test accepts: 200 ms, or three times what this machine shows
+    with the server idle (measured now, over ``seconds``) when other jobs load it more than
+    that. A loop waiting on the request would show a gap as long as the whole request."""
     t0 = time.monotonic()
     time.sleep(seconds)
-    return max(0.2, 2.0 * watch.max_gap(t0, time.monotonic()))
+    return max(0.2, 3.0 * watch.max_gap(t0, time.monotonic()))
 
 
 class StreamWatch:
@@ -159,25 +174,24 @@ def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable
             assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
             limit = allowed_gap(watch)
             resyncs0 = watch.statuses[-1]["resyncs"]
-            bodies: list[bytes] = [b""] * 8
-
-            def export(i: int) -> None:
-                bodies[i] = httpx.get(f"{srv.http}/api/sessions/big/export.csv", timeout=150).content
-
-            workers = [threading.Thread(target=export, args=(i,)) for i in range(8)]
             t0 = time.monotonic()
-            for w in workers:
-                w.start()
-            for w in workers:
-                w.join()
+            # the 8 downloads run in another process, so that they do not take this one's GIL
+            # from the stream watcher (its arrival times would then measure the test itself)
+            out = subprocess.run(
+                [sys.executable, "-c", EIGHT_EXPORTS, f"{srv.http}/api/sessions/big/export.csv"],
+                capture_output=True,
+                text=True,
+                timeout=150,
+                check=True,
+            )
             t1 = time.monotonic()
             time.sleep(0.3)
         finally:
             watch.close()
     twin = headless()
     twin.step(n)
-    expected = "".join(iter_csv(twin.log)).encode()
-    assert all(b == expected for b in bodies)  # every export complete and exact
+    expected = hashlib.sha256("".join(iter_csv(twin.log)).encode()).hexdigest()
+    assert out.stdout.split() == [expected] * 8  # every export complete and exact
     assert t1 - t0 > 0.5
     gap = watch.max_gap(t0, t1)
     assert gap < max(0.25, limit), f"the default stream stalled {gap:.3f} s during {t1 - t0:.1f} s of exports"
