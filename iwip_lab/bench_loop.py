@@ -8,7 +8,8 @@ with one WebSocket client reading its stream, and, one after the other:
 - **exports**: that session's log (``steps`` rows) is exported as CSV by 8 parallel clients;
 - **compare**: 3 ``POST /api/compare`` requests at once (beyond the server's cap: 429).
 
-For each phase it prints the wall time of the work, the largest gap between two batches of
+The requests come from another process, so that their clients do not take the watchers'
+GIL. For each phase it prints the wall time of the work, the largest gap between two batches of
 the ``default`` stream during it (30 Hz: 33 ms when nothing stalls), the ``default``
 session's re-syncs during it, and the gap on the busy session's own stream. Takes about a
 minute. Figures are single runs on a shared machine: read them as orders of magnitude.
@@ -78,7 +79,37 @@ class Watch:
         return inside[-1] - (earlier[-1] if earlier else inside[0])
 
 
-async def _watch(url: str, watch: Watch, stop: asyncio.Event) -> None:
+LOAD = """
+import json, sys, threading, urllib.error, urllib.request
+base, calls = sys.argv[1], json.loads(sys.argv[2])
+out = [None] * len(calls)
+def call(i, method, path, body):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(base + path, data=data, method=method, headers={"content-type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=600) as resp:
+            out[i] = resp.status
+            while resp.read(1 << 20):
+                pass
+    except urllib.error.HTTPError as exc:
+        out[i] = exc.code
+threads = [threading.Thread(target=call, args=(i, *c)) for i, c in enumerate(calls)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(json.dumps(out))
+"""
+
+
+def _load(base: str, calls: list[tuple[str, str, dict[str, Any] | None]]) -> list[int]:
+    """Make ``calls`` at once from another process (its GIL, not the watchers'); their statuses."""
+    out = subprocess.run(
+        [sys.executable, "-c", LOAD, base, json.dumps(calls)], capture_output=True, text=True, check=True
+    )
+    statuses: list[int] = json.loads(out.stdout)
+    return statuses
+
+
+async def _watch(url: str, watch: Watch, stop: asyncio.Event, parse: bool) -> None:
     async with connect(url, compression=None, max_size=None, ping_interval=None) as ws:
         while not stop.is_set():
             try:
@@ -86,6 +117,10 @@ async def _watch(url: str, watch: Watch, stop: asyncio.Event) -> None:
             except TimeoutError:
                 continue
             now = time.monotonic()
+            if not parse:  # a busy session's frames are large: only their arrival counts
+                if str(text).startswith('{"seq"'):
+                    watch.arrivals.append(now)
+                continue
             msg = json.loads(text)
             if msg.get("type") == "batch":
                 watch.arrivals.append(now)
@@ -96,8 +131,8 @@ async def _phases(base: str, ws: str, steps: int) -> list[dict[str, Any]]:
     stop = asyncio.Event()
     live, busy = Watch(), Watch()
     tasks = [
-        asyncio.create_task(_watch(f"{ws}/api/sessions/default/stream", live, stop)),
-        asyncio.create_task(_watch(f"{ws}/api/sessions/busy/stream", busy, stop)),
+        asyncio.create_task(_watch(f"{ws}/api/sessions/default/stream", live, stop, parse=True)),
+        asyncio.create_task(_watch(f"{ws}/api/sessions/busy/stream", busy, stop, parse=False)),
     ]
     await asyncio.sleep(2.0)
     out: list[dict[str, Any]] = []
@@ -115,10 +150,10 @@ async def _phases(base: str, ws: str, steps: int) -> list[dict[str, Any]]:
         await settle()
         await asyncio.sleep(1.0)
         t0 = time.monotonic()
-        answers = await asyncio.gather(*(asyncio.to_thread(_request, base, m, p, b) for m, p, b in calls))
+        statuses = await asyncio.to_thread(_load, base, list(calls))
         t1 = time.monotonic()
         await asyncio.sleep(0.6)
-        refused = sum(1 for a in answers if isinstance(a, dict) and a.get("status") in (409, 429))
+        refused = sum(1 for code in statuses if code in (409, 429))
         out.append(
             {
                 "phase": name,

@@ -8,6 +8,7 @@
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
+    iwip-lab bench --loop              the server's loop during long requests (~1 min)
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
@@ -174,7 +175,11 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """Speed benchmark of the simulation core, or of the lab server with ``--server``."""
+    """Speed benchmark of the simulation core, or of the lab server with ``--server`` / ``--loop``."""
+    if args.loop:
+        from . import bench_loop
+
+        return bench_loop.main()
     if args.server:
         from . import bench_server
 
@@ -247,6 +252,9 @@ def make_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bench", help="speed benchmark of the simulation core")
     bp.add_argument("--quick", action="store_true", help="fewer repetitions")
     bp.add_argument("--server", action="store_true", help="benchmark the lab server: WebSocket clients, pacing, CPU")
+    bp.add_argument(
+        "--loop", action="store_true", help="the server's loop during long requests: steps, exports, compares"
+    )
     bp.add_argument("--duration", type=float, default=60.0, help="--server: measured seconds (default 60)")
     bp.add_argument(
         "--clients", type=int, default=20, help="--server: WebSocket clients that read every frame (default 20)"
