@@ -6,7 +6,7 @@ import time
 from typing import Protocol
 
 FIRST_CHUNK = 256  # steps of the first chunk, before the cost per step is known
-YIELD = 0.002  # s the lock stays free between chunks (other requests, the loop's tick)
+YIELD = 0.001  # s the lock stays free between chunks (other requests, the loop's tick)
 
 
 class Steppable(Protocol):

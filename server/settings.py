@@ -43,7 +43,7 @@ class Settings(BaseSettings):
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )
     step_chunk_time: float = Field(
-        default=0.05,
+        default=0.025,
         gt=0,
         le=1.0,
         description="wall-clock seconds a step request holds a session's lock at a time (stepping and sending)",
