@@ -9,6 +9,7 @@ from starlette.requests import HTTPConnection
 
 from .jobs import JobPool
 from .manager import SessionManager
+from .privacy import SCOPE_KEY, Access
 from .session import Session
 from .settings import Settings
 
@@ -31,14 +32,27 @@ def get_jobs(conn: HTTPConnection) -> JobPool:
     return jobs
 
 
+def get_access(conn: HTTPConnection) -> Access:
+    """Who may reach which session (``server/privacy.py``)."""
+    access: Access = conn.app.state.access
+    return access
+
+
+def get_owner(conn: HTTPConnection) -> str:
+    """The browser identity of the request (its ``iwip_owner`` cookie; "" outside the middleware)."""
+    return str(conn.scope.get(SCOPE_KEY, ""))
+
+
 ManagerDep = Annotated[SessionManager, Depends(get_manager)]
 JobsDep = Annotated[JobPool, Depends(get_jobs)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+AccessDep = Annotated[Access, Depends(get_access)]
+OwnerDep = Annotated[str, Depends(get_owner)]
 
 
-def get_session(session_id: str, manager: ManagerDep) -> Session:
-    """The session named in the path (404 if unknown); counts as activity."""
-    session = manager.get(session_id)
+def get_session(session_id: str, access: AccessDep, owner: OwnerDep) -> Session:
+    """The session named in the path (404 if unknown or another browser's private one); counts as activity."""
+    session = access.get(session_id, owner)
     session.touch()
     return session
 

@@ -7,8 +7,10 @@ decimated for the response only (min/max preserving, at most ``MAX_POINTS`` poin
 series; the metrics are computed from the full-rate log). The runs are headless (about
 10^4 x real time) and happen in the server's bounded process pool (``server/jobs.py``:
 429 with ``Retry-After`` beyond its cap, 409 for a second compare of the same session), so
-the event loop and the live sessions never stall. Results are kept in memory (the newest ``KEEP`` of them) under an
-id, so a session's 3D view can show them as ghost pendulums (``server/ghosts.py``).
+the event loop and the live sessions never stall. Results are kept in memory (the newest
+``KEEP`` of them) under a random 128-bit id, so a session's 3D view can show them as ghost
+pendulums (``server/ghosts.py``); a result is reachable only through its own session (or,
+without one, the browser that asked for it), see ``server/privacy.py``.
 
 Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
 """
@@ -16,7 +18,6 @@ Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
 from __future__ import annotations
 
 import asyncio
-import itertools
 import threading
 from collections import OrderedDict
 from typing import Annotated, Any
@@ -29,8 +30,9 @@ from sim_core.presets import PresetError, load_preset
 
 from .. import ghosts
 from ..compare_runs import MAX_POINTS, TRACE, decimate, run_all, run_one
-from ..deps import JobsDep, ManagerDep, SessionDep
+from ..deps import AccessDep, JobsDep, OwnerDep, SessionDep
 from ..errors import SessionError
+from ..privacy import new_secret
 from ..validation import _preset_name, config_error, parse_params, validation_error
 
 router = APIRouter(prefix="/api", tags=["compare"])
@@ -42,7 +44,7 @@ __all__ = ["MAX_POINTS", "TRACE", "decimate", "router", "run_one"]
 
 _lock = threading.Lock()
 _results: OrderedDict[str, dict[str, Any]] = OrderedDict()
-_ids = itertools.count(1)
+_scopes: dict[str, str] = {}  # result id -> "session:<id>" or "browser:<owner>"
 
 
 class PushSpec(BaseModel):
@@ -121,13 +123,13 @@ def _scenario(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
 
 
 @router.post("/compare")
-async def compare(req: CompareRequest, manager: ManagerDep, jobs: JobsDep) -> dict[str, Any]:
+async def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep, jobs: JobsDep) -> dict[str, Any]:
     """Run each controller on the same scenario and push; metrics and decimated traces.
 
     The checks run in a thread, the runs in the server's process pool (429 with
     ``Retry-After`` when it is full, 409 while this session has a compare running).
     """
-    preset, cfg = await asyncio.to_thread(_scenario, req, manager)
+    preset, cfg = await asyncio.to_thread(_scenario, req, access.scoped(owner))
     slot = jobs.acquire("compare", req.session)
     answer = await jobs.run(slot, run_all, preset, cfg, list(req.controllers), req.duration)
     if "error" in answer:
@@ -135,7 +137,8 @@ async def compare(req: CompareRequest, manager: ManagerDep, jobs: JobsDep) -> di
         raise config_error(ConfigError(key, message), ("body", "params"))
     runs = answer["runs"]
     with _lock:
-        rid = f"c{next(_ids)}"
+        rid = new_secret()
+        _scopes[rid] = f"session:{req.session}" if req.session is not None else f"browser:{owner}"
         result = {
             "id": rid,
             "preset": preset,
@@ -146,15 +149,18 @@ async def compare(req: CompareRequest, manager: ManagerDep, jobs: JobsDep) -> di
         }
         _results[rid] = result
         while len(_results) > KEEP:
-            _results.popitem(last=False)
+            gone, _ = _results.popitem(last=False)
+            _scopes.pop(gone, None)
     return result
 
 
-def get_result(rid: str) -> dict[str, Any]:
-    """A kept compare result by id (409-style SessionError with 404 if gone)."""
+def get_result(rid: str, session_id: str, owner: str) -> dict[str, Any]:
+    """A kept compare result of session ``session_id`` (or asked for without a session by the
+    browser ``owner``); SessionError with 404 if gone or another's (the same answer)."""
     with _lock:
         result = _results.get(rid)
-    if result is None:
+        scope = _scopes.get(rid)
+    if result is None or scope not in (f"session:{session_id}", f"browser:{owner}"):
         err = SessionError(f"unknown compare result {rid!r} (only the newest {KEEP} are kept)")
         err.status_code = 404
         raise err
@@ -165,14 +171,15 @@ class GhostsRequest(BaseModel):
     """``POST /api/sessions/{id}/ghosts``: show a compare result's runs as ghost pendulums."""
 
     model_config = ConfigDict(extra="forbid")
-    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer")
+    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer (of this session)")
 
 
 @router.post("/sessions/{session_id}/ghosts")
-def set_ghosts(req: GhostsRequest, session: SessionDep) -> dict[str, Any]:
+def set_ghosts(req: GhostsRequest, session: SessionDep, owner: OwnerDep) -> dict[str, Any]:
     """Every 3D view of the session draws the result's runs faintly beside the live pendulum,
-    looping over the compare's duration from now (404 if the result is not kept)."""
-    ghosts.set_ghosts(session.id, get_result(req.result))
+    looping over the compare's duration from now (404 if the result is not kept, or is
+    another session's)."""
+    ghosts.set_ghosts(session.id, get_result(req.result, session.id, owner))
     return ghosts.status(session.id)
 
 
