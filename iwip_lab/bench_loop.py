@@ -25,7 +25,6 @@ import socket
 import subprocess
 import sys
 import time
-import urllib.error
 import urllib.request
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,17 +39,15 @@ def _free_port() -> int:
         return port
 
 
-def _request(base: str, method: str, path: str, body: dict[str, Any] | None = None, timeout: float = 600) -> Any:
+def _request(base: str, method: str, path: str, body: dict[str, Any] | None = None, cookie: str = "") -> str:
+    """Make one request; returns the browser identity cookie the server set ("" if none)."""
     data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(base + path, data=data, method=method, headers={"content-type": "application/json"})
-    try:
-        with urllib.request.urlopen(req, timeout=timeout) as resp:
-            raw = resp.read()
-    except urllib.error.HTTPError as exc:
-        return {"status": exc.code, "retry_after": exc.headers.get("Retry-After")}
-    if resp.headers.get("content-type", "").startswith("application/json"):
-        return json.loads(raw or b"null")
-    return {"bytes": len(raw)}
+    headers = {"content-type": "application/json", **({"cookie": cookie} if cookie else {})}
+    req = urllib.request.Request(base + path, data=data, method=method, headers=headers)
+    with urllib.request.urlopen(req, timeout=10) as resp:
+        resp.read()
+        set_cookie = resp.headers.get("set-cookie", "")
+    return set_cookie.split(";", 1)[0]
 
 
 @dataclass
@@ -81,11 +78,12 @@ class Watch:
 
 LOAD = """
 import json, sys, threading, urllib.error, urllib.request
-base, calls = sys.argv[1], json.loads(sys.argv[2])
+base, calls, cookie = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 out = [None] * len(calls)
 def call(i, method, path, body):
     data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(base + path, data=data, method=method, headers={"content-type": "application/json"})
+    headers = {"content-type": "application/json", "cookie": cookie}
+    req = urllib.request.Request(base + path, data=data, method=method, headers=headers)
     try:
         with urllib.request.urlopen(req, timeout=600) as resp:
             out[i] = resp.status
@@ -100,17 +98,18 @@ print(json.dumps(out))
 """
 
 
-def _load(base: str, calls: list[tuple[str, str, dict[str, Any] | None]]) -> list[int]:
+def _load(base: str, calls: list[tuple[str, str, dict[str, Any] | None]], cookie: str) -> list[int]:
     """Make ``calls`` at once from another process (its GIL, not the watchers'); their statuses."""
     out = subprocess.run(
-        [sys.executable, "-c", LOAD, base, json.dumps(calls)], capture_output=True, text=True, check=True
+        [sys.executable, "-c", LOAD, base, json.dumps(calls), cookie], capture_output=True, text=True, check=True
     )
     statuses: list[int] = json.loads(out.stdout)
     return statuses
 
 
-async def _watch(url: str, watch: Watch, stop: asyncio.Event, parse: bool) -> None:
-    async with connect(url, compression=None, max_size=None, ping_interval=None) as ws:
+async def _watch(url: str, watch: Watch, stop: asyncio.Event, parse: bool, cookie: str) -> None:
+    headers = {"cookie": cookie} if cookie else None
+    async with connect(url, compression=None, max_size=None, ping_interval=None, additional_headers=headers) as ws:
         while not stop.is_set():
             try:
                 text = await asyncio.wait_for(ws.recv(), timeout=0.5)
@@ -127,12 +126,12 @@ async def _watch(url: str, watch: Watch, stop: asyncio.Event, parse: bool) -> No
                 watch.resyncs.append((now, int(msg["status"]["resyncs"])))
 
 
-async def _phases(base: str, ws: str, steps: int) -> list[dict[str, Any]]:
+async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str, Any]]:
     stop = asyncio.Event()
     live, busy = Watch(), Watch()
     tasks = [
-        asyncio.create_task(_watch(f"{ws}/api/sessions/default/stream", live, stop, parse=True)),
-        asyncio.create_task(_watch(f"{ws}/api/sessions/busy/stream", busy, stop, parse=False)),
+        asyncio.create_task(_watch(f"{ws}/api/sessions/default/stream", live, stop, True, cookie)),
+        asyncio.create_task(_watch(f"{ws}/api/sessions/busy/stream", busy, stop, False, cookie)),
     ]
     await asyncio.sleep(2.0)
     out: list[dict[str, Any]] = []
@@ -150,7 +149,7 @@ async def _phases(base: str, ws: str, steps: int) -> list[dict[str, Any]]:
         await settle()
         await asyncio.sleep(1.0)
         t0 = time.monotonic()
-        statuses = await asyncio.to_thread(_load, base, list(calls))
+        statuses = await asyncio.to_thread(_load, base, list(calls), cookie)
         t1 = time.monotonic()
         await asyncio.sleep(0.6)
         refused = sum(1 for code in statuses if code in (409, 429))
@@ -187,15 +186,15 @@ def run(steps: int = 1_000_000) -> list[dict[str, Any]]:
         deadline = time.monotonic() + 60
         while True:
             try:
-                _request(base, "GET", "/api/health", timeout=5)
+                _request(base, "GET", "/api/health")
                 break
             except OSError:
                 if proc.poll() is not None or time.monotonic() > deadline:
                     err = proc.stderr.read().decode() if proc.stderr else ""
                     raise RuntimeError(f"the server did not start: {err}") from None
                 time.sleep(0.2)
-        _request(base, "POST", "/api/sessions", {"id": "busy"})
-        return asyncio.run(_phases(base, ws, steps))
+        cookie = _request(base, "POST", "/api/sessions", {"id": "busy"})  # private to this identity
+        return asyncio.run(_phases(base, ws, steps, cookie))
     finally:
         proc.terminate()
         try:

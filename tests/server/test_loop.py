@@ -22,10 +22,12 @@ from .helpers import LiveServer, headless, same, wait_for
 
 EIGHT_EXPORTS = """
 import hashlib, sys, threading, httpx
-url = sys.argv[1]
+url, cookie = sys.argv[1], sys.argv[2]
 digests = [""] * 8
 def get(i):
-    digests[i] = hashlib.sha256(httpx.get(url, timeout=150).content).hexdigest()
+    r = httpx.get(url, headers={"cookie": cookie}, timeout=150)
+    r.raise_for_status()
+    digests[i] = hashlib.sha256(r.content).hexdigest()
 threads = [threading.Thread(target=get, args=(i,)) for i in range(8)]
 for t in threads: t.start()
 for t in threads: t.join()
@@ -169,6 +171,7 @@ def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable
     with httpx.Client(base_url=srv.http, timeout=150) as http:
         http.post("/api/sessions", json={"id": "big"}).raise_for_status()
         http.post("/api/sessions/big/control", json={"action": "step", "steps": n}).raise_for_status()
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())  # the private session's browser
         watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
         try:
             assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
@@ -178,7 +181,7 @@ def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable
             # the 8 downloads run in another process, so that they do not take this one's GIL
             # from the stream watcher (its arrival times would then measure the test itself)
             out = subprocess.run(
-                [sys.executable, "-c", EIGHT_EXPORTS, f"{srv.http}/api/sessions/big/export.csv"],
+                [sys.executable, "-c", EIGHT_EXPORTS, f"{srv.http}/api/sessions/big/export.csv", cookie],
                 capture_output=True,
                 text=True,
                 timeout=150,
