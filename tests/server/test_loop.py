@@ -233,3 +233,15 @@ def test_a_compare_beyond_the_cap_gets_429_with_retry_after_and_a_second_of_a_se
     assert jobs.active() == []
     ok = httpx.post(f"{srv.http}/api/compare", json={**other, "duration": 1.0}, timeout=60)
     assert ok.status_code == 200  # slots are given back
+
+
+@pytest.mark.timeout(120)
+def test_the_tuner_and_compares_share_the_cap(make_client: Callable[..., Any]) -> None:
+    client = make_client(max_jobs=1)
+    r = client.post("/api/sessions/default/tune", json={"budget": "quick"})
+    assert r.status_code == 202, r.text
+    busy = client.post("/api/compare", json={"preset": "sim-s1-case1", "controllers": ["smc"], "duration": 1.0})
+    assert busy.status_code == 429 and int(busy.headers["Retry-After"]) >= 1
+    assert wait_for(lambda: client.get("/api/sessions/default/tune").json()["state"] != "running", timeout=100)
+    ok = client.post("/api/compare", json={"preset": "sim-s1-case1", "controllers": ["smc"], "duration": 1.0})
+    assert ok.status_code == 200  # the tuner gave its slot back when it ended
