@@ -9,10 +9,11 @@ with one WebSocket client reading its stream, and, one after the other:
 - **compare**: 3 ``POST /api/compare`` requests at once (beyond the server's cap: 429).
 
 The requests come from another process, so that their clients do not take the watchers'
-GIL. For each phase it prints the wall time of the work, the largest gap between two batches of
-the ``default`` stream during it (30 Hz: 33 ms when nothing stalls), the ``default``
-session's re-syncs during it, and the gap on the busy session's own stream. Takes about a
-minute. Figures are single runs on a shared machine: read them as orders of magnitude.
+GIL. For each phase it prints the wall time of the work, the largest gap between two
+batches of the ``default`` stream during it (30 Hz: 33 ms when nothing stalls), the
+``default`` session's re-syncs during it, the gap on the busy session's own stream and the
+requests refused (409/429). Takes a few minutes (the exports are 8 x 10^6 rows). Figures
+are single runs on a shared machine: read them as orders of magnitude.
 """
 
 from __future__ import annotations

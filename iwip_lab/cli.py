@@ -8,7 +8,7 @@
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
-    iwip-lab bench --loop              the server's loop during long requests (~1 min)
+    iwip-lab bench --loop              the server's loop during long requests (~4 min)
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
