@@ -4,17 +4,23 @@
                       [--variant N] [--out run.csv] [--json] [--print-config]
                       [--config run-config.json] [--replay run.json]
     iwip-lab presets [--json]          list the presets
+    iwip-lab readings [--json]         list the readings of the paper (--reading NAME on simulate,
+                                       sweep, tune, reproduce; reproduce --readings all|a,b: the matrix)
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
                                        the lab server under WebSocket load (about 70 s)
+    iwip-lab bench --fuzz [--requests N] [--time-limit S]
+                                       schemathesis against the served lab: answers by status, none >= 500
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
     iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
+    iwip-lab readme-claims --claims DIR/claims.json [--write] [--readme README.md]
+                                       the README's claims table from a reproduce report
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -26,19 +32,22 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
-from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay
+from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.actuator import command_unit
 from sim_core.config import to_json
 from sim_core.logio import column_units, write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
+from sim_core.readings import reading_overrides
+from sim_core.simulation import replay_steps
 
+from . import cli_checks as checks
+from .cli_checks import CliError, OneLineParser
+from .readings_cli import add_reading_argument, checked_reading, cmd_readings
 
-class CliError(Exception):
-    """A user error: printed as ``error: ...`` with exit status 2."""
+__all__ = ["CliError", "build_simulation", "main", "make_parser"]
 
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -57,19 +66,22 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     """The run the ``simulate`` arguments describe (preset, variant, overrides)."""
     layers: list[dict[str, Any]] = []
     preset_name = args.preset
+    reading: str | None = None
+    if args.config and args.reading is not None:
+        raise CliError("--reading: not with --config (its configuration already holds a reading's overrides)")
     if args.config:
-        try:
-            doc = json.loads(Path(args.config).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--config {args.config}: {exc}") from None
+        doc = checks.read_json(args.config, "--config")
         if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
             raise CliError(f"--config {args.config}: expected an object with a 'config' object")
         layers.append(doc["config"])
         preset_name = doc.get("preset") or preset_name
+        reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
     else:
-        preset = load_preset(preset_name or DEFAULT_PRESET)
+        preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
+        reading = checked_reading(args.reading)
+        layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:
             if not 0 <= args.variant < len(preset.variants):
                 raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
@@ -83,31 +95,43 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     merged: dict[str, Any] = {}
     for layer in (*layers, extra):
         merged.update(layer)
-    return Simulation(merged, preset=preset_name)
+    return Simulation(merged, preset=preset_name, reading=reading)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run one simulation headless."""
+    for path, option in ((args.out, "--out"), (args.mat, "--mat")):
+        if path is not None:
+            checks.writable(path, option)
     if args.replay:
-        try:
-            doc = json.loads(Path(args.replay).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--replay {args.replay}: {exc}") from None
+        doc = checks.read_json(args.replay, "--replay")
+        if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
+            steps = replay_steps(doc)
+            dt = float(resolve(doc["config"])["sim.dt"])
+            checks.check_run(steps * dt, dt, key="steps")
         sim = replay(doc)
     else:
         sim = build_simulation(args)
         if args.print_config:
-            print(json.dumps({"preset": sim.preset, "config": to_json(sim.config)}, indent=2))
+            print(json.dumps({"preset": sim.preset, "reading": sim.reading, "config": to_json(sim.config)}, indent=2))
             return 0
+        checks.check_run(float(sim.config["sim.duration"]), sim.dt)
         sim.run()
     if args.out:
-        with open(args.out, "w", newline="") as fh:
+        with checks.writing(args.out, "--out"), open(args.out, "w", newline="") as fh:
             write_csv(sim.log, fh)
     if args.mat:
         from .matio import save_log
 
-        meta = {"preset": sim.preset, "controller": sim.config["controller.name"], "dt": sim.dt, "status": sim.status}
-        save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
+        meta = {
+            "preset": sim.preset,
+            "reading": sim.reading or "",
+            "controller": sim.config["controller.name"],
+            "dt": sim.dt,
+            "status": sim.status,
+        }
+        with checks.writing(args.mat, "--mat"):
+            save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
     cmd_unit = command_unit(sim.config)
     m_units = metrics_mod.units(cmd_unit)
@@ -118,6 +142,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             json.dumps(
                 {
                     "preset": sim.preset,
+                    "reading": sim.reading,
                     "controller": sim.config["controller.name"],
                     "status": status,
                     "message": message,
@@ -130,7 +155,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             )
         )
     else:
-        print(f"preset {sim.preset}, controller {sim.config['controller.name']}: {message}")
+        print(f"preset {sim.preset}, reading {sim.reading}, controller {sim.config['controller.name']}: {message}")
         for key, value in m.items():
             unit = f" {m_units[key]}" if m_units.get(key) else ""
             if value is None and key == "settling_time":
@@ -183,6 +208,16 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Speed benchmark of the simulation core, or of the lab server with ``--server`` / ``--loop``."""
+    checks.positive(args.duration, "--duration", maximum=86_400)
+    checks.positive(args.speed, "--speed", maximum=10)
+    checks.positive(args.clients, "--clients", maximum=10_000)
+    checks.positive(args.stalled, "--stalled", allow_zero=True, maximum=10_000)
+    if args.fuzz:
+        from . import fuzz
+
+        checks.positive(args.requests, "--requests", maximum=10_000_000)
+        checks.positive(args.time_limit, "--time-limit", maximum=86_400)
+        return fuzz.main(requests=args.requests, time_limit=args.time_limit)
     if args.loop:
         from . import bench_loop
 
@@ -200,6 +235,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the ASTW by the paper's 8-step algorithm."""
     from . import tune
 
+    checks.writable(args.out, "--out")
+    if args.report is not None:
+        checks.writable(args.report, "--report")
+    load_preset(args.preset)  # an unknown preset: one line, before any work
     return tune.main(args)
 
 
@@ -207,6 +246,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper: scenarios, figures, Table 1, claims."""
     from . import reproduce
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return reproduce.main(args)
 
 
@@ -214,23 +255,46 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Grid or Monte Carlo study over configuration keys."""
     from . import sweep
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return sweep.main(args)
+
+
+def cmd_readme_claims(args: argparse.Namespace) -> int:
+    """The README's claims table from a report's claims.json."""
+    from . import readme_claims
+
+    try:
+        return readme_claims.main(args)
+    except readme_claims.ClaimsFileError as exc:
+        raise CliError(str(exc)) from None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
+    if not 0 <= args.port <= 65535:
+        raise CliError(f"--port {args.port}: expected 0-65535")
+    if not args.host.strip():
+        raise CliError("--host: empty")
     try:
+        from pydantic import ValidationError
+
         from server.main import serve
+        from server.settings import Settings
     except ImportError as exc:  # the server extra is not installed
         raise CliError(f"the server is not available: {exc}") from None
+    try:
+        Settings()
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
+        raise CliError(f"{where}: {err['msg']}") from None
     return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
 
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``iwip-lab``."""
-    ap = argparse.ArgumentParser(
-        prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum"
-    )
+    ap = OneLineParser(prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum")
     sub = ap.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("simulate", help="run one simulation headless")
@@ -239,6 +303,7 @@ def make_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=float, help="simulated seconds (sim.duration)")
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     sp.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
+    add_reading_argument(sp)
     sp.add_argument("--out", help="write the log as CSV to this file")
     sp.add_argument("--mat", help="write the log as a MATLAB .mat file (same column names as the CSV)")
     sp.add_argument("--json", action="store_true", help="print status and metrics as JSON")
@@ -251,6 +316,7 @@ def make_parser() -> argparse.ArgumentParser:
         ("presets", cmd_presets, "list the presets"),
         ("controllers", cmd_controllers, "list controllers and schemas"),
         ("params", cmd_params, "list every configuration key"),
+        ("readings", cmd_readings, "list the readings of the paper (named sets of overrides)"),
     ):
         p = sub.add_parser(name, help=text)
         p.add_argument("--json", action="store_true")
@@ -268,6 +334,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
+    bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
+    bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
+    bp.add_argument(
+        "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
+    )
     bp.set_defaults(func=cmd_bench)
 
     from . import tune
@@ -278,6 +349,13 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", required=True, help="output folder")
     rp.add_argument("--quick", action="store_true", help="fewer and shorter runs")
     rp.add_argument("--workers", type=int, default=None, help="worker processes (default: all local cores)")
+    add_reading_argument(rp)
+    rp.add_argument(
+        "--readings",
+        default=None,
+        metavar="all|A,B",
+        help="evaluate every claim under each of these readings: the claim x reading matrix",
+    )
     rp.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="grid or Monte Carlo study over configuration keys")
@@ -290,11 +368,16 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--seed", type=int, default=1, help="seed of the Monte Carlo draws")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed override for every run (repeatable)")
+    add_reading_argument(sw)
     sw.add_argument("--out", required=True, help="output folder")
     sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     sw.add_argument("--no-plots", action="store_true", help="skip the summary plots")
     sw.set_defaults(func=cmd_sweep)
+
+    from . import readme_claims
+
+    readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
@@ -317,6 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the arguments name could not be read or written
+        return checks.report(f"{exc.filename or ''}: {exc.strerror or exc}")
 
 
 if __name__ == "__main__":

@@ -31,18 +31,25 @@ from pydantic_core import PydanticCustomError
 
 from sim_core import CONTROLLERS, REGISTRY, ConfigError, ParamSpec
 from sim_core.presets import list_presets
+from sim_core.readings import reading_names
 from sim_core.schema import coerce
 
 from .pacing import MAX_SPEED, MIN_SPEED
 
 SESSION_ID = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
 MAX_STEPS_PER_REQUEST = 1_000_000
+DETAILED_ERRORS = 1_000  # >= the most errors an answer lists (Settings.max_errors <= 1000)
 _INF_WORDS = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -math.inf, "-infinity": -math.inf}
 
 
 def api_coerce(spec: ParamSpec, value: Any) -> Any:
-    """Validate a JSON value for ``spec``: like :func:`coerce`, but a string is accepted only
-    for a choice, or as ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    """Validate a JSON value for ``spec``: like :func:`coerce`, but booleans are strict (0/1
+    refused), numbers finite, and a string is accepted only for a choice, or as
+    ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    if spec.kind == "bool" and not isinstance(value, bool | str | None):
+        raise ConfigError(spec.key, f"expected a JSON boolean (true or false), got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(spec.key, 'expected a finite JSON number (write "inf" or "-inf" as a string)')
     if isinstance(value, str) and spec.kind != "choice":
         word = value.strip().lower()
         if spec.kind == "float" and word in _INF_WORDS:
@@ -126,8 +133,11 @@ def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_key
 def validation_error(
     errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",), config_keys: bool = False
 ) -> RequestValidationError:
-    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``."""
-    return RequestValidationError([_clean_error(e, prefix, config_keys) for e in errors])
+    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``
+    (only the first ``DETAILED_ERRORS`` get a "did you mean" hint: answers list fewer anyway)."""
+    return RequestValidationError(
+        [_clean_error(e, prefix, config_keys and i < DETAILED_ERRORS) for i, e in enumerate(errors)]
+    )
 
 
 def config_error(exc: ConfigError, prefix: Sequence[str | int] = ("body",)) -> RequestValidationError:
@@ -159,6 +169,12 @@ def _preset_name(value: str | None) -> str | None:
     return value
 
 
+def _reading_name(value: str | None) -> str | None:
+    if value is not None and value not in reading_names():
+        raise ValueError(f"unknown reading {value!r} (GET /api/readings lists them)")
+    return value
+
+
 def _controller_name(value: str | None) -> str | None:
     if value is not None and value not in CONTROLLERS:
         raise ValueError(f"unknown controller {value!r}; expected one of {list(CONTROLLERS)}")
@@ -167,6 +183,8 @@ def _controller_name(value: str | None) -> str | None:
 
 PresetName = Annotated[str | None, AfterValidator(_preset_name)]
 """A preset's name, or None; an unknown one is a validation error naming the field."""
+ReadingName = Annotated[str | None, AfterValidator(_reading_name)]
+"""A reading's name, or None; an unknown one is a validation error naming the field."""
 ControllerName = Annotated[str | None, AfterValidator(_controller_name)]
 """A controller's name, or None; an unknown one is a validation error naming the field."""
 
@@ -184,6 +202,9 @@ class ControlRequest(BaseModel):
     action: Literal["start", "pause", "reset", "step"]
     speed: Speed | None = None
     preset: PresetName = Field(default=None, description="load this preset (restarts the log)")
+    reading: ReadingName = Field(
+        default=None, description="reload the preset under this reading (restarts the log; default: keep the session's)"
+    )
     controller: ControllerName = Field(default=None, description="switch to this controller (restarts the log)")
     steps: int | None = Field(
         None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
@@ -222,6 +243,9 @@ class CreateSessionRequest(BaseModel):
 
     id: str | None = Field(default=None, description="session id (letters, digits, '-', '_'; generated if absent)")
     preset: PresetName = Field(default=None, description="preset name (default: the server's default preset)")
+    reading: ReadingName = Field(
+        default=None, description="reading of the paper (GET /api/readings; default: the default reading)"
+    )
     controller: ControllerName = Field(default=None, description="controller name (overrides the preset's)")
     params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
     start: bool = Field(default=False, description="start running at once")

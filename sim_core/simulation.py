@@ -47,14 +47,19 @@ class Simulation:
     """One run of the IWIP under one configuration.
 
     ``config`` are overrides on the registry's defaults (a preset's values, CLI ``--set``
-    values...). Keys marked not live (``sim.dt``, ``init.*``, ``sim.seed``, gains' initial
+    values...); ``preset`` and ``reading`` only name where they came from (a reading's
+    overrides are already in ``config``). Keys marked not live (``sim.dt``, ``init.*``, ``sim.seed``, gains' initial
     values) take effect at the next :meth:`reset`.
     """
 
-    def __init__(self, config: Mapping[str, Any] | None = None, preset: str | None = None) -> None:
+    def __init__(
+        self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
+    ) -> None:
         self.preset = preset
+        self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
         self.pending: dict[str, Any] = {}
+        self.max_rows: int | None = None  # cap on the log's allocated rows (see sim_core.budget)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -65,12 +70,11 @@ class Simulation:
         before it, so a reset does not repeat it (a push scheduled with :meth:`set` stays).
         """
         restore = getattr(self, "_before_push", {})
-        if self.pending or restore:
-            self.config = resolve(self.config, restore, self.pending)
-            self.pending = {}
+        cfg = resolve(self.config, restore, self.pending) if self.pending or restore else self.config
+        self._p = pack(cfg)  # raises ConfigError (nothing changed) for an unsimulatable configuration
+        self.config = cfg
+        self.pending = {}
         self._before_push: dict[str, Any] = {}
-        cfg = self.config
-        self._p = pack(cfg)
         self.x = np.array([cfg["init.theta1"], cfg["init.theta1_dot"], cfg["init.theta2"], cfg["init.theta2_dot"]])
         self.c = CONTROLLERS[cfg["controller.name"]].initial_state(cfg).astype(np.float64)
         self.s = np.zeros(Lo.N_S)
@@ -142,6 +146,8 @@ class Simulation:
         later = {k: v for k, v in clean.items() if not REGISTRY[k].live}
         candidate = resolve(self.config, live)
         p = pack(candidate)
+        if later:  # what the next reset will run must be simulatable too
+            pack(resolve(candidate, self.pending, later))
         old_ctrl = self.config["controller.name"]
         old_config = self.config
         self.config = candidate
@@ -176,6 +182,8 @@ class Simulation:
         need = self.k + n
         if need > self._log.shape[0]:
             cap = max(need, 2 * self._log.shape[0])
+            if self.max_rows is not None and need <= self.max_rows:
+                cap = min(cap, self.max_rows)  # growth stays within the owner's row budget
             grown = np.empty((cap, Lo.N_L))
             grown[: self.k] = self._log[: self.k]
             self._log = grown
@@ -209,6 +217,7 @@ class Simulation:
         return {
             "version": REPLAY_VERSION,
             "preset": self.preset,
+            "reading": self.reading,
             "config": to_json(self.reset_config),
             "events": [e.to_json() for e in self.events],
             "steps": self.k,
@@ -218,17 +227,36 @@ class Simulation:
 
 def replay(doc: Mapping[str, Any]) -> Simulation:
     """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original."""
+    if not isinstance(doc, Mapping):
+        raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
     if doc.get("version") != REPLAY_VERSION:
         raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
     if not isinstance(doc.get("config"), dict):
         raise ConfigError("config", "missing or not an object")
-    sim = Simulation(doc["config"], preset=doc.get("preset"))
+    reading = doc.get("reading")
+    sim = Simulation(doc["config"], preset=doc.get("preset"), reading=reading if isinstance(reading, str) else None)
+    steps = replay_steps(doc)
     events = []
-    for i, e in enumerate(doc.get("events", [])):
+    raw_events = doc.get("events", [])
+    if not isinstance(raw_events, list):
+        raise ConfigError("events", "expected a list of events")
+    for i, e in enumerate(raw_events):
         try:
-            events.append(Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"])))
-        except (KeyError, TypeError, ValueError) as exc:
+            ev = Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"]))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"events[{i}]", f"malformed event: {exc}") from None
-    steps = int(doc.get("steps", 0))
+        if ev.step < 0 or ev.kind not in ("set", "push"):
+            raise ConfigError(
+                f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
+            )
+        events.append(ev)
     sim.run(duration=steps * sim.dt, events=events)
     return sim
+
+
+def replay_steps(doc: Mapping[str, Any]) -> int:
+    """The control steps a replay document asks for (a whole number >= 0); raises ConfigError."""
+    steps = doc.get("steps", 0)
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ConfigError("steps", f"expected a whole number of control steps >= 0, got {steps!r}")
+    return steps

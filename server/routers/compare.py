@@ -26,11 +26,13 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim_core import CONTROLLERS, ConfigError, Simulation
+from sim_core.config import resolve
 from sim_core.presets import PresetError, load_preset
+from sim_core.readings import reading_overrides
 
-from .. import ghosts
+from .. import budget, ghosts
 from ..compare_runs import MAX_POINTS, TRACE, decimate, run_all, run_one
-from ..deps import AccessDep, JobsDep, OwnerDep, SessionDep
+from ..deps import AccessDep, JobsDep, OwnerDep, SessionDep, SettingsDep
 from ..errors import SessionError
 from ..privacy import new_secret
 from ..validation import _preset_name, config_error, parse_params, validation_error
@@ -84,7 +86,7 @@ class CompareRequest(BaseModel):
 
 
 def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, overrides) of the scenario: the session's configuration or the preset's."""
+    """(preset, overrides) of the scenario: the session's configuration or the preset's under the default reading."""
     if req.session is not None:
         session = manager.get(req.session)
         if req.preset is not None and req.preset != session.sim.preset:
@@ -98,13 +100,14 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
     if req.preset is None:
         raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
     try:
-        return req.preset, dict(load_preset(req.preset).overrides)
+        return req.preset, {**load_preset(req.preset).overrides, **reading_overrides(None, req.preset)}
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
 
 
-def _scenario(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, configuration) of every run, each controller's configuration checked (422)."""
+def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, dict[str, Any]]:
+    """(preset, configuration) of every run, each controller's configuration checked (422)
+    and the runs' budget (409 with the estimate)."""
     preset, cfg = _base_config(req, manager)
     if req.params:
         cfg.update(parse_params(req.params, ("body", "params")))
@@ -114,6 +117,11 @@ def _scenario(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
             cfg["push.force"] = req.push.force
         if req.push.duration is not None:
             cfg["push.duration"] = req.push.duration
+    try:
+        resolved = resolve(cfg)
+    except ConfigError as exc:
+        raise config_error(exc, ("body", "params")) from None
+    budget.check_run(settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
     for name in req.controllers:
         try:
             Simulation({**cfg, "controller.name": name}, preset=preset)
@@ -123,13 +131,15 @@ def _scenario(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
 
 
 @router.post("/compare")
-async def compare(req: CompareRequest, access: AccessDep, owner: OwnerDep, jobs: JobsDep) -> dict[str, Any]:
+async def compare(
+    req: CompareRequest, access: AccessDep, owner: OwnerDep, settings: SettingsDep, jobs: JobsDep
+) -> dict[str, Any]:
     """Run each controller on the same scenario and push; metrics and decimated traces.
 
     The checks run in a thread, the runs in the server's process pool (429 with
     ``Retry-After`` when it is full, 409 while this session has a compare running).
     """
-    preset, cfg = await asyncio.to_thread(_scenario, req, access.scoped(owner))
+    preset, cfg = await asyncio.to_thread(_scenario, req, access.scoped(owner), settings)
     slot = jobs.acquire("compare", req.session)
     answer = await jobs.run(slot, run_all, preset, cfg, list(req.controllers), req.duration)
     if "error" in answer:

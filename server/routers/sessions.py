@@ -9,6 +9,7 @@ from fastapi import APIRouter, Body, Response, status
 from sim_core import ConfigError, Simulation
 from sim_core.presets import PresetError
 
+from .. import budget
 from ..deps import AccessDep, ManagerDep, OwnerDep, SessionDep
 from ..manager import build_simulation
 from ..validation import (
@@ -46,7 +47,9 @@ def create_session(
     controller and overrides."""
     params = parse_params(req.params, ("body", "params")) if req.params is not None else None
     try:
-        session = manager.create(req.id, req.preset, req.controller, params, start=req.start, speed=req.speed)
+        session = manager.create(
+            req.id, req.preset, req.controller, params, start=req.start, speed=req.speed, reading=req.reading
+        )
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
     except ConfigError as exc:
@@ -69,7 +72,7 @@ def delete_session(session: SessionDep, manager: ManagerDep) -> Response:
 
 
 @router.patch("/{session_id}/params", openapi_extra=_PARAMS_BODY)
-def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
+def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Change configuration keys live (dotted keys, e.g. ``{"controller.astw.mu": 0.01}``).
 
     Applied from the next control step and recorded as an event; keys that only make sense
@@ -77,6 +80,7 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
     reset. Any bad key or value: 422 naming it, and nothing changes.
     """
     changes = parse_params(body)
+    budget.check_params(manager.settings, manager.sessions(), session, changes)
     try:
         return session.set_params(changes)
     except ConfigError as exc:
@@ -84,22 +88,28 @@ def patch_params(session: SessionDep, body: Any = Body(...)) -> dict[str, Any]: 
 
 
 @router.post("/{session_id}/control")
-def control(req: ControlRequest, session: SessionDep) -> dict[str, Any]:
+def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> dict[str, Any]:
     """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
-    preset or switch controller (both restart the log, clients get a ``reset`` message)."""
+    preset, a reading or switch controller (all restart the log, clients get a ``reset`` message)."""
     new_sim: Simulation | None = None
-    if req.preset is not None or req.controller is not None:
+    if req.preset is not None or req.reading is not None or req.controller is not None:
         try:
-            if req.preset is not None:
-                new_sim = build_simulation(req.preset, req.controller)
+            if req.preset is not None or req.reading is not None:
+                preset = req.preset or session.sim.preset or manager.settings.default_preset
+                new_sim = build_simulation(preset, req.controller, reading=req.reading or session.sim.reading)
             else:
                 with session.lock:
                     cfg = {**session.sim.config, **session.sim.pending, "controller.name": req.controller}
-                    new_sim = Simulation(cfg, preset=session.sim.preset)
+                    new_sim = Simulation(cfg, preset=session.sim.preset, reading=session.sim.reading)
         except PresetError as exc:
             raise config_error(ConfigError("preset", exc.message)) from None
         except ConfigError as exc:
             raise config_error(exc) from None
+    if new_sim is not None:
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the new configuration")
+    elif req.action == "step":
+        budget.check_steps(manager.settings, session, req.steps or 1)
     changes = req.model_dump(exclude_none=True)
     session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes)
     return session.info()
