@@ -251,3 +251,55 @@ def test_the_tuner_and_compares_share_the_cap(make_client: Callable[..., Any]) -
     assert wait_for(lambda: client.get("/api/sessions/default/tune").json()["state"] != "running", timeout=100)
     ok = client.post("/api/compare", json={"preset": "sim-s1-case1", "controllers": ["smc"], "duration": 1.0})
     assert ok.status_code == 200  # the tuner gave its slot back when it ended
+
+
+@pytest.mark.timeout(180)
+def test_the_loop_keeps_time_while_ten_clients_fetch_history(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    n = 60_000
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "past"}).raise_for_status()
+        http.post("/api/sessions/past/control", json={"action": "step", "steps": n}).raise_for_status()
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            resyncs0 = watch.statuses[-1]["resyncs"]
+            t0 = time.monotonic()
+            out = subprocess.run(  # another process: its clients must not take this one's GIL
+                [sys.executable, "-c", TEN_HISTORIES, f"{srv.ws}/api/sessions/past/stream?history=1", cookie, str(n)],
+                capture_output=True,
+                text=True,
+                timeout=150,
+                check=True,
+            )
+            t1 = time.monotonic()
+            time.sleep(0.3)
+        finally:
+            watch.close()
+    assert out.stdout.split() == [str(n)] * 10  # every client got every past row
+    gap = watch.max_gap(t0, t1)
+    resyncs = watch.statuses[-1]["resyncs"] - resyncs0
+    print(f"history: max gap {gap:.3f} s, {resyncs} re-syncs in {t1 - t0:.1f} s (idle limit {limit:.3f} s)")
+    # the server runs in this process: its encoding threads also delay this watcher's own
+    # timestamps, so the bound is looser than for the other loads (measured: 0.27-0.44 s)
+    assert gap < max(0.6, limit), f"the default stream stalled {gap:.3f} s during {t1 - t0:.1f} s of history"
+    assert resyncs <= 0.5 * (t1 - t0), f"{resyncs} re-syncs in {t1 - t0:.1f} s"
+
+
+TEN_HISTORIES = """
+import json, sys, threading
+from websockets.sync.client import connect
+url, cookie, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+got = [0] * 10
+def read(i):
+    with connect(url, max_size=None, compression=None, additional_headers={"cookie": cookie}) as ws:
+        while got[i] < n:
+            msg = json.loads(ws.recv(timeout=60))
+            got[i] += len(msg.get("rows", []))
+threads = [threading.Thread(target=read, args=(i,)) for i in range(10)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(" ".join(map(str, got)))
+"""
