@@ -83,9 +83,7 @@ class Settings(BaseSettings):
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"
     )
     history_rows: int = Field(default=120_000, ge=0, description="most rows sent to a client that asks ?history=1")
-    history_chunk: int = Field(
-        default=500, ge=1, description="rows per batch when sending history (one short GIL hold each)"
-    )
+    history_chunk: int = Field(default=2_000, ge=1, description="rows per batch when sending history")
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")
