@@ -30,6 +30,7 @@ from typing import Any
 
 from .config import resolve, validate
 from .schema import ConfigError
+from .userdata import data_dir
 
 PRESET_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,79}")
 """A preset's name: a file stem in the presets folder (no path separator, not starting with a dot)."""
@@ -42,6 +43,16 @@ def presets_dir() -> Path:
     if env:
         return Path(env)
     return Path(__file__).resolve().parent.parent / "presets"
+
+
+def user_presets_dir() -> Path:
+    """The folder of the user's own presets (the wizard's saves): ``<data dir>/presets``."""
+    return data_dir() / "presets"
+
+
+def _search_path(directory: Path | None) -> tuple[Path, ...]:
+    """Folders searched for a preset: ``directory`` alone, else the paper's then the user's."""
+    return (directory,) if directory is not None else (presets_dir(), user_presets_dir())
 
 
 @dataclass(frozen=True)
@@ -84,14 +95,14 @@ class PresetError(ConfigError):
 
 
 def _read(
-    name: str, directory: Path, seen: tuple[str, ...] = ()
+    name: str, folders: tuple[Path, ...], seen: tuple[str, ...] = ()
 ) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
     if name in seen:
         raise PresetError(f"preset {name}", f"circular extends: {' -> '.join((*seen, name))}")
     if not isinstance(name, str) or not PRESET_NAME.fullmatch(name):
         raise PresetError("preset", f"invalid preset name {name!r}: a file name in the presets folder, without a path")
-    path = directory / f"{name}.toml"
-    if not path.is_file():
+    path = next((f / f"{name}.toml" for f in folders if (f / f"{name}.toml").is_file()), None)
+    if path is None:
         raise PresetError("preset", f"unknown preset {name!r} (see `iwip-lab presets`)")
     try:
         data = tomllib.loads(path.read_text())
@@ -103,7 +114,7 @@ def _read(
     overrides: dict[str, Any] = {}
     sources: dict[str, str] = {}
     if "extends" in data:
-        overrides, sources, _ = _read(str(data["extends"]), directory, (*seen, name))
+        overrides, sources, _ = _read(str(data["extends"]), folders, (*seen, name))
     own = data.get("set", {})
     own_sources = data.get("source", {})
     for key, value in own.items():
@@ -121,9 +132,9 @@ def _read(
 
 
 def load_preset(name: str, directory: Path | None = None) -> Preset:
-    """Load and validate the preset ``name``; raises :class:`PresetError` naming the field."""
-    directory = directory or presets_dir()
-    overrides, sources, data = _read(name, directory)
+    """Load and validate the preset ``name`` (from ``directory``, else the paper's presets and
+    then the user's); raises :class:`PresetError` naming the field."""
+    overrides, sources, data = _read(name, _search_path(directory))
     variants = []
     for i, v in enumerate(data.get("variants", [])):
         where = f"preset {name}: variants[{i}]"
@@ -151,9 +162,15 @@ def load_preset(name: str, directory: Path | None = None) -> Preset:
 
 
 def list_presets(directory: Path | None = None) -> list[str]:
-    """Names of the listed presets (not the ``_`` bases), sorted."""
-    directory = directory or presets_dir()
-    return sorted(p.stem for p in directory.glob("*.toml") if not p.stem.startswith("_"))
+    """Names of the listed presets (not the ``_`` bases), sorted: ``directory``'s, else the
+    paper's and the user's (a user's preset never shadows a paper's)."""
+    names = {p.stem for f in _search_path(directory) for p in f.glob("*.toml") if not p.stem.startswith("_")}
+    return sorted(names)
+
+
+def is_builtin_preset(name: str) -> bool:
+    """Whether ``name`` is one of the presets shipped with the lab (or one of their bases)."""
+    return (presets_dir() / f"{name}.toml").is_file()
 
 
 DEFAULT_PRESET = "sim-s1-case1"

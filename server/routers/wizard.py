@@ -28,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 from sim_core import ConfigError
 from sim_core import tuning as T
 from sim_core.config import to_json
-from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
+from sim_core.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
 from sim_core.readings import reading_overrides
 
 from .. import budget
@@ -313,12 +313,13 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
 @router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)
 @serialised
 def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
-    """Write the walk's kept values as the preset ``name`` in the presets folder. A paper's
-    preset is never replaced; one this wizard saved only with ``overwrite``."""
+    """Write the walk's kept values as the preset ``name`` in the user's presets folder
+    (``IWIP_DATA_DIR/presets``, never the repository's). A paper's preset is never shadowed;
+    one this wizard saved is replaced only with ``overwrite``."""
     state = _walk(session)
-    path = presets_dir() / f"{req.name}.toml"
-    if path.exists():
-        ours = path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
+    path = user_presets_dir() / f"{req.name}.toml"
+    if is_builtin_preset(req.name) or path.exists():
+        ours = not is_builtin_preset(req.name) and path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
         if not ours:
             raise validation_error(
                 [
@@ -340,6 +341,7 @@ def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
                 ]
             )
     text = _preset_text(state, req.title, req.description)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)

@@ -4,7 +4,6 @@ and "tune for me" in the background while the live run goes on."""
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -24,11 +23,9 @@ A = "controller.astw."
 
 @pytest.fixture(autouse=True)
 def _presets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """A private copy of the presets folder, so that saving never touches the repository's."""
-    folder = tmp_path / "presets"
-    shutil.copytree(presets_dir(), folder)
-    monkeypatch.setenv("IWIP_PRESETS_DIR", str(folder))
-    return folder
+    """The user's data folder in ``tmp_path``: the wizard saves there (returned: its presets folder)."""
+    monkeypatch.setenv("IWIP_DATA_DIR", str(tmp_path / "data"))
+    return tmp_path / "data" / "presets"
 
 
 def session(client: TestClient, **body: Any) -> str:
@@ -170,9 +167,11 @@ def test_save_validates_the_name_and_writes_a_loadable_preset(client: TestClient
     r = client.post(url, json={"name": "exp1-astw"})
     assert r.status_code == 422 and "paper" in r.json()["detail"][0]["msg"]
     assert client.post(url, json={"nam": "x"}).status_code == 422
+    repo_presets = sorted(p.name for p in presets_dir().iterdir())
     r = client.post(url, json={"name": "my-tuned", "title": "Mine"})
     assert r.status_code == 201, r.text
     assert (_presets / "my-tuned.toml").exists()
+    assert sorted(p.name for p in presets_dir().iterdir()) == repo_presets  # nothing written into the repository
     p = load_preset("my-tuned")
     assert p.title == "Mine"
     assert p.overrides[A + "Theta"] == 0.3 and p.overrides[A + "km"] == 1.0
