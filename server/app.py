@@ -9,8 +9,9 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, privacy, web_mount
+from . import __version__, heavy, privacy, web_mount
 from .errors import SessionError
+from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
 from .routers import access, analysis, compare, export, meta, sessions, stream, wizard
@@ -20,9 +21,9 @@ from .stream import dumps
 from .validation import validation_error
 
 
-def _json(status: int, content: object) -> Response:
+def _json(status: int, content: object, headers: dict[str, str] | None = None) -> Response:
     """A JSON response whose non-finite floats are written as null."""
-    return Response(dumps(content), status_code=status, media_type="application/json")
+    return Response(dumps(content), status_code=status, media_type="application/json", headers=headers)
 
 
 def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
@@ -31,6 +32,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     if not settings.token and not is_loopback(settings.host):
         raise ValueError(f"host {settings.host!r} is beyond loopback: a token is required (--token or IWIP_TOKEN)")
     manager = manager or SessionManager(settings)
+    jobs = JobPool(settings.max_jobs, settings.job_workers)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -38,6 +40,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         try:
             yield
         finally:
+            jobs.shutdown()
+            heavy.shutdown()
             await manager.stop()
 
     app = FastAPI(
@@ -48,13 +52,14 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )
     app.state.settings = settings
     app.state.manager = manager
+    app.state.jobs = jobs
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # outermost: before anything reads a body
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, exc.body())
+        return _json(exc.status_code, exc.body(), getattr(exc, "headers", None))
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:

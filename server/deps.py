@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import Depends
 from starlette.requests import HTTPConnection
 
+from .jobs import JobPool
 from .manager import SessionManager
 from .privacy import SCOPE_KEY, Access
 from .session import Session
@@ -25,6 +26,12 @@ def get_manager(conn: HTTPConnection) -> SessionManager:
     return manager
 
 
+def get_jobs(conn: HTTPConnection) -> JobPool:
+    """The application's pool of headless jobs (compare, tuner)."""
+    jobs: JobPool = conn.app.state.jobs
+    return jobs
+
+
 def get_access(conn: HTTPConnection) -> Access:
     """Who may reach which session (``server/privacy.py``)."""
     access: Access = conn.app.state.access
@@ -37,6 +44,7 @@ def get_owner(conn: HTTPConnection) -> str:
 
 
 ManagerDep = Annotated[SessionManager, Depends(get_manager)]
+JobsDep = Annotated[JobPool, Depends(get_jobs)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 AccessDep = Annotated[Access, Depends(get_access)]
 OwnerDep = Annotated[str, Depends(get_owner)]

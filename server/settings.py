@@ -40,7 +40,13 @@ class Settings(BaseSettings):
     )
     step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
     resync_threshold: float = Field(
-        default=0.1, gt=0, description="simulation seconds behind the wall clock that trigger a re-sync"
+        default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
+    )
+    step_chunk_time: float = Field(
+        default=0.025,
+        gt=0,
+        le=1.0,
+        description="wall-clock seconds a step request holds a session's lock at a time (stepping and sending)",
     )
     max_run_time: float = Field(
         default=3600.0,
@@ -67,6 +73,11 @@ class Settings(BaseSettings):
         default=ByteSize(1_048_576), ge=1_024, description="largest HTTP request body, B (413 beyond)"
     )
     max_errors: int = Field(default=20, ge=1, le=1_000, description="most validation errors listed in one 422 answer")
+    max_jobs: int = Field(
+        default=2, ge=1, le=64, description="headless jobs (compares and tuner runs) at once; beyond: 429"
+    )
+    job_workers: int = Field(default=2, ge=1, le=64, description="worker processes of the compare pool")
+    shutdown_grace: int = Field(default=1, ge=1, le=30, description="s a stopping server waits for requests in flight")
 
     client_queue: int = Field(
         default=120, ge=1, le=100_000, description="batches a client may have waiting before the oldest are dropped"

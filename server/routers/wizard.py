@@ -28,11 +28,11 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 from sim_core import ConfigError
 from sim_core import tuning as T
 from sim_core.config import to_json
-from sim_core.presets import PresetError, list_presets, load_preset, presets_dir
+from sim_core.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
 from sim_core.readings import reading_overrides
 
 from .. import budget
-from ..deps import ManagerDep, SessionDep
+from ..deps import JobsDep, ManagerDep, SessionDep
 from ..errors import SessionError
 from ..session import Session
 from ..tune_worker import TuneJob
@@ -313,12 +313,13 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
 @router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)
 @serialised
 def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
-    """Write the walk's kept values as the preset ``name`` in the presets folder. A paper's
-    preset is never replaced; one this wizard saved only with ``overwrite``."""
+    """Write the walk's kept values as the preset ``name`` in the user's presets folder
+    (``IWIP_DATA_DIR/presets``, never the repository's). A paper's preset is never shadowed;
+    one this wizard saved is replaced only with ``overwrite``."""
     state = _walk(session)
-    path = presets_dir() / f"{req.name}.toml"
-    if path.exists():
-        ours = path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
+    path = user_presets_dir() / f"{req.name}.toml"
+    if is_builtin_preset(req.name) or path.exists():
+        ours = not is_builtin_preset(req.name) and path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
         if not ours:
             raise validation_error(
                 [
@@ -340,6 +341,7 @@ def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
                 ]
             )
     text = _preset_text(state, req.title, req.description)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
@@ -378,9 +380,10 @@ def export(
 
 # ------------------------------------------------------------------ the automatic tuner
 @router.post("/{session_id}/tune", status_code=status.HTTP_202_ACCEPTED)
-def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str, Any]:
+def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = None) -> dict[str, Any]:
     """Start the automatic 8-step tuner on the session's preset in a background process
-    (409 while one runs for this session); poll ``GET .../tune`` for progress and result."""
+    (409 while one runs for this session, 429 with ``Retry-After`` when the server runs its
+    maximum of headless jobs); poll ``GET .../tune`` for progress and result."""
     req = req or TuneRequest()
     preset = session.sim.preset
     if preset is None:
@@ -389,11 +392,23 @@ def start_tune(session: SessionDep, req: TuneRequest | None = None) -> dict[str,
         job = _jobs.get(_key(session))
         if job is not None and job.active:
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
+        slot = jobs.acquire("tune", session.id)
         by_reading = reading_overrides(session.sim.reading, preset) if session.sim.reading else {}
-        job = TuneJob(preset, req.seed, req.budget, req.compare, overrides=by_reading).start()
+        job = TuneJob(preset, req.seed, req.budget, req.compare, overrides=by_reading)
+        remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
+
+        def finished() -> None:
+            remove()
+            jobs.release(slot)
+
+        job.on_finish = finished
+        slot.on_stop = job.terminate
+        try:
+            job.start()
+        except BaseException:
+            finished()
+            raise
         _jobs[_key(session)] = job
-    remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
-    job.on_finish = remove
     return job.to_json()
 
 
