@@ -10,6 +10,7 @@
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
+    iwip-lab bench --loop              the server's loop during long requests (~4 min)
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab bench --fuzz [--requests N] [--time-limit S]
                                        schemathesis against the served lab: answers by status, none >= 500
@@ -21,6 +22,8 @@
     iwip-lab readme-claims --claims DIR/claims.json [--write] [--readme README.md]
                                        the README's claims table from a reproduce report
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+    iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
+                                       eigenvalues, zero dynamics, inertia margin, sampled poles
 
 Bad input exits with status 2 and a message naming the offending key.
 """
@@ -207,7 +210,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """Speed benchmark of the simulation core, or of the lab server with ``--server``."""
+    """Speed benchmark of the simulation core, or of the lab server with ``--server`` / ``--loop``."""
     checks.positive(args.duration, "--duration", maximum=86_400)
     checks.positive(args.speed, "--speed", maximum=10)
     checks.positive(args.clients, "--clients", maximum=10_000)
@@ -218,6 +221,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.loop:
+        from . import bench_loop
+
+        return bench_loop.main()
     if args.server:
         from . import bench_server
 
@@ -236,6 +243,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
         checks.writable(args.report, "--report")
     load_preset(args.preset)  # an unknown preset: one line, before any work
     return tune.main(args)
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Stability analysis about the upright."""
+    from . import analyze
+
+    return analyze.main(args, _parse_sets)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -321,6 +335,9 @@ def make_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bench", help="speed benchmark of the simulation core")
     bp.add_argument("--quick", action="store_true", help="fewer repetitions")
     bp.add_argument("--server", action="store_true", help="benchmark the lab server: WebSocket clients, pacing, CPU")
+    bp.add_argument(
+        "--loop", action="store_true", help="the server's loop during long requests: steps, exports, compares"
+    )
     bp.add_argument("--duration", type=float, default=60.0, help="--server: measured seconds (default 60)")
     bp.add_argument(
         "--clients", type=int, default=20, help="--server: WebSocket clients that read every frame (default 20)"
@@ -338,6 +355,9 @@ def make_parser() -> argparse.ArgumentParser:
     from . import tune
 
     tune.add_parser(sub).set_defaults(func=cmd_tune)
+    from . import analyze
+
+    analyze.add_parser(sub).set_defaults(func=cmd_analyze)
 
     rp = sub.add_parser("reproduce", help="the paper's scenarios, figures, Table 1 and claims, with a report")
     rp.add_argument("--out", required=True, help="output folder")

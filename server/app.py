@@ -9,11 +9,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, privacy, web_mount
+from . import __version__, heavy, privacy, web_mount
 from .errors import SessionError
+from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, compare, export, meta, sessions, stream, wizard
+from .routers import access, analysis, compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stalled import TransportHandle
@@ -21,9 +22,9 @@ from .stream import dumps
 from .validation import validation_error
 
 
-def _json(status: int, content: object) -> Response:
+def _json(status: int, content: object, headers: dict[str, str] | None = None) -> Response:
     """A JSON response whose non-finite floats are written as null."""
-    return Response(dumps(content), status_code=status, media_type="application/json")
+    return Response(dumps(content), status_code=status, media_type="application/json", headers=headers)
 
 
 def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
@@ -32,6 +33,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     if not settings.token and not is_loopback(settings.host):
         raise ValueError(f"host {settings.host!r} is beyond loopback: a token is required (--token or IWIP_TOKEN)")
     manager = manager or SessionManager(settings)
+    jobs = JobPool(settings.max_jobs, settings.job_workers)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -39,6 +41,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         try:
             yield
         finally:
+            jobs.shutdown()
+            heavy.shutdown()
             await manager.stop()
 
     app = FastAPI(
@@ -49,6 +53,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )
     app.state.settings = settings
     app.state.manager = manager
+    app.state.jobs = jobs
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(TransportHandle)  # WebSockets' own send (BodyLimit passes it through)
@@ -56,7 +61,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, exc.body())
+        return _json(exc.status_code, exc.body(), getattr(exc, "headers", None))
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:
@@ -68,6 +73,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(compare.router)
+    app.include_router(analysis.router)
     app.include_router(access.router)
     web_mount.mount_web(app, manager, settings)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]

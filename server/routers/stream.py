@@ -8,6 +8,7 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from ..deps import AccessDep, OwnerDep, SettingsDep
+from ..heavy import gated
 from ..session import History
 from ..stalled import abort_unread_later, drop, watch
 from ..stream import Batch, Close, Subscriber, dumps
@@ -40,7 +41,7 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
         return batch
 
     while True:
-        batch = await asyncio.to_thread(encode_next)
+        batch = await asyncio.to_thread(gated, encode_next)
         if batch is None:
             return
         await _send(websocket, sub, sub.render(batch))

@@ -1,0 +1,305 @@
+"""The loop never waits on a request: long steps, exports and compares run beside it, over real TCP."""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+from sim_core.logio import iter_csv
+
+from .helpers import LiveServer, headless, same, wait_for
+
+EIGHT_EXPORTS = """
+import hashlib, sys, threading, httpx
+url, cookie = sys.argv[1], sys.argv[2]
+digests = [""] * 8
+def get(i):
+    r = httpx.get(url, headers={"cookie": cookie}, timeout=150)
+    r.raise_for_status()
+    digests[i] = hashlib.sha256(r.content).hexdigest()
+threads = [threading.Thread(target=get, args=(i,)) for i in range(8)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(" ".join(digests))
+"""
+
+
+def allowed_gap(watch: StreamWatch, seconds: float = 4.0) -> float:
+    """The largest batch gap the test accepts: 200 ms, or three times what this machine shows
+    with the server idle (measured now, over ``seconds``) when other jobs load it more than
+    that. A loop waiting on the request would show a gap as long as the whole request."""
+    t0 = time.monotonic()
+    time.sleep(seconds)
+    return max(0.2, 3.0 * watch.max_gap(t0, time.monotonic()))
+
+
+class StreamWatch:
+    """A client of one session's stream in a thread: the wall time of every batch and its status."""
+
+    def __init__(self, url: str) -> None:
+        self.arrivals: list[float] = []
+        self.statuses: list[dict[str, Any]] = []
+        self._stop = threading.Event()
+        self._ws = connect(url, max_size=None, compression=None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = json.loads(self._ws.recv(timeout=0.5))
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if msg["type"] == "batch":
+                self.arrivals.append(time.monotonic())
+                self.statuses.append(msg["status"])
+
+    def max_gap(self, t0: float, t1: float) -> float:
+        """Largest interval between batches over [t0, t1] (the interval edges count), s."""
+        seq = [t0, *(t for t in self.arrivals if t0 < t < t1), t1]
+        return max(b - a for a, b in itertools.pairwise(seq))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._ws.close()
+
+
+@pytest.mark.timeout(180)
+def test_a_million_step_request_leaves_another_clients_stream_on_time(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "busy"}).raise_for_status()
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            attempts = []
+            for _ in range(2):  # a second try only if other jobs on the machine spoiled the first
+                resyncs0 = watch.statuses[-1]["resyncs"]
+                t0 = time.monotonic()
+                r = http.post("/api/sessions/busy/control", json={"action": "step", "steps": 1_000_000})
+                t1 = time.monotonic()
+                time.sleep(0.3)
+                assert r.status_code == 200, r.text
+                assert r.json()["step"] == 1_000_000
+                assert t1 - t0 > 0.5  # long enough to tell
+                attempts.append((watch.max_gap(t0, t1), watch.statuses[-1]["resyncs"] - resyncs0, t1 - t0))
+                if attempts[-1][0] < limit:
+                    break
+                http.post("/api/sessions/busy/control", json={"action": "reset"}).raise_for_status()
+        finally:
+            watch.close()
+    gap, resyncs, duration = min(attempts)
+    # a loop that waited on the request would show one gap as long as the whole request
+    assert gap < limit, f"the default stream stalled {gap:.3f} s during a {duration:.1f} s step request"
+    assert gap < 0.25 * duration
+    assert resyncs <= 0.5 * duration, f"{resyncs} re-syncs in {duration:.1f} s"  # 0 on a quiet machine
+
+
+@pytest.mark.timeout(120)
+def test_a_long_step_request_is_chunked_others_get_the_lock_and_the_rows_are_exact(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    srv = live_server()
+    n = 400_000
+    with httpx.Client(base_url=srv.http, timeout=100) as http:
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        answer: dict[str, Any] = {}
+
+        def step() -> None:
+            answer["r"] = http.post("/api/sessions/default/control", json={"action": "step", "steps": n})
+
+        worker = threading.Thread(target=step)
+        t0 = time.monotonic()
+        worker.start()
+        waits = []
+        while worker.is_alive():
+            a = time.monotonic()
+            info = httpx.get(f"{srv.http}/api/sessions/default", timeout=30)  # takes the session's lock
+            waits.append(time.monotonic() - a)
+            assert info.status_code == 200
+            time.sleep(0.05)
+        worker.join()
+        elapsed = time.monotonic() - t0
+        time.sleep(0.5)
+        watch.close()
+    assert answer["r"].status_code == 200 and answer["r"].json()["step"] == n
+    assert elapsed > 0.5 and len(waits) >= 3
+    assert max(waits) < 0.5 * elapsed  # not held for the whole request
+    # the session's own clients got the rows while the request ran, not all at its end
+    during = [t for t in watch.arrivals if t0 < t < t0 + elapsed]
+    assert len(during) >= 3
+    twin = headless()
+    twin.step(n)
+    assert same(srv.manager.get("default").sim.log, twin.log)  # chunking changes no number
+
+
+def test_a_later_control_request_ends_a_step_request_early(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server()
+    n = 1_000_000
+    with httpx.Client(base_url=srv.http, timeout=100) as http:
+        answer: dict[str, Any] = {}
+
+        def step() -> None:
+            answer["r"] = http.post("/api/sessions/default/control", json={"action": "step", "steps": n})
+
+        worker = threading.Thread(target=step)
+        worker.start()
+        session = srv.manager.get("default")
+        assert wait_for(lambda: session.sim.k > 10_000, timeout=20)
+        t0 = time.monotonic()
+        httpx.post(f"{srv.http}/api/sessions/default/control", json={"action": "pause"}, timeout=30)
+        worker.join(timeout=20)
+        stopped_after = time.monotonic() - t0
+    assert not worker.is_alive() and stopped_after < 2.0
+    k = answer["r"].json()["step"]
+    assert 10_000 <= k < n
+
+
+@pytest.mark.timeout(180)
+def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    n = 60_000
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "big"}).raise_for_status()
+        http.post("/api/sessions/big/control", json={"action": "step", "steps": n}).raise_for_status()
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())  # the private session's browser
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            resyncs0 = watch.statuses[-1]["resyncs"]
+            t0 = time.monotonic()
+            # the 8 downloads run in another process, so that they do not take this one's GIL
+            # from the stream watcher (its arrival times would then measure the test itself)
+            out = subprocess.run(
+                [sys.executable, "-c", EIGHT_EXPORTS, f"{srv.http}/api/sessions/big/export.csv", cookie],
+                capture_output=True,
+                text=True,
+                timeout=150,
+                check=True,
+            )
+            t1 = time.monotonic()
+            time.sleep(0.3)
+        finally:
+            watch.close()
+    twin = headless()
+    twin.step(n)
+    expected = hashlib.sha256("".join(iter_csv(twin.log)).encode()).hexdigest()
+    assert out.stdout.split() == [expected] * 8  # every export complete and exact
+    assert t1 - t0 > 0.5
+    gap = watch.max_gap(t0, t1)
+    assert gap < max(0.25, limit), f"the default stream stalled {gap:.3f} s during {t1 - t0:.1f} s of exports"
+    resyncs = watch.statuses[-1]["resyncs"] - resyncs0
+    assert resyncs <= 0.5 * (t1 - t0), f"{resyncs} re-syncs in {t1 - t0:.1f} s"  # 0 on a quiet machine
+
+
+@pytest.mark.timeout(120)
+def test_a_compare_beyond_the_cap_gets_429_with_retry_after_and_a_second_of_a_session_409(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    srv = live_server(max_jobs=2, job_workers=2)
+    jobs = srv.app.state.jobs
+    slow = {"session": "default", "controllers": ["astw", "stw", "smc", "rise", "lqr", "none"], "duration": 120.0}
+    answers: list[httpx.Response] = []
+
+    def run(body: dict[str, Any]) -> None:
+        answers.append(httpx.post(f"{srv.http}/api/compare", json=body, timeout=100))
+
+    first = threading.Thread(target=run, args=(slow,))
+    first.start()
+    assert wait_for(lambda: len(jobs.active()) == 1, timeout=10)
+    again = httpx.post(f"{srv.http}/api/compare", json={**slow, "duration": 1.0}, timeout=30)
+    assert again.status_code == 409 and "already has a compare" in again.json()["detail"]
+    other = {"preset": "sim-s1-case1", "controllers": [*slow["controllers"]], "duration": 120.0}
+    second = threading.Thread(target=run, args=(other,))
+    second.start()
+    assert wait_for(lambda: len(jobs.active()) == 2, timeout=10)
+    refused = httpx.post(f"{srv.http}/api/compare", json={**other, "duration": 1.0}, timeout=30)
+    assert refused.status_code == 429
+    assert int(refused.headers["Retry-After"]) >= 1
+    assert "retry" in refused.json()["detail"]
+    first.join()
+    second.join()
+    assert [a.status_code for a in answers] == [200, 200]
+    assert jobs.active() == []
+    ok = httpx.post(f"{srv.http}/api/compare", json={**other, "duration": 1.0}, timeout=60)
+    assert ok.status_code == 200  # slots are given back
+
+
+@pytest.mark.timeout(120)
+def test_the_tuner_and_compares_share_the_cap(make_client: Callable[..., Any]) -> None:
+    client = make_client(max_jobs=1)
+    r = client.post("/api/sessions/default/tune", json={"budget": "quick"})
+    assert r.status_code == 202, r.text
+    busy = client.post("/api/compare", json={"preset": "sim-s1-case1", "controllers": ["smc"], "duration": 1.0})
+    assert busy.status_code == 429 and int(busy.headers["Retry-After"]) >= 1
+    assert wait_for(lambda: client.get("/api/sessions/default/tune").json()["state"] != "running", timeout=100)
+    ok = client.post("/api/compare", json={"preset": "sim-s1-case1", "controllers": ["smc"], "duration": 1.0})
+    assert ok.status_code == 200  # the tuner gave its slot back when it ended
+
+
+@pytest.mark.timeout(180)
+def test_the_loop_keeps_time_while_ten_clients_fetch_history(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(default_autostart=True)
+    n = 60_000
+    with httpx.Client(base_url=srv.http, timeout=150) as http:
+        http.post("/api/sessions", json={"id": "past"}).raise_for_status()
+        http.post("/api/sessions/past/control", json={"action": "step", "steps": n}).raise_for_status()
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())
+        watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+        try:
+            assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
+            limit = allowed_gap(watch)
+            resyncs0 = watch.statuses[-1]["resyncs"]
+            t0 = time.monotonic()
+            out = subprocess.run(  # another process: its clients must not take this one's GIL
+                [sys.executable, "-c", TEN_HISTORIES, f"{srv.ws}/api/sessions/past/stream?history=1", cookie, str(n)],
+                capture_output=True,
+                text=True,
+                timeout=150,
+                check=True,
+            )
+            t1 = time.monotonic()
+            time.sleep(0.3)
+        finally:
+            watch.close()
+    assert out.stdout.split() == [str(n)] * 10  # every client got every past row
+    gap = watch.max_gap(t0, t1)
+    resyncs = watch.statuses[-1]["resyncs"] - resyncs0
+    print(f"history: max gap {gap:.3f} s, {resyncs} re-syncs in {t1 - t0:.1f} s (idle limit {limit:.3f} s)")
+    # the server runs in this process: its encoding threads also delay this watcher's own
+    # timestamps, so the bound is looser than for the other loads (measured: 0.27-0.44 s)
+    assert gap < max(0.6, limit), f"the default stream stalled {gap:.3f} s during {t1 - t0:.1f} s of history"
+    assert resyncs <= 0.5 * (t1 - t0), f"{resyncs} re-syncs in {t1 - t0:.1f} s"
+
+
+TEN_HISTORIES = """
+import json, sys, threading
+from websockets.sync.client import connect
+url, cookie, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+got = [0] * 10
+def read(i):
+    with connect(url, max_size=None, compression=None, additional_headers={"cookie": cookie}) as ws:
+        while got[i] < n:
+            msg = json.loads(ws.recv(timeout=60))
+            got[i] += len(msg.get("rows", []))
+threads = [threading.Thread(target=read, args=(i,)) for i in range(10)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(" ".join(map(str, got)))
+"""
