@@ -23,6 +23,10 @@ from ..plant import PlantParams
 from ..schema import fspec
 from .base import ControllerInfo
 
+G_K_THETA1 = 0  # K's entry on theta1, N m/rad
+G_K_THETA1_DOT = 1  # on theta1_dot, N m s/rad
+G_K_WHEEL = 2  # on theta2_dot, N m s/rad
+
 SPECS = (
     fspec("controller.lqr.q_theta1", 100.0, "weight on theta1^2", "1/rad^2", "Q11", 0.0, 1e9, log_scale=True),
     fspec("controller.lqr.q_theta1_dot", 1.0, "weight on theta1_dot^2", "s^2/rad^2", "Q22", 0.0, 1e9, log_scale=True),
@@ -56,7 +60,7 @@ def lqr_gain(model: PlantParams, dt: float, q: tuple[float, float, float], r: fl
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd = -K x at t_k."""
     g = Lo.P_C0
-    tau = -(p[g] * m[0] + p[g + 1] * m[1] + p[g + 2] * m[3])
+    tau = -(p[g + G_K_THETA1] * m[0] + p[g + G_K_THETA1_DOT] * m[1] + p[g + G_K_WHEEL] * m[3])
     d[Lo.D_SIGMA] = np.nan
     d[Lo.D_TH1D] = 0.0
     d[Lo.D_U] = np.nan
