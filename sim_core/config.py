@@ -26,6 +26,14 @@ MAX_PLANT_STEP = 1e-3  # s: default substeps keep the RK4 step at or below this
 
 SIM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("controller.name", "choice", "astw", "the active controller", choices=CONTROLLER_NAMES),
+    ParamSpec(
+        "controller.backend",
+        "choice",
+        "kernel",
+        "run the controller in the compiled kernel or from its exported C module (software in the loop)",
+        choices=("kernel", "c"),
+        live=False,
+    ),
     fspec(
         "sim.dt",
         1e-3,

@@ -24,7 +24,7 @@ from numba import njit
 
 from . import layout as Lo
 from .actuator import actuate
-from .controllers import astw, lqr, rise, smc, stw
+from .controllers import astw, external, lqr, rise, smc, stw
 from .disturbances import matched_disturbance, pendulum_disturbance, push_force
 from .plant import rk4_interval
 from .sensors import measure
@@ -42,6 +42,8 @@ def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
         return rise.output(p, c, m, d)
     if cid == 5.0:
         return lqr.output(p, c, m, d)
+    if cid == 6.0:
+        return external.output(p, c, m, d)
     for i in range(Lo.N_D):
         d[i] = math.nan
     return 0.0

@@ -82,6 +82,11 @@ class Simulation:
         self.diverged_t: float | None = None
         self.events: list[Event] = []
         self.reset_config = dict(cfg)
+        self._backend: Any = None
+        if cfg["controller.backend"] == "c":  # software in the loop (sim_core/sil.py)
+            from .sil import CBackend
+
+            self._backend = CBackend(cfg, self._p)
 
     @property
     def dt(self) -> float:
@@ -142,6 +147,10 @@ class Simulation:
         later = {k: v for k, v in clean.items() if not REGISTRY[k].live}
         candidate = resolve(self.config, live)
         p = pack(candidate)
+        if self._backend is not None or clean.get("controller.backend") == "c":
+            from .sil import check_exportable
+
+            check_exportable({**candidate, "controller.backend": "c"})
         old_ctrl = self.config["controller.name"]
         old_config = self.config
         self.config = candidate
@@ -149,6 +158,12 @@ class Simulation:
         self._p = p
         if candidate["controller.name"] != old_ctrl:
             self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
+            if self._backend is not None:
+                from .sil import CBackend
+
+                self._backend = CBackend(candidate, p)
+        elif self._backend is not None:
+            self._backend.load_params(p)
         for key in clean:
             if kind == "push":
                 self._before_push.setdefault(key, old_config[key])
@@ -180,7 +195,8 @@ class Simulation:
             grown[: self.k] = self._log[: self.k]
             self._log = grown
         k0 = self.k
-        done, status = run_steps(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
+        runner = run_steps if self._backend is None else self._backend.run_steps
+        done, status = runner(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
         self.k = k0 + done
         if status != Lo.STATUS_OK:
             self.status = "diverged"

@@ -19,6 +19,8 @@ import types
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .. import layout as Lo
 
 
@@ -108,8 +110,7 @@ class Translation:
         if math.isinf(value):
             return "INFINITY" if value > 0 else "(-INFINITY)"
         if self.real == "float":
-            text = f"{value:.9g}"
-            text = text if any(ch in text for ch in ".en") else text + ".0"
+            text = repr(float(np.float32(value)))  # the float's exact value, read back exactly
             return f"{text}f" if value >= 0 else f"({text}f)"
         text = repr(value)
         return text if value >= 0 else f"({text})"
@@ -269,8 +270,8 @@ class _FunctionTranslator:
         if isinstance(node, ast.Compare):
             if len(node.ops) != 1:
                 raise self.fail(node, "chained comparison")
-            ops = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
-            op = ops.get(type(node.ops[0]))
+            cmp: dict[type, str] = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+            op = cmp.get(type(node.ops[0]))
             if op is None:
                 raise self.fail(node, "unsupported comparison")
             return f"({self.expr(node.left)} {op} {self.expr(node.comparators[0])})"
