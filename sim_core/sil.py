@@ -96,3 +96,13 @@ class CBackend:
             if status != Lo.STATUS_OK:
                 return i + 1, status
         return n, Lo.STATUS_OK
+
+
+def run_closed_loop(module: CModule, cfg: Mapping[str, Any], duration: float | None = None) -> Any:
+    """A headless run of ``cfg`` with ``module`` (e.g. a float build) as the controller."""
+    from .simulation import Simulation
+
+    sim = Simulation({**cfg, "controller.backend": "kernel"})
+    sim._backend = CBackend.from_module(module, sim.config, sim._p)
+    sim.run(duration)
+    return sim

@@ -1,0 +1,185 @@
+"""Export a configured controller as a C99 module with test vectors, and verify it.
+
+The files: ``iwip_controller.h``/``.c`` (generated from the kernel's law functions),
+``test_vectors.csv`` (measurements in, the kernel's commands out, over the configuration's
+duration), ``check_vectors.c`` (a stand-alone replay with timing), ``iwip_example.ino``
+(an Arduino-style 6 ms loop) and ``README.md``. Verification compiles the module with the
+system compiler, replays the vectors through ctypes and, in double precision, fails unless
+every command agrees with the kernel's to ``DOUBLE_RTOL`` relative.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import layout as Lo
+from .. import metrics as metrics_mod
+from ..simulation import Simulation
+from .build import CFLAGS, compiler, load, object_code_bytes
+from .cmodule import CModule, generate
+from .templates import check_program, example_sketch, readme
+from .translate import CodegenError
+
+DOUBLE_RTOL = 1e-12
+STABLE_BAND = 0.05  # rad: the closed loop "meets the criteria" if |theta1| stays below this ...
+STABLE_WINDOW = 2.0  # s: ... over the run's last seconds, without diverging
+VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")
+
+
+class ExportFailed(Exception):
+    """The generated module does not reproduce the kernel (the report says by how much)."""
+
+    def __init__(self, message: str, report: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.report = report
+
+
+def project_commit() -> str:
+    """The project's git commit (with ``+dirty`` if it has uncommitted changes), or ``unknown``."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    return sha + ("+dirty" if dirty else "")
+
+
+def kernel_vectors(cfg: Mapping[str, Any], duration: float | None = None) -> tuple[np.ndarray, Simulation]:
+    """Run ``cfg`` with the kernel; rows of (t, measured theta1 ... theta2_dot, command)."""
+    sim = Simulation({**cfg, "controller.backend": "kernel"})
+    sim.run(duration)
+    log = sim.log
+    voltage = sim._p[Lo.P_MOTOR_ON] != 0.0
+    cmd = log[:, Lo.L_VOLT] if voltage else log[:, Lo.L_TAU]
+    vec = np.column_stack([log[:, Lo.L_T], log[:, Lo.L_M_TH1 : Lo.L_M_TH2D + 1], cmd])
+    return vec, sim
+
+
+def write_vectors(path: Path, vec: np.ndarray) -> None:
+    """``test_vectors.csv``: a header, then one row per step, every number exact (17 digits)."""
+    with path.open("w") as fh:
+        fh.write(",".join(VECTOR_COLUMNS) + "\n")
+        for row in vec:
+            fh.write(",".join(f"{v:.17g}" for v in row) + "\n")
+
+
+def relative_errors(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """|got - want| / max(|got|, |want|) per step (0 where both are 0 or both NaN)."""
+    scale = np.maximum(np.abs(got), np.abs(want))
+    diff = np.abs(got - want)
+    same = (got == want) | (np.isnan(got) & np.isnan(want))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.where(same, 0.0, diff / np.where(scale > 0, scale, 1.0))
+    return np.where(np.isnan(rel), math.inf, rel)
+
+
+def closed_loop_summary(sim: Simulation) -> dict[str, Any]:
+    """Status, the stability criterion and the main metrics of a run."""
+    log = sim.log
+    n_tail = max(1, round(STABLE_WINDOW / sim.dt))
+    tail = float(np.max(np.abs(log[-n_tail:, Lo.L_TH1]))) if log.shape[0] else math.nan
+    m = metrics_mod.json_safe(metrics_mod.compute(log, sim.dt))
+    return {
+        "status": sim.status,
+        "tail_max_abs_theta1": tail,
+        "meets_criteria": (not sim.diverged) and tail < STABLE_BAND,
+        "metrics": {k: m.get(k) for k in ("ise", "iae", "settling_time", "chattering", "peak_tau") if k in m},
+    }
+
+
+def _run_check(folder: Path, build: Path, module: CModule) -> dict[str, Any]:
+    """Build and run ``check_vectors`` (the stand-alone replay): max error and ns per step."""
+    exe = build / "check_vectors"
+    cc = compiler()
+    cmd = [cc, *CFLAGS, str(folder / "iwip_controller.c"), str(folder / "check_vectors.c"), "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise CodegenError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
+    tol = DOUBLE_RTOL if module.real == "double" else 1.0
+    run = subprocess.run([str(exe), str(folder / "test_vectors.csv"), repr(tol)], capture_output=True, text=True)
+    out: dict[str, Any] = {"exit_status": run.returncode}
+    for line in run.stdout.splitlines():
+        key, _, value = line.partition("=")
+        if key in ("steps", "max_rel_error", "ns_per_step"):
+            out[key] = float(value)
+    return out
+
+
+def export(
+    cfg: Mapping[str, Any],
+    out: Path,
+    real: str = "double",
+    source_lines: tuple[str, ...] = (),
+    duration: float | None = None,
+) -> dict[str, Any]:
+    """Write the module and its companions into ``out``, verify them, return the report.
+
+    Raises :class:`ExportFailed` (files kept, report attached) if a double build differs from
+    the kernel by more than ``DOUBLE_RTOL`` relative on any step.
+    """
+    commit = project_commit()
+    provenance = "\n".join([*source_lines, f"IWIP Lab commit {commit}, real type {real}."])
+    module = generate(cfg, real=real, provenance=provenance)
+    vec, ksim = kernel_vectors(cfg, duration)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "iwip_controller.h").write_text(module.header)
+    (out / "iwip_controller.c").write_text(module.source)
+    write_vectors(out / "test_vectors.csv", vec)
+    (out / "check_vectors.c").write_text(check_program())
+    (out / "iwip_example.ino").write_text(example_sketch(cfg, module))
+    report: dict[str, Any] = {
+        "controller": module.controller,
+        "real": real,
+        "command": module.command,
+        "commit": commit,
+        "source": list(source_lines),
+        "steps": int(vec.shape[0]),
+        "kernel_run": closed_loop_summary(ksim),
+    }
+    with tempfile.TemporaryDirectory(prefix="iwip-cexport-") as tmp:
+        build = Path(tmp)
+        ctrl = load(module, build)
+        got = ctrl.replay(vec[:, 1:5])
+        rel = relative_errors(got, vec[:, 5])
+        report["max_rel_error"] = float(rel.max()) if rel.size else 0.0
+        report["max_abs_error"] = float(np.nanmax(np.abs(got - vec[:, 5]))) if rel.size else 0.0
+        report["worst_step"] = int(np.argmax(rel)) if rel.size else 0
+        report["state_bytes"] = int(ctrl.lib.iwip_controller_state_size())
+        report["struct_bytes"] = int(ctrl.lib.iwip_controller_size())
+        report["object_code_bytes"] = object_code_bytes(build / "iwip_controller.o")
+        report["check_vectors"] = _run_check(out, build, module)
+        report["ns_per_step"] = report["check_vectors"].get("ns_per_step")
+    if real == "float":
+        from ..sil import run_closed_loop
+
+        report["tolerance"] = None
+        report["float_run"] = closed_loop_summary(run_closed_loop(module, ksim.config, duration))
+        report["passed"] = bool(report["float_run"]["meets_criteria"])
+    else:
+        report["tolerance"] = DOUBLE_RTOL
+        report["passed"] = report["max_rel_error"] <= DOUBLE_RTOL
+    (out / "README.md").write_text(readme(module, report))
+    (out / "export_report.json").write_text(json.dumps(report, indent=2) + "\n")
+    if real == "double" and not report["passed"]:
+        raise ExportFailed(
+            f"the C module differs from the kernel by {report['max_rel_error']:.3g} relative at step "
+            f"{report['worst_step']} (allowed {DOUBLE_RTOL:g})",
+            report,
+        )
+    return report

@@ -1,0 +1,216 @@
+"""The exported module's companions: the stand-alone check, the Arduino sketch, the README."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from .build import CFLAGS
+from .cmodule import CModule
+
+
+def check_program() -> str:
+    """``check_vectors.c``: replay ``test_vectors.csv``, print the largest relative error and the
+    time per step; exit 1 if the error exceeds the tolerance given as the second argument."""
+    return r"""/* check_vectors.c: replays test_vectors.csv (measurements in, the lab kernel's commands
+ * out) through iwip_controller_step and prints the largest relative difference and the
+ * time per step. Usage: ./check_vectors test_vectors.csv [tolerance, default 1e-12] */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+
+#include "iwip_controller.h"
+
+static double rel_error(double got, double want)
+{
+    double scale = fabs(got) > fabs(want) ? fabs(got) : fabs(want);
+    if (got == want || (got != got && want != want)) return 0.0;
+    if (got != got || want != want) return INFINITY;
+    return fabs(got - want) / scale;
+}
+
+int main(int argc, char **argv)
+{
+    FILE *f;
+    char line[4096];
+    double *rows = NULL;
+    long n = 0, cap = 0, i, reps = 0;
+    double tol = argc > 2 ? strtod(argv[2], NULL) : 1e-12, max_rel = 0.0, elapsed = 0.0;
+    volatile iwip_real sink = 0;
+    iwip_controller c;
+    clock_t t0;
+    if (argc < 2 || (f = fopen(argv[1], "r")) == NULL) {
+        fprintf(stderr, "usage: %s test_vectors.csv [tolerance]\n", argv[0]);
+        return 2;
+    }
+    if (fgets(line, sizeof line, f) == NULL) return 2; /* header */
+    while (fgets(line, sizeof line, f) != NULL) {
+        char *p = line;
+        int k;
+        if (n == cap) {
+            cap = cap ? 2 * cap : 4096;
+            rows = (double *)realloc(rows, (size_t)cap * 6 * sizeof(double));
+            if (rows == NULL) return 2;
+        }
+        for (k = 0; k < 6; k++) {
+            rows[n * 6 + k] = strtod(p, &p);
+            if (*p == ',') p++;
+        }
+        n++;
+    }
+    fclose(f);
+    iwip_controller_init(&c);
+    for (i = 0; i < n; i++) {
+        iwip_real meas[4];
+        double e;
+        meas[0] = (iwip_real)rows[i * 6 + 1];
+        meas[1] = (iwip_real)rows[i * 6 + 2];
+        meas[2] = (iwip_real)rows[i * 6 + 3];
+        meas[3] = (iwip_real)rows[i * 6 + 4];
+        e = rel_error((double)iwip_controller_step(&c, meas), rows[i * 6 + 5]);
+        if (e > max_rel) max_rel = e;
+    }
+    t0 = clock();
+    while (elapsed < 0.2 && n > 0) {
+        iwip_controller_init(&c);
+        for (i = 0; i < n; i++) {
+            iwip_real meas[4];
+            meas[0] = (iwip_real)rows[i * 6 + 1];
+            meas[1] = (iwip_real)rows[i * 6 + 2];
+            meas[2] = (iwip_real)rows[i * 6 + 3];
+            meas[3] = (iwip_real)rows[i * 6 + 4];
+            sink = iwip_controller_step(&c, meas);
+        }
+        reps++;
+        elapsed = (double)(clock() - t0) / CLOCKS_PER_SEC;
+    }
+    (void)sink;
+    printf("steps=%ld\nmax_rel_error=%.17g\nns_per_step=%.3f\n", n, max_rel,
+           reps ? 1e9 * elapsed / ((double)reps * (double)n) : 0.0);
+    free(rows);
+    return max_rel <= tol ? 0 : 1;
+}
+"""
+
+
+def example_sketch(cfg: Mapping[str, Any], module: CModule) -> str:
+    """``iwip_example.ino``: the control loop at the configuration's period with the testbed
+    model's sensor conversions as comments to adapt."""
+    dt_us = round(cfg["sim.dt"] * 1e6)
+    cpr = cfg["sensors.encoder_cpr"]
+    res = cfg["sensors.inclinometer_resolution"]
+    tau_f = cfg["sensors.velocity_tau"]
+    vs = cfg["actuator.v_supply"]
+    drive = (
+        f"motor voltage in V: duty = cmd / {vs:g} (the lab's supply), sign -> H-bridge direction"
+        if module.command == "voltage"
+        else "torque in N m: current = cmd / Kt for a current-controlled drive"
+    )
+    return f"""// iwip_example.ino: the exported controller in a {dt_us} us loop (Arduino-style).
+// Copy iwip_controller.h and iwip_controller.c next to this sketch. Everything marked
+// ADAPT is the lab's testbed model, not your rig: replace it with your sensors and drive.
+extern "C" {{
+#include "iwip_controller.h"
+}}
+
+static iwip_controller ctl;              // the whole controller: {{gains, state, diagnostics}}
+static const unsigned long PERIOD_US = {dt_us}UL;  // the exported dt (gains.dt)
+static unsigned long next_us;
+static iwip_real prev_theta1, prev_theta2;
+static bool started = false;
+
+// ADAPT: the lab's testbed sensors (sensors.mode = "{cfg["sensors.mode"]}").
+static iwip_real read_theta1() {{
+  // inclinometer, rad (resolution {res:g} rad in the model): e.g. degrees * PI / 180
+  return 0;
+}}
+static iwip_real read_theta2() {{
+  // wheel encoder relative to the body: counts * 2 PI / {cpr:g}
+  return 0;
+}}
+static void drive(iwip_real cmd) {{
+  // ADAPT: {drive}
+  (void)cmd;
+}}
+
+void setup() {{
+  iwip_controller_init(&ctl);
+  next_us = micros();
+}}
+
+void loop() {{
+  if ((long)(micros() - next_us) < 0) return;
+  next_us += PERIOD_US;
+  iwip_real meas[4];
+  meas[0] = read_theta1();
+  meas[2] = read_theta2();
+  // Rates by backward difference over dt, as the lab's sensor model
+  // (its first-order filter time constant is {tau_f:g} s; 0: none).
+  if (!started) {{ meas[1] = 0; meas[3] = 0; started = true; }}
+  else {{
+    meas[1] = (meas[0] - prev_theta1) / ctl.gains.dt;
+    meas[3] = (meas[2] - prev_theta2) / ctl.gains.dt;
+  }}
+  prev_theta1 = meas[0];
+  prev_theta2 = meas[2];
+  drive(iwip_controller_step(&ctl, meas));
+}}
+"""
+
+
+def readme(module: CModule, report: Mapping[str, Any]) -> str:
+    """The export's README: what it is, how to build and check it, the verification report."""
+    flags = " ".join(CFLAGS)
+    rows = "".join(f"| `{g.name}` | {g.value!r} | {g.comment} |\n" for g in module.gains)
+    state = ", ".join(f"`{s.name}` = {s.value!r}" for s in module.state) or "none"
+    lines = [
+        f"# {module.controller} controller, exported from IWIP Lab ({module.real})",
+        "",
+        *[f"{s}  " for s in report.get("source", [])],
+        f"IWIP Lab commit `{report['commit']}`.",
+        "",
+        "Files: `iwip_controller.h`/`.c` (the controller: no heap, no globals, only `<math.h>`),",
+        "`test_vectors.csv` (measurements in, the lab kernel's commands out, one row per step),",
+        "`check_vectors.c` (replays them), `iwip_example.ino` (an Arduino-style loop to adapt),",
+        "`export_report.json` (the verification below).",
+        "",
+        "## Build and check",
+        "",
+        f"    cc {flags} -c iwip_controller.c",
+        f"    cc {flags} iwip_controller.c check_vectors.c -o check_vectors -lm",
+        "    ./check_vectors test_vectors.csv        # exit status 0: every command within 1e-12",
+        "",
+        "## Interface",
+        "",
+        "    iwip_controller c;",
+        "    iwip_controller_init(&c);                  /* exported gains, state at t = 0 */",
+        "    iwip_real u = iwip_controller_step(&c, meas); /* meas: theta1, theta1_dot, theta2, theta2_dot */",
+        "    iwip_controller_set_<gain>(&c, value);     /* live gains, between two steps */",
+        "    iwip_controller_reset(&c);                 /* state back to t = 0 */",
+        "",
+        f"The command is the {'motor voltage (V)' if module.command == 'voltage' else 'torque (N m)'},",
+        "saturated as the lab's actuator does (voltage to the supply, torque to tau_max). Call",
+        "`step` once per period `gains.dt`; the command is held until the next call.",
+        "",
+        f"State at t = 0: {state}.",
+        "",
+        "| gain | value | meaning |",
+        "| --- | --- | --- |",
+        rows,
+        "## Verification on the exporting machine",
+        "",
+        f"- {report['steps']} steps replayed; largest relative difference from the kernel "
+        f"{report['max_rel_error']:.3g} (largest absolute {report['max_abs_error']:.3g})",
+        f"- state {report['state_bytes']} bytes, whole struct {report['struct_bytes']} bytes, "
+        f"object code {report['object_code_bytes']} bytes, {report['ns_per_step']} ns per step",
+    ]
+    if "float_run" in report:
+        f, k = report["float_run"], report["kernel_run"]
+        lines.append(
+            f"- closed loop with this float build: {f['status']}, max |theta1| over the last 2 s "
+            f"{f['tail_max_abs_theta1']:.3g} rad (double kernel: {k['tail_max_abs_theta1']:.3g}); "
+            f"criteria {'met' if f['meets_criteria'] else 'NOT met'}; metrics {f['metrics']} "
+            f"(kernel: {k['metrics']})"
+        )
+    return "\n".join(lines) + "\n"
