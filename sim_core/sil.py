@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from . import layout as Lo
-from .codegen.build import CController, load
+from .codegen.build import load
 from .codegen.cmodule import DIAG_FIELDS, EXPORTABLE, CModule, generate
 from .codegen.translate import CodegenError
 from .config import resolve
@@ -92,7 +92,7 @@ class CBackend:
             ctrl.step(m)
             p_ext[Lo.P_C0] = view[i_out]
             p_ext[Lo.P_C0 + 1 : Lo.P_C0 + 1 + Lo.N_D] = view[i_diag : i_diag + Lo.N_D]
-            done, status = run_steps(p_ext, x, c, s, rng, k0 + i, 1, log[i : i + 1])
+            _done, status = run_steps(p_ext, x, c, s, rng, k0 + i, 1, log[i : i + 1])
             if status != Lo.STATUS_OK:
                 return i + 1, status
         return n, Lo.STATUS_OK

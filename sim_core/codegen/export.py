@@ -34,7 +34,7 @@ STABLE_WINDOW = 2.0  # s: ... over the run's last seconds, without diverging
 VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")
 
 
-class ExportFailed(Exception):
+class ExportError(Exception):
     """The generated module does not reproduce the kernel (the report says by how much)."""
 
     def __init__(self, message: str, report: dict[str, Any]) -> None:
@@ -130,7 +130,7 @@ def export(
 ) -> dict[str, Any]:
     """Write the module and its companions into ``out``, verify them, return the report.
 
-    Raises :class:`ExportFailed` (files kept, report attached) if a double build differs from
+    Raises :class:`ExportError` (files kept, report attached) if a double build differs from
     the kernel by more than ``DOUBLE_RTOL`` relative on any step.
     """
     commit = project_commit()
@@ -177,7 +177,7 @@ def export(
     (out / "README.md").write_text(readme(module, report))
     (out / "export_report.json").write_text(json.dumps(report, indent=2) + "\n")
     if real == "double" and not report["passed"]:
-        raise ExportFailed(
+        raise ExportError(
             f"the C module differs from the kernel by {report['max_rel_error']:.3g} relative at step "
             f"{report['worst_step']} (allowed {DOUBLE_RTOL:g})",
             report,

@@ -270,7 +270,14 @@ class _FunctionTranslator:
         if isinstance(node, ast.Compare):
             if len(node.ops) != 1:
                 raise self.fail(node, "chained comparison")
-            cmp: dict[type, str] = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+            cmp: dict[type, str] = {
+                ast.Lt: "<",
+                ast.LtE: "<=",
+                ast.Gt: ">",
+                ast.GtE: ">=",
+                ast.Eq: "==",
+                ast.NotEq: "!=",
+            }
             op = cmp.get(type(node.ops[0]))
             if op is None:
                 raise self.fail(node, "unsupported comparison")
