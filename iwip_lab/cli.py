@@ -14,6 +14,8 @@
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
     iwip-lab sweep --preset NAME [--controller A,B] (--grid KEY=v1,v2 ... | --monte-carlo N --uniform KEY=lo,hi ...)
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
+    iwip-lab export-c --preset NAME [--set KEY=VALUE ...] --out DIR [--real double|float]
+                                       the controller as verified C99 (module, test vectors, sketch)
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
 
 Bad input exits with status 2 and a message naming the offending key.
@@ -258,6 +260,10 @@ def make_parser() -> argparse.ArgumentParser:
     from . import tune
 
     tune.add_parser(sub).set_defaults(func=cmd_tune)
+
+    from . import export_c
+
+    export_c.add_parser(sub)
 
     rp = sub.add_parser("reproduce", help="the paper's scenarios, figures, Table 1 and claims, with a report")
     rp.add_argument("--out", required=True, help="output folder")

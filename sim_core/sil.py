@@ -81,7 +81,7 @@ class CBackend:
     ) -> tuple[int, int]:
         """:func:`sim_core.kernel.run_steps` with the controller from the C module."""
         ctrl = self.ctrl
-        view = np.frombuffer(ctrl.struct, dtype=ctrl.np_real)
+        view = ctrl.values
         i_diag = ctrl.fields.index(f"d_{DIAG_FIELDS[0]}")
         i_out = ctrl.fields.index("output")
         p_ext = self._p_ext

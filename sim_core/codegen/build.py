@@ -109,6 +109,8 @@ class CController:
         if self.lib.iwip_controller_size() != ctypes.sizeof(Struct):
             raise CodegenError("the compiled iwip_controller's size differs from the generated layout")
         self._meas = (real * 4)()
+        # A numpy view of the struct's members, in ``fields`` order (no copy).
+        self.values = np.ctypeslib.as_array((real * len(fields)).from_buffer(self.struct))
         self.init()
 
     def init(self) -> None:

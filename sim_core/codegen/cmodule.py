@@ -22,6 +22,13 @@ from .translate import D_NAMES, CodegenError, Naming, Translation
 
 EXPORTABLE = ("stw", "astw", "smc", "rise", "lqr")
 DIAG_FIELDS = tuple(D_NAMES[i] for i in range(Lo.N_D))
+KEY_ALIASES = {"proj": "projection"}  # gain field -> its configuration key's last part
+MODEL_NOTES = {
+    "mi": "I of the controller's model, kg m^2",
+    "mi2": "i2 of the controller's model, kg m^2",
+    "mm0": "m0 of the controller's model, kg m",
+    "g": "g, m/s^2",
+}
 
 
 @dataclass(frozen=True)
@@ -90,14 +97,13 @@ def generate(
     gains = []
     for slot in sorted(tr.p_slots | {Lo.P_DT}):
         fname = tr.gain_name(slot)
-        key = f"controller.{name}.{fname}"
+        key = f"controller.{name}.{KEY_ALIASES.get(fname, fname)}"
         if key in REGISTRY.specs:
             spec = REGISTRY.spec(key)
-            note = f"{spec.symbol or fname}, {spec.unit}: {spec.description}"
+            head = ", ".join(x for x in (spec.symbol or fname, spec.unit) if x)
+            note = f"{head}: {spec.description}" + (" (1 on, 0 off)" if spec.kind == "bool" else "")
         else:
-            note = comments.get(f"P_{fname.upper()}", "")
-            if slot >= Lo.P_C0:
-                note = "gain of the law (see the law's comment)"
+            note = MODEL_NOTES.get(fname) or comments.get(f"P_{fname.upper()}", "")
         gains.append(Field(fname, slot, float(p[slot]), note))
     names = [g.name for g in gains]
     if len(set(names)) != len(names):
