@@ -12,7 +12,7 @@ from fastapi.responses import Response
 from . import __version__, web_mount
 from .errors import SessionError
 from .manager import SessionManager
-from .routers import compare, export, meta, sessions, stream, wizard
+from .routers import cexport, compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stream import dumps
@@ -62,5 +62,6 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(compare.router)
+    app.include_router(cexport.router)
     web_mount.mount_web(app, manager, settings)
     return app

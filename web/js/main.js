@@ -5,6 +5,7 @@ import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initWizard } from "./wizard.js";
 
@@ -455,6 +456,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initCExport(lab);
 }
 
 main().catch((err) => {
