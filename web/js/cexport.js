@@ -3,14 +3,34 @@
 // from the kernel's law functions, replays test vectors through it and answers a zip; this
 // shows the verification result and saves the zip.
 
-import { ApiError, sessionPath, token } from "./api.js";
+import { api, ApiError, sessionPath, token } from "./api.js";
 
-/** Wire the "Download C" button and its precision selector to the export endpoint. */
+/** The backend selector: `controller.backend` (kernel | c) applied with a reset. */
+function initBackend(lab, status) {
+  const select = document.getElementById("controller-backend");
+  if (!select) return;
+  select.value = lab.config["controller.backend"] ?? "kernel";
+  select.addEventListener("change", async () => {
+    const want = select.value;
+    status.textContent = want === "c" ? "compiling the C module…" : "";
+    try {
+      await api("PATCH", sessionPath(lab.session, "/params"), { "controller.backend": want });
+      await api("POST", sessionPath(lab.session, "/control"), { action: "reset" });
+      status.textContent = want === "c" ? "the C module runs the controller (software in the loop)" : "";
+    } catch (e) {
+      status.textContent = `controller.backend: ${e.message}`;
+      select.value = lab.config["controller.backend"] ?? "kernel";
+    }
+  });
+}
+
+/** Wire the "Download C" button, its precision selector and the backend selector. */
 export function initCExport(lab) {
   const button = document.getElementById("export-c");
   const real = document.getElementById("export-c-real");
   const status = document.getElementById("export-c-status");
   if (!button || !real || !status) return;
+  initBackend(lab, status);
   button.addEventListener("click", async () => {
     button.disabled = true;
     status.textContent = "generating and verifying…";

@@ -141,6 +141,7 @@ function applyConfig(config) {
     plantPanel.update(config);
   }
   $("controller").value = config["controller.name"];
+  if ($("controller-backend")) $("controller-backend").value = config["controller.backend"] ?? "kernel";
   if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
   $("push-height").textContent = fmt(config["push.height"]);
   $("push-duration").textContent = fmt(config["push.duration"]);
