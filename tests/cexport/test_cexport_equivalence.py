@@ -7,14 +7,17 @@ once per law) is driven through ctypes on the same measurements.
 
 from __future__ import annotations
 
+import math
+import re
 from typing import Any
 
 import numpy as np
 import pytest
 
-from sim_core.codegen.cmodule import EXPORTABLE
+from sim_core.codegen.cmodule import EXPORTABLE, generate
 from sim_core.codegen.export import DOUBLE_RTOL, kernel_vectors, relative_errors
 from sim_core.config import pack, resolve
+from sim_core.controllers import CONTROLLERS
 from sim_core.presets import list_presets, load_preset
 from sim_core.sil import CBackend
 
@@ -71,6 +74,25 @@ def test_c_commands_equal_the_kernels(
     assert rel.max() <= DOUBLE_RTOL, (
         f"step {int(rel.argmax())}: C {got[rel.argmax()]!r} vs kernel {vec[rel.argmax(), 5]!r}"
     )
+    assert_literals_exact(cfg)
+
+
+def assert_literals_exact(cfg: dict[str, Any]) -> None:
+    """The exported file writes every gain and initial state so that it reads back exactly
+    (C's strtod rounds correctly, as Python's float does)."""
+    module = generate(cfg, provenance="test")
+    p = pack(cfg)
+    c0 = CONTROLLERS[cfg["controller.name"]].initial_state(cfg)
+    written = dict(re.findall(r"^    c->(?:gains|state)\.(\w+) = ([^;]+);", module.source, re.M))
+
+    def value(text: str) -> float:
+        special = {"INFINITY": math.inf, "(-INFINITY)": -math.inf}
+        return special[text] if text in special else float(text.strip("()"))
+
+    for f in module.gains:
+        assert value(written[f.name]) == p[f.slot], f.name
+    for f in module.state:
+        assert value(written[f.name]) == c0[f.slot], f.name
 
 
 @pytest.mark.parametrize("law", EXPORTABLE)
