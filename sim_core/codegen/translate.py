@@ -163,6 +163,15 @@ class _FunctionTranslator:
         self.locals: list[str] = []
         self.used: set[str] = set()
         self.n_returns: int | None = None
+        # names bound once only may be folded to integer constants (slot offsets)
+        counts: dict[str, int] = {}
+        for sub in ast.walk(node):
+            if isinstance(sub, (ast.Assign, ast.AugAssign)):
+                for tgt in sub.targets if isinstance(sub, ast.Assign) else [sub.target]:
+                    for name in ast.walk(tgt):
+                        if isinstance(name, ast.Name):
+                            counts[name.id] = counts.get(name.id, 0) + 1
+        self.single = {n for n, k in counts.items() if k == 1}
 
     # ------------------------------------------------------------------ helpers
     def fail(self, node: ast.AST, what: str) -> CodegenError:
@@ -359,7 +368,7 @@ class _FunctionTranslator:
                 tgt = st.targets[0]
                 if isinstance(tgt, ast.Name):
                     folded = self.const_int(st.value)
-                    if folded is not None and tgt.id not in self.locals:
+                    if folded is not None and tgt.id in self.single and tgt.id not in self.params:
                         self.consts[tgt.id] = folded
                         continue
                     self.declare(tgt.id)

@@ -165,3 +165,10 @@ def test_cli_export_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[
     with pytest.raises(SystemExit) as exc:
         main(["export-c", "--preset", "exp1-stw", "--out", str(out), "--real", "half"])
     assert exc.value.code == 2
+
+
+def test_a_name_bound_twice_is_a_variable_not_a_folded_constant() -> None:
+    source = "def output(p, c, m, d):\n    k = 0\n    if m[0] > 0.0:\n        k = p[Lo.P_THETA]\n    return k\n"
+    text = generate(exp2("stw"), sources={"output": source}).source
+    assert "    k = 0.0;\n    if ((m[0] > 0.0)) {\n        k = p->theta;" in text
+    assert "return k;" in text
