@@ -93,6 +93,8 @@ class CBackend:
             p_ext[Lo.P_C0] = view[i_out]
             p_ext[Lo.P_C0 + 1 : Lo.P_C0 + 1 + Lo.N_D] = view[i_diag : i_diag + Lo.N_D]
             _done, status = run_steps(p_ext, x, c, s, rng, k0 + i, 1, log[i : i + 1])
+            if log[i, Lo.L_M_TH1] != m[0] and not (np.isnan(m[0]) and np.isnan(log[i, Lo.L_M_TH1])):
+                raise RuntimeError("software in the loop: the kernel sampled another measurement than the C module's")
             if status != Lo.STATUS_OK:
                 return i + 1, status
         return n, Lo.STATUS_OK
