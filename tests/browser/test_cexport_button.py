@@ -17,7 +17,9 @@ def test_download_c_saves_the_verified_module_with_the_live_gains(lab: LabServer
         page.get_by_test_id("export-c").click()
     with zipfile.ZipFile(dl.value.path()) as zf:
         source = zf.read("iwip_controller/iwip_controller.c").decode()
-    assert "c->gains.k1 = 1.6;" in source  # exp1-stw's k1
+    with lab.client() as client:
+        k1 = client.get(f"/api/sessions/{sid}").json()["config"]["controller.stw.k1"]
+    assert f"c->gains.k1 = {float(k1)!r};" in source  # the session's k1
     status = page.get_by_test_id("export-c-status")
     assert "verified" in status.inner_text()
     assert console.errors == []

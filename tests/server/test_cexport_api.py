@@ -12,7 +12,6 @@ from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core import metrics as M
 from sim_core.codegen.export import DOUBLE_RTOL, relative_errors
-from sim_core.presets import load_preset
 
 from .helpers import manager_of, wait_for
 
@@ -27,33 +26,39 @@ def make_session(client: TestClient, backend: str) -> str:
 
 
 def test_live_c_backend_runs_the_kernels_experiment(client: TestClient) -> None:
-    sid = make_session(client, "c")
-    session = manager_of(client).get(sid)
-    assert session.sim.config["controller.backend"] == "c"
-    # a stretch in the paced real-time loop, then the rest of the preset's 30 s stepped
-    assert client.post(f"/api/sessions/{sid}/control", json={"action": "start", "speed": 10.0}).status_code == 200
-    assert wait_for(lambda: session.sim.k > 200)
-    assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
+    """Two live sessions of the same preset, one per backend, over the preset's 30 s."""
+    runs = {}
     n_total = round(30.0 / 0.006)
-    r = client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n_total - session.sim.k})
-    assert r.status_code == 200, r.text
-    live = session.sim.log.copy()
-    assert live.shape[0] == n_total
-
-    twin = Simulation(load_preset(PRESET).overrides)  # the kernel backend, headless
-    twin.run()
-    np.testing.assert_array_equal(live[:, Lo.L_M_TH1 : Lo.L_M_TH2D + 1], twin.log[:, Lo.L_M_TH1 : Lo.L_M_TH2D + 1])
-    assert relative_errors(live[:, Lo.L_VOLT], twin.log[:, Lo.L_VOLT]).max() <= DOUBLE_RTOL
-    m_live, m_twin = M.compute(live, 0.006), M.compute(twin.log, 0.006)
+    for backend in ("kernel", "c"):
+        sid = make_session(client, backend)
+        session = manager_of(client).get(sid)
+        assert session.sim.config["controller.backend"] == backend
+        # a stretch in the paced real-time loop, then the rest stepped
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "start", "speed": 10.0}).status_code == 200
+        assert wait_for(lambda s=session: s.sim.k > 200)
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
+        r = client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n_total - session.sim.k})
+        assert r.status_code == 200, r.text
+        runs[backend] = session.sim.log.copy()
+        assert runs[backend].shape[0] == n_total
+        # the CSV export is that run's
+        assert client.get(f"/api/sessions/{sid}/export.csv").text.count("\n") == n_total + 1
+    live, twin = runs["c"], runs["kernel"]
+    meas = slice(Lo.L_M_TH1, Lo.L_M_TH2D + 1)
+    np.testing.assert_array_equal(live[:, meas], twin[:, meas])  # the same measurements ...
+    assert relative_errors(live[:, Lo.L_VOLT], twin[:, Lo.L_VOLT]).max() <= DOUBLE_RTOL  # ... the same commands
+    m_live, m_twin = M.compute(live, 0.006), M.compute(twin, 0.006)
     assert set(m_live) == set(m_twin)
     for key, value in m_twin.items():
         if isinstance(value, float):
             assert abs(m_live[key] - value) <= 1e-6 * abs(value), key
         else:
             assert m_live[key] == value, key
-    # the CSV export is that run's
-    csv = client.get(f"/api/sessions/{sid}/export.csv").text
-    assert csv.count("\n") == n_total + 1
+    # and it is the experiment a headless kernel run of the session's configuration gives
+    cfg = {**manager_of(client).get("sil-c").sim.config, "controller.backend": "kernel"}
+    headless = Simulation(cfg)
+    headless.run(30.0)
+    np.testing.assert_array_equal(headless.log[:, Lo.L_VOLT], twin[:, Lo.L_VOLT])
 
 
 def test_download_c_has_the_live_gains_and_is_verified(client: TestClient) -> None:
