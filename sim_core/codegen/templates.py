@@ -110,22 +110,27 @@ def example_sketch(cfg: Mapping[str, Any], module: CModule) -> str:
     return f"""// iwip_example.ino: the exported controller in a {dt_us} us loop (Arduino-style).
 // Copy iwip_controller.h and iwip_controller.c next to this sketch. Everything marked
 // ADAPT is the lab's testbed model, not your rig: replace it with your sensors and drive.
+#ifdef __cplusplus
 extern "C" {{
+#endif
 #include "iwip_controller.h"
+#ifdef __cplusplus
 }}
+#endif
 
 static iwip_controller ctl;              // the whole controller: {{gains, state, diagnostics}}
 static const unsigned long PERIOD_US = {dt_us}UL;  // the exported dt (gains.dt)
 static unsigned long next_us;
-static iwip_real prev_theta1, prev_theta2;
-static bool started = false;
+static iwip_real prev_theta1, prev_theta2, prev_v1, prev_v2;
+static const iwip_real VEL_TAU = {tau_f!r};  // ADAPT: sensors.velocity_tau of the export, s
+static int started = 0;  /* the sketch is valid C99 and C++ */
 
 // ADAPT: the lab's testbed sensors (sensors.mode = "{cfg["sensors.mode"]}").
-static iwip_real read_theta1() {{
+static iwip_real read_theta1(void) {{
   // inclinometer, rad (resolution {res:g} rad in the model): e.g. degrees * PI / 180
   return 0;
 }}
-static iwip_real read_theta2() {{
+static iwip_real read_theta2(void) {{
   // wheel encoder relative to the body: counts * 2 PI / {cpr:g}
   return 0;
 }}
@@ -134,26 +139,35 @@ static void drive(iwip_real cmd) {{
   (void)cmd;
 }}
 
-void setup() {{
+void setup(void) {{
   iwip_controller_init(&ctl);
   next_us = micros();
 }}
 
-void loop() {{
+void loop(void) {{
   if ((long)(micros() - next_us) < 0) return;
   next_us += PERIOD_US;
   iwip_real meas[4];
   meas[0] = read_theta1();
   meas[2] = read_theta2();
-  // Rates by backward difference over dt, as the lab's sensor model
-  // (its first-order filter time constant is {tau_f:g} s; 0: none).
-  if (!started) {{ meas[1] = 0; meas[3] = 0; started = true; }}
+  // Rates by backward difference over dt, then the lab's first-order filter
+  // (time constant VEL_TAU s; 0: none), as the lab's sensor model does.
+  if (!started) {{ meas[1] = 0; meas[3] = 0; started = 1; }}
   else {{
-    meas[1] = (meas[0] - prev_theta1) / ctl.gains.dt;
-    meas[3] = (meas[2] - prev_theta2) / ctl.gains.dt;
+    iwip_real v1 = (meas[0] - prev_theta1) / ctl.gains.dt;
+    iwip_real v2 = (meas[2] - prev_theta2) / ctl.gains.dt;
+    if (VEL_TAU > 0) {{
+      iwip_real a = ctl.gains.dt / (VEL_TAU + ctl.gains.dt);
+      v1 = prev_v1 + a * (v1 - prev_v1);
+      v2 = prev_v2 + a * (v2 - prev_v2);
+    }}
+    meas[1] = v1;
+    meas[3] = v2;
   }}
   prev_theta1 = meas[0];
   prev_theta2 = meas[2];
+  prev_v1 = meas[1];
+  prev_v2 = meas[3];
   drive(iwip_controller_step(&ctl, meas));
 }}
 """

@@ -172,3 +172,22 @@ def test_a_name_bound_twice_is_a_variable_not_a_folded_constant() -> None:
     text = generate(exp2("stw"), sources={"output": source}).source
     assert "    k = 0.0;\n    if ((m[0] > 0.0)) {\n        k = p->theta;" in text
     assert "return k;" in text
+
+
+def test_the_example_sketch_compiles_and_runs_its_loop(double_export: tuple[Path, dict[str, object]]) -> None:
+    out, _ = double_export
+    harness = out.parent / "sketch_harness.c"
+    harness.write_text(
+        "unsigned long micros(void);\n"
+        "static unsigned long now;\n"
+        "unsigned long micros(void) { return now; }\n"
+        f'#include "{out / "iwip_example.ino"}"\n'
+        "int main(void) { int i; setup(); for (i = 0; i < 5; i++) { now += PERIOD_US; loop(); }\n"
+        "  return ctl.gains.dt > 0 ? 0 : 1; }\n"
+    )
+    exe = out.parent / "sketch"
+    cmd = ["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I", str(out), "-x", "c", str(harness)]
+    cmd += [str(out / "iwip_controller.c"), "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert subprocess.run([str(exe)]).returncode == 0
