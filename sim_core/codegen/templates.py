@@ -193,7 +193,11 @@ def readme(module: CModule, report: Mapping[str, Any]) -> str:
         "",
         f"    cc {flags} -c iwip_controller.c",
         f"    cc {flags} iwip_controller.c check_vectors.c -o check_vectors -lm",
-        "    ./check_vectors test_vectors.csv        # exit status 0: every command within 1e-12",
+        (
+            "    ./check_vectors test_vectors.csv        # exit status 0: every command within 1e-12"
+            if module.real == "double"
+            else "    ./check_vectors test_vectors.csv 1e-4   # float: prints the error; exit 0 if within 1e-4"
+        ),
         "",
         "## Interface",
         "",
