@@ -21,7 +21,7 @@ from fastapi.responses import Response
 
 from sim_core.codegen import CodegenError
 from sim_core.codegen.cmodule import EXPORTABLE
-from sim_core.codegen.export import ExportError, export
+from sim_core.codegen.export import MAX_VECTOR_STEPS, ExportError, export
 
 from ..deps import SessionDep
 from ..errors import SessionError
@@ -80,7 +80,7 @@ def export_c(
     if not _slots.acquire(blocking=False):
         raise ExportUnavailableError("too many C exports at once; try again in a few seconds")
     try:
-        duration = min(float(cfg["sim.duration"]), MAX_VECTOR_SECONDS)
+        duration = min(float(cfg["sim.duration"]), MAX_VECTOR_SECONDS, MAX_VECTOR_STEPS * float(cfg["sim.dt"]))
         lines = (f"Configuration: session {session.id} (preset {preset}) as it was at t = {t_now:.3f} s.",)
         with tempfile.TemporaryDirectory(prefix="iwip-export-c-") as tmp:
             out = Path(tmp) / "iwip_controller"

@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import layout as Lo
 from .. import metrics as metrics_mod
+from ..schema import ConfigError
 from ..simulation import Simulation
 from .build import CFLAGS, compiler, load, object_code_bytes
 from .cmodule import CModule, generate
@@ -29,6 +30,7 @@ from .templates import check_program, example_sketch, readme
 from .translate import CodegenError
 
 DOUBLE_RTOL = 1e-12
+MAX_VECTOR_STEPS = 1_000_000  # rows of test_vectors.csv (about 100 MB)
 STABLE_BAND = 0.05  # rad: the closed loop "meets the criteria" if |theta1| stays below this ...
 STABLE_WINDOW = 2.0  # s: ... over the run's last seconds, without diverging
 VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")
@@ -133,6 +135,12 @@ def export(
     Raises :class:`ExportError` (files kept, report attached) if a double build differs from
     the kernel by more than ``DOUBLE_RTOL`` relative on any step.
     """
+    seconds = float(cfg["sim.duration"] if duration is None else duration)
+    steps = round(seconds / float(cfg["sim.dt"]))
+    if steps > MAX_VECTOR_STEPS:
+        raise ConfigError(
+            "sim.duration", f"{seconds:g} s gives {steps} test vectors, more than {MAX_VECTOR_STEPS} (shorten it)"
+        )
     commit = project_commit()
     provenance = "\n".join([*source_lines, f"IWIP Lab commit {commit}, real type {real}."])
     module = generate(cfg, real=real, provenance=provenance)

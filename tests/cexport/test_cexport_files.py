@@ -162,6 +162,8 @@ def test_cli_export_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["export-c", "--preset", "exp1-stw", "--set", "controller.stw.k1=-1", "--out", str(out)]) == 2
     assert "controller.stw.k1" in capsys.readouterr().err
     assert main(["export-c", "--preset", "nope", "--out", str(out)]) == 2
+    assert main(["export-c", "--preset", "sim-s1-case1", "--duration", "5000", "--out", str(out)]) == 2
+    assert "sim.duration" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["export-c", "--preset", "exp1-stw", "--out", str(out), "--real", "half"])
     assert exc.value.code == 2
