@@ -12,6 +12,8 @@ from sim_core.codegen import CodegenError
 from sim_core.codegen.cmodule import EXPORTABLE
 from sim_core.codegen.export import ExportError, export
 
+from .readings_cli import add_reading_argument
+
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``export-c`` on the CLI's subparsers."""
@@ -20,6 +22,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="export the configured controller as C99 (module, test vectors, sketch) and verify it",
     )
     ep.add_argument("--preset", required=True, help="preset name (see `iwip-lab presets`)")
+    add_reading_argument(ep)
     ep.add_argument("--controller", help="override the preset's controller (stw, astw, smc, rise, lqr)")
     ep.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
     ep.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
@@ -31,9 +34,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return ep
 
 
-def source_lines(args: argparse.Namespace, preset: str | None) -> tuple[str, ...]:
-    """Where the numbers come from, for the header comment: preset, variant, overrides."""
-    lines = [f"Configuration: preset {preset}" + (f", variant {args.variant}" if args.variant is not None else "")]
+def source_lines(args: argparse.Namespace, preset: str | None, reading: str | None) -> tuple[str, ...]:
+    """Where the numbers come from, for the header comment: preset, reading, variant, overrides."""
+    lines = [f"Configuration: preset {preset}, reading {reading}"]
+    if args.variant is not None:
+        lines.append(f"variant {args.variant}")
     if args.controller:
         lines.append(f"controller {args.controller}")
     for item in args.set or []:
@@ -57,7 +62,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     try:
-        report = export(sim.config, out, real=args.real, source_lines=source_lines(args, sim.preset))
+        report = export(sim.config, out, real=args.real, source_lines=source_lines(args, sim.preset, sim.reading))
     except ExportError as exc:
         print(f"export-c: FAILED: {exc} (files in {out}, report in {out / 'export_report.json'})", file=sys.stderr)
         return 1

@@ -72,6 +72,7 @@ def export_c(
     with session.lock:
         cfg = dict(session.sim.config)
         preset = session.sim.preset
+        reading = session.sim.reading
         t_now = session.sim.t
     name = cfg["controller.name"]
     if name not in EXPORTABLE:
@@ -81,7 +82,9 @@ def export_c(
         raise ExportUnavailableError("too many C exports at once; try again in a few seconds")
     try:
         duration = min(float(cfg["sim.duration"]), MAX_VECTOR_SECONDS, MAX_VECTOR_STEPS * float(cfg["sim.dt"]))
-        lines = (f"Configuration: session {session.id} (preset {preset}) as it was at t = {t_now:.3f} s.",)
+        lines = (
+            f"Configuration: session {session.id} (preset {preset}, reading {reading}) as it was at t = {t_now:.3f} s.",
+        )
         with tempfile.TemporaryDirectory(prefix="iwip-export-c-") as tmp:
             out = Path(tmp) / "iwip_controller"
             try:

@@ -162,6 +162,8 @@ def test_cli_export_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["export-c", "--preset", "exp1-stw", "--set", "controller.stw.k1=-1", "--out", str(out)]) == 2
     assert "controller.stw.k1" in capsys.readouterr().err
     assert main(["export-c", "--preset", "nope", "--out", str(out)]) == 2
+    assert main(["export-c", "--preset", "exp1-stw", "--reading", "nope", "--out", str(out)]) == 2
+    assert "reading" in capsys.readouterr().err
     assert main(["export-c", "--preset", "sim-s1-case1", "--duration", "5000", "--out", str(out)]) == 2
     assert "sim.duration" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
@@ -193,3 +195,14 @@ def test_the_example_sketch_compiles_and_runs_its_loop(double_export: tuple[Path
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_cli_reading_goes_into_the_numbers_and_the_header(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sim_core.readings import reading_overrides
+
+    over = reading_overrides("astw-theta-remark7", "exp1-astw")
+    assert over.get("controller.astw.Theta") == 0.0092  # what this reading changes on exp1
+    args = ["export-c", "--preset", "exp1-astw", "--duration", "1", "--reading", "astw-theta-remark7"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    assert "c->gains.theta = 0.0092;" in (tmp_path / "iwip_controller.c").read_text()
+    assert "reading astw-theta-remark7" in (tmp_path / "iwip_controller.h").read_text()
