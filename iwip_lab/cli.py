@@ -11,6 +11,8 @@
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N]
                                        the lab server under WebSocket load (about 70 s)
+    iwip-lab bench --fuzz [--requests N] [--time-limit S]
+                                       schemathesis against the served lab: answers by status, none >= 500
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
     iwip-lab reproduce --out DIR [--quick] [--workers N]   the paper's scenarios, figures, Table 1, claims
@@ -31,22 +33,22 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
-from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay
+from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.actuator import command_unit
 from sim_core.config import to_json
 from sim_core.logio import column_units, write_csv
 from sim_core.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
 from sim_core.readings import reading_overrides
+from sim_core.simulation import replay_steps
 
+from . import cli_checks as checks
+from .cli_checks import CliError, OneLineParser
 from .readings_cli import add_reading_argument, checked_reading, cmd_readings
 
-
-class CliError(Exception):
-    """A user error: printed as ``error: ...`` with exit status 2."""
+__all__ = ["CliError", "build_simulation", "main", "make_parser"]
 
 
 def _parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -69,17 +71,14 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     if args.config and args.reading is not None:
         raise CliError("--reading: not with --config (its configuration already holds a reading's overrides)")
     if args.config:
-        try:
-            doc = json.loads(Path(args.config).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--config {args.config}: {exc}") from None
+        doc = checks.read_json(args.config, "--config")
         if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
             raise CliError(f"--config {args.config}: expected an object with a 'config' object")
         layers.append(doc["config"])
         preset_name = doc.get("preset") or preset_name
         reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
     else:
-        preset = load_preset(preset_name or DEFAULT_PRESET)
+        preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
         reading = checked_reading(args.reading)
@@ -102,20 +101,25 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run one simulation headless."""
+    for path, option in ((args.out, "--out"), (args.mat, "--mat")):
+        if path is not None:
+            checks.writable(path, option)
     if args.replay:
-        try:
-            doc = json.loads(Path(args.replay).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CliError(f"--replay {args.replay}: {exc}") from None
+        doc = checks.read_json(args.replay, "--replay")
+        if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
+            steps = replay_steps(doc)
+            dt = float(resolve(doc["config"])["sim.dt"])
+            checks.check_run(steps * dt, dt, key="steps")
         sim = replay(doc)
     else:
         sim = build_simulation(args)
         if args.print_config:
             print(json.dumps({"preset": sim.preset, "reading": sim.reading, "config": to_json(sim.config)}, indent=2))
             return 0
+        checks.check_run(float(sim.config["sim.duration"]), sim.dt)
         sim.run()
     if args.out:
-        with open(args.out, "w", newline="") as fh:
+        with checks.writing(args.out, "--out"), open(args.out, "w", newline="") as fh:
             write_csv(sim.log, fh)
     if args.mat:
         from .matio import save_log
@@ -127,7 +131,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "dt": sim.dt,
             "status": sim.status,
         }
-        save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
+        with checks.writing(args.mat, "--mat"):
+            save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
     cmd_unit = command_unit(sim.config)
     m_units = metrics_mod.units(cmd_unit)
@@ -204,6 +209,16 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Speed benchmark of the simulation core, or of the lab server with ``--server``."""
+    checks.positive(args.duration, "--duration", maximum=86_400)
+    checks.positive(args.speed, "--speed", maximum=10)
+    checks.positive(args.clients, "--clients", maximum=10_000)
+    checks.positive(args.stalled, "--stalled", allow_zero=True, maximum=10_000)
+    if args.fuzz:
+        from . import fuzz
+
+        checks.positive(args.requests, "--requests", maximum=10_000_000)
+        checks.positive(args.time_limit, "--time-limit", maximum=86_400)
+        return fuzz.main(requests=args.requests, time_limit=args.time_limit)
     if args.server:
         from . import bench_server
 
@@ -217,6 +232,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Tune the ASTW by the paper's 8-step algorithm."""
     from . import tune
 
+    checks.writable(args.out, "--out")
+    if args.report is not None:
+        checks.writable(args.report, "--report")
+    load_preset(args.preset)  # an unknown preset: one line, before any work
     return tune.main(args)
 
 
@@ -224,6 +243,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper: scenarios, figures, Table 1, claims."""
     from . import reproduce
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return reproduce.main(args)
 
 
@@ -231,6 +252,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Grid or Monte Carlo study over configuration keys."""
     from . import sweep
 
+    checks.writable_dir(args.out, "--out")
+    checks.positive(args.workers, "--workers", maximum=1024)
     return sweep.main(args)
 
 
@@ -246,18 +269,29 @@ def cmd_readme_claims(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the browser lab."""
+    if not 0 <= args.port <= 65535:
+        raise CliError(f"--port {args.port}: expected 0-65535")
+    if not args.host.strip():
+        raise CliError("--host: empty")
     try:
+        from pydantic import ValidationError
+
         from server.main import serve
+        from server.settings import Settings
     except ImportError as exc:  # the server extra is not installed
         raise CliError(f"the server is not available: {exc}") from None
+    try:
+        Settings()
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
+        raise CliError(f"{where}: {err['msg']}") from None
     return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
 
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``iwip-lab``."""
-    ap = argparse.ArgumentParser(
-        prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum"
-    )
+    ap = OneLineParser(prog="iwip-lab", description="IWIP Lab: robust control of the inertia wheel inverted pendulum")
     sub = ap.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("simulate", help="run one simulation headless")
@@ -294,6 +328,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
+    bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
+    bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
+    bp.add_argument(
+        "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
+    )
     bp.set_defaults(func=cmd_bench)
 
     from . import tune
@@ -336,7 +375,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     from . import readme_claims
 
-    readme_claims.add_parser(sub).set_defaults(func=cmd_readme_claims)
+    readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
@@ -359,6 +398,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the arguments name could not be read or written
+        return checks.report(f"{exc.filename or ''}: {exc.strerror or exc}")
 
 
 if __name__ == "__main__":

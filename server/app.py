@@ -11,6 +11,7 @@ from fastapi.responses import Response
 
 from . import __version__, privacy, web_mount
 from .errors import SessionError
+from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
 from .routers import access, cexport, compare, export, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
@@ -49,15 +50,17 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.manager = manager
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # outermost: before anything reads a body
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, {"detail": str(exc)})
+        return _json(exc.status_code, exc.body())
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:
-        clean = validation_error(exc.errors(), ()).errors()
-        return _json(422, {"detail": clean})
+        errors = exc.errors()
+        clean = validation_error(errors[: settings.max_errors], ()).errors()
+        return _json(422, {"detail": bounded_errors(clean, settings.max_errors, total=len(errors))})
 
     for router in (meta.router, sessions.router, export.router, stream.router):
         app.include_router(router)
@@ -66,4 +69,5 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(access.router)
     app.include_router(cexport.router)
     web_mount.mount_web(app, manager, settings)
+    app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

@@ -38,6 +38,7 @@ from sim_core import Simulation
 from sim_core.presets import load_preset
 from sim_core.readings import resolve_reading
 
+from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .session import Listener, Session
 from .settings import Settings
@@ -90,6 +91,7 @@ class SessionManager:
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
+            budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
             if session_id is None:
                 session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
