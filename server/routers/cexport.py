@@ -59,7 +59,6 @@ def _zip(folder: Path) -> bytes:
     response_class=Response,
     responses={
         200: {"content": {"application/zip": {}}, "description": "the module, test vectors, sketch, README, report"},
-        422: {"description": "the session's controller has no C export"},
         503: {"description": "no C compiler on the server, or too many exports at once"},
         500: {"description": "the generated module did not reproduce the kernel (verification failed)"},
     },
