@@ -63,7 +63,7 @@ def command_unit(cfg: Mapping[str, Any]) -> str:
     return "V" if commands_voltage(cfg) else "N m"
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def commanded_torque(p: Any, u_cmd: float, th2d_meas: float) -> float:
     """The torque (N m) the controller's output asks for, before any limit (see the module)."""
     if p[Lo.P_MOTOR_ON] != 0.0 and p[Lo.P_CMD_VOLT] != 0.0:
@@ -71,7 +71,7 @@ def commanded_torque(p: Any, u_cmd: float, th2d_meas: float) -> float:
     return u_cmd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def actuate(p: Any, tau_cmd: float, th2d_true: float, th2d_meas: float) -> tuple[float, float, float]:
     """Return (tau applied N m, voltage V, saturation direction -1/0/+1)."""
     sat = 0.0
