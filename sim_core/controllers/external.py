@@ -16,7 +16,7 @@ from .. import layout as Lo
 ID = 6  # the kernel's controller id for an external controller
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """The externally computed command at t_k, and its diagnostics into ``d``."""
     for i in range(Lo.N_D):
