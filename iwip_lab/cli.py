@@ -24,6 +24,8 @@
     iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
                                        the controller as verified C99 (module, test vectors, sketch)
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+    iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
+                                       eigenvalues, zero dynamics, inertia margin, sampled poles
 
 Bad input exits with status 2 and a message naming the offending key.
 """
@@ -244,6 +246,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return tune.main(args)
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Stability analysis about the upright."""
+    from . import analyze
+
+    return analyze.main(args, _parse_sets)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper: scenarios, figures, Table 1, claims."""
     from . import reproduce
@@ -346,6 +355,9 @@ def make_parser() -> argparse.ArgumentParser:
     from . import tune
 
     tune.add_parser(sub).set_defaults(func=cmd_tune)
+    from . import analyze
+
+    analyze.add_parser(sub).set_defaults(func=cmd_analyze)
 
     from . import export_c
 

@@ -7,6 +7,7 @@ import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
+import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
 
 const $ = (id) => document.getElementById(id);
@@ -502,6 +503,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initAnalysis(lab);
   initCExport(lab);
 }
 
