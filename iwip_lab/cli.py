@@ -21,6 +21,8 @@
                    [--seed S] [--set KEY=VALUE] --out DIR [--workers N] [--scheduler ADDRESS] [--no-plots]
     iwip-lab readme-claims --claims DIR/claims.json [--write] [--readme README.md]
                                        the README's claims table from a reproduce report
+    iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
+                                       the controller as verified C99 (module, test vectors, sketch)
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
     iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
                                        eigenvalues, zero dynamics, inertia margin, sampled poles
@@ -358,6 +360,10 @@ def make_parser() -> argparse.ArgumentParser:
     from . import analyze
 
     analyze.add_parser(sub).set_defaults(func=cmd_analyze)
+
+    from . import export_c
+
+    export_c.add_parser(sub)
 
     rp = sub.add_parser("reproduce", help="the paper's scenarios, figures, Table 1 and claims, with a report")
     rp.add_argument("--out", required=True, help="output folder")

@@ -86,6 +86,11 @@ class Simulation:
         self.diverged_t: float | None = None
         self.events: list[Event] = []
         self.reset_config = dict(cfg)
+        self._backend: Any = None
+        if cfg["controller.backend"] == "c":  # software in the loop (sim_core/sil.py)
+            from .sil import CBackend
+
+            self._backend = CBackend(cfg, self._p)
 
     @property
     def dt(self) -> float:
@@ -148,6 +153,10 @@ class Simulation:
         p = pack(candidate)
         if later:  # what the next reset will run must be simulatable too
             pack(resolve(candidate, self.pending, later))
+        if self._backend is not None or clean.get("controller.backend") == "c":
+            from .sil import check_exportable
+
+            check_exportable({**candidate, "controller.backend": "c"})
         old_ctrl = self.config["controller.name"]
         old_config = self.config
         self.config = candidate
@@ -155,6 +164,12 @@ class Simulation:
         self._p = p
         if candidate["controller.name"] != old_ctrl:
             self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
+            if self._backend is not None:
+                from .sil import CBackend
+
+                self._backend = CBackend(candidate, p)
+        elif self._backend is not None:
+            self._backend.load_params(p)
         for key in clean:
             if kind == "push":
                 self._before_push.setdefault(key, old_config[key])
@@ -188,7 +203,8 @@ class Simulation:
             grown[: self.k] = self._log[: self.k]
             self._log = grown
         k0 = self.k
-        done, status = run_steps(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
+        runner = run_steps if self._backend is None else self._backend.run_steps
+        done, status = runner(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
         self.k = k0 + done
         if status != Lo.STATUS_OK:
             self.status = "diverged"

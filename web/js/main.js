@@ -5,6 +5,7 @@ import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
@@ -145,6 +146,7 @@ function applyConfig(config) {
     plantPanel.update(config);
   }
   $("controller").value = config["controller.name"];
+  if ($("controller-backend")) $("controller-backend").value = config["controller.backend"] ?? "kernel";
   if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
   $("push-height").textContent = fmt(config["push.height"]);
   $("push-duration").textContent = fmt(config["push.duration"]);
@@ -516,6 +518,7 @@ async function main() {
   initWizard(lab);
   initCompare(lab);
   initAnalysis(lab);
+  initCExport(lab);
 }
 
 main().catch((err) => {
