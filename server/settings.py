@@ -89,7 +89,12 @@ class Settings(BaseSettings):
         description="a client whose queue stays full with nothing sent for this long is dropped (close 4408), s",
     )
     history_rows: int = Field(default=120_000, ge=0, description="most rows sent to a client that asks ?history=1")
-    history_chunk: int = Field(default=2_000, ge=1, description="rows per batch when sending history")
+    history_chunk: int = Field(
+        default=400,
+        ge=1,
+        description="rows per batch when sending history (400 full-rate JSON rows hold the GIL about 6 ms; "
+        "2000 held it 42 ms and made the loop re-sync)",
+    )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")
