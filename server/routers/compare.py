@@ -35,7 +35,7 @@ from ..compare_runs import MAX_POINTS, TRACE, decimate, run_all, run_one
 from ..deps import AccessDep, JobsDep, OwnerDep, SessionDep, SettingsDep
 from ..errors import SessionError
 from ..privacy import new_secret
-from ..validation import _preset_name, config_error, parse_params, validation_error
+from ..validation import ReadingName, _preset_name, config_error, parse_params, validation_error
 
 router = APIRouter(prefix="/api", tags=["compare"])
 
@@ -64,6 +64,9 @@ class CompareRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     preset: str | None = Field(default=None, description="preset (GET /api/presets); default: the session's")
     session: str | None = Field(default=None, description="start from this live session's current configuration")
+    reading: ReadingName = Field(
+        default=None, description="with preset: the reading of the paper (GET /api/readings); default: the lab's default"
+    )
     controllers: Annotated[list[str], Field(min_length=1, max_length=MAX_CONTROLLERS)]
     duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION, allow_inf_nan=False, description="s per run")
     push: PushSpec | None = None
@@ -86,7 +89,12 @@ class CompareRequest(BaseModel):
 
 
 def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, overrides) of the scenario: the session's configuration or the preset's under the default reading."""
+    """(preset, overrides) of the scenario: the session's configuration (its reading included) or
+    the preset's under ``req.reading`` (default: the lab's default reading)."""
+    if req.session is not None and req.reading is not None:
+        raise validation_error(
+            [{"loc": ("reading",), "msg": "a session's scenario carries its own reading", "type": "value_error"}]
+        )
     if req.session is not None:
         session = manager.get(req.session)
         if req.preset is not None and req.preset != session.sim.preset:
@@ -100,7 +108,7 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
     if req.preset is None:
         raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
     try:
-        return req.preset, {**load_preset(req.preset).overrides, **reading_overrides(None, req.preset)}
+        return req.preset, {**load_preset(req.preset).overrides, **reading_overrides(req.reading, req.preset)}
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
 

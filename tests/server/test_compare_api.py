@@ -25,10 +25,12 @@ PRESET = "sim-s1-case1"
 PUSH = {"t": 2.0, "force": 6.0, "duration": 0.03}
 
 
-def _headless_metrics(preset: str, controller: str, duration: float, push: dict[str, float]) -> dict[str, Any]:
+def _headless_metrics(
+    preset: str, controller: str, duration: float, push: dict[str, float], reading: str = DEFAULT_READING
+) -> dict[str, Any]:
     cfg = {
         **load_preset(preset).overrides,
-        **reading_overrides(DEFAULT_READING, preset),
+        **reading_overrides(reading, preset),
         "controller.name": controller,
         "push.t": push["t"],
         "push.force": push["force"],
@@ -101,6 +103,21 @@ def test_bad_input_is_4xx_naming_the_field(client: TestClient, body: dict[str, A
     r = client.post("/api/compare", json=body)
     assert 400 <= r.status_code < 500, r.text
     assert field in str(r.json()["detail"])
+
+
+def test_a_reading_is_the_headless_run_under_that_reading(client: TestClient) -> None:
+    body = {"preset": PRESET, "controllers": ["astw"], "duration": 4.0, "push": PUSH, "reading": "lab-choices"}
+    r = client.post("/api/compare", json=body)
+    assert r.status_code == 200, r.text
+    got = r.json()["runs"][0]["metrics"]
+    ref = _headless_metrics(PRESET, "astw", 4.0, PUSH, reading="lab-choices")
+    assert all(_close(got[k], v) for k, v in ref.items())
+    if DEFAULT_READING != "lab-choices":  # the reading changes the plant, so the numbers differ
+        assert got["ise"] != _headless_metrics(PRESET, "astw", 4.0, PUSH)["ise"]
+    bad = client.post("/api/compare", json={**body, "reading": "nope"})
+    assert bad.status_code == 422 and "reading" in str(bad.json()["detail"])
+    both = client.post("/api/compare", json={"session": "default", "controllers": ["smc"], "reading": "lab-choices"})
+    assert both.status_code == 422 and "reading" in str(both.json()["detail"])
 
 
 def test_unknown_session_is_404(client: TestClient) -> None:
