@@ -65,7 +65,8 @@ class CompareRequest(BaseModel):
     preset: str | None = Field(default=None, description="preset (GET /api/presets); default: the session's")
     session: str | None = Field(default=None, description="start from this live session's current configuration")
     reading: ReadingName = Field(
-        default=None, description="with preset: the reading of the paper (GET /api/readings); default: the lab's default"
+        default=None,
+        description="with preset: the reading of the paper (GET /api/readings); default: the lab's default",
     )
     controllers: Annotated[list[str], Field(min_length=1, max_length=MAX_CONTROLLERS)]
     duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION, allow_inf_nan=False, description="s per run")
