@@ -21,8 +21,6 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -32,12 +30,7 @@ from typing import Any
 
 from websockets.asyncio.client import connect
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
+from .served import served_lab
 
 
 def _request(base: str, method: str, path: str, body: dict[str, Any] | None = None, cookie: str = "") -> str:
@@ -177,31 +170,10 @@ async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str,
 
 def run(steps: int = 1_000_000) -> list[dict[str, Any]]:
     """Run the phases against a fresh server; one dict of figures per phase."""
-    port = _free_port()
-    env = {**os.environ, "IWIP_DEFAULT_AUTOSTART": "true"}
-    env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                _request(base, "GET", "/api/health")
-                break
-            except OSError:
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    err = proc.stderr.read().decode() if proc.stderr else ""
-                    raise RuntimeError(f"the server did not start: {err}") from None
-                time.sleep(0.2)
+    with served_lab({"IWIP_DEFAULT_AUTOSTART": "true"}) as (_, port):
+        base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
         cookie = _request(base, "POST", "/api/sessions", {"id": "busy"})  # private to this identity
         return asyncio.run(_phases(base, ws, steps, cookie))
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def main(steps: int = 1_000_000) -> int:

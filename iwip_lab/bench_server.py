@@ -34,13 +34,14 @@ import os
 import socket
 import statistics
 import struct
-import subprocess
 import sys
 import time
 import urllib.parse
 import urllib.request
 from dataclasses import dataclass, field
 from typing import Any
+
+from .served import served_lab
 
 SESSION = "default"
 GOALS = {10.0: ("RTF >= 9.9 and 0 rows lost", 0.01), 1.0: ("RTF error < 0.5 % and 0 rows lost", 0.005)}
@@ -99,13 +100,6 @@ class ClientLog:
             self.lags.append(status["lag"])
             self.jitters.append(status["jitter"])
             self.rtfs.append(status["rtf"])
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -284,25 +278,9 @@ def run(
     max_rate: float | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark; returns its figures (see the module docstring)."""
-    port = _free_port()
-    env = {**os.environ, "IWIP_DEFAULT_AUTOSTART": "false"}
-    env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    base = f"http://127.0.0.1:{port}"
     load0 = os.getloadavg()
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                _request(base, "GET", "/api/health")
-                break
-            except OSError:
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(
-                        f"the server did not start: {proc.stderr.read().decode() if proc.stderr else ''}"
-                    ) from None
-                time.sleep(0.2)
+    with served_lab({"IWIP_DEFAULT_AUTOSTART": "false"}) as (proc, port):
+        base = f"http://127.0.0.1:{port}"
         _request(base, "POST", f"/api/sessions/{SESSION}/control", {"action": "reset"})
         _request(base, "POST", f"/api/sessions/{SESSION}/control", {"action": "start", "speed": speed})
         time.sleep(1.0)
@@ -312,12 +290,6 @@ def run(
         query = stream_query(fmt, dtype, columns, max_rate)
         m = _measure(base, port, proc.pid, clients, stalled, duration, procs, query)
         info = _request(base, "GET", f"/api/sessions/{SESSION}")
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
     logs: list[ClientLog] = m["logs"]
     errors = [log.error for log in logs if log.error]
     ok = [log for log in logs if log.first and log.last and log.last[0] > log.first[0]]

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from starlette.datastructures import Headers
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from . import ghosts
 from .errors import UnknownSessionError
 from .manager import DEFAULT_ID, SessionManager
+from .security import with_set_cookie
 from .session import Session
 
 OWNER_COOKIE = "iwip_owner"
@@ -83,15 +84,7 @@ class OwnerCookie:
     @staticmethod
     def _with_cookie(send: Send, owner: str, secure: bool) -> Send:
         attrs = f"; Path=/; Max-Age={COOKIE_MAX_AGE}; HttpOnly; SameSite=Strict" + ("; Secure" if secure else "")
-        cookie = f"{OWNER_COOKIE}={owner}{attrs}".encode("latin-1")
-
-        async def send_with_cookie(message: Message) -> None:
-            if message["type"] == "http.response.start":
-                message = dict(message)
-                message["headers"] = [*message.get("headers", []), (b"set-cookie", cookie)]
-            await send(message)
-
-        return send_with_cookie
+        return with_set_cookie(send, f"{OWNER_COOKIE}={owner}{attrs}")
 
 
 @dataclass

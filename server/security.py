@@ -66,6 +66,19 @@ def _split_host(value: str) -> str:
     return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
 
 
+def with_set_cookie(send: Send, cookie: str) -> Send:
+    """``send`` that adds ``Set-Cookie: cookie`` to the response's start message."""
+    value = cookie.encode("latin-1")
+
+    async def send_with_cookie(message: Message) -> None:
+        if message["type"] == "http.response.start":
+            message = dict(message)
+            message["headers"] = [*message.get("headers", []), (b"set-cookie", value)]
+        await send(message)
+
+    return send_with_cookie
+
+
 class AccessGuard:
     """ASGI middleware enforcing the rules of the module docstring on HTTP and WebSocket."""
 
@@ -142,15 +155,7 @@ class AccessGuard:
 
     def _with_cookie(self, send: Send) -> Send:
         assert self.token is not None
-        cookie = f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict".encode("latin-1")
-
-        async def send_with_cookie(message: Message) -> None:
-            if message["type"] == "http.response.start":
-                message = dict(message)
-                message["headers"] = [*message.get("headers", []), (b"set-cookie", cookie)]
-            await send(message)
-
-        return send_with_cookie
+        return with_set_cookie(send, f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict")
 
     @staticmethod
     async def _deny(scope: Scope, send: Send, status: int, detail: str) -> None:
