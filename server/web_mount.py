@@ -150,6 +150,7 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             session = manager.find(session_id)
             pos, look = Geometry.from_config(session.config() if session is not None else {}).camera()
             params = dict(request.query_params)
+            params.pop("token", None)  # never echo the token into a URL (the cookie carries it on)
             params["initialCameraPosition"] = ",".join(f"{v:.3f}" for v in pos)
             params["initialCameraLookAt"] = ",".join(f"{v:.3f}" for v in look)
             return RedirectResponse(f"/viser/{quote(session_id, safe='')}/?{urlencode(params)}", status_code=307)

@@ -184,3 +184,11 @@ def test_settings_read_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("IWIP_IDLE_TIMEOUT", "12.5")
     s = lab_settings()
     assert s.max_sessions == 3 and s.idle_timeout == 12.5
+
+
+def test_the_token_is_never_echoed_into_a_redirect(guarded: TestClient) -> None:
+    r = fresh(guarded).get("/viser/default/", params={"token": TOKEN, "x": "1"}, follow_redirects=False)
+    assert r.status_code == 307
+    location = r.headers["location"]
+    assert TOKEN not in location and "token" not in location and "x=1" in location
+    assert f"iwip_token={TOKEN}" in r.headers["set-cookie"]  # the cookie carries it instead
