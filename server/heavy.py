@@ -85,8 +85,13 @@ def shutdown() -> None:
     with _pool_lock:
         pool, _pool = _pool, None
     if pool is not None:
-        processes = list(pool._processes.values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in processes:
-            if proc.is_alive():
-                proc.terminate()
+        stop_pool(pool)
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel ``pool``'s pending work and terminate its processes now (a job in flight included)."""
+    processes = list(pool._processes.values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from .errors import SessionError
-from .heavy import lower_priority
+from .heavy import lower_priority, stop_pool
 
 T = TypeVar("T")
 
@@ -138,8 +138,4 @@ class JobPool:
         for stop in stops:
             stop()
         if executor is not None:
-            processes = list(executor._processes.values())
-            executor.shutdown(wait=False, cancel_futures=True)
-            for proc in processes:
-                if proc.is_alive():
-                    proc.terminate()
+            stop_pool(executor)
