@@ -3,18 +3,91 @@
 :func:`sim_core.metrics.compute` rescans the whole log; a live session's status is sent at
 30 Hz or more over a log that may hold an hour of 1 kHz samples, so this accumulator keeps
 the same quantities incrementally (O(new rows) per update). It gives the same values as
-``metrics.compute(log, dt)`` up to floating-point summation order (tested).
+``metrics.compute(log, dt)`` up to floating-point summation order (tested): the sums are
+compensated (Neumaier), so splitting the log into batches does not add rounding.
+
+Every row is folded by one compiled pass (:func:`_fold`, numba, about 10 ns per row) into a
+small state vector: the per-tick Python work of a live session stays a few microseconds
+whatever the number of rows per tick (``iwip-lab bench --classroom --profile``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from sim_core import layout as Lo
 from sim_core.metrics import SETTLING_BAND, SETTLING_DWELL, dwell_samples, options
+
+# positions in the state vector (sums are (value, compensation) pairs)
+_N, _T0, _T_LAST, _E2, _ABS_E, _TAU2, _TV_TAU, _TV_CMD, _SAT = 0, 1, 2, 3, 5, 7, 9, 11, 13
+_PEAK_TAU, _MAX_E, _PEAK_K1, _LAST_TAU, _LAST_CMD, _ENTRY_T, _N_INSIDE = 15, 16, 17, 18, 19, 20, 21
+_STATE = 22
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add(st: Any, i: int, v: float) -> None:
+    """Neumaier-compensated ``st[i] += v`` (``st[i + 1]`` holds the compensation)."""
+    s = st[i]
+    t = s + v
+    if abs(s) >= abs(v):
+        st[i + 1] += (s - t) + v
+    else:
+        st[i + 1] += (v - t) + s
+    st[i] = t
+
+
+@njit(
+    "void(float64[:], float64[:, :], float64, int64, int64, int64, int64, int64, int64)", cache=True, nogil=True
+)  # eager (compiled or loaded from the cache at import): the first tick does not compile
+def _fold(st: Any, rows: Any, band: float, c_t: int, c_e: int, c_tau: int, c_cmd: int, c_k1: int, c_sat: int) -> None:
+    """Fold ``rows`` (consecutive steps) into the state vector ``st`` (see the positions above)."""
+    m = rows.shape[0]
+    for r in range(m):
+        t = rows[r, c_t]
+        e = rows[r, c_e]
+        tau = rows[r, c_tau]
+        cmd = rows[r, c_cmd]
+        if st[_N] == 0.0 and r == 0:
+            st[_T0] = t
+        else:
+            _add(st, _TV_TAU, abs(tau - st[_LAST_TAU]))
+            _add(st, _TV_CMD, abs(cmd - st[_LAST_CMD]))
+        abs_e = abs(e)
+        _add(st, _E2, e * e)
+        _add(st, _ABS_E, abs_e)
+        _add(st, _TAU2, tau * tau)
+        _add(st, _SAT, rows[r, c_sat])
+        if abs(tau) > st[_PEAK_TAU]:
+            st[_PEAK_TAU] = abs(tau)
+        if abs_e > st[_MAX_E]:
+            st[_MAX_E] = abs_e
+        k1 = rows[r, c_k1]
+        if np.isfinite(k1) and (np.isnan(st[_PEAK_K1]) or k1 > st[_PEAK_K1]):
+            st[_PEAK_K1] = k1
+        if abs_e < band:
+            if st[_N_INSIDE] == 0.0:
+                st[_ENTRY_T] = t
+            st[_N_INSIDE] += 1.0
+        else:
+            st[_N_INSIDE] = 0.0
+            st[_ENTRY_T] = np.nan
+        st[_LAST_TAU] = tau
+        st[_LAST_CMD] = cmd
+    st[_N] += m
+    if m:
+        st[_T_LAST] = rows[m - 1, c_t]
+
+
+def _state() -> np.ndarray:
+    st = np.zeros(_STATE)
+    st[_PEAK_K1] = np.nan
+    st[_ENTRY_T] = np.nan
+    return st
 
 
 class RunningMetrics:
@@ -24,94 +97,53 @@ class RunningMetrics:
         self.dt = dt
         self.band = settling_band
         self.dwell_n = dwell_samples(settling_dwell, dt)
-        self.n = 0
-        self.t0 = 0.0
-        self.t_last = 0.0
-        self.sum_e2 = 0.0
-        self.sum_abs_e = 0.0
-        self.sum_tau2 = 0.0
-        self.tv_tau = 0.0
-        self.tv_cmd = 0.0
-        self.peak_tau = 0.0
-        self.max_abs_e = 0.0
-        self.peak_k1: float | None = None
-        self.sum_sat = 0.0
-        self.last_tau = 0.0
-        self.last_cmd = 0.0
+        self._st = _state()
         self.last_row: np.ndarray | None = None
-        self.entry_t: float | None = None  # start of the current run of rows inside the band
-        self.n_inside = 0  # rows in that run
+        self._last = (0.0, 0.0)  # the newest row's theta2_dot (rad/s) and theta1 (rad)
 
     @classmethod
     def for_config(cls, dt: float, cfg: Mapping[str, Any]) -> RunningMetrics:
         """Running metrics with the settling band and dwell of configuration ``cfg``."""
         return cls(dt, **options(cfg))
 
+    @property
+    def n(self) -> int:
+        """Rows folded so far."""
+        return int(self._st[_N])
+
     def update(self, rows: np.ndarray) -> None:
         """Fold new rows (n x ``layout.COLUMNS``, consecutive steps) into the totals."""
-        m = rows.shape[0]
-        if m == 0:
+        if rows.shape[0] == 0:
             return
-        t = rows[:, Lo.L_T]
-        e = rows[:, Lo.L_TH1]
-        tau = rows[:, Lo.L_TAU]
-        cmd = rows[:, Lo.L_U_CMD]
-        if self.n == 0:
-            self.t0 = float(t[0])
-        else:
-            self.tv_tau += abs(float(tau[0]) - self.last_tau)
-            self.tv_cmd += abs(float(cmd[0]) - self.last_cmd)
-        self.sum_e2 += float(np.sum(e * e))
-        abs_e = np.abs(e)
-        self.sum_abs_e += float(np.sum(abs_e))
-        self.sum_tau2 += float(np.sum(tau * tau))
-        if m > 1:
-            self.tv_tau += float(np.sum(np.abs(np.diff(tau))))
-            self.tv_cmd += float(np.sum(np.abs(np.diff(cmd))))
-        self.peak_tau = max(self.peak_tau, float(np.max(np.abs(tau))))
-        self.max_abs_e = max(self.max_abs_e, float(np.max(abs_e)))
-        k1 = rows[:, Lo.L_K1]
-        k1 = k1[np.isfinite(k1)]
-        if k1.size:
-            top = float(np.max(k1))
-            self.peak_k1 = top if self.peak_k1 is None else max(self.peak_k1, top)
-        self.sum_sat += float(np.sum(rows[:, Lo.L_SAT]))
-        outside = np.nonzero(~(abs_e < self.band))[0]
-        if outside.size:
-            last = int(outside[-1])
-            self.n_inside = m - 1 - last
-            self.entry_t = float(t[last + 1]) if last < m - 1 else None
-        else:
-            if self.n_inside == 0:
-                self.entry_t = float(t[0])
-            self.n_inside += m
-        self.n += m
-        self.t_last = float(t[-1])
-        self.last_tau = float(tau[-1])
-        self.last_cmd = float(cmd[-1])
+        _fold(self._st, rows, self.band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT)
         self.last_row = rows[-1].copy()
+        self._last = (float(self.last_row[Lo.L_TH2D]), float(self.last_row[Lo.L_TH1]))
 
     def to_json(self) -> dict[str, Any]:
         """The metrics, keyed as :func:`sim_core.metrics.compute` keys them (non-finite as None)."""
-        if self.n == 0 or self.last_row is None:
+        st = self._st.tolist()  # Python floats in one call
+        n = int(st[_N])
+        if n == 0 or self.last_row is None:
             return {"samples": 0}
         dt = self.dt
-        span = self.n * dt
+        span = n * dt
+        entry = st[_ENTRY_T]
+        peak_k1 = st[_PEAK_K1]
         out: dict[str, Any] = {
-            "samples": self.n,
-            "t0": self.t0,
-            "t1": self.t_last + dt,
-            "ise": self.sum_e2 * dt,
-            "iae": self.sum_abs_e * dt,
-            "settling_time": self.entry_t if self.n_inside >= self.dwell_n else None,
-            "peak_tau": self.peak_tau,
-            "control_energy": self.sum_tau2 * dt,
-            "chattering": self.tv_tau / span if self.n > 1 else 0.0,
-            "chattering_cmd": self.tv_cmd / span if self.n > 1 else 0.0,
-            "final_wheel_speed": float(self.last_row[Lo.L_TH2D]),
-            "final_theta1": float(self.last_row[Lo.L_TH1]),
-            "peak_k1": self.peak_k1,
-            "saturated_time": self.sum_sat * dt,
-            "max_abs_theta1": self.max_abs_e,
+            "samples": n,
+            "t0": st[_T0],
+            "t1": st[_T_LAST] + dt,
+            "ise": (st[_E2] + st[_E2 + 1]) * dt,
+            "iae": (st[_ABS_E] + st[_ABS_E + 1]) * dt,
+            "settling_time": entry if st[_N_INSIDE] >= self.dwell_n and not math.isnan(entry) else None,
+            "peak_tau": st[_PEAK_TAU],
+            "control_energy": (st[_TAU2] + st[_TAU2 + 1]) * dt,
+            "chattering": (st[_TV_TAU] + st[_TV_TAU + 1]) / span if n > 1 else 0.0,
+            "chattering_cmd": (st[_TV_CMD] + st[_TV_CMD + 1]) / span if n > 1 else 0.0,
+            "final_wheel_speed": self._last[0],
+            "final_theta1": self._last[1],
+            "peak_k1": None if math.isnan(peak_k1) else peak_k1,
+            "saturated_time": (st[_SAT] + st[_SAT + 1]) * dt,
+            "max_abs_theta1": st[_MAX_E],
         }
-        return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}

@@ -24,12 +24,18 @@ from typing import Any
 
 import numpy as np
 
-from .stream_view import StreamView, binary_frame, kept_rows, stamp
+from .stream_view import StreamView, binary_frame, kept_count, kept_rows, stamp
 
 
 def dumps(obj: Any) -> str:
-    """Compact JSON; non-finite floats become null (JSON has no NaN or infinity)."""
-    return json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
+    """Compact JSON; non-finite floats become null (JSON has no NaN or infinity).
+
+    Fast path: one C-encoder pass; only when its text holds ``NaN`` or ``Infinity`` anywhere
+    (a non-finite float, or those letters inside a string) is the object cleaned first."""
+    text = json.dumps(obj, separators=(",", ":"))
+    if "NaN" in text or "Infinity" in text:
+        text = json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
+    return text
 
 
 def _finite(obj: Any) -> Any:
@@ -115,21 +121,21 @@ class Batch:
             if done is not None:
                 return done
             stride = key[1]
-            idx = kept_rows(self.first_step, self.steps, stride)
-            values = self._rows if stride == 1 else self._rows[idx]
-            if view.column_ids != FULL_VIEW.column_ids:
-                values = values[:, list(view.column_ids)]
             events, status = self._events_status()
             body: str | bytes
             if view.fmt == "binary":
                 meta = f'{{"events":{events},"status":{status}}}'.encode()
-                body = binary_frame(self.first_step, self.steps, stride, values, view.column_ids, view.dtype, meta)
+                body = binary_frame(self.first_step, self.steps, stride, self._rows, view.column_ids, view.dtype, meta)
             else:
+                idx = kept_rows(self.first_step, self.steps, stride)
+                values = self._rows if stride == 1 else self._rows[idx]
+                if view.column_ids != FULL_VIEW.column_ids:
+                    values = values[:, list(view.column_ids)]
                 body = (
                     f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
                     f'"rows":{rows_json(values)},"events":{events},"status":{status}'
                 )
-            done = Encoded(int(idx.size), stride, body)
+            done = Encoded(kept_count(self.first_step, self.steps, stride), stride, body)
             self._encoded[key] = done
             return done
 
