@@ -23,7 +23,7 @@
                                        the README's claims table from a reproduce report
     iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
                                        the controller as verified C99 (module, test vectors, sketch)
-    iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+    iwip-lab serve [--host H] [--port P] [--token T] [--workers N]   the browser lab (N processes, default one per core)
     iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
                                        eigenvalues, zero dynamics, inertia margin, sampled poles
 
@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any, cast
@@ -301,7 +302,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         err = exc.errors()[0]
         where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
         raise CliError(f"{where}: {err['msg']}") from None
-    return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if not 1 <= workers <= 64:
+        raise CliError(f"--workers {workers}: expected 1-64")
+    return serve(host=args.host, port=args.port, token=args.token, open_browser=False, workers=workers)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -404,6 +408,12 @@ def make_parser() -> argparse.ArgumentParser:
     sv.add_argument("--port", type=int, default=8000)
     sv.add_argument(
         "--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback"
+    )
+    sv.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="lab processes behind this port, sessions routed by id (default: one per core)",
     )
     sv.set_defaults(func=cmd_serve)
     return ap

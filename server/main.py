@@ -39,21 +39,33 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, open_browser: bool = False) -> int:
+def serve(
+    host: str = "127.0.0.1", port: int = 8000, token: str | None = None, open_browser: bool = False, workers: int = 1
+) -> int:
     """Start the lab on ``host:port`` and block until stopped (Ctrl-C). Returns the exit status.
 
     Loopback needs no token; any other host requires one: ``token``, else ``IWIP_TOKEN``,
-    else a generated one (192 random bits), printed with the URL.
+    else a generated one (192 random bits), printed with the URL. ``workers`` > 1: that many
+    lab processes behind a routing front on this port (``server/workers_front.py``).
     """
     env = Settings()
     token, generated = resolve_token(host, token or env.token)
     settings = env.model_copy(update={"host": host, "port": port, "token": token})
-    app = create_app(settings)
+    app = create_app(settings) if workers == 1 else None
     try:
         sock = bind(host, port)
     except OSError as exc:
         print(f"error: cannot listen on {host}:{port}: {exc}", file=sys.stderr)
         return 2
+    pool = None
+    if app is None:
+        from .workers_front import start_workers
+
+        try:
+            pool = start_workers(workers, token)  # before the URLs are printed: they answer at once
+        except RuntimeError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
     actual = sock.getsockname()[1]
     addresses = urls(host, actual, token)
     print("IWIP Lab is running. Open:", flush=True)
@@ -68,6 +80,12 @@ def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, o
         print("Anyone who can reach this address and knows the token can use the lab.", flush=True)
     if open_browser:
         webbrowser.open(addresses[-1])
+    if pool is not None:
+        from .workers_front import serve_workers
+
+        print(f"({workers} lab processes; sessions are routed by id)", flush=True)
+        return serve_workers(sock, pool)
+    assert app is not None
     config = uvicorn.Config(
         app,
         log_level="warning",

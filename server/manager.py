@@ -28,7 +28,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -42,6 +41,7 @@ from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .session import Listener, Session
 from .settings import Settings
+from .workers import new_session_id
 
 log = logging.getLogger("iwip.server")
 
@@ -73,7 +73,8 @@ class SessionManager:
         self._listeners: list[Listener] = []
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
-        self.create(DEFAULT_ID, start=settings.default_autostart)
+        if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
+            self.create(DEFAULT_ID, start=settings.default_autostart)
 
     # ------------------------------------------------------------------ sessions
     def create(
@@ -93,9 +94,9 @@ class SessionManager:
                 raise SessionLimitError(self.settings.max_sessions)
             budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
             if session_id is None:
-                session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
+                session_id = new_session_id(self.settings.worker_id)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
-                    session_id = secrets.token_urlsafe(16)
+                    session_id = new_session_id(self.settings.worker_id)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
             session = Session(session_id, sim, self.settings, self._listeners, self._clock)

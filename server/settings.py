@@ -95,6 +95,20 @@ class Settings(BaseSettings):
         description="rows per batch when sending history (400 full-rate JSON rows hold the GIL about 6 ms; "
         "2000 held it 42 ms and made the loop re-sync)",
     )
+    worker_id: str | None = Field(
+        default=None,
+        pattern=r"^[a-z][a-z0-9]{0,7}$",
+        description="this process's tag in a lab of several processes (w0, w1...): prefixes the session ids it makes (server/workers.py)",
+    )
+    home_worker: str | None = Field(
+        default=None,
+        pattern=r"^[a-z][a-z0-9]{0,7}$",
+        description="the worker holding `default` and ids without a worker's tag (default: this one)",
+    )
+    default_session: bool = Field(default=True, description="this process holds the `default` session")
+    peers: dict[str, str] = Field(
+        default_factory=dict, description="the other workers, tag -> base URL (JSON), for the lists that span them"
+    )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")

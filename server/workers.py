@@ -1,0 +1,207 @@
+"""Several lab processes as one lab: which process holds a session, and the lists that span them.
+
+A lab may run its sessions in several *worker* processes (``iwip-lab serve --workers N`` on
+one host, or lab processes on several hosts behind nginx: ``deploy/nginx/``). Each is the
+ordinary FastAPI app with three settings:
+
+- ``IWIP_WORKER_ID`` (``w0``, ``w1``...): the worker's tag. Every session id it generates
+  is ``<tag>-<128 random bits>``, so the id says where the session lives and any front
+  (:mod:`server.workers_front`, or nginx's ``map``) routes ``/api/sessions/{id}/...`` and
+  ``/viser/{id}/...`` on the id alone, with no table to share.
+- ``IWIP_HOME_WORKER``: the worker that holds ``default`` and every id that carries no
+  worker's tag (a client's own ``id``); only it has ``IWIP_DEFAULT_SESSION=true``.
+- ``IWIP_PEERS`` (JSON: tag -> base URL): the other workers. ``GET /api/sessions`` asked of
+  any worker lists the sessions of all of them that the browser may reach (each peer is
+  asked with the browser's cookies for its own list); ``POST /api/sessions`` with an ``id``
+  whose home is another worker is passed on to it, so a client's chosen id lands where
+  the routing will look for it. A request to a peer carries ``X-IWIP-Local: 1`` (answer
+  for yourself only) and the lab's token.
+
+:func:`route` is the one routing rule; the front and ``deploy/nginx/iwip-lab.conf`` apply
+the same rule.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import secrets
+import urllib.error
+import urllib.request
+from collections.abc import Mapping
+from typing import Any
+
+from starlette.datastructures import Headers
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from .settings import Settings
+
+TAG = re.compile(r"^[a-z][a-z0-9]{0,7}$")
+"""A worker's tag: a lowercase letter, then up to 7 lowercase letters or digits."""
+LOCAL_HEADER = "x-iwip-local"
+PEER_TIMEOUT = 5.0  # s a peer may take to answer
+_SESSION_PATH = re.compile(r"^/(?:api/sessions|viser)/([^/?]+)")
+
+
+def new_session_id(worker_id: str | None) -> str:
+    """A fresh session id (128 random bits), prefixed with ``worker_id`` and ``-`` when set."""
+    token = secrets.token_urlsafe(16)
+    return f"{worker_id}-{token}" if worker_id else token
+
+
+def tag_of(session_id: str) -> str | None:
+    """The worker tag an id starts with (``w1`` of ``w1-...``), or None."""
+    head, sep, _ = session_id.partition("-")
+    return head if sep and TAG.match(head) else None
+
+
+def route(session_id: str, tags: Mapping[str, Any] | set[str], home: str) -> str:
+    """The worker holding ``session_id``: the one its tag names, else ``home``."""
+    tag = tag_of(session_id)
+    return tag if tag is not None and tag in tags else home
+
+
+def session_of_path(path: str) -> str | None:
+    """The session id in ``/api/sessions/{id}...`` or ``/viser/{id}...`` (percent-encoded as sent), or None."""
+    m = _SESSION_PATH.match(path)
+    return m.group(1) if m else None
+
+
+def _peer_request(
+    url: str, method: str, headers: dict[str, str], body: bytes | None = None
+) -> tuple[int, list[tuple[str, str]], bytes]:
+    """(status, headers, body) of one request to a peer (HTTP errors are answers too)."""
+    req = urllib.request.Request(url, data=body, method=method, headers=headers)
+    try:
+        with urllib.request.urlopen(req, timeout=PEER_TIMEOUT) as resp:
+            return resp.status, list(resp.headers.items()), resp.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, list(exc.headers.items()), exc.read()
+
+
+class PeerLists:
+    """ASGI middleware of a worker with peers: the session list of every worker, and creates
+    with an id routed to its home (see the module docstring). Runs inside the AccessGuard."""
+
+    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+        self.app = app
+        self.settings = settings
+        self.me = settings.worker_id or ""
+        self.home = settings.home_worker or self.me
+        self.peers = dict(settings.peers)
+        self.tags = {self.me, *self.peers}
+
+    def _peer_headers(self, headers: Headers) -> dict[str, str]:
+        out = {LOCAL_HEADER: "1", "content-type": "application/json"}
+        if headers.get("cookie"):
+            out["cookie"] = headers["cookie"]
+        if self.settings.token:
+            out["authorization"] = f"Bearer {self.settings.token}"
+        return out
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["path"].rstrip("/") != "/api/sessions" or not self.peers:
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        if headers.get(LOCAL_HEADER) == "1":
+            await self.app(scope, receive, send)
+            return
+        if scope["method"] == "GET":
+            await self._list(scope, receive, send, headers)
+        elif scope["method"] == "POST":
+            await self._create(scope, receive, send, headers)
+        else:
+            await self.app(scope, receive, send)
+
+    async def _list(self, scope: Scope, receive: Receive, send: Send, headers: Headers) -> None:
+        """This worker's list, then each peer's, in one answer (``default`` first, then oldest first)."""
+        start: Message = {}
+        chunks: list[bytes] = []
+
+        async def capture(message: Message) -> None:
+            nonlocal start
+            if message["type"] == "http.response.start":
+                start = message
+            elif message["type"] == "http.response.body":
+                chunks.append(message.get("body", b""))
+
+        await self.app(scope, receive, capture)
+        if start.get("status") != 200:
+            await self._replay(send, start, b"".join(chunks))
+            return
+        query = scope.get("query_string", b"").decode("latin-1")
+        ask = self._peer_headers(headers)
+        answers = await asyncio.gather(
+            *(
+                asyncio.to_thread(_peer_request, f"{base.rstrip('/')}/api/sessions?{query}", "GET", ask)
+                for base in self.peers.values()
+            )
+        )
+        merged: list[Any] = json.loads(b"".join(chunks))
+        for tag, (status, _, body) in zip(self.peers, answers, strict=True):
+            if status != 200:
+                await self._error(send, 502, f"worker {tag} answered {status} to the session list")
+                return
+            merged += json.loads(body)
+        merged.sort(key=lambda s: (s.get("id") != "default", s.get("created", 0.0)))
+        body = json.dumps(merged, separators=(",", ":")).encode()
+        await self._replay(send, start, body)
+
+    async def _create(self, scope: Scope, receive: Receive, send: Send, headers: Headers) -> None:
+        """A create whose ``id`` lives on another worker goes there; anything else is made here."""
+        body = b""
+        more = True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                return  # the client went away
+            body += message.get("body", b"")
+            more = message.get("more_body", False)
+        target = None
+        try:
+            doc = json.loads(body) if body else None
+        except ValueError:
+            doc = None  # the app answers 422
+        if isinstance(doc, dict) and isinstance(doc.get("id"), str):
+            owner = route(doc["id"], self.tags, self.home)
+            target = None if owner == self.me else self.peers.get(owner)
+        if target is None:
+            sent = False
+
+            async def replay() -> Message:
+                nonlocal sent
+                if not sent:
+                    sent = True
+                    return {"type": "http.request", "body": body, "more_body": False}
+                return await receive()
+
+            await self.app(scope, replay, send)
+            return
+        status, answer_headers, answer = await asyncio.to_thread(
+            _peer_request, f"{target.rstrip('/')}/api/sessions", "POST", self._peer_headers(headers), body
+        )
+        keep = [
+            (k.lower().encode("latin-1"), v.encode("latin-1"))
+            for k, v in answer_headers
+            if k.lower() in ("content-type", "set-cookie", "retry-after")
+        ]
+        await self._replay(send, {"type": "http.response.start", "status": status, "headers": keep}, answer)
+
+    @staticmethod
+    async def _replay(send: Send, start: Message, body: bytes) -> None:
+        headers = [(k, v) for k, v in start.get("headers", []) if k.lower() != b"content-length"]
+        headers.append((b"content-length", str(len(body)).encode()))
+        await send({"type": "http.response.start", "status": start.get("status", 500), "headers": headers})
+        await send({"type": "http.response.body", "body": body})
+
+    async def _error(self, send: Send, status: int, detail: str) -> None:
+        start: Message = {"status": status, "headers": [(b"content-type", b"application/json")]}
+        await self._replay(send, start, json.dumps({"detail": detail}).encode())
+
+
+def install(app: Any, settings: Settings) -> None:
+    """Add :class:`PeerLists` when this worker has peers (call before the AccessGuard is added)."""
+    if settings.peers:
+        app.add_middleware(PeerLists, settings=settings)
