@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import sys
 import webbrowser
@@ -84,7 +85,12 @@ def serve(
         from .workers_front import serve_workers
 
         print(f"({workers} lab processes; sessions are routed by id)", flush=True)
-        return serve_workers(sock, pool)
+        status = serve_workers(sock, pool)
+        # the workers have stopped and the front holds nothing to save: leave now, not after the
+        # interpreter's teardown of every module the command imported (seconds on a loaded machine)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
     assert app is not None
     config = uvicorn.Config(
         app,
