@@ -323,7 +323,7 @@ def test_controller_and_preset_selectors_rebuild_the_sliders(lab: LabServer, ope
     page.get_by_test_id("param-q_theta1").wait_for(state="visible")
     assert page.get_by_test_id("controller-select").input_value() == "lqr"
     # the testbed runs the motor model: the voltage and its limits are plotted
-    page.wait_for_function("window.iwipLab.plots.byId.tau.visible[1] === true")
+    page.wait_for_function("window.iwipLab.plots.byId.tau.isShown('voltage')")
     assert console.errors == []
 
 

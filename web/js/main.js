@@ -3,6 +3,7 @@
 import { api, ApiError, joinShared, sessionFromUrl, sessionPath } from "./api.js";
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
+import { initScope } from "./scope_page.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
 import { initCExport } from "./cexport.js";
@@ -263,20 +264,27 @@ async function backfill(hello) {
 
 let connectionMissed = 0; // the stream's `missed` counts per connection
 function startStream() {
-  lab.stream = new Stream(lab.session, {
+  let self = null; // this stream: a replaced one (new columns) no longer speaks for the page
+  const current = () => !self || lab.stream === self;
+  self = lab.stream = new Stream(lab.session, {
     onState: (state) => {
+      if (!current()) return;
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
     },
     onHello: (msg) => {
+      if (!current()) return;
+      lab.plots.setAllColumns(msg.all_columns);
       lab.ring.clear();
       lastEnd = -1;
       connectionMissed = 0;
       applyConfig(msg.config);
       applyStatus(msg.status);
       backfill(msg);
+      emit("hello", msg);
     },
     onBatch: (msg) => {
+      if (!current()) return;
       if (msg.n) {
         if (past.loading) past.queued.push(msg);
         else pushBatch(msg);
@@ -314,7 +322,7 @@ function startStream() {
       applyStatus(msg.status);
       emit("reset", msg);
     },
-  }, { format: "binary", columns: PLOT_COLUMNS, maxRate: MAX_RATE });
+  }, { format: "binary", columns: lab.plots.columns(), maxRate: MAX_RATE });
 }
 
 // ------------------------------------------------------------------ drawing loop
@@ -340,7 +348,7 @@ function frame(now) {
   const win = Number($("window").value);
   let tEnd = viewEnd(now);
   if (tEnd < lastEnd && tEnd > lastEnd - 0.2) tEnd = lastEnd; // never scroll back by jitter
-  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd) {
+  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd || lab.plots.takeDirty()) {
     const t0 = performance.now();
     lastVersion = lab.ring.version;
     lastWindow = win;
@@ -479,7 +487,17 @@ async function main() {
   $("session-id").textContent = lab.session;
   const url = new URL(window.location.href);
   const show3d = url.searchParams.get("view3d") !== "0";
-  lab.plots = new Plots($("plots"), () => Number($("window").value));
+  lab.plots = new Plots($("plots"), () => Number($("window").value), {
+    onColumns: (cols) => {
+      // a picked signal: the ring and the stream carry it from now on (hello backfills the window)
+      lab.ring = new Ring(cols, lab.ring.capacity);
+      lastVersion = -1;
+      lab.stream?.close();
+      startStream();
+    },
+  });
+  lab.ring = new Ring(lab.plots.columns(), lab.ring.capacity);
+  initScope(lab);
   bindControls();
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);

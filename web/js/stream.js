@@ -120,6 +120,7 @@ export class Stream {
   }
 
   receive(data) {
+    if (this.closed) return; // closed by the page (e.g. replaced by a stream of other columns)
     let msg;
     try {
       if (data instanceof ArrayBuffer) {
