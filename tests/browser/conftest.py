@@ -125,6 +125,14 @@ def shot(page: Any, name: str, testid: str | None = None) -> Path:
     return path
 
 
+def open_tool(page: Any, name: str) -> None:
+    """Open the drawer's tool ``name`` (the wizard, the comparison, ...) from its top-bar button."""
+    button = page.get_by_test_id(f"tool-{name}")
+    if button.get_attribute("aria-expanded") != "true":
+        button.click()
+    page.wait_for_selector(f"#drawer[data-tool='{name}']:not([hidden])")
+
+
 def wait_rows(page: Any, n: int = 30, timeout: float = 15_000) -> None:
     """Wait until the page's plots hold at least ``n`` samples."""
     page.wait_for_function(f"window.iwipLab && window.iwipLab.ring.length >= {n}", timeout=timeout)

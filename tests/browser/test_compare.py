@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from .conftest import LabServer, new_session, shot
+from .conftest import LabServer, new_session, open_tool, shot
 from .test_lab import url, wait_body
 
 PICK = ("smc", "astw")
@@ -13,6 +13,7 @@ METRIC_KEYS = ("ise", "iae", "settling_time", "peak_tau", "chattering")
 
 
 def _pick(page: Any, names: tuple[str, ...]) -> None:
+    open_tool(page, "compare")
     boxes = page.locator("[data-testid^=compare-pick-]")
     for i in range(boxes.count()):
         box = boxes.nth(i)

@@ -11,7 +11,7 @@ from playwright.sync_api import expect
 
 from sim_core import tuning as T
 
-from .conftest import LabServer, new_session, session_info
+from .conftest import LabServer, new_session, open_tool, session_info
 
 PRESET = "exp2-astw"
 TIMEOUT = 15_000  # ms
@@ -61,6 +61,7 @@ def met(page: Any, value: bool) -> None:
 def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset=PRESET, start=True, speed=5.0)
     page, console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     page.get_by_test_id("wizard-start").click()
     for n in range(1, 9):
@@ -105,6 +106,7 @@ def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -
     page.get_by_test_id("wizard-next").click()
     wait_step(page, 8)
     page.reload()
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     wait_step(page, 8)
     check_locks(page, 8)
@@ -128,6 +130,7 @@ def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -
 def test_tune_for_me_shows_progress_and_a_result_while_the_run_goes_on(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset=PRESET, start=True)
     page, _console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     t0 = session_info(lab, sid)["t"]
     page.get_by_test_id("tune-button").click()

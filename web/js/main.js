@@ -9,6 +9,7 @@ import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
+import { initLayout } from "./layout.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -481,6 +482,7 @@ async function main() {
   const show3d = url.searchParams.get("view3d") !== "0";
   lab.plots = new Plots($("plots"), () => Number($("window").value));
   bindControls();
+  initLayout(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info, readings] = await Promise.all([

@@ -1,0 +1,76 @@
+// The page skeleton's drawer: wide tools (the wizard, the comparison, ...) open one at a time
+// in the drawer column (web/css/lab.css), from buttons in the top bar.
+//
+// Every `<section data-tool="NAME" data-tool-title="Title">` inside #drawer is a tool: it gets
+// a button `data-testid="tool-NAME"` in #tools-nav (aria-expanded, aria-controls), added also
+// for tools that scripts append later. `openTool(name)` / `closeTool()` are exported and
+// exposed as `window.iwipLab.openTool` / `.closeTool` for other modules and the tests.
+
+const $ = (id) => document.getElementById(id);
+
+let current = null; // the open tool's name, or null
+
+function tools() {
+  return [...$("drawer").querySelectorAll(":scope > [data-tool]")];
+}
+
+function buttonFor(panel) {
+  const name = panel.dataset.tool;
+  let btn = $("tools-nav").querySelector(`[data-tool-button="${CSS.escape(name)}"]`);
+  if (btn) return btn;
+  if (!panel.id) panel.id = `tool-${name}`;
+  btn = document.createElement("button");
+  btn.type = "button";
+  btn.className = "small";
+  btn.dataset.toolButton = name;
+  btn.setAttribute("data-testid", `tool-${name}`);
+  btn.setAttribute("aria-controls", panel.id);
+  btn.setAttribute("aria-expanded", "false");
+  btn.textContent = panel.dataset.toolTitle || name;
+  btn.addEventListener("click", () => (current === name ? closeTool() : openTool(name)));
+  $("tools-nav").append(btn);
+  return btn;
+}
+
+function sync() {
+  const panels = tools();
+  for (const panel of panels) {
+    const open = panel.dataset.tool === current;
+    panel.hidden = !open;
+    buttonFor(panel).setAttribute("aria-expanded", String(open));
+  }
+  // buttons whose panel went away
+  for (const btn of $("tools-nav").querySelectorAll("[data-tool-button]")) {
+    if (!panels.some((p) => p.dataset.tool === btn.dataset.toolButton)) btn.remove();
+  }
+  $("drawer").hidden = current === null;
+  $("drawer").dataset.tool = current ?? "";
+  document.body.classList.toggle("drawer-open", current !== null);
+}
+
+/** Open the tool `name` in the drawer (closing the one open); false when there is no such tool. */
+export function openTool(name) {
+  if (!tools().some((p) => p.dataset.tool === name)) return false;
+  current = name;
+  sync();
+  return true;
+}
+
+/** Close the drawer. */
+export function closeTool() {
+  current = null;
+  sync();
+}
+
+/** Wire the drawer of the page `lab` (window.iwipLab); `?tool=NAME` opens that tool at load. */
+export function initLayout(lab) {
+  $("drawer-close").addEventListener("click", closeTool);
+  new MutationObserver(() => {
+    if (current !== null && !tools().some((p) => p.dataset.tool === current)) current = null;
+    sync();
+  }).observe($("drawer"), { childList: true });
+  const asked = new URL(window.location.href).searchParams.get("tool");
+  if (!(asked && openTool(asked))) sync();
+  lab.openTool = openTool;
+  lab.closeTool = closeTool;
+}
