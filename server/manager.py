@@ -35,31 +35,19 @@ from collections.abc import Callable
 from typing import Any
 
 from sim_core import Simulation
-from sim_core.presets import load_preset
-from sim_core.readings import resolve_reading
 
 from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
+from .scenario import build_simulation
 from .session import Listener, Session
 from .settings import Settings
 
 log = logging.getLogger("iwip.server")
 
+__all__ = ["DEFAULT_ID", "SessionManager", "build_simulation"]
+
 DEFAULT_ID = "default"
 WS_GOING_AWAY = 1001
-
-
-def build_simulation(
-    preset: str, controller: str | None = None, params: dict[str, Any] | None = None, reading: str | None = None
-) -> Simulation:
-    """A simulation of ``preset`` under ``reading`` (None: the default reading) with an optional
-    controller and overrides (raises ConfigError/PresetError/ReadingError)."""
-    r = resolve_reading(reading)
-    overrides = {**load_preset(preset).overrides, **r.overrides_for(preset)}
-    if controller is not None:
-        overrides["controller.name"] = controller
-    overrides.update(params or {})
-    return Simulation(overrides, preset=preset, reading=r.name)
 
 
 class SessionManager:

@@ -25,12 +25,15 @@ import numpy as np
 from sim_core import REGISTRY, Simulation
 from sim_core import layout as Lo
 from sim_core.config import to_json
+from sim_core.simulation import Event
 
 from .budget import row_limit
 from .chunked import step_in_chunks
 from .errors import SessionError
+from .fallen import FallenDetector
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
+from .scenario import scenario_info
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_view import StreamView
@@ -98,6 +101,7 @@ class Session:
         self._next_flush = -math.inf  # wall time the next batch is due, s
         self.stopping = threading.Event()  # set when the server stops: long requests end early
         self._step_token = 0  # bumped by every control request: ends an in-flight step request
+        self.variant: int | None = None  # the preset's variant the run was built with (0-based)
         self._restarted(announce=False)
 
     # ------------------------------------------------------------------ read
@@ -130,6 +134,8 @@ class Session:
                 "saturated": saturated,
                 "reason": self.reason,
                 "diverged_t": sim.diverged_t,
+                "fallen": self.fallen.fallen,
+                "fallen_t": self.fallen.fallen_t,
                 "clients": len(self.subscribers),
                 "metrics": self.metrics.to_json(),
             }
@@ -148,6 +154,7 @@ class Session:
                 **st,
                 "config": to_json(self.sim.config),
                 "pending": to_json(self.sim.pending),
+                **scenario_info(self.sim.preset, self.sim.config["controller.name"], self.sim.reading, self.variant),
             }
 
     def peek(self, wait: float = 0.002) -> tuple[dict[str, float], float] | None:
@@ -243,9 +250,11 @@ class Session:
         new_sim: Simulation | None = None,
         steps: int | None = None,
         changes: dict[str, Any] | None = None,
+        variant: int | None = None,
     ) -> None:
         """Run control: ``action`` start/pause/reset/step, an optional speed factor and an optional
-        replacement simulation (new preset or controller: the log restarts). All checks come first.
+        replacement simulation (new preset or controller: the log restarts; ``variant`` names the
+        preset's variant it was built with). All checks come first.
 
         ``step`` runs in chunks of ``step_chunk_time`` s of wall clock, each under the lock and
         sent to the clients as it is done; any later control request (or the server stopping)
@@ -260,6 +269,7 @@ class Session:
             if new_sim is not None:
                 self._flush(force=True)
                 self.sim = new_sim
+                self.variant = variant
                 self._restarted()
             elif action == "reset":
                 self._flush(force=True)
@@ -313,6 +323,8 @@ class Session:
         sim = self.sim
         self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
         self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
+        self.fallen = FallenDetector(self.settings.fallen_angle, self.settings.fallen_hold)
+        self._scheduled: list[Event] = []
         self._published = 0
         self._events: list[dict[str, Any]] = []
         self._events_published = 0
@@ -348,6 +360,12 @@ class Session:
         sim = self.sim
         while done < n and not sim.diverged:
             left = n - done
+            if self._scheduled:  # an imported run's changes, each at its own step
+                due = self._scheduled[0].step - sim.k
+                if due <= 0:
+                    self._apply_scheduled()
+                    continue
+                left = min(left, due)
             if self._cost is None:
                 chunk = min(left, 16)
             else:
@@ -361,6 +379,7 @@ class Session:
                 per = max(elapsed / m, 1e-9)
                 self._cost = per if self._cost is None else 0.7 * self._cost + 0.3 * per
                 self.metrics.update(rows)
+                self._watch_fallen(rows, sim.k - m)
             done += m
             if m < chunk or self._clock() >= deadline:
                 break
@@ -370,6 +389,29 @@ class Session:
             self._control_event({"state": "diverged", "reason": sim.diverged_reason})
             self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
         return done
+
+    def schedule(self, events: list[Event]) -> None:
+        """Apply ``events`` (``set``/``push``, steps >= the current one) as the run reaches
+        their steps, exactly as :func:`sim_core.simulation.replay` does; a reset drops them."""
+        with self.lock:
+            self._scheduled = sorted(events, key=lambda e: e.step)
+
+    def _apply_scheduled(self) -> None:
+        sim = self.sim
+        while self._scheduled and self._scheduled[0].step <= sim.k:
+            ev = self._scheduled.pop(0)
+            sim.set(ev.changes, kind=ev.kind)
+            self._event(sim.events[-1].to_json())
+            self._dirty = True
+
+    def _watch_fallen(self, rows: np.ndarray, first_step: int) -> None:
+        """Feed new rows to the fallen detector; each change is a ``control`` event and a message."""
+        for tr in self.fallen.update(rows, first_step):
+            state = "fallen" if tr.fallen else "recovered"
+            changes = {"state": state, "reason": self.fallen.describe()}
+            self._event({"step": tr.step, "t": tr.t, "kind": "control", "changes": changes})
+            self._emit({"type": state, "t": tr.t})
+            self._dirty = True
 
     def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
         """One pass of the loop: step what the wall clock says is due (within ``budget`` s of

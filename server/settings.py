@@ -54,6 +54,20 @@ class Settings(BaseSettings):
         description="simulated seconds after which a running session pauses (bounds the log's memory)",
     )
 
+    fallen_angle: float = Field(
+        default=1.5707963267948966,
+        gt=0,
+        lt=3.141592653589793,
+        description="rad from the upright (|theta1| wrapped to [0, pi]) beyond which the body counts as fallen",
+    )
+    fallen_hold: float = Field(
+        default=0.5,
+        ge=0,
+        le=60,
+        description="simulated seconds the body must stay beyond fallen_angle (or back within it) before "
+        "the session says fallen (or recovered)",
+    )
+
     session_log_budget: ByteSize = Field(
         default=ByteSize(2**30),
         ge=10_000,

@@ -205,7 +205,16 @@ class ControlRequest(BaseModel):
     reading: ReadingName = Field(
         default=None, description="reload the preset under this reading (restarts the log; default: keep the session's)"
     )
-    controller: ControllerName = Field(default=None, description="switch to this controller (restarts the log)")
+    controller: ControllerName = Field(
+        default=None,
+        description="switch to this controller (restarts the log; its gains for the scenario are loaded)",
+    )
+    variant: int | None = Field(
+        default=None,
+        ge=0,
+        le=1000,
+        description="run this variant of the preset (0-based index into GET /api/presets' variants; restarts the log)",
+    )
     steps: int | None = Field(
         None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
     )

@@ -12,6 +12,7 @@ from sim_core.presets import PresetError
 from .. import budget
 from ..deps import AccessDep, ManagerDep, OwnerDep, SessionDep
 from ..manager import build_simulation
+from ..scenario import switch_controller
 from ..validation import (
     ControlRequest,
     CreateSessionRequest,
@@ -90,19 +91,32 @@ def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)
 @router.post("/{session_id}/control")
 def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> dict[str, Any]:
     """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
-    preset, a reading or switch controller (all restart the log, clients get a ``reset`` message)."""
+    preset, a reading, a preset's variant or switch controller (all restart the log, clients
+    get a ``reset`` message). A switch keeps every other key as it is and loads the new
+    controller's gains for the scenario (the preset's, else the schema's defaults:
+    ``gains`` in the answer says which)."""
     new_sim: Simulation | None = None
-    if req.preset is not None or req.reading is not None or req.controller is not None:
+    variant = session.variant
+    if req.preset is not None or req.reading is not None or req.variant is not None or req.controller is not None:
         try:
-            if req.preset is not None or req.reading is not None:
-                preset = req.preset or session.sim.preset or manager.settings.default_preset
-                new_sim = build_simulation(preset, req.controller, reading=req.reading or session.sim.reading)
+            with session.lock:
+                sim = session.sim
+                current = str(sim.config["controller.name"])
+                cfg = {**sim.config, **sim.pending}
+            if req.preset is not None or req.reading is not None or req.variant is not None:
+                preset = req.preset or sim.preset or manager.settings.default_preset
+                # a variant alone keeps the controller; a new preset or reading brings the preset's own
+                same = req.preset is None and req.reading is None
+                controller = req.controller or (current if same else None)
+                variant = req.variant if req.variant is not None else (session.variant if same else None)
+                new_sim = build_simulation(preset, controller, reading=req.reading or sim.reading, variant=variant)
             else:
-                with session.lock:
-                    cfg = {**session.sim.config, **session.sim.pending, "controller.name": req.controller}
-                    new_sim = Simulation(cfg, preset=session.sim.preset, reading=session.sim.reading)
+                assert req.controller is not None
+                cfg = switch_controller(cfg, req.controller, sim.preset, sim.reading, session.variant)
+                new_sim = Simulation(cfg, preset=sim.preset, reading=sim.reading)
         except PresetError as exc:
-            raise config_error(ConfigError("preset", exc.message)) from None
+            key = exc.key if exc.key in ("variant", "preset") else "preset"
+            raise config_error(ConfigError(key, exc.message)) from None
         except ConfigError as exc:
             raise config_error(exc) from None
     if new_sim is not None:
@@ -111,7 +125,7 @@ def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> di
     elif req.action == "step":
         budget.check_steps(manager.settings, session, req.steps or 1)
     changes = req.model_dump(exclude_none=True)
-    session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes)
+    session.control(req.action, speed=req.speed, new_sim=new_sim, steps=req.steps, changes=changes, variant=variant)
     return session.info()
 
 
