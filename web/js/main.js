@@ -10,6 +10,7 @@ import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
+import { initLayout } from "./layout.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -499,6 +500,7 @@ async function main() {
   lab.ring = new Ring(lab.plots.columns(), lab.ring.capacity);
   initScope(lab);
   bindControls();
+  initLayout(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info, readings] = await Promise.all([
