@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -15,6 +16,8 @@ from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
 from .routers import access, analysis, cexport, compare, export, meta, sessions, stream, wizard
+from .routers import runs as runs_router
+from .runlib import RunStore
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stalled import TransportHandle
@@ -32,7 +35,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or Settings()
     if not settings.token and not is_loopback(settings.host):
         raise ValueError(f"host {settings.host!r} is beyond loopback: a token is required (--token or IWIP_TOKEN)")
-    manager = manager or SessionManager(settings)
+    runs = manager.runs if manager is not None else (RunStore(settings) if settings.runlib else None)
+    manager = manager or SessionManager(settings, runs=runs)
     jobs = JobPool(settings.max_jobs, settings.job_workers)
 
     @asynccontextmanager
@@ -43,7 +47,9 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            await manager.stop()
+            await manager.stop()  # archives every session's run ("finished")
+            if runs is not None:
+                await asyncio.to_thread(runs.close)  # writes what is queued
 
     app = FastAPI(
         title="IWIP Lab",
@@ -54,6 +60,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.state.jobs = jobs
+    app.state.runs = runs
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(TransportHandle)  # WebSockets' own send (BodyLimit passes it through)
@@ -76,6 +83,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)
+    app.include_router(runs_router.router)
+    app.include_router(runs_router.session_router)
     web_mount.mount_web(app, manager, settings)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

@@ -40,6 +40,7 @@ from sim_core.readings import resolve_reading
 
 from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
+from .runlib import RunStore
 from .session import Listener, Session
 from .settings import Settings
 
@@ -65,9 +66,12 @@ def build_simulation(
 class SessionManager:
     """Every session of the server and the loop that paces them (see the module docstring)."""
 
-    def __init__(self, settings: Settings, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, settings: Settings, clock: Callable[[], float] = time.monotonic, runs: RunStore | None = None
+    ) -> None:
         self.settings = settings
         self._clock = clock
+        self.runs = runs  # the run library (server/runlib.py); None: runs are not recorded
         self._sessions: dict[str, Session] = {}
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
@@ -91,14 +95,16 @@ class SessionManager:
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
-            budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
+            budget.check_reservation(
+                self.settings, self._sessions.values(), sim.dt, "a new session", windowed=self.runs is not None
+            )
             if session_id is None:
                 session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
                     session_id = secrets.token_urlsafe(16)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
-            session = Session(session_id, sim, self.settings, self._listeners, self._clock)
+            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             session.pacer.speed = speed
             session.running = start
             self._sessions[session_id] = session

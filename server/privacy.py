@@ -116,6 +116,9 @@ class Access:
         """Make ``owner`` the creator (and only member) of the new session ``session_id``."""
         with self._lock:
             self._grants[session_id] = Grant(owner, {owner})
+        session = self.manager.find(session_id)
+        if session is not None:
+            session.owner = owner  # its runs in the library are this browser's (server/runlib.py)
 
     def allowed(self, session_id: str, owner: str) -> bool:
         """May ``owner`` reach ``session_id``? (``default``: everybody.)"""

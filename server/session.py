@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from sim_core import REGISTRY, Simulation
 from sim_core import layout as Lo
 from sim_core.config import to_json
 
-from .budget import row_limit
+from .budget import row_limit, time_limit, time_note, window_rows
 from .chunked import step_in_chunks
 from .errors import SessionError
 from .live_metrics import RunningMetrics
@@ -34,6 +34,9 @@ from .pacing import Pacer
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_view import StreamView
+
+if TYPE_CHECKING:
+    from .runlib import RunStore, SessionRecorder
 
 log = logging.getLogger("iwip.server")
 
@@ -78,8 +81,10 @@ class Session:
         settings: Settings,
         listeners: list[Listener] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        runs: RunStore | None = None,
     ) -> None:
         self.id = session_id
+        self.owner: str | None = None  # the browser identity that created it (server/privacy.py); None: public
         self.settings = settings
         self.sim = sim
         self.lock = threading.RLock()
@@ -98,7 +103,11 @@ class Session:
         self._next_flush = -math.inf  # wall time the next batch is due, s
         self.stopping = threading.Event()  # set when the server stops: long requests end early
         self._step_token = 0  # bumped by every control request: ends an in-flight step request
+        self.recorder: SessionRecorder | None = None  # records its runs in the run library (server/runlib.py)
         self._restarted(announce=False)
+        if runs is not None:
+            self.recorder = runs.recorder(self)
+            self._restarted(announce=False)
 
     # ------------------------------------------------------------------ read
     @property
@@ -179,8 +188,10 @@ class Session:
             return dict(zip(Lo.COLUMNS, self.sim.log[-1].tolist(), strict=True))
 
     def log_snapshot(self) -> tuple[np.ndarray, float]:
-        """(every row since the last reset, dt in s). The rows never change once written, so
-        the view stays valid while the run goes on (streamed exports read it off the lock)."""
+        """(the rows in memory, dt in s): every row since the last reset, or the window's
+        (``log_window``) when the session is recorded in the run library (all of them:
+        ``server.runlib.session_blocks``). The rows never change once written, so the view
+        stays valid while the run goes on (streamed exports read it off the lock)."""
         with self.lock:
             return self.sim.log, self.sim.dt
 
@@ -188,6 +199,27 @@ class Session:
         """The run's configuration at its last reset plus every change since (``sim_core.replay``)."""
         with self.lock:
             return self.sim.replay_document()
+
+    # ------------------------------------------------------------------ the run library
+    def archive(self, reason: str) -> str | None:
+        """Store the current run in the run library as finished with ``reason`` (``reset``,
+        ``forked``, ``finished``, ``diverged``) and return its id; None without a library or
+        when there is nothing to store (no step yet, already archived). The session's next
+        steps (after a reset) are recorded as a new run. Never waits for the disk."""
+        with self.lock:
+            if self.recorder is None:
+                return None
+            return self.recorder.archive(reason)
+
+    def run_id(self) -> str | None:
+        """The id of the run being recorded (None before its first checkpoint or without a library)."""
+        with self.lock:
+            return self.recorder.run_id if self.recorder is not None else None
+
+    def _keep(self) -> None:
+        """Let the window drop only rows the library has been handed and the clients were sent."""
+        if self.recorder is not None:
+            self.sim.keep_from = self.recorder.keep_from()
 
     # ------------------------------------------------------------------ listeners
     def add_listener(self, listener: Listener) -> Callable[[], None]:
@@ -259,10 +291,12 @@ class Session:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
             if new_sim is not None:
                 self._flush(force=True)
+                self.archive("reset")
                 self.sim = new_sim
                 self._restarted()
             elif action == "reset":
                 self._flush(force=True)
+                self.archive("reset")
                 self.sim.reset()
                 self._restarted()
             if speed is not None:
@@ -275,7 +309,8 @@ class Session:
                 self.running = False
             elif action == "step":
                 self.running = False
-                n = self._cap_steps(steps or 1)
+                # windowed: checkpoints free memory as the request goes on, so each chunk is capped instead
+                n = self._cap_steps(steps or 1) if self.recorder is None else self._cap_time(steps or 1)
             self._dirty = True
             self._control_event(changes or {"action": action})
         if n > 0:
@@ -288,8 +323,18 @@ class Session:
         with self.lock:
             if token != self._step_token or self.stopping.is_set() or self.sim.diverged:
                 return None
-            done = self._advance(n, deadline=math.inf)
-            self._flush()
+            done = 0
+            while done < n:
+                m = self._cap_steps(n - done)  # windowed: rows the library has not taken yet stay within the limit
+                if m == 0:
+                    break
+                got = self._advance(m, deadline=math.inf)
+                done += got
+                self._flush()
+                if self.recorder is not None:  # capped: hand the rows over now to make room (never waits)
+                    self.recorder.checkpoint(self._clock(), force=m < n - done + got)
+                if got < m:
+                    break  # diverged
             return done
 
     def pause(self, note: str | None = None) -> None:
@@ -321,6 +366,11 @@ class Session:
         self._dirty = True
         self.note = None
         self.lag = 0.0
+        if self.recorder is not None:
+            sim.window_rows = window_rows(self.settings, sim.dt)
+            self.recorder.started()
+        else:
+            sim.window_rows = None
         if not announce:
             return
         if self.subscribers:
@@ -331,16 +381,27 @@ class Session:
 
     # ------------------------------------------------------------------ the loop
     def _cap_steps(self, n: int) -> int:
-        """``n`` limited by the server's ``max_run_time`` and the session's log budget
-        (``server/budget.py``); pauses the session at the limit, saying which."""
-        limit, note = row_limit(self.settings, self.sim.dt)
+        """``n`` limited by the session's log budget (rows in memory, ``server/budget.py``) and
+        ``max_run_time`` if set; pauses the session at the limit, saying which."""
+        windowed = self.recorder is not None
+        limit, note = row_limit(self.settings, self.sim.dt, windowed)
         self.sim.max_rows = limit
-        room = max(0, limit - self.sim.k)
+        self._keep()
+        held = self.sim.k - min(self.sim.keep_from, self.sim.k) if windowed else self.sim.k
+        room = max(0, limit - held)
+        by_time = time_limit(self.settings, self.sim.dt)
+        if by_time is not None and by_time - self.sim.k < room:
+            room, note = max(0, by_time - self.sim.k), time_note(self.settings)
         if room == 0 and n > 0:
             self.running = False
             self.note = note
             self._dirty = True
         return min(n, room)
+
+    def _cap_time(self, n: int) -> int:
+        """``n`` limited by ``max_run_time`` only (if set)."""
+        by_time = time_limit(self.settings, self.sim.dt)
+        return n if by_time is None else max(0, min(n, by_time - self.sim.k))
 
     def _advance(self, n: int, deadline: float) -> int:
         """Step up to ``n`` whole control steps, stopping early at wall time ``deadline``."""
@@ -369,6 +430,8 @@ class Session:
             self._dirty = True
             self._control_event({"state": "diverged", "reason": sim.diverged_reason})
             self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
+            self._flush(force=True)
+            self.archive("diverged")
         return done
 
     def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
@@ -400,6 +463,8 @@ class Session:
                 pacer.record(done, self.sim.k)
             else:
                 self.lag = 0.0
+            if self.recorder is not None:
+                self.recorder.checkpoint(now)
             has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
             if has_new:  # batches on a fixed schedule, so late ticks do not lower the average rate
                 period = 1.0 / self.settings.stream_hz
@@ -424,7 +489,7 @@ class Session:
             return
         if self.subscribers:
             batch = Batch.build(
-                self._published, self.sim.log[self._published : k], events, self.status(), dt=self.sim.dt
+                self._published, self.sim.log_rows(self._published, k), events, self.status(), dt=self.sim.dt
             )
             subs = list(self.subscribers)
             for view in {sub.view for sub in subs}:  # encoded here (a step request's thread), once per view
@@ -460,10 +525,10 @@ class Session:
             )
             past: History | None = None
             if history:
-                first = max(0, self._published - self.settings.history_rows)
+                first = max(self.sim.log_start, self._published - self.settings.history_rows)
                 past = History(
                     first,
-                    self.sim.log[first : self._published],
+                    self.sim.log_rows(first, self._published),
                     list(self._events[: self._events_published]),
                     status,
                     dt=self.sim.dt,
@@ -493,4 +558,5 @@ class Session:
             for sub in list(self.subscribers):
                 sub.offer(Close(code, reason, msg))
             self.subscribers.clear()
+            self.archive("finished")
             self._emit({"type": "deleted", "reason": reason})

@@ -48,10 +48,32 @@ class Settings(BaseSettings):
         le=1.0,
         description="wall-clock seconds a step request holds a session's lock at a time (stepping and sending)",
     )
-    max_run_time: float = Field(
-        default=3600.0,
+    max_run_time: float | None = Field(
+        default=None,
         gt=0,
-        description="simulated seconds after which a running session pauses (bounds the log's memory)",
+        description="simulated seconds after which a running session pauses (None: never; the window bounds memory)",
+    )
+    log_window: float = Field(
+        default=600.0,
+        gt=0,
+        description="simulated seconds of log a session keeps in memory; older rows are in the run library, s",
+    )
+    runlib: bool = Field(default=True, description="record runs in the run library (IWIP_RUNLIB=0: off, no window)")
+    runlib_path: str | None = Field(
+        default=None, description="the run library's SQLite file (None: IWIP_DATA_DIR/runs.sqlite)"
+    )
+    runlib_max_bytes: ByteSize = Field(
+        default=ByteSize(4 * 2**30),
+        ge=1_000_000,
+        description="most compressed log bytes the library holds; beyond, the oldest stored runs are deleted, B",
+    )
+    runlib_checkpoint: float = Field(
+        default=2.0, gt=0, le=60.0, description="wall-clock seconds between checkpoints of a running session's run"
+    )
+    runlib_queue_bytes: ByteSize = Field(
+        default=ByteSize(256 * 2**20),
+        ge=100_000,
+        description="most bytes of rows waiting for the library's writer; beyond, checkpoints wait in memory, B",
     )
 
     session_log_budget: ByteSize = Field(

@@ -60,6 +60,8 @@ class Simulation:
         self.config: dict[str, Any] = resolve(config or {})
         self.pending: dict[str, Any] = {}
         self.max_rows: int | None = None  # cap on the log's allocated rows (see sim_core.budget)
+        self.window_rows: int | None = None  # rows kept in memory (None: every row since the reset)
+        self.keep_from = 0  # with a window: rows of steps >= keep_from are never dropped (the owner has not saved them)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -80,6 +82,8 @@ class Simulation:
         self.s = np.zeros(Lo.N_S)
         self.rng = np.array([cfg["sim.seed"]], dtype=np.uint64)
         self.k = 0
+        self._base = 0  # step of the log buffer's first row (> 0 once a window dropped old rows)
+        self.keep_from = 0
         self._log = np.empty((1024, Lo.N_L))
         self.status = "ok"
         self.diverged_reason: str | None = None
@@ -109,8 +113,21 @@ class Simulation:
 
     @property
     def log(self) -> np.ndarray:
-        """Every row since the last reset (a view: rows x ``layout.COLUMNS``)."""
-        return self._log[: self.k]
+        """The rows in memory (a view: rows x ``layout.COLUMNS``): every row since the last
+        reset, or with :attr:`window_rows` set, those of steps :attr:`log_start`..k-1. A view
+        stays valid while the run goes on: a row, once written, is never written again."""
+        return self._log[: self.k - self._base]
+
+    @property
+    def log_start(self) -> int:
+        """The step of :attr:`log`'s first row (0 unless a window dropped older rows)."""
+        return self._base
+
+    def log_rows(self, first_step: int, stop_step: int) -> np.ndarray:
+        """A view of the rows of steps ``first_step..stop_step-1`` (within ``log_start..k``)."""
+        if not self._base <= first_step <= stop_step <= self.k:
+            raise ValueError(f"steps {first_step}..{stop_step} not within the log's {self._base}..{self.k}")
+        return self._log[first_step - self._base : stop_step - self._base]
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -193,24 +210,40 @@ class Simulation:
         if n < 0:
             raise ValueError("n must be >= 0")
         if self.diverged or n == 0:
-            return self._log[self.k : self.k]
+            return self._log[:0]
         need = self.k + n
-        if need > self._log.shape[0]:
-            cap = max(need, 2 * self._log.shape[0])
-            if self.max_rows is not None and need <= self.max_rows:
-                cap = min(cap, self.max_rows)  # growth stays within the owner's row budget
-            grown = np.empty((cap, Lo.N_L))
-            grown[: self.k] = self._log[: self.k]
-            self._log = grown
+        if need - self._base > self._log.shape[0]:
+            self._make_room(need)
         k0 = self.k
+        a = k0 - self._base
         runner = run_steps if self._backend is None else self._backend.run_steps
-        done, status = runner(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[k0:need])
+        done, status = runner(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[a : a + n])
         self.k = k0 + done
         if status != Lo.STATUS_OK:
             self.status = "diverged"
             self.diverged_t = self.k * self.dt
             self.diverged_reason = f"diverged at t = {self.diverged_t:.4f} s: {STATUS_TEXT[status]}"
-        return self._log[k0 : self.k]
+        return self._log[a : a + done]
+
+    def _make_room(self, need: int) -> None:
+        """A new buffer holding steps ``need - ...``: grown (doubling, within ``max_rows``), or with a
+        window, the rows before ``min(keep_from, need - window_rows)`` dropped. Always a new
+        array, never a shift in place, so views handed out before stay valid."""
+        base = self._base
+        cap = self._log.shape[0]
+        window = self.window_rows
+        if window is not None:
+            base = max(base, min(self.keep_from, self.k, need - window))
+        want = need - base
+        new_cap = max(want, 2 * cap) if want > cap else cap
+        if window is not None and want <= window + max(window // 2, 1024):
+            new_cap = min(new_cap, window + max(window // 2, 1024))  # the window and half as much again
+        if self.max_rows is not None and want <= self.max_rows:
+            new_cap = min(new_cap, self.max_rows)  # growth stays within the owner's row budget
+        grown = np.empty((new_cap, Lo.N_L))
+        grown[: self.k - base] = self._log[base - self._base : self.k - self._base]
+        self._log = grown
+        self._base = base
 
     def run(self, duration: float | None = None, events: Iterable[Event] = ()) -> None:
         """Run until ``duration`` (default ``sim.duration``), applying ``events`` at their steps."""

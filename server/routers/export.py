@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from typing import Annotated, Any
 
@@ -10,9 +11,11 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
 from sim_core import layout as Lo
+from sim_core.logio import header
 
 from ..deps import SessionDep
 from ..heavy import iter_csv_offloaded
+from ..runlib import session_time_blocks, time_slice
 from ..validation import validation_error
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
@@ -23,11 +26,7 @@ CHUNK_ROWS = 2000
 
 def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
     """Rows with t0 <= t <= t1 (s; either bound optional); a view, never a copy."""
-    if log.shape[0] == 0 or (t0 is None and t1 is None):
-        return log
-    t = log[:, Lo.L_T]
-    a = 0 if t0 is None else int(np.searchsorted(t, t0 - 1e-12, side="left"))
-    b = log.shape[0] if t1 is None else int(np.searchsorted(t, t1 + 1e-12, side="right"))
+    a, b = time_slice(log, Lo.L_T, t0, t1)
     return log[a:b]
 
 
@@ -37,18 +36,20 @@ def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
 def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> StreamingResponse:
     """Every control step since the last reset (or those with t0 <= t <= t1), columns of
     ``sim_core.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
-    chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile), formatted in
+    chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
+    the session's in-memory window come from the run library), formatted in
     a worker process (``server/heavy.py``), so exports never hold the server's GIL."""
     if t0 is not None and t1 is not None and t1 < t0:
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
-    log, _dt = session.log_snapshot()
-    rows = window(log, t0, t1)
+    blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
 
     def chunks() -> Iterator[bytes]:
-        for text in iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS):
-            yield text.encode("ascii")
+        yield header().encode("ascii")
+        for rows in blocks:
+            for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS), 1, None):
+                yield text.encode("ascii")
 
     name = f"iwip-{session.id}.csv"
     return StreamingResponse(

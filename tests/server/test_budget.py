@@ -17,7 +17,7 @@ ROW = 8 * len(Lo.COLUMNS)  # an independent count: one float64 per column
 
 def test_a_session_at_dt_1e_5_is_refused_beyond_its_budget(make_client: Callable[..., TestClient]) -> None:
     budget = 10_000_000  # bytes: 46,296 rows
-    client = make_client(session_log_budget=budget)
+    client = make_client(session_log_budget=budget, runlib=False)  # every row in memory (no window)
     r = client.post("/api/sessions", json={"id": "fine", "params": {"sim.dt": 1e-5}})
     assert r.status_code == 201 and r.json()["dt"] == 1e-5
     r = client.post("/api/sessions/fine/control", json={"action": "step", "steps": 100_000})
@@ -52,9 +52,11 @@ def test_a_running_session_pauses_with_budget_reached() -> None:
 
 
 def test_the_server_wide_budget_refuses_sessions_and_dt_changes(make_client: Callable[..., TestClient]) -> None:
-    # each session at dt = 1e-3 reserves 3600 s / 1e-3 = 3.6e6 rows (max_run_time)
+    # without the run library each session at dt = 1e-3 reserves 3600 s / 1e-3 = 3.6e6 rows (max_run_time)
     per = 3_600_000 * ROW
-    client = make_client(server_log_budget=3 * per + per // 2, session_log_budget=3 * per + per // 2)
+    client = make_client(
+        server_log_budget=3 * per + per // 2, session_log_budget=3 * per + per // 2, max_run_time=3600.0, runlib=False
+    )
     assert client.post("/api/sessions", json={"id": "b"}).status_code == 201
     assert client.post("/api/sessions", json={"id": "c"}).status_code == 201
     r = client.post("/api/sessions", json={"id": "d"})  # default + b + c already reserve 3 of 3.5

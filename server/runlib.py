@@ -1,0 +1,202 @@
+"""The server's side of the run library: the store (library + writer thread) and each session's recorder.
+
+Every run a session makes is recorded while it runs: every ``runlib_checkpoint`` s of wall
+clock the loop hands the new rows (a view, no copy), events and metrics to the library's
+writer thread (``sim_core/runlib/writer.py``) and goes on; the thread compresses and commits
+them. A crash of the server therefore loses at most the last checkpoint interval of a live
+run (plus what the writer had not committed yet). The run is *archived* (finished, with its
+reason) when it is reset, forked, finished (its session deleted, the server stopped) or has
+diverged; the session then records a new run.
+
+With the library the session's in-memory log is a window (``log_window`` s): rows before
+``min(saved, published)`` may be dropped from memory (``Simulation.keep_from``), and reads of
+the session's rows (:func:`session_blocks`) reach back through the library.
+
+If the disk is slower than the data, the writer's queue fills to ``runlib_queue_bytes``; the
+following checkpoints are refused (never waited for) and their rows stay in memory, where
+the window stretches up to the session's row limit (three windows) and the session pauses
+saying so. A run archived while the queue is full loses its unsaved rows (``lost_rows``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sim_core import layout as Lo
+from sim_core.runlib import CheckpointWriter, RunLibrary
+from sim_core.runlib.store import new_run_id
+
+from .settings import Settings
+
+if TYPE_CHECKING:
+    from .session import Session
+
+FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
+
+
+class RunStore:
+    """The server's run library and its writer thread (one per server process)."""
+
+    def __init__(self, settings: Settings) -> None:
+        path = Path(settings.runlib_path) if settings.runlib_path else None
+        self.library = RunLibrary(path, max_bytes=int(settings.runlib_max_bytes))
+        self.recovered = self.library.recover()  # runs a crashed server left recording
+        self.writer = CheckpointWriter(self.library, int(settings.runlib_queue_bytes))
+        self.interval = settings.runlib_checkpoint
+
+    def recorder(self, session: Session) -> SessionRecorder:
+        """A recorder for ``session``'s runs."""
+        return SessionRecorder(self, session)
+
+    def flush(self, timeout: float = FLUSH_TIMEOUT) -> bool:
+        """Wait (off the event loop) until everything handed over so far is written."""
+        return self.writer.flush(timeout)
+
+    def close(self) -> None:
+        """Write what is queued, stop the writer, close the library."""
+        self.writer.close()
+        self.library.close()
+
+
+class SessionRecorder:
+    """Records one session's current run; every method is called under the session's lock."""
+
+    def __init__(self, store: RunStore, session: Session) -> None:
+        self.store = store
+        self.session = session
+        self._last = -math.inf
+        self.started()
+
+    def started(self) -> None:
+        """The session's log restarted (reset, new simulation): the next checkpoint begins a new run."""
+        self.run_id: str | None = None
+        self.saved = self.session.sim.log_start  # rows of steps < saved are handed to the writer
+        self.events_saved = 0
+        self.lost_rows = 0
+        self.archived = False
+
+    def checkpoint(self, now: float, force: bool = False) -> None:
+        """Hand the rows and events since the last checkpoint to the writer (at most every
+        ``runlib_checkpoint`` s of wall clock unless ``force``); never waits."""
+        if self.archived or (not force and now - self._last < self.store.interval):
+            return
+        self._last = now
+        session, sim, writer = self.session, self.session.sim, self.store.writer
+        if self.run_id is None:
+            if sim.k == 0:
+                return
+            self.run_id = new_run_id()
+            writer.begin_run(
+                self.run_id,
+                dt=sim.dt,
+                config=sim.reset_config,
+                preset=sim.preset,
+                reading=sim.reading,
+                controller=str(sim.reset_config["controller.name"]),
+                session=session.id,
+                owner=session.owner,
+                first_step=self.saved,
+            )
+        events = session._events[self.events_saved :]
+        if not force and sim.k == self.saved and not events:
+            return  # nothing new since the last checkpoint
+        if sim.k > self.saved and writer.submit_rows(self.run_id, self.saved, sim.log_rows(self.saved, sim.k)):
+            self.saved = sim.k
+        writer.add_events(self.run_id, events)
+        self.events_saved += len(events)
+        writer.submit("update_run", self.run_id, metrics=session.metrics.to_json(), owner=session.owner)
+
+    def archive(self, reason: str) -> str | None:
+        """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and
+        return its id (None: nothing to store, or already archived)."""
+        sim = self.session.sim
+        if self.archived or (self.run_id is None and sim.k == 0):
+            return None
+        self.checkpoint(self.session._clock(), force=True)
+        run_id = self.run_id
+        assert run_id is not None
+        writer = self.store.writer
+        lost = sim.k - self.saved  # refused: the writer's queue is full
+        if lost:
+            writer.submit("update_run", run_id, lost_rows=lost)
+        writer.submit(
+            "finish_run",
+            run_id,
+            reason=reason,
+            metrics=self.session.metrics.to_json(),
+            replay=sim.replay_document(),
+        )
+        self.archived = True
+        return run_id
+
+    def keep_from(self) -> int:
+        """Rows of steps >= this must stay in memory: not yet handed to the writer or not yet streamed."""
+        return min(self.saved, self.session._published)
+
+
+def session_blocks(
+    session: Session, first_step: int = 0, stop_step: int | None = None, columns: Sequence[str] | None = None
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(first_step, rows)`` blocks of the session's run since its last reset, steps
+    ``first_step..stop_step-1``, from the library for the rows that left memory and from the
+    in-memory log for the rest (a snapshot: the run goes on meanwhile). Rows the library pruned
+    (``runlib_max_bytes``) or lost are skipped. Call off the event loop: it may wait for the writer."""
+    names = list(Lo.COLUMNS if columns is None else columns)
+    ids = [Lo.L[c] for c in names]
+    with session.lock:
+        sim = session.sim
+        start, k = sim.log_start, sim.k
+        memory = sim.log
+        rec = session.recorder
+        run_id = rec.run_id if rec is not None else None
+    stop = k if stop_step is None else min(stop_step, k)
+    a = max(0, first_step)
+    if a < start and run_id is not None and rec is not None:
+        rec.store.flush()
+        yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
+    lo = max(a, start)
+    chunk = 4096
+    for s in range(lo, stop, chunk):
+        e = min(stop, s + chunk)
+        part = memory[s - start : e - start]
+        yield s, part if columns is None else part[:, ids]
+
+
+def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:
+    """A step range holding every row with t0 <= t <= t1 (s), one step wider on each side
+    (the rows' own ``t`` decides: see :func:`trim_time`)."""
+    a = 0 if t0 is None else max(0, math.floor(t0 / dt) - 1)
+    b = k if t1 is None else min(k, math.ceil(t1 / dt) + 2)
+    return a, max(a, b)
+
+
+def time_slice(rows: np.ndarray, t_col: int, t0: float | None, t1: float | None) -> tuple[int, int]:
+    """(a, b): ``rows[a:b]`` are those with t0 <= t <= t1 (the CSV export's tolerance, 1e-12 s)."""
+    if rows.shape[0] == 0 or (t0 is None and t1 is None):
+        return 0, rows.shape[0]
+    t = rows[:, t_col]
+    a = 0 if t0 is None else int(np.searchsorted(t, t0 - 1e-12, side="left"))
+    b = rows.shape[0] if t1 is None else int(np.searchsorted(t, t1 + 1e-12, side="right"))
+    return a, max(a, b)
+
+
+def session_time_blocks(session: Session, t0: float | None, t1: float | None) -> Iterator[np.ndarray]:
+    """Every column of the session's rows with t0 <= t <= t1 s (either bound optional), block by
+    block, reaching back through the library (:func:`session_blocks`)."""
+    with session.lock:
+        dt, k = session.sim.dt, session.sim.k
+    a, b = steps_between(dt, t0, t1, k)
+    for _step, rows in session_blocks(session, a, b):
+        lo, hi = time_slice(rows, Lo.L_T, t0, t1)
+        if hi > lo:
+            yield rows[lo:hi]
+
+
+def info_public(info: dict[str, Any]) -> dict[str, Any]:
+    """A run's description as the API gives it (no owner)."""
+    return {k: v for k, v in info.items() if k not in ("owner", "pid")}

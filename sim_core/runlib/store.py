@@ -1,0 +1,582 @@
+"""The run library: stored runs in one SQLite file (the standard library's ``sqlite3``, WAL mode).
+
+A run is its identity (id, name, tags, the session and browser that made it), where it came
+from (preset, reading, controller, dt s, the configuration at its start), its events (every
+change with its control step), its metrics, the reason it ended (``reset``, ``forked``,
+``finished``, ``diverged``; ``interrupted`` when the process that recorded it died) and its
+log: rows ``first_step..steps-1`` as blocks of at most :data:`BLOCK_ROWS` rows of compressed
+columns (``codec.py``). A run still being recorded has ``state = "recording"``; the rows it
+has are those of its last checkpoint.
+
+Durability: WAL with ``synchronous = NORMAL``: every committed call survives a crash of the
+process (kill -9); an OS crash or power cut may lose the last commits, never corrupt the file.
+Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`).
+Thread-safe: one connection per thread; other processes (the CLI) may use the file meanwhile.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import to_json
+from ..layout import COLUMNS, N_L
+from ..userdata import data_dir
+from .codec import decode_block, encode_block
+
+BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
+SCHEMA_VERSION = 1
+REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
+REPLAY_KINDS = ("set", "push")  # the event kinds a replay document carries (sim_core.simulation)
+NAME_MAX = 200
+TAG_MAX = 64
+TAGS_MAX = 32
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs(
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    tags TEXT NOT NULL DEFAULT '[]',
+    session TEXT,
+    owner TEXT,
+    state TEXT NOT NULL,
+    reason TEXT,
+    preset TEXT,
+    reading TEXT,
+    controller TEXT,
+    dt REAL NOT NULL,
+    columns TEXT NOT NULL,
+    config TEXT NOT NULL,
+    replay TEXT,
+    metrics TEXT,
+    first_step INTEGER NOT NULL DEFAULT 0,
+    steps INTEGER NOT NULL DEFAULT 0,
+    lost_rows INTEGER NOT NULL DEFAULT 0,
+    bytes INTEGER NOT NULL DEFAULT 0,
+    events INTEGER NOT NULL DEFAULT 0,
+    created REAL NOT NULL,
+    updated REAL NOT NULL,
+    finished REAL,
+    pid INTEGER
+);
+CREATE TABLE IF NOT EXISTS blocks(
+    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+    first_step INTEGER NOT NULL,
+    n INTEGER NOT NULL,
+    data BLOB NOT NULL
+);
+CREATE UNIQUE INDEX IF NOT EXISTS blocks_by_step ON blocks(run_id, first_step);
+CREATE TABLE IF NOT EXISTS events(
+    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+    seq INTEGER NOT NULL,
+    step INTEGER NOT NULL,
+    data TEXT NOT NULL,
+    PRIMARY KEY(run_id, seq)
+);
+"""
+
+_INFO_FIELDS = (
+    "id name tags session state reason preset reading controller dt first_step steps lost_rows bytes events "
+    "created updated finished metrics"
+).split()
+
+
+class RunLibraryError(ValueError):
+    """A request the library refuses (bad name, tag, rows out of order); ``field`` names the culprit."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+class UnknownRunError(KeyError):
+    """No run with this id (or not visible to the asker)."""
+
+    def __init__(self, run_id: str) -> None:
+        super().__init__(run_id)
+        self.run_id = run_id
+
+
+def new_run_id() -> str:
+    """A fresh run id: 72 random bits, URL-safe (12 characters)."""
+    return secrets.token_urlsafe(9)
+
+
+def default_path() -> Path:
+    """``data_dir()/runs.sqlite`` (``IWIP_DATA_DIR``)."""
+    return data_dir() / "runs.sqlite"
+
+
+def _json(value: Any) -> str:
+    return json.dumps(value, allow_nan=False, default=_jsonable)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with non-finite floats as None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def clean_name(name: Any) -> str:
+    """A run name: text of 1-200 characters without control characters (raises RunLibraryError)."""
+    if not isinstance(name, str) or not name.strip():
+        raise RunLibraryError("name", "expected a non-empty text")
+    if len(name) > NAME_MAX or any(ord(c) < 32 for c in name):
+        raise RunLibraryError("name", f"at most {NAME_MAX} characters, no control characters")
+    return name.strip()
+
+
+def clean_tags(tags: Any) -> list[str]:
+    """Tags: a list of at most 32 texts of 1-64 characters (letters, digits, ``-_.:``), duplicates dropped."""
+    if not isinstance(tags, list | tuple) or len(tags) > TAGS_MAX:
+        raise RunLibraryError("tags", f"expected a list of at most {TAGS_MAX} tags")
+    out: list[str] = []
+    for i, tag in enumerate(tags):
+        ok = isinstance(tag, str) and 0 < len(tag) <= TAG_MAX and all(c.isalnum() or c in "-_.:" for c in tag)
+        if not ok:
+            raise RunLibraryError(f"tags[{i}]", f"expected 1-{TAG_MAX} letters, digits or -_.: , got {tag!r}")
+        if tag not in out:
+            out.append(tag)
+    return out
+
+
+class RunLibrary:
+    """The runs in one SQLite file (see the module docstring); ``path`` None: :func:`default_path`."""
+
+    def __init__(self, path: str | Path | None = None, max_bytes: int | None = None) -> None:
+        self.path = Path(path) if path is not None else default_path()
+        self.max_bytes = max_bytes
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._local = threading.local()
+        self._all: list[sqlite3.Connection] = []
+        self._all_lock = threading.Lock()
+        con = self._con()
+        with con:
+            version = con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+            if version is None:
+                con.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+            elif int(version[0]) != SCHEMA_VERSION:
+                raise RunLibraryError("schema", f"{self.path} has schema {version[0]}, this lab reads {SCHEMA_VERSION}")
+
+    # ------------------------------------------------------------------ connections
+    def _con(self) -> sqlite3.Connection:
+        con: sqlite3.Connection | None = getattr(self._local, "con", None)
+        if con is None:
+            con = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
+            con.execute("PRAGMA auto_vacuum = INCREMENTAL")  # only takes effect on a new file
+            con.execute("PRAGMA journal_mode = WAL")
+            con.execute("PRAGMA synchronous = NORMAL")
+            con.execute("PRAGMA foreign_keys = ON")
+            con.executescript(_SCHEMA)
+            con.isolation_level = "DEFERRED"  # `with con:` makes a transaction
+            self._local.con = con
+            with self._all_lock:
+                self._all.append(con)
+        return con
+
+    def close(self) -> None:
+        """Close every thread's connection (the library may be reopened by a new object)."""
+        with self._all_lock:
+            cons, self._all = self._all, []
+        for con in cons:
+            con.close()
+        self._local = threading.local()
+
+    # ------------------------------------------------------------------ writing
+    def begin_run(
+        self,
+        *,
+        dt: float,
+        config: Mapping[str, Any],
+        preset: str | None = None,
+        reading: str | None = None,
+        controller: str | None = None,
+        session: str | None = None,
+        owner: str | None = None,
+        name: str | None = None,
+        tags: Sequence[str] = (),
+        columns: Sequence[str] = COLUMNS,
+        run_id: str | None = None,
+        first_step: int = 0,
+    ) -> str:
+        """A new run being recorded (no rows yet; its rows will start at ``first_step``); returns
+        its id (``run_id``, else :func:`new_run_id`)."""
+        run_id = run_id or new_run_id()
+        now = time.time()
+        label = clean_name(name) if name is not None else f"{preset or 'run'} {controller or ''}".strip()
+        with self._con() as con:
+            con.execute(
+                "INSERT INTO runs(id, name, tags, session, owner, state, preset, reading, controller, dt, columns, "
+                "config, created, updated, pid, first_step, steps) "
+                "VALUES (?, ?, ?, ?, ?, 'recording', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    run_id,
+                    label,
+                    _json(clean_tags(tags)),
+                    session,
+                    owner,
+                    preset,
+                    reading,
+                    controller,
+                    float(dt),
+                    _json(list(columns)),
+                    _json(to_json(dict(config))),
+                    now,
+                    now,
+                    os.getpid(),
+                    int(first_step),
+                    int(first_step),
+                ),
+            )
+        return run_id
+
+    def append_rows(self, run_id: str, first_step: int, rows: np.ndarray) -> None:
+        """Store ``rows`` (n x the run's columns) as steps ``first_step...``; they must follow the
+        stored ones (``first_step`` = the run's ``steps``). Compressed before the transaction."""
+        rows = np.asarray(rows, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[0] == 0:
+            if rows.ndim == 2:
+                return
+            raise RunLibraryError("rows", f"expected rows x columns, got shape {rows.shape}")
+        blobs = [
+            (first_step + a, min(BLOCK_ROWS, rows.shape[0] - a), encode_block(rows[a : a + BLOCK_ROWS]))
+            for a in range(0, rows.shape[0], BLOCK_ROWS)
+        ]
+        self.append_blocks(run_id, first_step, rows.shape[1], blobs)
+
+    def append_blocks(self, run_id: str, first_step: int, n_columns: int, blobs: list[tuple[int, int, bytes]]) -> None:
+        """Store already encoded blocks ``(first_step, n, blob)`` (see :meth:`append_rows`)."""
+        with self._con() as con:
+            row = con.execute("SELECT steps, columns, state FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise UnknownRunError(run_id)
+            steps, columns, state = row
+            if state != "recording":
+                raise RunLibraryError("run", f"run {run_id} is finished; no rows can be added")
+            if n_columns != len(json.loads(columns)):
+                raise RunLibraryError("rows", f"{n_columns} columns, the run stores {len(json.loads(columns))}")
+            if first_step != steps:
+                raise RunLibraryError("first_step", f"rows from step {first_step}, the run has {steps} steps stored")
+            n = sum(b[1] for b in blobs)
+            size = sum(len(b[2]) for b in blobs)
+            con.executemany(
+                "INSERT INTO blocks(run_id, first_step, n, data) VALUES (?, ?, ?, ?)", [(run_id, *b) for b in blobs]
+            )
+            con.execute(
+                "UPDATE runs SET steps = steps + ?, bytes = bytes + ?, updated = ? WHERE id = ?",
+                (n, size, time.time(), run_id),
+            )
+
+    def add_events(self, run_id: str, events: Iterable[Mapping[str, Any]]) -> None:
+        """Append ``events`` (JSON objects with at least ``step``) to the run's, in order."""
+        items = [dict(e) for e in events]
+        if not items:
+            return
+        for i, e in enumerate(items):
+            if isinstance(e.get("step"), bool) or not isinstance(e.get("step"), int) or e["step"] < 0:
+                raise RunLibraryError(f"events[{i}].step", f"expected a whole number >= 0, got {e.get('step')!r}")
+        with self._con() as con:
+            row = con.execute("SELECT events FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise UnknownRunError(run_id)
+            seq = int(row[0])
+            con.executemany(
+                "INSERT INTO events(run_id, seq, step, data) VALUES (?, ?, ?, ?)",
+                [(run_id, seq + i, e["step"], _json(_finite(e))) for i, e in enumerate(items)],
+            )
+            con.execute(
+                "UPDATE runs SET events = events + ?, updated = ? WHERE id = ?", (len(items), time.time(), run_id)
+            )
+
+    def update_run(
+        self, run_id: str, *, metrics: Mapping[str, Any] | None = None, owner: str | None = None, lost_rows: int = 0
+    ) -> None:
+        """Checkpoint bookkeeping: the latest metrics, the owner once known, rows given up (``lost_rows``)."""
+        with self._con() as con:
+            sets = ["updated = ?", "lost_rows = lost_rows + ?"]
+            args: list[Any] = [time.time(), int(lost_rows)]
+            if metrics is not None:
+                sets.append("metrics = ?")
+                args.append(_json(_finite(dict(metrics))))
+            if owner is not None:
+                sets.append("owner = ?")
+                args.append(owner)
+            cur = con.execute(f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*args, run_id))
+            if cur.rowcount == 0:
+                raise UnknownRunError(run_id)
+
+    def finish_run(
+        self,
+        run_id: str,
+        *,
+        reason: str,
+        metrics: Mapping[str, Any] | None = None,
+        replay: Mapping[str, Any] | None = None,
+    ) -> None:
+        """End the recording: ``reason`` one of :data:`REASONS`, the final metrics and replay document."""
+        if reason not in REASONS:
+            raise RunLibraryError("reason", f"expected one of {', '.join(REASONS)}, got {reason!r}")
+        now = time.time()
+        with self._con() as con:
+            cur = con.execute(
+                "UPDATE runs SET state = 'stored', reason = ?, metrics = COALESCE(?, metrics), replay = ?, "
+                "finished = ?, updated = ? WHERE id = ?",
+                (
+                    reason,
+                    _json(_finite(dict(metrics))) if metrics is not None else None,
+                    _json(_finite(dict(replay))) if replay is not None else None,
+                    now,
+                    now,
+                    run_id,
+                ),
+            )
+            if cur.rowcount == 0:
+                raise UnknownRunError(run_id)
+        self.prune()
+
+    def recover(self) -> list[str]:
+        """Mark runs left ``recording`` by a process that is gone (kill -9, crash) as stored with
+        reason ``interrupted``; their rows are those of their last checkpoint. Returns their ids."""
+        con = self._con()
+        gone = []
+        for run_id, pid in con.execute("SELECT id, pid FROM runs WHERE state = 'recording'").fetchall():
+            if pid is None or pid == os.getpid() or not _alive(int(pid)):
+                gone.append(run_id)
+        if gone:
+            now = time.time()
+            with con:
+                con.executemany(
+                    "UPDATE runs SET state = 'stored', reason = 'interrupted', finished = ?, updated = ? WHERE id = ?",
+                    [(now, now, r) for r in gone],
+                )
+        return gone
+
+    # ------------------------------------------------------------------ edits
+    def delete(self, run_id: str) -> None:
+        """Delete a stored run (a run being recorded cannot be deleted: RunLibraryError)."""
+        with self._con() as con:
+            row = con.execute("SELECT state FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise UnknownRunError(run_id)
+            if row[0] == "recording":
+                raise RunLibraryError("run", f"run {run_id} is still being recorded; reset or delete its session first")
+            con.execute("DELETE FROM runs WHERE id = ?", (run_id,))
+        self._vacuum()
+
+    def rename(self, run_id: str, name: str) -> None:
+        """Give the run a new name (1-200 characters)."""
+        self._set(run_id, "name", clean_name(name))
+
+    def tag(self, run_id: str, tags: Sequence[str]) -> None:
+        """Replace the run's tags (see :func:`clean_tags`)."""
+        self._set(run_id, "tags", _json(clean_tags(tags)))
+
+    def _set(self, run_id: str, column: str, value: Any) -> None:
+        with self._con() as con:
+            cur = con.execute(f"UPDATE runs SET {column} = ?, updated = ? WHERE id = ?", (value, time.time(), run_id))
+            if cur.rowcount == 0:
+                raise UnknownRunError(run_id)
+
+    # ------------------------------------------------------------------ size
+    def total_bytes(self) -> int:
+        """Compressed bytes of every stored block, B (what ``max_bytes`` bounds)."""
+        return int(self._con().execute("SELECT COALESCE(SUM(bytes), 0) FROM runs").fetchone()[0])
+
+    def prune(self) -> list[str]:
+        """Keep the blocks within ``max_bytes``: delete the oldest stored runs first; if the runs
+        being recorded alone exceed it, drop the oldest blocks of the largest (its ``first_step``
+        moves on: those rows are gone, its configuration and events stay). Returns deleted ids."""
+        if self.max_bytes is None:
+            return []
+        con = self._con()
+        deleted: list[str] = []
+        total = self.total_bytes()
+        if total <= self.max_bytes:
+            return deleted
+        for run_id, size in con.execute(
+            "SELECT id, bytes FROM runs WHERE state = 'stored' ORDER BY COALESCE(finished, created), created"
+        ).fetchall():
+            if total <= self.max_bytes:
+                break
+            with con:
+                con.execute("DELETE FROM runs WHERE id = ?", (run_id,))
+            deleted.append(run_id)
+            total -= int(size)
+        while total > self.max_bytes:
+            row = con.execute(
+                "SELECT id FROM runs WHERE state = 'recording' AND bytes > 0 ORDER BY bytes DESC LIMIT 1"
+            ).fetchone()
+            if row is None:
+                break
+            with con:
+                blk = con.execute(
+                    "SELECT rowid, first_step, n, length(data) FROM blocks WHERE run_id = ? ORDER BY first_step LIMIT 1",
+                    (row[0],),
+                ).fetchone()
+                if blk is None:
+                    break
+                con.execute("DELETE FROM blocks WHERE rowid = ?", (blk[0],))
+                con.execute(
+                    "UPDATE runs SET first_step = ?, bytes = bytes - ? WHERE id = ?", (blk[1] + blk[2], blk[3], row[0])
+                )
+            total -= int(blk[3])
+        self._vacuum()
+        return deleted
+
+    def _vacuum(self) -> None:
+        self._con().execute("PRAGMA incremental_vacuum")
+
+    # ------------------------------------------------------------------ reading
+    def list_runs(self, visible_to: str | None = None) -> list[dict[str, Any]]:
+        """Every run, newest first, as :meth:`get_run` gives it; ``visible_to``: only the runs of
+        that browser identity and the public ones (no owner: the shared ``default`` session's)."""
+        sql = f"SELECT {', '.join(_INFO_FIELDS)} FROM runs"
+        args: tuple[Any, ...] = ()
+        if visible_to is not None:
+            sql += " WHERE owner IS NULL OR owner = ?"
+            args = (visible_to,)
+        rows = self._con().execute(sql + " ORDER BY created DESC", args).fetchall()
+        return [self._info(r) for r in rows]
+
+    def get_run(self, run_id: str, visible_to: str | None = None) -> dict[str, Any]:
+        """One run's description: id, name, tags, session, state (``recording``/``stored``),
+        reason, preset, reading, controller, dt (s), first_step and steps (rows first_step..
+        steps-1 are stored), t_start and duration (s), lost_rows, bytes (compressed), events
+        (count), created/updated/finished (Unix s), metrics, config (at the run's start)."""
+        row = self._row(run_id, visible_to, f"{', '.join(_INFO_FIELDS)}, config")
+        info = self._info(row[:-1])
+        info["config"] = json.loads(row[-1])
+        return info
+
+    def owner(self, run_id: str) -> str | None:
+        """The browser identity that owns the run (None: public)."""
+        owner: str | None = self._row(run_id, None, "owner")[0]
+        return owner
+
+    def _row(self, run_id: str, visible_to: str | None, fields: str) -> tuple[Any, ...]:
+        sql = f"SELECT {fields} FROM runs WHERE id = ?"
+        args: tuple[Any, ...] = (run_id,)
+        if visible_to is not None:
+            sql += " AND (owner IS NULL OR owner = ?)"
+            args = (run_id, visible_to)
+        row = self._con().execute(sql, args).fetchone()
+        if row is None:
+            raise UnknownRunError(run_id)
+        return tuple(row)
+
+    @staticmethod
+    def _info(row: Sequence[Any]) -> dict[str, Any]:
+        info = dict(zip(_INFO_FIELDS, row, strict=True))
+        info["tags"] = json.loads(info["tags"])
+        info["metrics"] = json.loads(info["metrics"]) if info["metrics"] else None
+        info["t_start"] = info["first_step"] * info["dt"]
+        info["duration"] = info["steps"] * info["dt"]
+        return info
+
+    def columns(self, run_id: str) -> list[str]:
+        """The names of the run's stored columns, in order."""
+        names: list[str] = json.loads(self._row(run_id, None, "columns")[0])
+        return names
+
+    def iter_rows(
+        self, run_id: str, first_step: int = 0, stop_step: int | None = None, columns: Sequence[str] | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
+        """``(first_step, rows)`` blocks of steps ``first_step..stop_step-1`` that are stored, in
+        order; ``columns``: names (default ``layout.COLUMNS``; one not stored comes back NaN)."""
+        stored = self.columns(run_id)
+        wanted = list(COLUMNS if columns is None else columns)
+        index = {name: j for j, name in enumerate(stored)}
+        picks = [index[c] for c in wanted if c in index]
+        where = [i for i, c in enumerate(wanted) if c in index]
+        stop = math.inf if stop_step is None else stop_step
+        cur = self._con().execute(
+            "SELECT first_step, n, data FROM blocks WHERE run_id = ? AND first_step + n > ? "
+            "AND first_step < ? ORDER BY first_step",
+            (run_id, int(first_step), stop if stop != math.inf else 2**62),
+        )
+        for a, n, blob in cur:
+            lo = max(first_step - a, 0)
+            hi = int(min(n, stop - a))
+            part = decode_block(blob, picks)[lo:hi]
+            if len(where) == len(wanted):
+                yield a + lo, part
+            else:
+                out = np.full((part.shape[0], len(wanted)), np.nan)
+                out[:, where] = part
+                yield a + lo, out
+
+    def rows(
+        self, run_id: str, first_step: int = 0, stop_step: int | None = None, columns: Sequence[str] | None = None
+    ) -> np.ndarray:
+        """The stored rows of steps ``first_step..stop_step-1`` (rows x columns, default every
+        column of ``layout.COLUMNS``); rows pruned off the run's start are not there (see its
+        ``first_step``)."""
+        parts = [p for _a, p in self.iter_rows(run_id, first_step, stop_step, columns)]
+        width = N_L if columns is None else len(columns)
+        return np.concatenate(parts) if parts else np.empty((0, width))
+
+    def events(self, run_id: str) -> list[dict[str, Any]]:
+        """The run's events in order (JSON objects as the session's stream gives them)."""
+        self._row(run_id, None, "id")
+        cur = self._con().execute("SELECT data FROM events WHERE run_id = ? ORDER BY seq", (run_id,))
+        return [json.loads(r[0]) for r in cur]
+
+    def replay_document(self, run_id: str) -> dict[str, Any]:
+        """The run's replay document (``sim_core.simulation.replay``): the one stored when it
+        finished, else (interrupted, still recording) its start configuration, its set/push
+        events and its stored steps."""
+        stored, preset, reading, config, steps, dt = self._row(
+            run_id, None, "replay, preset, reading, config, steps, dt"
+        )
+        if stored:
+            doc: dict[str, Any] = json.loads(stored)
+            return doc
+        from ..simulation import REPLAY_VERSION
+
+        events = [
+            {k: e[k] for k in ("step", "t", "kind", "changes")}
+            for e in self.events(run_id)
+            if e.get("kind") in REPLAY_KINDS and e["step"] <= steps
+        ]
+        return {
+            "version": REPLAY_VERSION,
+            "preset": preset,
+            "reading": reading,
+            "config": json.loads(config),
+            "events": events,
+            "steps": steps,
+            "duration": steps * dt,
+        }
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

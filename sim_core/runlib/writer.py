@@ -1,0 +1,138 @@
+"""The library's writer thread: checkpoints handed over without waiting, written in order.
+
+Callers on a real-time thread (the server's loop) :meth:`CheckpointWriter.submit_rows` a
+*view* of rows that never change (the simulation's log blocks are never written twice),
+and small records (begin, events, metrics, finish). Nothing here blocks the caller: the
+queue's rows are bounded by ``max_queue_bytes``; rows beyond that are refused (False) and
+the caller keeps them and tries again later. The thread compresses the rows (zlib lets go
+of the GIL while it works) and commits each item in its own transaction, so a crash loses
+only what was still queued.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .codec import encode_block
+from .store import BLOCK_ROWS, RunLibrary
+
+log = logging.getLogger("iwip.runlib")
+
+
+class CheckpointWriter:
+    """One thread writing to one :class:`RunLibrary` (see the module docstring)."""
+
+    def __init__(self, library: RunLibrary, max_queue_bytes: int = 256 * 2**20) -> None:
+        self.library = library
+        self.max_queue_bytes = int(max_queue_bytes)
+        self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._bytes = 0  # bytes of rows queued and not yet written
+        self._lock = threading.Lock()
+        self.errors = 0
+        self.last_error: str | None = None
+        self.written_rows = 0
+        self._thread = threading.Thread(target=self._run, name="iwip-runlib-writer", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ submitting (never blocks)
+    @property
+    def queued_bytes(self) -> int:
+        """Bytes of rows waiting to be written, B."""
+        return self._bytes
+
+    def submit_rows(self, run_id: str, first_step: int, rows: np.ndarray) -> bool:
+        """Queue ``rows`` (a view that will not change) as steps ``first_step...``; False (nothing
+        queued) when that would take the queue beyond ``max_queue_bytes``."""
+        if rows.shape[0] == 0:
+            return True
+        with self._lock:
+            if self._bytes + rows.nbytes > self.max_queue_bytes and self._bytes > 0:
+                return False
+            self._bytes += rows.nbytes
+        self._queue.put(("rows", run_id, first_step, rows))
+        return True
+
+    def submit(self, method: str, *args: Any, **kwargs: Any) -> None:
+        """Queue a small call ``library.<method>(*args, **kwargs)`` (begin_run, add_events, update_run, finish_run...)."""
+        self._queue.put(("call", method, args, kwargs))
+
+    def begin_run(self, run_id: str, **kwargs: Any) -> None:
+        """Queue :meth:`RunLibrary.begin_run` with this id."""
+        self.submit("begin_run", run_id=run_id, **kwargs)
+
+    def add_events(self, run_id: str, events: Sequence[Mapping[str, Any]]) -> None:
+        """Queue :meth:`RunLibrary.add_events`."""
+        if events:
+            self.submit("add_events", run_id, [dict(e) for e in events])
+
+    # ------------------------------------------------------------------ waiting (never on the loop)
+    def flush(self, timeout: float | None = None) -> bool:
+        """Wait until everything queued before this call is written; False on timeout."""
+        done = threading.Event()
+        self._queue.put(("mark", done))
+        return done.wait(timeout)
+
+    def call(self, fn: Callable[[RunLibrary], Any], timeout: float | None = None) -> Any:
+        """Run ``fn(library)`` on the writer thread after what is queued; its result (or exception)."""
+        done = threading.Event()
+        box: dict[str, Any] = {}
+        self._queue.put(("fn", fn, box, done))
+        if not done.wait(timeout):
+            raise TimeoutError("the run library's writer did not answer in time")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Write what is queued, then stop the thread."""
+        self._queue.put(None)
+        self._thread.join(timeout)
+
+    # ------------------------------------------------------------------ the thread
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self._do(item)
+            except Exception as exc:  # a write failed: say so, count it, keep the thread alive
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.exception("run library: %s failed", item[0])
+
+    def _do(self, item: tuple[Any, ...]) -> None:
+        kind = item[0]
+        if kind == "rows":
+            _, run_id, first_step, rows = item
+            try:
+                blobs = [
+                    (first_step + a, min(BLOCK_ROWS, rows.shape[0] - a), encode_block(rows[a : a + BLOCK_ROWS]))
+                    for a in range(0, rows.shape[0], BLOCK_ROWS)
+                ]
+                self.library.append_blocks(run_id, first_step, rows.shape[1], blobs)
+                self.written_rows += rows.shape[0]
+            finally:
+                with self._lock:
+                    self._bytes -= rows.nbytes
+            if self.library.max_bytes is not None and self.library.total_bytes() > self.library.max_bytes:
+                self.library.prune()
+        elif kind == "call":
+            _, method, args, kwargs = item
+            getattr(self.library, method)(*args, **kwargs)
+        elif kind == "mark":
+            item[1].set()
+        elif kind == "fn":
+            _, fn, box, done = item
+            try:
+                box["value"] = fn(self.library)
+            except Exception as exc:
+                box["error"] = exc
+            finally:
+                done.set()
