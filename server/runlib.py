@@ -144,8 +144,9 @@ def session_blocks(
 ) -> Iterator[tuple[int, np.ndarray]]:
     """``(first_step, rows)`` blocks of the session's run since its last reset, steps
     ``first_step..stop_step-1``, from the library for the rows that left memory and from the
-    in-memory log for the rest (a snapshot: the run goes on meanwhile). Rows the library pruned
-    (``runlib_max_bytes``) or lost are skipped. Call off the event loop: it may wait for the writer."""
+    in-memory log for the rest (a snapshot taken by this call: the run may go on or be reset
+    meanwhile). Rows the library pruned (``runlib_max_bytes``) or lost are skipped. Iterate off
+    the event loop: it may wait for the writer."""
     names = list(Lo.COLUMNS if columns is None else columns)
     ids = [Lo.L[c] for c in names]
     with session.lock:
@@ -156,15 +157,17 @@ def session_blocks(
         run_id = rec.run_id if rec is not None else None
     stop = k if stop_step is None else min(stop_step, k)
     a = max(0, first_step)
-    if a < start and run_id is not None and rec is not None:
-        rec.store.flush()
-        yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
-    lo = max(a, start)
-    chunk = 4096
-    for s in range(lo, stop, chunk):
-        e = min(stop, s + chunk)
-        part = memory[s - start : e - start]
-        yield s, part if columns is None else part[:, ids]
+
+    def blocks() -> Iterator[tuple[int, np.ndarray]]:
+        if a < start and run_id is not None and rec is not None:
+            rec.store.flush()
+            yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
+        chunk = 4096
+        for s in range(max(a, start), stop, chunk):
+            part = memory[s - start : min(stop, s + chunk) - start]
+            yield s, part if columns is None else part[:, ids]
+
+    return blocks()
 
 
 def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:
@@ -190,11 +193,16 @@ def session_time_blocks(session: Session, t0: float | None, t1: float | None) ->
     block, reaching back through the library (:func:`session_blocks`)."""
     with session.lock:
         dt, k = session.sim.dt, session.sim.k
-    a, b = steps_between(dt, t0, t1, k)
-    for _step, rows in session_blocks(session, a, b):
-        lo, hi = time_slice(rows, Lo.L_T, t0, t1)
-        if hi > lo:
-            yield rows[lo:hi]
+        a, b = steps_between(dt, t0, t1, k)
+        source = session_blocks(session, a, b)
+
+    def blocks() -> Iterator[np.ndarray]:
+        for _step, rows in source:
+            lo, hi = time_slice(rows, Lo.L_T, t0, t1)
+            if hi > lo:
+                yield rows[lo:hi]
+
+    return blocks()
 
 
 def info_public(info: dict[str, Any]) -> dict[str, Any]:
