@@ -108,7 +108,9 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     page.mouse.move(box["x"] + 0.15 * box["width"], y + 2, steps=4)
     page.mouse.move(box["x"] + fb * box["width"], y + 2, steps=4)
     page.mouse.up()
-    page.wait_for_function("window.iwipLab.plots.zoom !== null")
+    page.wait_for_function(  # drawn at the next animation frame
+        "window.iwipLab.plots.zoom !== null && window.iwipLab.plots.list.every((p) => p.u.scales.x.min > 0)"
+    )
     tol = 2 * (x1 - x0) / box["width"]  # two pixels
     for pid in ("theta1", "tau", "gains"):
         s = plot_state(page, pid)
@@ -144,7 +146,9 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
 
     # double click: autoscale, back to the live window
     page.mouse.dblclick(box["x"] + 0.5 * box["width"], y)
-    page.wait_for_function("window.iwipLab.plots.zoom === null")
+    page.wait_for_function(
+        "window.iwipLab.plots.zoom === null && window.iwipLab.plots.byId.theta1.u.scales.x.min === 0"
+    )
     s = plot_state(page, "theta1")
     assert s["x"] == [0, 10] and not s["zoomed"]
     assert console.errors == []
