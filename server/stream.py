@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .stream_view import StreamView, binary_frame, kept_count, kept_rows, stamp
+from .stream_view import StreamView, kept_count, kept_rows, log_frame, stamp
 
 
 def dumps(obj: Any) -> str:
@@ -125,7 +125,7 @@ class Batch:
             body: str | bytes
             if view.fmt == "binary":
                 meta = f'{{"events":{events},"status":{status}}}'.encode()
-                body = binary_frame(self.first_step, self.steps, stride, self._rows, view.column_ids, view.dtype, meta)
+                body = log_frame(self.first_step, self.steps, stride, self._rows, view.column_ids, view.dtype, meta)
             else:
                 idx = kept_rows(self.first_step, self.steps, stride)
                 values = self._rows if stride == 1 else self._rows[idx]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -92,6 +92,46 @@ def kept_rows(first_step: int, n_rows: int, stride: int) -> np.ndarray:
     return idx
 
 
+def kept_count(first_step: int, n_rows: int, stride: int) -> int:
+    """How many rows :func:`kept_rows` keeps (without making the array)."""
+    if n_rows == 0 or stride == 1:
+        return n_rows
+    start = (-first_step) % stride
+    n = 0 if start >= n_rows else (n_rows - 1 - start) // stride + 1
+    last_kept = start + (n - 1) * stride
+    return n + (0 if n and last_kept == n_rows - 1 else 1)
+
+
+def _frame(
+    first_step: int, steps: int, stride: int, n_rows: int, column_ids: Sequence[int], dtype: str, meta: bytes
+) -> tuple[bytearray, np.ndarray]:
+    """A frame's buffer with its header, ids and meta written, and a view of its values (columns x rows)."""
+    n_cols = len(column_ids)
+    size = 8 if dtype == "float64" else 4
+    ids = np.asarray(column_ids, dtype="<u2").tobytes()
+    header_bytes = BINARY_HEADER.size + len(ids)
+    header_bytes += (-header_bytes) % 8
+    data_bytes = n_rows * n_cols * size
+    out = bytearray(header_bytes + data_bytes + len(meta))
+    BINARY_HEADER.pack_into(
+        out, 0, MAGIC, header_bytes, size, 0, 0, n_rows, first_step, steps, 0, stride, n_cols, 0, len(meta)
+    )
+    out[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
+    out[header_bytes + data_bytes :] = meta
+    values = np.frombuffer(out, dtype=DTYPES[dtype], count=n_rows * n_cols, offset=header_bytes)
+    return out, values.reshape(n_cols, n_rows)
+
+
+def binary_frame(
+    first_step: int, steps: int, stride: int, values: np.ndarray, column_ids: Sequence[int], dtype: str, meta: bytes
+) -> bytes:
+    """A binary batch frame with seq = missed = 0 (see :func:`stamp`); ``values`` is the rows
+    sent x ``column_ids`` (copied once, transposed, into the frame)."""
+    out, cols = _frame(first_step, steps, stride, values.shape[0], column_ids, dtype, meta)
+    cols[:] = values.T
+    return bytes(out)
+
+
 @lru_cache(maxsize=512)
 def _gather_index(phase: int, steps: int, stride: int, column_ids: tuple[int, ...], width: int) -> np.ndarray:
     """Flat positions, in a C-ordered block of ``steps`` rows x ``width`` columns, of the
@@ -103,46 +143,24 @@ def _gather_index(phase: int, steps: int, stride: int, column_ids: tuple[int, ..
     return index
 
 
-def kept_count(first_step: int, n_rows: int, stride: int) -> int:
-    """How many rows :func:`kept_rows` keeps (without making the array)."""
-    if n_rows == 0 or stride == 1:
-        return n_rows
-    start = (-first_step) % stride
-    n = 0 if start >= n_rows else (n_rows - 1 - start) // stride + 1
-    last_kept = start + (n - 1) * stride
-    return n + (0 if n and last_kept == n_rows - 1 else 1)
-
-
-def binary_frame(
+def log_frame(
     first_step: int, steps: int, stride: int, rows: np.ndarray, column_ids: tuple[int, ...], dtype: str, meta: bytes
 ) -> bytes:
-    """A binary batch frame with seq = missed = 0 (see :func:`stamp`) of the batch's log rows
-    ``rows`` (``steps`` x every column): the kept rows (:func:`kept_rows`) of ``column_ids``.
+    """The binary batch frame (seq = missed = 0) of a batch's log rows ``rows`` (``steps`` x
+    every column) in a view: the kept rows (:func:`kept_rows`) of ``column_ids``.
 
     The values are gathered in one pass straight from the log into the frame's buffer (one
     copy, by a cached index); the frame is then shared by every client with this view."""
-    width = rows.shape[1]
-    index = _gather_index(first_step % stride, steps, stride, column_ids, width)
-    n_cols = len(column_ids)
-    n_rows = index.size // n_cols if n_cols else 0
-    size = 8 if dtype == "float64" else 4
-    ids = np.asarray(column_ids, dtype="<u2").tobytes()
-    header_bytes = BINARY_HEADER.size + len(ids)
-    header_bytes += (-header_bytes) % 8
-    data_bytes = index.size * size
-    out = bytearray(header_bytes + data_bytes + len(meta))
-    BINARY_HEADER.pack_into(
-        out, 0, MAGIC, header_bytes, size, 0, 0, n_rows, first_step, steps, 0, stride, n_cols, 0, len(meta)
-    )
-    out[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
+    index = _gather_index(first_step % stride, steps, stride, column_ids, rows.shape[1])
+    n_rows = index.size // len(column_ids) if column_ids else 0
+    out, cols = _frame(first_step, steps, stride, n_rows, column_ids, dtype, meta)
     if index.size:
-        values = np.frombuffer(out, dtype=DTYPES[dtype], count=index.size, offset=header_bytes)
+        values = cols.reshape(-1)
         flat = np.ascontiguousarray(rows).reshape(-1)  # a view: the log's rows are C-contiguous
         if dtype == "float64":
             np.take(flat, index, out=values)
         else:
             values[:] = flat[index]
-    out[header_bytes + data_bytes :] = meta
     return bytes(out)
 
 
