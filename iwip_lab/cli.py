@@ -10,6 +10,8 @@
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
+    iwip-lab bench --classroom N [--preset P] [--duration S] [--workers W] [--search] [--profile]
+                                       N private sessions with a client each: RTF, re-syncs, rows lost, CPU, memory
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab bench --fuzz [--requests N] [--time-limit S]
@@ -49,6 +51,7 @@ from sim_core.readings import reading_overrides
 from sim_core.simulation import replay_steps
 
 from . import cli_checks as checks
+from .bench_classroom import add_arguments as bench_classroom_arguments
 from .bench_server import bench_server_arguments
 from .cli_checks import CliError, OneLineParser
 from .readings_cli import add_reading_argument, checked_reading, cmd_readings
@@ -228,6 +231,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from . import bench_loop
 
         return bench_loop.main()
+    if args.classroom is not None:
+        from . import bench_classroom
+
+        return bench_classroom.cli_main(args)
     if args.server:
         from . import bench_server
 
@@ -351,6 +358,7 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
     bench_server_arguments(bp)
+    bench_classroom_arguments(bp)
     bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
     bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
     bp.add_argument(

@@ -1,0 +1,449 @@
+"""``iwip-lab bench --classroom N``: a whole class, N private sessions at once, measured from outside.
+
+Starts ``iwip-lab serve --workers W`` (default: one per core) on 127.0.0.1, makes N private
+sessions of ``--preset`` (each its own browser identity, as N students), connects one
+client per session reading the page's stream (binary frames of the plotted columns, at most
+1 kHz: ``web/js/main.js``) and decoding every frame into typed arrays, the clients spread
+over ``--procs`` separate processes at ``nice`` 10 (so the figure is the server's, not the
+clients'), starts every session, lets ``WARMUP`` s pass, then measures for ``--duration``:
+
+- per-session real-time factor (simulated s per wall s, from the batches' status time
+  against the clients' receive times): minimum, median, maximum;
+- re-syncs (the server's count for each session; how many after the first ``EARLY`` s);
+- rows lost: reported as ``missed`` or seen as a gap between consecutive batches;
+- server CPU (the front and every worker process, % of one core) and memory (their RSS
+  summed, MiB; the largest sum sampled);
+- the load average before and after (the machine may be shared).
+
+``--search`` then looks for the largest N that holds (every session RTF >= 0.99, no row
+lost), on the same lab: N doubles from ``--classroom`` until it fails (or reaches
+``--search-max``), then bisects, each trial ``--search-duration`` s long.
+
+``--profile`` measures instead, in this process and without a server, where the loop's time
+goes per session and tick for N running sessions with one subscriber each (the stream's
+encoding and a client's frame included): stepping (the compiled kernel), running metrics,
+status, encoding, queueing, rendering, the rest of the tick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import collections
+import json
+import multiprocessing
+import os
+import statistics
+import struct
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .served import served_lab
+
+PAGE_COLUMNS = "t,theta1,theta1d,theta1_dot,theta2_dot,tau,voltage,sigma,k1,k2"  # web/js/plots.js PLOT_COLUMNS
+PAGE_QUERY = f"?format=binary&columns={PAGE_COLUMNS}&max_rate=1000"  # web/js/main.js
+WARMUP = 5.0  # s between starting the sessions and measuring
+EARLY = 10.0  # s: re-syncs in the first seconds of the measurement are counted apart
+RTF_GOAL = 0.99
+
+
+@dataclass
+class SessionLog:
+    """What one client saw of its session during the measurement."""
+
+    sid: str
+    first: tuple[float, float] | None = None  # (arrival wall s, status t s)
+    last: tuple[float, float] | None = None
+    next_step: int | None = None
+    gaps: int = 0
+    missed0: int | None = None
+    missed: int = 0
+    resyncs0: int | None = None
+    resyncs: int = 0
+    late_resyncs: int = 0
+    frames: int = 0
+    values: int = 0
+    error: str | None = None
+
+    def rtf(self) -> float:
+        """Simulated seconds per wall second over the measurement (nan if too short)."""
+        if self.first is None or self.last is None or self.last[0] <= self.first[0]:
+            return float("nan")
+        return (self.last[1] - self.first[1]) / (self.last[0] - self.first[0])
+
+
+def decode(frame: bytes) -> tuple[int, int, int, dict[str, Any], list[np.ndarray]]:
+    """(first_step, steps, missed, status, columns) of a binary batch frame (docs/api.md)."""
+    header_bytes, size = struct.unpack_from("<HB", frame, 4)
+    (n_rows,) = struct.unpack_from("<I", frame, 12)
+    first_step, steps, missed = struct.unpack_from("<QQQ", frame, 16)
+    n_cols, _, meta_bytes = struct.unpack_from("<HHI", frame, 44)
+    dtype = "<f8" if size == 8 else "<f4"
+    values = np.frombuffer(frame, dtype=dtype, count=n_rows * n_cols, offset=header_bytes).reshape(n_cols, n_rows)
+    at = header_bytes + n_rows * n_cols * size
+    meta = json.loads(frame[at : at + meta_bytes])
+    return first_step, steps, missed, meta["status"], list(values)
+
+
+async def _client(url: str, cookie: str, log: SessionLog, measure_at: float, stop_at: float) -> None:
+    from websockets.asyncio.client import connect
+
+    async with connect(
+        url, additional_headers={"Cookie": cookie}, compression=None, max_size=None, ping_interval=None
+    ) as ws:
+        while True:
+            now = time.monotonic()
+            if now >= stop_at:
+                return
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=min(0.5, max(0.01, stop_at - now)))
+            except TimeoutError:
+                continue
+            now = time.monotonic()
+            if not isinstance(frame, bytes):
+                msg = json.loads(frame)
+                if msg.get("type") == "hello":
+                    log.next_step = int(msg["first_step"])
+                continue
+            first_step, steps, missed, status, cols = decode(frame)
+            if now < measure_at:
+                log.next_step = first_step + steps
+                continue
+            if log.next_step is not None and first_step != log.next_step:
+                log.gaps += abs(first_step - log.next_step)
+            log.next_step = first_step + steps
+            resyncs = int(status["resyncs"])
+            if log.missed0 is None or log.resyncs0 is None:
+                log.missed0, log.resyncs0 = missed, resyncs
+            new = resyncs - log.resyncs0 - log.resyncs
+            if new > 0 and now - measure_at > EARLY:
+                log.late_resyncs += new
+            log.resyncs = resyncs - log.resyncs0
+            log.missed = missed - log.missed0
+            log.frames += 1
+            log.values += sum(c.size for c in cols)
+            point = (now, float(status["t"]))
+            if log.first is None:
+                log.first = point
+            log.last = point
+
+
+def _client_process(port: int, sessions: list[tuple[str, str]], measure_at: float, stop_at: float, out: Any) -> None:
+    """One niced client process: a client per (session id, cookie); sends the logs back on ``out``."""
+    os.nice(10)
+    logs = [SessionLog(sid) for sid, _ in sessions]
+
+    async def main() -> None:
+        async def one(log: SessionLog, cookie: str) -> None:
+            url = f"ws://127.0.0.1:{port}/api/sessions/{log.sid}/stream{PAGE_QUERY}"
+            try:
+                await _client(url, cookie, log, measure_at, stop_at)
+            except Exception as exc:  # reported with the figures: a client that failed is a finding
+                log.error = repr(exc)
+
+        await asyncio.gather(*(one(log, cookie) for log, (_, cookie) in zip(logs, sessions, strict=True)))
+
+    asyncio.run(main())
+    out.send(logs)
+    out.close()
+
+
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (from /proc)."""
+    children: dict[int, list[int]] = collections.defaultdict(list)
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children[ppid].append(int(name))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children.get(p, [])
+    return out
+
+
+def _cpu_and_rss(pids: list[int]) -> tuple[float, float]:
+    """(user + system CPU s, RSS MiB) summed over ``pids`` (those still alive)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    cpu = rss = 0.0
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            cpu += (int(fields[11]) + int(fields[12])) / ticks
+            with open(f"/proc/{pid}/statm") as fh:
+                rss += int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        except (OSError, IndexError, ValueError):
+            continue
+    return cpu, rss
+
+
+def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int) -> dict[str, Any]:
+    """N private sessions with a client each for ``duration`` s on the lab at ``port``; the figures."""
+    import httpx
+
+    base = f"http://127.0.0.1:{port}"
+    students = [httpx.Client(base_url=base, timeout=60) for _ in range(n)]
+    sessions: list[tuple[str, str]] = []
+    try:
+        for client in students:
+            r = client.post("/api/sessions", json={"preset": preset})
+            if r.status_code != 201:
+                raise RuntimeError(f"creating session {len(sessions) + 1} of {n}: {r.status_code} {r.text[:200]}")
+            sessions.append((r.json()["id"], f"iwip_owner={client.cookies['iwip_owner']}"))
+        procs = max(1, min(procs, n))
+        shares = [sessions[i::procs] for i in range(procs)]
+        ctx = multiprocessing.get_context("spawn")
+        connect_time = 5.0 + 0.2 * n  # spawned interpreters import first
+        start_at = time.monotonic() + connect_time
+        measure_at = start_at + WARMUP
+        stop_at = measure_at + duration
+        pipes, workers = [], []
+        for share in shares:
+            recv_end, send_end = ctx.Pipe(duplex=False)
+            w = ctx.Process(target=_client_process, args=(port, share, measure_at, stop_at, send_end), daemon=True)
+            w.start()
+            pipes.append(recv_end)
+            workers.append(w)
+        while time.monotonic() < start_at:
+            time.sleep(0.05)
+        for client, (sid, _) in zip(students, sessions, strict=True):
+            client.post(f"/api/sessions/{sid}/control", json={"action": "start"}).raise_for_status()
+        while time.monotonic() < measure_at:
+            time.sleep(0.05)
+        pids = _tree(pid)
+        cpu0, wall0 = _cpu_and_rss(pids)[0], time.monotonic()
+        peak_rss = 0.0
+        while time.monotonic() < stop_at:
+            time.sleep(min(2.0, max(0.0, stop_at - time.monotonic())))
+            peak_rss = max(peak_rss, _cpu_and_rss(pids)[1])
+        cpu1, wall1 = _cpu_and_rss(pids)[0], time.monotonic()
+        logs: list[SessionLog] = []
+        for recv_end in pipes:
+            logs += recv_end.recv()
+        for w in workers:
+            w.join(timeout=10)
+    finally:
+        for client, (sid, _) in zip(students, sessions, strict=False):
+            try:
+                client.delete(f"/api/sessions/{sid}")
+            except httpx.HTTPError:
+                pass
+        for client in students:
+            client.close()
+    rtfs = [log.rtf() for log in logs]
+    measured = [r for r in rtfs if r == r]
+    return {
+        "sessions": n,
+        "duration": wall1 - wall0,
+        "rtf_min": min(measured) if measured else float("nan"),
+        "rtf_median": statistics.median(measured) if measured else float("nan"),
+        "rtf_max": max(measured) if measured else float("nan"),
+        "unmeasured": len(rtfs) - len(measured),
+        "resyncs": sum(log.resyncs for log in logs),
+        "late_resyncs": sum(log.late_resyncs for log in logs),
+        "lost": sum(log.missed + log.gaps for log in logs),
+        "frames": sum(log.frames for log in logs),
+        "cpu": (cpu1 - cpu0) / (wall1 - wall0),
+        "rss_mib": peak_rss,
+        "processes": len(pids),
+        "errors": [f"{log.sid}: {log.error}" for log in logs if log.error],
+    }
+
+
+def holds(r: dict[str, Any]) -> bool:
+    """Every session at RTF >= 0.99, every one measured, no row lost, no client error."""
+    return r["rtf_min"] >= RTF_GOAL and r["unmeasured"] == 0 and r["lost"] == 0 and not r["errors"]
+
+
+def _print(r: dict[str, Any]) -> None:
+    print(
+        f"  N = {r['sessions']:3d}: RTF min {r['rtf_min']:.4f} median {r['rtf_median']:.4f} max {r['rtf_max']:.4f}; "
+        f"re-syncs {r['resyncs']} ({r['late_resyncs']} after the first {EARLY:g} s); rows lost {r['lost']}; "
+        f"server CPU {r['cpu'] * 100:.0f} % of a core, RSS {r['rss_mib']:.0f} MiB ({r['processes']} processes); "
+        f"{'holds' if holds(r) else 'does NOT hold'}",
+        flush=True,
+    )
+    for e in r["errors"][:3]:
+        print(f"    client error {e}", flush=True)
+
+
+def run(
+    n: int,
+    preset: str,
+    duration: float,
+    workers: int,
+    procs: int,
+    search: bool,
+    search_duration: float,
+    search_max: int,
+) -> int:
+    """Run the benchmark (and the search) and print it; exit status 0, 1 if the N given does not hold."""
+    load0 = os.getloadavg()
+    env = {
+        "IWIP_DEFAULT_AUTOSTART": "false",
+        "IWIP_MAX_SESSIONS": str(max(n, search_max) + 2),
+        "IWIP_MAX_RUN_TIME": repr(max(duration, search_duration) + 600.0),
+        "IWIP_IDLE_TIMEOUT": "3600",
+    }
+    print(
+        f"iwip-lab bench --classroom {n} --preset {preset}: {workers} lab process(es) on {os.cpu_count()} cores, "
+        f"{procs} client process(es) at nice 10, {duration:g} s measured after {WARMUP:g} s",
+        flush=True,
+    )
+    with served_lab(env, start_timeout=240.0, workers=workers) as (proc, port):
+        main = trial(port, proc.pid, n, preset, duration, procs)
+        _print(main)
+        found: dict[int, bool] = {n: holds(main)}
+        if search:
+            lo, hi = (n, None) if found[n] else (0, n)
+            while hi is None and lo < search_max:
+                probe = min(search_max, lo * 2)
+                found[probe] = holds(r := trial(port, proc.pid, probe, preset, search_duration, procs))
+                _print(r)
+                lo, hi = (probe, None) if found[probe] else (lo, probe)
+            while hi is not None and hi - lo > 1:
+                probe = (lo + hi) // 2
+                found[probe] = holds(r := trial(port, proc.pid, probe, preset, search_duration, procs))
+                _print(r)
+                lo, hi = (probe, hi) if found[probe] else (lo, probe)
+            bound = f"< {hi}" if hi is not None else f">= {search_max} (the search's limit)"
+            print(f"  largest N holding RTF >= {RTF_GOAL} with no row lost: {lo} (N {bound})", flush=True)
+    load1 = os.getloadavg()
+    print(f"  load average (1 min)    {load0[0]:.2f} before, {load1[0]:.2f} after ({os.cpu_count()} cores)")
+    return 0 if found[n] else 1
+
+
+# ---------------------------------------------------------------------------------------------- profile
+def profile(n: int, preset: str, duration: float) -> int:
+    """Where the loop's time goes per session and tick, in-process (see the module docstring)."""
+    from server import live_metrics, session, stream
+    from server.manager import SessionManager
+    from server.settings import Settings
+    from server.stream_view import parse_view
+    from sim_core import simulation
+
+    spent: dict[str, float] = collections.defaultdict(float)
+
+    def timed(owner: Any, name: str, label: str) -> None:
+        inner = getattr(owner, name)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.thread_time()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[label] += time.thread_time() - t0
+
+        setattr(owner, name, wrapper)
+
+    targets = [
+        (simulation.Simulation, "step", "stepping (compiled kernel, its call)"),
+        (live_metrics.RunningMetrics, "update", "running metrics"),
+        (session.Session, "status", "status"),
+        (stream.Batch, "encode", "encoding (once per view)"),
+        (stream.Subscriber, "offer", "queueing to the client"),
+        (stream.Subscriber, "render", "rendering the client's frame"),
+    ]
+    originals = [(o, name, getattr(o, name)) for o, name, _ in targets]
+    settings = Settings(max_sessions=n + 2, default_autostart=False, max_run_time=duration + 600, runlib=False)
+
+    async def main() -> tuple[int, float, float, float]:
+        manager = SessionManager(settings)
+        loop = asyncio.get_running_loop()
+        view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
+        mine = [manager.create(preset=preset, start=True) for _ in range(n)]
+        subs = [s.subscribe(loop, False, view)[0] for s in mine]
+        for owner, name, label in targets:
+            timed(owner, name, label)
+        period = 1.0 / settings.tick_hz
+        ticks, busy, cpu = 0, 0.0, 0.0  # busy: wall s, cpu: this thread's CPU s
+        end = time.monotonic() + duration
+        next_t = time.monotonic()
+        while time.monotonic() < end:
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            t0, c0 = time.perf_counter(), time.thread_time()
+            manager.tick_all()
+            for sub in subs:
+                while sub.pending():
+                    item = await sub.get()
+                    assert not isinstance(item, stream.Close)
+                    sub.render(item)
+            busy += time.perf_counter() - t0
+            cpu += time.thread_time() - c0
+            ticks += 1
+        behind = max(0.0, duration - min(s.sim.t for s in mine))
+        return ticks, busy, cpu, behind
+
+    try:
+        ticks, busy, cpu, behind = asyncio.run(main())
+    finally:
+        for owner, name, inner in originals:
+            setattr(owner, name, inner)
+    per = ticks * n
+    print(
+        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {ticks} ticks of {n} sessions "
+        f"in {duration:g} s (load average {os.getloadavg()[0]:.2f})"
+    )
+    print(
+        f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all ({busy / per * 1e6:.1f} us of wall clock), of which"
+    )
+    for _, _, label in targets:
+        print(f"    {label:38s} {spent[label] / per * 1e6:7.1f} us")
+    rest = cpu - sum(spent.values())
+    print(f"    {'the rest of the tick (pacing, locks)':38s} {rest / per * 1e6:7.1f} us")
+    print(f"  the loop's share of one core: {cpu / duration * 100:.0f} % of CPU; slowest session {behind:.2f} s behind")
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``iwip-lab bench --classroom N``."""
+    parser.add_argument("--classroom", type=int, default=None, metavar="N", help="N private sessions, a client each")
+    parser.add_argument("--preset", default="sim-s1-case1", help="--classroom: the sessions' preset")
+    parser.add_argument("--workers", type=int, default=None, help="--classroom: lab processes (default one per core)")
+    parser.add_argument("--search", action="store_true", help="--classroom: also search the largest N that holds")
+    parser.add_argument("--search-duration", type=float, default=30.0, help="--classroom --search: s per trial")
+    parser.add_argument("--search-max", type=int, default=128, help="--classroom --search: largest N tried")
+    parser.add_argument("--profile", action="store_true", help="--classroom: in-process profile of the loop's ticks")
+
+
+def cli_main(args: argparse.Namespace) -> int:
+    """``iwip-lab bench --classroom N`` from parsed arguments; bad values exit 2 with a one-line message."""
+    from sim_core.presets import PresetError, load_preset
+
+    def bad(message: str) -> int:
+        print(f"iwip-lab bench: {message}", file=sys.stderr)
+        return 2
+
+    n = args.classroom
+    if not 1 <= n <= 1000:
+        return bad(f"--classroom must be within 1-1000, not {n}")
+    try:
+        load_preset(args.preset)
+    except PresetError as exc:
+        return bad(f"--preset: {exc.message}")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if not 1 <= workers <= 64:
+        return bad(f"--workers must be within 1-64, not {workers}")
+    if not 1 <= args.search_max <= 1000:
+        return bad(f"--search-max must be within 1-1000, not {args.search_max}")
+    if not 1 <= args.search_duration <= 86_400:
+        return bad(f"--search-duration must be within 1-86400 s, not {args.search_duration}")
+    if args.procs < 1:
+        return bad(f"--procs must be >= 1, not {args.procs}")
+    if args.profile:
+        return profile(n, args.preset, args.duration)
+    return run(n, args.preset, args.duration, workers, args.procs, args.search, args.search_duration, args.search_max)
