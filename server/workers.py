@@ -14,7 +14,8 @@ ordinary FastAPI app with three settings:
   any worker lists the sessions of all of them that the browser may reach (each peer is
   asked with the browser's cookies for its own list); ``POST /api/sessions`` with an ``id``
   whose home is another worker is passed on to it, so a client's chosen id lands where
-  the routing will look for it. A request to a peer carries ``X-IWIP-Local: 1`` (answer
+  the routing will look for it; so is ``POST /api/compare`` whose ``session`` lives there
+  (its result is then kept where that session's ghosts are asked for). A request to a peer carries ``X-IWIP-Local: 1`` (answer
   for yourself only) and the lab's token.
 
 :func:`route` is the one routing rule; the front and ``deploy/nginx/iwip-lab.conf`` apply
@@ -41,6 +42,8 @@ TAG = re.compile(r"^[a-z][a-z0-9]{0,7}$")
 """A worker's tag: a lowercase letter, then up to 7 lowercase letters or digits."""
 LOCAL_HEADER = "x-iwip-local"
 PEER_TIMEOUT = 5.0  # s a peer may take to answer
+BODY_ROUTED = {"/api/sessions": "id", "/api/compare": "session"}
+"""Session-less paths whose POST body names the session (field) it concerns."""
 _SESSION_PATH = re.compile(r"^/(?:api/sessions|viser)/([^/?]+)")
 
 
@@ -101,17 +104,18 @@ class PeerLists:
         return out
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["path"].rstrip("/") != "/api/sessions" or not self.peers:
+        path = scope["path"].rstrip("/") if scope["type"] == "http" else ""
+        if path not in BODY_ROUTED or not self.peers:
             await self.app(scope, receive, send)
             return
         headers = Headers(scope=scope)
         if headers.get(LOCAL_HEADER) == "1":
             await self.app(scope, receive, send)
             return
-        if scope["method"] == "GET":
+        if scope["method"] == "GET" and path == "/api/sessions":
             await self._list(scope, receive, send, headers)
         elif scope["method"] == "POST":
-            await self._create(scope, receive, send, headers)
+            await self._by_body(scope, receive, send, headers, path)
         else:
             await self.app(scope, receive, send)
 
@@ -149,8 +153,9 @@ class PeerLists:
         body = json.dumps(merged, separators=(",", ":")).encode()
         await self._replay(send, start, body)
 
-    async def _create(self, scope: Scope, receive: Receive, send: Send, headers: Headers) -> None:
-        """A create whose ``id`` lives on another worker goes there; anything else is made here."""
+    async def _by_body(self, scope: Scope, receive: Receive, send: Send, headers: Headers, path: str) -> None:
+        """A POST whose body names a session (``BODY_ROUTED``) held by another worker goes there;
+        anything else is answered here."""
         body = b""
         more = True
         while more:
@@ -164,8 +169,9 @@ class PeerLists:
             doc = json.loads(body) if body else None
         except ValueError:
             doc = None  # the app answers 422
-        if isinstance(doc, dict) and isinstance(doc.get("id"), str):
-            owner = route(doc["id"], self.tags, self.home)
+        field = BODY_ROUTED[path]
+        if isinstance(doc, dict) and isinstance(doc.get(field), str):
+            owner = route(doc[field], self.tags, self.home)
             target = None if owner == self.me else self.peers.get(owner)
         if target is None:
             sent = False
@@ -180,7 +186,7 @@ class PeerLists:
             await self.app(scope, replay, send)
             return
         status, answer_headers, answer = await asyncio.to_thread(
-            _peer_request, f"{target.rstrip('/')}/api/sessions", "POST", self._peer_headers(headers), body
+            _peer_request, f"{target.rstrip('/')}{path}", "POST", self._peer_headers(headers), body
         )
         keep = [
             (k.lower().encode("latin-1"), v.encode("latin-1"))

@@ -76,8 +76,10 @@ def viser_frames(host: str, sid: str, cookies: httpx.Cookies, token: str | None)
         return got
 
 
-def drive(host: str, token: str | None = None) -> dict[str, Any]:
-    """Exercise the lab at ``host`` (``127.0.0.1:PORT``) and return what each step found."""
+def drive(host: str, token: str | None = None, compare: bool = False) -> dict[str, Any]:
+    """Exercise the lab at ``host`` (``127.0.0.1:PORT``) and return what each step found
+    (``compare``: also a compare run on a session of another worker than the home one, and
+    its result shown as ghosts there)."""
     base = f"http://{host}"
     auth = {"Authorization": f"Bearer {token}"} if token else {}
     if token:
@@ -115,6 +117,12 @@ def drive(host: str, token: str | None = None) -> dict[str, Any]:
         refused = False
     except (websockets.exceptions.InvalidStatus, websockets.exceptions.ConnectionClosed):
         refused = True
+    if compare:
+        away = next(sid for sid in made if sid.startswith("w1-"))
+        r = alice.post("/api/compare", json={"session": away, "controllers": ["astw"], "duration": 0.2})
+        assert r.status_code == 200, r.text
+        shown = alice.post(f"/api/sessions/{away}/ghosts", json={"result": r.json()["id"]})
+        assert shown.status_code == 200, shown.text
     csv = alice.get(f"/api/sessions/{made[2]}/export.csv")
     assert csv.status_code == 200 and csv.text.startswith("t,"), csv.text[:80]
     for sid in made:

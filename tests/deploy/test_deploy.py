@@ -84,7 +84,7 @@ def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker]) -> N
     thread.start()
     try:
         assert started.wait(10)
-        _check(drive(f"127.0.0.1:{port}", token=TOKEN))
+        _check(drive(f"127.0.0.1:{port}", token=TOKEN, compare=True))
     finally:
         loop.call_soon_threadsafe(stop.set)
         thread.join(timeout=10)
