@@ -110,7 +110,7 @@ class Batch:
 
     def _events_status(self) -> tuple[str, str]:
         if self._meta is None:
-            self._meta = (dumps(self._events), dumps(self._status))
+            self._meta = (dumps(self._events) if self._events else "[]", dumps(self._status))
         return self._meta
 
     def encode(self, view: StreamView) -> Encoded:

@@ -41,7 +41,8 @@ from .settings import Settings
 TAG = re.compile(r"^[a-z][a-z0-9]{0,7}$")
 """A worker's tag: a lowercase letter, then up to 7 lowercase letters or digits."""
 LOCAL_HEADER = "x-iwip-local"
-PEER_TIMEOUT = 5.0  # s a peer may take to answer
+PEER_TIMEOUT = 10.0  # s a peer may take to give its session list
+FORWARD_TIMEOUT = 600.0  # s a passed-on request may take (a compare runs headless first)
 BODY_ROUTED = {"/api/sessions": "id", "/api/compare": "session"}
 """Session-less paths whose POST body names the session (field) it concerns."""
 _SESSION_PATH = re.compile(r"^/(?:api/sessions|viser)/([^/?]+)")
@@ -72,15 +73,21 @@ def session_of_path(path: str) -> str | None:
 
 
 def _peer_request(
-    url: str, method: str, headers: dict[str, str], body: bytes | None = None
+    url: str, method: str, headers: dict[str, str], body: bytes | None = None, timeout: float = PEER_TIMEOUT
 ) -> tuple[int, list[tuple[str, str]], bytes]:
-    """(status, headers, body) of one request to a peer (HTTP errors are answers too)."""
+    """(status, headers, body) of one request to a peer (HTTP errors are answers too; a peer
+    that cannot be reached: 502, one that does not answer in ``timeout`` s: 504)."""
     req = urllib.request.Request(url, data=body, method=method, headers=headers)
     try:
-        with urllib.request.urlopen(req, timeout=PEER_TIMEOUT) as resp:
+        with urllib.request.urlopen(req, timeout=timeout) as resp:
             return resp.status, list(resp.headers.items()), resp.read()
     except urllib.error.HTTPError as exc:
         return exc.code, list(exc.headers.items()), exc.read()
+    except TimeoutError:
+        return 504, [("content-type", "application/json")], json.dumps({"detail": f"{url}: no answer"}).encode()
+    except (urllib.error.URLError, OSError) as exc:
+        detail = json.dumps({"detail": f"{url}: not reachable ({exc})"}).encode()
+        return 502, [("content-type", "application/json")], detail
 
 
 class PeerLists:
@@ -186,7 +193,7 @@ class PeerLists:
             await self.app(scope, replay, send)
             return
         status, answer_headers, answer = await asyncio.to_thread(
-            _peer_request, f"{target.rstrip('/')}{path}", "POST", self._peer_headers(headers), body
+            _peer_request, f"{target.rstrip('/')}{path}", "POST", self._peer_headers(headers), body, FORWARD_TIMEOUT
         )
         keep = [
             (k.lower().encode("latin-1"), v.encode("latin-1"))
