@@ -41,7 +41,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from . import ghosts
+from . import ghosts, perturb
 from .viser_socket import PrivateEndpoint, start_viser
 
 # Colours (RGB 0-255).
@@ -361,9 +361,10 @@ class Track:
 class ClientScene:
     """The nodes of one client's scene and how a pose moves them."""
 
-    def __init__(self, client: viser.ClientHandle, session: str) -> None:
+    def __init__(self, client: viser.ClientHandle, session: str, on_drag: perturb.Hook | None = None) -> None:
         self.client = client
         self.session = session
+        self.on_drag = on_drag  # push by mouse (server/perturb.py)
         self.geom: Geometry | None = None
         self.last: Pose | None = None
         self.last_label = 0.0
@@ -512,6 +513,8 @@ class ClientScene:
             )
             self.geom = geom
             self.last = None
+            if self.on_drag is not None:
+                perturb.bind(self, self.on_drag)
 
     def apply(self, geom: Geometry, pose: Pose, now: float) -> None:
         """Move the nodes to ``pose`` (rebuilding first if the geometry changed)."""
@@ -590,8 +593,11 @@ class SceneManager:
     session does not exist); it is called from the display thread at ``hz``.
     """
 
-    def __init__(self, reader: Reader, hz: float = 60.0, delay: float = 0.25) -> None:
+    def __init__(
+        self, reader: Reader, hz: float = 60.0, delay: float = 0.25, on_drag: perturb.Hook | None = None
+    ) -> None:
         self.reader = reader
+        self.on_drag = on_drag  # a drag on the pendulum pushes it (server/perturb.py)
         self.hz = hz
         self.delay = delay
         self.server: viser.ViserServer | None = None
@@ -713,7 +719,7 @@ class SceneManager:
         """viser reports a client ready (its first camera message): build its scene."""
         with self._lock:
             session = self._session_of.get(client.client_id, "default")
-        view = ClientScene(client, session)
+        view = ClientScene(client, session, on_drag=self.on_drag)
         inp = self._read(session)
         if inp is not None:
             view.build(Geometry.from_config(inp.config))
@@ -725,6 +731,7 @@ class SceneManager:
             self._views.pop(client.client_id, None)
             self._session_of.pop(client.client_id, None)
         ghosts.forget(client.client_id)
+        perturb.forget(client.client_id)
 
     # display --------------------------------------------------------------------------
     def _read(self, session: str) -> SceneInput | None:
@@ -772,6 +779,7 @@ class SceneManager:
                         continue  # disconnected during this frame
                 try:
                     v.apply(geom, pose, now)
+                    perturb.draw(v.client, geom, pose.theta1, inp.config)  # a push by mouse, held
                     ghosts.draw(v.client, session, geom, now)  # compare runs, faint, beside it
                 except Exception as exc:
                     print(f"iwip scene: client {v.client.client_id} update failed: {exc!r}")

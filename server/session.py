@@ -227,12 +227,25 @@ class Session:
             pending = {k: v for k, v in clean.items() if not REGISTRY[k].live}
             return {"applied": to_json(live), "pending": to_json(pending), "step": self.sim.k, "t": self.sim.t}
 
-    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
-        """Trigger the punctual push at the next control step (force in N, duration in s)."""
+    def push(
+        self, force: float | None = None, duration: float | None = None, height: float | None = None
+    ) -> dict[str, Any]:
+        """Trigger the punctual push at the next control step (force in N, duration in s,
+        height above the pivot in m)."""
         with self.lock:
             if self.sim.diverged:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
-            clean = self.sim.push(force=force, duration=duration)
+            clean = self.sim.push(force=force, duration=duration, height=height)
+            self._event(self.sim.events[-1].to_json())
+            return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
+
+    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
+        """Hold the push by mouse from the next control step: ``force`` N (0: release) at
+        ``height`` m above the pivot (``Simulation.hold_push``; ``server/perturb.py``)."""
+        with self.lock:
+            if self.sim.diverged and force != 0.0:
+                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            clean = self.sim.hold_push(force, height)
             self._event(self.sim.events[-1].to_json())
             return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
 

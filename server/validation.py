@@ -234,6 +234,9 @@ class DisturbanceRequest(BaseModel):
     duration: Annotated[float | None, BeforeValidator(_push_check("push.duration"))] = Field(
         default=None, description="contact duration, s (push.duration)"
     )
+    height: Annotated[float | None, BeforeValidator(_push_check("push.height"))] = Field(
+        default=None, description="impact height above the pivot, m (push.height)"
+    )
 
 
 class CreateSessionRequest(BaseModel):

@@ -32,6 +32,7 @@ from fastapi.staticfiles import StaticFiles
 
 from .deps import get_owner
 from .manager import SessionManager
+from .perturb import PerturbController
 from .privacy import Access
 from .scene import Geometry, Reader, SceneInput, SceneManager
 from .settings import Settings
@@ -93,9 +94,18 @@ def make_reader(manager: SessionManager) -> Reader:
     return read
 
 
+def _hold_push(manager: SessionManager, session_id: str, force: float, height: float) -> None:
+    """Hold a push by mouse on a session (``server/perturb.py``); a gone session: nothing."""
+    session = manager.find(session_id)
+    if session is not None:
+        session.hold_push(force, height)
+
+
 def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None:
     """Mount the dashboard at ``/`` and the proxied viser view; start the 3D scene."""
-    scenes = SceneManager(make_reader(manager), hz=float(getattr(settings, "scene_hz", SCENE_HZ)))
+    pushes = PerturbController(lambda sid, force, height: _hold_push(manager, sid, force, height))
+    scenes = SceneManager(make_reader(manager), hz=float(getattr(settings, "scene_hz", SCENE_HZ)), on_drag=pushes.drag)
+    app.state.perturb = pushes
     proxy = ViserProxy(scenes)
     app.state.scenes = scenes
     app.state.viser_proxy = proxy

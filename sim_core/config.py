@@ -152,6 +152,8 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_D_GAIN] = c["disturbance.d_gain"]
     p[Lo.P_D_CHANNEL] = float(D_CHANNELS.index(c["disturbance.d_channel"]))
     p[Lo.P_EXT_TORQUE] = c["disturbance.ext_torque"]
+    p[Lo.P_PERTURB_F] = c["perturb.force"]
+    p[Lo.P_PERTURB_H] = c["perturb.height"]
     p[Lo.P_DT] = c["sim.dt"]
     p[Lo.P_SUBSTEPS] = float(substeps(c))
     p[Lo.P_THETA1_LIMIT] = c["sim.theta1_limit"]

@@ -1,4 +1,4 @@
-"""Disturbances: the punctual push, scenario 3's D(z2, t), and a constant external torque.
+"""Disturbances: the punctual push, a held push by mouse, scenario 3's D(z2, t), a constant torque.
 
 All are evaluated inside the plant's ODE (at every RK4 stage), since they act on the plant
 continuously, unlike the controller's torque that is held over a control period.
@@ -6,6 +6,11 @@ continuously, unlike the controller's torque that is held over a control period.
 Punctual push (experiment 2): the testbed's swinging mass hits the pendulum body. It is
 modelled as a horizontal force pulse ``F(t)`` (N) at height ``h`` above the pivot, whose
 generalised torque on theta1 is ``F h cos(theta1)``. Shapes: rectangle, half-sine, triangle.
+
+Held push (a drag on the 3D body, ``server/perturb.py``): a horizontal force
+``perturb.force`` (N) at ``perturb.height`` (m) above the pivot along the body, held until
+it is set back to 0; same generalised torque ``F h cos(theta1)``. It is logged with the
+punctual push in ``push_force`` (their sum, N) and in ``disturbance``.
 
 Scenario 3: ``D = 1/(1 + (1500 z2)^2) + 1/(1 + (20 cos t)^2)`` for t in [t0, t1] (paper:
 [0, 60] s). The paper does not say where D enters; we add ``gain * D`` (N m) to the wheel
@@ -48,6 +53,18 @@ DISTURBANCE_SPECS: tuple[ParamSpec, ...] = (
         "disturbance.d_channel", "choice", "wheel", "where D enters (assumption: the wheel torque)", choices=D_CHANNELS
     ),
     fspec("disturbance.ext_torque", 0.0, "constant external torque on the pendulum joint", "N m", "", -1e3, 1e3),
+    fspec(
+        "perturb.force", 0.0, "held horizontal force of a push by mouse (drag in 3D; 0: none)", "N", "F_m", -1e3, 1e3
+    ),
+    fspec(
+        "perturb.height",
+        0.25,
+        "where the push by mouse acts: height above the pivot along the body (below: < 0)",
+        "m",
+        "h_m",
+        -10.0,
+        10.0,
+    ),
 )
 
 
@@ -65,6 +82,12 @@ def push_force(p: Any, t: float) -> float:
     if shape == 1.0:
         return p[Lo.P_PUSH_F] * math.sin(math.pi * s)
     return p[Lo.P_PUSH_F] * (1.0 - abs(2.0 * s - 1.0))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def total_push_force(p: Any, t: float) -> float:
+    """Punctual push plus the held push by mouse at time ``t``, N (the log's ``push_force``)."""
+    return push_force(p, t) + p[Lo.P_PERTURB_F]
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -92,6 +115,8 @@ def pendulum_disturbance(p: Any, t: float, theta1: float) -> float:
     f = push_force(p, t)
     if f != 0.0:
         q += f * p[Lo.P_PUSH_H] * math.cos(theta1)
+    if p[Lo.P_PERTURB_F] != 0.0:
+        q += p[Lo.P_PERTURB_F] * p[Lo.P_PERTURB_H] * math.cos(theta1)
     if p[Lo.P_D_CHANNEL] == 1.0:
         q += d_scenario3(p, t, theta1)
     return q

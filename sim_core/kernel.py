@@ -25,7 +25,7 @@ from numba import njit
 from . import layout as Lo
 from .actuator import actuate, commanded_torque
 from .controllers import astw, external, lqr, rise, smc, stw
-from .disturbances import matched_disturbance, pendulum_disturbance, push_force
+from .disturbances import matched_disturbance, pendulum_disturbance, total_push_force
 from .plant import rk4_interval
 from .sensors import measure
 
@@ -105,7 +105,7 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
         row[Lo.L_VOLT] = volt
         row[Lo.L_SAT] = abs(sat)
         row[Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
-        row[Lo.L_PUSH] = push_force(p, t)
+        row[Lo.L_PUSH] = total_push_force(p, t)
         row[Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
         row[Lo.L_M_TH1] = m[0]
         row[Lo.L_M_TH1D] = m[1]

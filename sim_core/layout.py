@@ -60,7 +60,9 @@ P_CMD_VOLT = 40  # 1: the controller's output is the motor voltage (V), not a to
 P_M0G = 41  # m0 g of the simulated plant, N m (derived)
 P_INV_I = 42  # 1 / I of the simulated plant (derived)
 P_INV_I2 = 43  # 1 / i2 of the simulated plant (derived)
-P_C0 = 44  # first of the active controller's gains, in its schema's order
+P_PERTURB_F = 44  # held horizontal force of a mouse perturbation (drag in 3D), N (0: none)
+P_PERTURB_H = 45  # its point of application above the pivot along the body, m
+P_C0 = 46  # first of the active controller's gains, in its schema's order
 N_CTRL_SLOTS = 24
 N_P = P_C0 + N_CTRL_SLOTS
 

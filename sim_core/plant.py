@@ -214,8 +214,8 @@ def accelerations(
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
-    """True if friction, the push or D(z2, t) may act during [t0, t1]."""
-    if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0:
+    """True if friction, a push (punctual or held) or D(z2, t) may act during [t0, t1]."""
+    if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0 or p[Lo.P_PERTURB_F] != 0.0:
         return True
     if t1 >= p[Lo.P_PUSH_T] and t0 <= p[Lo.P_PUSH_T] + p[Lo.P_PUSH_DUR]:
         return True

@@ -178,13 +178,27 @@ class Simulation:
         self.events.append(Event(self.k, self.t, kind, clean))
         return clean
 
-    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
-        """Trigger the punctual push now (at the next control step's time)."""
+    def push(
+        self, force: float | None = None, duration: float | None = None, height: float | None = None
+    ) -> dict[str, Any]:
+        """Trigger the punctual push now (at the next control step's time): peak ``force`` N,
+        contact ``duration`` s, at ``height`` m above the pivot (None: as configured)."""
         changes: dict[str, Any] = {"push.t": self.t}
         if force is not None:
             changes["push.force"] = force
         if duration is not None:
             changes["push.duration"] = duration
+        if height is not None:
+            changes["push.height"] = height
+        return self.set(changes, kind="push")
+
+    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
+        """Hold a horizontal ``force`` (N) at ``height`` (m above the pivot along the body) from
+        the next control step until it is changed (0 releases it): the push by mouse. Recorded
+        as a ``push`` event (a one-off: a reset releases it)."""
+        changes: dict[str, Any] = {"perturb.force": force}
+        if height is not None:
+            changes["perturb.height"] = height
         return self.set(changes, kind="push")
 
     # ------------------------------------------------------------------ running

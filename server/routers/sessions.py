@@ -117,7 +117,7 @@ def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> di
 
 @router.post("/{session_id}/disturbance")
 def disturbance(session: SessionDep, req: DisturbanceRequest | None = None) -> dict[str, Any]:
-    """Trigger the punctual push now (optional peak ``force`` in N and ``duration`` in s);
-    it shows in the log (``push_force``), the events and the stream."""
+    """Trigger the punctual push now (optional peak ``force`` in N, ``duration`` in s and
+    ``height`` above the pivot in m); it shows in the log (``push_force``), the events and the stream."""
     req = req or DisturbanceRequest()
-    return session.push(force=req.force, duration=req.duration)
+    return session.push(force=req.force, duration=req.duration, height=req.height)

@@ -37,6 +37,7 @@ def upright_params(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_PUSH_T] = math.inf
     p[Lo.P_D_ON] = 0.0
     p[Lo.P_EXT_TORQUE] = 0.0
+    p[Lo.P_PERTURB_F] = 0.0
     return p
 
 

@@ -148,8 +148,9 @@ function applyConfig(config) {
   $("controller").value = config["controller.name"];
   if ($("controller-backend")) $("controller-backend").value = config["controller.backend"] ?? "kernel";
   if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
-  $("push-height").textContent = fmt(config["push.height"]);
-  $("push-duration").textContent = fmt(config["push.duration"]);
+  for (const [id, key] of [["push-height", "push.height"], ["push-duration", "push.duration"]]) {
+    if (document.activeElement !== $(id)) $(id).value = config[key];
+  }
   const dt = Number(config["sim.dt"]) || 1e-3;
   // rows per simulated second: 1/dt, or about MAX_RATE plus each batch's newest row when decimated
   lab.ring.resize(Math.ceil(MAX_WINDOW * Math.min(1 / dt, 2 * MAX_RATE)) + 64);
@@ -362,8 +363,11 @@ function frame(now) {
 
 // ------------------------------------------------------------------ actions
 function push() {
-  const force = Number($("push-force").value);
-  const body = Number.isFinite(force) ? { force } : {};
+  const body = {};
+  for (const [id, key] of [["push-force", "force"], ["push-height", "height"], ["push-duration", "duration"]]) {
+    const raw = $(id).value.trim();
+    if (raw !== "" && Number.isFinite(Number(raw))) body[key] = Number(raw);
+  }
   return call("POST", sessionPath(lab.session, "/disturbance"), body).catch(() => null);
 }
 
