@@ -14,7 +14,7 @@ from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, meta, sessions, stream, wizard
+from .routers import access, analysis, cexport, compare, export, ghosts, meta, sessions, stream, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stalled import TransportHandle
@@ -73,6 +73,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(compare.router)
+    app.include_router(ghosts.router)
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)

@@ -207,6 +207,7 @@ class SceneInput:
     theta2_dot: float
     tau: float
     config: Mapping[str, Any]
+    preset: str | None = None  # the session's preset name (ghosts end when it changes)
 
 
 Reader = Callable[[str], SceneInput | None]
@@ -365,6 +366,7 @@ class ClientScene:
         self.client = client
         self.session = session
         self.on_drag = on_drag  # push by mouse (server/perturb.py)
+        self.page: str | None = None  # the dashboard page this view is in (server/ghosts.py)
         self.geom: Geometry | None = None
         self.last: Pose | None = None
         self.last_label = 0.0
@@ -584,6 +586,7 @@ class Ticket:
     session: str
     claimed: threading.Event = field(default_factory=threading.Event)
     client_id: int | None = None
+    page: str | None = None  # the dashboard page whose 3D view this is (its ghosts)
 
 
 class SceneManager:
@@ -606,6 +609,7 @@ class SceneManager:
         self._tracks: dict[str, Track] = {}
         self._tickets: deque[Ticket] = deque()
         self._session_of: dict[int, str] = {}  # viser client id -> session id
+        self._page_of: dict[int, str | None] = {}  # viser client id -> dashboard page id
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._start_lock = threading.Lock()
@@ -671,16 +675,17 @@ class SceneManager:
                 self._tracks.clear()
                 self._tickets.clear()
                 self._session_of.clear()
+                self._page_of.clear()
 
     # client <-> session ---------------------------------------------------------------
-    def expect(self, session: str) -> Ticket:
+    def expect(self, session: str, page: str | None = None) -> Ticket:
         """Announce that the next connection viser accepts belongs to ``session``.
 
         The proxy calls this just before it opens its upstream WebSocket to viser, one
         connection at a time, and waits on ``ticket.claimed``: viser's WebSocket layer calls
         :meth:`_on_handshake` for that connection, which takes the ticket.
         """
-        ticket = Ticket(session)
+        ticket = Ticket(session, page=page)
         with self._lock:
             self._tickets.append(ticket)
         return ticket
@@ -705,12 +710,18 @@ class SceneManager:
         with self._lock:
             return dict(self._session_of)
 
+    def pages_of_clients(self) -> dict[int, str | None]:
+        """viser client id -> dashboard page id of every connected client (for tests and status)."""
+        with self._lock:
+            return dict(self._page_of)
+
     def _on_handshake(self, conn: Any) -> None:
         """A WebSocket connection was accepted by viser (viser's thread, right after the handshake)."""
         with self._lock:
             ticket = self._tickets.popleft() if self._tickets else None
             session = ticket.session if ticket is not None else "default"
             self._session_of[int(conn.client_id)] = session
+            self._page_of[int(conn.client_id)] = ticket.page if ticket is not None else None
         if ticket is not None:
             ticket.client_id = int(conn.client_id)
             ticket.claimed.set()
@@ -719,7 +730,10 @@ class SceneManager:
         """viser reports a client ready (its first camera message): build its scene."""
         with self._lock:
             session = self._session_of.get(client.client_id, "default")
+            page = self._page_of.get(client.client_id)
         view = ClientScene(client, session, on_drag=self.on_drag)
+        view.page = page
+        ghosts.page_connected(session, page, client.client_id)
         inp = self._read(session)
         if inp is not None:
             view.build(Geometry.from_config(inp.config))
@@ -728,8 +742,11 @@ class SceneManager:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self._views.pop(client.client_id, None)
+            view = self._views.pop(client.client_id, None)
             self._session_of.pop(client.client_id, None)
+            self._page_of.pop(client.client_id, None)
+        if view is not None:
+            ghosts.page_disconnected(view.session, view.page, client.client_id)
         ghosts.forget(client.client_id)
         perturb.forget(client.client_id)
 
@@ -780,7 +797,8 @@ class SceneManager:
                 try:
                     v.apply(geom, pose, now)
                     perturb.draw(v.client, geom, pose.theta1, inp.config)  # a push by mouse, held
-                    ghosts.draw(v.client, session, geom, now)  # compare runs, faint, beside it
+                    # other runs, faint, beside it, at the live run's time, in the page that asked
+                    ghosts.draw(v.client, session, geom, pose.t, page=v.page, preset=inp.preset)
                 except Exception as exc:
                     print(f"iwip scene: client {v.client.client_id} update failed: {exc!r}")
         for session in list(self._tracks):

@@ -56,15 +56,16 @@ class ViserProxy:
             self._connect_lock = asyncio.Lock()
         return self._connect_lock
 
-    async def relay(self, ws: WebSocket, session: str) -> None:
-        """Accept ``ws`` and copy frames between it and a new upstream connection to viser."""
+    async def relay(self, ws: WebSocket, session: str, page: str | None = None) -> None:
+        """Accept ``ws`` and copy frames between it and a new upstream connection to viser
+        (``page``: the dashboard page whose 3D view it is, for its ghosts)."""
         endpoint = self.scenes.endpoint
         if endpoint is None:
             await ws.close(code=1013, reason="the 3D view is not running")
             return
         offered = [p for p in ws.scope.get("subprotocols", []) if p.startswith(SUBPROTOCOL_PREFIX)]
         async with self._lock():
-            ticket = self.scenes.expect(session)
+            ticket = self.scenes.expect(session, page)
             try:
                 upstream = await websockets.asyncio.client.unix_connect(
                     endpoint.path,

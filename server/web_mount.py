@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -40,6 +41,7 @@ from .viser_proxy import ViserProxy, client_page
 
 WEB_DIR = Path(os.environ.get("IWIP_WEB_DIR", Path(__file__).resolve().parent.parent / "web"))
 UPLOT_DIR = WEB_DIR / "node_modules" / "uplot" / "dist"
+PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{6,40}$")  # a dashboard page's id (server/routers/ghosts.py)
 SCENE_HZ = 60.0  # 3D display rate, frames per second
 
 
@@ -87,6 +89,7 @@ def make_reader(manager: SessionManager) -> Reader:
             theta2_dot=float(state["theta2_dot"]),
             tau=tau if math.isfinite(tau) else 0.0,
             config=cfg,
+            preset=session.sim.preset,
         )
         last[session_id] = inp
         return inp
@@ -151,6 +154,17 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
         access: Access = app.state.access
         return access.find(session_id, get_owner(conn)) is not None
 
+    @app.get("/viser/{session_id}/p/{page_id}", include_in_schema=False)
+    async def viser_page_slash(session_id: str, page_id: str) -> Response:
+        return RedirectResponse(f"/viser/{quote(session_id, safe='')}/p/{quote(page_id, safe='')}/", status_code=307)
+
+    @app.get("/viser/{session_id}/p/{page_id}/", include_in_schema=False)
+    async def viser_page_of(session_id: str, page_id: str, request: Request) -> Response:
+        # a dashboard page's own 3D view: its ghosts are drawn there only (server/ghosts.py)
+        if not PAGE_ID.match(page_id):
+            return PlainTextResponse("page id: expected 6-40 letters, digits, '-' or '_'", status_code=400)
+        return await viser_page(session_id, request)
+
     @app.get("/viser/{session_id}/", include_in_schema=False)
     async def viser_page(session_id: str, request: Request) -> Response:
         if not reachable(request, session_id):
@@ -163,7 +177,7 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             params.pop("token", None)  # never echo the token into a URL (the cookie carries it on)
             params["initialCameraPosition"] = ",".join(f"{v:.3f}" for v in pos)
             params["initialCameraLookAt"] = ",".join(f"{v:.3f}" for v in look)
-            return RedirectResponse(f"/viser/{quote(session_id, safe='')}/?{urlencode(params)}", status_code=307)
+            return RedirectResponse(f"{request.url.path}?{urlencode(params)}", status_code=307)
         scenes.start()
         raw, gz = client_page()
         headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
@@ -180,3 +194,11 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             return
         scenes.start()
         await proxy.relay(ws, session_id)
+
+    @app.websocket("/viser/{session_id}/p/{page_id}")
+    async def viser_page_socket(ws: WebSocket, session_id: str, page_id: str) -> None:
+        if not reachable(ws, session_id) or not PAGE_ID.match(page_id):
+            await ws.close(code=4404, reason="unknown session")
+            return
+        scenes.start()
+        await proxy.relay(ws, session_id, page=page_id)

@@ -30,9 +30,9 @@ from sim_core.config import resolve
 from sim_core.presets import PresetError, load_preset
 from sim_core.readings import reading_overrides
 
-from .. import budget, ghosts
+from .. import budget
 from ..compare_runs import MAX_POINTS, TRACE, decimate, run_all, run_one
-from ..deps import AccessDep, JobsDep, OwnerDep, SessionDep, SettingsDep
+from ..deps import AccessDep, JobsDep, OwnerDep, SettingsDep
 from ..errors import SessionError
 from ..privacy import new_secret
 from ..validation import ReadingName, _preset_name, config_error, parse_params, validation_error
@@ -184,32 +184,3 @@ def get_result(rid: str, session_id: str, owner: str) -> dict[str, Any]:
         err.status_code = 404
         raise err
     return result
-
-
-class GhostsRequest(BaseModel):
-    """``POST /api/sessions/{id}/ghosts``: show a compare result's runs as ghost pendulums."""
-
-    model_config = ConfigDict(extra="forbid")
-    result: str = Field(..., max_length=40, description="the id of a POST /api/compare answer (of this session)")
-
-
-@router.post("/sessions/{session_id}/ghosts")
-def set_ghosts(req: GhostsRequest, session: SessionDep, owner: OwnerDep) -> dict[str, Any]:
-    """Every 3D view of the session draws the result's runs faintly beside the live pendulum,
-    looping over the compare's duration from now (404 if the result is not kept, or is
-    another session's)."""
-    ghosts.set_ghosts(session.id, get_result(req.result, session.id, owner))
-    return ghosts.status(session.id)
-
-
-@router.get("/sessions/{session_id}/ghosts")
-def get_ghosts(session: SessionDep) -> dict[str, Any]:
-    """The session's ghosts: result id (None: none), controllers, loop duration s, frames drawn."""
-    return ghosts.status(session.id)
-
-
-@router.delete("/sessions/{session_id}/ghosts")
-def delete_ghosts(session: SessionDep) -> dict[str, Any]:
-    """Remove the session's ghosts (idempotent)."""
-    ghosts.clear_ghosts(session.id)
-    return ghosts.status(session.id)

@@ -184,22 +184,3 @@ def test_ghosts_set_read_and_clear(client: TestClient) -> None:
     assert client.post("/api/sessions/nobody/ghosts", json={"result": rid}).status_code == 404
     assert client.delete("/api/sessions/default/ghosts").json()["result"] is None
     assert client.get("/api/sessions/default/ghosts").json()["result"] is None
-
-
-def test_ghost_pose_follows_the_trace_in_a_loop() -> None:
-    from server import ghosts
-
-    result = {
-        "id": "cx",
-        "duration": 2.0,
-        "runs": [
-            {"controller": "smc", "trace": {"t": [0.0, 1.0, 2.0], "theta1": [0.0, 1.0, 0.0], "theta2": [0, 2, 4]}}
-        ],
-    }
-    gs = ghosts.set_ghosts("unit-test", result)
-    try:
-        t, states = gs.at(gs.started + 2.5)  # 0.5 s into the second loop
-        assert t == pytest.approx(0.5)
-        assert states == [(pytest.approx(0.5), pytest.approx(1.0))]
-    finally:
-        assert ghosts.clear_ghosts("unit-test")

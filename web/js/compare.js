@@ -6,6 +6,7 @@
 
 import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { api, sessionPath } from "./api.js";
+import { compareGhosts } from "./ghosts.js";
 import { el, fmt } from "./params.js";
 
 const COLOURS = ["#1f6feb", "#e8590c", "#2f9e44", "#7048e8", "#c92a2a", "#0c8599"];
@@ -164,10 +165,10 @@ class Compare {
   async setGhosts(on) {
     try {
       if (on && this.result) {
-        await api("POST", sessionPath(this.lab.session, "/ghosts"), { result: this.result.id });
+        await compareGhosts(this.lab, this.result.id); // this page's ghosts (web/js/ghosts.js)
         this.root.dataset.ghosts = "on";
       } else {
-        await api("DELETE", sessionPath(this.lab.session, "/ghosts"));
+        await compareGhosts(this.lab, null);
         this.root.dataset.ghosts = "off";
       }
     } catch (err) {

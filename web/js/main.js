@@ -7,6 +7,7 @@ import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
+import { initGhosts, PAGE_ID } from "./ghosts.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
 
@@ -464,7 +465,8 @@ async function shareLink() {
 // ------------------------------------------------------------------ 3D view
 let viewerShown = true;
 function viewerUrl() {
-  return `/viser/${encodeURIComponent(lab.session)}/`;
+  // this page's own 3D view: the ghosts it asks for are drawn there (web/js/ghosts.js)
+  return `/viser/${encodeURIComponent(lab.session)}/p/${PAGE_ID}/`;
 }
 function setViewer(show) {
   viewerShown = show;
@@ -521,6 +523,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initGhosts(lab);
   initAnalysis(lab);
   initCExport(lab);
 }

@@ -1,0 +1,81 @@
+"""Push by mouse on the server: a drag on the 3D body becomes held-push events of the session
+(force proportional to the drag, at the grabbed point), in order, ending at release; and the
+button's push takes its height and duration."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server import perturb
+from server.scene import ClientScene, Geometry, SceneInput, SceneManager
+from sim_core import resolve
+from sim_core.presets import load_preset
+
+from .helpers import PRESET, manager_of
+from .test_ghosts import FakeClient
+
+CFG = resolve(load_preset(PRESET).overrides)
+
+
+def drag(cb: Any, phase: str, start: tuple[float, float, float], end: tuple[float, float, float]) -> None:
+    asyncio.run(cb(SimpleNamespace(phase=phase, start_position=start, end_position=end)))
+
+
+def test_a_drag_on_the_body_holds_a_force_proportional_to_it_at_the_grabbed_point(client: TestClient) -> None:
+    session = manager_of(client).get("default")
+    controller = perturb.PerturbController(lambda sid, f, h: manager_of(client).get(sid).hold_push(f, h))
+    scenes = SceneManager(lambda sid: SceneInput(0.0, 0.0, 0.0, 0.0, 0.0, CFG), on_drag=controller.drag)
+    fake = FakeClient(5)
+    view = ClientScene(fake, "default", on_drag=scenes.on_drag)  # type: ignore[arg-type]
+    geom = Geometry.from_config(CFG)
+    view.build(geom)
+    body = fake.scene.nodes["/iwip/pendulum/body"]
+    assert body.drag_callbacks, "the body is not draggable"
+    cb = body.drag_callbacks[0]
+    theta1 = 0.2  # drawn tilted: the grab height is measured along the body
+    view.last = SimpleNamespace(theta1=theta1)  # type: ignore[assignment]
+    r = 0.15
+    grab = (r * math.sin(theta1), 0.0, geom.pivot_height + r * math.cos(theta1))
+    drag(cb, "start", grab, grab)
+    for dx in (0.01, 0.04):
+        drag(cb, "update", grab, (grab[0] + dx, grab[1], grab[2] + 0.3))  # vertical motion: no force
+        assert controller.flush()
+    drag(cb, "end", grab, (grab[0] + 0.04, grab[1], grab[2]))
+    assert controller.flush()
+    held = [e for e in session.sim.events if "perturb.force" in e.changes]
+    k = perturb.drag_gain(geom)
+    assert k == pytest.approx(perturb.DRAG_TORQUES * abs(geom.torque_scale) / (geom.L1 * geom.reach))
+    forces = [e.changes["perturb.force"] for e in held]
+    assert forces == [pytest.approx(round(k * 0.01, 2)), pytest.approx(round(k * 0.04, 2)), 0.0]
+    assert all(e.changes["perturb.height"] == pytest.approx(r, abs=1e-3) for e in held)
+    assert all(e.kind == "push" for e in held)
+    assert session.sim.config["perturb.force"] == 0.0  # released
+
+
+def test_the_held_force_is_drawn_as_an_arrow_with_its_value_in_newtons() -> None:
+    fake = FakeClient(6)
+    geom = Geometry.from_config(CFG)
+    perturb.draw(fake, geom, 0.0, {"perturb.force": 3.456, "perturb.height": 0.2})
+    label = fake.scene.nodes["/perturb/label"]
+    assert label.text == "+3.5 N" and label.visible
+    start, end = fake.scene.nodes["/perturb/arrow"].points[0]
+    assert start[2] == pytest.approx(geom.pivot_height + 0.2)  # at the grabbed point
+    assert end[0] - start[0] == pytest.approx(3.456 / perturb.drag_gain(geom), rel=1e-6)  # as long as the drag
+    perturb.draw(fake, geom, 0.0, {"perturb.force": 0.0, "perturb.height": 0.2})
+    assert not label.visible
+    perturb.forget(6)
+
+
+def test_the_button_push_takes_height_and_duration(client: TestClient) -> None:
+    r = client.post("/api/sessions/default/disturbance", json={"force": 4.0, "height": 0.12, "duration": 0.05})
+    assert r.status_code == 200, r.text
+    assert r.json()["changes"] == {"push.t": 0.0, "push.force": 4.0, "push.duration": 0.05, "push.height": 0.12}
+    bad = client.post("/api/sessions/default/disturbance", json={"height": -1.0})
+    assert bad.status_code == 422 and "height" in bad.text
+    assert manager_of(client).get("default").sim.config["push.height"] == 0.12
