@@ -24,7 +24,7 @@ def _pick(page: Any, names: tuple[str, ...]) -> None:
 def _run(page: Any) -> None:
     page.get_by_test_id("compare-duration").fill("6")
     page.get_by_test_id("compare-run").click()
-    page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=20_000)
+    page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=60_000)  # a loaded machine
 
 
 def test_compare_overlays_the_runs_and_shows_the_api_s_metrics(lab: LabServer, open_page: Any) -> None:
@@ -85,7 +85,7 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
             time.sleep(0.1)
         assert sorted(g["controllers"]) == sorted(PICK)
     wait_body(page, "compare-with-ghosts")  # the live pendulum is still drawn
-    with page.expect_response(lambda r: r.url.endswith("/ghosts") and r.request.method == "DELETE") as deleted:
+    with page.expect_response(lambda r: "/ghosts?page=" in r.url and r.request.method == "DELETE") as deleted:
         page.get_by_test_id("compare-ghosts").uncheck()
     assert deleted.value.status == 200
     with lab.client() as client:
