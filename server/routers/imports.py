@@ -12,6 +12,7 @@ repository's) and loaded like any other.
 
 from __future__ import annotations
 
+import itertools
 import json
 import zipfile
 from collections.abc import Iterator
@@ -23,12 +24,14 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from sim_core import ConfigError, Simulation
 from sim_core.config import validate
+from sim_core.logio import header
 from sim_core.presets import PresetError, is_builtin_preset, list_presets, parse_preset, user_presets_dir
 from sim_core.simulation import REPLAY_VERSION, Event, replay_steps
 
 from .. import budget, scenario
 from ..deps import ManagerDep, SessionDep
 from ..heavy import iter_csv_offloaded
+from ..runlib import session_blocks
 from ..session import Session
 from ..validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
 
@@ -198,10 +201,10 @@ def bundle(session: SessionDep) -> StreamingResponse:
     ``moment.json`` (``{"step", "t", "session"}``); the run may go on meanwhile. The CSV has the
     bytes of ``export.csv``, ``replay.json`` repeats it with ``iwip-lab simulate --replay``."""
     with session.lock:
-        log, dt = session.log_snapshot()
+        dt = session.sim.dt
         doc = session.replay_document()
-    step = int(doc["steps"])
-    rows = log[:step]
+        step = int(doc["steps"])
+        blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library
     moment = {"session": session.id, "step": step, "t": step * dt, "dt": dt}
 
     def chunks() -> Iterator[bytes]:
@@ -210,10 +213,12 @@ def bundle(session: SessionDep) -> StreamingResponse:
             zf.writestr("moment.json", json.dumps(moment, indent=1))
             zf.writestr("replay.json", json.dumps(doc, indent=1))
             with zf.open("run.csv", "w", force_zip64=True) as f:
-                for text in iter_csv_offloaded(rows, chunk_rows=2000):
-                    f.write(text.encode("ascii"))
-                    if sink.size > 1 << 20:  # hand over what is compressed so far
-                        yield sink.take()
+                f.write(header().encode("ascii"))
+                for _first, rows in blocks:
+                    for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=2000), 1, None):
+                        f.write(text.encode("ascii"))
+                        if sink.size > 1 << 20:  # hand over what is compressed so far
+                            yield sink.take()
         yield sink.take()
 
     name = f"iwip-{session.id}-step{step}.zip"
