@@ -56,6 +56,7 @@ def reference_trace(request: Request, run_id: str, owner: str) -> tuple[dict[str
         err = SessionError("the run library is off on this server (no stored runs to keep as a reference)")
         err.status_code = 409
         raise err
+    store.flush(timeout=5.0)  # rows the writer thread still holds (a run archived just now)
     library = store.library
     try:
         info = library.get_run(run_id, visible_to=owner)

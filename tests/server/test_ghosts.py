@@ -285,3 +285,28 @@ def test_the_proxy_ties_a_page_s_3d_view_to_its_page() -> None:
         with client.websocket_connect(f"/viser/default/p/{PAGE_A}", subprotocols=["viser-v1.1.1"]) as ws:
             ws.receive_bytes()
             assert PAGE_A in scenes.pages_of_clients().values()
+
+
+def test_a_stored_run_kept_as_reference_is_a_ghost_at_the_live_time(make_client: Any, tmp_path: Any) -> None:
+    """The reference ghost shows the stored run's own theta1 at the live run's time."""
+    from .helpers import headless, manager_of
+
+    lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"))
+    assert lab.post("/api/sessions", json={"id": "ref"}).status_code == 201
+    assert lab.post("/api/sessions/ref/control", json={"action": "step", "steps": 1500}).status_code == 200
+    assert lab.post("/api/sessions/ref/control", json={"action": "reset"}).status_code == 200  # archives the run
+    manager_of(lab).runs.flush()
+    run = next(r for r in lab.get("/api/runs").json() if r["session"] == "ref")
+    r = lab.post("/api/sessions/ref/ghosts", json={"run": run["id"], "page": PAGE_A})
+    assert r.status_code == 200, r.text
+    (listed,) = r.json()["ghosts"]
+    assert (listed["kind"], listed["source"], listed["page"]) == ("reference", run["id"], PAGE_A)
+    twin = headless()
+    twin.step(1500)
+    (gs,) = ghosts.sets_of("ref")
+    for k in (0, 400, 1499):
+        t = k * twin.dt
+        _, [(theta1, _)] = gs.at(t)
+        assert theta1 == pytest.approx(twin.log[k, 1], abs=1e-12)  # the stored row at that time
+    assert gs.at(99.0)[1] == gs.at(1499 * twin.dt)[1]  # past its end: its last pose
+    assert lab.delete("/api/sessions/ref/ghosts").json()["ghosts"] == []
