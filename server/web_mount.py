@@ -35,11 +35,12 @@ from .manager import SessionManager
 from .privacy import Access
 from .scene import Geometry, Reader, SceneInput, SceneManager
 from .settings import Settings
-from .viser_proxy import ViserProxy, client_page
+from .viser_page import FrameSettings, frame_page
+from .viser_proxy import ViserProxy
 
 WEB_DIR = Path(os.environ.get("IWIP_WEB_DIR", Path(__file__).resolve().parent.parent / "web"))
 UPLOT_DIR = WEB_DIR / "node_modules" / "uplot" / "dist"
-SCENE_HZ = 60.0  # 3D display rate, frames per second
+SCENE_HZ = 60.0  # most 3D frames per second; the scene runs at min(SCENE_HZ, the stream's rate)
 
 
 def make_reader(manager: SessionManager) -> Reader:
@@ -95,7 +96,10 @@ def make_reader(manager: SessionManager) -> Reader:
 
 def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None:
     """Mount the dashboard at ``/`` and the proxied viser view; start the 3D scene."""
-    scenes = SceneManager(make_reader(manager), hz=float(getattr(settings, "scene_hz", SCENE_HZ)))
+    # the 3D view moves at most at the stream's rate (the plots see no more), server and frame
+    scene_hz = min(float(getattr(settings, "scene_hz", SCENE_HZ)), float(settings.stream_hz))
+    scenes = SceneManager(make_reader(manager), hz=scene_hz)
+    frame_settings = FrameSettings(fps=scene_hz)
     proxy = ViserProxy(scenes)
     app.state.scenes = scenes
     app.state.viser_proxy = proxy
@@ -155,7 +159,7 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             params["initialCameraLookAt"] = ",".join(f"{v:.3f}" for v in look)
             return RedirectResponse(f"/viser/{quote(session_id, safe='')}/?{urlencode(params)}", status_code=307)
         scenes.start()
-        raw, gz = client_page()
+        raw, gz = frame_page(WEB_DIR, frame_settings)
         headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
         if "gzip" in request.headers.get("accept-encoding", ""):
             headers["Content-Encoding"] = "gzip"
