@@ -1,9 +1,11 @@
-"""Speed of the browser lab, measured in headless Chromium (issue 4, section 5).
+"""Speed of the browser lab, measured in headless Chromium (issues 4 and 11).
 
+    iwip-lab bench --web [--quick] [--duration S]
     .venv/bin/python -m iwip_lab.bench_web [--minutes 10] [--samples 30] [--quick]
 
-Starts the lab server (what ``iwip-lab serve --port 0`` runs) and Debian's Chromium, then
-measures, inside the page (``performance.now()``, milliseconds):
+Starts the lab server (what ``iwip-lab serve --port 0`` runs) and Debian's Chromium (software
+WebGL, the flags below) with a 1440x900 window, then measures, inside the page
+(``performance.now()``, milliseconds):
 
 - slider -> gain effective in the stream: from a slider's ``input`` event to the stream
   batch carrying the ``set`` event with the slider's value (from then on the log's rows use
@@ -11,7 +13,13 @@ measures, inside the page (``performance.now()``, milliseconds):
 - push button -> push in the stream: from the button's click to the first stream batch that
   covers the control step of the ``push`` event (the first row pushed); target median < 50 ms;
 - plot frame rate with all plots live (frames redrawn per second), with the 3D view shown
-  and hidden (this machine renders WebGL in software); target >= 30 fps;
+  and hidden (this machine renders WebGL in software); target >= 30 fps with the 3D shown;
+- typed gain -> visible in the plots, 3D shown and hidden: from a value typed into a gain's
+  field (Enter) to the first plot frame drawn with a row computed with it (the stream's
+  ``set`` event gives its time); target median <= 300 ms with the 3D shown;
+- first-load bytes: everything a fresh page with the 3D view transfers over HTTP (encoded
+  sizes as Chromium counts them, headers included) until its plots hold the window's past
+  and the 3D view is drawn; the streams' WebSocket frames are not counted; target < 1.5 MB;
 - the page's memory over a run of ``--minutes`` (JS heap after a forced garbage collection,
   and DOM nodes, every 30 s): flat means no growth beyond noise.
 """
@@ -45,6 +53,10 @@ CHROMIUM_ARGS = [
     "--enable-precise-memory-info",
 ]
 URL_LINE = re.compile(r"http://127\.0\.0\.1:(\d+)/")
+VIEWPORT = {"width": 1440, "height": 900}
+FPS_TARGET = 30.0  # plot frames per second, 3D shown
+EDIT_TARGET_MS = 300.0  # typed gain -> visible in the plots, median, 3D shown
+FIRST_LOAD_TARGET = 1.5e6  # bytes
 
 
 def chromium_path() -> str:
@@ -167,22 +179,105 @@ PUSH_JS = """async () => {
 }"""
 
 
+# A gain typed into its field and Enter; resolves to the ms until a plot frame is drawn with a
+# row computed with the new value (the `set` event's time t or later).
+EDIT_JS = """async ([key, name, text]) => {
+  const lab = window.iwipLab;
+  const field = document.querySelector(`[data-testid="param-${name}-value"]`);
+  const want = Number(text);
+  let tSet = null;
+  let framesAtRow = null;
+  const covered = () => tSet !== null && lab.ring.length > 0 && lab.ring.last("t") >= tSet - 1e-9;
+  const cb = (kind, ev) => {
+    if (kind === "event" && ev.kind === "set" && tSet === null && ev.changes[key] === want) tSet = ev.t;
+    if (framesAtRow === null && covered()) framesAtRow = lab.stats.frames;
+  };
+  lab.listeners.add(cb);
+  const t0 = performance.now();
+  field.value = text;
+  field.dispatchEvent(new KeyboardEvent("keydown", { key: "Enter", bubbles: true }));
+  return await new Promise((resolve, reject) => {
+    const give_up = setTimeout(() => { lab.listeners.delete(cb); reject(new Error(`no plot frame with ${key} = ${text}`)); }, 15000);
+    const check = () => {
+      if (framesAtRow !== null && lab.stats.frames > framesAtRow) {
+        clearTimeout(give_up);
+        lab.listeners.delete(cb);
+        resolve(performance.now() - t0);
+      } else requestAnimationFrame(check);
+    };
+    requestAnimationFrame(check);
+  });
+}"""
+
+
 def median_ms(values: list[float]) -> dict[str, float]:
     """Median, 10th and 90th percentiles of ``values`` (ms)."""
     q = statistics.quantiles(values, n=10) if len(values) >= 2 else [values[0]] * 9
     return {"median": statistics.median(values), "p10": q[0], "p90": q[-1], "n": float(len(values))}
 
 
+def wait_3d(page: Any, timeout: float = 30_000) -> None:
+    """Wait until the page's 3D view has drawn its scene (viser's canvas with a WebGL size)."""
+    page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]").wait_for(timeout=timeout)
+    frame = page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]")
+    frame.evaluate("(c) => new Promise((r) => { const t = () => (c.width > 0 ? r() : setTimeout(t, 50)); t(); })")
+
+
 def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
-    """A page on ``session`` with data flowing."""
-    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    """A page (1440x900) on ``session`` with data flowing."""
+    page = browser.new_page(viewport=VIEWPORT)
     page.context.add_cookies([lab.browser_cookie()])
     page.goto(f"{lab.base}/?session={session}" + ("" if view3d else "&view3d=0"))
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
     page.wait_for_function("window.iwipLab.ring.length > 100", timeout=30_000)
     if view3d:
-        page.frame_locator("[data-testid=viewer-3d]").get_by_text("IWIP Lab").wait_for(timeout=30_000)
+        wait_3d(page)
     return page
+
+
+def first_load(browser: Any, lab: LabProcess, session: str) -> dict[str, Any]:
+    """Bytes a fresh page with the 3D view transfers over HTTP until its plots hold the window's
+    past and the 3D view is drawn (Chromium's encoded sizes with headers; data: URLs and
+    WebSocket frames not counted); the largest answers by URL path."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.context.add_cookies([lab.browser_cookie()])
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Network.enable")
+    urls: dict[str, str] = {}
+    sizes: dict[str, float] = {}
+    cdp.on("Network.responseReceived", lambda e: urls.__setitem__(e["requestId"], e["response"]["url"]))
+    cdp.on("Network.loadingFinished", lambda e: sizes.__setitem__(e["requestId"], float(e["encodedDataLength"])))
+    t0 = time.monotonic()
+    page.goto(f"{lab.base}/?session={session}")
+    page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+    # the backfill has landed when the plots reach back a window before the stream's first row
+    page.wait_for_function(
+        "() => { const l = window.iwipLab; return l.ring.length > 100 && !l.backfilling"
+        " && l.ring.last('t') - l.ring.at('t', 0) >= 0.9 * Number(document.getElementById('window').value); }",
+        timeout=60_000,
+    )
+    wait_3d(page)
+    page.wait_for_timeout(1500)  # late requests (fonts, the frame's assets)
+    seconds = time.monotonic() - t0
+    http = {rid: n for rid, n in sizes.items() if not urls.get(rid, "http").startswith("data:")}
+    largest = sorted(http.items(), key=lambda kv: -kv[1])[:6]
+    page.close()
+    return {
+        "bytes": sum(http.values()),
+        "requests": len(http),
+        "seconds": seconds,
+        "largest": [(urls.get(rid, "?").split("?")[0].replace(lab.base, ""), n) for rid, n in largest],
+    }
+
+
+def edit_latency(page: Any, samples: int) -> dict[str, float]:
+    """Typed gain (mu of the ASTW) -> visible in the plots, ``samples`` times (ms)."""
+    out = []
+    for i in range(samples):
+        text = "0.00011" if i % 2 == 0 else "0.0001"
+        out.append(float(page.evaluate(EDIT_JS, ["controller.astw.mu", "mu", text])))
+        page.wait_for_timeout(300)
+    return median_ms(out)
 
 
 def fps_over(page: Any, seconds: float) -> dict[str, float]:
@@ -212,7 +307,7 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
     lab = start_server()
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}"}
     try:
         with lab.client() as client:
             sid = client.post("/api/sessions", json={"preset": "sim-s1-case1", "start": True}).json()["id"]
@@ -232,10 +327,14 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
                 page.wait_for_timeout(250)
             out["push_to_stream_ms"] = median_ms(push)
             out["fps_3d_hidden"] = fps_over(page, 10)
+            out["edit_3d_hidden_ms"] = edit_latency(page, samples)
             page.close()
+            # by now the run is longer than the plot window: a new page backfills a whole window
+            out["first_load"] = first_load(browser, lab, sid)
             page = open_lab(browser, lab, sid, view3d=True)
-            page.wait_for_timeout(3000)  # let the 3D view settle (adaptive resolution)
+            page.wait_for_timeout(3000)  # let the 3D view settle
             out["fps_3d_shown"] = fps_over(page, 10)
+            out["edit_3d_shown_ms"] = edit_latency(page, samples)
             # memory over a long run, 3D view shown
             cdp = page.context.new_cdp_session(page)
             mem = []
@@ -263,18 +362,32 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
     return out
 
 
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
 def report(fig: dict[str, Any]) -> str:
     """The figures as text, with the targets."""
     s, p = fig["slider_to_stream_ms"], fig["push_to_stream_ms"]
     h, v = fig["fps_3d_hidden"], fig["fps_3d_shown"]
+    eh, ev = fig["edit_3d_hidden_ms"], fig["edit_3d_shown_ms"]
+    load = fig["first_load"]
     mem = fig["memory"]
     heaps = [m["heap_mb"] for m in mem]
+    largest = ", ".join(f"{path} {n / 1e3:.0f} kB" for path, n in load["largest"][:4])
     lines = [
-        "IWIP Lab browser benchmark (headless Chromium, software WebGL)",
+        f"IWIP Lab browser benchmark (headless Chromium, software WebGL, {fig['viewport']})",
         f"  slider -> new gain in the stream: median {s['median']:.1f} ms (p10 {s['p10']:.1f}, p90 {s['p90']:.1f}, n={s['n']:.0f})   target < 50 ms",
         f"  push button -> push in the stream: median {p['median']:.1f} ms (p10 {p['p10']:.1f}, p90 {p['p90']:.1f}, n={p['n']:.0f})   target < 50 ms",
-        f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (animation frames {h['raf_fps']:.1f}/s, last draw {h['draw_ms']:.1f} ms)   target >= 30",
-        f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (animation frames {v['raf_fps']:.1f}/s, last draw {v['draw_ms']:.1f} ms)   target >= 30",
+        f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (animation frames {h['raf_fps']:.1f}/s, last draw {h['draw_ms']:.1f} ms)",
+        f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (animation frames {v['raf_fps']:.1f}/s, last draw {v['draw_ms']:.1f} ms)"
+        f"   target >= {FPS_TARGET:.0f}: {_verdict(v['plot_fps'] >= FPS_TARGET)}",
+        f"  typed gain -> visible in the plots, 3D hidden: median {eh['median']:.0f} ms (p10 {eh['p10']:.0f}, p90 {eh['p90']:.0f}, n={eh['n']:.0f})",
+        f"  typed gain -> visible in the plots, 3D shown:  median {ev['median']:.0f} ms (p10 {ev['p10']:.0f}, p90 {ev['p90']:.0f}, n={ev['n']:.0f})"
+        f"   target <= {EDIT_TARGET_MS:.0f} ms: {_verdict(ev['median'] <= EDIT_TARGET_MS)}",
+        f"  first load (3D shown, plot window backfilled): {load['bytes'] / 1e6:.2f} MB in {load['requests']} requests, {load['seconds']:.1f} s"
+        f"   target < {FIRST_LOAD_TARGET / 1e6:.1f} MB: {_verdict(load['bytes'] < FIRST_LOAD_TARGET)}",
+        f"    largest: {largest}",
         f"  memory over {mem[-1]['t_s'] / 60:.1f} min (3D shown, after GC): JS heap {heaps[0]:.1f} -> {heaps[-1]:.1f} MB"
         f" (min {min(heaps):.1f}, max {max(heaps):.1f}); DOM nodes {mem[0]['dom_nodes']} -> {mem[-1]['dom_nodes']}; rows received {mem[-1]['rows']}",
     ]

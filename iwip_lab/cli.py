@@ -11,6 +11,7 @@
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
+    iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab bench --fuzz [--requests N] [--time-limit S]
                                        schemathesis against the served lab: answers by status, none >= 500
@@ -223,6 +224,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.web:
+        from . import bench_web
+
+        argv = ["--quick"] if args.quick else ["--minutes", str(args.duration / 60.0)]
+        return bench_web.main(argv)
     if args.loop:
         from . import bench_loop
 
@@ -340,7 +346,12 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument(
         "--loop", action="store_true", help="the server's loop during long requests: steps, exports, compares"
     )
-    bp.add_argument("--duration", type=float, default=60.0, help="--server: measured seconds (default 60)")
+    bp.add_argument(
+        "--web", action="store_true", help="the page in headless Chromium: plot fps, typed gain -> plots, first load"
+    )
+    bp.add_argument(
+        "--duration", type=float, default=60.0, help="--server: measured seconds; --web: memory run, s (default 60)"
+    )
     bp.add_argument(
         "--clients", type=int, default=20, help="--server: WebSocket clients that read every frame (default 20)"
     )

@@ -9,7 +9,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, heavy, privacy, web_mount
+from . import __version__, compression, heavy, privacy, web_mount
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
@@ -54,6 +54,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.state.jobs = jobs
+    compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/compression.py
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(TransportHandle)  # WebSockets' own send (BodyLimit passes it through)

@@ -369,9 +369,18 @@ class ClientScene:
         self.last_label = 0.0
         self.h: dict[str, Any] = {}
         self.lock = threading.Lock()
+        self.reframed = 0  # camera re-framings after a size change
 
     def build(self, geom: Geometry) -> None:
-        """(Re)create every node for ``geom``."""
+        """(Re)create every node for ``geom``; re-frame the camera when the testbed's size changed.
+
+        The first build keeps the camera the frame's URL set (``initialCameraPosition``, the
+        same :meth:`Geometry.camera`); a later one with another size (a preset or plant change)
+        moves the camera to frame the new testbed, the user's orbit and zoom are then lost.
+        """
+        previous = self.geom
+        if previous is not None and previous.camera() != geom.camera():
+            self.frame_camera(geom)
         sc = self.client.scene
         with self.lock:
             for handle in self.h.values():
@@ -512,6 +521,15 @@ class ClientScene:
             )
             self.geom = geom
             self.last = None
+
+    def frame_camera(self, geom: Geometry) -> None:
+        """Point this client's camera at ``geom``'s testbed (:meth:`Geometry.camera`)."""
+        pos, look = geom.camera()
+        camera = self.client.camera
+        with self.client.atomic():
+            camera.position = pos  # moves the look-at point along: set it after
+            camera.look_at = look
+        self.reframed += 1
 
     def apply(self, geom: Geometry, pose: Pose, now: float) -> None:
         """Move the nodes to ``pose`` (rebuilding first if the geometry changed)."""

@@ -5,6 +5,7 @@ import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { loadPast } from "./backfill.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
@@ -35,6 +36,7 @@ const lab = {
   stats: { frames: 0, fps: 0, drawMs: 0, batches: 0, rows: 0, missed: 0 },
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
+  backfilling: false, // the plot window's past is being loaded
 };
 window.iwipLab = lab;
 
@@ -210,12 +212,6 @@ function applyStatus(st) {
 }
 
 // ------------------------------------------------------------------ stream
-function pushRows(rows, index) {
-  lab.ring.push(rows, index);
-  lab.tLatest = lab.ring.last("t");
-  lab.receivedAt = performance.now();
-}
-
 /** A stream batch's columns into the ring. */
 function pushBatch(msg) {
   lab.ring.pushColumns(msg.cols, msg.n);
@@ -225,9 +221,9 @@ function pushBatch(msg) {
 
 /**
  * The stream brings the rows from the moment the page joined (hello's `first_step`); the
- * plot window before that comes once from the CSV export's time window, so that a page opened
- * on a paused, diverged or long-running session shows its recent past. Streamed rows that
- * arrive meanwhile wait, then follow in order.
+ * plot window before that comes once, decimated, from the session's rows range (backfill.js),
+ * so that a page opened on a paused, diverged or long-running session shows its recent past.
+ * Streamed rows that arrive meanwhile wait, then follow in order.
  */
 const past = { loading: false, queued: [], generation: 0 };
 async function backfill(hello) {
@@ -237,24 +233,20 @@ async function backfill(hello) {
   past.queued = [];
   if (!(first > 0) || !(dt > 0)) return;
   past.loading = true;
+  lab.backfilling = true;
   try {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
-    const res = await fetch(sessionPath(lab.session, `/export.csv?t0=${t0}&t1=${t1}`), { credentials: "same-origin" });
-    if (!res.ok) throw new Error(`HTTP ${res.status}`);
-    const text = await res.text();
+    const names = hello.all_columns || hello.columns;
+    const batch = await loadPast(lab.session, { t0, t1, columns: PLOT_COLUMNS, names });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
-    const lines = text.split("\n");
-    const names = lines[0].split(",");
-    const index = Object.fromEntries(names.map((n, i) => [n, i]));
-    const rows = [];
-    for (let i = 1; i < lines.length; i++) if (lines[i]) rows.push(lines[i].split(",").map(Number));
-    pushRows(rows, index);
+    if (batch.n) pushBatch(batch);
   } catch (err) {
     console.warn("could not load the plot window's past:", err);
   } finally {
     if (gen === past.generation) {
       past.loading = false;
+      lab.backfilling = false;
       for (const msg of past.queued) pushBatch(msg);
       past.queued = [];
     }
@@ -305,6 +297,7 @@ function startStream() {
       past.generation++; // a past being loaded belongs to the old log
       if (past.loading) {
         past.loading = false;
+        lab.backfilling = false;
         past.queued = [];
       }
       lab.ring.clear();
