@@ -236,11 +236,19 @@ def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
 
 
 def first_load(browser: Any, lab: LabProcess, session: str) -> dict[str, Any]:
-    """Bytes a fresh page with the 3D view transfers over HTTP until its plots hold the window's
-    past and the 3D view is drawn (Chromium's encoded sizes with headers; data: URLs and
-    WebSocket frames not counted); the largest answers by URL path."""
+    """What a fresh 1440x900 page with the 3D view on ``session`` transfers (:func:`load_counted`)."""
     page = browser.new_page(viewport=VIEWPORT)
     page.context.add_cookies([lab.browser_cookie()])
+    try:
+        return load_counted(page, lab, session)
+    finally:
+        page.close()
+
+
+def load_counted(page: Any, lab: LabProcess, session: str) -> dict[str, Any]:
+    """Open ``session`` with the 3D view in the fresh ``page``; the bytes transferred over HTTP
+    until its plots hold the window's past and the 3D view is drawn (Chromium's encoded sizes
+    with headers; data: URLs and WebSocket frames not counted), and the largest answers."""
     cdp = page.context.new_cdp_session(page)
     cdp.send("Network.enable")
     urls: dict[str, str] = {}
@@ -257,11 +265,10 @@ def first_load(browser: Any, lab: LabProcess, session: str) -> dict[str, Any]:
         timeout=60_000,
     )
     wait_3d(page)
-    page.wait_for_timeout(1500)  # late requests (fonts, the frame's assets)
+    page.wait_for_timeout(1500)  # late requests (the frame's assets)
     seconds = time.monotonic() - t0
     http = {rid: n for rid, n in sizes.items() if not urls.get(rid, "http").startswith("data:")}
     largest = sorted(http.items(), key=lambda kv: -kv[1])[:6]
-    page.close()
     return {
         "bytes": sum(http.values()),
         "requests": len(http),
@@ -329,7 +336,10 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
             out["fps_3d_hidden"] = fps_over(page, 10)
             out["edit_3d_hidden_ms"] = edit_latency(page, samples)
             page.close()
-            # by now the run is longer than the plot window: a new page backfills a whole window
+            # once the run is longer than the plot window, a new page backfills a whole window
+            with lab.client() as client:
+                while float(client.get(f"/api/sessions/{sid}").json()["t"]) < 25.0:
+                    time.sleep(0.5)
             out["first_load"] = first_load(browser, lab, sid)
             page = open_lab(browser, lab, sid, view3d=True)
             page.wait_for_timeout(3000)  # let the 3D view settle

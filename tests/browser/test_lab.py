@@ -57,8 +57,8 @@ def url(lab: LabServer, session: str | None = None, view3d: bool = False) -> str
 
 def wait_body(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 200) -> Any:
     """Wait until the 3D view shows the pendulum's body; returns the screenshot's path."""
-    # connected: viser's status bar shows the server's label instead of "Connecting..."
-    page.frame_locator("[data-testid=viewer-3d]").get_by_text("IWIP Lab").wait_for(timeout=timeout * 1000)
+    # viser's canvas is there (its panel, with the connection status, is hidden: test_view3d.py)
+    page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]").wait_for(timeout=timeout * 1000)
     deadline = time.monotonic() + timeout
     while True:
         path = shot(page, name, "viewer-3d")
@@ -115,10 +115,8 @@ def test_page_loads_without_console_errors(lab: LabServer, open_page: Any) -> No
     assert page.get_by_test_id("metrics-ise").inner_text() not in ("", "–")
     wait_body(page, "viewer-default")
     shot(page, "lab-default")
-    # viser's panel, opened: its header is there, its share button (an external tunnel) is not
+    # viser's panel is hidden (test_view3d.py); its share button (an external tunnel) is not even there
     viewer = page.frame_locator("[data-testid=viewer-3d]")
-    viewer.locator("svg.tabler-icon-plus").click()
-    viewer.locator("svg.tabler-icon-adjustments").wait_for(state="attached")
     assert viewer.locator("svg.tabler-icon-share").count() == 0
     assert console.errors == []
 
