@@ -69,7 +69,7 @@ def test_viser_s_panel_and_toast_are_hidden_and_keys_reach_the_page(lab: LabServ
     page.get_by_test_id("viewer-3d").evaluate(
         "(f) => { f.style.cssText = 'position: fixed; left: 0; top: 0; width: 1440px; height: 900px; z-index: 99'; }"
     )
-    frame.wait_for_function("() => innerWidth === 1440 && innerHeight === 900")
+    frame.wait_for_function("() => innerWidth >= 1400 && innerHeight >= 860")  # less its border
     page.wait_for_timeout(500)
     assert frame.evaluate(VISER_UI_SHOWN) == []
     assert frame.evaluate(CANVAS_EVERYWHERE)

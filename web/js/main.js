@@ -240,7 +240,7 @@ async function backfill(hello) {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
     const names = hello.all_columns || hello.columns;
-    const batch = await loadPast(lab.session, { t0, t1, columns: PLOT_COLUMNS, names });
+    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
     if (batch.n) pushBatch(batch);
   } catch (err) {
