@@ -241,9 +241,10 @@ def _offset(i: int) -> float:
 
 def _remove(nodes: list[dict[str, Any]]) -> None:
     for group in nodes:
-        for handle in group.values():
-            with contextlib.suppress(Exception):
-                handle.remove()
+        for name, handle in group.items():
+            if not name.startswith("_"):
+                with contextlib.suppress(Exception):
+                    handle.remove()
 
 
 def _build(client: Any, geom: Any, gs: GhostSet, first: int) -> list[dict[str, Any]]:
@@ -319,10 +320,13 @@ def draw(
             drawn[key] = (gs.version, _build(client, geom, gs, first))
         first += len(gs.runs)
         t, states = gs.at(t_live)
-        with client.atomic():
-            for nodes, (th1, th2) in zip(drawn[key][1], states, strict=True):
-                nodes["frame"].wxyz = _quat_y(th1)
-                nodes["wheel"].wxyz = _quat_y(th2)
+        nodes_of = drawn[key][1]
+        if nodes_of and nodes_of[0].get("_states") != states:  # unchanged (paused): nothing sent, nothing redrawn
+            with client.atomic():
+                for nodes, (th1, th2) in zip(nodes_of, states, strict=True):
+                    nodes["frame"].wxyz = _quat_y(th1)
+                    nodes["wheel"].wxyz = _quat_y(th2)
+            nodes_of[0]["_states"] = states
         with _lock:
             gs.frames += 1
             gs.shown_t = t
