@@ -345,11 +345,8 @@ def criterion_step3(config: Mapping[str, Any], m: Metrics | None, history: Histo
         values[name + "_small_limit"] = limit
         if not ok:
             bad.append(f"{name} = {v:.6g} (small means 0 < {name} <= {limit:g})")
-    text = (
-        "omega1, gamma1, eps and eta are small (0 < omega1 <= 1, 0 < gamma1 <= 1, 0 < eps <= 1e-3, 0 < eta <= 1e-3)."
-        if not bad
-        else "Not small: " + "; ".join(bad) + "."
-    )
+    limits = ", ".join(f"0 < {k.removeprefix(A)} = {float(config[k]):.6g} <= {lim:g}" for k, lim in SMALL.items())
+    text = f"omega1, gamma1, eps and eta are small ({limits})." if not bad else "Not small: " + "; ".join(bad) + "."
     return Readout(3, not bad, values, text)
 
 
@@ -389,7 +386,12 @@ def criterion_step4(config: Mapping[str, Any], m: Metrics | None, history: Histo
         )
         return Readout(4, True, values, text)
     if lo is not None and lo <= 0.5 * th0:
-        why = f"it comes up (min |theta1| {lo:.4g} rad) but falls over (max |theta1| {hi:.4g} > {2 * th0:.4g} rad)"
+        if hi is not None and hi > 2 * th0:
+            why = f"it comes up (min |theta1| {lo:.4g} rad) but falls over (max |theta1| {hi:.4g} > {2 * th0:.4g} rad)"
+        else:  # within both bounds, so the run must have diverged before any push
+            why = (
+                f"it comes up (min |theta1| {lo:.4g} rad, max {_fmt_num(hi)} rad) but the run diverged before any push"
+            )
     else:
         why = f"|theta1| never gets below {0.5 * th0:.4g} rad (min {_fmt_num(lo)} rad)"
     return Readout(4, False, values, f"With Theta = {theta_used:.6g} {why}: increase Theta.")

@@ -31,7 +31,7 @@ from sim_core.config import to_json
 from sim_core.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
 from sim_core.readings import reading_overrides
 
-from .. import budget
+from .. import budget, scenario
 from ..deps import JobsDep, ManagerDep, SessionDep
 from ..errors import SessionError
 from ..session import Session
@@ -48,6 +48,8 @@ _lock = threading.Lock()
 _walks: weakref.WeakKeyDictionary[Session, T.WizardState] = weakref.WeakKeyDictionary()
 _jobs: weakref.WeakKeyDictionary[Session, TuneJob] = weakref.WeakKeyDictionary()
 _walk_locks: weakref.WeakKeyDictionary[Session, threading.Lock] = weakref.WeakKeyDictionary()
+# the verdict of each step when the walk left it ({step: {"met", "explanation"}}): an unmet step stays unmet
+_verdicts: weakref.WeakKeyDictionary[Session, dict[int, dict[str, Any]]] = weakref.WeakKeyDictionary()
 
 
 def _key(session: Session) -> Session:
@@ -171,6 +173,7 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
             "tries": [h.to_json() for h in state.history if h.step == state.current],
             "history_length": len(state.history),
             "readout": ro,
+            "verdicts": {str(n): v for n, v in sorted(_verdicts.get(_key(session), {}).items())},
             "metrics": metrics,
             "run": {"t": session.sim.t, "state": session.state},
         }
@@ -235,6 +238,7 @@ def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | N
         session.control("reset", new_sim=new_sim, changes={"wizard": "start"})
     with _lock:
         _walks[_key(session)] = state
+        _verdicts[_key(session)] = {}
     return view(state, session)
 
 
@@ -243,6 +247,7 @@ def end_wizard(session: SessionDep) -> Response:
     """End the walk (the page unlocks every slider); the session keeps running as it is."""
     with _lock:
         _walks.pop(_key(session), None)
+        _verdicts.pop(_key(session), None)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
@@ -274,8 +279,13 @@ def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
 @router.post("/{session_id}/wizard/next")
 @serialised
 def next_step(session: SessionDep) -> dict[str, Any]:
-    """Keep the current step's values (steps 5-7: the criterion's kept try) and go to the next step."""
+    """Keep the current step's values (steps 5-7: the criterion's kept try), record whether the
+    step was met when it was left (``verdicts``: an unmet step stays marked unmet), and go on."""
     state = _walk(session)
+    ro, _ = readout(state, session)
+    with _lock:
+        verdicts = _verdicts.setdefault(_key(session), {})
+    verdicts[state.current] = {"met": bool(ro["met"]), "explanation": ro["explanation"]}
     _keep_current(state, session)
     state.next()
     return view(state, session)
@@ -345,6 +355,7 @@ def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
+    scenario.clear_cache()  # a replaced preset: its scenario values change
     try:
         load_preset(req.name)
     except PresetError as exc:  # never leave a preset behind that does not load

@@ -12,12 +12,14 @@ import io
 import json
 import math
 import time
+import tomllib
 from typing import Any
 
 import pytest
 from playwright.sync_api import expect as playwright_expect
 
 from sim_core.layout import COLUMNS
+from sim_core.presets import presets_dir
 
 from .conftest import (
     CREATED,
@@ -137,7 +139,7 @@ def test_3d_view_draws_the_pendulum_and_follows_it(lab: LabServer, open_page: An
 
 
 def test_slider_changes_the_gain_the_server_reports_within_200_ms(lab: LabServer, open_page: Any) -> None:
-    """A log-scale slider, the numeric entry and reset-to-default all reach the running session."""
+    """A log-scale slider, the numeric entry and reset-to-the-preset all reach the running session."""
     sid = new_session(lab, preset="sim-s1-case1", start=True)
     page, console = open_page(url(lab, sid))
     wait_rows(page, 50)
@@ -169,9 +171,10 @@ def test_slider_changes_the_gain_the_server_reports_within_200_ms(lab: LabServer
     entry.fill("0.002")
     entry.press("Enter")
     wait_server(lab, sid, lambda i: i["config"][key] == pytest.approx(0.002), timeout=2.0)
-    page.get_by_test_id("param-mu-reset").click()
-    default = next(p for p in lab.client().get("/api/params").json() if p["key"] == key)["default"]
-    wait_server(lab, sid, lambda i: i["config"][key] == pytest.approx(default), timeout=2.0)
+    page.get_by_test_id("param-mu-reset").click()  # back to the preset's value (Fig. 3's mu = 1e-4)
+    preset_mu = session_info(lab, sid)["preset_config"][key]
+    assert preset_mu == tomllib.loads((presets_dir() / "_sim-astw.toml").read_text())["set"][key]
+    wait_server(lab, sid, lambda i: i["config"][key] == pytest.approx(preset_mu), timeout=2.0)
     assert console.errors == []
 
 

@@ -5,6 +5,8 @@ the live run goes on."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 from playwright.sync_api import expect
@@ -58,6 +60,23 @@ def met(page: Any, value: bool) -> None:
     )
 
 
+def go_next(page: Any, n: int) -> bool:
+    """Next from step ``n``; an unmet step asks to confirm first (confirmed here). True if it asked."""
+    page.get_by_test_id("wizard-next").click()
+    page.wait_for_function(
+        """(n) => document.querySelector("[data-testid=wizard-step]").dataset.step === String(n + 1)
+          || !document.querySelector("[data-testid=wizard-confirm]").hidden""",
+        arg=n,
+        timeout=TIMEOUT,
+    )
+    if page.get_by_test_id("wizard-confirm").is_hidden():
+        return False
+    expect(page.get_by_test_id("wizard-confirm-text")).to_contain_text(f"Step {n} is not met")
+    page.get_by_test_id("wizard-confirm-next").click()
+    wait_step(page, n + 1)
+    return True
+
+
 def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset=PRESET, start=True, speed=5.0)
     page, console = open_page(page_url(lab, sid))
@@ -97,21 +116,24 @@ def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -
             expect(page.get_by_test_id("wizard-readout")).to_contain_text("chattering", timeout=TIMEOUT)
             expect(page.get_by_test_id("wizard-next")).to_be_disabled()
         else:
-            page.get_by_test_id("wizard-next").click()
+            go_next(page, n)
     # back and next, the choices recorded; the state survives a reload
     page.get_by_test_id("wizard-back").click()
     wait_step(page, 7)
     check_locks(page, 7)
-    page.get_by_test_id("wizard-next").click()
+    go_next(page, 7)
     wait_step(page, 8)
     page.reload()
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     wait_step(page, 8)
     check_locks(page, 8)
-    for n in range(1, 8):
-        expect(page.locator(f"[data-testid=wizard-step-list] li[data-step='{n}']")).to_have_class("done")
     with lab.client() as client:
-        chosen = client.get(f"/api/sessions/{sid}/wizard").json()["chosen"]
+        wizard = client.get(f"/api/sessions/{sid}/wizard").json()
+    chosen = wizard["chosen"]
+    for n in range(1, 8):  # green only where the step was met when the walk left it
+        cls = "done" if wizard["verdicts"][str(n)]["met"] else "unmet"
+        expect(page.locator(f"[data-testid=wizard-step-list] li[data-step='{n}']")).to_have_class(cls)
+    assert all(wizard["verdicts"][str(n)]["met"] for n in (1, 2, 3, 4))  # met before Next above
     assert chosen["4"] == {"controller.astw.Theta": 0.3}
     assert chosen["2"]["controller.astw.km"] == 1.0
     # export the walk as a preset
@@ -150,3 +172,42 @@ def test_tune_for_me_shows_progress_and_a_result_while_the_run_goes_on(lab: LabS
         f"() => window.iwipLab.config['controller.astw.omega1'] === {job['result']['tuned']['controller.astw.omega1']}",
         timeout=TIMEOUT,
     )
+
+
+def test_an_unmet_step_asks_to_confirm_stays_unmet_and_save_goes_to_the_data_folder(
+    lab: LabServer, open_page: Any
+) -> None:
+    sid = new_session(lab, preset=PRESET, start=True)
+    page, _console = open_page(page_url(lab, sid))
+    page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
+    page.get_by_test_id("wizard-start").click()
+    wait_step(page, 1)
+    met(page, False)  # the preset's Theta = 0.795 is not Lemma 1's
+    page.get_by_test_id("wizard-next").click()
+    expect(page.get_by_test_id("wizard-confirm")).to_be_visible(timeout=TIMEOUT)
+    expect(page.get_by_test_id("wizard-confirm-text")).to_contain_text("Step 1 is not met")
+    page.get_by_test_id("wizard-confirm-stay").click()
+    expect(page.get_by_test_id("wizard-confirm")).to_be_hidden()
+    wait_step(page, 1)
+    assert go_next(page, 1)
+    first = page.locator("[data-testid=wizard-step-list] li[data-step='1']")
+    expect(first).to_have_class("unmet")
+    expect(first).to_have_attribute("data-state", "unmet")
+    with lab.client() as client:
+        assert client.get(f"/api/sessions/{sid}/wizard").json()["verdicts"]["1"]["met"] is False
+
+    # Save: into the user's data folder, never the repository; a second save needs "replace"
+    repo_presets = Path(__file__).resolve().parents[2] / "presets"
+    page.get_by_test_id("wizard-save-name").fill("unmet-walk")
+    page.get_by_test_id("wizard-save").click()
+    expect(page.get_by_test_id("wizard-message")).to_contain_text("saved preset unmet-walk in", timeout=TIMEOUT)
+    path = Path(page.get_by_test_id("wizard-message").inner_text().split(" in ", 1)[1].split(" (")[0])
+    assert path.name == "unmet-walk.toml" and path.is_file() and repo_presets not in path.parents
+    assert path.parent == Path(os.environ["IWIP_DATA_DIR"]) / "presets"  # the test run's data folder
+    assert not (repo_presets / "unmet-walk.toml").exists()
+    page.get_by_test_id("wizard-save").click()
+    expect(page.get_by_test_id("wizard-message")).to_contain_text("overwrite", timeout=TIMEOUT)
+    page.get_by_test_id("wizard-save-overwrite").check()
+    page.get_by_test_id("wizard-save").click()
+    expect(page.get_by_test_id("wizard-message")).to_contain_text("saved preset unmet-walk", timeout=TIMEOUT)
+    path.unlink()

@@ -9,6 +9,8 @@ import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
+import { initGains } from "./gains.js";
+import { initImports } from "./imports.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -80,13 +82,19 @@ function control(action, extra = {}) {
 }
 
 
-/** The banner under the top bar: a diverged run (with reset) or a session that is gone. */
+/** The banner under the top bar: a diverged or fallen run (with its recovery actions) or a
+ * session that is gone. */
 let bannerKind = null;
 function showBanner(title, reason, withReset, kind = "diverged") {
   bannerKind = kind;
   $("banner").querySelector("strong").textContent = title;
   $("banner-reason").textContent = reason;
-  $("banner-reset").hidden = !withReset;
+  $("banner").dataset.kind = kind;
+  for (const id of ["banner-reset", "banner-reset-preset", "banner-undo"]) if ($(id)) $(id).hidden = !withReset;
+  if ($("banner-undo")) {
+    $("banner-undo").disabled = !lab.gainHistory?.canUndo;
+    $("banner-undo").title = lab.gainHistory?.describeUndo() ?? "";
+  }
   $("banner").hidden = false;
 }
 function hideBanner() {
@@ -119,9 +127,13 @@ const patcher = new Patcher(
     toast(msg);
   },
 );
-const onParam = (key, value) => patcher.set(key, value);
-const gainPanel = new ParamPanel($("params"), onParam);
-const plantPanel = new ParamPanel($("plant-params"), onParam);
+const onParam = (key, value, source) => {
+  lab.gains?.edited(key, value, source === "slider"); // undo/redo history (web/js/gains.js)
+  patcher.set(key, value);
+};
+const presetValue = (spec) => lab.gains?.presetValue(spec.key) ?? spec.default; // ↺ goes to the preset's
+const gainPanel = new ParamPanel($("params"), onParam, presetValue);
+const plantPanel = new ParamPanel($("plant-params"), onParam, presetValue);
 
 function buildParamPanels() {
   const name = lab.config["controller.name"];
@@ -172,6 +184,7 @@ function applyInfo(info) {
   }
   applyConfig(info.config);
   applyStatus(info);
+  emit("info", info);
 }
 
 function num(v, digits = 4) {
@@ -183,8 +196,10 @@ function applyStatus(st) {
   lab.status = st;
   $("status-time").textContent = typeof st.t === "number" ? st.t.toFixed(3) : "–";
   const state = $("status-state");
-  state.textContent = st.state || "–";
-  state.className = `state ${st.state || ""}`;
+  const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/fallen.py)
+  state.textContent = fallen ? `fallen · ${st.state}` : st.state || "–";
+  state.className = `state ${fallen ? "fallen" : st.state || ""}`;
+  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : "";
   $("status-rtf").textContent = num(st.rtf, 3);
   $("metrics-rtf").textContent = num(st.rtf, 3);
   $("status-lag").textContent = typeof st.lag === "number" ? `${(st.lag * 1000).toFixed(1)} ms` : "–";
@@ -201,8 +216,12 @@ function applyStatus(st) {
   $("start").disabled = st.state === "running" || st.state === "diverged";
   $("pause").disabled = st.state !== "running";
   $("step").disabled = st.state === "diverged";
-  if (st.state === "diverged") showBanner("The run diverged.", st.reason || "", true);
-  else if (bannerKind === "diverged") hideBanner();
+  if (st.state === "diverged") {
+    if (bannerKind !== "diverged") showBanner("The run diverged.", st.reason || "", true);
+  } else if (fallen) {
+    const why = `|θ1| stayed more than 90° from the upright for 0.5 s (at t = ${num(st.fallen_t)} s); the run goes on, it did not diverge.`;
+    if (bannerKind !== "fallen") showBanner("The pendulum has fallen.", why, true, "fallen");
+  } else if (bannerKind === "diverged" || bannerKind === "fallen") hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
@@ -267,6 +286,14 @@ function startStream() {
     onState: (state) => {
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
+      if (state === "closed") {
+        // the badge says so, not only the dot: nothing the page shows is current any more
+        const badge = $("status-state");
+        badge.textContent = "server unreachable";
+        badge.className = "state offline";
+        badge.title = "the stream is closed: reconnecting";
+        $("start").disabled = $("pause").disabled = $("step").disabled = true;
+      }
     },
     onHello: (msg) => {
       lab.ring.clear();
@@ -382,18 +409,49 @@ function reset() {
   return control("reset");
 }
 
+/** Banner actions: each restarts the log (a running session runs on, a diverged one waits for Start). */
+async function resetToPreset() {
+  const info = lab.info;
+  if (!info?.preset) return control("reset"); // an imported replay: its configuration is the scenario
+  const body = { preset: info.preset, controller: lab.config["controller.name"] };
+  if (info.variant !== null && info.variant !== undefined) body.variant = info.variant;
+  return control("reset", body);
+}
+async function undoAndReset() {
+  const changes = lab.gainHistory?.undo();
+  lab.gains?.refresh();
+  if (!changes) return null;
+  try {
+    const answer = await call("PATCH", sessionPath(lab.session, "/params"), changes);
+    Object.assign(lab.config, answer?.applied || {});
+  } catch {
+    return null;
+  }
+  return control("reset");
+}
+
+/** Switch controller: the scenario's gains for it (the page says whose); after a divergence it also runs. */
+async function switchController(name) {
+  const diverged = lab.status?.state === "diverged";
+  const info = await control(diverged ? "start" : "reset", { controller: name });
+  if (info?.gains) toast(`${name}: ${info.gains.text}`, info.gains.origin === "untuned" ? "error" : "info");
+  return info;
+}
+
 function bindControls() {
   $("start").addEventListener("click", () => control("start"));
   $("pause").addEventListener("click", () => control("pause"));
   $("step").addEventListener("click", () => control("step", { steps: 1 }));
   $("reset").addEventListener("click", reset);
   $("banner-reset").addEventListener("click", reset);
+  $("banner-reset-preset")?.addEventListener("click", resetToPreset);
+  $("banner-undo")?.addEventListener("click", undoAndReset);
   $("push").addEventListener("click", push);
   $("speed").addEventListener("change", () => {
     const action = lab.status?.state === "running" ? "start" : "pause";
     control(action, { speed: Number($("speed").value) });
   });
-  $("controller").addEventListener("change", () => control("reset", { controller: $("controller").value }));
+  $("controller").addEventListener("change", () => switchController($("controller").value));
   $("preset").addEventListener("change", () => control("reset", { preset: $("preset").value }));
   $("reading").addEventListener("change", () => control("reset", { reading: $("reading").value }));
   $("new-session").addEventListener("click", async () => {
@@ -510,6 +568,15 @@ async function main() {
   $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
   $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
+  if ($("export-bundle")) {
+    $("export-bundle").href = sessionPath(lab.session, "/bundle.zip");
+    $("export-bundle").setAttribute("download", `iwip-${lab.session}.zip`);
+  }
+  initGains(lab, {
+    apply: (changes) => patcher.setMany(changes),
+    keys: () => [...gainPanel.rows.keys(), ...plantPanel.rows.keys()],
+  });
+  lab.applyInfo = applyInfo; // for the page's modules (imports.js)
   applyInfo(info);
   startStream();
   setViewer(show3d);
@@ -519,6 +586,7 @@ async function main() {
   initCompare(lab);
   initAnalysis(lab);
   initCExport(lab);
+  initImports(lab, { control, toast });
 }
 
 main().catch((err) => {

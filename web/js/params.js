@@ -1,9 +1,11 @@
 // Parameter controls generated from the API's ParamSpecs (GET /api/controllers, /api/params).
 //
 // Each float parameter gets a slider (logarithmic when the spec says the gain spans
-// decades), a numeric entry, its symbol and unit, and a reset-to-default button. Moving a
-// slider PATCHes the running session at once; requests are coalesced so that at most one is
-// in flight and the latest value always wins.
+// decades), a numeric entry, its symbol and unit, and a reset button (↺) that goes back to
+// the preset's value (the scenario's, `SessionInfo.preset_config`; the schema's default only
+// without a preset). Moving a slider PATCHes the running session at once; requests are
+// coalesced so that at most one is in flight and the latest value always wins. A typed value
+// is sent once per edit (Enter and the blur that follows it are one edit).
 
 const STEPS = 1000; // slider resolution
 
@@ -90,6 +92,12 @@ export class Patcher {
     if (!this.busy) this.flush();
   }
 
+  /** Several keys in one request (undo, reset-all). */
+  setMany(changes) {
+    Object.assign(this.queued, changes);
+    if (!this.busy) this.flush();
+  }
+
   async flush() {
     const changes = this.queued;
     if (!Object.keys(changes).length) return;
@@ -126,12 +134,15 @@ export function shortName(key) {
 }
 
 /**
- * One parameter row. `onChange(key, value)` is called on user input.
+ * One parameter row. `onChange(key, value, source)` is called on user input (`source`
+ * "slider" for the moves of a slider drag, which together are one edit).
  */
 class ParamRow {
-  constructor(spec, value, onChange) {
+  constructor(spec, value, onChange, presetValue = () => spec.default) {
     this.spec = spec;
     this.onChange = onChange;
+    this.presetValue = presetValue; // () => the value ↺ goes back to
+    this.committed = null; // the typed text last sent (one PATCH per edit)
     this.dragging = false;
     const name = shortName(spec.key);
     const label = spec.symbol || name;
@@ -177,8 +188,9 @@ class ParamRow {
       this.input.addEventListener("input", () => {
         const v = fromSlider(this.range, Number(this.input.value));
         this.number.value = fmt(v);
-        this.onChange(spec.key, spec.kind === "int" ? Math.round(v) : v);
+        this.onChange(spec.key, spec.kind === "int" ? Math.round(v) : v, "slider"); // a drag: one edit
       });
+      this.number.addEventListener("input", () => (this.committed = null));
       this.number.addEventListener("change", () => this.commitNumber());
       this.number.addEventListener("keydown", (e) => {
         if (e.key === "Enter") this.commitNumber();
@@ -186,11 +198,16 @@ class ParamRow {
       });
       line.append(this.input, this.number);
     }
-    const reset = el("button", { class: "icon", text: "↺", title: `reset to the default ${fmt(spec.default)}`, "data-testid": `param-${name}-reset` });
+    const reset = el("button", { class: "icon", text: "↺", "data-testid": `param-${name}-reset` });
+    reset.setAttribute("aria-label", `reset ${label} to the preset's value`);
+    reset.addEventListener("mouseenter", () => (reset.title = `reset to the preset's value ${fmt(this.presetValue())}`));
     reset.addEventListener("click", () => {
-      this.show(spec.default);
-      this.onChange(spec.key, spec.default);
+      const v = this.presetValue();
+      this.fail("");
+      this.show(v);
+      this.onChange(spec.key, v);
     });
+    this.resetButton = reset;
     line.append(reset);
     this.root.append(line);
     this.error = el("div", { class: "param-error" });
@@ -200,6 +217,8 @@ class ParamRow {
 
   commitNumber() {
     const text = this.number.value.trim();
+    if (text === this.committed) return; // Enter, then the change event of the same edit
+    this.committed = text;
     let v;
     if (text === "" || /^(auto|null|none)$/i.test(text)) {
       if (!this.spec.nullable) return this.fail("a value is required");
@@ -238,7 +257,10 @@ class ParamRow {
     }
     if (this.dragging) return;
     const v = value === "inf" ? Infinity : value === "-inf" ? -Infinity : value;
-    if (document.activeElement !== this.number) this.number.value = fmt(v);
+    if (document.activeElement !== this.number) {
+      this.number.value = fmt(v);
+      this.committed = null;
+    }
     if (v === null || v === undefined) {
       this.input.disabled = true;
       this.input.value = 0;
@@ -255,9 +277,11 @@ class ParamRow {
 
 /** A group of parameter rows for a set of specs. */
 export class ParamPanel {
-  constructor(container, onChange) {
+  /** `presetValue(spec)`: the value a row's ↺ goes back to (default: the schema's). */
+  constructor(container, onChange, presetValue = (spec) => spec.default) {
     this.container = container;
     this.onChange = onChange;
+    this.presetValue = presetValue;
     this.rows = new Map();
   }
 
@@ -266,7 +290,7 @@ export class ParamPanel {
     this.container.replaceChildren();
     this.rows.clear();
     for (const spec of specs) {
-      const row = new ParamRow(spec, config[spec.key], this.onChange);
+      const row = new ParamRow(spec, config[spec.key], this.onChange, () => this.presetValue(spec));
       this.rows.set(spec.key, row);
       this.container.append(row.root);
     }

@@ -4,7 +4,10 @@
 // reload shows the same step. While a walk is active, the panel locks every parameter
 // row the current step does not concern (disabled inputs + the `wizard-locked` mark) and
 // highlights the ones it unlocks (`wizard-unlocked`); the readout is the server's verdict
-// on the session's running simulation, refreshed every second.
+// on the session's running simulation, refreshed every second. A step left while its aim was
+// not met stays marked unmet (the server's `verdicts`), never green; Next on an unmet step
+// asks to confirm first. Save writes into the user's data folder (IWIP_DATA_DIR/presets,
+// never the repository) and replaces an earlier save only with "replace" ticked.
 
 import { api, ApiError, sessionPath } from "./api.js";
 import { el, fmt, shortName } from "./params.js";
@@ -74,7 +77,19 @@ class Wizard {
     this.prescribedBtn = b("Use the paper's values", "wizard-prescribed", () => this.prescribed(), "small");
     this.evaluateBtn = b("Record this try", "wizard-evaluate", () => this.evaluate(), "small");
     this.backBtn = b("◀ Back", "wizard-back", () => this.move("back"));
-    this.nextBtn = b("Next ▶", "wizard-next", () => this.move("next"), "accent");
+    this.nextBtn = b("Next ▶", "wizard-next", () => this.next(), "accent");
+    this.confirmText = el("p", { class: "small", "data-testid": "wizard-confirm-text" });
+    this.confirmBox = el(
+      "div",
+      { class: "wizard-confirm", "data-testid": "wizard-confirm", hidden: true, role: "alertdialog" },
+      this.confirmText,
+      el(
+        "div",
+        { class: "buttons" },
+        b("Go on anyway", "wizard-confirm-next", () => this.move("next"), "small"),
+        b("Stay on this step", "wizard-confirm-stay", async () => (this.confirmBox.hidden = true), "small"),
+      ),
+    );
     this.met = el("span", { class: "wizard-met", "data-testid": "wizard-met" });
     this.explanation = el("p", { class: "wizard-explanation small", "data-testid": "wizard-explanation" });
     this.values = el("dl", { class: "wizard-values small" });
@@ -91,6 +106,8 @@ class Wizard {
     this.saveName.setAttribute("aria-label", "preset name");
     this.saveName.addEventListener("input", () => this.updateExport());
     this.saveBtn = b("Save as preset", "wizard-save", () => this.save(), "small");
+    this.overwrite = el("input", { type: "checkbox", "data-testid": "wizard-save-overwrite" });
+    this.overwriteLabel = el("label", { class: "small wizard-overwrite", title: "replace a preset of this name that the wizard saved before (never one of the paper's)" }, this.overwrite, "replace");
     this.exportLink = el("a", { class: "button small", text: "Export", "data-testid": "wizard-export" });
     this.active = el(
       "div",
@@ -102,7 +119,8 @@ class Wizard {
       el("div", { class: "buttons" }, this.prescribedBtn, this.evaluateBtn),
       this.readout,
       el("div", { class: "buttons wizard-nav" }, this.backBtn, this.nextBtn, this.endBtn),
-      el("div", { class: "wizard-save-line" }, this.saveName, this.saveBtn, this.exportLink),
+      this.confirmBox,
+      el("div", { class: "wizard-save-line" }, this.saveName, this.overwriteLabel, this.saveBtn, this.exportLink),
     );
     this.tuneBtn = b("Tune for me", "tune-button", () => this.tune());
     this.tuneBar = el("progress", { max: 1, value: 0, "data-testid": "tune-progress-bar" });
@@ -174,13 +192,25 @@ class Wizard {
   }
 
   move(dir) {
+    this.confirmBox.hidden = true;
     return this.act("POST", `/wizard/${dir}`);
+  }
+
+  /** Next: at once when the step's aim is met, else after the user confirms. */
+  async next() {
+    const ro = this.view?.readout;
+    if (ro?.met) return this.move("next");
+    const n = this.view?.current;
+    this.confirmText.textContent = `Step ${n} is not met: ${ro?.explanation || "its aim is not reached"} Go on anyway? It stays marked unmet.`;
+    this.confirmBox.hidden = false;
+    return null;
   }
 
   async save() {
     const name = this.saveName.value.trim();
-    const res = await this.call("POST", "/wizard/save", { name });
-    this.say(`saved preset ${res.name}`);
+    const res = await this.call("POST", "/wizard/save", { name, overwrite: this.overwrite.checked });
+    this.say(`saved preset ${res.name} in ${res.path} (your data folder, not the repository)`);
+    this.overwrite.checked = false;
   }
 
   updateExport() {
@@ -202,9 +232,14 @@ class Wizard {
       const n = view.current;
       this.stepList.replaceChildren(
         ...view.steps.map((s) => {
-          const chosen = view.chosen[String(s.number)];
-          const cls = s.number === n ? "current" : chosen ? "done" : "";
-          return el("li", { class: cls, "data-step": String(s.number), text: s.instruction });
+          const verdict = view.verdicts?.[String(s.number)];
+          let cls = "";
+          let state = "todo";
+          if (s.number === n) [cls, state] = ["current", "current"];
+          else if (verdict) [cls, state] = verdict.met ? ["done", "met"] : ["unmet", "unmet"];
+          const li = el("li", { class: cls, "data-step": String(s.number), "data-state": state, text: s.instruction });
+          if (verdict && !verdict.met) li.title = `left unmet: ${verdict.explanation}`;
+          return li;
         }),
       );
       this.stepTitle.textContent = `Step ${n} of ${view.steps.length} · unlocks ${view.unlocked.map(short).join(", ")}`;
@@ -213,6 +248,8 @@ class Wizard {
       this.metMeans.textContent = view.step.met_means;
       this.prescribedBtn.hidden = Object.keys(view.prescribed || {}).length === 0;
       this.backBtn.disabled = n <= 1;
+      if (this.confirmBox.dataset.step !== String(n)) this.confirmBox.hidden = true; // another step
+      this.confirmBox.dataset.step = String(n);
       this.nextBtn.disabled = n >= view.steps.length;
       this.renderReadout(view);
       this.updateExport();

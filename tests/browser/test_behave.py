@@ -1,0 +1,181 @@
+"""Issue 11 items 2-3 and issue 10 item 6 in the browser: the fallen banner and badge, reset
+to the preset, undo/redo, one PATCH per edit, the controller switch with the scenario's
+gains, imports and variants."""
+
+from __future__ import annotations
+
+import io
+import json
+import tomllib
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from playwright.sync_api import expect
+
+from sim_core.presets import presets_dir
+
+from .conftest import LabServer, new_session, session_info, shot
+
+TIMEOUT = 15_000  # ms
+
+
+def url(lab: LabServer, sid: str) -> str:
+    return f"{lab.base}/?session={sid}&view3d=0"
+
+
+def testbed_set() -> dict[str, Any]:
+    return tomllib.loads((presets_dir() / "_testbed.toml").read_text())["set"]
+
+
+def server_config(lab: LabServer, sid: str, key: str) -> Any:
+    return session_info(lab, sid)["config"][key]
+
+
+def wait_config(page: Any, key: str, value: Any) -> None:
+    page.wait_for_function("([k, v]) => window.iwipLab.config[k] === v", arg=[key, value], timeout=TIMEOUT)
+
+
+def test_fallen_after_a_40_n_push_and_with_no_controller(lab: LabServer, open_page: Any) -> None:
+    sid = new_session(lab, preset="exp2-stw", reading="lab-choices", start=True, speed=2.0, params={"push.t": "inf"})
+    page, console = open_page(url(lab, sid))
+    page.wait_for_function("window.iwipLab.status && window.iwipLab.status.t > 1", timeout=TIMEOUT)
+    badge = page.get_by_test_id("status-state")
+    expect(badge).to_have_class("state running")
+    page.get_by_test_id("disturbance-force").fill("40")
+    page.get_by_test_id("disturbance-button").click()
+    banner = page.get_by_test_id("diverged-banner")
+    expect(banner).to_have_attribute("data-kind", "fallen", timeout=TIMEOUT)
+    expect(banner).to_contain_text("has fallen")
+    expect(badge).to_have_class("state fallen")
+    info = session_info(lab, sid)
+    assert info["fallen"] is True and info["state"] == "running"  # down, not diverged
+    for action in ("banner-reset-preset", "banner-reset", "banner-undo"):
+        expect(page.get_by_test_id(action)).to_be_visible()
+    shot(page, "behave-fallen")
+    page.get_by_test_id("banner-reset-preset").click()
+    expect(banner).to_be_hidden(timeout=TIMEOUT)
+    info = session_info(lab, sid)
+    assert info["fallen"] is False and info["state"] == "running" and info["t"] < 3.0
+
+    none = new_session(lab, preset="sim-s1-case1", controller="none", start=True, speed=2.0)
+    page.goto(url(lab, none))
+    expect(page.get_by_test_id("diverged-banner")).to_have_attribute("data-kind", "fallen", timeout=TIMEOUT)
+    expect(page.get_by_test_id("status-state")).to_have_class("state fallen")
+    assert [e for e in console.errors if "pageerror" in e] == []
+
+
+def test_gains_reset_to_the_preset_undo_redo_and_one_patch_per_edit(lab: LabServer, open_page: Any) -> None:
+    tb = testbed_set()
+    sid = new_session(lab, preset="exp1-stw", reading="lab-choices", start=True)
+    page, console = open_page(url(lab, sid))
+    patches: list[str] = []
+    page.on("request", lambda r: patches.append(r.post_data or "") if r.method == "PATCH" else None)
+    field = page.get_by_test_id("param-k1-value")
+    field.fill("5")
+    field.press("Enter")
+    wait_config(page, "controller.stw.k1", 5.0)
+    field.blur()  # the change event that follows Enter is the same edit
+    page.wait_for_timeout(300)
+    assert patches == ['{"controller.stw.k1":5}'], patches
+    assert server_config(lab, sid, "controller.stw.k1") == 5.0
+
+    # ↺ goes to the preset's value (1.6 on exp1-stw), not the schema's default
+    page.get_by_test_id("param-k1-reset").click()
+    wait_config(page, "controller.stw.k1", tb["controller.stw.k1"])
+    expect(field).to_have_value("1.6")
+    # undo: back to 5; redo: 1.6 again; Ctrl+Z undoes too
+    page.get_by_test_id("gains-undo").click()
+    wait_config(page, "controller.stw.k1", 5.0)
+    page.get_by_test_id("gains-redo").click()
+    wait_config(page, "controller.stw.k1", 1.6)
+    page.locator("body").click(position={"x": 5, "y": 300})
+    page.keyboard.press("Control+z")
+    wait_config(page, "controller.stw.k1", 5.0)
+    assert server_config(lab, sid, "controller.stw.k1") == 5.0
+
+    # reset all to the preset: every gain of the panel at once, in one request
+    page.get_by_test_id("param-k2-value").fill("0.5")
+    page.get_by_test_id("param-k2-value").press("Enter")
+    wait_config(page, "controller.stw.k2", 0.5)
+    n = len(patches)
+    page.get_by_test_id("gains-reset-all").click()
+    wait_config(page, "controller.stw.k2", tb["controller.stw.k2"])
+    wait_config(page, "controller.stw.k1", tb["controller.stw.k1"])
+    assert len(patches) == n + 1
+    cfg = session_info(lab, sid)["config"]
+    assert (cfg["controller.stw.k1"], cfg["controller.stw.k2"]) == (1.6, tb["controller.stw.k2"])
+    page.get_by_test_id("gains-undo").click()  # one undo takes the whole reset back
+    wait_config(page, "controller.stw.k2", 0.5)
+    wait_config(page, "controller.stw.k1", 5.0)
+    assert [e for e in console.errors if "pageerror" in e] == []
+
+
+def test_controller_switch_loads_the_scenarios_gains_and_runs_after_a_divergence(
+    lab: LabServer, open_page: Any
+) -> None:
+    tb = testbed_set()
+    sid = new_session(lab, preset="exp1-stw", reading="lab-choices", start=True)
+    page, console = open_page(url(lab, sid))
+    note = page.get_by_test_id("gains-origin")
+    page.get_by_test_id("controller-select").select_option("lqr")
+    expect(note).to_have_attribute("data-origin", "untuned", timeout=TIMEOUT)
+    expect(note).to_contain_text("untuned defaults")
+    page.get_by_test_id("controller-select").select_option("astw")
+    wait_config(page, "controller.name", "astw")
+    for key in ("controller.astw.km", "controller.astw.mu", "controller.astw.eps"):
+        assert server_config(lab, sid, key) == tb[key]
+    expect(note).not_to_have_attribute("data-origin", "untuned")
+
+    # after a divergence, a switch resets and runs (plots fill again)
+    with lab.client() as client:
+        r = client.patch(f"/api/sessions/{sid}/params", json={"controller.name": "none", "sim.theta1_limit": 0.3})
+        assert r.status_code == 200
+    page.wait_for_function("window.iwipLab.status.state === 'diverged'", timeout=TIMEOUT)
+    page.get_by_test_id("controller-select").select_option("stw")
+    page.wait_for_function(
+        "window.iwipLab.status.state === 'running' && window.iwipLab.ring.length > 20", timeout=TIMEOUT
+    )
+    assert server_config(lab, sid, "controller.stw.k1") == tb["controller.stw.k1"]
+    assert [e for e in console.errors if "pageerror" in e] == []
+
+
+def test_import_a_replay_document_and_pick_a_variant(lab: LabServer, open_page: Any, tmp_path: Path) -> None:
+    src = new_session(lab, preset="exp2-astw")
+    with lab.client() as client:
+        client.post(f"/api/sessions/{src}/control", json={"action": "step", "steps": 150})
+        client.patch(f"/api/sessions/{src}/params", json={"controller.astw.mu": 0.2})
+        client.post(f"/api/sessions/{src}/disturbance", json={"force": 12.0})
+        client.post(f"/api/sessions/{src}/control", json={"action": "step", "steps": 150})
+        doc = client.get(f"/api/sessions/{src}/config").json()
+        original = client.get(f"/api/sessions/{src}/export.csv").text
+        bundle = client.get(f"/api/sessions/{src}/bundle.zip")
+    zf = zipfile.ZipFile(io.BytesIO(bundle.content))
+    assert json.loads(zf.read("replay.json")) == doc and zf.read("run.csv").decode() == original
+
+    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices", speed=10.0)
+    page, console = open_page(url(lab, sid))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**doc, "events": [{**doc["events"][0], "changes": {"controller.astw.muu": 1}}]}))
+    page.get_by_test_id("import-file").set_input_files(str(bad))
+    msg = page.get_by_test_id("import-message")
+    expect(msg).to_contain_text("replay.events[0].changes.controller.astw.muu", timeout=TIMEOUT)
+    good = tmp_path / "run.json"
+    good.write_text(json.dumps(doc))
+    page.get_by_test_id("import-file").set_input_files(str(good))
+    expect(msg).to_contain_text("running the replay of 300 steps with 2 changes", timeout=TIMEOUT)
+    page.wait_for_function(f"window.iwipLab.status.step > {doc['steps']}", timeout=TIMEOUT)
+    with lab.client() as client:
+        t1 = (doc["steps"] - 0.5) * 0.006
+        again = client.get(f"/api/sessions/{sid}/export.csv", params={"t1": t1}).text
+    assert again == original  # the imported run repeats the original, byte for byte
+
+    # the preset's variants: the paper's sweep points
+    page.get_by_test_id("preset-select").select_option("sim-s1-case1")
+    variants = tomllib.loads((presets_dir() / "sim-s1-case1.toml").read_text())["variants"]
+    page.wait_for_function("document.querySelectorAll('[data-testid=variant-select] option').length === 5")
+    page.get_by_test_id("variant-select").select_option("2")
+    for key, value in variants[2]["set"].items():
+        wait_config(page, key, value)
+    assert session_info(lab, sid)["variant"] == 2
+    assert [e for e in console.errors if "pageerror" in e] == []
