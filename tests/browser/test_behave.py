@@ -15,7 +15,7 @@ from playwright.sync_api import expect
 
 from sim_core.presets import presets_dir
 
-from .conftest import LabServer, new_session, session_info, shot
+from .conftest import LabServer, new_session, session_info, shot, start_server
 
 TIMEOUT = 15_000  # ms
 
@@ -24,7 +24,7 @@ def url(lab: LabServer, sid: str) -> str:
     return f"{lab.base}/?session={sid}&view3d=0"
 
 
-def testbed_set() -> dict[str, Any]:
+def _testbed_set() -> dict[str, Any]:
     return tomllib.loads((presets_dir() / "_testbed.toml").read_text())["set"]
 
 
@@ -66,7 +66,7 @@ def test_fallen_after_a_40_n_push_and_with_no_controller(lab: LabServer, open_pa
 
 
 def test_gains_reset_to_the_preset_undo_redo_and_one_patch_per_edit(lab: LabServer, open_page: Any) -> None:
-    tb = testbed_set()
+    tb = _testbed_set()
     sid = new_session(lab, preset="exp1-stw", reading="lab-choices", start=True)
     page, console = open_page(url(lab, sid))
     patches: list[str] = []
@@ -114,7 +114,7 @@ def test_gains_reset_to_the_preset_undo_redo_and_one_patch_per_edit(lab: LabServ
 def test_controller_switch_loads_the_scenarios_gains_and_runs_after_a_divergence(
     lab: LabServer, open_page: Any
 ) -> None:
-    tb = testbed_set()
+    tb = _testbed_set()
     sid = new_session(lab, preset="exp1-stw", reading="lab-choices", start=True)
     page, console = open_page(url(lab, sid))
     note = page.get_by_test_id("gains-origin")
@@ -179,3 +179,22 @@ def test_import_a_replay_document_and_pick_a_variant(lab: LabServer, open_page: 
         wait_config(page, key, value)
     assert session_info(lab, sid)["variant"] == 2
     assert [e for e in console.errors if "pageerror" in e] == []
+
+
+def test_the_badge_says_when_the_server_is_down(browser: Any) -> None:
+    own = start_server()  # a server of its own: this test stops it
+    try:
+        ctx = browser.new_context(viewport={"width": 1280, "height": 720})
+        ctx.add_cookies([own.browser_cookie()])
+        page = ctx.new_page()
+        page.goto(f"{own.base}/?view3d=0")
+        page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT)
+        badge = page.get_by_test_id("status-state")
+        expect(badge).to_have_class("state running", timeout=TIMEOUT)
+        own.stop()
+        expect(badge).to_have_text("server unreachable", timeout=TIMEOUT)
+        expect(badge).to_have_class("state offline")
+        expect(page.get_by_test_id("run-start")).to_be_disabled()
+        ctx.close()
+    finally:
+        own.stop()

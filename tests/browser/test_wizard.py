@@ -13,7 +13,7 @@ from playwright.sync_api import expect
 
 from sim_core import tuning as T
 
-from .conftest import LabServer, new_session, session_info
+from .conftest import LabServer, new_session, open_tool, session_info
 
 PRESET = "exp2-astw"
 TIMEOUT = 15_000  # ms
@@ -80,6 +80,7 @@ def go_next(page: Any, n: int) -> bool:
 def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset=PRESET, start=True, speed=5.0)
     page, console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     page.get_by_test_id("wizard-start").click()
     for n in range(1, 9):
@@ -124,6 +125,7 @@ def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -
     go_next(page, 7)
     wait_step(page, 8)
     page.reload()
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     wait_step(page, 8)
     check_locks(page, 8)
@@ -150,6 +152,7 @@ def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -
 def test_tune_for_me_shows_progress_and_a_result_while_the_run_goes_on(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset=PRESET, start=True)
     page, _console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     t0 = session_info(lab, sid)["t"]
     page.get_by_test_id("tune-button").click()
@@ -179,6 +182,7 @@ def test_an_unmet_step_asks_to_confirm_stays_unmet_and_save_goes_to_the_data_fol
 ) -> None:
     sid = new_session(lab, preset=PRESET, start=True)
     page, _console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     page.get_by_test_id("wizard-start").click()
     wait_step(page, 1)

@@ -124,6 +124,8 @@ def test_controller_switch_loads_the_scenarios_gains_or_says_untuned(client: Tes
     assert "Scenario 3" in stw["gains"]["sources"]["controller.stw.k1"]
     rise = client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "controller": "rise"}).json()
     assert rise["gains"]["origin"] == "untuned"
+    off = client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "controller": "none"}).json()
+    assert off["gains"] == {"controller": "none", "origin": "none", "sources": {}, "text": "none has no gains"}
 
 
 def test_variants_and_reset_to_the_preset(client: TestClient) -> None:

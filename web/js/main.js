@@ -11,6 +11,7 @@ import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
 import { initGains } from "./gains.js";
 import { initImports } from "./imports.js";
+import { initLayout } from "./layout.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -539,6 +540,7 @@ async function main() {
   const show3d = url.searchParams.get("view3d") !== "0";
   lab.plots = new Plots($("plots"), () => Number($("window").value));
   bindControls();
+  initLayout(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info, readings] = await Promise.all([
