@@ -3,8 +3,10 @@
 import { api, ApiError, joinShared, sessionFromUrl, sessionPath } from "./api.js";
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
+import { initScope } from "./scope_page.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { loadPast } from "./backfill.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
@@ -38,6 +40,7 @@ const lab = {
   stats: { frames: 0, fps: 0, drawMs: 0, batches: 0, rows: 0, missed: 0 },
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
+  backfilling: false, // the plot window's past is being loaded
 };
 window.iwipLab = lab;
 
@@ -230,12 +233,6 @@ function applyStatus(st) {
 }
 
 // ------------------------------------------------------------------ stream
-function pushRows(rows, index) {
-  lab.ring.push(rows, index);
-  lab.tLatest = lab.ring.last("t");
-  lab.receivedAt = performance.now();
-}
-
 /** A stream batch's columns into the ring. */
 function pushBatch(msg) {
   lab.ring.pushColumns(msg.cols, msg.n);
@@ -245,9 +242,9 @@ function pushBatch(msg) {
 
 /**
  * The stream brings the rows from the moment the page joined (hello's `first_step`); the
- * plot window before that comes once from the CSV export's time window, so that a page opened
- * on a paused, diverged or long-running session shows its recent past. Streamed rows that
- * arrive meanwhile wait, then follow in order.
+ * plot window before that comes once, decimated, from the session's rows range (backfill.js),
+ * so that a page opened on a paused, diverged or long-running session shows its recent past.
+ * Streamed rows that arrive meanwhile wait, then follow in order.
  */
 const past = { loading: false, queued: [], generation: 0 };
 async function backfill(hello) {
@@ -257,24 +254,20 @@ async function backfill(hello) {
   past.queued = [];
   if (!(first > 0) || !(dt > 0)) return;
   past.loading = true;
+  lab.backfilling = true;
   try {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
-    const res = await fetch(sessionPath(lab.session, `/export.csv?t0=${t0}&t1=${t1}`), { credentials: "same-origin" });
-    if (!res.ok) throw new Error(`HTTP ${res.status}`);
-    const text = await res.text();
+    const names = hello.all_columns || hello.columns;
+    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
-    const lines = text.split("\n");
-    const names = lines[0].split(",");
-    const index = Object.fromEntries(names.map((n, i) => [n, i]));
-    const rows = [];
-    for (let i = 1; i < lines.length; i++) if (lines[i]) rows.push(lines[i].split(",").map(Number));
-    pushRows(rows, index);
+    if (batch.n) pushBatch(batch);
   } catch (err) {
     console.warn("could not load the plot window's past:", err);
   } finally {
     if (gen === past.generation) {
       past.loading = false;
+      lab.backfilling = false;
       for (const msg of past.queued) pushBatch(msg);
       past.queued = [];
     }
@@ -283,8 +276,11 @@ async function backfill(hello) {
 
 let connectionMissed = 0; // the stream's `missed` counts per connection
 function startStream() {
-  lab.stream = new Stream(lab.session, {
+  let self = null; // this stream: a replaced one (new columns) no longer speaks for the page
+  const current = () => !self || lab.stream === self;
+  self = lab.stream = new Stream(lab.session, {
     onState: (state) => {
+      if (!current()) return;
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
       if (state === "closed") {
@@ -297,14 +293,18 @@ function startStream() {
       }
     },
     onHello: (msg) => {
+      if (!current()) return;
+      lab.plots.setAllColumns(msg.all_columns);
       lab.ring.clear();
       lastEnd = -1;
       connectionMissed = 0;
       applyConfig(msg.config);
       applyStatus(msg.status);
       backfill(msg);
+      emit("hello", msg);
     },
     onBatch: (msg) => {
+      if (!current()) return;
       if (msg.n) {
         if (past.loading) past.queued.push(msg);
         else pushBatch(msg);
@@ -333,6 +333,7 @@ function startStream() {
       past.generation++; // a past being loaded belongs to the old log
       if (past.loading) {
         past.loading = false;
+        lab.backfilling = false;
         past.queued = [];
       }
       lab.ring.clear();
@@ -342,7 +343,7 @@ function startStream() {
       applyStatus(msg.status);
       emit("reset", msg);
     },
-  }, { format: "binary", columns: PLOT_COLUMNS, maxRate: MAX_RATE });
+  }, { format: "binary", columns: lab.plots.columns(), maxRate: MAX_RATE });
 }
 
 // ------------------------------------------------------------------ drawing loop
@@ -368,7 +369,7 @@ function frame(now) {
   const win = Number($("window").value);
   let tEnd = viewEnd(now);
   if (tEnd < lastEnd && tEnd > lastEnd - 0.2) tEnd = lastEnd; // never scroll back by jitter
-  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd) {
+  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd || lab.plots.takeDirty()) {
     const t0 = performance.now();
     lastVersion = lab.ring.version;
     lastWindow = win;
@@ -538,7 +539,17 @@ async function main() {
   $("session-id").textContent = lab.session;
   const url = new URL(window.location.href);
   const show3d = url.searchParams.get("view3d") !== "0";
-  lab.plots = new Plots($("plots"), () => Number($("window").value));
+  lab.plots = new Plots($("plots"), () => Number($("window").value), {
+    onColumns: (cols) => {
+      // a picked signal: the ring and the stream carry it from now on (hello backfills the window)
+      lab.ring = new Ring(cols, lab.ring.capacity);
+      lastVersion = -1;
+      lab.stream?.close();
+      startStream();
+    },
+  });
+  lab.ring = new Ring(lab.plots.columns(), lab.ring.capacity);
+  initScope(lab);
   bindControls();
   initLayout(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
