@@ -85,7 +85,8 @@ class LabProcess:
 def start_server(token: str | None = None, timeout: float = 180.0) -> LabProcess:
     """Start what ``iwip-lab serve --port 0 [--token T]`` runs; wait until it answers."""
     code = f"import sys; from server.main import serve; sys.exit(serve(host='127.0.0.1', port=0, token={token!r}))"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k == "IWIP_CHROMIUM"}
+    keep = ("IWIP_CHROMIUM", "IWIP_DATA_DIR")  # the data dir: the tests point it at a temporary folder
+    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
     env["PYTHONUNBUFFERED"] = "1"
     proc = subprocess.Popen(
         [sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import io
 import math
+import time
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
-from sim_core import Simulation
+from sim_core import Simulation, metrics
 from sim_core import layout as Lo
+from sim_core.logio import write_csv
 from sim_core.presets import load_preset
 from sim_core.readings import reading_overrides
 
@@ -297,4 +299,80 @@ def test_png_export_is_an_image_of_the_plot(lab: LabServer, open_page: Any) -> N
     blue = (abs(r - 0x1F) < 40) & (abs(g - 0x6F) < 40) & (b > 200)  # theta1's trace (#1f6feb)
     assert blue.sum() > 100
     assert (img == 255).all(axis=2).mean() > 0.5  # on white
+    assert console.errors == []
+
+
+def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabServer, open_page: Any) -> None:
+    """A reset stores the run; the drawer lists it, overlays it on the live plots at the same t,
+    renames, tags, downloads, compares its metrics and deletes it."""
+    sid = new_session(lab, preset="sim-s1-case1")
+    step(lab, sid, 1500)
+    with lab.client() as client:
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "reset"}).status_code == 200
+        assert client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.05}).status_code == 200
+    step(lab, sid, 1000)
+    info = session_info(lab, sid)
+    stored = twin(info, 1500)  # the run the reset stored: the preset's gains
+    with lab.client() as client:  # the library's writer thread stores it soon after the reset
+        for _ in range(100):
+            runs = [r for r in client.get("/api/runs").json() if r["session"] == sid and r["reason"] == "reset"]
+            if runs and runs[0]["state"] == "stored":
+                break
+            time.sleep(0.05)
+    assert len(runs) == 1 and runs[0]["steps"] == 1500, runs
+    rid = runs[0]["id"]
+    page, console = open_page(url(lab, sid))
+    page.wait_for_function("window.iwipLab.ring.length >= 1000", timeout=15_000)
+    page.get_by_test_id("tool-runs").click()
+    page.get_by_test_id(f"runs-keep-{rid}").click()
+    page.wait_for_function(f"window.iwipLab.reference && window.iwipLab.reference.id === {rid!r}")
+    assert "reference:" in page.get_by_test_id("reference-chip").inner_text()
+    # zoomed to 0.3 s every sample is drawn: the reference's theta1 at t is the stored run's at t
+    page.evaluate("window.iwipLab.plots.zoomX([0.6, 0.9])")
+    page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min === 0.6")
+    got = page.evaluate(
+        """() => { const u = window.iwipLab.plots.byId.theta1.u, i = u.series.findIndex((s) => s.label === 'θ1 (ref)');
+          return { i, x: Array.from(u.data[0]), live: Array.from(u.data[1], (v) => v ?? null),
+                   ref: Array.from(u.data[i], (v) => v ?? null) }; }"""
+    )
+    assert got["i"] > 0
+    pairs = [(x, y) for x, y in zip(got["x"], got["ref"], strict=True) if y is not None and 0.6 <= x <= 0.9]
+    assert len(pairs) >= 290
+    for x, y in pairs:
+        assert y == stored[row(stored, x), Lo.L["theta1"]], (x, y)
+    live = [(x, y) for x, y in zip(got["x"], got["live"], strict=True) if y is not None and 0.6 <= x <= 0.9]
+    assert live and max(abs(y - stored[row(stored, x), Lo.L["theta1"]]) for x, y in live) > 0  # another run
+    # rename, tag: stored by the library
+    page.get_by_test_id(f"runs-name-{rid}").fill("baseline")
+    page.get_by_test_id(f"runs-name-{rid}").press("Enter")
+    page.get_by_test_id(f"runs-tags-{rid}").fill("paper, mu-0.01")
+    page.get_by_test_id(f"runs-tags-{rid}").press("Enter")
+    page.wait_for_function("window.iwipLab.reference.name === 'baseline'")
+    with lab.client() as client:
+        for _ in range(50):
+            r = client.get(f"/api/runs/{rid}").json()
+            if r["tags"]:
+                break
+            page.wait_for_timeout(100)
+    assert r["name"] == "baseline" and r["tags"] == ["paper", "mu-0.01"]
+    # the CSV download is the stored run, byte for byte as a headless run's export
+    with page.expect_download() as dl:
+        page.get_by_test_id(f"runs-csv-{rid}").click()
+    buf = io.StringIO()
+    write_csv(stored, buf)
+    assert open(dl.value.path(), encoding="ascii").read() == buf.getvalue()
+    # metrics side by side: the stored run's, as computed from its log
+    page.get_by_test_id(f"runs-select-{rid}").check()
+    page.get_by_test_id("runs-compare").click()
+    want = metrics.compute(stored, float(info["config"]["sim.dt"]))
+    for key in ("ise", "iae", "peak_tau"):
+        cell = page.get_by_test_id(f"runs-metric-{key}").locator("td").first
+        assert math.isclose(float(cell.get_attribute("data-value") or "nan"), want[key], rel_tol=1e-9), key
+    # delete (two clicks): gone from the library, and the reference with it
+    page.get_by_test_id(f"runs-delete-{rid}").click()
+    page.get_by_test_id(f"runs-delete-{rid}").click()
+    page.wait_for_function("window.iwipLab.reference === null")
+    with lab.client() as client:
+        assert client.get(f"/api/runs/{rid}").status_code == 404
+    assert page.get_by_test_id(f"runs-row-{rid}").count() == 0
     assert console.errors == []

@@ -4,6 +4,7 @@ import { api, ApiError, joinShared, sessionFromUrl, sessionPath } from "./api.js
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { initScope } from "./scope_page.js";
+import { initRuns } from "./runs.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
 import { initCExport } from "./cexport.js";
@@ -537,6 +538,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initRuns(lab);
   initAnalysis(lab);
   initCExport(lab);
 }

@@ -233,7 +233,7 @@ class Plot {
     if (ref) {
       for (const s of [...list]) {
         if (!ref.ring.names.includes(s.col)) continue;
-        list.push({ ...s, label: `${s.label} · ${ref.name}`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
+        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
       }
     }
     return list;

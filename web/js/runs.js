@@ -1,0 +1,285 @@
+// The runs drawer: the stored runs of the run library (GET /api/runs, docs/api.md "Run
+// library") that this browser may see, with rename, tags, delete, downloads (CSV, replay
+// JSON, .mat), their metrics side by side, and "keep as reference": a stored run's traces
+// overlaid faint and dashed on the live plots at the same simulation time (and, through
+// `lab.referenceGhost` when the 3D view offers it, as a ghost pendulum). The page's
+// listeners get ("reference", {id, name} | null) when the reference changes.
+
+import { api, ApiError, token } from "./api.js";
+import { decodeBinary } from "./stream.js";
+import { el } from "./params.js";
+import { fmtValue } from "./scope.js";
+
+const MAX_POINTS = 50_000; // rows of a reference run fetched (a longer run comes every k-th step)
+/** Metrics compared side by side: [key, label, unit]. */
+const METRICS = [
+  ["ise", "ISE", "rad² s"],
+  ["iae", "IAE", "rad s"],
+  ["settling_time", "settling", "s"],
+  ["peak_tau", "peak |τ|", "N m"],
+  ["chattering", "chattering τ", "N m/s"],
+  ["chattering_cmd", "chattering u", "N m/s or V/s"],
+  ["control_energy", "control energy", "N² m² s"],
+  ["max_abs_theta1", "max |θ1|", "rad"],
+  ["saturated_time", "saturated", "s"],
+  ["final_wheel_speed", "final wheel speed", "rad/s"],
+];
+const TAG_RE = /^[A-Za-z0-9_.:-]{1,40}$/;
+
+function when(unix) {
+  if (!Number.isFinite(unix)) return "";
+  const d = new Date(unix * 1000);
+  return d.toLocaleString(undefined, { month: "short", day: "numeric", hour: "2-digit", minute: "2-digit", second: "2-digit" });
+}
+
+class RunsDrawer {
+  constructor(lab, root) {
+    this.lab = lab;
+    this.root = root;
+    this.runs = [];
+    this.selected = new Set();
+    this.reference = null; // {id, name}
+    this.status = el("div", { class: "muted small", "data-testid": "runs-status" });
+    const refresh = el("button", { type: "button", class: "small", text: "↻ Refresh", "data-testid": "runs-refresh" });
+    refresh.addEventListener("click", () => this.refresh());
+    this.compareBtn = el("button", { type: "button", class: "small", text: "Compare selected", "data-testid": "runs-compare" });
+    this.compareBtn.title = "the selected runs' metrics side by side";
+    this.compareBtn.addEventListener("click", () => this.compare());
+    this.list = el("div", { class: "runs-list", "data-testid": "runs-list" });
+    this.compareBox = el("div", { class: "runs-compare", "data-testid": "runs-compare-box" });
+    root.append(
+      el("h2", { text: "Stored runs" }),
+      el(
+        "p",
+        { class: "muted small" },
+        "Every run that is reset, forked, finished or diverged is kept (and the live one as it goes). ",
+        "Keep one as a reference to see it under the live traces at the same time.",
+      ),
+      el("div", { class: "buttons" }, refresh, this.compareBtn),
+      this.status,
+      this.list,
+      this.compareBox,
+    );
+    // refresh when the drawer shows this panel, and after a run was stored (reset, new preset)
+    new MutationObserver(() => {
+      if (!root.hidden) this.refresh();
+    }).observe(root, { attributes: true, attributeFilter: ["hidden"] });
+    lab.listeners.add((kind) => {
+      if (kind === "reset" && !root.hidden) setTimeout(() => this.refresh(), 300);
+    });
+  }
+
+  async refresh() {
+    try {
+      this.runs = await api("GET", "/api/runs");
+    } catch (err) {
+      this.status.textContent = err instanceof ApiError && err.status === 404 ? err.message : `could not list the runs: ${err.message || err}`;
+      return;
+    }
+    const ids = new Set(this.runs.map((r) => r.id));
+    for (const id of [...this.selected]) if (!ids.has(id)) this.selected.delete(id);
+    this.status.textContent = this.runs.length ? `${this.runs.length} stored run${this.runs.length === 1 ? "" : "s"}` : "no stored run yet";
+    this.render();
+  }
+
+  render() {
+    const rows = this.runs.map((r) => this.row(r));
+    this.list.replaceChildren(...rows);
+    this.compareBtn.disabled = this.selected.size === 0;
+  }
+
+  row(r) {
+    const id = r.id;
+    const tid = (what) => `runs-${what}-${id}`;
+    const pick = el("input", { type: "checkbox", checked: this.selected.has(id), "data-testid": tid("select") });
+    pick.setAttribute("aria-label", `select run ${r.name || id} for the comparison`);
+    pick.addEventListener("change", () => {
+      if (pick.checked) this.selected.add(id);
+      else this.selected.delete(id);
+      this.compareBtn.disabled = this.selected.size === 0;
+    });
+    const name = el("input", { type: "text", value: r.name || "", maxLength: 200, class: "runs-name", "data-testid": tid("name") });
+    name.setAttribute("aria-label", "run name");
+    name.addEventListener("change", () => this.patch(id, { name: name.value.trim() }, name));
+    const tags = el("input", { type: "text", value: (r.tags || []).join(", "), class: "runs-tags", "data-testid": tid("tags") });
+    tags.setAttribute("aria-label", "tags, separated by commas");
+    tags.placeholder = "tags, comma separated";
+    tags.addEventListener("change", () => {
+      const list = tags.value.split(",").map((s) => s.trim()).filter(Boolean);
+      const bad = list.find((t) => !TAG_RE.test(t));
+      if (bad !== undefined) {
+        tags.setCustomValidity(`tag ${JSON.stringify(bad)}: letters, digits and -_.: only`);
+        tags.reportValidity();
+        return;
+      }
+      tags.setCustomValidity("");
+      this.patch(id, { tags: list }, tags);
+    });
+    const base = `/api/runs/${encodeURIComponent(id)}`;
+    const link = (text, href, file, what) => el("a", { class: "button small", text, href, download: file, "data-testid": tid(what) });
+    const stem = `iwip-run-${id}`;
+    const kept = this.reference && this.reference.id === id;
+    const keep = el("button", { type: "button", class: kept ? "small accent" : "small", text: kept ? "✓ Reference" : "Keep as reference", "data-testid": tid("keep") });
+    keep.title = kept ? "drop this reference" : "overlay this run on the live plots (and as a ghost in 3D) at the same time";
+    keep.addEventListener("click", () => (kept ? this.keep(null) : this.keep(r)));
+    const del = el("button", { type: "button", class: "small danger", text: "Delete", "data-testid": tid("delete") });
+    del.addEventListener("click", () => {
+      if (del.dataset.armed !== "1") {
+        del.dataset.armed = "1";
+        del.textContent = "Delete? click again";
+        setTimeout(() => {
+          del.dataset.armed = "";
+          del.textContent = "Delete";
+        }, 4000);
+        return;
+      }
+      this.remove(id);
+    });
+    if (r.state === "recording") del.disabled = true;
+    const what = [r.preset, r.controller].filter(Boolean).join(" · ");
+    const facts = el(
+      "div",
+      { class: "muted small" },
+      `${r.state === "recording" ? (r.session === this.lab.session ? "this session's live run" : "recording") : r.reason || r.state} · ${what} · ${fmtValue(r.duration)} s · ${when(r.finished || r.updated || r.created)}`,
+    );
+    return el(
+      "div",
+      { class: kept ? "runs-row kept" : "runs-row", "data-testid": tid("row") },
+      el("div", { class: "runs-line" }, pick, name),
+      facts,
+      tags,
+      el("div", { class: "buttons" }, keep, link("CSV", `${base}/export.csv`, `${stem}.csv`, "csv"), link("replay", `${base}/replay.json`, `${stem}-replay.json`, "replay"), link(".mat", `${base}/export.mat`, `${stem}.mat`, "mat"), del),
+    );
+  }
+
+  async patch(id, body, input) {
+    try {
+      const info = await api("PATCH", `/api/runs/${encodeURIComponent(id)}`, body);
+      const i = this.runs.findIndex((r) => r.id === id);
+      if (i >= 0) this.runs[i] = { ...this.runs[i], ...info };
+      input.setCustomValidity("");
+      this.status.textContent = `run ${info.name || id} saved`;
+      if (this.reference && this.reference.id === id && info.name) {
+        this.reference.name = info.name;
+        showChip(this.lab, this);
+      }
+    } catch (err) {
+      input.setCustomValidity(err.message || String(err));
+      input.reportValidity();
+    }
+  }
+
+  async remove(id) {
+    try {
+      await api("DELETE", `/api/runs/${encodeURIComponent(id)}`);
+    } catch (err) {
+      this.status.textContent = `could not delete: ${err.message || err}`;
+      return;
+    }
+    this.selected.delete(id);
+    if (this.reference && this.reference.id === id) await this.keep(null);
+    await this.refresh();
+    this.compare();
+  }
+
+  /** Overlay stored run `r` on the live plots (null: remove the reference). */
+  async keep(r) {
+    const lab = this.lab;
+    if (!r) {
+      this.reference = null;
+      lab.plots.setReference(null);
+    } else {
+      const cols = lab.plots.columns();
+      const q = new URLSearchParams({ columns: cols.join(","), max_points: String(MAX_POINTS), format: "binary" });
+      let frame;
+      try {
+        const res = await fetch(`/api/runs/${encodeURIComponent(r.id)}/rows?${q}`, { credentials: "same-origin", headers: authHeaders() });
+        if (!res.ok) throw new Error(`HTTP ${res.status}: ${await res.text()}`);
+        frame = decodeBinary(await res.arrayBuffer(), allColumns(lab));
+      } catch (err) {
+        this.status.textContent = `could not load run ${r.name || r.id}: ${err.message || err}`;
+        return;
+      }
+      this.reference = { id: r.id, name: r.name || r.id };
+      lab.plots.setReference({ id: r.id, name: this.reference.name, cols: frame.cols });
+    }
+    lab.reference = this.reference;
+    showChip(lab, this);
+    this.render();
+    for (const cb of lab.listeners) {
+      try {
+        cb("reference", this.reference);
+      } catch (err) {
+        console.warn("listener failed", err);
+      }
+    }
+    if (typeof lab.referenceGhost === "function") {
+      Promise.resolve(lab.referenceGhost(this.reference ? this.reference.id : null)).catch((err) => console.warn("no reference ghost:", err));
+    }
+  }
+
+  /** The selected runs' metrics side by side (as the library stored them with each run). */
+  compare() {
+    const runs = this.runs.filter((r) => this.selected.has(r.id));
+    if (!runs.length) {
+      this.compareBox.replaceChildren();
+      return;
+    }
+    const head = el("tr", {}, el("th", { text: "metric" }), ...runs.map((r) => el("th", { text: r.name || r.id, title: `${r.preset} · ${r.controller}` })));
+    const rows = METRICS.map(([key, label, unit]) => {
+      const vals = runs.map((r) => (r.metrics ? r.metrics[key] : undefined));
+      return el(
+        "tr",
+        { "data-testid": `runs-metric-${key}` },
+        el("th", { text: `${label}`, title: unit }),
+        ...vals.map((v) => el("td", { text: v === null ? "never" : fmtValue(v), "data-value": v === null || v === undefined ? "" : String(v) })),
+      );
+    });
+    const facts = el(
+      "tr",
+      {},
+      el("th", { text: "controller" }),
+      ...runs.map((r) => el("td", { text: r.controller || "" })),
+    );
+    const table = el("table", { class: "runs-table", "data-testid": "runs-compare-table" }, el("thead", {}, head), el("tbody", {}, facts, ...rows));
+    this.compareBox.replaceChildren(el("h3", { class: "small", text: "Metrics side by side" }), table);
+  }
+}
+
+function allColumns(lab) {
+  const names = lab.stream && lab.stream.allColumns;
+  if (names && names.length) return names;
+  throw new Error("the stream has not said the log's columns yet");
+}
+
+function authHeaders() {
+  return token ? { Authorization: `Bearer ${token}` } : {};
+}
+
+/** The reference chip in the plots' head: its name and a button that drops it. */
+function showChip(lab, drawer) {
+  const head = document.querySelector(".plots-head");
+  if (!head) return;
+  let chip = head.querySelector(".reference-chip");
+  if (!drawer.reference) {
+    chip?.remove();
+    return;
+  }
+  if (!chip) {
+    chip = el("span", { class: "reference-chip small", "data-testid": "reference-chip" });
+    head.insertBefore(chip, head.querySelector(".spacer"));
+  }
+  const drop = el("button", { type: "button", class: "small", text: "✕", "data-testid": "reference-clear" });
+  drop.setAttribute("aria-label", "drop the reference run");
+  drop.addEventListener("click", () => drawer.keep(null));
+  chip.replaceChildren(`reference: ${drawer.reference.name} `, drop);
+}
+
+/** Mount the runs drawer (`#runs`, a tool of the drawer) on the page `lab`. */
+export function initRuns(lab) {
+  const root = document.getElementById("runs");
+  if (!root) return null;
+  const drawer = new RunsDrawer(lab, root);
+  lab.runs = drawer;
+  return drawer;
+}
