@@ -10,7 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, heavy, privacy, web_mount, workers
+from . import __version__, compression, heavy, privacy, web_mount, workers
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
@@ -61,6 +61,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.manager = manager
     app.state.jobs = jobs
     app.state.runs = runs
+    compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/compression.py
     workers.install(app, settings)  # several lab processes: lists and creates across them (inside the guard)
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
