@@ -65,6 +65,8 @@ async function refresh(status) {
 export function initGhosts(lab) {
   labRef = lab;
   lab.pageId = PAGE_ID;
+  // the runs drawer's "keep as reference" (web/js/runs.js) shows the run as this page's ghost too
+  lab.referenceGhost = (runId) => referenceGhost(lab, runId);
   const head = document.querySelector(".viewer-card .card-head");
   if (head) {
     const text = document.createElement("span");
