@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import tomllib
 import zipfile
 from pathlib import Path
@@ -169,6 +170,20 @@ def test_import_a_replay_document_and_pick_a_variant(lab: LabServer, open_page: 
         t1 = (doc["steps"] - 0.5) * 0.006
         again = client.get(f"/api/sessions/{sid}/export.csv", params={"t1": t1}).text
     assert again == original  # the imported run repeats the original, byte for byte
+
+    # a preset file: saved among the user's presets (never the repository's) and run
+    toml = tmp_path / "browser-import.toml"
+    toml.write_text(
+        'title = "imported"\nextends = "_sim-astw"\n[set]\n"controller.astw.gamma1" = 40.0\n'
+        '[source]\n"controller.astw.gamma1" = "assumption: a browser test"\n'
+    )
+    page.get_by_test_id("import-file").set_input_files(str(toml))
+    expect(msg).to_contain_text("preset browser-import (saved in your presets)", timeout=TIMEOUT)
+    wait_config(page, "controller.astw.gamma1", 40.0)
+    saved = Path(os.environ["IWIP_DATA_DIR"]) / "presets" / "browser-import.toml"
+    assert saved.read_text() == toml.read_text() and not (presets_dir() / "browser-import.toml").exists()
+    expect(page.get_by_test_id("preset-select")).to_have_value("browser-import")
+    saved.unlink()
 
     # the preset's variants: the paper's sweep points
     page.get_by_test_id("preset-select").select_option("sim-s1-case1")

@@ -1,0 +1,48 @@
+"""The wizard's texts follow its numbers (issue 11 item 6): step 4's explanation never claims
+what the metrics it quotes contradict, and step 3's limits are the ones it checks."""
+
+from __future__ import annotations
+
+import itertools
+import re
+
+from sim_core import tuning as T
+from sim_core.presets import load_preset
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(x) for x in re.findall(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", text)]
+
+
+def test_step4_text_agrees_with_the_numbers_it_quotes() -> None:
+    config = load_preset("exp2-astw").config()
+    th0 = 0.1
+    for lo, hi, moved in itertools.product((0.01, 0.08), (0.15, 0.3), (False, True)):
+        if moved and not (lo <= th0 / 2 and hi <= 2 * th0):
+            continue  # `moved` means exactly: down to half and never beyond twice
+        m = {
+            "theta1_0": th0,
+            "moved": moved,
+            "moved_at": 0.5 if moved else None,
+            "min_abs_theta1_before_push": lo,
+            "max_abs_theta1_before_push": hi,
+        }
+        ro = T.criterion_step4(config, m, ())
+        assert ro.met is moved
+        text = ro.explanation
+        if "falls over" in text:
+            assert hi > 2 * th0, text
+        if "never gets below" in text:
+            assert lo > th0 / 2, text
+        if not moved and lo <= th0 / 2 and hi <= 2 * th0:  # within both bounds: it diverged
+            assert "diverged" in text and "falls over" not in text, text
+
+
+def test_step3_text_names_the_limits_it_checks() -> None:
+    config = load_preset("sim-s1-case1").config({k: v / 2 for k, v in T.SMALL.items()})
+    ro = T.criterion_step3(config, None, ())
+    assert ro.met
+    for key, limit in T.SMALL.items():
+        name = key.removeprefix(T.A)
+        assert f"0 < {name} = {limit / 2:.6g} <= {limit:g}" in ro.explanation
+    assert _numbers(ro.explanation)  # numbers, not a fixed sentence
