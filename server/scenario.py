@@ -101,7 +101,10 @@ def switch_controller(
 @functools.lru_cache(maxsize=256)
 def gains_origin(preset: str | None, controller: str, reading: str | None = None) -> dict[str, Any]:
     """Where the scenario's gains for ``controller`` come from: ``{"controller", "origin":
-    "paper" | "lab" | "untuned", "sources": {key: source}, "text"}`` (the page's note)."""
+    "paper" | "lab" | "untuned" | "none", "sources": {key: source}, "text"}`` (the page's note;
+    ``none``: a controller without gains, such as ``none``)."""
+    if not _controller_keys(controller):
+        return {"controller": controller, "origin": "none", "sources": {}, "text": f"{controller} has no gains"}
     if preset is None:
         return {"controller": controller, "origin": "untuned", "sources": {}, "text": "no preset: untuned defaults"}
     try:

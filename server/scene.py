@@ -41,7 +41,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from . import ghosts
+from . import ghosts, perturb
 from .viser_socket import PrivateEndpoint, start_viser
 
 # Colours (RGB 0-255).
@@ -207,6 +207,7 @@ class SceneInput:
     theta2_dot: float
     tau: float
     config: Mapping[str, Any]
+    preset: str | None = None  # the session's preset name (ghosts end when it changes)
 
 
 Reader = Callable[[str], SceneInput | None]
@@ -361,17 +362,28 @@ class Track:
 class ClientScene:
     """The nodes of one client's scene and how a pose moves them."""
 
-    def __init__(self, client: viser.ClientHandle, session: str) -> None:
+    def __init__(self, client: viser.ClientHandle, session: str, on_drag: perturb.Hook | None = None) -> None:
         self.client = client
         self.session = session
+        self.on_drag = on_drag  # push by mouse (server/perturb.py)
+        self.page: str | None = None  # the dashboard page this view is in (server/ghosts.py)
         self.geom: Geometry | None = None
         self.last: Pose | None = None
         self.last_label = 0.0
         self.h: dict[str, Any] = {}
         self.lock = threading.Lock()
+        self.reframed = 0  # camera re-framings after a size change
 
     def build(self, geom: Geometry) -> None:
-        """(Re)create every node for ``geom``."""
+        """(Re)create every node for ``geom``; re-frame the camera when the testbed's size changed.
+
+        The first build keeps the camera the frame's URL set (``initialCameraPosition``, the
+        same :meth:`Geometry.camera`); a later one with another size (a preset or plant change)
+        moves the camera to frame the new testbed, the user's orbit and zoom are then lost.
+        """
+        previous = self.geom
+        if previous is not None and previous.camera() != geom.camera():
+            self.frame_camera(geom)
         sc = self.client.scene
         with self.lock:
             for handle in self.h.values():
@@ -512,6 +524,17 @@ class ClientScene:
             )
             self.geom = geom
             self.last = None
+            if self.on_drag is not None:
+                perturb.bind(self, self.on_drag)
+
+    def frame_camera(self, geom: Geometry) -> None:
+        """Point this client's camera at ``geom``'s testbed (:meth:`Geometry.camera`)."""
+        pos, look = geom.camera()
+        camera = self.client.camera
+        with self.client.atomic():
+            camera.position = pos  # moves the look-at point along: set it after
+            camera.look_at = look
+        self.reframed += 1
 
     def apply(self, geom: Geometry, pose: Pose, now: float) -> None:
         """Move the nodes to ``pose`` (rebuilding first if the geometry changed)."""
@@ -581,6 +604,7 @@ class Ticket:
     session: str
     claimed: threading.Event = field(default_factory=threading.Event)
     client_id: int | None = None
+    page: str | None = None  # the dashboard page whose 3D view this is (its ghosts)
 
 
 class SceneManager:
@@ -590,8 +614,11 @@ class SceneManager:
     session does not exist); it is called from the display thread at ``hz``.
     """
 
-    def __init__(self, reader: Reader, hz: float = 60.0, delay: float = 0.25) -> None:
+    def __init__(
+        self, reader: Reader, hz: float = 60.0, delay: float = 0.25, on_drag: perturb.Hook | None = None
+    ) -> None:
         self.reader = reader
+        self.on_drag = on_drag  # a drag on the pendulum pushes it (server/perturb.py)
         self.hz = hz
         self.delay = delay
         self.server: viser.ViserServer | None = None
@@ -600,6 +627,7 @@ class SceneManager:
         self._tracks: dict[str, Track] = {}
         self._tickets: deque[Ticket] = deque()
         self._session_of: dict[int, str] = {}  # viser client id -> session id
+        self._page_of: dict[int, str | None] = {}  # viser client id -> dashboard page id
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._start_lock = threading.Lock()
@@ -665,16 +693,17 @@ class SceneManager:
                 self._tracks.clear()
                 self._tickets.clear()
                 self._session_of.clear()
+                self._page_of.clear()
 
     # client <-> session ---------------------------------------------------------------
-    def expect(self, session: str) -> Ticket:
+    def expect(self, session: str, page: str | None = None) -> Ticket:
         """Announce that the next connection viser accepts belongs to ``session``.
 
         The proxy calls this just before it opens its upstream WebSocket to viser, one
         connection at a time, and waits on ``ticket.claimed``: viser's WebSocket layer calls
         :meth:`_on_handshake` for that connection, which takes the ticket.
         """
-        ticket = Ticket(session)
+        ticket = Ticket(session, page=page)
         with self._lock:
             self._tickets.append(ticket)
         return ticket
@@ -699,12 +728,18 @@ class SceneManager:
         with self._lock:
             return dict(self._session_of)
 
+    def pages_of_clients(self) -> dict[int, str | None]:
+        """viser client id -> dashboard page id of every connected client (for tests and status)."""
+        with self._lock:
+            return dict(self._page_of)
+
     def _on_handshake(self, conn: Any) -> None:
         """A WebSocket connection was accepted by viser (viser's thread, right after the handshake)."""
         with self._lock:
             ticket = self._tickets.popleft() if self._tickets else None
             session = ticket.session if ticket is not None else "default"
             self._session_of[int(conn.client_id)] = session
+            self._page_of[int(conn.client_id)] = ticket.page if ticket is not None else None
         if ticket is not None:
             ticket.client_id = int(conn.client_id)
             ticket.claimed.set()
@@ -713,7 +748,10 @@ class SceneManager:
         """viser reports a client ready (its first camera message): build its scene."""
         with self._lock:
             session = self._session_of.get(client.client_id, "default")
-        view = ClientScene(client, session)
+            page = self._page_of.get(client.client_id)
+        view = ClientScene(client, session, on_drag=self.on_drag)
+        view.page = page
+        ghosts.page_connected(session, page, client.client_id)
         inp = self._read(session)
         if inp is not None:
             view.build(Geometry.from_config(inp.config))
@@ -722,9 +760,13 @@ class SceneManager:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self._views.pop(client.client_id, None)
+            view = self._views.pop(client.client_id, None)
             self._session_of.pop(client.client_id, None)
+            self._page_of.pop(client.client_id, None)
+        if view is not None:
+            ghosts.page_disconnected(view.session, view.page, client.client_id)
         ghosts.forget(client.client_id)
+        perturb.forget(client.client_id)
 
     # display --------------------------------------------------------------------------
     def _read(self, session: str) -> SceneInput | None:
@@ -772,7 +814,9 @@ class SceneManager:
                         continue  # disconnected during this frame
                 try:
                     v.apply(geom, pose, now)
-                    ghosts.draw(v.client, session, geom, now)  # compare runs, faint, beside it
+                    perturb.draw(v.client, geom, pose.theta1, inp.config)  # a push by mouse, held
+                    # other runs, faint, beside it, at the live run's time, in the page that asked
+                    ghosts.draw(v.client, session, geom, pose.t, page=v.page, preset=inp.preset)
                 except Exception as exc:
                     print(f"iwip scene: client {v.client.client_id} update failed: {exc!r}")
         for session in list(self._tracks):

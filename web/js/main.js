@@ -4,12 +4,17 @@ import { api, ApiError, joinShared, sessionFromUrl, sessionPath } from "./api.js
 import { fmt, ParamPanel, Patcher } from "./params.js";
 import { PLOT_COLUMNS, Plots } from "./plots.js";
 import { initScope } from "./scope_page.js";
+import { initRuns } from "./runs.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
+import { loadPast } from "./backfill.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
+import { initGhosts, PAGE_ID } from "./ghosts.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
+import { initGains } from "./gains.js";
+import { initImports } from "./imports.js";
 import { initLayout } from "./layout.js";
 
 const $ = (id) => document.getElementById(id);
@@ -37,6 +42,7 @@ const lab = {
   stats: { frames: 0, fps: 0, drawMs: 0, batches: 0, rows: 0, missed: 0 },
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
+  backfilling: false, // the plot window's past is being loaded
 };
 window.iwipLab = lab;
 
@@ -82,13 +88,19 @@ function control(action, extra = {}) {
 }
 
 
-/** The banner under the top bar: a diverged run (with reset) or a session that is gone. */
+/** The banner under the top bar: a diverged or fallen run (with its recovery actions) or a
+ * session that is gone. */
 let bannerKind = null;
 function showBanner(title, reason, withReset, kind = "diverged") {
   bannerKind = kind;
   $("banner").querySelector("strong").textContent = title;
   $("banner-reason").textContent = reason;
-  $("banner-reset").hidden = !withReset;
+  $("banner").dataset.kind = kind;
+  for (const id of ["banner-reset", "banner-reset-preset", "banner-undo"]) if ($(id)) $(id).hidden = !withReset;
+  if ($("banner-undo")) {
+    $("banner-undo").disabled = !lab.gainHistory?.canUndo;
+    $("banner-undo").title = lab.gainHistory?.describeUndo() ?? "";
+  }
   $("banner").hidden = false;
 }
 function hideBanner() {
@@ -121,9 +133,13 @@ const patcher = new Patcher(
     toast(msg);
   },
 );
-const onParam = (key, value) => patcher.set(key, value);
-const gainPanel = new ParamPanel($("params"), onParam);
-const plantPanel = new ParamPanel($("plant-params"), onParam);
+const onParam = (key, value, source) => {
+  lab.gains?.edited(key, value, source === "slider"); // undo/redo history (web/js/gains.js)
+  patcher.set(key, value);
+};
+const presetValue = (spec) => lab.gains?.presetValue(spec.key) ?? spec.default; // ↺ goes to the preset's
+const gainPanel = new ParamPanel($("params"), onParam, presetValue);
+const plantPanel = new ParamPanel($("plant-params"), onParam, presetValue);
 
 function buildParamPanels() {
   const name = lab.config["controller.name"];
@@ -150,8 +166,9 @@ function applyConfig(config) {
   $("controller").value = config["controller.name"];
   if ($("controller-backend")) $("controller-backend").value = config["controller.backend"] ?? "kernel";
   if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
-  $("push-height").textContent = fmt(config["push.height"]);
-  $("push-duration").textContent = fmt(config["push.duration"]);
+  for (const [id, key] of [["push-height", "push.height"], ["push-duration", "push.duration"]]) {
+    if (document.activeElement !== $(id)) $(id).value = config[key];
+  }
   const dt = Number(config["sim.dt"]) || 1e-3;
   // rows per simulated second: 1/dt, or about MAX_RATE plus each batch's newest row when decimated
   lab.ring.resize(Math.ceil(MAX_WINDOW * Math.min(1 / dt, 2 * MAX_RATE)) + 64);
@@ -174,6 +191,7 @@ function applyInfo(info) {
   }
   applyConfig(info.config);
   applyStatus(info);
+  emit("info", info);
 }
 
 function num(v, digits = 4) {
@@ -185,8 +203,10 @@ function applyStatus(st) {
   lab.status = st;
   $("status-time").textContent = typeof st.t === "number" ? st.t.toFixed(3) : "–";
   const state = $("status-state");
-  state.textContent = st.state || "–";
-  state.className = `state ${st.state || ""}`;
+  const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/fallen.py)
+  state.textContent = fallen ? `fallen · ${st.state}` : st.state || "–";
+  state.className = `state ${fallen ? "fallen" : st.state || ""}`;
+  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : "";
   $("status-rtf").textContent = num(st.rtf, 3);
   $("metrics-rtf").textContent = num(st.rtf, 3);
   $("status-lag").textContent = typeof st.lag === "number" ? `${(st.lag * 1000).toFixed(1)} ms` : "–";
@@ -203,8 +223,12 @@ function applyStatus(st) {
   $("start").disabled = st.state === "running" || st.state === "diverged";
   $("pause").disabled = st.state !== "running";
   $("step").disabled = st.state === "diverged";
-  if (st.state === "diverged") showBanner("The run diverged.", st.reason || "", true);
-  else if (bannerKind === "diverged") hideBanner();
+  if (st.state === "diverged") {
+    if (bannerKind !== "diverged") showBanner("The run diverged.", st.reason || "", true);
+  } else if (fallen) {
+    const why = `|θ1| stayed more than 90° from the upright for 0.5 s (at t = ${num(st.fallen_t)} s); the run goes on, it did not diverge.`;
+    if (bannerKind !== "fallen") showBanner("The pendulum has fallen.", why, true, "fallen");
+  } else if (bannerKind === "diverged" || bannerKind === "fallen") hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
@@ -212,12 +236,6 @@ function applyStatus(st) {
 }
 
 // ------------------------------------------------------------------ stream
-function pushRows(rows, index) {
-  lab.ring.push(rows, index);
-  lab.tLatest = lab.ring.last("t");
-  lab.receivedAt = performance.now();
-}
-
 /** A stream batch's columns into the ring. */
 function pushBatch(msg) {
   lab.ring.pushColumns(msg.cols, msg.n);
@@ -227,9 +245,9 @@ function pushBatch(msg) {
 
 /**
  * The stream brings the rows from the moment the page joined (hello's `first_step`); the
- * plot window before that comes once from the CSV export's time window, so that a page opened
- * on a paused, diverged or long-running session shows its recent past. Streamed rows that
- * arrive meanwhile wait, then follow in order.
+ * plot window before that comes once, decimated, from the session's rows range (backfill.js),
+ * so that a page opened on a paused, diverged or long-running session shows its recent past.
+ * Streamed rows that arrive meanwhile wait, then follow in order.
  */
 const past = { loading: false, queued: [], generation: 0 };
 async function backfill(hello) {
@@ -239,24 +257,20 @@ async function backfill(hello) {
   past.queued = [];
   if (!(first > 0) || !(dt > 0)) return;
   past.loading = true;
+  lab.backfilling = true;
   try {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
-    const res = await fetch(sessionPath(lab.session, `/export.csv?t0=${t0}&t1=${t1}`), { credentials: "same-origin" });
-    if (!res.ok) throw new Error(`HTTP ${res.status}`);
-    const text = await res.text();
+    const names = hello.all_columns || hello.columns;
+    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
-    const lines = text.split("\n");
-    const names = lines[0].split(",");
-    const index = Object.fromEntries(names.map((n, i) => [n, i]));
-    const rows = [];
-    for (let i = 1; i < lines.length; i++) if (lines[i]) rows.push(lines[i].split(",").map(Number));
-    pushRows(rows, index);
+    if (batch.n) pushBatch(batch);
   } catch (err) {
     console.warn("could not load the plot window's past:", err);
   } finally {
     if (gen === past.generation) {
       past.loading = false;
+      lab.backfilling = false;
       for (const msg of past.queued) pushBatch(msg);
       past.queued = [];
     }
@@ -272,6 +286,14 @@ function startStream() {
       if (!current()) return;
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
+      if (state === "closed") {
+        // the badge says so, not only the dot: nothing the page shows is current any more
+        const badge = $("status-state");
+        badge.textContent = "server unreachable";
+        badge.className = "state offline";
+        badge.title = "the stream is closed: reconnecting";
+        $("start").disabled = $("pause").disabled = $("step").disabled = true;
+      }
     },
     onHello: (msg) => {
       if (!current()) return;
@@ -314,6 +336,7 @@ function startStream() {
       past.generation++; // a past being loaded belongs to the old log
       if (past.loading) {
         past.loading = false;
+        lab.backfilling = false;
         past.queued = [];
       }
       lab.ring.clear();
@@ -371,8 +394,11 @@ function frame(now) {
 
 // ------------------------------------------------------------------ actions
 function push() {
-  const force = Number($("push-force").value);
-  const body = Number.isFinite(force) ? { force } : {};
+  const body = {};
+  for (const [id, key] of [["push-force", "force"], ["push-height", "height"], ["push-duration", "duration"]]) {
+    const raw = $(id).value.trim();
+    if (raw !== "" && Number.isFinite(Number(raw))) body[key] = Number(raw);
+  }
   return call("POST", sessionPath(lab.session, "/disturbance"), body).catch(() => null);
 }
 
@@ -391,18 +417,49 @@ function reset() {
   return control("reset");
 }
 
+/** Banner actions: each restarts the log (a running session runs on, a diverged one waits for Start). */
+async function resetToPreset() {
+  const info = lab.info;
+  if (!info?.preset) return control("reset"); // an imported replay: its configuration is the scenario
+  const body = { preset: info.preset, controller: lab.config["controller.name"] };
+  if (info.variant !== null && info.variant !== undefined) body.variant = info.variant;
+  return control("reset", body);
+}
+async function undoAndReset() {
+  const changes = lab.gainHistory?.undo();
+  lab.gains?.refresh();
+  if (!changes) return null;
+  try {
+    const answer = await call("PATCH", sessionPath(lab.session, "/params"), changes);
+    Object.assign(lab.config, answer?.applied || {});
+  } catch {
+    return null;
+  }
+  return control("reset");
+}
+
+/** Switch controller: the scenario's gains for it (the page says whose); after a divergence it also runs. */
+async function switchController(name) {
+  const diverged = lab.status?.state === "diverged";
+  const info = await control(diverged ? "start" : "reset", { controller: name });
+  if (info?.gains) toast(`${name}: ${info.gains.text}`, info.gains.origin === "untuned" ? "error" : "info");
+  return info;
+}
+
 function bindControls() {
   $("start").addEventListener("click", () => control("start"));
   $("pause").addEventListener("click", () => control("pause"));
   $("step").addEventListener("click", () => control("step", { steps: 1 }));
   $("reset").addEventListener("click", reset);
   $("banner-reset").addEventListener("click", reset);
+  $("banner-reset-preset")?.addEventListener("click", resetToPreset);
+  $("banner-undo")?.addEventListener("click", undoAndReset);
   $("push").addEventListener("click", push);
   $("speed").addEventListener("change", () => {
     const action = lab.status?.state === "running" ? "start" : "pause";
     control(action, { speed: Number($("speed").value) });
   });
-  $("controller").addEventListener("change", () => control("reset", { controller: $("controller").value }));
+  $("controller").addEventListener("change", () => switchController($("controller").value));
   $("preset").addEventListener("change", () => control("reset", { preset: $("preset").value }));
   $("reading").addEventListener("change", () => control("reset", { reading: $("reading").value }));
   $("new-session").addEventListener("click", async () => {
@@ -469,7 +526,8 @@ async function shareLink() {
 // ------------------------------------------------------------------ 3D view
 let viewerShown = true;
 function viewerUrl() {
-  return `/viser/${encodeURIComponent(lab.session)}/`;
+  // this page's own 3D view: the ghosts it asks for are drawn there (web/js/ghosts.js)
+  return `/viser/${encodeURIComponent(lab.session)}/p/${PAGE_ID}/`;
 }
 function setViewer(show) {
   viewerShown = show;
@@ -530,6 +588,15 @@ async function main() {
   $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
   $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
+  if ($("export-bundle")) {
+    $("export-bundle").href = sessionPath(lab.session, "/bundle.zip");
+    $("export-bundle").setAttribute("download", `iwip-${lab.session}.zip`);
+  }
+  initGains(lab, {
+    apply: (changes) => patcher.setMany(changes),
+    keys: () => [...gainPanel.rows.keys(), ...plantPanel.rows.keys()],
+  });
+  lab.applyInfo = applyInfo; // for the page's modules (imports.js)
   applyInfo(info);
   startStream();
   setViewer(show3d);
@@ -537,8 +604,11 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initGhosts(lab);
+  initRuns(lab);
   initAnalysis(lab);
   initCExport(lab);
+  initImports(lab, { control, toast });
 }
 
 main().catch((err) => {
