@@ -43,9 +43,25 @@ def test_fallen_after_a_40_n_push_and_with_no_controller(lab: LabServer, open_pa
     page.wait_for_function("window.iwipLab.status && window.iwipLab.status.t > 1", timeout=TIMEOUT)
     badge = page.get_by_test_id("status-state")
     expect(badge).to_have_class("state running")
+    banner = page.get_by_test_id("diverged-banner")
+    # a gain change, then a 40 N push: fallen; "Undo my last change" takes the change back and resets
+    page.get_by_test_id("param-k2-value").fill("0.002")
+    page.get_by_test_id("param-k2-value").press("Enter")
+    wait_config(page, "controller.stw.k2", 0.002)
     page.get_by_test_id("disturbance-force").fill("40")
     page.get_by_test_id("disturbance-button").click()
-    banner = page.get_by_test_id("diverged-banner")
+    expect(banner).to_be_visible(timeout=TIMEOUT)
+    expect(banner).to_have_attribute("data-kind", "fallen")
+    expect(page.get_by_test_id("banner-undo")).to_be_enabled()
+    page.get_by_test_id("banner-undo").click()
+    expect(banner).to_be_hidden(timeout=TIMEOUT)
+    info = session_info(lab, sid)
+    assert info["config"]["controller.stw.k2"] == _testbed_set()["controller.stw.k2"] and not info["fallen"]
+    assert info["t"] < 3.0  # back to t = 0, running on
+    page.wait_for_function("window.iwipLab.status.t > 1.5 && window.iwipLab.status.t < 60", timeout=TIMEOUT)
+    page.get_by_test_id("disturbance-force").fill("40")  # the reset showed the preset's 8 N again
+    page.get_by_test_id("disturbance-button").click()
+    expect(banner).to_be_visible(timeout=TIMEOUT)
     expect(banner).to_have_attribute("data-kind", "fallen", timeout=TIMEOUT)
     expect(banner).to_contain_text("has fallen")
     expect(badge).to_have_class("state fallen")
