@@ -153,6 +153,27 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     )
     s = plot_state(page, "theta1")
     assert s["x"] == [0, 10] and not s["zoomed"]
+
+    # Ctrl + wheel zooms time about the pointer; Shift + drag pans
+    cx = box["x"] + 0.5 * box["width"]
+    page.mouse.move(cx, y)
+    page.keyboard.down("Control")
+    page.mouse.wheel(0, -100)
+    page.keyboard.up("Control")
+    page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min > 0")
+    tc = 0.5 * 10
+    z0, z1 = plot_state(page, "theta1")["x"]
+    assert abs(z0 - 0.2 * tc) < 0.05 and abs(z1 - (tc + 0.8 * (10 - tc))) < 0.05, (z0, z1)
+    page.keyboard.down("Shift")
+    page.mouse.move(cx, y)
+    page.mouse.down()
+    page.mouse.move(cx - 0.2 * box["width"], y, steps=5)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    page.wait_for_function(f"window.iwipLab.plots.byId.theta1.u.scales.x.min > {z0 + 0.1}")
+    p0, p1 = plot_state(page, "theta1")["x"]
+    shift = 0.2 * (z1 - z0)
+    assert abs(p0 - (z0 + shift)) < 0.05 and abs(p1 - (z1 + shift)) < 0.05, (p0, p1, z0, z1)
     assert console.errors == []
 
 
@@ -162,12 +183,33 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
     page.wait_for_function("window.iwipLab.stream && window.iwipLab.stream.columns.length > 0")
     with lab.client() as client:
         step(lab, sid, 1000)
+        page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].points >= 500", timeout=15_000)
+        # a vertical drag locks y to the dragged span; the lock holds as data come
+        y0, y1 = plot_state(page, "theta1-dot")["y"]
+        rb = over_box(page, "theta1-dot")
+        page.mouse.move(rb["x"] + 0.5 * rb["width"], rb["y"] + 0.3 * rb["height"])
+        page.mouse.down()
+        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
+        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
+        page.mouse.up()
+        page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
+        page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max < {y1}")
+        locked = plot_state(page, "theta1-dot")["y"]
+        tol = 2 * (y1 - y0) / rb["height"]
+        assert abs(locked[1] - (y1 - 0.3 * (y1 - y0))) < tol and abs(locked[0] - (y1 - 0.6 * (y1 - y0))) < tol
+        assert page.evaluate("window.iwipLab.plots.zoom") is None  # a vertical drag leaves time alone
         assert client.post(f"/api/sessions/{sid}/disturbance", json={"force": 8}).status_code == 200
         step(lab, sid, 1000)
         assert client.patch(f"/api/sessions/{sid}/params", json={"push.force": 9.5}).status_code == 200
         step(lab, sid, 1000)
     page.wait_for_function("window.iwipLab.ring.length >= 3000", timeout=15_000)
     page.wait_for_function("window.iwipLab.plots.markers.length >= 2")
+    assert plot_state(page, "theta1-dot")["y"] == locked
+    page.get_by_test_id("scope-autoscale-theta1-dot").click()
+    page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max !== {locked[1]}")
+    auto = plot_state(page, "theta1-dot")["y"]
+    rate = page.evaluate("Array.from(window.iwipLab.plots.byId['theta1-dot'].data[1]).filter(Number.isFinite)")
+    assert auto[0] <= min(rate) and max(rate) <= auto[1]
     markers = page.evaluate("window.iwipLab.plots.markers")
     push = next(m for m in markers if m["kind"] == "push")
     sets = next(m for m in markers if m["kind"] == "set")
@@ -287,6 +329,19 @@ def test_png_export_is_an_image_of_the_plot(lab: LabServer, open_page: Any) -> N
     with page.expect_download() as dl:
         page.get_by_test_id("scope-png-theta1").click()
     download = dl.value
+    # the signal picker: any log column, here the measured angle, streamed and drawn from now on
+    page.get_by_test_id("scope-pick-theta1").select_option("theta1_meas")
+    page.wait_for_function(
+        "window.iwipLab.plots.byId.theta1.isShown('theta1_meas') && window.iwipLab.stream.columns.includes('theta1_meas')"
+        " && window.iwipLab.ring.names.includes('theta1_meas') && window.iwipLab.ring.length > 100",
+        timeout=15_000,
+    )
+    got = page.evaluate(
+        "(() => { const r = window.iwipLab.ring; return Array.from({length: r.length}, (_, i) => [r.at('t', i), r.at('theta1_meas', i)]); })()"
+    )
+    log = twin(session_info(lab, sid), 2000)
+    for t, v in got:
+        assert v == log[row(log, t), Lo.L["theta1_meas"]], (t, v)
     assert download.suggested_filename.startswith("iwip-theta1-") and download.suggested_filename.endswith(".png")
     data = open(download.path(), "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
