@@ -8,6 +8,7 @@ drawn over the voltage, and a plot's PNG."""
 from __future__ import annotations
 
 import io
+import json
 import math
 import time
 from typing import Any
@@ -15,9 +16,8 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from sim_core import Simulation, metrics
+from sim_core import Simulation, metrics, replay
 from sim_core import layout as Lo
-from sim_core.logio import write_csv
 from sim_core.presets import load_preset
 from sim_core.readings import reading_overrides
 
@@ -410,12 +410,14 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
                 break
             page.wait_for_timeout(100)
     assert r["name"] == "baseline" and r["tags"] == ["paper", "mu-0.01"]
-    # the CSV download is the stored run, byte for byte as a headless run's export
+    # the replay download repeats the stored run exactly (the CSV and .mat links sit beside it;
+    # their bytes are the run library's tests')
     with page.expect_download() as dl:
-        page.get_by_test_id(f"runs-csv-{rid}").click()
-    buf = io.StringIO()
-    write_csv(stored, buf)
-    assert open(dl.value.path(), encoding="ascii").read() == buf.getvalue()
+        page.get_by_test_id(f"runs-replay-{rid}").click()
+    again = replay(json.loads(open(dl.value.path(), encoding="utf-8").read())).log
+    assert np.array_equal(np.asarray(again), stored, equal_nan=True)
+    for what in ("csv", "mat"):
+        assert page.get_by_test_id(f"runs-{what}-{rid}").get_attribute("href") == f"/api/runs/{rid}/export.{what}"
     # metrics side by side: the stored run's, as computed from its log
     page.get_by_test_id(f"runs-select-{rid}").check()
     page.get_by_test_id("runs-compare").click()
@@ -429,5 +431,5 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page.wait_for_function("window.iwipLab.reference === null")
     with lab.client() as client:
         assert client.get(f"/api/runs/{rid}").status_code == 404
-    assert page.get_by_test_id(f"runs-row-{rid}").count() == 0
+    page.get_by_test_id(f"runs-row-{rid}").wait_for(state="detached")
     assert console.errors == []
