@@ -10,6 +10,7 @@ import { Stream } from "./stream.js";
 import { loadPast } from "./backfill.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
+import { initGhosts, PAGE_ID } from "./ghosts.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
 import { initGains } from "./gains.js";
@@ -165,8 +166,9 @@ function applyConfig(config) {
   $("controller").value = config["controller.name"];
   if ($("controller-backend")) $("controller-backend").value = config["controller.backend"] ?? "kernel";
   if (document.activeElement !== $("push-force")) $("push-force").value = config["push.force"];
-  $("push-height").textContent = fmt(config["push.height"]);
-  $("push-duration").textContent = fmt(config["push.duration"]);
+  for (const [id, key] of [["push-height", "push.height"], ["push-duration", "push.duration"]]) {
+    if (document.activeElement !== $(id)) $(id).value = config[key];
+  }
   const dt = Number(config["sim.dt"]) || 1e-3;
   // rows per simulated second: 1/dt, or about MAX_RATE plus each batch's newest row when decimated
   lab.ring.resize(Math.ceil(MAX_WINDOW * Math.min(1 / dt, 2 * MAX_RATE)) + 64);
@@ -392,8 +394,11 @@ function frame(now) {
 
 // ------------------------------------------------------------------ actions
 function push() {
-  const force = Number($("push-force").value);
-  const body = Number.isFinite(force) ? { force } : {};
+  const body = {};
+  for (const [id, key] of [["push-force", "force"], ["push-height", "height"], ["push-duration", "duration"]]) {
+    const raw = $(id).value.trim();
+    if (raw !== "" && Number.isFinite(Number(raw))) body[key] = Number(raw);
+  }
   return call("POST", sessionPath(lab.session, "/disturbance"), body).catch(() => null);
 }
 
@@ -521,7 +526,8 @@ async function shareLink() {
 // ------------------------------------------------------------------ 3D view
 let viewerShown = true;
 function viewerUrl() {
-  return `/viser/${encodeURIComponent(lab.session)}/`;
+  // this page's own 3D view: the ghosts it asks for are drawn there (web/js/ghosts.js)
+  return `/viser/${encodeURIComponent(lab.session)}/p/${PAGE_ID}/`;
 }
 function setViewer(show) {
   viewerShown = show;
@@ -598,6 +604,7 @@ async function main() {
   document.body.dataset.ready = "1";
   initWizard(lab);
   initCompare(lab);
+  initGhosts(lab);
   initRuns(lab);
   initAnalysis(lab);
   initCExport(lab);
