@@ -382,6 +382,15 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page.get_by_test_id(f"runs-keep-{rid}").click()
     page.wait_for_function(f"window.iwipLab.reference && window.iwipLab.reference.id === {rid!r}")
     assert "reference:" in page.get_by_test_id("reference-chip").inner_text()
+    with lab.client() as client:  # and the 3D view's ghost of it, this page's
+        for _ in range(100):
+            ghosts = client.get(f"/api/sessions/{sid}/ghosts").json()["ghosts"]
+            if ghosts:
+                break
+            time.sleep(0.05)
+    assert [(g["kind"], g["source"], g["page"]) for g in ghosts] == [
+        ("reference", rid, page.evaluate("window.iwipLab.pageId"))
+    ]
     # zoomed to 0.3 s every sample is drawn: the reference's theta1 at t is the stored run's at t
     page.evaluate("window.iwipLab.plots.zoomX([0.6, 0.9])")
     page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min === 0.6")
@@ -431,5 +440,11 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page.wait_for_function("window.iwipLab.reference === null")
     with lab.client() as client:
         assert client.get(f"/api/runs/{rid}").status_code == 404
+        for _ in range(100):
+            ghosts = client.get(f"/api/sessions/{sid}/ghosts").json()["ghosts"]
+            if not ghosts:
+                break
+            time.sleep(0.05)
+        assert ghosts == []
     page.get_by_test_id(f"runs-row-{rid}").wait_for(state="detached")
     assert console.errors == []

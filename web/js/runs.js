@@ -1,12 +1,13 @@
 // The runs drawer: the stored runs of the run library (GET /api/runs, docs/api.md "Run
 // library") that this browser may see, with rename, tags, delete, downloads (CSV, replay
 // JSON, .mat), their metrics side by side, and "keep as reference": a stored run's traces
-// overlaid faint and dashed on the live plots at the same simulation time (and, through
-// `lab.referenceGhost` when the 3D view offers it, as a ghost pendulum). The page's
+// overlaid faint and dashed on the live plots at the same simulation time and as a ghost
+// pendulum in the 3D view (web/js/ghosts.js, at the live run's time). The page's
 // listeners get ("reference", {id, name} | null) when the reference changes.
 
 import { api, ApiError, token } from "./api.js";
 import { decodeBinary } from "./stream.js";
+import { referenceGhost } from "./ghosts.js";
 import { el } from "./params.js";
 import { fmtValue } from "./scope.js";
 
@@ -213,8 +214,11 @@ class RunsDrawer {
         console.warn("listener failed", err);
       }
     }
-    if (typeof lab.referenceGhost === "function") {
-      Promise.resolve(lab.referenceGhost(this.reference ? this.reference.id : null)).catch((err) => console.warn("no reference ghost:", err));
+    // the 3D view's ghost pendulum of the reference, at the live run's time (web/js/ghosts.js)
+    try {
+      await referenceGhost(lab, this.reference ? this.reference.id : null);
+    } catch (err) {
+      this.status.textContent = `no ghost of the reference in 3D: ${err.message || err}`;
     }
   }
 
