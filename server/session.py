@@ -382,6 +382,8 @@ class Session:
         self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
         self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
         self.fallen = FallenDetector(self.settings.fallen_angle, self.settings.fallen_hold)
+        if sim.k:  # a run that already has rows (a fork): the detector starts from their state
+            self.fallen.update(sim.log, sim.log_start)
         self._scheduled: list[Event] = []
         self._published = 0
         self._events: list[dict[str, Any]] = []

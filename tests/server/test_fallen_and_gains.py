@@ -211,3 +211,14 @@ def test_the_bundle_holds_the_csv_and_replay_of_one_step(client: TestClient) -> 
     csv = zf.read("run.csv").decode()
     assert moment["step"] == doc["steps"] == int(r.headers["X-IWIP-Step"]) == csv.count("\n") - 1
     assert rows_to_csv(replay(doc).log) == csv.split("\n", 1)[1]  # the replay repeats the CSV exactly
+
+
+def test_a_session_adopting_a_run_with_rows_knows_whether_it_has_fallen(client: TestClient) -> None:
+    """A run that already has rows (a fork of the timeline) starts with their fallen state."""
+    sid = client.post("/api/sessions", json={"preset": "sim-s1-case1", "controller": "none"}).json()["id"]
+    session = manager_of(client).get(sid)
+    sim = session.sim
+    sim.step(1000)  # down since 0.5 s
+    session.control("pause", new_sim=sim)
+    info = client.get(f"/api/sessions/{sid}").json()
+    assert info["fallen"] is True and info["fallen_t"] == pytest.approx(0.501, abs=1e-9)
