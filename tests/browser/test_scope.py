@@ -8,6 +8,7 @@ drawn over the voltage, and a plot's PNG."""
 from __future__ import annotations
 
 import io
+import json
 import math
 import time
 from typing import Any
@@ -15,9 +16,8 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from sim_core import Simulation, metrics
+from sim_core import Simulation, metrics, replay
 from sim_core import layout as Lo
-from sim_core.logio import write_csv
 from sim_core.presets import load_preset
 from sim_core.readings import reading_overrides
 
@@ -153,6 +153,27 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     )
     s = plot_state(page, "theta1")
     assert s["x"] == [0, 10] and not s["zoomed"]
+
+    # Ctrl + wheel zooms time about the pointer; Shift + drag pans
+    cx = box["x"] + 0.5 * box["width"]
+    page.mouse.move(cx, y)
+    page.keyboard.down("Control")
+    page.mouse.wheel(0, -100)
+    page.keyboard.up("Control")
+    page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min > 0")
+    tc = 0.5 * 10
+    z0, z1 = plot_state(page, "theta1")["x"]
+    assert abs(z0 - 0.2 * tc) < 0.05 and abs(z1 - (tc + 0.8 * (10 - tc))) < 0.05, (z0, z1)
+    page.keyboard.down("Shift")
+    page.mouse.move(cx, y)
+    page.mouse.down()
+    page.mouse.move(cx - 0.2 * box["width"], y, steps=5)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    page.wait_for_function(f"window.iwipLab.plots.byId.theta1.u.scales.x.min > {z0 + 0.1}")
+    p0, p1 = plot_state(page, "theta1")["x"]
+    shift = 0.2 * (z1 - z0)
+    assert abs(p0 - (z0 + shift)) < 0.05 and abs(p1 - (z1 + shift)) < 0.05, (p0, p1, z0, z1)
     assert console.errors == []
 
 
@@ -162,12 +183,33 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
     page.wait_for_function("window.iwipLab.stream && window.iwipLab.stream.columns.length > 0")
     with lab.client() as client:
         step(lab, sid, 1000)
+        page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].points >= 500", timeout=15_000)
+        # a vertical drag locks y to the dragged span; the lock holds as data come
+        y0, y1 = plot_state(page, "theta1-dot")["y"]
+        rb = over_box(page, "theta1-dot")
+        page.mouse.move(rb["x"] + 0.5 * rb["width"], rb["y"] + 0.3 * rb["height"])
+        page.mouse.down()
+        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
+        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
+        page.mouse.up()
+        page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
+        page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max < {y1}")
+        locked = plot_state(page, "theta1-dot")["y"]
+        tol = 2 * (y1 - y0) / rb["height"]
+        assert abs(locked[1] - (y1 - 0.3 * (y1 - y0))) < tol and abs(locked[0] - (y1 - 0.6 * (y1 - y0))) < tol
+        assert page.evaluate("window.iwipLab.plots.zoom") is None  # a vertical drag leaves time alone
         assert client.post(f"/api/sessions/{sid}/disturbance", json={"force": 8}).status_code == 200
         step(lab, sid, 1000)
         assert client.patch(f"/api/sessions/{sid}/params", json={"push.force": 9.5}).status_code == 200
         step(lab, sid, 1000)
     page.wait_for_function("window.iwipLab.ring.length >= 3000", timeout=15_000)
     page.wait_for_function("window.iwipLab.plots.markers.length >= 2")
+    assert plot_state(page, "theta1-dot")["y"] == locked
+    page.get_by_test_id("scope-autoscale-theta1-dot").click()
+    page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max !== {locked[1]}")
+    auto = plot_state(page, "theta1-dot")["y"]
+    rate = page.evaluate("Array.from(window.iwipLab.plots.byId['theta1-dot'].data[1]).filter(Number.isFinite)")
+    assert auto[0] <= min(rate) and max(rate) <= auto[1]
     markers = page.evaluate("window.iwipLab.plots.markers")
     push = next(m for m in markers if m["kind"] == "push")
     sets = next(m for m in markers if m["kind"] == "set")
@@ -287,6 +329,19 @@ def test_png_export_is_an_image_of_the_plot(lab: LabServer, open_page: Any) -> N
     with page.expect_download() as dl:
         page.get_by_test_id("scope-png-theta1").click()
     download = dl.value
+    # the signal picker: any log column, here the measured angle, streamed and drawn from now on
+    page.get_by_test_id("scope-pick-theta1").select_option("theta1_meas")
+    page.wait_for_function(
+        "window.iwipLab.plots.byId.theta1.isShown('theta1_meas') && window.iwipLab.stream.columns.includes('theta1_meas')"
+        " && window.iwipLab.ring.names.includes('theta1_meas') && window.iwipLab.ring.length > 100",
+        timeout=15_000,
+    )
+    got = page.evaluate(
+        "(() => { const r = window.iwipLab.ring; return Array.from({length: r.length}, (_, i) => [r.at('t', i), r.at('theta1_meas', i)]); })()"
+    )
+    log = twin(session_info(lab, sid), 2000)
+    for t, v in got:
+        assert v == log[row(log, t), Lo.L["theta1_meas"]], (t, v)
     assert download.suggested_filename.startswith("iwip-theta1-") and download.suggested_filename.endswith(".png")
     data = open(download.path(), "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
@@ -327,6 +382,15 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page.get_by_test_id(f"runs-keep-{rid}").click()
     page.wait_for_function(f"window.iwipLab.reference && window.iwipLab.reference.id === {rid!r}")
     assert "reference:" in page.get_by_test_id("reference-chip").inner_text()
+    with lab.client() as client:  # and the 3D view's ghost of it, this page's
+        for _ in range(100):
+            ghosts = client.get(f"/api/sessions/{sid}/ghosts").json()["ghosts"]
+            if ghosts:
+                break
+            time.sleep(0.05)
+    assert [(g["kind"], g["source"], g["page"]) for g in ghosts] == [
+        ("reference", rid, page.evaluate("window.iwipLab.pageId"))
+    ]
     # zoomed to 0.3 s every sample is drawn: the reference's theta1 at t is the stored run's at t
     page.evaluate("window.iwipLab.plots.zoomX([0.6, 0.9])")
     page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min === 0.6")
@@ -355,12 +419,14 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
                 break
             page.wait_for_timeout(100)
     assert r["name"] == "baseline" and r["tags"] == ["paper", "mu-0.01"]
-    # the CSV download is the stored run, byte for byte as a headless run's export
+    # the replay download repeats the stored run exactly (the CSV and .mat links sit beside it;
+    # their bytes are the run library's tests')
     with page.expect_download() as dl:
-        page.get_by_test_id(f"runs-csv-{rid}").click()
-    buf = io.StringIO()
-    write_csv(stored, buf)
-    assert open(dl.value.path(), encoding="ascii").read() == buf.getvalue()
+        page.get_by_test_id(f"runs-replay-{rid}").click()
+    again = replay(json.loads(open(dl.value.path(), encoding="utf-8").read())).log
+    assert np.array_equal(np.asarray(again), stored, equal_nan=True)
+    for what in ("csv", "mat"):
+        assert page.get_by_test_id(f"runs-{what}-{rid}").get_attribute("href") == f"/api/runs/{rid}/export.{what}"
     # metrics side by side: the stored run's, as computed from its log
     page.get_by_test_id(f"runs-select-{rid}").check()
     page.get_by_test_id("runs-compare").click()
@@ -374,5 +440,11 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page.wait_for_function("window.iwipLab.reference === null")
     with lab.client() as client:
         assert client.get(f"/api/runs/{rid}").status_code == 404
-    assert page.get_by_test_id(f"runs-row-{rid}").count() == 0
+        for _ in range(100):
+            ghosts = client.get(f"/api/sessions/{sid}/ghosts").json()["ghosts"]
+            if not ghosts:
+                break
+            time.sleep(0.05)
+        assert ghosts == []
+    page.get_by_test_id(f"runs-row-{rid}").wait_for(state="detached")
     assert console.errors == []
