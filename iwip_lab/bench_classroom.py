@@ -36,6 +36,7 @@ import os
 import statistics
 import struct
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -290,7 +291,9 @@ def run(
 ) -> int:
     """Run the benchmark (and the search) and print it; exit status 0, 1 if the N given does not hold."""
     load0 = os.getloadavg()
+    scratch = tempfile.TemporaryDirectory(prefix="iwip-bench-classroom-")  # the runs recorded: not the user's library
     env = {
+        "IWIP_DATA_DIR": scratch.name,
         "IWIP_DEFAULT_AUTOSTART": "false",
         "IWIP_MAX_SESSIONS": str(max(n, search_max) + 2),
         "IWIP_MAX_RUN_TIME": repr(max(duration, search_duration) + 600.0),
@@ -319,6 +322,7 @@ def run(
                 lo, hi = (probe, hi) if found[probe] else (lo, probe)
             bound = f"< {hi}" if hi is not None else f">= {search_max} (the search's limit)"
             print(f"  largest N holding RTF >= {RTF_GOAL} with no row lost: {lo} (N {bound})", flush=True)
+    scratch.cleanup()
     load1 = os.getloadavg()
     print(f"  load average (1 min)    {load0[0]:.2f} before, {load1[0]:.2f} after ({os.cpu_count()} cores)")
     return 0 if found[n] else 1
