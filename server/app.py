@@ -15,7 +15,20 @@ from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, ghosts, imports, meta, sessions, stream, wizard
+from .routers import (
+    access,
+    analysis,
+    cexport,
+    compare,
+    export,
+    ghosts,
+    imports,
+    meta,
+    recording,
+    sessions,
+    stream,
+    wizard,
+)
 from .routers import runs as runs_router
 from .runlib import RunStore
 from .security import AccessGuard, is_loopback
@@ -84,6 +97,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(imports.router)
     app.include_router(compare.router)
     app.include_router(ghosts.router)
+    app.include_router(recording.router)
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)

@@ -588,6 +588,8 @@ async function main() {
   $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
   $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
+  $("export-recording").href = sessionPath(lab.session, "/recording.html");
+  $("export-recording").setAttribute("download", `iwip-${lab.session}-recording.html`);
   if ($("export-bundle")) {
     $("export-bundle").href = sessionPath(lab.session, "/bundle.zip");
     $("export-bundle").setAttribute("download", `iwip-${lab.session}.zip`);

@@ -1,0 +1,77 @@
+"""The standalone recording (issue 10 item 7) in Debian's Chromium, opened from file:// with
+every network request refused: the 3D view and the plots play the run back, and the slider
+shows the run's own values at the chosen time (checked against a replay of the run's
+configuration, which is the same run to the last bit)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_core import layout as Lo
+from sim_core.simulation import replay
+
+from .conftest import SHOTS, LabServer, body_angle, new_session
+from .test_lab import wait_server
+
+
+def test_recording_plays_offline_from_file_and_shows_the_run_at_the_slider_s_time(
+    lab: LabServer, browser: Any, tmp_path: Path
+) -> None:
+    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices", start=True)  # theta1(0) = pi/2: swings up
+    wait_server(lab, sid, lambda i: i["t"] > 4.0, timeout=30)
+    with lab.client() as client:
+        assert client.post(f"/api/sessions/{sid}/disturbance", json={"force": 6.0}).status_code == 200
+        wait_server(lab, sid, lambda i: i["t"] > 5.0, timeout=30)
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
+        wait_server(lab, sid, lambda i: i["state"] == "paused")
+        rec = client.get(f"/api/sessions/{sid}/recording.html")
+        doc = client.get(f"/api/sessions/{sid}/config").json()
+    assert rec.status_code == 200 and "attachment" in rec.headers["content-disposition"]
+    html = rec.text
+    assert "http://" not in html.split("<script>window.IWIP_RECORDING", 1)[0].replace("http://www.w3.org", "")
+    path = tmp_path / "recording.html"
+    path.write_text(html, encoding="utf-8")
+    rows = replay(doc).log  # the run exactly (the replay of its configuration is the same run)
+
+    ctx = browser.new_context(viewport={"width": 1300, "height": 900}, offline=True)
+    requests: list[str] = []
+    ctx.route(re.compile(r"^(https?|wss?)://"), lambda route: (requests.append(route.request.url), route.abort()))
+    try:
+        page = ctx.new_page()
+        errors: list[str] = []
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(path.as_uri())
+        page.wait_for_function("window.iwipRecording && window.iwipRecording.n > 0", timeout=10_000)
+        n, duration = page.evaluate("[window.iwipRecording.n, window.iwipRecording.duration]")
+        assert 2 <= n <= 20_000 and abs(duration - rows[-1, Lo.L_T]) < 1e-9
+        assert page.locator("[data-testid=rec-plots] canvas").count() >= 3  # uPlot ran (inlined)
+        shots = []
+        for t in (0.0, 4.5):
+            page.evaluate(f"window.iwipRecording.setTime({t})")
+            st = page.evaluate("window.iwipRecording.state()")
+            k = int(np.searchsorted(rows[:, Lo.L_T], st["t"] - 1e-12))
+            assert abs(rows[k, Lo.L_T] - st["t"]) < 1e-12 and st["t"] <= t + 1e-9
+            assert st["theta1"] == rows[k, Lo.L_TH1]  # the run's own value at that time, exactly
+            assert abs(float(page.get_by_test_id("rec-theta1").inner_text()) - rows[k, Lo.L_TH1]) < 1e-5
+            SHOTS.mkdir(parents=True, exist_ok=True)
+            shot = SHOTS / f"recording-t{t:g}.png"
+            page.get_by_test_id("rec-view").screenshot(path=str(shot))
+            shots.append(body_angle(shot))
+        lying, standing = shots
+        assert min(lying, 180 - lying) < 35 and abs(standing - 90) < 25, shots  # pi/2 at t = 0, up at 4.5 s
+        # the slider and play move the same time
+        page.get_by_test_id("rec-slider").fill("0")
+        page.get_by_test_id("rec-speed").select_option("10")
+        page.get_by_test_id("rec-play").click()
+        page.wait_for_function("window.iwipRecording.state().t > 1.0", timeout=10_000)
+        slider = int(page.get_by_test_id("rec-slider").input_value())
+        assert slider == page.evaluate("window.iwipRecording.state().index") or slider > 0
+        page.screenshot(path=str(SHOTS / "recording-page.png"))
+        assert requests == [] and errors == []
+    finally:
+        ctx.close()
