@@ -271,7 +271,7 @@
         width,
         height: 150,
         scales: { x: { time: false } },
-        axes: [{ label: "t [s]", size: 40 }, { label: unit, size: 64 }],
+        axes: [{ label: "t [s]", size: 40 }, { label: unit, size: 64, space: 18 }],
         series: [{ label: "t" }, ...series.map(([name, colour]) => ({ label: name, stroke: colour, width: 1.5 }))],
         legend: { show: true },
         plugins: [timeLine],
