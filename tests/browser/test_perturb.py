@@ -29,7 +29,6 @@ def test_drag_on_the_body_pushes_it_is_in_the_csv_and_replays_exactly(
 ) -> None:
     sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices", start=True, params={"init.theta1": 0.0})
     page, console = open_page(url(lab, sid, view3d=True))
-    wait_server(lab, sid, lambda i: i["t"] > 1.0, timeout=20)
     shot_path = wait_body(page, "perturb-before", min_pixels=300)
     pts = body_pixels(shot_path)
     box = page.get_by_test_id("viewer-3d").bounding_box()
@@ -38,10 +37,10 @@ def test_drag_on_the_body_pushes_it_is_in_the_csv_and_replays_exactly(
     x0, y0 = box["x"] + float(gx), box["y"] + float(gy)
     page.mouse.move(x0, y0)
     page.mouse.down()
-    for i in range(1, 13):  # drag to the right (+x in the view): a positive force
-        page.mouse.move(x0 + 6 * i, y0)
+    for i in range(1, 7):  # drag to the right (+x in the view): a positive force
+        page.mouse.move(x0 + 12 * i, y0)
         page.wait_for_timeout(40)
-    page.wait_for_timeout(700)  # hold
+    page.wait_for_timeout(400)  # hold
     shot_held = Path(shot_path).with_name("perturb-held.png")
     page.screenshot(path=str(shot_held), clip=box)
     page.mouse.up()
