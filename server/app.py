@@ -14,7 +14,7 @@ from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, meta, sessions, stream, wizard
+from .routers import access, analysis, cexport, compare, export, meta, sessions, stream, timeline, wizard
 from .security import AccessGuard, is_loopback
 from .settings import Settings
 from .stalled import TransportHandle
@@ -76,6 +76,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)
+    app.include_router(timeline.router)
     web_mount.mount_web(app, manager, settings)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

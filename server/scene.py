@@ -207,6 +207,16 @@ class SceneInput:
     theta2_dot: float
     tau: float
     config: Mapping[str, Any]
+    still: bool = False  # a moment of the past a paused page looks at (server/timeline.py): drawn as logged
+    push_force: float = 0.0  # N, the push's force at t (drawn only when ``still``)
+
+
+def still_pose(inp: SceneInput, geom: Geometry) -> Pose:
+    """The pose of a logged moment, drawn as it is (no delay, the swinging mass in contact
+    while the logged push force is not zero)."""
+    side = -1.0 if inp.push_force >= 0 else 1.0
+    phi = Track.contact_angle(geom, inp.theta1, side) if inp.push_force else side * PHI_RAISED
+    return Pose(inp.t, inp.theta1, inp.theta2, inp.theta2_dot, inp.tau, side, phi, inp.push_force)
 
 
 Reader = Callable[[str], SceneInput | None]
@@ -265,13 +275,15 @@ class Track:
     def observe(self, now: float, inp: SceneInput) -> None:
         """Record the session's state at wall time ``now`` (s, monotonic)."""
         if self.samples and inp.t < self.samples[-1][1] - 1e-9:
-            # reset: the log restarted
+            # reset: the log restarted (or was forked at a past step)
             self.samples.clear()
             self.pushes.clear()
             self.last_push_t = None
             self.wheel_prev = None
             self.wheel_shown = 0.0
         push_t = _num(inp.config, "push.t", math.inf)
+        if not self.samples and push_t + _num(inp.config, "push.duration", 0.0) < inp.t:
+            self.last_push_t = push_t  # over before this track began (a fork after a push): not drawn again
         if math.isfinite(push_t) and push_t != self.last_push_t:
             self.last_push_t = push_t
             self.pushes.append(
@@ -763,9 +775,12 @@ class SceneManager:
             track = self._tracks.get(session)
             if track is None:
                 track = self._tracks[session] = Track(self.delay, swing_in=self.delay)
-            track.observe(now, inp)
             geom = Geometry.from_config(inp.config)
-            pose = track.pose(now, geom)
+            if inp.still:
+                pose = still_pose(inp, geom)
+            else:
+                track.observe(now, inp)
+                pose = track.pose(now, geom)
             for v in group:
                 with self._lock:
                     if self._views.get(v.client.client_id) is not v:

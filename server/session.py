@@ -308,6 +308,33 @@ class Session:
             self.note = f"internal error: {exc!r}"
             self._dirty = True
 
+    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics) -> None:
+        """Continue with ``forked``, a run whose rows before its step ``forked.k`` are this run's
+        (``server/timeline.py``); ``metrics`` are those of its rows. Clients get a ``fork``
+        message: drop what they hold from ``step`` on, the rows from there follow."""
+        with self.lock:
+            self._flush(force=True)
+            self.sim = forked
+            self._restarted(announce=False)
+            self.metrics = metrics
+            self._published = forked.k
+            self._events.extend(e.to_json() for e in forked.events)
+            self._events_published = len(self._events)
+            self._control_event({"action": "fork", "step": forked.k, "t": forked.t})
+            if self.subscribers:
+                msg = dumps(
+                    {
+                        "type": "fork",
+                        "step": forked.k,
+                        "t": forked.t,
+                        "status": self.status(),
+                        "config": to_json(forked.config),
+                    }
+                )
+                for sub in list(self.subscribers):
+                    sub.offer(msg)
+            self._emit({"type": "fork", "step": forked.k})
+
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim

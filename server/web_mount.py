@@ -30,6 +30,7 @@ from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import FileResponse, PlainTextResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from . import timeline
 from .deps import get_owner
 from .manager import SessionManager
 from .privacy import Access
@@ -75,6 +76,18 @@ def make_reader(manager: SessionManager) -> Reader:
             cfg = session.config()
             if versions.get(session_id, 0) == version:  # no change while copying
                 configs[session_id] = cfg
+        view = timeline.view_of(session)  # a paused page looking at a past moment
+        if view is not None:
+            return SceneInput(
+                t=view.t,
+                theta1=view.theta1,
+                theta2=view.theta2,
+                theta2_dot=view.theta2_dot,
+                tau=view.tau if math.isfinite(view.tau) else 0.0,
+                config=cfg,
+                still=True,
+                push_force=view.push_force if math.isfinite(view.push_force) else 0.0,
+            )
         peeked = session.peek()
         if peeked is None:  # a chunk of a long request holds the lock: draw the previous frame
             return last.get(session_id)

@@ -1,0 +1,158 @@
+"""The timeline API (issue 10 item 1): view time for the 3D scene, resume from a past moment."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from iwip_lab import cli
+from server.web_mount import make_reader
+from sim_core import layout as Lo
+
+from .helpers import headless, manager_of, same
+
+PRESET = "exp1-astw"  # the testbed's sensors: quantisation and the inclinometer's noise generator
+
+
+def _session(client: TestClient) -> str:
+    r = client.post("/api/sessions", json={"preset": PRESET})
+    assert r.status_code == 201, r.text
+    return str(r.json()["id"])
+
+
+def _step(client: TestClient, sid: str, n: int) -> dict[str, Any]:
+    r = client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n})
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def _loc(r: Any) -> list[Any]:
+    assert r.status_code == 422, r.text
+    return list(r.json()["detail"][0]["loc"])
+
+
+def test_resume_from_the_past_continues_with_today_s_gain_and_its_replay_is_byte_identical(
+    client: TestClient, tmp_path: Path
+) -> None:
+    """Step 700 of exp1-astw (mu changed at 300, a push at 500), fork at t = 2.4 s (step 400)
+    with mu changed again now: the first 400 rows are the original's, mu's value of now acts
+    from step 400 (a headless twin agrees), the push is gone, and ``iwip-lab simulate
+    --replay`` of the fork's configuration export gives its CSV export byte for byte."""
+    sid = _session(client)
+    _step(client, sid, 300)
+    assert client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.05}).status_code == 200
+    _step(client, sid, 200)
+    assert client.post(f"/api/sessions/{sid}/disturbance", json={"force": 6.0}).status_code == 200
+    _step(client, sid, 200)
+    before = manager_of(client).get(sid).sim.log.copy()
+    assert client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.2}).status_code == 200
+
+    r = client.post(f"/api/sessions/{sid}/fork", json={"t": 2.4, "start": False})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert (out["forked"], out["step"], out["session"]["step"], out["session"]["state"]) == (True, 400, 400, "paused")
+    _step(client, sid, 500)
+    doc = client.get(f"/api/sessions/{sid}/config").json()
+    assert doc["steps"] == 900
+    assert [(e["step"], e["kind"], e["changes"]) for e in doc["events"]] == [
+        (300, "set", {"controller.astw.mu": 0.05}),
+        (400, "set", {"controller.astw.mu": 0.2}),
+    ]
+    log = manager_of(client).get(sid).sim.log
+    assert same(log[:400], before[:400])
+    assert not np.any(log[400:, Lo.L_PUSH])
+    twin = headless(PRESET)
+    twin.step(300)
+    twin.set({"controller.astw.mu": 0.05})
+    twin.step(100)
+    twin.set({"controller.astw.mu": 0.2})
+    twin.step(500)
+    assert same(twin.log, log)
+
+    exported = client.get(f"/api/sessions/{sid}/export.csv").content
+    run_json = tmp_path / "fork.json"
+    run_json.write_text(json.dumps(doc))
+    replayed = tmp_path / "replayed.csv"
+    assert cli.main(["simulate", "--replay", str(run_json), "--out", str(replayed)]) == 0
+    assert replayed.read_bytes() == exported
+
+
+def test_fork_and_view_refuse_times_outside_the_run_naming_the_field_and_change_nothing(client: TestClient) -> None:
+    sid = _session(client)
+    _step(client, sid, 100)  # t = 0.6 s
+    session = manager_of(client).get(sid)
+    events = list(session.sim.events)
+    for body, field in (
+        ({"t": -0.1}, "t"),
+        ({"t": 0.7}, "t"),
+        ({"step": 101}, "step"),
+        ({"step": -1}, "step"),
+    ):
+        assert _loc(client.post(f"/api/sessions/{sid}/fork", json=body)) == ["body", field], body
+        assert _loc(client.put(f"/api/sessions/{sid}/view", json={"t": body.get("t", 9.0)})) == ["body", "t"]
+    for bad in ({}, {"t": 0.1, "step": 3}, {"t": "0.1"}, {"t": 0.1, "speed": 2}, {"step": 2.5}):
+        assert client.post(f"/api/sessions/{sid}/fork", json=bad).status_code == 422, bad
+    for bad in ({}, {"t": "1"}, {"t": True}, {"t": 0.1, "x": 1}):
+        assert client.put(f"/api/sessions/{sid}/view", json=bad).status_code == 422, bad
+    assert client.post("/api/sessions/nobody/fork", json={"t": 0.1}).status_code == 404
+    assert client.put("/api/sessions/nobody/view", json={"t": 0.1}).status_code == 404
+    assert session.sim.k == 100 and session.sim.events == events
+
+
+def test_view_time_puts_the_3d_scene_at_the_logged_moment_and_lapses_on_start(client: TestClient) -> None:
+    """Paused at step 700 after a push at step 500, the view at t = 3.018 s (step 503, mid-push)
+    gives the scene the logged theta1, theta2 and push force of that row; start: live again."""
+    sid = _session(client)
+    _step(client, sid, 500)
+    client.post(f"/api/sessions/{sid}/disturbance", json={"force": 6.0})
+    _step(client, sid, 200)
+    twin = headless(PRESET)
+    twin.step(500)
+    twin.push(force=6.0)
+    twin.step(200)
+    r = client.put(f"/api/sessions/{sid}/view", json={"t": 3.018})
+    assert r.status_code == 200, r.text
+    view = r.json()["view"]
+    row = twin.log[503]
+    assert view["step"] == 503 and view["t"] == pytest.approx(3.018)
+    assert (view["theta1"], view["theta2"], view["push_force"]) == (row[Lo.L_TH1], row[Lo.L_TH2], row[Lo.L_PUSH])
+    assert row[Lo.L_PUSH] != 0.0
+    inp = make_reader(manager_of(client))(sid)
+    assert inp is not None and inp.still
+    assert (inp.t, inp.theta1, inp.push_force) == (view["t"], row[Lo.L_TH1], row[Lo.L_PUSH])
+
+    client.post(f"/api/sessions/{sid}/control", json={"action": "start"})
+    assert client.put(f"/api/sessions/{sid}/view", json={"t": 1.0}).status_code == 409  # running: pause first
+    assert client.get(f"/api/sessions/{sid}/view").json()["live"] is True
+    inp = make_reader(manager_of(client))(sid)
+    assert inp is not None and not inp.still and inp.t >= 700 * twin.dt
+
+
+def test_a_fork_tells_stream_clients_where_the_rows_restart(client: TestClient) -> None:
+    """A stream client gets ``fork`` with the step, then rows from that step on."""
+    sid = _session(client)
+    _step(client, sid, 300)
+    with client.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        assert client.post(f"/api/sessions/{sid}/fork", json={"step": 120, "start": False}).status_code == 200
+        while (msg := ws.receive_json())["type"] != "fork":
+            pass
+        assert (msg["step"], msg["status"]["step"]) == (120, 120)
+        _step(client, sid, 30)
+        while (msg := ws.receive_json())["type"] != "batch" or not msg["rows"]:
+            pass
+        assert msg["first_step"] == 120
+        assert msg["rows"][0][0] == pytest.approx(120 * 0.006)
+
+
+def test_resume_at_the_present_runs_on_without_forking(client: TestClient) -> None:
+    sid = _session(client)
+    _step(client, sid, 50)
+    r = client.post(f"/api/sessions/{sid}/fork", json={"step": 50, "start": False})
+    assert r.status_code == 200 and r.json()["forked"] is False
+    assert manager_of(client).get(sid).sim.k == 50
