@@ -9,6 +9,7 @@ import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initAnalysis } from "./analysis.js";
 import { initWizard } from "./wizard.js";
+import { initTimeline } from "./timeline.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -314,6 +315,19 @@ function startStream() {
       applyStatus(msg.status);
       emit("reset", msg);
     },
+    onFork: (msg) => {
+      // resumed from a past step (timeline.js): the rows from there on are replaced
+      past.generation++;
+      past.loading = false;
+      past.queued = [];
+      lab.ring.truncateFrom(msg.t - 1e-9);
+      lab.tLatest = lab.ring.length ? lab.ring.last("t") : 0;
+      lastEnd = -1;
+      applyConfig(msg.config);
+      applyStatus(msg.status);
+      if (!lab.ring.length) backfill({ dt: lab.config["sim.dt"], first_step: msg.step });
+      emit("fork", msg);
+    },
   }, { format: "binary", columns: PLOT_COLUMNS, maxRate: MAX_RATE });
 }
 
@@ -338,14 +352,16 @@ function viewEnd(now) {
 function frame(now) {
   requestAnimationFrame(frame);
   const win = Number($("window").value);
-  let tEnd = viewEnd(now);
-  if (tEnd < lastEnd && tEnd > lastEnd - 0.2) tEnd = lastEnd; // never scroll back by jitter
-  if (lab.ring.version !== lastVersion || win !== lastWindow || tEnd !== lastEnd) {
+  const moment = lab.timeline?.source(now); // a moment of the past the timeline looks at, or null: live
+  let tEnd = moment ? moment.tEnd : viewEnd(now);
+  if (!moment && tEnd < lastEnd && tEnd > lastEnd - 0.2) tEnd = lastEnd; // never scroll back by jitter
+  const version = moment ? moment.version : lab.ring.version;
+  if (version !== lastVersion || win !== lastWindow || tEnd !== lastEnd) {
     const t0 = performance.now();
-    lastVersion = lab.ring.version;
+    lastVersion = version;
     lastWindow = win;
     lastEnd = tEnd;
-    lab.plots.draw(lab.ring, tEnd);
+    lab.plots.draw(moment ? moment.ring : lab.ring, tEnd);
     lab.stats.drawMs = performance.now() - t0;
     lab.stats.frames++;
     fpsFrames++;
@@ -519,6 +535,7 @@ async function main() {
   initCompare(lab);
   initAnalysis(lab);
   initCExport(lab);
+  initTimeline(lab, { getWindow: () => Number($("window").value), control, toast });
 }
 
 main().catch((err) => {

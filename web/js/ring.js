@@ -95,6 +95,43 @@ export class Ring {
     return this.length ? this.at(name, this.length - 1) : NaN;
   }
 
+  /** First logical position whose `t` is > t1 (binary search; t increases). */
+  upperBound(t1) {
+    let lo = 0;
+    let hi = this.length;
+    while (lo < hi) {
+      const mid = (lo + hi) >> 1;
+      if (this.at("t", mid) <= t1) lo = mid + 1;
+      else hi = mid;
+    }
+    return lo;
+  }
+
+  /** Drop the rows from time `t` (s) on (a fork replaces them); keeps the older ones. */
+  truncateFrom(t) {
+    const keep = this.lowerBound(t);
+    if (keep === this.length) return;
+    this.total -= this.length - keep;
+    this.length = keep;
+    this.version++;
+  }
+
+  /**
+   * Rows [i0, i1) as a read-only ring sharing this one's storage (no copy): what the plots
+   * draw of a past moment. Valid until this ring is written again.
+   */
+  slice(i0, i1) {
+    const view = Object.create(Ring.prototype);
+    view.names = this.names;
+    view.capacity = this.capacity;
+    view.cols = this.cols;
+    view.start = (this.start + i0) % this.capacity;
+    view.length = Math.max(0, i1 - i0);
+    view.total = this.total - (this.length - i1); // so that total - length is row i0's global index
+    view.version = this.version;
+    return view;
+  }
+
   /** First logical position whose `t` is >= t0 (binary search; t increases). */
   lowerBound(t0) {
     let lo = 0;

@@ -148,6 +148,8 @@ export class Stream {
       this.h.onBatch?.(msg);
     } else if (msg.type === "reset") {
       this.h.onReset?.(msg);
+    } else if (msg.type === "fork") {
+      this.h.onFork?.(msg); // the run resumed from msg.step: rows from there on are replaced
     } else if (msg.type === "error") {
       console.warn("stream refused:", msg.detail);
     }
