@@ -87,29 +87,47 @@ class SessionRecorder:
             return
         self._last = now
         session, sim, writer = self.session, self.session.sim, self.store.writer
-        if self.run_id is None:
+        run_id = self.run_id
+        if run_id is None:
             if sim.k == 0:
                 return
-            self.run_id = new_run_id()
-            writer.begin_run(
-                self.run_id,
-                dt=sim.dt,
-                config=sim.reset_config,
-                preset=sim.preset,
-                reading=sim.reading,
-                controller=str(sim.reset_config["controller.name"]),
-                session=session.id,
-                owner=session.owner,
-                first_step=self.saved,
-            )
+            run_id = self._begin(first_step=self.saved)
         events = session._events[self.events_saved :]
         if not force and sim.k == self.saved and not events:
             return  # nothing new since the last checkpoint
-        if sim.k > self.saved and writer.submit_rows(self.run_id, self.saved, sim.log_rows(self.saved, sim.k)):
+        if sim.k > self.saved and writer.submit_rows(run_id, self.saved, sim.log_rows(self.saved, sim.k)):
             self.saved = sim.k
-        writer.add_events(self.run_id, events)
+        writer.add_events(run_id, events)
         self.events_saved += len(events)
-        writer.submit("update_run", self.run_id, metrics=session.metrics.to_json(), owner=session.owner)
+        writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner)
+
+    def _begin(self, first_step: int) -> str:
+        """Queue the start of the session's current run in the library, its rows from ``first_step``; its id."""
+        session, sim = self.session, self.session.sim
+        run_id = self.run_id = new_run_id()
+        self.store.writer.begin_run(
+            run_id,
+            dt=sim.dt,
+            config=sim.reset_config,
+            preset=sim.preset,
+            reading=sim.reading,
+            controller=str(sim.reset_config["controller.name"]),
+            session=session.id,
+            owner=session.owner,
+            first_step=first_step,
+        )
+        return run_id
+
+    def continue_fork(self, parent_run: str | None) -> None:
+        """The session's new run is a fork (``server/timeline.py``) whose log holds only its
+        steps ``saved...``: the rows before are ``parent_run``'s, so begin the run now from step
+        0 with those rows copied in the library, queued ahead of its checkpoints (never waits).
+        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run."""
+        if self.saved == 0:
+            return  # every row is in memory: the first checkpoint stores them
+        run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
+        if parent_run is not None:
+            self.store.writer.submit("copy_rows", parent_run, run_id, self.saved)
 
     def archive(self, reason: str) -> str | None:
         """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and

@@ -363,14 +363,17 @@ class Session:
             self.note = f"internal error: {exc!r}"
             self._dirty = True
 
-    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics) -> None:
+    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics, parent_run: str | None = None) -> None:
         """Continue with ``forked``, a run whose rows before its step ``forked.k`` are this run's
-        (``server/timeline.py``); ``metrics`` are those of its rows. Clients get a ``fork``
-        message: drop what they hold from ``step`` on, the rows from there follow."""
+        (``server/timeline.py``); ``metrics`` are those of its rows; ``parent_run``: this run's id
+        in the library (archived), whose rows stand for those the fork's window dropped. Clients
+        get a ``fork`` message: drop what they hold from ``step`` on, the rows from there follow."""
         with self.lock:
             self._flush(force=True)
             self.sim = forked
             self._restarted(announce=False)
+            if self.recorder is not None:
+                self.recorder.continue_fork(parent_run)
             self.metrics = metrics
             self._published = forked.k
             self._events.extend(e.to_json() for e in forked.events)

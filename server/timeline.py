@@ -32,6 +32,7 @@ from sim_core.fork import fork, settings_now
 from .errors import SessionError
 from .jobs import JobPool
 from .live_metrics import RunningMetrics
+from .runlib import session_blocks
 from .session import Session
 
 
@@ -92,17 +93,17 @@ def step_of(sim: Simulation, t: float | None = None, step: int | None = None, fi
     return min(k, max(0, round(t / sim.dt)))
 
 
-def _moment(sim: Simulation, step: int) -> ViewTime:
-    """Under the session's lock: the view of ``sim`` at ``step`` (rows are read from the log;
-    at the run's present, the plant state now with the newest row's torque)."""
-    log = sim.log
+def _moment(sim: Simulation, step: int, row: np.ndarray | None = None) -> ViewTime:
+    """Under the session's lock: the view of ``sim`` at ``step``: log row ``row`` (default: the
+    in-memory log's), or at the run's present the plant state now with the newest row's torque."""
     if step < sim.k:
-        row = np.array(log[step])
+        if row is None:
+            row = np.array(sim.log_rows(step, step + 1)[0])
         th1, th2, th2d = row[Lo.L_TH1], row[Lo.L_TH2], row[Lo.L_TH2D]
         tau, push = row[Lo.L_TAU], row[Lo.L_PUSH]
     else:
         th1, th2, th2d = sim.x[Lo.X_TH1], sim.x[Lo.X_TH2], sim.x[Lo.X_TH2D]
-        tau = log[-1, Lo.L_TAU] if sim.k else 0.0
+        tau = sim.log[-1, Lo.L_TAU] if sim.log.shape[0] else 0.0
         push = 0.0
     return ViewTime(sim, sim.events, step, step * sim.dt, float(th1), float(th2), float(th2d), float(tau), float(push))
 
@@ -110,20 +111,35 @@ def _moment(sim: Simulation, step: int) -> ViewTime:
 def set_view(session: Session, t: float | None) -> ViewTime | None:
     """Look at the paused session at time ``t`` (s), or back at its present (None).
 
-    Raises :class:`SessionError` (409) while the session runs and
-    :class:`TimeOutsideRunError` (422, field ``t``) for a time outside the run."""
+    A row older than the in-memory window is read from the run library (this may wait for
+    its writer: call it off the event loop). Raises :class:`SessionError` (409) while the
+    session runs or when its run changes meanwhile, :class:`TimeOutsideRunError` (422, field
+    ``t``) for a time outside the run or whose row the library no longer has."""
+    if t is None:
+        with _views_lock:
+            _views.pop(session, None)
+        return None
     with session.lock:
-        if t is None:
-            with _views_lock:
-                _views.pop(session, None)
-            return None
         if session.running:
             raise SessionError(f"session {session.id!r} is running: pause it to look at a past moment")
-        step = step_of(session.sim, t=t)
-        view = _moment(session.sim, step)
-        with _views_lock:
-            _views[session] = view
-        return view
+        sim = session.sim
+        step = step_of(sim, t=t)
+        if step >= sim.log_start or step == sim.k:
+            return _keep_view(session, _moment(sim, step))
+        marker = (sim.k, sim.events)
+    stored = [rows for _a, rows in session_blocks(session, step, step + 1)]
+    if not stored or stored[0].shape[0] == 0:
+        raise TimeOutsideRunError("t", f"the row at t = {t:g} s is no longer stored (run library size limit)")
+    with session.lock:
+        if session.sim is not sim or (sim.k, sim.events) != marker or session.running:
+            raise SessionError(f"session {session.id!r} changed meanwhile; try again")
+        return _keep_view(session, _moment(sim, step, row=np.array(stored[0][0])))
+
+
+def _keep_view(session: Session, view: ViewTime) -> ViewTime:
+    with _views_lock:
+        _views[session] = view
+    return view
 
 
 def view_of(session: Session) -> ViewTime | None:
@@ -173,19 +189,20 @@ def fork_session(
                 doc = original.replay_document()
                 settings = settings_now(original)
                 marker = (original.k, len(original.events), original.events)
+                window = original.window_rows  # the fork keeps as many rows in memory as the run
         if at_present:
             if start:
                 session.control("start")
             return {"forked": False, "step": k, "t": k * original.dt, "archived": None}
-        forked = fork(doc, k, settings)
+        forked = fork(doc, k, settings, window_rows=window)
         metrics = RunningMetrics.for_config(forked.dt, forked.reset_config)
-        metrics.update(forked.log)
+        for _first, rows in session_blocks(session, 0, k):  # the fork's rows before k are the run's
+            metrics.update(rows)
         with session.lock:
             if session.sim is not original or (original.k, len(original.events), original.events) != marker:
                 raise SessionError(f"session {session.id!r} changed while it was being forked; try again")
-            archive = getattr(session, "archive", None)  # runlib's hook (until it lands on main)
-            archived = archive("forked") if archive is not None else None
-            session.adopt_fork(forked, metrics)
+            archived = session.archive("forked")
+            session.adopt_fork(forked, metrics, parent_run=archived)
             if start:
                 session.control("start")
         return {"forked": True, "step": k, "t": k * forked.dt, "archived": archived}

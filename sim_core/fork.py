@@ -54,15 +54,19 @@ def _event_step(event: Mapping[str, Any]) -> int:
         return -1  # malformed: kept, so that replay() names it
 
 
-def fork(doc: Mapping[str, Any], step: int, settings: Mapping[str, Any] | None = None) -> Simulation:
+def fork(
+    doc: Mapping[str, Any], step: int, settings: Mapping[str, Any] | None = None, window_rows: int | None = None
+) -> Simulation:
     """The run of ``doc`` re-simulated to control step ``step``, then continued with ``settings``.
 
     ``settings`` (e.g. :func:`settings_now` of the live run) are compared with the settings the
     run had at ``step``; the keys that differ (except :data:`SCHEDULE_KEYS`) are applied as one
     ``set`` event at ``step``, non-live keys going to ``pending`` as in any live change.
+    ``window_rows``: keep only about that many newest rows in memory (the fork's
+    :attr:`~Simulation.log_start` says where its log begins; the rows before are the run's).
     Raises :class:`ConfigError` naming the key or field on a bad document, step or value.
     """
-    sim = replay(truncate_document(doc, step))
+    sim = replay(truncate_document(doc, step), window_rows=window_rows)
     if settings:
         base = settings_now(sim)
         changes: dict[str, Any] = {}

@@ -274,8 +274,10 @@ class Simulation:
         }
 
 
-def replay(doc: Mapping[str, Any]) -> Simulation:
-    """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original."""
+def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation:
+    """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original.
+
+    ``window_rows``: keep only about that many newest rows in memory (None: every row)."""
     if not isinstance(doc, Mapping):
         raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
     if doc.get("version") != REPLAY_VERSION:
@@ -299,6 +301,9 @@ def replay(doc: Mapping[str, Any]) -> Simulation:
                 f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
             )
         events.append(ev)
+    if window_rows is not None:
+        sim.window_rows = window_rows
+        sim.keep_from = steps  # nobody else needs the rows the window drops
     sim.run(duration=steps * sim.dt, events=events)
     return sim
 

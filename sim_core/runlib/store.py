@@ -290,6 +290,56 @@ class RunLibrary:
                 (n, size, time.time(), run_id),
             )
 
+    def copy_rows(self, source_run: str, run_id: str, stop_step: int, batch: int = 64) -> int:
+        """Append ``source_run``'s stored rows from ``run_id``'s next step up to ``stop_step`` - 1
+        to ``run_id`` (a fork's past is its parent's rows, ``server/timeline.py``): whole blocks
+        copied as stored, a block cut by either end re-encoded; ``batch`` blocks per transaction.
+        Stops at a gap (rows the source lost or pruned). Returns the rows copied."""
+        copied = 0
+        while True:
+            with self._con() as con:
+                dst = con.execute("SELECT steps, columns, state FROM runs WHERE id = ?", (run_id,)).fetchone()
+                src = con.execute("SELECT columns FROM runs WHERE id = ?", (source_run,)).fetchone()
+                if dst is None:
+                    raise UnknownRunError(run_id)
+                if src is None:
+                    raise UnknownRunError(source_run)
+                at, columns, state = dst
+                if state != "recording":
+                    raise RunLibraryError("run", f"run {run_id} is finished; no rows can be added")
+                if src[0] != columns:
+                    raise RunLibraryError("columns", f"runs {source_run} and {run_id} store different columns")
+                if at >= stop_step:
+                    return copied
+                found = con.execute(
+                    "SELECT first_step, n, data FROM blocks WHERE run_id = ? AND first_step + n > ? AND first_step < ? "
+                    "ORDER BY first_step LIMIT ?",
+                    (source_run, int(at), int(stop_step), int(batch)),
+                ).fetchall()
+                blobs: list[tuple[int, int, bytes]] = []
+                for a, n, blob in found:
+                    if a > at:
+                        break  # a gap in the source: the copy ends here
+                    lo, hi = at - a, min(n, stop_step - a)
+                    if (lo, hi) == (0, n):
+                        blobs.append((a, n, blob))
+                    else:
+                        blobs.append((at, hi - lo, encode_block(decode_block(blob)[lo:hi])))
+                    at = a + hi
+                if not blobs:
+                    return copied
+                con.executemany(
+                    "INSERT INTO blocks(run_id, first_step, n, data) VALUES (?, ?, ?, ?)", [(run_id, *b) for b in blobs]
+                )
+                n_rows = sum(b[1] for b in blobs)
+                con.execute(
+                    "UPDATE runs SET steps = steps + ?, bytes = bytes + ?, updated = ? WHERE id = ?",
+                    (n_rows, sum(len(b[2]) for b in blobs), time.time(), run_id),
+                )
+                copied += n_rows
+                if len(blobs) < len(found):
+                    return copied
+
     def add_events(self, run_id: str, events: Iterable[Mapping[str, Any]]) -> None:
         """Append ``events`` (JSON objects with at least ``step``) to the run's, in order."""
         items = [dict(e) for e in events]

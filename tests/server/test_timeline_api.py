@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -156,3 +157,52 @@ def test_resume_at_the_present_runs_on_without_forking(client: TestClient) -> No
     r = client.post(f"/api/sessions/{sid}/fork", json={"step": 50, "start": False})
     assert r.status_code == 200 and r.json()["forked"] is False
     assert manager_of(client).get(sid).sim.k == 50
+
+
+def test_a_fork_beyond_the_in_memory_window_keeps_memory_bounded_and_its_past_in_the_library(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    """0.5 s of log in memory (84 rows at 6 ms): after 3000 steps, the view at step 200 and a
+    fork at step 2000 read the rows from the run library; the fork holds a window, not 2000
+    rows; the discarded run is stored as ``forked`` with its 3000 steps; the fork's export (its
+    first rows from the library, copied from its parent) matches ``--replay`` of its document."""
+    client = make_client(runlib_path=str(tmp_path / "runs.sqlite"), log_window=0.5, runlib_checkpoint=1e-6)
+    sid = _session(client)
+    _step(client, sid, 300)
+    client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.05})
+    _step(client, sid, 2700)
+    session = manager_of(client).get(sid)
+    assert session.sim.log_start > 1000
+    twin = headless(PRESET)
+    twin.step(300)
+    twin.set({"controller.astw.mu": 0.05})
+    twin.step(2700)
+
+    view = client.put(f"/api/sessions/{sid}/view", json={"t": 1.2}).json()["view"]  # step 200: only in the library
+    assert (view["step"], view["theta1"], view["tau"]) == (200, twin.log[200, Lo.L_TH1], twin.log[200, Lo.L_TAU])
+    client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.2})
+    r = client.post(f"/api/sessions/{sid}/fork", json={"step": 2000, "start": False})
+    assert r.status_code == 200, r.text
+    parent = r.json()["archived"]
+    assert session.sim.k == 2000 and 0 < session.sim.log_start and session.sim.log.shape[0] < 2000
+    _step(client, sid, 200)
+    stored = client.get(f"/api/runs/{parent}").json()
+    assert (stored["reason"], stored["steps"]) == ("forked", 3000)
+    assert client.get(f"/api/runs/{parent}/export.csv").content.count(b"\n") == 3001
+
+    doc = client.get(f"/api/sessions/{sid}/config").json()
+    exported = client.get(f"/api/sessions/{sid}/export.csv").content
+    assert exported.count(b"\n") == 2201
+    run_json = tmp_path / "fork.json"
+    run_json.write_text(json.dumps(doc))
+    replayed = tmp_path / "replayed.csv"
+    assert cli.main(["simulate", "--replay", str(run_json), "--out", str(replayed)]) == 0
+    assert replayed.read_bytes() == exported
+    twin = headless(PRESET)
+    twin.step(300)
+    twin.set({"controller.astw.mu": 0.05})
+    twin.step(1700)
+    twin.set({"controller.astw.mu": 0.2})
+    twin.step(200)
+    rows = client.get(f"/api/sessions/{sid}/rows?columns=theta1").json()["rows"]
+    assert np.array_equal(np.array(rows)[:, 0], twin.log[:, Lo.L_TH1])

@@ -34,22 +34,11 @@ function el(tag, attrs = {}, text = "") {
 /** Rows of the session in [t0, t1] (s) as a Ring of the plotted columns (decimated by the server to about MAX_POINTS). */
 async function fetchSegment(session, t0, t1) {
   const q = new URLSearchParams({ t0: String(t0), t1: String(t1), columns: PLOT_COLUMNS.join(","), max_points: String(MAX_POINTS) });
-  let res = await fetch(sessionPath(session, `/rows?${q}`), { credentials: "same-origin" });
-  let names;
-  let rows;
-  if (res.status === 404 || res.status === 405) {
-    // TODO(runlib): until the rows endpoint is on main, the CSV export's time window
-    res = await fetch(sessionPath(session, `/export.csv?t0=${t0}&t1=${t1}`), { credentials: "same-origin" });
-    if (!res.ok) throw new Error(`rows ${t0}-${t1}: HTTP ${res.status}`);
-    const lines = (await res.text()).split("\n");
-    names = lines[0].split(",");
-    rows = lines.slice(1).filter((l) => l).map((l) => l.split(",").map(Number));
-  } else {
-    if (!res.ok) throw new Error(`rows ${t0}-${t1}: HTTP ${res.status}`);
-    const doc = await res.json();
-    names = doc.columns;
-    rows = doc.rows;
-  }
+  const res = await fetch(sessionPath(session, `/rows?${q}`), { credentials: "same-origin" });
+  if (!res.ok) throw new Error(`rows ${t0}-${t1}: HTTP ${res.status}`);
+  const doc = await res.json();
+  const names = doc.columns;
+  const rows = doc.rows;
   const index = Object.fromEntries(names.map((n, i) => [n, i]));
   const ring = new Ring(PLOT_COLUMNS, Math.max(16, rows.length));
   ring.push(rows, index);
