@@ -12,7 +12,6 @@
 // step, p play back / stop, Home the start, End back to live.
 
 import { api, ApiError, sessionPath } from "./api.js";
-import { PLOT_COLUMNS } from "./plots.js";
 import { Ring } from "./ring.js";
 
 const RATES = [0.1, 0.25, 0.5, 1, 2, 5, 10]; // playback speed, simulated s per wall s
@@ -31,16 +30,16 @@ function el(tag, attrs = {}, text = "") {
   return e;
 }
 
-/** Rows of the session in [t0, t1] (s) as a Ring of the plotted columns (decimated by the server to about MAX_POINTS). */
-async function fetchSegment(session, t0, t1) {
-  const q = new URLSearchParams({ t0: String(t0), t1: String(t1), columns: PLOT_COLUMNS.join(","), max_points: String(MAX_POINTS) });
+/** Rows of the session in [t0, t1] (s) as a Ring of `columns` (every k-th step, k as small as fits MAX_POINTS). */
+async function fetchSegment(session, t0, t1, columns) {
+  const q = new URLSearchParams({ t0: String(t0), t1: String(t1), columns: columns.join(","), max_points: String(MAX_POINTS) });
   const res = await fetch(sessionPath(session, `/rows?${q}`), { credentials: "same-origin" });
   if (!res.ok) throw new Error(`rows ${t0}-${t1}: HTTP ${res.status}`);
   const doc = await res.json();
   const names = doc.columns;
   const rows = doc.rows;
   const index = Object.fromEntries(names.map((n, i) => [n, i]));
-  const ring = new Ring(PLOT_COLUMNS, Math.max(16, rows.length));
+  const ring = new Ring(columns, Math.max(16, rows.length));
   ring.push(rows, index);
   return ring;
 }
@@ -163,12 +162,13 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     const ringFirst = ring.length ? ring.at("t", 0) : Infinity;
     if (ring.length && (ringFirst <= t0 + 0.5 * dt() || ringFirst <= dt())) return;
     const seg = tl.segment;
-    if (seg && seg.t0 <= t0 && t <= seg.t1) return;
+    if (seg && seg.ring.names !== ring.names) tl.segment = null; // other signals picked: fetch them
+    else if (seg && seg.t0 <= t0 && t <= seg.t1) return;
     const want = [Math.max(0, t0 - FETCH_MARGIN), Math.min(tNow(), t + FETCH_MARGIN * Math.max(1, tl.rate))];
     if (tl.fetching && tl.fetching[0] <= t0 && t <= tl.fetching[1]) return;
     tl.fetching = want;
     const session = lab.session;
-    fetchSegment(session, want[0], want[1]).then(
+    fetchSegment(session, want[0], want[1], ring.names).then(
       (ringOut) => {
         if (tl.fetching !== want) return;
         tl.segment = { t0: want[0], t1: want[1], ring: ringOut };
@@ -283,7 +283,7 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     let ring = lab.ring;
     const seg = tl.segment;
     const inRing = ring.length && (ring.at("t", 0) <= t0 + 0.5 * dt() || ring.at("t", 0) <= dt());
-    if (!inRing && seg && seg.t0 <= t0 + 1e-9) ring = seg.ring;
+    if (!inRing && seg && seg.ring.names === ring.names && seg.t0 <= t0 + 1e-9) ring = seg.ring;
     const [i0, i1] = span(ring, t0, t + 1e-9);
     return { ring: ring.slice(i0, i1), tEnd: t, version: `${tl.version}:${ring.version}:${win}` };
   };
