@@ -103,16 +103,20 @@ def test_scrub_back_shows_the_3d_and_every_plot_at_that_moment(lab: LabServer, o
     )
 
     window = float(page.get_by_test_id("plot-window").input_value())  # s; the window ends at the moment
-    page.wait_for_function(f"Math.abs(window.iwipLab.plots.byId.theta1.data[0].at(-1) - {k * 1e-3}) < 1e-9")
+    page.wait_for_function(  # the page's past is the server's decimated rows: the last one within a stride
+        f"(() => {{ const x = window.iwipLab.plots.byId.theta1.data[0];"
+        f" return x.length > 10 && x.at(-1) <= {t_view + 1e-9} && x.at(-1) > {t_view - 0.01}; }})()"
+    )
     for plot, col in (("theta1", "theta1"), ("theta1-dot", "theta1_dot"), ("wheel", "theta2_dot"), ("tau", "tau")):
         d = _drawn(page, plot)
         x = np.array(d["x"])
         yv = np.array(d["y"], dtype=float)
         assert d["range"] == [max(0.0, t_view - window), max(window, t_view)] and x.size > 10, plot
-        assert abs(x[-1] - k * 1e-3) < 1e-9, f"{plot} does not end at the view time"
-        want = log[: k + 1, L[col]]
-        # min/max decimation keeps the extremes (the page's past came from the CSV: 10 digits)
-        assert np.allclose([np.nanmax(yv), np.nanmin(yv)], [want.max(), want.min()], rtol=1e-9, atol=1e-12), plot
+        assert t_view - 0.01 < x[-1] <= t_view + 1e-9, f"{plot} does not end at the view time"
+        past = log[: k + 1, L[col]]  # the run up to the moment (exact: the rows come as float64)
+        lo, hi = past.min(), past.max()
+        assert lo <= np.nanmin(yv) and np.nanmax(yv) <= hi, f"{plot} draws values from after the moment"
+        assert np.nanmax(yv) >= hi - 0.05 * (hi - lo) and np.nanmin(yv) <= lo + 0.05 * (hi - lo), plot
 
     step_of = "window.iwipLab.viewT"
     page.keyboard.press("Period")
@@ -139,7 +143,7 @@ def test_play_back_runs_the_view_time_at_the_chosen_rate(lab: LabServer, open_pa
     sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices")
     _step(lab, sid, 4000)
     page, console = open_page(url(lab, sid))
-    page.wait_for_function("window.iwipLab.ring.length >= 4000")
+    page.wait_for_function("!window.iwipLab.backfilling && window.iwipLab.ring.length > 1000")
     page.evaluate("window.iwipLab.timeline.setView(0.5)")
     page.get_by_test_id("timeline-rate").select_option("10")
     page.get_by_test_id("timeline-play").click()

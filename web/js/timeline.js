@@ -12,6 +12,7 @@
 // step, p play back / stop, Home the start, End back to live.
 
 import { api, ApiError, sessionPath } from "./api.js";
+import { loadPast } from "./backfill.js";
 import { Ring } from "./ring.js";
 
 const RATES = [0.1, 0.25, 0.5, 1, 2, 5, 10]; // playback speed, simulated s per wall s
@@ -31,16 +32,10 @@ function el(tag, attrs = {}, text = "") {
 }
 
 /** Rows of the session in [t0, t1] (s) as a Ring of `columns` (every k-th step, k as small as fits MAX_POINTS). */
-async function fetchSegment(session, t0, t1, columns) {
-  const q = new URLSearchParams({ t0: String(t0), t1: String(t1), columns: columns.join(","), max_points: String(MAX_POINTS) });
-  const res = await fetch(sessionPath(session, `/rows?${q}`), { credentials: "same-origin" });
-  if (!res.ok) throw new Error(`rows ${t0}-${t1}: HTTP ${res.status}`);
-  const doc = await res.json();
-  const names = doc.columns;
-  const rows = doc.rows;
-  const index = Object.fromEntries(names.map((n, i) => [n, i]));
-  const ring = new Ring(columns, Math.max(16, rows.length));
-  ring.push(rows, index);
+async function fetchSegment(session, t0, t1, columns, names) {
+  const batch = await loadPast(session, { t0, t1, columns, names, maxPoints: MAX_POINTS });
+  const ring = new Ring(columns, Math.max(16, batch.n));
+  ring.pushColumns(batch.cols, batch.n);
   return ring;
 }
 
@@ -168,7 +163,8 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     if (tl.fetching && tl.fetching[0] <= t0 && t <= tl.fetching[1]) return;
     tl.fetching = want;
     const session = lab.session;
-    fetchSegment(session, want[0], want[1], ring.names).then(
+    const names = lab.stream?.allColumns?.length ? lab.stream.allColumns : ring.names;
+    fetchSegment(session, want[0], want[1], ring.names, names).then(
       (ringOut) => {
         if (tl.fetching !== want) return;
         tl.segment = { t0: want[0], t1: want[1], ring: ringOut };
