@@ -15,7 +15,20 @@ from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, ghosts, imports, meta, sessions, stream, timeline, wizard
+from .routers import (
+    access,
+    analysis,
+    cexport,
+    compare,
+    export,
+    ghosts,
+    imports,
+    meta,
+    sessions,
+    stream,
+    timeline,
+    wizard,
+)
 from .routers import runs as runs_router
 from .runlib import RunStore
 from .security import AccessGuard, is_loopback
