@@ -186,6 +186,7 @@ def test_a_fork_beyond_the_in_memory_window_keeps_memory_bounded_and_its_past_in
     parent = r.json()["archived"]
     assert session.sim.k == 2000 and 0 < session.sim.log_start and session.sim.log.shape[0] < 2000
     _step(client, sid, 200)
+    assert client.app.state.runs.flush()  # type: ignore[attr-defined]  # the library's writer took it all
     stored = client.get(f"/api/runs/{parent}").json()
     assert (stored["reason"], stored["steps"]) == ("forked", 3000)
     assert client.get(f"/api/runs/{parent}/export.csv").content.count(b"\n") == 3001
