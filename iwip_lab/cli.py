@@ -87,6 +87,8 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
+        if args.controller and args.controller != preset.overrides.get("controller.name", "astw"):
+            layers.append(preset.controller_gains(args.controller)[0])  # its [gains.*] table, as the lab
         reading = checked_reading(args.reading)
         layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:

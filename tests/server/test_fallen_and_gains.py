@@ -222,3 +222,36 @@ def test_a_session_adopting_a_run_with_rows_knows_whether_it_has_fallen(client: 
     session.control("pause", new_sim=sim)
     info = client.get(f"/api/sessions/{sid}").json()
     assert info["fallen"] is True and info["fallen_t"] == pytest.approx(0.501, abs=1e-9)
+
+
+def test_the_cli_and_the_lab_give_a_controller_the_same_scenario_gains(capsys: pytest.CaptureFixture[str]) -> None:
+    from iwip_lab.cli import main
+    from server.scenario import scenario_config
+
+    for preset, controller in (("sim-s1-case1", "stw"), ("exp1-astw", "smc"), ("sim-s2", "lqr")):
+        assert main(["simulate", "--preset", preset, "--controller", controller, "--print-config"]) == 0
+        cli = json.loads(capsys.readouterr().out)
+        assert cli["config"] == scenario_config(preset, controller, cli["reading"]), (preset, controller)
+
+
+def test_a_gains_table_is_validated_naming_the_field() -> None:
+    from sim_core.presets import PresetError, parse_preset
+
+    base = 'extends = "_sim-astw"\n'
+    cases = {
+        "[gains.foo]\nset = {}\n": "gains.foo",
+        '[gains.stw]\nset = { "controller.astw.mu" = 1.0 }\n': "gains.stw.set.controller.astw.mu",
+        '[gains.stw]\nset = { "controller.stw.k1" = 5.0 }\n': "gains.stw.source.controller.stw.k1",
+        '[gains.stw]\nset = { "controller.stw.k1" = -5.0 }\nsource = { "controller.stw.k1" = "x" }\n': "gains.stw.set",
+    }
+    for text, where in cases.items():
+        with pytest.raises(PresetError) as err:
+            parse_preset("t", base + text)
+        assert where in err.value.key, (text, err.value.key)
+    ok = parse_preset(
+        "t",
+        base
+        + '[gains.rise]\nset = { "controller.rise.ks" = 2.0 }\nsource = { "controller.rise.ks" = "assumption: t" }\n',
+    )
+    assert ok.controller_gains("rise") == ({"controller.rise.ks": 2.0}, {"controller.rise.ks": "assumption: t"})
+    assert ok.controller_gains("stw")[0]["controller.stw.k1"] == 195.0  # the base's table
