@@ -399,6 +399,10 @@ def make_parser() -> argparse.ArgumentParser:
 
     readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
 
+    from . import runs_cli
+
+    runs_cli.add_parser(sub)
+
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
     sv.add_argument("--port", type=int, default=8000)
