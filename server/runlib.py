@@ -15,7 +15,8 @@ the session's rows (:func:`session_blocks`) reach back through the library.
 If the disk is slower than the data, the writer's queue fills to ``runlib_queue_bytes``; the
 following checkpoints are refused (never waited for) and their rows stay in memory, where
 the window stretches up to the session's row limit (three windows) and the session pauses
-saying so. A run archived while the queue is full loses its unsaved rows (``lost_rows``).
+saying so. A run's last rows, when it is archived, are taken while the queue holds less than
+twice its bound; beyond that (a disk stuck for long) they are lost and counted (``lost_rows``).
 """
 
 from __future__ import annotations
@@ -80,13 +81,17 @@ class SessionRecorder:
         self.lost_rows = 0
         self.archived = False
 
-    def checkpoint(self, now: float, force: bool = False) -> None:
-        """Hand the rows and events since the last checkpoint to the writer (at most every
-        ``runlib_checkpoint`` s of wall clock unless ``force``); never waits."""
-        if self.archived or (not force and now - self._last < self.store.interval):
+    def checkpoint(self, now: float, force: bool = False, final: bool = False) -> None:
+        """Hand the rows and events since the last checkpoint to the writer: every
+        ``runlib_checkpoint`` s of wall clock, sooner once half a window of rows waits (so a
+        fast run in a small window never fills its memory), or now if ``force``; never waits."""
+        sim = self.session.sim
+        half_window = (sim.window_rows or 2**62) // 2
+        due = now - self._last >= self.store.interval or sim.k - self.saved >= half_window
+        if self.archived or not (force or due):
             return
         self._last = now
-        session, sim, writer = self.session, self.session.sim, self.store.writer
+        session, writer = self.session, self.store.writer
         if self.run_id is None:
             if sim.k == 0:
                 return
@@ -105,7 +110,8 @@ class SessionRecorder:
         events = session._events[self.events_saved :]
         if not force and sim.k == self.saved and not events:
             return  # nothing new since the last checkpoint
-        if sim.k > self.saved and writer.submit_rows(self.run_id, self.saved, sim.log_rows(self.saved, sim.k)):
+        rows = sim.log_rows(self.saved, sim.k)
+        if rows.shape[0] and writer.submit_rows(self.run_id, self.saved, rows, final=final):
             self.saved = sim.k
         writer.add_events(self.run_id, events)
         self.events_saved += len(events)
@@ -117,7 +123,7 @@ class SessionRecorder:
         sim = self.session.sim
         if self.archived or (self.run_id is None and sim.k == 0):
             return None
-        self.checkpoint(self.session._clock(), force=True)
+        self.checkpoint(self.session._clock(), force=True, final=True)
         run_id = self.run_id
         assert run_id is not None
         writer = self.store.writer

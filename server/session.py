@@ -400,6 +400,10 @@ class Session:
         self.sim.max_rows = limit
         self._keep()
         held = self.sim.k - min(self.sim.keep_from, self.sim.k) if windowed else self.sim.k
+        if windowed and held + n > limit and self.recorder is not None:  # hand the rows over first (never waits)
+            self.recorder.checkpoint(self._clock(), force=True)
+            self._keep()
+            held = self.sim.k - min(self.sim.keep_from, self.sim.k)
         room = max(0, limit - held)
         by_time = time_limit(self.settings, self.sim.dt)
         if by_time is not None and by_time - self.sim.k < room:

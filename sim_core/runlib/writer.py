@@ -46,13 +46,15 @@ class CheckpointWriter:
         """Bytes of rows waiting to be written, B."""
         return self._bytes
 
-    def submit_rows(self, run_id: str, first_step: int, rows: np.ndarray) -> bool:
+    def submit_rows(self, run_id: str, first_step: int, rows: np.ndarray, final: bool = False) -> bool:
         """Queue ``rows`` (a view that will not change) as steps ``first_step...``; False (nothing
-        queued) when that would take the queue beyond ``max_queue_bytes``."""
+        queued) when that would take the queue beyond ``max_queue_bytes``. ``final`` (a run's
+        last rows, when it is archived): accepted while the queue holds less than twice that."""
         if rows.shape[0] == 0:
             return True
         with self._lock:
-            if self._bytes + rows.nbytes > self.max_queue_bytes and self._bytes > 0:
+            bound = 2 * self.max_queue_bytes if final else self.max_queue_bytes
+            if self._bytes + rows.nbytes > bound and self._bytes > 0:
                 return False
             self._bytes += rows.nbytes
         self._queue.put(("rows", run_id, first_step, rows))
