@@ -40,7 +40,9 @@ def _csv(log: np.ndarray) -> str:
     return buf.getvalue()
 
 
-def test_list_show_export_delete(stored: tuple[Path, str, Simulation], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_list_show_export_delete(
+    stored: tuple[Path, str, Simulation], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     db, run, sim = stored
     assert main(["runs", "--db", str(db), "list"]) == 0
     out = capsys.readouterr().out
