@@ -223,6 +223,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.rss:
+        from . import bench_rss
+
+        checks.positive(args.sim_time, "--sim-time", maximum=86_400 * 7)
+        checks.positive(args.rss_speed, "--rss-speed", maximum=10)
+        if args.window is not None:
+            checks.positive(args.window, "--window", maximum=86_400)
+        return bench_rss.main(args)
     if args.loop:
         from . import bench_loop
 
@@ -352,6 +360,9 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument(
         "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
     )
+    from . import bench_rss
+
+    bench_rss.add_arguments(bp)
     bp.set_defaults(func=cmd_bench)
 
     from . import tune
