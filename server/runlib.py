@@ -179,8 +179,8 @@ def session_blocks(
 def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:
     """A step range holding every row with t0 <= t <= t1 (s), one step wider on each side
     (the rows' own ``t`` decides: see :func:`trim_time`)."""
-    a = 0 if t0 is None else max(0, math.floor(t0 / dt) - 1)
-    b = k if t1 is None else min(k, math.ceil(t1 / dt) + 2)
+    a = 0 if t0 is None else max(0, math.floor(min(t0 / dt, k)) - 1)  # min: t0 = 1e308 is not an overflow
+    b = k if t1 is None else min(k, math.ceil(min(t1 / dt, k)) + 2)
     return a, max(a, b)
 
 

@@ -134,3 +134,14 @@ def test_bad_requests_are_refused_naming_the_field(lab: TestClient) -> None:
     r = lab.patch(f"/api/runs/{run}", json={"name": "kept", "tags": ["ref", "mu-0.02"]})
     assert r.status_code == 200 and (r.json()["name"], r.json()["tags"]) == ("kept", ["ref", "mu-0.02"])
     assert lab.get("/api/runs/unknown-run").status_code == 404
+
+
+def test_times_far_beyond_the_run_answer_empty_ranges(lab: TestClient) -> None:
+    lab.post("/api/sessions", json={"id": "far"})
+    _step(lab, "far", 50)
+    for query in ("t0=1e308", "t1=1e308&t0=1e300", "t0=0.01&t1=1e308&format=binary"):
+        r = lab.get(f"/api/sessions/far/rows?{query}&columns=t")
+        assert r.status_code == 200, (query, r.text)
+    assert lab.get("/api/sessions/far/rows?t0=1e308").json()["n_rows"] == 0
+    assert lab.get("/api/sessions/far/rows?t0=0.01&t1=1e308").json()["n_rows"] == 40
+    assert lab.get("/api/sessions/far/export.csv?t0=1e308").text.count("\n") == 1  # the header alone
