@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import tomllib
 import zipfile
 from pathlib import Path
@@ -16,7 +17,7 @@ from playwright.sync_api import expect
 
 from sim_core.presets import presets_dir
 
-from .conftest import LabServer, new_session, session_info, shot, start_server
+from .conftest import LabServer, new_session, session_info, shot
 
 TIMEOUT = 15_000  # ms
 
@@ -212,20 +213,31 @@ def test_import_a_replay_document_and_pick_a_variant(lab: LabServer, open_page: 
     assert [e for e in console.errors if "pageerror" in e] == []
 
 
-def test_the_badge_says_when_the_server_is_down(browser: Any) -> None:
-    own = start_server()  # a server of its own: this test stops it
-    try:
-        ctx = browser.new_context(viewport={"width": 1280, "height": 720})
-        ctx.add_cookies([own.browser_cookie()])
-        page = ctx.new_page()
-        page.goto(f"{own.base}/?view3d=0")
-        page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT)
-        badge = page.get_by_test_id("status-state")
-        expect(badge).to_have_class("state running", timeout=TIMEOUT)
-        own.stop()
-        expect(badge).to_have_text("server unreachable", timeout=TIMEOUT)
-        expect(badge).to_have_class("state offline")
-        expect(page.get_by_test_id("run-start")).to_be_disabled()
-        ctx.close()
-    finally:
-        own.stop()
+def test_the_badge_says_when_the_server_is_down(lab: LabServer, open_page: Any) -> None:
+    """The stream's WebSocket is cut and every reconnection refused (the server is gone, as the
+    page sees it): the badge says so, not only the dot; once it answers again, the badge is back."""
+    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    down = {"now": False}
+    sockets: list[Any] = []
+    page, _console = open_page(url(lab, sid), wait_ready=False)
+
+    def route(ws: Any) -> None:
+        if down["now"]:
+            ws.close(code=1011, reason="server down")
+            return
+        ws.connect_to_server()
+        sockets.append(ws)
+
+    page.route_web_socket(re.compile(r"/stream"), route)
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT)
+    badge = page.get_by_test_id("status-state")
+    expect(badge).to_have_class("state running", timeout=TIMEOUT)
+    down["now"] = True
+    for ws in sockets:
+        ws.close(code=1011, reason="server down")
+    expect(badge).to_have_text("server unreachable", timeout=TIMEOUT)
+    expect(badge).to_have_class("state offline")
+    expect(page.get_by_test_id("run-start")).to_be_disabled()
+    down["now"] = False  # it answers again: the next reconnection brings the state back
+    expect(badge).to_have_class("state running", timeout=TIMEOUT)
