@@ -27,6 +27,7 @@ from .routers import (
     recording,
     sessions,
     stream,
+    timeline,
     wizard,
 )
 from .routers import runs as runs_router
@@ -103,6 +104,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(cexport.router)
     app.include_router(runs_router.router)
     app.include_router(runs_router.session_router)
+    app.include_router(timeline.router)
     web_mount.mount_web(app, manager, settings)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app
