@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import os
 import socket
+import sqlite3
 import sys
 import webbrowser
 
 import uvicorn
+
+from sim_core.runlib import RunLibraryError
 
 from .app import create_app
 from .security import is_loopback, resolve_token
@@ -52,7 +55,11 @@ def serve(
     env = Settings()
     token, generated = resolve_token(host, token or env.token)
     settings = env.model_copy(update={"host": host, "port": port, "token": token})
-    app = create_app(settings) if workers == 1 else None
+    try:
+        app = create_app(settings) if workers == 1 else None
+    except (OSError, sqlite3.Error, RunLibraryError) as exc:  # the run library's file (IWIP_RUNLIB_PATH)
+        print(f"error: the run library cannot be opened (IWIP_RUNLIB_PATH / IWIP_DATA_DIR): {exc}", file=sys.stderr)
+        return 2
     try:
         sock = bind(host, port)
     except OSError as exc:

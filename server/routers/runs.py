@@ -22,12 +22,14 @@ from starlette.requests import HTTPConnection
 
 from sim_core import budget as B
 from sim_core import layout as Lo
+from sim_core.config import to_json
 from sim_core.matio import save_log
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
 
 from ..deps import OwnerDep, SessionDep, SettingsDep
 from ..heavy import iter_csv_offloaded
 from ..runlib import RunStore, info_public, session_blocks, steps_between, time_slice
+from ..settings import Settings
 from ..stream import dumps, rows_json
 from ..stream_view import binary_frame
 from ..validation import validation_error
@@ -253,13 +255,7 @@ def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: Settin
     """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/matio.py``).
     Built in memory: refused (409) beyond the session log budget."""
     library, info = _visible(conn, run_id, owner)
-    rows = info["steps"] - info["first_step"]
-    if B.log_bytes(rows) > settings.session_log_budget:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            f"the run's {B.describe(rows)} exceed the session log budget of "
-            f"{B.human(settings.session_log_budget)} for a .mat export; download the CSV (streamed)",
-        )
+    _check_mat_size(info["steps"] - info["first_step"], settings)
     log = library.rows(run_id)
     meta = {
         "run": run_id,
@@ -272,13 +268,7 @@ def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: Settin
         "first_step": info["first_step"],
         "config_json": json.dumps(info["config"]),
     }
-    buf = io.BytesIO()
-    save_log(buf, log, Lo.COLUMNS, meta)
-    return Response(
-        buf.getvalue(),
-        media_type="application/x-matlab-data",
-        headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.mat"'},
-    )
+    return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
 
 
 class RunPatch(BaseModel):
@@ -314,6 +304,25 @@ def delete_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
+def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
+    buf = io.BytesIO()
+    save_log(buf, log, Lo.COLUMNS, meta)
+    return Response(
+        buf.getvalue(),
+        media_type="application/x-matlab-data",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
+def _check_mat_size(rows: int, settings: Settings) -> None:
+    if B.log_bytes(rows) > settings.session_log_budget:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"{B.describe(rows)} exceed the session log budget of {B.human(settings.session_log_budget)} "
+            "for a .mat export (built in memory); download the CSV (streamed)",
+        )
+
+
 # ---------------------------------------------------------------------------------- sessions
 @session_router.get("/{session_id}/rows")
 def session_rows(
@@ -336,3 +345,24 @@ def session_rows(
     return range_answer(
         blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format
     )
+
+
+@session_router.get("/{session_id}/export.mat", responses={200: {"content": {"application/x-matlab-data": {}}}})
+def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
+    """The session's run since its last reset as a MATLAB .mat file (rows older than its window
+    from the run library); refused (409) beyond the session log budget (built in memory)."""
+    with session.lock:
+        k, dt, sim = session.sim.k, session.sim.dt, session.sim
+        _check_mat_size(k, settings)
+        blocks = session_blocks(session, 0, k)
+        meta = {
+            "session": session.id,
+            "preset": sim.preset or "",
+            "reading": sim.reading or "",
+            "controller": str(sim.config["controller.name"]),
+            "dt": dt,
+            "config_json": json.dumps(to_json(sim.reset_config)),
+        }
+    parts = [rows for _step, rows in blocks]
+    log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
+    return _mat_response(log, meta, f"iwip-{session.id}.mat")

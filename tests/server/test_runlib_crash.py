@@ -41,7 +41,7 @@ def lab(data_dir: Path) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]
         "IWIP_DEFAULT_AUTOSTART": "false",
     }
     env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "1", "--host", "127.0.0.1", "--port", str(port)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 90

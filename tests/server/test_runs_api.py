@@ -60,6 +60,8 @@ def test_exports_and_rows_reach_back_beyond_the_window_and_a_reset_stores_the_ru
     assert r["stride"] == 43 and len(t) <= 100 and t[-1] == twin.log[-1, Lo.L_T]
     assert np.array_equal(t[:-1], twin.log[::43, Lo.L_T])
 
+    mat = scipy.io.loadmat(io.BytesIO(lab.get("/api/sessions/w/export.mat").content))
+    assert np.array_equal(mat["tau"].ravel(), twin.log[:, Lo.L_TAU]) and mat["meta"]["session"][0, 0].item() == "w"
     doc = lab.get("/api/sessions/w/config").json()
     assert lab.post("/api/sessions/w/control", json={"action": "reset"}).status_code == 200
     manager_of(lab).runs.flush()  # type: ignore[union-attr]

@@ -1,0 +1,42 @@
+"""The simulation's bounded log window: the rows kept are exactly the unbounded run's, rows not
+released by ``keep_from`` are never dropped, views handed out stay valid, the buffer stays bounded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_core import Simulation
+from sim_core import budget as B
+
+
+def test_a_windowed_log_holds_the_unbounded_runs_rows_and_never_drops_kept_ones() -> None:
+    full = Simulation()
+    full.step(30_000)
+    sim = Simulation()
+    sim.window_rows = 2000
+    rng = np.random.default_rng(3)
+    views: list[tuple[int, np.ndarray, bytes]] = []
+    while sim.k < 30_000:
+        # the owner saved rows up to here (it only moves on, now and then by a lot)
+        sim.keep_from = max(sim.keep_from, sim.k - int(rng.integers(0, 2500)))
+        kept = sim.keep_from
+        sim.step(min(int(rng.integers(1, 700)), 30_000 - sim.k))
+        assert sim.log_start <= kept  # nothing the owner still needs was dropped
+        assert np.array_equal(sim.log, full.log[sim.log_start : sim.k], equal_nan=True)
+        assert sim._log.nbytes <= max(2 * 2000 + 2500, 2000 + 1024) * B.ROW_BYTES
+        if rng.random() < 0.1:
+            a = sim.k - 50
+            views.append((a, sim.log_rows(a, sim.k), sim.log_rows(a, sim.k).tobytes()))
+    assert sim.log_start > 20_000
+    for a, view, before in views:  # buffers are replaced, never rewritten: old views keep their rows
+        assert view.tobytes() == before == full.log[a : a + view.shape[0]].tobytes()
+    with pytest.raises(ValueError, match="not within"):
+        sim.log_rows(0, 10)
+
+
+def test_without_a_window_every_row_stays() -> None:
+    sim = Simulation()
+    sim.keep_from = 10**9
+    sim.step(5000)
+    assert sim.log_start == 0 and sim.log.shape[0] == 5000
