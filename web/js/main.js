@@ -118,6 +118,7 @@ const patcher = new Patcher(
     }
     const applied = { ...(answer?.applied || {}), ...(answer?.pending || {}) };
     Object.assign(lab.config, answer?.applied || {});
+    if (lab.info) lab.info.pending = { ...(lab.info.pending || {}), ...(answer?.pending || {}) }; // next-reset values
     gainPanel.update(applied);
     plantPanel.update(applied);
     if ("push.force" in applied) $("push-force").value = applied["push.force"];
