@@ -9,7 +9,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, heavy, privacy, web_mount
+from . import __version__, docs_assets, heavy, privacy, web_mount
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
@@ -50,6 +50,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         version=__version__,
         description="Real-time lab server of the inertia wheel inverted pendulum: sessions, live tuning, streaming, export. See docs/api.md.",
         lifespan=lifespan,
+        docs_url=None,  # /docs and /redoc with local assets: server/docs_assets.py
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.manager = manager
@@ -78,5 +80,6 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(access.router)
     app.include_router(cexport.router)
     web_mount.mount_web(app, manager, settings)
+    docs_assets.install_docs(app, web_mount.WEB_DIR)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

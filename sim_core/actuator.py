@@ -32,7 +32,7 @@ ACTUATOR_SPECS: tuple[ParamSpec, ...] = (
         math.inf,
         "torque limit (inf: none, as the paper's simulations)",
         "N m",
-        "tau_max",
+        "τmax",
         0.0,
         math.inf,
     ),

@@ -64,14 +64,14 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
         math.pi / 2,
         "initial pendulum angle (paper, simulations: pi/2)",
         "rad",
-        "theta1(0)",
+        "θ1(0)",
         -10.0,
         10.0,
         live=False,
     ),
-    fspec("init.theta1_dot", 0.0, "initial pendulum rate", "rad/s", "theta1_dot(0)", -1e3, 1e3, live=False),
-    fspec("init.theta2", 0.0, "initial wheel angle", "rad", "theta2(0)", -1e6, 1e6, live=False),
-    fspec("init.theta2_dot", 0.0, "initial wheel speed", "rad/s", "theta2_dot(0)", -1e4, 1e4, live=False),
+    fspec("init.theta1_dot", 0.0, "initial pendulum rate", "rad/s", "dθ1/dt(0)", -1e3, 1e3, live=False),
+    fspec("init.theta2", 0.0, "initial wheel angle", "rad", "θ2(0)", -1e6, 1e6, live=False),
+    fspec("init.theta2_dot", 0.0, "initial wheel speed", "rad/s", "dθ2/dt(0)", -1e4, 1e4, live=False),
 )
 
 REGISTRY = Registry()

@@ -44,15 +44,13 @@ SPECS = (
         1e7,
         log_scale=True,
     ),
-    fspec(
-        "controller.rise.alpha2", 5.0, "integral weight alpha2 (assumption)", "1/s", "alpha2", 0.0, 1e4, log_scale=True
-    ),
+    fspec("controller.rise.alpha2", 5.0, "integral weight alpha2 (assumption)", "1/s", "α2", 0.0, 1e4, log_scale=True),
     fspec(
         "controller.rise.beta",
         50.0,
         "gain of the integral of sign(sigma) (assumption)",
         "1/s^3",
-        "beta",
+        "β",
         0.0,
         1e7,
         log_scale=True,

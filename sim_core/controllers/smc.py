@@ -51,7 +51,7 @@ SPECS = (
         2000.0,
         "adaptation rate of K (assumption)",
         "1/s^3 per rad",
-        "gamma_s",
+        "γs",
         0.0,
         1e8,
         log_scale=True,
@@ -61,14 +61,12 @@ SPECS = (
         0.01,
         "width of tanh(sigma/phi) replacing sign (assumption)",
         "rad",
-        "phi",
+        "φ",
         1e-9,
         10.0,
         log_scale=True,
     ),
-    fspec(
-        "controller.smc.mu", 1e-3, "dead zone of the adaptation (assumption)", "rad", "mu", 0.0, 10.0, log_scale=True
-    ),
+    fspec("controller.smc.mu", 1e-3, "dead zone of the adaptation (assumption)", "rad", "μ", 0.0, 10.0, log_scale=True),
     fspec("controller.smc.k_max", 1e5, "upper bound of K", "1/s^2", "K_max", 0.0, 1e9, log_scale=True),
 )
 

@@ -155,7 +155,7 @@ class Compare {
         return td;
       });
       const name = el("td", { text: r.controller + (r.diverged ? " (diverged)" : "") });
-      name.style.color = COLOURS[i % COLOURS.length];
+      name.style.borderLeft = `4px solid ${COLOURS[i % COLOURS.length]}`; // the plot's colour; the text stays ink (contrast)
       return el("tr", { "data-testid": `compare-row-${r.controller}` }, name, ...cells);
     });
     this.table.replaceChildren(el("thead", {}, head), el("tbody", {}, ...rows));

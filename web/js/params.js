@@ -151,10 +151,12 @@ class ParamRow {
     const line = el("div", { class: "param-line" });
     if (spec.kind === "bool") {
       this.input = el("input", { type: "checkbox", "data-testid": `param-${name}` });
+      this.input.setAttribute("aria-label", `${label} (${spec.key})`);
       this.input.addEventListener("change", () => this.onChange(spec.key, this.input.checked));
       line.append(this.input);
     } else if (spec.kind === "choice") {
       this.input = el("select", { "data-testid": `param-${name}` });
+      this.input.setAttribute("aria-label", `${label} (${spec.key})`);
       for (const c of spec.choices) this.input.append(el("option", { value: c, text: c }));
       this.input.addEventListener("change", () => this.onChange(spec.key, this.input.value));
       line.append(this.input);

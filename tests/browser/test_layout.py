@@ -1,0 +1,268 @@
+"""The page at phone, tablet, laptop and desktop sizes; accessibility (axe-core); offline docs.
+
+Issue 11, items 1 and 7. One page (3D shown) goes through five viewports in three states
+(no tool open, the wizard walking, a comparison shown). At each, every control that carries a
+``data-testid`` (collected from the DOM, so controls added later are covered) is scrolled into
+view and passes Playwright's actionability checks (visible, stable, not covered, enabled for a
+click), lies within the viewport's width, and the page has no horizontal scroll. Screenshots go
+to ``artifacts/screenshots/layout-*.png`` (git-ignored). axe-core (``web/node_modules``) finds
+no serious or critical violation in any state.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from sim_core.config import REGISTRY
+
+from .conftest import ROOT, LabServer, open_tool, shot, wait_rows
+
+VIEWPORTS = ((390, 844), (768, 1024), (1100, 800), (1280, 720), (1920, 1080))
+AXE = ROOT / "web" / "node_modules" / "axe-core" / "axe.min.js"
+STUB_3D = "<!doctype html><html lang='en'><title>3D</title><body>3D view</body></html>"
+CONTROL_TAGS = "button, a[href], input, select, textarea, iframe, summary, [tabindex]"
+
+# Controls with a data-testid, in the page: [testid, visible, why-not-rendered]. A control that
+# is not rendered must be hidden on purpose (the `hidden` attribute on it or an ancestor, or a
+# closed <details>); anything else (e.g. a media query hiding it) is a layout bug.
+CONTROLS_JS = """([within, tags]) => [...document.querySelector(within).querySelectorAll('[data-testid]')]
+  .filter((e) => e.matches(tags))
+  .map((e) => {
+    const rendered = e.checkVisibility({ visibilityProperty: true, opacityProperty: false });
+    const hiddenBy = e.closest('[hidden]');
+    const closed = e.closest('details:not([open])');
+    const why = hiddenBy ? `hidden: ${hiddenBy.id || hiddenBy.dataset.testid || hiddenBy.tagName}`
+      : closed && !e.matches('summary') ? 'closed details' : '';
+    return [e.dataset.testid, rendered, why, e.disabled === true];
+  })"""
+
+# each control scrolled into view in turn: where it lies, and any ancestor it scrolled sideways
+BOXES_JS = """(ids) => ids.map((id) => {
+  const e = document.querySelector(`[data-testid="${id}"]`);
+  e.scrollIntoView({ block: 'nearest', inline: 'nearest' });
+  const b = e.getBoundingClientRect();
+  let sideways = null;
+  for (let p = e.parentElement; p; p = p.parentElement) if (p.scrollLeft > 0) sideways = p.id || p.className;
+  return [id, b.left, b.right, b.width, b.height, sideways];
+})"""
+
+
+def _url(lab: LabServer, sid: str) -> str:
+    return f"{lab.base}/?session={sid}"
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, lab: LabServer) -> Iterator[Any]:
+    """One page on its own running session, 3D shown, at the first viewport."""
+    with lab.client() as client:  # not new_session: its sessions go after each test
+        r = client.post("/api/sessions", json={"preset": "sim-s1-case1", "start": True})
+        assert r.status_code == 201, r.text
+        sid = str(r.json()["id"])
+    ctx = browser.new_context(viewport={"width": VIEWPORTS[0][0], "height": VIEWPORTS[0][1]})
+    ctx.add_cookies([lab.browser_cookie()])
+    # the 3D frame keeps its place in the layout but draws nothing: software WebGL on a busy
+    # 2-core machine would slow every actionability check (the 3D's own tests are test_lab's)
+    ctx.route("**/viser/**", lambda route: route.fulfill(body=STUB_3D, content_type="text/html"))
+    pg = ctx.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(_url(lab, sid))
+    pg.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    pg.wait_for_selector("#wizard[data-ready='1']", state="attached", timeout=20_000)
+    wait_rows(pg, 30)
+    with lab.client() as client:  # a paused run: the page idles between checks
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
+    yield pg
+    assert errors == []
+    ctx.close()
+    with lab.client() as client:
+        client.delete(f"/api/sessions/{sid}")
+
+
+def _controls(page: Any, within: str) -> list[tuple[str, bool]]:
+    """(testid, enabled) of every rendered control in ``within``; fails on one not rendered
+    without a reason."""
+    found = page.evaluate(CONTROLS_JS, [within, CONTROL_TAGS])
+    unexplained = [tid for tid, rendered, why, _ in found if not rendered and not why]
+    assert not unexplained, f"controls not rendered, not hidden on purpose: {unexplained}"
+    return [(tid, not disabled) for tid, rendered, _, disabled in found if rendered]
+
+
+def _check_viewport(page: Any, width: int, height: int, state: str, within: str = "body") -> list[str]:
+    """Every rendered data-testid control in ``within`` usable at this size; returns their ids."""
+    page.set_viewport_size({"width": width, "height": height})
+    page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    page.evaluate("() => window.scrollTo(0, 0)")
+    shot(page, f"layout-{width}x{height}-{state}")
+    over = page.evaluate("() => [document.documentElement.scrollWidth, document.documentElement.clientWidth]")
+    assert over[0] <= over[1], f"{width}x{height} {state}: the page scrolls sideways ({over[0]} > {over[1]} px)"
+    controls = _controls(page, within)
+    for tid, left, right, w, h, sideways in page.evaluate(BOXES_JS, [tid for tid, _ in controls]):
+        where = f"{width}x{height} {state}: {tid}"
+        assert w > 0 and h > 0, where
+        assert left >= -0.5 and right <= width + 0.5, f"{where} outside the width: {left:.0f}-{right:.0f} px"
+        assert sideways is None, f"{where} needs a sideways scroll of {sideways}"
+    for tid, enabled in controls:
+        item = page.locator(f"[data-testid='{tid}']").first
+        # Playwright's actionability: attached, visible, stable, scrolled into view, receives
+        # the pointer (nothing on top) and, for a click, enabled; trial=True checks, acts not
+        if enabled:
+            item.click(trial=True, timeout=5_000)
+        else:
+            item.hover(trial=True, timeout=5_000)
+    return [tid for tid, _ in controls]
+
+
+def _axe(page: Any) -> list[dict[str, Any]]:
+    """axe-core's serious and critical violations on the page (the 3D frame's content excluded)."""
+    if not page.evaluate("() => typeof window.axe === 'object'"):
+        page.add_script_tag(path=str(AXE))
+    result = page.evaluate(
+        "async () => (await axe.run(document, { iframes: false, resultTypes: ['violations'] })).violations"
+    )
+    return [v for v in result if v.get("impact") in ("serious", "critical")]
+
+
+def _summary(violations: list[dict[str, Any]]) -> str:
+    return json.dumps(
+        [{"id": v["id"], "help": v["help"], "nodes": [n["target"] for n in v["nodes"]][:8]} for v in violations],
+        indent=1,
+    )
+
+
+def _wizard(page: Any) -> None:
+    open_tool(page, "wizard")
+    if page.get_by_test_id("wizard-start").is_visible():
+        page.get_by_test_id("wizard-start").click()
+    page.wait_for_selector("#params .param.wizard-unlocked", timeout=15_000)
+
+
+def _compare(page: Any) -> None:
+    open_tool(page, "compare")
+    if page.get_by_test_id("compare-panel").get_attribute("data-state") != "done":
+        page.get_by_test_id("compare-duration").fill("3")
+        page.get_by_test_id("compare-run").click()
+        page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=30_000)
+
+
+@pytest.mark.parametrize("state", ["main", "wizard", "compare"])
+def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page: Any, state: str) -> None:
+    """No tool open, then the wizard walking (every control), then a comparison shown (the
+    drawer's controls: the rest were checked with the drawer open in the wizard's pass)."""
+    within = "body"
+    if state == "main":
+        page.evaluate("() => window.iwipLab.closeTool()")
+    elif state == "wizard":
+        _wizard(page)
+    else:
+        _compare(page)
+        within = "#drawer"
+    seen: set[str] = set()
+    for width, height in VIEWPORTS:
+        seen.update(_check_viewport(page, width, height, state, within))
+    if state != "compare":
+        assert {"controller-select", "run-start", "disturbance-button", "toggle-3d", "viewer-3d"} <= seen
+    assert ("wizard-next" in seen) == (state == "wizard") and ("compare-run" in seen) == (state == "compare")
+
+
+@pytest.mark.parametrize("state", ["main", "wizard", "compare"])
+def test_axe_finds_no_serious_or_critical_violation(page: Any, state: str) -> None:
+    page.set_viewport_size({"width": 1280, "height": 720})
+    if state == "main":
+        page.evaluate("() => window.iwipLab.closeTool()")
+    elif state == "wizard":
+        _wizard(page)
+    else:
+        _compare(page)
+    bad = _axe(page)
+    assert bad == [], f"axe-core, {state}:\n{_summary(bad)}"
+
+
+def test_hidden_3d_gives_its_room_to_the_plots_and_the_gains_are_near_the_top(page: Any) -> None:
+    page.evaluate("() => window.iwipLab.closeTool()")
+    page.set_viewport_size({"width": 1280, "height": 720})
+    page.evaluate("() => window.scrollTo(0, 0)")
+    area = page.locator("#plots-area")
+    shown = area.bounding_box()
+    page.get_by_test_id("toggle-3d").click()
+    try:
+        page.wait_for_function("document.body.classList.contains('no-3d')")
+        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        hidden = area.bounding_box()
+        stage = page.locator("#stage").bounding_box()
+        shot(page, "layout-1280x720-no-3d")
+        # the plots take the 3D's column: about twice as wide, the 3D card a header only
+        assert hidden["width"] > 1.8 * shown["width"], (shown, hidden)
+        assert stage["height"] < 60, stage
+    finally:
+        page.get_by_test_id("toggle-3d").click()
+        page.wait_for_function("!document.body.classList.contains('no-3d')")
+    # the first gain's slider is on the first screen, above the disturbance and export cards
+    first = page.locator("#params input[type=range]").first.bounding_box()
+    assert first["y"] + first["height"] < 720 * 0.75, first
+    assert first["y"] < page.get_by_test_id("disturbance-button").bounding_box()["y"]
+
+
+def test_the_wizard_shows_the_step_s_sliders_next_to_its_readout(page: Any) -> None:
+    """At desktop sizes the readout and the step's unlocked sliders are on screen together."""
+    _wizard(page)
+    for width, height in ((1280, 720), (1920, 1080)):
+        page.set_viewport_size({"width": width, "height": height})
+        page.evaluate("() => window.scrollTo(0, 0)")
+        page.get_by_test_id("wizard-readout").scroll_into_view_if_needed()
+        page.locator("#params .param.wizard-unlocked input[type=range]").first.scroll_into_view_if_needed()
+        readout = page.get_by_test_id("wizard-readout").bounding_box()
+        slider = page.locator("#params .param.wizard-unlocked input[type=range]").first.bounding_box()
+        for box in (readout, slider):
+            assert 0 <= box["y"] and box["y"] + 20 <= height, (width, height, readout, slider)
+        assert readout["x"] > slider["x"] + slider["width"], "the readout sits beside the sliders"
+
+
+def test_slider_labels_are_the_schema_s_greek_symbols(page: Any, lab: LabServer) -> None:
+    """Each slider's label is its ParamSpec's symbol (Greek as in the plots: α1, Θ, μ, ...)."""
+    page.get_by_test_id("controller-select").select_option("astw")
+    page.wait_for_selector("#params .param[data-key='controller.astw.omega1']")
+    rows = page.evaluate(
+        "() => [...document.querySelectorAll('#params .param')].map((r) => [r.dataset.key, r.querySelector('.param-symbol').textContent])"
+    )
+    assert rows and all(label == (REGISTRY.specs[key].symbol or key.split(".")[-1]) for key, label in rows), rows
+    labels = dict(rows)
+    expected = {"alpha1": "α1", "Theta": "Θ", "Upsilon": "Υ", "omega1": "ω1", "gamma1": "γ1", "mu": "μ"}
+    for name, symbol in expected.items():
+        assert labels[f"controller.astw.{name}"] == symbol
+    # the plots write the same letters: theta1's θ and the sigma plot's ±μ band
+    titles = page.locator(".plot-title").all_inner_texts()
+    assert any("μ" in t for t in titles) and any("θ1" in t for t in titles), titles
+
+
+def test_docs_and_redoc_load_offline(browser: Any, lab: LabServer) -> None:
+    """/docs (Swagger UI) and /redoc render with every request answered by the lab itself."""
+    ctx = browser.new_context()
+    ctx.add_cookies([lab.browser_cookie()])
+    outside: list[str] = []
+
+    def only_local(route: Any) -> None:
+        if route.request.url.startswith(lab.base):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    ctx.route("**/*", only_local)
+    try:
+        pg = ctx.new_page()
+        pg.goto(lab.base + "/docs")
+        pg.wait_for_selector(".swagger-ui .info .title:has-text('IWIP Lab')", timeout=20_000)
+        pg.wait_for_selector(".swagger-ui .opblock", timeout=20_000)  # the operations, from /openapi.json
+        shot(pg, "docs-offline")
+        pg.goto(lab.base + "/redoc")
+        pg.wait_for_selector("h1:has-text('IWIP Lab')", timeout=20_000)
+        pg.get_by_text("/api/sessions/{session_id}/params").first.wait_for(timeout=20_000)
+        shot(pg, "redoc-offline")
+        assert outside == [], f"the docs asked outside the lab: {outside}"
+    finally:
+        ctx.close()
