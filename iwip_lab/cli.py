@@ -11,6 +11,7 @@
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
+    iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab bench --fuzz [--requests N] [--time-limit S]
                                        schemathesis against the served lab: answers by status, none >= 500
@@ -23,7 +24,7 @@
                                        the README's claims table from a reproduce report
     iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
                                        the controller as verified C99 (module, test vectors, sketch)
-    iwip-lab serve [--host H] [--port P] [--token T]   the browser lab
+    iwip-lab serve [--host H] [--port P] [--token T] [--workers N]   the browser lab (N processes, default one per core)
     iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
                                        eigenvalues, zero dynamics, inertia margin, sampled poles
 
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any, cast
@@ -223,6 +225,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.web:
+        from . import bench_web
+
+        argv = ["--quick"] if args.quick else ["--minutes", str(args.duration / 60.0)]
+        return bench_web.main(argv)
     if args.loop:
         from . import bench_loop
 
@@ -301,7 +308,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         err = exc.errors()[0]
         where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
         raise CliError(f"{where}: {err['msg']}") from None
-    return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if not 1 <= workers <= 64:
+        raise CliError(f"--workers {workers}: expected 1-64")
+    return serve(host=args.host, port=args.port, token=args.token, open_browser=False, workers=workers)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -340,7 +350,12 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument(
         "--loop", action="store_true", help="the server's loop during long requests: steps, exports, compares"
     )
-    bp.add_argument("--duration", type=float, default=60.0, help="--server: measured seconds (default 60)")
+    bp.add_argument(
+        "--web", action="store_true", help="the page in headless Chromium: plot fps, typed gain -> plots, first load"
+    )
+    bp.add_argument(
+        "--duration", type=float, default=60.0, help="--server: measured seconds; --web: memory run, s (default 60)"
+    )
     bp.add_argument(
         "--clients", type=int, default=20, help="--server: WebSocket clients that read every frame (default 20)"
     )
@@ -404,6 +419,12 @@ def make_parser() -> argparse.ArgumentParser:
     sv.add_argument("--port", type=int, default=8000)
     sv.add_argument(
         "--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback"
+    )
+    sv.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="lab processes behind this port, sessions routed by id (default: one per core)",
     )
     sv.set_defaults(func=cmd_serve)
     return ap

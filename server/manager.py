@@ -28,7 +28,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -38,9 +37,11 @@ from sim_core import Simulation
 
 from . import budget
 from .errors import SessionError, SessionLimitError, UnknownSessionError
+from .runlib import RunStore
 from .scenario import build_simulation
 from .session import Listener, Session
 from .settings import Settings
+from .workers import new_session_id
 
 log = logging.getLogger("iwip.server")
 
@@ -53,15 +54,19 @@ WS_GOING_AWAY = 1001
 class SessionManager:
     """Every session of the server and the loop that paces them (see the module docstring)."""
 
-    def __init__(self, settings: Settings, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, settings: Settings, clock: Callable[[], float] = time.monotonic, runs: RunStore | None = None
+    ) -> None:
         self.settings = settings
         self._clock = clock
+        self.runs = runs  # the run library (server/runlib.py); None: runs are not recorded
         self._sessions: dict[str, Session] = {}
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
-        self.create(DEFAULT_ID, start=settings.default_autostart)
+        if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
+            self.create(DEFAULT_ID, start=settings.default_autostart)
 
     # ------------------------------------------------------------------ sessions
     def create(
@@ -79,14 +84,16 @@ class SessionManager:
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
-            budget.check_reservation(self.settings, self._sessions.values(), sim.dt, "a new session")
+            budget.check_reservation(
+                self.settings, self._sessions.values(), sim.dt, "a new session", windowed=self.runs is not None
+            )
             if session_id is None:
-                session_id = secrets.token_urlsafe(16)  # 128 bits: not guessable (server/privacy.py)
+                session_id = new_session_id(self.settings.worker_id)  # 128 bits: not guessable (server/privacy.py)
                 while session_id in self._sessions:
-                    session_id = secrets.token_urlsafe(16)
+                    session_id = new_session_id(self.settings.worker_id)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
-            session = Session(session_id, sim, self.settings, self._listeners, self._clock)
+            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             session.pacer.speed = speed
             session.running = start
             self._sessions[session_id] = session
