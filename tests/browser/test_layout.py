@@ -29,7 +29,7 @@ CONTROL_TAGS = "button, a[href], input, select, textarea, iframe, summary, [tabi
 # Controls with a data-testid, in the page: [testid, visible, why-not-rendered]. A control that
 # is not rendered must be hidden on purpose (the `hidden` attribute on it or an ancestor, or a
 # closed <details>); anything else (e.g. a media query hiding it) is a layout bug.
-CONTROLS_JS = """([within, tags]) => [...document.querySelector(within).querySelectorAll('[data-testid]')]
+CONTROLS_JS = """([within, tags]) => [...document.querySelectorAll(within)].flatMap((c) => [...c.querySelectorAll('[data-testid]')])
   .filter((e) => e.matches(tags))
   .map((e) => {
     const rendered = e.checkVisibility({ visibilityProperty: true, opacityProperty: false });
@@ -151,20 +151,22 @@ def _compare(page: Any) -> None:
 
 @pytest.mark.parametrize("state", ["main", "wizard", "compare"])
 def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page: Any, state: str) -> None:
-    """No tool open, then the wizard walking (every control), then a comparison shown (the
-    drawer's controls: the rest were checked with the drawer open in the wizard's pass)."""
+    """No tool open (every control), then the wizard walking, then a comparison shown. With a
+    tool open the controls column keeps its place and width, so those passes check the rest:
+    the top bar, the drawer, the 3D, the status and the plots (the comparison: the drawer)."""
     within = "body"
     if state == "main":
         page.evaluate("() => window.iwipLab.closeTool()")
     elif state == "wizard":
         _wizard(page)
+        within = ".topbar, #drawer, #stage, #status, #plots-area"
     else:
         _compare(page)
         within = "#drawer"
     seen: set[str] = set()
     for width, height in VIEWPORTS:
         seen.update(_check_viewport(page, width, height, state, within))
-    if state != "compare":
+    if state == "main":
         assert {"controller-select", "run-start", "disturbance-button", "toggle-3d", "viewer-3d"} <= seen
     assert ("wizard-next" in seen) == (state == "wizard") and ("compare-run" in seen) == (state == "compare")
 

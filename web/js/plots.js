@@ -181,7 +181,8 @@ class Plot {
       b.className = "scope-btn";
       b.textContent = text;
       b.title = title;
-      b.setAttribute("aria-label", title);
+      // the accessible name holds the visible text (axe: label-content-name-mismatch)
+      b.setAttribute("aria-label", title.toLowerCase().includes(text.toLowerCase()) ? title : `${text}: ${title}`);
       b.dataset.testid = testid;
       b.addEventListener("click", onClick);
       bar.append(b);
