@@ -15,7 +15,20 @@ from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, ghosts, imports, meta, sessions, stream, wizard
+from .routers import (
+    access,
+    analysis,
+    cexport,
+    compare,
+    export,
+    ghosts,
+    imports,
+    meta,
+    sessions,
+    stream,
+    timeline,
+    wizard,
+)
 from .routers import runs as runs_router
 from .runlib import RunStore
 from .security import AccessGuard, is_loopback
@@ -91,6 +104,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(cexport.router)
     app.include_router(runs_router.router)
     app.include_router(runs_router.session_router)
+    app.include_router(timeline.router)
     web_mount.mount_web(app, manager, settings)
     docs_assets.install_docs(app, web_mount.WEB_DIR)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
