@@ -195,6 +195,8 @@ def fork_session(
                 session.control("start")
             return {"forked": False, "step": k, "t": k * original.dt, "archived": None}
         forked = fork(doc, k, settings, window_rows=window)
+        if forked.diverged:  # only at the very step a run diverged
+            raise SessionError(f"the run diverged at t = {forked.diverged_t} s: resume from an earlier moment")
         metrics = RunningMetrics.for_config(forked.dt, forked.reset_config)
         for _first, rows in session_blocks(session, 0, k):  # the fork's rows before k are the run's
             metrics.update(rows)

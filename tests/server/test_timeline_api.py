@@ -207,3 +207,23 @@ def test_a_fork_beyond_the_in_memory_window_keeps_memory_bounded_and_its_past_in
     twin.step(200)
     rows = client.get(f"/api/sessions/{sid}/rows?columns=theta1").json()["rows"]
     assert np.array_equal(np.array(rows)[:, 0], twin.log[:, Lo.L_TH1])
+
+
+def test_a_diverged_run_resumes_from_before_its_divergence_with_the_controller_set_back(client: TestClient) -> None:
+    """Controller switched off at step 200: the run falls and diverges. Switched back to the
+    ASTW now, a fork at step 230 balances again; a fork at the diverging step is refused."""
+    sid = _session(client)
+    _step(client, sid, 200)
+    client.patch(f"/api/sessions/{sid}/params", json={"controller.name": "none", "sim.theta1_limit": 1.0})
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 5000})
+    info = client.get(f"/api/sessions/{sid}").json()
+    assert info["state"] == "diverged"
+    end = info["step"]
+    r = client.post(f"/api/sessions/{sid}/fork", json={"step": end, "start": False})
+    assert r.status_code == 409 and "earlier" in r.json()["detail"]
+    client.patch(f"/api/sessions/{sid}/params", json={"controller.name": "astw", "sim.theta1_limit": 3.0})
+    r = client.post(f"/api/sessions/{sid}/fork", json={"step": 230, "start": False})
+    assert r.status_code == 200, r.text
+    _step(client, sid, 1000)
+    session = manager_of(client).get(sid)
+    assert session.state == "paused" and abs(session.sim.log[-1, Lo.L_TH1]) < 0.05

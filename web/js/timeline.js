@@ -178,6 +178,14 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     );
   }
 
+  /** Zoomed in time (scope tools) and the moment left the zoomed span: pan it to end there. */
+  function followZoom(t) {
+    const z = lab.plots?.zoom;
+    if (!z || (t >= z[0] && t <= z[1])) return;
+    const width = z[1] - z[0];
+    lab.plots.zoomX(t < z[0] ? [t, t + width] : [t - width, t]);
+  }
+
   async function setView(t, { pause = true } = {}) {
     if (t === null) return goLive();
     if (pause && lab.status?.state === "running") {
@@ -193,6 +201,7 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     lab.viewT = t;
     tl.version++;
     ensureRows(t);
+    followZoom(t);
     show();
     sendView();
     notify();
@@ -269,6 +278,7 @@ export function initTimeline(lab, { getWindow, control, toast }) {
       lab.viewT = t;
       tl.version++;
       ensureRows(t);
+      followZoom(t);
       show();
       sendView();
       notify();
