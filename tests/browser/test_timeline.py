@@ -197,3 +197,29 @@ def test_resume_from_here_continues_from_the_past_with_a_new_gain(lab: LabServer
         assert cli.main(["simulate", "--replay", str(run_json), "--out", str(out)]) == 0
         assert out.read_bytes() == exported
     assert console.errors == []
+
+
+def test_scrub_further_back_than_the_page_holds_fetches_the_rows(lab: LabServer, open_page: Any) -> None:
+    """At t = 40 s the page holds the last 20 s; the view at t = 5 s draws rows fetched from
+    the session's rows endpoint: the window up to 5 s, nothing later."""
+    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices")
+    _step(lab, sid, 40_000)
+    log = _twin("sim-s1-case1", "lab-choices", 40_000)
+    page, console = open_page(url(lab, sid))
+    page.wait_for_function("!window.iwipLab.backfilling && window.iwipLab.ring.length > 100")
+    assert float(page.evaluate("window.iwipLab.ring.at('t', 0)")) > 15.0
+    page.get_by_test_id("timeline-slider").focus()
+    page.keyboard.press("Home")
+    for _ in range(5):
+        page.keyboard.press("Shift+ArrowRight")
+    page.wait_for_function("Math.abs(window.iwipLab.viewT - 5.0) < 1e-9 && window.iwipLab.timeline.segment !== null")
+    page.wait_for_function(
+        "(() => { const x = window.iwipLab.plots.byId.theta1.data[0];"
+        " return x.length > 10 && x[0] < 0.1 && x.at(-1) > 4.95 && x.at(-1) <= 5.0 + 1e-9; })()"
+    )
+    d = _drawn(page, "theta1")
+    past = log[:5001, L["theta1"]]
+    y = np.array(d["y"], dtype=float)
+    assert past.min() <= np.nanmin(y) and np.nanmax(y) <= past.max()
+    assert np.nanmax(y) > 1.5  # theta1(0) = pi/2 is in the drawn window
+    assert console.errors == []
