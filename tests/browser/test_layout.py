@@ -51,6 +51,12 @@ BOXES_JS = """(ids) => ids.map((id) => {
 })"""
 
 
+# panels whose content is wider than they are (cut, or scrolled sideways inside)
+WIDE_JS = """() => [...document.querySelectorAll('.card, .plots-area, #controls, #drawer, .topbar')]
+  .filter((e) => e.checkVisibility() && e.scrollWidth > e.clientWidth + 1)
+  .map((e) => `${e.id || e.dataset.testid || e.className}: ${e.scrollWidth} > ${e.clientWidth} px`)"""
+
+
 def _url(lab: LabServer, sid: str) -> str:
     return f"{lab.base}/?session={sid}"
 
@@ -100,6 +106,8 @@ def _check_viewport(page: Any, width: int, height: int, state: str, within: str 
     shot(page, f"layout-{width}x{height}-{state}")
     over = page.evaluate("() => [document.documentElement.scrollWidth, document.documentElement.clientWidth]")
     assert over[0] <= over[1], f"{width}x{height} {state}: the page scrolls sideways ({over[0]} > {over[1]} px)"
+    wide = page.evaluate(WIDE_JS)
+    assert wide == [], f"{width}x{height} {state}: content wider than its panel: {wide}"
     controls = _controls(page, within)
     for tid, left, right, w, h, sideways in page.evaluate(BOXES_JS, [tid for tid, _ in controls]):
         where = f"{width}x{height} {state}: {tid}"

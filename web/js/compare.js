@@ -26,6 +26,11 @@ class Overlay {
     parent.append(el("h3", { class: "small", text: `${title} [${unit}]` }), this.body);
     this.title = title;
     this.u = null;
+    // follow the panel's width (the drawer changes with the window): never wider than the panel
+    new ResizeObserver(() => {
+      const w = Math.max(240, Math.floor(this.body.clientWidth));
+      if (this.u && w !== this.u.width) this.u.setSize({ width: w, height: this.u.height });
+    }).observe(this.body);
   }
 
   /** Redraw with `runs` (each `{controller, trace}`), column `col`. */
