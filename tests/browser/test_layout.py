@@ -276,3 +276,17 @@ def test_docs_and_redoc_load_offline(browser: Any, lab: LabServer) -> None:
         assert outside == [], f"the docs asked outside the lab: {outside}"
     finally:
         ctx.close()
+
+
+def test_the_open_tool_survives_a_reload_and_the_close_button_closes_it(page: Any) -> None:
+    page.set_viewport_size({"width": 1280, "height": 720})
+    open_tool(page, "compare")
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    page.wait_for_selector("#drawer[data-tool='compare']:not([hidden])", timeout=5_000)
+    assert page.get_by_test_id("tool-compare").get_attribute("aria-expanded") == "true"
+    assert page.evaluate("document.body.classList.contains('drawer-open')")
+    page.get_by_test_id("drawer-close").click()
+    page.wait_for_selector("#drawer", state="hidden")
+    assert page.get_by_test_id("tool-compare").get_attribute("aria-expanded") == "false"
+    assert not page.evaluate("document.body.classList.contains('drawer-open')")

@@ -4,10 +4,12 @@
 // Every `<section data-tool="NAME" data-tool-title="Title">` inside #drawer is a tool: it gets
 // a button `data-testid="tool-NAME"` in #tools-nav (aria-expanded, aria-controls), added also
 // for tools that scripts append later. `openTool(name)` / `closeTool()` are exported and
-// exposed as `window.iwipLab.openTool` / `.closeTool` for other modules and the tests.
+// exposed as `window.iwipLab.openTool` / `.closeTool` for other modules and the tests. The open
+// tool is remembered for the tab (sessionStorage), so a reload shows it again.
 
 const $ = (id) => document.getElementById(id);
 
+const STORE = "iwip-tool"; // sessionStorage: the open tool survives a reload of this tab
 let current = null; // the open tool's name, or null
 
 function tools() {
@@ -43,6 +45,12 @@ function sync() {
   for (const btn of $("tools-nav").querySelectorAll("[data-tool-button]")) {
     if (!panels.some((p) => p.dataset.tool === btn.dataset.toolButton)) btn.remove();
   }
+  try {
+    if (current === null) sessionStorage.removeItem(STORE);
+    else sessionStorage.setItem(STORE, current);
+  } catch {
+    // storage refused (privacy settings): the drawer simply starts closed next time
+  }
   $("drawer").hidden = current === null;
   $("drawer").dataset.tool = current ?? "";
   document.body.classList.toggle("drawer-open", current !== null);
@@ -62,14 +70,20 @@ export function closeTool() {
   sync();
 }
 
-/** Wire the drawer of the page `lab` (window.iwipLab); `?tool=NAME` opens that tool at load. */
+/** Wire the drawer of the page `lab` (window.iwipLab); `?tool=NAME` (or the tool open before a
+ * reload of this tab) opens that tool at load. */
 export function initLayout(lab) {
   $("drawer-close").addEventListener("click", closeTool);
   new MutationObserver(() => {
     if (current !== null && !tools().some((p) => p.dataset.tool === current)) current = null;
     sync();
   }).observe($("drawer"), { childList: true });
-  const asked = new URL(window.location.href).searchParams.get("tool");
+  let asked = new URL(window.location.href).searchParams.get("tool");
+  try {
+    asked ??= sessionStorage.getItem(STORE);
+  } catch {
+    // no storage: nothing remembered
+  }
   if (!(asked && openTool(asked))) sync();
   lab.openTool = openTool;
   lab.closeTool = closeTool;
