@@ -181,7 +181,7 @@ class Plot {
       b.className = "scope-btn";
       b.textContent = text;
       b.title = title;
-      b.setAttribute("aria-label", title);
+      b.setAttribute("aria-label", title.includes(text) ? title : `${text}: ${title}`); // the visible text is in the name
       b.dataset.testid = testid;
       b.addEventListener("click", onClick);
       bar.append(b);
