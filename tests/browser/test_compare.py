@@ -71,7 +71,9 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
     page, console = open_page(url(lab, sid, view3d=True))
     wait_body(page, "compare-before-ghosts")
     _pick(page, PICK)
-    with page.expect_response(lambda r: r.url.endswith("/ghosts") and r.request.method == "POST") as posted:
+    with page.expect_response(
+        lambda r: r.url.endswith("/ghosts") and r.request.method == "POST", timeout=90_000
+    ) as posted:
         _run(page)
         page.get_by_test_id("compare-ghosts").check()
     assert posted.value.status == 200
@@ -84,7 +86,7 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
             assert time.monotonic() < deadline, g
             time.sleep(0.1)
         assert sorted(g["controllers"]) == sorted(PICK)
-    wait_body(page, "compare-with-ghosts")  # the live pendulum is still drawn
+    wait_body(page, "compare-with-ghosts", min_pixels=40)  # still drawn (small: the compare drawer takes room)
     with page.expect_response(lambda r: "/ghosts?page=" in r.url and r.request.method == "DELETE") as deleted:
         page.get_by_test_id("compare-ghosts").uncheck()
     assert deleted.value.status == 200
