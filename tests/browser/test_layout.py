@@ -290,3 +290,12 @@ def test_the_open_tool_survives_a_reload_and_the_close_button_closes_it(page: An
     page.wait_for_selector("#drawer", state="hidden")
     assert page.get_by_test_id("tool-compare").get_attribute("aria-expanded") == "false"
     assert not page.evaluate("document.body.classList.contains('drawer-open')")
+
+
+def test_on_a_phone_opening_a_tool_brings_it_into_view(page: Any) -> None:
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.evaluate("() => { window.iwipLab.closeTool(); window.scrollTo(0, 0); }")
+    page.get_by_test_id("tool-compare").click()
+    page.wait_for_selector("#drawer[data-tool='compare']:not([hidden])")
+    top = page.locator("#drawer").bounding_box()["y"]
+    assert page.evaluate("window.scrollY") > 0 and 0 <= top < 844 / 2, top

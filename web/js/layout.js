@@ -29,7 +29,12 @@ function buttonFor(panel) {
   btn.setAttribute("aria-controls", panel.id);
   btn.setAttribute("aria-expanded", "false");
   btn.textContent = panel.dataset.toolTitle || name;
-  btn.addEventListener("click", () => (current === name ? closeTool() : openTool(name)));
+  btn.addEventListener("click", () => {
+    if (current === name) return closeTool();
+    openTool(name);
+    // on a phone the drawer is below the 3D and the status: bring it into view
+    $("drawer").scrollIntoView({ block: "nearest" });
+  });
   $("tools-nav").append(btn);
   return btn;
 }
