@@ -152,6 +152,8 @@ def _wizard(page: Any) -> None:
 def _compare(page: Any) -> None:
     open_tool(page, "compare")
     if page.get_by_test_id("compare-panel").get_attribute("data-state") != "done":
+        for name in ("stw", "rise"):  # two runs are enough for the table and the plots
+            page.get_by_test_id(f"compare-pick-{name}").set_checked(False)
         page.get_by_test_id("compare-duration").fill("3")
         page.get_by_test_id("compare-run").click()
         page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=30_000)
@@ -160,19 +162,23 @@ def _compare(page: Any) -> None:
 @pytest.mark.parametrize("state", ["main", "wizard", "compare"])
 def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page: Any, state: str) -> None:
     """No tool open (every control), then the wizard walking, then a comparison shown. With a
-    tool open the controls column keeps its place and width, so those passes check the rest:
-    the top bar, the drawer, the 3D, the status and the plots (the comparison: the drawer)."""
-    within = "body"
+    tool open the controls column keeps its place and width, and below 1200 px (one column of
+    areas beside or under the controls) only the drawer is new, so those passes check the top
+    bar and the drawer, and from 1200 px also the 3D, the status and the plots, which move
+    aside for the drawer (the comparison: the drawer, the rest is as with the wizard)."""
     if state == "main":
         page.evaluate("() => window.iwipLab.closeTool()")
     elif state == "wizard":
         _wizard(page)
-        within = ".topbar, #drawer, #stage, #status, #plots-area"
     else:
         _compare(page)
-        within = "#drawer"
     seen: set[str] = set()
     for width, height in VIEWPORTS:
+        within = "body"
+        if state == "wizard":
+            within = ".topbar, #drawer" + (", #stage, #status, #plots-area" if width >= 1200 else "")
+        elif state == "compare":
+            within = "#drawer"
         seen.update(_check_viewport(page, width, height, state, within))
     if state == "main":
         assert {"controller-select", "run-start", "disturbance-button", "toggle-3d", "viewer-3d"} <= seen
