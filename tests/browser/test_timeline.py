@@ -138,20 +138,6 @@ def test_scrub_back_shows_the_3d_and_every_plot_at_that_moment(lab: LabServer, o
     assert console.errors == []
 
 
-def test_play_back_runs_the_view_time_at_the_chosen_rate(lab: LabServer, open_page: Any) -> None:
-    """At 10x the view time goes from 0.5 s to the present (4 s) in well under the 35 s of 0.1x."""
-    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices")
-    _step(lab, sid, 4000)
-    page, console = open_page(url(lab, sid))
-    page.wait_for_function("!window.iwipLab.backfilling && window.iwipLab.ring.length > 1000")
-    page.evaluate("window.iwipLab.timeline.setView(0.5)")
-    page.get_by_test_id("timeline-rate").select_option("10")
-    page.get_by_test_id("timeline-play").click()
-    page.wait_for_function("window.iwipLab.viewT > 1.0")
-    page.wait_for_function("window.iwipLab.viewT >= 3.999 && !window.iwipLab.timeline.playing", timeout=10_000)
-    assert console.errors == []
-
-
 def test_resume_from_here_continues_from_the_past_with_a_new_gain(lab: LabServer, open_page: Any) -> None:
     """Paused at t = 6 s, back 3 s by keys, mu typed in, Resume from here: the run goes on from
     t = 3 s with the new mu (a set event at that step), the old future leaves the plots, the
@@ -199,9 +185,9 @@ def test_resume_from_here_continues_from_the_past_with_a_new_gain(lab: LabServer
     assert console.errors == []
 
 
-def test_scrub_further_back_than_the_page_holds_fetches_the_rows(lab: LabServer, open_page: Any) -> None:
+def test_scrub_further_back_than_the_page_holds_and_play_back(lab: LabServer, open_page: Any) -> None:
     """At t = 40 s the page holds the last 20 s; the view at t = 5 s draws rows fetched from
-    the session's rows endpoint: the window up to 5 s, nothing later."""
+    the session's rows endpoint: the window up to 5 s, nothing later. Play back at 10x."""
     sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices")
     _step(lab, sid, 40_000)
     log = _twin("sim-s1-case1", "lab-choices", 40_000)
@@ -222,4 +208,11 @@ def test_scrub_further_back_than_the_page_holds_fetches_the_rows(lab: LabServer,
     y = np.array(d["y"], dtype=float)
     assert past.min() <= np.nanmin(y) and np.nanmax(y) <= past.max()
     assert np.nanmax(y) > 1.5  # theta1(0) = pi/2 is in the drawn window
+
+    # play back at 10x from 36 s: the view time runs on to the present (40 s) and stops there
+    page.get_by_test_id("timeline-rate").select_option("10")
+    page.evaluate("window.iwipLab.timeline.setView(36.0)")
+    page.get_by_test_id("timeline-play").click()
+    page.wait_for_function("window.iwipLab.timeline.playing && window.iwipLab.viewT > 36.5")
+    page.wait_for_function("window.iwipLab.viewT >= 39.999 && !window.iwipLab.timeline.playing", timeout=10_000)
     assert console.errors == []

@@ -18,6 +18,7 @@ import { Ring } from "./ring.js";
 const RATES = [0.1, 0.25, 0.5, 1, 2, 5, 10]; // playback speed, simulated s per wall s
 const FETCH_MARGIN = 10; // s fetched beyond the plot window either side, so playback and small steps need no new request
 const MAX_POINTS = 6000; // rows asked for one fetched segment (the server decimates beyond that)
+const VIEW_PERIOD = 33; // ms at least between two view-time requests (the 3D view draws at about 30 Hz)
 
 const $ = (id) => document.getElementById(id);
 
@@ -102,6 +103,8 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     forks: 0,
     version: 0, // bumps when the view changes (the drawing loop redraws)
     lastFrame: 0,
+    lastSent: -Infinity, // performance.now() of the last view-time request
+    timer: 0,
   };
   lab.timeline = tl;
   lab.viewT = null;
@@ -135,7 +138,13 @@ export function initTimeline(lab, { getWindow, control, toast }) {
   /** Tell the server the view time (one request at a time, the newest value wins). */
   async function sendView() {
     if (tl.sending || tl.sent === tl.t) return;
+    const wait = tl.lastSent + VIEW_PERIOD - performance.now();
+    if (wait > 0) {
+      if (!tl.timer) tl.timer = setTimeout(() => ((tl.timer = 0), sendView()), wait);
+      return;
+    }
     tl.sending = true;
+    tl.lastSent = performance.now();
     const t = tl.t;
     try {
       await api("PUT", sessionPath(lab.session, "/view"), { t });
@@ -216,11 +225,8 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     tl.version++;
     show();
     if (was !== null) {
-      tl.sent = undefined;
-      api("PUT", sessionPath(lab.session, "/view"), { t: null }).then(
-        () => (tl.sent = null),
-        () => null,
-      );
+      if (tl.sent === undefined) tl.sent = NaN; // unknown: tell the server again
+      sendView(); // through the same queue, so that no earlier view time lands after it
       notify();
     }
   }
