@@ -310,6 +310,8 @@ def test_controller_none_and_secondary_axes_follow_the_data(lab: LabServer, open
     page.wait_for_function(
         "window.iwipLab.plots.byId.tau.isShown('voltage') && window.iwipLab.plots.byId.tau.points >= 300"
     )
+    switch = page.evaluate("window.iwipLab.plots.markers.map((m) => m.text)")
+    assert any(t.startswith("switch to preset exp1-stw") for t in switch), switch  # the switch's marker
     tau = plot_state(page, "tau")
     assert tau["axes"] == 3 and "V" in tau["scales"]
     iv = next(i for i, s in enumerate(tau["series"]) if s and s.startswith("V"))
