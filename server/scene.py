@@ -61,6 +61,13 @@ Y_AXIS_CYLINDER = tuple(vtf.SO3.from_x_radians(-math.pi / 2).wxyz)  # a cylinder
 WHEEL_SPEED_CAP = 0.45  # rad per displayed frame: faster wheels are drawn turning at this rate
 PHI_RAISED = 0.75  # rad: the swinging mass's rod, raised and held, from hanging straight
 MIN_CONTACT = 0.12  # s of wall time the contact is drawn at least, so that it is seen
+# What a redraw must change to be sent (every update keeps viser's client drawing for 250 ms,
+# on the page's main thread): angles in rad (2e-3 rad moves a point 0.5 m out by 1 mm, under a pixel),
+# the wheel's speed in rad/s (the label shows tenths), the torque as a fraction of the
+# geometry's torque scale (the arc's length).
+VISIBLE_ANGLE = 2e-3
+VISIBLE_SPEED = 0.05
+VISIBLE_TAU = 0.005
 
 
 def _num(cfg: Mapping[str, Any], key: str, default: float) -> float:
@@ -234,18 +241,19 @@ class Pose:
     hammer_phi: float  # angle of the mass's rod from hanging straight, towards +x positive
     push_force: float  # drawn push force, 0: none
 
-    def close_to(self, other: Pose | None) -> bool:
-        """True when redrawing ``other`` as this pose would change nothing visible."""
+    def close_to(self, other: Pose | None, tau_eps: float = 1e-4) -> bool:
+        """True when redrawing ``other`` as this pose would change nothing visible
+        (:data:`VISIBLE_ANGLE`, :data:`VISIBLE_SPEED`; torques within ``tau_eps`` N m)."""
         if other is None:
             return False
         return (
-            abs(self.theta1 - other.theta1) < 1e-5
-            and abs(self.wheel - other.wheel) < 1e-4
-            and abs(self.tau - other.tau) < 1e-4
-            and abs(self.hammer_phi - other.hammer_phi) < 1e-5
+            abs(self.theta1 - other.theta1) < VISIBLE_ANGLE
+            and abs(self.wheel - other.wheel) < VISIBLE_ANGLE
+            and abs(self.tau - other.tau) < tau_eps
+            and abs(self.hammer_phi - other.hammer_phi) < VISIBLE_ANGLE
             and self.hammer_side == other.hammer_side
             and self.push_force == other.push_force
-            and abs(self.wheel_speed - other.wheel_speed) < 1e-3
+            and abs(self.wheel_speed - other.wheel_speed) < VISIBLE_SPEED
         )
 
 
@@ -366,10 +374,11 @@ class ClientScene:
         self.session = session
         self.geom: Geometry | None = None
         self.last: Pose | None = None
-        self.last_label = 0.0
         self.h: dict[str, Any] = {}
         self.lock = threading.Lock()
         self.reframed = 0  # camera re-framings after a size change
+        self.updates = 0  # poses sent (a still pendulum sends none)
+        self.label_text = ""
 
     def build(self, geom: Geometry) -> None:
         """(Re)create every node for ``geom``; re-frame the camera when the testbed's size changed.
@@ -521,6 +530,7 @@ class ClientScene:
             )
             self.geom = geom
             self.last = None
+            self.label_text = ""  # a new, empty label node: its text goes with the next pose
 
     def frame_camera(self, geom: Geometry) -> None:
         """Point this client's camera at ``geom``'s testbed (:meth:`Geometry.camera`)."""
@@ -532,11 +542,21 @@ class ClientScene:
         self.reframed += 1
 
     def apply(self, geom: Geometry, pose: Pose, now: float) -> None:
-        """Move the nodes to ``pose`` (rebuilding first if the geometry changed)."""
+        """Move the nodes to ``pose`` (rebuilding first if the geometry changed).
+
+        Only what shows is sent: nothing while the pose stays within the visible thresholds
+        of the last one drawn (a balanced pendulum: then viser's client draws nothing, which
+        under software WebGL costs the page a read-back of the canvas per frame). The label
+        shows the pose's numbers at their display resolution (not the ever-changing time:
+        the page shows it), sent when it changes.
+        """
         if geom != self.geom:
             self.build(geom)
-        if pose.close_to(self.last):
+        moved = not pose.close_to(self.last, tau_eps=VISIBLE_TAU * geom.torque_scale)
+        if not moved:
             return
+        deg = math.degrees(pose.theta1)
+        text = f"θ1 = {deg:+.1f}°   wheel {pose.wheel_speed:+.1f} rad/s   τ = {pose.tau:+.2f} N m"
         g = geom
         h = self.h
         with self.lock, self.client.atomic():
@@ -558,12 +578,11 @@ class ClientScene:
                 h["push"].visible = True
             elif self.last is None or self.last.push_force:
                 h["push"].visible = False
-            if now - self.last_label > 0.1:
-                self.last_label = now
-                deg = math.degrees(pose.theta1)
-                text = f"t = {pose.t:.2f} s   θ1 = {deg:+.1f}°   wheel {pose.wheel_speed:+.1f} rad/s   τ = {pose.tau:+.3f} N m"
+            if text != self.label_text:
+                self.label_text = text
                 h["label"].text = text
         self.last = pose
+        self.updates += 1
 
 
 def torque_arc(tau: float, geom: Geometry, n: int = 24) -> np.ndarray:

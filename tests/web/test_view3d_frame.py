@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.scene import ClientScene, Geometry
+from server.scene import ClientScene, Geometry, Pose
 from server.settings import Settings
 from server.viser_page import FrameSettings, inject
 from server.viser_proxy import client_page
@@ -56,18 +56,34 @@ def test_inject_refuses_a_page_it_cannot_place_the_script_in() -> None:
 
 # ----------------------------------------------------------------------------- camera
 class FakeHandle:
-    """A scene node: takes any property, can be removed."""
+    """A scene node: takes any property (each assignment counted, as viser sends each), can be removed."""
+
+    def __init__(self, name: str) -> None:
+        object.__setattr__(self, "name", name)
+        object.__setattr__(self, "sent", [])
+
+    def __setattr__(self, prop: str, value: Any) -> None:
+        self.sent.append(prop)
+        object.__setattr__(self, prop, value)
 
     def remove(self) -> None:
-        self.removed = True
+        pass
 
 
 class FakeScene:
     """``client.scene``: every ``add_*`` gives a node."""
 
+    def __init__(self) -> None:
+        self.nodes: dict[str, FakeHandle] = {}
+
     def __getattr__(self, name: str) -> Any:
         assert name.startswith("add_"), name
-        return lambda *a, **kw: FakeHandle()
+
+        def add(path: str, *a: Any, **kw: Any) -> FakeHandle:
+            self.nodes[path] = FakeHandle(path)
+            return self.nodes[path]
+
+        return add
 
 
 class FakeCamera:
@@ -159,3 +175,28 @@ def test_answers_are_gzipped_and_csv_exports_still_stream() -> None:
 
         with client.websocket_connect("/api/sessions/default/stream") as ws:
             assert ws.receive_json()["type"] == "hello"
+
+
+def test_only_visible_changes_are_sent() -> None:
+    """A pendulum that moves less than a visible amount sends nothing (each update keeps
+    viser's client drawing); a visible move is sent at once, with the label's numbers."""
+    geom = Geometry.from_config(resolve(load_preset("sim-s1-case1").overrides))
+    client = FakeClient()
+    view = ClientScene(client, "s")  # type: ignore[arg-type]
+    view.build(geom)
+    nodes = client.scene.nodes
+    body, label = nodes["/iwip/pendulum"], nodes["/iwip/label"]
+
+    def pose(t: float, theta1: float, tau: float = 0.01) -> Pose:
+        return Pose(t, theta1, 0.0, 0.0, tau, -1.0, -0.75, 0.0)
+
+    view.apply(geom, pose(0.0, 0.01), now=0.0)
+    assert body.sent == ["wxyz"] and label.sent == ["text"] and label.text.startswith("θ1 = +0.6°")
+    first = sum(len(n.sent) for n in nodes.values())
+    for k in range(1, 300):  # 10 s at 30 Hz of a balanced pendulum: 1e-4 rad and 1e-3 N m wobbles
+        view.apply(geom, pose(k / 30, 0.01 + 1e-4 * (-1) ** k, 0.01 + 1e-3 * (-1) ** k), now=k / 30)
+    assert sum(len(n.sent) for n in nodes.values()) == first and view.updates == 1
+    view.apply(geom, pose(10.0, 0.01 + 0.01), now=10.0)  # 0.01 rad: seen
+    assert body.sent == ["wxyz", "wxyz"] and view.updates == 2 and label.text.startswith("θ1 = +1.1°")
+    view.apply(geom, pose(10.05, 0.02, tau=0.5), now=10.05)  # the torque arc grows: seen, in the label too
+    assert view.updates == 3 and label.text.endswith("τ = +0.50 N m")

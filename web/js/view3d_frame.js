@@ -5,16 +5,19 @@
 // - Device pixel ratio: viser reads ?fixedDpr= once at start; without it the lab sets
 //   min(devicePixelRatio, maxDpr) * scale, so a 2x screen or software WebGL does not pay
 //   for pixels nobody sees (viser's adaptive ratio is then off).
-// - Frame rate: the frame's requestAnimationFrame is capped at `fps` (the stream's rate):
-//   viser renders on demand, but each scene update keeps it drawing for 250 ms, and every
-//   frame it draws is taken from the page's main thread (same origin: same renderer).
+// - Frame rate: viser renders on demand, but each scene update keeps it drawing for 250 ms,
+//   and every frame it draws costs the page's main thread (same origin: same renderer; with
+//   software WebGL the compositor also reads each frame back, a stall of tens of ms). The
+//   frame's requestAnimationFrame runs at most at `fps` (the stream's rate) for `activeMs`
+//   after something happened (a message from the server, reaching viser through its
+//   socket worker, or the user's pointer, wheel or keys in the frame), and at `idleFps`
+//   otherwise: what viser draws after an update comes at once, its idle tail costs little.
 // - Keys: a key pressed while the 3D view has the focus is handed to the page first (a copy
 //   dispatched on the parent document, where the lab's shortcuts listen); if the page
 //   handles it (preventDefault), viser does not also see it (its WASD camera keys).
 (function () {
   "use strict";
-  const cfg = Object.assign({ fps: 30, maxDpr: 1, scale: 1 }, window.IWIP_VIEW3D || {});
-
+  const cfg = Object.assign({ fps: 30, idleFps: 4, activeMs: 60, inputMs: 600, maxDpr: 1, scale: 1 }, window.IWIP_VIEW3D || {});
   // ---------------------------------------------------------------- device pixel ratio
   const url = new URL(window.location.href);
   if (!url.searchParams.has("fixedDpr")) {
@@ -24,22 +27,68 @@
   }
 
   // ---------------------------------------------------------------- frame rate
-  const period = 1000 / cfg.fps;
   const nativeRaf = window.requestAnimationFrame.bind(window);
   let queue = new Map();
   let nextId = 1;
   let scheduled = false;
   let last = -Infinity;
-  const stats = { frames: 0, skipped: 0 };
+  let activeUntil = 0; // performance.now() until which frames may come at `fps`
+  const stats = { frames: 0, idleFrames: 0, messages: 0 };
   window.iwipView3d = { config: cfg, stats };
-  function flush(now) {
-    // 1 ms of slack: a 60 Hz display's frames are 16.7 ms apart, so 30 fps takes every other
-    if (now - last < period - 1) {
-      stats.skipped++;
+  let timer = 0; // a wait for the next idle frame's slot
+  let rafPending = false;
+  function kick() {
+    // the queued callbacks run at the next animation frame (if their slot has come)
+    if (timer) {
+      clearTimeout(timer);
+      timer = 0;
+    }
+    if (!rafPending) {
+      rafPending = true;
       nativeRaf(flush);
+    }
+  }
+  function wake(ms) {
+    activeUntil = Math.max(activeUntil, performance.now() + ms);
+    if (scheduled) kick(); // a frame waiting for its idle slot may come now
+  }
+  // the server's scene updates reach viser through a Worker (its WebSocket client)
+  const NativeWorker = window.Worker;
+  if (NativeWorker) {
+    window.Worker = class extends NativeWorker {
+      constructor(...args) {
+        super(...args);
+        this.addEventListener("message", () => {
+          stats.messages++;
+          wake(cfg.activeMs);
+        });
+      }
+    };
+  }
+  for (const type of ["pointerdown", "pointermove", "pointerup", "wheel", "keydown", "keyup", "resize"]) {
+    window.addEventListener(type, () => wake(cfg.inputMs), { capture: true, passive: true });
+  }
+  function schedule() {
+    const now = performance.now();
+    const gap = (now < activeUntil ? 1000 / cfg.fps : 1000 / cfg.idleFps) - (now - last);
+    if (gap <= 20) kick();
+    else if (!timer && !rafPending) {
+      timer = setTimeout(() => {
+        timer = 0;
+        kick();
+      }, gap - 10);
+    }
+  }
+  function flush(now) {
+    rafPending = false;
+    const gap = now < activeUntil ? 1000 / cfg.fps : 1000 / cfg.idleFps;
+    // 1 ms of slack: at 30 fps a 60 Hz display gives every other frame
+    if (now - last < gap - 1) {
+      schedule();
       return;
     }
     scheduled = false;
+    if (now >= activeUntil) stats.idleFrames++;
     last = now;
     stats.frames++;
     const due = queue;
@@ -57,7 +106,7 @@
     queue.set(id, cb);
     if (!scheduled) {
       scheduled = true;
-      nativeRaf(flush);
+      schedule();
     }
     return id;
   };
