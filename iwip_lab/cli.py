@@ -10,6 +10,8 @@
     iwip-lab params [--json]           list every configuration key
     iwip-lab bench [--quick]           speed benchmark of the simulation core
     iwip-lab bench --server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
+    iwip-lab bench --classroom N [--preset P] [--duration S] [--workers W] [--search] [--profile]
+                                       N private sessions with a client each: RTF, re-syncs, rows lost, CPU, memory
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
     iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
@@ -50,6 +52,7 @@ from sim_core.readings import reading_overrides
 from sim_core.simulation import replay_steps
 
 from . import cli_checks as checks
+from .bench_classroom import add_arguments as bench_classroom_arguments
 from .bench_server import bench_server_arguments
 from .cli_checks import CliError, OneLineParser
 from .readings_cli import add_reading_argument, checked_reading, cmd_readings
@@ -87,6 +90,8 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
+        if args.controller and args.controller != preset.overrides.get("controller.name", "astw"):
+            layers.append(preset.controller_gains(args.controller)[0])  # its [gains.*] table, as the lab
         reading = checked_reading(args.reading)
         layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:
@@ -225,6 +230,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.rss:
+        from . import bench_rss
+
+        checks.positive(args.sim_time, "--sim-time", maximum=86_400 * 7)
+        checks.positive(args.rss_speed, "--rss-speed", maximum=10)
+        if args.window is not None:
+            checks.positive(args.window, "--window", maximum=86_400)
+        return bench_rss.main(args)
     if args.web:
         from . import bench_web
 
@@ -234,6 +247,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from . import bench_loop
 
         return bench_loop.main()
+    if args.classroom is not None:
+        from . import bench_classroom
+
+        return bench_classroom.cli_main(args)
     if args.server:
         from . import bench_server
 
@@ -362,11 +379,15 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument("--speed", type=float, default=1.0, help="--server: speed factor of the session (default 1)")
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
     bench_server_arguments(bp)
+    bench_classroom_arguments(bp)
     bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
     bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
     bp.add_argument(
         "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
     )
+    from . import bench_rss
+
+    bench_rss.add_arguments(bp)
     bp.set_defaults(func=cmd_bench)
 
     from . import tune
@@ -413,6 +434,10 @@ def make_parser() -> argparse.ArgumentParser:
     from . import readme_claims
 
     readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
+
+    from . import runs_cli
+
+    runs_cli.add_parser(sub)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")

@@ -266,12 +266,25 @@ class Session:
             pending = {k: v for k, v in clean.items() if not REGISTRY[k].live}
             return {"applied": to_json(live), "pending": to_json(pending), "step": self.sim.k, "t": self.sim.t}
 
-    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
-        """Trigger the punctual push at the next control step (force in N, duration in s)."""
+    def push(
+        self, force: float | None = None, duration: float | None = None, height: float | None = None
+    ) -> dict[str, Any]:
+        """Trigger the punctual push at the next control step (force in N, duration in s,
+        height above the pivot in m)."""
         with self.lock:
             if self.sim.diverged:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
-            clean = self.sim.push(force=force, duration=duration)
+            clean = self.sim.push(force=force, duration=duration, height=height)
+            self._event(self.sim.events[-1].to_json())
+            return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
+
+    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
+        """Hold the push by mouse from the next control step: ``force`` N (0: release) at
+        ``height`` m above the pivot (``Simulation.hold_push``; ``server/perturb.py``)."""
+        with self.lock:
+            if self.sim.diverged and force != 0.0:
+                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            clean = self.sim.hold_push(force, height)
             self._event(self.sim.events[-1].to_json())
             return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
 
@@ -363,12 +376,44 @@ class Session:
             self.note = f"internal error: {exc!r}"
             self._dirty = True
 
+    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics, parent_run: str | None = None) -> None:
+        """Continue with ``forked``, a run whose rows before its step ``forked.k`` are this run's
+        (``server/timeline.py``); ``metrics`` are those of its rows; ``parent_run``: this run's id
+        in the library (archived), whose rows stand for those the fork's window dropped. Clients
+        get a ``fork`` message: drop what they hold from ``step`` on, the rows from there follow."""
+        with self.lock:
+            self._flush(force=True)
+            self.sim = forked
+            self._restarted(announce=False)
+            if self.recorder is not None:
+                self.recorder.continue_fork(parent_run)
+            self.metrics = metrics
+            self._published = forked.k
+            self._events.extend(e.to_json() for e in forked.events)
+            self._events_published = len(self._events)
+            self._control_event({"action": "fork", "step": forked.k, "t": forked.t})
+            if self.subscribers:
+                msg = dumps(
+                    {
+                        "type": "fork",
+                        "step": forked.k,
+                        "t": forked.t,
+                        "status": self.status(),
+                        "config": to_json(forked.config),
+                    }
+                )
+                for sub in list(self.subscribers):
+                    sub.offer(msg)
+            self._emit({"type": "fork", "step": forked.k})
+
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim
         self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
         self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
         self.fallen = FallenDetector(self.settings.fallen_angle, self.settings.fallen_hold)
+        if sim.k:  # a run that already has rows (a fork): the detector starts from their state
+            self.fallen.update(sim.log, sim.log_start)
         self._scheduled: list[Event] = []
         self._published = 0
         self._events: list[dict[str, Any]] = []
@@ -400,6 +445,10 @@ class Session:
         self.sim.max_rows = limit
         self._keep()
         held = self.sim.k - min(self.sim.keep_from, self.sim.k) if windowed else self.sim.k
+        if windowed and held + n > limit and self.recorder is not None:  # hand the rows over first (never waits)
+            self.recorder.checkpoint(self._clock(), force=True)
+            self._keep()
+            held = self.sim.k - min(self.sim.keep_from, self.sim.k)
         room = max(0, limit - held)
         by_time = time_limit(self.settings, self.sim.dt)
         if by_time is not None and by_time - self.sim.k < room:

@@ -64,14 +64,14 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
         math.pi / 2,
         "initial pendulum angle (paper, simulations: pi/2)",
         "rad",
-        "theta1(0)",
+        "θ1(0)",
         -10.0,
         10.0,
         live=False,
     ),
-    fspec("init.theta1_dot", 0.0, "initial pendulum rate", "rad/s", "theta1_dot(0)", -1e3, 1e3, live=False),
-    fspec("init.theta2", 0.0, "initial wheel angle", "rad", "theta2(0)", -1e6, 1e6, live=False),
-    fspec("init.theta2_dot", 0.0, "initial wheel speed", "rad/s", "theta2_dot(0)", -1e4, 1e4, live=False),
+    fspec("init.theta1_dot", 0.0, "initial pendulum rate", "rad/s", "dθ1/dt(0)", -1e3, 1e3, live=False),
+    fspec("init.theta2", 0.0, "initial wheel angle", "rad", "θ2(0)", -1e6, 1e6, live=False),
+    fspec("init.theta2_dot", 0.0, "initial wheel speed", "rad/s", "dθ2/dt(0)", -1e4, 1e4, live=False),
 )
 
 REGISTRY = Registry()
@@ -152,6 +152,8 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_D_GAIN] = c["disturbance.d_gain"]
     p[Lo.P_D_CHANNEL] = float(D_CHANNELS.index(c["disturbance.d_channel"]))
     p[Lo.P_EXT_TORQUE] = c["disturbance.ext_torque"]
+    p[Lo.P_PERTURB_F] = c["perturb.force"]
+    p[Lo.P_PERTURB_H] = c["perturb.height"]
     p[Lo.P_DT] = c["sim.dt"]
     p[Lo.P_SUBSTEPS] = float(substeps(c))
     p[Lo.P_THETA1_LIMIT] = c["sim.theta1_limit"]

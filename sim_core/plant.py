@@ -84,7 +84,7 @@ PLANT_SPECS: tuple[ParamSpec, ...] = (
         0.0,
         "I is off by this, in the plant or the model (uncertainty.target; scenario 2)",
         "%",
-        "Delta_I",
+        "ΔI",
         -90.0,
         1000.0,
     ),
@@ -93,7 +93,7 @@ PLANT_SPECS: tuple[ParamSpec, ...] = (
         0.0,
         "m0 is off by this, in the plant or the model (uncertainty.target; scenario 2)",
         "%",
-        "Delta_m0",
+        "Δm0",
         -100.0,
         1000.0,
     ),
@@ -214,8 +214,8 @@ def accelerations(
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
-    """True if friction, the push or D(z2, t) may act during [t0, t1]."""
-    if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0:
+    """True if friction, a push (punctual or held) or D(z2, t) may act during [t0, t1]."""
+    if p[Lo.P_B_VISC] != 0.0 or p[Lo.P_F_COUL] != 0.0 or p[Lo.P_PERTURB_F] != 0.0:
         return True
     if t1 >= p[Lo.P_PUSH_T] and t0 <= p[Lo.P_PUSH_T] + p[Lo.P_PUSH_DUR]:
         return True

@@ -195,13 +195,27 @@ class Simulation:
         self.events.append(Event(self.k, self.t, kind, clean))
         return clean
 
-    def push(self, force: float | None = None, duration: float | None = None) -> dict[str, Any]:
-        """Trigger the punctual push now (at the next control step's time)."""
+    def push(
+        self, force: float | None = None, duration: float | None = None, height: float | None = None
+    ) -> dict[str, Any]:
+        """Trigger the punctual push now (at the next control step's time): peak ``force`` N,
+        contact ``duration`` s, at ``height`` m above the pivot (None: as configured)."""
         changes: dict[str, Any] = {"push.t": self.t}
         if force is not None:
             changes["push.force"] = force
         if duration is not None:
             changes["push.duration"] = duration
+        if height is not None:
+            changes["push.height"] = height
+        return self.set(changes, kind="push")
+
+    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
+        """Hold a horizontal ``force`` (N) at ``height`` (m above the pivot along the body) from
+        the next control step until it is changed (0 releases it): the push by mouse. Recorded
+        as a ``push`` event (a one-off: a reset releases it)."""
+        changes: dict[str, Any] = {"perturb.force": force}
+        if height is not None:
+            changes["perturb.height"] = height
         return self.set(changes, kind="push")
 
     # ------------------------------------------------------------------ running
@@ -274,8 +288,10 @@ class Simulation:
         }
 
 
-def replay(doc: Mapping[str, Any]) -> Simulation:
-    """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original."""
+def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation:
+    """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original.
+
+    ``window_rows``: keep only about that many newest rows in memory (None: every row)."""
     if not isinstance(doc, Mapping):
         raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
     if doc.get("version") != REPLAY_VERSION:
@@ -299,6 +315,9 @@ def replay(doc: Mapping[str, Any]) -> Simulation:
                 f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
             )
         events.append(ev)
+    if window_rows is not None:
+        sim.window_rows = window_rows
+        sim.keep_from = steps  # nobody else needs the rows the window drops
     sim.run(duration=steps * sim.dt, events=events)
     return sim
 

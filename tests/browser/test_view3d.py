@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from iwip_lab.bench_web import FIRST_LOAD_TARGET, VIEWPORT, load_counted, wait_3d
 
@@ -90,19 +91,29 @@ def wait_info(lab: LabServer, session: str, cond: Any, timeout: float = 10.0) ->
         time.sleep(0.05)
 
 
-def body_box(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 200) -> np.ndarray:
-    """(x0, y0, x1, y1) of the body's blue in the 3D view, once it has been the same twice (px)."""
+def marked_pixels(png: Path) -> np.ndarray:
+    """(x, y) px of the pendulum's blue body and the swinging mass's red bob in a screenshot."""
+    rgb = np.asarray(Image.open(png).convert("RGB")).astype(np.int32)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    red = (r > 120) & (g < 0.45 * r) & (b < 0.45 * r)
+    ys, xs = np.nonzero(red)
+    return np.concatenate([body_pixels(png), np.stack([xs, ys], axis=1)])
+
+
+def drawn_box(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 60) -> np.ndarray:
+    """(x0, y0, x1, y1) px around the body and the bob in the 3D view, once it has been the
+    same twice: how large the testbed is drawn."""
     deadline = time.monotonic() + timeout
     last = None
     while True:
         path: Path = shot(page, name, "viewer-3d")
-        pts = body_pixels(path)
+        pts = marked_pixels(path)
         if pts.shape[0] >= min_pixels:
-            box = np.array([*np.percentile(pts, 2, axis=0), *np.percentile(pts, 98, axis=0)])
+            box = np.array([*np.percentile(pts, 1, axis=0), *np.percentile(pts, 99, axis=0)])
             if last is not None and np.abs(box - last).max() < 2.0:
                 return box
             last = box
-        assert time.monotonic() < deadline, f"no steady pendulum body in the 3D view (see {path})"
+        assert time.monotonic() < deadline, f"no steady pendulum in the 3D view (see {path})"
         page.wait_for_timeout(400)
 
 
@@ -113,20 +124,21 @@ def test_the_camera_is_re_framed_when_the_preset_changes_the_size(lab: LabServer
     with lab.client() as client:
         sim_camera = client.get(f"/viser/{sid}/", follow_redirects=False).headers["location"].split("?")[1]
     page, console = open_page(f"{lab.base}/?session={sid}", viewport=(VIEWPORT["width"], VIEWPORT["height"]))
-    body_box(page, "view3d-sim")
+    drawn_box(page, "view3d-sim")
     page.get_by_test_id("preset-select").select_option("exp1-astw")
     wait_info(lab, sid, lambda i: i["config"]["plant.L1"] == 0.18)
-    switched = body_box(page, "view3d-testbed-switched")
+    switched = drawn_box(page, "view3d-testbed-switched")
     page.reload()
-    fresh = body_box(page, "view3d-testbed-fresh")
+    fresh = drawn_box(page, "view3d-testbed-fresh")
     assert np.abs(switched - fresh).max() < 0.04 * VIEWPORT["height"], f"switched {switched} vs fresh {fresh}"
 
     # the counterfactual: the testbed seen from the simulation's camera is clearly smaller
     page.get_by_test_id("viewer-3d").evaluate("(f, q) => { f.src = f.src.split('?')[0] + '?' + q; }", sim_camera)
     page.wait_for_timeout(1500)
-    stale = body_box(page, "view3d-testbed-sim-camera", min_pixels=40)
+    stale = drawn_box(page, "view3d-testbed-sim-camera", min_pixels=30)
     height = lambda b: b[3] - b[1]  # noqa: E731
     assert height(stale) < 0.85 * height(fresh), f"from the simulation's camera {stale} vs framed {fresh}"
+    assert np.abs(switched - fresh).max() < 0.3 * np.abs(stale - fresh).max()  # the check tells them apart
     assert console.errors == []
 
 

@@ -181,7 +181,8 @@ class Plot {
       b.className = "scope-btn";
       b.textContent = text;
       b.title = title;
-      b.setAttribute("aria-label", title);
+      // the accessible name holds the visible text (axe: label-content-name-mismatch)
+      b.setAttribute("aria-label", title.toLowerCase().includes(text.toLowerCase()) ? title : `${text}: ${title}`);
       b.dataset.testid = testid;
       b.addEventListener("click", onClick);
       bar.append(b);
@@ -233,7 +234,7 @@ class Plot {
     if (ref) {
       for (const s of [...list]) {
         if (!ref.ring.names.includes(s.col)) continue;
-        list.push({ ...s, label: `${s.label} · ${ref.name}`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
+        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
       }
     }
     return list;
