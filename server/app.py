@@ -24,6 +24,7 @@ from .routers import (
     ghosts,
     imports,
     meta,
+    recording,
     sessions,
     stream,
     timeline,
@@ -99,6 +100,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(imports.router)
     app.include_router(compare.router)
     app.include_router(ghosts.router)
+    app.include_router(recording.router)
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)
