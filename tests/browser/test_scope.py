@@ -225,12 +225,13 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         assert f"t = {m['t']:.3f} s" in text
     page.mouse.move(box["x"] + 0.9 * box["width"], box["y"] + box["height"] / 2)  # no marker there
     tip.wait_for(state="hidden")
-    # a page that joins later gets the run's past markers from its replay document
-    late, console2 = open_page(url(lab, sid))
-    late.wait_for_function(
+    # a page that joins later (here: reconnects, markers forgotten) gets the run's past markers
+    # from its replay document
+    page.evaluate("window.iwipLab.plots.setEvents([]); window.iwipLab.stream.ws.close()")
+    page.wait_for_function(
         "window.iwipLab.plots.markers.filter((m) => m.kind === 'push' || m.kind === 'set').length >= 2"
     )
-    assert console.errors == [] and console2.errors == []
+    assert console.errors == []
 
 
 TICKS_JS = """() => {
