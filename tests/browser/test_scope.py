@@ -225,12 +225,13 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         assert f"t = {m['t']:.3f} s" in text
     page.mouse.move(box["x"] + 0.9 * box["width"], box["y"] + box["height"] / 2)  # no marker there
     tip.wait_for(state="hidden")
-    # a page that joins later gets the run's past markers from its replay document
-    late, console2 = open_page(url(lab, sid))
-    late.wait_for_function(
+    # a page that joins later (here: reconnects, markers forgotten) gets the run's past markers
+    # from its replay document
+    page.evaluate("window.iwipLab.plots.setEvents([]); window.iwipLab.stream.ws.close()")
+    page.wait_for_function(
         "window.iwipLab.plots.markers.filter((m) => m.kind === 'push' || m.kind === 'set').length >= 2"
     )
-    assert console.errors == [] and console2.errors == []
+    assert console.errors == []
 
 
 TICKS_JS = """() => {
@@ -310,6 +311,8 @@ def test_controller_none_and_secondary_axes_follow_the_data(lab: LabServer, open
     page.wait_for_function(
         "window.iwipLab.plots.byId.tau.isShown('voltage') && window.iwipLab.plots.byId.tau.points >= 300"
     )
+    switch = page.evaluate("window.iwipLab.plots.markers.map((m) => m.text)")
+    assert any(t.startswith("switch to preset exp1-stw") for t in switch), switch  # the switch's marker
     tau = plot_state(page, "tau")
     assert tau["axes"] == 3 and "V" in tau["scales"]
     iv = next(i for i, s in enumerate(tau["series"]) if s and s.startswith("V"))
