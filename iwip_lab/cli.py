@@ -90,6 +90,8 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
         preset_name = preset.name
         layers.append(preset.overrides)
+        if args.controller and args.controller != preset.overrides.get("controller.name", "astw"):
+            layers.append(preset.controller_gains(args.controller)[0])  # its [gains.*] table, as the lab
         reading = checked_reading(args.reading)
         layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
         if args.variant is not None:
@@ -228,6 +230,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         checks.positive(args.requests, "--requests", maximum=10_000_000)
         checks.positive(args.time_limit, "--time-limit", maximum=86_400)
         return fuzz.main(requests=args.requests, time_limit=args.time_limit)
+    if args.rss:
+        from . import bench_rss
+
+        checks.positive(args.sim_time, "--sim-time", maximum=86_400 * 7)
+        checks.positive(args.rss_speed, "--rss-speed", maximum=10)
+        if args.window is not None:
+            checks.positive(args.window, "--window", maximum=86_400)
+        return bench_rss.main(args)
     if args.web:
         from . import bench_web
 
@@ -375,6 +385,9 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument(
         "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
     )
+    from . import bench_rss
+
+    bench_rss.add_arguments(bp)
     bp.set_defaults(func=cmd_bench)
 
     from . import tune
@@ -421,6 +434,10 @@ def make_parser() -> argparse.ArgumentParser:
     from . import readme_claims
 
     readme_claims.add_parser(cast(Any, sub)).set_defaults(func=cmd_readme_claims)  # sub makes OneLineParsers
+
+    from . import runs_cli
+
+    runs_cli.add_parser(sub)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")

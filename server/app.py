@@ -10,12 +10,26 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, compression, heavy, privacy, web_mount, workers
+from . import __version__, compression, docs_assets, heavy, privacy, web_mount, workers
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
 from .manager import SessionManager
-from .routers import access, analysis, cexport, compare, export, ghosts, imports, meta, sessions, stream, wizard
+from .routers import (
+    access,
+    analysis,
+    cexport,
+    compare,
+    export,
+    ghosts,
+    imports,
+    meta,
+    recording,
+    sessions,
+    stream,
+    timeline,
+    wizard,
+)
 from .routers import runs as runs_router
 from .runlib import RunStore
 from .security import AccessGuard, is_loopback
@@ -56,6 +70,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         version=__version__,
         description="Real-time lab server of the inertia wheel inverted pendulum: sessions, live tuning, streaming, export. See docs/api.md.",
         lifespan=lifespan,
+        docs_url=None,  # /docs and /redoc with local assets: server/docs_assets.py
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.manager = manager
@@ -84,11 +100,14 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(imports.router)
     app.include_router(compare.router)
     app.include_router(ghosts.router)
+    app.include_router(recording.router)
     app.include_router(analysis.router)
     app.include_router(access.router)
     app.include_router(cexport.router)
     app.include_router(runs_router.router)
     app.include_router(runs_router.session_router)
+    app.include_router(timeline.router)
     web_mount.mount_web(app, manager, settings)
+    docs_assets.install_docs(app, web_mount.WEB_DIR)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app

@@ -15,7 +15,8 @@ the session's rows (:func:`session_blocks`) reach back through the library.
 If the disk is slower than the data, the writer's queue fills to ``runlib_queue_bytes``; the
 following checkpoints are refused (never waited for) and their rows stay in memory, where
 the window stretches up to the session's row limit (three windows) and the session pauses
-saying so. A run archived while the queue is full loses its unsaved rows (``lost_rows``).
+saying so. A run's last rows, when it is archived, are taken while the queue holds less than
+twice its bound; beyond that (a disk stuck for long) they are lost and counted (``lost_rows``).
 """
 
 from __future__ import annotations
@@ -80,36 +81,59 @@ class SessionRecorder:
         self.lost_rows = 0
         self.archived = False
 
-    def checkpoint(self, now: float, force: bool = False) -> None:
-        """Hand the rows and events since the last checkpoint to the writer (at most every
-        ``runlib_checkpoint`` s of wall clock unless ``force``); never waits."""
-        if self.archived or (not force and now - self._last < self.store.interval):
+    def checkpoint(self, now: float, force: bool = False, final: bool = False) -> None:
+        """Hand the rows and events since the last checkpoint to the writer: every
+        ``runlib_checkpoint`` s of wall clock, sooner once half a window of rows waits (so a
+        fast run in a small window never fills its memory), or now if ``force``; never waits."""
+        sim = self.session.sim
+        half_window = (sim.window_rows or 2**62) // 2
+        due = now - self._last >= self.store.interval or sim.k - self.saved >= half_window
+        if self.archived or not (force or due):
             return
         self._last = now
-        session, sim, writer = self.session, self.session.sim, self.store.writer
-        if self.run_id is None:
+        session, writer = self.session, self.store.writer
+        run_id = self.run_id
+        if run_id is None:
             if sim.k == 0:
                 return
-            self.run_id = new_run_id()
-            writer.begin_run(
-                self.run_id,
-                dt=sim.dt,
-                config=sim.reset_config,
-                preset=sim.preset,
-                reading=sim.reading,
-                controller=str(sim.reset_config["controller.name"]),
-                session=session.id,
-                owner=session.owner,
-                first_step=self.saved,
-            )
+            run_id = self._begin(first_step=self.saved)
         events = session._events[self.events_saved :]
         if not force and sim.k == self.saved and not events:
             return  # nothing new since the last checkpoint
-        if sim.k > self.saved and writer.submit_rows(self.run_id, self.saved, sim.log_rows(self.saved, sim.k)):
+        rows = sim.log_rows(self.saved, sim.k)
+        if rows.shape[0] and writer.submit_rows(run_id, self.saved, rows, final=final):
             self.saved = sim.k
-        writer.add_events(self.run_id, events)
+        writer.add_events(run_id, events)
         self.events_saved += len(events)
-        writer.submit("update_run", self.run_id, metrics=session.metrics.to_json(), owner=session.owner)
+        writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner)
+
+    def _begin(self, first_step: int) -> str:
+        """Queue the start of the session's current run in the library, its rows from ``first_step``; its id."""
+        session, sim = self.session, self.session.sim
+        run_id = self.run_id = new_run_id()
+        self.store.writer.begin_run(
+            run_id,
+            dt=sim.dt,
+            config=sim.reset_config,
+            preset=sim.preset,
+            reading=sim.reading,
+            controller=str(sim.reset_config["controller.name"]),
+            session=session.id,
+            owner=session.owner,
+            first_step=first_step,
+        )
+        return run_id
+
+    def continue_fork(self, parent_run: str | None) -> None:
+        """The session's new run is a fork (``server/timeline.py``) whose log holds only its
+        steps ``saved...``: the rows before are ``parent_run``'s, so begin the run now from step
+        0 with those rows copied in the library, queued ahead of its checkpoints (never waits).
+        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run."""
+        if self.saved == 0:
+            return  # every row is in memory: the first checkpoint stores them
+        run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
+        if parent_run is not None:
+            self.store.writer.submit("copy_rows", parent_run, run_id, self.saved)
 
     def archive(self, reason: str) -> str | None:
         """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and
@@ -117,7 +141,7 @@ class SessionRecorder:
         sim = self.session.sim
         if self.archived or (self.run_id is None and sim.k == 0):
             return None
-        self.checkpoint(self.session._clock(), force=True)
+        self.checkpoint(self.session._clock(), force=True, final=True)
         run_id = self.run_id
         assert run_id is not None
         writer = self.store.writer
@@ -173,8 +197,8 @@ def session_blocks(
 def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:
     """A step range holding every row with t0 <= t <= t1 (s), one step wider on each side
     (the rows' own ``t`` decides: see :func:`trim_time`)."""
-    a = 0 if t0 is None else max(0, math.floor(t0 / dt) - 1)
-    b = k if t1 is None else min(k, math.ceil(t1 / dt) + 2)
+    a = 0 if t0 is None else max(0, math.floor(min(t0 / dt, k)) - 1)  # min: t0 = 1e308 is not an overflow
+    b = k if t1 is None else min(k, math.ceil(min(t1 / dt, k)) + 2)
     return a, max(a, b)
 
 
