@@ -138,7 +138,9 @@ class PeerLists:
             elif message["type"] == "http.response.body":
                 chunks.append(message.get("body", b""))
 
-        await self.app(scope, receive, capture)
+        plain = dict(scope)  # this worker's own list as plain JSON (the page's gzip comes outside)
+        plain["headers"] = [(k, v) for k, v in scope["headers"] if k.lower() != b"accept-encoding"]
+        await self.app(plain, receive, capture)
         if start.get("status") != 200:
             await self._replay(send, start, b"".join(chunks))
             return

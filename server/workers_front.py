@@ -39,7 +39,7 @@ from .workers import route, session_of_path
 MAX_HEAD = 65536  # bytes of request line and headers
 CHUNK = 65536
 HEAD_TIMEOUT = 30.0  # s a client may take to send its request head
-START_TIMEOUT = 90.0  # s a worker may take to answer /api/health
+START_TIMEOUT = 180.0  # s a worker may take to answer /api/health (a first start compiles the kernel)
 
 
 @dataclass
