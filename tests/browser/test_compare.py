@@ -84,7 +84,9 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
             assert time.monotonic() < deadline, g
             time.sleep(0.1)
         assert sorted(g["controllers"]) == sorted(PICK)
+    page.evaluate("() => window.iwipLab.closeTool()")  # the 3D's full height, the ghosts stay on
     wait_body(page, "compare-with-ghosts")  # the live pendulum is still drawn
+    open_tool(page, "compare")
     with page.expect_response(lambda r: "/ghosts?page=" in r.url and r.request.method == "DELETE") as deleted:
         page.get_by_test_id("compare-ghosts").uncheck()
     assert deleted.value.status == 200
