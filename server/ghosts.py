@@ -47,6 +47,7 @@ REFERENCE = (214, 51, 108)  # a kept reference run: magenta, as the plots' refer
 OPACITY = 0.3
 SPACING = 0.32  # m between neighbouring pendulums along x
 ORPHAN_GRACE = 20.0  # s a page's ghosts outlive its last 3D view
+MAX_SETS = 16  # ghost sets per session (pages x kinds): a new one beyond ends the oldest
 KINDS = ("compare", "reference")
 
 _clock: Callable[[], float] = time.monotonic
@@ -147,6 +148,14 @@ def set_ghosts(
         _sets[(session, page, kind)] = gs
         if page is not None and not _pages.get((session, page)):
             _page_seen.setdefault((session, page), _clock())
+        mine = sorted((k for k in _sets if k[0] == session), key=lambda k: _sets[k].version)
+        for k in mine[:-MAX_SETS]:
+            del _sets[k]
+        # forget when pages without ghosts or views left (the bookkeeping stays bounded)
+        now = _clock()
+        for key, left in list(_page_seen.items()):
+            if now - left > 2 * ORPHAN_GRACE and not any(k[0] == key[0] and k[1] == key[1] for k in _sets):
+                del _page_seen[key]
     return gs
 
 

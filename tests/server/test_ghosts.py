@@ -310,3 +310,10 @@ def test_a_stored_run_kept_as_reference_is_a_ghost_at_the_live_time(make_client:
         assert theta1 == pytest.approx(twin.log[k, 1], abs=1e-12)  # the stored row at that time
     assert gs.at(99.0)[1] == gs.at(1499 * twin.dt)[1]  # past its end: its last pose
     assert lab.delete("/api/sessions/ref/ghosts").json()["ghosts"] == []
+
+
+def test_a_session_keeps_at_most_max_sets_ghost_sets(clock: Clock) -> None:
+    for i in range(ghosts.MAX_SETS + 5):
+        reference(page=f"page{i:06d}")
+    pages = [g.page for g in ghosts.sets_of("s1")]
+    assert len(pages) == ghosts.MAX_SETS and pages[-1] == f"page{ghosts.MAX_SETS + 4:06d}"  # the newest kept
