@@ -50,8 +50,8 @@ class ViewTime:
     """The moment a session's pages look at: control step ``step`` (time ``t`` = step dt, s)
     of the run ``sim``, with the plant state and log values the 3D scene draws there."""
 
-    sim: Simulation  # the run it belongs to: a new run or a fork make the view lapse
-    events: list[Any]  # ``sim.events`` then: a reset makes a new list, so the view lapses too
+    run: weakref.ref[Simulation]  # the run it belongs to (weak: a stale view keeps no old log alive)
+    events: list[Any]  # ``sim.events`` then (small): a reset makes a new list, so the view lapses too
     step: int
     t: float
     theta1: float  # rad
@@ -105,7 +105,9 @@ def _moment(sim: Simulation, step: int, row: np.ndarray | None = None) -> ViewTi
         th1, th2, th2d = sim.x[Lo.X_TH1], sim.x[Lo.X_TH2], sim.x[Lo.X_TH2D]
         tau = sim.log[-1, Lo.L_TAU] if sim.log.shape[0] else 0.0
         push = 0.0
-    return ViewTime(sim, sim.events, step, step * sim.dt, float(th1), float(th2), float(th2d), float(tau), float(push))
+    return ViewTime(
+        weakref.ref(sim), sim.events, step, step * sim.dt, float(th1), float(th2), float(th2d), float(tau), float(push)
+    )
 
 
 def set_view(session: Session, t: float | None) -> ViewTime | None:
@@ -149,7 +151,7 @@ def view_of(session: Session) -> ViewTime | None:
     if view is None:
         return None
     sim = session.sim
-    if view.sim is not sim or view.events is not sim.events or session.running or view.step > sim.k:
+    if view.run() is not sim or view.events is not sim.events or session.running or view.step > sim.k:
         with _views_lock:
             if _views.get(session) is view:
                 del _views[session]
@@ -205,6 +207,8 @@ def fork_session(
                 raise SessionError(f"session {session.id!r} changed while it was being forked; try again")
             archived = session.archive("forked")
             session.adopt_fork(forked, metrics, parent_run=archived)
+            with _views_lock:
+                _views.pop(session, None)  # the view belonged to the discarded run
             if start:
                 session.control("start")
         return {"forked": True, "step": k, "t": k * forked.dt, "archived": archived}

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import json
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -227,3 +229,15 @@ def test_a_diverged_run_resumes_from_before_its_divergence_with_the_controller_s
     _step(client, sid, 1000)
     session = manager_of(client).get(sid)
     assert session.state == "paused" and abs(session.sim.log[-1, Lo.L_TH1]) < 0.05
+
+
+def test_a_stale_view_keeps_no_old_run_alive(client: TestClient) -> None:
+    """The view of a run replaced by another preset lapses and holds no reference to its log."""
+    sid = _session(client)
+    _step(client, sid, 300)
+    assert client.put(f"/api/sessions/{sid}/view", json={"t": 1.0}).status_code == 200
+    old = weakref.ref(manager_of(client).get(sid).sim)
+    client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "preset": "sim-s1-case1"})
+    gc.collect()
+    assert old() is None
+    assert client.get(f"/api/sessions/{sid}/view").json()["live"] is True
