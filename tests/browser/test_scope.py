@@ -382,6 +382,9 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     page, console = open_page(url(lab, sid))
     page.wait_for_function("window.iwipLab.ring.length >= 1000", timeout=15_000)
     page.get_by_test_id("tool-runs").click()
+    # the whole run comes decimated (here to 200 rows, every 8th step); the window shown comes
+    # again at full rate
+    page.evaluate("window.iwipLab.runs.maxPoints = 200")
     page.get_by_test_id(f"runs-keep-{rid}").click()
     page.wait_for_function(f"window.iwipLab.reference && window.iwipLab.reference.id === {rid!r}")
     assert "reference:" in page.get_by_test_id("reference-chip").inner_text()
@@ -397,6 +400,15 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     # zoomed to 0.3 s every sample is drawn: the reference's theta1 at t is the stored run's at t
     page.evaluate("window.iwipLab.plots.zoomX([0.6, 0.9])")
     page.wait_for_function("window.iwipLab.plots.byId.theta1.u.scales.x.min === 0.6")
+    page.wait_for_function(
+        "(() => { const d = window.iwipLab.plots.reference.detail; return d && d.t0 <= 0.6 && d.t1 >= 0.9; })()"
+    )
+    assert page.evaluate("window.iwipLab.plots.reference.ring.length") <= 200
+    page.wait_for_function(  # drawn from the detail: every step of the window
+        """(() => { const u = window.iwipLab.plots.byId.theta1.u, i = u.series.findIndex((s) => s.label === 'θ1 (ref)');
+          let n = 0; for (let k = 0; k < u.data[0].length; k++) if (u.data[i][k] != null && u.data[0][k] >= 0.6 && u.data[0][k] <= 0.9) n++;
+          return n >= 290; })()"""
+    )
     got = page.evaluate(
         """() => { const u = window.iwipLab.plots.byId.theta1.u, i = u.series.findIndex((s) => s.label === 'θ1 (ref)');
           return { i, x: Array.from(u.data[0]), live: Array.from(u.data[1], (v) => v ?? null),

@@ -117,6 +117,15 @@ function nearest(ring, t) {
   return i;
 }
 
+/** A Ring holding columns `cols` ({name: array}, all as long as `cols.t`). */
+function colsRing(cols) {
+  const n = cols.t.length;
+  const names = Object.keys(cols).filter((c) => cols[c] && cols[c].length === n);
+  const ring = new Ring(names, n);
+  ring.pushColumns(cols, n);
+  return ring;
+}
+
 /** Whether column `col` of `ring` has a finite value in rows [i0, i1). */
 function hasFinite(ring, col, i0, i1) {
   if (!ring.cols[col]) return false;
@@ -568,7 +577,9 @@ class Plot {
     }
     const ref = this.group.reference;
     if (ref && this.refs.length) {
-      const rr = ref.ring;
+      // the detail segment (full rate) when it covers the window, else the whole run decimated
+      const d = ref.detail;
+      const rr = d && d.t0 <= x0 && x1 <= d.t1 ? d.ring : ref.ring;
       const r0 = rr.lowerBound(x0);
       const r1 = Math.min(rr.length, rr.lowerBound(x1) + 1);
       const m = decimate(rr, this.refs.map((s) => s.col), Math.max(0, r0 - 1), r1, buckets, this.refScratch);
@@ -600,7 +611,7 @@ export class Plots {
     this.hooks = hooks;
     this.zoom = null; // [t0, t1] (s) while zoomed or panned; null follows the live run
     this.markers = []; // [{t, kind, color, text}] of the current run
-    this.reference = null; // {id, name, ring} a kept run overlaid at the same t
+    this.reference = null; // {id, name, ring, detail, need} a kept run overlaid at the same t
     this.allColumns = [...PLOT_COLUMNS];
     this.ring = null;
     this.dirty = false;
@@ -688,17 +699,25 @@ export class Plots {
   }
 
   /**
-   * Keep a stored run as a reference: `run` = {id, name, cols: {t: [...], col: [...]}} drawn
-   * faint and dashed under the live series at the same simulation time; null removes it.
+   * Keep a stored run as a reference: `run` = {id, name, cols: {t: [...], col: [...]}, need?}
+   * drawn faint and dashed under the live series at the same simulation time; null removes
+   * it. `need(t0, t1)` is told the window drawn (s), to fetch a full-rate segment of it.
    */
   setReference(run) {
     if (run) {
-      const names = Object.keys(run.cols).filter((c) => run.cols[c] && run.cols[c].length === run.cols.t.length);
-      const ring = new Ring(names, run.cols.t.length);
-      ring.pushColumns(run.cols, run.cols.t.length);
-      this.reference = { id: run.id, name: run.name || `run ${run.id}`, ring };
+      this.reference = { id: run.id, name: run.name || `run ${run.id}`, ring: colsRing(run.cols), detail: null, need: run.need };
     } else this.reference = null;
     for (const p of this.list) p.build();
+    this.dirty = true;
+  }
+
+  /**
+   * A full-rate segment of the reference for times [t0, t1] (s): drawn instead of the
+   * decimated whole run while it covers the plots' window.
+   */
+  setReferenceDetail(id, t0, t1, cols) {
+    if (!this.reference || this.reference.id !== id) return;
+    this.reference.detail = { t0, t1, ring: colsRing(cols) };
     this.dirty = true;
   }
 
@@ -734,5 +753,7 @@ export class Plots {
     for (const p of this.needsBuild) p.build();
     this.needsBuild.clear();
     for (const p of this.list) p.draw(ring, tEnd);
+    const ref = this.reference;
+    if (ref && ref.need) ref.need(...this.list[0].xRange); // the window shown: a detail may be due
   }
 }

@@ -12,6 +12,7 @@ import { el } from "./params.js";
 import { fmtValue } from "./scope.js";
 
 const MAX_POINTS = 50_000; // rows of a reference run fetched (a longer run comes every k-th step)
+const DETAIL_POINTS = 60_000; // rows of a full-rate segment of it around the window shown
 /** Metrics compared side by side: [key, label, unit]. */
 const METRICS = [
   ["ise", "ISE", "rad² s"],
@@ -40,6 +41,8 @@ class RunsDrawer {
     this.runs = [];
     this.selected = new Set();
     this.reference = null; // {id, name}
+    this.maxPoints = MAX_POINTS;
+    this.fetchingDetail = false;
     this.status = el("div", { class: "muted small", "data-testid": "runs-status" });
     const refresh = el("button", { type: "button", class: "small", text: "↻ Refresh", "data-testid": "runs-refresh" });
     refresh.addEventListener("click", () => this.refresh());
@@ -191,18 +194,17 @@ class RunsDrawer {
       lab.plots.setReference(null);
     } else {
       const cols = lab.plots.columns();
-      const q = new URLSearchParams({ columns: cols.join(","), max_points: String(MAX_POINTS), format: "binary" });
       let frame;
       try {
-        const res = await fetch(`/api/runs/${encodeURIComponent(r.id)}/rows?${q}`, { credentials: "same-origin", headers: authHeaders() });
-        if (!res.ok) throw new Error(`HTTP ${res.status}: ${await res.text()}`);
-        frame = decodeBinary(await res.arrayBuffer(), allColumns(lab));
+        frame = await rows(lab, r.id, { columns: cols.join(","), max_points: String(this.maxPoints) });
       } catch (err) {
         this.status.textContent = `could not load run ${r.name || r.id}: ${err.message || err}`;
         return;
       }
       this.reference = { id: r.id, name: r.name || r.id };
-      lab.plots.setReference({ id: r.id, name: this.reference.name, cols: frame.cols });
+      // decimated (every k-th step): the window shown comes again at full rate when it is asked
+      const need = frame.stride > 1 ? detailFetcher(lab, r.id, cols, this) : undefined;
+      lab.plots.setReference({ id: r.id, name: this.reference.name, cols: frame.cols, need });
     }
     lab.reference = this.reference;
     showChip(lab, this);
@@ -248,6 +250,39 @@ class RunsDrawer {
     const table = el("table", { class: "runs-table", "data-testid": "runs-compare-table" }, el("thead", {}, head), el("tbody", {}, facts, ...rows));
     this.compareBox.replaceChildren(el("h3", { class: "small", text: "Metrics side by side" }), table);
   }
+}
+
+/** A stored run's rows (GET /api/runs/{id}/rows, binary) decoded: {n, stride, cols}. */
+async function rows(lab, id, query) {
+  const q = new URLSearchParams({ ...query, format: "binary" });
+  const res = await fetch(`/api/runs/${encodeURIComponent(id)}/rows?${q}`, { credentials: "same-origin", headers: authHeaders() });
+  if (!res.ok) throw new Error(`HTTP ${res.status}: ${(await res.text()).slice(0, 200)}`);
+  return decodeBinary(await res.arrayBuffer(), allColumns(lab));
+}
+
+/**
+ * `need(t0, t1)` for the plots: when the window shown is not inside the detail segment held,
+ * fetch [t0 - w/2, t1 + w/2] (at most DETAIL_POINTS rows: full rate for a 30 s window at
+ * 1 kHz; one request at a time).
+ */
+function detailFetcher(lab, id, cols, drawer) {
+  let held = null; // [t0, t1] fetched or being fetched
+  return (t0, t1) => {
+    const w = t1 - t0;
+    if (!(w > 0) || (held && held[0] <= t0 && t1 <= held[1]) || drawer.fetchingDetail) return;
+    const a = Math.max(0, t0 - w / 2);
+    const b = t1 + w / 2;
+    drawer.fetchingDetail = true;
+    rows(lab, id, { columns: cols.join(","), max_points: String(DETAIL_POINTS), t0: String(a), t1: String(b) })
+      .then((frame) => {
+        held = [a, b]; // (a very wide window may still come decimated: finer than the overview anyway)
+        lab.plots.setReferenceDetail(id, a, b, frame.cols);
+      })
+      .catch((err) => console.warn("could not load the reference's detail:", err))
+      .finally(() => {
+        drawer.fetchingDetail = false;
+      });
+  };
 }
 
 function allColumns(lab) {
