@@ -571,7 +571,11 @@ class Plot {
         rebuild = true;
       }
     });
-    if (rebuild) return this.build(), this.draw(ring, tEnd);
+    if (rebuild) {
+      this.build();
+      this.draw(ring, tEnd);
+      return;
+    }
     for (const k of this.scalesOf(this.series)) {
       this.ext[k] = finiteExtent(this.live.map((s, j) => (s.scale === k ? data[j + 1] : null)));
     }
