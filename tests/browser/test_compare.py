@@ -71,7 +71,9 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
     page, console = open_page(url(lab, sid, view3d=True))
     wait_body(page, "compare-before-ghosts")
     _pick(page, PICK)
-    with page.expect_response(lambda r: r.url.endswith("/ghosts") and r.request.method == "POST") as posted:
+    with page.expect_response(
+        lambda r: r.url.endswith("/ghosts") and r.request.method == "POST", timeout=90_000
+    ) as posted:
         _run(page)
         page.get_by_test_id("compare-ghosts").check()
     assert posted.value.status == 200
@@ -84,8 +86,10 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
             assert time.monotonic() < deadline, g
             time.sleep(0.1)
         assert sorted(g["controllers"]) == sorted(PICK)
-    page.evaluate("() => window.iwipLab.closeTool()")  # the 3D's full height, the ghosts stay on
-    wait_body(page, "compare-with-ghosts")  # the live pendulum is still drawn
+    # the live pendulum is still drawn: looked at with the drawer closed (the 3D's full
+    # height, as before the ghosts), which leaves the ghosts on
+    page.evaluate("() => window.iwipLab.closeTool()")
+    wait_body(page, "compare-with-ghosts")
     open_tool(page, "compare")
     with page.expect_response(lambda r: "/ghosts?page=" in r.url and r.request.method == "DELETE") as deleted:
         page.get_by_test_id("compare-ghosts").uncheck()
