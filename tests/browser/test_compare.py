@@ -86,7 +86,11 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
             assert time.monotonic() < deadline, g
             time.sleep(0.1)
         assert sorted(g["controllers"]) == sorted(PICK)
-    wait_body(page, "compare-with-ghosts", min_pixels=40)  # still drawn (small: the compare drawer takes room)
+    # the live pendulum is still drawn: looked at with the drawer closed (the 3D's full
+    # height, as before the ghosts), which leaves the ghosts on
+    page.evaluate("() => window.iwipLab.closeTool()")
+    wait_body(page, "compare-with-ghosts")
+    open_tool(page, "compare")
     with page.expect_response(lambda r: "/ghosts?page=" in r.url and r.request.method == "DELETE") as deleted:
         page.get_by_test_id("compare-ghosts").uncheck()
     assert deleted.value.status == 200
