@@ -57,6 +57,7 @@ VIEWPORT = {"width": 1440, "height": 900}
 FPS_TARGET = 30.0  # plot frames per second, 3D shown
 EDIT_TARGET_MS = 300.0  # typed gain -> visible in the plots, median, 3D shown
 FIRST_LOAD_TARGET = 1.5e6  # bytes
+ROUNDS = 3  # turns of 3D shown / hidden
 
 
 def chromium_path() -> str:
@@ -278,14 +279,27 @@ def load_counted(page: Any, lab: LabProcess, session: str) -> dict[str, Any]:
     }
 
 
-def edit_latency(page: Any, samples: int) -> dict[str, float]:
+def edit_samples(page: Any, samples: int) -> list[float]:
     """Typed gain (mu of the ASTW) -> visible in the plots, ``samples`` times (ms)."""
     out = []
-    for i in range(samples):
-        text = "0.00011" if i % 2 == 0 else "0.0001"
+    for _ in range(samples):
+        current = float(page.get_by_test_id("param-mu-value").input_value())
+        text = "0.00011" if abs(current - 1e-4) < 5e-6 else "0.0001"
         out.append(float(page.evaluate(EDIT_JS, ["controller.astw.mu", "mu", text])))
         page.wait_for_timeout(300)
-    return median_ms(out)
+    return out
+
+
+def show_3d(page: Any, shown: bool) -> None:
+    """Show or hide the page's 3D view with its button; wait until it is drawn (or gone) and settled."""
+    if page.locator("#viewer").is_visible() != shown:
+        page.get_by_test_id("toggle-3d").click()
+    if shown:
+        wait_3d(page)
+        page.wait_for_timeout(2500)  # connected, the scene built, viser's first frames drawn
+    else:
+        page.wait_for_function("() => !document.getElementById('viewer').getAttribute('src')")
+        page.wait_for_timeout(1000)
 
 
 def fps_over(page: Any, seconds: float) -> dict[str, float]:
@@ -334,18 +348,27 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
                 push.append(float(page.evaluate(PUSH_JS)))
                 page.wait_for_timeout(250)
             out["push_to_stream_ms"] = median_ms(push)
-            out["fps_3d_hidden"] = fps_over(page, 10)
-            out["edit_3d_hidden_ms"] = edit_latency(page, samples)
             page.close()
             # once the run is longer than the plot window, a new page backfills a whole window
             with lab.client() as client:
                 while float(client.get(f"/api/sessions/{sid}").json()["t"]) < 25.0:
                     time.sleep(0.5)
             out["first_load"] = first_load(browser, lab, sid)
+            # 3D shown and hidden in turns on one page (the machine's load drifts: the same
+            # drift for both), its Hide/Show button as a user would
             page = open_lab(browser, lab, sid, view3d=True)
-            page.wait_for_timeout(3000)  # let the 3D view settle
-            out["fps_3d_shown"] = fps_over(page, 10)
-            out["edit_3d_shown_ms"] = edit_latency(page, samples)
+            fps: dict[bool, list[dict[str, float]]] = {True: [], False: []}
+            edits: dict[bool, list[float]] = {True: [], False: []}
+            for _ in range(ROUNDS):
+                for shown in (True, False):
+                    show_3d(page, shown)
+                    fps[shown].append(fps_over(page, 6))
+                    edits[shown] += edit_samples(page, max(2, samples // ROUNDS))
+            for shown, name in ((True, "shown"), (False, "hidden")):
+                out[f"fps_3d_{name}"] = {k: statistics.median(f[k] for f in fps[shown]) for k in fps[shown][0]}
+                out[f"fps_3d_{name}_rounds"] = [f["plot_fps"] for f in fps[shown]]
+                out[f"edit_3d_{name}_ms"] = median_ms(edits[shown])
+            show_3d(page, True)
             # memory over a long run, 3D view shown
             cdp = page.context.new_cdp_session(page)
             mem = []
@@ -373,6 +396,10 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
     return out
 
 
+def _turns(fig: dict[str, Any], name: str) -> str:
+    return " / ".join(f"{x:.1f}" for x in fig.get(f"fps_3d_{name}_rounds", []))
+
+
 def _verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
@@ -390,8 +417,8 @@ def report(fig: dict[str, Any]) -> str:
         f"IWIP Lab browser benchmark (headless Chromium, software WebGL, {fig['viewport']})",
         f"  slider -> new gain in the stream: median {s['median']:.1f} ms (p10 {s['p10']:.1f}, p90 {s['p90']:.1f}, n={s['n']:.0f})   target < 50 ms",
         f"  push button -> push in the stream: median {p['median']:.1f} ms (p10 {p['p10']:.1f}, p90 {p['p90']:.1f}, n={p['n']:.0f})   target < 50 ms",
-        f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (animation frames {h['raf_fps']:.1f}/s, last draw {h['draw_ms']:.1f} ms)",
-        f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (animation frames {v['raf_fps']:.1f}/s, last draw {v['draw_ms']:.1f} ms)"
+        f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (median of {_turns(fig, 'hidden')}; animation frames {h['raf_fps']:.1f}/s)",
+        f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (median of {_turns(fig, 'shown')}; animation frames {v['raf_fps']:.1f}/s)"
         f"   target >= {FPS_TARGET:.0f}: {_verdict(v['plot_fps'] >= FPS_TARGET)}",
         f"  typed gain -> visible in the plots, 3D hidden: median {eh['median']:.0f} ms (p10 {eh['p10']:.0f}, p90 {eh['p90']:.0f}, n={eh['n']:.0f})",
         f"  typed gain -> visible in the plots, 3D shown:  median {ev['median']:.0f} ms (p10 {ev['p10']:.0f}, p90 {ev['p90']:.0f}, n={ev['n']:.0f})"
