@@ -71,6 +71,7 @@ class SessionRecorder:
         self.store = store
         self.session = session
         self._last = -math.inf
+        self._backoff_until = -math.inf  # no early checkpoint before this wall time (the queue was full)
         self.started()
 
     def started(self) -> None:
@@ -87,7 +88,8 @@ class SessionRecorder:
         fast run in a small window never fills its memory), or now if ``force``; never waits."""
         sim = self.session.sim
         half_window = (sim.window_rows or 2**62) // 2
-        due = now - self._last >= self.store.interval or sim.k - self.saved >= half_window
+        early = sim.k - self.saved >= half_window and now >= self._backoff_until
+        due = now - self._last >= self.store.interval or early
         if self.archived or not (force or due):
             return
         self._last = now
@@ -101,8 +103,12 @@ class SessionRecorder:
         if not force and sim.k == self.saved and not events:
             return  # nothing new since the last checkpoint
         rows = sim.log_rows(self.saved, sim.k)
-        if rows.shape[0] and writer.submit_rows(run_id, self.saved, rows, final=final):
-            self.saved = sim.k
+        if rows.shape[0]:
+            if writer.submit_rows(run_id, self.saved, rows, final=final):
+                self.saved = sim.k
+            elif not final:  # the writer's queue is full: queue nothing more, try again after an interval
+                self._backoff_until = now + self.store.interval
+                return
         writer.add_events(run_id, events)
         self.events_saved += len(events)
         writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner)

@@ -74,7 +74,7 @@ def test_a_session_at_10x_for_30_simulated_minutes_keeps_its_memory_flat(tmp_pat
 
 
 class SlowLibraryStore(RunStore):
-    """A store whose writer takes 0.2 s per block of rows (a disk slower than the data)."""
+    """A store whose writer cannot write rows until ``gate`` is set (a disk far slower than the data)."""
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
@@ -101,22 +101,27 @@ def test_a_disk_slower_than_the_data_pauses_the_session_and_never_the_loop(tmp_p
     manager = SessionManager(settings, clock=clock, runs=runs)
     s = manager.create("slow", start=True, speed=1.0)  # dt = 1 ms: a window of 1000 rows
     worst = 0.0
-    for _ in range(60 * 8):  # 8 s of wall clock
-        clock.now += 1 / 60
-        t0 = time.perf_counter()
-        manager.tick_all()
-        worst = max(worst, time.perf_counter() - t0)
+    try:
+        for _ in range(60 * 8):  # 8 s of wall clock
+            clock.now += 1 / 60
+            t0 = time.perf_counter()
+            manager.tick_all()
+            worst = max(worst, time.perf_counter() - t0)
+        queued = runs.writer._queue.qsize()
+    finally:
+        runs.gate.set()  # the disk catches up
     # the writer is stuck: the session held three windows in memory, then paused saying why
     assert s.state == "paused" and s.reason is not None and "wait in memory for the run library" in s.reason
     assert s.sim.k - s.sim.keep_from <= 3000 and s.sim.log.shape[0] <= 3000
     assert worst < 1.0  # no tick waited for the stuck disk (a blocked tick would wait the gate's 30 s)
-    runs.gate.set()  # the disk catches up: start again and the run goes on, nothing lost
-    assert runs.flush(timeout=30)
+    assert queued < 40  # refused checkpoints queued nothing else (480 ticks went by)
+    assert runs.flush(timeout=30)  # start again: the run goes on, nothing lost
     s.control("start")
     for _ in range(60 * 2):
         clock.now += 1 / 60
         manager.tick_all()
     assert s.state == "running"
+    assert runs.flush(timeout=30)
     s.archive("finished")
     assert runs.flush(timeout=30)
     [run] = [r for r in runs.library.list_runs() if r["session"] == "slow"]
