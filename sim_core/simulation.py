@@ -8,6 +8,7 @@ the step it took effect at, so :func:`replay` repeats a live run exactly.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -240,9 +241,10 @@ class Simulation:
         return self._log[a : a + done]
 
     def _make_room(self, need: int) -> None:
-        """A new buffer holding steps ``need - ...``: grown (doubling, within ``max_rows``), or with a
-        window, the rows before ``min(keep_from, need - window_rows)`` dropped. Always a new
-        array, never a shift in place, so views handed out before stay valid."""
+        """Room up to step ``need``: the buffer grown (doubling, within ``max_rows``), or with a
+        window, the rows before ``min(keep_from, need - window_rows)`` dropped. A new array
+        whenever a view of the old one may be held (the rows a view shows never change); the
+        rows shifted in place only when no view of the buffer exists."""
         base = self._base
         cap = self._log.shape[0]
         window = self.window_rows
@@ -254,9 +256,19 @@ class Simulation:
             new_cap = min(new_cap, window + max(window // 2, 1024))  # the window and half as much again
         if self.max_rows is not None and want <= self.max_rows:
             new_cap = min(new_cap, self.max_rows)  # growth stays within the owner's row budget
-        grown = np.empty((new_cap, Lo.N_L))
-        grown[: self.k - base] = self._log[base - self._base : self.k - self._base]
-        self._log = grown
+        held, shift = self.k - base, base - self._base
+        if new_cap == cap and shift > 0 and sys.getrefcount(self._log) <= 2:
+            # nobody holds a view of the buffer (only this attribute and getrefcount's argument refer
+            # to it): shift the rows down in place, in pieces that do not overlap, instead of paging
+            # in a new buffer of the same size
+            buf = self._log
+            for a in range(0, held, shift):
+                b = min(held, a + shift)
+                buf[a:b] = buf[a + shift : b + shift]
+        else:
+            grown = np.empty((new_cap, Lo.N_L))
+            grown[:held] = self._log[shift : shift + held]
+            self._log = grown
         self._base = base
 
     def run(self, duration: float | None = None, events: Iterable[Event] = ()) -> None:

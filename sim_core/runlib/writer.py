@@ -12,7 +12,9 @@ only what was still queued.
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -98,6 +100,7 @@ class CheckpointWriter:
 
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
+        _lower_priority()
         while True:
             item = self._queue.get()
             if item is None:
@@ -138,3 +141,13 @@ class CheckpointWriter:
                 box["error"] = exc
             finally:
                 done.set()
+
+
+def _lower_priority() -> None:
+    """This thread only (Linux: a thread is a task of its own): nice +10, so compressing a fast
+    run's rows yields the CPU to the real-time loop and the requests on a busy machine."""
+    if sys.platform.startswith("linux") and hasattr(os, "setpriority"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except OSError as exc:  # not permitted here: the writer runs at normal priority
+            log.warning("run library writer: could not lower its priority: %s", exc)
