@@ -241,7 +241,8 @@ class Simulation:
         return self._log[a : a + done]
 
     def _make_room(self, need: int) -> None:
-        """Room up to step ``need``: the buffer grown (doubling, within ``max_rows``), or with a
+        """Room up to step ``need``: the buffer grown (doubling, within ``max_rows``; with a window
+        reserved at once at the window's size plus half), or with a
         window, the rows before ``min(keep_from, need - window_rows)`` dropped. A new array
         whenever a view of the old one may be held (the rows a view shows never change); the
         rows shifted in place only when no view of the buffer exists."""
@@ -252,8 +253,11 @@ class Simulation:
             base = max(base, min(self.keep_from, self.k, need - window))
         want = need - base
         new_cap = max(want, 2 * cap) if want > cap else cap
-        if window is not None and want <= window + max(window // 2, 1024):
-            new_cap = min(new_cap, window + max(window // 2, 1024))  # the window and half as much again
+        window_cap = None if window is None else window + max(window // 2, 1024)  # the window and half again
+        if window_cap is not None and want <= window_cap:
+            # straight to the window's size: np.empty only reserves it (the pages are touched as rows
+            # arrive), so no doubling copies of a growing log stall the stepping thread
+            new_cap = window_cap if want > cap else cap
         if self.max_rows is not None and want <= self.max_rows:
             new_cap = min(new_cap, self.max_rows)  # growth stays within the owner's row budget
         held, shift = self.k - base, base - self._base

@@ -40,3 +40,19 @@ def test_without_a_window_every_row_stays() -> None:
     sim.keep_from = 10**9
     sim.step(5000)
     assert sim.log_start == 0 and sim.log.shape[0] == 5000
+
+
+def test_a_windowed_log_is_reserved_once_and_never_copied_while_it_fills() -> None:
+    """Doubling a growing log copied every session's rows at the same moments (30 sessions started
+    together stalled their worker, RTF 0.977 in the classroom bench): with a window the buffer is
+    reserved at the window's size on the first growth and keeps its identity until the window fills."""
+    sim = Simulation()
+    sim.window_rows = 50_000
+    sim.keep_from = 10**9  # the owner never saves: nothing may be dropped
+    sim.step(2000)  # past the initial 1024-row buffer: the first growth
+    buffer = sim._log
+    assert buffer.shape[0] == 50_000 + 50_000 // 2
+    for _ in range(24):
+        sim.step(2000)
+        assert sim._log is buffer  # no new buffer, no copy of the rows so far
+    assert sim.k == 50_000 and sim.log_start == 0
