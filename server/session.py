@@ -245,6 +245,17 @@ class Session:
         self._events.append(event)
         self._emit({"type": "event", "event": event})
 
+    def _room_for_a_change(self) -> None:
+        """Refuse a change (409) once the run holds ``max_run_events`` of them: every change since
+        the reset stays in memory (replay document, fork), so their number is bounded; a reset
+        starts a new count."""
+        cap = self.settings.max_run_events
+        if len(self.sim.events) >= cap:
+            raise SessionError(
+                f"session {self.id!r}: this run holds {cap} changes, the most a run keeps "
+                "(IWIP_MAX_RUN_EVENTS); reset to continue (the run is kept in the run library)"
+            )
+
     def _control_event(self, changes: dict[str, Any]) -> None:
         self._event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
 
@@ -259,6 +270,7 @@ class Session:
         Raises :class:`sim_core.ConfigError` (nothing changed) on a value the simulation refuses.
         """
         with self.lock:
+            self._room_for_a_change()
             clean = self.sim.set(changes)
             self._event(self.sim.events[-1].to_json())
             self._dirty = True
@@ -274,6 +286,7 @@ class Session:
         with self.lock:
             if self.sim.diverged:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            self._room_for_a_change()
             clean = self.sim.push(force=force, duration=duration, height=height)
             self._event(self.sim.events[-1].to_json())
             return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
@@ -284,6 +297,8 @@ class Session:
         with self.lock:
             if self.sim.diverged and force != 0.0:
                 raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
+            if force != 0.0:  # a release always goes through: a held force never sticks
+                self._room_for_a_change()
             clean = self.sim.hold_push(force, height)
             self._event(self.sim.events[-1].to_json())
             return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}

@@ -53,6 +53,11 @@ class Settings(BaseSettings):
         gt=0,
         description="simulated seconds after which a running session pauses (None: never; the window bounds memory)",
     )
+    max_run_events: int = Field(
+        default=100_000,
+        ge=1,
+        description="changes (parameter sets, pushes, drag forces) one run keeps in memory; more get 409 until a reset",
+    )
     log_window: float = Field(
         default=600.0,
         gt=0,

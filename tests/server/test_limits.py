@@ -175,3 +175,27 @@ def test_a_refused_body_leaves_the_twin_run_identical(client: TestClient) -> Non
     client.patch("/api/sessions/default/params", json={"actuator.motor": 1})
     client.post("/api/sessions/default/control", json={"action": "step", "steps": 200})
     assert same(manager_of(client).get("default").sim.log, (lambda s: (s.step(200), s)[1])(headless()).log)
+
+
+def test_a_runs_changes_are_bounded_and_the_refusal_changes_nothing(make_client: Callable[..., TestClient]) -> None:
+    """Every change since the reset stays in memory (replay document, fork): at ``max_run_events``
+    the next one is a 409 naming the setting, the run and its replay are untouched, a drag's
+    release still goes through, and a reset starts a new count."""
+    client = make_client(max_run_events=3)
+    url = "/api/sessions/default"
+    for k1 in (1.0, 2.0):  # push.force in N: a live key of every preset
+        assert client.patch(f"{url}/params", json={"push.force": k1}).status_code == 200
+    assert client.post(f"{url}/disturbance", json={"force": 5.0}).status_code == 200
+    client.post(f"{url}/control", json={"action": "step", "steps": 50})
+    before = client.get(f"{url}/config").json()
+    for refused in (
+        client.patch(f"{url}/params", json={"push.force": 9.0}),
+        client.post(f"{url}/disturbance", json={}),
+    ):
+        assert refused.status_code == 409 and "IWIP_MAX_RUN_EVENTS" in refused.json()["detail"]
+    session = manager_of(client).get("default")
+    assert client.get(f"{url}/config").json() == before and len(session.sim.events) == 3
+    session.hold_push(0.0)  # releasing a held force is never refused
+    assert len(session.sim.events) == 4
+    client.post(f"{url}/control", json={"action": "reset"})
+    assert client.patch(f"{url}/params", json={"push.force": 9.0}).status_code == 200
