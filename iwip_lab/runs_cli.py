@@ -16,7 +16,7 @@ from typing import Any
 from sim_core import layout as Lo
 from sim_core.logio import header, rows_to_csv
 from sim_core.matio import save_log
-from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, default_path
+from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
 
 from .cli_checks import CliError, writable, writing
 
@@ -156,16 +156,6 @@ def _export(lib: RunLibrary, run: str, args: argparse.Namespace) -> int:
             Path(args.out).write_text(json.dumps(lib.replay_document(run), indent=1) + "\n")
         else:
             info = lib.get_run(run)
-            meta = {
-                "run": run,
-                "name": info["name"],
-                "preset": info["preset"] or "",
-                "reading": info["reading"] or "",
-                "controller": info["controller"] or "",
-                "dt": info["dt"],
-                "reason": info["reason"] or "",
-                "first_step": info["first_step"],
-                "config_json": json.dumps(info["config"]),
-            }
+            meta = mat_meta(run, info)
             save_log(args.out, lib.rows(run), Lo.COLUMNS, meta)
     return 0

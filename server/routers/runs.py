@@ -24,7 +24,7 @@ from sim_core import budget as B
 from sim_core import layout as Lo
 from sim_core.config import to_json
 from sim_core.matio import save_log
-from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
+from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 
 from ..deps import OwnerDep, SessionDep, SettingsDep
 from ..heavy import iter_csv_offloaded
@@ -257,17 +257,7 @@ def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: Settin
     library, info = _visible(conn, run_id, owner)
     _check_mat_size(info["steps"] - info["first_step"], settings)
     log = library.rows(run_id)
-    meta = {
-        "run": run_id,
-        "name": info["name"],
-        "preset": info["preset"] or "",
-        "reading": info["reading"] or "",
-        "controller": info["controller"] or "",
-        "dt": info["dt"],
-        "reason": info["reason"] or "",
-        "first_step": info["first_step"],
-        "config_json": json.dumps(info["config"]),
-    }
+    meta = mat_meta(run_id, info)
     return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
 
 

@@ -3,7 +3,7 @@ columns (``codec.py``), written off the caller's thread by a bounded queue (``wr
 
 from __future__ import annotations
 
-from .store import REASONS, RunLibrary, RunLibraryError, UnknownRunError, default_path
+from .store import REASONS, RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
 from .writer import CheckpointWriter
 
 __all__ = [
@@ -13,4 +13,5 @@ __all__ = [
     "RunLibraryError",
     "UnknownRunError",
     "default_path",
+    "mat_meta",
 ]

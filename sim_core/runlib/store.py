@@ -109,6 +109,22 @@ class UnknownRunError(KeyError):
         self.run_id = run_id
 
 
+def mat_meta(run_id: str, info: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``meta`` struct of a stored run's .mat export (``sim_core/matio.py``) from its
+    :meth:`RunLibrary.get_run` info: names, dt (s), reason, first step, configuration as JSON."""
+    return {
+        "run": run_id,
+        "name": info["name"],
+        "preset": info["preset"] or "",
+        "reading": info["reading"] or "",
+        "controller": info["controller"] or "",
+        "dt": info["dt"],
+        "reason": info["reason"] or "",
+        "first_step": info["first_step"],
+        "config_json": json.dumps(info["config"]),
+    }
+
+
 def new_run_id() -> str:
     """A fresh run id: 72 random bits, URL-safe (12 characters)."""
     return secrets.token_urlsafe(9)
