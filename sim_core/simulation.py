@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import layout as Lo
+from . import pages
 from .config import REGISTRY, pack, resolve, to_json, validate
 from .controllers import CONTROLLERS
 from .kernel import run_steps
@@ -75,6 +76,7 @@ class Simulation:
         restore = getattr(self, "_before_push", {})
         cfg = resolve(self.config, restore, self.pending) if self.pending or restore else self.config
         self._p = pack(cfg)  # raises ConfigError (nothing changed) for an unsimulatable configuration
+        self._dt = float(self._p[Lo.P_DT])
         self.config = cfg
         self.pending = {}
         self._before_push: dict[str, Any] = {}
@@ -100,7 +102,7 @@ class Simulation:
     @property
     def dt(self) -> float:
         """Control period, s."""
-        return float(self._p[Lo.P_DT])
+        return self._dt
 
     @property
     def t(self) -> float:
@@ -180,6 +182,7 @@ class Simulation:
         self.config = candidate
         self.pending.update(later)
         self._p = p
+        self._dt = float(p[Lo.P_DT])
         if candidate["controller.name"] != old_ctrl:
             self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
             if self._backend is not None:
@@ -224,7 +227,7 @@ class Simulation:
         """Advance ``n`` control steps (fewer if the run diverges); return the new rows."""
         if n < 0:
             raise ValueError("n must be >= 0")
-        if self.diverged or n == 0:
+        if n == 0 or self.status == "diverged":
             return self._log[:0]
         need = self.k + n
         if need - self._base > self._log.shape[0]:
@@ -270,7 +273,7 @@ class Simulation:
                 b = min(held, a + shift)
                 buf[a:b] = buf[a + shift : b + shift]
         else:
-            grown = np.empty((new_cap, Lo.N_L))
+            grown = pages.empty_log(new_cap, Lo.N_L)
             grown[:held] = self._log[shift : shift + held]
             self._log = grown
         self._base = base
