@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import orjson
 
 from .stream_view import StreamView, kept_count, kept_rows, log_frame, stamp
 
@@ -30,8 +31,15 @@ from .stream_view import StreamView, kept_count, kept_rows, log_frame, stamp
 def dumps(obj: Any) -> str:
     """Compact JSON; non-finite floats become null (JSON has no NaN or infinity).
 
-    Fast path: one C-encoder pass; only when its text holds ``NaN`` or ``Infinity`` anywhere
-    (a non-finite float, or those letters inside a string) is the object cleaned first."""
+    Fast path: orjson (about 10x the standard encoder on a status, whose floats it writes in
+    their shortest round-trip form and whose non-finite ones it writes as null). Objects it
+    refuses (keys that are not strings, NumPy scalars, integers beyond 64 bits) take the
+    standard encoder, cleaned first only when its text holds ``NaN`` or ``Infinity`` anywhere
+    (a non-finite float, or those letters inside a string)."""
+    try:
+        return orjson.dumps(obj).decode()
+    except TypeError:
+        pass
     text = json.dumps(obj, separators=(",", ":"))
     if "NaN" in text or "Infinity" in text:
         text = json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
