@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numba import njit
 
 from sim_core import layout as Lo
 
@@ -36,6 +38,32 @@ def tilt(theta1: np.ndarray) -> np.ndarray:
     return np.abs(np.remainder(theta1 + math.pi, 2.0 * math.pi) - math.pi)
 
 
+@njit(
+    "int64(float64[:, :], int64, int64, float64, float64, float64[:], int64[:])", cache=True, nogil=True
+)  # eager (compiled or loaded from the cache at import): the first tick does not compile
+def _scan(rows: Any, c_t: int, c_th1: int, angle: float, hold: float, state: Any, flips: Any) -> int:
+    """Pass ``rows`` through the detector: ``state`` = [fallen (0 or 1), start of the current
+    streak of the opposite condition (s, NaN: none)], updated in place; the rows at which the
+    state flips are written to ``flips``; returns how many."""
+    m = 0
+    two_pi = 2.0 * math.pi
+    for i in range(rows.shape[0]):
+        r = (rows[i, c_th1] + math.pi) % two_pi  # Python's (and np.remainder's) sign rule
+        down = abs(r - math.pi) > angle
+        if down == (state[0] != 0.0):
+            state[1] = math.nan
+            continue
+        t = rows[i, c_t]
+        if math.isnan(state[1]):
+            state[1] = t
+        if t - state[1] >= hold - 1e-12:
+            state[0] = 0.0 if state[0] != 0.0 else 1.0
+            state[1] = math.nan
+            flips[m] = i
+            m += 1
+    return m
+
+
 class FallenDetector:
     """Fallen / recovered from the log's rows (see the module docstring).
 
@@ -48,44 +76,22 @@ class FallenDetector:
         self.hold = float(hold)
         self.fallen = False
         self.fallen_t: float | None = None  # s: when the current fall was detected
-        self._streak_t: float | None = None  # s: start of the current streak of the opposite condition
+        self._state = np.array([0.0, math.nan])  # fallen, start of the current opposite streak (s)
 
     def update(self, rows: np.ndarray, first_step: int) -> list[Transition]:
         """Feed the next rows (rows x ``layout.COLUMNS``; the first is control step
         ``first_step``); returns the transitions they contain, in order."""
-        out: list[Transition] = []
         n = rows.shape[0]
         if n == 0:
-            return out
-        t = rows[:, Lo.L_T]
-        down = tilt(rows[:, Lo.L_TH1]) > self.angle
-        i = 0
-        while i < n:
-            # rows i.. that contradict the current state (down while up, up while down)
-            against = down[i:] != self.fallen
-            if not against[0]:
-                self._streak_t = None
-                agree = np.flatnonzero(against)
-                if agree.size == 0:
-                    return out
-                i += int(agree[0])
-                continue
-            if self._streak_t is None:
-                self._streak_t = float(t[i])
-            stop = np.flatnonzero(~against)
-            end = n if stop.size == 0 else i + int(stop[0])  # the streak covers rows i..end-1
-            due = np.flatnonzero(t[i:end] - self._streak_t >= self.hold - 1e-12)
-            if due.size:
-                j = i + int(due[0])
-                self.fallen = not self.fallen
-                self.fallen_t = float(t[j]) if self.fallen else None
-                self._streak_t = None
-                out.append(Transition(first_step + j, float(t[j]), self.fallen))
-                i = j + 1
-                continue
-            if end < n:
-                self._streak_t = None
-            i = end
+            return []
+        flips = np.empty(n, dtype=np.int64)
+        m = _scan(rows, Lo.L_T, Lo.L_TH1, self.angle, self.hold, self._state, flips)
+        out: list[Transition] = []
+        for j in flips[:m].tolist():
+            self.fallen = not self.fallen
+            t = float(rows[j, Lo.L_T])
+            self.fallen_t = t if self.fallen else None
+            out.append(Transition(first_step + j, t, self.fallen))
         return out
 
     def describe(self) -> str:

@@ -255,3 +255,31 @@ def test_a_gains_table_is_validated_naming_the_field() -> None:
     )
     assert ok.controller_gains("rise") == ({"controller.rise.ks": 2.0}, {"controller.rise.ks": "assumption: t"})
     assert ok.controller_gains("stw")[0]["controller.stw.k1"] == 195.0  # the base's table
+
+
+def test_the_compiled_detector_matches_a_row_by_row_reading_of_its_rule() -> None:
+    """Random angles around the threshold (wrapped turns included), random batch sizes: the
+    transitions are those of the module docstring's rule applied one row at a time."""
+    rng = np.random.default_rng(7)
+    dt, angle, hold = 0.01, math.pi / 2, 0.05
+    t = np.arange(4000) * dt
+    theta = np.repeat(rng.uniform(-2.2, 2.2, 400), 10) + 2 * math.pi * rng.integers(-2, 3, 4000)
+    theta[::97] = math.nan  # a NaN angle is not "down"
+    expected, fallen, streak = [], False, None
+    for i, (ti, th) in enumerate(zip(t, theta, strict=True)):
+        down = abs(math.remainder(th, 2 * math.pi)) > angle if math.isfinite(th) else False
+        if down == fallen:
+            streak = None
+            continue
+        streak = ti if streak is None else streak
+        if ti - streak >= hold - 1e-12:
+            fallen, streak = not fallen, None
+            expected.append((i, fallen))
+    assert len(expected) > 20
+    det, got, a = FallenDetector(angle=angle, hold=hold), [], 0
+    while a < t.size:
+        b = min(t.size, a + int(rng.integers(1, 50)))
+        got += [(tr.step, tr.fallen) for tr in det.update(_rows(t[a:b], theta[a:b]), a)]
+        a = b
+    assert got == expected
+    assert det.fallen is expected[-1][1]
