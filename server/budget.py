@@ -41,29 +41,43 @@ def time_limit(settings: Settings, dt: float) -> int | None:
     return math.floor(settings.max_run_time / dt + 1e-9)
 
 
-def row_limit(settings: Settings, dt: float, windowed: bool = False) -> tuple[int, str]:
-    """(most rows a session at control period ``dt`` s holds in memory, the pause note there).
+def row_cap(settings: Settings, dt: float, windowed: bool = False) -> tuple[int, str]:
+    """(most rows a session at control period ``dt`` s holds in memory, which limit that is:
+    ``window``, ``bytes`` or ``time``), without the words of :func:`row_limit` (the loop asks
+    every tick).
 
     ``windowed`` (recorded in the run library): three windows (``window_rows``), reached only
     when the library's writer falls behind; otherwise every row since the reset, within
     ``session_log_budget`` and ``max_run_time``."""
     by_bytes = B.rows_within(settings.session_log_budget)
     if windowed:
-        rows = min(by_bytes, 3 * window_rows(settings, dt))
-        note = (
+        return min(by_bytes, 3 * window_rows(settings, dt)), "window"
+    by_time = time_limit(settings, dt)
+    if by_time is None or by_bytes < by_time:
+        return by_bytes, "bytes"
+    return by_time, "time"
+
+
+def row_limit(settings: Settings, dt: float, windowed: bool = False) -> tuple[int, str]:
+    """(:func:`row_cap`'s rows, the pause note there)."""
+    rows, which = row_cap(settings, dt, windowed)
+    return rows, limit_note(settings, rows, which)
+
+
+def limit_note(settings: Settings, rows: int, which: str) -> str:
+    """The pause note at :func:`row_cap`'s limit of ``rows`` rows set by ``which``."""
+    if which == "window":
+        return (
             f"budget reached: {B.describe(rows)} wait in memory for the run library (the disk is slower than "
             f"the data), three log windows within the session's budget of {B.human(settings.session_log_budget)}; "
             "start to continue"
         )
-        return rows, note
-    by_time = time_limit(settings, dt)
-    if by_time is None or by_bytes < by_time:
-        note = (
-            f"budget reached: the log holds {B.describe(by_bytes)}, the session's budget of "
+    if which == "bytes":
+        return (
+            f"budget reached: the log holds {B.describe(rows)}, the session's budget of "
             f"{B.human(settings.session_log_budget)} (IWIP_SESSION_LOG_BUDGET); reset to continue"
         )
-        return by_bytes, note
-    return by_time, time_note(settings)
+    return time_note(settings)
 
 
 def time_note(settings: Settings) -> str:

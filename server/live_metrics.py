@@ -26,7 +26,8 @@ from sim_core.metrics import SETTLING_BAND, SETTLING_DWELL, dwell_samples, optio
 # positions in the state vector (sums are (value, compensation) pairs)
 _N, _T0, _T_LAST, _E2, _ABS_E, _TAU2, _TV_TAU, _TV_CMD, _SAT = 0, 1, 2, 3, 5, 7, 9, 11, 13
 _PEAK_TAU, _MAX_E, _PEAK_K1, _LAST_TAU, _LAST_CMD, _ENTRY_T, _N_INSIDE = 15, 16, 17, 18, 19, 20, 21
-_STATE = 22
+_LAST_W, _LAST_E = 22, 23  # the newest row's theta2_dot (rad/s) and theta1 (rad)
+_STATE = 24
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -42,9 +43,11 @@ def _add(st: Any, i: int, v: float) -> None:
 
 
 @njit(
-    "void(float64[:], float64[:, :], float64, int64, int64, int64, int64, int64, int64)", cache=True, nogil=True
+    "void(float64[:], float64[:, :], float64, int64, int64, int64, int64, int64, int64, int64)", cache=True, nogil=True
 )  # eager (compiled or loaded from the cache at import): the first tick does not compile
-def _fold(st: Any, rows: Any, band: float, c_t: int, c_e: int, c_tau: int, c_cmd: int, c_k1: int, c_sat: int) -> None:
+def _fold(
+    st: Any, rows: Any, band: float, c_t: int, c_e: int, c_tau: int, c_cmd: int, c_k1: int, c_sat: int, c_w: int
+) -> None:
     """Fold ``rows`` (consecutive steps) into the state vector ``st`` (see the positions above)."""
     m = rows.shape[0]
     for r in range(m):
@@ -81,6 +84,8 @@ def _fold(st: Any, rows: Any, band: float, c_t: int, c_e: int, c_tau: int, c_cmd
     st[_N] += m
     if m:
         st[_T_LAST] = rows[m - 1, c_t]
+        st[_LAST_W] = rows[m - 1, c_w]
+        st[_LAST_E] = rows[m - 1, c_e]
 
 
 def _state() -> np.ndarray:
@@ -98,8 +103,6 @@ class RunningMetrics:
         self.band = settling_band
         self.dwell_n = dwell_samples(settling_dwell, dt)
         self._st = _state()
-        self.last_row: np.ndarray | None = None
-        self._last = (0.0, 0.0)  # the newest row's theta2_dot (rad/s) and theta1 (rad)
 
     @classmethod
     def for_config(cls, dt: float, cfg: Mapping[str, Any]) -> RunningMetrics:
@@ -113,17 +116,14 @@ class RunningMetrics:
 
     def update(self, rows: np.ndarray) -> None:
         """Fold new rows (n x ``layout.COLUMNS``, consecutive steps) into the totals."""
-        if rows.shape[0] == 0:
-            return
-        _fold(self._st, rows, self.band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT)
-        self.last_row = rows[-1].copy()
-        self._last = (float(self.last_row[Lo.L_TH2D]), float(self.last_row[Lo.L_TH1]))
+        if rows.shape[0]:
+            _fold(self._st, rows, self.band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
 
     def to_json(self) -> dict[str, Any]:
         """The metrics, keyed as :func:`sim_core.metrics.compute` keys them (non-finite as None)."""
         st = self._st.tolist()  # Python floats in one call
         n = int(st[_N])
-        if n == 0 or self.last_row is None:
+        if n == 0:
             return {"samples": 0}
         dt = self.dt
         span = n * dt
@@ -140,8 +140,8 @@ class RunningMetrics:
             "control_energy": (st[_TAU2] + st[_TAU2 + 1]) * dt,
             "chattering": (st[_TV_TAU] + st[_TV_TAU + 1]) / span if n > 1 else 0.0,
             "chattering_cmd": (st[_TV_CMD] + st[_TV_CMD + 1]) / span if n > 1 else 0.0,
-            "final_wheel_speed": self._last[0],
-            "final_theta1": self._last[1],
+            "final_wheel_speed": st[_LAST_W],
+            "final_theta1": st[_LAST_E],
             "peak_k1": None if math.isnan(peak_k1) else peak_k1,
             "saturated_time": (st[_SAT] + st[_SAT + 1]) * dt,
             "max_abs_theta1": st[_MAX_E],

@@ -27,7 +27,7 @@ from sim_core import layout as Lo
 from sim_core.config import to_json
 from sim_core.simulation import Event
 
-from .budget import row_limit, time_limit, time_note, window_rows
+from .budget import limit_note, row_cap, time_limit, window_rows
 from .chunked import step_in_chunks
 from .errors import SessionError
 from .fallen import FallenDetector
@@ -108,6 +108,8 @@ class Session:
         self._step_token = 0  # bumped by every control request: ends an in-flight step request
         self.variant: int | None = None  # the preset's variant the run was built with (0-based)
         self.recorder: SessionRecorder | None = None  # records its runs in the run library (server/runlib.py)
+        self._limits_key: tuple[Any, ...] | None = None  # what _limits was computed for (_cap_steps)
+        self._limits: tuple[int, str, int | None] = (0, "bytes", None)  # row_cap's rows and limit, time_limit
         self._restarted(announce=False)
         if runs is not None:
             self.recorder = runs.recorder(self)
@@ -455,22 +457,26 @@ class Session:
     def _cap_steps(self, n: int) -> int:
         """``n`` limited by the session's log budget (rows in memory, ``server/budget.py``) and
         ``max_run_time`` if set; pauses the session at the limit, saying which."""
+        sim, settings = self.sim, self.settings
         windowed = self.recorder is not None
-        limit, note = row_limit(self.settings, self.sim.dt, windowed)
-        self.sim.max_rows = limit
+        key = (sim.dt, windowed, settings.session_log_budget, settings.log_window, settings.max_run_time)
+        if key != self._limits_key:  # the same every tick but for a new dt or new settings
+            self._limits_key = key
+            self._limits = (*row_cap(settings, sim.dt, windowed), time_limit(settings, sim.dt))
+        limit, which, by_time = self._limits
+        sim.max_rows = limit
         self._keep()
-        held = self.sim.k - min(self.sim.keep_from, self.sim.k) if windowed else self.sim.k
+        held = sim.k - min(sim.keep_from, sim.k) if windowed else sim.k
         if windowed and held + n > limit and self.recorder is not None:  # hand the rows over first (never waits)
             self.recorder.checkpoint(self._clock(), force=True)
             self._keep()
-            held = self.sim.k - min(self.sim.keep_from, self.sim.k)
+            held = sim.k - min(sim.keep_from, sim.k)
         room = max(0, limit - held)
-        by_time = time_limit(self.settings, self.sim.dt)
-        if by_time is not None and by_time - self.sim.k < room:
-            room, note = max(0, by_time - self.sim.k), time_note(self.settings)
+        if by_time is not None and by_time - sim.k < room:
+            room, which = max(0, by_time - self.sim.k), "time"
         if room == 0 and n > 0:
             self.running = False
-            self.note = note
+            self.note = limit_note(self.settings, limit, which)
             self._dirty = True
         return min(n, room)
 

@@ -102,15 +102,20 @@ def kept_count(first_step: int, n_rows: int, stride: int) -> int:
     return n + (0 if n and last_kept == n_rows - 1 else 1)
 
 
+@lru_cache(maxsize=256)
+def _layout(column_ids: tuple[int, ...], dtype: str) -> tuple[bytes, int, int]:
+    """(the column ids as the header writes them, header bytes with its padding, bytes per value)."""
+    ids = np.asarray(column_ids, dtype="<u2").tobytes()
+    header_bytes = BINARY_HEADER.size + len(ids)
+    return ids, header_bytes + (-header_bytes) % 8, 8 if dtype == "float64" else 4
+
+
 def _frame(
     first_step: int, steps: int, stride: int, n_rows: int, column_ids: Sequence[int], dtype: str, meta: bytes
 ) -> tuple[bytearray, np.ndarray]:
     """A frame's buffer with its header, ids and meta written, and a view of its values (columns x rows)."""
     n_cols = len(column_ids)
-    size = 8 if dtype == "float64" else 4
-    ids = np.asarray(column_ids, dtype="<u2").tobytes()
-    header_bytes = BINARY_HEADER.size + len(ids)
-    header_bytes += (-header_bytes) % 8
+    ids, header_bytes, size = _layout(tuple(column_ids), dtype)
     data_bytes = n_rows * n_cols * size
     out = bytearray(header_bytes + data_bytes + len(meta))
     BINARY_HEADER.pack_into(
