@@ -19,10 +19,8 @@ clients'), starts every session, lets ``WARMUP`` s pass, then measures for ``--d
 lost), on the same lab: N doubles from ``--classroom`` until it fails (or reaches
 ``--search-max``), then bisects, each trial ``--search-duration`` s long.
 
-``--profile`` measures instead, in this process and without a server, where the loop's time
-goes per session and tick for N running sessions with one subscriber each (the stream's
-encoding and a client's frame included): stepping (the compiled kernel), running metrics,
-status, encoding, queueing, rendering, the rest of the tick.
+``--profile`` measures instead, in this process and without a server, what one loop tick
+costs per session and where the time goes (``iwip_lab/bench_tick.py``).
 """
 
 from __future__ import annotations
@@ -328,91 +326,6 @@ def run(
     return 0 if found[n] else 1
 
 
-# ---------------------------------------------------------------------------------------------- profile
-def profile(n: int, preset: str, duration: float) -> int:
-    """Where the loop's time goes per session and tick, in-process (see the module docstring)."""
-    from server import live_metrics, session, stream
-    from server.manager import SessionManager
-    from server.settings import Settings
-    from server.stream_view import parse_view
-    from sim_core import simulation
-
-    spent: dict[str, float] = collections.defaultdict(float)
-
-    def timed(owner: Any, name: str, label: str) -> None:
-        inner = getattr(owner, name)
-
-        def wrapper(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.thread_time()
-            try:
-                return inner(*args, **kwargs)
-            finally:
-                spent[label] += time.thread_time() - t0
-
-        setattr(owner, name, wrapper)
-
-    targets = [
-        (simulation.Simulation, "step", "stepping (compiled kernel, its call)"),
-        (live_metrics.RunningMetrics, "update", "running metrics"),
-        (session.Session, "status", "status"),
-        (stream.Batch, "encode", "encoding (once per view)"),
-        (stream.Subscriber, "offer", "queueing to the client"),
-        (stream.Subscriber, "render", "rendering the client's frame"),
-    ]
-    originals = [(o, name, getattr(o, name)) for o, name, _ in targets]
-    settings = Settings(max_sessions=n + 2, default_autostart=False, max_run_time=duration + 600, runlib=False)
-
-    async def main() -> tuple[int, float, float, float]:
-        manager = SessionManager(settings)
-        loop = asyncio.get_running_loop()
-        view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
-        mine = [manager.create(preset=preset, start=True) for _ in range(n)]
-        subs = [s.subscribe(loop, False, view)[0] for s in mine]
-        for owner, name, label in targets:
-            timed(owner, name, label)
-        period = 1.0 / settings.tick_hz
-        ticks, busy, cpu = 0, 0.0, 0.0  # busy: wall s, cpu: this thread's CPU s
-        end = time.monotonic() + duration
-        next_t = time.monotonic()
-        while time.monotonic() < end:
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            t0, c0 = time.perf_counter(), time.thread_time()
-            manager.tick_all()
-            for sub in subs:
-                while sub.pending():
-                    item = await sub.get()
-                    assert not isinstance(item, stream.Close)
-                    sub.render(item)
-            busy += time.perf_counter() - t0
-            cpu += time.thread_time() - c0
-            ticks += 1
-        behind = max(0.0, duration - min(s.sim.t for s in mine))
-        return ticks, busy, cpu, behind
-
-    try:
-        ticks, busy, cpu, behind = asyncio.run(main())
-    finally:
-        for owner, name, inner in originals:
-            setattr(owner, name, inner)
-    per = ticks * n
-    print(
-        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {ticks} ticks of {n} sessions "
-        f"in {duration:g} s (load average {os.getloadavg()[0]:.2f})"
-    )
-    print(
-        f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all ({busy / per * 1e6:.1f} us of wall clock), of which"
-    )
-    for _, _, label in targets:
-        print(f"    {label:38s} {spent[label] / per * 1e6:7.1f} us")
-    rest = cpu - sum(spent.values())
-    print(f"    {'the rest of the tick (pacing, locks)':38s} {rest / per * 1e6:7.1f} us")
-    print(f"  the loop's share of one core: {cpu / duration * 100:.0f} % of CPU; slowest session {behind:.2f} s behind")
-    return 0
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``iwip-lab bench --classroom N``."""
     parser.add_argument("--classroom", type=int, default=None, metavar="N", help="N private sessions, a client each")
@@ -449,5 +362,7 @@ def cli_main(args: argparse.Namespace) -> int:
     if args.procs < 1:
         return bad(f"--procs must be >= 1, not {args.procs}")
     if args.profile:
+        from .bench_tick import profile
+
         return profile(n, args.preset, args.duration)
     return run(n, args.preset, args.duration, workers, args.procs, args.search, args.search_duration, args.search_max)

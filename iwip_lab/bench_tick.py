@@ -1,0 +1,166 @@
+"""``iwip-lab bench --classroom N --profile``: where one loop tick's time goes, per session.
+
+In this process and without a server: N running sessions of a preset in a session manager
+with a run library (in a scratch folder, as the server has), one subscriber each reading
+the page's view (binary frames of the plotted columns), the loop ticking at ``tick_hz`` in
+real time and every client's frame rendered, as the server's sender does.
+
+Two halves of ``duration`` each. The first is not instrumented: its CPU time per session
+and tick is the figure. The second wraps the parts of a tick in timers (``perf_counter_ns``;
+their own cost, measured, is taken off) and says where the time goes: the compiled kernel,
+the rest of ``Simulation.step``, running metrics, the fallen detector, the status, the
+frame's encoding (once per view), queueing, rendering a client's frame, and the rest of the
+tick (pacing, limits, locks, the run library's hand-over).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+from .bench_classroom import PAGE_COLUMNS
+
+
+def _targets() -> list[tuple[Any, str, str]]:
+    from server import fallen, live_metrics, session, stream
+    from sim_core import simulation
+
+    return [
+        (simulation, "run_steps", "the compiled kernel (about 17 steps)"),
+        (simulation.Simulation, "step", "Simulation.step around it"),
+        (live_metrics.RunningMetrics, "update", "running metrics"),
+        (fallen.FallenDetector, "update", "fallen detector"),
+        (session.Session, "status", "status"),
+        (stream.Batch, "encode", "encoding (once per view)"),
+        (stream.Subscriber, "offer", "queueing to the client"),
+        (stream.Subscriber, "render", "rendering the client's frame"),
+    ]
+
+
+def _timer_cost() -> float:
+    """ns one wrapper adds to a call (measured on a function that does nothing)."""
+
+    def nothing() -> None:
+        return None
+
+    def wrapped() -> None:
+        t0 = time.perf_counter_ns()
+        try:
+            return nothing()
+        finally:
+            _ = time.perf_counter_ns() - t0
+
+    n = 200_000
+    t0 = time.perf_counter_ns()
+    for _ in range(n):
+        nothing()
+    t1 = time.perf_counter_ns()
+    for _ in range(n):
+        wrapped()
+    return max(0.0, ((time.perf_counter_ns() - t1) - (t1 - t0)) / n)
+
+
+def profile(n: int, preset: str, duration: float) -> int:
+    """Print the per-session, per-tick cost of the loop and where it goes (module docstring)."""
+    from server.manager import SessionManager
+    from server.runlib import RunStore
+    from server.settings import Settings
+    from server.stream import Close
+    from server.stream_view import parse_view
+
+    scratch = tempfile.TemporaryDirectory(prefix="iwip-profile-")
+    settings = Settings(
+        max_sessions=n + 2,
+        default_session=False,
+        max_run_time=duration + 600,
+        runlib_path=os.path.join(scratch.name, "runs.sqlite"),
+    )
+    spent: collections.Counter[str] = collections.Counter()
+    calls: collections.Counter[str] = collections.Counter()
+    targets = _targets()
+    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
+
+    def timed(inner: Callable[..., Any], label: str) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter_ns()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[label] += time.perf_counter_ns() - t0
+                calls[label] += 1
+
+        return wrapper
+
+    async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float]:
+        period = 1.0 / settings.tick_hz
+        ticks, cpu = 0, 0.0
+        end = time.monotonic() + seconds
+        next_t = time.monotonic()
+        while time.monotonic() < end:
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            c0 = time.thread_time()
+            manager.tick_all()
+            for sub in subs:
+                while sub.pending():
+                    item = await sub.get()
+                    assert not isinstance(item, Close)
+                    sub.render(item)
+            cpu += time.thread_time() - c0
+            ticks += 1
+        return ticks, cpu
+
+    async def main() -> tuple[tuple[int, float], tuple[int, float], float]:
+        runs = RunStore(settings)
+        manager = SessionManager(settings, runs=runs)
+        try:
+            loop = asyncio.get_running_loop()
+            view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
+            mine = [manager.create(preset=preset, start=True) for _ in range(n)]
+            subs = [s.subscribe(loop, False, view)[0] for s in mine]
+            plain = await run_half(manager, subs, duration / 2)
+            for (owner, name, label), (_, _, inner) in zip(targets, originals, strict=True):
+                setattr(owner, name, timed(inner, label))
+            try:
+                timed_half = await run_half(manager, subs, duration / 2)
+            finally:
+                for owner, name, inner in originals:
+                    setattr(owner, name, inner)
+            behind = max(0.0, duration - min(s.sim.t for s in mine))
+            return plain, timed_half, behind
+        finally:
+            runs.close()
+
+    try:
+        (ticks, cpu), (ticks2, cpu2), behind = asyncio.run(main())
+    finally:
+        scratch.cleanup()
+    per, per2 = ticks * n, ticks2 * n
+    cost = _timer_cost()
+    print(
+        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {n} sessions, {ticks + ticks2} ticks "
+        f"in {duration:g} s (load average {os.getloadavg()[0]:.2f})"
+    )
+    print(
+        f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all, not instrumented "
+        f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n})"
+    )
+    print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
+    parts = 0.0
+    for _, _, label in targets:
+        net = max(0.0, spent[label] - calls[label] * cost) / per2 / 1e3
+        if label == "Simulation.step around it":  # its figure holds the kernel's
+            net = max(0.0, net - max(0.0, spent[targets[0][2]] - calls[targets[0][2]] * cost) / per2 / 1e3)
+        parts += net
+        print(f"    {label:40s} {net:6.1f} us")
+    rest = cpu2 / per2 * 1e6 - parts - sum(calls.values()) / per2 * cost / 1e3
+    print(f"    {'the rest (pacing, limits, locks, hand-over)':40s} {max(0.0, rest):6.1f} us")
+    print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
+    return 0
