@@ -7,8 +7,9 @@ the same quantities incrementally (O(new rows) per update). It gives the same va
 compensated (Neumaier), so splitting the log into batches does not add rounding.
 
 Every row is folded by one compiled pass (:func:`_fold`, numba, about 10 ns per row) into a
-small state vector: the per-tick Python work of a live session stays a few microseconds
-whatever the number of rows per tick (``iwip-lab bench --classroom --profile``).
+small state vector, the newest row's wheel speed and angle included: one call per batch,
+about 3 us per tick of a live session whatever its number of rows (``iwip-lab bench
+--classroom --profile``).
 """
 
 from __future__ import annotations
