@@ -92,7 +92,9 @@ def serve(
         from .workers_front import serve_workers
 
         print(f"({workers} lab processes; sessions are routed by id)", flush=True)
-        status = serve_workers(sock, pool)
+        status = serve_workers(
+            sock, pool, token=token, restarts=settings.worker_restarts, window=settings.worker_restart_window
+        )
         # the workers have stopped and the front holds nothing to save: leave now, not after the
         # interpreter's teardown of every module the command imported (seconds on a loaded machine)
         sys.stdout.flush()

@@ -150,6 +150,18 @@ class Settings(BaseSettings):
     peers: dict[str, str] = Field(
         default_factory=dict, description="the other workers, tag -> base URL (JSON), for the lists that span them"
     )
+    worker_restarts: int = Field(
+        default=5,
+        ge=0,
+        le=1000,
+        description="serve --workers: restarts of one worker that died allowed within worker_restart_window (0: a death stops the lab)",
+    )
+    worker_restart_window: float = Field(
+        default=60.0,
+        gt=0,
+        le=86400,
+        description="serve --workers: the window the restarts of one worker are counted in, s",
+    )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")

@@ -12,7 +12,8 @@ ordinary FastAPI app with three settings:
   worker's tag (a client's own ``id``); only it has ``IWIP_DEFAULT_SESSION=true``.
 - ``IWIP_PEERS`` (JSON: tag -> base URL): the other workers. ``GET /api/sessions`` asked of
   any worker lists the sessions of all of them that the browser may reach (each peer is
-  asked with the browser's cookies for its own list); ``POST /api/sessions`` with an ``id``
+  asked with the browser's cookies for its own list; a peer that refuses the connection, one
+  being restarted, is left out and named in ``X-IWIP-Missing-Workers``); ``POST /api/sessions`` with an ``id``
   whose home is another worker is passed on to it, so a client's chosen id lands where
   the routing will look for it; so is ``POST /api/compare`` whose ``session`` lives there
   (its result is then kept where that session's ghosts are asked for). A request to a peer carries ``X-IWIP-Local: 1`` (answer
@@ -45,6 +46,9 @@ PEER_TIMEOUT = 10.0  # s a peer may take to give its session list
 FORWARD_TIMEOUT = 600.0  # s a passed-on request may take (a compare runs headless first)
 BODY_ROUTED = {"/api/sessions": "id", "/api/compare": "session"}
 """Session-less paths whose POST body names the session (field) it concerns."""
+DOWN = 0
+"""The status :func:`_peer_request` gives when nothing listens at the peer (it is down, e.g. restarting)."""
+MISSING_HEADER = "x-iwip-missing-workers"
 _SESSION_PATH = re.compile(r"^/(?:api/sessions|viser)/([^/?]+)")
 
 
@@ -76,7 +80,8 @@ def _peer_request(
     url: str, method: str, headers: dict[str, str], body: bytes | None = None, timeout: float = PEER_TIMEOUT
 ) -> tuple[int, list[tuple[str, str]], bytes]:
     """(status, headers, body) of one request to a peer (HTTP errors are answers too; a peer
-    that cannot be reached: 502, one that does not answer in ``timeout`` s: 504)."""
+    that refuses the connection: :data:`DOWN`, one that cannot be reached otherwise: 502, one
+    that does not answer in ``timeout`` s: 504)."""
     req = urllib.request.Request(url, data=body, method=method, headers=headers)
     try:
         with urllib.request.urlopen(req, timeout=timeout) as resp:
@@ -86,6 +91,8 @@ def _peer_request(
     except TimeoutError:
         return 504, [("content-type", "application/json")], json.dumps({"detail": f"{url}: no answer"}).encode()
     except (urllib.error.URLError, OSError) as exc:
+        if isinstance(getattr(exc, "reason", exc), ConnectionRefusedError):  # nothing listens: the peer is down
+            return DOWN, [("content-type", "application/json")], json.dumps({"detail": f"{url}: down"}).encode()
         detail = json.dumps({"detail": f"{url}: not reachable ({exc})"}).encode()
         return 502, [("content-type", "application/json")], detail
 
@@ -153,13 +160,22 @@ class PeerLists:
             )
         )
         merged: list[Any] = json.loads(b"".join(chunks))
+        missing = []
         for tag, (status, _, body) in zip(self.peers, answers, strict=True):
+            if status == DOWN:  # a worker being restarted: its sessions are gone, the others are listed
+                missing.append(tag)
+                continue
             if status != 200:
                 await self._error(send, 502, f"worker {tag} answered {status} to the session list")
                 return
             merged += json.loads(body)
         merged.sort(key=lambda s: (s.get("id") != "default", s.get("created", 0.0)))
         body = json.dumps(merged, separators=(",", ":")).encode()
+        if missing:
+            start = {
+                **start,
+                "headers": [*start.get("headers", []), (MISSING_HEADER.encode(), ",".join(missing).encode())],
+            }
         await self._replay(send, start, body)
 
     async def _by_body(self, scope: Scope, receive: Receive, send: Send, headers: Headers, path: str) -> None:
@@ -174,6 +190,7 @@ class PeerLists:
             body += message.get("body", b"")
             more = message.get("more_body", False)
         target = None
+        owner = self.me
         try:
             doc = json.loads(body) if body else None
         except ValueError:
@@ -197,6 +214,9 @@ class PeerLists:
         status, answer_headers, answer = await asyncio.to_thread(
             _peer_request, f"{target.rstrip('/')}{path}", "POST", self._peer_headers(headers), body, FORWARD_TIMEOUT
         )
+        if status == DOWN:
+            await self._error(send, 503, f"worker {owner} is restarting; retry shortly")
+            return
         keep = [
             (k.lower().encode("latin-1"), v.encode("latin-1"))
             for k, v in answer_headers

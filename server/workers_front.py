@@ -16,7 +16,12 @@ upgrades and frames), as an nginx ``proxy_pass`` would:
 Plain HTTP requests are sent on with ``Connection: close`` (one request per connection, so
 the next request of a keep-alive client is routed afresh); WebSockets stay open end to end.
 SIGTERM or SIGINT stops the front and then the workers (each closes its streams with
-``closed`` and 1001 first, ``server/shutdown.py``); a worker that dies stops the lab.
+``closed`` and 1001 first, ``server/shutdown.py``). A worker that dies is restarted on its
+port (:mod:`server.supervise`, within ``IWIP_WORKER_RESTARTS`` per
+``IWIP_WORKER_RESTART_WINDOW`` s, else the lab stops); until it answers again, requests
+routed to it get ``503`` ``{"detail": "worker w1 is restarting; retry shortly"}`` (WebSocket
+upgrades too), new sessions go to the other workers, and the other workers' sessions and
+connections carry on untouched. The dead worker's session ids then answer ``404``.
 """
 
 from __future__ import annotations
@@ -24,31 +29,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import os
 import signal
 import socket
-import subprocess
 import sys
-import time
-import urllib.request
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from .supervise import Supervisor, Worker, start_workers, stop_workers, worker_env
 from .workers import route, session_of_path
+
+__all__ = ["Router", "Worker", "handle", "run_front", "serve_workers", "start_workers", "stop_workers", "worker_env"]
 
 MAX_HEAD = 65536  # bytes of request line and headers
 CHUNK = 65536
 HEAD_TIMEOUT = 30.0  # s a client may take to send its request head
-START_TIMEOUT = 180.0  # s a worker may take to answer /api/health (a first start compiles the kernel)
-
-
-@dataclass
-class Worker:
-    """One lab process: its tag, loopback port and process."""
-
-    tag: str
-    port: int
-    proc: subprocess.Popen[bytes] | None = None
+RETRY_AFTER = 1  # s a client is asked to wait before retrying a restarting worker
 
 
 @dataclass
@@ -66,9 +60,11 @@ class Router:
     def pick(self, method: str, target: str) -> Worker:
         """The worker for a request line's method and target."""
         path = target.split("?", 1)[0]
-        if method == "POST" and path.rstrip("/") == "/api/sessions":
-            worker = self.workers[self._next % len(self.workers)]
-            self._next += 1
+        if method == "POST" and path.rstrip("/") == "/api/sessions":  # the next worker that is up
+            n = len(self.workers)
+            order = [self.workers[(self._next + k) % n] for k in range(n)]
+            worker = next((w for w in order if w.up), order[0])
+            self._next = self.workers.index(worker) + 1
             return worker
         sid = session_of_path(path)
         if sid is None:
@@ -101,10 +97,10 @@ async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> N
             writer.write_eof()
 
 
-async def _answer(writer: asyncio.StreamWriter, status: str, text: str) -> None:
+async def _answer(writer: asyncio.StreamWriter, status: str, text: str, extra: str = "") -> None:
     body = json.dumps({"detail": text}).encode()
     writer.write(
-        f"HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode()
+        f"HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\n{extra}Connection: close\r\n\r\n".encode()
         + body
     )
     with contextlib.suppress(OSError):
@@ -127,10 +123,17 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
             await _answer(writer, "400 Bad Request", "not an HTTP/1.x request")
             return
         worker = router.pick(parts[0].decode("latin-1"), parts[1].decode("latin-1"))
+        restarting = f"worker {worker.tag} is restarting; retry shortly"
+        if not worker.up:
+            await _answer(writer, "503 Service Unavailable", restarting, f"Retry-After: {RETRY_AFTER}\r\n")
+            return
         try:
             up_reader, up_writer = await asyncio.open_connection("127.0.0.1", worker.port)
         except OSError:
-            await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} is not reachable")
+            if worker.exited():  # died a moment ago: the supervisor has not seen it yet
+                await _answer(writer, "503 Service Unavailable", restarting, f"Retry-After: {RETRY_AFTER}\r\n")
+            else:
+                await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} is not reachable")
             return
         up_writer.write(_rewrite_head(head))
         tasks = [asyncio.ensure_future(_pipe(reader, up_writer)), asyncio.ensure_future(_pipe(up_reader, writer))]
@@ -149,99 +152,37 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
                     await w.wait_closed()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-def worker_env(index: int, workers: Sequence[Worker], token: str | None, base: dict[str, str]) -> dict[str, str]:
-    """The environment of worker ``index``: its tag, the home, its peers and the token."""
-    me = workers[index]
-    env = {k: v for k, v in base.items() if k not in ("IWIP_TOKEN", "IWIP_PEERS")}
-    env.update(
-        IWIP_WORKER_ID=me.tag,
-        IWIP_HOME_WORKER=workers[0].tag,
-        IWIP_DEFAULT_SESSION="true" if index == 0 else "false",
-        IWIP_PEERS=json.dumps({w.tag: f"http://127.0.0.1:{w.port}" for w in workers if w is not me}),
-    )
-    if token:
-        env["IWIP_TOKEN"] = token
-    return env
-
-
-def start_workers(n: int, token: str | None) -> list[Worker]:
-    """Start ``n`` lab processes on free loopback ports and wait until each answers."""
-    workers = [Worker(f"w{i}", _free_port()) for i in range(n)]
-    for i, w in enumerate(workers):
-        cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "1", "--host", "127.0.0.1"]
-        cmd += ["--port", str(w.port)]
-        w.proc = subprocess.Popen(cmd, env=worker_env(i, workers, token, dict(os.environ)), stdout=subprocess.DEVNULL)
-    deadline = time.monotonic() + START_TIMEOUT
-    headers = {"Authorization": f"Bearer {token}"} if token else {}
-    for w in workers:
-        while True:
-            try:
-                req = urllib.request.Request(f"http://127.0.0.1:{w.port}/api/health", headers=headers)
-                with urllib.request.urlopen(req, timeout=5) as resp:
-                    resp.read()
-                break
-            except OSError:
-                assert w.proc is not None
-                if w.proc.poll() is not None or time.monotonic() > deadline:
-                    stop_workers(workers)
-                    raise RuntimeError(f"worker {w.tag} did not start (exit status {w.proc.poll()})") from None
-                time.sleep(0.2)
-    return workers
-
-
-def stop_workers(workers: Sequence[Worker], timeout: float = 10.0) -> None:
-    """SIGTERM every worker (each closes its streams the documented way), then wait; kill the late."""
-    for w in workers:
-        if w.proc is not None and w.proc.poll() is None:
-            w.proc.send_signal(signal.SIGTERM)
-    end = time.monotonic() + timeout
-    for w in workers:
-        if w.proc is None:
-            continue
-        try:
-            w.proc.wait(timeout=max(0.1, end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            w.proc.kill()
-            w.proc.wait()
-
-
-async def run_front(sock: socket.socket, router: Router, workers: Sequence[Worker]) -> str:
-    """Serve ``sock`` until SIGTERM/SIGINT or a worker exits; returns why it stopped."""
+async def run_front(sock: socket.socket, router: Router, supervisor: Supervisor) -> str:
+    """Serve ``sock`` until SIGTERM/SIGINT or a worker dies past its restart budget; then stop
+    the front and the workers (no restart while stopping). Returns why it stopped."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
-    why = ["stopped"]
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
     server = await asyncio.start_server(lambda r, w: handle(router, r, w), sock=sock, limit=MAX_HEAD)
-
-    async def watch() -> None:
-        while not stop.is_set():
-            for w in workers:
-                if w.proc is not None and w.proc.poll() is not None:
-                    why[0] = f"worker {w.tag} exited with status {w.proc.returncode}"
-                    stop.set()
-            await asyncio.sleep(0.5)
-
-    watcher = asyncio.ensure_future(watch())
-    await stop.wait()
-    watcher.cancel()
+    kept = asyncio.ensure_future(supervisor.run())
+    signalled = asyncio.ensure_future(stop.wait())
+    await asyncio.wait([kept, signalled], return_when=asyncio.FIRST_COMPLETED)
+    supervisor.stopping = True
+    why = kept.result() if kept.done() else "stopped"
+    for task in (kept, signalled):
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
     server.close()  # no new connections; open ones end as the workers close them
-    await asyncio.to_thread(stop_workers, workers)
-    return why[0]
+    await asyncio.to_thread(stop_workers, supervisor.workers)
+    return why
 
 
-def serve_workers(sock: socket.socket, workers: list[Worker]) -> int:
-    """Route ``sock`` to the started ``workers`` until stopped, then stop them; returns the exit status."""
+def serve_workers(
+    sock: socket.socket, workers: list[Worker], *, token: str | None, restarts: int = 5, window: float = 60.0
+) -> int:
+    """Route ``sock`` to the started ``workers`` until stopped, restarting those that die (at most
+    ``restarts`` per ``window`` s each, with the lab's ``token``), then stop them; returns the exit status."""
     router = Router(workers, home=workers[0].tag)
+    supervisor = Supervisor(workers, token=token, restarts=restarts, window=window)
     try:
-        why = asyncio.run(run_front(sock, router, workers))
+        why = asyncio.run(run_front(sock, router, supervisor))
     finally:
         stop_workers(workers)
     if why != "stopped":
