@@ -42,6 +42,7 @@ __all__ = ["Router", "Worker", "handle", "run_front", "serve_workers", "start_wo
 MAX_HEAD = 65536  # bytes of request line and headers
 CHUNK = 65536
 HEAD_TIMEOUT = 30.0  # s a client may take to send its request head
+DEATH_WAIT = 1.0  # s a worker that closed a connection unanswered is given to be seen dead (503) before a 502
 RETRY_AFTER = 1  # s a client is asked to wait before retrying a restarting worker
 
 
@@ -84,15 +85,17 @@ def _rewrite_head(head: bytes) -> bytes:
     return b"\r\n".join([lines[0], *kept, b"Connection: close", b"", b""])
 
 
-async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-    """Copy bytes until end of file, then half-close the writer."""
+async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, copied: list[int] | None = None) -> None:
+    """Copy bytes until end of file (counting them in ``copied[0]``), then half-close the writer."""
     while True:
         data = await reader.read(CHUNK)
         if not data:
             break
+        if copied is not None:
+            copied[0] += len(data)
         writer.write(data)
         await writer.drain()
-    if writer.can_write_eof():
+    if writer.can_write_eof() and (copied is None or copied[0]):  # nothing copied: the caller answers
         with contextlib.suppress(OSError):
             writer.write_eof()
 
@@ -105,6 +108,17 @@ async def _answer(writer: asyncio.StreamWriter, status: str, text: str, extra: s
     )
     with contextlib.suppress(OSError):
         await writer.drain()
+
+
+async def _no_answer(writer: asyncio.StreamWriter, worker: Worker, restarting: str) -> None:
+    """Answer a request the worker closed without a byte: 503 when it died (given up to
+    ``DEATH_WAIT`` s to be seen dead), else 502."""
+    for _ in range(int(DEATH_WAIT / 0.05)):
+        if worker.exited() or not worker.up:
+            await _answer(writer, "503 Service Unavailable", restarting, f"Retry-After: {RETRY_AFTER}\r\n")
+            return
+        await asyncio.sleep(0.05)
+    await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} closed the connection without an answer")
 
 
 async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -136,7 +150,11 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
                 await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} is not reachable")
             return
         up_writer.write(_rewrite_head(head))
-        tasks = [asyncio.ensure_future(_pipe(reader, up_writer)), asyncio.ensure_future(_pipe(up_reader, writer))]
+        answered = [0]
+        tasks = [
+            asyncio.ensure_future(_pipe(reader, up_writer)),
+            asyncio.ensure_future(_pipe(up_reader, writer, answered)),
+        ]
         # the answer's end (the worker closes) ends the connection; the client's end of file only half-closes
         await asyncio.wait([tasks[1]])
         for task in tasks:
@@ -144,6 +162,8 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
         for task in tasks:
             with contextlib.suppress(asyncio.CancelledError, OSError, ConnectionError):
                 await task
+        if not answered[0]:  # closed with no answer: the worker died with the request in its backlog
+            await _no_answer(writer, worker, restarting)
     finally:
         for w in (writer, up_writer):
             if w is not None:
