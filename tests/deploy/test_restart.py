@@ -24,11 +24,17 @@ from pathlib import Path
 
 import httpx
 import pytest
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import JSONResponse
+from starlette.routing import Route
+from starlette.testclient import TestClient
 
 from iwip_lab.served import free_port
+from server.settings import Settings
 from server.stream_view import MAGIC
 from server.supervise import RestartBudget, Worker
-from server.workers import tag_of
+from server.workers import PeerLists, tag_of
 from server.workers_front import Router, handle
 
 from .drive import _ws, wait_health
@@ -321,3 +327,17 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
     time.sleep(0.2)
     assert any("after 1 restarts within 600 s" in line and "the lab stopped" in line for line in lines), lines
     _dead(again["w0"])
+
+
+def test_a_worker_lists_its_sessions_without_a_peer_that_is_down_and_says_which() -> None:
+    async def own(request: Request) -> JSONResponse:
+        return JSONResponse([{"id": "default", "created": 1.0}, {"id": "w0-a", "created": 2.0}])
+
+    app = Starlette(routes=[Route("/api/sessions", own, methods=["GET", "POST"])])
+    settings = Settings(worker_id="w0", home_worker="w0", peers={"w1": f"http://127.0.0.1:{free_port()}"})
+    client = TestClient(PeerLists(app, settings))
+    listed = client.get("/api/sessions")
+    assert listed.status_code == 200 and [s["id"] for s in listed.json()] == ["default", "w0-a"]
+    assert listed.headers["x-iwip-missing-workers"] == "w1"
+    made = client.post("/api/sessions", json={"id": "w1-mine"})  # its home is down
+    assert made.status_code == 503 and made.json() == RESTARTING
