@@ -206,6 +206,11 @@ export function initTimeline(lab, { getWindow, control, toast }) {
     const step = dt();
     t = Math.min(end, Math.max(0, Math.round(t / step) * step));
     if (tl.t === null) tl.sent = undefined;
+    moveTo(t);
+  }
+
+  /** Show moment ``t`` (s) everywhere: plots, their zoom, the readout, the server's 3D, listeners. */
+  function moveTo(t) {
     tl.t = t;
     lab.viewT = t;
     tl.version++;
@@ -280,14 +285,7 @@ export function initTimeline(lab, { getWindow, control, toast }) {
         t = end;
         tl.playing = false;
       }
-      tl.t = t;
-      lab.viewT = t;
-      tl.version++;
-      ensureRows(t);
-      followZoom(t);
-      show();
-      sendView();
-      notify();
+      moveTo(t);
     }
     const t = tl.t;
     const win = getWindow();
