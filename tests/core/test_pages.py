@@ -28,9 +28,11 @@ def _vm_flags(address: int) -> list[str]:
 @pytest.mark.skipif(not sys.platform.startswith("linux") or not pages.enabled(), reason="Linux madvise")
 def test_a_grown_log_is_marked_no_huge_pages_and_its_numbers_are_unchanged() -> None:
     buf = pages.empty_log(200_000, 29)  # 46 MB: NumPy alone would ask for huge pages here
-    assert buf.shape == (200_000, 29) and buf.dtype == np.float64 and buf.flags.c_contiguous
+    assert buf.shape == (200_000, 29) and buf.dtype == np.float64 and buf.flags.c_contiguous and buf.flags.writeable
     assert "nh" in _vm_flags(buf.ctypes.data + buf.nbytes // 2)
     assert "nh" not in _vm_flags(np.empty((200_000, 29)).ctypes.data + buf.nbytes // 2)
     sim = Simulation(preset=None)
-    sim.step(3000)  # grows its log past the first buffer
+    sim.step(20_000)  # grows its log past 4 MiB
     assert "nh" in _vm_flags(sim.log.ctypes.data + sim.log.nbytes // 2)
+    small = pages.empty_log(1000, 29)  # below 4 MiB NumPy asks for no huge pages: a plain array
+    assert small.shape == (1000, 29) and small.base is None
