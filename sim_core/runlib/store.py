@@ -126,8 +126,12 @@ def mat_meta(run_id: str, info: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def new_run_id() -> str:
-    """A fresh run id: 72 random bits, URL-safe (12 characters)."""
-    return secrets.token_urlsafe(9)
+    """A fresh run id: 72 random bits, URL-safe (12 characters), never starting with ``-`` or
+    ``_``, so a command line cannot take it for an option (``iwip-lab runs show ID``)."""
+    while True:
+        run_id = secrets.token_urlsafe(9)
+        if run_id[0] not in "-_":
+            return run_id
 
 
 def default_path() -> Path:

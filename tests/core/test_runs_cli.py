@@ -96,3 +96,16 @@ def test_a_missing_library_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["runs", "--db", str(tmp_path / "none.sqlite"), "list"]) == 2
     assert "no run library" in capsys.readouterr().err
     assert not (tmp_path / "none.sqlite").exists()
+
+
+def test_run_ids_never_look_like_options(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run id starting with '-' was taken by argparse for an option (1 run in 32 failed
+    ``runs export ID``): ids are drawn again until they start with a letter or a digit."""
+    from sim_core.runlib import store
+
+    draws = iter(["-abcdefghijk", "_bcdefghijkl", "Qbcdefghijkl"])
+    monkeypatch.setattr(store.secrets, "token_urlsafe", lambda nbytes: next(draws))
+    assert store.new_run_id() == "Qbcdefghijkl"
+    monkeypatch.undo()
+    ids = [store.new_run_id() for _ in range(2000)]
+    assert all(len(i) == 12 and i[0] not in "-_" for i in ids) and len(set(ids)) == 2000
