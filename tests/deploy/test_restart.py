@@ -2,8 +2,9 @@
 
 The lab itself: ``serve --workers 2`` on loopback, a session on each worker and a stream open
 on w0's, then ``kill -9`` of w1: w0's stream and REST carry on, w1's old id answers 503 while
-w1 is down and 404 once it is back, a new session lands on w1 and steps; a second kill past
-``IWIP_WORKER_RESTARTS=1`` stops the lab saying why. The front's answer for a worker that is
+w1 is down and 404 once it is back, a new session lands on w1 and steps; the home worker w0
+killed in turn comes back with ``default`` while w1 serves on; a second kill of w1, past
+``IWIP_WORKER_RESTARTS=1``, stops the lab saying why. The front's answer for a worker that is
 down, the restart budget (fake clock), and SIGTERM during a restart (fake workers that never
 answer, each with a child) without orphans are tested apart.
 """
@@ -322,11 +323,24 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         assert again["w0"] == pids["w0"] and again["w1"] != pids["w1"]  # w0 untouched
     finally:
         watch.stop.set()
-    os.kill(again["w1"], signal.SIGKILL)  # past IWIP_WORKER_RESTARTS=1: the lab stops
+        watch.ws.close()
+    os.kill(pids["w0"], signal.SIGKILL)  # the home worker: the page is down, w1's sessions are not
+    _dead(pids["w0"])
+    pages = []
+    while not pages or pages[-1] == 503:
+        pages.append(alice.get("/").status_code)
+        assert alice.get(f"/api/sessions/{on_w1}").status_code == 200
+        assert len(pages) < 2000, "w0 did not come back"
+        time.sleep(0.05)
+    assert pages[0] == 503 and pages[-1] == 200, pages
+    assert alice.get("/api/sessions/default").json()["id"] == "default"  # made afresh by the new w0
+    last = _workers_of(front.pid)
+    assert last["w1"] == again["w1"] and last["w0"] != pids["w0"]
+    os.kill(last["w1"], signal.SIGKILL)  # past IWIP_WORKER_RESTARTS=1: the lab stops
     assert front.wait(timeout=30) == 1
     time.sleep(0.2)
     assert any("after 1 restarts within 600 s" in line and "the lab stopped" in line for line in lines), lines
-    _dead(again["w0"])
+    _dead(last["w0"])
 
 
 def test_a_worker_lists_its_sessions_without_a_peer_that_is_down_and_says_which() -> None:
