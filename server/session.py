@@ -204,6 +204,14 @@ class Session:
         with self.lock:
             return self.sim.log, self.sim.dt
 
+    def past_events(self, limit: int) -> list[dict[str, Any]]:
+        """The newest ``limit`` events of the current run that the stream has published, oldest
+        first, of every kind (``set``, ``push``, ``control``: start, pause, switches, resets,
+        fallen, diverged, re-syncs): what a client that joins late has missed."""
+        with self.lock:
+            published = self._events_published
+            return list(self._events[max(0, published - limit) : published])
+
     def replay_document(self) -> dict[str, Any]:
         """The run's configuration at its last reset plus every change since (``sim_core.replay``)."""
         with self.lock:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Response, status
+from fastapi import APIRouter, Body, Query, Response, status
 
 from sim_core import ConfigError, Simulation
 from sim_core.presets import PresetError
@@ -23,6 +23,7 @@ from ..validation import (
 )
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+MAX_PAST_EVENTS = 1000  # events one request may ask for (a run may hold up to IWIP_MAX_RUN_EVENTS)
 
 _PARAMS_BODY = {
     "requestBody": {
@@ -63,6 +64,16 @@ def create_session(
 def get_session(session: SessionDep) -> dict[str, Any]:
     """One session's SessionInfo."""
     return session.info()
+
+
+@router.get("/{session_id}/events")
+def past_events(
+    session: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAST_EVENTS, description="the newest events to give")] = 500,
+) -> list[dict[str, Any]]:
+    """The run's newest ``limit`` published events (every kind, oldest first): a page that
+    joins late marks them on its plots."""
+    return session.past_events(limit)
 
 
 @router.delete("/{session_id}", status_code=status.HTTP_204_NO_CONTENT)

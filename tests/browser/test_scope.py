@@ -225,12 +225,12 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         assert f"t = {m['t']:.3f} s" in text
     page.mouse.move(box["x"] + 0.9 * box["width"], box["y"] + box["height"] / 2)  # no marker there
     tip.wait_for(state="hidden")
-    # a page that joins later (here: reconnects, markers forgotten) gets the run's past markers
-    # from its replay document
+    # a page that joins later (here: reconnects, markers forgotten) gets the run's past markers,
+    # every kind, from the session's past events (GET .../events)
+    marks = "window.iwipLab.plots.markers.map((m) => `${m.kind}@${m.t.toFixed(3)}`).sort().join()"
+    before = page.evaluate(marks)
     page.evaluate("window.iwipLab.plots.setEvents([]); window.iwipLab.stream.ws.close()")
-    page.wait_for_function(
-        "window.iwipLab.plots.markers.filter((m) => m.kind === 'push' || m.kind === 'set').length >= 2"
-    )
+    page.wait_for_function(f"{marks} === {before!r}")
     assert console.errors == []
 
 

@@ -116,3 +116,25 @@ def test_control_actions_speed_preset_and_controller(client: TestClient) -> None
     assert info["preset"] == "exp2-rise" and info["controller"] == "rise" and info["step"] == 0
     r = client.post("/api/sessions/default/control", json={"action": "start"})
     assert r.json()["state"] == "running"
+
+
+def test_past_events_give_a_late_page_every_kind_of_marker(client: TestClient) -> None:
+    """GET .../events: every kind the stream published (the replay document holds only set and
+    push), oldest first, the newest ``limit``; a bad limit is a 422 naming it."""
+    sid = client.post("/api/sessions", json={"preset": "sim-s1-case1", "controller": "stw"}).json()["id"]
+    client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "controller": "astw"})
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 100})
+    client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.02})
+    client.post(f"/api/sessions/{sid}/disturbance", json={"force": 5.0})
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 100})
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    kinds = [e["kind"] for e in events]
+    assert events[0]["changes"].get("controller") == "astw" and events[0]["step"] == 0  # the switch
+    assert {"control", "set", "push"} <= set(kinds)
+    assert [e["step"] for e in events] == sorted(e["step"] for e in events)
+    replay_kinds = {e["kind"] for e in client.get(f"/api/sessions/{sid}/config").json()["events"]}
+    assert "control" not in replay_kinds  # what the page had before
+    assert client.get(f"/api/sessions/{sid}/events", params={"limit": 2}).json() == events[-2:]
+    for bad in ("0", "1001", "x"):
+        r = client.get(f"/api/sessions/{sid}/events", params={"limit": bad})
+        assert r.status_code == 422 and "limit" in r.text

@@ -1,5 +1,5 @@
 // The page's side of the scope tools: event markers from the stream (and, for a page that
-// joins a run in progress, from the replay document's events), the "live" button while
+// joins a run in progress, from the session's past events: GET .../events), the "live" button while
 // the plots are zoomed, and a one-line help of the mouse gestures.
 
 import { api, sessionPath } from "./api.js";
@@ -11,10 +11,10 @@ export function initScope(lab) {
   async function pastEvents() {
     const gen = ++generation;
     try {
-      const doc = await api("GET", sessionPath(lab.session, "/config"));
-      if (gen !== generation || !Array.isArray(doc?.events)) return;
+      const events = await api("GET", sessionPath(lab.session, "/events?limit=500"));
+      if (gen !== generation || !Array.isArray(events)) return;
       const seen = new Set(plots.markers.map((m) => `${m.kind}@${m.t}`));
-      for (const ev of doc.events) if (!seen.has(`${ev.kind}@${Number(ev.t)}`)) plots.addEvent(ev);
+      for (const ev of events) if (!seen.has(`${ev.kind}@${Number(ev.t)}`)) plots.addEvent(ev);
       plots.markers.sort((a, b) => a.t - b.t);
     } catch (err) {
       console.warn("could not load the run's past events:", err);
