@@ -28,10 +28,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sim_core import budget as B
 from sim_core import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary
 from sim_core.runlib.store import new_run_id
 
+from .errors import BudgetExceededError
 from .settings import Settings
 
 if TYPE_CHECKING:
@@ -198,6 +200,28 @@ def session_blocks(
             yield s, part if columns is None else part[:, ids]
 
     return blocks()
+
+
+def whole_run(session: Session, max_bytes: int) -> tuple[np.ndarray, float]:
+    """(every row of the session's run since its last reset, dt in s): a view of the in-memory
+    log when it holds them all, else those rows joined with the older ones from the library
+    (rows it pruned are missing: the first row's ``t`` says where the rows start). Raises
+    :class:`BudgetExceededError` (409) when they would take more than ``max_bytes`` in memory.
+    Call off the event loop: it may wait for the writer."""
+    with session.lock:
+        sim = session.sim
+        if sim.log_start == 0:
+            return sim.log, sim.dt
+        k, dt = sim.k, sim.dt
+        if B.log_bytes(k) > max_bytes:
+            raise BudgetExceededError(
+                f"the run holds {B.describe(k)}, more than the {B.human(max_bytes)} of the session's log "
+                "budget that judging it in memory may take; reset and run the step's scenario again",
+                {"rows": k, "bytes": B.log_bytes(k), "budget": max_bytes},
+            )
+        blocks = session_blocks(session, 0, k)
+    parts = [rows for _step, rows in blocks]
+    return (np.concatenate(parts) if parts else np.empty((0, Lo.N_L))), dt
 
 
 def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:

@@ -34,6 +34,7 @@ from sim_core.readings import reading_overrides
 from .. import budget, scenario
 from ..deps import JobsDep, ManagerDep, SessionDep
 from ..errors import SessionError
+from ..runlib import whole_run
 from ..session import Session
 from ..tune_worker import TuneJob
 from ..validation import config_error, parse_params, validation_error
@@ -140,7 +141,7 @@ def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dic
     cfg = _live_config(session)
     metrics = None
     if state.step.needs_run:
-        log, dt = session.log_snapshot()
+        log, dt = whole_run(session, session.settings.session_log_budget)
         with session.lock:
             diverged = bool(session.sim.diverged)
         metrics = T.run_metrics(log, dt, cfg, diverged)
@@ -303,15 +304,16 @@ def back_step(session: SessionDep) -> dict[str, Any]:
 @router.post("/{session_id}/wizard/evaluate")
 @serialised
 def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[str, Any]:
-    """Record the session's run (log since the last reset) as a try at the current step;
+    """Record the session's run (every row since the last reset, the older ones from the run
+    library) as a try at the current step;
     the answer's ``tries`` list every try of the step with its metrics and verdict."""
     state = _walk(session)
     req = req or EvaluateRequest()
     cfg = _live_config(session)
-    log, dt = session.log_snapshot()
     with session.lock:
         diverged = bool(session.sim.diverged)
     if state.step.needs_run:
+        log, dt = whole_run(session, session.settings.session_log_budget)
         if log.shape[0] == 0:
             raise SessionError(f"step {state.current} judges a run: start the session first")
         rec = state.evaluate(cfg, log, dt, diverged, req.label)

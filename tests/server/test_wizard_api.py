@@ -233,3 +233,34 @@ def test_tune_can_be_cancelled(client: TestClient) -> None:
     assert wait_for(lambda: client.get(f"/api/sessions/{sid}/tune").json()["state"] != "running", timeout=20)
     job = client.get(f"/api/sessions/{sid}/tune").json()
     assert job["state"] == "cancelled" and job["result"] is None and "cancelled at step" in job["error"]
+
+
+def test_a_run_longer_than_the_memory_window_is_judged_whole(make_client: Any, tmp_path: Path) -> None:
+    """With a 0.5 s in-memory window, step 4 judges the whole 12 s run (the rows that left memory
+    from the run library): the metrics of a headless run of the same configuration, the first
+    angle theta1(0), not the window's; beyond the session's log budget a clear 409."""
+    from sim_core import Simulation
+
+    from .helpers import manager_of
+
+    for budget in (None, 300_000):  # 2,000 rows x 232 B = 464 kB
+        extra = {} if budget is None else {"session_log_budget": budget}
+        client = make_client(
+            runlib_path=str(tmp_path / f"runs{budget}.sqlite"), log_window=0.5, runlib_checkpoint=1e-6, **extra
+        )
+        sid = session(client)
+        walk_to_4(client, sid)
+        run(client, sid, 2000)  # 12 s at 6 ms
+        assert manager_of(client).get(sid).sim.log_start > 0  # the window dropped the first rows
+        r = client.post(f"/api/sessions/{sid}/wizard/evaluate", json={})
+        if budget is not None:
+            assert r.status_code == 409 and "log budget" in r.json()["detail"]
+            continue
+        metrics = r.json()["tries"][-1]["metrics"]
+        cfg = client.get(f"/api/sessions/{sid}/config").json()["config"]
+        headless = Simulation(cfg)
+        headless.step(2000)
+        expected = T.run_metrics(headless.log, headless.dt, headless.config)
+        assert metrics["samples"] == 2000 == expected["samples"]
+        assert metrics["theta1_0"] == pytest.approx(cfg["init.theta1"]) == pytest.approx(expected["theta1_0"])
+        assert metrics["ise"] == pytest.approx(expected["ise"], rel=1e-12)
