@@ -55,6 +55,14 @@ def serve(
     env = Settings()
     token, generated = resolve_token(host, token or env.token)
     settings = env.model_copy(update={"host": host, "port": port, "token": token})
+    parent = os.environ.get("IWIP_PARENT_PID")  # set by the front of `serve --workers N` for its workers
+    if workers == 1 and parent is not None:
+        if not parent.isdigit():
+            print(f"error: IWIP_PARENT_PID must be a process id, not {parent[:40]!r}", file=sys.stderr)
+            return 2
+        from .supervise import follow_parent
+
+        follow_parent(int(parent))
     try:
         app = create_app(settings) if workers == 1 else None
     except (OSError, sqlite3.Error, RunLibraryError) as exc:  # the run library's file (IWIP_RUNLIB_PATH)

@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from collections import deque
@@ -82,10 +83,26 @@ def worker_env(index: int, workers: Sequence[Worker], token: str | None, base: M
         IWIP_HOME_WORKER=workers[0].tag,
         IWIP_DEFAULT_SESSION="true" if index == 0 else "false",
         IWIP_PEERS=json.dumps({w.tag: f"http://127.0.0.1:{w.port}" for w in workers if w is not me}),
+        IWIP_PARENT_PID=str(os.getpid()),  # the worker stops when the front is gone (follow_parent)
     )
     if token:
         env["IWIP_TOKEN"] = token
     return env
+
+
+def follow_parent(parent_pid: int, period: float = 0.5) -> threading.Thread:
+    """In a worker: SIGTERM this process (a clean stop: streams closed, runs archived) within
+    ``period`` s once its front, process ``parent_pid``, is gone, even killed with SIGKILL, so
+    no worker outlives its lab. A daemon thread that only reads ``os.getppid()``."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(period)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    thread = threading.Thread(target=watch, name="iwip-follow-parent", daemon=True)
+    thread.start()
+    return thread
 
 
 def lab_command(port: int) -> list[str]:

@@ -290,7 +290,8 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
             try:
                 r = alice.get(f"/api/sessions/{made['w1']}")
             except Exception as exc:
-                raise AssertionError(f"DEBUG {seen} {time.monotonic() - killed} {lines}") from exc
+                waited = time.monotonic() - killed
+                raise AssertionError(f"w1's old id failed {waited:.1f} s after the kill; seen {seen}; {lines}") from exc
             seen.append(r.status_code)
             if r.status_code == 503:
                 assert r.json() == RESTARTING
@@ -355,3 +356,16 @@ def test_a_worker_lists_its_sessions_without_a_peer_that_is_down_and_says_which(
     assert listed.headers["x-iwip-missing-workers"] == "w1"
     made = client.post("/api/sessions", json={"id": "w1-mine"})  # its home is down
     assert made.status_code == 503 and made.json() == RESTARTING
+
+
+@pytest.mark.timeout(60)
+def test_the_workers_stop_when_their_front_is_killed(lab: tuple[subprocess.Popen[str], int, list[str]]) -> None:
+    """kill -9 of the front leaves no worker running: each follows its parent (server/supervise.py:
+    follow_parent) and stops itself within about half a second."""
+    front, _port, _lines = lab
+    pids = _workers_of(front.pid)
+    assert set(pids) == {"w0", "w1"}
+    os.kill(front.pid, signal.SIGKILL)
+    front.wait(timeout=10)
+    for pid in pids.values():
+        _dead(pid, timeout=20)
