@@ -236,6 +236,14 @@ def test_the_wizard_shows_the_step_s_sliders_next_to_its_readout(page: Any) -> N
         for box in (readout, slider):
             assert 0 <= box["y"] and box["y"] + 20 <= height, (width, height, readout, slider)
         assert readout["x"] > slider["x"] + slider["width"], "the readout sits beside the sliders"
+    # on a phone the tool comes above the controls, and the gains card follows it at once (the
+    # Scenario card below them, not between the readout and its sliders)
+    page.set_viewport_size({"width": 390, "height": 844})
+    drawer = page.locator("#drawer").bounding_box()
+    gains = page.locator("#gains").bounding_box()
+    scenario = page.locator("#controls > section.card").first.bounding_box()
+    assert 0 <= gains["y"] - (drawer["y"] + drawer["height"]) < 40, (drawer, gains)
+    assert scenario["y"] > gains["y"] + gains["height"], (gains, scenario)
 
 
 def test_slider_labels_are_the_schema_s_greek_symbols(page: Any, lab: LabServer) -> None:

@@ -82,7 +82,8 @@ class StreamWatch:
 def test_a_million_step_request_leaves_another_clients_stream_on_time(live_server: Callable[..., LiveServer]) -> None:
     srv = live_server(default_autostart=True)
     with httpx.Client(base_url=srv.http, timeout=150) as http:
-        http.post("/api/sessions", json={"id": "busy"}).raise_for_status()
+        # 4 RK4 substeps a step: a million steps take well over 0.5 s, so a stall would show
+        http.post("/api/sessions", json={"id": "busy", "params": {"sim.substeps": 4}}).raise_for_status()
         watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
         try:
             assert wait_for(lambda: len(watch.arrivals) > 10, timeout=10)
