@@ -7,6 +7,7 @@ drawn over the voltage, and a plot's PNG."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -15,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from PIL import Image
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from sim_core import Simulation, metrics, replay
 from sim_core import layout as Lo
@@ -145,6 +147,13 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     assert math.isclose(m["series"][0]["dy"], d_theta1, rel_tol=1e-9, abs_tol=1e-12)
     text = page.get_by_test_id("scope-measure-theta1").inner_text()
     assert "Δt" in text and "Δθ1" in text
+    # the cursors are every plot's: the torque plot shows the same A and B with its own Δ
+    other = page.evaluate("window.iwipLab.plots.byId.tau.measurement()")
+    assert (other["a"], other["b"]) == (m["a"], m["b"])
+    d_tau = log[row(log, m["b"]), Lo.L["tau"]] - log[row(log, m["a"]), Lo.L["tau"]]
+    assert math.isclose(other["series"][0]["dy"], d_tau, rel_tol=1e-9, abs_tol=1e-12)
+    assert "Δt" in page.get_by_test_id("scope-measure-tau").inner_text()
+    assert page.get_by_test_id("scope-measure-toggle-tau").get_attribute("aria-pressed") == "true"
 
     # double click: autoscale, back to the live window
     page.mouse.dblclick(box["x"] + 0.5 * box["width"], y)
@@ -217,9 +226,14 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
     box = over_box(page, "sigma")
     tip = page.get_by_test_id("scope-marker-tip-sigma")
     for m, words in ((push, ("push", "8 N")), (sets, ("set", "force = 9.5"))):
-        x = page.evaluate("(t) => window.iwipLab.plots.byId.sigma.u.valToPos(t, 'x')", m["t"])
-        page.mouse.move(box["x"] + x + 1, box["y"] + box["height"] / 2)
-        tip.wait_for(state="visible")
+        for _attempt in range(3):  # the marker's place is read again if the plots' layout moved meanwhile
+            box = over_box(page, "sigma")
+            x = page.evaluate("(t) => window.iwipLab.plots.byId.sigma.u.valToPos(t, 'x')", m["t"])
+            page.mouse.move(box["x"] + x + 1, box["y"] + box["height"] / 2)
+            with contextlib.suppress(PlaywrightTimeout):
+                tip.wait_for(state="visible", timeout=5_000)
+                break
+        assert tip.is_visible(), f"no tooltip over the {m['kind']} marker at t = {m['t']} s"
         text = tip.inner_text()
         assert all(w in text for w in words), text
         assert f"t = {m['t']:.3f} s" in text

@@ -2,7 +2,7 @@
 // tools (web/js/scope.js): a live readout of every series at the pointer (uPlot's live
 // legend, the pointer synchronised across the plots by uPlot's cursor sync), drag to zoom
 // (uPlot's selection: time across all plots, a vertical drag locks y), Ctrl + wheel zoom,
-// Shift + wheel / drag pan, autoscale (double click or ⤢), a y-lock, two measurement cursors
+// Shift + wheel / drag pan, autoscale (double click or ⤢), a y-lock, two measurement cursors (A/B, on every plot at once)
 // with Δt and Δy, event markers with their text on hover, a signal picker (any log column),
 // a PNG of a plot, and a kept reference run overlaid on the live traces at the same t.
 //
@@ -144,7 +144,6 @@ class Plot {
     this.hasData = {}; // secondary scale -> it had finite data at the last draw
     this.ext = {}; // scale -> finite extent of the drawn data
     this.yLock = null; // {scale: [lo, hi]} while the y axes are locked
-    this.measure = null; // {a: t, b: t} measurement cursors (s)
     this.scratch = {};
     this.refScratch = {};
     this.points = 0;
@@ -211,7 +210,7 @@ class Plot {
     this.fillPicker();
     button("⤢", "autoscale: follow the live run, y automatic (double click)", `scope-autoscale-${id}`, () => this.group.autoscale(this));
     this.lockBtn = button("lock", "lock the y axes where they are", `scope-ylock-${id}`, () => this.setYLock(!this.yLock));
-    this.measureBtn = button("A|B", "two measurement cursors: click the plot to move the nearer one", `scope-measure-toggle-${id}`, () =>
+    this.measureBtn = button("A|B", "two measurement cursors on every plot: click a plot to move the nearer one", `scope-measure-toggle-${id}`, () =>
       this.setMeasure(!this.measure),
     );
     button("PNG", "save this plot as a PNG image", `scope-png-${id}`, () => this.png());
@@ -339,8 +338,7 @@ class Plot {
         const m = this.measure;
         if (Math.abs(t - m.a) <= Math.abs(t - m.b)) m.a = t;
         else m.b = t;
-        this.showMeasure();
-        u.redraw(false, false);
+        this.group.measureMoved();
       }
       down = null;
     });
@@ -407,15 +405,23 @@ class Plot {
     this.group.dirty = true;
   }
 
+  /** The measurement cursors ({a: t, b: t} s, or null): the group's, shared by every plot. */
+  get measure() {
+    return this.group.measure;
+  }
+
   setMeasure(on) {
-    if (on) {
-      const [x0, x1] = [this.u.scales.x.min, this.u.scales.x.max];
-      this.measure = { a: x0 + (x1 - x0) / 3, b: x0 + (2 * (x1 - x0)) / 3 };
-    } else this.measure = null;
+    const [x0, x1] = [this.u.scales.x.min, this.u.scales.x.max];
+    this.group.measure = on ? { a: x0 + (x1 - x0) / 3, b: x0 + (2 * (x1 - x0)) / 3 } : null;
+    this.group.measureMoved();
+  }
+
+  /** The cursors changed (on, off or moved): this plot's button, readout and lines follow. */
+  measureShown() {
     this.measureBtn.classList.toggle("on", !!this.measure);
     this.measureBtn.setAttribute("aria-pressed", String(!!this.measure));
     this.showMeasure();
-    this.u.redraw(false, false);
+    this.u?.redraw(false, false);
   }
 
   /** Values of the live series at the measurement cursors (nearest received sample). */
@@ -615,6 +621,7 @@ export class Plots {
     this.hooks = hooks;
     this.zoom = null; // [t0, t1] (s) while zoomed or panned; null follows the live run
     this.markers = []; // [{t, kind, color, text}] of the current run
+    this.measure = null; // {a: t, b: t} (s): the measurement cursors of every plot at once
     this.reference = null; // {id, name, ring, detail, need} a kept run overlaid at the same t
     this.allColumns = [...PLOT_COLUMNS];
     this.ring = null;
@@ -625,6 +632,11 @@ export class Plots {
     for (const p of this.list) p.picks = Array.isArray(saved[p.spec.id]) ? saved[p.spec.id].filter((c) => typeof c === "string") : [];
     for (const p of this.list) if (p.picks.length) p.build();
     this.byId = Object.fromEntries(this.list.map((p) => [p.spec.id, p]));
+  }
+
+  /** The A/B cursors were turned on or off or moved: every plot shows them and its own Δ readout. */
+  measureMoved() {
+    for (const p of this.list) p.measureShown();
   }
 
   /** Every column the ring and the stream must carry: t, the plotted and the picked ones. */
