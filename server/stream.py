@@ -59,9 +59,15 @@ def _finite(obj: Any) -> Any:
 def rows_json(rows: np.ndarray) -> str:
     """Rows (n x columns, float64) as a JSON array of arrays; NaN and infinities as null.
 
-    Floats are written by ``repr`` (shortest round-trip form), so clients get the exact
-    numbers of the log.
+    Floats are written in their shortest round-trip form, so clients get the exact numbers of
+    the log: by orjson straight from the array (about 20x the standard encoder: 3.6 against
+    70 ms for 2,000 rows of 29 columns), or, for an array it refuses (not C-contiguous), by
+    ``repr`` through the standard encoder.
     """
+    try:
+        return orjson.dumps(rows, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    except TypeError:
+        pass
     text = json.dumps(rows.tolist(), separators=(",", ":"))
     if "N" in text or "I" in text:
         text = text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")

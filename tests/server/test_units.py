@@ -131,6 +131,14 @@ def test_rows_json_is_exact_and_writes_nan_as_null() -> None:
     rows = np.array([[0.1, math.nan, 1 / 3, -math.inf, 1e-300]])
     back = json.loads(rows_json(rows))
     assert back == [[0.1, None, 1 / 3, None, 1e-300]]
+    # any float64 comes back bit for bit, from a C-ordered array (orjson) or a strided view (the
+    # standard encoder), and both give the same numbers
+    rng = np.random.default_rng(3)
+    wide = rng.standard_normal((300, 8)) * 10.0 ** rng.integers(-300, 300, (300, 8))
+    wide[0, :3] = (5e-324, -0.0, np.finfo(float).max)
+    for view in (wide, wide[:, ::2]):
+        again = np.array(json.loads(rows_json(view)))
+        assert again.tobytes() == np.ascontiguousarray(view).tobytes()
 
 
 def test_running_metrics_equal_the_core_metrics_however_the_log_is_split() -> None:
