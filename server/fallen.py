@@ -33,23 +33,38 @@ class Transition:
     fallen: bool
 
 
+@njit("float64(float64)", cache=True, nogil=True, error_model="numpy")
+def _tilt(theta1: float) -> float:
+    """The body's angle from the upright, |theta1| wrapped to [0, pi] (rad): the one formula."""
+    return abs((theta1 + math.pi) % (2.0 * math.pi) - math.pi)  # Python's (and np.remainder's) sign rule
+
+
+@njit("float64[:](float64[:])", cache=True, nogil=True, error_model="numpy")
+def _tilts(theta1: Any) -> Any:
+    out = np.empty(theta1.shape[0])
+    for i in range(theta1.shape[0]):
+        out[i] = _tilt(theta1[i])
+    return out
+
+
 def tilt(theta1: np.ndarray) -> np.ndarray:
-    """The body's angle from the upright, |theta1| wrapped to [0, pi] (rad)."""
-    return np.abs(np.remainder(theta1 + math.pi, 2.0 * math.pi) - math.pi)
+    """:func:`_tilt` of every angle of ``theta1`` (rad)."""
+    return np.asarray(_tilts(np.ascontiguousarray(theta1, dtype=np.float64)))
 
 
 @njit(
-    "int64(float64[:, :], int64, int64, float64, float64, float64[:], int64[:])", cache=True, nogil=True
+    "int64(float64[:, :], int64, int64, float64, float64, float64[:], int64[:])",
+    cache=True,
+    nogil=True,
+    error_model="numpy",
 )  # eager (compiled or loaded from the cache at import): the first tick does not compile
 def _scan(rows: Any, c_t: int, c_th1: int, angle: float, hold: float, state: Any, flips: Any) -> int:
     """Pass ``rows`` through the detector: ``state`` = [fallen (0 or 1), start of the current
     streak of the opposite condition (s, NaN: none)], updated in place; the rows at which the
     state flips are written to ``flips``; returns how many."""
     m = 0
-    two_pi = 2.0 * math.pi
     for i in range(rows.shape[0]):
-        r = (rows[i, c_th1] + math.pi) % two_pi  # Python's (and np.remainder's) sign rule
-        down = abs(r - math.pi) > angle
+        down = _tilt(rows[i, c_th1]) > angle
         if down == (state[0] != 0.0):
             state[1] = math.nan
             continue
