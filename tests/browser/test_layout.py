@@ -159,6 +159,16 @@ def _compare(page: Any) -> None:
         page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=30_000)
 
 
+def _open_state(page: Any, state: str) -> None:
+    """``main``: no tool open; ``wizard``: the wizard walking; ``compare``: a comparison shown."""
+    if state == "main":
+        page.evaluate("() => window.iwipLab.closeTool()")
+    elif state == "wizard":
+        _wizard(page)
+    else:
+        _compare(page)
+
+
 @pytest.mark.parametrize("state", ["main", "wizard", "compare"])
 def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page: Any, state: str) -> None:
     """No tool open (every control), then the wizard walking, then a comparison shown. With a
@@ -166,12 +176,7 @@ def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page:
     areas beside or under the controls) only the drawer is new, so those passes check the top
     bar and the drawer, and from 1200 px also the 3D, the status and the plots, which move
     aside for the drawer (the comparison: the drawer, the rest is as with the wizard)."""
-    if state == "main":
-        page.evaluate("() => window.iwipLab.closeTool()")
-    elif state == "wizard":
-        _wizard(page)
-    else:
-        _compare(page)
+    _open_state(page, state)
     seen: set[str] = set()
     for width, height in VIEWPORTS:
         within = "body"
@@ -188,12 +193,7 @@ def test_every_control_is_usable_at_every_viewport_without_sideways_scroll(page:
 @pytest.mark.parametrize("state", ["main", "wizard", "compare"])
 def test_axe_finds_no_serious_or_critical_violation(page: Any, state: str) -> None:
     page.set_viewport_size({"width": 1280, "height": 720})
-    if state == "main":
-        page.evaluate("() => window.iwipLab.closeTool()")
-    elif state == "wizard":
-        _wizard(page)
-    else:
-        _compare(page)
+    _open_state(page, state)
     bad = _axe(page)
     assert bad == [], f"axe-core, {state}:\n{_summary(bad)}"
 

@@ -136,8 +136,7 @@ def test_the_camera_is_re_framed_when_the_preset_changes_the_size(lab: LabServer
     page.get_by_test_id("viewer-3d").evaluate("(f, q) => { f.src = f.src.split('?')[0] + '?' + q; }", sim_camera)
     page.wait_for_timeout(1500)
     stale = drawn_box(page, "view3d-testbed-sim-camera", min_pixels=30)
-    height = lambda b: b[3] - b[1]  # noqa: E731
-    assert height(stale) < 0.85 * height(fresh), f"from the simulation's camera {stale} vs framed {fresh}"
+    assert stale[3] - stale[1] < 0.85 * (fresh[3] - fresh[1]), f"from the simulation's camera {stale} vs framed {fresh}"
     assert np.abs(switched - fresh).max() < 0.3 * np.abs(stale - fresh).max()  # the check tells them apart
     assert console.errors == []
 
