@@ -193,6 +193,9 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
     with lab.client() as client:
         step(lab, sid, 1000)
         page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].points >= 500", timeout=15_000)
+        # every row of the step arrived and is drawn: the y range read next no longer moves
+        page.wait_for_function("window.iwipLab.ring.length >= 1000", timeout=15_000)
+        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
         # a vertical drag locks y to the dragged span; the lock holds as data come
         y0, y1 = plot_state(page, "theta1-dot")["y"]
         rb = over_box(page, "theta1-dot")
@@ -200,6 +203,9 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         page.mouse.down()
         page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
         page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
+        # uPlot takes the pointer's moves at the next frames: let it see the last one before the
+        # release (a release in the same frame ended the selection at an earlier move, 1 run in ~15)
+        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
         page.mouse.up()
         page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
         page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max < {y1}")
