@@ -2,7 +2,9 @@
 
 A batch holds a session's new rows, events and status; it is encoded once per stream view
 (columns, decimation, format: ``server/stream_view.py``) on first use and shared by every
-client with that view; only ``seq`` and ``missed`` are added per client. Each client has its
+client with that view (cached by the view's codec, ``server/frame_codec.py``, and read
+without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
+one join (:meth:`Encoded.frame`). Each client has its
 own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
 or stalled client never slows the loop or the other clients. A client whose queue stays
@@ -25,7 +27,8 @@ from typing import Any
 import numpy as np
 import orjson
 
-from .stream_view import StreamView, kept_count, kept_rows, log_frame, stamp
+from .frame_codec import ViewCodec, codec_for, write_log_frame
+from .stream_view import MISSED_OFFSET, SEQ_OFFSET, STAMP, StreamView, kept_rows
 
 
 def dumps(obj: Any) -> str:
@@ -77,13 +80,27 @@ def rows_json(rows: np.ndarray) -> str:
 FULL_VIEW = StreamView()
 
 
-@dataclass(frozen=True)
 class Encoded:
-    """A batch as one view sends it: ``n_rows`` rows kept with ``stride``, ``body`` without the per-client part."""
+    """A batch as one view sends it: ``n_rows`` rows kept with ``stride``, ``body`` without the
+    per-client part (JSON: the frame's members except "seq" and "missed", without braces;
+    binary: the frame with seq = missed = 0); :meth:`frame` adds a client's part."""
 
-    n_rows: int
-    stride: int
-    body: str | bytes  # JSON: the frame's members except "seq" and "missed", without braces; binary: the frame
+    __slots__ = ("_mid", "_prefix", "_tail", "body", "n_rows", "stride")
+
+    def __init__(self, n_rows: int, stride: int, body: str | bytes) -> None:
+        self.n_rows = n_rows
+        self.stride = stride
+        self.body = body
+        if isinstance(body, bytes):  # the pieces around seq and missed, cut once for every client
+            self._prefix = body[:SEQ_OFFSET]
+            self._mid = body[SEQ_OFFSET + 4 : MISSED_OFFSET]
+            self._tail = memoryview(body)[STAMP.size :]
+
+    def frame(self, seq: int, missed: int) -> str | bytes:
+        """The frame one client gets: this body with its ``seq`` (mod 2^32 in binary) and ``missed``."""
+        if isinstance(self.body, bytes):
+            return STAMP.pack(self._prefix, seq & 0xFFFFFFFF, self._mid, missed) + self._tail
+        return f'{{"seq":{seq},"missed":{missed},{self.body}}}'
 
 
 class Batch:
@@ -101,7 +118,8 @@ class Batch:
         self._status = status
         self._lock = threading.Lock()
         self._meta: tuple[str, str] | None = None
-        self._encoded: dict[tuple[tuple[int, ...], int, str, str], Encoded] = {}
+        self._meta_bytes: bytes | None = None
+        self._encoded: dict[ViewCodec, Encoded] = {}  # by codec: one per view key (server/frame_codec.py)
 
     @property
     def n_rows(self) -> int:
@@ -127,31 +145,43 @@ class Batch:
             self._meta = (dumps(self._events) if self._events else "[]", dumps(self._status))
         return self._meta
 
+    def _binary_meta(self) -> bytes:
+        """The binary frames' trailer ``{"events":[...],"status":{...}}``: the text :func:`dumps` gives."""
+        try:
+            return orjson.dumps({"events": self._events, "status": self._status})
+        except TypeError:
+            events, status = self._events_status()
+            return f'{{"events":{events},"status":{status}}}'.encode()
+
     def encode(self, view: StreamView) -> Encoded:
         """This batch as ``view`` sends it (made once per view key, then shared)."""
-        key = view.cache_key(self.dt)
-        with self._lock:
-            done = self._encoded.get(key)
-            if done is not None:
-                return done
-            stride = key[1]
-            events, status = self._events_status()
-            body: str | bytes
-            if view.fmt == "binary":
-                meta = f'{{"events":{events},"status":{status}}}'.encode()
-                body = log_frame(self.first_step, self.steps, stride, self._rows, view.column_ids, view.dtype, meta)
-            else:
-                idx = kept_rows(self.first_step, self.steps, stride)
-                values = self._rows if stride == 1 else self._rows[idx]
-                if view.column_ids != FULL_VIEW.column_ids:
-                    values = values[:, list(view.column_ids)]
-                body = (
-                    f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
-                    f'"rows":{rows_json(values)},"events":{events},"status":{status}'
-                )
-            done = Encoded(kept_count(self.first_step, self.steps, stride), stride, body)
-            self._encoded[key] = done
+        codec = codec_for(view, self.dt)
+        done = self._encoded.get(codec)  # made once: later calls (every client's) take no lock
+        if done is not None:
             return done
+        with self._lock:
+            done = self._encoded.get(codec)
+            if done is None:
+                done = self._encode(codec)
+                self._encoded[codec] = done
+            return done
+
+    def _encode(self, codec: ViewCodec) -> Encoded:
+        stride = codec.stride
+        if codec.binary:
+            if self._meta_bytes is None:
+                self._meta_bytes = self._binary_meta()
+            n_rows, frame = write_log_frame(codec, self.first_step, self._rows, self._meta_bytes)
+            return Encoded(n_rows, stride, frame)
+        events, status = self._events_status()
+        values = self._rows if stride == 1 else self._rows[kept_rows(self.first_step, self.steps, stride)]
+        if codec.column_list is not None:
+            values = values[:, codec.column_list]
+        body = (
+            f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
+            f'"rows":{rows_json(values)},"events":{events},"status":{status}'
+        )
+        return Encoded(codec.kept(self.first_step, self.steps), stride, body)
 
 
 @dataclass(frozen=True)
@@ -269,9 +299,6 @@ class Subscriber:
             return item
         with self._lock:
             missed = self.missed
-        encoded = item.encode(self.view)
         seq = self.seq
         self.seq += 1
-        if isinstance(encoded.body, bytes):
-            return stamp(encoded.body, seq, missed)
-        return f'{{"seq":{seq},"missed":{missed},{encoded.body}}}'
+        return item.encode(self.view).frame(seq, missed)

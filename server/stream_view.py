@@ -6,7 +6,8 @@ a multiple of ``k = max(1, ceil(1 / (dt max_rate)))`` (``max_rate`` in Hz of *si
 time, so the rows sent do not depend on the speed or on how the run is batched), and the
 newest row of every batch is always sent, so a client always holds the latest sample.
 Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
-(``BINARY_HEADER`` below is that layout); every multi-byte number is little-endian.
+(``BINARY_HEADER`` below is that layout); every multi-byte number is little-endian. A batch's
+frame is written from the log by ``server/frame_codec.py``; :func:`stamp` adds a client's seq and missed.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +51,8 @@ class StreamView:
     max_rate: float | None = None
     fmt: str = "json"
     dtype: str = "float64"
+    # (dt, server.frame_codec.ViewCodec) for the last control period asked: a cache, not the view's value
+    _codec: tuple[float, Any] | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def columns(self) -> list[str]:
@@ -137,44 +141,16 @@ def binary_frame(
     return bytes(out)
 
 
-@lru_cache(maxsize=512)
-def _gather_index(phase: int, steps: int, stride: int, column_ids: tuple[int, ...], width: int) -> np.ndarray:
-    """Flat positions, in a C-ordered block of ``steps`` rows x ``width`` columns, of the
-    values a frame carries in its order (column-major: every kept row of the first column,
-    then the next column...); ``phase`` is the first step modulo ``stride``."""
-    kept = kept_rows(phase, steps, stride)
-    index = (np.asarray(column_ids, dtype=np.intp)[:, None] + kept[None, :] * width).ravel()
-    index.flags.writeable = False
-    return index
-
-
-def log_frame(
-    first_step: int, steps: int, stride: int, rows: np.ndarray, column_ids: tuple[int, ...], dtype: str, meta: bytes
-) -> bytes:
-    """The binary batch frame (seq = missed = 0) of a batch's log rows ``rows`` (``steps`` x
-    every column) in a view: the kept rows (:func:`kept_rows`) of ``column_ids``.
-
-    The values are gathered in one pass straight from the log into the frame's buffer (one
-    copy, by a cached index); the frame is then shared by every client with this view."""
-    index = _gather_index(first_step % stride, steps, stride, column_ids, rows.shape[1])
-    n_rows = index.size // len(column_ids) if column_ids else 0
-    out, cols = _frame(first_step, steps, stride, n_rows, column_ids, dtype, meta)
-    if index.size:
-        values = cols.reshape(-1)
-        flat = np.ascontiguousarray(rows).reshape(-1)  # a view: the log's rows are C-contiguous
-        if dtype == "float64":
-            np.take(flat, index, out=values)
-        else:
-            values[:] = flat[index]
-    return bytes(out)
+# a frame's first 40 bytes with the per-client fields: magic .. flags, seq, n_rows .. steps, missed
+STAMP = struct.Struct("<8sI20sQ")
 
 
 def stamp(frame: bytes, seq: int, missed: int) -> bytes:
     """``frame`` with this client's ``seq`` (mod 2^32) and ``missed`` written in."""
-    out = bytearray(frame)
-    struct.pack_into("<I", out, SEQ_OFFSET, seq & 0xFFFFFFFF)
-    struct.pack_into("<Q", out, MISSED_OFFSET, missed)
-    return bytes(out)
+    return (
+        STAMP.pack(frame[:SEQ_OFFSET], seq & 0xFFFFFFFF, frame[SEQ_OFFSET + 4 : MISSED_OFFSET], missed)
+        + (memoryview(frame)[STAMP.size :])
+    )
 
 
 def _single(params: Mapping[str, list[str]], name: str) -> str | None:

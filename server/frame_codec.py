@@ -1,0 +1,147 @@
+"""What every frame of one stream view shares, and the binary frame written in one compiled call.
+
+- :class:`ViewCodec`: what depends only on a view and the control period (the stride, the
+  columns, the binary header's fixed part), made once and shared by every equal view, so a
+  batch caches its encodings by codec identity and no column tuple is hashed per call.
+- :func:`write_log_frame`: a binary batch frame (layout: ``server/stream_view.py``, ``docs/api.md``)
+  from a batch's log rows: header, the kept values gathered and converted, and the JSON
+  trailer written into one buffer by one compiled pass (nogil; compiled at import or loaded
+  from numba's cache, so the first tick compiles nothing), then one copy into ``bytes``.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from typing import Any
+
+import numpy as np
+from numba import njit, types
+
+from sim_core import layout as Lo
+
+from .stream_view import BINARY_HEADER, MAGIC, StreamView, kept_count
+
+# Every platform numba compiles for is little-endian, so the kernel's native floats are the
+# frame's little-endian ones; the integers it writes byte by byte.
+_SIG = types.void(
+    types.uint8[::1],  # out: the whole frame
+    types.uint8[::1],  # head: the view's header (H bytes, the per-batch fields zero)
+    types.float64[:, :],  # rows: the batch's log rows (steps x every column)
+    types.int64,  # first_step
+    types.int64,  # n: rows kept
+    types.Bytes(types.uint8, 1, "C", readonly=True),  # meta: the JSON trailer
+)
+
+
+@njit(
+    [
+        _SIG,
+        types.void(types.uint8[::1], types.uint8[::1], types.float64[:, ::1], types.int64, types.int64, _SIG.args[5]),
+    ],
+    cache=True,
+    nogil=True,
+)  # eager: a C-contiguous log and any other 2-D view of one
+def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+    """Fill ``out`` (exactly the frame's size) with ``head``, then this batch's per-batch header
+    fields, the kept rows' values of the header's columns (column-major) and ``meta``."""
+    h = head.shape[0]
+    out[:h] = head
+    steps = rows.shape[0]
+    size = np.int64(head[6])
+    stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
+    n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
+    m = len(meta)
+    for i in range(4):
+        out[12 + i] = (n >> (8 * i)) & 0xFF
+        out[48 + i] = (m >> (8 * i)) & 0xFF
+    for i in range(8):
+        out[16 + i] = (first_step >> (8 * i)) & 0xFF
+        out[24 + i] = (steps >> (8 * i)) & 0xFF
+    start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
+    end = h + n * n_cols * size
+    body = out[h:end]
+    if size == 8:
+        v8 = body.view(np.float64)
+        for j in range(n_cols):
+            col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+            r = start
+            for i in range(n):
+                v8[j * n + i] = rows[steps - 1 if i == n - 1 else r, col]  # the last kept row is the batch's last
+                r += stride
+    else:
+        v4 = body.view(np.float32)
+        for j in range(n_cols):
+            col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+            r = start
+            for i in range(n):
+                v4[j * n + i] = rows[steps - 1 if i == n - 1 else r, col]
+                r += stride
+    for i in range(m):
+        out[end + i] = meta[i]
+
+
+class ViewCodec:
+    """What the frames of views with the same ``key`` (column ids, stride, format, dtype) share.
+
+    ``stride`` is k (rows kept: ``server/stream_view.py``); ``column_list`` the column ids as a
+    list (None: every column, in order); for binary, ``head`` is the header with its per-batch
+    and per-client fields zero and ``value_bytes`` 8 (float64) or 4 (float32).
+    """
+
+    __slots__ = ("__weakref__", "binary", "column_ids", "column_list", "head", "key", "stride", "value_bytes")
+
+    def __init__(self, key: tuple[tuple[int, ...], int, str, str], n_all_columns: int) -> None:
+        column_ids, stride, fmt, dtype = key
+        self.key = key
+        self.column_ids = column_ids
+        self.stride = stride
+        self.binary = fmt == "binary"
+        self.column_list: list[int] | None = (
+            None if column_ids == tuple(range(n_all_columns)) else [int(i) for i in column_ids]
+        )
+        self.value_bytes = 8 if dtype == "float64" else 4
+        ids = np.asarray(column_ids, dtype="<u2").tobytes()
+        header_bytes = BINARY_HEADER.size + len(ids)
+        header_bytes += (-header_bytes) % 8
+        head = bytearray(header_bytes)
+        BINARY_HEADER.pack_into(
+            head, 0, MAGIC, header_bytes, self.value_bytes, 0, 0, 0, 0, 0, 0, stride, len(column_ids), 0, 0
+        )
+        head[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
+        self.head = np.frombuffer(bytes(head), dtype=np.uint8).copy()
+
+    def kept(self, first_step: int, steps: int) -> int:
+        """Rows a batch of ``steps`` rows from ``first_step`` sends in this view."""
+        return steps if self.stride == 1 else kept_count(first_step, steps, self.stride)
+
+
+_codecs: weakref.WeakValueDictionary[tuple[tuple[int, ...], int, str, str], ViewCodec] = weakref.WeakValueDictionary()
+_codecs_lock = threading.Lock()
+
+
+def codec_for(view: StreamView, dt: float) -> ViewCodec:
+    """The codec of ``view`` for control period ``dt`` (s): kept on the view for its last dt,
+    and the same object for every equal view while one holds it (bounded by the live views)."""
+    cached = view._codec
+    if cached is not None and cached[0] == dt:
+        return cached[1]
+    key = view.cache_key(dt)
+    with _codecs_lock:
+        codec = _codecs.get(key)
+        if codec is None:
+            codec = ViewCodec(key, len(Lo.COLUMNS))
+            _codecs[key] = codec
+    object.__setattr__(view, "_codec", (dt, codec))  # a cache, not part of the (frozen) view's value
+    return codec
+
+
+def write_log_frame(codec: ViewCodec, first_step: int, rows: np.ndarray, meta: bytes) -> tuple[int, bytes]:
+    """(rows kept, the binary batch frame with seq = missed = 0) of log ``rows`` (steps x every
+    column, from step ``first_step``) in ``codec``'s view, with the JSON trailer ``meta``."""
+    if rows.dtype != np.float64:
+        rows = rows.astype(np.float64)
+    n = codec.kept(first_step, rows.shape[0])
+    out = np.empty(codec.head.shape[0] + n * len(codec.column_ids) * codec.value_bytes + len(meta), dtype=np.uint8)
+    _write_frame(out, codec.head, rows, first_step, n, meta)
+    return n, out.tobytes()
