@@ -60,25 +60,26 @@ def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: 
         out[24 + i] = (steps >> (8 * i)) & 0xFF
     start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
     end = h + n * n_cols * size
-    body = out[h:end]
-    if size == 8:
-        v8 = body.view(np.float64)
-        for j in range(n_cols):
-            col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
-            r = start
-            for i in range(n):
-                v8[j * n + i] = rows[steps - 1 if i == n - 1 else r, col]  # the last kept row is the batch's last
-                r += stride
-    else:
-        v4 = body.view(np.float32)
-        for j in range(n_cols):
-            col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
-            r = start
-            for i in range(n):
-                v4[j * n + i] = rows[steps - 1 if i == n - 1 else r, col]
-                r += stride
-    for i in range(m):
-        out[end + i] = meta[i]
+    regular = 0 if start >= steps else (steps - 1 - start) // stride + 1  # kept_count, checked: no write
+    kept = regular + (0 if steps == 0 or (regular and start + (regular - 1) * stride == steps - 1) else 1)
+    if n != kept or out.shape[0] != end + m:  # goes out of bounds
+        raise ValueError("the frame's buffer does not fit its rows")
+    if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
+        if size == 8:
+            v8 = out[h:end].view(np.float64)
+            for j in range(n_cols):
+                col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+                for i in range(n - 1):
+                    v8[j * n + i] = rows[start + i * stride, col]
+                v8[j * n + n - 1] = rows[steps - 1, col]
+        else:
+            v4 = out[h:end].view(np.float32)
+            for j in range(n_cols):
+                col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+                for i in range(n - 1):
+                    v4[j * n + i] = rows[start + i * stride, col]
+                v4[j * n + n - 1] = rows[steps - 1, col]
+    out[end:] = np.frombuffer(meta, np.uint8)
 
 
 class ViewCodec:

@@ -107,6 +107,19 @@ class Batch:
     """One batch of a session's stream: log rows ``first_step ... first_step + steps - 1`` with
     their events and the status, encoded per view on first use (thread-safe)."""
 
+    __slots__ = (
+        "_encoded",
+        "_events",
+        "_lock",
+        "_meta",
+        "_meta_bytes",
+        "_rows",
+        "_status",
+        "dt",
+        "first_step",
+        "steps",
+    )
+
     def __init__(
         self, first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], dt: float
     ) -> None:

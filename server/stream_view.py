@@ -7,7 +7,7 @@ time, so the rows sent do not depend on the speed or on how the run is batched),
 newest row of every batch is always sent, so a client always holds the latest sample.
 Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
 (``BINARY_HEADER`` below is that layout); every multi-byte number is little-endian. A batch's
-frame is written from the log by ``server/frame_codec.py``; :func:`stamp` adds a client's seq and missed.
+frame is written from the log by ``server/frame_codec.py``; ``STAMP`` packs a client's seq and missed in.
 """
 
 from __future__ import annotations
@@ -141,16 +141,8 @@ def binary_frame(
     return bytes(out)
 
 
-# a frame's first 40 bytes with the per-client fields: magic .. flags, seq, n_rows .. steps, missed
+# a frame's first 40 bytes around the per-client fields: magic .. flags, seq, n_rows .. steps, missed
 STAMP = struct.Struct("<8sI20sQ")
-
-
-def stamp(frame: bytes, seq: int, missed: int) -> bytes:
-    """``frame`` with this client's ``seq`` (mod 2^32) and ``missed`` written in."""
-    return (
-        STAMP.pack(frame[:SEQ_OFFSET], seq & 0xFFFFFFFF, frame[SEQ_OFFSET + 4 : MISSED_OFFSET], missed)
-        + (memoryview(frame)[STAMP.size :])
-    )
 
 
 def _single(params: Mapping[str, list[str]], name: str) -> str | None:

@@ -8,17 +8,26 @@ import asyncio
 import json
 import math
 import struct
+from typing import Any
 
 import numpy as np
 import pytest
 
+from server.frame_codec import _write_frame, codec_for
 from server.stream import Batch, Subscriber, dumps
-from server.stream_view import StreamView, kept_count, kept_rows, log_frame
+from server.stream_view import StreamView, kept_count, kept_rows
 from sim_core import layout as Lo
 
 
 def reference_frame(
-    first_step: int, rows: np.ndarray, stride: int, ids: tuple[int, ...], dtype: str, meta: bytes
+    first_step: int,
+    rows: np.ndarray,
+    stride: int,
+    ids: tuple[int, ...],
+    dtype: str,
+    meta: bytes,
+    seq: int = 0,
+    missed: int = 0,
 ) -> bytes:
     """The layout of docs/api.md written out field by field (no code shared with the server)."""
     n = rows.shape[0]
@@ -28,30 +37,108 @@ def reference_frame(
     size = 8 if dtype == "float64" else 4
     head = 4 + 2 + 1 + 1 + 4 + 4 + 8 + 8 + 8 + 4 + 2 + 2 + 4 + 2 * len(ids)
     head += (-head) % 8
-    out = b"IWB1" + struct.pack("<HBBII", head, size, 0, 0, len(kept))
-    out += struct.pack("<QQQIHHI", first_step, n, 0, stride, len(ids), 0, len(meta))
+    out = b"IWB1" + struct.pack("<HBBII", head, size, 0, seq % 2**32, len(kept))
+    out += struct.pack("<QQQIHHI", first_step, n, missed, stride, len(ids), 0, len(meta))
     out += struct.pack(f"<{len(ids)}H", *ids)
     out += b"\0" * (head - len(out))
     fmt = "<d" if dtype == "float64" else "<f"
     for c in ids:
-        out += b"".join(struct.pack(fmt, rows[i, c]) for i in kept)
+        with np.errstate(over="ignore"):  # to float32 by IEEE 754 rounding: beyond its range, infinity
+            values = [float(rows[i, c]) if size == 8 else float(np.float32(rows[i, c])) for i in kept]
+        out += b"".join(struct.pack(fmt, v) for v in values)
     return out + meta
 
 
+def reference_meta(events: list[dict[str, Any]], status: dict[str, Any]) -> bytes:
+    """The trailer: the events' and the status' JSON as the JSON frames write them."""
+    return ('{"events":' + (dumps(events) if events else "[]") + ',"status":' + dumps(status) + "}").encode()
+
+
+def _view(ids: tuple[int, ...], stride: int, dtype: str, fmt: str = "binary") -> StreamView:
+    """The view whose stride at dt = 1 ms is ``stride`` (max_rate = 1000 / stride Hz)."""
+    view = StreamView(column_ids=ids, max_rate=1000.0 / stride, fmt=fmt, dtype=dtype)
+    assert view.stride(1e-3) == stride
+    return view
+
+
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_log_frames_are_the_documented_bytes_for_any_split_stride_and_columns(dtype: str) -> None:
+def test_binary_frames_are_the_documented_bytes_for_any_split_stride_and_columns(dtype: str) -> None:
     rng = np.random.default_rng(7)
-    log = rng.standard_normal((400, Lo.N_L))
-    for _ in range(150):
-        stride = int(rng.integers(1, 9))
-        first = int(rng.integers(0, 300))
-        n = int(rng.integers(0, 40))
-        ids = tuple(int(i) for i in rng.choice(Lo.N_L, size=int(rng.integers(1, 12)), replace=False))
-        rows = log[first : first + n]
-        assert kept_count(first, n, stride) == kept_rows(first, n, stride).size
-        assert log_frame(first, n, stride, rows, ids, dtype, b'{"m":1}') == reference_frame(
-            first, rows, stride, ids, dtype, b'{"m":1}'
-        )
+    log = rng.standard_normal((400, Lo.N_L)) * 10.0 ** rng.integers(-300, 300, size=(400, Lo.N_L))
+    log[3, 1], log[4, 2], log[5, 0] = math.nan, math.inf, -0.0  # carried as they are
+    events = [{"kind": "push", "t": 0.25, "force": -3.5}]
+    status = {"t": 0.1, "step": 1, "reason": None, "metrics": {"ise": 1.5e-9}}
+    meta = reference_meta(events, status)
+    cases = [(0, 0, 1), (0, 1, 1), (17, 1, 5), (10, 11, 5), (11, 10, 5), (3, 40, 1), (2**33 + 3, 30, 7)]
+    cases += [(int(rng.integers(0, 300)), int(rng.integers(0, 40)), int(rng.integers(1, 9))) for _ in range(150)]
+    columns = [tuple(range(Lo.N_L)), tuple(reversed(range(Lo.N_L))), (Lo.L["t"],)]
+    for i, (first, n, stride) in enumerate(cases):
+        if i < len(columns):
+            ids = columns[i]
+        else:
+            ids = tuple(int(c) for c in rng.choice(Lo.N_L, size=int(rng.integers(1, 12)), replace=False))
+        rows = log[first % 300 : first % 300 + n]
+        batch = Batch.build(first, rows, events, status, dt=1e-3)
+        encoded = batch.encode(_view(ids, stride, dtype))
+        expected = reference_frame(first, rows, stride, ids, dtype, meta)
+        assert encoded.body == expected, (first, n, stride, ids)
+        assert encoded.n_rows == kept_count(first, n, stride) == kept_rows(first, n, stride).size
+        seq, missed = int(rng.integers(0, 2**40)), int(rng.integers(0, 2**40))
+        assert encoded.frame(seq, missed) == reference_frame(first, rows, stride, ids, dtype, meta, seq, missed)
+    one = Batch.build(10, log[:1], [], status, dt=1e-3).encode(_view((0, 1), 5, dtype))
+    assert one.n_rows == 1  # a one-row batch sends that row, kept or not by the stride
+    last = Batch.build(11, log[:10], [], status, dt=1e-3).encode(_view((0,), 5, dtype))
+    assert last.n_rows == 2  # steps 15 and 20, the last row once, not twice
+
+
+def test_binary_frames_of_strided_rows_and_of_the_standard_encoders_trailer() -> None:
+    rng = np.random.default_rng(3)
+    log = rng.standard_normal((200, Lo.N_L))
+    rows = log[::3][:40]  # not C-contiguous: the kernel's other signature
+    status = {1: "a key orjson refuses", "t": 0.5}  # the trailer from the standard encoder
+    view = _view((4, 0, 7), 3, "float32")
+    body = Batch.build(5, rows, [], status, dt=1e-3).encode(view).body
+    assert body == reference_frame(
+        5, rows, 3, (4, 0, 7), "float32", b'{"events":[],"status":{"1":"a key orjson refuses","t":0.5}}'
+    )
+    assert len(_write_frame.overloads) == 2  # compiled at import for both layouts: nothing compiles on a tick
+
+
+def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
+    codec = codec_for(_view((0, 1), 1, "float64"), 1e-3)
+    rows = np.zeros((5, Lo.N_L))
+    out = np.zeros(codec.head.size + 5 * 2 * 8 + 2, dtype=np.uint8)
+    _write_frame(out, codec.head, rows, 0, 5, b"{}")
+    assert out[codec.head.size + 5 * 2 * 8 :].tobytes() == b"{}"
+    for n, size in ((6, out.size), (5, out.size - 1)):  # a row too many, a byte too few: no write past the end
+        with pytest.raises(ValueError, match="does not fit"):
+            _write_frame(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}")
+
+
+def test_json_frames_hold_the_kept_rows_exactly_in_the_documented_order() -> None:
+    rng = np.random.default_rng(5)
+    log = rng.standard_normal((100, Lo.N_L))
+    events = [{"kind": "control", "t": 0.01}]
+    status = {"t": 0.2, "lag": math.inf}
+    for first, n, stride, ids in [
+        (0, 0, 1, (0,)),
+        (7, 1, 4, (2, 0)),
+        (13, 37, 4, (5, 1, 9)),
+        (0, 50, 1, tuple(range(Lo.N_L))),
+    ]:
+        rows = log[:n]
+        encoded = Batch.build(first, rows, events, status, dt=1e-3).encode(_view(ids, stride, "float64", "json"))
+        frame = encoded.frame(3, 12)
+        assert isinstance(frame, str)
+        msg = json.loads(frame)
+        assert list(msg) == ["seq", "missed", "type", "first_step", "steps", "stride", "rows", "events", "status"]
+        kept = [i for i in range(n) if (first + i) % stride == 0]
+        if n and (not kept or kept[-1] != n - 1):
+            kept.append(n - 1)
+        assert msg["rows"] == [[float(rows[i, c]) for c in ids] for i in kept]  # bit for bit (shortest round trip)
+        assert (msg["seq"], msg["missed"], msg["first_step"], msg["steps"], msg["stride"]) == (3, 12, first, n, stride)
+        assert msg["events"] == events and msg["status"] == {"t": 0.2, "lag": None}
+        assert encoded.n_rows == len(kept)
 
 
 def test_one_encoding_per_view_is_shared_by_every_client() -> None:
