@@ -5,8 +5,9 @@
   batch caches its encodings by codec identity and no column tuple is hashed per call.
 - :func:`write_log_frame`: a binary batch frame (layout: ``server/stream_view.py``, ``docs/api.md``)
   from a batch's log rows: header, the kept values gathered and converted, and the JSON
-  trailer written into one buffer by one compiled pass (nogil; compiled at import or loaded
-  from numba's cache, so the first tick compiles nothing), then one copy into ``bytes``.
+  trailer written into one buffer by one compiled pass (compiled at import or loaded from
+  numba's cache, so the first tick compiles nothing; a large frame's without the GIL), then
+  one copy into ``bytes``.
 """
 
 from __future__ import annotations
@@ -32,17 +33,12 @@ _SIG = types.void(
     types.int64,  # n: rows kept
     types.Bytes(types.uint8, 1, "C", readonly=True),  # meta: the JSON trailer
 )
+_SIGS = [_SIG, types.void(*_SIG.args[:2], types.float64[:, ::1], *_SIG.args[3:])]  # any 2-D view; C-contiguous
+NOGIL_BYTES = 1 << 16  # frames with more value bytes are written without the GIL (history batches)
 
 
-@njit(
-    [
-        _SIG,
-        types.void(types.uint8[::1], types.uint8[::1], types.float64[:, ::1], types.int64, types.int64, _SIG.args[5]),
-    ],
-    cache=True,
-    nogil=True,
-)  # eager: a C-contiguous log and any other 2-D view of one
-def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+@njit(cache=True, nogil=True, inline="always")
+def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
     """Fill ``out`` (exactly the frame's size) with ``head``, then this batch's per-batch header
     fields, the kept rows' values of the header's columns (column-major) and ``meta``."""
     h = head.shape[0]
@@ -82,15 +78,41 @@ def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: 
     out[end:] = np.frombuffer(meta, np.uint8)
 
 
+# eager (compiled, or loaded from the cache, at import): no tick compiles. A live batch's frame
+# (a few kB, under a microsecond) keeps the GIL: releasing it would only let another thread
+# take it for up to the switch interval; a history batch's releases it.
+@njit(_SIGS, cache=True)
+def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+    """:func:`_fill`, holding the GIL."""
+    _fill(out, head, rows, first_step, n, meta)
+
+
+@njit(_SIGS, cache=True, nogil=True)
+def _write_frame_nogil(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+    """:func:`_fill`, without the GIL."""
+    _fill(out, head, rows, first_step, n, meta)
+
+
 class ViewCodec:
     """What the frames of views with the same ``key`` (column ids, stride, format, dtype) share.
 
     ``stride`` is k (rows kept: ``server/stream_view.py``); ``column_list`` the column ids as a
-    list (None: every column, in order); for binary, ``head`` is the header with its per-batch
-    and per-client fields zero and ``value_bytes`` 8 (float64) or 4 (float32).
+    list (None: every column, in order); for binary, ``head`` is the header (``header_bytes``
+    long) with its per-batch and per-client fields zero, ``value_bytes`` 8 (float64) or 4 (float32).
     """
 
-    __slots__ = ("__weakref__", "binary", "column_ids", "column_list", "head", "key", "stride", "value_bytes")
+    __slots__ = (
+        "__weakref__",
+        "binary",
+        "column_ids",
+        "column_list",
+        "head",
+        "header_bytes",
+        "key",
+        "row_bytes",
+        "stride",
+        "value_bytes",
+    )
 
     def __init__(self, key: tuple[tuple[int, ...], int, str, str], n_all_columns: int) -> None:
         column_ids, stride, fmt, dtype = key
@@ -111,12 +133,16 @@ class ViewCodec:
         )
         head[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
         self.head = np.frombuffer(bytes(head), dtype=np.uint8).copy()
+        self.header_bytes = header_bytes
+        self.row_bytes = len(column_ids) * self.value_bytes  # bytes of one kept row's values
 
     def kept(self, first_step: int, steps: int) -> int:
         """Rows a batch of ``steps`` rows from ``first_step`` sends in this view."""
         return steps if self.stride == 1 else kept_count(first_step, steps, self.stride)
 
 
+_FLOAT64 = np.dtype(np.float64)
+_UINT8 = np.dtype(np.uint8)
 _codecs: weakref.WeakValueDictionary[tuple[tuple[int, ...], int, str, str], ViewCodec] = weakref.WeakValueDictionary()
 _codecs_lock = threading.Lock()
 
@@ -140,9 +166,12 @@ def codec_for(view: StreamView, dt: float) -> ViewCodec:
 def write_log_frame(codec: ViewCodec, first_step: int, rows: np.ndarray, meta: bytes) -> tuple[int, bytes]:
     """(rows kept, the binary batch frame with seq = missed = 0) of log ``rows`` (steps x every
     column, from step ``first_step``) in ``codec``'s view, with the JSON trailer ``meta``."""
-    if rows.dtype != np.float64:
-        rows = rows.astype(np.float64)
-    n = codec.kept(first_step, rows.shape[0])
-    out = np.empty(codec.head.shape[0] + n * len(codec.column_ids) * codec.value_bytes + len(meta), dtype=np.uint8)
-    _write_frame(out, codec.head, rows, first_step, n, meta)
+    if rows.dtype != _FLOAT64:
+        rows = rows.astype(_FLOAT64)
+    steps = rows.shape[0]
+    n = steps if codec.stride == 1 else kept_count(first_step, steps, codec.stride)
+    out = np.empty(codec.header_bytes + n * codec.row_bytes + len(meta), _UINT8)
+    (_write_frame if n * codec.row_bytes <= NOGIL_BYTES else _write_frame_nogil)(
+        out, codec.head, rows, first_step, n, meta
+    )
     return n, out.tobytes()

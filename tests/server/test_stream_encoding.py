@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.frame_codec import _write_frame, codec_for
+from server.frame_codec import NOGIL_BYTES, _write_frame, _write_frame_nogil, codec_for
 from server.stream import Batch, Subscriber, dumps
 from server.stream_view import StreamView, kept_count, kept_rows
 from sim_core import layout as Lo
@@ -101,7 +101,14 @@ def test_binary_frames_of_strided_rows_and_of_the_standard_encoders_trailer() ->
     assert body == reference_frame(
         5, rows, 3, (4, 0, 7), "float32", b'{"events":[],"status":{"1":"a key orjson refuses","t":0.5}}'
     )
-    assert len(_write_frame.overloads) == 2  # compiled at import for both layouts: nothing compiles on a tick
+    history = np.tile(log, (10, 1))  # 2,000 rows: a history batch ...
+    big = Batch.build(7, history, [], {"t": 0.5}, dt=1e-3).encode(_view(tuple(range(Lo.N_L)), 1, "float64"))
+    assert big.n_rows * Lo.N_L * 8 > NOGIL_BYTES  # ... is written without the GIL
+    assert big.body == reference_frame(
+        7, history, 1, tuple(range(Lo.N_L)), "float64", b'{"events":[],"status":{"t":0.5}}'
+    )
+    for kernel in (_write_frame, _write_frame_nogil):  # compiled at import for both layouts: no tick compiles
+        assert len(kernel.overloads) == 2
 
 
 def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
@@ -110,9 +117,10 @@ def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
     out = np.zeros(codec.head.size + 5 * 2 * 8 + 2, dtype=np.uint8)
     _write_frame(out, codec.head, rows, 0, 5, b"{}")
     assert out[codec.head.size + 5 * 2 * 8 :].tobytes() == b"{}"
-    for n, size in ((6, out.size), (5, out.size - 1)):  # a row too many, a byte too few: no write past the end
-        with pytest.raises(ValueError, match="does not fit"):
-            _write_frame(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}")
+    for kernel in (_write_frame, _write_frame_nogil):
+        for n, size in ((6, out.size), (5, out.size - 1)):  # a row too many, a byte too few: no write past the end
+            with pytest.raises(ValueError, match="does not fit"):
+                kernel(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}")
 
 
 def test_json_frames_hold_the_kept_rows_exactly_in_the_documented_order() -> None:
