@@ -13,6 +13,7 @@
     iwip-lab bench --classroom N [--preset P] [--duration S] [--workers W] [--search] [--profile]
                                        N private sessions with a client each: RTF, re-syncs, rows lost, CPU, memory
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
+    iwip-lab bench --encode            a stream flush's encoding and a client's frame, tight loop (us)
     iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
     iwip-lab bench --fuzz [--requests N] [--time-limit S]
@@ -247,6 +248,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from . import bench_loop
 
         return bench_loop.main()
+    if args.encode:
+        from . import bench_encode
+
+        checks.positive(args.encode_batches, "--encode-batches", maximum=10_000_000)
+        return bench_encode.main(args.encode_batches)
     if args.classroom is not None:
         from . import bench_classroom
 
@@ -380,6 +386,9 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument("--stalled", type=int, default=1, help="--server: extra clients that never read (default 1)")
     bench_server_arguments(bp)
     bench_classroom_arguments(bp)
+    from . import bench_encode
+
+    bench_encode.add_arguments(bp)
     bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
     bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
     bp.add_argument(

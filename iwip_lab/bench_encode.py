@@ -1,0 +1,115 @@
+"""``iwip-lab bench --encode``: what one stream flush costs in a tight loop, per batch.
+
+The page's view (binary float64 frames of its plotted columns, ``max_rate`` 1000 Hz: every row
+at 1 ms) of batches of 33 log rows (a 30 Hz flush at 1 kHz control) with a live session's
+status: ``Batch.build`` + ``batch.encode(view)`` (made once per view, shared by its clients),
+and ``Subscriber.render`` (one client's frame: the shared one with its seq and missed). Then
+the encoding's parts: the trailer's JSON (events and status), the frame itself
+(``server/frame_codec.py``). Medians of 5 runs of ``--encode-batches`` batches, in us of
+this thread's CPU time (so time the machine gives other processes is not counted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .bench_classroom import PAGE_COLUMNS
+
+ROWS = 33  # control steps per batch: 1 kHz control, 30 Hz stream
+
+
+def _live_status() -> dict[str, Any]:
+    """A running session's status (a few ticks of a real session of the default preset)."""
+    from server.manager import SessionManager
+    from server.settings import Settings
+
+    manager = SessionManager(Settings(default_session=False))
+    session = manager.create(preset="sim-s1-case1", start=True)
+    for _ in range(20):
+        manager.tick_all()
+        time.sleep(1 / 60)
+    status = session.status()
+    manager.delete(session.id)
+    return status
+
+
+def _median_us(run: Callable[[], None], n: int) -> tuple[float, list[float]]:
+    runs = []
+    for _ in range(5):
+        t0 = time.thread_time_ns()
+        run()
+        runs.append((time.thread_time_ns() - t0) / n / 1e3)
+    return statistics.median(runs), runs
+
+
+def main(n: int) -> int:
+    """Print the medians (module docstring)."""
+    from server.frame_codec import codec_for, write_log_frame
+    from server.stream import Batch, Subscriber
+    from server.stream_view import parse_view
+    from sim_core import layout as Lo
+
+    view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
+    status = _live_status()
+    log = np.random.default_rng(1).standard_normal((4000, Lo.N_L))
+    starts = [(ROWS * i) % (log.shape[0] - ROWS) for i in range(n)]
+    windows = [log[a : a + ROWS] for a in starts]
+    loop = asyncio.new_event_loop()
+    sub = Subscriber(8, loop, view=view)
+    last = Batch.build(0, windows[0], [], status, dt=1e-3)
+
+    def encode() -> None:
+        for i, rows in enumerate(windows):
+            Batch.build(ROWS * i, rows, [], status, dt=1e-3).encode(view)
+
+    def render() -> None:
+        for _ in range(n):
+            sub.render(last)
+
+    def build() -> None:
+        for i, rows in enumerate(windows):
+            Batch.build(ROWS * i, rows, [], status, dt=1e-3)
+
+    meta = b""
+
+    def trailer() -> None:
+        nonlocal meta
+        for i in range(n):
+            meta = Batch.build(ROWS * i, windows[0], [], status, dt=1e-3)._binary_meta()
+
+    codec = codec_for(view, 1e-3)
+
+    def frame() -> None:
+        for i, rows in enumerate(windows):
+            write_log_frame(codec, ROWS * i, rows, meta)
+
+    encode_us, encode_runs = _median_us(encode, n)
+    render_us, render_runs = _median_us(render, n)
+    trailer_us, _ = _median_us(trailer, n)
+    build_us, _ = _median_us(build, n)
+    frame_us, _ = _median_us(frame, n)
+    loop.close()
+    size = len(last.encode(view).body)
+    print(
+        f"iwip-lab bench --encode: the page's view ({len(view.column_ids)} columns, binary float64), "
+        f"batches of {ROWS} rows, {size} B frames, {n} batches a run (median of 5 runs)"
+    )
+    print(f"  Batch.build + encode(view)   {encode_us:6.2f} us  (runs {' '.join(f'{x:.2f}' for x in encode_runs)})")
+    print(f"    of which Batch.build       {build_us:6.2f} us")
+    print(f"    the trailer's JSON         {max(0.0, trailer_us - build_us):6.2f} us  (events and status)")
+    print(f"    the frame (one kernel)     {frame_us:6.2f} us  (write_log_frame: buffer, header, values, bytes)")
+    print(f"  Subscriber.render            {render_us:6.2f} us  (runs {' '.join(f'{x:.2f}' for x in render_runs)})")
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``iwip-lab bench --encode``."""
+    parser.add_argument("--encode", action="store_true", help="a stream flush's encoding in a tight loop (us)")
+    parser.add_argument("--encode-batches", type=int, default=20_000, help="--encode: batches per run (default 20000)")
