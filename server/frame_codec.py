@@ -60,6 +60,9 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) ->
     kept = regular + (0 if steps == 0 or (regular and start + (regular - 1) * stride == steps - 1) else 1)
     if n != kept or out.shape[0] != end + m:  # goes out of bounds
         raise ValueError("the frame's buffer does not fit its rows")
+    for j in range(n_cols):
+        if (np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8) >= rows.shape[1]:
+            raise ValueError("a column id is not a column of the rows")
     if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
         if size == 8:
             v8 = out[h:end].view(np.float64)

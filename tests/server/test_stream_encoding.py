@@ -121,6 +121,8 @@ def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
         for n, size in ((6, out.size), (5, out.size - 1)):  # a row too many, a byte too few: no write past the end
             with pytest.raises(ValueError, match="does not fit"):
                 kernel(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}")
+        with pytest.raises(ValueError, match="not a column"):  # rows narrower than the view's columns
+            kernel(np.zeros(out.size, dtype=np.uint8), codec.head, np.zeros((5, 1)), 0, 5, b"{}")
 
 
 def test_json_frames_hold_the_kept_rows_exactly_in_the_documented_order() -> None:
