@@ -26,19 +26,30 @@ from typing import Any
 from .bench_classroom import PAGE_COLUMNS
 
 
-def _targets() -> list[tuple[Any, str, str]]:
-    from server import fallen, live_metrics, session, stream
+def _targets() -> list[tuple[Any, str, str, tuple[str, ...]]]:
+    """(owner, attribute, label, the labels of the timed calls it makes, whose time it does not count)."""
+    from server import fallen, live_metrics, lockstep, session, stream
     from sim_core import simulation
 
     return [
-        (simulation, "run_steps", "the compiled kernel (about 17 steps)"),
-        (simulation.Simulation, "step", "Simulation.step around it"),
-        (live_metrics.RunningMetrics, "update", "running metrics"),
-        (fallen.FallenDetector, "update", "fallen detector"),
-        (session.Session, "status", "status"),
-        (stream.Batch, "encode", "encoding (once per view)"),
-        (stream.Subscriber, "offer", "queueing to the client"),
-        (stream.Subscriber, "render", "rendering the client's frame"),
+        (lockstep, "_advance_all", "the lockstep call (steps, metrics, falls)", ()),
+        (lockstep.Lockstep, "run", "the lockstep's table around it", ("the lockstep call (steps, metrics, falls)",)),
+        (session.Session, "plan_lockstep", "planning (pacing, limits, room)", ()),
+        (session.Session, "finish_lockstep", "finishing (pacing, hand-over)", ("the batch (without the below)",)),
+        (
+            session.Session,
+            "_flush",
+            "the batch (without the below)",
+            ("status", "encoding (once per view)", "queueing to the client"),
+        ),
+        (simulation, "run_steps", "own ticks: the compiled kernel", ()),
+        (simulation.Simulation, "step", "own ticks: Simulation.step", ("own ticks: the compiled kernel",)),
+        (live_metrics.RunningMetrics, "update", "own ticks: running metrics", ()),
+        (fallen.FallenDetector, "update", "own ticks: fallen detector", ()),
+        (session.Session, "status", "status", ()),
+        (stream.Batch, "encode", "encoding (once per view)", ()),
+        (stream.Subscriber, "offer", "queueing to the client", ()),
+        (stream.Subscriber, "render", "rendering the client's frame", ()),
     ]
 
 
@@ -83,7 +94,7 @@ def profile(n: int, preset: str, duration: float) -> int:
     spent: collections.Counter[str] = collections.Counter()
     calls: collections.Counter[str] = collections.Counter()
     targets = _targets()
-    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
+    originals = [(owner, name, getattr(owner, name)) for owner, name, _, _ in targets]
 
     def timed(inner: Callable[..., Any], label: str) -> Callable[..., Any]:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -126,7 +137,7 @@ def profile(n: int, preset: str, duration: float) -> int:
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
             plain = await run_half(manager, subs, duration / 2)
-            for (owner, name, label), (_, _, inner) in zip(targets, originals, strict=True):
+            for (owner, name, label, _), (_, _, inner) in zip(targets, originals, strict=True):
                 setattr(owner, name, timed(inner, label))
             try:
                 timed_half = await run_half(manager, subs, duration / 2)
@@ -154,13 +165,12 @@ def profile(n: int, preset: str, duration: float) -> int:
     )
     print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
     parts = 0.0
-    for _, _, label in targets:
-        net = max(0.0, spent[label] - calls[label] * cost) / per2 / 1e3
-        if label == "Simulation.step around it":  # its figure holds the kernel's
-            net = max(0.0, net - max(0.0, spent[targets[0][2]] - calls[targets[0][2]] * cost) / per2 / 1e3)
+    for _, _, label, inner in targets:
+        net = max(0.0, spent[label] - calls[label] * cost - sum(spent[i] for i in inner)) / per2 / 1e3
         parts += net
-        print(f"    {label:40s} {net:6.1f} us")
+        if calls[label]:
+            print(f"    {label:44s} {net:6.1f} us")
     rest = cpu2 / per2 * 1e6 - parts - sum(calls.values()) / per2 * cost / 1e3
-    print(f"    {'the rest (pacing, limits, locks, hand-over)':40s} {max(0.0, rest):6.1f} us")
+    print(f"    {'the rest (the loop, locks, the senders)':44s} {max(0.0, rest):6.1f} us")
     print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
     return 0

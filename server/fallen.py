@@ -79,6 +79,12 @@ def _scan(rows: Any, c_t: int, c_th1: int, angle: float, hold: float, state: Any
     return m
 
 
+@njit("int64(float64[:, :], float64, float64, float64[:], int64[:])", cache=True, nogil=True, error_model="numpy")
+def scan_rows(rows: Any, angle: float, hold: float, state: Any, flips: Any) -> int:
+    """:func:`_scan` of log rows (n x ``layout.COLUMNS``): the one call, also from ``server/lockstep.py``."""
+    return _scan(rows, Lo.L_T, Lo.L_TH1, angle, hold, state, flips)
+
+
 class FallenDetector:
     """Fallen / recovered from the log's rows (see the module docstring).
 
@@ -100,9 +106,19 @@ class FallenDetector:
         if n == 0:
             return []
         flips = np.empty(n, dtype=np.int64)
-        m = _scan(rows, Lo.L_T, Lo.L_TH1, self.angle, self.hold, self._state, flips)
+        m = scan_rows(rows, self.angle, self.hold, self._state, flips)
+        return self.flipped(rows, first_step, flips[:m])
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state vector :func:`scan_rows` updates (replaced only with the object)."""
+        return self._state
+
+    def flipped(self, rows: np.ndarray, first_step: int, flips: np.ndarray) -> list[Transition]:
+        """The transitions at positions ``flips`` of ``rows`` (first: step ``first_step``), which
+        :func:`scan_rows` found and already counted in :attr:`state`."""
         out: list[Transition] = []
-        for j in flips[:m].tolist():
+        for j in flips.tolist():
             self.fallen = not self.fallen
             t = float(rows[j, Lo.L_T])
             self.fallen_t = t if self.fallen else None

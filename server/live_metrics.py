@@ -89,6 +89,13 @@ def _fold(
         st[_LAST_E] = rows[m - 1, c_e]
 
 
+@njit("void(float64[:], float64[:, :], float64)", cache=True, nogil=True)
+def fold_rows(st: Any, rows: Any, band: float) -> None:
+    """Fold log rows (n x ``layout.COLUMNS``, consecutive steps) into the state vector ``st``;
+    ``band`` is the settling band, rad (the one call of :func:`_fold`, also from ``server/lockstep.py``)."""
+    _fold(st, rows, band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
+
+
 def _state() -> np.ndarray:
     st = np.zeros(_STATE)
     st[_PEAK_K1] = np.nan
@@ -118,7 +125,12 @@ class RunningMetrics:
     def update(self, rows: np.ndarray) -> None:
         """Fold new rows (n x ``layout.COLUMNS``, consecutive steps) into the totals."""
         if rows.shape[0]:
-            _fold(self._st, rows, self.band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
+            fold_rows(self._st, rows, self.band)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state vector :func:`fold_rows` updates (replaced only with the object)."""
+        return self._st
 
     def to_json(self) -> dict[str, Any]:
         """The metrics, keyed as :func:`sim_core.metrics.compute` keys them (non-finite as None)."""

@@ -35,8 +35,9 @@ from typing import Any
 
 from sim_core import Simulation
 
-from . import budget
+from . import budget, lockstep
 from .errors import SessionError, SessionLimitError, UnknownSessionError
+from .lockstep import Lockstep
 from .runlib import RunStore
 from .scenario import build_simulation
 from .session import Listener, Session
@@ -65,6 +66,7 @@ class SessionManager:
         self._listeners: list[Listener] = []
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
+        self._lockstep = Lockstep(clock)
         if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
             self.create(DEFAULT_ID, start=settings.default_autostart)
 
@@ -158,18 +160,65 @@ class SessionManager:
 
     # ------------------------------------------------------------------ the loop
     def tick_all(self, jitter: float = 0.0) -> None:
-        """One loop pass over every session (each isolated from the others' failures)."""
+        """One loop pass over every session (each isolated from the others' failures): the
+        sessions that are simply running are stepped together in one compiled call
+        (``server/lockstep.py``), the others by their own :meth:`Session.tick`."""
         period = 1.0 / self.settings.tick_hz
         sessions = self.sessions()
         running = sum(1 for s in sessions if s.running) or 1
         budget = self.settings.step_budget * period / running
-        for session in sessions:
-            try:
-                session.tick(budget, jitter, period)
-            except Exception as exc:
-                log.exception("session %s failed", session.id)
-                session.fail(exc)
+        held: list[Session] = []
+        plans: list[tuple[Session, int]] = []
+        own: list[Session] = []
+        now = self._clock()
+        try:
+            for session in sessions:
+                if not self.settings.lockstep:
+                    own.append(session)
+                    continue
+                if not session.lock.acquire(blocking=False):
+                    continue  # a request holds it: this tick skips the session, as Session.tick does
+                held.append(session)
+                try:
+                    steps = session.plan_lockstep(now, budget, period)
+                except Exception as exc:
+                    self._failed(session, exc)
+                    continue
+                if steps >= 0:
+                    plans.append((session, steps))
+                else:
+                    own.append(session)
+            if self.settings.lockstep:  # (with no plan, it still lets go of the arrays sessions replaced)
+                try:
+                    results = self._lockstep.run(sessions, plans)
+                except Exception:  # raised before anything was stepped: every plan takes its own tick
+                    log.exception("the lockstep call failed; its sessions tick on their own")
+                    results = [(-1, 0, 0.0, None)] * len(plans)
+                done_at = self._clock()
+                for (session, _), (steps, status, per_step, flips) in zip(plans, results, strict=True):
+                    try:
+                        if steps < 0:
+                            own.append(session)
+                        else:
+                            session.finish_lockstep(
+                                now, done_at, jitter, period, steps=steps, status=status, per_step=per_step, flips=flips
+                            )
+                    except Exception as exc:
+                        self._failed(session, exc)
+            for session in own:
+                try:
+                    session.tick(budget, jitter, period)
+                except Exception as exc:
+                    self._failed(session, exc)
+        finally:
+            for session in held:
+                session.lock.release()
         self.ticks += 1
+
+    @staticmethod
+    def _failed(session: Session, exc: Exception) -> None:
+        log.exception("session %s failed", session.id, exc_info=exc)
+        session.fail(exc)
 
     async def _loop(self) -> None:
         period = 1.0 / self.settings.tick_hz
@@ -196,6 +245,7 @@ class SessionManager:
     async def start(self) -> None:
         """Start the loop and the reaper on the running event loop (compiles the kernel first)."""
         Simulation().step(1)  # numba: compile or load the cached kernel before the first tick
+        lockstep.warm()  # and the lockstep call
         self._tasks = [
             asyncio.create_task(self._loop(), name="iwip-loop"),
             asyncio.create_task(self._reaper(), name="iwip-reaper"),

@@ -73,6 +73,13 @@ class Pacer:
         self.anchor_step = step
         return skipped
 
+    def owed(self, now: float, step: int, threshold: float, allowance: float) -> int:
+        """Steps due at ``now`` beyond ``step`` (:meth:`due`), or -1 when :meth:`overdue` (one
+        call for the loop's lockstep plan, ``server/lockstep.py``)."""
+        if self.lag(now, step) - allowance > threshold:
+            return -1
+        return max(0, self.due(now) - step)
+
     def record(self, now: float, step: int) -> None:
         """Note that the run stood at ``step`` at wall time ``now`` (for the real-time factor)."""
         self._history.append((now, step))

@@ -30,7 +30,7 @@ from sim_core.simulation import Event
 from .budget import limit_note, row_cap, time_limit, window_rows
 from .chunked import step_in_chunks
 from .errors import SessionError
-from .fallen import FallenDetector
+from .fallen import FallenDetector, Transition
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
 from .scenario import scenario_info
@@ -47,6 +47,7 @@ Listener = Callable[[str, dict[str, Any]], None]
 """``listener(session_id, message)``: called on the thread that made the change; must not block."""
 
 HEARTBEAT = 0.5  # s between status-only batches while nothing changes
+LOCKSTEP_AHEAD = 1.0  # simulated s of log rows the lockstep plan reserves at a time (plan_lockstep)
 WS_GONE = 4410  # close code: the session was deleted
 
 
@@ -445,6 +446,7 @@ class Session:
         self._events_published = 0
         self._needs_anchor = True
         self._cost: float | None = None
+        self._room_until = -1  # the lockstep path may step up to this step without rechecking _room
         self._dirty = True
         self.note = None
         self.lag = 0.0
@@ -462,9 +464,9 @@ class Session:
         self._emit({"type": "reset"})
 
     # ------------------------------------------------------------------ the loop
-    def _cap_steps(self, n: int) -> int:
-        """``n`` limited by the session's log budget (rows in memory, ``server/budget.py``) and
-        ``max_run_time`` if set; pauses the session at the limit, saying which."""
+    def _room(self) -> tuple[int, str]:
+        """(control steps the session may still take now, which limit bounds them): the log
+        budget (rows in memory, ``server/budget.py``) and ``max_run_time`` if set."""
         sim, settings = self.sim, self.settings
         windowed = self.recorder is not None
         key = (sim.dt, windowed, settings.session_log_budget, settings.log_window, settings.max_run_time)
@@ -475,16 +477,20 @@ class Session:
         sim.max_rows = limit
         self._keep()
         held = sim.k - min(sim.keep_from, sim.k) if windowed else sim.k
-        if windowed and held + n > limit and self.recorder is not None:  # hand the rows over first (never waits)
-            self.recorder.checkpoint(self._clock(), force=True)
-            self._keep()
-            held = sim.k - min(sim.keep_from, sim.k)
         room = max(0, limit - held)
         if by_time is not None and by_time - sim.k < room:
-            room, which = max(0, by_time - self.sim.k), "time"
+            room, which = max(0, by_time - sim.k), "time"
+        return room, which
+
+    def _cap_steps(self, n: int) -> int:
+        """``n`` limited by :meth:`_room`; pauses the session at the limit, saying which."""
+        room, which = self._room()
+        if n > room and self.recorder is not None:  # hand the rows over first (never waits)
+            self.recorder.checkpoint(self._clock(), force=True)
+            room, which = self._room()
         if room == 0 and n > 0:
             self.running = False
-            self.note = limit_note(self.settings, limit, which)
+            self.note = limit_note(self.settings, self._limits[0], which)
             self._dirty = True
         return min(n, room)
 
@@ -515,21 +521,25 @@ class Session:
             elapsed = self._clock() - t0
             m = rows.shape[0]
             if m:
-                per = max(elapsed / m, 1e-9)
-                self._cost = per if self._cost is None else 0.7 * self._cost + 0.3 * per
+                self.note_cost(max(elapsed / m, 1e-9))
                 self.metrics.update(rows)
-                self._watch_fallen(rows, sim.k - m)
+                self._announce_falls(self.fallen.update(rows, sim.k - m))
             done += m
             if m < chunk or self._clock() >= deadline:
                 break
         if sim.diverged:
-            self.running = False
-            self._dirty = True
-            self._control_event({"state": "diverged", "reason": sim.diverged_reason})
-            self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
-            self._flush(force=True)
-            self.archive("diverged")
+            self._diverged()
         return done
+
+    def _diverged(self) -> None:
+        """The run just diverged: pause, say so, send the last rows, archive the run."""
+        sim = self.sim
+        self.running = False
+        self._dirty = True
+        self._control_event({"state": "diverged", "reason": sim.diverged_reason})
+        self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
+        self._flush(force=True)
+        self.archive("diverged")
 
     def schedule(self, events: list[Event]) -> None:
         """Apply ``events`` (``set``/``push``, steps >= the current one) as the run reaches
@@ -545,9 +555,9 @@ class Session:
             self._event(sim.events[-1].to_json())
             self._dirty = True
 
-    def _watch_fallen(self, rows: np.ndarray, first_step: int) -> None:
-        """Feed new rows to the fallen detector; each change is a ``control`` event and a message."""
-        for tr in self.fallen.update(rows, first_step):
+    def _announce_falls(self, transitions: list[Transition]) -> None:
+        """Each change of the fallen detector's state is a ``control`` event and a message."""
+        for tr in transitions:
             state = "fallen" if tr.fallen else "recovered"
             changes = {"state": state, "reason": self.fallen.describe()}
             self._event({"step": tr.step, "t": tr.t, "kind": "control", "changes": changes})
@@ -557,7 +567,8 @@ class Session:
     def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
         """One pass of the loop: step what the wall clock says is due (within ``budget`` s of
         compute), re-sync if more than ``resync_threshold`` s of wall clock behind, and flush a
-        batch to the clients when one is due. Skipped if a request holds the lock."""
+        batch to the clients when one is due. Skipped if a request holds the lock. (Most ticks
+        of a running session take the lockstep path instead: :meth:`plan_lockstep`.)"""
         if not self.lock.acquire(blocking=False):
             return
         try:
@@ -574,32 +585,99 @@ class Session:
                 n = self._cap_steps(pacer.due(now) - self.sim.k)
                 if n > 0:
                     self._advance(n, deadline=now + budget)
-                done = self._clock()
-                self.lag = pacer.lag(done, self.sim.k)
-                self.jitter = jitter
-                if self.running and pacer.overdue(done, self.sim.k, threshold):  # cannot keep up
-                    skipped = pacer.resync(done, self.sim.k)
-                    self._control_event({"resync": skipped})
-                pacer.record(done, self.sim.k)
+                self._paced(self._clock(), jitter)
             else:
                 self.lag = 0.0
-            if self.recorder is not None:
-                self.recorder.checkpoint(now)
-            has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
-            if has_new:  # batches on a fixed schedule, so late ticks do not lower the average rate
-                period = 1.0 / self.settings.stream_hz
-                due = now >= self._next_flush - 0.5 * tick_period
-            else:
-                period = HEARTBEAT
-                due = now - self._last_flush >= HEARTBEAT
-            if due:
-                self._flush(force=True)
-                self._last_flush = now
-                self._next_flush += period
-                if not now - period <= self._next_flush <= now + period:  # first batch, or far off: restart
-                    self._next_flush = now + period
+            self._publish(now, tick_period)
         finally:
             self.lock.release()
+
+    def plan_lockstep(self, now: float, budget: float, tick_period: float) -> int:
+        """Under the lock (the caller holds it): the control steps due at wall time ``now`` if
+        this tick may take them in the loop's one compiled call (``server/lockstep.py``), with
+        the log's room reserved; -1 when the tick needs :meth:`tick` (paused, starting, behind
+        schedule, at a limit, imported changes waiting, a C backend, cost unknown or over
+        ``budget`` s). Then :meth:`finish_lockstep`, under the same hold of the lock."""
+        sim = self.sim
+        cost = self._cost
+        if not self.running or self._needs_anchor or self._scheduled or cost is None or not sim.compiled:
+            return -1
+        k = sim.k
+        n = self.pacer.owed(now, k, self.settings.resync_threshold, tick_period)
+        if n <= 0:
+            return n
+        if n * cost > budget:
+            return -1
+        if k + n > self._room_until:  # the limits only loosen as the run goes (rows handed over): recheck past them
+            room = self._room()[0]  # (and the rows the window may drop: _keep)
+            if room < n:
+                return -1
+            sim.reserve(min(room, max(n, round(LOCKSTEP_AHEAD / sim.dt))))
+            self._room_until = min(k + room, sim.log_start + sim.log_capacity)
+        return n
+
+    def finish_lockstep(
+        self,
+        now: float,
+        done_at: float,
+        jitter: float,
+        tick_period: float,
+        *,
+        steps: int,
+        status: int,
+        per_step: float,
+        flips: np.ndarray,
+    ) -> None:
+        """After the compiled call ran ``steps`` of the planned steps (``status``: the kernel's,
+        ``per_step``: its wall time per step, s; ``flips``: the rows where the fallen state
+        flipped), folded into the metrics and the detector: account for them, pace
+        (``done_at``: wall time after the call, s) and publish."""
+        sim = self.sim
+        if steps or status:
+            k0 = sim.k
+            rows = sim.commit_steps(steps, status)
+            self.note_cost(per_step)
+            if flips.shape[0]:
+                self._announce_falls(self.fallen.flipped(rows, k0, flips))
+            if sim.diverged:
+                self._diverged()
+        self._paced(done_at, jitter)
+        self._publish(now, tick_period)
+
+    def note_cost(self, per_step: float) -> None:
+        """Fold a measured wall time per control step (s) into the stepping cost estimate."""
+        cost = self._cost
+        self._cost = per_step if cost is None else 0.7 * cost + 0.3 * per_step
+
+    def _paced(self, done: float, jitter: float) -> None:
+        """After stepping, at wall time ``done``: the lag, a re-sync if the run cannot keep up, the RTF's record."""
+        pacer = self.pacer
+        k = self.sim.k
+        self.lag = lag = pacer.lag(done, k)
+        self.jitter = jitter
+        if self.running and lag > self.settings.resync_threshold:  # cannot keep up (Pacer.overdue, no allowance)
+            skipped = pacer.resync(done, k)
+            self._control_event({"resync": skipped})
+        pacer.record(done, k)
+
+    def _publish(self, now: float, tick_period: float) -> None:
+        """The run library's checkpoint, and a batch to the clients when one is due (on a fixed
+        schedule, so late ticks do not lower the average rate; a heartbeat while nothing changes)."""
+        if self.recorder is not None:
+            self.recorder.checkpoint(now)
+        has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
+        if has_new:
+            period = 1.0 / self.settings.stream_hz
+            due = now >= self._next_flush - 0.5 * tick_period
+        else:
+            period = HEARTBEAT
+            due = now - self._last_flush >= HEARTBEAT
+        if due:
+            self._flush(force=True)
+            self._last_flush = now
+            self._next_flush += period
+            if not now - period <= self._next_flush <= now + period:  # first batch, or far off: restart
+                self._next_flush = now + period
 
     def _flush(self, force: bool = False) -> None:
         """Send the rows and events not yet sent as one batch to every client, encoded for their views."""

@@ -31,6 +31,21 @@ STATUS_TEXT = {
 REPLAY_VERSION = 1
 
 
+class _KernelArray:
+    """An attribute holding one of the kernel's arrays: replacing it renews
+    :meth:`Simulation.kernel_arrays` (so a holder of that tuple can tell by identity)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return obj.__dict__[self.name]
+
+    def __set__(self, obj: Any, value: np.ndarray) -> None:
+        obj.__dict__[self.name] = value
+        obj.__dict__["_kernel"] = None
+
+
 @dataclass
 class Event:
     """A change applied from control step ``step`` (time ``t`` = step dt, s)."""
@@ -54,9 +69,17 @@ class Simulation:
     values) take effect at the next :meth:`reset`.
     """
 
+    _p = _KernelArray()  # the kernel's parameter vector (sim_core.config.pack)
+    x = _KernelArray()  # plant state [theta1 (rad), theta1_dot (rad/s), theta2 (rad), theta2_dot (rad/s)]
+    c = _KernelArray()  # controller state (its law's w, k1, integrals...)
+    s = _KernelArray()  # sensor state (filters, held samples)
+    rng = _KernelArray()  # the noise generator's state (uint64)
+    _log = _KernelArray()  # the log buffer (rows x layout.COLUMNS)
+
     def __init__(
         self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
     ) -> None:
+        self._kernel: tuple[np.ndarray, ...] | None = None
         self.preset = preset
         self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
@@ -229,14 +252,42 @@ class Simulation:
             raise ValueError("n must be >= 0")
         if n == 0 or self.status == "diverged":
             return self._log[:0]
+        a = self.reserve(n)
+        runner = run_steps if self._backend is None else self._backend.run_steps
+        done, status = runner(self._p, self.x, self.c, self.s, self.rng, self.k, n, self._log[a : a + n])
+        return self.commit_steps(done, status)
+
+    @property
+    def compiled(self) -> bool:
+        """True when the run steps with the compiled kernel (not a C backend, ``sim_core/sil.py``)."""
+        return self._backend is None
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays :func:`~sim_core.kernel.run_steps` updates, as it takes them: (p, x, c, s,
+        rng, the log buffer). The same tuple object until one of them is replaced (a reset, a
+        change, a grown log), so its identity tells a holder whether it is still current."""
+        kernel = self._kernel
+        if kernel is None:
+            kernel = self._kernel = (self._p, self.x, self.c, self.s, self.rng, self._log)
+        return kernel
+
+    @property
+    def log_capacity(self) -> int:
+        """Rows the log buffer holds from :attr:`log_start` before it must grow or shift."""
+        return int(self._log.shape[0])
+
+    def reserve(self, n: int) -> int:
+        """Room in the log buffer for ``n`` more rows; returns the buffer row of step ``k``'s row."""
         need = self.k + n
         if need - self._base > self._log.shape[0]:
             self._make_room(need)
-        k0 = self.k
-        a = k0 - self._base
-        runner = run_steps if self._backend is None else self._backend.run_steps
-        done, status = runner(self._p, self.x, self.c, self.s, self.rng, k0, n, self._log[a : a + n])
-        self.k = k0 + done
+        return self.k - self._base
+
+    def commit_steps(self, done: int, status: int) -> np.ndarray:
+        """Account for ``done`` steps the kernel ran from step ``k`` into the rows :meth:`reserve`
+        gave (``status``: the kernel's); returns their rows."""
+        a = self.k - self._base
+        self.k += done
         if status != Lo.STATUS_OK:
             self.status = "diverged"
             self.diverged_t = self.k * self.dt
