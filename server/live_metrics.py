@@ -27,8 +27,8 @@ from sim_core.metrics import SETTLING_BAND, SETTLING_DWELL, dwell_samples, optio
 # positions in the state vector (sums are (value, compensation) pairs)
 _N, _T0, _T_LAST, _E2, _ABS_E, _TAU2, _TV_TAU, _TV_CMD, _SAT = 0, 1, 2, 3, 5, 7, 9, 11, 13
 _PEAK_TAU, _MAX_E, _PEAK_K1, _LAST_TAU, _LAST_CMD, _ENTRY_T, _N_INSIDE = 15, 16, 17, 18, 19, 20, 21
-_LAST_W, _LAST_E = 22, 23  # the newest row's theta2_dot (rad/s) and theta1 (rad)
-_STATE = 24
+_LAST_W, _LAST_E, _LAST_SAT = 22, 23, 24  # the newest row's theta2_dot (rad/s), theta1 (rad), saturation (0/1)
+_STATE = 25
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -87,6 +87,7 @@ def _fold(
         st[_T_LAST] = rows[m - 1, c_t]
         st[_LAST_W] = rows[m - 1, c_w]
         st[_LAST_E] = rows[m - 1, c_e]
+        st[_LAST_SAT] = rows[m - 1, c_sat]
 
 
 @njit("void(float64[:], float64[:, :], float64)", cache=True, nogil=True)
@@ -94,6 +95,53 @@ def fold_rows(st: Any, rows: Any, band: float) -> None:
     """Fold log rows (n x ``layout.COLUMNS``, consecutive steps) into the state vector ``st``;
     ``band`` is the settling band, rad (the one call of :func:`_fold`, also from ``server/lockstep.py``)."""
     _fold(st, rows, band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
+
+
+_KEYS = (
+    "samples",
+    "t0",
+    "t1",
+    "ise",
+    "iae",
+    "settling_time",
+    "peak_tau",
+    "control_energy",
+    "chattering",
+    "chattering_cmd",
+    "final_wheel_speed",
+    "final_theta1",
+    "peak_k1",
+    "saturated_time",
+    "max_abs_theta1",
+)
+
+
+@njit("boolean(float64[:], float64, int64, float64[:])", cache=True, nogil=True)
+def _summary(st: Any, dt: float, dwell_n: int, out: Any) -> bool:
+    """The metrics of state vector ``st`` in :data:`_KEYS`' order into ``out`` (NaN where
+    undefined: no settling yet, no k1); ``dt`` s, ``dwell_n`` samples; True when all are finite."""
+    n = st[_N]
+    span = n * dt
+    entry = st[_ENTRY_T]
+    out[0] = n
+    out[1] = st[_T0]
+    out[2] = st[_T_LAST] + dt
+    out[3] = (st[_E2] + st[_E2 + 1]) * dt  # ISE, rad^2 s
+    out[4] = (st[_ABS_E] + st[_ABS_E + 1]) * dt  # IAE, rad s
+    out[5] = entry if st[_N_INSIDE] >= dwell_n else np.nan  # settling time, s
+    out[6] = st[_PEAK_TAU]
+    out[7] = (st[_TAU2] + st[_TAU2 + 1]) * dt  # control energy, N^2 m^2 s
+    out[8] = (st[_TV_TAU] + st[_TV_TAU + 1]) / span if n > 1 else 0.0  # chattering, N m / s
+    out[9] = (st[_TV_CMD] + st[_TV_CMD + 1]) / span if n > 1 else 0.0
+    out[10] = st[_LAST_W]
+    out[11] = st[_LAST_E]
+    out[12] = st[_PEAK_K1]
+    out[13] = (st[_SAT] + st[_SAT + 1]) * dt  # saturated time, s
+    out[14] = st[_MAX_E]
+    for i in range(out.shape[0]):
+        if not np.isfinite(out[i]):
+            return False
+    return True
 
 
 def _state() -> np.ndarray:
@@ -132,31 +180,20 @@ class RunningMetrics:
         """The state vector :func:`fold_rows` updates (replaced only with the object)."""
         return self._st
 
+    @property
+    def saturated(self) -> bool:
+        """True when the newest row's actuator was saturated (False before any row)."""
+        return bool(self._st[_LAST_SAT])
+
     def to_json(self) -> dict[str, Any]:
         """The metrics, keyed as :func:`sim_core.metrics.compute` keys them (non-finite as None)."""
-        st = self._st.tolist()  # Python floats in one call
-        n = int(st[_N])
+        n = int(self._st[_N])
         if n == 0:
             return {"samples": 0}
-        dt = self.dt
-        span = n * dt
-        entry = st[_ENTRY_T]
-        peak_k1 = st[_PEAK_K1]
-        out: dict[str, Any] = {
-            "samples": n,
-            "t0": st[_T0],
-            "t1": st[_T_LAST] + dt,
-            "ise": (st[_E2] + st[_E2 + 1]) * dt,
-            "iae": (st[_ABS_E] + st[_ABS_E + 1]) * dt,
-            "settling_time": entry if st[_N_INSIDE] >= self.dwell_n and not math.isnan(entry) else None,
-            "peak_tau": st[_PEAK_TAU],
-            "control_energy": (st[_TAU2] + st[_TAU2 + 1]) * dt,
-            "chattering": (st[_TV_TAU] + st[_TV_TAU + 1]) / span if n > 1 else 0.0,
-            "chattering_cmd": (st[_TV_CMD] + st[_TV_CMD + 1]) / span if n > 1 else 0.0,
-            "final_wheel_speed": st[_LAST_W],
-            "final_theta1": st[_LAST_E],
-            "peak_k1": None if math.isnan(peak_k1) else peak_k1,
-            "saturated_time": (st[_SAT] + st[_SAT + 1]) * dt,
-            "max_abs_theta1": st[_MAX_E],
-        }
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        values = np.empty(len(_KEYS))
+        finite = _summary(self._st, self.dt, self.dwell_n, values)
+        out: dict[str, Any] = dict(zip(_KEYS, values.tolist(), strict=True))
+        out["samples"] = n
+        if not finite:  # a diverged run's NaN or infinities, or no settling or k1 yet
+            out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        return out

@@ -133,7 +133,7 @@ class Session:
         """The stream's Status object (``docs/api.md``)."""
         with self.lock:
             sim = self.sim
-            saturated = bool(sim.log[-1, Lo.L_SAT]) if sim.k else False
+            saturated = self.metrics.saturated  # the newest row's (the metrics fold every row)
             return {
                 "t": sim.t,
                 "step": sim.k,
