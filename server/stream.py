@@ -94,7 +94,7 @@ class Encoded:
         if isinstance(body, bytes):  # the pieces around seq and missed, cut once for every client
             self._prefix = body[:SEQ_OFFSET]
             self._mid = body[SEQ_OFFSET + 4 : MISSED_OFFSET]
-            self._tail = body[STAMP.size :]  # a copy: quicker than a memoryview, which the GC tracks
+            self._tail = memoryview(body)[STAMP.size :]  # no copy: the frame is the one copy
 
     def frame(self, seq: int, missed: int) -> str | bytes:
         """The frame one client gets: this body with its ``seq`` (mod 2^32 in binary) and ``missed``."""
