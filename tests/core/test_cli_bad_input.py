@@ -125,6 +125,8 @@ CASES: list[tuple[list[str], str]] = [
     (["bench", "--fuzz", "--requests", "0"], "--requests"),
     (["bench", "--fuzz", "--requests", "many"], "invalid int"),
     (["bench", "--fuzz", "--time-limit", "-5"], "--time-limit"),
+    (["bench", "--encode", "--encode-batches", "0"], "--encode-batches"),
+    (["bench", "--encode", "--encode-batches", "lots"], "invalid int"),
     (["tune"], "required"),
     (["tune", "--preset", "nope"], "nope"),
     (["tune", "--preset", "../presets/exp2-astw"], "invalid preset name"),
