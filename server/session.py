@@ -689,10 +689,8 @@ class Session:
             batch = Batch.build(
                 self._published, self.sim.log_rows(self._published, k), events, self.status(), dt=self.sim.dt
             )
-            subs = list(self.subscribers)
-            for view in {sub.view for sub in subs}:  # encoded here (a step request's thread), once per view
-                batch.encode(view)
-            for sub in subs:
+            for sub in list(self.subscribers):
+                batch.encode(sub.view)  # encoded here (the loop's or a step request's thread), once per codec
                 sub.offer(batch)
         self._published = k
         self._events_published = len(self._events)
