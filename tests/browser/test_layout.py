@@ -313,3 +313,82 @@ def test_on_a_phone_opening_a_tool_brings_it_into_view(page: Any) -> None:
     page.wait_for_selector("#drawer[data-tool='compare']:not([hidden])")
     top = page.locator("#drawer").bounding_box()["y"]
     assert page.evaluate("window.scrollY") > 0 and 0 <= top < 844 / 2, top
+
+
+# laptop screens: the wizard's user sees the plots react while moving the sliders it unlocks
+SHORT_SCREENS = ((1280, 720), (1366, 768), (1440, 900))
+PLOTS_SEEN = ("theta1", "tau")  # the angle and the control (torque) plot
+MIN_PLOT_PX = 120
+
+# a box (viewport px) of each plot's canvas and each unlocked slider, and whether the page shows
+# it (or, for a canvas, uPlot's overlay beside it) at its centre: not covered by anything
+SEEN_JS = """(plots) => {
+  const items = [
+    ...plots.map((id) => [`plot ${id}`, document.querySelector(`[data-testid="plot-${id}"] canvas`)]),
+    ...[...document.querySelectorAll('#params .param.wizard-unlocked input[type=range]')]
+      .map((e) => [`slider ${e.closest('.param').dataset.key}`, e]),
+  ];
+  return items.map(([name, e]) => {
+    const b = e.getBoundingClientRect();
+    const hit = document.elementFromPoint(b.left + b.width / 2, b.top + b.height / 2);
+    return [name, b.left, b.top, b.right, b.bottom, !!hit && e.parentElement.contains(hit)];
+  });
+}"""
+
+
+def _assert_seen(page: Any, width: int, height: int, what: str) -> None:
+    """The theta1 and torque canvases (>= 120 px tall) and the unlocked sliders: inside the
+    viewport, uncovered, the page not scrolled."""
+    page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    assert page.evaluate("window.scrollY") == 0, f"{width}x{height} {what}: the page scrolled"
+    seen = page.evaluate(SEEN_JS, list(PLOTS_SEEN))
+    assert len(seen) > len(PLOTS_SEEN), f"{width}x{height} {what}: no unlocked slider"
+    for name, left, top, right, bottom, shown in seen:
+        where = f"{width}x{height} {what}: {name} at {left:.0f},{top:.0f}-{right:.0f},{bottom:.0f}"
+        assert 0 <= left and right <= width and 0 <= top and bottom <= height, f"{where} is off screen"
+        assert shown, f"{where} is covered"
+        if name.startswith("plot"):
+            assert bottom - top >= MIN_PLOT_PX, f"{where} is under {MIN_PLOT_PX} px tall"
+
+
+def _reopen(page: Any, tool: str) -> None:
+    """The user opens ``tool`` (the wizard walking) with the page at the top."""
+    page.evaluate("() => { window.iwipLab.closeTool(); window.scrollTo(0, 0); }")
+    _wizard(page)
+    if tool == "compare":
+        _compare(page)
+
+
+@pytest.mark.parametrize("tool", ["wizard", "compare"])
+def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_are_on_screen(
+    page: Any, tool: str
+) -> None:
+    """At 1280x720, 1366x768 and 1440x900, with the wizard walking (then with the comparison
+    open, the walk going on), the theta1 and torque plots (each canvas >= 120 px tall) and the
+    sliders the wizard's step unlocks are inside the viewport and uncovered, the page not
+    scrolled (scrollY = 0), nothing scrolled by hand. With the wizard: at each of its 8 steps
+    at 1280x720 too. Closing the tool gives the 3D back."""
+    for width, height in SHORT_SCREENS:
+        page.set_viewport_size({"width": width, "height": height})
+        _reopen(page, tool)
+        shot(page, f"layout-{width}x{height}-{tool}-short")
+        _assert_seen(page, width, height, tool)
+    if tool == "wizard":
+        page.set_viewport_size({"width": 1280, "height": 720})
+        _reopen(page, tool)
+        page.get_by_test_id("wizard-start").click()  # "Restart the wizard": step 1
+        for step in range(1, 9):
+            page.wait_for_selector(f"[data-testid=wizard-step]:text('Step {step} of 8')", timeout=10_000)
+            _assert_seen(page, 1280, 720, f"wizard step {step}")
+            if step < 8:
+                page.get_by_test_id("wizard-next").click()
+                confirm = page.get_by_test_id("wizard-confirm-next")
+                page.wait_for_function(
+                    f"document.querySelector('[data-testid=wizard-step]').textContent.includes('Step {step + 1} of 8')"
+                    " || !document.querySelector('[data-testid=wizard-confirm]').hidden"
+                )
+                if confirm.is_visible():
+                    confirm.click()
+        page.get_by_test_id("wizard-start").click()  # back to step 1 for the module's other tests
+    page.evaluate("() => window.iwipLab.closeTool()")
+    page.wait_for_function("!document.body.classList.contains('no-3d')")

@@ -17,6 +17,7 @@ import { initGains } from "./gains.js";
 import { initImports } from "./imports.js";
 import { initLayout } from "./layout.js";
 import { initTimeline } from "./timeline.js";
+import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -619,9 +620,11 @@ async function main() {
   applyInfo(info);
   startStream();
   setViewer(show3d);
+  initShortScreen({ setViewer, viewerShown: () => viewerShown }); // after the first setViewer
   requestAnimationFrame(frame);
   document.body.dataset.ready = "1";
   initWizard(lab);
+  initRevealUnlocked();
   initCompare(lab);
   initGhosts(lab);
   initRuns(lab);
