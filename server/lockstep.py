@@ -11,8 +11,10 @@ numbers are the same bit for bit however a run's steps are split between the two
 The call finds each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
 in every process). A slot holds a reference to every array it points at, so none is freed
-while it is in the table; it is refreshed when the session's arrays were replaced (a reset, a
-change of parameters, a grown log, a fork) and the table is rebuilt when a session comes or goes.
+while it is in the table. A slot is refreshed when the session's arrays were replaced (a reset,
+a change of parameters, a grown log, a fork): before the session is stepped, and within
+``SWEEP_EVERY`` calls for a session not stepped (so a replaced log is let go within 0.5 s);
+the table is rebuilt when a session comes or goes.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ if TYPE_CHECKING:
 # the running metrics' and the fallen detector's state vectors
 _P, _X, _C, _S, _RNG, _LOG, _METRICS, _FALLS = range(8)
 _N_ARRAYS = 8
+SWEEP_EVERY = 30  # calls (0.5 s at 60 Hz) between refreshes of every slot, stepped or not
 NO_ROOM = -1  # a slot's status when its log had not the rows planned: nothing stepped, tick on its own
 
 
@@ -119,6 +122,7 @@ class Lockstep:
         self._rebuild([])
 
     def _rebuild(self, sessions: list[Session]) -> None:
+        self._calls = 0
         self._members = list(sessions)
         self._slot = {id(s): i for i, s in enumerate(self._members)}
         size = len(self._members)
@@ -160,8 +164,10 @@ class Lockstep:
         None)``: nothing was stepped, take the per-session path."""
         if sessions != self._members:
             self._rebuild(sessions)
-        for i, member in enumerate(self._members):  # also lets go of a replaced array of a session not stepped now
-            self._refresh(i, member)
+        self._calls += 1
+        if self._calls % SWEEP_EVERY == 0:  # lets go of the arrays replaced in sessions not stepped lately
+            for i, member in enumerate(self._members):
+                self._refresh(i, member)
         slot, held = self._slot, self._held
         index: list[int] = []
         steps: list[int] = []
@@ -169,6 +175,8 @@ class Lockstep:
         row: list[int] = []
         for session, n in plans:
             i = slot.get(id(session), -1)
+            if i >= 0:
+                self._refresh(i, session)
             if i < 0 or held[i] is None:
                 index.append(-1)
                 continue

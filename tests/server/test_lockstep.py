@@ -141,8 +141,9 @@ def test_the_table_lets_go_of_a_replaced_log() -> None:
     old = weakref.ref(session.sim.kernel_arrays()[5])
     session.control("reset")  # a new log buffer
     session.control("pause")
-    clock.now += 1 / 60
-    manager.tick_all()  # paused: not stepped, but its slot is renewed
+    for _ in range(lockstep.SWEEP_EVERY):  # paused: not stepped, but its slot is renewed within a sweep
+        clock.now += 1 / 60
+        manager.tick_all()
     gc.collect()
     assert old() is None
     assert isinstance(session.sim.kernel_arrays()[5], np.ndarray)
