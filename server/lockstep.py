@@ -10,16 +10,17 @@ numbers are the same bit for bit however a run's steps are split between the two
 
 The call finds each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
-in every process). A slot holds a reference to every array it points at, so none is freed
-while it is in the table. A slot is refreshed when the session's arrays were replaced (a reset,
-a change of parameters, a grown log, a fork): before the session is stepped, and within
-``SWEEP_EVERY`` calls for a session not stepped (so a replaced log is let go within 0.5 s);
-the table is rebuilt when a session comes or goes.
+in every process). The table holds no reference to the arrays: a slot is checked against the
+session's current arrays (the simulation's ``kernel_version``, the metrics' and detector's
+identity) right before the call that uses it, under the session's lock, while the session
+keeps them alive. So a replaced log is freed at once, and rows the log's window shifts in place
+keep their address; the table is rebuilt when a session comes or goes.
 """
 
 from __future__ import annotations
 
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
 # the running metrics' and the fallen detector's state vectors
 _P, _X, _C, _S, _RNG, _LOG, _METRICS, _FALLS = range(8)
 _N_ARRAYS = 8
-SWEEP_EVERY = 30  # calls (0.5 s at 60 Hz) between refreshes of every slot, stepped or not
 NO_ROOM = -1  # a slot's status when its log had not the rows planned: nothing stepped, tick on its own
 
 
@@ -122,39 +122,43 @@ class Lockstep:
         self._rebuild([])
 
     def _rebuild(self, sessions: list[Session]) -> None:
-        self._calls = 0
         self._members = list(sessions)
         self._slot = {id(s): i for i, s in enumerate(self._members)}
         size = len(self._members)
-        self._held: list[tuple[np.ndarray, ...] | None] = [None] * size  # keeps what a slot points at alive
-        self._kernel: list[tuple[np.ndarray, ...] | None] = [None] * size
-        self._objects: list[tuple[Any, Any]] = [(None, None)] * size
+        self._stamp: list[tuple[Any, ...] | None] = [None] * size  # what slot i was last filled from
+        self._ok = [False] * size  # slot i points at arrays that fit the call
         self._address = np.zeros((size, _N_ARRAYS), dtype=np.int64)
         self._size = np.zeros((size, _N_ARRAYS), dtype=np.int64)
         self._band, self._angle, self._hold, self._weights = (np.zeros(size) for _ in range(4))
         self._k0, self._row0, self._n = (np.zeros(size, dtype=np.int64) for _ in range(3))
         self._out = np.zeros((size, 3), dtype=np.int64)
 
-    def _refresh(self, i: int, session: Session) -> None:
-        """Point slot ``i`` at ``session``'s current arrays (empty if they do not fit the call)."""
-        kernel, metrics, fallen = session.sim.kernel_arrays(), session.metrics, session.fallen
-        if kernel is self._kernel[i] and metrics is self._objects[i][0] and fallen is self._objects[i][1]:
-            return  # the same tuple: no array was replaced (Simulation.kernel_arrays)
-        self._kernel[i] = kernel
-        self._objects[i] = (metrics, fallen)
-        arrays = (*kernel, metrics.state, fallen.state)
-        if not _fits(arrays):
-            self._held[i] = None
+    def _refresh(self, i: int, session: Session) -> bool:
+        """Point slot ``i`` at ``session``'s current arrays; False if they do not fit the call."""
+        sim, metrics, fallen = session.sim, session.metrics, session.fallen
+        stamp = self._stamp[i]
+        if (
+            stamp is not None
+            and stamp[0]() is sim
+            and stamp[1] == sim.kernel_version
+            and stamp[2]() is metrics
+            and stamp[3]() is fallen
+        ):
+            return self._ok[i]  # no array replaced since (Simulation.kernel_version)
+        self._stamp[i] = (weakref.ref(sim), sim.kernel_version, weakref.ref(metrics), weakref.ref(fallen))
+        arrays = (*sim.kernel_arrays(), metrics.state, fallen.state)
+        self._ok[i] = ok = _fits(arrays)
+        if not ok:
             self._address[i] = 0
             self._size[i] = 0
-            return
-        self._held[i] = arrays
+            return False
         self._address[i] = [a.ctypes.data for a in arrays]
         self._size[i] = [a.shape[0] for a in arrays]
         self._band[i] = metrics.band
         self._angle[i] = fallen.angle
         self._hold[i] = fallen.hold
         self._weights[i] = arrays[_P][Lo.P_SUBSTEPS] + 1.0  # a step's relative cost (RK4 substeps + the rest)
+        return True
 
     def run(self, sessions: list[Session], plans: Sequence[tuple[Session, int]]) -> list[tuple[int, int, float, Any]]:
         """Step the planned sessions (``(session, steps)``, each under its lock, its log's room
@@ -164,20 +168,14 @@ class Lockstep:
         None)``: nothing was stepped, take the per-session path."""
         if sessions != self._members:
             self._rebuild(sessions)
-        self._calls += 1
-        if self._calls % SWEEP_EVERY == 0:  # lets go of the arrays replaced in sessions not stepped lately
-            for i, member in enumerate(self._members):
-                self._refresh(i, member)
-        slot, held = self._slot, self._held
+        slot = self._slot
         index: list[int] = []
         steps: list[int] = []
         first: list[int] = []
         row: list[int] = []
         for session, n in plans:
             i = slot.get(id(session), -1)
-            if i >= 0:
-                self._refresh(i, session)
-            if i < 0 or held[i] is None:
+            if i < 0 or not self._refresh(i, session):  # (checked now: the call uses the slot right after)
                 index.append(-1)
                 continue
             sim = session.sim

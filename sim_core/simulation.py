@@ -33,7 +33,7 @@ REPLAY_VERSION = 1
 
 class _KernelArray:
     """An attribute holding one of the kernel's arrays: replacing it renews
-    :meth:`Simulation.kernel_arrays` (so a holder of that tuple can tell by identity)."""
+    :meth:`Simulation.kernel_arrays` and bumps :attr:`Simulation.kernel_version`."""
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
@@ -42,8 +42,10 @@ class _KernelArray:
         return obj.__dict__[self.name]
 
     def __set__(self, obj: Any, value: np.ndarray) -> None:
-        obj.__dict__[self.name] = value
-        obj.__dict__["_kernel"] = None
+        state = obj.__dict__
+        state[self.name] = value
+        state["_kernel"] = None
+        state["kernel_version"] = state.get("kernel_version", 0) + 1
 
 
 @dataclass
@@ -80,6 +82,7 @@ class Simulation:
         self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
     ) -> None:
         self._kernel: tuple[np.ndarray, ...] | None = None
+        self.kernel_version = 0  # +1 whenever one of the kernel's arrays is replaced (never for in-place writes)
         self.preset = preset
         self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
@@ -264,8 +267,8 @@ class Simulation:
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays :func:`~sim_core.kernel.run_steps` updates, as it takes them: (p, x, c, s,
-        rng, the log buffer). The same tuple object until one of them is replaced (a reset, a
-        change, a grown log), so its identity tells a holder whether it is still current."""
+        rng, the log buffer), valid while :attr:`kernel_version` stays the same (a reset, a
+        change of parameters or a grown log replaces one; rows shifted in place do not)."""
         kernel = self._kernel
         if kernel is None:
             kernel = self._kernel = (self._p, self.x, self.c, self.s, self.rng, self._log)
@@ -315,6 +318,7 @@ class Simulation:
         if self.max_rows is not None and want <= self.max_rows:
             new_cap = min(new_cap, self.max_rows)  # growth stays within the owner's row budget
         held, shift = self.k - base, base - self._base
+        self._kernel = None  # (the cached tuple of kernel_arrays refers to the buffer too)
         if new_cap == cap and shift > 0 and sys.getrefcount(self._log) <= 2:
             # nobody holds a view of the buffer (only this attribute and getrefcount's argument refer
             # to it): shift the rows down in place, in pieces that do not overlap, instead of paging

@@ -8,7 +8,6 @@ import weakref
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
 import pytest
 
 from server import lockstep
@@ -131,19 +130,24 @@ def test_a_plan_beyond_the_logs_room_steps_nothing() -> None:
     assert same(session.sim.log, replay(session.replay_document()).log)
 
 
-def test_the_table_lets_go_of_a_replaced_log() -> None:
+def test_the_table_holds_no_log_and_a_window_shifts_in_place() -> None:
     clock = FakeClock()
     manager = SessionManager(lab_settings(default_session=False), clock=clock)
     session = manager.create(preset="sim-s1-case1", start=True)
     for _ in range(3):
         clock.now += 1 / 60
         manager.tick_all()
+    assert session.sim.k > 0
     old = weakref.ref(session.sim.kernel_arrays()[5])
-    session.control("reset")  # a new log buffer
-    session.control("pause")
-    for _ in range(lockstep.SWEEP_EVERY):  # paused: not stepped, but its slot is renewed within a sweep
-        clock.now += 1 / 60
-        manager.tick_all()
+    session.control("reset")  # a new log buffer: the old one is freed at once (nothing else holds it)
     gc.collect()
     assert old() is None
-    assert isinstance(session.sim.kernel_arrays()[5], np.ndarray)
+    # a windowed log whose rows are all handed over shifts them in place: same buffer, same address
+    sim = session.sim
+    sim.window_rows = 2000
+    sim.step(2500)
+    buffer, version = sim.kernel_arrays()[5], sim.kernel_version
+    sim.keep_from = sim.k
+    del buffer
+    sim.reserve(sim.log_capacity)  # needs the rows the window lets go
+    assert sim.kernel_version == version, "the rows were not shifted in place"
