@@ -321,17 +321,21 @@ PLOTS_SEEN = ("theta1", "tau")  # the angle and the control (torque) plot
 MIN_PLOT_PX = 120
 
 # a box (viewport px) of each plot's canvas and each unlocked slider, and whether the page shows
-# it (or, for a canvas, uPlot's overlay beside it) at its centre: not covered by anything
+# it (or, for a canvas, uPlot's overlay beside it) at its centre, not covered by anything nor
+# cut by the controls column's scroll box
 SEEN_JS = """(plots) => {
   const items = [
     ...plots.map((id) => [`plot ${id}`, document.querySelector(`[data-testid="plot-${id}"] canvas`)]),
-    ...[...document.querySelectorAll('#params .param.wizard-unlocked input[type=range]')]
+    ...[...document.querySelectorAll('#params .param.wizard-unlocked input[type=range], #plant-params .param.wizard-unlocked input[type=range]')]
       .map((e) => [`slider ${e.closest('.param').dataset.key}`, e]),
   ];
   return items.map(([name, e]) => {
     const b = e.getBoundingClientRect();
     const hit = document.elementFromPoint(b.left + b.width / 2, b.top + b.height / 2);
-    return [name, b.left, b.top, b.right, b.bottom, !!hit && e.parentElement.contains(hit)];
+    // a slider must also lie inside the controls column's visible box (it scrolls inside)
+    const c = document.getElementById('controls').getBoundingClientRect();
+    const inColumn = name.startsWith('plot') || (b.top >= c.top && b.bottom <= c.bottom);
+    return [name, b.left, b.top, b.right, b.bottom, !!hit && e.parentElement.contains(hit) && inColumn];
   });
 }"""
 
@@ -346,7 +350,7 @@ def _assert_seen(page: Any, width: int, height: int, what: str) -> None:
     for name, left, top, right, bottom, shown in seen:
         where = f"{width}x{height} {what}: {name} at {left:.0f},{top:.0f}-{right:.0f},{bottom:.0f}"
         assert 0 <= left and right <= width and 0 <= top and bottom <= height, f"{where} is off screen"
-        assert shown, f"{where} is covered"
+        assert shown, f"{where} is covered or cut"
         if name.startswith("plot"):
             assert bottom - top >= MIN_PLOT_PX, f"{where} is under {MIN_PLOT_PX} px tall"
 

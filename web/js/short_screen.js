@@ -23,16 +23,18 @@ export function initShortScreen({ setViewer, viewerShown }) {
 
   const update = () => {
     const now = short.matches && document.body.classList.contains("drawer-open");
-    if (now === compact) return;
-    compact = now;
-    if (compact && viewerShown()) {
-      stepped = true;
-      setViewer(false);
-    } else if (!compact && stepped) {
-      stepped = false;
-      if (!viewerShown()) setViewer(true);
+    if (now !== compact) {
+      compact = now;
+      if (compact && viewerShown()) {
+        stepped = true;
+        setViewer(false);
+      } else if (!compact && stepped) {
+        stepped = false;
+        if (!viewerShown()) setViewer(true);
+      }
     }
-    toggle.title = compact && !viewerShown() ? "the 3D steps aside for the plots while a tool is open on a short screen" : "";
+    const why = compact && !viewerShown() ? "the 3D steps aside for the plots while a tool is open on a short screen" : "";
+    if (toggle.title !== why) toggle.title = why;
   };
   toggle.addEventListener("click", () => {
     stepped = false; // the user's choice from now on
