@@ -371,7 +371,8 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
     open, the walk going on), the theta1 and torque plots (each canvas >= 120 px tall) and the
     sliders the wizard's step unlocks are inside the viewport and uncovered, the page not
     scrolled (scrollY = 0), nothing scrolled by hand. With the wizard: at each of its 8 steps
-    at 1280x720 too. Closing the tool gives the 3D back."""
+    at 1280x720 too. With the comparison: the 3D shown again by the user comes as a small view
+    and the plots stay. Closing the tool gives the 3D back."""
     for width, height in SHORT_SCREENS:
         page.set_viewport_size({"width": width, "height": height})
         _reopen(page, tool)
@@ -394,5 +395,13 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
                 if confirm.is_visible():
                     confirm.click()
         page.get_by_test_id("wizard-start").click()  # back to step 1 for the module's other tests
+    else:  # the user asks for the 3D beside the tool: a small view under the run card
+        page.set_viewport_size({"width": 1280, "height": 720})
+        page.get_by_test_id("toggle-3d").click()
+        page.wait_for_function("!document.body.classList.contains('no-3d')")
+        _assert_seen(page, 1280, 720, "compare, 3D shown")
+        shot(page, "layout-1280x720-compare-short-3d")
+        frame = page.get_by_test_id("viewer-3d").bounding_box()
+        assert frame["height"] >= 100 and frame["y"] + frame["height"] <= 720, frame
     page.evaluate("() => window.iwipLab.closeTool()")
     page.wait_for_function("!document.body.classList.contains('no-3d')")

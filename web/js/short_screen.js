@@ -1,10 +1,10 @@
-// A short desktop screen with a tool open (web/css/short_screen.css): the 3D view steps aside
-// so that the plots take its place, next to the tool and the sliders it unlocks.
+// A short desktop screen with a tool open (web/css/short_screen.css): the plots take the 3D
+// view's place, next to the tool and the sliders it unlocks; the 3D steps aside.
 //
 // "Short" is SHORT_SCREEN below (>= 1200 px wide, under 1000 px tall). When a tool opens on
-// such a screen with the 3D shown, the 3D is hidden (unloaded, as with its Hide button); when
-// the tool closes or the window grows, it comes back. The 3D's Show button overrides this
-// until the next time a tool opens.
+// such a screen with the 3D shown, the 3D is hidden (unloaded, as with its Hide button) and
+// its header stays under the run card; its Show button brings it back there as a small view.
+// When the tool closes or the window grows, a 3D this module hid comes back.
 //
 // Also, on every screen whose controls column scrolls inside: when the wizard opens or its
 // step unlocks other sliders, the column scrolls (the page does not) to bring them into view.
