@@ -65,20 +65,20 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) ->
             raise ValueError("a column id is not a column of the rows")
     if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
         if size == 8:
-            v8 = out[h:end].view(np.float64)
-            for j in range(n_cols):
-                col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
-                for i in range(n - 1):
-                    v8[j * n + i] = rows[start + i * stride, col]
-                v8[j * n + n - 1] = rows[steps - 1, col]
+            _gather(out[h:end].view(np.float64), head, rows, start, stride, steps, n, n_cols)
         else:
-            v4 = out[h:end].view(np.float32)
-            for j in range(n_cols):
-                col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
-                for i in range(n - 1):
-                    v4[j * n + i] = rows[start + i * stride, col]
-                v4[j * n + n - 1] = rows[steps - 1, col]
+            _gather(out[h:end].view(np.float32), head, rows, start, stride, steps, n, n_cols)
     out[end:] = np.frombuffer(meta, np.uint8)
+
+
+@njit(cache=True, inline="always")
+def _gather(values: Any, head: Any, rows: Any, start: Any, stride: Any, steps: int, n: int, n_cols: Any) -> None:
+    """The kept rows of the header's columns into ``values`` (float64 or float32), column by column."""
+    for j in range(n_cols):
+        col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+        for i in range(n - 1):
+            values[j * n + i] = rows[start + i * stride, col]
+        values[j * n + n - 1] = rows[steps - 1, col]
 
 
 # eager (compiled, or loaded from the cache, at import): no tick compiles. A live batch's frame
