@@ -5,12 +5,14 @@ with a run library (in a scratch folder, as the server has), one subscriber each
 the page's view (binary frames of the plotted columns), the loop ticking at ``tick_hz`` in
 real time and every client's frame rendered, as the server's sender does.
 
-Two halves of ``duration`` each. The first is not instrumented: its CPU time per session
-and tick is the figure. The second wraps the parts of a tick in timers (``perf_counter_ns``;
-their own cost, measured, is taken off) and says where the time goes: the compiled kernel,
-the rest of ``Simulation.step``, running metrics, the fallen detector, the status, the
-frame's encoding (once per view), queueing, rendering a client's frame, and the rest of the
-tick (pacing, limits, locks, the run library's hand-over).
+Three spans of half ``duration`` each. The first is not instrumented: its CPU time per
+session and tick is the figure. The second is the same with every session's own tick instead
+of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the ratio. The third
+wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
+off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
+the lockstep call and its table, planning and finishing a session's tick, the batch, the
+status, the frame's encoding (once per view), queueing, rendering a client's frame, the own
+ticks' parts if any, and the rest (the loop, locks, the client's sender).
 """
 
 from __future__ import annotations
@@ -128,7 +130,7 @@ def profile(n: int, preset: str, duration: float) -> int:
             ticks += 1
         return ticks, cpu
 
-    async def main() -> tuple[tuple[int, float], tuple[int, float], float]:
+    async def main() -> tuple[tuple[int, float], tuple[int, float], tuple[int, float], float]:
         runs = RunStore(settings)
         manager = SessionManager(settings, runs=runs)
         try:
@@ -137,6 +139,9 @@ def profile(n: int, preset: str, duration: float) -> int:
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
             plain = await run_half(manager, subs, duration / 2)
+            settings.lockstep = False  # the same half with every session's own tick, for the ratio
+            own = await run_half(manager, subs, duration / 2)
+            settings.lockstep = True
             for (owner, name, label, _), (_, _, inner) in zip(targets, originals, strict=True):
                 setattr(owner, name, timed(inner, label))
             try:
@@ -144,24 +149,29 @@ def profile(n: int, preset: str, duration: float) -> int:
             finally:
                 for owner, name, inner in originals:
                     setattr(owner, name, inner)
-            behind = max(0.0, duration - min(s.sim.t for s in mine))
-            return plain, timed_half, behind
+            behind = max(0.0, 1.5 * duration - min(s.sim.t for s in mine))
+            return plain, own, timed_half, behind
         finally:
             runs.close()
 
     try:
-        (ticks, cpu), (ticks2, cpu2), behind = asyncio.run(main())
+        (ticks, cpu), (ticks_own, cpu_own), (ticks2, cpu2), behind = asyncio.run(main())
     finally:
         scratch.cleanup()
     per, per2 = ticks * n, ticks2 * n
     cost = _timer_cost()
     print(
-        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {n} sessions, {ticks + ticks2} ticks "
-        f"in {duration:g} s (load average {os.getloadavg()[0]:.2f})"
+        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {n} sessions, {ticks + ticks_own + ticks2} "
+        f"ticks in {1.5 * duration:g} s (load average {os.getloadavg()[0]:.2f})"
     )
     print(
         f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all, not instrumented "
         f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n})"
+    )
+    own_us = cpu_own / (ticks_own * n) * 1e6
+    print(
+        f"  with every session's own tick instead (IWIP_LOCKSTEP=0, the next half): {own_us:.1f} us, "
+        f"{own_us / (cpu / per * 1e6):.2f}x the lockstep's"
     )
     print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
     parts = 0.0
