@@ -602,6 +602,8 @@ class Session:
         cost = self._cost
         if not self.running or self._needs_anchor or self._scheduled or cost is None or not sim.compiled:
             return -1
+        if sim.diverged:  # (a diverged run is paused; Simulation.step would refuse too)
+            return -1
         k = sim.k
         n = self.pacer.owed(now, k, self.settings.resync_threshold, tick_period)
         if n <= 0:
