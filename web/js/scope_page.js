@@ -44,6 +44,7 @@ export function initScope(lab) {
   const help = document.createElement("span");
   help.className = "muted small scope-help";
   help.textContent = "drag: zoom · Ctrl+wheel: zoom · Shift+drag: pan · double click: autoscale";
+  help.title = help.textContent; // the whole text where the head's one line cuts it
   head.insertBefore(help, head.querySelector(".spacer"));
   head.insertBefore(live, head.querySelector(".spacer"));
   plots.hooks.onZoom = (zoom) => {
