@@ -317,8 +317,17 @@ def test_on_a_phone_opening_a_tool_brings_it_into_view(page: Any) -> None:
 
 # laptop screens: the wizard's user sees the plots react while moving the sliders it unlocks
 SHORT_SCREENS = ((1280, 720), (1366, 768), (1440, 900))
+# tall desktop screens (>= 1000 px): the same, the 3D staying in view
+TALL_SCREENS = ((1600, 1000), (1920, 1080), (2560, 1440))
 PLOTS_SEEN = ("theta1", "tau")  # the angle and the control (torque) plot
 MIN_PLOT_PX = 120
+
+
+def _min_plot_px(height: int) -> int:
+    """A canvas's least height (px) on a screen ``height`` px tall: 120 on a short one; on a
+    tall one 160, or 18 % of the screen where that is more (the plots grow with the screen)."""
+    return MIN_PLOT_PX if height < 1000 else max(160, round(0.18 * height))
+
 
 # a box (viewport px) of each plot's canvas and each unlocked slider, and whether the page shows
 # it (or, for a canvas, uPlot's overlay beside it) at its centre, not covered by anything nor
@@ -340,19 +349,23 @@ SEEN_JS = """(plots) => {
 }"""
 
 
-def _assert_seen(page: Any, width: int, height: int, what: str) -> None:
-    """The theta1 and torque canvases (>= 120 px tall) and the unlocked sliders: inside the
-    viewport, uncovered, the page not scrolled."""
+def _assert_seen(page: Any, width: int, height: int, what: str, sliders: bool = True) -> None:
+    """The theta1 and torque canvases (>= ``_min_plot_px`` tall) and the unlocked sliders (with
+    ``sliders``): inside the viewport, uncovered, the page not scrolled."""
     page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
     assert page.evaluate("window.scrollY") == 0, f"{width}x{height} {what}: the page scrolled"
     seen = page.evaluate(SEEN_JS, list(PLOTS_SEEN))
-    assert len(seen) > len(PLOTS_SEEN), f"{width}x{height} {what}: no unlocked slider"
+    if sliders:
+        assert len(seen) > len(PLOTS_SEEN), f"{width}x{height} {what}: no unlocked slider"
+    else:
+        seen = [item for item in seen if item[0].startswith("plot")]
+    least = _min_plot_px(height)
     for name, left, top, right, bottom, shown in seen:
         where = f"{width}x{height} {what}: {name} at {left:.0f},{top:.0f}-{right:.0f},{bottom:.0f}"
         assert 0 <= left and right <= width and 0 <= top and bottom <= height, f"{where} is off screen"
         assert shown, f"{where} is covered or cut"
         if name.startswith("plot"):
-            assert bottom - top >= MIN_PLOT_PX, f"{where} is under {MIN_PLOT_PX} px tall"
+            assert bottom - top >= least, f"{where} is under {least} px tall"
 
 
 def _reopen(page: Any, tool: str) -> None:
@@ -364,7 +377,7 @@ def _reopen(page: Any, tool: str) -> None:
 
 
 @pytest.mark.parametrize("tool", ["wizard", "compare"])
-def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_are_on_screen(
+def test_on_a_desktop_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_are_on_screen(
     page: Any, tool: str
 ) -> None:
     """At 1280x720, 1366x768 and 1440x900, with the wizard walking (then with the comparison
@@ -372,7 +385,8 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
     sliders the wizard's step unlocks are inside the viewport and uncovered, the page not
     scrolled (scrollY = 0), nothing scrolled by hand. With the wizard: at each of its 8 steps
     at 1280x720 too. With the comparison: the 3D shown again by the user comes as a small view
-    and the plots stay. Closing the tool gives the 3D back."""
+    and the plots stay. Then the tall screens (``_assert_tall_screens``). Closing the tool gives
+    the 3D back."""
     for width, height in SHORT_SCREENS:
         page.set_viewport_size({"width": width, "height": height})
         _reopen(page, tool)
@@ -403,5 +417,40 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
         shot(page, "layout-1280x720-compare-short-3d")
         frame = page.get_by_test_id("viewer-3d").bounding_box()
         assert frame["height"] >= 100 and frame["y"] + frame["height"] <= 720, frame
+    _assert_tall_screens(page, tool)
     page.evaluate("() => window.iwipLab.closeTool()")
     page.wait_for_function("!document.body.classList.contains('no-3d')")
+
+
+# the tool's own button that carries the user on: the wizard's Next, the comparison's Run
+TOOL_BUTTON = {"wizard": "wizard-next", "compare": "compare-run"}
+
+
+def _assert_tall_screens(page: Any, tool: str) -> None:
+    """At 1600x1000, 1920x1080 and 2560x1440 with ``tool`` open: what ``_assert_seen`` checks,
+    each canvas >= 160 px (or 18 % of the screen), the tool's button inside the drawer's
+    visible box and the screen without scrolling anything, and the 3D staying shown."""
+    for width, height in TALL_SCREENS:
+        page.set_viewport_size({"width": width, "height": height})
+        _reopen(page, tool)
+        shot(page, f"layout-{width}x{height}-{tool}-tall")
+        _assert_seen(page, width, height, f"{tool}, tall")
+        drawer = page.locator("#drawer").bounding_box()
+        button = page.get_by_test_id(TOOL_BUTTON[tool]).bounding_box()
+        where = f"{width}x{height} {tool}: {TOOL_BUTTON[tool]} {button}, drawer {drawer}"
+        assert drawer["y"] >= 0 and drawer["y"] + drawer["height"] <= height, where
+        assert drawer["y"] <= button["y"] and button["y"] + button["height"] <= drawer["y"] + drawer["height"], where
+        assert not page.evaluate("document.body.classList.contains('no-3d')"), f"{width}x{height} {tool}: 3D hidden"
+        frame = page.get_by_test_id("viewer-3d").bounding_box()
+        assert frame["height"] >= 180 and frame["y"] + frame["height"] <= height, (width, height, frame)
+
+
+def test_with_no_tool_open_at_1280x720_the_plots_keep_a_readable_height(page: Any) -> None:
+    """No tool open at 1280x720 (the 3D shown): the theta1 and torque canvases >= 120 px tall,
+    on screen and uncovered, the page not scrolled (the plots' head on one line, the legends
+    on at most two)."""
+    page.set_viewport_size({"width": 1280, "height": 720})
+    page.evaluate("() => { window.iwipLab.closeTool(); window.scrollTo(0, 0); }")
+    assert not page.evaluate("document.body.classList.contains('no-3d')")
+    shot(page, "layout-1280x720-main-plots")
+    _assert_seen(page, 1280, 720, "no tool", sliders=False)

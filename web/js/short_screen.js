@@ -1,5 +1,6 @@
-// A short desktop screen with a tool open (web/css/short_screen.css): the plots take the 3D
-// view's place, next to the tool and the sliders it unlocks; the 3D steps aside.
+// A desktop screen with a tool open (web/css/short_screen.css): the plots take the right
+// column, next to the tool and the sliders it unlocks; on a short screen the 3D steps aside
+// (on a tall one it stays, under the run card).
 //
 // "Short" is SHORT_SCREEN below (>= 1200 px wide, under 1000 px tall). When a tool opens on
 // such a screen with the 3D shown, the 3D is hidden (unloaded, as with its Hide button) and
