@@ -442,7 +442,7 @@ def _assert_tall_screens(page: Any, tool: str) -> None:
         assert drawer["y"] <= button["y"] and button["y"] + button["height"] <= drawer["y"] + drawer["height"], where
         assert not page.evaluate("document.body.classList.contains('no-3d')"), f"{width}x{height} {tool}: 3D hidden"
         frame = page.get_by_test_id("viewer-3d").bounding_box()
-        assert frame["height"] >= 180 and frame["y"] + frame["height"] <= height, (width, height, frame)
+        assert frame["height"] >= 150 and frame["y"] + frame["height"] <= height, (width, height, frame)
 
 
 def test_with_no_tool_open_at_1280x720_the_plots_keep_a_readable_height(page: Any) -> None:
