@@ -10,7 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, compression, docs_assets, heavy, privacy, web_mount, workers
+from . import __version__, compression, docs_assets, heavy, privacy, restore, web_mount, workers
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
@@ -56,6 +56,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await manager.start()
+        if runs is not None:  # the sessions a dead predecessor left recording (server/restore.py)
+            await asyncio.to_thread(restore.restore_sessions, manager, app.state.access)
         try:
             yield
         finally:

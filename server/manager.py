@@ -102,6 +102,27 @@ class SessionManager:
         session._emit({"type": "created"})
         return session
 
+    def adopt(self, session_id: str, sim: Simulation, setup: Callable[[Session], None]) -> Session:
+        """A session ``session_id`` holding ``sim`` (a restored run: ``server/restore.py``),
+        prepared by ``setup`` before the loop or a request can see it; it replaces a ``default``
+        session that has not stepped yet. Raises SessionLimitError, SessionError (409)."""
+        with self._lock:
+            old = self._sessions.get(session_id)
+            fresh_default = old is not None and session_id == DEFAULT_ID and old.sim.k == 0 and not old.subscribers
+            if old is not None and not fresh_default:
+                raise SessionError(f"session {session_id!r} already exists")
+            others = [s for s in self._sessions.values() if s is not old]
+            if len(others) >= self.settings.max_sessions:
+                raise SessionLimitError(self.settings.max_sessions)
+            budget.check_reservation(
+                self.settings, others, sim.dt, "a restored session", windowed=self.runs is not None
+            )
+            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
+            setup(session)
+            self._sessions[session_id] = session
+        session._emit({"type": "created"})
+        return session
+
     def get(self, session_id: str) -> Session:
         """The session ``session_id``; raises :class:`UnknownSessionError`."""
         session = self._sessions.get(session_id)

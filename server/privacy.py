@@ -49,6 +49,11 @@ def new_secret() -> str:
     return secrets.token_urlsafe(SECRET_BYTES)
 
 
+def well_formed(identity: object) -> bool:
+    """Is ``identity`` a browser identity as :func:`new_secret` makes them?"""
+    return isinstance(identity, str) and _SECRET.match(identity) is not None
+
+
 def owner_of_headers(headers: Headers) -> str | None:
     """The browser identity an ``iwip_owner`` cookie carries, if well formed.
 

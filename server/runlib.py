@@ -35,6 +35,7 @@ from sim_core.runlib.store import new_run_id
 
 from .errors import BudgetExceededError
 from .settings import Settings
+from .workers import holds
 
 if TYPE_CHECKING:
     from .session import Session
@@ -48,7 +49,8 @@ class RunStore:
     def __init__(self, settings: Settings) -> None:
         path = Path(settings.runlib_path) if settings.runlib_path else None
         self.library = RunLibrary(path, max_bytes=int(settings.runlib_max_bytes))
-        self.recovered = self.library.recover()  # runs a crashed server left recording
+        # runs a crashed server left recording (in a lab of several processes, those of this one's sessions)
+        self.recovered = self.library.recover(mine=lambda session: holds(settings, session))
         self.writer = CheckpointWriter(self.library, int(settings.runlib_queue_bytes))
         self.interval = settings.runlib_checkpoint
 
@@ -83,6 +85,14 @@ class SessionRecorder:
         self.events_saved = 0
         self.lost_rows = 0
         self.archived = False
+
+    def resume(self, run_id: str, events_saved: int) -> None:
+        """Go on recording the library's run ``run_id`` (reopened: ``server/restore.py``), which
+        holds the session's rows up to its step and its first ``events_saved`` events."""
+        self.started()
+        self.run_id = run_id
+        self.saved = self.session.sim.k
+        self.events_saved = events_saved
 
     def checkpoint(self, now: float, force: bool = False, final: bool = False) -> None:
         """Hand the rows and events since the last checkpoint to the writer: every

@@ -432,6 +432,22 @@ class Session:
                     sub.offer(msg)
             self._emit({"type": "fork", "step": forked.k})
 
+    def resume_run(self, run_id: str | None, events: list[dict[str, Any]], metrics: RunningMetrics, note: str) -> None:
+        """Continue a run re-simulated from the run library (``server/restore.py``), paused with
+        ``note``: ``sim`` holds its rows up to its step, ``events`` are its stored events and
+        ``metrics`` those of its rows; ``run_id``: the library's run, recorded on from here."""
+        with self.lock:
+            self._restarted(announce=False)
+            self.metrics = metrics
+            self._published = self.sim.k
+            self._events.extend(events)  # (a new list: _restarted)
+            self._events_published = len(self._events)
+            if self.recorder is not None and run_id is not None:
+                self.recorder.resume(run_id, events_saved=len(self._events))
+            self.running = False
+            self.note = note
+            self._control_event({"action": "restore", "reason": note})
+
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim

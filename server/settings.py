@@ -78,6 +78,13 @@ class Settings(BaseSettings):
     runlib_checkpoint: float = Field(
         default=2.0, gt=0, le=60.0, description="wall-clock seconds between checkpoints of a running session's run"
     )
+    restore_max_time: float = Field(
+        default=3600.0,
+        ge=0,
+        le=86400.0,
+        description="simulated seconds of a run a restarted lab process re-simulates to give its session back "
+        "(server/restore.py); longer runs are not restored, 0: none is, s",
+    )
     runlib_queue_bytes: ByteSize = Field(
         default=ByteSize(256 * 2**20),
         ge=100_000,

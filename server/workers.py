@@ -70,6 +70,15 @@ def route(session_id: str, tags: Mapping[str, Any] | set[str], home: str) -> str
     return tag if tag is not None and tag in tags else home
 
 
+def holds(settings: Settings, session_id: str | None) -> bool:
+    """Does this process hold ``session_id`` by :func:`route` (``default``, untagged ids and
+    runs of no session: the home worker)? Always True for a lab of one process."""
+    me = settings.worker_id or ""
+    home = settings.home_worker or me
+    tags = {*settings.peers, me}
+    return route(session_id or "", tags, home) == me
+
+
 def session_of_path(path: str) -> str | None:
     """The session id in ``/api/sessions/{id}...`` or ``/viser/{id}...`` (percent-encoded as sent), or None."""
     m = _SESSION_PATH.match(path)

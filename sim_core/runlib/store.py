@@ -23,7 +23,7 @@ import secrets
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -427,12 +427,18 @@ class RunLibrary:
                 raise UnknownRunError(run_id)
         self.prune()
 
-    def recover(self) -> list[str]:
+    def recover(self, mine: Callable[[str | None], bool] | None = None) -> list[str]:
         """Mark runs left ``recording`` by a process that is gone (kill -9, crash) as stored with
-        reason ``interrupted``; their rows are those of their last checkpoint. Returns their ids."""
+        reason ``interrupted``; their rows are those of their last checkpoint. ``mine(session)``:
+        only the runs of the sessions it accepts (a lab of several processes: each recovers its
+        own). Returns their ids."""
         con = self._con()
         gone = []
-        for run_id, pid in con.execute("SELECT id, pid FROM runs WHERE state = 'recording'").fetchall():
+        for run_id, pid, session in con.execute(
+            "SELECT id, pid, session FROM runs WHERE state = 'recording'"
+        ).fetchall():
+            if mine is not None and not mine(session):
+                continue
             if pid is None or pid == os.getpid() or not _alive(int(pid)):
                 gone.append(run_id)
         if gone:
@@ -443,6 +449,18 @@ class RunLibrary:
                     [(now, now, r) for r in gone],
                 )
         return gone
+
+    def reopen(self, run_id: str) -> None:
+        """Record an ``interrupted`` run again, in this process (a restarted lab gives its session
+        back: ``server/restore.py``): its next rows follow its stored steps."""
+        with self._con() as con:
+            cur = con.execute(
+                "UPDATE runs SET state = 'recording', reason = NULL, finished = NULL, pid = ?, updated = ? "
+                "WHERE id = ? AND state = 'stored' AND reason = 'interrupted'",
+                (os.getpid(), time.time(), run_id),
+            )
+            if cur.rowcount == 0:
+                raise RunLibraryError("run", f"run {run_id} is not an interrupted run")
 
     # ------------------------------------------------------------------ edits
     def delete(self, run_id: str) -> None:

@@ -1,0 +1,197 @@
+"""A lab process that starts gives back the sessions a dead predecessor left recording (server/restore.py).
+
+Sessions run on a fake clock and checkpoint; the store is closed without archiving anything,
+as ``kill -9`` leaves it; a new manager and store on the same library restore them: same id
+and owner (still private), rows equal byte for byte to what the library holds and to the
+original run's, paused with the note, recording on as the same run (which a headless replay
+of its document repeats byte for byte). Corrupt and foreign runs are skipped with a log
+line; long runs come back from their last window or not at all; no library, no restore.
+"""
+
+from __future__ import annotations
+
+import logging
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.manager import DEFAULT_ID, SessionManager
+from server.privacy import Access, new_secret
+from server.restore import CHUNK, NOTE, WINDOW_NOTE, restore_sessions
+from server.runlib import RunStore, whole_run
+from server.settings import Settings
+from sim_core import layout as Lo
+from sim_core import replay
+from sim_core.runlib import RunLibrary
+
+from .helpers import lab_settings
+from .test_units import FakeClock
+
+TICK = 0.05  # s of wall clock per tick of the fake clock (50 control steps at 1 ms)
+
+
+def _settings(tmp_path: Path, **overrides: Any) -> Settings:
+    return lab_settings(
+        runlib_path=str(tmp_path / "runs.sqlite"), runlib_checkpoint=1.0, resync_threshold=1.0, **overrides
+    )
+
+
+def _run(manager: SessionManager, clock: FakeClock, seconds: float) -> None:
+    for _ in range(round(seconds / TICK)):
+        clock.now += TICK
+        manager.tick_all()
+
+
+def _crash(runs: RunStore) -> None:
+    """What kill -9 leaves: what the writer took is committed, nothing archived."""
+    assert runs.flush(timeout=30)
+    runs.close()
+
+
+def _lab(settings: Settings) -> tuple[SessionManager, Access, RunStore, FakeClock]:
+    runs = RunStore(settings)
+    clock = FakeClock()
+    manager = SessionManager(settings, clock=clock, runs=runs)
+    return manager, Access(manager), runs, clock
+
+
+def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_path: Path) -> None:
+    settings = _settings(tmp_path)
+    manager, access, runs, clock = _lab(settings)
+    alice, bob = new_secret(), new_secret()
+    mine = manager.create(start=True)
+    access.claim(mine.id, alice)
+    _run(manager, clock, 0.5)
+    mine.set_params({"controller.astw.alpha1": 1.5 * float(mine.sim.config["controller.astw.alpha1"])})
+    mine.push(force=3.0, duration=0.05)
+    _run(manager, clock, 2.1)  # checkpoints at 1 s and 2 s of wall clock
+    shared = manager.get(DEFAULT_ID)
+    shared.control("step", steps=700)  # the default session (public) has a run too
+    _run(manager, clock, 1.0)  # one more checkpoint, then rows the crash loses:
+    assert runs.flush(timeout=30)
+    stored = {DEFAULT_ID: 700, mine.id: runs.library.get_run(mine.run_id() or "")["steps"]}
+    _run(manager, clock, 0.3)
+    assert mine.sim.k > stored[mine.id] > 2000
+    original = np.array(mine.sim.log[: stored[mine.id]])  # every row is in memory (10 min window)
+    run_ids = {DEFAULT_ID: shared.run_id(), mine.id: mine.run_id()}
+    _crash(runs)
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    assert sorted(runs2.recovered) == sorted(run_ids.values())
+    library_rows = {sid: runs2.library.rows(run) for sid, run in run_ids.items() if run is not None}
+    report = restore_sessions(manager2, access2)
+    assert sorted(r.session for r in report.restored) == sorted(run_ids) and report.skipped == []
+    for sid, steps in stored.items():
+        back = manager2.get(sid)
+        assert back.state == "paused" and back.sim.k == steps
+        assert back.reason == NOTE.format(t=steps * back.sim.dt)
+        assert back.run_id() == run_ids[sid]  # recording on as the same run
+        rows, _dt = whole_run(back, max_bytes=2**30)
+        assert rows.tobytes() == library_rows[sid].tobytes()
+        info = runs2.library.get_run(run_ids[sid] or "")
+        assert info["state"] == "recording" and info["reason"] is None
+    back = manager2.get(mine.id)
+    assert back.owner == alice and access2.is_creator(mine.id, alice)
+    assert not access2.allowed(mine.id, bob)  # still private
+    assert access2.allowed(DEFAULT_ID, bob) and manager2.get(DEFAULT_ID).owner is None
+    assert library_rows[mine.id].tobytes() == original.tobytes()  # what the crashed run had stepped
+    assert [e["kind"] for e in back.sim.replay_document()["events"]] == ["set", "push"]
+    _run(manager2, _clock2, TICK)  # (published with the next batch)
+    assert back.sim.k == stored[mine.id] and back.past_events(100)[-1]["changes"] == {
+        "action": "restore",
+        "reason": back.reason,
+    }
+
+    back.control("start")  # the run goes on, recorded in the same run
+    _run(manager2, _clock2, 1.2)
+    back.control("pause")
+    back.archive("finished")
+    assert runs2.flush(timeout=30)
+    doc = runs2.library.replay_document(run_ids[mine.id] or "")
+    assert doc["steps"] == back.sim.k > stored[mine.id]
+    assert runs2.library.rows(run_ids[mine.id] or "").tobytes() == replay(doc).log.tobytes()
+    runs2.close()
+
+
+def test_a_run_longer_than_the_window_comes_back_from_its_last_window_and_one_too_long_not_at_all(
+    tmp_path: Path,
+) -> None:
+    settings = _settings(tmp_path, log_window=0.5, restore_max_time=2.0, default_session=False)
+    manager, _access, runs, clock = _lab(settings)
+    windowed, too_long = manager.create(start=True), manager.create()
+    _run(manager, clock, 1.6)
+    windowed.control("pause")
+    too_long.control("step", steps=2100)  # 2.1 s > restore_max_time
+    _run(manager, clock, 1.1)
+    ids = {windowed.id: windowed.run_id(), too_long.id: too_long.run_id()}
+    _crash(runs)
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    stored = runs2.library.rows(ids[windowed.id] or "")
+    report = restore_sessions(manager2, access2)
+    assert [r.session for r in report.restored] == [windowed.id]
+    assert report.skipped == [
+        (ids[too_long.id], "its 2.100 s are more than the 2 s a restart re-simulates (IWIP_RESTORE_MAX_TIME)")
+    ]
+    assert manager2.find(too_long.id) is None
+    assert runs2.library.get_run(ids[too_long.id] or "")["reason"] == "interrupted"  # in the runs drawer
+    back = manager2.get(windowed.id)
+    assert back.sim.log_start > 0 and back.sim.log.shape[0] <= 500 + CHUNK  # the window (0.5 s) and a chunk
+    assert back.reason == NOTE.format(t=back.sim.t) + WINDOW_NOTE.format(t=back.sim.log_start * back.sim.dt)
+    rows, _dt = whole_run(back, max_bytes=2**30)  # the older rows through the library
+    assert rows.tobytes() == stored.tobytes() and rows.shape[0] == back.sim.k
+    runs2.close()
+
+
+def test_corrupt_and_foreign_runs_are_skipped_with_a_log_line(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    settings = _settings(tmp_path, default_session=False)
+    manager, _access, runs, clock = _lab(settings)
+    good, bad_row, bad_config, bad_owner = (manager.create(start=True) for _ in range(4))
+    _run(manager, clock, 1.1)
+    ids = {s.id: s.run_id() or "" for s in (good, bad_row, bad_config, bad_owner)}
+    _crash(runs)
+    lib = RunLibrary(tmp_path / "runs.sqlite")
+    block = lib.rows(ids[bad_row.id], 0, 4096)
+    block[100, Lo.L_TAU] += 1e-12  # one stored value that the run never made
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        con.execute("DELETE FROM blocks WHERE run_id = ? AND first_step = 0", (ids[bad_row.id],))
+        con.execute("UPDATE runs SET steps = 0, bytes = 0 WHERE id = ?", (ids[bad_row.id],))
+        con.execute('UPDATE runs SET config = \'{"sim.dt": "soon"}\' WHERE id = ?', (ids[bad_config.id],))
+        con.execute("UPDATE runs SET owner = 'x; DROP' WHERE id = ?", (ids[bad_owner.id],))
+    lib.append_rows(ids[bad_row.id], 0, block)
+    lib.close()
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    with caplog.at_level(logging.WARNING, logger="iwip.server"):
+        report = restore_sessions(manager2, access2)
+    assert [r.session for r in report.restored] == [good.id]
+    why = dict(report.skipped)
+    assert why[ids[bad_row.id]] == "its stored row of step 100 differs from the re-simulated one"
+    assert why[ids[bad_config.id]].startswith("ConfigError: sim.dt")
+    assert why[ids[bad_owner.id]] == "its owner is not a browser identity"
+    for run_id, text in why.items():
+        assert f"run {run_id} not restored: {text}" in caplog.messages
+        assert runs2.library.get_run(run_id)["reason"] == "interrupted"  # untouched
+    assert manager2.ids() == [good.id]
+    runs2.close()
+
+
+def test_without_a_run_library_nothing_is_restored(tmp_path: Path) -> None:
+    settings = _settings(tmp_path)
+    manager, _access, runs, clock = _lab(settings)
+    manager.create("mine", start=True)
+    _run(manager, clock, 1.1)
+    _crash(runs)
+    plain = SessionManager(settings, clock=FakeClock(), runs=None)  # IWIP_RUNLIB=0
+    report = restore_sessions(plain, Access(plain))
+    assert report.restored == [] and report.skipped == [] and plain.ids() == [DEFAULT_ID]
+    assert RunLibrary(tmp_path / "runs.sqlite").get_run(_first_run(tmp_path))["state"] == "recording"
+
+
+def _first_run(tmp_path: Path) -> str:
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        run_id: str = con.execute("SELECT id FROM runs").fetchone()[0]
+    return run_id
