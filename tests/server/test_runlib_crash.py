@@ -1,7 +1,8 @@
 """The run library survives ``kill -9`` of the server: a served lab runs, stores a run (reset),
 runs on and is killed; restarted on the same data folder, the stored run is complete and the
 live run is there up to its last checkpoint (at most one checkpoint interval lost), both equal
-to headless twins."""
+to headless twins; the live run's session is back (server/restore.py), paused at its last
+stored step, still private, its rows those of the run."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 
 from iwip_lab.served import free_port
+from server.restore import NOTE
 from sim_core import replay
 from sim_core.logio import write_csv
 
@@ -84,8 +86,8 @@ def test_runs_survive_kill_9_losing_at_most_the_last_checkpoint_interval(tmp_pat
     with lab(tmp_path) as (_proc, http):
         http.cookies = cookies
         runs = {r["reason"]: r for r in http.get("/api/runs").json() if r["session"] == "crash"}
-        assert set(runs) == {"reset", "interrupted"}, runs
-        done, cut = runs["reset"], runs["interrupted"]
+        assert set(runs) == {"reset", None}, runs  # the interrupted run is recorded again (server/restore.py)
+        done, cut = runs["reset"], runs[None]
         assert done["steps"] == stored_steps and done["lost_rows"] == 0
         doc = http.get(f"/api/runs/{done['id']}/replay.json").json()
         assert http.get(f"/api/runs/{done['id']}/export.csv").text == _csv(replay(doc).log)
@@ -93,8 +95,13 @@ def test_runs_survive_kill_9_losing_at_most_the_last_checkpoint_interval(tmp_pat
         per_interval = round(CHECKPOINT * SPEED / DT)  # steps run in one checkpoint interval
         # all but the last interval is there (half an interval more for the writer and the loop under load)
         assert live_steps - 1.5 * per_interval <= cut["steps"] <= live_steps + per_interval, (cut, live_steps)
-        assert cut["steps"] > 0 and cut["state"] == "stored"
+        assert cut["steps"] > 0 and cut["state"] == "recording"
         twin = headless()
         twin.step(cut["steps"])
         assert http.get(f"/api/runs/{cut['id']}/export.csv").text == _csv(twin.log)
         assert httpx.get(f"{http.base_url}/api/runs/{cut['id']}").status_code == 404  # another browser: not there
+        back = http.get("/api/sessions/crash").json()  # the session is back, paused where the run's rows end
+        assert back["state"] == "paused" and back["step"] == cut["steps"], back
+        assert back["reason"] == NOTE.format(t=cut["steps"] * DT)
+        assert http.get("/api/sessions/crash/export.csv").text == _csv(twin.log)
+        assert httpx.get(f"{http.base_url}/api/sessions/crash").status_code == 404  # still private
