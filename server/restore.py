@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sqlite3
 import struct
 import time
@@ -157,6 +158,8 @@ def restore_run(
     :data:`SKIPPED` (nothing changed) when the run cannot be."""
     settings = manager.settings
     info = library.get_run(run_id)
+    if library.recorded_by(run_id) == os.getpid():  # a second run store in one process (tests, benches)
+        raise RestoreError("it was recorded by this process, which is alive")
     if not holds(settings, session_id):
         raise RestoreError(f"session {session_id!r} belongs to another worker")
     if session_id == DEFAULT_ID and not settings.default_session:

@@ -564,6 +564,11 @@ class RunLibrary:
         owner: str | None = self._row(run_id, None, "owner")[0]
         return owner
 
+    def recorded_by(self, run_id: str) -> int | None:
+        """The id of the process that recorded the run last (None: not known)."""
+        pid = self._row(run_id, None, "pid")[0]
+        return int(pid) if pid is not None else None
+
     def _row(self, run_id: str, visible_to: str | None, fields: str) -> tuple[Any, ...]:
         sql = f"SELECT {fields} FROM runs WHERE id = ?"
         args: tuple[Any, ...] = (run_id,)

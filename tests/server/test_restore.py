@@ -30,6 +30,7 @@ from sim_core.runlib import RunLibrary
 from .helpers import lab_settings
 from .test_units import FakeClock
 
+DEAD_PID = 2**22 + 12345  # beyond pid_max: no such process
 TICK = 0.05  # s of wall clock per tick of the fake clock (50 control steps at 1 ms)
 
 
@@ -46,9 +47,11 @@ def _run(manager: SessionManager, clock: FakeClock, seconds: float) -> None:
 
 
 def _crash(runs: RunStore) -> None:
-    """What kill -9 leaves: what the writer took is committed, nothing archived."""
+    """What kill -9 leaves: what the writer took is committed, nothing archived, the process gone."""
     assert runs.flush(timeout=30)
     runs.close()
+    with sqlite3.connect(runs.library.path) as con:
+        con.execute("UPDATE runs SET pid = ? WHERE state = 'recording'", (DEAD_PID,))
 
 
 def _lab(settings: Settings) -> tuple[SessionManager, Access, RunStore, FakeClock]:
@@ -179,16 +182,21 @@ def test_corrupt_and_foreign_runs_are_skipped_with_a_log_line(tmp_path: Path, ca
     runs2.close()
 
 
-def test_without_a_run_library_nothing_is_restored(tmp_path: Path) -> None:
+def test_without_a_run_library_or_a_dead_process_nothing_is_restored(tmp_path: Path) -> None:
     settings = _settings(tmp_path)
     manager, _access, runs, clock = _lab(settings)
     manager.create("mine", start=True)
     _run(manager, clock, 1.1)
-    _crash(runs)
+    assert runs.flush(timeout=30)
+    twin, access2, runs2, _clock2 = _lab(settings)  # a second store in this (living) process
+    run_id = _first_run(tmp_path)
+    assert restore_sessions(twin, access2).skipped == [(run_id, "it was recorded by this process, which is alive")]
+    assert twin.find("mine") is None
+    runs2.close()
+    runs.close()
     plain = SessionManager(settings, clock=FakeClock(), runs=None)  # IWIP_RUNLIB=0
     report = restore_sessions(plain, Access(plain))
     assert report.restored == [] and report.skipped == [] and plain.ids() == [DEFAULT_ID]
-    assert RunLibrary(tmp_path / "runs.sqlite").get_run(_first_run(tmp_path))["state"] == "recording"
 
 
 def _first_run(tmp_path: Path) -> str:
