@@ -2,8 +2,10 @@
 
 The lab itself: ``serve --workers 2`` on loopback, a session on each worker and a stream open
 on w0's, then ``kill -9`` of w1: w0's stream and REST carry on, w1's old id answers 503 while
-w1 is down and 404 once it is back, a new session lands on w1 and steps; the home worker w0
-killed in turn comes back with ``default`` while w1 serves on; a second kill of w1, past
+w1 is down and, once it is back, is the same session (server/restore.py): paused, private, its
+rows byte for byte those w1 had stepped up to its last checkpoint, its stream serving again; a
+new session lands on w1 and steps; the home worker w0 killed in turn comes back with
+``default`` and its session while w1 serves on; a second kill of w1, past
 ``IWIP_WORKER_RESTARTS=1``, stops the lab saying why. The front's answer for a worker that is
 down, the restart budget (fake clock), and SIGTERM during a restart (fake workers that never
 answer, each with a child) without orphans are tested apart.
@@ -12,6 +14,7 @@ answer, each with a child) without orphans are tested apart.
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import os
 import signal
@@ -24,6 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 from starlette.applications import Starlette
 from starlette.requests import Request
@@ -32,15 +36,25 @@ from starlette.routing import Route
 from starlette.testclient import TestClient
 
 from iwip_lab.served import free_port
+from server.restore import NOTE
 from server.settings import Settings
 from server.stream_view import MAGIC
 from server.supervise import RestartBudget, Worker
 from server.workers import PeerLists, tag_of
 from server.workers_front import Router, handle
+from sim_core import replay
+from sim_core.logio import write_csv
 
-from .drive import _ws, wait_health
+from .drive import _ws, stream_two_batches, wait_health
 
 RESTARTING = {"detail": "worker w1 is restarting; retry shortly"}
+CHECKPOINT = 0.5  # s of wall clock between the run library's checkpoints
+
+
+def _csv(log: np.ndarray) -> str:
+    buf = io.StringIO()
+    write_csv(log, buf)
+    return buf.getvalue()
 
 
 def test_the_restart_budget_counts_restarts_within_the_window_only() -> None:
@@ -235,10 +249,17 @@ def _dead(pid: int, timeout: float = 10.0) -> None:
 
 
 @pytest.fixture
-def lab() -> Iterator[tuple[subprocess.Popen[str], int, list[str]]]:
-    """``serve --workers 2`` on loopback with one restart allowed per worker; (front, port, stderr lines)."""
+def lab(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], int, list[str]]]:
+    """``serve --workers 2`` on loopback with one restart allowed per worker, its run library of its
+    own checkpointing every ``CHECKPOINT`` s; (front, port, stderr lines)."""
     port = free_port()
-    env = {**os.environ, "IWIP_WORKER_RESTARTS": "1", "IWIP_WORKER_RESTART_WINDOW": "600"}
+    env = {
+        **os.environ,
+        "IWIP_WORKER_RESTARTS": "1",
+        "IWIP_WORKER_RESTART_WINDOW": "600",
+        "IWIP_DATA_DIR": str(tmp_path),  # the runs its killed workers leave recording stay here
+        "IWIP_RUNLIB_CHECKPOINT": str(CHECKPOINT),
+    }
     env.pop("IWIP_TOKEN", None)
     cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "2", "--host", "127.0.0.1", "--port", str(port)]
     front = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -282,6 +303,8 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         end = time.monotonic() + 20
         while not watch.times and time.monotonic() < end:
             time.sleep(0.02)
+        before = alice.get(f"/api/sessions/{made['w1']}/export.csv").text  # the rows w1 has stepped so far
+        time.sleep(3 * CHECKPOINT)  # the run library holds them
         os.kill(pids["w1"], signal.SIGKILL)
         _dead(pids["w1"])
         killed = time.monotonic()
@@ -302,8 +325,18 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
                 break
             assert time.monotonic() - killed < 90, "w1 did not come back"
             time.sleep(0.05)
-        assert seen[0] == 503 and seen[-1] == 404, seen  # down, then back without the old session
-        assert [s["id"] for s in alice.get("/api/sessions").json()] == ["default", made["w0"]]
+        assert seen[0] == 503 and seen[-1] == 200, seen  # down, then back with the session (server/restore.py)
+        restored = r.json()
+        assert restored["state"] == "paused" and restored["reason"] == NOTE.format(t=restored["t"]), restored
+        after = alice.get(f"/api/sessions/{made['w1']}/export.csv").text
+        assert after.startswith(before) and len(after) > len(before)  # byte for byte, up to the last checkpoint
+        doc = alice.get(f"/api/sessions/{made['w1']}/config").json()
+        assert doc["steps"] == restored["step"] and _csv(replay(doc).log) == after
+        assert httpx.get(f"http://{host}/api/sessions/{made['w1']}").status_code == 404  # still private
+        assert {s["id"] for s in alice.get("/api/sessions").json()} == {"default", made["w0"], made["w1"]}
+        assert alice.post(f"/api/sessions/{made['w1']}/control", json={"action": "start"}).status_code == 200
+        hello, end_step = stream_two_batches(host, made["w1"], alice.cookies, None)  # the page's stream URL
+        assert hello["first_step"] >= restored["step"] and end_step > restored["step"]
         back = time.monotonic()
         fresh = [alice.post("/api/sessions", json={"start": False}).json()["id"] for _ in range(2)]
         on_w1 = next(sid for sid in fresh if tag_of(sid) == "w1")
@@ -334,7 +367,9 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         assert len(pages) < 2000, "w0 did not come back"
         time.sleep(0.05)
     assert pages[0] == 503 and pages[-1] == 200, pages
-    assert alice.get("/api/sessions/default").json()["id"] == "default"  # made afresh by the new w0
+    assert alice.get("/api/sessions/default").json()["id"] == "default"
+    again_w0 = alice.get(f"/api/sessions/{made['w0']}").json()  # w0's session is back too
+    assert again_w0["state"] == "paused" and again_w0["reason"] == NOTE.format(t=again_w0["t"]), again_w0
     last = _workers_of(front.pid)
     assert last["w1"] == again["w1"] and last["w0"] != pids["w0"]
     os.kill(last["w1"], signal.SIGKILL)  # past IWIP_WORKER_RESTARTS=1: the lab stops
