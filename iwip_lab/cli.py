@@ -13,6 +13,7 @@
     iwip-lab bench --classroom N [--preset P] [--duration S] [--workers W] [--search] [--profile]
                                        N private sessions with a client each: RTF, re-syncs, rows lost, CPU, memory
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
+    iwip-lab bench --restore [--restore-sessions N] [--restore-seconds S]   sessions given back at a restart
     iwip-lab bench --encode            a stream flush's encoding and a client's frame, tight loop (us)
     iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
@@ -244,6 +245,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         argv = ["--quick"] if args.quick else ["--minutes", str(args.duration / 60.0)]
         return bench_web.main(argv)
+    if args.restore:
+        from . import bench_restore
+
+        checks.positive(args.restore_sessions, "--restore-sessions", maximum=1000)
+        checks.positive(args.restore_seconds, "--restore-seconds", maximum=86_400)
+        return bench_restore.main(args.restore_sessions, args.restore_seconds)
     if args.loop:
         from . import bench_loop
 
@@ -394,9 +401,10 @@ def make_parser() -> argparse.ArgumentParser:
     bp.add_argument(
         "--time-limit", type=float, default=1800.0, dest="time_limit", help="--fuzz: stop after this many s (1800)"
     )
-    from . import bench_rss
+    from . import bench_restore, bench_rss
 
     bench_rss.add_arguments(bp)
+    bench_restore.add_arguments(bp)
     bp.set_defaults(func=cmd_bench)
 
     from . import tune

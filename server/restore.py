@@ -247,8 +247,9 @@ def resimulate(
             theirs = np.ascontiguousarray(stored[at - first : b - first], dtype="<f8")
             if mine.shape != theirs.shape:
                 raise RestoreError(f"its stored block of step {first} holds {theirs.shape} rows x columns")
-            if mine.tobytes() != theirs.tobytes():
-                bad = int(np.flatnonzero((mine.view("<u8") != theirs.view("<u8")).any(axis=1))[0])
+            differ = mine.view("<u8") != theirs.view("<u8")  # bit patterns: byte for byte, NaN payloads too
+            if differ.any():
+                bad = int(np.flatnonzero(differ.any(axis=1))[0])
                 raise RestoreError(f"its stored row of step {at + bad} differs from the re-simulated one")
             at = b
     advance(steps)

@@ -243,8 +243,8 @@ class Supervisor:
                     f" (IWIP_WORKER_RESTARTS={self.restarts}, IWIP_WORKER_RESTART_WINDOW={self.window:g})"
                 )
             print(
-                f"lab: {who}; its sessions are gone (their ids answer 404 once it is back; their runs in the"
-                f" run library stay in the runs drawer); restarting it (restart {budget.used()} of {self.restarts}"
+                f"lab: {who}; its sessions come back with it, paused at their last checkpoint (server/restore.py;"
+                f" without a run library they are gone); restarting it (restart {budget.used()} of {self.restarts}"
                 f" within {self.window:g} s)",
                 file=sys.stderr,
                 flush=True,
