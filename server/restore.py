@@ -6,8 +6,9 @@ when the process has a run library. Each run the library's recovery marked ``int
 newest per session id: validated (its session id, stored columns, control period, owner,
 events and length within ``restore_max_time``); re-simulated from its stored configuration and
 its ``set``/``push`` events (``sim_core.simulation.replay`` semantics) block by block up to the
-last step the library holds, keeping only the session's window in memory, each stored block
-compared byte for byte with the re-simulated rows; then reopened in the library and given back
+last step the library holds (two runs at a time), keeping only the session's window in memory,
+every stored row compared byte for byte with the re-simulated one in the :data:`CHECKED`
+columns; then reopened in the library and given back
 as a paused session with the SAME id and owner (a private session stays private to its
 browser), recording on as the SAME run, with the reason :data:`NOTE`. A run that fails any of
 this is skipped with one log line (it stays ``interrupted`` in the runs drawer); nothing a run
@@ -24,6 +25,7 @@ import struct
 import time
 import zlib
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -53,6 +55,11 @@ NOTE = "restored after the lab process restarted at t = {t:.3f} s (rows after th
 """The restored session's pause reason (``t``: simulated time of its last stored step, s)."""
 WINDOW_NOTE = "; rows before t = {t:.3f} s are in the run library only"
 """Added to :data:`NOTE` when the run is longer than the session's in-memory window."""
+THREADS = 2  # runs re-simulated at once (the kernel and zlib release the GIL)
+CHECKED = ("t", "theta1", "theta1_dot", "theta2_dot", "tau", "k1", "theta1_meas")
+"""The stored columns compared with the re-simulated ones: the plant's state, the torque, the
+adaptive gain and a noisy measurement (the noise generator's state); a run that did not repeat
+differs there, and decoding only these costs a quarter of decoding every column."""
 CHUNK = 4096  # control steps re-simulated per call between comparisons (the library's block size)
 SKIPPED = (
     RunLibraryError,
@@ -120,20 +127,27 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
             newest[sid] = (created, run_id)
         else:
             _skip(report, run_id, RestoreError(f"session {sid!r} has a newer interrupted run"))
-    for sid, (_created, run_id) in newest.items():
+
+    def one(sid: str, run_id: str) -> tuple[Session | Exception, float]:
         t0 = time.perf_counter()
         try:
-            session = restore_run(manager, library, run_id, sid, access)
-        except SKIPPED as exc:
-            _skip(report, run_id, exc)
-            continue
-        except Exception as exc:  # a bug must not stop the startup either: said with its traceback
-            log.exception("run %s not restored", run_id)
-            report.skipped.append((run_id, f"{type(exc).__name__}: {exc}"))
-            continue
-        seconds = time.perf_counter() - t0
-        report.restored.append(Restored(sid, run_id, session.sim.k, seconds))
-        log.info("session %s restored from run %s at t = %.3f s in %.3f s", sid, run_id, session.sim.t, seconds)
+            return restore_run(manager, library, run_id, sid, access), time.perf_counter() - t0
+        except Exception as exc:  # reported below, on the caller's thread
+            return exc, time.perf_counter() - t0
+
+    threads = max(1, min(THREADS, os.cpu_count() or 1, len(newest)))
+    with ThreadPoolExecutor(threads, thread_name_prefix="iwip-restore") as pool:
+        futures = [(sid, run_id, pool.submit(one, sid, run_id)) for sid, (_created, run_id) in newest.items()]
+        for sid, run_id, future in futures:
+            got, seconds = future.result()
+            if isinstance(got, SKIPPED):
+                _skip(report, run_id, got)
+            elif isinstance(got, Exception):  # a bug must not stop the startup either: said with its traceback
+                log.error("run %s not restored", run_id, exc_info=got)
+                report.skipped.append((run_id, f"{type(got).__name__}: {got}"))
+            else:
+                report.restored.append(Restored(sid, run_id, got.sim.k, seconds))
+                log.info("session %s restored from run %s at t = %.3f s in %.3f s", sid, run_id, got.sim.t, seconds)
     report.seconds = time.perf_counter() - start
     if report.restored or report.skipped:
         log.info(
@@ -211,8 +225,8 @@ def resimulate(
 ) -> tuple[Simulation, RunningMetrics]:
     """The run ``run_id`` re-simulated from its replay document ``doc`` up to step ``steps``
     (keeping about ``window`` rows in memory), with the metrics of all its rows; every stored
-    row compared byte for byte with the re-simulated one (:class:`RestoreError` on the first
-    block that differs: the run cannot be continued exactly)."""
+    row compared byte for byte with the re-simulated one in the :data:`CHECKED` columns
+    (:class:`RestoreError` on the first that differs: the run cannot be continued exactly)."""
     start_doc = {**doc, "steps": 0}
     sim = replay(start_doc, window_rows=window)  # validates the configuration and every event; applies step 0's
     raw = doc.get("events", [])
@@ -232,7 +246,8 @@ def resimulate(
                 raise RestoreError(f"re-simulating to step {b} stopped at step {sim.k}")
             metrics.update(sim.log_rows(a, sim.k))
 
-    for first, stored in library.iter_rows(run_id, 0, steps):
+    checked = [Lo.L[c] for c in CHECKED]
+    for first, stored in library.iter_rows(run_id, 0, steps, CHECKED):
         advance(first)
         end = first + stored.shape[0]
         at = first
@@ -243,7 +258,7 @@ def resimulate(
                 raise RestoreError(
                     f"the re-simulated run diverged at t = {sim.diverged_t} s, before its stored rows end"
                 )
-            mine = np.ascontiguousarray(sim.log_rows(at, b), dtype="<f8")
+            mine = np.ascontiguousarray(sim.log_rows(at, b)[:, checked], dtype="<f8")
             theirs = np.ascontiguousarray(stored[at - first : b - first], dtype="<f8")
             if mine.shape != theirs.shape:
                 raise RestoreError(f"its stored block of step {first} holds {theirs.shape} rows x columns")

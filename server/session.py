@@ -433,11 +433,11 @@ class Session:
             self._emit({"type": "fork", "step": forked.k})
 
     def resume_run(self, run_id: str | None, events: list[dict[str, Any]], metrics: RunningMetrics, note: str) -> None:
-        """Continue a run re-simulated from the run library (``server/restore.py``), paused with
+        """In a session just made around ``sim`` (``SessionManager.adopt``): continue a run
+        re-simulated from the run library (``server/restore.py``), paused with
         ``note``: ``sim`` holds its rows up to its step, ``events`` are its stored events and
         ``metrics`` those of its rows; ``run_id``: the library's run, recorded on from here."""
         with self.lock:
-            self._restarted(announce=False)
             self.metrics = metrics
             self._published = self.sim.k
             self._events.extend(events)  # (a new list: _restarted)
