@@ -321,17 +321,21 @@ PLOTS_SEEN = ("theta1", "tau")  # the angle and the control (torque) plot
 MIN_PLOT_PX = 120
 
 # a box (viewport px) of each plot's canvas and each unlocked slider, and whether the page shows
-# it (or, for a canvas, uPlot's overlay beside it) at its centre: not covered by anything
+# it (or, for a canvas, uPlot's overlay beside it) at its centre, not covered by anything nor
+# cut by the controls column's scroll box
 SEEN_JS = """(plots) => {
   const items = [
     ...plots.map((id) => [`plot ${id}`, document.querySelector(`[data-testid="plot-${id}"] canvas`)]),
-    ...[...document.querySelectorAll('#params .param.wizard-unlocked input[type=range]')]
+    ...[...document.querySelectorAll('#params .param.wizard-unlocked input[type=range], #plant-params .param.wizard-unlocked input[type=range]')]
       .map((e) => [`slider ${e.closest('.param').dataset.key}`, e]),
   ];
   return items.map(([name, e]) => {
     const b = e.getBoundingClientRect();
     const hit = document.elementFromPoint(b.left + b.width / 2, b.top + b.height / 2);
-    return [name, b.left, b.top, b.right, b.bottom, !!hit && e.parentElement.contains(hit)];
+    // a slider must also lie inside the controls column's visible box (it scrolls inside)
+    const c = document.getElementById('controls').getBoundingClientRect();
+    const inColumn = name.startsWith('plot') || (b.top >= c.top && b.bottom <= c.bottom);
+    return [name, b.left, b.top, b.right, b.bottom, !!hit && e.parentElement.contains(hit) && inColumn];
   });
 }"""
 
@@ -346,7 +350,7 @@ def _assert_seen(page: Any, width: int, height: int, what: str) -> None:
     for name, left, top, right, bottom, shown in seen:
         where = f"{width}x{height} {what}: {name} at {left:.0f},{top:.0f}-{right:.0f},{bottom:.0f}"
         assert 0 <= left and right <= width and 0 <= top and bottom <= height, f"{where} is off screen"
-        assert shown, f"{where} is covered"
+        assert shown, f"{where} is covered or cut"
         if name.startswith("plot"):
             assert bottom - top >= MIN_PLOT_PX, f"{where} is under {MIN_PLOT_PX} px tall"
 
@@ -367,7 +371,8 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
     open, the walk going on), the theta1 and torque plots (each canvas >= 120 px tall) and the
     sliders the wizard's step unlocks are inside the viewport and uncovered, the page not
     scrolled (scrollY = 0), nothing scrolled by hand. With the wizard: at each of its 8 steps
-    at 1280x720 too. Closing the tool gives the 3D back."""
+    at 1280x720 too. With the comparison: the 3D shown again by the user comes as a small view
+    and the plots stay. Closing the tool gives the 3D back."""
     for width, height in SHORT_SCREENS:
         page.set_viewport_size({"width": width, "height": height})
         _reopen(page, tool)
@@ -390,5 +395,13 @@ def test_on_a_short_screen_with_a_tool_open_the_plots_and_the_unlocked_sliders_a
                 if confirm.is_visible():
                     confirm.click()
         page.get_by_test_id("wizard-start").click()  # back to step 1 for the module's other tests
+    else:  # the user asks for the 3D beside the tool: a small view under the run card
+        page.set_viewport_size({"width": 1280, "height": 720})
+        page.get_by_test_id("toggle-3d").click()
+        page.wait_for_function("!document.body.classList.contains('no-3d')")
+        _assert_seen(page, 1280, 720, "compare, 3D shown")
+        shot(page, "layout-1280x720-compare-short-3d")
+        frame = page.get_by_test_id("viewer-3d").bounding_box()
+        assert frame["height"] >= 100 and frame["y"] + frame["height"] <= 720, frame
     page.evaluate("() => window.iwipLab.closeTool()")
     page.wait_for_function("!document.body.classList.contains('no-3d')")
