@@ -209,7 +209,7 @@ function applyStatus(st) {
   const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/fallen.py)
   state.textContent = fallen ? `fallen · ${st.state}` : st.state || "–";
   state.className = `state ${fallen ? "fallen" : st.state || ""}`;
-  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : "";
+  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : st.reason || ""; // why it is not running (e.g. restored)
   $("status-rtf").textContent = num(st.rtf, 3);
   $("metrics-rtf").textContent = num(st.rtf, 3);
   $("status-lag").textContent = typeof st.lag === "number" ? `${(st.lag * 1000).toFixed(1)} ms` : "–";

@@ -1,0 +1,92 @@
+"""A session's page outlives a lab process killed with ``kill -9`` (server/restore.py, web/js/stream.js).
+
+A private session runs in a served lab with its page open; the lab is killed and started
+again on the same port and data folder. Without a reload, the page says the server is
+unreachable, reconnects by itself and shows the restored session: paused, the reason in the
+state badge's title, its plots refilled up to the restored step; the same URL loads it
+again, and Start runs it from the page.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from iwip_lab.served import free_port
+from server.privacy import OWNER_COOKIE, new_secret
+from server.restore import NOTE
+
+ROOT = Path(__file__).resolve().parents[2]
+STATE = "[data-testid=status-state]"
+
+
+@contextmanager
+def served(port: int, data_dir: Path, owner: str) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]]:
+    """``iwip-lab serve`` on ``port`` with its data in ``data_dir`` (checkpoints every 0.5 s); killed on exit."""
+    keep = ("IWIP_CHROMIUM",)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
+    env.update(IWIP_DATA_DIR=str(data_dir), IWIP_RUNLIB_CHECKPOINT="0.5", IWIP_DEFAULT_AUTOSTART="false")
+    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "1", "--host", "127.0.0.1", "--port", str(port)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", cookies={OWNER_COOKIE: owner}, timeout=30)
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                if http.get("/api/health").status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert proc.poll() is None and time.monotonic() < deadline, "the lab did not start"
+            time.sleep(0.1)
+        yield proc, http
+    finally:
+        http.close()
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=30)
+
+
+@pytest.mark.timeout(150)
+def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(browser: Any, tmp_path: Path) -> None:
+    port, owner = free_port(), new_secret()
+    base = f"http://127.0.0.1:{port}"
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
+    try:
+        page = ctx.new_page()
+        with served(port, tmp_path, owner) as (proc, http):
+            sid = http.post("/api/sessions", json={"start": True}).json()["id"]
+            page.goto(f"{base}/?session={sid}")
+            page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+            page.wait_for_function("() => (window.iwipLab.status?.t ?? 0) > 1.0", timeout=30_000)
+            time.sleep(1.0)  # two checkpoints: the run library holds those rows
+            proc.kill()
+            proc.wait(timeout=30)
+            page.wait_for_function(f"() => document.querySelector('{STATE}').textContent === 'server unreachable'")
+        with served(port, tmp_path, owner) as (_proc, http):
+            info = http.get(f"/api/sessions/{sid}").json()
+            assert info["state"] == "paused" and info["reason"] == NOTE.format(t=info["t"]), info
+            page.wait_for_function(  # no reload: the stream's own retries
+                "() => window.iwipLab.status?.state === 'paused' && !window.iwipLab.backfilling", timeout=30_000
+            )
+            assert page.text_content(STATE) == "paused" and page.get_attribute(STATE, "title") == info["reason"]
+            t_last = page.evaluate("window.iwipLab.ring.length ? window.iwipLab.ring.last('t') : -1")
+            assert t_last == pytest.approx(info["t"] - info["dt"], abs=1e-9)  # refilled up to the restored step
+            page.goto(f"{base}/?session={sid}")  # the same URL
+            page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+            assert page.evaluate("window.iwipLab.session") == sid
+            page.click("#start")
+            page.wait_for_function(f"() => (window.iwipLab.status?.t ?? 0) > {info['t'] + 0.2}", timeout=30_000)
+            assert http.get(f"/api/sessions/{sid}").json()["state"] == "running"
+    finally:
+        ctx.close()
