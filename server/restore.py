@@ -127,6 +127,10 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
             newest[sid] = (created, run_id)
         else:
             _skip(report, run_id, RestoreError(f"session {sid!r} has a newer interrupted run"))
+    room = manager.settings.max_sessions
+    for sid, (_created, run_id) in sorted(newest.items(), key=lambda item: -item[1][0])[room:]:
+        del newest[sid]  # no work for a session that would find no room: the newest runs first
+        _skip(report, run_id, RestoreError(f"more interrupted sessions than IWIP_MAX_SESSIONS = {room}"))
 
     def one(sid: str, run_id: str) -> tuple[Session | Exception, float]:
         t0 = time.perf_counter()

@@ -203,3 +203,18 @@ def _first_run(tmp_path: Path) -> str:
     with sqlite3.connect(tmp_path / "runs.sqlite") as con:
         run_id: str = con.execute("SELECT id FROM runs").fetchone()[0]
     return run_id
+
+
+def test_no_more_sessions_are_re_simulated_than_the_lab_may_hold_the_newest_first(tmp_path: Path) -> None:
+    manager, _access, runs, clock = _lab(_settings(tmp_path, default_session=False))
+    made = []
+    for _ in range(3):
+        made.append(manager.create(start=True))
+        _run(manager, clock, 1.1)  # each run begins a checkpoint later than the one before
+    ids = [s.run_id() for s in made]
+    _crash(runs)
+    manager2, access2, runs2, _clock2 = _lab(_settings(tmp_path, default_session=False, max_sessions=2))
+    report = restore_sessions(manager2, access2)
+    assert sorted(manager2.ids()) == sorted(s.id for s in made[1:])
+    assert report.skipped == [(ids[0], "more interrupted sessions than IWIP_MAX_SESSIONS = 2")]
+    runs2.close()
