@@ -105,7 +105,7 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
     the sessions only). Blocking: call it off the event loop. Off without a run library."""
     report = Report()
     store = manager.runs
-    if store is None or not store.recovered:
+    if store is None or not store.recovered or manager.settings.restore_max_time == 0:
         return report
     start = time.perf_counter()
     library = store.library
