@@ -3,7 +3,8 @@
 A private session runs in a served lab with its page open; the lab is killed and started
 again on the same port and data folder. Without a reload, the page says the server is
 unreachable, reconnects by itself and shows the restored session: paused, the reason in the
-state badge's title, its plots refilled up to the restored step; the same URL loads it
+state badge's title, its plots refilled up to the restored step, its 3D view loaded afresh
+(viser's own client retries only while its frame has the focus); the same URL loads it
 again, and Start runs it from the page.
 """
 
@@ -64,6 +65,8 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
     ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
     try:
         page = ctx.new_page()
+        views: list[float] = []  # when the 3D view's frame was loaded
+        page.on("framenavigated", lambda frame: views.append(time.monotonic()) if "/viser/" in frame.url else None)
         with served(port, tmp_path, owner) as (proc, http):
             sid = http.post("/api/sessions", json={"start": True}).json()["id"]
             page.goto(f"{base}/?session={sid}")
@@ -72,6 +75,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
             time.sleep(1.0)  # two checkpoints: the run library holds those rows
             proc.kill()
             proc.wait(timeout=30)
+            killed = time.monotonic()
             page.wait_for_function(f"() => document.querySelector('{STATE}').textContent === 'server unreachable'")
         with served(port, tmp_path, owner) as (_proc, http):
             info = http.get(f"/api/sessions/{sid}").json()
@@ -80,6 +84,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
                 "() => window.iwipLab.status?.state === 'paused' && !window.iwipLab.backfilling", timeout=30_000
             )
             assert page.text_content(STATE) == "paused" and page.get_attribute(STATE, "title") == info["reason"]
+            assert views and min(views) < killed < max(views)  # loaded afresh: viser retries only with the focus
             t_last = page.evaluate("window.iwipLab.ring.length ? window.iwipLab.ring.last('t') : -1")
             assert t_last == pytest.approx(info["t"] - info["dt"], abs=1e-9)  # refilled up to the restored step
             page.goto(f"{base}/?session={sid}")  # the same URL

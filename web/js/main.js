@@ -281,6 +281,7 @@ async function backfill(hello) {
 }
 
 let connectionMissed = 0; // the stream's `missed` counts per connection
+let streamLost = false; // the stream closed: the 3D view's socket went with it
 function startStream() {
   let self = null; // this stream: a replaced one (new columns) no longer speaks for the page
   const current = () => !self || lab.stream === self;
@@ -289,6 +290,8 @@ function startStream() {
       if (!current()) return;
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
+      if (state === "open" && streamLost && viewerShown) $("viewer").src = viewerUrl(); // viser retries only while its frame has the focus: load it afresh (a restarted lab)
+      streamLost = state === "closed" || (streamLost && state !== "open");
       if (state === "closed") {
         // the badge says so, not only the dot: nothing the page shows is current any more
         const badge = $("status-state");
