@@ -209,7 +209,7 @@ function applyStatus(st) {
   const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/fallen.py)
   state.textContent = fallen ? `fallen · ${st.state}` : st.state || "–";
   state.className = `state ${fallen ? "fallen" : st.state || ""}`;
-  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : "";
+  state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : st.reason || ""; // why it is not running (e.g. restored)
   $("status-rtf").textContent = num(st.rtf, 3);
   $("metrics-rtf").textContent = num(st.rtf, 3);
   $("status-lag").textContent = typeof st.lag === "number" ? `${(st.lag * 1000).toFixed(1)} ms` : "–";
@@ -281,6 +281,7 @@ async function backfill(hello) {
 }
 
 let connectionMissed = 0; // the stream's `missed` counts per connection
+let streamLost = false; // the stream closed: the 3D view's socket went with it
 function startStream() {
   let self = null; // this stream: a replaced one (new columns) no longer speaks for the page
   const current = () => !self || lab.stream === self;
@@ -289,6 +290,8 @@ function startStream() {
       if (!current()) return;
       $("conn").className = `conn ${state}`;
       $("conn").title = `stream ${state}`;
+      if (state === "open" && streamLost && viewerShown) $("viewer").src = viewerUrl(); // viser retries only while its frame has the focus: load it afresh (a restarted lab)
+      streamLost = state === "closed" || (streamLost && state !== "open");
       if (state === "closed") {
         // the badge says so, not only the dot: nothing the page shows is current any more
         const badge = $("status-state");
