@@ -55,9 +55,9 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if runs is not None:  # the sessions a dead predecessor left recording (server/restore.py), before
+            await asyncio.to_thread(restore.restore_sessions, manager, app.state.access)  # `default` steps
         await manager.start()
-        if runs is not None:  # the sessions a dead predecessor left recording (server/restore.py)
-            await asyncio.to_thread(restore.restore_sessions, manager, app.state.access)
         try:
             yield
         finally:

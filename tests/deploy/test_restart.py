@@ -367,7 +367,8 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         assert len(pages) < 2000, "w0 did not come back"
         time.sleep(0.05)
     assert pages[0] == 503 and pages[-1] == 200, pages
-    assert alice.get("/api/sessions/default").json()["id"] == "default"
+    shared = alice.get("/api/sessions/default").json()  # it ran from the start (IWIP_DEFAULT_AUTOSTART)
+    assert shared["id"] == "default" and shared["reason"] == NOTE.format(t=shared["t"]) and shared["t"] > 0, shared
     again_w0 = alice.get(f"/api/sessions/{made['w0']}").json()  # w0's session is back too
     assert again_w0["state"] == "paused" and again_w0["reason"] == NOTE.format(t=again_w0["t"]), again_w0
     last = _workers_of(front.pid)
