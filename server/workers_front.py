@@ -21,7 +21,8 @@ port (:mod:`server.supervise`, within ``IWIP_WORKER_RESTARTS`` per
 ``IWIP_WORKER_RESTART_WINDOW`` s, else the lab stops); until it answers again, requests
 routed to it get ``503`` ``{"detail": "worker w1 is restarting; retry shortly"}`` (WebSocket
 upgrades too), new sessions go to the other workers, and the other workers' sessions and
-connections carry on untouched. The dead worker's session ids then answer ``404``.
+connections carry on untouched. Once it is back, so are the dead worker's sessions, under the
+same ids (``server/restore.py``; without a run library they answer ``404``).
 """
 
 from __future__ import annotations
