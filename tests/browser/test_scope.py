@@ -128,11 +128,14 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
         "(() => { const d = window.iwipLab.plots.byId.theta1.data; return [Array.from(d[0]), Array.from(d[1])]; })()"
     )
     dx, dy = np.asarray(d[0]), np.asarray(d[1])
-    inside = (dx >= lo) & (dx <= hi)
     assert dx[0] <= lo + dt and dx[-1] >= hi - dt
     th = log[:, Lo.L["theta1"]]
-    wide = (log[:, 0] >= lo - 0.05 * (hi - lo)) & (log[:, 0] <= hi + 0.05 * (hi - lo))  # edge buckets
-    assert th[wide].min() <= dy[inside].min() <= th[span].min() and th[span].max() <= dy[inside].max() <= th[wide].max()
+    # a bucket's min and max are drawn at its first and last sample's time (web/js/ring.js), so the
+    # buckets at the span's edges reach a little beyond it, on both sides: 5 % of the span
+    margin = 0.05 * (hi - lo)
+    wide = (log[:, 0] >= lo - margin) & (log[:, 0] <= hi + margin)
+    drawn = dy[(dx >= lo - margin) & (dx <= hi + margin)]
+    assert th[wide].min() <= drawn.min() <= th[span].min() and th[span].max() <= drawn.max() <= th[wide].max()
 
     # the measurement cursors: click at two times, the readout gives their difference
     page.get_by_test_id("scope-measure-toggle-theta1").click()
