@@ -7,6 +7,7 @@ import threading
 import weakref
 from collections.abc import Iterator
 from typing import Any
+from unittest import mock
 
 import pytest
 
@@ -59,25 +60,26 @@ def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int]:
         stepped[0] += sum(max(0, r[0]) for r in out)
         return out
 
-    lockstep.Lockstep.run = counting  # type: ignore[method-assign]
     held: _Held | None = None
     try:
-        for tick in range(420):
-            if tick == 60:
-                plain.set_params({"controller.astw.alpha1": 2.0 * float(plain.sim.config["controller.astw.alpha1"])})
-                falls.push(force=40.0)
-                diverges.set_params({"controller.name": "none", "sim.theta1_limit": 2.0})
-            if tick == 150:
-                held = _Held(plain)  # skipped by the loop while a request holds it
-            if tick == 170 and held is not None:
-                held.release()
-            if tick == 200:
-                fast.control("reset")
-                fast.control("start")
-            clock.now += 1 / 60
-            manager.tick_all()
+        with mock.patch.object(lockstep.Lockstep, "run", counting):
+            for tick in range(420):
+                if tick == 60:
+                    plain.set_params(
+                        {"controller.astw.alpha1": 2.0 * float(plain.sim.config["controller.astw.alpha1"])}
+                    )
+                    falls.push(force=40.0)
+                    diverges.set_params({"controller.name": "none", "sim.theta1_limit": 2.0})
+                if tick == 150:
+                    held = _Held(plain)  # skipped by the loop while a request holds it
+                if tick == 170 and held is not None:
+                    held.release()
+                if tick == 200:
+                    fast.control("reset")
+                    fast.control("start")
+                clock.now += 1 / 60
+                manager.tick_all()
     finally:
-        lockstep.Lockstep.run = real_run  # type: ignore[method-assign]
         runs.close()
     return sessions, stepped[0], sum(s.sim.k for s in sessions)
 
@@ -121,10 +123,10 @@ def test_a_plan_beyond_the_logs_room_steps_nothing() -> None:
     before = session.sim.log_capacity - (session.sim.k - session.sim.log_start)
     state, log = session.sim.x.copy(), session.sim.log.copy()
     table = lockstep.Lockstep()
-    (steps, status, _, _), = table.run([session], [(session, before + 1)])  # fmt: skip
+    [(steps, status, _, _)] = table.run([session], [(session, before + 1)])
     assert steps == -1 and status == 0  # refused by the compiled call's own bounds check
     assert session.sim.k == 10 and same(session.sim.x, state) and same(session.sim.log, log)
-    (steps, status, _, _), = table.run([session], [(session, before)])  # fmt: skip
+    [(steps, status, _, _)] = table.run([session], [(session, before)])
     assert steps == before and status == Lo.STATUS_OK
     session.sim.commit_steps(steps, status)
     assert same(session.sim.log, replay(session.replay_document()).log)
