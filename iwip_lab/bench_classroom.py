@@ -187,6 +187,15 @@ def _cpu_and_rss(pids: list[int]) -> tuple[float, float]:
     return cpu, rss
 
 
+class SessionsRefusedError(RuntimeError):
+    """The server refused a session (409): it admits ``admitted`` sessions of the preset; ``detail`` says why."""
+
+    def __init__(self, admitted: int, detail: str) -> None:
+        super().__init__(f"the server admits {admitted} sessions: {detail}")
+        self.admitted = admitted
+        self.detail = detail
+
+
 def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int) -> dict[str, Any]:
     """N private sessions with a client each for ``duration`` s on the lab at ``port``; the figures."""
     import httpx
@@ -197,6 +206,8 @@ def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int)
     try:
         for client in students:
             r = client.post("/api/sessions", json={"preset": preset})
+            if r.status_code == 409:  # the server's limits (its log budget, IWIP_MAX_SESSIONS) admit no more
+                raise SessionsRefusedError(len(sessions), r.json().get("detail", r.text)[:300])
             if r.status_code != 201:
                 raise RuntimeError(f"creating session {len(sessions) + 1} of {n}: {r.status_code} {r.text[:200]}")
             sessions.append((r.json()["id"], f"iwip_owner={client.cookies['iwip_owner']}"))
@@ -307,18 +318,31 @@ def run(
         _print(main)
         found: dict[int, bool] = {n: holds(main)}
         if search:
-            lo, hi = (n, None) if found[n] else (0, n)
-            while hi is None and lo < search_max:
-                probe = min(search_max, lo * 2)
-                found[probe] = holds(r := trial(port, proc.pid, probe, preset, search_duration, procs))
+            cap = search_max  # lowered to what the server admits if it refuses sessions (its log budget)
+
+            def attempt(probe: int) -> bool | None:
+                nonlocal cap
+                try:
+                    r = trial(port, proc.pid, probe, preset, search_duration, procs)
+                except SessionsRefusedError as exc:
+                    cap = min(cap, exc.admitted)
+                    print(f"  N = {probe:3d}: refused after {exc.admitted}: {exc.detail}", flush=True)
+                    return None
                 _print(r)
-                lo, hi = (probe, None) if found[probe] else (lo, probe)
+                found[probe] = holds(r)
+                return found[probe]
+
+            lo, hi = (n, None) if found[n] else (0, n)
+            while hi is None and lo < cap:
+                probe = min(cap, lo * 2)
+                ok = attempt(probe)
+                if ok is not None:
+                    lo, hi = (probe, None) if ok else (lo, probe)
             while hi is not None and hi - lo > 1:
                 probe = (lo + hi) // 2
-                found[probe] = holds(r := trial(port, proc.pid, probe, preset, search_duration, procs))
-                _print(r)
-                lo, hi = (probe, hi) if found[probe] else (lo, probe)
-            bound = f"< {hi}" if hi is not None else f">= {search_max} (the search's limit)"
+                lo, hi = (probe, hi) if attempt(probe) else (lo, probe)
+            limit = "the search's limit" if cap == search_max else "the most sessions the server admits"
+            bound = f"< {hi}" if hi is not None else f">= {cap} ({limit})"
             print(f"  largest N holding RTF >= {RTF_GOAL} with no row lost: {lo} (N {bound})", flush=True)
     scratch.cleanup()
     load1 = os.getloadavg()
