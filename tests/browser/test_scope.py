@@ -206,9 +206,14 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         page.mouse.down()
         page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
         page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
-        # uPlot takes the pointer's moves at the next frames: let it see the last one before the
-        # release (a release in the same frame ended the selection at an earlier move, 1 run in ~15)
-        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        # uPlot takes the pointer's moves at later frames: release only once its selection reaches
+        # the last one (a release before that ended the selection at an earlier move)
+        page.wait_for_function(
+            "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select;"
+            " return Math.abs(s.top + s.height - h) < 2; }",
+            arg=0.6 * rb["height"],
+            timeout=5_000,
+        )
         page.mouse.up()
         page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
         page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max < {y1}")
