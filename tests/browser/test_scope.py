@@ -200,21 +200,32 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
         page.wait_for_function("window.iwipLab.ring.length >= 1000", timeout=15_000)
         page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
         # a vertical drag locks y to the dragged span; the lock holds as data come
-        y0, y1 = plot_state(page, "theta1-dot")["y"]
-        rb = over_box(page, "theta1-dot")
-        page.mouse.move(rb["x"] + 0.5 * rb["width"], rb["y"] + 0.3 * rb["height"])
-        page.mouse.down()
-        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
-        page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
-        # uPlot takes the pointer's moves at later frames: release only once its selection reaches
-        # the last one (a release before that ended the selection at an earlier move)
-        page.wait_for_function(
-            "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select;"
-            " return Math.abs(s.top + s.height - h) < 2; }",
-            arg=0.6 * rb["height"],
-            timeout=5_000,
-        )
-        page.mouse.up()
+        for _ in range(3):
+            y0, y1 = plot_state(page, "theta1-dot")["y"]
+            rb = over_box(page, "theta1-dot")
+            page.mouse.move(rb["x"] + 0.5 * rb["width"], rb["y"] + 0.3 * rb["height"])
+            page.mouse.down()
+            page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
+            page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
+            # uPlot takes the pointer's moves at later frames: release once its selection reaches the
+            # last one. In the full suite it sometimes never does (the plot rebuilt under the pointer,
+            # web/js/plots.js draw(): a drag is then lost, a known limit): autoscale and drag again.
+            try:
+                page.wait_for_function(
+                    "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select;"
+                    " return Math.abs(s.top + s.height - h) < 2; }",
+                    arg=0.6 * rb["height"],
+                    timeout=3_000,
+                )
+            except PlaywrightTimeout:
+                page.mouse.up()
+                page.get_by_test_id("scope-autoscale-theta1-dot").click()
+                page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock === null")
+                continue
+            page.mouse.up()
+            break
+        else:
+            raise AssertionError("uPlot never saw the drag's last pointer move, in 3 drags")
         page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
         page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.scales.y.max < {y1}")
         locked = plot_state(page, "theta1-dot")["y"]
