@@ -35,7 +35,7 @@ from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
 from sim_core.schema import ConfigError
-from sim_core.simulation import Event, replay
+from sim_core.simulation import replay, replay_events
 
 from .budget import window_rows
 from .errors import SessionError
@@ -233,9 +233,7 @@ def resimulate(
     (:class:`RestoreError` on the first that differs: the run cannot be continued exactly)."""
     start_doc = {**doc, "steps": 0}
     sim = replay(start_doc, window_rows=window)  # validates the configuration and every event; applies step 0's
-    raw = doc.get("events", [])
-    events = [Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"])) for e in raw]
-    events = sorted((e for e in events if e.step > 0), key=lambda e: e.step)
+    events = sorted((e for e in replay_events(doc) if e.step > 0), key=lambda e: e.step)
     metrics = RunningMetrics.for_config(sim.dt, sim.reset_config)
 
     def advance(target: int) -> None:

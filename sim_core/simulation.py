@@ -362,6 +362,25 @@ class Simulation:
         }
 
 
+def replay_events(doc: Mapping[str, Any]) -> list[Event]:
+    """The ``set``/``push`` events of a replay document, validated (:class:`ConfigError` naming the event)."""
+    raw_events = doc.get("events", [])
+    if not isinstance(raw_events, list):
+        raise ConfigError("events", "expected a list of events")
+    events = []
+    for i, e in enumerate(raw_events):
+        try:
+            ev = Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"]))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise ConfigError(f"events[{i}]", f"malformed event: {exc}") from None
+        if ev.step < 0 or ev.kind not in ("set", "push"):
+            raise ConfigError(
+                f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
+            )
+        events.append(ev)
+    return events
+
+
 def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation:
     """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original.
 
@@ -375,20 +394,7 @@ def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation
     reading = doc.get("reading")
     sim = Simulation(doc["config"], preset=doc.get("preset"), reading=reading if isinstance(reading, str) else None)
     steps = replay_steps(doc)
-    events = []
-    raw_events = doc.get("events", [])
-    if not isinstance(raw_events, list):
-        raise ConfigError("events", "expected a list of events")
-    for i, e in enumerate(raw_events):
-        try:
-            ev = Event(int(e["step"]), float(e["t"]), str(e["kind"]), dict(e["changes"]))
-        except (KeyError, TypeError, ValueError, OverflowError) as exc:
-            raise ConfigError(f"events[{i}]", f"malformed event: {exc}") from None
-        if ev.step < 0 or ev.kind not in ("set", "push"):
-            raise ConfigError(
-                f"events[{i}]", f"expected a step >= 0 and kind 'set' or 'push', got {ev.step}, {ev.kind!r}"
-            )
-        events.append(ev)
+    events = replay_events(doc)
     if window_rows is not None:
         sim.window_rows = window_rows
         sim.keep_from = steps  # nobody else needs the rows the window drops
