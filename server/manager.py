@@ -40,7 +40,7 @@ from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .lockstep import Lockstep
 from .runlib import RunStore
 from .scenario import build_simulation
-from .session import Listener, Session
+from .session import HEARTBEAT, Listener, Session
 from .settings import Settings
 from .workers import new_session_id
 
@@ -182,58 +182,30 @@ class SessionManager:
     # ------------------------------------------------------------------ the loop
     def tick_all(self, jitter: float = 0.0) -> None:
         """One loop pass over every session (each isolated from the others' failures): the
-        sessions that are simply running are stepped together in one compiled call
-        (``server/lockstep.py``), the others by their own :meth:`Session.tick`."""
-        period = 1.0 / self.settings.tick_hz
+        sessions that are simply running are paced, stepped and finished together in the
+        lockstep's compiled calls (``server/lockstep.py``), the others by their own
+        :meth:`Session.tick` (all of them with ``IWIP_LOCKSTEP=0``)."""
+        settings = self.settings
+        period = 1.0 / settings.tick_hz
         sessions = self.sessions()
-        running = sum(1 for s in sessions if s.running) or 1
-        budget = self.settings.step_budget * period / running
-        held: list[Session] = []
-        plans: list[tuple[Session, int]] = []
-        own: list[Session] = []
-        now = self._clock()
-        try:
+        if settings.lockstep:
+            self._lockstep.tick(
+                sessions,
+                now=self._clock(),
+                tick_period=period,
+                jitter=jitter,
+                step_budget=settings.step_budget,
+                threshold=settings.resync_threshold,
+                heartbeat=HEARTBEAT,
+                failed=self._failed,
+            )
+        else:
+            budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
             for session in sessions:
-                if not self.settings.lockstep:
-                    own.append(session)
-                    continue
-                if not session.lock.acquire(blocking=False):
-                    continue  # a request holds it: this tick skips the session, as Session.tick does
-                held.append(session)
-                try:
-                    steps = session.plan_lockstep(now, budget, period)
-                except Exception as exc:
-                    self._failed(session, exc)
-                    continue
-                if steps >= 0:
-                    plans.append((session, steps))
-                else:
-                    own.append(session)
-            if self.settings.lockstep:  # (with no plan, it still lets go of the arrays sessions replaced)
-                try:
-                    results = self._lockstep.run(sessions, plans)
-                except Exception:  # raised before anything was stepped: every plan takes its own tick
-                    log.exception("the lockstep call failed; its sessions tick on their own")
-                    results = [(-1, 0, 0.0, None)] * len(plans)
-                done_at = self._clock()
-                for (session, _), (steps, status, per_step, flips) in zip(plans, results, strict=True):
-                    try:
-                        if steps < 0:
-                            own.append(session)
-                        else:
-                            session.finish_lockstep(
-                                now, done_at, jitter, period, steps=steps, status=status, per_step=per_step, flips=flips
-                            )
-                    except Exception as exc:
-                        self._failed(session, exc)
-            for session in own:
                 try:
                     session.tick(budget, jitter, period)
                 except Exception as exc:
                     self._failed(session, exc)
-        finally:
-            for session in held:
-                session.lock.release()
         self.ticks += 1
 
     @staticmethod

@@ -35,6 +35,7 @@ from sim_core.runlib.store import new_run_id
 
 from .errors import BudgetExceededError
 from .settings import Settings
+from .tickstate import checkpoint_due
 from .workers import holds
 
 if TYPE_CHECKING:
@@ -94,36 +95,42 @@ class SessionRecorder:
         self.saved = self.session.sim.k
         self.events_saved = events_saved
 
-    def checkpoint(self, now: float, force: bool = False, final: bool = False) -> None:
+    def checkpoint(self, now: float, force: bool = False, final: bool = False) -> bool:
         """Hand the rows and events since the last checkpoint to the writer: every
         ``runlib_checkpoint`` s of wall clock, sooner once half a window of rows waits (so a
-        fast run in a small window never fills its memory), or now if ``force``; never waits."""
+        fast run in a small window never fills its memory), or now if ``force``; never waits.
+        False when it was not due (nothing changed: :meth:`schedule` is the same)."""
         sim = self.session.sim
-        half_window = (sim.window_rows or 2**62) // 2
-        early = sim.k - self.saved >= half_window and now >= self._backoff_until
-        due = now - self._last >= self.store.interval or early
-        if self.archived or not (force or due):
-            return
+        if self.archived or not (force or checkpoint_due(now, sim.k, *self.schedule())):
+            return False
         self._last = now
         session, writer = self.session, self.store.writer
         run_id = self.run_id
         if run_id is None:
             if sim.k == 0:
-                return
+                return True
             run_id = self._begin(first_step=self.saved)
         events = session._events[self.events_saved :]
         if not force and sim.k == self.saved and not events:
-            return  # nothing new since the last checkpoint
+            return True  # nothing new since the last checkpoint
         rows = sim.log_rows(self.saved, sim.k)
         if rows.shape[0]:
             if writer.submit_rows(run_id, self.saved, rows, final=final):
                 self.saved = sim.k
             elif not final:  # the writer's queue is full: queue nothing more, try again after an interval
                 self._backoff_until = now + self.store.interval
-                return
+                return True
         writer.add_events(run_id, events)
         self.events_saved += len(events)
         writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner)
+        return True
+
+    def schedule(self) -> tuple[float, float, int, int, float]:
+        """The checkpoint rule's numbers (``server.tickstate.checkpoint_due``): the last
+        checkpoint (wall s), the interval (s), the first step not handed over, half a window
+        (rows) and the back-off's end (wall s)."""
+        half_window = (self.session.sim.window_rows or 2**62) // 2
+        return self._last, self.store.interval, self.saved, half_window, self._backoff_until
 
     def _begin(self, first_step: int) -> str:
         """Queue the start of the session's current run in the library, its rows from ``first_step``; its id."""

@@ -27,6 +27,7 @@ from sim_core import layout as Lo
 from sim_core.config import to_json
 from sim_core.simulation import Event
 
+from . import tickstate as T
 from .budget import limit_note, row_cap, time_limit, window_rows
 from .chunked import step_in_chunks
 from .errors import SessionError
@@ -37,6 +38,7 @@ from .scenario import scenario_info
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_view import StreamView
+from .tickstate import Entry, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -47,7 +49,7 @@ Listener = Callable[[str, dict[str, Any]], None]
 """``listener(session_id, message)``: called on the thread that made the change; must not block."""
 
 HEARTBEAT = 0.5  # s between status-only batches while nothing changes
-LOCKSTEP_AHEAD = 1.0  # simulated s of log rows the lockstep plan reserves at a time (plan_lockstep)
+LOCKSTEP_AHEAD = 1.0  # simulated s of log rows the lockstep path reserves at a time (plan_room)
 WS_GONE = 4410  # close code: the session was deleted
 
 
@@ -78,6 +80,15 @@ class History:
 class Session:
     """One simulation run paced against the wall clock (see the module docstring)."""
 
+    # the loop's numbers, kept in tick_state for the lockstep's call (server/tickstate.py)
+    lag = Entry(T.LAG)  # s
+    jitter = Entry(T.JITTER)  # s
+    _cost = Entry(T.COST, "optional")  # estimated wall time per control step, s (None: not measured)
+    _room_until = Entry(T.ROOM_UNTIL, "int")  # the lockstep path may step up to this step without rechecking _room
+    _published = Entry(T.PUBLISHED, "int")  # the first step not sent to the clients yet
+    _next_flush = Entry(T.NEXT_FLUSH)  # wall time the next batch is due, s
+    _last_flush = Entry(T.LAST_FLUSH)  # wall time of the last batch, s
+
     def __init__(
         self,
         session_id: str,
@@ -87,6 +98,7 @@ class Session:
         clock: Callable[[], float] = time.monotonic,
         runs: RunStore | None = None,
     ) -> None:
+        self.tick_state = new_state()  # (server/tickstate.py; never replaced: the lockstep's table points at it)
         self.id = session_id
         self.owner: str | None = None  # the browser identity that created it (server/privacy.py); None: public
         self.settings = settings
@@ -104,7 +116,7 @@ class Session:
         self.pacer = Pacer(sim.dt)
         self.last_active = clock()
         self._last_flush = -math.inf
-        self._next_flush = -math.inf  # wall time the next batch is due, s
+        self._next_flush = -math.inf
         self.stopping = threading.Event()  # set when the server stops: long requests end early
         self._step_token = 0  # bumped by every control request: ends an in-flight step request
         self.variant: int | None = None  # the preset's variant the run was built with (0-based)
@@ -461,8 +473,8 @@ class Session:
         self._events: list[dict[str, Any]] = []
         self._events_published = 0
         self._needs_anchor = True
-        self._cost: float | None = None
-        self._room_until = -1  # the lockstep path may step up to this step without rechecking _room
+        self._cost = None
+        self._room_until = -1
         self._dirty = True
         self.note = None
         self.lag = 0.0
@@ -584,7 +596,7 @@ class Session:
         """One pass of the loop: step what the wall clock says is due (within ``budget`` s of
         compute), re-sync if more than ``resync_threshold`` s of wall clock behind, and flush a
         batch to the clients when one is due. Skipped if a request holds the lock. (Most ticks
-        of a running session take the lockstep path instead: :meth:`plan_lockstep`.)"""
+        of a running session take the lockstep path instead: ``server/lockstep.py``.)"""
         if not self.lock.acquire(blocking=False):
             return
         try:
@@ -608,31 +620,19 @@ class Session:
         finally:
             self.lock.release()
 
-    def plan_lockstep(self, now: float, budget: float, tick_period: float) -> int:
-        """Under the lock (the caller holds it): the control steps due at wall time ``now`` if
-        this tick may take them in the loop's one compiled call (``server/lockstep.py``), with
-        the log's room reserved; -1 when the tick needs :meth:`tick` (paused, starting, behind
-        schedule, at a limit, imported changes waiting, a C backend, cost unknown or over
-        ``budget`` s). Then :meth:`finish_lockstep`, under the same hold of the lock."""
+    def plan_room(self, n: int) -> bool:
+        """Under the lock: room in the log for the ``n`` steps the lockstep's call found due past
+        the room last reserved (``tick_state``'s ``ROOM_UNTIL``): the limits rechecked (they only
+        loosen as the run goes, rows handed over), about ``LOCKSTEP_AHEAD`` s of rows reserved
+        at once; False when there is not room for ``n`` (the tick then takes :meth:`tick`)."""
         sim = self.sim
-        cost = self._cost
-        if not self.running or self._needs_anchor or self._scheduled or cost is None or not sim.compiled:
-            return -1
-        if sim.diverged:  # (a diverged run is paused; Simulation.step would refuse too)
-            return -1
         k = sim.k
-        n = self.pacer.owed(now, k, self.settings.resync_threshold, tick_period)
-        if n <= 0:
-            return n
-        if n * cost > budget:
-            return -1
-        if k + n > self._room_until:  # the limits only loosen as the run goes (rows handed over): recheck past them
-            room = self._room()[0]  # (and the rows the window may drop: _keep)
-            if room < n:
-                return -1
-            sim.reserve(min(room, max(n, round(LOCKSTEP_AHEAD / sim.dt))))
-            self._room_until = min(k + room, sim.log_start + sim.log_capacity)
-        return n
+        room = self._room()[0]  # (and the rows the window may drop: _keep)
+        if room < n:
+            return False
+        sim.reserve(min(room, max(n, round(LOCKSTEP_AHEAD / sim.dt))))
+        self._room_until = min(k + room, sim.log_start + sim.log_capacity)
+        return True
 
     def finish_lockstep(
         self,
@@ -678,11 +678,14 @@ class Session:
             self._control_event({"resync": skipped})
         pacer.record(done, k)
 
-    def _publish(self, now: float, tick_period: float) -> None:
-        """The run library's checkpoint, and a batch to the clients when one is due (on a fixed
-        schedule, so late ticks do not lower the average rate; a heartbeat while nothing changes)."""
-        if self.recorder is not None:
+    def _publish(self, now: float, tick_period: float, checkpoint: bool = True) -> None:
+        """The run library's checkpoint (unless ``checkpoint`` is False: the lockstep's call
+        found it not due), and a batch to the clients when one is due (on a fixed schedule,
+        so late ticks do not lower the average rate; a heartbeat while nothing changes). (The
+        lockstep's call applies the same two rules: ``server/lockstep.py``.)"""
+        if checkpoint and self.recorder is not None:
             self.recorder.checkpoint(now)
+            self._mirror_recorder()  # (also when a checkpoint taken elsewhere made the mirror early)
         has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
         if has_new:
             period = 1.0 / self.settings.stream_hz
@@ -696,6 +699,17 @@ class Session:
             self._next_flush += period
             if not now - period <= self._next_flush <= now + period:  # first batch, or far off: restart
                 self._next_flush = now + period
+
+    def _mirror_recorder(self) -> None:
+        """Copy the recorder's checkpoint schedule into ``tick_state`` (``server/tickstate.py``)."""
+        state = self.tick_state
+        if self.recorder is None:
+            state[T.RECORDED] = 0.0
+            return
+        state[T.RECORDED] = 1.0
+        state[T.CK_LAST], state[T.CK_INTERVAL], state[T.CK_SAVED], state[T.CK_HALF], state[T.CK_BACKOFF] = (
+            self.recorder.schedule()
+        )
 
     def _flush(self, force: bool = False) -> None:
         """Send the rows and events not yet sent as one batch to every client, encoded for their views."""

@@ -8,6 +8,7 @@ the step it took effect at, so :func:`replay` repeats a live run exactly.
 
 from __future__ import annotations
 
+import itertools
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -31,9 +32,12 @@ STATUS_TEXT = {
 REPLAY_VERSION = 1
 
 
+_VERSIONS = itertools.count(1)  # kernel versions, unique across simulations
+
+
 class _KernelArray:
     """An attribute holding one of the kernel's arrays: replacing it renews
-    :meth:`Simulation.kernel_arrays` and bumps :attr:`Simulation.kernel_version`."""
+    :meth:`Simulation.kernel_arrays` and renews :attr:`Simulation.kernel_version`."""
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
@@ -45,7 +49,24 @@ class _KernelArray:
         state = obj.__dict__
         state[self.name] = value
         state["_kernel"] = None
-        state["kernel_version"] = state.get("kernel_version", 0) + 1
+        state["kernel_version"] = next(_VERSIONS)
+
+
+class _StepCounter:
+    """An int attribute kept in :attr:`Simulation.counters` entry ``index`` (the loop's
+    lockstep call reads and advances it there: ``server/lockstep.py``)."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return int(obj.counters[self.index])
+
+    def __set__(self, obj: Any, value: int) -> None:
+        obj.counters[self.index] = value
+
+
+K, BASE = 0, 1  # Simulation.counters: the next control step, the log buffer's first row's step
 
 
 @dataclass
@@ -77,12 +98,17 @@ class Simulation:
     s = _KernelArray()  # sensor state (filters, held samples)
     rng = _KernelArray()  # the noise generator's state (uint64)
     _log = _KernelArray()  # the log buffer (rows x layout.COLUMNS)
+    k = _StepCounter(K)  # the next control step (steps taken since the reset)
+    _base = _StepCounter(BASE)  # step of the log buffer's first row (> 0 once a window dropped old rows)
 
     def __init__(
         self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
     ) -> None:
         self._kernel: tuple[np.ndarray, ...] | None = None
-        self.kernel_version = 0  # +1 whenever one of the kernel's arrays is replaced (never for in-place writes)
+        self.counters = np.zeros(2, dtype=np.int64)  # (k, the log's first step): never replaced
+        # renewed whenever one of the kernel's arrays is replaced (never for in-place writes), from one
+        # count for every simulation: a version names the arrays of one simulation
+        self.kernel_version = 0
         self.preset = preset
         self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
@@ -111,7 +137,7 @@ class Simulation:
         self.s = np.zeros(Lo.N_S)
         self.rng = np.array([cfg["sim.seed"]], dtype=np.uint64)
         self.k = 0
-        self._base = 0  # step of the log buffer's first row (> 0 once a window dropped old rows)
+        self._base = 0
         self.keep_from = 0
         self._log = np.empty((1024, Lo.N_L))
         self.status = "ok"

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from typing import Any
 from unittest import mock
 
+import numpy as np
 import pytest
 
 from server import lockstep
@@ -41,10 +42,19 @@ class _Held:
         self._thread.join(5)
 
 
-def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int]:
-    """One scripted class on a fake clock; returns its sessions, steps taken in lockstep, all steps."""
+Trace = list[tuple[Any, ...]]
+
+
+def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int, Trace]:
+    """One scripted class on a fake clock; returns its sessions, steps taken in lockstep, all
+    steps and, per tick and session, what the loop did (steps, re-syncs, lag, RTF, checkpoints, batches)."""
     clock = FakeClock()
-    settings = lab_settings(default_session=False, lockstep=use_lockstep, runlib_path=f"{tmp}/{use_lockstep}.sqlite")
+    settings = lab_settings(
+        default_session=False,
+        lockstep=use_lockstep,
+        runlib_path=f"{tmp}/{use_lockstep}.sqlite",
+        runlib_checkpoint=0.5,  # s of wall clock: a dozen checkpoints in the script
+    )
     runs = RunStore(settings)
     manager = SessionManager(settings, clock=clock, runs=runs)
     plain = manager.create(preset="sim-s1-case1", start=True)
@@ -53,16 +63,17 @@ def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int]:
     fast = manager.create(preset="sim-s1-case1", start=True, speed=3.0, params={"sim.substeps": 4})
     sessions = [plain, falls, diverges, fast]
     stepped = [0]
-    real_run = lockstep.Lockstep.run
+    real_call = lockstep._advance_all
 
-    def counting(self: lockstep.Lockstep, members: Any, plans: Any) -> Any:
-        out = real_run(self, members, plans)
-        stepped[0] += sum(max(0, r[0]) for r in out)
-        return out
+    def counting(*args: Any) -> None:
+        real_call(*args)
+        out = args[5]
+        stepped[0] += int(out[out[:, 0] == lockstep.STEPPED, 1].sum())
 
+    trace: Trace = []
     held: _Held | None = None
     try:
-        with mock.patch.object(lockstep.Lockstep, "run", counting):
+        with mock.patch.object(lockstep, "_advance_all", counting):
             for tick in range(420):
                 if tick == 60:
                     plain.set_params(
@@ -78,10 +89,20 @@ def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int]:
                     fast.control("reset")
                     fast.control("start")
                 clock.now += 1 / 60
+                if tick == 300:
+                    clock.now += 0.3  # the process was held up: every running session re-syncs
+                if tick == 330:
+                    fast.control("start", speed=0.5)  # a new speed: anchored afresh
                 manager.tick_all()
+                for s in sessions:
+                    recorder = s.recorder
+                    assert recorder is not None
+                    pacing = (s.sim.k, s.pacer.resyncs, s.pacer.skipped, s.lag, s.jitter, s.pacer.rtf())
+                    published = (recorder.saved, recorder.events_saved, s._published, s._events_published)
+                    trace.append((*pacing, *published, s._next_flush))
     finally:
         runs.close()
-    return sessions, stepped[0], sum(s.sim.k for s in sessions)
+    return sessions, stepped[0], sum(s.sim.k for s in sessions), trace
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +112,7 @@ def both(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Any, Any]]:
 
 
 def test_lockstep_takes_most_steps_and_gives_the_per_session_paths_numbers(both: Any) -> None:
-    (on, stepped, total), (off, stepped_off, _) = both
+    (on, stepped, total, _), (off, stepped_off, _, _) = both
     assert stepped_off == 0
     assert stepped > 0.9 * total, (stepped, total)  # the test would pass vacuously otherwise
     for a, b in zip(on, off, strict=True):
@@ -103,8 +124,23 @@ def test_lockstep_takes_most_steps_and_gives_the_per_session_paths_numbers(both:
         assert a.state == b.state and a.sim.diverged_reason == b.sim.diverged_reason
 
 
+def test_lockstep_paces_checkpoints_and_publishes_tick_by_tick_as_the_per_session_path(both: Any) -> None:
+    (_, _, _, on), (_, _, _, off) = both
+    assert len(on) == len(off) == 420 * 4
+    for tick, (a, b) in enumerate(zip(on, off, strict=True)):
+        # steps, re-syncs (and the time they skipped), lag, jitter and RTF; the library's
+        # checkpoints (rows and events handed over) and the batches, at the same ticks
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), (tick // 4, tick % 4, a, b)
+    resyncs = [row[1] for row in on[-4:]]
+    assert resyncs[0] >= 1 and resyncs[3] >= 1  # the held-up tick re-synced the running ones
+    saved = {row[6] for row in on[0::4]}
+    assert len(saved) > 8  # the plain session was checkpointed all along (every 0.5 s of 7)
+    rtf = [row[5] for row in on[-4 * 30 :: 4]]
+    assert rtf[-1] == pytest.approx(1.0, rel=0.02)  # the plain one at real time, by its ring of records
+
+
 def test_lockstep_runs_are_their_headless_replays(both: Any) -> None:
-    (plain, falls, diverges, fast), _, _ = both[0]
+    (plain, falls, diverges, fast), _, _, _ = both[0]
     kinds = [e["changes"].get("state") for e in falls._events if e["kind"] == "control"]
     assert "fallen" in kinds  # the 40 N push knocked it over, seen by the compiled detector
     assert diverges.state == "diverged" and "theta1" in (diverges.sim.diverged_reason or "")
@@ -115,21 +151,32 @@ def test_lockstep_runs_are_their_headless_replays(both: Any) -> None:
         assert same(sim.log, twin.log[sim.log_start :])
 
 
-def test_a_plan_beyond_the_logs_room_steps_nothing() -> None:
+def test_a_step_count_beyond_the_logs_room_steps_nothing() -> None:
     clock = FakeClock()
     manager = SessionManager(lab_settings(default_session=False), clock=clock)
-    session = manager.create(preset="sim-s1-case1", start=False)
-    session.sim.step(10)
-    before = session.sim.log_capacity - (session.sim.k - session.sim.log_start)
-    state, log = session.sim.x.copy(), session.sim.log.copy()
+    session = manager.create(preset="sim-s1-case1", start=True, speed=10.0)
+    clock.now += 1 / 60
+    manager.tick_all()  # anchored, the cost measured
+    sim = session.sim
+    before = sim.log_capacity - (sim.k - sim.log_start)
+    state, rows = sim.x.copy(), sim.log.copy()
+    session._room_until = 10**9  # a room bound the log does not have (as if the log changed since)
     table = lockstep.Lockstep()
-    [(steps, status, _, _)] = table.run([session], [(session, before + 1)])
-    assert steps == -1 and status == 0  # refused by the compiled call's own bounds check
-    assert session.sim.k == 10 and same(session.sim.x, state) and same(session.sim.log, log)
-    [(steps, status, _, _)] = table.run([session], [(session, before)])
-    assert steps == before and status == Lo.STATUS_OK
-    session.sim.commit_steps(steps, status)
-    assert same(session.sim.log, replay(session.replay_document()).log)
+    table._rebuild([session])
+    assert table._refresh(0, session)
+    go = np.ones(1, dtype=np.int64)
+    for owe, outcome in ((before + 1, lockstep.OWN), (before, lockstep.STEPPED)):
+        session.pacer.anchor(clock.now - owe * sim.dt / 10.0, sim.k)  # owes ``owe`` steps now, on time
+        params = np.array([clock.now, 1 / 60, 1.0, 0.1])
+        lockstep._advance_all(
+            table._address, table._size, table._slot, go, params, table._out, table._flips, table._total
+        )
+        assert table._out[0, 0] == outcome
+        if outcome == lockstep.OWN:  # refused by the compiled call's own bounds check
+            assert sim.k == rows.shape[0] and same(sim.x, state) and same(sim.log, rows)
+    assert table._out[0, 1] == before and table._out[0, 2] == Lo.STATUS_OK
+    sim.commit_steps(before, Lo.STATUS_OK)
+    assert same(sim.log, replay(session.replay_document()).log)
 
 
 def test_the_table_holds_no_log_and_a_window_shifts_in_place() -> None:

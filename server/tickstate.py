@@ -1,0 +1,74 @@
+"""A session's loop state as one float64 vector, read and written by the lockstep's call.
+
+The numbers a simply-running tick reads and updates (``server/lockstep.py``) live in
+``Session.tick_state``, one vector per session (never replaced); the session keeps its usual
+attributes for them (``lag``, ``jitter``, ``_cost``...) as views of its entries
+(:class:`Entry`), so the Python path and the compiled call share one copy. Step indices are
+stored as float64 (exact below 2**53). The run library recorder's checkpoint schedule is
+mirrored here by :meth:`Session._mirror_recorder` after each of the loop's checkpoints: a
+mirror that is behind (a checkpoint taken elsewhere) only sends a tick to Python early.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+(
+    COST,  # estimated wall time per control step, s (NaN: not measured yet)
+    LAG,  # s of wall clock the run trails its schedule (after the last tick)
+    JITTER,  # s the last tick started late
+    ROOM_UNTIL,  # step up to which the log has room without rechecking the limits (Session._room)
+    PUBLISHED,  # the first step not yet sent to the clients
+    NEXT_FLUSH,  # wall time the next batch is due, s
+    LAST_FLUSH,  # wall time of the last batch, s
+    RECORDED,  # 1.0 when a run library recorder checkpoints the session
+    CK_LAST,  # the recorder's last checkpoint, wall s
+    CK_INTERVAL,  # its checkpoint interval, wall s
+    CK_SAVED,  # the first step it has not handed over
+    CK_HALF,  # half its window, rows (an early checkpoint once that many wait)
+    CK_BACKOFF,  # no early checkpoint before this wall time, s
+) = range(13)
+SIZE = 13
+
+
+def new_state() -> np.ndarray:
+    """A fresh vector: nothing measured, nothing sent, no recorder."""
+    state = np.zeros(SIZE)
+    state[COST] = math.nan
+    state[ROOM_UNTIL] = -1.0
+    state[NEXT_FLUSH] = state[LAST_FLUSH] = -math.inf
+    return state
+
+
+class Entry:
+    """An attribute kept in the owner's ``tick_state`` entry ``index``: a float, an int
+    (``kind="int"``) or a float that may be None (``kind="optional"``, stored as NaN)."""
+
+    def __init__(self, index: int, kind: str = "float") -> None:
+        self.index = index
+        self.kind = kind
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        value = float(obj.tick_state[self.index])
+        if self.kind == "int":
+            return int(value)
+        if self.kind == "optional" and math.isnan(value):
+            return None
+        return value
+
+    def __set__(self, obj: Any, value: float | None) -> None:
+        obj.tick_state[self.index] = math.nan if value is None else value
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def checkpoint_due(
+    now: float, k: float, last: float, interval: float, saved: float, half: float, backoff: float
+) -> bool:
+    """The run library's checkpoint rule (``SessionRecorder.checkpoint``): due every
+    ``interval`` s of wall clock since ``last``, or sooner once ``half`` a window of rows waits
+    (steps ``saved..k``) and the queue's back-off (until ``backoff``, s) is over."""
+    return now - last >= interval or (k - saved >= half and now >= backoff)
