@@ -10,9 +10,10 @@ session and tick is the figure. The second is the same with every session's own 
 of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the ratio. The third
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
-the lockstep call and its table, planning and finishing a session's tick, the batch, the
-status, the frame's encoding (once per view), queueing, rendering a client's frame, the own
-ticks' parts if any, and the rest (the loop, locks, the client's sender).
+the lockstep's two compiled calls and its Python around them (locks, table, flags), the log's
+room, finishing and publishing in Python (the ticks that need it), the batch, the status,
+the frame's encoding (once per view), queueing, rendering a client's frame, the own ticks'
+parts if any, and the rest (the loop, the client's sender).
 """
 
 from __future__ import annotations
@@ -28,46 +29,64 @@ from typing import Any
 from .bench_classroom import PAGE_COLUMNS
 
 
-def _targets() -> list[tuple[Any, str, str, tuple[str, ...]]]:
-    """(owner, attribute, label, the labels of the timed calls it makes, whose time it does not count)."""
+def _targets() -> list[tuple[Any, str, str]]:
+    """(owner, attribute, label) of the timed calls."""
     from server import fallen, live_metrics, lockstep, session, stream
     from sim_core import simulation
 
     return [
-        (lockstep, "_advance_all", "the lockstep call (steps, metrics, falls)", ()),
-        (lockstep.Lockstep, "run", "the lockstep's table around it", ("the lockstep call (steps, metrics, falls)",)),
-        (session.Session, "plan_lockstep", "planning (pacing, limits, room)", ()),
-        (session.Session, "finish_lockstep", "finishing (pacing, hand-over)", ("the batch (without the below)",)),
-        (
-            session.Session,
-            "_flush",
-            "the batch (without the below)",
-            ("status", "encoding (once per view)", "queueing to the client"),
-        ),
-        (simulation, "run_steps", "own ticks: the compiled kernel", ()),
-        (simulation.Simulation, "step", "own ticks: Simulation.step", ("own ticks: the compiled kernel",)),
-        (live_metrics.RunningMetrics, "update", "own ticks: running metrics", ()),
-        (fallen.FallenDetector, "update", "own ticks: fallen detector", ()),
-        (session.Session, "status", "status", ()),
-        (stream.Batch, "encode", "encoding (once per view)", ()),
-        (stream.Subscriber, "offer", "queueing to the client", ()),
-        (stream.Subscriber, "render", "rendering the client's frame", ()),
+        (lockstep, "_advance_all", "lockstep call 1 (pacing, steps, metrics, falls)"),
+        (lockstep, "_finish_all", "lockstep call 2 (count, cost, lag, RTF, dues)"),
+        (lockstep.Lockstep, "tick", "the lockstep's Python (locks, table, flags)"),
+        (session.Session, "plan_room", "the log's room (once a simulated s)"),
+        (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
+        (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
+        (session.Session, "_flush", "the batch (without the below)"),
+        (session.Session, "tick", "own ticks: Session.tick"),
+        (simulation, "run_steps", "own ticks: the compiled kernel"),
+        (simulation.Simulation, "step", "own ticks: Simulation.step"),
+        (live_metrics.RunningMetrics, "update", "own ticks: running metrics"),
+        (fallen.FallenDetector, "update", "own ticks: fallen detector"),
+        (session.Session, "status", "status"),
+        (stream.Batch, "encode", "encoding (once per view)"),
+        (stream.Subscriber, "offer", "queueing to the client"),
+        (stream.Subscriber, "render", "rendering the client's frame"),
     ]
 
 
+def _timer(
+    spent: collections.Counter[str], calls: collections.Counter[str], nested: list[int]
+) -> Callable[[Callable[..., Any], str], Callable[..., Any]]:
+    """A wrapper factory: ``spent[label]`` gets the ns of each call's own time (the timed calls
+    it makes left out, with their timers), ``calls[label]`` the calls; ``nested`` is the stack of
+    the open calls' nested time."""
+
+    def timed(inner: Callable[..., Any], label: str) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter_ns()
+            nested.append(0)
+            t0 = time.perf_counter_ns()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                span = time.perf_counter_ns() - t0
+                spent[label] += span - nested.pop()
+                calls[label] += 1
+                nested[-1] += time.perf_counter_ns() - start  # (this timer's own cost too: not the caller's)
+
+        return wrapper
+
+    return timed
+
+
 def _timer_cost() -> float:
-    """ns one wrapper adds to a call (measured on a function that does nothing)."""
+    """ns one wrapper adds to a call beyond the time it counts (measured on a function that does nothing)."""
 
     def nothing() -> None:
         return None
 
-    def wrapped() -> None:
-        t0 = time.perf_counter_ns()
-        try:
-            return nothing()
-        finally:
-            _ = time.perf_counter_ns() - t0
-
+    spent: collections.Counter[str] = collections.Counter()
+    wrapped = _timer(spent, collections.Counter(), [0])(nothing, "nothing")
     n = 200_000
     t0 = time.perf_counter_ns()
     for _ in range(n):
@@ -75,7 +94,7 @@ def _timer_cost() -> float:
     t1 = time.perf_counter_ns()
     for _ in range(n):
         wrapped()
-    return max(0.0, ((time.perf_counter_ns() - t1) - (t1 - t0)) / n)
+    return max(0.0, ((time.perf_counter_ns() - t1) - (t1 - t0) - spent["nothing"]) / n)
 
 
 def profile(n: int, preset: str, duration: float) -> int:
@@ -96,18 +115,8 @@ def profile(n: int, preset: str, duration: float) -> int:
     spent: collections.Counter[str] = collections.Counter()
     calls: collections.Counter[str] = collections.Counter()
     targets = _targets()
-    originals = [(owner, name, getattr(owner, name)) for owner, name, _, _ in targets]
-
-    def timed(inner: Callable[..., Any], label: str) -> Callable[..., Any]:
-        def wrapper(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter_ns()
-            try:
-                return inner(*args, **kwargs)
-            finally:
-                spent[label] += time.perf_counter_ns() - t0
-                calls[label] += 1
-
-        return wrapper
+    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
+    timed = _timer(spent, calls, [0])
 
     async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float]:
         period = 1.0 / settings.tick_hz
@@ -142,7 +151,7 @@ def profile(n: int, preset: str, duration: float) -> int:
             settings.lockstep = False  # the same half with every session's own tick, for the ratio
             own = await run_half(manager, subs, duration / 2)
             settings.lockstep = True
-            for (owner, name, label, _), (_, _, inner) in zip(targets, originals, strict=True):
+            for (owner, name, label), (_, _, inner) in zip(targets, originals, strict=True):
                 setattr(owner, name, timed(inner, label))
             try:
                 timed_half = await run_half(manager, subs, duration / 2)
@@ -175,12 +184,12 @@ def profile(n: int, preset: str, duration: float) -> int:
     )
     print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
     parts = 0.0
-    for _, _, label, inner in targets:
-        net = max(0.0, spent[label] - calls[label] * cost - sum(spent[i] for i in inner)) / per2 / 1e3
+    for _, _, label in targets:
+        net = spent[label] / per2 / 1e3
         parts += net
         if calls[label]:
             print(f"    {label:44s} {net:6.1f} us")
     rest = cpu2 / per2 * 1e6 - parts - sum(calls.values()) / per2 * cost / 1e3
-    print(f"    {'the rest (the loop, locks, the senders)':44s} {max(0.0, rest):6.1f} us")
+    print(f"    {'the rest (the loop, the senders)':44s} {max(0.0, rest):6.1f} us")
     print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
     return 0

@@ -117,8 +117,8 @@ class _Field:
         self.as_int = as_int
 
     def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        value = obj.state[self.index]
-        return int(value) if self.as_int else float(value)
+        value = obj.state.item(self.index)
+        return int(value) if self.as_int else value
 
     def __set__(self, obj: Any, value: float) -> None:
         obj.state[self.index] = value

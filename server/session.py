@@ -38,7 +38,7 @@ from .scenario import scenario_info
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_view import StreamView
-from .tickstate import Entry, new_state
+from .tickstate import Entry, IntEntry, OptionalEntry, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -83,9 +83,9 @@ class Session:
     # the loop's numbers, kept in tick_state for the lockstep's call (server/tickstate.py)
     lag = Entry(T.LAG)  # s
     jitter = Entry(T.JITTER)  # s
-    _cost = Entry(T.COST, "optional")  # estimated wall time per control step, s (None: not measured)
-    _room_until = Entry(T.ROOM_UNTIL, "int")  # the lockstep path may step up to this step without rechecking _room
-    _published = Entry(T.PUBLISHED, "int")  # the first step not sent to the clients yet
+    _cost = OptionalEntry(T.COST)  # estimated wall time per control step, s (None: not measured)
+    _room_until = IntEntry(T.ROOM_UNTIL)  # the lockstep path may step up to this step without rechecking _room
+    _published = IntEntry(T.PUBLISHED)  # the first step not sent to the clients yet
     _next_flush = Entry(T.NEXT_FLUSH)  # wall time the next batch is due, s
     _last_flush = Entry(T.LAST_FLUSH)  # wall time of the last batch, s
 

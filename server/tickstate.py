@@ -45,20 +45,31 @@ def new_state() -> np.ndarray:
 
 
 class Entry:
-    """An attribute kept in the owner's ``tick_state`` entry ``index``: a float, an int
-    (``kind="int"``) or a float that may be None (``kind="optional"``, stored as NaN)."""
+    """A float attribute kept in the owner's ``tick_state`` entry ``index``."""
 
-    def __init__(self, index: int, kind: str = "float") -> None:
+    def __init__(self, index: int) -> None:
         self.index = index
-        self.kind = kind
 
     def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        value = float(obj.tick_state[self.index])
-        if self.kind == "int":
-            return int(value)
-        if self.kind == "optional" and math.isnan(value):
-            return None
-        return value
+        return obj.tick_state.item(self.index)
+
+    def __set__(self, obj: Any, value: float) -> None:
+        obj.tick_state[self.index] = value
+
+
+class IntEntry(Entry):
+    """An int attribute (a step index) kept in ``tick_state`` (exact below 2**53)."""
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return int(obj.tick_state.item(self.index))
+
+
+class OptionalEntry(Entry):
+    """A float attribute that may be None (stored as NaN) kept in ``tick_state``."""
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        value = obj.tick_state.item(self.index)
+        return None if value != value else value  # (NaN: None)
 
     def __set__(self, obj: Any, value: float | None) -> None:
         obj.tick_state[self.index] = math.nan if value is None else value

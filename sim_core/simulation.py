@@ -60,7 +60,7 @@ class _StepCounter:
         self.index = index
 
     def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        return int(obj.counters[self.index])
+        return obj.counters.item(self.index)
 
     def __set__(self, obj: Any, value: int) -> None:
         obj.counters[self.index] = value
