@@ -208,8 +208,8 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
             page.mouse.move(rb["x"] + 0.5 * rb["width"] + 1, rb["y"] + 0.45 * rb["height"], steps=3)
             page.mouse.move(rb["x"] + 0.5 * rb["width"] + 2, rb["y"] + 0.6 * rb["height"], steps=3)
             # uPlot takes the pointer's moves at later frames: release once its selection reaches the
-            # last one. In the full suite it sometimes never does (the plot rebuilt under the pointer,
-            # web/js/plots.js draw(): a drag is then lost, a known limit): autoscale and drag again.
+            # last one. In the full suite it sometimes never did (the plot resized under the pointer:
+            # plots.js now waits for the mouseup, test_a_drag_survives_...): autoscale and drag again.
             try:
                 page.wait_for_function(
                     "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select;"
@@ -502,3 +502,38 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
         assert ghosts == []
     page.get_by_test_id(f"runs-row-{rid}").wait_for(state="detached")
     assert console.errors == []
+
+
+def test_a_drag_survives_the_plot_resizing_under_the_held_button(lab: LabServer, open_page: Any) -> None:
+    # The page's layout may move while a drag is held (a legend's row wrapping, a panel opening):
+    # the plot takes its new size after the mouseup, so the lock is the span dragged on screen.
+    sid = new_session(lab, preset="sim-s1-case1")
+    page, _ = open_page(url(lab, sid))
+    page.wait_for_function("window.iwipLab.stream && window.iwipLab.stream.columns.length > 0")
+    step(lab, sid, 1000)
+    page.wait_for_function("window.iwipLab.ring.length >= 1000", timeout=15_000)
+    page.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    y0, y1 = plot_state(page, "theta1-dot")["y"]
+    rb = over_box(page, "theta1-dot")
+    h0 = page.evaluate("window.iwipLab.plots.byId['theta1-dot'].u.height")
+    x = rb["x"] + 0.5 * rb["width"]
+    page.mouse.move(x, rb["y"] + 0.3 * rb["height"])
+    page.mouse.down()
+    page.mouse.move(x + 1, rb["y"] + 0.45 * rb["height"], steps=3)
+    page.evaluate(
+        "() => { const b = document.querySelector('[data-testid=plot-theta1-dot] .plot-body');"
+        " b.style.flex = 'none'; b.style.height = `${b.clientHeight + 80}px`;"
+        " return new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))); }"
+    )
+    page.mouse.move(x + 2, rb["y"] + 0.6 * rb["height"], steps=3)
+    page.wait_for_function(
+        "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select; return Math.abs(s.top + s.height - h) < 2; }",
+        arg=0.6 * rb["height"],
+    )
+    page.mouse.up()
+    page.wait_for_function("window.iwipLab.plots.byId['theta1-dot'].yLock !== null")
+    locked = page.evaluate("window.iwipLab.plots.byId['theta1-dot'].yLock.y")
+    tol = 2 * (y1 - y0) / rb["height"]
+    assert abs(locked[1] - (y1 - 0.3 * (y1 - y0))) < tol and abs(locked[0] - (y1 - 0.6 * (y1 - y0))) < tol
+    # and the plot took its new size after the mouseup
+    page.wait_for_function(f"window.iwipLab.plots.byId['theta1-dot'].u.height === {h0 + 80}")

@@ -150,6 +150,13 @@ class Plot {
     this.data = [[]];
     this.xRange = [0, 10];
     this.u = null;
+    this.held = false; // the left button is down on the plot: a rebuild waits (it would drop the drag)
+    window.addEventListener("mouseup", () => {
+      if (!this.held) return;
+      this.held = false;
+      this.resize(); // a resize or rebuild put off while the button was down: now, and at the next frame
+      this.group.dirty = true;
+    });
 
     const box = document.createElement("div");
     box.className = "plot";
@@ -331,6 +338,7 @@ class Plot {
     u.over.addEventListener("mousedown", (e) => {
       down = e.button === 0 && !e.shiftKey ? { x: e.clientX, y: e.clientY } : null;
       this.selecting = true;
+      this.held = e.button === 0;
     });
     u.over.addEventListener("mouseup", (e) => {
       if (down && Math.hypot(e.clientX - down.x, e.clientY - down.y) < 3 && this.measure) {
@@ -449,7 +457,7 @@ class Plot {
   }
 
   resize() {
-    if (!this.u) return;
+    if (!this.u || this.held) return; // not under a drag: it would move the selection's geometry
     const w = Math.max(120, Math.floor(this.body.clientWidth));
     const legend = this.u.root.querySelector(".u-legend");
     const lh = legend ? legend.offsetHeight : 0;
@@ -566,10 +574,11 @@ class Plot {
     const n = decimate(ring, cols, Math.max(0, i0 - 1), i1, buckets, this.scratch);
     this.points = n;
     let data = [this.scratch.x.subarray(0, n), ...this.scratch.ys.map((y) => y.subarray(0, n))];
-    // secondary axes only with data: rebuild when a secondary scale gains or loses it
+    // secondary axes only with data: rebuild when a secondary scale gains or loses it, but not
+    // under a held button (a new uPlot would drop the drag in progress: after the mouseup)
     let rebuild = false;
     this.spec.series.forEach((s, i) => {
-      if (!s.scale || !this.visible[i]) return;
+      if (!s.scale || !this.visible[i] || this.held) return;
       const j = cols.indexOf(s.col);
       const has = j >= 0 ? finiteExtent([data[j + 1]]) !== null : hasFinite(ring, s.col, i0, i1);
       if (this.hasData[s.scale] !== has) {
