@@ -41,7 +41,9 @@ from .budget import window_rows
 from .errors import SessionError
 from .live_metrics import RunningMetrics
 from .manager import DEFAULT_ID, SessionManager
+from .pacing import MAX_SPEED, MIN_SPEED
 from .privacy import well_formed
+from .scenario import scenario_config
 from .validation import SESSION_ID
 from .workers import holds
 
@@ -204,6 +206,7 @@ def restore_run(
         step = event.get("step") if isinstance(event, Mapping) else None
         if not isinstance(step, int) or isinstance(step, bool) or step < 0:
             raise RestoreError(f"its event {i} has no control step")
+    speed, variant = _controls(events)
     window = window_rows(settings, dt) if manager.runs is not None else None
     sim, metrics = resimulate(library, run_id, library.replay_document(run_id), steps, window)
     if sim.dt != dt:
@@ -217,11 +220,41 @@ def restore_run(
         session.owner = owner
         if owner is not None and access is not None:
             access.claim(session_id, owner)
+        session.variant = variant
+        session.pacer.speed = speed
         session.resume_run(run_id, events, metrics, note)
 
+    if variant is not None and sim.preset is not None:
+        try:
+            scenario_config(sim.preset, str(sim.reset_config["controller.name"]), sim.reading, variant)
+        except ConfigError as exc:
+            raise RestoreError(f"its variant {variant} does not read: {exc}") from None
     session = manager.adopt(session_id, sim, setup)
     session.created = float(info["created"])
     return session
+
+
+def _controls(events: list[Any]) -> tuple[float, int | None]:
+    """(speed factor, preset variant) the run's control events leave in force: each new run's
+    first event names them (``Session.control``), a later speed change too; 1 and None without."""
+    speed, variant = 1.0, None
+    for i, event in enumerate(events):
+        changes = event.get("changes") if event.get("kind") == "control" else None
+        if not isinstance(changes, Mapping):
+            continue
+        if "speed" in changes:
+            value = changes["speed"]
+            if isinstance(value, bool) or not isinstance(value, int | float) or not MIN_SPEED <= value <= MAX_SPEED:
+                raise RestoreError(
+                    f"its event {i} sets the speed {value!r}, not a factor in [{MIN_SPEED}, {MAX_SPEED}]"
+                )
+            speed = float(value)
+        if "variant" in changes:
+            value = changes["variant"]
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise RestoreError(f"its event {i} names the variant {value!r}, not a whole number >= 0")
+            variant = value
+    return speed, variant
 
 
 def resimulate(

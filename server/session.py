@@ -361,7 +361,13 @@ class Session:
                 # windowed: checkpoints free memory as the request goes on, so each chunk is capped instead
                 n = self._cap_steps(steps or 1) if self.recorder is None else self._cap_time(steps or 1)
             self._dirty = True
-            self._control_event(changes or {"action": action})
+            event = dict(changes or {"action": action})
+            if fresh:  # a new run's first event names the speed and variant it starts with (server/restore.py)
+                if self.variant is not None:
+                    event.setdefault("variant", self.variant)
+                if self.pacer.speed != 1.0:
+                    event.setdefault("speed", self.pacer.speed)
+            self._control_event(event)
         if n > 0:
             step_in_chunks(self, n, token, self.settings.step_chunk_time)
 

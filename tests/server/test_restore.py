@@ -22,6 +22,7 @@ from server.manager import DEFAULT_ID, SessionManager
 from server.privacy import Access, new_secret
 from server.restore import CHUNK, NOTE, WINDOW_NOTE, restore_sessions
 from server.runlib import RunStore, whole_run
+from server.scenario import build_simulation
 from server.settings import Settings
 from sim_core import layout as Lo
 from sim_core import replay
@@ -217,4 +218,30 @@ def test_no_more_sessions_are_re_simulated_than_the_lab_may_hold_the_newest_firs
     report = restore_sessions(manager2, access2)
     assert sorted(manager2.ids()) == sorted(s.id for s in made[1:])
     assert report.skipped == [(ids[0], "more interrupted sessions than IWIP_MAX_SESSIONS = 2")]
+    runs2.close()
+
+
+def test_the_speed_factor_and_the_preset_variant_come_back(tmp_path: Path) -> None:
+    settings = _settings(tmp_path, default_session=False)
+    manager, _access, runs, clock = _lab(settings)
+    varied, fast = manager.create(start=True), manager.create(start=True)
+    sim = build_simulation("sim-s1-case1", None, reading=None, variant=2)
+    varied.control("start", new_sim=sim, variant=2, changes={"action": "start", "variant": 2})
+    varied.control("start", speed=0.5, changes={"action": "start", "speed": 0.5})
+    fast.control("start", speed=2.0, changes={"action": "start", "speed": 2.0})
+    fast.control("reset")  # a new run: its first event names the speed still in force
+    fast.control("start")
+    _run(manager, clock, 1.1)
+    assert fast.past_events(100)[0]["changes"] == {"action": "reset", "speed": 2.0}
+    ids = {s.id: s.run_id() for s in (varied, fast)}
+    _crash(runs)
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    report = restore_sessions(manager2, access2)
+    assert sorted(r.session for r in report.restored) == sorted(ids)
+    back_varied, back_fast = manager2.get(varied.id), manager2.get(fast.id)
+    assert (back_varied.variant, back_varied.pacer.speed) == (2, 0.5)
+    assert (back_fast.variant, back_fast.pacer.speed) == (None, 2.0)
+    assert back_varied.info()["variant"] == 2 and back_varied.status()["speed"] == 0.5
+    assert back_varied.info()["preset_config"] == varied.info()["preset_config"]
     runs2.close()
