@@ -10,7 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, compression, docs_assets, heavy, privacy, restore, web_mount, workers
+from . import __version__, compression, docs_assets, heavy, privacy, restore, supervise, web_mount, workers
 from .errors import SessionError
 from .jobs import JobPool
 from .limits import BodyLimit, bounded_errors, openapi_with_errors
@@ -63,7 +63,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            await manager.stop()  # archives every session's run ("finished")
+            # archives every session's run ("finished"), unless the front died: then kept to restore
+            await manager.stop(keep_runs=supervise.ORPHANED.is_set())
             if runs is not None:
                 await asyncio.to_thread(runs.close)  # writes what is queued
 

@@ -272,8 +272,9 @@ class SessionManager:
             asyncio.create_task(self._reaper(), name="iwip-reaper"),
         ]
 
-    async def stop(self) -> None:
-        """Stop the loop and close every stream."""
+    async def stop(self, keep_runs: bool = False) -> None:
+        """Stop the loop and close every stream; every session's run is archived, or with
+        ``keep_runs`` left recording with all its rows handed over (``Session.close``)."""
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:
@@ -281,4 +282,4 @@ class SessionManager:
                 await task
         self._tasks = []
         for session in self.sessions():
-            session.close("server shutting down", code=WS_GOING_AWAY)
+            session.close("server shutting down", code=WS_GOING_AWAY, keep_run=keep_runs)

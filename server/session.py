@@ -770,13 +770,18 @@ class Session:
         timeout = self.settings.stalled_client_timeout
         return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
 
-    def close(self, reason: str, code: int = WS_GONE) -> None:
-        """Close every client's stream (the session is going away)."""
+    def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
+        """Close every client's stream (the session is going away) and archive its run, or
+        with ``keep_run`` hand every row and event to the run library and leave the run
+        recording, for the next lab process to restore (``server/restore.py``)."""
         with self.lock:
             self._flush(force=True)
             msg = dumps({"type": "closed", "reason": reason})
             for sub in list(self.subscribers):
                 sub.offer(Close(code, reason, msg))
             self.subscribers.clear()
-            self.archive("finished")
+            if not keep_run:
+                self.archive("finished")
+            elif self.recorder is not None:
+                self.recorder.checkpoint(self._clock(), force=True, final=True)
             self._emit({"type": "deleted", "reason": reason})

@@ -16,20 +16,21 @@ import time
 
 import uvicorn
 
-from . import heavy
+from . import heavy, supervise
 from .jobs import JobPool
 from .manager import WS_GOING_AWAY, SessionManager
 
 SEND_MARGIN = 0.1  # s after the queues are drained, for the last frames to leave
 
 
-async def close_streams(manager: SessionManager, grace: float = 0.5) -> int:
-    """Close every stream with ``closed`` and 1001, stop long requests; returns the clients closed."""
+async def close_streams(manager: SessionManager, grace: float = 0.5, keep_runs: bool = False) -> int:
+    """Close every stream with ``closed`` and 1001, stop long requests; returns the clients
+    closed. Every session's run is archived, or with ``keep_runs`` left to restore (``Session.close``)."""
     subscribers = []
     for session in manager.sessions():
         session.stopping.set()
         subscribers += list(session.subscribers)
-        await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY)
+        await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY, keep_runs)
     end = time.monotonic() + grace
     while any(sub.pending() for sub in subscribers) and time.monotonic() < end:
         await asyncio.sleep(0.01)
@@ -51,5 +52,5 @@ class LabServer(uvicorn.Server):
         """Close the streams the documented way, then let uvicorn stop."""
         self.jobs.shutdown()
         heavy.shutdown()
-        await close_streams(self.manager, self.grace)
+        await close_streams(self.manager, self.grace, keep_runs=supervise.ORPHANED.is_set())
         await super().shutdown(sockets=sockets)

@@ -90,14 +90,23 @@ def worker_env(index: int, workers: Sequence[Worker], token: str | None, base: M
     return env
 
 
-def follow_parent(parent_pid: int, period: float = 0.5) -> threading.Thread:
-    """In a worker: SIGTERM this process (a clean stop: streams closed, runs archived) within
-    ``period`` s once its front, process ``parent_pid``, is gone, even killed with SIGKILL, so
-    no worker outlives its lab. A daemon thread that only reads ``os.getppid()``."""
+PARENT_POLL = 0.5  # s between a worker's looks at whether its front is alive (follow_parent)
+ORPHANED = threading.Event()
+"""Set in a worker whose front went away (:func:`follow_parent`): its stop keeps the runs to restore."""
+
+
+def follow_parent(parent_pid: int, period: float = PARENT_POLL) -> threading.Thread:
+    """In a worker: SIGTERM this process within ``period`` s once its front, process
+    ``parent_pid``, is gone, even killed with SIGKILL, so no worker outlives its lab. The stop
+    is clean (streams closed) but, the front having died rather than been stopped, every
+    session's rows are handed to the run library and its run left recording, not archived
+    (:data:`ORPHANED`), so a front started again (by systemd: ``deploy/systemd``) gives the
+    sessions back (``server/restore.py``). A daemon thread that only reads ``os.getppid()``."""
 
     def watch() -> None:
         while os.getppid() == parent_pid:
             time.sleep(period)
+        ORPHANED.set()
         os.kill(os.getpid(), signal.SIGTERM)
 
     thread = threading.Thread(target=watch, name="iwip-follow-parent", daemon=True)

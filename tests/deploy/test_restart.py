@@ -8,7 +8,8 @@ new session lands on w1 and steps; the home worker w0 killed in turn comes back 
 ``default`` and its session while w1 serves on; a second kill of w1, past
 ``IWIP_WORKER_RESTARTS=1``, stops the lab saying why. The front's answer for a worker that is
 down, the restart budget (fake clock), and SIGTERM during a restart (fake workers that never
-answer, each with a child) without orphans are tested apart.
+answer, each with a child) without orphans are tested apart; so is ``kill -9`` of the front
+(its workers stop, and a new front gives their sessions back, no row lost).
 """
 
 from __future__ import annotations
@@ -248,21 +249,26 @@ def _dead(pid: int, timeout: float = 10.0) -> None:
         time.sleep(0.01)
 
 
+def _serve(data_dir: Path, port: int) -> subprocess.Popen[str]:
+    """``serve --workers 2`` on ``port`` with its run library in ``data_dir`` (stderr piped)."""
+    env = {
+        **os.environ,
+        "IWIP_WORKER_RESTARTS": "1",
+        "IWIP_WORKER_RESTART_WINDOW": "600",
+        "IWIP_DATA_DIR": str(data_dir),  # the runs its killed workers leave recording stay here
+        "IWIP_RUNLIB_CHECKPOINT": str(CHECKPOINT),
+    }
+    env.pop("IWIP_TOKEN", None)
+    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "2", "--host", "127.0.0.1", "--port", str(port)]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
 @pytest.fixture
 def lab(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], int, list[str]]]:
     """``serve --workers 2`` on loopback with one restart allowed per worker, its run library of its
     own checkpointing every ``CHECKPOINT`` s; (front, port, stderr lines)."""
     port = free_port()
-    env = {
-        **os.environ,
-        "IWIP_WORKER_RESTARTS": "1",
-        "IWIP_WORKER_RESTART_WINDOW": "600",
-        "IWIP_DATA_DIR": str(tmp_path),  # the runs its killed workers leave recording stay here
-        "IWIP_RUNLIB_CHECKPOINT": str(CHECKPOINT),
-    }
-    env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "2", "--host", "127.0.0.1", "--port", str(port)]
-    front = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    front = _serve(tmp_path, port)
     lines: list[str] = []
     assert front.stderr is not None
     stderr = front.stderr
@@ -394,14 +400,39 @@ def test_a_worker_lists_its_sessions_without_a_peer_that_is_down_and_says_which(
     assert made.status_code == 503 and made.json() == RESTARTING
 
 
-@pytest.mark.timeout(60)
-def test_the_workers_stop_when_their_front_is_killed(lab: tuple[subprocess.Popen[str], int, list[str]]) -> None:
+@pytest.mark.timeout(120)
+def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their_sessions_back(
+    lab: tuple[subprocess.Popen[str], int, list[str]], tmp_path: Path
+) -> None:
     """kill -9 of the front leaves no worker running: each follows its parent (server/supervise.py:
-    follow_parent) and stops itself within about half a second."""
-    front, _port, _lines = lab
+    follow_parent) and stops itself within about half a second, its sessions' rows handed to the
+    run library and their runs left to restore; the front started again (as systemd does) gives
+    every session back with every row it had stepped, none lost."""
+    front, port, _lines = lab
     pids = _workers_of(front.pid)
     assert set(pids) == {"w0", "w1"}
+    alice = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30)
+    alice.get("/")  # the identity cookie
+    made = [alice.post("/api/sessions", json={"start": False}).json()["id"] for _ in range(2)]
+    assert {tag_of(sid) for sid in made} == {"w0", "w1"}
+    for n, sid in zip((1200, 2300), made, strict=True):  # paused with every row stepped: none to lose
+        assert alice.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n}).status_code == 200
+    before = {sid: alice.get(f"/api/sessions/{sid}/export.csv").text for sid in made}
     os.kill(front.pid, signal.SIGKILL)
     front.wait(timeout=10)
     for pid in pids.values():
         _dead(pid, timeout=20)
+    port2 = free_port()
+    again = _serve(tmp_path, port2)
+    try:
+        wait_health(f"http://127.0.0.1:{port2}", timeout=120)
+        alice2 = httpx.Client(base_url=f"http://127.0.0.1:{port2}", timeout=30, cookies=alice.cookies)
+        for sid, steps in zip(made, (1200, 2300), strict=True):
+            back = alice2.get(f"/api/sessions/{sid}").json()
+            assert back["state"] == "paused" and back["step"] == steps, back
+            assert back["reason"] == NOTE.format(t=back["t"])
+            assert alice2.get(f"/api/sessions/{sid}/export.csv").text == before[sid]  # every row, byte for byte
+            assert httpx.get(f"http://127.0.0.1:{port2}/api/sessions/{sid}").status_code == 404  # still private
+    finally:
+        again.terminate()
+        again.wait(timeout=30)
