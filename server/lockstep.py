@@ -40,6 +40,7 @@ from numba.extending import intrinsic
 from sim_core import layout as Lo
 from sim_core.kernel import run_steps
 
+from . import pacing
 from . import tickstate as T
 from .fallen import scan_rows
 from .live_metrics import fold_rows
@@ -187,6 +188,9 @@ def warm() -> None:
     slot, go, out = np.zeros((0, 4)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
     _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(1))
     _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out)
+    pacing.warm()  # (and the pacer's and the checkpoint's rules, as the Python path calls them)
+    checkpoint_due(0.0, 1, 0.0, 1.0, 0, 2**61, 0.0)
+    checkpoint_due(0.0, 1, -math.inf, 1.0, 0, 2**61, -math.inf)
 
 
 def _fits(arrays: tuple[np.ndarray, ...]) -> bool:

@@ -187,3 +187,15 @@ class Pacer:
     def rtf(self) -> float:
         """Achieved real-time factor over about the last ``rtf_window`` s (0 until measured)."""
         return float(rtf(self.state))
+
+
+def warm() -> None:
+    """Compile the rules for the Python methods' argument types, or load them from numba's cache."""
+    p = Pacer(1e-3)
+    p.anchor(0.0, 0)
+    p.owed(0.1, 0, 0.1, 0.01)
+    p.due(0.1)
+    p.due_wall(1)
+    p.record(0.1, 1)
+    p.rtf()
+    p.resync(0.2, 1)
