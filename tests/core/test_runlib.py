@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import io
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zstandard
 
 from sim_core import Simulation, replay
 from sim_core import layout as Lo
 from sim_core.logio import write_csv
 from sim_core.presets import load_preset
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
-from sim_core.runlib.codec import decode_block, encode_block
+from sim_core.runlib.codec import CodecError, decode_block, encode_block
 from sim_core.runlib.store import BLOCK_ROWS, default_path
 
 
@@ -40,6 +43,31 @@ def test_blocks_round_trip_bit_for_bit() -> None:
     rows[9, 5] = np.frombuffer(np.uint64(0x7FF8DEADBEEF0001).tobytes(), dtype=np.float64)[0]  # a NaN payload
     assert decode_block(encode_block(rows)).tobytes() == rows.tobytes()
     assert decode_block(encode_block(rows), [5, 0]).tobytes() == np.ascontiguousarray(rows[:, [5, 0]]).tobytes()
+
+
+def _zlib_blob(rows: np.ndarray) -> bytes:
+    """A block as the lab wrote it before Zstandard (magic IWC2), built here from the layout's text."""
+    n, m = rows.shape
+    parts = []
+    for j in range(m):
+        bits = np.ascontiguousarray(rows[:, j]).view("<u8")
+        delta = np.concatenate([bits[:1], bits[1:] - bits[:-1]])
+        parts.append(zlib.compress(delta.view(np.uint8).reshape(n, 8).T.tobytes(), 1))
+    return struct.pack("<4sII", b"IWC2", n, m) + struct.pack(f"<{m}I", *map(len, parts)) + b"".join(parts)
+
+
+def test_blocks_of_earlier_versions_still_read_and_a_corrupt_one_is_refused() -> None:
+    log = _sim(3000).log[1000:3000]
+    assert decode_block(_zlib_blob(log)).tobytes() == log.tobytes()
+    blob = encode_block(log)
+    assert blob[:4] == b"IWC3" and len(blob) < log.nbytes / 2  # a balancing run's log: over 2x smaller
+    m = log.shape[1]
+    first = struct.unpack_from("<I", blob, 12)[0]  # the first column's frame follows the m lengths
+    assert zstandard.get_frame_parameters(blob[12 + 4 * m : 12 + 4 * m + first]).has_checksum  # as zlib's adler32
+    corrupt = bytearray(blob)
+    corrupt[len(blob) // 2] ^= 0xFF
+    with pytest.raises(CodecError):
+        decode_block(bytes(corrupt))
 
 
 def test_a_stored_run_gives_back_its_rows_and_replays_to_the_same_csv(tmp_path: Path) -> None:
