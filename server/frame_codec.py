@@ -4,8 +4,9 @@
   columns, the binary header's fixed part), made once and shared by every equal view, so a
   batch caches its encodings by codec identity and no column tuple is hashed per call.
 - :func:`write_log_frame`: a binary batch frame (layout: ``server/stream_view.py``, ``docs/api.md``)
-  from a batch's log rows: header, the kept values gathered and converted, and the JSON
-  trailer written into one buffer by one compiled pass (compiled at import or loaded from
+  from a batch's log rows: header, the status block (the status's numbers, and its metrics
+  summed up from the running metrics' state vector there and then), the kept values gathered
+  and converted, and the JSON trailer written into one buffer by one compiled pass (compiled at import or loaded from
   numba's cache, so the first tick compiles nothing; a large frame's without the GIL), then
   one copy into ``bytes``.
 """
@@ -21,7 +22,8 @@ from numba import njit, types
 
 from sim_core import layout as Lo
 
-from .stream_view import BINARY_HEADER, MAGIC, StreamView, kept_count
+from .live_metrics import STATE_SIZE, summary_block
+from .stream_view import BINARY_HEADER, MAGIC, STATUS_FIELDS, STATUS_NUMBERS, StreamView, kept_count
 
 # Every platform numba compiles for is little-endian, so the kernel's native floats are the
 # frame's little-endian ones; the integers it writes byte by byte.
@@ -32,28 +34,43 @@ _SIG = types.void(
     types.int64,  # first_step
     types.int64,  # n: rows kept
     types.Bytes(types.uint8, 1, "C", readonly=True),  # meta: the JSON trailer
+    types.UniTuple(types.float64, len(STATUS_NUMBERS)),  # numbers: the status's own numbers (NaN: null)
+    types.float64[::1],  # metrics: the running metrics' state vector (server/live_metrics.py)
+    types.float64,  # dt: control period, s
+    types.int64,  # dwell_n: the settling dwell, samples
 )
 _SIGS = [_SIG, types.void(*_SIG.args[:2], types.float64[:, ::1], *_SIG.args[3:])]  # any 2-D view; C-contiguous
+N_STATUS = len(STATUS_FIELDS)
+N_NUMBERS = len(STATUS_NUMBERS)
+N_STATE = STATE_SIZE
 NOGIL_BYTES = 1 << 16  # frames with more value bytes are written without the GIL (history batches)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+def _fill(
+    out: Any,
+    head: Any,
+    rows: Any,
+    first_step: int,
+    n: int,
+    meta: Any,
+    numbers: Any,
+    metrics: Any,
+    dt: float,
+    dwell_n: int,
+) -> None:
     """Fill ``out`` (exactly the frame's size) with ``head``, then this batch's per-batch header
-    fields, the kept rows' values of the header's columns (column-major) and ``meta``."""
+    fields, its status block (``numbers``, then the metrics of state vector ``metrics``), the
+    kept rows' values of the header's columns (column-major) and ``meta``."""
     h = head.shape[0]
-    out[:h] = head
     steps = rows.shape[0]
     size = np.int64(head[6])
     stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
     n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
+    n_status = np.int64(head[46]) | np.int64(head[47]) << 8
+    if n_status not in (0, N_STATUS) or h % 8 or h < 52 + 2 * n_cols + 8 * n_status or metrics.shape[0] != N_STATE:
+        raise ValueError("the header's status block is not the status's")
     m = len(meta)
-    for i in range(4):
-        out[12 + i] = (n >> (8 * i)) & 0xFF
-        out[48 + i] = (m >> (8 * i)) & 0xFF
-    for i in range(8):
-        out[16 + i] = (first_step >> (8 * i)) & 0xFF
-        out[24 + i] = (steps >> (8 * i)) & 0xFF
     start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
     end = h + n * n_cols * size
     regular = 0 if start >= steps else (steps - 1 - start) // stride + 1  # kept_count, checked: no write
@@ -63,6 +80,21 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) ->
     for j in range(n_cols):
         if (np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8) >= rows.shape[1]:
             raise ValueError("a column id is not a column of the rows")
+    out[:h] = head
+    for i in range(4):
+        out[12 + i] = (n >> (8 * i)) & 0xFF
+        out[48 + i] = (m >> (8 * i)) & 0xFF
+    for i in range(8):
+        out[16 + i] = (first_step >> (8 * i)) & 0xFF
+        out[24 + i] = (steps >> (8 * i)) & 0xFF
+    if n_status:
+        block = out[h - 8 * n_status : h].view(np.float64)
+        for i in range(N_NUMBERS):
+            block[i] = numbers[i]
+        summary_block(metrics, dt, dwell_n, block[N_NUMBERS:])
+        for i in range(n_status):  # null: one NaN (a diverged run's infinities and NaN of either sign)
+            if not np.isfinite(block[i]):
+                block[i] = np.nan
     if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
         if size == 8:
             _gather(out[h:end].view(np.float64), head, rows, start, stride, steps, n, n_cols)
@@ -85,15 +117,37 @@ def _gather(values: Any, head: Any, rows: Any, start: Any, stride: Any, steps: i
 # (a few kB, under a microsecond) keeps the GIL: releasing it would only let another thread
 # take it for up to the switch interval; a history batch's releases it.
 @njit(_SIGS, cache=True)
-def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+def _write_frame(
+    out: Any,
+    head: Any,
+    rows: Any,
+    first_step: int,
+    n: int,
+    meta: Any,
+    numbers: Any,
+    metrics: Any,
+    dt: float,
+    dwell_n: int,
+) -> None:
     """:func:`_fill`, holding the GIL."""
-    _fill(out, head, rows, first_step, n, meta)
+    _fill(out, head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n)
 
 
 @njit(_SIGS, cache=True, nogil=True)
-def _write_frame_nogil(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any) -> None:
+def _write_frame_nogil(
+    out: Any,
+    head: Any,
+    rows: Any,
+    first_step: int,
+    n: int,
+    meta: Any,
+    numbers: Any,
+    metrics: Any,
+    dt: float,
+    dwell_n: int,
+) -> None:
     """:func:`_fill`, without the GIL."""
-    _fill(out, head, rows, first_step, n, meta)
+    _fill(out, head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n)
 
 
 class ViewCodec:
@@ -101,7 +155,8 @@ class ViewCodec:
 
     ``stride`` is k (rows kept: ``server/stream_view.py``); ``column_list`` the column ids as a
     list (None: every column, in order); for binary, ``head`` is the header (``header_bytes``
-    long) with its per-batch and per-client fields zero, ``value_bytes`` 8 (float64) or 4 (float32).
+    long, its status block included) with its per-batch and per-client fields zero, ``value_bytes``
+    8 (float64) or 4 (float32).
     """
 
     __slots__ = (
@@ -129,10 +184,10 @@ class ViewCodec:
         self.value_bytes = 8 if dtype == "float64" else 4
         ids = np.asarray(column_ids, dtype="<u2").tobytes()
         header_bytes = BINARY_HEADER.size + len(ids)
-        header_bytes += (-header_bytes) % 8
+        header_bytes += (-header_bytes) % 8 + 8 * N_STATUS  # the ids, padded, then the status block
         head = bytearray(header_bytes)
         BINARY_HEADER.pack_into(
-            head, 0, MAGIC, header_bytes, self.value_bytes, 0, 0, 0, 0, 0, 0, stride, len(column_ids), 0, 0
+            head, 0, MAGIC, header_bytes, self.value_bytes, 0, 0, 0, 0, 0, 0, stride, len(column_ids), N_STATUS, 0
         )
         head[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
         self.head = np.frombuffer(bytes(head), dtype=np.uint8).copy()
@@ -166,15 +221,27 @@ def codec_for(view: StreamView, dt: float) -> ViewCodec:
     return codec
 
 
-def write_log_frame(codec: ViewCodec, first_step: int, rows: np.ndarray, meta: bytes) -> tuple[int, bytes]:
+def write_log_frame(
+    codec: ViewCodec,
+    first_step: int,
+    rows: np.ndarray,
+    meta: bytes,
+    *,
+    numbers: tuple[float, ...],
+    metrics: np.ndarray,
+    dt: float,
+    dwell_n: int,
+) -> tuple[int, bytes]:
     """(rows kept, the binary batch frame with seq = missed = 0) of log ``rows`` (steps x every
-    column, from step ``first_step``) in ``codec``'s view, with the JSON trailer ``meta``."""
+    column, from step ``first_step``) in ``codec``'s view, with the JSON trailer ``meta`` and the
+    status block: ``numbers`` (``STATUS_NUMBERS``, floats, NaN for null) and the metrics of
+    the running metrics' state vector ``metrics`` (dt in s, ``dwell_n`` samples)."""
     if rows.dtype != _FLOAT64:
         rows = rows.astype(_FLOAT64)
     steps = rows.shape[0]
     n = steps if codec.stride == 1 else kept_count(first_step, steps, codec.stride)
     out = np.empty(codec.header_bytes + n * codec.row_bytes + len(meta), _UINT8)
     (_write_frame if n * codec.row_bytes <= NOGIL_BYTES else _write_frame_nogil)(
-        out, codec.head, rows, first_step, n, meta
+        out, codec.head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n
     )
     return n, out.tobytes()

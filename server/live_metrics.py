@@ -29,6 +29,7 @@ _N, _T0, _T_LAST, _E2, _ABS_E, _TAU2, _TV_TAU, _TV_CMD, _SAT = 0, 1, 2, 3, 5, 7,
 _PEAK_TAU, _MAX_E, _PEAK_K1, _LAST_TAU, _LAST_CMD, _ENTRY_T, _N_INSIDE = 15, 16, 17, 18, 19, 20, 21
 _LAST_W, _LAST_E, _LAST_SAT = 22, 23, 24  # the newest row's theta2_dot (rad/s), theta1 (rad), saturation (0/1)
 _STATE = 25
+STATE_SIZE = _STATE  # floats in the state vector
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -97,7 +98,7 @@ def fold_rows(st: Any, rows: Any, band: float) -> None:
     _fold(st, rows, band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
 
 
-_KEYS = (
+METRIC_KEYS = (  # Status.metrics' keys, in the status block's order (server/stream_view.py)
     "samples",
     "t0",
     "t1",
@@ -118,7 +119,7 @@ _KEYS = (
 
 @njit("boolean(float64[:], float64, int64, float64[:])", cache=True, nogil=True)
 def _summary(st: Any, dt: float, dwell_n: int, out: Any) -> bool:
-    """The metrics of state vector ``st`` in :data:`_KEYS`' order into ``out`` (NaN where
+    """The metrics of state vector ``st`` in :data:`METRIC_KEYS`' order into ``out`` (NaN where
     undefined: no settling yet, no k1); ``dt`` s, ``dwell_n`` samples; True when all are finite."""
     n = st[_N]
     span = n * dt
@@ -142,6 +143,15 @@ def _summary(st: Any, dt: float, dwell_n: int, out: Any) -> bool:
         if not np.isfinite(out[i]):
             return False
     return True
+
+
+@njit("void(float64[:], float64, int64, float64[:])", cache=True, nogil=True)
+def summary_block(st: Any, dt: float, dwell_n: int, out: Any) -> None:
+    """The status block's metrics (:data:`METRIC_KEYS`' order, NaN for null) of state vector
+    ``st`` into ``out``: :func:`_summary`, and only ``samples`` (0) before the first row."""
+    _summary(st, dt, dwell_n, out)
+    if st[_N] == 0.0:
+        out[1:] = np.nan
 
 
 def _state() -> np.ndarray:
@@ -190,9 +200,9 @@ class RunningMetrics:
         n = int(self._st[_N])
         if n == 0:
             return {"samples": 0}
-        values = np.empty(len(_KEYS))
+        values = np.empty(len(METRIC_KEYS))
         finite = _summary(self._st, self.dt, self.dwell_n, values)
-        out: dict[str, Any] = dict(zip(_KEYS, values.tolist(), strict=True))
+        out: dict[str, Any] = dict(zip(METRIC_KEYS, values.tolist(), strict=True))
         out["samples"] = n
         if not finite:  # a diverged run's NaN or infinities, or no settling or k1 yet
             out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}

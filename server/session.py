@@ -36,7 +36,8 @@ from .pacing import Pacer
 from .scenario import scenario_info
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
-from .stream_view import StreamView
+from .stream_status import StatusSnapshot
+from .stream_view import StreamView, status_block_fields
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -58,7 +59,7 @@ class History:
     first_step: int
     rows: np.ndarray
     events: list[dict[str, Any]]
-    status: dict[str, Any]
+    status: StatusSnapshot
     dt: float  # control period, s
 
     def batches(self, chunk: int) -> Iterator[Batch]:
@@ -130,27 +131,33 @@ class Session:
         return self.sim.diverged_reason if self.sim.diverged else self.note
 
     def status(self) -> dict[str, Any]:
-        """The stream's Status object (``docs/api.md``)."""
+        """The stream's Status object (``docs/api.md``): :meth:`status_snapshot`'s."""
         with self.lock:
-            sim = self.sim
-            saturated = self.metrics.saturated  # the newest row's (the metrics fold every row)
-            return {
-                "t": sim.t,
-                "step": sim.k,
-                "state": self.state,
-                "speed": self.pacer.speed,
-                "rtf": self.pacer.rtf() if self.running else 0.0,
-                "lag": self.lag,
-                "jitter": self.jitter,
-                "resyncs": self.pacer.resyncs,
-                "saturated": saturated,
-                "reason": self.reason,
-                "diverged_t": sim.diverged_t,
-                "fallen": self.fallen.fallen,
-                "fallen_t": self.fallen.fallen_t,
-                "clients": len(self.subscribers),
-                "metrics": self.metrics.to_json(),
-            }
+            return self.status_snapshot().to_dict()
+
+    def status_snapshot(self) -> StatusSnapshot:
+        """The status now, without building its dict (``server/stream_status.py``); the caller holds the lock."""
+        sim = self.sim
+        pacer = self.pacer
+        fallen = self.fallen
+        metrics = self.metrics
+        diverged_t = sim.diverged_t
+        fallen_t = fallen.fallen_t
+        numbers = (  # STATUS_NUMBERS' order (server/stream_view.py)
+            float(sim.t),
+            float(sim.k),
+            float(pacer.speed),
+            float(pacer.rtf()) if self.running else 0.0,
+            float(self.lag),
+            float(self.jitter),
+            float(pacer.resyncs),
+            1.0 if metrics.saturated else 0.0,  # the newest row's (the metrics fold every row)
+            math.nan if diverged_t is None else float(diverged_t),
+            1.0 if fallen.fallen else 0.0,
+            math.nan if fallen_t is None else float(fallen_t),
+            float(len(self.subscribers)),
+        )
+        return StatusSnapshot(numbers, metrics.state.copy(), metrics.dt, metrics.dwell_n, self.state, self.reason)
 
     def info(self) -> dict[str, Any]:
         """SessionInfo (``docs/api.md``): the status plus identity and configuration."""
@@ -703,11 +710,11 @@ class Session:
         events = self._events[self._events_published :]
         if not force and k == self._published and not events:
             return
-        if self.subscribers:
-            batch = Batch.build(
-                self._published, self.sim.log_rows(self._published, k), events, self.status(), dt=self.sim.dt
-            )
-            for sub in list(self.subscribers):
+        subscribers = self.subscribers
+        if subscribers:  # no client: no batch
+            sim = self.sim
+            batch = Batch(self._published, sim.log_rows(self._published, k), events, self.status_snapshot(), sim.dt)
+            for sub in list(subscribers):
                 batch.encode(sub.view)  # encoded here (the loop's or a step request's thread), once per codec
                 sub.offer(batch)
         self._published = k
@@ -724,7 +731,7 @@ class Session:
             self.subscribers.add(sub)
             self.touch()
             self._dirty = True
-            status = self.status()
+            snapshot = self.status_snapshot()
             hello = dumps(
                 {
                     "type": "hello",
@@ -732,9 +739,10 @@ class Session:
                     "first_step": self._published,
                     "columns": list(Lo.COLUMNS),
                     "dt": self.sim.dt,
-                    "status": status,
+                    "status": snapshot.to_dict(),
                     "config": to_json(self.sim.config),
                     **view.hello_fields(),
+                    "status_block": status_block_fields(),
                 }
             )
             past: History | None = None
@@ -744,7 +752,7 @@ class Session:
                     first,
                     self.sim.log_rows(first, self._published),
                     list(self._events[: self._events_published]),
-                    status,
+                    snapshot,
                     dt=self.sim.dt,
                 )
             return sub, hello, past

@@ -1,6 +1,7 @@
 """The stream's frames and each client's bounded queue.
 
-A batch holds a session's new rows, events and status; it is encoded once per stream view
+A batch holds a session's new rows, events and status (a :class:`StatusSnapshot`, whose
+Status dict is made only for a JSON view); it is encoded once per stream view
 (columns, decimation, format: ``server/stream_view.py``) on first use and shared by every
 client with that view (cached by the view's codec, ``server/frame_codec.py``, and read
 without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
@@ -28,6 +29,7 @@ import numpy as np
 import orjson
 
 from .frame_codec import ViewCodec, codec_for, write_log_frame
+from .stream_status import StatusSnapshot, strings_trailer
 from .stream_view import MISSED_OFFSET, SEQ_OFFSET, STAMP, StreamView, kept_rows
 
 
@@ -105,33 +107,22 @@ class Encoded:
 
 class Batch:
     """One batch of a session's stream: log rows ``first_step ... first_step + steps - 1`` with
-    their events and the status, encoded per view on first use (thread-safe)."""
+    their events and the status, encoded per view on first use (thread-safe: two threads
+    encoding the same view at once make the same bytes, and the first stored is kept)."""
 
-    __slots__ = (
-        "_encoded",
-        "_events",
-        "_lock",
-        "_meta",
-        "_meta_bytes",
-        "_rows",
-        "_status",
-        "dt",
-        "first_step",
-        "steps",
-    )
+    __slots__ = ("_encoded", "_events", "_json_meta", "_rows", "_trailer", "dt", "first_step", "status", "steps")
 
     def __init__(
-        self, first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], dt: float
+        self, first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: StatusSnapshot, dt: float
     ) -> None:
         self.first_step = first_step
         self.steps = int(rows.shape[0])
         self.dt = dt
+        self.status = status
         self._rows = rows  # never written again (the log only grows; a reset makes a new one)
-        self._events = list(events)
-        self._status = status
-        self._lock = threading.Lock()
-        self._meta: tuple[str, str] | None = None
-        self._meta_bytes: bytes | None = None
+        self._events = events  # the caller's own list (never changed after)
+        self._json_meta: tuple[str, str] | None = None
+        self._trailer: bytes | None = None
         self._encoded: dict[ViewCodec, Encoded] = {}  # by codec: one per view key (server/frame_codec.py)
 
     @property
@@ -141,9 +132,10 @@ class Batch:
 
     @staticmethod
     def build(
-        first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: dict[str, Any], *, dt: float
+        first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: StatusSnapshot, *, dt: float
     ) -> Batch:
-        """A batch of ``rows`` (n x columns) from step ``first_step``, with ``events`` and ``status``; dt in s."""
+        """A batch of ``rows`` (n x columns) from step ``first_step``, with ``events`` (a list
+        the batch keeps: not changed after) and ``status``; dt in s."""
         return Batch(first_step, rows, events, status, dt)
 
     @property
@@ -154,45 +146,58 @@ class Batch:
         return body
 
     def _events_status(self) -> tuple[str, str]:
-        if self._meta is None:
-            self._meta = (dumps(self._events) if self._events else "[]", dumps(self._status))
-        return self._meta
+        if self._json_meta is None:
+            self._json_meta = (dumps(list(self._events)) if self._events else "[]", dumps(self.status.to_dict()))
+        return self._json_meta
 
-    def _binary_meta(self) -> bytes:
-        """The binary frames' trailer ``{"events":[...],"status":{...}}``: the text :func:`dumps` gives."""
-        try:
-            return orjson.dumps({"events": self._events, "status": self._status})
-        except TypeError:
-            events, status = self._events_status()
-            return f'{{"events":{events},"status":{status}}}'.encode()
+    def binary_trailer(self) -> bytes:
+        """The binary frames' trailer ``{"events":[...],"state":...,"reason":...}`` (the text :func:`dumps` gives)."""
+        if self._trailer is None:
+            status = self.status
+            if not self._events:
+                self._trailer = strings_trailer(status.state, status.reason)
+            else:
+                try:
+                    self._trailer = orjson.dumps(
+                        {"events": self._events, "state": status.state, "reason": status.reason}
+                    )
+                except TypeError:
+                    events = dumps(list(self._events))
+                    self._trailer = (
+                        f'{{"events":{events},"state":{dumps(status.state)},"reason":{dumps(status.reason)}}}'.encode()
+                    )
+        return self._trailer
 
     def encode(self, view: StreamView) -> Encoded:
         """This batch as ``view`` sends it (made once per view key, then shared)."""
         codec = codec_for(view, self.dt)
         done = self._encoded.get(codec)  # made once: later calls (every client's) take no lock
-        if done is not None:
-            return done
-        with self._lock:
-            done = self._encoded.get(codec)
-            if done is None:
-                done = self._encode(codec)
-                self._encoded[codec] = done
-            return done
+        if done is None:  # a race makes the same bytes twice; setdefault keeps the first (atomic)
+            done = self._encoded.setdefault(codec, self._encode(codec))
+        return done
 
     def _encode(self, codec: ViewCodec) -> Encoded:
         stride = codec.stride
         if codec.binary:
-            if self._meta_bytes is None:
-                self._meta_bytes = self._binary_meta()
-            n_rows, frame = write_log_frame(codec, self.first_step, self._rows, self._meta_bytes)
+            status = self.status
+            n_rows, frame = write_log_frame(
+                codec,
+                self.first_step,
+                self._rows,
+                self.binary_trailer(),
+                numbers=status.numbers,
+                metrics=status.metrics,
+                dt=status.dt,
+                dwell_n=status.dwell_n,
+            )
             return Encoded(n_rows, stride, frame)
-        events, status = self._events_status()
+        events, status_json = self._events_status()
         values = self._rows if stride == 1 else self._rows[kept_rows(self.first_step, self.steps, stride)]
         if codec.column_list is not None:
             values = values[:, codec.column_list]
         body = (
             f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
-            f'"rows":{rows_json(values)},"events":{events},"status":{status}'
+            f'"rows":{rows_json(values)},"events":{events},"status":{status_json}'
         )
         return Encoded(codec.kept(self.first_step, self.steps), stride, body)
 

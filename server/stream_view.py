@@ -6,8 +6,11 @@ a multiple of ``k = max(1, ceil(1 / (dt max_rate)))`` (``max_rate`` in Hz of *si
 time, so the rows sent do not depend on the speed or on how the run is batched), and the
 newest row of every batch is always sent, so a client always holds the latest sample.
 Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
-(``BINARY_HEADER`` below is that layout); every multi-byte number is little-endian. A batch's
-frame is written from the log by ``server/frame_codec.py``; ``STAMP`` packs a client's seq and missed in.
+(``BINARY_HEADER`` below is that layout, ``STATUS_FIELDS`` the status block's); every
+multi-byte number is little-endian. A batch's frame is written from the log by
+``server/frame_codec.py``; ``STAMP`` packs a client's seq and missed in. :func:`status_from_block`
+is the one rule turning a status block back into the Status object; :func:`decode_frame`
+reads a frame (for Python clients: the benches).
 """
 
 from __future__ import annotations
@@ -20,16 +23,45 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+import orjson
 
 from sim_core import layout as Lo
 
+from .live_metrics import METRIC_KEYS
+
 FORMATS = ("json", "binary")
 DTYPES = {"float64": "<f8", "float32": "<f4"}
-MAGIC = b"IWB1"
-# magic, header bytes, value bytes, flags, seq, n_rows, first_step, steps, missed, stride, n_cols, reserved, meta bytes
+MAGIC = b"IWB2"  # IWB1 had no status block: its status was JSON in the trailer
+# magic, header bytes, value bytes, flags, seq, n_rows, first_step, steps, missed, stride, n_cols,
+# status values S, meta bytes
 BINARY_HEADER = struct.Struct("<4sHBBIIQQQIHHI")
 SEQ_OFFSET = 8  # uint32 seq, written per client
 MISSED_OFFSET = 32  # uint64 missed, written per client
+STATUS_COUNT_OFFSET = 46  # uint16 S: float64 status values at the header's end (0: none)
+
+# The status block: Status's numbers as float64 in this order, NaN standing for null (any
+# non-finite value reads as null, as in the JSON frames); "metrics.x" is Status.metrics.x.
+# Its strings (state, reason) are in the JSON trailer. One source: the frame writer
+# (server/frame_codec.py), the Status object (server/stream_status.py), the hello's
+# "status_block" (which the page's decoder, web/js/stream.js, reads) and docs/api.md.
+STATUS_NUMBERS = (
+    "t",
+    "step",
+    "speed",
+    "rtf",
+    "lag",
+    "jitter",
+    "resyncs",
+    "saturated",
+    "diverged_t",
+    "fallen",
+    "fallen_t",
+    "clients",
+)
+STATUS_FIELDS = (*STATUS_NUMBERS, *(f"metrics.{k}" for k in METRIC_KEYS))
+STATUS_BOOLEANS = ("saturated", "fallen")  # 0 or 1
+STATUS_INTEGERS = ("step", "resyncs", "clients", "metrics.samples")
+STATUS_ORDER = ("t", "step", "state", *STATUS_NUMBERS[2:8], "reason", *STATUS_NUMBERS[8:], "metrics")  # Status's keys
 MAX_RATE_LIMIT = 1e9  # Hz; anything above means "every row"
 
 
@@ -81,6 +113,78 @@ class StreamView:
                 "column_ids": list(self.column_ids),
             },
         }
+
+
+def status_block_fields() -> dict[str, list[str]]:
+    """The hello's ``status_block``: what a client needs to read the binary frames' status block."""
+    return {"fields": list(STATUS_FIELDS), "booleans": list(STATUS_BOOLEANS), "integers": list(STATUS_INTEGERS)}
+
+
+_N_TOP = len(STATUS_NUMBERS)
+_N_FIELDS = len(STATUS_FIELDS)
+_INT_AT = tuple(STATUS_FIELDS.index(f) for f in STATUS_INTEGERS)
+_BOOL_AT = tuple(STATUS_FIELDS.index(f) for f in STATUS_BOOLEANS)
+_STRINGS = ("state", "reason")  # after the numbers in status_from_block's list
+_TOP_AT = tuple(
+    (key, _N_FIELDS + _STRINGS.index(key) if key in _STRINGS else STATUS_FIELDS.index(key)) for key in STATUS_ORDER[:-1]
+)
+_METRIC_NAMES = tuple(f[len("metrics.") :] for f in STATUS_FIELDS[_N_TOP:])
+
+
+def status_from_block(values: Sequence[float], state: str, reason: str | None) -> dict[str, Any]:
+    """The Status object (``docs/api.md``) of a status block's ``values`` (``STATUS_FIELDS``'
+    order) and its strings: non-finite -> None, booleans and integers typed, and metrics
+    ``{"samples": 0}`` before the first step."""
+    if len(values) != _N_FIELDS:
+        raise ValueError(f"a status block holds {_N_FIELDS} values, not {len(values)}")
+    vals: list[Any] = [v if math.isfinite(v) else None for v in values]
+    for i in _INT_AT:
+        if vals[i] is not None:
+            vals[i] = int(vals[i])
+    for i in _BOOL_AT:
+        if vals[i] is not None:
+            vals[i] = bool(vals[i])
+    vals.append(state)
+    vals.append(reason)
+    out = {key: vals[i] for key, i in _TOP_AT}
+    out["metrics"] = dict(zip(_METRIC_NAMES, vals[_N_TOP:_N_FIELDS], strict=True)) if vals[_N_TOP] else {"samples": 0}
+    return out
+
+
+def decode_frame(frame: bytes, names: Sequence[str] = Lo.COLUMNS) -> dict[str, Any]:
+    """A binary batch frame (``docs/api.md``) as ``{"seq", "first_step", "steps", "missed",
+    "stride", "n", "cols": {name: values}, "events", "status", "meta"}`` (``status``: None
+    when the frame has no status block; ``meta``: the trailer). Raises ValueError on a frame
+    that is not one."""
+    if len(frame) < BINARY_HEADER.size:
+        raise ValueError("a binary frame is at least a header long")
+    magic, header_bytes, size, _, seq, n, first_step, steps, missed, stride, n_cols, n_status, meta_bytes = (
+        BINARY_HEADER.unpack_from(frame, 0)
+    )
+    if magic != MAGIC:
+        raise ValueError(f"not a stream batch frame: magic {magic!r}, not {MAGIC!r}")
+    if size not in (4, 8) or len(frame) != header_bytes + n * n_cols * size + meta_bytes:
+        raise ValueError("the frame's sizes do not add up")
+    ids = struct.unpack_from(f"<{n_cols}H", frame, BINARY_HEADER.size)
+    block = struct.unpack_from(f"<{n_status}d", frame, header_bytes - 8 * n_status)
+    dtype = DTYPES["float64" if size == 8 else "float32"]
+    values = np.frombuffer(frame, dtype=dtype, count=n * n_cols, offset=header_bytes).reshape(n_cols, n)
+    meta = orjson.loads(frame[header_bytes + n * n_cols * size :])
+    status = None
+    if n_status:
+        status = status_from_block(block, meta["state"], meta["reason"])
+    return {
+        "seq": seq,
+        "first_step": first_step,
+        "steps": steps,
+        "missed": missed,
+        "stride": stride,
+        "n": n,
+        "cols": {names[i] if i < len(names) else f"#{i}": values[j] for j, i in enumerate(ids)},
+        "events": meta.get("events", []) if n_status else [],
+        "status": status,
+        "meta": meta,
+    }
 
 
 def kept_rows(first_step: int, n_rows: int, stride: int) -> np.ndarray:

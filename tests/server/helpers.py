@@ -103,3 +103,60 @@ class LiveServer:
         self.server.should_exit = True
         self.thread.join(timeout=10)
         self.sock.close()
+
+
+# docs/api.md, "Binary frames": the status block's fields, written out (no server code)
+DOC_STATUS_FIELDS = (
+    "t step speed rtf lag jitter resyncs saturated diverged_t fallen fallen_t clients metrics.samples metrics.t0 "
+    "metrics.t1 metrics.ise metrics.iae metrics.settling_time metrics.peak_tau metrics.control_energy "
+    "metrics.chattering metrics.chattering_cmd metrics.final_wheel_speed metrics.final_theta1 metrics.peak_k1 "
+    "metrics.saturated_time metrics.max_abs_theta1"
+).split()
+
+
+def reference_status(frame: bytes) -> dict[str, Any] | None:
+    """The Status of a binary batch frame read as docs/api.md says (None: no status block)."""
+    import json
+    import math
+    import struct
+
+    assert frame[:4] == b"IWB2"
+    (header_bytes,) = struct.unpack_from("<H", frame, 4)
+    (n_status,) = struct.unpack_from("<H", frame, 46)
+    if n_status == 0:
+        return None
+    assert n_status == len(DOC_STATUS_FIELDS)
+    (meta_bytes,) = struct.unpack_from("<I", frame, 48)
+    block = struct.unpack_from(f"<{n_status}d", frame, header_bytes - 8 * n_status)
+    meta = json.loads(frame[len(frame) - meta_bytes :])
+    status: dict[str, Any] = {"state": meta["state"], "reason": meta["reason"]}
+    metrics: dict[str, Any] = {}
+    for name, v in zip(DOC_STATUS_FIELDS, block, strict=True):
+        value: Any = v if math.isfinite(v) else None
+        if value is not None and name in ("saturated", "fallen"):
+            value = {0.0: False, 1.0: True}[value]
+        elif value is not None and name in ("step", "resyncs", "clients", "metrics.samples"):
+            assert value == int(value)
+            value = int(value)
+        if name.startswith("metrics."):
+            metrics[name[8:]] = value
+        else:
+            status[name] = value
+    status["metrics"] = metrics if metrics["samples"] else {"samples": 0}
+    return status
+
+
+def status_snapshot(
+    state: str = "paused", reason: str | None = None, rows: np.ndarray | None = None, **numbers: float
+) -> Any:
+    """A StatusSnapshot for encoding tests: ``numbers`` by name (the rest 0), the metrics of ``rows``."""
+    from server.live_metrics import RunningMetrics
+    from server.stream_status import StatusSnapshot
+    from server.stream_view import STATUS_NUMBERS
+
+    metrics = RunningMetrics(1e-3)
+    if rows is not None:
+        metrics.update(np.ascontiguousarray(rows))
+    values = tuple(float(numbers.pop(name, 0.0)) for name in STATUS_NUMBERS)
+    assert not numbers, f"not status numbers: {sorted(numbers)}"
+    return StatusSnapshot(values, metrics.state.copy(), metrics.dt, metrics.dwell_n, state, reason)

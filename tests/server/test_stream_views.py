@@ -20,21 +20,21 @@ from server.stream import Batch
 from server.stream_view import StreamView, parse_view
 from sim_core import layout as Lo
 
-from .helpers import headless
+from .helpers import DOC_STATUS_FIELDS, headless, reference_status, status_snapshot
 
 
 def decode(frame: bytes) -> dict[str, Any]:
     """A binary batch frame, by the byte layout of docs/api.md."""
-    assert frame[:4] == b"IWB1"
+    assert frame[:4] == b"IWB2"
     (header_bytes,) = struct.unpack_from("<H", frame, 4)
     size = frame[6]
     seq, n_rows = struct.unpack_from("<II", frame, 8)
     first_step, steps, missed = struct.unpack_from("<QQQ", frame, 16)
     (stride,) = struct.unpack_from("<I", frame, 40)
-    (n_cols,) = struct.unpack_from("<H", frame, 44)
+    n_cols, n_status = struct.unpack_from("<HH", frame, 44)
     (meta_bytes,) = struct.unpack_from("<I", frame, 48)
     ids = list(struct.unpack_from(f"<{n_cols}H", frame, 52))
-    assert header_bytes % 8 == 0 and header_bytes >= 52 + 2 * n_cols
+    assert header_bytes % 8 == 0 and header_bytes == 52 + 2 * n_cols + (-(52 + 2 * n_cols)) % 8 + 8 * n_status
     dtype = {8: "<f8", 4: "<f4"}[size]
     cols = {}
     at = header_bytes
@@ -51,7 +51,8 @@ def decode(frame: bytes) -> dict[str, Any]:
         "stride": stride,
         "n_rows": n_rows,
         "cols": cols,
-        **meta,
+        "events": meta["events"],
+        "status": reference_status(frame),
     }
 
 
@@ -86,6 +87,7 @@ def test_binary_frames_carry_the_chosen_columns_exactly(client: TestClient) -> N
     with client.websocket_connect(url) as ws:
         hello = ws.receive_json()
         assert hello["type"] == "hello" and hello["columns"] == cols
+        assert hello["status_block"]["fields"] == DOC_STATUS_FIELDS
         assert hello["stream"] == {
             "format": "binary",
             "dtype": "float64",
@@ -163,7 +165,7 @@ def test_decimation_keeps_every_kth_step_the_latest_row_and_every_event(client: 
 
 def test_a_batch_is_encoded_once_per_view_and_shared() -> None:
     rows = np.arange(40 * len(Lo.COLUMNS), dtype=float).reshape(40, len(Lo.COLUMNS))
-    batch = Batch.build(5, rows, [], {"step": 45}, dt=1e-3)
+    batch = Batch.build(5, rows, [], status_snapshot(step=45), dt=1e-3)
     a = parse_view({"format": ["binary"], "columns": ["t,tau"], "max_rate": ["250"]})
     b = parse_view({"columns": ["t,tau"], "format": ["binary"], "max_rate": ["300"]})  # also k = 4 at 1 ms
     assert a.stride(1e-3) == b.stride(1e-3) == 4
