@@ -32,7 +32,6 @@ import json
 import multiprocessing
 import os
 import statistics
-import struct
 import sys
 import tempfile
 import time
@@ -77,15 +76,12 @@ class SessionLog:
 
 def decode(frame: bytes) -> tuple[int, int, int, dict[str, Any], list[np.ndarray]]:
     """(first_step, steps, missed, status, columns) of a binary batch frame (docs/api.md)."""
-    header_bytes, size = struct.unpack_from("<HB", frame, 4)
-    (n_rows,) = struct.unpack_from("<I", frame, 12)
-    first_step, steps, missed = struct.unpack_from("<QQQ", frame, 16)
-    n_cols, _, meta_bytes = struct.unpack_from("<HHI", frame, 44)
-    dtype = "<f8" if size == 8 else "<f4"
-    values = np.frombuffer(frame, dtype=dtype, count=n_rows * n_cols, offset=header_bytes).reshape(n_cols, n_rows)
-    at = header_bytes + n_rows * n_cols * size
-    meta = json.loads(frame[at : at + meta_bytes])
-    return first_step, steps, missed, meta["status"], list(values)
+    from server.stream_view import decode_frame
+
+    got = decode_frame(frame)
+    if got["status"] is None:
+        raise ValueError("a stream batch frame without its status block")
+    return got["first_step"], got["steps"], got["missed"], got["status"], list(got["cols"].values())
 
 
 async def _client(url: str, cookie: str, log: SessionLog, measure_at: float, stop_at: float) -> None:

@@ -33,7 +33,6 @@ import multiprocessing
 import os
 import socket
 import statistics
-import struct
 import sys
 import time
 import urllib.parse
@@ -127,13 +126,12 @@ def _percentile(values: list[float], q: float) -> float:
 
 def _read_binary(frame: bytes) -> tuple[int, int, int, int, dict[str, Any]]:
     """(first_step, steps, n_rows, missed, status) of a binary batch frame (docs/api.md)."""
-    header_bytes, size = struct.unpack_from("<HB", frame, 4)
-    (n_rows,) = struct.unpack_from("<I", frame, 12)
-    first_step, steps, missed = struct.unpack_from("<QQQ", frame, 16)
-    n_cols, _, meta_bytes = struct.unpack_from("<HHI", frame, 44)
-    at = header_bytes + n_rows * n_cols * size
-    meta = json.loads(frame[at : at + meta_bytes])
-    return first_step, steps, n_rows, missed, meta["status"]
+    from server.stream_view import decode_frame
+
+    got = decode_frame(frame)
+    if got["status"] is None:
+        raise ValueError("a stream batch frame without its status block")
+    return got["first_step"], got["steps"], got["n"], got["missed"], got["status"]
 
 
 async def _fast_client(url: str, log: ClientLog, measure_at: float, stop_at: float) -> None:

@@ -13,6 +13,13 @@ from sim_core.readings import reading_overrides
 
 from .conftest import LabServer, new_session, session_info
 
+STATUS_KEYS = ["t", "step", "state", "speed", "rtf", "lag", "jitter", "resyncs", "saturated", "reason"]
+STATUS_KEYS += ["diverged_t", "fallen", "fallen_t", "clients", "metrics"]  # docs/api.md, Status
+WATCH_STATUS_JS = """() => {
+  // keep the newest batch's Status as the stream hands it to the page (decoded from the binary frame)
+  const s = window.iwipLab.stream, inner = s.h.onBatch;
+  s.h.onBatch = (msg) => { if (msg.status) window.__batchStatus = msg.status; inner(msg); };
+}"""
 RING_JS = """async () => {
   // pushColumns (the binary batches) against push (row by row): same ring, across wrap-arounds
   const { Ring } = await import('/js/ring.js');
@@ -37,6 +44,7 @@ def test_the_page_plots_exact_samples_from_binary_frames_of_its_columns(lab: Lab
     sid = new_session(lab, preset="sim-s1-case1")  # paused at t = 0: the stream brings every row
     page, console = open_page(f"{lab.base}/?session={sid}&view3d=0")
     page.wait_for_function("window.iwipLab.stream && window.iwipLab.stream.columns.length > 0")
+    page.evaluate(WATCH_STATUS_JS)
     with lab.client() as client:
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 1500}).status_code == 200
     page.wait_for_function("window.iwipLab.ring.length >= 1500", timeout=15_000)
@@ -64,4 +72,25 @@ def test_the_page_plots_exact_samples_from_binary_frames_of_its_columns(lab: Lab
         assert len(have) == 1500
         assert all(a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(have, want, strict=True)), name
     assert page.evaluate(RING_JS) == []
+    # the Status the page decodes from the binary frames' status block is the server's, null where null
+    page.wait_for_function("window.__batchStatus && window.__batchStatus.step === 1500")
+    decoded = page.evaluate("window.__batchStatus")
+    assert decoded == {k: info[k] for k in decoded} and set(decoded) == set(STATUS_KEYS)
+    assert decoded["metrics"]["samples"] == 1500 and decoded["state"] == "paused" and decoded["reason"] is None
+    assert page.locator("#status-state").text_content() == "paused"
+    assert page.locator("#metrics-ise").text_content() not in ("", "–")
+    with lab.client() as client:  # running: the page shows the achieved real-time factor
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "start"}).status_code == 200
+        page.wait_for_function(
+            "window.__batchStatus.state === 'running' && window.__batchStatus.rtf > 0.5", timeout=15_000
+        )
+        assert page.locator("#status-state").text_content() == "running"
+        assert 0.5 < float(page.locator("#status-rtf").text_content() or "nan") < 2.0
+        assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
+    page.wait_for_function("window.__batchStatus.state === 'paused'")
+    info = session_info(lab, sid)
+    page.wait_for_function(f"window.__batchStatus.step === {info['step']}")
+    decoded = page.evaluate("window.__batchStatus")
+    assert decoded == {k: info[k] for k in STATUS_KEYS}
+    assert isinstance(decoded["saturated"], bool) and isinstance(decoded["fallen"], bool)  # (0 == False in Python)
     assert console.errors == []

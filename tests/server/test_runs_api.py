@@ -81,8 +81,8 @@ def test_exports_and_rows_reach_back_beyond_the_window_and_a_reset_stores_the_ru
     r = lab.get(f"/api/runs/{run}/rows?format=binary&columns=theta1&t1=0.009")
     assert r.headers["content-type"] == "application/octet-stream"
     head = BINARY_HEADER.unpack_from(r.content, 0)  # the stream's binary frame layout
-    magic, header_bytes, n_rows, first_step, n_cols = head[0], head[1], head[5], head[6], head[10]
-    assert (magic, n_rows, first_step, n_cols) == (b"IWB1", 10, 0, 1)
+    magic, header_bytes, n_rows, first_step, n_cols, n_status = head[0], head[1], head[5], head[6], head[10], head[11]
+    assert (magic, n_rows, first_step, n_cols, n_status) == (b"IWB2", 10, 0, 1, 0)  # no status block
     values = np.frombuffer(r.content, dtype="<f8", count=n_rows, offset=header_bytes)
     assert np.array_equal(values, twin.log[:10, Lo.L_TH1])
 

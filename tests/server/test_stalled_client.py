@@ -21,7 +21,7 @@ from server.stalled import TRANSPORT_KEY, TransportHandle
 from server.stream import Batch, Subscriber
 from sim_core import layout as Lo
 
-from .helpers import LiveServer, lab_settings, wait_for
+from .helpers import LiveServer, lab_settings, status_snapshot, wait_for
 from .test_slow_client import RawWebSocket
 
 
@@ -34,7 +34,7 @@ class FakeClock:
 
 
 def _batch(step: int) -> Batch:
-    return Batch.build(step, np.zeros((10, len(Lo.COLUMNS))), [], {"step": step}, dt=1e-3)
+    return Batch.build(step, np.zeros((10, len(Lo.COLUMNS))), [], status_snapshot(step=step), dt=1e-3)
 
 
 def test_stall_is_timed_from_the_moment_the_queue_is_full_and_nothing_is_taken() -> None:

@@ -17,7 +17,7 @@ from server.session import History
 from server.stream import Batch, Close, Subscriber, rows_json
 from sim_core import metrics
 
-from .helpers import headless, lab_settings, same
+from .helpers import headless, lab_settings, same, status_snapshot
 
 
 class FakeClock:
@@ -110,7 +110,7 @@ def test_subscriber_drops_oldest_batches_counts_missed_rows_and_keeps_messages()
         rows = np.zeros((10, 27))
         sub.offer("hello")
         for i in range(5):
-            sub.offer(Batch.build(10 * i, rows, [], {"step": 10 * i}, dt=1e-3))
+            sub.offer(Batch.build(10 * i, rows, [], status_snapshot(step=10 * i), dt=1e-3))
         sub.offer("reset")
         assert sub.missed == 20 and sub.dropped_batches == 2 and sub.pending() == 5
         first = await sub.get()
@@ -173,7 +173,7 @@ def test_history_batches_carry_every_row_and_each_event_once() -> None:
     events: list[dict[str, Any]] = [
         {"step": 100 + s, "t": s / 1000, "kind": "set", "changes": {}} for s in (3, 10, 10, 24, 25)
     ]
-    batches = list(History(100, rows, events, {}, dt=1e-3).batches(10))
+    batches = list(History(100, rows, events, status_snapshot(), dt=1e-3).batches(10))
     assert [b.first_step for b in batches] == [100, 110, 120]
     decoded = [json.loads("{" + b.body + "}") for b in batches]
     assert sum(len(d["rows"]) for d in decoded) == 25

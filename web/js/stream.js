@@ -8,14 +8,40 @@
 import { sessionPath, wsUrl } from "./api.js";
 
 const GONE = new Set([4404, 4410]); // close codes: unknown session, session deleted
-const MAGIC = 0x31425749; // "IWB1" read as a little-endian uint32
+const MAGIC = 0x32425749; // "IWB2" read as a little-endian uint32
+
+/**
+ * The Status object of a frame's status block, as a JSON batch carries it (docs/api.md,
+ * "Binary frames"; server/stream_view.py status_from_block): non-finite -> null, the
+ * booleans true/false, "metrics.x" -> metrics.x, metrics {samples: 0} before the first step.
+ * @param {Float64Array} block
+ * @param {{fields: string[], booleans: string[]}} layout  hello's `status_block`
+ * @param {{state: string, reason: string|null}} strings  the frame's trailer
+ */
+export function statusFromBlock(block, layout, strings) {
+  if (block.length !== layout.fields.length) throw new Error("the status block is not the hello's");
+  const status = { state: strings.state, reason: strings.reason };
+  const metrics = {};
+  const flags = new Set(layout.booleans);
+  layout.fields.forEach((name, i) => {
+    const x = block[i];
+    let value = Number.isFinite(x) ? x : null;
+    if (value !== null && flags.has(name)) value = value !== 0;
+    if (name.startsWith("metrics.")) metrics[name.slice(8)] = value;
+    else status[name] = value;
+  });
+  status.metrics = metrics.samples ? metrics : { samples: 0 };
+  return status;
+}
 
 /**
  * Decode a binary batch frame (layout: docs/api.md, "Binary frames").
  * @param {ArrayBuffer} buf
  * @param {string[]} names  every column of the log, in layout order (hello's `all_columns`)
+ * @param {{fields: string[], booleans: string[]}} [statusLayout]  hello's `status_block`
+ *   (needed for a frame with a status block: a stream batch's)
  */
-export function decodeBinary(buf, names) {
+export function decodeBinary(buf, names, statusLayout) {
   const v = new DataView(buf);
   if (v.getUint32(0, true) !== MAGIC) throw new Error("not a stream batch frame");
   const headerBytes = v.getUint16(4, true);
@@ -23,6 +49,7 @@ export function decodeBinary(buf, names) {
   const u64 = (at) => v.getUint32(at, true) + v.getUint32(at + 4, true) * 2 ** 32;
   const n = v.getUint32(12, true);
   const nCols = v.getUint16(44, true);
+  const nStatus = v.getUint16(46, true);
   const metaBytes = v.getUint32(48, true);
   const Arr = size === 8 ? Float64Array : Float32Array;
   const cols = {};
@@ -33,6 +60,11 @@ export function decodeBinary(buf, names) {
     at += n * size;
   }
   const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, at, metaBytes)));
+  let status;
+  if (nStatus) {
+    if (!statusLayout) throw new Error("a status block, and no hello's status_block to read it");
+    status = statusFromBlock(new Float64Array(buf, headerBytes - 8 * nStatus, nStatus), statusLayout, meta);
+  }
   return {
     type: "batch",
     seq: v.getUint32(8, true),
@@ -43,7 +75,7 @@ export function decodeBinary(buf, names) {
     n,
     cols,
     events: meta.events || [],
-    status: meta.status,
+    status,
   };
 }
 
@@ -77,6 +109,7 @@ export class Stream {
     this.closed = false;
     this.columns = [];
     this.allColumns = [];
+    this.statusLayout = null;
     this.seq = -1;
     this.missed = 0;
     this.batches = 0;
@@ -126,7 +159,7 @@ export class Stream {
       if (data instanceof ArrayBuffer) {
         this.frames.binary++;
         this.bytes += data.byteLength;
-        msg = decodeBinary(data, this.allColumns);
+        msg = decodeBinary(data, this.allColumns, this.statusLayout);
       } else {
         this.frames.text++;
         this.bytes += data.length;
@@ -140,6 +173,7 @@ export class Stream {
     if (msg.type === "hello") {
       this.columns = msg.columns;
       this.allColumns = msg.all_columns || msg.columns;
+      this.statusLayout = msg.status_block || null;
       this.h.onHello?.(msg);
     } else if (msg.type === "batch") {
       this.seq = msg.seq;
