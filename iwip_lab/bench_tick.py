@@ -11,7 +11,8 @@ of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the rati
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
 the lockstep call and its table, planning and finishing a session's tick, the batch, the
-status, the frame's encoding (once per view), queueing, rendering a client's frame, the own
+status (``Session.status_snapshot``: no Status dict is made for a binary client), the
+frame's encoding with its status block (once per view), queueing, rendering a client's frame, the own
 ticks' parts if any, and the rest (the loop, locks, the client's sender).
 """
 
@@ -42,13 +43,13 @@ def _targets() -> list[tuple[Any, str, str, tuple[str, ...]]]:
             session.Session,
             "_flush",
             "the batch (without the below)",
-            ("status", "encoding (once per view)", "queueing to the client"),
+            ("status (numbers only: no dict)", "encoding (once per view)", "queueing to the client"),
         ),
         (simulation, "run_steps", "own ticks: the compiled kernel", ()),
         (simulation.Simulation, "step", "own ticks: Simulation.step", ("own ticks: the compiled kernel",)),
         (live_metrics.RunningMetrics, "update", "own ticks: running metrics", ()),
         (fallen.FallenDetector, "update", "own ticks: fallen detector", ()),
-        (session.Session, "status", "status", ()),
+        (session.Session, "status_snapshot", "status (numbers only: no dict)", ()),
         (stream.Batch, "encode", "encoding (once per view)", ()),
         (stream.Subscriber, "offer", "queueing to the client", ()),
         (stream.Subscriber, "render", "rendering the client's frame", ()),
