@@ -368,7 +368,13 @@ class Session:
                 # windowed: checkpoints free memory as the request goes on, so each chunk is capped instead
                 n = self._cap_steps(steps or 1) if self.recorder is None else self._cap_time(steps or 1)
             self._dirty = True
-            self._control_event(changes or {"action": action})
+            event = dict(changes or {"action": action})
+            if fresh:  # a new run's first event names the speed and variant it starts with (server/restore.py)
+                if self.variant is not None:
+                    event.setdefault("variant", self.variant)
+                if self.pacer.speed != 1.0:
+                    event.setdefault("speed", self.pacer.speed)
+            self._control_event(event)
         if n > 0:
             step_in_chunks(self, n, token, self.settings.step_chunk_time)
 
@@ -772,13 +778,18 @@ class Session:
         timeout = self.settings.stalled_client_timeout
         return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
 
-    def close(self, reason: str, code: int = WS_GONE) -> None:
-        """Close every client's stream (the session is going away)."""
+    def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
+        """Close every client's stream (the session is going away) and archive its run, or
+        with ``keep_run`` hand every row and event to the run library and leave the run
+        recording, for the next lab process to restore (``server/restore.py``)."""
         with self.lock:
             self._flush(force=True)
             msg = dumps({"type": "closed", "reason": reason})
             for sub in list(self.subscribers):
                 sub.offer(Close(code, reason, msg))
             self.subscribers.clear()
-            self.archive("finished")
+            if not keep_run:
+                self.archive("finished")
+            elif self.recorder is not None:
+                self.recorder.checkpoint(self._clock(), force=True, final=True)
             self._emit({"type": "deleted", "reason": reason})
