@@ -11,9 +11,10 @@ of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the rati
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
 the lockstep's two compiled calls and its Python around them (locks, table, flags), the log's
-room, finishing and publishing in Python (the ticks that need it), the batch, the status,
-the frame's encoding (once per view), queueing, rendering a client's frame, the own ticks'
-parts if any, and the rest (the loop, the client's sender).
+room, finishing and publishing in Python (the ticks that need it), the batch, the status
+(``Session.status_snapshot``: no Status dict is made for a binary client), the frame's
+encoding with its status block (once per view), queueing, rendering a client's frame, the
+own ticks' parts if any, and the rest (the loop, the client's sender).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def _targets() -> list[tuple[Any, str, str]]:
         (simulation.Simulation, "step", "own ticks: Simulation.step"),
         (live_metrics.RunningMetrics, "update", "own ticks: running metrics"),
         (fallen.FallenDetector, "update", "own ticks: fallen detector"),
-        (session.Session, "status", "status"),
+        (session.Session, "status_snapshot", "status (numbers only: no dict)"),
         (stream.Batch, "encode", "encoding (once per view)"),
         (stream.Subscriber, "offer", "queueing to the client"),
         (stream.Subscriber, "render", "rendering the client's frame"),
