@@ -31,6 +31,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -39,6 +40,7 @@ from numba.extending import intrinsic
 
 from sim_core import layout as Lo
 from sim_core.kernel import run_steps
+from sim_core.simulation import BASE, VERSION, K
 
 from . import pacing
 from . import tickstate as T
@@ -57,15 +59,17 @@ log = logging.getLogger("iwip.server")
 # log's first step), the pacer's state (server/pacing.py) and the session's (server/tickstate.py)
 _P, _X, _C, _S, _RNG, _LOG, _METRICS, _FALLS, _COUNTERS, _PACE, _TICK = range(11)
 _N_ARRAYS = 11
-_BAND, _ANGLE, _HOLD, _WEIGHT = range(
-    4
-)  # a slot's numbers: settling band (rad), fallen angle (rad), hold (s), step cost
+# a slot's numbers: settling band (rad), fallen angle (rad), hold (s), a step's cost weight, 1.0 if its
+# arrays fit the call, and the session's GENERATION and the simulation's kernel_version it was filled at
+_BAND, _ANGLE, _HOLD, _WEIGHT, _FIT, _GENERATION, _VERSION = range(7)
+_N_SLOT = 7
 FLIPS_WIDTH = 2048  # most steps a session takes in one call (more: its own tick), the fallen flips' buffer
 # a slot's outcome (out[i, 0]): not in the call, take Session.tick, recheck the log's room,
-# stepped (finish in Python), finished by the call, finished but for a batch or checkpoint due
-SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH = range(6)
-# go[i]: 0 not in the call, 1 in it, 2 in it with changes or events not yet sent (a batch is news)
-_PARAMS1 = 4  # now (s), tick period (s), step budget (s), re-sync threshold (s)
+# stepped (finish in Python), finished by the call, finished but for a batch or checkpoint due,
+# refill the slot first (its arrays were replaced)
+SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
+# go[i]: 1 when the loop holds slot i's session's lock (the call may use the slot), else 0
+_PARAMS1 = 4  # now (s), tick period (s), the tick's step budget (s, all running sessions'), re-sync threshold (s)
 _PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat (s)
 
 
@@ -89,12 +93,18 @@ _i64 = _pointer(types.int64)
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: Any, flips: Any, total: Any) -> None:
-    """For every slot ``i`` with ``go[i]``: the steps its pacer owes at ``params[0]`` (``out[i]``:
-    outcome, steps, the kernel's status, fallen flips, their row positions in ``flips[i]``)
-    run from its step into its log's reserved rows, then folded into its metrics and fallen
-    states; ``total[0]``: the steps' summed cost weights. Rows are written only within a log's
-    size: the bounds are checked here, not trusted."""
-    now, tick_period, budget, threshold = params[0], params[1], params[2], params[3]
+    """For every slot ``i`` with ``go[i]`` whose session simply runs: the steps its pacer owes
+    at ``params[0]`` (``out[i]``: outcome, steps, the kernel's status, fallen flips, their row
+    positions in ``flips[i]``) run from its step into its log's reserved rows, then folded into
+    its metrics and fallen states. ``total``: the steps' summed cost weights and a running
+    session's step budget (s). A slot is used only while its session's ``GENERATION`` and its
+    simulation's ``kernel_version`` are those it was filled at (else :data:`REFRESH`, nothing
+    read), and rows are written only within a log's size: the bounds are checked here, not trusted."""
+    now, tick_period, budget_all, threshold = params[0], params[1], params[2], params[3]
+    running = 0
+    for i in range(address.shape[0]):  # (every slot's session state is there: filled with the table)
+        running += carray(_f64(address[i, _TICK]), (size[i, _TICK],))[T.RUNNING] != 0.0
+    budget = budget_all / max(running, 1)
     width = flips.shape[1]
     weight = 0.0
     for i in range(address.shape[0]):
@@ -107,11 +117,18 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
         a = address[i]
         z = size[i]
         tick = carray(_f64(a[_TICK]), (z[_TICK],))
+        out[i, 0] = REFRESH
+        if tick[T.GENERATION] != slot[i, _GENERATION]:  # another simulation, metrics or detector
+            continue
         counters = carray(_i64(a[_COUNTERS]), (z[_COUNTERS],))
-        cost = tick[T.COST]
-        k = counters[0]
-        n = owed(carray(_f64(a[_PACE]), (z[_PACE],)), now, k, threshold, tick_period)
+        if counters[VERSION] != slot[i, _VERSION]:  # an array replaced (reset, parameters, a grown log)
+            continue
         out[i, 0] = OWN
+        if slot[i, _FIT] == 0.0 or tick[T.RUNNING] == 0.0 or tick[T.ANCHOR_DUE] != 0.0 or tick[T.SCHEDULED] != 0.0:
+            continue  # (not the compiled kernel, paused, starting, imported changes waiting: Session.tick)
+        cost = tick[T.COST]
+        k = counters[K]
+        n = owed(carray(_f64(a[_PACE]), (z[_PACE],)), now, k, threshold, tick_period)
         if math.isnan(cost) or n < 0:  # cost not measured yet, or behind schedule: Session.tick
             continue
         if n > 0:
@@ -121,7 +138,7 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
                 out[i, 0] = ROOM
                 out[i, 1] = n
                 continue
-            row0 = k - counters[1]
+            row0 = k - counters[BASE]
             if row0 < 0 or row0 + n > z[_LOG]:  # not the room reserved (the log changed since): no step
                 continue
             log = carray(_f64(a[_LOG]), (z[_LOG], Lo.N_L))
@@ -140,6 +157,7 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
             weight += d * slot[i, _WEIGHT]
         out[i, 0] = STEPPED
     total[0] = weight
+    total[1] = budget
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -161,17 +179,18 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
         counters = carray(_i64(a[_COUNTERS]), (z[_COUNTERS],))
         pace = carray(_f64(a[_PACE]), (z[_PACE],))
         done = out[i, 1]
-        k = counters[0] + done
+        k = counters[K] + done
         behind = lag(pace, done_at, k)
         if behind > threshold:  # cannot keep up: the re-sync is an event (Session._paced)
             continue
-        counters[0] = k
+        counters[K] = k
         if done:
             tick[T.COST] = 0.7 * tick[T.COST] + 0.3 * (per_weight * slot[i, _WEIGHT])
         tick[T.LAG] = behind
         tick[T.JITTER] = jitter
         record(pace, done_at, k)
-        if go[i] == 2 or k > tick[T.PUBLISHED]:  # news: a batch on the stream's schedule
+        news = tick[T.DIRTY] != 0.0 or tick[T.EVENTS] != tick[T.EVENTS_PUBLISHED] or k > tick[T.PUBLISHED]
+        if news:  # a batch on the stream's schedule
             flush = now >= tick[T.NEXT_FLUSH] - 0.5 * tick_period
         else:  # nothing new: a heartbeat
             flush = now - tick[T.LAST_FLUSH] >= heartbeat
@@ -185,8 +204,8 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
 def warm() -> None:
     """Compile the calls, or load them from numba's cache, before the first tick needs them."""
     none = np.zeros((0, _N_ARRAYS), dtype=np.int64)
-    slot, go, out = np.zeros((0, 4)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
-    _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(1))
+    slot, go, out = np.zeros((0, _N_SLOT)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
+    _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
     _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out)
     pacing.warm()  # (and the pacer's and the checkpoint's rules, as the Python path calls them)
     checkpoint_due(0.0, 1, 0.0, 1.0, 0, 2**61, 0.0)
@@ -200,7 +219,7 @@ def _fits(arrays: tuple[np.ndarray, ...]) -> bool:
         want = np.uint64 if j == _RNG else np.int64 if j == _COUNTERS else np.float64
         if a.dtype != want or not a.flags.c_contiguous or not a.flags.writeable or a.size == 0:
             return False
-    return arrays[_LOG].ndim == 2 and arrays[_LOG].shape[1] == Lo.N_L and arrays[_COUNTERS].shape[0] >= 2
+    return arrays[_LOG].ndim == 2 and arrays[_LOG].shape[1] == Lo.N_L and arrays[_COUNTERS].shape[0] > VERSION
 
 
 Failed = Callable[["Session", Exception], None]
@@ -215,22 +234,26 @@ class Lockstep:
 
     def _rebuild(self, sessions: list[Session]) -> None:
         self._members = list(sessions)
+        self._locks = [s.lock for s in sessions]  # (a session's lock is never replaced)
         size = len(self._members)
-        self._stamp: list[tuple[Any, ...] | None] = [None] * size  # what slot i was last filled from
-        self._ok = [False] * size  # slot i points at arrays that fit the call
         self._address = np.zeros((size, _N_ARRAYS), dtype=np.int64)
         self._size = np.zeros((size, _N_ARRAYS), dtype=np.int64)
-        self._slot = np.zeros((size, 4))
+        self._slot = np.zeros((size, _N_SLOT))
+        self._slot[:, _GENERATION] = -1.0  # not filled yet: refreshed before its first use
+        for i, session in enumerate(sessions):  # the session's own state: never replaced
+            self._address[i, _TICK] = session.tick_state.ctypes.data
+            self._size[i, _TICK] = session.tick_state.shape[0]
         self._go = np.zeros(size, dtype=np.int64)
         self._out = np.zeros((size, 4), dtype=np.int64)
         self._flips = np.empty((size, FLIPS_WIDTH), dtype=np.int64)
-        self._params1, self._params2, self._total = np.zeros(_PARAMS1), np.zeros(_PARAMS2), np.zeros(1)
+        self._params1, self._params2, self._total = np.zeros(_PARAMS1), np.zeros(_PARAMS2), np.zeros(2)
 
-    def _refresh(self, i: int, session: Session) -> bool:
-        """Point slot ``i`` at ``session``'s current arrays; False if they do not fit the call
-        (or the run has a C backend)."""
+    def _refresh(self, i: int, session: Session) -> None:
+        """Under the session's lock: point slot ``i`` at ``session``'s current arrays (marked
+        unfit when they do not fit the call or the run has a C backend)."""
+        generation = session.tick_state.item(T.GENERATION)  # (read first: a later change is seen)
         sim, metrics, fallen = session.sim, session.metrics, session.fallen
-        self._stamp[i] = (sim.kernel_version, metrics.state, fallen.state)  # (small vectors, not the log)
+        version = sim.kernel_version
         session._mirror_recorder()
         arrays = (
             *sim.kernel_arrays(),
@@ -240,20 +263,23 @@ class Lockstep:
             session.pacer.state,
             session.tick_state,
         )
-        self._ok[i] = ok = sim.compiled and _fits(arrays)
-        if not ok:
-            self._address[i] = 0
-            self._size[i] = 0
-            return False
-        self._address[i] = [a.ctypes.data for a in arrays]
-        self._size[i] = [a.shape[0] for a in arrays]
+        ok = sim.compiled and _fits(arrays)
+        if ok:
+            self._address[i] = [a.ctypes.data for a in arrays]
+            self._size[i] = [a.shape[0] for a in arrays]
+        else:  # only the session's state and the counters (the version is read from them)
+            self._address[i] = self._size[i] = 0
+            for j in (_COUNTERS, _TICK):
+                self._address[i, j], self._size[i, j] = arrays[j].ctypes.data, arrays[j].shape[0]
         self._slot[i] = (
             metrics.band,
             fallen.angle,
             fallen.hold,
-            arrays[_P][Lo.P_SUBSTEPS] + 1.0,  # a step's relative cost (RK4 substeps + the rest)
+            arrays[_P][Lo.P_SUBSTEPS] + 1.0 if ok else 0.0,  # a step's relative cost (RK4 substeps + the rest)
+            1.0 if ok else 0.0,
+            generation,
+            version,
         )
-        return True
 
     def tick(
         self,
@@ -274,128 +300,102 @@ class Lockstep:
         ``failed(session, exc)`` for a session that raised (the others go on)."""
         if sessions != self._members:
             self._rebuild(sessions)
-        stamps, oks = self._stamp, self._ok
-        go = [0] * len(sessions)
-        held: list[Session] = []
-        own: list[Session] = []
-        active: list[int] = []
-        running = 0
+        locks = self._locks
+        go = [0] * len(locks)
+        held: list[int] = []
         try:
-            for i, session in enumerate(sessions):
-                if not session.running:
-                    if session.lock.acquire(blocking=False):
-                        held.append(session)
-                        own.append(session)
-                    continue
-                running += 1
-                if not session.lock.acquire(blocking=False):
-                    continue  # a request holds it: this tick skips the session, as Session.tick does
-                held.append(session)
-                if session._needs_anchor or session._scheduled:
-                    own.append(session)
-                    continue
-                sim = session.sim
-                stamp = stamps[i]
-                if (
-                    stamp is None
-                    or stamp[0] != sim.kernel_version
-                    or stamp[1] is not session.metrics.state
-                    or stamp[2] is not session.fallen.state
-                ):
-                    try:
-                        ok = self._refresh(i, session)  # (checked now: the call uses the slot right after)
-                    except Exception as exc:
-                        failed(session, exc)
-                        continue
-                else:
-                    ok = oks[i]
-                if not ok:
-                    own.append(session)
-                    continue
-                go[i] = 2 if session._dirty or len(session._events) != session._events_published else 1
-                active.append(i)
-            budget = step_budget * tick_period / (running or 1)
-            if active:
-                self._step(sessions, active, go, now, tick_period, jitter, budget, threshold, heartbeat, own, failed)
-            for session in own:
+            for i, lock in enumerate(locks):
+                if lock.acquire(blocking=False):  # (else a request holds it: this tick skips the session)
+                    go[i] = 1
+                    held.append(i)
+            if not held:
+                return
+            tick = _Tick(now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, failed)
+            own, budget = self._pass(go, held, tick)
+            for i in own:
                 try:
-                    session.tick(budget, jitter, tick_period)
+                    sessions[i].tick(budget, jitter, tick_period)
                 except Exception as exc:
-                    failed(session, exc)
+                    failed(sessions[i], exc)
         finally:
-            for session in held:
-                session.lock.release()
+            for i in held:
+                locks[i].release()
 
-    def _step(
-        self,
-        sessions: list[Session],
-        active: list[int],
-        go: list[int],
-        now: float,
-        tick_period: float,
-        jitter: float,
-        budget: float,
-        threshold: float,
-        heartbeat: float,
-        own: list[Session],
-        failed: Failed,
-    ) -> None:
-        """The two calls for the ``active`` slots, then Python for those the calls left (``own``
-        gets those that take their own tick)."""
+    def _pass(self, go: list[int], held: list[int], tick: _Tick, again: bool = True) -> tuple[list[int], float]:
+        """The two calls for the slots ``held`` (``go``), then Python for the sessions they left;
+        returns the slots that take their own tick and a running session's step budget (s).
+        Slots to refill are refilled and passed once more (``again``)."""
+        sessions = self._members
         self._go[:] = go
         p1 = self._params1
-        p1[0], p1[1], p1[2], p1[3] = now, tick_period, budget, threshold
+        p1[0], p1[1], p1[2], p1[3] = tick.now, tick.period, tick.budget_all, tick.threshold
         try:
             t0 = self._clock()
             _advance_all(self._address, self._size, self._slot, self._go, p1, self._out, self._flips, self._total)
             elapsed = self._clock() - t0
         except Exception:  # raised before anything was stepped: every session takes its own tick
             log.exception("the lockstep call failed; its sessions tick on their own")
-            own.extend(sessions[i] for i in active)
-            return
-        weight = float(self._total[0])
+            return held, tick.budget_all / (sum(1 for s in sessions if s.running) or 1)
+        weight, budget = self._total.tolist()
         per_weight = elapsed / weight if weight > 0 else 0.0
         done_at = self._clock()
         p2 = self._params2
-        p2[0], p2[1], p2[2], p2[3], p2[4], p2[5], p2[6] = (
-            done_at,
-            jitter,
-            per_weight,
-            now,
-            tick_period,
-            threshold,
-            heartbeat,
-        )
+        p2[:7] = (done_at, tick.jitter, per_weight, tick.now, tick.period, tick.threshold, tick.heartbeat)
         try:
             _finish_all(self._address, self._size, self._slot, self._go, p2, self._out)
         except Exception:  # the stepped sessions not finished yet are finished in Python
             log.exception("the lockstep's finishing call failed; its sessions finish in Python")
         out = self._out.tolist()
-        for i in active:
+        own: list[int] = []
+        refill: list[int] = []
+        for i in held:
             outcome, steps, status, n_flips = out[i]
             if outcome == DONE:
                 continue
             session = sessions[i]
             try:
                 if outcome == PUBLISH:
-                    session._publish(now, tick_period, checkpoint=n_flips == 1)
+                    session._publish(tick.now, tick.period, checkpoint=n_flips == 1)
                 elif outcome == STEPPED:
                     session.finish_lockstep(
-                        now,
+                        tick.now,
                         done_at,
-                        jitter,
-                        tick_period,
+                        tick.jitter,
+                        tick.period,
                         steps=steps,
                         status=status,
                         per_step=per_weight * float(self._slot[i, _WEIGHT]),
                         flips=self._flips[i, :n_flips].copy() if n_flips else _NO_FLIPS,
                     )
+                elif outcome == REFRESH and again:
+                    self._refresh(i, session)
+                    refill.append(i)
                 else:
                     if outcome == ROOM:
                         session.plan_room(steps)  # (False: at a limit, which its own tick handles)
-                    own.append(session)
+                    own.append(i)
             except Exception as exc:
-                failed(session, exc)
+                tick.failed(session, exc)
+        if refill:  # (their new arrays, this tick)
+            go = [0] * len(go)
+            for i in refill:
+                go[i] = 1
+            own.extend(self._pass(go, refill, tick, again=False)[0])
+        return own, budget
+
+
+@dataclass(frozen=True)
+class _Tick:
+    """One loop pass's numbers (s): wall time, tick period, jitter, the step budget of all the
+    running sessions, the re-sync threshold, the heartbeat; and who hears of a failed session."""
+
+    now: float
+    period: float
+    jitter: float
+    budget_all: float
+    threshold: float
+    heartbeat: float
+    failed: Failed
 
 
 _NO_FLIPS = np.zeros(0, dtype=np.int64)

@@ -39,7 +39,7 @@ from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_status import StatusSnapshot
 from .stream_view import StreamView, status_block_fields
-from .tickstate import Entry, IntEntry, OptionalEntry, new_state
+from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -89,6 +89,13 @@ class Session:
     _published = IntEntry(T.PUBLISHED)  # the first step not sent to the clients yet
     _next_flush = Entry(T.NEXT_FLUSH)  # wall time the next batch is due, s
     _last_flush = Entry(T.LAST_FLUSH)  # wall time of the last batch, s
+    running = BoolEntry(T.RUNNING)  # runs on its own (paced by the loop)
+    _needs_anchor = BoolEntry(T.ANCHOR_DUE)  # the pacer is anchored at the next tick
+    _dirty = BoolEntry(T.DIRTY)  # the clients get a batch even without new rows
+    _events_published = IntEntry(T.EVENTS_PUBLISHED)  # of _events, those sent to the clients
+    sim: Replaced[Simulation] = Replaced()  # the run
+    metrics: Replaced[RunningMetrics] = Replaced()  # its running metrics
+    fallen: Replaced[FallenDetector] = Replaced()  # its fallen detector
 
     def __init__(
         self,
@@ -273,6 +280,7 @@ class Session:
 
     def _event(self, event: dict[str, Any]) -> None:
         self._events.append(event)
+        self.tick_state[T.EVENTS] = len(self._events)
         self._emit({"type": "event", "event": event})
 
     def _room_for_a_change(self) -> None:
@@ -441,6 +449,7 @@ class Session:
             self.metrics = metrics
             self._published = forked.k
             self._events.extend(e.to_json() for e in forked.events)
+            self.tick_state[T.EVENTS] = len(self._events)
             self._events_published = len(self._events)
             self._control_event({"action": "fork", "step": forked.k, "t": forked.t})
             if self.subscribers:
@@ -466,6 +475,7 @@ class Session:
             self.metrics = metrics
             self._published = self.sim.k
             self._events.extend(events)  # (a new list: _restarted)
+            self.tick_state[T.EVENTS] = len(self._events)
             self._events_published = len(self._events)
             if self.recorder is not None and run_id is not None:
                 self.recorder.resume(run_id, events_saved=len(self._events))
@@ -482,8 +492,10 @@ class Session:
         if sim.k:  # a run that already has rows (a fork): the detector starts from their state
             self.fallen.update(sim.log, sim.log_start)
         self._scheduled: list[Event] = []
+        self.tick_state[T.SCHEDULED] = 0.0
         self._published = 0
         self._events: list[dict[str, Any]] = []
+        self.tick_state[T.EVENTS] = 0.0
         self._events_published = 0
         self._needs_anchor = True
         self._cost = None
@@ -587,11 +599,13 @@ class Session:
         their steps, exactly as :func:`sim_core.simulation.replay` does; a reset drops them."""
         with self.lock:
             self._scheduled = sorted(events, key=lambda e: e.step)
+            self.tick_state[T.SCHEDULED] = len(self._scheduled)
 
     def _apply_scheduled(self) -> None:
         sim = self.sim
         while self._scheduled and self._scheduled[0].step <= sim.k:
             ev = self._scheduled.pop(0)
+            self.tick_state[T.SCHEDULED] = len(self._scheduled)
             sim.set(ev.changes, kind=ev.kind)
             self._event(sim.events[-1].to_json())
             self._dirty = True

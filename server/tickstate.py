@@ -12,7 +12,7 @@ mirror that is behind (a checkpoint taken elsewhere) only sends a tick to Python
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numba import njit
@@ -31,8 +31,16 @@ from numba import njit
     CK_SAVED,  # the first step it has not handed over
     CK_HALF,  # half its window, rows (an early checkpoint once that many wait)
     CK_BACKOFF,  # no early checkpoint before this wall time, s
-) = range(13)
-SIZE = 13
+    RUNNING,  # 1.0 while the session runs on its own (Session.running)
+    ANCHOR_DUE,  # 1.0 until its pacer is anchored at the next tick (Session._needs_anchor)
+    SCHEDULED,  # imported changes waiting for their steps (len(Session._scheduled))
+    DIRTY,  # 1.0 when the clients should get a batch even without new rows (Session._dirty)
+    EVENTS,  # events of the run (len(Session._events))
+    EVENTS_PUBLISHED,  # of them, those sent to the clients
+    GENERATION,  # +1 whenever the session's simulation, metrics or fallen detector is replaced
+) = range(20)
+SIZE = 20
+V = TypeVar("V")
 
 
 def new_state() -> np.ndarray:
@@ -41,6 +49,7 @@ def new_state() -> np.ndarray:
     state[COST] = math.nan
     state[ROOM_UNTIL] = -1.0
     state[NEXT_FLUSH] = state[LAST_FLUSH] = -math.inf
+    state[ANCHOR_DUE] = 1.0
     return state
 
 
@@ -55,6 +64,33 @@ class Entry:
 
     def __set__(self, obj: Any, value: float) -> None:
         obj.tick_state[self.index] = value
+
+
+class BoolEntry(Entry):
+    """A bool attribute kept in ``tick_state`` (1.0: True)."""
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return obj.tick_state.item(self.index) != 0.0
+
+    def __set__(self, obj: Any, value: float) -> None:
+        obj.tick_state[self.index] = 1.0 if value else 0.0
+
+
+class Replaced(Generic[V]):
+    """An attribute holding an object the lockstep's table points into (the simulation, the
+    metrics, the fallen detector): replacing it adds 1 to ``tick_state``'s ``GENERATION``, so
+    the compiled call refills the session's slot before it reads anything else of it."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> V:
+        value: V = obj.__dict__[self.name]
+        return value
+
+    def __set__(self, obj: Any, value: V) -> None:
+        obj.__dict__[self.name] = value
+        obj.tick_state[GENERATION] += 1.0
 
 
 class IntEntry(Entry):

@@ -49,7 +49,7 @@ class _KernelArray:
         state = obj.__dict__
         state[self.name] = value
         state["_kernel"] = None
-        state["kernel_version"] = next(_VERSIONS)
+        state["kernel_version"] = obj.counters[VERSION] = next(_VERSIONS)
 
 
 class _StepCounter:
@@ -66,7 +66,8 @@ class _StepCounter:
         obj.counters[self.index] = value
 
 
-K, BASE = 0, 1  # Simulation.counters: the next control step, the log buffer's first row's step
+# Simulation.counters: the next control step, the log buffer's first row's step, kernel_version
+K, BASE, VERSION = 0, 1, 2
 
 
 @dataclass
@@ -105,7 +106,7 @@ class Simulation:
         self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
     ) -> None:
         self._kernel: tuple[np.ndarray, ...] | None = None
-        self.counters = np.zeros(2, dtype=np.int64)  # (k, the log's first step): never replaced
+        self.counters = np.zeros(3, dtype=np.int64)  # (k, the log's first step, kernel_version): never replaced
         # renewed whenever one of the kernel's arrays is replaced (never for in-place writes), from one
         # count for every simulation: a version names the arrays of one simulation
         self.kernel_version = 0

@@ -163,7 +163,8 @@ def test_a_step_count_beyond_the_logs_room_steps_nothing() -> None:
     session._room_until = 10**9  # a room bound the log does not have (as if the log changed since)
     table = lockstep.Lockstep()
     table._rebuild([session])
-    assert table._refresh(0, session)
+    table._refresh(0, session)
+    assert table._slot[0, lockstep._FIT] == 1.0  # (the compiled kernel's arrays fit the call)
     go = np.ones(1, dtype=np.int64)
     for owe, outcome in ((before + 1, lockstep.OWN), (before, lockstep.STEPPED)):
         session.pacer.anchor(clock.now - owe * sim.dt / 10.0, sim.k)  # owes ``owe`` steps now, on time
