@@ -100,6 +100,7 @@ def _timer_cost() -> float:
 
 def profile(n: int, preset: str, duration: float) -> int:
     """Print the per-session, per-tick cost of the loop and where it goes (module docstring)."""
+    from server import lockstep
     from server.manager import SessionManager
     from server.runlib import RunStore
     from server.settings import Settings
@@ -141,6 +142,7 @@ def profile(n: int, preset: str, duration: float) -> int:
         return ticks, cpu
 
     async def main() -> tuple[tuple[int, float], tuple[int, float], tuple[int, float], float]:
+        lockstep.warm()  # (as the server's start does: compiled, or loaded from numba's cache, first)
         runs = RunStore(settings)
         manager = SessionManager(settings, runs=runs)
         try:

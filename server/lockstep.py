@@ -47,7 +47,7 @@ from . import tickstate as T
 from .fallen import scan_rows
 from .live_metrics import fold_rows
 from .pacing import lag, owed, record
-from .tickstate import checkpoint_due
+from .tickstate import checkpoint_due, flush_due
 
 if TYPE_CHECKING:
     from .session import Session
@@ -70,7 +70,7 @@ FLIPS_WIDTH = 2048  # most steps a session takes in one call (more: its own tick
 SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
 # go[i]: 1 when the loop holds slot i's session's lock (the call may use the slot), else 0
 _PARAMS1 = 4  # now (s), tick period (s), the tick's step budget (s, all running sessions'), re-sync threshold (s)
-_PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat (s)
+_PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat, stream period (s)
 
 
 def _pointer(dtype: Any) -> Any:
@@ -166,10 +166,10 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
     re-sync due (``Session.finish_lockstep`` would only count and pace): the steps counted,
     the cost estimate folded (``Session.note_cost``), the lag and jitter stored and the
     real-time factor's record (``Session._paced``); its outcome becomes :data:`DONE`, or
-    :data:`PUBLISH` when a batch or (``out[i, 3]`` = 1) a checkpoint is due
-    (``Session._publish``'s rules). ``params``: see :data:`_PARAMS2`."""
+    :data:`PUBLISH` when a batch (``out[i, 1]`` = 1: its schedule moved on) or a checkpoint
+    (``out[i, 3]`` = 1) is due (``Session._publish``'s rules). ``params``: see :data:`_PARAMS2`."""
     done_at, jitter, per_weight = params[0], params[1], params[2]
-    now, tick_period, threshold, heartbeat = params[3], params[4], params[5], params[6]
+    now, tick_period, threshold, heartbeat, stream_period = params[3], params[4], params[5], params[6], params[7]
     for i in range(address.shape[0]):
         if out[i, 0] != STEPPED or out[i, 2] != Lo.STATUS_OK or out[i, 3] != 0:
             continue
@@ -189,15 +189,12 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
         tick[T.LAG] = behind
         tick[T.JITTER] = jitter
         record(pace, done_at, k)
-        news = tick[T.DIRTY] != 0.0 or tick[T.EVENTS] != tick[T.EVENTS_PUBLISHED] or k > tick[T.PUBLISHED]
-        if news:  # a batch on the stream's schedule
-            flush = now >= tick[T.NEXT_FLUSH] - 0.5 * tick_period
-        else:  # nothing new: a heartbeat
-            flush = now - tick[T.LAST_FLUSH] >= heartbeat
+        flush = flush_due(tick, now, k, tick_period, stream_period, heartbeat)  # (the schedule moves on)
         checkpoint = tick[T.RECORDED] != 0.0 and checkpoint_due(
             now, k, tick[T.CK_LAST], tick[T.CK_INTERVAL], tick[T.CK_SAVED], tick[T.CK_HALF], tick[T.CK_BACKOFF]
         )
         out[i, 0] = PUBLISH if flush or checkpoint else DONE
+        out[i, 1] = 1 if flush else 0
         out[i, 3] = 1 if checkpoint else 0
 
 
@@ -210,6 +207,7 @@ def warm() -> None:
     pacing.warm()  # (and the pacer's and the checkpoint's rules, as the Python path calls them)
     checkpoint_due(0.0, 1, 0.0, 1.0, 0, 2**61, 0.0)
     checkpoint_due(0.0, 1, -math.inf, 1.0, 0, 2**61, -math.inf)
+    flush_due(np.zeros(T.SIZE), 0.0, 1, 1 / 60, 1 / 30, 0.5)
 
 
 def _fits(arrays: tuple[np.ndarray, ...]) -> bool:
@@ -291,12 +289,14 @@ class Lockstep:
         step_budget: float,
         threshold: float,
         heartbeat: float,
+        stream_period: float,
         failed: Failed,
     ) -> None:
         """One loop pass over the worker's ``sessions`` (in order) at wall time ``now``: each
         whose lock is free is ticked, through the calls or by itself (:meth:`Session.tick`),
         with ``step_budget`` (s of a tick) shared by the running ones; ``threshold``: the
-        re-sync threshold (s), ``heartbeat``: s between batches while nothing changes;
+        re-sync threshold (s), ``heartbeat``: s between batches while nothing changes,
+        ``stream_period``: s between batches with news;
         ``failed(session, exc)`` for a session that raised (the others go on)."""
         if sessions != self._members:
             self._rebuild(sessions)
@@ -305,12 +305,14 @@ class Lockstep:
         held: list[int] = []
         try:
             for i, lock in enumerate(locks):
-                if lock.acquire(blocking=False):  # (else a request holds it: this tick skips the session)
+                if lock.acquire(False):  # (else a request holds it: this tick skips the session)
                     go[i] = 1
                     held.append(i)
             if not held:
                 return
-            tick = _Tick(now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, failed)
+            tick = _Tick(
+                now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, stream_period, failed
+            )
             own, budget = self._pass(go, held, tick)
             for i in own:
                 try:
@@ -340,7 +342,7 @@ class Lockstep:
         per_weight = elapsed / weight if weight > 0 else 0.0
         done_at = self._clock()
         p2 = self._params2
-        p2[:7] = (done_at, tick.jitter, per_weight, tick.now, tick.period, tick.threshold, tick.heartbeat)
+        p2[:] = (done_at, tick.jitter, per_weight, tick.now, tick.period, tick.threshold, tick.heartbeat, tick.stream)
         try:
             _finish_all(self._address, self._size, self._slot, self._go, p2, self._out)
         except Exception:  # the stepped sessions not finished yet are finished in Python
@@ -354,8 +356,11 @@ class Lockstep:
                 continue
             session = sessions[i]
             try:
-                if outcome == PUBLISH:
-                    session._publish(tick.now, tick.period, checkpoint=n_flips == 1)
+                if outcome == PUBLISH:  # (steps: a batch is due, n_flips: a checkpoint)
+                    if n_flips:
+                        session._checkpoint(tick.now)
+                    if steps:
+                        session._flush(force=True)
                 elif outcome == STEPPED:
                     session.finish_lockstep(
                         tick.now,
@@ -387,7 +392,8 @@ class Lockstep:
 @dataclass(frozen=True)
 class _Tick:
     """One loop pass's numbers (s): wall time, tick period, jitter, the step budget of all the
-    running sessions, the re-sync threshold, the heartbeat; and who hears of a failed session."""
+    running sessions, the re-sync threshold, the heartbeat, the stream's period; and who hears
+    of a failed session."""
 
     now: float
     period: float
@@ -395,6 +401,7 @@ class _Tick:
     budget_all: float
     threshold: float
     heartbeat: float
+    stream: float
     failed: Failed
 
 

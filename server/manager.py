@@ -197,6 +197,7 @@ class SessionManager:
                 step_budget=settings.step_budget,
                 threshold=settings.resync_threshold,
                 heartbeat=HEARTBEAT,
+                stream_period=1.0 / settings.stream_hz,
                 failed=self._failed,
             )
         else:

@@ -39,7 +39,7 @@ from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_status import StatusSnapshot
 from .stream_view import StreamView, status_block_fields
-from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, new_state
+from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, flush_due, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -705,27 +705,19 @@ class Session:
             self._control_event({"resync": skipped})
         pacer.record(done, k)
 
-    def _publish(self, now: float, tick_period: float, checkpoint: bool = True) -> None:
-        """The run library's checkpoint (unless ``checkpoint`` is False: the lockstep's call
-        found it not due), and a batch to the clients when one is due (on a fixed schedule,
-        so late ticks do not lower the average rate; a heartbeat while nothing changes). (The
-        lockstep's call applies the same two rules: ``server/lockstep.py``.)"""
-        if checkpoint and self.recorder is not None:
+    def _publish(self, now: float, tick_period: float) -> None:
+        """The run library's checkpoint, and a batch to the clients when one is due
+        (``server.tickstate.flush_due``: on a fixed schedule, a heartbeat while nothing changes).
+        (The lockstep's call applies the same two rules: ``server/lockstep.py``.)"""
+        self._checkpoint(now)
+        if flush_due(self.tick_state, now, self.sim.k, tick_period, 1.0 / self.settings.stream_hz, HEARTBEAT):
+            self._flush(force=True)
+
+    def _checkpoint(self, now: float) -> None:
+        """The run library's checkpoint if due at wall time ``now`` (s), its schedule mirrored."""
+        if self.recorder is not None:
             self.recorder.checkpoint(now)
             self._mirror_recorder()  # (also when a checkpoint taken elsewhere made the mirror early)
-        has_new = self.sim.k > self._published or len(self._events) > self._events_published or self._dirty
-        if has_new:
-            period = 1.0 / self.settings.stream_hz
-            due = now >= self._next_flush - 0.5 * tick_period
-        else:
-            period = HEARTBEAT
-            due = now - self._last_flush >= HEARTBEAT
-        if due:
-            self._flush(force=True)
-            self._last_flush = now
-            self._next_flush += period
-            if not now - period <= self._next_flush <= now + period:  # first batch, or far off: restart
-                self._next_flush = now + period
 
     def _mirror_recorder(self) -> None:
         """Copy the recorder's checkpoint schedule into ``tick_state`` (``server/tickstate.py``)."""

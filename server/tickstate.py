@@ -119,3 +119,26 @@ def checkpoint_due(
     ``interval`` s of wall clock since ``last``, or sooner once ``half`` a window of rows waits
     (steps ``saved..k``) and the queue's back-off (until ``backoff``, s) is over."""
     return now - last >= interval or (k - saved >= half and now >= backoff)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def flush_due(state: Any, now: float, k: int, tick_period: float, stream_period: float, heartbeat: float) -> bool:
+    """The stream's batch rule (``Session._publish``), at wall time ``now`` (s) with the run at
+    step ``k``: with news (rows, events or changes not sent) a batch is due on a fixed schedule
+    of ``stream_period`` s (half a tick early at most, so late ticks do not lower the average
+    rate), else a heartbeat every ``heartbeat`` s. When due, the schedule moves on (restarted
+    when far off) and True is returned: the caller sends the batch."""
+    news = state[DIRTY] != 0.0 or state[EVENTS] > state[EVENTS_PUBLISHED] or k > state[PUBLISHED]
+    if news:
+        period = stream_period
+        due = now >= state[NEXT_FLUSH] - 0.5 * tick_period
+    else:
+        period = heartbeat
+        due = now - state[LAST_FLUSH] >= heartbeat
+    if due:
+        state[LAST_FLUSH] = now
+        upcoming = state[NEXT_FLUSH] + period
+        if not now - period <= upcoming <= now + period:  # first batch, or far off: restart
+            upcoming = now + period
+        state[NEXT_FLUSH] = upcoming
+    return due
