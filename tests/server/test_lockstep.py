@@ -201,3 +201,56 @@ def test_the_table_holds_no_log_and_a_window_shifts_in_place() -> None:
     del buffer
     sim.reserve(sim.log_capacity)  # needs the rows the window lets go
     assert sim.kernel_version == version, "the rows were not shifted in place"
+
+
+def test_a_simple_tick_leaves_python_only_its_batch_and_the_cost_follows_the_timed_call() -> None:
+    clock = FakeClock()
+    manager = SessionManager(lab_settings(default_session=False), clock=clock)
+    light = manager.create(preset="sim-s1-case1", start=True)
+    heavy = manager.create(preset="sim-s1-case1", start=True, params={"sim.substeps": 4})
+    for _ in range(3):  # anchored, the cost measured, the log's room reserved
+        clock.now += 1 / 60
+        manager.tick_all()
+    # the lockstep's own clock: each reading 1 ms after the last (the call takes 1 ms, the finishing 1 ms)
+    ms = [0.0]
+
+    def lockstep_clock() -> float:
+        ms[0] += 1e-3
+        return ms[0]
+
+    manager._lockstep._clock = lockstep_clock
+    calls: list[str] = []
+    spied = ("tick", "finish_lockstep", "_publish", "_checkpoint", "_flush", "plan_room")
+    originals = {name: getattr(Session, name) for name in spied}
+
+    def spy(name: str) -> Any:
+        def wrapper(self: Session, *args: Any, **kwargs: Any) -> Any:
+            calls.append(name)
+            return originals[name](self, *args, **kwargs)
+
+        return wrapper
+
+    flushes = rechecks = 0
+    with mock.patch.multiple(Session, **{name: spy(name) for name in spied}):
+        for _ in range(120):
+            cost = {s.id: s._cost for s in (light, heavy)}
+            k = {s.id: s.sim.k for s in (light, heavy)}
+            calls.clear()
+            clock.now += 1 / 60
+            manager.tick_all()
+            flushes += calls.count("_flush")
+            if not set(calls) <= {"_flush"}:  # the log's room rechecked (every simulated s): the tick in Python
+                assert "plan_room" in calls and set(calls) <= {"plan_room", *spied}, calls
+                rechecks += 1
+                continue
+            steps = {s.id: s.sim.k - k[s.id] for s in (light, heavy)}
+            assert steps[light.id] in (16, 17) and steps[heavy.id] in (16, 17)  # 1 ms steps at 60 Hz
+            # note_cost's rule on the call's 1 ms, shared by the steps' weights (RK4 substeps + 1)
+            weights = {s.id: float(s.sim.kernel_arrays()[0][Lo.P_SUBSTEPS]) + 1.0 for s in (light, heavy)}
+            per_weight = 1e-3 / sum(steps[i] * weights[i] for i in steps)
+            for s in (light, heavy):
+                assert cost[s.id] is not None
+                expected = 0.7 * cost[s.id] + 0.3 * per_weight * weights[s.id]
+                assert s._cost == pytest.approx(expected, rel=1e-12)
+    assert rechecks <= 4, rechecks  # no Python for a session that just runs on, but its batch ...
+    assert flushes == pytest.approx(2 * 120 / 2, abs=4)  # ... at the stream's 30 Hz of the loop's 60
