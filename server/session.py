@@ -141,13 +141,14 @@ class Session:
         pacer = self.pacer
         fallen = self.fallen
         metrics = self.metrics
+        running = self.running
         diverged_t = sim.diverged_t
         fallen_t = fallen.fallen_t
-        numbers = (  # STATUS_NUMBERS' order (server/stream_view.py)
-            float(sim.t),
+        numbers = (  # STATUS_NUMBERS' order (server/stream_view.py); floats, NaN for null
+            sim.t,
             float(sim.k),
             float(pacer.speed),
-            float(pacer.rtf()) if self.running else 0.0,
+            float(pacer.rtf()) if running else 0.0,
             float(self.lag),
             float(self.jitter),
             float(pacer.resyncs),

@@ -179,16 +179,16 @@ class Batch:
     def _encode(self, codec: ViewCodec) -> Encoded:
         stride = codec.stride
         if codec.binary:
-            status = self.status
+            st = self.status
             n_rows, frame = write_log_frame(
                 codec,
                 self.first_step,
                 self._rows,
-                self.binary_trailer(),
-                numbers=status.numbers,
-                metrics=status.metrics,
-                dt=status.dt,
-                dwell_n=status.dwell_n,
+                self._trailer or self.binary_trailer(),
+                numbers=st.numbers,
+                metrics=st.metrics,
+                dt=st.dt,
+                dwell_n=st.dwell_n,
             )
             return Encoded(n_rows, stride, frame)
         events, status_json = self._events_status()
