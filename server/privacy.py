@@ -25,6 +25,7 @@ import hmac
 import re
 import secrets
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -124,6 +125,22 @@ class Access:
         session = self.manager.find(session_id)
         if session is not None:
             session.owner = owner  # its runs in the library are this browser's (server/runlib.py)
+            session.members = frozenset()
+
+    def admit(self, session_id: str, members: Iterable[str]) -> None:
+        """Make ``members`` members of the claimed session ``session_id``, as if they had joined
+        with its share key (a restored session's: ``server/restore.py``); the key stays unmade."""
+        with self._lock:
+            grant = self._grants[session_id]
+            grant.members |= set(members)
+        self._members_changed(session_id, grant)
+
+    def _members_changed(self, session_id: str, grant: Grant) -> None:
+        """Tell the session who joined it (its runs' records keep them, for a restart)."""
+        session = self.manager.find(session_id)
+        if session is not None:
+            with self._lock:
+                session.members = frozenset(grant.members - {grant.owner})
 
     def allowed(self, session_id: str, owner: str) -> bool:
         """May ``owner`` reach ``session_id``? (``default``: everybody.)"""
@@ -153,6 +170,7 @@ class Access:
             grant = self._grants[session_id]
             grant.share_key = None
             grant.members = {grant.owner}
+        self._members_changed(session_id, grant)
 
     def join(self, session_id: str, owner: str, key: str) -> bool:
         """Make ``owner`` a member if ``key`` is the session's share key (constant-time check)."""
@@ -163,7 +181,8 @@ class Access:
             if not hmac.compare_digest(grant.share_key.encode(), key.encode("utf-8", "replace")):
                 return False
             grant.members.add(owner)
-            return True
+        self._members_changed(session_id, grant)
+        return True
 
     # sessions as one browser sees them -------------------------------------------------
     def find(self, session_id: str, owner: str) -> Session | None:

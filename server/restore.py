@@ -201,6 +201,9 @@ def restore_run(
     owner = None if session_id == DEFAULT_ID else library.owner(run_id)  # `default` is everybody's
     if owner is not None and not well_formed(owner):
         raise RestoreError("its owner is not a browser identity")
+    members = library.members(run_id) if owner is not None else []
+    if not all(well_formed(m) for m in members):
+        raise RestoreError("one of its members is not a browser identity")
     events = library.events(run_id)
     for i, event in enumerate(events):
         step = event.get("step") if isinstance(event, Mapping) else None
@@ -220,6 +223,7 @@ def restore_run(
         session.owner = owner
         if owner is not None and access is not None:
             access.claim(session_id, owner)
+            access.admit(session_id, members)  # who had joined by the share link (its key is not kept)
         session.variant = variant
         session.pacer.speed = speed
         session.resume_run(run_id, events, metrics, note)

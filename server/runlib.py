@@ -85,6 +85,7 @@ class SessionRecorder:
         self.events_saved = 0
         self.lost_rows = 0
         self.archived = False
+        self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
 
     def resume(self, run_id: str, events_saved: int) -> None:
         """Go on recording the library's run ``run_id`` (reopened: ``server/restore.py``), which
@@ -123,7 +124,9 @@ class SessionRecorder:
                 return
         writer.add_events(run_id, events)
         self.events_saved += len(events)
-        writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner)
+        members = session.members if session.members != self._members_saved else None  # only when they change
+        writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner, members=members)
+        self._members_saved = session.members
 
     def _begin(self, first_step: int) -> str:
         """Queue the start of the session's current run in the library, its rows from ``first_step``; its id."""

@@ -90,6 +90,7 @@ class Session:
     ) -> None:
         self.id = session_id
         self.owner: str | None = None  # the browser identity that created it (server/privacy.py); None: public
+        self.members: frozenset[str] = frozenset()  # the browsers that joined it by its share link (privacy.py)
         self.settings = settings
         self.sim = sim
         self.lock = threading.RLock()

@@ -23,7 +23,7 @@ import secrets
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,11 @@ CREATE TABLE IF NOT EXISTS blocks(
     data BLOB NOT NULL
 );
 CREATE UNIQUE INDEX IF NOT EXISTS blocks_by_step ON blocks(run_id, first_step);
+CREATE TABLE IF NOT EXISTS members(
+    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+    browser TEXT NOT NULL,
+    PRIMARY KEY(run_id, browser)
+);
 CREATE TABLE IF NOT EXISTS events(
     run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
     seq INTEGER NOT NULL,
@@ -382,9 +387,17 @@ class RunLibrary:
             )
 
     def update_run(
-        self, run_id: str, *, metrics: Mapping[str, Any] | None = None, owner: str | None = None, lost_rows: int = 0
+        self,
+        run_id: str,
+        *,
+        metrics: Mapping[str, Any] | None = None,
+        owner: str | None = None,
+        members: Collection[str] | None = None,
+        lost_rows: int = 0,
     ) -> None:
-        """Checkpoint bookkeeping: the latest metrics, the owner once known, rows given up (``lost_rows``)."""
+        """Checkpoint bookkeeping: the latest metrics, the owner once known, the browsers that
+        joined its session by a share link (``members``: the whole set, None: unchanged), rows
+        given up (``lost_rows``)."""
         with self._con() as con:
             sets = ["updated = ?", "lost_rows = lost_rows + ?"]
             args: list[Any] = [time.time(), int(lost_rows)]
@@ -397,6 +410,9 @@ class RunLibrary:
             cur = con.execute(f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*args, run_id))
             if cur.rowcount == 0:
                 raise UnknownRunError(run_id)
+            if members is not None:
+                con.execute("DELETE FROM members WHERE run_id = ?", (run_id,))
+                con.executemany("INSERT INTO members VALUES (?, ?)", [(run_id, m) for m in sorted(set(members))])
 
     def finish_run(
         self,
@@ -563,6 +579,11 @@ class RunLibrary:
         """The browser identity that owns the run (None: public)."""
         owner: str | None = self._row(run_id, None, "owner")[0]
         return owner
+
+    def members(self, run_id: str) -> list[str]:
+        """The browser identities that had joined the run's session by a share link (sorted)."""
+        rows = self._con().execute("SELECT browser FROM members WHERE run_id = ? ORDER BY browser", (run_id,))
+        return [str(r[0]) for r in rows.fetchall()]
 
     def recorded_by(self, run_id: str) -> int | None:
         """The id of the process that recorded the run last (None: not known)."""

@@ -245,3 +245,31 @@ def test_the_speed_factor_and_the_preset_variant_come_back(tmp_path: Path) -> No
     assert back_varied.info()["variant"] == 2 and back_varied.status()["speed"] == 0.5
     assert back_varied.info()["preset_config"] == varied.info()["preset_config"]
     runs2.close()
+
+
+def test_the_browsers_that_joined_by_the_share_link_are_members_again_and_a_revoked_one_is_not(
+    tmp_path: Path,
+) -> None:
+    settings = _settings(tmp_path, default_session=False)
+    manager, access, runs, clock = _lab(settings)
+    alice, bob, carol, dave = (new_secret() for _ in range(4))
+    shared, revoked = manager.create(start=True), manager.create(start=True)
+    for session in (shared, revoked):
+        access.claim(session.id, alice)
+    key = access.share_key(shared.id)
+    assert access.join(shared.id, bob, key) and access.join(shared.id, carol, key)
+    assert access.join(revoked.id, dave, access.share_key(revoked.id))
+    _run(manager, clock, 1.1)  # a checkpoint records the members of both
+    access.revoke(revoked.id)  # dave is out: the next checkpoint says so
+    _run(manager, clock, 1.1)
+    _crash(runs)
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    report = restore_sessions(manager2, access2)
+    assert sorted(r.session for r in report.restored) == sorted([shared.id, revoked.id])
+    assert access2.allowed(shared.id, bob) and access2.allowed(shared.id, carol) and access2.allowed(shared.id, alice)
+    assert not access2.allowed(shared.id, dave) and not access2.allowed(revoked.id, dave)
+    assert access2.is_creator(shared.id, alice) and not access2.is_creator(shared.id, bob)
+    assert access2.share_key(shared.id) != key  # the key is not stored: old links no longer join
+    assert not access2.join(shared.id, dave, key)
+    runs2.close()
