@@ -2,7 +2,8 @@
 
 The page's view (binary float64 frames of its plotted columns, ``max_rate`` 1000 Hz: every row
 at 1 ms) of batches of 33 log rows (a 30 Hz flush at 1 kHz control) with a live session's
-status: the status (``Session.status_snapshot``: its numbers and the metrics' state, no dict),
+status: the status (``Session.status_snapshot``: the status block from the session's state
+vectors in one compiled call, no dict),
 ``Batch.build`` + ``batch.encode(view)`` (made once per view, shared by its clients), and
 ``Subscriber.render`` (one client's frame: the shared one with its seq and missed). Then the
 encoding's parts: the trailer (events, state, reason), the frame itself with its status block
@@ -93,16 +94,7 @@ def main(n: int) -> int:
 
     def frame() -> None:
         for i, rows in enumerate(windows):
-            write_log_frame(
-                codec,
-                ROWS * i,
-                rows,
-                meta,
-                numbers=status.numbers,
-                metrics=status.metrics,
-                dt=status.dt,
-                dwell_n=status.dwell_n,
-            )
+            write_log_frame(codec, ROWS * i, rows, meta, status.block)
 
     def status_dict() -> None:
         for _ in range(n):
@@ -122,10 +114,12 @@ def main(n: int) -> int:
         f"batches of {ROWS} rows, {size} B frames with the status block, {n} batches a run (median of 5 runs)"
     )
     print(f"  status + Batch.build + encode {encode_us:6.2f} us  (runs {' '.join(f'{x:.2f}' for x in encode_runs)})")
-    print(f"    of which the status         {snapshot_us:6.2f} us  (Session.status_snapshot: numbers, metrics' state)")
+    print(
+        f"    of which the status         {snapshot_us:6.2f} us  (Session.status_snapshot: the block, one compiled call)"
+    )
     print(f"    Batch.build                 {build_us:6.2f} us")
     print(f"    the trailer                 {max(0.0, trailer_us - build_us):6.2f} us  (events, state, reason)")
-    print(f"    the frame (one kernel)      {frame_us:6.2f} us  (write_log_frame: header, status block, values, bytes)")
+    print(f"    the frame (one kernel)      {frame_us:6.2f} us  (write_log_frame: header, the block, values, bytes)")
     print(f"  Subscriber.render             {render_us:6.2f} us  (runs {' '.join(f'{x:.2f}' for x in render_runs)})")
     print(f"  (a JSON client's Status dict  {dict_us:6.2f} us: Session.status(), not made for binary clients)")
     return 0

@@ -4,9 +4,8 @@
   columns, the binary header's fixed part), made once and shared by every equal view, so a
   batch caches its encodings by codec identity and no column tuple is hashed per call.
 - :func:`write_log_frame`: a binary batch frame (layout: ``server/stream_view.py``, ``docs/api.md``)
-  from a batch's log rows: header, the status block (the status's numbers, and its metrics
-  summed up from the running metrics' state vector there and then), the kept values gathered
-  and converted, and the JSON trailer written into one buffer by one compiled pass (compiled at import or loaded from
+  from a batch's log rows: header, the status block (``server/stream_status.py``), the kept
+  values gathered and converted, and the JSON trailer written into one buffer by one compiled pass (compiled at import or loaded from
   numba's cache, so the first tick compiles nothing; a large frame's without the GIL), then
   one copy into ``bytes``.
 """
@@ -22,8 +21,7 @@ from numba import njit, types
 
 from sim_core import layout as Lo
 
-from .live_metrics import STATE_SIZE, summary_block
-from .stream_view import BINARY_HEADER, MAGIC, STATUS_FIELDS, STATUS_NUMBERS, StreamView, kept_count
+from .stream_view import BINARY_HEADER, MAGIC, STATUS_FIELDS, StreamView, kept_count
 
 # Every platform numba compiles for is little-endian, so the kernel's native floats are the
 # frame's little-endian ones; the integers it writes byte by byte.
@@ -34,41 +32,25 @@ _SIG = types.void(
     types.int64,  # first_step
     types.int64,  # n: rows kept
     types.Bytes(types.uint8, 1, "C", readonly=True),  # meta: the JSON trailer
-    types.UniTuple(types.float64, len(STATUS_NUMBERS)),  # numbers: the status's own numbers (NaN: null)
-    types.float64[::1],  # metrics: the running metrics' state vector (server/live_metrics.py)
-    types.float64,  # dt: control period, s
-    types.int64,  # dwell_n: the settling dwell, samples
+    types.float64[::1],  # status: the status block (server/stream_status.py)
 )
 _SIGS = [_SIG, types.void(*_SIG.args[:2], types.float64[:, ::1], *_SIG.args[3:])]  # any 2-D view; C-contiguous
 N_STATUS = len(STATUS_FIELDS)
-N_NUMBERS = len(STATUS_NUMBERS)
-N_STATE = STATE_SIZE
 NOGIL_BYTES = 1 << 16  # frames with more value bytes are written without the GIL (history batches)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _fill(
-    out: Any,
-    head: Any,
-    rows: Any,
-    first_step: int,
-    n: int,
-    meta: Any,
-    numbers: Any,
-    metrics: Any,
-    dt: float,
-    dwell_n: int,
-) -> None:
+def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, status: Any) -> None:
     """Fill ``out`` (exactly the frame's size) with ``head``, then this batch's per-batch header
-    fields, its status block (``numbers``, then the metrics of state vector ``metrics``), the
-    kept rows' values of the header's columns (column-major) and ``meta``."""
+    fields, its status block ``status``, the kept rows' values of the header's columns
+    (column-major) and ``meta``."""
     h = head.shape[0]
     steps = rows.shape[0]
     size = np.int64(head[6])
     stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
     n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
     n_status = np.int64(head[46]) | np.int64(head[47]) << 8
-    if n_status not in (0, N_STATUS) or h % 8 or h < 52 + 2 * n_cols + 8 * n_status or metrics.shape[0] != N_STATE:
+    if (n_status and n_status != status.shape[0]) or h % 8 or h < 52 + 2 * n_cols + 8 * n_status:
         raise ValueError("the header's status block is not the status's")
     m = len(meta)
     start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
@@ -88,13 +70,7 @@ def _fill(
         out[16 + i] = (first_step >> (8 * i)) & 0xFF
         out[24 + i] = (steps >> (8 * i)) & 0xFF
     if n_status:
-        block = out[h - 8 * n_status : h].view(np.float64)
-        for i in range(N_NUMBERS):
-            block[i] = numbers[i]
-        summary_block(metrics, dt, dwell_n, block[N_NUMBERS:])
-        for i in range(n_status):  # null: one NaN (a diverged run's infinities and NaN of either sign)
-            if not np.isfinite(block[i]):
-                block[i] = np.nan
+        out[h - 8 * n_status : h].view(np.float64)[:] = status
     if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
         if size == 8:
             _gather(out[h:end].view(np.float64), head, rows, start, stride, steps, n, n_cols)
@@ -117,37 +93,15 @@ def _gather(values: Any, head: Any, rows: Any, start: Any, stride: Any, steps: i
 # (a few kB, under a microsecond) keeps the GIL: releasing it would only let another thread
 # take it for up to the switch interval; a history batch's releases it.
 @njit(_SIGS, cache=True)
-def _write_frame(
-    out: Any,
-    head: Any,
-    rows: Any,
-    first_step: int,
-    n: int,
-    meta: Any,
-    numbers: Any,
-    metrics: Any,
-    dt: float,
-    dwell_n: int,
-) -> None:
+def _write_frame(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, status: Any) -> None:
     """:func:`_fill`, holding the GIL."""
-    _fill(out, head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n)
+    _fill(out, head, rows, first_step, n, meta, status)
 
 
 @njit(_SIGS, cache=True, nogil=True)
-def _write_frame_nogil(
-    out: Any,
-    head: Any,
-    rows: Any,
-    first_step: int,
-    n: int,
-    meta: Any,
-    numbers: Any,
-    metrics: Any,
-    dt: float,
-    dwell_n: int,
-) -> None:
+def _write_frame_nogil(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, status: Any) -> None:
     """:func:`_fill`, without the GIL."""
-    _fill(out, head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n)
+    _fill(out, head, rows, first_step, n, meta, status)
 
 
 class ViewCodec:
@@ -226,22 +180,17 @@ def write_log_frame(
     first_step: int,
     rows: np.ndarray,
     meta: bytes,
-    *,
-    numbers: tuple[float, ...],
-    metrics: np.ndarray,
-    dt: float,
-    dwell_n: int,
+    status: np.ndarray,
 ) -> tuple[int, bytes]:
     """(rows kept, the binary batch frame with seq = missed = 0) of log ``rows`` (steps x every
     column, from step ``first_step``) in ``codec``'s view, with the JSON trailer ``meta`` and the
-    status block: ``numbers`` (``STATUS_NUMBERS``, floats, NaN for null) and the metrics of
-    the running metrics' state vector ``metrics`` (dt in s, ``dwell_n`` samples)."""
+    status block ``status`` (``server/stream_status.py``)."""
     if rows.dtype != _FLOAT64:
         rows = rows.astype(_FLOAT64)
     steps = rows.shape[0]
     n = steps if codec.stride == 1 else kept_count(first_step, steps, codec.stride)
     out = np.empty(codec.header_bytes + n * codec.row_bytes + len(meta), _UINT8)
     (_write_frame if n * codec.row_bytes <= NOGIL_BYTES else _write_frame_nogil)(
-        out, codec.head, rows, first_step, n, meta, numbers, metrics, dt, dwell_n
+        out, codec.head, rows, first_step, n, meta, status
     )
     return n, out.tobytes()

@@ -30,6 +30,7 @@ _PEAK_TAU, _MAX_E, _PEAK_K1, _LAST_TAU, _LAST_CMD, _ENTRY_T, _N_INSIDE = 15, 16,
 _LAST_W, _LAST_E, _LAST_SAT = 22, 23, 24  # the newest row's theta2_dot (rad/s), theta1 (rad), saturation (0/1)
 _STATE = 25
 STATE_SIZE = _STATE  # floats in the state vector
+LAST_SATURATED = _LAST_SAT  # the newest row's saturation (0/1) in the state vector
 
 
 @njit(cache=True, nogil=True, inline="always")

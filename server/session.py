@@ -37,7 +37,7 @@ from .pacing import Pacer
 from .scenario import scenario_info
 from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
-from .stream_status import StatusSnapshot
+from .stream_status import N_STATUS, StatusSnapshot, session_block
 from .stream_view import StreamView, status_block_fields
 from .tickstate import Entry, IntEntry, OptionalEntry, new_state
 
@@ -151,27 +151,26 @@ class Session:
     def status_snapshot(self) -> StatusSnapshot:
         """The status now, without building its dict (``server/stream_status.py``); the caller holds the lock."""
         sim = self.sim
-        pacer = self.pacer
         fallen = self.fallen
         metrics = self.metrics
-        running = self.running
         diverged_t = sim.diverged_t
         fallen_t = fallen.fallen_t
-        numbers = (  # STATUS_NUMBERS' order (server/stream_view.py); floats, NaN for null
-            sim.t,
-            float(sim.k),
-            float(pacer.speed),
-            float(pacer.rtf()) if running else 0.0,
-            float(self.lag),
-            float(self.jitter),
-            float(pacer.resyncs),
-            1.0 if metrics.saturated else 0.0,  # the newest row's (the metrics fold every row)
-            math.nan if diverged_t is None else float(diverged_t),
-            1.0 if fallen.fallen else 0.0,
-            math.nan if fallen_t is None else float(fallen_t),
-            float(len(self.subscribers)),
+        block = np.empty(N_STATUS)
+        session_block(  # one compiled call, from the pacer's, the loop's and the metrics' state vectors
+            block,
+            self.pacer.state,
+            self.tick_state,
+            metrics.state,
+            sim.k,
+            sim.dt,
+            self.running,
+            math.nan if diverged_t is None else diverged_t,
+            fallen.fallen,
+            math.nan if fallen_t is None else fallen_t,
+            len(self.subscribers),
+            metrics.dwell_n,
         )
-        return StatusSnapshot(numbers, metrics.state.copy(), metrics.dt, metrics.dwell_n, self.state, self.reason)
+        return StatusSnapshot(block, self.state, self.reason)
 
     def info(self) -> dict[str, Any]:
         """SessionInfo (``docs/api.md``): the status plus identity and configuration."""

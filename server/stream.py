@@ -179,17 +179,8 @@ class Batch:
     def _encode(self, codec: ViewCodec) -> Encoded:
         stride = codec.stride
         if codec.binary:
-            st = self.status
-            n_rows, frame = write_log_frame(
-                codec,
-                self.first_step,
-                self._rows,
-                self._trailer or self.binary_trailer(),
-                numbers=st.numbers,
-                metrics=st.metrics,
-                dt=st.dt,
-                dwell_n=st.dwell_n,
-            )
+            trailer = self._trailer or self.binary_trailer()
+            n_rows, frame = write_log_frame(codec, self.first_step, self._rows, trailer, self.status.block)
             return Encoded(n_rows, stride, frame)
         events, status_json = self._events_status()
         values = self._rows if stride == 1 else self._rows[kept_rows(self.first_step, self.steps, stride)]

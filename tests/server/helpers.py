@@ -157,6 +157,6 @@ def status_snapshot(
     metrics = RunningMetrics(1e-3)
     if rows is not None:
         metrics.update(np.ascontiguousarray(rows))
-    values = tuple(float(numbers.pop(name, 0.0)) for name in STATUS_NUMBERS)
+    values = [float(numbers.pop(name, 0.0)) for name in STATUS_NUMBERS]
     assert not numbers, f"not status numbers: {sorted(numbers)}"
-    return StatusSnapshot(values, metrics.state.copy(), metrics.dt, metrics.dwell_n, state, reason)
+    return StatusSnapshot.of(values, metrics.state, dt=metrics.dt, dwell_n=metrics.dwell_n, state=state, reason=reason)

@@ -165,23 +165,39 @@ def test_binary_frames_of_strided_rows_and_of_the_standard_encoders_trailer() ->
 def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
     codec = codec_for(_view((0, 1), 1, "float64"), 1e-3)
     rows = np.zeros((5, Lo.N_L))
-    status = _statuses(rows)[1][0]
-    args = (status.numbers, status.metrics, status.dt, status.dwell_n)
+    block = _statuses(rows)[1][0].block
     out = np.zeros(codec.head.size + 5 * 2 * 8 + 2, dtype=np.uint8)
-    _write_frame(out, codec.head, rows, 0, 5, b"{}", *args)
+    _write_frame(out, codec.head, rows, 0, 5, b"{}", block)
     assert out[codec.head.size + 5 * 2 * 8 :].tobytes() == b"{}"
     for kernel in (_write_frame, _write_frame_nogil):
         for n, size in ((6, out.size), (5, out.size - 1)):  # a row too many, a byte too few: no write past the end
             with pytest.raises(ValueError, match="does not fit"):
-                kernel(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}", *args)
+                kernel(np.zeros(size, dtype=np.uint8), codec.head, rows, 0, n, b"{}", block)
         with pytest.raises(ValueError, match="not a column"):  # rows narrower than the view's columns
-            kernel(np.zeros(out.size, dtype=np.uint8), codec.head, np.zeros((5, 1)), 0, 5, b"{}", *args)
-        with pytest.raises(ValueError, match="status block"):  # a metrics vector too short: no read past its end
-            kernel(np.zeros(out.size, dtype=np.uint8), codec.head, rows, 0, 5, b"{}", *args[:1], np.zeros(3), *args[2:])
+            kernel(np.zeros(out.size, dtype=np.uint8), codec.head, np.zeros((5, 1)), 0, 5, b"{}", block)
+        with pytest.raises(ValueError, match="status block"):  # a block shorter than the header's: no read past it
+            kernel(np.zeros(out.size, dtype=np.uint8), codec.head, rows, 0, 5, b"{}", block[:3].copy())
         head = codec.head.copy()
         head[46] = 3  # a status block the header says is 3 values
         with pytest.raises(ValueError, match="status block"):
-            kernel(np.zeros(out.size, dtype=np.uint8), head, rows, 0, 5, b"{}", *args)
+            kernel(np.zeros(out.size, dtype=np.uint8), head, rows, 0, 5, b"{}", block)
+
+
+def test_the_status_kernels_refuse_state_vectors_of_the_wrong_size() -> None:
+    from server.pacing import Pacer
+    from server.stream_status import N_STATUS, numbers_block, session_block
+    from server.tickstate import new_state
+
+    good = (Pacer(1e-3).state, new_state(), RunningMetrics(1e-3).state)
+    for i, bad in enumerate((np.zeros(5), np.zeros(5), np.zeros(5))):
+        vectors = list(good)
+        vectors[i] = bad
+        with pytest.raises(ValueError, match="wrong size"):
+            session_block(np.empty(N_STATUS), *vectors, 10, 1e-3, True, math.nan, False, math.nan, 1, 500)
+    with pytest.raises(ValueError, match="wrong size"):  # a block too short to hold the status: no write past it
+        session_block(np.empty(N_STATUS - 1), *good, 10, 1e-3, True, math.nan, False, math.nan, 1, 500)
+    with pytest.raises(ValueError, match="numbers"):
+        numbers_block(np.empty(N_STATUS), np.zeros(3), good[2], 1e-3, 500)
 
 
 def test_json_frames_hold_the_kept_rows_exactly_in_the_documented_order() -> None:
