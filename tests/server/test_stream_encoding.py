@@ -270,3 +270,23 @@ def test_the_json_fast_path_matches_the_careful_one() -> None:
                 | ({"x": [None, 1.0]} if "x" in obj else {})
             )
         )
+
+
+def test_the_python_decoder_reads_back_every_field_and_refuses_what_is_not_a_frame() -> None:
+    from server.stream_view import decode_frame
+
+    rng = np.random.default_rng(11)
+    log = rng.standard_normal((60, Lo.N_L))
+    events = [{"kind": "push", "t": 0.25}]
+    for status, _ in _statuses(log):
+        batch = Batch.build(40, log[:20], events, status, dt=1e-3)
+        frame = batch.encode(_view((0, 3), 3, "float32")).frame(7, 9)
+        assert isinstance(frame, bytes)
+        got = decode_frame(frame)
+        assert got["status"] == reference_status(frame) == status.to_dict()
+        assert (got["seq"], got["missed"], got["first_step"], got["steps"], got["stride"]) == (7, 9, 40, 20, 3)
+        assert got["events"] == events and list(got["cols"]) == [Lo.COLUMNS[0], Lo.COLUMNS[3]]
+        assert np.array_equal(got["cols"][Lo.COLUMNS[3]], log[[2, 5, 8, 11, 14, 17, 19], 3].astype(np.float32))
+        for bad in (frame[:20], frame[:-1], b"IWB1" + frame[4:]):
+            with pytest.raises(ValueError):
+                decode_frame(bad)
