@@ -42,7 +42,6 @@ from sim_core import layout as Lo
 from sim_core.kernel import run_steps
 from sim_core.simulation import BASE, VERSION, K
 
-from . import pacing
 from . import tickstate as T
 from .fallen import scan_rows
 from .live_metrics import fold_rows
@@ -204,10 +203,6 @@ def warm() -> None:
     slot, go, out = np.zeros((0, _N_SLOT)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
     _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
     _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out)
-    pacing.warm()  # (and the pacer's and the checkpoint's rules, as the Python path calls them)
-    checkpoint_due(0.0, 1, 0.0, 1.0, 0, 2**61, 0.0)
-    checkpoint_due(0.0, 1, -math.inf, 1.0, 0, 2**61, -math.inf)
-    flush_due(np.zeros(T.SIZE), 0.0, 1, 1 / 60, 1 / 30, 0.5)
 
 
 def _fits(arrays: tuple[np.ndarray, ...]) -> bool:
@@ -358,7 +353,7 @@ class Lockstep:
             try:
                 if outcome == PUBLISH:  # (steps: a batch is due, n_flips: a checkpoint)
                     if n_flips:
-                        session._checkpoint(tick.now)
+                        session._checkpoint(tick.now, mirror=True)
                     if steps:
                         session._flush(force=True)
                 elif outcome == STEPPED:

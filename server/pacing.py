@@ -10,8 +10,9 @@ behind its schedule drops the backlog, at any speed (at 10x, 0.1 s of simulation
 10 ms of wall clock, which a busy machine loses routinely).
 
 A pacer's whole state is one float64 vector (:attr:`Pacer.state`, layout below) and every
-rule is one compiled function of it, called by the Python methods and by the loop's lockstep
-call alike (``server/lockstep.py``), so both paths pace by the same arithmetic. The real-time
+rule is one function of it (``register_jitable``), run by Python for the Python methods and
+compiled into the loop's lockstep call (``server/lockstep.py``), so both paths pace by the
+same arithmetic. The real-time
 factor's history is a fixed ring of :data:`RING_SIZE` (wall time, step) records: exact while
 at most that many records fall within ``rtf_window`` (the loop records once per tick, and
 ``tick_hz`` is at most 1000); beyond, the oldest go early (the window shortens).
@@ -23,7 +24,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba.extending import register_jitable
 
 MIN_SPEED = 0.1
 MAX_SPEED = 10.0
@@ -37,26 +38,26 @@ RING_SIZE = 1024  # records (16 KiB a session)
 STATE_SIZE = RING + 2 * RING_SIZE
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def due_wall(state: Any, step: int) -> float:
     """Wall time at which simulation step ``step`` is due, s."""
     return state[ANCHOR_WALL] + (step - state[ANCHOR_STEP]) * state[DT] / state[SPEED]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def lag(state: Any, now: float, step: int) -> float:
     """Wall-clock seconds by which step ``step`` trails the schedule at ``now`` (>= 0)."""
     return max(0.0, now - due_wall(state, step))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def due(state: Any, now: float) -> int:
     """Index of the step the simulation should have reached at wall time ``now``."""
     elapsed = max(0.0, now - state[ANCHOR_WALL])
     return int(state[ANCHOR_STEP]) + math.floor(elapsed * state[SPEED] / state[DT] + 1e-9)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def owed(state: Any, now: float, step: int, threshold: float, allowance: float) -> int:
     """Steps due at ``now`` beyond ``step`` (:func:`due`), or -1 when more than ``threshold``
     plus ``allowance`` s of wall clock behind (:meth:`Pacer.overdue`)."""
@@ -65,7 +66,7 @@ def owed(state: Any, now: float, step: int, threshold: float, allowance: float) 
     return max(0, due(state, now) - step)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def resync(state: Any, now: float, step: int) -> float:
     """Drop the backlog: ``step`` is due at ``now``; returns the skipped simulation time, s."""
     skipped = lag(state, now, step) * state[SPEED]
@@ -76,7 +77,7 @@ def resync(state: Any, now: float, step: int) -> float:
     return skipped
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def record(state: Any, now: float, step: int) -> None:
     """Note that the run stood at ``step`` at wall time ``now``: the newest record of the ring,
     whose records older than the second one within ``rtf_window`` of ``now`` go (two stay)."""
@@ -95,7 +96,7 @@ def record(state: Any, now: float, step: int) -> None:
     state[RING_COUNT] = count
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def rtf(state: Any) -> float:
     """Achieved real-time factor over the ring's records (0 until two are there)."""
     head, count = int(state[RING_HEAD]), int(state[RING_COUNT])
@@ -187,15 +188,3 @@ class Pacer:
     def rtf(self) -> float:
         """Achieved real-time factor over about the last ``rtf_window`` s (0 until measured)."""
         return float(rtf(self.state))
-
-
-def warm() -> None:
-    """Compile the rules for the Python methods' argument types, or load them from numba's cache."""
-    p = Pacer(1e-3)
-    p.anchor(0.0, 0)
-    p.owed(0.1, 0, 0.1, 0.01)
-    p.due(0.1)
-    p.due_wall(1)
-    p.record(0.1, 1)
-    p.rtf()
-    p.resync(0.2, 1)

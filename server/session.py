@@ -714,11 +714,12 @@ class Session:
         if flush_due(self.tick_state, now, self.sim.k, tick_period, 1.0 / self.settings.stream_hz, HEARTBEAT):
             self._flush(force=True)
 
-    def _checkpoint(self, now: float) -> None:
-        """The run library's checkpoint if due at wall time ``now`` (s), its schedule mirrored."""
-        if self.recorder is not None:
-            self.recorder.checkpoint(now)
-            self._mirror_recorder()  # (also when a checkpoint taken elsewhere made the mirror early)
+    def _checkpoint(self, now: float, mirror: bool = False) -> None:
+        """The run library's checkpoint if due at wall time ``now`` (s), its schedule mirrored
+        when it was taken or ``mirror`` (the lockstep's call found the mirror due: a checkpoint
+        taken elsewhere, ``_cap_steps`` or a step request, left it early)."""
+        if self.recorder is not None and (self.recorder.checkpoint(now) or mirror):
+            self._mirror_recorder()
 
     def _mirror_recorder(self) -> None:
         """Copy the recorder's checkpoint schedule into ``tick_state`` (``server/tickstate.py``)."""

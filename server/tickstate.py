@@ -15,7 +15,7 @@ import math
 from typing import Any, Generic, TypeVar
 
 import numpy as np
-from numba import njit
+from numba.extending import register_jitable
 
 (
     COST,  # estimated wall time per control step, s (NaN: not measured yet)
@@ -111,7 +111,7 @@ class OptionalEntry(Entry):
         obj.tick_state[self.index] = math.nan if value is None else value
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def checkpoint_due(
     now: float, k: float, last: float, interval: float, saved: float, half: float, backoff: float
 ) -> bool:
@@ -121,7 +121,7 @@ def checkpoint_due(
     return now - last >= interval or (k - saved >= half and now >= backoff)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@register_jitable
 def flush_due(state: Any, now: float, k: int, tick_period: float, stream_period: float, heartbeat: float) -> bool:
     """The stream's batch rule (``Session._publish``), at wall time ``now`` (s) with the run at
     step ``k``: with news (rows, events or changes not sent) a batch is due on a fixed schedule
