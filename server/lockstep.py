@@ -68,7 +68,9 @@ FLIPS_WIDTH = 2048  # most steps a session takes in one call (more: its own tick
 # refill the slot first (its arrays were replaced)
 SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
 # go[i]: 1 when the loop holds slot i's session's lock (the call may use the slot), else 0
-_PARAMS1 = 4  # now (s), tick period (s), the tick's step budget (s, all running sessions'), re-sync threshold (s)
+# now (s), tick period (s), the tick's step budget (s, all running sessions'), re-sync threshold,
+# heartbeat and stream period (s)
+_PARAMS1 = 6
 _PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat, stream period (s)
 
 
@@ -91,8 +93,22 @@ _i64 = _pointer(types.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _dues(tick: Any, out: Any, i: int, now: float, k: int, flush: bool) -> None:
+    """Slot ``i``'s outcome once its tick is done but for publishing: :data:`PUBLISH` when a
+    batch (``flush``, its schedule moved on: ``out[i, 1]`` = 1) or a checkpoint (``out[i, 3]``
+    = 1) is due at ``now`` with the run at step ``k``, else :data:`DONE`."""
+    checkpoint = tick[T.RECORDED] != 0.0 and checkpoint_due(
+        now, k, tick[T.CK_LAST], tick[T.CK_INTERVAL], tick[T.CK_SAVED], tick[T.CK_HALF], tick[T.CK_BACKOFF]
+    )
+    out[i, 0] = PUBLISH if flush or checkpoint else DONE
+    out[i, 1] = 1 if flush else 0
+    out[i, 3] = 1 if checkpoint else 0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: Any, flips: Any, total: Any) -> None:
-    """For every slot ``i`` with ``go[i]`` whose session simply runs: the steps its pacer owes
+    """For every slot ``i`` with ``go[i]`` whose session is paused: its tick (no lag, the publishing
+    dues: :func:`_dues`); whose session simply runs: the steps its pacer owes
     at ``params[0]`` (``out[i]``: outcome, steps, the kernel's status, fallen flips, their row
     positions in ``flips[i]``) run from its step into its log's reserved rows, then folded into
     its metrics and fallen states. ``total``: the steps' summed cost weights and a running
@@ -100,6 +116,7 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
     simulation's ``kernel_version`` are those it was filled at (else :data:`REFRESH`, nothing
     read), and rows are written only within a log's size: the bounds are checked here, not trusted."""
     now, tick_period, budget_all, threshold = params[0], params[1], params[2], params[3]
+    heartbeat, stream_period = params[4], params[5]
     running = 0
     for i in range(address.shape[0]):  # (every slot's session state is there: filled with the table)
         running += carray(_f64(address[i, _TICK]), (size[i, _TICK],))[T.RUNNING] != 0.0
@@ -122,9 +139,14 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
         counters = carray(_i64(a[_COUNTERS]), (z[_COUNTERS],))
         if counters[VERSION] != slot[i, _VERSION]:  # an array replaced (reset, parameters, a grown log)
             continue
+        if tick[T.RUNNING] == 0.0:  # paused (or diverged): Session.tick would only publish
+            tick[T.LAG] = 0.0
+            k = counters[K]
+            _dues(tick, out, i, now, k, flush_due(tick, now, k, tick_period, stream_period, heartbeat))
+            continue
         out[i, 0] = OWN
-        if slot[i, _FIT] == 0.0 or tick[T.RUNNING] == 0.0 or tick[T.ANCHOR_DUE] != 0.0 or tick[T.SCHEDULED] != 0.0:
-            continue  # (not the compiled kernel, paused, starting, imported changes waiting: Session.tick)
+        if slot[i, _FIT] == 0.0 or tick[T.ANCHOR_DUE] != 0.0 or tick[T.SCHEDULED] != 0.0:
+            continue  # (not the compiled kernel, starting, imported changes waiting: Session.tick)
         cost = tick[T.COST]
         k = counters[K]
         n = owed(carray(_f64(a[_PACE]), (z[_PACE],)), now, k, threshold, tick_period)
@@ -188,13 +210,7 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
         tick[T.LAG] = behind
         tick[T.JITTER] = jitter
         record(pace, done_at, k)
-        flush = flush_due(tick, now, k, tick_period, stream_period, heartbeat)  # (the schedule moves on)
-        checkpoint = tick[T.RECORDED] != 0.0 and checkpoint_due(
-            now, k, tick[T.CK_LAST], tick[T.CK_INTERVAL], tick[T.CK_SAVED], tick[T.CK_HALF], tick[T.CK_BACKOFF]
-        )
-        out[i, 0] = PUBLISH if flush or checkpoint else DONE
-        out[i, 1] = 1 if flush else 0
-        out[i, 3] = 1 if checkpoint else 0
+        _dues(tick, out, i, now, k, flush_due(tick, now, k, tick_period, stream_period, heartbeat))
 
 
 def warm() -> None:
@@ -325,7 +341,7 @@ class Lockstep:
         sessions = self._members
         self._go[:] = go
         p1 = self._params1
-        p1[0], p1[1], p1[2], p1[3] = tick.now, tick.period, tick.budget_all, tick.threshold
+        p1[:] = (tick.now, tick.period, tick.budget_all, tick.threshold, tick.heartbeat, tick.stream)
         try:
             t0 = self._clock()
             _advance_all(self._address, self._size, self._slot, self._go, p1, self._out, self._flips, self._total)

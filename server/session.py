@@ -530,10 +530,11 @@ class Session:
         limit, which, by_time = self._limits
         sim.max_rows = limit
         self._keep()
-        held = sim.k - min(sim.keep_from, sim.k) if windowed else sim.k
+        k = sim.k
+        held = k - min(sim.keep_from, k) if windowed else k
         room = max(0, limit - held)
-        if by_time is not None and by_time - sim.k < room:
-            room, which = max(0, by_time - sim.k), "time"
+        if by_time is not None and by_time - k < room:
+            room, which = max(0, by_time - k), "time"
         return room, which
 
     def _cap_steps(self, n: int) -> int:
@@ -631,14 +632,15 @@ class Session:
             now = self._clock()
             if self.running:
                 pacer = self.pacer
+                k = self.sim.k
                 if self._needs_anchor:
-                    pacer.anchor(now - tick_period, self.sim.k)
+                    pacer.anchor(now - tick_period, k)
                     self._needs_anchor = False
                 threshold = self.settings.resync_threshold  # wall s
-                if pacer.overdue(now, self.sim.k, threshold, allowance=tick_period):  # held up: skip, don't race
-                    skipped = pacer.resync(now - tick_period, self.sim.k)
+                if pacer.overdue(now, k, threshold, allowance=tick_period):  # held up: skip, don't race
+                    skipped = pacer.resync(now - tick_period, k)
                     self._control_event({"resync": skipped})
-                n = self._cap_steps(pacer.due(now) - self.sim.k)
+                n = self._cap_steps(pacer.due(now) - k)
                 if n > 0:
                     self._advance(n, deadline=now + budget)
                 self._paced(self._clock(), jitter)

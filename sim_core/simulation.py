@@ -284,7 +284,7 @@ class Simulation:
             return self._log[:0]
         a = self.reserve(n)
         runner = run_steps if self._backend is None else self._backend.run_steps
-        done, status = runner(self._p, self.x, self.c, self.s, self.rng, self.k, n, self._log[a : a + n])
+        done, status = runner(self._p, self.x, self.c, self.s, self.rng, a + self._base, n, self._log[a : a + n])
         return self.commit_steps(done, status)
 
     @property
@@ -308,16 +308,21 @@ class Simulation:
 
     def reserve(self, n: int) -> int:
         """Room in the log buffer for ``n`` more rows; returns the buffer row of step ``k``'s row."""
-        need = self.k + n
-        if need - self._base > self._log.shape[0]:
+        counters = self.counters  # (k and the base read once: Python's own ticks call this every tick)
+        k, base = counters.item(K), counters.item(BASE)
+        need = k + n
+        if need - base > self._log.shape[0]:
             self._make_room(need)
-        return self.k - self._base
+            base = counters.item(BASE)
+        return k - base
 
     def commit_steps(self, done: int, status: int) -> np.ndarray:
         """Account for ``done`` steps the kernel ran from step ``k`` into the rows :meth:`reserve`
         gave (``status``: the kernel's); returns their rows."""
-        a = self.k - self._base
-        self.k += done
+        counters = self.counters
+        k = counters.item(K)
+        a = k - counters.item(BASE)
+        counters[K] = k + done
         if status != Lo.STATUS_OK:
             self.status = "diverged"
             self.diverged_t = self.k * self.dt
