@@ -93,9 +93,14 @@ class Session:
     _needs_anchor = BoolEntry(T.ANCHOR_DUE)  # the pacer is anchored at the next tick
     _dirty = BoolEntry(T.DIRTY)  # the clients get a batch even without new rows
     _events_published = IntEntry(T.EVENTS_PUBLISHED)  # of _events, those sent to the clients
-    sim: Replaced[Simulation] = Replaced()  # the run
-    metrics: Replaced[RunningMetrics] = Replaced()  # its running metrics
-    fallen: Replaced[FallenDetector] = Replaced()  # its fallen detector
+    if TYPE_CHECKING:
+        sim: Simulation  # the run
+        metrics: RunningMetrics  # its running metrics
+        fallen: FallenDetector  # its fallen detector
+    else:  # (replacing one renews the lockstep's slot: server/tickstate.py)
+        sim = Replaced()
+        metrics = Replaced()
+        fallen = Replaced()
 
     def __init__(
         self,

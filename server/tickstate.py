@@ -79,14 +79,11 @@ class BoolEntry(Entry):
 class Replaced(Generic[V]):
     """An attribute holding an object the lockstep's table points into (the simulation, the
     metrics, the fallen detector): replacing it adds 1 to ``tick_state``'s ``GENERATION``, so
-    the compiled call refills the session's slot before it reads anything else of it."""
+    the compiled call refills the session's slot before it reads anything else of it. (No
+    ``__get__``: reads find the value in the instance's dict at a plain attribute's speed.)"""
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
-
-    def __get__(self, obj: Any, objtype: type | None = None) -> V:
-        value: V = obj.__dict__[self.name]
-        return value
 
     def __set__(self, obj: Any, value: V) -> None:
         obj.__dict__[self.name] = value

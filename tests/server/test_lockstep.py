@@ -17,7 +17,7 @@ from server.manager import SessionManager
 from server.runlib import RunStore
 from server.session import Session
 from sim_core import layout as Lo
-from sim_core.simulation import replay
+from sim_core.simulation import Simulation, replay
 
 from .helpers import lab_settings, same
 from .test_loop_units import FakeClock
@@ -93,6 +93,9 @@ def _drive(use_lockstep: bool, tmp: str) -> tuple[list[Session], int, int, Trace
                     clock.now += 0.3  # the process was held up: every running session re-syncs
                 if tick == 330:
                     fast.control("start", speed=0.5)  # a new speed: anchored afresh
+                if tick == 250:  # another simulation in the session (a new preset): the slot refilled
+                    plain.control("reset", new_sim=Simulation(plain.sim.reset_config, preset="sim-s1-case1"))
+                    plain.control("start")
                 manager.tick_all()
                 for s in sessions:
                     recorder = s.recorder
