@@ -9,18 +9,21 @@ against its step budget and the log's room reserved, runs them
 (:func:`server.live_metrics.fold_rows`) and passes them through its fallen detector
 (:func:`server.fallen.scan_rows`): the functions and arrays of the per-session path, so the
 numbers are the same bit for bit however a run's steps are split between the two (tested).
-The second call, given the wall time after the first, finishes each session whose tick
-needs nothing more (no batch or checkpoint due, no fall, no divergence, no re-sync): it
-advances the step count, folds the cost estimate, stores the lag and records the real-time
-factor, exactly as :meth:`Session.finish_lockstep` does. Python then only reads one flag per
-session; the others are finished by ``finish_lockstep`` or take :meth:`Session.tick`.
+It also does a paused session's tick (no lag; the batch and checkpoint rules). The second
+call, given the wall time after the first, finishes each stepped session without a fall, a
+divergence or a re-sync due: it advances the step count, folds the cost estimate, stores the
+lag and records the real-time factor, as :meth:`Session.finish_lockstep` does, and applies
+the batch and checkpoint rules (``server/tickstate.py``). Python then reads one outcome per
+session and does only what is due: the batch (``_flush``), a checkpoint, the log's room
+(:meth:`Session.plan_room`), ``finish_lockstep`` or :meth:`Session.tick`.
 
 The calls find each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
-in every process). The table holds no reference to a simulation's arrays: a slot is checked
-against the session's current ones (the simulation's ``kernel_version``, unique across
-simulations, and the metrics' and detector's state vectors) right before the call that uses
-it, under the session's lock, while the session keeps them alive. So a replaced log is freed
+in every process). The table holds no reference to a simulation's arrays: the first call
+checks a slot, under the session's lock, against the session's ``GENERATION`` (renewed when
+its simulation, metrics or detector is replaced) and then the simulation's ``kernel_version``
+(in its counters; renewed when one of its arrays is replaced), and reads nothing else of a
+slot that is out of date (Python refills it and passes it again). So a replaced log is freed
 at once, and rows the log's window shifts in place keep their address; the table is rebuilt
 when a session comes or goes.
 """
