@@ -40,24 +40,38 @@ NOGIL_BYTES = 1 << 16  # frames with more value bytes are written without the GI
 
 
 @njit(cache=True, nogil=True, inline="always")
+def head_layout(head: Any) -> tuple[Any, Any, Any, Any]:
+    """(value bytes, stride, columns, status values) read from a view's header ``head`` (uint8)."""
+    size = np.int64(head[6])
+    stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
+    n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
+    n_status = np.int64(head[46]) | np.int64(head[47]) << 8
+    return size, stride, n_cols, n_status
+
+
+@njit(cache=True, nogil=True, inline="always")
+def kept_of(first_step: int, steps: int, stride: int) -> int:
+    """Rows a batch of ``steps`` rows from ``first_step`` keeps with ``stride`` (``kept_count``,
+    in compiled code): the steps that are multiples of ``stride``, and the batch's last row."""
+    start = (stride - first_step % stride) % stride
+    regular = 0 if start >= steps else (steps - 1 - start) // stride + 1
+    return regular + (0 if steps == 0 or (regular and start + (regular - 1) * stride == steps - 1) else 1)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, status: Any) -> None:
     """Fill ``out`` (exactly the frame's size) with ``head``, then this batch's per-batch header
     fields, its status block ``status``, the kept rows' values of the header's columns
     (column-major) and ``meta``."""
     h = head.shape[0]
     steps = rows.shape[0]
-    size = np.int64(head[6])
-    stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
-    n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
-    n_status = np.int64(head[46]) | np.int64(head[47]) << 8
+    size, stride, n_cols, n_status = head_layout(head)
     if (n_status and n_status != status.shape[0]) or h % 8 or h < 52 + 2 * n_cols + 8 * n_status:
         raise ValueError("the header's status block is not the status's")
     m = len(meta)
     start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
     end = h + n * n_cols * size
-    regular = 0 if start >= steps else (steps - 1 - start) // stride + 1  # kept_count, checked: no write
-    kept = regular + (0 if steps == 0 or (regular and start + (regular - 1) * stride == steps - 1) else 1)
-    if n != kept or out.shape[0] != end + m:  # goes out of bounds
+    if n != kept_of(first_step, steps, stride) or out.shape[0] != end + m:  # goes out of bounds
         raise ValueError("the frame's buffer does not fit its rows")
     for j in range(n_cols):
         if (np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8) >= rows.shape[1]:

@@ -38,8 +38,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import carray, njit
 
 from sim_core import layout as Lo
 from sim_core.kernel import run_steps
@@ -47,8 +46,12 @@ from sim_core.simulation import BASE, VERSION, K
 
 from . import tickstate as T
 from .fallen import scan_rows
+from .frames import FrameWriter
 from .live_metrics import fold_rows
 from .pacing import lag, owed, record
+from .pointers import f64 as _f64
+from .pointers import i64 as _i64
+from .pointers import u64 as _u64
 from .tickstate import checkpoint_due, flush_due
 
 if TYPE_CHECKING:
@@ -75,24 +78,6 @@ SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
 # heartbeat and stream period (s)
 _PARAMS1 = 6
 _PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat, stream period (s)
-
-
-def _pointer(dtype: Any) -> Any:
-    @intrinsic
-    def to_pointer(typingctx: Any, address: Any) -> Any:
-        sig = types.CPointer(dtype)(types.int64)
-
-        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(dtype)))
-
-        return sig, codegen
-
-    return to_pointer
-
-
-_f64 = _pointer(types.float64)
-_u64 = _pointer(types.uint64)
-_i64 = _pointer(types.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -242,6 +227,7 @@ class Lockstep:
 
     def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
         self._clock = clock  # s: times the call for the sessions' stepping cost estimates
+        self._frames = FrameWriter((_P, _LOG, _METRICS, _COUNTERS, _PACE, _TICK))
         self._rebuild([])
 
     def _rebuild(self, sessions: list[Session]) -> None:
@@ -364,6 +350,7 @@ class Lockstep:
         out = self._out.tolist()
         own: list[int] = []
         refill: list[int] = []
+        frames: list[int] = []  # the batches the third call writes (server/frames.py)
         for i in held:
             outcome, steps, status, n_flips = out[i]
             if outcome == DONE:
@@ -373,7 +360,9 @@ class Lockstep:
                 if outcome == PUBLISH:  # (steps: a batch is due, n_flips: a checkpoint)
                     if n_flips:
                         session._checkpoint(tick.now, mirror=True)
-                    if steps:
+                    if steps and not n_flips and session.subscribers:
+                        frames.append(i)
+                    elif steps:
                         session._flush(force=True)
                 elif outcome == STEPPED:
                     session.finish_lockstep(
@@ -395,12 +384,29 @@ class Lockstep:
                     own.append(i)
             except Exception as exc:
                 tick.failed(session, exc)
+        if frames:
+            self._write_frames(frames, tick)
         if refill:  # (their new arrays, this tick)
             go = [0] * len(go)
             for i in refill:
                 go[i] = 1
             own.extend(self._pass(go, refill, tick, again=False)[0])
         return own, budget
+
+    def _write_frames(self, due: list[int], tick: _Tick) -> None:
+        """The due batches of the slots ``due`` in the third call (``server/frames.py``); those
+        it leaves (or all, if it fails) by their own ``Session._flush``."""
+        sessions = self._members
+        try:
+            left = self._frames.write(sessions, due, self._address, self._size)
+        except Exception:  # (the call marks nothing sent unless it returns)
+            log.exception("the frames call failed; its sessions flush on their own")
+            left = due
+        for i in left:
+            try:
+                sessions[i]._flush(force=True)
+            except Exception as exc:
+                tick.failed(sessions[i], exc)
 
 
 @dataclass(frozen=True)

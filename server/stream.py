@@ -105,7 +105,43 @@ class Encoded:
         return f'{{"seq":{seq},"missed":{missed},{self.body}}}'
 
 
-class Batch:
+class Queued:
+    """What a client's queue bounds and drops: a batch (:class:`Batch`, :class:`Frame`) of ``n_rows`` steps."""
+
+    __slots__ = ()
+
+    @property
+    def n_rows(self) -> int:
+        """Control steps the batch covers."""
+        raise NotImplementedError
+
+
+class Frame(Queued):
+    """A binary batch already written for one view (``server/frames.py``): ``body`` the frame
+    with seq = missed = 0, ``n_rows`` the control steps it covers (what a client misses if it
+    is dropped)."""
+
+    __slots__ = ("_steps", "body")
+
+    def __init__(self, n_rows: int, body: bytes) -> None:
+        self._steps = n_rows
+        self.body = body
+
+    @property
+    def n_rows(self) -> int:
+        """Control steps the frame covers."""
+        return self._steps
+
+    def frame(self, seq: int, missed: int) -> bytes:
+        """The frame one client gets: the body with its ``seq`` (mod 2^32) and ``missed`` (as :meth:`Encoded.frame`)."""
+        body = self.body
+        return (
+            STAMP.pack(body[:SEQ_OFFSET], seq & 0xFFFFFFFF, body[SEQ_OFFSET + 4 : MISSED_OFFSET], missed)
+            + memoryview(body)[STAMP.size :]
+        )
+
+
+class Batch(Queued):
     """One batch of a session's stream: log rows ``first_step ... first_step + steps - 1`` with
     their events and the status, encoded per view on first use (thread-safe: two threads
     encoding the same view at once make the same bytes, and the first stored is kept)."""
@@ -202,7 +238,7 @@ class Close:
     message: str  # JSON text frame sent before closing
 
 
-Item = Batch | str | Close
+Item = Queued | str | Close
 
 
 class Subscriber:
@@ -251,7 +287,7 @@ class Subscriber:
             if self.closed:
                 return
             self._items.append(item)
-            if isinstance(item, Batch):
+            if isinstance(item, Queued):
                 self._n_batches += 1
                 while self._n_batches > self.limit:
                     self._drop_oldest_batch()
@@ -263,7 +299,7 @@ class Subscriber:
 
     def _drop_oldest_batch(self) -> None:
         for i, it in enumerate(self._items):
-            if isinstance(it, Batch):
+            if isinstance(it, Queued):
                 del self._items[i]
                 self._n_batches -= 1
                 self.missed += it.n_rows
@@ -294,7 +330,7 @@ class Subscriber:
             with self._lock:
                 if self._items:
                     item = self._items.popleft()
-                    if isinstance(item, Batch):
+                    if isinstance(item, Queued):
                         self._n_batches -= 1
                         if self._n_batches < self.limit:
                             self._full_since = None
@@ -302,7 +338,7 @@ class Subscriber:
                 self._ready.clear()
             await self._ready.wait()
 
-    def render(self, item: Batch | str) -> str | bytes:
+    def render(self, item: Queued | str) -> str | bytes:
         """The frame for ``item`` in this client's view: a batch gets this client's ``seq`` and ``missed``."""
         if isinstance(item, str):
             return item
@@ -310,4 +346,7 @@ class Subscriber:
             missed = self.missed
         seq = self.seq
         self.seq += 1
+        if isinstance(item, Frame):
+            return item.frame(seq, missed)
+        assert isinstance(item, Batch)
         return item.encode(self.view).frame(seq, missed)

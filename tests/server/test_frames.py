@@ -1,0 +1,129 @@
+"""The lockstep's third call (server/frames.py): every frame a client receives is, byte for byte,
+the frame the old path (``Session._flush``: a Batch encoded per view) sends, tick by tick, for
+several sessions and views (columns, max_rate decimation, float32/float64, clients sharing a
+view), a client whose queue is full (dropped batches, ``missed``), batches with events and a
+JSON client (which fall back to ``_flush``), a paused session's heartbeats and a diverged run.
+Driven on a fake clock (no waiting)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+from unittest import mock
+
+import pytest
+
+from server import frames
+from server.manager import SessionManager
+from server.stream import Batch, Close, Frame, Subscriber
+from server.stream_view import parse_view
+
+from .helpers import lab_settings
+from .test_loop_units import FakeClock
+
+PAGE = parse_view({"format": ["binary"], "columns": ["t,theta1,theta2_dot,tau"], "max_rate": ["1000"]})
+SLOW64 = parse_view({"format": ["binary"], "columns": ["t,theta1"], "max_rate": ["60"]})
+ALL32 = parse_view({"format": ["binary"], "dtype": ["float32"], "max_rate": ["250"]})
+JSON = parse_view({"columns": ["t,theta1"], "max_rate": ["100"]})
+TICKS = 150
+QUEUE = 4  # batches a client's queue holds: the unread client's fills up at once
+
+
+def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[str, int]]:
+    """The scripted run; per tick, every (client, frame) the clients read; and how many queued
+    items were Frames (the new path) and Batches (``_flush``)."""
+    clock = FakeClock()
+    manager = SessionManager(lab_settings(default_session=False, client_queue=QUEUE), clock=clock)
+    loop = asyncio.new_event_loop()
+    kinds = {"frame": 0, "batch": 0}
+    ticks: list[list[tuple[str, str | bytes]]] = []
+    try:
+        plain = manager.create("plain", preset="sim-s1-case1", start=True)
+        views = manager.create("views", preset="exp2-stw", start=True)  # dt 6 ms
+        paused = manager.create("paused", preset="sim-s1-case1")  # heartbeats, started later
+        mixed = manager.create("mixed", preset="sim-s1-case1", start=True)  # a JSON client: _flush
+        diverges = manager.create("diverges", preset="sim-s1-case1", start=True)
+        manager.create("alone", preset="sim-s1-case1", start=True)  # no client
+        clients: dict[str, Subscriber] = {}
+        for name, session, view in (
+            ("plain", plain, PAGE),
+            ("plain-too", plain, PAGE),  # shares the frames of the view
+            ("plain-slow", plain, SLOW64),
+            ("views-32", views, ALL32),
+            ("views-64", views, SLOW64),
+            ("views-unread", views, PAGE),  # its queue stays full: oldest dropped, missed counted
+            ("paused", paused, PAGE),
+            ("mixed-bin", mixed, PAGE),
+            ("mixed-json", mixed, JSON),
+            ("diverges", diverges, ALL32),
+        ):
+            clients[name] = session.subscribe(loop, False, view)[0]
+
+        def read(name: str, sub: Subscriber) -> list[tuple[str, str | bytes]]:
+            got = []
+            while sub.pending():
+                item = loop.run_until_complete(sub.get())
+                assert not isinstance(item, Close)
+                if isinstance(item, Frame):
+                    kinds["frame"] += 1
+                elif isinstance(item, Batch):
+                    kinds["batch"] += 1
+                got.append((name, sub.render(item)))
+            return got
+
+        old = mock.patch.object(frames.FrameWriter, "write", lambda self, sessions, due, *args: due)  # all: _flush
+        with contextlib.nullcontext() if new_path else old:
+            for tick in range(TICKS):
+                if tick == 20:
+                    plain.set_params(
+                        {"controller.astw.alpha1": 2.0 * float(plain.sim.config["controller.astw.alpha1"])}
+                    )
+                    views.push(force=2.0)  # an event in the next batch: _flush
+                    diverges.set_params({"controller.name": "none", "sim.theta1_limit": 0.1})
+                if tick == 70:
+                    paused.control("start")
+                if tick == 110:
+                    plain.control("pause")  # heartbeats from here on
+                clock.now += 1 / 60
+                manager.tick_all(jitter=0.001)
+                seen: list[tuple[str, str | bytes]] = []
+                for name, sub in clients.items():
+                    if name != "views-unread" or tick == TICKS - 1:
+                        seen.extend(read(name, sub))
+                ticks.append(seen)
+        assert diverges.state == "diverged" and paused.state == "running" and plain.state == "paused"
+    finally:
+        loop.close()
+    return ticks, kinds
+
+
+@pytest.fixture(scope="module")
+def both() -> Iterator[tuple[Any, Any]]:
+    yield _drive(True), _drive(False)
+
+
+def test_the_new_path_sends_the_old_paths_frames_byte_for_byte_tick_by_tick(both: Any) -> None:
+    (new, kinds_new), (old, kinds_old) = both
+    assert kinds_old["frame"] == 0 and kinds_old["batch"] > 300
+    assert kinds_new["frame"] > 0.6 * kinds_old["batch"]  # most batches took the new path
+    assert kinds_new["batch"] > 10  # and the fall-backs did happen (events, the JSON client's session)
+    assert kinds_new["frame"] + kinds_new["batch"] == kinds_old["batch"]
+    assert len(new) == len(old) == TICKS
+    for tick, (a, b) in enumerate(zip(new, old, strict=True)):
+        assert [name for name, _ in a] == [name for name, _ in b], tick
+        for (name, x), (_, y) in zip(a, b, strict=True):
+            assert x == y, (tick, name)
+
+
+def test_the_full_queue_dropped_the_oldest_frames_and_counted_their_rows(both: Any) -> None:
+    (new, _), _ = both
+    unread = [frame for name, frame in new[-1] if name == "views-unread"]
+    assert len(unread) == QUEUE
+    missed = [int.from_bytes(f[32:40], "little") for f in unread if isinstance(f, bytes)]
+    first = [int.from_bytes(f[16:24], "little") for f in unread if isinstance(f, bytes)]
+    # every step before the first one still queued was dropped and counted (none sent before)
+    assert missed[0] == first[0] > 0 and len(set(missed)) == 1
+    seq = [int.from_bytes(f[8:12], "little") for f in unread if isinstance(f, bytes)]
+    assert seq == list(range(QUEUE))
