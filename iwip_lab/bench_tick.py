@@ -11,7 +11,9 @@ of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the rati
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
 the lockstep's two compiled calls and its Python around them (locks, table, flags), the log's
-room, finishing and publishing in Python (the ticks that need it), the batch, the status
+room, finishing and publishing in Python (the ticks that need it), the due binary batches
+written by the frames call and the Python around it (``server/frames.py``), the batches the
+other sessions' ``_flush`` makes, the status
 (``Session.status_snapshot``: no Status dict is made for a binary client), the frame's
 encoding with its status block (once per view), queueing, rendering a client's frame, the
 own ticks' parts if any, and the rest (the loop, the client's sender).
@@ -32,7 +34,7 @@ from .bench_classroom import PAGE_COLUMNS
 
 def _targets() -> list[tuple[Any, str, str]]:
     """(owner, attribute, label) of the timed calls."""
-    from server import fallen, live_metrics, lockstep, session, stream
+    from server import fallen, frames, live_metrics, lockstep, session, stream
     from sim_core import simulation
 
     return [
@@ -42,7 +44,9 @@ def _targets() -> list[tuple[Any, str, str]]:
         (session.Session, "plan_room", "the log's room (once a simulated s)"),
         (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
         (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
-        (session.Session, "_flush", "the batch (without the below)"),
+        (frames, "_write_all", "frames call (status blocks, frames: all due)"),
+        (frames.FrameWriter, "write", "frames' Python (views, cut, Frame objects)"),
+        (session.Session, "_flush", "the batch by _flush (without the below)"),
         (session.Session, "tick", "own ticks: Session.tick"),
         (simulation, "run_steps", "own ticks: the compiled kernel"),
         (simulation.Simulation, "step", "own ticks: Simulation.step"),

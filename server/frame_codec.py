@@ -123,7 +123,7 @@ class ViewCodec:
 
     ``stride`` is k (rows kept: ``server/stream_view.py``); ``column_list`` the column ids as a
     list (None: every column, in order); for binary, ``head`` is the header (``header_bytes``
-    long, its status block included) with its per-batch and per-client fields zero, ``value_bytes``
+    long, its status block included; at ``head_address``) with its per-batch and per-client fields zero, ``value_bytes``
     8 (float64) or 4 (float32).
     """
 
@@ -133,6 +133,7 @@ class ViewCodec:
         "column_ids",
         "column_list",
         "head",
+        "head_address",
         "header_bytes",
         "key",
         "row_bytes",
@@ -159,6 +160,7 @@ class ViewCodec:
         )
         head[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
         self.head = np.frombuffer(bytes(head), dtype=np.uint8).copy()
+        self.head_address: int = self.head.ctypes.data  # (for the frames call: server/frames.py)
         self.header_bytes = header_bytes
         self.row_bytes = len(column_ids) * self.value_bytes  # bytes of one kept row's values
 

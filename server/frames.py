@@ -49,7 +49,9 @@ _N_NUMBERS = 5
 # placed[j]: the frame's offset in the buffer, its bytes (-1: not written) and the batch's steps
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+# (keeps the GIL, as a live frame's writer does: a few microseconds, and releasing it could let
+# another thread hold it for up to the switch interval)
+@njit(cache=True, error_model="numpy")
 def _write_all(
     address: Any,
     size: Any,
@@ -170,7 +172,8 @@ class FrameWriter:
             if not subs:  # (no batch: its flush only marks the rows sent)
                 left.append(i)
                 continue
-            dt = session.sim.dt
+            sim = session.sim
+            dt = sim.dt
             by_codec: dict[ViewCodec, list[Subscriber]] = {}
             for sub in subs:
                 codec = codec_for(sub.view, dt)
@@ -182,11 +185,11 @@ class FrameWriter:
                 else:
                     same.append(sub)
             else:
-                sim, fallen = session.sim, session.fallen
+                fallen = session.fallen
                 row = len(numbers)
                 meta, meta_n, _ = _trailer(session.state, session.reason)
                 for codec in by_codec:
-                    jobs.append((i, row, codec.head.ctypes.data, codec.header_bytes, meta, meta_n))
+                    jobs.append((i, row, codec.head_address, codec.header_bytes, meta, meta_n))
                 diverged_t, fallen_t = sim.diverged_t, fallen.fallen_t
                 numbers.append(
                     (

@@ -14,8 +14,10 @@ call, given the wall time after the first, finishes each stepped session without
 divergence or a re-sync due: it advances the step count, folds the cost estimate, stores the
 lag and records the real-time factor, as :meth:`Session.finish_lockstep` does, and applies
 the batch and checkpoint rules (``server/tickstate.py``). Python then reads one outcome per
-session and does only what is due: the batch (``_flush``), a checkpoint, the log's room
-(:meth:`Session.plan_room`), ``finish_lockstep`` or :meth:`Session.tick`.
+session and does only what is due: a checkpoint, the log's room (:meth:`Session.plan_room`),
+``finish_lockstep`` or :meth:`Session.tick`, and the batches: those of sessions whose clients
+all read binary views written together by a third compiled call (``server/frames.py``), the
+others (and any it refuses) by ``_flush``.
 
 The calls find each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second

@@ -5,7 +5,9 @@ Status dict is made only for a JSON view); it is encoded once per stream view
 (columns, decimation, format: ``server/stream_view.py``) on first use and shared by every
 client with that view (cached by the view's codec, ``server/frame_codec.py``, and read
 without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
-one join (:meth:`Encoded.frame`). Each client has its
+one join (:meth:`Encoded.frame`). A tick's due binary batches are mostly written already by
+the lockstep's frames call (``server/frames.py``) and queued as a :class:`Frame` per view, the
+same bytes. Each client has its
 own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
 or stalled client never slows the loop or the other clients. A client whose queue stays
