@@ -137,6 +137,16 @@ def _write_all(
     return used
 
 
+def warm() -> None:
+    """Compile the call, or load it from numba's cache, before the first tick needs it."""
+    table = np.zeros((0, 1), dtype=np.int64)  # (the lockstep's table: only its type matters here)
+    jobs, placed = np.zeros((0, _N_JOB), dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
+    cols = np.zeros(6, dtype=np.int64)
+    _write_all(
+        table, table, cols, jobs, 0, np.zeros((0, _N_NUMBERS)), np.zeros(0, np.uint8), placed, np.zeros(N_STATUS)
+    )
+
+
 @lru_cache(maxsize=256)  # bounded: the states times the reasons seen lately (as strings_trailer)
 def _trailer(state: str, reason: str | None) -> tuple[int, int, np.ndarray]:
     """(address, bytes, array) of :func:`strings_trailer`'s bytes, kept alive here."""
@@ -164,7 +174,7 @@ class FrameWriter:
         filled this tick) to their clients; returns the slots left to ``Session._flush``."""
         jobs: list[tuple[int, int, int, int, int, int]] = []
         numbers: list[tuple[float, float, float, int, int]] = []
-        groups: list[tuple[int, list[list[Subscriber]]]] = []
+        groups: list[tuple[int, list[list[Subscriber]], np.ndarray]] = []  # (and the trailer, held till the call)
         left: list[int] = []
         for i in due:
             session = sessions[i]
@@ -187,7 +197,7 @@ class FrameWriter:
             else:
                 fallen = session.fallen
                 row = len(numbers)
-                meta, meta_n, _ = _trailer(session.state, session.reason)
+                meta, meta_n, trailer = _trailer(session.state, session.reason)
                 for codec in by_codec:
                     jobs.append((i, row, codec.head_address, codec.header_bytes, meta, meta_n))
                 diverged_t, fallen_t = sim.diverged_t, fallen.fallen_t
@@ -200,7 +210,7 @@ class FrameWriter:
                         session.metrics.dwell_n,
                     )
                 )
-                groups.append((i, list(by_codec.values())))
+                groups.append((i, list(by_codec.values()), trailer))
                 continue
             left.append(i)
         n_jobs = len(jobs)
@@ -216,7 +226,7 @@ class FrameWriter:
         placed = self._placed[:n_jobs].tolist()
         view = self._view
         q = 0
-        for i, views in groups:
+        for i, views, _ in groups:
             if placed[q][1] < 0:  # refused: untouched, the session's own flush
                 left.append(i)
                 q += len(views)

@@ -46,6 +46,7 @@ from sim_core import layout as Lo
 from sim_core.kernel import run_steps
 from sim_core.simulation import BASE, VERSION, K
 
+from . import frames
 from . import tickstate as T
 from .fallen import scan_rows
 from .frames import FrameWriter
@@ -209,6 +210,7 @@ def warm() -> None:
     slot, go, out = np.zeros((0, _N_SLOT)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
     _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
     _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out)
+    frames.warm()  # (the third call's)
 
 
 def _fits(arrays: tuple[np.ndarray, ...]) -> bool:

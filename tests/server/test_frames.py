@@ -15,7 +15,7 @@ from unittest import mock
 
 import pytest
 
-from server import frames
+from server import frames, lockstep
 from server.manager import SessionManager
 from server.stream import Batch, Close, Frame, Subscriber
 from server.stream_view import parse_view
@@ -101,7 +101,12 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
 
 @pytest.fixture(scope="module")
 def both() -> Iterator[tuple[Any, Any]]:
+    lockstep.warm()  # (as the server's start does)
     yield _drive(True), _drive(False)
+
+
+def test_the_warmed_call_is_the_one_the_ticks_use(both: Any) -> None:
+    assert len(frames._write_all.signatures) == 1  # no tick compiled another
 
 
 def test_the_new_path_sends_the_old_paths_frames_byte_for_byte_tick_by_tick(both: Any) -> None:
