@@ -1,0 +1,52 @@
+"""The numba cache's folder changes with every source compiled code depends on, and only with those.
+
+Numba tracks only the file of the function it compiles; the lockstep calls inline functions of
+other modules and freeze their constants (the pacer's and loop state's layouts, the simulation's
+counters' indices), so a stale cache would run old machine code on new layouts."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sim_core import _numba_cache_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def sources(tmp_path: Path) -> Path:
+    for package in ("sim_core", "server"):
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return tmp_path
+
+
+def _edit(path: Path) -> None:
+    path.write_text(path.read_text() + "\nEDITED = 1\n")
+
+
+@pytest.mark.parametrize(
+    "module",
+    [
+        "sim_core/kernel.py",  # compiled itself
+        "server/tickstate.py",  # the loop state's layout, inlined by the lockstep (register_jitable)
+        "server/pacing.py",  # the pacer's layout and rules, inlined by the lockstep
+        "server/pointers.py",  # the lockstep's intrinsics
+        "sim_core/simulation.py",  # the counters' indices the lockstep and frames calls read
+        "server/stream_view.py",  # the status block's order the frames call writes
+        "sim_core/layout.py",  # the log's and parameters' layout
+    ],
+)
+def test_an_edit_of_a_source_compiled_code_depends_on_moves_the_cache(sources: Path, module: str) -> None:
+    before = _numba_cache_dir(sources)
+    _edit(sources / module)
+    assert _numba_cache_dir(sources) != before
+
+
+@pytest.mark.parametrize("module", ["server/routers/sessions.py", "server/app.py", "server/session.py"])
+def test_an_edit_elsewhere_keeps_the_cache(sources: Path, module: str) -> None:
+    before = _numba_cache_dir(sources)
+    _edit(sources / module)
+    assert _numba_cache_dir(sources) == before
