@@ -82,8 +82,8 @@ def session_block(
     """A session's status block into ``out``: ``pacer`` its pacer's state, ``tick`` its loop
     state, ``metrics`` its running metrics' state; ``k`` the step reached, ``dt`` s, ``running``,
     ``diverged_t`` and ``fallen_t`` (s, NaN: null), ``fallen``, ``clients``, ``dwell_n`` samples."""
-    # (numba freezes P.STATE_SIZE, T.SIZE and the indices into the cached code of this file: a
-    # change of those layouts must come with a change here, which renews the cache; 20 entries now)
+    # (numba freezes P.STATE_SIZE, T.SIZE and the indices into the cached code; an edit of
+    # pacing.py or tickstate.py moves the whole cache: sim_core/__init__.py's _numba_cache_dir)
     if pacer.shape[0] != P.STATE_SIZE or tick.shape[0] != T.SIZE:
         raise ValueError("a pacer or loop state of the wrong size")
     out[0] = k * dt  # t, s (as Simulation.t)
