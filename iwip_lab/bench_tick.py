@@ -44,7 +44,7 @@ def _targets() -> list[tuple[Any, str, str]]:
         (session.Session, "plan_room", "the log's room (once a simulated s)"),
         (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
         (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
-        (frames, "_write_all", "frames call (status blocks, frames: all due)"),
+        (frames, "_write_due", "frames call (status blocks, frames: all due)"),
         (frames.FrameWriter, "write", "frames' Python (views, cut, Frame objects)"),
         (session.Session, "_flush", "the batch by _flush (without the below)"),
         (session.Session, "tick", "own ticks: Session.tick"),

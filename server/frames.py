@@ -1,13 +1,24 @@
 """The lockstep's third call: every due binary batch of a tick written in one compiled call.
 
-After the lockstep's two calls (``server/lockstep.py``), the sessions whose batch is due and
-whose clients all read binary views get their frames here: one nopython call writes, for
-every (session, view codec) pair, the status block (:func:`server.stream_status.session_block`'s
-numbers) and the frame (:func:`server.frame_codec.write_log_frame`'s bytes, through the same
-``_fill``) into one preallocated buffer of :data:`BUFFER_BYTES`, and marks the rows sent in
-the session's loop state (as ``Session._flush`` does). Python then cuts one ``bytes`` per
-frame and queues one :class:`~server.stream.Frame` per view to its clients. A session the call
-refuses (events in its batch, an unfit slot, a log out of bounds, no room left in the buffer)
+After the lockstep's two calls (``server/lockstep.py``), the sessions whose batch is due get
+their frames here, with no Python per session: one nopython call writes, for every (session,
+view codec) pair of the session's *plan*, the status block
+(:func:`server.stream_status.session_block`'s numbers) and the frame
+(:func:`server.frame_codec.write_log_frame`'s bytes, through the same ``_fill``) into one
+preallocated buffer of :data:`BUFFER_BYTES`, and marks the rows sent in the session's loop
+state (as ``Session._flush`` does; a session without clients only has its rows marked sent).
+Python then cuts one ``bytes`` per frame and hands one :class:`~server.stream.Frame` per view
+to the offers of its clients.
+
+A session's plan is what its frames need that its arrays do not hold: its clients grouped by
+view codec, their header and trailer (state, reason) bytes, and five status numbers (when it
+diverged, fell, its clients, the settling dwell). It is made in Python at the first due batch
+after anything it holds may have changed: the call uses it only while the session's ``PLAN``
+(renewed by ``Session._replan``: a client comes or goes, the note is set, the run diverges or
+falls or rises; and by the lockstep for every session Python ticked), ``GENERATION`` and
+``RUNNING`` are those it was made at, and otherwise leaves the session to ``_flush`` once and
+the plan is made again. A session the call refuses (events in its batch, a JSON client, more
+than :data:`MAX_VIEWS` views, an unfit slot, a log out of bounds, no room left in the buffer)
 is left untouched and takes ``Session._flush``, the one path for everything else (JSON
 clients, a step request's chunks, history). The frames are those ``_flush`` sends, byte for
 byte (tested: ``tests/server/test_frames.py``).
@@ -16,6 +27,7 @@ byte (tested: ``tests/server/test_frames.py``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
@@ -39,67 +51,90 @@ if TYPE_CHECKING:
     from .stream import Subscriber
 
 BUFFER_BYTES = 1 << 20  # one tick's frames at most (30 sessions' page views: ~50 kB); the rest: _flush
-# a job (one session and view codec; a session's jobs adjacent): the slot, the session's row in
-# ``numbers``, the header's address and bytes (the codec's ``head``), the trailer's address and bytes
-_SLOT, _ROW, _HEAD, _HEAD_N, _META, _META_N = range(6)
-_N_JOB = 6
-# a session's numbers the arrays do not hold: diverged_t (s, NaN: null), fallen (1.0/0.0),
-# fallen_t (s, NaN: null), clients, dwell_n (samples)
+MAX_VIEWS = 4  # distinct views (codecs) of one session's clients the call writes; more: _flush
+# a slot's plan (plan[i]): the loop state's PLAN, GENERATION and RUNNING it was made at, and the
+# number of views (-1: not for the call, e.g. a JSON client: _flush)
+_P_PLAN, _P_GENERATION, _P_RUNNING, _P_VIEWS = range(4)
+_N_PLAN = 4
+# a view's job (jobs[i, v]): the header's address and bytes (the codec's ``head``), the trailer's
+_HEAD, _HEAD_N, _META, _META_N = range(4)
+_N_JOB = 4
+# a session's numbers the arrays do not hold (numbers[i]): diverged_t (s, NaN: null), fallen
+# (1.0/0.0), fallen_t (s, NaN: null), clients, dwell_n (samples)
 _N_NUMBERS = 5
-# placed[j]: the frame's offset in the buffer, its bytes (-1: not written) and the batch's steps
+# a due slot's verdict: its frames written (or, without clients, its rows marked sent), its plan
+# out of date (made again; _flush this time), refused (events in the batch, not for the call,
+# out of bounds, no room left: _flush)
+WRITTEN, STALE, REFUSED = range(3)
+# written[w]: the slot, the view, the frame's offset in the buffer, its bytes and the batch's steps
+_N_WRITTEN = 5
 
 
 # (keeps the GIL, as a live frame's writer does: a few microseconds, and releasing it could let
 # another thread hold it for up to the switch interval)
 @njit(cache=True, error_model="numpy")
-def _write_all(
+def _write_due(
     address: Any,
     size: Any,
     cols: Any,
+    due: Any,
+    n_due: int,
+    plan: Any,
     jobs: Any,
-    n_jobs: int,
     numbers: Any,
     buffer: Any,
-    placed: Any,
+    written: Any,
+    verdict: Any,
     status: Any,
 ) -> int:
-    """Write the frames of ``jobs[:n_jobs]`` into ``buffer`` (``placed``: where, see above) and
-    mark each written session's rows sent (``PUBLISHED``, ``DIRTY``); returns the bytes used.
-    ``address``/``size``: the lockstep's table, ``cols`` its columns (kernel parameters, log,
-    metrics, counters, pacer, loop state); ``status``: scratch for one status block. A session
-    is written whole or not at all; every size and bound is checked here, not trusted."""
+    """Write the frames of the slots ``due[:n_due]`` (``verdict[j]`` each: see above) into
+    ``buffer`` as their plans say (``plan``, ``jobs``, ``numbers``), each frame a row of
+    ``written``, and mark each written session's rows sent (``PUBLISHED``, ``DIRTY``); returns
+    the frames written. ``address``/``size``: the lockstep's table, ``cols`` its columns
+    (kernel parameters, log, metrics, counters, pacer, loop state); ``status``: scratch for one
+    status block. A plan is used only while the session's PLAN, GENERATION and RUNNING are those
+    it was made at; a session is written whole or not at all; every size and bound is checked
+    here, not trusted."""
     c_p, c_log, c_metrics, c_counters, c_pace, c_tick = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     used = 0
-    j = 0
-    while j < n_jobs:
-        row = jobs[j, _ROW]
-        e = j
-        while e < n_jobs and jobs[e, _ROW] == row:
-            placed[e, 1] = -1
-            e += 1
-        i = jobs[j, _SLOT]
+    n_written = 0
+    for j in range(n_due):
+        verdict[j] = REFUSED
+        i = due[j]
+        if i < 0 or i >= address.shape[0] or i >= plan.shape[0]:
+            continue
         a = address[i]
         z = size[i]
-        first, k, base = 0, 0, 0
         ok = z[c_tick] == T.SIZE and z[c_pace] == P.STATE_SIZE and z[c_metrics] == STATE_SIZE and z[c_p] > Lo.P_DT
-        ok = ok and z[c_counters] > BASE and a[c_log] != 0
-        if ok:
-            tick = carray(f64(a[c_tick]), (T.SIZE,))
-            counters = carray(i64(a[c_counters]), (z[c_counters],))
-            k, base = counters[K], counters[BASE]
-            first = int(tick[T.PUBLISHED])
-            ok = tick[T.EVENTS] == tick[T.EVENTS_PUBLISHED] and base <= first <= k and k - base <= z[c_log]
-        if ok:
-            steps = k - first
-            total = 0
-            for q in range(j, e):
-                value_bytes, stride, n_cols, _ = head_layout(carray(u8(jobs[q, _HEAD]), (jobs[q, _HEAD_N],)))
-                total += jobs[q, _HEAD_N] + kept_of(first, steps, stride) * n_cols * value_bytes + jobs[q, _META_N]
-            ok = used + total <= buffer.shape[0]
-        if ok:
-            tick = carray(f64(a[c_tick]), (T.SIZE,))
+        if not (ok and z[c_counters] > BASE and a[c_log] != 0):
+            continue
+        tick = carray(f64(a[c_tick]), (T.SIZE,))
+        made = plan[i]
+        if (
+            made[_P_PLAN] != tick[T.PLAN]
+            or made[_P_GENERATION] != tick[T.GENERATION]
+            or made[_P_RUNNING] != tick[T.RUNNING]
+        ):
+            verdict[j] = STALE
+            continue
+        n_views = int(made[_P_VIEWS])
+        if n_views < 0 or n_views > jobs.shape[1]:
+            continue
+        counters = carray(i64(a[c_counters]), (z[c_counters],))
+        k, base = counters[K], counters[BASE]
+        first = int(tick[T.PUBLISHED])
+        if tick[T.EVENTS] != tick[T.EVENTS_PUBLISHED] or not (base <= first <= k and k - base <= z[c_log]):
+            continue
+        steps = k - first
+        total = 0
+        for v in range(n_views):
+            value_bytes, stride, n_cols, _ = head_layout(carray(u8(jobs[i, v, _HEAD]), (jobs[i, v, _HEAD_N],)))
+            total += jobs[i, v, _HEAD_N] + kept_of(first, steps, stride) * n_cols * value_bytes + jobs[i, v, _META_N]
+        if used + total > buffer.shape[0] or n_written + n_views > written.shape[0]:
+            continue
+        if n_views:
             dt = carray(f64(a[c_p]), (z[c_p],))[Lo.P_DT]
-            nums = numbers[row]
+            nums = numbers[i]
             session_block(
                 status,
                 carray(f64(a[c_pace]), (P.STATE_SIZE,)),
@@ -116,34 +151,44 @@ def _write_all(
             )
             log = carray(f64(a[c_log]), (z[c_log], Lo.N_L))
             rows = log[first - base : k - base]
-            for q in range(j, e):
-                head = carray(u8(jobs[q, _HEAD]), (jobs[q, _HEAD_N],))
-                meta = carray(u8(jobs[q, _META]), (jobs[q, _META_N],))
+            for v in range(n_views):
+                head = carray(u8(jobs[i, v, _HEAD]), (jobs[i, v, _HEAD_N],))
+                meta = carray(u8(jobs[i, v, _META]), (jobs[i, v, _META_N],))
                 value_bytes, stride, n_cols, _ = head_layout(head)
                 n = kept_of(first, steps, stride)
-                length = jobs[q, _HEAD_N] + n * n_cols * value_bytes + jobs[q, _META_N]
+                length = jobs[i, v, _HEAD_N] + n * n_cols * value_bytes + jobs[i, v, _META_N]
                 _fill(buffer[used : used + length], head, rows, first, n, meta, status)
-                placed[q, 0] = used
-                placed[q, 1] = length
-                placed[q, 2] = steps
+                row = written[n_written]
+                row[0], row[1], row[2], row[3], row[4] = i, v, used, length, steps
+                n_written += 1
                 used += length
-        j = e
-    for j in range(n_jobs):  # (last: a call that raised has marked nothing, every session flushes itself)
-        if placed[j, 1] >= 0 and (j == 0 or jobs[j - 1, _ROW] != jobs[j, _ROW]):
-            a = address[jobs[j, _SLOT]]
+        verdict[j] = WRITTEN
+    for j in range(n_due):  # (last: a call that raised has marked nothing, every session flushes itself)
+        if verdict[j] == WRITTEN:
+            a = address[due[j]]
+            z = size[due[j]]
             tick = carray(f64(a[c_tick]), (T.SIZE,))
-            tick[T.PUBLISHED] = tick[T.PUBLISHED] + placed[j, 2]
+            tick[T.PUBLISHED] = carray(i64(a[c_counters]), (z[c_counters],))[K]
             tick[T.DIRTY] = 0.0
-    return used
+    return n_written
 
 
 def warm() -> None:
     """Compile the call, or load it from numba's cache, before the first tick needs it."""
     table = np.zeros((0, 1), dtype=np.int64)  # (the lockstep's table: only its type matters here)
-    jobs, placed = np.zeros((0, _N_JOB), dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
-    cols = np.zeros(6, dtype=np.int64)
-    _write_all(
-        table, table, cols, jobs, 0, np.zeros((0, _N_NUMBERS)), np.zeros(0, np.uint8), placed, np.zeros(N_STATUS)
+    _write_due(
+        table,
+        table,
+        np.zeros(6, dtype=np.int64),
+        np.zeros(0, dtype=np.int64),
+        0,
+        np.zeros((0, _N_PLAN)),
+        np.zeros((0, MAX_VIEWS, _N_JOB), dtype=np.int64),
+        np.zeros((0, _N_NUMBERS)),
+        np.zeros(0, np.uint8),
+        np.zeros((0, _N_WRITTEN), dtype=np.int64),
+        np.zeros(0, dtype=np.int64),
+        np.zeros(N_STATUS),
     )
 
 
@@ -155,86 +200,100 @@ def _trailer(state: str, reason: str | None) -> tuple[int, int, np.ndarray]:
 
 
 class FrameWriter:
-    """The buffers of the third call and the Python around it (module docstring)."""
+    """The buffers and plans of the third call and the Python around it (module docstring)."""
 
     def __init__(self, cols: tuple[int, ...]) -> None:
-        self._cols = np.asarray(cols, dtype=np.int64)  # the lockstep table's columns (see _write_all)
+        self._cols = np.asarray(cols, dtype=np.int64)  # the lockstep table's columns (see _write_due)
         self._buffer = np.empty(BUFFER_BYTES, dtype=np.uint8)
         self._view = self._buffer.data
         self._status = np.empty(N_STATUS)
-        self._grow(64)
+        self.resize(0)
 
-    def _grow(self, n_jobs: int) -> None:
-        self._jobs = np.zeros((n_jobs, _N_JOB), dtype=np.int64)
-        self._numbers = np.zeros((n_jobs, _N_NUMBERS))
-        self._placed = np.zeros((n_jobs, 3), dtype=np.int64)
+    def resize(self, n_slots: int) -> None:
+        """Plans for ``n_slots`` slots, none made yet (the lockstep's table was rebuilt)."""
+        self._plan = np.full((n_slots, _N_PLAN), math.nan)  # (NaN: never equal, made at first use)
+        self._jobs = np.zeros((n_slots, MAX_VIEWS, _N_JOB), dtype=np.int64)
+        self._numbers = np.zeros((n_slots, _N_NUMBERS))
+        # per slot and view, the offer of each client reading it; and what the addresses point into
+        self._fanout: list[list[list[Callable[[Frame], None]]]] = [[] for _ in range(n_slots)]
+        self._kept: list[Any] = [None] * n_slots
+        self._due = np.zeros(n_slots, dtype=np.int64)
+        self._verdict = np.zeros(n_slots, dtype=np.int64)
+        self._written = np.zeros((n_slots * MAX_VIEWS, _N_WRITTEN), dtype=np.int64)
 
-    def write(self, sessions: list[Session], due: list[int], address: np.ndarray, size: np.ndarray) -> list[int]:
+    def forget(self, slots: np.ndarray) -> None:
+        """The plans of ``slots`` are made again before their next frame (Python touched their sessions)."""
+        self._plan[slots, _P_PLAN] = math.nan
+
+    def write(self, sessions: list[Session], due: Sequence[int], address: np.ndarray, size: np.ndarray) -> list[int]:
         """Queue the due batches of the slots ``due`` (their sessions' locks held, their slots
         filled this tick) to their clients; returns the slots left to ``Session._flush``."""
-        jobs: list[tuple[int, int, int, int, int, int]] = []
-        numbers: list[tuple[float, float, float, int, int]] = []
-        groups: list[tuple[int, list[list[Subscriber]], np.ndarray]] = []  # (and the trailer, held till the call)
-        left: list[int] = []
-        for i in due:
-            session = sessions[i]
-            subs = session.subscribers
-            if not subs:  # (no batch: its flush only marks the rows sent)
-                left.append(i)
-                continue
-            sim = session.sim
-            dt = sim.dt
-            by_codec: dict[ViewCodec, list[Subscriber]] = {}
-            for sub in subs:
-                codec = codec_for(sub.view, dt)
-                if not codec.binary:
-                    break
-                same = by_codec.get(codec)
-                if same is None:
-                    by_codec[codec] = [sub]
-                else:
-                    same.append(sub)
-            else:
-                fallen = session.fallen
-                row = len(numbers)
-                meta, meta_n, trailer = _trailer(session.state, session.reason)
-                for codec in by_codec:
-                    jobs.append((i, row, codec.head_address, codec.header_bytes, meta, meta_n))
-                diverged_t, fallen_t = sim.diverged_t, fallen.fallen_t
-                numbers.append(
-                    (
-                        math.nan if diverged_t is None else diverged_t,
-                        1.0 if fallen.fallen else 0.0,
-                        math.nan if fallen_t is None else fallen_t,
-                        len(subs),
-                        session.metrics.dwell_n,
-                    )
-                )
-                groups.append((i, list(by_codec.values()), trailer))
-                continue
-            left.append(i)
-        n_jobs = len(jobs)
-        if not n_jobs:
-            return left
-        if n_jobs > self._jobs.shape[0]:  # (bounded by the clients: one job per view in use)
-            self._grow(2 * n_jobs)
-        self._jobs[:n_jobs] = jobs
-        self._numbers[: len(numbers)] = numbers
-        _write_all(
-            address, size, self._cols, self._jobs, n_jobs, self._numbers, self._buffer, self._placed, self._status
+        n_due = len(due)
+        self._due[:n_due] = due
+        n = _write_due(
+            address,
+            size,
+            self._cols,
+            self._due,
+            n_due,
+            self._plan,
+            self._jobs,
+            self._numbers,
+            self._buffer,
+            self._written,
+            self._verdict,
+            self._status,
         )
-        placed = self._placed[:n_jobs].tolist()
-        view = self._view
-        q = 0
-        for i, views, _ in groups:
-            if placed[q][1] < 0:  # refused: untouched, the session's own flush
-                left.append(i)
-                q += len(views)
-                continue
-            for subs_of_view in views:
-                offset, length, steps = placed[q]
+        if n:
+            view = self._view
+            fanout = self._fanout
+            for i, v, offset, length, steps in self._written[:n].tolist():
                 frame = Frame(steps, bytes(view[offset : offset + length]))
-                for sub in subs_of_view:
-                    sub.offer(frame)
-                q += 1
+                for offer in fanout[i][v]:
+                    offer(frame)
+        verdict = self._verdict[:n_due]
+        if not verdict.any():  # (WRITTEN is 0: every batch written)
+            return []
+        left: list[int] = []
+        for j in np.flatnonzero(verdict).tolist():
+            i = int(due[j])
+            if verdict[j] == STALE:
+                self._make_plan(i, sessions[i])
+            left.append(i)
         return left
+
+    def _make_plan(self, i: int, session: Session) -> None:
+        """Slot ``i``'s plan from ``session`` now (its lock held): its clients grouped by view
+        codec, their header and trailer bytes, the status numbers Python keeps."""
+        tick = session.tick_state
+        made = self._plan[i]
+        made[_P_PLAN], made[_P_GENERATION], made[_P_RUNNING] = tick[T.PLAN], tick[T.GENERATION], tick[T.RUNNING]
+        made[_P_VIEWS] = -1.0
+        self._fanout[i] = []
+        self._kept[i] = None
+        sim = session.sim
+        dt = sim.dt
+        subs = list(session.subscribers)
+        by_codec: dict[ViewCodec, list[Subscriber]] = {}
+        for sub in subs:
+            codec = codec_for(sub.view, dt)
+            if not codec.binary:
+                return  # (a JSON client: every batch by _flush)
+            by_codec.setdefault(codec, []).append(sub)
+        if len(by_codec) > MAX_VIEWS:
+            return
+        meta, meta_n, trailer = _trailer(session.state, session.reason)
+        for v, codec in enumerate(by_codec):
+            self._jobs[i, v] = (codec.head_address, codec.header_bytes, meta, meta_n)
+        fallen = session.fallen
+        diverged_t, fallen_t = sim.diverged_t, fallen.fallen_t
+        self._numbers[i] = (
+            math.nan if diverged_t is None else diverged_t,
+            1.0 if fallen.fallen else 0.0,
+            math.nan if fallen_t is None else fallen_t,
+            len(subs),
+            session.metrics.dwell_n,
+        )
+        self._fanout[i] = [[sub.offer for sub in group] for group in by_codec.values()]
+        self._kept[i] = (tuple(by_codec), trailer)  # (the header and trailer bytes the jobs point at)
+        made[_P_VIEWS] = len(by_codec)

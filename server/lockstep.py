@@ -36,8 +36,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import carray, njit
@@ -173,13 +172,34 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: Any) -> None:
+def _sort_outcomes(out: Any, todo: Any) -> None:
+    """The slots Python has to do something for, from their outcomes: ``todo[0, 1:]`` those of
+    Python (refill, own tick, the log's room, finishing, a checkpoint), ``todo[1, 1:]`` those
+    with only a batch due (the frames call), each row's count in its column 0."""
+    n_python = n_batch = 0
+    for i in range(out.shape[0]):
+        outcome = out[i, 0]
+        if outcome == DONE or outcome == SKIP:
+            continue
+        if outcome == PUBLISH and out[i, 1] != 0 and out[i, 3] == 0:
+            n_batch += 1
+            todo[1, n_batch] = i
+        else:
+            n_python += 1
+            todo[0, n_python] = i
+    todo[0, 0] = n_python
+    todo[1, 0] = n_batch
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: Any, todo: Any) -> None:
     """For every slot ``i`` stepped by :func:`_advance_all` without a fall, a divergence or a
     re-sync due (``Session.finish_lockstep`` would only count and pace): the steps counted,
     the cost estimate folded (``Session.note_cost``), the lag and jitter stored and the
     real-time factor's record (``Session._paced``); its outcome becomes :data:`DONE`, or
     :data:`PUBLISH` when a batch (``out[i, 1]`` = 1: its schedule moved on) or a checkpoint
-    (``out[i, 3]`` = 1) is due (``Session._publish``'s rules). ``params``: see :data:`_PARAMS2`."""
+    (``out[i, 3]`` = 1) is due (``Session._publish``'s rules). ``params``: see :data:`_PARAMS2`;
+    ``todo``: every slot's outcome sorted for Python (:func:`_sort_outcomes`)."""
     done_at, jitter, per_weight = params[0], params[1], params[2]
     now, tick_period, threshold, heartbeat, stream_period = params[3], params[4], params[5], params[6], params[7]
     for i in range(address.shape[0]):
@@ -202,6 +222,7 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
         tick[T.JITTER] = jitter
         record(pace, done_at, k)
         _dues(tick, out, i, now, k, flush_due(tick, now, k, tick_period, stream_period, heartbeat))
+    _sort_outcomes(out, todo)
 
 
 def warm() -> None:
@@ -209,7 +230,7 @@ def warm() -> None:
     none = np.zeros((0, _N_ARRAYS), dtype=np.int64)
     slot, go, out = np.zeros((0, _N_SLOT)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
     _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
-    _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out)
+    _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out, np.zeros((2, 1), dtype=np.int64))
     frames.warm()  # (the third call's)
 
 
@@ -236,8 +257,11 @@ class Lockstep:
 
     def _rebuild(self, sessions: list[Session]) -> None:
         self._members = list(sessions)
-        self._locks = [s.lock for s in sessions]  # (a session's lock is never replaced)
+        locks = [s.lock for s in sessions]  # (a session's lock is never replaced)
+        self._acquires = [lock.acquire for lock in locks]
+        self._releases = [lock.release for lock in locks]
         size = len(self._members)
+        self._frames.resize(size)
         self._address = np.zeros((size, _N_ARRAYS), dtype=np.int64)
         self._size = np.zeros((size, _N_ARRAYS), dtype=np.int64)
         self._slot = np.zeros((size, _N_SLOT))
@@ -247,6 +271,8 @@ class Lockstep:
             self._size[i, _TICK] = session.tick_state.shape[0]
         self._go = np.zeros(size, dtype=np.int64)
         self._out = np.zeros((size, 4), dtype=np.int64)
+        self._todo = np.zeros((2, size + 1), dtype=np.int64)  # (_sort_outcomes)
+        self._go_all = False  # True while _go holds 1 for every slot
         self._flips = np.empty((size, FLIPS_WIDTH), dtype=np.int64)
         self._params1, self._params2, self._total = np.zeros(_PARAMS1), np.zeros(_PARAMS2), np.zeros(2)
 
@@ -304,35 +330,37 @@ class Lockstep:
         ``failed(session, exc)`` for a session that raised (the others go on)."""
         if sessions != self._members:
             self._rebuild(sessions)
-        locks = self._locks
-        go = [0] * len(locks)
-        held: list[int] = []
+        got = [acquire(False) for acquire in self._acquires]  # (else a request holds it: this tick skips it)
         try:
-            for i, lock in enumerate(locks):
-                if lock.acquire(False):  # (else a request holds it: this tick skips the session)
-                    go[i] = 1
-                    held.append(i)
-            if not held:
+            if not any(got):
                 return
             tick = _Tick(
                 now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, stream_period, failed
             )
-            own, budget = self._pass(go, held, tick)
+            if all(got):  # (the usual tick: _go already says so)
+                if not self._go_all:
+                    self._go[:] = 1
+                    self._go_all = True
+            else:
+                self._go[:] = got
+                self._go_all = False
+            own, budget = self._pass(tick)
             for i in own:
                 try:
                     sessions[i].tick(budget, jitter, tick_period)
                 except Exception as exc:
                     failed(sessions[i], exc)
         finally:
-            for i in held:
-                locks[i].release()
+            for release, held in zip(self._releases, got, strict=True):
+                if held:
+                    release()
 
-    def _pass(self, go: list[int], held: list[int], tick: _Tick, again: bool = True) -> tuple[list[int], float]:
-        """The two calls for the slots ``held`` (``go``), then Python for the sessions they left;
-        returns the slots that take their own tick and a running session's step budget (s).
-        Slots to refill are refilled and passed once more (``again``)."""
+    def _pass(self, tick: _Tick, again: bool = True) -> tuple[list[int], float]:
+        """The two calls for the slots whose locks are held (``self._go``), then Python for
+        the sessions they left and the frames call for the batches due; returns the slots that
+        take their own tick and a running session's step budget (s). Slots to refill are
+        refilled and passed once more (``again``)."""
         sessions = self._members
-        self._go[:] = go
         p1 = self._params1
         p1[:] = (tick.now, tick.period, tick.budget_all, tick.threshold, tick.heartbeat, tick.stream)
         try:
@@ -341,63 +369,62 @@ class Lockstep:
             elapsed = self._clock() - t0
         except Exception:  # raised before anything was stepped: every session takes its own tick
             log.exception("the lockstep call failed; its sessions tick on their own")
-            return held, tick.budget_all / (sum(1 for s in sessions if s.running) or 1)
+            return np.flatnonzero(self._go).tolist(), tick.budget_all / (sum(1 for s in sessions if s.running) or 1)
         weight, budget = self._total.tolist()
         per_weight = elapsed / weight if weight > 0 else 0.0
         done_at = self._clock()
         p2 = self._params2
         p2[:] = (done_at, tick.jitter, per_weight, tick.now, tick.period, tick.threshold, tick.heartbeat, tick.stream)
+        todo = self._todo
         try:
-            _finish_all(self._address, self._size, self._slot, self._go, p2, self._out)
+            _finish_all(self._address, self._size, self._slot, self._go, p2, self._out, todo)
         except Exception:  # the stepped sessions not finished yet are finished in Python
             log.exception("the lockstep's finishing call failed; its sessions finish in Python")
-        out = self._out.tolist()
+            _sort_outcomes(self._out, todo)
+        out = self._out
+        n_python, n_batch = todo[:, 0].tolist()
         own: list[int] = []
         refill: list[int] = []
-        frames: list[int] = []  # the batches the third call writes (server/frames.py)
-        for i in held:
-            outcome, steps, status, n_flips = out[i]
-            if outcome == DONE:
-                continue
-            session = sessions[i]
-            try:
-                if outcome == PUBLISH:  # (steps: a batch is due, n_flips: a checkpoint)
-                    if n_flips:
+        if n_python:
+            python = todo[0, 1 : n_python + 1]
+            self._frames.forget(python)  # (what their frames' plans hold may change now)
+            for i, (outcome_i, steps, status, n_flips) in zip(python.tolist(), out[python].tolist(), strict=True):
+                session = sessions[i]
+                try:
+                    if outcome_i == PUBLISH:  # (a checkpoint is due: n_flips; a batch too: steps)
                         session._checkpoint(tick.now, mirror=True)
-                    if steps and not n_flips and session.subscribers:
-                        frames.append(i)
-                    elif steps:
-                        session._flush(force=True)
-                elif outcome == STEPPED:
-                    session.finish_lockstep(
-                        tick.now,
-                        done_at,
-                        tick.jitter,
-                        tick.period,
-                        steps=steps,
-                        status=status,
-                        per_step=per_weight * float(self._slot[i, _WEIGHT]),
-                        flips=self._flips[i, :n_flips].copy() if n_flips else _NO_FLIPS,
-                    )
-                elif outcome == REFRESH and again:
-                    self._refresh(i, session)
-                    refill.append(i)
-                else:
-                    if outcome == ROOM:
-                        session.plan_room(steps)  # (False: at a limit, which its own tick handles)
-                    own.append(i)
-            except Exception as exc:
-                tick.failed(session, exc)
-        if frames:
-            self._write_frames(frames, tick)
+                        if steps:
+                            session._flush(force=True)
+                    elif outcome_i == STEPPED:
+                        session.finish_lockstep(
+                            tick.now,
+                            done_at,
+                            tick.jitter,
+                            tick.period,
+                            steps=steps,
+                            status=status,
+                            per_step=per_weight * float(self._slot[i, _WEIGHT]),
+                            flips=self._flips[i, :n_flips].copy() if n_flips else _NO_FLIPS,
+                        )
+                    elif outcome_i == REFRESH and again:
+                        self._refresh(i, session)
+                        refill.append(i)
+                    else:
+                        if outcome_i == ROOM:
+                            session.plan_room(steps)  # (False: at a limit, which its own tick handles)
+                        own.append(i)
+                except Exception as exc:
+                    tick.failed(session, exc)
+        if n_batch:  # only a batch due (no checkpoint): the frames call (server/frames.py), no Python per session
+            self._write_frames(todo[1, 1 : n_batch + 1], tick)
         if refill:  # (their new arrays, this tick)
-            go = [0] * len(go)
-            for i in refill:
-                go[i] = 1
-            own.extend(self._pass(go, refill, tick, again=False)[0])
+            self._go_all = False
+            self._go[:] = 0
+            self._go[refill] = 1
+            own.extend(self._pass(tick, again=False)[0])
         return own, budget
 
-    def _write_frames(self, due: list[int], tick: _Tick) -> None:
+    def _write_frames(self, due: np.ndarray, tick: _Tick) -> None:
         """The due batches of the slots ``due`` in the third call (``server/frames.py``); those
         it leaves (or all, if it fails) by their own ``Session._flush``."""
         sessions = self._members
@@ -405,7 +432,7 @@ class Lockstep:
             left = self._frames.write(sessions, due, self._address, self._size)
         except Exception:  # (the call marks nothing sent unless it returns)
             log.exception("the frames call failed; its sessions flush on their own")
-            left = due
+            left = due.tolist()
         for i in left:
             try:
                 sessions[i]._flush(force=True)
@@ -413,11 +440,10 @@ class Lockstep:
                 tick.failed(sessions[i], exc)
 
 
-@dataclass(frozen=True)
-class _Tick:
+class _Tick(NamedTuple):
     """One loop pass's numbers (s): wall time, tick period, jitter, the step budget of all the
     running sessions, the re-sync threshold, the heartbeat, the stream's period; and who hears
-    of a failed session."""
+    of a failed session. (A tuple: made every tick, at a tuple's cost.)"""
 
     now: float
     period: float

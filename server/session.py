@@ -39,7 +39,7 @@ from .settings import Settings
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_status import N_STATUS, StatusSnapshot, session_block
 from .stream_view import StreamView, status_block_fields
-from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, flush_due, new_state
+from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, Replans, flush_due, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
@@ -97,10 +97,12 @@ class Session:
         sim: Simulation  # the run
         metrics: RunningMetrics  # its running metrics
         fallen: FallenDetector  # its fallen detector
-    else:  # (replacing one renews the lockstep's slot: server/tickstate.py)
+        note: str | None  # why the session paused itself (other than divergence)
+    else:  # (replacing one renews the lockstep's slot, setting the note its frames' plan: server/tickstate.py)
         sim = Replaced()
         metrics = Replaced()
         fallen = Replaced()
+        note = Replans()
 
     def __init__(
         self,
@@ -119,7 +121,7 @@ class Session:
         self.sim = sim
         self.lock = threading.RLock()
         self.running = False
-        self.note: str | None = None  # why the session paused itself (other than divergence)
+        self.note = None
         self.created = time.time()
         self.subscribers: set[Subscriber] = set()
         self.lag = 0.0
@@ -594,6 +596,7 @@ class Session:
     def _diverged(self) -> None:
         """The run just diverged: pause, say so, send the last rows, archive the run."""
         sim = self.sim
+        self._replan()
         self.running = False
         self._dirty = True
         self._control_event({"state": "diverged", "reason": sim.diverged_reason})
@@ -617,8 +620,15 @@ class Session:
             self._event(sim.events[-1].to_json())
             self._dirty = True
 
+    def _replan(self) -> None:
+        """What the frames' plan holds (clients, state, reason, falls) changed: it is made again
+        before the next frame (``server/frames.py``)."""
+        self.tick_state[T.PLAN] += 1.0
+
     def _announce_falls(self, transitions: list[Transition]) -> None:
         """Each change of the fallen detector's state is a ``control`` event and a message."""
+        if transitions:
+            self._replan()
         for tr in transitions:
             state = "fallen" if tr.fallen else "recovered"
             changes = {"state": state, "reason": self.fallen.describe()}
@@ -764,6 +774,7 @@ class Session:
         with self.lock:
             sub = Subscriber(self.settings.client_queue, loop, view=view, clock=self._clock)
             self.subscribers.add(sub)
+            self._replan()
             self.touch()
             self._dirty = True
             snapshot = self.status_snapshot()
@@ -796,6 +807,7 @@ class Session:
         """Forget a client (a stalled one was last active when it stopped reading)."""
         with self.lock:
             self.subscribers.discard(sub)
+            self._replan()
             if sub.stalled_for() > 0:
                 self.last_active = max(self.last_active, sub.last_progress)
             else:
@@ -817,6 +829,7 @@ class Session:
             for sub in list(self.subscribers):
                 sub.offer(Close(code, reason, msg))
             self.subscribers.clear()
+            self._replan()
             if not keep_run:
                 self.archive("finished")
             elif self.recorder is not None:

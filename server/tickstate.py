@@ -38,8 +38,9 @@ from numba.extending import register_jitable
     EVENTS,  # events of the run (len(Session._events))
     EVENTS_PUBLISHED,  # of them, those sent to the clients
     GENERATION,  # +1 whenever the session's simulation, metrics or fallen detector is replaced
-) = range(20)
-SIZE = 20
+    PLAN,  # +1 whenever what its frames' plan holds may change (clients, note, divergence, falls: server/frames.py)
+) = range(21)
+SIZE = 21
 V = TypeVar("V")
 
 
@@ -88,6 +89,19 @@ class Replaced(Generic[V]):
     def __set__(self, obj: Any, value: V) -> None:
         obj.__dict__[self.name] = value
         obj.tick_state[GENERATION] += 1.0
+
+
+class Replans(Generic[V]):
+    """An attribute a session's frames' plan is made from (``server/frames.py``; its ``note``):
+    setting it adds 1 to ``tick_state``'s ``PLAN``, so the plan is made again before the next
+    frame. (No ``__get__``, as :class:`Replaced`.)"""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __set__(self, obj: Any, value: V) -> None:
+        obj.__dict__[self.name] = value
+        obj.tick_state[PLAN] += 1.0
 
 
 class IntEntry(Entry):

@@ -2,7 +2,9 @@
 the frame the old path (``Session._flush``: a Batch encoded per view) sends, tick by tick, for
 several sessions and views (columns, max_rate decimation, float32/float64, clients sharing a
 view), a client whose queue is full (dropped batches, ``missed``), batches with events and a
-JSON client (which fall back to ``_flush``), a paused session's heartbeats and a diverged run.
+JSON client (which fall back to ``_flush``), a paused session's heartbeats, a diverged run, and
+what a session's frames' plan holds changing (a client with another view comes and goes, a
+note, a fall).
 Driven on a fake clock (no waiting)."""
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
         mixed = manager.create("mixed", preset="sim-s1-case1", start=True)  # a JSON client: _flush
         diverges = manager.create("diverges", preset="sim-s1-case1", start=True)
         manager.create("alone", preset="sim-s1-case1", start=True)  # no client
+        falls = manager.create("falls", preset="sim-s1-case1", start=True)  # falls, then comes and goes
         clients: dict[str, Subscriber] = {}
         for name, session, view in (
             ("plain", plain, PAGE),
@@ -58,6 +61,7 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
             ("mixed-bin", mixed, PAGE),
             ("mixed-json", mixed, JSON),
             ("diverges", diverges, ALL32),
+            ("falls", falls, PAGE),
         ):
             clients[name] = session.subscribe(loop, False, view)[0]
 
@@ -82,6 +86,19 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
                     )
                     views.push(force=2.0)  # an event in the next batch: _flush
                     diverges.set_params({"controller.name": "none", "sim.theta1_limit": 0.1})
+                if tick == 5:
+                    falls.set_params({"controller.name": "none"})
+                if tick == 30:  # a client with another view comes (the plan's views and clients change) ...
+                    clients["plain-late"] = plain.subscribe(loop, False, ALL32)[0]
+                if tick == 50:  # ... and goes
+                    plain.unsubscribe(clients.pop("plain-late"))
+                if tick == 60:
+                    falls.pause("a note")  # the trailer's state and reason change ...
+                if tick == 62:
+                    with falls.lock:  # ... and its reason alone, as resume_run sets it (heartbeats from here)
+                        falls.note = "another note"
+                if tick == 140:
+                    falls.control("start")
                 if tick == 70:
                     paused.control("start")
                 if tick == 110:
@@ -94,6 +111,7 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
                         seen.extend(read(name, sub))
                 ticks.append(seen)
         assert diverges.state == "diverged" and paused.state == "running" and plain.state == "paused"
+        assert falls.fallen.fallen and falls.state == "running"
     finally:
         loop.close()
     return ticks, kinds
@@ -106,7 +124,7 @@ def both() -> Iterator[tuple[Any, Any]]:
 
 
 def test_the_warmed_call_is_the_one_the_ticks_use(both: Any) -> None:
-    assert len(frames._write_all.signatures) == 1  # no tick compiled another
+    assert len(frames._write_due.signatures) == 1  # no tick compiled another
 
 
 def test_the_new_path_sends_the_old_paths_frames_byte_for_byte_tick_by_tick(both: Any) -> None:

@@ -206,7 +206,7 @@ def test_the_table_holds_no_log_and_a_window_shifts_in_place() -> None:
     assert sim.kernel_version == version, "the rows were not shifted in place"
 
 
-def test_a_simple_tick_leaves_python_only_its_batch_and_the_cost_follows_the_timed_call() -> None:
+def test_a_simple_tick_leaves_python_nothing_and_the_cost_follows_the_timed_call() -> None:
     clock = FakeClock()
     manager = SessionManager(lab_settings(default_session=False), clock=clock)
     light = manager.create(preset="sim-s1-case1", start=True)
@@ -255,5 +255,9 @@ def test_a_simple_tick_leaves_python_only_its_batch_and_the_cost_follows_the_tim
                 assert cost[s.id] is not None
                 expected = 0.7 * cost[s.id] + 0.3 * per_weight * weights[s.id]
                 assert s._cost == pytest.approx(expected, rel=1e-12)
-    assert rechecks <= 4, rechecks  # no Python for a session that just runs on, but its batch ...
-    assert flushes == pytest.approx(2 * 120 / 2, abs=4)  # ... at the stream's 30 Hz of the loop's 60
+    assert rechecks <= 4, rechecks  # no Python for a session that just runs on, not even its batch:
+    # without clients the frames call marks its rows sent (server/frames.py), and _flush only
+    # takes the first batch after Python touched a session (its plan made again): 2 x (rechecks + 1)
+    assert flushes <= 2 * (rechecks + 1), (flushes, rechecks)
+    for s in (light, heavy):  # rows sent at the stream's 30 Hz all the same
+        assert 0 <= s.sim.k - s._published <= 17 and s._dirty is False
