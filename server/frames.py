@@ -27,7 +27,7 @@ byte (tested: ``tests/server/test_frames.py``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
@@ -225,7 +225,7 @@ class FrameWriter:
         """The plans of ``slots`` are made again before their next frame (Python touched their sessions)."""
         self._plan[slots, _P_PLAN] = math.nan
 
-    def write(self, sessions: list[Session], due: Sequence[int], address: np.ndarray, size: np.ndarray) -> list[int]:
+    def write(self, sessions: list[Session], due: np.ndarray, address: np.ndarray, size: np.ndarray) -> list[int]:
         """Queue the due batches of the slots ``due`` (their sessions' locks held, their slots
         filled this tick) to their clients; returns the slots left to ``Session._flush``."""
         n_due = len(due)

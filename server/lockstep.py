@@ -76,10 +76,11 @@ FLIPS_WIDTH = 2048  # most steps a session takes in one call (more: its own tick
 # refill the slot first (its arrays were replaced)
 SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
 # go[i]: 1 when the loop holds slot i's session's lock (the call may use the slot), else 0
-# now (s), tick period (s), the tick's step budget (s, all running sessions'), re-sync threshold,
-# heartbeat and stream period (s)
-_PARAMS1 = 6
-_PARAMS2 = 8  # after the call (s), jitter (s), s per unit of step cost, now, tick period, threshold, heartbeat, stream period (s)
+# the calls' numbers (params[...]): the tick's, set when they change: tick period (s), the tick's
+# step budget (s, all running sessions'), re-sync threshold (s), heartbeat and stream period (s);
+# and each tick's: now (s), after the first call (s), jitter (s), s per unit of step cost
+_PERIOD, _BUDGET, _THRESHOLD, _HEARTBEAT, _STREAM, _NOW, _DONE_AT, _JITTER, _PER_WEIGHT = range(9)
+_N_PARAMS = 9
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -99,14 +100,14 @@ def _dues(tick: Any, out: Any, i: int, now: float, k: int, flush: bool) -> None:
 def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: Any, flips: Any, total: Any) -> None:
     """For every slot ``i`` with ``go[i]`` whose session is paused: its tick (no lag, the publishing
     dues: :func:`_dues`); whose session simply runs: the steps its pacer owes
-    at ``params[0]`` (``out[i]``: outcome, steps, the kernel's status, fallen flips, their row
+    at ``params[_NOW]`` (``out[i]``: outcome, steps, the kernel's status, fallen flips, their row
     positions in ``flips[i]``) run from its step into its log's reserved rows, then folded into
     its metrics and fallen states. ``total``: the steps' summed cost weights and a running
     session's step budget (s). A slot is used only while its session's ``GENERATION`` and its
     simulation's ``kernel_version`` are those it was filled at (else :data:`REFRESH`, nothing
     read), and rows are written only within a log's size: the bounds are checked here, not trusted."""
-    now, tick_period, budget_all, threshold = params[0], params[1], params[2], params[3]
-    heartbeat, stream_period = params[4], params[5]
+    now, tick_period, budget_all, threshold = params[_NOW], params[_PERIOD], params[_BUDGET], params[_THRESHOLD]
+    heartbeat, stream_period = params[_HEARTBEAT], params[_STREAM]
     running = 0
     for i in range(address.shape[0]):  # (every slot's session state is there: filled with the table)
         running += carray(_f64(address[i, _TICK]), (size[i, _TICK],))[T.RUNNING] != 0.0
@@ -198,10 +199,11 @@ def _finish_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: A
     the cost estimate folded (``Session.note_cost``), the lag and jitter stored and the
     real-time factor's record (``Session._paced``); its outcome becomes :data:`DONE`, or
     :data:`PUBLISH` when a batch (``out[i, 1]`` = 1: its schedule moved on) or a checkpoint
-    (``out[i, 3]`` = 1) is due (``Session._publish``'s rules). ``params``: see :data:`_PARAMS2`;
+    (``out[i, 3]`` = 1) is due (``Session._publish``'s rules). ``params``: see :data:`_N_PARAMS`;
     ``todo``: every slot's outcome sorted for Python (:func:`_sort_outcomes`)."""
-    done_at, jitter, per_weight = params[0], params[1], params[2]
-    now, tick_period, threshold, heartbeat, stream_period = params[3], params[4], params[5], params[6], params[7]
+    done_at, jitter, per_weight = params[_DONE_AT], params[_JITTER], params[_PER_WEIGHT]
+    now, tick_period, threshold = params[_NOW], params[_PERIOD], params[_THRESHOLD]
+    heartbeat, stream_period = params[_HEARTBEAT], params[_STREAM]
     for i in range(address.shape[0]):
         if out[i, 0] != STEPPED or out[i, 2] != Lo.STATUS_OK or out[i, 3] != 0:
             continue
@@ -229,8 +231,8 @@ def warm() -> None:
     """Compile the calls, or load them from numba's cache, before the first tick needs them."""
     none = np.zeros((0, _N_ARRAYS), dtype=np.int64)
     slot, go, out = np.zeros((0, _N_SLOT)), np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64)
-    _advance_all(none, none, slot, go, np.zeros(_PARAMS1), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
-    _finish_all(none, none, slot, go, np.zeros(_PARAMS2), out, np.zeros((2, 1), dtype=np.int64))
+    _advance_all(none, none, slot, go, np.zeros(_N_PARAMS), out, np.zeros((0, 1), dtype=np.int64), np.zeros(2))
+    _finish_all(none, none, slot, go, np.zeros(_N_PARAMS), out, np.zeros((2, 1), dtype=np.int64))
     frames.warm()  # (the third call's)
 
 
@@ -274,7 +276,8 @@ class Lockstep:
         self._todo = np.zeros((2, size + 1), dtype=np.int64)  # (_sort_outcomes)
         self._go_all = False  # True while _go holds 1 for every slot
         self._flips = np.empty((size, FLIPS_WIDTH), dtype=np.int64)
-        self._params1, self._params2, self._total = np.zeros(_PARAMS1), np.zeros(_PARAMS2), np.zeros(2)
+        self._params, self._total = np.zeros(_N_PARAMS), np.zeros(2)
+        self._tick_numbers: tuple[float, ...] = ()  # what params holds of the tick's numbers
 
     def _refresh(self, i: int, session: Session) -> None:
         """Under the session's lock: point slot ``i`` at ``session``'s current arrays (marked
@@ -331,13 +334,14 @@ class Lockstep:
         if sessions != self._members:
             self._rebuild(sessions)
         got = [acquire(False) for acquire in self._acquires]  # (else a request holds it: this tick skips it)
+        every = all(got)
         try:
-            if not any(got):
+            if not got or (not every and not any(got)):
                 return
             tick = _Tick(
                 now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, stream_period, failed
             )
-            if all(got):  # (the usual tick: _go already says so)
+            if every:  # (the usual tick: _go already says so)
                 if not self._go_all:
                     self._go[:] = 1
                     self._go_all = True
@@ -351,9 +355,13 @@ class Lockstep:
                 except Exception as exc:
                     failed(sessions[i], exc)
         finally:
-            for release, held in zip(self._releases, got, strict=True):
-                if held:
+            if every:
+                for release in self._releases:
                     release()
+            else:
+                for release, held in zip(self._releases, got, strict=True):
+                    if held:
+                        release()
 
     def _pass(self, tick: _Tick, again: bool = True) -> tuple[list[int], float]:
         """The two calls for the slots whose locks are held (``self._go``), then Python for
@@ -361,11 +369,15 @@ class Lockstep:
         take their own tick and a running session's step budget (s). Slots to refill are
         refilled and passed once more (``again``)."""
         sessions = self._members
-        p1 = self._params1
-        p1[:] = (tick.now, tick.period, tick.budget_all, tick.threshold, tick.heartbeat, tick.stream)
+        params = self._params
+        numbers = (tick.period, tick.budget_all, tick.threshold, tick.heartbeat, tick.stream)
+        if numbers != self._tick_numbers:
+            params[_PERIOD : _STREAM + 1] = numbers
+            self._tick_numbers = numbers
+        params[_NOW] = tick.now
         try:
             t0 = self._clock()
-            _advance_all(self._address, self._size, self._slot, self._go, p1, self._out, self._flips, self._total)
+            _advance_all(self._address, self._size, self._slot, self._go, params, self._out, self._flips, self._total)
             elapsed = self._clock() - t0
         except Exception:  # raised before anything was stepped: every session takes its own tick
             log.exception("the lockstep call failed; its sessions tick on their own")
@@ -373,11 +385,12 @@ class Lockstep:
         weight, budget = self._total.tolist()
         per_weight = elapsed / weight if weight > 0 else 0.0
         done_at = self._clock()
-        p2 = self._params2
-        p2[:] = (done_at, tick.jitter, per_weight, tick.now, tick.period, tick.threshold, tick.heartbeat, tick.stream)
+        params[_DONE_AT] = done_at
+        params[_JITTER] = tick.jitter
+        params[_PER_WEIGHT] = per_weight
         todo = self._todo
         try:
-            _finish_all(self._address, self._size, self._slot, self._go, p2, self._out, todo)
+            _finish_all(self._address, self._size, self._slot, self._go, params, self._out, todo)
         except Exception:  # the stepped sessions not finished yet are finished in Python
             log.exception("the lockstep's finishing call failed; its sessions finish in Python")
             _sort_outcomes(self._out, todo)

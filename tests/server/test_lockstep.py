@@ -171,7 +171,9 @@ def test_a_step_count_beyond_the_logs_room_steps_nothing() -> None:
     go = np.ones(1, dtype=np.int64)
     for owe, outcome in ((before + 1, lockstep.OWN), (before, lockstep.STEPPED)):
         session.pacer.anchor(clock.now - owe * sim.dt / 10.0, sim.k)  # owes ``owe`` steps now, on time
-        params = np.array([clock.now, 1 / 60, 1.0, 0.1])
+        params = np.zeros(lockstep._N_PARAMS)
+        params[lockstep._NOW], params[lockstep._PERIOD] = clock.now, 1 / 60
+        params[lockstep._BUDGET], params[lockstep._THRESHOLD] = 1.0, 0.1
         lockstep._advance_all(
             table._address, table._size, table._slot, go, params, table._out, table._flips, table._total
         )
