@@ -17,6 +17,10 @@
   ``/?session=ID#share=KEY`` carries it in the fragment (never sent to the server, never in
   a log or a Referer); the page posts it to ``/join``, which makes that browser a member.
   The creator can revoke the key, which also removes every member but the creator.
+- **Across restarts.** The session's runs keep its members and its current share key in the
+  run library (``server/runlib.py``; the file is owner-only, 0600), so a restarted lab gives
+  both back (``server/restore.py``, :meth:`Access.restore_key`): links handed out before
+  still join, and a revoked key stays revoked.
 """
 
 from __future__ import annotations
@@ -135,12 +139,29 @@ class Access:
             grant.members |= set(members)
         self._members_changed(session_id, grant)
 
+    def restore_key(self, session_id: str, key: str) -> None:
+        """Give the claimed session ``session_id`` back its share key ``key`` (a restored
+        session's, kept in the run library: ``server/restore.py``), so links handed out before
+        the restart join again. ``ValueError`` if ``key`` is not a secret :func:`new_secret` makes."""
+        if not well_formed(key):
+            raise ValueError("a share key is 22 URL-safe characters (128 random bits)")
+        with self._lock:
+            grant = self._grants[session_id]
+            grant.share_key = key
+        self._members_changed(session_id, grant)
+
     def _members_changed(self, session_id: str, grant: Grant) -> None:
-        """Tell the session who joined it (its runs' records keep them, for a restart)."""
+        """Tell the session who joined it and its share key, and have its run's record keep
+        them now (``SessionRecorder.save_access``), for a restart."""
         session = self.manager.find(session_id)
-        if session is not None:
-            with self._lock:
-                session.members = frozenset(grant.members - {grant.owner})
+        if session is None:
+            return
+        with self._lock:
+            session.members = frozenset(grant.members - {grant.owner})
+            session.share_key = grant.share_key
+        with session.lock:  # (not under self._lock: a session emits "deleted" to _on_message under its lock)
+            if session.recorder is not None:
+                session.recorder.save_access()
 
     def allowed(self, session_id: str, owner: str) -> bool:
         """May ``owner`` reach ``session_id``? (``default``: everybody.)"""
@@ -160,9 +181,13 @@ class Access:
         """The session's share key (made on first use, the same afterwards until revoked)."""
         with self._lock:
             grant = self._grants[session_id]
+            made = grant.share_key is None
             if grant.share_key is None:
                 grant.share_key = new_secret()
-            return grant.share_key
+            key = grant.share_key
+        if made:
+            self._members_changed(session_id, grant)
+        return key
 
     def revoke(self, session_id: str) -> None:
         """Forget the share key and every member but the creator."""

@@ -8,11 +8,12 @@ events and length within ``restore_max_time``); re-simulated from its stored con
 its ``set``/``push`` events (``sim_core.simulation.replay`` semantics) block by block up to the
 last step the library holds (two runs at a time), keeping only the session's window in memory,
 every stored row compared byte for byte with the re-simulated one in the :data:`CHECKED`
-columns; then reopened in the library and given back
-as a paused session with the SAME id and owner (a private session stays private to its
-browser), recording on as the SAME run, with the reason :data:`NOTE`. A run that fails any of
-this is skipped with one log line (it stays ``interrupted`` in the runs drawer); nothing a run
-holds can stop the startup.
+columns; then reopened in the library and given back as a paused session with the SAME id
+and owner (a private session stays private to its browser; the browsers that had joined it
+and its share key come back, so links handed out before the restart still join), recording
+on as the SAME run, with the reason :data:`NOTE`. A run that fails any of this is skipped
+with one log line (it stays ``interrupted`` in the runs drawer, its share key cleared);
+nothing a run holds can stop the startup.
 """
 
 from __future__ import annotations
@@ -107,7 +108,10 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
     the sessions only). Blocking: call it off the event loop. Off without a run library."""
     report = Report()
     store = manager.runs
-    if store is None or not store.recovered or manager.settings.restore_max_time == 0:
+    if store is None or not store.recovered:
+        return report
+    if manager.settings.restore_max_time == 0:
+        _forget_keys(store.library, store.recovered)
         return report
     start = time.perf_counter()
     library = store.library
@@ -154,6 +158,7 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
             else:
                 report.restored.append(Restored(sid, run_id, got.sim.k, seconds))
                 log.info("session %s restored from run %s at t = %.3f s in %.3f s", sid, run_id, got.sim.t, seconds)
+    _forget_keys(library, [run_id for run_id, _why in report.skipped])
     report.seconds = time.perf_counter() - start
     if report.restored or report.skipped:
         log.info(
@@ -163,6 +168,15 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
             report.seconds,
         )
     return report
+
+
+def _forget_keys(library: RunLibrary, run_ids: list[str]) -> None:
+    """Clear the share keys of interrupted runs this process will not give back (nothing reads
+    them again: a secret at rest for nothing); a library that refuses is said in the log."""
+    try:
+        library.forget_share_keys(run_ids)
+    except sqlite3.Error as exc:  # the startup goes on; the keys stay in the (owner-only) file
+        log.error("run library: the share keys of %d runs not restored were not cleared: %s", len(run_ids), exc)
 
 
 def _skip(report: Report, run_id: str, exc: BaseException) -> None:
@@ -204,6 +218,9 @@ def restore_run(
     members = library.members(run_id) if owner is not None else []
     if not all(well_formed(m) for m in members):
         raise RestoreError("one of its members is not a browser identity")
+    key = library.share_key(run_id) if owner is not None else None  # (`default` has no share key)
+    if key is not None and not well_formed(key):
+        raise RestoreError("its share key is not one this lab makes")  # (never the value: it may be a secret)
     events = library.events(run_id)
     for i, event in enumerate(events):
         step = event.get("step") if isinstance(event, Mapping) else None
@@ -223,7 +240,11 @@ def restore_run(
         session.owner = owner
         if owner is not None and access is not None:
             access.claim(session_id, owner)
-            access.admit(session_id, members)  # who had joined by the share link (its key is not kept)
+            access.admit(session_id, members)  # who had joined by the share link,
+            if key is not None:
+                access.restore_key(session_id, key)  # and the link itself: it joins again
+        # what the run's record holds (the manager does not show the session to Access yet)
+        session.members, session.share_key = frozenset(members), key
         session.variant = variant
         session.pacer.speed = speed
         session.resume_run(run_id, events, metrics, note)

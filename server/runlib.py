@@ -87,6 +87,7 @@ class SessionRecorder:
         self.lost_rows = 0
         self.archived = False
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
+        self._key_saved: str | None = None  # the session's share key the run's record holds
 
     def resume(self, run_id: str, events_saved: int) -> None:
         """Go on recording the library's run ``run_id`` (reopened: ``server/restore.py``), which
@@ -95,6 +96,7 @@ class SessionRecorder:
         self.run_id = run_id
         self.saved = self.session.sim.k
         self.events_saved = events_saved
+        self._members_saved, self._key_saved = self.session.members, self.session.share_key  # (restored from it)
 
     def checkpoint(self, now: float, force: bool = False, final: bool = False) -> bool:
         """Hand the rows and events since the last checkpoint to the writer: every
@@ -112,7 +114,7 @@ class SessionRecorder:
                 return True
             run_id = self._begin(first_step=self.saved)
         events = session._events[self.events_saved :]
-        if not force and sim.k == self.saved and not events:
+        if not force and sim.k == self.saved and not events and not self._access_changed():
             return True  # nothing new since the last checkpoint
         rows = sim.log_rows(self.saved, sim.k)
         if rows.shape[0]:
@@ -126,7 +128,32 @@ class SessionRecorder:
         members = session.members if session.members != self._members_saved else None  # only when they change
         writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner, members=members)
         self._members_saved = session.members
+        self._save_key(run_id)
         return True
+
+    def _access_changed(self) -> bool:
+        """Has the session's members or share key changed since the run's record took them?"""
+        return self.session.members != self._members_saved or self.session.share_key != self._key_saved
+
+    def _save_key(self, run_id: str) -> None:
+        """Queue the session's share key for the run's record if it changed (made, revoked)."""
+        key = self.session.share_key
+        if key != self._key_saved:
+            self.store.writer.submit("set_share_key", run_id, key)
+            self._key_saved = key
+
+    def save_access(self) -> None:
+        """The session's members or share key changed (``server/privacy.py``): queue them for
+        the run's record now rather than at the next checkpoint (never waits), so a crash right
+        after a revoke does not give the key back. Nothing before the run's first checkpoint:
+        that one begins the run with them."""
+        if self.archived or self.run_id is None or not self._access_changed():
+            return
+        members = self.session.members if self.session.members != self._members_saved else None
+        if members is not None:
+            self.store.writer.submit("update_run", self.run_id, members=members)
+            self._members_saved = members
+        self._save_key(self.run_id)
 
     def schedule(self) -> tuple[float, float, int, int, float]:
         """The checkpoint rule's numbers (``server.tickstate.checkpoint_due``): the last
@@ -148,8 +175,10 @@ class SessionRecorder:
             controller=str(sim.reset_config["controller.name"]),
             session=session.id,
             owner=session.owner,
+            share_key=session.share_key,
             first_step=first_step,
         )
+        self._key_saved = session.share_key
         return run_id
 
     def continue_fork(self, parent_run: str | None) -> None:

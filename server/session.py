@@ -115,6 +115,7 @@ class Session:
         self.id = session_id
         self.owner: str | None = None  # the browser identity that created it (server/privacy.py); None: public
         self.members: frozenset[str] = frozenset()  # the browsers that joined it by its share link (privacy.py)
+        self.share_key: str | None = None  # that link's key (privacy.py; a secret: only its run's record keeps it)
         self.settings = settings
         self.sim = sim
         self.lock = threading.RLock()

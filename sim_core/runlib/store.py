@@ -11,11 +11,18 @@ has are those of its last checkpoint.
 Durability: WAL with ``synchronous = NORMAL``: every committed call survives a crash of the
 process (kill -9); an OS crash or power cut may lose the last commits, never corrupt the file.
 Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`).
+Secrets at rest: a run being recorded keeps its session's share key (``server/privacy.py``),
+so a restarted lab gives the share link back; the key is read only by :meth:`share_key`
+(never by the listings, descriptions or exports) and is cleared when the run ends. The file
+(and its ``-wal``/``-shm``, which SQLite makes with the file's mode) is therefore owner-only,
+0600, and a folder the library makes is 0700, as is the lab's data folder (:func:`default_path`'s).
+Schema 1 (before the share key) files are migrated on open (``ALTER TABLE``: their runs have none).
 Thread-safe: one connection per thread; other processes (the CLI) may use the file meanwhile.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -35,7 +42,9 @@ from ..userdata import data_dir
 from .codec import decode_block, encode_block
 
 BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: runs.share_key
+FILE_MODE = 0o600  # the library file: it holds share keys
+FOLDER_MODE = 0o700  # a folder the library makes, and the lab's data folder
 REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
 REPLAY_KINDS = ("set", "push")  # the event kinds a replay document carries (sim_core.simulation)
 NAME_MAX = 200
@@ -68,7 +77,8 @@ CREATE TABLE IF NOT EXISTS runs(
     created REAL NOT NULL,
     updated REAL NOT NULL,
     finished REAL,
-    pid INTEGER
+    pid INTEGER,
+    share_key TEXT
 );
 CREATE TABLE IF NOT EXISTS blocks(
     run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
@@ -144,6 +154,31 @@ def default_path() -> Path:
     return data_dir() / "runs.sqlite"
 
 
+def _private_file(path: Path) -> None:
+    """Make ``path``'s folder (0700 when made here, or when it is the lab's data folder) and the
+    file itself (0600, made so before SQLite opens it; an older, looser file of this user is
+    tightened): the library holds share keys."""
+    folder = path.parent
+    if not folder.is_dir():
+        folder.mkdir(parents=True, exist_ok=True, mode=FOLDER_MODE)
+        _tighten(folder, FOLDER_MODE)  # (made meanwhile by another process: the same rule)
+    elif folder.resolve() == data_dir().resolve():
+        _tighten(folder, FOLDER_MODE)
+    with contextlib.suppress(FileExistsError):  # an existing library: tightened below
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE))
+    for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        if part.exists():
+            _tighten(part, FILE_MODE)
+
+
+def _tighten(path: Path, mode: int) -> None:
+    """Take away what ``path`` grants beyond ``mode`` (only on what this user owns: a folder of
+    somebody else's is left as it is)."""
+    st = path.stat()
+    if st.st_uid == os.getuid() and st.st_mode & 0o777 & ~mode:
+        os.chmod(path, st.st_mode & 0o777 & mode)
+
+
 def _json(value: Any) -> str:
     return json.dumps(value, allow_nan=False, default=_jsonable)
 
@@ -194,17 +229,26 @@ class RunLibrary:
     def __init__(self, path: str | Path | None = None, max_bytes: int | None = None) -> None:
         self.path = Path(path) if path is not None else default_path()
         self.max_bytes = max_bytes
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _private_file(self.path)
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
         con = self._con()
-        with con:
+        con.execute("BEGIN IMMEDIATE")  # one process at a time reads and migrates the schema
+        try:
             version = con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
             if version is None:
                 con.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-            elif int(version[0]) != SCHEMA_VERSION:
+            elif version[0] == "1":
+                con.execute("ALTER TABLE runs ADD COLUMN share_key TEXT")  # schema 1's runs have no key
+                con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (str(SCHEMA_VERSION),))
+            elif version[0] != str(SCHEMA_VERSION):
                 raise RunLibraryError("schema", f"{self.path} has schema {version[0]}, this lab reads {SCHEMA_VERSION}")
+            con.commit()
+        except BaseException:
+            con.rollback()
+            self.close()
+            raise
 
     # ------------------------------------------------------------------ connections
     def _con(self) -> sqlite3.Connection:
@@ -241,6 +285,7 @@ class RunLibrary:
         controller: str | None = None,
         session: str | None = None,
         owner: str | None = None,
+        share_key: str | None = None,
         name: str | None = None,
         tags: Sequence[str] = (),
         columns: Sequence[str] = COLUMNS,
@@ -248,15 +293,16 @@ class RunLibrary:
         first_step: int = 0,
     ) -> str:
         """A new run being recorded (no rows yet; its rows will start at ``first_step``); returns
-        its id (``run_id``, else :func:`new_run_id`)."""
+        its id (``run_id``, else :func:`new_run_id`). ``share_key``: its session's (see
+        :meth:`set_share_key`)."""
         run_id = run_id or new_run_id()
         now = time.time()
         label = clean_name(name) if name is not None else f"{preset or 'run'} {controller or ''}".strip()
         with self._con() as con:
             con.execute(
                 "INSERT INTO runs(id, name, tags, session, owner, state, preset, reading, controller, dt, columns, "
-                "config, created, updated, pid, first_step, steps) "
-                "VALUES (?, ?, ?, ?, ?, 'recording', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "config, created, updated, pid, first_step, steps, share_key) "
+                "VALUES (?, ?, ?, ?, ?, 'recording', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     run_id,
                     label,
@@ -274,6 +320,7 @@ class RunLibrary:
                     os.getpid(),
                     int(first_step),
                     int(first_step),
+                    share_key,
                 ),
             )
         return run_id
@@ -414,6 +461,20 @@ class RunLibrary:
                 con.execute("DELETE FROM members WHERE run_id = ?", (run_id,))
                 con.executemany("INSERT INTO members VALUES (?, ?)", [(run_id, m) for m in sorted(set(members))])
 
+    def set_share_key(self, run_id: str, key: str | None) -> None:
+        """Keep ``key``, the share key of the session recording the run (None: it has none, or
+        it was revoked), for a restarted lab (``server/restore.py``); only :meth:`share_key`
+        reads it back."""
+        with self._con() as con:
+            cur = con.execute("UPDATE runs SET share_key = ? WHERE id = ?", (key, run_id))
+            if cur.rowcount == 0:
+                raise UnknownRunError(run_id)
+
+    def forget_share_keys(self, run_ids: Iterable[str]) -> None:
+        """Clear the share keys of ``run_ids`` (interrupted runs no lab will restore)."""
+        with self._con() as con:
+            con.executemany("UPDATE runs SET share_key = NULL WHERE id = ?", [(r,) for r in run_ids])
+
     def finish_run(
         self,
         run_id: str,
@@ -422,14 +483,15 @@ class RunLibrary:
         metrics: Mapping[str, Any] | None = None,
         replay: Mapping[str, Any] | None = None,
     ) -> None:
-        """End the recording: ``reason`` one of :data:`REASONS`, the final metrics and replay document."""
+        """End the recording: ``reason`` one of :data:`REASONS`, the final metrics and replay
+        document; its share key is cleared."""
         if reason not in REASONS:
             raise RunLibraryError("reason", f"expected one of {', '.join(REASONS)}, got {reason!r}")
         now = time.time()
         with self._con() as con:
             cur = con.execute(
                 "UPDATE runs SET state = 'stored', reason = ?, metrics = COALESCE(?, metrics), replay = ?, "
-                "finished = ?, updated = ? WHERE id = ?",
+                "finished = ?, updated = ?, share_key = NULL WHERE id = ?",  # a finished run needs no key
                 (
                     reason,
                     _json(_finite(dict(metrics))) if metrics is not None else None,
@@ -584,6 +646,12 @@ class RunLibrary:
         """The browser identities that had joined the run's session by a share link (sorted)."""
         rows = self._con().execute("SELECT browser FROM members WHERE run_id = ? ORDER BY browser", (run_id,))
         return [str(r[0]) for r in rows.fetchall()]
+
+    def share_key(self, run_id: str) -> str | None:
+        """The share key the run's session had when it was last recorded (None: none; a
+        finished run has none). A secret: for ``server/restore.py`` only."""
+        key: str | None = self._row(run_id, None, "share_key")[0]
+        return key
 
     def recorded_by(self, run_id: str) -> int | None:
         """The id of the process that recorded the run last (None: not known)."""

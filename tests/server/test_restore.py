@@ -270,6 +270,81 @@ def test_the_browsers_that_joined_by_the_share_link_are_members_again_and_a_revo
     assert access2.allowed(shared.id, bob) and access2.allowed(shared.id, carol) and access2.allowed(shared.id, alice)
     assert not access2.allowed(shared.id, dave) and not access2.allowed(revoked.id, dave)
     assert access2.is_creator(shared.id, alice) and not access2.is_creator(shared.id, bob)
-    assert access2.share_key(shared.id) != key  # the key is not stored: old links no longer join
-    assert not access2.join(shared.id, dave, key)
+    erin = new_secret()  # a browser that clicks the link posted before the restart
+    assert access2.join(shared.id, erin, key) and access2.allowed(shared.id, erin)
+    assert access2.share_key(shared.id) == key  # the same link as before
+    assert not access2.join(revoked.id, erin, key) and not access2.allowed(revoked.id, erin)
+    runs2.close()
+
+
+def _one_shared_session(tmp_path: Path) -> tuple[Settings, str, str, str, str]:
+    """A private session of alice's, shared (bob joined), recorded past a checkpoint, then the
+    crash: (settings, session id, run id, alice, key)."""
+    settings = _settings(tmp_path, default_session=False)
+    manager, access, runs, clock = _lab(settings)
+    alice, bob = new_secret(), new_secret()
+    session = manager.create(start=True)
+    access.claim(session.id, alice)
+    key = access.share_key(session.id)
+    assert access.join(session.id, bob, key)
+    _run(manager, clock, 1.1)
+    run_id = session.run_id() or ""
+    _crash(runs)
+    return settings, session.id, run_id, alice, key
+
+
+def test_a_key_revoked_after_a_restore_stays_revoked_after_the_next_restart(tmp_path: Path) -> None:
+    settings, sid, run_id, alice, key = _one_shared_session(tmp_path)
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    assert [r.session for r in restore_sessions(manager2, access2).restored] == [sid]
+    carol, dave = new_secret(), new_secret()
+    assert access2.join(sid, carol, key)  # the old link joins after the first restart
+    access2.revoke(sid)  # on the paused restored session, and no checkpoint after it: written at once
+    assert not access2.join(sid, dave, key)
+    _crash(runs2)
+
+    manager3, access3, runs3, _clock3 = _lab(settings)
+    assert [r.session for r in restore_sessions(manager3, access3).restored] == [sid]
+    assert not access3.join(sid, dave, key) and not access3.allowed(sid, dave)
+    assert not access3.allowed(sid, carol) and access3.allowed(sid, alice)  # the revoke removed the members too
+    assert runs3.library.share_key(run_id) is None and runs3.library.members(run_id) == []
+    fresh = access3.share_key(sid)  # sharing again makes a new key, kept for the next restart
+    assert fresh != key
+    assert runs3.flush(timeout=30) and runs3.library.share_key(run_id) == fresh
+    runs3.close()
+
+
+def test_a_library_file_of_schema_1_opens_and_its_sessions_come_back_without_a_key(tmp_path: Path) -> None:
+    settings, sid, run_id, alice, key = _one_shared_session(tmp_path)
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:  # what a lab before the share key wrote
+        con.execute("ALTER TABLE runs DROP COLUMN share_key")
+        con.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    assert [r.session for r in restore_sessions(manager2, access2).restored] == [sid]
+    assert access2.is_creator(sid, alice) and len(manager2.get(sid).members) == 1  # bob, as schema 1 kept him
+    assert not access2.join(sid, new_secret(), key)  # no key came back: that link was never kept
+    assert runs2.library.share_key(run_id) is None
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        assert con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
+        assert "share_key" in [c[1] for c in con.execute("PRAGMA table_info(runs)")]
+    runs2.close()
+
+
+def test_a_malformed_stored_share_key_skips_the_run_saying_so_without_the_value(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    settings, sid, run_id, _alice, _key = _one_shared_session(tmp_path)
+    bad = "not-a-key-" + new_secret()  # 32 characters: no key this lab makes
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        con.execute("UPDATE runs SET share_key = ? WHERE id = ?", (bad, run_id))
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    with caplog.at_level(logging.WARNING, logger="iwip.server"):
+        report = restore_sessions(manager2, access2)
+    assert report.restored == [] and report.skipped == [(run_id, "its share key is not one this lab makes")]
+    assert f"run {run_id} not restored: its share key is not one this lab makes" in caplog.messages
+    assert not any(bad in m for m in caplog.messages) and manager2.find(sid) is None
+    assert runs2.library.get_run(run_id)["reason"] == "interrupted"
+    assert runs2.library.share_key(run_id) is None  # a run not given back keeps no key
     runs2.close()
