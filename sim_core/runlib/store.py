@@ -16,7 +16,8 @@ so a restarted lab gives the share link back; the key is read only by :meth:`sha
 (never by the listings, descriptions or exports) and is cleared when the run ends. The file
 (and its ``-wal``/``-shm``, which SQLite makes with the file's mode) is therefore owner-only,
 0600, and a folder the library makes is 0700, as is the lab's data folder (:func:`default_path`'s).
-Schema 1 (before the share key) files are migrated on open (``ALTER TABLE``: their runs have none).
+A file of an older lab gains the new column on open (``ALTER TABLE``: its runs have no key);
+the schema number stays, so an older lab still opens the file (and ignores the keys).
 Thread-safe: one connection per thread; other processes (the CLI) may use the file meanwhile.
 """
 
@@ -42,7 +43,8 @@ from ..userdata import data_dir
 from .codec import decode_block, encode_block
 
 BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
-SCHEMA_VERSION = 2  # 2: runs.share_key
+SCHEMA_VERSION = 1  # changes that an older lab can ignore (a new nullable column) keep it: see ADDED
+ADDED = {"share_key": "TEXT"}  # runs' columns added since schema 1 began, made on open where missing
 FILE_MODE = 0o600  # the library file: it holds share keys
 FOLDER_MODE = 0o700  # a folder the library makes, and the lab's data folder
 REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
@@ -239,11 +241,12 @@ class RunLibrary:
             version = con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
             if version is None:
                 con.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-            elif version[0] == "1":
-                con.execute("ALTER TABLE runs ADD COLUMN share_key TEXT")  # schema 1's runs have no key
-                con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (str(SCHEMA_VERSION),))
             elif version[0] != str(SCHEMA_VERSION):
                 raise RunLibraryError("schema", f"{self.path} has schema {version[0]}, this lab reads {SCHEMA_VERSION}")
+            have = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+            for column, kind in ADDED.items():
+                if column not in have:  # a file of an older lab: its runs have none
+                    con.execute(f"ALTER TABLE runs ADD COLUMN {column} {kind}")
             con.commit()
         except BaseException:
             con.rollback()

@@ -9,7 +9,8 @@ new session lands on w1 and steps; the home worker w0 killed in turn comes back 
 ``IWIP_WORKER_RESTARTS=1``, stops the lab saying why. The front's answer for a worker that is
 down, the restart budget (fake clock), and SIGTERM during a restart (fake workers that never
 answer, each with a child) without orphans are tested apart; so is ``kill -9`` of the front
-(its workers stop, and a new front gives their sessions back, no row lost).
+(its workers stop, and a new front gives their sessions back, no row lost, a share link
+handed out before joining again).
 """
 
 from __future__ import annotations
@@ -407,7 +408,8 @@ def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their
     """kill -9 of the front leaves no worker running: each follows its parent (server/supervise.py:
     follow_parent) and stops itself within about half a second, its sessions' rows handed to the
     run library and their runs left to restore; the front started again (as systemd does) gives
-    every session back with every row it had stepped, none lost."""
+    every session back with every row it had stepped, none lost, and its share key: the link
+    handed out before the kill joins another browser."""
     front, port, _lines = lab
     pids = _workers_of(front.pid)
     assert set(pids) == {"w0", "w1"}
@@ -418,6 +420,7 @@ def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their
     for n, sid in zip((1200, 2300), made, strict=True):  # paused with every row stepped: none to lose
         assert alice.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n}).status_code == 200
     before = {sid: alice.get(f"/api/sessions/{sid}/export.csv").text for sid in made}
+    key = alice.post(f"/api/sessions/{made[1]}/share").json()["key"]  # a link handed out before the kill
     os.kill(front.pid, signal.SIGKILL)
     front.wait(timeout=10)
     for pid in pids.values():
@@ -433,6 +436,11 @@ def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their
             assert back["reason"] == NOTE.format(t=back["t"])
             assert alice2.get(f"/api/sessions/{sid}/export.csv").text == before[sid]  # every row, byte for byte
             assert httpx.get(f"http://127.0.0.1:{port2}/api/sessions/{sid}").status_code == 404  # still private
+        bob = httpx.Client(base_url=f"http://127.0.0.1:{port2}", timeout=30)
+        bob.get("/")  # the identity cookie, then the link's key: it joins as before the kill
+        assert bob.post(f"/api/sessions/{made[1]}/join", json={"key": key}).json()["step"] == 2300
+        assert bob.get(f"/api/sessions/{made[1]}").status_code == 200
+        assert bob.get(f"/api/sessions/{made[0]}").status_code == 404  # the key is that session's only
     finally:
         again.terminate()
         again.wait(timeout=30)

@@ -314,19 +314,18 @@ def test_a_key_revoked_after_a_restore_stays_revoked_after_the_next_restart(tmp_
     runs3.close()
 
 
-def test_a_library_file_of_schema_1_opens_and_its_sessions_come_back_without_a_key(tmp_path: Path) -> None:
+def test_a_library_file_without_the_key_column_opens_and_its_sessions_come_back_without_a_key(tmp_path: Path) -> None:
     settings, sid, run_id, alice, key = _one_shared_session(tmp_path)
     with sqlite3.connect(tmp_path / "runs.sqlite") as con:  # what a lab before the share key wrote
         con.execute("ALTER TABLE runs DROP COLUMN share_key")
-        con.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
 
     manager2, access2, runs2, _clock2 = _lab(settings)
     assert [r.session for r in restore_sessions(manager2, access2).restored] == [sid]
     assert access2.is_creator(sid, alice) and len(manager2.get(sid).members) == 1  # bob, as schema 1 kept him
     assert not access2.join(sid, new_secret(), key)  # no key came back: that link was never kept
     assert runs2.library.share_key(run_id) is None
-    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
-        assert con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:  # the column is back; an older lab still reads schema 1
+        assert con.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("1",)
         assert "share_key" in [c[1] for c in con.execute("PRAGMA table_info(runs)")]
     runs2.close()
 
