@@ -182,9 +182,7 @@ class Access:
         with self._lock:
             grant = self._grants[session_id]
             made = grant.share_key is None
-            if made:
-                grant.share_key = new_secret()
-            key = grant.share_key
+            key = grant.share_key = new_secret() if grant.share_key is None else grant.share_key
         if made:  # its run's record keeps it (server/runlib.py), for a restart
             self._members_changed(session_id, grant)
         return key
