@@ -13,11 +13,12 @@ It also does a paused session's tick (no lag; the batch and checkpoint rules). T
 call, given the wall time after the first, finishes each stepped session without a fall, a
 divergence or a re-sync due: it advances the step count, folds the cost estimate, stores the
 lag and records the real-time factor, as :meth:`Session.finish_lockstep` does, and applies
-the batch and checkpoint rules (``server/tickstate.py``). Python then reads one outcome per
-session and does only what is due: a checkpoint, the log's room (:meth:`Session.plan_room`),
-``finish_lockstep`` or :meth:`Session.tick`, and the batches: those of sessions whose clients
-all read binary views written together by a third compiled call (``server/frames.py``), the
-others (and any it refuses) by ``_flush``.
+the batch and checkpoint rules (``server/tickstate.py``), then sorts the outcomes: Python
+visits only the sessions that need it (a checkpoint, the log's room: :meth:`Session.plan_room`,
+``finish_lockstep`` or :meth:`Session.tick`), and the sessions with only a batch due go to a
+third compiled call, which writes their frames with no Python per session
+(``server/frames.py``; the batches it refuses go by ``_flush``). On a tick with nothing due,
+Python's work per session is taking and releasing its lock.
 
 The calls find each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
