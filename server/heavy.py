@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -26,6 +27,7 @@ from sim_core.logio import header, rows_to_csv
 T = TypeVar("T")
 
 FORMAT_WORKERS = 1  # processes formatting CSV for the whole server
+PARENT_POLL = 0.5  # s between a pool process's looks at whether its lab process is still there
 AHEAD = 2  # chunks of one export formatted ahead of the one being sent
 
 _gate = threading.Lock()
@@ -45,12 +47,28 @@ def lower_priority() -> None:
         os.nice(10)
 
 
+def pool_worker_start() -> None:
+    """A pool process's initializer: :func:`lower_priority`, and exit within
+    :data:`PARENT_POLL` s once the lab process that started it is gone, even killed with
+    SIGKILL (a pool's processes otherwise wait on their queue for ever). A daemon thread that
+    only reads ``os.getppid()``."""
+    lower_priority()
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(0)  # (nothing of the lab's to save here: its work went with it)
+
+    threading.Thread(target=watch, name="iwip-pool-follow-parent", daemon=True).start()
+
+
 def _formatter() -> ProcessPoolExecutor:
     global _pool
     with _pool_lock:
         if _pool is None:
             ctx = multiprocessing.get_context("spawn")
-            _pool = ProcessPoolExecutor(max_workers=FORMAT_WORKERS, mp_context=ctx, initializer=lower_priority)
+            _pool = ProcessPoolExecutor(max_workers=FORMAT_WORKERS, mp_context=ctx, initializer=pool_worker_start)
         return _pool
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from .errors import SessionError
-from .heavy import lower_priority, stop_pool
+from .heavy import pool_worker_start, stop_pool
 
 T = TypeVar("T")
 
@@ -114,7 +114,7 @@ class JobPool:
             if self._executor is None:
                 ctx = multiprocessing.get_context("spawn")
                 self._executor = ProcessPoolExecutor(
-                    max_workers=self.workers, mp_context=ctx, initializer=lower_priority
+                    max_workers=self.workers, mp_context=ctx, initializer=pool_worker_start
                 )
             return self._executor
 

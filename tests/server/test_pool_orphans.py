@@ -1,0 +1,66 @@
+"""A lab process killed with SIGKILL leaves no pool process behind (``server/heavy.py``'s
+``pool_worker_start``, the initializer of the CSV formatter's and the job pool's processes):
+before it, each such process waited on its queue for ever, reparented to init (found after
+``tests/server/test_runlib_crash.py``'s ``kill -9``)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# a stand-in for a lab process: a spawned pool with the lab's initializer, its worker's pid printed
+_LAB = textwrap.dedent(
+    """
+    import multiprocessing, os, sys, time
+    from concurrent.futures import ProcessPoolExecutor
+    from server.heavy import pool_worker_start
+
+    if __name__ == "__main__":
+        ctx = multiprocessing.get_context("spawn")
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=pool_worker_start)
+        print(pool.submit(os.getpid).result(), flush=True)
+        time.sleep(60)
+    """
+)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:  # (a zombie is gone: only its exit status is left)
+        return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc to tell a zombie from a process")
+def test_a_pool_process_exits_once_its_lab_process_is_killed_with_sigkill() -> None:
+    lab = subprocess.Popen([sys.executable, "-c", _LAB], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert lab.stdout is not None
+        worker = int(lab.stdout.readline())
+        assert worker != lab.pid and _alive(worker)
+        time.sleep(1.0)  # (longer than its watch's period: it is not just slow to start)
+        assert _alive(worker)  # a pool process lives as long as its lab process
+        lab.send_signal(signal.SIGKILL)
+        lab.wait(timeout=10)
+        deadline = time.monotonic() + 5.0
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(worker), "the pool process outlived its lab process"
+    finally:
+        if lab.poll() is None:
+            lab.kill()
+            lab.wait()
+        if "worker" in locals() and _alive(worker):
+            os.kill(worker, signal.SIGKILL)
