@@ -86,11 +86,11 @@ def _write_due(
     written: Any,
     verdict: Any,
     status: Any,
-) -> int:
+) -> tuple[int, int]:
     """Write the frames of the slots ``due[:n_due]`` (``verdict[j]`` each: see above) into
     ``buffer`` as their plans say (``plan``, ``jobs``, ``numbers``), each frame a row of
     ``written``, and mark each written session's rows sent (``PUBLISHED``, ``DIRTY``); returns
-    the frames written. ``address``/``size``: the lockstep's table, ``cols`` its columns
+    the frames written and the slots not written. ``address``/``size``: the lockstep's table, ``cols`` its columns
     (kernel parameters, log, metrics, counters, pacer, loop state); ``status``: scratch for one
     status block. A plan is used only while the session's PLAN, GENERATION and RUNNING are those
     it was made at; a session is written whole or not at all; every size and bound is checked
@@ -170,7 +170,10 @@ def _write_due(
             tick = carray(f64(a[c_tick]), (T.SIZE,))
             tick[T.PUBLISHED] = carray(i64(a[c_counters]), (z[c_counters],))[K]
             tick[T.DIRTY] = 0.0
-    return n_written
+    n_left = 0
+    for j in range(n_due):
+        n_left += verdict[j] != WRITTEN
+    return n_written, n_left
 
 
 def warm() -> None:
@@ -217,7 +220,6 @@ class FrameWriter:
         # per slot and view, the offer of each client reading it; and what the addresses point into
         self._fanout: list[list[list[Callable[[Frame], None]]]] = [[] for _ in range(n_slots)]
         self._kept: list[Any] = [None] * n_slots
-        self._due = np.zeros(n_slots, dtype=np.int64)
         self._verdict = np.zeros(n_slots, dtype=np.int64)
         self._written = np.zeros((n_slots * MAX_VIEWS, _N_WRITTEN), dtype=np.int64)
 
@@ -229,12 +231,11 @@ class FrameWriter:
         """Queue the due batches of the slots ``due`` (their sessions' locks held, their slots
         filled this tick) to their clients; returns the slots left to ``Session._flush``."""
         n_due = len(due)
-        self._due[:n_due] = due
-        n = _write_due(
+        n, n_left = _write_due(
             address,
             size,
             self._cols,
-            self._due,
+            due,
             n_due,
             self._plan,
             self._jobs,
@@ -251,9 +252,9 @@ class FrameWriter:
                 frame = Frame(steps, bytes(view[offset : offset + length]))
                 for offer in fanout[i][v]:
                     offer(frame)
-        verdict = self._verdict[:n_due]
-        if not verdict.any():  # (WRITTEN is 0: every batch written)
+        if not n_left:
             return []
+        verdict = self._verdict[:n_due]
         left: list[int] = []
         for j in np.flatnonzero(verdict).tolist():
             i = int(due[j])
