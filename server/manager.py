@@ -40,7 +40,8 @@ from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .lockstep import Lockstep
 from .runlib import RunStore
 from .scenario import build_simulation
-from .session import HEARTBEAT, Listener, Session
+from .session import Listener, Session
+from .session_loop import HEARTBEAT
 from .settings import Settings
 from .workers import new_session_id
 

@@ -6,80 +6,60 @@ while it steps. The loop only ever *tries* the lock, and a long step request tak
 chunk of bounded wall time at a time (``server/chunked.py``), sending each chunk's rows to
 the clients itself, so it never stalls the loop, the other sessions or this one's clients.
 
+The class is put together from three parts, one module each: the loop path
+(``server/session_loop.py``), the changes (``server/session_changes.py``) and the stream
+clients (``server/session_clients.py``); what a session reads out, its events, listeners and
+the bookkeeping of a new run are here.
+
 Times: ``t`` is simulation time (s); ``lag`` and ``jitter`` are wall-clock seconds.
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim_core import REGISTRY, Simulation
+from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core.config import to_json
 from sim_core.simulation import Event
 
 from . import tickstate as T
-from .budget import limit_note, row_cap, time_limit, window_rows
-from .chunked import step_in_chunks
-from .errors import SessionError
-from .fallen import FallenDetector, Transition
+from .budget import window_rows
+from .fallen import FallenDetector
 from .live_metrics import RunningMetrics
 from .pacing import Pacer
 from .scenario import scenario_info
+from .session_changes import SessionChanges
+from .session_clients import History, SessionClients
+from .session_loop import SessionLoop
 from .settings import Settings
-from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
+from .stream import Subscriber, dumps
 from .stream_status import N_STATUS, StatusSnapshot, session_block
-from .stream_view import StreamView, status_block_fields
-from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, Replans, flush_due, new_state
+from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, Replans, new_state
 
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
+
+__all__ = ["History", "Listener", "Session"]  # (History lives in server/session_clients.py)
 
 log = logging.getLogger("iwip.server")
 
 Listener = Callable[[str, dict[str, Any]], None]
 """``listener(session_id, message)``: called on the thread that made the change; must not block."""
 
-HEARTBEAT = 0.5  # s between status-only batches while nothing changes
-LOCKSTEP_AHEAD = 1.0  # simulated s of log rows the lockstep path reserves at a time (plan_room)
-WS_GONE = 4410  # close code: the session was deleted
 
-
-@dataclass(frozen=True)
-class History:
-    """What a new client asked to see of the past: rows ``first_step...`` and their events."""
-
-    first_step: int
-    rows: np.ndarray
-    events: list[dict[str, Any]]
-    status: StatusSnapshot
-    dt: float  # control period, s
-
-    def batches(self, chunk: int) -> Iterator[Batch]:
-        """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""
-        n = self.rows.shape[0]
-        starts = list(range(0, n, chunk)) or [0]
-        pending = sorted(self.events, key=lambda e: int(e["step"]))
-        for i, a in enumerate(starts):
-            b = min(n, a + chunk)
-            last = i == len(starts) - 1
-            end_step = self.first_step + b
-            evs = [e for e in pending if last or int(e["step"]) < end_step]
-            pending = pending[len(evs) :]
-            yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
-
-
-class Session:
-    """One simulation run paced against the wall clock (see the module docstring)."""
+class Session(SessionLoop, SessionChanges, SessionClients):
+    """One simulation run paced against the wall clock (see the module docstring): its loop
+    path is :class:`server.session_loop.SessionLoop`'s, its changes
+    :class:`server.session_changes.SessionChanges`', its clients
+    :class:`server.session_clients.SessionClients`'; what it reads and its bookkeeping are here."""
 
     # the loop's numbers, kept in tick_state for the lockstep's call (server/tickstate.py)
     lag = Entry(T.LAG)  # s
@@ -292,205 +272,13 @@ class Session:
         self.tick_state[T.EVENTS] = len(self._events)
         self._emit({"type": "event", "event": event})
 
-    def _room_for_a_change(self) -> None:
-        """Refuse a change (409) once the run holds ``max_run_events`` of them: every change since
-        the reset stays in memory (replay document, fork), so their number is bounded; a reset
-        starts a new count."""
-        cap = self.settings.max_run_events
-        if len(self.sim.events) >= cap:
-            raise SessionError(
-                f"session {self.id!r}: this run holds {cap} changes, the most a run keeps "
-                "(IWIP_MAX_RUN_EVENTS); reset to continue (the run is kept in the run library)"
-            )
-
     def _control_event(self, changes: dict[str, Any]) -> None:
         self._event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
 
-    # ------------------------------------------------------------------ changes
+    # ------------------------------------------------------------------ activity, a new run
     def touch(self) -> None:
         """Note activity (requests and clients keep a session from being reaped)."""
         self.last_active = self._clock()
-
-    def set_params(self, changes: dict[str, Any]) -> dict[str, Any]:
-        """Apply validated ``changes`` from the next control step (non-live keys at the next reset).
-
-        Raises :class:`sim_core.ConfigError` (nothing changed) on a value the simulation refuses.
-        """
-        with self.lock:
-            self._room_for_a_change()
-            clean = self.sim.set(changes)
-            self._event(self.sim.events[-1].to_json())
-            self._dirty = True
-            live = {k: v for k, v in clean.items() if REGISTRY[k].live}
-            pending = {k: v for k, v in clean.items() if not REGISTRY[k].live}
-            return {"applied": to_json(live), "pending": to_json(pending), "step": self.sim.k, "t": self.sim.t}
-
-    def push(
-        self, force: float | None = None, duration: float | None = None, height: float | None = None
-    ) -> dict[str, Any]:
-        """Trigger the punctual push at the next control step (force in N, duration in s,
-        height above the pivot in m)."""
-        with self.lock:
-            if self.sim.diverged:
-                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
-            self._room_for_a_change()
-            clean = self.sim.push(force=force, duration=duration, height=height)
-            self._event(self.sim.events[-1].to_json())
-            return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
-
-    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
-        """Hold the push by mouse from the next control step: ``force`` N (0: release) at
-        ``height`` m above the pivot (``Simulation.hold_push``; ``server/perturb.py``)."""
-        with self.lock:
-            if self.sim.diverged and force != 0.0:
-                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
-            if force != 0.0:  # a release always goes through: a held force never sticks
-                self._room_for_a_change()
-            clean = self.sim.hold_push(force, height)
-            self._event(self.sim.events[-1].to_json())
-            return {"step": self.sim.k, "t": self.sim.t, "changes": to_json(clean)}
-
-    def control(
-        self,
-        action: str,
-        speed: float | None = None,
-        new_sim: Simulation | None = None,
-        steps: int | None = None,
-        changes: dict[str, Any] | None = None,
-        variant: int | None = None,
-    ) -> None:
-        """Run control: ``action`` start/pause/reset/step, an optional speed factor and an optional
-        replacement simulation (new preset or controller: the log restarts; ``variant`` names the
-        preset's variant it was built with). All checks come first.
-
-        ``step`` runs in chunks of ``step_chunk_time`` s of wall clock, each under the lock and
-        sent to the clients as it is done; any later control request (or the server stopping)
-        ends it at its next chunk."""
-        n = 0
-        with self.lock:
-            self._step_token += 1
-            token = self._step_token
-            fresh = new_sim is not None or action == "reset"
-            if action in ("start", "step") and self.sim.diverged and not fresh:
-                raise SessionError(f"session {self.id!r} has diverged ({self.reason}); reset it first")
-            if new_sim is not None:
-                self._flush(force=True)
-                self.archive("reset")
-                self.sim = new_sim
-                self.variant = variant
-                self._restarted()
-            elif action == "reset":
-                self._flush(force=True)
-                self.archive("reset")
-                self.sim.reset()
-                self._restarted()
-            if speed is not None:
-                self.pacer.anchor(self._clock(), self.sim.k, speed=speed)
-            if action == "start":
-                self.running = True
-                self.note = None
-                self._needs_anchor = True
-            elif action == "pause":
-                self.running = False
-            elif action == "step":
-                self.running = False
-                # windowed: checkpoints free memory as the request goes on, so each chunk is capped instead
-                n = self._cap_steps(steps or 1) if self.recorder is None else self._cap_time(steps or 1)
-            self._dirty = True
-            event = dict(changes or {"action": action})
-            if fresh:  # a new run's first event names the speed and variant it starts with (server/restore.py)
-                if self.variant is not None:
-                    event.setdefault("variant", self.variant)
-                if self.pacer.speed != 1.0:
-                    event.setdefault("speed", self.pacer.speed)
-            self._control_event(event)
-        if n > 0:
-            step_in_chunks(self, n, token, self.settings.step_chunk_time)
-
-    def step_chunk(self, n: int, token: int) -> int | None:
-        """Under the lock: ``n`` control steps (fewer on divergence), their rows sent to the
-        clients; None (nothing done) once a later control request superseded ``token`` or
-        the server is stopping."""
-        with self.lock:
-            if token != self._step_token or self.stopping.is_set() or self.sim.diverged:
-                return None
-            done = 0
-            while done < n:
-                m = self._cap_steps(n - done)  # windowed: rows the library has not taken yet stay within the limit
-                if m == 0:
-                    break
-                got = self._advance(m, deadline=math.inf)
-                done += got
-                self._flush()
-                if self.recorder is not None:  # capped: hand the rows over now to make room (never waits)
-                    self.recorder.checkpoint(self._clock(), force=m < n - done + got)
-                if got < m:
-                    break  # diverged
-            return done
-
-    def pause(self, note: str | None = None) -> None:
-        """Pause the session, saying why (shown as its ``reason``)."""
-        with self.lock:
-            if self.running:
-                self.running = False
-                self.note = note
-                self._dirty = True
-                self._control_event({"action": "pause", "reason": note})
-
-    def fail(self, exc: BaseException) -> None:
-        """An unexpected error while stepping: pause with the error as the reason."""
-        with self.lock:
-            self.running = False
-            self.note = f"internal error: {exc!r}"
-            self._dirty = True
-
-    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics, parent_run: str | None = None) -> None:
-        """Continue with ``forked``, a run whose rows before its step ``forked.k`` are this run's
-        (``server/timeline.py``); ``metrics`` are those of its rows; ``parent_run``: this run's id
-        in the library (archived), whose rows stand for those the fork's window dropped. Clients
-        get a ``fork`` message: drop what they hold from ``step`` on, the rows from there follow."""
-        with self.lock:
-            self._flush(force=True)
-            self.sim = forked
-            self._restarted(announce=False)
-            if self.recorder is not None:
-                self.recorder.continue_fork(parent_run)
-            self.metrics = metrics
-            self._published = forked.k
-            self._events.extend(e.to_json() for e in forked.events)
-            self.tick_state[T.EVENTS] = len(self._events)
-            self._events_published = len(self._events)
-            self._control_event({"action": "fork", "step": forked.k, "t": forked.t})
-            if self.subscribers:
-                msg = dumps(
-                    {
-                        "type": "fork",
-                        "step": forked.k,
-                        "t": forked.t,
-                        "status": self.status(),
-                        "config": to_json(forked.config),
-                    }
-                )
-                for sub in list(self.subscribers):
-                    sub.offer(msg)
-            self._emit({"type": "fork", "step": forked.k})
-
-    def resume_run(self, run_id: str | None, events: list[dict[str, Any]], metrics: RunningMetrics, note: str) -> None:
-        """In a session just made around ``sim`` (``SessionManager.adopt``): continue a run
-        re-simulated from the run library (``server/restore.py``), paused with
-        ``note``: ``sim`` holds its rows up to its step, ``events`` are its stored events and
-        ``metrics`` those of its rows; ``run_id``: the library's run, recorded on from here."""
-        with self.lock:
-            self.metrics = metrics
-            self._published = self.sim.k
-            self._events.extend(events)  # (a new list: _restarted)
-            self.tick_state[T.EVENTS] = len(self._events)
-            self._events_published = len(self._events)
-            if self.recorder is not None and run_id is not None:
-                self.recorder.resume(run_id, events_saved=len(self._events))
-            self.running = False
-            self.note = note
-            self._control_event({"action": "restore", "reason": note})
 
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
@@ -524,315 +312,3 @@ class Session:
             for sub in list(self.subscribers):
                 sub.offer(msg)
         self._emit({"type": "reset"})
-
-    # ------------------------------------------------------------------ the loop
-    def _room(self) -> tuple[int, str]:
-        """(control steps the session may still take now, which limit bounds them): the log
-        budget (rows in memory, ``server/budget.py``) and ``max_run_time`` if set."""
-        sim, settings = self.sim, self.settings
-        windowed = self.recorder is not None
-        key = (sim.dt, windowed, settings.session_log_budget, settings.log_window, settings.max_run_time)
-        if key != self._limits_key:  # the same every tick but for a new dt or new settings
-            self._limits_key = key
-            self._limits = (*row_cap(settings, sim.dt, windowed), time_limit(settings, sim.dt))
-        limit, which, by_time = self._limits
-        sim.max_rows = limit
-        self._keep()
-        k = sim.k
-        held = k - min(sim.keep_from, k) if windowed else k
-        room = max(0, limit - held)
-        if by_time is not None and by_time - k < room:
-            room, which = max(0, by_time - k), "time"
-        return room, which
-
-    def _cap_steps(self, n: int) -> int:
-        """``n`` limited by :meth:`_room`; pauses the session at the limit, saying which."""
-        room, which = self._room()
-        if n > room and self.recorder is not None:  # hand the rows over first (never waits)
-            self.recorder.checkpoint(self._clock(), force=True)
-            room, which = self._room()
-        if room == 0 and n > 0:
-            self.running = False
-            self.note = limit_note(self.settings, self._limits[0], which)
-            self._dirty = True
-        return min(n, room)
-
-    def _cap_time(self, n: int) -> int:
-        """``n`` limited by ``max_run_time`` only (if set)."""
-        by_time = time_limit(self.settings, self.sim.dt)
-        return n if by_time is None else max(0, min(n, by_time - self.sim.k))
-
-    def _advance(self, n: int, deadline: float) -> int:
-        """Step up to ``n`` whole control steps, stopping early at wall time ``deadline``."""
-        done = 0
-        sim = self.sim
-        while done < n and not sim.diverged:
-            left = n - done
-            if self._scheduled:  # an imported run's changes, each at its own step
-                due = self._scheduled[0].step - sim.k
-                if due <= 0:
-                    self._apply_scheduled()
-                    continue
-                left = min(left, due)
-            if self._cost is None:
-                chunk = min(left, 16)
-            else:
-                room = deadline - self._clock()
-                chunk = left if room == math.inf else max(1, min(left, int(room / self._cost)))
-            t0 = self._clock()
-            rows = sim.step(chunk)
-            elapsed = self._clock() - t0
-            m = rows.shape[0]
-            if m:
-                self.note_cost(max(elapsed / m, 1e-9))
-                self.metrics.update(rows)
-                self._announce_falls(self.fallen.update(rows, sim.k - m))
-            done += m
-            if m < chunk or self._clock() >= deadline:
-                break
-        if sim.diverged:
-            self._diverged()
-        return done
-
-    def _diverged(self) -> None:
-        """The run just diverged: pause, say so, send the last rows, archive the run."""
-        sim = self.sim
-        self._replan()
-        self.running = False
-        self._dirty = True
-        self._control_event({"state": "diverged", "reason": sim.diverged_reason})
-        self._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
-        self._flush(force=True)
-        self.archive("diverged")
-
-    def schedule(self, events: list[Event]) -> None:
-        """Apply ``events`` (``set``/``push``, steps >= the current one) as the run reaches
-        their steps, exactly as :func:`sim_core.simulation.replay` does; a reset drops them."""
-        with self.lock:
-            self._scheduled = sorted(events, key=lambda e: e.step)
-            self.tick_state[T.SCHEDULED] = len(self._scheduled)
-
-    def _apply_scheduled(self) -> None:
-        sim = self.sim
-        while self._scheduled and self._scheduled[0].step <= sim.k:
-            ev = self._scheduled.pop(0)
-            self.tick_state[T.SCHEDULED] = len(self._scheduled)
-            sim.set(ev.changes, kind=ev.kind)
-            self._event(sim.events[-1].to_json())
-            self._dirty = True
-
-    def _replan(self) -> None:
-        """What the frames' plan holds (clients, state, reason, falls) changed: it is made again
-        before the next frame (``server/frames.py``)."""
-        self.tick_state[T.PLAN] += 1.0
-
-    def _announce_falls(self, transitions: list[Transition]) -> None:
-        """Each change of the fallen detector's state is a ``control`` event and a message."""
-        if transitions:
-            self._replan()
-        for tr in transitions:
-            state = "fallen" if tr.fallen else "recovered"
-            changes = {"state": state, "reason": self.fallen.describe()}
-            self._event({"step": tr.step, "t": tr.t, "kind": "control", "changes": changes})
-            self._emit({"type": state, "t": tr.t})
-            self._dirty = True
-
-    def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
-        """One pass of the loop: step what the wall clock says is due (within ``budget`` s of
-        compute), re-sync if more than ``resync_threshold`` s of wall clock behind, and flush a
-        batch to the clients when one is due. Skipped if a request holds the lock. (Most ticks
-        of a running session take the lockstep path instead: ``server/lockstep.py``.)"""
-        if not self.lock.acquire(blocking=False):
-            return
-        try:
-            now = self._clock()
-            if self.running:
-                pacer = self.pacer
-                k = self.sim.k
-                if self._needs_anchor:
-                    pacer.anchor(now - tick_period, k)
-                    self._needs_anchor = False
-                threshold = self.settings.resync_threshold  # wall s
-                if pacer.overdue(now, k, threshold, allowance=tick_period):  # held up: skip, don't race
-                    skipped = pacer.resync(now - tick_period, k)
-                    self._control_event({"resync": skipped})
-                n = self._cap_steps(pacer.due(now) - k)
-                if n > 0:
-                    self._advance(n, deadline=now + budget)
-                self._paced(self._clock(), jitter)
-            else:
-                self.lag = 0.0
-            self._publish(now, tick_period)
-        finally:
-            self.lock.release()
-
-    def plan_room(self, n: int) -> bool:
-        """Under the lock: room in the log for the ``n`` steps the lockstep's call found due past
-        the room last reserved (``tick_state``'s ``ROOM_UNTIL``): the limits rechecked (they only
-        loosen as the run goes, rows handed over), about ``LOCKSTEP_AHEAD`` s of rows reserved
-        at once; False when there is not room for ``n`` (the tick then takes :meth:`tick`)."""
-        sim = self.sim
-        k = sim.k
-        room = self._room()[0]  # (and the rows the window may drop: _keep)
-        if room < n:
-            return False
-        sim.reserve(min(room, max(n, round(LOCKSTEP_AHEAD / sim.dt))))
-        self._room_until = min(k + room, sim.log_start + sim.log_capacity)
-        return True
-
-    def finish_lockstep(
-        self,
-        now: float,
-        done_at: float,
-        jitter: float,
-        tick_period: float,
-        *,
-        steps: int,
-        status: int,
-        per_step: float,
-        flips: np.ndarray,
-    ) -> None:
-        """After the compiled call ran ``steps`` of the planned steps (``status``: the kernel's,
-        ``per_step``: its wall time per step, s; ``flips``: the rows where the fallen state
-        flipped), folded into the metrics and the detector: account for them, pace
-        (``done_at``: wall time after the call, s) and publish."""
-        sim = self.sim
-        if steps or status:
-            k0 = sim.k
-            rows = sim.commit_steps(steps, status)
-            self.note_cost(per_step)
-            if flips.shape[0]:
-                self._announce_falls(self.fallen.flipped(rows, k0, flips))
-            if sim.diverged:
-                self._diverged()
-        self._paced(done_at, jitter)
-        self._publish(now, tick_period)
-
-    def note_cost(self, per_step: float) -> None:
-        """Fold a measured wall time per control step (s) into the stepping cost estimate."""
-        cost = self._cost
-        self._cost = per_step if cost is None else 0.7 * cost + 0.3 * per_step
-
-    def _paced(self, done: float, jitter: float) -> None:
-        """After stepping, at wall time ``done``: the lag, a re-sync if the run cannot keep up, the RTF's record."""
-        pacer = self.pacer
-        k = self.sim.k
-        self.lag = lag = pacer.lag(done, k)
-        self.jitter = jitter
-        if self.running and lag > self.settings.resync_threshold:  # cannot keep up (Pacer.overdue, no allowance)
-            skipped = pacer.resync(done, k)
-            self._control_event({"resync": skipped})
-        pacer.record(done, k)
-
-    def _publish(self, now: float, tick_period: float) -> None:
-        """The run library's checkpoint, and a batch to the clients when one is due
-        (``server.tickstate.flush_due``: on a fixed schedule, a heartbeat while nothing changes).
-        (The lockstep's call applies the same two rules: ``server/lockstep.py``.)"""
-        self._checkpoint(now)
-        if flush_due(self.tick_state, now, self.sim.k, tick_period, 1.0 / self.settings.stream_hz, HEARTBEAT):
-            self._flush(force=True)
-
-    def _checkpoint(self, now: float, mirror: bool = False) -> None:
-        """The run library's checkpoint if due at wall time ``now`` (s), its schedule mirrored
-        when it was taken or ``mirror`` (the lockstep's call found the mirror due: a checkpoint
-        taken elsewhere, ``_cap_steps`` or a step request, left it early)."""
-        if self.recorder is not None and (self.recorder.checkpoint(now) or mirror):
-            self._mirror_recorder()
-
-    def _mirror_recorder(self) -> None:
-        """Copy the recorder's checkpoint schedule into ``tick_state`` (``server/tickstate.py``)."""
-        state = self.tick_state
-        if self.recorder is None:
-            state[T.RECORDED] = 0.0
-            return
-        state[T.RECORDED] = 1.0
-        state[T.CK_LAST], state[T.CK_INTERVAL], state[T.CK_SAVED], state[T.CK_HALF], state[T.CK_BACKOFF] = (
-            self.recorder.schedule()
-        )
-
-    def _flush(self, force: bool = False) -> None:
-        """Send the rows and events not yet sent as one batch to every client, encoded for their views."""
-        k = self.sim.k
-        events = self._events[self._events_published :]
-        if not force and k == self._published and not events:
-            return
-        subscribers = self.subscribers
-        if subscribers:  # no client: no batch
-            sim = self.sim
-            batch = Batch(self._published, sim.log_rows(self._published, k), events, self.status_snapshot(), sim.dt)
-            for sub in list(subscribers):
-                batch.encode(sub.view)  # encoded here (the loop's or a step request's thread), once per codec
-                sub.offer(batch)
-        self._published = k
-        self._events_published = len(self._events)
-        self._dirty = False
-
-    # ------------------------------------------------------------------ clients
-    def subscribe(
-        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
-    ) -> tuple[Subscriber, str, History | None]:
-        """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
-        with self.lock:
-            sub = Subscriber(self.settings.client_queue, loop, view=view, clock=self._clock)
-            self.subscribers.add(sub)
-            self._replan()
-            self.touch()
-            self._dirty = True
-            snapshot = self.status_snapshot()
-            hello = dumps(
-                {
-                    "type": "hello",
-                    "session": self.id,
-                    "first_step": self._published,
-                    "columns": list(Lo.COLUMNS),
-                    "dt": self.sim.dt,
-                    "status": snapshot.to_dict(),
-                    "config": to_json(self.sim.config),
-                    **view.hello_fields(),
-                    "status_block": status_block_fields(),
-                }
-            )
-            past: History | None = None
-            if history:
-                first = max(self.sim.log_start, self._published - self.settings.history_rows)
-                past = History(
-                    first,
-                    self.sim.log_rows(first, self._published),
-                    list(self._events[: self._events_published]),
-                    snapshot,
-                    dt=self.sim.dt,
-                )
-            return sub, hello, past
-
-    def unsubscribe(self, sub: Subscriber) -> None:
-        """Forget a client (a stalled one was last active when it stopped reading)."""
-        with self.lock:
-            self.subscribers.discard(sub)
-            self._replan()
-            if sub.stalled_for() > 0:
-                self.last_active = max(self.last_active, sub.last_progress)
-            else:
-                self.touch()
-            self._dirty = True
-
-    def has_live_client(self) -> bool:
-        """True if a stream client is reading (stalled ones do not count: ``stalled_client_timeout``)."""
-        timeout = self.settings.stalled_client_timeout
-        return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
-
-    def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
-        """Close every client's stream (the session is going away) and archive its run, or
-        with ``keep_run`` hand every row and event to the run library and leave the run
-        recording, for the next lab process to restore (``server/restore.py``)."""
-        with self.lock:
-            self._flush(force=True)
-            msg = dumps({"type": "closed", "reason": reason})
-            for sub in list(self.subscribers):
-                sub.offer(Close(code, reason, msg))
-            self.subscribers.clear()
-            self._replan()
-            if not keep_run:
-                self.archive("finished")
-            elif self.recorder is not None:
-                self.recorder.checkpoint(self._clock(), force=True, final=True)
-            self._emit({"type": "deleted", "reason": reason})

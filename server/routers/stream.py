@@ -9,7 +9,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from ..deps import AccessDep, OwnerDep, SettingsDep
 from ..heavy import gated
-from ..session import History
+from ..session_clients import History
 from ..stalled import abort_unread_later, drop, watch
 from ..stream import Batch, Close, Subscriber, dumps
 from ..stream_view import StreamQueryError, parse_view

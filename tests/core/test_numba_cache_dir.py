@@ -45,7 +45,17 @@ def test_an_edit_of_a_source_compiled_code_depends_on_moves_the_cache(sources: P
     assert _numba_cache_dir(sources) != before
 
 
-@pytest.mark.parametrize("module", ["server/routers/sessions.py", "server/app.py", "server/session.py"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "server/routers/sessions.py",
+        "server/app.py",
+        "server/session.py",
+        "server/session_loop.py",
+        "server/session_changes.py",
+        "server/session_clients.py",
+    ],
+)
 def test_an_edit_elsewhere_keeps_the_cache(sources: Path, module: str) -> None:
     before = _numba_cache_dir(sources)
     _edit(sources / module)

@@ -13,7 +13,7 @@ import pytest
 from server.live_metrics import RunningMetrics
 from server.manager import SessionManager
 from server.pacing import Pacer
-from server.session import History
+from server.session_clients import History
 from server.stream import Batch, Close, Subscriber, rows_json
 from sim_core import metrics
 
