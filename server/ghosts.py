@@ -8,7 +8,7 @@ Two kinds, both set with ``POST /api/sessions/{id}/ghosts`` (``server/routers/gh
   drawer), one ghost that holds its last pose after its end.
 
 Time: a ghost shows its run at the **live run's time** ``t`` (s), the simulation time the
-live pendulum is drawn at (``server/scene.py``, ``Pose.t``), never the wall clock: a paused
+live pendulum is drawn at (``server/scene_motion.py``, ``Pose.t``), never the wall clock: a paused
 run has paused ghosts, a reset restarts them with it, a scrubbed view moves them with it
 (compare ghosts at ``t`` modulo their duration).
 
@@ -300,7 +300,7 @@ def _build(client: Any, geom: Any, gs: GhostSet, first: int) -> list[dict[str, A
 
 
 def _y_cylinder() -> tuple[float, float, float, float]:
-    """A cylinder's +z turned onto +y (as ``scene.Y_AXIS_CYLINDER``)."""
+    """A cylinder's +z turned onto +y (as ``scene_client.Y_AXIS_CYLINDER``)."""
     a = -math.pi / 4
     return (math.cos(a), math.sin(a), 0.0, 0.0)
 

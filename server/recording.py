@@ -31,7 +31,7 @@ import numpy as np
 
 from sim_core import layout as Lo
 
-from .scene import Geometry
+from .scene_geometry import Geometry
 
 RECORD_COLUMNS = ("t", "theta1", "theta2", "theta2_dot", "tau", "push_force", "theta1d")
 MAX_POINTS = 20_000  # rows kept in a recording (about 1.5 MB of HTML at most)

@@ -37,8 +37,8 @@ from .live_metrics import RunningMetrics
 from .pacing import Pacer
 from .scenario import scenario_info
 from .session_changes import SessionChanges
-from .session_clients import History, SessionClients
-from .session_loop import SessionLoop
+from .session_clients import WS_GONE, History, SessionClients
+from .session_loop import HEARTBEAT, LOCKSTEP_AHEAD, SessionLoop
 from .settings import Settings
 from .stream import Subscriber, dumps
 from .stream_status import N_STATUS, StatusSnapshot, session_block
@@ -47,7 +47,14 @@ from .tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, Repl
 if TYPE_CHECKING:
     from .runlib import RunStore, SessionRecorder
 
-__all__ = ["History", "Listener", "Session"]  # (History lives in server/session_clients.py)
+__all__ = [  # (the re-exported ones live in session_clients.py and session_loop.py)
+    "HEARTBEAT",
+    "LOCKSTEP_AHEAD",
+    "WS_GONE",
+    "History",
+    "Listener",
+    "Session",
+]
 
 log = logging.getLogger("iwip.server")
 

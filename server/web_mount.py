@@ -36,7 +36,9 @@ from .deps import get_owner
 from .manager import SessionManager
 from .perturb import PerturbController
 from .privacy import Access
-from .scene import Geometry, Reader, SceneInput, SceneManager
+from .scene import SceneManager
+from .scene_geometry import Geometry
+from .scene_motion import Reader, SceneInput
 from .settings import Settings
 from .viser_page import FrameSettings, frame_page
 from .viser_proxy import ViserProxy

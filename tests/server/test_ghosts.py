@@ -17,7 +17,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server import ghosts
-from server.scene import ClientScene, SceneInput, SceneManager
+from server.scene import SceneManager
+from server.scene_client import ClientScene
+from server.scene_motion import SceneInput
 from sim_core import resolve
 from sim_core.presets import load_preset
 

@@ -13,7 +13,10 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server import perturb
-from server.scene import ClientScene, Geometry, SceneInput, SceneManager
+from server.scene import SceneManager
+from server.scene_client import ClientScene
+from server.scene_geometry import Geometry
+from server.scene_motion import SceneInput
 from sim_core import resolve
 from sim_core.presets import load_preset
 

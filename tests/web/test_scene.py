@@ -13,7 +13,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.scene import PHI_RAISED, WHEEL_SPEED_CAP, Geometry, SceneInput, Track, torque_arc
+from server.scene_geometry import Geometry, torque_arc
+from server.scene_motion import PHI_RAISED, WHEEL_SPEED_CAP, SceneInput, Track
 from server.settings import Settings
 from sim_core import resolve
 from sim_core.presets import load_preset

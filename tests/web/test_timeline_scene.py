@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from server.scene import PHI_RAISED, Geometry, SceneInput, Track, still_pose
+from server.scene_geometry import Geometry
+from server.scene_motion import PHI_RAISED, SceneInput, Track, still_pose
 from sim_core import resolve
 
 

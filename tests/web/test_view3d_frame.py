@@ -13,7 +13,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.scene import ClientScene, Geometry, Pose
+from server.scene_client import ClientScene
+from server.scene_geometry import Geometry
+from server.scene_motion import Pose
 from server.settings import Settings
 from server.viser_page import FrameSettings, inject
 from server.viser_proxy import client_page
