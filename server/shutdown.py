@@ -4,8 +4,10 @@ uvicorn's own shutdown closes WebSockets with 1012 and only then runs the applic
 lifespan shutdown. :class:`LabServer` first marks every session as stopping (a step request
 in flight ends at its next chunk), ends the headless jobs (``server/jobs.py``), closes every
 stream as ``docs/api.md`` says (``{"type": "closed"}`` then 1001) and waits, at most
-``grace`` s, until the clients' queues are drained; then uvicorn stops, waiting at most
-``timeout_graceful_shutdown`` s for requests in flight.
+``grace`` s, until the clients' queues are drained; a client still behind then has its
+queued batches dropped (counted in its ``missed``) and :data:`LATE_GRACE` s more to take its
+``closed``; then uvicorn stops, waiting at most ``timeout_graceful_shutdown`` s for requests
+in flight.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from .jobs import JobPool
 from .manager import WS_GOING_AWAY, SessionManager
 
 SEND_MARGIN = 0.1  # s after the queues are drained, for the last frames to leave
+LATE_GRACE = 0.3  # s more for a client whose batches were dropped to take its closed message
 
 
 async def close_streams(manager: SessionManager, grace: float = 0.5, keep_runs: bool = False) -> int:
@@ -33,6 +36,12 @@ async def close_streams(manager: SessionManager, grace: float = 0.5, keep_runs: 
         await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY, keep_runs)
     end = time.monotonic() + grace
     while any(sub.pending() for sub in subscribers) and time.monotonic() < end:
+        await asyncio.sleep(0.01)
+    late = [sub for sub in subscribers if sub.pending()]
+    for sub in late:  # too slow to take its last batches: dropped (counted missed), its closed next
+        sub.drop_batches()
+    end = time.monotonic() + LATE_GRACE
+    while any(sub.pending() for sub in late) and time.monotonic() < end:
         await asyncio.sleep(0.01)
     if subscribers:
         await asyncio.sleep(SEND_MARGIN)

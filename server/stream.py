@@ -308,6 +308,25 @@ class Subscriber:
                 self.dropped_batches += 1
                 return
 
+    def drop_batches(self) -> int:
+        """Drop every queued batch, counting its rows in ``missed`` (other messages stay, in
+        order); returns the rows dropped. For a client too slow to take them before the server
+        stops (``server/shutdown.py``): its ``closed`` message is then next."""
+        with self._lock:
+            kept: deque[Item] = deque()
+            dropped = 0
+            for item in self._items:
+                if isinstance(item, Queued):
+                    dropped += item.n_rows
+                    self.dropped_batches += 1
+                else:
+                    kept.append(item)
+            self._items = kept
+            self.missed += dropped
+            self._n_batches = 0
+            self._full_since = None
+            return dropped
+
     def pending(self) -> int:
         """Number of items waiting."""
         with self._lock:
