@@ -355,6 +355,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--search-duration", type=float, default=30.0, help="--classroom --search: s per trial")
     parser.add_argument("--search-max", type=int, default=128, help="--classroom --search: largest N tried")
     parser.add_argument("--profile", action="store_true", help="--classroom: in-process profile of the loop's ticks")
+    parser.add_argument(
+        "--spin", action="store_true", help="--classroom --profile: spin between ticks instead of sleeping"
+    )
 
 
 def cli_main(args: argparse.Namespace) -> int:
@@ -384,5 +387,7 @@ def cli_main(args: argparse.Namespace) -> int:
     if args.profile:
         from .bench_tick import profile
 
-        return profile(n, args.preset, args.duration)
+        return profile(n, args.preset, args.duration, spin=args.spin)
+    if args.spin:
+        return bad("--spin goes with --profile")
     return run(n, args.preset, args.duration, workers, args.procs, args.search, args.search_duration, args.search_max)

@@ -102,8 +102,10 @@ def _timer_cost() -> float:
     return max(0.0, ((time.perf_counter_ns() - t1) - (t1 - t0) - spent["nothing"]) / n)
 
 
-def profile(n: int, preset: str, duration: float) -> int:
-    """Print the per-session, per-tick cost of the loop and where it goes (module docstring)."""
+def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
+    """Print the per-session, per-tick cost of the loop and where it goes (module docstring);
+    with ``spin``, the loop spins until each tick instead of sleeping (what the sleep costs the
+    tick: caches and clock cooled; the server sleeps)."""
     from server import lockstep
     from server.manager import SessionManager
     from server.runlib import RunStore
@@ -132,7 +134,11 @@ def profile(n: int, preset: str, duration: float) -> int:
         while time.monotonic() < end:
             next_t += period
             delay = next_t - time.monotonic()
-            if delay > 0:
+            if delay > 0 and spin:
+                while time.monotonic() < next_t:
+                    pass
+                await asyncio.sleep(0)
+            elif delay > 0:
                 await asyncio.sleep(delay)
             c0 = time.thread_time()
             manager.tick_all()
@@ -177,8 +183,8 @@ def profile(n: int, preset: str, duration: float) -> int:
     per, per2 = ticks * n, ticks2 * n
     cost = _timer_cost()
     print(
-        f"iwip-lab bench --classroom {n} --preset {preset} --profile: {n} sessions, {ticks + ticks_own + ticks2} "
-        f"ticks in {1.5 * duration:g} s (load average {os.getloadavg()[0]:.2f})"
+        f"iwip-lab bench --classroom {n} --preset {preset} --profile{' --spin' if spin else ''}: {n} sessions, "
+        f"{ticks + ticks_own + ticks2} ticks in {1.5 * duration:g} s (load average {os.getloadavg()[0]:.2f})"
     )
     print(
         f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all, not instrumented "
