@@ -158,7 +158,13 @@ class Track:
         i = bisect.bisect_right(walls, wall)
         a, b = s[i - 1], s[i]
         f = (wall - a[0]) / (b[0] - a[0]) if b[0] > a[0] else 1.0
-        return tuple(a[k] + f * (b[k] - a[k]) for k in range(1, 6))  # type: ignore[return-value]
+        return (
+            a[1] + f * (b[1] - a[1]),
+            a[2] + f * (b[2] - a[2]),
+            a[3] + f * (b[3] - a[3]),
+            a[4] + f * (b[4] - a[4]),
+            a[5] + f * (b[5] - a[5]),
+        )
 
     def pose(self, now: float, geom: Geometry) -> Pose:
         """The frame to draw at wall time ``now``."""

@@ -34,16 +34,21 @@ _LAB = textwrap.dedent(
 
 
 def _alive(pid: int) -> bool:
+    """``pid`` runs (a zombie, only its exit status left for a parent that may never reap it,
+    does not: told from ``/proc`` where there is one)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    with open(f"/proc/{pid}/stat") as f:  # (a zombie is gone: only its exit status is left)
-        return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    if not Path("/proc").is_dir():
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:  # (gone meanwhile)
+        return False
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc to tell a zombie from a process")
 def test_a_pool_process_exits_once_its_lab_process_is_killed_with_sigkill() -> None:
     lab = subprocess.Popen([sys.executable, "-c", _LAB], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
