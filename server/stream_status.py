@@ -32,20 +32,21 @@ from .stream_view import STATUS_FIELDS, STATUS_NUMBERS, status_from_block
 N_STATUS = len(STATUS_FIELDS)
 N_NUMBERS = len(STATUS_NUMBERS)
 assert N_STATUS == N_NUMBERS + len(METRIC_KEYS)
-assert STATUS_NUMBERS == (
-    "t",
-    "step",
-    "speed",
-    "rtf",
-    "lag",
-    "jitter",
-    "resyncs",
-    "saturated",
-    "diverged_t",
-    "fallen",
-    "fallen_t",
-    "clients",
-), "session_block writes them in this order"
+# where session_block writes each number: looked up by name, so the order has one source (stream_view.py)
+_T = STATUS_NUMBERS.index("t")
+_STEP = STATUS_NUMBERS.index("step")
+_SPEED = STATUS_NUMBERS.index("speed")
+_RTF = STATUS_NUMBERS.index("rtf")
+_LAG = STATUS_NUMBERS.index("lag")
+_JITTER = STATUS_NUMBERS.index("jitter")
+_RESYNCS = STATUS_NUMBERS.index("resyncs")
+_SATURATED = STATUS_NUMBERS.index("saturated")
+_DIVERGED_T = STATUS_NUMBERS.index("diverged_t")
+_FALLEN = STATUS_NUMBERS.index("fallen")
+_FALLEN_T = STATUS_NUMBERS.index("fallen_t")
+_CLIENTS = STATUS_NUMBERS.index("clients")
+_WRITTEN = (_T, _STEP, _SPEED, _RTF, _LAG, _JITTER, _RESYNCS, _SATURATED, _DIVERGED_T, _FALLEN, _FALLEN_T, _CLIENTS)
+assert sorted(_WRITTEN) == list(range(N_NUMBERS)), "session_block writes every number of STATUS_NUMBERS once"
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -86,18 +87,18 @@ def session_block(
     # pacing.py or tickstate.py moves the whole cache: sim_core/__init__.py's _numba_cache_dir)
     if pacer.shape[0] != P.STATE_SIZE or tick.shape[0] != T.SIZE:
         raise ValueError("a pacer or loop state of the wrong size")
-    out[0] = k * dt  # t, s (as Simulation.t)
-    out[1] = k
-    out[2] = pacer[P.SPEED]
-    out[3] = P.rtf(pacer) if running else 0.0
-    out[4] = tick[T.LAG]
-    out[5] = tick[T.JITTER]
-    out[6] = pacer[P.RESYNCS]
-    out[7] = 1.0 if metrics[LAST_SATURATED] != 0.0 else 0.0  # the newest row's saturation
-    out[8] = diverged_t
-    out[9] = 1.0 if fallen else 0.0
-    out[10] = fallen_t
-    out[11] = clients
+    out[_T] = k * dt  # s (as Simulation.t)
+    out[_STEP] = k
+    out[_SPEED] = pacer[P.SPEED]
+    out[_RTF] = P.rtf(pacer) if running else 0.0
+    out[_LAG] = tick[T.LAG]
+    out[_JITTER] = tick[T.JITTER]
+    out[_RESYNCS] = pacer[P.RESYNCS]
+    out[_SATURATED] = 1.0 if metrics[LAST_SATURATED] != 0.0 else 0.0  # the newest row's saturation
+    out[_DIVERGED_T] = diverged_t
+    out[_FALLEN] = 1.0 if fallen else 0.0
+    out[_FALLEN_T] = fallen_t
+    out[_CLIENTS] = clients
     _metrics_and_nulls(out, metrics, dt, dwell_n)
 
 

@@ -99,9 +99,14 @@ def test_the_status_a_binary_client_reads_is_the_sessions_in_every_state() -> No
             assert math.isclose(now["metrics"][key], expected[key], rel_tol=1e-9, abs_tol=1e-15), key
         seen["running"], seen_direct["running"] = now, _direct(s)
 
+        clock.now += 1.0  # the loop held up for a second: a re-sync (a count distinct from the others)
+        for _ in range(2):
+            manager.tick_all()
+            clock.now += PERIOD
         s.control("pause")
         binary, as_json, now = _flushed(s, subs, loop)
         assert binary == now == as_json and now["state"] == "paused" and now["rtf"] == 0.0
+        assert now["resyncs"] >= 1 and now["saturated"] is False  # (each number in its own place)
         seen["paused"], seen_direct["paused"] = now, _direct(s)
 
         while not s.fallen.fallen and s.sim.k < 20_000:  # no controller: the body falls and hangs
