@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import threading
 from typing import TYPE_CHECKING, Any
 
 from sim_core import REGISTRY, Simulation
@@ -13,63 +12,18 @@ from sim_core.simulation import Event
 from . import tickstate as T
 from .chunked import step_in_chunks
 from .errors import SessionError
+from .session_state import SessionState
 from .stream import dumps
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    import numpy as np
-
     from .live_metrics import RunningMetrics
-    from .pacing import Pacer
-    from .runlib import SessionRecorder
-    from .settings import Settings
-    from .stream import Subscriber
 
 
-class SessionChanges:
+class SessionChanges(SessionState):
     """The changes' side of :class:`server.session.Session`: every change reaches the simulation
     here, under the session's lock, at a control-step boundary (the module docstring of
     ``server/session.py``).
-
-    Expects of the session the attributes and methods declared below (set in ``Session.__init__``
-    and ``Session._restarted``; the loop's methods are :class:`server.session_loop.SessionLoop`'s)."""
-
-    if TYPE_CHECKING:
-        id: str
-        tick_state: np.ndarray
-        sim: Simulation
-        settings: Settings
-        lock: threading.RLock
-        stopping: threading.Event
-        pacer: Pacer
-        metrics: RunningMetrics
-        recorder: SessionRecorder | None
-        subscribers: set[Subscriber]
-        variant: int | None
-        running: bool
-        note: str | None
-        _clock: Callable[[], float]
-        _step_token: int
-        _published: int
-        _needs_anchor: bool
-        _dirty: bool
-        _events: list[dict[str, Any]]
-        _events_published: int
-        _scheduled: list[Event]
-
-        @property
-        def reason(self) -> str | None: ...
-        def status(self) -> dict[str, Any]: ...
-        def archive(self, reason: str) -> str | None: ...
-        def _event(self, event: dict[str, Any]) -> None: ...
-        def _control_event(self, changes: dict[str, Any]) -> None: ...
-        def _emit(self, message: dict[str, Any]) -> None: ...
-        def _restarted(self, announce: bool = True) -> None: ...
-        def _flush(self, force: bool = False) -> None: ...
-        def _cap_steps(self, n: int) -> int: ...
-        def _cap_time(self, n: int) -> int: ...
-        def _advance(self, n: int, deadline: float) -> int: ...
+    What it uses of the session: :class:`server.session_state.SessionState`."""
 
     def _room_for_a_change(self) -> None:
         """Refuse a change (409) once the run holds ``max_run_events`` of them: every change since

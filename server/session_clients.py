@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -13,17 +12,13 @@ import numpy as np
 from sim_core import layout as Lo
 from sim_core.config import to_json
 
+from .session_state import SessionState
 from .stream import FULL_VIEW, Batch, Close, Subscriber, dumps
 from .stream_status import StatusSnapshot
 from .stream_view import StreamView, status_block_fields
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    from sim_core import Simulation
-
-    from .runlib import SessionRecorder
-    from .settings import Settings
+    pass
 
 WS_GONE = 4410  # close code: the session was deleted
 
@@ -52,32 +47,9 @@ class History:
             yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
 
 
-class SessionClients:
+class SessionClients(SessionState):
     """The clients' side of :class:`server.session.Session`: its stream's subscribers.
-
-    Expects of the session the attributes and methods declared below (set in ``Session.__init__``
-    and ``Session._restarted``; ``_flush`` and ``_replan`` are :class:`server.session_loop.SessionLoop`'s)."""
-
-    if TYPE_CHECKING:
-        id: str
-        sim: Simulation
-        settings: Settings
-        lock: threading.RLock
-        recorder: SessionRecorder | None
-        subscribers: set[Subscriber]
-        last_active: float
-        _clock: Callable[[], float]
-        _published: int
-        _dirty: bool
-        _events: list[dict[str, Any]]
-        _events_published: int
-
-        def touch(self) -> None: ...
-        def status_snapshot(self) -> StatusSnapshot: ...
-        def archive(self, reason: str) -> str | None: ...
-        def _emit(self, message: dict[str, Any]) -> None: ...
-        def _flush(self, force: bool = False) -> None: ...
-        def _replan(self) -> None: ...
+    What it uses of the session: :class:`server.session_state.SessionState`."""
 
     def subscribe(
         self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW

@@ -3,74 +3,29 @@
 from __future__ import annotations
 
 import math
-import threading
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import tickstate as T
 from .budget import limit_note, row_cap, time_limit
-from .fallen import FallenDetector, Transition
+from .fallen import Transition
+from .session_state import SessionState
 from .stream import Batch
 from .tickstate import flush_due
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    from sim_core import Simulation
-    from sim_core.simulation import Event
-
-    from .live_metrics import RunningMetrics
-    from .pacing import Pacer
-    from .runlib import SessionRecorder
-    from .settings import Settings
-    from .stream import Subscriber
-    from .stream_status import StatusSnapshot
+    pass
 
 HEARTBEAT = 0.5  # s between status-only batches while nothing changes
 LOCKSTEP_AHEAD = 1.0  # simulated s of log rows the lockstep path reserves at a time (plan_room)
 
 
-class SessionLoop:
+class SessionLoop(SessionState):
     """The loop's side of :class:`server.session.Session`: :meth:`tick` (and the lockstep's
     :meth:`plan_room` / :meth:`finish_lockstep`), the log's room, pacing, the batches to the
     clients and the run library's checkpoints.
-
-    Expects of the session the attributes and methods declared below (set in ``Session.__init__``
-    and ``Session._restarted``; the ``tick_state`` entries are ``Session``'s descriptors)."""
-
-    if TYPE_CHECKING:
-        tick_state: np.ndarray
-        sim: Simulation
-        settings: Settings
-        lock: threading.RLock
-        pacer: Pacer
-        metrics: RunningMetrics
-        fallen: FallenDetector
-        recorder: SessionRecorder | None
-        subscribers: set[Subscriber]
-        running: bool
-        note: str | None
-        lag: float
-        jitter: float
-        _clock: Callable[[], float]
-        _cost: float | None
-        _room_until: int
-        _published: int
-        _needs_anchor: bool
-        _dirty: bool
-        _events: list[dict[str, Any]]
-        _events_published: int
-        _scheduled: list[Event]
-        _limits_key: tuple[Any, ...] | None
-        _limits: tuple[int, str, int | None]
-
-        def _keep(self) -> None: ...
-        def _event(self, event: dict[str, Any]) -> None: ...
-        def _control_event(self, changes: dict[str, Any]) -> None: ...
-        def _emit(self, message: dict[str, Any]) -> None: ...
-        def archive(self, reason: str) -> str | None: ...
-        def status_snapshot(self) -> StatusSnapshot: ...
+    What it uses of the session: :class:`server.session_state.SessionState`."""
 
     def _room(self) -> tuple[int, str]:
         """(control steps the session may still take now, which limit bounds them): the log
