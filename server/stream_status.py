@@ -33,19 +33,9 @@ N_STATUS = len(STATUS_FIELDS)
 N_NUMBERS = len(STATUS_NUMBERS)
 assert N_STATUS == N_NUMBERS + len(METRIC_KEYS)
 # where session_block writes each number: looked up by name, so the order has one source (stream_view.py)
-_T = STATUS_NUMBERS.index("t")
-_STEP = STATUS_NUMBERS.index("step")
-_SPEED = STATUS_NUMBERS.index("speed")
-_RTF = STATUS_NUMBERS.index("rtf")
-_LAG = STATUS_NUMBERS.index("lag")
-_JITTER = STATUS_NUMBERS.index("jitter")
-_RESYNCS = STATUS_NUMBERS.index("resyncs")
-_SATURATED = STATUS_NUMBERS.index("saturated")
-_DIVERGED_T = STATUS_NUMBERS.index("diverged_t")
-_FALLEN = STATUS_NUMBERS.index("fallen")
-_FALLEN_T = STATUS_NUMBERS.index("fallen_t")
-_CLIENTS = STATUS_NUMBERS.index("clients")
-_WRITTEN = (_T, _STEP, _SPEED, _RTF, _LAG, _JITTER, _RESYNCS, _SATURATED, _DIVERGED_T, _FALLEN, _FALLEN_T, _CLIENTS)
+_NAMES = "t step speed rtf lag jitter resyncs saturated diverged_t fallen fallen_t clients"  # (the names below)
+_WRITTEN = tuple(STATUS_NUMBERS.index(name) for name in _NAMES.split())
+_T, _STEP, _SPEED, _RTF, _LAG, _JITTER, _RESYNCS, _SATURATED, _DIVERGED_T, _FALLEN, _FALLEN_T, _CLIENTS = _WRITTEN
 assert sorted(_WRITTEN) == list(range(N_NUMBERS)), "session_block writes every number of STATUS_NUMBERS once"
 
 
