@@ -3,7 +3,8 @@
 In this process and without a server: N running sessions of a preset in a session manager
 with a run library (in a scratch folder, as the server has), one subscriber each reading
 the page's view (binary frames of the plotted columns), the loop ticking at ``tick_hz`` in
-real time and every client's frame rendered, as the server's sender does.
+real time and every client's frame taken and rendered after each tick (``Subscriber.take``, as
+the server's sender does, without its wait and send).
 
 Three spans of half ``duration`` each. The first is not instrumented: its CPU time per
 session and tick is the figure. The second is the same with every session's own tick instead
@@ -15,8 +16,8 @@ room, finishing and publishing in Python (the ticks that need it), the due binar
 written by the frames call and the Python around it (``server/frames.py``), the batches the
 other sessions' ``_flush`` makes, the status
 (``Session.status_snapshot``: no Status dict is made for a binary client), the frame's
-encoding with its status block (once per view), queueing, rendering a client's frame, the
-own ticks' parts if any, and the rest (the loop, the client's sender).
+encoding with its status block (once per view), queueing, taking and rendering a client's
+frame, the own ticks' parts if any, and the rest (the loop, the clients' senders).
 """
 
 from __future__ import annotations
@@ -55,7 +56,9 @@ def _targets() -> list[tuple[Any, str, str]]:
         (session.Session, "status_snapshot", "status (numbers only: no dict)"),
         (stream.Batch, "encode", "encoding (once per view)"),
         (stream.Subscriber, "offer", "queueing to the client"),
-        (stream.Subscriber, "render", "rendering the client's frame"),
+        (stream.Subscriber, "offer_frame", "queueing to the client"),
+        (stream.Subscriber, "take", "taking and rendering the client's frame"),
+        (stream.Subscriber, "render", "taking and rendering the client's frame"),
     ]
 
 
@@ -142,11 +145,11 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                 await asyncio.sleep(delay)
             c0 = time.thread_time()
             manager.tick_all()
-            for sub in subs:
-                while sub.pending():
-                    item = await sub.get()
+            for sub in subs:  # (as the server's sender: take, and after a send take again)
+                sent = False
+                while (item := sub.take(sent)) is not None:
                     assert not isinstance(item, Close)
-                    sub.render(item)
+                    sent = True
             cpu += time.thread_time() - c0
             ticks += 1
         return ticks, cpu
@@ -197,7 +200,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     )
     print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
     parts = 0.0
-    for _, _, label in targets:
+    for label in dict.fromkeys(label for _, _, label in targets):  # (a label may time several calls)
         net = spent[label] / per2 / 1e3
         parts += net
         if calls[label]:

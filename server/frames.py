@@ -66,8 +66,9 @@ _N_NUMBERS = 5
 # out of date (made again; _flush this time), refused (events in the batch, not for the call,
 # out of bounds, no room left: _flush)
 WRITTEN, STALE, REFUSED = range(3)
-# written[w]: the slot, the view, the frame's offset in the buffer, its bytes and the batch's steps
-_N_WRITTEN = 5
+# written[w]: the (slot, view) pair's index (slot * MAX_VIEWS + view), the frame's start and end
+# in the buffer, the batch's steps
+_N_WRITTEN = 4
 
 
 # (keeps the GIL, as a live frame's writer does: a few microseconds, and releasing it could let
@@ -159,7 +160,7 @@ def _write_due(
                 length = jobs[i, v, _HEAD_N] + n * n_cols * value_bytes + jobs[i, v, _META_N]
                 _fill(buffer[used : used + length], head, rows, first, n, meta, status)
                 row = written[n_written]
-                row[0], row[1], row[2], row[3], row[4] = i, v, used, length, steps
+                row[0], row[1], row[2], row[3] = i * jobs.shape[1] + v, used, used + length, steps
                 n_written += 1
                 used += length
         verdict[j] = WRITTEN
@@ -208,7 +209,6 @@ class FrameWriter:
     def __init__(self, cols: tuple[int, ...]) -> None:
         self._cols = np.asarray(cols, dtype=np.int64)  # the lockstep table's columns (see _write_due)
         self._buffer = np.empty(BUFFER_BYTES, dtype=np.uint8)
-        self._view = self._buffer.data
         self._status = np.empty(N_STATUS)
         self.resize(0)
 
@@ -217,8 +217,9 @@ class FrameWriter:
         self._plan = np.full((n_slots, _N_PLAN), math.nan)  # (NaN: never equal, made at first use)
         self._jobs = np.zeros((n_slots, MAX_VIEWS, _N_JOB), dtype=np.int64)
         self._numbers = np.zeros((n_slots, _N_NUMBERS))
-        # per slot and view, the offer of each client reading it; and what the addresses point into
-        self._fanout: list[list[list[Callable[[Frame], None]]]] = [[] for _ in range(n_slots)]
+        # per (slot, view) pair (slot * MAX_VIEWS + view), the offer of each client reading it;
+        # per slot, what the addresses point into
+        self._fanout: list[list[Callable[[Frame], None]]] = [[] for _ in range(n_slots * MAX_VIEWS)]
         self._kept: list[Any] = [None] * n_slots
         self._verdict = np.zeros(n_slots, dtype=np.int64)
         self._written = np.zeros((n_slots * MAX_VIEWS, _N_WRITTEN), dtype=np.int64)
@@ -246,11 +247,12 @@ class FrameWriter:
             self._status,
         )
         if n:
-            view = self._view
+            written = self._written[:n]
+            data = self._buffer[: written[n - 1, 2]].tobytes()  # (one copy of the tick's frames)
             fanout = self._fanout
-            for i, v, offset, length, steps in self._written[:n].tolist():
-                frame = Frame(steps, bytes(view[offset : offset + length]))
-                for offer in fanout[i][v]:
+            for k, start, end, steps in written.tolist():
+                frame = Frame(steps, data, start, end)
+                for offer in fanout[k]:
                     offer(frame)
         if not n_left:
             return []
@@ -270,7 +272,8 @@ class FrameWriter:
         made = self._plan[i]
         made[_P_PLAN], made[_P_GENERATION], made[_P_RUNNING] = tick[T.PLAN], tick[T.GENERATION], tick[T.RUNNING]
         made[_P_VIEWS] = -1.0
-        self._fanout[i] = []
+        first = i * MAX_VIEWS
+        self._fanout[first : first + MAX_VIEWS] = [[] for _ in range(MAX_VIEWS)]
         self._kept[i] = None
         sim = session.sim
         dt = sim.dt
@@ -295,6 +298,7 @@ class FrameWriter:
             len(subs),
             session.metrics.dwell_n,
         )
-        self._fanout[i] = [[sub.offer for sub in group] for group in by_codec.values()]
+        for v, group in enumerate(by_codec.values()):
+            self._fanout[first + v] = [sub.offer_frame for sub in group]
         self._kept[i] = (tuple(by_codec), trailer)  # (the header and trailer bytes the jobs point at)
         made[_P_VIEWS] = len(by_codec)

@@ -110,37 +110,53 @@ class Encoded:
 class Queued:
     """What a client's queue bounds and drops: a batch (:class:`Batch`, :class:`Frame`) of ``n_rows`` steps."""
 
-    __slots__ = ()
+    __slots__ = ("n_rows",)
 
-    @property
-    def n_rows(self) -> int:
-        """Control steps the batch covers."""
-        raise NotImplementedError
+    n_rows: int  # control steps the batch covers (what a client misses if it is dropped)
+
+
+def _stamped(data: bytes, start: int, end: int, seq: int, missed: int) -> bytes:
+    """The frame ``data[start:end]`` (written with seq = missed = 0) with a client's ``seq``
+    (mod 2^32) and ``missed``: one pack and one join."""
+    return (
+        STAMP.pack(
+            data[start : start + SEQ_OFFSET],
+            seq & 0xFFFFFFFF,
+            data[start + SEQ_OFFSET + 4 : start + MISSED_OFFSET],
+            missed,
+        )
+        + memoryview(data)[start + STAMP.size : end]
+    )
 
 
 class Frame(Queued):
-    """A binary batch already written for one view (``server/frames.py``): ``body`` the frame
-    with seq = missed = 0, ``n_rows`` the control steps it covers (what a client misses if it
-    is dropped)."""
+    """A binary batch already written for one view (``server/frames.py``): the frame with
+    seq = missed = 0 is ``data[start:end]`` (``data``: the tick's frames, one copy shared by
+    all of them, or the frame's own bytes), ``n_rows`` the control steps it covers (what a
+    client misses if it is dropped)."""
 
-    __slots__ = ("_steps", "body")
+    __slots__ = ("data", "end", "start")
 
-    def __init__(self, n_rows: int, body: bytes) -> None:
-        self._steps = n_rows
-        self.body = body
+    def __init__(self, n_rows: int, data: bytes, start: int = 0, end: int | None = None) -> None:
+        self.n_rows = n_rows
+        self.data = data
+        self.start = start
+        self.end = len(data) if end is None else end
 
     @property
-    def n_rows(self) -> int:
-        """Control steps the frame covers."""
-        return self._steps
+    def body(self) -> bytes:
+        """The frame with seq = missed = 0."""
+        return self.data[self.start : self.end]
+
+    def own(self) -> Frame:
+        """This frame holding only its own bytes (not the tick's copy of every frame)."""
+        if self.start == 0 and self.end == len(self.data):
+            return self
+        return Frame(self.n_rows, self.data[self.start : self.end])
 
     def frame(self, seq: int, missed: int) -> bytes:
         """The frame one client gets: the body with its ``seq`` (mod 2^32) and ``missed`` (as :meth:`Encoded.frame`)."""
-        body = self.body
-        return (
-            STAMP.pack(body[:SEQ_OFFSET], seq & 0xFFFFFFFF, body[SEQ_OFFSET + 4 : MISSED_OFFSET], missed)
-            + memoryview(body)[STAMP.size :]
-        )
+        return _stamped(self.data, self.start, self.end, seq, missed)
 
 
 class Batch(Queued):
@@ -154,7 +170,7 @@ class Batch(Queued):
         self, first_step: int, rows: np.ndarray, events: Sequence[dict[str, Any]], status: StatusSnapshot, dt: float
     ) -> None:
         self.first_step = first_step
-        self.steps = int(rows.shape[0])
+        self.steps = self.n_rows = int(rows.shape[0])
         self.dt = dt
         self.status = status
         self._rows = rows  # never written again (the log only grows; a reset makes a new one)
@@ -162,11 +178,6 @@ class Batch(Queued):
         self._json_meta: tuple[str, str] | None = None
         self._trailer: bytes | None = None
         self._encoded: dict[ViewCodec, Encoded] = {}  # by codec: one per view key (server/frame_codec.py)
-
-    @property
-    def n_rows(self) -> int:
-        """Control steps (log rows) the batch covers (what a client misses if it is dropped)."""
-        return self.steps
 
     @staticmethod
     def build(
@@ -243,12 +254,26 @@ class Close:
 Item = Queued | str | Close
 
 
+def _resolve(waiter: asyncio.Future[None]) -> None:
+    """Wake the consumer waiting on ``waiter`` (on its loop; a cancelled wait is left alone)."""
+    if not waiter.done():
+        waiter.set_result(None)
+
+
 class Subscriber:
     """One client's bounded outgoing queue (thread-safe producers, one asyncio consumer).
 
     ``limit`` bounds the number of queued batches; other messages (hello, reset, closed) are
     never dropped. ``missed`` counts every control step dropped for this client since it
     connected. ``view`` is what the client asked to receive; ``clock`` (s) times stalls.
+
+    The consumer takes items with :meth:`take` (the next one rendered, or None: then
+    ``await`` :meth:`wait`), or :meth:`get` and :meth:`render`. A producer wakes it only when it
+    waits (its future, resolved at once on its own loop, through ``call_soon_threadsafe`` from
+    another thread). A :class:`Frame` cut from the tick's copy of every frame is queued as is only
+    while no batch is queued before it; behind one it is queued as its own bytes, so a slow
+    client keeps at most one tick's copy alive (at most ``server.frames.BUFFER_BYTES``), besides
+    its own ``limit`` frames.
     """
 
     def __init__(
@@ -268,36 +293,65 @@ class Subscriber:
         self._n_batches = 0
         self._lock = threading.Lock()
         self._loop = loop or asyncio.get_running_loop()
-        self._ready = asyncio.Event()
+        self._waiter: asyncio.Future[None] | None = None  # the consumer's while it waits for an item
         self._clock = clock
         self.last_progress = clock()  # when the client last took a frame (or connected), s
         self._full_since: float | None = None  # when the queue became full, s
 
-    def _wake(self) -> None:
-        try:
-            running = asyncio.get_running_loop()
-        except RuntimeError:
-            running = None
-        if running is self._loop:
-            self._ready.set()
+    def _wake(self, waiter: asyncio.Future[None]) -> None:
+        if asyncio._get_running_loop() is self._loop:
+            _resolve(waiter)
         else:
-            self._loop.call_soon_threadsafe(self._ready.set)
+            self._loop.call_soon_threadsafe(_resolve, waiter)
+
+    def _waiter_for_items(self) -> asyncio.Future[None]:
+        """(lock held, queue empty) The future the next offer resolves."""
+        waiter = self._waiter
+        if waiter is None or waiter.done():
+            waiter = self._waiter = self._loop.create_future()
+        return waiter
+
+    def _filled(self) -> None:
+        """(lock held) ``limit`` batches or more queued: drop the oldest beyond it; note when it became full."""
+        while self._n_batches > self.limit:
+            self._drop_oldest_batch()
+        if self._full_since is None:
+            self._full_since = self._clock()
 
     def offer(self, item: Item) -> None:
         """Queue ``item``; if more than ``limit`` batches wait, drop the oldest and count its rows."""
+        if type(item) is Frame:
+            self.offer_frame(item)
+            return
         with self._lock:
             if self.closed:
                 return
             self._items.append(item)
             if isinstance(item, Queued):
                 self._n_batches += 1
-                while self._n_batches > self.limit:
-                    self._drop_oldest_batch()
-                if self._n_batches >= self.limit and self._full_since is None:
-                    self._full_since = self._clock()
+                if self._n_batches >= self.limit:
+                    self._filled()
             elif isinstance(item, Close):
                 self.closed = True
-        self._wake()
+            waiter, self._waiter = self._waiter, None
+        if waiter is not None:
+            self._wake(waiter)
+
+    def offer_frame(self, frame: Frame) -> None:
+        """:meth:`offer` for a :class:`Frame` (the tick's frames call): queued as its own bytes
+        behind another batch (see the class docstring)."""
+        with self._lock:
+            if self.closed:
+                return
+            if self._n_batches:
+                frame = frame.own()
+            self._items.append(frame)
+            self._n_batches += 1
+            if self._n_batches >= self.limit:
+                self._filled()
+            waiter, self._waiter = self._waiter, None
+        if waiter is not None:
+            self._wake(waiter)
 
     def _drop_oldest_batch(self) -> None:
         for i, it in enumerate(self._items):
@@ -345,6 +399,14 @@ class Subscriber:
             now = self._clock() if now is None else now
             return max(0.0, now - max(self._full_since, self.last_progress))
 
+    async def wait(self) -> None:
+        """Wait until an item is queued (at once if one is)."""
+        with self._lock:
+            if self._items:
+                return
+            waiter = self._waiter_for_items()
+        await waiter
+
     async def get(self) -> Item:
         """Wait for the next item."""
         while True:
@@ -356,8 +418,31 @@ class Subscriber:
                         if self._n_batches < self.limit:
                             self._full_since = None
                     return item
-                self._ready.clear()
-            await self._ready.wait()
+                waiter = self._waiter_for_items()
+            await waiter
+
+    def take(self, sent: bool = False) -> str | bytes | Close | None:
+        """The next item as this client gets it (:meth:`get` and :meth:`render` in one: a batch
+        with this client's ``seq`` and ``missed``, the ``missed`` of the moment it is taken), or
+        None when nothing is queued; ``sent``: the item taken before was sent (:meth:`progressed`)."""
+        with self._lock:
+            if sent:
+                self.last_progress = self._clock()
+            if not self._items:
+                return None
+            item = self._items.popleft()
+            if type(item) is not Frame and not isinstance(item, Queued):
+                return item
+            self._n_batches -= 1
+            if self._n_batches < self.limit:
+                self._full_since = None
+            missed = self.missed
+        seq = self.seq
+        self.seq = seq + 1
+        if type(item) is Frame:
+            return _stamped(item.data, item.start, item.end, seq, missed)
+        assert isinstance(item, Batch)
+        return item.encode(self.view).frame(seq, missed)
 
     def render(self, item: Queued | str) -> str | bytes:
         """The frame for ``item`` in this client's view: a batch gets this client's ``seq`` and ``missed``."""
@@ -367,7 +452,7 @@ class Subscriber:
             missed = self.missed
         seq = self.seq
         self.seq += 1
-        if isinstance(item, Frame):
-            return item.frame(seq, missed)
+        if type(item) is Frame:
+            return _stamped(item.data, item.start, item.end, seq, missed)
         assert isinstance(item, Batch)
         return item.encode(self.view).frame(seq, missed)

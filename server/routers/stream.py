@@ -11,7 +11,7 @@ from ..deps import AccessDep, OwnerDep, SettingsDep
 from ..heavy import gated
 from ..session_clients import History
 from ..stalled import abort_unread_later, drop, watch
-from ..stream import Batch, Close, Subscriber, dumps
+from ..stream import Batch, Subscriber, dumps
 from ..stream_view import StreamQueryError, parse_view
 
 router = APIRouter(prefix="/api/sessions", tags=["stream"])
@@ -51,13 +51,22 @@ async def _sender(websocket: WebSocket, sub: Subscriber, hello: str, past: Histo
     await _send(websocket, sub, hello)
     if past is not None:
         await _send_history(websocket, sub, past, chunk)
+    sent = False  # (the frame taken last was sent: the client's progress, noted by the next take)
     while True:
-        item = await sub.get()
-        if isinstance(item, Close):
+        item = sub.take(sent)
+        if item is None:
+            sent = False
+            await sub.wait()
+        elif isinstance(item, bytes):
+            await websocket.send_bytes(item)
+            sent = True
+        elif isinstance(item, str):
+            await websocket.send_text(item)
+            sent = True
+        else:
             await websocket.send_text(item.message)
             await websocket.close(code=item.code, reason=item.reason)
             return
-        await _send(websocket, sub, sub.render(item))
 
 
 async def _receiver(websocket: WebSocket) -> None:
