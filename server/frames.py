@@ -27,6 +27,7 @@ byte (tested: ``tests/server/test_frames.py``).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -50,7 +51,8 @@ if TYPE_CHECKING:
     from .session import Session
     from .stream import Subscriber
 
-BUFFER_BYTES = 1 << 20  # one tick's frames at most (30 sessions' page views: ~50 kB); the rest: _flush
+BUFFER_BYTES = 1 << 20  # one tick's frames at most (30 sessions' page views: ~90 kB); the rest: _flush
+SHARED_BUFFERS = 4  # buffers queued frames may hold at once; all held: the tick's frames are copied out
 MAX_VIEWS = 4  # distinct views (codecs) of one session's clients the call writes; more: _flush
 # a slot's plan (plan[i]): the loop state's PLAN, GENERATION and RUNNING it was made at, and the
 # number of views (-1: not for the call, e.g. a JSON client: _flush)
@@ -196,6 +198,10 @@ def warm() -> None:
     )
 
 
+def _nothing() -> None:
+    """(a buffer's holder before it held frames)"""
+
+
 @lru_cache(maxsize=256)  # bounded: the states times the reasons seen lately (as strings_trailer)
 def _trailer(state: str, reason: str | None) -> tuple[int, int, np.ndarray]:
     """(address, bytes, array) of :func:`strings_trailer`'s bytes, kept alive here."""
@@ -208,7 +214,11 @@ class FrameWriter:
 
     def __init__(self, cols: tuple[int, ...]) -> None:
         self._cols = np.asarray(cols, dtype=np.int64)  # the lockstep table's columns (see _write_due)
-        self._buffer = np.empty(BUFFER_BYTES, dtype=np.uint8)
+        # the buffers the frames are written into, and per buffer the view its last frames hold
+        self._buffers = [np.empty(BUFFER_BYTES, dtype=np.uint8)]
+        self._holders: list[Callable[[], memoryview | None]] = [_nothing]
+        self._current = 0
+        self._copied: np.ndarray | None = None  # (written into when every buffer is held, then copied out)
         self._status = np.empty(N_STATUS)
         self.resize(0)
 
@@ -232,6 +242,8 @@ class FrameWriter:
         """Queue the due batches of the slots ``due`` (their sessions' locks held, their slots
         filled this tick) to their clients; returns the slots left to ``Session._flush``."""
         n_due = len(due)
+        k = self._free_buffer()
+        buffer = self._buffers[k] if k >= 0 else self._copy_buffer()
         n, n_left = _write_due(
             address,
             size,
@@ -241,18 +253,23 @@ class FrameWriter:
             self._plan,
             self._jobs,
             self._numbers,
-            self._buffer,
+            buffer,
             self._written,
             self._verdict,
             self._status,
         )
         if n:
             written = self._written[:n]
-            data = self._buffer[: written[n - 1, 2]].tobytes()  # (one copy of the tick's frames)
+            data: memoryview | bytes
+            if k >= 0:  # the frames hold the buffer (read only) until the last is taken or dropped
+                data = buffer.data.toreadonly()
+                self._holders[k] = weakref.ref(data)
+            else:
+                data = buffer[: written[n - 1, 2]].tobytes()
             fanout = self._fanout
-            for k, start, end, steps in written.tolist():
+            for pair, start, end, steps in written.tolist():
                 frame = Frame(steps, data, start, end)
-                for offer in fanout[k]:
+                for offer in fanout[pair]:
                     offer(frame)
         if not n_left:
             return []
@@ -264,6 +281,27 @@ class FrameWriter:
                 self._make_plan(i, sessions[i])
             left.append(i)
         return left
+
+    def _free_buffer(self) -> int:
+        """A buffer no queued frame holds (the last one's if free), made if fewer than
+        :data:`SHARED_BUFFERS` are; -1: all held."""
+        if self._holders[self._current]() is None:
+            return self._current
+        for k, holder in enumerate(self._holders):
+            if holder() is None:
+                self._current = k
+                return k
+        if len(self._buffers) >= SHARED_BUFFERS:
+            return -1
+        self._buffers.append(np.empty(BUFFER_BYTES, dtype=np.uint8))
+        self._holders.append(_nothing)
+        self._current = len(self._buffers) - 1
+        return self._current
+
+    def _copy_buffer(self) -> np.ndarray:
+        if self._copied is None:
+            self._copied = np.empty(BUFFER_BYTES, dtype=np.uint8)
+        return self._copied
 
     def _make_plan(self, i: int, session: Session) -> None:
         """Slot ``i``'s plan from ``session`` now (its lock held): its clients grouped by view

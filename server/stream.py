@@ -32,7 +32,7 @@ import orjson
 
 from .frame_codec import ViewCodec, codec_for, write_log_frame
 from .stream_status import StatusSnapshot, strings_trailer
-from .stream_view import MISSED_OFFSET, SEQ_OFFSET, STAMP, StreamView, kept_rows
+from .stream_view import MISSED_FIELD, MISSED_OFFSET, SEQ_FIELD, SEQ_OFFSET, STAMP, StreamView, kept_rows
 
 
 def dumps(obj: Any) -> str:
@@ -115,29 +115,29 @@ class Queued:
     n_rows: int  # control steps the batch covers (what a client misses if it is dropped)
 
 
-def _stamped(data: bytes, start: int, end: int, seq: int, missed: int) -> bytes:
+def _stamped(data: bytes | memoryview, start: int, end: int, seq: int, missed: int) -> bytes:
     """The frame ``data[start:end]`` (written with seq = missed = 0) with a client's ``seq``
-    (mod 2^32) and ``missed``: one pack and one join."""
-    return (
-        STAMP.pack(
+    (mod 2^32) and ``missed`` (``STAMP``'s fields): one join."""
+    return b"".join(
+        (
             data[start : start + SEQ_OFFSET],
-            seq & 0xFFFFFFFF,
+            SEQ_FIELD.pack(seq & 0xFFFFFFFF),
             data[start + SEQ_OFFSET + 4 : start + MISSED_OFFSET],
-            missed,
+            MISSED_FIELD.pack(missed),
+            data[start + STAMP.size : end],
         )
-        + memoryview(data)[start + STAMP.size : end]
     )
 
 
 class Frame(Queued):
     """A binary batch already written for one view (``server/frames.py``): the frame with
-    seq = missed = 0 is ``data[start:end]`` (``data``: the tick's frames, one copy shared by
-    all of them, or the frame's own bytes), ``n_rows`` the control steps it covers (what a
-    client misses if it is dropped)."""
+    seq = missed = 0 is ``data[start:end]`` (``data``: a read-only view of the buffer the tick's
+    frames were written into, which no frame is written into while a frame holds it, or bytes),
+    ``n_rows`` the control steps it covers (what a client misses if it is dropped)."""
 
     __slots__ = ("data", "end", "start")
 
-    def __init__(self, n_rows: int, data: bytes, start: int = 0, end: int | None = None) -> None:
+    def __init__(self, n_rows: int, data: bytes | memoryview, start: int = 0, end: int | None = None) -> None:
         self.n_rows = n_rows
         self.data = data
         self.start = start
@@ -146,13 +146,13 @@ class Frame(Queued):
     @property
     def body(self) -> bytes:
         """The frame with seq = missed = 0."""
-        return self.data[self.start : self.end]
+        return bytes(self.data[self.start : self.end])
 
     def own(self) -> Frame:
-        """This frame holding only its own bytes (not the tick's copy of every frame)."""
-        if self.start == 0 and self.end == len(self.data):
+        """This frame holding only its own bytes (not the buffer of the tick's frames)."""
+        if type(self.data) is bytes and self.start == 0 and self.end == len(self.data):
             return self
-        return Frame(self.n_rows, self.data[self.start : self.end])
+        return Frame(self.n_rows, bytes(self.data[self.start : self.end]))
 
     def frame(self, seq: int, missed: int) -> bytes:
         """The frame one client gets: the body with its ``seq`` (mod 2^32) and ``missed`` (as :meth:`Encoded.frame`)."""
@@ -276,6 +276,24 @@ class Subscriber:
     its own ``limit`` frames.
     """
 
+    __slots__ = (
+        "_clock",
+        "_done",
+        "_full_since",
+        "_items",
+        "_lock",
+        "_loop",
+        "_n_batches",
+        "_waiter",
+        "closed",
+        "dropped_batches",
+        "last_progress",
+        "limit",
+        "missed",
+        "seq",
+        "view",
+    )
+
     def __init__(
         self,
         limit: int,
@@ -294,6 +312,8 @@ class Subscriber:
         self._lock = threading.Lock()
         self._loop = loop or asyncio.get_running_loop()
         self._waiter: asyncio.Future[None] | None = None  # the consumer's while it waits for an item
+        self._done: asyncio.Future[None] = self._loop.create_future()  # (done: what wait() gives with items queued)
+        self._done.set_result(None)
         self._clock = clock
         self.last_progress = clock()  # when the client last took a frame (or connected), s
         self._full_since: float | None = None  # when the queue became full, s
@@ -399,13 +419,10 @@ class Subscriber:
             now = self._clock() if now is None else now
             return max(0.0, now - max(self._full_since, self.last_progress))
 
-    async def wait(self) -> None:
-        """Wait until an item is queued (at once if one is)."""
+    def wait(self) -> asyncio.Future[None]:
+        """What to await for an item to be queued (done if one is)."""
         with self._lock:
-            if self._items:
-                return
-            waiter = self._waiter_for_items()
-        await waiter
+            return self._done if self._items else self._waiter_for_items()
 
     async def get(self) -> Item:
         """Wait for the next item."""

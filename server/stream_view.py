@@ -247,6 +247,9 @@ def binary_frame(
 
 # a frame's first 40 bytes around the per-client fields: magic .. flags, seq, n_rows .. steps, missed
 STAMP = struct.Struct("<8sI20sQ")
+# the per-client fields alone (seq at SEQ_OFFSET, missed at MISSED_OFFSET: STAMP's second and fourth)
+SEQ_FIELD = struct.Struct("<I")
+MISSED_FIELD = struct.Struct("<Q")
 
 
 def _single(params: Mapping[str, list[str]], name: str) -> str | None:

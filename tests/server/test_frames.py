@@ -2,9 +2,11 @@
 the frame the old path (``Session._flush``: a Batch encoded per view) sends, tick by tick, for
 several sessions and views (columns, max_rate decimation, float32/float64, clients sharing a
 view), a client whose queue is full (dropped batches, ``missed``), batches with events and a
-JSON client (which fall back to ``_flush``), a paused session's heartbeats, a diverged run, and
+JSON client (which fall back to ``_flush``), a paused session's heartbeats, a diverged run,
 what a session's frames' plan holds changing (a client with another view comes and goes, a
-note, a fall).
+note, a fall), and a client reading every fifth tick (its first queued frame still holds the
+buffer its tick wrote while later ticks write theirs; with one buffer only, the later ticks'
+frames are copied out).
 Driven on a fake clock (no waiting)."""
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from collections.abc import Iterator
 from typing import Any
 from unittest import mock
 
+import numpy as np
 import pytest
 
 from server import frames, lockstep
@@ -35,11 +38,12 @@ QUEUE = 4  # batches a client's queue holds: the unread client's fills up at onc
 
 def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[str, int]]:
     """The scripted run; per tick, every (client, frame) the clients read; and how many queued
-    items were Frames (the new path) and Batches (``_flush``)."""
+    items were Frames (the new path) and Batches (``_flush``), how many Frames read held a
+    tick's buffer ("shared"; "late": the lazy client's) or a copy of a tick's frames ("copied")."""
     clock = FakeClock()
     manager = SessionManager(lab_settings(default_session=False, client_queue=QUEUE), clock=clock)
     loop = asyncio.new_event_loop()
-    kinds = {"frame": 0, "batch": 0}
+    kinds = {"frame": 0, "batch": 0, "shared": 0, "late": 0, "copied": 0}
     ticks: list[list[tuple[str, str | bytes]]] = []
     try:
         plain = manager.create("plain", preset="sim-s1-case1", start=True)
@@ -54,6 +58,7 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
             ("plain", plain, PAGE),
             ("plain-too", plain, PAGE),  # shares the frames of the view
             ("plain-slow", plain, SLOW64),
+            ("plain-lazy", plain, SLOW64),  # shares plain-slow's frames, reads every fifth tick
             ("views-32", views, ALL32),
             ("views-64", views, SLOW64),
             ("views-unread", views, PAGE),  # its queue stays full: oldest dropped, missed counted
@@ -72,6 +77,11 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
                 assert not isinstance(item, Close)
                 if isinstance(item, Frame):
                     kinds["frame"] += 1
+                    if isinstance(item.data, memoryview):
+                        kinds["shared"] += 1
+                        kinds["late"] += name == "plain-lazy"
+                    elif len(item.data) > item.end - item.start:
+                        kinds["copied"] += 1
                 elif isinstance(item, Batch):
                     kinds["batch"] += 1
                 got.append((name, sub.render(item)))
@@ -107,8 +117,11 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
                 manager.tick_all(jitter=0.001)
                 seen: list[tuple[str, str | bytes]] = []
                 for name, sub in clients.items():
-                    if name != "views-unread" or tick == TICKS - 1:
-                        seen.extend(read(name, sub))
+                    if name == "views-unread" and tick < TICKS - 1:
+                        continue
+                    if name == "plain-lazy" and tick % 5 and tick < TICKS - 1:
+                        continue
+                    seen.extend(read(name, sub))
                 ticks.append(seen)
         assert diverges.state == "diverged" and paused.state == "running" and plain.state == "paused"
         assert falls.fallen.fallen and falls.state == "running"
@@ -121,6 +134,13 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
 def both() -> Iterator[tuple[Any, Any]]:
     lockstep.warm()  # (as the server's start does)
     yield _drive(True), _drive(False)
+
+
+@pytest.fixture(scope="module")
+def one_buffer() -> Any:
+    lockstep.warm()
+    with mock.patch.object(frames, "SHARED_BUFFERS", 1):  # held by the lazy client: the next ticks copy
+        return _drive(True)
 
 
 def test_the_warmed_call_is_the_one_the_ticks_use(both: Any) -> None:
@@ -150,3 +170,43 @@ def test_the_full_queue_dropped_the_oldest_frames_and_counted_their_rows(both: A
     assert missed[0] == first[0] > 0 and len(set(missed)) == 1
     seq = [int.from_bytes(f[8:12], "little") for f in unread if isinstance(f, bytes)]
     assert seq == list(range(QUEUE))
+
+
+def test_a_frame_held_across_ticks_keeps_its_bytes_and_with_one_buffer_the_frames_are_copied(
+    both: Any, one_buffer: Any
+) -> None:
+    (_, kinds_new), (old, _) = both
+    copied, kinds_copied = one_buffer
+    # the lazy client read frames that held their tick's buffer while later ticks wrote theirs
+    # (the byte-for-byte test above covers them); no tick copied its frames out
+    assert kinds_new["late"] > 5 and kinds_new["shared"] > kinds_new["late"] and kinds_new["copied"] == 0
+    # with one buffer, the ticks while a frame held it copied their frames out; the same bytes
+    assert kinds_copied["copied"] > 5 and kinds_copied["shared"] > 0
+    assert kinds_copied["frame"] == kinds_new["frame"]
+    assert copied == old
+
+
+def test_a_client_behind_holds_one_frame_of_a_ticks_buffer_at_most_and_gets_the_same_bytes() -> None:
+    loop = asyncio.new_event_loop()
+    try:
+        sub = Subscriber(limit=QUEUE, loop=loop)
+        ticks = [np.arange(t, t + 160, dtype=np.uint8) for t in range(QUEUE + 4)]  # a tick's frames: 2 of 80 B
+        for buffer in ticks[:3]:  # behind: the second and third are queued as their own bytes
+            sub.offer_frame(Frame(17, buffer.data.toreadonly(), 80, 160))
+        taken = [loop.run_until_complete(sub.get()) for _ in range(3)]
+        assert [type(f.data) for f in taken if isinstance(f, Frame)] == [memoryview, bytes, bytes]
+        sent = [sub.render(f) for f in taken if isinstance(f, Frame)]
+        for buffer in ticks[3:]:  # QUEUE + 1 more behind none: the oldest (the held one) is dropped
+            sub.offer_frame(Frame(17, buffer.data.toreadonly(), 80, 160))
+        assert sub.missed == 17 and sub.pending() == QUEUE
+        sent += [sub.take() for _ in range(QUEUE)]
+    finally:
+        loop.close()
+    bodies = [bytes(b[80:160]) for b in ticks[:3] + ticks[4:]]
+    assert len(sent) == 3 + QUEUE
+    # each is its tick's second frame with this client's seq (0, 1, ...) and missed (0, then 17)
+    for seq, (frame, body) in enumerate(zip(sent, bodies, strict=True)):
+        assert isinstance(frame, bytes) and len(frame) == 80
+        assert int.from_bytes(frame[8:12], "little") == seq
+        assert int.from_bytes(frame[32:40], "little") == (0 if seq < 3 else 17)
+        assert frame[:8] + frame[12:32] + frame[40:] == body[:8] + body[12:32] + body[40:]
