@@ -7,8 +7,12 @@ view codec) pair of the session's *plan*, the status block
 (:func:`server.frame_codec.write_log_frame`'s bytes, through the same ``_fill``) into one
 preallocated buffer of :data:`BUFFER_BYTES`, and marks the rows sent in the session's loop
 state (as ``Session._flush`` does; a session without clients only has its rows marked sent).
-Python then cuts one ``bytes`` per frame and hands one :class:`~server.stream.Frame` per view
-to the offers of its clients.
+Python then hands one :class:`~server.stream.Frame` per view, a slice of a read-only view of
+that buffer (no copy), to the offers of its clients (``Subscriber.offer_frame``). A buffer is
+not written again while a frame holds it (a weak reference to the view tells): the next tick
+takes another of at most :data:`SHARED_BUFFERS`, and when all are held, writes into a spare
+one and copies the frames out (one ``bytes`` for the tick). A client behind queues its frames
+as their own bytes (``server/stream.py``), so each client holds one tick's buffer at most.
 
 A session's plan is what its frames need that its arrays do not hold: its clients grouped by
 view codec, their header and trailer (state, reason) bytes, and five status numbers (when it

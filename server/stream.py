@@ -7,10 +7,12 @@ client with that view (cached by the view's codec, ``server/frame_codec.py``, an
 without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
 one join (:meth:`Encoded.frame`). A tick's due binary batches are mostly written already by
 the lockstep's frames call (``server/frames.py``) and queued as a :class:`Frame` per view, the
-same bytes. Each client has its
+same bytes (a slice of the buffer they were written into). Each client has its
 own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
-or stalled client never slows the loop or the other clients. A client whose queue stays
+or stalled client never slows the loop or the other clients. Its sender takes each item
+rendered (:meth:`Subscriber.take`: popped, seq and missed stamped) and waits on a future that
+an offer resolves only while it waits. A client whose queue stays
 full with no frame sent for ``stalled_client_timeout`` s is *stalled* (:meth:`Subscriber.stalled_for`):
 its stream is dropped and it keeps no session alive. Message format: ``docs/api.md``.
 """
@@ -442,9 +444,11 @@ class Subscriber:
         """The next item as this client gets it (:meth:`get` and :meth:`render` in one: a batch
         with this client's ``seq`` and ``missed``, the ``missed`` of the moment it is taken), or
         None when nothing is queued; ``sent``: the item taken before was sent (:meth:`progressed`)."""
+        if sent:
+            self.last_progress = self._clock()  # (one store: read under the lock by stalled_for)
+        if not self._items:  # (no lock: an item queued after this look is seen by wait(), under it)
+            return None
         with self._lock:
-            if sent:
-                self.last_progress = self._clock()
             if not self._items:
                 return None
             item = self._items.popleft()
