@@ -16,8 +16,9 @@ room, finishing and publishing in Python (the ticks that need it), the due binar
 written by the frames call and the Python around it (``server/frames.py``), the batches the
 other sessions' ``_flush`` makes, the status
 (``Session.status_snapshot``: no Status dict is made for a binary client), the frame's
-encoding with its status block (once per view), queueing, taking and rendering a client's
-frame, the own ticks' parts if any, and the rest (the loop, the clients' senders).
+encoding with its status block (once per view), queueing, rendering a client's frame (its
+seq and missed stamped), the own ticks' parts if any, and the rest (the loop, the clients'
+senders: ``Subscriber.take`` but its stamp).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def _targets() -> list[tuple[Any, str, str]]:
         (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
         (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
         (frames, "_write_due", "frames call (status blocks, frames: all due)"),
-        (frames.FrameWriter, "write", "frames' Python (views, cut, Frame objects)"),
+        (frames.FrameWriter, "write", "frames' Python (buffers, Frame objects)"),
         (session.Session, "_flush", "the batch by _flush (without the below)"),
         (session.Session, "tick", "own ticks: Session.tick"),
         (simulation, "run_steps", "own ticks: the compiled kernel"),
@@ -57,8 +58,8 @@ def _targets() -> list[tuple[Any, str, str]]:
         (stream.Batch, "encode", "encoding (once per view)"),
         (stream.Subscriber, "offer", "queueing to the client"),
         (stream.Subscriber, "offer_frame", "queueing to the client"),
-        (stream.Subscriber, "take", "taking and rendering the client's frame"),
-        (stream.Subscriber, "render", "taking and rendering the client's frame"),
+        (stream, "_stamped", "rendering the client's frame (seq, missed)"),
+        (stream.Subscriber, "render", "rendering the client's frame (seq, missed)"),
     ]
 
 
