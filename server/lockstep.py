@@ -18,17 +18,19 @@ visits only the sessions that need it (a checkpoint, the log's room: :meth:`Sess
 ``finish_lockstep`` or :meth:`Session.tick`), and the sessions with only a batch due go to a
 third compiled call, which writes their frames with no Python per session
 (``server/frames.py``; the batches it refuses go by ``_flush``). On a tick with nothing due,
-Python's work per session is taking and releasing its lock.
+Python does nothing per session: the loop holds its worker's gate through the tick instead of
+each session's lock, and the first call skips a session whose lock a thread holds or waits
+for (its ``BUSY`` count: ``server/session_lock.py``).
 
 The calls find each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
 in every process). The table holds no reference to a simulation's arrays: the first call
-checks a slot, under the session's lock, against the session's ``GENERATION`` (renewed when
-its simulation, metrics or detector is replaced) and then the simulation's ``kernel_version``
-(in its counters; renewed when one of its arrays is replaced), and reads nothing else of a
-slot that is out of date (Python refills it and passes it again). So a replaced log is freed
-at once, and rows the log's window shifts in place keep their address; the table is rebuilt
-when a session comes or goes.
+checks a slot, while no thread holds the session's lock, against the session's
+``GENERATION`` (renewed when its simulation, metrics or detector is replaced) and then the
+simulation's ``kernel_version`` (in its counters; renewed when one of its arrays is
+replaced), and reads nothing else of a slot that is out of date (Python refills it and passes
+it again). So a replaced log is freed at once, and rows the log's window shifts in place keep
+their address; the table is rebuilt when a session comes or goes.
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ FLIPS_WIDTH = 2048  # most steps a session takes in one call (more: its own tick
 # stepped (finish in Python), finished by the call, finished but for a batch or checkpoint due,
 # refill the slot first (its arrays were replaced)
 SKIP, OWN, ROOM, STEPPED, DONE, PUBLISH, REFRESH = range(7)
-# go[i]: 1 when the loop holds slot i's session's lock (the call may use the slot), else 0
+# go[i]: 1 when the call may use slot i (its session skipped all the same while its BUSY count is not 0), else 0
 # the calls' numbers (params[...]): the tick's, set when they change: tick period (s), the tick's
 # step budget (s, all running sessions'), re-sync threshold (s), heartbeat and stream period (s);
 # and each tick's: now (s), after the first call (s), jitter (s), s per unit of step cost
@@ -125,6 +127,8 @@ def _advance_all(address: Any, size: Any, slot: Any, go: Any, params: Any, out: 
         a = address[i]
         z = size[i]
         tick = carray(_f64(a[_TICK]), (z[_TICK],))
+        if tick[T.BUSY] != 0.0:  # a thread holds or waits for its lock: this tick skips it
+            continue
         out[i, 0] = REFRESH
         if tick[T.GENERATION] != slot[i, _GENERATION]:  # another simulation, metrics or detector
             continue
@@ -260,9 +264,6 @@ class Lockstep:
 
     def _rebuild(self, sessions: list[Session]) -> None:
         self._members = list(sessions)
-        locks = [s.lock for s in sessions]  # (a session's lock is never replaced)
-        self._acquires = [lock.acquire for lock in locks]
-        self._releases = [lock.release for lock in locks]
         size = len(self._members)
         self._frames.resize(size)
         self._address = np.zeros((size, _N_ARRAYS), dtype=np.int64)
@@ -281,8 +282,8 @@ class Lockstep:
         self._tick_numbers: tuple[float, ...] = ()  # what params holds of the tick's numbers
 
     def _refresh(self, i: int, session: Session) -> None:
-        """Under the session's lock: point slot ``i`` at ``session``'s current arrays (marked
-        unfit when they do not fit the call or the run has a C backend)."""
+        """While no thread holds the session's lock: point slot ``i`` at ``session``'s current
+        arrays (marked unfit when they do not fit the call or the run has a C backend)."""
         generation = session.tick_state.item(T.GENERATION)  # (read first: a later change is seen)
         sim, metrics, fallen = session.sim, session.metrics, session.fallen
         version = sim.kernel_version
@@ -327,45 +328,29 @@ class Lockstep:
         failed: Failed,
     ) -> None:
         """One loop pass over the worker's ``sessions`` (in order) at wall time ``now``: each
-        whose lock is free is ticked, through the calls or by itself (:meth:`Session.tick`),
+        whose lock no thread holds or waits for is ticked, through the calls or by itself
+        (:meth:`Session.tick`; the caller holds the sessions' gate: ``server/session_lock.py``),
         with ``step_budget`` (s of a tick) shared by the running ones; ``threshold``: the
         re-sync threshold (s), ``heartbeat``: s between batches while nothing changes,
         ``stream_period``: s between batches with news;
         ``failed(session, exc)`` for a session that raised (the others go on)."""
         if sessions != self._members:
             self._rebuild(sessions)
-        got = [acquire(False) for acquire in self._acquires]  # (else a request holds it: this tick skips it)
-        every = all(got)
-        try:
-            if not got or (not every and not any(got)):
-                return
-            tick = _Tick(
-                now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, stream_period, failed
-            )
-            if every:  # (the usual tick: _go already says so)
-                if not self._go_all:
-                    self._go[:] = 1
-                    self._go_all = True
-            else:
-                self._go[:] = got
-                self._go_all = False
-            own, budget = self._pass(tick)
-            for i in own:
-                try:
-                    sessions[i].tick(budget, jitter, tick_period)
-                except Exception as exc:
-                    failed(sessions[i], exc)
-        finally:
-            if every:
-                for release in self._releases:
-                    release()
-            else:
-                for release, held in zip(self._releases, got, strict=True):
-                    if held:
-                        release()
+        if not sessions:
+            return
+        tick = _Tick(now, tick_period, jitter, step_budget * tick_period, threshold, heartbeat, stream_period, failed)
+        if not self._go_all:
+            self._go[:] = 1
+            self._go_all = True
+        own, budget = self._pass(tick)
+        for i in own:
+            try:
+                sessions[i].tick(budget, jitter, tick_period)
+            except Exception as exc:
+                failed(sessions[i], exc)
 
     def _pass(self, tick: _Tick, again: bool = True) -> tuple[list[int], float]:
-        """The two calls for the slots whose locks are held (``self._go``), then Python for
+        """The two calls for the slots ``self._go`` (those not busy), then Python for
         the sessions they left and the frames call for the batches due; returns the slots that
         take their own tick and a running session's step budget (s). Slots to refill are
         refilled and passed once more (``again``)."""

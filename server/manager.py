@@ -41,6 +41,7 @@ from .lockstep import Lockstep
 from .runlib import RunStore
 from .scenario import build_simulation
 from .session import Listener, Session
+from .session_lock import Gate
 from .session_loop import HEARTBEAT
 from .settings import Settings
 from .workers import new_session_id
@@ -68,6 +69,7 @@ class SessionManager:
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
         self._lockstep = Lockstep(clock)
+        self.gate = Gate()  # held by the loop through each tick: its sessions' locks (server/session_lock.py)
         if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
             self.create(DEFAULT_ID, start=settings.default_autostart)
 
@@ -96,7 +98,9 @@ class SessionManager:
                     session_id = new_session_id(self.settings.worker_id)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
-            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
+            session = Session(
+                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
+            )
             session.pacer.speed = speed
             session.running = start
             self._sessions[session_id] = session
@@ -118,7 +122,9 @@ class SessionManager:
             budget.check_reservation(
                 self.settings, others, sim.dt, "a restored session", windowed=self.runs is not None
             )
-            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
+            session = Session(
+                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
+            )
             setup(session)
             self._sessions[session_id] = session
         session._emit({"type": "created"})
@@ -185,29 +191,32 @@ class SessionManager:
         """One loop pass over every session (each isolated from the others' failures): the
         sessions that are simply running are paced, stepped and finished together in the
         lockstep's compiled calls (``server/lockstep.py``), the others by their own
-        :meth:`Session.tick` (all of them with ``IWIP_LOCKSTEP=0``)."""
+        :meth:`Session.tick` (all of them with ``IWIP_LOCKSTEP=0``). Through the pass the loop
+        holds the gate: no thread takes a session's lock meanwhile, and the sessions whose lock a
+        thread holds or waits for are skipped (``server/session_lock.py``)."""
         settings = self.settings
         period = 1.0 / settings.tick_hz
-        sessions = self.sessions()
-        if settings.lockstep:
-            self._lockstep.tick(
-                sessions,
-                now=self._clock(),
-                tick_period=period,
-                jitter=jitter,
-                step_budget=settings.step_budget,
-                threshold=settings.resync_threshold,
-                heartbeat=HEARTBEAT,
-                stream_period=1.0 / settings.stream_hz,
-                failed=self._failed,
-            )
-        else:
-            budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
-            for session in sessions:
-                try:
-                    session.tick(budget, jitter, period)
-                except Exception as exc:
-                    self._failed(session, exc)
+        sessions = self.sessions()  # (before the gate: a thread may hold the manager's lock and wait for it)
+        with self.gate:
+            if settings.lockstep:
+                self._lockstep.tick(
+                    sessions,
+                    now=self._clock(),
+                    tick_period=period,
+                    jitter=jitter,
+                    step_budget=settings.step_budget,
+                    threshold=settings.resync_threshold,
+                    heartbeat=HEARTBEAT,
+                    stream_period=1.0 / settings.stream_hz,
+                    failed=self._failed,
+                )
+            else:
+                budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
+                for session in sessions:
+                    try:
+                        session.tick(budget, jitter, period)
+                    except Exception as exc:
+                        self._failed(session, exc)
         self.ticks += 1
 
     @staticmethod

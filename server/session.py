@@ -38,6 +38,7 @@ from .pacing import Pacer
 from .scenario import scenario_info
 from .session_changes import SessionChanges
 from .session_clients import WS_GONE, History, SessionClients
+from .session_lock import Gate, SessionLock
 from .session_loop import HEARTBEAT, LOCKSTEP_AHEAD, SessionLoop
 from .settings import Settings
 from .stream import Subscriber, dumps
@@ -99,6 +100,7 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         listeners: list[Listener] | None = None,
         clock: Callable[[], float] = time.monotonic,
         runs: RunStore | None = None,
+        gate: Gate | None = None,
     ) -> None:
         self.tick_state = new_state()  # (server/tickstate.py; never replaced: the lockstep's table points at it)
         self.id = session_id
@@ -107,7 +109,8 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         self.share_key: str | None = None  # that link's key (privacy.py; a secret: only its run's record keeps it)
         self.settings = settings
         self.sim = sim
-        self.lock = threading.RLock()
+        # reentrant; the loop holds its worker's ``gate`` for a tick instead (server/session_lock.py)
+        self.lock = SessionLock(self.tick_state, T.BUSY, Gate() if gate is None else gate)
         self.running = False
         self.note = None
         self.created = time.time()

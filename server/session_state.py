@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from .live_metrics import RunningMetrics
     from .pacing import Pacer
     from .runlib import SessionRecorder
+    from .session_lock import SessionLock
     from .settings import Settings
     from .stream import Subscriber
     from .stream_status import StatusSnapshot
@@ -33,7 +34,7 @@ class SessionState:
         tick_state: np.ndarray
         sim: Simulation
         settings: Settings
-        lock: threading.RLock
+        lock: SessionLock
         stopping: threading.Event
         pacer: Pacer
         metrics: RunningMetrics

@@ -39,8 +39,9 @@ from numba.extending import register_jitable
     EVENTS_PUBLISHED,  # of them, those sent to the clients
     GENERATION,  # +1 whenever the session's simulation, metrics or fallen detector is replaced
     PLAN,  # +1 whenever what its frames' plan holds may change (clients, note, divergence, falls: server/frames.py)
-) = range(21)
-SIZE = 21
+    BUSY,  # threads holding or waiting for the session's lock (server/session_lock.py): the loop skips it
+) = range(22)
+SIZE = 22
 V = TypeVar("V")
 
 
