@@ -10,13 +10,13 @@ session and tick is the figure. The second is the same with every session's own 
 of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the ratio. The third
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
-the lockstep's two compiled calls and its Python around them (locks, table, flags), the log's
-room, finishing and publishing in Python (the ticks that need it), the due binary batches
-written by the frames call and the Python around it (``server/frames.py``), the batches the
-other sessions' ``_flush`` makes, the status
-(``Session.status_snapshot``: no Status dict is made for a binary client), the frame's
-encoding with its status block (once per view), queueing, rendering a client's frame, the
-own ticks' parts if any, and the rest (the loop, the client's sender).
+the lockstep's two compiled calls and its Python around them (table, flags), its slots'
+refills, the run library's checkpoints, the log's room, finishing and publishing in Python
+(the ticks that need it), the due binary batches written by the frames call and the Python
+around it (``server/frames.py``), the batches the other sessions' ``_flush`` makes, the
+status (``Session.status_snapshot``: no Status dict is made for a binary client), the
+frame's encoding with its status block (once per view), queueing, rendering a client's
+frame, the own ticks' parts if any, and the rest (the loop, the client's sender).
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ def _targets() -> list[tuple[Any, str, str]]:
     return [
         (lockstep, "_advance_all", "lockstep call 1 (pacing, steps, metrics, falls)"),
         (lockstep, "_finish_all", "lockstep call 2 (count, cost, lag, RTF, dues)"),
-        (lockstep.Lockstep, "tick", "the lockstep's Python (locks, table, flags)"),
+        (lockstep.Lockstep, "tick", "the lockstep's Python (table, flags)"),
+        (lockstep.Lockstep, "_refresh", "slots refilled (a new simulation or array)"),
+        (session.Session, "_checkpoint", "run library checkpoints (rows to its writer)"),
         (session.Session, "plan_room", "the log's room (once a simulated s)"),
         (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
         (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
