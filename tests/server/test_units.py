@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,7 @@ from server.live_metrics import RunningMetrics
 from server.manager import SessionManager
 from server.pacing import Pacer
 from server.session_clients import History
-from server.stream import Batch, Close, Subscriber, rows_json
+from server.stream import Batch, Close, Frame, Subscriber, rows_json
 from sim_core import metrics
 
 from .helpers import headless, lab_settings, same, status_snapshot
@@ -191,3 +192,30 @@ def test_a_running_session_pauses_at_the_servers_max_run_time() -> None:
     s.control("reset")
     s.control("start")
     assert s.reason is None and s.state == "running"
+
+
+def test_subscriber_offers_from_another_thread_wake_the_waiting_consumer_in_order() -> None:
+    async def scenario() -> list[str | bytes | Close | None]:
+        sub = Subscriber(limit=8)
+        waiting = sub.wait()
+        assert not waiting.done() and sub.take() is None  # nothing queued: the consumer waits
+
+        def produce() -> None:  # (as a step request's flush, from a threadpool thread)
+            sub.offer("hello")
+            sub.offer(Frame(17, bytes(48)))
+            sub.offer(Close(4410, "gone", "{}"))
+
+        thread = threading.Thread(target=produce)
+        thread.start()
+        await asyncio.wait_for(waiting, timeout=5.0)  # woken through the loop, not by a poll
+        thread.join()
+        got: list[str | bytes | Close | None] = []
+        while (item := sub.take(sent=True)) is not None:
+            got.append(item)
+        return got
+
+    got = asyncio.run(scenario())
+    assert got[0] == "hello" and isinstance(got[2], Close) and len(got) == 3
+    frame = got[1]
+    assert isinstance(frame, bytes) and len(frame) == 48
+    assert int.from_bytes(frame[8:12], "little") == 0 and int.from_bytes(frame[32:40], "little") == 0
