@@ -243,8 +243,8 @@ class FrameWriter:
         self._plan[slots, _P_PLAN] = math.nan
 
     def write(self, sessions: list[Session], due: np.ndarray, address: np.ndarray, size: np.ndarray) -> list[int]:
-        """Queue the due batches of the slots ``due`` (their sessions' locks held, their slots
-        filled this tick) to their clients; returns the slots left to ``Session._flush``."""
+        """Queue the due batches of the slots ``due`` (no thread holding their sessions' locks,
+        their slots filled this tick) to their clients; returns the slots left to ``Session._flush``."""
         n_due = len(due)
         k = self._free_buffer()
         buffer = self._buffers[k] if k >= 0 else self._copy_buffer()
@@ -308,8 +308,8 @@ class FrameWriter:
         return self._copied
 
     def _make_plan(self, i: int, session: Session) -> None:
-        """Slot ``i``'s plan from ``session`` now (its lock held): its clients grouped by view
-        codec, their header and trailer bytes, the status numbers Python keeps."""
+        """Slot ``i``'s plan from ``session`` now (under its lock: ``server/session_lock.py``): its
+        clients grouped by view codec, their header and trailer bytes, the status numbers Python keeps."""
         tick = session.tick_state
         made = self._plan[i]
         made[_P_PLAN], made[_P_GENERATION], made[_P_RUNNING] = tick[T.PLAN], tick[T.GENERATION], tick[T.RUNNING]

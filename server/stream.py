@@ -321,7 +321,12 @@ class Subscriber:
         self._full_since: float | None = None  # when the queue became full, s
 
     def _wake(self, waiter: asyncio.Future[None]) -> None:
-        if asyncio._get_running_loop() is self._loop:
+        """Resolve ``waiter`` now on the consumer's loop (the tick's case), else through it."""
+        try:
+            here: asyncio.AbstractEventLoop | None = asyncio.get_running_loop()
+        except RuntimeError:  # (a request thread: a step request's chunks)
+            here = None
+        if here is self._loop:
             _resolve(waiter)
         else:
             self._loop.call_soon_threadsafe(_resolve, waiter)
