@@ -40,6 +40,19 @@ def _in_thread(fn: Any) -> Any:
     return box[0]
 
 
+def _taker(lock: SessionLock) -> tuple[threading.Thread, threading.Event]:
+    """A thread started to take ``lock``, and the event it sets once it has it (then it releases it)."""
+    got = threading.Event()
+
+    def take() -> None:
+        with lock:
+            got.set()
+
+    thread = threading.Thread(target=take)
+    thread.start()
+    return thread, got
+
+
 def test_it_is_reentrant_and_counts_its_holder_once() -> None:
     lock, state, _ = _lock()
     assert state[T.BUSY] == 0.0
@@ -66,15 +79,8 @@ def test_another_thread_cannot_take_or_release_it_and_a_failed_try_is_not_counte
 
 def test_a_waiter_is_counted_while_it_waits_and_gets_the_lock_at_the_release() -> None:
     lock, state, _ = _lock()
-    got = threading.Event()
-
-    def wait_for_it() -> None:
-        with lock:
-            got.set()
-
     lock.acquire()
-    thread = threading.Thread(target=wait_for_it)
-    thread.start()
+    thread, got = _taker(lock)
     deadline = time.monotonic() + 5
     while state[T.BUSY] != 2.0 and time.monotonic() < deadline:
         time.sleep(0.001)
@@ -86,15 +92,8 @@ def test_a_waiter_is_counted_while_it_waits_and_gets_the_lock_at_the_release() -
 
 def test_no_thread_takes_it_while_the_gate_is_held_but_the_gates_holder_can() -> None:
     lock, state, gate = _lock()
-    got = threading.Event()
-
-    def take() -> None:
-        with lock:
-            got.set()
-
     with gate:  # (the loop's tick)
-        thread = threading.Thread(target=take)
-        thread.start()
+        thread, got = _taker(lock)
         assert not got.wait(0.1) and state[T.BUSY] == 0.0  # it waits for the gate, not counted yet
         assert _in_thread(lambda: lock.acquire(blocking=False)) is False
         with lock:  # the loop's own Python for a session it ticks
