@@ -91,22 +91,19 @@ class Encoded:
     per-client part (JSON: the frame's members except "seq" and "missed", without braces;
     binary: the frame with seq = missed = 0); :meth:`frame` adds a client's part."""
 
-    __slots__ = ("_mid", "_prefix", "_tail", "body", "n_rows", "stride")
+    __slots__ = ("body", "n_rows", "stride")
 
     def __init__(self, n_rows: int, stride: int, body: str | bytes) -> None:
         self.n_rows = n_rows
         self.stride = stride
         self.body = body
-        if isinstance(body, bytes):  # the pieces around seq and missed, cut once for every client
-            self._prefix = body[:SEQ_OFFSET]
-            self._mid = body[SEQ_OFFSET + 4 : MISSED_OFFSET]
-            self._tail = memoryview(body)[STAMP.size :]  # no copy: the frame is the one copy
 
     def frame(self, seq: int, missed: int) -> str | bytes:
         """The frame one client gets: this body with its ``seq`` (mod 2^32 in binary) and ``missed``."""
-        if isinstance(self.body, bytes):
-            return STAMP.pack(self._prefix, seq & 0xFFFFFFFF, self._mid, missed) + self._tail
-        return f'{{"seq":{seq},"missed":{missed},{self.body}}}'
+        body = self.body
+        if isinstance(body, bytes):
+            return _stamped(body, 0, len(body), seq, missed)
+        return f'{{"seq":{seq},"missed":{missed},{body}}}'
 
 
 class Queued:
@@ -144,11 +141,6 @@ class Frame(Queued):
         self.data = data
         self.start = start
         self.end = len(data) if end is None else end
-
-    @property
-    def body(self) -> bytes:
-        """The frame with seq = missed = 0."""
-        return bytes(self.data[self.start : self.end])
 
     def own(self) -> Frame:
         """This frame holding only its own bytes (not the buffer of the tick's frames)."""
@@ -438,9 +430,7 @@ class Subscriber:
                 if self._items:
                     item = self._items.popleft()
                     if isinstance(item, Queued):
-                        self._n_batches -= 1
-                        if self._n_batches < self.limit:
-                            self._full_since = None
+                        self._took_batch()
                     return item
                 waiter = self._waiter_for_items()
             await waiter
@@ -457,18 +447,11 @@ class Subscriber:
             if not self._items:
                 return None
             item = self._items.popleft()
-            if type(item) is not Frame and not isinstance(item, Queued):
+            if not isinstance(item, Queued):
                 return item
-            self._n_batches -= 1
-            if self._n_batches < self.limit:
-                self._full_since = None
+            self._took_batch()
             missed = self.missed
-        seq = self.seq
-        self.seq = seq + 1
-        if type(item) is Frame:
-            return _stamped(item.data, item.start, item.end, seq, missed)
-        assert isinstance(item, Batch)
-        return item.encode(self.view).frame(seq, missed)
+        return self._stamp(item, missed)
 
     def render(self, item: Queued | str) -> str | bytes:
         """The frame for ``item`` in this client's view: a batch gets this client's ``seq`` and ``missed``."""
@@ -476,9 +459,19 @@ class Subscriber:
             return item
         with self._lock:
             missed = self.missed
+        return self._stamp(item, missed)
+
+    def _took_batch(self) -> None:
+        """(lock held) A batch was taken off the queue: it is no longer full."""
+        self._n_batches -= 1
+        if self._n_batches < self.limit:
+            self._full_since = None
+
+    def _stamp(self, item: Queued, missed: int) -> str | bytes:
+        """``item`` in this client's view with the next ``seq`` and ``missed``."""
         seq = self.seq
-        self.seq += 1
+        self.seq = seq + 1
         if type(item) is Frame:
-            return _stamped(item.data, item.start, item.end, seq, missed)
+            return item.frame(seq, missed)
         assert isinstance(item, Batch)
         return item.encode(self.view).frame(seq, missed)
