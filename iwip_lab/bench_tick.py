@@ -7,7 +7,8 @@ real time and every client's frame taken and rendered after each tick (``Subscri
 the server's sender does, without its wait and send).
 
 Three spans of half ``duration`` each. The first is not instrumented: its CPU time per
-session and tick is the figure. The second is the same with every session's own tick instead
+session and tick is the figure, with the loop thread's page faults per session and tick (the
+logs' pages are mapped ahead of their rows off the loop: ``server/prefault.py``). The second is the same with every session's own tick instead
 of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/lockstep.py``), for the ratio. The third
 wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
 off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
@@ -26,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import os
+import resource
 import tempfile
 import time
 from collections.abc import Callable
@@ -90,6 +92,12 @@ def _timer(
     return timed
 
 
+def _faults() -> int:
+    """Page faults so far (minor and major) of this thread (of the process where threads are not counted apart)."""
+    usage = resource.getrusage(getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF))
+    return usage.ru_minflt + usage.ru_majflt
+
+
 def _timer_cost() -> float:
     """ns one wrapper adds to a call beyond the time it counts (measured on a function that does nothing)."""
 
@@ -135,6 +143,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float]:
         period = 1.0 / settings.tick_hz
         ticks, cpu = 0, 0.0
+        faults[0] = _faults()
         end = time.monotonic() + seconds
         next_t = time.monotonic()
         while time.monotonic() < end:
@@ -155,9 +164,12 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                     sent = True
             cpu += time.thread_time() - c0
             ticks += 1
+        faults[0] = _faults() - faults[0]
         return ticks, cpu
 
-    async def main() -> tuple[tuple[int, float], tuple[int, float], tuple[int, float], float]:
+    faults = [0]  # the loop thread's page faults in a half (the last half run)
+
+    async def main() -> tuple[tuple[int, float], tuple[int, float], tuple[int, float], float, int]:
         lockstep.warm()  # (as the server's start does: compiled, or loaded from numba's cache, first)
         runs = RunStore(settings)
         manager = SessionManager(settings, runs=runs)
@@ -167,6 +179,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
             plain = await run_half(manager, subs, duration / 2)
+            plain_faults = faults[0]
             settings.lockstep = False  # the same half with every session's own tick, for the ratio
             own = await run_half(manager, subs, duration / 2)
             settings.lockstep = True
@@ -178,12 +191,12 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                 for owner, name, inner in originals:
                     setattr(owner, name, inner)
             behind = max(0.0, 1.5 * duration - min(s.sim.t for s in mine))
-            return plain, own, timed_half, behind
+            return plain, own, timed_half, behind, plain_faults
         finally:
             runs.close()
 
     try:
-        (ticks, cpu), (ticks_own, cpu_own), (ticks2, cpu2), behind = asyncio.run(main())
+        (ticks, cpu), (ticks_own, cpu_own), (ticks2, cpu2), behind, plain_faults = asyncio.run(main())
     finally:
         scratch.cleanup()
     per, per2 = ticks * n, ticks2 * n
@@ -194,7 +207,8 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     )
     print(
         f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all, not instrumented "
-        f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n})"
+        f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n}), "
+        f"{plain_faults / per:.2f} page faults (server/prefault.py)"
     )
     own_us = cpu_own / (ticks_own * n) * 1e6
     print(

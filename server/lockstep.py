@@ -20,7 +20,8 @@ third compiled call, which writes their frames with no Python per session
 (``server/frames.py``; the batches it refuses go by ``_flush``). On a tick with nothing due,
 Python does nothing per session: the loop holds its worker's gate through the tick instead of
 each session's lock, and the first call skips a session whose lock a thread holds or waits
-for (its ``BUSY`` count: ``server/session_lock.py``).
+for (its ``BUSY`` count: ``server/session_lock.py``). Each log the table points at is followed
+by the prefaulter (``server/prefault.py``), which maps its pages ahead of the rows off the loop.
 
 The calls find each session's arrays through a table of their addresses and sizes, one slot
 per session of the worker (numba typed lists would do the same, but compile for about a second
@@ -57,6 +58,7 @@ from .pacing import lag, owed, record
 from .pointers import f64 as _f64
 from .pointers import i64 as _i64
 from .pointers import u64 as _u64
+from .prefault import Prefaulter
 from .tickstate import checkpoint_due, flush_due
 
 if TYPE_CHECKING:
@@ -257,8 +259,11 @@ Failed = Callable[["Session", Exception], None]
 class Lockstep:
     """The table of every session's arrays and the per-tick calls (module docstring)."""
 
-    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(self, clock: Callable[[], float] = time.perf_counter, prefaulter: Prefaulter | None = None) -> None:
+        """``clock``: s, times the calls; ``prefaulter``: who maps the logs' pages ahead of their
+        rows (``server/prefault.py``; None: nobody)."""
         self._clock = clock  # s: times the call for the sessions' stepping cost estimates
+        self._prefault = prefaulter
         self._frames = FrameWriter((_P, _LOG, _METRICS, _COUNTERS, _PACE, _TICK))
         self._rebuild([])
 
@@ -300,6 +305,8 @@ class Lockstep:
         if ok:
             self._address[i] = [a.ctypes.data for a in arrays]
             self._size[i] = [a.shape[0] for a in arrays]
+            if self._prefault is not None:  # (its pages mapped ahead)
+                self._prefault.follow(id(session), arrays[_LOG], sim.counters, sim.dt)
         else:  # only the session's state and the counters (the version is read from them)
             self._address[i] = self._size[i] = 0
             for j in (_COUNTERS, _TICK):

@@ -35,7 +35,7 @@ from typing import Any
 
 from sim_core import Simulation
 
-from . import budget, lockstep
+from . import budget, lockstep, prefault
 from .errors import SessionError, SessionLimitError, UnknownSessionError
 from .lockstep import Lockstep
 from .runlib import RunStore
@@ -68,7 +68,7 @@ class SessionManager:
         self._listeners: list[Listener] = []
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
-        self._lockstep = Lockstep(clock)
+        self._lockstep = Lockstep(clock, prefaulter=prefault.shared() if settings.prefault else None)
         self.gate = Gate()  # held by the loop through each tick: its sessions' locks (server/session_lock.py)
         if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
             self.create(DEFAULT_ID, start=settings.default_autostart)

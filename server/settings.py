@@ -42,6 +42,10 @@ class Settings(BaseSettings):
     lockstep: bool = Field(
         default=True, description="step the simply-running sessions together in one compiled call (server/lockstep.py)"
     )
+    prefault: bool = Field(
+        default=True,
+        description="map the pages of the sessions' logs ahead of their rows on a thread of their own (server/prefault.py)",
+    )
     resync_threshold: float = Field(
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )
