@@ -19,7 +19,8 @@ view codec, their header and trailer (state, reason) bytes, and five status numb
 diverged, fell, its clients, the settling dwell). It is made in Python at the first due batch
 after anything it holds may have changed: the call uses it only while the session's ``PLAN``
 (renewed by ``Session._replan``: a client comes or goes, the note is set, the run diverges or
-falls or rises; and by the lockstep for every session Python ticked), ``GENERATION`` and
+falls or rises; and by the lockstep for every session Python stepped, ticked or refilled, not
+one it only took a checkpoint of), ``GENERATION`` and
 ``RUNNING`` are those it was made at, and otherwise leaves the session to ``_flush`` once and
 the plan is made again. A session the call refuses (events in its batch, a JSON client, more
 than :data:`MAX_VIEWS` views, an unfit slot, a log out of bounds, no room left in the buffer)

@@ -15,8 +15,9 @@ divergence or a re-sync due: it advances the step count, folds the cost estimate
 lag and records the real-time factor, as :meth:`Session.finish_lockstep` does, and applies
 the batch and checkpoint rules (``server/tickstate.py``), then sorts the outcomes: Python
 visits only the sessions that need it (a checkpoint, the log's room: :meth:`Session.plan_room`,
-``finish_lockstep`` or :meth:`Session.tick`), and the sessions with only a batch due go to a
-third compiled call, which writes their frames with no Python per session
+``finish_lockstep`` or :meth:`Session.tick`), and the sessions with a batch due and nothing
+else (or only a checkpoint, taken first) go to a third compiled call, which writes their
+frames with no Python per session
 (``server/frames.py``; the batches it refuses go by ``_flush``). On a tick with nothing due,
 Python does nothing per session: the loop holds its worker's gate through the tick instead of
 each session's lock, and the first call skips a session whose lock a thread holds or waits
@@ -391,15 +392,19 @@ class Lockstep:
         n_python, n_batch = todo[:, 0].tolist()
         own: list[int] = []
         refill: list[int] = []
+        batch_too: list[int] = []  # (a checkpoint taken and a batch due: the frames call's as well)
         if n_python:
             python = todo[0, 1 : n_python + 1]
-            self._frames.forget(python)  # (what their frames' plans hold may change now)
+            # (what their frames' plans hold may change now; a checkpoint changes none of it)
+            self._frames.forget(python[out[python, 0] != PUBLISH])
             for i, (outcome_i, steps, status, n_flips) in zip(python.tolist(), out[python].tolist(), strict=True):
                 session = sessions[i]
                 try:
                     if outcome_i == PUBLISH:  # (a checkpoint is due: n_flips; a batch too: steps)
                         session._checkpoint(tick.now, mirror=True)
-                        if steps:
+                        if steps and session.sim.kernel_version == self._slot[i, _VERSION]:
+                            batch_too.append(i)  # (its arrays the table's still)
+                        elif steps:
                             session._flush(force=True)
                     elif outcome_i == STEPPED:
                         session.finish_lockstep(
@@ -421,8 +426,9 @@ class Lockstep:
                         own.append(i)
                 except Exception as exc:
                     tick.failed(session, exc)
-        if n_batch:  # only a batch due (no checkpoint): the frames call (server/frames.py), no Python per session
-            self._write_frames(todo[1, 1 : n_batch + 1], tick)
+        if n_batch or batch_too:  # the frames call (server/frames.py), no Python per session
+            due = todo[1, 1 : n_batch + 1]
+            self._write_frames(np.concatenate((due, batch_too)).astype(np.int64) if batch_too else due, tick)
         if refill:  # (their new arrays, this tick)
             self._go_all = False
             self._go[:] = 0

@@ -6,13 +6,15 @@ JSON client (which fall back to ``_flush``), a paused session's heartbeats, a di
 what a session's frames' plan holds changing (a client with another view comes and goes, a
 note, a fall), and a client reading every fifth tick (its first queued frame still holds the
 buffer its tick wrote while later ticks write theirs; with one buffer only, the later ticks'
-frames are copied out).
+frames are copied out), every session recorded in a run library with frequent checkpoints;
+and a checkpoint due with a batch leaves the batch to the frames call.
 Driven on a fake clock (no waiting)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import tempfile
 from collections.abc import Iterator
 from typing import Any
 from unittest import mock
@@ -22,6 +24,8 @@ import pytest
 
 from server import frames, lockstep
 from server.manager import SessionManager
+from server.runlib import RunStore
+from server.session import Session
 from server.stream import Batch, Close, Frame, Subscriber
 from server.stream_view import parse_view
 
@@ -41,10 +45,24 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
     items were Frames (the new path) and Batches (``_flush``), how many Frames read held a
     tick's buffer ("shared"; "late": the lazy client's) or a copy of a tick's frames ("copied")."""
     clock = FakeClock()
-    manager = SessionManager(lab_settings(default_session=False, client_queue=QUEUE), clock=clock)
+    scratch = tempfile.TemporaryDirectory(prefix="iwip-frames-")
+    settings = lab_settings(
+        default_session=False,
+        client_queue=QUEUE,
+        runlib_path=f"{scratch.name}/runs.sqlite",
+        runlib_checkpoint=0.25,  # s of (fake) wall clock: a checkpoint every 15 ticks, a batch due on some
+    )
+    runs = RunStore(settings)
+    manager = SessionManager(settings, clock=clock, runs=runs)
     loop = asyncio.new_event_loop()
-    kinds = {"frame": 0, "batch": 0, "shared": 0, "late": 0, "copied": 0}
+    kinds = {"frame": 0, "batch": 0, "shared": 0, "late": 0, "copied": 0, "checkpoints": 0}
     ticks: list[list[tuple[str, str | bytes]]] = []
+    checkpoint = Session._checkpoint
+
+    def counted(session: Session, now: float, mirror: bool = False) -> None:
+        kinds["checkpoints"] += 1
+        checkpoint(session, now, mirror=mirror)
+
     try:
         plain = manager.create("plain", preset="sim-s1-case1", start=True)
         views = manager.create("views", preset="exp2-stw", start=True)  # dt 6 ms
@@ -88,7 +106,7 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
             return got
 
         old = mock.patch.object(frames.FrameWriter, "write", lambda self, sessions, due, *args: due)  # all: _flush
-        with contextlib.nullcontext() if new_path else old:
+        with contextlib.nullcontext() if new_path else old, mock.patch.object(Session, "_checkpoint", counted):
             for tick in range(TICKS):
                 if tick == 20:
                     plain.set_params(
@@ -127,6 +145,8 @@ def _drive(new_path: bool) -> tuple[list[list[tuple[str, str | bytes]]], dict[st
         assert falls.fallen.fallen and falls.state == "running"
     finally:
         loop.close()
+        runs.close()
+        scratch.cleanup()
     return ticks, kinds
 
 
@@ -210,3 +230,45 @@ def test_a_client_behind_holds_one_frame_of_a_ticks_buffer_at_most_and_gets_the_
         assert int.from_bytes(frame[8:12], "little") == seq
         assert int.from_bytes(frame[32:40], "little") == (0 if seq < 3 else 17)
         assert frame[:8] + frame[12:32] + frame[40:] == body[:8] + body[12:32] + body[40:]
+
+
+def test_a_checkpoint_due_with_a_batch_leaves_the_batch_to_the_frames_call(tmp_path: Any) -> None:
+    """A recorded session whose checkpoint and batch fall due on the same tick: the checkpoint is
+    taken in Python and the batch still written by the frames call (not by ``_flush``), and so
+    are the batches after it (its plan kept: a checkpoint changes nothing the plan holds)."""
+    lockstep.warm()
+    clock = FakeClock()
+    settings = lab_settings(default_session=False, runlib_path=str(tmp_path / "runs.sqlite"), runlib_checkpoint=0.25)
+    runs = RunStore(settings)
+    manager = SessionManager(settings, clock=clock, runs=runs)
+    loop = asyncio.new_event_loop()
+    checkpoints = [0]
+    checkpoint = Session._checkpoint
+
+    def counted(session: Session, now: float, mirror: bool = False) -> None:
+        checkpoints[0] += 1
+        checkpoint(session, now, mirror=mirror)
+
+    both_due = frames_read = batches_read = 0
+    try:
+        sessions = [manager.create(preset="sim-s1-case1", start=True) for _ in range(3)]
+        subs = [s.subscribe(loop, False, PAGE)[0] for s in sessions]
+        with mock.patch.object(Session, "_checkpoint", counted):
+            for tick in range(200):
+                before = checkpoints[0]
+                clock.now += 1 / 60
+                manager.tick_all(jitter=0.001)
+                items = []
+                for sub in subs:
+                    while sub.pending():
+                        items.append(loop.run_until_complete(sub.get()))
+                if tick < 90:  # (the first batches and those after the log grew at 1 s: plans made, by _flush)
+                    continue
+                frames_read += sum(isinstance(item, Frame) for item in items)
+                batches_read += sum(isinstance(item, Batch) for item in items)
+                both_due += checkpoints[0] > before and any(isinstance(item, (Frame, Batch)) for item in items)
+    finally:
+        loop.close()
+        runs.close()
+    assert both_due >= 5  # ticks with a checkpoint taken and a batch sent
+    assert batches_read == 0 and frames_read > 150
