@@ -14,7 +14,8 @@ from .helpers import headless, manager_of, wait_for
 def test_idle_sessions_are_reaped_but_not_those_with_clients_and_not_default(
     make_client: Callable[..., TestClient],
 ) -> None:
-    client = make_client(idle_timeout=0.3, reap_interval=0.05, default_autostart=True)
+    # (1 s idle: the checks between a change and the next reaping have that much margin on a busy machine)
+    client = make_client(idle_timeout=1.0, reap_interval=0.05, default_autostart=True)
     manager = manager_of(client)
     client.post("/api/sessions", json={"id": "idle", "start": True})
     client.post("/api/sessions", json={"id": "watched"})
@@ -31,9 +32,10 @@ def test_idle_sessions_are_reaped_but_not_those_with_clients_and_not_default(
 
 
 def test_requests_count_as_activity(make_client: Callable[..., TestClient]) -> None:
-    client = make_client(idle_timeout=0.4, reap_interval=0.05)
+    client = make_client(idle_timeout=1.0, reap_interval=0.05)
     client.post("/api/sessions", json={"id": "busy"})
-    for _ in range(12):
+    start = time.monotonic()
+    while time.monotonic() - start < 1.6:  # longer than the idle timeout, a request every 50 ms
         assert client.get("/api/sessions/busy").status_code == 200
         time.sleep(0.05)
     assert manager_of(client).find("busy") is not None
