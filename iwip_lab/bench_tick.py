@@ -185,6 +185,9 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             settings.lockstep = True
             for (owner, name, label), (_, _, inner) in zip(targets, originals, strict=True):
                 setattr(owner, name, timed(inner, label))
+            for session in mine:  # (the frames' plans made again: they hold the clients' offers, now timed)
+                with session.lock:
+                    session._replan()
             try:
                 timed_half = await run_half(manager, subs, duration / 2)
             finally:
