@@ -110,11 +110,6 @@ class Prefaulter:
                 self._thread = threading.Thread(target=self._run, name="iwip-prefault", daemon=True)
                 self._thread.start()
 
-    def unfollow(self, key: Hashable) -> None:
-        """Stop following what ``key`` followed (if anything)."""
-        with self._lock:
-            self._followed.pop(key, None)
-
     def map_all(self) -> int:
         """One look at every followed log: the pages ahead of each run mapped; returns the bytes
         asked for. (The thread's pass; tests call it directly.)"""
@@ -139,7 +134,7 @@ class Prefaulter:
                 f.mapped_to = address + length - rows.ctypes.data
                 self.mapped_bytes += length
                 asked += length
-            elif length:  # (EINVAL before Linux 5.14): stop asking; the pages fault as before
+            elif length:  # (EINVAL before Linux 5.14; ENOMEM): stop asking; the pages fault as before
                 self.supported = False
                 log.info("prefaulting the logs' pages is off: madvise failed (errno %d)", ctypes.get_errno())
             del rows, counters  # (no reference kept between passes)

@@ -6,6 +6,8 @@ import ctypes
 import ctypes.util
 import gc
 import mmap
+import os
+import re
 import resource
 import sys
 from unittest import mock
@@ -23,6 +25,8 @@ from .helpers import lab_settings
 from .test_loop_units import FakeClock
 
 LINUX = sys.platform.startswith("linux")
+# MADV_POPULATE_WRITE came with Linux 5.14: before, the call fails and prefaulting turns itself off
+POPULATE = LINUX and tuple(int(n) for n in re.findall(r"\d+", os.uname().release)[:2]) >= (5, 14)
 
 
 def _faults() -> int:
@@ -77,7 +81,10 @@ def test_a_page_span_covers_exactly_the_whole_pages_inside_the_bytes() -> None:
 
 def test_mapped_pages_take_no_fault_when_written_and_keep_their_contents() -> None:
     pre = Prefaulter(thread=False, ahead=1.0)
-    if not LINUX:  # (elsewhere the call is missing: nothing is asked, nothing breaks)
+    if not POPULATE:  # (elsewhere the call is missing or fails: nothing is mapped, nothing breaks)
+        if pre.supported:
+            pre.follow("s", np.empty((4000, Lo.N_L)), np.zeros(4, dtype=np.int64), dt=0.001)
+            assert pre.map_all() == 0
         assert not pre.supported
         return
     assert pre.supported
@@ -157,7 +164,8 @@ def test_the_loop_writes_a_running_session_s_rows_into_mapped_pages(tmp_path: ob
             one_second()  # (the log grown to its window's size: rows now go into fresh pages)
             assert session.sim.kernel_arrays()[-1].shape[0] > 100_000
             faults_before = one_second()
-            if not LINUX:
+            if not POPULATE:
+                pre.map_all()
                 assert not pre.supported
                 return
             log = session.sim.kernel_arrays()[-1]
