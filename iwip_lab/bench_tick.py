@@ -227,5 +227,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             print(f"    {label:44s} {net:6.1f} us")
     rest = cpu2 / per2 * 1e6 - parts - sum(calls.values()) / per2 * cost / 1e3
     print(f"    {'the rest (the loop, the senders)':44s} {max(0.0, rest):6.1f} us")
+    stepping = spent[targets[0][2]] / per2 / 1e3  # (lockstep call 1: the simulated steps, their metrics, falls)
+    print(f"  beyond the steps' call (all but lockstep call 1): {cpu2 / per2 * 1e6 - stepping:.1f} us")
     print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
     return 0
