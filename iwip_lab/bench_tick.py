@@ -27,7 +27,6 @@ from __future__ import annotations
 import asyncio
 import collections
 import os
-import resource
 import tempfile
 import time
 from collections.abc import Callable
@@ -92,12 +91,6 @@ def _timer(
     return timed
 
 
-def _faults() -> int:
-    """Page faults so far (minor and major) of this thread (of the process where threads are not counted apart)."""
-    usage = resource.getrusage(getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF))
-    return usage.ru_minflt + usage.ru_majflt
-
-
 def _timer_cost() -> float:
     """ns one wrapper adds to a call beyond the time it counts (measured on a function that does nothing)."""
 
@@ -122,6 +115,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     tick: caches and clock cooled; the server sleeps)."""
     from server import lockstep
     from server.manager import SessionManager
+    from server.prefault import thread_faults
     from server.runlib import RunStore
     from server.settings import Settings
     from server.stream import Close
@@ -140,10 +134,11 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     originals = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
     timed = _timer(spent, calls, [0])
 
-    async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float]:
+    async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float, int]:
+        """(ticks, the loop's CPU s, its page faults) of ``seconds`` of ticks."""
         period = 1.0 / settings.tick_hz
         ticks, cpu = 0, 0.0
-        faults[0] = _faults()
+        faults = thread_faults()
         end = time.monotonic() + seconds
         next_t = time.monotonic()
         while time.monotonic() < end:
@@ -164,12 +159,11 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                     sent = True
             cpu += time.thread_time() - c0
             ticks += 1
-        faults[0] = _faults() - faults[0]
-        return ticks, cpu
+        return ticks, cpu, thread_faults() - faults
 
-    faults = [0]  # the loop thread's page faults in a half (the last half run)
+    Half = tuple[int, float, int]
 
-    async def main() -> tuple[tuple[int, float], tuple[int, float], tuple[int, float], float, int]:
+    async def main() -> tuple[Half, Half, Half, float]:
         lockstep.warm()  # (as the server's start does: compiled, or loaded from numba's cache, first)
         runs = RunStore(settings)
         manager = SessionManager(settings, runs=runs)
@@ -179,7 +173,6 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
             plain = await run_half(manager, subs, duration / 2)
-            plain_faults = faults[0]
             settings.lockstep = False  # the same half with every session's own tick, for the ratio
             own = await run_half(manager, subs, duration / 2)
             settings.lockstep = True
@@ -194,12 +187,12 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                 for owner, name, inner in originals:
                     setattr(owner, name, inner)
             behind = max(0.0, 1.5 * duration - min(s.sim.t for s in mine))
-            return plain, own, timed_half, behind, plain_faults
+            return plain, own, timed_half, behind
         finally:
             runs.close()
 
     try:
-        (ticks, cpu), (ticks_own, cpu_own), (ticks2, cpu2), behind, plain_faults = asyncio.run(main())
+        (ticks, cpu, plain_faults), (ticks_own, cpu_own, _), (ticks2, cpu2, _), behind = asyncio.run(main())
     finally:
         scratch.cleanup()
     per, per2 = ticks * n, ticks2 * n

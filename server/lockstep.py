@@ -428,7 +428,7 @@ class Lockstep:
                     tick.failed(session, exc)
         if n_batch or batch_too:  # the frames call (server/frames.py), no Python per session
             due = todo[1, 1 : n_batch + 1]
-            self._write_frames(np.concatenate((due, batch_too)).astype(np.int64) if batch_too else due, tick)
+            self._write_frames(np.append(due, np.asarray(batch_too, dtype=np.int64)) if batch_too else due, tick)
         if refill:  # (their new arrays, this tick)
             self._go_all = False
             self._go[:] = 0

@@ -24,8 +24,10 @@ import ctypes
 import ctypes.util
 import logging
 import mmap
+import resource
 import sys
 import threading
+import time
 import weakref
 from collections.abc import Callable, Hashable
 
@@ -66,6 +68,13 @@ def page_span(array: np.ndarray, first_byte: int, end_byte: int) -> tuple[int, i
     start = -(-(base + lo) // PAGE) * PAGE
     end = (base + hi) // PAGE * PAGE
     return (start, end - start) if end > start else (0, 0)
+
+
+def thread_faults() -> int:
+    """Page faults so far (minor and major) of the calling thread (of the process where
+    threads are not counted apart): what the loop took writing rows into unmapped pages."""
+    usage = resource.getrusage(getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF))
+    return usage.ru_minflt + usage.ru_majflt
 
 
 class _Followed:
@@ -115,6 +124,8 @@ class Prefaulter:
         asked for. (The thread's pass; tests call it directly.)"""
         call = self._madvise
         asked = 0
+        if call is None or not self.supported:
+            return asked
         with self._lock:
             followed = list(self._followed.items())
         for key, f in followed:
@@ -124,7 +135,7 @@ class Prefaulter:
                     if self._followed.get(key) is f:
                         del self._followed[key]
                 continue
-            if call is None or not self.supported:
+            if not self.supported:  # (a call failed this pass)
                 return asked
             row_bytes = rows.strides[0]
             now = (int(counters[K]) - int(counters[BASE])) * row_bytes
@@ -141,13 +152,12 @@ class Prefaulter:
         return asked
 
     def _run(self) -> None:
-        wait = threading.Event().wait
         while self.supported:
             try:
                 self.map_all()
             except Exception:  # (never the loop's concern: log it and go on)
                 log.exception("prefaulting the logs' pages failed")
-            wait(self.poll)
+            time.sleep(self.poll)
 
 
 _shared: list[Prefaulter] = []

@@ -34,7 +34,7 @@ import orjson
 
 from .frame_codec import ViewCodec, codec_for, write_log_frame
 from .stream_status import StatusSnapshot, strings_trailer
-from .stream_view import MISSED_FIELD, MISSED_OFFSET, SEQ_FIELD, SEQ_OFFSET, STAMP, StreamView, kept_rows
+from .stream_view import MISSED_FIELD, MISSED_OFFSET, SEQ_FIELD, SEQ_OFFSET, StreamView, kept_rows
 
 
 def dumps(obj: Any) -> str:
@@ -116,14 +116,14 @@ class Queued:
 
 def _stamped(data: bytes | memoryview, start: int, end: int, seq: int, missed: int) -> bytes:
     """The frame ``data[start:end]`` (written with seq = missed = 0) with a client's ``seq``
-    (mod 2^32) and ``missed`` (``STAMP``'s fields): one join."""
+    (mod 2^32) and ``missed``: one join."""
     return b"".join(
         (
             data[start : start + SEQ_OFFSET],
             SEQ_FIELD.pack(seq & 0xFFFFFFFF),
             data[start + SEQ_OFFSET + 4 : start + MISSED_OFFSET],
             MISSED_FIELD.pack(missed),
-            data[start + STAMP.size : end],
+            data[start + MISSED_OFFSET + MISSED_FIELD.size : end],
         )
     )
 

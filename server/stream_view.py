@@ -8,7 +8,7 @@ newest row of every batch is always sent, so a client always holds the latest sa
 Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
 (``BINARY_HEADER`` below is that layout, ``STATUS_FIELDS`` the status block's); every
 multi-byte number is little-endian. A batch's frame is written from the log by
-``server/frame_codec.py``; ``STAMP`` packs a client's seq and missed in. :func:`status_from_block`
+``server/frame_codec.py``; ``SEQ_FIELD`` and ``MISSED_FIELD`` pack a client's seq and missed in. :func:`status_from_block`
 is the one rule turning a status block back into the Status object; :func:`decode_frame`
 reads a frame (for Python clients: the benches).
 """
@@ -245,9 +245,7 @@ def binary_frame(
     return bytes(out)
 
 
-# a frame's first 40 bytes around the per-client fields: magic .. flags, seq, n_rows .. steps, missed
-STAMP = struct.Struct("<8sI20sQ")
-# the per-client fields alone (seq at SEQ_OFFSET, missed at MISSED_OFFSET: STAMP's second and fourth)
+# a frame's per-client fields: seq at SEQ_OFFSET, missed at MISSED_OFFSET (the last of the header's first 40 bytes)
 SEQ_FIELD = struct.Struct("<I")
 MISSED_FIELD = struct.Struct("<Q")
 

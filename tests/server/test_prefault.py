@@ -8,7 +8,6 @@ import gc
 import mmap
 import os
 import re
-import resource
 import sys
 from unittest import mock
 
@@ -16,7 +15,7 @@ import numpy as np
 
 from server import prefault
 from server.manager import SessionManager
-from server.prefault import PAGE, Prefaulter, page_span
+from server.prefault import PAGE, Prefaulter, page_span, thread_faults
 from server.runlib import RunStore
 from sim_core import layout as Lo
 from sim_core.simulation import BASE, K
@@ -29,22 +28,16 @@ LINUX = sys.platform.startswith("linux")
 POPULATE = LINUX and tuple(int(n) for n in re.findall(r"\d+", os.uname().release)[:2]) >= (5, 14)
 
 
-def _faults() -> int:
-    """This thread's page faults so far (the process's where threads are not counted apart)."""
-    usage = resource.getrusage(getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF))
-    return usage.ru_minflt + usage.ru_majflt
-
-
 def _write_pages(buffer: np.ndarray, first_page: int, n_pages: int) -> int:
     """Write one float64 into each of ``n_pages`` pages of ``buffer`` from its ``first_page``-th
     whole page; returns the page faults that took."""
     flat = buffer.reshape(-1)
     start = (-buffer.ctypes.data) % PAGE // 8  # the first whole page's first float64
     per_page = PAGE // 8
-    before = _faults()
+    before = thread_faults()
     for j in range(first_page, first_page + n_pages):
         flat[start + j * per_page] = 1.0
-    return _faults() - before
+    return thread_faults() - before
 
 
 def _fresh_buffer(rows: int) -> np.ndarray:
@@ -154,11 +147,11 @@ def test_the_loop_writes_a_running_session_s_rows_into_mapped_pages(tmp_path: ob
             session = manager.create(preset="sim-s1-case1", start=True)
 
             def one_second() -> int:
-                before = _faults()
+                before = thread_faults()
                 for _ in range(60):
                     clock.now += 1.0 / 60
                     manager.tick_all()
-                return _faults() - before
+                return thread_faults() - before
 
             one_second()
             one_second()  # (the log grown to its window's size: rows now go into fresh pages)
