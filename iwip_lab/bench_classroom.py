@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from . import proc_cpu
 from .served import served_lab
 
 PAGE_COLUMNS = "t,theta1,theta1d,theta1_dot,theta2_dot,tau,voltage,sigma,k1,k2"  # web/js/plots.js PLOT_COLUMNS
@@ -196,6 +197,8 @@ def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int)
     """N private sessions with a client each for ``duration`` s on the lab at ``port``; the figures."""
     import httpx
 
+    from server.settings import Settings
+
     base = f"http://127.0.0.1:{port}"
     students = [httpx.Client(base_url=base, timeout=60) for _ in range(n)]
     sessions: list[tuple[str, str]] = []
@@ -228,12 +231,12 @@ def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int)
         while time.monotonic() < measure_at:
             time.sleep(0.05)
         pids = _tree(pid)
-        cpu0, wall0 = _cpu_and_rss(pids)[0], time.monotonic()
+        cpu0, wall0, roles0 = _cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
         peak_rss = 0.0
         while time.monotonic() < stop_at:
             time.sleep(min(2.0, max(0.0, stop_at - time.monotonic())))
             peak_rss = max(peak_rss, _cpu_and_rss(pids)[1])
-        cpu1, wall1 = _cpu_and_rss(pids)[0], time.monotonic()
+        cpu1, wall1, roles1 = _cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
         logs: list[SessionLog] = []
         for recv_end in pipes:
             logs += recv_end.recv()
@@ -261,6 +264,8 @@ def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int)
         "lost": sum(log.missed + log.gaps for log in logs),
         "frames": sum(log.frames for log in logs),
         "cpu": (cpu1 - cpu0) / (wall1 - wall0),
+        "roles": proc_cpu.spent_between(roles0, roles1),
+        "tick_hz": Settings().tick_hz,  # (the server's: it inherits this environment)
         "rss_mib": peak_rss,
         "processes": len(pids),
         "errors": [f"{log.sid}: {log.error}" for log in logs if log.error],
@@ -280,6 +285,14 @@ def _print(r: dict[str, Any]) -> None:
         f"{'holds' if holds(r) else 'does NOT hold'}",
         flush=True,
     )
+    tick_hz = r["tick_hz"]
+    per = r["duration"] * tick_hz * r["sessions"]  # session-ticks measured
+    parts = [
+        f"{role} {(u + s) / per * 1e6:.1f}" + (f" (system {s / per * 1e6:.1f})" if s > 0.2 * (u + s) else "")
+        for role, (u, s) in r["roles"].items()
+        if u + s > 0
+    ]
+    print(f"    where it goes, us per session and {tick_hz:g} Hz tick: {', '.join(parts)}", flush=True)
     for e in r["errors"][:3]:
         print(f"    client error {e}", flush=True)
 

@@ -33,6 +33,7 @@ from collections.abc import Callable, Hashable
 
 import numpy as np
 
+from sim_core.os_thread import name_os_thread
 from sim_core.simulation import BASE, K
 
 log = logging.getLogger("iwip.server")
@@ -152,6 +153,7 @@ class Prefaulter:
         return asked
 
     def _run(self) -> None:
+        name_os_thread()
         while self.supported:
             try:
                 self.map_all()

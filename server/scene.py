@@ -24,6 +24,8 @@ from typing import Any
 
 import viser
 
+from sim_core.os_thread import name_os_thread
+
 from . import ghosts, perturb
 from .scene_client import ClientScene
 from .scene_geometry import Geometry, torque_arc
@@ -225,6 +227,7 @@ class SceneManager:
             return None
 
     def _run(self) -> None:
+        name_os_thread()
         period = 1.0 / self.hz
         next_t = time.monotonic()
         while not self._stop.is_set():

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ..os_thread import name_os_thread
 from .codec import encode_block
 from .store import BLOCK_ROWS, RunLibrary
 
@@ -101,6 +102,7 @@ class CheckpointWriter:
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
         _lower_priority()
+        name_os_thread()
         while True:
             item = self._queue.get()
             if item is None:
