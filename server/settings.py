@@ -176,6 +176,11 @@ class Settings(BaseSettings):
         le=86400,
         description="serve --workers: the window the restarts of one worker are counted in, s",
     )
+    handoff_socket: str | None = Field(
+        default=None,
+        pattern=r"^/.{1,100}$",
+        description="serve --workers: the Unix socket (an absolute path) where this worker takes the WebSockets its front hands it (server/handoff.py)",
+    )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")

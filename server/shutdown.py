@@ -15,10 +15,13 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
+from collections.abc import Callable
+from typing import cast
 
 import uvicorn
 
 from . import heavy, supervise
+from .handoff import Listener
 from .jobs import JobPool
 from .manager import WS_GOING_AWAY, SessionManager
 
@@ -56,9 +59,35 @@ class LabServer(uvicorn.Server):
         self.manager = manager
         self.jobs = jobs
         self.grace = grace
+        self.handoff: Listener | None = None
+
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        """uvicorn's start, then the handoff socket's listener when the settings name one."""
+        await super().startup(sockets=sockets)
+        path = self.manager.settings.handoff_socket
+        if path is not None and not self.should_exit:
+            self.handoff = Listener(path, asyncio.get_running_loop(), self.adopt)
+
+    async def adopt(self, sock: socket.socket, head: bytes) -> bool:
+        """Serve the connected ``sock`` whose request ``head`` the front read (``server/handoff.py``)
+        as if this server had accepted it: uvicorn's protocol for it, the head fed to it. False
+        (nothing done) while stopping."""
+        if self.should_exit:
+            return False
+        config = self.config
+        make = cast(Callable[..., asyncio.Protocol], config.http_protocol_class)
+
+        def protocol() -> asyncio.Protocol:
+            return make(config=config, server_state=self.server_state, app_state=self.lifespan.state)
+
+        _, adopted = await asyncio.get_running_loop().connect_accepted_socket(protocol, sock)
+        adopted.data_received(head)
+        return True
 
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
         """Close the streams the documented way, then let uvicorn stop."""
+        if self.handoff is not None:
+            self.handoff.close()
         self.jobs.shutdown()
         heavy.shutdown()
         await close_streams(self.manager, self.grace, keep_runs=supervise.ORPHANED.is_set())

@@ -24,18 +24,23 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+from . import handoff
+from .unix_dir import private_dir
+
 START_TIMEOUT = 180.0  # s a worker may take to answer /api/health (a first start compiles the kernel)
 POLL = 0.2  # s between looks at a process (exited? answering?)
 
 
 @dataclass
 class Worker:
-    """One lab process: its tag, loopback port, process and whether it answers requests (``up``)."""
+    """One lab process: its tag, loopback port, process, whether it answers requests (``up``)
+    and its handoff socket's path (``server/handoff.py``; None: its WebSockets are piped)."""
 
     tag: str
     port: int
     proc: subprocess.Popen[bytes] | None = None
     up: bool = False
+    handoff: str | None = None
 
     def exited(self) -> bool:
         """The process has ended (reaps it when it has)."""
@@ -87,6 +92,9 @@ def worker_env(index: int, workers: Sequence[Worker], token: str | None, base: M
     )
     if token:
         env["IWIP_TOKEN"] = token
+    env.pop("IWIP_HANDOFF_SOCKET", None)
+    if me.handoff is not None:
+        env["IWIP_HANDOFF_SOCKET"] = me.handoff
     return env
 
 
@@ -136,8 +144,12 @@ def _health_headers(token: str | None) -> dict[str, str]:
 
 
 def start_workers(n: int, token: str | None) -> list[Worker]:
-    """Start ``n`` lab processes on free loopback ports and wait until each answers."""
+    """Start ``n`` lab processes on free loopback ports, each with its handoff socket in a
+    private folder (``server/handoff.py``), and wait until each answers."""
+    folder = private_dir("iwip-handoff-", f"w{n}.sock") if handoff.SUPPORTED else None
     workers = [Worker(f"w{i}", free_port()) for i in range(n)]
+    for w in workers:
+        w.handoff = os.path.join(folder, f"{w.tag}.sock") if folder is not None else None
     for i, w in enumerate(workers):
         w.proc = spawn(lab_command(w.port), worker_env(i, workers, token, os.environ))
     deadline = time.monotonic() + START_TIMEOUT
@@ -175,6 +187,12 @@ def stop_workers(workers: Sequence[Worker], timeout: float = 10.0) -> None:
             w.proc.kill()
             w.proc.wait()
         kill_group(w.proc)
+    for w in workers:  # (a worker removes its socket's file; one killed leaves it)
+        if w.handoff is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(w.handoff)
+            with contextlib.suppress(OSError):  # (the folder, once empty)
+                os.rmdir(os.path.dirname(w.handoff))
 
 
 def describe_status(status: int) -> str:

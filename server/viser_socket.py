@@ -20,13 +20,14 @@ import http
 import os
 import secrets
 import shutil
-import tempfile
 import threading
 from dataclasses import dataclass
 from typing import Any
 
 import viser
 import websockets.asyncio.server
+
+from .unix_dir import private_dir
 
 HEADER = "X-IWIP-Proxy"
 SOCKET_NAME = "viser.sock"
@@ -64,19 +65,12 @@ def _guard(secret: str, inner: Any) -> Any:
     return check
 
 
-def _socket_dir() -> str:
-    """A fresh private directory (0700) whose socket path fits AF_UNIX's 107 bytes."""
-    directory = tempfile.mkdtemp(prefix="iwip-viser-")
-    if len(os.path.join(directory, SOCKET_NAME)) > 100:  # a long TMPDIR
-        shutil.rmtree(directory, ignore_errors=True)
-        directory = tempfile.mkdtemp(prefix="iwip-viser-", dir="/tmp")
-    return directory
-
-
 def start_viser(**kwargs: Any) -> tuple[viser.ViserServer, PrivateEndpoint]:
     """A started :class:`viser.ViserServer` (``kwargs`` as its constructor's; host and port
     are ignored) listening only on a private Unix socket guarded by a secret header."""
-    endpoint = PrivateEndpoint(os.path.join(_socket_dir(), SOCKET_NAME), secrets.token_urlsafe(32))
+    endpoint = PrivateEndpoint(
+        os.path.join(private_dir("iwip-viser-", SOCKET_NAME), SOCKET_NAME), secrets.token_urlsafe(32)
+    )
     original = websockets.asyncio.server.serve
     used: list[bool] = []
 

@@ -5,7 +5,9 @@ A small supervisor starts N ordinary lab processes (``iwip-lab serve --workers 1
 :mod:`server.workers`) and serves the public port with a routing front. The front reads
 only the request line of each connection and passes the connection's bytes through to the
 worker the path names, untouched both ways (headers, cookies, the token, WebSocket
-upgrades and frames), as an nginx ``proxy_pass`` would:
+upgrades and frames), as an nginx ``proxy_pass`` would; a WebSocket upgrade's connection
+itself is handed to the worker instead (``server/handoff.py``), which then serves it alone,
+and is piped only when the worker does not take it:
 
 - ``/api/sessions/{id}/...`` and ``/viser/{id}...``: the worker :func:`server.workers.route`
   names (the id's tag, else the home worker, which holds ``default``);
@@ -33,8 +35,10 @@ import json
 import signal
 import socket
 import sys
+from collections import Counter
 from dataclasses import dataclass, field
 
+from . import handoff
 from .supervise import Supervisor, Worker, start_workers, stop_workers, worker_env
 from .workers import route, session_of_path
 
@@ -55,6 +59,9 @@ class Router:
     home: str = "w0"
     _next: int = 0
     _by_tag: dict[str, Worker] = field(default_factory=dict)
+    upgrades: Counter[str] = field(default_factory=Counter)
+    """WebSocket upgrades by what became of them: a :class:`server.handoff.Outcome`'s value, or
+    ``piped`` for a worker without a handoff socket."""
 
     def __post_init__(self) -> None:
         self._by_tag = {w.tag: w for w in self.workers}
@@ -74,14 +81,19 @@ class Router:
         return self._by_tag[route(sid, self._by_tag, self.home)]
 
 
+def _is_upgrade(head: bytes) -> bool:
+    """The request head asks for an upgrade (a WebSocket)."""
+    lines = head.lower().split(b"\r\n")[1:]
+    return any(line.startswith(b"connection:") and b"upgrade" in line for line in lines) and any(
+        line.startswith(b"upgrade:") for line in lines
+    )
+
+
 def _rewrite_head(head: bytes) -> bytes:
     """The request head with ``Connection: close`` unless it asks for an upgrade (a WebSocket)."""
-    lines = head.split(b"\r\n")
-    upgrade = any(line.lower().startswith(b"connection:") and b"upgrade" in line.lower() for line in lines[1:]) and any(
-        line.lower().startswith(b"upgrade:") for line in lines[1:]
-    )
-    if upgrade:
+    if _is_upgrade(head):
         return head
+    lines = head.split(b"\r\n")
     kept = [line for line in lines[1:] if line and not line.lower().startswith((b"connection:", b"keep-alive:"))]
     return b"\r\n".join([lines[0], *kept, b"Connection: close", b"", b""])
 
@@ -122,6 +134,26 @@ async def _no_answer(writer: asyncio.StreamWriter, worker: Worker, restarting: s
     await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} closed the connection without an answer")
 
 
+async def _hand_off(
+    reader: asyncio.StreamReader, writer: asyncio.StreamWriter, path: str, head: bytes
+) -> handoff.Outcome:
+    """Offer the client's connection, whose ``head`` was read, to the worker's handoff socket at
+    ``path`` (``server/handoff.py``); refused without asking when more than the head was read
+    (those bytes would be lost). The client is not read meanwhile, and again once refused."""
+    transport = writer.transport
+    sock = writer.get_extra_info("socket")
+    if sock is None or not isinstance(transport, asyncio.ReadTransport):
+        return handoff.REFUSED
+    transport.pause_reading()
+    if vars(reader).get("_buffer"):  # (the bytes the reader holds beyond the head)
+        transport.resume_reading()
+        return handoff.REFUSED
+    outcome = await handoff.offer(path, sock.fileno(), head)
+    if outcome is handoff.REFUSED:
+        transport.resume_reading()
+    return outcome
+
+
 async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
     """One client connection: read the head, pick the worker, then pass bytes both ways."""
     up_writer: asyncio.StreamWriter | None = None
@@ -142,6 +174,11 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
         if not worker.up:
             await _answer(writer, "503 Service Unavailable", restarting, f"Retry-After: {RETRY_AFTER}\r\n")
             return
+        if _is_upgrade(head):
+            outcome = await _hand_off(reader, writer, worker.handoff, head) if worker.handoff is not None else None
+            router.upgrades[outcome.value if outcome is not None else "piped"] += 1
+            if outcome is not None and outcome is not handoff.REFUSED:  # (the worker has it, or may: never piped then)
+                return
         try:
             up_reader, up_writer = await asyncio.open_connection("127.0.0.1", worker.port)
         except OSError:

@@ -14,6 +14,7 @@ repository's configuration file, only its addresses replaced by free loopback po
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import os
 import re
 import shutil
@@ -62,11 +63,15 @@ def _check(found: dict[str, object]) -> None:
 
 
 @pytest.mark.timeout(120)
-def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker]) -> None:
+@pytest.mark.parametrize("handoff", [True, False], ids=["handed-off", "piped"])
+def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker], handoff: bool) -> None:
+    """With each worker's handoff socket every WebSocket (streams, 3D) is handed to its worker
+    (server/handoff.py); without, the front pipes them: the same lab either way."""
     sock = bind("127.0.0.1", 0)
     port = sock.getsockname()[1]
     loop = asyncio.new_event_loop()
-    router = Router(workers, home="w0")
+    assert all(w.handoff is not None for w in workers)  # (start_workers gives each its socket)
+    router = Router(workers if handoff else [dataclasses.replace(w, handoff=None) for w in workers], home="w0")
     started = threading.Event()
     stop = asyncio.Event()
 
@@ -85,6 +90,8 @@ def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker]) -> N
     try:
         assert started.wait(10)
         _check(drive(f"127.0.0.1:{port}", token=TOKEN, compare=True))
+        # (streams and 3D views on both workers, and the refused ones)
+        assert set(router.upgrades) == {"handed" if handoff else "piped"} and sum(router.upgrades.values()) >= 4
     finally:
         loop.call_soon_threadsafe(stop.set)
         thread.join(timeout=10)

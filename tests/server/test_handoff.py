@@ -1,0 +1,134 @@
+"""The connection handoff (server/handoff.py): a TCP connection passed from a front to a listener.
+
+A real loopback connection is accepted by the "front" (this test), offered to a
+:class:`Listener` whose adopter runs on an event loop in a thread; the client then talks to
+whoever holds the connection. Checked against the client's own view of its connection.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import threading
+import time
+from collections.abc import Callable, Coroutine, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server import handoff
+from server.handoff import HANDED, LOST, REFUSED, Listener, offer
+
+pytestmark = pytest.mark.skipif(not handoff.SUPPORTED, reason="no SCM_RIGHTS on this platform")
+
+HEAD = b"GET /api/sessions/w1-x/stream HTTP/1.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\r\n"
+
+
+@pytest.fixture
+def loop() -> Iterator[asyncio.AbstractEventLoop]:
+    """An event loop running in a thread (the worker's)."""
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(target=loop.run_forever, daemon=True)
+    thread.start()
+    yield loop
+    loop.call_soon_threadsafe(loop.stop)
+    thread.join(5)
+    loop.close()
+
+
+def _connection() -> tuple[socket.socket, socket.socket]:
+    """(client, accepted): a loopback TCP connection."""
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        client = socket.create_connection(server.getsockname())
+        accepted, _ = server.accept()
+    client.settimeout(5)
+    return client, accepted
+
+
+def _offer(path: str, accepted: socket.socket, head: bytes = HEAD, timeout: float = 2.0) -> handoff.Outcome:
+    return asyncio.run(offer(path, accepted.fileno(), head, timeout))
+
+
+Adopt = Callable[[socket.socket, bytes], Coroutine[Any, Any, bool]]
+
+
+def _listen(tmp_path: Path, loop: asyncio.AbstractEventLoop, adopt: Adopt, timeout: float = 2.0) -> Listener:
+    return Listener(str(tmp_path / "w1.sock"), loop, adopt, timeout=timeout)
+
+
+def test_a_handed_connection_is_served_by_the_listener_alone(tmp_path: Path, loop: asyncio.AbstractEventLoop) -> None:
+    heads: list[bytes] = []
+    serving: list[asyncio.Task[None]] = []
+
+    async def adopt(sock: socket.socket, head: bytes) -> bool:
+        heads.append(head)
+
+        async def serve() -> None:  # (answers what the client sends next, on its own socket)
+            reader, writer = await asyncio.open_connection(sock=sock)
+            writer.write(b"adopted " + await reader.readexactly(4))
+            await writer.drain()
+
+        serving.append(asyncio.ensure_future(serve()))
+        return True
+
+    listener = _listen(tmp_path, loop, adopt)
+    client, accepted = _connection()
+    try:
+        assert oct(os.stat(listener.path).st_mode & 0o777) == "0o600"
+        assert _offer(listener.path, accepted) is HANDED
+        accepted.close()  # the front's copy: the connection stays open, held by the listener's side
+        assert heads == [HEAD]
+        client.sendall(b"ping")
+        assert client.recv(64) == b"adopted ping"
+    finally:
+        client.close()
+        listener.close()
+    assert not os.path.exists(listener.path)
+
+
+def test_a_refusal_leaves_the_connection_to_the_front(tmp_path: Path, loop: asyncio.AbstractEventLoop) -> None:
+    async def refuse(sock: socket.socket, head: bytes) -> bool:
+        return False
+
+    listener = _listen(tmp_path, loop, refuse)
+    client, accepted = _connection()
+    try:
+        assert _offer(listener.path, accepted) is REFUSED
+        assert _offer(str(tmp_path / "nobody.sock"), accepted) is REFUSED  # no listener there
+        assert _offer(listener.path, accepted, head=b"x" * handoff.MAX_MESSAGE) is REFUSED  # never sent
+        client.sendall(b"still the front's")
+        accepted.settimeout(5)
+        assert accepted.recv(64) == b"still the front's"  # the listener closed only its copy
+        accepted.sendall(b"ok")
+        assert client.recv(64) == b"ok"
+    finally:
+        client.close()
+        accepted.close()
+        listener.close()
+
+
+def test_an_adoption_past_the_timeout_is_lost_and_the_front_lets_go(
+    tmp_path: Path, loop: asyncio.AbstractEventLoop
+) -> None:
+    late = threading.Event()
+
+    async def slow(sock: socket.socket, head: bytes) -> bool:
+        await asyncio.sleep(0.6)
+        late.set()
+        sock.close()
+        return True
+
+    listener = _listen(tmp_path, loop, slow, timeout=0.2)
+    client, accepted = _connection()
+    try:
+        t0 = time.monotonic()
+        assert _offer(listener.path, accepted, timeout=5.0) is LOST  # the listener gave no answer
+        assert time.monotonic() - t0 < 2.0
+        accepted.close()  # (the front's part when lost: its copy closed, never piped)
+        assert late.wait(5)
+        assert client.recv(64) == b""  # the last holder closed it: the client sees the end
+    finally:
+        client.close()
+        listener.close()
