@@ -39,7 +39,7 @@ from sim_core.simulation import BASE, K
 log = logging.getLogger("iwip.server")
 
 MADV_POPULATE_WRITE = 23  # linux/mman.h (5.14)
-POLL = 0.1  # s between the thread's looks at the followed logs
+POLL = 0.1  # s between the thread's looks at the followed logs (0.5: a fifth of its Python, but the loops took more)
 AHEAD = 2.0  # simulated s of rows mapped beyond a run's current step
 PAGE = mmap.PAGESIZE  # bytes
 
@@ -64,8 +64,12 @@ def page_span(array: np.ndarray, first_byte: int, end_byte: int) -> tuple[int, i
     """(address, bytes) of the whole pages inside ``array``'s bytes ``first_byte ... end_byte``
     (clipped to the array; (0, 0) if none): what ``madvise`` may touch without reaching memory
     outside the array."""
-    lo, hi = max(0, first_byte), min(array.nbytes, end_byte)
-    base = array.ctypes.data
+    return _span(array.ctypes.data, array.nbytes, first_byte, end_byte)
+
+
+def _span(base: int, nbytes: int, first_byte: int, end_byte: int) -> tuple[int, int]:
+    """:func:`page_span` of the ``nbytes`` bytes at address ``base``."""
+    lo, hi = max(0, first_byte), min(nbytes, end_byte)
     start = -(-(base + lo) // PAGE) * PAGE
     end = (base + hi) // PAGE * PAGE
     return (start, end - start) if end > start else (0, 0)
@@ -79,14 +83,16 @@ def thread_faults() -> int:
 
 
 class _Followed:
-    """One log followed: weak references to its buffer and its run's counters, its rows per
-    simulated s, and the end (bytes into the buffer) of what is mapped already."""
+    """One log followed: weak references to its buffer and its run's counters, the buffer's
+    address, bytes and row bytes (an array's never change), its rows per simulated s, and the
+    end (bytes into the buffer) of what is mapped already."""
 
-    __slots__ = ("counters", "mapped_to", "rows", "rows_per_s")
+    __slots__ = ("base", "counters", "mapped_to", "nbytes", "row_bytes", "rows", "rows_per_s")
 
     def __init__(self, rows: np.ndarray, counters: np.ndarray, rows_per_s: float) -> None:
         self.rows = weakref.ref(rows)
         self.counters = weakref.ref(counters)
+        self.base, self.nbytes, self.row_bytes = rows.ctypes.data, rows.nbytes, rows.strides[0]
         self.rows_per_s = rows_per_s
         self.mapped_to = 0
 
@@ -138,12 +144,12 @@ class Prefaulter:
                 continue
             if not self.supported:  # (a call failed this pass)
                 return asked
-            row_bytes = rows.strides[0]
+            row_bytes = f.row_bytes
             now = (int(counters[K]) - int(counters[BASE])) * row_bytes
             want = now + round(self.ahead * f.rows_per_s) * row_bytes
-            address, length = page_span(rows, max(now, f.mapped_to), want)
+            address, length = _span(f.base, f.nbytes, max(now, f.mapped_to), want)
             if length and call(address, length, MADV_POPULATE_WRITE) == 0:  # (rows held: alive through the call)
-                f.mapped_to = address + length - rows.ctypes.data
+                f.mapped_to = address + length - f.base
                 self.mapped_bytes += length
                 asked += length
             elif length:  # (EINVAL before Linux 5.14; ENOMEM): stop asking; the pages fault as before
