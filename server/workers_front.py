@@ -145,7 +145,8 @@ async def _hand_off(
     if sock is None or not isinstance(transport, asyncio.ReadTransport):
         return handoff.REFUSED
     transport.pause_reading()
-    if vars(reader).get("_buffer"):  # (the bytes the reader holds beyond the head)
+    held = vars(reader).get("_buffer")  # (the bytes the reader holds beyond the head; unknown: not handed)
+    if held is None or held:
         transport.resume_reading()
         return handoff.REFUSED
     outcome = await handoff.offer(path, sock.fileno(), head)

@@ -14,10 +14,12 @@ repository's configuration file, only its addresses replaced by free loopback po
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import os
 import re
 import shutil
+import socket
 import subprocess
 import threading
 from collections.abc import Iterator
@@ -62,16 +64,11 @@ def _check(found: dict[str, object]) -> None:
     assert found["refused_3d"]
 
 
-@pytest.mark.timeout(120)
-@pytest.mark.parametrize("handoff", [True, False], ids=["handed-off", "piped"])
-def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker], handoff: bool) -> None:
-    """With each worker's handoff socket every WebSocket (streams, 3D) is handed to its worker
-    (server/handoff.py); without, the front pipes them: the same lab either way."""
+@contextlib.contextmanager
+def _front(router: Router) -> Iterator[int]:
+    """The routing front on a free loopback port, served by a thread's event loop; yields the port."""
     sock = bind("127.0.0.1", 0)
-    port = sock.getsockname()[1]
     loop = asyncio.new_event_loop()
-    assert all(w.handoff is not None for w in workers)  # (start_workers gives each its socket)
-    router = Router(workers if handoff else [dataclasses.replace(w, handoff=None) for w in workers], home="w0")
     started = threading.Event()
     stop = asyncio.Event()
 
@@ -89,13 +86,39 @@ def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker], hand
     thread.start()
     try:
         assert started.wait(10)
-        _check(drive(f"127.0.0.1:{port}", token=TOKEN, compare=True))
-        # (streams and 3D views on both workers, and the refused ones)
-        assert set(router.upgrades) == {"handed" if handoff else "piped"} and sum(router.upgrades.values()) >= 4
+        yield sock.getsockname()[1]
     finally:
         loop.call_soon_threadsafe(stop.set)
         thread.join(timeout=10)
         loop.close()
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("handoff", [True, False], ids=["handed-off", "piped"])
+def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker], handoff: bool) -> None:
+    """With each worker's handoff socket every WebSocket (streams, 3D) is handed to its worker
+    (server/handoff.py); without, the front pipes them: the same lab either way."""
+    assert all(w.handoff is not None for w in workers)  # (start_workers gives each its socket)
+    router = Router(workers if handoff else [dataclasses.replace(w, handoff=None) for w in workers], home="w0")
+    with _front(router) as port:
+        _check(drive(f"127.0.0.1:{port}", token=TOKEN, compare=True))
+    # (streams and 3D views on both workers, and the refused ones)
+    assert set(router.upgrades) == {"handed" if handoff else "piped"} and sum(router.upgrades.values()) >= 4
+
+
+@pytest.mark.timeout(60)
+def test_an_upgrade_sent_with_more_bytes_than_its_head_is_piped_not_handed(workers: list[Worker]) -> None:
+    """Bytes the front read beyond the head would be lost to a handed-off connection: it pipes those."""
+    router = Router(workers, home="w0")
+    head = (
+        "GET /api/sessions/default/stream HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+        "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+        f"Authorization: Bearer {TOKEN}\r\n\r\n"
+    )
+    with _front(router) as port, socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+        client.sendall(head.encode() + b"\x81\x82\x00\x00\x00\x00hi")  # (and a masked text frame at once)
+        answer = client.recv(4096)
+    assert answer.startswith(b"HTTP/1.1 101") and router.upgrades == {"refused": 1}  # the worker answered, piped
 
 
 def nginx_binary() -> str:
