@@ -120,12 +120,14 @@ class Listener:
         adoption failed or is late, as the loop may hold the socket by then."""
         channel.settimeout(self._timeout)
         head, fds, flags, _ = socket.recv_fds(channel, MAX_MESSAGE, 1)
-        socks = [socket.socket(fileno=fd) for fd in fds]
-        if len(socks) != 1 or flags & (socket.MSG_TRUNC | socket.MSG_CTRUNC) or not head or self._closed:
-            for s in socks:
-                s.close()
+        sock = None
+        if len(fds) == 1 and not flags & (socket.MSG_TRUNC | socket.MSG_CTRUNC) and head and not self._closed:
+            with contextlib.suppress(OSError):  # (not a socket: refused)
+                sock = socket.socket(fileno=fds[0])
+        if sock is None:
+            for fd in fds:
+                os.close(fd)
             return NACK
-        sock = socks[0]
         sock.setblocking(False)
         future = asyncio.run_coroutine_threadsafe(self._adopt(sock, head), self._loop)
         try:

@@ -132,3 +132,21 @@ def test_an_adoption_past_the_timeout_is_lost_and_the_front_lets_go(
     finally:
         client.close()
         listener.close()
+
+
+def test_a_descriptor_that_is_no_socket_is_refused_and_closed(tmp_path: Path, loop: asyncio.AbstractEventLoop) -> None:
+    adopted: list[bytes] = []
+
+    async def adopt(sock: socket.socket, head: bytes) -> bool:
+        adopted.append(head)
+        return True
+
+    listener = _listen(tmp_path, loop, adopt)
+    read_end, write_end = os.pipe()
+    try:
+        assert asyncio.run(offer(listener.path, write_end, HEAD)) is REFUSED and adopted == []
+        os.close(write_end)  # the front's copy: with the listener's closed too, the reader sees the end
+        assert os.read(read_end, 1) == b""
+    finally:
+        os.close(read_end)
+        listener.close()
