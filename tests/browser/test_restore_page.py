@@ -10,51 +10,20 @@ again, and Start runs it from the page.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
 
 from iwip_lab.served import free_port
 from server.privacy import OWNER_COOKIE, new_secret
 from server.restore import NOTE
 
-ROOT = Path(__file__).resolve().parents[2]
+from .lab_process import served
+
 STATE = "[data-testid=status-state]"
-
-
-@contextmanager
-def served(port: int, data_dir: Path, owner: str) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]]:
-    """``iwip-lab serve`` on ``port`` with its data in ``data_dir`` (checkpoints every 0.5 s); killed on exit."""
-    keep = ("IWIP_CHROMIUM",)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
-    env.update(IWIP_DATA_DIR=str(data_dir), IWIP_RUNLIB_CHECKPOINT="0.5", IWIP_DEFAULT_AUTOSTART="false")
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "1", "--host", "127.0.0.1", "--port", str(port)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", cookies={OWNER_COOKIE: owner}, timeout=30)
-    try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if http.get("/api/health").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert proc.poll() is None and time.monotonic() < deadline, "the lab did not start"
-            time.sleep(0.1)
-        yield proc, http
-    finally:
-        http.close()
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(timeout=30)
+CHECKPOINTS = {"IWIP_RUNLIB_CHECKPOINT": "0.5"}  # (s: the rows the run library holds when the lab is killed)
 
 
 @pytest.mark.timeout(150)
@@ -67,7 +36,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
         page = ctx.new_page()
         views: list[float] = []  # when the 3D view's frame was loaded
         page.on("framenavigated", lambda frame: views.append(time.monotonic()) if "/viser/" in frame.url else None)
-        with served(port, tmp_path, owner) as (proc, http):
+        with served(port, tmp_path, owner, env=CHECKPOINTS) as (proc, http):
             sid = http.post("/api/sessions", json={"start": True}).json()["id"]
             page.goto(f"{base}/?session={sid}")
             page.wait_for_selector("body[data-ready='1']", timeout=30_000)
@@ -77,7 +46,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
             proc.wait(timeout=30)
             killed = time.monotonic()
             page.wait_for_function(f"() => document.querySelector('{STATE}').textContent === 'server unreachable'")
-        with served(port, tmp_path, owner) as (_proc, http):
+        with served(port, tmp_path, owner, env=CHECKPOINTS) as (_proc, http):
             info = http.get(f"/api/sessions/{sid}").json()
             assert info["state"] == "paused" and info["reason"] == NOTE.format(t=info["t"]), info
             page.wait_for_function(  # no reload: the stream's own retries

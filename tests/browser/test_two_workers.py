@@ -9,13 +9,11 @@ The front's sockets are counted in ``/proc/<pid>/fd``: a piped WebSocket would h
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 from PIL import Image
@@ -24,6 +22,7 @@ from iwip_lab.served import free_port
 from server.privacy import OWNER_COOKIE, new_secret
 
 from .conftest import shot, wait_rows
+from .lab_process import served
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,43 +65,28 @@ def test_a_second_worker_s_session_streams_and_draws_with_the_front_holding_none
 ) -> None:
     port, owner = free_port(), new_secret()
     base = f"http://127.0.0.1:{port}"
-    keep = ("IWIP_CHROMIUM",)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
-    env.update(IWIP_DATA_DIR=str(tmp_path), IWIP_DEFAULT_AUTOSTART="false")
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "2", "--host", "127.0.0.1", "--port", str(port)]
-    front = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    http = httpx.Client(base_url=base, cookies={OWNER_COOKIE: owner}, timeout=30)
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
     try:
-        deadline = time.monotonic() + 180
-        while True:
-            try:
-                if http.get("/api/health").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert front.poll() is None and time.monotonic() < deadline, "the lab did not start"
-            time.sleep(0.2)
-        made = [http.post("/api/sessions", json={"start": True}).json()["id"] for _ in range(2)]
-        sid = next(s for s in made if s.startswith("w1-"))  # (new sessions go to the workers in turn)
-        idle = _fewest_sockets(front.pid)
-        ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
-        page = ctx.new_page()
-        page.goto(f"{base}/?session={sid}")
-        page.wait_for_selector("body[data-ready='1']", timeout=60_000)
-        wait_rows(page, 300, timeout=30_000)  # the stream, through the front
-        page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]").wait_for(timeout=60_000)
-        end = time.monotonic() + 30
-        while _red_pixels(path := shot(page, "two-workers-3d", "viewer-3d")) < 50:
-            assert time.monotonic() < end, f"the 3D view never drew the pendulum (see {path})"
-            page.wait_for_timeout(300)
-        assert page.evaluate("window.iwipLab.session") == sid
-        t0 = page.evaluate("window.iwipLab.status.t")
-        streaming = _fewest_sockets(front.pid)
-        page.wait_for_function(f"() => window.iwipLab.status.t > {t0 + 0.5}", timeout=15_000)  # still streaming
-        assert streaming == idle, (idle, streaming)  # the stream's and the 3D view's sockets are the worker's alone
+        with served(port, tmp_path, owner, workers=2, start=180.0) as (front, http):
+            made = [http.post("/api/sessions", json={"start": True}).json()["id"] for _ in range(2)]
+            sid = next(s for s in made if s.startswith("w1-"))  # (new sessions go to the workers in turn)
+            idle = _fewest_sockets(front.pid)
+            ctx.add_cookies(
+                [{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}]
+            )
+            page = ctx.new_page()
+            page.goto(f"{base}/?session={sid}")
+            page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+            wait_rows(page, 300, timeout=30_000)  # the stream, through the front
+            page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]").wait_for(timeout=60_000)
+            end = time.monotonic() + 30
+            while _red_pixels(path := shot(page, "two-workers-3d", "viewer-3d")) < 50:
+                assert time.monotonic() < end, f"the 3D view never drew the pendulum (see {path})"
+                page.wait_for_timeout(300)
+            assert page.evaluate("window.iwipLab.session") == sid
+            t0 = page.evaluate("window.iwipLab.status.t")
+            streaming = _fewest_sockets(front.pid)
+            page.wait_for_function(f"() => window.iwipLab.status.t > {t0 + 0.5}", timeout=15_000)  # still streaming
+            assert streaming == idle, (idle, streaming)  # the stream's and the 3D view's sockets are the worker's alone
     finally:
         ctx.close()
-        http.close()
-        front.terminate()
-        front.wait(timeout=30)
