@@ -12,7 +12,8 @@ clients'), starts every session, lets ``WARMUP`` s pass, then measures for ``--d
 - re-syncs (the server's count for each session; how many after the first ``EARLY`` s);
 - rows lost: reported as ``missed`` or seen as a gap between consecutive batches;
 - server CPU (the front and every worker process, % of one core) and memory (their RSS
-  summed, MiB; the largest sum sampled);
+  summed, MiB; the largest sum sampled), and the CPU by role in us per session and tick (the
+  front, the workers' loops, the lab's named threads: ``iwip_lab/proc_cpu.py``);
 - the load average before and after (the machine may be shared).
 
 ``--search`` then looks for the largest N that holds (every session RTF >= 0.99, no row
