@@ -41,6 +41,7 @@ SUPPORTED = hasattr(socket, "SCM_RIGHTS") and hasattr(socket, "SOCK_SEQPACKET") 
 TIMEOUT = 2.0  # s the front waits for the worker's answer, and the worker for a sender's message
 MAX_MESSAGE = 65536 + 1  # bytes of a head at most (the front's MAX_HEAD) and one more, to see a longer one
 ACK, NACK = b"\x01", b"\x00"
+FOLDER_PREFIX = "iwip-handoff-"  # the front's private folder of its workers' handoff sockets
 
 
 class Outcome(enum.Enum):
@@ -140,10 +141,16 @@ class Listener:
         return ACK if adopted else NACK
 
     def close(self) -> None:
-        """Stop accepting and remove the socket's file (connections already adopted go on)."""
+        """Stop accepting and remove the socket's file, and its folder once empty when it is the
+        front's private one (a front killed with SIGKILL leaves it to its workers); connections
+        already adopted go on."""
         self._closed = True
         with contextlib.suppress(OSError):
             self._sock.shutdown(socket.SHUT_RDWR)
         self._sock.close()
         with contextlib.suppress(FileNotFoundError):
             os.unlink(self.path)
+        folder = os.path.dirname(self.path)
+        if os.path.basename(folder).startswith(FOLDER_PREFIX):
+            with contextlib.suppress(OSError):  # (not empty: another worker's socket is still there)
+                os.rmdir(folder)

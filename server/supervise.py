@@ -146,7 +146,7 @@ def _health_headers(token: str | None) -> dict[str, str]:
 def start_workers(n: int, token: str | None) -> list[Worker]:
     """Start ``n`` lab processes on free loopback ports, each with its handoff socket in a
     private folder (``server/handoff.py``), and wait until each answers."""
-    folder = private_dir("iwip-handoff-", f"w{n}.sock") if handoff.SUPPORTED else None
+    folder = private_dir(handoff.FOLDER_PREFIX, f"w{n}.sock") if handoff.SUPPORTED else None
     workers = [Worker(f"w{i}", free_port()) for i in range(n)]
     for w in workers:
         w.handoff = os.path.join(folder, f"{w.tag}.sock") if folder is not None else None

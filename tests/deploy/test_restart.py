@@ -231,16 +231,16 @@ class StreamWatch(threading.Thread):
                 self.error = exc
 
 
+def _env(pid: int) -> dict[str, str]:
+    """Process ``pid``'s environment (as it started)."""
+    items = Path(f"/proc/{pid}/environ").read_bytes().decode().split("\0")
+    return dict(item.split("=", 1) for item in items if "=" in item)
+
+
 def _workers_of(front: int) -> dict[str, int]:
     """tag -> pid of the front's child processes (from their environment)."""
     children = Path(f"/proc/{front}/task/{front}/children").read_text().split()
-    out = {}
-    for pid in map(int, children):
-        env = dict(
-            item.split("=", 1) for item in Path(f"/proc/{pid}/environ").read_bytes().decode().split("\0") if "=" in item
-        )
-        out[env["IWIP_WORKER_ID"]] = pid
-    return out
+    return {_env(pid)["IWIP_WORKER_ID"]: pid for pid in map(int, children)}
 
 
 def _dead(pid: int, timeout: float = 10.0) -> None:
@@ -421,10 +421,13 @@ def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their
         assert alice.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n}).status_code == 200
     before = {sid: alice.get(f"/api/sessions/{sid}/export.csv").text for sid in made}
     key = alice.post(f"/api/sessions/{made[1]}/share").json()["key"]  # a link handed out before the kill
+    handoffs = Path(_env(pids["w0"])["IWIP_HANDOFF_SOCKET"]).parent  # (server/handoff.py)
+    assert handoffs.is_dir()
     os.kill(front.pid, signal.SIGKILL)
     front.wait(timeout=10)
     for pid in pids.values():
         _dead(pid, timeout=20)
+    assert not handoffs.exists()  # the last worker out removed the dead front's folder
     port2 = free_port()
     again = _serve(tmp_path, port2)
     try:
