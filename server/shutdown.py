@@ -13,6 +13,7 @@ in flight.
 from __future__ import annotations
 
 import asyncio
+import logging
 import socket
 import time
 from collections.abc import Callable
@@ -24,6 +25,8 @@ from . import heavy, supervise
 from .handoff import Listener
 from .jobs import JobPool
 from .manager import WS_GOING_AWAY, SessionManager
+
+log = logging.getLogger("iwip.server")
 
 SEND_MARGIN = 0.1  # s after the queues are drained, for the last frames to leave
 LATE_GRACE = 0.3  # s more for a client whose batches were dropped to take its closed message
@@ -70,17 +73,19 @@ class LabServer(uvicorn.Server):
 
     async def adopt(self, sock: socket.socket, head: bytes) -> bool:
         """Serve the connected ``sock`` whose request ``head`` the front read (``server/handoff.py``)
-        as if this server had accepted it: uvicorn's protocol for it, the head fed to it. False
-        (nothing done) while stopping."""
+        as if this server had accepted it: uvicorn's protocol for it (made as uvicorn's own
+        ``startup`` makes it), the head fed to it. False, with ``sock`` untouched (the front
+        pipes it), while stopping or when the protocol cannot be made."""
         if self.should_exit:
             return False
         config = self.config
         make = cast(Callable[..., asyncio.Protocol], config.http_protocol_class)
-
-        def protocol() -> asyncio.Protocol:
-            return make(config=config, server_state=self.server_state, app_state=self.lifespan.state)
-
-        _, adopted = await asyncio.get_running_loop().connect_accepted_socket(protocol, sock)
+        try:
+            protocol = make(config=config, server_state=self.server_state, app_state=self.lifespan.state)
+        except TypeError:  # (another uvicorn's signature: refused, so the front pipes the connection)
+            log.exception("a handed-off connection refused: uvicorn's protocol could not be made")
+            return False
+        _, adopted = await asyncio.get_running_loop().connect_accepted_socket(lambda: protocol, sock)
         adopted.data_received(head)
         return True
 

@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 
@@ -150,3 +150,63 @@ def test_a_descriptor_that_is_no_socket_is_refused_and_closed(tmp_path: Path, lo
     finally:
         os.close(read_end)
         listener.close()
+
+
+async def _hello_app(scope: dict[str, Any], receive: Any, send: Any) -> None:
+    """A minimal ASGI app: 200 ``adopted`` to any HTTP request."""
+    assert scope["type"] == "http"
+    await send({"type": "http.response.start", "status": 200, "headers": [(b"content-length", b"7")]})
+    await send({"type": "http.response.body", "body": b"adopted"})
+
+
+def _lab_server() -> Any:
+    """A LabServer as uvicorn's ``_serve`` prepares it before its start (config loaded, lifespan made)."""
+    import uvicorn
+
+    from server.shutdown import LabServer
+
+    config = uvicorn.Config(_hello_app, lifespan="off", log_level="warning")
+    config.load()
+    server = LabServer(config, manager=cast(Any, None), jobs=cast(Any, None))
+    server.lifespan = config.lifespan_class(config)
+    return server
+
+
+def test_a_worker_s_uvicorn_serves_an_adopted_connection_from_the_head_the_front_read() -> None:
+    server = _lab_server()
+    client, accepted = _connection()
+
+    async def main() -> bool:
+        accepted.setblocking(False)
+        adopted = await server.adopt(accepted, b"GET /x HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        await asyncio.sleep(0.2)  # (the app answers on the loop)
+        return bool(adopted)
+
+    try:
+        assert asyncio.run(main())
+        answer = client.recv(4096)
+        assert answer.startswith(b"HTTP/1.1 200") and answer.endswith(b"adopted"), answer
+    finally:
+        client.close()
+        accepted.close()
+
+
+def test_a_worker_refuses_what_it_cannot_serve_and_leaves_the_socket_untouched() -> None:
+    class Elsewise:  # (a protocol class of another signature than uvicorn's startup makes)
+        def __init__(self) -> None:
+            pass
+
+    server = _lab_server()
+    server.config.http_protocol_class = Elsewise
+    client, accepted = _connection()
+    try:
+        assert asyncio.run(server.adopt(accepted, HEAD)) is False
+        server.config.http_protocol_class = _lab_server().config.http_protocol_class
+        server.should_exit = True  # stopping
+        assert asyncio.run(server.adopt(accepted, HEAD)) is False
+        client.sendall(b"still there")
+        accepted.settimeout(5)
+        assert accepted.recv(64) == b"still there"
+    finally:
+        client.close()
+        accepted.close()
