@@ -9,7 +9,6 @@ The front's sockets are counted in ``/proc/<pid>/fd``: a piped WebSocket would h
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,8 +24,6 @@ from .conftest import shot, wait_rows
 from .lab_process import served
 
 ROOT = Path(__file__).resolve().parents[2]
-
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc is Linux's")
 
 
 def _red_pixels(png: Path) -> int:

@@ -14,12 +14,8 @@ import textwrap
 import threading
 from pathlib import Path
 
-import pytest
-
 from iwip_lab import proc_cpu
 from sim_core.os_thread import name_os_thread
-
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and prctl are Linux's")
 
 BURN = textwrap.dedent(
     """

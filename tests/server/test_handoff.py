@@ -21,8 +21,6 @@ import pytest
 from server import handoff
 from server.handoff import HANDED, LOST, REFUSED, Listener, offer
 
-pytestmark = pytest.mark.skipif(not handoff.SUPPORTED, reason="no SCM_RIGHTS on this platform")
-
 HEAD = b"GET /api/sessions/w1-x/stream HTTP/1.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\r\n"
 
 
@@ -56,6 +54,10 @@ Adopt = Callable[[socket.socket, bytes], Coroutine[Any, Any, bool]]
 
 def _listen(tmp_path: Path, loop: asyncio.AbstractEventLoop, adopt: Adopt, timeout: float = 2.0) -> Listener:
     return Listener(str(tmp_path / "w1.sock"), loop, adopt, timeout=timeout)
+
+
+def test_the_handoff_is_there_on_this_platform() -> None:
+    assert handoff.SUPPORTED  # (the lab's platform is Linux: without SCM_RIGHTS every WebSocket would be piped)
 
 
 def test_a_handed_connection_is_served_by_the_listener_alone(tmp_path: Path, loop: asyncio.AbstractEventLoop) -> None:
