@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import collections
 import json
 import multiprocessing
 import os
@@ -149,42 +148,6 @@ def _client_process(port: int, sessions: list[tuple[str, str]], measure_at: floa
     out.close()
 
 
-def _tree(pid: int) -> list[int]:
-    """``pid`` and its descendants (from /proc)."""
-    children: dict[int, list[int]] = collections.defaultdict(list)
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/stat") as fh:
-                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-        except (OSError, IndexError, ValueError):
-            continue
-        children[ppid].append(int(name))
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        todo += children.get(p, [])
-    return out
-
-
-def _cpu_and_rss(pids: list[int]) -> tuple[float, float]:
-    """(user + system CPU s, RSS MiB) summed over ``pids`` (those still alive)."""
-    ticks = os.sysconf("SC_CLK_TCK")
-    cpu = rss = 0.0
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
-            cpu += (int(fields[11]) + int(fields[12])) / ticks
-            with open(f"/proc/{pid}/statm") as fh:
-                rss += int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-        except (OSError, IndexError, ValueError):
-            continue
-    return cpu, rss
-
-
 class SessionsRefusedError(RuntimeError):
     """The server refused a session (409): it admits ``admitted`` sessions of the preset; ``detail`` says why."""
 
@@ -231,13 +194,13 @@ def trial(port: int, pid: int, n: int, preset: str, duration: float, procs: int)
             client.post(f"/api/sessions/{sid}/control", json={"action": "start"}).raise_for_status()
         while time.monotonic() < measure_at:
             time.sleep(0.05)
-        pids = _tree(pid)
-        cpu0, wall0, roles0 = _cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
+        pids = proc_cpu.tree(pid)
+        cpu0, wall0, roles0 = proc_cpu.cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
         peak_rss = 0.0
         while time.monotonic() < stop_at:
             time.sleep(min(2.0, max(0.0, stop_at - time.monotonic())))
-            peak_rss = max(peak_rss, _cpu_and_rss(pids)[1])
-        cpu1, wall1, roles1 = _cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
+            peak_rss = max(peak_rss, proc_cpu.cpu_and_rss(pids)[1])
+        cpu1, wall1, roles1 = proc_cpu.cpu_and_rss(pids)[0], time.monotonic(), proc_cpu.by_role(pids, pid)
         logs: list[SessionLog] = []
         for recv_end in pipes:
             logs += recv_end.recv()

@@ -1,4 +1,4 @@
-"""CPU time of a lab's processes by role (front, workers' loops, the lab's named threads), from Linux's /proc.
+"""CPU time and memory of a lab's processes, summed or by role (front, loops, named threads), from /proc.
 
 The roles: the front (every thread of the process ``serve --workers N`` started, when it
 has workers), each worker's main thread (its event loop: the tick, requests, the
@@ -20,11 +20,11 @@ NAMED = {  # the OS names the lab's threads give themselves (15 bytes at most) -
     "iwip-scene": "3D scenes",
 }
 ROLES = (LOOP, *NAMED.values(), OTHER, CHILDREN, FRONT)
+TICKS = os.sysconf("SC_CLK_TCK")  # /proc's CPU times are in these per s
 
 
 def _stat(path: str) -> tuple[str, int, float, float] | None:
     """(name, parent pid, user s, system s) from a /proc ``stat`` file, None if gone."""
-    ticks = os.sysconf("SC_CLK_TCK")
     try:
         with open(path) as fh:
             text = fh.read()
@@ -32,7 +32,40 @@ def _stat(path: str) -> tuple[str, int, float, float] | None:
         return None
     head, _, tail = text.rpartition(")")
     fields = tail.split()
-    return head.partition("(")[2], int(fields[1]), int(fields[11]) / ticks, int(fields[12]) / ticks
+    try:
+        return head.partition("(")[2], int(fields[1]), int(fields[11]) / TICKS, int(fields[12]) / TICKS
+    except (IndexError, ValueError):
+        return None
+
+
+def tree(pid: int) -> list[int]:
+    """``pid`` and its descendants."""
+    children: dict[int, list[int]] = collections.defaultdict(list)
+    for name in os.listdir("/proc"):
+        if name.isdigit() and (s := _stat(f"/proc/{name}/stat")) is not None:
+            children[s[1]].append(int(name))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children.get(p, [])
+    return out
+
+
+def cpu_and_rss(pids: list[int]) -> tuple[float, float]:
+    """(user + system CPU s, RSS MiB) summed over ``pids`` (those still alive)."""
+    cpu = rss = 0.0
+    for pid in pids:
+        s = _stat(f"/proc/{pid}/stat")
+        if s is None:
+            continue
+        cpu += s[2] + s[3]
+        try:
+            with open(f"/proc/{pid}/statm") as fh:
+                rss += int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        except (OSError, IndexError, ValueError):
+            continue
+    return cpu, rss
 
 
 def _is_lab(pid: int) -> bool:

@@ -39,7 +39,8 @@ log = logging.getLogger("iwip.server")
 
 SUPPORTED = hasattr(socket, "SCM_RIGHTS") and hasattr(socket, "SOCK_SEQPACKET") and hasattr(socket, "AF_UNIX")
 TIMEOUT = 2.0  # s the front waits for the worker's answer, and the worker for a sender's message
-MAX_MESSAGE = 65536 + 1  # bytes of a head at most (the front's MAX_HEAD) and one more, to see a longer one
+MAX_HEAD = 65536  # bytes of a request head at most: what the front reads, and a handoff carries
+MAX_MESSAGE = MAX_HEAD + 1  # a handoff's receive buffer: one byte more, to see a longer message
 ACK, NACK = b"\x01", b"\x00"
 FOLDER_PREFIX = "iwip-handoff-"  # the front's private folder of its workers' handoff sockets
 
@@ -59,7 +60,7 @@ async def offer(path: str, fd: int, head: bytes, timeout: float = TIMEOUT) -> Ou
     """In the front: hand the connection on ``fd``, whose request ``head`` was read from it and
     nothing more, to the worker listening at ``path`` (the caller keeps ``fd`` and closes it
     unless the outcome is :data:`REFUSED`)."""
-    if not SUPPORTED or len(head) >= MAX_MESSAGE:
+    if not SUPPORTED or len(head) > MAX_HEAD:
         return REFUSED
     loop = asyncio.get_running_loop()
     with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as channel:

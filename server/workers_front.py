@@ -44,7 +44,7 @@ from .workers import route, session_of_path
 
 __all__ = ["Router", "Worker", "handle", "run_front", "serve_workers", "start_workers", "stop_workers", "worker_env"]
 
-MAX_HEAD = 65536  # bytes of request line and headers
+MAX_HEAD = handoff.MAX_HEAD  # bytes of request line and headers
 CHUNK = 65536
 HEAD_TIMEOUT = 30.0  # s a client may take to send its request head
 DEATH_WAIT = 1.0  # s a worker that closed a connection unanswered is given to be seen dead (503) before a 502
@@ -89,9 +89,9 @@ def _is_upgrade(head: bytes) -> bool:
     )
 
 
-def _rewrite_head(head: bytes) -> bytes:
-    """The request head with ``Connection: close`` unless it asks for an upgrade (a WebSocket)."""
-    if _is_upgrade(head):
+def _rewrite_head(head: bytes, upgrade: bool) -> bytes:
+    """The request head with ``Connection: close`` unless it asks for an ``upgrade`` (a WebSocket)."""
+    if upgrade:
         return head
     lines = head.split(b"\r\n")
     kept = [line for line in lines[1:] if line and not line.lower().startswith((b"connection:", b"keep-alive:"))]
@@ -175,7 +175,8 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
         if not worker.up:
             await _answer(writer, "503 Service Unavailable", restarting, f"Retry-After: {RETRY_AFTER}\r\n")
             return
-        if _is_upgrade(head):
+        upgrade = _is_upgrade(head)
+        if upgrade:
             outcome = await _hand_off(reader, writer, worker.handoff, head) if worker.handoff is not None else None
             router.upgrades[outcome.value if outcome is not None else "piped"] += 1
             if outcome is not None and outcome is not handoff.REFUSED:  # (the worker has it, or may: never piped then)
@@ -188,7 +189,7 @@ async def handle(router: Router, reader: asyncio.StreamReader, writer: asyncio.S
             else:
                 await _answer(writer, "502 Bad Gateway", f"worker {worker.tag} is not reachable")
             return
-        up_writer.write(_rewrite_head(head))
+        up_writer.write(_rewrite_head(head, upgrade))
         answered = [0]
         tasks = [
             asyncio.ensure_future(_pipe(reader, up_writer)),

@@ -65,7 +65,10 @@ def test_the_cpu_of_a_named_thread_and_of_the_main_thread_go_to_their_roles() ->
     try:
         assert child.stdout is not None and child.stdout.readline().strip() == "done"
         roles = proc_cpu.spent_between({}, proc_cpu.by_role([child.pid], child.pid))
-        whole = sum(float(x) for x in Path(f"/proc/{child.pid}/stat").read_text().rpartition(")")[2].split()[11:13])
+        ticks = sum(int(x) for x in Path(f"/proc/{child.pid}/stat").read_text().rpartition(")")[2].split()[11:13])
+        whole = ticks / os.sysconf("SC_CLK_TCK")  # s: the kernel's own total for the process
+        summed, rss = proc_cpu.cpu_and_rss(proc_cpu.tree(child.pid))
+        assert child.pid in proc_cpu.tree(os.getpid())  # (this process's descendants)
     finally:
         assert child.stdin is not None
         child.stdin.close()
@@ -74,6 +77,5 @@ def test_the_cpu_of_a_named_thread_and_of_the_main_thread_go_to_their_roles() ->
     assert 0.55 <= named <= 0.8  # the named thread's 0.6 s
     assert 0.25 <= loop <= 0.3 + 2.0  # the main thread's 0.3 s and the interpreter's start
     assert sum(roles[proc_cpu.FRONT]) == 0.0  # (one lab process: no front)
-    assert (
-        abs(sum(sum(v) for v in roles.values()) - whole / os.sysconf("SC_CLK_TCK")) <= 0.05
-    )  # every thread counted once
+    assert abs(sum(sum(v) for v in roles.values()) - whole) <= 0.05  # every thread counted once
+    assert abs(summed - whole) <= 0.05 and 5 < rss < 500  # (RSS MiB: one interpreter's)
