@@ -15,6 +15,7 @@
     iwip-lab bench --loop              the server's loop during long requests (~4 min)
     iwip-lab bench --restore [--restore-sessions N] [--restore-seconds S]   sessions given back at a restart
     iwip-lab bench --encode            a stream flush's encoding and a client's frame, tight loop (us)
+    iwip-lab bench --wakeup [--preset P]   a loop tick's CPU after a sleep and kept busy, and the floor (us)
     iwip-lab bench --codec             the run library's compression of a checkpoint (ms)
     iwip-lab bench --web [--quick] [--duration S]   the page in Chromium: plot fps, typed gain -> plots, first load
                                        the lab server under WebSocket load (about 70 s)
@@ -256,6 +257,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from . import bench_loop
 
         return bench_loop.main()
+    if args.wakeup:
+        from sim_core.presets import PresetError, load_preset
+
+        from . import bench_wakeup
+
+        try:
+            load_preset(args.preset)
+        except PresetError as exc:
+            raise CliError(f"--preset: {exc.message}") from exc
+        return bench_wakeup.main(args.preset)
     if args.codec:
         from . import bench_codec
 
@@ -404,6 +415,9 @@ def make_parser() -> argparse.ArgumentParser:
     from . import bench_codec
 
     bench_codec.add_arguments(bp)
+    from . import bench_wakeup
+
+    bench_wakeup.add_arguments(bp)
     bp.add_argument("--fuzz", action="store_true", help="schemathesis against the served lab's /openapi.json")
     bp.add_argument("--requests", type=int, default=10_000, help="--fuzz: requests to send (default 10000)")
     bp.add_argument(

@@ -130,6 +130,8 @@ CASES: list[tuple[list[str], str]] = [
     (["bench", "--restore", "--restore-sessions", "0"], "--restore-sessions"),
     (["bench", "--restore", "--restore-seconds", "inf"], "--restore-seconds"),
     (["bench", "--restore", "--restore-seconds", "-60"], "--restore-seconds"),
+    (["bench", "--wakeup", "--preset", "nope"], "--preset"),
+    (["bench", "--wakeup", "--preset", "../presets/exp2-astw"], "--preset"),
     (["tune"], "required"),
     (["tune", "--preset", "nope"], "nope"),
     (["tune", "--preset", "../presets/exp2-astw"], "invalid preset name"),
