@@ -330,8 +330,8 @@ class Simulation:
         return self._log[a : a + done]
 
     def _make_room(self, need: int) -> None:
-        """Room up to step ``need``: the buffer grown (doubling, within ``max_rows``; with a window
-        reserved at once at the window's size plus half), or with a
+        """Room up to step ``need``: the buffer grown (doubling; reserved at once at ``max_rows``
+        when there is no window, or at the window's size plus half with one), or with a
         window, the rows before ``min(keep_from, need - window_rows)`` dropped. A new array
         whenever a view of the old one may be held (the rows a view shows never change); the
         rows shifted in place only when no view of the buffer exists."""
@@ -347,8 +347,14 @@ class Simulation:
             # straight to the window's size: np.empty only reserves it (the pages are touched as rows
             # arrive), so no doubling copies of a growing log stall the stepping thread
             new_cap = window_cap if want > cap else cap
+        doubled = None
         if self.max_rows is not None and want <= self.max_rows:
             new_cap = min(new_cap, self.max_rows)  # growth stays within the owner's row budget
+            if window is None and want > cap:
+                # every row is kept, up to the owner's budget: reserved at once (the pages are
+                # touched as rows arrive), so no doubling copy of a long log, hundreds of MB after
+                # an hour at 1 kHz, stalls the stepping thread; doubling if it cannot be mapped
+                doubled, new_cap = new_cap, self.max_rows
         held, shift = self.k - base, base - self._base
         self._kernel = None  # (the cached tuple of kernel_arrays refers to the buffer too)
         if new_cap == cap and shift > 0 and sys.getrefcount(self._log) <= 2:
@@ -360,7 +366,12 @@ class Simulation:
                 b = min(held, a + shift)
                 buf[a:b] = buf[a + shift : b + shift]
         else:
-            grown = pages.empty_log(new_cap, Lo.N_L)
+            try:
+                grown = pages.empty_log(new_cap, Lo.N_L)
+            except (OSError, MemoryError):  # (the whole budget at once refused: grow as before)
+                if doubled is None:
+                    raise
+                grown = pages.empty_log(doubled, Lo.N_L)
             grown[:held] = self._log[shift : shift + held]
             self._log = grown
         self._base = base

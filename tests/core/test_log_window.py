@@ -56,3 +56,44 @@ def test_a_windowed_log_is_reserved_once_and_never_copied_while_it_fills() -> No
         sim.step(2000)
         assert sim._log is buffer  # no new buffer, no copy of the rows so far
     assert sim.k == 50_000 and sim.log_start == 0
+
+
+def test_without_a_window_the_owners_row_budget_is_reserved_once_and_never_copied() -> None:
+    """A session without a run library keeps every row, within its row budget (``max_rows``):
+    doubling copied its whole log on the stepping thread (15 ms at 40 s of 1 kHz, and doubling),
+    so the buffer is now reserved at the budget on the first growth; its rows are a plain run's."""
+    full = Simulation()
+    full.step(40_000)
+    sim = Simulation()
+    sim.max_rows = 40_000
+    sim.step(2000)  # past the initial 1024-row buffer: the first growth
+    buffer = sim._log
+    assert buffer.shape[0] == 40_000
+    for _ in range(19):
+        sim.step(2000)
+        assert sim._log is buffer  # no new buffer, no copy of the rows so far
+    assert np.array_equal(sim.log, full.log, equal_nan=True)
+
+
+def test_a_budget_that_cannot_be_mapped_at_once_grows_by_doubling(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sim_core import pages
+
+    full = Simulation()
+    full.step(5000)
+    sim = Simulation()
+    sim.max_rows = 10**7
+    asked: list[int] = []
+    plain = pages.empty_log
+
+    def refusing(rows: int, columns: int) -> np.ndarray:
+        asked.append(rows)
+        if rows >= 1_000_000:
+            raise OSError(12, "Cannot allocate memory")
+        return plain(rows, columns)
+
+    monkeypatch.setattr(pages, "empty_log", refusing)
+    while sim.k < 5000:
+        sim.step(500)
+    # each growth asks for the whole budget first, is refused, and doubles (as without a budget)
+    assert asked == [10**7, 2048, 10**7, 4096, 10**7, 8192]
+    assert np.array_equal(sim.log, full.log, equal_nan=True)
