@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from playwright.sync_api import Route
 
 from sim_core import layout as Lo
 from sim_core.simulation import replay
@@ -39,7 +40,12 @@ def test_recording_plays_offline_from_file_and_shows_the_run_at_the_slider_s_tim
 
     ctx = browser.new_context(viewport={"width": 1300, "height": 900}, offline=True)
     requests: list[str] = []
-    ctx.route(re.compile(r"^(https?|wss?)://"), lambda route: (requests.append(route.request.url), route.abort()))
+
+    def refuse(route: Route) -> None:
+        requests.append(route.request.url)
+        route.abort()
+
+    ctx.route(re.compile(r"^(https?|wss?)://"), refuse)
     try:
         page = ctx.new_page()
         errors: list[str] = []

@@ -8,6 +8,7 @@ import re
 import subprocess
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,12 +37,12 @@ def exp2(law: str = "astw", **extra: object) -> dict[str, object]:
 
 
 @pytest.fixture(scope="module")
-def double_export(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, object]]:
+def double_export(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     out = tmp_path_factory.mktemp("double")
     return out, export(exp2(), out, source_lines=("Configuration: preset exp2-astw.",))
 
 
-def test_files_interface_and_self_containment(double_export: tuple[Path, dict[str, object]]) -> None:
+def test_files_interface_and_self_containment(double_export: tuple[Path, dict[str, Any]]) -> None:
     out, report = double_export
     names = {p.name for p in out.iterdir()}
     assert {
@@ -73,7 +74,7 @@ def test_files_interface_and_self_containment(double_export: tuple[Path, dict[st
     assert json.loads((out / "export_report.json").read_text())["steps"] == report["steps"]
 
 
-def test_vectors_are_the_kernels_and_the_standalone_check_passes(double_export: tuple[Path, dict[str, object]]) -> None:
+def test_vectors_are_the_kernels_and_the_standalone_check_passes(double_export: tuple[Path, dict[str, Any]]) -> None:
     out, report = double_export
     vec = np.loadtxt(out / "test_vectors.csv", delimiter=",", skiprows=1)
     want, _ = kernel_vectors(exp2())
@@ -178,7 +179,7 @@ def test_a_name_bound_twice_is_a_variable_not_a_folded_constant() -> None:
     assert "return k;" in text
 
 
-def test_the_example_sketch_compiles_and_runs_its_loop(double_export: tuple[Path, dict[str, object]]) -> None:
+def test_the_example_sketch_compiles_and_runs_its_loop(double_export: tuple[Path, dict[str, Any]]) -> None:
     out, _ = double_export
     harness = out.parent / "sketch_harness.c"
     harness.write_text(

@@ -314,8 +314,9 @@ def test_input_gain_of_sigma_changes_sign_at_the_margin(dI_pct: float) -> None:
     a = analyse(s2(uncertainty__dI=dI_pct))
     theta = I2_SIM * I_SIM / (I_SIM + I2_SIM)
     expected = theta * (0.05 - I_SIM * dI_pct / 100) / (I_SIM * (1 + dI_pct / 100))
-    assert a.sigma_input_gain == pytest.approx(expected, rel=1e-6)
-    assert (a.sigma_input_gain > 0) == (a.margin is not None and a.margin.stable)
+    gain = a.sigma_input_gain
+    assert gain is not None and gain == pytest.approx(expected, rel=1e-6)
+    assert (gain > 0) == (a.margin is not None and a.margin.stable)
 
 
 def test_at_the_boundary_there_is_no_equivalent_control_and_no_crash(capsys: pytest.CaptureFixture[str]) -> None:

@@ -165,6 +165,7 @@ def test_bad_input_is_one_line_and_exit_2(
     names = _files(tmp_path)
     before = sorted(p.name for p in tmp_path.iterdir())
     args = [a.format(**names) for a in argv]
+    status: str | int | None
     try:
         status = main(args)
     except SystemExit as exc:  # argparse

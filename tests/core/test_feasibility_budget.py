@@ -24,6 +24,7 @@ def test_unsimulatable_configurations_are_refused_and_nothing_changes(
     if key is None:
         Simulation(changes).step(3)  # no refusal: a positive inertia however small
         return
+    assert word is not None  # a refused configuration names its word
     with pytest.raises(ConfigError) as err:
         Simulation(changes)
     assert err.value.key == key and word in err.value.message

@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -148,7 +149,7 @@ def test_uncertainty_target_moves_the_error_between_plant_and_model() -> None:
 
 
 def test_cli_layers_preset_then_reading_then_set() -> None:
-    def cfg(*args: str) -> dict[str, object]:
+    def cfg(*args: str) -> dict[str, Any]:
         proc = cli("simulate", "--preset", "sim-s1-case1", "--print-config", *args)
         assert proc.returncode == 0, proc.stderr
         return json.loads(proc.stdout)

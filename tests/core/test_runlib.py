@@ -109,7 +109,7 @@ def test_refusals_name_the_field(tmp_path: Path) -> None:
         assert exc.value.field == "name"
     for tags, field in ((["ok", "bad tag"], "tags[1]"), ("notalist", "tags"), (["t"] * 33, "tags")):
         with pytest.raises(RunLibraryError) as exc:
-            lib.tag(run, tags)  # type: ignore[arg-type]
+            lib.tag(run, tags)
         assert exc.value.field == field
     with pytest.raises(RunLibraryError) as exc:
         lib.finish_run(run, reason="bored")

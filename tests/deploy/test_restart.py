@@ -315,7 +315,7 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         os.kill(pids["w1"], signal.SIGKILL)
         _dead(pids["w1"])
         killed = time.monotonic()
-        seen = []
+        seen: list[int] = []
         while True:  # w1's old id, polled until w1 is back; w0 answers throughout
             try:
                 r = alice.get(f"/api/sessions/{made['w1']}")
@@ -367,7 +367,7 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
         watch.ws.close()
     os.kill(pids["w0"], signal.SIGKILL)  # the home worker: the page is down, w1's sessions are not
     _dead(pids["w0"])
-    pages = []
+    pages: list[int] = []
     while not pages or pages[-1] == 503:
         pages.append(alice.get("/").status_code)
         assert alice.get(f"/api/sessions/{on_w1}").status_code == 200

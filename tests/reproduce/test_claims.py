@@ -184,11 +184,15 @@ def experiment(
     for c in C.PAPER_CONTROLLERS:
         bump = (push or {}).get(c, 0.0)
         off = (offset or {}).get(c, 0.0)
+
+        def theta1(t: np.ndarray, a: float = amplitude[c], b: float = bump, o: float = off) -> np.ndarray:
+            return scaled(a, b)(t) + o
+
         out[c] = outcome(
             c,
             config={"push.t": 20.0 if push else math.inf},
             t_end=24.0,
-            theta1=lambda t, a=amplitude[c], b=bump, o=off: scaled(a, b)(t) + o,
+            theta1=theta1,
             tau=square(chatter[c]),
             u_cmd=square(chatter[c]),
         )

@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.main import bind
 from server.manager import SessionManager
+from server.runlib import RunStore
 from server.settings import Settings
 from sim_core import Simulation
 from sim_core import layout as Lo
@@ -34,6 +35,13 @@ def manager_of(client: TestClient) -> SessionManager:
     """The app's session manager (to read a session's exact log)."""
     manager: SessionManager = client.app.state.manager  # type: ignore[attr-defined]
     return manager
+
+
+def runs_of(client: TestClient) -> RunStore:
+    """The app's run library (the lab of a test that gave it a ``runlib_path``)."""
+    runs = manager_of(client).runs
+    assert runs is not None, "the lab has no run library"
+    return runs
 
 
 def headless(preset: str = PRESET, reading: str = DEFAULT_READING, **overrides: Any) -> Simulation:

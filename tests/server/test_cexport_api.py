@@ -8,6 +8,7 @@ import zipfile
 import numpy as np
 from fastapi.testclient import TestClient
 
+from server.session import Session
 from sim_core import Simulation
 from sim_core import layout as Lo
 from sim_core import metrics as M
@@ -35,7 +36,11 @@ def test_live_c_backend_runs_the_kernels_experiment(client: TestClient) -> None:
         assert session.sim.config["controller.backend"] == backend
         # a stretch in the paced real-time loop, then the rest stepped
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "start", "speed": 10.0}).status_code == 200
-        assert wait_for(lambda s=session: s.sim.k > 200)
+
+        def past_200(s: Session = session) -> bool:
+            return s.sim.k > 200
+
+        assert wait_for(past_200)
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
         r = client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n_total - session.sim.k})
         assert r.status_code == 200, r.text

@@ -9,6 +9,7 @@ import math
 import tomllib
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -78,7 +79,7 @@ def test_without_a_controller_the_pendulum_falls_from_pi_over_2(client: TestClie
     with client.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
         ws.receive_json()  # hello
         info = client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 1000}).json()
-        events = []
+        events: list[dict[str, Any]] = []
         while not any(e["changes"].get("state") == "fallen" for e in events):
             msg = ws.receive_json()
             events += [e for e in msg.get("events", []) if e["kind"] == "control"]

@@ -215,7 +215,7 @@ def test_a_client_behind_holds_one_frame_of_a_ticks_buffer_at_most_and_gets_the_
             sub.offer_frame(Frame(17, buffer.data.toreadonly(), 80, 160))
         taken = [loop.run_until_complete(sub.get()) for _ in range(3)]
         assert [type(f.data) for f in taken if isinstance(f, Frame)] == [memoryview, bytes, bytes]
-        sent = [sub.render(f) for f in taken if isinstance(f, Frame)]
+        sent: list[str | bytes | Close | None] = [sub.render(f) for f in taken if isinstance(f, Frame)]
         for buffer in ticks[3:]:  # QUEUE + 1 more behind none: the oldest (the held one) is dropped
             sub.offer_frame(Frame(17, buffer.data.toreadonly(), 80, 160))
         assert sub.missed == 17 and sub.pending() == QUEUE

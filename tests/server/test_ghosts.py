@@ -32,6 +32,11 @@ PAGE_A, PAGE_B = "pageAAAA01", "pageBBBB02"
 class FakeHandle:
     """Any viser node handle: remembers what is set on it."""
 
+    # set by the code under test on the nodes it uses (unset until then)
+    text: str
+    visible: bool
+    points: Any
+
     def __init__(self, name: str) -> None:
         self.name = name
         self.removed = False
@@ -291,13 +296,13 @@ def test_the_proxy_ties_a_page_s_3d_view_to_its_page() -> None:
 
 def test_a_stored_run_kept_as_reference_is_a_ghost_at_the_live_time(make_client: Any, tmp_path: Any) -> None:
     """The reference ghost shows the stored run's own theta1 at the live run's time."""
-    from .helpers import headless, manager_of
+    from .helpers import headless, runs_of
 
     lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"))
     assert lab.post("/api/sessions", json={"id": "ref"}).status_code == 201
     assert lab.post("/api/sessions/ref/control", json={"action": "step", "steps": 1500}).status_code == 200
     assert lab.post("/api/sessions/ref/control", json={"action": "reset"}).status_code == 200  # archives the run
-    manager_of(lab).runs.flush()
+    runs_of(lab).flush()
     run = next(r for r in lab.get("/api/runs").json() if r["session"] == "ref")
     r = lab.post("/api/sessions/ref/ghosts", json={"run": run["id"], "page": PAGE_A})
     assert r.status_code == 200, r.text

@@ -215,7 +215,11 @@ def test_a_compare_beyond_the_cap_gets_429_with_retry_after_and_a_second_of_a_se
 ) -> None:
     srv = live_server(max_jobs=2, job_workers=2)
     jobs = srv.app.state.jobs
-    slow = {"session": "default", "controllers": ["astw", "stw", "smc", "rise", "lqr", "none"], "duration": 120.0}
+    slow: dict[str, Any] = {
+        "session": "default",
+        "controllers": ["astw", "stw", "smc", "rise", "lqr", "none"],
+        "duration": 120.0,
+    }
     answers: list[httpx.Response] = []
 
     def run(body: dict[str, Any]) -> None:

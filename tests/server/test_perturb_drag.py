@@ -32,7 +32,11 @@ def drag(cb: Any, phase: str, start: tuple[float, float, float], end: tuple[floa
 
 def test_a_drag_on_the_body_holds_a_force_proportional_to_it_at_the_grabbed_point(client: TestClient) -> None:
     session = manager_of(client).get("default")
-    controller = perturb.PerturbController(lambda sid, f, h: manager_of(client).get(sid).hold_push(f, h))
+
+    def hold(sid: str, f: float, h: float) -> None:
+        manager_of(client).get(sid).hold_push(f, h)
+
+    controller = perturb.PerturbController(hold)
     scenes = SceneManager(lambda sid: SceneInput(0.0, 0.0, 0.0, 0.0, 0.0, CFG), on_drag=controller.drag)
     fake = FakeClient(5)
     view = ClientScene(fake, "default", on_drag=scenes.on_drag)  # type: ignore[arg-type]

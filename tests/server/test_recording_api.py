@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 from server.recording import MAX_POINTS, RECORD_COLUMNS, decimate, stride_for
 from sim_core import layout as Lo
 
-from .helpers import headless, manager_of
+from .helpers import headless, runs_of
 
 
 def embedded(html: str) -> dict:
@@ -68,7 +68,7 @@ def test_a_session_s_recording_holds_its_rows_exactly(lab: TestClient) -> None:
 def test_a_stored_run_s_recording(lab: TestClient) -> None:
     assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 300}).status_code == 200
     assert lab.post("/api/sessions/default/control", json={"action": "reset"}).status_code == 200
-    manager_of(lab).runs.flush()
+    runs_of(lab).flush()
     run = next(r for r in lab.get("/api/runs").json() if r["session"] == "default")
     data = embedded(lab.get(f"/api/runs/{run['id']}/recording.html").text)
     twin = headless()

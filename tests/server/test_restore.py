@@ -80,7 +80,9 @@ def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_p
     _run(manager, clock, 0.3)
     assert mine.sim.k > stored[mine.id] > 2000
     original = np.array(mine.sim.log[: stored[mine.id]])  # every row is in memory (10 min window)
-    run_ids = {DEFAULT_ID: shared.run_id(), mine.id: mine.run_id()}
+    shared_run, mine_run = shared.run_id(), mine.run_id()
+    assert shared_run is not None and mine_run is not None  # both sessions are recording
+    run_ids = {DEFAULT_ID: shared_run, mine.id: mine_run}
     _crash(runs)
 
     manager2, access2, runs2, _clock2 = _lab(settings)

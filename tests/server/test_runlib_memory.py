@@ -8,6 +8,7 @@ import threading
 import time
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from .helpers import headless, lab_settings
 from .test_units import FakeClock
 
 PRESET = "exp1-stw"
-DT = {"sim.dt": 0.012}  # it balances at 12 ms too: 30 simulated minutes are 150,000 steps
+DT: dict[str, Any] = {"sim.dt": 0.012}  # it balances at 12 ms too: 30 simulated minutes are 150,000 steps
 
 
 @pytest.mark.timeout(180)  # about 10 s on a quiet machine
@@ -76,14 +77,14 @@ def test_a_session_at_10x_for_30_simulated_minutes_keeps_its_memory_flat(tmp_pat
 class SlowLibraryStore(RunStore):
     """A store whose writer cannot write rows until ``gate`` is set (a disk far slower than the data)."""
 
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self.gate = threading.Event()
         fast = self.library.append_blocks
 
-        def slow(*a: object, **k: object) -> None:
+        def slow(*a: Any, **k: Any) -> None:
             self.gate.wait(30)  # held until the test lets the disk go
-            fast(*a, **k)  # type: ignore[arg-type]
+            fast(*a, **k)
 
         self.library.append_blocks = slow  # type: ignore[method-assign]
 

@@ -18,7 +18,7 @@ from sim_core import layout as Lo
 from sim_core import replay
 from sim_core.logio import write_csv
 
-from .helpers import headless, manager_of
+from .helpers import headless, manager_of, runs_of
 
 
 def _csv(log: np.ndarray) -> str:
@@ -64,7 +64,7 @@ def test_exports_and_rows_reach_back_beyond_the_window_and_a_reset_stores_the_ru
     assert np.array_equal(mat["tau"].ravel(), twin.log[:, Lo.L_TAU]) and mat["meta"]["session"][0, 0].item() == "w"
     doc = lab.get("/api/sessions/w/config").json()
     assert lab.post("/api/sessions/w/control", json={"action": "reset"}).status_code == 200
-    manager_of(lab).runs.flush()  # type: ignore[union-attr]
+    runs_of(lab).flush()
     runs = [r for r in lab.get("/api/runs").json() if r["session"] == "w"]
     assert [(r["state"], r["reason"], r["steps"]) for r in runs] == [("stored", "reset", 4200)]
     run = runs[0]["id"]
@@ -93,12 +93,12 @@ def test_a_diverged_run_is_stored_and_runs_are_private(lab: TestClient) -> None:
     _step(lab, "falls", 20_000)
     session = manager_of(lab).get("falls")
     assert session.state == "diverged"
-    manager_of(lab).runs.flush()  # type: ignore[union-attr]
+    runs_of(lab).flush()
     [run] = [r for r in lab.get("/api/runs").json() if r["session"] == "falls"]
     assert (run["reason"], run["steps"]) == ("diverged", session.sim.k)
     # the reset after a divergence stores nothing more
     lab.post("/api/sessions/falls/control", json={"action": "reset"})
-    manager_of(lab).runs.flush()  # type: ignore[union-attr]
+    runs_of(lab).flush()
     assert len([r for r in lab.get("/api/runs").json() if r["session"] == "falls"]) == 1
 
     other = TestClient(lab.app)  # another browser: its own identity cookie
@@ -130,7 +130,7 @@ def test_bad_requests_are_refused_naming_the_field(lab: TestClient) -> None:
         r = lab.request(method, url, json=body)
         assert r.status_code == 422, (url, body, r.text)
         assert field in str(r.json()["detail"]), (url, r.text)
-    manager_of(lab).runs.flush()  # type: ignore[union-attr]
+    runs_of(lab).flush()
     r = lab.delete(f"/api/runs/{run}")
     assert r.status_code == 409 and "recorded" in r.json()["detail"]
     r = lab.patch(f"/api/runs/{run}", json={"name": "kept", "tags": ["ref", "mu-0.02"]})

@@ -142,7 +142,12 @@ def test_the_loop_never_steps_a_session_while_a_thread_holds_its_lock() -> None:
     real = lockstep._advance_all
 
     def slow_call(*args: Any) -> None:  # a request arrives in the middle of the tick
-        thread = threading.Thread(target=lambda: (target.lock.acquire(), got.set(), target.lock.release()))
+        def request() -> None:
+            target.lock.acquire()
+            got.set()
+            target.lock.release()
+
+        thread = threading.Thread(target=request)
         thread.start()
         real(*args)
         during.append(got.wait(0.1))

@@ -140,7 +140,7 @@ def test_binary_frames_of_strided_rows_and_of_the_standard_encoders_trailer() ->
     log = rng.standard_normal((200, Lo.N_L))
     rows = log[::3][:40]  # not C-contiguous: the kernel's other signature
     status, block = _statuses(log)[0]
-    events = [{1: "a key orjson refuses", "t": 0.5}]  # the trailer from the standard encoder
+    events: list[dict[Any, Any]] = [{1: "a key orjson refuses", "t": 0.5}]  # the trailer from the standard encoder
     view = _view((4, 0, 7), 3, "float32")
     body = Batch.build(5, rows, events, status, dt=1e-3).encode(view).body
     assert body == reference_frame(
@@ -192,8 +192,9 @@ def test_the_status_kernels_refuse_state_vectors_of_the_wrong_size() -> None:
     for i, bad in enumerate((np.zeros(5), np.zeros(5), np.zeros(5))):
         vectors = list(good)
         vectors[i] = bad
+        pacer, tick, metrics = vectors
         with pytest.raises(ValueError, match="wrong size"):
-            session_block(np.empty(N_STATUS), *vectors, 10, 1e-3, True, math.nan, False, math.nan, 1, 500)
+            session_block(np.empty(N_STATUS), pacer, tick, metrics, 10, 1e-3, True, math.nan, False, math.nan, 1, 500)
     with pytest.raises(ValueError, match="wrong size"):  # a block too short to hold the status: no write past it
         session_block(np.empty(N_STATUS - 1), *good, 10, 1e-3, True, math.nan, False, math.nan, 1, 500)
     with pytest.raises(ValueError, match="numbers"):
@@ -243,7 +244,9 @@ def test_one_encoding_per_view_is_shared_by_every_client() -> None:
         for i, sub in enumerate(subs):
             sub.missed = i
             sub.offer(batch)
-            frames.append(sub.render(await sub.get()))
+            item = await sub.get()
+            assert isinstance(item, Batch)
+            frames.append(sub.render(item))
         assert len(batch._encoded) == 1  # encoded once for the five clients
         shared = batch.encode(view).body
         assert isinstance(shared, bytes)
@@ -256,7 +259,7 @@ def test_one_encoding_per_view_is_shared_by_every_client() -> None:
 
 
 def test_the_json_fast_path_matches_the_careful_one() -> None:
-    cases = [
+    cases: list[dict[str, Any]] = [
         {"t": 0.1, "reason": None, "metrics": {"ise": 1.5e-9, "k": [1, 2.5]}},
         {"t": math.nan, "lag": math.inf, "x": [-math.inf, 1.0]},
         {"reason": "theta1 is NaN at t = 2 (Infinity ahead)", "v": 2.0},

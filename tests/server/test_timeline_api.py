@@ -98,6 +98,7 @@ def test_fork_and_view_refuse_times_outside_the_run_naming_the_field_and_change_
     ):
         assert _loc(client.post(f"/api/sessions/{sid}/fork", json=body)) == ["body", field], body
         assert _loc(client.put(f"/api/sessions/{sid}/view", json={"t": body.get("t", 9.0)})) == ["body", "t"]
+    bad: dict[str, Any]  # bodies of any JSON the routes refuse
     for bad in ({}, {"t": 0.1, "step": 3}, {"t": "0.1"}, {"t": 0.1, "speed": 2}, {"step": 2.5}):
         assert client.post(f"/api/sessions/{sid}/fork", json=bad).status_code == 422, bad
     for bad in ({}, {"t": "1"}, {"t": True}, {"t": 0.1, "x": 1}):

@@ -143,7 +143,8 @@ def test_rows_json_is_exact_and_writes_nan_as_null() -> None:
 
 
 def test_running_metrics_equal_the_core_metrics_however_the_log_is_split() -> None:
-    sim = headless(reading="lab-choices", **{"actuator.tau_max": 3.0})  # saturates on the presets as they are
+    saturating: dict[str, Any] = {"actuator.tau_max": 3.0}  # saturates on the presets as they are
+    sim = headless(reading="lab-choices", **saturating)
     sim.step(1500)
     sim.push(force=2.0)
     sim.step(8500)

@@ -174,7 +174,8 @@ def test_steps5_to_7_report_whether_raising_still_pays() -> None:
     for gamma1, met in ((64.0, False), (65.0, True)):
         cfg = {**base6, A + "gamma1": gamma1}
         ro = w.record(T.resolve(cfg), metrics_of(cfg)).readout
-        assert ro is not None and ro.met is met, ro.explanation
+        assert ro is not None
+        assert ro.met is met, ro.explanation
     assert ro.values["keep"] == {A + "gamma1": 64.0}
     # step 7: a raise of eps that unbalances the pendulum stops the sweep
     w.current = 7

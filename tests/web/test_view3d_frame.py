@@ -60,6 +60,10 @@ def test_inject_refuses_a_page_it_cannot_place_the_script_in() -> None:
 class FakeHandle:
     """A scene node: takes any property (each assignment counted, as viser sends each), can be removed."""
 
+    name: str
+    sent: list[str]  # the properties assigned, in order
+    text: str  # a label's (set by the view)
+
     def __init__(self, name: str) -> None:
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "sent", [])
@@ -94,8 +98,8 @@ class FakeCamera:
 
     def __init__(self) -> None:
         self.sets: list[tuple[str, tuple[float, ...]]] = []
-        self._pos = (0.0, 0.0, 0.0)
-        self._look = (0.0, 0.0, 0.0)
+        self._pos: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._look: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     @property
     def position(self) -> tuple[float, ...]:
