@@ -43,6 +43,7 @@ TICKS = 120  # ticks per measurement (2 s at 60 Hz)
 REPEATS = 3  # measurements per size and mode, alternating the modes
 CLIENTS = 16  # the transport floor's clients (a class of 30 on two workers: 15 each)
 SEND_SECONDS = 20.0  # s the transport floor is measured, after its clients connect
+CONNECT_TIMEOUT = 30.0  # s the transport floor's server waits for its clients
 
 
 async def _empty_loop(period: float, ticks: int) -> list[float]:
@@ -176,7 +177,16 @@ def bare_server(n: int, frame_bytes: int, rate: float, seconds: float) -> None:
         await done.wait()
 
     async def broadcast() -> None:
+        waited = time.perf_counter() + CONNECT_TIMEOUT
         while len(clients) < n:
+            if time.perf_counter() > waited:
+                print(
+                    json.dumps({"error": f"{len(clients)} of {n} clients connected in {CONNECT_TIMEOUT:g} s"}),
+                    flush=True,
+                )
+                done.set()
+                server.should_exit = True
+                return
             await asyncio.sleep(0.05)
         sends: list[float] = []
         period, next_t = 1.0 / rate, time.perf_counter()
@@ -228,7 +238,7 @@ def bare_clients(port: int, n: int) -> None:
     asyncio.run(main())
 
 
-def _transport_floor(frame_bytes: int, rate: float) -> dict[str, float]:
+def _transport_floor(frame_bytes: int, rate: float) -> dict[str, Any]:
     """Run the bare server and its clients; their figures (``bare_server``)."""
     serving = "import sys; from iwip_lab.bench_wakeup import bare_server as f; a = sys.argv; f(int(a[1]), int(a[2]), float(a[3]), float(a[4]))"
     reading = "import sys; from iwip_lab.bench_wakeup import bare_clients as f; a = sys.argv; f(int(a[1]), int(a[2]))"
@@ -237,9 +247,13 @@ def _transport_floor(frame_bytes: int, rate: float) -> dict[str, float]:
     clients = None
     try:
         assert server.stdout is not None
-        port = int(server.stdout.readline())
-        clients = subprocess.Popen([sys.executable, "-c", reading, str(port), str(CLIENTS)])
-        figures: dict[str, float] = json.loads(server.stdout.readline())
+        port = server.stdout.readline().strip()
+        if not port.isdigit():
+            raise RuntimeError("the transport floor's bare server did not start (its error is above)")
+        clients = subprocess.Popen([sys.executable, "-c", reading, port, str(CLIENTS)])
+        figures: dict[str, Any] = json.loads(server.stdout.readline() or '{"error": "the bare server stopped"}')
+        if "error" in figures:
+            raise RuntimeError(f"the transport floor: {figures['error']}")
         return figures
     finally:
         for child in (clients, server):
