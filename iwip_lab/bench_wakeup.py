@@ -7,7 +7,9 @@ does. This bench tells that cost apart from the lab's work, all in this process,
 CPU time (``time.thread_time``), medians over the ticks of every repeat:
 
 1. **the floor**: an empty loop of the server's kind (uvloop, which uvicorn picks; and
-   asyncio's own) that only sleeps to its next tick: CPU per wakeup; and ``time.sleep`` alone;
+   asyncio's own) that only sleeps to its next tick: CPU per wakeup; and ``time.sleep`` alone
+   after 1 ms, a tick and 100 ms idle (a wakeup that costs more the longer the thread was
+   idle is paying for what the idle time evicted, not for the call);
 2. **the steps**: one session's tick of simulated steps (``round(tick period / dt)`` steps)
    in the compiled kernel, the core kept busy;
 3. **the tick**: ``SessionManager.tick_all`` for N running sessions of the preset with a run
@@ -57,18 +59,23 @@ async def _empty_loop(period: float, ticks: int) -> list[float]:
     return spent
 
 
-def _floor(period: float) -> tuple[float, float, float]:
-    """Median thread CPU (us) per wakeup: uvloop's empty loop, asyncio's, ``time.sleep``."""
+def _floor(period: float) -> tuple[float, float]:
+    """Median thread CPU (us) per wakeup of an empty loop: uvloop's, asyncio's."""
     import uvloop
 
     uv = [s for _ in range(REPEATS) for s in uvloop.run(_empty_loop(period, TICKS))]
     plain = [s for _ in range(REPEATS) for s in asyncio.run(_empty_loop(period, TICKS))]
+    return statistics.median(uv) * 1e6, statistics.median(plain) * 1e6
+
+
+def _sleep_us(gap: float, count: int) -> float:
+    """Median thread CPU (us) of ``time.sleep(gap)``: what waking costs after ``gap`` s idle."""
     slept = []
-    for _ in range(REPEATS * TICKS):
+    for _ in range(count):
         c0 = time.thread_time()
-        time.sleep(period)
+        time.sleep(gap)
         slept.append(time.thread_time() - c0)
-    return statistics.median(uv) * 1e6, statistics.median(plain) * 1e6, statistics.median(slept) * 1e6
+    return statistics.median(slept) * 1e6
 
 
 def _steps_us(preset: str, steps: int) -> float:
@@ -282,10 +289,16 @@ def main(preset: str) -> int:
         f"load average {os.getloadavg()[0]:.2f}",
         flush=True,
     )
-    uv, plain, slept = _floor(period)
+    uv, plain = _floor(period)
     print(
         f"  floor, an empty loop waking every tick: {uv:.1f} us a wakeup with uvloop (the server's), "
-        f"{plain:.1f} with asyncio's; time.sleep alone {slept:.1f}",
+        f"{plain:.1f} with asyncio's",
+        flush=True,
+    )
+    slept = {gap: _sleep_us(gap, count) for gap, count in ((0.001, 1000), (period, REPEATS * TICKS), (0.1, 50))}
+    print(
+        "  time.sleep alone, CPU a wakeup by the time idle before it: "
+        + ", ".join(f"{gap * 1e3:.3g} ms {us:.1f} us" for gap, us in slept.items()),
         flush=True,
     )
     print(
