@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .bench_classroom import PAGE_COLUMNS
+from .bench_classroom import page_view
 
 ROWS = 33  # control steps per batch: 1 kHz control, 30 Hz stream
 
@@ -54,10 +54,9 @@ def main(n: int) -> int:
     """Print the medians (module docstring)."""
     from server.frame_codec import codec_for, write_log_frame
     from server.stream import Batch, Subscriber
-    from server.stream_view import parse_view
     from sim_core import layout as Lo
 
-    view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
+    view = page_view()
     session = _live_session()
     status = session.status_snapshot()
     log = np.random.default_rng(1).standard_normal((4000, Lo.N_L))

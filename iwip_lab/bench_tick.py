@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from .bench_classroom import PAGE_COLUMNS
+from .bench_classroom import page_view
 
 
 def _targets() -> list[tuple[Any, str, str]]:
@@ -119,7 +119,6 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     from server.runlib import RunStore
     from server.settings import Settings
     from server.stream import Close
-    from server.stream_view import parse_view
 
     scratch = tempfile.TemporaryDirectory(prefix="iwip-profile-")
     settings = Settings(
@@ -169,7 +168,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
         manager = SessionManager(settings, runs=runs)
         try:
             loop = asyncio.get_running_loop()
-            view = parse_view({"format": ["binary"], "columns": [PAGE_COLUMNS], "max_rate": ["1000"]})
+            view = page_view()
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
             plain = await run_half(manager, subs, duration / 2)

@@ -48,24 +48,19 @@ SEND_SECONDS = 20.0  # s the transport floor is measured, after its clients conn
 CONNECT_TIMEOUT = 30.0  # s the transport floor's server waits for its clients
 
 
-async def _empty_loop(period: float, ticks: int) -> list[float]:
-    """Thread CPU (s) of each wakeup of a loop that only sleeps to its next tick."""
-    spent, next_t = [], time.perf_counter()
-    for _ in range(ticks):
-        next_t += period
-        c0 = time.thread_time()
-        await asyncio.sleep(max(0.0, next_t - time.perf_counter()))
-        spent.append(time.thread_time() - c0)
-    return spent
-
-
 def _floor(period: float) -> tuple[float, float]:
-    """Median thread CPU (us) per wakeup of an empty loop: uvloop's, asyncio's."""
+    """Median thread CPU (us) per wakeup of an empty loop, one that only sleeps to its next
+    tick: uvloop's, asyncio's."""
     import uvloop
 
-    uv = [s for _ in range(REPEATS) for s in uvloop.run(_empty_loop(period, TICKS))]
-    plain = [s for _ in range(REPEATS) for s in asyncio.run(_empty_loop(period, TICKS))]
-    return statistics.median(uv) * 1e6, statistics.median(plain) * 1e6
+    def wakeups(run: Callable[[Any], list[tuple[float, float]]]) -> float:
+        return statistics.median(w for _ in range(REPEATS) for w, _ in run(_ticks(_nothing, period, TICKS, spin=False)))
+
+    return wakeups(uvloop.run) * 1e6, wakeups(asyncio.run) * 1e6
+
+
+def _nothing() -> None:
+    """An empty loop's tick."""
 
 
 def _sleep_us(gap: float, count: int) -> float:
@@ -97,19 +92,21 @@ def _steps_us(preset: str, steps: int) -> float:
     return statistics.median(spent) * 1e6
 
 
-async def _ticks(tick: Callable[[], None], period: float, ticks: int, spin: bool) -> list[float]:
-    """Thread CPU (s) of each of ``ticks`` calls of ``tick``, on the server's schedule."""
+async def _ticks(tick: Callable[[], None], period: float, ticks: int, spin: bool) -> list[tuple[float, float]]:
+    """Thread CPU (s) of each of ``ticks`` waits to the next tick (a sleep as the server's
+    loop, or a spin) and of the call of ``tick`` after it, on the server's schedule."""
     spent, next_t = [], time.perf_counter()
     for _ in range(ticks):
         next_t += period
+        c0 = time.thread_time()
         if spin:
             while time.perf_counter() < next_t:
                 pass
         else:
             await asyncio.sleep(max(0.0, next_t - time.perf_counter()))
-        c0 = time.thread_time()
+        c1 = time.thread_time()
         tick()
-        spent.append(time.thread_time() - c0)
+        spent.append((c1 - c0, time.thread_time() - c1))
     return spent
 
 
@@ -122,9 +119,6 @@ def _tick_us(preset: str, n: int, period: float) -> tuple[float, float, int]:
     from server.manager import SessionManager
     from server.runlib import RunStore
     from server.settings import Settings
-    from server.stream_view import parse_view
-
-    from .bench_classroom import PAGE_COLUMNS
 
     with tempfile.TemporaryDirectory(prefix="iwip-wakeup-") as scratch:
         settings = Settings(max_sessions=n + 1, default_session=False, runlib_path=os.path.join(scratch, "runs.sqlite"))
@@ -133,23 +127,24 @@ def _tick_us(preset: str, n: int, period: float) -> tuple[float, float, int]:
         try:
             manager = SessionManager(settings, runs=runs)
             first, *_ = [manager.create(preset=preset, start=True) for _ in range(n)]
-            frame = uvloop.run(_page_frame(first, manager.tick_all, period, parse_view, PAGE_COLUMNS))
+            frame = uvloop.run(_page_frame(first, manager.tick_all, period))
             uvloop.run(_ticks(manager.tick_all, period, TICKS // 4, spin=False))  # (settled first)
             cold: list[float] = []
             hot: list[float] = []
             for _ in range(REPEATS):
-                cold += uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=False))
-                hot += uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=True))
+                cold += [t for _, t in uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=False))]
+                hot += [t for _, t in uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=True))]
         finally:
             runs.close()
     return statistics.median(cold) * 1e6, statistics.median(hot) * 1e6, frame
 
 
-async def _page_frame(session: Any, tick: Callable[[], None], period: float, parse_view: Any, columns: str) -> int:
+async def _page_frame(session: Any, tick: Callable[[], None], period: float) -> int:
     """Bytes of the largest binary frame a page-view client of ``session`` takes in 30 ticks
     (the first batches after it joins are shorter); then it leaves."""
-    view = parse_view({"format": ["binary"], "columns": [columns], "max_rate": ["1000"]})
-    sub = session.subscribe(asyncio.get_running_loop(), False, view)[0]
+    from .bench_classroom import page_view
+
+    sub = session.subscribe(asyncio.get_running_loop(), False, page_view())[0]
     largest = 0
     try:
         for _ in range(30):
@@ -240,7 +235,7 @@ def bare_clients(port: int, n: int) -> None:
                 pass
 
     async def main() -> None:
-        await asyncio.gather(*(one() for _ in range(n)), return_exceptions=True)
+        await asyncio.gather(*(one() for _ in range(n)))  # (a failed client fails the process, said on stderr)
 
     asyncio.run(main())
 

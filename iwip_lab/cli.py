@@ -258,8 +258,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         return bench_loop.main()
     if args.wakeup:
-        from sim_core.presets import PresetError, load_preset
-
         from . import bench_wakeup
 
         try:
