@@ -10,16 +10,14 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from . import __version__, compression, docs_assets, heavy, privacy, restore, supervise, web_mount, workers
-from .errors import SessionError
-from .jobs import JobPool
-from .limits import BodyLimit, bounded_errors, openapi_with_errors
-from .manager import SessionManager
-from .routers import (
+from server import __version__, workers
+from server.api import (
     access,
     analysis,
     cexport,
     compare,
+    compression,
+    docs_assets,
     export,
     ghosts,
     imports,
@@ -28,15 +26,24 @@ from .routers import (
     sessions,
     stream,
     timeline,
+    web_mount,
     wizard,
 )
-from .routers import runs as runs_router
-from .runlib import RunStore
-from .security import AccessGuard, is_loopback
-from .settings import Settings
-from .stalled import TransportHandle
-from .stream import dumps
-from .validation import validation_error
+from server.api import runs as runs_router
+from server.api.limits import BodyLimit, bounded_errors, openapi_with_errors
+from server.api.validation import validation_error
+from server.auth import privacy
+from server.auth.security import AccessGuard, is_loopback
+from server.front import supervise
+from server.jobs import heavy
+from server.jobs.pool import JobPool
+from server.runs import restore
+from server.runs.recorder import RunStore
+from server.sessions.errors import SessionError
+from server.sessions.manager import SessionManager
+from server.settings import Settings
+from server.streaming.queue import dumps
+from server.streaming.stalled import TransportHandle
 
 
 def _json(status: int, content: object, headers: dict[str, str] | None = None) -> Response:
@@ -55,7 +62,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        if runs is not None:  # the sessions a dead predecessor left recording (server/restore.py), before
+        if runs is not None:  # the sessions a dead predecessor left recording (server/runs/restore.py), before
             await asyncio.to_thread(restore.restore_sessions, manager, app.state.access)  # `default` steps
         await manager.start()
         try:
@@ -73,14 +80,14 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         version=__version__,
         description="Real-time lab server of the inertia wheel inverted pendulum: sessions, live tuning, streaming, export. See docs/api.md.",
         lifespan=lifespan,
-        docs_url=None,  # /docs and /redoc with local assets: server/docs_assets.py
+        docs_url=None,  # /docs and /redoc with local assets: server/api/docs_assets.py
         redoc_url=None,
     )
     app.state.settings = settings
     app.state.manager = manager
     app.state.jobs = jobs
     app.state.runs = runs
-    compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/compression.py
+    compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/api/compression.py
     workers.install(app, settings)  # several lab processes: lists and creates across them (inside the guard)
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)

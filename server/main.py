@@ -10,12 +10,11 @@ import webbrowser
 
 import uvicorn
 
+from server.app import create_app
+from server.auth.security import is_loopback, resolve_token
+from server.sessions.shutdown import LabServer
+from server.settings import Settings
 from sim_core.runlib import RunLibraryError
-
-from .app import create_app
-from .security import is_loopback, resolve_token
-from .settings import Settings
-from .shutdown import LabServer
 
 
 def _url_host(host: str) -> str:
@@ -50,7 +49,7 @@ def serve(
 
     Loopback needs no token; any other host requires one: ``token``, else ``IWIP_TOKEN``,
     else a generated one (192 random bits), printed with the URL. ``workers`` > 1: that many
-    lab processes behind a routing front on this port (``server/workers_front.py``).
+    lab processes behind a routing front on this port (``server/front/workers_front.py``).
     """
     env = Settings()
     token, generated = resolve_token(host, token or env.token)
@@ -60,7 +59,7 @@ def serve(
         if not parent.isdigit():
             print(f"error: IWIP_PARENT_PID must be a process id, not {parent[:40]!r}", file=sys.stderr)
             return 2
-        from .supervise import follow_parent
+        from server.front.supervise import follow_parent
 
         follow_parent(int(parent))
     try:
@@ -75,7 +74,7 @@ def serve(
         return 2
     pool = None
     if app is None:
-        from .workers_front import start_workers
+        from server.front.workers_front import start_workers
 
         try:
             pool = start_workers(workers, token)  # before the URLs are printed: they answer at once
@@ -97,7 +96,7 @@ def serve(
     if open_browser:
         webbrowser.open(addresses[-1])
     if pool is not None:
-        from .workers_front import serve_workers
+        from server.front.workers_front import serve_workers
 
         print(f"({workers} lab processes; sessions are routed by id)", flush=True)
         status = serve_workers(

@@ -5,8 +5,16 @@ Times are in seconds of wall-clock time unless a name says otherwise.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from pydantic import ByteSize, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from sim_core.io.package_data import package_folder
+
+WEB_DIR = Path(os.environ.get("IWIP_WEB_DIR") or package_folder("server.api.web_files", "web"))
+"""The browser dashboard's folder (``IWIP_WEB_DIR``, else the installed ``web/``)."""
 
 
 class Settings(BaseSettings):
@@ -40,11 +48,12 @@ class Settings(BaseSettings):
     )
     step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
     lockstep: bool = Field(
-        default=True, description="step the simply-running sessions together in one compiled call (server/lockstep.py)"
+        default=True,
+        description="step the simply-running sessions together in one compiled call (server/realtime/lockstep.py)",
     )
     prefault: bool = Field(
         default=True,
-        description="map the pages of the sessions' logs ahead of their rows on a thread of their own (server/prefault.py)",
+        description="map the pages of the sessions' logs ahead of their rows on a thread of their own (server/realtime/prefault.py)",
     )
     resync_threshold: float = Field(
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
@@ -87,7 +96,7 @@ class Settings(BaseSettings):
         ge=0,
         le=86400.0,
         description="simulated seconds of a run a restarted lab process re-simulates to give its session back "
-        "(server/restore.py); longer runs are not restored, 0: none is, s",
+        "(server/runs/restore.py); longer runs are not restored, 0: none is, s",
     )
     runlib_queue_bytes: ByteSize = Field(
         default=ByteSize(256 * 2**20),
@@ -179,7 +188,7 @@ class Settings(BaseSettings):
     handoff_socket: str | None = Field(
         default=None,
         pattern=r"^/.{1,100}$",
-        description="serve --workers: the Unix socket (an absolute path) where this worker takes the WebSockets its front hands it (server/handoff.py)",
+        description="serve --workers: the Unix socket (an absolute path) where this worker takes the WebSockets its front hands it (server/front/handoff.py)",
     )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 

@@ -6,7 +6,7 @@ ordinary FastAPI app with three settings:
 
 - ``IWIP_WORKER_ID`` (``w0``, ``w1``...): the worker's tag. Every session id it generates
   is ``<tag>-<128 random bits>``, so the id says where the session lives and any front
-  (:mod:`server.workers_front`, or nginx's ``map``) routes ``/api/sessions/{id}/...`` and
+  (:mod:`server.front.workers_front`, or nginx's ``map``) routes ``/api/sessions/{id}/...`` and
   ``/viser/{id}/...`` on the id alone, with no table to share.
 - ``IWIP_HOME_WORKER``: the worker that holds ``default`` and every id that carries no
   worker's tag (a client's own ``id``); only it has ``IWIP_DEFAULT_SESSION=true``.
@@ -37,7 +37,7 @@ from typing import Any
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .settings import Settings
+from server.settings import Settings
 
 TAG = re.compile(r"^[a-z][a-z0-9]{0,7}$")
 """A worker's tag: a lowercase letter, then up to 7 lowercase letters or digits."""

@@ -69,11 +69,11 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 
         numba.core.config.reload_config()
 
-from .config import REGISTRY, pack, resolve, validate  # noqa: E402
-from .controllers import CONTROLLER_NAMES, CONTROLLERS  # noqa: E402
-from .layout import COLUMNS  # noqa: E402
-from .schema import ConfigError, ParamSpec  # noqa: E402
-from .simulation import Event, Simulation, replay  # noqa: E402
+from sim_core.config.schema import ConfigError, ParamSpec  # noqa: E402
+from sim_core.config.values import REGISTRY, pack, resolve, validate  # noqa: E402
+from sim_core.controllers import CONTROLLER_NAMES, CONTROLLERS  # noqa: E402
+from sim_core.engine.layout import COLUMNS  # noqa: E402
+from sim_core.engine.simulation import Event, Simulation, replay  # noqa: E402
 
 __all__ = [
     "COLUMNS",

@@ -27,8 +27,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from . import layout as Lo
-from .schema import ParamSpec, fspec
+from sim_core.config.schema import ParamSpec, fspec
+from sim_core.engine import layout as Lo
 
 SETTLING_BAND = 0.01  # rad: |theta1| must stay below this after the settling time
 SETTLING_DWELL = 1.0  # s: ... for at least this long

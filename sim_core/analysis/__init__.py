@@ -27,7 +27,7 @@ sampled loop includes the testbed's speed estimates when ``sensors.mode`` = test
 - **Sampled loop**: ZOH discretisation of (A, B) at ``sim.dt`` with the linearised law
   held over the period and the controller's own states advanced by forward Euler (the
   kernel's contract); with testbed sensors, the speeds the law sees are the backward
-  differences (and filter) of ``sim_core.sensors``, as extra states. stw/astw: the
+  differences (and filter) of ``sim_core.model.sensors``, as extra states. stw/astw: the
   super-twisting term is not differentiable at sigma = 0, so the discrete equivalent
   control is used (the held torque that returns sigma to 0 at the next sample: one pole at
   z = 0, the others the sampled zero dynamics); smc: u = -(K/phi) sigma at the current K;
@@ -40,10 +40,17 @@ dynamics and margin), ``report`` (:func:`analyse`).
 
 from __future__ import annotations
 
-from .linear import LinearLaw, closed_loop, equivalent_control_gain, linear_law, plant_linearisation, sigma_gradient
-from .margin import Margin, ZeroDynamics, zero_dynamics
-from .report import SLIDING_LAWS, Analysis, analyse
-from .sampled import SensorModel, expm_small, sampled_loop, sensor_model, zoh
+from sim_core.analysis.linear import (
+    LinearLaw,
+    closed_loop,
+    equivalent_control_gain,
+    linear_law,
+    plant_linearisation,
+    sigma_gradient,
+)
+from sim_core.analysis.margin import Margin, ZeroDynamics, zero_dynamics
+from sim_core.analysis.report import SLIDING_LAWS, Analysis, analyse
+from sim_core.analysis.sampled import SensorModel, expm_small, sampled_loop, sensor_model, zoh
 
 __all__ = [
     "SLIDING_LAWS",

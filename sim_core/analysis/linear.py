@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout as Lo
-from ..actuator import actuate
-from ..config import pack
-from ..controllers import CONTROLLERS, rise, smc
-from ..controllers.common import sliding_variable
-from ..kernel import _controller_output, _controller_update
-from ..plant import accelerations
+from sim_core.config.values import pack
+from sim_core.controllers import CONTROLLERS, rise, smc
+from sim_core.controllers.common import sliding_variable
+from sim_core.engine import layout as Lo
+from sim_core.engine.kernel import _controller_output, _controller_update
+from sim_core.model.actuator import actuate
+from sim_core.model.plant import accelerations
 
 STATE_NAMES = ("theta1", "theta1_dot", "theta2_dot")
 _H = 1e-7  # central-difference step (rad, rad/s)

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers import lqr
-from ..plant import derive_plant, physical_plant, true_plant
-from .linear import actuator_gains, hurwitz, sorted_complex
+from sim_core.analysis.linear import actuator_gains, hurwitz, sorted_complex
+from sim_core.controllers import lqr
+from sim_core.model.plant import derive_plant, physical_plant, true_plant
 
 DI_PERCENT_RANGE = (-90.0, 1000.0)  # the range of ``uncertainty.dI``
 

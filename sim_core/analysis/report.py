@@ -9,10 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout as Lo
-from ..controllers import CONTROLLERS
-from ..plant import derive_plant, true_plant
-from .linear import (
+from sim_core.analysis.linear import (
     STATE_NAMES,
     actuator_gains,
     closed_loop,
@@ -24,7 +21,7 @@ from .linear import (
     sorted_complex,
     upright_params,
 )
-from .margin import (
+from sim_core.analysis.margin import (
     Margin,
     ZeroDynamics,
     exact_lqr_plant,
@@ -33,7 +30,10 @@ from .margin import (
     zero_dynamics,
     zero_dynamics_margin,
 )
-from .sampled import sampled_loop, sensor_model
+from sim_core.analysis.sampled import sampled_loop, sensor_model
+from sim_core.controllers import CONTROLLERS
+from sim_core.engine import layout as Lo
+from sim_core.model.plant import derive_plant, true_plant
 
 SLIDING_LAWS = ("stw", "astw", "smc", "rise")
 
@@ -134,7 +134,7 @@ def _cjson(values: tuple[complex, ...]) -> list[dict[str, float]]:
 
 
 def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) -> Analysis:
-    """Stability analysis of a resolved configuration (``sim_core.config.resolve``).
+    """Stability analysis of a resolved configuration (``sim_core.config.values.resolve``).
 
     ``controller_state``: the live controller state (e.g. SMC's current K); default the
     state at t = 0."""

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .linear import LinearLaw, equivalent_control_gain
+from sim_core.analysis.linear import LinearLaw, equivalent_control_gain
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -63,7 +63,7 @@ def sampled_loop(
 
     Ideal sensors: state [x, xc] with x = [theta1, theta1_dot, theta2_dot]. Testbed sensors:
     state [x, p1, e2, v1, v2, xc] with p1 the previous measured theta1, e2 = theta2_k -
-    theta2_{k-1} and v the previous speed estimates, as ``sim_core.sensors.measure`` keeps
+    theta2_{k-1} and v the previous speed estimates, as ``sim_core.model.sensors.measure`` keeps
     them (the wheel angle itself drops out). With ``law.sigma_row`` set, the discrete equivalent control tau_k = -(c Ad m_k)/(c Bd)
     (sigma_{k+1} = 0 with ideal sensors: one pole at z = 0, the others the sampled zero dynamics)."""
     Ad, Bd = zoh(A, B, dt)

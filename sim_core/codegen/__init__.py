@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from .translate import CodegenError
+from sim_core.codegen.translate import CodegenError
 
 __all__ = ["CodegenError"]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cmodule import DIAG_FIELDS, CModule
-from .translate import CodegenError
+from sim_core.codegen.cmodule import DIAG_FIELDS, CModule
+from sim_core.codegen.translate import CodegenError
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 

@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout as Lo
-from .. import metrics as metrics_mod
-from ..schema import ConfigError
-from ..simulation import Simulation
-from .build import CFLAGS, compiler, load, object_code_bytes
-from .cmodule import CModule, generate
-from .templates import check_program, example_sketch, readme
-from .translate import CodegenError
+from sim_core import metrics as metrics_mod
+from sim_core.codegen.build import CFLAGS, compiler, load, object_code_bytes
+from sim_core.codegen.cmodule import CModule, generate
+from sim_core.codegen.templates import check_program, example_sketch, readme
+from sim_core.codegen.translate import CodegenError
+from sim_core.config.schema import ConfigError
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import Simulation
 
 DOUBLE_RTOL = 1e-12
 MAX_VECTOR_STEPS = 1_000_000  # rows of test_vectors.csv (about 100 MB)
@@ -174,7 +174,7 @@ def export(
         report["check_vectors"] = _run_check(out, build, module)
         report["ns_per_step"] = report["check_vectors"].get("ns_per_step")
     if real == "float":
-        from ..sil import run_closed_loop
+        from sim_core.codegen.sil import run_closed_loop
 
         report["tolerance"] = None
         report["float_run"] = closed_loop_summary(run_closed_loop(module, ksim.config, duration))

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .build import CFLAGS
-from .cmodule import CModule
+from sim_core.codegen.build import CFLAGS
+from sim_core.codegen.cmodule import CModule
 
 
 def check_program() -> str:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout as Lo
+from sim_core.engine import layout as Lo
 
 
 class CodegenError(Exception):

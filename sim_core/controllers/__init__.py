@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from . import astw, lqr, none, rise, smc, stw
-from .base import ControllerInfo
+from sim_core.controllers import astw, lqr, none, rise, smc, stw
+from sim_core.controllers.base import ControllerInfo
 
 CONTROLLERS: dict[str, ControllerInfo] = {
     c.name: c for c in (none.INFO, stw.INFO, astw.INFO, smc.INFO, rise.INFO, lqr.INFO)

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ..plant import PlantParams
-from ..schema import ParamSpec
+from sim_core.config.schema import ParamSpec
+from sim_core.model.plant import PlantParams
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from typing import Any
 
 from numba import njit
 
-from .. import layout as Lo
-from ..schema import ParamSpec, fspec
+from sim_core.config.schema import ParamSpec, fspec
+from sim_core.engine import layout as Lo
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")

@@ -1,6 +1,6 @@
 """``external``: the kernel's hook for a controller run outside it (the C module in the loop).
 
-Not a selectable law: :mod:`sim_core.sil` writes the external controller's output into slot
+Not a selectable law: :mod:`sim_core.codegen.sil` writes the external controller's output into slot
 ``P_C0`` and its diagnostics (sigma, theta1d, u, k1, k2, w) into ``P_C0 + 1 ...`` before each
 control step, and the kernel then actuates, logs and integrates exactly as for its own laws.
 """
@@ -11,7 +11,7 @@ from typing import Any
 
 from numba import njit
 
-from .. import layout as Lo
+from sim_core.engine import layout as Lo
 
 ID = 6  # the kernel's controller id for an external controller
 

@@ -18,10 +18,10 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from .. import layout as Lo
-from ..plant import PlantParams
-from ..schema import ConfigError, fspec
-from .base import ControllerInfo
+from sim_core.config.schema import ConfigError, fspec
+from sim_core.controllers.base import ControllerInfo
+from sim_core.engine import layout as Lo
+from sim_core.model.plant import PlantParams
 
 G_K_THETA1 = 0  # K's entry on theta1, N m/rad
 G_K_THETA1_DOT = 1  # on theta1_dot, N m s/rad

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout as Lo
-from ..plant import PlantParams
-from .base import ControllerInfo
+from sim_core.controllers.base import ControllerInfo
+from sim_core.engine import layout as Lo
+from sim_core.model.plant import PlantParams
 
 
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:

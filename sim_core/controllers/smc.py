@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .. import layout as Lo
-from ..plant import PlantParams
-from ..schema import fspec
-from .base import ControllerInfo
-from .common import change_of_control, pfl_specs, resolve_pfl, sliding_variable
+from sim_core.config.schema import fspec
+from sim_core.controllers.base import ControllerInfo
+from sim_core.controllers.common import change_of_control, pfl_specs, resolve_pfl, sliding_variable
+from sim_core.engine import layout as Lo
+from sim_core.model.plant import PlantParams
 
 G_ALPHA1 = 0
 G_GAMMA = 1

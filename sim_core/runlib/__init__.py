@@ -3,8 +3,8 @@ columns (``codec.py``), written off the caller's thread by a bounded queue (``wr
 
 from __future__ import annotations
 
-from .store import REASONS, RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
-from .writer import CheckpointWriter
+from sim_core.runlib.store import REASONS, RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
+from sim_core.runlib.writer import CheckpointWriter
 
 __all__ = [
     "REASONS",

@@ -11,7 +11,7 @@ has are those of its last checkpoint.
 Durability: WAL with ``synchronous = NORMAL``: every committed call survives a crash of the
 process (kill -9); an OS crash or power cut may lose the last commits, never corrupt the file.
 Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`).
-Secrets at rest: a run being recorded keeps its session's share key (``server/privacy.py``),
+Secrets at rest: a run being recorded keeps its session's share key (``server/auth/privacy.py``),
 so a restarted lab gives the share link back; the key is read only by :meth:`share_key`
 (never by the listings, descriptions or exports) and is cleared when the run ends. The file
 (and its ``-wal``/``-shm``, which SQLite makes with the file's mode) is therefore owner-only,
@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from ..config import to_json
-from ..layout import COLUMNS, N_L
-from ..userdata import data_dir
-from .codec import decode_block, encode_block
+from sim_core.config.values import to_json
+from sim_core.engine.layout import COLUMNS, N_L
+from sim_core.io.userdata import data_dir
+from sim_core.runlib.codec import decode_block, encode_block
 
 BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
 SCHEMA_VERSION = 1  # changes that an older lab can ignore (a new nullable column) keep it: see ADDED
@@ -48,7 +48,7 @@ ADDED = {"share_key": "TEXT"}  # runs' columns added since schema 1 began, made 
 FILE_MODE = 0o600  # the library file: it holds share keys
 FOLDER_MODE = 0o700  # a folder the library makes, and the lab's data folder
 REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
-REPLAY_KINDS = ("set", "push")  # the event kinds a replay document carries (sim_core.simulation)
+REPLAY_KINDS = ("set", "push")  # the event kinds a replay document carries (sim_core.engine.simulation)
 NAME_MAX = 200
 TAG_MAX = 64
 TAGS_MAX = 32
@@ -127,7 +127,7 @@ class UnknownRunError(KeyError):
 
 
 def mat_meta(run_id: str, info: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``meta`` struct of a stored run's .mat export (``sim_core/matio.py``) from its
+    """The ``meta`` struct of a stored run's .mat export (``sim_core/io/matio.py``) from its
     :meth:`RunLibrary.get_run` info: names, dt (s), reason, first step, configuration as JSON."""
     return {
         "run": run_id,
@@ -367,7 +367,7 @@ class RunLibrary:
 
     def copy_rows(self, source_run: str, run_id: str, stop_step: int, batch: int = 64) -> int:
         """Append ``source_run``'s stored rows from ``run_id``'s next step up to ``stop_step`` - 1
-        to ``run_id`` (a fork's past is its parent's rows, ``server/timeline.py``): whole blocks
+        to ``run_id`` (a fork's past is its parent's rows, ``server/sessions/timeline.py``): whole blocks
         copied as stored, a block cut by either end re-encoded; ``batch`` blocks per transaction.
         Stops at a gap (rows the source lost or pruned). Returns the rows copied."""
         copied = 0
@@ -466,7 +466,7 @@ class RunLibrary:
 
     def set_share_key(self, run_id: str, key: str | None) -> None:
         """Keep ``key``, the share key of the session recording the run (None: it has none, or
-        it was revoked), for a restarted lab (``server/restore.py``); only :meth:`share_key`
+        it was revoked), for a restarted lab (``server/runs/restore.py``); only :meth:`share_key`
         reads it back."""
         with self._con() as con:
             cur = con.execute("UPDATE runs SET share_key = ? WHERE id = ?", (key, run_id))
@@ -533,7 +533,7 @@ class RunLibrary:
 
     def reopen(self, run_id: str) -> None:
         """Record an ``interrupted`` run again, in this process (a restarted lab gives its session
-        back: ``server/restore.py``): its next rows follow its stored steps."""
+        back: ``server/runs/restore.py``): its next rows follow its stored steps."""
         with self._con() as con:
             cur = con.execute(
                 "UPDATE runs SET state = 'recording', reason = NULL, finished = NULL, pid = ?, updated = ? "
@@ -652,7 +652,7 @@ class RunLibrary:
 
     def share_key(self, run_id: str) -> str | None:
         """The share key the run's session had when it was last recorded (None: none; a
-        finished run has none). A secret: for ``server/restore.py`` only."""
+        finished run has none). A secret: for ``server/runs/restore.py`` only."""
         key: str | None = self._row(run_id, None, "share_key")[0]
         return key
 
@@ -730,7 +730,7 @@ class RunLibrary:
         return [json.loads(r[0]) for r in cur]
 
     def replay_document(self, run_id: str) -> dict[str, Any]:
-        """The run's replay document (``sim_core.simulation.replay``): the one stored when it
+        """The run's replay document (``sim_core.engine.simulation.replay``): the one stored when it
         finished, else (interrupted, still recording) its start configuration, its set/push
         events and its stored steps."""
         stored, preset, reading, config, steps, dt = self._row(
@@ -739,7 +739,7 @@ class RunLibrary:
         if stored:
             doc: dict[str, Any] = json.loads(stored)
             return doc
-        from ..simulation import REPLAY_VERSION
+        from sim_core.engine.simulation import REPLAY_VERSION
 
         events = [
             {k: e[k] for k in ("step", "t", "kind", "changes")}

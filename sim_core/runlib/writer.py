@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ..os_thread import name_os_thread
-from .codec import encode_block
-from .store import BLOCK_ROWS, RunLibrary
+from sim_core.engine.os_thread import name_os_thread
+from sim_core.runlib.codec import encode_block
+from sim_core.runlib.store import BLOCK_ROWS, RunLibrary
 
 log = logging.getLogger("iwip.runlib")
 

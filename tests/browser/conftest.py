@@ -18,8 +18,8 @@ import pytest
 from PIL import Image
 from playwright import sync_api as playwright_sync
 
-from iwip_lab.bench_web import CHROMIUM_ARGS, chromium_path, start_server
-from iwip_lab.bench_web import LabProcess as LabServer
+from bench.web import CHROMIUM_ARGS, chromium_path, start_server
+from bench.web import LabProcess as LabServer
 
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "artifacts" / "screenshots"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import httpx
 
-from server.privacy import OWNER_COOKIE
+from server.auth.privacy import OWNER_COOKIE
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,7 +33,7 @@ def served(
     keep = ("IWIP_CHROMIUM",)
     full = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
     full.update(IWIP_DATA_DIR=str(data_dir), IWIP_DEFAULT_AUTOSTART="false", **(env or {}))
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", str(workers), "--host", "127.0.0.1"]
+    cmd = [sys.executable, "-m", "iwip_lab.cli.main", "serve", "--workers", str(workers), "--host", "127.0.0.1"]
     proc = subprocess.Popen(
         [*cmd, "--port", str(port)], cwd=ROOT, env=full, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )

@@ -15,7 +15,7 @@ from typing import Any
 
 from playwright.sync_api import expect
 
-from sim_core.presets import presets_dir
+from sim_core.config.presets import presets_dir
 
 from .conftest import LabServer, new_session, session_info, shot
 

@@ -18,8 +18,8 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect as playwright_expect
 
-from sim_core.layout import COLUMNS
-from sim_core.presets import presets_dir
+from sim_core.config.presets import presets_dir
+from sim_core.engine.layout import COLUMNS
 
 from .conftest import (
     CREATED,

@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from sim_core.config import REGISTRY
+from sim_core.config.values import REGISTRY
 
 from .conftest import ROOT, LabServer, open_tool, shot, wait_rows
 

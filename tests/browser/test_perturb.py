@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from iwip_lab import cli
-from sim_core import layout as Lo
-from sim_core.simulation import replay
+from iwip_lab.cli import main as cli
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import replay
 
 from .conftest import LabServer, body_pixels, new_session
 from .test_lab import url, wait_body, wait_server

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sim_core.readings import DEFAULT_READING, reading_names
+from sim_core.config.readings import DEFAULT_READING, reading_names
 
 from .conftest import LabServer, new_session, session_info, shot, wait_rows
 from .test_lab import url, wait_server

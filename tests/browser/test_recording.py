@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from playwright.sync_api import Route
 
-from sim_core import layout as Lo
-from sim_core.simulation import replay
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import replay
 
 from .conftest import SHOTS, LabServer, body_angle, new_session
 from .test_lab import wait_server

@@ -1,4 +1,4 @@
-"""A session's page outlives a lab process killed with ``kill -9`` (server/restore.py, web/js/stream.js).
+"""A session's page outlives a lab process killed with ``kill -9`` (server/runs/restore.py, web/js/stream.js).
 
 A private session runs in a served lab with its page open; the lab is killed and started
 again on the same port and data folder. Without a reload, the page says the server is
@@ -16,9 +16,9 @@ from typing import Any
 
 import pytest
 
-from iwip_lab.served import free_port
-from server.privacy import OWNER_COOKIE, new_secret
-from server.restore import NOTE
+from bench.served import free_port
+from server.auth.privacy import OWNER_COOKIE, new_secret
+from server.runs.restore import NOTE
 
 from .lab_process import served
 

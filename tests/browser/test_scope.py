@@ -19,9 +19,9 @@ from PIL import Image
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from sim_core import Simulation, metrics, replay
-from sim_core import layout as Lo
-from sim_core.presets import load_preset
-from sim_core.readings import reading_overrides
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import reading_overrides
+from sim_core.engine import layout as Lo
 
 from .conftest import LabServer, new_session, session_info
 from .test_lab import url

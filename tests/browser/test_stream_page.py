@@ -7,9 +7,9 @@ import math
 from typing import Any
 
 from sim_core import Simulation
-from sim_core import layout as Lo
-from sim_core.presets import load_preset
-from sim_core.readings import reading_overrides
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import reading_overrides
+from sim_core.engine import layout as Lo
 
 from .conftest import LabServer, new_session, session_info
 

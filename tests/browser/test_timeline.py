@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from iwip_lab import cli
-from server.manager import build_simulation
-from sim_core.layout import COLUMNS, L
+from iwip_lab.cli import main as cli
+from server.sessions.manager import build_simulation
+from sim_core.engine.layout import COLUMNS, L
 
 from .conftest import LabServer, body_angle, new_session, session_info, shot
 from .test_lab import url, wait_body, wait_server

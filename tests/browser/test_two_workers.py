@@ -1,6 +1,6 @@
 """The page through ``serve --workers 2`` (./lab start's default on this machine): a session on the
 second worker streams its plots and draws its 3D view in Chromium, and the front holds none of
-its WebSockets: they were handed to the worker (server/handoff.py).
+its WebSockets: they were handed to the worker (server/front/handoff.py).
 
 The front's sockets are counted in ``/proc/<pid>/fd``: a piped WebSocket would hold two there
 (the browser's and the worker's) for as long as it is open.
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from iwip_lab.served import free_port
-from server.privacy import OWNER_COOKIE, new_secret
+from bench.served import free_port
+from server.auth.privacy import OWNER_COOKIE, new_secret
 
 from .conftest import shot, wait_rows
 from .lab_process import served

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from iwip_lab.bench_web import FIRST_LOAD_TARGET, VIEWPORT, load_counted, wait_3d
+from bench.web import FIRST_LOAD_TARGET, VIEWPORT, load_counted, wait_3d
 
 from .conftest import LabServer, body_pixels, new_session, session_info, shot
 

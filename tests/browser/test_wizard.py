@@ -11,7 +11,7 @@ from typing import Any
 
 from playwright.sync_api import expect
 
-from sim_core import tuning as T
+from sim_core.tuning import steps as T
 
 from .conftest import LabServer, new_session, open_tool, session_info
 

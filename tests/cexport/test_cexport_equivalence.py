@@ -16,10 +16,10 @@ import pytest
 
 from sim_core.codegen.cmodule import EXPORTABLE, generate
 from sim_core.codegen.export import DOUBLE_RTOL, kernel_vectors, relative_errors
-from sim_core.config import pack, resolve
+from sim_core.codegen.sil import CBackend
+from sim_core.config.presets import list_presets, load_preset
+from sim_core.config.values import pack, resolve
 from sim_core.controllers import CONTROLLERS
-from sim_core.presets import list_presets, load_preset
-from sim_core.sil import CBackend
 
 PRESETS = list(list_presets())
 EVERY_LAW_ON = ("exp1-astw", "exp2-astw", "sim-s1-case1", "sim-s2", "sim-s3-astw")

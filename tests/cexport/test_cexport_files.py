@@ -13,15 +13,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 from sim_core.codegen import CodegenError
 from sim_core.codegen import export as export_mod
 from sim_core.codegen.build import load
 from sim_core.codegen.cmodule import generate
 from sim_core.codegen.export import DOUBLE_RTOL, ExportError, export, kernel_vectors, relative_errors
-from sim_core.config import resolve
+from sim_core.config.presets import load_preset
+from sim_core.config.values import resolve
 from sim_core.controllers import stw
-from sim_core.presets import load_preset
 
 INTERFACE = (
     "typedef double iwip_real;",
@@ -199,7 +199,7 @@ def test_the_example_sketch_compiles_and_runs_its_loop(double_export: tuple[Path
 
 
 def test_cli_reading_goes_into_the_numbers_and_the_header(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from sim_core.readings import reading_overrides
+    from sim_core.config.readings import reading_overrides
 
     over = reading_overrides("astw-theta-remark7", "exp1-astw")
     assert over.get("controller.astw.Theta") == 0.0092  # what this reading changes on exp1

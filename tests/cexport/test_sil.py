@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from sim_core import ConfigError, Simulation, replay
-from sim_core import layout as Lo
 from sim_core import metrics as metrics_mod
 from sim_core.codegen.export import DOUBLE_RTOL, relative_errors
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.engine import layout as Lo
 
 
 def pair(preset: str, **extra: Any) -> tuple[Simulation, Simulation]:

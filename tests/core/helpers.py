@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from sim_core import Simulation
-from sim_core.layout import L
+from sim_core.engine.layout import L
 
 
 def run(overrides: dict[str, Any], duration: float | None = None) -> Simulation:

@@ -11,15 +11,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 from sim_core import Simulation, resolve
-from sim_core import layout as Lo
 from sim_core.analysis import analyse
-from sim_core.config import pack
+from sim_core.config.presets import load_preset
+from sim_core.config.values import pack
 from sim_core.controllers import CONTROLLERS, lqr
-from sim_core.kernel import _controller_output
-from sim_core.plant import PlantParams, accelerations
-from sim_core.presets import load_preset
+from sim_core.engine import layout as Lo
+from sim_core.engine.kernel import _controller_output
+from sim_core.model.plant import PlantParams, accelerations
 
 # The lab's counterweighted simulation plant, by hand from presets/_sim-plant.toml:
 # I = m l^2 + M L1^2 + i1, i2 = M r^2 / 2, m0 = m l + M L1.
@@ -200,7 +200,7 @@ def test_cli_analyze_text_and_set(capsys: pytest.CaptureFixture[str]) -> None:
     ],
 )
 def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
-    proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli", "analyze", *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli.main", "analyze", *args], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
     assert "error:" in proc.stderr and needle in proc.stderr and proc.stderr.count("\n") == 1
 
@@ -208,7 +208,7 @@ def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
 def test_sim_s2_description_states_the_computed_margins() -> None:
     import re
 
-    from sim_core.readings import reading_overrides
+    from sim_core.config.readings import reading_overrides
 
     text = load_preset("sim-s2").description
     stated = {
@@ -247,7 +247,7 @@ def _linear_prediction(a: Any, cfg: dict[str, Any], theta1_0: float, steps: int)
         sampled_loop,
         sensor_model,
     )
-    from sim_core.config import pack as pack_cfg
+    from sim_core.config.values import pack as pack_cfg
 
     p = pack_cfg(cfg)
     A, B = plant_linearisation(p)
@@ -331,8 +331,8 @@ def test_at_the_boundary_there_is_no_equivalent_control_and_no_crash(capsys: pyt
 
 
 def test_every_preset_under_every_reading_analyses_to_strict_json() -> None:
-    from sim_core.presets import list_presets
-    from sim_core.readings import reading_names, reading_overrides
+    from sim_core.config.presets import list_presets
+    from sim_core.config.readings import reading_names, reading_overrides
 
     for name in list_presets():
         for reading in reading_names():

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -116,22 +116,6 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--out", ""], "empty"),
     ([*S, "--duration", "0.1", "--out", "/dev/full"], "No space left"),
     ([*S, "--mat", "{tmp}/nowhere/run.mat"], "does not exist"),
-    (["bench", "--duration", "-1"], "--duration"),
-    (["bench", "--duration", "nan"], "--duration"),
-    (["bench", "--speed", "0"], "--speed"),
-    (["bench", "--speed", "100"], "--speed"),
-    (["bench", "--clients", "0"], "--clients"),
-    (["bench", "--stalled", "-1"], "--stalled"),
-    (["bench", "--fuzz", "--requests", "0"], "--requests"),
-    (["bench", "--fuzz", "--requests", "many"], "invalid int"),
-    (["bench", "--fuzz", "--time-limit", "-5"], "--time-limit"),
-    (["bench", "--encode", "--encode-batches", "0"], "--encode-batches"),
-    (["bench", "--encode", "--encode-batches", "lots"], "invalid int"),
-    (["bench", "--restore", "--restore-sessions", "0"], "--restore-sessions"),
-    (["bench", "--restore", "--restore-seconds", "inf"], "--restore-seconds"),
-    (["bench", "--restore", "--restore-seconds", "-60"], "--restore-seconds"),
-    (["bench", "--wakeup", "--preset", "nope"], "--preset"),
-    (["bench", "--wakeup", "--preset", "../presets/exp2-astw"], "--preset"),
     (["tune"], "required"),
     (["tune", "--preset", "nope"], "nope"),
     (["tune", "--preset", "../presets/exp2-astw"], "invalid preset name"),
@@ -178,6 +162,47 @@ def test_bad_input_is_one_line_and_exit_2(
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing was written
 
 
+BENCH_CASES: list[tuple[list[str], str]] = [
+    ([], "NAME"),
+    (["nope"], "invalid choice"),
+    (["server", "--duration", "-1"], "--duration"),
+    (["server", "--duration", "nan"], "--duration"),
+    (["server", "--speed", "0"], "--speed"),
+    (["server", "--speed", "100"], "--speed"),
+    (["server", "--clients", "0"], "--clients"),
+    (["server", "--stalled", "-1"], "--stalled"),
+    (["classroom", "0"], "--classroom"),
+    (["classroom", "4", "--preset", "nope"], "--preset"),
+    (["fuzz", "--requests", "0"], "--requests"),
+    (["fuzz", "--requests", "many"], "invalid int"),
+    (["fuzz", "--time-limit", "-5"], "--time-limit"),
+    (["encode", "--batches", "0"], "--batches"),
+    (["encode", "--batches", "lots"], "invalid int"),
+    (["restore", "--sessions", "0"], "--sessions"),
+    (["restore", "--seconds", "inf"], "--seconds"),
+    (["restore", "--seconds", "-60"], "--seconds"),
+    (["wakeup", "--preset", "nope"], "--preset"),
+    (["wakeup", "--preset", "../presets/exp2-astw"], "--preset"),
+    (["rss", "--window", "0"], "--window"),
+]
+
+
+@pytest.mark.parametrize(("argv", "word"), BENCH_CASES, ids=[" ".join(a)[:60] or "no-args" for a, _ in BENCH_CASES])
+def test_bench_bad_input_is_one_line_and_exit_2(argv: list[str], word: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from bench.__main__ import main as bench_main
+
+    status: str | int | None
+    try:
+        status = bench_main(argv)
+    except SystemExit as exc:  # argparse
+        status = exc.code
+    err = capsys.readouterr().err
+    assert status == 2, (argv, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert word in lines[0], (word, lines[0])
+
+
 def test_the_table_has_at_least_60_cases() -> None:
     assert len(CASES) >= 60
 
@@ -209,7 +234,7 @@ def test_as_a_process_no_traceback_and_exit_2(tmp_path: Path) -> None:
         (["simulate", "--duration", "1e6x"], "invalid float"),
     ):
         r = subprocess.run(
-            [sys.executable, "-m", "iwip_lab.cli", *argv],
+            [sys.executable, "-m", "iwip_lab.cli.main", *argv],
             cwd=tmp_path,
             env=env,
             capture_output=True,
@@ -223,8 +248,8 @@ def test_as_a_process_no_traceback_and_exit_2(tmp_path: Path) -> None:
 
 
 def test_tune_puts_its_report_next_to_out_not_in_the_cwd(tmp_path: Path) -> None:
-    from iwip_lab.cli import make_parser
-    from iwip_lab.tune import report_path
+    from iwip_lab.cli.main import make_parser
+    from iwip_lab.cli.tune import report_path
 
     args = make_parser().parse_args(["tune", "--preset", "exp2-astw", "--out", str(tmp_path / "t" / "tuned.toml")])
     assert args.report is None

@@ -10,7 +10,7 @@ import scipy.linalg
 
 from sim_core import Simulation
 from sim_core.controllers.lqr import linearised
-from sim_core.layout import P_C0, L
+from sim_core.engine.layout import P_C0, L
 
 from .helpers import col, run
 

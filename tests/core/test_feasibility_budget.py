@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sim_core import COLUMNS, ConfigError, Simulation
-from sim_core import budget as B
-from sim_core.config import validate
+from sim_core.config.values import validate
+from sim_core.engine import budget as B
 
 
 @pytest.mark.parametrize(

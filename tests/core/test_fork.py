@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from sim_core import ConfigError, Simulation, replay
-from sim_core.fork import fork, settings_now, truncate_document
-from sim_core.layout import L
-from sim_core.logio import write_csv
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.engine.fork import fork, settings_now, truncate_document
+from sim_core.engine.layout import L
+from sim_core.io.logcsv import write_csv
 
 
 def _csv(sim: Simulation) -> str:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from sim_core import metrics
-from sim_core.actuator import command_unit
-from sim_core.logio import column_units
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.io.logcsv import column_units
+from sim_core.model.actuator import command_unit
 
 from .helpers import col, run
 
@@ -98,7 +98,7 @@ def test_a_noisy_sensor_smc_chatters_on_its_output_only_through_the_noise() -> N
 def test_simulate_json_states_the_units_of_the_command(capsys: pytest.CaptureFixture[str]) -> None:
     import json
 
-    from iwip_lab.cli import main
+    from iwip_lab.cli.main import main
 
     args = ["simulate", "--preset", "exp1-astw", "--duration", "0.3", "--json"]
     assert main([*args, "--set", "actuator.command=voltage"]) == 0

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sim_core import Simulation
-from sim_core import budget as B
+from sim_core.engine import budget as B
 
 
 def test_a_windowed_log_holds_the_unbounded_runs_rows_and_never_drops_kept_ones() -> None:
@@ -76,7 +76,7 @@ def test_without_a_window_the_owners_row_budget_is_reserved_once_and_never_copie
 
 
 def test_a_budget_that_cannot_be_mapped_at_once_grows_by_doubling(monkeypatch: pytest.MonkeyPatch) -> None:
-    from sim_core import pages
+    from sim_core.engine import pages
 
     full = Simulation()
     full.step(5000)

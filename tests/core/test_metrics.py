@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim_core import metrics
-from sim_core.layout import N_L, L
+from sim_core.engine.layout import N_L, L
 
 
 def _log(t: np.ndarray, **cols: np.ndarray) -> np.ndarray:

@@ -30,13 +30,13 @@ def _edit(path: Path) -> None:
 @pytest.mark.parametrize(
     "module",
     [
-        "sim_core/kernel.py",  # compiled itself
-        "server/tickstate.py",  # the loop state's layout, inlined by the lockstep (register_jitable)
-        "server/pacing.py",  # the pacer's layout and rules, inlined by the lockstep
-        "server/pointers.py",  # the lockstep's intrinsics
-        "sim_core/simulation.py",  # the counters' indices the lockstep and frames calls read
-        "server/stream_view.py",  # the status block's order the frames call writes
-        "sim_core/layout.py",  # the log's and parameters' layout
+        "sim_core/engine/kernel.py",  # compiled itself
+        "server/realtime/tickstate.py",  # the loop state's layout, inlined by the lockstep (register_jitable)
+        "server/realtime/pacing.py",  # the pacer's layout and rules, inlined by the lockstep
+        "server/realtime/pointers.py",  # the lockstep's intrinsics
+        "sim_core/engine/simulation.py",  # the counters' indices the lockstep and frames calls read
+        "server/streaming/view.py",  # the status block's order the frames call writes
+        "sim_core/engine/layout.py",  # the log's and parameters' layout
     ],
 )
 def test_an_edit_of_a_source_compiled_code_depends_on_moves_the_cache(sources: Path, module: str) -> None:
@@ -48,12 +48,12 @@ def test_an_edit_of_a_source_compiled_code_depends_on_moves_the_cache(sources: P
 @pytest.mark.parametrize(
     "module",
     [
-        "server/routers/sessions.py",
+        "server/api/sessions.py",
         "server/app.py",
-        "server/session.py",
-        "server/session_loop.py",
-        "server/session_changes.py",
-        "server/session_clients.py",
+        "server/sessions/session.py",
+        "server/realtime/session_loop.py",
+        "server/sessions/changes.py",
+        "server/sessions/clients.py",
     ],
 )
 def test_an_edit_elsewhere_keeps_the_cache(sources: Path, module: str) -> None:

@@ -1,4 +1,4 @@
-"""Log buffers are backed by small pages (sim_core/pages.py): the kernel's own record says so."""
+"""Log buffers are backed by small pages (sim_core/engine/pages.py): the kernel's own record says so."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_core import pages
-from sim_core.simulation import Simulation
+from sim_core.engine import pages
+from sim_core.engine.simulation import Simulation
 
 
 def _vm_flags(address: int) -> list[str]:

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from sim_core import Simulation
-from sim_core.simulation import replay
+from sim_core.engine.simulation import replay
 
 from .helpers import col
 

@@ -10,9 +10,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from sim_core import Simulation
-from sim_core.config import resolve
-from sim_core.layout import L
-from sim_core.plant import PlantParams, derive_plant, energy, momentum_z1
+from sim_core.config.values import resolve
+from sim_core.engine.layout import L
+from sim_core.model.plant import PlantParams, derive_plant, energy, momentum_z1
 
 from .helpers import col, run
 

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 from sim_core import CONTROLLERS, REGISTRY
-from sim_core.presets import PresetError, list_presets, load_preset
-from sim_core.simulation import Simulation
+from sim_core.config.presets import PresetError, list_presets, load_preset
+from sim_core.engine.simulation import Simulation
 
 PAPER_PRESETS = {
     "sim-s1-case1",
@@ -144,7 +144,9 @@ def test_cli_print_config_round_trips(tmp_path: Path, capsys: pytest.CaptureFixt
     ],
 )
 def test_cli_bad_input_exits_2_naming_the_key(args: list[str], needle: str) -> None:
-    proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli", "simulate", *args], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "iwip_lab.cli.main", "simulate", *args], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert needle in proc.stderr and proc.stderr.startswith("error:")
 

@@ -1,4 +1,4 @@
-"""The OS thread names (sim_core/os_thread.py) and the CPU by role read from /proc (iwip_lab/proc_cpu.py).
+"""The OS thread names (sim_core/engine/os_thread.py) and the CPU by role read from /proc (bench/proc_cpu.py).
 
 A child process burns a known CPU time in a thread named as the lab's prefaulter and
 another in its main thread; the roles must carry those times (the kernel's own accounting,
@@ -14,13 +14,13 @@ import textwrap
 import threading
 from pathlib import Path
 
-from iwip_lab import proc_cpu
-from sim_core.os_thread import name_os_thread
+from bench import proc_cpu
+from sim_core.engine.os_thread import name_os_thread
 
 BURN = textwrap.dedent(
     """
     import sys, threading, time
-    from sim_core.os_thread import name_os_thread
+    from sim_core.engine.os_thread import name_os_thread
 
     def burn(seconds):
         end = time.thread_time() + seconds

@@ -13,12 +13,10 @@ from typing import Any
 
 import pytest
 
-from iwip_lab.sweep import build_study
+from iwip_lab.studies.sweep import build_study
 from sim_core import Simulation
-from sim_core import layout as Lo
-from sim_core.config import pack, resolve
-from sim_core.presets import list_presets, load_preset
-from sim_core.readings import (
+from sim_core.config.presets import list_presets, load_preset
+from sim_core.config.readings import (
     BASELINE_READING,
     DEFAULT_READING,
     ReadingError,
@@ -27,6 +25,8 @@ from sim_core.readings import (
     reading_names,
     reading_overrides,
 )
+from sim_core.config.values import pack, resolve
+from sim_core.engine import layout as Lo
 
 REQUIRED = {
     "lab-choices",
@@ -40,7 +40,7 @@ REQUIRED = {
 
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "iwip_lab.cli", *args], capture_output=True, text=True, timeout=120, check=False
+        [sys.executable, "-m", "iwip_lab.cli.main", *args], capture_output=True, text=True, timeout=120, check=False
     )
 
 

@@ -13,9 +13,9 @@ import pytest
 import zstandard
 
 from sim_core import Simulation, replay
-from sim_core import layout as Lo
-from sim_core.logio import write_csv
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import write_csv
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
 from sim_core.runlib.codec import CodecError, decode_block, encode_block
 from sim_core.runlib.store import BLOCK_ROWS, default_path

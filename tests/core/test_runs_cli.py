@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import scipy.io
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 from sim_core import Simulation
-from sim_core import layout as Lo
-from sim_core.logio import write_csv
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import write_csv
 from sim_core.runlib import RunLibrary
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from sim_core import ConfigError, Simulation, replay
-from sim_core.layout import L
-from sim_core.logio import write_csv
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.engine.layout import L
+from sim_core.io.logcsv import write_csv
 
 from .helpers import col, run
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_core.presets import is_builtin_preset, list_presets, load_preset, presets_dir, user_presets_dir
+from sim_core.config.presets import is_builtin_preset, list_presets, load_preset, presets_dir, user_presets_dir
 
 
 def _write(folder: Path, name: str, text: str) -> None:

@@ -17,7 +17,7 @@ import httpx
 import websockets.exceptions
 import websockets.sync.client
 
-from server.stream_view import MAGIC
+from server.streaming.view import MAGIC
 
 SUBPROTOCOL = "viser-v1.1.1"
 

@@ -2,7 +2,7 @@
 deployment (deploy/nginx/iwip-lab.conf, README), each in front of the same two lab processes.
 
 The two processes are started as ``serve --workers`` starts them (worker tag, home worker,
-peers, one token: ``server.workers_front.worker_env``, the variables the README gives for
+peers, one token: ``server.front.workers_front.worker_env``, the variables the README gives for
 several hosts). Through each front: sessions made on both workers (their ids say which),
 each reached by its id for the API, the binary stream and the 3D view (viser's WebSocket),
 ``default`` shared, private sessions invisible to another browser, one list spanning both
@@ -27,10 +27,10 @@ from pathlib import Path
 
 import pytest
 
-from iwip_lab.served import free_port
+from bench.served import free_port
+from server.front.workers_front import Router, Worker, handle, start_workers, stop_workers
 from server.main import bind
 from server.workers import route, tag_of
-from server.workers_front import Router, Worker, handle, start_workers, stop_workers
 
 from .drive import drive, wait_health
 
@@ -97,7 +97,7 @@ def _front(router: Router) -> Iterator[int]:
 @pytest.mark.parametrize("handoff", [True, False], ids=["handed-off", "piped"])
 def test_the_routing_front_makes_two_workers_one_lab(workers: list[Worker], handoff: bool) -> None:
     """With each worker's handoff socket every WebSocket (streams, 3D) is handed to its worker
-    (server/handoff.py); without, the front pipes them: the same lab either way."""
+    (server/front/handoff.py); without, the front pipes them: the same lab either way."""
     assert all(w.handoff is not None for w in workers)  # (start_workers gives each its socket)
     router = Router(workers if handoff else [dataclasses.replace(w, handoff=None) for w in workers], home="w0")
     with _front(router) as port:

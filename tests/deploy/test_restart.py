@@ -1,8 +1,8 @@
-"""A worker of ``serve --workers`` that dies is restarted and the lab keeps serving (server/supervise.py).
+"""A worker of ``serve --workers`` that dies is restarted and the lab keeps serving (server/front/supervise.py).
 
 The lab itself: ``serve --workers 2`` on loopback, a session on each worker and a stream open
 on w0's, then ``kill -9`` of w1: w0's stream and REST carry on, w1's old id answers 503 while
-w1 is down and, once it is back, is the same session (server/restore.py): paused, private, its
+w1 is down and, once it is back, is the same session (server/runs/restore.py): paused, private, its
 rows byte for byte those w1 had stepped up to its last checkpoint, its stream serving again; a
 new session lands on w1 and steps; the home worker w0 killed in turn comes back with
 ``default`` and its session while w1 serves on; a second kill of w1, past
@@ -37,15 +37,15 @@ from starlette.responses import JSONResponse
 from starlette.routing import Route
 from starlette.testclient import TestClient
 
-from iwip_lab.served import free_port
-from server.restore import NOTE
+from bench.served import free_port
+from server.front.supervise import RestartBudget, Worker
+from server.front.workers_front import Router, handle
+from server.runs.restore import NOTE
 from server.settings import Settings
-from server.stream_view import MAGIC
-from server.supervise import RestartBudget, Worker
+from server.streaming.view import MAGIC
 from server.workers import PeerLists, tag_of
-from server.workers_front import Router, handle
 from sim_core import replay
-from sim_core.logio import write_csv
+from sim_core.io.logcsv import write_csv
 
 from .drive import _ws, stream_two_batches, wait_health
 
@@ -152,8 +152,8 @@ time.sleep(120)
 FAKE_FRONT = """
 import asyncio, sys
 from server.main import bind
-from server.supervise import Supervisor, Worker, spawn
-from server.workers_front import Router, run_front
+from server.front.supervise import Supervisor, Worker, spawn
+from server.front.workers_front import Router, run_front
 
 cmd = lambda port: [sys.executable, "-c", sys.argv[2], sys.argv[1]]
 workers = [Worker("w0", 1, up=True)]
@@ -260,7 +260,18 @@ def _serve(data_dir: Path, port: int) -> subprocess.Popen[str]:
         "IWIP_RUNLIB_CHECKPOINT": str(CHECKPOINT),
     }
     env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "2", "--host", "127.0.0.1", "--port", str(port)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "iwip_lab.cli.main",
+        "serve",
+        "--workers",
+        "2",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+    ]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -332,7 +343,7 @@ def test_a_worker_killed_with_sigkill_is_restarted_and_the_other_keeps_serving(
                 break
             assert time.monotonic() - killed < 90, "w1 did not come back"
             time.sleep(0.05)
-        assert seen[0] == 503 and seen[-1] == 200, seen  # down, then back with the session (server/restore.py)
+        assert seen[0] == 503 and seen[-1] == 200, seen  # down, then back with the session (server/runs/restore.py)
         restored = r.json()
         assert restored["state"] == "paused" and restored["reason"] == NOTE.format(t=restored["t"]), restored
         after = alice.get(f"/api/sessions/{made['w1']}/export.csv").text
@@ -405,7 +416,7 @@ def test_a_worker_lists_its_sessions_without_a_peer_that_is_down_and_says_which(
 def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their_sessions_back(
     lab: tuple[subprocess.Popen[str], int, list[str]], tmp_path: Path
 ) -> None:
-    """kill -9 of the front leaves no worker running: each follows its parent (server/supervise.py:
+    """kill -9 of the front leaves no worker running: each follows its parent (server/front/supervise.py:
     follow_parent) and stops itself within about half a second, its sessions' rows handed to the
     run library and their runs left to restore; the front started again (as systemd does) gives
     every session back with every row it had stepped, none lost, and its share key: the link
@@ -421,7 +432,7 @@ def test_the_workers_stop_when_their_front_is_killed_and_a_new_front_gives_their
         assert alice.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": n}).status_code == 200
     before = {sid: alice.get(f"/api/sessions/{sid}/export.csv").text for sid in made}
     key = alice.post(f"/api/sessions/{made[1]}/share").json()["key"]  # a link handed out before the kill
-    handoffs = Path(_env(pids["w0"])["IWIP_HANDOFF_SOCKET"]).parent  # (server/handoff.py)
+    handoffs = Path(_env(pids["w0"])["IWIP_HANDOFF_SOCKET"]).parent  # (server/front/handoff.py)
     assert handoffs.is_dir()
     os.kill(front.pid, signal.SIGKILL)
     front.wait(timeout=10)

@@ -7,9 +7,9 @@ import configparser
 import shlex
 from pathlib import Path
 
-from iwip_lab.cli import make_parser
+from iwip_lab.cli.main import make_parser
+from server.front.supervise import PARENT_POLL
 from server.settings import Settings
-from server.supervise import PARENT_POLL
 
 UNIT = Path(__file__).resolve().parents[2] / "deploy" / "systemd" / "iwip-lab.service"
 

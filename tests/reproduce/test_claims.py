@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from iwip_lab import claims as C
-from iwip_lab.reproduce import Heading, report_blocks, to_html, to_markdown
-from iwip_lab.sweep import RunOutcome
-from sim_core import layout as Lo
+from iwip_lab.studies import claims as C
+from iwip_lab.studies.reproduce import Heading, report_blocks, to_html, to_markdown
+from iwip_lab.studies.sweep import RunOutcome
 from sim_core import metrics as metrics_mod
+from sim_core.engine import layout as Lo
 
 Signal = Callable[[np.ndarray], np.ndarray] | float
 

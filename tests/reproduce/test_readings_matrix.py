@@ -13,14 +13,14 @@ from typing import Any
 
 import pytest
 
-from iwip_lab import readme_claims
-from iwip_lab.cli import main
-from iwip_lab.readings_matrix import effective_config
-from iwip_lab.reproduce import QUICK_DURATION, plan
+from iwip_lab.cli import readme_claims
+from iwip_lab.cli.main import main
+from iwip_lab.studies.readings_matrix import effective_config
+from iwip_lab.studies.reproduce import QUICK_DURATION, plan
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
-from sim_core.presets import load_preset
-from sim_core.readings import BASELINE_READING, reading_names, reading_overrides
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import BASELINE_READING, reading_names, reading_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,8 +8,8 @@ import contextlib
 import io
 from pathlib import Path
 
-from iwip_lab import readme_claims
-from iwip_lab.cli import main
+from iwip_lab.cli import readme_claims
+from iwip_lab.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 

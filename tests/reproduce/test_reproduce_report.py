@@ -13,8 +13,8 @@ from typing import Any
 import matplotlib.image
 import pytest
 
-from iwip_lab.cli import main
-from iwip_lab.reproduce import QUICK_DURATION
+from iwip_lab.cli.main import main
+from iwip_lab.studies.reproduce import QUICK_DURATION
 
 FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig8", "fig9")
 CONTROLLERS = ("smc", "stw", "rise", "astw")
@@ -95,7 +95,17 @@ def test_report_lists_every_claim_with_its_verdict_and_links_resolve(repro: tupl
 def cli_json(preset: str, duration: float) -> dict[str, Any]:
     """The independent path: the CLI's own run of a preset, in a subprocess."""
     proc = subprocess.run(
-        [sys.executable, "-m", "iwip_lab.cli", "simulate", "--preset", preset, "--duration", repr(duration), "--json"],
+        [
+            sys.executable,
+            "-m",
+            "iwip_lab.cli.main",
+            "simulate",
+            "--preset",
+            preset,
+            "--duration",
+            repr(duration),
+            "--json",
+        ],
         capture_output=True,
         text=True,
         check=True,

@@ -13,13 +13,13 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.main import bind
-from server.manager import SessionManager
-from server.runlib import RunStore
+from server.runs.recorder import RunStore
+from server.sessions.manager import SessionManager
 from server.settings import Settings
 from sim_core import Simulation
-from sim_core import layout as Lo
-from sim_core.presets import load_preset
-from sim_core.readings import DEFAULT_READING, reading_overrides
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import DEFAULT_READING, reading_overrides
+from sim_core.engine import layout as Lo
 
 PRESET = "sim-s1-case1"
 
@@ -158,9 +158,9 @@ def status_snapshot(
     state: str = "paused", reason: str | None = None, rows: np.ndarray | None = None, **numbers: float
 ) -> Any:
     """A StatusSnapshot for encoding tests: ``numbers`` by name (the rest 0), the metrics of ``rows``."""
-    from server.live_metrics import RunningMetrics
-    from server.stream_status import StatusSnapshot
-    from server.stream_view import STATUS_NUMBERS
+    from server.sessions.live_metrics import RunningMetrics
+    from server.streaming.status import StatusSnapshot
+    from server.streaming.view import STATUS_NUMBERS
 
     metrics = RunningMetrics(1e-3)
     if rows is not None:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from fastapi.testclient import TestClient
 
 from sim_core import CONTROLLERS, REGISTRY
-from sim_core.presets import list_presets
+from sim_core.config.presets import list_presets
 
 from .helpers import PRESET, manager_of
 

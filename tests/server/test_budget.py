@@ -7,8 +7,8 @@ from collections.abc import Callable
 
 from fastapi.testclient import TestClient
 
-from server.manager import SessionManager
-from sim_core import layout as Lo
+from server.sessions.manager import SessionManager
+from sim_core.engine import layout as Lo
 
 from .helpers import lab_settings, manager_of
 

@@ -8,11 +8,11 @@ import zipfile
 import numpy as np
 from fastapi.testclient import TestClient
 
-from server.session import Session
+from server.sessions.session import Session
 from sim_core import Simulation
-from sim_core import layout as Lo
 from sim_core import metrics as M
 from sim_core.codegen.export import DOUBLE_RTOL, relative_errors
+from sim_core.engine import layout as Lo
 
 from .helpers import manager_of, wait_for
 

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.routers.compare import MAX_POINTS, decimate
+from server.api.compare import MAX_POINTS, decimate
 from sim_core import Simulation
 from sim_core import metrics as M
-from sim_core.presets import load_preset
-from sim_core.readings import DEFAULT_READING, reading_overrides
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import DEFAULT_READING, reading_overrides
 
 from .helpers import LiveServer
 

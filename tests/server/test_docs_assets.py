@@ -1,4 +1,4 @@
-"""/docs and /redoc name only the lab's own assets, which it serves (server/docs_assets.py)."""
+"""/docs and /redoc name only the lab's own assets, which it serves (server/api/docs_assets.py)."""
 
 from __future__ import annotations
 

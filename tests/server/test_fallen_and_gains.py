@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.fallen import FallenDetector, tilt
-from sim_core import layout as Lo
-from sim_core.logio import rows_to_csv
-from sim_core.presets import presets_dir
-from sim_core.simulation import replay
+from server.sessions.fallen import FallenDetector, tilt
+from sim_core.config.presets import presets_dir
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import replay
+from sim_core.io.logcsv import rows_to_csv
 
 from .helpers import manager_of
 
@@ -226,8 +226,8 @@ def test_a_session_adopting_a_run_with_rows_knows_whether_it_has_fallen(client: 
 
 
 def test_the_cli_and_the_lab_give_a_controller_the_same_scenario_gains(capsys: pytest.CaptureFixture[str]) -> None:
-    from iwip_lab.cli import main
-    from server.scenario import scenario_config
+    from iwip_lab.cli.main import main
+    from server.sessions.scenario import scenario_config
 
     for preset, controller in (("sim-s1-case1", "stw"), ("exp1-astw", "smc"), ("sim-s2", "lqr")):
         assert main(["simulate", "--preset", preset, "--controller", controller, "--print-config"]) == 0
@@ -236,7 +236,7 @@ def test_the_cli_and_the_lab_give_a_controller_the_same_scenario_gains(capsys: p
 
 
 def test_a_gains_table_is_validated_naming_the_field() -> None:
-    from sim_core.presets import PresetError, parse_preset
+    from sim_core.config.presets import PresetError, parse_preset
 
     base = 'extends = "_sim-astw"\n'
     cases = {

@@ -1,4 +1,4 @@
-"""The lockstep's third call (server/frames.py): every frame a client receives is, byte for byte,
+"""The lockstep's third call (server/streaming/frames.py): every frame a client receives is, byte for byte,
 the frame the old path (``Session._flush``: a Batch encoded per view) sends, tick by tick, for
 several sessions and views (columns, max_rate decimation, float32/float64, clients sharing a
 view), a client whose queue is full (dropped batches, ``missed``), batches with events and a
@@ -22,12 +22,13 @@ from unittest import mock
 import numpy as np
 import pytest
 
-from server import frames, lockstep
-from server.manager import SessionManager
-from server.runlib import RunStore
-from server.session import Session
-from server.stream import Batch, Close, Frame, Subscriber
-from server.stream_view import parse_view
+from server.realtime import lockstep
+from server.runs.recorder import RunStore
+from server.sessions.manager import SessionManager
+from server.sessions.session import Session
+from server.streaming import frames
+from server.streaming.queue import Batch, Close, Frame, Subscriber
+from server.streaming.view import parse_view
 
 from .helpers import lab_settings
 from .test_loop_units import FakeClock

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import pytest
 
-from iwip_lab.fuzz import fuzz, served_lab
+from bench.fuzz import fuzz, served_lab
 
 
 @pytest.mark.timeout(300)  # bounded by its own time limit (240 s); about 15 s on an idle machine
 def test_a_short_fuzz_run_gets_no_5xx_and_leaves_the_presets_alone() -> None:
-    from sim_core.presets import list_presets
+    from sim_core.config.presets import list_presets
 
     before = list_presets()
     with served_lab() as url:

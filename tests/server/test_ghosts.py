@@ -16,12 +16,12 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from server import ghosts
-from server.scene import SceneManager
-from server.scene_client import ClientScene
-from server.scene_motion import SceneInput
+from server.view3d import ghosts
+from server.view3d.client import ClientScene
+from server.view3d.motion import SceneInput
+from server.view3d.scene import SceneManager
 from sim_core import resolve
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
 
 from .helpers import PRESET
 

@@ -1,4 +1,4 @@
-"""The connection handoff (server/handoff.py): a TCP connection passed from a front to a listener.
+"""The connection handoff (server/front/handoff.py): a TCP connection passed from a front to a listener.
 
 A real loopback connection is accepted by the "front" (this test), offered to a
 :class:`Listener` whose adopter runs on an event loop in a thread; the client then talks to
@@ -18,8 +18,8 @@ from typing import Any, cast
 
 import pytest
 
-from server import handoff
-from server.handoff import HANDED, LOST, REFUSED, Listener, offer
+from server.front import handoff
+from server.front.handoff import HANDED, LOST, REFUSED, Listener, offer
 
 HEAD = b"GET /api/sessions/w1-x/stream HTTP/1.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\r\n"
 
@@ -165,7 +165,7 @@ def _lab_server() -> Any:
     """A LabServer as uvicorn's ``_serve`` prepares it before its start (config loaded, lifespan made)."""
     import uvicorn
 
-    from server.shutdown import LabServer
+    from server.sessions.shutdown import LabServer
 
     config = uvicorn.Config(_hello_app, lifespan="off", log_level="warning")
     config.load()

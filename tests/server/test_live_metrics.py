@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.live_metrics import RunningMetrics
-from sim_core import layout as Lo
+from server.sessions.live_metrics import RunningMetrics
 from sim_core import metrics
-from sim_core.config import resolve
+from sim_core.config.values import resolve
+from sim_core.engine import layout as Lo
 
 
 def _log(theta1: np.ndarray, dt: float) -> np.ndarray:

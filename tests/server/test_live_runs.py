@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from fastapi.testclient import TestClient
 
-from iwip_lab import cli
-from sim_core import layout as Lo
-from sim_core.logio import header, iter_csv
+from iwip_lab.cli import main as cli
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import header, iter_csv
 
 from .helpers import headless, manager_of, same, wait_for
 

@@ -1,4 +1,4 @@
-"""The lockstep path (server/lockstep.py) gives the numbers of the per-session path and of a headless replay."""
+"""The lockstep path (server/realtime/lockstep.py) gives the numbers of the per-session path and of a headless replay."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from unittest import mock
 import numpy as np
 import pytest
 
-from server import lockstep
-from server.manager import SessionManager
-from server.runlib import RunStore
-from server.session import Session
-from sim_core import layout as Lo
-from sim_core.simulation import Simulation, replay
+from server.realtime import lockstep
+from server.runs.recorder import RunStore
+from server.sessions.manager import SessionManager
+from server.sessions.session import Session
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import Simulation, replay
 
 from .helpers import lab_settings, same
 from .test_loop_units import FakeClock
@@ -258,7 +258,7 @@ def test_a_simple_tick_leaves_python_nothing_and_the_cost_follows_the_timed_call
                 expected = 0.7 * cost[s.id] + 0.3 * per_weight * weights[s.id]
                 assert s._cost == pytest.approx(expected, rel=1e-12)
     assert rechecks <= 4, rechecks  # no Python for a session that just runs on, not even its batch:
-    # without clients the frames call marks its rows sent (server/frames.py), and _flush only
+    # without clients the frames call marks its rows sent (server/streaming/frames.py), and _flush only
     # takes the first batch after Python touched a session (its plan made again): 2 x (rechecks + 1)
     assert flushes <= 2 * (rechecks + 1), (flushes, rechecks)
     for s in (light, heavy):  # rows sent at the stream's 30 Hz all the same

@@ -16,7 +16,7 @@ import httpx
 import pytest
 from websockets.sync.client import connect
 
-from sim_core.logio import iter_csv
+from sim_core.io.logcsv import iter_csv
 
 from .helpers import LiveServer, headless, same, wait_for
 

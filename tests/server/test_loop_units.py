@@ -6,10 +6,10 @@ import time
 
 import pytest
 
-from server.chunked import step_in_chunks
-from server.errors import SessionError
-from server.jobs import BusyError, JobPool, StoppingError
-from server.manager import SessionManager
+from server.jobs.pool import BusyError, JobPool, StoppingError
+from server.sessions.chunked import step_in_chunks
+from server.sessions.errors import SessionError
+from server.sessions.manager import SessionManager
 
 from .helpers import lab_settings
 

@@ -1,4 +1,4 @@
-"""The pacer's state vector and its real-time factor's ring (server/pacing.py)."""
+"""The pacer's state vector and its real-time factor's ring (server/realtime/pacing.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from collections import deque
 
 import pytest
 
-from server import pacing
-from server.pacing import Pacer
+from server.realtime import pacing
+from server.realtime.pacing import Pacer
 
 
 def _deque_rtf(records: list[tuple[float, int]], window: float, dt: float) -> float:

@@ -12,13 +12,13 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from server import perturb
-from server.scene import SceneManager
-from server.scene_client import ClientScene
-from server.scene_geometry import Geometry
-from server.scene_motion import SceneInput
+from server.sessions import perturb
+from server.view3d.client import ClientScene
+from server.view3d.geometry import Geometry
+from server.view3d.motion import SceneInput
+from server.view3d.scene import SceneManager
 from sim_core import resolve
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
 
 from .helpers import PRESET, manager_of
 from .test_ghosts import FakeClient

@@ -1,4 +1,4 @@
-"""A lab process killed with SIGKILL leaves no pool process behind (``server/heavy.py``'s
+"""A lab process killed with SIGKILL leaves no pool process behind (``server/jobs/heavy.py``'s
 ``pool_worker_start``, the initializer of the CSV formatter's and the job pool's processes):
 before it, each such process waited on its queue for ever, reparented to init (found after
 ``tests/server/test_runlib_crash.py``'s ``kill -9``)."""
@@ -22,7 +22,7 @@ _LAB = textwrap.dedent(
     """
     import multiprocessing, os, sys, time
     from concurrent.futures import ProcessPoolExecutor
-    from server.heavy import pool_worker_start
+    from server.jobs.heavy import pool_worker_start
 
     if __name__ == "__main__":
         ctx = multiprocessing.get_context("spawn")

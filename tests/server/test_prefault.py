@@ -1,4 +1,4 @@
-"""The logs' pages mapped ahead of the rows (server/prefault.py), judged by the kernel's own fault counter."""
+"""The logs' pages mapped ahead of the rows (server/realtime/prefault.py), judged by the kernel's own fault counter."""
 
 from __future__ import annotations
 
@@ -13,12 +13,12 @@ from unittest import mock
 
 import numpy as np
 
-from server import prefault
-from server.manager import SessionManager
-from server.prefault import PAGE, Prefaulter, page_span, thread_faults
-from server.runlib import RunStore
-from sim_core import layout as Lo
-from sim_core.simulation import BASE, K
+from server.realtime import prefault
+from server.realtime.prefault import PAGE, Prefaulter, page_span, thread_faults
+from server.runs.recorder import RunStore
+from server.sessions.manager import SessionManager
+from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import BASE, K
 
 from .helpers import lab_settings
 from .test_loop_units import FakeClock

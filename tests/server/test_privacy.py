@@ -11,7 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from server.privacy import OWNER_COOKIE
+from server.auth.privacy import OWNER_COOKIE
 
 from .helpers import manager_of
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from iwip_lab import cli
-from sim_core.readings import DEFAULT_READING, reading_names
+from iwip_lab.cli import main as cli
+from sim_core.config.readings import DEFAULT_READING, reading_names
 
 from .helpers import headless, manager_of, same
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.recording import MAX_POINTS, RECORD_COLUMNS, decimate, stride_for
-from sim_core import layout as Lo
+from server.view3d.recording import MAX_POINTS, RECORD_COLUMNS, decimate, stride_for
+from sim_core.engine import layout as Lo
 
 from .helpers import headless, runs_of
 

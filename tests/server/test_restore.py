@@ -1,4 +1,4 @@
-"""A lab process that starts gives back the sessions a dead predecessor left recording (server/restore.py).
+"""A lab process that starts gives back the sessions a dead predecessor left recording (server/runs/restore.py).
 
 Sessions run on a fake clock and checkpoint; the store is closed without archiving anything,
 as ``kill -9`` leaves it; a new manager and store on the same library restore them: same id
@@ -18,14 +18,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.manager import DEFAULT_ID, SessionManager
-from server.privacy import Access, new_secret
-from server.restore import CHUNK, NOTE, WINDOW_NOTE, restore_sessions
-from server.runlib import RunStore, whole_run
-from server.scenario import build_simulation
+from server.auth.privacy import Access, new_secret
+from server.runs.recorder import RunStore, whole_run
+from server.runs.restore import CHUNK, NOTE, WINDOW_NOTE, restore_sessions
+from server.sessions.manager import DEFAULT_ID, SessionManager
+from server.sessions.scenario import build_simulation
 from server.settings import Settings
-from sim_core import layout as Lo
 from sim_core import replay
+from sim_core.engine import layout as Lo
 from sim_core.runlib import RunLibrary
 
 from .helpers import lab_settings

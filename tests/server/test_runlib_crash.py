@@ -1,7 +1,7 @@
 """The run library survives ``kill -9`` of the server: a served lab runs, stores a run (reset),
 runs on and is killed; restarted on the same data folder, the stored run is complete and the
 live run is there up to its last checkpoint (at most one checkpoint interval lost), both equal
-to headless twins; the live run's session is back (server/restore.py), paused at its last
+to headless twins; the live run's session is back (server/runs/restore.py), paused at its last
 stored step, still private, its rows those of the run."""
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ import httpx
 import numpy as np
 import pytest
 
-from iwip_lab.served import free_port
-from server.restore import NOTE
+from bench.served import free_port
+from server.runs.restore import NOTE
 from sim_core import replay
-from sim_core.logio import write_csv
+from sim_core.io.logcsv import write_csv
 
 from .helpers import headless
 
@@ -43,7 +43,18 @@ def lab(data_dir: Path) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]
         "IWIP_DEFAULT_AUTOSTART": "false",
     }
     env.pop("IWIP_TOKEN", None)
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--workers", "1", "--host", "127.0.0.1", "--port", str(port)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "iwip_lab.cli.main",
+        "serve",
+        "--workers",
+        "1",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 90
@@ -86,7 +97,7 @@ def test_runs_survive_kill_9_losing_at_most_the_last_checkpoint_interval(tmp_pat
     with lab(tmp_path) as (_proc, http):
         http.cookies = cookies
         runs = {r["reason"]: r for r in http.get("/api/runs").json() if r["session"] == "crash"}
-        assert set(runs) == {"reset", None}, runs  # the interrupted run is recorded again (server/restore.py)
+        assert set(runs) == {"reset", None}, runs  # the interrupted run is recorded again (server/runs/restore.py)
         done, cut = runs["reset"], runs[None]
         assert done["steps"] == stored_steps and done["lost_rows"] == 0
         doc = http.get(f"/api/runs/{done['id']}/replay.json").json()

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.manager import SessionManager
-from server.runlib import RunStore
-from sim_core import budget as B
+from server.runs.recorder import RunStore
+from server.sessions.manager import SessionManager
+from sim_core.engine import budget as B
 
 from .helpers import headless, lab_settings
 from .test_units import FakeClock

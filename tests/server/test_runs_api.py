@@ -13,10 +13,10 @@ import pytest
 import scipy.io
 from fastapi.testclient import TestClient
 
-from server.stream_view import BINARY_HEADER
-from sim_core import layout as Lo
+from server.streaming.view import BINARY_HEADER
 from sim_core import replay
-from sim_core.logio import write_csv
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import write_csv
 
 from .helpers import headless, manager_of, runs_of
 

@@ -12,7 +12,7 @@ from starlette.testclient import WebSocketDenialResponse
 
 import server.main as main_mod
 from server.app import create_app
-from server.security import is_loopback, resolve_token, token_matches
+from server.auth.security import is_loopback, resolve_token, token_matches
 from server.settings import Settings
 
 from .helpers import lab_settings, manager_of

@@ -1,4 +1,4 @@
-"""A session's lock (server/session_lock.py): an RLock's semantics, its holders and waiters
+"""A session's lock (server/realtime/session_lock.py): an RLock's semantics, its holders and waiters
 counted, and no thread holding it while the loop ticks the session."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from unittest import mock
 
 import pytest
 
-from server import lockstep
-from server import tickstate as T
-from server.manager import SessionManager
-from server.session_lock import Gate, SessionLock
+from server.realtime import lockstep
+from server.realtime import tickstate as T
+from server.realtime.session_lock import Gate, SessionLock
+from server.sessions.manager import SessionManager
 
 from .helpers import lab_settings
 from .test_loop_units import FakeClock

@@ -1,4 +1,4 @@
-"""A share key at rest: the run library keeps it (for a restart, ``server/restore.py``) in an
+"""A share key at rest: the run library keeps it (for a restart, ``server/runs/restore.py``) in an
 owner-only file, and nothing but ``POST /share`` ever answers with it: not the run listings and
 descriptions, the CSV/.mat/replay/recording exports of runs and sessions, the bundle, the
 session's own answers, the ``iwip-lab runs`` commands, nor any log record."""
@@ -19,9 +19,9 @@ import pytest
 import scipy.io
 from fastapi.testclient import TestClient
 
-from iwip_lab.cli import main as cli_main
+from iwip_lab.cli.main import main as cli_main
+from sim_core.io.userdata import data_dir
 from sim_core.runlib import RunLibrary
-from sim_core.userdata import data_dir
 
 from .helpers import manager_of
 from .test_privacy import other_browser

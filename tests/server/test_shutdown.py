@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_sigterm_sends_closed_and_1001_and_stops_within_2_s_during_a_million_step_request() -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k == "IWIP_DATA_DIR"}  # (the tests')
     env["IWIP_DEFAULT_AUTOSTART"] = "false"
-    cmd = [sys.executable, "-m", "iwip_lab.cli", "serve", "--port", "0"]
+    cmd = [sys.executable, "-m", "iwip_lab.cli.main", "serve", "--port", "0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None

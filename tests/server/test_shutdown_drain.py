@@ -1,5 +1,5 @@
 """A client too slow to take its last batches before the server stops still gets its
-``closed`` message (``server/shutdown.py``'s ``close_streams``): the batches left after the
+``closed`` message (``server/sessions/shutdown.py``'s ``close_streams``): the batches left after the
 grace are dropped and counted in its ``missed``, so ``closed`` is next in its queue before
 uvicorn closes the connection. Before, it waited behind them and the socket was closed under
 it (seen under load in ``test_shutdown``)."""
@@ -9,9 +9,9 @@ from __future__ import annotations
 import asyncio
 import time
 
-from server.manager import SessionManager
-from server.shutdown import LATE_GRACE, close_streams
-from server.stream import Close, Frame
+from server.sessions.manager import SessionManager
+from server.sessions.shutdown import LATE_GRACE, close_streams
+from server.streaming.queue import Close, Frame
 
 from .helpers import lab_settings
 

@@ -16,10 +16,10 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.manager import SessionManager
-from server.stalled import TRANSPORT_KEY, TransportHandle
-from server.stream import Batch, Subscriber
-from sim_core import layout as Lo
+from server.sessions.manager import SessionManager
+from server.streaming.queue import Batch, Subscriber
+from server.streaming.stalled import TRANSPORT_KEY, TransportHandle
+from sim_core.engine import layout as Lo
 
 from .helpers import LiveServer, lab_settings, status_snapshot, wait_for
 from .test_slow_client import RawWebSocket

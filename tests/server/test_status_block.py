@@ -10,12 +10,12 @@ import json
 import math
 from typing import Any
 
-from server.manager import SessionManager
-from server.session import Session
-from server.stream import Batch, Subscriber
-from server.stream_view import parse_view
-from sim_core import layout as Lo
+from server.sessions.manager import SessionManager
+from server.sessions.session import Session
+from server.streaming.queue import Batch, Subscriber
+from server.streaming.view import parse_view
 from sim_core import metrics as core_metrics
+from sim_core.engine import layout as Lo
 
 from .helpers import DOC_STATUS_FIELDS, lab_settings, reference_status
 from .test_loop_units import FakeClock

@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketTestSession
 from starlette.websockets import WebSocketDisconnect
 
-from sim_core import layout as Lo
+from sim_core.engine import layout as Lo
 
 from .helpers import headless, manager_of, rows_of, same
 

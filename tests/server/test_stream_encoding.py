@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.frame_codec import NOGIL_BYTES, _write_frame, _write_frame_nogil, codec_for
-from server.live_metrics import RunningMetrics
-from server.stream import Batch, Subscriber, dumps
-from server.stream_view import StreamView, kept_count, kept_rows
-from sim_core import layout as Lo
+from server.sessions.live_metrics import RunningMetrics
+from server.streaming.codec import NOGIL_BYTES, _write_frame, _write_frame_nogil, codec_for
+from server.streaming.queue import Batch, Subscriber, dumps
+from server.streaming.view import StreamView, kept_count, kept_rows
+from sim_core.engine import layout as Lo
 
 from .helpers import DOC_STATUS_FIELDS, reference_status, status_snapshot
 
@@ -184,9 +184,9 @@ def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
 
 
 def test_the_status_kernels_refuse_state_vectors_of_the_wrong_size() -> None:
-    from server.pacing import Pacer
-    from server.stream_status import N_STATUS, numbers_block, session_block
-    from server.tickstate import new_state
+    from server.realtime.pacing import Pacer
+    from server.realtime.tickstate import new_state
+    from server.streaming.status import N_STATUS, numbers_block, session_block
 
     good = (Pacer(1e-3).state, new_state(), RunningMetrics(1e-3).state)
     for i, bad in enumerate((np.zeros(5), np.zeros(5), np.zeros(5))):
@@ -276,7 +276,7 @@ def test_the_json_fast_path_matches_the_careful_one() -> None:
 
 
 def test_the_python_decoder_reads_back_every_field_and_refuses_what_is_not_a_frame() -> None:
-    from server.stream_view import decode_frame
+    from server.streaming.view import decode_frame
 
     rng = np.random.default_rng(11)
     log = rng.standard_normal((60, Lo.N_L))

@@ -16,9 +16,9 @@ from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketTestSession
 from starlette.websockets import WebSocketDisconnect
 
-from server.stream import Batch
-from server.stream_view import StreamView, parse_view
-from sim_core import layout as Lo
+from server.streaming.queue import Batch
+from server.streaming.view import StreamView, parse_view
+from sim_core.engine import layout as Lo
 
 from .helpers import DOC_STATUS_FIELDS, headless, reference_status, status_snapshot
 
@@ -230,8 +230,8 @@ def test_history_comes_in_the_client_s_view(client: TestClient) -> None:
 def test_bench_server_refuses_bad_options_before_starting(
     args: list[str], words: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from iwip_lab.cli import main
+    from bench.__main__ import main
 
-    assert main(["bench", "--server", *args]) == 2
+    assert main(["server", *args]) == 2
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1

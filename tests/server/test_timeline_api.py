@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from iwip_lab import cli
-from server.web_mount import make_reader
-from sim_core import layout as Lo
+from iwip_lab.cli import main as cli
+from server.api.web_mount import make_reader
+from sim_core.engine import layout as Lo
 
 from .helpers import headless, manager_of, same
 

@@ -11,11 +11,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.live_metrics import RunningMetrics
-from server.manager import SessionManager
-from server.pacing import Pacer
-from server.session_clients import History
-from server.stream import Batch, Close, Frame, Subscriber, rows_json
+from server.realtime.pacing import Pacer
+from server.sessions.clients import History
+from server.sessions.live_metrics import RunningMetrics
+from server.sessions.manager import SessionManager
+from server.streaming.queue import Batch, Close, Frame, Subscriber, rows_json
 from sim_core import metrics
 
 from .helpers import headless, lab_settings, same, status_snapshot

@@ -11,9 +11,9 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from sim_core import tuning as T
-from sim_core.presets import load_preset, presets_dir
-from sim_core.readings import DEFAULT_READING
+from sim_core.config.presets import load_preset, presets_dir
+from sim_core.config.readings import DEFAULT_READING
+from sim_core.tuning import steps as T
 
 from .helpers import wait_for
 

@@ -11,14 +11,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from iwip_lab.cli import main
+from iwip_lab.cli.main import main
 from sim_core import Simulation
-from sim_core import autotune as AT
 from sim_core import metrics as metrics_mod
-from sim_core import tuning as T
-from sim_core.layout import L
-from sim_core.presets import load_preset
-from sim_core.schema import ConfigError
+from sim_core.config.presets import load_preset
+from sim_core.config.schema import ConfigError
+from sim_core.engine.layout import L
+from sim_core.tuning import autotune as AT
+from sim_core.tuning import steps as T
 
 A = "controller.astw."
 PAPER = Path(__file__).resolve().parent / "paper_tuning_steps.md"  # the paper's 8 steps, quoted with their source

@@ -6,8 +6,8 @@ from __future__ import annotations
 import itertools
 import re
 
-from sim_core import tuning as T
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
+from sim_core.tuning import steps as T
 
 
 def _numbers(text: str) -> list[float]:

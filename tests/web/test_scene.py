@@ -13,11 +13,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.scene_geometry import Geometry, torque_arc
-from server.scene_motion import PHI_RAISED, WHEEL_SPEED_CAP, SceneInput, Track
 from server.settings import Settings
+from server.view3d.geometry import Geometry, torque_arc
+from server.view3d.motion import PHI_RAISED, WHEEL_SPEED_CAP, SceneInput, Track
 from sim_core import resolve
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
 
 HZ = 60.0
 
@@ -151,7 +151,7 @@ def test_each_proxied_viewer_is_tied_to_its_session() -> None:
 def test_the_scene_reads_a_session_s_state_and_sees_its_changes() -> None:
     """The reader follows the session: its state, and its configuration after a live change
     or a preset change (the geometry the clients are rebuilt with)."""
-    from server.web_mount import make_reader
+    from server.api.web_mount import make_reader
 
     settings = Settings(default_autostart=False, allowed_hosts=["testserver"], default_preset="sim-s1-case1")
     with TestClient(create_app(settings)) as client:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from server.scene_geometry import Geometry
-from server.scene_motion import PHI_RAISED, SceneInput, Track, still_pose
+from server.view3d.geometry import Geometry
+from server.view3d.motion import PHI_RAISED, SceneInput, Track, still_pose
 from sim_core import resolve
 
 

@@ -12,16 +12,16 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from server.api.web_mount import WEB_DIR
 from server.app import create_app
-from server.scene_client import ClientScene
-from server.scene_geometry import Geometry
-from server.scene_motion import Pose
 from server.settings import Settings
-from server.viser_page import FrameSettings, inject
-from server.viser_proxy import client_page
-from server.web_mount import WEB_DIR
+from server.view3d.client import ClientScene
+from server.view3d.geometry import Geometry
+from server.view3d.motion import Pose
+from server.view3d.viser_page import FrameSettings, inject
+from server.view3d.viser_proxy import client_page
 from sim_core import resolve
-from sim_core.presets import load_preset
+from sim_core.config.presets import load_preset
 
 
 def settings(**kw: Any) -> Settings:

@@ -18,7 +18,7 @@ from starlette.testclient import WebSocketDenialResponse
 
 from server.app import create_app
 from server.settings import Settings
-from server.viser_socket import HEADER
+from server.view3d.viser_socket import HEADER
 
 TOKEN = "a-token-for-the-3d-view"
 SUBPROTOCOL = ["viser-v1.1.1"]

@@ -1,4 +1,4 @@
-// Ghost pendulums in the 3D view (server/ghosts.py, docs/api.md "Ghosts").
+// Ghost pendulums in the 3D view (server/view3d/ghosts.py, docs/api.md "Ghosts").
 //
 // Ghosts belong to the page that asked for them: each page has a random id (PAGE_ID), its 3D
 // view opens at /viser/<session>/p/<PAGE_ID>/ and its ghost requests carry `page`, so the

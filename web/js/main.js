@@ -206,7 +206,7 @@ function applyStatus(st) {
   lab.status = st;
   $("status-time").textContent = typeof st.t === "number" ? st.t.toFixed(3) : "–";
   const state = $("status-state");
-  const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/fallen.py)
+  const fallen = !!st.fallen && st.state !== "diverged"; // fallen: down but not diverged (server/sessions/fallen.py)
   state.textContent = fallen ? `fallen · ${st.state}` : st.state || "–";
   state.className = `state ${fallen ? "fallen" : st.state || ""}`;
   state.title = fallen ? `fallen at t = ${num(st.fallen_t)} s` : st.reason || ""; // why it is not running (e.g. restored)

@@ -12,7 +12,7 @@ const MAGIC = 0x32425749; // "IWB2" read as a little-endian uint32
 
 /**
  * The Status object of a frame's status block, as a JSON batch carries it (docs/api.md,
- * "Binary frames"; server/stream_view.py status_from_block): non-finite -> null, the
+ * "Binary frames"; server/streaming/view.py status_from_block): non-finite -> null, the
  * booleans true/false, "metrics.x" -> metrics.x, metrics {samples: 0} before the first step.
  * @param {Float64Array} block
  * @param {{fields: string[], booleans: string[]}} layout  hello's `status_block`

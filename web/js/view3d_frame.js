@@ -1,6 +1,6 @@
 // Runs inside the 3D view's frame (viser's client page, served by the lab at /viser/<id>/),
 // before viser's own bundle: the lab inlines it with its settings in window.IWIP_VIEW3D
-// (server/viser_page.py). Not an ES module: it must run first and synchronously.
+// (server/view3d/viser_page.py). Not an ES module: it must run first and synchronously.
 //
 // - Device pixel ratio: viser reads ?fixedDpr= once at start; without it the lab sets
 //   min(devicePixelRatio, maxDpr) * scale, so a 2x screen or software WebGL does not pay

@@ -1,4 +1,4 @@
-// The standalone recording's player (server/recording.py inlines it with uPlot and the data).
+// The standalone recording's player (server/view3d/recording.py inlines it with uPlot and the data).
 //
 // One time for everything: the slider, play/pause and the speed move a sample index; the 3D
 // view (the testbed drawn in perspective on a canvas, drag to orbit, wheel to zoom) and the

@@ -1,0 +1,1 @@
+"""Benchmarks of the lab, run with ``./lab bench NAME``; not part of the wheel."""

@@ -1,0 +1,255 @@
+"""``iwip-lab bench --fuzz``: schemathesis against ``/openapi.json`` of a lab served on loopback; counts answers by status.
+
+Every operation of the OpenAPI document gets cases in turn (rounds of valid cases, invalid
+cases and raw bodies, each round with a new seed; half of the rounds aimed at the ``default``
+session so they reach past the 404), until ``requests`` requests were sent or ``time_limit`` s passed. The server runs in
+this process with its presets copied to a temporary folder (a fuzzed wizard ``save`` writes
+there, never into the repository). The goal: no answer >= 500 and no dropped connection.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SKIPPED = ("/tune",)
+"""Operations left out: the automatic tuner (tens of seconds of work per request)."""
+
+
+@dataclass
+class FuzzReport:
+    """What the fuzz run saw: answers by status, failures (>= 500 or dropped) with examples."""
+
+    requests: int = 0
+    by_status: Counter[int] = field(default_factory=Counter)
+    dropped: int = 0
+    failures: list[str] = field(default_factory=list)
+    operations: int = 0
+    rounds: int = 0
+    wall: float = 0.0
+    timed_out: bool = False
+    raw: int = 0  # requests with a raw (often malformed) JSON body
+    unsatisfiable: int = 0  # (operation, mode) pairs with no case to generate
+
+    def by_class(self) -> dict[str, int]:
+        """Answers per status class (``2xx``, ``4xx``, ``5xx``...) plus ``dropped`` connections."""
+        out: Counter[str] = Counter()
+        for status, n in self.by_status.items():
+            out[f"{status // 100}xx"] += n
+        out["dropped"] = self.dropped
+        return dict(sorted(out.items()))
+
+    @property
+    def server_errors(self) -> int:
+        """Answers >= 500 plus dropped connections."""
+        return sum(n for s, n in self.by_status.items() if s >= 500) + self.dropped
+
+
+@contextmanager
+def served_lab() -> Iterator[str]:
+    """A lab on 127.0.0.1 (a free port) in a thread, presets in a temporary copy; yields its base URL."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.main import bind
+    from server.settings import Settings
+    from sim_core.config.presets import presets_dir
+
+    with tempfile.TemporaryDirectory(prefix="iwip-fuzz-") as tmp:
+        presets = Path(tmp) / "presets"
+        shutil.copytree(presets_dir(), presets)
+        saved = {k: os.environ.get(k) for k in ("IWIP_PRESETS_DIR", "IWIP_DATA_DIR")}
+        os.environ["IWIP_PRESETS_DIR"] = str(presets)
+        os.environ["IWIP_DATA_DIR"] = str(Path(tmp) / "data")
+        try:
+            app = create_app(Settings(host="127.0.0.1", port=0))
+            sock = bind("127.0.0.1", 0)
+            port = sock.getsockname()[1]
+            server = uvicorn.Server(uvicorn.Config(app, log_level="critical", lifespan="on"))
+            thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+            thread.start()
+            deadline = time.monotonic() + 60
+            while not server.started and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if not server.started:
+                raise RuntimeError("the lab did not start")
+            try:
+                yield f"http://127.0.0.1:{port}"
+            finally:
+                server.should_exit = True
+                thread.join(timeout=10)
+                sock.close()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+def _bound(send: Callable[[str, str, bytes], None], method: str, path: str) -> Callable[[bytes], None]:
+    """``send`` with its method and path fixed: a one-argument test body for ``@given``."""
+
+    def one(body: bytes) -> None:
+        send(method, path, body)
+
+    return one
+
+
+def raw_bodies() -> Any:
+    """Hypothesis strategy of raw bodies: JSON built from the lab's own keys (with huge, non-finite
+    and wrongly typed values), the same cut short, and random bytes."""
+    import json
+
+    from hypothesis import strategies as st
+
+    from sim_core import REGISTRY
+
+    keys = [*REGISTRY.specs, *FIELD_NAMES]
+    scalars = (
+        st.none()
+        | st.booleans()
+        | st.integers(min_value=-(2**70), max_value=2**70)
+        | st.integers(min_value=10**300, max_value=10**400)
+        | st.floats()
+        | st.text(max_size=20)
+    )
+    values = st.recursive(
+        scalars,
+        lambda inner: (
+            st.lists(inner, max_size=4)
+            | st.dictionaries(st.sampled_from(keys) | st.text(max_size=12), inner, max_size=6)
+        ),
+        max_leaves=16,
+    )
+    as_json = values.map(lambda v: json.dumps(v).encode())
+    return st.one_of(as_json, as_json.map(lambda b: b[: max(0, len(b) - 2)]), st.binary(max_size=120))
+
+
+FIELD_NAMES = (
+    "action", "steps", "speed", "preset", "controller", "params", "start", "id", "force", "duration",
+    "controllers", "session", "push", "t", "values", "prescribed", "apply", "label", "name", "budget",
+    "seed", "compare", "result", "overwrite", "key",
+)  # fmt: skip
+"""Field names of the request bodies, so raw bodies reach past 'unknown key'."""
+
+
+def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_case: int = 25) -> FuzzReport:
+    """Send at least ``requests`` schemathesis cases to the lab at ``base_url`` (within ``time_limit`` s)."""
+    import requests as http
+    import schemathesis
+    from hypothesis import HealthCheck, Phase, given, seed, settings
+    from hypothesis.errors import Unsatisfiable
+    from schemathesis import GenerationMode
+    from schemathesis.core.result import Ok
+
+    schema = schemathesis.openapi.from_url(f"{base_url}/openapi.json")
+    ops = []
+    for result in schema.get_all_operations():
+        if not isinstance(result, Ok):  # the lab's own document must be valid
+            raise RuntimeError(f"invalid operation in /openapi.json: {result.err()}")
+        if not any(result.ok().path.endswith(s) for s in SKIPPED):
+            ops.append(result.ok())
+    report = FuzzReport(operations=len(ops))
+    session = http.Session()
+    t0 = time.monotonic()
+
+    def send(case: Any) -> None:
+        if report.requests >= requests or time.monotonic() - t0 > time_limit:
+            return
+        report.requests += 1
+        try:
+            response = case.call(base_url=base_url, session=session, timeout=60)
+        except http.RequestException as exc:
+            report.dropped += 1
+            report.failures.append(f"{case.method} {case.formatted_path}: connection: {exc}"[:300])
+            session.close()
+            return
+        report.by_status[response.status_code] += 1
+        if response.status_code >= 500 and len(report.failures) < 50:
+            report.failures.append(
+                f"{case.method} {case.formatted_path} -> {response.status_code}: {response.text[:200]}"
+            )
+
+    def send_raw(method: str, path: str, body: bytes) -> None:
+        if report.requests >= requests or time.monotonic() - t0 > time_limit:
+            return
+        report.requests += 1
+        report.raw += 1
+        try:
+            response = session.request(
+                method, base_url + path, data=body, headers={"content-type": "application/json"}, timeout=60
+            )
+        except http.RequestException as exc:
+            report.dropped += 1
+            report.failures.append(f"{method} {path} (raw body): connection: {exc}"[:300])
+            session.close()
+            return
+        report.by_status[response.status_code] += 1
+        if response.status_code >= 500 and len(report.failures) < 50:
+            report.failures.append(
+                f"{method} {path} raw {body[:80]!r} -> {response.status_code}: {response.text[:200]}"
+            )
+
+    raw_ops = [
+        (op.method.upper(), op.path.replace("{session_id}", "default"))
+        for op in ops
+        if op.method.lower() in ("post", "put", "patch") and op.path.replace("{session_id}", "").count("{") == 0
+    ]
+    run = settings(
+        max_examples=per_case,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
+    while report.requests < requests and time.monotonic() - t0 <= time_limit:
+        kind = report.rounds % 3  # 0: valid cases, 1: invalid cases, 2: raw bodies
+        if kind == 2:
+            for method, path in raw_ops:
+                seed(report.rounds)(run(given(raw_bodies())(_bound(send_raw, method, path))))()
+        else:
+            mode = GenerationMode.POSITIVE if kind == 0 else GenerationMode.NEGATIVE
+            for op in ops:
+                aimed = "{session_id}" in op.path and (report.rounds // 3) % 2 == 0
+                strategy = op.as_strategy(
+                    generation_mode=mode, path_parameters={"session_id": "default"} if aimed else None
+                )
+                try:
+                    seed(report.rounds)(run(given(strategy)(send)))()
+                except Unsatisfiable:  # nothing to make invalid (an operation without inputs)
+                    report.unsatisfiable += 1
+        report.rounds += 1
+    report.wall = time.monotonic() - t0
+    report.timed_out = report.requests < requests
+    return report
+
+
+def main(requests: int = 10_000, time_limit: float = 1800.0) -> int:
+    """Serve a lab, fuzz it, print the counts; exit status 0 when nothing answered >= 500 or dropped."""
+    print(f"iwip-lab bench --fuzz: {requests} schemathesis requests (at most {time_limit:g} s) ...", flush=True)
+    with served_lab() as url:
+        r = fuzz(url, requests=requests, time_limit=time_limit)
+    classes = ", ".join(f"{k} {v}" for k, v in r.by_class().items())
+    print(f"  operations fuzzed        {r.operations} (skipped: POST .../tune)")
+    print(
+        f"  requests                 {r.requests} in {r.wall:.0f} s ({r.requests / max(r.wall, 1e-9):.0f}/s), {r.rounds} rounds"
+    )
+    print(f"  answers by class         {classes}")
+    print(f"  answers by status        {', '.join(f'{s}: {n}' for s, n in sorted(r.by_status.items()))}")
+    print(f"  raw-body requests        {r.raw} (of the {r.requests})")
+    print(f"  >= 500 or dropped        {r.server_errors} (target 0)")
+    for line in r.failures[:10]:
+        print(f"    {line}")
+    if r.timed_out:
+        print(f"  stopped at the time limit after {r.requests} of {requests} requests")
+    return 0 if r.server_errors == 0 and not r.timed_out else 1

@@ -1,0 +1,1 @@
+"""The ``iwip-lab`` command line: one module per command."""

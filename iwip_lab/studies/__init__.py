@@ -1,0 +1,1 @@
+"""Studies of the paper: reproduce, the claims, the readings matrix, sweeps and figures."""

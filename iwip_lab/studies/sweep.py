@@ -1,0 +1,463 @@
+"""Batch studies: grids and Monte Carlo samples over configuration keys, on local cores or Dask.
+
+A study is a list of :class:`RunSpec` (a complete set of configuration overrides plus the
+values that vary). :func:`run_batch` executes them on a process pool (all local cores by
+default) or on a Dask distributed scheduler and returns one :class:`RunOutcome` per spec in
+the specs' order, whatever order they finished in: each run is deterministic (its
+configuration includes ``sim.seed``), so the same study gives the same table on any backend.
+
+``iwip-lab sweep`` (:func:`main`) builds a study from a preset, writes ``runs.csv`` (one row
+per run: the varied values, the controller, the status, whether it succeeded and every
+metric of :func:`sim_core.metrics.compute`), ``runs.mat``, ``study.json`` and summary plots.
+
+A run *succeeds* (is *stable*) when it did not diverge and |theta1| stayed below
+``STABLE_BAND`` = 0.05 rad over its last ``STABLE_WINDOW`` = 2 s.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from iwip_lab.cli.checks import check_run
+from sim_core import Simulation
+from sim_core import metrics as metrics_mod
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import DEFAULT_READING, load_reading, reading_overrides
+from sim_core.config.schema import ConfigError
+from sim_core.config.values import REGISTRY, resolve, validate
+from sim_core.engine import layout as Lo
+
+STABLE_BAND = 0.05  # rad
+STABLE_WINDOW = 2.0  # s
+METRIC_KEYS: tuple[str, ...] = tuple(metrics_mod.compute(np.zeros((2, Lo.N_L)), 1.0))
+"""The keys of :func:`sim_core.metrics.compute`, in its order."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a study: ``config`` are overrides on the defaults (preset, variant, values)."""
+
+    index: int
+    label: str
+    config: dict[str, Any]
+    values: dict[str, Any] = field(default_factory=dict)
+    preset: str | None = None
+    group: str = ""
+    keep_log: bool = False
+    reading: str | None = None
+
+
+@dataclass
+class RunOutcome:
+    """The result of a :class:`RunSpec`: status, metrics and (if asked) the log."""
+
+    index: int
+    label: str
+    group: str
+    preset: str | None
+    controller: str
+    values: dict[str, Any]
+    status: str  # "ok" or "diverged"
+    message: str
+    t_end: float  # s
+    dt: float  # s
+    metrics: dict[str, Any]
+    tail_max_abs_theta1: float  # rad, max |theta1| over the last STABLE_WINDOW s
+    stable: bool
+    config: dict[str, Any]
+    wall: float  # s, wall time of the run (not part of any table: it varies)
+    log: np.ndarray | None = None
+
+
+def tail_max_abs(log: np.ndarray, dt: float, column: int = Lo.L_TH1, seconds: float = STABLE_WINDOW) -> float:
+    """Max |log[:, column]| over the last ``seconds`` s of ``log`` (all of it if shorter)."""
+    if log.shape[0] == 0:
+        return math.nan
+    n = max(1, round(seconds / dt))
+    return float(np.max(np.abs(log[-n:, column])))
+
+
+def execute(spec: RunSpec) -> RunOutcome:
+    """Run ``spec`` to its ``sim.duration`` (or until it diverges) and measure it."""
+    t0 = time.perf_counter()
+    sim = Simulation(spec.config, preset=spec.preset, reading=spec.reading)
+    sim.run()
+    wall = time.perf_counter() - t0
+    log = sim.log
+    tail = tail_max_abs(log, sim.dt)
+    return RunOutcome(
+        index=spec.index,
+        label=spec.label,
+        group=spec.group,
+        preset=spec.preset,
+        controller=str(sim.config["controller.name"]),
+        values=dict(spec.values),
+        status="diverged" if sim.diverged else "ok",
+        message=(sim.diverged_reason or "diverged") if sim.diverged else f"ran to t = {sim.t:.4f} s",
+        t_end=sim.t,
+        dt=sim.dt,
+        metrics=metrics_mod.compute(log, sim.dt, **metrics_mod.options(sim.config)),
+        tail_max_abs_theta1=tail,
+        stable=(not sim.diverged) and bool(tail < STABLE_BAND),
+        config=dict(sim.config),
+        wall=wall,
+        log=log.copy() if spec.keep_log else None,
+    )
+
+
+def execute_chunk(specs: Sequence[RunSpec]) -> list[RunOutcome]:
+    """Run several specs in turn (one task of a pool or of a Dask worker)."""
+    return [execute(s) for s in specs]
+
+
+Progress = Callable[[RunOutcome, int, int], None]
+
+
+def chunked(specs: Sequence[RunSpec], workers: int, per_worker: int = 4) -> list[list[RunSpec]]:
+    """Split ``specs`` into about ``per_worker`` tasks per worker, in order."""
+    size = max(1, math.ceil(len(specs) / max(1, workers * per_worker)))
+    return [list(specs[i : i + size]) for i in range(0, len(specs), size)]
+
+
+def default_workers() -> int:
+    """All local cores."""
+    return os.cpu_count() or 1
+
+
+def warm_kernel() -> None:
+    """Compile the kernel here, or load it from numba's cache, before starting workers.
+
+    On a cold cache each worker would otherwise compile it at the same time (tens of s each
+    on this 2-core machine); after this they load the cache that this process wrote.
+    """
+    Simulation({"sim.duration": 0.0}).step(1)
+
+
+def run_batch(
+    specs: Sequence[RunSpec],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> list[RunOutcome]:
+    """Execute ``specs`` and return their outcomes sorted by ``index``.
+
+    ``scheduler``: a Dask distributed address (``tcp://host:port``); otherwise a process
+    pool of ``workers`` processes (default: all local cores; 1 runs in this process).
+    ``progress(outcome, done, total)`` is called as each run completes.
+    """
+    workers = workers or default_workers()
+    if scheduler or (workers > 1 and len(specs) > 1):
+        warm_kernel()
+    if scheduler:
+        outcomes = _run_dask(specs, scheduler, progress)
+    elif workers == 1 or len(specs) <= 1:
+        outcomes = []
+        for s in specs:
+            outcomes.append(execute(s))
+            if progress:
+                progress(outcomes[-1], len(outcomes), len(specs))
+    else:
+        outcomes = _run_pool(specs, workers, progress)
+    return sorted(outcomes, key=lambda o: o.index)
+
+
+def _run_pool(specs: Sequence[RunSpec], workers: int, progress: Progress | None) -> list[RunOutcome]:
+    chunks = chunked(specs, workers)
+    ctx = multiprocessing.get_context("forkserver")
+    # The fork server loads the compiled core once; each worker forks from it (and not from
+    # this process, which may run threads, e.g. a Dask client's event loop).
+    ctx.set_forkserver_preload(["iwip_lab.studies._warm"])
+    out: list[RunOutcome] = []
+    with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx) as pool:
+        futures = [pool.submit(execute_chunk, c) for c in chunks]
+        for fut in as_completed(futures):
+            for o in fut.result():
+                out.append(o)
+                if progress:
+                    progress(o, len(out), len(specs))
+    return out
+
+
+def _run_dask(specs: Sequence[RunSpec], address: str, progress: Progress | None) -> list[RunOutcome]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_as_completed
+    except ImportError as exc:  # pragma: no cover - dev extra not installed
+        raise ConfigError(
+            "--scheduler", f"Dask distributed is not installed ({exc}); pip install 'dask[distributed]'"
+        ) from None
+    try:
+        client = Client(address, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError("--scheduler", f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+    out: list[RunOutcome] = []
+    try:
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        chunks = chunked(specs, n_workers)
+        futures = client.map(execute_chunk, chunks, pure=False)
+        for fut in dask_as_completed(futures, loop=client.loop):
+            for o in fut.result():
+                out.append(o)
+                if progress:
+                    progress(o, len(out), len(specs))
+    finally:
+        client.close()
+    return out
+
+
+def progress_printer(stream: IO[str] | None = None, every: int | None = None) -> Progress:
+    """A :data:`Progress` writing one line per run (every ``every``-th run, and the last)."""
+
+    def report(o: RunOutcome, done: int, total: int) -> None:
+        step = every or max(1, total // 100)
+        if done % step and done != total:
+            return
+        ise = o.metrics.get("ise")
+        width = len(str(total))
+        print(
+            f"[{done:{width}d}/{total}] {o.label} ({o.controller}): {o.status}, t = {o.t_end:.2f} s, "
+            f"ISE {ise:.4g} rad^2 s, {'stable' if o.stable else 'not stable'} ({o.wall:.2f} s)",
+            file=stream or sys.stderr,
+            flush=True,
+        )
+
+    return report
+
+
+# ---------------------------------------------------------------------- studies
+
+
+def parse_grid(items: Sequence[str]) -> list[tuple[str, list[Any]]]:
+    """``KEY=v1,v2,...`` items to (key, validated values); raises ConfigError naming the key."""
+    axes: list[tuple[str, list[Any]]] = []
+    for item in items:
+        key, text = _split(item, "--grid")
+        values = [validate(key, v) for v in text.split(",") if v.strip()]
+        if not values:
+            raise ConfigError(key, "--grid needs at least one value")
+        if key in (k for k, _ in axes):
+            raise ConfigError(key, "given twice")
+        axes.append((key, values))
+    return axes
+
+
+def parse_uniform(items: Sequence[str]) -> list[tuple[str, float, float]]:
+    """``KEY=lo,hi`` items to (key, lo, hi) of float keys; raises ConfigError naming the key."""
+    out: list[tuple[str, float, float]] = []
+    for item in items:
+        key, text = _split(item, "--uniform")
+        if REGISTRY.spec(key).kind != "float":
+            raise ConfigError(key, f"--uniform needs a float key, this one is {REGISTRY.spec(key).kind}")
+        parts = [p for p in text.split(",") if p.strip()]
+        if len(parts) != 2:
+            raise ConfigError(key, f"--uniform expects KEY=lo,hi, got {text!r}")
+        lo, hi = (float(validate(key, p)) for p in parts)
+        if not (math.isfinite(lo) and math.isfinite(hi)) or not lo < hi:
+            raise ConfigError(key, f"--uniform needs finite lo < hi, got {lo!r}, {hi!r}")
+        if key in (k for k, _, _ in out):
+            raise ConfigError(key, "given twice")
+        out.append((key, lo, hi))
+    return out
+
+
+def _split(item: str, option: str) -> tuple[str, str]:
+    if "=" not in item:
+        raise ConfigError(option, f"expected KEY=VALUES, got {item!r}")
+    key, text = item.split("=", 1)
+    key = key.strip()
+    REGISTRY.spec(key)  # unknown key -> ConfigError naming it
+    return key, text
+
+
+def grid_points(axes: Sequence[tuple[str, Sequence[Any]]]) -> list[dict[str, Any]]:
+    """The Cartesian product of the axes (last axis fastest)."""
+    keys = [k for k, _ in axes]
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in axes))]
+
+
+def monte_carlo_points(n: int, ranges: Sequence[tuple[str, float, float]], seed: int) -> list[dict[str, Any]]:
+    """``n`` points drawn uniformly in the ranges by NumPy's PCG64 seeded with ``seed``."""
+    rng = np.random.default_rng(seed)
+    draws = rng.uniform(0.0, 1.0, size=(n, len(ranges)))
+    return [
+        {key: validate(key, float(lo + (hi - lo) * draws[i, j])) for j, (key, lo, hi) in enumerate(ranges)}
+        for i in range(n)
+    ]
+
+
+def build_study(
+    preset: str,
+    points: Sequence[Mapping[str, Any]],
+    controllers: Sequence[str] = (),
+    fixed: Mapping[str, Any] | None = None,
+    keep_log: bool = False,
+    reading: str | None = None,
+) -> list[RunSpec]:
+    """One spec per (point, controller), point-major; every configuration validated now.
+
+    ``controllers`` empty: the preset's own. ``fixed``: overrides applied to every run.
+    ``reading``: whose overrides go between the preset's and ``fixed`` (None: the default).
+    """
+    p = load_preset(preset)
+    reading = load_reading(DEFAULT_READING if reading is None else reading).name
+    by_reading = reading_overrides(reading, p.name)
+    ctrls = [validate("controller.name", c) for c in controllers] or [None]
+    specs: list[RunSpec] = []
+    for point in points or [{}]:
+        if "controller.name" in point and controllers:
+            raise ConfigError("controller.name", "vary it with --controller or --grid, not both")
+        for ctrl in ctrls:
+            config = {**p.overrides, **by_reading, **(fixed or {}), **point}
+            if ctrl is not None:
+                config["controller.name"] = ctrl
+            resolved = resolve(config)  # cross-field checks now, naming the key, before any run
+            check_run(float(resolved["sim.duration"]), float(resolved["sim.dt"]))  # each run's log fits
+            name = ctrl or config.get("controller.name", "astw")
+            desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
+            label = f"{preset} {name}" + (f" [{desc}]" if desc else "")
+            specs.append(
+                RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log, reading=reading)
+            )
+    return specs
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+# ---------------------------------------------------------------------- tables
+
+
+def table_header(value_keys: Sequence[str]) -> list[str]:
+    """Columns of ``runs.csv``."""
+    return ["run", *value_keys, "controller", "status", "success", "tail_max_abs_theta1", *METRIC_KEYS, "message"]
+
+
+def table_rows(outcomes: Iterable[RunOutcome], value_keys: Sequence[str]) -> list[list[Any]]:
+    """Rows of ``runs.csv`` (None: no value, e.g. the settling time of a run that never settles)."""
+    rows = []
+    for o in outcomes:
+        rows.append(
+            [
+                o.index,
+                *(o.values.get(k) for k in value_keys),
+                o.controller,
+                o.status,
+                int(o.stable),
+                o.tail_max_abs_theta1,
+                *(o.metrics.get(k) for k in METRIC_KEYS),
+                o.message,
+            ]
+        )
+    return rows
+
+
+def csv_cell(v: Any) -> str:
+    """A value as written in the CSV: floats exactly (shortest round-trip repr), None empty."""
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return str(int(v))
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_table_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Write a table with the csv module (quoting where needed)."""
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        for row in rows:
+            w.writerow([csv_cell(v) for v in row])
+
+
+# ---------------------------------------------------------------------- command
+
+
+def main(args: Any) -> int:
+    """``iwip-lab sweep``: see the module docstring; ``args`` from the CLI parser."""
+    from iwip_lab.studies import figures
+    from sim_core.io import matio
+
+    grid = parse_grid(args.grid or [])
+    uniform = parse_uniform(args.uniform or [])
+    if args.monte_carlo is not None and grid:
+        raise ConfigError("--grid", "use either --grid or --monte-carlo, not both")
+    if uniform and args.monte_carlo is None:
+        raise ConfigError("--uniform", "needs --monte-carlo N")
+    if args.monte_carlo is not None:
+        if args.monte_carlo < 1:
+            raise ConfigError("--monte-carlo", f"needs N >= 1, got {args.monte_carlo}")
+        if not uniform:
+            raise ConfigError("--monte-carlo", "needs at least one --uniform KEY=lo,hi")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", f"needs N >= 1, got {args.workers}")
+    fixed: dict[str, Any] = {}
+    for item in args.set or []:
+        key, text = _split(item, "--set")
+        fixed[key] = validate(key, text)
+    controllers = [c.strip() for c in (args.controller or "").split(",") if c.strip()]
+    if args.monte_carlo is not None:
+        points = monte_carlo_points(args.monte_carlo, uniform, args.seed)
+        value_keys = [k for k, _, _ in uniform]
+    else:
+        points = grid_points(grid)
+        value_keys = [k for k, _ in grid]
+    specs = build_study(args.preset, points, controllers, fixed, reading=args.reading)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    workers = args.workers or default_workers()
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local process(es)"
+    print(f"sweep: {len(specs)} runs of preset {args.preset} on {where}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    outcomes = run_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress_printer())
+    wall = time.perf_counter() - t0
+
+    header = table_header(value_keys)
+    rows = table_rows(outcomes, value_keys)
+    write_table_csv(out / "runs.csv", header, rows)
+    study = {
+        "preset": args.preset,
+        "reading": specs[0].reading if specs else args.reading,
+        "controllers": list(dict.fromkeys(o.controller for o in outcomes)),
+        "mode": "monte-carlo" if args.monte_carlo is not None else "grid",
+        "grid": {k: v for k, v in grid},
+        "uniform": {k: [lo, hi] for k, lo, hi in uniform},
+        "n": args.monte_carlo,
+        "seed": args.seed,
+        "set": fixed,
+        "runs": len(outcomes),
+        "success_criterion": f"not diverged and |theta1| < {STABLE_BAND} rad over the last {STABLE_WINDOW} s",
+    }
+    (out / "study.json").write_text(json.dumps(study, indent=2, default=str) + "\n")
+    matio.save_table(
+        out / "runs.mat",
+        header,
+        rows,
+        meta={"preset": args.preset, "controllers": ",".join(study["controllers"]), "mode": study["mode"]},
+    )
+    if not args.no_plots:
+        figures.sweep_summary(outcomes, value_keys, out)
+    ok = sum(o.stable for o in outcomes)
+    print(
+        f"sweep: {len(outcomes)} runs in {wall:.1f} s, {ok} succeeded; wrote {out / 'runs.csv'}, {out / 'runs.mat'}"
+        + ("" if args.no_plots else f" and plots in {out}"),
+    )
+    return 0

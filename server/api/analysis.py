@@ -1,0 +1,31 @@
+"""Stability analysis of a live session's configuration (``sim_core.analysis``).
+
+``GET /api/sessions/{id}/analysis`` copies the configuration in effect and the controller's
+state under the session's lock, then computes off the lock (in FastAPI's thread pool, so
+neither the event loop nor the session's pacing waits): the closed-loop eigenvalues about
+the upright (1/s), the zero dynamics on sigma = 0, the inertia margin (kg m^2 and % of the
+model's I) and the sampled loop's poles at ``sim.dt``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter
+
+from server.api.deps import SessionDep
+from sim_core.analysis import analyse
+
+router = APIRouter(prefix="/api/sessions", tags=["analysis"])
+
+
+@router.get("/{session_id}/analysis")
+def session_analysis(session: SessionDep) -> dict[str, Any]:
+    """The analysis of the session's configuration in effect (gains as the sliders set them)."""
+    with session.lock:
+        cfg = dict(session.sim.config)
+        state = np.array(session.sim.c, dtype=np.float64)
+        preset = session.sim.preset
+        t = session.sim.t
+    return {"session": session.id, "preset": preset, "t": t, **analyse(cfg, controller_state=state).to_json()}

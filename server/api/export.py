@@ -1,0 +1,63 @@
+"""Export: the run as CSV (streamed, optionally a time window) and its replay document."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Query
+from fastapi.responses import StreamingResponse
+
+from server.api.deps import SessionDep
+from server.api.validation import validation_error
+from server.jobs.heavy import iter_csv_offloaded
+from server.runs.recorder import session_time_blocks, time_slice
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import header
+
+router = APIRouter(prefix="/api/sessions", tags=["export"])
+
+TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+CHUNK_ROWS = 2000
+
+
+def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
+    """Rows with t0 <= t <= t1 (s; either bound optional); a view, never a copy."""
+    a, b = time_slice(log, Lo.L_T, t0, t1)
+    return log[a:b]
+
+
+@router.get(
+    "/{session_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}}
+)
+def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> StreamingResponse:
+    """Every control step since the last reset (or those with t0 <= t <= t1), columns of
+    ``sim_core.engine.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
+    chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
+    the session's in-memory window come from the run library), formatted in
+    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL."""
+    if t0 is not None and t1 is not None and t1 < t0:
+        raise validation_error(
+            [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
+        )
+    blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
+
+    def chunks() -> Iterator[bytes]:
+        yield header().encode("ascii")
+        for rows in blocks:
+            for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS), 1, None):
+                yield text.encode("ascii")
+
+    name = f"iwip-{session.id}.csv"
+    return StreamingResponse(
+        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
+@router.get("/{session_id}/config")
+def config(session: SessionDep) -> dict[str, Any]:
+    """The replay document: configuration at the last reset, every live change with its step,
+    and the number of steps; ``iwip-lab simulate --replay run.json`` repeats the run exactly."""
+    return session.replay_document()

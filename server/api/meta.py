@@ -1,0 +1,58 @@
+"""Read-only facts: health, presets, readings, controllers and every configuration key."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+
+from server import __version__
+from server.api.deps import ManagerDep
+from sim_core import CONTROLLERS, REGISTRY, ConfigError
+from sim_core.config.presets import PresetError, list_presets, load_preset
+from sim_core.config.readings import load_reading, reading_names
+
+router = APIRouter(prefix="/api", tags=["meta"])
+
+
+@router.get("/health")
+def health(manager: ManagerDep) -> dict[str, Any]:
+    """Liveness: ``{"status": "ok", "sessions": n, "version": ...}``."""
+    return {"status": "ok", "sessions": len(manager.ids()), "version": __version__}
+
+
+@router.get("/presets")
+def presets() -> list[dict[str, Any]]:
+    """Every preset: name, title, description, controller and its variants' labels."""
+    out = []
+    for name in list_presets():
+        try:
+            out.append(load_preset(name).summary())
+        except PresetError as exc:
+            raise HTTPException(500, f"preset {name}: {exc}") from None
+    return out
+
+
+@router.get("/readings")
+def readings() -> list[dict[str, Any]]:
+    """Every reading of the paper: name, title, rationale, whether it is the default, and its
+    rules (preset patterns, overrides with their sources)."""
+    out = []
+    for name in reading_names():
+        try:
+            out.append(load_reading(name).summary())
+        except ConfigError as exc:
+            raise HTTPException(500, f"reading {name}: {exc}") from None
+    return out
+
+
+@router.get("/controllers")
+def controllers() -> list[dict[str, Any]]:
+    """Every controller with its parameter schema (ParamSpec of each gain)."""
+    return [c.schema_json() for c in CONTROLLERS.values()]
+
+
+@router.get("/params")
+def params() -> list[dict[str, Any]]:
+    """The ParamSpec of every configuration key (type, default, bounds, unit, live or not)."""
+    return [s.to_json() for s in REGISTRY.specs.values()]

@@ -1,0 +1,104 @@
+"""Standalone HTML recordings (``server/view3d/recording.py``): a session's run or a stored run.
+
+``GET /api/sessions/{id}/recording.html?t0=&t1=`` and ``GET /api/runs/{id}/recording.html``
+answer one self-contained HTML file (3D and plots with a time slider, offline), as a
+download. Rows older than a session's in-memory window come from the run library.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, status
+from fastapi.responses import HTMLResponse
+from starlette.requests import HTTPConnection
+
+from server.api.deps import OwnerDep, SessionDep
+from server.api.validation import validation_error
+from server.runs.recorder import RunStore, session_blocks, steps_between
+from server.view3d.recording import RECORD_COLUMNS, RecordingError, build_html, decimate
+from sim_core.config.values import resolve
+from sim_core.runlib import UnknownRunError
+
+router = APIRouter(tags=["recording"])
+
+TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+
+
+def _answer(doc: str, filename: str) -> HTMLResponse:
+    return HTMLResponse(doc, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+def _make(rows_blocks: Any, first: int, n: int, **kw: Any) -> str:
+    try:
+        return build_html(decimate(rows_blocks, first, n), **kw)
+    except RecordingError as exc:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(exc)) from None
+
+
+def _stamp() -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
+
+
+@router.get("/api/sessions/{session_id}/recording.html", response_class=HTMLResponse)
+def session_recording(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> HTMLResponse:
+    """The session's run since its last reset (``t0``..``t1`` s, default all of it) as one
+    standalone HTML file that plays the 3D and the plots back offline with a time slider."""
+    with session.lock:
+        sim = session.sim
+        k, dt = sim.k, sim.dt
+        config = dict(sim.config)
+        events = [e.to_json() for e in sim.events]
+        meta = {"preset": sim.preset, "controller": config["controller.name"], "session": session.id}
+    if t0 is not None and t1 is not None and t1 < t0:
+        raise validation_error(
+            [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
+        )
+    a, b = steps_between(dt, t0, t1, k)
+    blocks = session_blocks(session, a, b, list(RECORD_COLUMNS))
+    doc = _make(
+        blocks,
+        a,
+        b - a,
+        config=config,
+        title=f"IWIP Lab recording: session {session.id}",
+        meta={**meta, "steps": b - a, "exported": _stamp()},
+        events=events,
+        dt=dt,
+    )
+    return _answer(doc, f"iwip-{session.id}-recording.html")
+
+
+@router.get("/api/runs/{run_id}/recording.html", response_class=HTMLResponse)
+def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> HTMLResponse:
+    """A stored run (the run library) as one standalone HTML file (see the session's)."""
+    store: RunStore | None = conn.app.state.runs
+    if store is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the run library is off on this server (IWIP_RUNLIB)")
+    store.flush()
+    library = store.library
+    try:
+        info = library.get_run(run_id, visible_to=owner)
+    except UnknownRunError:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown run {run_id!r}") from None
+    first, steps = int(info["first_step"]), int(info["steps"])
+    blocks = library.iter_rows(run_id, first, steps, list(RECORD_COLUMNS))
+    name = str(info.get("name") or run_id)
+    doc = _make(
+        blocks,
+        first,
+        steps - first,
+        config=resolve(info["config"]),
+        title=f"IWIP Lab recording: {name}",
+        meta={
+            "preset": info.get("preset"),
+            "controller": info.get("controller"),
+            "run": run_id,
+            "steps": steps - first,
+            "exported": _stamp(),
+        },
+        events=library.events(run_id),
+        dt=float(info["dt"]),
+    )
+    return _answer(doc, f"iwip-run-{run_id}-recording.html")

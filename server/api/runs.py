@@ -1,0 +1,357 @@
+"""The run library over HTTP: list, read, download (CSV, replay JSON, .mat), rename, tag, delete;
+and a session's rows over any time range, reaching back through the library.
+
+Runs are private like sessions (``server/auth/privacy.py``): a run belongs to the browser that
+created its session; runs of the shared ``default`` session (and of sessions made in-process)
+are everybody's. Anybody else's run does not exist (404).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Callable, Iterable, Iterator
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Body, HTTPException, Query, Response, status
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.requests import HTTPConnection
+
+from server.api.deps import OwnerDep, SessionDep, SettingsDep
+from server.api.validation import validation_error
+from server.jobs.heavy import iter_csv_offloaded
+from server.runs.recorder import RunStore, info_public, session_blocks, steps_between, time_slice
+from server.settings import Settings
+from server.streaming.queue import dumps, rows_json
+from server.streaming.view import binary_frame
+from sim_core.config.values import to_json
+from sim_core.engine import budget as B
+from sim_core.engine import layout as Lo
+from sim_core.io.matio import save_log
+from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
+
+router = APIRouter(prefix="/api/runs", tags=["runs"])
+session_router = APIRouter(prefix="/api/sessions", tags=["runs"])
+
+DEFAULT_POINTS = 100_000
+MAX_POINTS = 1_000_000
+TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+ColumnsQuery = Annotated[
+    str | None, Query(max_length=2000, description="comma-separated columns of layout.COLUMNS (default: all)")
+]
+PointsQuery = Annotated[
+    int,
+    Query(ge=2, le=MAX_POINTS, description="most rows answered: every k-th step (k as small as fits) plus the last"),
+]
+FormatQuery = Annotated[Literal["json", "binary"], Query(description="json, or binary frames as the stream's")]
+
+Blocks = Callable[[int, int | None, list[str]], Iterable[tuple[int, np.ndarray]]]
+
+
+def _runs(conn: HTTPConnection) -> RunStore:
+    store: RunStore | None = conn.app.state.runs
+    if store is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the run library is off on this server (IWIP_RUNLIB)")
+    return store
+
+
+def _unknown(run_id: str) -> HTTPException:
+    return HTTPException(status.HTTP_404_NOT_FOUND, f"unknown run {run_id!r}")
+
+
+def _visible(conn: HTTPConnection, run_id: str, owner: str) -> tuple[RunLibrary, dict[str, Any]]:
+    library = _runs(conn).library
+    try:
+        return library, library.get_run(run_id, visible_to=owner)
+    except UnknownRunError:
+        raise _unknown(run_id) from None
+
+
+def _library_error(exc: RunLibraryError, where: str = "body") -> Exception:
+    return validation_error([{"loc": (exc.field,), "msg": exc.message, "type": "value_error"}], (where,))
+
+
+def parse_columns(text: str | None) -> list[str]:
+    """The columns a ``?columns=`` asks for (422 naming ``columns`` on an unknown or repeated one)."""
+    if text is None or text == "":
+        return list(Lo.COLUMNS)
+    names = [c.strip() for c in text.split(",")]
+    for c in names:
+        if c not in Lo.L:
+            raise validation_error(
+                [{"loc": ("columns",), "msg": f"unknown column {c!r}; see layout.COLUMNS", "type": "value_error"}],
+                ("query",),
+            )
+    if len(set(names)) != len(names):
+        raise validation_error(
+            [{"loc": ("columns",), "msg": "a column is repeated", "type": "value_error"}], ("query",)
+        )
+    return names
+
+
+def _check_times(t0: float | None, t1: float | None) -> None:
+    if t0 is not None and t1 is not None and t1 < t0:
+        raise validation_error(
+            [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
+        )
+
+
+def decimated(
+    blocks: Iterable[tuple[int, np.ndarray]], stride: int, t_col: int, t0: float | None, t1: float | None
+) -> tuple[int | None, np.ndarray]:
+    """(first step answered, rows): the rows of ``blocks`` with t0 <= t <= t1 whose step is a
+    multiple of ``stride``, plus the last such row."""
+    kept: list[np.ndarray] = []
+    first: int | None = None
+    last: np.ndarray | None = None
+    last_taken = False
+    for block_step, block in blocks:
+        lo, hi = time_slice(block, t_col, t0, t1)
+        rows, step = block[lo:hi], block_step + lo
+        if rows.shape[0] == 0:
+            continue
+        idx = np.arange((-step) % stride, rows.shape[0], stride)
+        if idx.size:
+            kept.append(rows[idx])
+            first = step + int(idx[0]) if first is None else first
+        last = rows[-1:]
+        last_taken = idx.size > 0 and idx[-1] == rows.shape[0] - 1
+    if last is not None and not last_taken:
+        kept.append(last)
+    width = len(kept[0][0]) if kept else 0
+    return first, (np.concatenate(kept) if kept else np.empty((0, width)))
+
+
+def range_answer(
+    blocks: Blocks,
+    *,
+    k: int,
+    dt: float,
+    start: int,
+    t0: float | None,
+    t1: float | None,
+    columns: str | None,
+    max_points: int,
+    fmt: str,
+) -> Response:
+    """The rows of a run or a session over [t0, t1] s, decimated to at most ``max_points`` rows."""
+    _check_times(t0, t1)
+    names = parse_columns(columns)
+    with_t = names if "t" in names else ["t", *names]
+    a, b = steps_between(dt, t0, t1, k)
+    a = max(a, start)
+    b = max(a, b)
+    stride = max(1, math.ceil((b - a) / (max_points - 1))) if b > a else 1
+    first, rows = decimated(blocks(a, b, with_t), stride, 0, t0, t1)
+    if "t" not in names:
+        rows = rows[:, 1:]
+    first_step = first if first is not None else a
+    if fmt == "binary":
+        meta = dumps({"dt": dt, "columns": names, "available_from": start * dt}).encode()
+        ids = [Lo.L[c] for c in names]
+        frame = binary_frame(first_step, max(0, b - a), stride, rows.reshape(-1, len(names)), ids, "float64", meta)
+        return Response(frame, media_type="application/octet-stream")
+    head = dumps(
+        {
+            "first_step": first_step,
+            "stride": stride,
+            "dt": dt,
+            "columns": names,
+            "available_from": start * dt,
+            "n_rows": int(rows.shape[0]),
+        }
+    )
+    body = head[:-1] + ',"rows":' + rows_json(rows) + "}"
+    return Response(body, media_type="application/json")
+
+
+def _csv(blocks: Iterable[tuple[int, np.ndarray]], name: str) -> StreamingResponse:
+    def chunks() -> Iterator[bytes]:
+        first = True
+        for _step, rows in blocks:
+            for i, text in enumerate(iter_csv_offloaded(np.ascontiguousarray(rows), chunk_rows=2000)):
+                if i == 0 and not first:
+                    continue  # one header, at the top
+                yield text.encode("ascii")
+            first = False
+        if first:
+            yield from (t.encode("ascii") for t in iter_csv_offloaded(np.empty((0, Lo.N_L)), chunk_rows=2000))
+
+    return StreamingResponse(
+        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
+# ---------------------------------------------------------------------------------- runs
+@router.get("")
+def list_runs(conn: HTTPConnection, owner: OwnerDep) -> list[dict[str, Any]]:
+    """The runs this browser may see, newest first (RunInfo in ``docs/api.md``; no config)."""
+    return [info_public(i) for i in _runs(conn).library.list_runs(visible_to=owner)]
+
+
+@router.get("/{run_id}")
+def get_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> dict[str, Any]:
+    """One run: its RunInfo with its configuration at the start and its events."""
+    library, info = _visible(conn, run_id, owner)
+    return {**info_public(info), "event_list": library.events(run_id)}
+
+
+@router.get("/{run_id}/rows")
+def run_rows(
+    run_id: str,
+    conn: HTTPConnection,
+    owner: OwnerDep,
+    t0: TimeQuery = None,
+    t1: TimeQuery = None,
+    columns: ColumnsQuery = None,
+    max_points: PointsQuery = DEFAULT_POINTS,
+    format: FormatQuery = "json",
+) -> Response:
+    """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
+    library, info = _visible(conn, run_id, owner)
+
+    def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
+        return library.iter_rows(run_id, a, b, names)
+
+    return range_answer(
+        blocks,
+        k=info["steps"],
+        dt=info["dt"],
+        start=info["first_step"],
+        t0=t0,
+        t1=t1,
+        columns=columns,
+        max_points=max_points,
+        fmt=format,
+    )
+
+
+@router.get("/{run_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}})
+def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResponse:
+    """The run's stored rows as the lab's CSV (the bytes of ``iwip-lab simulate --out`` for the
+    same steps), streamed block by block."""
+    library, _info = _visible(conn, run_id, owner)
+    return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
+
+
+@router.get("/{run_id}/replay.json")
+def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
+    """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
+    library, _info = _visible(conn, run_id, owner)
+    doc = library.replay_document(run_id)
+    return Response(
+        json.dumps(doc, indent=1),
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.json"'},
+    )
+
+
+@router.get("/{run_id}/export.mat", responses={200: {"content": {"application/x-matlab-data": {}}}})
+def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep) -> Response:
+    """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``).
+    Built in memory: refused (409) beyond the session log budget."""
+    library, info = _visible(conn, run_id, owner)
+    _check_mat_size(info["steps"] - info["first_step"], settings)
+    log = library.rows(run_id)
+    meta = mat_meta(run_id, info)
+    return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
+
+
+class RunPatch(BaseModel):
+    """A new name and/or tags for a run."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(default=None, max_length=200, description="1-200 characters")
+    tags: list[str] | None = Field(default=None, max_length=32, description="at most 32 tags of letters, digits, -_.:")
+
+
+@router.patch("/{run_id}")
+def patch_run(run_id: str, conn: HTTPConnection, owner: OwnerDep, req: RunPatch = Body(...)) -> dict[str, Any]:  # noqa: B008
+    """Rename and/or re-tag a run; answers its RunInfo."""
+    library, _info = _visible(conn, run_id, owner)
+    try:
+        if req.name is not None:
+            library.rename(run_id, req.name)
+        if req.tags is not None:
+            library.tag(run_id, req.tags)
+    except RunLibraryError as exc:
+        raise _library_error(exc) from None
+    return info_public(library.get_run(run_id))
+
+
+@router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
+    """Delete a stored run (409 while it is still being recorded)."""
+    library, _info = _visible(conn, run_id, owner)
+    try:
+        library.delete(run_id)
+    except RunLibraryError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, exc.message) from None
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
+    buf = io.BytesIO()
+    save_log(buf, log, Lo.COLUMNS, meta)
+    return Response(
+        buf.getvalue(),
+        media_type="application/x-matlab-data",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
+def _check_mat_size(rows: int, settings: Settings) -> None:
+    if B.log_bytes(rows) > settings.session_log_budget:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"{B.describe(rows)} exceed the session log budget of {B.human(settings.session_log_budget)} "
+            "for a .mat export (built in memory); download the CSV (streamed)",
+        )
+
+
+# ---------------------------------------------------------------------------------- sessions
+@session_router.get("/{session_id}/rows")
+def session_rows(
+    session: SessionDep,
+    t0: TimeQuery = None,
+    t1: TimeQuery = None,
+    columns: ColumnsQuery = None,
+    max_points: PointsQuery = DEFAULT_POINTS,
+    format: FormatQuery = "json",
+) -> Response:
+    """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
+    window: from the run library), ``columns``, at most ``max_points`` rows."""
+    with session.lock:
+        k, dt = session.sim.k, session.sim.dt
+        start = 0 if session.recorder is not None else session.sim.log_start
+
+    def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
+        return session_blocks(session, a, b, names)
+
+    return range_answer(
+        blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format
+    )
+
+
+@session_router.get("/{session_id}/export.mat", responses={200: {"content": {"application/x-matlab-data": {}}}})
+def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
+    """The session's run since its last reset as a MATLAB .mat file (rows older than its window
+    from the run library); refused (409) beyond the session log budget (built in memory)."""
+    with session.lock:
+        k, dt, sim = session.sim.k, session.sim.dt, session.sim
+        _check_mat_size(k, settings)
+        blocks = session_blocks(session, 0, k)
+        meta = {
+            "session": session.id,
+            "preset": sim.preset or "",
+            "reading": sim.reading or "",
+            "controller": str(sim.config["controller.name"]),
+            "dt": dt,
+            "config_json": json.dumps(to_json(sim.reset_config)),
+        }
+    parts = [rows for _step, rows in blocks]
+    log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
+    return _mat_response(log, meta, f"iwip-{session.id}.mat")

@@ -1,0 +1,270 @@
+"""Validation of every external input: pydantic models built from the simulation core's schema.
+
+The request models for configuration keys are generated from :data:`sim_core.REGISTRY`
+(the controllers' and the plant's :class:`~sim_core.ParamSpec`), one optional field per
+dotted key, so the OpenAPI page documents every key with its type and bounds. Each field
+delegates its check to :func:`sim_core.config.schema.coerce` (the one validator the CLI and the
+presets use), after refusing strings where JSON numbers or booleans belong. Errors come back
+in FastAPI's 422 shape with the offending key in ``loc``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from typing import Annotated, Any, Literal
+
+from fastapi.exceptions import RequestValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from server.realtime.pacing import MAX_SPEED, MIN_SPEED
+from sim_core import CONTROLLERS, REGISTRY, ConfigError, ParamSpec
+from sim_core.config.presets import list_presets
+from sim_core.config.readings import reading_names
+from sim_core.config.schema import coerce
+
+SESSION_ID = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
+MAX_STEPS_PER_REQUEST = 1_000_000
+DETAILED_ERRORS = 1_000  # >= the most errors an answer lists (Settings.max_errors <= 1000)
+_INF_WORDS = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -math.inf, "-infinity": -math.inf}
+
+
+def api_coerce(spec: ParamSpec, value: Any) -> Any:
+    """Validate a JSON value for ``spec``: like :func:`coerce`, but booleans are strict (0/1
+    refused), numbers finite, and a string is accepted only for a choice, or as
+    ``"inf"``/``"-inf"`` for a float (JSON cannot write infinity)."""
+    if spec.kind == "bool" and not isinstance(value, bool | str | None):
+        raise ConfigError(spec.key, f"expected a JSON boolean (true or false), got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(spec.key, 'expected a finite JSON number (write "inf" or "-inf" as a string)')
+    if isinstance(value, str) and spec.kind != "choice":
+        word = value.strip().lower()
+        if spec.kind == "float" and word in _INF_WORDS:
+            value = _INF_WORDS[word]
+        else:
+            raise ConfigError(
+                spec.key, f"expected a JSON {'boolean' if spec.kind == 'bool' else 'number'}, got the string {value!r}"
+            )
+    return coerce(spec, value)
+
+
+def _check(spec: ParamSpec) -> Callable[[Any], Any]:
+    def check(value: Any) -> Any:
+        try:
+            return api_coerce(spec, value)
+        except ConfigError as exc:
+            raise PydanticCustomError("value_error", "{message}", {"message": exc.message}) from None
+
+    return check
+
+
+def _annotation(spec: ParamSpec) -> Any:
+    base: Any
+    if spec.kind == "float":
+        base = float
+    elif spec.kind == "int":
+        base = int
+    elif spec.kind == "bool":
+        base = bool
+    else:
+        base = Literal[spec.choices]
+    if spec.nullable:
+        base = base | None
+    return Annotated[base, BeforeValidator(_check(spec))]
+
+
+def _field(spec: ParamSpec) -> Any:
+    extra: dict[str, Any] = {}
+    if spec.kind in ("float", "int"):
+        if spec.minimum is not None and math.isfinite(spec.minimum):
+            extra["minimum"] = spec.minimum
+        if spec.maximum is not None and math.isfinite(spec.maximum):
+            extra["maximum"] = spec.maximum
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    live = "" if spec.live else " (applies at the next reset)"
+    return Field(
+        default=None, alias=spec.key, description=f"{spec.description}{unit}{live}", json_schema_extra=extra or None
+    )
+
+
+def _params_model() -> type[BaseModel]:
+    fields: dict[str, Any] = {}
+    for spec in REGISTRY.specs.values():
+        fields[spec.key.replace(".", "__")] = (_annotation(spec), _field(spec))
+    model: type[BaseModel] = create_model(
+        "ParamsPatch",
+        __config__=ConfigDict(extra="forbid", populate_by_name=False),
+        __doc__="Dotted configuration keys and their new values (any subset; at least one).",
+        **fields,
+    )
+    return model
+
+
+ParamsPatch = _params_model()
+"""Request model of ``PATCH /api/sessions/{id}/params``: every configuration key optional."""
+
+
+def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_keys: bool) -> dict[str, Any]:
+    """``loc``, ``msg`` and ``type`` only (the input may be NaN, which JSON cannot carry)."""
+    loc = [*prefix, *err.get("loc", ())]
+    msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
+    kind = str(err.get("type", "value_error"))
+    if config_keys and kind == "extra_forbidden" and err.get("loc"):
+        try:
+            REGISTRY.spec(str(err["loc"][-1]))
+        except ConfigError as exc:
+            msg = exc.message  # "unknown configuration key (did you mean ...?)"
+    return {"loc": loc, "msg": msg, "type": kind}
+
+
+def validation_error(
+    errors: Sequence[Mapping[str, Any]], prefix: Sequence[str | int] = ("body",), config_keys: bool = False
+) -> RequestValidationError:
+    """A 422 error (FastAPI's shape) from pydantic-style ``errors``, their ``loc`` under ``prefix``
+    (only the first ``DETAILED_ERRORS`` get a "did you mean" hint: answers list fewer anyway)."""
+    return RequestValidationError(
+        [_clean_error(e, prefix, config_keys and i < DETAILED_ERRORS) for i, e in enumerate(errors)]
+    )
+
+
+def config_error(exc: ConfigError, prefix: Sequence[str | int] = ("body",)) -> RequestValidationError:
+    """A 422 error naming the key of a :class:`ConfigError`."""
+    return RequestValidationError([{"loc": [*prefix, exc.key], "msg": exc.message, "type": "value_error"}])
+
+
+def parse_params(body: Any, prefix: Sequence[str | int] = ("body",)) -> dict[str, Any]:
+    """Validate a mapping of dotted keys; returns the canonical values. Raises a 422 error."""
+    if not isinstance(body, dict):
+        raise validation_error(
+            [{"loc": (), "msg": "expected a JSON object of configuration keys", "type": "dict_type"}], prefix
+        )
+    if not body:
+        raise validation_error(
+            [{"loc": (), "msg": "expected at least one configuration key", "type": "value_error"}], prefix
+        )
+    try:
+        model = ParamsPatch.model_validate(body)
+    except ValidationError as exc:
+        raise validation_error(exc.errors(), prefix, config_keys=True) from None
+    clean = model.model_dump(by_alias=True, exclude_unset=True)
+    return {key: clean[key] for key in body}
+
+
+def _preset_name(value: str | None) -> str | None:
+    if value is not None and value not in list_presets():
+        raise ValueError(f"unknown preset {value!r} (GET /api/presets lists them)")
+    return value
+
+
+def _reading_name(value: str | None) -> str | None:
+    if value is not None and value not in reading_names():
+        raise ValueError(f"unknown reading {value!r} (GET /api/readings lists them)")
+    return value
+
+
+def _controller_name(value: str | None) -> str | None:
+    if value is not None and value not in CONTROLLERS:
+        raise ValueError(f"unknown controller {value!r}; expected one of {list(CONTROLLERS)}")
+    return value
+
+
+PresetName = Annotated[str | None, AfterValidator(_preset_name)]
+"""A preset's name, or None; an unknown one is a validation error naming the field."""
+ReadingName = Annotated[str | None, AfterValidator(_reading_name)]
+"""A reading's name, or None; an unknown one is a validation error naming the field."""
+ControllerName = Annotated[str | None, AfterValidator(_controller_name)]
+"""A controller's name, or None; an unknown one is a validation error naming the field."""
+
+Speed = Annotated[
+    float,
+    Field(ge=MIN_SPEED, le=MAX_SPEED, allow_inf_nan=False, description="speed factor (simulated s per wall-clock s)"),
+]
+
+
+class ControlRequest(BaseModel):
+    """``POST /api/sessions/{id}/control``: run control, speed, preset and controller changes."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    action: Literal["start", "pause", "reset", "step"]
+    speed: Speed | None = None
+    preset: PresetName = Field(default=None, description="load this preset (restarts the log)")
+    reading: ReadingName = Field(
+        default=None, description="reload the preset under this reading (restarts the log; default: keep the session's)"
+    )
+    controller: ControllerName = Field(
+        default=None,
+        description="switch to this controller (restarts the log; its gains for the scenario are loaded)",
+    )
+    variant: int | None = Field(
+        default=None,
+        ge=0,
+        le=1000,
+        description="run this variant of the preset (0-based index into GET /api/presets' variants; restarts the log)",
+    )
+    steps: int | None = Field(
+        None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
+    )
+
+    @field_validator("steps")
+    @classmethod
+    def _steps_only_with_step(cls, v: int | None, info: ValidationInfo) -> int | None:
+        if v is not None and info.data.get("action") != "step":
+            raise ValueError("steps is only accepted with action 'step'")
+        return v
+
+
+def _push_check(key: str) -> Callable[[Any], Any]:
+    check = _check(REGISTRY[key])
+    return lambda v: None if v is None else check(v)
+
+
+class DisturbanceRequest(BaseModel):
+    """``POST /api/sessions/{id}/disturbance``: trigger the punctual push now."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    force: Annotated[float | None, BeforeValidator(_push_check("push.force"))] = Field(
+        default=None, description="peak force, N (push.force)"
+    )
+    duration: Annotated[float | None, BeforeValidator(_push_check("push.duration"))] = Field(
+        default=None, description="contact duration, s (push.duration)"
+    )
+    height: Annotated[float | None, BeforeValidator(_push_check("push.height"))] = Field(
+        default=None, description="impact height above the pivot, m (push.height)"
+    )
+
+
+class CreateSessionRequest(BaseModel):
+    """``POST /api/sessions``: a new session (paused at t = 0 unless ``start``)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    id: str | None = Field(default=None, description="session id (letters, digits, '-', '_'; generated if absent)")
+    preset: PresetName = Field(default=None, description="preset name (default: the server's default preset)")
+    reading: ReadingName = Field(
+        default=None, description="reading of the paper (GET /api/readings; default: the default reading)"
+    )
+    controller: ControllerName = Field(default=None, description="controller name (overrides the preset's)")
+    params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
+    start: bool = Field(default=False, description="start running at once")
+    speed: Speed = 1.0
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str | None) -> str | None:
+        if v is not None and not SESSION_ID.match(v):
+            raise ValueError("expected 1-40 letters, digits, '-' or '_'")
+        return v

@@ -1,0 +1,443 @@
+"""The 8-step tuning wizard of a session, and the automatic tuner run in the background.
+
+The wizard's state (``sim_core.tuning.steps.WizardState``: current step, values kept at each
+step, every try) lives on the server, one per session, so it survives a page reload and
+two sessions tune independently. The live readout judges the session's own run (its log
+since the last reset and its configuration) by the current step's criterion; ``evaluate``
+records that run as a try, so that steps 5-7 show the trend of settling time, ISE and
+chattering over the tries. "Tune for me" runs ``sim_core.tuning.autotune`` in a child process
+(``server/jobs/tuner.py``) so the live loop never stalls.
+
+Times in s, angles in rad, torques in N m (see ``docs/api.md``).
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import threading
+import weakref
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Query, status
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
+
+from server.api.deps import JobsDep, ManagerDep, SessionDep
+from server.api.validation import config_error, parse_params, validation_error
+from server.jobs.tuner import TuneJob
+from server.runs.recorder import whole_run
+from server.sessions import budget, scenario
+from server.sessions.errors import SessionError
+from server.sessions.session import Session
+from sim_core import ConfigError
+from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
+from sim_core.config.readings import reading_overrides
+from sim_core.config.values import to_json
+from sim_core.tuning import steps as T
+
+router = APIRouter(prefix="/api/sessions", tags=["wizard"])
+
+PRESET_NAME = re.compile(r"^[a-z0-9][a-z0-9-]{0,40}$")
+WIZARD_MARK = "# written by the IWIP Lab tuning wizard"  # first line of a preset the wizard saved
+
+_lock = threading.Lock()
+# keyed by the Session object: a deleted session's walk goes with it, a new session of the same id starts afresh
+_walks: weakref.WeakKeyDictionary[Session, T.WizardState] = weakref.WeakKeyDictionary()
+_jobs: weakref.WeakKeyDictionary[Session, TuneJob] = weakref.WeakKeyDictionary()
+_walk_locks: weakref.WeakKeyDictionary[Session, threading.Lock] = weakref.WeakKeyDictionary()
+# the verdict of each step when the walk left it ({step: {"met", "explanation"}}): an unmet step stays unmet
+_verdicts: weakref.WeakKeyDictionary[Session, dict[int, dict[str, Any]]] = weakref.WeakKeyDictionary()
+
+
+def _key(session: Session) -> Session:
+    """The registries' key of a session: the session itself (weakly held)."""
+    return session
+
+
+def serialised(fn: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
+    """Run a request on a session's walk under that walk's lock (one change at a time)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        key = _key(kwargs["session"])
+        with _lock:
+            lock = _walk_locks.setdefault(key, threading.Lock())
+        with lock:
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+# ------------------------------------------------------------------ request models
+class StartRequest(BaseModel):
+    """``PUT .../wizard``: start a fresh walk on ``preset`` (default: the session's)."""
+
+    model_config = ConfigDict(extra="forbid")
+    preset: str | None = Field(default=None, description="preset to tune (GET /api/presets)")
+    apply: StrictBool = Field(
+        default=True, description="load the walk's configuration into the session (restarts its log)"
+    )
+
+
+class ChooseRequest(BaseModel):
+    """``POST .../wizard/choose``: values of the current step's keys, or the step's prescribed ones."""
+
+    model_config = ConfigDict(extra="forbid")
+    values: dict[str, Any] | None = Field(default=None, description="dotted keys the current step unlocks")
+    prescribed: StrictBool = Field(default=False, description="steps 1-3: take the values the paper prescribes")
+    apply: StrictBool = Field(default=True, description="also set them live in the session")
+
+
+class EvaluateRequest(BaseModel):
+    """``POST .../wizard/evaluate``: record the session's run as a try at the current step."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str = Field(default="", max_length=80)
+
+
+class SaveRequest(BaseModel):
+    """``POST .../wizard/save``: write the kept values as a new preset."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(..., pattern=PRESET_NAME.pattern, description="file name without .toml")
+    title: str | None = Field(default=None, max_length=200)
+    description: str = Field(default="", max_length=2000)
+    overwrite: StrictBool = Field(
+        default=False, description="replace a preset this wizard saved before (never a paper's)"
+    )
+
+
+class TuneRequest(BaseModel):
+    """``POST .../tune``: run the automatic tuner on the session's preset."""
+
+    model_config = ConfigDict(extra="forbid")
+    budget: Literal["quick", "full"] = Field(default="quick", description="the tuner's budget")
+    seed: int = Field(default=0, ge=0, le=2**31 - 1)
+    compare: StrictBool = Field(
+        default=False, description="also compare with the preset's gains on held-out seeds (slower)"
+    )
+
+
+# ------------------------------------------------------------------ helpers
+def _walk(session: Session) -> T.WizardState:
+    state = _walks.get(_key(session))
+    if state is None:
+        raise SessionError(f"session {session.id!r} has no wizard: PUT /api/sessions/{session.id}/wizard starts one")
+    return state
+
+
+def _live_config(session: Session) -> dict[str, Any]:
+    """The session's configuration with its pending (next-reset) values on top."""
+    with session.lock:
+        return {**session.sim.config, **session.sim.pending}
+
+
+def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """The current step's verdict on the session's run now (not recorded), and its metrics."""
+    cfg = _live_config(session)
+    metrics = None
+    if state.step.needs_run:
+        log, dt = whole_run(session, session.settings.session_log_budget)
+        with session.lock:
+            diverged = bool(session.sim.diverged)
+        metrics = T.run_metrics(log, dt, cfg, diverged)
+    ro = T.judge(state.current, cfg, metrics, state.history)
+    return ro.to_json(), metrics
+
+
+def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = None) -> dict[str, Any]:
+    """The wizard's JSON view (see ``docs/api.md``): the live readout, or the ``recorded`` try's."""
+    st = state.step
+    if recorded is not None and recorded.readout is not None:
+        ro, metrics = recorded.readout.to_json(), recorded.metrics
+    else:
+        ro, metrics = readout(state, session)
+    cfg = _live_config(session)
+    return T.jsonable(
+        {
+            "active": True,
+            "session": session.id,
+            "preset": state.preset,
+            "current": state.current,
+            "step": st.to_json(),
+            "steps": T.steps_json(),
+            "unlocked": list(st.unlocks),
+            "derived": list(st.derived),
+            "locked": list(state.locked()),
+            "values": {k: cfg.get(k) for k in T.TUNED_KEYS},
+            "prescribed": to_json(T.prescribed_values(state.current, cfg)),
+            "chosen": {str(n): to_json(v) for n, v in sorted(state.chosen.items())},
+            "tries": [h.to_json() for h in state.history if h.step == state.current],
+            "history_length": len(state.history),
+            "readout": ro,
+            "verdicts": {str(n): v for n, v in sorted(_verdicts.get(_key(session), {}).items())},
+            "metrics": metrics,
+            "run": {"t": session.sim.t, "state": session.state},
+        }
+    )
+
+
+def _apply(session: Session, values: dict[str, Any]) -> None:
+    if values:
+        try:
+            session.set_params(values)
+        except ConfigError as exc:
+            raise config_error(exc, ("body", "values")) from None
+
+
+def _keep_current(state: T.WizardState, session: Session) -> None:
+    """Before leaving a step, keep its values: steps 5-7 the criterion's kept try, else the session's."""
+    st = state.step
+    cfg = _live_config(session)
+    values = {k: cfg[k] for k in st.unlocks}
+    if st.number in (5, 6, 7):
+        ro, _ = readout(state, session)
+        keep = ro["values"].get("keep")
+        if isinstance(keep, dict) and keep:
+            values = {k: keep.get(k.removeprefix(T.A), values[k]) for k in st.unlocks}
+    state.choose(values)
+
+
+# ------------------------------------------------------------------ the wizard
+@router.get("/{session_id}/wizard")
+def get_wizard(session: SessionDep) -> dict[str, Any]:
+    """The session's wizard: current step, locks, kept values, tries and the live readout;
+    ``{"active": false, "steps": [...]}`` before a walk was started."""
+    state = _walks.get(_key(session))
+    if state is None:
+        return {"active": False, "session": session.id, "steps": T.jsonable(T.steps_json())}
+    return view(state, session)
+
+
+@router.put("/{session_id}/wizard")
+@serialised
+def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | None = None) -> dict[str, Any]:
+    """Start a fresh walk at step 1 on ``preset`` (default: the session's); with ``apply``
+    the session runs the walk's configuration (its controller becomes the ASTW)."""
+    req = req or StartRequest()
+    name = req.preset or session.sim.preset
+    if name is None:
+        raise validation_error(
+            [{"loc": ("preset",), "msg": "the session has no preset: name one", "type": "value_error"}]
+        )
+    if name not in list_presets():
+        raise validation_error([{"loc": ("preset",), "msg": f"unknown preset {name!r}", "type": "value_error"}])
+    try:
+        state = T.WizardState.for_preset(name, reading=session.sim.reading)
+    except PresetError as exc:
+        raise config_error(ConfigError("preset", exc.message)) from None
+    if req.apply:
+        from sim_core import Simulation
+
+        new_sim = Simulation(state.config(), preset=name, reading=session.sim.reading)
+        others = [s for s in manager.sessions() if s is not session]
+        budget.check_reservation(manager.settings, others, new_sim.dt, "the wizard's configuration")
+        session.control("reset", new_sim=new_sim, changes={"wizard": "start"})
+    with _lock:
+        _walks[_key(session)] = state
+        _verdicts[_key(session)] = {}
+    return view(state, session)
+
+
+@router.delete("/{session_id}/wizard", status_code=status.HTTP_204_NO_CONTENT)
+def end_wizard(session: SessionDep) -> Response:
+    """End the walk (the page unlocks every slider); the session keeps running as it is."""
+    with _lock:
+        _walks.pop(_key(session), None)
+        _verdicts.pop(_key(session), None)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post("/{session_id}/wizard/choose")
+@serialised
+def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
+    """Keep values at the current step (only its unlocked keys: a locked key is a 422
+    naming it) and, with ``apply``, set them live in the session."""
+    state = _walk(session)
+    if req.prescribed:
+        values = T.prescribed_values(state.current, _live_config(session))
+        if not values:
+            raise validation_error(
+                [{"loc": ("prescribed",), "msg": f"step {state.current} prescribes no values", "type": "value_error"}]
+            )
+    elif req.values:
+        values = parse_params(req.values, ("body", "values"))
+    else:
+        raise validation_error([{"loc": ("values",), "msg": "give values or prescribed: true", "type": "value_error"}])
+    try:
+        clean = state.choose(values)
+    except ConfigError as exc:
+        raise config_error(exc, ("body", "values")) from None
+    if req.apply:
+        _apply(session, clean)
+    return view(state, session)
+
+
+@router.post("/{session_id}/wizard/next")
+@serialised
+def next_step(session: SessionDep) -> dict[str, Any]:
+    """Keep the current step's values (steps 5-7: the criterion's kept try), record whether the
+    step was met when it was left (``verdicts``: an unmet step stays marked unmet), and go on."""
+    state = _walk(session)
+    ro, _ = readout(state, session)
+    with _lock:
+        verdicts = _verdicts.setdefault(_key(session), {})
+    verdicts[state.current] = {"met": bool(ro["met"]), "explanation": ro["explanation"]}
+    _keep_current(state, session)
+    state.next()
+    return view(state, session)
+
+
+@router.post("/{session_id}/wizard/back")
+@serialised
+def back_step(session: SessionDep) -> dict[str, Any]:
+    """Go back one step (the values kept later stay recorded)."""
+    state = _walk(session)
+    state.back()
+    return view(state, session)
+
+
+@router.post("/{session_id}/wizard/evaluate")
+@serialised
+def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[str, Any]:
+    """Record the session's run (every row since the last reset, the older ones from the run
+    library) as a try at the current step;
+    the answer's ``tries`` list every try of the step with its metrics and verdict."""
+    state = _walk(session)
+    req = req or EvaluateRequest()
+    cfg = _live_config(session)
+    with session.lock:
+        diverged = bool(session.sim.diverged)
+    if state.step.needs_run:
+        log, dt = whole_run(session, session.settings.session_log_budget)
+        if log.shape[0] == 0:
+            raise SessionError(f"step {state.current} judges a run: start the session first")
+        rec = state.evaluate(cfg, log, dt, diverged, req.label)
+    else:
+        rec = state.evaluate(cfg, None, None, False, req.label)
+    return view(state, session, rec)
+
+
+@router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)
+@serialised
+def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
+    """Write the walk's kept values as the preset ``name`` in the user's presets folder
+    (``IWIP_DATA_DIR/presets``, never the repository's). A paper's preset is never shadowed;
+    one this wizard saved is replaced only with ``overwrite``."""
+    state = _walk(session)
+    path = user_presets_dir() / f"{req.name}.toml"
+    if is_builtin_preset(req.name) or path.exists():
+        ours = not is_builtin_preset(req.name) and path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
+        if not ours:
+            raise validation_error(
+                [
+                    {
+                        "loc": ("name",),
+                        "msg": f"{req.name!r} is one of the paper's presets: choose another name",
+                        "type": "value_error",
+                    }
+                ]
+            )
+        if not req.overwrite:
+            raise validation_error(
+                [
+                    {
+                        "loc": ("name",),
+                        "msg": f"preset {req.name!r} exists: set overwrite to replace it",
+                        "type": "value_error",
+                    }
+                ]
+            )
+    text = _preset_text(state, req.title, req.description)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    scenario.clear_cache()  # a replaced preset: its scenario values change
+    try:
+        load_preset(req.name)
+    except PresetError as exc:  # never leave a preset behind that does not load
+        path.unlink(missing_ok=True)
+        raise config_error(ConfigError("name", f"the saved preset does not load: {exc.message}")) from None
+    return {"name": req.name, "path": str(Path(path).resolve()), "toml": text}
+
+
+def _preset_text(state: T.WizardState, title: str | None, description: str) -> str:
+    base_title = load_preset(state.preset).title if state.preset else "custom scenario"
+    title = title or f"{base_title}, tuned with the 8-step wizard"
+    description = description or f"Preset {state.preset} with the ASTW gains kept at each step of the 8-step wizard."
+    try:
+        return f"{WIZARD_MARK}\n" + state.preset_toml(title, description)
+    except ConfigError as exc:
+        raise config_error(exc) from None
+
+
+@router.get(
+    "/{session_id}/wizard/export", response_class=Response, responses={200: {"content": {"application/toml": {}}}}
+)
+def export(
+    session: SessionDep,
+    name: Annotated[str, Query(pattern=PRESET_NAME.pattern, description="file name without .toml")] = "tuned",
+) -> Response:
+    """The walk's preset TOML as a download (``name``.toml); nothing is written on the server."""
+    state = _walk(session)
+    text = _preset_text(state, None, "")
+    return Response(
+        text, media_type="application/toml", headers={"Content-Disposition": f'attachment; filename="{name}.toml"'}
+    )
+
+
+# ------------------------------------------------------------------ the automatic tuner
+@router.post("/{session_id}/tune", status_code=status.HTTP_202_ACCEPTED)
+def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = None) -> dict[str, Any]:
+    """Start the automatic 8-step tuner on the session's preset in a background process
+    (409 while one runs for this session, 429 with ``Retry-After`` when the server runs its
+    maximum of headless jobs); poll ``GET .../tune`` for progress and result."""
+    req = req or TuneRequest()
+    preset = session.sim.preset
+    if preset is None:
+        raise SessionError(f"session {session.id!r} runs no preset: load one to tune it")
+    with _lock:
+        job = _jobs.get(_key(session))
+        if job is not None and job.active:
+            raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
+        slot = jobs.acquire("tune", session.id)
+        by_reading = reading_overrides(session.sim.reading, preset) if session.sim.reading else {}
+        job = TuneJob(preset, req.seed, req.budget, req.compare, overrides=by_reading)
+        remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
+
+        def finished() -> None:
+            remove()
+            jobs.release(slot)
+
+        job.on_finish = finished
+        slot.on_stop = job.terminate
+        try:
+            job.start()
+        except BaseException:
+            finished()
+            raise
+        _jobs[_key(session)] = job
+    return job.to_json()
+
+
+@router.get("/{session_id}/tune")
+def get_tune(session: SessionDep) -> dict[str, Any]:
+    """The tuner job's state (``idle`` before any), progress and, once ``done``, its result."""
+    job = _jobs.get(_key(session))
+    if job is None:
+        return {"state": "idle", "progress": None, "result": None, "error": None}
+    return job.to_json()
+
+
+@router.delete("/{session_id}/tune")
+def cancel_tune(session: SessionDep) -> dict[str, Any]:
+    """Cancel a running tuner (it stops before its next try)."""
+    job = _jobs.get(_key(session))
+    if job is None or not job.active:
+        raise SessionError(f"session {session.id!r} is not tuning")
+    job.cancel()
+    return job.to_json()

@@ -1,0 +1,1 @@
+"""Access: the token, Host and Origin checks, browser owners and share keys."""

@@ -1,0 +1,1 @@
+"""Headless work off the loop: the bounded process pool, compare, the tuner and heavy formatting."""

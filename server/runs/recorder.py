@@ -1,0 +1,312 @@
+"""The server's side of the run library: the store (library + writer thread) and each session's recorder.
+
+Every run a session makes is recorded while it runs: every ``runlib_checkpoint`` s of wall
+clock the loop hands the new rows (a view, no copy), events and metrics to the library's
+writer thread (``sim_core/runlib/writer.py``) and goes on; the thread compresses and commits
+them. A crash of the server therefore loses at most the last checkpoint interval of a live
+run (plus what the writer had not committed yet). The run is *archived* (finished, with its
+reason) when it is reset, forked, finished (its session deleted, the server stopped) or has
+diverged; the session then records a new run.
+
+With the library the session's in-memory log is a window (``log_window`` s): rows before
+``min(saved, published)`` may be dropped from memory (``Simulation.keep_from``), and reads of
+the session's rows (:func:`session_blocks`) reach back through the library.
+
+If the disk is slower than the data, the writer's queue fills to ``runlib_queue_bytes``; the
+following checkpoints are refused (never waited for) and their rows stay in memory, where
+the window stretches up to the session's row limit (three windows) and the session pauses
+saying so. A run's last rows, when it is archived, are taken while the queue holds less than
+twice its bound; beyond that (a disk stuck for long) they are lost and counted (``lost_rows``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from server.realtime.tickstate import checkpoint_due
+from server.sessions.errors import BudgetExceededError
+from server.settings import Settings
+from server.workers import holds
+from sim_core.engine import budget as B
+from sim_core.engine import layout as Lo
+from sim_core.runlib import CheckpointWriter, RunLibrary
+from sim_core.runlib.store import new_run_id
+
+if TYPE_CHECKING:
+    from server.sessions.session import Session
+
+FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
+
+
+class RunStore:
+    """The server's run library and its writer thread (one per server process)."""
+
+    def __init__(self, settings: Settings) -> None:
+        path = Path(settings.runlib_path) if settings.runlib_path else None
+        self.library = RunLibrary(path, max_bytes=int(settings.runlib_max_bytes))
+        # runs a crashed server left recording (in a lab of several processes, those of this one's sessions)
+        self.recovered = self.library.recover(mine=lambda session: holds(settings, session))
+        self.writer = CheckpointWriter(self.library, int(settings.runlib_queue_bytes))
+        self.interval = settings.runlib_checkpoint
+
+    def recorder(self, session: Session) -> SessionRecorder:
+        """A recorder for ``session``'s runs."""
+        return SessionRecorder(self, session)
+
+    def flush(self, timeout: float = FLUSH_TIMEOUT) -> bool:
+        """Wait (off the event loop) until everything handed over so far is written."""
+        return self.writer.flush(timeout)
+
+    def close(self) -> None:
+        """Write what is queued, stop the writer, close the library."""
+        self.writer.close()
+        self.library.close()
+
+
+class SessionRecorder:
+    """Records one session's current run; every method is called under the session's lock."""
+
+    def __init__(self, store: RunStore, session: Session) -> None:
+        self.store = store
+        self.session = session
+        self._last = -math.inf
+        self._backoff_until = -math.inf  # no early checkpoint before this wall time (the queue was full)
+        self.started()
+
+    def started(self) -> None:
+        """The session's log restarted (reset, new simulation): the next checkpoint begins a new run."""
+        self.run_id: str | None = None
+        self.saved = self.session.sim.log_start  # rows of steps < saved are handed to the writer
+        self.events_saved = 0
+        self.lost_rows = 0
+        self.archived = False
+        self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
+        self._key_saved: str | None = None  # the session's share key the run's record holds
+
+    def resume(self, run_id: str, events_saved: int) -> None:
+        """Go on recording the library's run ``run_id`` (reopened: ``server/runs/restore.py``), which
+        holds the session's rows up to its step and its first ``events_saved`` events."""
+        self.started()
+        self.run_id = run_id
+        self.saved = self.session.sim.k
+        self.events_saved = events_saved
+        self._members_saved, self._key_saved = self.session.members, self.session.share_key  # (restored from it)
+
+    def checkpoint(self, now: float, force: bool = False, final: bool = False) -> bool:
+        """Hand the rows and events since the last checkpoint to the writer: every
+        ``runlib_checkpoint`` s of wall clock, sooner once half a window of rows waits (so a
+        fast run in a small window never fills its memory), or now if ``force``; never waits.
+        False when it was not due (nothing changed: :meth:`schedule` is the same)."""
+        sim = self.session.sim
+        if self.archived or not (force or checkpoint_due(now, sim.k, *self.schedule())):
+            return False
+        self._last = now
+        session, writer = self.session, self.store.writer
+        run_id = self.run_id
+        if run_id is None:
+            if sim.k == 0:
+                return True
+            run_id = self._begin(first_step=self.saved)
+        events = session._events[self.events_saved :]
+        if not force and sim.k == self.saved and not events and not self._access_changed():
+            return True  # nothing new since the last checkpoint
+        rows = sim.log_rows(self.saved, sim.k)
+        if rows.shape[0]:
+            if writer.submit_rows(run_id, self.saved, rows, final=final):
+                self.saved = sim.k
+            elif not final:  # the writer's queue is full: queue nothing more, try again after an interval
+                self._backoff_until = now + self.store.interval
+                return True
+        writer.add_events(run_id, events)
+        self.events_saved += len(events)
+        members = session.members if session.members != self._members_saved else None  # only when they change
+        writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner, members=members)
+        self._members_saved = session.members
+        self._save_key(run_id)
+        return True
+
+    def _access_changed(self) -> bool:
+        """Has the session's members or share key changed since the run's record took them?"""
+        return self.session.members != self._members_saved or self.session.share_key != self._key_saved
+
+    def _save_key(self, run_id: str) -> None:
+        """Queue the session's share key for the run's record if it changed (made, revoked)."""
+        key = self.session.share_key
+        if key != self._key_saved:
+            self.store.writer.submit("set_share_key", run_id, key)
+            self._key_saved = key
+
+    def save_access(self) -> None:
+        """The session's members or share key changed (``server/auth/privacy.py``): queue them for
+        the run's record now rather than at the next checkpoint (never waits), so a crash right
+        after a revoke does not give the key back. Nothing before the run's first checkpoint:
+        that one begins the run with them."""
+        if self.archived or self.run_id is None or not self._access_changed():
+            return
+        members = self.session.members if self.session.members != self._members_saved else None
+        if members is not None:
+            self.store.writer.submit("update_run", self.run_id, members=members)
+            self._members_saved = members
+        self._save_key(self.run_id)
+
+    def schedule(self) -> tuple[float, float, int, int, float]:
+        """The checkpoint rule's numbers (``server.realtime.tickstate.checkpoint_due``): the last
+        checkpoint (wall s), the interval (s), the first step not handed over, half a window
+        (rows) and the back-off's end (wall s)."""
+        half_window = (self.session.sim.window_rows or 2**62) // 2
+        return self._last, self.store.interval, self.saved, half_window, self._backoff_until
+
+    def _begin(self, first_step: int) -> str:
+        """Queue the start of the session's current run in the library, its rows from ``first_step``; its id."""
+        session, sim = self.session, self.session.sim
+        run_id = self.run_id = new_run_id()
+        self.store.writer.begin_run(
+            run_id,
+            dt=sim.dt,
+            config=sim.reset_config,
+            preset=sim.preset,
+            reading=sim.reading,
+            controller=str(sim.reset_config["controller.name"]),
+            session=session.id,
+            owner=session.owner,
+            share_key=session.share_key,
+            first_step=first_step,
+        )
+        self._key_saved = session.share_key
+        return run_id
+
+    def continue_fork(self, parent_run: str | None) -> None:
+        """The session's new run is a fork (``server/sessions/timeline.py``) whose log holds only its
+        steps ``saved...``: the rows before are ``parent_run``'s, so begin the run now from step
+        0 with those rows copied in the library, queued ahead of its checkpoints (never waits).
+        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run."""
+        if self.saved == 0:
+            return  # every row is in memory: the first checkpoint stores them
+        run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
+        if parent_run is not None:
+            self.store.writer.submit("copy_rows", parent_run, run_id, self.saved)
+
+    def archive(self, reason: str) -> str | None:
+        """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and
+        return its id (None: nothing to store, or already archived)."""
+        sim = self.session.sim
+        if self.archived or (self.run_id is None and sim.k == 0):
+            return None
+        self.checkpoint(self.session._clock(), force=True, final=True)
+        run_id = self.run_id
+        assert run_id is not None
+        writer = self.store.writer
+        lost = sim.k - self.saved  # refused: the writer's queue is full
+        if lost:
+            writer.submit("update_run", run_id, lost_rows=lost)
+        writer.submit(
+            "finish_run",
+            run_id,
+            reason=reason,
+            metrics=self.session.metrics.to_json(),
+            replay=sim.replay_document(),
+        )
+        self.archived = True
+        return run_id
+
+    def keep_from(self) -> int:
+        """Rows of steps >= this must stay in memory: not yet handed to the writer or not yet streamed."""
+        return min(self.saved, self.session._published)
+
+
+def session_blocks(
+    session: Session, first_step: int = 0, stop_step: int | None = None, columns: Sequence[str] | None = None
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(first_step, rows)`` blocks of the session's run since its last reset, steps
+    ``first_step..stop_step-1``, from the library for the rows that left memory and from the
+    in-memory log for the rest (a snapshot taken by this call: the run may go on or be reset
+    meanwhile). Rows the library pruned (``runlib_max_bytes``) or lost are skipped. Iterate off
+    the event loop: it may wait for the writer."""
+    names = list(Lo.COLUMNS if columns is None else columns)
+    ids = [Lo.L[c] for c in names]
+    with session.lock:
+        sim = session.sim
+        start, k = sim.log_start, sim.k
+        memory = sim.log
+        rec = session.recorder
+        run_id = rec.run_id if rec is not None else None
+    stop = k if stop_step is None else min(stop_step, k)
+    a = max(0, first_step)
+
+    def blocks() -> Iterator[tuple[int, np.ndarray]]:
+        if a < start and run_id is not None and rec is not None:
+            rec.store.flush()
+            yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
+        chunk = 4096
+        for s in range(max(a, start), stop, chunk):
+            part = memory[s - start : min(stop, s + chunk) - start]
+            yield s, part if columns is None else part[:, ids]
+
+    return blocks()
+
+
+def whole_run(session: Session, max_bytes: int) -> tuple[np.ndarray, float]:
+    """(every row of the session's run since its last reset, dt in s): a view of the in-memory
+    log when it holds them all, else those rows joined with the older ones from the library
+    (rows it pruned are missing: the first row's ``t`` says where the rows start). Raises
+    :class:`BudgetExceededError` (409) when they would take more than ``max_bytes`` in memory.
+    Call off the event loop: it may wait for the writer."""
+    with session.lock:
+        sim = session.sim
+        if sim.log_start == 0:
+            return sim.log, sim.dt
+        k, dt = sim.k, sim.dt
+        if B.log_bytes(k) > max_bytes:
+            raise BudgetExceededError(
+                f"the run holds {B.describe(k)}, more than the {B.human(max_bytes)} of the session's log "
+                "budget that judging it in memory may take; reset and run the step's scenario again",
+                {"rows": k, "bytes": B.log_bytes(k), "budget": max_bytes},
+            )
+        blocks = session_blocks(session, 0, k)
+    parts = [rows for _step, rows in blocks]
+    return (np.concatenate(parts) if parts else np.empty((0, Lo.N_L))), dt
+
+
+def steps_between(dt: float, t0: float | None, t1: float | None, k: int) -> tuple[int, int]:
+    """A step range holding every row with t0 <= t <= t1 (s), one step wider on each side
+    (the rows' own ``t`` decides: see :func:`trim_time`)."""
+    a = 0 if t0 is None else max(0, math.floor(min(t0 / dt, k)) - 1)  # min: t0 = 1e308 is not an overflow
+    b = k if t1 is None else min(k, math.ceil(min(t1 / dt, k)) + 2)
+    return a, max(a, b)
+
+
+def time_slice(rows: np.ndarray, t_col: int, t0: float | None, t1: float | None) -> tuple[int, int]:
+    """(a, b): ``rows[a:b]`` are those with t0 <= t <= t1 (the CSV export's tolerance, 1e-12 s)."""
+    if rows.shape[0] == 0 or (t0 is None and t1 is None):
+        return 0, rows.shape[0]
+    t = rows[:, t_col]
+    a = 0 if t0 is None else int(np.searchsorted(t, t0 - 1e-12, side="left"))
+    b = rows.shape[0] if t1 is None else int(np.searchsorted(t, t1 + 1e-12, side="right"))
+    return a, max(a, b)
+
+
+def session_time_blocks(session: Session, t0: float | None, t1: float | None) -> Iterator[np.ndarray]:
+    """Every column of the session's rows with t0 <= t <= t1 s (either bound optional), block by
+    block, reaching back through the library (:func:`session_blocks`)."""
+    with session.lock:
+        dt, k = session.sim.dt, session.sim.k
+        a, b = steps_between(dt, t0, t1, k)
+        source = session_blocks(session, a, b)
+
+    def blocks() -> Iterator[np.ndarray]:
+        for _step, rows in source:
+            lo, hi = time_slice(rows, Lo.L_T, t0, t1)
+            if hi > lo:
+                yield rows[lo:hi]
+
+    return blocks()
+
+
+def info_public(info: dict[str, Any]) -> dict[str, Any]:
+    """A run's description as the API gives it (no owner)."""
+    return {k: v for k, v in info.items() if k not in ("owner", "pid")}

@@ -1,0 +1,120 @@
+"""A session's stream clients: subscribing (with the past they ask for), leaving, and closing them all."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from server.sessions.state import SessionState
+from server.streaming.queue import FULL_VIEW, Batch, Close, Subscriber, dumps
+from server.streaming.status import StatusSnapshot
+from server.streaming.view import StreamView, status_block_fields
+from sim_core.config.values import to_json
+from sim_core.engine import layout as Lo
+
+if TYPE_CHECKING:
+    pass
+
+WS_GONE = 4410  # close code: the session was deleted
+
+
+@dataclass(frozen=True)
+class History:
+    """What a new client asked to see of the past: rows ``first_step...`` and their events."""
+
+    first_step: int
+    rows: np.ndarray
+    events: list[dict[str, Any]]
+    status: StatusSnapshot
+    dt: float  # control period, s
+
+    def batches(self, chunk: int) -> Iterator[Batch]:
+        """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""
+        n = self.rows.shape[0]
+        starts = list(range(0, n, chunk)) or [0]
+        pending = sorted(self.events, key=lambda e: int(e["step"]))
+        for i, a in enumerate(starts):
+            b = min(n, a + chunk)
+            last = i == len(starts) - 1
+            end_step = self.first_step + b
+            evs = [e for e in pending if last or int(e["step"]) < end_step]
+            pending = pending[len(evs) :]
+            yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
+
+
+class SessionClients(SessionState):
+    """The clients' side of :class:`server.sessions.session.Session`: its stream's subscribers.
+    What it uses of the session: :class:`server.sessions.state.SessionState`."""
+
+    def subscribe(
+        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
+    ) -> tuple[Subscriber, str, History | None]:
+        """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
+        with self.lock:
+            sub = Subscriber(self.settings.client_queue, loop, view=view, clock=self._clock)
+            self.subscribers.add(sub)
+            self._replan()
+            self.touch()
+            self._dirty = True
+            snapshot = self.status_snapshot()
+            hello = dumps(
+                {
+                    "type": "hello",
+                    "session": self.id,
+                    "first_step": self._published,
+                    "columns": list(Lo.COLUMNS),
+                    "dt": self.sim.dt,
+                    "status": snapshot.to_dict(),
+                    "config": to_json(self.sim.config),
+                    **view.hello_fields(),
+                    "status_block": status_block_fields(),
+                }
+            )
+            past: History | None = None
+            if history:
+                first = max(self.sim.log_start, self._published - self.settings.history_rows)
+                past = History(
+                    first,
+                    self.sim.log_rows(first, self._published),
+                    list(self._events[: self._events_published]),
+                    snapshot,
+                    dt=self.sim.dt,
+                )
+            return sub, hello, past
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        """Forget a client (a stalled one was last active when it stopped reading)."""
+        with self.lock:
+            self.subscribers.discard(sub)
+            self._replan()
+            if sub.stalled_for() > 0:
+                self.last_active = max(self.last_active, sub.last_progress)
+            else:
+                self.touch()
+            self._dirty = True
+
+    def has_live_client(self) -> bool:
+        """True if a stream client is reading (stalled ones do not count: ``stalled_client_timeout``)."""
+        timeout = self.settings.stalled_client_timeout
+        return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
+
+    def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
+        """Close every client's stream (the session is going away) and archive its run, or
+        with ``keep_run`` hand every row and event to the run library and leave the run
+        recording, for the next lab process to restore (``server/runs/restore.py``)."""
+        with self.lock:
+            self._flush(force=True)
+            msg = dumps({"type": "closed", "reason": reason})
+            for sub in list(self.subscribers):
+                sub.offer(Close(code, reason, msg))
+            self.subscribers.clear()
+            self._replan()
+            if not keep_run:
+                self.archive("finished")
+            elif self.recorder is not None:
+                self.recorder.checkpoint(self._clock(), force=True, final=True)
+            self._emit({"type": "deleted", "reason": reason})

@@ -1,0 +1,268 @@
+"""The session manager: creates, finds, reaps and deletes sessions, and runs the one loop.
+
+One asyncio task paces every session (``tick_hz`` ticks per second); each running session
+gets an equal share of ``step_budget`` of each tick for stepping, so a session that cannot
+keep up re-syncs and reports a lower real-time factor instead of delaying the others.
+
+Interface for the 3D scene and other in-process consumers (``server/view3d/scene.py``)
+------------------------------------------------------------------------------
+- ``manager.get(session_id) -> Session`` (raises :class:`~server.sessions.errors.UnknownSessionError`),
+  ``manager.find(session_id) -> Session | None``, ``manager.ids() -> list[str]``.
+- ``session.state_now() -> dict``: the plant state at the current simulation time,
+  ``{"t", "theta1", "theta1_dot", "theta2", "theta2_dot"}`` (s, rad, rad/s) from
+  ``Simulation.state()``; ``session.latest_row()``: the newest log row by column name
+  (``tau``, ``push_force``...); ``session.config()``: the resolved configuration (JSON-safe).
+- ``manager.add_listener(fn) -> remove``: ``fn(session_id, message)`` for every session,
+  ``session.add_listener(fn) -> remove`` for one. Messages: ``{"type": "event", "event":
+  Event}`` (kind ``set``, ``push`` or ``control``; a push is kind ``push`` with
+  ``push.t``/``push.force``/``push.duration`` in its changes), ``{"type": "reset"}`` (log
+  restarted), ``{"type": "diverged", "reason", "t"}``, ``{"type": "created"}``,
+  ``{"type": "deleted", "reason"}``. Listeners run on the thread that made the change (the
+  server's event loop or a request thread) while the session's lock is held: they must be
+  quick and must not block (hand the message to your own thread or queue).
+All these methods are thread-safe.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from server.realtime import lockstep, prefault
+from server.realtime.lockstep import Lockstep
+from server.realtime.session_lock import Gate
+from server.realtime.session_loop import HEARTBEAT
+from server.runs.recorder import RunStore
+from server.sessions import budget
+from server.sessions.errors import SessionError, SessionLimitError, UnknownSessionError
+from server.sessions.scenario import build_simulation
+from server.sessions.session import Listener, Session
+from server.settings import Settings
+from server.workers import new_session_id
+from sim_core import Simulation
+
+log = logging.getLogger("iwip.server")
+
+__all__ = ["DEFAULT_ID", "SessionManager", "build_simulation"]
+
+DEFAULT_ID = "default"
+WS_GOING_AWAY = 1001
+
+
+class SessionManager:
+    """Every session of the server and the loop that paces them (see the module docstring)."""
+
+    def __init__(
+        self, settings: Settings, clock: Callable[[], float] = time.monotonic, runs: RunStore | None = None
+    ) -> None:
+        self.settings = settings
+        self._clock = clock
+        self.runs = runs  # the run library (server/runs/recorder.py); None: runs are not recorded
+        self._sessions: dict[str, Session] = {}
+        self._lock = threading.RLock()
+        self._listeners: list[Listener] = []
+        self._tasks: list[asyncio.Task[None]] = []
+        self.ticks = 0
+        self._lockstep = Lockstep(clock, prefaulter=prefault.shared() if settings.prefault else None)
+        self.gate = Gate()  # held by the loop through each tick: its sessions' locks (server/realtime/session_lock.py)
+        if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
+            self.create(DEFAULT_ID, start=settings.default_autostart)
+
+    # ------------------------------------------------------------------ sessions
+    def create(
+        self,
+        session_id: str | None = None,
+        preset: str | None = None,
+        controller: str | None = None,
+        params: dict[str, Any] | None = None,
+        start: bool = False,
+        speed: float = 1.0,
+        reading: str | None = None,
+    ) -> Session:
+        """A new session (paused at t = 0 unless ``start``); raises SessionLimitError, SessionError, ConfigError."""
+        sim = build_simulation(preset or self.settings.default_preset, controller, params, reading)
+        with self._lock:
+            if len(self._sessions) >= self.settings.max_sessions:
+                raise SessionLimitError(self.settings.max_sessions)
+            budget.check_reservation(
+                self.settings, self._sessions.values(), sim.dt, "a new session", windowed=self.runs is not None
+            )
+            if session_id is None:
+                session_id = new_session_id(self.settings.worker_id)  # 128 bits: not guessable (server/auth/privacy.py)
+                while session_id in self._sessions:
+                    session_id = new_session_id(self.settings.worker_id)
+            elif session_id in self._sessions:
+                raise SessionError(f"session {session_id!r} already exists")
+            session = Session(
+                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
+            )
+            session.pacer.speed = speed
+            session.running = start
+            self._sessions[session_id] = session
+        session._emit({"type": "created"})
+        return session
+
+    def adopt(self, session_id: str, sim: Simulation, setup: Callable[[Session], None]) -> Session:
+        """A session ``session_id`` holding ``sim`` (a restored run: ``server/runs/restore.py``),
+        prepared by ``setup`` before the loop or a request can see it; it replaces a ``default``
+        session that has not stepped yet. Raises SessionLimitError, SessionError (409)."""
+        with self._lock:
+            old = self._sessions.get(session_id)
+            fresh_default = old is not None and session_id == DEFAULT_ID and old.sim.k == 0 and not old.subscribers
+            if old is not None and not fresh_default:
+                raise SessionError(f"session {session_id!r} already exists")
+            others = [s for s in self._sessions.values() if s is not old]
+            if len(others) >= self.settings.max_sessions:
+                raise SessionLimitError(self.settings.max_sessions)
+            budget.check_reservation(
+                self.settings, others, sim.dt, "a restored session", windowed=self.runs is not None
+            )
+            session = Session(
+                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
+            )
+            setup(session)
+            self._sessions[session_id] = session
+        session._emit({"type": "created"})
+        return session
+
+    def get(self, session_id: str) -> Session:
+        """The session ``session_id``; raises :class:`UnknownSessionError`."""
+        session = self._sessions.get(session_id)
+        if session is None:
+            raise UnknownSessionError(session_id)
+        return session
+
+    def find(self, session_id: str) -> Session | None:
+        """The session ``session_id`` or None."""
+        return self._sessions.get(session_id)
+
+    def ids(self) -> list[str]:
+        """Ids of every session, oldest first."""
+        with self._lock:
+            return list(self._sessions)
+
+    def sessions(self) -> list[Session]:
+        """Every session, oldest first."""
+        with self._lock:
+            return list(self._sessions.values())
+
+    def delete(self, session_id: str, reason: str = "session deleted") -> None:
+        """Delete a session and close its streams; the ``default`` session cannot be deleted."""
+        if session_id == DEFAULT_ID:
+            raise SessionError("the default session cannot be deleted (reset it instead)")
+        with self._lock:
+            session = self._sessions.pop(session_id, None)
+        if session is None:
+            raise UnknownSessionError(session_id)
+        session.close(reason)
+
+    def add_listener(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(session_id, message)`` on every session's events; returns a remover."""
+        self._listeners.append(listener)
+
+        def remove() -> None:
+            if listener in self._listeners:
+                self._listeners.remove(listener)
+
+        return remove
+
+    def reap(self) -> list[str]:
+        """Delete sessions idle (no reading client, no request) for ``idle_timeout``; the default one is paused instead."""
+        now = self._clock()
+        gone = []
+        for session in self.sessions():
+            if session.has_live_client() or now - session.last_active < self.settings.idle_timeout:
+                continue
+            if session.id == DEFAULT_ID:
+                session.pause(f"paused after {self.settings.idle_timeout:g} s without clients or requests")
+                continue
+            with contextlib.suppress(UnknownSessionError):
+                self.delete(session.id, reason=f"idle for {self.settings.idle_timeout:g} s")
+                gone.append(session.id)
+        return gone
+
+    # ------------------------------------------------------------------ the loop
+    def tick_all(self, jitter: float = 0.0) -> None:
+        """One loop pass over every session (each isolated from the others' failures): the
+        sessions that are simply running are paced, stepped and finished together in the
+        lockstep's compiled calls (``server/realtime/lockstep.py``), the others by their own
+        :meth:`Session.tick` (all of them with ``IWIP_LOCKSTEP=0``). Through the pass the loop
+        holds the gate: no thread takes a session's lock meanwhile, and the sessions whose lock a
+        thread holds or waits for are skipped (``server/realtime/session_lock.py``)."""
+        settings = self.settings
+        period = 1.0 / settings.tick_hz
+        sessions = self.sessions()  # (before the gate: a thread may hold the manager's lock and wait for it)
+        with self.gate:
+            if settings.lockstep:
+                self._lockstep.tick(
+                    sessions,
+                    now=self._clock(),
+                    tick_period=period,
+                    jitter=jitter,
+                    step_budget=settings.step_budget,
+                    threshold=settings.resync_threshold,
+                    heartbeat=HEARTBEAT,
+                    stream_period=1.0 / settings.stream_hz,
+                    failed=self._failed,
+                )
+            else:
+                budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
+                for session in sessions:
+                    try:
+                        session.tick(budget, jitter, period)
+                    except Exception as exc:
+                        self._failed(session, exc)
+        self.ticks += 1
+
+    @staticmethod
+    def _failed(session: Session, exc: Exception) -> None:
+        log.exception("session %s failed", session.id, exc_info=exc)
+        session.fail(exc)
+
+    async def _loop(self) -> None:
+        period = 1.0 / self.settings.tick_hz
+        next_t = self._clock()
+        while True:
+            next_t += period
+            delay = next_t - self._clock()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            else:
+                if -delay > period:  # more than a tick late: start the schedule afresh
+                    next_t = self._clock()
+                await asyncio.sleep(0)
+            self.tick_all(jitter=max(0.0, self._clock() - next_t))
+
+    async def _reaper(self) -> None:
+        while True:
+            await asyncio.sleep(self.settings.reap_interval)
+            try:
+                self.reap()
+            except Exception:
+                log.exception("reaping failed")
+
+    async def start(self) -> None:
+        """Start the loop and the reaper on the running event loop (compiles the kernel first)."""
+        Simulation().step(1)  # numba: compile or load the cached kernel before the first tick
+        lockstep.warm()  # and the lockstep call
+        self._tasks = [
+            asyncio.create_task(self._loop(), name="iwip-loop"),
+            asyncio.create_task(self._reaper(), name="iwip-reaper"),
+        ]
+
+    async def stop(self, keep_runs: bool = False) -> None:
+        """Stop the loop and close every stream; every session's run is archived, or with
+        ``keep_runs`` left recording with all its rows handed over (``Session.close``)."""
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks = []
+        for session in self.sessions():
+            session.close("server shutting down", code=WS_GOING_AWAY, keep_run=keep_runs)

@@ -1,0 +1,1 @@
+"""Streaming a session's samples to its clients: frames, views, queues and stalled readers."""

@@ -1,0 +1,1 @@
+"""A run's configuration: the schema of every key, validated values, presets, readings and feasibility."""

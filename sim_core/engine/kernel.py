@@ -1,0 +1,130 @@
+"""The compiled simulation loop: whole control steps, one log row each.
+
+The time-stepping contract (other tools rely on it):
+
+1. At t_k = k dt the sensors sample the plant state, the controller computes its output
+   from that measurement, and the actuator turns it into a torque.
+2. The controller's internal states (w, k1, integrals) advance by forward Euler.
+3. One log row records t_k, the plant state at t_k and the signals computed at t_k.
+4. The plant is integrated over [t_k, t_k + dt) with that torque held, by ``substeps``
+   classical RK4 steps (disturbances are evaluated at every RK4 stage).
+5. The new state is checked; a non-finite or out-of-bounds state stops the run.
+
+All per-run state lives in arrays owned by the caller, so runs are independent and the
+same inputs give the same numbers however the run is split into calls.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from sim_core.controllers import astw, external, lqr, rise, smc, stw
+from sim_core.engine import layout as Lo
+from sim_core.model.actuator import actuate, commanded_torque
+from sim_core.model.disturbances import matched_disturbance, pendulum_disturbance, total_push_force
+from sim_core.model.plant import rk4_interval
+from sim_core.model.sensors import measure
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
+    if cid == 1.0:
+        return stw.output(p, c, m, d)
+    if cid == 2.0:
+        return astw.output(p, c, m, d)
+    if cid == 3.0:
+        return smc.output(p, c, m, d)
+    if cid == 4.0:
+        return rise.output(p, c, m, d)
+    if cid == 5.0:
+        return lqr.output(p, c, m, d)
+    if cid == 6.0:
+        return external.output(p, c, m, d)
+    for i in range(Lo.N_D):
+        d[i] = math.nan
+    return 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
+    if cid == 1.0:
+        stw.update(p, c, d, sat, dt)
+    elif cid == 2.0:
+        astw.update(p, c, d, sat, dt)
+    elif cid == 3.0:
+        smc.update(p, c, d, sat, dt)
+    elif cid == 4.0:
+        rise.update(p, c, d, sat, dt)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
+
+    ``x`` plant state, ``c`` controller state, ``s`` sensor state, ``rng`` the noise
+    generator's state: all updated in place. Returns (steps done, status); on divergence
+    the diverging step's row is written and counted.
+    """
+    dt = p[Lo.P_DT]
+    n_sub = int(p[Lo.P_SUBSTEPS])
+    cid = p[Lo.P_CTRL]
+    m = np.empty(4)
+    d = np.empty(Lo.N_D)
+    inertia_true = p[Lo.P_I] + p[Lo.P_I2]
+    i2_true = p[Lo.P_I2]
+    inertia_model = p[Lo.P_MI] + p[Lo.P_MI2]
+    i2_model = p[Lo.P_MI2]
+    for i in range(n):
+        t = (k0 + i) * dt
+        measure(p, x, s, rng, dt, m)
+        u_cmd = _controller_output(cid, p, c, m, d)
+        tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
+        row = log[i]
+        row[Lo.L_T] = t
+        row[Lo.L_TH1] = x[Lo.X_TH1]
+        row[Lo.L_TH1D] = x[Lo.X_TH1D]
+        row[Lo.L_TH2] = x[Lo.X_TH2]
+        row[Lo.L_TH2D] = x[Lo.X_TH2D]
+        row[Lo.L_TAU] = tau
+        row[Lo.L_U] = d[Lo.D_U]
+        row[Lo.L_SIGMA] = d[Lo.D_SIGMA]
+        row[Lo.L_K1] = d[Lo.D_K1]
+        row[Lo.L_K2] = d[Lo.D_K2]
+        row[Lo.L_W] = d[Lo.D_W]
+        row[Lo.L_TH1REF] = d[Lo.D_TH1D]
+        row[Lo.L_Z1] = inertia_true * x[Lo.X_TH1D] + i2_true * x[Lo.X_TH2D]
+        row[Lo.L_Z2] = x[Lo.X_TH1]
+        row[Lo.L_Z3] = x[Lo.X_TH2D]
+        row[Lo.L_THETA] = p[Lo.P_THETA]
+        row[Lo.L_UPS] = p[Lo.P_UPS] * math.sin(m[0])
+        row[Lo.L_TAU_CMD] = commanded_torque(p, u_cmd, m[3])
+        row[Lo.L_VOLT] = volt
+        row[Lo.L_SAT] = abs(sat)
+        row[Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
+        row[Lo.L_PUSH] = total_push_force(p, t)
+        row[Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
+        row[Lo.L_M_TH1] = m[0]
+        row[Lo.L_M_TH1D] = m[1]
+        row[Lo.L_M_TH2] = m[2]
+        row[Lo.L_M_TH2D] = m[3]
+        row[Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
+        row[Lo.L_U_CMD] = u_cmd
+        _controller_update(cid, p, c, d, sat, dt)
+        rk4_interval(p, x, t, dt, n_sub, tau)
+        status = Lo.STATUS_OK
+        for j in range(Lo.N_X):
+            if not math.isfinite(x[j]):
+                status = Lo.STATUS_NONFINITE
+        if not math.isfinite(u_cmd):
+            status = Lo.STATUS_NONFINITE
+        if status == Lo.STATUS_OK and abs(x[Lo.X_TH1]) > p[Lo.P_THETA1_LIMIT]:
+            status = Lo.STATUS_THETA1
+        if status == Lo.STATUS_OK and abs(x[Lo.X_TH2D]) > p[Lo.P_WHEEL_LIMIT]:
+            status = Lo.STATUS_WHEEL
+        if status != Lo.STATUS_OK:
+            return i + 1, status
+    return n, Lo.STATUS_OK

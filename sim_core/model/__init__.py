@@ -1,0 +1,1 @@
+"""The plant and what surrounds it: the pendulum's dynamics, the actuator, the sensors, the disturbances."""

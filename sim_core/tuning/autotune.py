@@ -1,0 +1,551 @@
+"""The automatic tuner: the paper's 8-step algorithm carried out on headless runs.
+
+Every try is a full run of the preset's scenario (its duration, push, sensors, actuator)
+with the same noise seeds ``seed, seed + 1, ...`` (one per ``Budget.seeds``), judged by the
+step's criterion of :mod:`sim_core.tuning.steps` on the seeds' median metrics. Step by step
+(``r`` = ``Budget.ratio``, each tried value rounded to 4 significant digits):
+
+1. Theta and Upsilon := Lemma 1's values computed from the plant (met by construction);
+2. k1(0) := 2, km := 1;
+3. omega1 := 1, gamma1 := 1, eps := 1e-3, eta := 1e-3 (the "small" values);
+4. Theta := Theta_1 r^k, k = 0, 1, ... until the pendulum moves from its initial
+   condition to the upright and stays up (before the push, |theta1| reaches half of
+   |theta1(0)| and never exceeds twice it); that Theta is kept. If none does within the
+   budget, tuning stops there;
+5. omega1 := omega1_3 r^k, k = 0, 1, ... until raising no longer pays (see
+   :mod:`sim_core.tuning.steps`: J = ISE/ISE_f + IAE/IAE_f + T_c/T_c,f must fall by 5 % per
+   raise; a raise that diverges, leaves |theta1| >= 0.05 rad over the last 3 s, chatters
+   over 50 N m/s or saturates over 1 % of the time stops the sweep; so do 8 raises in a
+   row that change nothing); the kept try's value is kept;
+6. the same for gamma1;  7. the same for eps, then for eta;
+8. km := km_2 r^k with k1(0) = km + 1 (so that (20)'s k1(0) > km holds) until the
+   behaviour is satisfactory (:class:`sim_core.tuning.steps.Satisfactory`); the first
+   satisfactory km is kept. If none is, the try failing the fewest criteria is kept
+   (lowest ISE + IAE among those) and the step is reported not met.
+
+The budgets: ``quick`` (3 seeds per try, for tests and a first look) and ``full`` (9
+seeds: a raise's 5 % must stand out of the seed-to-seed spread of J, about 2 % with 9
+seeds and 6 % with 5 on the testbed model). Each try is a few milliseconds per seed.
+alpha1 and mu are not part of the algorithm: they keep the preset's values. The same
+seed gives the same tries, the same preset and the same report, byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_core.config.presets import load_preset
+from sim_core.config.values import resolve, validate
+from sim_core.engine.simulation import Simulation
+from sim_core.metrics import compute
+from sim_core.tuning import steps as T
+
+REPORT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How hard the tuner works: seeds per try, geometric ratio, tries per sweep and the
+    number of held-out seeds of the final comparison."""
+
+    name: str
+    seeds: int
+    ratio: float
+    max_tries: int
+    compare_seeds: int
+
+
+BUDGETS = {
+    "quick": Budget("quick", seeds=3, ratio=2.0, max_tries=12, compare_seeds=5),
+    "full": Budget("full", seeds=9, ratio=2.0, max_tries=16, compare_seeds=10),
+}
+COMPARE_SEED_OFFSET = 1000  # the comparison's seeds: seed + 1000 + i, never used by the tries
+
+
+@dataclass(frozen=True)
+class Progress:
+    """A progress report: the step (1-8), tries so far, the try just judged, a fraction
+    of the work done (0-1, by steps) and a one-line message."""
+
+    step: int
+    tries: int
+    label: str
+    fraction: float
+    message: str
+
+
+class TuneCancelledError(Exception):
+    """``cancelled()`` returned True: the tuner stopped between two tries."""
+
+
+@dataclass
+class StepReport:
+    """What one step tried, measured and kept."""
+
+    number: int
+    met: bool
+    kept: dict[str, Any]
+    note: str
+    tries: list[T.TryRecord] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        st = T.step(self.number)
+        return {
+            "number": self.number,
+            "instruction": st.instruction,
+            "met_means": st.met_means,
+            "unlocks": list(st.unlocks),
+            "met": self.met,
+            "kept": T.jsonable(self.kept),
+            "note": self.note,
+            "tries": [_without_trend(t.to_json()) for t in self.tries],
+        }
+
+
+def _without_trend(d: dict[str, Any]) -> dict[str, Any]:
+    """A try's JSON without its readout's ``trend`` (the report lists every try already)."""
+    ro = d.get("readout")
+    if ro is not None and "trend" in ro["values"]:
+        d["readout"] = {**ro, "values": {k: v for k, v in ro["values"].items() if k != "trend"}}
+    return d
+
+
+@dataclass
+class TuneResult:
+    """The tuner's output: the wizard state it filled, each step's report, the tuned
+    configuration's overrides and the comparison with the preset's own gains."""
+
+    preset: str
+    seed: int
+    budget: Budget
+    state: T.WizardState
+    steps: list[StepReport]
+    completed: bool
+    comparison: dict[str, Any] | None = None
+
+    @property
+    def satisfactory(self) -> bool:
+        """True if the tuner reached step 8 and met it (satisfactory behaviour)."""
+        return self.completed and self.steps[-1].number == 8 and self.steps[-1].met
+
+    @property
+    def all_met(self) -> bool:
+        """True if every step's criterion was met."""
+        return self.completed and all(s.met for s in self.steps)
+
+    @property
+    def tuned(self) -> dict[str, Any]:
+        """The tuned keys and their values."""
+        return {k: v for n in sorted(self.state.chosen) for k, v in self.state.chosen[n].items()}
+
+    def preset_toml(self) -> str:
+        """The tuned preset (self-contained; a source for every key)."""
+        run = f"iwip-lab tune --preset {self.preset} --seed {self.seed} --budget {self.budget.name}"
+        sources = {}
+        for n in sorted(self.state.chosen):
+            for key in self.state.chosen[n]:
+                how = T.step(n).instruction
+                if key in T.step(n).derived:
+                    how = "derived: k1(0) = km + step 2's margin k1(0) - km, so that (20)'s k1(0) > km holds"
+                sources[key] = f"tuned by the 8-step wizard, step {n} ({how}); {run}"
+        kept = self.tuned
+        title = f"{load_preset(self.preset).title}, tuned by the 8-step algorithm"
+        desc = (
+            f"Preset {self.preset} with the ASTW gains found by the automatic 8-step tuner "
+            f"(seed {self.seed}, budget {self.budget.name})."
+        )
+        return T.preset_toml(title, desc, self.state.base, self.state.sources, kept, sources)
+
+    def to_json(self) -> dict[str, Any]:
+        """The report as JSON-ready data."""
+        return {
+            "version": REPORT_VERSION,
+            "preset": self.preset,
+            "seed": self.seed,
+            "budget": {
+                "name": self.budget.name,
+                "seeds": self.budget.seeds,
+                "ratio": self.budget.ratio,
+                "max_tries": self.budget.max_tries,
+                "compare_seeds": self.budget.compare_seeds,
+            },
+            "completed": self.completed,
+            "satisfactory": self.satisfactory,
+            "all_steps_met": self.all_met,
+            "tuned": T.jsonable(self.tuned),
+            "preset_values": T.jsonable({k: self.state.base.get(k) for k in self.tuned}),
+            "steps": [s.to_json() for s in self.steps],
+            "comparison": T.jsonable(self.comparison),
+        }
+
+    def report_json(self) -> str:
+        """:meth:`to_json` as an indented JSON string."""
+        return json.dumps(self.to_json(), indent=2) + "\n"
+
+    def report_markdown(self) -> str:
+        """The report as Markdown."""
+        return _markdown(self)
+
+
+# ---------------------------------------------------------------- running tries
+def _sig(v: float, digits: int = 4) -> float:
+    return float(f"{v:.{digits}g}")
+
+
+class _Trials:
+    """Runs a configuration on the tuner's seeds and aggregates the metrics."""
+
+    def __init__(self, seeds: Sequence[int]) -> None:
+        self.seeds = tuple(seeds)
+        self.count = 0
+
+    def metrics(self, config: Mapping[str, Any]) -> dict[str, Any]:
+        runs = [run_with_seed(config, s) for s in self.seeds]
+        self.count += 1
+        return T.aggregate(runs)
+
+
+def run_with_seed(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
+    """:func:`sim_core.tuning.steps.run_metrics` of one run of ``config`` with ``sim.seed`` = ``seed``."""
+    sim = Simulation({**config, "sim.seed": seed})
+    sim.run()
+    return T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged)
+
+
+# ---------------------------------------------------------------- the tuner
+def autotune(
+    preset: str,
+    seed: int = 0,
+    budget: str | Budget = "full",
+    progress: Callable[[Progress], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    compare: bool = True,
+    overrides: Mapping[str, Any] | None = None,
+    override_sources: Mapping[str, str] | None = None,
+) -> TuneResult:
+    """Carry out the 8 steps on preset ``preset`` (see the module docstring), with
+    ``overrides`` (e.g. a live session's push force) on top of the preset's values.
+
+    ``progress`` is called after every try; ``cancelled`` is polled before every try
+    (True raises :class:`TuneCancelledError`). ``compare`` runs the tuned gains and the
+    preset's own gains on held-out seeds (``seed + 1000 + i``) and stores the medians.
+    ``override_sources`` cite where an override comes from (a reading's sources).
+    """
+    b = BUDGETS[budget] if isinstance(budget, str) else budget
+    state = T.WizardState.for_preset(preset)
+    for key, value in (overrides or {}).items():
+        state.base[key] = validate(key, value)
+        state.sources[key] = (override_sources or {}).get(key, "set for this tuning run (overrides on the preset)")
+    resolve(state.base)
+    trials = _Trials([seed + i for i in range(b.seeds)])
+    reports: list[StepReport] = []
+
+    def run_try(number: int, overrides: Mapping[str, Any], label: str, sub: float = 0.0) -> T.TryRecord:
+        if cancelled is not None and cancelled():
+            raise TuneCancelledError(f"cancelled at step {number}")
+        cfg = state.config()
+        cfg.update(overrides)
+        cfg = resolve(cfg)
+        rec = state.record(cfg, trials.metrics(cfg), label)
+        if progress is not None:
+            ro = rec.readout
+            verdict = "met" if ro and ro.met else "not met"
+            frac = min((number - 1 + min(sub, 0.99)) / len(T.STEPS), 1.0)
+            progress(Progress(number, trials.count, label, frac, f"step {number}/8: {label}: {verdict}"))
+        return rec
+
+    def step_tries(number: int) -> list[T.TryRecord]:
+        return [h for h in state.history if h.step == number]
+
+    # steps 1-3: the prescribed values
+    for number in (1, 2, 3):
+        state.current = number
+        values = T.prescribed_values(number, state.config())
+        state.choose(values, number)
+        rec = run_try(number, {}, _label(values))
+        reports.append(
+            StepReport(
+                number,
+                bool(rec.readout and rec.readout.met),
+                values,
+                rec.readout.explanation if rec.readout else "",
+                [rec],
+            )
+        )
+
+    # step 4: raise Theta until the pendulum moves from its initial condition
+    state.current = 4
+    theta_1 = float(state.chosen[1][T.K_THETA])
+    met4 = False
+    for k in range(b.max_tries):
+        theta = _sig(theta_1 * b.ratio**k)
+        rec = run_try(4, {T.K_THETA: theta}, f"Theta = {theta:.4g}", k / b.max_tries)
+        if rec.readout and rec.readout.met:
+            state.choose({T.K_THETA: theta}, 4)
+            met4 = True
+            break
+    tries4 = step_tries(4)
+    if not met4:
+        note = f"No Theta up to {tries4[-1].values[T.K_THETA]:.4g} moved the pendulum: tuning stopped."
+        reports.append(StepReport(4, False, {}, note, tries4))
+        return TuneResult(preset, seed, b, state, reports, completed=False)
+    reports.append(StepReport(4, True, dict(state.chosen[4]), _last_text(tries4), tries4))
+
+    # steps 5-7: raise each parameter until it no longer pays
+    for number, keys in ((5, (T.K_OMEGA1,)), (6, (T.K_GAMMA1,)), (7, (T.K_EPS, T.K_ETA))):
+        state.current = number
+        stopped: list[bool] = []
+        notes: list[str] = []
+        for i, key in enumerate(keys):
+            start = float(state.config()[key])
+            first_k = 0 if i == 0 else 1  # a later sub-sweep starts from the kept, measured value
+            met_key = False
+            for k in range(first_k, b.max_tries):
+                value = _sig(start * b.ratio**k)
+                label = f"{key.removeprefix(T.A)} = {value:.4g}"
+                rec = run_try(number, {key: value}, label, (i + k / b.max_tries) / len(keys))
+                if rec.readout and rec.readout.met:
+                    met_key = True
+                    break
+            kept_try = T.sweep_kept(step_tries(number))
+            if kept_try is not None:
+                state.choose({key: kept_try.record.values[key]}, number)
+            if not met_key:  # the budget ran out before the criterion stopped the sweep
+                if kept_try is None:
+                    why = "no try was admissible; the value before the step stays"
+                elif kept_try.record is step_tries(number)[-1] and kept_try.raised:
+                    why = "the last raise still paid"
+                else:
+                    met_key, why = True, "the later raises did not pay; the kept value stays"
+                notes.append(f"{key.removeprefix(T.A)}: no stop within {b.max_tries} tries: {why}.")
+            stopped.append(met_key)
+        tries = step_tries(number)
+        met = all(stopped)
+        kept = {k: state.config()[k] for k in keys}
+        reports.append(StepReport(number, met, kept, " ".join([*notes, _sweep_note(tries, kept)]), tries))
+
+    # step 8: raise km until the behaviour is satisfactory
+    state.current = 8
+    km_2 = float(state.chosen[2][T.K_KM])
+    chosen8: dict[str, Any] | None = None
+    for k in range(b.max_tries):
+        km = _sig(km_2 * b.ratio**k)
+        values = {T.K_KM: km, T.K_K1_0: _sig(T.k1_0_for_km(km, state.chosen[2]))}
+        rec = run_try(8, values, f"km = {km:.4g}", k / b.max_tries)
+        if rec.readout and rec.readout.met:
+            chosen8 = values
+            break
+    tries8 = step_tries(8)
+    met8 = chosen8 is not None
+    if chosen8 is None:
+        fallback = min(tries8, key=_step8_rank)
+        chosen8 = {T.K_KM: fallback.values[T.K_KM], T.K_K1_0: fallback.values[T.K_K1_0]}
+    state.choose(chosen8, 8)
+    note = (
+        _last_text(tries8)
+        if met8
+        else f"No km up to {tries8[-1].values[T.K_KM]:.4g} was satisfactory; kept the try failing the fewest criteria."
+    )
+    reports.append(StepReport(8, met8, dict(chosen8), note, tries8))
+
+    result = TuneResult(preset, seed, b, state, reports, completed=True)
+    if compare:
+        result.comparison = compare_gains(
+            state.base, result.tuned, [seed + COMPARE_SEED_OFFSET + i for i in range(b.compare_seeds)]
+        )
+    if progress is not None:
+        progress(Progress(8, trials.count, "done", 1.0, "done"))
+    return result
+
+
+def _label(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k.removeprefix(T.A)} = {v:.4g}" for k, v in values.items())
+
+
+def _last_text(tries: Sequence[T.TryRecord]) -> str:
+    ro = tries[-1].readout if tries else None
+    return ro.explanation if ro else ""
+
+
+def _sweep_note(tries: Sequence[T.TryRecord], kept: Mapping[str, Any]) -> str:
+    texts = [t.readout.explanation for t in tries if t.readout and t.readout.met]
+    return " ".join(texts) if texts else f"No stop reached within the budget; kept {_label(kept)}."
+
+
+def _step8_rank(t: T.TryRecord) -> tuple[int, float]:
+    m = t.metrics or {}
+    checks = T.SATISFACTORY.check(m)
+    failed = sum(1 for c in checks.values() if not c["ok"])
+    return failed, float(m.get("ise", math.inf)) + float(m.get("iae", math.inf))
+
+
+# ---------------------------------------------------------------- the comparison
+def compare_gains(base: Mapping[str, Any], tuned: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, Any]:
+    """ISE and IAE (whole run, and from the push on if there is one) of the scenario
+    ``base`` with its own ASTW gains and with ``tuned`` on top, on the same ``seeds``:
+    per seed and medians."""
+    cfg_preset = {**base, "controller.name": "astw"}
+    cfg_tuned = {**cfg_preset, **tuned}
+    push_t = float(resolve(cfg_preset)["push.t"])
+    out: dict[str, Any] = {"seeds": list(seeds), "push_t": None if math.isinf(push_t) else push_t}
+    for name, cfg in (("preset", cfg_preset), ("tuned", cfg_tuned)):
+        rows = []
+        for s in seeds:
+            sim = Simulation({**cfg, "sim.seed": s})
+            sim.run()
+            m = T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged)
+            row = {"seed": s, "ise": m["ise"], "iae": m["iae"], "diverged": m["diverged"], "balanced": m["balanced"]}
+            row.update(
+                chattering=m["chattering"],
+                saturated_fraction=m["saturated_fraction"],
+                settling_time=m["settling_time"],
+                recovery_time=m["recovery_time"],
+            )
+            if math.isfinite(push_t):
+                after = compute(sim.log, sim.dt, (push_t, sim.t))
+                row["ise_after_push"] = after.get("ise")
+                row["iae_after_push"] = after.get("iae")
+            rows.append(row)
+        med = {}
+        for key in COMPARED:
+            vals = [r[key] for r in rows if r.get(key) is not None]
+            if vals:
+                med[key] = float(np.median(vals))
+        out[name] = {"runs": rows, "median": med, "diverged": sum(bool(r["diverged"]) for r in rows)}
+    lower = {}
+    for key in ("ise", "iae"):
+        p, t = out["preset"]["median"][key], out["tuned"]["median"][key]
+        lower[key] = "tuned" if t < p else ("preset" if p < t else "equal")
+    out["lower"] = lower
+    out["summary"] = comparison_summary(out)
+    return out
+
+
+# ---------------------------------------------------------------- Markdown
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _cell(text: Any) -> str:
+    return _fmt(text).replace("|", "\\|")
+
+
+def _markdown(r: TuneResult) -> str:
+    verdict = "satisfactory" if r.satisfactory else "NOT satisfactory"
+    not_met = [str(s.number) for s in r.steps if not s.met]
+    lines = [
+        f"# 8-step tuning of the ASTW on preset `{r.preset}`",
+        "",
+        f"Seed {r.seed}: every try runs the preset's scenario on the noise seeds "
+        f"{r.seed}..{r.seed + r.budget.seeds - 1} and is judged on their medians. Budget `{r.budget.name}`: "
+        f"geometric ratio {r.budget.ratio:g}, at most {r.budget.max_tries} tries per sweep. Result: {verdict}"
+        f"{'' if r.completed else ' (stopped early)'}; steps not met: {', '.join(not_met) or 'none'}. "
+        "alpha1 and mu are not part of the algorithm and keep the preset's values.",
+        "",
+        "## Tuned values",
+        "",
+        "| key | preset | tuned | kept at step |",
+        "| --- | --- | --- | --- |",
+    ]
+    where = {k: n for n in sorted(r.state.chosen) for k in r.state.chosen[n]}
+    for k, v in r.tuned.items():
+        lines.append(f"| `{k}` | {_fmt(r.state.base.get(k))} | {_fmt(v)} | {where[k]} |")
+    if r.comparison:
+        lines += ["", *_comparison_md(r.comparison)]
+    cols = (
+        "settling_time",
+        "recovery_time",
+        "convergence_time",
+        "ise",
+        "iae",
+        "chattering",
+        "saturated_fraction",
+        "peak_voltage",
+    )
+    heads = ("settling s", "recovery s", "T_c s", "ISE rad^2 s", "IAE rad s", "chattering N m/s", "saturated", "peak V")
+    lines += [
+        "",
+        f"Settling and recovery times are in a {T.SETTLE_BAND:g} rad band; T_c is their sum (a part that never "
+        "settles counts as its whole length); saturated is the share of control steps at the supply voltage; J is "
+        "steps 5-7's cost.",
+    ]
+    for s in r.steps:
+        st = T.step(s.number)
+        lines += [
+            "",
+            f"## Step {s.number}: {st.instruction}",
+            "",
+            f"Unlocks: {', '.join(f'`{k}`' for k in st.unlocks)}. Met means: {st.met_means}",
+            "",
+            "| try | " + " | ".join(heads) + " | balanced | J | met | readout |",
+            "| --- | " + " | ".join("---" for _ in heads) + " | --- | --- | --- | --- |",
+        ]
+        for t in s.tries:
+            m = t.metrics or {}
+            ro = t.readout
+            cells = [t.label, *(m.get(c) for c in cols), m.get("balanced")]
+            cells += [ro.values.get("cost") if ro else None, bool(ro and ro.met), ro.explanation if ro else ""]
+            lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+        kept = _label(s.kept) if s.kept else "nothing"
+        lines += ["", f"Kept: {kept}; step {'met' if s.met else 'NOT met'}. {s.note}"]
+    return "\n".join(lines) + "\n"
+
+
+COMPARED = {
+    "ise": "ISE (rad^2 s)",
+    "iae": "IAE (rad s)",
+    "ise_after_push": "ISE from the push on (rad^2 s)",
+    "iae_after_push": "IAE from the push on (rad s)",
+    "chattering": "chattering (N m/s)",
+    "saturated_fraction": "saturated share of the run",
+}
+
+
+def comparison_summary(c: Mapping[str, Any]) -> str:
+    """One sentence: which gains have the lower median ISE and IAE, by how much."""
+    parts = []
+    for key, name in (("ise", "ISE"), ("iae", "IAE")):
+        p, t = c["preset"]["median"][key], c["tuned"]["median"][key]
+        if t < p:
+            parts.append(
+                f"the tuned gains have the lower median {name} ({t:.4g} vs {p:.4g}, {100 * (1 - t / p):.0f} % lower)"
+            )
+        elif p < t:
+            parts.append(
+                f"the preset's gains have the lower median {name} ({p:.4g} vs {t:.4g}, {100 * (1 - p / t):.0f} % lower)"
+            )
+        else:
+            parts.append(f"both have the same median {name} ({p:.4g})")
+    return "On the same runs, " + "; ".join(parts) + "."
+
+
+def _comparison_md(c: Mapping[str, Any]) -> list[str]:
+    p, t = c["preset"]["median"], c["tuned"]["median"]
+    rows = [
+        "## Tuned gains vs the preset's own gains (same runs, held-out seeds)",
+        "",
+        f"Noise seeds {c['seeds'][0]}..{c['seeds'][-1]} ({len(c['seeds'])} runs per gain set, none used by the tries), "
+        f"medians. Diverged runs: preset {c['preset']['diverged']}, tuned {c['tuned']['diverged']}. "
+        + comparison_summary(c),
+        "",
+        "| median | preset's gains | tuned gains | lower |",
+        "| --- | --- | --- | --- |",
+    ]
+    for key, name in COMPARED.items():
+        if key in p and key in t:
+            lower = "tuned" if t[key] < p[key] else ("preset" if p[key] < t[key] else "equal")
+            rows.append(f"| {name} | {p[key]:.4g} | {t[key]:.4g} | {lower} |")
+    return rows
