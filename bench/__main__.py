@@ -23,12 +23,14 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from iwip_lab.cli import checks
+from iwip_lab.cli import checks  # (imports nothing compiled: numba's cache folder is set in main)
 from iwip_lab.cli.checks import CliError, OneLineParser
-from sim_core.config.presets import PresetError, load_preset
+from iwip_lab.entry import prepare
 
 
 def _preset(name: str) -> None:
+    from sim_core.config.presets import PresetError, load_preset
+
     try:
         load_preset(name)
     except PresetError as exc:
@@ -183,6 +185,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
+    prepare()  # numba's cache folder, before a benchmark imports anything compiled
     args = make_parser().parse_args(argv)
     try:
         return int(args.func(args))

@@ -8,6 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from iwip_lab.entry import prepare
+
+prepare()  # numba's cache folder for this run and the processes it starts, before anything compiled is imported
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _user_data_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:

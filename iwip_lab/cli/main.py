@@ -389,5 +389,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return checks.report(f"{exc.filename or ''}: {exc.strerror or exc}")
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # (``iwip-lab`` is iwip_lab.entry:main, which sets numba's cache folder first)
     sys.exit(main())

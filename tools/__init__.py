@@ -1,0 +1,1 @@
+"""Maintainer tools that are neither tests nor benchmarks: the README screenshot."""
