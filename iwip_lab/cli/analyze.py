@@ -7,10 +7,9 @@ import json
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from sim_core import ConfigError
+from iwip_lab.cli import checks
 from sim_core.analysis import Analysis, analyse
-from sim_core.config.presets import load_preset
-from sim_core.config.readings import reading_overrides, resolve_reading
+from sim_core.config.scenario import Scenario
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
@@ -31,17 +30,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
 def configuration(
     args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str]]
 ) -> tuple[dict[str, Any], str]:
-    """(resolved configuration, reading name) the arguments describe: preset, variant, reading, --set."""
-    preset = load_preset(args.preset)
-    layers: list[dict[str, Any]] = []
-    if args.variant is not None:
-        if not 0 <= args.variant < len(preset.variants):
-            raise ConfigError("--variant", f"{args.variant}: preset {preset.name} has {len(preset.variants)} variants")
-        layers.append(preset.variants[args.variant].overrides)
-    reading = resolve_reading(args.reading)
-    layers.append(reading_overrides(reading, preset.name))
-    layers.append(parse_sets(args.set or []))
-    return preset.config(*layers), reading.name
+    """(resolved configuration, reading name) the arguments describe: the scenario (preset,
+    reading, variant) by :mod:`sim_core.config.scenario`'s rule, then ``--set``."""
+    scenario = Scenario(args.preset, reading=args.reading, variant=args.variant)
+    with checks.variant_option(args.variant):
+        return scenario.config(dict(parse_sets(args.set or []))), scenario.reading_name
 
 
 def _c(z: complex) -> str:

@@ -73,6 +73,17 @@ def writing(path: str, option: str) -> Iterator[None]:
         raise CliError(f"{option} {path}: {exc.strerror or exc}") from None
 
 
+@contextmanager
+def variant_option(variant: int | None) -> Iterator[None]:
+    """Names ``--variant`` in the error of a scenario whose preset has no such variant."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.key != "variant":
+            raise
+        raise CliError(f"--variant {variant}: {exc.message}") from None
+
+
 def read_json(path: str, option: str) -> Any:
     """The JSON document at ``path`` (UTF-8, at most 64 MiB, finite numbers); raises CliError naming ``option``."""
     p = Path(path)

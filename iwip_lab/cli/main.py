@@ -41,7 +41,7 @@ from iwip_lab.cli.readings import add_reading_argument, checked_reading, cmd_rea
 from sim_core import CONTROLLERS, REGISTRY, ConfigError, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.config.presets import DEFAULT_PRESET, PresetError, list_presets, load_preset
-from sim_core.config.readings import reading_overrides
+from sim_core.config.scenario import Scenario
 from sim_core.config.values import to_json
 from sim_core.engine.simulation import replay_steps
 from sim_core.io.logcsv import column_units, write_csv
@@ -63,41 +63,28 @@ def _parse_sets(items: Sequence[str]) -> dict[str, str]:
 
 
 def build_simulation(args: argparse.Namespace) -> Simulation:
-    """The run the ``simulate`` arguments describe (preset, variant, overrides)."""
-    layers: list[dict[str, Any]] = []
-    preset_name = args.preset
-    reading: str | None = None
+    """The run the ``simulate`` arguments describe: the scenario (preset, controller, reading,
+    variant) by :mod:`sim_core.config.scenario`'s rule with ``--duration`` and ``--set`` on
+    top, or a ``--config`` printed by ``--print-config`` with them on top."""
     if args.config and args.reading is not None:
         raise CliError("--reading: not with --config (its configuration already holds a reading's overrides)")
-    if args.config:
-        doc = checks.read_json(args.config, "--config")
-        if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
-            raise CliError(f"--config {args.config}: expected an object with a 'config' object")
-        layers.append(doc["config"])
-        preset_name = doc.get("preset") or preset_name
-        reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
-    else:
-        preset = load_preset(DEFAULT_PRESET if preset_name is None else preset_name)
-        preset_name = preset.name
-        layers.append(preset.overrides)
-        if args.controller and args.controller != preset.overrides.get("controller.name", "astw"):
-            layers.append(preset.controller_gains(args.controller)[0])  # its [gains.*] table, as the lab
-        reading = checked_reading(args.reading)
-        layers.append(reading_overrides(reading, preset.name))  # on the preset, under its variant
-        if args.variant is not None:
-            if not 0 <= args.variant < len(preset.variants):
-                raise CliError(f"--variant {args.variant}: preset {preset.name} has {len(preset.variants)} variants")
-            layers.append(preset.variants[args.variant].overrides)
     extra: dict[str, Any] = {}
-    if args.controller:
-        extra["controller.name"] = args.controller
     if args.duration is not None:
         extra["sim.duration"] = args.duration
     extra.update(_parse_sets(args.set or []))
-    merged: dict[str, Any] = {}
-    for layer in (*layers, extra):
-        merged.update(layer)
-    return Simulation(merged, preset=preset_name, reading=reading)
+    if not args.config:
+        preset = DEFAULT_PRESET if args.preset is None else args.preset
+        scenario = Scenario(preset, args.controller, checked_reading(args.reading), args.variant)
+        with checks.variant_option(args.variant):
+            return Simulation(scenario.overrides(extra), preset=preset, reading=scenario.reading_name)
+    doc = checks.read_json(args.config, "--config")
+    if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
+        raise CliError(f"--config {args.config}: expected an object with a 'config' object")
+    reading = doc.get("reading") if isinstance(doc.get("reading"), str) else None
+    controller = {"controller.name": args.controller} if args.controller else {}
+    return Simulation(
+        {**doc["config"], **controller, **extra}, preset=doc.get("preset") or args.preset, reading=reading
+    )
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

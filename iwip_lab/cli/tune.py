@@ -14,8 +14,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from iwip_lab.cli.readings import add_reading_argument, checked_reading
-from sim_core.config.presets import load_preset
-from sim_core.config.readings import load_reading
 from sim_core.tuning.autotune import BUDGETS, Progress, autotune
 
 
@@ -60,17 +58,14 @@ def report_path(out: str) -> Path:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``iwip-lab tune``; returns the exit status."""
-    preset = load_preset(args.preset)
-    reading = load_reading(checked_reading(args.reading))
-    sources = {k: f"reading {reading.name}: {v}" for k, v in reading.sources_for(preset.name).items()}
+    reading = checked_reading(args.reading)
     result = autotune(
         args.preset,
         seed=args.seed,
         budget=args.budget,
         progress=ProgressLine(sys.stderr),
         compare=not args.no_compare,
-        overrides=reading.overrides_for(preset.name),
-        override_sources=sources,
+        reading=reading,
     )
     report = Path(args.report) if args.report is not None else report_path(args.out)
     report_json = report.with_suffix(".json")
@@ -78,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
     report.write_text(result.report_markdown())
     report_json.write_text(result.report_json())
     verdict = "satisfactory" if result.satisfactory else "NOT satisfactory"
-    print(f"tuned preset {args.preset} (reading {reading.name}, seed {args.seed}, budget {args.budget}): {verdict}")
+    print(f"tuned preset {args.preset} (reading {reading}, seed {args.seed}, budget {args.budget}): {verdict}")
     for key, value in result.tuned.items():
         print(f"  {key:28s} {value!r:>12}   (preset: {result.state.base.get(key)!r})")
     if result.comparison:

@@ -37,7 +37,8 @@ from iwip_lab.studies.claims import Claim, Results
 from iwip_lab.studies.sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, write_table_csv
 from sim_core import ConfigError
 from sim_core.config.presets import load_preset
-from sim_core.config.readings import DEFAULT_READING, load_reading, reading_overrides
+from sim_core.config.readings import DEFAULT_READING, load_reading
+from sim_core.config.scenario import scenario_overrides
 from sim_core.engine import layout as Lo
 
 EXPERIMENT_CONTROLLERS = ("smc", "stw", "rise", "astw")
@@ -50,31 +51,27 @@ QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1
 
 
 def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
-    """The reproduction's runs, in a fixed order, each keeping its log; ``reading``'s overrides
-    (None: the default reading) go on each preset and variant."""
+    """The reproduction's runs, in a fixed order, each keeping its log: each preset (and
+    variant) under ``reading`` (None: the default reading) by :mod:`sim_core.config.scenario`'s
+    rule, with the run's own values (ideal sensors; ``--quick``'s duration) on top."""
     reading = load_reading(DEFAULT_READING if reading is None else reading).name
-    items: list[tuple[str, str, str, dict[str, Any], dict[str, Any]]] = []
+    # (group, preset, label, variant, the run's own overrides on the scenario, the values it varies)
+    items: list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]] = []
     for group, name in (("s1-case1", "sim-s1-case1"), ("s1-case2", "sim-s1-case2"), ("s2", "sim-s2")):
-        p = load_preset(name)
-        for v in p.variants:
-            items.append((group, name, f"{name}: {v.label}", {**p.overrides, **v.overrides}, dict(v.overrides)))
+        for i, v in enumerate(load_preset(name).variants):
+            items.append((group, name, f"{name}: {v.label}", i, {}, dict(v.overrides)))
     for name in ("sim-s3-astw", "sim-s3-stw"):
-        p = load_preset(name)
-        items.append(("s3", name, name, dict(p.overrides), {}))
+        items.append(("s3", name, name, None, {}, {}))
     for exp in ("exp1", "exp2"):
         for c in EXPERIMENT_CONTROLLERS:
-            name = f"{exp}-{c}"
-            items.append((exp, name, name, dict(load_preset(name).overrides), {}))
+            items.append((exp, f"{exp}-{c}", f"{exp}-{c}", None, {}, {}))
     ideal = {"sensors.mode": "ideal"}
     for c in EXPERIMENT_CONTROLLERS:
-        name = f"exp1-{c}"
-        items.append(("exp1-ideal", name, f"{name} (ideal sensors)", {**load_preset(name).overrides, **ideal}, ideal))
+        items.append(("exp1-ideal", f"exp1-{c}", f"exp1-{c} (ideal sensors)", None, ideal, ideal))
     specs = []
-    for i, (group, preset, label, config, values) in enumerate(items):
-        # the reading goes on the preset; the run's own values (variant, ideal sensors) on top
-        config = {**load_preset(preset).overrides, **reading_overrides(reading, preset), **values}
-        if quick:
-            config = {**config, "sim.duration": QUICK_DURATION[group]}
+    for i, (group, preset, label, variant, own, values) in enumerate(items):
+        extra = {**own, "sim.duration": QUICK_DURATION[group]} if quick else own
+        config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
         specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
     return specs
 

@@ -34,8 +34,8 @@ import numpy as np
 from iwip_lab.cli.checks import check_run
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
-from sim_core.config.presets import load_preset
-from sim_core.config.readings import DEFAULT_READING, load_reading, reading_overrides
+from sim_core.config.readings import DEFAULT_READING, load_reading
+from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, resolve, validate
 from sim_core.engine import layout as Lo
@@ -308,26 +308,26 @@ def build_study(
 ) -> list[RunSpec]:
     """One spec per (point, controller), point-major; every configuration validated now.
 
-    ``controllers`` empty: the preset's own. ``fixed``: overrides applied to every run.
-    ``reading``: whose overrides go between the preset's and ``fixed`` (None: the default).
+    ``controllers`` empty: the preset's own (or a point's ``controller.name``). Each run is the
+    scenario (preset, controller, reading; None: the default reading) by
+    :mod:`sim_core.config.scenario`'s rule, with ``fixed`` and then the point on top.
     """
-    p = load_preset(preset)
     reading = load_reading(DEFAULT_READING if reading is None else reading).name
-    by_reading = reading_overrides(reading, p.name)
     ctrls = [validate("controller.name", c) for c in controllers] or [None]
     specs: list[RunSpec] = []
+    bases: dict[str | None, dict[str, Any]] = {}  # controller -> the scenario's overrides (read once)
     for point in points or [{}]:
         if "controller.name" in point and controllers:
             raise ConfigError("controller.name", "vary it with --controller or --grid, not both")
         for ctrl in ctrls:
-            config = {**p.overrides, **by_reading, **(fixed or {}), **point}
-            if ctrl is not None:
-                config["controller.name"] = ctrl
+            controller = ctrl if ctrl is not None else point.get("controller.name")
+            if controller not in bases:
+                bases[controller] = Scenario(preset, controller, reading).overrides()
+            config = {**bases[controller], **(fixed or {}), **point}
             resolved = resolve(config)  # cross-field checks now, naming the key, before any run
             check_run(float(resolved["sim.duration"]), float(resolved["sim.dt"]))  # each run's log fits
-            name = ctrl or config.get("controller.name", "astw")
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
-            label = f"{preset} {name}" + (f" [{desc}]" if desc else "")
+            label = f"{preset} {resolved['controller.name']}" + (f" [{desc}]" if desc else "")
             specs.append(
                 RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log, reading=reading)
             )

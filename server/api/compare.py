@@ -32,8 +32,8 @@ from server.jobs.compare import MAX_POINTS, TRACE, decimate, run_all, run_one
 from server.sessions import budget
 from server.sessions.errors import SessionError
 from sim_core import CONTROLLERS, ConfigError, Simulation
-from sim_core.config.presets import PresetError, load_preset
-from sim_core.config.readings import reading_overrides
+from sim_core.config.presets import PresetError
+from sim_core.config.scenario import scenario_overrides
 from sim_core.config.values import resolve
 
 router = APIRouter(prefix="/api", tags=["compare"])
@@ -108,7 +108,7 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
     if req.preset is None:
         raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
     try:
-        return req.preset, {**load_preset(req.preset).overrides, **reading_overrides(req.reading, req.preset)}
+        return req.preset, scenario_overrides(req.preset, reading=req.reading)
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
 

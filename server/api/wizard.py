@@ -34,7 +34,7 @@ from server.sessions.errors import SessionError
 from server.sessions.session import Session
 from sim_core import ConfigError
 from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
-from sim_core.config.readings import reading_overrides
+from sim_core.config.readings import BASELINE_READING
 from sim_core.config.values import to_json
 from sim_core.tuning import steps as T
 
@@ -226,7 +226,7 @@ def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | N
     if name not in list_presets():
         raise validation_error([{"loc": ("preset",), "msg": f"unknown preset {name!r}", "type": "value_error"}])
     try:
-        state = T.WizardState.for_preset(name, reading=session.sim.reading)
+        state = T.WizardState.for_preset(name, reading=session.sim.reading or BASELINE_READING)
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
     if req.apply:
@@ -405,8 +405,7 @@ def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = Non
         if job is not None and job.active:
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
         slot = jobs.acquire("tune", session.id)
-        by_reading = reading_overrides(session.sim.reading, preset) if session.sim.reading else {}
-        job = TuneJob(preset, req.seed, req.budget, req.compare, overrides=by_reading)
+        job = TuneJob(preset, req.seed, req.budget, req.compare, reading=session.sim.reading or BASELINE_READING)
         remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
 
         def finished() -> None:

@@ -63,6 +63,7 @@ def child() -> int:
                 cancelled=stop.is_set,
                 compare=bool(args["compare"]),
                 overrides=args.get("overrides") or None,
+                reading=args.get("reading"),
             )
         except TuneCancelledError as exc:
             _send("cancelled", {"message": str(exc)})
@@ -106,6 +107,7 @@ class TuneJob:
     budget: str
     compare: bool
     overrides: dict[str, Any] = field(default_factory=dict)
+    reading: str | None = None  # the scenario's reading (None: the default reading)
     state: str = "running"
     progress: dict[str, Any] = field(
         default_factory=lambda: {"step": 0, "tries": 0, "label": "", "fraction": 0.0, "message": "starting"}
@@ -141,6 +143,7 @@ class TuneJob:
             "budget": self.budget,
             "compare": self.compare,
             "overrides": self.overrides,
+            "reading": self.reading,
         }
         self._write(json.dumps(args))
         threading.Thread(target=self._read, daemon=True, name="iwip-tune-reader").start()

@@ -1,18 +1,9 @@
-"""A session's scenario: its preset, reading and variant, and what "the preset's value" means.
+"""The server's side of a session's scenario: its simulation and the page's cached answers.
 
-One place answers the page's questions about the scenario a session runs:
-
-- :func:`build_simulation`: the run of a preset under a reading, with an optional variant
-  (the paper's sweep point, 0-based), controller and overrides. Layers, in order: the
-  preset's ``set``, the chosen controller's ``[gains.<name>]`` table of the preset (when
-  the controller is not the preset's own), the reading's overrides, the variant's, the
-  caller's. So switching to the STW on a simulation preset loads the paper's Scenario 3
-  STW gains, and a reading's number always wins over a preset's.
-- :func:`scenario_config`: that resolved configuration (what *reset to the preset* and the
-  sliders' ↺ go back to);
-- :func:`gains_origin`: whether the scenario carries gains for a controller, and whose
-  (``paper``: every key the scenario sets cites the paper; ``lab``: some are this lab's
-  assumptions; ``untuned``: none, the controller runs on the schema's defaults).
+The layering rule itself is :mod:`sim_core.config.scenario` (one rule for the whole lab);
+this module builds a session's :class:`~sim_core.Simulation` from it and caches what the page
+asks for on every ``SessionInfo`` (the configuration a reset to the preset runs, and whose
+gains the scenario carries), so presets are read from disk once per scenario.
 """
 
 from __future__ import annotations
@@ -20,36 +11,13 @@ from __future__ import annotations
 import functools
 from typing import Any
 
-from sim_core import REGISTRY, Simulation
-from sim_core.config.presets import PresetError, load_preset
-from sim_core.config.readings import resolve_reading
+from sim_core import Simulation
+from sim_core.config import scenario as core
 from sim_core.config.schema import ConfigError
-from sim_core.config.values import resolve, to_json
+from sim_core.config.values import to_json
 
-
-def _controller_keys(controller: str) -> list[str]:
-    prefix = f"controller.{controller}."
-    return [k for k in REGISTRY.specs if k.startswith(prefix)]
-
-
-def _layers(
-    preset: str, controller: str | None, reading: str | None, variant: int | None
-) -> tuple[list[dict[str, Any]], str]:
-    """The override layers of a scenario (see the module docstring) and the reading's name."""
-    p = load_preset(preset)
-    r = resolve_reading(reading)
-    own = p.overrides.get("controller.name", "astw")
-    layers: list[dict[str, Any]] = [dict(p.overrides)]
-    if controller is not None:
-        if controller != own:
-            layers.append(p.controller_gains(controller)[0])
-        layers.append({"controller.name": controller})
-    layers.append(r.overrides_for(preset))
-    if variant is not None:
-        if not 0 <= variant < len(p.variants):
-            raise PresetError("variant", f"preset {preset} has {len(p.variants)} variants (0-based); got {variant}")
-        layers.append(p.variants[variant].overrides)
-    return layers, r.name
+switch_controller = core.switch_controller
+"""Re-exported for the routers: :func:`sim_core.config.scenario.switch_controller`."""
 
 
 def build_simulation(
@@ -59,20 +27,15 @@ def build_simulation(
     reading: str | None = None,
     variant: int | None = None,
 ) -> Simulation:
-    """A simulation of ``preset`` under ``reading`` (None: the default reading), optional
-    ``variant``, controller and overrides (raises ConfigError/PresetError/ReadingError)."""
-    layers, name = _layers(preset, controller, reading, variant)
-    overrides: dict[str, Any] = {}
-    for layer in layers:
-        overrides.update(layer)
-    overrides.update(params or {})
-    return Simulation(overrides, preset=preset, reading=name)
+    """A simulation of the scenario (``reading`` None: the default reading) with ``params``
+    on top, by :mod:`sim_core.config.scenario`'s rule (raises ConfigError/PresetError/ReadingError)."""
+    scenario = core.Scenario(preset, controller, reading, variant)
+    return Simulation(scenario.overrides(params), preset=preset, reading=scenario.reading_name)
 
 
 @functools.lru_cache(maxsize=256)
 def _scenario_json(preset: str, controller: str | None, reading: str | None, variant: int | None) -> dict[str, Any]:
-    layers, _ = _layers(preset, controller, reading, variant)
-    return to_json(resolve(*layers))
+    return to_json(core.scenario_config(preset, controller=controller, reading=reading, variant=variant))
 
 
 def scenario_config(
@@ -83,48 +46,11 @@ def scenario_config(
     return dict(_scenario_json(preset, controller, reading, variant))
 
 
-def switch_controller(
-    config: dict[str, Any], controller: str, preset: str | None, reading: str | None, variant: int | None
-) -> dict[str, Any]:
-    """``config`` with ``controller`` in force and that controller's keys at the scenario's
-    values (its gains where the preset carries them, else the schema's defaults); every
-    other key (plant uncertainty, the push, the speed...) stays as the user has it."""
-    out = {**config, "controller.name": controller}
-    if preset is None:
-        return out
-    scen = resolve(*_layers(preset, controller, reading, variant)[0])
-    for key in _controller_keys(controller):
-        out[key] = scen[key]
-    return out
-
-
 @functools.lru_cache(maxsize=256)
 def gains_origin(preset: str | None, controller: str, reading: str | None = None) -> dict[str, Any]:
-    """Where the scenario's gains for ``controller`` come from: ``{"controller", "origin":
-    "paper" | "lab" | "untuned" | "none", "sources": {key: source}, "text"}`` (the page's note;
-    ``none``: a controller without gains, such as ``none``)."""
-    if not _controller_keys(controller):
-        return {"controller": controller, "origin": "none", "sources": {}, "text": f"{controller} has no gains"}
-    if preset is None:
-        return {"controller": controller, "origin": "untuned", "sources": {}, "text": "no preset: untuned defaults"}
-    try:
-        _, sources = load_preset(preset).controller_gains(controller)
-        prefix = f"controller.{controller}."
-        by_reading = resolve_reading(reading).sources_for(preset)
-        sources.update({k: v for k, v in by_reading.items() if k.startswith(prefix)})
-    except ConfigError:  # a user's preset that was removed meanwhile: nothing to load
-        sources = {}
-    if not sources:
-        origin = "untuned"
-        text = f"untuned defaults: preset {preset} carries no {controller} gains (the paper gives none for it)"
-    elif all(s.lower().startswith("paper") for s in sources.values()):
-        origin = "paper"
-        text = f"the paper's {controller} gains for this scenario"
-    else:
-        origin = "lab"
-        lab_keys = [k.rsplit(".", 1)[-1] for k, s in sources.items() if not s.lower().startswith("paper")]
-        text = f"{controller} gains of this scenario; this lab's choice (not the paper's) for: {', '.join(lab_keys)}"
-    return {"controller": controller, "origin": origin, "sources": sources, "text": text}
+    """:func:`sim_core.config.scenario.gains_origin` as JSON (``{"controller", "origin",
+    "sources", "text"}``), cached."""
+    return core.gains_origin(preset, controller, reading).to_json()
 
 
 def clear_cache() -> None:

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from sim_core.config.presets import load_preset
+from sim_core.config.readings import BASELINE_READING
 from sim_core.config.values import resolve, validate
 from sim_core.engine.simulation import Simulation
 from sim_core.metrics import compute
@@ -220,6 +221,23 @@ def run_with_seed(config: Mapping[str, Any], seed: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- the tuner
+def start_state(
+    preset: str,
+    reading: str | None = BASELINE_READING,
+    overrides: Mapping[str, Any] | None = None,
+    override_sources: Mapping[str, str] | None = None,
+) -> T.WizardState:
+    """The walk the tuner starts from: :meth:`WizardState.for_preset`'s scenario (the ASTW on
+    ``preset`` under ``reading``) with ``overrides`` on top, each cited by ``override_sources``
+    (else "set for this tuning run"); raises ConfigError for a configuration that cannot run."""
+    state = T.WizardState.for_preset(preset, reading)
+    for key, value in (overrides or {}).items():
+        state.base[key] = validate(key, value)
+        state.sources[key] = (override_sources or {}).get(key, "set for this tuning run (overrides on the preset)")
+    resolve(state.base)
+    return state
+
+
 def autotune(
     preset: str,
     seed: int = 0,
@@ -229,9 +247,11 @@ def autotune(
     compare: bool = True,
     overrides: Mapping[str, Any] | None = None,
     override_sources: Mapping[str, str] | None = None,
+    reading: str | None = BASELINE_READING,
 ) -> TuneResult:
-    """Carry out the 8 steps on preset ``preset`` (see the module docstring), with
-    ``overrides`` (e.g. a live session's push force) on top of the preset's values.
+    """Carry out the 8 steps on preset ``preset`` under ``reading`` (default: the preset as it
+    is; None: the default reading), starting from :meth:`WizardState.for_preset`'s scenario,
+    with ``overrides`` (e.g. a live session's push force) on top.
 
     ``progress`` is called after every try; ``cancelled`` is polled before every try
     (True raises :class:`TuneCancelledError`). ``compare`` runs the tuned gains and the
@@ -239,11 +259,7 @@ def autotune(
     ``override_sources`` cite where an override comes from (a reading's sources).
     """
     b = BUDGETS[budget] if isinstance(budget, str) else budget
-    state = T.WizardState.for_preset(preset)
-    for key, value in (overrides or {}).items():
-        state.base[key] = validate(key, value)
-        state.sources[key] = (override_sources or {}).get(key, "set for this tuning run (overrides on the preset)")
-    resolve(state.base)
+    state = start_state(preset, reading, overrides, override_sources)
     trials = _Trials([seed + i for i in range(b.seeds)])
     reports: list[StepReport] = []
 

@@ -42,6 +42,9 @@ from typing import Any
 import numpy as np
 
 from sim_core import metrics as metrics_mod
+from sim_core.config.presets import load_preset
+from sim_core.config.readings import BASELINE_READING, resolve_reading
+from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, resolve, to_json, to_json_value, validate
 from sim_core.controllers.astw import SPECS as ASTW_SPECS
@@ -756,22 +759,18 @@ class WizardState:
     history: list[TryRecord] = field(default_factory=list)
 
     @classmethod
-    def for_preset(cls, name: str, reading: str | None = None) -> WizardState:
-        """A fresh walk on preset ``name`` (its controller becomes the ASTW), with the overrides
-        of ``reading`` on it (None: the preset as it is)."""
-        from sim_core.config.presets import load_preset
-        from sim_core.config.readings import load_reading
-
+    def for_preset(cls, name: str, reading: str | None = BASELINE_READING) -> WizardState:
+        """A fresh walk on preset ``name`` under ``reading`` (default: the presets as they are;
+        None: the default reading) with the ASTW in force: the scenario of
+        :mod:`sim_core.config.scenario`'s rule, each value with its source."""
         p = load_preset(name)
-        base = dict(p.overrides)
+        r = resolve_reading(reading)
+        base = Scenario(name, "astw", r.name).overrides()
         sources = dict(p.sources)
-        if reading is not None:
-            r = load_reading(reading)
-            base.update(r.overrides_for(name))
-            sources.update({k: f"reading {r.name}: {v}" for k, v in r.sources_for(name).items()})
-        if base.get("controller.name") != "astw":
-            base["controller.name"] = "astw"
+        if p.overrides.get("controller.name", "astw") != "astw":
+            sources.update(p.controller_gains("astw")[1])
             sources["controller.name"] = "the 8-step algorithm tunes the ASTW"
+        sources.update({k: f"reading {r.name}: {v}" for k, v in r.sources_for(name).items()})
         return cls(base=base, sources=sources, preset=name)
 
     # -------------------------------------------------------------- navigation
