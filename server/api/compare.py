@@ -88,9 +88,11 @@ class CompareRequest(BaseModel):
         return v
 
 
-def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, overrides) of the scenario: the session's configuration (its reading included) or
-    the preset's under ``req.reading`` (default: the lab's default reading)."""
+def _base_configs(req: CompareRequest, manager: Any) -> tuple[str, dict[str, dict[str, Any]]]:
+    """(preset, each controller's overrides): the session's configuration (its reading and the
+    user's values included) with the controller switched, or the preset's scenario for each
+    controller under ``req.reading`` (default: the lab's default reading), the controller's
+    gains of the preset loaded as a switch on the page loads them (sim_core.config.scenario)."""
     if req.session is not None and req.reading is not None:
         raise validation_error(
             [{"loc": ("reading",), "msg": "a session's scenario carries its own reading", "type": "value_error"}]
@@ -104,38 +106,37 @@ def _base_config(req: CompareRequest, manager: Any) -> tuple[str, dict[str, Any]
         with session.lock:
             cfg = {**session.sim.config, **session.sim.pending}
             preset = session.sim.preset
-        return str(preset), dict(cfg)
+        return str(preset), {name: {**cfg, "controller.name": name} for name in req.controllers}
     if req.preset is None:
         raise validation_error([{"loc": ("preset",), "msg": "give a preset or a session", "type": "missing"}])
     try:
-        return req.preset, scenario_overrides(req.preset, reading=req.reading)
+        return req.preset, {
+            name: scenario_overrides(req.preset, controller=name, reading=req.reading) for name in req.controllers
+        }
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
 
 
-def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, dict[str, Any]]:
-    """(preset, configuration) of every run, each controller's configuration checked (422)
-    and the runs' budget (409 with the estimate)."""
-    preset, cfg = _base_config(req, manager)
-    if req.params:
-        cfg.update(parse_params(req.params, ("body", "params")))
+def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, dict[str, dict[str, Any]]]:
+    """(preset, each controller's configuration) of the runs, each checked (422), and the
+    runs' budget (409 with the estimate)."""
+    preset, configs = _base_configs(req, manager)
+    extra: dict[str, Any] = parse_params(req.params, ("body", "params")) if req.params else {}
     if req.push is not None:
-        cfg["push.t"] = req.push.t
+        extra["push.t"] = req.push.t
         if req.push.force is not None:
-            cfg["push.force"] = req.push.force
+            extra["push.force"] = req.push.force
         if req.push.duration is not None:
-            cfg["push.duration"] = req.push.duration
-    try:
-        resolved = resolve(cfg)
-    except ConfigError as exc:
-        raise config_error(exc, ("body", "params")) from None
-    budget.check_run(settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
-    for name in req.controllers:
+            extra["push.duration"] = req.push.duration
+    configs = {name: {**cfg, **extra} for name, cfg in configs.items()}
+    for cfg in configs.values():
         try:
-            Simulation({**cfg, "controller.name": name}, preset=preset)
+            resolved = resolve(cfg)
+            Simulation(cfg, preset=preset)
         except ConfigError as exc:
             raise config_error(exc, ("body", "params")) from None
-    return preset, cfg
+        budget.check_run(settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
+    return preset, configs
 
 
 @router.post("/compare")
@@ -147,9 +148,9 @@ async def compare(
     The checks run in a thread, the runs in the server's process pool (429 with
     ``Retry-After`` when it is full, 409 while this session has a compare running).
     """
-    preset, cfg = await asyncio.to_thread(_scenario, req, access.scoped(owner), settings)
+    preset, configs = await asyncio.to_thread(_scenario, req, access.scoped(owner), settings)
     slot = jobs.acquire("compare", req.session)
-    answer = await jobs.run(slot, run_all, preset, cfg, list(req.controllers), req.duration)
+    answer = await jobs.run(slot, run_all, preset, configs, req.duration)
     if "error" in answer:
         key, message = answer["error"]
         raise config_error(ConfigError(key, message), ("body", "params"))

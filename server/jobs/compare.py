@@ -68,10 +68,11 @@ def run_one(preset: str, cfg: dict[str, Any], controller: str, duration: float) 
     }
 
 
-def run_all(preset: str, cfg: dict[str, Any], controllers: list[str], duration: float) -> dict[str, Any]:
-    """Every controller's :func:`run_one`: ``{"runs": [...]}``, or ``{"error": [key, message]}``
+def run_all(preset: str, configs: dict[str, dict[str, Any]], duration: float) -> dict[str, Any]:
+    """:func:`run_one` of each controller on its configuration (``configs``: controller ->
+    overrides, in the answer's order): ``{"runs": [...]}``, or ``{"error": [key, message]}``
     for a configuration the simulation refuses (plain data: it crosses a process boundary)."""
     try:
-        return {"runs": [run_one(preset, cfg, name, duration) for name in controllers]}
+        return {"runs": [run_one(preset, cfg, name, duration) for name, cfg in configs.items()]}
     except ConfigError as exc:
         return {"error": [exc.key, exc.message]}

@@ -110,17 +110,19 @@ def test_each_layer_overrides_the_ones_before_it(presets: Path) -> None:
         core.scenario_config("sim-layering", variant=1)
 
 
-def _server(preset: str, controller: str | None, params: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The configuration of a session the server creates (POST /api/sessions)."""
+def _server(preset: str, controller: str, seconds: float) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The configuration of a session the server creates (POST /api/sessions), and the
+    metrics of ``POST /api/compare`` running ``controller`` on the preset for ``seconds`` s."""
     settings = Settings(default_autostart=False, allowed_hosts=["testserver"], default_session=False)
     with TestClient(create_app(settings)) as client:
-        body: dict[str, Any] = {"preset": preset, "reading": DEFAULT_READING, "params": params}
-        if controller is not None:
-            body["controller"] = controller
+        body = {"preset": preset, "controller": controller, "reading": DEFAULT_READING}
         made = client.post("/api/sessions", json=body)
         assert made.status_code == 201, made.text
         config: dict[str, Any] = client.get(f"/api/sessions/{made.json()['id']}").json()["config"]
-        return config
+        asked = {"preset": preset, "controllers": [controller], "duration": seconds, "reading": DEFAULT_READING}
+        compared = client.post("/api/compare", json={**asked, "params": {"sim.duration": seconds}})
+        assert compared.status_code == 200, compared.text
+        return config, compared.json()["runs"][0]["metrics"]
 
 
 def _simulate(capsys: pytest.CaptureFixture[str], *args: str) -> dict[str, Any]:
@@ -131,10 +133,10 @@ def _simulate(capsys: pytest.CaptureFixture[str], *args: str) -> dict[str, Any]:
 
 
 @pytest.mark.parametrize(("preset", "controller"), [("sim-s1-case1", "stw"), ("sim-layering", "astw")])
-def test_the_server_simulate_sweep_and_tuner_run_the_same_scenario(
+def test_the_server_simulate_sweep_compare_and_tuner_run_the_same_scenario(
     presets: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], preset: str, controller: str
 ) -> None:
-    lab = _server(preset, controller)
+    lab, compared = _server(preset, controller, 0.3)
     table = STW_TABLE if controller == "stw" else ASTW_TABLE
     assert {k: lab[k] for k in table} == table  # the session loads the preset's gains table
 
@@ -155,6 +157,7 @@ def test_the_server_simulate_sweep_and_tuner_run_the_same_scenario(
     alone = _simulate_config(capsys, tmp_path / "lab.json", short)
     for key, value in alone["metrics"].items():
         assert row[key] == sweep.csv_cell(value), key
+    assert compared == alone["metrics"]  # the comparison runs the same scenario
 
     if controller == "astw":  # the tuner tunes the ASTW: it starts from the lab's scenario
         start = T.WizardState.for_preset(preset, reading=DEFAULT_READING).config()
