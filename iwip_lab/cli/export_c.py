@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from iwip_lab.cli.readings import add_reading_argument
+from iwip_lab.cli.simulate import build_simulation
 from sim_core.codegen import CodegenError
 from sim_core.codegen.cmodule import EXPORTABLE
 from sim_core.codegen.export import ExportError, export
@@ -47,8 +48,6 @@ def source_lines(args: argparse.Namespace, preset: str | None, reading: str | No
 
 def cmd_export_c(args: argparse.Namespace) -> int:
     """Write and verify the export; 0 if it reproduces the kernel, 1 if not."""
-    from iwip_lab.cli.main import build_simulation
-
     if args.duration is not None and not args.duration > 0:
         print("error: --duration: must be > 0 s", file=sys.stderr)
         return 2
