@@ -19,7 +19,8 @@ A preset is a TOML file::
 
 A ``[gains.<controller>]`` table does not change the preset's own run: it is what the lab
 loads when the user switches to that controller on this scenario (``Preset.controller_gains``),
-inherited through ``extends`` like ``set``.
+inherited through ``extends`` like ``set``. The order of the layers (preset, gains, reading,
+variant, overrides) is :mod:`sim_core.config.scenario`'s.
 
 Every key under ``set`` must have a ``source`` entry (the paper's equation or section, or
 "assumption: ..."); the loader refuses a preset that lacks one, naming the key. Files whose

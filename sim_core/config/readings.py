@@ -13,9 +13,10 @@ A reading is a TOML file in ``presets/readings/`` (or ``IWIP_READINGS_DIR``)::
     [rules.source]                   # one entry per key, like a preset's
     "controller.astw.alpha1" = "paper, Experiment 1: ..."
 
-A run's configuration is layered: the preset, then the reading's overrides for that preset,
-then the preset's variant (the paper's sweep values) and the user's own ``--set``. The loader validates every override and names
-the reading file and key in its error.
+A run's configuration is layered by :mod:`sim_core.config.scenario` (the one rule): the preset
+(and its gains for a switched controller), then the reading's overrides for that preset, then
+the preset's variant (the paper's sweep values) and the user's own ``--set``. The loader
+validates every override and names the reading file and key in its error.
 """
 
 from __future__ import annotations
@@ -202,7 +203,8 @@ def resolve_reading(reading: str | Reading | None) -> Reading:
 def reading_overrides(reading: str | Reading | None, preset_name: str | None) -> dict[str, Any]:
     """The overrides ``reading`` (None: the default) puts on the preset ``preset_name``.
 
-    They go between the preset's own overrides and its variant's or the user's."""
+    They go between the preset's own overrides and its variant's or the user's
+    (:mod:`sim_core.config.scenario`)."""
     return resolve_reading(reading).overrides_for(preset_name)
 
 
