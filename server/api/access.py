@@ -9,6 +9,7 @@ from fastapi import APIRouter, Response, status
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.api.deps import AccessDep, OwnerDep, SessionDep
+from server.api.models import SessionInfo, ShareAnswer
 from server.sessions.errors import SessionError, UnknownSessionError
 from server.sessions.manager import DEFAULT_ID
 
@@ -27,7 +28,7 @@ def _not_for_default(session_id: str) -> None:
         raise SessionError("the default session is shared with everybody already: it has no share key")
 
 
-@router.post("/{session_id}/share")
+@router.post("/{session_id}/share", response_model=ShareAnswer, response_model_exclude_unset=True)
 def share(session: SessionDep, access: AccessDep) -> dict[str, Any]:
     """This private session's share key and link (members only; the same key until revoked).
 
@@ -49,7 +50,7 @@ def unshare(session: SessionDep, access: AccessDep, owner: OwnerDep) -> Response
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.post("/{session_id}/join")
+@router.post("/{session_id}/join", response_model=SessionInfo, response_model_exclude_unset=True)
 def join(session_id: str, req: JoinRequest, access: AccessDep, owner: OwnerDep) -> dict[str, Any]:
     """Become a member of a shared private session with its share key; its SessionInfo.
 

@@ -15,12 +15,13 @@ import numpy as np
 from fastapi import APIRouter
 
 from server.api.deps import SessionDep
+from server.api.tool_models import Analysis
 from sim_core.analysis import analyse
 
 router = APIRouter(prefix="/api/sessions", tags=["analysis"])
 
 
-@router.get("/{session_id}/analysis")
+@router.get("/{session_id}/analysis", response_model=Analysis, response_model_exclude_unset=True)
 def session_analysis(session: SessionDep) -> dict[str, Any]:
     """The analysis of the session's configuration in effect (gains as the sliders set them)."""
     with session.lock:

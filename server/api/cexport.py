@@ -20,6 +20,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from server.api.deps import SessionDep
+from server.api.models import ErrorMessage
 from server.api.validation import validation_error
 from server.sessions.errors import SessionError
 from sim_core.codegen import CodegenError
@@ -58,8 +59,11 @@ def _zip(folder: Path) -> bytes:
     response_class=Response,
     responses={
         200: {"content": {"application/zip": {}}, "description": "the module, test vectors, sketch, README, report"},
-        503: {"description": "no C compiler on the server, or too many exports at once"},
-        500: {"description": "the generated module did not reproduce the kernel (verification failed)"},
+        503: {"model": ErrorMessage, "description": "no C compiler on the server, or too many exports at once"},
+        500: {
+            "model": ErrorMessage,
+            "description": "the generated module did not reproduce the kernel (verification failed)",
+        },
     },
 )
 def export_c(

@@ -26,6 +26,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from server.api.deps import AccessDep, JobsDep, OwnerDep, SettingsDep
+from server.api.tool_models import CompareResult
 from server.api.validation import ReadingName, _preset_name, config_error, parse_params, validation_error
 from server.auth.privacy import new_secret
 from server.jobs.compare import MAX_POINTS, TRACE, decimate, run_all, run_one
@@ -138,7 +139,7 @@ def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, di
     return preset, cfg
 
 
-@router.post("/compare")
+@router.post("/compare", response_model=CompareResult, response_model_exclude_unset=True)
 async def compare(
     req: CompareRequest, access: AccessDep, owner: OwnerDep, settings: SettingsDep, jobs: JobsDep
 ) -> dict[str, Any]:

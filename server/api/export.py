@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
 from server.api.deps import SessionDep
+from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import session_time_blocks, time_slice
@@ -56,7 +57,7 @@ def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) 
     )
 
 
-@router.get("/{session_id}/config")
+@router.get("/{session_id}/config", response_model=ReplayDocument, response_model_exclude_unset=True)
 def config(session: SessionDep) -> dict[str, Any]:
     """The replay document: configuration at the last reset, every live change with its step,
     and the number of steps; ``iwip-lab simulate --replay run.json`` repeats the run exactly."""

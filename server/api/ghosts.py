@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.compare import get_result
 from server.api.deps import OwnerDep, SessionDep
+from server.api.tool_models import Ghosts
 from server.sessions.errors import SessionError
 from server.sessions.session import Session
 from server.view3d import ghosts
@@ -82,7 +83,7 @@ def _status(session: Session) -> dict[str, Any]:
     return ghosts.status(session.id, preset=session.sim.preset)
 
 
-@router.post("/sessions/{session_id}/ghosts")
+@router.post("/sessions/{session_id}/ghosts", response_model=Ghosts, response_model_exclude_unset=True)
 def set_ghosts(req: GhostsRequest, request: Request, session: SessionDep, owner: OwnerDep) -> dict[str, Any]:
     """Draw a compare result's runs (one ghost per controller, looping) or a stored run (one
     reference ghost) faintly beside the live pendulum, at the live run's time, in the 3D
@@ -100,7 +101,7 @@ def set_ghosts(req: GhostsRequest, request: Request, session: SessionDep, owner:
     return _status(session)
 
 
-@router.get("/sessions/{session_id}/ghosts")
+@router.get("/sessions/{session_id}/ghosts", response_model=Ghosts, response_model_exclude_unset=True)
 def get_ghosts(session: SessionDep) -> dict[str, Any]:
     """Every ghost set of the session (``ghosts``: page, kind, source, labels, duration s,
     frames drawn, run time t s last drawn) and the newest compare set's ``result``,
@@ -108,7 +109,7 @@ def get_ghosts(session: SessionDep) -> dict[str, Any]:
     return _status(session)
 
 
-@router.delete("/sessions/{session_id}/ghosts")
+@router.delete("/sessions/{session_id}/ghosts", response_model=Ghosts, response_model_exclude_unset=True)
 def delete_ghosts(
     session: SessionDep,
     page: str | None = Query(default=None, pattern=PAGE_ID, description="only this page's ghosts"),

@@ -23,6 +23,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from server.api.deps import ManagerDep, SessionDep
+from server.api.models import ImportedSessionInfo
 from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import session_blocks
@@ -165,7 +166,7 @@ def _load(session: Session, manager: Any, sim: Simulation, events: list[Event], 
         session.control("start")
 
 
-@router.post("/{session_id}/import")
+@router.post("/{session_id}/import", response_model=ImportedSessionInfo, response_model_exclude_unset=True)
 def import_run(session: SessionDep, manager: ManagerDep, req: ImportRequest) -> dict[str, Any]:
     """Load a replay document or a preset file into the session and run it (see the module
     docstring); the answer is the SessionInfo, with ``imported`` saying what was loaded."""

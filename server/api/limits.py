@@ -10,20 +10,10 @@ from typing import Any
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.api.models import ErrorMessage
 from sim_core.engine.budget import human
 
-ERROR_SCHEMA = {
-    "title": "ErrorMessage",
-    "type": "object",
-    "properties": {
-        "detail": {"type": "string", "description": "what was refused and why"},
-        "estimate": {
-            "type": "object",
-            "description": "budget refusals: rows, bytes, budget... (server/sessions/budget.py)",
-        },
-    },
-    "required": ["detail"],
-}
+ERROR_SCHEMA = ErrorMessage.model_json_schema()  # the refusals' model (server/api/models.py)
 _DESCRIPTIONS = {
     "400": "Malformed request (e.g. a Content-Length that is not a number)",
     "401": "Missing or wrong token",

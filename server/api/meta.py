@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException
 
 from server import __version__
 from server.api.deps import ManagerDep
+from server.api.models import ControllerSchema, Health, ParamSpec, PresetSummary, ReadingSummary
 from sim_core import CONTROLLERS, REGISTRY, ConfigError
 from sim_core.config.presets import PresetError, list_presets, load_preset
 from sim_core.config.readings import load_reading, reading_names
@@ -15,13 +16,13 @@ from sim_core.config.readings import load_reading, reading_names
 router = APIRouter(prefix="/api", tags=["meta"])
 
 
-@router.get("/health")
+@router.get("/health", response_model=Health, response_model_exclude_unset=True)
 def health(manager: ManagerDep) -> dict[str, Any]:
     """Liveness: ``{"status": "ok", "sessions": n, "version": ...}``."""
     return {"status": "ok", "sessions": len(manager.ids()), "version": __version__}
 
 
-@router.get("/presets")
+@router.get("/presets", response_model=list[PresetSummary], response_model_exclude_unset=True)
 def presets() -> list[dict[str, Any]]:
     """Every preset: name, title, description, controller and its variants' labels."""
     out = []
@@ -33,7 +34,7 @@ def presets() -> list[dict[str, Any]]:
     return out
 
 
-@router.get("/readings")
+@router.get("/readings", response_model=list[ReadingSummary], response_model_exclude_unset=True)
 def readings() -> list[dict[str, Any]]:
     """Every reading of the paper: name, title, rationale, whether it is the default, and its
     rules (preset patterns, overrides with their sources)."""
@@ -46,13 +47,13 @@ def readings() -> list[dict[str, Any]]:
     return out
 
 
-@router.get("/controllers")
+@router.get("/controllers", response_model=list[ControllerSchema], response_model_exclude_unset=True)
 def controllers() -> list[dict[str, Any]]:
     """Every controller with its parameter schema (ParamSpec of each gain)."""
     return [c.schema_json() for c in CONTROLLERS.values()]
 
 
-@router.get("/params")
+@router.get("/params", response_model=list[ParamSpec], response_model_exclude_unset=True)
 def params() -> list[dict[str, Any]]:
     """The ParamSpec of every configuration key (type, default, bounds, unit, live or not)."""
     return [s.to_json() for s in REGISTRY.specs.values()]

@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.requests import HTTPConnection
 
 from server.api.deps import OwnerDep, SessionDep, SettingsDep
+from server.api.models import ReplayDocument, Rows, RunDetail, RunInfo
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import RunStore, info_public, session_blocks, steps_between, time_slice
@@ -49,6 +50,12 @@ PointsQuery = Annotated[
 FormatQuery = Annotated[Literal["json", "binary"], Query(description="json, or binary frames as the stream's")]
 
 Blocks = Callable[[int, int | None, list[str]], Iterable[tuple[int, np.ndarray]]]
+
+# the answers these routes write themselves (a Response): documented, not validated
+ROWS_ANSWER: dict[int | str, dict[str, Any]] = {
+    200: {"model": Rows, "content": {"application/octet-stream": {}}, "description": "format=json or binary"}
+}
+MAT_ANSWER: dict[int | str, dict[str, Any]] = {200: {"content": {"application/x-matlab-data": {}}}}
 
 
 def _runs(conn: HTTPConnection) -> RunStore:
@@ -186,20 +193,20 @@ def _csv(blocks: Iterable[tuple[int, np.ndarray]], name: str) -> StreamingRespon
 
 
 # ---------------------------------------------------------------------------------- runs
-@router.get("")
+@router.get("", response_model=list[RunInfo], response_model_exclude_unset=True)
 def list_runs(conn: HTTPConnection, owner: OwnerDep) -> list[dict[str, Any]]:
     """The runs this browser may see, newest first (RunInfo in ``docs/api.md``; no config)."""
     return [info_public(i) for i in _runs(conn).library.list_runs(visible_to=owner)]
 
 
-@router.get("/{run_id}")
+@router.get("/{run_id}", response_model=RunDetail, response_model_exclude_unset=True)
 def get_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> dict[str, Any]:
     """One run: its RunInfo with its configuration at the start and its events."""
     library, info = _visible(conn, run_id, owner)
     return {**info_public(info), "event_list": library.events(run_id)}
 
 
-@router.get("/{run_id}/rows")
+@router.get("/{run_id}/rows", responses=ROWS_ANSWER)
 def run_rows(
     run_id: str,
     conn: HTTPConnection,
@@ -237,7 +244,7 @@ def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResp
     return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
 
 
-@router.get("/{run_id}/replay.json")
+@router.get("/{run_id}/replay.json", responses={200: {"model": ReplayDocument}})
 def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
@@ -249,7 +256,7 @@ def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     )
 
 
-@router.get("/{run_id}/export.mat", responses={200: {"content": {"application/x-matlab-data": {}}}})
+@router.get("/{run_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
 def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep) -> Response:
     """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``).
     Built in memory: refused (409) beyond the session log budget."""
@@ -268,7 +275,7 @@ class RunPatch(BaseModel):
     tags: list[str] | None = Field(default=None, max_length=32, description="at most 32 tags of letters, digits, -_.:")
 
 
-@router.patch("/{run_id}")
+@router.patch("/{run_id}", response_model=RunInfo, response_model_exclude_unset=True)
 def patch_run(run_id: str, conn: HTTPConnection, owner: OwnerDep, req: RunPatch = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Rename and/or re-tag a run; answers its RunInfo."""
     library, _info = _visible(conn, run_id, owner)
@@ -313,7 +320,7 @@ def _check_mat_size(rows: int, settings: Settings) -> None:
 
 
 # ---------------------------------------------------------------------------------- sessions
-@session_router.get("/{session_id}/rows")
+@session_router.get("/{session_id}/rows", responses=ROWS_ANSWER)
 def session_rows(
     session: SessionDep,
     t0: TimeQuery = None,
@@ -336,7 +343,7 @@ def session_rows(
     )
 
 
-@session_router.get("/{session_id}/export.mat", responses={200: {"content": {"application/x-matlab-data": {}}}})
+@session_router.get("/{session_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
 def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
     """The session's run since its last reset as a MATLAB .mat file (rows older than its window
     from the run library); refused (409) beyond the session log budget (built in memory)."""

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Query, Response, status
 
 from server.api.deps import AccessDep, ManagerDep, OwnerDep, SessionDep
+from server.api.models import Event, ParamsAnswer, PushAnswer, SessionInfo
 from server.api.validation import (
     ControlRequest,
     CreateSessionRequest,
@@ -34,13 +35,13 @@ _PARAMS_BODY = {
 }
 
 
-@router.get("")
+@router.get("", response_model=list[SessionInfo], response_model_exclude_unset=True)
 def list_sessions(access: AccessDep, owner: OwnerDep) -> list[dict[str, Any]]:
     """SessionInfo of ``default`` and of this browser's private sessions (its own and those it joined)."""
     return [s.info() for s in access.visible(owner)]
 
 
-@router.post("", status_code=status.HTTP_201_CREATED)
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=SessionInfo, response_model_exclude_unset=True)
 def create_session(
     req: CreateSessionRequest, manager: ManagerDep, access: AccessDep, owner: OwnerDep
 ) -> dict[str, Any]:
@@ -59,13 +60,13 @@ def create_session(
     return session.info()
 
 
-@router.get("/{session_id}")
+@router.get("/{session_id}", response_model=SessionInfo, response_model_exclude_unset=True)
 def get_session(session: SessionDep) -> dict[str, Any]:
     """One session's SessionInfo."""
     return session.info()
 
 
-@router.get("/{session_id}/events")
+@router.get("/{session_id}/events", response_model=list[Event], response_model_exclude_unset=True)
 def past_events(
     session: SessionDep,
     limit: Annotated[int, Query(ge=1, le=MAX_PAST_EVENTS, description="the newest events to give")] = 500,
@@ -82,7 +83,9 @@ def delete_session(session: SessionDep, manager: ManagerDep) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.patch("/{session_id}/params", openapi_extra=_PARAMS_BODY)
+@router.patch(
+    "/{session_id}/params", openapi_extra=_PARAMS_BODY, response_model=ParamsAnswer, response_model_exclude_unset=True
+)
 def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Change configuration keys live (dotted keys, e.g. ``{"controller.astw.mu": 0.01}``).
 
@@ -98,7 +101,7 @@ def patch_params(session: SessionDep, manager: ManagerDep, body: Any = Body(...)
         raise config_error(exc) from None
 
 
-@router.post("/{session_id}/control")
+@router.post("/{session_id}/control", response_model=SessionInfo, response_model_exclude_unset=True)
 def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> dict[str, Any]:
     """Start, pause, reset or single-step (``steps``); set the speed factor (0.1-10); load a
     preset, a reading, a preset's variant or switch controller (all restart the log, clients
@@ -139,7 +142,7 @@ def control(req: ControlRequest, session: SessionDep, manager: ManagerDep) -> di
     return session.info()
 
 
-@router.post("/{session_id}/disturbance")
+@router.post("/{session_id}/disturbance", response_model=PushAnswer, response_model_exclude_unset=True)
 def disturbance(session: SessionDep, req: DisturbanceRequest | None = None) -> dict[str, Any]:
     """Trigger the punctual push now (optional peak ``force`` in N, ``duration`` in s and
     ``height`` above the pivot in m); it shows in the log (``push_force``), the events and the stream."""

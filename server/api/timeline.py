@@ -8,6 +8,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.deps import JobsDep, SessionDep
+from server.api.models import ForkAnswer, ViewAnswer
 from server.api.validation import config_error, validation_error
 from server.sessions import timeline
 from sim_core import ConfigError
@@ -45,13 +46,13 @@ def _outside(exc: timeline.TimeOutsideRunError) -> Exception:
     return validation_error([{"loc": (exc.field,), "msg": exc.message, "type": "value_error"}], ("body",))
 
 
-@router.get("/{session_id}/view")
+@router.get("/{session_id}/view", response_model=ViewAnswer, response_model_exclude_unset=True)
 def get_view(session: SessionDep) -> dict[str, Any]:
     """The moment the session's pages look at: ``{"live", "view", "t_now", "step_now"}``."""
     return timeline.view_json(session)
 
 
-@router.put("/{session_id}/view")
+@router.put("/{session_id}/view", response_model=ViewAnswer, response_model_exclude_unset=True)
 def put_view(req: ViewRequest, session: SessionDep) -> dict[str, Any]:
     """Look at the paused run at time ``t`` (the 3D view shows the pendulum there), or back at
     its present (``null``). 409 while the run goes on; 422 at ``t`` outside the run."""
@@ -62,7 +63,7 @@ def put_view(req: ViewRequest, session: SessionDep) -> dict[str, Any]:
     return timeline.view_json(session)
 
 
-@router.post("/{session_id}/fork")
+@router.post("/{session_id}/fork", response_model=ForkAnswer, response_model_exclude_unset=True)
 def fork(req: ForkRequest, session: SessionDep, jobs: JobsDep) -> dict[str, Any]:
     """Resume the run from a past moment with the settings in force now; the discarded run
     goes to the library (``forked``). Runs on a worker thread: the re-simulation of the run

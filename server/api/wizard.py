@@ -26,6 +26,8 @@ from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from server.api.deps import JobsDep, ManagerDep, SessionDep
+from server.api.tool_models import SavedPreset, Wizard
+from server.api.tool_models import TuneJob as TuneJobAnswer
 from server.api.validation import config_error, parse_params, validation_error
 from server.jobs.tuner import TuneJob
 from server.runs.recorder import whole_run
@@ -202,7 +204,7 @@ def _keep_current(state: T.WizardState, session: Session) -> None:
 
 
 # ------------------------------------------------------------------ the wizard
-@router.get("/{session_id}/wizard")
+@router.get("/{session_id}/wizard", response_model=Wizard, response_model_exclude_unset=True)
 def get_wizard(session: SessionDep) -> dict[str, Any]:
     """The session's wizard: current step, locks, kept values, tries and the live readout;
     ``{"active": false, "steps": [...]}`` before a walk was started."""
@@ -212,7 +214,7 @@ def get_wizard(session: SessionDep) -> dict[str, Any]:
     return view(state, session)
 
 
-@router.put("/{session_id}/wizard")
+@router.put("/{session_id}/wizard", response_model=Wizard, response_model_exclude_unset=True)
 @serialised
 def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | None = None) -> dict[str, Any]:
     """Start a fresh walk at step 1 on ``preset`` (default: the session's); with ``apply``
@@ -251,7 +253,7 @@ def end_wizard(session: SessionDep) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.post("/{session_id}/wizard/choose")
+@router.post("/{session_id}/wizard/choose", response_model=Wizard, response_model_exclude_unset=True)
 @serialised
 def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
     """Keep values at the current step (only its unlocked keys: a locked key is a 422
@@ -276,7 +278,7 @@ def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
     return view(state, session)
 
 
-@router.post("/{session_id}/wizard/next")
+@router.post("/{session_id}/wizard/next", response_model=Wizard, response_model_exclude_unset=True)
 @serialised
 def next_step(session: SessionDep) -> dict[str, Any]:
     """Keep the current step's values (steps 5-7: the criterion's kept try), record whether the
@@ -291,7 +293,7 @@ def next_step(session: SessionDep) -> dict[str, Any]:
     return view(state, session)
 
 
-@router.post("/{session_id}/wizard/back")
+@router.post("/{session_id}/wizard/back", response_model=Wizard, response_model_exclude_unset=True)
 @serialised
 def back_step(session: SessionDep) -> dict[str, Any]:
     """Go back one step (the values kept later stay recorded)."""
@@ -300,7 +302,7 @@ def back_step(session: SessionDep) -> dict[str, Any]:
     return view(state, session)
 
 
-@router.post("/{session_id}/wizard/evaluate")
+@router.post("/{session_id}/wizard/evaluate", response_model=Wizard, response_model_exclude_unset=True)
 @serialised
 def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[str, Any]:
     """Record the session's run (every row since the last reset, the older ones from the run
@@ -321,7 +323,12 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
     return view(state, session, rec)
 
 
-@router.post("/{session_id}/wizard/save", status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/{session_id}/wizard/save",
+    status_code=status.HTTP_201_CREATED,
+    response_model=SavedPreset,
+    response_model_exclude_unset=True,
+)
 @serialised
 def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
     """Write the walk's kept values as the preset ``name`` in the user's presets folder
@@ -391,7 +398,12 @@ def export(
 
 
 # ------------------------------------------------------------------ the automatic tuner
-@router.post("/{session_id}/tune", status_code=status.HTTP_202_ACCEPTED)
+@router.post(
+    "/{session_id}/tune",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=TuneJobAnswer,
+    response_model_exclude_unset=True,
+)
 def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = None) -> dict[str, Any]:
     """Start the automatic 8-step tuner on the session's preset in a background process
     (409 while one runs for this session, 429 with ``Retry-After`` when the server runs its
@@ -424,7 +436,7 @@ def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = Non
     return job.to_json()
 
 
-@router.get("/{session_id}/tune")
+@router.get("/{session_id}/tune", response_model=TuneJobAnswer, response_model_exclude_unset=True)
 def get_tune(session: SessionDep) -> dict[str, Any]:
     """The tuner job's state (``idle`` before any), progress and, once ``done``, its result."""
     job = _jobs.get(_key(session))
@@ -433,7 +445,7 @@ def get_tune(session: SessionDep) -> dict[str, Any]:
     return job.to_json()
 
 
-@router.delete("/{session_id}/tune")
+@router.delete("/{session_id}/tune", response_model=TuneJobAnswer, response_model_exclude_unset=True)
 def cancel_tune(session: SessionDep) -> dict[str, Any]:
     """Cancel a running tuner (it stops before its next try)."""
     job = _jobs.get(_key(session))

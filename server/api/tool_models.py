@@ -1,0 +1,210 @@
+"""Response models of the tools' routes: the tuning wizard, the automatic tuner, compare,
+ghost pendulums and the stability analysis (``docs/api.md``; the conventions are those of
+:mod:`server.api.models`: the handlers' dicts unchanged, keys not written are not added).
+
+Values the wizard shows are ``jsonable`` (an infinity is ``"inf"``, NaN null), so they are
+``Any``; open mappings keyed by configuration keys or quantity names are ``dict[str, Any]``.
+Units are SI.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, Field
+
+from server.api.models import ConfigMap
+
+
+class WizardStep(BaseModel):
+    """One of the paper's 8 tuning steps."""
+
+    number: int
+    instruction: str = Field(description="the paper's text")
+    instruction_tex: str
+    unlocks: list[str] = Field(description="keys the step sets")
+    derived: list[str]
+    met_means: str
+    needs_run: bool
+
+
+class Readout(BaseModel):
+    """The verdict of a step on a run."""
+
+    step: int
+    met: bool
+    values: dict[str, Any] = Field(description="quantity name -> value (Theta, settling time in s, ISE...)")
+    explanation: str
+
+
+class Try(BaseModel):
+    """One recorded try at a step."""
+
+    step: int
+    label: str
+    values: ConfigMap
+    metrics: dict[str, Any] | None
+    readout: Readout | None
+
+
+class WizardRun(BaseModel):
+    """The session's run as the wizard saw it."""
+
+    t: float = Field(description="s")
+    state: str
+
+
+class Wizard(BaseModel):
+    """``.../wizard``: the walk (before one, only ``active: false``, ``session`` and ``steps``)."""
+
+    active: bool
+    session: str
+    preset: str | None = None
+    current: int | None = Field(None, description="the step, 1-8")
+    step: WizardStep | None = None
+    steps: list[WizardStep]
+    unlocked: list[str] | None = None
+    derived: list[str] | None = None
+    locked: list[str] | None = None
+    values: ConfigMap | None = Field(None, description="tuned key -> its value in the session")
+    prescribed: ConfigMap | None = Field(None, description="the values steps 1-3 prescribe")
+    chosen: dict[str, ConfigMap] | None = Field(None, description="step number -> the values kept there")
+    tries: list[Try] | None = Field(None, description="the current step's")
+    history_length: int | None = None
+    readout: Readout | None = None
+    verdicts: dict[str, dict[str, Any]] | None = Field(None, description='step number -> {"met", "explanation"}')
+    metrics: dict[str, Any] | None = None
+    run: WizardRun | None = None
+
+
+class SavedPreset(BaseModel):
+    """``POST .../wizard/save``: the preset file written."""
+
+    name: str
+    path: str
+    toml: str
+
+
+class TuneProgress(BaseModel):
+    """How far the automatic tuner is."""
+
+    step: int | None = None
+    tries: int | None = None
+    label: str | None = None
+    fraction: float | None = Field(None, description="0-1")
+    message: str | None = None
+
+
+class TuneJob(BaseModel):
+    """``.../tune``: the tuner job (``{"state": "idle", "progress", "result", "error"}`` before any)."""
+
+    state: str = Field(description="idle, running, done, failed or cancelled")
+    preset: str | None = None
+    seed: int | None = None
+    budget: str | None = None
+    compare: bool | None = None
+    progress: TuneProgress | None
+    updates: int | None = Field(None, description="progress reports so far")
+    result: dict[str, Any] | None = Field(description='once done: {"tuned", "preset_values", "steps", ...}')
+    error: str | None
+    started: float | None = Field(None, description="s since the epoch")
+    finished: float | None = Field(None, description="s since the epoch")
+
+
+class CompareRun(BaseModel):
+    """One controller's headless run of a compare."""
+
+    controller: str
+    metrics: dict[str, Any] = Field(description="sim_core.metrics over the full-rate log")
+    samples: int
+    dt: float = Field(description="s")
+    diverged: bool
+    trace: dict[str, list[float | None]] = Field(description="t, theta1, ... min/max decimated to max_points")
+
+
+class CompareResult(BaseModel):
+    """``POST /api/compare``: every controller on the same scenario and push."""
+
+    id: str
+    preset: str
+    duration: float = Field(description="s")
+    max_points: int
+    push: dict[str, Any] | None = Field(description="t (s), force (N), duration (s)")
+    runs: list[CompareRun]
+
+
+class GhostSet(BaseModel):
+    """One set of ghost pendulums (a page's compare or reference)."""
+
+    page: str | None
+    kind: str = Field(description="compare or reference")
+    source: str = Field(description="the compare result's or the stored run's id")
+    labels: list[str]
+    duration: float = Field(description="s")
+    frames: int
+    t: float | None = Field(description="run time last drawn, s")
+
+
+class Ghosts(BaseModel):
+    """``.../ghosts``: the session's ghost sets."""
+
+    ghosts: list[GhostSet]
+    result: str | None = Field(description="the newest compare's id")
+    controllers: list[str]
+    duration: float | None = Field(description="s")
+    frames: int = Field(description="frames drawn, all sets")
+
+
+class Complex(BaseModel):
+    """A complex number (an eigenvalue in 1/s, or a pole z)."""
+
+    re: float | None
+    im: float | None
+
+
+class ZeroDynamics(BaseModel):
+    """The sliding-mode laws' zero dynamics ``a s^2 + b s + c``."""
+
+    equation: str
+    coefficients: list[float | None]
+    eigenvalues: list[Complex]
+    stable: bool
+
+
+class Margin(BaseModel):
+    """The inertia-uncertainty margin (kg m^2)."""
+
+    dI_max: float | None = Field(description="stable iff dI < dI_max; null if none or unbounded")
+    percent_of_I_model: float | None
+    dI: float | None
+    dI_percent: float | None
+    stable: bool | None
+    unbounded: bool | None
+    method: str | None
+    note: str | None
+    key_limit: str | None
+
+
+class Analysis(BaseModel):
+    """``GET .../analysis``: the closed loop about the upright (``iwip-lab analyze --json``)."""
+
+    session: str
+    preset: str | None
+    t: float = Field(description="s")
+    controller: str
+    plant: dict[str, float | None] = Field(description="I_model, I_true, i2 (kg m^2), m0_model, m0_true, g")
+    alpha1: float | None
+    sigma_input_gain: float | None = Field(description="s; sliding-mode laws")
+    state: list[str]
+    jacobian: list[list[float | None]] | None
+    jacobian_method: str
+    eigenvalues: list[Complex] = Field(description="1/s")
+    stable: bool
+    zero_dynamics: ZeroDynamics | None
+    margin: Margin | None
+    dt: float = Field(description="s")
+    sampled_law: str
+    linear_law_eigenvalues: list[Complex]
+    discrete_poles: list[Complex]
+    discrete_stable: bool
+    notes: list[str]
