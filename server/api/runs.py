@@ -51,9 +51,9 @@ FormatQuery = Annotated[Literal["json", "binary"], Query(description="json, or b
 
 Blocks = Callable[[int, int | None, list[str]], Iterable[tuple[int, np.ndarray]]]
 
-# the answers these routes write themselves (a Response): documented, not validated
+# rows and replay.json write their own bytes (a Response): their models document the JSON, FastAPI does not check it
 ROWS_ANSWER: dict[int | str, dict[str, Any]] = {
-    200: {"model": Rows, "content": {"application/octet-stream": {}}, "description": "format=json or binary"}
+    200: {"content": {"application/octet-stream": {}}, "description": "format=json (Rows) or binary (a batch frame)"}
 }
 MAT_ANSWER: dict[int | str, dict[str, Any]] = {200: {"content": {"application/x-matlab-data": {}}}}
 
@@ -206,7 +206,7 @@ def get_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> dict[str, Any
     return {**info_public(info), "event_list": library.events(run_id)}
 
 
-@router.get("/{run_id}/rows", responses=ROWS_ANSWER)
+@router.get("/{run_id}/rows", response_model=Rows, responses=ROWS_ANSWER)
 def run_rows(
     run_id: str,
     conn: HTTPConnection,
@@ -244,7 +244,7 @@ def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResp
     return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
 
 
-@router.get("/{run_id}/replay.json", responses={200: {"model": ReplayDocument}})
+@router.get("/{run_id}/replay.json", response_model=ReplayDocument)
 def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
@@ -320,7 +320,7 @@ def _check_mat_size(rows: int, settings: Settings) -> None:
 
 
 # ---------------------------------------------------------------------------------- sessions
-@session_router.get("/{session_id}/rows", responses=ROWS_ANSWER)
+@session_router.get("/{session_id}/rows", response_model=Rows, responses=ROWS_ANSWER)
 def session_rows(
     session: SessionDep,
     t0: TimeQuery = None,
