@@ -23,7 +23,8 @@ ConfigMap = dict[str, Any]  # dotted configuration keys -> JSON values (``iwip-l
 
 
 class ErrorMessage(BaseModel):
-    """Every refusal but a validation error: 400, 401, 403, 404, 409, 413, 429, 503."""
+    """Every refusal but a validation error (400, 401, 403, 404, 409, 413, 429, 503), and the C
+    export's failed verification (500)."""
 
     detail: str = Field(description="what was refused and why; the offending key is named")
     estimate: dict[str, Any] = Field(
