@@ -16,6 +16,7 @@ from sim_core import Simulation
 from sim_core import metrics as metrics_mod
 from sim_core.config.presets import load_preset
 from sim_core.config.schema import ConfigError
+from sim_core.config.values import resolve
 from sim_core.engine.layout import L
 from sim_core.tuning import autotune as AT
 from sim_core.tuning import steps as T
@@ -111,20 +112,20 @@ def test_step1_computes_lemma1_from_the_plant() -> None:
     i2 = 0.5 * 0.25 * (0.08**2 + 0.06**2)
     m0g = (0.35 * 0.1 + 0.25 * 0.18) * 9.81
     theta, ups = i2 * inertia / (inertia + i2), i2 * m0g / (inertia + i2)
-    ro = T.judge(1, T.resolve(EXP2), None)  # the preset's Theta = 0.795 is not Lemma 1's
+    ro = T.judge(1, resolve(EXP2), None)  # the preset's Theta = 0.795 is not Lemma 1's
     assert not ro.met and ro.values["Theta"] == pytest.approx(theta, rel=1e-12)
     assert ro.values["Upsilon"] == pytest.approx(ups, rel=1e-12) and ro.values["Theta_set"] == 0.795
-    cfg = T.resolve(EXP2, T.prescribed_values(1, T.resolve(EXP2)))
+    cfg = resolve(EXP2, T.prescribed_values(1, resolve(EXP2)))
     assert T.judge(1, cfg, None).met and cfg[A + "Theta"] == pytest.approx(theta, rel=1e-12)
-    assert T.judge(1, T.resolve(EXP2, {A + "Theta": None, A + "Upsilon": None}), None).met  # null: derived
+    assert T.judge(1, resolve(EXP2, {A + "Theta": None, A + "Upsilon": None}), None).met  # null: derived
 
 
 def test_steps2_and_3_read_the_configuration() -> None:
-    assert T.judge(2, T.resolve(STEP3), None).met
-    assert not T.judge(2, T.resolve(EXP2), None).met  # km = 17.5
-    assert not T.judge(2, T.resolve(STEP3, {A + "k1_0": 1.0}), None).met  # k1(0) must exceed 1
-    assert T.judge(3, T.resolve(STEP3), None).met
-    not_small = T.judge(3, T.resolve(EXP2), None)  # omega1 = 20, gamma1 = 5, eps = 0.1506
+    assert T.judge(2, resolve(STEP3), None).met
+    assert not T.judge(2, resolve(EXP2), None).met  # km = 17.5
+    assert not T.judge(2, resolve(STEP3, {A + "k1_0": 1.0}), None).met  # k1(0) must exceed 1
+    assert T.judge(3, resolve(STEP3), None).met
+    not_small = T.judge(3, resolve(EXP2), None)  # omega1 = 20, gamma1 = 5, eps = 0.1506
     assert not not_small.met and "omega1 = 20" in not_small.explanation
 
 
@@ -133,10 +134,10 @@ def test_step4_is_met_only_when_the_pendulum_comes_up_and_stays() -> None:
     lifted = metrics_of({**STEP3, A + "Theta": 0.1458}, 10.0)  # comes up, then falls over
     held = metrics_of({**STEP3, A + "Theta": 0.2915}, 10.0)
     assert lemma1["max_abs_theta1_before_push"] > 1.0 and lifted["min_abs_theta1_before_push"] < 0.05
-    assert not T.judge(4, T.resolve(STEP3), lemma1).met
-    ro = T.judge(4, T.resolve(STEP3, {A + "Theta": 0.1458}), lifted)
+    assert not T.judge(4, resolve(STEP3), lemma1).met
+    ro = T.judge(4, resolve(STEP3, {A + "Theta": 0.1458}), lifted)
     assert not ro.met and "falls over" in ro.explanation
-    ro = T.judge(4, T.resolve(STEP3, {A + "Theta": 0.2915}), held)
+    ro = T.judge(4, resolve(STEP3, {A + "Theta": 0.2915}), held)
     assert ro.met and held["max_abs_theta1_before_push"] <= 0.2 + 1e-12
 
 
@@ -159,10 +160,10 @@ def _cost_by_hand(cfg: dict[str, Any], first: dict[str, Any]) -> float:
 def test_steps5_to_7_report_whether_raising_still_pays() -> None:
     base = {**STEP3, A + "Theta": 0.2915}
     w = T.WizardState(base=base, current=5)
-    first = w.record(T.resolve(base), metrics_of(base), "omega1 = 1").readout
+    first = w.record(resolve(base), metrics_of(base), "omega1 = 1").readout
     assert first is not None and not first.met and "First try" in first.explanation
     raised = {**base, A + "omega1": 4.0}
-    ro = w.record(T.resolve(raised), metrics_of(raised), "omega1 = 4").readout
+    ro = w.record(resolve(raised), metrics_of(raised), "omega1 = 4").readout
     assert ro is not None and not ro.met and "it pays" in ro.explanation
     assert ro.values["cost"] == pytest.approx(_cost_by_hand(raised, base), rel=1e-9)
     assert ro.values["cost"] < 3 * (1 - T.MIN_IMPROVEMENT)
@@ -170,19 +171,19 @@ def test_steps5_to_7_report_whether_raising_still_pays() -> None:
     # step 6: a raise that pays, then one that changes (almost) nothing
     w.current = 6
     base6 = {**base, A + "omega1": 4.0}
-    w.record(T.resolve(base6), metrics_of(base6))
+    w.record(resolve(base6), metrics_of(base6))
     for gamma1, met in ((64.0, False), (65.0, True)):
         cfg = {**base6, A + "gamma1": gamma1}
-        ro = w.record(T.resolve(cfg), metrics_of(cfg)).readout
+        ro = w.record(resolve(cfg), metrics_of(cfg)).readout
         assert ro is not None
         assert ro.met is met, ro.explanation
     assert ro.values["keep"] == {A + "gamma1": 64.0}
     # step 7: a raise of eps that unbalances the pendulum stops the sweep
     w.current = 7
-    w.record(T.resolve(base), metrics_of(base))
+    w.record(resolve(base), metrics_of(base))
     wild = {**base, A + "eps": 30.0}
     m = metrics_of(wild)
-    ro = w.record(T.resolve(wild), m).readout
+    ro = w.record(resolve(wild), m).readout
     assert m["tail_max_abs_theta1"] >= T.BALANCED
     assert ro is not None and ro.met and "not admissible" in ro.explanation
     assert ro.values["keep"] == {A + "eps": 1e-3, A + "eta": 1e-3}
@@ -193,7 +194,7 @@ def test_a_sweep_that_never_pays_stops_after_patience_raises_of_the_same_key() -
     same = {"ise": 0.01, "iae": 0.2, "convergence_time": 3.0, "chattering": 10.0, "saturated_fraction": 0.0}
     same |= {"balanced": True, "diverged": False, "tail_max_abs_theta1": 0.001}
     w = T.WizardState(base=dict(STEP3), current=7)
-    cfg = T.resolve(STEP3)
+    cfg = resolve(STEP3)
     w.record(cfg, same)
     verdicts = []
     for k in range(1, T.PATIENCE + 1):
