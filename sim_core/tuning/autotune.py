@@ -244,125 +244,151 @@ def autotune(
         state.base[key] = validate(key, value)
         state.sources[key] = (override_sources or {}).get(key, "set for this tuning run (overrides on the preset)")
     resolve(state.base)
-    trials = _Trials([seed + i for i in range(b.seeds)])
-    reports: list[StepReport] = []
-
-    def run_try(number: int, overrides: Mapping[str, Any], label: str, sub: float = 0.0) -> T.TryRecord:
-        if cancelled is not None and cancelled():
-            raise TuneCancelledError(f"cancelled at step {number}")
-        cfg = state.config()
-        cfg.update(overrides)
-        cfg = resolve(cfg)
-        rec = state.record(cfg, trials.metrics(cfg), label)
-        if progress is not None:
-            ro = rec.readout
-            verdict = "met" if ro and ro.met else "not met"
-            frac = min((number - 1 + min(sub, 0.99)) / len(T.STEPS), 1.0)
-            progress(Progress(number, trials.count, label, frac, f"step {number}/8: {label}: {verdict}"))
-        return rec
-
-    def step_tries(number: int) -> list[T.TryRecord]:
-        return [h for h in state.history if h.step == number]
-
-    # steps 1-3: the prescribed values
-    for number in (1, 2, 3):
-        state.current = number
-        values = T.prescribed_values(number, state.config())
-        state.choose(values, number)
-        rec = run_try(number, {}, _label(values))
-        reports.append(
-            StepReport(
-                number,
-                bool(rec.readout and rec.readout.met),
-                values,
-                rec.readout.explanation if rec.readout else "",
-                [rec],
-            )
-        )
-
-    # step 4: raise Theta until the pendulum moves from its initial condition
-    state.current = 4
-    theta_1 = float(state.chosen[1][T.K_THETA])
-    met4 = False
-    for k in range(b.max_tries):
-        theta = _sig(theta_1 * b.ratio**k)
-        rec = run_try(4, {T.K_THETA: theta}, f"Theta = {theta:.4g}", k / b.max_tries)
-        if rec.readout and rec.readout.met:
-            state.choose({T.K_THETA: theta}, 4)
-            met4 = True
-            break
-    tries4 = step_tries(4)
-    if not met4:
-        note = f"No Theta up to {tries4[-1].values[T.K_THETA]:.4g} moved the pendulum: tuning stopped."
-        reports.append(StepReport(4, False, {}, note, tries4))
+    walk = _Walk(state, b, _Trials([seed + i for i in range(b.seeds)]), progress, cancelled)
+    reports = walk.prescribed()
+    step4 = walk.step4()
+    reports.append(step4)
+    if not step4.met:
         return TuneResult(preset, seed, b, state, reports, completed=False)
-    reports.append(StepReport(4, True, dict(state.chosen[4]), _last_text(tries4), tries4))
-
-    # steps 5-7: raise each parameter until it no longer pays
     for number, keys in ((5, (T.K_OMEGA1,)), (6, (T.K_GAMMA1,)), (7, (T.K_EPS, T.K_ETA))):
-        state.current = number
-        stopped: list[bool] = []
-        notes: list[str] = []
-        for i, key in enumerate(keys):
-            start = float(state.config()[key])
-            first_k = 0 if i == 0 else 1  # a later sub-sweep starts from the kept, measured value
-            met_key = False
-            for k in range(first_k, b.max_tries):
-                value = _sig(start * b.ratio**k)
-                label = f"{key.removeprefix(T.A)} = {value:.4g}"
-                rec = run_try(number, {key: value}, label, (i + k / b.max_tries) / len(keys))
-                if rec.readout and rec.readout.met:
-                    met_key = True
-                    break
-            kept_try = T.sweep_kept(step_tries(number))
-            if kept_try is not None:
-                state.choose({key: kept_try.record.values[key]}, number)
-            if not met_key:  # the budget ran out before the criterion stopped the sweep
-                if kept_try is None:
-                    why = "no try was admissible; the value before the step stays"
-                elif kept_try.record is step_tries(number)[-1] and kept_try.raised:
-                    why = "the last raise still paid"
-                else:
-                    met_key, why = True, "the later raises did not pay; the kept value stays"
-                notes.append(f"{key.removeprefix(T.A)}: no stop within {b.max_tries} tries: {why}.")
-            stopped.append(met_key)
-        tries = step_tries(number)
-        met = all(stopped)
-        kept = {k: state.config()[k] for k in keys}
-        reports.append(StepReport(number, met, kept, " ".join([*notes, _sweep_note(tries, kept)]), tries))
-
-    # step 8: raise km until the behaviour is satisfactory
-    state.current = 8
-    km_2 = float(state.chosen[2][T.K_KM])
-    chosen8: dict[str, Any] | None = None
-    for k in range(b.max_tries):
-        km = _sig(km_2 * b.ratio**k)
-        values = {T.K_KM: km, T.K_K1_0: _sig(T.k1_0_for_km(km, state.chosen[2]))}
-        rec = run_try(8, values, f"km = {km:.4g}", k / b.max_tries)
-        if rec.readout and rec.readout.met:
-            chosen8 = values
-            break
-    tries8 = step_tries(8)
-    met8 = chosen8 is not None
-    if chosen8 is None:
-        fallback = min(tries8, key=_step8_rank)
-        chosen8 = {T.K_KM: fallback.values[T.K_KM], T.K_K1_0: fallback.values[T.K_K1_0]}
-    state.choose(chosen8, 8)
-    note = (
-        _last_text(tries8)
-        if met8
-        else f"No km up to {tries8[-1].values[T.K_KM]:.4g} was satisfactory; kept the try failing the fewest criteria."
-    )
-    reports.append(StepReport(8, met8, dict(chosen8), note, tries8))
-
+        reports.append(walk.sweep(number, keys))
+    reports.append(walk.step8())
     result = TuneResult(preset, seed, b, state, reports, completed=True)
     if compare:
         result.comparison = compare_gains(
             state.base, result.tuned, [seed + COMPARE_SEED_OFFSET + i for i in range(b.compare_seeds)]
         )
     if progress is not None:
-        progress(Progress(8, trials.count, "done", 1.0, "done"))
+        progress(Progress(8, walk.trials.count, "done", 1.0, "done"))
     return result
+
+
+class _Walk:
+    """One automatic walk through the steps: the wizard's state, the budget, the seeds' trials."""
+
+    def __init__(
+        self,
+        state: T.WizardState,
+        budget: Budget,
+        trials: _Trials,
+        progress: Callable[[Progress], None] | None,
+        cancelled: Callable[[], bool] | None,
+    ) -> None:
+        self.state, self.b, self.trials = state, budget, trials
+        self.progress, self.cancelled = progress, cancelled
+
+    def run_try(self, number: int, overrides: Mapping[str, Any], label: str, sub: float = 0.0) -> T.TryRecord:
+        """Run and record one try at step ``number`` (``sub``: the share of the step done, 0-1)."""
+        if self.cancelled is not None and self.cancelled():
+            raise TuneCancelledError(f"cancelled at step {number}")
+        cfg = self.state.config()
+        cfg.update(overrides)
+        cfg = resolve(cfg)
+        rec = self.state.record(cfg, self.trials.metrics(cfg), label)
+        if self.progress is not None:
+            verdict = "met" if rec.readout and rec.readout.met else "not met"
+            frac = min((number - 1 + min(sub, 0.99)) / len(T.STEPS), 1.0)
+            self.progress(Progress(number, self.trials.count, label, frac, f"step {number}/8: {label}: {verdict}"))
+        return rec
+
+    def step_tries(self, number: int) -> list[T.TryRecord]:
+        """Every try recorded at step ``number``, in order."""
+        return [h for h in self.state.history if h.step == number]
+
+    def prescribed(self) -> list[StepReport]:
+        """Steps 1-3: the prescribed values, each kept and judged once."""
+        reports = []
+        for number in (1, 2, 3):
+            self.state.current = number
+            values = T.prescribed_values(number, self.state.config())
+            self.state.choose(values, number)
+            rec = self.run_try(number, {}, _label(values))
+            met, text = bool(rec.readout and rec.readout.met), rec.readout.explanation if rec.readout else ""
+            reports.append(StepReport(number, met, values, text, [rec]))
+        return reports
+
+    def step4(self) -> StepReport:
+        """Step 4: raise Theta until the pendulum moves from its initial condition."""
+        b, state = self.b, self.state
+        state.current = 4
+        theta_1 = float(state.chosen[1][T.K_THETA])
+        for k in range(b.max_tries):
+            theta = _sig(theta_1 * b.ratio**k)
+            rec = self.run_try(4, {T.K_THETA: theta}, f"Theta = {theta:.4g}", k / b.max_tries)
+            if rec.readout and rec.readout.met:
+                state.choose({T.K_THETA: theta}, 4)
+                tries4 = self.step_tries(4)
+                return StepReport(4, True, dict(state.chosen[4]), _last_text(tries4), tries4)
+        tries4 = self.step_tries(4)
+        note = f"No Theta up to {tries4[-1].values[T.K_THETA]:.4g} moved the pendulum: tuning stopped."
+        return StepReport(4, False, {}, note, tries4)
+
+    def sweep(self, number: int, keys: tuple[str, ...]) -> StepReport:
+        """Steps 5-7: raise each of ``keys`` in turn until raising it no longer pays."""
+        self.state.current = number
+        stopped: list[bool] = []
+        notes: list[str] = []
+        for i, key in enumerate(keys):
+            met_key, note = self._sweep_key(number, key, i, len(keys))
+            stopped.append(met_key)
+            notes += [note] if note else []
+        tries = self.step_tries(number)
+        kept = {k: self.state.config()[k] for k in keys}
+        return StepReport(number, all(stopped), kept, " ".join([*notes, _sweep_note(tries, kept)]), tries)
+
+    def _sweep_key(self, number: int, key: str, i: int, n_keys: int) -> tuple[bool, str]:
+        """One key's sweep (the ``i``-th of the step's ``n_keys``): (stopped, a note if the budget ran out)."""
+        b = self.b
+        start = float(self.state.config()[key])
+        first_k = 0 if i == 0 else 1  # a later sub-sweep starts from the kept, measured value
+        met_key = False
+        for k in range(first_k, b.max_tries):
+            value = _sig(start * b.ratio**k)
+            label = f"{key.removeprefix(T.A)} = {value:.4g}"
+            rec = self.run_try(number, {key: value}, label, (i + k / b.max_tries) / n_keys)
+            if rec.readout and rec.readout.met:
+                met_key = True
+                break
+        kept_try = T.sweep_kept(self.step_tries(number))
+        if kept_try is not None:
+            self.state.choose({key: kept_try.record.values[key]}, number)
+        if met_key:
+            return True, ""
+        # the budget ran out before the criterion stopped the sweep
+        if kept_try is None:
+            why = "no try was admissible; the value before the step stays"
+        elif kept_try.record is self.step_tries(number)[-1] and kept_try.raised:
+            why = "the last raise still paid"
+        else:
+            met_key, why = True, "the later raises did not pay; the kept value stays"
+        return met_key, f"{key.removeprefix(T.A)}: no stop within {b.max_tries} tries: {why}."
+
+    def step8(self) -> StepReport:
+        """Step 8: raise km (k1(0) following) until the behaviour is satisfactory."""
+        b, state = self.b, self.state
+        state.current = 8
+        km_2 = float(state.chosen[2][T.K_KM])
+        chosen8: dict[str, Any] | None = None
+        for k in range(b.max_tries):
+            km = _sig(km_2 * b.ratio**k)
+            values = {T.K_KM: km, T.K_K1_0: _sig(T.k1_0_for_km(km, state.chosen[2]))}
+            rec = self.run_try(8, values, f"km = {km:.4g}", k / b.max_tries)
+            if rec.readout and rec.readout.met:
+                chosen8 = values
+                break
+        tries8 = self.step_tries(8)
+        met8 = chosen8 is not None
+        if chosen8 is None:
+            fallback = min(tries8, key=_step8_rank)
+            chosen8 = {T.K_KM: fallback.values[T.K_KM], T.K_K1_0: fallback.values[T.K_K1_0]}
+        state.choose(chosen8, 8)
+        note = (
+            _last_text(tries8)
+            if met8
+            else f"No km up to {tries8[-1].values[T.K_KM]:.4g} was satisfactory; kept the try failing the fewest "
+            "criteria."
+        )
+        return StepReport(8, met8, dict(chosen8), note, tries8)
 
 
 def _label(values: Mapping[str, Any]) -> str:
