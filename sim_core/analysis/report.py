@@ -133,6 +133,66 @@ def _cjson(values: tuple[complex, ...]) -> list[dict[str, float]]:
     return [{"re": float(z.real), "im": float(z.imag)} for z in values]
 
 
+@dataclass
+class _Closure:
+    """How the loop closes around the upright: the Jacobian and how it was found, plus the
+    sliding laws' zero dynamics (None for the others)."""
+
+    method: str = ""
+    J: np.ndarray | None = None
+    keq: np.ndarray = field(default_factory=lambda: np.zeros((1, 3)))
+    alpha1: float | None = None
+    sigma_gain: float | None = None
+    degenerate: bool = False
+    zd: ZeroDynamics | None = None
+    margin: Margin | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def _sliding_closure(cfg: dict[str, Any], name: str, p: np.ndarray, A: np.ndarray, B: np.ndarray) -> _Closure:
+    """A sliding law (``SLIDING_LAWS``): the equivalent control's Jacobian along the true plant,
+    the zero dynamics and their margin in dI (kg m^2)."""
+    model, plant = derive_plant(cfg), true_plant(cfg)
+    dI = plant.I - model.I
+    alpha1 = float(cfg[f"controller.{name}.alpha1"])
+    out = _Closure(alpha1=alpha1)
+    c_row = sigma_gradient(p)
+    cB = float((c_row @ B)[0, 0])
+    out.degenerate = abs(cB) <= 1e-12 * float(np.abs(c_row).sum() * np.abs(B).sum())
+    if out.degenerate:
+        out.sigma_gain = 0.0
+        out.method = "none: sigma_dot does not depend on the torque here (c B = 0), no equivalent control"
+        out.notes.append("dI = alpha1: the torque does not reach sigma_dot (its relative degree drops)")
+    else:
+        out.sigma_gain = cB * actuator_gains(p)[0] * float(p[Lo.P_THETA])
+        out.keq = equivalent_control_gain(A, B, c_row)
+        out.J = A - B @ out.keq
+        out.method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
+        if out.sigma_gain < 0:
+            out.notes.append(
+                "d(sigma_dot)/du < 0: beyond dI = alpha1 the input gain of sigma changes sign,"
+                " so the law pushes sigma away from 0 instead of towards it"
+            )
+    out.zd = zero_dynamics(alpha1, dI, model.m0 * model.g, plant.m0 * plant.g)
+    margin = zero_dynamics_margin(alpha1, dI, model.I, 1.0 + alpha1 * model.m0 * model.g, plant.m0 * plant.g)
+    out.margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
+    if not out.degenerate:
+        out.notes.append(
+            "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
+        )
+    return out
+
+
+def _lqr_closure(cfg: dict[str, Any], p: np.ndarray) -> _Closure:
+    """The LQR: the exact A - B K of the true plant and its margin in dI (kg m^2)."""
+    plant = true_plant(cfg)
+    K = p[Lo.P_C0 : Lo.P_C0 + 3].reshape(1, 3)
+    Ae, Be = exact_lqr_plant(cfg, p, plant.I)
+    margin = lqr_margin(cfg, p, K, plant.I - derive_plant(cfg).I)
+    margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
+    return _Closure(method="exact, A - B K of the true plant", J=Ae - Be @ K, margin=margin)
+
+
 def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) -> Analysis:
     """Stability analysis of a resolved configuration (``sim_core.config.values.resolve``).
 
@@ -147,54 +207,16 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
     p = upright_params(cfg)
     A, B = plant_linearisation(p)
     c0 = info.initial_state(cfg) if controller_state is None else np.asarray(controller_state, dtype=np.float64)
-    dI = plant.I - model.I
+    closure = _sliding_closure(cfg, name, p, A, B) if name in SLIDING_LAWS else _Closure()
     notes = ["sensors taken as ideal: noise, quantisation and differentiation delays are not modelled"]
-    zd: ZeroDynamics | None = None
-    margin: Margin | None = None
-    alpha1: float | None = None
-    keq = np.zeros((1, 3))
-    J: np.ndarray | None = None
-    sigma_gain: float | None = None
-    degenerate = False
-    if name in SLIDING_LAWS:
-        alpha1 = float(cfg[f"controller.{name}.alpha1"])
-        c_row = sigma_gradient(p)
-        cB = float((c_row @ B)[0, 0])
-        sigma_gain = cB * actuator_gains(p)[0] * float(p[Lo.P_THETA])
-        degenerate = abs(cB) <= 1e-12 * float(np.abs(c_row).sum() * np.abs(B).sum())
-        if degenerate:
-            sigma_gain = 0.0
-            method = "none: sigma_dot does not depend on the torque here (c B = 0), no equivalent control"
-            notes.append("dI = alpha1: the torque does not reach sigma_dot (its relative degree drops)")
-        else:
-            keq = equivalent_control_gain(A, B, c_row)
-            J = A - B @ keq
-            method = "numerical, equivalent control (sigma_dot = 0 along the true plant)"
-        if sigma_gain < 0 and not degenerate:
-            notes.append(
-                "d(sigma_dot)/du < 0: beyond dI = alpha1 the input gain of sigma changes sign,"
-                " so the law pushes sigma away from 0 instead of towards it"
-            )
-        zd = zero_dynamics(alpha1, dI, model.m0 * model.g, plant.m0 * plant.g)
-        margin = zero_dynamics_margin(alpha1, dI, model.I, 1.0 + alpha1 * model.m0 * model.g, plant.m0 * plant.g)
-        margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
-        if not degenerate:
-            notes.append(
-                "the equivalent control holds sigma: one Jacobian eigenvalue is 0, the others are the zero dynamics"
-            )
-    law = linear_law(cfg, p, c0, keq)
+    notes += closure.notes
+    law = linear_law(cfg, p, c0, closure.keq)
     if name == "lqr":
-        K = p[Lo.P_C0 : Lo.P_C0 + 3].reshape(1, 3)
-        Ae, Be = exact_lqr_plant(cfg, p, plant.I)
-        J = Ae - Be @ K
-        method = "exact, A - B K of the true plant"
-        margin = lqr_margin(cfg, p, K, dI)
-        margin = replace(margin, key_limit=key_limit_text(cfg, margin.dI_max))
+        closure = _lqr_closure(cfg, p)
     elif name == "none":
-        J = A - B @ law.Kx
-        method = "open loop (no controller; the motor's back-EMF kept)"
+        closure = _Closure(method="open loop (no controller; the motor's back-EMF kept)", J=A - B @ law.Kx)
     sensors = sensor_model(cfg)
-    if degenerate and name in ("stw", "astw"):
+    if closure.degenerate and name in ("stw", "astw"):
         linear_eig: tuple[complex, ...] = ()
         poles: tuple[complex, ...] = ()
     else:
@@ -205,6 +227,7 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
             "sampled loop with the testbed's speed estimates (backward difference and filter);"
             " noise and quantisation are not modelled; the continuous Jacobian takes the sensors as ideal"
         )
+    J = closure.J
     return Analysis(
         controller=name,
         I_model=model.I,
@@ -213,16 +236,16 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         m0_model=model.m0,
         m0_true=plant.m0,
         g=plant.g,
-        alpha1=alpha1,
+        alpha1=closure.alpha1,
         jacobian=J,
-        jacobian_method=method,
+        jacobian_method=closure.method,
         eigenvalues=() if J is None else sorted_complex(np.linalg.eigvals(J)),
-        zero_dynamics=zd,
-        margin=margin,
+        zero_dynamics=closure.zd,
+        margin=closure.margin,
         dt=dt,
         sampled_law=law.text,
         linear_law_eigenvalues=linear_eig,
         discrete_poles=poles,
         notes=tuple(notes),
-        sigma_input_gain=sigma_gain,
+        sigma_input_gain=closure.sigma_gain,
     )
