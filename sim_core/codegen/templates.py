@@ -12,7 +12,10 @@ from sim_core.codegen.cmodule import CModule
 def check_program() -> str:
     """``check_vectors.c``: replay ``test_vectors.csv``, print the largest relative error and the
     time per step; exit 1 if the error exceeds the tolerance given as the second argument."""
-    return r"""/* check_vectors.c: replays test_vectors.csv (measurements in, the lab kernel's commands
+    return CHECK_PROGRAM
+
+
+CHECK_PROGRAM = r"""/* check_vectors.c: replays test_vectors.csv (measurements in, the lab kernel's commands
  * out) through iwip_controller_step and prints the largest relative difference and the
  * time per step. Usage: ./check_vectors test_vectors.csv [tolerance, default 1e-12] */
 #include <math.h>
@@ -22,6 +25,8 @@ def check_program() -> str:
 
 #include "iwip_controller.h"
 
+#define COLS 6 /* t, theta1, theta1_dot, theta2, theta2_dot (measured), command */
+
 static double rel_error(double got, double want)
 {
     double scale = fabs(got) > fabs(want) ? fabs(got) : fabs(want);
@@ -30,64 +35,90 @@ static double rel_error(double got, double want)
     return fabs(got - want) / scale;
 }
 
-int main(int argc, char **argv)
+/* The rows of the open file f after its header (COLS numbers each) into *rows; their count, or -1. */
+static long read_rows(FILE *f, double **rows)
 {
-    FILE *f;
     char line[4096];
-    double *rows = NULL;
-    long n = 0, cap = 0, i, reps = 0;
-    double tol = argc > 2 ? strtod(argv[2], NULL) : 1e-12, max_rel = 0.0, elapsed = 0.0;
-    volatile iwip_real sink = 0;
-    iwip_controller c;
-    clock_t t0;
-    if (argc < 2 || (f = fopen(argv[1], "r")) == NULL) {
-        fprintf(stderr, "usage: %s test_vectors.csv [tolerance]\n", argv[0]);
-        return 2;
-    }
-    if (fgets(line, sizeof line, f) == NULL) return 2; /* header */
+    long n = 0, cap = 0;
+    *rows = NULL;
+    if (fgets(line, sizeof line, f) == NULL) return -1; /* header */
     while (fgets(line, sizeof line, f) != NULL) {
         char *p = line;
         int k;
         if (n == cap) {
             cap = cap ? 2 * cap : 4096;
-            rows = (double *)realloc(rows, (size_t)cap * 6 * sizeof(double));
-            if (rows == NULL) return 2;
+            *rows = (double *)realloc(*rows, (size_t)cap * COLS * sizeof(double));
+            if (*rows == NULL) return -1;
         }
-        for (k = 0; k < 6; k++) {
-            rows[n * 6 + k] = strtod(p, &p);
+        for (k = 0; k < COLS; k++) {
+            (*rows)[n * COLS + k] = strtod(p, &p);
             if (*p == ',') p++;
         }
         n++;
     }
-    fclose(f);
+    return n;
+}
+
+static void measurement(const double *row, iwip_real meas[4])
+{
+    int k;
+    for (k = 0; k < 4; k++) meas[k] = (iwip_real)row[1 + k];
+}
+
+/* The largest relative difference between the controller's commands and the file's. */
+static double max_rel_error(const double *rows, long n)
+{
+    iwip_controller c;
+    double max_rel = 0.0;
+    long i;
     iwip_controller_init(&c);
     for (i = 0; i < n; i++) {
         iwip_real meas[4];
         double e;
-        meas[0] = (iwip_real)rows[i * 6 + 1];
-        meas[1] = (iwip_real)rows[i * 6 + 2];
-        meas[2] = (iwip_real)rows[i * 6 + 3];
-        meas[3] = (iwip_real)rows[i * 6 + 4];
-        e = rel_error((double)iwip_controller_step(&c, meas), rows[i * 6 + 5]);
+        measurement(&rows[i * COLS], meas);
+        e = rel_error((double)iwip_controller_step(&c, meas), rows[i * COLS + 5]);
         if (e > max_rel) max_rel = e;
     }
-    t0 = clock();
+    return max_rel;
+}
+
+/* Processor time per controller step, ns, over replays of the rows for at least 0.2 s. */
+static double ns_per_step(const double *rows, long n)
+{
+    iwip_controller c;
+    volatile iwip_real sink = 0;
+    double elapsed = 0.0;
+    long i, reps = 0;
+    clock_t t0 = clock();
     while (elapsed < 0.2 && n > 0) {
         iwip_controller_init(&c);
         for (i = 0; i < n; i++) {
             iwip_real meas[4];
-            meas[0] = (iwip_real)rows[i * 6 + 1];
-            meas[1] = (iwip_real)rows[i * 6 + 2];
-            meas[2] = (iwip_real)rows[i * 6 + 3];
-            meas[3] = (iwip_real)rows[i * 6 + 4];
+            measurement(&rows[i * COLS], meas);
             sink = iwip_controller_step(&c, meas);
         }
         reps++;
         elapsed = (double)(clock() - t0) / CLOCKS_PER_SEC;
     }
     (void)sink;
-    printf("steps=%ld\nmax_rel_error=%.17g\nns_per_step=%.3f\n", n, max_rel,
-           reps ? 1e9 * elapsed / ((double)reps * (double)n) : 0.0);
+    return reps ? 1e9 * elapsed / ((double)reps * (double)n) : 0.0;
+}
+
+int main(int argc, char **argv)
+{
+    FILE *f;
+    double *rows;
+    long n;
+    double tol = argc > 2 ? strtod(argv[2], NULL) : 1e-12, max_rel;
+    if (argc < 2 || (f = fopen(argv[1], "r")) == NULL) {
+        fprintf(stderr, "usage: %s test_vectors.csv [tolerance]\n", argv[0]);
+        return 2;
+    }
+    n = read_rows(f, &rows);
+    fclose(f);
+    if (n < 0) return 2;
+    max_rel = max_rel_error(rows, n);
+    printf("steps=%ld\nmax_rel_error=%.17g\nns_per_step=%.3f\n", n, max_rel, ns_per_step(rows, n));
     free(rows);
     return max_rel <= tol ? 0 : 1;
 }
