@@ -7,6 +7,9 @@ this kernel), and every project module those import directly, whose constants (l
 indices, sizes) numba freezes into the machine code. So an edit to any of them (numba itself only
 tracks the file of the function it compiles, not what it inlines or reads) never runs stale
 code.
+
+Importing the package also registers the C export's software-in-the-loop backend
+(``controller.backend = "c"``, :mod:`sim_core.codegen.sil`) with the engine.
 """
 
 from __future__ import annotations
@@ -69,6 +72,7 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 
         numba.core.config.reload_config()
 
+from sim_core.codegen import sil as _sil  # noqa: E402, F401  (registers controller.backend = c)
 from sim_core.config.schema import ConfigError, ParamSpec  # noqa: E402
 from sim_core.config.values import REGISTRY, pack, resolve, validate  # noqa: E402
 from sim_core.controllers import CONTROLLER_NAMES, CONTROLLERS  # noqa: E402

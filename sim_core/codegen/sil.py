@@ -1,5 +1,6 @@
 """Software in the loop: the session's controller run from its exported, compiled C module.
 
+Registered with the engine as ``controller.backend = "c"`` (``sim_core/engine/backends.py``).
 The plant, sensors, actuator and log are the kernel's: before each control step the C
 module's ``iwip_controller_step`` is called on the measurement the kernel is about to take,
 and its output is handed to the kernel through the ``external`` controller slot.
@@ -16,11 +17,13 @@ from sim_core.codegen.build import load
 from sim_core.codegen.cmodule import DIAG_FIELDS, EXPORTABLE, CModule, generate
 from sim_core.codegen.translate import CodegenError
 from sim_core.config.schema import ConfigError
-from sim_core.config.values import resolve
+from sim_core.config.values import pack, resolve
 from sim_core.controllers import CONTROLLERS
 from sim_core.controllers.external import ID as EXTERNAL_ID
 from sim_core.engine import layout as Lo
+from sim_core.engine.backends import register
 from sim_core.engine.kernel import run_steps
+from sim_core.engine.simulation import Simulation
 from sim_core.model.sensors import measure
 
 
@@ -100,11 +103,13 @@ class CBackend:
         return n, Lo.STATUS_OK
 
 
-def run_closed_loop(module: CModule, cfg: Mapping[str, Any], duration: float | None = None) -> Any:
+def run_closed_loop(module: CModule, cfg: Mapping[str, Any], duration: float | None = None) -> Simulation:
     """A headless run of ``cfg`` with ``module`` (e.g. a float build) as the controller."""
-    from sim_core.engine.simulation import Simulation
 
     sim = Simulation({**cfg, "controller.backend": "kernel"})
-    sim._backend = CBackend.from_module(module, sim.config, sim._p)
+    sim.use_backend("c", CBackend.from_module(module, sim.config, pack(sim.config)))
     sim.run(duration)
     return sim
+
+
+register("c", check_exportable, CBackend)

@@ -19,8 +19,8 @@ import numpy as np
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, pack, resolve, to_json, validate
 from sim_core.controllers import CONTROLLERS
+from sim_core.engine import backends, pages
 from sim_core.engine import layout as Lo
-from sim_core.engine import pages
 from sim_core.engine.kernel import run_steps
 from sim_core.model.plant import PlantParams, derive_plant, true_plant
 
@@ -146,11 +146,8 @@ class Simulation:
         self.diverged_t: float | None = None
         self.events: list[Event] = []
         self.reset_config = dict(cfg)
-        self._backend: Any = None
-        if cfg["controller.backend"] == "c":  # software in the loop (sim_core/codegen/sil.py)
-            from sim_core.codegen.sil import CBackend
-
-            self._backend = CBackend(cfg, self._p)
+        self._backend = backends.make(cfg, self._p)  # None: the kernel's own law (else sim_core/engine/backends.py)
+        self._backend_name: str | None = None if self._backend is None else str(cfg["controller.backend"])
 
     @property
     def dt(self) -> float:
@@ -226,10 +223,9 @@ class Simulation:
         p = pack(candidate)
         if later:  # what the next reset will run must be simulatable too
             pack(resolve(candidate, self.pending, later))
-        if self._backend is not None or clean.get("controller.backend") == "c":
-            from sim_core.codegen.sil import check_exportable
-
-            check_exportable({**candidate, "controller.backend": "c"})
+        asked = {self._backend_name, clean.get("controller.backend")}  # the backend in use, the next one
+        for name in sorted(str(n) for n in asked - {None, backends.KERNEL}):
+            backends.check({**candidate, "controller.backend": name})
         old_ctrl = self.config["controller.name"]
         old_config = self.config
         self.config = candidate
@@ -239,9 +235,7 @@ class Simulation:
         if candidate["controller.name"] != old_ctrl:
             self.c = CONTROLLERS[candidate["controller.name"]].initial_state(candidate).astype(np.float64)
             if self._backend is not None:
-                from sim_core.codegen.sil import CBackend
-
-                self._backend = CBackend(candidate, p)
+                self._backend = backends.make({**candidate, "controller.backend": self._backend_name}, p)
         elif self._backend is not None:
             self._backend.load_params(p)
         for key in clean:
@@ -289,8 +283,13 @@ class Simulation:
 
     @property
     def compiled(self) -> bool:
-        """True when the run steps with the compiled kernel (not a C backend, ``sim_core/codegen/sil.py``)."""
+        """True when the run steps with the compiled kernel (not a backend of ``sim_core/engine/backends.py``)."""
         return self._backend is None
+
+    def use_backend(self, name: str, backend: backends.ControllerBackend) -> None:
+        """Step from now on with ``backend`` (registered as ``name``) until the next reset, which
+        builds the configured one again (e.g. a C module's float build in the loop)."""
+        self._backend, self._backend_name = backend, name
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays :func:`~sim_core.engine.kernel.run_steps` updates, as it takes them: (p, x, c, s,
