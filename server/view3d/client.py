@@ -36,6 +36,165 @@ def _quat_y(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0)
 
 
+def _add_stand(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
+    """The ground grid, the base, the post and the axle (m, in the scene's frame)."""
+    h: dict[str, Any] = {}
+    H = g.pivot_height
+    h["grid"] = sc.add_grid(
+        "/iwip/grid", width=3 * g.reach + 1, height=2.0, cell_size=0.1, section_size=0.5, position=(0, 0, 0)
+    )
+    h["base"] = sc.add_box(
+        "/iwip/base",
+        color=BASE,
+        dimensions=(max(0.4, 1.4 * g.reach), 0.3, 0.02),
+        position=(0.0, g.post_y + 0.04, 0.01),
+    )
+    post_h = H + 0.02
+    h["post"] = sc.add_box(
+        "/iwip/post", color=STEEL, dimensions=(0.03, 0.03, post_h), position=(0.0, g.post_y, post_h / 2)
+    )
+    axle_len = g.post_y - g.wheel_y
+    h["axle"] = sc.add_cylinder(
+        "/iwip/axle",
+        radius=0.007,
+        height=axle_len,
+        color=STEEL,
+        wxyz=Y_AXIS_CYLINDER,
+        position=(0.0, (g.post_y + g.wheel_y) / 2, H),
+    )
+    return h
+
+
+def _add_pendulum(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
+    """The pendulum's frame at the pivot (rotated by theta1 about +y), its body, counterweight and striker plate."""
+    h: dict[str, Any] = {}
+    H = g.pivot_height
+    # pendulum: frame at the pivot, rotated by theta1 about +y
+    h["pendulum"] = sc.add_frame("/iwip/pendulum", show_axes=False, position=(0.0, 0.0, H))
+    body_len = g.body_top - g.body_bottom
+    h["body"] = sc.add_box(
+        "/iwip/pendulum/body",
+        color=BODY,
+        dimensions=(g.body_w, g.body_d, body_len),
+        position=(0.0, 0.0, (g.body_top + g.body_bottom) / 2),
+    )
+    if g.l < 0:
+        h["cw"] = sc.add_box(
+            "/iwip/pendulum/counterweight",
+            color=COUNTERWEIGHT,
+            dimensions=(g.cw_size,) * 3,
+            position=(0.0, 0.0, g.l),
+        )
+    # the striker plate the mass hits: on the body at the push height, reaching back
+    # into the mass's plane
+    pad_d = g.body_d + 2 * g.bob_r
+    h["impact"] = sc.add_box(
+        "/iwip/pendulum/impact-pad",
+        color=PUSH,
+        dimensions=(g.body_w, pad_d, max(0.012, 1.2 * g.bob_r)),
+        position=(0.0, pad_d / 2 - g.body_d / 2, g.push_height),
+    )
+    return h
+
+
+def _add_wheel(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
+    """The wheel's frame at its axis (rotated by theta2 about +y relative to the body), rim, hub, marks and torque line."""
+    h: dict[str, Any] = {}
+    # wheel: frame at the axis, rotated by theta2 about +y relative to the body
+    h["wheel"] = sc.add_frame("/iwip/pendulum/wheel", show_axes=False, position=(0.0, g.wheel_y, g.L1))
+    ww = g.wheel_width
+    h["rim"] = sc.add_cylinder(
+        "/iwip/pendulum/wheel/rim",
+        radius=g.r_outer,
+        height=ww,
+        color=RIM,
+        radial_segments=48,
+        wxyz=Y_AXIS_CYLINDER,
+    )
+    hub_r = g.r_inner if g.r_inner > 0 else 0.82 * g.r_outer
+    h["hub"] = sc.add_cylinder(
+        "/iwip/pendulum/wheel/hub",
+        radius=hub_r,
+        height=ww * 1.04,
+        color=HUB,
+        radial_segments=48,
+        wxyz=Y_AXIS_CYLINDER,
+    )
+    face = -(ww * 0.52 + 0.002)  # the wheel's face towards the camera
+    for i, (ang, col) in enumerate(((0.0, MARK), (2 * math.pi / 3, MARK2), (4 * math.pi / 3, MARK2))):
+        r_mid = 0.55 * g.r_outer
+        h[f"mark{i}"] = sc.add_box(
+            f"/iwip/pendulum/wheel/mark{i}",
+            color=col if i else MARK,
+            dimensions=(0.16 * g.r_outer, 0.004, 0.8 * g.r_outer),
+            wxyz=_quat_y(ang),
+            position=(r_mid * math.sin(ang), face, r_mid * math.cos(ang)),
+        )
+    h["dot"] = sc.add_cylinder(
+        "/iwip/pendulum/wheel/dot",
+        radius=0.13 * g.r_outer,
+        height=0.006,
+        color=MARK,
+        wxyz=Y_AXIS_CYLINDER,
+        position=(0.0, face - 0.001, 0.86 * g.r_outer),
+    )
+    h["torque"] = sc.add_line_segments(
+        "/iwip/pendulum/torque",
+        points=np.zeros((1, 2, 3), dtype=np.float32),
+        colors=TORQUE,
+        thickness=0.006,
+        position=(0.0, g.wheel_y - ww / 2 - 0.01, g.L1),
+    )
+    return h
+
+
+def _add_hammer(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
+    """The swinging mass on its gantry."""
+    h: dict[str, Any] = {}
+    # swinging mass on its gantry
+    h["hammer_root"] = sc.add_frame("/iwip/hammer", show_axes=False, position=(-g.hammer_x, g.hammer_y, g.hammer_z))
+    gy = g.post_y + 0.1 - g.hammer_y  # gantry post behind, relative to the mass's plane
+    h["gantry"] = sc.add_box(
+        "/iwip/hammer/gantry",
+        color=STEEL,
+        dimensions=(0.025, 0.025, g.hammer_z),
+        position=(0.0, gy, -g.hammer_z / 2),
+    )
+    h["arm"] = sc.add_box(
+        "/iwip/hammer/arm", color=STEEL, dimensions=(0.02, gy + 0.01, 0.02), position=(0.0, gy / 2, 0.0)
+    )
+    h["hammer"] = sc.add_frame("/iwip/hammer/swing", show_axes=False)
+    h["rod"] = sc.add_cylinder(
+        "/iwip/hammer/swing/rod",
+        radius=0.004,
+        height=g.hammer_len,
+        color=STEEL,
+        position=(0.0, 0.0, -g.hammer_len / 2),
+    )
+    h["bob"] = sc.add_icosphere(
+        "/iwip/hammer/swing/bob", radius=g.bob_r, color=BOB, subdivisions=3, position=(0.0, 0.0, -g.hammer_len)
+    )
+    return h
+
+
+def _add_markers(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
+    """The push arrow (hidden until a push) and the text label."""
+    h: dict[str, Any] = {}
+    h["push"] = sc.add_arrows(
+        "/iwip/push",
+        points=np.array([[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]], dtype=np.float32),
+        colors=PUSH,
+        shaft_radius=0.006,
+        head_radius=0.016,
+        head_length=0.03,
+        visible=False,
+    )
+    h["label"] = sc.add_label(
+        "/iwip/label", "", position=(0.0, -0.25, 0.02), anchor="bottom-center", font_screen_scale=0.9
+    )
+    return h
+
+
 class ClientScene:
     """The nodes of one client's scene and how a pose moves them."""
 
@@ -68,138 +227,8 @@ class ClientScene:
                 with contextlib.suppress(Exception):
                     handle.remove()
             self.h.clear()
-            g = geom
-            H = g.pivot_height
-            h = self.h
-            h["grid"] = sc.add_grid(
-                "/iwip/grid", width=3 * g.reach + 1, height=2.0, cell_size=0.1, section_size=0.5, position=(0, 0, 0)
-            )
-            h["base"] = sc.add_box(
-                "/iwip/base",
-                color=BASE,
-                dimensions=(max(0.4, 1.4 * g.reach), 0.3, 0.02),
-                position=(0.0, g.post_y + 0.04, 0.01),
-            )
-            post_h = H + 0.02
-            h["post"] = sc.add_box(
-                "/iwip/post", color=STEEL, dimensions=(0.03, 0.03, post_h), position=(0.0, g.post_y, post_h / 2)
-            )
-            axle_len = g.post_y - g.wheel_y
-            h["axle"] = sc.add_cylinder(
-                "/iwip/axle",
-                radius=0.007,
-                height=axle_len,
-                color=STEEL,
-                wxyz=Y_AXIS_CYLINDER,
-                position=(0.0, (g.post_y + g.wheel_y) / 2, H),
-            )
-            # pendulum: frame at the pivot, rotated by theta1 about +y
-            h["pendulum"] = sc.add_frame("/iwip/pendulum", show_axes=False, position=(0.0, 0.0, H))
-            body_len = g.body_top - g.body_bottom
-            h["body"] = sc.add_box(
-                "/iwip/pendulum/body",
-                color=BODY,
-                dimensions=(g.body_w, g.body_d, body_len),
-                position=(0.0, 0.0, (g.body_top + g.body_bottom) / 2),
-            )
-            if g.l < 0:
-                h["cw"] = sc.add_box(
-                    "/iwip/pendulum/counterweight",
-                    color=COUNTERWEIGHT,
-                    dimensions=(g.cw_size,) * 3,
-                    position=(0.0, 0.0, g.l),
-                )
-            # the striker plate the mass hits: on the body at the push height, reaching back
-            # into the mass's plane
-            pad_d = g.body_d + 2 * g.bob_r
-            h["impact"] = sc.add_box(
-                "/iwip/pendulum/impact-pad",
-                color=PUSH,
-                dimensions=(g.body_w, pad_d, max(0.012, 1.2 * g.bob_r)),
-                position=(0.0, pad_d / 2 - g.body_d / 2, g.push_height),
-            )
-            # wheel: frame at the axis, rotated by theta2 about +y relative to the body
-            h["wheel"] = sc.add_frame("/iwip/pendulum/wheel", show_axes=False, position=(0.0, g.wheel_y, g.L1))
-            ww = g.wheel_width
-            h["rim"] = sc.add_cylinder(
-                "/iwip/pendulum/wheel/rim",
-                radius=g.r_outer,
-                height=ww,
-                color=RIM,
-                radial_segments=48,
-                wxyz=Y_AXIS_CYLINDER,
-            )
-            hub_r = g.r_inner if g.r_inner > 0 else 0.82 * g.r_outer
-            h["hub"] = sc.add_cylinder(
-                "/iwip/pendulum/wheel/hub",
-                radius=hub_r,
-                height=ww * 1.04,
-                color=HUB,
-                radial_segments=48,
-                wxyz=Y_AXIS_CYLINDER,
-            )
-            face = -(ww * 0.52 + 0.002)  # the wheel's face towards the camera
-            for i, (ang, col) in enumerate(((0.0, MARK), (2 * math.pi / 3, MARK2), (4 * math.pi / 3, MARK2))):
-                r_mid = 0.55 * g.r_outer
-                h[f"mark{i}"] = sc.add_box(
-                    f"/iwip/pendulum/wheel/mark{i}",
-                    color=col if i else MARK,
-                    dimensions=(0.16 * g.r_outer, 0.004, 0.8 * g.r_outer),
-                    wxyz=_quat_y(ang),
-                    position=(r_mid * math.sin(ang), face, r_mid * math.cos(ang)),
-                )
-            h["dot"] = sc.add_cylinder(
-                "/iwip/pendulum/wheel/dot",
-                radius=0.13 * g.r_outer,
-                height=0.006,
-                color=MARK,
-                wxyz=Y_AXIS_CYLINDER,
-                position=(0.0, face - 0.001, 0.86 * g.r_outer),
-            )
-            h["torque"] = sc.add_line_segments(
-                "/iwip/pendulum/torque",
-                points=np.zeros((1, 2, 3), dtype=np.float32),
-                colors=TORQUE,
-                thickness=0.006,
-                position=(0.0, g.wheel_y - ww / 2 - 0.01, g.L1),
-            )
-            # swinging mass on its gantry
-            h["hammer_root"] = sc.add_frame(
-                "/iwip/hammer", show_axes=False, position=(-g.hammer_x, g.hammer_y, g.hammer_z)
-            )
-            gy = g.post_y + 0.1 - g.hammer_y  # gantry post behind, relative to the mass's plane
-            h["gantry"] = sc.add_box(
-                "/iwip/hammer/gantry",
-                color=STEEL,
-                dimensions=(0.025, 0.025, g.hammer_z),
-                position=(0.0, gy, -g.hammer_z / 2),
-            )
-            h["arm"] = sc.add_box(
-                "/iwip/hammer/arm", color=STEEL, dimensions=(0.02, gy + 0.01, 0.02), position=(0.0, gy / 2, 0.0)
-            )
-            h["hammer"] = sc.add_frame("/iwip/hammer/swing", show_axes=False)
-            h["rod"] = sc.add_cylinder(
-                "/iwip/hammer/swing/rod",
-                radius=0.004,
-                height=g.hammer_len,
-                color=STEEL,
-                position=(0.0, 0.0, -g.hammer_len / 2),
-            )
-            h["bob"] = sc.add_icosphere(
-                "/iwip/hammer/swing/bob", radius=g.bob_r, color=BOB, subdivisions=3, position=(0.0, 0.0, -g.hammer_len)
-            )
-            h["push"] = sc.add_arrows(
-                "/iwip/push",
-                points=np.array([[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]], dtype=np.float32),
-                colors=PUSH,
-                shaft_radius=0.006,
-                head_radius=0.016,
-                head_length=0.03,
-                visible=False,
-            )
-            h["label"] = sc.add_label(
-                "/iwip/label", "", position=(0.0, -0.25, 0.02), anchor="bottom-center", font_screen_scale=0.9
-            )
+            for add in (_add_stand, _add_pendulum, _add_wheel, _add_hammer, _add_markers):
+                self.h.update(add(sc, geom))
             self.geom = geom
             self.last = None
             self.label_text = ""  # a new, empty label node: its text goes with the next pose
