@@ -120,6 +120,16 @@ def _hold_push(manager: SessionManager, session_id: str, force: float, height: f
 
 def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None:
     """Mount the dashboard at ``/`` and the proxied viser view; start the 3D scene."""
+    scenes, proxy, frame_settings = _make_scene(app, manager, settings)
+    _mount_dashboard(app)
+    _mount_viser(app, manager, scenes, proxy, frame_settings)
+
+
+def _make_scene(
+    app: FastAPI, manager: SessionManager, settings: Settings
+) -> tuple[SceneManager, ViserProxy, FrameSettings]:
+    """The 3D scene (at most ``SCENE_HZ`` frames/s), its push by drag and its proxy, kept on
+    ``app.state``; the scene stops with the app's lifespan."""
     # the 3D view moves at most at the stream's rate (the plots see no more), server and frame
     scene_hz = min(float(getattr(settings, "scene_hz", SCENE_HZ)), float(settings.stream_hz))
     pushes = PerturbController(lambda sid, force, height: _hold_push(manager, sid, force, height))
@@ -145,7 +155,11 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
                 scenes.stop()
 
     app.router.lifespan_context = lifespan
+    return scenes, proxy, frame_settings
 
+
+def _mount_dashboard(app: FastAPI) -> None:
+    """``/`` (the page), ``/js``, ``/css`` and ``/vendor/uplot`` (503 with a hint when uPlot is not installed)."""
     index = WEB_DIR / "index.html"
 
     @app.get("/", include_in_schema=False)
@@ -163,6 +177,13 @@ def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None
             return PlainTextResponse(
                 "uPlot is not installed: run `./lab start` (it runs npm ci in web/)", status_code=503
             )
+
+
+def _mount_viser(
+    app: FastAPI, manager: SessionManager, scenes: SceneManager, proxy: ViserProxy, frame_settings: FrameSettings
+) -> None:
+    """viser's client page ``/viser/<session>/`` (and a dashboard page's ``/p/<page>/``), framed on the
+    session's testbed, and their WebSockets relayed to viser."""
 
     @app.get("/viser/{session_id}", include_in_schema=False)
     async def viser_slash(session_id: str) -> Response:
