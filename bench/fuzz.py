@@ -143,13 +143,63 @@ FIELD_NAMES = (
 """Field names of the request bodies, so raw bodies reach past 'unknown key'."""
 
 
-def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_case: int = 25) -> FuzzReport:
-    """Send at least ``requests`` schemathesis cases to the lab at ``base_url`` (within ``time_limit`` s)."""
-    import requests as http
+class _Sender:
+    """Sends cases to the lab on one HTTP session and counts their answers in ``report``, until
+    ``requests`` were sent or ``time_limit`` s passed (then it sends nothing more)."""
+
+    def __init__(self, base_url: str, report: FuzzReport, requests: int, time_limit: float) -> None:
+        import requests as http
+
+        self.base_url, self.report, self.requests, self.time_limit = base_url, report, requests, time_limit
+        self.session = http.Session()
+        self.connection_error = http.RequestException
+        self.t0 = time.monotonic()
+
+    def more(self) -> bool:
+        """True while the budget (requests, time) is not spent."""
+        return self.report.requests < self.requests and time.monotonic() - self.t0 <= self.time_limit
+
+    def send(self, case: Any) -> None:
+        """One schemathesis case."""
+        if not self.more():
+            return
+        self.report.requests += 1
+        try:
+            response = case.call(base_url=self.base_url, session=self.session, timeout=60)
+        except self.connection_error as exc:
+            self._dropped(f"{case.method} {case.formatted_path}: connection: {exc}")
+            return
+        self._count(response, f"{case.method} {case.formatted_path}")
+
+    def send_raw(self, method: str, path: str, body: bytes) -> None:
+        """One raw (often malformed) JSON ``body``."""
+        if not self.more():
+            return
+        self.report.requests += 1
+        self.report.raw += 1
+        try:
+            response = self.session.request(
+                method, self.base_url + path, data=body, headers={"content-type": "application/json"}, timeout=60
+            )
+        except self.connection_error as exc:
+            self._dropped(f"{method} {path} (raw body): connection: {exc}")
+            return
+        self._count(response, f"{method} {path} raw {body[:80]!r}")
+
+    def _dropped(self, text: str) -> None:
+        self.report.dropped += 1
+        self.report.failures.append(text[:300])
+        self.session.close()
+
+    def _count(self, response: Any, what: str) -> None:
+        self.report.by_status[response.status_code] += 1
+        if response.status_code >= 500 and len(self.report.failures) < 50:
+            self.report.failures.append(f"{what} -> {response.status_code}: {response.text[:200]}")
+
+
+def _operations(base_url: str) -> list[Any]:
+    """The fuzzed operations of the lab's ``/openapi.json`` (all but ``SKIPPED``); raises if one is invalid."""
     import schemathesis
-    from hypothesis import HealthCheck, Phase, given, seed, settings
-    from hypothesis.errors import Unsatisfiable
-    from schemathesis import GenerationMode
     from schemathesis.core.result import Ok
 
     schema = schemathesis.openapi.from_url(f"{base_url}/openapi.json")
@@ -159,47 +209,18 @@ def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_
             raise RuntimeError(f"invalid operation in /openapi.json: {result.err()}")
         if not any(result.ok().path.endswith(s) for s in SKIPPED):
             ops.append(result.ok())
+    return ops
+
+
+def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_case: int = 25) -> FuzzReport:
+    """Send at least ``requests`` schemathesis cases to the lab at ``base_url`` (within ``time_limit`` s)."""
+    from hypothesis import HealthCheck, Phase, given, seed, settings
+    from hypothesis.errors import Unsatisfiable
+    from schemathesis import GenerationMode
+
+    ops = _operations(base_url)
     report = FuzzReport(operations=len(ops))
-    session = http.Session()
-    t0 = time.monotonic()
-
-    def send(case: Any) -> None:
-        if report.requests >= requests or time.monotonic() - t0 > time_limit:
-            return
-        report.requests += 1
-        try:
-            response = case.call(base_url=base_url, session=session, timeout=60)
-        except http.RequestException as exc:
-            report.dropped += 1
-            report.failures.append(f"{case.method} {case.formatted_path}: connection: {exc}"[:300])
-            session.close()
-            return
-        report.by_status[response.status_code] += 1
-        if response.status_code >= 500 and len(report.failures) < 50:
-            report.failures.append(
-                f"{case.method} {case.formatted_path} -> {response.status_code}: {response.text[:200]}"
-            )
-
-    def send_raw(method: str, path: str, body: bytes) -> None:
-        if report.requests >= requests or time.monotonic() - t0 > time_limit:
-            return
-        report.requests += 1
-        report.raw += 1
-        try:
-            response = session.request(
-                method, base_url + path, data=body, headers={"content-type": "application/json"}, timeout=60
-            )
-        except http.RequestException as exc:
-            report.dropped += 1
-            report.failures.append(f"{method} {path} (raw body): connection: {exc}"[:300])
-            session.close()
-            return
-        report.by_status[response.status_code] += 1
-        if response.status_code >= 500 and len(report.failures) < 50:
-            report.failures.append(
-                f"{method} {path} raw {body[:80]!r} -> {response.status_code}: {response.text[:200]}"
-            )
-
+    sender = _Sender(base_url, report, requests, time_limit)
     raw_ops = [
         (op.method.upper(), op.path.replace("{session_id}", "default"))
         for op in ops
@@ -212,11 +233,11 @@ def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_
         phases=[Phase.generate],
         suppress_health_check=list(HealthCheck),
     )
-    while report.requests < requests and time.monotonic() - t0 <= time_limit:
+    while sender.more():
         kind = report.rounds % 3  # 0: valid cases, 1: invalid cases, 2: raw bodies
         if kind == 2:
             for method, path in raw_ops:
-                seed(report.rounds)(run(given(raw_bodies())(_bound(send_raw, method, path))))()
+                seed(report.rounds)(run(given(raw_bodies())(_bound(sender.send_raw, method, path))))()
         else:
             mode = GenerationMode.POSITIVE if kind == 0 else GenerationMode.NEGATIVE
             for op in ops:
@@ -225,11 +246,11 @@ def fuzz(base_url: str, requests: int = 10_000, time_limit: float = 1800.0, per_
                     generation_mode=mode, path_parameters={"session_id": "default"} if aimed else None
                 )
                 try:
-                    seed(report.rounds)(run(given(strategy)(send)))()
+                    seed(report.rounds)(run(given(strategy)(sender.send)))()
                 except Unsatisfiable:  # nothing to make invalid (an operation without inputs)
                     report.unsatisfiable += 1
         report.rounds += 1
-    report.wall = time.monotonic() - t0
+    report.wall = time.monotonic() - sender.t0
     report.timed_out = report.requests < requests
     return report
 
