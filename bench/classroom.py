@@ -1,6 +1,6 @@
 """``iwip-lab bench --classroom N``: a whole class, N private sessions at once, measured from outside.
 
-Starts ``iwip-lab serve --workers W`` (default: one per core) on 127.0.0.1, makes N private
+Starts ``iwip-lab serve`` (one lab process) on 127.0.0.1, makes N private
 sessions of ``--preset`` (each its own browser identity, as N students), connects one
 client per session reading the page's stream (binary frames of the plotted columns, at most
 1 kHz: ``web/js/main.js``) and decoding every frame into typed arrays, the clients spread
@@ -11,9 +11,9 @@ clients'), starts every session, lets ``WARMUP`` s pass, then measures for ``--d
   against the clients' receive times): minimum, median, maximum;
 - re-syncs (the server's count for each session; how many after the first ``EARLY`` s);
 - rows lost: reported as ``missed`` or seen as a gap between consecutive batches;
-- server CPU (the front and every worker process, % of one core) and memory (their RSS
+- server CPU (the lab process and its children, % of one core) and memory (their RSS
   summed, MiB; the largest sum sampled), and the CPU by role in us per session and tick (the
-  front, the workers' loops, the lab's named threads: ``bench/proc_cpu.py``);
+  loop, the lab's named threads: ``bench/proc_cpu.py``);
 - the load average before and after (the machine may be shared).
 
 ``--search`` then looks for the largest N that holds (every session RTF >= 0.99, no row
@@ -277,7 +277,6 @@ def run(
     n: int,
     preset: str,
     duration: float,
-    workers: int,
     procs: int,
     search: bool,
     search_duration: float,
@@ -294,11 +293,11 @@ def run(
         "IWIP_IDLE_TIMEOUT": "3600",
     }
     print(
-        f"iwip-lab bench --classroom {n} --preset {preset}: {workers} lab process(es) on {os.cpu_count()} cores, "
+        f"iwip-lab bench --classroom {n} --preset {preset}: one lab process on {os.cpu_count()} cores, "
         f"{procs} client process(es) at nice 10, {duration:g} s measured after {WARMUP:g} s",
         flush=True,
     )
-    with served_lab(env, start_timeout=240.0, workers=workers) as (proc, port):
+    with served_lab(env, start_timeout=240.0) as (proc, port):
         main = trial(port, proc.pid, n, preset, duration, procs)
         _print(main)
         found: dict[int, bool] = {n: holds(main)}
@@ -350,7 +349,6 @@ def cli_main(args: argparse.Namespace) -> int:
         load_preset(args.preset)
     except PresetError as exc:
         return bad(f"--preset: {exc.message}")
-    workers = 1  # one lab process (beyond one: nginx over several, docs/deployment.md)
     if not 1 <= args.search_max <= 1000:
         return bad(f"--search-max must be within 1-1000, not {args.search_max}")
     if not 1 <= args.search_duration <= 86_400:
@@ -363,4 +361,4 @@ def cli_main(args: argparse.Namespace) -> int:
         return profile(n, args.preset, args.duration, spin=args.spin)
     if args.spin:
         return bad("--spin goes with --profile")
-    return run(n, args.preset, args.duration, workers, args.procs, args.search, args.search_duration, args.search_max)
+    return run(n, args.preset, args.duration, args.procs, args.search, args.search_duration, args.search_max)

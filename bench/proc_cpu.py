@@ -1,10 +1,9 @@
-"""CPU time and memory of a lab's processes, summed or by role (front, loops, named threads), from /proc.
+"""CPU time and memory of a lab process, summed or by role (the loop, named threads), from /proc.
 
-The roles: the front (every thread of the process ``serve --workers N`` started, when it
-has workers), each worker's main thread (its event loop: the tick, requests, the
-WebSocket sends), the lab's own threads by the OS name they give themselves
-(``sim_core.engine.os_thread``: the run library's writer, the prefaulter, the handoff listener, the
-3D scene), the workers' other threads (pools, uvicorn's) and their child processes.
+The roles: the lab process's main thread (its event loop: the tick, requests, the WebSocket
+sends), the lab's own threads by the OS name they give themselves (``sim_core.engine.os_thread``:
+the run library's writer, the prefaulter, the 3D scene), its other threads (pools, uvicorn's)
+and its child processes.
 """
 
 from __future__ import annotations
@@ -12,14 +11,13 @@ from __future__ import annotations
 import collections
 import os
 
-FRONT, LOOP, OTHER, CHILDREN = "front", "workers' loops", "other threads", "child processes"
+LOOP, OTHER, CHILDREN = "the loop", "other threads", "child processes"
 NAMED = {  # the OS names the lab's threads give themselves (15 bytes at most) -> the role
     "iwip-runlib-wri": "run library writers",
     "iwip-prefault": "prefault threads",
-    "iwip-handoff": "handoff listeners",
     "iwip-scene": "3D scenes",
 }
-ROLES = (LOOP, *NAMED.values(), OTHER, CHILDREN, FRONT)
+ROLES = (LOOP, *NAMED.values(), OTHER, CHILDREN)
 TICKS = os.sysconf("SC_CLK_TCK")  # /proc's CPU times are in these per s
 
 
@@ -68,32 +66,16 @@ def cpu_and_rss(pids: list[int]) -> tuple[float, float]:
     return cpu, rss
 
 
-def _is_lab(pid: int) -> bool:
-    """Process ``pid`` is a lab process (``iwip-lab serve``), not a pool's."""
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as fh:
-            return b"\0serve\0" in fh.read()
-    except OSError:
-        return False
-
-
 def by_role(pids: list[int], top: int) -> dict[str, tuple[float, float]]:
     """(user s, system s) so far of every role (module docstring) over the live ``pids``:
-    ``top`` and its descendants; ``top`` is the front when it has children, else the one lab
-    process (whose main thread is then its loop)."""
-    alive = {pid: s for pid in pids if (s := _stat(f"/proc/{pid}/stat")) is not None}
-    workers = {pid for pid, s in alive.items() if s[1] == top and _is_lab(pid)} or {top}
+    the lab process ``top`` (by thread) and its descendants (child processes)."""
     spent: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0])
-    for pid, (_, _, user, system) in alive.items():
-        if pid == top and workers != {top}:
-            role: str | None = FRONT
-        elif pid not in workers:
-            role = CHILDREN
-        else:
-            role = None  # (by thread)
-        if role is not None:
-            spent[role][0] += user
-            spent[role][1] += system
+    for pid in pids:
+        if pid != top:
+            s = _stat(f"/proc/{pid}/stat")
+            if s is not None:
+                spent[CHILDREN][0] += s[2]
+                spent[CHILDREN][1] += s[3]
             continue
         try:
             tids = os.listdir(f"/proc/{pid}/task")

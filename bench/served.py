@@ -21,17 +21,14 @@ def free_port() -> int:
 
 
 @contextmanager
-def served_lab(
-    env: dict[str, str], start_timeout: float = 60.0, workers: int = 1
-) -> Iterator[tuple[subprocess.Popen[bytes], int]]:
-    """``iwip-lab serve --workers N`` on loopback with ``env`` over this process's environment
-    (no token); yields (process, port) once ``/api/health`` answers; terminated (then killed)
-    on exit. With ``workers`` > 1 the process is the routing front; its children are the labs."""
+def served_lab(env: dict[str, str], start_timeout: float = 60.0) -> Iterator[tuple[subprocess.Popen[bytes], int]]:
+    """``iwip-lab serve``, one lab process, on loopback with ``env`` over this process's
+    environment (no token); yields (process, port) once ``/api/health`` answers (within
+    ``start_timeout`` s); terminated (then killed) on exit."""
     port = free_port()
     full_env = {**os.environ, **env}
     full_env.pop("IWIP_TOKEN", None)
     cmd = [sys.executable, "-m", "iwip_lab.cli.main", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    cmd += ["--workers", str(workers)]
     proc = subprocess.Popen(cmd, env=full_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + start_timeout

@@ -34,7 +34,6 @@ from server.api.limits import BodyLimit, bounded_errors, openapi_with_errors
 from server.api.validation import validation_error
 from server.auth import privacy
 from server.auth.security import AccessGuard, is_loopback
-from server.front import supervise
 from server.jobs import heavy
 from server.jobs.pool import JobPool
 from server.runs import restore
@@ -70,8 +69,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            # archives every session's run ("finished"), unless the front died: then kept to restore
-            await manager.stop(keep_runs=supervise.ORPHANED.is_set())
+            await manager.stop()  # archives every session's run ("finished")
             if runs is not None:
                 await asyncio.to_thread(runs.close)  # writes what is queued
 

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import socket
 import sqlite3
 import sys
 import webbrowser
 
 import uvicorn
+from fastapi import FastAPI
 
 from server.app import create_app
 from server.auth.security import is_loopback, resolve_token
@@ -38,32 +38,50 @@ def bind(host: str, port: int) -> socket.socket:
         sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
     sock.bind((host, port))
     sock.listen(2048)
-    sock.set_inheritable(True)
     return sock
 
 
-def serve(
-    host: str = "127.0.0.1", port: int = 8000, token: str | None = None, open_browser: bool = False, workers: int = 1
-) -> int:
-    """Start the lab on ``host:port`` and block until stopped (Ctrl-C). Returns the exit status.
+H11_MAX_HEAD_BYTES = 32 * 1024
+"""Largest request head (request line and headers) the h11 parser buffers, B (nginx's default
+``large_client_header_buffers 4 8k`` allows the same; uvicorn's httptools parser, the one
+``uvicorn[standard]`` picks, takes what llhttp takes)."""
+
+
+def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
+    """uvicorn's configuration of the lab: the bounds on connections stated in docs/deployment.md.
+
+    ``limit_concurrency``: at most ``settings.max_connections`` connections and requests in flight
+    (beyond, 503); ``timeout_keep_alive``: an idle keep-alive connection closed after
+    ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`.
+    ``limit_max_requests`` stays unset on purpose: a lab process holds live sessions, and
+    recycling it after N requests would stop them.
+    """
+    return uvicorn.Config(
+        app,
+        log_level="warning",
+        ws_per_message_deflate=settings.ws_deflate,
+        lifespan="on",
+        timeout_graceful_shutdown=settings.shutdown_grace,
+        limit_concurrency=settings.max_connections,
+        timeout_keep_alive=settings.keep_alive_timeout,
+        h11_max_incomplete_event_size=H11_MAX_HEAD_BYTES,
+        limit_max_requests=None,
+    )
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, open_browser: bool = False) -> int:
+    """Start one lab process on ``host:port`` and block until stopped (Ctrl-C, SIGTERM).
+    Returns the exit status.
 
     Loopback needs no token; any other host requires one: ``token``, else ``IWIP_TOKEN``,
-    else a generated one (192 random bits), printed with the URL. ``workers`` > 1: that many
-    lab processes behind a routing front on this port (``server/front/workers_front.py``).
+    else a generated one (192 random bits), printed with the URL. Several processes: behind
+    nginx (docs/deployment.md).
     """
     env = Settings()
     token, generated = resolve_token(host, token or env.token)
     settings = env.model_copy(update={"host": host, "port": port, "token": token})
-    parent = os.environ.get("IWIP_PARENT_PID")  # set by the front of `serve --workers N` for its workers
-    if workers == 1 and parent is not None:
-        if not parent.isdigit():
-            print(f"error: IWIP_PARENT_PID must be a process id, not {parent[:40]!r}", file=sys.stderr)
-            return 2
-        from server.front.supervise import follow_parent
-
-        follow_parent(int(parent))
     try:
-        app = create_app(settings) if workers == 1 else None
+        app = create_app(settings)
     except (OSError, sqlite3.Error, RunLibraryError) as exc:  # the run library's file (IWIP_RUNLIB_PATH)
         print(f"error: the run library cannot be opened (IWIP_RUNLIB_PATH / IWIP_DATA_DIR): {exc}", file=sys.stderr)
         return 2
@@ -72,15 +90,6 @@ def serve(
     except OSError as exc:
         print(f"error: cannot listen on {host}:{port}: {exc}", file=sys.stderr)
         return 2
-    pool = None
-    if app is None:
-        from server.front.workers_front import start_workers
-
-        try:
-            pool = start_workers(workers, token)  # before the URLs are printed: they answer at once
-        except RuntimeError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
     actual = sock.getsockname()[1]
     addresses = urls(host, actual, token)
     print("IWIP Lab is running. Open:", flush=True)
@@ -95,25 +104,5 @@ def serve(
         print("Anyone who can reach this address and knows the token can use the lab.", flush=True)
     if open_browser:
         webbrowser.open(addresses[-1])
-    if pool is not None:
-        from server.front.workers_front import serve_workers
-
-        print(f"({workers} lab processes; sessions are routed by id)", flush=True)
-        status = serve_workers(
-            sock, pool, token=token, restarts=settings.worker_restarts, window=settings.worker_restart_window
-        )
-        # the workers have stopped and the front holds nothing to save: leave now, not after the
-        # interpreter's teardown of every module the command imported (seconds on a loaded machine)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    assert app is not None
-    config = uvicorn.Config(
-        app,
-        log_level="warning",
-        ws_per_message_deflate=settings.ws_deflate,
-        lifespan="on",
-        timeout_graceful_shutdown=settings.shutdown_grace,
-    )
-    LabServer(config, app.state.manager, app.state.jobs).run(sockets=[sock])
+    LabServer(uvicorn_config(app, settings), app.state.manager, app.state.jobs).run(sockets=[sock])
     return 0

@@ -173,22 +173,15 @@ class Settings(BaseSettings):
     peers: dict[str, str] = Field(
         default_factory=dict, description="the other workers, tag -> base URL (JSON), for the lists that span them"
     )
-    worker_restarts: int = Field(
-        default=5,
-        ge=0,
-        le=1000,
-        description="serve --workers: restarts of one worker that died allowed within worker_restart_window (0: a death stops the lab)",
+    max_connections: int = Field(
+        default=1000,
+        ge=10,
+        le=100_000,
+        description="connections and requests in flight at once (uvicorn's limit_concurrency); beyond, new "
+        "requests get 503 (a class of 30 pages holds about 100)",
     )
-    worker_restart_window: float = Field(
-        default=60.0,
-        gt=0,
-        le=86400,
-        description="serve --workers: the window the restarts of one worker are counted in, s",
-    )
-    handoff_socket: str | None = Field(
-        default=None,
-        pattern=r"^/.{1,100}$",
-        description="serve --workers: the Unix socket (an absolute path) where this worker takes the WebSockets its front hands it (server/front/handoff.py)",
+    keep_alive_timeout: int = Field(
+        default=5, ge=1, le=300, description="an idle HTTP keep-alive connection is closed after this long, s"
     )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 

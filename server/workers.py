@@ -1,13 +1,12 @@
 """Several lab processes as one lab: which process holds a session, and the lists that span them.
 
-A lab may run its sessions in several *worker* processes (``iwip-lab serve --workers N`` on
-one host, or lab processes on several hosts behind nginx: ``deploy/nginx/``). Each is the
-ordinary FastAPI app with three settings:
+Beyond one process, a lab is N ordinary lab processes behind nginx (``deploy/nginx/iwip-lab.conf``,
+started by ``deploy/systemd/iwip-lab@.service`` or any supervisor; docs/deployment.md). Each
+is the ordinary FastAPI app with these settings:
 
-- ``IWIP_WORKER_ID`` (``w0``, ``w1``...): the worker's tag. Every session id it generates
-  is ``<tag>-<128 random bits>``, so the id says where the session lives and any front
-  (:mod:`server.front.workers_front`, or nginx's ``map``) routes ``/api/sessions/{id}/...`` and
-  ``/viser/{id}/...`` on the id alone, with no table to share.
+- ``IWIP_WORKER_ID`` (``w0``, ``w1``...): the process's tag, which prefixes every session id it
+  makes (:mod:`server.ids`), so nginx routes ``/api/sessions/{id}/...`` and ``/viser/{id}/...``
+  on the id alone.
 - ``IWIP_HOME_WORKER``: the worker that holds ``default`` and every id that carries no
   worker's tag (a client's own ``id``); only it has ``IWIP_DEFAULT_SESSION=true``.
 - ``IWIP_PEERS`` (JSON: tag -> base URL): the other workers. ``GET /api/sessions`` asked of
@@ -18,29 +17,22 @@ ordinary FastAPI app with three settings:
   the routing will look for it; so is ``POST /api/compare`` whose ``session`` lives there
   (its result is then kept where that session's ghosts are asked for). A request to a peer carries ``X-IWIP-Local: 1`` (answer
   for yourself only) and the lab's token.
-
-:func:`route` is the one routing rule; the front and ``deploy/nginx/iwip-lab.conf`` apply
-the same rule.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
-import re
-import secrets
 import urllib.error
 import urllib.request
-from collections.abc import Mapping
 from typing import Any
 
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.ids import route
 from server.settings import Settings
 
-TAG = re.compile(r"^[a-z][a-z0-9]{0,7}$")
-"""A worker's tag: a lowercase letter, then up to 7 lowercase letters or digits."""
 LOCAL_HEADER = "x-iwip-local"
 PEER_TIMEOUT = 10.0  # s a peer may take to give its session list
 FORWARD_TIMEOUT = 600.0  # s a passed-on request may take (a compare runs headless first)
@@ -49,25 +41,6 @@ BODY_ROUTED = {"/api/sessions": "id", "/api/compare": "session"}
 DOWN = 0
 """The status :func:`_peer_request` gives when nothing listens at the peer (it is down, e.g. restarting)."""
 MISSING_HEADER = "x-iwip-missing-workers"
-_SESSION_PATH = re.compile(r"^/(?:api/sessions|viser)/([^/?]+)")
-
-
-def new_session_id(worker_id: str | None) -> str:
-    """A fresh session id (128 random bits), prefixed with ``worker_id`` and ``-`` when set."""
-    token = secrets.token_urlsafe(16)
-    return f"{worker_id}-{token}" if worker_id else token
-
-
-def tag_of(session_id: str) -> str | None:
-    """The worker tag an id starts with (``w1`` of ``w1-...``), or None."""
-    head, sep, _ = session_id.partition("-")
-    return head if sep and TAG.match(head) else None
-
-
-def route(session_id: str, tags: Mapping[str, Any] | set[str], home: str) -> str:
-    """The worker holding ``session_id``: the one its tag names, else ``home``."""
-    tag = tag_of(session_id)
-    return tag if tag is not None and tag in tags else home
 
 
 def holds(settings: Settings, session_id: str | None) -> bool:
@@ -77,12 +50,6 @@ def holds(settings: Settings, session_id: str | None) -> bool:
     home = settings.home_worker or me
     tags = {*settings.peers, me}
     return route(session_id or "", tags, home) == me
-
-
-def session_of_path(path: str) -> str | None:
-    """The session id in ``/api/sessions/{id}...`` or ``/viser/{id}...`` (percent-encoded as sent), or None."""
-    m = _SESSION_PATH.match(path)
-    return m.group(1) if m else None
 
 
 def _peer_request(

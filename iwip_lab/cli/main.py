@@ -17,7 +17,7 @@
                                        the README's claims table from a reproduce report
     iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
                                        the controller as verified C99 (module, test vectors, sketch)
-    iwip-lab serve [--host H] [--port P] [--token T] [--workers N]   the browser lab (N processes, default one per core)
+    iwip-lab serve [--host H] [--port P] [--token T]   the browser lab (one process; several: docs/deployment.md)
     iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
                                        eigenvalues, zero dynamics, inertia margin, sampled poles
 
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
 from typing import Any, cast
@@ -273,10 +272,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         err = exc.errors()[0]
         where = f"IWIP_{str(err['loc'][0]).upper()}" if err["loc"] else "IWIP_* settings"
         raise CliError(f"{where}: {err['msg']}") from None
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if not 1 <= workers <= 64:
-        raise CliError(f"--workers {workers}: expected 1-64")
-    return serve(host=args.host, port=args.port, token=args.token, open_browser=False, workers=workers)
+    return serve(host=args.host, port=args.port, token=args.token, open_browser=False)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -363,12 +359,6 @@ def make_parser() -> argparse.ArgumentParser:
     sv.add_argument("--port", type=int, default=8000)
     sv.add_argument(
         "--token", default=None, help="access token (or IWIP_TOKEN); generated when binding beyond loopback"
-    )
-    sv.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="lab processes behind this port, sessions routed by id (default: one per core)",
     )
     sv.set_defaults(func=cmd_serve)
     return ap

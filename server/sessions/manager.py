@@ -33,6 +33,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from server.ids import new_session_id
 from server.realtime import lockstep, prefault
 from server.realtime.lockstep import Lockstep
 from server.realtime.session_lock import Gate
@@ -43,7 +44,6 @@ from server.sessions.errors import SessionError, SessionLimitError, UnknownSessi
 from server.sessions.scenario import build_simulation
 from server.sessions.session import Listener, Session
 from server.settings import Settings
-from server.workers import new_session_id
 from sim_core import Simulation
 
 log = logging.getLogger("iwip.server")

@@ -23,17 +23,16 @@ def served(
     data_dir: Path,
     owner: str,
     *,
-    workers: int = 1,
     env: Mapping[str, str] | None = None,
     start: float = 90.0,
 ) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]]:
-    """``iwip-lab serve --workers N`` on ``port`` with its data in ``data_dir`` (and ``env``),
+    """``iwip-lab serve`` on ``port`` with its data in ``data_dir`` (and ``env``),
     no default autostart; yields it and a client with the ``owner`` cookie once it answers
     (within ``start`` s); stopped on exit (SIGTERM, then SIGKILL after 30 s)."""
     keep = ("IWIP_CHROMIUM",)
     full = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
     full.update(IWIP_DATA_DIR=str(data_dir), IWIP_DEFAULT_AUTOSTART="false", **(env or {}))
-    cmd = [sys.executable, "-m", "iwip_lab.cli.main", "serve", "--workers", str(workers), "--host", "127.0.0.1"]
+    cmd = [sys.executable, "-m", "iwip_lab.cli.main", "serve", "--host", "127.0.0.1"]
     proc = subprocess.Popen(
         [*cmd, "--port", str(port)], cwd=ROOT, env=full, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -51,7 +50,7 @@ def served(
         yield proc, http
     finally:
         http.close()
-        if proc.poll() is None:  # (SIGTERM: a front stops its workers too)
+        if proc.poll() is None:
             proc.terminate()
             try:
                 proc.wait(timeout=30)

@@ -212,8 +212,8 @@ def test_the_table_has_at_least_60_cases() -> None:
     [
         ({"IWIP_MAX_SESSIONS": "lots"}, "IWIP_MAX_SESSIONS"),
         ({"IWIP_SESSION_LOG_BUDGET": str(2**40)}, "server_log_budget"),
-        ({"IWIP_WORKER_RESTARTS": "-1"}, "IWIP_WORKER_RESTARTS"),
-        ({"IWIP_WORKER_RESTART_WINDOW": "0"}, "IWIP_WORKER_RESTART_WINDOW"),
+        ({"IWIP_MAX_CONNECTIONS": "5"}, "IWIP_MAX_CONNECTIONS"),
+        ({"IWIP_KEEP_ALIVE_TIMEOUT": "0"}, "IWIP_KEEP_ALIVE_TIMEOUT"),
     ],
 )
 def test_a_bad_server_setting_is_one_line(

@@ -76,6 +76,6 @@ def test_the_cpu_of_a_named_thread_and_of_the_main_thread_go_to_their_roles() ->
     named, loop = sum(roles["prefault threads"]), sum(roles[proc_cpu.LOOP])
     assert 0.55 <= named <= 0.8  # the named thread's 0.6 s
     assert 0.25 <= loop <= 0.3 + 2.0  # the main thread's 0.3 s and the interpreter's start
-    assert sum(roles[proc_cpu.FRONT]) == 0.0  # (one lab process: no front)
+    assert sum(roles[proc_cpu.CHILDREN]) == 0.0  # (it started no process)
     assert abs(sum(sum(v) for v in roles.values()) - whole) <= 0.05  # every thread counted once
     assert abs(summed - whole) <= 0.05 and 5 < rss < 500  # (RSS MiB: one interpreter's)

@@ -1,9 +1,8 @@
-"""Drive a lab of several processes through its one public address, as a browser and a tool would.
+"""Drive a lab of several processes through its one public address (nginx), as a browser and a tool would.
 
-Shared by the ``serve --workers`` and the nginx deployment tests: sessions made on every
-worker, each reached by its id for the API, the stream and the 3D view (viser's WebSocket
-through the front), ``default`` shared, private sessions invisible to another browser, and
-the token enforced at the front's address.
+Sessions made on every worker, each reached by its id for the API, the stream and the 3D
+view (viser's WebSocket through nginx), ``default`` shared, private sessions invisible to
+another browser, and the token enforced at the public address.
 """
 
 from __future__ import annotations
@@ -66,7 +65,7 @@ def stream_two_batches(host: str, sid: str, cookies: httpx.Cookies, token: str |
 
 
 def viser_frames(host: str, sid: str, cookies: httpx.Cookies, token: str | None) -> int:
-    """Open the 3D view's WebSocket of ``sid`` through the front; the bytes of its first messages."""
+    """Open the 3D view's WebSocket of ``sid`` at ``host``; the bytes of its first messages."""
     with _ws(f"ws://{host}/viser/{sid}", cookies, token, subprotocols=[websockets.Subprotocol(SUBPROTOCOL)]) as ws:
         assert ws.subprotocol == SUBPROTOCOL
         got = 0
@@ -83,7 +82,7 @@ def drive(host: str, token: str | None = None, compare: bool = False) -> dict[st
     base = f"http://{host}"
     auth = {"Authorization": f"Bearer {token}"} if token else {}
     if token:
-        assert httpx.get(f"{base}/api/sessions", timeout=10).status_code == 401  # the front's address is guarded
+        assert httpx.get(f"{base}/api/sessions", timeout=10).status_code == 401  # the public address is guarded
     alice = httpx.Client(base_url=base, headers=auth, timeout=30)
     bob = httpx.Client(base_url=base, headers=auth, timeout=30)
     alice.get("/")  # the page sets the browser's identity cookie

@@ -48,8 +48,6 @@ def lab(data_dir: Path) -> Iterator[tuple[subprocess.Popen[bytes], httpx.Client]
         "-m",
         "iwip_lab.cli.main",
         "serve",
-        "--workers",
-        "1",
         "--host",
         "127.0.0.1",
         "--port",
