@@ -20,6 +20,7 @@ import http
 import os
 import secrets
 import shutil
+import tempfile
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -27,12 +28,21 @@ from typing import Any
 import viser
 import websockets.asyncio.server
 
-from server.view3d.unix_dir import private_dir
-
 HEADER = "X-IWIP-Proxy"
 SOCKET_NAME = "viser.sock"
 _VISER_MODULE = "viser.infra._infra"  # where viser's connection handler lives (viser==1.1.1)
 _patch_lock = threading.Lock()
+LONGEST_PATH = 100  # bytes of a socket's path at most (AF_UNIX holds 107)
+
+
+def private_dir(prefix: str, longest_name: str) -> str:
+    """A fresh folder from :func:`tempfile.mkdtemp` (0700) where ``longest_name`` fits in a
+    socket path; under ``/tmp`` when ``TMPDIR`` is too long for it."""
+    directory = tempfile.mkdtemp(prefix=prefix)
+    if len(os.path.join(directory, longest_name)) > LONGEST_PATH:
+        shutil.rmtree(directory, ignore_errors=True)
+        directory = tempfile.mkdtemp(prefix=prefix, dir="/tmp")
+    return directory
 
 
 @dataclass(frozen=True)
