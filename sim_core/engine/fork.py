@@ -4,7 +4,9 @@ A run is a pure function of its replay document (the configuration at the last r
 every change with its step, :meth:`Simulation.replay_document`), so the state at step ``K``
 (plant state, controller and sensor states, the noise generator, a push in progress, the
 one-off push restore and the pending non-live keys) is recovered exactly by re-simulating
-the document truncated to its first ``K`` steps (:func:`truncate_document`). :func:`fork`
+the document truncated to its first ``K`` steps (:func:`truncate_document`), from t = 0 or,
+given a state the run stored at a step ``S <= K`` (``sim_core/engine/snapshot.py``: the run
+library keeps one per checkpoint), from that state: ``K - S`` steps. :func:`fork`
 then applies the settings in force now as one ``set`` event at step ``K``, so the fork's own
 replay document repeats it byte for byte (``iwip-lab simulate --replay``).
 """
@@ -16,7 +18,8 @@ from typing import Any
 
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, resolve
-from sim_core.engine.simulation import Simulation, replay, replay_steps
+from sim_core.engine.simulation import Simulation, replay, replay_events, replay_steps, resume
+from sim_core.engine.snapshot import SimState, fits
 
 SCHEDULE_KEYS = frozenset({"push.t"})
 """Keys that say *when* something happens: they belong to the past being forked, not to the settings."""
@@ -55,7 +58,11 @@ def _event_step(event: Mapping[str, Any]) -> int:
 
 
 def fork(
-    doc: Mapping[str, Any], step: int, settings: Mapping[str, Any] | None = None, window_rows: int | None = None
+    doc: Mapping[str, Any],
+    step: int,
+    settings: Mapping[str, Any] | None = None,
+    window_rows: int | None = None,
+    state: SimState | None = None,
 ) -> Simulation:
     """The run of ``doc`` re-simulated to control step ``step``, then continued with ``settings``.
 
@@ -64,9 +71,15 @@ def fork(
     ``set`` event at ``step``, non-live keys going to ``pending`` as in any live change.
     ``window_rows``: keep only about that many newest rows in memory (the fork's
     :attr:`~Simulation.log_start` says where its log begins; the rows before are the run's).
+    ``state``: one the run stored (see :func:`usable_state`); the fork re-simulates from it
+    when it fits the truncated run (its log then starts at ``state.step``), else from t = 0.
     Raises :class:`ConfigError` naming the key or field on a bad document, step or value.
     """
-    sim = replay(truncate_document(doc, step), window_rows=window_rows)
+    past = truncate_document(doc, step)
+    if state is not None and usable_state(past, state):
+        sim = resume(past, state, window_rows=window_rows)
+    else:
+        sim = replay(past, window_rows=window_rows)
     if settings:
         base = settings_now(sim)
         changes: dict[str, Any] = {}
@@ -78,3 +91,8 @@ def fork(
         if changes:
             sim.set(changes)
     return sim
+
+
+def usable_state(doc: Mapping[str, Any], state: SimState) -> bool:
+    """Does ``state`` fit the run of replay document ``doc`` (:func:`sim_core.engine.snapshot.fits`)?"""
+    return fits(state, [e.step for e in replay_events(doc)], replay_steps(doc))

@@ -22,6 +22,7 @@ from sim_core.controllers import CONTROLLERS
 from sim_core.engine import layout as Lo
 from sim_core.engine import pages
 from sim_core.engine.kernel import run_steps
+from sim_core.engine.snapshot import SimState, fits
 from sim_core.model.plant import PlantParams, derive_plant, true_plant
 
 STATUS_TEXT = {
@@ -391,6 +392,61 @@ class Simulation:
         if not self.diverged and n_total > self.k:
             self.step(n_total - self.k)
 
+    # ------------------------------------------------------------------ captured states
+    def capture_state(self, extras: Mapping[str, np.ndarray] | None = None) -> SimState | None:
+        """The run's full state now, between two steps (``sim_core/engine/snapshot.py``), with the
+        owner's ``extras`` (copied); None when it cannot be captured: a diverged run, or a C
+        backend (``controller.backend = c``: its controller state lives in the compiled module)."""
+        if self._backend is not None or self.status != "ok":
+            return None
+        reset = to_json(self.reset_config)
+        changes = {k: v for k, v in to_json(self.config).items() if reset.get(k) != v}
+        return SimState(
+            self.k,
+            len(self.events),
+            changes,
+            to_json(self.pending),
+            to_json(self._before_push),
+            self.x.copy(),
+            self.c.copy(),
+            self.s.copy(),
+            self.rng.copy(),
+            {name: np.array(vec, dtype=np.float64) for name, vec in (extras or {}).items()},
+        )
+
+    def load_state(self, state: SimState, events: Iterable[Event] = ()) -> None:
+        """Continue from ``state``, captured from a run whose reset configuration is this one's
+        (a fresh :class:`Simulation` of that run's replay document): its step, configuration,
+        pending keys, push restore and arrays; ``events``: that run's events, of which the
+        first ``state.events`` become this run's. The log starts empty at ``state.step``.
+        Raises :class:`ConfigError` (nothing changed) when the state does not fit."""
+        held = list(events)[: state.events]
+        if len(held) != state.events:
+            raise ConfigError("state", f"it holds {state.events} events, the run has {len(held)}")
+        if self._backend is not None:
+            raise ConfigError("state", "a run on the C backend continues only by re-simulation")
+        cfg = resolve(self.reset_config, state.changes)
+        p = pack(cfg)
+        pending = {k: validate(k, v) for k, v in state.pending.items()}
+        before_push = {k: validate(k, v) for k, v in state.before_push.items()}
+        n_c = CONTROLLERS[cfg["controller.name"]].initial_state(cfg).shape[0]
+        sizes = {"x": (state.x, Lo.N_X), "c": (state.c, n_c), "s": (state.s, Lo.N_S), "rng": (state.rng, 1)}
+        for name, (array, size) in sizes.items():
+            if array.shape != (size,):
+                raise ConfigError("state", f"its {name} holds {array.shape} values, this run {size}")
+        self.config, self.pending, self._before_push = cfg, pending, before_push
+        self._p = p
+        self._dt = float(p[Lo.P_DT])
+        self.x = np.array(state.x, dtype=np.float64)
+        self.c = np.array(state.c, dtype=np.float64)
+        self.s = np.array(state.s, dtype=np.float64)
+        self.rng = np.array(state.rng, dtype=np.uint64)
+        self.events = held
+        self.k = state.step
+        self._base = state.step
+        self.keep_from = state.step
+        self._log = np.empty((1024, Lo.N_L))
+
     # ------------------------------------------------------------------ replay
     def replay_document(self) -> dict[str, Any]:
         """The configuration at the last reset plus every change since: repeats this run."""
@@ -428,14 +484,7 @@ def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation
     """Re-run a :meth:`Simulation.replay_document` headless; the log matches the original.
 
     ``window_rows``: keep only about that many newest rows in memory (None: every row)."""
-    if not isinstance(doc, Mapping):
-        raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
-    if doc.get("version") != REPLAY_VERSION:
-        raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
-    if not isinstance(doc.get("config"), dict):
-        raise ConfigError("config", "missing or not an object")
-    reading = doc.get("reading")
-    sim = Simulation(doc["config"], preset=doc.get("preset"), reading=reading if isinstance(reading, str) else None)
+    sim = _start(doc)
     steps = replay_steps(doc)
     events = replay_events(doc)
     if window_rows is not None:
@@ -443,6 +492,36 @@ def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation
         sim.keep_from = steps  # nobody else needs the rows the window drops
     sim.run(duration=steps * sim.dt, events=events)
     return sim
+
+
+def resume(doc: Mapping[str, Any], state: SimState, window_rows: int | None = None) -> Simulation:
+    """:func:`replay` of ``doc`` from ``state`` (captured from that run) instead of from t = 0:
+    the events after those it holds applied at their steps, up to the document's steps. The
+    log starts at ``state.step`` (:attr:`Simulation.log_start`; the rows before are the run's).
+    Raises :class:`ConfigError` when the state does not fit the document."""
+    sim = _start(doc)
+    steps = replay_steps(doc)
+    events = replay_events(doc)
+    if not fits(state, [e.step for e in events], steps):
+        raise ConfigError("state", f"the state of step {state.step} does not fit this run's events and steps")
+    sim.load_state(state, events)
+    if window_rows is not None:
+        sim.window_rows = window_rows
+        sim.keep_from = steps  # nobody else needs the rows the window drops
+    sim.run(duration=steps * sim.dt, events=events[state.events :])
+    return sim
+
+
+def _start(doc: Mapping[str, Any]) -> Simulation:
+    """A fresh Simulation of a replay document's configuration, the document checked."""
+    if not isinstance(doc, Mapping):
+        raise ConfigError("replay", "expected a JSON object (the lab's configuration export)")
+    if doc.get("version") != REPLAY_VERSION:
+        raise ConfigError("version", f"unsupported replay version {doc.get('version')!r}")
+    if not isinstance(doc.get("config"), dict):
+        raise ConfigError("config", "missing or not an object")
+    reading = doc.get("reading")
+    return Simulation(doc["config"], preset=doc.get("preset"), reading=reading if isinstance(reading, str) else None)
 
 
 def replay_steps(doc: Mapping[str, Any]) -> int:
