@@ -96,7 +96,8 @@ class Settings(BaseSettings):
         ge=0,
         le=86400.0,
         description="simulated seconds of a run a restarted lab process re-simulates to give its session back "
-        "(server/runs/restore.py); longer runs are not restored, 0: none is, s",
+        "(server/runs/restore.py: from the run's last stored state, or t = 0 without one); a run that needs more "
+        "is not restored, 0: none is, s",
     )
     runlib_queue_bytes: ByteSize = Field(
         default=ByteSize(256 * 2**20),

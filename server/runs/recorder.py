@@ -4,7 +4,11 @@ Every run a session makes is recorded while it runs: every ``runlib_checkpoint``
 clock the loop hands the new rows (a view, no copy), events and metrics to the library's
 writer thread (``sim_core/runlib/writer.py``) and goes on; the thread compresses and commits
 them. A crash of the server therefore loses at most the last checkpoint interval of a live
-run (plus what the writer had not committed yet). The run is *archived* (finished, with its
+run (plus what the writer had not committed yet). With the rows and events, each checkpoint
+hands over the run's full simulation state at its last stored step, the running metrics in
+it (``Simulation.capture_state``; the last :data:`STATES_IN_MEMORY` are kept here too): a
+restarted lab (``server/runs/restore.py``) and a fork (``server/sessions/timeline.py``) go on
+from the nearest one instead of re-simulating from t = 0. The run is *archived* (finished, with its
 reason) when it is reset, forked, finished (its session deleted, the server stopped) or has
 diverged; the session then records a new run.
 
@@ -22,6 +26,7 @@ twice its bound; beyond that (a disk stuck for long) they are lost and counted (
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,6 +46,7 @@ if TYPE_CHECKING:
     from server.sessions.session import Session
 
 FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
+STATES_IN_MEMORY = 1024  # a run's newest state records kept in memory for forks (older: in the library)
 
 
 class RunStore:
@@ -87,6 +93,8 @@ class SessionRecorder:
         self.archived = False
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
         self._key_saved: str | None = None  # the session's share key the run's record holds
+        # (step, record) of the run's newest states handed over, oldest first (sim_core/engine/snapshot.py)
+        self.states: deque[tuple[int, bytes]] = deque(maxlen=STATES_IN_MEMORY)
 
     def resume(self, run_id: str, events_saved: int) -> None:
         """Go on recording the library's run ``run_id`` (reopened: ``server/runs/restore.py``), which
@@ -124,11 +132,30 @@ class SessionRecorder:
                 return True
         writer.add_events(run_id, events)
         self.events_saved += len(events)
+        if self.saved == sim.k:  # the rows before the state and its events go first
+            self._save_state(run_id)
         members = session.members if session.members != self._members_saved else None  # only when they change
         writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner, members=members)
         self._members_saved = session.members
         self._save_key(run_id)
         return True
+
+    def _save_state(self, run_id: str) -> None:
+        """Queue the run's full state now (its last stored step), with the running metrics when
+        they hold every row since the reset; a run without one (diverged, C backend) has none."""
+        sim, metrics = self.session.sim, self.session.metrics
+        state = sim.capture_state({"metrics": metrics.state} if metrics.n == sim.k else None)
+        if state is None:
+            return
+        record = state.encode()
+        if self.states and self.states[-1][0] == state.step:
+            self.states.pop()  # (a paused run's later changes: the newer state holds them too)
+        self.states.append((state.step, record))
+        self.store.writer.submit("add_state", run_id, state.step, state.events, record)
+
+    def state_records(self, step: int) -> list[bytes]:
+        """The records of the states kept in memory at steps <= ``step``, newest first."""
+        return [record for at, record in reversed(self.states) if at <= step]
 
     def _access_changed(self) -> bool:
         """Has the session's members or share key changed since the run's record took them?"""

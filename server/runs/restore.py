@@ -4,15 +4,18 @@
 when the process has a run library. Each run the library's recovery marked ``interrupted``
 (``RunStore.recovered``: the runs of this process's sessions, ``server/workers.py:holds``) is,
 newest per session id: validated (its session id, stored columns, control period, owner,
-events and length within ``restore_max_time``); re-simulated from its stored configuration and
-its ``set``/``push`` events (``sim_core.engine.simulation.replay`` semantics) block by block up to the
-last step the library holds (two runs at a time), keeping only the session's window in memory,
-every stored row compared byte for byte with the re-simulated one in the :data:`CHECKED`
-columns; then reopened in the library and given back as a paused session with the SAME id
-and owner (a private session stays private to its browser; the browsers that had joined it
-and its share key come back, so links handed out before the restart still join), recording
-on as the SAME run, with the reason :data:`NOTE`. A run that fails any of this is skipped
-with one log line (it stays ``interrupted`` in the runs drawer, its share key cleared);
+events); continued from the newest full state its checkpoints stored (``sim_core/engine/snapshot.py``:
+plant, controller, sensors, noise generator, pending changes and the running metrics) or, for
+a run without one (an older lab's), from its stored configuration at t = 0, with its
+``set``/``push`` events (``sim_core.engine.simulation.replay`` semantics) block by block up to
+the last step the library holds (at most ``restore_max_time`` simulated s re-simulated, else
+the run is not given back; two runs at a time), keeping only the session's window in memory,
+every stored row from there compared byte for byte with the re-simulated one in the
+:data:`CHECKED` columns; then reopened in the library and given back as a paused session with
+the SAME id and owner (a private session stays private to its browser; the browsers that had
+joined it and its share key come back, so links handed out before the restart still join),
+recording on as the SAME run, with the reason :data:`NOTE`. A run that fails any of this is
+skipped with one log line (it stays ``interrupted`` in the runs drawer, its share key cleared);
 nothing a run holds can stop the startup.
 """
 
@@ -44,7 +47,8 @@ from server.workers import holds
 from sim_core import Simulation
 from sim_core.config.schema import ConfigError
 from sim_core.engine import layout as Lo
-from sim_core.engine.simulation import replay, replay_events
+from sim_core.engine.simulation import Event, replay, replay_events, resume
+from sim_core.engine.snapshot import SimState, StateFormatError, fits
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError
 
 if TYPE_CHECKING:
@@ -84,12 +88,14 @@ class RestoreError(ValueError):
 
 @dataclass(frozen=True)
 class Restored:
-    """One session given back: its id, its run's id, the steps re-simulated and the wall time taken (s)."""
+    """One session given back: its id, its run's id, its steps, the step its re-simulation
+    started from (its last stored state's; 0: none) and the wall time taken (s)."""
 
     session: str
     run: str
     steps: int
     seconds: float
+    from_step: int = 0
 
 
 @dataclass
@@ -137,7 +143,7 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
         del newest[sid]  # no work for a session that would find no room: the newest runs first
         _skip(report, run_id, RestoreError(f"more interrupted sessions than IWIP_MAX_SESSIONS = {room}"))
 
-    def one(sid: str, run_id: str) -> tuple[Session | Exception, float]:
+    def one(sid: str, run_id: str) -> tuple[tuple[Session, int] | Exception, float]:
         t0 = time.perf_counter()
         try:
             return restore_run(manager, library, run_id, sid, access), time.perf_counter() - t0
@@ -155,8 +161,16 @@ def restore_sessions(manager: SessionManager, access: Access | None = None) -> R
                 log.error("run %s not restored", run_id, exc_info=got)
                 report.skipped.append((run_id, f"{type(got).__name__}: {got}"))
             else:
-                report.restored.append(Restored(sid, run_id, got.sim.k, seconds))
-                log.info("session %s restored from run %s at t = %.3f s in %.3f s", sid, run_id, got.sim.t, seconds)
+                session, from_step = got
+                report.restored.append(Restored(sid, run_id, session.sim.k, seconds, from_step))
+                log.info(
+                    "session %s restored from run %s at t = %.3f s (re-simulated from t = %.3f s) in %.3f s",
+                    sid,
+                    run_id,
+                    session.sim.t,
+                    from_step * session.sim.dt,
+                    seconds,
+                )
     _forget_keys(library, [run_id for run_id, _why in report.skipped])
     report.seconds = time.perf_counter() - start
     if report.restored or report.skipped:
@@ -186,9 +200,10 @@ def _skip(report: Report, run_id: str, exc: BaseException) -> None:
 
 def restore_run(
     manager: SessionManager, library: RunLibrary, run_id: str, session_id: str, access: Access | None
-) -> Session:
-    """The session ``session_id`` given back from the interrupted run ``run_id``; raises one of
-    :data:`SKIPPED` (nothing changed) when the run cannot be."""
+) -> tuple[Session, int]:
+    """(the session ``session_id`` given back from the interrupted run ``run_id``, the step its
+    re-simulation started from); raises one of :data:`SKIPPED` (nothing changed) when the run
+    cannot be."""
     settings = manager.settings
     info = library.get_run(run_id)
     if library.recorded_by(run_id) == os.getpid():  # a second run store in one process (tests, benches)
@@ -206,11 +221,6 @@ def restore_run(
         raise RestoreError(f"its control period {dt!r} is not a time > 0 s")
     if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
         raise RestoreError(f"its step count {steps!r} is not a whole number >= 0")
-    if steps * dt > settings.restore_max_time:
-        raise RestoreError(
-            f"its {steps * dt:.3f} s are more than the {settings.restore_max_time:g} s a restart re-simulates "
-            "(IWIP_RESTORE_MAX_TIME)"
-        )
     owner = None if session_id == DEFAULT_ID else library.owner(run_id)  # `default` is everybody's
     if owner is not None and not well_formed(owner):
         raise RestoreError("its owner is not a browser identity")
@@ -227,11 +237,12 @@ def restore_run(
             raise RestoreError(f"its event {i} has no control step")
     speed, variant = _controls(events)
     window = window_rows(settings, dt) if manager.runs is not None else None
-    sim, metrics = resimulate(library, run_id, library.replay_document(run_id), steps, window)
+    doc = library.replay_document(run_id)
+    sim, metrics, from_step = resimulate(library, run_id, doc, steps, window, max_time=settings.restore_max_time)
     if sim.dt != dt:
         raise RestoreError(f"its configuration runs at dt = {sim.dt:g} s, the run was stored at {dt:g} s")
     note = NOTE.format(t=sim.t)
-    if sim.log_start > 0:
+    if window is not None and steps > window:  # (the run is longer than the session keeps in memory)
         note += WINDOW_NOTE.format(t=sim.log_start * sim.dt)
 
     def setup(session: Session) -> None:
@@ -255,7 +266,7 @@ def restore_run(
             raise RestoreError(f"its variant {variant} does not read: {exc}") from None
     session = manager.adopt(session_id, sim, setup)
     session.created = float(info["created"])
-    return session
+    return session, from_step
 
 
 def _controls(events: list[Any]) -> tuple[float, int | None]:
@@ -282,16 +293,33 @@ def _controls(events: list[Any]) -> tuple[float, int | None]:
 
 
 def resimulate(
-    library: RunLibrary, run_id: str, doc: Mapping[str, Any], steps: int, window: int | None
-) -> tuple[Simulation, RunningMetrics]:
-    """The run ``run_id`` re-simulated from its replay document ``doc`` up to step ``steps``
-    (keeping about ``window`` rows in memory), with the metrics of all its rows; every stored
-    row compared byte for byte with the re-simulated one in the :data:`CHECKED` columns
-    (:class:`RestoreError` on the first that differs: the run cannot be continued exactly)."""
-    start_doc = {**doc, "steps": 0}
-    sim = replay(start_doc, window_rows=window)  # validates the configuration and every event; applies step 0's
-    events = sorted((e for e in replay_events(doc) if e.step > 0), key=lambda e: e.step)
-    metrics = RunningMetrics.for_config(sim.dt, sim.reset_config)
+    library: RunLibrary,
+    run_id: str,
+    doc: Mapping[str, Any],
+    steps: int,
+    window: int | None,
+    max_time: float = math.inf,
+) -> tuple[Simulation, RunningMetrics, int]:
+    """(the run ``run_id`` re-simulated from its replay document ``doc`` up to step ``steps``,
+    keeping about ``window`` rows in memory; the metrics of all its rows; the step it was
+    re-simulated from: its newest stored state that fits, :func:`stored_start`, else 0); every stored
+    row from there compared byte for byte with the re-simulated one in the :data:`CHECKED`
+    columns (:class:`RestoreError` on the first that differs: the run cannot be continued exactly;
+    or when more than ``max_time`` simulated s would be re-simulated, before any is)."""
+    start = stored_start(library, run_id, doc, steps, window)
+    if start is None:
+        sim = replay({**doc, "steps": 0}, window_rows=window)  # validates the configuration and every event
+        events = sorted((e for e in replay_events(doc) if e.step > 0), key=lambda e: e.step)
+        metrics = RunningMetrics.for_config(sim.dt, sim.reset_config)
+    else:
+        sim, events, metrics = start
+    from_step = sim.k
+    todo = (steps - sim.k) * sim.dt
+    if todo > max_time:
+        after = f" after its last stored state (t = {sim.t:.3f} s)" if sim.k else ""
+        raise RestoreError(
+            f"its {todo:.3f} s{after} are more than the {max_time:g} s a restart re-simulates (IWIP_RESTORE_MAX_TIME)"
+        )
 
     def advance(target: int) -> None:
         """Step (folding the metrics) to ``target``, applying the events of steps up to it."""
@@ -306,7 +334,7 @@ def resimulate(
             metrics.update(sim.log_rows(a, sim.k))
 
     checked = [Lo.L[c] for c in CHECKED]
-    for first, stored in library.iter_rows(run_id, 0, steps, CHECKED):
+    for first, stored in library.iter_rows(run_id, sim.k, steps, CHECKED):
         advance(first)
         end = first + stored.shape[0]
         at = first
@@ -330,4 +358,28 @@ def resimulate(
     if sim.k != steps:
         raise RestoreError(f"the re-simulated run diverged at t = {sim.diverged_t} s, before step {steps}")
     sim.keep_from = sim.k
-    return sim, metrics
+    return sim, metrics, from_step
+
+
+def stored_start(
+    library: RunLibrary, run_id: str, doc: Mapping[str, Any], steps: int, window: int | None
+) -> tuple[Simulation, list[Event], RunningMetrics] | None:
+    """(the run at its newest stored state that fits ``doc`` and has its running metrics, the
+    events after it, those metrics); None when it has none (the records that do not decode
+    or fit are passed over: an older one, or t = 0, serves)."""
+    events = replay_events(doc)
+    event_steps = [e.step for e in events]
+    for _at, _n, record in library.iter_states(run_id, steps):
+        try:
+            state = SimState.decode(record)
+            vector = state.extras.get("metrics")
+            if vector is None or not fits(state, event_steps, steps):
+                continue
+            sim = resume({**doc, "steps": state.step}, state, window_rows=window)
+            metrics = RunningMetrics.resumed(sim.dt, sim.reset_config, vector)
+        except (StateFormatError, ConfigError, ValueError) as exc:
+            log.warning("run %s: its state of step %d is not usable (%s); trying an older one", run_id, _at, exc)
+            continue
+        later = [e for e in events[state.events :] if e.step > state.step]  # (resume applied those at its step)
+        return sim, later, metrics
+    return None

@@ -176,6 +176,16 @@ class RunningMetrics:
         """Running metrics with the settling band and dwell of configuration ``cfg``."""
         return cls(dt, **options(cfg))
 
+    @classmethod
+    def resumed(cls, dt: float, cfg: Mapping[str, Any], state: np.ndarray) -> RunningMetrics:
+        """Running metrics going on from ``state``, a copy of an earlier :attr:`state` of the same
+        run (stored with its checkpoint: ``server/runs/recorder.py``); ValueError if malformed."""
+        metrics = cls.for_config(dt, cfg)
+        if state.shape != (STATE_SIZE,):
+            raise ValueError(f"a metrics state holds {STATE_SIZE} values, not {state.shape}")
+        metrics._st[:] = state
+        return metrics
+
     @property
     def n(self) -> int:
         """Rows folded so far."""

@@ -9,7 +9,10 @@ moment) and lapses by itself when the run starts again, is reset, replaced or fo
 **Fork.** :func:`fork_session` resumes the run from control step ``K``: the run's replay
 document truncated to ``K`` steps is re-simulated off the session's lock and off the event
 loop (``sim_core/engine/fork.py``: plant, controller and sensor states, the noise generator, a push
-in progress and the pending keys are those of step ``K`` exactly), the settings in force now
+in progress and the pending keys are those of step ``K`` exactly), from the newest state the
+run's checkpoints stored at or before ``K`` (``server/runs/recorder.py``: in memory, else in the
+run library; less than one checkpoint interval to re-simulate, its running metrics with it),
+or from t = 0 when there is none (no run library, a C backend), the settings in force now
 are applied as one ``set`` event at ``K``, the discarded run goes to the library as
 ``forked`` (``Session.archive``), and the session continues with the fork. Its replay
 document (``GET /api/sessions/{id}/config``) repeats its CSV byte for byte.
@@ -20,6 +23,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,7 +36,8 @@ from server.sessions.live_metrics import RunningMetrics
 from server.sessions.session import Session
 from sim_core import Simulation
 from sim_core.engine import layout as Lo
-from sim_core.engine.fork import fork, settings_now
+from sim_core.engine.fork import fork, nearest_state, settings_now
+from sim_core.engine.snapshot import SimState
 
 
 class TimeOutsideRunError(ValueError):
@@ -191,16 +196,16 @@ def fork_session(
                 settings = settings_now(original)
                 marker = (original.k, len(original.events), original.events)
                 window = original.window_rows  # the fork keeps as many rows in memory as the run
+                records = _state_records(session, k)
         if at_present:
             if start:
                 session.control("start")
             return {"forked": False, "step": k, "t": k * original.dt, "archived": None}
-        forked = fork(doc, k, settings, window_rows=window)
+        state = nearest_state(doc, k, records)
+        forked = fork(doc, k, settings, window_rows=window, state=state)
         if forked.diverged:  # only at the very step a run diverged
             raise SessionError(f"the run diverged at t = {forked.diverged_t} s: resume from an earlier moment")
-        metrics = RunningMetrics.for_config(forked.dt, forked.reset_config)
-        for _first, rows in session_blocks(session, 0, k):  # the fork's rows before k are the run's
-            metrics.update(rows)
+        metrics = _fork_metrics(session, forked, state)
         with session.lock:
             if session.sim is not original or (original.k, len(original.events), original.events) != marker:
                 raise SessionError(f"session {session.id!r} changed while it was being forked; try again")
@@ -213,3 +218,35 @@ def fork_session(
         return {"forked": True, "step": k, "t": k * forked.dt, "archived": archived}
     finally:
         jobs.release(slot)
+
+
+def _state_records(session: Session, step: int) -> Iterator[bytes]:
+    """Under the session's lock: the records of the run's stored states at steps <= ``step``,
+    newest first: the recorder's in memory (taken now), then lazily the run library's."""
+    rec = session.recorder
+    if rec is None:
+        return iter(())
+    kept = rec.state_records(step)
+    run_id, library = rec.run_id, rec.store.library
+
+    def records() -> Iterator[bytes]:
+        yield from kept
+        if run_id is not None:  # (older ones; the newest are in memory, committed or not)
+            for _at, _events, record in library.iter_states(run_id, step):
+                yield record
+
+    return records()
+
+
+def _fork_metrics(session: Session, forked: Simulation, state: SimState | None) -> RunningMetrics:
+    """The running metrics of the fork's rows before its step: the state's, with the rows the
+    fork re-simulated since, or without one, every row of the run's up to the fork's step."""
+    vector = state.extras.get("metrics") if state is not None else None
+    if state is not None and vector is not None and forked.log_start <= state.step:
+        metrics = RunningMetrics.resumed(forked.dt, forked.reset_config, vector)
+        metrics.update(forked.log_rows(state.step, forked.k))
+        return metrics
+    metrics = RunningMetrics.for_config(forked.dt, forked.reset_config)
+    for _first, rows in session_blocks(session, 0, forked.k):  # the fork's rows before k are the run's
+        metrics.update(rows)
+    return metrics

@@ -13,13 +13,13 @@ replay document repeats it byte for byte (``iwip-lab simulate --replay``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, resolve
 from sim_core.engine.simulation import Simulation, replay, replay_events, replay_steps, resume
-from sim_core.engine.snapshot import SimState, fits
+from sim_core.engine.snapshot import SimState, StateFormatError, fits
 
 SCHEDULE_KEYS = frozenset({"push.t"})
 """Keys that say *when* something happens: they belong to the past being forked, not to the settings."""
@@ -96,3 +96,18 @@ def fork(
 def usable_state(doc: Mapping[str, Any], state: SimState) -> bool:
     """Does ``state`` fit the run of replay document ``doc`` (:func:`sim_core.engine.snapshot.fits`)?"""
     return fits(state, [e.step for e in replay_events(doc)], replay_steps(doc))
+
+
+def nearest_state(doc: Mapping[str, Any], step: int, records: Iterable[bytes]) -> SimState | None:
+    """The first of ``records`` (state records, newest first) that can start a fork of
+    ``doc``'s run at ``step`` (:func:`usable_state` of the truncated run); None: none can.
+    Records that do not decode are passed over."""
+    past = truncate_document(doc, step)
+    for record in records:
+        try:
+            state = SimState.decode(record)
+        except StateFormatError:
+            continue
+        if usable_state(past, state):
+            return state
+    return None

@@ -18,6 +18,12 @@ so a restarted lab gives the share link back; the key is read only by :meth:`sha
 0600, and a folder the library makes is 0700, as is the lab's data folder (:func:`default_path`'s).
 A file of an older lab gains the new column on open (``ALTER TABLE``: its runs have no key);
 the schema number stays, so an older lab still opens the file (and ignores the keys).
+States: at each checkpoint a run being recorded may add its full simulation state at its last
+stored step (:meth:`RunLibrary.add_state`: a ``sim_core.engine.snapshot`` record, about 600 B,
+not counted in ``max_bytes``), so a restarted lab and a fork continue it from the nearest one
+instead of re-simulating from t = 0. The ``states`` table is made on open where missing; an
+older lab ignores it and a run without states (an older lab's) is re-simulated, so the schema
+number stays 1 here too.
 Thread-safe: one connection per thread; other processes (the CLI) may use the file meanwhile.
 """
 
@@ -100,6 +106,13 @@ CREATE TABLE IF NOT EXISTS events(
     step INTEGER NOT NULL,
     data TEXT NOT NULL,
     PRIMARY KEY(run_id, seq)
+);
+CREATE TABLE IF NOT EXISTS states(
+    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+    step INTEGER NOT NULL,
+    events INTEGER NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY(run_id, step)
 );
 """
 
@@ -435,6 +448,31 @@ class RunLibrary:
             con.execute(
                 "UPDATE runs SET events = events + ?, updated = ? WHERE id = ?", (len(items), time.time(), run_id)
             )
+
+    def add_state(self, run_id: str, step: int, events: int, data: bytes) -> None:
+        """Keep ``data``, the run's state record at control step ``step`` holding its first
+        ``events`` set/push events (``sim_core.engine.snapshot``), replacing one at that step.
+        Store it after the rows before ``step`` and after those events (the writer's order)."""
+        with self._con() as con:
+            row = con.execute("SELECT state FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise UnknownRunError(run_id)
+            if row[0] != "recording":
+                raise RunLibraryError("run", f"run {run_id} is finished; no state can be added")
+            con.execute(
+                "INSERT OR REPLACE INTO states(run_id, step, events, data) VALUES (?, ?, ?, ?)",
+                (run_id, int(step), int(events), bytes(data)),
+            )
+
+    def iter_states(self, run_id: str, stop_step: int | None = None) -> Iterator[tuple[int, int, bytes]]:
+        """The run's stored states ``(step, events, record)`` at steps <= ``stop_step`` (None:
+        all), the newest first (read lazily: a caller stops at the first that fits)."""
+        cur = self._con().execute(
+            "SELECT step, events, data FROM states WHERE run_id = ? AND step <= ? ORDER BY step DESC",
+            (run_id, 2**62 if stop_step is None else int(stop_step)),
+        )
+        for step, events, data in cur:
+            yield int(step), int(events), bytes(data)
 
     def update_run(
         self,

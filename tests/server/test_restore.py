@@ -62,7 +62,10 @@ def _lab(settings: Settings) -> tuple[SessionManager, Access, RunStore, FakeCloc
     return manager, Access(manager), runs, clock
 
 
-def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_path: Path) -> None:
+@pytest.mark.parametrize("states", ["stored", "older lab"])
+def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_path: Path, states: str) -> None:
+    """From the last state the checkpoints stored, or from t = 0 for a library written by the
+    previous schema (no states table): the same session, rows, and run going on exactly."""
     settings = _settings(tmp_path)
     manager, access, runs, clock = _lab(settings)
     alice, bob = new_secret(), new_secret()
@@ -84,12 +87,20 @@ def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_p
     assert shared_run is not None and mine_run is not None  # both sessions are recording
     run_ids = {DEFAULT_ID: shared_run, mine.id: mine_run}
     _crash(runs)
+    if states == "older lab":
+        with sqlite3.connect(runs.library.path) as con:
+            con.execute("DROP TABLE states")
 
     manager2, access2, runs2, _clock2 = _lab(settings)
     assert sorted(runs2.recovered) == sorted(run_ids.values())
     library_rows = {sid: runs2.library.rows(run) for sid, run in run_ids.items() if run is not None}
     report = restore_sessions(manager2, access2)
     assert sorted(r.session for r in report.restored) == sorted(run_ids) and report.skipped == []
+    starts = {r.session: r.from_step for r in report.restored}
+    if states == "older lab":
+        assert starts == {DEFAULT_ID: 0, mine.id: 0}
+    else:  # the last checkpoint's state: nothing left to re-simulate
+        assert starts == stored
     for sid, steps in stored.items():
         back = manager2.get(sid)
         assert back.state == "paused" and back.sim.k == steps
@@ -125,20 +136,27 @@ def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_p
 def test_a_run_longer_than_the_window_comes_back_from_its_last_window_and_one_too_long_not_at_all(
     tmp_path: Path,
 ) -> None:
+    """restore_max_time bounds what a restart re-simulates: a 2.1 s run with its stored states
+    (re-simulated from the last) comes back, the same run without states (an older lab's,
+    re-simulated from t = 0) does not."""
     settings = _settings(tmp_path, log_window=0.5, restore_max_time=2.0, default_session=False)
     manager, _access, runs, clock = _lab(settings)
-    windowed, too_long = manager.create(start=True), manager.create()
+    windowed, too_long, long_with_states = manager.create(start=True), manager.create(), manager.create()
     _run(manager, clock, 1.6)
     windowed.control("pause")
     too_long.control("step", steps=2100)  # 2.1 s > restore_max_time
+    long_with_states.control("step", steps=2100)
     _run(manager, clock, 1.1)
-    ids = {windowed.id: windowed.run_id(), too_long.id: too_long.run_id()}
+    ids = {s.id: s.run_id() for s in (windowed, too_long, long_with_states)}
     _crash(runs)
+    with sqlite3.connect(runs.library.path) as con:
+        con.execute("DELETE FROM states WHERE run_id = ?", (ids[too_long.id],))
 
     manager2, access2, runs2, _clock2 = _lab(settings)
     stored = runs2.library.rows(ids[windowed.id] or "")
     report = restore_sessions(manager2, access2)
-    assert [r.session for r in report.restored] == [windowed.id]
+    assert sorted(r.session for r in report.restored) == sorted([windowed.id, long_with_states.id])
+    assert manager2.get(long_with_states.id).sim.k == 2100
     assert report.skipped == [
         (ids[too_long.id], "its 2.100 s are more than the 2 s a restart re-simulates (IWIP_RESTORE_MAX_TIME)")
     ]
@@ -163,6 +181,8 @@ def test_corrupt_and_foreign_runs_are_skipped_with_a_log_line(tmp_path: Path, ca
     block = lib.rows(ids[bad_row.id], 0, 4096)
     block[100, Lo.L_TAU] += 1e-12  # one stored value that the run never made
     with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        # its stored states damaged: it is re-simulated from t = 0, and compared from there
+        con.execute("UPDATE states SET data = X'00' WHERE run_id = ?", (ids[bad_row.id],))
         con.execute("DELETE FROM blocks WHERE run_id = ? AND first_step = 0", (ids[bad_row.id],))
         con.execute("UPDATE runs SET steps = 0, bytes = 0 WHERE id = ?", (ids[bad_row.id],))
         con.execute('UPDATE runs SET config = \'{"sim.dt": "soon"}\' WHERE id = ?', (ids[bad_config.id],))
