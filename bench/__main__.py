@@ -7,6 +7,7 @@
                                        N private sessions with a client each: RTF, re-syncs, rows lost, CPU
     loop                               the server's loop during long requests (~4 min)
     restore [--sessions N] [--seconds S]   sessions given back at a restart
+    fork [--seconds S] [--repeats N]   "resume from here" S s into a 1 ms run
     encode [--batches N]               a stream flush's encoding and a client's frame, tight loop (us)
     wakeup [--preset P]                a loop tick's CPU after a sleep and kept busy, and the floor (us)
     codec                              the run library's compression of a checkpoint (ms)
@@ -70,6 +71,16 @@ def run_restore(args: argparse.Namespace) -> int:
     checks.positive(args.restore_sessions, "--sessions", maximum=1000)
     checks.positive(args.restore_seconds, "--seconds", maximum=86_400)
     return restore.main(args.restore_sessions, args.restore_seconds)
+
+
+def run_fork(args: argparse.Namespace) -> int:
+    from bench import fork
+
+    checks.positive(args.fork_seconds, "--seconds", maximum=86_400)
+    checks.positive(args.fork_repeats, "--repeats", maximum=100)
+    if args.fork_seconds < 0.3 * args.fork_repeats:
+        raise CliError("--seconds: at least 0.3 s per --repeats (each fork is 0.3 s before the last)")
+    return fork.main(args.fork_seconds, args.fork_repeats)
 
 
 def run_encode(args: argparse.Namespace) -> int:
@@ -157,6 +168,10 @@ def make_parser() -> argparse.ArgumentParser:
     p = add("restore", run_restore, "sessions given back by a lab process that starts")
     p.add_argument("--sessions", type=int, default=4, dest="restore_sessions", help="sessions (default 4)")
     p.add_argument("--seconds", type=float, default=60.0, dest="restore_seconds", help="simulated s of each run (60)")
+
+    p = add("fork", run_fork, '"resume from here" far into a 1 ms run')
+    p.add_argument("--seconds", type=float, default=599.0, dest="fork_seconds", help="simulated s of the fork (599)")
+    p.add_argument("--repeats", type=int, default=5, dest="fork_repeats", help="forks, each 0.3 s earlier (5)")
 
     p = add("encode", run_encode, "a stream flush's encoding in a tight loop (us)")
     p.add_argument("--batches", type=int, default=20_000, dest="encode_batches", help="batches per run (20000)")

@@ -4,8 +4,9 @@ A run library in a temporary folder gets ``--restore-sessions`` sessions of the 
 each stepped ``--restore-seconds`` simulated seconds and checkpointed, then left as ``kill -9``
 leaves it (nothing archived, the recording process gone). Each of 5 repetitions restores a
 fresh copy of that library: the run store's opening (recovery) and :func:`restore_sessions`
-(validation, re-simulation compared block by block with the stored rows, reopening). Prints
-the medians in s of wall clock.
+(validation, re-simulation from each run's last stored state, or from t = 0 for a run without
+one, compared block by block with the stored rows, reopening). Prints the medians in s of
+wall clock, their sum (what the lab takes before it answers) and the steps re-simulated.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def main(sessions: int, seconds: float) -> int:
     with tempfile.TemporaryDirectory(prefix="iwip-bench-restore-") as tmp:
         folder = Path(tmp)
         crashed, dt = _crashed_library(folder, sessions, seconds)
-        opening, restoring, steps = [], [], 0
+        opening, restoring, steps, resimulated = [], [], 0, 0
         for i in range(5):
             path = folder / f"copy{i}.sqlite"
             shutil.copyfile(crashed, path)
@@ -74,16 +75,21 @@ def main(sessions: int, seconds: float) -> int:
             if len(report.restored) != sessions or report.skipped:
                 raise RuntimeError(f"restored {len(report.restored)} of {sessions} sessions: {report.skipped}")
             steps = sum(r.steps for r in report.restored)
+            resimulated = sum(r.steps - getattr(r, "from_step", 0) for r in report.restored)
             opening.append(t1 - t0)
             restoring.append(t2 - t1)
             for sid in manager.ids():
                 manager.delete(sid)
             runs.close()
-    print(f"restore of {sessions} sessions x {seconds:g} s at dt = {dt:g} s ({steps} steps), 5 runs:")
+    print(
+        f"restore of {sessions} sessions x {seconds:g} s at dt = {dt:g} s ({steps} steps, {resimulated} re-simulated), 5 runs:"
+    )
     print(f"  run store opening (recovery): median {statistics.median(opening):.3f} s")
     print(
         f"  restore_sessions: median {statistics.median(restoring):.3f} s "
         f"({statistics.median(restoring) / sessions:.3f} s per session; "
         f"{steps * dt / statistics.median(restoring):.0f}x real time), runs {', '.join(f'{t:.3f}' for t in restoring)}"
     )
+    total = [a + b for a, b in zip(opening, restoring, strict=True)]
+    print(f"  opening + restore (before the lab answers): median {statistics.median(total):.3f} s")
     return 0

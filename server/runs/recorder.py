@@ -93,7 +93,9 @@ class SessionRecorder:
         self.archived = False
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
         self._key_saved: str | None = None  # the session's share key the run's record holds
-        # (step, record) of the run's newest states handed over, oldest first (sim_core/engine/snapshot.py)
+        # (step, record) of the run's newest states handed over, oldest first (sim_core/engine/snapshot.py);
+        # the previous run's, kept for a fork of it (continue_fork)
+        self._previous_states: deque[tuple[int, bytes]] = getattr(self, "states", deque())
         self.states: deque[tuple[int, bytes]] = deque(maxlen=STATES_IN_MEMORY)
 
     def resume(self, run_id: str, events_saved: int) -> None:
@@ -211,7 +213,11 @@ class SessionRecorder:
         """The session's new run is a fork (``server/sessions/timeline.py``) whose log holds only its
         steps ``saved...``: the rows before are ``parent_run``'s, so begin the run now from step
         0 with those rows copied in the library, queued ahead of its checkpoints (never waits).
-        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run."""
+        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run. The
+        parent's states kept in memory before the fork's step are the fork's too (its steps
+        and events up to there are the parent's): a later fork of the fork starts from them."""
+        at = self.session.sim.k
+        self.states.extend((step, record) for step, record in self._previous_states if step < at)
         if self.saved == 0:
             return  # every row is in memory: the first checkpoint stores them
         run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
