@@ -3,7 +3,8 @@ columns (``codec.py``), written off the caller's thread by a bounded queue (``wr
 
 from __future__ import annotations
 
-from sim_core.runlib.store import REASONS, RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
+from sim_core.runlib.records import REASONS, RunLibraryError, UnknownRunError, default_path, mat_meta
+from sim_core.runlib.store import RunLibrary
 from sim_core.runlib.writer import CheckpointWriter
 
 __all__ = [

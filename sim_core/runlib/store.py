@@ -11,25 +11,18 @@ has are those of its last checkpoint.
 Durability: WAL with ``synchronous = NORMAL``: every committed call survives a crash of the
 process (kill -9); an OS crash or power cut may lose the last commits, never corrupt the file.
 Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`).
-Secrets at rest: a run being recorded keeps its session's share key (``server/auth/privacy.py``),
-so a restarted lab gives the share link back; the key is read only by :meth:`share_key`
-(never by the listings, descriptions or exports) and is cleared when the run ends. The file
-(and its ``-wal``/``-shm``, which SQLite makes with the file's mode) is therefore owner-only,
-0600, and a folder the library makes is 0700, as is the lab's data folder (:func:`default_path`'s).
-A file of an older lab gains the new column on open (``ALTER TABLE``: its runs have no key);
-the schema number stays, so an older lab still opens the file (and ignores the keys).
-States: at each checkpoint a run being recorded may add its full simulation state at its last
-stored step (:meth:`RunLibrary.add_state`: a ``sim_core.engine.snapshot`` record, about 600 B,
-not counted in ``max_bytes``), so a restarted lab and a fork continue it from the nearest one
-instead of re-simulating from t = 0. The ``states`` table is made on open where missing; an
-older lab ignores it and a run without states (an older lab's) is re-simulated, so the schema
-number stays 1 here too.
+Secrets at rest: a run being recorded keeps its session's share key (read only by
+:meth:`share_key`, cleared when the run ends): the file is owner-only (``records.py``).
+States: each checkpoint may add the run's full simulation state at its last stored step
+(:meth:`add_state`, a ``sim_core.engine.snapshot`` record of about 600 B, not counted in
+``max_bytes``): a restarted lab and a fork go on from the nearest one, not from t = 0.
+Schema: an older lab's file gains the ``share_key`` column and the ``states`` table on open; an
+older lab ignores both (the number stays 1); a run without states is re-simulated from t = 0.
 Thread-safe: one connection per thread; other processes (the CLI) may use the file meanwhile.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -45,114 +38,26 @@ import numpy as np
 
 from sim_core.config.values import to_json
 from sim_core.engine.layout import COLUMNS, N_L
-from sim_core.io.userdata import data_dir
 from sim_core.runlib.codec import decode_block, encode_block
-
-BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
-SCHEMA_VERSION = 1  # changes that an older lab can ignore (a new nullable column) keep it: see ADDED
-ADDED = {"share_key": "TEXT"}  # runs' columns added since schema 1 began, made on open where missing
-FILE_MODE = 0o600  # the library file: it holds share keys
-FOLDER_MODE = 0o700  # a folder the library makes, and the lab's data folder
-REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
-REPLAY_KINDS = ("set", "push")  # the event kinds a replay document carries (sim_core.engine.simulation)
-NAME_MAX = 200
-TAG_MAX = 64
-TAGS_MAX = 32
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS runs(
-    id TEXT PRIMARY KEY,
-    name TEXT NOT NULL,
-    tags TEXT NOT NULL DEFAULT '[]',
-    session TEXT,
-    owner TEXT,
-    state TEXT NOT NULL,
-    reason TEXT,
-    preset TEXT,
-    reading TEXT,
-    controller TEXT,
-    dt REAL NOT NULL,
-    columns TEXT NOT NULL,
-    config TEXT NOT NULL,
-    replay TEXT,
-    metrics TEXT,
-    first_step INTEGER NOT NULL DEFAULT 0,
-    steps INTEGER NOT NULL DEFAULT 0,
-    lost_rows INTEGER NOT NULL DEFAULT 0,
-    bytes INTEGER NOT NULL DEFAULT 0,
-    events INTEGER NOT NULL DEFAULT 0,
-    created REAL NOT NULL,
-    updated REAL NOT NULL,
-    finished REAL,
-    pid INTEGER,
-    share_key TEXT
-);
-CREATE TABLE IF NOT EXISTS blocks(
-    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
-    first_step INTEGER NOT NULL,
-    n INTEGER NOT NULL,
-    data BLOB NOT NULL
-);
-CREATE UNIQUE INDEX IF NOT EXISTS blocks_by_step ON blocks(run_id, first_step);
-CREATE TABLE IF NOT EXISTS members(
-    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
-    browser TEXT NOT NULL,
-    PRIMARY KEY(run_id, browser)
-);
-CREATE TABLE IF NOT EXISTS events(
-    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
-    seq INTEGER NOT NULL,
-    step INTEGER NOT NULL,
-    data TEXT NOT NULL,
-    PRIMARY KEY(run_id, seq)
-);
-CREATE TABLE IF NOT EXISTS states(
-    run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
-    step INTEGER NOT NULL,
-    events INTEGER NOT NULL,
-    data BLOB NOT NULL,
-    PRIMARY KEY(run_id, step)
-);
-"""
-
-_INFO_FIELDS = (
-    "id name tags session state reason preset reading controller dt first_step steps lost_rows bytes events "
-    "created updated finished metrics"
-).split()
-
-
-class RunLibraryError(ValueError):
-    """A request the library refuses (bad name, tag, rows out of order); ``field`` names the culprit."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
-
-
-class UnknownRunError(KeyError):
-    """No run with this id (or not visible to the asker)."""
-
-    def __init__(self, run_id: str) -> None:
-        super().__init__(run_id)
-        self.run_id = run_id
-
-
-def mat_meta(run_id: str, info: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``meta`` struct of a stored run's .mat export (``sim_core/io/matio.py``) from its
-    :meth:`RunLibrary.get_run` info: names, dt (s), reason, first step, configuration as JSON."""
-    return {
-        "run": run_id,
-        "name": info["name"],
-        "preset": info["preset"] or "",
-        "reading": info["reading"] or "",
-        "controller": info["controller"] or "",
-        "dt": info["dt"],
-        "reason": info["reason"] or "",
-        "first_step": info["first_step"],
-        "config_json": json.dumps(info["config"]),
-    }
+from sim_core.runlib.records import (
+    ADDED,
+    BLOCK_ROWS,
+    INFO_FIELDS,
+    REASONS,
+    SCHEMA_SQL,
+    SCHEMA_VERSION,
+    RunLibraryError,
+    UnknownRunError,
+    clean_name,
+    clean_tags,
+    default_path,
+    finite,
+    json_text,
+    make_private_file,
+    process_alive,
+    run_info,
+    unfinished_replay,
+)
 
 
 def new_run_id() -> str:
@@ -164,87 +69,13 @@ def new_run_id() -> str:
             return run_id
 
 
-def default_path() -> Path:
-    """``data_dir()/runs.sqlite`` (``IWIP_DATA_DIR``)."""
-    return data_dir() / "runs.sqlite"
-
-
-def _private_file(path: Path) -> None:
-    """Make ``path``'s folder (0700 when made here, or when it is the lab's data folder) and the
-    file itself (0600, made so before SQLite opens it; an older, looser file of this user is
-    tightened): the library holds share keys."""
-    folder = path.parent
-    if not folder.is_dir():
-        folder.mkdir(parents=True, exist_ok=True, mode=FOLDER_MODE)
-        _tighten(folder, FOLDER_MODE)  # (made meanwhile by another process: the same rule)
-    elif folder.resolve() == data_dir().resolve():
-        _tighten(folder, FOLDER_MODE)
-    with contextlib.suppress(FileExistsError):  # an existing library: tightened below
-        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE))
-    for part in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
-        if part.exists():
-            _tighten(part, FILE_MODE)
-
-
-def _tighten(path: Path, mode: int) -> None:
-    """Take away what ``path`` grants beyond ``mode`` (only on what this user owns: a folder of
-    somebody else's is left as it is)."""
-    st = path.stat()
-    if st.st_uid == os.getuid() and st.st_mode & 0o777 & ~mode:
-        os.chmod(path, st.st_mode & 0o777 & mode)
-
-
-def _json(value: Any) -> str:
-    return json.dumps(value, allow_nan=False, default=_jsonable)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _finite(obj: Any) -> Any:
-    """``obj`` with non-finite floats as None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
-def clean_name(name: Any) -> str:
-    """A run name: text of 1-200 characters without control characters (raises RunLibraryError)."""
-    if not isinstance(name, str) or not name.strip():
-        raise RunLibraryError("name", "expected a non-empty text")
-    if len(name) > NAME_MAX or any(ord(c) < 32 for c in name):
-        raise RunLibraryError("name", f"at most {NAME_MAX} characters, no control characters")
-    return name.strip()
-
-
-def clean_tags(tags: Any) -> list[str]:
-    """Tags: a list of at most 32 texts of 1-64 characters (letters, digits, ``-_.:``), duplicates dropped."""
-    if not isinstance(tags, list | tuple) or len(tags) > TAGS_MAX:
-        raise RunLibraryError("tags", f"expected a list of at most {TAGS_MAX} tags")
-    out: list[str] = []
-    for i, tag in enumerate(tags):
-        ok = isinstance(tag, str) and 0 < len(tag) <= TAG_MAX and all(c.isalnum() or c in "-_.:" for c in tag)
-        if not ok:
-            raise RunLibraryError(f"tags[{i}]", f"expected 1-{TAG_MAX} letters, digits or -_.: , got {tag!r}")
-        if tag not in out:
-            out.append(tag)
-    return out
-
-
 class RunLibrary:
     """The runs in one SQLite file (see the module docstring); ``path`` None: :func:`default_path`."""
 
     def __init__(self, path: str | Path | None = None, max_bytes: int | None = None) -> None:
         self.path = Path(path) if path is not None else default_path()
         self.max_bytes = max_bytes
-        _private_file(self.path)
+        make_private_file(self.path)
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
@@ -275,7 +106,7 @@ class RunLibrary:
             con.execute("PRAGMA journal_mode = WAL")
             con.execute("PRAGMA synchronous = NORMAL")
             con.execute("PRAGMA foreign_keys = ON")
-            con.executescript(_SCHEMA)
+            con.executescript(SCHEMA_SQL)
             con.isolation_level = "DEFERRED"  # `with con:` makes a transaction
             self._local.con = con
             with self._all_lock:
@@ -322,15 +153,15 @@ class RunLibrary:
                 (
                     run_id,
                     label,
-                    _json(clean_tags(tags)),
+                    json_text(clean_tags(tags)),
                     session,
                     owner,
                     preset,
                     reading,
                     controller,
                     float(dt),
-                    _json(list(columns)),
-                    _json(to_json(dict(config))),
+                    json_text(list(columns)),
+                    json_text(to_json(dict(config))),
                     now,
                     now,
                     os.getpid(),
@@ -443,16 +274,15 @@ class RunLibrary:
             seq = int(row[0])
             con.executemany(
                 "INSERT INTO events(run_id, seq, step, data) VALUES (?, ?, ?, ?)",
-                [(run_id, seq + i, e["step"], _json(_finite(e))) for i, e in enumerate(items)],
+                [(run_id, seq + i, e["step"], json_text(finite(e))) for i, e in enumerate(items)],
             )
             con.execute(
                 "UPDATE runs SET events = events + ?, updated = ? WHERE id = ?", (len(items), time.time(), run_id)
             )
 
     def add_state(self, run_id: str, step: int, events: int, data: bytes) -> None:
-        """Keep ``data``, the run's state record at control step ``step`` holding its first
-        ``events`` set/push events (``sim_core.engine.snapshot``), replacing one at that step.
-        Store it after the rows before ``step`` and after those events (the writer's order)."""
+        """Keep ``data``, the run's state record at step ``step`` holding its first ``events`` set/push
+        events (``sim_core.engine.snapshot``; stored after those rows and events), replacing one there."""
         with self._con() as con:
             row = con.execute("SELECT state FROM runs WHERE id = ?", (run_id,)).fetchone()
             if row is None:
@@ -465,8 +295,7 @@ class RunLibrary:
             )
 
     def iter_states(self, run_id: str, stop_step: int | None = None) -> Iterator[tuple[int, int, bytes]]:
-        """The run's stored states ``(step, events, record)`` at steps <= ``stop_step`` (None:
-        all), the newest first (read lazily: a caller stops at the first that fits)."""
+        """The run's states ``(step, events, record)`` at steps <= ``stop_step`` (None: all), newest first, lazily."""
         cur = self._con().execute(
             "SELECT step, events, data FROM states WHERE run_id = ? AND step <= ? ORDER BY step DESC",
             (run_id, 2**62 if stop_step is None else int(stop_step)),
@@ -491,7 +320,7 @@ class RunLibrary:
             args: list[Any] = [time.time(), int(lost_rows)]
             if metrics is not None:
                 sets.append("metrics = ?")
-                args.append(_json(_finite(dict(metrics))))
+                args.append(json_text(finite(dict(metrics))))
             if owner is not None:
                 sets.append("owner = ?")
                 args.append(owner)
@@ -535,8 +364,8 @@ class RunLibrary:
                 "finished = ?, updated = ?, share_key = NULL WHERE id = ?",  # a finished run needs no key
                 (
                     reason,
-                    _json(_finite(dict(metrics))) if metrics is not None else None,
-                    _json(_finite(dict(replay))) if replay is not None else None,
+                    json_text(finite(dict(metrics))) if metrics is not None else None,
+                    json_text(finite(dict(replay))) if replay is not None else None,
                     now,
                     now,
                     run_id,
@@ -558,7 +387,7 @@ class RunLibrary:
         ).fetchall():
             if mine is not None and not mine(session):
                 continue
-            if pid is None or pid == os.getpid() or not _alive(int(pid)):
+            if pid is None or pid == os.getpid() or not process_alive(int(pid)):
                 gone.append(run_id)
         if gone:
             now = time.time()
@@ -599,7 +428,7 @@ class RunLibrary:
 
     def tag(self, run_id: str, tags: Sequence[str]) -> None:
         """Replace the run's tags (see :func:`clean_tags`)."""
-        self._set(run_id, "tags", _json(clean_tags(tags)))
+        self._set(run_id, "tags", json_text(clean_tags(tags)))
 
     def _set(self, run_id: str, column: str, value: Any) -> None:
         with self._con() as con:
@@ -660,21 +489,21 @@ class RunLibrary:
     def list_runs(self, visible_to: str | None = None) -> list[dict[str, Any]]:
         """Every run, newest first, as :meth:`get_run` gives it; ``visible_to``: only the runs of
         that browser identity and the public ones (no owner: the shared ``default`` session's)."""
-        sql = f"SELECT {', '.join(_INFO_FIELDS)} FROM runs"
+        sql = f"SELECT {', '.join(INFO_FIELDS)} FROM runs"
         args: tuple[Any, ...] = ()
         if visible_to is not None:
             sql += " WHERE owner IS NULL OR owner = ?"
             args = (visible_to,)
         rows = self._con().execute(sql + " ORDER BY created DESC", args).fetchall()
-        return [self._info(r) for r in rows]
+        return [run_info(r) for r in rows]
 
     def get_run(self, run_id: str, visible_to: str | None = None) -> dict[str, Any]:
         """One run's description: id, name, tags, session, state (``recording``/``stored``),
         reason, preset, reading, controller, dt (s), first_step and steps (rows first_step..
         steps-1 are stored), t_start and duration (s), lost_rows, bytes (compressed), events
         (count), created/updated/finished (Unix s), metrics, config (at the run's start)."""
-        row = self._row(run_id, visible_to, f"{', '.join(_INFO_FIELDS)}, config")
-        info = self._info(row[:-1])
+        row = self._row(run_id, visible_to, f"{', '.join(INFO_FIELDS)}, config")
+        info = run_info(row[:-1])
         info["config"] = json.loads(row[-1])
         return info
 
@@ -709,15 +538,6 @@ class RunLibrary:
         if row is None:
             raise UnknownRunError(run_id)
         return tuple(row)
-
-    @staticmethod
-    def _info(row: Sequence[Any]) -> dict[str, Any]:
-        info = dict(zip(_INFO_FIELDS, row, strict=True))
-        info["tags"] = json.loads(info["tags"])
-        info["metrics"] = json.loads(info["metrics"]) if info["metrics"] else None
-        info["t_start"] = info["first_step"] * info["dt"]
-        info["duration"] = info["steps"] * info["dt"]
-        return info
 
     def columns(self, run_id: str) -> list[str]:
         """The names of the run's stored columns, in order."""
@@ -777,29 +597,4 @@ class RunLibrary:
         if stored:
             doc: dict[str, Any] = json.loads(stored)
             return doc
-        from sim_core.engine.simulation import REPLAY_VERSION
-
-        events = [
-            {k: e[k] for k in ("step", "t", "kind", "changes")}
-            for e in self.events(run_id)
-            if e.get("kind") in REPLAY_KINDS and e["step"] <= steps
-        ]
-        return {
-            "version": REPLAY_VERSION,
-            "preset": preset,
-            "reading": reading,
-            "config": json.loads(config),
-            "events": events,
-            "steps": steps,
-            "duration": steps * dt,
-        }
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        return unfinished_replay(preset, reading, json.loads(config), self.events(run_id), steps, dt)

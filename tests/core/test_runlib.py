@@ -180,3 +180,26 @@ def test_the_default_file_is_under_the_data_dir(tmp_path: Path, monkeypatch: pyt
     lib = RunLibrary()
     assert lib.path.exists()
     assert lib._con().execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_states_are_kept_per_step_newest_first_and_go_with_their_run(tmp_path: Path) -> None:
+    lib = RunLibrary(tmp_path / "runs.sqlite")
+    sim = _sim(800)
+    run_id = lib.begin_run(dt=sim.dt, config=sim.reset_config, preset=sim.preset)
+    lib.append_rows(run_id, 0, sim.log)
+    state = sim.capture_state()
+    assert state is not None
+    lib.add_state(run_id, 400, 1, b"older")
+    lib.add_state(run_id, 800, 1, b"first")
+    lib.add_state(run_id, 800, 2, state.encode())  # the same step again: the newer record wins
+    assert [(s, n) for s, n, _r in lib.iter_states(run_id)] == [(800, 2), (400, 1)]
+    assert [s for s, _n, _r in lib.iter_states(run_id, 799)] == [400]
+    assert next(lib.iter_states(run_id))[2] == state.encode()
+    lib.finish_run(run_id, reason="finished", replay=sim.replay_document())
+    with pytest.raises(RunLibraryError):
+        lib.add_state(run_id, 900, 2, b"late")
+    with pytest.raises(UnknownRunError):
+        lib.add_state("nope", 0, 0, b"")
+    lib.delete(run_id)
+    assert list(lib.iter_states(run_id)) == []
+    lib.close()
