@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -281,6 +281,20 @@ def session_blocks(
             yield s, part if columns is None else part[:, ids]
 
     return blocks()
+
+
+def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:
+    """The rows of ``(first_step, rows)`` blocks (in order) that run without a gap up to step
+    ``stop`` - 1, joined (rows x ``layout.COLUMNS``; none when step ``stop - 1`` is missing)."""
+    parts = list(blocks)
+    kept: list[np.ndarray] = []
+    end = stop
+    for first, rows in reversed(parts):
+        if first + rows.shape[0] != end:
+            break
+        kept.insert(0, rows)
+        end = first
+    return np.concatenate(kept) if kept else np.empty((0, Lo.N_L))
 
 
 def whole_run(session: Session, max_bytes: int) -> tuple[np.ndarray, float]:

@@ -38,6 +38,7 @@ import numpy as np
 from server.api.validation import SESSION_ID
 from server.auth.privacy import well_formed
 from server.realtime.pacing import MAX_SPEED, MIN_SPEED
+from server.runs.recorder import contiguous_tail
 from server.sessions.budget import window_rows
 from server.sessions.errors import SessionError
 from server.sessions.live_metrics import RunningMetrics
@@ -67,6 +68,7 @@ CHECKED = ("t", "theta1", "theta1_dot", "theta2_dot", "tau", "k1", "theta1_meas"
 adaptive gain and a noisy measurement (the noise generator's state); a run that did not repeat
 differs there, and decoding only these costs a quarter of decoding every column."""
 CHUNK = 4096  # control steps re-simulated per call between comparisons (the library's block size)
+PAST_ROWS = 1024  # stored rows before a run's state loaded back with it (its newest rows in memory)
 SKIPPED = (
     RunLibraryError,
     UnknownRunError,
@@ -364,9 +366,10 @@ def resimulate(
 def stored_start(
     library: RunLibrary, run_id: str, doc: Mapping[str, Any], steps: int, window: int | None
 ) -> tuple[Simulation, list[Event], RunningMetrics] | None:
-    """(the run at its newest stored state that fits ``doc`` and has its running metrics, the
-    events after it, those metrics); None when it has none (the records that do not decode
-    or fit are passed over: an older one, or t = 0, serves)."""
+    """(the run at its newest stored state that fits ``doc`` and has its running metrics, with
+    its :data:`PAST_ROWS` stored rows before it in memory; the events after it; those metrics);
+    None when it has none (the records that do not decode or fit are passed over: an older
+    one, or t = 0, serves)."""
     events = replay_events(doc)
     event_steps = [e.step for e in events]
     for _at, _n, record in library.iter_states(run_id, steps):
@@ -375,7 +378,10 @@ def stored_start(
             vector = state.extras.get("metrics")
             if vector is None or not fits(state, event_steps, steps):
                 continue
-            sim = resume({**doc, "steps": state.step}, state, window_rows=window)
+            past = rows_before(library, run_id, state.step, PAST_ROWS)
+            if state.step and past.shape[0] == 0:
+                continue  # (the rows before it were pruned: the session would hold none)
+            sim = resume({**doc, "steps": state.step}, state, window_rows=window, past=past)
             metrics = RunningMetrics.resumed(sim.dt, sim.reset_config, vector)
         except (StateFormatError, ConfigError, ValueError) as exc:
             log.warning("run %s: its state of step %d is not usable (%s); trying an older one", run_id, _at, exc)
@@ -383,3 +389,8 @@ def stored_start(
         later = [e for e in events[state.events :] if e.step > state.step]  # (resume applied those at its step)
         return sim, later, metrics
     return None
+
+
+def rows_before(library: RunLibrary, run_id: str, step: int, n: int) -> np.ndarray:
+    """The run's stored rows of steps ``step - n..step - 1`` (:func:`contiguous_tail`)."""
+    return contiguous_tail(library.iter_rows(run_id, max(0, step - n), step), step)

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from server.jobs.pool import JobPool
-from server.runs.recorder import session_blocks
+from server.runs.recorder import contiguous_tail, session_blocks
 from server.sessions.errors import SessionError
 from server.sessions.live_metrics import RunningMetrics
 from server.sessions.session import Session
@@ -202,7 +202,8 @@ def fork_session(
                 session.control("start")
             return {"forked": False, "step": k, "t": k * original.dt, "archived": None}
         state = nearest_state(doc, k, records)
-        forked = fork(doc, k, settings, window_rows=window, state=state)
+        past = _rows_before(session, state.step) if state is not None else None
+        forked = fork(doc, k, settings, window_rows=window, state=state, past=past)
         if forked.diverged:  # only at the very step a run diverged
             raise SessionError(f"the run diverged at t = {forked.diverged_t} s: resume from an earlier moment")
         metrics = _fork_metrics(session, forked, state)
@@ -250,3 +251,9 @@ def _fork_metrics(session: Session, forked: Simulation, state: SimState | None) 
     for _first, rows in session_blocks(session, 0, forked.k):  # the fork's rows before k are the run's
         metrics.update(rows)
     return metrics
+
+
+def _rows_before(session: Session, step: int, n: int = 1024) -> np.ndarray:
+    """The session's run's rows of steps ``step - n..step - 1`` (from memory, else the library),
+    for a fork from a state at ``step`` to hold its newest rows (:func:`contiguous_tail`)."""
+    return contiguous_tail(session_blocks(session, max(0, step - n), step), step)

@@ -16,6 +16,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+import numpy as np
+
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, resolve
 from sim_core.engine.simulation import Simulation, replay, replay_events, replay_steps, resume
@@ -63,6 +65,7 @@ def fork(
     settings: Mapping[str, Any] | None = None,
     window_rows: int | None = None,
     state: SimState | None = None,
+    past: np.ndarray | None = None,
 ) -> Simulation:
     """The run of ``doc`` re-simulated to control step ``step``, then continued with ``settings``.
 
@@ -72,14 +75,15 @@ def fork(
     ``window_rows``: keep only about that many newest rows in memory (the fork's
     :attr:`~Simulation.log_start` says where its log begins; the rows before are the run's).
     ``state``: one the run stored (see :func:`usable_state`); the fork re-simulates from it
-    when it fits the truncated run (its log then starts at ``state.step``), else from t = 0.
+    when it fits the truncated run (its log then starts at ``state.step``, or with ``past``, the
+    run's rows just before it), else from t = 0.
     Raises :class:`ConfigError` naming the key or field on a bad document, step or value.
     """
-    past = truncate_document(doc, step)
-    if state is not None and usable_state(past, state):
-        sim = resume(past, state, window_rows=window_rows)
+    truncated = truncate_document(doc, step)
+    if state is not None and usable_state(truncated, state):
+        sim = resume(truncated, state, window_rows=window_rows, past=past)
     else:
-        sim = replay(past, window_rows=window_rows)
+        sim = replay(truncated, window_rows=window_rows)
     if settings:
         base = settings_now(sim)
         changes: dict[str, Any] = {}

@@ -414,12 +414,16 @@ class Simulation:
             {name: np.array(vec, dtype=np.float64) for name, vec in (extras or {}).items()},
         )
 
-    def load_state(self, state: SimState, events: Iterable[Event] = ()) -> None:
+    def load_state(self, state: SimState, events: Iterable[Event] = (), past: np.ndarray | None = None) -> None:
         """Continue from ``state``, captured from a run whose reset configuration is this one's
         (a fresh :class:`Simulation` of that run's replay document): its step, configuration,
         pending keys, push restore and arrays; ``events``: that run's events, of which the
-        first ``state.events`` become this run's. The log starts empty at ``state.step``.
+        first ``state.events`` become this run's. The log starts at ``state.step``, or with
+        ``past`` (that run's rows just before it, rows x ``layout.COLUMNS``, copied) before it.
         Raises :class:`ConfigError` (nothing changed) when the state does not fit."""
+        held_rows = 0 if past is None else past.shape[0]
+        if past is not None and (past.ndim != 2 or past.shape[1] != Lo.N_L or held_rows > state.step):
+            raise ConfigError("state", f"{past.shape} rows before step {state.step}: not this run's log")
         held = list(events)[: state.events]
         if len(held) != state.events:
             raise ConfigError("state", f"it holds {state.events} events, the run has {len(held)}")
@@ -442,10 +446,13 @@ class Simulation:
         self.s = np.array(state.s, dtype=np.float64)
         self.rng = np.array(state.rng, dtype=np.uint64)
         self.events = held
+        log = np.empty((max(1024, 2 * held_rows), Lo.N_L))
+        if past is not None:
+            log[:held_rows] = past
+        self._log = log
         self.k = state.step
-        self._base = state.step
-        self.keep_from = state.step
-        self._log = np.empty((1024, Lo.N_L))
+        self._base = state.step - held_rows
+        self.keep_from = self._base
 
     # ------------------------------------------------------------------ replay
     def replay_document(self) -> dict[str, Any]:
@@ -494,17 +501,20 @@ def replay(doc: Mapping[str, Any], window_rows: int | None = None) -> Simulation
     return sim
 
 
-def resume(doc: Mapping[str, Any], state: SimState, window_rows: int | None = None) -> Simulation:
+def resume(
+    doc: Mapping[str, Any], state: SimState, window_rows: int | None = None, past: np.ndarray | None = None
+) -> Simulation:
     """:func:`replay` of ``doc`` from ``state`` (captured from that run) instead of from t = 0:
     the events after those it holds applied at their steps, up to the document's steps. The
-    log starts at ``state.step`` (:attr:`Simulation.log_start`; the rows before are the run's).
+    log starts at ``state.step`` (:attr:`Simulation.log_start`; the rows before are the run's),
+    or with ``past``, the run's rows just before it (see :meth:`Simulation.load_state`).
     Raises :class:`ConfigError` when the state does not fit the document."""
     sim = _start(doc)
     steps = replay_steps(doc)
     events = replay_events(doc)
     if not fits(state, [e.step for e in events], steps):
         raise ConfigError("state", f"the state of step {state.step} does not fit this run's events and steps")
-    sim.load_state(state, events)
+    sim.load_state(state, events, past)
     if window_rows is not None:
         sim.window_rows = window_rows
         sim.keep_from = steps  # nobody else needs the rows the window drops

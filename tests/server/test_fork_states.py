@@ -20,6 +20,7 @@ from server.sessions.manager import SessionManager
 from server.sessions.session import Session
 from server.sessions.timeline import fork_session
 from sim_core import metrics as M
+from sim_core.engine import layout as Lo
 from sim_core.engine.fork import fork, settings_now
 
 from .helpers import lab_settings
@@ -54,9 +55,9 @@ def test_a_fork_starts_from_the_nearest_stored_state_and_equals_the_fork_from_t0
     out = fork_session(session, jobs, step=1900, start=False)
     assert out["forked"] and out["step"] == 1900
     forked = session.sim
-    assert forked.log_start == nearest  # the fork started there
+    assert forked.log_start == nearest - 1024  # it started there, with the 1024 rows before in memory
     assert forked.replay_document() == from_zero.replay_document()
-    assert forked.log.tobytes() == from_zero.log_rows(nearest, 1900).tobytes()
+    assert forked.log.tobytes() == from_zero.log_rows(nearest - 1024, 1900).tobytes()
     folded = RunningMetrics.for_config(from_zero.dt, from_zero.reset_config)
     folded.update(from_zero.log)  # every row of the reference at once
     assert session.metrics.to_json() == folded.to_json() and folded.n == 1900
@@ -73,8 +74,10 @@ def test_a_fork_starts_from_the_nearest_stored_state_and_equals_the_fork_from_t0
     again = fork(doc2, 900, settings2)
     parent_states = [step for step, _events, _record in runs.library.iter_states(run_id, 900)]
     fork_session(session, jobs, step=900, start=False)  # a fork of the fork, before its step: a parent's state
-    assert session.sim.log_start == parent_states[0] >= 800
-    assert session.sim.log.tobytes() == again.log_rows(parent_states[0], 900).tobytes()
+    assert parent_states[0] >= 800 and session.sim.log_start == 0  # (fewer than 1024 rows before it)
+    assert session.sim.log.tobytes() == again.log.tobytes()
+    latest = session.latest_row()  # (the 3D view's row: the run's newest)
+    assert latest is not None and np.array([latest[c] for c in Lo.COLUMNS]).tobytes() == again.log[-1].tobytes()
     assert session.sim.replay_document() == again.replay_document()
     for sid in manager.ids():
         manager.delete(sid)

@@ -106,6 +106,11 @@ def test_sessions_come_back_with_their_id_owner_rows_and_run_after_a_crash(tmp_p
         assert back.state == "paused" and back.sim.k == steps
         assert back.reason == NOTE.format(t=steps * back.sim.dt)
         assert back.run_id() == run_ids[sid]  # recording on as the same run
+        latest = back.latest_row()  # (the 3D view's row: the run's newest, in memory)
+        assert (
+            latest is not None
+            and np.array([latest[c] for c in Lo.COLUMNS]).tobytes() == library_rows[sid][-1].tobytes()
+        )
         rows, _dt = whole_run(back, max_bytes=2**30)
         assert rows.tobytes() == library_rows[sid].tobytes()
         info = runs2.library.get_run(run_ids[sid] or "")
