@@ -42,7 +42,7 @@ def main(seconds: float = 599.0, repeats: int = 5) -> int:
             raise RuntimeError("the run library's writer did not catch up")
         made = time.perf_counter() - t0
         jobs = JobPool(max_jobs=4, workers=1)
-        times, steps = [], []
+        times = []
         for i in range(repeats):
             step = round((seconds - 0.3 * i) / dt)
             t1 = time.perf_counter()
@@ -50,7 +50,6 @@ def main(seconds: float = 599.0, repeats: int = 5) -> int:
             times.append(time.perf_counter() - t1)
             if not out["forked"]:
                 raise RuntimeError(f"no fork at step {step}")
-            steps.append(step - session.sim.log_start)
         for sid in manager.ids():
             manager.delete(sid)
         runs.close()
@@ -58,7 +57,7 @@ def main(seconds: float = 599.0, repeats: int = 5) -> int:
         f"fork of a {seconds + 1:g} s run at dt = {dt:g} s (made in {made:.1f} s), {repeats} forks from t = {seconds:g} s:"
     )
     print(
-        f"  fork_session: median {statistics.median(times):.3f} s, runs {', '.join(f'{t:.3f}' for t in times)}; "
-        f"steps re-simulated {', '.join(str(n) for n in steps)}"
+        f"  fork_session: median {statistics.median(times):.3f} s, max {max(times):.3f} s, "
+        f"runs {', '.join(f'{t:.3f}' for t in times)}"
     )
     return 0

@@ -197,12 +197,13 @@ def fork_session(
                 marker = (original.k, len(original.events), original.events)
                 window = original.window_rows  # the fork keeps as many rows in memory as the run
                 records = _state_records(session, k)
+                memory = (original.log, original.log_start)  # (a view: rows once written never change)
         if at_present:
             if start:
                 session.control("start")
             return {"forked": False, "step": k, "t": k * original.dt, "archived": None}
         state = nearest_state(doc, k, records)
-        past = _rows_before(session, state.step) if state is not None else None
+        past = _rows_before(session, memory, state.step, k) if state is not None else None
         forked = fork(doc, k, settings, window_rows=window, state=state, past=past)
         if forked.diverged:  # only at the very step a run diverged
             raise SessionError(f"the run diverged at t = {forked.diverged_t} s: resume from an earlier moment")
@@ -253,7 +254,16 @@ def _fork_metrics(session: Session, forked: Simulation, state: SimState | None) 
     return metrics
 
 
-def _rows_before(session: Session, step: int, n: int = 1024) -> np.ndarray:
-    """The session's run's rows of steps ``step - n..step - 1`` (from memory, else the library),
-    for a fork from a state at ``step`` to hold its newest rows (:func:`contiguous_tail`)."""
+def _rows_before(
+    session: Session, memory: tuple[np.ndarray, int], step: int, k: int, n: int = 1024
+) -> np.ndarray | None:
+    """The run's rows of steps ``step - n..step - 1`` for a fork from a state at ``step`` to hold
+    its newest rows: from ``memory`` (the run's in-memory log and its first step), or, only when
+    the fork re-simulates nothing (``step`` = ``k``) and would hold none, from the library (which
+    may wait for its writer); None when memory has none and the fork holds rows of its own."""
+    rows, start = memory
+    if step - 1 >= start:
+        return rows[max(start, step - n) - start : step - start]
+    if step < k:
+        return None
     return contiguous_tail(session_blocks(session, max(0, step - n), step), step)

@@ -74,8 +74,9 @@ def test_a_fork_starts_from_the_nearest_stored_state_and_equals_the_fork_from_t0
     again = fork(doc2, 900, settings2)
     parent_states = [step for step, _events, _record in runs.library.iter_states(run_id, 900)]
     fork_session(session, jobs, step=900, start=False)  # a fork of the fork, before its step: a parent's state
-    assert parent_states[0] >= 800 and session.sim.log_start == 0  # (fewer than 1024 rows before it)
-    assert session.sim.log.tobytes() == again.log.tobytes()
+    # (the rows before that state left the first fork's memory: this one holds those it re-simulated)
+    assert session.sim.log_start == parent_states[0] >= 800
+    assert session.sim.log.tobytes() == again.log_rows(parent_states[0], 900).tobytes()
     latest = session.latest_row()  # (the 3D view's row: the run's newest)
     assert latest is not None and np.array([latest[c] for c in Lo.COLUMNS]).tobytes() == again.log[-1].tobytes()
     assert session.sim.replay_document() == again.replay_document()
