@@ -399,12 +399,12 @@ class Simulation:
         backend (``controller.backend = c``: its controller state lives in the compiled module)."""
         if self._backend is not None or self.status != "ok":
             return None
-        reset = to_json(self.reset_config)
-        changes = {k: v for k, v in to_json(self.config).items() if reset.get(k) != v}
+        reset = self.reset_config
+        changes = {k: v for k, v in self.config.items() if k not in reset or reset[k] != v}
         return SimState(
             self.k,
             len(self.events),
-            changes,
+            to_json(changes),
             to_json(self.pending),
             to_json(self._before_push),
             self.x.copy(),
