@@ -4,7 +4,11 @@ Every run a session makes is recorded while it runs: every ``runlib_checkpoint``
 clock the loop hands the new rows (a view, no copy), events and metrics to the library's
 writer thread (``sim_core/runlib/writer.py``) and goes on; the thread compresses and commits
 them. A crash of the server therefore loses at most the last checkpoint interval of a live
-run (plus what the writer had not committed yet). The run is *archived* (finished, with its
+run (plus what the writer had not committed yet). With the rows and events, each checkpoint
+hands over the run's full simulation state at its last stored step, the running metrics in
+it (``Simulation.capture_state``; the last :data:`STATES_IN_MEMORY` are kept here too): a
+restarted lab (``server/runs/restore.py``) and a fork (``server/sessions/timeline.py``) go on
+from the nearest one instead of re-simulating from t = 0. The run is *archived* (finished, with its
 reason) when it is reset, forked, finished (its session deleted, the server stopped) or has
 diverged; the session then records a new run.
 
@@ -22,7 +26,8 @@ twice its bound; beyond that (a disk stuck for long) they are lost and counted (
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections import deque
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,6 +46,7 @@ if TYPE_CHECKING:
     from server.sessions.session import Session
 
 FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
+STATES_IN_MEMORY = 1024  # a run's newest state records kept in memory for forks (older: in the library)
 
 
 class RunStore:
@@ -87,6 +93,10 @@ class SessionRecorder:
         self.archived = False
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
         self._key_saved: str | None = None  # the session's share key the run's record holds
+        # (step, record) of the run's newest states handed over, oldest first (sim_core/engine/snapshot.py);
+        # the previous run's, kept for a fork of it (continue_fork)
+        self._previous_states: deque[tuple[int, bytes]] = getattr(self, "states", deque())
+        self.states: deque[tuple[int, bytes]] = deque(maxlen=STATES_IN_MEMORY)
 
     def resume(self, run_id: str, events_saved: int) -> None:
         """Go on recording the library's run ``run_id`` (reopened: ``server/runs/restore.py``), which
@@ -124,11 +134,30 @@ class SessionRecorder:
                 return True
         writer.add_events(run_id, events)
         self.events_saved += len(events)
+        if self.saved == sim.k:  # the rows before the state and its events go first
+            self._save_state(run_id)
         members = session.members if session.members != self._members_saved else None  # only when they change
         writer.submit("update_run", run_id, metrics=session.metrics.to_json(), owner=session.owner, members=members)
         self._members_saved = session.members
         self._save_key(run_id)
         return True
+
+    def _save_state(self, run_id: str) -> None:
+        """Queue the run's full state now (its last stored step), with the running metrics when
+        they hold every row since the reset; a run without one (diverged, C backend) has none."""
+        sim, metrics = self.session.sim, self.session.metrics
+        state = sim.capture_state({"metrics": metrics.state} if metrics.n == sim.k else None)
+        if state is None:
+            return
+        record = state.encode()
+        if self.states and self.states[-1][0] == state.step:
+            self.states.pop()  # (a paused run's later changes: the newer state holds them too)
+        self.states.append((state.step, record))
+        self.store.writer.submit("add_state", run_id, state.step, state.events, record)
+
+    def state_records(self, step: int) -> list[bytes]:
+        """The records of the states kept in memory at steps <= ``step``, newest first."""
+        return [record for at, record in reversed(self.states) if at <= step]
 
     def _access_changed(self) -> bool:
         """Has the session's members or share key changed since the run's record took them?"""
@@ -184,7 +213,11 @@ class SessionRecorder:
         """The session's new run is a fork (``server/sessions/timeline.py``) whose log holds only its
         steps ``saved...``: the rows before are ``parent_run``'s, so begin the run now from step
         0 with those rows copied in the library, queued ahead of its checkpoints (never waits).
-        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run."""
+        Without a parent (nothing was stored) it begins at ``saved`` like a pruned run. The
+        parent's states kept in memory before the fork's step are the fork's too (its steps
+        and events up to there are the parent's): a later fork of the fork starts from them."""
+        at = self.session.sim.k
+        self.states.extend((step, record) for step, record in self._previous_states if step < at)
         if self.saved == 0:
             return  # every row is in memory: the first checkpoint stores them
         run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
@@ -248,6 +281,20 @@ def session_blocks(
             yield s, part if columns is None else part[:, ids]
 
     return blocks()
+
+
+def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:
+    """The rows of ``(first_step, rows)`` blocks (in order) that run without a gap up to step
+    ``stop`` - 1, joined (rows x ``layout.COLUMNS``; none when step ``stop - 1`` is missing)."""
+    parts = list(blocks)
+    kept: list[np.ndarray] = []
+    end = stop
+    for first, rows in reversed(parts):
+        if first + rows.shape[0] != end:
+            break
+        kept.insert(0, rows)
+        end = first
+    return np.concatenate(kept) if kept else np.empty((0, Lo.N_L))
 
 
 def whole_run(session: Session, max_bytes: int) -> tuple[np.ndarray, float]:
