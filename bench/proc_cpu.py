@@ -3,7 +3,7 @@
 The roles: the front (every thread of the process ``serve --workers N`` started, when it
 has workers), each worker's main thread (its event loop: the tick, requests, the
 WebSocket sends), the lab's own threads by the OS name they give themselves
-(``sim_core.engine.os_thread``: the run library's writer, the prefaulter, the handoff listener, the
+(``sim_core.engine.os_thread``: the run library's writer, the handoff listener, the
 3D scene), the workers' other threads (pools, uvicorn's) and their child processes.
 """
 
@@ -15,7 +15,6 @@ import os
 FRONT, LOOP, OTHER, CHILDREN = "front", "workers' loops", "other threads", "child processes"
 NAMED = {  # the OS names the lab's threads give themselves (15 bytes at most) -> the role
     "iwip-runlib-wri": "run library writers",
-    "iwip-prefault": "prefault threads",
     "iwip-handoff": "handoff listeners",
     "iwip-scene": "3D scenes",
 }

@@ -1,4 +1,4 @@
-"""``iwip-lab bench --classroom N --profile``: where one loop tick's time goes, per session.
+"""``./lab bench classroom N --profile``: where one loop tick's time goes, per session.
 
 In this process and without a server: N running sessions of a preset in a session manager
 with a run library (in a scratch folder, as the server has), one subscriber each reading
@@ -6,20 +6,16 @@ the page's view (binary frames of the plotted columns), the loop ticking at ``ti
 real time and every client's frame taken and rendered after each tick (``Subscriber.take``, as
 the server's sender does, without its wait and send).
 
-Three spans of half ``duration`` each. The first is not instrumented: its CPU time per
-session and tick is the figure, with the loop thread's page faults per session and tick (the
-logs' pages are mapped ahead of their rows off the loop: ``server/realtime/prefault.py``). The second is the same with every session's own tick instead
-of the lockstep call (``IWIP_LOCKSTEP=0``, ``server/realtime/lockstep.py``), for the ratio. The third
-wraps the parts of a tick in timers (``perf_counter_ns``; their own cost, measured, is taken
-off, and a part's figure leaves out the timed parts it calls) and says where the time goes:
-the lockstep's two compiled calls and its Python around them (table, flags), its slots'
-refills, the run library's checkpoints, the log's room, finishing and publishing in Python
-(the ticks that need it), the due binary batches written by the frames call and the Python
-around it (``server/streaming/frames.py``), the batches the other sessions' ``_flush`` makes, the
-status (``Session.status_snapshot``: no Status dict is made for a binary client), the
-frame's encoding with its status block (once per view), queueing, rendering a client's
-frame (its seq and missed stamped), the own ticks' parts if any, and the rest (the loop, the
-clients' senders: ``Subscriber.take`` but its stamp).
+After a second of warm-up (not counted), two spans of half ``duration`` each. The first is not instrumented: its CPU time per session
+and tick is the figure. The second wraps the parts of a tick in timers (``perf_counter_ns``;
+their own cost, measured, is taken off, and a part's figure leaves out the timed parts it
+calls) and says where the time goes: the session's tick in Python (pacing, the tick's
+numbers), the log's room, the compiled kernel's steps and ``Simulation.step`` around them,
+the running metrics, the fallen detector, the run library's checkpoints, publishing, the
+batch (``SessionCore.flush``), the status (``SessionCore.status_snapshot``: no Status dict is
+made for a binary client), the frame's encoding with its status block (once per view),
+queueing, rendering a client's frame (its seq and missed stamped), and the rest (the loop,
+the clients' senders: ``Subscriber.take`` but its stamp).
 """
 
 from __future__ import annotations
@@ -37,33 +33,25 @@ from bench.classroom import page_view
 
 def _targets() -> list[tuple[Any, str, str]]:
     """(owner, attribute, label) of the timed calls."""
-    from server.realtime import lockstep
-    from server.sessions import fallen, live_metrics, session
-    from server.streaming import frames
+    from server.realtime import session_loop
+    from server.runs import recorder
+    from server.sessions import core, fallen, live_metrics
     from server.streaming import queue as stream
     from sim_core.engine import simulation
 
     return [
-        (lockstep, "_advance_all", "lockstep call 1 (pacing, steps, metrics, falls)"),
-        (lockstep, "_finish_all", "lockstep call 2 (count, cost, lag, RTF, dues)"),
-        (lockstep.Lockstep, "tick", "the lockstep's Python (table, flags)"),
-        (lockstep.Lockstep, "_refresh", "slots refilled (a new simulation or array)"),
-        (session.Session, "_checkpoint", "run library checkpoints (rows to its writer)"),
-        (session.Session, "plan_room", "the log's room (once a simulated s)"),
-        (session.Session, "finish_lockstep", "finishing in Python (falls, re-syncs)"),
-        (session.Session, "_publish", "publishing (checkpoint, batch due?)"),
-        (frames, "_write_due", "frames call (status blocks, frames: all due)"),
-        (frames.FrameWriter, "write", "frames' Python (buffers, Frame objects)"),
-        (session.Session, "_flush", "the batch by _flush (without the below)"),
-        (session.Session, "tick", "own ticks: Session.tick"),
-        (simulation, "run_steps", "own ticks: the compiled kernel"),
-        (simulation.Simulation, "step", "own ticks: Simulation.step"),
-        (live_metrics.RunningMetrics, "update", "own ticks: running metrics"),
-        (fallen.FallenDetector, "update", "own ticks: fallen detector"),
-        (session.Session, "status_snapshot", "status (numbers only: no dict)"),
+        (simulation, "run_steps", "the compiled kernel (the steps)"),
+        (session_loop.SessionLoop, "tick", "the tick in Python (pacing, numbers)"),
+        (session_loop.SessionLoop, "room", "the log's room"),
+        (simulation.Simulation, "step", "Simulation.step around the kernel"),
+        (live_metrics.RunningMetrics, "update", "running metrics"),
+        (fallen.FallenDetector, "update", "fallen detector"),
+        (recorder.SessionRecorder, "checkpoint", "run library checkpoints (rows to its writer)"),
+        (session_loop.SessionLoop, "_publish", "publishing (checkpoint, batch due?)"),
+        (core.SessionCore, "flush", "the batch (without the below)"),
+        (core.SessionCore, "status_snapshot", "status (numbers only: no dict)"),
         (stream.Batch, "encode", "encoding (once per view)"),
         (stream.Subscriber, "offer", "queueing to the client"),
-        (stream.Subscriber, "offer_frame", "queueing to the client"),
         (stream, "_stamped", "rendering the client's frame (seq, missed)"),
         (stream.Subscriber, "render", "rendering the client's frame (seq, missed)"),
     ]
@@ -116,8 +104,6 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     """Print the per-session, per-tick cost of the loop and where it goes (module docstring);
     with ``spin``, the loop spins until each tick instead of sleeping (what the sleep costs the
     tick: caches and clock cooled; the server sleeps)."""
-    from server.realtime import lockstep
-    from server.realtime.prefault import thread_faults
     from server.runs.recorder import RunStore
     from server.sessions.manager import SessionManager
     from server.settings import Settings
@@ -136,11 +122,10 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
     originals = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
     timed = _timer(spent, calls, [0])
 
-    async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float, int]:
-        """(ticks, the loop's CPU s, its page faults) of ``seconds`` of ticks."""
+    async def run_half(manager: SessionManager, subs: list[Any], seconds: float) -> tuple[int, float]:
+        """(ticks, the loop's CPU s) of ``seconds`` of ticks."""
         period = 1.0 / settings.tick_hz
         ticks, cpu = 0, 0.0
-        faults = thread_faults()
         end = time.monotonic() + seconds
         next_t = time.monotonic()
         while time.monotonic() < end:
@@ -161,12 +146,11 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
                     sent = True
             cpu += time.thread_time() - c0
             ticks += 1
-        return ticks, cpu, thread_faults() - faults
+        return ticks, cpu
 
-    Half = tuple[int, float, int]
+    Half = tuple[int, float]
 
-    async def main() -> tuple[Half, Half, Half, float]:
-        lockstep.warm()  # (as the server's start does: compiled, or loaded from numba's cache, first)
+    async def main() -> tuple[Half, Half, float]:
         runs = RunStore(settings)
         manager = SessionManager(settings, runs=runs)
         try:
@@ -174,55 +158,60 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             view = page_view()
             mine = [manager.create(preset=preset, start=True) for _ in range(n)]
             subs = [s.subscribe(loop, False, view)[0] for s in mine]
+            await run_half(manager, subs, 1.0)  # (warm: numba's compiled calls loaded, the first batches made)
             plain = await run_half(manager, subs, duration / 2)
-            settings.lockstep = False  # the same half with every session's own tick, for the ratio
-            own = await run_half(manager, subs, duration / 2)
-            settings.lockstep = True
             for (owner, name, label), (_, _, inner) in zip(targets, originals, strict=True):
                 setattr(owner, name, timed(inner, label))
-            for session in mine:  # (the frames' plans made again: they hold the clients' offers, now timed)
-                with session.lock:
-                    session._replan()
             try:
                 timed_half = await run_half(manager, subs, duration / 2)
             finally:
                 for owner, name, inner in originals:
                     setattr(owner, name, inner)
-            behind = max(0.0, 1.5 * duration - min(s.sim.t for s in mine))
-            return plain, own, timed_half, behind
+            behind = max(0.0, duration - min(s.sim.t for s in mine))
+            return plain, timed_half, behind
         finally:
             runs.close()
 
     try:
-        (ticks, cpu, plain_faults), (ticks_own, cpu_own, _), (ticks2, cpu2, _), behind = asyncio.run(main())
+        (ticks, cpu), (ticks2, cpu2), behind = asyncio.run(main())
     finally:
         scratch.cleanup()
+    label = f"{n} --preset {preset} --profile{' --spin' if spin else ''}"
+    _report(label, n, duration, (ticks, cpu), (ticks2, cpu2), spent, calls, [t[2] for t in targets])
+    print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
+    return 0
+
+
+def _report(
+    label: str,
+    n: int,
+    duration: float,
+    plain: tuple[int, float],
+    timed: tuple[int, float],
+    spent: collections.Counter[str],
+    calls: collections.Counter[str],
+    labels: list[str],
+) -> None:
+    """Print the figures of the plain and the timed spans (ticks, loop CPU s) of ``n`` sessions."""
+    (ticks, cpu), (ticks2, cpu2) = plain, timed
     per, per2 = ticks * n, ticks2 * n
     cost = _timer_cost()
     print(
-        f"iwip-lab bench --classroom {n} --preset {preset} --profile{' --spin' if spin else ''}: {n} sessions, "
-        f"{ticks + ticks_own + ticks2} ticks in {1.5 * duration:g} s (load average {os.getloadavg()[0]:.2f})"
+        f"./lab bench classroom {label}: {n} sessions, "
+        f"{ticks + ticks2} ticks in {duration:g} s (load average {os.getloadavg()[0]:.2f})"
     )
     print(
         f"  per session and tick: {cpu / per * 1e6:.1f} us of CPU in all, not instrumented "
-        f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n}), "
-        f"{plain_faults / per:.2f} page faults (server/realtime/prefault.py)"
-    )
-    own_us = cpu_own / (ticks_own * n) * 1e6
-    print(
-        f"  with every session's own tick instead (IWIP_LOCKSTEP=0, the next half): {own_us:.1f} us, "
-        f"{own_us / (cpu / per * 1e6):.2f}x the lockstep's"
+        f"({cpu / (duration / 2) * 100:.0f} % of one core for the {n})"
     )
     print(f"  where it goes (instrumented: {cpu2 / per2 * 1e6:.1f} us, each timer's {cost:.0f} ns taken off):")
     parts = 0.0
-    for label in dict.fromkeys(label for _, _, label in targets):  # (a label may time several calls)
-        net = spent[label] / per2 / 1e3
+    for name in dict.fromkeys(labels):  # (a label may time several calls)
+        net = spent[name] / per2 / 1e3
         parts += net
-        if calls[label]:
-            print(f"    {label:44s} {net:6.1f} us")
+        if calls[name]:
+            print(f"    {name:44s} {net:6.1f} us")
     rest = cpu2 / per2 * 1e6 - parts - sum(calls.values()) / per2 * cost / 1e3
     print(f"    {'the rest (the loop, the senders)':44s} {max(0.0, rest):6.1f} us")
-    stepping = spent[targets[0][2]] / per2 / 1e3  # (lockstep call 1: the simulated steps, their metrics, falls)
-    print(f"  beyond the steps' call (all but lockstep call 1): {cpu2 / per2 * 1e6 - stepping:.1f} us")
-    print(f"  slowest session {behind:.2f} s of simulation behind the wall clock at the end")
-    return 0
+    stepping = spent[labels[0]] / per2 / 1e3  # (the compiled kernel: the simulated steps)
+    print(f"  beyond the kernel's steps: {cpu2 / per2 * 1e6 - stepping:.1f} us")

@@ -1,4 +1,4 @@
-"""``iwip-lab bench --wakeup``: a loop tick's CPU after a sleep and kept busy, and this machine's floors.
+"""``./lab bench wakeup``: a loop tick's CPU after a sleep and kept busy, and this machine's floors.
 
 The server's loop sleeps between its ticks (``tick_hz``, 60 Hz). On a machine whose idle core
 is given to other work (a virtual machine's halted vCPU, another process), the tick after a
@@ -13,7 +13,7 @@ CPU time (``time.thread_time``), medians over the ticks of every repeat:
 2. **the steps**: one session's tick of simulated steps (``round(tick period / dt)`` steps)
    in the compiled kernel, the core kept busy;
 3. **the tick**: ``SessionManager.tick_all`` for N running sessions of the preset with a run
-   library and no client (the lockstep's calls, the frames' and checkpoints' rules), after
+   library and no client (each session's tick, the batch's and checkpoints' rules), after
    sleeping to the tick as the server does, and after spinning to it (the core kept busy, so
    the caches stay warm), for N = 1, 4, 16 and 32; with a least-squares line through each,
    whose intercept is a tick's fixed cost and whose slope is each session's;
@@ -75,7 +75,7 @@ def _sleep_us(gap: float, count: int) -> float:
 def _steps_us(preset: str, steps: int) -> float:
     """Median thread CPU (us) of ``steps`` simulated steps of one session in the compiled
     kernel, hot: calls of 100 ticks' steps each (so ``Simulation.step``'s Python is spread thin),
-    into log pages written before (as the server's prefault thread maps them ahead)."""
+    into log pages written before (so the figure is the kernel's, not the first touch of new pages)."""
     from server.sessions.scenario import build_simulation
 
     sim = build_simulation(preset)
@@ -114,14 +114,12 @@ def _tick_us(preset: str, n: int, period: float) -> tuple[float, float, int]:
     and the size (B) of a page view's binary frame of the first session."""
     import uvloop
 
-    from server.realtime import lockstep
     from server.runs.recorder import RunStore
     from server.sessions.manager import SessionManager
     from server.settings import Settings
 
     with tempfile.TemporaryDirectory(prefix="iwip-wakeup-") as scratch:
         settings = Settings(max_sessions=n + 1, default_session=False, runlib_path=os.path.join(scratch, "runs.sqlite"))
-        lockstep.warm()
         runs = RunStore(settings)
         try:
             manager = SessionManager(settings, runs=runs)

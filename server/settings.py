@@ -47,14 +47,6 @@ class Settings(BaseSettings):
         default=30.0, ge=30.0, le=1000.0, description="stream rate: batches per second (<= tick_hz)"
     )
     step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
-    lockstep: bool = Field(
-        default=True,
-        description="step the simply-running sessions together in one compiled call (server/realtime/lockstep.py)",
-    )
-    prefault: bool = Field(
-        default=True,
-        description="map the pages of the sessions' logs ahead of their rows on a thread of their own (server/realtime/prefault.py)",
-    )
     resync_threshold: float = Field(
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )

@@ -10,9 +10,9 @@ behind its schedule drops the backlog, at any speed (at 10x, 0.1 s of simulation
 10 ms of wall clock, which a busy machine loses routinely).
 
 A pacer's whole state is one float64 vector (:attr:`Pacer.state`, layout below) and every
-rule is one function of it (``register_jitable``), run by Python for the Python methods and
-compiled into the loop's lockstep call (``server/realtime/lockstep.py``), so both paths pace by the
-same arithmetic. The real-time
+rule is one function of it (``register_jitable``), run by Python for the Python methods; the
+compiled status writer (``server/streaming/status.py``) reads the real-time factor from the
+same vector with the same function. The real-time
 factor's history is a fixed ring of :data:`RING_SIZE` (wall time, step) records: exact while
 at most that many records fall within ``rtf_window`` (the loop records once per tick, and
 ``tick_hz`` is at most 1000); beyond, the oldest go early (the window shortens).
@@ -137,7 +137,7 @@ class Pacer:
     skipped = _Field(SKIPPED)  # simulation seconds dropped by re-syncs
 
     def __init__(self, dt: float, speed: float = 1.0, rtf_window: float = 1.0) -> None:
-        self.state = np.zeros(STATE_SIZE)  # (module docstring; never replaced: the lockstep's table points at it)
+        self.state = np.zeros(STATE_SIZE)  # (module docstring)
         self.dt = dt
         self.speed = speed
         self.rtf_window = rtf_window

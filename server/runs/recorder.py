@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from server.realtime.tickstate import checkpoint_due
 from server.sessions.errors import BudgetExceededError
 from server.settings import Settings
 from server.workers import holds
@@ -39,6 +38,16 @@ from sim_core.runlib.store import new_run_id
 
 if TYPE_CHECKING:
     from server.sessions.session import Session
+
+
+def checkpoint_due(
+    now: float, k: float, last: float, interval: float, saved: float, half: float, backoff: float
+) -> bool:
+    """The checkpoint rule: due every ``interval`` s of wall clock since ``last``, or sooner
+    once ``half`` a window of rows waits (steps ``saved..k``) and the queue's back-off (until
+    ``backoff``, s) is over."""
+    return now - last >= interval or (k - saved >= half and now >= backoff)
+
 
 FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
 
@@ -155,7 +164,7 @@ class SessionRecorder:
         self._save_key(self.run_id)
 
     def schedule(self) -> tuple[float, float, int, int, float]:
-        """The checkpoint rule's numbers (``server.realtime.tickstate.checkpoint_due``): the last
+        """The checkpoint rule's numbers (:func:`checkpoint_due`): the last
         checkpoint (wall s), the interval (s), the first step not handed over, half a window
         (rows) and the back-off's end (wall s)."""
         half_window = (self.session.sim.window_rows or 2**62) // 2

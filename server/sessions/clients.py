@@ -5,19 +5,16 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from server.sessions.state import SessionState
+from server.sessions.core import SessionCore
 from server.streaming.queue import FULL_VIEW, Batch, Close, Subscriber, dumps
 from server.streaming.status import StatusSnapshot
 from server.streaming.view import StreamView, status_block_fields
 from sim_core.config.values import to_json
 from sim_core.engine import layout as Lo
-
-if TYPE_CHECKING:
-    pass
 
 WS_GONE = 4410  # close code: the session was deleted
 
@@ -46,75 +43,78 @@ class History:
             yield Batch.build(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
 
 
-class SessionClients(SessionState):
-    """The clients' side of :class:`server.sessions.session.Session`: its stream's subscribers.
-    What it uses of the session: :class:`server.sessions.state.SessionState`."""
+class SessionClients:
+    """The clients' side of a session (``core``): its stream's subscribers."""
+
+    def __init__(self, core: SessionCore) -> None:
+        self.core = core
 
     def subscribe(
         self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
     ) -> tuple[Subscriber, str, History | None]:
         """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
-        with self.lock:
-            sub = Subscriber(self.settings.client_queue, loop, view=view, clock=self._clock)
-            self.subscribers.add(sub)
-            self._replan()
-            self.touch()
-            self._dirty = True
-            snapshot = self.status_snapshot()
+        core = self.core
+        with core.lock:
+            sub = Subscriber(core.settings.client_queue, loop, view=view, clock=core._clock)
+            core.subscribers.add(sub)
+            core.touch()
+            core._dirty = True
+            snapshot = core.status_snapshot()
             hello = dumps(
                 {
                     "type": "hello",
-                    "session": self.id,
-                    "first_step": self._published,
+                    "session": core.id,
+                    "first_step": core._published,
                     "columns": list(Lo.COLUMNS),
-                    "dt": self.sim.dt,
+                    "dt": core.sim.dt,
                     "status": snapshot.to_dict(),
-                    "config": to_json(self.sim.config),
+                    "config": to_json(core.sim.config),
                     **view.hello_fields(),
                     "status_block": status_block_fields(),
                 }
             )
             past: History | None = None
             if history:
-                first = max(self.sim.log_start, self._published - self.settings.history_rows)
+                first = max(core.sim.log_start, core._published - core.settings.history_rows)
                 past = History(
                     first,
-                    self.sim.log_rows(first, self._published),
-                    list(self._events[: self._events_published]),
+                    core.sim.log_rows(first, core._published),
+                    list(core._events[: core._events_published]),
                     snapshot,
-                    dt=self.sim.dt,
+                    dt=core.sim.dt,
                 )
             return sub, hello, past
 
     def unsubscribe(self, sub: Subscriber) -> None:
         """Forget a client (a stalled one was last active when it stopped reading)."""
-        with self.lock:
-            self.subscribers.discard(sub)
-            self._replan()
+        core = self.core
+        with core.lock:
+            core.subscribers.discard(sub)
             if sub.stalled_for() > 0:
-                self.last_active = max(self.last_active, sub.last_progress)
+                core.last_active = max(core.last_active, sub.last_progress)
             else:
-                self.touch()
-            self._dirty = True
+                core.touch()
+            core._dirty = True
 
     def has_live_client(self) -> bool:
         """True if a stream client is reading (stalled ones do not count: ``stalled_client_timeout``)."""
-        timeout = self.settings.stalled_client_timeout
-        return any(sub.stalled_for() < timeout for sub in list(self.subscribers))
+        core = self.core
+        timeout = core.settings.stalled_client_timeout
+        return any(sub.stalled_for() < timeout for sub in list(core.subscribers))
 
     def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
         """Close every client's stream (the session is going away) and archive its run, or
         with ``keep_run`` hand every row and event to the run library and leave the run
         recording, for the next lab process to restore (``server/runs/restore.py``)."""
-        with self.lock:
-            self._flush(force=True)
+        core = self.core
+        with core.lock:
+            core.flush(force=True)
             msg = dumps({"type": "closed", "reason": reason})
-            for sub in list(self.subscribers):
+            for sub in list(core.subscribers):
                 sub.offer(Close(code, reason, msg))
-            self.subscribers.clear()
-            self._replan()
+            core.subscribers.clear()
             if not keep_run:
-                self.archive("finished")
-            elif self.recorder is not None:
-                self.recorder.checkpoint(self._clock(), force=True, final=True)
-            self._emit({"type": "deleted", "reason": reason})
+                core.archive("finished")
+            elif core.recorder is not None:
+                core.recorder.checkpoint(core._clock(), force=True, final=True)
+            core._emit({"type": "deleted", "reason": reason})

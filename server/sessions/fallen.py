@@ -81,7 +81,7 @@ def _scan(rows: Any, c_t: int, c_th1: int, angle: float, hold: float, state: Any
 
 @njit("int64(float64[:, :], float64, float64, float64[:], int64[:])", cache=True, nogil=True, error_model="numpy")
 def scan_rows(rows: Any, angle: float, hold: float, state: Any, flips: Any) -> int:
-    """:func:`_scan` of log rows (n x ``layout.COLUMNS``): the one call, also from ``server/realtime/lockstep.py``."""
+    """:func:`_scan` of log rows (n x ``layout.COLUMNS``)."""
     return _scan(rows, Lo.L_T, Lo.L_TH1, angle, hold, state, flips)
 
 

@@ -95,7 +95,7 @@ def _fold(
 @njit("void(float64[:], float64[:, :], float64)", cache=True, nogil=True)
 def fold_rows(st: Any, rows: Any, band: float) -> None:
     """Fold log rows (n x ``layout.COLUMNS``, consecutive steps) into the state vector ``st``;
-    ``band`` is the settling band, rad (the one call of :func:`_fold`, also from ``server/realtime/lockstep.py``)."""
+    ``band`` is the settling band, rad (the one call of :func:`_fold`)."""
     _fold(st, rows, band, Lo.L_T, Lo.L_TH1, Lo.L_TAU, Lo.L_U_CMD, Lo.L_K1, Lo.L_SAT, Lo.L_TH2D)
 
 

@@ -33,10 +33,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from server.realtime import lockstep, prefault
-from server.realtime.lockstep import Lockstep
-from server.realtime.session_lock import Gate
-from server.realtime.session_loop import HEARTBEAT
 from server.runs.recorder import RunStore
 from server.sessions import budget
 from server.sessions.errors import SessionError, SessionLimitError, UnknownSessionError
@@ -68,8 +64,6 @@ class SessionManager:
         self._listeners: list[Listener] = []
         self._tasks: list[asyncio.Task[None]] = []
         self.ticks = 0
-        self._lockstep = Lockstep(clock, prefaulter=prefault.shared() if settings.prefault else None)
-        self.gate = Gate()  # held by the loop through each tick: its sessions' locks (server/realtime/session_lock.py)
         if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
             self.create(DEFAULT_ID, start=settings.default_autostart)
 
@@ -98,9 +92,7 @@ class SessionManager:
                     session_id = new_session_id(self.settings.worker_id)
             elif session_id in self._sessions:
                 raise SessionError(f"session {session_id!r} already exists")
-            session = Session(
-                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
-            )
+            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             session.pacer.speed = speed
             session.running = start
             self._sessions[session_id] = session
@@ -122,9 +114,7 @@ class SessionManager:
             budget.check_reservation(
                 self.settings, others, sim.dt, "a restored session", windowed=self.runs is not None
             )
-            session = Session(
-                session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs, gate=self.gate
-            )
+            session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             setup(session)
             self._sessions[session_id] = session
         session._emit({"type": "created"})
@@ -188,35 +178,18 @@ class SessionManager:
 
     # ------------------------------------------------------------------ the loop
     def tick_all(self, jitter: float = 0.0) -> None:
-        """One loop pass over every session (each isolated from the others' failures): the
-        sessions that are simply running are paced, stepped and finished together in the
-        lockstep's compiled calls (``server/realtime/lockstep.py``), the others by their own
-        :meth:`Session.tick` (all of them with ``IWIP_LOCKSTEP=0``). Through the pass the loop
-        holds the gate: no thread takes a session's lock meanwhile, and the sessions whose lock a
-        thread holds or waits for are skipped (``server/realtime/session_lock.py``)."""
+        """One loop pass over every session, each isolated from the others' failures: its own
+        :meth:`Session.tick` with an equal share of ``step_budget`` of the tick for stepping.
+        A session whose lock a request holds is skipped this tick (``Session.tick`` only tries it)."""
         settings = self.settings
         period = 1.0 / settings.tick_hz
-        sessions = self.sessions()  # (before the gate: a thread may hold the manager's lock and wait for it)
-        with self.gate:
-            if settings.lockstep:
-                self._lockstep.tick(
-                    sessions,
-                    now=self._clock(),
-                    tick_period=period,
-                    jitter=jitter,
-                    step_budget=settings.step_budget,
-                    threshold=settings.resync_threshold,
-                    heartbeat=HEARTBEAT,
-                    stream_period=1.0 / settings.stream_hz,
-                    failed=self._failed,
-                )
-            else:
-                budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
-                for session in sessions:
-                    try:
-                        session.tick(budget, jitter, period)
-                    except Exception as exc:
-                        self._failed(session, exc)
+        sessions = self.sessions()
+        budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
+        for session in sessions:
+            try:
+                session.tick(budget, jitter, period)
+            except Exception as exc:
+                self._failed(session, exc)
         self.ticks += 1
 
     @staticmethod
@@ -249,7 +222,6 @@ class SessionManager:
     async def start(self) -> None:
         """Start the loop and the reaper on the running event loop (compiles the kernel first)."""
         Simulation().step(1)  # numba: compile or load the cached kernel before the first tick
-        lockstep.warm()  # and the lockstep call
         self._tasks = [
             asyncio.create_task(self._loop(), name="iwip-loop"),
             asyncio.create_task(self._reaper(), name="iwip-reaper"),

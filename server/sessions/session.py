@@ -1,95 +1,55 @@
 """A session: one simulation run in real time, its log, its events and its stream clients.
 
-Every change reaches the simulation through this one door, under the session's lock, so it
-takes effect at a control-step boundary: the loop's :meth:`Session.tick` holds the same lock
-while it steps. The loop only ever *tries* the lock, and a long step request takes it one
-chunk of bounded wall time at a time (``server/sessions/chunked.py``), sending each chunk's rows to
-the clients itself, so it never stalls the loop, the other sessions or this one's clients.
+Every change reaches the simulation through this one door, under the session's lock (a
+``threading.RLock``), so it takes effect at a control-step boundary: the loop's
+:meth:`Session.tick` holds the same lock while it steps. The loop only ever *tries* the lock,
+and a long step request takes it one chunk of bounded wall time at a time
+(``server/sessions/chunked.py``), sending each chunk's rows to the clients itself, so it never
+stalls the loop, the other sessions or this one's clients.
 
-The class is put together from three parts, one module each: the loop path
-(``server/realtime/session_loop.py``), the changes (``server/sessions/changes.py``) and the stream
-clients (``server/sessions/clients.py``); what a session reads out, its events, listeners and
-the bookkeeping of a new run are here.
+A session is its state and writers (:class:`server.sessions.core.SessionCore`: the run, the
+lock, the numbers, events, the one status writer and the one batch writer) plus the parts it
+owns, each a small class given that core: :attr:`Session.loop` (``server/realtime/session_loop.py``:
+stepping, pacing, publishing), :attr:`Session.changes` (``server/sessions/changes.py``: run
+control, parameters, pushes, forks) and :attr:`Session.clients` (``server/sessions/clients.py``:
+the stream's subscribers). What a session reads out and the bookkeeping of a new run are here.
 
 Times: ``t`` is simulation time (s); ``lag`` and ``jitter`` are wall-clock seconds.
 """
 
 from __future__ import annotations
 
-import logging
-import math
-import threading
+import asyncio
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from server.realtime import tickstate as T
-from server.realtime.pacing import Pacer
-from server.realtime.session_lock import Gate, SessionLock
-from server.realtime.session_loop import HEARTBEAT, LOCKSTEP_AHEAD, SessionLoop
-from server.realtime.tickstate import BoolEntry, Entry, IntEntry, OptionalEntry, Replaced, Replans, new_state
+from server.realtime.session_loop import HEARTBEAT, SessionLoop
 from server.sessions.budget import window_rows
 from server.sessions.changes import SessionChanges
 from server.sessions.clients import WS_GONE, History, SessionClients
+from server.sessions.core import Listener, SessionCore
 from server.sessions.fallen import FallenDetector
 from server.sessions.live_metrics import RunningMetrics
 from server.sessions.scenario import scenario_info
 from server.settings import Settings
-from server.streaming.queue import Subscriber, dumps
-from server.streaming.status import N_STATUS, StatusSnapshot, session_block
+from server.streaming.queue import FULL_VIEW, Subscriber, dumps
+from server.streaming.view import StreamView
 from sim_core import Simulation
 from sim_core.config.values import to_json
 from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import Event
 
 if TYPE_CHECKING:
-    from server.runs.recorder import RunStore, SessionRecorder
+    from server.runs.recorder import RunStore
 
-__all__ = [  # (the re-exported ones live in session_clients.py and session_loop.py)
-    "HEARTBEAT",
-    "LOCKSTEP_AHEAD",
-    "WS_GONE",
-    "History",
-    "Listener",
-    "Session",
-]
-
-log = logging.getLogger("iwip.server")
-
-Listener = Callable[[str, dict[str, Any]], None]
-"""``listener(session_id, message)``: called on the thread that made the change; must not block."""
+__all__ = ["HEARTBEAT", "WS_GONE", "History", "Listener", "Session"]
 
 
-class Session(SessionLoop, SessionChanges, SessionClients):
-    """One simulation run paced against the wall clock (see the module docstring): its loop
-    path is :class:`server.realtime.session_loop.SessionLoop`'s, its changes
-    :class:`server.sessions.changes.SessionChanges`', its clients
-    :class:`server.sessions.clients.SessionClients`'; what it reads and its bookkeeping are here."""
-
-    # the loop's numbers, kept in tick_state for the lockstep's call (server/realtime/tickstate.py)
-    lag = Entry(T.LAG)  # s
-    jitter = Entry(T.JITTER)  # s
-    _cost = OptionalEntry(T.COST)  # estimated wall time per control step, s (None: not measured)
-    _room_until = IntEntry(T.ROOM_UNTIL)  # the lockstep path may step up to this step without rechecking _room
-    _published = IntEntry(T.PUBLISHED)  # the first step not sent to the clients yet
-    _next_flush = Entry(T.NEXT_FLUSH)  # wall time the next batch is due, s
-    _last_flush = Entry(T.LAST_FLUSH)  # wall time of the last batch, s
-    running = BoolEntry(T.RUNNING)  # runs on its own (paced by the loop)
-    _needs_anchor = BoolEntry(T.ANCHOR_DUE)  # the pacer is anchored at the next tick
-    _dirty = BoolEntry(T.DIRTY)  # the clients get a batch even without new rows
-    _events_published = IntEntry(T.EVENTS_PUBLISHED)  # of _events, those sent to the clients
-    if TYPE_CHECKING:
-        sim: Simulation  # the run
-        metrics: RunningMetrics  # its running metrics
-        fallen: FallenDetector  # its fallen detector
-        note: str | None  # why the session paused itself (other than divergence)
-    else:  # (replacing one renews the lockstep's slot, setting the note its frames' plan: server/realtime/tickstate.py)
-        sim = Replaced()
-        metrics = Replaced()
-        fallen = Replaced()
-        note = Replans()
+class Session(SessionCore):
+    """One simulation run paced against the wall clock (see the module docstring)."""
 
     def __init__(
         self,
@@ -99,85 +59,86 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         listeners: list[Listener] | None = None,
         clock: Callable[[], float] = time.monotonic,
         runs: RunStore | None = None,
-        gate: Gate | None = None,
     ) -> None:
-        self.tick_state = (
-            new_state()
-        )  # (server/realtime/tickstate.py; never replaced: the lockstep's table points at it)
-        self.id = session_id
-        self.owner: str | None = None  # the browser identity that created it (server/auth/privacy.py); None: public
-        self.members: frozenset[str] = frozenset()  # the browsers that joined it by its share link (privacy.py)
-        self.share_key: str | None = None  # that link's key (privacy.py; a secret: only its run's record keeps it)
-        self.settings = settings
-        self.sim = sim
-        # reentrant; the loop holds its worker's ``gate`` for a tick instead (server/realtime/session_lock.py)
-        self.lock = SessionLock(self.tick_state, T.BUSY, Gate() if gate is None else gate)
-        self.running = False
-        self.note = None
-        self.created = time.time()
-        self.subscribers: set[Subscriber] = set()
-        self.lag = 0.0
-        self.jitter = 0.0
-        self._clock = clock
-        self._listeners = listeners if listeners is not None else []
-        self._own_listeners: list[Listener] = []
-        self.pacer = Pacer(sim.dt)
-        self.last_active = clock()
-        self._last_flush = -math.inf
-        self._next_flush = -math.inf
-        self.stopping = threading.Event()  # set when the server stops: long requests end early
-        self._step_token = 0  # bumped by every control request: ends an in-flight step request
-        self.variant: int | None = None  # the preset's variant the run was built with (0-based)
-        self.recorder: SessionRecorder | None = None  # records its runs in the run library (server/runs/recorder.py)
-        self._limits_key: tuple[Any, ...] | None = None  # what _limits was computed for (_cap_steps)
-        self._limits: tuple[int, str, int | None] = (0, "bytes", None)  # row_cap's rows and limit, time_limit
+        super().__init__(session_id, sim, settings, listeners, clock)
+        self.loop = SessionLoop(self)
+        self.changes = SessionChanges(self, self.loop, self._restarted)
+        self.clients = SessionClients(self)
         self._restarted(announce=False)
         if runs is not None:
             self.recorder = runs.recorder(self)
             self._restarted(announce=False)
 
+    # ------------------------------------------------------------------ the parts' doors
+    def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
+        """One pass of the loop for this session (:meth:`SessionLoop.tick`; budget s of compute)."""
+        self.loop.tick(budget, jitter, tick_period)
+
+    def set_params(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """Apply validated ``changes`` from the next control step (:meth:`SessionChanges.set_params`)."""
+        return self.changes.set_params(changes)
+
+    def push(
+        self, force: float | None = None, duration: float | None = None, height: float | None = None
+    ) -> dict[str, Any]:
+        """The punctual push at the next control step (N, s, m: :meth:`SessionChanges.push`)."""
+        return self.changes.push(force, duration, height)
+
+    def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
+        """Hold the push by mouse (N, m: :meth:`SessionChanges.hold_push`)."""
+        return self.changes.hold_push(force, height)
+
+    def control(
+        self,
+        action: str,
+        speed: float | None = None,
+        new_sim: Simulation | None = None,
+        steps: int | None = None,
+        changes: dict[str, Any] | None = None,
+        variant: int | None = None,
+    ) -> None:
+        """Run control: start, pause, reset, step (:meth:`SessionChanges.control`)."""
+        self.changes.control(action, speed, new_sim, steps, changes, variant)
+
+    def pause(self, note: str | None = None) -> None:
+        """Pause the session, saying why (:meth:`SessionChanges.pause`)."""
+        self.changes.pause(note)
+
+    def fail(self, exc: BaseException) -> None:
+        """An unexpected error while stepping: pause with the error as the reason."""
+        self.changes.fail(exc)
+
+    def adopt_fork(self, forked: Simulation, metrics: RunningMetrics, parent_run: str | None = None) -> None:
+        """Continue with ``forked`` (:meth:`SessionChanges.adopt_fork`)."""
+        self.changes.adopt_fork(forked, metrics, parent_run)
+
+    def resume_run(self, run_id: str | None, events: list[dict[str, Any]], metrics: RunningMetrics, note: str) -> None:
+        """Continue a run restored from the run library (:meth:`SessionChanges.resume_run`)."""
+        self.changes.resume_run(run_id, events, metrics, note)
+
+    def schedule(self, events: list[Event]) -> None:
+        """Apply ``events`` as the run reaches their steps (:meth:`SessionChanges.schedule`)."""
+        self.changes.schedule(events)
+
+    def subscribe(
+        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
+    ) -> tuple[Subscriber, str, History | None]:
+        """Register a stream client (:meth:`SessionClients.subscribe`)."""
+        return self.clients.subscribe(loop, history, view)
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        """Forget a client (:meth:`SessionClients.unsubscribe`)."""
+        self.clients.unsubscribe(sub)
+
+    def has_live_client(self) -> bool:
+        """True if a stream client is reading (:meth:`SessionClients.has_live_client`)."""
+        return self.clients.has_live_client()
+
+    def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
+        """Close every client's stream and archive the run, or keep it (:meth:`SessionClients.close`)."""
+        self.clients.close(reason, code, keep_run)
+
     # ------------------------------------------------------------------ read
-    @property
-    def state(self) -> str:
-        """``running``, ``paused`` or ``diverged``."""
-        if self.sim.diverged:
-            return "diverged"
-        return "running" if self.running else "paused"
-
-    @property
-    def reason(self) -> str | None:
-        """Why the session is not running on its own: the divergence or another pause reason."""
-        return self.sim.diverged_reason if self.sim.diverged else self.note
-
-    def status(self) -> dict[str, Any]:
-        """The stream's Status object (``docs/api.md``): :meth:`status_snapshot`'s."""
-        with self.lock:
-            return self.status_snapshot().to_dict()
-
-    def status_snapshot(self) -> StatusSnapshot:
-        """The status now, without building its dict (``server/streaming/status.py``); the caller holds the lock."""
-        sim = self.sim
-        fallen = self.fallen
-        metrics = self.metrics
-        diverged_t = sim.diverged_t
-        fallen_t = fallen.fallen_t
-        block = np.empty(N_STATUS)
-        session_block(  # one compiled call, from the pacer's, the loop's and the metrics' state vectors
-            block,
-            self.pacer.state,
-            self.tick_state,
-            metrics.state,
-            sim.k,
-            sim.dt,
-            self.running,
-            math.nan if diverged_t is None else diverged_t,
-            fallen.fallen,
-            math.nan if fallen_t is None else fallen_t,
-            len(self.subscribers),
-            metrics.dwell_n,
-        )
-        return StatusSnapshot(block, self.state, self.reason)
-
     def info(self) -> dict[str, Any]:
         """SessionInfo (``docs/api.md``): the status plus identity and configuration."""
         with self.lock:
@@ -244,53 +205,12 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         with self.lock:
             return self.sim.replay_document()
 
-    # ------------------------------------------------------------------ the run library
-    def archive(self, reason: str) -> str | None:
-        """Store the current run in the run library as finished with ``reason`` (``reset``,
-        ``forked``, ``finished``, ``diverged``) and return its id; None without a library or
-        when there is nothing to store (no step yet, already archived). The session's next
-        steps (after a reset) are recorded as a new run. Never waits for the disk."""
-        with self.lock:
-            if self.recorder is None:
-                return None
-            return self.recorder.archive(reason)
-
     def run_id(self) -> str | None:
         """The id of the run being recorded (None before its first checkpoint or without a library)."""
         with self.lock:
             return self.recorder.run_id if self.recorder is not None else None
 
-    def _keep(self) -> None:
-        """Let the window drop only rows the library has been handed and the clients were sent."""
-        if self.recorder is not None:
-            self.sim.keep_from = self.recorder.keep_from()
-
-    # ------------------------------------------------------------------ listeners
-    def add_listener(self, listener: Listener) -> Callable[[], None]:
-        """Call ``listener(session_id, message)`` on this session's events; returns a remover."""
-        self._own_listeners.append(listener)
-        return lambda: self._own_listeners.remove(listener) if listener in self._own_listeners else None
-
-    def _emit(self, message: dict[str, Any]) -> None:
-        for listener in (*self._listeners, *self._own_listeners):
-            try:
-                listener(self.id, message)
-            except Exception:
-                log.exception("session %s: listener failed", self.id)
-
-    def _event(self, event: dict[str, Any]) -> None:
-        self._events.append(event)
-        self.tick_state[T.EVENTS] = len(self._events)
-        self._emit({"type": "event", "event": event})
-
-    def _control_event(self, changes: dict[str, Any]) -> None:
-        self._event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
-
-    # ------------------------------------------------------------------ activity, a new run
-    def touch(self) -> None:
-        """Note activity (requests and clients keep a session from being reaped)."""
-        self.last_active = self._clock()
-
+    # ------------------------------------------------------------------ a new run
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim
@@ -299,15 +219,11 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         self.fallen = FallenDetector(self.settings.fallen_angle, self.settings.fallen_hold)
         if sim.k:  # a run that already has rows (a fork): the detector starts from their state
             self.fallen.update(sim.log, sim.log_start)
-        self._scheduled: list[Event] = []
-        self.tick_state[T.SCHEDULED] = 0.0
+        self._scheduled = []
         self._published = 0
-        self._events: list[dict[str, Any]] = []
-        self.tick_state[T.EVENTS] = 0.0
+        self._events = []
         self._events_published = 0
-        self._needs_anchor = True
-        self._cost = None
-        self._room_until = -1
+        self.loop.restarted()
         self._dirty = True
         self.note = None
         self.lag = 0.0
@@ -319,7 +235,5 @@ class Session(SessionLoop, SessionChanges, SessionClients):
         if not announce:
             return
         if self.subscribers:
-            msg = dumps({"type": "reset", "status": self.status(), "config": to_json(sim.config)})
-            for sub in list(self.subscribers):
-                sub.offer(msg)
+            self.offer_all(dumps({"type": "reset", "status": self.status(), "config": to_json(sim.config)}))
         self._emit({"type": "reset"})

@@ -132,7 +132,6 @@ class ViewCodec:
         "column_ids",
         "column_list",
         "head",
-        "head_address",
         "header_bytes",
         "key",
         "row_bytes",
@@ -159,7 +158,6 @@ class ViewCodec:
         )
         head[BINARY_HEADER.size : BINARY_HEADER.size + len(ids)] = ids
         self.head = np.frombuffer(bytes(head), dtype=np.uint8).copy()
-        self.head_address: int = self.head.ctypes.data  # (for the frames call: server/streaming/frames.py)
         self.header_bytes = header_bytes
         self.row_bytes = len(column_ids) * self.value_bytes  # bytes of one kept row's values
 

@@ -5,9 +5,7 @@ Status dict is made only for a JSON view); it is encoded once per stream view
 (columns, decimation, format: ``server/streaming/view.py``) on first use and shared by every
 client with that view (cached by the view's codec, ``server/streaming/codec.py``, and read
 without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
-one join (:meth:`Encoded.frame`). A tick's due binary batches are mostly written already by
-the lockstep's frames call (``server/streaming/frames.py``) and queued as a :class:`Frame` per view, the
-same bytes (a slice of the buffer they were written into). Each client has its
+one join (:meth:`Encoded.frame`). Each client has its
 own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
 or stalled client never slows the loop or the other clients. Its sender takes each item
@@ -107,7 +105,7 @@ class Encoded:
 
 
 class Queued:
-    """What a client's queue bounds and drops: a batch (:class:`Batch`, :class:`Frame`) of ``n_rows`` steps."""
+    """What a client's queue bounds and drops: a batch (:class:`Batch`) of ``n_rows`` steps."""
 
     __slots__ = ("n_rows",)
 
@@ -126,31 +124,6 @@ def _stamped(data: bytes | memoryview, start: int, end: int, seq: int, missed: i
             data[start + MISSED_OFFSET + MISSED_FIELD.size : end],
         )
     )
-
-
-class Frame(Queued):
-    """A binary batch already written for one view (``server/streaming/frames.py``): the frame with
-    seq = missed = 0 is ``data[start:end]`` (``data``: a read-only view of the buffer the tick's
-    frames were written into, which no frame is written into while a frame holds it, or bytes),
-    ``n_rows`` the control steps it covers (what a client misses if it is dropped)."""
-
-    __slots__ = ("data", "end", "start")
-
-    def __init__(self, n_rows: int, data: bytes | memoryview, start: int = 0, end: int | None = None) -> None:
-        self.n_rows = n_rows
-        self.data = data
-        self.start = start
-        self.end = len(data) if end is None else end
-
-    def own(self) -> Frame:
-        """This frame holding only its own bytes (not the buffer of the tick's frames)."""
-        if type(self.data) is bytes and self.start == 0 and self.end == len(self.data):
-            return self
-        return Frame(self.n_rows, bytes(self.data[self.start : self.end]))
-
-    def frame(self, seq: int, missed: int) -> bytes:
-        """The frame one client gets: the body with its ``seq`` (mod 2^32) and ``missed`` (as :meth:`Encoded.frame`)."""
-        return _stamped(self.data, self.start, self.end, seq, missed)
 
 
 class Batch(Queued):
@@ -264,10 +237,7 @@ class Subscriber:
     The consumer takes items with :meth:`take` (the next one rendered, or None: then
     ``await`` :meth:`wait`), or :meth:`get` and :meth:`render`. A producer wakes it only when it
     waits (its future, resolved at once on its own loop, through ``call_soon_threadsafe`` from
-    another thread). A :class:`Frame` cut from the tick's copy of every frame is queued as is only
-    while no batch is queued before it; behind one it is queued as its own bytes, so a slow
-    client keeps at most one tick's copy alive (at most ``server.streaming.frames.BUFFER_BYTES``), besides
-    its own ``limit`` frames.
+    another thread).
     """
 
     __slots__ = (
@@ -339,9 +309,6 @@ class Subscriber:
 
     def offer(self, item: Item) -> None:
         """Queue ``item``; if more than ``limit`` batches wait, drop the oldest and count its rows."""
-        if type(item) is Frame:
-            self.offer_frame(item)
-            return
         with self._lock:
             if self.closed:
                 return
@@ -352,22 +319,6 @@ class Subscriber:
                     self._filled()
             elif isinstance(item, Close):
                 self.closed = True
-            waiter, self._waiter = self._waiter, None
-        if waiter is not None:
-            self._wake(waiter)
-
-    def offer_frame(self, frame: Frame) -> None:
-        """:meth:`offer` for a :class:`Frame` (the tick's frames call): queued as its own bytes
-        behind another batch (see the class docstring)."""
-        with self._lock:
-            if self.closed:
-                return
-            if self._n_batches:
-                frame = frame.own()
-            self._items.append(frame)
-            self._n_batches += 1
-            if self._n_batches >= self.limit:
-                self._filled()
             waiter, self._waiter = self._waiter, None
         if waiter is not None:
             self._wake(waiter)
@@ -471,7 +422,5 @@ class Subscriber:
         """``item`` in this client's view with the next ``seq`` and ``missed``."""
         seq = self.seq
         self.seq = seq + 1
-        if type(item) is Frame:
-            return item.frame(seq, missed)
         assert isinstance(item, Batch)
         return item.encode(self.view).frame(seq, missed)

@@ -1,6 +1,6 @@
 """The OS thread names (sim_core/engine/os_thread.py) and the CPU by role read from /proc (bench/proc_cpu.py).
 
-A child process burns a known CPU time in a thread named as the lab's prefaulter and
+A child process burns a known CPU time in a thread named as the lab's run library writer and
 another in its main thread; the roles must carry those times (the kernel's own accounting,
 read once more through /proc/<pid>/stat for the whole process).
 """
@@ -30,7 +30,7 @@ BURN = textwrap.dedent(
     burnt = threading.Event()
 
     def named():
-        name_os_thread("iwip-prefault")
+        name_os_thread("iwip-runlib-writer")
         burn(0.6)
         burnt.set()
         sys.stdin.read()  # (alive until the test has looked)
@@ -73,7 +73,7 @@ def test_the_cpu_of_a_named_thread_and_of_the_main_thread_go_to_their_roles() ->
         assert child.stdin is not None
         child.stdin.close()
         child.wait(10)
-    named, loop = sum(roles["prefault threads"]), sum(roles[proc_cpu.LOOP])
+    named, loop = sum(roles["run library writers"]), sum(roles[proc_cpu.LOOP])
     assert 0.55 <= named <= 0.8  # the named thread's 0.6 s
     assert 0.25 <= loop <= 0.3 + 2.0  # the main thread's 0.3 s and the interpreter's start
     assert sum(roles[proc_cpu.FRONT]) == 0.0  # (one lab process: no front)

@@ -9,11 +9,14 @@ from __future__ import annotations
 import asyncio
 import time
 
+import numpy as np
+
 from server.sessions.manager import SessionManager
 from server.sessions.shutdown import LATE_GRACE, close_streams
-from server.streaming.queue import Close, Frame
+from server.streaming.queue import Batch, Close
+from sim_core.engine import layout as Lo
 
-from .helpers import lab_settings
+from .helpers import lab_settings, status_snapshot
 
 ROWS = 17  # control steps per queued batch
 SEND = 0.2  # s the slow client takes per frame
@@ -27,8 +30,9 @@ def test_a_slow_client_gets_closed_before_the_server_stops_its_batches_counted_m
         sub = session.subscribe(asyncio.get_running_loop(), False)[0]
         while sub.pending():  # (the hello's batch, if any)
             await sub.get()
-        for _ in range(8):  # 8 x 0.2 s to send: more than the grace
-            sub.offer(Frame(ROWS, b"x" * 64))
+        for i in range(8):  # 8 x 0.2 s to send: more than the grace
+            rows = np.zeros((ROWS, len(Lo.COLUMNS)))
+            sub.offer(Batch.build(ROWS * i, rows, [], status_snapshot(step=ROWS * i), dt=1e-3))
         t0 = time.monotonic()
         closed_at: list[float] = []
 

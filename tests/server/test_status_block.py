@@ -39,7 +39,7 @@ def _newest(sub: Subscriber, loop: asyncio.AbstractEventLoop) -> Batch:
 def _flushed(session: Session, subs: tuple[Subscriber, Subscriber], loop: asyncio.AbstractEventLoop) -> Any:
     """(the Status a binary client reads, a JSON client's, Session.status()) of a batch sent now."""
     with session.lock:
-        session._flush(force=True)
+        session.flush(force=True)
         now = session.status()
     binary_sub, json_sub = subs
     frame = binary_sub.render(_newest(binary_sub, loop))

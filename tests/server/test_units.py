@@ -15,8 +15,10 @@ from server.realtime.pacing import Pacer
 from server.sessions.clients import History
 from server.sessions.live_metrics import RunningMetrics
 from server.sessions.manager import SessionManager
-from server.streaming.queue import Batch, Close, Frame, Subscriber, rows_json
+from server.streaming.queue import Batch, Close, Subscriber, rows_json
+from server.streaming.view import MISSED_FIELD, MISSED_OFFSET, SEQ_FIELD, SEQ_OFFSET, parse_view
 from sim_core import metrics
+from sim_core.engine import layout as Lo
 
 from .helpers import headless, lab_settings, same, status_snapshot
 
@@ -195,15 +197,19 @@ def test_a_running_session_pauses_at_the_servers_max_run_time() -> None:
     assert s.reason is None and s.state == "running"
 
 
+BINARY_VIEW = parse_view({"format": ["binary"]})
+BATCH = Batch.build(0, np.zeros((17, len(Lo.COLUMNS))), [], status_snapshot(step=0), dt=1e-3)
+
+
 def test_subscriber_offers_from_another_thread_wake_the_waiting_consumer_in_order() -> None:
     async def scenario() -> list[str | bytes | Close | None]:
-        sub = Subscriber(limit=8)
+        sub = Subscriber(limit=8, view=BINARY_VIEW)
         waiting = sub.wait()
         assert not waiting.done() and sub.take() is None  # nothing queued: the consumer waits
 
         def produce() -> None:  # (as a step request's flush, from a threadpool thread)
             sub.offer("hello")
-            sub.offer(Frame(17, bytes(48)))
+            sub.offer(BATCH)
             sub.offer(Close(4410, "gone", "{}"))
 
         thread = threading.Thread(target=produce)
@@ -218,5 +224,5 @@ def test_subscriber_offers_from_another_thread_wake_the_waiting_consumer_in_orde
     got = asyncio.run(scenario())
     assert got[0] == "hello" and isinstance(got[2], Close) and len(got) == 3
     frame = got[1]
-    assert isinstance(frame, bytes) and len(frame) == 48
-    assert int.from_bytes(frame[8:12], "little") == 0 and int.from_bytes(frame[32:40], "little") == 0
+    assert isinstance(frame, bytes) and frame == BATCH.encode(BINARY_VIEW).frame(0, 0)
+    assert SEQ_FIELD.unpack_from(frame, SEQ_OFFSET)[0] == 0 and MISSED_FIELD.unpack_from(frame, MISSED_OFFSET)[0] == 0
