@@ -105,13 +105,16 @@ class SessionCore:
         fallen = self.fallen
         diverged_t = sim.diverged_t
         fallen_t = fallen.fallen_t
+        pacer = self.pacer
         block = np.empty(N_STATUS)
         session_block(
             block,
-            self.pacer.state,
             self.metrics.state,
             sim.k,
             sim.dt,
+            pacer.speed,
+            pacer.rtf() if self.running else 0.0,
+            pacer.resyncs,
             self.lag,
             self.jitter,
             self.running,

@@ -2,10 +2,9 @@
 
 :func:`session_block` writes the block (``STATUS_FIELDS`` of ``server/streaming/view.py``:
 float64, NaN for null) in one compiled call straight from the arrays where the numbers live:
-the pacer's state vector (speed, re-syncs, the real-time factor's records:
-``server/realtime/pacing.py``) and the running metrics' state vector (its metrics summed up
-there: ``server/sessions/live_metrics.py``), plus the few the caller passes (step, lag,
-jitter, times, flags, clients). It is the one status writer: every Status a client or a
+the running metrics' state vector (its metrics summed up there:
+``server/sessions/live_metrics.py``) plus the numbers the caller passes (step, speed, the
+real-time factor, re-syncs, lag, jitter, times, flags, clients). It is the one status writer: every Status a client or a
 request sees is made from such a block. A batch carries it as a
 :class:`StatusSnapshot`; the frame writer copies the block into each binary frame
 (``server/streaming/codec.py``), and the Status dict (JSON frames, hello, reset,
@@ -25,7 +24,6 @@ import numpy as np
 import orjson
 from numba import njit
 
-from server.realtime import pacing as P
 from server.sessions.live_metrics import LAST_SATURATED, METRIC_KEYS, STATE_SIZE, summary_block
 from server.streaming.view import STATUS_FIELDS, STATUS_NUMBERS, status_from_block
 
@@ -51,17 +49,19 @@ def _metrics_and_nulls(out: Any, metrics: Any, dt: float, dwell_n: int) -> None:
 
 
 @njit(
-    "void(float64[::1], float64[::1], float64[::1], int64, float64, float64, float64, boolean, float64, boolean, "
-    "float64, int64, int64)",
+    "void(float64[::1], float64[::1], int64, float64, float64, float64, int64, float64, float64, boolean, float64, "
+    "boolean, float64, int64, int64)",
     cache=True,
     nogil=True,
 )  # eager (compiled or loaded from the cache at import): no tick compiles
 def session_block(
     out: Any,
-    pacer: Any,
     metrics: Any,
     k: int,
     dt: float,
+    speed: float,
+    rtf: float,
+    resyncs: int,
     lag: float,
     jitter: float,
     running: bool,
@@ -71,21 +71,17 @@ def session_block(
     clients: int,
     dwell_n: int,
 ) -> None:
-    """A session's status block into ``out``: ``pacer`` its pacer's state, ``metrics`` its
-    running metrics' state; ``k`` the step reached, ``dt`` s, ``lag`` and ``jitter`` (wall s),
-    ``running``, ``diverged_t`` and ``fallen_t`` (s, NaN: null), ``fallen``, ``clients``,
-    ``dwell_n`` samples."""
-    # (numba freezes P.STATE_SIZE and the indices into the cached code; an edit of pacing.py
-    # moves the whole cache: sim_core/__init__.py's _numba_cache_dir)
-    if pacer.shape[0] != P.STATE_SIZE:
-        raise ValueError("a pacer state of the wrong size")
+    """A session's status block into ``out``: ``metrics`` its running metrics' state; ``k``
+    the step reached, ``dt`` s, ``speed``, ``rtf`` (its pacer's), ``resyncs``, ``lag`` and
+    ``jitter`` (wall s), ``running``, ``diverged_t`` and ``fallen_t`` (s, NaN: null),
+    ``fallen``, ``clients``, ``dwell_n`` samples."""
     out[_T] = k * dt  # s (as Simulation.t)
     out[_STEP] = k
-    out[_SPEED] = pacer[P.SPEED]
-    out[_RTF] = P.rtf(pacer) if running else 0.0
+    out[_SPEED] = speed
+    out[_RTF] = rtf if running else 0.0
     out[_LAG] = lag
     out[_JITTER] = jitter
-    out[_RESYNCS] = pacer[P.RESYNCS]
+    out[_RESYNCS] = resyncs
     out[_SATURATED] = 1.0 if metrics[LAST_SATURATED] != 0.0 else 0.0  # the newest row's saturation
     out[_DIVERGED_T] = diverged_t
     out[_FALLEN] = 1.0 if fallen else 0.0

@@ -1,8 +1,8 @@
 """The numba cache's folder changes with every source compiled code depends on, and only with those.
 
 Numba tracks only the file of the function it compiles; compiled calls inline functions of
-other modules and freeze their constants (the pacer's layout, the status block's order, the
-log's layout), so a stale cache would run old machine code on new layouts."""
+other modules and freeze their constants (the status block's order, the log's layout), so a
+stale cache would run old machine code on new layouts."""
 
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ def _edit(path: Path) -> None:
     "module",
     [
         "sim_core/engine/kernel.py",  # compiled itself
-        "server/realtime/pacing.py",  # the pacer's layout and rules, inlined by the status writer
         "server/streaming/view.py",  # the status block's order the status writer writes
         "sim_core/engine/layout.py",  # the log's and parameters' layout
     ],
@@ -49,6 +48,7 @@ def test_an_edit_of_a_source_compiled_code_depends_on_moves_the_cache(sources: P
         "server/app.py",
         "server/sessions/session.py",
         "server/realtime/session_loop.py",
+        "server/realtime/pacing.py",  # plain Python now: no compiled code reads its layout
         "server/sessions/core.py",
         "server/sessions/changes.py",
         "server/sessions/clients.py",

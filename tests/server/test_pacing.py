@@ -1,4 +1,4 @@
-"""The pacer's state vector and its real-time factor's ring (server/realtime/pacing.py)."""
+"""The pacer's real-time factor over its bounded history (server/realtime/pacing.py)."""
 
 from __future__ import annotations
 
@@ -33,7 +33,6 @@ def test_the_ring_gives_the_windowed_rtf_of_uneven_ticks() -> None:
         records.append((now, step))
         p.record(now, step)
         assert p.rtf() == pytest.approx(_deque_rtf(records, 1.0, 1e-3), rel=1e-12)
-    assert p.state.shape == (pacing.STATE_SIZE,)
 
 
 def test_the_ring_is_bounded_and_keeps_the_newest_records() -> None:
@@ -42,8 +41,7 @@ def test_the_ring_is_bounded_and_keeps_the_newest_records() -> None:
     hz = 4 * pacing.RING_SIZE  # four times the records the ring holds in a window
     for j in range(1, 2 * hz):
         p.record(j / hz, 3 * j)  # 3 steps a record: 3 x 1 ms per 1/hz s
-    count, head = int(p.state[pacing.RING_COUNT]), int(p.state[pacing.RING_HEAD])
-    assert count == pacing.RING_SIZE
-    oldest = p.state[pacing.RING + 2 * head]
+    assert len(p.history) == pacing.RING_SIZE
+    oldest = p.history[0][0]
     assert oldest == pytest.approx((2 * hz - pacing.RING_SIZE) / hz)  # the window shortened to the ring
     assert p.rtf() == pytest.approx(3 * 1e-3 * hz)

@@ -184,20 +184,17 @@ def test_the_frame_kernel_refuses_a_buffer_that_does_not_fit() -> None:
 
 
 def test_the_status_kernels_refuse_state_vectors_of_the_wrong_size() -> None:
-    from server.realtime.pacing import Pacer
     from server.streaming.status import N_STATUS, numbers_block, session_block
 
-    good_pacer, good_metrics = Pacer(1e-3).state, RunningMetrics(1e-3).state
+    good_metrics = RunningMetrics(1e-3).state
 
-    def block(out: np.ndarray, pacer: np.ndarray, metrics: np.ndarray) -> None:
-        session_block(out, pacer, metrics, 10, 1e-3, 0.0, 0.0, True, math.nan, False, math.nan, 1, 500)
+    def block(out: np.ndarray, metrics: np.ndarray) -> None:
+        session_block(out, metrics, 10, 1e-3, 1.0, 1.0, 0, 0.0, 0.0, True, math.nan, False, math.nan, 1, 500)
 
     with pytest.raises(ValueError, match="wrong size"):
-        block(np.empty(N_STATUS), np.zeros(5), good_metrics)
-    with pytest.raises(ValueError, match="wrong size"):
-        block(np.empty(N_STATUS), good_pacer, np.zeros(5))
+        block(np.empty(N_STATUS), np.zeros(5))
     with pytest.raises(ValueError, match="wrong size"):  # a block too short to hold the status: no write past it
-        block(np.empty(N_STATUS - 1), good_pacer, good_metrics)
+        block(np.empty(N_STATUS - 1), good_metrics)
     with pytest.raises(ValueError, match="numbers"):
         numbers_block(np.empty(N_STATUS), np.zeros(3), good_metrics, 1e-3, 500)
 
