@@ -2,8 +2,8 @@
 
 The roles: the lab process's main thread (its event loop: the tick, requests, the WebSocket
 sends), the lab's own threads by the OS name they give themselves (``sim_core.engine.os_thread``:
-the run library's writer, the prefaulter, the 3D scene), its other threads (pools, uvicorn's)
-and its child processes.
+the run library's writer, the 3D scene), its other threads (pools, uvicorn's) and its child
+processes.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import os
 LOOP, OTHER, CHILDREN = "the loop", "other threads", "child processes"
 NAMED = {  # the OS names the lab's threads give themselves (15 bytes at most) -> the role
     "iwip-runlib-wri": "run library writers",
-    "iwip-prefault": "prefault threads",
     "iwip-scene": "3D scenes",
 }
 ROLES = (LOOP, *NAMED.values(), OTHER, CHILDREN)
