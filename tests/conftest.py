@@ -1,4 +1,12 @@
-"""Every test run keeps user data (saved presets, ...) in a temporary ``IWIP_DATA_DIR``."""
+"""Every test run keeps user data (saved presets, ...) in a temporary ``IWIP_DATA_DIR``, and
+every test gets exactly one tier marker (registered in pyproject.toml):
+
+- ``browser``: tests/browser/ (the page in Chromium), ``deploy``: tests/deploy/ (nginx);
+- ``integration``: marked so in its file (``pytestmark`` or a decorator: it starts a
+  subprocess, a pool or a server, or takes more than about 1 s), or uses a fixture that
+  starts a real server (``SERVER_FIXTURES``);
+- ``unit``: the rest. ``./lab test -m unit`` runs them in under a minute.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +15,33 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+TESTS = Path(__file__).resolve().parent
+TIERS = ("unit", "integration", "browser", "deploy")
+FOLDER_TIERS = {"browser": "browser", "deploy": "deploy"}  # first folder under tests/ -> its tier
+SERVER_FIXTURES = frozenset({"live_server"})  # fixtures that start a uvicorn on loopback
+
+
+def tier_of(item: pytest.Item) -> str:
+    """The tier of one collected test: its folder's, else the one its file gives, else by fixtures."""
+    path = Path(str(item.fspath)).resolve()
+    folder = path.relative_to(TESTS).parts[0] if path.is_relative_to(TESTS) else ""
+    if folder in FOLDER_TIERS:
+        return FOLDER_TIERS[folder]
+    marked = [tier for tier in TIERS if item.get_closest_marker(tier) is not None]
+    if len(marked) > 1:
+        raise pytest.UsageError(f"{item.nodeid} has the tiers {marked}: give it one")
+    if marked:
+        return marked[0]
+    return "integration" if SERVER_FIXTURES & set(getattr(item, "fixturenames", ())) else "unit"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Give every test its tier marker, so that ``-m unit`` (or integration, browser, deploy) selects it."""
+    for item in items:
+        tier = tier_of(item)
+        if item.get_closest_marker(tier) is None:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 @pytest.fixture(autouse=True, scope="session")
