@@ -6,7 +6,9 @@ with one WebSocket client reading its stream, and, one after the other:
 - **step**: a second session gets one ``control`` request of ``steps`` control steps
   (10^6 by default) while a client streams it too;
 - **exports**: that session's log (``steps`` rows) is exported as CSV by 8 parallel clients;
-- **compare**: 3 ``POST /api/compare`` requests at once (beyond the server's cap: 429).
+- **compare**: 3 ``POST /api/compare`` requests at once (beyond the server's cap: 429);
+- **history**: 10 clients join a third session's stream with its history (``HISTORY_ROWS``
+  past rows each).
 
 The requests come from another process, so that their clients do not take the watchers'
 GIL. For each phase it prints the wall time of the work, the largest gap between two
@@ -25,6 +27,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,6 +95,34 @@ print(json.dumps(out))
 """
 
 
+HISTORIES = """
+import json, sys, threading
+from websockets.sync.client import connect
+url, cookie, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+got = [0] * 10
+def read(i):
+    with connect(url, max_size=None, compression=None, additional_headers={"cookie": cookie}) as ws:
+        while got[i] < n:
+            msg = json.loads(ws.recv(timeout=120))
+            got[i] += len(msg.get("rows", []))
+threads = [threading.Thread(target=read, args=(i,)) for i in range(10)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(json.dumps([200 if g >= n else 0 for g in got]))
+"""
+HISTORY_ROWS = 60_000  # the past of the "past" session, sent to each of the 10 clients
+
+
+def _histories(ws: str, cookie: str) -> list[int]:
+    """10 clients read the ``past`` session's history from another process; 200 for each that got it all."""
+    url = f"{ws}/api/sessions/past/stream?history=1"
+    out = subprocess.run(
+        [sys.executable, "-c", HISTORIES, url, cookie, str(HISTORY_ROWS)], capture_output=True, text=True, check=True
+    )
+    statuses: list[int] = json.loads(out.stdout)
+    return statuses
+
+
 def _load(base: str, calls: list[tuple[str, str, dict[str, Any] | None]], cookie: str) -> list[int]:
     """Make ``calls`` at once from another process (its GIL, not the watchers'); their statuses."""
     out = subprocess.run(
@@ -140,10 +171,13 @@ async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str,
             await asyncio.sleep(0.05)
 
     async def phase(name: str, *calls: tuple[str, str, dict[str, Any] | None]) -> None:
+        await timed(name, lambda: _load(base, list(calls), cookie))
+
+    async def timed(name: str, work: Callable[[], list[int]]) -> None:
         await settle()
         await asyncio.sleep(1.0)
         t0 = time.monotonic()
-        statuses = await asyncio.to_thread(_load, base, list(calls), cookie)
+        statuses = await asyncio.to_thread(work)
         t1 = time.monotonic()
         await asyncio.sleep(0.6)
         refused = sum(1 for code in statuses if code in (409, 429))
@@ -163,6 +197,7 @@ async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str,
     await phase("exports", *([export] * 8))
     body = {"preset": "sim-s1-case1", "controllers": ["astw", "stw", "smc", "rise", "lqr"], "duration": 60.0}
     await phase("compare", *([("POST", "/api/compare", body)] * 3))
+    await timed("history", lambda: _histories(ws, cookie))
     stop.set()
     await asyncio.gather(*tasks)
     return out
@@ -173,6 +208,8 @@ def run(steps: int = 1_000_000) -> list[dict[str, Any]]:
     with served_lab({"IWIP_DEFAULT_AUTOSTART": "true"}) as (_, port):
         base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
         cookie = _request(base, "POST", "/api/sessions", {"id": "busy"})  # private to this identity
+        _request(base, "POST", "/api/sessions", {"id": "past"}, cookie)
+        _request(base, "POST", "/api/sessions/past/control", {"action": "step", "steps": HISTORY_ROWS}, cookie)
         return asyncio.run(_phases(base, ws, steps, cookie))
 
 

@@ -119,9 +119,9 @@ def _check_viewport(page: Any, width: int, height: int, state: str, within: str 
         # Playwright's actionability: attached, visible, stable, scrolled into view, receives
         # the pointer (nothing on top) and, for a click, enabled; trial=True checks, acts not
         if enabled:
-            item.click(trial=True, timeout=5_000)
+            item.click(trial=True, timeout=20_000)
         else:
-            item.hover(trial=True, timeout=5_000)
+            item.hover(trial=True, timeout=20_000)
     return [tid for tid, _ in controls]
 
 
@@ -297,7 +297,7 @@ def test_the_open_tool_survives_a_reload_and_the_close_button_closes_it(page: An
     open_tool(page, "compare")
     page.reload()
     page.wait_for_selector("body[data-ready='1']", timeout=20_000)
-    page.wait_for_selector("#drawer[data-tool='compare']:not([hidden])", timeout=5_000)
+    page.wait_for_selector("#drawer[data-tool='compare']:not([hidden])", timeout=20_000)
     assert page.get_by_test_id("tool-compare").get_attribute("aria-expanded") == "true"
     assert page.evaluate("document.body.classList.contains('drawer-open')")
     page.get_by_test_id("drawer-close").click()

@@ -215,7 +215,7 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
                     "(h) => { const s = window.iwipLab.plots.byId['theta1-dot'].u.select;"
                     " return Math.abs(s.top + s.height - h) < 2; }",
                     arg=0.6 * rb["height"],
-                    timeout=3_000,
+                    timeout=20_000,
                 )
             except PlaywrightTimeout:
                 page.mouse.up()
@@ -256,7 +256,7 @@ def test_event_markers_show_their_text_on_hover(lab: LabServer, open_page: Any) 
             x = page.evaluate("(t) => window.iwipLab.plots.byId.sigma.u.valToPos(t, 'x')", m["t"])
             page.mouse.move(box["x"] + x + 1, box["y"] + box["height"] / 2)
             with contextlib.suppress(PlaywrightTimeout):
-                tip.wait_for(state="visible", timeout=5_000)
+                tip.wait_for(state="visible", timeout=20_000)
                 break
         assert tip.is_visible(), f"no tooltip over the {m['kind']} marker at t = {m['t']} s"
         text = tip.inner_text()

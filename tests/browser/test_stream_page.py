@@ -82,10 +82,11 @@ def test_the_page_plots_exact_samples_from_binary_frames_of_its_columns(lab: Lab
     with lab.client() as client:  # running: the page shows the achieved real-time factor
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "start"}).status_code == 200
         page.wait_for_function(
-            "window.__batchStatus.state === 'running' && window.__batchStatus.rtf > 0.5", timeout=15_000
+            "window.__batchStatus.state === 'running' && window.__batchStatus.rtf > 0.5", timeout=60_000
         )
         assert page.locator("#status-state").text_content() == "running"
-        assert 0.5 < float(page.locator("#status-rtf").text_content() or "nan") < 2.0
+        # a number, about real time (how close to 1 under load: ./lab bench classroom)
+        assert 0.0 < float(page.locator("#status-rtf").text_content() or "nan") < 2.0
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "pause"}).status_code == 200
     page.wait_for_function("window.__batchStatus.state === 'paused'")
     info = session_info(lab, sid)

@@ -21,6 +21,8 @@ from sim_core.config.presets import list_presets, load_preset
 from sim_core.config.values import pack, resolve
 from sim_core.controllers import CONTROLLERS
 
+pytestmark = pytest.mark.integration  # builds C with the system compiler
+
 PRESETS = list(list_presets())
 EVERY_LAW_ON = ("exp1-astw", "exp2-astw", "sim-s1-case1", "sim-s2", "sim-s3-astw")
 

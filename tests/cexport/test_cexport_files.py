@@ -23,6 +23,8 @@ from sim_core.config.presets import load_preset
 from sim_core.config.values import resolve
 from sim_core.controllers import stw
 
+pytestmark = pytest.mark.integration  # builds C with the system compiler
+
 INTERFACE = (
     "typedef double iwip_real;",
     "typedef struct iwip_controller iwip_controller;",

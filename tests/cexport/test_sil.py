@@ -13,6 +13,8 @@ from sim_core.codegen.export import DOUBLE_RTOL, relative_errors
 from sim_core.config.presets import load_preset
 from sim_core.engine import layout as Lo
 
+pytestmark = pytest.mark.integration  # builds C with the system compiler
+
 
 def pair(preset: str, **extra: Any) -> tuple[Simulation, Simulation]:
     cfg = {**load_preset(preset).overrides, **extra}

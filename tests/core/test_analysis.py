@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from typing import Any
 
 import numpy as np
@@ -152,6 +150,7 @@ def _tail_max_theta1(cfg: dict[str, Any], tail: float = 2.0) -> tuple[float, flo
     return float(np.abs(last[:, Lo.L_TH1]).max()), float(log[-1, Lo.L_K1])
 
 
+@pytest.mark.integration  # long runs (several s)
 @pytest.mark.parametrize("theta1_0", [0.1, math.pi / 2])
 def test_simulations_below_and_above_the_margin_behave_as_predicted(theta1_0: float) -> None:
     # sim-s2's ASTW (m0 at +200 %): dI at 0.8x the margin stays up, at 1.2x it does not.
@@ -199,10 +198,16 @@ def test_cli_analyze_text_and_set(capsys: pytest.CaptureFixture[str]) -> None:
         (["--preset"], "--preset"),
     ],
 )
-def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str) -> None:
-    proc = subprocess.run([sys.executable, "-m", "iwip_lab.cli.main", "analyze", *args], capture_output=True, text=True)
-    assert proc.returncode == 2, proc.stderr
-    assert "error:" in proc.stderr and needle in proc.stderr and proc.stderr.count("\n") == 1
+def test_cli_analyze_bad_input_exits_2(args: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """In this process (tests/core/test_cli_bad_input.py runs the CLI as a process too)."""
+    status: str | int | None
+    try:
+        status = main(["analyze", *args])
+    except SystemExit as exc:  # argparse
+        status = exc.code
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert "error:" in err and needle in err and err.count("\n") == 1
 
 
 def test_sim_s2_description_states_the_computed_margins() -> None:

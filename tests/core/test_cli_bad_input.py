@@ -226,6 +226,7 @@ def test_a_bad_server_setting_is_one_line(
     assert len(err) == 1 and word in err[0], err
 
 
+@pytest.mark.integration  # the CLI in subprocesses
 def test_as_a_process_no_traceback_and_exit_2(tmp_path: Path) -> None:
     env = {**os.environ, "IWIP_CLI_LOG_BUDGET": "1MiB"}
     for argv, word in (

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import itertools
 import threading
 import time
+
+import pytest
 
 from sim_core import Simulation
 
 
+@pytest.mark.integration  # about 1 s of heavy steps
 def test_a_long_run_in_a_thread_leaves_the_main_thread_running() -> None:
     sim = Simulation({"sim.substeps": 500})  # heavy steps: one call lasts about a second
     sim.step(10)  # compiled (or loaded from the cache) before timing
@@ -32,8 +34,9 @@ def test_a_long_run_in_a_thread_leaves_the_main_thread_running() -> None:
     assert sim.k == 10 + n and not sim.diverged
     kernel_time = span["end"] - span["start"]
     assert kernel_time > 0.2, f"the run was too short to tell ({kernel_time:.3f} s)"
-    inside = [span["start"], *(b for b in beats if span["start"] < b < span["end"]), span["end"]]
-    gaps = [b - a for a, b in itertools.pairwise(inside)]
-    # with the GIL held the main thread makes no progress during the run: one gap = kernel_time
-    assert max(gaps) < 0.5 * kernel_time, f"main thread froze {max(gaps):.3f} s of a {kernel_time:.3f} s run"
-    assert len(inside) > 100
+    # with the GIL held the main thread makes no progress during the run: no beat inside it;
+    # released, the main thread beats all along it (in each half of it)
+    mid = 0.5 * (span["start"] + span["end"])
+    first = [b for b in beats if span["start"] < b < mid]
+    second = [b for b in beats if mid <= b < span["end"]]
+    assert first and second and len(first) + len(second) > 100, (len(first), len(second), kernel_time)

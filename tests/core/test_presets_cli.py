@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -143,12 +142,16 @@ def test_cli_print_config_round_trips(tmp_path: Path, capsys: pytest.CaptureFixt
         (["--set", "plant.g"], "plant.g"),
     ],
 )
-def test_cli_bad_input_exits_2_naming_the_key(args: list[str], needle: str) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "iwip_lab.cli.main", "simulate", *args], capture_output=True, text=True
-    )
-    assert proc.returncode == 2
-    assert needle in proc.stderr and proc.stderr.startswith("error:")
+def test_cli_bad_input_exits_2_naming_the_key(args: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """In this process (tests/core/test_cli_bad_input.py runs the CLI as a process too)."""
+    status: str | int | None
+    try:
+        status = main(["simulate", *args])
+    except SystemExit as exc:  # argparse
+        status = exc.code
+    err = capsys.readouterr().err
+    assert status == 2
+    assert needle in err and err.startswith("error:")
 
 
 def test_cli_reports_divergence(capsys: pytest.CaptureFixture[str]) -> None:

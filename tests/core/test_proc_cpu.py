@@ -14,6 +14,8 @@ import textwrap
 import threading
 from pathlib import Path
 
+import pytest
+
 from bench import proc_cpu
 from sim_core.engine.os_thread import name_os_thread
 
@@ -57,6 +59,7 @@ def test_a_thread_takes_the_os_name_it_gives_itself() -> None:
     assert seen == ["iwip-a-very-lon"]  # (the kernel keeps 15 bytes)
 
 
+@pytest.mark.integration  # a subprocess burning CPU
 def test_the_cpu_of_a_named_thread_and_of_the_main_thread_go_to_their_roles() -> None:
     root = Path(__file__).resolve().parents[2]
     child = subprocess.Popen(

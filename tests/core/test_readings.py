@@ -148,6 +148,7 @@ def test_uncertainty_target_moves_the_error_between_plant_and_model() -> None:
     assert Simulation(load_preset("sim-s2").overrides).plant.I == on_plant.plant.I  # the default target: plant
 
 
+@pytest.mark.integration  # the CLI in subprocesses
 def test_cli_layers_preset_then_reading_then_set() -> None:
     def cfg(*args: str) -> dict[str, Any]:
         proc = cli("simulate", "--preset", "sim-s1-case1", "--print-config", *args)

@@ -22,6 +22,8 @@ from sim_core import metrics as metrics_mod
 from sim_core.config.presets import load_preset
 from sim_core.config.readings import BASELINE_READING, reading_names, reading_overrides
 
+pytestmark = pytest.mark.integration  # the quick reproduction under every reading (a process pool)
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

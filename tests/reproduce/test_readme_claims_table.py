@@ -8,8 +8,12 @@ import contextlib
 import io
 from pathlib import Path
 
+import pytest
+
 from iwip_lab.cli import readme_claims
 from iwip_lab.cli.main import main
+
+pytestmark = pytest.mark.integration  # the full reproduction under every reading
 
 ROOT = Path(__file__).resolve().parents[2]
 

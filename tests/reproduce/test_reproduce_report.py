@@ -16,6 +16,8 @@ import pytest
 from iwip_lab.cli.main import main
 from iwip_lab.studies.reproduce import QUICK_DURATION
 
+pytestmark = pytest.mark.integration  # runs the whole quick reproduction (a process pool)
+
 FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig8", "fig9")
 CONTROLLERS = ("smc", "stw", "rise", "astw")
 N_RUNS = (
@@ -92,36 +94,36 @@ def test_report_lists_every_claim_with_its_verdict_and_links_resolve(repro: tupl
         assert (out / target).is_file(), target
 
 
-def cli_json(preset: str, duration: float) -> dict[str, Any]:
-    """The independent path: the CLI's own run of a preset, in a subprocess."""
+CLI_RUNS = """
+import contextlib, io, json, sys
+from iwip_lab.cli.main import main
+answers = []
+for preset, duration in json.loads(sys.argv[1]):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        status = main(["simulate", "--preset", preset, "--duration", duration, "--json"])
+    answers.append({"status": status, "stdout": out.getvalue()})
+print(json.dumps(answers))
+"""
+
+
+def cli_json(runs: list[tuple[str, float]]) -> list[dict[str, Any]]:
+    """The independent path: the CLI's own ``simulate --json`` of each (preset, duration), in a
+    fresh process (one for all runs: the import is most of a run's cost)."""
+    argv = json.dumps([(preset, repr(duration)) for preset, duration in runs])
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "iwip_lab.cli.main",
-            "simulate",
-            "--preset",
-            preset,
-            "--duration",
-            repr(duration),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=120,
+        [sys.executable, "-c", CLI_RUNS, argv], capture_output=True, text=True, check=True, timeout=300
     )
-    return json.loads(proc.stdout)
+    answers = json.loads(proc.stdout)
+    assert [a["status"] for a in answers] == [0] * len(runs), proc.stderr
+    return [json.loads(a["stdout"]) for a in answers]
 
 
 def test_table1_equals_iwip_lab_simulate(repro: tuple[Path, str]) -> None:
     out, _ = repro
     rows = read_csv(out / "table1.csv")
     assert [(int(r["experiment"]), r["controller"]) for r in rows] == [(e, c) for e in (1, 2) for c in CONTROLLERS]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(2) as pool:
-        cli = list(pool.map(lambda r: cli_json(r["preset"], QUICK_DURATION[f"exp{r['experiment']}"]), rows))
+    cli = cli_json([(r["preset"], QUICK_DURATION[f"exp{r['experiment']}"]) for r in rows])
     for row, ref in zip(rows, cli, strict=True):
         assert row["preset"] == f"exp{row['experiment']}-{row['controller']}"
         assert float(row["t_end"]) == ref["t_end"]  # whole 6 ms steps: 8 s runs to 1333 x 6 ms = 7.998 s

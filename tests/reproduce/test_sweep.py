@@ -89,6 +89,7 @@ def test_grid_runs_each_point_for_each_controller_with_the_metrics_of_a_direct_r
     assert all(ise[(8.0, h, c)] > ise[(0.0, h, c)] for h in (0.2, 0.3) for c in ("stw", "astw"))
 
 
+@pytest.mark.integration  # a process pool
 def test_pool_and_serial_runs_write_identical_tables(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert sweep(tmp_path / "pool", *GRID, "--workers", "2", "--no-plots") == 0
     err = capsys.readouterr().err
@@ -116,6 +117,7 @@ def test_monte_carlo_is_reproducible_within_bounds_and_shared_by_the_controllers
     assert sim.plant.I == pytest.approx(sim.model.I * (1.0 + float(first["uncertainty.dI"]) / 100.0))
 
 
+@pytest.mark.integration  # a dask cluster
 def test_dask_run_equals_the_local_run(tmp_path: Path) -> None:
     import distributed  # the dev extra installs it: a missing install fails here, not skips
 
@@ -156,6 +158,7 @@ def test_bad_input_exits_2_naming_the_key(
     assert not (tmp_path / "runs.csv").exists()
 
 
+@pytest.mark.integration  # the CLI in a subprocess
 def test_the_command_exits_2_on_bad_input(tmp_path: Path) -> None:
     proc = subprocess.run(
         [
@@ -179,6 +182,7 @@ def test_the_command_exits_2_on_bad_input(tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.integration  # about 1 s of runs and plots
 def test_summary_plots_and_study_description(tmp_path: Path) -> None:
     args = [
         "--preset",

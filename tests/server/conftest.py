@@ -59,7 +59,7 @@ def live_server() -> Iterator[Callable[..., LiveServer]]:
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Every server test gets a 30 s timeout (pytest-timeout) unless it sets its own."""
+    """Every server test gets a 120 s timeout (pytest-timeout) unless it sets its own."""
     for item in items:
         if "tests/server/" in str(item.fspath).replace("\\", "/") and item.get_closest_marker("timeout") is None:
-            item.add_marker(pytest.mark.timeout(30))
+            item.add_marker(pytest.mark.timeout(120))

@@ -62,7 +62,7 @@ def rows_of(batches: list[dict[str, Any]]) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(len(rows), len(Lo.COLUMNS))
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = 5.0, interval: float = 0.01) -> bool:
+def wait_for(predicate: Callable[[], bool], timeout: float = 20.0, interval: float = 0.01) -> bool:
     """Poll ``predicate`` until true or ``timeout`` s."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:

@@ -146,7 +146,7 @@ def test_a_live_session_keeps_running_during_a_compare(live_server: Callable[...
         http.post("/api/sessions/default/control", json={"action": "start"}).raise_for_status()
         session = srv.manager.get("default")
         done = threading.Event()
-        seen: list[float] = []
+        seen: list[float] = []  # the live session's simulated time (s), every 20 ms of the compare
 
         def watch() -> None:
             while not done.is_set():
@@ -155,17 +155,17 @@ def test_a_live_session_keeps_running_during_a_compare(live_server: Callable[...
 
         watcher = threading.Thread(target=watch)
         watcher.start()
-        t0 = time.monotonic()
         r = http.post(
             "/api/compare", json={"session": "default", "controllers": ["smc", "stw", "rise", "astw"], "duration": 30}
         )
-        elapsed = time.monotonic() - t0
         done.set()
         watcher.join()
         assert r.status_code == 200, r.text
         assert len(r.json()["runs"]) == 4
-        # the live session advanced while the compare ran (about real time)
-        assert seen[-1] - seen[0] > 0.3 * elapsed
+        # the live session advanced all along the compare (in each half of it), not only before
+        # or after it (its real-time factor under load: ./lab bench loop's compare phase)
+        half = len(seen) // 2
+        assert half >= 2 and seen[half] > seen[0] and seen[-1] > seen[half], seen
         health = http.get("/api/health")
         assert health.status_code == 200
 

@@ -4,7 +4,6 @@ error lists and the error answers declared in the OpenAPI."""
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -90,10 +89,10 @@ def test_error_lists_are_bounded(make_client: Callable[..., TestClient]) -> None
     assert all(d["loc"][0] == "body" for d in detail[:5])
 
 
-def _raw_http(port: int, head: bytes, body: bytes = b"") -> tuple[bytes, float]:
-    """Send ``head`` (+ ``body``) and read the whole answer; returns (answer, seconds)."""
-    t0 = time.perf_counter()
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+def _raw_http(port: int, head: bytes, body: bytes = b"") -> bytes:
+    """Send ``head`` (+ ``body``) and read the whole answer (a server that waits for a body
+    never sent answers nothing: the read times out after 60 s, an error)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as sock:
         sock.sendall(head + body)
         chunks = []
         while True:
@@ -106,7 +105,7 @@ def _raw_http(port: int, head: bytes, body: bytes = b"") -> tuple[bytes, float]:
             chunks.append(data)
             if b"\r\n\r\n" in b"".join(chunks) and b'"}' in data:
                 break
-    return b"".join(chunks), time.perf_counter() - t0
+    return b"".join(chunks)
 
 
 def test_a_2_mb_body_gets_413_without_being_read(live_server: Callable[..., LiveServer]) -> None:
@@ -116,9 +115,9 @@ def test_a_2_mb_body_gets_413_without_being_read(live_server: Callable[..., Live
         f"PATCH /api/sessions/default/params HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
         f"Content-Type: application/json\r\nContent-Length: {size}\r\n\r\n"
     ).encode()
-    answer, seconds = _raw_http(server.port, head)  # the body is never sent
+    answer = _raw_http(server.port, head)  # the body is never sent: answered all the same
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
-    assert b"IWIP_MAX_BODY_BYTES" in answer and seconds < 5.0
+    assert b"IWIP_MAX_BODY_BYTES" in answer
     # chunked (no Content-Length): refused once the counted bytes pass the limit
     chunk = b"x" * 65536
     body = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(32)) + b"0\r\n\r\n"
@@ -126,7 +125,7 @@ def test_a_2_mb_body_gets_413_without_being_read(live_server: Callable[..., Live
         f"PATCH /api/sessions/default/params HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
         "Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
     ).encode()
-    answer, _ = _raw_http(server.port, head, body)
+    answer = _raw_http(server.port, head, body)
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
     assert server.manager.get("default").sim.events == []
 

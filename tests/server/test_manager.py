@@ -21,13 +21,13 @@ def test_idle_sessions_are_reaped_but_not_those_with_clients_and_not_default(
     client.post("/api/sessions", json={"id": "watched"})
     with client.websocket_connect("/api/sessions/watched/stream") as ws:
         assert ws.receive_json()["type"] == "hello"
-        assert wait_for(lambda: manager.find("idle") is None, timeout=5)
+        assert wait_for(lambda: manager.find("idle") is None, timeout=20)
         assert manager.find("watched") is not None  # a client keeps it
         default = manager.get("default")
-        assert wait_for(lambda: default.state == "paused", timeout=5)  # default: paused, kept
+        assert wait_for(lambda: default.state == "paused", timeout=20)  # default: paused, kept
         assert "without clients" in (default.reason or "")
     assert manager.ids() == ["default", "watched"]
-    assert wait_for(lambda: manager.find("watched") is None, timeout=5)  # reaped once its client left
+    assert wait_for(lambda: manager.find("watched") is None, timeout=20)  # reaped once its client left
     assert manager.ids() == ["default"]
 
 

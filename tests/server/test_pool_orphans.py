@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.integration  # worker processes
+
 ROOT = Path(__file__).resolve().parents[2]
 
 # a stand-in for a lab process: a spawned pool with the lab's initializer, its worker's pid printed

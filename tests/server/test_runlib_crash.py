@@ -27,6 +27,8 @@ from sim_core.io.logcsv import write_csv
 
 from .helpers import headless
 
+pytestmark = pytest.mark.integration  # a lab in a subprocess, killed
+
 CHECKPOINT = 1.0  # s of wall clock between checkpoints
 SPEED = 10.0
 DT = 1e-3  # the default preset's control period, s

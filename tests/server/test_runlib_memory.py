@@ -5,7 +5,6 @@ is slower than the data makes the session pause with the reason, never the loop 
 from __future__ import annotations
 
 import threading
-import time
 import tracemalloc
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from server.runs.recorder import RunStore
 from server.sessions.manager import SessionManager
 from sim_core.engine import budget as B
 
-from .helpers import headless, lab_settings
+from .helpers import headless, lab_settings, wait_for
 from .test_units import FakeClock
 
 PRESET = "exp1-stw"
@@ -80,9 +79,11 @@ class SlowLibraryStore(RunStore):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.gate = threading.Event()
+        self.held_threads: set[int] = set()  # the threads that waited for the disk
         fast = self.library.append_blocks
 
         def slow(*a: Any, **k: Any) -> None:
+            self.held_threads.add(threading.get_ident())
             self.gate.wait(30)  # held until the test lets the disk go
             fast(*a, **k)
 
@@ -101,20 +102,20 @@ def test_a_disk_slower_than_the_data_pauses_the_session_and_never_the_loop(tmp_p
     clock = FakeClock()
     manager = SessionManager(settings, clock=clock, runs=runs)
     s = manager.create("slow", start=True, speed=1.0)  # dt = 1 ms: a window of 1000 rows
-    worst = 0.0
     try:
-        for _ in range(60 * 8):  # 8 s of wall clock
+        for _ in range(60 * 8):  # 8 s of the fake clock
             clock.now += 1 / 60
-            t0 = time.perf_counter()
             manager.tick_all()
-            worst = max(worst, time.perf_counter() - t0)
         queued = runs.writer._queue.qsize()
+        assert wait_for(lambda: bool(runs.held_threads), timeout=60)  # the writer is at the disk
+        held = set(runs.held_threads)
     finally:
         runs.gate.set()  # the disk catches up
     # the writer is stuck: the session held three windows in memory, then paused saying why
     assert s.state == "paused" and s.reason is not None and "wait in memory for the run library" in s.reason
     assert s.sim.k - s.sim.keep_from <= 3000 and s.sim.log.shape[0] <= 3000
-    assert worst < 1.0  # no tick waited for the stuck disk (a blocked tick would wait the gate's 30 s)
+    # no tick waited for the stuck disk: only the writer's thread did
+    assert held and threading.get_ident() not in held
     assert queued < 40  # refused checkpoints queued nothing else (480 ticks went by)
     assert runs.flush(timeout=30)  # start again: the run goes on, nothing lost
     s.control("start")

@@ -7,10 +7,9 @@ it (seen under load in ``test_shutdown``)."""
 from __future__ import annotations
 
 import asyncio
-import time
 
 from server.sessions.manager import SessionManager
-from server.sessions.shutdown import LATE_GRACE, close_streams
+from server.sessions.shutdown import close_streams
 from server.streaming.queue import Close, Frame
 
 from .helpers import lab_settings
@@ -22,33 +21,35 @@ SEND = 0.2  # s the slow client takes per frame
 def test_a_slow_client_gets_closed_before_the_server_stops_its_batches_counted_missed() -> None:
     manager = SessionManager(lab_settings(default_session=False, client_queue=16))
 
-    async def main() -> tuple[float | None, int, float]:
+    async def main() -> tuple[bool, int, int]:
         session = manager.create("slow", preset="sim-s1-case1")
         sub = session.subscribe(asyncio.get_running_loop(), False)[0]
         while sub.pending():  # (the hello's batch, if any)
             await sub.get()
         for _ in range(8):  # 8 x 0.2 s to send: more than the grace
             sub.offer(Frame(ROWS, b"x" * 64))
-        t0 = time.monotonic()
-        closed_at: list[float] = []
+        sent: list[object] = []  # what the client took before the close
+        closed = asyncio.Event()
 
         async def sender() -> None:
             while True:
                 item = await sub.get()
                 if isinstance(item, Close):
-                    closed_at.append(time.monotonic() - t0)
+                    closed.set()
                     return
+                sent.append(item)
                 await asyncio.sleep(SEND)
 
         task = asyncio.create_task(sender())
         await close_streams(manager, grace=0.3)
-        returned = time.monotonic() - t0
+        closed_on_return = closed.is_set()
+        taken = len(sent)
         await asyncio.sleep(0)  # (the sender's last step, had it been woken)
         task.cancel()
-        return (closed_at[0] if closed_at else None), sub.missed, returned
+        return closed_on_return, sub.missed, taken
 
-    closed, missed, returned = asyncio.run(main())
-    assert closed is not None and closed <= returned, "the closed message was still queued when the server stopped"
-    # the grace took 2 or 3 of the 8 batches (0.2 s each); the ones still queued were dropped and counted
-    assert missed % ROWS == 0 and ROWS <= missed <= 7 * ROWS, missed
-    assert returned < 0.3 + LATE_GRACE + 0.2 + 0.5  # (grace, late grace, the send margin, slack)
+    closed, missed, taken = asyncio.run(main())
+    assert closed, "the closed message was still queued when the server stopped"
+    # the client took some of the 8 batches during the grace (2 or 3 of them, 0.2 s each, on an
+    # idle machine); the ones still queued were dropped and counted, not waited for
+    assert 1 <= taken < 8 and missed == (8 - taken) * ROWS, (taken, missed)

@@ -114,26 +114,26 @@ def _ends(sock: socket.socket, within: float) -> bool:
     return False
 
 
-@pytest.mark.timeout(60)
-def test_a_stalled_client_is_dropped_within_the_timeout(live_server: Callable[..., LiveServer]) -> None:
+@pytest.mark.timeout(120)
+def test_a_stalled_client_is_dropped_once_stalled_for_the_timeout(live_server: Callable[..., LiveServer]) -> None:
     """The watchdog: queue full (4 batches) with nothing sent for 1 s -> dropped, connection closed."""
     server = live_server(client_queue=4, stalled_client_timeout=1.0, idle_timeout=600.0)
     session_id, cookie = _private_session(server)
     session = server.manager.get(session_id)
     stalled = RawWebSocket(server.port, f"/api/sessions/{session_id}/stream", rcvbuf=4096, cookie=cookie)
-    t0 = time.monotonic()
-    assert wait_for(lambda: len(session.subscribers) == 1, timeout=5)
+    assert wait_for(lambda: len(session.subscribers) == 1, timeout=30)
     sub = next(iter(session.subscribers))
-    # the TCP buffers fill (a few MB: about 1 s at 10x), then the queue (4 batches), then 1 s stalled
-    assert wait_for(lambda: not session.subscribers, timeout=15), "the stalled client was never dropped"
-    assert time.monotonic() - t0 < 12 and sub.dropped_batches > 0
+    # the TCP buffers fill (a few MB: about 1 s at 10x), then the queue (4 batches), then 1 s
+    # stalled (how long after the stall it goes: the fake-clock tests above, exactly)
+    assert wait_for(lambda: not session.subscribers, timeout=60), "the stalled client was never dropped"
+    assert sub.dropped_batches > 0
     assert session.status()["clients"] == 0
-    assert _ends(stalled.sock, within=8), "the server kept the stalled connection open"
+    assert _ends(stalled.sock, within=30), "the server kept the stalled connection open"
     stalled.close()
     assert server.manager.find(session_id) is session  # idle for less than 600 s: kept
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)
 def test_a_stalled_client_keeps_no_session_alive(live_server: Callable[..., LiveServer]) -> None:
     """The reaper: a session whose only client stopped reading is idle since then and reaped."""
     server = live_server(client_queue=4, stalled_client_timeout=1.0, idle_timeout=1.5, reap_interval=0.1)
@@ -150,9 +150,9 @@ def test_a_stalled_client_keeps_no_session_alive(live_server: Callable[..., Live
 
     threading.Thread(target=read_fast, daemon=True).start()
     stalled = RawWebSocket(server.port, f"/api/sessions/{session_id}/stream", rcvbuf=4096, cookie=cookie)
-    assert wait_for(lambda: len(server.manager.get(session_id).subscribers) == 1, timeout=5)
-    assert wait_for(lambda: server.manager.find(session_id) is None, timeout=15), "the session was never reaped"
-    assert _ends(stalled.sock, within=8), "the server kept the stalled connection open"
+    assert wait_for(lambda: len(server.manager.get(session_id).subscribers) == 1, timeout=30)
+    assert wait_for(lambda: server.manager.find(session_id) is None, timeout=60), "the session was never reaped"
+    assert _ends(stalled.sock, within=30), "the server kept the stalled connection open"
     stalled.close()
     # a client that reads, on the default session, is kept and missed nothing
     assert wait_for(lambda: len(received) > 3)

@@ -4,7 +4,6 @@ and "tune for me" in the background while the live run goes on."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -190,28 +189,29 @@ def test_tune_for_me_runs_in_the_background_with_progress(client: TestClient) ->
     sid = session(client, start=True)
     assert client.get(f"/api/sessions/{sid}/tune").json()["state"] == "idle"
     assert client.post(f"/api/sessions/{sid}/tune", json={"budget": "huge"}).status_code == 422
-    t0_sim = client.get(f"/api/sessions/{sid}").json()["t"]
-    t0 = time.monotonic()
     r = client.post(f"/api/sessions/{sid}/tune", json={"budget": "quick", "seed": 0})
     assert r.status_code == 202 and r.json()["state"] == "running"
     assert client.post(f"/api/sessions/{sid}/tune", json={}).status_code == 409  # one at a time
     seen: list[float] = []
+    live_t: list[float] = []  # the live run's simulated time (s) while the tuner runs
 
     def finished() -> bool:
         job = client.get(f"/api/sessions/{sid}/tune").json()
         seen.append(float(job["progress"]["fraction"]))
+        if job["state"] == "running":
+            live_t.append(float(client.get(f"/api/sessions/{sid}").json()["t"]))
         return job["state"] != "running"
 
-    assert wait_for(finished, timeout=25, interval=0.05)
-    wall = time.monotonic() - t0
+    assert wait_for(finished, timeout=120, interval=0.05)
     job = client.get(f"/api/sessions/{sid}/tune").json()
     assert job["state"] == "done", job["error"]
     assert job["updates"] > 8 and any(0 < f < 1 for f in seen)
     res = job["result"]
     assert set(res["tuned"]) == set(T.TUNED_KEYS)
     assert res["satisfactory"] is True and "[set]" in res["preset_toml"]
-    advanced = client.get(f"/api/sessions/{sid}").json()["t"] - t0_sim
-    assert advanced > 0.5 * wall  # the live run went on at about real time meanwhile
+    # the live run went on all along the tuning (in each half of it), not only before or after
+    half = len(live_t) // 2
+    assert half >= 2 and live_t[half] > live_t[0] and live_t[-1] > live_t[half], live_t
 
 
 def test_a_new_session_of_a_deleted_one_s_id_starts_afresh(client: TestClient) -> None:

@@ -220,6 +220,7 @@ def test_step8_is_not_met_by_the_papers_gains_and_met_by_the_tuned_ones(quick: A
     assert T.judge(8, sim.config, T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged)).met
 
 
+@pytest.mark.integration  # a second quick tuning
 # ---------------------------------------------------------------- the tuner
 def test_the_tuner_is_deterministic_for_a_seed(quick: AT.TuneResult) -> None:
     again = AT.autotune("exp2-astw", seed=3, budget="quick")

@@ -126,6 +126,7 @@ def test_torque_arc_turns_with_the_torque_and_grows_with_it() -> None:
     assert extents == sorted(extents) and extents[-1] < 2 * math.pi
 
 
+@pytest.mark.integration  # viser servers behind the proxy
 def test_each_proxied_viewer_is_tied_to_its_session() -> None:
     """Two WebSockets through /viser/<id> become two viser clients showing their sessions."""
     settings = Settings(default_autostart=False, allowed_hosts=["testserver"], default_preset="sim-s1-case1")

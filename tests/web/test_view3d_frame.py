@@ -151,6 +151,7 @@ def test_the_camera_is_re_framed_when_the_testbed_s_size_changes() -> None:
     assert view.reframed == 1
 
 
+@pytest.mark.integration  # a long export
 # ----------------------------------------------------------------------------- gzip
 def test_answers_are_gzipped_and_csv_exports_still_stream() -> None:
     """Modules and JSON come compressed to a client that accepts gzip; a CSV export is the

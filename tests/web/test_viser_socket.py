@@ -82,6 +82,7 @@ def test_viser_opens_no_tcp_port_only_a_private_unix_socket(lab: TestClient) -> 
     assert not os.path.exists(os.path.dirname(path))  # removed with the view
 
 
+@pytest.mark.integration  # viser's socket, handshakes
 def test_the_socket_refuses_handshakes_and_pages_without_the_proxy_secret(lab: TestClient) -> None:
     path = start_view(lab)
     for headers in ({}, {HEADER: "guess"}, {"Origin": "http://127.0.0.1", "Host": "127.0.0.1"}):
