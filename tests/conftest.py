@@ -4,7 +4,7 @@ every test gets exactly one tier marker (registered in pyproject.toml):
 - ``browser``: tests/browser/ (the page in Chromium), ``deploy``: tests/deploy/ (nginx);
 - ``integration``: marked so in its file (``pytestmark`` or a decorator: it starts a
   subprocess, a pool or a server, or takes more than about 1 s), or uses a fixture that
-  starts a real server (``SERVER_FIXTURES``);
+  starts the lab server (``SERVER_FIXTURES``);
 - ``unit``: the rest. ``./lab test -m unit`` runs them in under a minute.
 """
 
@@ -19,7 +19,9 @@ import pytest
 TESTS = Path(__file__).resolve().parent
 TIERS = ("unit", "integration", "browser", "deploy")
 FOLDER_TIERS = {"browser": "browser", "deploy": "deploy"}  # first folder under tests/ -> its tier
-SERVER_FIXTURES = frozenset({"live_server"})  # fixtures that start a uvicorn on loopback
+# fixtures that start the lab server: a uvicorn on loopback, or the app (its loop thread, its
+# pool) under TestClient (tests/server/conftest.py)
+SERVER_FIXTURES = frozenset({"live_server", "make_client", "client"})
 
 
 def tier_of(item: pytest.Item) -> str:

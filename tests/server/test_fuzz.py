@@ -7,6 +7,8 @@ import pytest
 
 from bench.fuzz import fuzz, served_lab
 
+pytestmark = pytest.mark.integration  # a served lab under schemathesis
+
 
 @pytest.mark.timeout(300)  # bounded by its own time limit (240 s); about 15 s on an idle machine
 def test_a_short_fuzz_run_gets_no_5xx_and_leaves_the_presets_alone() -> None:

@@ -23,6 +23,7 @@ PRESET = "exp1-stw"
 DT: dict[str, Any] = {"sim.dt": 0.012}  # it balances at 12 ms too: 30 simulated minutes are 150,000 steps
 
 
+@pytest.mark.integration  # 30 simulated minutes
 @pytest.mark.timeout(180)  # about 10 s on a quiet machine
 def test_a_session_at_10x_for_30_simulated_minutes_keeps_its_memory_flat(tmp_path: Path) -> None:
     settings = lab_settings(

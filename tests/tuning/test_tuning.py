@@ -76,6 +76,7 @@ def test_the_wizard_locks_every_tuned_key_but_the_steps_own() -> None:
     assert w.current == 8 and w.back() == 7
 
 
+@pytest.mark.integration  # a tuning, every try watched
 def test_each_try_of_the_tuner_changes_only_its_steps_keys(monkeypatch: pytest.MonkeyPatch) -> None:
     seen: list[dict[str, Any]] = []
     real = AT.run_with_seed
@@ -205,6 +206,7 @@ def test_a_sweep_that_never_pays_stops_after_patience_raises_of_the_same_key() -
     assert ro is not None and not ro.met and "no raise has paid yet" in ro.explanation
 
 
+@pytest.mark.integration  # the quick tuning (module fixture)
 def test_step8_is_not_met_by_the_papers_gains_and_met_by_the_tuned_ones(quick: AT.TuneResult) -> None:
     sim = Simulation(EXP2)
     sim.run()
@@ -231,6 +233,7 @@ def test_the_tuner_is_deterministic_for_a_seed(quick: AT.TuneResult) -> None:
     assert other.report_json() != quick.report_json()  # the seed drives the noise of every try
 
 
+@pytest.mark.integration  # the quick tuning (module fixture)
 def test_the_tuned_preset_loads_with_a_source_for_every_key(quick: AT.TuneResult, tmp_path: Path) -> None:
     (tmp_path / "exp2-tuned.toml").write_text(quick.preset_toml())
     p = load_preset("exp2-tuned", tmp_path)
@@ -243,6 +246,7 @@ def test_the_tuned_preset_loads_with_a_source_for_every_key(quick: AT.TuneResult
         assert p.overrides[key] == original.overrides[key] and p.sources[key] == original.sources[key]
 
 
+@pytest.mark.integration  # the quick tuning and 30 s runs
 def test_the_tuned_preset_stabilises_the_pendulum_under_the_experiment2_push(
     quick: AT.TuneResult, tmp_path: Path
 ) -> None:
@@ -261,6 +265,7 @@ def test_the_tuned_preset_stabilises_the_pendulum_under_the_experiment2_push(
         assert np.max(th[t >= 23.0]) < min(0.5 * hit, 0.03)  # back near the upright within 3 s
 
 
+@pytest.mark.integration  # the quick tuning (module fixture)
 def test_the_comparison_uses_the_same_runs_for_both_gain_sets(quick: AT.TuneResult) -> None:
     c = quick.comparison
     assert c is not None and c["seeds"] == [3 + AT.COMPARE_SEED_OFFSET + i for i in range(5)]
@@ -275,6 +280,7 @@ def test_the_comparison_uses_the_same_runs_for_both_gain_sets(quick: AT.TuneResu
     assert c["lower"]["ise"] == lower and "median ISE" in c["summary"]
 
 
+@pytest.mark.integration  # the quick tuning (module fixture)
 def test_the_report_says_what_each_step_tried_measured_and_kept(quick: AT.TuneResult) -> None:
     doc = json.loads(quick.report_json())
     assert [s["number"] for s in doc["steps"]] == list(range(1, 9))
@@ -286,6 +292,7 @@ def test_the_report_says_what_each_step_tried_measured_and_kept(quick: AT.TuneRe
     assert md.count("\n## Step ") == 8 and "Tuned gains vs the preset's own gains" in md
 
 
+@pytest.mark.integration  # a tuning of a changed scenario
 def test_overrides_tune_a_changed_scenario_and_are_exported_with_their_source(tmp_path: Path) -> None:
     r = AT.autotune("exp2-astw", seed=3, budget=AT.Budget("t", 1, 2.0, 12, 1), overrides={"push.force": 6.0})
     assert r.comparison is not None
@@ -331,6 +338,7 @@ def test_the_wizard_state_survives_json_and_exports_a_preset(tmp_path: Path) -> 
         T.WizardState.from_json({**w.to_json(), "chosen": {"5": {A + "omega1": -1.0}}})
 
 
+@pytest.mark.integration  # a tuning through the CLI
 # ---------------------------------------------------------------- the command line
 def test_cli_tune_writes_the_preset_and_both_reports(
     quick: AT.TuneResult, tmp_path: Path, capsys: pytest.CaptureFixture[str]
