@@ -13,8 +13,9 @@ with one WebSocket client reading its stream, and, one after the other:
 The requests come from another process, so that their clients do not take the watchers'
 GIL. For each phase it prints the wall time of the work, the largest gap between two
 batches of the ``default`` stream during it (30 Hz: 33 ms when nothing stalls), the
-``default`` session's re-syncs during it, the gap on the busy session's own stream and the
-requests refused (409/429). Takes a few minutes (the exports are 8 x 10^6 rows). Figures
+``default`` session's re-syncs during it, the gap on the busy session's own stream, the
+requests refused (409/429) and those answered whole (history: the clients that got every
+row; a reader too slow is dropped). Takes a few minutes (the exports are 8 x 10^6 rows). Figures
 are single runs on a shared machine: read them as orders of magnitude.
 """
 
@@ -108,7 +109,7 @@ def read(i):
 threads = [threading.Thread(target=read, args=(i,)) for i in range(10)]
 for t in threads: t.start()
 for t in threads: t.join()
-print(json.dumps([200 if g >= n else 0 for g in got]))
+print(json.dumps([200 if g >= n else 0 for g in got]))  # 0: dropped before it had every row
 """
 HISTORY_ROWS = 60_000  # the past of the "past" session, sent to each of the 10 clients
 
@@ -181,6 +182,7 @@ async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str,
         t1 = time.monotonic()
         await asyncio.sleep(0.6)
         refused = sum(1 for code in statuses if code in (409, 429))
+        complete = sum(1 for code in statuses if code == 200)
         out.append(
             {
                 "phase": name,
@@ -189,6 +191,7 @@ async def _phases(base: str, ws: str, steps: int, cookie: str) -> list[dict[str,
                 "resyncs_default": live.resyncs_during(t0, t1),
                 "gap_busy": busy.max_gap(t0, t1),
                 "refused": refused,
+                "complete": f"{complete}/{len(statuses)}",
             }
         )
 
@@ -220,7 +223,7 @@ def main(steps: int = 1_000_000) -> int:
         print(
             f"  {r['phase']:8s} work {r['wall']:6.2f} s; default stream: max gap {r['gap_default'] * 1e3:7.0f} ms, "
             f"re-syncs {r['resyncs_default']}; busy session's stream: max gap {r['gap_busy'] * 1e3:7.0f} ms; "
-            f"refused {r['refused']}"
+            f"refused {r['refused']}, answered whole {r['complete']}"
         )
     return 0
 

@@ -155,7 +155,7 @@ def test_a_later_control_request_ends_a_step_request_early(live_server: Callable
 @pytest.mark.timeout(180)
 def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable[..., LiveServer]) -> None:
     srv = live_server(default_autostart=True)
-    n = 60_000
+    n = 30_000  # rows: long enough to see the stream during the work (bench loop: 10^6)
     with httpx.Client(base_url=srv.http, timeout=150) as http:
         http.post("/api/sessions", json={"id": "big"}).raise_for_status()
         http.post("/api/sessions/big/control", json={"action": "step", "steps": n}).raise_for_status()
@@ -236,7 +236,7 @@ def test_the_tuner_and_compares_share_the_cap(make_client: Callable[..., Any]) -
 @pytest.mark.timeout(180)
 def test_the_loop_keeps_time_while_ten_clients_fetch_history(live_server: Callable[..., LiveServer]) -> None:
     srv = live_server(default_autostart=True)
-    n = 60_000
+    n = 30_000  # rows: long enough to see the stream during the work (bench loop: 10^6)
     with httpx.Client(base_url=srv.http, timeout=150) as http:
         http.post("/api/sessions", json={"id": "past"}).raise_for_status()
         http.post("/api/sessions/past/control", json={"action": "step", "steps": n}).raise_for_status()
