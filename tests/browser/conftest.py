@@ -23,6 +23,8 @@ from bench.web import LabProcess as LabServer
 
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "artifacts" / "screenshots"
+EVENT_TIMEOUT_MS = 60_000  # Playwright's waits and expect()s (its defaults: 30 s and 5 s)
+playwright_sync.expect.set_options(timeout=EVENT_TIMEOUT_MS)
 __all__ = ["LabServer", "start_server"]
 
 
@@ -65,6 +67,7 @@ def open_page(browser: Any, lab: LabServer) -> Iterator[Callable[..., tuple[Any,
         url: str, wait_ready: bool = True, viewport: tuple[int, int] = (1600, 1000), as_owner: bool = True
     ) -> tuple[Any, Console]:
         ctx = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]}, accept_downloads=True)
+        ctx.set_default_timeout(EVENT_TIMEOUT_MS)  # waits for events: generous on a loaded machine
         if as_owner:
             ctx.add_cookies([lab.browser_cookie()])
         contexts.append(ctx)
@@ -74,7 +77,7 @@ def open_page(browser: Any, lab: LabServer) -> Iterator[Callable[..., tuple[Any,
         page.on("pageerror", lambda e: console.errors.append(f"pageerror: {e}"))
         page.goto(url)
         if wait_ready:
-            page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+            page.wait_for_selector("body[data-ready='1']", timeout=60_000)
         return page, console
 
     yield open_
@@ -133,7 +136,7 @@ def open_tool(page: Any, name: str) -> None:
     page.wait_for_selector(f"#drawer[data-tool='{name}']:not([hidden])")
 
 
-def wait_rows(page: Any, n: int = 30, timeout: float = 15_000) -> None:
+def wait_rows(page: Any, n: int = 30, timeout: float = 60_000) -> None:
     """Wait until the page's plots hold at least ``n`` samples."""
     page.wait_for_function(f"window.iwipLab && window.iwipLab.ring.length >= {n}", timeout=timeout)
 

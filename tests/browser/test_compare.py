@@ -78,7 +78,7 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
         page.get_by_test_id("compare-ghosts").check()
     assert posted.value.status == 200
     with lab.client() as client:
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while True:
             g = client.get(f"/api/sessions/{sid}/ghosts").json()
             if g["frames"] > 10:

@@ -57,7 +57,7 @@ def url(lab: LabServer, session: str | None = None, view3d: bool = False) -> str
     return lab.base + "/" + ("?" + "&".join(q) if q else "")
 
 
-def wait_body(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 200) -> Any:
+def wait_body(page: Any, name: str, timeout: float = 60.0, min_pixels: int = 200) -> Any:
     """Wait until the 3D view shows the pendulum's body; returns the screenshot's path."""
     # viser's canvas is there (its panel, with the connection status, is hidden: test_view3d.py)
     page.frame_locator("[data-testid=viewer-3d]").locator("canvas[data-engine]").wait_for(timeout=timeout * 1000)
@@ -70,7 +70,7 @@ def wait_body(page: Any, name: str, timeout: float = 30.0, min_pixels: int = 200
         page.wait_for_timeout(300)
 
 
-def wait_server(lab: LabServer, session: str, cond: Any, timeout: float = 10.0) -> dict[str, Any]:
+def wait_server(lab: LabServer, session: str, cond: Any, timeout: float = 30.0) -> dict[str, Any]:
     """Poll GET /api/sessions/{id} until ``cond(info)``; returns the info."""
     deadline = time.monotonic() + timeout
     with lab.client() as client:

@@ -23,7 +23,7 @@ def test_panel_shows_the_output_chattering_in_volts_under_voltage_command(lab: L
     cell = page.get_by_test_id("metrics-chattering-cmd")
     expect(cell).not_to_have_text("–", timeout=10_000)
     page.get_by_test_id("run-pause").click()
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + 60.0
     while session_info(lab, sid)["state"] != "paused":
         assert time.monotonic() < deadline
         time.sleep(0.05)

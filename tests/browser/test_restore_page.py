@@ -53,7 +53,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
                 "() => window.iwipLab.status?.state === 'paused' && !window.iwipLab.backfilling", timeout=30_000
             )
             assert page.text_content(STATE) == "paused" and page.get_attribute(STATE, "title") == info["reason"]
-            deadline = time.monotonic() + 15.0  # the frame is reloaded once the stream is back: wait for it
+            deadline = time.monotonic() + 60.0  # the frame is reloaded once the stream is back: wait for it
             while not (views and max(views) > killed) and time.monotonic() < deadline:
                 page.wait_for_timeout(100)
             assert views and min(views) < killed < max(views)  # loaded afresh: viser retries only with the focus

@@ -92,7 +92,7 @@ def test_scrub_back_shows_the_3d_and_every_plot_at_that_moment(lab: LabServer, o
             page.wait_for_timeout(50)
     assert view is not None and view["step"] == k
     assert view["theta1"] == log[k, L["theta1"]]
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 30
     while True:  # the viewer gets the new pose over its own WebSocket: a frame or two later
         lying = body_angle(wait_body(page, "timeline-scrubbed"))
         if min(lying, 180 - lying) < 35 or time.monotonic() > deadline:

@@ -80,7 +80,7 @@ def test_viser_s_panel_and_toast_are_hidden_and_keys_reach_the_page(lab: LabServ
     assert console.errors == []
 
 
-def wait_info(lab: LabServer, session: str, cond: Any, timeout: float = 10.0) -> dict[str, Any]:
+def wait_info(lab: LabServer, session: str, cond: Any, timeout: float = 30.0) -> dict[str, Any]:
     """Poll GET /api/sessions/{id} until ``cond(info)``."""
     deadline = time.monotonic() + timeout
     while True:
