@@ -202,7 +202,7 @@ def test_tune_for_me_runs_in_the_background_with_progress(client: TestClient) ->
             live_t.append(float(client.get(f"/api/sessions/{sid}").json()["t"]))
         return job["state"] != "running"
 
-    assert wait_for(finished, timeout=120, interval=0.05)
+    assert wait_for(finished, timeout=90, interval=0.05)  # (the test's own limit: 120 s)
     job = client.get(f"/api/sessions/{sid}/tune").json()
     assert job["state"] == "done", job["error"]
     assert job["updates"] > 8 and any(0 < f < 1 for f in seen)
