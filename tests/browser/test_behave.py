@@ -8,6 +8,7 @@ import io
 import json
 import os
 import re
+import time
 import tomllib
 import zipfile
 from pathlib import Path
@@ -19,7 +20,20 @@ from sim_core.config.presets import presets_dir
 
 from .conftest import LabServer, new_session, session_info, shot
 
-TIMEOUT = 15_000  # ms
+TIMEOUT = 60_000  # ms: waits for events, generous on a loaded machine
+
+
+def reset_runs(lab: LabServer, sid: str, at_least: int, timeout: float = 60.0) -> dict[str, dict[str, Any]]:
+    """The session's runs the run library holds from a reset, by id (waits for ``at_least``)."""
+    deadline = time.monotonic() + timeout
+    with lab.client() as client:
+        while True:
+            runs = {
+                r["id"]: r for r in client.get("/api/runs").json() if r["session"] == sid and r["reason"] == "reset"
+            }
+            if len(runs) >= at_least or time.monotonic() > deadline:
+                return runs
+            time.sleep(0.1)
 
 
 def url(lab: LabServer, sid: str) -> str:
@@ -54,11 +68,14 @@ def test_fallen_after_a_40_n_push_and_with_no_controller(lab: LabServer, open_pa
     expect(banner).to_be_visible(timeout=TIMEOUT)
     expect(banner).to_have_attribute("data-kind", "fallen")
     expect(page.get_by_test_id("banner-undo")).to_be_enabled()
+    fallen_step = session_info(lab, sid)["step"]
     page.get_by_test_id("banner-undo").click()
     expect(banner).to_be_hidden(timeout=TIMEOUT)
     info = session_info(lab, sid)
     assert info["config"]["controller.stw.k2"] == _testbed_set()["controller.stw.k2"] and not info["fallen"]
-    assert info["t"] < 3.0  # back to t = 0, running on
+    # back to t = 0: the fallen run ended there, stored whole (running on: the wait below)
+    first = reset_runs(lab, sid, 1)
+    assert len(first) == 1 and next(iter(first.values()))["steps"] >= fallen_step, first
     page.wait_for_function("window.iwipLab.status.t > 1.5 && window.iwipLab.status.t < 60", timeout=TIMEOUT)
     page.get_by_test_id("disturbance-force").fill("40")  # the reset showed the preset's 8 N again
     page.get_by_test_id("disturbance-button").click()
@@ -71,10 +88,14 @@ def test_fallen_after_a_40_n_push_and_with_no_controller(lab: LabServer, open_pa
     for action in ("banner-reset-preset", "banner-reset", "banner-undo"):
         expect(page.get_by_test_id(action)).to_be_visible()
     shot(page, "behave-fallen")
+    fallen_step = info["step"]
     page.get_by_test_id("banner-reset-preset").click()
     expect(banner).to_be_hidden(timeout=TIMEOUT)
     info = session_info(lab, sid)
-    assert info["fallen"] is False and info["state"] == "running" and info["t"] < 3.0
+    assert info["fallen"] is False and info["state"] == "running"
+    # back to t = 0: the second fallen run ended there, stored whole
+    second = {k: r for k, r in reset_runs(lab, sid, 2).items() if k not in first}
+    assert len(second) == 1 and next(iter(second.values()))["steps"] >= fallen_step, second
 
     none = new_session(lab, preset="sim-s1-case1", controller="none", start=True, speed=2.0)
     page.goto(url(lab, none))

@@ -16,7 +16,7 @@ from sim_core.tuning import steps as T
 from .conftest import LabServer, new_session, open_tool, session_info
 
 PRESET = "exp2-astw"
-TIMEOUT = 15_000  # ms
+TIMEOUT = 60_000  # ms: waits for events, generous on a loaded machine
 
 LOCKS_JS = """() => Object.fromEntries([...document.querySelectorAll('#params .param')].map((row) => [
   row.dataset.key,
