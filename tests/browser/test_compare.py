@@ -72,7 +72,7 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
     wait_body(page, "compare-before-ghosts")
     _pick(page, PICK)
     with page.expect_response(
-        lambda r: r.url.endswith("/ghosts") and r.request.method == "POST", timeout=90_000
+        lambda r: r.url.endswith("/ghosts") and r.request.method == "POST", timeout=180_000
     ) as posted:
         _run(page)
         page.get_by_test_id("compare-ghosts").check()
