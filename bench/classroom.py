@@ -41,21 +41,8 @@ from typing import Any
 import numpy as np
 
 from bench import proc_cpu
+from bench.page import PAGE_QUERY
 from bench.served import served_lab
-
-PAGE_COLUMNS = "t,theta1,theta1d,theta1_dot,theta2_dot,tau,voltage,sigma,k1,k2"  # web/js/plots.js PLOT_COLUMNS
-PAGE_QUERY = f"?format=binary&columns={PAGE_COLUMNS}&max_rate=1000"  # web/js/main.js
-
-
-def page_view() -> Any:
-    """The page's stream view: :data:`PAGE_QUERY` parsed as the server parses a stream URL's
-    query (``server.streaming.view.StreamView``), for the in-process benches' clients."""
-    from urllib.parse import parse_qs
-
-    from server.streaming.view import parse_view
-
-    return parse_view(parse_qs(PAGE_QUERY.removeprefix("?")))
-
 
 WARMUP = 5.0  # s between starting the sessions and measuring
 EARLY = 10.0  # s: re-syncs in the first seconds of the measurement are counted apart

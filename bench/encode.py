@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.classroom import page_view
+from bench.page import page_view
 
 ROWS = 33  # control steps per batch: 1 kHz control, 30 Hz stream
 

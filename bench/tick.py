@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from bench.classroom import page_view
+from bench.page import page_view
 
 
 def _targets() -> list[tuple[Any, str, str]]:

@@ -139,7 +139,7 @@ def _tick_us(preset: str, n: int, period: float) -> tuple[float, float, int]:
 async def _page_frame(session: Any, tick: Callable[[], None], period: float) -> int:
     """Bytes of the largest binary frame a page-view client of ``session`` takes in 30 ticks
     (the first batches after it joins are shorter); then it leaves."""
-    from bench.classroom import page_view
+    from bench.page import page_view
 
     sub = session.subscribe(asyncio.get_running_loop(), False, page_view())[0]
     largest = 0
