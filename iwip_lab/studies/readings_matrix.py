@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from iwip_lab.studies.claims import Claim
+from iwip_lab.studies.claim_criteria import Claim
 from iwip_lab.studies.sweep import RunOutcome, RunSpec, run_batch
 from sim_core.config.readings import load_reading
 from sim_core.config.values import resolve, to_json

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from iwip_lab.studies import claims as claims_mod
-from iwip_lab.studies.claims import Claim, Results
+from iwip_lab.studies.claim_criteria import Claim, Results
 from iwip_lab.studies.sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, write_table_csv
 from sim_core import ConfigError
 from sim_core.config.presets import load_preset
