@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from iwip_lab.studies.claim_criteria import Claim
+from iwip_lab.studies.report_render import Bullets, Code, Heading, Para, Strong, Table
 from iwip_lab.studies.sweep import RunOutcome, RunSpec, run_batch
 from sim_core.config.readings import load_reading
 from sim_core.config.values import resolve, to_json
@@ -104,8 +105,6 @@ def claims_json(primary: str, claims: Mapping[str, Sequence[Claim]]) -> list[dic
 
 def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: MatrixRuns | None) -> list[Any]:
     """Report blocks: the readings, the claim x reading matrix and, per claim, where it holds."""
-    from iwip_lab.studies.reproduce import Bullets, Code, Heading, Para, Table
-
     names = list(claims)
     if len(names) < 2:
         return []
@@ -154,8 +153,6 @@ def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: Mat
 
 
 def _cell(c: Claim) -> Any:
-    from iwip_lab.studies.reproduce import Strong
-
     return [Strong(c.verdict, c.verdict.replace(" ", "-")), ": ", c.evidence]
 
 

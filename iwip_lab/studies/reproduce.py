@@ -13,35 +13,40 @@ Runs (from the presets, through :func:`iwip_lab.studies.sweep.run_batch`'s proce
 Writes to ``--out``: ``report.md`` and ``report.html`` (the claims with their verdicts,
 criteria and numbers, Table 1, the figures, every run), ``table1.csv`` and ``table1.md``
 (ISE in rad^2 s and IAE in rad s of each controller in both experiments), ``claims.json``,
-``runs.csv`` and ``figures/*.png``. ``--quick`` shortens the runs (for tests).
+``runs.csv`` and ``figures/*.png``. ``--quick`` shortens the runs (for tests). The report's content and
+files are :mod:`iwip_lab.studies.reproduce_report`'s, its rendering :mod:`iwip_lab.studies.report_render`'s.
 """
 
 from __future__ import annotations
 
 import datetime
-import html
-import json
 import math
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from iwip_lab.studies import claims as claims_mod
-from iwip_lab.studies.claim_criteria import Claim, Results
-from iwip_lab.studies.sweep import METRIC_KEYS, RunOutcome, RunSpec, csv_cell, progress_printer, write_table_csv
+from iwip_lab.studies.claim_criteria import Results
+from iwip_lab.studies.readings_matrix import (
+    MATRIX_RUNS_HEADER,
+    claims_json,
+    matrix_blocks,
+    matrix_runs_rows,
+    run_readings,
+)
+from iwip_lab.studies.reproduce_report import EXPERIMENT_CONTROLLERS, FigureInfo, write_outputs
+from iwip_lab.studies.sweep import RunOutcome, RunSpec, default_workers, progress_printer, write_table_csv
 from sim_core import ConfigError
 from sim_core.config.presets import load_preset
 from sim_core.config.readings import DEFAULT_READING, load_reading
 from sim_core.config.scenario import scenario_overrides
 from sim_core.engine import layout as Lo
 
-EXPERIMENT_CONTROLLERS = ("smc", "stw", "rise", "astw")
 GROUPS = ("s1-case1", "s1-case2", "s2", "s3", "exp1", "exp2", "exp1-ideal")
 QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1": 8.0, "exp2": 22.0, "exp1-ideal": 8.0}
 """Seconds simulated per group under ``--quick`` (experiment 2 must pass its push at 20 s)."""
@@ -95,9 +100,6 @@ def collect(outcomes: Sequence[RunOutcome]) -> Results:
 # ---------------------------------------------------------------------- Table 1
 
 
-TABLE1_HEADER = ("experiment", "controller", "preset", "t_end", "status", "ise", "iae")
-
-
 def table1(r: Results) -> list[list[Any]]:
     """Rows of Table 1: ISE (rad^2 s) and IAE (rad s) of theta1 over each whole run."""
     rows = []
@@ -129,15 +131,6 @@ def trace(o: RunOutcome, label: str, color: str) -> Any:
     }
     sig["sigma_dot"] = sliding_rate(sig["sigma"], o.dt)
     return Trace(label, color, sig)
-
-
-@dataclass(frozen=True)
-class FigureInfo:
-    """A written figure: its key, file (relative to the report) and caption."""
-
-    key: str
-    path: str
-    caption: str
 
 
 def make_figures(r: Results, out: Path, quick: bool) -> list[FigureInfo]:
@@ -207,184 +200,6 @@ def make_figures(r: Results, out: Path, quick: bool) -> list[FigureInfo]:
     return info
 
 
-# ---------------------------------------------------------------------- report model
-
-
-@dataclass(frozen=True)
-class Link:
-    """An inline link."""
-
-    text: str
-    href: str
-
-
-@dataclass(frozen=True)
-class Code:
-    """Inline code."""
-
-    text: str
-
-
-@dataclass(frozen=True)
-class Strong:
-    """Bold text; ``cls`` is the HTML class (verdict colours)."""
-
-    text: str
-    cls: str = ""
-
-
-Inline = str | Link | Code | Strong
-Cell = Inline | list[Inline]
-
-
-@dataclass(frozen=True)
-class Heading:
-    """A heading of ``level`` 1-3."""
-
-    level: int
-    text: str
-
-
-@dataclass(frozen=True)
-class Para:
-    """A paragraph."""
-
-    parts: list[Inline]
-
-
-@dataclass(frozen=True)
-class Bullets:
-    """A bullet list; each item is a list of inlines."""
-
-    items: list[list[Inline]]
-
-
-@dataclass(frozen=True)
-class Table:
-    """A table of inline cells."""
-
-    header: list[str]
-    rows: list[list[Cell]]
-
-
-@dataclass(frozen=True)
-class Image:
-    """A figure with its caption."""
-
-    src: str
-    caption: str
-
-
-Block = Heading | Para | Bullets | Table | Image
-
-
-def _parts(cell: Cell) -> list[Inline]:
-    return cell if isinstance(cell, list) else [cell]
-
-
-def _md_inline(parts: Sequence[Inline]) -> str:
-    out = []
-    for p in parts:
-        if isinstance(p, Link):
-            out.append(f"[{p.text}]({p.href})")
-        elif isinstance(p, Code):
-            out.append(f"`{p.text}`")
-        elif isinstance(p, Strong):
-            out.append(f"**{p.text}**")
-        else:
-            out.append(p)
-    return "".join(out)
-
-
-def to_markdown(blocks: Sequence[Block]) -> str:
-    """The report as Markdown."""
-    lines: list[str] = []
-    for b in blocks:
-        if isinstance(b, Heading):
-            lines += ["#" * b.level + " " + b.text, ""]
-        elif isinstance(b, Para):
-            lines += [_md_inline(b.parts), ""]
-        elif isinstance(b, Bullets):
-            lines += [f"- {_md_inline(item)}" for item in b.items] + [""]
-        elif isinstance(b, Table):
-            lines.append("| " + " | ".join(b.header) + " |")
-            lines.append("| " + " | ".join("---" for _ in b.header) + " |")
-            for row in b.rows:
-                lines.append("| " + " | ".join(_md_inline(_parts(c)).replace("|", "\\|") for c in row) + " |")
-            lines.append("")
-        elif isinstance(b, Image):
-            lines += [f"![{b.caption}]({b.src})", "", f"*{b.caption}*", ""]
-    return "\n".join(lines)
-
-
-def _html_inline(parts: Sequence[Inline]) -> str:
-    out = []
-    for p in parts:
-        if isinstance(p, Link):
-            out.append(f'<a href="{html.escape(p.href)}">{html.escape(p.text)}</a>')
-        elif isinstance(p, Code):
-            out.append(f"<code>{html.escape(p.text)}</code>")
-        elif isinstance(p, Strong):
-            cls = f' class="{html.escape(p.cls)}"' if p.cls else ""
-            out.append(f"<strong{cls}>{html.escape(p.text)}</strong>")
-        else:
-            out.append(html.escape(p))
-    return "".join(out)
-
-
-CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; line-height: 1.45; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
-th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
-th { background: #f3f3f3; }
-img { max-width: 100%; border: 1px solid #ddd; }
-figure { margin: 1.5em 0; }
-figcaption { font-style: italic; color: #444; }
-.reproduced { color: #116611; } .partly { color: #aa6600; } .not-reproduced { color: #b00020; } .not-checked { color: #666; }
-code { background: #f5f5f5; padding: 0 0.2em; }
-"""
-
-
-def to_html(blocks: Sequence[Block], title: str) -> str:
-    """The report as a standalone HTML page (figures linked, not embedded)."""
-    body: list[str] = []
-    for b in blocks:
-        if isinstance(b, Heading):
-            body.append(f"<h{b.level}>{html.escape(b.text)}</h{b.level}>")
-        elif isinstance(b, Para):
-            body.append(f"<p>{_html_inline(b.parts)}</p>")
-        elif isinstance(b, Bullets):
-            body.append("<ul>" + "".join(f"<li>{_html_inline(i)}</li>" for i in b.items) + "</ul>")
-        elif isinstance(b, Table):
-            head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
-            rows = "".join(
-                "<tr>" + "".join(f"<td>{_html_inline(_parts(c))}</td>" for c in row) + "</tr>" for row in b.rows
-            )
-            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
-        elif isinstance(b, Image):
-            src = html.escape(b.src)
-            body.append(
-                f'<figure><a href="{src}"><img src="{src}" alt="{html.escape(b.caption)}"></a>'
-                f"<figcaption>{html.escape(b.caption)}</figcaption></figure>"
-            )
-    return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>\n"
-        + "\n".join(body)
-        + "\n</body></html>\n"
-    )
-
-
-def _reading_note(meta: dict[str, Any]) -> list[Inline]:
-    if not meta.get("reading"):
-        return []
-    return [f" Reading: {meta['reading']} (see ", Code("iwip-lab readings"), ")."]
-
-
-def _verdict(v: str) -> Strong:
-    return Strong(v, v.replace(" ", "-"))
-
-
 def _git_commit() -> str | None:
     try:
         out = subprocess.run(
@@ -399,214 +214,9 @@ def _git_commit() -> str | None:
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
 
 
-def _fmt(x: Any) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, float):
-        return "inf" if math.isinf(x) else f"{x:.4g}"
-    return str(x)
-
-
-TITLE = "IWIP Lab: reproduction of the ASTW paper (Hfaiedh, Chemori, Abdelkrim)"
-
-
-def report_blocks(
-    claims: Sequence[Claim],
-    table: Sequence[Sequence[Any]],
-    figs: Sequence[FigureInfo],
-    outcomes: Sequence[RunOutcome],
-    meta: dict[str, Any],
-    extra: Sequence[Block] = (),
-) -> list[Block]:
-    """The report's content, rendered by :func:`to_markdown` and :func:`to_html`; ``extra``
-    (the readings matrix) follows the summary table."""
-    counts = {v: sum(c.verdict == v for c in claims) for v in ("reproduced", "partly", "not reproduced", "not checked")}
-    fig_by_key = {f.key: f for f in figs}
-    blocks: list[Block] = [
-        Heading(1, TITLE),
-        Para(
-            [
-                "Generated by ",
-                Code(meta["command"]),
-                f" on {meta['date']}"
-                + (f" at commit {meta['commit']}" if meta.get("commit") else "")
-                + f": {meta['runs']} runs, "
-                f"{meta['wall']:.1f} s wall time on {meta['workers']} process(es)."
-                + (" Quick mode: shortened runs, so verdicts may differ from the full run." if meta["quick"] else ""),
-                *_reading_note(meta),
-            ]
-        ),
-        Para(
-            [
-                "The simulations run this lab's models of the paper's plant (its simulation plant is not published; "
-                "see the README's assumptions and each preset's sources); the experiments run a model of the testbed "
-                "(DC motor, encoder, noisy inclinometer, 6 ms sampling), not the testbed. Each claim's verdict is computed "
-                "from the numbers shown, by the criterion stated: reproduced (every condition holds), partly (some), "
-                "not reproduced (none)."
-            ]
-        ),
-        Heading(2, "Summary"),
-        Para(
-            [
-                f"{len(claims)} claims: {counts['reproduced']} reproduced, {counts['partly']} partly, "
-                f"{counts['not reproduced']} not reproduced"
-                + (f", {counts['not checked']} not checked" if counts["not checked"] else "")
-                + "."
-            ]
-        ),
-        Table(
-            ["#", "claim (paper)", "where", "verdict", "numbers"],
-            [[str(i + 1), c.statement, c.source, _verdict(c.verdict), c.evidence] for i, c in enumerate(claims)],
-        ),
-        *extra,
-        Heading(2, "Claims in detail"),
-    ]
-    for i, c in enumerate(claims):
-        links: list[Inline] = []
-        for key in c.figures:
-            target = fig_by_key.get(key)
-            if target is not None:
-                links += [Link(key, target.path), " "]
-            elif key == "table1":
-                links += [Link("Table 1", "table1.md"), " "]
-        blocks += [
-            Heading(3, f"{i + 1}. {c.statement}"),
-            Bullets(
-                [
-                    ["where in the paper: ", c.source],
-                    ["criterion: ", c.criterion],
-                    ["verdict: ", _verdict(c.verdict)],
-                    ["numbers: ", c.evidence],
-                    *([["see: ", *links]] if links else []),
-                ]
-            ),
-        ]
-    blocks += [
-        Heading(2, "Table 1: ISE and IAE of theta1 in the experiments"),
-        Para(
-            [
-                "ISE (51) in rad^2 s and IAE (52) in rad s over each whole run, lowest of each column in bold. Files: ",
-                Link("table1.csv", "table1.csv"),
-                ", ",
-                Link("table1.md", "table1.md"),
-                ".",
-            ]
-        ),
-        table1_markdown_table(table),
-        Heading(2, "Figures"),
-    ]
-    blocks += [Image(f.path, f.caption) for f in figs]
-    blocks += [
-        Heading(2, "Every run"),
-        Para(
-            [
-                "Metrics of every run (all of them, machine-readable, in ",
-                Link("runs.csv", "runs.csv"),
-                "; claims in ",
-                Link("claims.json", "claims.json"),
-                "). stable = not diverged and |theta1| < 0.05 rad over the last 2 s; settling = |theta1| < 0.01 rad from then on, for at least 1 s (else none).",
-            ]
-        ),
-        Table(
-            ["run", "preset", "controller", "status", "t_end (s)", "ISE", "IAE", "settling (s)", "peak k1", "stable"],
-            [
-                [
-                    o.label,
-                    Code(o.preset or ""),
-                    o.controller,
-                    o.status,
-                    _fmt(o.t_end),
-                    _fmt(o.metrics["ise"]),
-                    _fmt(o.metrics["iae"]),
-                    _fmt(o.metrics["settling_time"]),
-                    _fmt(o.metrics["peak_k1"]),
-                    "yes" if o.stable else "no",
-                ]
-                for o in outcomes
-            ],
-        ),
-    ]
-    return blocks
-
-
-def table1_markdown_table(table: Sequence[Sequence[Any]]) -> Table:
-    """Table 1 pivoted: a row per controller, ISE and IAE per experiment (lowest in bold)."""
-    cols = [(1, "ise"), (1, "iae"), (2, "ise"), (2, "iae")]
-    value = {(int(r[0]), str(r[1]), m): float(r[5 if m == "ise" else 6]) for r in table for m in ("ise", "iae")}
-    best = {col: min(value[(col[0], c, col[1])] for c in EXPERIMENT_CONTROLLERS) for col in cols}
-    rows: list[list[Cell]] = []
-    for c in EXPERIMENT_CONTROLLERS:
-        row: list[Cell] = [c.upper()]
-        for col in cols:
-            v = value[(col[0], c, col[1])]
-            row.append(Strong(f"{v:.4g}") if v == best[col] else f"{v:.4g}")
-        rows.append(row)
-    return Table(["controller", "exp. 1 ISE", "exp. 1 IAE", "exp. 2 ISE", "exp. 2 IAE"], rows)
-
-
-# ---------------------------------------------------------------------- command
-
-
-RUNS_HEADER = (
-    "run",
-    "group",
-    "preset",
-    "label",
-    "controller",
-    "status",
-    "success",
-    "tail_max_abs_theta1",
-    *METRIC_KEYS,
-    "message",
-)
-
-
-def write_outputs(
-    out: Path,
-    outcomes: Sequence[RunOutcome],
-    claims: Sequence[Claim],
-    table: Sequence[Sequence[Any]],
-    figs: Sequence[FigureInfo],
-    meta: dict[str, Any],
-    claims_doc: list[dict[str, Any]] | None = None,
-    extra: Sequence[Block] = (),
-) -> None:
-    """Write the report, Table 1, claims.json and runs.csv into ``out``; ``claims_doc``
-    replaces the claims' own JSON (the readings matrix), ``extra`` blocks follow the summary."""
-    write_table_csv(out / "table1.csv", TABLE1_HEADER, table)
-    t1 = table1_markdown_table(table)
-    (out / "table1.md").write_text(
-        to_markdown([Heading(1, "Table 1: ISE (rad^2 s) and IAE (rad s) of theta1"), t1])
-        + "\nExact values: table1.csv.\n"
-    )
-    write_table_csv(
-        out / "runs.csv",
-        RUNS_HEADER,
-        [
-            [o.index, o.group, o.preset, o.label, o.controller, o.status, int(o.stable), o.tail_max_abs_theta1]
-            + [o.metrics.get(k) for k in METRIC_KEYS]
-            + [o.message]
-            for o in outcomes
-        ],
-    )
-    doc = claims_doc if claims_doc is not None else [c.to_json() for c in claims]
-    (out / "claims.json").write_text(json.dumps(doc, indent=2, default=csv_cell) + "\n")
-    blocks = report_blocks(claims, table, figs, outcomes, meta, extra)
-    (out / "report.md").write_text(to_markdown(blocks))
-    (out / "report.html").write_text(to_html(blocks, TITLE))
-
-
 def main(args: Any) -> int:
     """``iwip-lab reproduce``; ``args`` from the CLI parser (out, quick, workers, reading, readings)."""
     from iwip_lab.cli.readings import checked_reading, parse_readings
-    from iwip_lab.studies.readings_matrix import (
-        MATRIX_RUNS_HEADER,
-        claims_json,
-        matrix_blocks,
-        matrix_runs_rows,
-        run_readings,
-    )
-    from iwip_lab.studies.sweep import default_workers
 
     primary = checked_reading(getattr(args, "reading", None))
     names = parse_readings(args.readings) if getattr(args, "readings", None) else [primary]

@@ -13,7 +13,8 @@ from iwip_lab.studies import claim_criteria as criteria
 from iwip_lab.studies import claims
 from iwip_lab.studies import claims_experiments as experiments
 from iwip_lab.studies import claims_simulations as simulations
-from iwip_lab.studies.reproduce import Heading, report_blocks, to_html, to_markdown
+from iwip_lab.studies.report_render import Heading, to_html, to_markdown
+from iwip_lab.studies.reproduce_report import report_blocks
 from iwip_lab.studies.sweep import RunOutcome
 from sim_core import metrics as metrics_mod
 from sim_core.engine import layout as Lo
