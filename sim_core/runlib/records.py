@@ -163,6 +163,7 @@ def tighten(path: Path, mode: int) -> None:
 
 
 def json_text(value: Any) -> str:
+    """``value`` as JSON text (NaN refused; numpy values and arrays as plain numbers and lists)."""
     return json.dumps(value, allow_nan=False, default=jsonable)
 
 
