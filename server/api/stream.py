@@ -10,7 +10,8 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from server.api.deps import AccessDep, OwnerDep, SettingsDep
 from server.jobs.heavy import gated
 from server.sessions.clients import History
-from server.streaming.queue import Batch, Subscriber, dumps
+from server.streaming.messages import ErrorMessage, query_error
+from server.streaming.queue import Batch, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
 from server.streaming.view import StreamQueryError, parse_view
 
@@ -95,12 +96,11 @@ async def stream(
     try:
         view = parse_view({k: websocket.query_params.getlist(k) for k in websocket.query_params})
     except StreamQueryError as bad:
-        detail = [{"loc": ["query", bad.field], "msg": bad.message, "type": "value_error"}]
-        await websocket.send_text(dumps({"type": "error", "detail": detail}))
+        await websocket.send_text(query_error(bad.field, bad.message).to_json())
         await websocket.close(code=WS_BAD_QUERY, reason=f"bad query parameter {bad.field}")
         return
     if session is None:
-        await websocket.send_text(dumps({"type": "error", "detail": f"unknown session {session_id!r}"}))
+        await websocket.send_text(ErrorMessage(f"unknown session {session_id!r}").to_json())
         await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
         return
     sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view)

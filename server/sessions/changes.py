@@ -10,7 +10,7 @@ from server.realtime.session_loop import SessionLoop
 from server.sessions.chunked import step_in_chunks
 from server.sessions.core import SessionCore
 from server.sessions.errors import SessionError
-from server.streaming.queue import dumps
+from server.streaming.messages import Fork
 from sim_core import REGISTRY, Simulation
 from sim_core.config.values import to_json
 from sim_core.engine.simulation import Event
@@ -201,15 +201,7 @@ class SessionChanges:
             core._events_published = len(core._events)
             core._control_event({"action": "fork", "step": forked.k, "t": forked.t})
             if core.subscribers:
-                msg = dumps(
-                    {
-                        "type": "fork",
-                        "step": forked.k,
-                        "t": forked.t,
-                        "status": core.status(),
-                        "config": to_json(forked.config),
-                    }
-                )
+                msg = Fork(forked.k, forked.t, core.status(), to_json(forked.config)).to_json()
                 for sub in list(core.subscribers):
                     sub.offer(msg)
             core._emit({"type": "fork", "step": forked.k})

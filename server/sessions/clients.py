@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from server.sessions.core import SessionCore
-from server.streaming.queue import FULL_VIEW, Batch, Close, Subscriber, dumps
+from server.streaming.messages import Closed, Hello
+from server.streaming.queue import FULL_VIEW, Batch, Close, Subscriber
 from server.streaming.status import StatusSnapshot
 from server.streaming.view import StreamView, status_block_fields
 from sim_core.config.values import to_json
@@ -60,19 +61,17 @@ class SessionClients:
             core.touch()
             core._dirty = True
             snapshot = core.status_snapshot()
-            hello = dumps(
-                {
-                    "type": "hello",
-                    "session": core.id,
-                    "first_step": core._published,
-                    "columns": list(Lo.COLUMNS),
-                    "dt": core.sim.dt,
-                    "status": snapshot.to_dict(),
-                    "config": to_json(core.sim.config),
-                    **view.hello_fields(),
-                    "status_block": status_block_fields(),
-                }
-            )
+            hello = Hello(
+                session=core.id,
+                first_step=core._published,
+                columns=view.columns,
+                dt=core.sim.dt,
+                status=snapshot.to_dict(),
+                config=to_json(core.sim.config),
+                all_columns=list(Lo.COLUMNS),
+                stream=view.stream_fields(),
+                status_block=status_block_fields(),
+            ).to_json()
             past: History | None = None
             if history:
                 first = max(core.sim.log_start, core._published - core.settings.history_rows)
@@ -109,7 +108,7 @@ class SessionClients:
         core = self.core
         with core.lock:
             core.flush(force=True)
-            msg = dumps({"type": "closed", "reason": reason})
+            msg = Closed(reason).to_json()
             for sub in list(core.subscribers):
                 sub.offer(Close(code, reason, msg))
             core.subscribers.clear()

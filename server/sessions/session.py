@@ -35,7 +35,8 @@ from server.sessions.fallen import FallenDetector
 from server.sessions.live_metrics import RunningMetrics
 from server.sessions.scenario import scenario_info
 from server.settings import Settings
-from server.streaming.queue import FULL_VIEW, Subscriber, dumps
+from server.streaming.messages import Reset
+from server.streaming.queue import FULL_VIEW, Subscriber
 from server.streaming.view import StreamView
 from sim_core import Simulation
 from sim_core.config.values import to_json
@@ -235,5 +236,5 @@ class Session(SessionCore):
         if not announce:
             return
         if self.subscribers:
-            self.offer_all(dumps({"type": "reset", "status": self.status(), "config": to_json(sim.config)}))
+            self.offer_all(Reset(self.status(), to_json(sim.config)).to_json())
         self._emit({"type": "reset"})

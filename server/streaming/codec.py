@@ -3,7 +3,7 @@
 - :class:`ViewCodec`: what depends only on a view and the control period (the stride, the
   columns, the binary header's fixed part), made once and shared by every equal view, so a
   batch caches its encodings by codec identity and no column tuple is hashed per call.
-- :func:`write_log_frame`: a binary batch frame (layout: ``server/streaming/view.py``, ``docs/api.md``)
+- :func:`write_log_frame`: a binary batch frame (layout: ``server/streaming/messages.py``, ``docs/api.md``)
   from a batch's log rows: header, the status block (``server/streaming/status.py``), the kept
   values gathered and converted, and the JSON trailer written into one buffer by one compiled pass (compiled at import or loaded from
   numba's cache, so the first tick compiles nothing; a large frame's without the GIL), then
@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 from numba import njit, types
 
-from server.streaming.view import BINARY_HEADER, MAGIC, STATUS_FIELDS, StreamView, kept_count
+from server.streaming.messages import BINARY_HEADER, HEADER_OFFSETS, MAGIC
+from server.streaming.view import STATUS_FIELDS, StreamView, kept_count
 from sim_core.engine import layout as Lo
 
 # Every platform numba compiles for is little-endian, so the kernel's native floats are the
@@ -35,16 +36,31 @@ _SIG = types.void(
 )
 _SIGS = [_SIG, types.void(*_SIG.args[:2], types.float64[:, ::1], *_SIG.args[3:])]  # any 2-D view; C-contiguous
 N_STATUS = len(STATUS_FIELDS)
+# the header's offsets the compiled writer reads and writes (server/streaming/messages.py; frozen at compile)
+_VALUE_BYTES = HEADER_OFFSETS["value_bytes"]
+_N_ROWS = HEADER_OFFSETS["n_rows"]
+_FIRST_STEP = HEADER_OFFSETS["first_step"]
+_STEPS = HEADER_OFFSETS["steps"]
+_STRIDE = HEADER_OFFSETS["stride"]
+_N_COLS = HEADER_OFFSETS["n_cols"]
+_N_STATUS = HEADER_OFFSETS["n_status"]
+_META_BYTES = HEADER_OFFSETS["meta_bytes"]
+_IDS = HEADER_OFFSETS["column_ids"]
 NOGIL_BYTES = 1 << 16  # frames with more value bytes are written without the GIL (history batches)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def head_layout(head: Any) -> tuple[Any, Any, Any, Any]:
     """(value bytes, stride, columns, status values) read from a view's header ``head`` (uint8)."""
-    size = np.int64(head[6])
-    stride = np.int64(head[40]) | np.int64(head[41]) << 8 | np.int64(head[42]) << 16 | np.int64(head[43]) << 24
-    n_cols = np.int64(head[44]) | np.int64(head[45]) << 8
-    n_status = np.int64(head[46]) | np.int64(head[47]) << 8
+    size = np.int64(head[_VALUE_BYTES])
+    stride = (
+        np.int64(head[_STRIDE])
+        | np.int64(head[_STRIDE + 1]) << 8
+        | np.int64(head[_STRIDE + 2]) << 16
+        | np.int64(head[_STRIDE + 3]) << 24
+    )
+    n_cols = np.int64(head[_N_COLS]) | np.int64(head[_N_COLS + 1]) << 8
+    n_status = np.int64(head[_N_STATUS]) | np.int64(head[_N_STATUS + 1]) << 8
     return size, stride, n_cols, n_status
 
 
@@ -65,7 +81,7 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, st
     h = head.shape[0]
     steps = rows.shape[0]
     size, stride, n_cols, n_status = head_layout(head)
-    if (n_status and n_status != status.shape[0]) or h % 8 or h < 52 + 2 * n_cols + 8 * n_status:
+    if (n_status and n_status != status.shape[0]) or h % 8 or h < _IDS + 2 * n_cols + 8 * n_status:
         raise ValueError("the header's status block is not the status's")
     m = len(meta)
     start = (stride - first_step % stride) % stride  # the first kept row: its step is a multiple of stride
@@ -73,15 +89,15 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, st
     if n != kept_of(first_step, steps, stride) or out.shape[0] != end + m:  # goes out of bounds
         raise ValueError("the frame's buffer does not fit its rows")
     for j in range(n_cols):
-        if (np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8) >= rows.shape[1]:
+        if (np.int64(head[_IDS + 2 * j]) | np.int64(head[_IDS + 1 + 2 * j]) << 8) >= rows.shape[1]:
             raise ValueError("a column id is not a column of the rows")
     out[:h] = head
     for i in range(4):
-        out[12 + i] = (n >> (8 * i)) & 0xFF
-        out[48 + i] = (m >> (8 * i)) & 0xFF
+        out[_N_ROWS + i] = (n >> (8 * i)) & 0xFF
+        out[_META_BYTES + i] = (m >> (8 * i)) & 0xFF
     for i in range(8):
-        out[16 + i] = (first_step >> (8 * i)) & 0xFF
-        out[24 + i] = (steps >> (8 * i)) & 0xFF
+        out[_FIRST_STEP + i] = (first_step >> (8 * i)) & 0xFF
+        out[_STEPS + i] = (steps >> (8 * i)) & 0xFF
     if n_status:
         out[h - 8 * n_status : h].view(np.float64)[:] = status
     if n > 0:  # rows start, start + stride, ... and the batch's last row, last (kept_rows)
@@ -96,7 +112,7 @@ def _fill(out: Any, head: Any, rows: Any, first_step: int, n: int, meta: Any, st
 def _gather(values: Any, head: Any, rows: Any, start: Any, stride: Any, steps: int, n: int, n_cols: Any) -> None:
     """The kept rows of the header's columns into ``values`` (float64 or float32), column by column."""
     for j in range(n_cols):
-        col = np.int64(head[52 + 2 * j]) | np.int64(head[53 + 2 * j]) << 8
+        col = np.int64(head[_IDS + 2 * j]) | np.int64(head[_IDS + 1 + 2 * j]) << 8
         for i in range(n - 1):
             values[j * n + i] = rows[start + i * stride, col]
         values[j * n + n - 1] = rows[steps - 1, col]

@@ -5,7 +5,7 @@ Status dict is made only for a JSON view); it is encoded once per stream view
 (columns, decimation, format: ``server/streaming/view.py``) on first use and shared by every
 client with that view (cached by the view's codec, ``server/streaming/codec.py``, and read
 without a lock once made); only ``seq`` and ``missed`` are added per client, by one pack and
-one join (:meth:`Encoded.frame`). Each client has its
+one join (:meth:`Encoded.frame`). The frames' shapes: ``server/streaming/messages.py``. Each client has its
 own :class:`Subscriber` queue, bounded in batches: when a client reads too slowly the oldest
 queued batch is dropped and its rows are added to the client's ``missed`` count, so a slow
 or stalled client never slows the loop or the other clients. Its sender takes each item
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 import threading
 import time
 from collections import deque
@@ -31,36 +30,10 @@ import numpy as np
 import orjson
 
 from server.streaming.codec import ViewCodec, codec_for, write_log_frame
+from server.streaming.messages import MISSED_OFFSET, SEQ_OFFSET, BatchBody, batch_frame, batch_trailer
+from server.streaming.messages import dumps as dumps  # (re-exported: the stream's JSON encoder)
 from server.streaming.status import StatusSnapshot, strings_trailer
-from server.streaming.view import MISSED_FIELD, MISSED_OFFSET, SEQ_FIELD, SEQ_OFFSET, StreamView, kept_rows
-
-
-def dumps(obj: Any) -> str:
-    """Compact JSON; non-finite floats become null (JSON has no NaN or infinity).
-
-    Fast path: orjson (about 10x the standard encoder on a status, whose floats it writes in
-    their shortest round-trip form and whose non-finite ones it writes as null). Objects it
-    refuses (keys that are not strings, NumPy scalars, integers beyond 64 bits) take the
-    standard encoder, cleaned first only when its text holds ``NaN`` or ``Infinity`` anywhere
-    (a non-finite float, or those letters inside a string)."""
-    try:
-        return orjson.dumps(obj).decode()
-    except TypeError:
-        pass
-    text = json.dumps(obj, separators=(",", ":"))
-    if "NaN" in text or "Infinity" in text:
-        text = json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
-    return text
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
+from server.streaming.view import MISSED_FIELD, SEQ_FIELD, StreamView, kept_rows
 
 
 def rows_json(rows: np.ndarray) -> str:
@@ -101,7 +74,7 @@ class Encoded:
         body = self.body
         if isinstance(body, bytes):
             return _stamped(body, 0, len(body), seq, missed)
-        return f'{{"seq":{seq},"missed":{missed},{body}}}'
+        return batch_frame(seq, missed, body)
 
 
 class Queued:
@@ -167,21 +140,13 @@ class Batch(Queued):
         return self._json_meta
 
     def binary_trailer(self) -> bytes:
-        """The binary frames' trailer ``{"events":[...],"state":...,"reason":...}`` (the text :func:`dumps` gives)."""
+        """The binary frames' trailer (:func:`server.streaming.messages.batch_trailer`)."""
         if self._trailer is None:
             status = self.status
             if not self._events:
                 self._trailer = strings_trailer(status.state, status.reason)
             else:
-                try:
-                    self._trailer = orjson.dumps(
-                        {"events": self._events, "state": status.state, "reason": status.reason}
-                    )
-                except TypeError:
-                    events = dumps(list(self._events))
-                    self._trailer = (
-                        f'{{"events":{events},"state":{dumps(status.state)},"reason":{dumps(status.reason)}}}'.encode()
-                    )
+                self._trailer = batch_trailer(list(self._events), status.state, status.reason)
         return self._trailer
 
     def encode(self, view: StreamView) -> Encoded:
@@ -202,10 +167,7 @@ class Batch(Queued):
         values = self._rows if stride == 1 else self._rows[kept_rows(self.first_step, self.steps, stride)]
         if codec.column_list is not None:
             values = values[:, codec.column_list]
-        body = (
-            f'"type":"batch","first_step":{self.first_step},"steps":{self.steps},"stride":{stride},'
-            f'"rows":{rows_json(values)},"events":{events},"status":{status_json}'
-        )
+        body = BatchBody(self.first_step, self.steps, stride, rows_json(values), events, status_json).text()
         return Encoded(codec.kept(self.first_step, self.steps), stride, body)
 
 

@@ -21,10 +21,10 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-import orjson
 from numba import njit
 
 from server.sessions.live_metrics import LAST_SATURATED, METRIC_KEYS, STATE_SIZE, summary_block
+from server.streaming.messages import batch_trailer
 from server.streaming.view import STATUS_FIELDS, STATUS_NUMBERS, status_from_block
 
 N_STATUS = len(STATUS_FIELDS)
@@ -131,4 +131,4 @@ class StatusSnapshot:
 @lru_cache(maxsize=256)  # bounded: the states times the reasons seen lately
 def strings_trailer(state: str, reason: str | None) -> bytes:
     """The trailer of a batch without events (the same bytes while state and reason stay)."""
-    return b'{"events":[],"state":' + orjson.dumps(state) + b',"reason":' + orjson.dumps(reason) + b"}"
+    return batch_trailer([], state, reason)

@@ -6,7 +6,7 @@ a multiple of ``k = max(1, ceil(1 / (dt max_rate)))`` (``max_rate`` in Hz of *si
 time, so the rows sent do not depend on the speed or on how the run is batched), and the
 newest row of every batch is always sent, so a client always holds the latest sample.
 Events and the status are never decimated. Binary frames are laid out in ``docs/api.md``
-(``BINARY_HEADER`` below is that layout, ``STATUS_FIELDS`` the status block's); every
+(``BINARY_HEADER``, from ``server/streaming/messages.py``, is that layout; ``STATUS_FIELDS`` below the status block's); every
 multi-byte number is little-endian. A batch's frame is written from the log by
 ``server/streaming/codec.py``; ``SEQ_FIELD`` and ``MISSED_FIELD`` pack a client's seq and missed in. :func:`status_from_block`
 is the one rule turning a status block back into the Status object; :func:`decode_frame`
@@ -26,17 +26,13 @@ import numpy as np
 import orjson
 
 from server.sessions.live_metrics import METRIC_KEYS
+from server.streaming.messages import BINARY_HEADER, MAGIC  # the header's layout: its one source
+from server.streaming.messages import MISSED_OFFSET as MISSED_OFFSET  # (re-exported)
+from server.streaming.messages import SEQ_OFFSET as SEQ_OFFSET
 from sim_core.engine import layout as Lo
 
 FORMATS = ("json", "binary")
 DTYPES = {"float64": "<f8", "float32": "<f4"}
-MAGIC = b"IWB2"  # IWB1 had no status block: its status was JSON in the trailer
-# magic, header bytes, value bytes, flags, seq, n_rows, first_step, steps, missed, stride, n_cols,
-# status values S, meta bytes
-BINARY_HEADER = struct.Struct("<4sHBBIIQQQIHHI")
-SEQ_OFFSET = 8  # uint32 seq, written per client
-MISSED_OFFSET = 32  # uint64 missed, written per client
-STATUS_COUNT_OFFSET = 46  # uint16 S: float64 status values at the header's end (0: none)
 
 # The status block: Status's numbers as float64 in this order, NaN standing for null (any
 # non-finite value reads as null, as in the JSON frames); "metrics.x" is Status.metrics.x.
@@ -100,17 +96,13 @@ class StreamView:
         """Clients with the same key get the same bytes (the encoding is shared)."""
         return (self.column_ids, self.stride(dt), self.fmt, self.dtype)
 
-    def hello_fields(self) -> dict[str, object]:
-        """What the hello frame says about this view."""
+    def stream_fields(self) -> dict[str, object]:
+        """The hello's ``stream``: this view's format, dtype (binary only), max_rate (Hz) and column ids."""
         return {
-            "columns": self.columns,
-            "all_columns": list(Lo.COLUMNS),
-            "stream": {
-                "format": self.fmt,
-                "dtype": self.dtype if self.fmt == "binary" else None,
-                "max_rate": self.max_rate,
-                "column_ids": list(self.column_ids),
-            },
+            "format": self.fmt,
+            "dtype": self.dtype if self.fmt == "binary" else None,
+            "max_rate": self.max_rate,
+            "column_ids": list(self.column_ids),
         }
 
 
