@@ -10,6 +10,28 @@ import { sessionPath, wsUrl } from "./api.js";
 const GONE = new Set([4404, 4410]); // close codes: unknown session, session deleted
 const MAGIC = 0x32425749; // "IWB2" read as a little-endian uint32
 
+// HEADER: a binary batch frame's header (byte offset, type; little-endian), docs/api.md
+// "Binary frames". Its one source is server/streaming/messages.py HEADER_FIELDS;
+// tests/server/test_stream_messages.py checks this block equals it.
+// BEGIN HEADER
+const HEADER = {
+  magic: { at: 0, type: "char4" },
+  header_bytes: { at: 4, type: "uint16" },
+  value_bytes: { at: 6, type: "uint8" },
+  flags: { at: 7, type: "uint8" },
+  seq: { at: 8, type: "uint32" },
+  n_rows: { at: 12, type: "uint32" },
+  first_step: { at: 16, type: "uint64" },
+  steps: { at: 24, type: "uint64" },
+  missed: { at: 32, type: "uint64" },
+  stride: { at: 40, type: "uint32" },
+  n_cols: { at: 44, type: "uint16" },
+  n_status: { at: 46, type: "uint16" },
+  meta_bytes: { at: 48, type: "uint32" },
+  column_ids: { at: 52, type: "uint16[]" },
+};
+// END HEADER
+
 /**
  * The Status object of a frame's status block, as a JSON batch carries it (docs/api.md,
  * "Binary frames"; server/streaming/view.py status_from_block): non-finite -> null, the
@@ -43,19 +65,20 @@ export function statusFromBlock(block, layout, strings) {
  */
 export function decodeBinary(buf, names, statusLayout) {
   const v = new DataView(buf);
-  if (v.getUint32(0, true) !== MAGIC) throw new Error("not a stream batch frame");
-  const headerBytes = v.getUint16(4, true);
-  const size = v.getUint8(6);
+  const H = HEADER;
+  if (v.getUint32(H.magic.at, true) !== MAGIC) throw new Error("not a stream batch frame");
+  const headerBytes = v.getUint16(H.header_bytes.at, true);
+  const size = v.getUint8(H.value_bytes.at);
   const u64 = (at) => v.getUint32(at, true) + v.getUint32(at + 4, true) * 2 ** 32;
-  const n = v.getUint32(12, true);
-  const nCols = v.getUint16(44, true);
-  const nStatus = v.getUint16(46, true);
-  const metaBytes = v.getUint32(48, true);
+  const n = v.getUint32(H.n_rows.at, true);
+  const nCols = v.getUint16(H.n_cols.at, true);
+  const nStatus = v.getUint16(H.n_status.at, true);
+  const metaBytes = v.getUint32(H.meta_bytes.at, true);
   const Arr = size === 8 ? Float64Array : Float32Array;
   const cols = {};
   let at = headerBytes;
   for (let i = 0; i < nCols; i++) {
-    const id = v.getUint16(52 + 2 * i, true);
+    const id = v.getUint16(H.column_ids.at + 2 * i, true);
     cols[names[id] ?? `#${id}`] = new Arr(buf, at, n);
     at += n * size;
   }
@@ -67,11 +90,11 @@ export function decodeBinary(buf, names, statusLayout) {
   }
   return {
     type: "batch",
-    seq: v.getUint32(8, true),
-    first_step: u64(16),
-    steps: u64(24),
-    missed: u64(32),
-    stride: v.getUint32(40, true),
+    seq: v.getUint32(H.seq.at, true),
+    first_step: u64(H.first_step.at),
+    steps: u64(H.steps.at),
+    missed: u64(H.missed.at),
+    stride: v.getUint32(H.stride.at, true),
     n,
     cols,
     events: meta.events || [],
