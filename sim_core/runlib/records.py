@@ -168,6 +168,7 @@ def json_text(value: Any) -> str:
 
 
 def jsonable(value: Any) -> Any:
+    """``json.dumps``' default: a numpy scalar as its Python number (TypeError for anything else)."""
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
