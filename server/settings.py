@@ -46,7 +46,13 @@ class Settings(BaseSettings):
     stream_hz: float = Field(
         default=30.0, ge=30.0, le=1000.0, description="stream rate: batches per second (<= tick_hz)"
     )
-    step_budget: float = Field(default=0.25, gt=0, le=1.0, description="share of a tick one session may spend stepping")
+    step_budget: float = Field(
+        default=0.6,
+        gt=0,
+        le=1.0,
+        description="share of each tick the running sessions may spend stepping, split equally among them"
+        " (0.6: a class of 30 keeps real time on one core's share; docs/performance.md 2026-12-24)",
+    )
     resync_threshold: float = Field(
         default=0.1, gt=0, description="wall-clock seconds behind the schedule that trigger a re-sync (at any speed)"
     )
