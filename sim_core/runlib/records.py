@@ -209,6 +209,7 @@ def clean_tags(tags: Any) -> list[str]:
 
 
 def process_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user's counts: signalling it is refused, not unknown)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -178,10 +178,15 @@ def test_every_parameter_is_documented() -> None:
 
 
 def test_every_public_function_has_a_docstring() -> None:
+    import importlib
     import inspect
+    import pkgutil
 
     import sim_core
 
+    for info in pkgutil.walk_packages(sim_core.__path__, "sim_core."):  # every module, whatever ran before
+        if ".preset_files" not in info.name:
+            importlib.import_module(info.name)
     modules = [m for name, m in sys.modules.items() if name.startswith("sim_core") and m is not None]
     assert sim_core in modules
     for mod in modules:
