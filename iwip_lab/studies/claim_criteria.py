@@ -47,6 +47,7 @@ PUSH_BASELINE = metrics_mod.PUSH_BASELINE  # s
 TRANSIENT_HOLD = 1.0  # s: scenario 3's initial transient ends when |theta1| < STABLE_BAND holds this long
 TAU_ZERO_FRACTION = 0.01  # |tau| over the last 2 s below 1 % of its peak: "converged to zero"
 PAPER_CONTROLLERS = ("smc", "stw", "rise", "astw")
+FRAGILE_FRACTION = 0.2  # a condition within +-20 % of its threshold (or competitor) is fragile
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,16 @@ class Claim:
     evidence: str
     numbers: dict[str, Any] = field(default_factory=dict)
     figures: tuple[str, ...] = ()
+    margins: dict[str, float] = field(default_factory=dict)
+    """Per condition: its signed relative distance to its threshold (:func:`margin`); > 0 holds."""
+    fragile: tuple[str, ...] = ()
+    """Why the verdict is fragile (a margin within FRAGILE_FRACTION, a flip with the run's length,
+    the sample time or the noise seed); empty: robust."""
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form (non-finite floats as None)."""
         nums = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.numbers.items()}
+        margins = {k: (v if math.isfinite(v) else None) for k, v in self.margins.items()}
         return {
             "key": self.key,
             "statement": self.statement,
@@ -74,6 +81,8 @@ class Claim:
             "evidence": self.evidence,
             "numbers": nums,
             "figures": list(self.figures),
+            "margins": margins,
+            "fragile": list(self.fragile),
         }
 
 
@@ -97,6 +106,23 @@ def verdict_of(passed: int, total: int) -> Verdict:
     if passed == total:
         return "reproduced"
     return "partly" if passed > 0 else "not reproduced"
+
+
+def margin(value: float, threshold: float, *, below: bool = True) -> float:
+    """Signed relative distance of ``value`` to ``threshold`` (a band, or a competitor's figure):
+    ``1 - value / threshold`` when the condition is ``value < threshold`` (``below``), else
+    ``value / threshold - 1``; > 0 when it holds, 0.1 = 10 % of room. NaN when undefined."""
+    if not (math.isfinite(threshold) and threshold != 0.0) or math.isnan(value):
+        return math.nan
+    ratio = value / threshold
+    return 1.0 - ratio if below else ratio - 1.0
+
+
+def fragile_margins(margins: dict[str, float], fraction: float = FRAGILE_FRACTION) -> tuple[str, ...]:
+    """The reasons for fragility among ``margins``: each condition within ``fraction`` of its threshold."""
+    return tuple(
+        f"{name}: {m:+.0%} from its threshold" for name, m in margins.items() if math.isfinite(m) and abs(m) < fraction
+    )
 
 
 # ---------------------------------------------------------------------- measurements

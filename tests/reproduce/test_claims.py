@@ -344,3 +344,14 @@ def test_a_claim_that_does_not_reproduce_stays_in_the_report() -> None:
     assert "0 reproduced, 0 partly, 1 not reproduced" in md
     assert '<strong class="not-reproduced">not reproduced</strong>' in page
     assert "| SMC | **1** | **2** | **1** | **2** |" in md  # lowest of each column in bold
+
+
+def test_a_margin_is_the_signed_relative_room_to_the_threshold_and_small_ones_are_fragile() -> None:
+    from iwip_lab.studies.claim_criteria import fragile_margins, margin
+
+    assert margin(0.04, 0.05) == pytest.approx(0.2)  # |theta1| 0.04 < 0.05: 20 % of room
+    assert margin(0.057, 0.05) == pytest.approx(-0.14)  # 0.057 > 0.05: fails by 14 %
+    assert margin(3.0, 2.0, below=False) == pytest.approx(0.5)
+    assert math.isnan(margin(1.0, 0.0)) and math.isnan(margin(math.nan, 1.0))
+    reasons = fragile_margins({"stable": margin(0.057, 0.05), "rank": margin(1.0, 2.0), "nan": math.nan})
+    assert len(reasons) == 1 and reasons[0].startswith("stable: -14%")
