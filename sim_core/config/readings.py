@@ -25,6 +25,7 @@ import fnmatch
 import math
 import os
 import tomllib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -209,19 +210,44 @@ def reading_overrides(reading: str | Reading | None, preset_name: str | None) ->
 
 
 # ------------------------------------------------------------------ the default-reading rule
-def invented_numbers(reading: str | Reading) -> int:
-    """How many distinct (key, value) pairs the listed presets take from an ``assumption:``
-    source once ``reading`` is applied: the numbers this lab invents under that reading."""
+INERTIA_KEYS = ("plant.m", "plant.l", "plant.M", "plant.L1", "plant.i1")
+"""The keys that give the plant's I = m l^2 + M L1^2 + i1 (kg m^2) when ``plant.I`` is not set."""
+
+
+def _is_assumption(source: str) -> bool:
+    return source.strip().lower().startswith("assumption")
+
+
+def _invented_by_preset(reading: str | Reading) -> dict[str, dict[str, Any]]:
+    """Per listed preset: the keys taking an ``assumption:`` source once ``reading`` is applied, with their values."""
     r = resolve_reading(reading)
-    invented: set[tuple[str, str]] = set()
+    out: dict[str, dict[str, Any]] = {}
     for name in list_presets():
         preset = load_preset(name)
         values = {**preset.overrides, **r.overrides_for(name)}
         sources = {**preset.sources, **r.sources_for(name)}
-        for key, src in sources.items():
-            if src.strip().lower().startswith("assumption"):
-                invented.add((key, repr(values[key])))
-    return len(invented)
+        out[name] = {key: values[key] for key, src in sources.items() if _is_assumption(src)}
+    return out
+
+
+def invented_numbers(reading: str | Reading) -> int:
+    """The rule's count: how many distinct (key, value) pairs the listed presets take from an
+    ``assumption:`` source once ``reading`` is applied (a number shared by presets counts once)."""
+    return len({(k, repr(v)) for keys in _invented_by_preset(reading).values() for k, v in keys.items()})
+
+
+def invented_per_preset(reading: str | Reading) -> int:
+    """The alternative count: the ``assumption:``-sourced keys summed over the listed presets
+    (a number shared by n presets counts n times)."""
+    return sum(len(keys) for keys in _invented_by_preset(reading).values())
+
+
+COUNTING_RULES: dict[str, Callable[[str | Reading], int]] = {
+    "distinct pairs": invented_numbers,
+    "per preset": invented_per_preset,
+}
+"""The ways of counting invented numbers; the default reading's rule uses ``distinct pairs``."""
+DEFAULT_COUNTING = "distinct pairs"
 
 
 def remark7_consistent(reading: str | Reading) -> int:
@@ -236,8 +262,30 @@ def remark7_consistent(reading: str | Reading) -> int:
     return count
 
 
+def pick_by(count: Callable[[str | Reading], int], names: Sequence[str] | None = None) -> str:
+    """The reading with the fewest invented numbers as ``count`` counts them; then most presets
+    consistent with Remark 7; then the presets as they are (``lab-choices``); then by name."""
+    names = list(names) if names is not None else reading_names()
+    return min(names, key=lambda n: (count(n), -remark7_consistent(n), n != BASELINE_READING, n))
+
+
 def default_by_rule() -> str:
-    """The README's rule: fewest invented numbers; then most presets consistent with
-    Remark 7; then the presets as they are (``lab-choices``); then by name."""
-    names = reading_names()
-    return min(names, key=lambda n: (invented_numbers(n), -remark7_consistent(n), n != BASELINE_READING, n))
+    """The README's rule: :func:`pick_by` counting distinct (key, value) pairs."""
+    return pick_by(COUNTING_RULES[DEFAULT_COUNTING])
+
+
+def inertia_of(reading: str | Reading, preset_name: str) -> tuple[float, dict[str, str]]:
+    """The plant's I (kg m^2, before any uncertainty) of ``preset_name`` under ``reading``, and the
+    source of each key that gives it (``plant.I`` if set, else :data:`INERTIA_KEYS`)."""
+    r = resolve_reading(reading)
+    preset = load_preset(preset_name)
+    cfg = preset.config(r.overrides_for(preset_name))
+    sources = {**preset.sources, **r.sources_for(preset_name)}
+    keys = ("plant.I",) if cfg["plant.I"] is not None else INERTIA_KEYS
+    return physical_plant(cfg).I, {k: sources.get(k, "schema default") for k in keys}
+
+
+def invents_inertia(reading: str | Reading, preset_name: str) -> bool:
+    """True if the I of ``preset_name`` under ``reading`` rests on a number without a paper
+    source (an ``assumption:`` or a schema default)."""
+    return any(_is_assumption(s) or s == "schema default" for s in inertia_of(reading, preset_name)[1].values())

@@ -18,10 +18,16 @@ from sim_core import Simulation
 from sim_core.config.presets import list_presets, load_preset
 from sim_core.config.readings import (
     BASELINE_READING,
+    COUNTING_RULES,
     DEFAULT_READING,
     ReadingError,
     default_by_rule,
+    inertia_of,
+    invented_numbers,
+    invented_per_preset,
+    invents_inertia,
     load_reading,
+    pick_by,
     reading_names,
     reading_overrides,
 )
@@ -121,6 +127,72 @@ def test_the_default_reading_is_the_readmes_rule() -> None:
         assert reading_overrides(None, preset) == reading_overrides(DEFAULT_READING, preset)
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     assert f"`{DEFAULT_READING}`" in readme and "fewest invented numbers" in readme
+
+
+def _synthetic_lab(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Three presets and three readings whose invented numbers are counted by hand in the test."""
+    presets, readings = tmp_path / "presets", tmp_path / "readings"
+    presets.mkdir()
+    readings.mkdir()
+    (presets / "p-a.toml").write_text(
+        '[set]\n"plant.m" = 1.0\n"plant.l" = 0.1\n"sim.dt" = 0.001\n'
+        '[source]\n"plant.m" = "assumption: a"\n"plant.l" = "assumption: b"\n"sim.dt" = "paper, c"\n'
+    )
+    (presets / "p-b.toml").write_text(
+        '[set]\n"plant.m" = 1.0\n"plant.l" = 0.2\n[source]\n"plant.m" = "assumption"\n"plant.l" = "Assumption: e"\n'
+    )
+    (presets / "p-c.toml").write_text('[set]\n"plant.I" = 0.02\n[source]\n"plant.I" = "paper, Table 9"\n')
+    head = 'title = "t"\nrationale = "r \\"q\\""\n'
+    (readings / "lab-choices.toml").write_text('name = "lab-choices"\n' + head)
+    (readings / "share.toml").write_text(  # p-b takes p-a's l: one pair fewer, no key fewer
+        'name = "share"\n' + head + '[[rules]]\npresets = ["p-b"]\n[rules.set]\n"plant.l" = 0.1\n'
+        '[rules.source]\n"plant.l" = "assumption: as p-a"\n'
+    )
+    (readings / "cite.toml").write_text(  # p-a's m cited: one key fewer, no pair fewer (p-b keeps m = 1.0)
+        'name = "cite"\n' + head + '[[rules]]\npresets = ["p-a"]\n[rules.set]\n"plant.m" = 1.0\n'
+        '[rules.source]\n"plant.m" = "paper, Remark 9"\n'
+    )
+    monkeypatch.setenv("IWIP_PRESETS_DIR", str(presets))
+    monkeypatch.setenv("IWIP_READINGS_DIR", str(readings))
+    monkeypatch.setenv("IWIP_DATA_DIR", str(tmp_path / "data"))
+
+
+def test_the_two_counting_rules_count_as_counted_by_hand(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _synthetic_lab(tmp_path, monkeypatch)
+    # by hand: lab-choices invents p-a {m=1, l=0.1} and p-b {m=1, l=0.2}: pairs {m=1, l=0.1, l=0.2}
+    assert [invented_numbers(n) for n in ("lab-choices", "share", "cite")] == [3, 2, 3]
+    assert [invented_per_preset(n) for n in ("lab-choices", "share", "cite")] == [4, 4, 3]
+    assert pick_by(COUNTING_RULES["distinct pairs"]) == "share" == default_by_rule()
+    assert pick_by(COUNTING_RULES["per preset"]) == "cite"
+    assert pick_by(lambda n: 0) == "lab-choices"  # a tie goes to the presets as they are
+    # I = m l^2 + M L1^2 + i1 from assumptions and schema defaults; a cited plant.I is not invented
+    inertia, sources = inertia_of("lab-choices", "p-a")
+    assert sources["plant.m"] == "assumption: a" and sources["plant.i1"] == "schema default"
+    assert inertia == pytest.approx(
+        1.0 * 0.1**2 + resolve({})["plant.M"] * resolve({})["plant.L1"] ** 2 + resolve({})["plant.i1"]
+    )
+    assert invents_inertia("cite", "p-a") and invents_inertia("share", "p-b")
+    assert inertia_of("cite", "p-c") == (0.02, {"plant.I": "paper, Table 9"}) and not invents_inertia("cite", "p-c")
+
+
+def test_the_real_readings_pick_differently_under_the_two_counts() -> None:
+    """The issue's finding: counting per preset picks astw-theta-remark7, distinct pairs remark7-plant."""
+    per = {n: invented_per_preset(n) for n in reading_names()}
+    pairs = {n: invented_numbers(n) for n in reading_names()}
+    # astw-theta-remark7 cites the ASTW's Theta on every exp* preset that gave it by assumption
+    exp_astw_theta = sum(
+        1
+        for p in list_presets()
+        if fnmatch.fnmatchcase(p, "exp*")
+        and load_preset(p).sources.get("controller.astw.Theta", "").lower().startswith("assumption")
+    )
+    assert per["lab-choices"] - per["astw-theta-remark7"] == exp_astw_theta > 0
+    assert pick_by(COUNTING_RULES["per preset"]) == "astw-theta-remark7"
+    assert pick_by(COUNTING_RULES["distinct pairs"]) == "remark7-plant" == DEFAULT_READING
+    assert pairs["remark7-plant"] < min(v for n, v in pairs.items() if n != "remark7-plant")
+    # I is invented under every reading on scenario 2's plant: the paper gives only Theta
+    assert all(invents_inertia(n, "sim-s2") for n in reading_names())
+    assert inertia_of("remark7-plant", "sim-s2")[0] == pytest.approx(0.0212, rel=0.01)
 
 
 def test_uncertainty_target_moves_the_error_between_plant_and_model() -> None:
