@@ -13,13 +13,14 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from iwip_lab.studies.claim_criteria import Claim
+from iwip_lab.studies.claim_criteria import FRAGILE_FRACTION, Claim
 from iwip_lab.studies.report_render import Bullets, Code, Heading, Para, Strong, Table
 from iwip_lab.studies.sweep import RunOutcome, RunSpec, run_batch
 from sim_core.config.readings import load_reading
 from sim_core.config.values import resolve, to_json
 
 VERDICT_WORD = {"reproduced": "holds", "partly": "partly", "not reproduced": "fails", "not checked": "not checked"}
+FRAGILE_MARK = "*"  # after a verdict that is fragile (Claim.fragile not empty), here and in the README's table
 
 
 def effective_config(config: Mapping[str, Any]) -> dict[str, Any]:
@@ -83,7 +84,7 @@ def run_readings(
 
 def claims_json(primary: str, claims: Mapping[str, Sequence[Claim]]) -> list[dict[str, Any]]:
     """``claims.json``: the primary reading's claims, each with its verdict under every reading
-    (``readings``: a list of ``{reading, verdict, numbers, evidence}``) and ``holds_under``."""
+    (``readings``: a list of ``{reading, verdict, numbers, evidence, margins, fragile}``) and ``holds_under``."""
     out = []
     names = list(claims)
     for i, c in enumerate(claims[primary]):
@@ -95,7 +96,7 @@ def claims_json(primary: str, claims: Mapping[str, Sequence[Claim]]) -> list[dic
             if other.key != c.key:
                 raise RuntimeError(f"claims out of order under reading {r}: {other.key} vs {c.key}")
             j = other.to_json()
-            per.append({"reading": r, "verdict": j["verdict"], "numbers": j["numbers"], "evidence": j["evidence"]})
+            per.append({"reading": r, **{k: j[k] for k in ("verdict", "numbers", "evidence", "margins", "fragile")}})
         entry["readings"] = per
         entry["holds_under"] = [p["reading"] for p in per if p["verdict"] == "reproduced"]
         entry["partly_under"] = [p["reading"] for p in per if p["verdict"] == "partly"]
@@ -135,6 +136,12 @@ def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: Mat
                 for i, c in enumerate(claims[primary])
             ],
         ),
+        Para(
+            [
+                f"{FRAGILE_MARK} after a verdict: fragile (a condition within {FRAGILE_FRACTION:.0%} of its threshold, or a verdict "
+                "that flips with the run's length, the sample time or the noise seed); the reasons follow the numbers."
+            ]
+        ),
         Heading(3, "Where each claim holds"),
         Bullets(
             [
@@ -153,7 +160,10 @@ def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: Mat
 
 
 def _cell(c: Claim) -> Any:
-    return [Strong(c.verdict, c.verdict.replace(" ", "-")), ": ", c.evidence]
+    verdict: list[Any] = [Strong(c.verdict, c.verdict.replace(" ", "-"))]
+    if c.fragile:
+        return [*verdict, FRAGILE_MARK, ": ", c.evidence, " Fragile: ", "; ".join(c.fragile), "."]
+    return [*verdict, ": ", c.evidence]
 
 
 MATRIX_RUNS_HEADER = ("run", "readings", "group", "preset", "label", "controller", "status", "success", "ise", "iae")

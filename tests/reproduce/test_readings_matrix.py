@@ -15,7 +15,9 @@ import pytest
 
 from iwip_lab.cli import readme_claims
 from iwip_lab.cli.main import main
-from iwip_lab.studies.readings_matrix import effective_config
+from iwip_lab.studies.claim_criteria import Claim, Verdict
+from iwip_lab.studies.readings_matrix import FRAGILE_MARK, claims_json, effective_config, matrix_blocks
+from iwip_lab.studies.report_render import to_markdown
 from iwip_lab.studies.reproduce import QUICK_DURATION, plan
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
@@ -65,12 +67,37 @@ def test_every_claim_has_a_verdict_with_numbers_under_every_reading(matrix: Path
             and cells[:2] == [str(i + 1), c["statement"]]
         )
         for cell, p in zip(row[2:], c["readings"], strict=True):
-            assert cell.startswith(f"**{p['verdict']}**: "), (cell, p)
+            mark = FRAGILE_MARK if p["fragile"] else ""
+            assert cell.startswith(f"**{p['verdict']}**{mark}: "), (cell, p)
+            assert isinstance(p["margins"], dict)
     for c in claims:
         line = next(
             ln for ln in md.splitlines() if ln.startswith(f"- {claims.index(c) + 1}. {c['statement']}: holds under")
         )
         assert (", ".join(c["holds_under"]) or "no reading") in line
+
+
+def test_claims_json_and_the_matrix_carry_each_readings_margins_and_fragile_marks() -> None:
+    """No runs: two readings' claims, one fragile under one reading only."""
+
+    def claim(verdict: Verdict, fragile: tuple[str, ...], stable: float) -> Claim:
+        return Claim(
+            "k", "A claim.", "src", "crit", verdict, "ev", {"n": 1.0}, margins={"stable": stable}, fragile=fragile
+        )
+
+    claims = {
+        "lab-choices": [claim("reproduced", (), 0.5)],
+        "paper-alpha1": [claim("not reproduced", ("stable: -14% from its threshold",), -0.14)],
+    }
+    per = claims_json("lab-choices", claims)[0]["readings"]
+    assert [(p["reading"], p["margins"], p["fragile"]) for p in per] == [
+        ("lab-choices", {"stable": 0.5}, []),
+        ("paper-alpha1", {"stable": -0.14}, ["stable: -14% from its threshold"]),
+    ]
+    md = to_markdown(matrix_blocks("lab-choices", claims, None))
+    row = next(ln for ln in md.splitlines() if ln.startswith("| 1 | A claim."))
+    assert "| **reproduced**: ev |" in row
+    assert f"| **not reproduced**{FRAGILE_MARK}: ev Fragile: stable: -14% from its threshold. |" in row
 
 
 def test_shared_runs_equal_the_runs_of_their_own_reading(matrix: Path) -> None:
