@@ -190,6 +190,13 @@ def test_the_real_readings_pick_differently_under_the_two_counts() -> None:
     assert pick_by(COUNTING_RULES["per preset"]) == "astw-theta-remark7"
     assert pick_by(COUNTING_RULES["distinct pairs"]) == "remark7-plant" == DEFAULT_READING
     assert pairs["remark7-plant"] < min(v for n, v in pairs.items() if n != "remark7-plant")
+    concepts = " ".join((Path(__file__).resolve().parents[2] / "docs" / "concepts.md").read_text().split())
+    others = sorted(v for n, v in pairs.items() if n != "remark7-plant")
+    assert f"`remark7-plant` ({pairs['remark7-plant']} invented numbers against {others[0]}-{others[-1]}" in concepts
+    assert (
+        f"`astw-theta-remark7` ({per['astw-theta-remark7']}, tied with `voltage-command`, against "
+        f"{per['remark7-plant']} for `remark7-plant`)" in concepts
+    ) and per["voltage-command"] == per["astw-theta-remark7"]
     # I is invented under every reading on scenario 2's plant: the paper gives only Theta
     assert all(invents_inertia(n, "sim-s2") for n in reading_names())
     assert inertia_of("remark7-plant", "sim-s2")[0] == pytest.approx(0.0212, rel=0.01)

@@ -137,3 +137,14 @@ def test_an_older_claims_file_without_margins_or_fragile_renders_unmarked(tmp_pa
             e["margins"], e["fragile"] = {}, []
     assert "records its margins yet: none is marked fragile" in readme_claims.render(empty)
     assert main(["readme-claims", "--claims", str(path)]) == 0
+
+
+def test_the_readme_stays_within_200_lines_with_the_generated_table(block: str) -> None:
+    """The README today, and once its block is regenerated (one claim more, as issue 29 adds)."""
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    in_readme = readme_claims.block_of(readme)
+    outside = len(readme.splitlines()) - len(in_readme.splitlines())
+    rows_now = len(readme_claims.table_structure(in_readme)[1])
+    fixed = len(block.splitlines()) - len(SYNTHETIC)  # the generated block's lines beside its claim rows
+    assert len(readme.splitlines()) <= 200
+    assert outside + fixed + rows_now + 1 <= 200, (outside, fixed, rows_now)
