@@ -93,6 +93,7 @@ def test_near_the_margin_reaching_outlasts_the_10_s_run(runs: dict[str, RunOutco
         return sim.model.Theta * (alpha1 - (sim.plant.I - sim.model.I)) / sim.plant.I
 
     assert f"sigma's input gain is {gain(nominal) / gain(near):.0f} times smaller" in CONCEPTS
+    assert f"sigma's input gain {gain(nominal) / gain(near):.0f} times smaller, outlasts it (given 20 s" in README
     assert f"I_true {near.plant.I / near.model.I:.2f} times larger" in CONCEPTS
 
 
