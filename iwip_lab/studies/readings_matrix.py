@@ -138,8 +138,9 @@ def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: Mat
         ),
         Para(
             [
-                f"{FRAGILE_MARK} after a verdict: fragile (a condition within {FRAGILE_FRACTION:.0%} of its threshold, or a verdict "
-                "that flips with the run's length, the sample time or the noise seed); the reasons follow the numbers."
+                f"A verdict followed by {FRAGILE_MARK} is fragile (a condition within {FRAGILE_FRACTION * 100:.0f} % "
+                "of its threshold, or a verdict that flips with the run's length, the sample time or the noise "
+                "seed); the reasons follow its numbers."
             ]
         ),
         Heading(3, "Where each claim holds"),
