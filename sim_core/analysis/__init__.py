@@ -34,12 +34,19 @@ sampled loop includes the testbed's speed estimates when ``sensors.mode`` = test
   rise: the linear part, nu_dot = (ks + 1) alpha2 sigma (beta sign(sigma) dropped);
   lqr: tau = -K x.
 
+What the linearisation cannot see (the switching gains, the adaptation, saturation, the
+initial condition) the sliding-mode laws get beside it: ``gains`` (the reaching condition
+at x0 and the sampled chattering band at dt for the current gains), ``verify`` (a short
+headless run from x0), and ``verdict`` ("verified" / "not verified" / "unstable" with
+reasons, each labelled by what it assumes).
+
 Modules: ``linear`` (linearisations), ``sampled`` (the sampled loop), ``margin`` (zero
-dynamics and margin), ``report`` (:func:`analyse`).
+dynamics and margin), ``gains``, ``verify``, ``verdict``, ``report`` (:func:`analyse`).
 """
 
 from __future__ import annotations
 
+from sim_core.analysis.gains import Band, Reaching, band, reaching
 from sim_core.analysis.linear import (
     LinearLaw,
     closed_loop,
@@ -51,23 +58,30 @@ from sim_core.analysis.linear import (
 from sim_core.analysis.margin import Margin, ZeroDynamics, zero_dynamics
 from sim_core.analysis.report import SLIDING_LAWS, Analysis, analyse
 from sim_core.analysis.sampled import SensorModel, expm_small, sampled_loop, sensor_model, zoh
+from sim_core.analysis.verify import Verification, verify
 
 __all__ = [
     "SLIDING_LAWS",
     "Analysis",
+    "Band",
     "LinearLaw",
     "Margin",
+    "Reaching",
     "SensorModel",
+    "Verification",
     "ZeroDynamics",
     "analyse",
+    "band",
     "closed_loop",
     "equivalent_control_gain",
     "expm_small",
     "linear_law",
     "plant_linearisation",
+    "reaching",
     "sampled_loop",
     "sensor_model",
     "sigma_gradient",
+    "verify",
     "zero_dynamics",
     "zoh",
 ]

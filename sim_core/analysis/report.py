@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_core.analysis.gains import REACH_LAWS, Band, Reaching, band, reaching
 from sim_core.analysis.linear import (
     STATE_NAMES,
     actuator_gains,
@@ -31,11 +32,17 @@ from sim_core.analysis.margin import (
     zero_dynamics_margin,
 )
 from sim_core.analysis.sampled import sampled_loop, sensor_model
+from sim_core.analysis.verdict import band_json, reaching_json, verdict_of, verification_json
+from sim_core.analysis.verify import VERIFY_SECONDS, Verification, verify
 from sim_core.controllers import CONTROLLERS
 from sim_core.engine import layout as Lo
 from sim_core.model.plant import derive_plant, true_plant
 
 SLIDING_LAWS = ("stw", "astw", "smc", "rise")
+LINEARISATION_ASSUMES = (
+    "equivalent control, linearised at the upright: cannot see the switching gains, the adaptation,"
+    " the actuator's saturation or the initial condition"
+)
 
 
 @dataclass(frozen=True)
@@ -61,6 +68,9 @@ class Analysis:
     discrete_poles: tuple[complex, ...]
     notes: tuple[str, ...] = field(default_factory=tuple)
     sigma_input_gain: float | None = None
+    reaching: Reaching | None = None
+    band: Band | None = None
+    verification: Verification | None = None
 
     @property
     def stable(self) -> bool:
@@ -74,11 +84,24 @@ class Analysis:
         """Every sampled-loop pole strictly inside the unit circle (False when there is no sampled loop)."""
         return bool(self.discrete_poles) and all(abs(z) < 1.0 for z in self.discrete_poles)
 
+    @property
+    def verdict(self) -> tuple[str, tuple[str, ...]]:
+        """("verified" | "not verified" | "unstable", the reasons): the linearisation, the gain
+        check and the verification run together (``sim_core.analysis.verdict``)."""
+        return verdict_of(self)
+
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form; complex numbers as ``{"re": .., "im": ..}``."""
         zd = self.zero_dynamics
         mg = self.margin
+        word, reasons = self.verdict
         return {
+            "verdict": word,
+            "verdict_reasons": list(reasons),
+            "linearisation_assumes": LINEARISATION_ASSUMES if self.controller in SLIDING_LAWS else "",
+            "reaching": reaching_json(self.reaching),
+            "chattering": band_json(self.band),
+            "verification": verification_json(self.verification),
             "controller": self.controller,
             "plant": {
                 "I_model": self.I_model,
@@ -193,11 +216,14 @@ def _lqr_closure(cfg: dict[str, Any], p: np.ndarray) -> _Closure:
     return _Closure(method="exact, A - B K of the true plant", J=Ae - Be @ K, margin=margin)
 
 
-def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) -> Analysis:
+def analyse(
+    cfg: Mapping[str, Any], controller_state: np.ndarray | None = None, verify_seconds: float | None = VERIFY_SECONDS
+) -> Analysis:
     """Stability analysis of a resolved configuration (``sim_core.config.values.resolve``).
 
-    ``controller_state``: the live controller state (e.g. SMC's current K); default the
-    state at t = 0."""
+    ``controller_state``: the live controller state (e.g. SMC's current K, ASTW's k1: the
+    chattering band's gain); default the state at t = 0. ``verify_seconds``: length of the
+    verification run (s; None: no run)."""
     cfg = dict(cfg)
     name = cfg["controller.name"]
     info = CONTROLLERS[name]
@@ -228,6 +254,8 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
             " noise and quantisation are not modelled; the continuous Jacobian takes the sensors as ideal"
         )
     J = closure.J
+    c_init = info.initial_state(cfg)
+    gain_check = name in REACH_LAWS and not closure.degenerate
     return Analysis(
         controller=name,
         I_model=model.I,
@@ -248,4 +276,7 @@ def analyse(cfg: Mapping[str, Any], controller_state: np.ndarray | None = None) 
         discrete_poles=poles,
         notes=tuple(notes),
         sigma_input_gain=closure.sigma_gain,
+        reaching=reaching(cfg, c_init) if gain_check else None,
+        band=band(cfg, c0, closure.sigma_gain or 0.0, actuator_gains(p)[0]) if gain_check else None,
+        verification=None if verify_seconds is None else verify(cfg, verify_seconds),
     )
