@@ -9,6 +9,9 @@ from typing import Any
 
 from iwip_lab.cli import checks
 from sim_core.analysis import Analysis, analyse
+from sim_core.analysis.report import LINEARISATION_ASSUMES, SLIDING_LAWS
+from sim_core.analysis.verdict import REACHING_ASSUMES, band_assumes, verification_assumes
+from sim_core.analysis.verify import VERIFY_SECONDS
 from sim_core.config.scenario import Scenario
 
 
@@ -24,6 +27,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
     ap.add_argument("--variant", type=int, help="apply the preset's variant number N (0-based)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     ap.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    ap.add_argument(
+        "--verify-seconds",
+        type=float,
+        default=VERIFY_SECONDS,
+        help=f"length of the headless verification run from the initial condition, s (default {VERIFY_SECONDS:g})",
+    )
+    ap.add_argument("--no-verify", action="store_true", help="no verification run (the verdict is then 'not verified')")
     return ap
 
 
@@ -47,10 +57,14 @@ def _c(z: complex) -> str:
 
 def render_text(a: Analysis, preset: str, reading: str) -> str:
     """The analysis as a short human-readable report."""
+    word, reasons = a.verdict
     lines = [
         f"preset {preset}, reading {reading}, controller {a.controller}",
+        f"verdict: {word.upper()}",
+        *(f"  because {r}" for r in reasons if word != "verified"),
         f"plant: I_model = {a.I_model:.6g} kg m^2, I_true = {a.I_true:.6g} kg m^2, i2 = {a.i2:.6g} kg m^2, "
         f"m0_model g = {a.m0_model * a.g:.6g} N m, m0_true g = {a.m0_true * a.g:.6g} N m",
+        *([f"[{LINEARISATION_ASSUMES}]"] if a.controller in SLIDING_LAWS else []),
         f"closed-loop Jacobian ({a.jacobian_method}), state [theta1, theta1_dot, theta2_dot]:",
         "  eigenvalues (1/s): " + (", ".join(_c(z) for z in a.eigenvalues) or "none"),
     ]
@@ -90,14 +104,52 @@ def render_text(a: Analysis, preset: str, reading: str) -> str:
         ]
     else:
         lines.append(f"sampled loop at dt = {a.dt:.6g} s: none (no equivalent control)")
+    lines += gain_check_text(a)
     lines += [f"note: {n}" for n in a.notes]
     return "\n".join(lines)
+
+
+def gain_check_text(a: Analysis) -> list[str]:
+    """The gain-dependent check and the verification run, each labelled by what it assumes."""
+    lines = []
+    r = a.reaching
+    if r is not None:
+        lines += [
+            f"[{REACHING_ASSUMES}]",
+            f"  sigma0 = {r.sigma0:.6g} rad, Psi = {r.psi:.6g} rad/s, b = {r.b:.6g} rad/s per unit of u",
+            f"  needed: |u| > {r.u_needed:.6g} (applied torque past {r.tau_needed:.6g} N m;"
+            f" the actuator reaches {r.tau_reach:.6g} N m); the law gives {r.u_now:.6g} now",
+            "  t_reach = "
+            + ("never" if r.t_reach is None else f"{r.t_reach:.4g} s")
+            + ", t_fall = "
+            + ("none" if r.t_fall is None else f"{r.t_fall:.4g} s")
+            + f": {'ok' if r.ok else 'FAILS'}: {r.reason}",
+        ]
+    b = a.band
+    if b is not None:
+        lines += [
+            f"[{band_assumes(b.dt)}]",
+            f"  k1 = {b.k1:.6g}: |sigma| band = {b.sigma_band:.6g} rad, torque swing = {b.tau_swing:.6g} N m"
+            f" (actuator {b.tau_reach:.6g} N m)"
+            + ("" if b.k1_runaway is None else f", ASTW runaway gain k1* = {b.k1_runaway:.6g}"),
+            f"  {'ok' if b.ok else 'FAILS'}: {b.reason}",
+        ]
+    v = a.verification
+    if v is not None:
+        k1 = "" if v.peak_k1 is None else f", k1 peak {v.peak_k1:.6g} end {v.final_k1:.6g}"
+        lines += [
+            f"[{verification_assumes(v.duration)}]",
+            f"  diverged {'yes' if v.diverged else 'no'}, final theta1 = {v.final_theta1:.6g} rad,"
+            f" max |theta1| = {v.max_abs_theta1:.6g} rad, saturated {100 * v.saturated_fraction:.3g} % of the run{k1}",
+            f"  {'ok' if v.ok else 'FAILS'}: {v.reason}",
+        ]
+    return lines
 
 
 def main(args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str]]) -> int:
     """Run ``iwip-lab analyze``; returns the exit status."""
     cfg, reading = configuration(args, parse_sets)
-    a = analyse(cfg)
+    a = analyse(cfg, verify_seconds=None if args.no_verify else args.verify_seconds)
     if args.json:
         print(json.dumps({"preset": args.preset, "reading": reading, **a.to_json()}, indent=2))
     else:
