@@ -44,9 +44,7 @@ def analyze_json(args: list[str], capsys: pytest.CaptureFixture[str]) -> dict[st
 
 
 @pytest.mark.parametrize("reading", ["remark7-plant", "lab-choices"])
-def test_astw_with_theta_1e_6_is_not_verified_with_the_reason(
-    reading: str, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_astw_with_theta_1e_6_is_not_verified_with_the_reason(reading: str, capsys: pytest.CaptureFixture[str]) -> None:
     """The linearisation calls it stable; the run falls (|theta1| > pi/2 at 5 s): the verdict says so."""
     args = ["--preset", "sim-s1-case1", "--reading", reading, "--set", "controller.astw.Theta=1e-6"]
     doc = analyze_json(args, capsys)
