@@ -4,7 +4,12 @@
 state under the session's lock, then computes off the lock (in FastAPI's thread pool, so
 neither the event loop nor the session's pacing waits): the closed-loop eigenvalues about
 the upright (1/s), the zero dynamics on sigma = 0, the inertia margin (kg m^2 and % of the
-model's I) and the sampled loop's poles at ``sim.dt``.
+model's I) and the sampled loop's poles at ``sim.dt``; beside them, for the sliding-mode
+laws, the gain-dependent check (reaching at x0, the sampled chattering band) and, for every
+law, a 5 s headless verification run of a new Simulation from the configuration's initial
+condition (``sim_core.analysis.verify``): its compiled kernel releases the GIL, so it runs in
+the same thread pool without holding the event loop (about 1-3 ms at dt = 1-6 ms, at most
+``MAX_STEPS`` steps), and the verdict with its reasons.
 """
 
 from __future__ import annotations

@@ -185,10 +185,70 @@ class Margin(BaseModel):
     key_limit: str | None
 
 
+class Reaching(BaseModel):
+    """The reaching condition at the initial condition, state frozen (``sim_core.analysis.gains``)."""
+
+    sigma0: float | None = Field(description="rad")
+    psi: float | None = Field(description="sigma_dot at u = 0, rad/s")
+    b: float | None = Field(description="d(sigma_dot)/du at x0")
+    u_needed: float | None
+    u_now: float | None
+    tau_needed: float | None = Field(description="N m, the equivalent torque at x0")
+    tau_reach: float | None = Field(description="N m, the actuator's reach at x0; null: unlimited")
+    t_reach: float | None = Field(description="s; null: never")
+    t_fall: float | None = Field(description="s; null: no fall within 10 s")
+    within_actuator: bool
+    ok: bool
+    reason: str
+    assumes: str
+
+
+class Chattering(BaseModel):
+    """The STW/ASTW's sampled chattering band at dt (``sim_core.analysis.gains``)."""
+
+    dt: float = Field(description="s")
+    k1: float | None
+    sigma_band: float | None = Field(description="rad")
+    tau_swing: float | None = Field(description="N m")
+    tau_reach: float | None = Field(description="N m; null: unlimited")
+    k1_runaway: float | None = Field(description="ASTW's k1* = 2 sqrt(mu) / (b dt); null otherwise")
+    ok: bool
+    reason: str
+    assumes: str
+
+
+class Verification(BaseModel):
+    """The short headless verification run from the initial condition (``sim_core.analysis.verify``)."""
+
+    duration: float = Field(description="s")
+    dt: float = Field(description="s")
+    diverged: bool
+    fallen: bool
+    settled: bool
+    band: float = Field(description="rad, metrics.settling_band")
+    final_theta1: float | None = Field(description="rad")
+    max_abs_theta1: float | None = Field(description="rad")
+    final_window_max_abs_theta1: float | None = Field(description="rad, over the run's last second")
+    saturated_fraction: float
+    final_saturated_fraction: float
+    peak_k1: float | None
+    final_k1: float | None
+    ok: bool
+    unstable: bool
+    reason: str
+    assumes: str
+
+
 class Analysis(BaseModel):
     """``GET .../analysis``: the closed loop about the upright (``iwip-lab analyze --json``)."""
 
     session: str
+    verdict: str = Field(description="verified, not verified or unstable")
+    verdict_reasons: list[str]
+    linearisation_assumes: str
+    reaching: Reaching | None
+    chattering: Chattering | None
+    verification: Verification | None
     preset: str | None
     t: float = Field(description="s")
     controller: str

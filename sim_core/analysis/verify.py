@@ -2,10 +2,13 @@
 
 It sees what a linearisation cannot: the switching gains, the adaptation, the actuator's
 saturation, the sampling, friction and (testbed) sensor noise, from x0 rather than from the
-upright. It runs the configuration as given (gains, dt, ``init.*``, seed) for
+upright. It runs the configuration as given (gains, dt, ``init.*``, seed; the kernel's own law,
+whatever ``controller.backend`` says: a C build is checked by its own tests) for
 :data:`VERIFY_SECONDS` s (or ``sim.duration`` if shorter) with the push and the
 disturbances of the configuration left on. After compilation a 5 s run takes about 1 ms at
 dt = 6 ms and 3 ms at 1 ms (0.2 ms: 16 ms).
+
+At most :data:`MAX_STEPS` steps (a finer dt shortens the run; its label says how long).
 
 Judged, in this order: *diverged* (the kernel's bounds), *fallen* (|theta1| >= pi/2 rad at
 the end), *not settled* (max |theta1| over the last :data:`FINAL_WINDOW` s above the lab's
@@ -25,11 +28,13 @@ import numpy as np
 from sim_core import metrics
 from sim_core.config.schema import ConfigError
 from sim_core.engine import layout as Lo
+from sim_core.engine.backends import KERNEL
 from sim_core.engine.simulation import Simulation
 
 VERIFY_SECONDS = 5.0  # s of simulated time
 FINAL_WINDOW = 1.0  # s at the run's end over which "settled" and "saturated at the end" are judged
 FALLEN = math.pi / 2  # rad: |theta1| at the end at or beyond this is a fallen pendulum
+MAX_STEPS = 100_000  # control steps at most (a fine dt shortens the run: about 0.1 s of CPU)
 
 
 @dataclass(frozen=True)
@@ -63,9 +68,9 @@ def _finite_or_none(values: np.ndarray, pick: str) -> float | None:
 
 def verify(cfg: Mapping[str, Any], seconds: float = VERIFY_SECONDS) -> Verification | None:
     """Run ``cfg`` headless for min(``seconds``, ``sim.duration``) s and judge it (None if the kernel refuses it)."""
-    duration = min(float(seconds), float(cfg["sim.duration"]))
+    duration = min(float(seconds), float(cfg["sim.duration"]), MAX_STEPS * float(cfg["sim.dt"]))
     try:
-        sim = Simulation(dict(cfg))
+        sim = Simulation({**cfg, "controller.backend": KERNEL})
     except ConfigError:
         return None
     sim.run(duration)

@@ -42,3 +42,23 @@ def test_analysis_follows_the_session_s_reading(client: TestClient, reading: str
     doc = client.get(f"/api/sessions/{made.json()['id']}/analysis").json()
     assert doc["alpha1"] == alpha1 and doc["margin"]["dI_max"] == pytest.approx(alpha1)
     assert doc["margin"]["stable"] is stable and doc["zero_dynamics"]["stable"] is stable
+
+
+def test_analysis_answers_the_verdict_and_the_gain_check(client: TestClient) -> None:
+    """The new fields, equal to the library's; a Theta = 1e-6 slider move turns the verdict from verified."""
+    made = client.post("/api/sessions", json={"preset": "sim-s1-case1", "reading": "remark7-plant"})
+    assert made.status_code == 201, made.text
+    sid = made.json()["id"]
+    doc = client.get(f"/api/sessions/{sid}/analysis").json()
+    expected = analyse(resolve(client.get(f"/api/sessions/{sid}").json()["config"])).to_json()
+    for key in ("verdict", "verdict_reasons", "linearisation_assumes", "reaching", "chattering", "verification"):
+        assert doc[key] == expected[key], key
+    assert doc["verdict"] == "verified"
+    assert doc["verification"]["assumes"].startswith("a 5 s run")
+    assert doc["chattering"]["assumes"].startswith("sampled at dt")
+    r = client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.Theta": 1e-6})
+    assert r.status_code == 200, r.text
+    after = client.get(f"/api/sessions/{sid}/analysis").json()
+    assert after["stable"] is True  # the linearisation cannot see it
+    assert after["verdict"] in ("not verified", "unstable")
+    assert after["reaching"]["ok"] is False and after["verification"]["fallen"] is True
