@@ -77,3 +77,35 @@ def test_panel_margin_follows_alpha1_and_equals_the_api(lab: LabServer, open_pag
     page.get_by_test_id("analysis-panel").scroll_into_view_if_needed()
     shot(page, "analysis-panel", "analysis-panel")
     assert console.errors == []
+
+
+def test_panel_turns_red_for_theta_1e_6_and_labels_what_each_figure_assumes(lab: LabServer, open_page: Any) -> None:
+    """sim-s1-case1 converges: verified (green); Theta = 1e-6 from another client: the verdict the API gives, red."""
+    sid = new_session(lab, preset="sim-s1-case1", reading="remark7-plant")
+    page, console = open_page(url(lab, sid))
+    page.wait_for_selector("[data-testid=analysis-panel][data-version]", timeout=15_000)
+    verdict = page.get_by_test_id("analysis-verdict")
+    assert verdict.get_attribute("data-verdict") == "verified"
+    assert page.get_by_test_id("analysis-panel").get_attribute("data-state") == "stable"
+    label = page.get_by_test_id("analysis-linear-label").inner_text()
+    assert "linearised at the upright: cannot see the switching gains" in label
+    assert "sampled at dt = 0.001 s" in page.get_by_test_id("analysis-panel").inner_text()
+    assert "verified by a 5 s run" in page.get_by_test_id("analysis-panel").inner_text()
+    with lab.client() as client:
+        r = client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.Theta": 1e-6})
+        assert r.status_code == 200, r.text
+        page.wait_for_function(
+            "document.querySelector('[data-testid=analysis-verdict]').dataset.verdict !== 'verified'", timeout=10_000
+        )
+        api = client.get(f"/api/sessions/{sid}/analysis").json()
+    assert api["verdict"] in ("not verified", "unstable")
+    assert verdict.get_attribute("data-verdict") == api["verdict"]
+    assert page.get_by_test_id("analysis-panel").get_attribute("data-state") in ("unstable", "not-verified")
+    colour = verdict.evaluate("(e) => getComputedStyle(e).color")
+    assert colour == "rgb(201, 42, 42)", colour
+    reasons = page.get_by_test_id("analysis-verdict-reasons").inner_text()
+    assert "reaching at the initial condition" in reasons and "fell" in reasons
+    assert page.get_by_test_id("analysis-reaching").get_attribute("class") == "bad"
+    page.get_by_test_id("analysis-panel").scroll_into_view_if_needed()
+    shot(page, "analysis-panel-theta-1e-6", "analysis-panel")
+    assert console.errors == []

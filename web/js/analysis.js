@@ -1,8 +1,11 @@
 // Stability panel: the session's analysis about the upright (GET /api/sessions/{id}/analysis):
 // closed-loop eigenvalues in the s-plane (signed-log axes, 1/s), the sampled loop's poles in
 // the z-plane with the unit circle, the zero dynamics on sigma = 0 and the inertia margin
-// (kg m^2 and % of the model's I). Refreshed, debounced, whenever a setting changes (the
-// stream's "set" events, from any client) and after every reset.
+// (kg m^2 and % of the model's I). Beside that linearisation, which cannot see the switching
+// gains, the gain-dependent check (reaching at x0, state frozen; the sampled chattering band
+// at dt) and a 5 s verification run, each labelled by what it assumes, and the verdict of the
+// whole: the card turns red when it is "not verified" or "unstable". Refreshed, debounced,
+// whenever a setting changes (the stream's "set" events, from any client) and after every reset.
 
 import { api, sessionPath } from "./api.js";
 import { el, fmt } from "./params.js";
@@ -92,9 +95,24 @@ class StabilityPanel {
     this.eig = el("dd", { "data-testid": "analysis-eigenvalues", text: "–" });
     this.disc = el("dd", { "data-testid": "analysis-discrete", text: "–" });
     this.note = el("p", { class: "muted small", "data-testid": "analysis-note" });
+    this.verdict = el("p", { class: "analysis-verdict", "data-testid": "analysis-verdict", text: "–" });
+    this.reasons = el("ul", { class: "analysis-reasons small", "data-testid": "analysis-verdict-reasons" });
+    this.linearLabel = el("p", { class: "muted small analysis-label", "data-testid": "analysis-linear-label" });
+    this.reach = el("dd", { "data-testid": "analysis-reaching", text: "–" });
+    this.band = el("dd", { "data-testid": "analysis-chattering", text: "–" });
+    this.run = el("dd", { "data-testid": "analysis-verification", text: "–" });
+    this.bandLabel = el("dt", { text: "sampled at dt" });
+    this.runLabel = el("dt", { text: "verified by a run" });
+    this.reachRow = el("div", {}, el("dt", { text: "reaching at x0 (frozen)" }), this.reach);
+    this.bandRow = el("div", {}, this.bandLabel, this.band);
+    this.runRow = el("div", {}, this.runLabel, this.run);
     const row = (label, dd, title) => el("div", { title }, el("dt", { text: label }), dd);
     root.replaceChildren(
       el("h2", { text: "Stability about the upright" }),
+      this.verdict,
+      this.reasons,
+      el("dl", { class: "analysis-list" }, this.reachRow, this.bandRow, this.runRow),
+      this.linearLabel,
       planes,
       el(
         "dl",
@@ -169,9 +187,37 @@ class StabilityPanel {
     if (zd) sets.push({ points: zd.eigenvalues, colour: "#e8590c", marker: "o" });
     this.s.draw(sets, false);
     this.z.draw([{ points: a.discrete_poles, colour: "#2f9e44", marker: "x" }], true);
+    this.showGainCheck(a);
     this.version++;
     this.root.dataset.version = String(this.version);
-    this.root.dataset.state = a.stable ? "stable" : "unstable";
+    this.root.dataset.state = a.verdict === "verified" ? "stable" : a.verdict === "unstable" ? "unstable" : "not-verified";
+  }
+
+  /** The verdict, its reasons and the gain-dependent figures, each titled by what it assumes. */
+  showGainCheck(a) {
+    const ok = a.verdict === "verified";
+    this.verdict.textContent = `verdict: ${a.verdict}`;
+    this.verdict.className = `analysis-verdict ${ok ? "ok" : "bad"}`;
+    this.verdict.dataset.verdict = a.verdict;
+    this.reasons.replaceChildren(...(ok ? [] : a.verdict_reasons.map((r) => el("li", { text: r }))));
+    this.linearLabel.textContent = a.linearisation_assumes ? `below: ${a.linearisation_assumes}` : "below: linearised at the upright";
+    const r = a.reaching;
+    const t = (v) => (typeof v === "number" ? `${fmt(v)} s` : "never");
+    this.reach.textContent = r ? `${t(r.t_reach)} vs fall ${t(r.t_fall)}` : "n/a";
+    this.reach.className = r ? (r.ok ? "ok" : "bad") : "";
+    this.reachRow.title = r ? `${r.assumes}: ${r.reason}` : "";
+    const b = a.chattering;
+    this.band.textContent = b ? `|σ| ${fmt(b.sigma_band)} rad, τ ±${fmt(b.tau_swing)} N m` : "n/a";
+    this.band.className = b ? (b.ok ? "ok" : "bad") : "";
+    this.bandRow.title = b ? `${b.assumes}: ${b.reason}` : "";
+    this.bandLabel.textContent = `sampled at dt = ${fmt(a.dt)} s`;
+    const v = a.verification;
+    this.run.textContent = v
+      ? `|θ1| ${typeof v.final_theta1 === "number" ? fmt(Math.abs(v.final_theta1)) : "n/a"} rad, sat. ${fmt(100 * v.saturated_fraction)} %${v.diverged ? ", diverged" : ""}`
+      : "none";
+    this.run.className = v ? (v.ok ? "ok" : "bad") : "";
+    this.runRow.title = v ? `${v.assumes}: ${v.reason}` : "";
+    this.runLabel.textContent = v ? `verified by a ${fmt(v.duration)} s run` : "verified by a run";
   }
 }
 
