@@ -18,8 +18,9 @@
     iwip-lab export-c --preset NAME [--reading R] [--set KEY=VALUE ...] --out DIR [--real double|float]
                                        the controller as verified C99 (module, test vectors, sketch)
     iwip-lab serve [--host H] [--port P] [--token T]   the browser lab (one process; several: docs/deployment.md)
-    iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json]
-                                       eigenvalues, zero dynamics, inertia margin, sampled poles
+    iwip-lab analyze --preset NAME [--reading R] [--set KEY=VALUE ...] [--json] [--no-verify]
+                                       verdict; eigenvalues, zero dynamics, inertia margin, sampled poles;
+                                       reaching, sampled chattering band, a 5 s verification run
 
 Benchmarks: ``./lab bench NAME`` (``bench/``, not part of the wheel).
 
