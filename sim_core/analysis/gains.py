@@ -22,7 +22,9 @@ What the equivalent-control linearisation cannot see: it holds sigma = 0 whateve
   superattracting cycle (d|sigma_{k+1}|/d|sigma_k| = 0 there): the O(dt^2) real-sliding
   accuracy of Levant (1993, "Sliding order and sliding accuracy in sliding mode control",
   Int. J. Control 58(6), the paper's reference) with its constant for the k1 term. The
-  torque swings by +-Theta k1 a / 2 (applied torque: times the actuator's gain). ASTW: k1
+  torque swings by +-Theta k1 a / 2 (applied torque: times the actuator's gain). With k2 = 0
+  the lab's own run ends on this orbit to 1e-3; the w term (k2 b dt^2 a period) widens the
+  run's band, by up to 1.5x on the simulation plant with the paper's k2 = 2.43. ASTW: k1
   falls only while |sigma| < mu (20), so the band's k1* = 2 mu^(1/2) / (b dt) is an
   unstable equilibrium of the sampled adaptation: above it k1 climbs for ever. SMC: the
   boundary layer tanh(sigma/phi) is continuous; the sampled loop is that of the
@@ -113,6 +115,8 @@ def fall_time(p: np.ndarray, x0: np.ndarray, step: float = 1e-3) -> float | None
     x = np.array(x0, dtype=np.float64)
     if abs(x[0]) >= FALL_ANGLE:
         return 0.0
+    if not np.any(x):  # at rest at the upright: it never falls
+        return None
     t = 0.0
     while t < FALL_HORIZON:
         k1 = _rhs(p, x, 0.0)
