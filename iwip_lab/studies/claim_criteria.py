@@ -10,6 +10,9 @@ Shared criteria (SI units):
 
 - *stable*: the run did not diverge and |theta1| < 0.05 rad over its last 2 s
   (:data:`~iwip_lab.studies.sweep.STABLE_BAND`, :data:`~iwip_lab.studies.sweep.STABLE_WINDOW`);
+- *balanced* (:func:`balanced`), the precondition of every comparison among controllers: the same
+  band and window, over the run's last 2 s or the 2 s before a given time (the push); a fallen or
+  diverged controller never ranks, and a condition that needs it does not hold;
 - *reaching time*: the first time after which |sigma| stays below 0.01 rad to the end;
 - *k1 bounded*: k1 stays finite and stopped growing: its maximum over the last quarter of
   the run is at most its maximum before;
@@ -51,6 +54,20 @@ FRAGILE_FRACTION = 0.2  # a condition within +-20 % of its threshold (or competi
 
 
 @dataclass(frozen=True)
+class Condition:
+    """One condition of a claim: whether it holds, the keys of :attr:`Claim.numbers` it compares,
+    and whether the verdict counts it (False: a precondition, a controller balanced)."""
+
+    holds: bool
+    figures: tuple[str, ...] = ()
+    counts: bool = True
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"holds": self.holds, "figures": list(self.figures), "counts": self.counts}
+
+
+@dataclass(frozen=True)
 class Claim:
     """One claim of the paper and what this lab finds."""
 
@@ -67,6 +84,8 @@ class Claim:
     fragile: tuple[str, ...] = ()
     """Why the verdict is fragile (a margin within FRAGILE_FRACTION, a flip with the run's length,
     the sample time or the noise seed); empty: robust."""
+    conditions: dict[str, Condition] = field(default_factory=dict)
+    """The conditions the check evaluated, by name (those with ``counts`` make the verdict)."""
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form (non-finite floats as None)."""
@@ -83,6 +102,7 @@ class Claim:
             "figures": list(self.figures),
             "margins": margins,
             "fragile": list(self.fragile),
+            "conditions": {k: v.to_json() for k, v in self.conditions.items()},
         }
 
 
@@ -217,3 +237,128 @@ SETTLING_TEXT = (
 def inf_if_none(x: float | None) -> float:
     """A time in s, inf for None (the event never happened)."""
     return math.inf if x is None else float(x)
+
+
+# ---------------------------------------------------------------------- preconditions and conditions
+
+
+@dataclass(frozen=True)
+class Balance:
+    """Whether a run kept the pendulum up over a window: not diverged and max |theta1| < ``band``."""
+
+    controller: str
+    balanced: bool
+    diverged: bool
+    max_abs_theta1: float  # rad, over the window
+    mean_abs_theta1: float  # rad, over the window
+    band: float  # rad
+    window: float  # s
+    until: float | None  # s: the window's end (None: the run's end)
+
+    def where(self) -> str:
+        """The window in words."""
+        return (
+            f"the last {self.window:g} s"
+            if self.until is None
+            else f"the {self.window:g} s before t = {self.until:g} s"
+        )
+
+    def describe(self) -> str:
+        """E.g. "STW fell: mean |theta1| 3.08 rad over the last 2 s (max 3.85 rad, band 0.05 rad)"."""
+        who = self.controller.upper()
+        if self.diverged:
+            return f"{who} diverged"
+        state = "balanced" if self.balanced else "fell"
+        return (
+            f"{who} {state}: mean |theta1| {self.mean_abs_theta1:.3g} rad over {self.where()} "
+            f"(max {self.max_abs_theta1:.3g} rad, band {self.band:g} rad)"
+        )
+
+
+def balanced(
+    o: RunOutcome, until: float | None = None, band: float = STABLE_BAND, window: float = STABLE_WINDOW
+) -> Balance:
+    """Did the run keep |theta1| < ``band`` rad over ``window`` s (its last, or those before ``until`` s)?
+
+    The lab's *stable* criterion (STABLE_BAND = 0.05 rad, STABLE_WINDOW = 2 s): 0.05 rad is about
+    3 degrees, far above the testbed's noise and the balanced runs' residual oscillation (at most
+    0.037 rad over the last 2 s of the experiments) and far below a pendulum lying near the bottom
+    (about 3 rad); 2 s is several periods of every residual oscillation seen. A diverged run
+    (status not "ok") never balanced.
+    """
+    log = _log(o)
+    t = log[:, Lo.L_T]
+    end = float(t[-1]) + o.dt if until is None else until
+    rows = log[(t >= end - window - 1e-12) & (t < end - 1e-12), Lo.L_TH1] if t.size else log[:0, Lo.L_TH1]
+    if rows.size == 0:
+        rows = log[-1:, Lo.L_TH1]
+    mags = np.abs(rows)
+    finite = rows.size > 0 and bool(np.all(np.isfinite(mags)))
+    peak = float(np.max(mags)) if finite else math.inf
+    mean = float(np.mean(mags)) if finite else math.inf
+    diverged = o.status != "ok"
+    return Balance(o.controller, (not diverged) and peak < band, diverged, peak, mean, band, window, until)
+
+
+def comparison_margin(value: float, threshold: float, *, below: bool = True) -> float:
+    """:func:`margin`, with a competitor's infinite figure (it never settled) as full room: 1 when
+    ``value`` is finite and below (or -1 above), NaN when both are infinite."""
+    if math.isinf(threshold) and math.isfinite(value):
+        return 1.0 if below else -1.0
+    return margin(value, threshold, below=below)
+
+
+@dataclass
+class Conditions:
+    """A check's conditions, its margins and its verdict, built up one condition at a time.
+
+    A comparison names the controllers it needs: if one of them did not balance it does not hold
+    and its margin is NaN (undefined: a fallen controller does not rank)."""
+
+    items: dict[str, Condition] = field(default_factory=dict)
+    margins: dict[str, float] = field(default_factory=dict)
+
+    def precondition(self, b: Balance, figure: str, prefix: str = "") -> bool:
+        """Record ``b`` (its margin: max |theta1| against the band), uncounted; True if balanced."""
+        name = f"{prefix}{b.controller.upper()} balanced" + ("" if b.until is None else f" before t = {b.until:g} s")
+        self.items[name] = Condition(b.balanced, (figure,), counts=False)
+        self.margins[name] = margin(b.max_abs_theta1, b.band)
+        return b.balanced
+
+    def compare(
+        self,
+        name: str,
+        value: float,
+        threshold: float,
+        needs: Sequence[Balance],
+        figures: tuple[str, ...],
+        *,
+        below: bool = True,
+    ) -> bool:
+        """``value < threshold`` (``below``) or ``>``, held only if every controller of ``needs`` balanced."""
+        up = all(b.balanced for b in needs)
+        holds = up and (value < threshold if below else value > threshold)
+        return self.record(name, holds, comparison_margin(value, threshold, below=below) if up else math.nan, figures)
+
+    def record(
+        self, name: str, holds: bool, margin_value: float, figures: tuple[str, ...], *, counts: bool = True
+    ) -> bool:
+        """Record a condition evaluated by the check itself; returns ``holds``."""
+        self.items[name] = Condition(holds, figures, counts)
+        self.margins[name] = margin_value
+        return holds
+
+    def verdict(self) -> Verdict:
+        """:func:`verdict_of` the counted conditions."""
+        counted = [c.holds for c in self.items.values() if c.counts]
+        return verdict_of(sum(counted), len(counted))
+
+    def fragile(self) -> tuple[str, ...]:
+        """:func:`fragile_margins` of every condition's margin."""
+        return fragile_margins(self.margins)
+
+
+def fallen_text(balances: Sequence[Balance]) -> str:
+    """ "; not ranked (fell or diverged): ..." for the controllers that did not balance, else ""."""
+    down = [b.describe() for b in balances if not b.balanced]
+    return "; not ranked (fell or diverged): " + "; ".join(down) if down else ""

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from iwip_lab.studies.claim_criteria import Claim, Results
 from iwip_lab.studies.claims_experiments import (
+    check_exp1_all_converge,
     check_exp1_chattering,
     check_exp1_convergence,
     check_exp2_astw_vs_stw,
@@ -37,6 +38,7 @@ CHECKS: tuple[Callable[[Results], Claim], ...] = (
     check_s3_rejection,
     check_exp_table1,
     check_exp1_convergence,
+    check_exp1_all_converge,
     check_exp1_chattering,
     check_exp2_push,
     check_exp2_astw_vs_stw,

@@ -272,15 +272,16 @@ def test_push_claims_use_the_window_after_the_push() -> None:
 
 def test_push_claims_are_decided_by_the_figures_corrected_for_the_error_before_the_push() -> None:
     push = {"astw": 0.01, "stw": 0.02, "rise": 0.05, "smc": 0.04}
-    # ASTW and STW sit 0.1 rad off before and after the push: raw, they lose to RISE and SMC
-    off = {"astw": 0.1, "stw": 0.1, "rise": 0.0, "smc": 0.0}
+    # ASTW and STW sit 0.04 rad off (inside the 0.05 rad band: balanced) before and after the push:
+    # raw, they lose to RISE and SMC
+    off = {"astw": 0.04, "stw": 0.04, "rise": 0.0, "smc": 0.0}
     r = results(exp2=experiment(EVEN, EVEN, push, off))
     claim = experiments.check_exp2_push(r)
     assert claim.verdict == "reproduced"
     assert claim.numbers["push_ise astw"] > claim.numbers["push_ise smc"]  # raw: the offset dominates
     # corrected: the bump alone, 0.01^2 rad^2 over 1 s (the correction is exact for a constant offset)
     assert claim.numbers["push_ise_corrected astw"] == pytest.approx(0.01**2 * 1.0, rel=1e-6)
-    assert claim.numbers["push_peak astw"] == pytest.approx(0.11, rel=1e-6)
+    assert claim.numbers["push_peak astw"] == pytest.approx(0.05, rel=1e-6)
     assert claim.numbers["push_peak_corrected astw"] == pytest.approx(0.01, rel=1e-6)
     assert experiments.check_exp2_astw_vs_stw(r).verdict == "reproduced"
 
