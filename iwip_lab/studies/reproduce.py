@@ -8,7 +8,12 @@ Runs (from the presets, through :func:`iwip_lab.studies.sweep.run_batch`'s proce
 - scenario 3: ``sim-s3-astw`` and ``sim-s3-stw`` under D(z2, t), Fig. 6;
 - experiment 1: ``exp1-{smc,stw,rise,astw}`` on the testbed model, Fig. 8;
 - experiment 2: ``exp2-*``, the same with the push at 20 s, Fig. 9;
-- experiment 1 again with ideal sensors (the chattering claim tells switching from noise).
+- experiment 1 again with ideal sensors (the chattering claim tells switching from noise);
+- experiments 1 and 2 again on each of the nine other noise seeds of
+  :data:`~iwip_lab.studies.claims_seeds.SEEDS` (``sim.seed`` 2-10; the lab's is 1), one seed at a
+  time, their logs dropped once the experiment claims are evaluated on them: each experiment claim
+  keeps its verdict on the lab's seed and reports its spread over the ten
+  (:mod:`iwip_lab.studies.claims_seeds`).
 
 Writes to ``--out``: ``report.md`` and ``report.html`` (the claims with their verdicts,
 criteria and numbers, Table 1, the figures, every run), ``table1.csv`` and ``table1.md``
@@ -20,6 +25,7 @@ files are :mod:`iwip_lab.studies.reproduce_report`'s, its rendering :mod:`iwip_l
 from __future__ import annotations
 
 import datetime
+import functools
 import math
 import subprocess
 import sys
@@ -31,7 +37,8 @@ from typing import Any
 import numpy as np
 
 from iwip_lab.studies import claims as claims_mod
-from iwip_lab.studies.claim_criteria import Results
+from iwip_lab.studies.claim_criteria import Claim, Results
+from iwip_lab.studies.claims_seeds import EXTRA_SEEDS, SEED_GROUPS, experiment_claims, merge_seeds
 from iwip_lab.studies.readings_matrix import (
     MATRIX_RUNS_HEADER,
     claims_json,
@@ -55,10 +62,13 @@ QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1
 # ---------------------------------------------------------------------- plan and run
 
 
-def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
+def plan(
+    quick: bool = False, reading: str | None = None, seed: int | None = None, groups: Sequence[str] = GROUPS
+) -> list[RunSpec]:
     """The reproduction's runs, in a fixed order, each keeping its log: each preset (and
     variant) under ``reading`` (None: the default reading) by :mod:`sim_core.config.scenario`'s
-    rule, with the run's own values (ideal sensors; ``--quick``'s duration) on top."""
+    rule, with the run's own values (ideal sensors; ``--quick``'s duration) on top. ``seed``:
+    the runs with this noise seed (``sim.seed``, labels "... (seed k)"); ``groups``: only these."""
     reading = load_reading(DEFAULT_READING if reading is None else reading).name
     # (group, preset, label, variant, the run's own overrides on the scenario, the values it varies)
     items: list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]] = []
@@ -73,12 +83,46 @@ def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
     ideal = {"sensors.mode": "ideal"}
     for c in EXPERIMENT_CONTROLLERS:
         items.append(("exp1-ideal", f"exp1-{c}", f"exp1-{c} (ideal sensors)", None, ideal, ideal))
+    if seed is not None:
+        items = [
+            (g, p, f"{lb} (seed {seed})", v, {**o, "sim.seed": seed}, {**vs, "sim.seed": seed})
+            for g, p, lb, v, o, vs in items
+        ]
+    items = [it for it in items if it[0] in groups]
     specs = []
     for i, (group, preset, label, variant, own, values) in enumerate(items):
         extra = {**own, "sim.duration": QUICK_DURATION[group]} if quick else own
         config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
         specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
     return specs
+
+
+def seed_claims(
+    names: Sequence[str], quick: bool, workers: int | None, lab: dict[str, Results]
+) -> dict[str, list[list[Claim]]]:
+    """Per reading, the experiment claims on each seed of :data:`~iwip_lab.studies.claims_seeds.SEEDS`
+    (the lab's seed from ``lab``, the others run here one seed at a time, every reading's runs of
+    a seed together, the logs dropped once the claims are evaluated: memory stays one seed's runs).
+    The ideal-sensor runs (no noise) are the lab's on every seed."""
+    out = {r: [experiment_claims(lab[r])] for r in names}
+    for seed in EXTRA_SEEDS:
+        t0 = time.perf_counter()
+        runs = run_readings(names, functools.partial(_seed_plan, quick, seed), workers)
+        for r in names:
+            res = collect(runs.outcomes[r])
+            res.exp1_ideal = lab[r].exp1_ideal
+            out[r].append(experiment_claims(res))
+        print(
+            f"reproduce: seed {seed}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+        del runs  # the seed's logs go with it
+    return out
+
+
+def _seed_plan(quick: bool, seed: int, reading: str) -> list[RunSpec]:
+    return plan(quick=quick, reading=reading, seed=seed, groups=SEED_GROUPS)
 
 
 def collect(outcomes: Sequence[RunOutcome]) -> Results:
@@ -236,7 +280,9 @@ def main(args: Any) -> int:
     )
     t0 = time.perf_counter()
     runs = run_readings(names, lambda r: plan(quick=args.quick, reading=r), workers, progress_printer(every=1))
-    claims_by = {r: claims_mod.evaluate(collect(runs.outcomes[r])) for r in names}
+    by_reading = {r: collect(runs.outcomes[r]) for r in names}
+    per_seed = seed_claims(names, args.quick, workers, by_reading)
+    claims_by = {r: merge_seeds(claims_mod.evaluate(by_reading[r]), per_seed[r]) for r in names}
     outcomes = runs.outcomes[primary]
     results = collect(outcomes)
     claims = claims_by[primary]
