@@ -353,9 +353,10 @@ class Conditions:
         counted = [c.holds for c in self.items.values() if c.counts]
         return verdict_of(sum(counted), len(counted))
 
-    def fragile(self) -> tuple[str, ...]:
-        """:func:`fragile_margins` of every condition's margin."""
-        return fragile_margins(self.margins)
+    def fragile(self, skip: Sequence[str] = ()) -> tuple[str, ...]:
+        """:func:`fragile_margins` of every condition's margin but ``skip``'s (those a counted
+        condition's margin already folds in)."""
+        return fragile_margins({k: m for k, m in self.margins.items() if k not in skip})
 
 
 def fallen_text(balances: Sequence[Balance]) -> str:

@@ -67,6 +67,7 @@ def _ranked(vals: dict[str, float], bal: dict[str, Balance]) -> list[str]:
 
 
 def _claim(key: str, statement: str, source: str, criterion: str, conds: Conditions, evidence: str, **kw: Any) -> Claim:
+    """The claim with ``conds``' verdict, margins, fragile reasons (but ``kw["skip"]``'s) and conditions."""
     return Claim(
         key,
         statement,
@@ -77,7 +78,7 @@ def _claim(key: str, statement: str, source: str, criterion: str, conds: Conditi
         kw.get("numbers", {}),
         kw.get("figures", ()),
         dict(conds.margins),
-        conds.fragile(),
+        conds.fragile(kw.get("skip", ())),
         dict(conds.items),
     )
 
@@ -230,6 +231,7 @@ def check_exp1_all_converge(r: Results) -> Claim:
         head + "; " + "; ".join(parts),
         numbers=numbers,
         figures=("fig8",),
+        skip=[f"{c.upper()} wheel speed bounded" for c in PAPER_CONTROLLERS],  # in "every controller converged"'s
     )
 
 

@@ -172,8 +172,12 @@ def test_the_convergence_for_all_claim_fails_when_one_controller_falls() -> None
     holds = experiments.check_exp1_all_converge(results(exp1=up))
     assert holds.verdict == "reproduced" and "all four converged" in holds.evidence
     assert holds.margins["every controller converged"] > 0.9  # |theta1| ~ 0 against the 0.05 rad band
-    fallen = experiments.check_exp1_all_converge(results(exp1=voltage_command_like()))
+    lying_spinning = voltage_command_like()
+    # the fallen STW's wheel turns at 80 rad/s throughout: "bounded" by 0 %, yet the verdict is far from it
+    lying_spinning["stw"] = run("stw", lambda t: 3.9 + 0 * t, theta2_dot=lambda t: 80.0 + 0 * t)
+    fallen = experiments.check_exp1_all_converge(results(exp1=lying_spinning))
     assert fallen.verdict == "not reproduced"
+    assert fallen.margins["STW wheel speed bounded"] == 0.0 and not fallen.fragile
     assert fallen.evidence.startswith("not converged: STW, RISE")
     assert fallen.margins["every controller converged"] < -50.0  # 3.9 rad against 0.05 rad
     # balanced, but the wheel spins up over the last 2 s: the state has not converged
