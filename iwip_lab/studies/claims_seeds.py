@@ -71,13 +71,14 @@ def with_seeds(lab: Claim, per_seed: Sequence[Claim], seeds: Sequence[int] = SEE
     for name, cond in lab.conditions.items():
         held = sum(bool(c.conditions[name].holds) for c in per_seed)
         numbers[f"seeds holds {name}"] = held
+        labels = _short(cond.figures)
         figs = []
-        for fig in cond.figures:
+        for fig, label in zip(cond.figures, labels, strict=True):
             s = spread([float(c.numbers[fig]) for c in per_seed])
             numbers.update({f"seeds {fig} {k}": v for k, v in s.items()})
-            figs.append(f"{fig} {fmt_g(s['median'])} ({fmt_g(s['min'])}-{fmt_g(s['max'])})")
+            figs.append(f"{label} {fmt_g(s['median'])} [{fmt_g(s['min'])}, {fmt_g(s['max'])}]")
         if cond.counts or held < n:
-            lines.append(f"{name} holds on {held}/{n}" + (f" [{'; '.join(figs)}]" if cond.counts else ""))
+            lines.append(f"{name}: {held}/{n}" + (f" ({'; '.join(figs)})" if cond.counts and figs else ""))
     others = [c.verdict for c in per_seed if c.verdict != lab.verdict]
     fragile = lab.fragile
     if others:
@@ -87,9 +88,19 @@ def with_seeds(lab: Claim, per_seed: Sequence[Claim], seeds: Sequence[int] = SEE
     numbers["seeds same verdict"] = n - len(others)
     label = f"sim.seed {seeds[0]}-{seeds[-1]}" if list(seeds) == list(range(seeds[0], seeds[0] + n)) else "seeds"
     evidence = (
-        f"{lab.evidence}; over {n} noise seeds ({label}; median (min-max) of each figure): " + "; ".join(lines) + "."
+        f"{lab.evidence}; over {n} noise seeds ({label}), seeds that hold each condition and each figure's median [min, max]: "
+        + ", ".join(lines)
     )
     return dataclasses.replace(lab, numbers=numbers, evidence=evidence, fragile=fragile)
+
+
+def _short(keys: Sequence[str]) -> list[str]:
+    """The keys without their common leading words ("push_ise astw", "push_ise stw": "astw", "stw")."""
+    words = [k.split(" ") for k in keys]
+    common = 0
+    while len(words) > 1 and all(len(w) > common + 1 and w[common] == words[0][common] for w in words):
+        common += 1
+    return [" ".join(w[common:]) for w in words]
 
 
 def merge_seeds(claims: Sequence[Claim], per_seed: Sequence[Sequence[Claim]]) -> list[Claim]:

@@ -54,7 +54,9 @@ def test_spread_over_seeds_keeps_the_lab_verdict_and_counts_the_seeds_that_hold(
     assert out.numbers["seeds push_ise_corrected stw max"] == pytest.approx(STW_BUMP**2, rel=1e-6)
     assert out.numbers["seeds same verdict"] == 7
     assert "flips across seeds: 3 of 10 give another verdict (not reproduced x3)" in out.fragile
-    assert f"{name} holds on 7/10" in out.evidence and "sim.seed 1-10" in out.evidence
+    # median: (0.014^2 + 0.015^2) / 2 = 2.105e-4 rad^2 s (2.10499...e-4 as integrated: "0.00021")
+    assert f"{name}: 7/10 (astw 0.00021 [0.0001, 0.00123]; stw 0.0004 [0.0004, 0.0004])" in out.evidence
+    assert "over 10 noise seeds (sim.seed 1-10)" in out.evidence
     # the same result on every seed: robust, no flip
     steady = seeds.with_seeds(lab, [lab] * 10)
     assert not any(f.startswith("flips across seeds") for f in steady.fragile)
