@@ -97,6 +97,10 @@ class Results:
     exp1: dict[str, RunOutcome]
     exp2: dict[str, RunOutcome]
     exp1_ideal: dict[str, RunOutcome] = field(default_factory=dict)  # experiment 1 with ideal sensors
+    s3_fine: dict[str, RunOutcome] = field(default_factory=dict)  # scenario 3 at a finer sample time
+    s2_long: list[RunOutcome] = field(default_factory=list)  # scenario 2 at twice the run's length
+    s2_family: list[RunOutcome] = field(default_factory=list)  # 200 % on plants with Remark 7's Theta
+    s2_family_long: list[RunOutcome] = field(default_factory=list)  # the same at twice the run's length
 
 
 def verdict_of(passed: int, total: int) -> Verdict:
@@ -217,3 +221,72 @@ SETTLING_TEXT = (
 def inf_if_none(x: float | None) -> float:
     """A time in s, inf for None (the event never happened)."""
     return math.inf if x is None else float(x)
+
+
+# ---------------------------------------------------------------------- a verdict's robustness (simulations)
+
+
+def stable_margin(o: RunOutcome) -> float:
+    """Margin of "stable": 1 - max |theta1| over the last 2 s / STABLE_BAND; -inf for a diverged run."""
+    return margin(o.tail_max_abs_theta1, STABLE_BAND) if o.status == "ok" else -math.inf
+
+
+def unstable_margin(o: RunOutcome) -> float:
+    """Margin of "not stable": max |theta1| over the last 2 s / STABLE_BAND - 1; +inf for a diverged run."""
+    return margin(o.tail_max_abs_theta1, STABLE_BAND, below=False) if o.status == "ok" else math.inf
+
+
+def k1_split(o: RunOutcome) -> tuple[float, float]:
+    """k1's maximum before the last quarter of the run and over it (the criterion of :func:`k1_bounded`)."""
+    k1 = _log(o)[:, Lo.L_K1]
+    if k1.size < 4 or not np.all(np.isfinite(k1)):
+        return math.nan, math.nan
+    q = (3 * k1.size) // 4
+    return float(np.max(k1[:q])), float(np.max(k1[q:]))
+
+
+def k1_bounded_margin(o: RunOutcome) -> float:
+    """Margin of "k1 bounded": 1 - (max k1 over the last quarter) / (max k1 before); -inf if not finite."""
+    early, late = k1_split(o)
+    return margin(late, early) if math.isfinite(early) else -math.inf
+
+
+def with_variant(base: Claim, other: Claim, base_label: str, label: str, reason: str) -> Claim:
+    """``base`` (its runs at ``base_label``) with the same check on other runs (at ``label``: a finer
+    sample time, a longer run): ``other``'s numbers, margins and fragile reasons prefixed by ``label``,
+    and the reason "``reason``: ..." when the two verdicts differ, or when they agree but a condition
+    holds under one and fails under the other (margins of opposite signs). The verdict stays ``base``'s."""
+    if base.verdict == "not checked" or other.verdict == "not checked":
+        return base
+    return Claim(
+        base.key,
+        base.statement,
+        base.source,
+        base.criterion + f" Checked at {base_label} (the verdict) and at {label}.",
+        base.verdict,
+        f"at {base_label}: {base.evidence}. At {label}: {other.verdict}; {other.evidence}",
+        {**base.numbers, **{f"{label}: {k}": v for k, v in other.numbers.items()}},
+        base.figures,
+        {**base.margins, **{f"{label}: {k}": v for k, v in other.margins.items()}},
+        (*_flips(base, other, base_label, label, reason), *base.fragile, *(f"{label}: {f}" for f in other.fragile)),
+    )
+
+
+def _flips(base: Claim, other: Claim, base_label: str, label: str, reason: str) -> tuple[str, ...]:
+    """The reason the two verdicts (or, the verdicts agreeing, some conditions) differ; empty if none."""
+    shared = [k for k in base.margins if k in other.margins]
+    flipped = [
+        k
+        for k in shared
+        if (base.margins[k] > 0) != (other.margins[k] > 0) and not _nan(base.margins[k], other.margins[k])
+    ]
+    if other.verdict != base.verdict:
+        return (f"{reason}: {base.verdict} at {base_label}, {other.verdict} at {label}",)
+    if flipped:
+        which = ", ".join(f"{k} ({'holds' if base.margins[k] > 0 else 'fails'} at {base_label})" for k in flipped)
+        return (f"{reason}: verdict {base.verdict} at both, but conditions flip: {which}",)
+    return ()
+
+
+def _nan(*values: float) -> bool:
+    return any(math.isnan(v) for v in values)
