@@ -95,7 +95,7 @@ def claims_json(primary: str, claims: Mapping[str, Sequence[Claim]]) -> list[dic
             if other.key != c.key:
                 raise RuntimeError(f"claims out of order under reading {r}: {other.key} vs {c.key}")
             j = other.to_json()
-            per.append({"reading": r, "verdict": j["verdict"], "numbers": j["numbers"], "evidence": j["evidence"]})
+            per.append({k: j[k] for k in ("verdict", "numbers", "evidence", "margins", "fragile")} | {"reading": r})
         entry["readings"] = per
         entry["holds_under"] = [p["reading"] for p in per if p["verdict"] == "reproduced"]
         entry["partly_under"] = [p["reading"] for p in per if p["verdict"] == "partly"]
@@ -153,7 +153,7 @@ def matrix_blocks(primary: str, claims: Mapping[str, Sequence[Claim]], runs: Mat
 
 
 def _cell(c: Claim) -> Any:
-    return [Strong(c.verdict, c.verdict.replace(" ", "-")), ": ", c.evidence]
+    return [Strong(c.verdict, c.verdict.replace(" ", "-")), ": ", "[fragile] " if c.fragile else "", c.evidence]
 
 
 MATRIX_RUNS_HEADER = ("run", "readings", "group", "preset", "label", "controller", "status", "success", "ise", "iae")

@@ -39,17 +39,45 @@ from iwip_lab.studies.readings_matrix import (
     matrix_runs_rows,
     run_readings,
 )
-from iwip_lab.studies.reproduce_report import EXPERIMENT_CONTROLLERS, FigureInfo, write_outputs
+from iwip_lab.studies.reproduce_report import EXPERIMENT_CONTROLLERS, FigureInfo, scenario_blocks, write_outputs
+from iwip_lab.studies.s2_family import family_plants
 from iwip_lab.studies.sweep import RunOutcome, RunSpec, default_workers, progress_printer, write_table_csv
 from sim_core import ConfigError
 from sim_core.config.presets import load_preset
 from sim_core.config.readings import DEFAULT_READING, load_reading
 from sim_core.config.scenario import scenario_overrides
+from sim_core.config.values import resolve
 from sim_core.engine import layout as Lo
 
-GROUPS = ("s1-case1", "s1-case2", "s2", "s3", "exp1", "exp2", "exp1-ideal")
-QUICK_DURATION = {"s1-case1": 6.0, "s1-case2": 6.0, "s2": 6.0, "s3": 10.0, "exp1": 8.0, "exp2": 22.0, "exp1-ideal": 8.0}
-"""Seconds simulated per group under ``--quick`` (experiment 2 must pass its push at 20 s)."""
+GROUPS = (
+    "s1-case1",
+    "s1-case2",
+    "s2",
+    "s3",
+    "exp1",
+    "exp2",
+    "exp1-ideal",
+    "s3-fine",
+    "s2-long",
+    "s2-family",
+    "s2-family-long",
+)
+QUICK_DURATION = {
+    "s1-case1": 6.0,
+    "s1-case2": 6.0,
+    "s2": 6.0,
+    "s3": 10.0,
+    "exp1": 8.0,
+    "exp2": 22.0,
+    "exp1-ideal": 8.0,
+    "s3-fine": 10.0,
+    "s2-family": 6.0,
+}
+"""Seconds simulated per group under ``--quick`` (experiment 2 must pass its push at 20 s); the long groups
+run RUN_LENGTH_FACTOR times their base group's."""
+S3_FINE_DT = 2e-4  # s: scenario 3 again at this sample time (the presets' is 1 ms)
+RUN_LENGTH_FACTOR = 2.0  # scenario 2 again at this many times its run's length
+LONG_GROUPS = {"s2-long": "s2", "s2-family-long": "s2-family"}
 
 
 # ---------------------------------------------------------------------- plan and run
@@ -73,12 +101,34 @@ def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
     ideal = {"sensors.mode": "ideal"}
     for c in EXPERIMENT_CONTROLLERS:
         items.append(("exp1-ideal", f"exp1-{c}", f"exp1-{c} (ideal sensors)", None, ideal, ideal))
+    items += _robustness_items()
     specs = []
     for i, (group, preset, label, variant, own, values) in enumerate(items):
-        extra = {**own, "sim.duration": QUICK_DURATION[group]} if quick else own
+        base_group = LONG_GROUPS.get(group, group)
+        extra = {**own, "sim.duration": QUICK_DURATION[base_group]} if quick else own
         config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
+        if group in LONG_GROUPS:
+            extra = {**extra, "sim.duration": RUN_LENGTH_FACTOR * float(resolve(config)["sim.duration"])}
+            config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
         specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
     return specs
+
+
+def _robustness_items() -> list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]]:
+    """The extra runs that test the simulation verdicts: scenario 3 at S3_FINE_DT, scenario 2 at twice
+    its length, and scenario 2's 200 % on the family of plants with Remark 7's Theta (both lengths)."""
+    items: list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]] = []
+    fine = {"sim.dt": S3_FINE_DT}
+    for name in ("sim-s3-astw", "sim-s3-stw"):
+        items.append(("s3-fine", name, f"{name} (dt = {S3_FINE_DT * 1e3:g} ms)", None, fine, fine))
+    for i, v in enumerate(load_preset("sim-s2").variants):
+        items.append(
+            ("s2-long", "sim-s2", f"sim-s2: {v.label} (x{RUN_LENGTH_FACTOR:g} length)", i, {}, dict(v.overrides))
+        )
+    for group, tag in (("s2-family", ""), ("s2-family-long", f" (x{RUN_LENGTH_FACTOR:g} length)")):
+        for label, plant in family_plants():
+            items.append((group, "sim-s2", f"sim-s2: 200 %, {label}{tag}", None, plant, plant))
+    return items
 
 
 def collect(outcomes: Sequence[RunOutcome]) -> Results:
@@ -94,6 +144,10 @@ def collect(outcomes: Sequence[RunOutcome]) -> Results:
         exp1={o.controller: o for o in by["exp1"]},
         exp2={o.controller: o for o in by["exp2"]},
         exp1_ideal={o.controller: o for o in by["exp1-ideal"]},
+        s3_fine={o.controller: o for o in by["s3-fine"]},
+        s2_long=by["s2-long"],
+        s2_family=by["s2-family"],
+        s2_family_long=by["s2-family-long"],
     )
 
 
@@ -267,6 +321,7 @@ def main(args: Any) -> int:
         meta,
         claims_doc=claims_json(primary, claims_by),
         extra=matrix_blocks(primary, claims_by, runs),
+        scenarios=scenario_blocks(results),
     )
     if len(names) > 1:
         write_table_csv(out / "matrix_runs.csv", MATRIX_RUNS_HEADER, matrix_runs_rows(runs))

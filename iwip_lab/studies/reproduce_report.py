@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from iwip_lab.studies.claim_criteria import Claim
+from iwip_lab.studies.claim_criteria import FRAGILE_FRACTION, Claim, Results
+from iwip_lab.studies.claims_simulations import s3_pair_claim
 from iwip_lab.studies.report_render import (
     Block,
     Bullets,
@@ -26,6 +27,7 @@ from iwip_lab.studies.report_render import (
     to_html,
     to_markdown,
 )
+from iwip_lab.studies.s2_family import FAMILY_READING, family_rows, margin_summary
 from iwip_lab.studies.sweep import METRIC_KEYS, RunOutcome, csv_cell, write_table_csv
 
 EXPERIMENT_CONTROLLERS = ("smc", "stw", "rise", "astw")
@@ -69,13 +71,16 @@ def report_blocks(
     outcomes: Sequence[RunOutcome],
     meta: dict[str, Any],
     extra: Sequence[Block] = (),
+    scenarios: Sequence[Block] = (),
 ) -> list[Block]:
     """The report's content, rendered by :func:`~iwip_lab.studies.report_render.to_markdown` and
-    :func:`~iwip_lab.studies.report_render.to_html`; ``extra`` (the readings matrix) follows the summary table."""
+    :func:`~iwip_lab.studies.report_render.to_html`; ``extra`` (the readings matrix) follows the summary table,
+    ``scenarios`` (:func:`scenario_blocks`) the claims in detail."""
     return [
         *_summary_blocks(claims, meta),
         *extra,
         *_claim_detail_blocks(claims, figs),
+        *scenarios,
         *_table1_blocks(table),
         Heading(2, "Figures"),
         *(Image(f.path, f.caption) for f in figs),
@@ -120,7 +125,16 @@ def _summary_blocks(claims: Sequence[Claim], meta: dict[str, Any]) -> list[Block
         ),
         Table(
             ["#", "claim (paper)", "where", "verdict", "numbers"],
-            [[str(i + 1), c.statement, c.source, _verdict(c.verdict), c.evidence] for i, c in enumerate(claims)],
+            [
+                [
+                    str(i + 1),
+                    c.statement,
+                    c.source,
+                    _verdict(c.verdict),
+                    ["[fragile] " if c.fragile else "", c.evidence],
+                ]
+                for i, c in enumerate(claims)
+            ],
         ),
     ]
 
@@ -145,11 +159,126 @@ def _claim_detail_blocks(claims: Sequence[Claim], figs: Sequence[FigureInfo]) ->
                     ["criterion: ", c.criterion],
                     ["verdict: ", _verdict(c.verdict)],
                     ["numbers: ", c.evidence],
+                    *_robustness_items(c),
                     *([["see: ", *links]] if links else []),
                 ]
             ),
         ]
     return blocks
+
+
+def _robustness_items(c: Claim) -> list[list[Inline]]:
+    """A claim's margins (signed room to each condition's threshold, > 0: holds) and why it is fragile."""
+    if not c.margins and not c.fragile:
+        return []
+    margins = ", ".join(f"{k} {_pct(v)}" for k, v in c.margins.items())
+    fragile = "; ".join(c.fragile) if c.fragile else f"no (every margin beyond +-{FRAGILE_FRACTION:.0%}, no flip)"
+    return [["margins (> 0: the condition holds): ", margins or "none"], ["fragile: ", fragile]]
+
+
+def _pct(m: float) -> str:
+    if math.isnan(m):
+        return "undefined"
+    return ("+inf" if m > 0 else "-inf") if math.isinf(m) else f"{m:+.0%}"
+
+
+# ---------------------------------------------------------------------- scenario blocks
+
+
+def scenario_blocks(r: Results) -> list[Block]:
+    """Scenario 3 at both sample times and scenario 2's family of plants against the margin."""
+    return [*_s3_dt_blocks(r), *_s2_family_blocks(r)]
+
+
+S3_COLUMNS = (
+    ("transient_end", "transient end (s)"),
+    ("ise", "ISE window (rad^2 s)"),
+    ("peak_k1", "peak k1"),
+    ("final_k1", "final k1"),
+    ("saturated_time", "saturated (s)"),
+    ("torque_tv", "torque TV window (N m/s)"),
+    ("torque_tv_whole", "torque TV run (N m/s)"),
+    ("peak_tau_whole", "peak |tau| (N m)"),
+)
+
+
+def _s3_dt_blocks(r: Results) -> list[Block]:
+    """Scenario 3's gains and effort per sample time, with each sample time's verdict."""
+    pairs = [p for p in (r.s3, r.s3_fine) if "astw" in p and "stw" in p]
+    if not pairs:
+        return []
+    rows: list[list[Cell]] = []
+    for p in pairs:
+        claim = s3_pair_claim(p["astw"], p["stw"])
+        for c in ("astw", "stw"):
+            cells: list[Cell] = [_fmt(claim.numbers.get(f"{k}_{c}")) for k, _ in S3_COLUMNS]
+            rows.append([f"{p[c].dt * 1e3:g}", c.upper(), *cells, _verdict(claim.verdict) if c == "astw" else ""])
+    return [
+        Heading(2, "Scenario 3 at two sample times: gains and effort"),
+        Para(
+            [
+                "Each pair of runs judged by claim 7's criterion on its own (the claim's verdict is the presets' "
+                "sample time's). The window is [t_w, t_end] after both transients; k1 and the saturated time over "
+                "the whole run (the simulations' actuator is ideal: nothing saturates); TV = total variation per second."
+            ]
+        ),
+        Table(["dt (ms)", "controller", *(h for _, h in S3_COLUMNS), "verdict"], rows),
+    ]
+
+
+def _s2_family_blocks(r: Results) -> list[Block]:
+    """Claim 5 on plants with Remark 7's Theta, I from 0.01 to 0.05 kg m^2, against dI < alpha1."""
+    rows = family_rows(r.s2_family, r.s2_family_long)
+    if not rows:
+        return []
+    table: list[list[Cell]] = [
+        [
+            f"{x.I:.3g}",
+            f"{x.i2:.4g}",
+            f"{x.theta:.4g}",
+            f"{x.dI:.3g}",
+            _fmt(x.dI_max),
+            "yes" if x.inside else "no",
+            _verdict(x.verdict),
+            _fmt(x.reaching),
+            _verdict(x.verdict_long) if x.verdict_long else "—",
+            _fmt(x.reaching_long),
+            _fmt(x.tail_max_abs_theta1),
+            _fmt(x.peak_k1),
+        ]
+        for x in rows
+    ]
+    return [
+        Heading(2, "Scenario 2: plants with Remark 7's Theta against the margin"),
+        Para(
+            [
+                f"Claim 5's check (the 200 % run stable and k1 bounded) on plants with the Theta = i2 I/(I + i2) and "
+                f"m0 of reading {FAMILY_READING} and I from {rows[0].I:g} to {rows[-1].I:g} kg m^2 (i2 = Theta I/(I - Theta)), "
+                "each at 200 % on I and m0, against the margin dI < alpha1 (dI = I_true - I_model, kg m^2; ",
+                Code("iwip-lab analyze"),
+                "'s zero dynamics on sigma = 0). "
+                + margin_summary(rows)
+                + " Reaching = first time after which |sigma| < 0.01 rad to the end (inf: never).",
+            ]
+        ),
+        Table(
+            [
+                "I (kg m^2)",
+                "i2 (kg m^2)",
+                "Theta (kg m^2)",
+                "dI (kg m^2)",
+                "alpha1 margin (kg m^2)",
+                "dI < margin",
+                "claim 5 (run)",
+                "reaching (s)",
+                "claim 5 (x2 length)",
+                "reaching x2 (s)",
+                "max |theta1| last 2 s (rad)",
+                "peak k1",
+            ],
+            table,
+        ),
+    ]
 
 
 def _table1_blocks(table: Sequence[Sequence[Any]]) -> list[Block]:
@@ -241,6 +370,7 @@ def write_outputs(
     meta: dict[str, Any],
     claims_doc: list[dict[str, Any]] | None = None,
     extra: Sequence[Block] = (),
+    scenarios: Sequence[Block] = (),
 ) -> None:
     """Write the report, Table 1, claims.json and runs.csv into ``out``; ``claims_doc``
     replaces the claims' own JSON (the readings matrix), ``extra`` blocks follow the summary."""
@@ -262,6 +392,6 @@ def write_outputs(
     )
     doc = claims_doc if claims_doc is not None else [c.to_json() for c in claims]
     (out / "claims.json").write_text(json.dumps(doc, indent=2, default=csv_cell) + "\n")
-    blocks = report_blocks(claims, table, figs, outcomes, meta, extra)
+    blocks = report_blocks(claims, table, figs, outcomes, meta, extra, scenarios)
     (out / "report.md").write_text(to_markdown(blocks))
     (out / "report.html").write_text(to_html(blocks, TITLE))
