@@ -297,13 +297,18 @@ def test_s3_is_judged_after_the_initial_transient_of_both_runs() -> None:
     assert astw.metrics["ise"] > stw.metrics["ise"]
     assert claim.verdict == "reproduced" and claim.numbers["t_w"] == pytest.approx(8.0)
     assert "[8, 60]" in claim.evidence
-    # the other way round: the STW has the lower error after the transient
+    # the other way round: the STW has the lower error after the transient (only the gains and effort hold:
+    # k1 constant, no torque in either run)
     worse = s3_run("astw", lambda t: np.where(t < 8.0, 1.5, 0.0) + 0.04 * np.sin(5.0 * t))
-    assert simulations.check_s3_rejection(results(s3={"astw": worse, "stw": stw})).verdict == "not reproduced"
-    # a run that never ends its transient (never holds |theta1| < 0.05 rad for 1 s) fails every condition
+    lost = simulations.check_s3_rejection(results(s3={"astw": worse, "stw": stw}))
+    assert (
+        lost.verdict == "partly" and sum(m > 0 for k, m in lost.margins.items() if "STW's" in k and "TV" not in k) == 0
+    )
+    # a run that never ends its transient (never holds |theta1| < 0.05 rad for 1 s) fails the three error conditions
     falls = s3_run("stw", lambda t: 0.5 * np.sin(t))
     assert simulations.check_s3_rejection(results(s3={"astw": astw, "stw": falls})).verdict == "reproduced"
-    assert simulations.check_s3_rejection(results(s3={"astw": falls, "stw": stw})).verdict == "not reproduced"
+    fallen = simulations.check_s3_rejection(results(s3={"astw": falls, "stw": stw}))
+    assert fallen.verdict == "partly" and "ASTW: transient never ends" in fallen.evidence
 
 
 def test_convergence_claim_uses_the_dwell() -> None:

@@ -22,6 +22,9 @@ FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig8", "fig9")
 CONTROLLERS = ("smc", "stw", "rise", "astw")
 N_RUNS = (
     26  # 4 + 4 + 4 variants of scenarios 1-2, 2 runs of scenario 3, 3 x 4 experiment runs (exp. 1 twice: ideal sensors)
+    + 2  # scenario 3 again at dt = 0.2 ms
+    + 4  # scenario 2's variants at twice their length
+    + 2 * 7  # scenario 2's 200 % on 7 plants with Remark 7's Theta, at the run's length and twice it
 )
 
 
