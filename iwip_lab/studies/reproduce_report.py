@@ -179,7 +179,9 @@ def _robustness_items(c: Claim) -> list[list[Inline]]:
 def _pct(m: float) -> str:
     if math.isnan(m):
         return "undefined"
-    return ("+inf" if m > 0 else "-inf") if math.isinf(m) else f"{m:+.0%}"
+    if math.isinf(m):
+        return "+inf" if m > 0 else "-inf"
+    return f"{m:+.0%}" if abs(m) < 10.0 else f"{m:+.3g} x the threshold"
 
 
 # ---------------------------------------------------------------------- scenario blocks
@@ -212,7 +214,7 @@ def _s3_dt_blocks(r: Results) -> list[Block]:
         claim = s3_pair_claim(p["astw"], p["stw"])
         for c in ("astw", "stw"):
             cells: list[Cell] = [_fmt(claim.numbers.get(f"{k}_{c}")) for k, _ in S3_COLUMNS]
-            rows.append([f"{p[c].dt * 1e3:g}", c.upper(), *cells, _verdict(claim.verdict) if c == "astw" else ""])
+            rows.append([f"{p[c].dt * 1e3:g} ms", c.upper(), *cells, _verdict(claim.verdict) if c == "astw" else ""])
     return [
         Heading(2, "Scenario 3 at two sample times: gains and effort"),
         Para(
@@ -222,7 +224,7 @@ def _s3_dt_blocks(r: Results) -> list[Block]:
                 "the whole run (the simulations' actuator is ideal: nothing saturates); TV = total variation per second."
             ]
         ),
-        Table(["dt (ms)", "controller", *(h for _, h in S3_COLUMNS), "verdict"], rows),
+        Table(["dt", "controller", *(h for _, h in S3_COLUMNS), "verdict"], rows),
     ]
 
 

@@ -88,7 +88,9 @@ def margin_summary(rows: list[FamilyRow]) -> str:
     if not fails:
         return text + "Every plant inside the margin holds on this family."
     names = ", ".join(f"{r.I:g}" for r in fails)
-    text += f"At the run's length the margin is necessary, not sufficient: inside it claim 5 fails for I = {names} kg m^2"
+    text += (
+        f"At the run's length the margin is necessary, not sufficient: inside it claim 5 fails for I = {names} kg m^2"
+    )
     if any(r.verdict_long is None for r in fails):
         return text + "."
     late = [r for r in fails if r.verdict_long == "reproduced"]
