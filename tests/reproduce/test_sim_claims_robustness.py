@@ -108,7 +108,9 @@ def test_s3_astw_whose_k1_ramps_for_the_whole_run_fails_the_gains_condition() ->
     assert ramping.numbers["peak_k1_astw"] == pytest.approx(50.0 + 500.0 * t_last)
     assert ramping.numbers["final_k1_astw"] == pytest.approx(50.0 + 500.0 * t_last)
     # k1 bounded's margin: 1 - (max over the last quarter) / (max before) = 1 - k1(60) / k1(45)
-    assert ramping.margins["ASTW k1 bounded"] == pytest.approx(1.0 - (50.0 + 500.0 * t_last) / (50.0 + 500.0 * 44.99), rel=1e-3)
+    assert ramping.margins["ASTW k1 bounded"] == pytest.approx(
+        1.0 - (50.0 + 500.0 * t_last) / (50.0 + 500.0 * 44.99), rel=1e-3
+    )
     assert ramping.margins["ASTW k1 bounded"] < 0 < bounded.margins["ASTW k1 bounded"]
 
 
