@@ -107,8 +107,9 @@ def plan(quick: bool = False, reading: str | None = None) -> list[RunSpec]:
         base_group = LONG_GROUPS.get(group, group)
         extra = {**own, "sim.duration": QUICK_DURATION[base_group]} if quick else own
         config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
-        if group in LONG_GROUPS:
-            extra = {**extra, "sim.duration": RUN_LENGTH_FACTOR * float(resolve(config)["sim.duration"])}
+        if group in LONG_GROUPS:  # the run's length is then one of the values it varies
+            length = {"sim.duration": RUN_LENGTH_FACTOR * float(resolve(config)["sim.duration"])}
+            extra, values = {**extra, **length}, {**values, **length}
             config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
         specs.append(RunSpec(i, label, config, values, preset=preset, group=group, keep_log=True, reading=reading))
     return specs

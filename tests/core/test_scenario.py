@@ -188,7 +188,7 @@ def test_every_run_of_reproduce_is_simulates_scenario(presets: Path, capsys: pyt
         label = spec.label.removeprefix(f"{spec.preset}: ")
         if label in variants:
             args += ["--variant", str(variants.index(label))]
-        if spec.values.get("sensors.mode") == "ideal":
-            args += ["--set", "sensors.mode=ideal"]
+        for key, value in spec.values.items():  # the run's own values (ideal sensors, dt, length, plant)
+            args += ["--set", f"{key}={value if isinstance(value, str) else repr(value)}"]
         expected = _simulate(capsys, *args, "--print-config")["config"]
         assert to_json(resolve(spec.config)) == expected, spec.label
