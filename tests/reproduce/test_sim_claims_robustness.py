@@ -269,3 +269,26 @@ def test_the_family_summary_tells_necessary_from_sufficient_and_the_horizon() ->
     assert "10.7 s" in text
     never = [*rows, row(0.024, True, "not reproduced", "not reproduced", None)]
     assert "still fails for 1 of them" in margin_summary(never)
+
+
+@pytest.mark.integration  # eight runs of sim-s2 (10 and 20 s)
+@pytest.mark.parametrize("fraction", [0.85, 0.9])
+def test_inside_the_margin_reaching_outlasts_a_10s_run_but_not_a_20s_one(fraction: float) -> None:
+    """The finite-horizon reason for the 0.9x case (issue 29, item 5): sim-s2 (reading lab-choices) at
+    ``fraction`` of the margin dI < alpha1, from pi/2, is off the upright after 10 s and balanced after 20 s."""
+    from sim_core import Simulation
+    from sim_core.analysis.report import analyse
+    from sim_core.config.presets import load_preset
+
+    base = load_preset("sim-s2").config({})
+    mg = analyse(base).margin
+    assert mg is not None and mg.percent is not None
+    assert mg.percent == pytest.approx(100.0 * 0.05 / (1.0 * 0.25**2 + 1.0 * 0.3**2 + 0.01))  # alpha1 / I_model
+    tails = {}
+    for duration in (10.0, 20.0):
+        sim = Simulation({**base, "uncertainty.dI": fraction * mg.percent, "sim.duration": duration})
+        sim.run()
+        assert not sim.diverged
+        tails[duration] = float(np.max(np.abs(sim.log[-2000:, Lo.L_TH1])))  # the last 2 s at 1 ms
+    assert tails[10.0] > 0.05  # not stable by the claims' band: reaching (8.7 s, 10.4 s) outlasts the run
+    assert tails[20.0] < 1e-3  # balanced given twice the time
