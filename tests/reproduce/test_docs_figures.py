@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from iwip_lab.studies.claim_criteria import k1_bounded
+from iwip_lab.studies.claim_criteria import k1_bounded, reaching_time
+from iwip_lab.studies.s2_family import FAMILY_I, family_plants
 from iwip_lab.studies.sweep import RunOutcome, RunSpec, run_batch
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
@@ -17,32 +18,29 @@ from sim_core.analysis import analyse
 from sim_core.config.readings import REMARK7_THETA
 from sim_core.config.scenario import scenario_overrides
 
-pytestmark = pytest.mark.integration  # 17 runs of 10-30 s
+pytestmark = pytest.mark.integration  # runs of 10-30 s
 
 ROOT = Path(__file__).resolve().parents[2]
 CONCEPTS = " ".join((ROOT / "docs" / "concepts.md").read_text().split())
 REPRODUCTION = " ".join((ROOT / "docs" / "reproduction.md").read_text().split())
 README = " ".join((ROOT / "README.md").read_text().split())
-FAMILY = (0.01, 0.015, 0.021, 0.024, 0.03, 0.05)  # kg m^2
+LONG_FAMILY = (0.024, 0.03, 0.04, 0.05)  # kg m^2: the plants the docs quote at 20 s too
 
 
 def s2(reading: str, **extra: float) -> dict[str, object]:
     return scenario_overrides("sim-s2", reading=reading, overrides={k.replace("__", "."): v for k, v in extra.items()})
 
 
-def remark7_family_plant(inertia: float) -> dict[str, float]:
-    """I set, i2 such that Theta = i2 I/(I + i2) = 0.0092 (Remark 7); m0 the reading's."""
-    return {"plant.I": inertia, "plant.i2": REMARK7_THETA * inertia / (inertia - REMARK7_THETA)}
-
-
 @pytest.fixture(scope="module")
 def runs() -> dict[str, RunOutcome]:
     margin = analyse(Simulation(s2("lab-choices")).config).margin
     assert margin is not None and margin.percent is not None
-    specs = {
-        f"I={i}": s2("remark7-plant", **{k.replace(".", "__"): v for k, v in remark7_family_plant(i).items()})
-        for i in FAMILY
-    }
+    specs = {}
+    for plant in (values for _, values in family_plants()):
+        own = {k.replace(".", "__"): v for k, v in plant.items()}
+        specs[f"I={plant['plant.I']:g}"] = s2("remark7-plant", **own)
+        if plant["plant.I"] in LONG_FAMILY:
+            specs[f"I={plant['plant.I']:g} 20s"] = s2("remark7-plant", **own, sim__duration=20.0)
     for factor in (0.85, 0.9):
         for theta1_0 in (math.pi / 2, 0.1):
             for duration in (10.0, 20.0):
@@ -57,20 +55,27 @@ def runs() -> dict[str, RunOutcome]:
 
 
 def test_among_plants_with_remark7s_theta_dI_below_alpha1_is_not_sufficient(runs: dict[str, RunOutcome]) -> None:
-    holds = {}
-    for inertia in FAMILY:
-        o = runs[f"I={inertia}"]
+    holds, thetas = {}, set()
+    for inertia in FAMILY_I:
+        o = runs[f"I={inertia:g}"]
         sim = Simulation(o.config)
-        assert sim.model.Theta == pytest.approx(REMARK7_THETA, rel=1e-9)
+        assert sim.model.Theta == pytest.approx(REMARK7_THETA, abs=5e-5)  # the paper's 0.0092, to its 2 figures
+        thetas.add(round(sim.model.Theta, 12))
         d_inertia = sim.plant.I - sim.model.I
         assert d_inertia == pytest.approx(2 * inertia)  # 200 % on I
         holds[inertia] = o.stable and k1_bounded(o)  # claim 5's criterion on its 200 % run
-    assert holds == {0.01: True, 0.015: True, 0.021: True, 0.024: False, 0.03: False, 0.05: False}
+    assert len(thetas) == 1  # one Theta across the family
+    assert holds == {0.01: True, 0.015: True, 0.021: True, 0.024: False, 0.03: False, 0.04: False, 0.05: False}
+    long = {i: runs[f"I={i:g} 20s"] for i in LONG_FAMILY}
+    assert long[0.024].stable and k1_bounded(long[0.024]) and not any(long[i].stable for i in LONG_FAMILY[1:])
+    reaching = reaching_time(long[0.024])
+    assert f"(given 20 s, I = 0.024 balances, reaching at {reaching:.3g} s; 0.03 to 0.05 still fail)" in README
+    assert f"Given 20 s, I = 0.024 balances (reaching at {reaching:.3g} s) and 0.03 to 0.05 still fail" in CONCEPTS
     alpha1 = Simulation(runs["I=0.024"].config).config["controller.astw.alpha1"]
     assert 2 * 0.024 < alpha1  # fails with dI = 0.048 < alpha1 = 0.05: necessary, not sufficient
     tail = runs["I=0.024"].tail_max_abs_theta1
     assert "I = 0.01, 0.015 and 0.021 kg m^2 and fails from I = 0.024 (dI = 0.048 < 0.05;" in CONCEPTS
-    assert f"|theta1| {tail:.2g} rad over the last 2 s), 0.03 and 0.05" in CONCEPTS
+    assert f"|theta1| {tail:.2g} rad over the last 2 s), 0.03, 0.04 and 0.05" in CONCEPTS
     assert (
         "claim holds for I = 0.015 and 0.021 kg m^2 and fails from I = 0.024, where dI = 0.048 < 0.05" in REPRODUCTION
     )
