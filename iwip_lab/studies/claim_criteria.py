@@ -397,17 +397,20 @@ def k1_bounded_margin(o: RunOutcome) -> float:
     return margin(late, early) if math.isfinite(early) else -math.inf
 
 
-def with_variant(base: Claim, other: Claim, base_label: str, label: str, reason: str) -> Claim:
+def with_variant(base: Claim, other: Claim, base_label: str, label: str, reason: str, *, brief: bool = False) -> Claim:
     """``base`` (its runs at ``base_label``) with the same check on other runs (at ``label``: a finer
     sample time, a longer run): ``other``'s numbers, margins and fragile reasons prefixed by ``label``,
     and the reason "``reason``: ..." when the two verdicts differ, or when they agree but a condition
-    holds under one and fails under the other (margins of opposite signs). The verdict stays ``base``'s."""
+    holds under one and fails under the other (margins of opposite signs). The verdict stays ``base``'s.
+    ``brief``: the evidence gains only ``other``'s verdict (its numbers and margins are kept all the same)."""
     if base.verdict == "not checked" or other.verdict == "not checked":
         return base
     return replace(
         base,
         criterion=base.criterion + f" Checked at {base_label} (the verdict) and at {label}.",
-        evidence=f"at {base_label}: {base.evidence}. At {label}: {other.verdict}; {other.evidence}",
+        evidence=f"{base.evidence}. At {label}: {other.verdict}"
+        if brief
+        else f"at {base_label}: {base.evidence}. At {label}: {other.verdict}; {other.evidence}",
         numbers={**base.numbers, **{f"{label}: {k}": v for k, v in other.numbers.items()}},
         margins={**base.margins, **{f"{label}: {k}": v for k, v in other.margins.items()}},
         fragile=(

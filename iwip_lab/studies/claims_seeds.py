@@ -55,7 +55,8 @@ def spread(values: Sequence[float]) -> dict[str, float]:
 
 
 def with_seeds(lab: Claim, per_seed: Sequence[Claim], seeds: Sequence[int] = SEEDS) -> Claim:
-    """``lab`` (the claim on the lab's seed, ``per_seed[0]``) with its spread over ``seeds``.
+    """``lab`` (the claim on the lab's seed, ``per_seed[0]``, perhaps with other checks merged in) with
+    its spread over ``seeds``.
 
     Adds to the numbers, per condition, ``seeds holds <condition>`` (how many seeds hold it) and,
     per figure it compares, ``seeds <figure> median|min|max``; to the evidence the counted
@@ -68,7 +69,7 @@ def with_seeds(lab: Claim, per_seed: Sequence[Claim], seeds: Sequence[int] = SEE
     n = len(seeds)
     numbers: dict[str, Any] = dict(lab.numbers)
     lines = []
-    for name, cond in lab.conditions.items():
+    for name, cond in per_seed[0].conditions.items():  # (``lab``'s may hold more: its other checks')
         held = sum(bool(c.conditions[name].holds) for c in per_seed)
         numbers[f"seeds holds {name}"] = held
         labels = _short(cond.figures)

@@ -13,7 +13,10 @@ Runs (from the presets, through :func:`iwip_lab.studies.sweep.run_batch`'s proce
   :data:`~iwip_lab.studies.claims_seeds.SEEDS` (``sim.seed`` 2-10; the lab's is 1), one seed at a
   time, their logs dropped once the experiment claims are evaluated on them: each experiment claim
   keeps its verdict on the lab's seed and reports its spread over the ten
-  (:mod:`iwip_lab.studies.claims_seeds`).
+  (:mod:`iwip_lab.studies.claims_seeds`);
+- scenarios 1 and 3 and the experiments again at twice each run's length, their logs dropped once
+  the claims are evaluated on them: a verdict that changes is fragile
+  (:mod:`iwip_lab.studies.claims_length`).
 
 Writes to ``--out``: ``report.md`` and ``report.html`` (the claims with their verdicts,
 criteria and numbers, Table 1, the figures, every run), ``table1.csv`` and ``table1.md``
@@ -38,6 +41,7 @@ import numpy as np
 
 from iwip_lab.studies import claims as claims_mod
 from iwip_lab.studies.claim_criteria import Claim, Results
+from iwip_lab.studies.claims_length import LENGTH_GROUPS, LONG_LABEL, RUN_LENGTH_FACTOR, with_length
 from iwip_lab.studies.claims_seeds import EXTRA_SEEDS, SEED_GROUPS, experiment_claims, merge_seeds
 from iwip_lab.studies.readings_matrix import (
     MATRIX_RUNS_HEADER,
@@ -83,7 +87,6 @@ QUICK_DURATION = {
 """Seconds simulated per group under ``--quick`` (experiment 2 must pass its push at 20 s); the long groups
 run RUN_LENGTH_FACTOR times their base group's."""
 S3_FINE_DT = 2e-4  # s: scenario 3 again at this sample time (the presets' is 1 ms)
-RUN_LENGTH_FACTOR = 2.0  # scenario 2 again at this many times its run's length
 LONG_GROUPS = {"s2-long": "s2", "s2-family-long": "s2-family"}
 
 
@@ -91,12 +94,17 @@ LONG_GROUPS = {"s2-long": "s2", "s2-family-long": "s2-family"}
 
 
 def plan(
-    quick: bool = False, reading: str | None = None, seed: int | None = None, groups: Sequence[str] = GROUPS
+    quick: bool = False,
+    reading: str | None = None,
+    seed: int | None = None,
+    groups: Sequence[str] = GROUPS,
+    long: bool = False,
 ) -> list[RunSpec]:
     """The reproduction's runs, in a fixed order, each keeping its log: each preset (and
     variant) under ``reading`` (None: the default reading) by :mod:`sim_core.config.scenario`'s
     rule, with the run's own values (ideal sensors; ``--quick``'s duration) on top. ``seed``:
-    the runs with this noise seed (``sim.seed``, labels "... (seed k)"); ``groups``: only these."""
+    the runs with this noise seed (``sim.seed``, labels "... (seed k)"); ``groups``: only these;
+    ``long``: every run at RUN_LENGTH_FACTOR times its length (labels "... (x2 length)")."""
     reading = load_reading(DEFAULT_READING if reading is None else reading).name
     # (group, preset, label, variant, the run's own overrides on the scenario, the values it varies)
     items: list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]] = []
@@ -118,12 +126,14 @@ def plan(
             for g, p, lb, v, o, vs in items
         ]
     items = [it for it in items if it[0] in groups]
+    if long:
+        items = [(g, p, f"{lb} ({LONG_LABEL})", v, o, vs) for g, p, lb, v, o, vs in items]
     specs = []
     for i, (group, preset, label, variant, own, values) in enumerate(items):
         base_group = LONG_GROUPS.get(group, group)
         extra = {**own, "sim.duration": QUICK_DURATION[base_group]} if quick else own
         config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
-        if group in LONG_GROUPS:  # the run's length is then one of the values it varies
+        if long or group in LONG_GROUPS:  # the run's length is then one of the values it varies
             length = {"sim.duration": RUN_LENGTH_FACTOR * float(resolve(config)["sim.duration"])}
             extra, values = {**extra, **length}, {**values, **length}
             config = scenario_overrides(preset, reading=reading, variant=variant, overrides=extra)
@@ -159,6 +169,25 @@ def _seed_plan(quick: bool, seed: int, reading: str) -> list[RunSpec]:
     return plan(quick=quick, reading=reading, seed=seed, groups=SEED_GROUPS)
 
 
+def length_claims(names: Sequence[str], quick: bool, workers: int | None) -> dict[str, list[Claim]]:
+    """Per reading, every claim on :data:`~iwip_lab.studies.claims_length.LENGTH_GROUPS`' runs at
+    RUN_LENGTH_FACTOR times their length (scenario 2's claims "not checked" there), the logs
+    dropped once evaluated."""
+    t0 = time.perf_counter()
+    runs = run_readings(names, functools.partial(_long_plan, quick), workers)
+    out = {r: claims_mod.evaluate(collect(runs.outcomes[r])) for r in names}
+    print(
+        f"reproduce: {LONG_LABEL}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s",
+        file=sys.stderr,
+        flush=True,
+    )
+    return out
+
+
+def _long_plan(quick: bool, reading: str) -> list[RunSpec]:
+    return plan(quick=quick, reading=reading, groups=LENGTH_GROUPS, long=True)
+
+
 def _robustness_items() -> list[tuple[str, str, str, int | None, dict[str, Any], dict[str, Any]]]:
     """The extra runs that test the simulation verdicts: scenario 3 at S3_FINE_DT, scenario 2 at twice
     its length, and scenario 2's 200 % on the family of plants with Remark 7's Theta (both lengths)."""
@@ -167,10 +196,8 @@ def _robustness_items() -> list[tuple[str, str, str, int | None, dict[str, Any],
     for name in ("sim-s3-astw", "sim-s3-stw"):
         items.append(("s3-fine", name, f"{name} (dt = {S3_FINE_DT * 1e3:g} ms)", None, fine, fine))
     for i, v in enumerate(load_preset("sim-s2").variants):
-        items.append(
-            ("s2-long", "sim-s2", f"sim-s2: {v.label} (x{RUN_LENGTH_FACTOR:g} length)", i, {}, dict(v.overrides))
-        )
-    for group, tag in (("s2-family", ""), ("s2-family-long", f" (x{RUN_LENGTH_FACTOR:g} length)")):
+        items.append(("s2-long", "sim-s2", f"sim-s2: {v.label} ({LONG_LABEL})", i, {}, dict(v.overrides)))
+    for group, tag in (("s2-family", ""), ("s2-family-long", f" ({LONG_LABEL})")):
         for label, plant in family_plants():
             items.append((group, "sim-s2", f"sim-s2: 200 %, {label}{tag}", None, plant, plant))
     return items
@@ -337,7 +364,10 @@ def main(args: Any) -> int:
     runs = run_readings(names, lambda r: plan(quick=args.quick, reading=r), workers, progress_printer(every=1))
     by_reading = {r: collect(runs.outcomes[r]) for r in names}
     per_seed = seed_claims(names, args.quick, workers, by_reading)
-    claims_by = {r: merge_seeds(claims_mod.evaluate(by_reading[r]), per_seed[r]) for r in names}
+    long_by = length_claims(names, args.quick, workers)
+    claims_by = {
+        r: merge_seeds(with_length(claims_mod.evaluate(by_reading[r]), long_by[r]), per_seed[r]) for r in names
+    }
     outcomes = runs.outcomes[primary]
     results = collect(outcomes)
     claims = claims_by[primary]
