@@ -13,6 +13,7 @@ from iwip_lab.cli.simulate import build_simulation
 from sim_core.codegen import CodegenError
 from sim_core.codegen.cmodule import EXPORTABLE
 from sim_core.codegen.export import ExportError, export
+from sim_core.codegen.templates import float_seeds_text
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -101,4 +102,5 @@ def print_report(report: dict[str, Any], out: Path) -> str:
         lines.append(
             f"  ISE {fm.get('ise'):.4g} (kernel {km.get('ise'):.4g}), IAE {fm.get('iae'):.4g} (kernel {km.get('iae'):.4g})"
         )
+        lines.append("  " + float_seeds_text(report["float_seeds"]))
     return "\n".join(lines)

@@ -34,6 +34,9 @@ MAX_VECTOR_STEPS = 1_000_000  # rows of test_vectors.csv (about 100 MB)
 STABLE_BAND = 0.05  # rad: the closed loop "meets the criteria" if |theta1| stays below this ...
 STABLE_WINDOW = 2.0  # s: ... over the run's last seconds, without diverging
 VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")
+FLOAT_SEEDS = tuple(range(1, 11))
+"""Noise seeds (``sim.seed``) on which a float build's closed loop is run beside the double kernel's:
+on one seed their ISEs differ by a few per cent either way, so one seed cannot rank them."""
 
 
 class ExportError(Exception):
@@ -102,6 +105,38 @@ def closed_loop_summary(sim: Simulation) -> dict[str, Any]:
         "tail_max_abs_theta1": tail,
         "meets_criteria": (not sim.diverged) and tail < STABLE_BAND,
         "metrics": {k: m.get(k) for k in ("ise", "iae", "settling_time", "chattering", "peak_tau") if k in m},
+    }
+
+
+def float_seed_runs(module: CModule, cfg: Mapping[str, Any], duration: float | None) -> dict[str, Any]:
+    """The float build and the double kernel in closed loop on each of :data:`FLOAT_SEEDS`: per seed
+    both runs' :func:`closed_loop_summary`, how many meet the criteria, and the float/double ISE
+    ratio's median, min and max."""
+    from sim_core.codegen.sil import run_closed_loop
+
+    rows: list[dict[str, Any]] = []
+    for seed in FLOAT_SEEDS:
+        seeded = {**cfg, "sim.seed": seed, "controller.backend": "kernel"}
+        kernel = Simulation(seeded)
+        kernel.run(duration)
+        rows.append(
+            {
+                "seed": seed,
+                "float": closed_loop_summary(run_closed_loop(module, seeded, duration)),
+                "kernel": closed_loop_summary(kernel),
+            }
+        )
+    ratios = [
+        float(r["float"]["metrics"]["ise"]) / float(r["kernel"]["metrics"]["ise"])
+        for r in rows
+        if r["float"]["metrics"].get("ise") and r["kernel"]["metrics"].get("ise")
+    ]
+    spread = {"median": float(np.median(ratios)), "min": min(ratios), "max": max(ratios)} if ratios else None
+    return {
+        "seeds": rows,
+        "float_meet": sum(bool(r["float"]["meets_criteria"]) for r in rows),
+        "kernel_meet": sum(bool(r["kernel"]["meets_criteria"]) for r in rows),
+        "ise_ratio": spread,
     }
 
 
@@ -178,7 +213,8 @@ def export(
 
         report["tolerance"] = None
         report["float_run"] = closed_loop_summary(run_closed_loop(module, ksim.config, duration))
-        report["passed"] = bool(report["float_run"]["meets_criteria"])
+        report["float_seeds"] = float_seed_runs(module, ksim.config, duration)
+        report["passed"] = report["float_seeds"]["float_meet"] == len(FLOAT_SEEDS)
     else:
         report["tolerance"] = DOUBLE_RTOL
         report["passed"] = report["max_rel_error"] <= DOUBLE_RTOL

@@ -262,4 +262,18 @@ def readme(module: CModule, report: Mapping[str, Any]) -> str:
             f"criteria {'met' if f['meets_criteria'] else 'NOT met'}; metrics {f['metrics']} "
             f"(kernel: {k['metrics']})"
         )
+        lines.append(f"- {float_seeds_text(report['float_seeds'])}")
     return "\n".join(lines) + "\n"
+
+
+def float_seeds_text(seeds: dict[str, Any]) -> str:
+    """The float build against the double kernel over the noise seeds (``float_seed_runs``), one line."""
+    n = len(seeds["seeds"])
+    first, last = seeds["seeds"][0]["seed"], seeds["seeds"][-1]["seed"]
+    text = f"over noise seeds {first}-{last}: criteria met on {seeds['float_meet']}/{n} (double kernel {seeds['kernel_meet']}/{n})"
+    r = seeds["ise_ratio"]
+    if r is not None:
+        text += (
+            f"; ISE float / double median {r['median']:.3g} [{r['min']:.3g}, {r['max']:.3g}]: one seed cannot rank them"
+        )
+    return text

@@ -95,6 +95,15 @@ def test_float_build_reports_error_and_closed_loop(tmp_path: Path) -> None:
     run = report["float_run"]
     assert run["status"] == "ok" and isinstance(run["meets_criteria"], bool)
     assert run["metrics"]["ise"] == pytest.approx(report["kernel_run"]["metrics"]["ise"], rel=0.5)
+    # over ten noise seeds: the lab's seed (1) is the run above, the others differ (noise drives the ISE)
+    seeds = report["float_seeds"]
+    assert [r["seed"] for r in seeds["seeds"]] == list(range(1, 11))
+    assert seeds["seeds"][0]["float"] == run and seeds["seeds"][0]["kernel"] == report["kernel_run"]
+    assert len({r["kernel"]["metrics"]["ise"] for r in seeds["seeds"]}) == 10
+    assert report["passed"] == (seeds["float_meet"] == 10)
+    ratio = seeds["ise_ratio"]
+    assert ratio["min"] <= ratio["median"] <= ratio["max"] and ratio["min"] < 1.0 < ratio["max"]  # ranks either way
+    assert "over noise seeds 1-10: criteria met on" in (tmp_path / "README.md").read_text()
 
 
 def _mutated_stw_output() -> str:
