@@ -258,6 +258,7 @@ class Balance:
     band: float  # rad
     window: float  # s
     until: float | None  # s: the window's end (None: the run's end)
+    saturated: float = 0.0  # the fraction of the whole run the actuator spent saturated (reported, not judged)
 
     def where(self) -> str:
         """The window in words."""
@@ -268,15 +269,17 @@ class Balance:
         )
 
     def describe(self) -> str:
-        """E.g. "STW fell: mean |theta1| 3.08 rad over the last 2 s (max 3.85 rad, band 0.05 rad)"."""
+        """E.g. "STW fell: mean |theta1| 3.08 rad over the last 2 s (max 3.85 rad, band 0.05 rad)", with
+        "; saturated 96 % of the run" when the actuator saturated at all (balanced is not effortless)."""
         who = self.controller.upper()
         if self.diverged:
             return f"{who} diverged"
         state = "balanced" if self.balanced else "fell"
-        return (
+        text = (
             f"{who} {state}: mean |theta1| {self.mean_abs_theta1:.3g} rad over {self.where()} "
             f"(max {self.max_abs_theta1:.3g} rad, band {self.band:g} rad)"
         )
+        return text + (f"; saturated {100 * self.saturated:.2g} % of the run" if self.saturated > 0 else "")
 
 
 def balanced(
@@ -301,7 +304,19 @@ def balanced(
     peak = float(np.max(mags)) if finite else math.inf
     mean = float(np.mean(mags)) if finite else math.inf
     diverged = o.status != "ok"
-    return Balance(o.controller, (not diverged) and peak < band, diverged, peak, mean, band, window, until)
+    sat = o.metrics.get("saturated_time")
+    saturated = float(sat) / o.t_end if sat is not None and o.t_end > 0 and math.isfinite(float(sat)) else 0.0
+    return Balance(
+        controller=o.controller,
+        balanced=(not diverged) and peak < band,
+        diverged=diverged,
+        max_abs_theta1=peak,
+        mean_abs_theta1=mean,
+        band=band,
+        window=window,
+        until=until,
+        saturated=saturated,
+    )
 
 
 def comparison_margin(value: float, threshold: float, *, below: bool = True) -> float:
