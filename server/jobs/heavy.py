@@ -32,7 +32,7 @@ AHEAD = 2  # chunks of one export formatted ahead of the one being sent
 
 _gate = threading.Lock()
 _pool_lock = threading.Lock()
-_pool: ProcessPoolExecutor | None = None
+_pool: WorkerPool | None = None
 
 
 def gated(fn: Callable[..., T], *args: Any) -> T:
@@ -47,28 +47,47 @@ def lower_priority() -> None:
         os.nice(10)
 
 
-def pool_worker_start() -> None:
-    """A pool process's initializer: :func:`lower_priority`, and exit within
-    :data:`PARENT_POLL` s once the lab process that started it is gone, even killed with
-    SIGKILL (a pool's processes otherwise wait on their queue for ever). A daemon thread that
-    only reads ``os.getppid()``."""
+def pool_worker_start(stop: Any = None) -> None:
+    """A pool process's initializer: :func:`lower_priority`, and exit within :data:`PARENT_POLL` s
+    once the lab process that started it is gone, even killed with SIGKILL (a pool's processes
+    otherwise wait on their queue for ever), or once ``stop`` (a ``multiprocessing`` Event, set by
+    :meth:`WorkerPool.terminate`) is set. A daemon thread that only reads ``os.getppid()`` and the event."""
     lower_priority()
     parent = os.getppid()
 
     def watch() -> None:
-        while os.getppid() == parent:
+        # the event is polled, never waited on: a process that dies while waiting on a multiprocessing
+        # Event would leave its set() blocked for ever (its Condition counts the dead sleeper)
+        while os.getppid() == parent and not (stop is not None and stop.is_set()):
             time.sleep(PARENT_POLL)
         os._exit(0)  # (nothing of the lab's to save here: its work went with it)
 
     threading.Thread(target=watch, name="iwip-pool-follow-parent", daemon=True).start()
 
 
-def _formatter() -> ProcessPoolExecutor:
+class WorkerPool(ProcessPoolExecutor):
+    """A ``spawn`` process pool whose processes run :func:`pool_worker_start`: lower priority,
+    gone with the lab process, and ended by :meth:`terminate` (public API only: an Event)."""
+
+    def __init__(self, max_workers: int) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self.stop_event = ctx.Event()
+        super().__init__(
+            max_workers=max_workers, mp_context=ctx, initializer=pool_worker_start, initargs=(self.stop_event,)
+        )
+
+    def terminate(self) -> None:
+        """Cancel the pending work and end the processes within :data:`PARENT_POLL` s (a job in
+        flight included: its future fails with ``BrokenProcessPool``)."""
+        self.shutdown(wait=False, cancel_futures=True)
+        self.stop_event.set()
+
+
+def _formatter() -> WorkerPool:
     global _pool
     with _pool_lock:
         if _pool is None:
-            ctx = multiprocessing.get_context("spawn")
-            _pool = ProcessPoolExecutor(max_workers=FORMAT_WORKERS, mp_context=ctx, initializer=pool_worker_start)
+            _pool = WorkerPool(FORMAT_WORKERS)
         return _pool
 
 
@@ -103,13 +122,4 @@ def shutdown() -> None:
     with _pool_lock:
         pool, _pool = _pool, None
     if pool is not None:
-        stop_pool(pool)
-
-
-def stop_pool(pool: ProcessPoolExecutor) -> None:
-    """Cancel ``pool``'s pending work and terminate its processes now (a job in flight included)."""
-    processes = list(pool._processes.values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in processes:
-        if proc.is_alive():
-            proc.terminate()
+        pool.terminate()

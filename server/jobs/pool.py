@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import asyncio
 import math
-import multiprocessing
 import statistics
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
-from server.jobs.heavy import pool_worker_start, stop_pool
+from server.jobs.heavy import WorkerPool
 from server.sessions.errors import SessionError
 
 T = TypeVar("T")
@@ -68,7 +66,7 @@ class JobPool:
         self._lock = threading.Lock()
         self._active: list[Slot] = []
         self._durations: deque[float] = deque(maxlen=16)
-        self._executor: ProcessPoolExecutor | None = None
+        self._executor: WorkerPool | None = None
         self._stopping = False
 
     def active(self) -> list[tuple[str, str | None]]:
@@ -107,15 +105,12 @@ class JobPool:
                 self._active.remove(slot)
                 self._durations.append(time.monotonic() - slot.started)
 
-    def _pool(self) -> ProcessPoolExecutor:
+    def _pool(self) -> WorkerPool:
         with self._lock:
             if self._stopping:
                 raise StoppingError("the server is stopping")
             if self._executor is None:
-                ctx = multiprocessing.get_context("spawn")
-                self._executor = ProcessPoolExecutor(
-                    max_workers=self.workers, mp_context=ctx, initializer=pool_worker_start
-                )
+                self._executor = WorkerPool(self.workers)
             return self._executor
 
     async def run(self, slot: Slot, fn: Callable[..., T], *args: Any) -> T:
@@ -138,4 +133,4 @@ class JobPool:
         for stop in stops:
             stop()
         if executor is not None:
-            stop_pool(executor)
+            executor.terminate()

@@ -1,6 +1,6 @@
 """A lab process killed with SIGKILL leaves no pool process behind (``server/jobs/heavy.py``'s
-``pool_worker_start``, the initializer of the CSV formatter's and the job pool's processes):
-before it, each such process waited on its queue for ever, reparented to init (found after
+``pool_worker_start``, the initializer of the CSV formatter's and the job pool's processes,
+both :class:`~server.jobs.heavy.WorkerPool`): before it, each such process waited on its queue for ever, reparented to init (found after
 ``tests/server/test_runlib_crash.py``'s ``kill -9``)."""
 
 from __future__ import annotations
@@ -22,13 +22,11 @@ ROOT = Path(__file__).resolve().parents[2]
 # a stand-in for a lab process: a spawned pool with the lab's initializer, its worker's pid printed
 _LAB = textwrap.dedent(
     """
-    import multiprocessing, os, sys, time
-    from concurrent.futures import ProcessPoolExecutor
-    from server.jobs.heavy import pool_worker_start
+    import os, time
+    from server.jobs.heavy import WorkerPool
 
     if __name__ == "__main__":
-        ctx = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=pool_worker_start)
+        pool = WorkerPool(1)
         print(pool.submit(os.getpid).result(), flush=True)
         time.sleep(60)
     """
@@ -71,3 +69,26 @@ def test_a_pool_process_exits_once_its_lab_process_is_killed_with_sigkill() -> N
             lab.wait()
         if "worker" in locals() and _alive(worker):
             os.kill(worker, signal.SIGKILL)
+
+
+@pytest.mark.timeout(60)
+def test_terminate_ends_a_job_in_flight_and_its_process() -> None:
+    """``WorkerPool.terminate`` (the server's shutdown) ends a running job now, not when it would finish."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from server.jobs.heavy import WorkerPool
+
+    pool = WorkerPool(1)
+    try:
+        worker = pool.submit(os.getpid).result(timeout=30)
+        job = pool.submit(time.sleep, 600.0)
+        time.sleep(0.2)  # (the job has reached the process)
+        pool.terminate()
+        with pytest.raises(BrokenProcessPool):
+            job.result(timeout=10)  # far sooner than the job's 600 s
+        deadline = time.monotonic() + 5.0
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(worker), "the pool process outlived terminate()"
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
