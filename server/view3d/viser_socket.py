@@ -30,7 +30,7 @@ import websockets.asyncio.server
 
 HEADER = "X-IWIP-Proxy"
 SOCKET_NAME = "viser.sock"
-_VISER_MODULE = "viser.infra._infra"  # where viser's connection handler lives (viser==1.1.1)
+_VISER_PACKAGE = "viser."  # viser's connection handler is defined in its package (pinned viser==1.1.1)
 _patch_lock = threading.Lock()
 LONGEST_PATH = 100  # bytes of a socket's path at most (AF_UNIX holds 107)
 
@@ -85,7 +85,7 @@ def start_viser(**kwargs: Any) -> tuple[viser.ViserServer, PrivateEndpoint]:
     used: list[bool] = []
 
     def serve(handler: Any, host: Any = None, port: Any = None, **options: Any) -> Any:
-        if getattr(handler, "__module__", "") != _VISER_MODULE:
+        if not str(getattr(handler, "__module__", "")).startswith(_VISER_PACKAGE):
             return original(handler, host, port, **options)  # somebody else's server: untouched
         used.append(True)
         options["process_request"] = _guard(endpoint.secret, options.get("process_request"))
