@@ -8,7 +8,6 @@ the step it took effect at, so :func:`replay` repeats a live run exactly.
 
 from __future__ import annotations
 
-import itertools
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -33,12 +32,9 @@ STATUS_TEXT = {
 REPLAY_VERSION = 1
 
 
-_VERSIONS = itertools.count(1)  # kernel versions, unique across simulations
-
-
 class _KernelArray:
     """An attribute holding one of the kernel's arrays: replacing it renews
-    :meth:`Simulation.kernel_arrays` and renews :attr:`Simulation.kernel_version`."""
+    :meth:`Simulation.kernel_arrays`."""
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
@@ -47,28 +43,8 @@ class _KernelArray:
         return obj.__dict__[self.name]
 
     def __set__(self, obj: Any, value: np.ndarray) -> None:
-        state = obj.__dict__
-        state[self.name] = value
-        state["_kernel"] = None
-        state["kernel_version"] = obj.counters[VERSION] = next(_VERSIONS)
-
-
-class _StepCounter:
-    """An int attribute kept in :attr:`Simulation.counters` entry ``index`` (the loop's
-    lockstep call reads and advances it there: ``server/realtime/lockstep.py``)."""
-
-    def __init__(self, index: int) -> None:
-        self.index = index
-
-    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        return obj.counters.item(self.index)
-
-    def __set__(self, obj: Any, value: int) -> None:
-        obj.counters[self.index] = value
-
-
-# Simulation.counters: the next control step, the log buffer's first row's step, kernel_version
-K, BASE, VERSION = 0, 1, 2
+        obj.__dict__[self.name] = value
+        obj.__dict__["_kernel"] = None
 
 
 @dataclass
@@ -100,17 +76,13 @@ class Simulation:
     s = _KernelArray()  # sensor state (filters, held samples)
     rng = _KernelArray()  # the noise generator's state (uint64)
     _log = _KernelArray()  # the log buffer (rows x layout.COLUMNS)
-    k = _StepCounter(K)  # the next control step (steps taken since the reset)
-    _base = _StepCounter(BASE)  # step of the log buffer's first row (> 0 once a window dropped old rows)
 
     def __init__(
         self, config: Mapping[str, Any] | None = None, preset: str | None = None, reading: str | None = None
     ) -> None:
         self._kernel: tuple[np.ndarray, ...] | None = None
-        self.counters = np.zeros(3, dtype=np.int64)  # (k, the log's first step, kernel_version): never replaced
-        # renewed whenever one of the kernel's arrays is replaced (never for in-place writes), from one
-        # count for every simulation: a version names the arrays of one simulation
-        self.kernel_version = 0
+        self.k = 0  # the next control step (steps taken since the reset)
+        self._base = 0  # step of the log buffer's first row (> 0 once a window dropped old rows)
         self.preset = preset
         self.reading = reading
         self.config: dict[str, Any] = resolve(config or {})
@@ -294,8 +266,8 @@ class Simulation:
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays :func:`~sim_core.engine.kernel.run_steps` updates, as it takes them: (p, x, c, s,
-        rng, the log buffer), valid while :attr:`kernel_version` stays the same (a reset, a
-        change of parameters or a grown log replaces one; rows shifted in place do not)."""
+        rng, the log buffer), valid until one is replaced (a reset, a change of parameters or a
+        grown log replaces one; rows shifted in place do not)."""
         kernel = self._kernel
         if kernel is None:
             kernel = self._kernel = (self._p, self.x, self.c, self.s, self.rng, self._log)
@@ -308,21 +280,16 @@ class Simulation:
 
     def reserve(self, n: int) -> int:
         """Room in the log buffer for ``n`` more rows; returns the buffer row of step ``k``'s row."""
-        counters = self.counters  # (k and the base read once: Python's own ticks call this every tick)
-        k, base = counters.item(K), counters.item(BASE)
-        need = k + n
-        if need - base > self._log.shape[0]:
+        need = self.k + n
+        if need - self._base > self._log.shape[0]:
             self._make_room(need)
-            base = counters.item(BASE)
-        return k - base
+        return self.k - self._base
 
     def commit_steps(self, done: int, status: int) -> np.ndarray:
         """Account for ``done`` steps the kernel ran from step ``k`` into the rows :meth:`reserve`
         gave (``status``: the kernel's); returns their rows."""
-        counters = self.counters
-        k = counters.item(K)
-        a = k - counters.item(BASE)
-        counters[K] = k + done
+        a = self.k - self._base
+        self.k += done
         if status != Lo.STATUS_OK:
             self.status = "diverged"
             self.diverged_t = self.k * self.dt
