@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.api.models import ReplayDocument, Rows
 
-from .helpers import manager_of
+from .helpers import manager_of, wait_for
 
 
 def _json_answers(doc: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -74,7 +74,8 @@ def test_answers_written_as_responses_read_as_their_documented_model(
     rows = client.get("/api/sessions/default/rows", params={"max_points": 5}).json()
     assert Rows.model_validate(rows).model_dump(mode="json", exclude_unset=True) == rows
     assert rows["n_rows"] == len(rows["rows"]) > 0
-    client.post("/api/sessions/default/control", json={"action": "reset"})  # archives the run
+    client.post("/api/sessions/default/control", json={"action": "reset"})  # archives the run (its writer thread)
+    assert wait_for(lambda: bool(client.get("/api/runs").json()))
     run = client.get("/api/runs").json()[0]
     replay = client.get(f"/api/runs/{run['id']}/replay.json").json()
     assert ReplayDocument.model_validate(replay).model_dump(mode="json", exclude_unset=True) == replay
