@@ -194,6 +194,7 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="all|A,B",
         help="evaluate every claim under each of these readings: the claim x reading matrix",
     )
+    rp.add_argument("--quiet", action="store_true", help="no progress on stderr (none either when not a terminal)")
     rp.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="grid or Monte Carlo study over configuration keys")
@@ -211,6 +212,7 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     sw.add_argument("--no-plots", action="store_true", help="skip the summary plots")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar (none either when not a terminal)")
     sw.set_defaults(func=cmd_sweep)
 
     from iwip_lab.cli import readme_claims

@@ -43,6 +43,7 @@ from iwip_lab.studies import claims as claims_mod
 from iwip_lab.studies.claim_criteria import Claim, Results
 from iwip_lab.studies.claims_length import LENGTH_GROUPS, LONG_LABEL, RUN_LENGTH_FACTOR, with_length
 from iwip_lab.studies.claims_seeds import EXTRA_SEEDS, SEED_GROUPS, experiment_claims, merge_seeds
+from iwip_lab.studies.progress import RunProgress
 from iwip_lab.studies.readings_matrix import (
     MATRIX_RUNS_HEADER,
     claims_json,
@@ -52,7 +53,7 @@ from iwip_lab.studies.readings_matrix import (
 )
 from iwip_lab.studies.reproduce_report import EXPERIMENT_CONTROLLERS, FigureInfo, scenario_blocks, write_outputs
 from iwip_lab.studies.s2_family import family_plants
-from iwip_lab.studies.sweep import RunOutcome, RunSpec, default_workers, progress_printer, write_table_csv
+from iwip_lab.studies.sweep import RunOutcome, RunSpec, default_workers, write_table_csv
 from sim_core import ConfigError
 from sim_core.config.presets import load_preset
 from sim_core.config.readings import DEFAULT_READING, load_reading
@@ -141,8 +142,14 @@ def plan(
     return specs
 
 
+def note(text: str, quiet: bool = False) -> None:
+    """One line of the reproduction's progress on stderr (none with ``quiet``)."""
+    if not quiet:
+        print(f"reproduce: {text}", file=sys.stderr, flush=True)
+
+
 def seed_claims(
-    names: Sequence[str], quick: bool, workers: int | None, lab: dict[str, Results]
+    names: Sequence[str], quick: bool, workers: int | None, lab: dict[str, Results], *, quiet: bool = False
 ) -> dict[str, list[list[Claim]]]:
     """Per reading, the experiment claims on each seed of :data:`~iwip_lab.studies.claims_seeds.SEEDS`
     (the lab's seed from ``lab``, the others run here one seed at a time, every reading's runs of
@@ -156,11 +163,7 @@ def seed_claims(
             res = collect(runs.outcomes[r])
             res.exp1_ideal = lab[r].exp1_ideal
             out[r].append(experiment_claims(res))
-        print(
-            f"reproduce: seed {seed}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s",
-            file=sys.stderr,
-            flush=True,
-        )
+        note(f"seed {seed}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s", quiet)
         del runs  # the seed's logs go with it
     return out
 
@@ -169,18 +172,16 @@ def _seed_plan(quick: bool, seed: int, reading: str) -> list[RunSpec]:
     return plan(quick=quick, reading=reading, seed=seed, groups=SEED_GROUPS)
 
 
-def length_claims(names: Sequence[str], quick: bool, workers: int | None) -> dict[str, list[Claim]]:
+def length_claims(
+    names: Sequence[str], quick: bool, workers: int | None, *, quiet: bool = False
+) -> dict[str, list[Claim]]:
     """Per reading, every claim on :data:`~iwip_lab.studies.claims_length.LENGTH_GROUPS`' runs at
     RUN_LENGTH_FACTOR times their length (scenario 2's claims "not checked" there), the logs
     dropped once evaluated."""
     t0 = time.perf_counter()
     runs = run_readings(names, functools.partial(_long_plan, quick), workers)
     out = {r: claims_mod.evaluate(collect(runs.outcomes[r])) for r in names}
-    print(
-        f"reproduce: {LONG_LABEL}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s",
-        file=sys.stderr,
-        flush=True,
-    )
+    note(f"{LONG_LABEL}: {len(runs.unique)} runs in {time.perf_counter() - t0:.1f} s", quiet)
     return out
 
 
@@ -341,7 +342,7 @@ def _git_commit() -> str | None:
 
 
 def main(args: Any) -> int:
-    """``iwip-lab reproduce``; ``args`` from the CLI parser (out, quick, workers, reading, readings)."""
+    """``iwip-lab reproduce``; ``args`` from the CLI parser (out, quick, workers, reading, readings, quiet)."""
     from iwip_lab.cli.readings import checked_reading, parse_readings
 
     primary = checked_reading(getattr(args, "reading", None))
@@ -353,18 +354,19 @@ def main(args: Any) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     workers = args.workers or None
+    quiet = bool(getattr(args, "quiet", False))
     n_plan = len(plan(quick=args.quick, reading=primary))
-    print(
-        f"reproduce: {n_plan} runs{' (quick)' if args.quick else ''}"
+    note(
+        f"{n_plan} runs{' (quick)' if args.quick else ''}"
         + (f" under each of {len(names)} readings" if len(names) > 1 else f", reading {primary}"),
-        file=sys.stderr,
-        flush=True,
+        quiet,
     )
     t0 = time.perf_counter()
-    runs = run_readings(names, lambda r: plan(quick=args.quick, reading=r), workers, progress_printer(every=1))
+    bar = RunProgress("reproduce", quiet=quiet)
+    runs = run_readings(names, lambda r: plan(quick=args.quick, reading=r), workers, bar)
     by_reading = {r: collect(runs.outcomes[r]) for r in names}
-    per_seed = seed_claims(names, args.quick, workers, by_reading)
-    long_by = length_claims(names, args.quick, workers)
+    per_seed = seed_claims(names, args.quick, workers, by_reading, quiet=quiet)
+    long_by = length_claims(names, args.quick, workers, quiet=quiet)
     claims_by = {
         r: merge_seeds(with_length(claims_mod.evaluate(by_reading[r]), long_by[r]), per_seed[r]) for r in names
     }
@@ -372,7 +374,7 @@ def main(args: Any) -> int:
     results = collect(outcomes)
     claims = claims_by[primary]
     table = table1(results)
-    print("reproduce: figures", file=sys.stderr, flush=True)
+    note("figures", quiet)
     figs = make_figures(results, out, args.quick)
     command = "iwip-lab reproduce --out " + str(args.out) + (" --quick" if args.quick else "")
     if getattr(args, "reading", None) is not None:

@@ -27,11 +27,12 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
 from iwip_lab.cli.checks import check_run
+from iwip_lab.studies.progress import RunProgress
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
 from sim_core.config.readings import DEFAULT_READING, load_reading
@@ -216,25 +217,6 @@ def _run_dask(specs: Sequence[RunSpec], address: str, progress: Progress | None)
     finally:
         client.close()
     return out
-
-
-def progress_printer(stream: IO[str] | None = None, every: int | None = None) -> Progress:
-    """A :data:`Progress` writing one line per run (every ``every``-th run, and the last)."""
-
-    def report(o: RunOutcome, done: int, total: int) -> None:
-        step = every or max(1, total // 100)
-        if done % step and done != total:
-            return
-        ise = o.metrics.get("ise")
-        width = len(str(total))
-        print(
-            f"[{done:{width}d}/{total}] {o.label} ({o.controller}): {o.status}, t = {o.t_end:.2f} s, "
-            f"ISE {ise:.4g} rad^2 s, {'stable' if o.stable else 'not stable'} ({o.wall:.2f} s)",
-            file=stream or sys.stderr,
-            flush=True,
-        )
-
-    return report
 
 
 # ---------------------------------------------------------------------- studies
@@ -425,9 +407,12 @@ def main(args: Any) -> int:
     out.mkdir(parents=True, exist_ok=True)
     workers = args.workers or default_workers()
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local process(es)"
-    print(f"sweep: {len(specs)} runs of preset {args.preset} on {where}", file=sys.stderr, flush=True)
+    quiet = bool(getattr(args, "quiet", False))
+    if not quiet:
+        print(f"sweep: {len(specs)} runs of preset {args.preset} on {where}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    outcomes = run_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress_printer())
+    progress = RunProgress("sweep", quiet=quiet)
+    outcomes = run_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress)
     wall = time.perf_counter() - t0
 
     header = table_header(value_keys)

@@ -64,11 +64,13 @@ def test_every_output_is_written(repro: tuple[Path, str]) -> None:
     }
 
 
-def test_progress_is_one_line_per_run(repro: tuple[Path, str]) -> None:
-    _, err = repro
-    lines = [ln for ln in err.splitlines() if re.match(rf"\[\s*\d+/{N_RUNS}\]", ln)]
-    assert len(lines) == N_RUNS
-    assert sorted(int(re.match(r"\[\s*(\d+)/", ln).group(1)) for ln in lines) == list(range(1, N_RUNS + 1))  # type: ignore[union-attr]
+def test_progress_off_a_terminal_is_one_note_per_stage_and_no_line_per_run(repro: tuple[Path, str]) -> None:
+    _, err = repro  # stderr was a StringIO: not a terminal, so no bar (iwip_lab/studies/progress.py)
+    assert not [ln for ln in err.splitlines() if re.match(r"\[\s*\d+/\d+\]", ln) or "run/s" in ln]
+    notes = [ln for ln in err.splitlines() if ln.startswith("reproduce: ")]
+    assert notes[0] == f"reproduce: {N_RUNS} runs (quick), reading remark7-plant"
+    assert [ln.split(":")[1].strip() for ln in notes[1:-2]] == [f"seed {s}" for s in range(2, 11)]
+    assert notes[-2].startswith("reproduce: x2 length: ") and notes[-1] == "reproduce: figures"
 
 
 def test_report_lists_every_claim_with_its_verdict_and_links_resolve(repro: tuple[Path, str]) -> None:

@@ -93,7 +93,7 @@ def test_grid_runs_each_point_for_each_controller_with_the_metrics_of_a_direct_r
 def test_pool_and_serial_runs_write_identical_tables(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert sweep(tmp_path / "pool", *GRID, "--workers", "2", "--no-plots") == 0
     err = capsys.readouterr().err
-    assert len([ln for ln in err.splitlines() if ln.startswith("[")]) == 8  # one progress line per run
+    assert not [ln for ln in err.splitlines() if "run/s" in ln]  # stderr is not a terminal: no bar
     assert sweep(tmp_path / "serial", *GRID, "--workers", "1", "--no-plots") == 0
     assert (tmp_path / "pool" / "runs.csv").read_bytes() == (tmp_path / "serial" / "runs.csv").read_bytes()
 
