@@ -33,6 +33,24 @@ class Settings(BaseSettings):
     )
 
     max_sessions: int = Field(default=16, ge=1, le=1024, description="most sessions at once")
+    max_sessions_per_owner: int = Field(
+        default=4,
+        ge=1,
+        le=1024,
+        description="most sessions one browser (its iwip_owner cookie) may have created at once in this process;"
+        " one more: 409 naming IWIP_MAX_SESSIONS_PER_OWNER",
+    )
+    max_imports_per_owner: int = Field(
+        default=20,
+        ge=0,
+        le=10_000,
+        description="most imported presets one browser may keep (IWIP_DATA_DIR/imports); one more: 409",
+    )
+    max_import_bytes_per_owner: ByteSize = Field(
+        default=ByteSize(1_000_000),
+        ge=1_000,
+        description="most bytes of preset text one browser's imported presets may hold together; more: 413, B",
+    )
     idle_timeout: float = Field(
         default=900.0, gt=0, description="a session with no client and no request for this long is reaped, s"
     )

@@ -50,7 +50,14 @@ def create_session(
     params = parse_params(req.params, ("body", "params")) if req.params is not None else None
     try:
         session = manager.create(
-            req.id, req.preset, req.controller, params, start=req.start, speed=req.speed, reading=req.reading
+            req.id,
+            req.preset,
+            req.controller,
+            params,
+            start=req.start,
+            speed=req.speed,
+            reading=req.reading,
+            owner=owner,
         )
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None

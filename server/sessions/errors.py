@@ -33,6 +33,17 @@ class SessionLimitError(SessionError):
         self.limit = limit
 
 
+class OwnerSessionLimitError(SessionError):
+    """This browser already created its maximum number of sessions (HTTP 409)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(
+            f"session limit of this browser reached: it created {limit} sessions that still exist"
+            " (IWIP_MAX_SESSIONS_PER_OWNER); delete one first"
+        )
+        self.limit = limit
+
+
 class BudgetExceededError(SessionError):
     """A request whose log or work would exceed a budget (HTTP 409); the answer carries the estimate."""
 

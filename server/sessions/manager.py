@@ -17,7 +17,8 @@ Interface for the 3D scene and other in-process consumers (``server/view3d/scene
   Event}`` (kind ``set``, ``push`` or ``control``; a push is kind ``push`` with
   ``push.t``/``push.force``/``push.duration`` in its changes), ``{"type": "reset"}`` (log
   restarted), ``{"type": "diverged", "reason", "t"}``, ``{"type": "created"}``,
-  ``{"type": "deleted", "reason"}``. Listeners run on the thread that made the change (the
+  ``{"type": "deleted", "reason", "code"}`` (the streams' close code), ``{"type": "revoked", "members", "reason"}`` (browsers
+  not in ``members`` lost the session: their streams are closed, their 3D views must close). Listeners run on the thread that made the change (the
   server's event loop or a request thread) while the session's lock is held: they must be
   quick and must not block (hand the message to your own thread or queue).
 All these methods are thread-safe.
@@ -36,7 +37,7 @@ from typing import Any
 from server.ids import new_session_id
 from server.runs.recorder import RunStore
 from server.sessions import budget
-from server.sessions.errors import SessionError, SessionLimitError, UnknownSessionError
+from server.sessions.errors import OwnerSessionLimitError, SessionError, SessionLimitError, UnknownSessionError
 from server.sessions.scenario import build_simulation
 from server.sessions.session import Listener, Session
 from server.settings import Settings
@@ -77,12 +78,17 @@ class SessionManager:
         start: bool = False,
         speed: float = 1.0,
         reading: str | None = None,
+        owner: str | None = None,
     ) -> Session:
-        """A new session (paused at t = 0 unless ``start``); raises SessionLimitError, SessionError, ConfigError."""
+        """A new session (paused at t = 0 unless ``start``), created by the browser ``owner``
+        (None: in-process, no quota); raises SessionLimitError, OwnerSessionLimitError
+        (``max_sessions_per_owner`` of ``owner``'s exist), SessionError, ConfigError."""
         sim = build_simulation(preset or self.settings.default_preset, controller, params, reading)
         with self._lock:
             if len(self._sessions) >= self.settings.max_sessions:
                 raise SessionLimitError(self.settings.max_sessions)
+            if owner is not None and self.owned_by(owner) >= self.settings.max_sessions_per_owner:
+                raise OwnerSessionLimitError(self.settings.max_sessions_per_owner)
             budget.check_reservation(
                 self.settings, self._sessions.values(), sim.dt, "a new session", windowed=self.runs is not None
             )
@@ -95,6 +101,7 @@ class SessionManager:
             session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             session.pacer.speed = speed
             session.running = start
+            session.owner = owner  # counted by owned_by from now on (the grant follows: Access.claim)
             self._sessions[session_id] = session
         session._emit({"type": "created"})
         return session
@@ -119,6 +126,11 @@ class SessionManager:
             self._sessions[session_id] = session
         session._emit({"type": "created"})
         return session
+
+    def owned_by(self, owner: str) -> int:
+        """How many existing sessions the browser ``owner`` created (``default`` is nobody's)."""
+        with self._lock:
+            return sum(1 for s in self._sessions.values() if s.owner == owner and s.id != DEFAULT_ID)
 
     def get(self, session_id: str) -> Session:
         """The session ``session_id``; raises :class:`UnknownSessionError`."""

@@ -32,12 +32,14 @@ def unknown_detail(client: TestClient, session_id: str) -> str:
 
 
 def test_generated_session_ids_carry_128_random_bits(client: TestClient) -> None:
-    ids = [client.post("/api/sessions", json={}).json()["id"] for _ in range(12)]
+    ids = []
+    for _ in range(12):  # one at a time: a browser may hold IWIP_MAX_SESSIONS_PER_OWNER (4) at once
+        ids.append(client.post("/api/sessions", json={}).json()["id"])
+        client.delete(f"/api/sessions/{ids[-1]}")
     assert len(set(ids)) == len(ids)
     for sid in ids:
         assert re.fullmatch(r"[A-Za-z0-9_-]{22}", sid), sid
         assert len(base64.urlsafe_b64decode(sid + "==")) == 16  # 128 bits
-        client.delete(f"/api/sessions/{sid}")
 
 
 def test_first_contact_sets_an_httponly_strict_identity_cookie(client: TestClient) -> None:
