@@ -90,7 +90,8 @@ async def stream(
     """Stream a session: ``hello``, the past rows if ``?history=1``, then a ``batch`` at the
     stream rate with every new control step (``?columns=``, ``?max_rate=`` Hz, ``?format=binary``,
     ``?dtype=float32`` choose the view); ``reset`` when the log restarts; ``closed`` before
-    the server closes the stream (session deleted: code 4410; client stalled: 4408)."""
+    the server closes the stream (session deleted: code 4410; this browser's access revoked: 4403;
+    client stalled: 4408)."""
     session = access.find(session_id, owner)  # another browser's private session: unknown
     await websocket.accept()
     try:
@@ -103,7 +104,7 @@ async def stream(
         await websocket.send_text(ErrorMessage(f"unknown session {session_id!r}").to_json())
         await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
         return
-    sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view)
+    sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
     sender = asyncio.create_task(_sender(websocket, sub, hello, past, settings.history_chunk))
     receiver = asyncio.create_task(_receiver(websocket))
     watchdog = asyncio.create_task(watch(sub, settings.stalled_client_timeout))

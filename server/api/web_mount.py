@@ -32,6 +32,8 @@ from fastapi.staticfiles import StaticFiles
 from server.api.deps import get_owner
 from server.auth.privacy import Access
 from server.sessions import timeline
+from server.sessions.clients import WS_GONE, WS_REVOKED
+from server.sessions.core import Listener
 from server.sessions.manager import SessionManager
 from server.sessions.perturb import PerturbController
 from server.settings import WEB_DIR, Settings
@@ -121,8 +123,23 @@ def _hold_push(manager: SessionManager, session_id: str, force: float, height: f
 def mount_web(app: FastAPI, manager: SessionManager, settings: Settings) -> None:
     """Mount the dashboard at ``/`` and the proxied viser view; start the 3D scene."""
     scenes, proxy, frame_settings = _make_scene(app, manager, settings)
+    manager.add_listener(_views_closer(proxy))
     _mount_dashboard(app)
     _mount_viser(app, manager, scenes, proxy, frame_settings)
+
+
+def _views_closer(proxy: ViserProxy) -> Listener:
+    """A manager listener closing the 3D views of a deleted session (its code and reason) and
+    those of the browsers that lost a session (a revoked share key: 4403), at once."""
+
+    def on_message(session_id: str, message: dict[str, Any]) -> None:
+        if message.get("type") == "deleted":
+            code = int(message.get("code", WS_GONE))
+            proxy.end(session_id, None, code, str(message.get("reason", "session deleted")))
+        elif message.get("type") == "revoked":
+            proxy.end(session_id, frozenset(message["members"]), WS_REVOKED, str(message["reason"]))
+
+    return on_message
 
 
 def _make_scene(
@@ -233,7 +250,7 @@ def _mount_viser(
             await ws.close(code=4404, reason="unknown session")  # before accept: the handshake is refused
             return
         scenes.start()
-        await proxy.relay(ws, session_id)
+        await proxy.relay(ws, session_id, owner=get_owner(ws), allowed=lambda: reachable(ws, session_id))
 
     @app.websocket("/viser/{session_id}/p/{page_id}")
     async def viser_page_socket(ws: WebSocket, session_id: str, page_id: str) -> None:
@@ -241,4 +258,4 @@ def _mount_viser(
             await ws.close(code=4404, reason="unknown session")
             return
         scenes.start()
-        await proxy.relay(ws, session_id, page=page_id)
+        await proxy.relay(ws, session_id, page=page_id, owner=get_owner(ws), allowed=lambda: reachable(ws, session_id))

@@ -16,7 +16,9 @@
 - **Sharing.** A member asks for the session's share key (128 bits); the link
   ``/?session=ID#share=KEY`` carries it in the fragment (never sent to the server, never in
   a log or a Referer); the page posts it to ``/join``, which makes that browser a member.
-  The creator can revoke the key, which also removes every member but the creator.
+  The creator can revoke the key, which also removes every member but the creator and
+  closes at once the streams and 3D views they have open (code 4403 and a ``closed``
+  message saying why).
 - **Across restarts.** The session's runs keep its members and its current share key in the
   run library (``server/runs/recorder.py``; the file is owner-only, 0600), so a restarted lab gives
   both back (``server/runs/restore.py``, :meth:`Access.restore_key`): links handed out before
@@ -46,6 +48,7 @@ OWNER_COOKIE = "iwip_owner"
 SCOPE_KEY = "iwip.owner"  # where the middleware puts the browser's identity in the ASGI scope
 SECRET_BYTES = 16  # 128 bits: browser identities, share keys and generated session ids
 COOKIE_MAX_AGE = 30 * 24 * 3600  # s
+REVOKED_REASON = "the session's creator stopped sharing it: this browser is no longer a member"
 _SECRET = re.compile(r"^[A-Za-z0-9_-]{22}$")  # what token_urlsafe(16) makes
 
 
@@ -187,13 +190,18 @@ class Access:
             self._members_changed(session_id, grant)
         return key
 
-    def revoke(self, session_id: str) -> None:
-        """Forget the share key and every member but the creator."""
+    def revoke(self, session_id: str) -> int:
+        """Forget the share key and every member but the creator, and close at once the
+        streams and 3D views the others have open (:meth:`Session.close_others`, code 4403,
+        a ``closed`` message with :data:`REVOKED_REASON`); returns the streams closed."""
         with self._lock:
             grant = self._grants[session_id]
             grant.share_key = None
             grant.members = {grant.owner}
+            creator = grant.owner
         self._members_changed(session_id, grant)
+        session = self.manager.find(session_id)
+        return session.close_others(frozenset({creator}), REVOKED_REASON) if session is not None else 0
 
     def join(self, session_id: str, owner: str, key: str) -> bool:
         """Make ``owner`` a member if ``key`` is the session's share key (constant-time check)."""

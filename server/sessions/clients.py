@@ -18,6 +18,7 @@ from sim_core.config.values import to_json
 from sim_core.engine import layout as Lo
 
 WS_GONE = 4410  # close code: the session was deleted
+WS_REVOKED = 4403  # close code: this browser lost the session (its share key was revoked)
 
 
 @dataclass(frozen=True)
@@ -51,12 +52,16 @@ class SessionClients:
         self.core = core
 
     def subscribe(
-        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
+        self,
+        loop: asyncio.AbstractEventLoop,
+        history: bool,
+        view: StreamView = FULL_VIEW,
+        owner: str | None = None,
     ) -> tuple[Subscriber, str, History | None]:
-        """Register a stream client: its queue, its hello frame and (if asked) the past rows."""
+        """Register a stream client of the browser ``owner``: its queue, its hello frame and (if asked) the past rows."""
         core = self.core
         with core.lock:
-            sub = Subscriber(core.settings.client_queue, loop, view=view, clock=core._clock)
+            sub = Subscriber(core.settings.client_queue, loop, view=view, clock=core._clock, owner=owner)
             core.subscribers.add(sub)
             core.touch()
             core._dirty = True
@@ -101,6 +106,22 @@ class SessionClients:
         timeout = core.settings.stalled_client_timeout
         return any(sub.stalled_for() < timeout for sub in list(core.subscribers))
 
+    def close_others(self, keep: frozenset[str], reason: str, code: int = WS_REVOKED) -> int:
+        """Close the streams of every browser not in ``keep`` (members that lost the session:
+        a ``closed`` message with ``reason``, then ``code``) and tell the listeners
+        (``{"type": "revoked", "members": keep, "reason"}``: the 3D views close too); returns
+        how many streams were closed. In-process clients (no owner) stay."""
+        core = self.core
+        with core.lock:
+            gone = [sub for sub in core.subscribers if sub.owner is not None and sub.owner not in keep]
+            msg = Closed(reason).to_json()
+            for sub in gone:
+                sub.offer(Close(code, reason, msg))
+                core.subscribers.discard(sub)
+            core._dirty = True
+            core._emit({"type": "revoked", "members": keep, "reason": reason})
+            return len(gone)
+
     def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
         """Close every client's stream (the session is going away) and archive its run, or
         with ``keep_run`` hand every row and event to the run library and leave the run
@@ -116,4 +137,4 @@ class SessionClients:
                 core.archive("finished")
             elif core.recorder is not None:
                 core.recorder.checkpoint(core._clock(), force=True, final=True)
-            core._emit({"type": "deleted", "reason": reason})
+            core._emit({"type": "deleted", "reason": reason, "code": code})

@@ -122,10 +122,10 @@ class Session(SessionCore):
         self.changes.schedule(events)
 
     def subscribe(
-        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW
+        self, loop: asyncio.AbstractEventLoop, history: bool, view: StreamView = FULL_VIEW, owner: str | None = None
     ) -> tuple[Subscriber, str, History | None]:
-        """Register a stream client (:meth:`SessionClients.subscribe`)."""
-        return self.clients.subscribe(loop, history, view)
+        """Register a stream client of the browser ``owner`` (:meth:`SessionClients.subscribe`)."""
+        return self.clients.subscribe(loop, history, view, owner)
 
     def unsubscribe(self, sub: Subscriber) -> None:
         """Forget a client (:meth:`SessionClients.unsubscribe`)."""
@@ -134,6 +134,10 @@ class Session(SessionCore):
     def has_live_client(self) -> bool:
         """True if a stream client is reading (:meth:`SessionClients.has_live_client`)."""
         return self.clients.has_live_client()
+
+    def close_others(self, keep: frozenset[str], reason: str) -> int:
+        """Close the streams and 3D views of every browser not in ``keep`` (:meth:`SessionClients.close_others`)."""
+        return self.clients.close_others(keep, reason)
 
     def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
         """Close every client's stream and archive the run, or keep it (:meth:`SessionClients.close`)."""

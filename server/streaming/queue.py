@@ -194,7 +194,8 @@ class Subscriber:
 
     ``limit`` bounds the number of queued batches; other messages (hello, reset, closed) are
     never dropped. ``missed`` counts every control step dropped for this client since it
-    connected. ``view`` is what the client asked to receive; ``clock`` (s) times stalls.
+    connected. ``view`` is what the client asked to receive; ``clock`` (s) times stalls;
+    ``owner`` is the browser that opened it (a member losing the session loses its stream).
 
     The consumer takes items with :meth:`take` (the next one rendered, or None: then
     ``await`` :meth:`wait`), or :meth:`get` and :meth:`render`. A producer wakes it only when it
@@ -216,6 +217,7 @@ class Subscriber:
         "last_progress",
         "limit",
         "missed",
+        "owner",
         "seq",
         "view",
     )
@@ -226,9 +228,11 @@ class Subscriber:
         loop: asyncio.AbstractEventLoop | None = None,
         view: StreamView = FULL_VIEW,
         clock: Callable[[], float] = time.monotonic,
+        owner: str | None = None,
     ) -> None:
         self.limit = limit
         self.view = view
+        self.owner = owner  # the browser identity that opened the stream (None: in-process)
         self.missed = 0
         self.dropped_batches = 0
         self.seq = 0

@@ -67,7 +67,10 @@ def test_scene_interface_state_config_and_event_listeners(client: TestClient) ->
     assert ("default", {"type": "reset"}) in seen
     client.post("/api/sessions", json={"id": "x"})
     client.delete("/api/sessions/x")
-    assert ("x", {"type": "created"}) in seen and ("x", {"type": "deleted", "reason": "session deleted"}) in seen
+    assert ("x", {"type": "created"}) in seen and (
+        "x",
+        {"type": "deleted", "reason": "session deleted", "code": 4410},
+    ) in seen
 
     own: list[dict[str, Any]] = []
     remove_own = session.add_listener(lambda sid, msg: own.append(msg))
