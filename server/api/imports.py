@@ -6,8 +6,9 @@ or ``{"preset": {"name", "toml", "overwrite"}}``, validates it completely before
 the session (a 422 names the field: ``config.<key>``, ``events[3].changes.<key>``,
 ``preset.name``...), then loads it and runs it: a replay document from t = 0 with its live
 changes applied at their steps (so the run's log repeats the original's, byte for byte), a
-preset file saved among the user's presets (``IWIP_DATA_DIR/presets``, never the
-repository's) and loaded like any other.
+preset file saved as this browser's import among the user's presets (``IWIP_DATA_DIR/presets``,
+never the repository's: ``server/auth/owned_presets.py``, private, bounded per browser with
+409/413) and loaded like any other.
 """
 
 from __future__ import annotations
@@ -22,15 +23,24 @@ from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
-from server.api.deps import ManagerDep, SessionDep
+from server.api.deps import ManagerDep, OwnerDep, SessionDep, SettingsDep
 from server.api.models import ImportedSessionInfo
 from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
+from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import session_blocks
 from server.sessions import budget, scenario
 from server.sessions.session import Session
+from server.settings import Settings
 from sim_core import ConfigError, Simulation
-from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, parse_preset, user_presets_dir
+from sim_core.config.presets import (
+    PRESET_NAME,
+    PresetError,
+    is_builtin_preset,
+    list_presets,
+    parse_preset,
+    user_presets_dir,
+)
 from sim_core.config.values import validate
 from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
 from sim_core.io.logcsv import header
@@ -42,9 +52,14 @@ class PresetUpload(BaseModel):
     """A preset file to add to the user's presets and run."""
 
     model_config = ConfigDict(extra="forbid")
-    name: str = Field(..., min_length=1, max_length=80, description="preset name (the file's stem)")
+    name: str = Field(
+        ...,
+        min_length=1,
+        max_length=owned_presets.LABEL_MAX,
+        description="the preset's label (its stored name adds a 128-bit key: server/auth/owned_presets.py)",
+    )
     toml: str = Field(..., max_length=200_000, description="the preset file's text (TOML, as presets/*.toml)")
-    overwrite: StrictBool = Field(default=False, description="replace a preset of the same name you saved before")
+    overwrite: StrictBool = Field(default=False, description="replace your imported preset of the same label")
 
 
 class ImportRequest(BaseModel):
@@ -136,25 +151,29 @@ def parse_replay(doc: dict[str, Any]) -> tuple[Simulation, list[Event]]:
     return sim, events
 
 
-def _save_preset(up: PresetUpload) -> str:
-    """Validate and write an uploaded preset into the user's presets; returns its name."""
+def _save_preset(up: PresetUpload, owner: str, settings: Settings) -> owned_presets.Imported:
+    """Validate an uploaded preset and save it as the browser ``owner``'s import
+    (``server/auth/owned_presets.py``: 409/413 beyond its quotas); returns what was saved."""
     where = ("body", "preset")
+    if not PRESET_NAME.fullmatch(up.name) or len(up.name) > owned_presets.LABEL_MAX:
+        raise _fail(
+            (*where, "name"),
+            f"invalid preset name {up.name!r}: letters, digits, '.', '-', '_' (at most {owned_presets.LABEL_MAX})",
+        )
+    if is_builtin_preset(up.name):
+        raise _fail((*where, "name"), f"{up.name!r} is one of the paper's presets: choose another name")
+    name = owned_presets.stored_name(owner, up.name)
     try:
-        parse_preset(up.name, up.toml)
+        parse_preset(name, up.toml)
     except PresetError as exc:
         loc = (*where, "name") if exc.key == "name" else (*where, "toml", exc.key)
         raise _fail(loc, exc.message) from None
-    path = user_presets_dir() / f"{up.name}.toml"
-    if is_builtin_preset(up.name):
-        raise _fail((*where, "name"), f"{up.name!r} is one of the paper's presets: choose another name")
-    if path.exists() and not up.overwrite:
-        raise _fail((*where, "name"), f"you have a preset {up.name!r} already: set overwrite to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".toml.tmp")
-    tmp.write_text(up.toml, encoding="utf-8")
-    tmp.replace(path)
+    try:
+        saved = owned_presets.save(owner, up.name, up.toml, name, up.overwrite, settings)
+    except owned_presets.LabelTakenError:
+        raise _fail((*where, "name"), f"you have a preset {up.name!r} already: set overwrite to replace it") from None
     scenario.clear_cache()
-    return up.name
+    return saved
 
 
 def _load(session: Session, manager: Any, sim: Simulation, events: list[Event], start: bool, what: str) -> None:
@@ -167,7 +186,9 @@ def _load(session: Session, manager: Any, sim: Simulation, events: list[Event], 
 
 
 @router.post("/{session_id}/import", response_model=ImportedSessionInfo, response_model_exclude_unset=True)
-def import_run(session: SessionDep, manager: ManagerDep, req: ImportRequest) -> dict[str, Any]:
+def import_run(
+    session: SessionDep, manager: ManagerDep, owner: OwnerDep, settings: SettingsDep, req: ImportRequest
+) -> dict[str, Any]:
     """Load a replay document or a preset file into the session and run it (see the module
     docstring); the answer is the SessionInfo, with ``imported`` saying what was loaded."""
     if (req.replay is None) == (req.preset is None):
@@ -178,7 +199,8 @@ def import_run(session: SessionDep, manager: ManagerDep, req: ImportRequest) -> 
         what: dict[str, Any] = {"kind": "replay", "events": len(events), "steps": replay_steps(req.replay)}
     else:
         assert req.preset is not None
-        name = _save_preset(req.preset)
+        saved = _save_preset(req.preset, owner, settings)
+        name = saved.name
         with session.lock:
             reading = session.sim.reading
         try:
@@ -186,7 +208,8 @@ def import_run(session: SessionDep, manager: ManagerDep, req: ImportRequest) -> 
         except ConfigError as exc:
             raise config_error(exc, ("body", "preset", "toml")) from None
         _load(session, manager, sim, [], req.start, "preset")
-        what = {"kind": "preset", "name": name, "path": str(user_presets_dir() / f"{name}.toml")}
+        path = str(user_presets_dir() / f"{name}.toml")
+        what = {"kind": "preset", "name": name, "label": saved.label, "bytes": saved.size, "path": path}
     return {**session.info(), "imported": what}
 
 

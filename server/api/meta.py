@@ -7,8 +7,9 @@ from typing import Any
 from fastapi import APIRouter, HTTPException
 
 from server import __version__
-from server.api.deps import ManagerDep
+from server.api.deps import ManagerDep, OwnerDep
 from server.api.models import ControllerSchema, Health, ParamSpec, PresetSummary, ReadingSummary
+from server.auth import owned_presets
 from sim_core import CONTROLLERS, REGISTRY, ConfigError
 from sim_core.config.presets import PresetError, list_presets, load_preset
 from sim_core.config.readings import load_reading, reading_names
@@ -23,10 +24,13 @@ def health(manager: ManagerDep) -> dict[str, Any]:
 
 
 @router.get("/presets", response_model=list[PresetSummary], response_model_exclude_unset=True)
-def presets() -> list[dict[str, Any]]:
-    """Every preset: name, title, description, controller and its variants' labels."""
+def presets(owner: OwnerDep) -> list[dict[str, Any]]:
+    """Every preset this browser may list (the shipped ones, the wizard's saves and its own
+    imports, not another browser's: ``server/auth/owned_presets.py``): name, title,
+    description, controller and its variants' labels."""
     out = []
-    for name in list_presets():
+    hidden = owned_presets.hidden_from(owner)
+    for name in (n for n in list_presets() if n not in hidden):
         try:
             out.append(load_preset(name).summary())
         except PresetError as exc:

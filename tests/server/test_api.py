@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 from fastapi.testclient import TestClient
 
+from server.auth.owned_presets import all_imports
 from sim_core import CONTROLLERS, REGISTRY
 from sim_core.config.presets import list_presets
 
@@ -33,7 +34,8 @@ def test_meta_endpoints_describe_presets_controllers_and_every_key(client: TestC
     health = client.get("/api/health").json()
     assert health["status"] == "ok" and health["sessions"] == 1 and health["version"]
     presets = client.get("/api/presets").json()
-    assert [p["name"] for p in presets] == list_presets()
+    imported = {i.name for i in all_imports()}  # other browsers' imports (other tests'): not listed to this one
+    assert [p["name"] for p in presets] == [n for n in list_presets() if n not in imported]
     assert {"name", "title", "description", "controller", "variants"} <= set(presets[0])
     controllers = client.get("/api/controllers").json()
     assert [c["name"] for c in controllers] == list(CONTROLLERS)

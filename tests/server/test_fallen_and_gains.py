@@ -187,10 +187,11 @@ def test_an_imported_preset_goes_to_the_users_folder_and_runs(client: TestClient
     r = client.post(f"/api/sessions/{sid}/import", json={"preset": {"name": "mine-1", "toml": text}})
     assert r.status_code == 200, r.text
     info = r.json()
-    assert info["preset"] == "mine-1" and info["config"]["controller.astw.omega1"] == 90.0
+    assert info["preset"] == info["imported"]["name"] and info["config"]["controller.astw.omega1"] == 90.0
+    assert info["imported"]["label"] == "mine-1" and info["preset"].startswith("mine-1.")  # + its own key
     assert info["state"] == "running"
     saved = Path(info["imported"]["path"])
-    assert saved.read_text() == text and REPO_PRESETS not in saved.parents
+    assert saved.read_text().split("\n", 1)[1] == text and REPO_PRESETS not in saved.parents  # after its owner's mark
     assert sorted(p.name for p in REPO_PRESETS.glob("*.toml")) == before
     again = client.post(f"/api/sessions/{sid}/import", json={"preset": {"name": "mine-1", "toml": text}})
     assert again.status_code == 422 and "overwrite" in again.json()["detail"][0]["msg"]
