@@ -18,10 +18,13 @@ export function describeError(err) {
     .join("; ");
 }
 
+/** Characters of an imported preset's label (server/auth/owned_presets.py: its stored name adds a 128-bit key). */
+export const LABEL_MAX = 57;
+
 /** The request body for an uploaded file's `name` and `text`; throws on a file it cannot be. */
 export function importBody(name, text) {
   if (/\.toml$/i.test(name)) {
-    const stem = name.replace(/\.toml$/i, "").replace(/[^A-Za-z0-9_.-]/g, "-").slice(0, 80) || "imported";
+    const stem = name.replace(/\.toml$/i, "").replace(/[^A-Za-z0-9_.-]/g, "-").slice(0, LABEL_MAX) || "imported";
     return { preset: { name: stem, toml: text } };
   }
   let doc;
@@ -80,7 +83,10 @@ export function initImports(lab, { control, toast }) {
       const body = importBody(f.name, await f.text());
       if (body.preset) body.preset.overwrite = overwrite.checked;
       const info = await api("POST", sessionPath(lab.session, "/import"), body);
-      const what = info.imported.kind === "replay" ? `replay of ${info.imported.steps} steps with ${info.imported.events} changes` : `preset ${info.imported.name} (saved in your presets)`;
+      const what =
+        info.imported.kind === "replay"
+          ? `replay of ${info.imported.steps} steps with ${info.imported.events} changes`
+          : `preset ${info.imported.label} (saved as your private preset ${info.imported.name}: only this browser lists it; give the name to share it)`;
       msg.textContent = `${f.name}: running the ${what}`;
       if (info.imported.kind === "preset") {
         lab.presets = await api("GET", "/api/presets");
@@ -90,7 +96,9 @@ export function initImports(lab, { control, toast }) {
       lab.applyInfo?.(info);
     } catch (err) {
       msg.className = "small import-msg error";
-      msg.textContent = `${f.name}: ${describeError(err)}`;
+      // 409/413: this browser's imports are at their bound (the answer names the setting)
+      const quota = err instanceof ApiError && (err.status === 409 || err.status === 413) ? "limit reached: " : "";
+      msg.textContent = `${f.name}: ${quota}${describeError(err)}`;
       toast(`import refused: ${describeError(err)}`);
     } finally {
       file.value = "";

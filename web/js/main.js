@@ -335,8 +335,9 @@ function startStream() {
       applyStatus(msg.status);
       emit("batch", msg);
     },
-    onGone: (reason) => {
-      showBanner(`Session ${lab.session} is gone.`, `${reason}: open / for the default session, or create a new one.`, false, "gone");
+    onGone: (reason, code) => {
+      const title = code === 4403 ? `Session ${lab.session} is no longer shared with you.` : `Session ${lab.session} is gone.`;
+      showBanner(title, `${reason}: open / for the default session, or create a new one.`, false, "gone");
     },
     onReset: (msg) => {
       past.generation++; // a past being loaded belongs to the old log
@@ -493,8 +494,13 @@ function bindControls() {
     let info;
     try {
       info = await call("POST", "/api/sessions", body);
-    } catch {
-      return; // the toast says why (e.g. the session limit)
+    } catch (err) {
+      // a limit (409: the server's IWIP_MAX_SESSIONS or this browser's IWIP_MAX_SESSIONS_PER_OWNER) stays in view
+      if (err instanceof ApiError && err.status === 409) {
+        showBanner("No new session.", err.message, false, "limit");
+        setTimeout(() => bannerKind === "limit" && hideBanner(), 15000);
+      }
+      return; // otherwise the toast says why
     }
     const url = new URL(window.location.href);
     url.searchParams.set("session", info.id);

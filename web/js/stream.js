@@ -7,7 +7,7 @@
 
 import { sessionPath, wsUrl } from "./api.js";
 
-const GONE = new Set([4404, 4410]); // close codes: unknown session, session deleted
+const GONE = new Set([4403, 4404, 4410]); // close codes: access revoked, unknown session, session deleted
 const MAGIC = 0x32425749; // "IWB2" read as a little-endian uint32
 
 // HEADER: a binary batch frame's header (byte offset, type; little-endian), docs/api.md
@@ -167,7 +167,7 @@ export class Stream {
       this.h.onState?.("closed", ev);
       if (GONE.has(ev.code)) {
         this.closed = true; // the session no longer exists: no point in retrying
-        this.h.onGone?.(ev.reason || "the session is gone");
+        this.h.onGone?.(this.closedReason || ev.reason || "the session is gone", ev.code);
       }
       if (this.closed) return;
       setTimeout(() => this.connect(), this.delay);
@@ -208,6 +208,8 @@ export class Stream {
       this.h.onReset?.(msg);
     } else if (msg.type === "fork") {
       this.h.onFork?.(msg); // the run resumed from msg.step: rows from there on are replaced
+    } else if (msg.type === "closed") {
+      this.closedReason = msg.reason; // the server closes next: its close code says whether to retry
     } else if (msg.type === "error") {
       console.warn("stream refused:", msg.detail);
     }
