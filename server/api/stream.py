@@ -8,9 +8,10 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server.api.deps import AccessDep, OwnerDep, SettingsDep
+from server.auth.privacy import REVOKED_REASON
 from server.jobs.heavy import gated
-from server.sessions.clients import History
-from server.streaming.messages import ErrorMessage, query_error
+from server.sessions.clients import WS_GONE, WS_REVOKED, History
+from server.streaming.messages import Closed, ErrorMessage, query_error
 from server.streaming.queue import Batch, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
 from server.streaming.view import StreamQueryError, parse_view
@@ -105,6 +106,13 @@ async def stream(
         await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
         return
     sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
+    if access.find(session_id, owner) is not session:  # deleted or revoked since the check: closed at once
+        session.unsubscribe(sub)
+        gone = access.manager.find(session_id) is not session
+        reason, code = ("session deleted", WS_GONE) if gone else (REVOKED_REASON, WS_REVOKED)
+        await websocket.send_text(Closed(reason).to_json())
+        await websocket.close(code=code, reason=reason)
+        return
     sender = asyncio.create_task(_sender(websocket, sub, hello, past, settings.history_chunk))
     receiver = asyncio.create_task(_receiver(websocket))
     watchdog = asyncio.create_task(watch(sub, settings.stalled_client_timeout))

@@ -12,6 +12,7 @@ import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 from server.auth.privacy import OWNER_COOKIE, REVOKED_REASON, new_secret
 from server.sessions.clients import WS_GONE, WS_REVOKED
@@ -20,7 +21,7 @@ from .helpers import LiveServer, wait_for
 
 pytestmark = pytest.mark.integration  # a real uvicorn, viser
 
-SUBPROTOCOL = ["viser-v1.1.1"]
+SUBPROTOCOL = [Subprotocol("viser-v1.1.1")]
 CAMERA = {"initialCameraPosition": "1,1,1", "initialCameraLookAt": "0,0,0"}
 GENEROUS = 10.0  # s: how long a test waits for the close before it fails (the close must come far sooner)
 
