@@ -112,7 +112,8 @@ class Fork(StreamMessage):
 
 @dataclass(frozen=True)
 class Closed(StreamMessage):
-    """The server closes the stream next (session deleted: 4410, server stopping: 1001)."""
+    """The server closes the stream next (session deleted: 4410, this browser's access revoked: 4403,
+    server stopping: 1001)."""
 
     TYPE: ClassVar[str] = "closed"
     reason: str
