@@ -8,9 +8,10 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server.api.deps import AccessDep, OwnerDep, SettingsDep
+from server.auth.privacy import REVOKED_REASON
 from server.jobs.heavy import gated
-from server.sessions.clients import History
-from server.streaming.messages import ErrorMessage, query_error
+from server.sessions.clients import WS_GONE, WS_REVOKED, History
+from server.streaming.messages import Closed, ErrorMessage, query_error
 from server.streaming.queue import Batch, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
 from server.streaming.view import StreamQueryError, parse_view
@@ -90,7 +91,8 @@ async def stream(
     """Stream a session: ``hello``, the past rows if ``?history=1``, then a ``batch`` at the
     stream rate with every new control step (``?columns=``, ``?max_rate=`` Hz, ``?format=binary``,
     ``?dtype=float32`` choose the view); ``reset`` when the log restarts; ``closed`` before
-    the server closes the stream (session deleted: code 4410; client stalled: 4408)."""
+    the server closes the stream (session deleted: code 4410; this browser's access revoked: 4403;
+    client stalled: 4408)."""
     session = access.find(session_id, owner)  # another browser's private session: unknown
     await websocket.accept()
     try:
@@ -103,7 +105,14 @@ async def stream(
         await websocket.send_text(ErrorMessage(f"unknown session {session_id!r}").to_json())
         await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
         return
-    sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view)
+    sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
+    if access.find(session_id, owner) is not session:  # deleted or revoked since the check: closed at once
+        session.unsubscribe(sub)
+        gone = access.manager.find(session_id) is not session
+        reason, code = ("session deleted", WS_GONE) if gone else (REVOKED_REASON, WS_REVOKED)
+        await websocket.send_text(Closed(reason).to_json())
+        await websocket.close(code=code, reason=reason)
+        return
     sender = asyncio.create_task(_sender(websocket, sub, hello, past, settings.history_chunk))
     receiver = asyncio.create_task(_receiver(websocket))
     watchdog = asyncio.create_task(watch(sub, settings.stalled_client_timeout))
