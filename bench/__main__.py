@@ -14,6 +14,7 @@
     rss [--sim-time S] [--speed X] [--window S]   the served lab's memory over a long fast run
     web [--quick] [--duration S]       the page in Chromium: plot fps, typed gain -> plots, first load
     fuzz [--requests N] [--time-limit S]   schemathesis against the served lab: answers by status
+    revoke [--trials N]                a member's stream closing once its share key is revoked (s)
 
 Bad input exits with status 2 and a one-line message naming the option.
 """
@@ -129,6 +130,13 @@ def run_fuzz(args: argparse.Namespace) -> int:
     return fuzz.main(requests=args.requests, time_limit=args.time_limit)
 
 
+def run_revoke(args: argparse.Namespace) -> int:
+    from bench import revoke
+
+    checks.positive(args.trials, "--trials", maximum=1000)
+    return revoke.main(args.trials)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``bench`` parser: one sub-command per benchmark, each with only its own options."""
     parser = OneLineParser(
@@ -195,6 +203,8 @@ def make_parser() -> argparse.ArgumentParser:
     p = add("fuzz", run_fuzz, "schemathesis against the served lab's /openapi.json")
     p.add_argument("--requests", type=int, default=10_000, help="requests to send (default 10000)")
     p.add_argument("--time-limit", type=float, default=1800.0, dest="time_limit", help="stop after this many s (1800)")
+    p = add("revoke", run_revoke, "a member's stream closing once its share key is revoked")
+    p.add_argument("--trials", type=int, default=10, help="revocations (default 10)")
     return parser
 
 
