@@ -27,7 +27,10 @@ from sim_core.io.userdata import data_dir
 
 BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
 SCHEMA_VERSION = 1  # changes that an older lab can ignore (a new nullable column) keep it: see ADDED
-ADDED = {"share_key": "TEXT"}  # runs' columns added since schema 1 began, made on open where missing
+ADDED = {
+    "share_key": "TEXT",
+    "lost_ranges": "TEXT",
+}  # runs' columns added since schema 1 began, made on open where missing
 FILE_MODE = 0o600  # the library file: it holds share keys
 FOLDER_MODE = 0o700  # a folder the library makes, and the lab's data folder
 REASONS = ("reset", "forked", "finished", "diverged", "interrupted")
@@ -63,7 +66,8 @@ CREATE TABLE IF NOT EXISTS runs(
     updated REAL NOT NULL,
     finished REAL,
     pid INTEGER,
-    share_key TEXT
+    share_key TEXT,
+    lost_ranges TEXT
 );
 CREATE TABLE IF NOT EXISTS blocks(
     run_id TEXT NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
@@ -94,8 +98,8 @@ CREATE TABLE IF NOT EXISTS states(
 """
 
 INFO_FIELDS = (
-    "id name tags session state reason preset reading controller dt first_step steps lost_rows bytes events "
-    "created updated finished metrics"
+    "id name tags session state reason preset reading controller dt first_step steps lost_rows lost_ranges bytes "
+    "events created updated finished metrics"
 ).split()
 
 
@@ -224,6 +228,7 @@ def run_info(row: Sequence[Any]) -> dict[str, Any]:
     info = dict(zip(INFO_FIELDS, row, strict=True))
     info["tags"] = json.loads(info["tags"])
     info["metrics"] = json.loads(info["metrics"]) if info["metrics"] else None
+    info["lost_ranges"] = json.loads(info["lost_ranges"]) if info["lost_ranges"] else []
     info["t_start"] = info["first_step"] * info["dt"]
     info["duration"] = info["steps"] * info["dt"]
     return info

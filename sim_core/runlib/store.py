@@ -10,7 +10,7 @@ has are those of its last checkpoint.
 
 Durability: WAL with ``synchronous = NORMAL``: every committed call survives a crash of the
 process (kill -9); an OS crash or power cut may lose the last commits, never corrupt the file.
-Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`).
+Size: ``max_bytes`` bounds the compressed blocks of every run together (:meth:`prune`). Lost rows: ``losses.py``.
 Secrets at rest: a run being recorded keeps its session's share key (read only by
 :meth:`share_key`, cleared when the run ends): the file is owner-only (``records.py``).
 States: each checkpoint may add the run's full simulation state at its last stored step
@@ -39,6 +39,7 @@ import numpy as np
 from sim_core.config.values import to_json
 from sim_core.engine.layout import COLUMNS, N_L
 from sim_core.runlib.codec import decode_block, encode_block
+from sim_core.runlib.losses import RowLosses
 from sim_core.runlib.records import (
     ADDED,
     BLOCK_ROWS,
@@ -61,15 +62,15 @@ from sim_core.runlib.records import (
 
 
 def new_run_id() -> str:
-    """A fresh run id: 72 random bits, URL-safe (12 characters), never starting with ``-`` or
-    ``_``, so a command line cannot take it for an option (``iwip-lab runs show ID``)."""
+    """A fresh run id: 72 random bits, URL-safe (12 characters), never starting with ``-`` or ``_``
+    (a command line would take it for an option: ``iwip-lab runs show ID``)."""
     while True:
         run_id = secrets.token_urlsafe(9)
         if run_id[0] not in "-_":
             return run_id
 
 
-class RunLibrary:
+class RunLibrary(RowLosses):
     """The runs in one SQLite file (see the module docstring); ``path`` None: :func:`default_path`."""
 
     def __init__(self, path: str | Path | None = None, max_bytes: int | None = None) -> None:
@@ -578,8 +579,7 @@ class RunLibrary:
         column of ``layout.COLUMNS``); rows pruned off the run's start are not there (see its
         ``first_step``)."""
         parts = [p for _a, p in self.iter_rows(run_id, first_step, stop_step, columns)]
-        width = N_L if columns is None else len(columns)
-        return np.concatenate(parts) if parts else np.empty((0, width))
+        return np.concatenate(parts) if parts else np.empty((0, N_L if columns is None else len(columns)))
 
     def events(self, run_id: str) -> list[dict[str, Any]]:
         """The run's events in order (JSON objects as the session's stream gives them)."""

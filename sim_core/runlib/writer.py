@@ -7,16 +7,26 @@ queue's rows are bounded by ``max_queue_bytes``; rows beyond that are refused (F
 the caller keeps them and tries again later. The thread compresses the rows (zlib lets go
 of the GIL while it works) and commits each item in its own transaction, so a crash loses
 only what was still queued.
+
+A write the disk refuses (full, I/O error, a damaged file: :func:`storage_failure`) is kept
+and tried again every ``retry_interval`` s, the items after it waiting behind it (a run's rows
+stay in order): :attr:`CheckpointWriter.failure` says since when and why (one log line when
+the writes start failing, one when they work again); the queue's bound (``max_queue_bytes``)
+is then the budget of rows held in memory for the library.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
+import sqlite3
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,19 +36,41 @@ from sim_core.runlib.codec import encode_block
 from sim_core.runlib.store import BLOCK_ROWS, RunLibrary
 
 log = logging.getLogger("iwip.runlib")
+FLUSH_POLL = 0.05  # s between looks at the writer's failure while a flush waits
+
+
+def storage_failure(exc: BaseException) -> bool:
+    """Is ``exc`` the disk's refusal (full, I/O error, locked, read-only, damaged file), a write
+    worth trying again, rather than a request the library refuses (``RunLibraryError``)?"""
+    return isinstance(exc, sqlite3.OperationalError | OSError) or type(exc) is sqlite3.DatabaseError
+
+
+@dataclass(frozen=True)
+class WriteFailure:
+    """The writes failing now: since when (Unix s) and why (the error's text)."""
+
+    since: float
+    error: str
 
 
 class CheckpointWriter:
     """One thread writing to one :class:`RunLibrary` (see the module docstring)."""
 
-    def __init__(self, library: RunLibrary, max_queue_bytes: int = 256 * 2**20) -> None:
+    def __init__(self, library: RunLibrary, max_queue_bytes: int = 256 * 2**20, retry_interval: float = 1.0) -> None:
         self.library = library
         self.max_queue_bytes = int(max_queue_bytes)
+        self.retry_interval = float(retry_interval)  # s between tries of a write the disk refused
         self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._bytes = 0  # bytes of rows queued and not yet written
         self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self._prune_failing = False
         self.errors = 0
         self.last_error: str | None = None
+        self.failure: WriteFailure | None = None  # the disk refuses the writes now (None: they work)
+        self.failures = 0  # episodes of failing writes so far
+        self.refusals = 0  # tries the disk refused so far (every retry counts)
+        self.dropped_rows = 0  # rows given up at close while the disk refused them
         self.written_rows = 0
         self._thread = threading.Thread(target=self._run, name="iwip-runlib-writer", daemon=True)
         self._thread.start()
@@ -78,10 +110,15 @@ class CheckpointWriter:
 
     # ------------------------------------------------------------------ waiting (never on the loop)
     def flush(self, timeout: float | None = None) -> bool:
-        """Wait until everything queued before this call is written; False on timeout."""
+        """Wait until everything queued before this call is written; False on timeout, or at
+        once while the disk refuses the writes (:attr:`failure`)."""
         done = threading.Event()
         self._queue.put(("mark", done))
-        return done.wait(timeout)
+        end = math.inf if timeout is None else time.monotonic() + timeout
+        while not done.wait(min(FLUSH_POLL, max(0.0, end - time.monotonic()))):
+            if self.failure is not None or time.monotonic() >= end:
+                return False
+        return True
 
     def call(self, fn: Callable[[RunLibrary], Any], timeout: float | None = None) -> Any:
         """Run ``fn(library)`` on the writer thread after what is queued; its result (or exception)."""
@@ -95,7 +132,9 @@ class CheckpointWriter:
         return box.get("value")
 
     def close(self, timeout: float = 30.0) -> None:
-        """Write what is queued, then stop the thread."""
+        """Write what is queued, then stop the thread (a write the disk refuses is tried once
+        more, then given up: its rows are counted in :attr:`dropped_rows`)."""
+        self._closing.set()
         self._queue.put(None)
         self._thread.join(timeout)
 
@@ -108,28 +147,91 @@ class CheckpointWriter:
             if item is None:
                 return
             try:
-                self._do(item)
-            except Exception as exc:  # a write failed: say so, count it, keep the thread alive
+                self._until_written(item)
+            except Exception as exc:  # a write refused: say so, count it, keep the thread alive
                 self.errors += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 log.exception("run library: %s failed", item[0])
+
+    def _until_written(self, item: tuple[Any, ...]) -> None:
+        """Do ``item``; while the disk refuses it, try again every ``retry_interval`` s (once
+        more when closing, then give it up), saying so once per episode."""
+        while True:
+            try:
+                self._do(item)
+            except Exception as exc:
+                if not storage_failure(exc):
+                    raise
+                self._failing(exc)
+                if self._closing.wait(self.retry_interval) and not self._try_once_more(item):
+                    return
+                continue
+            if self.failure is not None:
+                log.warning(
+                    "run library: writes work again after %.1f s (%s); the rows held in memory are written",
+                    time.time() - self.failure.since,
+                    self.library.path,
+                )
+                self.failure = None
+            return
+
+    def _try_once_more(self, item: tuple[Any, ...]) -> bool:
+        """Closing: one last try of ``item``; False (given up, its rows counted) if it fails again."""
+        try:
+            self._do(item)
+            return True
+        except Exception as exc:
+            if not storage_failure(exc):
+                raise
+            if item[0] == "rows":
+                self.dropped_rows += int(item[3].shape[0])
+            log.warning("run library: %s given up at close: %s", item[0], exc)
+            return False
+
+    def _failing(self, exc: BaseException) -> None:
+        """A write the disk refused: the episode's one log line when it starts."""
+        self.refusals += 1
+        if self.failure is None:
+            self.failures += 1
+            self.failure = WriteFailure(since=time.time(), error=f"{exc}")
+            log.error(
+                "run library: writes to %s fail (%s: %s); rows are held in memory up to %d B and written "
+                "when it works again, tried every %g s",
+                self.library.path,
+                type(exc).__name__,
+                exc,
+                self.max_queue_bytes,
+                self.retry_interval,
+            )
 
     def _do(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "rows":
             _, run_id, first_step, rows = item
+            blobs = [
+                (first_step + a, min(BLOCK_ROWS, rows.shape[0] - a), encode_block(rows[a : a + BLOCK_ROWS]))
+                for a in range(0, rows.shape[0], BLOCK_ROWS)
+            ]
             try:
-                blobs = [
-                    (first_step + a, min(BLOCK_ROWS, rows.shape[0] - a), encode_block(rows[a : a + BLOCK_ROWS]))
-                    for a in range(0, rows.shape[0], BLOCK_ROWS)
-                ]
                 self.library.append_blocks(run_id, first_step, rows.shape[1], blobs)
-                self.written_rows += rows.shape[0]
-            finally:
-                with self._lock:
-                    self._bytes -= rows.nbytes
-            if self.library.max_bytes is not None and self.library.total_bytes() > self.library.max_bytes:
-                self.library.prune()
+            except Exception as exc:
+                if not storage_failure(exc) or self._closing.is_set():
+                    self._release(rows)  # refused for good, or given up at close
+                raise
+            self._release(rows)
+            self.written_rows += rows.shape[0]
+            try:
+                if self.library.max_bytes is not None and self.library.total_bytes() > self.library.max_bytes:
+                    self.library.prune()
+                self._prune_failing = False
+            except Exception as exc:  # the rows are written: the pruning is tried again after the next rows
+                if not storage_failure(exc):
+                    raise
+                if not self._prune_failing:  # one line while it keeps failing
+                    log.error(
+                        "run library: pruning %s fails (%s); tried again after each checkpoint", self.library.path, exc
+                    )
+                self._prune_failing = True
         elif kind == "call":
             _, method, args, kwargs = item
             getattr(self.library, method)(*args, **kwargs)
@@ -143,6 +245,10 @@ class CheckpointWriter:
                 box["error"] = exc
             finally:
                 done.set()
+
+    def _release(self, rows: np.ndarray) -> None:
+        with self._lock:
+            self._bytes -= rows.nbytes
 
 
 def _lower_priority() -> None:
