@@ -100,7 +100,15 @@ class Settings(BaseSettings):
     runlib_queue_bytes: ByteSize = Field(
         default=ByteSize(256 * 2**20),
         ge=100_000,
-        description="most bytes of rows waiting for the library's writer; beyond, checkpoints wait in memory, B",
+        description="most bytes of rows waiting for the library's writer; beyond, checkpoints wait in memory; "
+        "while the library's writes fail (disk full, I/O error), the budget of rows held in memory for it: "
+        "beyond, a run's newer rows are lost and recorded as such (lost_rows, lost_ranges), B",
+    )
+    runlib_retry: float = Field(
+        default=1.0,
+        gt=0,
+        le=60.0,
+        description="wall-clock seconds between tries of a write the run library's disk refused (full, I/O error)",
     )
 
     fallen_angle: float = Field(

@@ -116,6 +116,8 @@ def _dispatch(lib: RunLibrary, args: argparse.Namespace) -> int:
             f"{'rows':11} steps {info['first_step']}..{info['steps'] - 1} ({info['t_start']:g}-{info['duration']:g} s)"
         )
         print(f"{'stored':11} {info['bytes']:,} B compressed; {info['lost_rows']} rows lost")
+        for a, b in info["lost_ranges"]:
+            print(f"  lost steps {a}..{b - 1} ({a * info['dt']:g}-{(b - 1) * info['dt']:g} s)")
         print(f"{'created':11} {_when(info['created'])}; finished {_when(info['finished'])}")
         for key, value in (info["metrics"] or {}).items():
             print(f"  {key:22} {value}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query
@@ -14,13 +14,17 @@ from server.api.deps import SessionDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import session_time_blocks, time_slice
+from server.runs.recorder import missing_rows, session_time_blocks, steps_between, time_slice
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
 
 TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+LostQuery = Annotated[
+    Literal["refuse", "skip"],
+    Query(description="rows the run library lost: refuse (410 with their range) or skip (export the others)"),
+]
 CHUNK_ROWS = 2000
 
 
@@ -33,16 +37,25 @@ def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
 @router.get(
     "/{session_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}}
 )
-def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> StreamingResponse:
+def export_csv(
+    session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None, lost: LostQuery = "refuse"
+) -> StreamingResponse:
     """Every control step since the last reset (or those with t0 <= t <= t1), columns of
     ``sim_core.engine.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
     chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
     the session's in-memory window come from the run library), formatted in
-    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL."""
+    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL. Rows
+    the library does not have: 410 (lost; ``lost=skip`` leaves them out) or 409 (not written
+    yet, its writes failing), with their range."""
     if t0 is not None and t1 is not None and t1 < t0:
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
+    with session.lock:
+        a, b = steps_between(session.sim.dt, t0, t1, session.sim.k)
+    missing = missing_rows(session, a, b, skip_lost=lost == "skip")
+    if missing is not None:
+        raise missing
     blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
 
     def chunks() -> Iterator[bytes]:

@@ -18,8 +18,10 @@ router = APIRouter(prefix="/api", tags=["meta"])
 
 @router.get("/health", response_model=Health, response_model_exclude_unset=True)
 def health(manager: ManagerDep) -> dict[str, Any]:
-    """Liveness: ``{"status": "ok", "sessions": n, "version": ...}``."""
-    return {"status": "ok", "sessions": len(manager.ids()), "version": __version__}
+    """Liveness: ``{"status": "ok", "sessions": n, "version": ..., "runlib": "ok"}``; ``runlib``
+    is ``degraded`` (with the error) while the run library's writes fail, ``off`` without one."""
+    runlib = manager.runs.health() if manager.runs is not None else {"runlib": "off"}
+    return {"status": "ok", "sessions": len(manager.ids()), "version": __version__, **runlib}
 
 
 @router.get("/presets", response_model=list[PresetSummary], response_model_exclude_unset=True)

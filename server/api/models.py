@@ -36,9 +36,15 @@ class ErrorMessage(BaseModel):
 class Health(BaseModel):
     """``GET /api/health``: the process is alive."""
 
-    status: str = Field(description='always "ok"')
+    status: str = Field(description='always "ok" (the process answers)')
     sessions: int = Field(description="sessions this process holds")
     version: str
+    runlib: str = Field(default="off", description="the run library: ok, degraded (its writes fail now) or off")
+    runlib_error: str | None = Field(default=None, description="degraded only: why the writes fail")
+    runlib_failing_since: float | None = Field(default=None, description="degraded only: since when, Unix s")
+    runlib_held_bytes: int | None = Field(
+        default=None, description="degraded only: bytes of rows held in memory for the library, B"
+    )
 
 
 class PresetSummary(BaseModel):
@@ -269,6 +275,10 @@ class RunInfo(BaseModel):
     first_step: int
     steps: int
     lost_rows: int
+    lost_ranges: list[list[int]] = Field(
+        default_factory=list,
+        description="[first, stop) step pairs of the rows lost (the disk refused them past the writer's budget)",
+    )
     bytes: int = Field(description="compressed")
     events: int = Field(description="count")
     created: float = Field(description="Unix s")

@@ -21,10 +21,19 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.requests import HTTPConnection
 
 from server.api.deps import OwnerDep, SessionDep, SettingsDep
+from server.api.export import LostQuery
 from server.api.models import ReplayDocument, Rows, RunDetail, RunInfo
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import RunStore, info_public, session_blocks, steps_between, time_slice
+from server.runs.recorder import (
+    RunStore,
+    info_public,
+    lost_rows_error,
+    missing_rows,
+    session_blocks,
+    steps_between,
+    time_slice,
+)
 from server.settings import Settings
 from server.streaming.queue import dumps, rows_json
 from server.streaming.view import binary_frame
@@ -237,11 +246,20 @@ def run_rows(
 
 
 @router.get("/{run_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}})
-def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResponse:
+def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep, lost: LostQuery = "refuse") -> StreamingResponse:
     """The run's stored rows as the lab's CSV (the bytes of ``iwip-lab simulate --out`` for the
-    same steps), streamed block by block."""
-    library, _info = _visible(conn, run_id, owner)
+    same steps), streamed block by block; 410 naming the range if it lost rows (``lost=skip``:
+    the others)."""
+    library, info = _visible(conn, run_id, owner)
+    _refuse_lost(info, lost)
     return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
+
+
+def _refuse_lost(info: dict[str, Any], lost: str) -> None:
+    """410 (:func:`lost_rows_error`) for an export of a whole run that lost rows, unless ``lost`` is skip."""
+    error = lost_rows_error(info["lost_ranges"], info["first_step"], info["steps"], info["dt"])
+    if error is not None and lost != "skip":
+        raise error
 
 
 @router.get("/{run_id}/replay.json", response_model=ReplayDocument)
@@ -257,10 +275,13 @@ def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
 
 
 @router.get("/{run_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
-def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep) -> Response:
+def run_mat(
+    run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep, lost: LostQuery = "refuse"
+) -> Response:
     """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``).
-    Built in memory: refused (409) beyond the session log budget."""
+    Built in memory: refused (409) beyond the session log budget; 410 if it lost rows (as CSV's)."""
     library, info = _visible(conn, run_id, owner)
+    _refuse_lost(info, lost)
     _check_mat_size(info["steps"] - info["first_step"], settings)
     log = library.rows(run_id)
     meta = mat_meta(run_id, info)
@@ -344,12 +365,18 @@ def session_rows(
 
 
 @session_router.get("/{session_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
-def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
+def session_mat(session: SessionDep, settings: SettingsDep, lost: LostQuery = "refuse") -> Response:
     """The session's run since its last reset as a MATLAB .mat file (rows older than its window
-    from the run library); refused (409) beyond the session log budget (built in memory)."""
+    from the run library); refused (409) beyond the session log budget (built in memory); rows
+    the library does not have: 410 or 409 as the CSV's."""
     with session.lock:
-        k, dt, sim = session.sim.k, session.sim.dt, session.sim
-        _check_mat_size(k, settings)
+        _check_mat_size(session.sim.k, settings)
+        k = session.sim.k
+    missing = missing_rows(session, 0, k, skip_lost=lost == "skip")
+    if missing is not None:
+        raise missing
+    with session.lock:
+        dt, sim = session.sim.dt, session.sim
         blocks = session_blocks(session, 0, k)
         meta = {
             "session": session.id,

@@ -21,11 +21,18 @@ following checkpoints are refused (never waited for) and their rows stay in memo
 the window stretches up to the session's row limit (three windows) and the session pauses
 saying so. A run's last rows, when it is archived, are taken while the queue holds less than
 twice its bound; beyond that (a disk stuck for long) they are lost and counted (``lost_rows``).
+
+If the disk refuses the writes (full, I/O error: the writer's ``failure``), the writer keeps
+them and tries again; the session's ``reason`` says recording stopped and why
+(:meth:`SessionRecorder.problem`, prefix :data:`RECORDING`), the queued rows (up to
+``runlib_queue_bytes``) are written when the disk takes them again, in the same run. Rows past
+that budget are lost: the run records their exact step range (``lost_ranges``) and goes on.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
@@ -33,12 +40,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from server.sessions.errors import BudgetExceededError
+from server.sessions.errors import BudgetExceededError, RowsMissingError
 from server.settings import Settings
 from server.workers import holds
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
-from sim_core.runlib import CheckpointWriter, RunLibrary
+from sim_core.runlib import CheckpointWriter, RunLibrary, UnknownRunError
+from sim_core.runlib.losses import lost_within, merged
 from sim_core.runlib.store import new_run_id
 
 if TYPE_CHECKING:
@@ -55,6 +63,7 @@ def checkpoint_due(
 
 
 FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that left memory
+RECORDING = "recording "  # how a session's reason about its recording begins ("recording stopped: ...")
 STATES_IN_MEMORY = 1024  # a run's newest state records kept in memory for forks (older: in the library)
 
 
@@ -66,8 +75,23 @@ class RunStore:
         self.library = RunLibrary(path, max_bytes=int(settings.runlib_max_bytes))
         # runs a crashed server left recording (in a lab of several processes, those of this one's sessions)
         self.recovered = self.library.recover(mine=lambda session: holds(settings, session))
-        self.writer = CheckpointWriter(self.library, int(settings.runlib_queue_bytes))
+        self.writer = CheckpointWriter(
+            self.library, int(settings.runlib_queue_bytes), retry_interval=settings.runlib_retry
+        )
         self.interval = settings.runlib_checkpoint
+
+    def health(self) -> dict[str, Any]:
+        """The library's part of ``GET /api/health``: ``runlib`` ``ok`` or ``degraded`` (its
+        writes fail now), with the error, since when (Unix s) and the bytes of rows held for it."""
+        failure = self.writer.failure
+        if failure is None:
+            return {"runlib": "ok"}
+        return {
+            "runlib": "degraded",
+            "runlib_error": failure.error,
+            "runlib_failing_since": failure.since,
+            "runlib_held_bytes": self.writer.queued_bytes,
+        }
 
     def recorder(self, session: Session) -> SessionRecorder:
         """A recorder for ``session``'s runs."""
@@ -98,7 +122,7 @@ class SessionRecorder:
         self.run_id: str | None = None
         self.saved = self.session.sim.log_start  # rows of steps < saved are handed to the writer
         self.events_saved = 0
-        self.lost_rows = 0
+        self.lost_ranges: list[list[int]] = []  # [first, stop) steps of this run given up past the writer's budget
         self.archived = False
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
         self._key_saved: str | None = None  # the session's share key the run's record holds
@@ -138,6 +162,8 @@ class SessionRecorder:
         if rows.shape[0]:
             if writer.submit_rows(run_id, self.saved, rows, final=final):
                 self.saved = sim.k
+            elif writer.failure is not None and not final:  # the disk refuses and the budget is full: lost
+                self._lose(run_id, sim.k)
             elif not final:  # the writer's queue is full: queue nothing more, try again after an interval
                 self._backoff_until = now + self.store.interval
                 return True
@@ -151,6 +177,35 @@ class SessionRecorder:
         self._save_key(run_id)
         return True
 
+    def _lose(self, run_id: str, stop_step: int) -> None:
+        """Give up the rows of steps ``saved..stop_step-1`` (the writer's budget is full while the
+        disk refuses the writes): the run records their range (``RunLibrary.lose_rows``)."""
+        if self.lost_ranges and self.lost_ranges[-1][1] == self.saved:
+            self.lost_ranges[-1][1] = stop_step
+        else:
+            self.lost_ranges.append([self.saved, stop_step])
+        self.store.writer.submit("lose_rows", run_id, stop_step)
+        self.saved = stop_step
+
+    def problem(self) -> str | None:
+        """What the session's ``reason`` says of its recording (None: all is well): the library's
+        writes failing now, the rows held for it, the steps lost; each begins with :data:`RECORDING`."""
+        failure, lost = self.store.writer.failure, self.lost_ranges
+        if failure is None and not lost:
+            return None
+        dt = self.session.sim.dt
+        gone = ", ".join(f"{a}-{b - 1} (t = {a * dt:g}-{(b - 1) * dt:g} s)" for a, b in lost[-3:])
+        gone = f"{len(lost)} ranges, the last {gone}" if len(lost) > 3 else gone
+        if failure is None:
+            return f"{RECORDING}lost steps {gone} while the run library's writes failed; the run goes on"
+        when = time.strftime("%H:%M:%S", time.localtime(failure.since))
+        budget = B.human(self.store.writer.max_queue_bytes)
+        text = (
+            f"{RECORDING}stopped: the run library cannot write ({failure.error}) since {when}; the rows are held in "
+            f"memory up to {budget} (IWIP_RUNLIB_QUEUE_BYTES) and written when it works again"
+        )
+        return f"{text}; lost past that budget: steps {gone}" if lost else text
+
     def _save_state(self, run_id: str) -> None:
         """Queue the run's full state now (its last stored step), with the running metrics when
         they hold every row since the reset; a run without one (diverged, C backend) has none."""
@@ -162,7 +217,8 @@ class SessionRecorder:
         if self.states and self.states[-1][0] == state.step:
             self.states.pop()  # (a paused run's later changes: the newer state holds them too)
         self.states.append((state.step, record))
-        self.store.writer.submit("add_state", run_id, state.step, state.events, record)
+        if self.store.writer.failure is None:  # (not piled up while the disk refuses: the next one will do)
+            self.store.writer.submit("add_state", run_id, state.step, state.events, record)
 
     def state_records(self, step: int) -> list[bytes]:
         """The records of the states kept in memory at steps <= ``step``, newest first."""
@@ -243,9 +299,8 @@ class SessionRecorder:
         run_id = self.run_id
         assert run_id is not None
         writer = self.store.writer
-        lost = sim.k - self.saved  # refused: the writer's queue is full
-        if lost:
-            writer.submit("update_run", run_id, lost_rows=lost)
+        if sim.k > self.saved:  # refused: the writer's queue is full; the run records which rows
+            self._lose(run_id, sim.k)
         writer.submit(
             "finish_run",
             run_id,
@@ -290,6 +345,56 @@ def session_blocks(
             yield s, part if columns is None else part[:, ids]
 
     return blocks()
+
+
+def lost_rows_error(
+    lost_ranges: Sequence[Sequence[int]], first_step: int, stop_step: int, dt: float
+) -> RowsMissingError | None:
+    """The 410 of an export of steps ``first_step..stop_step-1`` of a run that lost some of them
+    (``lost_ranges``: its ``[first, stop)`` pairs); None when it lost none of them."""
+    lost = lost_within(merged(lost_ranges), first_step, stop_step)
+    if not lost:
+        return None
+    n = sum(b - a for a, b in lost)
+    why = (
+        f"{n} rows of them were lost ({len(lost)} ranges) while its disk refused the writes past the budget of "
+        "rows held in memory (IWIP_RUNLIB_QUEUE_BYTES); ?lost=skip exports the rows it has"
+    )
+    return RowsMissingError(lost[0][0], lost[-1][1], dt, gone=True, why=why)
+
+
+def missing_rows(session: Session, first_step: int, stop_step: int, skip_lost: bool = False) -> RowsMissingError | None:
+    """The error of an export of the session's steps ``first_step..stop_step-1`` whose rows older
+    than its window the library does not have (lost: 410, unless ``skip_lost``; not written yet,
+    its writes failing: 409), None when it has them (or the session keeps every row). Call off
+    the event loop: it may wait for the writer."""
+    with session.lock:
+        sim, rec = session.sim, session.recorder
+        if rec is None:
+            return None
+        stop = min(stop_step, sim.k, sim.log_start)
+        run_id, dt, lost = rec.run_id, sim.dt, [list(r) for r in rec.lost_ranges]
+    if first_step >= stop:
+        return None
+    rec.store.flush()
+    stored = 0
+    if run_id is not None:
+        try:
+            info = rec.store.library.get_run(run_id)
+            stored, lost = int(info["steps"]), lost + info["lost_ranges"]
+        except UnknownRunError:  # (its beginning is not written yet)
+            pass
+    error = None if skip_lost else lost_rows_error(lost, first_step, stop, dt)
+    if error is not None or stored >= stop:
+        return error
+    failure = rec.store.writer.failure
+    why = (
+        f"its writes fail ({failure.error}); the rows are held in memory and written when it works again "
+        "(GET /api/health: runlib ok)"
+        if failure is not None
+        else "its writer is behind; try again"
+    )
+    return RowsMissingError(max(first_step, stored), stop, dt, gone=False, why=why)
 
 
 def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:

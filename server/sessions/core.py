@@ -91,8 +91,13 @@ class SessionCore:
 
     @property
     def reason(self) -> str | None:
-        """Why the session is not running on its own: the divergence or another pause reason."""
-        return self.sim.diverged_reason if self.sim.diverged else self.note
+        """Why the session is not running on its own (the divergence or another pause reason), else
+        what is wrong with its recording (``SessionRecorder.problem``: the run library's writes fail)."""
+        if self.sim.diverged:
+            return self.sim.diverged_reason
+        if self.note is None and self.recorder is not None:
+            return self.recorder.problem()
+        return self.note
 
     def status(self) -> dict[str, Any]:
         """The stream's Status object (``docs/api.md``): :meth:`status_snapshot`'s."""

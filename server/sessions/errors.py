@@ -43,3 +43,26 @@ class BudgetExceededError(SessionError):
     def body(self) -> dict[str, Any]:
         """``{"detail": message, "estimate": {rows, bytes, budget, ...}}``."""
         return {"detail": str(self), "estimate": self.estimate}
+
+
+class RowsMissingError(SessionError):
+    """An export of rows the run library does not have: lost (HTTP 410) or not written yet while
+    its writes fail (HTTP 409); the answer names the step range (``missing``)."""
+
+    def __init__(self, first_step: int, stop_step: int, dt: float, *, gone: bool, why: str) -> None:
+        last = stop_step - 1
+        what = f"steps {first_step}..{last} (t = {first_step * dt:g}-{last * dt:g} s)"
+        head = f"the run library no longer has {what}" if gone else f"the run library does not have {what} yet"
+        super().__init__(f"{head}: {why}")
+        self.status_code = 410 if gone else 409
+        self.missing = {
+            "first_step": first_step,
+            "stop_step": stop_step,
+            "t0": first_step * dt,
+            "t1": last * dt,
+            "lost": gone,
+        }
+
+    def body(self) -> dict[str, Any]:
+        """``{"detail": message, "missing": {first_step, stop_step, t0, t1 (s), lost}}``."""
+        return {"detail": str(self), "missing": self.missing}
