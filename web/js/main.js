@@ -90,8 +90,11 @@ function control(action, extra = {}) {
 }
 
 
-/** The banner under the top bar: a diverged or fallen run (with its recovery actions) or a
- * session that is gone. */
+/** How a session's reason about its recording begins (server/runs/recorder.py: RECORDING). */
+const RECORDING = "recording ";
+
+/** The banner under the top bar: a diverged or fallen run (with its recovery actions), a
+ * recording that stopped (the run library's writes fail) or a session that is gone. */
 let bannerKind = null;
 function showBanner(title, reason, withReset, kind = "diverged") {
   bannerKind = kind;
@@ -231,7 +234,11 @@ function applyStatus(st) {
   } else if (fallen) {
     const why = `|θ1| stayed more than 90° from the upright for 0.5 s (at t = ${num(st.fallen_t)} s); the run goes on, it did not diverge.`;
     if (bannerKind !== "fallen") showBanner("The pendulum has fallen.", why, true, "fallen");
-  } else if (bannerKind === "diverged" || bannerKind === "fallen") hideBanner();
+  } else if (st.reason?.startsWith(RECORDING)) {
+    // the run library's writes fail, or the run lost rows (server/runs/recorder.py: SessionRecorder.problem)
+    const title = st.reason.startsWith(`${RECORDING}stopped`) ? "Recording stopped." : "Recording lost rows.";
+    if (bannerKind !== "recording" || $("banner-reason").textContent !== st.reason) showBanner(title, st.reason, false, "recording");
+  } else if (bannerKind === "diverged" || bannerKind === "fallen" || bannerKind === "recording") hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
