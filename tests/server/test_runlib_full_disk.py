@@ -1,0 +1,189 @@
+"""A full disk under the run library (issue 28): the session says recording stopped and why, the
+health says degraded, the log says it once, the rows wait in memory and are written when space
+comes back (the same run, no gap); past the budget the run records exactly which rows it lost,
+and an export of rows the library does not have is a 409/410 naming them, never an empty CSV.
+
+The disk fills for real and without root: ``RunLibrary.limit_pages`` lowers SQLite's
+``max_page_count`` to the file's size (the writer's next page gets SQLite's own "database or
+disk is full") and raises it again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from iwip_lab.cli.main import main as cli_main
+from server.app import create_app
+from server.runs.recorder import RECORDING, RunStore
+from server.sessions.manager import SessionManager
+from server.sessions.session import Session
+from sim_core.runlib.losses import merged
+
+from .helpers import headless, lab_settings, wait_for
+from .test_units import FakeClock
+
+FULL = "database or disk is full"  # SQLite's own words for SQLITE_FULL
+
+
+@dataclass
+class Lab:
+    """A lab on a fake clock (ticked by the test) with its run library and an HTTP client."""
+
+    runs: RunStore
+    manager: SessionManager
+    clock: FakeClock
+    session: Session
+    client: TestClient
+
+    def run_for(self, seconds: float) -> None:
+        """Tick the loop at 60 Hz through ``seconds`` of the fake clock (1 ms steps: 1000 rows a second)."""
+        for _ in range(round(seconds * 60)):
+            self.clock.now += 1 / 60
+            self.manager.tick_all()
+
+    def fill_disk(self) -> None:
+        """No page more for the library: its next write fails as on a full disk."""
+        self.runs.library.limit_pages(self.runs.library.page_count())
+
+
+@pytest.fixture
+def make_lab(tmp_path: Path) -> Iterator[Any]:
+    labs: list[Lab] = []
+
+    def make(**overrides: Any) -> Lab:
+        settings = lab_settings(
+            tick_hz=60.0,
+            log_window=1.0,  # 1000 rows in memory: most of the run is only in the library
+            runlib_checkpoint=0.5,
+            runlib_retry=0.02,
+            runlib_path=str(tmp_path / "runs.sqlite"),
+            **overrides,
+        )
+        runs = RunStore(settings)
+        clock = FakeClock()
+        manager = SessionManager(settings, clock=clock, runs=runs)
+        session = manager.get("default")  # public: the client reaches it without a cookie
+        session.control("start")
+        lab = Lab(runs, manager, clock, session, TestClient(create_app(settings, manager)))
+        labs.append(lab)
+        return lab
+
+    yield make
+    for lab in labs:
+        lab.runs.library.limit_pages(None)
+        lab.runs.close()
+
+
+def stored_steps(runs: RunStore, run_id: str) -> tuple[list[int], np.ndarray]:
+    """(the steps the library has for the run, their rows)."""
+    steps: list[int] = []
+    parts = []
+    for first, rows in runs.library.iter_rows(run_id):
+        steps.extend(range(first, first + rows.shape[0]))
+        parts.append(rows)
+    return steps, np.concatenate(parts)
+
+
+@pytest.mark.integration  # a writer thread, an app, about 8 s of fake clock
+def test_a_run_on_a_disk_that_fills_and_empties_again_loses_no_row(
+    make_lab: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    lab = make_lab()
+    s, runs = lab.session, lab.runs
+    lab.run_for(2.0)
+    assert runs.flush(timeout=30)
+    with caplog.at_level(logging.WARNING, logger="iwip.runlib"):
+        lab.fill_disk()
+        lab.run_for(4.0)
+        assert wait_for(lambda: runs.writer.refusals >= 10, timeout=30)  # tried again and again
+        # shown at once: the session's reason (its status, its info), the health
+        assert s.state == "running" and s.reason is not None
+        assert s.reason.startswith(f"{RECORDING}stopped: ") and FULL in s.reason
+        assert lab.client.get("/api/sessions/default").json()["reason"] == s.reason
+        health = lab.client.get("/api/health").json()
+        assert (health["status"], health["runlib"], health["runlib_error"]) == ("ok", "degraded", FULL)
+        assert health["runlib_held_bytes"] > 0
+        # the rows older than the window are not in the library yet: 409 naming them, not a header-only CSV
+        answer = lab.client.get("/api/sessions/default/export.csv")
+        assert answer.status_code == 409, answer.text
+        missing = answer.json()["missing"]
+        assert missing["lost"] is False and 0 < missing["first_step"] < missing["stop_step"] <= s.sim.log_start
+        failing = [r for r in caplog.records if FULL in r.getMessage()]
+        assert len(failing) == 1, [r.getMessage() for r in caplog.records]  # one line for the episode
+        lab.runs.library.limit_pages(None)  # space comes back
+        assert wait_for(lambda: runs.writer.failure is None, timeout=30)
+        assert runs.flush(timeout=30)
+    assert len(caplog.records) == 2 and "work again" in caplog.records[1].getMessage()
+    assert s.reason is None and lab.client.get("/api/health").json()["runlib"] == "ok"
+    lab.run_for(1.0)
+    answer = lab.client.get("/api/sessions/default/export.csv")
+    assert answer.status_code == 200 and answer.text.count("\n") == s.sim.k + 1  # the header and every step
+
+    run_id = s.archive("finished")
+    assert run_id is not None and runs.flush(timeout=30)
+    run = runs.library.get_run(run_id)
+    assert (run["steps"], run["lost_rows"], run["lost_ranges"]) == (s.sim.k, 0, [])
+    twin = headless()
+    twin.step(s.sim.k)
+    steps, rows = stored_steps(runs, run_id)
+    assert steps == list(range(s.sim.k)) and np.array_equal(rows, twin.log, equal_nan=True)
+
+
+@pytest.mark.integration  # a writer thread, an app, about 6 s of fake clock
+def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: Any, tmp_path: Path) -> None:
+    lab = make_lab(runlib_queue_bytes=200_000)  # about 860 rows held for the library
+    s, runs = lab.session, lab.runs
+    lab.run_for(2.0)
+    assert runs.flush(timeout=30)
+    lab.fill_disk()
+    lab.run_for(0.5)
+    assert wait_for(lambda: runs.writer.failure is not None, timeout=30)
+    lab.run_for(4.0)
+    rec = s.recorder
+    assert rec is not None and rec.lost_ranges  # 4,000 rows, 860 held: the rest are lost
+    assert s.state == "running" and s.reason is not None and "lost past that budget: steps" in s.reason
+    first_lost = rec.lost_ranges[0][0]
+    answer = lab.client.get("/api/sessions/default/export.csv")
+    assert answer.status_code == 410, answer.text
+    assert answer.json()["missing"]["first_step"] == first_lost and answer.json()["missing"]["lost"] is True
+    runs.library.limit_pages(None)
+    assert wait_for(lambda: runs.writer.failure is None, timeout=30)
+    lab.run_for(1.0)
+    assert s.reason is not None and s.reason.startswith(f"{RECORDING}lost steps {first_lost}-")
+    run_id = s.archive("finished")
+    assert run_id is not None and runs.flush(timeout=30)
+
+    # what the library kept and what it says it lost cover every step exactly once
+    run = runs.library.get_run(run_id)
+    lost = [step for a, b in run["lost_ranges"] for step in range(a, b)]
+    steps, rows = stored_steps(runs, run_id)
+    assert run["steps"] == s.sim.k and run["lost_rows"] == len(lost) > 0
+    assert sorted(steps + lost) == list(range(s.sim.k)) and not set(steps) & set(lost)
+    assert run["lost_ranges"] == merged(rec.lost_ranges)  # what the session said
+    twin = headless()
+    twin.step(s.sim.k)
+    assert np.array_equal(rows, twin.log[steps], equal_nan=True)  # the rows it kept are the run's
+
+    # the range in the API, in `runs show`, and the exports of the stored run
+    assert lab.client.get(f"/api/runs/{run_id}").json()["lost_ranges"] == run["lost_ranges"]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert cli_main(["runs", "--db", str(tmp_path / "runs.sqlite"), "show", run_id]) == 0
+    a, b = run["lost_ranges"][0]
+    assert re.search(rf"lost steps {a}\.\.{b - 1} ", out.getvalue()), out.getvalue()
+    answer = lab.client.get(f"/api/runs/{run_id}/export.csv")
+    assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == a, answer.text
+    answer = lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "skip"})
+    assert answer.status_code == 200 and answer.text.count("\n") == len(steps) + 1
+    assert lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "maybe"}).status_code == 422
