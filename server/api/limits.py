@@ -20,6 +20,7 @@ _DESCRIPTIONS = {
     "403": "Origin or Host not allowed",
     "404": "Unknown session or result",
     "409": "Not possible in the current state, or beyond a budget (the answer carries the estimate)",
+    "410": "Rows the run library lost (the answer's missing names their steps; ?lost=skip exports the others)",
     "413": "Request body beyond IWIP_MAX_BODY_BYTES",
     "422": "Validation error naming the field",
     "429": "Too many concurrent jobs; retry after the Retry-After header's seconds",
@@ -113,6 +114,8 @@ def _codes(path: str, method: str, op: dict[str, Any]) -> list[str]:
         codes.append("404")
     if path.startswith("/api/") and path not in _META:
         codes.append("409")
+    if path.endswith(("/export.csv", "/export.mat")) and path.startswith(("/api/runs/", "/api/sessions/")):
+        codes.append("410")  # rows the run library lost (server/sessions/errors.py: RowsMissingError)
     if has_input:
         codes.append("422")
     if "compare" in path or path.endswith("/tune"):

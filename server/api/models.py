@@ -23,13 +23,18 @@ ConfigMap = dict[str, Any]  # dotted configuration keys -> JSON values (``iwip-l
 
 
 class ErrorMessage(BaseModel):
-    """Every refusal but a validation error (400, 401, 403, 404, 409, 413, 429, 503), and the C
+    """Every refusal but a validation error (400, 401, 403, 404, 409, 410, 413, 429, 503), and the C
     export's failed verification (500)."""
 
     detail: str = Field(description="what was refused and why; the offending key is named")
     estimate: dict[str, Any] = Field(
         default_factory=dict,
         description="budget refusals (409) only: rows, bytes, budget, row_bytes... (server/sessions/budget.py)",
+    )
+    missing: dict[str, Any] = Field(
+        default_factory=dict,
+        description="exports of rows the run library does not have (409, 410) only: first_step, stop_step, "
+        "t0, t1 (s), lost",
     )
 
 

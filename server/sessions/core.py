@@ -91,13 +91,15 @@ class SessionCore:
 
     @property
     def reason(self) -> str | None:
-        """Why the session is not running on its own (the divergence or another pause reason), else
-        what is wrong with its recording (``SessionRecorder.problem``: the run library's writes fail)."""
+        """Why the session is not running on its own (the divergence or another pause reason) and
+        what is wrong with its recording (``SessionRecorder.problem``: the run library's writes
+        fail, it lost rows), that first."""
         if self.sim.diverged:
             return self.sim.diverged_reason
-        if self.note is None and self.recorder is not None:
-            return self.recorder.problem()
-        return self.note
+        problem = self.recorder.problem() if self.recorder is not None else None
+        if problem is None or self.note is None:
+            return problem or self.note
+        return f"{problem} (and paused: {self.note})"
 
     def status(self) -> dict[str, Any]:
         """The stream's Status object (``docs/api.md``): :meth:`status_snapshot`'s."""

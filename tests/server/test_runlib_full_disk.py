@@ -28,6 +28,7 @@ from server.app import create_app
 from server.runs.recorder import RECORDING, RunStore
 from server.sessions.manager import SessionManager
 from server.sessions.session import Session
+from sim_core.runlib import CheckpointWriter, RunLibrary
 from sim_core.runlib.losses import merged
 
 from .helpers import headless, lab_settings, wait_for
@@ -187,3 +188,44 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     answer = lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "skip"})
     assert answer.status_code == 200 and answer.text.count("\n") == len(steps) + 1
     assert lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "maybe"}).status_code == 422
+
+
+@pytest.mark.unit
+def test_the_writer_holds_a_refused_write_in_order_and_gives_it_up_only_at_close(tmp_path: Path) -> None:
+    library = RunLibrary(tmp_path / "runs.sqlite")
+    writer = CheckpointWriter(library, max_queue_bytes=2**20, retry_interval=0.01)
+    rows = headless_rows(3 * 4096)
+    run_id = library.begin_run(dt=1e-3, config={})
+    assert writer.submit_rows(run_id, 0, rows[:4096]) and writer.flush(timeout=10)
+    library.limit_pages(library.page_count())
+    assert writer.submit_rows(run_id, 4096, rows[4096:8192])
+    writer.add_events(run_id, [{"step": 5000, "kind": "set", "changes": {}}])
+    assert wait_for(lambda: writer.refusals >= 3, timeout=10)
+    assert writer.failure is not None and FULL in writer.failure.error
+    assert writer.flush(timeout=10) is False  # at once: a reader does not wait for a full disk
+    assert library.get_run(run_id)["events"] == 0  # the event waits behind the refused rows
+    library.limit_pages(None)
+    assert writer.flush(timeout=10) and writer.failure is None and writer.failures == 1
+    info = library.get_run(run_id)
+    assert (info["steps"], info["events"], writer.errors) == (8192, 1, 0)
+    assert np.array_equal(library.rows(run_id), rows[:8192], equal_nan=True)
+    library.limit_pages(library.page_count())  # full again, and the lab stops: the rows are given up, counted
+    assert writer.submit_rows(run_id, 8192, rows[8192:])
+    assert wait_for(lambda: writer.failure is not None, timeout=10)
+    writer.close(timeout=10)
+    assert writer.dropped_rows == 4096 and writer.queued_bytes == 0 and writer.failures == 2
+    library.limit_pages(None)
+    library.close()
+
+
+def headless_rows(n: int) -> np.ndarray:
+    """``n`` rows of a headless run (what the writer stores)."""
+    sim = headless()
+    sim.step(n)
+    return np.array(sim.log)
+
+
+@pytest.mark.unit
+def test_the_page_knows_how_a_reason_about_recording_begins() -> None:
+    page = Path(__file__).resolve().parents[2] / "web" / "js" / "main.js"
+    assert f'const RECORDING = "{RECORDING}";' in page.read_text()  # the banner's test (server/runs/recorder.py)
