@@ -20,7 +20,8 @@ If the disk is slower than the data, the writer's queue fills to ``runlib_queue_
 following checkpoints are refused (never waited for) and their rows stay in memory, where
 the window stretches up to the session's row limit (three windows) and the session pauses
 saying so. A run's last rows, when it is archived, are taken while the queue holds less than
-twice its bound; beyond that (a disk stuck for long) they are lost and counted (``lost_rows``).
+twice its bound; beyond that (a disk stuck for long) they are lost and recorded (``lost_rows``,
+``lost_ranges``).
 
 If the disk refuses the writes (full, I/O error: the writer's ``failure``), the writer keeps
 them and tries again; the session's ``reason`` says recording stopped and why
@@ -198,7 +199,7 @@ class SessionRecorder:
         gone = f"{len(lost)} ranges, the last {gone}" if len(lost) > 3 else gone
         if failure is None:
             return f"{RECORDING}lost steps {gone} while the run library's writes failed; the run goes on"
-        when = time.strftime("%H:%M:%S", time.localtime(failure.since))
+        when = time.strftime("%H:%M:%S UTC", time.gmtime(failure.since))
         budget = B.human(self.store.writer.max_queue_bytes)
         text = (
             f"{RECORDING}stopped: the run library cannot write ({failure.error}) since {when}; the rows are held in "

@@ -185,6 +185,7 @@ class CheckpointWriter:
                 raise
             if item[0] == "rows":
                 self.dropped_rows += int(item[3].shape[0])
+                self._release(item[3])
             log.warning("run library: %s given up at close: %s", item[0], exc)
             return False
 
@@ -215,8 +216,8 @@ class CheckpointWriter:
             try:
                 self.library.append_blocks(run_id, first_step, rows.shape[1], blobs)
             except Exception as exc:
-                if not storage_failure(exc) or self._closing.is_set():
-                    self._release(rows)  # refused for good, or given up at close
+                if not storage_failure(exc):
+                    self._release(rows)  # refused for good (a disk's refusal keeps them: tried again)
                 raise
             self._release(rows)
             self.written_rows += rows.shape[0]
