@@ -23,7 +23,7 @@ ConfigMap = dict[str, Any]  # dotted configuration keys -> JSON values (``iwip-l
 
 
 class ErrorMessage(BaseModel):
-    """Every refusal but a validation error (400, 401, 403, 404, 409, 413, 429, 503), and the C
+    """Every refusal but a validation error (400, 401, 403, 404, 409, 410, 413, 429, 503), and the C
     export's failed verification (500)."""
 
     detail: str = Field(description="what was refused and why; the offending key is named")
@@ -31,14 +31,25 @@ class ErrorMessage(BaseModel):
         default_factory=dict,
         description="budget refusals (409) only: rows, bytes, budget, row_bytes... (server/sessions/budget.py)",
     )
+    missing: dict[str, Any] = Field(
+        default_factory=dict,
+        description="exports of rows the run library does not have (409, 410) only: first_step, stop_step, "
+        "t0, t1 (s), lost",
+    )
 
 
 class Health(BaseModel):
     """``GET /api/health``: the process is alive."""
 
-    status: str = Field(description='always "ok"')
+    status: str = Field(description='always "ok" (the process answers)')
     sessions: int = Field(description="sessions this process holds")
     version: str
+    runlib: str = Field(default="off", description="the run library: ok, degraded (its writes fail now) or off")
+    runlib_error: str | None = Field(default=None, description="degraded only: why the writes fail")
+    runlib_failing_since: float | None = Field(default=None, description="degraded only: since when, Unix s")
+    runlib_held_bytes: int | None = Field(
+        default=None, description="degraded only: bytes of rows held in memory for the library, B"
+    )
 
 
 class PresetSummary(BaseModel):
@@ -269,6 +280,10 @@ class RunInfo(BaseModel):
     first_step: int
     steps: int
     lost_rows: int
+    lost_ranges: list[list[int]] = Field(
+        default_factory=list,
+        description="[first, stop) step pairs of the rows lost (the disk refused them past the writer's budget)",
+    )
     bytes: int = Field(description="compressed")
     events: int = Field(description="count")
     created: float = Field(description="Unix s")

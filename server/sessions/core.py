@@ -91,8 +91,15 @@ class SessionCore:
 
     @property
     def reason(self) -> str | None:
-        """Why the session is not running on its own: the divergence or another pause reason."""
-        return self.sim.diverged_reason if self.sim.diverged else self.note
+        """Why the session is not running on its own (the divergence or another pause reason) and
+        what is wrong with its recording (``SessionRecorder.problem``: the run library's writes
+        fail, it lost rows), that first."""
+        if self.sim.diverged:
+            return self.sim.diverged_reason
+        problem = self.recorder.problem() if self.recorder is not None else None
+        if problem is None or self.note is None:
+            return problem or self.note
+        return f"{problem} (and paused: {self.note})"
 
     def status(self) -> dict[str, Any]:
         """The stream's Status object (``docs/api.md``): :meth:`status_snapshot`'s."""
