@@ -34,6 +34,7 @@ from server.api.limits import BodyLimit, bounded_errors, openapi_with_errors
 from server.api.validation import validation_error
 from server.auth import privacy
 from server.auth.security import AccessGuard, is_loopback
+from server.connections import ConnectionBounds, RequestHeads
 from server.jobs import heavy
 from server.jobs.pool import JobPool
 from server.runs import restore
@@ -85,12 +86,16 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.manager = manager
     app.state.jobs = jobs
     app.state.runs = runs
+    app.state.connections = ConnectionBounds.of(settings)  # kept by uvicorn's protocols (server/main.py)
     compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/api/compression.py
     workers.install(app, settings)  # several lab processes: lists and creates across them (inside the guard)
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(TransportHandle)  # WebSockets' own send (BodyLimit passes it through)
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # outermost: before anything reads a body
+    app.add_middleware(
+        BodyLimit, max_bytes=settings.max_body_bytes, timeout=settings.body_timeout
+    )  # before a body is read
+    app.add_middleware(RequestHeads, bounds=app.state.connections)  # outermost: a head reached the app
 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:

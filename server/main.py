@@ -10,8 +10,10 @@ import webbrowser
 import uvicorn
 from fastapi import FastAPI
 
+from server import log_limits
 from server.app import create_app
 from server.auth.security import is_loopback, resolve_token
+from server.connections import ConnectionBounds, connection_cap, protocols
 from server.sessions.shutdown import LabServer
 from server.settings import Settings
 from sim_core.runlib import RunLibraryError
@@ -50,22 +52,32 @@ H11_MAX_HEAD_BYTES = 32 * 1024
 def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
     """uvicorn's configuration of the lab: the bounds on connections stated in docs/deployment.md.
 
-    ``limit_concurrency``: at most ``settings.max_connections`` connections and requests in flight
-    (beyond, 503); ``timeout_keep_alive``: an idle keep-alive connection closed after
-    ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`.
+    The HTTP and WebSocket protocols are uvicorn's own, their connections admitted by the app's
+    :class:`~server.connections.ConnectionBounds` (per client address, in all, the head's time);
+    ``limit_concurrency``: the same total cap on connections and requests in flight (beyond,
+    503), below the process's file descriptors (:func:`~server.connections.connection_cap`);
+    ``timeout_keep_alive``: an idle keep-alive connection closed after
+    ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`;
+    ``proxy_headers`` off, so the scope's ``client`` is the connection's peer (the bounds key).
     ``limit_max_requests`` stays unset on purpose: a lab process holds live sessions, and
     recycling it after N requests would stop them.
     """
+    bounds: ConnectionBounds = app.state.connections
+    bounds.total = connection_cap(settings)
+    http, ws = protocols(bounds)
     return uvicorn.Config(
         app,
+        http=http,
+        ws=ws,
         log_level="warning",
         ws_per_message_deflate=settings.ws_deflate,
         lifespan="on",
         timeout_graceful_shutdown=settings.shutdown_grace,
-        limit_concurrency=settings.max_connections,
+        limit_concurrency=bounds.total,
         timeout_keep_alive=settings.keep_alive_timeout,
         h11_max_incomplete_event_size=H11_MAX_HEAD_BYTES,
         limit_max_requests=None,
+        proxy_headers=False,
     )
 
 
@@ -104,5 +116,7 @@ def serve(host: str = "127.0.0.1", port: int = 8000, token: str | None = None, o
         print("Anyone who can reach this address and knows the token can use the lab.", flush=True)
     if open_browser:
         webbrowser.open(addresses[-1])
-    LabServer(uvicorn_config(app, settings), app.state.manager, app.state.jobs).run(sockets=[sock])
+    config = uvicorn_config(app, settings)  # configures logging: the repeat limit goes on its handlers
+    log_limits.install(settings.log_repeat_interval)
+    LabServer(config, app.state.manager, app.state.jobs).run(sockets=[sock])
     return 0

@@ -182,6 +182,46 @@ class Settings(BaseSettings):
     keep_alive_timeout: int = Field(
         default=5, ge=1, le=300, description="an idle HTTP keep-alive connection is closed after this long, s"
     )
+    max_connections_per_client: int = Field(
+        default=200,
+        ge=1,
+        le=100_000,
+        description="connections one client address may hold open at once (a page holds 2-4; a classroom behind "
+        "one NAT shares an address); beyond, a new connection gets 503 and is closed",
+    )
+    proxy_addresses: list[str] = Field(
+        default_factory=list,
+        description="addresses of a front that bounds connections per client itself (nginx, docs/deployment.md): "
+        "their connections count toward max_connections only, not max_connections_per_client",
+    )
+    header_timeout: float = Field(
+        default=10.0,
+        gt=0,
+        le=3600,
+        description="a connection's request head must be complete within this long of its opening or of its "
+        "previous answer; beyond, 408 (if part of a head came) and the connection closed, s",
+    )
+    body_timeout: float = Field(
+        default=30.0,
+        gt=0,
+        le=3600,
+        description="a request body must be complete within this long of its head; beyond, 408 and the "
+        "connection closed, s",
+    )
+    fd_reserve: int = Field(
+        default=256,
+        ge=32,
+        le=100_000,
+        description="file descriptors kept for the process's own files, pools and 3D-view sockets: connections "
+        "are capped at RLIMIT_NOFILE minus this (the soft limit is raised towards the hard one first)",
+    )
+    log_repeat_interval: float = Field(
+        default=10.0,
+        gt=0,
+        le=3600,
+        description="a warning or error repeated (same logger, level and message) is logged once per interval; "
+        "the repeats left out are counted in one more line, s",
+    )
     ws_deflate: bool = Field(default=False, description="per-message deflate on WebSockets (costs CPU per client)")
 
     @model_validator(mode="after")

@@ -3,6 +3,7 @@ error answers every operation declares in the OpenAPI."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -16,6 +17,7 @@ from sim_core.engine.budget import human
 ERROR_SCHEMA = ErrorMessage.model_json_schema()  # the refusals' model (server/api/models.py)
 _DESCRIPTIONS = {
     "400": "Malformed request (e.g. a Content-Length that is not a number)",
+    "408": "Request body not complete within IWIP_BODY_TIMEOUT (the connection is closed)",
     "401": "Missing or wrong token",
     "403": "Origin or Host not allowed",
     "404": "Unknown session or result",
@@ -38,12 +40,14 @@ async def _answer(send: Send, status: int, detail: str) -> None:
 
 class BodyLimit:
     """ASGI middleware: an HTTP body beyond ``max_bytes`` gets 413 without being read (declared
-    Content-Length) or as soon as the streamed bytes pass the limit; the app sees the body only
+    Content-Length) or as soon as the streamed bytes pass the limit; a body not complete within
+    ``timeout`` s of its head gets 408 and its connection closed; the app sees the body only
     once it is known to fit (buffered, at most ``max_bytes``)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout: float | None = None) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.timeout = timeout
 
     def _too_large(self, size: str) -> str:
         return f"request body of {size} is beyond the limit of {human(self.max_bytes)} (IWIP_MAX_BODY_BYTES)"
@@ -60,23 +64,36 @@ class BodyLimit:
             if int(declared) > self.max_bytes:
                 await _answer(send, 413, self._too_large(f"{int(declared):,} B"))
                 return
+        try:
+            async with asyncio.timeout(self.timeout):
+                first, total = await self._read(receive)
+        except TimeoutError:
+            detail = f"request body not complete within {self.timeout:g} s (IWIP_BODY_TIMEOUT)"
+            await _answer(send, 408, detail)
+            return
+        if first is None:
+            await _answer(send, 413, self._too_large(f"more than {total:,} B"))
+        elif first["type"] != "http.request":  # the client went away
+            await self.app(scope, _replay([first]), send)
+        else:
+            await self.app(scope, _replay([first], receive), send)
+
+    async def _read(self, receive: Receive) -> tuple[Message | None, int]:
+        """(the whole body as one message, or the disconnect that came instead; None beyond
+        ``max_bytes``), and the bytes read."""
         chunks: list[bytes] = []
         total = 0
         while True:
             message = await receive()
-            if message["type"] != "http.request":  # the client went away
-                await self.app(scope, _replay([message]), send)
-                return
+            if message["type"] != "http.request":
+                return message, total
             chunk = message.get("body", b"")
             total += len(chunk)
             if total > self.max_bytes:
-                await _answer(send, 413, self._too_large(f"more than {total:,} B"))
-                return
+                return None, total
             chunks.append(chunk)
             if not message.get("more_body", False):
-                break
-        first: Message = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
-        await self.app(scope, _replay([first], receive), send)
+                return {"type": "http.request", "body": b"".join(chunks), "more_body": False}, total
 
 
 def _replay(messages: list[Message], then: Receive | None = None) -> Receive:
@@ -108,7 +125,7 @@ def _codes(path: str, method: str, op: dict[str, Any]) -> list[str]:
     codes = ["401", "403"]
     has_input = bool(op.get("parameters")) or "requestBody" in op
     if method in _BODY_METHODS:
-        codes += ["400", "413"]
+        codes += ["400", "408", "413"]
     if "{" in path:
         codes.append("404")
     if path.startswith("/api/") and path not in _META:

@@ -12,7 +12,7 @@ import uvicorn
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.main import bind
+from server.main import bind, uvicorn_config
 from server.runs.recorder import RunStore
 from server.sessions.manager import SessionManager
 from server.settings import Settings
@@ -73,14 +73,13 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 20.0, interval: flo
 
 
 class LiveServer:
-    """The app under a real uvicorn on 127.0.0.1, a free port, in a thread."""
+    """The app under a real uvicorn on 127.0.0.1, a free port, in a thread (``iwip-lab serve``'s configuration)."""
 
     def __init__(self, settings: Settings) -> None:
         self.app = create_app(settings)
         self.sock = bind("127.0.0.1", 0)
         self.port = self.sock.getsockname()[1]
-        config = uvicorn.Config(self.app, log_level="warning", ws_per_message_deflate=False, lifespan="on")
-        self.server = uvicorn.Server(config)
+        self.server = uvicorn.Server(uvicorn_config(self.app, settings))
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
 
     @property
