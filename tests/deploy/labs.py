@@ -64,6 +64,7 @@ def lab_env(tag: str, ports: Mapping[str, int], token: str | None, base: Mapping
         IWIP_HOME_WORKER="w0",
         IWIP_DEFAULT_SESSION="true" if tag == "w0" else "false",
         IWIP_PEERS=json.dumps({t: f"http://127.0.0.1:{p}" for t, p in ports.items() if t != tag}),
+        IWIP_PROXY_ADDRESSES='["127.0.0.1"]',
     )
     if token:
         env["IWIP_TOKEN"] = token
@@ -141,10 +142,13 @@ class Deployment:
 
 
 @contextlib.contextmanager
-def nginx(tmp_path: Path, front: int, ports: Mapping[str, int]) -> Iterator[subprocess.Popen[bytes]]:
-    """Debian's nginx on 127.0.0.1:``front`` with the shipped configuration in front of ``ports``."""
+def nginx(
+    tmp_path: Path, front: int, ports: Mapping[str, int], conf: str | None = None
+) -> Iterator[subprocess.Popen[bytes]]:
+    """Debian's nginx on 127.0.0.1:``front`` with the shipped configuration (or ``conf``, its text
+    with some values changed) in front of ``ports``."""
     binary = nginx_binary()
-    (tmp_path / "iwip-lab.conf").write_text(render(CONF.read_text(), front, ports))
+    (tmp_path / "iwip-lab.conf").write_text(render(CONF.read_text() if conf is None else conf, front, ports))
     (tmp_path / "logs").mkdir(exist_ok=True)
     temp = tmp_path / "temp"
     temp.mkdir(exist_ok=True)

@@ -4,6 +4,7 @@ after a failure, and give each instance the settings the nginx deployment routes
 
 from __future__ import annotations
 
+import json
 import shlex
 from pathlib import Path
 
@@ -62,3 +63,8 @@ def test_the_template_unit_starts_instance_w1_with_its_tag_and_port() -> None:
     assert "IWIP_WORKER_ID=%i" in service["Environment"]  # the instance name is the tag the session ids carry
     assert Settings(worker_id="w1").worker_id == "w1"  # (a valid tag)
     assert service["EnvironmentFile"] == ["/etc/iwip-lab/env", "/etc/iwip-lab/%i.env"]  # the token; its port, peers
+    (proxies,) = [shlex.split(e)[0] for e in service["Environment"] if "IWIP_PROXY_ADDRESSES" in e]  # systemd's quoting
+    name, _, value = proxies.partition("=")
+    assert name == "IWIP_PROXY_ADDRESSES" and Settings(proxy_addresses=json.loads(value)).proxy_addresses == [
+        "127.0.0.1"
+    ]
