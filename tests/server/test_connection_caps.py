@@ -18,7 +18,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+import websockets.sync.client
 
+from bench.served import served_lab
 from server.log_limits import SUMMARY, RepeatLimit
 
 from .helpers import LiveServer, wait_for
@@ -147,6 +149,36 @@ def test_beyond_the_total_cap_a_connection_gets_503_naming_it(live_server: Calla
     assert answer.startswith(b"HTTP/1.1 503 ") and "IWIP_MAX_CONNECTIONS" in _detail(answer)
     assert b"retry-after: 1" in answer.lower()
     assert wait_for(lambda: httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200)
+
+
+def test_a_closed_websocket_frees_its_place(live_server: Callable[..., LiveServer]) -> None:
+    lab = live_server(max_connections_per_client=2)
+    for _ in range(6):  # three times the cap, one after the other
+        with websockets.sync.client.connect(f"{lab.ws}/api/sessions/default/stream", open_timeout=30) as ws:
+            assert json.loads(ws.recv(timeout=30))["type"] == "hello"
+        assert wait_for(lambda: "127.0.0.1" not in lab.app.state.connections.per_host)
+    assert httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_a_served_lab_logs_a_flood_of_refusals_in_one_line() -> None:
+    env = {
+        "IWIP_MAX_CONNECTIONS_PER_CLIENT": "10",
+        "IWIP_LOG_REPEAT_INTERVAL": "3600",
+        "IWIP_DEFAULT_AUTOSTART": "false",
+    }
+    with served_lab(env, start_timeout=180.0) as (proc, port):
+        held = _connect(port, 210)  # 10 held, 200 refused
+        try:
+            refused = [a for a in (_answer(sock) for sock in held[10:]) if a.startswith(b"HTTP/1.1 503 ")]
+        finally:
+            for sock in held:
+                sock.close()
+        assert len(refused) == 200
+    assert proc.stderr is not None
+    said = [line for line in proc.stderr.read().decode().splitlines() if "IWIP_MAX_CONNECTIONS_PER_CLIENT" in line]
+    assert len(said) == 1, said[:3]
 
 
 def test_repeats_are_one_line_per_kind_per_interval_with_the_count() -> None:
