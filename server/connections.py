@@ -105,11 +105,12 @@ class ConnectionBounds:
         self.per_host: Counter[str] = Counter()
 
     @classmethod
-    def of(cls, settings: Settings, total: int | None = None) -> ConnectionBounds:
-        """The bounds ``settings`` state (``total``: the cap :func:`connection_cap` gave, else ``max_connections``)."""
+    def of(cls, settings: Settings) -> ConnectionBounds:
+        """The bounds ``settings`` state (``total``: ``max_connections``; ``iwip-lab serve`` sets
+        the cap :func:`connection_cap` gives)."""
         return cls(
             per_client=settings.max_connections_per_client,
-            total=settings.max_connections if total is None else total,
+            total=settings.max_connections,
             header_timeout=settings.header_timeout,
             exempt=tuple(settings.proxy_addresses),
         )
@@ -131,9 +132,8 @@ class ConnectionBounds:
             return raw_answer(503, "Service Unavailable", detail, retry_after=1)
         return None
 
-    def admit(self, transport: asyncio.Transport) -> bool:
-        """Count a new connection, or answer 503 and close it beyond a bound (False)."""
-        peer = peer_of(transport)
+    def admit(self, peer: Peer | None, transport: asyncio.Transport) -> bool:
+        """Count a new connection from ``peer``, or answer 503 and close it beyond a bound (False)."""
         if peer is None:  # not TCP: not counted
             return True
         refused = self.refusal(peer[0])
@@ -146,9 +146,8 @@ class ConnectionBounds:
         self._arm(peer)
         return True
 
-    def release(self, transport: asyncio.Transport) -> None:
-        """The connection closed (idempotent: the HTTP and the WebSocket protocol may both say so)."""
-        peer = peer_of(transport)
+    def release(self, peer: Peer | None, transport: asyncio.Transport) -> None:
+        """The connection from ``peer`` closed (idempotent)."""
         entry = self.open.get(peer) if peer is not None else None
         if peer is None or entry is None or entry.transport is not transport:
             return
@@ -159,9 +158,8 @@ class ConnectionBounds:
         if self.per_host[peer[0]] <= 0:
             del self.per_host[peer[0]]
 
-    def received(self, transport: asyncio.Transport) -> None:
-        """Bytes came on the connection (part of a request head, maybe)."""
-        peer = peer_of(transport)
+    def received(self, peer: Peer | None) -> None:
+        """Bytes came on the connection from ``peer`` (part of a request head, maybe)."""
         entry = self.open.get(peer) if peer is not None else None
         if entry is not None and not entry.in_request:
             entry.got_bytes = True
@@ -212,10 +210,10 @@ class _Forwarding(asyncio.Protocol):
     def __init__(self, inner: asyncio.Protocol) -> None:
         self.inner = inner
         self.transport: asyncio.Transport | None = None
+        self.peer: Peer | None = None
 
     def data_received(self, data: bytes) -> None:
-        if self.transport is not None:
-            self.bounds.received(self.transport)
+        self.bounds.received(self.peer)
         self.inner.data_received(data)
 
     def eof_received(self) -> bool | None:
@@ -236,13 +234,14 @@ class _BoundedHttp(_Forwarding):
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         tcp = cast(asyncio.Transport, transport)  # uvicorn's listening sockets give stream transports
-        if self.bounds.admit(tcp):
-            self.transport = tcp
+        peer = peer_of(tcp)
+        if self.bounds.admit(peer, tcp):
+            self.transport, self.peer = tcp, peer
             self.inner.connection_made(tcp)
 
     def connection_lost(self, exc: Exception | None) -> None:
         if self.transport is not None:  # refused ones never reached uvicorn
-            self.bounds.release(self.transport)
+            self.bounds.release(self.peer, self.transport)
             self.inner.connection_lost(exc)
 
 
@@ -255,11 +254,12 @@ class _BoundedWebSocket(_Forwarding):
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = cast(asyncio.Transport, transport)
+        self.peer = peer_of(self.transport)
         self.inner.connection_made(transport)
 
     def connection_lost(self, exc: Exception | None) -> None:
         if self.transport is not None:
-            self.bounds.release(self.transport)
+            self.bounds.release(self.peer, self.transport)
         self.inner.connection_lost(exc)
 
 
