@@ -52,7 +52,8 @@ def connection_cap(settings: Settings) -> int:
     descriptors it may open (RLIMIT_NOFILE) less ``settings.fd_reserve``.
 
     A soft limit below ``max_connections + fd_reserve`` is raised towards the hard limit first
-    (the process may do so itself); a cap lowered by the limit is logged once."""
+    (the process may do so itself); a cap lowered by the limit is logged once, and so is a
+    per-client cap not below it."""
     needed = settings.max_connections + settings.fd_reserve
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     if soft != resource.RLIM_INFINITY and soft < needed:
@@ -74,6 +75,12 @@ def connection_cap(settings: Settings) -> int:
             settings.max_connections,
             soft,
             settings.fd_reserve,
+        )
+    if settings.max_connections_per_client >= cap:
+        log.warning(
+            "IWIP_MAX_CONNECTIONS_PER_CLIENT=%d is not below the cap on connections (%d): one client can hold them all",
+            settings.max_connections_per_client,
+            cap,
         )
     return cap
 

@@ -231,6 +231,7 @@ def test_the_connection_cap_stays_below_the_file_descriptor_limit(soft: int, har
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == cap  # 300 - 256 when the hard limit is 300; raised to 1256 otherwise
     assert ("capped at 44" in done.stderr) == (cap == 44)
+    assert ("one client can hold them all" in done.stderr) == (cap == 44)  # the per-client cap, 200, is not below
 
 
 def test_summary_records_are_never_limited() -> None:
