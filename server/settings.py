@@ -199,7 +199,8 @@ class Settings(BaseSettings):
         gt=0,
         le=3600,
         description="a connection's request head must be complete within this long of its opening or of its "
-        "previous answer; beyond, 408 (if part of a head came) and the connection closed, s",
+        "previous answer; beyond, 408 (if part of a head came) and the connection closed (an idle keep-alive "
+        "connection too, if keep_alive_timeout is longer), s",
     )
     body_timeout: float = Field(
         default=30.0,
