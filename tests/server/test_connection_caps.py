@@ -1,9 +1,10 @@
 """One lab process bounds what one client can hold (server/connections.py, docs/deployment.md): a
 client address beyond IWIP_MAX_CONNECTIONS_PER_CLIENT gets 503 at once, a connection without a
 complete head within IWIP_HEADER_TIMEOUT and a body not complete within IWIP_BODY_TIMEOUT are
-closed (408 when part of a request came), while another client is served throughout; the
-refusals are one log line per interval with the count of the rest (server/log_limits.py); the
-cap on connections stays below the process's file descriptors."""
+closed (408 when part of a request came), while another client is served throughout; a proxy's
+address (IWIP_PROXY_ADDRESSES) is held to the total cap only; a closed WebSocket frees its place;
+the refusals are one log line per interval with the count of the rest (server/log_limits.py), in
+a served lab's stderr too; the cap on connections stays below the process's file descriptors."""
 
 from __future__ import annotations
 
@@ -149,6 +150,17 @@ def test_beyond_the_total_cap_a_connection_gets_503_naming_it(live_server: Calla
     assert answer.startswith(b"HTTP/1.1 503 ") and "IWIP_MAX_CONNECTIONS" in _detail(answer)
     assert b"retry-after: 1" in answer.lower()
     assert wait_for(lambda: httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200)
+
+
+def test_a_proxy_address_is_held_to_the_total_cap_only(live_server: Callable[..., LiveServer]) -> None:
+    lab = live_server(max_connections_per_client=2, proxy_addresses=["127.0.0.1"])
+    held = _connect(lab.port, 5)  # nginx's connections, all from one address
+    try:
+        assert wait_for(lambda: len(lab.app.state.connections.open) == 5)
+        assert httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200  # a sixth
+    finally:
+        for sock in held:
+            sock.close()
 
 
 def test_a_closed_websocket_frees_its_place(live_server: Callable[..., LiveServer]) -> None:
