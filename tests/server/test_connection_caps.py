@@ -93,19 +93,21 @@ def _connect(port: int, n: int) -> list[socket.socket]:
 def test_one_client_is_capped_and_timed_out_while_another_is_served(
     live_server: Callable[..., LiveServer], refusals: tuple[Lines, RepeatLimit, Clock]
 ) -> None:
-    lab = live_server(max_connections_per_client=PER_CLIENT, header_timeout=3.0, body_timeout=1.0)
+    lab = live_server(max_connections_per_client=PER_CLIENT, body_timeout=1.0)
     bounds = lab.app.state.connections
-    held = _connect(lab.port, OPENED)  # nothing sent: the first PER_CLIENT are admitted, the rest refused
+    held = _connect(lab.port, OPENED)  # accepted in this order: the first PER_CLIENT admitted, the rest refused
     try:
+        refused = [_answer(sock) for sock in held[PER_CLIENT:]]
         assert _other_client_served(lab.port)  # while this client holds its most
-        answers = [_answer(sock) for sock in held]
+        for sock in held[:PER_CLIENT]:  # the admitted ones are served
+            sock.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        served = [_answer(sock) for sock in held[:PER_CLIENT]]
     finally:
         for sock in held:
             sock.close()
-    admitted = [a for a in answers if a == b""]  # closed without a word: no request came within the head's time
-    refused = [a for a in answers if a.startswith(b"HTTP/1.1 503 ")]
-    assert len(admitted) == PER_CLIENT and len(refused) == OPENED - PER_CLIENT
-    assert "IWIP_MAX_CONNECTIONS_PER_CLIENT" in _detail(refused[0])
+    assert all(a.startswith(b"HTTP/1.1 503 ") for a in refused)
+    assert "IWIP_MAX_CONNECTIONS_PER_CLIENT" in _detail(refused[0]) and b"retry-after: 1" in refused[0]
+    assert all(a.startswith(b"HTTP/1.1 200 ") for a in served)
     assert wait_for(lambda: "127.0.0.1" not in bounds.per_host)
 
     lines, limit, clock = refusals  # 280 refusals: one line, and the count of the rest once the hour is over
@@ -129,12 +131,20 @@ def test_one_client_is_capped_and_timed_out_while_another_is_served(
     assert all(a.startswith(b"HTTP/1.1 408 ") for a in late)
     assert "IWIP_BODY_TIMEOUT" in _detail(late[0])
     assert wait_for(lambda: "127.0.0.1" not in bounds.per_host)
+    assert httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200  # this client again, once closed
 
-    with socket.create_connection(("127.0.0.1", lab.port), timeout=60) as partial:
+
+def test_a_head_not_complete_in_time_is_closed(live_server: Callable[..., LiveServer]) -> None:
+    lab = live_server(header_timeout=1.0)
+    with (
+        socket.create_connection(("127.0.0.1", lab.port), timeout=60) as silent,
+        socket.create_connection(("127.0.0.1", lab.port), timeout=60) as partial,
+    ):
         partial.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # a head never finished
+        assert _answer(silent) == b""  # nothing sent: closed without a word
         answer = _answer(partial)
     assert answer.startswith(b"HTTP/1.1 408 ") and "IWIP_HEADER_TIMEOUT" in _detail(answer)
-    assert httpx.get(f"{lab.http}/api/health", timeout=30).status_code == 200  # this client again, once closed
+    assert wait_for(lambda: not lab.app.state.connections.open)
 
 
 def test_beyond_the_total_cap_a_connection_gets_503_naming_it(live_server: Callable[..., LiveServer]) -> None:
