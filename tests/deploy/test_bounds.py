@@ -1,8 +1,9 @@
 """nginx's bounds in front of a lab process (deploy/nginx/iwip-lab.conf, docs/deployment.md): a
 client address beyond ``limit_conn`` gets 503 and a body beyond ``client_max_body_size`` 413
 before it is sent, each as JSON naming the bound, while another client is served; a body that
-does not come and a head never finished are closed (nginx logs them as 408, sends nothing). The shipped file runs with three values
-lowered so the test is short: 20 connections per address, 2 s for a head and between two reads of a body.
+does not come and a head never finished are closed (nginx logs them as 408, sends nothing).
+The shipped file runs with three values lowered so the test is short: 20 connections per
+address, 2 s for a head, 5 s between two reads of a body.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ OTHER = "127.0.0.2"  # another client address on the loopback network
 LOWERED = {
     "limit_conn iwip_per_address 200;": f"limit_conn iwip_per_address {PER_ADDRESS};",
     "client_header_timeout 10s;": "client_header_timeout 2s;",
-    "client_body_timeout 30s;": "client_body_timeout 2s;",
+    "client_body_timeout 30s;": "client_body_timeout 5s;",  # well beyond the time 300 heads take to send
 }
 
 
