@@ -43,6 +43,7 @@ from server.sessions.manager import SessionManager
 from server.settings import Settings
 from server.streaming.queue import dumps
 from server.streaming.stalled import TransportHandle
+from sim_core.runlib.damage import DamagedLibraryError, DamagedRunError
 
 
 def _json(status: int, content: object, headers: dict[str, str] | None = None) -> Response:
@@ -95,6 +96,14 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     @app.exception_handler(SessionError)
     async def session_error(request: Request, exc: SessionError) -> Response:
         return _json(exc.status_code, exc.body(), getattr(exc, "headers", None))
+
+    @app.exception_handler(DamagedRunError)
+    async def damaged_run(request: Request, exc: DamagedRunError) -> Response:
+        return _json(409, {"detail": exc.message, "run": exc.run_id, "delete": f"DELETE /api/runs/{exc.run_id}"})
+
+    @app.exception_handler(DamagedLibraryError)
+    async def damaged_library(request: Request, exc: DamagedLibraryError) -> Response:
+        return _json(409, {"detail": exc.message})
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:

@@ -31,6 +31,8 @@ class ErrorMessage(BaseModel):
         default_factory=dict,
         description="budget refusals (409) only: rows, bytes, budget, row_bytes... (server/sessions/budget.py)",
     )
+    run: str | None = Field(default=None, description="a damaged run's refusal (409) only: the run's id")
+    delete: str | None = Field(default=None, description="a damaged run's refusal (409) only: the request deleting it")
 
 
 class Health(BaseModel):

@@ -4,6 +4,9 @@ and a session's rows over any time range, reaching back through the library.
 Runs are private like sessions (``server/auth/privacy.py``): a run belongs to the browser that
 created its session; runs of the shared ``default`` session (and of sessions made in-process)
 are everybody's. Anybody else's run does not exist (404).
+
+A damaged run (``sim_core/runlib/damage.py``) answers 409 naming it and the request that deletes
+it (``server/app.py``); a CSV is checked whole before its first byte is sent; DELETE works on it.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import sqlite3
 from collections.abc import Callable, Iterable, Iterator
 from typing import Annotated, Any, Literal
 
@@ -33,6 +37,15 @@ from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.io.matio import save_log
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
+from sim_core.runlib.damage import (
+    DamagedRunError,
+    delete_damaged,
+    guarded,
+    is_damage,
+    readable_runs,
+    reading,
+    verify_rows,
+)
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 session_router = APIRouter(prefix="/api/sessions", tags=["runs"])
@@ -72,7 +85,8 @@ def _unknown(run_id: str) -> HTTPException:
 def _visible(conn: HTTPConnection, run_id: str, owner: str) -> tuple[RunLibrary, dict[str, Any]]:
     library = _runs(conn).library
     try:
-        return library, library.get_run(run_id, visible_to=owner)
+        with reading(run_id):
+            return library, library.get_run(run_id, visible_to=owner)
     except UnknownRunError:
         raise _unknown(run_id) from None
 
@@ -196,14 +210,16 @@ def _csv(blocks: Iterable[tuple[int, np.ndarray]], name: str) -> StreamingRespon
 @router.get("", response_model=list[RunInfo], response_model_exclude_unset=True)
 def list_runs(conn: HTTPConnection, owner: OwnerDep) -> list[dict[str, Any]]:
     """The runs this browser may see, newest first (RunInfo in ``docs/api.md``; no config)."""
-    return [info_public(i) for i in _runs(conn).library.list_runs(visible_to=owner)]
+    runs, _damaged = readable_runs(_runs(conn).library, visible_to=owner)  # a damaged row: left out
+    return [info_public(i) for i in runs]
 
 
 @router.get("/{run_id}", response_model=RunDetail, response_model_exclude_unset=True)
 def get_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> dict[str, Any]:
     """One run: its RunInfo with its configuration at the start and its events."""
     library, info = _visible(conn, run_id, owner)
-    return {**info_public(info), "event_list": library.events(run_id)}
+    with reading(run_id):
+        return {**info_public(info), "event_list": library.events(run_id)}
 
 
 @router.get("/{run_id}/rows", response_model=Rows, responses=ROWS_ANSWER)
@@ -221,7 +237,7 @@ def run_rows(
     library, info = _visible(conn, run_id, owner)
 
     def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
-        return library.iter_rows(run_id, a, b, names)
+        return guarded(run_id, library.iter_rows(run_id, a, b, names))
 
     return range_answer(
         blocks,
@@ -241,14 +257,16 @@ def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResp
     """The run's stored rows as the lab's CSV (the bytes of ``iwip-lab simulate --out`` for the
     same steps), streamed block by block."""
     library, _info = _visible(conn, run_id, owner)
-    return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
+    verify_rows(library, run_id)
+    return _csv(guarded(run_id, library.iter_rows(run_id)), f"iwip-run-{run_id}.csv")
 
 
 @router.get("/{run_id}/replay.json", response_model=ReplayDocument)
 def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
-    doc = library.replay_document(run_id)
+    with reading(run_id):
+        doc = library.replay_document(run_id)
     return Response(
         json.dumps(doc, indent=1),
         media_type="application/json",
@@ -262,7 +280,8 @@ def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: Settin
     Built in memory: refused (409) beyond the session log budget."""
     library, info = _visible(conn, run_id, owner)
     _check_mat_size(info["steps"] - info["first_step"], settings)
-    log = library.rows(run_id)
+    with reading(run_id):
+        log = library.rows(run_id)
     meta = mat_meta(run_id, info)
     return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
 
@@ -291,13 +310,42 @@ def patch_run(run_id: str, conn: HTTPConnection, owner: OwnerDep, req: RunPatch 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
-    """Delete a stored run (409 while it is still being recorded)."""
-    library, _info = _visible(conn, run_id, owner)
+    """Delete a stored run (409 while it is still being recorded); a damaged one too, as far as
+    its damage lets SQLite (409 naming it when its row cannot go)."""
+    library = _deletable(conn, run_id, owner)
     try:
-        library.delete(run_id)
+        try:
+            library.delete(run_id)
+        except (sqlite3.DatabaseError, ValueError) as exc:
+            if isinstance(exc, RunLibraryError | UnknownRunError) or not is_damage(exc):
+                raise
+            delete_damaged(library.path, run_id)
+    except UnknownRunError:
+        raise _unknown(run_id) from None
+    except DamagedRunError:
+        raise
     except RunLibraryError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, exc.message) from None
     return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+def _deletable(conn: HTTPConnection, run_id: str, owner: str) -> RunLibrary:
+    """The library, if run ``run_id`` is visible to ``owner`` (404 otherwise); a damaged run's
+    owner is read alone, and a run whose owner is unreadable is deletable by anybody."""
+    try:
+        return _visible(conn, run_id, owner)[0]
+    except DamagedRunError:
+        library = _runs(conn).library
+        try:
+            with reading(run_id):
+                run_owner = library.owner(run_id)
+        except UnknownRunError:
+            raise _unknown(run_id) from None
+        except DamagedRunError:
+            return library
+        if run_owner is not None and run_owner != owner:
+            raise _unknown(run_id) from None
+        return library
 
 
 def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:

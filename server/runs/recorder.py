@@ -39,6 +39,7 @@ from server.workers import holds
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary
+from sim_core.runlib.damage import guarded
 from sim_core.runlib.store import new_run_id
 
 if TYPE_CHECKING:
@@ -283,7 +284,7 @@ def session_blocks(
     def blocks() -> Iterator[tuple[int, np.ndarray]]:
         if a < start and run_id is not None and rec is not None:
             rec.store.flush()
-            yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
+            yield from guarded(run_id, rec.store.library.iter_rows(run_id, a, min(stop, start), names))
         chunk = 4096
         for s in range(max(a, start), stop, chunk):
             part = memory[s - start : min(stop, s + chunk) - start]

@@ -1,0 +1,97 @@
+"""A damaged run library over HTTP: every run route of every run answers below 500, the damaged
+runs a JSON 409 naming them and their delete, the intact ones as before; DELETE removes a
+damaged run; the lab keeps running (tests/core/damaged.py damages a real file)."""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from sim_core.runlib import RunLibrary
+from sim_core.runlib.damage import check
+from tests.core.damaged import Damaged, damaged_library
+
+# every route of a stored run that reads it: (method, path after /api/runs/{id}, body); * = reads its rows
+READS = [
+    ("GET", "", None),
+    ("GET", "/replay.json", None),
+    ("GET", "/rows?max_points=300*", None),  # every column of every block: a damaged one among them
+    ("GET", "/rows?format=binary&t0=4.2*", None),
+    ("GET", "/rows?max_points=2&t0=4.5&t1=4.55*", None),
+    ("GET", "/export.csv*", None),
+    ("GET", "/export.mat*", None),
+    ("PATCH", "", {"name": "renamed", "tags": ["checked"]}),
+]
+
+
+@pytest.fixture
+def damaged(tmp_path: Path) -> Damaged:
+    return damaged_library(tmp_path / "runs.sqlite")
+
+
+def test_every_run_route_of_a_damaged_library_answers_below_500_and_damaged_runs_name_themselves(
+    make_client: Callable[..., TestClient], damaged: Damaged
+) -> None:
+    lab = make_client(runlib_path=str(damaged.path))
+    assert sorted(r["id"] for r in lab.get("/api/runs").json()) == sorted(damaged.csv)  # their rows read
+    answers = []
+    for run in sorted(damaged.csv):
+        for method, route, body in READS:
+            r = lab.request(method, f"/api/runs/{run}{route.rstrip('*')}", json=body)
+            answers.append(r.status_code)
+            reads_rows = route.endswith("*")
+            if run in damaged.damaged and reads_rows:
+                assert r.status_code == 409, (run, route, r.status_code, r.text)
+                assert r.headers["content-type"] == "application/json"
+                error = r.json()
+                assert error["run"] == run and error["delete"] == f"DELETE /api/runs/{run}"
+                assert f"run {run} is damaged" in error["detail"]
+            else:
+                assert r.status_code == 200, (run, route, r.status_code, r.text)
+            if route == "/export.csv*" and run not in damaged.damaged:
+                assert r.text == damaged.csv[run]  # as stored, byte for byte
+    assert max(answers) < 500 and len(answers) == len(damaged.csv) * len(READS)
+
+    for run in sorted(damaged.damaged):
+        assert lab.delete(f"/api/runs/{run}").status_code == 204
+        assert lab.get(f"/api/runs/{run}").status_code == 404
+    assert sorted(r["id"] for r in lab.get("/api/runs").json()) == damaged.intact
+    assert check(damaged.path).clean  # deleting the damaged runs removed every damaged page
+    assert lab.get("/api/health").status_code == 200
+    assert lab.post("/api/sessions", json={"id": "after"}).status_code == 201  # the lab keeps running
+    r = lab.post("/api/sessions/after/control", json={"action": "step", "steps": 200})
+    assert r.status_code == 200
+
+
+def test_a_damaged_run_row_is_left_out_of_the_listing_and_answers_409(
+    make_client: Callable[..., TestClient], damaged: Damaged
+) -> None:
+    hidden = damaged.intact[0]
+    con = sqlite3.connect(damaged.path)
+    with con:
+        con.execute("UPDATE runs SET metrics = '{\"ise\": ' WHERE id = ?", (hidden,))  # its JSON cut short
+    con.close()
+    lab = make_client(runlib_path=str(damaged.path))
+    listed = [r["id"] for r in lab.get("/api/runs").json()]
+    assert sorted(listed) == sorted(set(damaged.csv) - {hidden})
+    r = lab.get(f"/api/runs/{hidden}")
+    assert r.status_code == 409 and r.json()["run"] == hidden
+    assert lab.delete(f"/api/runs/{hidden}").status_code == 204
+    assert lab.get(f"/api/runs/{hidden}").status_code == 404
+
+
+def test_delete_goes_on_piece_by_piece_where_the_cascading_delete_meets_damage(
+    make_client: Callable[..., TestClient], damaged: Damaged, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def malformed(self: RunLibrary, run_id: str) -> None:
+        raise sqlite3.DatabaseError("database disk image is malformed")  # what SQLite says of a broken chain
+
+    lab = make_client(runlib_path=str(damaged.path))
+    monkeypatch.setattr(RunLibrary, "delete", malformed)
+    assert lab.delete(f"/api/runs/{damaged.page}").status_code == 204
+    assert lab.get(f"/api/runs/{damaged.page}").status_code == 404
+    assert sorted(r["id"] for r in lab.get("/api/runs").json()) == sorted(set(damaged.csv) - {damaged.page})
