@@ -14,11 +14,9 @@ from server.api.deps import SessionDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import session_time_blocks, steps_between, time_slice
-from server.sessions.session import Session
+from server.runs.recorder import session_time_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
-from sim_core.runlib.damage import verify_rows
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
 
@@ -45,7 +43,9 @@ def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) 
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
-    _verify_stored(session, t0, t1)  # a damaged stored part answers 409 before the stream begins
+    with session.lock:
+        a, b = steps_between(session.sim.dt, t0, t1, session.sim.k)
+    verify_session_rows(session, a, b)  # a damaged stored part answers 409 before the stream begins
     blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
 
     def chunks() -> Iterator[bytes]:
@@ -58,18 +58,6 @@ def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) 
     return StreamingResponse(
         chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
     )
-
-
-def _verify_stored(session: Session, t0: float | None, t1: float | None) -> None:
-    """Check the rows of [t0, t1] s that only the run library holds (``verify_rows``)."""
-    with session.lock:
-        dt, k, start = session.sim.dt, session.sim.k, session.sim.log_start
-        rec = session.recorder
-        run_id = rec.run_id if rec is not None else None
-    a, b = steps_between(dt, t0, t1, k)
-    if rec is not None and run_id is not None and a < start:
-        rec.store.flush()
-        verify_rows(rec.store.library, run_id, a, min(b, start))
 
 
 @router.get("/{session_id}/config", response_model=ReplayDocument, response_model_exclude_unset=True)

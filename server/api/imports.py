@@ -26,7 +26,7 @@ from server.api.deps import ManagerDep, SessionDep
 from server.api.models import ImportedSessionInfo
 from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import session_blocks
+from server.runs.recorder import session_blocks, verify_session_rows
 from server.sessions import budget, scenario
 from server.sessions.session import Session
 from sim_core import ConfigError, Simulation
@@ -205,6 +205,7 @@ def bundle(session: SessionDep) -> StreamingResponse:
         doc = session.replay_document()
         step = int(doc["steps"])
         blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library
+    verify_session_rows(session, 0, step)  # a damaged stored part: 409 before the first byte
     moment = {"session": session.id, "step": step, "t": step * dt, "dt": dt}
 
     def chunks() -> Iterator[bytes]:

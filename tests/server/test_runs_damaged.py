@@ -15,6 +15,8 @@ from sim_core.runlib import RunLibrary
 from sim_core.runlib.damage import check
 from tests.core.damaged import Damaged, damaged_library
 
+from .helpers import manager_of, runs_of
+
 # every route of a stored run that reads it: (method, path after /api/runs/{id}, body); * = reads its rows
 READS = [
     ("GET", "", None),
@@ -95,3 +97,29 @@ def test_delete_goes_on_piece_by_piece_where_the_cascading_delete_meets_damage(
     assert lab.delete(f"/api/runs/{damaged.page}").status_code == 204
     assert lab.get(f"/api/runs/{damaged.page}").status_code == 404
     assert sorted(r["id"] for r in lab.get("/api/runs").json()) == sorted(set(damaged.csv) - {damaged.page})
+
+
+def test_a_session_whose_stored_rows_are_damaged_answers_409_on_the_routes_reaching_back(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    path = tmp_path / "runs.sqlite"
+    lab = make_client(runlib_path=str(path), log_window=0.5, runlib_checkpoint=1e-6)
+    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 3000}).status_code == 200
+    runs_of(lab).flush()
+    session = manager_of(lab).get("w")
+    run = session.recorder.run_id if session.recorder is not None else None
+    assert run is not None and session.sim.log_start > 0  # its first rows are only in the library
+    con = sqlite3.connect(path)
+    with con:  # a block's bytes changed through SQLite itself: only the codec's checksum sees it
+        (blob,) = con.execute("SELECT data FROM blocks WHERE run_id = ? ORDER BY first_step", (run,)).fetchone()
+        bad = bytearray(blob)
+        bad[len(bad) // 2] ^= 0xFF
+        con.execute("UPDATE blocks SET data = ? WHERE run_id = ? AND first_step = 0", (bytes(bad), run))
+    con.close()
+    for route in ("rows", "rows?format=binary", "export.csv", "export.mat", "bundle.zip"):
+        r = lab.get(f"/api/sessions/w/{route}")
+        assert r.status_code == 409 and r.json()["run"] == run, (route, r.status_code, r.text[:200])
+    assert lab.get("/api/sessions/w/rows?t0=2.9").status_code == 200  # rows still in memory read
+    assert lab.get("/api/sessions/w/export.csv?t0=2.9").status_code == 200
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 100}).status_code == 200
