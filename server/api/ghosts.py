@@ -20,6 +20,7 @@ from server.api.tool_models import Ghosts
 from server.sessions.errors import SessionError
 from server.sessions.session import Session
 from server.view3d import ghosts
+from sim_core.runlib.damage import guarded, reading
 
 router = APIRouter(prefix="/api", tags=["ghosts"])
 
@@ -60,12 +61,14 @@ def reference_trace(request: Request, run_id: str, owner: str) -> tuple[dict[str
     store.flush(timeout=5.0)  # rows the writer thread still holds (a run archived just now)
     library = store.library
     try:
-        info = library.get_run(run_id, visible_to=owner)
+        with reading(run_id):  # a damaged run: 409 naming it (server/app.py)
+            info = library.get_run(run_id, visible_to=owner)
     except KeyError:
         raise _not_found(f"unknown run {run_id!r}") from None
     steps = int(info.get("steps") or 0)
     every = max(1, -(-steps // MAX_POINTS))
-    parts = [rows[(-a) % every :: every] for a, rows in library.iter_rows(run_id, columns=["t", "theta1", "theta2"])]
+    stored = guarded(run_id, library.iter_rows(run_id, columns=["t", "theta1", "theta2"]))
+    parts = [rows[(-a) % every :: every] for a, rows in stored]
     t, th1, th2 = ([], [], []) if not parts else _columns(parts)
     label = str(info.get("name") or run_id)
     duration = float(t[-1]) if len(t) else 0.0

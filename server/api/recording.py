@@ -20,6 +20,7 @@ from server.runs.recorder import RunStore, session_blocks, steps_between
 from server.view3d.recording import RECORD_COLUMNS, RecordingError, build_html, decimate
 from sim_core.config.values import resolve
 from sim_core.runlib import UnknownRunError
+from sim_core.runlib.damage import guarded, reading
 
 router = APIRouter(tags=["recording"])
 
@@ -79,11 +80,13 @@ def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> HTMLRes
     store.flush()
     library = store.library
     try:
-        info = library.get_run(run_id, visible_to=owner)
+        with reading(run_id):  # a damaged run: 409 naming it (server/app.py)
+            info = library.get_run(run_id, visible_to=owner)
+            events = library.events(run_id)
     except UnknownRunError:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown run {run_id!r}") from None
     first, steps = int(info["first_step"]), int(info["steps"])
-    blocks = library.iter_rows(run_id, first, steps, list(RECORD_COLUMNS))
+    blocks = guarded(run_id, library.iter_rows(run_id, first, steps, list(RECORD_COLUMNS)))
     name = str(info.get("name") or run_id)
     doc = _make(
         blocks,
@@ -98,7 +101,7 @@ def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> HTMLRes
             "steps": steps - first,
             "exported": _stamp(),
         },
-        events=library.events(run_id),
+        events=events,
         dt=float(info["dt"]),
     )
     return _answer(doc, f"iwip-run-{run_id}-recording.html")

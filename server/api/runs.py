@@ -299,13 +299,16 @@ def patch_run(run_id: str, conn: HTTPConnection, owner: OwnerDep, req: RunPatch 
     """Rename and/or re-tag a run; answers its RunInfo."""
     library, _info = _visible(conn, run_id, owner)
     try:
-        if req.name is not None:
-            library.rename(run_id, req.name)
-        if req.tags is not None:
-            library.tag(run_id, req.tags)
+        with reading(run_id):
+            if req.name is not None:
+                library.rename(run_id, req.name)
+            if req.tags is not None:
+                library.tag(run_id, req.tags)
+            return info_public(library.get_run(run_id))
+    except DamagedRunError:
+        raise
     except RunLibraryError as exc:
         raise _library_error(exc) from None
-    return info_public(library.get_run(run_id))
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)

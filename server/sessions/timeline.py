@@ -38,6 +38,7 @@ from sim_core import Simulation
 from sim_core.engine import layout as Lo
 from sim_core.engine.fork import fork, nearest_state, settings_now
 from sim_core.engine.snapshot import SimState
+from sim_core.runlib.damage import guarded
 
 
 class TimeOutsideRunError(ValueError):
@@ -234,7 +235,7 @@ def _state_records(session: Session, step: int) -> Iterator[bytes]:
     def records() -> Iterator[bytes]:
         yield from kept
         if run_id is not None:  # (older ones; the newest are in memory, committed or not)
-            for _at, _events, record in library.iter_states(run_id, step):
+            for _at, _events, record in guarded(run_id, library.iter_states(run_id, step)):
                 yield record
 
     return records()

@@ -17,7 +17,8 @@ from tests.core.damaged import Damaged, damaged_library
 
 from .helpers import manager_of, runs_of
 
-# every route of a stored run that reads it: (method, path after /api/runs/{id}, body); * = reads its rows
+# every route of a stored run that reads it: (method, path after /api/runs/{id}, body); * = reads every
+# column of its rows (a damaged run: 409), + = some columns (409 where SQLite sees the damage, else < 500)
 READS = [
     ("GET", "", None),
     ("GET", "/replay.json", None),
@@ -26,6 +27,8 @@ READS = [
     ("GET", "/rows?max_points=2&t0=4.5&t1=4.55*", None),
     ("GET", "/export.csv*", None),
     ("GET", "/export.mat*", None),
+    ("GET", "/recording.html+", None),
+    ("POST", "/api/sessions/default/ghosts+", None),  # a stored run as the 3D view's reference
     ("PATCH", "", {"name": "renamed", "tags": ["checked"]}),
 ]
 
@@ -43,17 +46,23 @@ def test_every_run_route_of_a_damaged_library_answers_below_500_and_damaged_runs
     answers = []
     for run in sorted(damaged.csv):
         for method, route, body in READS:
-            r = lab.request(method, f"/api/runs/{run}{route.rstrip('*')}", json=body)
+            path = route.rstrip("*+")
+            if path.startswith("/api/"):
+                r = lab.request(method, path, json={"run": run})
+            else:
+                r = lab.request(method, f"/api/runs/{run}{path}", json=body)
             answers.append(r.status_code)
-            reads_rows = route.endswith("*")
-            if run in damaged.damaged and reads_rows:
+            meets_damage = route.endswith("*") or (route.endswith("+") and run == damaged.page)
+            if run == damaged.content and route.endswith("+"):
+                assert r.status_code in (200, 409), (run, route, r.status_code, r.text[:300])
+            elif run in damaged.damaged and meets_damage:
                 assert r.status_code == 409, (run, route, r.status_code, r.text)
                 assert r.headers["content-type"] == "application/json"
                 error = r.json()
                 assert error["run"] == run and error["delete"] == f"DELETE /api/runs/{run}"
                 assert f"run {run} is damaged" in error["detail"]
             else:
-                assert r.status_code == 200, (run, route, r.status_code, r.text)
+                assert r.status_code == 200, (run, route, r.status_code, r.text[:300])
             if route == "/export.csv*" and run not in damaged.damaged:
                 assert r.text == damaged.csv[run]  # as stored, byte for byte
     assert max(answers) < 500 and len(answers) == len(damaged.csv) * len(READS)
