@@ -89,6 +89,23 @@ def _visible(conn: HTTPConnection, run_id: str, owner: str) -> tuple[RunLibrary,
             return library, library.get_run(run_id, visible_to=owner)
     except UnknownRunError:
         raise _unknown(run_id) from None
+    except DamagedRunError:
+        if not _may_see_damaged(library, run_id, owner):
+            raise _unknown(run_id) from None
+        raise
+
+
+def _may_see_damaged(library: RunLibrary, run_id: str, owner: str) -> bool:
+    """Whether ``owner`` may see run ``run_id``, whose row is damaged: its owner read alone (a run
+    whose owner does not read either is everybody's: its 409 says no more than its id)."""
+    try:
+        with reading(run_id):
+            run_owner = library.owner(run_id)
+    except UnknownRunError:
+        return False
+    except DamagedRunError:
+        return True
+    return run_owner is None or run_owner == owner
 
 
 def _library_error(exc: RunLibraryError, where: str = "body") -> Exception:
@@ -333,22 +350,11 @@ def delete_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
 
 
 def _deletable(conn: HTTPConnection, run_id: str, owner: str) -> RunLibrary:
-    """The library, if run ``run_id`` is visible to ``owner`` (404 otherwise); a damaged run's
-    owner is read alone, and a run whose owner is unreadable is deletable by anybody."""
+    """The library, if run ``run_id`` is visible to ``owner`` (404 otherwise), damaged or not."""
     try:
         return _visible(conn, run_id, owner)[0]
     except DamagedRunError:
-        library = _runs(conn).library
-        try:
-            with reading(run_id):
-                run_owner = library.owner(run_id)
-        except UnknownRunError:
-            raise _unknown(run_id) from None
-        except DamagedRunError:
-            return library
-        if run_owner is not None and run_owner != owner:
-            raise _unknown(run_id) from None
-        return library
+        return _runs(conn).library  # (_visible answered 404 for another's)
 
 
 def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:

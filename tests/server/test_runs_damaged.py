@@ -132,3 +132,21 @@ def test_a_session_whose_stored_rows_are_damaged_answers_409_on_the_routes_reach
     assert lab.get("/api/sessions/w/rows?t0=2.9").status_code == 200  # rows still in memory read
     assert lab.get("/api/sessions/w/export.csv?t0=2.9").status_code == 200
     assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 100}).status_code == 200
+
+
+def test_another_browsers_damaged_run_is_404_as_an_unknown_id(
+    make_client: Callable[..., TestClient], damaged: Damaged
+) -> None:
+    cut = damaged.intact[0]  # its row damaged too
+    con = sqlite3.connect(damaged.path)
+    with con:
+        con.execute("UPDATE runs SET owner = 'someone-else' WHERE id = ?", (damaged.page,))
+        con.execute("UPDATE runs SET owner = 'someone-else', metrics = '{' WHERE id = ?", (cut,))
+    con.close()
+    lab = make_client(runlib_path=str(damaged.path))
+    for run in (damaged.page, cut):
+        for route in ("", "/rows", "/export.csv", "/export.mat", "/replay.json"):
+            assert lab.get(f"/api/runs/{run}{route}").status_code == 404, (run, route)
+        assert lab.delete(f"/api/runs/{run}").status_code == 404
+    assert cut not in [r["id"] for r in lab.get("/api/runs").json()]
+    assert lab.get(f"/api/runs/{damaged.content}/rows").status_code == 409  # a public one: named
