@@ -14,7 +14,7 @@ from server.api.deps import SessionDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import missing_rows, session_time_blocks, steps_between, time_slice
+from server.runs.recorder import missing_rows, session_time_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
@@ -56,6 +56,7 @@ def export_csv(
     missing = missing_rows(session, a, b, skip_lost=lost == "skip")
     if missing is not None:
         raise missing
+    verify_session_rows(session, a, b)  # a damaged stored part answers 409 before the stream begins
     blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
 
     def chunks() -> Iterator[bytes]:

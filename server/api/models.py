@@ -36,6 +36,8 @@ class ErrorMessage(BaseModel):
         description="exports of rows the run library does not have (409, 410) only: first_step, stop_step, "
         "t0, t1 (s), lost",
     )
+    run: str | None = Field(default=None, description="a damaged run's refusal (409) only: the run's id")
+    delete: str | None = Field(default=None, description="a damaged run's refusal (409) only: the request deleting it")
 
 
 class Health(BaseModel):

@@ -47,6 +47,7 @@ from server.workers import holds
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary, UnknownRunError
+from sim_core.runlib.damage import guarded, verify_rows
 from sim_core.runlib.losses import lost_within, merged
 from sim_core.runlib.store import new_run_id
 
@@ -339,7 +340,7 @@ def session_blocks(
     def blocks() -> Iterator[tuple[int, np.ndarray]]:
         if a < start and run_id is not None and rec is not None:
             rec.store.flush()
-            yield from rec.store.library.iter_rows(run_id, a, min(stop, start), names)
+            yield from guarded(run_id, rec.store.library.iter_rows(run_id, a, min(stop, start), names))
         chunk = 4096
         for s in range(max(a, start), stop, chunk):
             part = memory[s - start : min(stop, s + chunk) - start]
@@ -396,6 +397,18 @@ def missing_rows(session: Session, first_step: int, stop_step: int, skip_lost: b
         else "its writer is behind; try again"
     )
     return RowsMissingError(max(first_step, stored), stop, dt, gone=False, why=why)
+
+
+def verify_session_rows(session: Session, first_step: int, stop_step: int) -> None:
+    """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds (a damaged
+    run raises ``DamagedRunError``, 409) before a streamed answer's first byte. Off the event loop."""
+    with session.lock:
+        start = session.sim.log_start
+        rec = session.recorder
+        run_id = rec.run_id if rec is not None else None
+    if rec is not None and run_id is not None and first_step < start:
+        rec.store.flush()
+        verify_rows(rec.store.library, run_id, first_step, min(stop_step, start))
 
 
 def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:
