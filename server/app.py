@@ -98,23 +98,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )  # before a body is read
     app.add_middleware(RequestHeads, bounds=app.state.connections)  # outermost: a head reached the app
 
-    @app.exception_handler(SessionError)
-    async def session_error(request: Request, exc: SessionError) -> Response:
-        return _json(exc.status_code, exc.body(), getattr(exc, "headers", None))
-
-    @app.exception_handler(DamagedRunError)
-    async def damaged_run(request: Request, exc: DamagedRunError) -> Response:
-        return _json(409, {"detail": exc.message, "run": exc.run_id, "delete": f"DELETE /api/runs/{exc.run_id}"})
-
-    @app.exception_handler(DamagedLibraryError)
-    async def damaged_library(request: Request, exc: DamagedLibraryError) -> Response:
-        return _json(409, {"detail": exc.message})
-
-    @app.exception_handler(RequestValidationError)
-    async def invalid(request: Request, exc: RequestValidationError) -> Response:
-        errors = exc.errors()
-        clean = validation_error(errors[: settings.max_errors], ()).errors()
-        return _json(422, {"detail": bounded_errors(clean, settings.max_errors, total=len(errors))})
+    _install_error_handlers(app, settings)
 
     for router in (meta.router, sessions.router, export.router, stream.router):
         app.include_router(router)
@@ -133,3 +117,26 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     docs_assets.install_docs(app, web_mount.WEB_DIR)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]
     return app
+
+
+def _install_error_handlers(app: FastAPI, settings: Settings) -> None:
+    """The lab's JSON error answers: a session's refusal, a damaged run or library (409), a body
+    that does not validate (422, at most ``settings.max_errors`` errors listed)."""
+
+    @app.exception_handler(SessionError)
+    async def session_error(request: Request, exc: SessionError) -> Response:
+        return _json(exc.status_code, exc.body(), getattr(exc, "headers", None))
+
+    @app.exception_handler(DamagedRunError)
+    async def damaged_run(request: Request, exc: DamagedRunError) -> Response:
+        return _json(409, {"detail": exc.message, "run": exc.run_id, "delete": f"DELETE /api/runs/{exc.run_id}"})
+
+    @app.exception_handler(DamagedLibraryError)
+    async def damaged_library(request: Request, exc: DamagedLibraryError) -> Response:
+        return _json(409, {"detail": exc.message})
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> Response:
+        errors = exc.errors()
+        clean = validation_error(errors[: settings.max_errors], ()).errors()
+        return _json(422, {"detail": bounded_errors(clean, settings.max_errors, total=len(errors))})
