@@ -219,10 +219,11 @@ def _is_assumption(source: str) -> bool:
 
 
 def _invented_by_preset(reading: str | Reading) -> dict[str, dict[str, Any]]:
-    """Per listed preset: the keys taking an ``assumption:`` source once ``reading`` is applied, with their values."""
+    """Per shipped preset (a user's imports never move the default reading): the keys taking an
+    ``assumption:`` source once ``reading`` is applied, with their values."""
     r = resolve_reading(reading)
     out: dict[str, dict[str, Any]] = {}
-    for name in list_presets():
+    for name in list_presets(presets_dir()):
         preset = load_preset(name)
         values = {**preset.overrides, **r.overrides_for(name)}
         sources = {**preset.sources, **r.sources_for(name)}
@@ -251,11 +252,11 @@ DEFAULT_COUNTING = "distinct pairs"
 
 
 def remark7_consistent(reading: str | Reading) -> int:
-    """How many listed presets have a plant whose Theta = i2 I/(I + i2) is Remark 7's 0.0092
+    """How many shipped presets have a plant whose Theta = i2 I/(I + i2) is Remark 7's 0.0092
     (within 1 %) once ``reading`` is applied."""
     r = resolve_reading(reading)
     count = 0
-    for name in list_presets():
+    for name in list_presets(presets_dir()):
         cfg = load_preset(name).config(r.overrides_for(name))
         if abs(physical_plant(cfg).Theta - REMARK7_THETA) <= 0.01 * REMARK7_THETA:
             count += 1

@@ -15,10 +15,11 @@ import pytest
 
 from iwip_lab.studies.sweep import build_study
 from sim_core import Simulation
-from sim_core.config.presets import list_presets, load_preset
+from sim_core.config.presets import list_presets, load_preset, presets_dir
 from sim_core.config.readings import (
     BASELINE_READING,
     COUNTING_RULES,
+    DEFAULT_COUNTING,
     DEFAULT_READING,
     ReadingError,
     default_by_rule,
@@ -30,6 +31,7 @@ from sim_core.config.readings import (
     pick_by,
     reading_names,
     reading_overrides,
+    remark7_consistent,
 )
 from sim_core.config.values import pack, resolve
 from sim_core.engine import layout as Lo
@@ -182,7 +184,7 @@ def test_the_real_readings_pick_differently_under_the_two_counts() -> None:
     # astw-theta-remark7 cites the ASTW's Theta on every exp* preset that gave it by assumption
     exp_astw_theta = sum(
         1
-        for p in list_presets()
+        for p in list_presets(presets_dir())
         if fnmatch.fnmatchcase(p, "exp*")
         and load_preset(p).sources.get("controller.astw.Theta", "").lower().startswith("assumption")
     )
@@ -255,3 +257,20 @@ def test_sweep_applies_the_reading_under_the_fixed_values() -> None:
     assert specs[0].config["uncertainty.target"] == "plant"
     with pytest.raises(ReadingError):
         build_study("sim-s2", [{}], reading="nope")
+
+
+def test_a_users_imported_presets_never_move_the_counts_or_the_default(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The rule counts the shipped presets: an import full of assumptions changes nothing."""
+    before = {n: (invented_numbers(n), invented_per_preset(n), remark7_consistent(n)) for n in reading_names()}
+    folder = tmp_path / "presets"
+    folder.mkdir()
+    text = (presets_dir() / "sim-s2.toml").read_text()
+    for i in range(3):
+        (folder / f"exp-mine-{i}.toml").write_text(text)  # matches the readings' exp* rules, too
+    monkeypatch.setenv("IWIP_DATA_DIR", str(tmp_path))
+    assert "exp-mine-0" in list_presets()  # the user's presets are listed ...
+    after = {n: (invented_numbers(n), invented_per_preset(n), remark7_consistent(n)) for n in reading_names()}
+    assert after == before  # ... but not counted
+    assert pick_by(COUNTING_RULES[DEFAULT_COUNTING]) == DEFAULT_READING
