@@ -26,7 +26,8 @@ OAUTH2_REDIRECT_URL = "/docs/oauth2-redirect"
 # (it hides the image when it fails to load), which this policy stops before any request.
 CSP = (
     "default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' 'unsafe-inline'; "
-    "img-src 'self' data:; font-src 'self' data:; worker-src 'self' blob:; connect-src 'self'"
+    "img-src 'self' data:; font-src 'self' data:; worker-src 'self' blob:; connect-src 'self'; "
+    "frame-ancestors 'self'"
 )
 
 

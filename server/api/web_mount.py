@@ -43,6 +43,8 @@ from server.view3d.viser_proxy import ViserProxy
 
 UPLOT_DIR = WEB_DIR / "node_modules" / "uplot" / "dist"
 PAGE_ID = re.compile(r"^[A-Za-z0-9_-]{6,40}$")  # a dashboard page's id (server/api/ghosts.py)
+NO_FOREIGN_FRAMES = {"Content-Security-Policy": "frame-ancestors 'self'"}
+"""On the page and the 3D view: only the lab's own pages may frame them (no clickjacking from another site)."""
 SCENE_HZ = 60.0  # most 3D frames per second; the scene runs at min(SCENE_HZ, the stream's rate)
 
 
@@ -164,7 +166,7 @@ def _mount_dashboard(app: FastAPI) -> None:
 
     @app.get("/", include_in_schema=False)
     async def dashboard() -> Response:
-        return FileResponse(index, media_type="text/html", headers={"Cache-Control": "no-cache"})
+        return FileResponse(index, media_type="text/html", headers={"Cache-Control": "no-cache", **NO_FOREIGN_FRAMES})
 
     app.mount("/js", StaticFiles(directory=WEB_DIR / "js"), name="web-js")
     app.mount("/css", StaticFiles(directory=WEB_DIR / "css"), name="web-css")
@@ -220,7 +222,7 @@ def _mount_viser(
             return RedirectResponse(f"{request.url.path}?{urlencode(params)}", status_code=307)
         scenes.start()
         raw, gz = frame_page(WEB_DIR, frame_settings)
-        headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
+        headers = {"Cache-Control": "no-cache", "Vary": "Accept-Encoding", **NO_FOREIGN_FRAMES}
         if "gzip" in request.headers.get("accept-encoding", ""):
             headers["Content-Encoding"] = "gzip"
             return Response(gz, media_type="text/html", headers=headers)

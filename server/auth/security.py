@@ -3,11 +3,14 @@
 - With a token, every HTTP request and WebSocket handshake must carry it: ``Authorization:
   Bearer TOKEN``, ``?token=TOKEN`` or the ``iwip_token`` cookie (set on any response to a
   request that carried a valid ``?token=``). Compared in constant time.
-- Without a token (loopback only), the ``Host`` header must name a loopback host, so a
-  page on another site cannot reach the lab through DNS rebinding.
+- The ``Host`` header must be exactly one ``name[:port]`` (or ``[v6]:port``), so a page on
+  another site cannot reach the lab through DNS rebinding. Without a token (loopback only)
+  it must name a loopback host or one of ``allowed_hosts``; with a token also an IP address,
+  this machine's name (:func:`socket.gethostname`) or the bind address.
 - WebSocket handshakes, and HTTP requests that change state, must come from the lab's own
-  origin (or one listed in ``allowed_origins``) when they carry an ``Origin`` header; CORS
-  does not cover WebSocket handshakes, and this also stops cross-site form posts.
+  origin (same scheme, host and port; or one listed in ``allowed_origins``) when they carry
+  an ``Origin`` header; CORS does not cover WebSocket handshakes, and this also stops
+  cross-site form posts.
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import json
+import re
 import secrets
+import socket
 from http.cookies import SimpleCookie
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -58,12 +63,27 @@ def token_matches(candidate: str | None, token: str) -> bool:
     return hmac.compare_digest(candidate.encode("utf-8"), token.encode("utf-8"))
 
 
-def _split_host(value: str) -> str:
-    """The host part of a ``Host`` header (``name:port``, ``[v6]:port``)."""
-    value = value.strip()
-    if value.startswith("["):
-        return value[1 : value.find("]")] if "]" in value else value
-    return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
+_HOST_HEADER = re.compile(
+    r"(?:\[(?P<v6>[0-9a-f:.]+)\]|(?P<name>[a-z0-9_](?:[a-z0-9_.-]*[a-z0-9_])?))(?::[0-9]{1,5})?", re.IGNORECASE
+)
+"""One host of a ``Host`` header: a DNS name or IPv4 address, or a bracketed IPv6 address; an optional port."""
+
+
+def host_of(value: str) -> str | None:
+    """The host part of a ``Host`` header (``name:port``, ``[v6]:port``), lower case; None unless
+    the header is exactly one host (a list, spaces, userinfo or a path are refused)."""
+    match = _HOST_HEADER.fullmatch(value)
+    if match is None:
+        return None
+    return (match["v6"] or match["name"]).lower()
+
+
+def _is_address(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
 
 
 def with_set_cookie(send: Send, cookie: str) -> Send:
@@ -87,6 +107,7 @@ class AccessGuard:
         self.token = settings.token or None
         self.allowed_origins = {o.rstrip("/").lower() for o in settings.allowed_origins}
         self.allowed_hosts = {h.lower() for h in settings.allowed_hosts}
+        self.own_names = {socket.gethostname().lower(), settings.host.strip("[]").lower()}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
@@ -113,22 +134,35 @@ class AccessGuard:
                     401,
                     "missing or invalid token: add ?token=..., an 'Authorization: Bearer' header or the iwip_token cookie",
                 )
-        else:
-            host = _split_host(headers.get("host", ""))
-            if not (is_loopback(host) or host.lower() in self.allowed_hosts):
-                return 403, f"host {host!r} is not allowed without a token (serve with --token to accept other hosts)"
+        problem = self._host_problem(headers.get("host", ""))
+        if problem is not None:
+            return 403, problem
         needs_origin = scope["type"] == "websocket" or scope.get("method", "GET") not in SAFE_METHODS
         origin = headers.get("origin")
-        if needs_origin and origin is not None and not self._origin_ok(origin, headers):
+        if needs_origin and origin is not None and not self._origin_ok(origin, scope, headers):
             return 403, f"origin {origin!r} is not allowed"
         return None
 
-    def _origin_ok(self, origin: str, headers: Headers) -> bool:
+    def _host_problem(self, header: str) -> str | None:
+        """Why the ``Host`` header is refused (None when it is accepted)."""
+        host = host_of(header)
+        if host is None:
+            return f"Host header {header[:80]!r} is not one host[:port]"
+        if is_loopback(host) or host in self.allowed_hosts:
+            return None
+        if not self.token:
+            return f"host {host!r} is not allowed without a token (serve with --token to accept other hosts)"
+        if _is_address(host) or host in self.own_names:
+            return None
+        return f"host {host!r} is not this lab's name: add it to IWIP_ALLOWED_HOSTS"
+
+    def _origin_ok(self, origin: str, scope: Scope, headers: Headers) -> bool:
         origin = origin.strip().rstrip("/").lower()
         if origin in self.allowed_origins:
             return True
         parts = urlsplit(origin)
-        if parts.scheme not in ("http", "https") or not parts.netloc:
+        scheme = "https" if scope.get("scheme") in ("https", "wss") else "http"  # the lab's own
+        if parts.scheme != scheme or not parts.netloc:
             return False
         host = headers.get("host", "").strip().lower()
         default = {"http": ":80", "https": ":443"}[parts.scheme]
