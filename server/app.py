@@ -30,6 +30,7 @@ from server.api import (
     wizard,
 )
 from server.api import runs as runs_router
+from server.api.allow import AllowedMethods
 from server.api.limits import BodyLimit, bounded_errors, openapi_with_errors
 from server.api.validation import validation_error
 from server.auth import privacy
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     compression.install(app)  # innermost: gzip of the answers (not WebSockets), server/api/compression.py
     workers.install(app, settings)  # several lab processes: lists and creates across them (inside the guard)
     privacy.install(app, manager)  # inside the guard: refused requests get no browser identity
+    app.add_middleware(AllowedMethods, routes=app.router.routes)  # OPTIONS and 405: Allow lists the path's methods
     app.add_middleware(AccessGuard, settings=settings)
     app.add_middleware(TransportHandle)  # WebSockets' own send (BodyLimit passes it through)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # outermost: before anything reads a body

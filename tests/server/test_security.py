@@ -192,3 +192,57 @@ def test_the_token_is_never_echoed_into_a_redirect(guarded: TestClient) -> None:
     location = r.headers["location"]
     assert TOKEN not in location and "token" not in location and "x=1" in location
     assert f"iwip_token={TOKEN}" in r.headers["set-cookie"]  # the cookie carries it instead
+
+
+def test_host_is_one_exact_host_in_every_mode(client: TestClient, guarded: TestClient) -> None:
+    """A Host list, a Host with junk around it or a name not the lab's is refused, with or without a token."""
+    for bad in ("127.0.0.1:8000, evil.example", "127.0.0.1 evil.example", "evil.example@127.0.0.1", "127.0.0.1:80/x"):
+        r = client.get("/api/health", headers={"Host": bad})
+        assert r.status_code == 403 and "Host" in r.json()["detail"], bad
+        r = fresh(guarded).get("/api/health", params={"token": TOKEN}, headers={"Host": bad})
+        assert r.status_code == 403 and "Host" in r.json()["detail"], bad
+    assert client.get("/api/health", headers={"Host": "127.0.0.1:8000"}).status_code == 200
+    assert client.get("/api/health", headers={"Host": "[::1]:8000"}).status_code == 200
+    # with a token: a name the lab does not know (DNS rebinding) is refused, addresses and known names pass
+    r = fresh(guarded).get("/api/health", params={"token": TOKEN}, headers={"Host": "rebound.evil.example"})
+    assert r.status_code == 403 and "IWIP_ALLOWED_HOSTS" in r.json()["detail"]
+    for good in ("192.168.1.5:8000", "[fe80::1]:8000", f"{socket.gethostname()}:8000", "testserver"):
+        assert fresh(guarded).get("/api/health", params={"token": TOKEN}, headers={"Host": good}).status_code == 200
+
+
+def test_an_origin_of_another_scheme_is_refused(client: TestClient) -> None:
+    session = manager_of(client).get("default")
+    r = client.post("/api/sessions/default/control", json={"action": "step"}, headers={"Origin": "https://testserver"})
+    assert r.status_code == 403 and session.sim.k == 0
+    with pytest.raises(WebSocketDenialResponse) as denied:
+        with client.websocket_connect("/api/sessions/default/stream", headers={"Origin": "https://testserver"}):
+            pass
+    assert denied.value.status_code == 403
+    https = TestClient(client.app, base_url="https://testserver")  # the same lab served over TLS
+    r = https.post("/api/sessions/default/control", json={"action": "step"}, headers={"Origin": "https://testserver"})
+    assert r.status_code == 200 and session.sim.k == 1
+    r = https.post("/api/sessions/default/control", json={"action": "step"}, headers={"Origin": "http://testserver"})
+    assert r.status_code == 403
+
+
+def test_the_page_and_the_3d_view_may_be_framed_by_the_lab_only(client: TestClient) -> None:
+    assert client.get("/").headers["content-security-policy"] == "frame-ancestors 'self'"
+    r = client.get("/viser/default/", params={"initialCameraPosition": "1,1,1", "initialCameraLookAt": "0,0,0"})
+    assert r.status_code == 200 and r.headers["content-security-policy"] == "frame-ancestors 'self'"
+    assert "frame-ancestors 'self'" in client.get("/docs").headers["content-security-policy"]
+
+
+def test_options_and_405_list_every_method_of_the_path(client: TestClient) -> None:
+    expected = {
+        "/api/sessions": "GET, OPTIONS, POST",  # two routes: the list and the creation
+        "/api/sessions/default": "DELETE, GET, OPTIONS",
+        "/api/sessions/default/params": "OPTIONS, PATCH",
+        "/api/health": "GET, OPTIONS",
+        "/css/lab.css": "GET, HEAD, OPTIONS",
+    }
+    for path, allow in expected.items():
+        r = client.options(path)
+        assert (r.status_code, r.headers.get("allow")) == (204, allow), path
+    r = client.put("/api/sessions")
+    assert r.status_code == 405 and r.headers.get_list("allow") == ["GET, OPTIONS, POST"]
+    assert client.options("/api/no-such-route").status_code == 404
