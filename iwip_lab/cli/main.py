@@ -235,6 +235,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = make_parser().parse_args(argv)
     try:
+        checks.runnable_preset(getattr(args, "preset", None), "--preset")  # before any work: one line
         return int(args.func(args))
     except (ConfigError, PresetError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -10,10 +10,11 @@ from typing import Any
 from iwip_lab.cli import checks
 from iwip_lab.cli.checks import CliError
 from iwip_lab.cli.readings import add_reading_argument, checked_reading
-from sim_core import CONTROLLERS, REGISTRY, Simulation, replay, resolve
+from sim_core import CONTROLLERS, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.config.presets import DEFAULT_PRESET
 from sim_core.config.scenario import Scenario
+from sim_core.config.schema import ConfigError
 from sim_core.config.values import to_json
 from sim_core.engine.simulation import replay_steps
 from sim_core.io.logcsv import column_units, write_csv
@@ -38,17 +39,27 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
     return sp
 
 
-def parse_sets(items: Sequence[str]) -> dict[str, str]:
-    """``--set KEY=VALUE`` items to {key: text}; an unknown key raises ConfigError naming it."""
-    out: dict[str, str] = {}
+def parse_sets(items: Sequence[str]) -> dict[str, str | bool]:
+    """``--set KEY=VALUE`` items to {key: text, or a bool for a boolean key}; an unknown key, or a
+    boolean given as anything but true/false, raises ConfigError naming it."""
+    out: dict[str, str | bool] = {}
     for item in items:
         if "=" not in item:
             raise CliError(f"--set {item!r}: expected KEY=VALUE")
         key, value = item.split("=", 1)
         key = key.strip()
-        REGISTRY.spec(key)  # unknown key -> ConfigError naming it
-        out[key] = value
+        out[key] = checks.set_value(key, value)  # unknown key -> ConfigError naming it
     return out
+
+
+def replay_preset(name: Any, path: str) -> None:
+    """Refuse (CliError naming the file and its ``preset``) a replay document of a preset this lab does not have."""
+    try:
+        if not isinstance(name, str):
+            raise CliError(f"expected a preset name, got {type(name).__name__}")
+        checks.runnable_preset(name, "preset")
+    except (CliError, ConfigError) as exc:
+        raise CliError(f"--replay {path}: preset: {exc}") from None
 
 
 def build_simulation(args: argparse.Namespace) -> Simulation:
@@ -83,6 +94,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             checks.writable(path, option)
     if args.replay:
         doc = checks.read_json(args.replay, "--replay")
+        if isinstance(doc, dict) and doc.get("preset") is not None:
+            replay_preset(doc["preset"], args.replay)
         if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
             steps = replay_steps(doc)
             dt = float(resolve(doc["config"])["sim.dt"])

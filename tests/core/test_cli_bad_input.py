@@ -41,6 +41,9 @@ def _files(tmp: Path) -> dict[str, str]:
         "r_noconfig": {"version": 1, "steps": 3},
         "r_badkey": {**base, "config": {"no.such.key": 1}},
         "r_zero": {**base, "config": {"plant.i1": 0.0, "plant.l": 0.0, "plant.L1": 0.0}},
+        "r_nopreset": {**base, "preset": "no-such-preset"},
+        "r_basepreset": {**base, "preset": "_testbed"},
+        "r_numpreset": {**base, "preset": 7},
     }
     for name, doc in replays.items():
         (tmp / f"{name}.json").write_text(json.dumps(doc))
@@ -62,6 +65,8 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--preset", "sim-s2/../sim-s2"], "invalid preset name"),
     ([*S, "--preset", ".hidden"], "invalid preset name"),
     ([*S, "--preset", ""], "invalid preset name"),
+    ([*S, "--preset", "_testbed"], "_testbed"),  # a base include of other presets
+    ([*S, "--preset", "_sim-plant"], "a base"),
     ([*S, "--controller", "pid"], "invalid choice"),
     ([*S, "--duration", "abc"], "invalid float"),
     ([*S, "--duration", "nan"], "NaN"),
@@ -83,6 +88,9 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--set", "sim.substeps=1.5"], "sim.substeps"),
     ([*S, "--set", "sensors.mode=perfect"], "sensors.mode"),
     ([*S, "--set", "actuator.motor=maybe"], "actuator.motor"),
+    ([*S, "--set", "controller.astw.antiwindup=1"], "controller.astw.antiwindup"),  # the API refuses 0/1 too
+    ([*S, "--set", "actuator.motor=0"], "true or false"),
+    ([*S, "--set", "actuator.motor=yes"], "actuator.motor"),
     ([*S, "--set", "plant.wheel_r_inner=0.5"], "wheel_r_inner"),
     ([*S, "--variant", "99"], "variants"),
     ([*S, "--variant", "-1"], "variants"),
@@ -110,6 +118,9 @@ CASES: list[tuple[list[str], str]] = [
     ([*S, "--replay", "{tmp}/r_noconfig.json"], "config"),
     ([*S, "--replay", "{tmp}/r_badkey.json"], "no.such.key"),
     ([*S, "--replay", "{tmp}/r_zero.json"], "inertia"),
+    ([*S, "--replay", "{tmp}/r_nopreset.json"], "no-such-preset"),
+    ([*S, "--replay", "{tmp}/r_basepreset.json"], "_testbed"),
+    ([*S, "--replay", "{tmp}/r_numpreset.json"], "preset"),
     ([*S, "--out", "{tmp}/nowhere/run.csv"], "does not exist"),
     ([*S, "--out", "{tmp}/adir"], "directory"),
     ([*S, "--out", "{tmp}/afile/run.csv"], "does not exist"),
@@ -119,6 +130,7 @@ CASES: list[tuple[list[str], str]] = [
     (["tune"], "required"),
     (["tune", "--preset", "nope"], "nope"),
     (["tune", "--preset", "../presets/exp2-astw"], "invalid preset name"),
+    (["tune", "--preset", "_testbed"], "_testbed"),
     (["tune", "--preset", "exp2-astw", "--budget", "huge"], "invalid choice"),
     (["tune", "--preset", "exp2-astw", "--out", "{tmp}/nowhere/t.toml"], "does not exist"),
     (["tune", "--preset", "exp2-astw", "--report", "{tmp}/adir"], "directory"),
@@ -135,6 +147,10 @@ CASES: list[tuple[list[str], str]] = [
     ([*SW, "--grid", "push.force=1", "--out", "{tmp}/afile"], "not a folder"),
     ([*SW, "--grid", "sim.duration=1,1e6", "--out", "{tmp}/s"], "IWIP_CLI_LOG_BUDGET"),
     (["sweep", "--preset", "../x", "--grid", "push.force=1", "--out", "{tmp}/s"], "invalid preset name"),
+    (["sweep", "--preset", "_testbed", "--grid", "push.force=1", "--out", "{tmp}/s"], "_testbed"),
+    (["analyze", "--preset", "_sim-astw"], "_sim-astw"),
+    (["export-c", "--preset", "_testbed", "--out", "{tmp}/c"], "_testbed"),
+    (["analyze", "--preset", "exp2-astw", "--set", "controller.astw.antiwindup=0"], "true or false"),
     (["serve", "--port", "70000"], "--port"),
     (["serve", "--port", "-1"], "--port"),
     (["serve", "--port", "abc"], "invalid int"),
