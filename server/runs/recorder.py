@@ -233,6 +233,14 @@ class SessionRecorder:
         if parent_run is not None:
             self.store.writer.submit("copy_rows", parent_run, run_id, self.saved)
 
+    def hand_over(self) -> None:
+        """Hand every row and event to the writer and leave the run recording for the next lab
+        process (``server/runs/restore.py``); marked handed over once the library holds every
+        step (then the restored session says no row was lost)."""
+        self.checkpoint(self.session._clock(), force=True, final=True)
+        if self.run_id is not None and not self.archived and self.saved == self.session.sim.k:
+            self.store.writer.submit("hand_over", self.run_id, self.saved)
+
     def archive(self, reason: str) -> str | None:
         """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and
         return its id (None: nothing to store, or already archived)."""

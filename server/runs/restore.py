@@ -14,7 +14,8 @@ every stored row from there compared byte for byte with the re-simulated one in 
 :data:`CHECKED` columns; then reopened in the library and given back as a paused session with
 the SAME id and owner (a private session stays private to its browser; the browsers that had
 joined it and its share key come back, so links handed out before the restart still join),
-recording on as the SAME run, with the reason :data:`NOTE`. A run that fails any of this is
+recording on as the SAME run, with the reason :data:`NOTE` (:data:`HANDED_OVER_NOTE` when the
+previous process handed the run over with every row). A run that fails any of this is
 skipped with one log line (it stays ``interrupted`` in the runs drawer, its share key cleared);
 nothing a run holds can stop the startup.
 """
@@ -60,6 +61,9 @@ log = logging.getLogger("iwip.server")
 
 NOTE = "restored after the lab process restarted at t = {t:.3f} s (rows after the last checkpoint are lost)"
 """The restored session's pause reason (``t``: simulated time of its last stored step, s)."""
+HANDED_OVER_NOTE = "restored after the lab process restarted at t = {t:.3f} s (every row was kept)"
+"""The pause reason instead of :data:`NOTE` when the run was handed over with every row
+(``RunLibrary.hand_over``: the previous process stopped cleanly)."""
 WINDOW_NOTE = "; rows before t = {t:.3f} s are in the run library only"
 """Added to :data:`NOTE` when the run is longer than the session's in-memory window."""
 THREADS = 2  # runs re-simulated at once (the kernel and zlib release the GIL)
@@ -208,6 +212,7 @@ def restore_run(
     cannot be."""
     settings = manager.settings
     info = library.get_run(run_id)
+    handed_over = library.handed_over(run_id)  # (before reopen, which records this process)
     if library.recorded_by(run_id) == os.getpid():  # a second run store in one process (tests, benches)
         raise RestoreError("it was recorded by this process, which is alive")
     if not holds(settings, session_id):
@@ -243,7 +248,7 @@ def restore_run(
     sim, metrics, from_step = resimulate(library, run_id, doc, steps, window, max_time=settings.restore_max_time)
     if sim.dt != dt:
         raise RestoreError(f"its configuration runs at dt = {sim.dt:g} s, the run was stored at {dt:g} s")
-    note = NOTE.format(t=sim.t)
+    note = (HANDED_OVER_NOTE if handed_over else NOTE).format(t=sim.t)
     if window is not None and steps > window:  # (the run is longer than the session keeps in memory)
         note += WINDOW_NOTE.format(t=sim.log_start * sim.dt)
 

@@ -115,5 +115,5 @@ class SessionClients:
             if not keep_run:
                 core.archive("finished")
             elif core.recorder is not None:
-                core.recorder.checkpoint(core._clock(), force=True, final=True)
+                core.recorder.hand_over()
             core._emit({"type": "deleted", "reason": reason})

@@ -20,7 +20,7 @@ import pytest
 
 from server.auth.privacy import Access, new_secret
 from server.runs.recorder import RunStore, whole_run
-from server.runs.restore import CHUNK, NOTE, WINDOW_NOTE, restore_sessions
+from server.runs.restore import CHUNK, HANDED_OVER_NOTE, NOTE, WINDOW_NOTE, restore_sessions
 from server.sessions.manager import DEFAULT_ID, SessionManager
 from server.sessions.scenario import build_simulation
 from server.settings import Settings
@@ -373,4 +373,35 @@ def test_a_malformed_stored_share_key_skips_the_run_saying_so_without_the_value(
     assert not any(bad in m for m in caplog.messages) and manager2.find(sid) is None
     assert runs2.library.get_run(run_id)["reason"] == "interrupted"
     assert runs2.library.share_key(run_id) is None  # a run not given back keeps no key
+    runs2.close()
+
+
+def test_a_restored_session_says_rows_were_lost_only_when_they_were(tmp_path: Path) -> None:
+    """One session handed over by a clean stop (``close(keep_run=True)``: every row written), one
+    left by a crash after its last checkpoint: the first comes back with every step it had and
+    says none was lost, the second with its checkpoint's steps and the note that rows were."""
+    settings = _settings(tmp_path, default_session=False)
+    manager, _access, runs, clock = _lab(settings)
+    handed, crashed = manager.create(start=True), manager.create(start=True)
+    _run(manager, clock, 2.1)  # checkpoints at 1 s and 2 s of wall clock,
+    assert runs.flush(timeout=30)
+    _run(manager, clock, 0.3)  # then rows no checkpoint took yet
+    handed_steps = handed.sim.k
+    crashed_run = crashed.run_id() or ""
+    assert runs.library.get_run(crashed_run)["steps"] < crashed.sim.k  # the crash loses these
+    handed.close("server shutting down", keep_run=True)  # what manager.stop(keep_runs=True) does
+    assert runs.flush(timeout=30)
+    runs.close()
+    with sqlite3.connect(runs.library.path) as con:  # kill -9 of the process recording the other
+        con.execute("UPDATE runs SET pid = ? WHERE id = ?", (DEAD_PID, crashed_run))
+
+    manager2, access2, runs2, _clock2 = _lab(settings)
+    stored = runs2.library.get_run(crashed_run)["steps"]
+    report = restore_sessions(manager2, access2)
+    assert sorted(r.session for r in report.restored) == sorted([handed.id, crashed.id]), report.skipped
+    back = manager2.get(handed.id)
+    assert back.sim.k == handed_steps and back.reason == HANDED_OVER_NOTE.format(t=back.sim.t)
+    assert "lost" not in (back.reason or "")
+    other = manager2.get(crashed.id)
+    assert other.sim.k == stored and other.reason == NOTE.format(t=other.sim.t)
     runs2.close()
