@@ -27,13 +27,22 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from server.api.deps import AccessDep, JobsDep, OwnerDep, SettingsDep
 from server.api.tool_models import CompareResult
-from server.api.validation import ReadingName, _preset_name, config_error, parse_params, validation_error
+from server.api.validation import (
+    SESSION_ID_SCHEMA,
+    ReadingName,
+    _preset_name,
+    config_error,
+    names_schema,
+    params_schema,
+    parse_params,
+    validation_error,
+)
 from server.auth.privacy import new_secret
 from server.jobs.compare import MAX_POINTS, TRACE, decimate, run_all, run_one
 from server.sessions import budget
 from server.sessions.errors import SessionError
 from sim_core import CONTROLLERS, ConfigError, Simulation
-from sim_core.config.presets import PresetError
+from sim_core.config.presets import PresetError, list_presets
 from sim_core.config.scenario import scenario_overrides
 from sim_core.config.values import resolve
 
@@ -58,20 +67,54 @@ class PushSpec(BaseModel):
     duration: float | None = Field(default=None, ge=1e-4, le=5.0, allow_inf_nan=False, description="contact, s")
 
 
+def _scenario_schema(schema: dict[str, Any]) -> None:
+    """The document's form of the rules of :func:`_base_configs`: a preset or a session, and a
+    reading only with a preset."""
+    given = [{"required": [f], "properties": {f: {"not": {"type": "null"}}}} for f in ("preset", "session")]
+    schema["anyOf"] = given
+    schema["not"] = {
+        "required": ["session", "reading"],
+        "properties": {"session": {"not": {"type": "null"}}, "reading": {"not": {"type": "null"}}},
+    }
+
+
+def _controllers_schema(schema: dict[str, Any]) -> None:
+    names_schema(lambda: list(CONTROLLERS))(schema)
+    schema["uniqueItems"] = True
+
+
 class CompareRequest(BaseModel):
     """``POST /api/compare``: the scenario and the controllers to run on it."""
 
-    model_config = ConfigDict(extra="forbid")
-    preset: str | None = Field(default=None, description="preset (GET /api/presets); default: the session's")
-    session: str | None = Field(default=None, description="start from this live session's current configuration")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_scenario_schema)
+    preset: str | None = Field(
+        default=None,
+        description="preset (GET /api/presets); default: the session's",
+        json_schema_extra=names_schema(list_presets),
+    )
+    session: str | None = Field(
+        default=None,
+        description="start from this live session's current configuration",
+        json_schema_extra=SESSION_ID_SCHEMA,
+    )
     reading: ReadingName = Field(
         default=None,
         description="with preset: the reading of the paper (GET /api/readings); default: the lab's default",
     )
-    controllers: Annotated[list[str], Field(min_length=1, max_length=MAX_CONTROLLERS)]
+    controllers: Annotated[
+        list[str],
+        Field(
+            min_length=1,
+            max_length=MAX_CONTROLLERS,
+            description="controllers to run, each at most once",
+            json_schema_extra=_controllers_schema,
+        ),
+    ]
     duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION, allow_inf_nan=False, description="s per run")
     push: PushSpec | None = None
-    params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
+    params: dict[str, Any] | None = Field(
+        default=None, description="configuration overrides, dotted keys", json_schema_extra=params_schema
+    )
 
     @field_validator("preset")
     @classmethod

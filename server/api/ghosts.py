@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from server.api.compare import get_result
 from server.api.deps import OwnerDep, SessionDep
 from server.api.tool_models import Ghosts
+from server.api.validation import exactly_one_schema
 from server.sessions.errors import SessionError
 from server.sessions.session import Session
 from server.view3d import ghosts
@@ -30,7 +31,7 @@ MAX_POINTS = 20_000  # points of a reference run's trace (a longer run is decima
 class GhostsRequest(BaseModel):
     """``POST /api/sessions/{id}/ghosts``: one of ``result`` or ``run``, and the asking page."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=exactly_one_schema("result", "run"))
     result: str | None = Field(default=None, max_length=40, description="a POST /api/compare answer's id")
     run: str | None = Field(default=None, max_length=64, description="a stored run's id (the run library)")
     page: str | None = Field(

@@ -24,13 +24,20 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from server.api.deps import ManagerDep, SessionDep
 from server.api.models import ImportedSessionInfo
-from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
+from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, exactly_one_schema, validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import session_blocks
 from server.sessions import budget, scenario
 from server.sessions.session import Session
 from sim_core import ConfigError, Simulation
-from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, parse_preset, user_presets_dir
+from sim_core.config.presets import (
+    PRESET_NAME,
+    PresetError,
+    is_builtin_preset,
+    list_presets,
+    parse_preset,
+    user_presets_dir,
+)
 from sim_core.config.values import validate
 from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
 from sim_core.io.logcsv import header
@@ -42,7 +49,13 @@ class PresetUpload(BaseModel):
     """A preset file to add to the user's presets and run."""
 
     model_config = ConfigDict(extra="forbid")
-    name: str = Field(..., min_length=1, max_length=80, description="preset name (the file's stem)")
+    name: str = Field(
+        ...,
+        min_length=1,
+        max_length=80,
+        description="preset name (the file's stem)",
+        json_schema_extra={"pattern": f"^{PRESET_NAME.pattern}$"},
+    )
     toml: str = Field(..., max_length=200_000, description="the preset file's text (TOML, as presets/*.toml)")
     overwrite: StrictBool = Field(default=False, description="replace a preset of the same name you saved before")
 
@@ -50,7 +63,7 @@ class PresetUpload(BaseModel):
 class ImportRequest(BaseModel):
     """``POST /api/sessions/{id}/import``: exactly one of ``replay`` and ``preset``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=exactly_one_schema("replay", "preset"))
     replay: dict[str, Any] | None = Field(default=None, description="a replay document (GET .../config)")
     preset: PresetUpload | None = None
     start: StrictBool = Field(default=True, description="run it at once")

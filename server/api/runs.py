@@ -39,9 +39,16 @@ session_router = APIRouter(prefix="/api/sessions", tags=["runs"])
 
 DEFAULT_POINTS = 100_000
 MAX_POINTS = 1_000_000
-TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+TimeQuery = Annotated[
+    float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s (t1 >= t0: 422 otherwise)")
+]
 ColumnsQuery = Annotated[
-    str | None, Query(max_length=2000, description="comma-separated columns of layout.COLUMNS (default: all)")
+    str | None,
+    Query(
+        max_length=2000,
+        description="comma-separated columns of layout.COLUMNS (default: all)",
+        json_schema_extra={"pattern": f"^({'|'.join(Lo.COLUMNS)})(,({'|'.join(Lo.COLUMNS)}))*$"},
+    ),
 ]
 PointsQuery = Annotated[
     int,

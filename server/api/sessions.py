@@ -29,7 +29,12 @@ _PARAMS_BODY = {
     "requestBody": {
         "required": True,
         "content": {
-            "application/json": {"schema": ParamsPatch.model_json_schema(ref_template="#/components/schemas/{model}")}
+            "application/json": {
+                "schema": {
+                    **ParamsPatch.model_json_schema(ref_template="#/components/schemas/{model}"),
+                    "minProperties": 1,  # at least one key (parse_params)
+                }
+            }
         },
     }
 }

@@ -9,11 +9,18 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.deps import JobsDep, SessionDep
 from server.api.models import ForkAnswer, ViewAnswer
-from server.api.validation import config_error, validation_error
+from server.api.validation import config_error, exactly_one_schema, validation_error
 from server.sessions import timeline
 from sim_core import ConfigError
 
 router = APIRouter(prefix="/api/sessions", tags=["timeline"])
+
+
+def _at_least_zero(schema: dict[str, Any]) -> None:
+    """In the document: a time or step of the run is >= 0 (its upper end is the run's present)."""
+    for option in schema.get("anyOf", [schema]):
+        if option.get("type") in ("number", "integer"):
+            option["minimum"] = 0
 
 
 class ViewRequest(BaseModel):
@@ -29,10 +36,19 @@ class ViewRequest(BaseModel):
 class ForkRequest(BaseModel):
     """``POST /api/sessions/{id}/fork``: resume the run from ``t`` (s) or control step ``step``."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=exactly_one_schema("t", "step"))
 
-    t: float | None = Field(default=None, allow_inf_nan=False, description="simulation time to resume from, s")
-    step: int | None = Field(default=None, description="control step to resume from (instead of t)")
+    t: float | None = Field(
+        default=None,
+        allow_inf_nan=False,
+        description="simulation time to resume from, s (0 <= t <= the run's t)",
+        json_schema_extra=_at_least_zero,
+    )
+    step: int | None = Field(
+        default=None,
+        description="control step to resume from (instead of t; 0 <= step <= the run's step)",
+        json_schema_extra=_at_least_zero,
+    )
     start: bool = Field(default=True, description="run on at once (false: stay paused at the fork)")
 
     @model_validator(mode="after")

@@ -116,6 +116,52 @@ ParamsPatch = _params_model()
 """Request model of ``PATCH /api/sessions/{id}/params``: every configuration key optional."""
 
 
+def params_schema(schema: dict[str, Any]) -> None:
+    """``json_schema_extra`` of an optional map of configuration keys: the keys and values
+    :data:`ParamsPatch` takes (cross-key rules, e.g. ``plant.wheel_r_inner < plant.wheel_r_outer``,
+    stay the server's: a 422 naming the key)."""
+    patch = ParamsPatch.model_json_schema()
+    mapping: dict[str, Any] = {k: patch[k] for k in ("type", "properties", "additionalProperties") if k in patch}
+    mapping["minProperties"] = 1  # (an empty map is refused: expected at least one configuration key)
+    schema.pop("additionalProperties", None)
+    schema["anyOf"] = [mapping, {"type": "null"}]
+
+
+def string_schema(**constraints: Any) -> Callable[[dict[str, Any]], None]:
+    """``json_schema_extra`` adding ``constraints`` (pattern, maxLength...) to the string of an
+    optional string field, in the document only (the field's validator says what is wrong)."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        for option in schema.get("anyOf", [schema]):
+            if option.get("type") == "string":
+                option.update(constraints)
+
+    return extra
+
+
+def names_schema(names: Callable[[], Sequence[str]]) -> Callable[[dict[str, Any]], None]:
+    """``json_schema_extra`` listing ``names()`` (when the document is built) as the enum of an
+    optional string field, or of a list of strings' items."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        for option in schema.get("anyOf", [schema]):
+            target = option.get("items", option)
+            if target.get("type") == "string":
+                target["enum"] = list(names())
+
+    return extra
+
+
+def exactly_one_schema(*fields: str) -> Callable[[dict[str, Any]], None]:
+    """A model's ``json_schema_extra``: exactly one of ``fields`` given and not null (the rule of
+    its ``model_validator``, so that the document says it too)."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        schema["oneOf"] = [{"required": [f], "properties": {f: {"not": {"type": "null"}}}} for f in fields]
+
+    return extra
+
+
 def _clean_error(err: Mapping[str, Any], prefix: Sequence[str | int], config_keys: bool) -> dict[str, Any]:
     """``loc``, ``msg`` and ``type`` only (the input may be NaN, which JSON cannot carry)."""
     loc = [*prefix, *err.get("loc", ())]
@@ -180,12 +226,17 @@ def _controller_name(value: str | None) -> str | None:
     return value
 
 
-PresetName = Annotated[str | None, AfterValidator(_preset_name)]
-"""A preset's name, or None; an unknown one is a validation error naming the field."""
-ReadingName = Annotated[str | None, AfterValidator(_reading_name)]
+PresetName = Annotated[str | None, AfterValidator(_preset_name), Field(json_schema_extra=names_schema(list_presets))]
+"""A preset's name, or None; an unknown one is a validation error naming the field (the OpenAPI
+document lists the presets there were when it was built)."""
+ReadingName = Annotated[str | None, AfterValidator(_reading_name), Field(json_schema_extra=names_schema(reading_names))]
 """A reading's name, or None; an unknown one is a validation error naming the field."""
-ControllerName = Annotated[str | None, AfterValidator(_controller_name)]
+ControllerName = Annotated[
+    str | None, AfterValidator(_controller_name), Field(json_schema_extra=names_schema(lambda: list(CONTROLLERS)))
+]
 """A controller's name, or None; an unknown one is a validation error naming the field."""
+SESSION_ID_SCHEMA = string_schema(pattern=SESSION_ID.pattern, maxLength=40)
+"""The document's form of a session id (:data:`SESSION_ID`)."""
 
 Speed = Annotated[
     float,
@@ -193,10 +244,15 @@ Speed = Annotated[
 ]
 
 
+def _steps_with_step_only(schema: dict[str, Any]) -> None:
+    schema["if"] = {"properties": {"action": {"not": {"const": "step"}}}}
+    schema["then"] = {"properties": {"steps": {"type": "null"}}}
+
+
 class ControlRequest(BaseModel):
     """``POST /api/sessions/{id}/control``: run control, speed, preset and controller changes."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=_steps_with_step_only)
 
     action: Literal["start", "pause", "reset", "step"]
     speed: Speed | None = None
@@ -231,19 +287,31 @@ def _push_check(key: str) -> Callable[[Any], Any]:
     return lambda v: None if v is None else check(v)
 
 
+def _push_field(key: str, description: str) -> Any:
+    """The optional field of ``key`` (push.*): its bounds in the document, as for the params."""
+    spec = REGISTRY[key]
+
+    def extra(schema: dict[str, Any]) -> None:
+        for option in schema.get("anyOf", [schema]):
+            if option.get("type") == "number":
+                option.update(minimum=spec.minimum, maximum=spec.maximum)
+
+    return Field(default=None, description=description, json_schema_extra=extra)
+
+
 class DisturbanceRequest(BaseModel):
     """``POST /api/sessions/{id}/disturbance``: trigger the punctual push now."""
 
     model_config = ConfigDict(extra="forbid")
 
-    force: Annotated[float | None, BeforeValidator(_push_check("push.force"))] = Field(
-        default=None, description="peak force, N (push.force)"
+    force: Annotated[float | None, BeforeValidator(_push_check("push.force"))] = _push_field(
+        "push.force", "peak force, N (push.force)"
     )
-    duration: Annotated[float | None, BeforeValidator(_push_check("push.duration"))] = Field(
-        default=None, description="contact duration, s (push.duration)"
+    duration: Annotated[float | None, BeforeValidator(_push_check("push.duration"))] = _push_field(
+        "push.duration", "contact duration, s (push.duration)"
     )
-    height: Annotated[float | None, BeforeValidator(_push_check("push.height"))] = Field(
-        default=None, description="impact height above the pivot, m (push.height)"
+    height: Annotated[float | None, BeforeValidator(_push_check("push.height"))] = _push_field(
+        "push.height", "impact height above the pivot, m (push.height)"
     )
 
 
@@ -252,13 +320,19 @@ class CreateSessionRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
-    id: str | None = Field(default=None, description="session id (letters, digits, '-', '_'; generated if absent)")
+    id: str | None = Field(
+        default=None,
+        description="session id (letters, digits, '-', '_'; generated if absent)",
+        json_schema_extra=SESSION_ID_SCHEMA,
+    )
     preset: PresetName = Field(default=None, description="preset name (default: the server's default preset)")
     reading: ReadingName = Field(
         default=None, description="reading of the paper (GET /api/readings; default: the default reading)"
     )
     controller: ControllerName = Field(default=None, description="controller name (overrides the preset's)")
-    params: dict[str, Any] | None = Field(default=None, description="configuration overrides, dotted keys")
+    params: dict[str, Any] | None = Field(
+        default=None, description="configuration overrides, dotted keys", json_schema_extra=params_schema
+    )
     start: bool = Field(default=False, description="start running at once")
     speed: Speed = 1.0
 

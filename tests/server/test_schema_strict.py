@@ -1,0 +1,79 @@
+"""The OpenAPI document is as strict as the server's validation: each body the server refuses
+with 422 is invalid by the document's schema (checked with jsonschema_rs, schemathesis' own
+validator), and bodies it accepts are valid there."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jsonschema_rs
+from fastapi.testclient import TestClient
+
+# (request model in components.schemas, method, path, body)
+REFUSED: list[tuple[str, str, str, Any]] = [
+    ("CompareRequest", "POST", "/api/compare", {"preset": "exp2-astw", "controllers": [""]}),
+    ("CompareRequest", "POST", "/api/compare", {"preset": "exp2-astw", "controllers": ["astw", "astw"]}),
+    ("CompareRequest", "POST", "/api/compare", {"controllers": ["astw"]}),  # neither preset nor session
+    (
+        "CompareRequest",
+        "POST",
+        "/api/compare",
+        {"session": "default", "reading": "lab-choices", "controllers": ["stw"]},
+    ),
+    ("CompareRequest", "POST", "/api/compare", {"preset": "nope", "controllers": ["stw"]}),
+    ("DisturbanceRequest", "POST", "/api/sessions/default/disturbance", {"duration": 0}),
+    ("DisturbanceRequest", "POST", "/api/sessions/default/disturbance", {"force": 1e5}),
+    ("ForkRequest", "POST", "/api/sessions/default/fork", {}),
+    ("ForkRequest", "POST", "/api/sessions/default/fork", {"t": 0.0, "step": 0}),
+    ("ForkRequest", "POST", "/api/sessions/default/fork", {"t": -1.0}),
+    ("GhostsRequest", "POST", "/api/sessions/default/ghosts", {}),
+    ("ImportRequest", "POST", "/api/sessions/default/import", {"replay": None, "preset": None}),
+    ("ImportRequest", "POST", "/api/sessions/default/import", {"preset": {"name": "a b", "toml": ""}}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"id": "a b"}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"params": {}}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"params": {"plant.m": -1.0}}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"params": {"no.such.key": 1}}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"controller": "pid"}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"preset": "nope"}),
+    ("CreateSessionRequest", "POST", "/api/sessions", {"reading": "nope"}),
+    ("ControlRequest", "POST", "/api/sessions/default/control", {"action": "reset", "steps": 5}),
+    ("ControlRequest", "POST", "/api/sessions/default/control", {"action": "start", "controller": ""}),
+]
+ACCEPTED: list[tuple[str, Any]] = [
+    ("CompareRequest", {"preset": "exp2-astw", "controllers": ["astw", "stw"]}),
+    ("CompareRequest", {"session": "default", "controllers": ["lqr"]}),
+    ("DisturbanceRequest", {"duration": 0.01, "force": 5.0}),
+    ("ForkRequest", {"t": 0.0}),
+    ("ForkRequest", {"step": 3, "t": None}),
+    ("GhostsRequest", {"run": "r1", "result": None}),
+    ("CreateSessionRequest", {"id": "lab-1", "preset": "exp2-astw", "params": {"plant.m": 0.2}}),
+    ("ControlRequest", {"action": "step", "steps": 5}),
+]
+
+
+def _validator(doc: dict[str, Any], model: str) -> Any:
+    return jsonschema_rs.validator_for({"$ref": f"#/components/schemas/{model}", "components": doc["components"]})
+
+
+def test_what_the_server_refuses_the_schema_refuses(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    for model, method, path, body in REFUSED:
+        r = client.request(method, path, json=body)
+        assert r.status_code == 422, (path, body, r.text)
+        assert not _validator(doc, model).is_valid(body), (model, body, "valid by the schema, refused by the server")
+    for model, body in ACCEPTED:
+        assert _validator(doc, model).is_valid(body), (model, body)
+
+
+def test_the_params_body_needs_a_key_and_the_query_columns_are_named(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    op = doc["paths"]["/api/sessions/{session_id}/params"]["patch"]
+    schema = op["requestBody"]["content"]["application/json"]["schema"]
+    validator = jsonschema_rs.validator_for({**schema, "components": doc["components"]})
+    assert not validator.is_valid({}) and validator.is_valid({"plant.m": 0.2})
+    assert client.patch("/api/sessions/default/params", json={}).status_code == 422
+    rows = doc["paths"]["/api/sessions/{session_id}/rows"]["get"]["parameters"]
+    columns = next(p for p in rows if p["name"] == "columns")["schema"]
+    check = jsonschema_rs.validator_for(columns)
+    assert check.is_valid("t,theta1") and not check.is_valid("t,nope") and not check.is_valid("t,")
+    assert client.get("/api/sessions/default/rows", params={"columns": "t,nope"}).status_code == 422
