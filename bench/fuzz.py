@@ -23,6 +23,20 @@ from typing import Any
 
 SKIPPED = ("/tune",)
 """Operations left out: the automatic tuner (tens of seconds of work per request)."""
+BEYOND_SCHEMA = (
+    "must be smaller than",  # plant.wheel_r_inner < plant.wheel_r_outer: one key against another
+    "must not be before",  # disturbance.d_t1 >= disturbance.d_t0: the same
+    "Riccati",  # LQR weights whose Riccati equation has no stabilizing solution
+    "inertia",  # a plant whose inertia about the pivot is 0 (a sum of several keys)
+    "is outside the run",  # a time or step beyond the run's present (the run's state)
+    "variants (0-based)",  # a variant beyond the named preset's count (the preset's contents)
+    "invalid TOML",  # an imported preset's text (its own parser)
+    "unsupported replay version",  # an imported replay document's contents
+    "Input should be a valid integer",  # 16.0: an integer to JSON Schema, refused as one by the API
+)
+"""What a 422 may refuse in a case valid by the schema: rules JSON Schema cannot state (values
+compared with each other, with the run's state or with a named document's contents), each said
+in the answer's ``msg``. Any other refusal of a valid case counts in :attr:`FuzzReport.refused`."""
 
 
 @dataclass
@@ -38,6 +52,11 @@ class FuzzReport:
     wall: float = 0.0
     timed_out: bool = False
     raw: int = 0  # requests with a raw (often malformed) JSON body
+    positive: int = 0  # cases valid by the schema (schemathesis' positive mode)
+    positive_operations: set[str] = field(default_factory=set)  # "METHOD /path" of the operations they reached
+    refused: int = 0  # of those, answered 400, 422... (schemathesis' positive_data_acceptance failed)
+    beyond_schema: int = 0  # of those, refused by a rule of BEYOND_SCHEMA (not counted in refused)
+    rejected: list[str] = field(default_factory=list)  # the first 50 of them: "METHOD /path body -> status: detail"
     unsatisfiable: int = 0  # (operation, mode) pairs with no case to generate
 
     def by_class(self) -> dict[str, int]:
@@ -160,7 +179,8 @@ class _Sender:
         return self.report.requests < self.requests and time.monotonic() - self.t0 <= self.time_limit
 
     def send(self, case: Any) -> None:
-        """One schemathesis case."""
+        """One schemathesis case; a case valid by the schema also goes through schemathesis'
+        ``positive_data_acceptance`` check (refused with 400 or 422: the schema is looser than the server)."""
         if not self.more():
             return
         self.report.requests += 1
@@ -170,6 +190,26 @@ class _Sender:
             self._dropped(f"{case.method} {case.formatted_path}: connection: {exc}")
             return
         self._count(response, f"{case.method} {case.formatted_path}")
+        if case.meta is not None and case.meta.generation.mode.is_positive:
+            self._positive(case, response)
+
+    def _positive(self, case: Any, response: Any) -> None:
+        from schemathesis.core.failures import Failure, FailureGroup
+        from schemathesis.specs.openapi.checks import positive_data_acceptance
+
+        self.report.positive += 1
+        self.report.positive_operations.add(f"{case.method.upper()} {case.path}")
+        try:
+            case.validate_response(response, checks=[positive_data_acceptance])
+        except (Failure, FailureGroup):
+            if response.status_code == 422 and any(rule in response.text for rule in BEYOND_SCHEMA):
+                self.report.beyond_schema += 1
+                return
+            self.report.refused += 1
+            if len(self.report.rejected) < 50:
+                self.report.rejected.append(
+                    f"{case.method} {case.path} {case.body!r:.200} -> {response.status_code}: {response.text[:300]}"
+                )
 
     def send_raw(self, method: str, path: str, body: bytes) -> None:
         """One raw (often malformed) JSON ``body``."""
@@ -269,6 +309,9 @@ def main(requests: int = 10_000, time_limit: float = 1800.0) -> int:
     print(f"  answers by status        {', '.join(f'{s}: {n}' for s, n in sorted(r.by_status.items()))}")
     print(f"  raw-body requests        {r.raw} (of the {r.requests})")
     print(f"  >= 500 or dropped        {r.server_errors} (target 0)")
+    print(
+        f"  valid cases refused      {r.refused} of {r.positive} (target 0; {r.beyond_schema} more by rules beyond JSON Schema)"
+    )
     for line in r.failures[:10]:
         print(f"    {line}")
     if r.timed_out:
