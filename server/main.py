@@ -52,7 +52,8 @@ def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
 
     ``limit_concurrency``: at most ``settings.max_connections`` connections and requests in flight
     (beyond, 503); ``timeout_keep_alive``: an idle keep-alive connection closed after
-    ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`.
+    ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`; a
+    WebSocket message to ``settings.max_body_bytes`` (uvicorn's default: 16 MiB).
     ``limit_max_requests`` stays unset on purpose: a lab process holds live sessions, and
     recycling it after N requests would stop them.
     """
@@ -65,6 +66,7 @@ def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
         limit_concurrency=settings.max_connections,
         timeout_keep_alive=settings.keep_alive_timeout,
         h11_max_incomplete_event_size=H11_MAX_HEAD_BYTES,
+        ws_max_size=settings.max_body_bytes,  # a WebSocket message is a body too: beyond, close 1009
         limit_max_requests=None,
     )
 

@@ -133,7 +133,9 @@ class Settings(BaseSettings):
         description="most RK4 substeps (steps x sim.substeps) one step or compare request may ask for",
     )
     max_body_bytes: ByteSize = Field(
-        default=ByteSize(1_048_576), ge=1_024, description="largest HTTP request body, B (413 beyond)"
+        default=ByteSize(1_048_576),
+        ge=1_024,
+        description="largest HTTP request body and WebSocket message, B (413, or close 1009, beyond)",
     )
     max_errors: int = Field(default=20, ge=1, le=1_000, description="most validation errors listed in one 422 answer")
     max_jobs: int = Field(

@@ -4,12 +4,19 @@ error lists and the error answers declared in the OpenAPI."""
 from __future__ import annotations
 
 import socket
+import threading
 from collections.abc import Callable
 from typing import Any
 
+import uvicorn
 from fastapi.testclient import TestClient
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
-from .helpers import LiveServer, headless, manager_of, same
+from server.app import create_app
+from server.main import bind, uvicorn_config
+
+from .helpers import LiveServer, headless, lab_settings, manager_of, same, wait_for
 
 JSON = {"content-type": "application/json"}
 HUGE_INT = "1" + "0" * 400  # a JSON integer above 1e308
@@ -198,3 +205,37 @@ def test_a_runs_changes_are_bounded_and_the_refusal_changes_nothing(make_client:
     assert len(session.sim.events) == 4
     client.post(f"{url}/control", json={"action": "reset"})
     assert client.patch(f"{url}/params", json={"push.force": 9.0}).status_code == 200
+
+
+def test_a_websocket_message_beyond_the_body_limit_closes_the_socket_with_1009() -> None:
+    """The lab's own uvicorn configuration (server/main.py): a message of 128 KiB on the stream of
+    a lab whose IWIP_MAX_BODY_BYTES is 64 KiB closes it with 1009 (uvicorn's default took 16 MiB);
+    a small message on a new stream is read as before."""
+    settings = lab_settings(max_body_bytes=64 * 1024)
+    sock = bind("127.0.0.1", 0)
+    server = uvicorn.Server(uvicorn_config(create_app(settings), settings))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        assert wait_for(lambda: server.started, timeout=60)
+        url = f"ws://127.0.0.1:{sock.getsockname()[1]}/api/sessions/default/stream"
+        with connect(url, max_size=None) as ws:
+            assert '"hello"' in str(ws.recv(timeout=30))
+            ws.send("x" * (128 * 1024))
+            code = None
+            try:
+                for _ in range(100):  # (the stream's own messages, until the close)
+                    ws.recv(timeout=10)
+            except ConnectionClosed as exc:
+                code = exc.rcvd.code if exc.rcvd is not None else None
+            except TimeoutError:
+                pass
+        assert code == 1009
+        with connect(url, max_size=None) as ws:
+            assert '"hello"' in str(ws.recv(timeout=30))
+            ws.send("x" * 1024)
+            ws.recv(timeout=30)  # the stream goes on
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)
+        sock.close()
