@@ -239,3 +239,48 @@ def test_a_websocket_message_beyond_the_body_limit_closes_the_socket_with_1009()
         server.should_exit = True
         thread.join(timeout=30)
         sock.close()
+
+
+def _send_while_reading(port: int, head: bytes, body: bytes) -> bytes:
+    """Send ``head`` then ``body`` (as a client that streams it) while reading the answer; the
+    server may close before the body is all sent (the send then fails, the answer stays read)."""
+    answer: list[bytes] = []
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as sock:
+
+        def read() -> None:
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except OSError:
+                    return
+                if not data:
+                    return
+                answer.append(data)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        try:
+            sock.sendall(head)
+            for at in range(0, len(body), 65536):
+                sock.sendall(body[at : at + 65536])
+        except OSError:  # closed by the server after its 413
+            pass
+        reader.join(timeout=60)
+    return b"".join(answer)
+
+
+def test_a_large_body_sent_in_full_gets_413_however_it_is_framed(live_server: Callable[..., LiveServer]) -> None:
+    """16 MiB actually sent (not only declared), with a Content-Length and chunked: 413 naming the
+    setting both ways, nothing applied."""
+    server = live_server()
+    size = 16 * 2**20
+    start = f"PATCH /api/sessions/default/params HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+    head = f"{start}Content-Type: application/json\r\nContent-Length: {size}\r\n\r\n".encode()
+    answer = _send_while_reading(server.port, head, b"x" * size)
+    assert answer.startswith(b"HTTP/1.1 413") and b"IWIP_MAX_BODY_BYTES" in answer, answer[:200]
+    chunk = b"x" * 65536
+    chunked = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(size // len(chunk))) + b"0\r\n\r\n"
+    head = f"{start}Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n".encode()
+    answer = _send_while_reading(server.port, head, chunked)
+    assert answer.startswith(b"HTTP/1.1 413") and b"IWIP_MAX_BODY_BYTES" in answer, answer[:200]
+    assert server.manager.get("default").sim.events == []
