@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
 
 
 def configuration(
-    args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str | bool]]
+    args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str]]
 ) -> tuple[dict[str, Any], str]:
     """(resolved configuration, reading name) the arguments describe: the scenario (preset,
     reading, variant) by :mod:`sim_core.config.scenario`'s rule, then ``--set``."""
@@ -146,7 +146,7 @@ def gain_check_text(a: Analysis) -> list[str]:
     return lines
 
 
-def main(args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str | bool]]) -> int:
+def main(args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str]]) -> int:
     """Run ``iwip-lab analyze``; returns the exit status."""
     cfg, reading = configuration(args, parse_sets)
     a = analyse(cfg, verify_seconds=None if args.no_verify else args.verify_seconds)

@@ -12,7 +12,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
-from sim_core import REGISTRY
 from sim_core.config.presets import load_preset
 from sim_core.config.schema import ConfigError
 from sim_core.engine import budget as B
@@ -147,21 +146,6 @@ def positive(value: float | int | None, option: str, *, allow_zero: bool = False
         bound = f" and at most {maximum:g}" if maximum is not None else ""
         need = ">= 0" if allow_zero else "> 0"
         raise CliError(f"{option} {value!r}: expected a finite number {need}{bound}")
-
-
-BOOLEAN_WORDS = {"true": True, "false": False}
-"""The words a ``--set`` of a boolean key takes: the API's ``true``/``false``, never 0/1 (refused there too)."""
-
-
-def set_value(key: str, text: str) -> str | bool:
-    """The value of ``--set key=text``: the text for the configuration to parse, a bool for a
-    boolean key (only ``true``/``false``); raises ConfigError naming ``key``."""
-    if REGISTRY.spec(key).kind != "bool":
-        return text
-    word = text.strip().lower()
-    if word not in BOOLEAN_WORDS:
-        raise ConfigError(key, f"expected true or false, got {text!r} (0 and 1 are not booleans, as in the API)")
-    return BOOLEAN_WORDS[word]
 
 
 def runnable_preset(name: str | None, where: str) -> None:

@@ -10,7 +10,7 @@ from typing import Any
 from iwip_lab.cli import checks
 from iwip_lab.cli.checks import CliError
 from iwip_lab.cli.readings import add_reading_argument, checked_reading
-from sim_core import CONTROLLERS, Simulation, replay, resolve
+from sim_core import CONTROLLERS, REGISTRY, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.config.presets import DEFAULT_PRESET
 from sim_core.config.scenario import Scenario
@@ -39,16 +39,16 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> argparse.ArgumentParser:
     return sp
 
 
-def parse_sets(items: Sequence[str]) -> dict[str, str | bool]:
-    """``--set KEY=VALUE`` items to {key: text, or a bool for a boolean key}; an unknown key, or a
-    boolean given as anything but true/false, raises ConfigError naming it."""
-    out: dict[str, str | bool] = {}
+def parse_sets(items: Sequence[str]) -> dict[str, str]:
+    """``--set KEY=VALUE`` items to {key: text}; an unknown key raises ConfigError naming it."""
+    out: dict[str, str] = {}
     for item in items:
         if "=" not in item:
             raise CliError(f"--set {item!r}: expected KEY=VALUE")
         key, value = item.split("=", 1)
         key = key.strip()
-        out[key] = checks.set_value(key, value)  # unknown key -> ConfigError naming it
+        REGISTRY.spec(key)  # unknown key -> ConfigError naming it
+        out[key] = value
     return out
 
 

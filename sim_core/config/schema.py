@@ -99,10 +99,10 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
         if spec.kind == "choice":
             value = text
         elif spec.kind == "bool":
-            low = text.lower()
-            if low in ("1", "true", "yes", "on"):
+            low = text.lower()  # only the words JSON and TOML write (0/1 are refused, as by the API)
+            if low == "true":
                 value = True
-            elif low in ("0", "false", "no", "off"):
+            elif low == "false":
                 value = False
             else:
                 raise ConfigError(key, f"expected true or false, got {value!r}")

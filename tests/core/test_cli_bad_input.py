@@ -146,6 +146,8 @@ CASES: list[tuple[list[str], str]] = [
     ([*SW, "--grid", "push.force=1", "--workers", "0", "--out", "{tmp}/s"], "--workers"),
     ([*SW, "--grid", "push.force=1", "--out", "{tmp}/afile"], "not a folder"),
     ([*SW, "--grid", "sim.duration=1,1e6", "--out", "{tmp}/s"], "IWIP_CLI_LOG_BUDGET"),
+    ([*SW, "--grid", "controller.astw.antiwindup=0,1", "--out", "{tmp}/s"], "true or false"),
+    ([*SW, "--grid", "push.force=1", "--set", "actuator.motor=1", "--out", "{tmp}/s"], "actuator.motor"),
     (["sweep", "--preset", "../x", "--grid", "push.force=1", "--out", "{tmp}/s"], "invalid preset name"),
     (["sweep", "--preset", "_testbed", "--grid", "push.force=1", "--out", "{tmp}/s"], "_testbed"),
     (["analyze", "--preset", "_sim-astw"], "_sim-astw"),
