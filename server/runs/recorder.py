@@ -58,6 +58,11 @@ FLUSH_TIMEOUT = 60.0  # s a reader waits for the writer before reading rows that
 STATES_IN_MEMORY = 1024  # a run's newest state records kept in memory for forks (older: in the library)
 
 
+HAND_OVER = {"action": "hand over"}
+"""The ``changes`` of the control event that ends a run a lab process handed over as it stopped
+(:meth:`SessionRecorder.hand_over`), at its last step."""
+
+
 class RunStore:
     """The server's run library and its writer thread (one per server process)."""
 
@@ -235,11 +240,13 @@ class SessionRecorder:
 
     def hand_over(self) -> None:
         """Hand every row and event to the writer and leave the run recording for the next lab
-        process (``server/runs/restore.py``); marked handed over once the library holds every
-        step (then the restored session says no row was lost)."""
+        process (``server/runs/restore.py``), its events ending with :data:`HAND_OVER` at the
+        session's step (the restored session says no row was lost if the library holds them all)."""
         self.checkpoint(self.session._clock(), force=True, final=True)
-        if self.run_id is not None and not self.archived and self.saved == self.session.sim.k:
-            self.store.writer.submit("hand_over", self.run_id, self.saved)
+        sim = self.session.sim
+        if self.run_id is not None and not self.archived:
+            event = {"step": sim.k, "t": sim.t, "kind": "control", "changes": dict(HAND_OVER)}
+            self.store.writer.add_events(self.run_id, [event])
 
     def archive(self, reason: str) -> str | None:
         """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and

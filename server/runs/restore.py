@@ -15,9 +15,9 @@ every stored row from there compared byte for byte with the re-simulated one in 
 the SAME id and owner (a private session stays private to its browser; the browsers that had
 joined it and its share key come back, so links handed out before the restart still join),
 recording on as the SAME run, with the reason :data:`NOTE` (:data:`HANDED_OVER_NOTE` when the
-previous process handed the run over with every row). A run that fails any of this is
-skipped with one log line (it stays ``interrupted`` in the runs drawer, its share key cleared);
-nothing a run holds can stop the startup.
+run's events end with the previous process's hand-over at its last stored step: every row
+kept). A run that fails any of this is skipped with one log line (it stays ``interrupted`` in
+the runs drawer, its share key cleared); nothing a run holds can stop the startup.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import numpy as np
 from server.api.validation import SESSION_ID
 from server.auth.privacy import well_formed
 from server.realtime.pacing import MAX_SPEED, MIN_SPEED
-from server.runs.recorder import contiguous_tail
+from server.runs.recorder import HAND_OVER, contiguous_tail
 from server.sessions.budget import window_rows
 from server.sessions.errors import SessionError
 from server.sessions.live_metrics import RunningMetrics
@@ -62,8 +62,8 @@ log = logging.getLogger("iwip.server")
 NOTE = "restored after the lab process restarted at t = {t:.3f} s (rows after the last checkpoint are lost)"
 """The restored session's pause reason (``t``: simulated time of its last stored step, s)."""
 HANDED_OVER_NOTE = "restored after the lab process restarted at t = {t:.3f} s (every row was kept)"
-"""The pause reason instead of :data:`NOTE` when the run was handed over with every row
-(``RunLibrary.hand_over``: the previous process stopped cleanly)."""
+"""The pause reason instead of :data:`NOTE` when the run's last event is the hand-over of a
+clean stop (``server/runs/recorder.py``'s ``HAND_OVER``) at the last step the library holds."""
 WINDOW_NOTE = "; rows before t = {t:.3f} s are in the run library only"
 """Added to :data:`NOTE` when the run is longer than the session's in-memory window."""
 THREADS = 2  # runs re-simulated at once (the kernel and zlib release the GIL)
@@ -212,7 +212,6 @@ def restore_run(
     cannot be."""
     settings = manager.settings
     info = library.get_run(run_id)
-    handed_over = library.handed_over(run_id)  # (before reopen, which records this process)
     if library.recorded_by(run_id) == os.getpid():  # a second run store in one process (tests, benches)
         raise RestoreError("it was recorded by this process, which is alive")
     if not holds(settings, session_id):
@@ -243,6 +242,8 @@ def restore_run(
         if not isinstance(step, int) or isinstance(step, bool) or step < 0:
             raise RestoreError(f"its event {i} has no control step")
     speed, variant = _controls(events)
+    last = events[-1] if events else {}
+    handed_over = last.get("kind") == "control" and last.get("changes") == HAND_OVER and last.get("step") == steps
     window = window_rows(settings, dt) if manager.runs is not None else None
     doc = library.replay_document(run_id)
     sim, metrics, from_step = resimulate(library, run_id, doc, steps, window, max_time=settings.restore_max_time)

@@ -398,21 +398,6 @@ class RunLibrary:
                 )
         return gone
 
-    def hand_over(self, run_id: str, steps: int) -> bool:
-        """A lab process that stops cleanly leaves ``run_id`` recording for the next one: when the
-        library holds all of its ``steps`` steps, the run's process is cleared (``pid`` NULL, so
-        :meth:`handed_over` says no row was lost). False (nothing changed) when it holds fewer."""
-        with self._con() as con:
-            cur = con.execute(
-                "UPDATE runs SET pid = NULL, updated = ? WHERE id = ? AND state = 'recording' AND steps = ?",
-                (time.time(), run_id, int(steps)),
-            )
-            return cur.rowcount == 1
-
-    def handed_over(self, run_id: str) -> bool:
-        """Whether the run's last process handed it over with every row written (:meth:`hand_over`)."""
-        return self._row(run_id, None, "pid")[0] is None
-
     def reopen(self, run_id: str) -> None:
         """Record an ``interrupted`` run again, in this process (a restarted lab gives its session
         back: ``server/runs/restore.py``): its next rows follow its stored steps."""

@@ -392,8 +392,8 @@ def test_a_restored_session_says_rows_were_lost_only_when_they_were(tmp_path: Pa
     handed.close("server shutting down", keep_run=True)  # what manager.stop(keep_runs=True) does
     assert runs.flush(timeout=30)
     runs.close()
-    with sqlite3.connect(runs.library.path) as con:  # kill -9 of the process recording the other
-        con.execute("UPDATE runs SET pid = ? WHERE id = ?", (DEAD_PID, crashed_run))
+    with sqlite3.connect(runs.library.path) as con:  # both processes gone: one stopped, one killed
+        con.execute("UPDATE runs SET pid = ? WHERE state = 'recording'", (DEAD_PID,))
 
     manager2, access2, runs2, _clock2 = _lab(settings)
     stored = runs2.library.get_run(crashed_run)["steps"]
