@@ -58,7 +58,8 @@ def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
     503), below the process's file descriptors (:func:`~server.connections.connection_cap`);
     ``timeout_keep_alive``: an idle keep-alive connection closed after
     ``settings.keep_alive_timeout`` s; the h11 head bounded to :data:`H11_MAX_HEAD_BYTES`;
-    ``proxy_headers`` off, so the scope's ``client`` is the connection's peer (the bounds key).
+    ``proxy_headers`` off, so the scope's ``client`` is the connection's peer (the bounds key); a
+    WebSocket message to ``settings.max_body_bytes`` (uvicorn's default: 16 MiB).
     ``limit_max_requests`` stays unset on purpose: a lab process holds live sessions, and
     recycling it after N requests would stop them.
     """
@@ -76,6 +77,7 @@ def uvicorn_config(app: FastAPI, settings: Settings) -> uvicorn.Config:
         limit_concurrency=bounds.total,
         timeout_keep_alive=settings.keep_alive_timeout,
         h11_max_incomplete_event_size=H11_MAX_HEAD_BYTES,
+        ws_max_size=settings.max_body_bytes,  # a WebSocket message is a body too: beyond, close 1009
         limit_max_requests=None,
         proxy_headers=False,
     )

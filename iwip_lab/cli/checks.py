@@ -12,6 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
+from sim_core.config.presets import load_preset
 from sim_core.config.schema import ConfigError
 from sim_core.engine import budget as B
 
@@ -145,6 +146,16 @@ def positive(value: float | int | None, option: str, *, allow_zero: bool = False
         bound = f" and at most {maximum:g}" if maximum is not None else ""
         need = ">= 0" if allow_zero else "> 0"
         raise CliError(f"{option} {value!r}: expected a finite number {need}{bound}")
+
+
+def runnable_preset(name: str | None, where: str) -> None:
+    """Refuse (CliError naming ``where``) a preset that is a ``_`` base of others (not listed, not
+    to be run alone) or, through :func:`load_preset`'s PresetError, one that does not load."""
+    if name is None:
+        return
+    if name.startswith("_"):
+        raise CliError(f"{where} {name!r}: a base that other presets extend, not a preset (see `iwip-lab presets`)")
+    load_preset(name)
 
 
 def report(message: str) -> int:

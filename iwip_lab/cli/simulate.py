@@ -14,6 +14,7 @@ from sim_core import CONTROLLERS, REGISTRY, Simulation, replay, resolve
 from sim_core import metrics as metrics_mod
 from sim_core.config.presets import DEFAULT_PRESET
 from sim_core.config.scenario import Scenario
+from sim_core.config.schema import ConfigError
 from sim_core.config.values import to_json
 from sim_core.engine.simulation import replay_steps
 from sim_core.io.logcsv import column_units, write_csv
@@ -51,6 +52,16 @@ def parse_sets(items: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def replay_preset(name: Any, path: str) -> None:
+    """Refuse (CliError naming the file and its ``preset``) a replay document of a preset this lab does not have."""
+    try:
+        if not isinstance(name, str):
+            raise CliError(f"expected a preset name, got {type(name).__name__}")
+        checks.runnable_preset(name, "preset")
+    except (CliError, ConfigError) as exc:
+        raise CliError(f"--replay {path}: preset: {exc}") from None
+
+
 def build_simulation(args: argparse.Namespace) -> Simulation:
     """The run the ``simulate`` arguments describe: the scenario (preset, controller, reading,
     variant) by :mod:`sim_core.config.scenario`'s rule with ``--duration`` and ``--set`` on
@@ -83,6 +94,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             checks.writable(path, option)
     if args.replay:
         doc = checks.read_json(args.replay, "--replay")
+        if isinstance(doc, dict) and doc.get("preset") is not None:
+            replay_preset(doc["preset"], args.replay)
         if isinstance(doc, dict) and isinstance(doc.get("config"), dict):
             steps = replay_steps(doc)
             dt = float(resolve(doc["config"])["sim.dt"])

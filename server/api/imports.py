@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from server.api.deps import ManagerDep, OwnerDep, SessionDep, SettingsDep
 from server.api.models import ImportedSessionInfo
-from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
+from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, exactly_one_schema, validation_error
 from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.runs.recorder import session_blocks, verify_session_rows
@@ -57,6 +57,7 @@ class PresetUpload(BaseModel):
         min_length=1,
         max_length=owned_presets.LABEL_MAX,
         description="the preset's label (its stored name adds a 128-bit key: server/auth/owned_presets.py)",
+        json_schema_extra={"pattern": f"^{PRESET_NAME.pattern}$"},
     )
     toml: str = Field(..., max_length=200_000, description="the preset file's text (TOML, as presets/*.toml)")
     overwrite: StrictBool = Field(default=False, description="replace your imported preset of the same label")
@@ -65,7 +66,7 @@ class PresetUpload(BaseModel):
 class ImportRequest(BaseModel):
     """``POST /api/sessions/{id}/import``: exactly one of ``replay`` and ``preset``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=exactly_one_schema("replay", "preset"))
     replay: dict[str, Any] | None = Field(default=None, description="a replay document (GET .../config)")
     preset: PresetUpload | None = None
     start: StrictBool = Field(default=True, description="run it at once")

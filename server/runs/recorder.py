@@ -69,6 +69,11 @@ RECORDING = "recording "  # how a session's reason about its recording begins ("
 STATES_IN_MEMORY = 1024  # a run's newest state records kept in memory for forks (older: in the library)
 
 
+HAND_OVER = {"action": "hand over"}
+"""The ``changes`` of the control event that ends a run a lab process handed over as it stopped
+(:meth:`SessionRecorder.hand_over`), at its last step."""
+
+
 class RunStore:
     """The server's run library and its writer thread (one per server process)."""
 
@@ -290,6 +295,16 @@ class SessionRecorder:
         run_id = self._begin(first_step=0 if parent_run is not None else self.saved)
         if parent_run is not None:
             self.store.writer.submit("copy_rows", parent_run, run_id, self.saved)
+
+    def hand_over(self) -> None:
+        """Hand every row and event to the writer and leave the run recording for the next lab
+        process (``server/runs/restore.py``), its events ending with :data:`HAND_OVER` at the
+        session's step (the restored session says no row was lost if the library holds them all)."""
+        self.checkpoint(self.session._clock(), force=True, final=True)
+        sim = self.session.sim
+        if self.run_id is not None and not self.archived:
+            event = {"step": sim.k, "t": sim.t, "kind": "control", "changes": dict(HAND_OVER)}
+            self.store.writer.add_events(self.run_id, [event])
 
     def archive(self, reason: str) -> str | None:
         """Finish the current run with ``reason`` (see :data:`sim_core.runlib.REASONS`) and

@@ -4,12 +4,19 @@ error lists and the error answers declared in the OpenAPI."""
 from __future__ import annotations
 
 import socket
+import threading
 from collections.abc import Callable
 from typing import Any
 
+import uvicorn
 from fastapi.testclient import TestClient
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
-from .helpers import LiveServer, headless, manager_of, same
+from server.app import create_app
+from server.main import bind, uvicorn_config
+
+from .helpers import LiveServer, headless, lab_settings, manager_of, same, wait_for
 
 JSON = {"content-type": "application/json"}
 HUGE_INT = "1" + "0" * 400  # a JSON integer above 1e308
@@ -198,3 +205,82 @@ def test_a_runs_changes_are_bounded_and_the_refusal_changes_nothing(make_client:
     assert len(session.sim.events) == 4
     client.post(f"{url}/control", json={"action": "reset"})
     assert client.patch(f"{url}/params", json={"push.force": 9.0}).status_code == 200
+
+
+def test_a_websocket_message_beyond_the_body_limit_closes_the_socket_with_1009() -> None:
+    """The lab's own uvicorn configuration (server/main.py): a message of 128 KiB on the stream of
+    a lab whose IWIP_MAX_BODY_BYTES is 64 KiB closes it with 1009 (uvicorn's default took 16 MiB);
+    a small message on a new stream is read as before."""
+    settings = lab_settings(max_body_bytes=64 * 1024)
+    sock = bind("127.0.0.1", 0)
+    server = uvicorn.Server(uvicorn_config(create_app(settings), settings))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        assert wait_for(lambda: server.started, timeout=60)
+        url = f"ws://127.0.0.1:{sock.getsockname()[1]}/api/sessions/default/stream"
+        with connect(url, max_size=None) as ws:
+            assert '"hello"' in str(ws.recv(timeout=30))
+            ws.send("x" * (128 * 1024))
+            code = None
+            try:
+                for _ in range(100):  # (the stream's own messages, until the close)
+                    ws.recv(timeout=10)
+            except ConnectionClosed as exc:
+                code = exc.rcvd.code if exc.rcvd is not None else None
+            except TimeoutError:
+                pass
+        assert code == 1009
+        with connect(url, max_size=None) as ws:
+            assert '"hello"' in str(ws.recv(timeout=30))
+            ws.send("x" * 1024)
+            ws.recv(timeout=30)  # the stream goes on
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)
+        sock.close()
+
+
+def _send_while_reading(port: int, head: bytes, body: bytes) -> bytes:
+    """Send ``head`` then ``body`` (as a client that streams it) while reading the answer; the
+    server may close before the body is all sent (the send then fails, the answer stays read)."""
+    answer: list[bytes] = []
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as sock:
+
+        def read() -> None:
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except OSError:
+                    return
+                if not data:
+                    return
+                answer.append(data)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        try:
+            sock.sendall(head)
+            for at in range(0, len(body), 65536):
+                sock.sendall(body[at : at + 65536])
+        except OSError:  # closed by the server after its 413
+            pass
+        reader.join(timeout=60)
+    return b"".join(answer)
+
+
+def test_a_large_body_sent_in_full_gets_413_however_it_is_framed(live_server: Callable[..., LiveServer]) -> None:
+    """16 MiB actually sent (not only declared), with a Content-Length and chunked: 413 naming the
+    setting both ways, nothing applied."""
+    server = live_server()
+    size = 16 * 2**20
+    start = f"PATCH /api/sessions/default/params HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+    head = f"{start}Content-Type: application/json\r\nContent-Length: {size}\r\n\r\n".encode()
+    answer = _send_while_reading(server.port, head, b"x" * size)
+    assert answer.startswith(b"HTTP/1.1 413") and b"IWIP_MAX_BODY_BYTES" in answer, answer[:200]
+    chunk = b"x" * 65536
+    chunked = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(size // len(chunk))) + b"0\r\n\r\n"
+    head = f"{start}Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n".encode()
+    answer = _send_while_reading(server.port, head, chunked)
+    assert answer.startswith(b"HTTP/1.1 413") and b"IWIP_MAX_BODY_BYTES" in answer, answer[:200]
+    assert server.manager.get("default").sim.events == []
