@@ -140,6 +140,11 @@ class Settings(BaseSettings):
         default=2, ge=1, le=64, description="headless jobs (compares and tuner runs) at once; beyond: 429"
     )
     job_workers: int = Field(default=2, ge=1, le=64, description="worker processes of the compare pool")
+    max_read_rows: int = Field(
+        default=4_000_000,
+        ge=1_000,
+        description="most log rows one CSV export gives (rows of a run or a session's time window); beyond: 413",
+    )
     shutdown_grace: int = Field(default=1, ge=1, le=30, description="s a stopping server waits for requests in flight")
 
     client_queue: int = Field(

@@ -10,11 +10,12 @@ import numpy as np
 from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
-from server.api.deps import SessionDep
+from server.api.deps import JobsDep, SessionDep, SettingsDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import session_time_blocks, time_slice
+from server.jobs.reads import check_rows, holding, take_slot
+from server.runs.recorder import session_time_blocks, steps_between, time_slice
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
@@ -33,17 +34,24 @@ def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
 @router.get(
     "/{session_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}}
 )
-def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> StreamingResponse:
+def export_csv(
+    session: SessionDep, settings: SettingsDep, jobs: JobsDep, t0: TimeQuery = None, t1: TimeQuery = None
+) -> StreamingResponse:
     """Every control step since the last reset (or those with t0 <= t <= t1), columns of
     ``sim_core.engine.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
     chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
     the session's in-memory window come from the run library), formatted in
-    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL."""
+    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL. A long
+    export holds a job slot (429 at ``IWIP_MAX_JOBS``); 413 beyond ``IWIP_MAX_READ_ROWS`` rows."""
     if t0 is not None and t1 is not None and t1 < t0:
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
+    with session.lock:
+        a, b = steps_between(session.sim.dt, t0, t1, session.sim.k)
+    check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
     blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
+    slot = take_slot(jobs, b - a, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
         yield header().encode("ascii")
@@ -53,7 +61,9 @@ def export_csv(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) 
 
     name = f"iwip-{session.id}.csv"
     return StreamingResponse(
-        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+        holding(chunks(), jobs, slot),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )
 
 

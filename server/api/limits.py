@@ -20,12 +20,13 @@ _DESCRIPTIONS = {
     "403": "Origin or Host not allowed",
     "404": "Unknown session or result",
     "409": "Not possible in the current state, or beyond a budget (the answer carries the estimate)",
-    "413": "Request body beyond IWIP_MAX_BODY_BYTES",
+    "413": "Request body beyond IWIP_MAX_BODY_BYTES, or an answer beyond its size bound (the setting named)",
     "422": "Validation error naming the field",
-    "429": "Too many concurrent jobs; retry after the Retry-After header's seconds",
+    "429": "Too many concurrent jobs (IWIP_MAX_JOBS); retry after the Retry-After header's seconds",
 }
 _META = ("/api/health", "/api/presets", "/api/controllers", "/api/params")
 _BODY_METHODS = ("post", "put", "patch", "delete")
+_HEAVY_READS = ("/rows", "/export.csv", "/export.mat")  # server/jobs/reads.py: a size bound (413) and a job slot (429)
 
 
 async def _answer(send: Send, status: int, detail: str) -> None:
@@ -115,6 +116,8 @@ def _codes(path: str, method: str, op: dict[str, Any]) -> list[str]:
         codes.append("409")
     if has_input:
         codes.append("422")
+    if method == "get" and path.endswith(_HEAVY_READS):
+        codes += ["413", "429"]
     if "compare" in path or path.endswith("/tune"):
         codes.append("429")
     return codes

@@ -8,10 +8,10 @@ are everybody's. Anybody else's run does not exist (404).
 
 from __future__ import annotations
 
-import io
 import json
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
+from functools import partial
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -20,18 +20,27 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.requests import HTTPConnection
 
-from server.api.deps import OwnerDep, SessionDep, SettingsDep
+from server.api.deps import JobsDep, OwnerDep, SessionDep, SettingsDep
 from server.api.models import ReplayDocument, Rows, RunDetail, RunInfo
 from server.api.validation import validation_error
-from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import RunStore, info_public, session_blocks, steps_between, time_slice
+from server.jobs.heavy import offloaded
+from server.jobs.pool import JobPool
+from server.jobs.reads import (
+    check_rows,
+    holding,
+    iter_rows_json,
+    replay_text,
+    run_csv_chunks,
+    run_pieces,
+    session_pieces,
+    take_slot,
+)
+from server.jobs.readwork import RunSpan, decimated, frame_of, iter_decimated, mat_bytes, run_frame, run_mat_bytes
+from server.runs.recorder import RunStore, info_public, session_blocks, steps_between
 from server.settings import Settings
-from server.streaming.queue import dumps, rows_json
-from server.streaming.view import binary_frame
 from sim_core.config.values import to_json
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
-from sim_core.io.matio import save_log
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -39,6 +48,7 @@ session_router = APIRouter(prefix="/api/sessions", tags=["runs"])
 
 DEFAULT_POINTS = 100_000
 MAX_POINTS = 1_000_000
+CSV_CHUNK_ROWS = 2000  # rows of one CSV chunk formatted in the worker process
 TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
 ColumnsQuery = Annotated[
     str | None, Query(max_length=2000, description="comma-separated columns of layout.COLUMNS (default: all)")
@@ -106,34 +116,8 @@ def _check_times(t0: float | None, t1: float | None) -> None:
         )
 
 
-def decimated(
-    blocks: Iterable[tuple[int, np.ndarray]], stride: int, t_col: int, t0: float | None, t1: float | None
-) -> tuple[int | None, np.ndarray]:
-    """(first step answered, rows): the rows of ``blocks`` with t0 <= t <= t1 whose step is a
-    multiple of ``stride``, plus the last such row."""
-    kept: list[np.ndarray] = []
-    first: int | None = None
-    last: np.ndarray | None = None
-    last_taken = False
-    for block_step, block in blocks:
-        lo, hi = time_slice(block, t_col, t0, t1)
-        rows, step = block[lo:hi], block_step + lo
-        if rows.shape[0] == 0:
-            continue
-        idx = np.arange((-step) % stride, rows.shape[0], stride)
-        if idx.size:
-            kept.append(rows[idx])
-            first = step + int(idx[0]) if first is None else first
-        last = rows[-1:]
-        last_taken = idx.size > 0 and idx[-1] == rows.shape[0] - 1
-    if last is not None and not last_taken:
-        kept.append(last)
-    width = len(kept[0][0]) if kept else 0
-    return first, (np.concatenate(kept) if kept else np.empty((0, width)))
-
-
 def range_answer(
-    blocks: Blocks,
+    source: Blocks | tuple[str, str],
     *,
     k: int,
     dt: float,
@@ -143,8 +127,12 @@ def range_answer(
     columns: str | None,
     max_points: int,
     fmt: str,
+    jobs: JobPool,
 ) -> Response:
-    """The rows of a run or a session over [t0, t1] s, decimated to at most ``max_points`` rows."""
+    """The rows over [t0, t1] s of a session (``source``: its blocks) or of a stored run
+    (``source``: library path and run id), decimated to at most ``max_points`` rows; a large
+    answer holds a job slot (``server/jobs/reads.py``). Made in the worker process: JSON
+    streamed piece by piece, binary one frame (at most ``max_points`` x columns x 8 B)."""
     _check_times(t0, t1)
     names = parse_columns(columns)
     with_t = names if "t" in names else ["t", *names]
@@ -152,44 +140,30 @@ def range_answer(
     a = max(a, start)
     b = max(a, b)
     stride = max(1, math.ceil((b - a) / (max_points - 1))) if b > a else 1
-    first, rows = decimated(blocks(a, b, with_t), stride, 0, t0, t1)
-    if "t" not in names:
-        rows = rows[:, 1:]
-    first_step = first if first is not None else a
+    slot = take_slot(jobs, min(max_points, (b - a) // stride + 2), len(names), fmt)
+    span = RunSpan(source[0], source[1], a, b, with_t, "t" not in names) if isinstance(source, tuple) else None
     if fmt == "binary":
-        meta = dumps({"dt": dt, "columns": names, "available_from": start * dt}).encode()
-        ids = [Lo.L[c] for c in names]
-        frame = binary_frame(first_step, max(0, b - a), stride, rows.reshape(-1, len(names)), ids, "float64", meta)
+        meta = {"dt": dt, "columns": names, "available_from": start * dt}
+        try:
+            if span is not None:
+                frame = offloaded(run_frame, span, stride, t0, t1, meta)
+            else:
+                assert not isinstance(source, tuple)
+                first, rows = decimated(source(a, b, with_t), stride, 0, t0, t1)
+                rows = rows if "t" in names else rows[:, 1:]
+                frame = offloaded(partial(frame_of, a=a, b=b, stride=stride, names=names, meta=meta), first, rows)
+        finally:
+            if slot is not None:
+                jobs.release(slot)
         return Response(frame, media_type="application/octet-stream")
-    head = dumps(
-        {
-            "first_step": first_step,
-            "stride": stride,
-            "dt": dt,
-            "columns": names,
-            "available_from": start * dt,
-            "n_rows": int(rows.shape[0]),
-        }
-    )
-    body = head[:-1] + ',"rows":' + rows_json(rows) + "}"
-    return Response(body, media_type="application/json")
-
-
-def _csv(blocks: Iterable[tuple[int, np.ndarray]], name: str) -> StreamingResponse:
-    def chunks() -> Iterator[bytes]:
-        first = True
-        for _step, rows in blocks:
-            for i, text in enumerate(iter_csv_offloaded(np.ascontiguousarray(rows), chunk_rows=2000)):
-                if i == 0 and not first:
-                    continue  # one header, at the top
-                yield text.encode("ascii")
-            first = False
-        if first:
-            yield from (t.encode("ascii") for t in iter_csv_offloaded(np.empty((0, Lo.N_L)), chunk_rows=2000))
-
-    return StreamingResponse(
-        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
-    )
+    head = {"stride": stride, "dt": dt, "columns": names, "available_from": start * dt}
+    if span is not None:
+        pieces = run_pieces(span, stride, t0, t1)
+    else:
+        assert not isinstance(source, tuple)
+        parts = iter_decimated(source(a, b, with_t), stride, 0, t0, t1)
+        pieces = session_pieces((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
+    return StreamingResponse(holding(iter_rows_json(head, pieces, a), jobs, slot), media_type="application/json")
 
 
 # ---------------------------------------------------------------------------------- runs
@@ -216,15 +190,13 @@ def run_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    *,
+    jobs: JobsDep,
 ) -> Response:
     """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
     library, info = _visible(conn, run_id, owner)
-
-    def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
-        return library.iter_rows(run_id, a, b, names)
-
     return range_answer(
-        blocks,
+        (str(library.path), run_id),
         k=info["steps"],
         dt=info["dt"],
         start=info["first_step"],
@@ -233,15 +205,27 @@ def run_rows(
         columns=columns,
         max_points=max_points,
         fmt=format,
+        jobs=jobs,
     )
 
 
 @router.get("/{run_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}})
-def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> StreamingResponse:
+def run_csv(
+    run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep, jobs: JobsDep
+) -> StreamingResponse:
     """The run's stored rows as the lab's CSV (the bytes of ``iwip-lab simulate --out`` for the
-    same steps), streamed block by block."""
-    library, _info = _visible(conn, run_id, owner)
-    return _csv(library.iter_rows(run_id), f"iwip-run-{run_id}.csv")
+    same steps), streamed block by block, formatted in the worker process; 413 beyond
+    ``IWIP_MAX_READ_ROWS`` rows."""
+    library, info = _visible(conn, run_id, owner)
+    rows = info["steps"] - info["first_step"]
+    check_rows(rows, settings.max_read_rows, f"run {run_id}")
+    slot = take_slot(jobs, rows, Lo.N_L, "csv")
+    span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
+    return StreamingResponse(
+        holding((text.encode("ascii") for text in run_csv_chunks(span)), jobs, slot),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.csv"'},
+    )
 
 
 @router.get("/{run_id}/replay.json", response_model=ReplayDocument)
@@ -250,21 +234,27 @@ def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     library, _info = _visible(conn, run_id, owner)
     doc = library.replay_document(run_id)
     return Response(
-        json.dumps(doc, indent=1),
+        offloaded(replay_text, doc),  # (its size: IWIP_MAX_RUN_EVENTS changes at most)
         media_type="application/json",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.json"'},
     )
 
 
 @router.get("/{run_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
-def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep) -> Response:
-    """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``).
-    Built in memory: refused (409) beyond the session log budget."""
+def run_mat(run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep, jobs: JobsDep) -> Response:
+    """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``),
+    built in the worker process from the rows in memory: refused (413) beyond the session log
+    budget (``IWIP_SESSION_LOG_BUDGET``)."""
     library, info = _visible(conn, run_id, owner)
-    _check_mat_size(info["steps"] - info["first_step"], settings)
-    log = library.rows(run_id)
-    meta = mat_meta(run_id, info)
-    return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
+    rows = info["steps"] - info["first_step"]
+    _check_mat_size(rows, settings)
+    slot = take_slot(jobs, rows, Lo.N_L, "mat")
+    try:
+        data = offloaded(run_mat_bytes, str(library.path), run_id, mat_meta(run_id, info))
+        return _mat_response(data, f"iwip-run-{run_id}.mat")
+    finally:
+        if slot is not None:
+            jobs.release(slot)
 
 
 class RunPatch(BaseModel):
@@ -300,11 +290,9 @@ def delete_run(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
-    buf = io.BytesIO()
-    save_log(buf, log, Lo.COLUMNS, meta)
+def _mat_response(data: bytes, name: str) -> Response:
     return Response(
-        buf.getvalue(),
+        data,
         media_type="application/x-matlab-data",
         headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )
@@ -313,9 +301,9 @@ def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
 def _check_mat_size(rows: int, settings: Settings) -> None:
     if B.log_bytes(rows) > settings.session_log_budget:
         raise HTTPException(
-            status.HTTP_409_CONFLICT,
+            status.HTTP_413_CONTENT_TOO_LARGE,
             f"{B.describe(rows)} exceed the session log budget of {B.human(settings.session_log_budget)} "
-            "for a .mat export (built in memory); download the CSV (streamed)",
+            "(IWIP_SESSION_LOG_BUDGET) for a .mat export (built in memory); download the CSV (streamed)",
         )
 
 
@@ -328,6 +316,8 @@ def session_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    *,
+    jobs: JobsDep,
 ) -> Response:
     """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
     window: from the run library), ``columns``, at most ``max_points`` rows."""
@@ -339,14 +329,15 @@ def session_rows(
         return session_blocks(session, a, b, names)
 
     return range_answer(
-        blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format
+        blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format, jobs=jobs
     )
 
 
 @session_router.get("/{session_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
-def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
+def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Response:
     """The session's run since its last reset as a MATLAB .mat file (rows older than its window
-    from the run library); refused (409) beyond the session log budget (built in memory)."""
+    from the run library), built in the worker process; refused (413) beyond the session log
+    budget (``IWIP_SESSION_LOG_BUDGET``, built in memory)."""
     with session.lock:
         k, dt, sim = session.sim.k, session.sim.dt, session.sim
         _check_mat_size(k, settings)
@@ -359,6 +350,11 @@ def session_mat(session: SessionDep, settings: SettingsDep) -> Response:
             "dt": dt,
             "config_json": json.dumps(to_json(sim.reset_config)),
         }
-    parts = [rows for _step, rows in blocks]
-    log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
-    return _mat_response(log, meta, f"iwip-{session.id}.mat")
+    slot = take_slot(jobs, k, Lo.N_L, "mat")
+    try:
+        parts = [rows for _step, rows in blocks]
+        log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
+        return _mat_response(offloaded(mat_bytes, log, meta), f"iwip-{session.id}.mat")
+    finally:
+        if slot is not None:
+            jobs.release(slot)

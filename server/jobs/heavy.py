@@ -16,7 +16,7 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any, TypeVar
 
@@ -91,29 +91,43 @@ def _formatter() -> WorkerPool:
         return _pool
 
 
-def iter_csv_offloaded(log: np.ndarray, chunk_rows: int) -> Iterator[str]:
-    """The CSV of ``log`` (header first; the bytes of ``sim_core.io.logcsv.iter_csv``), each chunk
-    of ``chunk_rows`` rows formatted in the worker process, ``AHEAD`` chunks in flight."""
-    yield header()
+def iter_offloaded(fn: Callable[..., T], calls: Iterable[tuple[Any, ...]]) -> Iterator[T]:
+    """``fn(*args)`` of every ``args`` of ``calls``, in order, each computed in the worker
+    process, ``AHEAD`` calls in flight beyond the one being given (``fn`` and its arguments
+    picklable: a module-level function). At most ``AHEAD + 1`` calls and results are held at once."""
     pool = _formatter()
-    starts = iter(range(0, log.shape[0], chunk_rows))
-    pending: deque[Future[str]] = deque()
+    source = iter(calls)
+    pending: deque[Future[T]] = deque()
 
     def submit() -> None:
-        a = next(starts, None)
-        if a is not None:
-            pending.append(pool.submit(rows_to_csv, np.ascontiguousarray(log[a : a + chunk_rows])))
+        args = next(source, None)
+        if args is not None:
+            pending.append(pool.submit(fn, *args))
 
     try:
         for _ in range(AHEAD + 1):
             submit()
         while pending:
-            text = pending.popleft().result()
+            out = pending.popleft().result()
             submit()
-            yield text
+            yield out
     finally:
         for future in pending:
             future.cancel()
+
+
+def offloaded(fn: Callable[..., T], *args: Any) -> T:
+    """``fn(*args)`` computed in the worker process (picklable function and arguments); waits
+    for it (call it from a thread, never from the event loop)."""
+    return _formatter().submit(fn, *args).result()
+
+
+def iter_csv_offloaded(log: np.ndarray, chunk_rows: int) -> Iterator[str]:
+    """The CSV of ``log`` (header first; the bytes of ``sim_core.io.logcsv.iter_csv``), each chunk
+    of ``chunk_rows`` rows formatted in the worker process, ``AHEAD`` chunks in flight."""
+    yield header()
+    chunks = (np.ascontiguousarray(log[a : a + chunk_rows]) for a in range(0, log.shape[0], chunk_rows))
+    yield from iter_offloaded(rows_to_csv, ((rows,) for rows in chunks))
 
 
 def shutdown() -> None:

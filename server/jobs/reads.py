@@ -1,0 +1,119 @@
+"""Heavy reads (rows, CSV and .mat exports, replay documents): a job slot, a size bound, their bytes made in the worker process.
+
+A read whose answer may pass :data:`HEAVY_READ_BYTES` holds a slot of the server's global job
+cap (``server/jobs/pool.py``, ``IWIP_MAX_JOBS``) for as long as it is being sent; one more is
+refused with 429 and a ``Retry-After``. Its text (JSON rows, CSV) is formatted chunk by chunk
+in the worker process of ``server/jobs/heavy.py`` and streamed, so the lab process holds at
+most ``heavy.AHEAD + 1`` chunks (of at most 4096 rows) and their text per request; a .mat
+file is built there too, from a log the session log budget bounds.
+"""
+
+from __future__ import annotations
+
+import json
+import weakref
+from collections.abc import Iterable, Iterator
+from typing import Any, TypeVar
+
+import numpy as np
+from fastapi import HTTPException, status
+
+from server.jobs.heavy import iter_offloaded
+from server.jobs.pool import JobPool, Slot
+from server.jobs.readwork import Piece, RunSpan, json_piece, run_csv_text, run_piece
+from server.streaming.queue import dumps
+from sim_core.io.logcsv import header
+
+T = TypeVar("T")
+
+HEAVY_READ_BYTES = 4 * 2**20  # B: a read whose answer may be larger takes a job slot
+TEXT_VALUE_BYTES = 25  # B one value may take in JSON or CSV ("-1.2345678901234567e-308,")
+BINARY_VALUE_BYTES = 8  # B one value takes in a binary frame (float64)
+PIECE_ROWS = 4096  # rows of a stored run one worker call reads (and, decimated, formats): about 1 MB
+
+
+def answer_bytes(rows: int, columns: int, fmt: str) -> int:
+    """The most bytes an answer of ``rows`` x ``columns`` values takes in ``fmt`` (json, csv, binary, mat)."""
+    per_value = BINARY_VALUE_BYTES if fmt in ("binary", "mat") else TEXT_VALUE_BYTES
+    return rows * columns * per_value
+
+
+def take_slot(jobs: JobPool, rows: int, columns: int, fmt: str) -> Slot | None:
+    """A ``read`` slot of the job cap for an answer that may pass :data:`HEAVY_READ_BYTES`
+    (BusyError, 429 with Retry-After, at the cap); None for a small one (no slot needed)."""
+    if answer_bytes(rows, columns, fmt) <= HEAVY_READ_BYTES:
+        return None
+    return jobs.acquire("read")
+
+
+def check_rows(rows: int, limit: int, what: str) -> None:
+    """413 naming ``IWIP_MAX_READ_ROWS`` when ``what`` holds more than ``limit`` rows."""
+    if rows > limit:
+        raise HTTPException(
+            status.HTTP_413_CONTENT_TOO_LARGE,
+            f"{what} holds {rows:,} rows, beyond the limit of {limit:,} rows of one export (IWIP_MAX_READ_ROWS); "
+            "export a shorter time window (t0, t1)",
+        )
+
+
+def holding(chunks: Iterable[T], jobs: JobPool, slot: Slot | None) -> Iterator[T]:
+    """``chunks``, releasing ``slot`` when they end, fail or are dropped (also never started:
+    a client gone before the answer began)."""
+
+    def run() -> Iterator[T]:
+        try:
+            yield from chunks
+        finally:
+            if slot is not None:
+                jobs.release(slot)
+
+    out = run()
+    if slot is not None:
+        weakref.finalize(out, jobs.release, slot)
+    return out
+
+
+def iter_rows_json(head: dict[str, Any], pieces: Iterable[Piece], default_first: int) -> Iterator[str]:
+    """A Rows answer as text chunks: ``head``'s fields, ``"rows"`` (every piece's rows, then the
+    last piece's off-grid last row), then ``first_step`` (of the first row; no row:
+    ``default_first``) and ``n_rows``, known once the pieces are read."""
+    yield dumps(head)[:-1] + ',"rows":['
+    sep, first, n = "", None, 0
+    tail: tuple[int, str] | None = None
+    for piece in pieces:
+        if piece.n:
+            yield sep + piece.text
+            sep, n = ",", n + piece.n
+            first = piece.first if first is None else first
+        if piece.last_step is not None:
+            tail = (piece.last_step, piece.last_text)
+    if tail is not None and tail[1]:
+        yield sep + tail[1]
+        n += 1
+        first = tail[0] if first is None else first
+    yield "]," + dumps({"first_step": first if first is not None else default_first, "n_rows": n})[1:]
+
+
+def session_pieces(parts: Iterable[tuple[int, np.ndarray]]) -> Iterator[Piece]:
+    """Decimated parts of a session's rows as pieces, formatted in the worker process."""
+    return iter_offloaded(json_piece, parts)
+
+
+def run_pieces(span: RunSpan, stride: int, t0: float | None, t1: float | None) -> Iterator[Piece]:
+    """A stored run's rows over ``span`` as pieces, each of at most ``PIECE_ROWS`` rows read,
+    decimated and formatted in the worker process."""
+    step = PIECE_ROWS * stride
+    spans = (span._replace(a=a, b=min(span.b, a + step)) for a in range(span.a, span.b, step))
+    return iter_offloaded(run_piece, ((s, stride, t0, t1) for s in spans))
+
+
+def run_csv_chunks(span: RunSpan) -> Iterator[str]:
+    """A stored run's CSV (header first), ``PIECE_ROWS`` rows at a time read and formatted in the worker process."""
+    yield header()
+    spans = (span._replace(a=a, b=min(span.b, a + PIECE_ROWS)) for a in range(span.a, span.b, PIECE_ROWS))
+    yield from iter_offloaded(run_csv_text, ((s,) for s in spans))
+
+
+def replay_text(doc: dict[str, Any]) -> str:
+    """A replay document as the download's JSON text (indented): the worker's part of replay.json."""
+    return json.dumps(doc, indent=1)

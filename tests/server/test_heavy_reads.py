@@ -1,0 +1,192 @@
+"""Heavy reads (rows, exports of live and stored runs) are made off the lab's interpreter, share the
+job cap and have a size bound: a watched 1 kHz session keeps time while sixteen of them run."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from websockets.sync.client import connect
+
+from sim_core.engine import layout as Lo
+from sim_core.runlib import RunLibrary
+
+from .helpers import LiveServer, headless, manager_of, same, wait_for
+
+ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
+
+# the requests come from another process (its own GIL), at a lower priority than the lab's
+LOAD = """
+import hashlib, json, os, sys, threading, urllib.error, urllib.request
+os.nice(5)
+base, paths, cookie = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+out = [None] * len(paths)
+def get(i, path):
+    req = urllib.request.Request(base + path, headers={"cookie": cookie})
+    digest, size = hashlib.sha256(), 0
+    try:
+        with urllib.request.urlopen(req, timeout=300) as resp:
+            while chunk := resp.read(1 << 20):
+                digest.update(chunk)
+                size += len(chunk)
+            out[i] = [resp.status, size, digest.hexdigest()]
+    except urllib.error.HTTPError as exc:
+        out[i] = [exc.code, 0, exc.headers.get("retry-after")]
+threads = [threading.Thread(target=get, args=(i, p)) for i, p in enumerate(paths)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(json.dumps(out))
+"""
+
+
+class Watch:
+    """One session's JSON stream read in a thread: each batch's arrival (monotonic s) and re-sync count."""
+
+    def __init__(self, url: str) -> None:
+        self.batches: list[tuple[float, int]] = []
+        self._stop = threading.Event()
+        self._ws = connect(url, max_size=None, compression=None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = json.loads(self._ws.recv(timeout=0.5))
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if msg["type"] == "batch":
+                self.batches.append((time.monotonic(), int(msg["status"]["resyncs"])))
+
+    def after(self, t: float) -> bool:
+        """A batch arrived after ``t``."""
+        return any(at > t for at, _r in self.batches)
+
+    def largest_gap(self, t0: float, t1: float) -> float:
+        """The longest wait between two batches that touches [t0, t1] (s)."""
+        times = [at for at, _r in self.batches]
+        inside = [i for i, at in enumerate(times) if t0 <= at <= t1]
+        lo = max(0, (inside[0] if inside else 0) - 1)
+        hi = min(len(times), (inside[-1] if inside else len(times) - 1) + 2)
+        return max((b - a for a, b in itertools.pairwise(times[lo:hi])), default=t1 - t0)
+
+    def resyncs(self, t0: float, t1: float) -> int:
+        """Re-syncs the session reported from just before ``t0`` to the first batch after ``t1``."""
+        before = [r for at, r in self.batches if at < t0]
+        after = [r for at, r in self.batches if at > t1]
+        return after[0] - before[-1]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._ws.close()
+
+
+def _stored_run(db: Path) -> str:
+    """A finished run of ``ROWS`` steps, made by a headless simulation straight into the library."""
+    sim = headless()
+    sim.step(ROWS)
+    library = RunLibrary(db)
+    run = library.begin_run(dt=sim.dt, config=sim.reset_config, preset=sim.preset, controller="astw", session="old")
+    library.append_rows(run, 0, sim.log)
+    library.finish_run(run, reason="reset", replay=sim.replay_document())
+    library.close()
+    return run
+
+
+def _load(base: str, paths: list[str], cookie: str) -> list[list[object]]:
+    out = subprocess.run(
+        [sys.executable, "-c", LOAD, base, json.dumps(paths), cookie], capture_output=True, text=True, check=True
+    )
+    answers: list[list[object]] = json.loads(out.stdout)
+    return answers
+
+
+@pytest.mark.timeout(240)
+def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long_gap(
+    live_server: Callable[..., LiveServer], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db)
+    srv = live_server(default_autostart=True, runlib_path=str(db), max_jobs=16)  # every read admitted at once
+    with httpx.Client(base_url=srv.http, timeout=120) as http:
+        assert http.post("/api/sessions", json={"id": "busy"}).status_code == 201
+        r = http.post("/api/sessions/busy/control", json={"action": "step", "steps": ROWS})
+        assert r.status_code == 200, r.text
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())
+    rows = "/api/sessions/busy/rows?max_points=1000000"
+    exports = [f"/api/runs/{run}/{kind}" for kind in ("export.csv", "export.mat", "replay.json", "rows?format=binary")]
+    _load(srv.http, [rows, exports[0]], cookie)  # the formatting process started (a cold start is not the figure)
+    watch = Watch(f"{srv.ws}/api/sessions/default/stream")
+    try:
+        assert wait_for(lambda: len(watch.batches) > 10, timeout=30)
+        t0 = time.monotonic()
+        answers = _load(srv.http, [rows] * 8 + exports * 2, cookie)
+        t1 = time.monotonic()
+        assert wait_for(lambda: watch.after(t1), timeout=30)
+    finally:
+        watch.close()
+    assert [a[0] for a in answers] == [200] * 16, answers
+    assert len({a[2] for a in answers[:8]}) == 1 and int(str(answers[0][1])) > ROWS * Lo.N_L * 10  # whole, same
+    assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=10)  # every slot given back
+    gap, resyncs = watch.largest_gap(t0, t1), watch.resyncs(t0, t1)
+    assert resyncs == 0 and gap <= 0.2, f"during {t1 - t0:.1f} s of reads: {resyncs} re-syncs, largest gap {gap:.3f} s"
+
+
+def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_client: Callable[..., TestClient]) -> None:
+    lab = make_client(max_jobs=2)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 20_000}).status_code == 200
+    jobs = lab.app.state.jobs  # type: ignore[attr-defined]
+    held = [jobs.acquire("compare"), jobs.acquire("tune", "default")]  # the cap is taken by other jobs
+    heavy = ("/api/sessions/default/rows?max_points=1000000", "/api/sessions/default/export.csv")
+    for path in heavy:
+        r = lab.get(path)
+        assert r.status_code == 429 and "IWIP_MAX_JOBS" in r.json()["detail"], (path, r.text)
+        assert int(r.headers["retry-after"]) >= 1
+    small = lab.get("/api/sessions/default/rows?max_points=100&columns=t")  # 100 values: no slot needed
+    assert small.status_code == 200 and len(small.json()["rows"]) == small.json()["n_rows"] <= 100
+    for slot in held:
+        jobs.release(slot)
+    twin = headless()
+    twin.step(20_000)
+    r = lab.get(heavy[0])
+    assert r.status_code == 200 and same(np.array(r.json()["rows"], dtype=float), twin.log)  # every row, exact
+    assert r.json()["first_step"] == 0 and r.json()["n_rows"] == 20_000
+    assert jobs.active() == []  # the read's slot was given back when its answer ended
+
+
+def test_exports_beyond_their_size_bound_get_413_naming_the_setting(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db)
+    lab = make_client(runlib_path=str(db), max_read_rows=50_000)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 60_000}).status_code == 200
+    for path in (f"/api/runs/{run}/export.csv", "/api/sessions/default/export.csv"):
+        r = lab.get(path)
+        assert r.status_code == 413 and "IWIP_MAX_READ_ROWS" in r.json()["detail"], (path, r.text)
+    window = lab.get("/api/sessions/default/export.csv?t0=1&t1=2")  # a shorter window is served
+    assert window.status_code == 200 and window.text.count("\n") == 1 + 1001
+    assert manager_of(lab).get("default").sim.k == 60_000  # the session untouched
+
+
+def test_a_mat_export_beyond_the_session_log_budget_gets_413_naming_it(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db)  # 100,000 rows x 29 columns x 8 B = 23.2 MB
+    lab = make_client(runlib_path=str(db), session_log_budget=20_000_000, server_log_budget=20_000_000)
+    r = lab.get(f"/api/runs/{run}/export.mat")
+    assert r.status_code == 413 and "IWIP_SESSION_LOG_BUDGET" in r.json()["detail"], r.text
