@@ -8,6 +8,7 @@ are everybody's. Anybody else's run does not exist (404).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -128,11 +129,14 @@ def range_answer(
     max_points: int,
     fmt: str,
     jobs: JobPool,
+    older: tuple[str, str, int] | None = None,
 ) -> Response:
     """The rows over [t0, t1] s of a session (``source``: its blocks) or of a stored run
     (``source``: library path and run id), decimated to at most ``max_points`` rows; a large
     answer holds a job slot (``server/jobs/reads.py``). Made in the worker process: JSON
-    streamed piece by piece, binary one frame (at most ``max_points`` x columns x 8 B)."""
+    streamed piece by piece, binary one frame (at most ``max_points`` x columns x 8 B).
+    ``older``: (library path, run id, step) of a session whose steps before ``step`` are
+    read from the library file (JSON: by the worker process; the lab's writer flushed first)."""
     _check_times(t0, t1)
     names = parse_columns(columns)
     with_t = names if "t" in names else ["t", *names]
@@ -161,8 +165,12 @@ def range_answer(
         pieces = run_pieces(span, stride, t0, t1)
     else:
         assert not isinstance(source, tuple)
-        parts = iter_decimated(source(a, b, with_t), stride, 0, t0, t1)
+        split = a if older is None else min(max(a, older[2]), b)
+        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
         pieces = session_pieces((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
+        if older is not None and split > a:
+            stored = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
+            pieces = itertools.chain(run_pieces(stored, stride, t0, t1), pieces)
     return StreamingResponse(holding(iter_rows_json(head, pieces, a), jobs, slot), media_type="application/json")
 
 
@@ -322,14 +330,28 @@ def session_rows(
     """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
     window: from the run library), ``columns``, at most ``max_points`` rows."""
     with session.lock:
-        k, dt = session.sim.k, session.sim.dt
-        start = 0 if session.recorder is not None else session.sim.log_start
+        k, dt, in_memory, rec = session.sim.k, session.sim.dt, session.sim.log_start, session.recorder
+        start = 0 if rec is not None else in_memory
+    older = None
+    if rec is not None and rec.run_id is not None and in_memory > 0 and format == "json":
+        rec.store.flush()  # (the worker reads the library file: every row handed over written)
+        older = (str(rec.store.library.path), rec.run_id, in_memory)
 
     def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
         return session_blocks(session, a, b, names)
 
     return range_answer(
-        blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format, jobs=jobs
+        blocks,
+        k=k,
+        dt=dt,
+        start=start,
+        t0=t0,
+        t1=t1,
+        columns=columns,
+        max_points=max_points,
+        fmt=format,
+        jobs=jobs,
+        older=older,
     )
 
 

@@ -99,7 +99,7 @@ class Piece(NamedTuple):
 
 def json_piece(step: int, rows: np.ndarray) -> Piece:
     """One part of rows (from ``step``) as a :class:`Piece`."""
-    return Piece(json_items(rows), step, rows.shape[0])
+    return Piece(json_items(rows), step, rows.shape[0], step)  # (later rows: no earlier tail is the last)
 
 
 class RunSpan(NamedTuple):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import subprocess
 import sys
 import threading
@@ -19,6 +20,7 @@ from fastapi.testclient import TestClient
 from websockets.sync.client import connect
 
 from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import iter_csv
 from sim_core.runlib import RunLibrary
 
 from .helpers import LiveServer, headless, manager_of, same, wait_for
@@ -94,10 +96,10 @@ class Watch:
         self._ws.close()
 
 
-def _stored_run(db: Path) -> str:
-    """A finished run of ``ROWS`` steps, made by a headless simulation straight into the library."""
+def _stored_run(db: Path, steps: int = ROWS) -> str:
+    """A finished run of ``steps`` steps, made by a headless simulation straight into the library."""
     sim = headless()
-    sim.step(ROWS)
+    sim.step(steps)
     library = RunLibrary(db)
     run = library.begin_run(dt=sim.dt, config=sim.reset_config, preset=sim.preset, controller="astw", session="old")
     library.append_rows(run, 0, sim.log)
@@ -147,9 +149,10 @@ def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long
 
 def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_client: Callable[..., TestClient]) -> None:
     lab = make_client(max_jobs=2)
-    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 20_000}).status_code == 200
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
     jobs = lab.app.state.jobs  # type: ignore[attr-defined]
     held = [jobs.acquire("compare"), jobs.acquire("tune", "default")]  # the cap is taken by other jobs
+    # 8,000 rows x 29 columns: beyond 4 MiB in JSON or CSV (server/jobs/reads.py), so each takes a slot
     heavy = ("/api/sessions/default/rows?max_points=1000000", "/api/sessions/default/export.csv")
     for path in heavy:
         r = lab.get(path)
@@ -160,10 +163,10 @@ def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_cli
     for slot in held:
         jobs.release(slot)
     twin = headless()
-    twin.step(20_000)
+    twin.step(8_000)
     r = lab.get(heavy[0])
     assert r.status_code == 200 and same(np.array(r.json()["rows"], dtype=float), twin.log)  # every row, exact
-    assert r.json()["first_step"] == 0 and r.json()["n_rows"] == 20_000
+    assert r.json()["first_step"] == 0 and r.json()["n_rows"] == 8_000
     assert jobs.active() == []  # the read's slot was given back when its answer ended
 
 
@@ -171,22 +174,59 @@ def test_exports_beyond_their_size_bound_get_413_naming_the_setting(
     make_client: Callable[..., TestClient], tmp_path: Path
 ) -> None:
     db = tmp_path / "runs.sqlite"
-    run = _stored_run(db)
-    lab = make_client(runlib_path=str(db), max_read_rows=50_000)
-    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 60_000}).status_code == 200
+    run = _stored_run(db, 12_000)
+    lab = make_client(runlib_path=str(db), max_read_rows=10_000)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 12_000}).status_code == 200
     for path in (f"/api/runs/{run}/export.csv", "/api/sessions/default/export.csv"):
         r = lab.get(path)
         assert r.status_code == 413 and "IWIP_MAX_READ_ROWS" in r.json()["detail"], (path, r.text)
     window = lab.get("/api/sessions/default/export.csv?t0=1&t1=2")  # a shorter window is served
     assert window.status_code == 200 and window.text.count("\n") == 1 + 1001
-    assert manager_of(lab).get("default").sim.k == 60_000  # the session untouched
+    assert manager_of(lab).get("default").sim.k == 12_000  # the session untouched
 
 
 def test_a_mat_export_beyond_the_session_log_budget_gets_413_naming_it(
     make_client: Callable[..., TestClient], tmp_path: Path
 ) -> None:
     db = tmp_path / "runs.sqlite"
-    run = _stored_run(db)  # 100,000 rows x 29 columns x 8 B = 23.2 MB
-    lab = make_client(runlib_path=str(db), session_log_budget=20_000_000, server_log_budget=20_000_000)
+    run = _stored_run(db, 20_000)  # 20,000 rows x 29 columns x 8 B = 4.64 MB
+    lab = make_client(runlib_path=str(db), session_log_budget=4_000_000, server_log_budget=4_000_000)
     r = lab.get(f"/api/runs/{run}/export.mat")
     assert r.status_code == 413 and "IWIP_SESSION_LOG_BUDGET" in r.json()["detail"], r.text
+
+
+def _decimated(log: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th row of ``log`` from step 0, plus its last row (docs/api.md, Rows)."""
+    rows = log[::stride]
+    return rows if (log.shape[0] - 1) % stride == 0 else np.concatenate([rows, log[-1:]])
+
+
+def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_reaching_into_the_library(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db, 20_000)  # 5 pieces of at most 4096 rows
+    lab = make_client(runlib_path=str(db), log_window=2.0, runlib_checkpoint=1e-6)
+    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
+    assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: they come from the library
+    stored, live = headless(), headless()
+    stored.step(20_000)
+    live.step(12_000)
+    cols = [Lo.L_TH1, Lo.L_TAU]
+    cases = [  # (path, log, max_points): many pieces, off-grid last rows, columns without t
+        (f"/api/runs/{run}/rows?max_points=1000000", stored.log, 1_000_000),
+        (f"/api/runs/{run}/rows?max_points=1000&columns=theta1,tau", stored.log[:, cols], 1000),
+        ("/api/sessions/w/rows?max_points=1000000", live.log, 1_000_000),
+        ("/api/sessions/w/rows?max_points=7000&columns=theta1,tau", live.log[:, cols], 7000),
+    ]
+    for path, log, max_points in cases:
+        r = lab.get(path).json()
+        stride = math.ceil(log.shape[0] / (max_points - 1))  # docs/api.md: k = ceil(steps / (max_points - 1))
+        expected = _decimated(log, stride)
+        assert (r["stride"], r["first_step"], r["n_rows"]) == (stride, 0, expected.shape[0]), path
+        assert same(np.array(r["rows"], dtype=float), expected), path
+    window = lab.get(f"/api/runs/{run}/rows?t0=5&t1=15.0005&columns=t&max_points=3000").json()  # stride 4
+    t = stored.log[5_000:15_001, Lo.L_T]
+    assert window["first_step"] == 5_000 and np.array_equal(np.array(window["rows"])[:, 0], _decimated(t, 4))
+    assert lab.get(f"/api/runs/{run}/export.csv").text == "".join(iter_csv(stored.log))
