@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from typing import Annotated, Any
 
 import numpy as np
@@ -14,8 +14,9 @@ from server.api.deps import JobsDep, SessionDep, SettingsDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.jobs.reads import check_rows, holding, take_slot
-from server.runs.recorder import session_time_blocks, steps_between, time_slice
+from server.jobs.reads import check_rows, holding, run_csv_lines, take_slot
+from server.jobs.readwork import RunSpan
+from server.runs.recorder import session_blocks, steps_between, time_slice
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
@@ -48,15 +49,23 @@ def export_csv(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
     with session.lock:
-        a, b = steps_between(session.sim.dt, t0, t1, session.sim.k)
+        dt, k, in_memory, rec = session.sim.dt, session.sim.k, session.sim.log_start, session.recorder
+    a, b = steps_between(dt, t0, t1, k)
     check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
-    blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
+    split = min(max(a, in_memory), b)
+    older: Iterable[str] = ()
+    if rec is not None and rec.run_id is not None and split > a:  # rows that left memory: read by the worker
+        rec.store.flush()
+        older = run_csv_lines(RunSpan(str(rec.store.library.path), rec.run_id, a, split, Lo.COLUMNS), t0, t1)
+    newer = session_blocks(session, split, b)  # a snapshot of the in-memory rows
     slot = take_slot(jobs, b - a, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
         yield header().encode("ascii")
-        for rows in blocks:
-            for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS), 1, None):
+        for text in older:
+            yield text.encode("ascii")
+        for _step, rows in newer:
+            for text in itertools.islice(iter_csv_offloaded(window(rows, t0, t1), chunk_rows=CHUNK_ROWS), 1, None):
                 yield text.encode("ascii")
 
     name = f"iwip-{session.id}.csv"

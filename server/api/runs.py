@@ -30,18 +30,27 @@ from server.jobs.reads import (
     check_rows,
     holding,
     iter_rows_json,
-    replay_text,
-    run_csv_chunks,
+    run_csv_lines,
     run_pieces,
     session_pieces,
     take_slot,
 )
-from server.jobs.readwork import RunSpan, decimated, frame_of, iter_decimated, mat_bytes, run_frame, run_mat_bytes
+from server.jobs.readwork import (
+    RunSpan,
+    decimated,
+    frame_of,
+    iter_decimated,
+    mat_bytes,
+    run_frame,
+    run_mat_bytes,
+    run_replay_text,
+)
 from server.runs.recorder import RunStore, info_public, session_blocks, steps_between
 from server.settings import Settings
 from sim_core.config.values import to_json
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import header
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -229,8 +238,9 @@ def run_csv(
     check_rows(rows, settings.max_read_rows, f"run {run_id}")
     slot = take_slot(jobs, rows, Lo.N_L, "csv")
     span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
+    texts = itertools.chain([header()], run_csv_lines(span))
     return StreamingResponse(
-        holding((text.encode("ascii") for text in run_csv_chunks(span)), jobs, slot),
+        holding((text.encode("ascii") for text in texts), jobs, slot),
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.csv"'},
     )
@@ -240,9 +250,8 @@ def run_csv(
 def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
-    doc = library.replay_document(run_id)
     return Response(
-        offloaded(replay_text, doc),  # (its size: IWIP_MAX_RUN_EVENTS changes at most)
+        offloaded(run_replay_text, str(library.path), run_id),  # (its size: IWIP_MAX_RUN_EVENTS changes at most)
         media_type="application/json",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.json"'},
     )

@@ -10,7 +10,6 @@ file is built there too, from a log the session log budget bounds.
 
 from __future__ import annotations
 
-import json
 import weakref
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
@@ -22,7 +21,6 @@ from server.jobs.heavy import iter_offloaded
 from server.jobs.pool import JobPool, Slot
 from server.jobs.readwork import Piece, RunSpan, json_piece, run_csv_text, run_piece
 from server.streaming.queue import dumps
-from sim_core.io.logcsv import header
 
 T = TypeVar("T")
 
@@ -107,13 +105,8 @@ def run_pieces(span: RunSpan, stride: int, t0: float | None, t1: float | None) -
     return iter_offloaded(run_piece, ((s, stride, t0, t1) for s in spans))
 
 
-def run_csv_chunks(span: RunSpan) -> Iterator[str]:
-    """A stored run's CSV (header first), ``PIECE_ROWS`` rows at a time read and formatted in the worker process."""
-    yield header()
+def run_csv_lines(span: RunSpan, t0: float | None = None, t1: float | None = None) -> Iterator[str]:
+    """A stored run's CSV lines (no header) with t0 <= t <= t1 s, ``PIECE_ROWS`` steps at a time
+    read and formatted in the worker process."""
     spans = (span._replace(a=a, b=min(span.b, a + PIECE_ROWS)) for a in range(span.a, span.b, PIECE_ROWS))
-    yield from iter_offloaded(run_csv_text, ((s,) for s in spans))
-
-
-def replay_text(doc: dict[str, Any]) -> str:
-    """A replay document as the download's JSON text (indented): the worker's part of replay.json."""
-    return json.dumps(doc, indent=1)
+    return iter_offloaded(run_csv_text, ((s, t0, t1) for s in spans))

@@ -9,6 +9,7 @@ of its text holds the lab process's GIL. A stored run is read straight from the 
 from __future__ import annotations
 
 import io
+import json
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, NamedTuple
 
@@ -22,13 +23,15 @@ from sim_core.io.logcsv import rows_to_csv
 from sim_core.io.matio import save_log
 from sim_core.runlib import RunLibrary
 
-_libraries: dict[str, RunLibrary] = {}  # this worker's open library files, by path
+OPEN_LIBRARIES = 4  # library files one worker keeps open (the least recently used is closed beyond)
+_libraries: dict[str, RunLibrary] = {}  # this worker's open library files, by path, least recently used first
 
 
 def _library(path: str) -> RunLibrary:
-    library = _libraries.get(path)
-    if library is None:
-        library = _libraries[path] = RunLibrary(path)
+    library = _libraries.pop(path, None) or RunLibrary(path)
+    _libraries[path] = library
+    while len(_libraries) > OPEN_LIBRARIES:
+        _libraries.pop(next(iter(_libraries))).close()
     return library
 
 
@@ -155,10 +158,15 @@ def run_frame(span: RunSpan, stride: int, t0: float | None, t1: float | None, me
     )
 
 
-def run_csv_text(span: RunSpan) -> str:
-    """A stored run's rows of ``span`` (every column) as CSV lines without header."""
-    parts = [rows for _s, rows in _blocks(span)]
+def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None) -> str:
+    """A stored run's rows of ``span`` (every column) with t0 <= t <= t1 s as CSV lines without header."""
+    parts = [rows[slice(*time_slice(rows, Lo.L_T, t0, t1))] for _s, rows in _blocks(span)]
     return rows_to_csv(np.concatenate(parts)) if parts else ""
+
+
+def run_replay_text(path: str, run_id: str) -> str:
+    """A stored run's replay document as the download's JSON text (indented)."""
+    return json.dumps(_library(path).replay_document(run_id), indent=1)
 
 
 def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:

@@ -154,7 +154,7 @@ def test_a_later_control_request_ends_a_step_request_early(live_server: Callable
 
 @pytest.mark.timeout(180)
 def test_the_loop_keeps_time_during_eight_parallel_exports(live_server: Callable[..., LiveServer]) -> None:
-    srv = live_server(default_autostart=True)
+    srv = live_server(default_autostart=True, max_jobs=8)  # each export takes a job slot: all 8 admitted
     n = 30_000  # rows: long enough to see the stream during the work (bench loop: 10^6)
     with httpx.Client(base_url=srv.http, timeout=150) as http:
         http.post("/api/sessions", json={"id": "big"}).raise_for_status()
