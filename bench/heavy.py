@@ -48,13 +48,10 @@ def _memory(pid: int) -> tuple[float, float]:
     return int(fields["VmRSS"].split()[0]) / 1024, int(fields["VmHWM"].split()[0]) / 1024
 
 
-def _stored_run(db: Path, rows: int) -> str:
-    from sim_core import Simulation
-    from sim_core.config.presets import load_preset
+def stored_run(db: Path, sim: Any) -> str:
+    """Store the stepped simulation ``sim`` as a finished run (of everybody's) in the library file ``db``; its id."""
     from sim_core.runlib import RunLibrary
 
-    sim = Simulation(dict(load_preset("sim-s1-case1").overrides), preset="sim-s1-case1")
-    sim.step(rows)
     library = RunLibrary(db)
     run = library.begin_run(dt=sim.dt, config=sim.reset_config, preset=sim.preset, controller="astw", session="old")
     library.append_rows(run, 0, sim.log)
@@ -120,7 +117,12 @@ def run(rows: int = 300_000) -> list[dict[str, Any]]:
     """Run the phases against a fresh server; one dict of figures per phase."""
     with tempfile.TemporaryDirectory(prefix="iwip-bench-heavy-") as tmp:
         db = Path(tmp) / "runs.sqlite"
-        run_id = _stored_run(db, rows)
+        from sim_core import Simulation
+        from sim_core.config.presets import load_preset
+
+        sim = Simulation(dict(load_preset("sim-s1-case1").overrides), preset="sim-s1-case1")
+        sim.step(rows)
+        run_id = stored_run(db, sim)
         env = {"IWIP_DEFAULT_AUTOSTART": "true", "IWIP_RUNLIB_PATH": str(db), "IWIP_MAX_JOBS": "16"}
         env["IWIP_DATA_DIR"] = tmp
         with served_lab(env) as (proc, port):

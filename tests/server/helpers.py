@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -10,6 +12,7 @@ from typing import Any
 import numpy as np
 import uvicorn
 from fastapi.testclient import TestClient
+from websockets.sync.client import connect
 
 from server.app import create_app
 from server.main import bind
@@ -113,6 +116,63 @@ class LiveServer:
         self.sock.close()
 
 
+class StreamWatch:
+    """A client of one session's JSON stream in a thread: the wall time (monotonic s) of every
+    batch and the session's re-sync count it reported."""
+
+    def __init__(self, url: str) -> None:
+        self.arrivals: list[float] = []
+        self.resyncs: list[int] = []
+        self._stop = threading.Event()
+        self._ws = connect(url, max_size=None, compression=None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = json.loads(self._ws.recv(timeout=0.5))
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if msg["type"] == "batch":
+                self.resyncs.append(int(msg["status"]["resyncs"]))
+                self.arrivals.append(time.monotonic())
+
+    def assert_streamed_during(self, t0: float, t1: float, work: str) -> None:
+        """Batches came all along [t0, t1] (wall s): some in each half of it. A loop that waited
+        on the work would send none until it ended. (How long the gaps are, on this machine:
+        ``./lab bench loop``.)"""
+        mid = 0.5 * (t0 + t1)
+        first = [t for t in self.arrivals if t0 < t < mid]
+        second = [t for t in self.arrivals if mid <= t < t1]
+        assert first and second and len(first) + len(second) >= 3, (
+            f"the default stream got {len(first)} + {len(second)} batches during {t1 - t0:.1f} s of {work}"
+        )
+
+    def largest_gap(self, t0: float, t1: float) -> float:
+        """The longest wait between two batches that touches [t0, t1] (wall s)."""
+        times = list(self.arrivals)
+        inside = [i for i, at in enumerate(times) if t0 <= at <= t1]
+        lo = max(0, (inside[0] if inside else 0) - 1)
+        hi = min(len(times), (inside[-1] if inside else len(times) - 1) + 2)
+        return max((b - a for a, b in itertools.pairwise(times[lo:hi])), default=t1 - t0)
+
+    def resyncs_between(self, t0: float, t1: float) -> int:
+        """Re-syncs the session reported from the last batch before ``t0`` to the first after ``t1``."""
+        pairs = list(zip(self.arrivals, self.resyncs, strict=False))
+        before = [r for at, r in pairs if at < t0]
+        after = [r for at, r in pairs if at > t1]
+        return after[0] - before[-1]
+
+    def close(self) -> None:
+        """Stop reading and close the connection."""
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._ws.close()
+
+
 # docs/api.md, "Binary frames": the status block's fields, written out (no server code)
 DOC_STATUS_FIELDS = (
     "t step speed rtf lag jitter resyncs saturated diverged_t fallen fallen_t clients metrics.samples metrics.t0 "
@@ -124,7 +184,6 @@ DOC_STATUS_FIELDS = (
 
 def reference_status(frame: bytes) -> dict[str, Any] | None:
     """The Status of a binary batch frame read as docs/api.md says (None: no status block)."""
-    import json
     import math
     import struct
 

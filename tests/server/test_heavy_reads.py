@@ -3,12 +3,10 @@ job cap and have a size bound: a watched 1 kHz session keeps time while sixteen 
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,13 +15,12 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from websockets.sync.client import connect
 
+from bench.heavy import stored_run
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
-from sim_core.runlib import RunLibrary
 
-from .helpers import LiveServer, headless, manager_of, same, wait_for
+from .helpers import LiveServer, StreamWatch, headless, manager_of, same, wait_for
 
 ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
 
@@ -51,61 +48,11 @@ print(json.dumps(out))
 """
 
 
-class Watch:
-    """One session's JSON stream read in a thread: each batch's arrival (monotonic s) and re-sync count."""
-
-    def __init__(self, url: str) -> None:
-        self.batches: list[tuple[float, int]] = []
-        self._stop = threading.Event()
-        self._ws = connect(url, max_size=None, compression=None)
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = json.loads(self._ws.recv(timeout=0.5))
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-            if msg["type"] == "batch":
-                self.batches.append((time.monotonic(), int(msg["status"]["resyncs"])))
-
-    def after(self, t: float) -> bool:
-        """A batch arrived after ``t``."""
-        return any(at > t for at, _r in self.batches)
-
-    def largest_gap(self, t0: float, t1: float) -> float:
-        """The longest wait between two batches that touches [t0, t1] (s)."""
-        times = [at for at, _r in self.batches]
-        inside = [i for i, at in enumerate(times) if t0 <= at <= t1]
-        lo = max(0, (inside[0] if inside else 0) - 1)
-        hi = min(len(times), (inside[-1] if inside else len(times) - 1) + 2)
-        return max((b - a for a, b in itertools.pairwise(times[lo:hi])), default=t1 - t0)
-
-    def resyncs(self, t0: float, t1: float) -> int:
-        """Re-syncs the session reported from just before ``t0`` to the first batch after ``t1``."""
-        before = [r for at, r in self.batches if at < t0]
-        after = [r for at, r in self.batches if at > t1]
-        return after[0] - before[-1]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self._ws.close()
-
-
 def _stored_run(db: Path, steps: int = ROWS) -> str:
     """A finished run of ``steps`` steps, made by a headless simulation straight into the library."""
     sim = headless()
     sim.step(steps)
-    library = RunLibrary(db)
-    run = library.begin_run(dt=sim.dt, config=sim.reset_config, preset=sim.preset, controller="astw", session="old")
-    library.append_rows(run, 0, sim.log)
-    library.finish_run(run, reason="reset", replay=sim.replay_document())
-    library.close()
-    return run
+    return stored_run(db, sim)
 
 
 def _load(base: str, paths: list[str], cookie: str) -> list[list[object]]:
@@ -131,19 +78,19 @@ def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long
     rows = "/api/sessions/busy/rows?max_points=1000000"
     exports = [f"/api/runs/{run}/{kind}" for kind in ("export.csv", "export.mat", "replay.json", "rows?format=binary")]
     _load(srv.http, [rows, exports[0]], cookie)  # the formatting process started (a cold start is not the figure)
-    watch = Watch(f"{srv.ws}/api/sessions/default/stream")
+    watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
     try:
-        assert wait_for(lambda: len(watch.batches) > 10, timeout=30)
+        assert wait_for(lambda: len(watch.arrivals) > 10, timeout=30)
         t0 = time.monotonic()
         answers = _load(srv.http, [rows] * 8 + exports * 2, cookie)
         t1 = time.monotonic()
-        assert wait_for(lambda: watch.after(t1), timeout=30)
+        assert wait_for(lambda: any(t > t1 for t in watch.arrivals), timeout=30)
     finally:
         watch.close()
     assert [a[0] for a in answers] == [200] * 16, answers
     assert len({a[2] for a in answers[:8]}) == 1 and int(str(answers[0][1])) > ROWS * Lo.N_L * 10  # whole, same
     assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=10)  # every slot given back
-    gap, resyncs = watch.largest_gap(t0, t1), watch.resyncs(t0, t1)
+    gap, resyncs = watch.largest_gap(t0, t1), watch.resyncs_between(t0, t1)
     assert resyncs == 0 and gap <= 0.2, f"during {t1 - t0:.1f} s of reads: {resyncs} re-syncs, largest gap {gap:.3f} s"
 
 

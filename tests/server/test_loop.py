@@ -6,7 +6,6 @@ large its gaps and re-syncs are on this machine is ``./lab bench loop``'s figure
 from __future__ import annotations
 
 import hashlib
-import json
 import subprocess
 import sys
 import threading
@@ -16,11 +15,10 @@ from typing import Any
 
 import httpx
 import pytest
-from websockets.sync.client import connect
 
 from sim_core.io.logcsv import iter_csv
 
-from .helpers import LiveServer, headless, same, wait_for
+from .helpers import LiveServer, StreamWatch, headless, same, wait_for
 
 EIGHT_EXPORTS = """
 import hashlib, sys, threading, httpx
@@ -35,44 +33,6 @@ for t in threads: t.start()
 for t in threads: t.join()
 print(" ".join(digests))
 """
-
-
-class StreamWatch:
-    """A client of one session's stream in a thread: the wall time of every batch."""
-
-    def __init__(self, url: str) -> None:
-        self.arrivals: list[float] = []
-        self._stop = threading.Event()
-        self._ws = connect(url, max_size=None, compression=None)
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = json.loads(self._ws.recv(timeout=0.5))
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-            if msg["type"] == "batch":
-                self.arrivals.append(time.monotonic())
-
-    def assert_streamed_during(self, t0: float, t1: float, work: str) -> None:
-        """Batches came all along [t0, t1] (wall s): some in each half of it. A loop that waited
-        on the work would send none until it ended. (How long the gaps are, on this machine:
-        ``./lab bench loop``.)"""
-        mid = 0.5 * (t0 + t1)
-        first = [t for t in self.arrivals if t0 < t < mid]
-        second = [t for t in self.arrivals if mid <= t < t1]
-        assert first and second and len(first) + len(second) >= 3, (
-            f"the default stream got {len(first)} + {len(second)} batches during {t1 - t0:.1f} s of {work}"
-        )
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self._ws.close()
 
 
 @pytest.mark.timeout(180)
