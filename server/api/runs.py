@@ -13,7 +13,7 @@ import json
 import math
 from collections.abc import Callable, Iterable
 from functools import partial
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 from fastapi import APIRouter, Body, HTTPException, Query, Response, status
@@ -126,17 +126,23 @@ def _check_times(t0: float | None, t1: float | None) -> None:
         )
 
 
+class RowsQuery(NamedTuple):
+    """What a rows request asks for: t0, t1 (s), columns, max_points, format."""
+
+    t0: float | None
+    t1: float | None
+    columns: str | None
+    max_points: int
+    fmt: str
+
+
 def range_answer(
     source: Blocks | tuple[str, str],
+    query: RowsQuery,
     *,
     k: int,
     dt: float,
     start: int,
-    t0: float | None,
-    t1: float | None,
-    columns: str | None,
-    max_points: int,
-    fmt: str,
     jobs: JobPool,
     older: tuple[str, str, int] | None = None,
 ) -> Response:
@@ -146,6 +152,7 @@ def range_answer(
     streamed piece by piece, binary one frame (at most ``max_points`` x columns x 8 B).
     ``older``: (library path, run id, step) of a session whose steps before ``step`` are
     read from the library file (JSON: by the worker process; the lab's writer flushed first)."""
+    t0, t1, columns, max_points, fmt = query
     _check_times(t0, t1)
     names = parse_columns(columns)
     with_t = names if "t" in names else ["t", *names]
@@ -212,18 +219,9 @@ def run_rows(
 ) -> Response:
     """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
     library, info = _visible(conn, run_id, owner)
-    return range_answer(
-        (str(library.path), run_id),
-        k=info["steps"],
-        dt=info["dt"],
-        start=info["first_step"],
-        t0=t0,
-        t1=t1,
-        columns=columns,
-        max_points=max_points,
-        fmt=format,
-        jobs=jobs,
-    )
+    query = RowsQuery(t0, t1, columns, max_points, format)
+    source = (str(library.path), run_id)
+    return range_answer(source, query, k=info["steps"], dt=info["dt"], start=info["first_step"], jobs=jobs)
 
 
 @router.get("/{run_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}})
@@ -349,19 +347,8 @@ def session_rows(
     def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
         return session_blocks(session, a, b, names)
 
-    return range_answer(
-        blocks,
-        k=k,
-        dt=dt,
-        start=start,
-        t0=t0,
-        t1=t1,
-        columns=columns,
-        max_points=max_points,
-        fmt=format,
-        jobs=jobs,
-        older=older,
-    )
+    query = RowsQuery(t0, t1, columns, max_points, format)
+    return range_answer(blocks, query, k=k, dt=dt, start=start, jobs=jobs, older=older)
 
 
 @session_router.get("/{session_id}/export.mat", response_class=Response, responses=MAT_ANSWER)

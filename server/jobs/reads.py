@@ -1,11 +1,13 @@
-"""Heavy reads (rows, CSV and .mat exports, replay documents): a job slot, a size bound, their bytes made in the worker process.
+"""Heavy reads (rows, CSV and .mat exports, replay documents), the lab's side: a job slot, a size bound, the answer streamed from the worker process.
 
 A read whose answer may pass :data:`HEAVY_READ_BYTES` holds a slot of the server's global job
 cap (``server/jobs/pool.py``, ``IWIP_MAX_JOBS``) for as long as it is being sent; one more is
-refused with 429 and a ``Retry-After``. Its text (JSON rows, CSV) is formatted chunk by chunk
-in the worker process of ``server/jobs/heavy.py`` and streamed, so the lab process holds at
-most ``heavy.AHEAD + 1`` chunks (of at most 4096 rows) and their text per request; a .mat
-file is built there too, from a log the session log budget bounds.
+refused with 429 and a ``Retry-After``. What it answers is made by the formatting process of
+``server/jobs/heavy.py`` (``server/jobs/readwork.py``: a stored run read from its library
+file, decoded, decimated and formatted there; a session's in-memory rows copied there in
+parts of at most 4096 rows) and streamed, so the lab process holds at most
+``heavy.AHEAD + 1`` parts and their text per request (binary rows: one frame; .mat: one log
+and file, bounded by the session log budget).
 """
 
 from __future__ import annotations
