@@ -14,7 +14,7 @@ from server.api.deps import JobsDep, SessionDep, SettingsDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.jobs.reads import check_rows, holding, run_csv_lines, take_slot
+from server.jobs.reads import HeldStream, check_rows, run_csv_lines, take_slot
 from server.jobs.readwork import RunSpan
 from server.runs.recorder import session_blocks, steps_between, time_slice
 from sim_core.engine import layout as Lo
@@ -69,8 +69,10 @@ def export_csv(
                 yield text.encode("ascii")
 
     name = f"iwip-{session.id}.csv"
-    return StreamingResponse(
-        holding(chunks(), jobs, slot),
+    return HeldStream(
+        chunks(),
+        jobs,
+        slot,
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )

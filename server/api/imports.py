@@ -22,16 +22,18 @@ from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
-from server.api.deps import ManagerDep, SessionDep
+from server.api.deps import JobsDep, ManagerDep, SessionDep, SettingsDep
 from server.api.models import ImportedSessionInfo
 from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, validation_error
 from server.jobs.heavy import iter_csv_offloaded
+from server.jobs.reads import HeldStream, check_rows, take_slot
 from server.runs.recorder import session_blocks
 from server.sessions import budget, scenario
 from server.sessions.session import Session
 from sim_core import ConfigError, Simulation
 from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, parse_preset, user_presets_dir
 from sim_core.config.values import validate
+from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
 from sim_core.io.logcsv import header
 
@@ -195,17 +197,21 @@ def import_run(session: SessionDep, manager: ManagerDep, req: ImportRequest) -> 
     response_class=StreamingResponse,
     responses={200: {"content": {"application/zip": {}}}},
 )
-def bundle(session: SessionDep) -> StreamingResponse:
+def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> StreamingResponse:
     """The run's CSV and its replay document **of the same control step**, in one zip:
     ``run.csv`` (every row up to that step), ``replay.json`` (``steps`` = that step) and
     ``moment.json`` (``{"step", "t", "session"}``); the run may go on meanwhile. The CSV has the
-    bytes of ``export.csv``, ``replay.json`` repeats it with ``iwip-lab simulate --replay``."""
+    bytes of ``export.csv``, ``replay.json`` repeats it with ``iwip-lab simulate --replay``.
+    A heavy read (``server/jobs/reads.py``): a job slot when large (429 at ``IWIP_MAX_JOBS``),
+    413 beyond ``IWIP_MAX_READ_ROWS`` rows."""
     with session.lock:
         dt = session.sim.dt
         doc = session.replay_document()
         step = int(doc["steps"])
         blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library
     moment = {"session": session.id, "step": step, "t": step * dt, "dt": dt}
+    check_rows(step, settings.max_read_rows, f"session {session.id}'s bundle")
+    slot = take_slot(jobs, step, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
         sink = _Sink()
@@ -223,4 +229,4 @@ def bundle(session: SessionDep) -> StreamingResponse:
 
     name = f"iwip-{session.id}-step{step}.zip"
     headers = {"Content-Disposition": f'attachment; filename="{name}"', "X-IWIP-Step": str(step)}
-    return StreamingResponse(chunks(), media_type="application/zip", headers=headers)
+    return HeldStream(chunks(), jobs, slot, media_type="application/zip", headers=headers)

@@ -26,7 +26,12 @@ _DESCRIPTIONS = {
 }
 _META = ("/api/health", "/api/presets", "/api/controllers", "/api/params")
 _BODY_METHODS = ("post", "put", "patch", "delete")
-_HEAVY_READS = ("/rows", "/export.csv", "/export.mat")  # server/jobs/reads.py: a size bound (413) and a job slot (429)
+_HEAVY_READS = (
+    "/rows",
+    "/export.csv",
+    "/export.mat",
+    "/bundle.zip",
+)  # server/jobs/reads.py: a size bound (413) and a job slot (429)
 
 
 async def _answer(send: Send, status: int, detail: str) -> None:

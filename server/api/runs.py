@@ -27,8 +27,8 @@ from server.api.validation import validation_error
 from server.jobs.heavy import offloaded
 from server.jobs.pool import JobPool
 from server.jobs.reads import (
+    HeldStream,
     check_rows,
-    holding,
     iter_rows_json,
     run_csv_lines,
     run_pieces,
@@ -187,7 +187,7 @@ def range_answer(
         if older is not None and split > a:
             stored = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
             pieces = itertools.chain(run_pieces(stored, stride, t0, t1), pieces)
-    return StreamingResponse(holding(iter_rows_json(head, pieces, a), jobs, slot), media_type="application/json")
+    return HeldStream(iter_rows_json(head, pieces, a), jobs, slot, media_type="application/json")
 
 
 # ---------------------------------------------------------------------------------- runs
@@ -237,8 +237,10 @@ def run_csv(
     slot = take_slot(jobs, rows, Lo.N_L, "csv")
     span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
     texts = itertools.chain([header()], run_csv_lines(span))
-    return StreamingResponse(
-        holding((text.encode("ascii") for text in texts), jobs, slot),
+    return HeldStream(
+        (text.encode("ascii") for text in texts),
+        jobs,
+        slot,
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.csv"'},
     )

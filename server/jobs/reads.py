@@ -12,19 +12,18 @@ and file, bounded by the session log budget).
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Iterable, Iterator
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from fastapi import HTTPException, status
+from fastapi.responses import StreamingResponse
+from starlette.types import Receive, Scope, Send
 
 from server.jobs.heavy import iter_offloaded
 from server.jobs.pool import JobPool, Slot
 from server.jobs.readwork import Piece, RunSpan, json_piece, run_csv_text, run_piece
 from server.streaming.queue import dumps
-
-T = TypeVar("T")
 
 HEAVY_READ_BYTES = 4 * 2**20  # B: a read whose answer may be larger takes a job slot
 TEXT_VALUE_BYTES = 25  # B one value may take in JSON or CSV ("-1.2345678901234567e-308,")
@@ -56,21 +55,21 @@ def check_rows(rows: int, limit: int, what: str) -> None:
         )
 
 
-def holding(chunks: Iterable[T], jobs: JobPool, slot: Slot | None) -> Iterator[T]:
-    """``chunks``, releasing ``slot`` when they end, fail or are dropped (also never started:
-    a client gone before the answer began)."""
+class HeldStream(StreamingResponse):
+    """A streamed answer that gives its job slot (None: none) back however it ends: sent whole,
+    failed, or its client gone mid-answer (the slot goes back then, not when the chunks still
+    in flight are collected)."""
 
-    def run() -> Iterator[T]:
+    def __init__(self, content: Iterable[Any], jobs: JobPool, slot: Slot | None, **kwargs: Any) -> None:
+        super().__init__(content, **kwargs)
+        self.jobs, self.slot = jobs, slot
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         try:
-            yield from chunks
+            await super().__call__(scope, receive, send)
         finally:
-            if slot is not None:
-                jobs.release(slot)
-
-    out = run()
-    if slot is not None:
-        weakref.finalize(out, jobs.release, slot)
-    return out
+            if self.slot is not None:
+                self.jobs.release(self.slot)
 
 
 def iter_rows_json(head: dict[str, Any], pieces: Iterable[Piece], default_first: int) -> Iterator[str]:

@@ -100,7 +100,8 @@ def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_cli
     jobs = lab.app.state.jobs  # type: ignore[attr-defined]
     held = [jobs.acquire("compare"), jobs.acquire("tune", "default")]  # the cap is taken by other jobs
     # 8,000 rows x 29 columns: beyond 4 MiB in JSON or CSV (server/jobs/reads.py), so each takes a slot
-    heavy = ("/api/sessions/default/rows?max_points=1000000", "/api/sessions/default/export.csv")
+    s = "/api/sessions/default"
+    heavy = (f"{s}/rows?max_points=1000000", f"{s}/export.csv", f"{s}/bundle.zip")
     for path in heavy:
         r = lab.get(path)
         assert r.status_code == 429 and "IWIP_MAX_JOBS" in r.json()["detail"], (path, r.text)
@@ -124,7 +125,7 @@ def test_exports_beyond_their_size_bound_get_413_naming_the_setting(
     run = _stored_run(db, 12_000)
     lab = make_client(runlib_path=str(db), max_read_rows=10_000)
     assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 12_000}).status_code == 200
-    for path in (f"/api/runs/{run}/export.csv", "/api/sessions/default/export.csv"):
+    for path in (f"/api/runs/{run}/export.csv", "/api/sessions/default/export.csv", "/api/sessions/default/bundle.zip"):
         r = lab.get(path)
         assert r.status_code == 413 and "IWIP_MAX_READ_ROWS" in r.json()["detail"], (path, r.text)
     window = lab.get("/api/sessions/default/export.csv?t0=1&t1=2")  # a shorter window is served
@@ -177,3 +178,18 @@ def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_
     t = stored.log[5_000:15_001, Lo.L_T]
     assert window["first_step"] == 5_000 and np.array_equal(np.array(window["rows"])[:, 0], _decimated(t, 4))
     assert lab.get(f"/api/runs/{run}/export.csv").text == "".join(iter_csv(stored.log))
+
+
+@pytest.mark.timeout(120)
+def test_a_client_that_leaves_mid_answer_gives_its_job_slot_back(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(max_jobs=1)
+    with httpx.Client(base_url=srv.http, timeout=60) as http:
+        assert http.post("/api/sessions/default/control", json={"action": "step", "steps": 60_000}).status_code == 200
+        with http.stream("GET", "/api/sessions/default/rows?max_points=1000000") as r:
+            assert r.status_code == 200
+            next(r.iter_bytes())  # the answer began: its slot is held
+            assert srv.app.state.jobs.active() == [("read", None)]
+            assert http.get("/api/sessions/default/export.csv").status_code == 429  # the cap is 1
+        # the client closed the connection with most of the answer unread
+        assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=20)
+        assert http.get("/api/sessions/default/export.csv").status_code == 200
