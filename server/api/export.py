@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
-from server.api.deps import SessionDep
+from server.api.deps import JobsDep, SessionDep, SettingsDep
 from server.api.models import ReplayDocument
 from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
-from server.runs.recorder import missing_rows, session_time_blocks, steps_between, time_slice, verify_session_rows
+from server.jobs.reads import HeldStream, check_rows, run_csv_lines, take_slot
+from server.jobs.readwork import RunSpan
+from server.runs.recorder import missing_rows, session_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
@@ -38,36 +40,56 @@ def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
     "/{session_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}}
 )
 def export_csv(
-    session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None, lost: LostQuery = "refuse"
+    session: SessionDep,
+    settings: SettingsDep,
+    jobs: JobsDep,
+    t0: TimeQuery = None,
+    t1: TimeQuery = None,
+    lost: LostQuery = "refuse",
 ) -> StreamingResponse:
     """Every control step since the last reset (or those with t0 <= t <= t1), columns of
     ``sim_core.engine.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
     chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
     the session's in-memory window come from the run library), formatted in
-    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL. Rows
-    the library does not have: 410 (lost; ``lost=skip`` leaves them out) or 409 (not written
-    yet, its writes failing), with their range."""
+    a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL. A long
+    export holds a job slot (429 at ``IWIP_MAX_JOBS``); 413 beyond ``IWIP_MAX_READ_ROWS`` rows.
+    Rows the library does not have: 410 (lost; ``lost=skip`` leaves them out) or 409 (not written
+    yet, its writes failing), with their range; a damaged stored part: 409 naming the run."""
     if t0 is not None and t1 is not None and t1 < t0:
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
     with session.lock:
-        a, b = steps_between(session.sim.dt, t0, t1, session.sim.k)
+        dt, k, in_memory, rec = session.sim.dt, session.sim.k, session.sim.log_start, session.recorder
+    a, b = steps_between(dt, t0, t1, k)
+    check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
     missing = missing_rows(session, a, b, skip_lost=lost == "skip")
     if missing is not None:
         raise missing
     verify_session_rows(session, a, b)  # a damaged stored part answers 409 before the stream begins
-    blocks = session_time_blocks(session, t0, t1)  # rows older than the window come from the run library
+    split = min(max(a, in_memory), b)
+    older: Iterable[str] = ()
+    if rec is not None and rec.run_id is not None and split > a:  # rows that left memory: read by the worker
+        rec.store.flush()
+        older = run_csv_lines(RunSpan(str(rec.store.library.path), rec.run_id, a, split, Lo.COLUMNS), t0, t1)
+    newer = session_blocks(session, split, b)  # a snapshot of the in-memory rows
+    slot = take_slot(jobs, b - a, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
         yield header().encode("ascii")
-        for rows in blocks:
-            for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=CHUNK_ROWS), 1, None):
+        for text in older:
+            yield text.encode("ascii")
+        for _step, rows in newer:
+            for text in itertools.islice(iter_csv_offloaded(window(rows, t0, t1), chunk_rows=CHUNK_ROWS), 1, None):
                 yield text.encode("ascii")
 
     name = f"iwip-{session.id}.csv"
-    return StreamingResponse(
-        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    return HeldStream(
+        chunks(),
+        jobs,
+        slot,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )
 
 

@@ -11,12 +11,13 @@ it (``server/app.py``); a CSV is checked whole before its first byte is sent; DE
 
 from __future__ import annotations
 
-import io
+import itertools
 import json
 import math
 import sqlite3
-from collections.abc import Callable, Iterable, Iterator
-from typing import Annotated, Any, Literal
+from collections.abc import Callable, Iterable
+from functools import partial
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 from fastapi import APIRouter, Body, HTTPException, Query, Response, status
@@ -24,11 +25,31 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.requests import HTTPConnection
 
-from server.api.deps import OwnerDep, SessionDep, SettingsDep
+from server.api.deps import JobsDep, OwnerDep, SessionDep, SettingsDep
 from server.api.export import LostQuery
 from server.api.models import ReplayDocument, Rows, RunDetail, RunInfo
 from server.api.validation import validation_error
-from server.jobs.heavy import iter_csv_offloaded
+from server.jobs.heavy import offloaded
+from server.jobs.pool import JobPool
+from server.jobs.reads import (
+    HeldStream,
+    check_rows,
+    iter_rows_json,
+    run_csv_lines,
+    run_pieces,
+    session_pieces,
+    take_slot,
+)
+from server.jobs.readwork import (
+    RunSpan,
+    decimated,
+    frame_of,
+    iter_decimated,
+    mat_bytes,
+    run_frame,
+    run_mat_bytes,
+    run_replay_text,
+)
 from server.runs.recorder import (
     RunStore,
     info_public,
@@ -36,20 +57,17 @@ from server.runs.recorder import (
     missing_rows,
     session_blocks,
     steps_between,
-    time_slice,
+    verify_session_rows,
 )
 from server.settings import Settings
-from server.streaming.queue import dumps, rows_json
-from server.streaming.view import binary_frame
 from sim_core.config.values import to_json
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
-from sim_core.io.matio import save_log
+from sim_core.io.logcsv import header
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 from sim_core.runlib.damage import (
     DamagedRunError,
     delete_damaged,
-    guarded,
     is_damage,
     readable_runs,
     reading,
@@ -61,6 +79,7 @@ session_router = APIRouter(prefix="/api/sessions", tags=["runs"])
 
 DEFAULT_POINTS = 100_000
 MAX_POINTS = 1_000_000
+CSV_CHUNK_ROWS = 2000  # rows of one CSV chunk formatted in the worker process
 TimeQuery = Annotated[
     float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s (t1 >= t0: 422 otherwise)")
 ]
@@ -153,45 +172,33 @@ def _check_times(t0: float | None, t1: float | None) -> None:
         )
 
 
-def decimated(
-    blocks: Iterable[tuple[int, np.ndarray]], stride: int, t_col: int, t0: float | None, t1: float | None
-) -> tuple[int | None, np.ndarray]:
-    """(first step answered, rows): the rows of ``blocks`` with t0 <= t <= t1 whose step is a
-    multiple of ``stride``, plus the last such row."""
-    kept: list[np.ndarray] = []
-    first: int | None = None
-    last: np.ndarray | None = None
-    last_taken = False
-    for block_step, block in blocks:
-        lo, hi = time_slice(block, t_col, t0, t1)
-        rows, step = block[lo:hi], block_step + lo
-        if rows.shape[0] == 0:
-            continue
-        idx = np.arange((-step) % stride, rows.shape[0], stride)
-        if idx.size:
-            kept.append(rows[idx])
-            first = step + int(idx[0]) if first is None else first
-        last = rows[-1:]
-        last_taken = idx.size > 0 and idx[-1] == rows.shape[0] - 1
-    if last is not None and not last_taken:
-        kept.append(last)
-    width = len(kept[0][0]) if kept else 0
-    return first, (np.concatenate(kept) if kept else np.empty((0, width)))
+class RowsQuery(NamedTuple):
+    """What a rows request asks for: t0, t1 (s), columns, max_points, format."""
+
+    t0: float | None
+    t1: float | None
+    columns: str | None
+    max_points: int
+    fmt: str
 
 
 def range_answer(
-    blocks: Blocks,
+    source: Blocks | tuple[str, str],
+    query: RowsQuery,
     *,
     k: int,
     dt: float,
     start: int,
-    t0: float | None,
-    t1: float | None,
-    columns: str | None,
-    max_points: int,
-    fmt: str,
+    jobs: JobPool,
+    older: tuple[str, str, int] | None = None,
 ) -> Response:
-    """The rows of a run or a session over [t0, t1] s, decimated to at most ``max_points`` rows."""
+    """The rows over [t0, t1] s of a session (``source``: its blocks) or of a stored run
+    (``source``: library path and run id), decimated to at most ``max_points`` rows; a large
+    answer holds a job slot (``server/jobs/reads.py``). Made in the worker process: JSON
+    streamed piece by piece, binary one frame (at most ``max_points`` x columns x 8 B).
+    ``older``: (library path, run id, step) of a session whose steps before ``step`` are
+    read from the library file (JSON: by the worker process; the lab's writer flushed first)."""
+    t0, t1, columns, max_points, fmt = query
     _check_times(t0, t1)
     names = parse_columns(columns)
     with_t = names if "t" in names else ["t", *names]
@@ -199,44 +206,34 @@ def range_answer(
     a = max(a, start)
     b = max(a, b)
     stride = max(1, math.ceil((b - a) / (max_points - 1))) if b > a else 1
-    first, rows = decimated(blocks(a, b, with_t), stride, 0, t0, t1)
-    if "t" not in names:
-        rows = rows[:, 1:]
-    first_step = first if first is not None else a
+    slot = take_slot(jobs, min(max_points, (b - a) // stride + 2), len(names), fmt)
+    span = RunSpan(source[0], source[1], a, b, with_t, "t" not in names) if isinstance(source, tuple) else None
     if fmt == "binary":
-        meta = dumps({"dt": dt, "columns": names, "available_from": start * dt}).encode()
-        ids = [Lo.L[c] for c in names]
-        frame = binary_frame(first_step, max(0, b - a), stride, rows.reshape(-1, len(names)), ids, "float64", meta)
+        meta = {"dt": dt, "columns": names, "available_from": start * dt}
+        try:
+            if span is not None:
+                frame = offloaded(run_frame, span, stride, t0, t1, meta)
+            else:
+                assert not isinstance(source, tuple)
+                first, rows = decimated(source(a, b, with_t), stride, 0, t0, t1)
+                rows = rows if "t" in names else rows[:, 1:]
+                frame = offloaded(partial(frame_of, a=a, b=b, stride=stride, names=names, meta=meta), first, rows)
+        finally:
+            if slot is not None:
+                jobs.release(slot)
         return Response(frame, media_type="application/octet-stream")
-    head = dumps(
-        {
-            "first_step": first_step,
-            "stride": stride,
-            "dt": dt,
-            "columns": names,
-            "available_from": start * dt,
-            "n_rows": int(rows.shape[0]),
-        }
-    )
-    body = head[:-1] + ',"rows":' + rows_json(rows) + "}"
-    return Response(body, media_type="application/json")
-
-
-def _csv(blocks: Iterable[tuple[int, np.ndarray]], name: str) -> StreamingResponse:
-    def chunks() -> Iterator[bytes]:
-        first = True
-        for _step, rows in blocks:
-            for i, text in enumerate(iter_csv_offloaded(np.ascontiguousarray(rows), chunk_rows=2000)):
-                if i == 0 and not first:
-                    continue  # one header, at the top
-                yield text.encode("ascii")
-            first = False
-        if first:
-            yield from (t.encode("ascii") for t in iter_csv_offloaded(np.empty((0, Lo.N_L)), chunk_rows=2000))
-
-    return StreamingResponse(
-        chunks(), media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="{name}"'}
-    )
+    head = {"stride": stride, "dt": dt, "columns": names, "available_from": start * dt}
+    if span is not None:
+        pieces = run_pieces(span, stride, t0, t1)
+    else:
+        assert not isinstance(source, tuple)
+        split = a if older is None else min(max(a, older[2]), b)
+        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
+        pieces = session_pieces((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
+        if older is not None and split > a:
+            stored = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
+            pieces = itertools.chain(run_pieces(stored, stride, t0, t1), pieces)
+    return HeldStream(iter_rows_json(head, pieces, a), jobs, slot, media_type="application/json")
 
 
 # ---------------------------------------------------------------------------------- runs
@@ -265,35 +262,45 @@ def run_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    *,
+    jobs: JobsDep,
 ) -> Response:
     """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
     library, info = _visible(conn, run_id, owner)
-
-    def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
-        return guarded(run_id, library.iter_rows(run_id, a, b, names))
-
-    return range_answer(
-        blocks,
-        k=info["steps"],
-        dt=info["dt"],
-        start=info["first_step"],
-        t0=t0,
-        t1=t1,
-        columns=columns,
-        max_points=max_points,
-        fmt=format,
-    )
+    verify_rows(library, run_id)  # a damaged stored block answers 409 before the first byte
+    query = RowsQuery(t0, t1, columns, max_points, format)
+    source = (str(library.path), run_id)
+    return range_answer(source, query, k=info["steps"], dt=info["dt"], start=info["first_step"], jobs=jobs)
 
 
 @router.get("/{run_id}/export.csv", response_class=StreamingResponse, responses={200: {"content": {"text/csv": {}}}})
-def run_csv(run_id: str, conn: HTTPConnection, owner: OwnerDep, lost: LostQuery = "refuse") -> StreamingResponse:
+def run_csv(
+    run_id: str,
+    conn: HTTPConnection,
+    owner: OwnerDep,
+    settings: SettingsDep,
+    jobs: JobsDep,
+    lost: LostQuery = "refuse",
+) -> StreamingResponse:
     """The run's stored rows as the lab's CSV (the bytes of ``iwip-lab simulate --out`` for the
-    same steps), streamed block by block; 410 naming the range if it lost rows (``lost=skip``:
-    the others); 409 naming the run if a stored block is damaged (checked before the first byte)."""
+    same steps), streamed block by block, formatted in the worker process; 413 beyond
+    ``IWIP_MAX_READ_ROWS`` rows; 410 naming the range if it lost rows (``lost=skip``: the
+    others); 409 naming the run if a stored block is damaged (checked before the first byte)."""
     library, info = _visible(conn, run_id, owner)
     _refuse_lost(info, lost)
+    rows = info["steps"] - info["first_step"]
+    check_rows(rows, settings.max_read_rows, f"run {run_id}")
     verify_rows(library, run_id)
-    return _csv(guarded(run_id, library.iter_rows(run_id)), f"iwip-run-{run_id}.csv")
+    slot = take_slot(jobs, rows, Lo.N_L, "csv")
+    span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
+    texts = itertools.chain([header()], run_csv_lines(span))
+    return HeldStream(
+        (text.encode("ascii") for text in texts),
+        jobs,
+        slot,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.csv"'},
+    )
 
 
 def _refuse_lost(info: dict[str, Any], lost: str) -> None:
@@ -308,9 +315,9 @@ def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
     with reading(run_id):
-        doc = library.replay_document(run_id)
+        library.replay_document(run_id)  # a damaged run: 409 naming it, before the worker reads it
     return Response(
-        json.dumps(doc, indent=1),
+        offloaded(run_replay_text, str(library.path), run_id),  # (its size: IWIP_MAX_RUN_EVENTS changes at most)
         media_type="application/json",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.json"'},
     )
@@ -318,17 +325,28 @@ def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
 
 @router.get("/{run_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
 def run_mat(
-    run_id: str, conn: HTTPConnection, owner: OwnerDep, settings: SettingsDep, lost: LostQuery = "refuse"
+    run_id: str,
+    conn: HTTPConnection,
+    owner: OwnerDep,
+    settings: SettingsDep,
+    jobs: JobsDep,
+    lost: LostQuery = "refuse",
 ) -> Response:
-    """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``).
-    Built in memory: refused (409) beyond the session log budget; 410 if it lost rows (as CSV's)."""
+    """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``),
+    built in the worker process from the rows in memory: refused (413) beyond the session log
+    budget (``IWIP_SESSION_LOG_BUDGET``); 410 if it lost rows (as CSV's); 409 if damaged."""
     library, info = _visible(conn, run_id, owner)
     _refuse_lost(info, lost)
-    _check_mat_size(info["steps"] - info["first_step"], settings)
-    with reading(run_id):
-        log = library.rows(run_id)
-    meta = mat_meta(run_id, info)
-    return _mat_response(log, meta, f"iwip-run-{run_id}.mat")
+    rows = info["steps"] - info["first_step"]
+    _check_mat_size(rows, settings)
+    verify_rows(library, run_id)
+    slot = take_slot(jobs, rows, Lo.N_L, "mat")
+    try:
+        data = offloaded(run_mat_bytes, str(library.path), run_id, mat_meta(run_id, info))
+        return _mat_response(data, f"iwip-run-{run_id}.mat")
+    finally:
+        if slot is not None:
+            jobs.release(slot)
 
 
 class RunPatch(BaseModel):
@@ -385,11 +403,9 @@ def _deletable(conn: HTTPConnection, run_id: str, owner: str) -> RunLibrary:
         return _runs(conn).library  # (_visible answered 404 for another's)
 
 
-def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
-    buf = io.BytesIO()
-    save_log(buf, log, Lo.COLUMNS, meta)
+def _mat_response(data: bytes, name: str) -> Response:
     return Response(
-        buf.getvalue(),
+        data,
         media_type="application/x-matlab-data",
         headers={"Content-Disposition": f'attachment; filename="{name}"'},
     )
@@ -398,9 +414,9 @@ def _mat_response(log: np.ndarray, meta: dict[str, Any], name: str) -> Response:
 def _check_mat_size(rows: int, settings: Settings) -> None:
     if B.log_bytes(rows) > settings.session_log_budget:
         raise HTTPException(
-            status.HTTP_409_CONFLICT,
+            status.HTTP_413_CONTENT_TOO_LARGE,
             f"{B.describe(rows)} exceed the session log budget of {B.human(settings.session_log_budget)} "
-            "for a .mat export (built in memory); download the CSV (streamed)",
+            "(IWIP_SESSION_LOG_BUDGET) for a .mat export (built in memory); download the CSV (streamed)",
         )
 
 
@@ -413,26 +429,34 @@ def session_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    *,
+    jobs: JobsDep,
 ) -> Response:
     """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
     window: from the run library), ``columns``, at most ``max_points`` rows."""
     with session.lock:
-        k, dt = session.sim.k, session.sim.dt
-        start = 0 if session.recorder is not None else session.sim.log_start
+        k, dt, in_memory, rec = session.sim.k, session.sim.dt, session.sim.log_start, session.recorder
+        start = 0 if rec is not None else in_memory
+    a, b = steps_between(dt, t0, t1, k)
+    verify_session_rows(session, a, b)  # a damaged stored part of the range: 409 before the first byte
+    older = None
+    if rec is not None and rec.run_id is not None and in_memory > 0 and format == "json":
+        rec.store.flush()  # (the worker reads the library file: every row handed over written)
+        older = (str(rec.store.library.path), rec.run_id, in_memory)
 
     def blocks(a: int, b: int | None, names: list[str]) -> Iterable[tuple[int, np.ndarray]]:
         return session_blocks(session, a, b, names)
 
-    return range_answer(
-        blocks, k=k, dt=dt, start=start, t0=t0, t1=t1, columns=columns, max_points=max_points, fmt=format
-    )
+    query = RowsQuery(t0, t1, columns, max_points, format)
+    return range_answer(blocks, query, k=k, dt=dt, start=start, jobs=jobs, older=older)
 
 
 @session_router.get("/{session_id}/export.mat", response_class=Response, responses=MAT_ANSWER)
-def session_mat(session: SessionDep, settings: SettingsDep, lost: LostQuery = "refuse") -> Response:
+def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost: LostQuery = "refuse") -> Response:
     """The session's run since its last reset as a MATLAB .mat file (rows older than its window
-    from the run library); refused (409) beyond the session log budget (built in memory); rows
-    the library does not have: 410 or 409 as the CSV's."""
+    from the run library), built in the worker process; refused (413) beyond the session log
+    budget (``IWIP_SESSION_LOG_BUDGET``, built in memory); rows the library does not have: 410
+    or 409 as the CSV's."""
     with session.lock:
         _check_mat_size(session.sim.k, settings)
         k = session.sim.k
@@ -450,6 +474,11 @@ def session_mat(session: SessionDep, settings: SettingsDep, lost: LostQuery = "r
             "dt": dt,
             "config_json": json.dumps(to_json(sim.reset_config)),
         }
-    parts = [rows for _step, rows in blocks]
-    log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
-    return _mat_response(log, meta, f"iwip-{session.id}.mat")
+    slot = take_slot(jobs, k, Lo.N_L, "mat")
+    try:
+        parts = [rows for _step, rows in blocks]
+        log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
+        return _mat_response(offloaded(mat_bytes, log, meta), f"iwip-{session.id}.mat")
+    finally:
+        if slot is not None:
+            jobs.release(slot)

@@ -1,0 +1,195 @@
+"""Heavy reads (rows, exports of live and stored runs) are made off the lab's interpreter, share the
+job cap and have a size bound: a watched 1 kHz session keeps time while sixteen of them run."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from bench.heavy import stored_run
+from sim_core.engine import layout as Lo
+from sim_core.io.logcsv import iter_csv
+
+from .helpers import LiveServer, StreamWatch, headless, manager_of, same, wait_for
+
+ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
+
+# the requests come from another process (its own GIL), at a lower priority than the lab's
+LOAD = """
+import hashlib, json, os, sys, threading, urllib.error, urllib.request
+os.nice(5)
+base, paths, cookie = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+out = [None] * len(paths)
+def get(i, path):
+    req = urllib.request.Request(base + path, headers={"cookie": cookie})
+    digest, size = hashlib.sha256(), 0
+    try:
+        with urllib.request.urlopen(req, timeout=300) as resp:
+            while chunk := resp.read(1 << 20):
+                digest.update(chunk)
+                size += len(chunk)
+            out[i] = [resp.status, size, digest.hexdigest()]
+    except urllib.error.HTTPError as exc:
+        out[i] = [exc.code, 0, exc.headers.get("retry-after")]
+threads = [threading.Thread(target=get, args=(i, p)) for i, p in enumerate(paths)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(json.dumps(out))
+"""
+
+
+def _stored_run(db: Path, steps: int = ROWS) -> str:
+    """A finished run of ``steps`` steps, made by a headless simulation straight into the library."""
+    sim = headless()
+    sim.step(steps)
+    return stored_run(db, sim)
+
+
+def _load(base: str, paths: list[str], cookie: str) -> list[list[object]]:
+    out = subprocess.run(
+        [sys.executable, "-c", LOAD, base, json.dumps(paths), cookie], capture_output=True, text=True, check=True
+    )
+    answers: list[list[object]] = json.loads(out.stdout)
+    return answers
+
+
+@pytest.mark.timeout(240)
+def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long_gap(
+    live_server: Callable[..., LiveServer], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db)
+    srv = live_server(default_autostart=True, runlib_path=str(db), max_jobs=16)  # every read admitted at once
+    with httpx.Client(base_url=srv.http, timeout=120) as http:
+        assert http.post("/api/sessions", json={"id": "busy"}).status_code == 201
+        r = http.post("/api/sessions/busy/control", json={"action": "step", "steps": ROWS})
+        assert r.status_code == 200, r.text
+        cookie = "; ".join(f"{k}={v}" for k, v in http.cookies.items())
+    rows = "/api/sessions/busy/rows?max_points=1000000"
+    exports = [f"/api/runs/{run}/{kind}" for kind in ("export.csv", "export.mat", "replay.json", "rows?format=binary")]
+    _load(srv.http, [rows, exports[0]], cookie)  # the formatting process started (a cold start is not the figure)
+    watch = StreamWatch(f"{srv.ws}/api/sessions/default/stream")
+    try:
+        assert wait_for(lambda: len(watch.arrivals) > 10, timeout=30)
+        t0 = time.monotonic()
+        answers = _load(srv.http, [rows] * 8 + exports * 2, cookie)
+        t1 = time.monotonic()
+        assert wait_for(lambda: any(t > t1 for t in watch.arrivals), timeout=30)
+    finally:
+        watch.close()
+    assert [a[0] for a in answers] == [200] * 16, answers
+    assert len({a[2] for a in answers[:8]}) == 1 and int(str(answers[0][1])) > ROWS * Lo.N_L * 10  # whole, same
+    assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=10)  # every slot given back
+    gap, resyncs = watch.largest_gap(t0, t1), watch.resyncs_between(t0, t1)
+    assert resyncs == 0 and gap <= 0.2, f"during {t1 - t0:.1f} s of reads: {resyncs} re-syncs, largest gap {gap:.3f} s"
+
+
+def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_client: Callable[..., TestClient]) -> None:
+    lab = make_client(max_jobs=2)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
+    jobs = lab.app.state.jobs  # type: ignore[attr-defined]
+    held = [jobs.acquire("compare"), jobs.acquire("tune", "default")]  # the cap is taken by other jobs
+    # 8,000 rows x 29 columns: beyond 4 MiB in JSON or CSV (server/jobs/reads.py), so each takes a slot
+    s = "/api/sessions/default"
+    heavy = (f"{s}/rows?max_points=1000000", f"{s}/export.csv", f"{s}/bundle.zip")
+    for path in heavy:
+        r = lab.get(path)
+        assert r.status_code == 429 and "IWIP_MAX_JOBS" in r.json()["detail"], (path, r.text)
+        assert int(r.headers["retry-after"]) >= 1
+    small = lab.get("/api/sessions/default/rows?max_points=100&columns=t")  # 100 values: no slot needed
+    assert small.status_code == 200 and len(small.json()["rows"]) == small.json()["n_rows"] <= 100
+    for slot in held:
+        jobs.release(slot)
+    twin = headless()
+    twin.step(8_000)
+    r = lab.get(heavy[0])
+    assert r.status_code == 200 and same(np.array(r.json()["rows"], dtype=float), twin.log)  # every row, exact
+    assert r.json()["first_step"] == 0 and r.json()["n_rows"] == 8_000
+    assert jobs.active() == []  # the read's slot was given back when its answer ended
+
+
+def test_exports_beyond_their_size_bound_get_413_naming_the_setting(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db, 12_000)
+    lab = make_client(runlib_path=str(db), max_read_rows=10_000)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 12_000}).status_code == 200
+    for path in (f"/api/runs/{run}/export.csv", "/api/sessions/default/export.csv", "/api/sessions/default/bundle.zip"):
+        r = lab.get(path)
+        assert r.status_code == 413 and "IWIP_MAX_READ_ROWS" in r.json()["detail"], (path, r.text)
+    window = lab.get("/api/sessions/default/export.csv?t0=1&t1=2")  # a shorter window is served
+    assert window.status_code == 200 and window.text.count("\n") == 1 + 1001
+    assert manager_of(lab).get("default").sim.k == 12_000  # the session untouched
+
+
+def test_a_mat_export_beyond_the_session_log_budget_gets_413_naming_it(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db, 20_000)  # 20,000 rows x 29 columns x 8 B = 4.64 MB
+    lab = make_client(runlib_path=str(db), session_log_budget=4_000_000, server_log_budget=4_000_000)
+    r = lab.get(f"/api/runs/{run}/export.mat")
+    assert r.status_code == 413 and "IWIP_SESSION_LOG_BUDGET" in r.json()["detail"], r.text
+
+
+def _decimated(log: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th row of ``log`` from step 0, plus its last row (docs/api.md, Rows)."""
+    rows = log[::stride]
+    return rows if (log.shape[0] - 1) % stride == 0 else np.concatenate([rows, log[-1:]])
+
+
+def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_reaching_into_the_library(
+    make_client: Callable[..., TestClient], tmp_path: Path
+) -> None:
+    db = tmp_path / "runs.sqlite"
+    run = _stored_run(db, 20_000)  # 5 pieces of at most 4096 rows
+    lab = make_client(runlib_path=str(db), log_window=2.0, runlib_checkpoint=1e-6)
+    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
+    assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: they come from the library
+    stored, live = headless(), headless()
+    stored.step(20_000)
+    live.step(12_000)
+    cols = [Lo.L_TH1, Lo.L_TAU]
+    cases = [  # (path, log, max_points): many pieces, off-grid last rows, columns without t
+        (f"/api/runs/{run}/rows?max_points=1000000", stored.log, 1_000_000),
+        (f"/api/runs/{run}/rows?max_points=1000&columns=theta1,tau", stored.log[:, cols], 1000),
+        ("/api/sessions/w/rows?max_points=1000000", live.log, 1_000_000),
+        ("/api/sessions/w/rows?max_points=7000&columns=theta1,tau", live.log[:, cols], 7000),
+    ]
+    for path, log, max_points in cases:
+        r = lab.get(path).json()
+        stride = math.ceil(log.shape[0] / (max_points - 1))  # docs/api.md: k = ceil(steps / (max_points - 1))
+        expected = _decimated(log, stride)
+        assert (r["stride"], r["first_step"], r["n_rows"]) == (stride, 0, expected.shape[0]), path
+        assert same(np.array(r["rows"], dtype=float), expected), path
+    window = lab.get(f"/api/runs/{run}/rows?t0=5&t1=15.0005&columns=t&max_points=3000").json()  # stride 4
+    t = stored.log[5_000:15_001, Lo.L_T]
+    assert window["first_step"] == 5_000 and np.array_equal(np.array(window["rows"])[:, 0], _decimated(t, 4))
+    assert lab.get(f"/api/runs/{run}/export.csv").text == "".join(iter_csv(stored.log))
+
+
+@pytest.mark.timeout(120)
+def test_a_client_that_leaves_mid_answer_gives_its_job_slot_back(live_server: Callable[..., LiveServer]) -> None:
+    srv = live_server(max_jobs=1)
+    with httpx.Client(base_url=srv.http, timeout=60) as http:
+        assert http.post("/api/sessions/default/control", json={"action": "step", "steps": 60_000}).status_code == 200
+        with http.stream("GET", "/api/sessions/default/rows?max_points=1000000") as r:
+            assert r.status_code == 200
+            next(r.iter_bytes())  # the answer began: its slot is held
+            assert srv.app.state.jobs.active() == [("read", None)]
+            assert http.get("/api/sessions/default/export.csv").status_code == 429  # the cap is 1
+        # the client closed the connection with most of the answer unread
+        assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=20)
+        assert http.get("/api/sessions/default/export.csv").status_code == 200
