@@ -216,11 +216,14 @@ def test_import_a_replay_document_and_pick_a_variant(lab: LabServer, open_page: 
         '[source]\n"controller.astw.gamma1" = "assumption: a browser test"\n'
     )
     page.get_by_test_id("import-file").set_input_files(str(toml))
-    expect(msg).to_contain_text("preset browser-import (saved in your presets)", timeout=TIMEOUT)
+    expect(msg).to_contain_text("running the preset browser-import (saved as your private preset", timeout=TIMEOUT)
     wait_config(page, "controller.astw.gamma1", 40.0)
-    saved = Path(os.environ["IWIP_DATA_DIR"]) / "presets" / "browser-import.toml"
-    assert saved.read_text() == toml.read_text() and not (presets_dir() / "browser-import.toml").exists()
-    expect(page.get_by_test_id("preset-select")).to_have_value("browser-import")
+    (saved,) = (Path(os.environ["IWIP_DATA_DIR"]) / "presets").glob("browser-import.*.toml")  # its key added
+    text = saved.read_text()
+    assert text.startswith("# iwip-lab import; owner ") and text.endswith(toml.read_text())
+    assert not list(presets_dir().glob("browser-import*"))  # never the repository's
+    expect(msg).to_contain_text(saved.stem)
+    expect(page.get_by_test_id("preset-select")).to_have_value(saved.stem)
     saved.unlink()
 
     # the preset's variants: the paper's sweep points
