@@ -29,7 +29,7 @@ from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, exactly_o
 from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, take_slot
-from server.runs.recorder import session_blocks, verify_session_rows
+from server.runs.recorder import missing_rows, session_blocks, verify_session_rows
 from server.sessions import budget, scenario
 from server.sessions.session import Session
 from server.settings import Settings
@@ -227,11 +227,16 @@ def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Streami
     ``moment.json`` (``{"step", "t", "session"}``); the run may go on meanwhile. The CSV has the
     bytes of ``export.csv``, ``replay.json`` repeats it with ``iwip-lab simulate --replay``.
     A heavy read (``server/jobs/reads.py``): a job slot when large (429 at ``IWIP_MAX_JOBS``),
-    413 beyond ``IWIP_MAX_READ_ROWS`` rows."""
+    413 beyond ``IWIP_MAX_READ_ROWS`` rows. Rows the run library does not have: 410 (lost) or
+    409 (not written yet) with their range, as ``export.csv``'s (a bundle is whole or refused)."""
     with session.lock:
-        dt = session.sim.dt
         doc = session.replay_document()
         step = int(doc["steps"])
+    missing = missing_rows(session, 0, step)
+    if missing is not None:
+        raise missing
+    with session.lock:
+        dt = session.sim.dt
         blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library
     verify_session_rows(session, 0, step)  # a damaged stored part: 409 before the first byte
     moment = {"session": session.id, "step": step, "t": step * dt, "dt": dt}

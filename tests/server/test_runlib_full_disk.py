@@ -120,6 +120,8 @@ def test_a_run_on_a_disk_that_fills_and_empties_again_loses_no_row(
         assert answer.status_code == 409, answer.text
         missing = answer.json()["missing"]
         assert missing["lost"] is False and 0 < missing["first_step"] < missing["stop_step"] <= s.sim.log_start
+        bundle = lab.client.get("/api/sessions/default/bundle.zip")  # whole or refused, as the CSV
+        assert bundle.status_code == 409 and bundle.json()["missing"]["lost"] is False, bundle.text
         failing = [r for r in caplog.records if FULL in r.getMessage()]
         assert len(failing) == 1, [r.getMessage() for r in caplog.records]  # one line for the episode
         lab.runs.library.limit_pages(None)  # space comes back
@@ -158,6 +160,8 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     answer = lab.client.get("/api/sessions/default/export.csv")
     assert answer.status_code == 410, answer.text
     assert answer.json()["missing"]["first_step"] == first_lost and answer.json()["missing"]["lost"] is True
+    bundle = lab.client.get("/api/sessions/default/bundle.zip")
+    assert bundle.status_code == 410 and bundle.json()["missing"]["first_step"] == first_lost, bundle.text
     runs.library.limit_pages(None)
     assert wait_for(lambda: runs.writer.failure is None, timeout=30)
     lab.run_for(1.0)
