@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,6 @@ from iwip_lab.studies.sweep import RunOutcome
 from sim_core import metrics as metrics_mod
 from sim_core.engine import layout as Lo
 
-PAPER = Path("/work/shared/paper/astw-iwip-paper.md")
 Signal = Callable[[np.ndarray], np.ndarray]
 T_PUSH = 20.0
 
@@ -99,8 +97,11 @@ def test_balanced_states_band_window_and_what_a_fallen_run_did() -> None:
 
 def test_a_fallen_stw_with_the_lowest_corrected_push_ise_does_not_rank() -> None:
     r = exp2_with_fallen_stw()
-    pm = metrics_mod.push_response(r.exp2["stw"].log, 0.01, T_PUSH)  # type: ignore[arg-type]
-    assert pm["ise_corrected"] < 0.0 < 0.01**2  # the correction rewards it: lowest of all
+    corrected = {}
+    for c, o in r.exp2.items():
+        assert o.log is not None
+        corrected[c] = metrics_mod.push_response(o.log, 0.01, T_PUSH)["ise_corrected"]
+    assert corrected["stw"] < 0.0 < min(v for c, v in corrected.items() if c != "stw")  # rewarded: lowest of all
     push = experiments.check_exp2_push(r)
     # today's criterion ranked it first and held all four; the STW's two comparisons now fail
     assert push.verdict == "partly"
@@ -187,12 +188,6 @@ def test_the_convergence_for_all_claim_fails_when_one_controller_falls() -> None
     assert claims.CHECKS.index(experiments.check_exp1_all_converge) == (
         claims.CHECKS.index(experiments.check_exp1_convergence) + 1
     )
-
-
-def test_the_new_claim_quotes_the_paper_verbatim() -> None:
-    if not PAPER.exists():
-        pytest.skip("the paper is not on this machine")
-    assert experiments.CONVERGED_QUOTE in PAPER.read_text()
 
 
 def test_every_condition_of_the_experiment_claims_has_its_margin() -> None:

@@ -189,14 +189,21 @@ def test_reaching_near_the_end_of_the_run_is_fragile() -> None:
 MU_EPS = ((1e-3, 1e-2), (1e-3, 1e-1), (5.0, 1.0), (0.5, 1e-2))
 
 
+def oscillating(t: np.ndarray) -> np.ndarray:
+    """A bounded 0.057 rad oscillation (rad)."""
+    return 0.057 * np.sin(3.0 * t + 0.3)
+
+
+def decaying(a: float) -> Signal:
+    """theta1 = a e^(-2 t) (rad)."""
+    return lambda t: a * np.exp(-2.0 * t)
+
+
 def test_margins_of_the_scenario1_claims() -> None:
     # (5, 1) oscillates 0.057 rad (bounded): "not stable" by 14 % only; (0.5, 1e-2) diverges
     runs = []
     for i, (mu, eps) in enumerate(MU_EPS):
-        if (mu, eps) == (5.0, 1.0):
-            th: Signal = lambda t: 0.057 * np.sin(3.0 * t + 0.3)  # noqa: E731
-        else:
-            th = (lambda a: lambda t: a * np.exp(-2.0 * t))(1.0 + i)
+        th = oscillating if (mu, eps) == (5.0, 1.0) else decaying(1.0 + i)
         status = "diverged" if (mu, eps) == (0.5, 1e-2) else "ok"
         runs.append(
             outcome(

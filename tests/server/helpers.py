@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from websockets.sync.client import connect
 
 from server.app import create_app
+from server.jobs.pool import JobPool
 from server.main import bind, uvicorn_config
 from server.runs.recorder import RunStore
 from server.sessions.manager import SessionManager
@@ -38,6 +39,12 @@ def manager_of(client: TestClient) -> SessionManager:
     """The app's session manager (to read a session's exact log)."""
     manager: SessionManager = client.app.state.manager  # type: ignore[attr-defined]
     return manager
+
+
+def jobs_of(client: TestClient) -> JobPool:
+    """The app's job pool (its slots: compare, tuner, heavy reads)."""
+    jobs: JobPool = client.app.state.jobs  # type: ignore[attr-defined]
+    return jobs
 
 
 def runs_of(client: TestClient) -> RunStore:

@@ -20,7 +20,7 @@ from bench.heavy import stored_run
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
 
-from .helpers import LiveServer, StreamWatch, headless, manager_of, same, wait_for
+from .helpers import LiveServer, StreamWatch, headless, jobs_of, manager_of, same, wait_for
 
 ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
 
@@ -97,7 +97,7 @@ def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long
 def test_a_heavy_read_at_the_job_cap_gets_429_and_a_small_one_is_served(make_client: Callable[..., TestClient]) -> None:
     lab = make_client(max_jobs=2)
     assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
-    jobs = lab.app.state.jobs  # type: ignore[attr-defined]
+    jobs = jobs_of(lab)
     held = [jobs.acquire("compare"), jobs.acquire("tune", "default")]  # the cap is taken by other jobs
     # 8,000 rows x 29 columns: beyond 4 MiB in JSON or CSV (server/jobs/reads.py), so each takes a slot
     s = "/api/sessions/default"
