@@ -286,11 +286,9 @@ def run_csv(
     same steps), streamed block by block, formatted in the worker process; 413 beyond
     ``IWIP_MAX_READ_ROWS`` rows; 410 naming the range if it lost rows (``lost=skip``: the
     others); 409 naming the run if a stored block is damaged (checked before the first byte)."""
-    library, info = _visible(conn, run_id, owner)
-    _refuse_lost(info, lost)
-    rows = info["steps"] - info["first_step"]
+    library, info, rows = _whole_run(conn, run_id, owner, lost)
     check_rows(rows, settings.max_read_rows, f"run {run_id}")
-    verify_rows(library, run_id)
+    verify_rows(library, run_id)  # (streamed: a damage met once it began could only cut it)
     slot = take_slot(jobs, rows, Lo.N_L, "csv")
     span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
     texts = itertools.chain([header()], run_csv_lines(span))
@@ -303,20 +301,21 @@ def run_csv(
     )
 
 
-def _refuse_lost(info: dict[str, Any], lost: str) -> None:
-    """410 (:func:`lost_rows_error`) for an export of a whole run that lost rows, unless ``lost`` is skip."""
+def _whole_run(conn: HTTPConnection, run_id: str, owner: str, lost: str) -> tuple[RunLibrary, dict[str, Any], int]:
+    """A stored run to export whole: (its library, its info, its rows), visible to ``owner``
+    (404 otherwise); 410 (:func:`lost_rows_error`) if it lost rows, unless ``lost`` is skip."""
+    library, info = _visible(conn, run_id, owner)
     error = lost_rows_error(info["lost_ranges"], info["first_step"], info["steps"], info["dt"])
     if error is not None and lost != "skip":
         raise error
+    return library, info, info["steps"] - info["first_step"]
 
 
 @router.get("/{run_id}/replay.json", response_model=ReplayDocument)
 def run_replay(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> Response:
     """The run's replay document: ``iwip-lab simulate --replay`` repeats it exactly."""
     library, _info = _visible(conn, run_id, owner)
-    with reading(run_id):
-        library.replay_document(run_id)  # a damaged run: 409 naming it, before the worker reads it
-    return Response(
+    return Response(  # (a damaged run: the worker's DamagedRunError, 409)
         offloaded(run_replay_text, str(library.path), run_id),  # (its size: IWIP_MAX_RUN_EVENTS changes at most)
         media_type="application/json",
         headers={"Content-Disposition": f'attachment; filename="iwip-run-{run_id}.json"'},
@@ -335,12 +334,9 @@ def run_mat(
     """The run as a MATLAB .mat file (one vector per column, ``meta``; ``sim_core/io/matio.py``),
     built in the worker process from the rows in memory: refused (413) beyond the session log
     budget (``IWIP_SESSION_LOG_BUDGET``); 410 if it lost rows (as CSV's); 409 if damaged."""
-    library, info = _visible(conn, run_id, owner)
-    _refuse_lost(info, lost)
-    rows = info["steps"] - info["first_step"]
+    library, info, rows = _whole_run(conn, run_id, owner, lost)
     _check_mat_size(rows, settings)
-    verify_rows(library, run_id)
-    slot = take_slot(jobs, rows, Lo.N_L, "mat")
+    slot = take_slot(jobs, rows, Lo.N_L, "mat")  # (a damaged run: the worker's DamagedRunError, 409)
     try:
         data = offloaded(run_mat_bytes, str(library.path), run_id, mat_meta(run_id, info))
         return _mat_response(data, f"iwip-run-{run_id}.mat")

@@ -22,6 +22,7 @@ from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import rows_to_csv
 from sim_core.io.matio import save_log
 from sim_core.runlib import RunLibrary
+from sim_core.runlib.damage import reading
 
 OPEN_LIBRARIES = 4  # library files one worker keeps open (the least recently used is closed beyond)
 _libraries: dict[str, RunLibrary] = {}  # this worker's open library files, by path, least recently used first
@@ -165,8 +166,10 @@ def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None
 
 
 def run_replay_text(path: str, run_id: str) -> str:
-    """A stored run's replay document as the download's JSON text (indented)."""
-    return json.dumps(_library(path).replay_document(run_id), indent=1)
+    """A stored run's replay document as the download's JSON text (indented); a damaged run
+    raises :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
+    with reading(run_id):
+        return json.dumps(_library(path).replay_document(run_id), indent=1)
 
 
 def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:
@@ -177,5 +180,8 @@ def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:
 
 
 def run_mat_bytes(path: str, run_id: str, meta: dict[str, Any]) -> bytes:
-    """A stored run's .mat file (every stored row)."""
-    return mat_bytes(_library(path).rows(run_id), meta)
+    """A stored run's .mat file (every stored row); a damaged run raises
+    :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
+    with reading(run_id):
+        log = _library(path).rows(run_id)
+    return mat_bytes(log, meta)

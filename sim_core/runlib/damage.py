@@ -43,6 +43,9 @@ class DamagedRunError(RunLibraryError):
         self.run_id = run_id
         self.detail = detail
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # (raised in a worker process, re-raised in the lab)
+        return type(self), (self.run_id, self.detail)
+
 
 class DamagedLibraryError(RunLibraryError):
     """A library file that is not a readable SQLite run library (its header or schema damaged)."""
@@ -51,6 +54,9 @@ class DamagedLibraryError(RunLibraryError):
         super().__init__("library", f"{path} is damaged or not a run library ({detail}); see `iwip-lab runs check`")
         self.path = str(path)
         self.detail = detail
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        return type(self), (self.path, self.detail)
 
 
 def is_damage(exc: BaseException) -> bool:

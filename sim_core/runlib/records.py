@@ -111,6 +111,9 @@ class RunLibraryError(ValueError):
         self.field = field
         self.message = message
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # (raised in a worker process, re-raised in the lab)
+        return type(self), (self.field, self.message)
+
 
 class UnknownRunError(KeyError):
     """No run with this id (or not visible to the asker)."""
