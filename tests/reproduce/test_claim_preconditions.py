@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
@@ -17,37 +15,27 @@ from iwip_lab.studies.sweep import RunOutcome
 from sim_core import metrics as metrics_mod
 from sim_core.engine import layout as Lo
 
-Signal = Callable[[np.ndarray], np.ndarray]
+from .synthetic import Signal, outcome, results
+
 T_PUSH = 20.0
 
 
 def run(controller: str, theta1: Signal, *, status: str = "ok", theta2_dot: Signal | None = None) -> RunOutcome:
     """A 24 s run at dt = 0.01 s with this theta1 (rad) and wheel speed (rad/s); u_cmd a square wave."""
-    dt, n = 0.01, 2400
-    t = np.arange(n) * dt
-    log = np.zeros((n, Lo.N_L))
-    log[:, Lo.L_T] = t
-    log[:, Lo.L_TH1] = theta1(t)
-    log[:, Lo.L_TH2D] = theta2_dot(t) if theta2_dot else 5.0 * np.exp(-t)
-    log[:, Lo.L["u_cmd"]] = log[:, Lo.L_TAU] = np.sign(np.sin(200.0 * t))
-    tail = float(np.max(np.abs(log[-200:, Lo.L_TH1])))
-    return RunOutcome(
-        index=0,
-        label=controller,
-        group="",
-        preset=None,
-        controller=controller,
-        values={},
+
+    def square(t: np.ndarray) -> np.ndarray:
+        return np.sign(np.sin(200.0 * t))
+
+    return outcome(
+        controller,
+        {"push.t": T_PUSH},
+        t_end=24.0,
         status=status,
-        message="",
-        t_end=n * dt,
-        dt=dt,
-        metrics=metrics_mod.compute(log, dt),
-        tail_max_abs_theta1=tail,
-        stable=status == "ok" and tail < 0.05,
-        config={"push.t": T_PUSH},
-        wall=0.0,
-        log=log,
+        label=controller,
+        theta1=theta1,
+        theta2_dot=theta2_dot if theta2_dot is not None else (lambda t: 5.0 * np.exp(-t)),
+        u_cmd=square,
+        tau=square,
     )
 
 
@@ -60,11 +48,6 @@ def lying(t: np.ndarray) -> np.ndarray:
     """Fallen near the bottom (3.07 rad), swinging 0.3 rad before the push and 0.1 rad after it:
     its corrected push ISE (window minus the baseline's variance) is negative."""
     return 3.07 + np.where(t < T_PUSH, 0.3, 0.1) * np.sin(5.0 * t)
-
-
-def results(**groups: Any) -> criteria.Results:
-    base: dict[str, Any] = {"s1_case1": [], "s1_case2": [], "s2": [], "s3": {}, "exp1": {}, "exp2": {}}
-    return criteria.Results(**{**base, **groups})
 
 
 def exp2_with_fallen_stw() -> criteria.Results:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
@@ -19,46 +18,7 @@ from iwip_lab.studies.sweep import RunOutcome
 from sim_core import metrics as metrics_mod
 from sim_core.engine import layout as Lo
 
-Signal = Callable[[np.ndarray], np.ndarray] | float
-
-
-def outcome(
-    controller: str = "astw",
-    config: dict[str, Any] | None = None,
-    *,
-    t_end: float = 10.0,
-    dt: float = 0.01,
-    status: str = "ok",
-    label: str = "run",
-    **signals: Signal,
-) -> RunOutcome:
-    """A finished run whose log columns are the given functions of t (others zero)."""
-    n = round(t_end / dt)
-    t = np.arange(n) * dt
-    log = np.zeros((n, Lo.N_L))
-    log[:, Lo.L_T] = t
-    for name, sig in signals.items():
-        log[:, Lo.L[name]] = sig(t) if callable(sig) else sig
-    tail_n = round(2.0 / dt)
-    tail = float(np.max(np.abs(log[-tail_n:, Lo.L_TH1])))
-    return RunOutcome(
-        index=0,
-        label=label,
-        group="",
-        preset=None,
-        controller=controller,
-        values={},
-        status=status,
-        message="",
-        t_end=n * dt,
-        dt=dt,
-        metrics=metrics_mod.compute(log, dt),
-        tail_max_abs_theta1=tail,
-        stable=status == "ok" and tail < 0.05,  # the criterion stated in the report
-        config=config or {},
-        wall=0.0,
-        log=log,
-    )
+from .synthetic import Signal, outcome, results
 
 
 def decaying(t: np.ndarray) -> np.ndarray:
@@ -77,12 +37,6 @@ def scaled(a: float, bump: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
 def square(a: float) -> Callable[[np.ndarray], np.ndarray]:
     """A 100/pi Hz square wave of amplitude ``a``: its total variation scales with ``a``."""
     return lambda t: a * np.sign(np.sin(200.0 * t))
-
-
-def results(**groups: Any) -> criteria.Results:
-    base: dict[str, Any] = {"s1_case1": [], "s1_case2": [], "s2": [], "s3": {}, "exp1": {}, "exp2": {}}
-    base.update(groups)
-    return criteria.Results(**base)
 
 
 def test_verdict_of_counts_conditions() -> None:

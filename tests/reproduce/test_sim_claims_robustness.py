@@ -4,65 +4,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
 
-from iwip_lab.studies import claim_criteria as criteria
 from iwip_lab.studies import claims_simulations as simulations
 from iwip_lab.studies.reproduce import RUN_LENGTH_FACTOR, S3_FINE_DT, plan
 from iwip_lab.studies.s2_family import FAMILY_I, FamilyRow, family_plants, margin_summary
 from iwip_lab.studies.sweep import RunOutcome
-from sim_core import metrics as metrics_mod
 from sim_core.config.values import resolve
 from sim_core.engine import layout as Lo
 
-Signal = Callable[[np.ndarray], np.ndarray] | float
-
-
-def outcome(
-    controller: str = "astw",
-    config: dict[str, Any] | None = None,
-    *,
-    t_end: float = 10.0,
-    dt: float = 0.01,
-    status: str = "ok",
-    label: str = "run",
-    **signals: Signal,
-) -> RunOutcome:
-    """A finished run whose log columns are the given functions of t (others zero)."""
-    n = round(t_end / dt)
-    t = np.arange(n) * dt
-    log = np.zeros((n, Lo.N_L))
-    log[:, Lo.L_T] = t
-    for name, sig in signals.items():
-        log[:, Lo.L[name]] = sig(t) if callable(sig) else sig
-    tail = float(np.max(np.abs(log[-round(2.0 / dt) :, Lo.L_TH1])))
-    return RunOutcome(
-        index=0,
-        label=label,
-        group="",
-        preset=None,
-        controller=controller,
-        values={},
-        status=status,
-        message="",
-        t_end=n * dt,
-        dt=dt,
-        metrics=metrics_mod.compute(log, dt),
-        tail_max_abs_theta1=tail,
-        stable=status == "ok" and tail < 0.05,  # the criterion stated in the report
-        config=config or {},
-        wall=0.0,
-        log=log,
-    )
-
-
-def results(**groups: Any) -> criteria.Results:
-    base: dict[str, Any] = {"s1_case1": [], "s1_case2": [], "s2": [], "s3": {}, "exp1": {}, "exp2": {}}
-    base.update(groups)
-    return criteria.Results(**base)
+from .synthetic import Signal, outcome, results
 
 
 def square(a: float, hz: float = 5.0) -> Callable[[np.ndarray], np.ndarray]:
