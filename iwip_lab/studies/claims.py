@@ -10,14 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from iwip_lab.studies.claim_criteria import Claim, Results
-from iwip_lab.studies.claims_experiments import (
-    check_exp1_all_converge,
-    check_exp1_chattering,
-    check_exp1_convergence,
-    check_exp2_astw_vs_stw,
-    check_exp2_push,
-    check_exp_table1,
-)
+from iwip_lab.studies.claims_experiments import EXPERIMENT_CHECKS
 from iwip_lab.studies.claims_simulations import (
     check_s1_best_mu_eps,
     check_s1_best_pair,
@@ -36,12 +29,7 @@ CHECKS: tuple[Callable[[Results], Claim], ...] = (
     check_s2_200,
     check_s2_reaching,
     check_s3_rejection,
-    check_exp_table1,
-    check_exp1_convergence,
-    check_exp1_all_converge,
-    check_exp1_chattering,
-    check_exp2_push,
-    check_exp2_astw_vs_stw,
+    *EXPERIMENT_CHECKS,
 )
 
 

@@ -426,3 +426,14 @@ def check_exp2_astw_vs_stw(r: Results) -> Claim:
         numbers={**numbers, **_push_numbers(pm, pair)},
         figures=("fig9",),
     )
+
+
+EXPERIMENT_CHECKS = (
+    check_exp_table1,
+    check_exp1_convergence,
+    check_exp1_all_converge,
+    check_exp1_chattering,
+    check_exp2_push,
+    check_exp2_astw_vs_stw,
+)
+"""The experiment claims' checks, in the paper's order (the last of ``claims.CHECKS``; rerun per seed)."""

@@ -17,14 +17,7 @@ from typing import Any
 import numpy as np
 
 from iwip_lab.studies.claim_criteria import Claim, Results, fmt_g
-from iwip_lab.studies.claims_experiments import (
-    check_exp1_all_converge,
-    check_exp1_chattering,
-    check_exp1_convergence,
-    check_exp2_astw_vs_stw,
-    check_exp2_push,
-    check_exp_table1,
-)
+from iwip_lab.studies.claims_experiments import EXPERIMENT_CHECKS
 
 LAB_SEED = 1
 """``sim.seed``'s default: the seed every other run of the lab uses."""
@@ -33,14 +26,6 @@ SEEDS = (LAB_SEED, 2, 3, 4, 5, 6, 7, 8, 9, 10)
 EXTRA_SEEDS = SEEDS[1:]
 SEED_GROUPS = ("exp1", "exp2")
 """The reproduction's groups run again per seed (experiment 1's ideal-sensor runs have no noise)."""
-EXPERIMENT_CHECKS = (
-    check_exp_table1,
-    check_exp1_convergence,
-    check_exp1_all_converge,
-    check_exp1_chattering,
-    check_exp2_push,
-    check_exp2_astw_vs_stw,
-)
 
 
 def experiment_claims(r: Results) -> list[Claim]:
