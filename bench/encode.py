@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from bench.page import page_view
+from server.realtime.schedule import tick_all
 
 ROWS = 33  # control steps per batch: 1 kHz control, 30 Hz stream
 
@@ -34,7 +35,7 @@ def _live_session() -> Any:
     manager = SessionManager(Settings(default_session=False))
     session = manager.create(preset="sim-s1-case1", start=True)
     for _ in range(20):
-        manager.tick_all()
+        tick_all(manager)
         time.sleep(1 / 60)
     session.running = False  # no more ticks: its status stays put (the manager is dropped)
     return session

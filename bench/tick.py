@@ -29,6 +29,7 @@ from collections.abc import Callable
 from typing import Any
 
 from bench.page import page_view
+from server.realtime.schedule import tick_all
 
 
 def _targets() -> list[tuple[Any, str, str]]:
@@ -138,7 +139,7 @@ def profile(n: int, preset: str, duration: float, spin: bool = False) -> int:
             elif delay > 0:
                 await asyncio.sleep(delay)
             c0 = time.thread_time()
-            manager.tick_all()
+            tick_all(manager)
             for sub in subs:  # (as the server's sender: take, and after a send take again)
                 sent = False
                 while (item := sub.take(sent)) is not None:

@@ -12,7 +12,7 @@ CPU time (``time.thread_time``), medians over the ticks of every repeat:
    idle is paying for what the idle time evicted, not for the call);
 2. **the steps**: one session's tick of simulated steps (``round(tick period / dt)`` steps)
    in the compiled kernel, the core kept busy;
-3. **the tick**: ``SessionManager.tick_all`` for N running sessions of the preset with a run
+3. **the tick**: ``server.realtime.schedule.tick_all`` for N running sessions of the preset with a run
    library and no client (each session's tick, the batch's and checkpoints' rules), after
    sleeping to the tick as the server does, and after spinning to it (the core kept busy, so
    the caches stay warm), for N = 1, 4, 16 and 32; with a least-squares line through each,
@@ -38,6 +38,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from server.realtime.schedule import tick_all
 
 SIZES = (1, 4, 16, 32)  # sessions in the ticked manager
 TICKS = 120  # ticks per measurement (2 s at 60 Hz)
@@ -124,13 +126,13 @@ def _tick_us(preset: str, n: int, period: float) -> tuple[float, float, int]:
         try:
             manager = SessionManager(settings, runs=runs)
             first, *_ = [manager.create(preset=preset, start=True) for _ in range(n)]
-            frame = uvloop.run(_page_frame(first, manager.tick_all, period))
-            uvloop.run(_ticks(manager.tick_all, period, TICKS // 4, spin=False))  # (settled first)
+            frame = uvloop.run(_page_frame(first, lambda: tick_all(manager), period))
+            uvloop.run(_ticks(lambda: tick_all(manager), period, TICKS // 4, spin=False))  # (settled first)
             cold: list[float] = []
             hot: list[float] = []
             for _ in range(REPEATS):
-                cold += [t for _, t in uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=False))]
-                hot += [t for _, t in uvloop.run(_ticks(manager.tick_all, period, TICKS, spin=True))]
+                cold += [t for _, t in uvloop.run(_ticks(lambda: tick_all(manager), period, TICKS, spin=False))]
+                hot += [t for _, t in uvloop.run(_ticks(lambda: tick_all(manager), period, TICKS, spin=True))]
         finally:
             runs.close()
     return statistics.median(cold) * 1e6, statistics.median(hot) * 1e6, frame

@@ -38,6 +38,7 @@ from server.auth.security import AccessGuard, is_loopback
 from server.connections import ConnectionBounds, RequestHeads
 from server.jobs import heavy
 from server.jobs.pool import JobPool
+from server.realtime.schedule import Schedule
 from server.runs import restore
 from server.runs.recorder import RunStore
 from server.sessions.errors import SessionError
@@ -61,18 +62,19 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     runs = manager.runs if manager is not None else (RunStore(settings) if settings.runlib else None)
     manager = manager or SessionManager(settings, runs=runs)
     jobs = JobPool(settings.max_jobs, settings.job_workers)
+    schedule = Schedule(manager)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if runs is not None:  # the sessions a dead predecessor left recording (server/runs/restore.py), before
             await asyncio.to_thread(restore.restore_sessions, manager, app.state.access)  # `default` steps
-        await manager.start()
+        await schedule.start()
         try:
             yield
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            await manager.stop()  # archives every session's run ("finished")
+            await schedule.stop()  # archives every session's run ("finished")
             if runs is not None:
                 await asyncio.to_thread(runs.close)  # writes what is queued
 

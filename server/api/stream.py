@@ -10,8 +10,8 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from server.api.deps import AccessDep, OwnerDep, SettingsDep
 from server.auth.privacy import REVOKED_REASON
 from server.jobs.heavy import gated
-from server.sessions.clients import WS_GONE, WS_REVOKED, History
-from server.streaming.messages import Closed, ErrorMessage, query_error
+from server.sessions.clients import History
+from server.streaming.messages import WS_GONE, WS_REVOKED, Closed, ErrorMessage, query_error
 from server.streaming.queue import Batch, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
 from server.streaming.view import StreamQueryError, parse_view

@@ -32,11 +32,11 @@ from fastapi.staticfiles import StaticFiles
 from server.api.deps import get_owner
 from server.auth.privacy import Access
 from server.sessions import timeline
-from server.sessions.clients import WS_GONE, WS_REVOKED
-from server.sessions.core import Listener
 from server.sessions.manager import SessionManager
+from server.sessions.notices import Deleted, Listener, Notice, Revoked
 from server.sessions.perturb import PerturbController
 from server.settings import WEB_DIR, Settings
+from server.streaming.messages import WS_REVOKED
 from server.view3d.geometry import Geometry
 from server.view3d.motion import Reader, SceneInput
 from server.view3d.scene import SceneManager
@@ -64,7 +64,7 @@ def make_reader(manager: SessionManager) -> Reader:
     last: dict[str, SceneInput] = {}
     versions: dict[str, int] = {}
 
-    def changed(session_id: str, message: dict[str, Any]) -> None:
+    def changed(session_id: str, notice: Notice) -> None:
         # any event, reset or deletion: read it afresh (called under the session's lock)
         versions[session_id] = versions.get(session_id, 0) + 1
         configs.pop(session_id, None)
@@ -134,12 +134,11 @@ def _views_closer(proxy: ViserProxy) -> Listener:
     """A manager listener closing the 3D views of a deleted session (its code and reason) and
     those of the browsers that lost a session (a revoked share key: 4403), at once."""
 
-    def on_message(session_id: str, message: dict[str, Any]) -> None:
-        if message.get("type") == "deleted":
-            code = int(message.get("code", WS_GONE))
-            proxy.end(session_id, None, code, str(message.get("reason", "session deleted")))
-        elif message.get("type") == "revoked":
-            proxy.end(session_id, frozenset(message["members"]), WS_REVOKED, str(message["reason"]))
+    def on_message(session_id: str, notice: Notice) -> None:
+        if isinstance(notice, Deleted):
+            proxy.end(session_id, None, notice.code, notice.reason)
+        elif isinstance(notice, Revoked):
+            proxy.end(session_id, notice.members, WS_REVOKED, notice.reason)
 
     return on_message
 

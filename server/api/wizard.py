@@ -33,6 +33,7 @@ from server.jobs.tuner import TuneJob
 from server.runs.recorder import whole_run
 from server.sessions import budget, scenario
 from server.sessions.errors import SessionError
+from server.sessions.notices import Deleted
 from server.sessions.session import Session
 from sim_core import ConfigError
 from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
@@ -418,7 +419,7 @@ def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = Non
             raise SessionError(f"session {session.id!r} is already tuning (DELETE .../tune cancels it)")
         slot = jobs.acquire("tune", session.id)
         job = TuneJob(preset, req.seed, req.budget, req.compare, reading=session.sim.reading or BASELINE_READING)
-        remove = session.add_listener(lambda _sid, msg: job.cancel() if msg.get("type") == "deleted" else None)
+        remove = session.add_listener(lambda _sid, notice: job.cancel() if isinstance(notice, Deleted) else None)
 
         def finished() -> None:
             remove()

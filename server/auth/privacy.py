@@ -41,6 +41,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from server.auth.security import with_set_cookie
 from server.sessions.errors import UnknownSessionError
 from server.sessions.manager import DEFAULT_ID, SessionManager
+from server.sessions.notices import Deleted, Notice
 from server.sessions.session import Session
 from server.view3d import ghosts
 
@@ -118,8 +119,8 @@ class Access:
         self._lock = threading.Lock()
         manager.add_listener(self._on_message)
 
-    def _on_message(self, session_id: str, message: dict[str, Any]) -> None:
-        if message.get("type") == "deleted":
+    def _on_message(self, session_id: str, notice: Notice) -> None:
+        if isinstance(notice, Deleted):
             with self._lock:
                 self._grants.pop(session_id, None)
             ghosts.clear_ghosts(session_id)  # an id reused later must not show these traces

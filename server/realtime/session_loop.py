@@ -13,6 +13,7 @@ import math
 from server.sessions.budget import limit_note, row_cap, time_limit
 from server.sessions.core import SessionCore
 from server.sessions.fallen import Transition
+from server.sessions.notices import Diverged, FallChanged
 
 HEARTBEAT = 0.5  # s between status-only batches while nothing changes
 
@@ -61,12 +62,12 @@ class SessionLoop:
         core = self.core
         room, which = self.room()
         if n > room and core.recorder is not None:  # hand the rows over first (never waits)
-            core.recorder.checkpoint(core._clock(), force=True)
+            core.recorder.checkpoint(core.clock(), force=True)
             room, which = self.room()
         if room == 0 and n > 0:
             core.running = False
             core.note = limit_note(core.settings, self._limits[0], which)
-            core._dirty = True
+            core.dirty = True
         return min(n, room)
 
     def cap_time(self, n: int) -> int:
@@ -78,13 +79,13 @@ class SessionLoop:
     def advance(self, n: int, deadline: float) -> int:
         """Step up to ``n`` whole control steps, stopping early at wall time ``deadline``."""
         core = self.core
-        clock = core._clock
+        clock = core.clock
         done = 0
         sim = core.sim
         while done < n and not sim.diverged:
             left = n - done
-            if core._scheduled:  # an imported run's changes, each at its own step
-                due = core._scheduled[0].step - sim.k
+            if core.scheduled:  # an imported run's changes, each at its own step
+                due = core.scheduled[0].step - sim.k
                 if due <= 0:
                     self._apply_scheduled()
                     continue
@@ -119,20 +120,20 @@ class SessionLoop:
         core = self.core
         sim = core.sim
         core.running = False
-        core._dirty = True
-        core._control_event({"state": "diverged", "reason": sim.diverged_reason})
-        core._emit({"type": "diverged", "reason": sim.diverged_reason, "t": sim.diverged_t})
+        core.dirty = True
+        core.add_control_event({"state": "diverged", "reason": sim.diverged_reason})
+        core.notify(Diverged(sim.diverged_reason, sim.diverged_t))
         core.flush(force=True)
         core.archive("diverged")
 
     def _apply_scheduled(self) -> None:
         core = self.core
         sim = core.sim
-        while core._scheduled and core._scheduled[0].step <= sim.k:
-            ev = core._scheduled.pop(0)
+        while core.scheduled and core.scheduled[0].step <= sim.k:
+            ev = core.scheduled.pop(0)
             sim.set(ev.changes, kind=ev.kind)
-            core._event(sim.events[-1].to_json())
-            core._dirty = True
+            core.add_event(sim.events[-1].to_json())
+            core.dirty = True
 
     def _announce_falls(self, transitions: list[Transition]) -> None:
         """Each change of the fallen detector's state is a ``control`` event and a message."""
@@ -140,9 +141,9 @@ class SessionLoop:
         for tr in transitions:
             state = "fallen" if tr.fallen else "recovered"
             changes = {"state": state, "reason": core.fallen.describe()}
-            core._event({"step": tr.step, "t": tr.t, "kind": "control", "changes": changes})
-            core._emit({"type": state, "t": tr.t})
-            core._dirty = True
+            core.add_event({"step": tr.step, "t": tr.t, "kind": "control", "changes": changes})
+            core.notify(FallChanged(fallen=tr.fallen, t=tr.t))
+            core.dirty = True
 
     # ------------------------------------------------------------------ the tick
     def tick(self, budget: float, jitter: float = 0.0, tick_period: float = 1 / 60) -> None:
@@ -153,7 +154,7 @@ class SessionLoop:
         if not core.lock.acquire(blocking=False):
             return
         try:
-            now = core._clock()
+            now = core.clock()
             if core.running:
                 pacer = core.pacer
                 k = core.sim.k
@@ -163,11 +164,11 @@ class SessionLoop:
                 threshold = core.settings.resync_threshold  # wall s
                 if pacer.overdue(now, k, threshold, allowance=tick_period):  # held up: skip, don't race
                     skipped = pacer.resync(now - tick_period, k)
-                    core._control_event({"resync": skipped})
+                    core.add_control_event({"resync": skipped})
                 n = self.cap_steps(pacer.due(now) - k)
                 if n > 0:
                     self.advance(n, deadline=now + budget)
-                self._paced(core._clock(), jitter)
+                self._paced(core.clock(), jitter)
             else:
                 core.lag = 0.0
             self._publish(now, tick_period)
@@ -183,7 +184,7 @@ class SessionLoop:
         core.jitter = jitter
         if core.running and lag > core.settings.resync_threshold:  # cannot keep up (Pacer.overdue, no allowance)
             skipped = pacer.resync(done, k)
-            core._control_event({"resync": skipped})
+            core.add_control_event({"resync": skipped})
         pacer.record(done, k)
 
     def _publish(self, now: float, tick_period: float) -> None:

@@ -162,7 +162,7 @@ class SessionRecorder:
             if sim.k == 0:
                 return True
             run_id = self._begin(first_step=self.saved)
-        events = session._events[self.events_saved :]
+        events = session.run_events[self.events_saved :]
         if not force and sim.k == self.saved and not events and not self._access_changed():
             return True  # nothing new since the last checkpoint
         rows = sim.log_rows(self.saved, sim.k)
@@ -300,7 +300,7 @@ class SessionRecorder:
         """Hand every row and event to the writer and leave the run recording for the next lab
         process (``server/runs/restore.py``), its events ending with :data:`HAND_OVER` at the
         session's step (the restored session says no row was lost if the library holds them all)."""
-        self.checkpoint(self.session._clock(), force=True, final=True)
+        self.checkpoint(self.session.clock(), force=True, final=True)
         sim = self.session.sim
         if self.run_id is not None and not self.archived:
             event = {"step": sim.k, "t": sim.t, "kind": "control", "changes": dict(HAND_OVER)}
@@ -312,7 +312,7 @@ class SessionRecorder:
         sim = self.session.sim
         if self.archived or (self.run_id is None and sim.k == 0):
             return None
-        self.checkpoint(self.session._clock(), force=True, final=True)
+        self.checkpoint(self.session.clock(), force=True, final=True)
         run_id = self.run_id
         assert run_id is not None
         writer = self.store.writer
@@ -330,7 +330,7 @@ class SessionRecorder:
 
     def keep_from(self) -> int:
         """Rows of steps >= this must stay in memory: not yet handed to the writer or not yet streamed."""
-        return min(self.saved, self.session._published)
+        return min(self.saved, self.session.rows_sent)
 
 
 def session_blocks(

@@ -10,6 +10,7 @@ from server.realtime.session_loop import SessionLoop
 from server.sessions.chunked import step_in_chunks
 from server.sessions.core import SessionCore
 from server.sessions.errors import SessionError
+from server.sessions.notices import Forked
 from server.streaming.messages import Fork
 from sim_core import REGISTRY, Simulation
 from sim_core.config.values import to_json
@@ -52,8 +53,8 @@ class SessionChanges:
         with core.lock:
             self._room_for_a_change()
             clean = core.sim.set(changes)
-            core._event(core.sim.events[-1].to_json())
-            core._dirty = True
+            core.add_event(core.sim.events[-1].to_json())
+            core.dirty = True
             live = {k: v for k, v in clean.items() if REGISTRY[k].live}
             pending = {k: v for k, v in clean.items() if not REGISTRY[k].live}
             return {"applied": to_json(live), "pending": to_json(pending), "step": core.sim.k, "t": core.sim.t}
@@ -69,7 +70,7 @@ class SessionChanges:
                 raise SessionError(f"session {core.id!r} has diverged ({core.reason}); reset it first")
             self._room_for_a_change()
             clean = core.sim.push(force=force, duration=duration, height=height)
-            core._event(core.sim.events[-1].to_json())
+            core.add_event(core.sim.events[-1].to_json())
             return {"step": core.sim.k, "t": core.sim.t, "changes": to_json(clean)}
 
     def hold_push(self, force: float, height: float | None = None) -> dict[str, Any]:
@@ -82,7 +83,7 @@ class SessionChanges:
             if force != 0.0:  # a release always goes through: a held force never sticks
                 self._room_for_a_change()
             clean = core.sim.hold_push(force, height)
-            core._event(core.sim.events[-1].to_json())
+            core.add_event(core.sim.events[-1].to_json())
             return {"step": core.sim.k, "t": core.sim.t, "changes": to_json(clean)}
 
     def control(
@@ -121,7 +122,7 @@ class SessionChanges:
                 core.sim.reset()
                 self._restarted(True)
             if speed is not None:
-                core.pacer.anchor(core._clock(), core.sim.k, speed=speed)
+                core.pacer.anchor(core.clock(), core.sim.k, speed=speed)
             if action == "start":
                 core.running = True
                 core.note = None
@@ -132,14 +133,14 @@ class SessionChanges:
                 core.running = False
                 # windowed: checkpoints free memory as the request goes on, so each chunk is capped instead
                 n = self.loop.cap_steps(steps or 1) if core.recorder is None else self.loop.cap_time(steps or 1)
-            core._dirty = True
+            core.dirty = True
             event = dict(changes or {"action": action})
             if fresh:  # a new run's first event names the speed and variant it starts with (server/runs/restore.py)
                 if core.variant is not None:
                     event.setdefault("variant", core.variant)
                 if core.pacer.speed != 1.0:
                     event.setdefault("speed", core.pacer.speed)
-            core._control_event(event)
+            core.add_control_event(event)
         if n > 0:
             step_in_chunks(self, n, token, core.settings.step_chunk_time)
 
@@ -160,7 +161,7 @@ class SessionChanges:
                 done += got
                 core.flush()
                 if core.recorder is not None:  # capped: hand the rows over now to make room (never waits)
-                    core.recorder.checkpoint(core._clock(), force=m < n - done + got)
+                    core.recorder.checkpoint(core.clock(), force=m < n - done + got)
                 if got < m:
                     break  # diverged
             return done
@@ -172,8 +173,8 @@ class SessionChanges:
             if core.running:
                 core.running = False
                 core.note = note
-                core._dirty = True
-                core._control_event({"action": "pause", "reason": note})
+                core.dirty = True
+                core.add_control_event({"action": "pause", "reason": note})
 
     def fail(self, exc: BaseException) -> None:
         """An unexpected error while stepping: pause with the error as the reason."""
@@ -181,7 +182,7 @@ class SessionChanges:
         with core.lock:
             core.running = False
             core.note = f"internal error: {exc!r}"
-            core._dirty = True
+            core.dirty = True
 
     def adopt_fork(self, forked: Simulation, metrics: RunningMetrics, parent_run: str | None = None) -> None:
         """Continue with ``forked``, a run whose rows before its step ``forked.k`` are this run's
@@ -196,15 +197,15 @@ class SessionChanges:
             if core.recorder is not None:
                 core.recorder.continue_fork(parent_run)
             core.metrics = metrics
-            core._published = forked.k
-            core._events.extend(e.to_json() for e in forked.events)
-            core._events_published = len(core._events)
-            core._control_event({"action": "fork", "step": forked.k, "t": forked.t})
+            core.rows_sent = forked.k
+            core.run_events.extend(e.to_json() for e in forked.events)
+            core.events_sent = len(core.run_events)
+            core.add_control_event({"action": "fork", "step": forked.k, "t": forked.t})
             if core.subscribers:
                 msg = Fork(forked.k, forked.t, core.status(), to_json(forked.config)).to_json()
                 for sub in list(core.subscribers):
                     sub.offer(msg)
-            core._emit({"type": "fork", "step": forked.k})
+            core.notify(Forked(step=forked.k))
 
     def resume_run(self, run_id: str | None, events: list[dict[str, Any]], metrics: RunningMetrics, note: str) -> None:
         """In a session just made around ``sim`` (``SessionManager.adopt``): continue a run
@@ -214,18 +215,18 @@ class SessionChanges:
         core = self.core
         with core.lock:
             core.metrics = metrics
-            core._published = core.sim.k
-            core._events.extend(events)  # (a new list: _restarted)
-            core._events_published = len(core._events)
+            core.rows_sent = core.sim.k
+            core.run_events.extend(events)  # (a new list: _restarted)
+            core.events_sent = len(core.run_events)
             if core.recorder is not None and run_id is not None:
-                core.recorder.resume(run_id, events_saved=len(core._events))
+                core.recorder.resume(run_id, events_saved=len(core.run_events))
             core.running = False
             core.note = note
-            core._control_event({"action": "restore", "reason": note})
+            core.add_control_event({"action": "restore", "reason": note})
 
     def schedule(self, events: list[Event]) -> None:
         """Apply ``events`` (``set``/``push``, steps >= the current one) as the run reaches
         their steps, exactly as :func:`sim_core.engine.simulation.replay` does; a reset drops them."""
         core = self.core
         with core.lock:
-            core._scheduled = sorted(events, key=lambda e: e.step)
+            core.scheduled = sorted(events, key=lambda e: e.step)

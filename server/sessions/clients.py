@@ -10,15 +10,13 @@ from typing import Any
 import numpy as np
 
 from server.sessions.core import SessionCore
-from server.streaming.messages import Closed, Hello
+from server.sessions.notices import Deleted, Revoked
+from server.streaming.messages import WS_GONE, WS_REVOKED, Closed, Hello
 from server.streaming.queue import FULL_VIEW, Batch, Close, Subscriber
 from server.streaming.status import StatusSnapshot
 from server.streaming.view import StreamView, status_block_fields
 from sim_core.config.values import to_json
 from sim_core.engine import layout as Lo
-
-WS_GONE = 4410  # close code: the session was deleted
-WS_REVOKED = 4403  # close code: this browser lost the session (its share key was revoked)
 
 
 @dataclass(frozen=True)
@@ -61,14 +59,14 @@ class SessionClients:
         """Register a stream client of the browser ``owner``: its queue, its hello frame and (if asked) the past rows."""
         core = self.core
         with core.lock:
-            sub = Subscriber(core.settings.client_queue, loop, view=view, clock=core._clock, owner=owner)
+            sub = Subscriber(core.settings.client_queue, loop, view=view, clock=core.clock, owner=owner)
             core.subscribers.add(sub)
             core.touch()
-            core._dirty = True
+            core.dirty = True
             snapshot = core.status_snapshot()
             hello = Hello(
                 session=core.id,
-                first_step=core._published,
+                first_step=core.rows_sent,
                 columns=view.columns,
                 dt=core.sim.dt,
                 status=snapshot.to_dict(),
@@ -79,11 +77,11 @@ class SessionClients:
             ).to_json()
             past: History | None = None
             if history:
-                first = max(core.sim.log_start, core._published - core.settings.history_rows)
+                first = max(core.sim.log_start, core.rows_sent - core.settings.history_rows)
                 past = History(
                     first,
-                    core.sim.log_rows(first, core._published),
-                    list(core._events[: core._events_published]),
+                    core.sim.log_rows(first, core.rows_sent),
+                    list(core.run_events[: core.events_sent]),
                     snapshot,
                     dt=core.sim.dt,
                 )
@@ -98,7 +96,7 @@ class SessionClients:
                 core.last_active = max(core.last_active, sub.last_progress)
             else:
                 core.touch()
-            core._dirty = True
+            core.dirty = True
 
     def has_live_client(self) -> bool:
         """True if a stream client is reading (stalled ones do not count: ``stalled_client_timeout``)."""
@@ -109,7 +107,7 @@ class SessionClients:
     def close_others(self, keep: frozenset[str], reason: str, code: int = WS_REVOKED) -> int:
         """Close the streams of every browser not in ``keep`` (members that lost the session:
         a ``closed`` message with ``reason``, then ``code``) and tell the listeners
-        (``{"type": "revoked", "members": keep, "reason"}``: the 3D views close too); returns
+        (a :class:`~server.sessions.notices.Revoked` notice: the 3D views close too); returns
         how many streams were closed. In-process clients (no owner) stay."""
         core = self.core
         with core.lock:
@@ -118,8 +116,8 @@ class SessionClients:
             for sub in gone:
                 sub.offer(Close(code, reason, msg))
                 core.subscribers.discard(sub)
-            core._dirty = True
-            core._emit({"type": "revoked", "members": keep, "reason": reason})
+            core.dirty = True
+            core.notify(Revoked(members=keep, reason=reason))
             return len(gone)
 
     def close(self, reason: str, code: int = WS_GONE, keep_run: bool = False) -> None:
@@ -137,4 +135,4 @@ class SessionClients:
                 core.archive("finished")
             elif core.recorder is not None:
                 core.recorder.hand_over()
-            core._emit({"type": "deleted", "reason": reason, "code": code})
+            core.notify(Deleted(reason=reason, code=code))

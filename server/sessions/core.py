@@ -25,6 +25,7 @@ import numpy as np
 from server.realtime.pacing import Pacer
 from server.sessions.fallen import FallenDetector
 from server.sessions.live_metrics import RunningMetrics
+from server.sessions.notices import EventNotice, Listener, Notice
 from server.settings import Settings
 from server.streaming.queue import Batch, Subscriber
 from server.streaming.status import N_STATUS, StatusSnapshot, session_block
@@ -35,9 +36,6 @@ if TYPE_CHECKING:
     from server.runs.recorder import SessionRecorder
 
 log = logging.getLogger("iwip.server")
-
-Listener = Callable[[str, dict[str, Any]], None]
-"""``listener(session_id, message)``: called on the thread that made the change; must not block."""
 
 
 class SessionCore:
@@ -65,7 +63,7 @@ class SessionCore:
         self.jitter = 0.0  # s the last tick started late
         self.created = time.time()  # wall time of creation, s since the epoch
         self.subscribers: set[Subscriber] = set()
-        self._clock = clock
+        self.clock = clock
         self._listeners = listeners if listeners is not None else []
         self._own_listeners: list[Listener] = []
         self.pacer = Pacer(sim.dt)
@@ -75,11 +73,11 @@ class SessionCore:
         self.recorder: SessionRecorder | None = None  # records its runs in the run library (server/runs/recorder.py)
         self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
         self.fallen = FallenDetector(settings.fallen_angle, settings.fallen_hold)
-        self._events: list[dict[str, Any]] = []  # the current run's events, oldest first
-        self._events_published = 0  # of _events, those sent to the clients
-        self._scheduled: list[Event] = []  # an imported run's changes waiting for their steps
-        self._published = 0  # the first step not sent to the clients yet
-        self._dirty = True  # the clients get a batch even without new rows
+        self.run_events: list[dict[str, Any]] = []  # the current run's events, oldest first
+        self.events_sent = 0  # of _events, those sent to the clients
+        self.scheduled: list[Event] = []  # an imported run's changes waiting for their steps
+        self.rows_sent = 0  # the first step not sent to the clients yet
+        self.dirty = True  # the clients get a batch even without new rows
 
     # ------------------------------------------------------------------ read
     @property
@@ -152,26 +150,27 @@ class SessionCore:
     # ------------------------------------------------------------------ events, listeners
     def touch(self) -> None:
         """Note activity (requests and clients keep a session from being reaped)."""
-        self.last_active = self._clock()
+        self.last_active = self.clock()
 
     def add_listener(self, listener: Listener) -> Callable[[], None]:
         """Call ``listener(session_id, message)`` on this session's events; returns a remover."""
         self._own_listeners.append(listener)
         return lambda: self._own_listeners.remove(listener) if listener in self._own_listeners else None
 
-    def _emit(self, message: dict[str, Any]) -> None:
+    def notify(self, notice: Notice) -> None:
+        """Tell every listener (the manager's and this session's) ``notice``; a failing listener is logged."""
         for listener in (*self._listeners, *self._own_listeners):
             try:
-                listener(self.id, message)
+                listener(self.id, notice)
             except Exception:
                 log.exception("session %s: listener failed", self.id)
 
-    def _event(self, event: dict[str, Any]) -> None:
-        self._events.append(event)
-        self._emit({"type": "event", "event": event})
+    def add_event(self, event: dict[str, Any]) -> None:
+        self.run_events.append(event)
+        self.notify(EventNotice(event))
 
-    def _control_event(self, changes: dict[str, Any]) -> None:
-        self._event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
+    def add_control_event(self, changes: dict[str, Any]) -> None:
+        self.add_event({"step": self.sim.k, "t": self.sim.t, "kind": "control", "changes": changes})
 
     # ------------------------------------------------------------------ the stream
     def offer_all(self, message: Any) -> None:
@@ -184,19 +183,19 @@ class SessionCore:
         their views (the one frame writer: ``server/streaming/codec.py``); ``force``: even
         without news (the status)."""
         k = self.sim.k
-        events = self._events[self._events_published :]
-        if not force and k == self._published and not events:
+        events = self.run_events[self.events_sent :]
+        if not force and k == self.rows_sent and not events:
             return
         if self.subscribers:  # no client: no batch
             sim = self.sim
-            batch = Batch(self._published, sim.log_rows(self._published, k), events, self.status_snapshot(), sim.dt)
+            batch = Batch(self.rows_sent, sim.log_rows(self.rows_sent, k), events, self.status_snapshot(), sim.dt)
             for sub in list(self.subscribers):
                 batch.encode(sub.view)  # encoded here (the loop's or a step request's thread), once per codec
                 sub.offer(batch)
-        self._published = k
-        self._events_published = len(self._events)
-        self._dirty = False
+        self.rows_sent = k
+        self.events_sent = len(self.run_events)
+        self.dirty = False
 
     def has_news(self) -> bool:
         """True when the clients have not been sent something: rows, events or a change."""
-        return self._dirty or len(self._events) > self._events_published or self.sim.k > self._published
+        return self.dirty or len(self.run_events) > self.events_sent or self.sim.k > self.rows_sent

@@ -1,8 +1,4 @@
-"""The session manager: creates, finds, reaps and deletes sessions, and runs the one loop.
-
-One asyncio task paces every session (``tick_hz`` ticks per second); each running session
-gets an equal share of ``step_budget`` of each tick for stepping, so a session that cannot
-keep up re-syncs and reports a lower real-time factor instead of delaying the others.
+"""The session manager: creates, finds, reaps and deletes sessions (the loop that ticks them: ``server/realtime/schedule.py``).
 
 Interface for the 3D scene and other in-process consumers (``server/view3d/scene.py``)
 ------------------------------------------------------------------------------
@@ -12,23 +8,17 @@ Interface for the 3D scene and other in-process consumers (``server/view3d/scene
   ``{"t", "theta1", "theta1_dot", "theta2", "theta2_dot"}`` (s, rad, rad/s) from
   ``Simulation.state()``; ``session.latest_row()``: the newest log row by column name
   (``tau``, ``push_force``...); ``session.config()``: the resolved configuration (JSON-safe).
-- ``manager.add_listener(fn) -> remove``: ``fn(session_id, message)`` for every session,
-  ``session.add_listener(fn) -> remove`` for one. Messages: ``{"type": "event", "event":
-  Event}`` (kind ``set``, ``push`` or ``control``; a push is kind ``push`` with
-  ``push.t``/``push.force``/``push.duration`` in its changes), ``{"type": "reset"}`` (log
-  restarted), ``{"type": "diverged", "reason", "t"}``, ``{"type": "created"}``,
-  ``{"type": "deleted", "reason", "code"}`` (the streams' close code), ``{"type": "revoked", "members", "reason"}`` (browsers
-  not in ``members`` lost the session: their streams are closed, their 3D views must close). Listeners run on the thread that made the change (the
-  server's event loop or a request thread) while the session's lock is held: they must be
-  quick and must not block (hand the message to your own thread or queue).
+- ``manager.add_listener(fn) -> remove``: ``fn(session_id, notice)`` for every session,
+  ``session.add_listener(fn) -> remove`` for one; the notices (created, deleted, revoked, an
+  event, restarted, diverged, fell or recovered, forked) are the dataclasses of
+  ``server/sessions/notices.py``. Listeners run on the thread that made the change while the
+  session's lock is held: they must be quick and must not block.
 All these methods are thread-safe.
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
-import logging
 import threading
 import time
 from collections.abc import Callable
@@ -38,17 +28,15 @@ from server.ids import new_session_id
 from server.runs.recorder import RunStore
 from server.sessions import budget
 from server.sessions.errors import OwnerSessionLimitError, SessionError, SessionLimitError, UnknownSessionError
+from server.sessions.notices import Created, Listener
 from server.sessions.scenario import build_simulation
-from server.sessions.session import Listener, Session
+from server.sessions.session import Session
 from server.settings import Settings
 from sim_core import Simulation
-
-log = logging.getLogger("iwip.server")
 
 __all__ = ["DEFAULT_ID", "SessionManager", "build_simulation"]
 
 DEFAULT_ID = "default"
-WS_GOING_AWAY = 1001
 
 
 class SessionManager:
@@ -63,8 +51,6 @@ class SessionManager:
         self._sessions: dict[str, Session] = {}
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
-        self._tasks: list[asyncio.Task[None]] = []
-        self.ticks = 0
         if settings.default_session:  # in a lab of several processes, only the home worker's (server/workers.py)
             self.create(DEFAULT_ID, start=settings.default_autostart)
 
@@ -103,7 +89,7 @@ class SessionManager:
             session.running = start
             session.owner = owner  # counted by owned_by from now on (the grant follows: Access.claim)
             self._sessions[session_id] = session
-        session._emit({"type": "created"})
+        session.notify(Created())
         return session
 
     def adopt(self, session_id: str, sim: Simulation, setup: Callable[[Session], None]) -> Session:
@@ -124,7 +110,7 @@ class SessionManager:
             session = Session(session_id, sim, self.settings, self._listeners, self._clock, runs=self.runs)
             setup(session)
             self._sessions[session_id] = session
-        session._emit({"type": "created"})
+        session.notify(Created())
         return session
 
     def owned_by(self, owner: str) -> int:
@@ -187,66 +173,3 @@ class SessionManager:
                 self.delete(session.id, reason=f"idle for {self.settings.idle_timeout:g} s")
                 gone.append(session.id)
         return gone
-
-    # ------------------------------------------------------------------ the loop
-    def tick_all(self, jitter: float = 0.0) -> None:
-        """One loop pass over every session, each isolated from the others' failures: its own
-        :meth:`Session.tick` with an equal share of ``step_budget`` of the tick for stepping.
-        A session whose lock a request holds is skipped this tick (``Session.tick`` only tries it)."""
-        settings = self.settings
-        period = 1.0 / settings.tick_hz
-        sessions = self.sessions()
-        budget = settings.step_budget * period / (sum(1 for s in sessions if s.running) or 1)
-        for session in sessions:
-            try:
-                session.tick(budget, jitter, period)
-            except Exception as exc:
-                self._failed(session, exc)
-        self.ticks += 1
-
-    @staticmethod
-    def _failed(session: Session, exc: Exception) -> None:
-        log.exception("session %s failed", session.id, exc_info=exc)
-        session.fail(exc)
-
-    async def _loop(self) -> None:
-        period = 1.0 / self.settings.tick_hz
-        next_t = self._clock()
-        while True:
-            next_t += period
-            delay = next_t - self._clock()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            else:
-                if -delay > period:  # more than a tick late: start the schedule afresh
-                    next_t = self._clock()
-                await asyncio.sleep(0)
-            self.tick_all(jitter=max(0.0, self._clock() - next_t))
-
-    async def _reaper(self) -> None:
-        while True:
-            await asyncio.sleep(self.settings.reap_interval)
-            try:
-                self.reap()
-            except Exception:
-                log.exception("reaping failed")
-
-    async def start(self) -> None:
-        """Start the loop and the reaper on the running event loop (compiles the kernel first)."""
-        Simulation().step(1)  # numba: compile or load the cached kernel before the first tick
-        self._tasks = [
-            asyncio.create_task(self._loop(), name="iwip-loop"),
-            asyncio.create_task(self._reaper(), name="iwip-reaper"),
-        ]
-
-    async def stop(self, keep_runs: bool = False) -> None:
-        """Stop the loop and close every stream; every session's run is archived, or with
-        ``keep_runs`` left recording with all its rows handed over (``Session.close``)."""
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
-        self._tasks = []
-        for session in self.sessions():
-            session.close("server shutting down", code=WS_GOING_AWAY, keep_run=keep_runs)

@@ -29,13 +29,14 @@ import numpy as np
 from server.realtime.session_loop import HEARTBEAT, SessionLoop
 from server.sessions.budget import window_rows
 from server.sessions.changes import SessionChanges
-from server.sessions.clients import WS_GONE, History, SessionClients
-from server.sessions.core import Listener, SessionCore
+from server.sessions.clients import History, SessionClients
+from server.sessions.core import SessionCore
 from server.sessions.fallen import FallenDetector
 from server.sessions.live_metrics import RunningMetrics
+from server.sessions.notices import Listener, Restarted
 from server.sessions.scenario import scenario_info
 from server.settings import Settings
-from server.streaming.messages import Reset
+from server.streaming.messages import WS_GONE, Reset
 from server.streaming.queue import FULL_VIEW, Subscriber
 from server.streaming.view import StreamView
 from sim_core import Simulation
@@ -202,8 +203,8 @@ class Session(SessionCore):
         first, of every kind (``set``, ``push``, ``control``: start, pause, switches, resets,
         fallen, diverged, re-syncs): what a client that joins late has missed."""
         with self.lock:
-            published = self._events_published
-            return list(self._events[max(0, published - limit) : published])
+            published = self.events_sent
+            return list(self.run_events[max(0, published - limit) : published])
 
     def replay_document(self) -> dict[str, Any]:
         """The run's configuration at its last reset plus every change since (``sim_core.replay``)."""
@@ -219,17 +220,17 @@ class Session(SessionCore):
     def _restarted(self, announce: bool = True) -> None:
         """Bookkeeping after the log restarted (reset, new simulation)."""
         sim = self.sim
-        self.pacer.anchor(self._clock(), sim.k, dt=sim.dt)
+        self.pacer.anchor(self.clock(), sim.k, dt=sim.dt)
         self.metrics = RunningMetrics.for_config(sim.dt, sim.config)
         self.fallen = FallenDetector(self.settings.fallen_angle, self.settings.fallen_hold)
         if sim.k:  # a run that already has rows (a fork): the detector starts from their state
             self.fallen.update(sim.log, sim.log_start)
-        self._scheduled = []
-        self._published = 0
-        self._events = []
-        self._events_published = 0
+        self.scheduled = []
+        self.rows_sent = 0
+        self.run_events = []
+        self.events_sent = 0
         self.loop.restarted()
-        self._dirty = True
+        self.dirty = True
         self.note = None
         self.lag = 0.0
         if self.recorder is not None:
@@ -241,4 +242,4 @@ class Session(SessionCore):
             return
         if self.subscribers:
             self.offer_all(Reset(self.status(), to_json(sim.config)).to_json())
-        self._emit({"type": "reset"})
+        self.notify(Restarted())

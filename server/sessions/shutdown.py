@@ -20,7 +20,8 @@ import uvicorn
 
 from server.jobs import heavy
 from server.jobs.pool import JobPool
-from server.sessions.manager import WS_GOING_AWAY, SessionManager
+from server.sessions.manager import SessionManager
+from server.streaming.messages import WS_GOING_AWAY
 
 SEND_MARGIN = 0.1  # s after the queues are drained, for the last frames to leave
 LATE_GRACE = 0.3  # s more for a client whose batches were dropped to take its closed message

@@ -191,7 +191,7 @@ _codecs_lock = threading.Lock()
 def codec_for(view: StreamView, dt: float) -> ViewCodec:
     """The codec of ``view`` for control period ``dt`` (s): kept on the view for its last dt,
     and the same object for every equal view while one holds it (bounded by the live views)."""
-    cached = view._codec
+    cached = view.codec_cache
     if cached is not None and cached[0] == dt:
         return cached[1]
     key = view.cache_key(dt)
@@ -200,7 +200,7 @@ def codec_for(view: StreamView, dt: float) -> ViewCodec:
         if codec is None:
             codec = ViewCodec(key, len(Lo.COLUMNS))
             _codecs[key] = codec
-    object.__setattr__(view, "_codec", (dt, codec))  # a cache, not part of the (frozen) view's value
+    object.__setattr__(view, "codec_cache", (dt, codec))  # a cache, not part of the (frozen) view's value
     return codec
 
 

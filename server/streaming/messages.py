@@ -110,6 +110,12 @@ class Fork(StreamMessage):
     config: dict[str, Any]
 
 
+# close codes of a stream (and of a 3D view), after its ``closed`` message
+WS_GOING_AWAY = 1001  # the lab shuts down
+WS_REVOKED = 4403  # this browser lost the session (its share key was revoked)
+WS_GONE = 4410  # the session was deleted
+
+
 @dataclass(frozen=True)
 class Closed(StreamMessage):
     """The server closes the stream next (session deleted: 4410, this browser's access revoked: 4403,

@@ -79,7 +79,7 @@ class StreamView:
     fmt: str = "json"
     dtype: str = "float64"
     # (dt, server.streaming.codec.ViewCodec) for the last control period asked: a cache, not the view's value
-    _codec: tuple[float, Any] | None = field(default=None, init=False, repr=False, compare=False)
+    codec_cache: tuple[float, Any] | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def columns(self) -> list[str]:

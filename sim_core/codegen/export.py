@@ -70,7 +70,7 @@ def kernel_vectors(cfg: Mapping[str, Any], duration: float | None = None) -> tup
     sim = Simulation({**cfg, "controller.backend": "kernel"})
     sim.run(duration)
     log = sim.log
-    voltage = sim._p[Lo.P_MOTOR_ON] != 0.0
+    voltage = bool(sim.config["actuator.motor"])  # the DC-motor model: its command is a voltage
     cmd = log[:, Lo.L_VOLT] if voltage else log[:, Lo.L_TAU]
     vec = np.column_stack([log[:, Lo.L_T], log[:, Lo.L_M_TH1 : Lo.L_M_TH2D + 1], cmd])
     return vec, sim

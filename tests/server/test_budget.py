@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 from fastapi.testclient import TestClient
 
+from server.realtime.schedule import tick_all
 from server.sessions.manager import SessionManager
 from sim_core.engine import layout as Lo
 
@@ -42,7 +43,7 @@ def test_a_running_session_pauses_with_budget_reached() -> None:
     manager = SessionManager(lab_settings(tick_hz=50.0, session_log_budget=50 * ROW), clock=clock)
     s = manager.create("a", start=True, speed=10.0)
     for _ in range(10):
-        manager.tick_all()
+        tick_all(manager)
         clock.now += 0.02
     assert s.sim.k == 50 and s.state == "paused"
     assert s.reason is not None and s.reason.startswith("budget reached")

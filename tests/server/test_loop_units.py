@@ -7,6 +7,7 @@ import time
 import pytest
 
 from server.jobs.pool import BusyError, JobPool, StoppingError
+from server.realtime.schedule import tick_all
 from server.sessions.chunked import step_in_chunks
 from server.sessions.errors import SessionError
 from server.sessions.manager import SessionManager
@@ -30,10 +31,10 @@ def test_the_resync_threshold_is_in_wall_seconds_at_any_speed(speed: float, stal
     manager = SessionManager(lab_settings(tick_hz=50.0, resync_threshold=0.1), clock=clock)
     s = manager.create("a", start=True, speed=speed)
     for _ in range(10):
-        manager.tick_all()
+        tick_all(manager)
         clock.now += 0.02
     clock.now += stall  # the process was held up
-    manager.tick_all()
+    tick_all(manager)
     # 50 ms of wall clock at 10x is 0.5 s of simulation: no re-sync (it was one before)
     assert s.pacer.resyncs == resyncs
     if resyncs:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
 
 from fastapi.testclient import TestClient
+
+from server.sessions.notices import Created, Deleted, EventNotice, Notice, Restarted
 
 from .helpers import headless, manager_of, wait_for
 
@@ -43,7 +44,7 @@ def test_requests_count_as_activity(make_client: Callable[..., TestClient]) -> N
 
 def test_scene_interface_state_config_and_event_listeners(client: TestClient) -> None:
     manager = manager_of(client)
-    seen: list[tuple[str, dict[str, Any]]] = []
+    seen: list[tuple[str, Notice]] = []
     remove = manager.add_listener(lambda sid, msg: seen.append((sid, msg)))
     session = manager.get("default")
     client.post("/api/sessions/default/control", json={"action": "step", "steps": 120})
@@ -56,34 +57,28 @@ def test_scene_interface_state_config_and_event_listeners(client: TestClient) ->
     assert row is not None and row["t"] == 119 * 1e-3 and row["theta1"] == twin.log[-1, 1]
 
     client.post("/api/sessions/default/disturbance", json={"force": 4.0})
-    pushes = [m for sid, m in seen if sid == "default" and m["type"] == "event" and m["event"]["kind"] == "push"]
+    pushes = [m for sid, m in seen if sid == "default" and isinstance(m, EventNotice) and m.event["kind"] == "push"]
     assert pushes == [
-        {
-            "type": "event",
-            "event": {"step": 120, "t": 0.12, "kind": "push", "changes": {"push.t": 0.12, "push.force": 4.0}},
-        }
+        EventNotice({"step": 120, "t": 0.12, "kind": "push", "changes": {"push.t": 0.12, "push.force": 4.0}})
     ]
     client.post("/api/sessions/default/control", json={"action": "reset"})
-    assert ("default", {"type": "reset"}) in seen
+    assert ("default", Restarted()) in seen
     client.post("/api/sessions", json={"id": "x"})
     client.delete("/api/sessions/x")
-    assert ("x", {"type": "created"}) in seen and (
-        "x",
-        {"type": "deleted", "reason": "session deleted", "code": 4410},
-    ) in seen
+    assert ("x", Created()) in seen and ("x", Deleted(reason="session deleted", code=4410)) in seen
 
-    own: list[dict[str, Any]] = []
+    own: list[Notice] = []
     remove_own = session.add_listener(lambda sid, msg: own.append(msg))
     remove()
     count = len(seen)
     client.patch("/api/sessions/default/params", json={"controller.astw.mu": 0.002})
     assert len(seen) == count  # removed
-    assert own and own[-1]["event"]["changes"] == {"controller.astw.mu": 0.002}
+    assert isinstance(own[-1], EventNotice) and own[-1].event["changes"] == {"controller.astw.mu": 0.002}
     remove_own()
 
 
 def test_a_failing_listener_does_not_break_the_session(client: TestClient) -> None:
-    def broken(sid: str, msg: dict[str, Any]) -> None:
+    def broken(sid: str, msg: Notice) -> None:
         raise RuntimeError("scene bug")
 
     manager_of(client).add_listener(broken)

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from server.auth.privacy import Access, new_secret
+from server.realtime.schedule import tick_all
 from server.runs.recorder import RunStore, whole_run
 from server.runs.restore import CHUNK, HANDED_OVER_NOTE, NOTE, WINDOW_NOTE, restore_sessions
 from server.sessions.manager import DEFAULT_ID, SessionManager
@@ -44,7 +45,7 @@ def _settings(tmp_path: Path, **overrides: Any) -> Settings:
 def _run(manager: SessionManager, clock: FakeClock, seconds: float) -> None:
     for _ in range(round(seconds / TICK)):
         clock.now += TICK
-        manager.tick_all()
+        tick_all(manager)
 
 
 def _crash(runs: RunStore) -> None:
@@ -389,7 +390,7 @@ def test_a_restored_session_says_rows_were_lost_only_when_they_were(tmp_path: Pa
     handed_steps = handed.sim.k
     crashed_run = crashed.run_id() or ""
     assert runs.library.get_run(crashed_run)["steps"] < crashed.sim.k  # the crash loses these
-    handed.close("server shutting down", keep_run=True)  # what manager.stop(keep_runs=True) does
+    handed.close("server shutting down", keep_run=True)  # what Schedule.stop(keep_runs=True) does
     assert runs.flush(timeout=30)
     runs.close()
     with sqlite3.connect(runs.library.path) as con:  # both processes gone: one stopped, one killed

@@ -15,7 +15,7 @@ from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
 from server.auth.privacy import OWNER_COOKIE, REVOKED_REASON, new_secret
-from server.sessions.clients import WS_GONE, WS_REVOKED
+from server.streaming.messages import WS_GONE, WS_REVOKED
 
 from .helpers import LiveServer, wait_for
 

@@ -25,6 +25,7 @@ from fastapi.testclient import TestClient
 
 from iwip_lab.cli.main import main as cli_main
 from server.app import create_app
+from server.realtime.schedule import tick_all
 from server.runs.recorder import RECORDING, RunStore
 from server.sessions.manager import SessionManager
 from server.sessions.session import Session
@@ -51,7 +52,7 @@ class Lab:
         """Tick the loop at 60 Hz through ``seconds`` of the fake clock (1 ms steps: 1000 rows a second)."""
         for _ in range(round(seconds * 60)):
             self.clock.now += 1 / 60
-            self.manager.tick_all()
+            tick_all(self.manager)
 
     def fill_disk(self) -> None:
         """No page more for the library: its next write fails as on a full disk."""

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from server.realtime.schedule import tick_all
 from server.runs.recorder import RunStore
 from server.sessions.manager import SessionManager
 from sim_core.engine import budget as B
@@ -45,7 +46,7 @@ def test_a_session_at_10x_for_30_simulated_minutes_keeps_its_memory_flat(tmp_pat
     try:
         for i in range(30 * minute_ticks):
             clock.now += tick
-            manager.tick_all()
+            tick_all(manager)
             assert s.sim._log.nbytes <= buffer_cap
             minute = (i + 1) // minute_ticks
             if (i + 1) % minute_ticks == 0 and minute in (20, 30):
@@ -106,7 +107,7 @@ def test_a_disk_slower_than_the_data_pauses_the_session_and_never_the_loop(tmp_p
     try:
         for _ in range(60 * 8):  # 8 s of the fake clock
             clock.now += 1 / 60
-            manager.tick_all()
+            tick_all(manager)
         queued = runs.writer._queue.qsize()
         assert wait_for(lambda: bool(runs.held_threads), timeout=60)  # the writer is at the disk
         held = set(runs.held_threads)
@@ -122,7 +123,7 @@ def test_a_disk_slower_than_the_data_pauses_the_session_and_never_the_loop(tmp_p
     s.control("start")
     for _ in range(60 * 2):
         clock.now += 1 / 60
-        manager.tick_all()
+        tick_all(manager)
     assert s.state == "running"
     assert runs.flush(timeout=30)
     s.archive("finished")

@@ -10,6 +10,7 @@ import json
 import math
 from typing import Any
 
+from server.realtime.schedule import tick_all
 from server.sessions.manager import SessionManager
 from server.sessions.session import Session
 from server.streaming.queue import Batch, Subscriber
@@ -88,7 +89,7 @@ def test_the_status_a_binary_client_reads_is_the_sessions_in_every_state() -> No
 
         s.control("start")
         for _ in range(30):  # half a second of wall clock through the loop's own path
-            manager.tick_all(jitter=0.002)
+            tick_all(manager, jitter=0.002)
             clock.now += PERIOD
         binary, as_json, now = _flushed(s, subs, loop)
         assert binary == now == as_json and now["state"] == "running" and now["step"] == s.sim.k > 400
@@ -101,7 +102,7 @@ def test_the_status_a_binary_client_reads_is_the_sessions_in_every_state() -> No
 
         clock.now += 1.0  # the loop held up for a second: a re-sync (a count distinct from the others)
         for _ in range(2):
-            manager.tick_all()
+            tick_all(manager)
             clock.now += PERIOD
         s.control("pause")
         binary, as_json, now = _flushed(s, subs, loop)

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from server.realtime.schedule import tick_all
 from server.runs.recorder import RunStore
 from server.sessions.manager import SessionManager
 from server.sessions.session import Session
@@ -91,7 +92,7 @@ def _drive(tmp: str) -> tuple[list[Session], Trace]:
             clock.now += 1 / 60
             if tick == 300:
                 clock.now += 0.3  # the process was held up: every running session re-syncs
-            manager.tick_all()
+            tick_all(manager)
             for s in sessions:
                 assert s.recorder is not None
                 trace.append((s.sim.k, s.pacer.resyncs, s.pacer.rtf(), s.recorder.saved))
@@ -109,7 +110,7 @@ def driven(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[list[Sess
 
 def test_every_sessions_log_is_its_headless_replay_bit_for_bit(driven: Any) -> None:
     (plain, falls, diverges, fast), _ = driven
-    kinds = [e["changes"].get("state") for e in falls._events if e["kind"] == "control"]
+    kinds = [e["changes"].get("state") for e in falls.run_events if e["kind"] == "control"]
     assert "fallen" in kinds  # the 40 N push knocked it over
     assert diverges.state == "diverged" and "theta1" in (diverges.sim.diverged_reason or "")
     for session in (plain, falls, diverges, fast):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from server.realtime.pacing import Pacer
+from server.realtime.schedule import tick_all
 from server.sessions.clients import History
 from server.sessions.live_metrics import RunningMetrics
 from server.sessions.manager import SessionManager
@@ -59,9 +60,9 @@ def test_loop_advances_by_the_wall_clock_at_the_set_speed() -> None:
     period = 1 / 50
     start = clock.now
     for _ in range(100):  # 2 s of wall clock
-        manager.tick_all()
+        tick_all(manager)
         clock.now += period
-    manager.tick_all()
+    tick_all(manager)
     elapsed = clock.now - start
     # anchored one tick in the past at the start, so one tick's worth is due at once
     assert s.sim.k == math.floor((elapsed + period) * 3.0 / 1e-3 + 1e-9)
@@ -76,15 +77,15 @@ def test_loop_resyncs_instead_of_racing_after_a_stall() -> None:
     manager, clock = make_manager(tick_hz=50.0)
     s = manager.create("a", start=True)
     for _ in range(10):
-        manager.tick_all()
+        tick_all(manager)
         clock.now += 0.02
     k = s.sim.k
     clock.now += 0.5  # the process was held up for half a second
-    manager.tick_all()
+    tick_all(manager)
     assert s.pacer.resyncs == 1 and s.pacer.skipped == pytest.approx(0.5, abs=0.03)
     assert s.sim.k - k <= 21  # one tick's worth, not the 500 steps of the stall
-    assert any(e["kind"] == "control" and "resync" in e["changes"] for e in s._events)
-    manager.tick_all()
+    assert any(e["kind"] == "control" and "resync" in e["changes"] for e in s.run_events)
+    tick_all(manager)
     assert s.pacer.resyncs == 1  # back in step
 
 
@@ -100,7 +101,7 @@ def test_a_session_that_cannot_keep_up_is_throttled_and_resyncs_alone(monkeypatc
 
     monkeypatch.setattr(heavy.sim, "step", slow_step)
     for _ in range(50):
-        manager.tick_all()
+        tick_all(manager)
         clock.now += 0.02
     assert heavy.pacer.resyncs > 0  # it reports falling behind ...
     assert heavy.sim.k < 0.5 * 10.0 * 1.0 / 1e-3  # ... and ran far below 10x
@@ -188,7 +189,7 @@ def test_a_running_session_pauses_at_the_servers_max_run_time() -> None:
     manager, clock = make_manager(tick_hz=50.0, max_run_time=0.1)
     s = manager.create("a", start=True, speed=10.0)
     for _ in range(10):
-        manager.tick_all()
+        tick_all(manager)
         clock.now += 0.02
     assert s.sim.k == 100 and s.state == "paused"
     assert s.reason is not None and "max_run_time" in s.reason
