@@ -7,6 +7,7 @@
     iwip-lab readings [--json]         list the readings of the paper (--reading NAME on simulate,
                                        sweep, tune, reproduce; reproduce --readings all|a,b: the matrix)
     iwip-lab controllers [--json]      list the controllers and their parameter schemas
+    iwip-lab systems [--json]          list the Class-I systems (iwip, tora, acrobot), name first
     iwip-lab params [--json]           list every configuration key
     iwip-lab tune --preset NAME [--out tuned.toml] [--report tune-report.md] [--seed S] [--budget quick|full]
                                        the paper's 8-step tuning algorithm on headless runs
@@ -222,6 +223,10 @@ def make_parser() -> argparse.ArgumentParser:
     from iwip_lab.cli import runs as runs_cli
 
     runs_cli.add_parser(sub)
+
+    from iwip_lab.cli import systems as systems_cli
+
+    systems_cli.add_parser(sub)
 
     sv = sub.add_parser("serve", help="start the browser lab")
     sv.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else needs a token)")
