@@ -220,6 +220,10 @@ class ClassISystem(ABC):
         dy_du = -m[0, 1] / m[0, 0] if self.tracked == 0 else 1.0
         return -self.design.alpha1 * dy_du
 
+    @abstractmethod
+    def zero_dynamics_poles(self) -> tuple[complex, ...]:
+        """Poles (1/s) of the linearised dynamics on sigma = 0 at the upright, exact model."""
+
     def upright(self) -> Vector:
         """The equilibrium the design stabilises, [q1, q1_dot, q2, q2_dot]."""
         return np.zeros(4)

@@ -151,9 +151,9 @@ class IWIP(ClassISystem):
         z1 = self.momentum(q, qd)
         return -math.atan(c * z1), -c * self.params.m0 * self.params.g * math.sin(q[0]) / (1.0 + (c * z1) ** 2)
 
-    def zero_dynamics_poles(self) -> tuple[float, float]:
-        """Poles of the linearised zero dynamics on sigma = 0 (exact model): -1/alpha1 and -c m0 g, 1/s.
+    def zero_dynamics_poles(self) -> tuple[complex, ...]:
+        """Poles of the linearised zero dynamics on sigma = 0 (exact model): 0, -1/alpha1, -c m0 g (1/s).
 
         On sigma = 0, e = theta1 - theta1d obeys e + alpha1 e_dot = 0 and, on e = 0,
-        z1_dot = -m0 g c z1/sqrt(1 + c^2 z1^2) (28); the wheel angle q2 is cyclic (a pole at 0)."""
-        return -1.0 / self.design.alpha1, -self.design.c * self.params.m0 * self.params.g
+        z1_dot = -m0 g c z1/sqrt(1 + c^2 z1^2) (28); the wheel angle q2 is cyclic (the pole at 0)."""
+        return 0j, complex(-1.0 / self.design.alpha1), complex(-self.design.c * self.params.m0 * self.params.g)

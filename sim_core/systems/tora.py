@@ -156,6 +156,11 @@ class Tora(ClassISystem):
         mm, me, d = pp.M + pp.m, pp.m * pp.e, dz.alpha1 - dz.c * d_me
         return mm * d, mm + dz.c * pp.k * dz.alpha1 * me, pp.k * (dz.c * me + d), pp.k
 
+    def zero_dynamics_poles(self) -> tuple[complex, ...]:
+        """Poles of the linearised zero dynamics on sigma = 0 with the exact model, 1/s:
+        -1/alpha1 and the roots of Mm s^2 + c k m e s + k (the damped core)."""
+        return tuple(complex(r) for r in np.roots(self.zero_dynamics_coefficients()))
+
     def me_margin(self) -> float:
         """The largest (m e)_plant - (m e)_model the design tolerates, alpha1/c (kg m)."""
         return self.design.alpha1 / self.design.c

@@ -8,10 +8,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
 
 from sim_core.systems import SYSTEM_NAMES, get_system, system_class
 from sim_core.systems.base import ClassISystem, describe
 from tests.core import lagrange_oracle as lo
+from tests.core import systems_helpers as helpers
 
 pytestmark = pytest.mark.integration  # the DOP853 integrations of the oracle take about a second each
 
@@ -163,3 +165,31 @@ def test_parameters_carry_units_and_sources() -> None:
         info = describe(cls().params)
         assert info and all(p.unit and p.source and p.meaning for p in info)
         assert [c.unit for c in cls.coordinates] == (["m", "rad"] if name == "tora" else ["rad", "rad"])
+
+
+def test_gamma_is_the_integral_of_m12_over_m11(system: ClassISystem) -> None:
+    """gamma(q2) of (4) against a quadrature of the oracle's m12/m11, over several turns."""
+    model = oracle(system)
+
+    def ratio(s: float) -> float:
+        m = lo.mass_matrix(model, np.array([0.0, s])).real
+        return float(m[0, 1] / m[0, 0])
+
+    for q2 in (-9.0, -3.5, -0.4, 0.0, 1.0, np.pi, 4.0, 12.0):
+        expected, _ = quad(ratio, 0.0, q2, epsabs=1e-13, epsrel=1e-13, limit=200)
+        assert system.gamma(q2) == pytest.approx(expected, rel=1e-11, abs=1e-13)
+
+
+def test_the_normal_form_is_triangular_exactly_when_m11_is_constant(system: ClassISystem) -> None:
+    """z1_dot = z2/m11(xi1) depends on the virtual input xi1 only for the Acrobot."""
+    z, step = np.array([0.1, 0.5, 0.3, 0.0]), np.array([0.0, 0.0, 1e-6, 0.0])
+    dz1 = (system.normal_form_rhs(z + step, 0.0)[0] - system.normal_form_rhs(z - step, 0.0)[0]) / 2e-6
+    assert (abs(dz1) > 1e-3) == (not system.triangular)
+    assert system.triangular == (system.name != "acrobot")
+
+
+def test_zero_dynamics_poles_against_the_linearised_motion_on_sigma_zero(system: ClassISystem) -> None:
+    """The closed-form poles of the motion on sigma = 0 against a numeric Jacobian of (5) on sigma = 0."""
+    numeric = helpers.zero_dynamics_eigenvalues(system, system)
+    assert helpers.matched(numeric, np.array(system.zero_dynamics_poles()), tol=1e-5), numeric
+    assert all(z.real < 0 for z in system.zero_dynamics_poles() if z != 0)

@@ -102,4 +102,5 @@ def test_zero_dynamics_poles_match_the_labs_analysis() -> None:
     iwip = IWIP()
     m0g = iwip.params.m0 * iwip.params.g
     lab = zero_dynamics(iwip.design.alpha1, 0.0, m0g, m0g)
-    assert sorted(e.real for e in lab.eigenvalues) == pytest.approx(sorted(iwip.zero_dynamics_poles()), rel=1e-12)
+    ours = sorted(e.real for e in iwip.zero_dynamics_poles() if e != 0)  # (the lab leaves the cyclic wheel angle out)
+    assert sorted(e.real for e in lab.eigenvalues) == pytest.approx(ours, rel=1e-12)
