@@ -90,6 +90,26 @@ def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
     rk4_advance(accelerations, p, x, dt, n_sub, tau)
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def sigma_and_reference(
+    pm: Any, alpha1: float, c: float, q1: float, q1d: float, q2: float, q2d: float
+) -> tuple[float, float]:
+    """(sigma (31), theta_d (rad)) from the state and the model vector ``pm``: theta_d = -arctan(c p),
+    theta_d_dot = c k x/(1 + c^2 p^2); alpha1 in s, c in s/(kg m)."""
+    mom = pm[P_MM] * q1d + pm[P_ME] * math.cos(q2) * q2d
+    th_d = -math.atan(c * mom)
+    th_d_dot = c * pm[P_K] * q1 / (1.0 + (c * mom) ** 2)
+    return (th_d - q2) + alpha1 * (th_d_dot - q2d), th_d
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def torque_for_u(pm: Any, q1: float, q2: float, q2d: float, u: float) -> float:
+    """tau = Theta u + Upsilon of Lemma 1 (N m) with the model vector ``pm``; u = theta_ddot in rad/s^2."""
+    c = pm[P_ME] * math.cos(q2)
+    theta = pm[P_J] - c * c / pm[P_MM]
+    return theta * u - (c / pm[P_MM]) * (pm[P_K] * q1 - pm[P_ME] * math.sin(q2) * q2d * q2d)
+
+
 class Tora(ClassISystem):
     """The TORA with the paper's design carried over: the rotor angle as virtual input."""
 
