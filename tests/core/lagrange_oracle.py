@@ -92,7 +92,7 @@ def mass_matrix(model: Model, q: Any) -> np.ndarray:
     return m
 
 
-def _cstep(f: Callable[[Any], Any], q: np.ndarray, direction: np.ndarray) -> Any:
+def complex_step(f: Callable[[Any], Any], q: np.ndarray, direction: np.ndarray) -> Any:
     """The derivative of f at q along direction, by a complex step."""
     return np.imag(f(q + 1j * STEP * direction)) / STEP
 
@@ -101,9 +101,9 @@ def accelerations(model: Model, q: np.ndarray, qd: np.ndarray, tau: float) -> np
     """q_ddot from the Euler-Lagrange equations."""
     e = np.eye(2)
     m = mass_matrix(model, q).real
-    m_dot_qd = _cstep(lambda z: mass_matrix(model, z) @ qd, q, qd)
-    dt_dq = np.array([_cstep(lambda z: kinetic(model, z, qd), q, e[k]) for k in range(2)])
-    dv_dq = np.array([_cstep(model.potential, q, e[k]) for k in range(2)])
+    m_dot_qd = complex_step(lambda z: mass_matrix(model, z) @ qd, q, qd)
+    dt_dq = np.array([complex_step(lambda z: kinetic(model, z, qd), q, e[k]) for k in range(2)])
+    dv_dq = np.array([complex_step(model.potential, q, e[k]) for k in range(2)])
     b1, b2 = model.friction
     rhs = np.array([-b1 * qd[0], tau - b2 * qd[1]]) - m_dot_qd + dt_dq - dv_dq
     return np.linalg.solve(m, rhs)
