@@ -16,6 +16,7 @@
     web [--quick] [--duration S]       the page in Chromium: plot fps, typed gain -> plots, first load
     fuzz [--requests N] [--time-limit S]   schemathesis against the served lab: answers by status
     revoke [--trials N]                a member's stream closing once its share key is revoked (s)
+    systems [--steps N]                ns per RK4 step of each system (sim_core/systems/) against today's plant
 
 Bad input exits with status 2 and a one-line message naming the option.
 """
@@ -145,6 +146,13 @@ def run_revoke(args: argparse.Namespace) -> int:
     return revoke.main(args.trials)
 
 
+def run_systems(args: argparse.Namespace) -> int:
+    from bench import systems
+
+    checks.positive(args.systems_steps, "--steps", maximum=1_000_000_000)
+    return systems.main(args.systems_steps)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``bench`` parser: one sub-command per benchmark, each with only its own options."""
     parser = OneLineParser(
@@ -216,6 +224,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=1800.0, dest="time_limit", help="stop after this many s (1800)")
     p = add("revoke", run_revoke, "a member's stream closing once its share key is revoked")
     p.add_argument("--trials", type=int, default=10, help="revocations (default 10)")
+
+    p = add("systems", run_systems, "ns per RK4 step of each system against today's plant")
+    p.add_argument("--steps", type=int, default=20_000, dest="systems_steps", help="steps per timing (20000)")
     return parser
 
 

@@ -83,15 +83,16 @@ def pack(params: AcrobotParams) -> Vector:
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float) -> tuple[float, float]:
     """(q1_ddot, q2_ddot) of the Acrobot in rad/s^2, tau in N m."""
-    c2 = math.cos(q2)
-    hb = 0.5 * p[P_B] * math.sin(q2)  # m2 l1 lc2 sin q2
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s12 = s1 * c2 + c1 * s2  # sin(q1 + q2) from the two pairs (two sin/cos pairs, not four calls)
+    hb = 0.5 * p[P_B] * s2  # m2 l1 lc2 sin q2
     m11 = p[P_A] + p[P_B] * c2
     m12 = p[P_D] + 0.5 * p[P_B] * c2
-    s12 = math.sin(q1 + q2)
-    r1 = hb * (2.0 * q1d * q2d + q2d * q2d) + p[P_G1] * math.sin(q1) + p[P_G2] * s12 - p[P_B1] * q1d
+    r1 = hb * (2.0 * q1d * q2d + q2d * q2d) + p[P_G1] * s1 + p[P_G2] * s12 - p[P_B1] * q1d
     r2 = tau - hb * q1d * q1d + p[P_G2] * s12 - p[P_B2] * q2d
-    det = m11 * p[P_D] - m12 * m12
-    return (p[P_D] * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    inv_det = 1.0 / (m11 * p[P_D] - m12 * m12)
+    return (p[P_D] * r1 - m12 * r2) * inv_det, (m11 * r2 - m12 * r1) * inv_det
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

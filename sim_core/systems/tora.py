@@ -80,8 +80,8 @@ def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: flo
     c = p[P_ME] * math.cos(q2)
     r1 = p[P_ME] * math.sin(q2) * q2d * q2d - p[P_K] * q1 - p[P_B1] * q1d
     r2 = tau - p[P_B2] * q2d
-    det = p[P_MM] * p[P_J] - c * c
-    return (p[P_J] * r1 - c * r2) / det, (p[P_MM] * r2 - c * r1) / det
+    inv_det = 1.0 / (p[P_MM] * p[P_J] - c * c)
+    return (p[P_J] * r1 - c * r2) * inv_det, (p[P_MM] * r2 - c * r1) * inv_det
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
