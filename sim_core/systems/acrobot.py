@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
+from sim_core.systems.astw_loop import run_astw
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
 
 SPONG = "Spong, The swing up control problem for the Acrobot, IEEE Control Systems 15 (1995)"
@@ -101,6 +102,51 @@ def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
     rk4_advance(accelerations, p, x, dt, n_sub, tau)
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def gamma_of(p: Any, q2: float) -> float:
+    """gamma(q2) of (4) in closed form, rad (see :meth:`Acrobot.gamma`)."""
+    a, b, d = p[P_A], p[P_B], p[P_D]
+    root = math.sqrt(a * a - b * b)
+    turns = math.floor(q2 / (2.0 * math.pi) + 0.5)
+    wrapped = q2 - 2.0 * math.pi * turns
+    f = 2.0 / root * math.atan(math.sqrt((a - b) / (a + b)) * math.tan(0.5 * wrapped)) + 2.0 * math.pi * turns / root
+    return 0.5 * q2 + (d - 0.5 * a) * f
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def sigma_of(pm: Any, dv: Any, q1: float, q1d: float, q2: float, q2d: float) -> float:
+    """sigma (31), rad, with the model vector ``pm``; ``dv`` = [., alpha1 (s), k_z, k_p (s/(kg m^2))]:
+    xi1_d = arctan(k_z z1 + k_p z2), xi1_d_dot from (5)."""
+    c2 = math.cos(q2)
+    m11 = pm[P_A] + pm[P_B] * c2
+    z2 = m11 * q1d + (pm[P_D] + 0.5 * pm[P_B] * c2) * q2d
+    s = dv[2] * (q1 + gamma_of(pm, q2)) + dv[3] * z2
+    z2_dot = pm[P_G1] * math.sin(q1) + pm[P_G2] * math.sin(q1 + q2)
+    xi_d_dot = (dv[2] * z2 / m11 + dv[3] * z2_dot) / (1.0 + s * s)
+    return (math.atan(s) - q2) + dv[1] * (xi_d_dot - q2d)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -> float:
+    """tau = Theta u + Upsilon of Lemma 1 (N m) with the model vector ``pm``; u = q2_ddot in rad/s^2."""
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s12 = math.sin(q1 + q2)
+    hb = 0.5 * pm[P_B] * s2
+    m11 = pm[P_A] + pm[P_B] * c2
+    m12 = pm[P_D] + 0.5 * pm[P_B] * c2
+    h1 = -hb * (2.0 * q1d * q2d + q2d * q2d) - pm[P_G1] * math.sin(q1) - pm[P_G2] * s12
+    h2 = hb * q1d * q1d - pm[P_G2] * s12
+    return (pm[P_D] - m12 * m12 / m11) * u + h2 - m12 * h1 / m11
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def astw_closed_loop(
+    p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int
+) -> Any:
+    """The ASTW loop of sim_core/systems/astw_loop.py on the Acrobot."""
+    return run_astw(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
+
+
 class Acrobot(ClassISystem):
     """Spong's Acrobot with the paper's design carried over (locally): the elbow angle as virtual input."""
 
@@ -117,6 +163,9 @@ class Acrobot(ClassISystem):
     compiled_accelerations = staticmethod(accelerations)
     compiled_rk4 = staticmethod(rk4_interval)
     pack_params = staticmethod(pack)
+    compiled_sigma = staticmethod(sigma_of)
+    compiled_torque = staticmethod(torque_of)
+    compiled_astw = staticmethod(astw_closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """M(q), kg m^2."""
@@ -153,16 +202,9 @@ class Acrobot(ClassISystem):
         return float(h[1] - m[0, 1] * h[0] / m[0, 0])
 
     def gamma(self, q2: float) -> float:
-        """gamma(q2) = q2/2 + (d - a/2) F(q2), F = int_0^q2 ds/(a + b cos s) continued over every turn, rad."""
-        a, b, d = self.params.inertia_terms()
-        root = math.sqrt(a * a - b * b)
-        turns = round(q2 / (2.0 * math.pi))
-        wrapped = q2 - 2.0 * math.pi * turns
-        f = (
-            2.0 / root * math.atan(math.sqrt((a - b) / (a + b)) * math.tan(0.5 * wrapped))
-            + 2.0 * math.pi * turns / root
-        )
-        return 0.5 * q2 + (d - 0.5 * a) * f
+        """gamma(q2) = q2/2 + (d - a/2) F(q2), F = int_0^q2 ds/(a + b cos s) continued over every turn
+        (F = 2/sqrt(a^2 - b^2) arctan(sqrt((a - b)/(a + b)) tan(q2/2)) on (-pi, pi)), rad."""
+        return float(gamma_of(self.packed(), q2))
 
     def core_gains(self) -> tuple[float, float, float]:
         """(m11(0), G, B) of the linearised core at the upright: z1_dot = z2/m11(0), z2_dot = G z1 + B xi1.

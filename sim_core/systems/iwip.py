@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from sim_core.model.plant import PLANT_SPECS, physical_plant
+from sim_core.systems.astw_loop import run_astw
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
 
 _TODAY = physical_plant({spec.key: spec.default for spec in PLANT_SPECS})
@@ -88,6 +89,32 @@ def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
     rk4_advance(accelerations, p, x, dt, n_sub, tau)
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def sigma_of(pm: Any, dv: Any, q1: float, q1d: float, q2: float, q2d: float) -> float:
+    """sigma (31), rad, with the model vector ``pm``; ``dv`` = [., alpha1 (s), c (s/(kg m^2))]:
+    theta1d = -arctan(c z1) (26), theta1d_dot (27)."""
+    i2 = 1.0 / pm[P_INV_I2]
+    z1 = (1.0 / pm[P_INV_I] + i2) * q1d + i2 * q2d
+    c = dv[2]
+    th1d_dot = -c * pm[P_M0G] * math.sin(q1) / (1.0 + (c * z1) ** 2)
+    return (-math.atan(c * z1) - q1) + dv[1] * (th1d_dot - q1d)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -> float:
+    """tau = Theta u + Upsilon of Lemma 1 (N m): Theta = i2 I/(I + i2), Upsilon = i2 m0 g sin(q1)/(I + i2)."""
+    inertia, i2 = 1.0 / pm[P_INV_I], 1.0 / pm[P_INV_I2]
+    return (i2 * inertia * u + i2 * pm[P_M0G] * math.sin(q1)) / (inertia + i2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def astw_closed_loop(
+    p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int
+) -> Any:
+    """The ASTW loop of sim_core/systems/astw_loop.py on the IWIP (the lab's kernel is the real one)."""
+    return run_astw(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
+
+
 class IWIP(ClassISystem):
     """The IWIP (22) with the paper's design (26)-(31)."""
 
@@ -104,6 +131,9 @@ class IWIP(ClassISystem):
     compiled_accelerations = staticmethod(accelerations)
     compiled_rk4 = staticmethod(rk4_interval)
     pack_params = staticmethod(pack)
+    compiled_sigma = staticmethod(sigma_of)
+    compiled_torque = staticmethod(torque_of)
+    compiled_astw = staticmethod(astw_closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """[[I + i2, i2], [i2, i2]], kg m^2."""

@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
+from sim_core.systems.astw_loop import run_astw
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
 
 BUPP = "Bupp, Bernstein and Coppola, Int. J. Robust Nonlinear Control 8 (1998), the RTAC benchmark"
@@ -91,23 +92,29 @@ def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def sigma_and_reference(
-    pm: Any, alpha1: float, c: float, q1: float, q1d: float, q2: float, q2d: float
-) -> tuple[float, float]:
-    """(sigma (31), theta_d (rad)) from the state and the model vector ``pm``: theta_d = -arctan(c p),
-    theta_d_dot = c k x/(1 + c^2 p^2); alpha1 in s, c in s/(kg m)."""
+def sigma_of(pm: Any, dv: Any, q1: float, q1d: float, q2: float, q2d: float) -> float:
+    """sigma (31), rad, from the state and the model vector ``pm``; ``dv`` = [., alpha1 (s), c (s/(kg m))]:
+    theta_d = -arctan(c p), theta_d_dot = c k x/(1 + c^2 p^2)."""
+    c = dv[2]
     mom = pm[P_MM] * q1d + pm[P_ME] * math.cos(q2) * q2d
-    th_d = -math.atan(c * mom)
     th_d_dot = c * pm[P_K] * q1 / (1.0 + (c * mom) ** 2)
-    return (th_d - q2) + alpha1 * (th_d_dot - q2d), th_d
+    return (-math.atan(c * mom) - q2) + dv[1] * (th_d_dot - q2d)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def torque_for_u(pm: Any, q1: float, q2: float, q2d: float, u: float) -> float:
+def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -> float:
     """tau = Theta u + Upsilon of Lemma 1 (N m) with the model vector ``pm``; u = theta_ddot in rad/s^2."""
     c = pm[P_ME] * math.cos(q2)
     theta = pm[P_J] - c * c / pm[P_MM]
     return theta * u - (c / pm[P_MM]) * (pm[P_K] * q1 - pm[P_ME] * math.sin(q2) * q2d * q2d)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def astw_closed_loop(
+    p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int
+) -> Any:
+    """The ASTW loop of sim_core/systems/astw_loop.py on the TORA."""
+    return run_astw(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
 
 
 class Tora(ClassISystem):
@@ -126,6 +133,9 @@ class Tora(ClassISystem):
     compiled_accelerations = staticmethod(accelerations)
     compiled_rk4 = staticmethod(rk4_interval)
     pack_params = staticmethod(pack)
+    compiled_sigma = staticmethod(sigma_of)
+    compiled_torque = staticmethod(torque_of)
+    compiled_astw = staticmethod(astw_closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """[[M + m, m e cos q2], [m e cos q2, I + m e^2]] (kg, kg m, kg m^2)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_core.systems.tora import Tora, ToraParams, sigma_and_reference, torque_for_u
+from sim_core.systems.tora import Tora, ToraParams
 from tests.core import systems_helpers as helpers
 
 
@@ -54,15 +54,3 @@ def test_lasalle_on_sigma_zero() -> None:
     for _ in range(20000):  # 20 s, midpoint rule
         w = w + dt * helpers.zero_dynamics_field(tora, tora, w + 0.5 * dt * helpers.zero_dynamics_field(tora, tora, w))
     assert abs(w[0]) < 1e-4 and abs(w[1]) < 1e-3
-
-
-def test_compiled_sigma_and_torque_are_the_modules() -> None:
-    """The compiled loop's sigma and Lemma 1 torque against the pure-Python Tora (random states, a mismatched model)."""
-    model = Tora(ToraParams(e=0.05))
-    pm = model.packed()
-    for x in np.random.default_rng(37).uniform(-2.0, 2.0, size=(100, 4)):
-        q, qd = x[[0, 2]], x[[1, 3]]
-        sigma, th_d = sigma_and_reference(pm, model.design.alpha1, model.design.c, *x)
-        assert sigma == pytest.approx(model.sliding_variable(q, qd), rel=1e-13, abs=1e-15)
-        assert th_d == pytest.approx(model.desired(q, qd)[0], rel=1e-14, abs=1e-16)
-        assert torque_for_u(pm, x[0], x[2], x[3], 0.7) == pytest.approx(model.torque_for(q, qd, 0.7), rel=1e-13)

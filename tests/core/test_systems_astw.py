@@ -1,12 +1,14 @@
-"""The ASTW carried over to the TORA (standalone compiled loop): it balances the RTAC, the plant it
-steps is the independent Lagrangian's, and runs on both sides of the margin c Delta(m e) < alpha1 agree with it."""
+"""The ASTW carried over to each system (standalone compiled loop, sim_core/systems/astw_loop.py): it
+balances the TORA and the Acrobot, the plant it steps is the independent Lagrangian's, its compiled
+sigma and torque are the modules', and TORA runs on both sides of c Delta(m e) < alpha1 agree with the margin."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim_core.systems import tora_astw
+from sim_core.systems import SYSTEM_NAMES, astw_loop, get_system
+from sim_core.systems.base import ClassISystem
 from sim_core.systems.tora import Tora, ToraParams
 from tests.core import lagrange_oracle as lo
 
@@ -21,18 +23,26 @@ def last_seconds(log: np.ndarray, seconds: float) -> np.ndarray:
 @pytest.mark.parametrize("x0", [(0.02, 0.0, 0.0, 0.0), (-0.01, 0.0, 0.5, 0.0), (0.015, -0.05, 0.0, 0.0)])
 def test_astw_balances_the_rtac(x0: tuple[float, float, float, float]) -> None:
     """|q1| < 1e-3 m over the last 5 s of 30 s from |q1(0)| >= 0.01 m, sigma in a band of the boundary layer."""
-    log = tora_astw.simulate(x0, 30.0)
+    log = astw_loop.simulate(Tora(), x0, 30.0)
     assert abs(log[0, 1]) >= 0.01
     tail = last_seconds(log, 5.0)
     assert np.abs(tail[:, 1]).max() < 1e-3
     assert np.abs(tail[:, 3]).max() < 1e-2  # the rotor is back near theta_d ~ 0
-    assert np.abs(tail[:, 6]).max() < 10 * tora_astw.ASTWGains().mu
+    assert np.abs(tail[:, 6]).max() < 10 * astw_loop.ASTWGains().mu
     assert np.isfinite(log).all()
+
+
+@pytest.mark.parametrize("q1_0", [0.01, 0.05, 0.1])
+def test_astw_balances_the_acrobot_near_the_upright(q1_0: float) -> None:
+    """From q1(0) = 0.01-0.1 rad (no torque limit) both links end within 2e-4 rad of the upright."""
+    log = astw_loop.simulate(get_system("acrobot"), (q1_0, 0.0, 0.0, 0.0), 30.0)
+    tail = last_seconds(log, 5.0)
+    assert np.abs(tail[:, 1]).max() < 2e-4 and np.abs(tail[:, 3]).max() < 2e-4
 
 
 def test_the_loop_steps_the_lagrangian_plant() -> None:
     """The loop's states over its first 0.3 s against DOP853 of the bodies' Lagrangian with the loop's torques held."""
-    log = tora_astw.simulate((0.02, 0.0, 0.0, 0.0), 0.3, dt=1e-3, n_sub=4)
+    log = astw_loop.simulate(Tora(), (0.02, 0.0, 0.0, 0.0), 0.3, dt=1e-3, n_sub=4)
     p = ToraParams()
     model = lo.tora_model(p.M, p.m, p.e, p.I, p.k)
     x = log[0, 1:5].copy()
@@ -44,12 +54,24 @@ def test_the_loop_steps_the_lagrangian_plant() -> None:
     assert np.abs(log[:, 5]).max() > 0.01  # the controller acted
 
 
+@pytest.mark.parametrize("name", SYSTEM_NAMES)
+def test_compiled_sigma_and_torque_are_the_modules(name: str) -> None:
+    """The loop's compiled sigma and Lemma 1 torque against the pure-Python definitions (random states)."""
+    system: ClassISystem = get_system(name)
+    pm = system.packed()
+    dv = np.array([0.0, *system.design_vector()])
+    for x in np.random.default_rng(37).uniform(-2.0, 2.0, size=(100, 4)):
+        q, qd = x[[0, 2]], x[[1, 3]]
+        assert system.compiled_sigma(pm, dv, *x) == pytest.approx(system.sliding_variable(q, qd), rel=1e-12, abs=1e-14)
+        assert system.compiled_torque(pm, *x, 0.7) == pytest.approx(system.torque_for(q, qd, 0.7), rel=1e-12, abs=1e-14)
+
+
 def _run_at(fraction: float) -> np.ndarray:
-    """A 30 s run with the controller's m e below the plant's by ``fraction`` of the margin alpha1/c."""
+    """A 30 s TORA run with the controller's m e below the plant's by ``fraction`` of the margin alpha1/c."""
     plant = ToraParams()
     d_me = fraction * Tora().me_margin()
-    model = ToraParams(e=(plant.m * plant.e - d_me) / plant.m)
-    return tora_astw.simulate((0.02, 0.0, 0.0, 0.0), 30.0, plant=plant, model=model)
+    model = Tora(ToraParams(e=(plant.m * plant.e - d_me) / plant.m))
+    return astw_loop.simulate(Tora(plant), (0.02, 0.0, 0.0, 0.0), 30.0, model=model)
 
 
 def test_runs_on_both_sides_of_the_margin() -> None:
