@@ -11,7 +11,10 @@ from sim_core.analysis.margin import zero_dynamics
 from sim_core.config.values import pack, resolve
 from sim_core.controllers import common
 from sim_core.engine import layout as Lo
+from sim_core.engine.layout import L
+from sim_core.engine.simulation import Simulation
 from sim_core.model import plant
+from sim_core.systems import astw_loop
 from sim_core.systems.iwip import IWIP, IWIPDesign, IWIPParams
 
 FRICTION = {"plant.b_wheel": 0.013, "plant.fc_wheel": 0.021, "plant.fc_speed": 0.07}
@@ -104,3 +107,29 @@ def test_zero_dynamics_poles_match_the_labs_analysis() -> None:
     lab = zero_dynamics(iwip.design.alpha1, 0.0, m0g, m0g)
     ours = sorted(e.real for e in iwip.zero_dynamics_poles() if e != 0)  # (the lab leaves the cyclic wheel angle out)
     assert sorted(e.real for e in lab.eigenvalues) == pytest.approx(ours, rel=1e-12)
+
+
+def test_the_standalone_astw_loop_reproduces_the_labs_kernel() -> None:
+    """The systems' ASTW loop on the IWIP against today's kernel (ideal sensors, 1 ms, one RK4
+    substep, no torque limit): to rounding until sliding begins (about 1 s), k1 identical over 2 s."""
+    cfg = {
+        "controller.name": "astw",
+        "sensors.mode": "ideal",
+        "sim.dt": 1e-3,
+        "sim.substeps": 1,
+        "init.theta1": 0.1,
+        "actuator.tau_max": float("inf"),
+    }
+    sim = Simulation(cfg)
+    sim.run(2.0)
+    lab = sim.log
+    mine = astw_loop.simulate(IWIP(), (0.1, 0.0, 0.0, 0.0), 2.0)
+    n = len(lab)
+    assert n == 2000 and mine[:n, 0] == pytest.approx(lab[:, L["t"]], abs=1e-12)
+    names = ("theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "sigma")
+    first = 1000  # the first second: reaching, before sigma's sign starts to switch every step
+    for j, name in enumerate(names, start=1):
+        scale = max(1.0, np.abs(lab[:, L[name]]).max())
+        assert np.abs(mine[:first, j] - lab[:first, L[name]]).max() <= 1e-13 * scale, name
+        assert np.abs(mine[:n, j] - lab[:, L[name]]).max() <= 1e-5 * scale, name
+    assert np.array_equal(mine[:n, 7], lab[:, L["k1"]])
