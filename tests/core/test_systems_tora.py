@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from sim_core.systems.tora import Tora, ToraParams
 from tests.core import systems_helpers as helpers
@@ -40,7 +41,7 @@ def test_margin_on_both_sides(fraction: float, stable: bool) -> None:
 def test_lasalle_on_sigma_zero() -> None:
     """On sigma = 0 and theta = theta_d the core's energy V = k z1^2/2 + p^2/(2 Mm) decreases
     (V_dot = -k eps c p^2/(Mm sqrt(1 + c^2 p^2)) <= 0, zero where p = 0 only), and a run of
-    the zero dynamics from (z1, p) = (0.01, 0) tends to 0."""
+    the zero dynamics from (z1, p) = (0.01, 0) tends to 0 within 10 s."""
     tora = Tora()
     pp, c = tora.params, tora.design.c
     mm = pp.M + pp.m
@@ -50,7 +51,6 @@ def test_lasalle_on_sigma_zero() -> None:
         dz = helpers.zero_dynamics_field(tora, tora, w)
         v_dot = pp.k * z1 * dz[0] + p / mm * dz[1]
         assert v_dot == pytest.approx(-pp.k * pp.eps * c * p**2 / (mm * np.sqrt(1 + (c * p) ** 2)), rel=1e-9, abs=1e-15)
-    w, dt = np.array([0.01, 0.0, 0.0]), 1e-3
-    for _ in range(20000):  # 20 s, midpoint rule
-        w = w + dt * helpers.zero_dynamics_field(tora, tora, w + 0.5 * dt * helpers.zero_dynamics_field(tora, tora, w))
+    run = solve_ivp(lambda _t, w: helpers.zero_dynamics_field(tora, tora, w), (0.0, 10.0), [0.01, 0.0, 0.0], rtol=1e-8)
+    w = run.y[:, -1]
     assert abs(w[0]) < 1e-4 and abs(w[1]) < 1e-3
