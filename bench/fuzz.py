@@ -74,12 +74,16 @@ class FuzzReport:
 
 
 @contextmanager
-def served_lab() -> Iterator[str]:
-    """A lab on 127.0.0.1 (a free port) in a thread, presets in a temporary copy; yields its base URL."""
+def served_lab(**settings: Any) -> Iterator[str]:
+    """A lab on 127.0.0.1 (a free port) in a thread, presets in a temporary copy, served by uvicorn
+    with the configuration of ``iwip-lab serve`` (``server.main.uvicorn_config``: the connection
+    bounds of ``server/connections.py``); ``settings`` override the lab's. Yields its base URL."""
+    import logging
+
     import uvicorn
 
     from server.app import create_app
-    from server.main import bind
+    from server.main import bind, uvicorn_config
     from server.settings import Settings
     from sim_core.config.presets import presets_dir
 
@@ -90,10 +94,12 @@ def served_lab() -> Iterator[str]:
         os.environ["IWIP_PRESETS_DIR"] = str(presets)
         os.environ["IWIP_DATA_DIR"] = str(Path(tmp) / "data")
         try:
-            app = create_app(Settings(host="127.0.0.1", port=0))
+            lab_settings = Settings(host="127.0.0.1", port=0, **settings)
+            app = create_app(lab_settings)
             sock = bind("127.0.0.1", 0)
             port = sock.getsockname()[1]
-            server = uvicorn.Server(uvicorn.Config(app, log_level="critical", lifespan="on"))
+            server = uvicorn.Server(uvicorn_config(app, lab_settings))
+            logging.getLogger("uvicorn.error").setLevel(logging.CRITICAL)  # (fuzzed heads: not worth a line each)
             thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
             thread.start()
             deadline = time.monotonic() + 60
