@@ -16,7 +16,7 @@ from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, run_csv_lines, take_slot
 from server.jobs.readwork import RunSpan
-from server.runs.recorder import missing_rows, session_blocks, steps_between, time_slice, verify_session_rows
+from server.runs.recorder import refuse_missing, session_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
 
@@ -63,9 +63,7 @@ def export_csv(
         dt, k, in_memory, rec = session.sim.dt, session.sim.k, session.sim.log_start, session.recorder
     a, b = steps_between(dt, t0, t1, k)
     check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
-    missing = missing_rows(session, a, b, skip_lost=lost == "skip")
-    if missing is not None:
-        raise missing
+    refuse_missing(session, a, b, lost)
     verify_session_rows(session, a, b)  # a damaged stored part answers 409 before the stream begins
     split = min(max(a, in_memory), b)
     older: Iterable[str] = ()

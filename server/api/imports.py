@@ -29,7 +29,7 @@ from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, exactly_o
 from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, take_slot
-from server.runs.recorder import missing_rows, session_blocks, verify_session_rows
+from server.runs.recorder import refuse_missing, session_blocks, verify_session_rows
 from server.sessions import budget, scenario
 from server.sessions.session import Session
 from server.settings import Settings
@@ -232,9 +232,7 @@ def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Streami
     with session.lock:
         doc = session.replay_document()
         step = int(doc["steps"])
-    missing = missing_rows(session, 0, step)
-    if missing is not None:
-        raise missing
+    refuse_missing(session, 0, step)
     with session.lock:
         dt = session.sim.dt
         blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library

@@ -15,8 +15,9 @@ from fastapi.responses import HTMLResponse
 from starlette.requests import HTTPConnection
 
 from server.api.deps import OwnerDep, SessionDep
+from server.api.export import LostQuery
 from server.api.validation import validation_error
-from server.runs.recorder import RunStore, session_blocks, steps_between
+from server.runs.recorder import RunStore, refuse_lost, refuse_missing, session_blocks, steps_between
 from server.view3d.recording import RECORD_COLUMNS, RecordingError, build_html, decimate
 from sim_core.config.values import resolve
 from sim_core.runlib import UnknownRunError
@@ -43,9 +44,13 @@ def _stamp() -> str:
 
 
 @router.get("/api/sessions/{session_id}/recording.html", response_class=HTMLResponse)
-def session_recording(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None) -> HTMLResponse:
+def session_recording(
+    session: SessionDep, t0: TimeQuery = None, t1: TimeQuery = None, lost: LostQuery = "refuse"
+) -> HTMLResponse:
     """The session's run since its last reset (``t0``..``t1`` s, default all of it) as one
-    standalone HTML file that plays the 3D and the plots back offline with a time slider."""
+    standalone HTML file that plays the 3D and the plots back offline with a time slider; rows
+    the run library does not have: 410 (lost; ``lost=skip`` leaves them out) or 409 (not written
+    yet) naming them, as ``export.csv``'s."""
     with session.lock:
         sim = session.sim
         k, dt = sim.k, sim.dt
@@ -57,6 +62,7 @@ def session_recording(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery =
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
     a, b = steps_between(dt, t0, t1, k)
+    refuse_missing(session, a, b, lost)
     blocks = session_blocks(session, a, b, list(RECORD_COLUMNS))
     doc = _make(
         blocks,
@@ -72,8 +78,9 @@ def session_recording(session: SessionDep, t0: TimeQuery = None, t1: TimeQuery =
 
 
 @router.get("/api/runs/{run_id}/recording.html", response_class=HTMLResponse)
-def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> HTMLResponse:
-    """A stored run (the run library) as one standalone HTML file (see the session's)."""
+def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep, lost: LostQuery = "refuse") -> HTMLResponse:
+    """A stored run (the run library) as one standalone HTML file (see the session's); a run
+    that lost rows: 410 naming them (``lost=skip``: the others)."""
     store: RunStore | None = conn.app.state.runs
     if store is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the run library is off on this server (IWIP_RUNLIB)")
@@ -86,6 +93,7 @@ def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep) -> HTMLRes
     except UnknownRunError:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown run {run_id!r}") from None
     first, steps = int(info["first_step"]), int(info["steps"])
+    refuse_lost(info, first, steps, lost)
     blocks = guarded(run_id, library.iter_rows(run_id, first, steps, list(RECORD_COLUMNS)))
     name = str(info.get("name") or run_id)
     doc = _make(

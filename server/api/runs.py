@@ -53,8 +53,8 @@ from server.jobs.readwork import (
 from server.runs.recorder import (
     RunStore,
     info_public,
-    lost_rows_error,
-    missing_rows,
+    refuse_lost,
+    refuse_missing,
     session_blocks,
     steps_between,
     verify_session_rows,
@@ -262,11 +262,16 @@ def run_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    lost: LostQuery = "refuse",
     *,
     jobs: JobsDep,
 ) -> Response:
-    """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
+    """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows; 410
+    naming the range if it lost rows of the window (``lost=skip``: the others, as CSV's)."""
     library, info = _visible(conn, run_id, owner)
+    _check_times(t0, t1)
+    a, b = steps_between(info["dt"], t0, t1, info["steps"])
+    refuse_lost(info, max(a, info["first_step"]), b, lost)
     verify_rows(library, run_id)  # a damaged stored block answers 409 before the first byte
     query = RowsQuery(t0, t1, columns, max_points, format)
     source = (str(library.path), run_id)
@@ -303,11 +308,9 @@ def run_csv(
 
 def _whole_run(conn: HTTPConnection, run_id: str, owner: str, lost: str) -> tuple[RunLibrary, dict[str, Any], int]:
     """A stored run to export whole: (its library, its info, its rows), visible to ``owner``
-    (404 otherwise); 410 (:func:`lost_rows_error`) if it lost rows, unless ``lost`` is skip."""
+    (404 otherwise); 410 (:func:`refuse_lost`) if it lost rows, unless ``lost`` is skip."""
     library, info = _visible(conn, run_id, owner)
-    error = lost_rows_error(info["lost_ranges"], info["first_step"], info["steps"], info["dt"])
-    if error is not None and lost != "skip":
-        raise error
+    refuse_lost(info, info["first_step"], info["steps"], lost)
     return library, info, info["steps"] - info["first_step"]
 
 
@@ -425,15 +428,19 @@ def session_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    lost: LostQuery = "refuse",
     *,
     jobs: JobsDep,
 ) -> Response:
     """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
-    window: from the run library), ``columns``, at most ``max_points`` rows."""
+    window: from the run library), ``columns``, at most ``max_points`` rows; rows of the window
+    the library does not have: 410 or 409 naming them, as the CSV's (``lost=skip``: the others)."""
     with session.lock:
         k, dt, in_memory, rec = session.sim.k, session.sim.dt, session.sim.log_start, session.recorder
         start = 0 if rec is not None else in_memory
+    _check_times(t0, t1)
     a, b = steps_between(dt, t0, t1, k)
+    refuse_missing(session, a, b, lost)
     verify_session_rows(session, a, b)  # a damaged stored part of the range: 409 before the first byte
     older = None
     if rec is not None and rec.run_id is not None and in_memory > 0 and format == "json":
@@ -456,9 +463,7 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
     with session.lock:
         _check_mat_size(session.sim.k, settings)
         k = session.sim.k
-    missing = missing_rows(session, 0, k, skip_lost=lost == "skip")
-    if missing is not None:
-        raise missing
+    refuse_missing(session, 0, k, lost)
     with session.lock:
         dt, sim = session.sim.dt, session.sim
         blocks = session_blocks(session, 0, k)

@@ -414,6 +414,22 @@ def missing_rows(session: Session, first_step: int, stop_step: int, skip_lost: b
     return RowsMissingError(max(first_step, stored), stop, dt, gone=False, why=why)
 
 
+def refuse_lost(info: dict[str, Any], first_step: int, stop_step: int, lost: str = "refuse") -> None:
+    """Raise the 410 of :func:`lost_rows_error` when the stored run ``info`` (its RunInfo) lost
+    rows of steps ``first_step..stop_step-1``, unless ``lost`` is skip (the rows it has answered)."""
+    error = lost_rows_error(info["lost_ranges"], first_step, stop_step, float(info["dt"]))
+    if error is not None and lost != "skip":
+        raise error
+
+
+def refuse_missing(session: Session, first_step: int, stop_step: int, lost: str = "refuse") -> None:
+    """Raise :func:`missing_rows`' 410 or 409 for the session's steps ``first_step..stop_step-1``
+    (``lost`` skip: lost rows are left out, not refused). Off the event loop."""
+    error = missing_rows(session, first_step, stop_step, skip_lost=lost == "skip")
+    if error is not None:
+        raise error
+
+
 def verify_session_rows(session: Session, first_step: int, stop_step: int) -> None:
     """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds (a damaged
     run raises ``DamagedRunError``, 409) before a streamed answer's first byte. Off the event loop."""
