@@ -42,8 +42,6 @@ from server.jobs.reads import (
 )
 from server.jobs.readwork import (
     RunSpan,
-    decimated,
-    frame_of,
     iter_decimated,
     mat_bytes,
     run_frame,
@@ -208,31 +206,25 @@ def range_answer(
     stride = max(1, math.ceil((b - a) / (max_points - 1))) if b > a else 1
     slot = take_slot(jobs, min(max_points, (b - a) // stride + 2), len(names), fmt)
     span = RunSpan(source[0], source[1], a, b, with_t, "t" not in names) if isinstance(source, tuple) else None
-    if fmt == "binary":
+    newer: Iterable[tuple[int, np.ndarray]] = ()  # a session's in-memory rows, decimated (numpy slices)
+    if not isinstance(source, tuple):  # a session: its steps before older's from the library file
+        split = a if older is None else min(max(a, older[2]), b)
+        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
+        newer = ((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
+        if older is not None and split > a:
+            span = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
+    if fmt == "binary":  # one frame: the stored rows decoded and the frame made in the worker
         meta = {"dt": dt, "columns": names, "available_from": start * dt}
         try:
-            if span is not None:
-                frame = offloaded(run_frame, span, stride, t0, t1, meta)
-            else:
-                assert not isinstance(source, tuple)
-                first, rows = decimated(source(a, b, with_t), stride, 0, t0, t1)
-                rows = rows if "t" in names else rows[:, 1:]
-                frame = offloaded(partial(frame_of, a=a, b=b, stride=stride, names=names, meta=meta), first, rows)
+            frame = offloaded(partial(run_frame, a=a, b=b, names=names), span, stride, t0, t1, meta, list(newer))
         finally:
             if slot is not None:
                 jobs.release(slot)
         return Response(frame, media_type="application/octet-stream")
     head = {"stride": stride, "dt": dt, "columns": names, "available_from": start * dt}
+    pieces = session_pieces(newer)
     if span is not None:
-        pieces = run_pieces(span, stride, t0, t1)
-    else:
-        assert not isinstance(source, tuple)
-        split = a if older is None else min(max(a, older[2]), b)
-        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
-        pieces = session_pieces((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
-        if older is not None and split > a:
-            stored = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
-            pieces = itertools.chain(run_pieces(stored, stride, t0, t1), pieces)
+        pieces = itertools.chain(run_pieces(span, stride, t0, t1), pieces)
     return HeldStream(iter_rows_json(head, pieces, a), jobs, slot, media_type="application/json")
 
 
@@ -443,7 +435,7 @@ def session_rows(
     refuse_missing(session, a, b, lost)
     verify_session_rows(session, a, b)  # a damaged stored part of the range: 409 before the first byte
     older = None
-    if rec is not None and rec.run_id is not None and in_memory > 0 and format == "json":
+    if rec is not None and rec.run_id is not None and in_memory > 0:
         rec.store.flush()  # (the worker reads the library file: every row handed over written)
         older = (str(rec.store.library.path), rec.run_id, in_memory)
 
@@ -465,8 +457,9 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
         k = session.sim.k
     refuse_missing(session, 0, k, lost)
     with session.lock:
-        dt, sim = session.sim.dt, session.sim
-        blocks = session_blocks(session, 0, k)
+        dt, sim, rec = session.sim.dt, session.sim, session.recorder
+        split = min(sim.log_start, k) if rec is not None and rec.run_id is not None else 0
+        newer = session_blocks(session, split, k)  # the in-memory rows (the older: read by the worker)
         meta = {
             "session": session.id,
             "preset": sim.preset or "",
@@ -477,9 +470,15 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
         }
     slot = take_slot(jobs, k, Lo.N_L, "mat")
     try:
-        parts = [rows for _step, rows in blocks]
+        parts = [rows for _step, rows in newer]
         log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
-        return _mat_response(offloaded(mat_bytes, log, meta), f"iwip-{session.id}.mat")
+        if split > 0:
+            assert rec is not None and rec.run_id is not None
+            rec.store.flush()  # (the worker reads the library file: every row handed over written)
+            data = offloaded(run_mat_bytes, str(rec.store.library.path), rec.run_id, meta, log, split)
+        else:
+            data = offloaded(mat_bytes, log, meta)
+        return _mat_response(data, f"iwip-{session.id}.mat")
     finally:
         if slot is not None:
             jobs.release(slot)

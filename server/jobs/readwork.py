@@ -15,25 +15,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from server.jobs.libfiles import library
 from server.runs.recorder import time_slice
 from server.streaming.queue import dumps, rows_json
 from server.streaming.view import binary_frame
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import rows_to_csv
 from sim_core.io.matio import save_log
-from sim_core.runlib import RunLibrary
 from sim_core.runlib.damage import reading
-
-OPEN_LIBRARIES = 4  # library files one worker keeps open (the least recently used is closed beyond)
-_libraries: dict[str, RunLibrary] = {}  # this worker's open library files, by path, least recently used first
-
-
-def _library(path: str) -> RunLibrary:
-    library = _libraries.pop(path, None) or RunLibrary(path)
-    _libraries[path] = library
-    while len(_libraries) > OPEN_LIBRARIES:
-        _libraries.pop(next(iter(_libraries))).close()
-    return library
 
 
 class Decimator:
@@ -119,7 +108,7 @@ class RunSpan(NamedTuple):
 
 
 def _blocks(span: RunSpan) -> Iterator[tuple[int, np.ndarray]]:
-    return _library(span.path).iter_rows(span.run_id, span.a, span.b, list(span.names))
+    return library(span.path).iter_rows(span.run_id, span.a, span.b, list(span.names))
 
 
 def run_piece(span: RunSpan, stride: int, t0: float | None, t1: float | None) -> Piece:
@@ -150,13 +139,43 @@ def frame_of(
     )
 
 
-def run_frame(span: RunSpan, stride: int, t0: float | None, t1: float | None, meta: dict[str, Any]) -> bytes:
-    """A stored run's decimated rows of ``span`` as one binary frame."""
-    first, rows = decimated(_blocks(span), stride, 0, t0, t1)
-    names = list(span.names)[1:] if span.drop_t else list(span.names)
-    return frame_of(
-        first, rows[:, 1:] if span.drop_t else rows, a=span.a, b=span.b, stride=stride, names=names, meta=meta
-    )
+def run_frame(
+    span: RunSpan | None,
+    stride: int,
+    t0: float | None,
+    t1: float | None,
+    meta: dict[str, Any],
+    newer: Sequence[tuple[int, np.ndarray]] = (),
+    *,
+    a: int | None = None,
+    b: int | None = None,
+    names: Sequence[str] | None = None,
+) -> bytes:
+    """One binary frame of steps ``a..b-1`` (default: ``span``'s): a stored run's rows of ``span``
+    (None: none) read, checked (a damaged run: ``DamagedRunError``) and decimated on the grid of
+    ``stride`` here, followed by ``newer``, a session's in-memory rows after them already decimated
+    on that grid (``iter_decimated``: with their own last row); ``names``: the frame's columns
+    (default: ``span``'s answered ones)."""
+    parts: list[tuple[int, np.ndarray]] = []
+    if span is not None:
+        decimator = Decimator(stride, 0, t0, t1)
+        with reading(span.run_id):
+            parts = [p for block in _blocks(span) if (p := decimator.feed(*block)) is not None]
+        tail = decimator.tail()
+        if tail is not None and not newer:  # (the last row of all is in ``newer`` when it has rows)
+            parts.append(tail)
+        if span.drop_t:
+            parts = [(step, rows[:, 1:]) for step, rows in parts]
+    parts.extend(newer)
+    if names is None:
+        assert span is not None
+        names = list(span.names)[1:] if span.drop_t else list(span.names)
+    first = parts[0][0] if parts else None
+    rows = np.concatenate([r for _s, r in parts]) if parts else np.empty((0, len(names)))
+    a = span.a if a is None and span is not None else a
+    b = span.b if b is None and span is not None else b
+    assert a is not None and b is not None
+    return frame_of(first, rows, a=a, b=b, stride=stride, names=names, meta=meta)
 
 
 def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None) -> str:
@@ -169,7 +188,7 @@ def run_replay_text(path: str, run_id: str) -> str:
     """A stored run's replay document as the download's JSON text (indented); a damaged run
     raises :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
     with reading(run_id):
-        return json.dumps(_library(path).replay_document(run_id), indent=1)
+        return json.dumps(library(path).replay_document(run_id), indent=1)
 
 
 def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:
@@ -179,9 +198,12 @@ def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
-def run_mat_bytes(path: str, run_id: str, meta: dict[str, Any]) -> bytes:
-    """A stored run's .mat file (every stored row); a damaged run raises
-    :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
+def run_mat_bytes(
+    path: str, run_id: str, meta: dict[str, Any], newer: np.ndarray | None = None, stop_step: int | None = None
+) -> bytes:
+    """A stored run's .mat file (its stored rows before ``stop_step``, default all, then ``newer``:
+    a session's in-memory rows after them, every column), the stored rows decoded here; a damaged
+    run raises :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
     with reading(run_id):
-        log = _library(path).rows(run_id)
-    return mat_bytes(log, meta)
+        log = library(path).rows(run_id, 0, stop_step)
+    return mat_bytes(log if newer is None else np.concatenate([log, newer]), meta)

@@ -41,13 +41,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from server.jobs.heavy import offloaded
+from server.jobs.libfiles import verify_span
 from server.sessions.errors import BudgetExceededError, RowsMissingError
 from server.settings import Settings
 from server.workers import holds
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary, UnknownRunError
-from sim_core.runlib.damage import guarded, verify_rows
+from sim_core.runlib.damage import guarded
 from sim_core.runlib.losses import lost_within, merged
 from sim_core.runlib.store import new_run_id
 
@@ -431,15 +433,16 @@ def refuse_missing(session: Session, first_step: int, stop_step: int, lost: str 
 
 
 def verify_session_rows(session: Session, first_step: int, stop_step: int) -> None:
-    """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds (a damaged
-    run raises ``DamagedRunError``, 409) before a streamed answer's first byte. Off the event loop."""
+    """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds, in the
+    worker process (``server/jobs/libfiles.py``; a damaged run raises ``DamagedRunError``, 409)
+    before a streamed answer's first byte. Off the event loop."""
     with session.lock:
         start = session.sim.log_start
         rec = session.recorder
         run_id = rec.run_id if rec is not None else None
     if rec is not None and run_id is not None and first_step < start:
-        rec.store.flush()
-        verify_rows(rec.store.library, run_id, first_step, min(stop_step, start))
+        rec.store.flush()  # (the worker reads the library file: every row handed over written)
+        offloaded(verify_span, str(rec.store.library.path), run_id, first_step, min(stop_step, start))
 
 
 def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:

@@ -3,6 +3,7 @@ job cap and have a size bound: a watched 1 kHz session keeps time while sixteen 
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import subprocess
@@ -10,15 +11,19 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
 import pytest
+import scipy.io
 from fastapi.testclient import TestClient
 
 from bench.heavy import stored_run
+from server.streaming.view import decode_frame
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
+from sim_core.runlib import RunLibrary
 
 from .helpers import LiveServer, StreamWatch, headless, jobs_of, manager_of, same, wait_for
 
@@ -193,3 +198,34 @@ def test_a_client_that_leaves_mid_answer_gives_its_job_slot_back(live_server: Ca
         # the client closed the connection with most of the answer unread
         assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=20)
         assert http.get("/api/sessions/default/export.csv").status_code == 200
+
+
+def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_not_the_lab(
+    make_client: Callable[..., TestClient], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"), log_window=2.0, runlib_checkpoint=1e-6)
+    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
+    assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: only the library has them
+    twin = headless()
+    twin.step(12_000)
+    decoded: list[tuple[object, ...]] = []  # the lab process's reads of stored rows (the worker is another process)
+    real = RunLibrary.iter_rows
+
+    def counted(self: RunLibrary, *args: Any, **kwargs: Any) -> Any:
+        decoded.append(args)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(RunLibrary, "iter_rows", counted)
+    r = lab.get("/api/sessions/w/rows?format=binary&max_points=1000000&columns=theta1,tau")
+    assert r.status_code == 200, r.text
+    frame = decode_frame(r.content)
+    assert (frame["first_step"], frame["steps"], frame["stride"]) == (0, 12_000, 1)
+    assert np.array_equal(frame["cols"]["theta1"], twin.log[:, Lo.L_TH1])  # every row, the stored ones first
+    assert np.array_equal(frame["cols"]["tau"], twin.log[:, Lo.L_TAU])
+    r = lab.get("/api/sessions/w/rows?format=binary&max_points=1000&columns=t")  # decimated across the split
+    expected = _decimated(twin.log[:, Lo.L_T], math.ceil(12_000 / 999))
+    assert np.array_equal(decode_frame(r.content)["cols"]["t"], expected)
+    mat = scipy.io.loadmat(io.BytesIO(lab.get("/api/sessions/w/export.mat").content))
+    assert np.array_equal(mat["theta1"].ravel(), twin.log[:, Lo.L_TH1]) and mat["t"].size == 12_000
+    assert decoded == []  # none of it decoded in the lab process
