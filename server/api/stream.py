@@ -4,23 +4,29 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
+from functools import partial
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.responses import JSONResponse
 
-from server.api.deps import AccessDep, OwnerDep, SettingsDep
+from server.api.deps import AccessDep, JobsDep, OwnerDep, SettingsDep
 from server.auth.privacy import REVOKED_REASON
 from server.jobs.heavy import gated
+from server.jobs.pool import BusyError
+from server.jobs.reads import encoded_history, history_slot
 from server.sessions.clients import History
 from server.streaming.messages import WS_GONE, WS_REVOKED, Closed, ErrorMessage, query_error
 from server.streaming.queue import Batch, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
-from server.streaming.view import StreamQueryError, parse_view
+from server.streaming.view import StreamQueryError, StreamView, parse_view
 
 router = APIRouter(prefix="/api/sessions", tags=["stream"])
 log = logging.getLogger("iwip.server")
 
 WS_UNKNOWN_SESSION = 4404
 WS_BAD_QUERY = 4400
+WS_TRY_AGAIN = 1013  # RFC 6455 "try again later": a history beyond the job cap (no denial response)
 
 
 async def _send(websocket: WebSocket, sub: Subscriber, frame: str | bytes) -> None:
@@ -32,8 +38,14 @@ async def _send(websocket: WebSocket, sub: Subscriber, frame: str | bytes) -> No
     sub.progressed()
 
 
-async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, chunk: int) -> None:
-    """Send the past rows as ordinary batches, encoded off the event loop."""
+async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, chunk: int, heavy: bool) -> None:
+    """Send the past rows as ordinary batches: a heavy history (it holds a job slot) encoded in
+    the worker process (``server/jobs/reads.py``), a small one in a thread through the gate."""
+    if heavy:
+        frames = encoded_history(past, sub.view, chunk)
+        while (encoded := await asyncio.to_thread(next, frames, None)) is not None:
+            await _send(websocket, sub, sub.render_encoded(encoded))
+        return
     batches = iter(past.batches(chunk))
 
     def encode_next() -> Batch | None:
@@ -49,10 +61,15 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
         await _send(websocket, sub, sub.render(batch))
 
 
-async def _sender(websocket: WebSocket, sub: Subscriber, hello: str, past: History | None, chunk: int) -> None:
+async def _sender(
+    websocket: WebSocket, sub: Subscriber, hello: str, past: History | None, chunk: int, release: Callable[[], None]
+) -> None:
     await _send(websocket, sub, hello)
     if past is not None:
-        await _send_history(websocket, sub, past, chunk)
+        try:
+            await _send_history(websocket, sub, past, chunk, heavy=release is not _nothing)
+        finally:
+            release()  # (the history's job slot, if it took one)
     sent = False  # (the frame taken last was sent: the client's progress, noted by the next take)
     while True:
         item = sub.take(sent)
@@ -71,6 +88,21 @@ async def _sender(websocket: WebSocket, sub: Subscriber, hello: str, past: Histo
             return
 
 
+def _nothing() -> None:
+    """No job slot to give back."""
+
+
+async def _refuse_busy(websocket: WebSocket, busy: BusyError) -> None:
+    """A history beyond the job cap: HTTP 429 with ``Retry-After`` instead of the upgrade (the
+    WebSocket denial response; a server without it: an ``error`` message, then close 1013)."""
+    if "websocket.http.response" in websocket.scope.get("extensions", {}):
+        await websocket.send_denial_response(JSONResponse({"detail": str(busy)}, 429, headers=busy.headers))
+        return
+    await websocket.accept()
+    await websocket.send_text(ErrorMessage(str(busy)).to_json())
+    await websocket.close(code=WS_TRY_AGAIN, reason=f"busy, retry in {busy.retry_after} s")
+
+
 async def _receiver(websocket: WebSocket) -> None:
     """Read (and ignore) what the client sends, to notice when it goes away."""
     while True:
@@ -86,34 +118,54 @@ async def stream(
     access: AccessDep,
     owner: OwnerDep,
     settings: SettingsDep,
+    jobs: JobsDep,
     history: bool = False,
 ) -> None:
     """Stream a session: ``hello``, the past rows if ``?history=1``, then a ``batch`` at the
     stream rate with every new control step (``?columns=``, ``?max_rate=`` Hz, ``?format=binary``,
     ``?dtype=float32`` choose the view); ``reset`` when the log restarts; ``closed`` before
     the server closes the stream (session deleted: code 4410; this browser's access revoked: 4403;
-    client stalled: 4408)."""
+    client stalled: 4408). A history that may pass a few MB (``server/jobs/reads.py``) is encoded
+    in the worker process and holds a job slot while it is sent: at ``IWIP_MAX_JOBS``, HTTP 429
+    with ``Retry-After`` instead of the upgrade."""
     session = access.find(session_id, owner)  # another browser's private session: unknown
-    await websocket.accept()
     try:
-        view = parse_view({k: websocket.query_params.getlist(k) for k in websocket.query_params})
+        view: StreamView | StreamQueryError = parse_view(
+            {k: websocket.query_params.getlist(k) for k in websocket.query_params}
+        )
     except StreamQueryError as bad:
-        await websocket.send_text(query_error(bad.field, bad.message).to_json())
-        await websocket.close(code=WS_BAD_QUERY, reason=f"bad query parameter {bad.field}")
-        return
-    if session is None:
-        await websocket.send_text(ErrorMessage(f"unknown session {session_id!r}").to_json())
-        await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
-        return
-    sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
-    if access.find(session_id, owner) is not session:  # deleted or revoked since the check: closed at once
-        session.unsubscribe(sub)
-        gone = access.manager.find(session_id) is not session
-        reason, code = ("session deleted", WS_GONE) if gone else (REVOKED_REASON, WS_REVOKED)
-        await websocket.send_text(Closed(reason).to_json())
-        await websocket.close(code=code, reason=reason)
-        return
-    sender = asyncio.create_task(_sender(websocket, sub, hello, past, settings.history_chunk))
+        view = bad
+    release = _nothing
+    if session is not None and history and isinstance(view, StreamView):
+        try:  # a heavy history holds a job slot while it is sent (429 beyond the cap)
+            slot = history_slot(jobs, session.clients.history_rows(), view, session.sim.dt)
+        except BusyError as busy:
+            await _refuse_busy(websocket, busy)
+            return
+        if slot is not None:
+            release = partial(jobs.release, slot)
+    try:
+        await websocket.accept()
+        if isinstance(view, StreamQueryError):
+            await websocket.send_text(query_error(view.field, view.message).to_json())
+            await websocket.close(code=WS_BAD_QUERY, reason=f"bad query parameter {view.field}")
+            return
+        if session is None:
+            await websocket.send_text(ErrorMessage(f"unknown session {session_id!r}").to_json())
+            await websocket.close(code=WS_UNKNOWN_SESSION, reason="unknown session")
+            return
+        sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
+        if access.find(session_id, owner) is not session:  # deleted or revoked since the check: closed at once
+            session.unsubscribe(sub)
+            gone = access.manager.find(session_id) is not session
+            reason, code = ("session deleted", WS_GONE) if gone else (REVOKED_REASON, WS_REVOKED)
+            await websocket.send_text(Closed(reason).to_json())
+            await websocket.close(code=code, reason=reason)
+            return
+    except BaseException:
+        release()
+        raise
+    sender = asyncio.create_task(_sender(websocket, sub, hello, past, settings.history_chunk, release))
     receiver = asyncio.create_task(_receiver(websocket))
     watchdog = asyncio.create_task(watch(sub, settings.stalled_client_timeout))
     tasks = [sender, receiver, watchdog]
@@ -129,6 +181,7 @@ async def stream(
                 log.warning("stream of session %s: %r", session_id, exc)
     finally:
         session.unsubscribe(sub)
+        release()  # (idempotent: the sender gives it back once the history is sent)
         abort_unread_later(websocket)
         for task in tasks:  # no await here: the handler may itself be cancelled by now
             task.add_done_callback(_retrieve)

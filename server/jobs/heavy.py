@@ -4,7 +4,8 @@ Formatting text holds the GIL (numpy's ``savetxt`` loops in Python, ``json.dumps
 lets go inside one call), and every thread that holds it makes the event loop wait at each
 tick. CSV exports are formatted by a small process pool (``spawn``ed on first use): the
 server only copies each chunk of rows out and the text back, so eight exports at once cost
-the loop almost nothing. Other such work (a new client's history) goes through one
+the loop almost nothing. A large stream history is encoded by that process too
+(``server/jobs/reads.py``); other such work (a new client's small history) goes through one
 server-wide gate, so that at most one thread formats at a time and the loop waits at most
 one switch interval or one chunk behind it.
 """

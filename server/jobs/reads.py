@@ -22,8 +22,10 @@ from starlette.types import Receive, Scope, Send
 
 from server.jobs.heavy import iter_offloaded
 from server.jobs.pool import JobPool, Slot
-from server.jobs.readwork import Piece, RunSpan, json_piece, run_csv_text, run_piece
-from server.streaming.queue import dumps
+from server.jobs.readwork import Piece, RunSpan, history_frames, json_piece, run_csv_text, run_piece
+from server.sessions.clients import History
+from server.streaming.queue import Encoded, dumps
+from server.streaming.view import StreamView
 
 HEAVY_READ_BYTES = 4 * 2**20  # B: a read whose answer may be larger takes a job slot
 TEXT_VALUE_BYTES = 25  # B one value may take in JSON or CSV ("-1.2345678901234567e-308,")
@@ -111,3 +113,20 @@ def run_csv_lines(span: RunSpan, t0: float | None = None, t1: float | None = Non
     read and formatted in the worker process."""
     spans = (span._replace(a=a, b=min(span.b, a + PIECE_ROWS)) for a in range(span.a, span.b, PIECE_ROWS))
     return iter_offloaded(run_csv_text, ((s, t0, t1) for s in spans))
+
+
+def history_slot(jobs: JobPool, rows: int, view: StreamView, dt: float) -> Slot | None:
+    """A ``read`` slot for a stream client's history of ``rows`` rows in ``view`` (dt: the control
+    period, s) when it may pass :data:`HEAVY_READ_BYTES` (BusyError, 429, at the cap; None: small)."""
+    return take_slot(jobs, -(-rows // view.stride(dt)), len(view.column_ids), view.fmt)
+
+
+def encoded_history(past: History, view: StreamView, chunk: int) -> Iterator[Encoded]:
+    """A stream client's history as its batches of at most ``chunk`` rows, encoded in ``view`` by
+    the worker process, ``PIECE_ROWS`` rows (rounded to whole batches) per call and ``heavy.AHEAD``
+    calls ahead: the lab holds the history's rows (a copy, at most ``history_rows`` x 29 x 8 B)
+    and at most ``AHEAD + 1`` parts' frames. Iterate off the event loop (it waits for the worker)."""
+    part = max(1, PIECE_ROWS // chunk) * chunk
+    fields = (view.column_ids, view.max_rate, view.fmt, view.dtype)
+    for frames in iter_offloaded(history_frames, ((group, fields, chunk) for group in past.groups(part))):
+        yield from frames

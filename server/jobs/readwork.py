@@ -17,8 +17,9 @@ import numpy as np
 
 from server.jobs.libfiles import library
 from server.runs.recorder import time_slice
-from server.streaming.queue import dumps, rows_json
-from server.streaming.view import binary_frame
+from server.sessions.clients import History
+from server.streaming.queue import Encoded, dumps, rows_json
+from server.streaming.view import StreamView, binary_frame
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import rows_to_csv
 from sim_core.io.matio import save_log
@@ -207,3 +208,11 @@ def run_mat_bytes(
     with reading(run_id):
         log = library(path).rows(run_id, 0, stop_step)
     return mat_bytes(log if newer is None else np.concatenate([log, newer]), meta)
+
+
+def history_frames(past: History, view: tuple[tuple[int, ...], float | None, str, str], chunk: int) -> list[Encoded]:
+    """A part of a stream client's history (``History.groups``) as its batches of at most ``chunk``
+    rows encoded in ``view`` (its column ids, max rate in Hz, format, dtype): the bodies, without
+    the client's ``seq`` and ``missed`` (``Subscriber.render_encoded`` adds them)."""
+    stream_view = StreamView(*view)
+    return [batch.encode(stream_view) for batch in past.batches(chunk)]

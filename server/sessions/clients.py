@@ -29,6 +29,18 @@ class History:
     status: StatusSnapshot
     dt: float  # control period, s
 
+    def groups(self, rows: int) -> Iterator[History]:
+        """The history in parts of at most ``rows`` rows (a multiple of the batch size), each with
+        the events its batches carry: the parts' batches are this history's."""
+        n = self.rows.shape[0]
+        pending = sorted(self.events, key=lambda e: int(e["step"]))
+        starts = list(range(0, n, rows)) or [0]
+        for i, a in enumerate(starts):
+            b = min(n, a + rows)
+            evs = [e for e in pending if i == len(starts) - 1 or int(e["step"]) < self.first_step + b]
+            pending = pending[len(evs) :]
+            yield History(self.first_step + a, self.rows[a:b], evs, self.status, dt=self.dt)
+
     def batches(self, chunk: int) -> Iterator[Batch]:
         """The history as batches of at most ``chunk`` rows (events with the rows they precede)."""
         n = self.rows.shape[0]
@@ -86,6 +98,12 @@ class SessionClients:
                     dt=core.sim.dt,
                 )
             return sub, hello, past
+
+    def history_rows(self) -> int:
+        """Rows a client asking ``?history=1`` now would get (at most ``history_rows``)."""
+        core = self.core
+        with core.lock:
+            return core.rows_sent - max(core.sim.log_start, core.rows_sent - core.settings.history_rows)
 
     def unsubscribe(self, sub: Subscriber) -> None:
         """Forget a client (a stalled one was last active when it stopped reading)."""

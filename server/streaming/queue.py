@@ -384,6 +384,15 @@ class Subscriber:
         if self._n_batches < self.limit:
             self._full_since = None
 
+    def render_encoded(self, encoded: Encoded) -> str | bytes:
+        """A batch already encoded in this client's view (a history's, made in the worker process:
+        ``server/jobs/readwork.py``) as its next frame, with its ``seq`` and ``missed``."""
+        with self._lock:
+            missed = self.missed
+        seq = self.seq
+        self.seq = seq + 1
+        return encoded.frame(seq, missed)
+
     def _stamp(self, item: Queued, missed: int) -> str | bytes:
         """``item`` in this client's view with the next ``seq`` and ``missed``."""
         seq = self.seq

@@ -1,5 +1,6 @@
-"""Heavy reads (rows, exports of live and stored runs) are made off the lab's interpreter, share the
-job cap and have a size bound: a watched 1 kHz session keeps time while sixteen of them run."""
+"""Heavy reads (rows, exports of live and stored runs, stream history replays) are made off the lab's
+interpreter, share the job cap and have a size bound: a watched 1 kHz session keeps time while
+twenty of them run."""
 
 from __future__ import annotations
 
@@ -18,8 +19,10 @@ import numpy as np
 import pytest
 import scipy.io
 from fastapi.testclient import TestClient
+from starlette.testclient import WebSocketDenialResponse
 
 from bench.heavy import stored_run
+from server.streaming.queue import Batch
 from server.streaming.view import decode_frame
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
@@ -68,13 +71,19 @@ def _load(base: str, paths: list[str], cookie: str) -> list[list[object]]:
     return answers
 
 
-@pytest.mark.timeout(240)
-def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long_gap(
+def _replays(url: str, cookie: str, n: int) -> subprocess.Popen[str]:
+    """``n`` history replays of the stream at ``url`` at once, from another process (bench/replays.py)."""
+    cmd = [sys.executable, "-m", "bench.replays", url, cookie, str(n)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+
+
+@pytest.mark.timeout(300)
+def test_sixteen_heavy_reads_and_history_replays_leave_a_watched_1khz_session_without_resync_or_long_gap(
     live_server: Callable[..., LiveServer], tmp_path: Path
 ) -> None:
     db = tmp_path / "runs.sqlite"
     run = _stored_run(db)
-    srv = live_server(default_autostart=True, runlib_path=str(db), max_jobs=16)  # every read admitted at once
+    srv = live_server(default_autostart=True, runlib_path=str(db), max_jobs=20)  # every read admitted at once
     with httpx.Client(base_url=srv.http, timeout=120) as http:
         assert http.post("/api/sessions", json={"id": "busy"}).status_code == 201
         r = http.post("/api/sessions/busy/control", json={"action": "step", "steps": ROWS})
@@ -87,12 +96,19 @@ def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long
     try:
         assert wait_for(lambda: len(watch.arrivals) > 10, timeout=30)
         t0 = time.monotonic()
+        histories = [
+            _replays(f"{srv.ws}/api/sessions/busy/stream?history=1", cookie, 2),
+            _replays(f"{srv.ws}/api/sessions/busy/stream?history=1&format=binary", cookie, 2),
+        ]
         answers = _load(srv.http, [rows] * 8 + exports * 2, cookie)
+        replayed = [json.loads(p.communicate(timeout=240)[0]) for p in histories]
         t1 = time.monotonic()
         assert wait_for(lambda: any(t > t1 for t in watch.arrivals), timeout=30)
     finally:
         watch.close()
     assert [a[0] for a in answers] == [200] * 16, answers
+    for pair in replayed:  # each history whole (up to the hello's first step), the same for the same view
+        assert [r[:2] for r in pair] == [[101, ROWS]] * 2 and pair[0][2] == pair[1][2], pair
     assert len({a[2] for a in answers[:8]}) == 1 and int(str(answers[0][1])) > ROWS * Lo.N_L * 10  # whole, same
     assert wait_for(lambda: srv.app.state.jobs.active() == [], timeout=10)  # every slot given back
     gap, resyncs = watch.largest_gap(t0, t1), watch.resyncs_between(t0, t1)
@@ -229,3 +245,49 @@ def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_no
     mat = scipy.io.loadmat(io.BytesIO(lab.get("/api/sessions/w/export.mat").content))
     assert np.array_equal(mat["theta1"].ravel(), twin.log[:, Lo.L_TH1]) and mat["t"].size == 12_000
     assert decoded == []  # none of it decoded in the lab process
+
+
+def _history(ws: Any) -> tuple[int, np.ndarray]:
+    """(the hello's first step, the rows of the history batches up to it) of a JSON stream."""
+    end = ws.receive_json()["first_step"]
+    parts, reached = [], 0
+    while reached < end:
+        batch = ws.receive_json()
+        if batch["type"] == "batch":
+            parts.append(np.array(batch["rows"], dtype=float).reshape(batch["steps"], -1))
+            reached = batch["first_step"] + batch["steps"]
+    return end, np.concatenate(parts)
+
+
+def test_a_heavy_history_replay_is_encoded_in_the_worker_holds_a_slot_and_gets_429_at_the_cap(
+    make_client: Callable[..., TestClient], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    lab = make_client(max_jobs=1)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
+    twin = headless()
+    twin.step(8_000)
+    jobs = jobs_of(lab)
+    held = jobs.acquire("compare")  # the cap is taken
+    stream = "/api/sessions/default/stream?history=1"
+    with pytest.raises(WebSocketDenialResponse) as refused, lab.websocket_connect(stream):
+        pass  # 8,000 rows x 29 columns: beyond 4 MiB in JSON (server/jobs/reads.py), so it needs a slot
+    assert refused.value.status_code == 429 and int(refused.value.headers["retry-after"]) >= 1
+    assert "IWIP_MAX_JOBS" in refused.value.json()["detail"]
+    encoded_here: list[int] = []  # first steps of the batches the lab process encoded (the worker is another)
+    real = Batch._encode
+
+    def counted(self: Batch, codec: Any) -> Any:
+        encoded_here.append(self.first_step)
+        return real(self, codec)
+
+    monkeypatch.setattr(Batch, "_encode", counted)
+    with lab.websocket_connect(f"{stream}&columns=t") as ws:  # small (8,000 values): no slot, encoded here
+        end, rows = _history(ws)
+    assert end == 8_000 and np.array_equal(rows[:, 0], twin.log[:, Lo.L_T]) and min(encoded_here) < end
+    jobs.release(held)
+    encoded_here.clear()
+    with lab.websocket_connect(stream) as ws:
+        end, rows = _history(ws)
+        assert jobs.active() == []  # the history sent: its slot given back, the stream goes on
+    assert end == 8_000 and same(rows, twin.log)  # every row, exact
+    assert [step for step in encoded_here if step < end] == []  # none of it encoded in the lab (live ones are)
