@@ -22,6 +22,7 @@ from server.api import (
     ghosts,
     imports,
     meta,
+    preset_shares,
     recording,
     sessions,
     stream,
@@ -108,6 +109,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(imports.router)
+    app.include_router(preset_shares.router)
     app.include_router(compare.router)
     app.include_router(ghosts.router)
     app.include_router(recording.router)

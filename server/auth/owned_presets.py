@@ -10,6 +10,8 @@
   wizard's saves), never another browser's (``GET /api/presets``).
 - **Sharing.** The stored name is the import's share, as a share key is a session's: whoever
   is given it may run it (``POST /api/sessions`` ``{"preset": NAME}``, a control's ``preset``).
+  Its owner revokes it (:func:`revoke_share`, ``DELETE /api/presets/{name}/share``): the import
+  is stored under a new key, and the old name runs nothing any more.
 - **Bounds.** A browser keeps at most ``IWIP_MAX_IMPORTS_PER_OWNER`` imports (one more: 409)
   of at most ``IWIP_MAX_IMPORT_BYTES_PER_OWNER`` bytes together, as stored (more: 413);
   re-importing a label it has, with ``overwrite``, replaces that import in place (its stored
@@ -149,3 +151,27 @@ def save(owner: str, label: str, text: str, name: str, overwrite: bool, settings
         tmp.write_text(content, encoding="utf-8")
         tmp.replace(path)
     return Imported(stored, label, tag, size)
+
+
+class UnknownImportError(SessionError):
+    """No import of this browser by that stored name (another's answers the same: HTTP 404)."""
+
+    status_code = 404
+
+    def __init__(self, name: str) -> None:
+        super().__init__(f"unknown imported preset {name!r} of this browser (GET /api/presets lists them)")
+
+
+def revoke_share(owner: str, name: str) -> Imported:
+    """Revoke the share of the browser ``owner``'s import stored as ``name``: it is stored under a
+    new key (a fresh 128-bit one: its label and contents unchanged), so whoever was given the old
+    name can run it no more; returns the import as now stored. Another browser's import, or none:
+    :class:`UnknownImportError` (404), nothing changed."""
+    with _save_lock:
+        previous = next((imported for imported in owned_by(owner) if imported.name == name), None)
+        if previous is None:
+            raise UnknownImportError(name)
+        renamed = f"{previous.label}.{new_secret()}"
+        folder = user_presets_dir()
+        (folder / f"{name}.toml").replace(folder / f"{renamed}.toml")
+    return Imported(renamed, previous.label, previous.tag, previous.size)

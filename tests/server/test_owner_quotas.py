@@ -114,3 +114,25 @@ def test_imported_presets_per_browser_are_bounded_in_number_and_bytes(
     other = other_browser(lab)  # another browser has its own allowance
     other_sid = other.post("/api/sessions", json={}).json()["id"]
     assert import_preset(other, other_sid, "three").status_code == 200
+
+
+def test_an_owner_revokes_an_imported_preset_s_share_and_a_member_loses_it(client: TestClient) -> None:
+    sid = client.post("/api/sessions", json={}).json()["id"]
+    name = import_preset(client, sid, "to-revoke", omega1=86.0).json()["imported"]["name"]
+    member = other_browser(client)
+    assert member.post("/api/sessions", json={"preset": name}).status_code == 201  # given the link, it runs it
+    assert member.delete(f"/api/presets/{name}/share").status_code == 404  # only its owner revokes it
+    assert member.post("/api/sessions", json={"preset": name}).status_code == 201  # (nothing changed)
+    r = client.delete(f"/api/presets/{name}/share")
+    assert r.status_code == 200, r.text
+    renamed = r.json()["name"]
+    assert r.json()["revoked"] == name and r.json()["label"] == "to-revoke" and renamed != name
+    assert renamed.startswith("to-revoke.") and len(renamed) == len(name)  # a fresh key of the same size
+    lost = member.post("/api/sessions", json={"preset": name})
+    assert lost.status_code == 422 and "unknown preset" in lost.text, lost.text  # the member lost it
+    assert name not in preset_names(client) and renamed in preset_names(client)  # the owner keeps the import
+    r = client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "preset": renamed})
+    assert r.status_code == 200 and r.json()["config"]["controller.astw.omega1"] == 86.0  # the same contents
+    assert client.delete(f"/api/presets/{name}/share").status_code == 404  # the old name is nobody's now
+    again = member.post("/api/sessions", json={"preset": renamed})  # a new link, given again: runs it
+    assert again.status_code == 201 and again.json()["config"]["controller.astw.omega1"] == 86.0
