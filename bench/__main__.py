@@ -6,7 +6,7 @@
     classroom N [--preset P] [--duration S] [--search] [--profile]
                                        N private sessions with a client each: RTF, re-syncs, rows lost, CPU
     loop                               the server's loop during long requests (~4 min)
-    heavy [--rows N]                   a 1 kHz session's stream during 16 heavy reads (rows, exports)
+    heavy [--rows N] [--repeats N]     a 1 kHz session's stream during 16 heavy reads and 8 history replays
     restore [--sessions N] [--seconds S]   sessions given back at a restart
     fork [--seconds S] [--repeats N]   "resume from here" S s into a 1 ms run
     encode [--batches N]               a stream flush's encoding and a client's frame, tight loop (us)
@@ -73,7 +73,8 @@ def run_heavy(args: argparse.Namespace) -> int:
     from bench import heavy
 
     checks.positive(args.heavy_rows, "--rows", maximum=10_000_000)
-    return heavy.main(args.heavy_rows)
+    checks.positive(args.heavy_repeats, "--repeats", maximum=100)
+    return heavy.main(args.heavy_rows, args.heavy_repeats)
 
 
 def run_restore(args: argparse.Namespace) -> int:
@@ -183,8 +184,11 @@ def make_parser() -> argparse.ArgumentParser:
 
     add("loop", run_loop, "the server's loop during long requests (~4 min)")
 
-    p = add("heavy", run_heavy, "a 1 kHz session's stream during 16 heavy reads (rows, exports)")
+    p = add("heavy", run_heavy, "a 1 kHz session's stream during 16 heavy reads and 8 history replays")
     p.add_argument("--rows", type=int, default=300_000, dest="heavy_rows", help="rows of each read (300000)")
+    p.add_argument(
+        "--repeats", type=int, default=1, dest="heavy_repeats", help="runs, each on a fresh server (medians)"
+    )
 
     p = add("restore", run_restore, "sessions given back by a lab process that starts")
     p.add_argument("--sessions", type=int, default=4, dest="restore_sessions", help="sessions (default 4)")

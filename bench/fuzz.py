@@ -10,6 +10,7 @@ there, never into the repository). The goal: no answer >= 500 and no dropped con
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import tempfile
 import threading
@@ -23,20 +24,24 @@ from typing import Any
 
 SKIPPED = ("/tune",)
 """Operations left out: the automatic tuner (tens of seconds of work per request)."""
-BEYOND_SCHEMA = (
-    "must be smaller than",  # plant.wheel_r_inner < plant.wheel_r_outer: one key against another
-    "must not be before",  # disturbance.d_t1 >= disturbance.d_t0: the same
-    "Riccati",  # LQR weights whose Riccati equation has no stabilizing solution
-    "inertia",  # a plant whose inertia about the pivot is 0 (a sum of several keys)
-    "is outside the run",  # a time or step beyond the run's present (the run's state)
-    "variants (0-based)",  # a variant beyond the named preset's count (the preset's contents)
-    "invalid TOML",  # an imported preset's text (its own parser)
-    "unsupported replay version",  # an imported replay document's contents
-    "Input should be a valid integer",  # 16.0: an integer to JSON Schema, refused as one by the API
-)
+BEYOND_SCHEMA: dict[str, str] = {
+    # the 422's msg says -> the operation's schema (its descriptions) says
+    "must be smaller than": "plant.wheel_r_inner must be smaller than plant.wheel_r_outer",  # one key against another
+    "must not be before": "disturbance.d_t1 must not be before disturbance.d_t0",  # the same
+    "Riccati": "Riccati",  # LQR weights whose Riccati equation has no stabilizing solution
+    "inertia": "inertia",  # a plant whose inertia about the pivot is 0 (a sum of several keys)
+    "is outside the run": "outside the run",  # a time or step beyond the run's present (the run's state)
+    "variants (0-based)": "variants (0-based",  # a variant beyond the named preset's count (the preset's contents)
+    "invalid TOML": "TOML",  # an imported preset's text (its own parser)
+    "the session has no preset": "the session has no preset",  # the wizard on an imported replay (the session's state)
+    "Input should be a valid integer": "16.0",  # 16.0: an integer to JSON Schema, refused as one by the API
+}
 """What a 422 may refuse in a case valid by the schema: rules JSON Schema cannot state (values
 compared with each other, with the run's state or with a named document's contents), each said
-in the answer's ``msg``. Any other refusal of a valid case counts in :attr:`FuzzReport.refused`."""
+in the answer's ``msg`` (the key) and documented in the operation's schema (the value: a
+phrase of its descriptions, its referenced components included). Any other refusal of a valid
+case counts in :attr:`FuzzReport.refused`; one by a rule its operation does not document, in
+:attr:`FuzzReport.undocumented`."""
 
 
 @dataclass
@@ -56,6 +61,8 @@ class FuzzReport:
     positive_operations: set[str] = field(default_factory=set)  # "METHOD /path" of the operations they reached
     refused: int = 0  # of those, answered 400, 422... (schemathesis' positive_data_acceptance failed)
     beyond_schema: int = 0  # of those, refused by a rule of BEYOND_SCHEMA (not counted in refused)
+    beyond_rules: Counter[str] = field(default_factory=Counter)  # "rule @ METHOD /path": how often
+    undocumented: list[str] = field(default_factory=list)  # "rule @ METHOD /path" whose schema does not say it
     rejected: list[str] = field(default_factory=list)  # the first 50 of them: "METHOD /path body -> status: detail"
     unsatisfiable: int = 0  # (operation, mode) pairs with no case to generate
 
@@ -179,6 +186,27 @@ class _Sender:
         self.session = http.Session()
         self.connection_error = http.RequestException
         self.t0 = time.monotonic()
+        self.document: dict[str, Any] | None = None  # /openapi.json, read when first needed
+
+    def documented(self, method: str, path: str) -> str:
+        """The text of operation ``method path`` of ``/openapi.json`` with every component it
+        refers to (recursively): where its rules are documented."""
+        import json
+
+        if self.document is None:
+            self.document = self.session.get(f"{self.base_url}/openapi.json", timeout=60).json()
+        doc = self.document
+        seen: set[str] = set()
+        parts: list[str] = []
+        todo: list[Any] = [doc["paths"][path][method.lower()]]
+        while todo:
+            text = json.dumps(todo.pop())
+            parts.append(text)
+            for ref in re.findall(r'"\$ref": "#/components/schemas/([^"]+)"', text):
+                if ref not in seen:
+                    seen.add(ref)
+                    todo.append(doc["components"]["schemas"][ref])
+        return "\n".join(parts)
 
     def more(self) -> bool:
         """True while the budget (requests, time) is not spent."""
@@ -208,8 +236,16 @@ class _Sender:
         try:
             case.validate_response(response, checks=[positive_data_acceptance])
         except (Failure, FailureGroup):
-            if response.status_code == 422 and any(rule in response.text for rule in BEYOND_SCHEMA):
+            rule = next((r for r in BEYOND_SCHEMA if r in response.text), None)
+            if response.status_code == 422 and rule is not None:
+                where = f"{rule} @ {case.method.upper()} {case.path}"
                 self.report.beyond_schema += 1
+                self.report.beyond_rules[where] += 1
+                if (
+                    BEYOND_SCHEMA[rule] not in self.documented(case.method, case.path)
+                    and where not in self.report.undocumented
+                ):
+                    self.report.undocumented.append(where)
                 return
             self.report.refused += 1
             if len(self.report.rejected) < 50:

@@ -9,7 +9,11 @@ one phase after the other, from another process:
 - **idle**: no request (the machine's own floor, over 5 s);
 - **rows**: 8 x ``GET /api/sessions/busy/rows?max_points=1000000`` (JSON);
 - **exports**: 8 exports of the stored run (2 each of CSV, .mat, replay.json, binary rows);
-- **both**: the 16 at once.
+- **history**: 8 stream clients of ``busy`` replaying its history at once (``?history=1``,
+  at most ``IWIP_HISTORY_ROWS`` rows, JSON; ``bench/replays.py``);
+- **both**: the 16 reads and the 8 replays at once (``IWIP_MAX_JOBS`` = 24).
+
+``--repeats N`` runs it all N times (a fresh server each) and prints each figure's median.
 
 For each phase: its wall time, the largest gap between two batches of the ``default`` stream
 (30 Hz: 33 ms when nothing stalls), the session's re-syncs, the answers by status, the bytes
@@ -20,6 +24,7 @@ runs on a shared machine: read them as orders of magnitude.
 from __future__ import annotations
 
 import asyncio
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -75,6 +80,8 @@ async def _phases(base: str, ws: str, cookie: str, pid: int, run: str) -> list[d
     out: list[dict[str, Any]] = []
 
     def load(paths: list[str]) -> list[list[int]]:
+        if not paths:
+            return []
         calls = json.dumps([("GET", p, None) for p in paths])
         done = subprocess.run(
             [sys.executable, "-c", SIZED_LOAD, base, calls, cookie], capture_output=True, text=True, check=True
@@ -82,11 +89,28 @@ async def _phases(base: str, ws: str, cookie: str, pid: int, run: str) -> list[d
         answers: list[list[int]] = json.loads(done.stdout)
         return answers
 
-    for name, paths in (("idle", []), ("rows", [rows] * 8), ("exports", exports), ("both", [rows] * 8 + exports)):
+    def replays(n: int) -> list[list[int]]:
+        if n == 0:
+            return []
+        url = f"{ws}/api/sessions/busy/stream?history=1"
+        done = subprocess.run(
+            [sys.executable, "-m", "bench.replays", url, cookie, str(n)], capture_output=True, text=True, check=True
+        )
+        return [[status, 0] for status, _rows, _digest in json.loads(done.stdout)]
+
+    phases: tuple[tuple[str, list[str], int], ...] = (
+        ("idle", [], 0),
+        ("rows", [rows] * 8, 0),
+        ("exports", exports, 0),
+        ("history", [], 8),
+        ("both", [rows] * 8 + exports, 8),
+    )
+    for name, paths, histories in phases:
         await asyncio.sleep(1.0)
         t0 = time.monotonic()
-        if paths:
-            answers = await asyncio.to_thread(load, paths)
+        if paths or histories:
+            parts = await asyncio.gather(asyncio.to_thread(load, paths), asyncio.to_thread(replays, histories))
+            answers = parts[0] + parts[1]
         else:
             await asyncio.sleep(5.0)
             answers = []
@@ -123,7 +147,7 @@ def run(rows: int = 300_000) -> list[dict[str, Any]]:
         sim = Simulation(dict(load_preset("sim-s1-case1").overrides), preset="sim-s1-case1")
         sim.step(rows)
         run_id = stored_run(db, sim)
-        env = {"IWIP_DEFAULT_AUTOSTART": "true", "IWIP_RUNLIB_PATH": str(db), "IWIP_MAX_JOBS": "16"}
+        env = {"IWIP_DEFAULT_AUTOSTART": "true", "IWIP_RUNLIB_PATH": str(db), "IWIP_MAX_JOBS": "24"}
         env["IWIP_DATA_DIR"] = tmp
         with served_lab(env) as (proc, port):
             base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
@@ -132,13 +156,26 @@ def run(rows: int = 300_000) -> list[dict[str, Any]]:
             return asyncio.run(_phases(base, ws, cookie, proc.pid, run_id))
 
 
-def main(rows: int = 300_000) -> int:
-    """Run and print the benchmark; exit status 0."""
-    print(f"iwip-lab bench heavy: the default session at 1x streamed while heavy reads of {rows} rows run ...")
-    for r in run(rows):
+def main(rows: int = 300_000, repeats: int = 1) -> int:
+    """Run the benchmark ``repeats`` times and print each phase's figures (medians); exit status 0."""
+    print(
+        f"iwip-lab bench heavy: the default session at 1x streamed while heavy reads of {rows} rows run "
+        f"({repeats} run{'s' if repeats > 1 else ''}{', medians' if repeats > 1 else ''}) ..."
+    )
+    runs = [run(rows) for _ in range(repeats)]
+    for i, first in enumerate(runs[0]):
+        phase = [r[i] for r in runs]
+
+        def median(key: str, phase: list[dict[str, Any]] = phase) -> float:
+            return statistics.median(float(r[key]) for r in phase)
+
+        statuses: dict[int, int] = {}
+        for r in phase:
+            for status, n in r["statuses"].items():
+                statuses[status] = statuses.get(status, 0) + n
         print(
-            f"  {r['phase']:8s} wall {r['wall']:6.2f} s; default stream: max gap {r['gap'] * 1e3:6.0f} ms, "
-            f"re-syncs {r['resyncs']}; answers {r['statuses']}, {r['mb']:7.1f} MB; "
-            f"lab RSS {r['rss']:6.0f} MiB (peak {r['peak']:6.0f})"
+            f"  {first['phase']:8s} wall {median('wall'):6.2f} s; default stream: max gap {median('gap') * 1e3:6.0f} ms, "
+            f"re-syncs {median('resyncs'):g}; answers {statuses}, {median('mb'):7.1f} MB; "
+            f"lab RSS {median('rss'):6.0f} MiB (peak {median('peak'):6.0f})"
         )
     return 0

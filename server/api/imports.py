@@ -25,7 +25,14 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from server.api.deps import JobsDep, ManagerDep, OwnerDep, SessionDep, SettingsDep
 from server.api.models import ImportedSessionInfo
-from server.api.validation import MAX_STEPS_PER_REQUEST, config_error, exactly_one_schema, validation_error
+from server.api.validation import (
+    CROSS_KEY_RULES,
+    MAX_STEPS_PER_REQUEST,
+    config_error,
+    config_map_schema,
+    exactly_one_schema,
+    validation_error,
+)
 from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, take_slot
@@ -48,6 +55,7 @@ from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
 from sim_core.io.logcsv import header
 
 router = APIRouter(prefix="/api/sessions", tags=["import"])
+MAX_REPLAY_STEPS = MAX_STEPS_PER_REQUEST * 100  # control steps of an imported replay document
 
 
 class PresetUpload(BaseModel):
@@ -61,15 +69,56 @@ class PresetUpload(BaseModel):
         description="the preset's label (its stored name adds a 128-bit key: server/auth/owned_presets.py)",
         json_schema_extra={"pattern": f"^{PRESET_NAME.pattern}$"},
     )
-    toml: str = Field(..., max_length=200_000, description="the preset file's text (TOML, as presets/*.toml)")
+    toml: str = Field(
+        ...,
+        max_length=200_000,
+        description="the preset file's text (TOML, as presets/*.toml): invalid TOML, an unknown or out-of-range "
+        f"key: 422 naming it. {CROSS_KEY_RULES}",
+    )
     overwrite: StrictBool = Field(default=False, description="replace your imported preset of the same label")
+
+
+def _replay_schema(schema: dict[str, Any]) -> None:
+    """``json_schema_extra`` of the replay document: its fields as :func:`parse_replay` checks
+    them (a configuration map for ``config`` and each event's ``changes``); what JSON Schema
+    cannot state (events in order, none after ``steps``; the configuration's rules between keys)
+    is said in the descriptions."""
+    events = {
+        "type": "array",
+        "description": "the run's live changes, in order of their steps, none after steps (422 naming the event)",
+        "items": {
+            "type": "object",
+            "required": ["step", "kind", "changes"],
+            "properties": {
+                "step": {"type": "integer", "minimum": 0, "description": "control step it applies at"},
+                "kind": {"enum": ["set", "push"]},
+                "changes": config_map_schema(),
+            },
+        },
+    }
+    doc = {
+        "type": "object",
+        "required": ["version", "config"],
+        "properties": {
+            "version": {"const": REPLAY_VERSION, "description": "the replay document's format"},
+            "config": config_map_schema(),
+            "steps": {"type": "integer", "minimum": 0, "maximum": MAX_REPLAY_STEPS},
+            "preset": {"anyOf": [{"type": "string", "maxLength": 200}, {"type": "null"}]},
+            "reading": {"anyOf": [{"type": "string", "maxLength": 200}, {"type": "null"}]},
+            "events": events,
+        },
+    }
+    schema.pop("additionalProperties", None)
+    schema["anyOf"] = [doc, {"type": "null"}]
 
 
 class ImportRequest(BaseModel):
     """``POST /api/sessions/{id}/import``: exactly one of ``replay`` and ``preset``."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=exactly_one_schema("replay", "preset"))
-    replay: dict[str, Any] | None = Field(default=None, description="a replay document (GET .../config)")
+    replay: dict[str, Any] | None = Field(
+        default=None, description="a replay document (GET .../config)", json_schema_extra=_replay_schema
+    )
     preset: PresetUpload | None = None
     start: StrictBool = Field(default=True, description="run it at once")
 
@@ -117,8 +166,8 @@ def parse_replay(doc: dict[str, Any]) -> tuple[Simulation, list[Event]]:
         steps = replay_steps(doc)
     except ConfigError as exc:
         raise _fail((*where, "steps"), exc.message) from None
-    if steps > MAX_STEPS_PER_REQUEST * 100:
-        raise _fail((*where, "steps"), f"at most {MAX_STEPS_PER_REQUEST * 100} steps")
+    if steps > MAX_REPLAY_STEPS:
+        raise _fail((*where, "steps"), f"at most {MAX_REPLAY_STEPS} steps")
     preset = doc.get("preset")
     reading = doc.get("reading")
     if preset is not None and (not isinstance(preset, str) or preset not in list_presets()):

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.deps import JobsDep, SessionDep
 from server.api.models import ForkAnswer, ViewAnswer
-from server.api.validation import config_error, exactly_one_schema, validation_error
+from server.api.validation import STRICT_INTEGER, config_error, exactly_one_schema, validation_error
 from server.sessions import timeline
 from sim_core import ConfigError
 
@@ -29,7 +29,9 @@ class ViewRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     t: float | None = Field(
-        ..., allow_inf_nan=False, description="simulation time to look at, s (0 <= t <= the run's t); null: live"
+        ...,
+        allow_inf_nan=False,
+        description="simulation time to look at, s (0 <= t <= the run's t; outside the run: 422); null: live",
     )
 
 
@@ -41,12 +43,13 @@ class ForkRequest(BaseModel):
     t: float | None = Field(
         default=None,
         allow_inf_nan=False,
-        description="simulation time to resume from, s (0 <= t <= the run's t)",
+        description="simulation time to resume from, s (0 <= t <= the run's t; outside the run: 422)",
         json_schema_extra=_at_least_zero,
     )
     step: int | None = Field(
         default=None,
-        description="control step to resume from (instead of t; 0 <= step <= the run's step)",
+        description="control step to resume from (instead of t; 0 <= step <= the run's step; outside the run: "
+        f"422); {STRICT_INTEGER}",
         json_schema_extra=_at_least_zero,
     )
     start: bool = Field(default=True, description="run on at once (false: stay paused at the fork)")

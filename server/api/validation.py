@@ -99,6 +99,19 @@ def _field(spec: ParamSpec) -> Any:
     )
 
 
+CROSS_KEY_RULES = (
+    "Beyond each key's own bounds the server refuses (422 naming the key) what JSON Schema cannot "
+    "state: plant.wheel_r_inner must be smaller than plant.wheel_r_outer; "
+    "disturbance.d_t1 must not be before disturbance.d_t0; LQR weights whose Riccati equation has "
+    "no stabilising solution; a plant whose pendulum inertia about the pivot (m l^2 + M L1^2 + i1) "
+    "or wheel inertia i2 is not positive."
+)
+"""The configuration's rules between keys, written into every configuration map's description
+(``bench/fuzz.py``'s ``BEYOND_SCHEMA`` checks that the schema says them)."""
+STRICT_INTEGER = "a JSON integer: 16.0 is refused (JSON Schema's integer takes it)"
+"""The description of a strict model's integer fields."""
+
+
 def _params_model() -> type[BaseModel]:
     fields: dict[str, Any] = {}
     for spec in REGISTRY.specs.values():
@@ -106,7 +119,7 @@ def _params_model() -> type[BaseModel]:
     model: type[BaseModel] = create_model(
         "ParamsPatch",
         __config__=ConfigDict(extra="forbid", populate_by_name=False),
-        __doc__="Dotted configuration keys and their new values (any subset; at least one).",
+        __doc__=f"Dotted configuration keys and their new values (any subset; at least one). {CROSS_KEY_RULES}",
         **fields,
     )
     return model
@@ -120,11 +133,33 @@ def params_schema(schema: dict[str, Any]) -> None:
     """``json_schema_extra`` of an optional map of configuration keys: the keys and values
     :data:`ParamsPatch` takes (cross-key rules, e.g. ``plant.wheel_r_inner < plant.wheel_r_outer``,
     stay the server's: a 422 naming the key)."""
-    patch = ParamsPatch.model_json_schema()
-    mapping: dict[str, Any] = {k: patch[k] for k in ("type", "properties", "additionalProperties") if k in patch}
+    mapping = config_map_schema()
     mapping["minProperties"] = 1  # (an empty map is refused: expected at least one configuration key)
     schema.pop("additionalProperties", None)
     schema["anyOf"] = [mapping, {"type": "null"}]
+
+
+def config_map_schema() -> dict[str, Any]:
+    """The JSON Schema of a map of configuration keys (:data:`ParamsPatch`'s keys and values),
+    its description stating the rules between keys (:data:`CROSS_KEY_RULES`)."""
+    patch = ParamsPatch.model_json_schema()
+    mapping: dict[str, Any] = {k: patch[k] for k in ("type", "properties", "additionalProperties") if k in patch}
+    mapping["description"] = CROSS_KEY_RULES
+    for key in _INFINITE_KEYS:  # "inf", as the configuration's export writes an infinite value
+        number = mapping["properties"][key]
+        mapping["properties"][key] = {"anyOf": [number, {"const": "inf"}], "description": number.get("description")}
+    return mapping
+
+
+def _takes_infinity(spec: ParamSpec) -> bool:
+    try:
+        coerce(spec, "inf")
+    except ConfigError:
+        return False
+    return True
+
+
+_INFINITE_KEYS = tuple(key for key, spec in REGISTRY.specs.items() if spec.kind == "float" and _takes_infinity(spec))
 
 
 def string_schema(**constraints: Any) -> Callable[[dict[str, Any]], None]:
@@ -268,10 +303,14 @@ class ControlRequest(BaseModel):
         default=None,
         ge=0,
         le=1000,
-        description="run this variant of the preset (0-based index into GET /api/presets' variants; restarts the log)",
+        description="run this variant of the preset (0-based index into GET /api/presets' variants; restarts the "
+        f"log); one beyond the preset's variants (0-based): 422; {STRICT_INTEGER}",
     )
     steps: int | None = Field(
-        None, ge=1, le=MAX_STEPS_PER_REQUEST, description="control steps for action 'step' (default 1)"
+        None,
+        ge=1,
+        le=MAX_STEPS_PER_REQUEST,
+        description=f"control steps for action 'step' (default 1); {STRICT_INTEGER}",
     )
 
     @field_validator("steps")

@@ -79,7 +79,11 @@ class StartRequest(BaseModel):
     """``PUT .../wizard``: start a fresh walk on ``preset`` (default: the session's)."""
 
     model_config = ConfigDict(extra="forbid")
-    preset: str | None = Field(default=None, description="preset to tune (GET /api/presets)")
+    preset: str | None = Field(
+        default=None,
+        description="preset to tune (GET /api/presets; default: the session's, and when the session has no preset, "
+        "an imported replay's configuration: 422, name one)",
+    )
     apply: StrictBool = Field(
         default=True, description="load the walk's configuration into the session (restarts its log)"
     )

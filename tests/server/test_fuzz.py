@@ -25,6 +25,8 @@ def test_a_short_fuzz_run_gets_no_5xx_accepts_valid_cases_and_leaves_the_presets
     assert report.rounds >= 3 and report.raw > 0, report
     assert len(report.positive_operations) == report.operations, report  # valid cases reached every operation
     assert report.refused == 0, report.rejected  # the schema is as strict as the server
+    assert report.undocumented == [], report.beyond_rules  # what it cannot state, its descriptions say
+    assert "DELETE /api/presets/{name}/share" in report.positive_operations  # the new routes are fuzzed
     assert report.by_class().get("4xx", 0) > 0 and report.by_class().get("2xx", 0) > 0  # both kinds were reached
     assert list_presets() == before  # a fuzzed wizard save wrote into the temporary copy only
 

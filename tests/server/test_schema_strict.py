@@ -77,3 +77,26 @@ def test_the_params_body_needs_a_key_and_the_query_columns_are_named(client: Tes
     check = jsonschema_rs.validator_for(columns)
     assert check.is_valid("t,theta1") and not check.is_valid("t,nope") and not check.is_valid("t,")
     assert client.get("/api/sessions/default/rows", params={"columns": "t,nope"}).status_code == 422
+
+
+def test_a_replay_document_s_fields_are_in_the_schema_and_its_rules_beyond_it_in_the_descriptions(
+    client: TestClient,
+) -> None:
+    doc = client.get("/openapi.json").json()
+    check = _validator(doc, "ImportRequest")
+    replay = client.get("/api/sessions/default/config").json()  # what the lab exports is valid
+    assert check.is_valid({"replay": replay}), replay
+    refused = [
+        {**replay, "version": 2},  # a format the lab does not read
+        {k: v for k, v in replay.items() if k != "config"},
+        {**replay, "config": {"plant.m": -1.0}},
+        {**replay, "events": [{"step": 0, "kind": "jump", "changes": {}}]},
+        {**replay, "steps": -1},
+    ]
+    for bad in refused:
+        r = client.post("/api/sessions/default/import", json={"replay": bad, "start": False})
+        assert r.status_code == 422, (bad, r.text)
+        assert not check.is_valid({"replay": bad}), (bad, "valid by the schema, refused by the server")
+    text = str(doc["components"]["schemas"])
+    for rule in ("plant.wheel_r_inner must be smaller than plant.wheel_r_outer", "Riccati", "16.0", "in order"):
+        assert rule in text, rule  # the rules JSON Schema cannot state, said where they apply
