@@ -42,8 +42,6 @@ from server.jobs.reads import (
 )
 from server.jobs.readwork import (
     RunSpan,
-    decimated,
-    frame_of,
     iter_decimated,
     mat_bytes,
     run_frame,
@@ -53,8 +51,8 @@ from server.jobs.readwork import (
 from server.runs.recorder import (
     RunStore,
     info_public,
-    lost_rows_error,
-    missing_rows,
+    refuse_lost,
+    refuse_missing,
     session_blocks,
     steps_between,
     verify_session_rows,
@@ -208,31 +206,25 @@ def range_answer(
     stride = max(1, math.ceil((b - a) / (max_points - 1))) if b > a else 1
     slot = take_slot(jobs, min(max_points, (b - a) // stride + 2), len(names), fmt)
     span = RunSpan(source[0], source[1], a, b, with_t, "t" not in names) if isinstance(source, tuple) else None
-    if fmt == "binary":
+    newer: Iterable[tuple[int, np.ndarray]] = ()  # a session's in-memory rows, decimated (numpy slices)
+    if not isinstance(source, tuple):  # a session: its steps before older's from the library file
+        split = a if older is None else min(max(a, older[2]), b)
+        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
+        newer = ((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
+        if older is not None and split > a:
+            span = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
+    if fmt == "binary":  # one frame: the stored rows decoded and the frame made in the worker
         meta = {"dt": dt, "columns": names, "available_from": start * dt}
         try:
-            if span is not None:
-                frame = offloaded(run_frame, span, stride, t0, t1, meta)
-            else:
-                assert not isinstance(source, tuple)
-                first, rows = decimated(source(a, b, with_t), stride, 0, t0, t1)
-                rows = rows if "t" in names else rows[:, 1:]
-                frame = offloaded(partial(frame_of, a=a, b=b, stride=stride, names=names, meta=meta), first, rows)
+            frame = offloaded(partial(run_frame, a=a, b=b, names=names), span, stride, t0, t1, meta, list(newer))
         finally:
             if slot is not None:
                 jobs.release(slot)
         return Response(frame, media_type="application/octet-stream")
     head = {"stride": stride, "dt": dt, "columns": names, "available_from": start * dt}
+    pieces = session_pieces(newer)
     if span is not None:
-        pieces = run_pieces(span, stride, t0, t1)
-    else:
-        assert not isinstance(source, tuple)
-        split = a if older is None else min(max(a, older[2]), b)
-        parts = iter_decimated(source(split, b, with_t), stride, 0, t0, t1)
-        pieces = session_pieces((step, rows if "t" in names else rows[:, 1:]) for step, rows in parts)
-        if older is not None and split > a:
-            stored = RunSpan(older[0], older[1], a, split, with_t, "t" not in names)
-            pieces = itertools.chain(run_pieces(stored, stride, t0, t1), pieces)
+        pieces = itertools.chain(run_pieces(span, stride, t0, t1), pieces)
     return HeldStream(iter_rows_json(head, pieces, a), jobs, slot, media_type="application/json")
 
 
@@ -262,11 +254,16 @@ def run_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    lost: LostQuery = "refuse",
     *,
     jobs: JobsDep,
 ) -> Response:
-    """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows."""
+    """A stored run's rows with t0 <= t <= t1 s, ``columns``, at most ``max_points`` rows; 410
+    naming the range if it lost rows of the window (``lost=skip``: the others, as CSV's)."""
     library, info = _visible(conn, run_id, owner)
+    _check_times(t0, t1)
+    a, b = steps_between(info["dt"], t0, t1, info["steps"])
+    refuse_lost(info, max(a, info["first_step"]), b, lost)
     verify_rows(library, run_id)  # a damaged stored block answers 409 before the first byte
     query = RowsQuery(t0, t1, columns, max_points, format)
     source = (str(library.path), run_id)
@@ -303,11 +300,9 @@ def run_csv(
 
 def _whole_run(conn: HTTPConnection, run_id: str, owner: str, lost: str) -> tuple[RunLibrary, dict[str, Any], int]:
     """A stored run to export whole: (its library, its info, its rows), visible to ``owner``
-    (404 otherwise); 410 (:func:`lost_rows_error`) if it lost rows, unless ``lost`` is skip."""
+    (404 otherwise); 410 (:func:`refuse_lost`) if it lost rows, unless ``lost`` is skip."""
     library, info = _visible(conn, run_id, owner)
-    error = lost_rows_error(info["lost_ranges"], info["first_step"], info["steps"], info["dt"])
-    if error is not None and lost != "skip":
-        raise error
+    refuse_lost(info, info["first_step"], info["steps"], lost)
     return library, info, info["steps"] - info["first_step"]
 
 
@@ -425,18 +420,22 @@ def session_rows(
     columns: ColumnsQuery = None,
     max_points: PointsQuery = DEFAULT_POINTS,
     format: FormatQuery = "json",
+    lost: LostQuery = "refuse",
     *,
     jobs: JobsDep,
 ) -> Response:
     """The session's rows since its last reset with t0 <= t <= t1 s (older than its in-memory
-    window: from the run library), ``columns``, at most ``max_points`` rows."""
+    window: from the run library), ``columns``, at most ``max_points`` rows; rows of the window
+    the library does not have: 410 or 409 naming them, as the CSV's (``lost=skip``: the others)."""
     with session.lock:
         k, dt, in_memory, rec = session.sim.k, session.sim.dt, session.sim.log_start, session.recorder
         start = 0 if rec is not None else in_memory
+    _check_times(t0, t1)
     a, b = steps_between(dt, t0, t1, k)
+    refuse_missing(session, a, b, lost)
     verify_session_rows(session, a, b)  # a damaged stored part of the range: 409 before the first byte
     older = None
-    if rec is not None and rec.run_id is not None and in_memory > 0 and format == "json":
+    if rec is not None and rec.run_id is not None and in_memory > 0:
         rec.store.flush()  # (the worker reads the library file: every row handed over written)
         older = (str(rec.store.library.path), rec.run_id, in_memory)
 
@@ -456,12 +455,11 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
     with session.lock:
         _check_mat_size(session.sim.k, settings)
         k = session.sim.k
-    missing = missing_rows(session, 0, k, skip_lost=lost == "skip")
-    if missing is not None:
-        raise missing
+    refuse_missing(session, 0, k, lost)
     with session.lock:
-        dt, sim = session.sim.dt, session.sim
-        blocks = session_blocks(session, 0, k)
+        dt, sim, rec = session.sim.dt, session.sim, session.recorder
+        split = min(sim.log_start, k) if rec is not None and rec.run_id is not None else 0
+        newer = session_blocks(session, split, k)  # the in-memory rows (the older: read by the worker)
         meta = {
             "session": session.id,
             "preset": sim.preset or "",
@@ -472,9 +470,15 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
         }
     slot = take_slot(jobs, k, Lo.N_L, "mat")
     try:
-        parts = [rows for _step, rows in blocks]
+        parts = [rows for _step, rows in newer]
         log = np.concatenate(parts) if parts else np.empty((0, Lo.N_L))
-        return _mat_response(offloaded(mat_bytes, log, meta), f"iwip-{session.id}.mat")
+        if split > 0:
+            assert rec is not None and rec.run_id is not None
+            rec.store.flush()  # (the worker reads the library file: every row handed over written)
+            data = offloaded(run_mat_bytes, str(rec.store.library.path), rec.run_id, meta, log, split)
+        else:
+            data = offloaded(mat_bytes, log, meta)
+        return _mat_response(data, f"iwip-{session.id}.mat")
     finally:
         if slot is not None:
             jobs.release(slot)

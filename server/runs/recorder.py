@@ -41,13 +41,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from server.jobs.heavy import offloaded
+from server.jobs.libfiles import verify_span
 from server.sessions.errors import BudgetExceededError, RowsMissingError
 from server.settings import Settings
 from server.workers import holds
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary, UnknownRunError
-from sim_core.runlib.damage import guarded, verify_rows
+from sim_core.runlib.damage import guarded
 from sim_core.runlib.losses import lost_within, merged
 from sim_core.runlib.store import new_run_id
 
@@ -414,16 +416,33 @@ def missing_rows(session: Session, first_step: int, stop_step: int, skip_lost: b
     return RowsMissingError(max(first_step, stored), stop, dt, gone=False, why=why)
 
 
+def refuse_lost(info: dict[str, Any], first_step: int, stop_step: int, lost: str = "refuse") -> None:
+    """Raise the 410 of :func:`lost_rows_error` when the stored run ``info`` (its RunInfo) lost
+    rows of steps ``first_step..stop_step-1``, unless ``lost`` is skip (the rows it has answered)."""
+    error = lost_rows_error(info["lost_ranges"], first_step, stop_step, float(info["dt"]))
+    if error is not None and lost != "skip":
+        raise error
+
+
+def refuse_missing(session: Session, first_step: int, stop_step: int, lost: str = "refuse") -> None:
+    """Raise :func:`missing_rows`' 410 or 409 for the session's steps ``first_step..stop_step-1``
+    (``lost`` skip: lost rows are left out, not refused). Off the event loop."""
+    error = missing_rows(session, first_step, stop_step, skip_lost=lost == "skip")
+    if error is not None:
+        raise error
+
+
 def verify_session_rows(session: Session, first_step: int, stop_step: int) -> None:
-    """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds (a damaged
-    run raises ``DamagedRunError``, 409) before a streamed answer's first byte. Off the event loop."""
+    """Decode the rows of steps ``first_step..stop_step-1`` that only the library holds, in the
+    worker process (``server/jobs/libfiles.py``; a damaged run raises ``DamagedRunError``, 409)
+    before a streamed answer's first byte. Off the event loop."""
     with session.lock:
         start = session.sim.log_start
         rec = session.recorder
         run_id = rec.run_id if rec is not None else None
     if rec is not None and run_id is not None and first_step < start:
-        rec.store.flush()
-        verify_rows(rec.store.library, run_id, first_step, min(stop_step, start))
+        rec.store.flush()  # (the worker reads the library file: every row handed over written)
+        offloaded(verify_span, str(rec.store.library.path), run_id, first_step, min(stop_step, start))
 
 
 def contiguous_tail(blocks: Iterable[tuple[int, np.ndarray]], stop: int) -> np.ndarray:
