@@ -74,7 +74,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            await schedule.stop()  # archives every session's run ("finished")
+            await schedule.stop(keep_runs=True)  # every run left recording, all its rows written: restorable
             if runs is not None:
                 await asyncio.to_thread(runs.close)  # writes what is queued
 

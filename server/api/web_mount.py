@@ -26,7 +26,7 @@ from typing import Any
 from urllib.parse import quote, urlencode
 
 from fastapi import FastAPI, Request, WebSocket
-from fastapi.responses import FileResponse, PlainTextResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from server.api.deps import get_owner
@@ -197,6 +197,15 @@ def _mount_dashboard(app: FastAPI) -> None:
             )
 
 
+NO_VIEW = (
+    '<!doctype html><html lang="en"><meta charset="utf-8"><title>No 3D view</title>'
+    '<body style="font:14px system-ui,sans-serif;color:#495057;margin:16px">'
+    "<p>No 3D view: this session is not here (deleted, not shared with this browser, or the lab is "
+    "restarting). The page reloads this view when its session is back.</p></body></html>"
+)
+"""The 3D frame's page for a session it cannot show (404)."""
+
+
 def _mount_viser(
     app: FastAPI, manager: SessionManager, scenes: SceneManager, proxy: ViserProxy, frame_settings: FrameSettings
 ) -> None:
@@ -226,7 +235,7 @@ def _mount_viser(
     @app.get("/viser/{session_id}/", include_in_schema=False)
     async def viser_page(session_id: str, request: Request) -> Response:
         if not reachable(request, session_id):
-            return PlainTextResponse(f"unknown session {session_id!r}", status_code=404)
+            return HTMLResponse(NO_VIEW, status_code=404)  # said in the 3D pane in words, not the API's
         if "initialCameraPosition" not in request.query_params:
             # frame this session's testbed: the camera depends on the plant's size
             session = manager.find(session_id)

@@ -131,6 +131,7 @@ class SessionRecorder:
         self.events_saved = 0
         self.lost_ranges: list[list[int]] = []  # [first, stop) steps of this run given up past the writer's budget
         self.archived = False
+        self.handed_over: tuple[str, int] | None = None  # (run, step) of the last hand-over
         self._members_saved: frozenset[str] = frozenset()  # the session's members the run's record holds
         self._key_saved: str | None = None  # the session's share key the run's record holds
         # (step, record) of the run's newest states handed over, oldest first (sim_core/engine/snapshot.py);
@@ -302,7 +303,8 @@ class SessionRecorder:
         session's step (the restored session says no row was lost if the library holds them all)."""
         self.checkpoint(self.session.clock(), force=True, final=True)
         sim = self.session.sim
-        if self.run_id is not None and not self.archived:
+        if self.run_id is not None and not self.archived and self.handed_over != (self.run_id, sim.k):
+            self.handed_over = (self.run_id, sim.k)  # a second stop at the same step adds nothing
             event = {"step": sim.k, "t": sim.t, "kind": "control", "changes": dict(HAND_OVER)}
             self.store.writer.add_events(self.run_id, [event])
 

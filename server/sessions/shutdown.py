@@ -7,7 +7,8 @@ stream as ``docs/api.md`` says (``{"type": "closed"}`` then 1001) and waits, at 
 ``grace`` s, until the clients' queues are drained; a client still behind then has its
 queued batches dropped (counted in its ``missed``) and :data:`LATE_GRACE` s more to take its
 ``closed``; then uvicorn stops, waiting at most ``timeout_graceful_shutdown`` s for requests
-in flight.
+in flight. A stop never archives a run: every recording run is left restorable, its rows
+all written (``server/runs/restore.py`` gives the sessions back on the next start).
 """
 
 from __future__ import annotations
@@ -28,13 +29,15 @@ LATE_GRACE = 0.3  # s more for a client whose batches were dropped to take its c
 
 
 async def close_streams(manager: SessionManager, grace: float = 0.5) -> int:
-    """Close every stream with ``closed`` and 1001, stop long requests, archive every session's
-    run (``Session.close``); returns the clients closed. ``grace``: s for their queues to drain."""
+    """Close every stream with ``closed`` and 1001, stop long requests, hand every session's run
+    to the run library still recording (``Session.close(keep_run=True)``: the next lab process
+    gives the sessions back, as after a crash, with every row); returns the clients closed.
+    ``grace``: s for their queues to drain."""
     subscribers = []
     for session in manager.sessions():
         session.stopping.set()
         subscribers += list(session.subscribers)
-        await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY)
+        await asyncio.to_thread(session.close, "server shutting down", WS_GOING_AWAY, keep_run=True)
     end = time.monotonic() + grace
     while any(sub.pending() for sub in subscribers) and time.monotonic() < end:
         await asyncio.sleep(0.01)

@@ -92,6 +92,8 @@ function control(action, extra = {}) {
 
 /** How a session's reason about its recording begins (server/runs/recorder.py: RECORDING). */
 const RECORDING = "recording ";
+/** How a restored session's reason begins (server/runs/restore.py: NOTE, HANDED_OVER_NOTE). */
+const RESTORED = "restored after ";
 
 /** The banner under the top bar: a diverged or fallen run (with its recovery actions), a
  * recording that stopped (the run library's writes fail) or a session that is gone. */
@@ -238,7 +240,11 @@ function applyStatus(st) {
     // the run library's writes fail, or the run lost rows (server/runs/recorder.py: SessionRecorder.problem)
     const title = st.reason.startsWith(`${RECORDING}stopped`) ? "Recording stopped." : "Recording lost rows.";
     if (bannerKind !== "recording" || $("banner-reason").textContent !== st.reason) showBanner(title, st.reason, false, "recording");
-  } else if (bannerKind === "diverged" || bannerKind === "fallen" || bannerKind === "recording") hideBanner();
+  } else if (st.reason?.startsWith(RESTORED) && st.state === "paused") {
+    // the lab restarted and gave the session back (server/runs/restore.py): say it, not only in the badge's title
+    const why = `The session ${st.reason}. It is paused where it was: press Start to go on.`;
+    if (bannerKind !== "restored" || $("banner-reason").textContent !== why) showBanner("The lab restarted; your session is back.", why, false, "restored");
+  } else if (["diverged", "fallen", "recording", "restored"].includes(bannerKind)) hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
