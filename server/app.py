@@ -28,6 +28,7 @@ from server.api import (
     timeline,
     web_mount,
     wizard,
+    wizard_trials,
 )
 from server.api import runs as runs_router
 from server.api.allow import AllowedMethods
@@ -107,6 +108,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     for router in (meta.router, sessions.router, export.router, stream.router):
         app.include_router(router)
     app.include_router(wizard.router)
+    app.include_router(wizard_trials.router)
     app.include_router(imports.router)
     app.include_router(compare.router)
     app.include_router(ghosts.router)

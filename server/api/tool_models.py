@@ -54,6 +54,13 @@ class WizardRun(BaseModel):
     state: str
 
 
+class WizardTrial(BaseModel):
+    """The wizard's trial the session's run is: its label and the values it was run with."""
+
+    label: str
+    values: ConfigMap
+
+
 class Wizard(BaseModel):
     """``.../wizard``: the walk (before one, only ``active: false``, ``session`` and ``steps``)."""
 
@@ -75,6 +82,9 @@ class Wizard(BaseModel):
     verdicts: dict[str, dict[str, Any]] | None = Field(None, description='step number -> {"met", "explanation"}')
     metrics: dict[str, Any] | None = None
     run: WizardRun | None = None
+    trial: WizardTrial | None = Field(
+        None, description="the try the session's run is (a trial the wizard ran), or null: the readout is live"
+    )
 
 
 class SavedPreset(BaseModel):

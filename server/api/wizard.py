@@ -18,6 +18,7 @@ import re
 import threading
 import weakref
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -35,7 +36,7 @@ from server.sessions import budget, scenario
 from server.sessions.errors import SessionError
 from server.sessions.notices import Deleted
 from server.sessions.session import Session
-from sim_core import ConfigError
+from sim_core import ConfigError, Simulation
 from sim_core.config.presets import PresetError, is_builtin_preset, list_presets, load_preset, user_presets_dir
 from sim_core.config.readings import BASELINE_READING
 from sim_core.config.values import to_json
@@ -53,6 +54,39 @@ _jobs: weakref.WeakKeyDictionary[Session, TuneJob] = weakref.WeakKeyDictionary()
 _walk_locks: weakref.WeakKeyDictionary[Session, threading.Lock] = weakref.WeakKeyDictionary()
 # the verdict of each step when the walk left it ({step: {"met", "explanation"}}): an unmet step stays unmet
 _verdicts: weakref.WeakKeyDictionary[Session, dict[int, dict[str, Any]]] = weakref.WeakKeyDictionary()
+
+
+@dataclass
+class Shown:
+    """The wizard's trial a session's run is (``server/api/wizard_trials.py``): its simulation
+    (weakly held), its step count when it ended, its recorded try, and the values leaving the
+    step keeps (the try's, or those a search kept)."""
+
+    sim: weakref.ref[Simulation]
+    steps: int
+    record: T.TryRecord
+    keep: dict[str, Any]
+
+
+_shown: weakref.WeakKeyDictionary[Session, Shown] = weakref.WeakKeyDictionary()
+
+
+def show_trial(session: Session, record: T.TryRecord, keep: dict[str, Any]) -> None:
+    """The session's run (just ended) is the trial ``record``: the wizard shows its verdict."""
+    with _lock:
+        _shown[_key(session)] = Shown(weakref.ref(session.sim), session.sim.k, record, keep)
+
+
+def shown_trial(state: T.WizardState, session: Session) -> Shown | None:
+    """The trial the session's run still is at the current step (not run on, reset or edited since), or None."""
+    shown = _shown.get(_key(session))
+    if shown is None or shown.sim() is not session.sim or session.sim.k != shown.steps:
+        return None
+    if shown.record.step != state.current or not any(h is shown.record for h in state.history):
+        return None
+    if any(shown.record.values.get(k) != session.sim.config.get(k) for k in shown.record.values):
+        return None  # a slider moved since: the live readout speaks again
+    return shown
 
 
 def _key(session: Session) -> Session:
@@ -125,30 +159,52 @@ class TuneRequest(BaseModel):
 
 
 # ------------------------------------------------------------------ helpers
-def _walk(session: Session) -> T.WizardState:
+def walk_of(session: Session) -> T.WizardState:
+    """The session's walk (a 409 :class:`SessionError` before one is started)."""
     state = _walks.get(_key(session))
     if state is None:
         raise SessionError(f"session {session.id!r} has no wizard: PUT /api/sessions/{session.id}/wizard starts one")
     return state
 
 
-def _live_config(session: Session) -> dict[str, Any]:
+def live_config(session: Session) -> dict[str, Any]:
     """The session's configuration with its pending (next-reset) values on top."""
     with session.lock:
         return {**session.sim.config, **session.sim.pending}
 
 
 def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """The current step's verdict on the session's run now (not recorded), and its metrics."""
-    cfg = _live_config(session)
+    """The current step's verdict on the session's run now, and its metrics: the recorded verdict
+    of the trial the run is (:func:`shown_trial`), else the live one (not recorded), which says
+    when the run cannot speak for the values in the sliders (it fell, or they changed during it)."""
+    shown = shown_trial(state, session)
+    if shown is not None and shown.record.readout is not None:
+        return shown.record.readout.to_json(), shown.record.metrics
+    cfg = live_config(session)
     metrics = None
     if state.step.needs_run:
         log, dt = whole_run(session, session.settings.session_log_budget)
         with session.lock:
             diverged = bool(session.sim.diverged)
         metrics = T.run_metrics(log, dt, cfg, diverged)
-    ro = T.judge(state.current, cfg, metrics, state.history)
-    return ro.to_json(), metrics
+    ro = T.judge(state.current, cfg, metrics, state.history).to_json()
+    if state.step.needs_run:
+        ro["explanation"] = _live_note(state, session) + ro["explanation"]
+    return ro, metrics
+
+
+def _live_note(state: T.WizardState, session: Session) -> str:
+    """What the live readout cannot vouch for: values of the step changed during the run, a fall."""
+    with session.lock:
+        start, now = session.sim.reset_config, session.sim.config
+        fallen_t = session.fallen.fallen_t if session.fallen.fallen else None
+    changed = [k for k in state.step.unlocks if start.get(k) != now.get(k)]
+    if changed:
+        was = ", ".join(f"{k.removeprefix(T.A)} = {start.get(k)}" for k in changed)
+        return f"This run began with {was} and the values changed during it: Run a trial judges them from t = 0. "
+    if fallen_t is not None:
+        return f"The pendulum fell at t = {fallen_t:.3g} s: Run a trial starts again from t = 0 (a reset). "
+    return ""
 
 
 def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = None) -> dict[str, Any]:
@@ -158,7 +214,9 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
         ro, metrics = recorded.readout.to_json(), recorded.metrics
     else:
         ro, metrics = readout(state, session)
-    cfg = _live_config(session)
+    shown = shown_trial(state, session)
+    trial = recorded or (shown.record if shown is not None else None)
+    cfg = live_config(session)
     return T.jsonable(
         {
             "active": True,
@@ -179,6 +237,7 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
             "verdicts": {str(n): v for n, v in sorted(_verdicts.get(_key(session), {}).items())},
             "metrics": metrics,
             "run": {"t": session.sim.t, "state": session.state},
+            "trial": None if trial is None else {"label": trial.label, "values": to_json(trial.values)},
         }
     )
 
@@ -194,8 +253,11 @@ def _apply(session: Session, values: dict[str, Any]) -> None:
 def _keep_current(state: T.WizardState, session: Session) -> None:
     """Before leaving a step, keep its values: steps 5-7 the criterion's kept try, else the session's."""
     st = state.step
-    cfg = _live_config(session)
+    cfg = live_config(session)
     values = {k: cfg[k] for k in st.unlocks}
+    shown = shown_trial(state, session)
+    if shown is not None:  # the trial shown, or what the search that ran it kept
+        values = {k: shown.keep.get(k, values[k]) for k in st.unlocks}
     if st.number in (5, 6, 7):
         ro, _ = readout(state, session)
         keep = ro["values"].get("keep")
@@ -233,8 +295,6 @@ def start_wizard(session: SessionDep, manager: ManagerDep, req: StartRequest | N
     except PresetError as exc:
         raise config_error(ConfigError("preset", exc.message)) from None
     if req.apply:
-        from sim_core import Simulation
-
         new_sim = Simulation(state.config(), preset=name, reading=session.sim.reading)
         others = [s for s in manager.sessions() if s is not session]
         budget.check_reservation(manager.settings, others, new_sim.dt, "the wizard's configuration")
@@ -259,9 +319,9 @@ def end_wizard(session: SessionDep) -> Response:
 def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
     """Keep values at the current step (only its unlocked keys: a locked key is a 422
     naming it) and, with ``apply``, set them live in the session."""
-    state = _walk(session)
+    state = walk_of(session)
     if req.prescribed:
-        values = T.prescribed_values(state.current, _live_config(session))
+        values = T.prescribed_values(state.current, live_config(session))
         if not values:
             raise validation_error(
                 [{"loc": ("prescribed",), "msg": f"step {state.current} prescribes no values", "type": "value_error"}]
@@ -284,7 +344,7 @@ def choose(session: SessionDep, req: ChooseRequest) -> dict[str, Any]:
 def next_step(session: SessionDep) -> dict[str, Any]:
     """Keep the current step's values (steps 5-7: the criterion's kept try), record whether the
     step was met when it was left (``verdicts``: an unmet step stays marked unmet), and go on."""
-    state = _walk(session)
+    state = walk_of(session)
     ro, _ = readout(state, session)
     with _lock:
         verdicts = _verdicts.setdefault(_key(session), {})
@@ -298,7 +358,7 @@ def next_step(session: SessionDep) -> dict[str, Any]:
 @serialised
 def back_step(session: SessionDep) -> dict[str, Any]:
     """Go back one step (the values kept later stay recorded)."""
-    state = _walk(session)
+    state = walk_of(session)
     state.back()
     return view(state, session)
 
@@ -309,9 +369,9 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
     """Record the session's run (every row since the last reset, the older ones from the run
     library) as a try at the current step;
     the answer's ``tries`` list every try of the step with its metrics and verdict."""
-    state = _walk(session)
+    state = walk_of(session)
     req = req or EvaluateRequest()
-    cfg = _live_config(session)
+    cfg = live_config(session)
     with session.lock:
         diverged = bool(session.sim.diverged)
     if state.step.needs_run:
@@ -335,7 +395,7 @@ def save(session: SessionDep, req: SaveRequest) -> dict[str, Any]:
     """Write the walk's kept values as the preset ``name`` in the user's presets folder
     (``IWIP_DATA_DIR/presets``, never the repository's). A paper's preset is never shadowed;
     one this wizard saved is replaced only with ``overwrite``."""
-    state = _walk(session)
+    state = walk_of(session)
     path = user_presets_dir() / f"{req.name}.toml"
     if is_builtin_preset(req.name) or path.exists():
         ours = not is_builtin_preset(req.name) and path.read_text(encoding="utf-8").startswith(WIZARD_MARK)
@@ -391,7 +451,7 @@ def export(
     name: Annotated[str, Query(pattern=PRESET_NAME.pattern, description="file name without .toml")] = "tuned",
 ) -> Response:
     """The walk's preset TOML as a download (``name``.toml); nothing is written on the server."""
-    state = _walk(session)
+    state = walk_of(session)
     text = _preset_text(state, None, "")
     return Response(
         text, media_type="application/toml", headers={"Content-Disposition": f'attachment; filename="{name}.toml"'}

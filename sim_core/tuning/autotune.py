@@ -46,6 +46,7 @@ from sim_core.config.values import resolve, validate
 from sim_core.engine.simulation import Simulation
 from sim_core.metrics import compute
 from sim_core.tuning import steps as T
+from sim_core.tuning.tries import Trials
 
 REPORT_VERSION = 1
 
@@ -260,7 +261,7 @@ def autotune(
     """
     b = BUDGETS[budget] if isinstance(budget, str) else budget
     state = start_state(preset, reading, overrides, override_sources)
-    walk = _Walk(state, b, _Trials([seed + i for i in range(b.seeds)]), progress, cancelled)
+    walk = Walk(state, b, _Trials([seed + i for i in range(b.seeds)]), progress, cancelled)
     reports = walk.prescribed()
     step4 = walk.step4()
     reports.append(step4)
@@ -279,14 +280,15 @@ def autotune(
     return result
 
 
-class _Walk:
-    """One automatic walk through the steps: the wizard's state, the budget, the seeds' trials."""
+class Walk:
+    """One walk through the steps that runs its own tries: the wizard's state, the budget, the trials
+    (headless runs on the tuner's seeds, or a live session's: ``server/api/wizard_trials.py``)."""
 
     def __init__(
         self,
         state: T.WizardState,
         budget: Budget,
-        trials: _Trials,
+        trials: Trials,
         progress: Callable[[Progress], None] | None,
         cancelled: Callable[[], bool] | None,
     ) -> None:
@@ -297,7 +299,7 @@ class _Walk:
         """Run and record one try at step ``number`` (``sub``: the share of the step done, 0-1)."""
         if self.cancelled is not None and self.cancelled():
             raise TuneCancelledError(f"cancelled at step {number}")
-        cfg = self.state.config()
+        cfg = self.state.config(upto=number)  # the step's own start: the values kept up to it
         cfg.update(overrides)
         cfg = resolve(cfg)
         rec = self.state.record(cfg, self.trials.metrics(cfg), label)
@@ -327,7 +329,7 @@ class _Walk:
         """Step 4: raise Theta until the pendulum moves from its initial condition."""
         b, state = self.b, self.state
         state.current = 4
-        theta_1 = float(state.chosen[1][T.K_THETA])
+        theta_1 = float(state.chosen.get(1, {}).get(T.K_THETA) or T.lemma1_values(state.config(3))["Theta"])
         for k in range(b.max_tries):
             theta = _sig(theta_1 * b.ratio**k)
             rec = self.run_try(4, {T.K_THETA: theta}, f"Theta = {theta:.4g}", k / b.max_tries)
@@ -355,7 +357,7 @@ class _Walk:
     def _sweep_key(self, number: int, key: str, i: int, n_keys: int) -> tuple[bool, str]:
         """One key's sweep (the ``i``-th of the step's ``n_keys``): (stopped, a note if the budget ran out)."""
         b = self.b
-        start = float(self.state.config()[key])
+        start = float(self.state.config(upto=number)[key])
         first_k = 0 if i == 0 else 1  # a later sub-sweep starts from the kept, measured value
         met_key = False
         for k in range(first_k, b.max_tries):
@@ -383,11 +385,11 @@ class _Walk:
         """Step 8: raise km (k1(0) following) until the behaviour is satisfactory."""
         b, state = self.b, self.state
         state.current = 8
-        km_2 = float(state.chosen[2][T.K_KM])
+        km_2 = float(state.chosen.get(2, {}).get(T.K_KM) or state.config(7)[T.K_KM])
         chosen8: dict[str, Any] | None = None
         for k in range(b.max_tries):
             km = _sig(km_2 * b.ratio**k)
-            values = {T.K_KM: km, T.K_K1_0: _sig(T.k1_0_for_km(km, state.chosen[2]))}
+            values = {T.K_KM: km, T.K_K1_0: _sig(T.k1_0_for_km(km, state.chosen.get(2, {})))}
             rec = self.run_try(8, values, f"km = {km:.4g}", k / b.max_tries)
             if rec.readout and rec.readout.met:
                 chosen8 = values

@@ -254,6 +254,21 @@ def sweep_kept(tries: Sequence[TryRecord]) -> Kept | None:
     return kept
 
 
+REVISIT_AFTER = 3  # steps 5-7: tries in a row not admissible before any was, after which the readout says go back
+REVISIT = "go back to step 4 and increase Theta until the pendulum moves and stays up (Search for me there)."
+"""Steps 5-7's advice when the pendulum does not stay up with the values the step starts from."""
+
+
+def _not_admissible(step: int, names: str, why: str, tries: int) -> str:
+    """Steps 5-7's readout of a try not admissible before any was (the ``tries``-th of the step):
+    raise further, and go back to step 4 from the first try or after :data:`REVISIT_AFTER`."""
+    if tries == 1:  # the values the step starts from do not hold the pendulum up: say where to go
+        return f"First try of step {step}, not admissible ({why}): raise {names}, or {REVISIT}"
+    if tries >= REVISIT_AFTER:
+        return f"Not admissible yet ({why}): raise {names} further; {tries} tries have not held it up: {REVISIT}"
+    return f"Not admissible yet ({why}): raise {names} further."
+
+
 def sweep_criterion(step: int, keys: tuple[str, ...]) -> Criterion:
     """The criterion of steps 5-7 (see :mod:`sim_core.tuning.steps`): met when raising no longer pays."""
 
@@ -287,11 +302,11 @@ def sweep_criterion(step: int, keys: tuple[str, ...]) -> Criterion:
             keep=None if kept is None else {k: kept.record.values.get(k) for k in keys},
             trend=trend,
         )
-        if not earlier:
+        if not earlier and ok:
             return Readout(step, False, values, f"First try of step {step}: raise {names} to see the trend.")
         if kept is None:
             if not ok:
-                return Readout(step, False, values, f"Not admissible yet ({why}): raise {names} further.")
+                return Readout(step, False, values, _not_admissible(step, names, why, len(earlier) + 1))
             values["keep"] = {k: config[k] for k in keys}
             return Readout(step, False, values, f"First admissible try (J = {j:.4g}): raise {names} further.")
         keep_text = _fmt_values({k: kept.record.values.get(k) for k in keys})

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -191,3 +191,14 @@ def jsonable(x: Any) -> Any:
     if isinstance(x, float):
         return to_json_value(x) if not math.isnan(x) else None
     return x
+
+
+class Trials(Protocol):
+    """What runs a walk's tries: ``metrics`` of one try of a configuration (:func:`run_metrics`'s,
+    or :func:`aggregate`'s over seeds), ``count`` tries so far."""
+
+    count: int
+
+    def metrics(self, config: Mapping[str, Any]) -> dict[str, Any]:
+        """The metrics of one try of ``config`` (a resolved configuration)."""
+        ...

@@ -85,16 +85,28 @@ class WizardState:
         :class:`ConfigError`); at step 8 a km without k1(0) also sets k1(0) by
         :func:`k1_0_for_km`."""
         n = self.current if number is None else number
-        st = step(n)
+        clean = self.clean(values, n)
+        self.chosen[n] = {**self.chosen.get(n, {}), **clean}
+        return clean
+
+    def clean(self, values: Mapping[str, Any], number: int) -> dict[str, Any]:
+        """``values`` validated for step ``number``: only its unlocked and derived keys (else
+        :class:`ConfigError`); at step 8 a km without k1(0) also sets k1(0) by :func:`k1_0_for_km`."""
+        st = step(number)
         clean: dict[str, Any] = {}
         for key, value in values.items():
             if key not in st.unlocks and key not in st.derived:
-                raise ConfigError(key, f"locked at step {n} (it unlocks {', '.join(st.unlocks)})")
+                raise ConfigError(key, f"locked at step {number} (it unlocks {', '.join(st.unlocks)})")
             clean[key] = validate(key, value)
-        if n == 8 and K_KM in clean and K_K1_0 not in clean:
+        if number == 8 and K_KM in clean and K_K1_0 not in clean:
             clean[K_K1_0] = k1_0_for_km(clean[K_KM], self.chosen.get(2, {}))
-        self.chosen[n] = {**self.chosen.get(n, {}), **clean}
         return clean
+
+    def trial_config(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """The resolved configuration of a try at the current step with ``values`` (its keys,
+        :meth:`clean`): the step's own start (the values kept at the steps before it and so far
+        at this one) with ``values`` on top, whatever was kept at later steps."""
+        return resolve(self.config(upto=self.current), self.clean(values, self.current))
 
     def evaluate(
         self,
