@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import pytest
 from playwright.sync_api import expect
 
 from sim_core.tuning import steps as T
@@ -77,12 +78,18 @@ def go_next(page: Any, n: int) -> bool:
     return True
 
 
-def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
+def start_walk(lab: LabServer, open_page: Any) -> tuple[str, Any, Any]:
+    """A running session of :data:`PRESET`, its page with the wizard started: (id, page, console)."""
     sid = new_session(lab, preset=PRESET, start=True, speed=5.0)
     page, console = open_page(page_url(lab, sid))
     open_tool(page, "wizard")
     page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
     page.get_by_test_id("wizard-start").click()
+    return sid, page, console
+
+
+def test_walk_the_wizard_from_step_1_to_step_8(lab: LabServer, open_page: Any) -> None:
+    sid, page, console = start_walk(lab, open_page)
     for n in range(1, 9):
         wait_step(page, n)
         expect(page.get_by_test_id("wizard-instruction")).to_have_text(T.step(n).instruction)
@@ -215,3 +222,60 @@ def test_an_unmet_step_asks_to_confirm_stays_unmet_and_save_goes_to_the_data_fol
     page.get_by_test_id("wizard-save").click()
     expect(page.get_by_test_id("wizard-message")).to_contain_text("saved preset unmet-walk", timeout=TIMEOUT)
     path.unlink()
+
+
+def run_search(page: Any, n: int) -> None:
+    """Step ``n``'s "for me" button: the wizard runs the step's trials; wait until they are done."""
+    page.get_by_test_id("wizard-search").click()
+    page.wait_for_function(
+        """(n) => { const r = document.querySelector("[data-testid=wizard-readout]");
+          return !document.querySelector("#wizard").dataset.running && r.dataset.step === String(n)
+            && r.dataset.trial === "1"; }""",
+        arg=n,
+        timeout=240_000,
+    )
+
+
+def tries_table(page: Any) -> list[list[str]]:
+    return list(
+        page.evaluate(
+            """() => [...document.querySelectorAll("[data-testid=wizard-try]")]
+              .map((tr) => [...tr.querySelectorAll("td")].map((td) => td.textContent))"""
+        )
+    )
+
+
+def test_the_wizard_completes_all_8_steps_on_exp2_astw_with_the_trials_it_runs_itself(
+    lab: LabServer, open_page: Any
+) -> None:
+    """From the paper's values at steps 1-3 (with which the live run falls), every step's tries
+    run by the wizard from the step's start: steps 1-7 met, none asks to go on unmet, each try
+    labelled with the values it ran with; step 8 judged on its own trials."""
+    sid, page, console = start_walk(lab, open_page)
+    for n in range(1, 9):
+        wait_step(page, n)
+        if n <= 3:
+            expect(page.get_by_test_id("wizard-search")).to_be_hidden()
+            page.get_by_test_id("wizard-prescribed").click()
+        else:
+            run_search(page, n)
+            rows = tries_table(page)
+            assert rows, n
+            key = T.step(n).unlocks[0].removeprefix(T.A)
+            with lab.client() as client:
+                tries = client.get(f"/api/sessions/{sid}/wizard").json()["tries"]
+            assert [r[1] for r in rows] == [t["label"] for t in tries]  # the table shows each try's label
+            for t in tries:  # ... which names the values it ran with
+                assert f"{key} = {t['values'][T.A + key]:.4g}" in t["label"] or key not in t["label"], t
+            expect(page.get_by_test_id("wizard-readout")).to_contain_text(f"Trial ({tries[-1]['label']})")
+        if n < 8:
+            met(page, True)
+            assert not go_next(page, n), f"step {n} asked to go on unmet"
+    info = session_info(lab, sid)
+    assert info["state"] == "paused" and info["t"] == pytest.approx(float(info["config"]["sim.duration"]))
+    with lab.client() as client:
+        wizard = client.get(f"/api/sessions/{sid}/wizard").json()
+    assert all(wizard["verdicts"][str(n)]["met"] for n in range(1, 8))
+    assert wizard["chosen"]["4"][T.K_THETA] > wizard["chosen"]["1"][T.K_THETA]  # increased until it moved
+    assert wizard["tries"] and wizard["readout"]["explanation"]  # step 8 judged on its trials
+    assert not [e for e in console.errors if "wizard" in e or "pageerror" in e], console.errors

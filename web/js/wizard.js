@@ -6,7 +6,10 @@
 // highlights the ones it unlocks (`wizard-unlocked`); the readout is the server's verdict
 // on the session's running simulation, refreshed every second. A step left while its aim was
 // not met stays marked unmet (the server's `verdicts`), never green; Next on an unmet step
-// asks to confirm first. Save writes into the user's data folder (IWIP_DATA_DIR/presets,
+// asks to confirm first. At steps 4-8 the wizard runs each try itself ("Run a trial": a reset
+// to the step's start with the values in the sliders, the whole scenario at once; "Search for
+// me": the step's tries as the paper's step says, e.g. step 4 increases Θ until the pendulum
+// moves); the readout then is that trial's verdict, labelled with the values it ran with. Save writes into the user's data folder (IWIP_DATA_DIR/presets,
 // never the repository) and replaces an earlier save only with "replace" ticked.
 
 import { api, ApiError, sessionPath } from "./api.js";
@@ -17,6 +20,16 @@ const TUNE_POLL_MS = 250; // tuner progress refresh
 const NAME_RE = /^[a-z0-9][a-z0-9-]{0,40}$/;
 
 const short = shortName;
+
+/** What "Search for me" does at steps 4-8 (server/api/wizard_trials.py), as the paper's steps say. */
+const SEARCHES = {
+  4: "increasing Θ (×2 from step 1's) until the pendulum moves from its initial condition",
+  5: "raising ω₁ (×2) until raising it no longer pays",
+  6: "raising γ₁ (×2) until raising it no longer pays",
+  7: "raising ε, then η (×2) until raising them no longer pays",
+  8: "raising kₘ (×2, k₁(0) following) until the behaviour is satisfactory",
+};
+const SEARCH_LABELS = { 4: "Increase Θ for me", 5: "Raise ω₁ for me", 6: "Raise γ₁ for me", 7: "Raise ε, η for me", 8: "Raise kₘ for me" };
 
 function num(v) {
   if (v === null || v === undefined) return "–";
@@ -76,6 +89,10 @@ class Wizard {
     this.metDetails = el("details", { class: "wizard-met-details" }, el("summary", { class: "small", text: "What “met” means" }), this.metMeans);
     this.prescribedBtn = b("Use the paper's values", "wizard-prescribed", () => this.prescribed(), "small");
     this.evaluateBtn = b("Record this try", "wizard-evaluate", () => this.evaluate(), "small");
+    this.trialBtn = b("Run a trial", "wizard-trial", () => this.trial(), "small accent");
+    this.trialBtn.title = "reset to this step's start with the values in the sliders and run the whole scenario";
+    this.searchBtn = b("Search for me", "wizard-search", () => this.search(), "small");
+    this.readoutHead = el("b", { text: "Live readout " });
     this.backBtn = b("◀ Back", "wizard-back", () => this.move("back"));
     this.nextBtn = b("Next ▶", "wizard-next", () => this.next(), "accent");
     this.confirmText = el("p", { class: "small", "data-testid": "wizard-confirm-text" });
@@ -97,7 +114,7 @@ class Wizard {
     this.readout = el(
       "div",
       { class: "wizard-readout", "data-testid": "wizard-readout" },
-      el("div", { class: "wizard-readout-head" }, el("b", { text: "Live readout " }), this.met),
+      el("div", { class: "wizard-readout-head" }, this.readoutHead, this.met),
       this.explanation,
       this.values,
       this.tries,
@@ -116,7 +133,7 @@ class Wizard {
       this.stepTitle,
       this.instruction,
       this.metDetails,
-      el("div", { class: "buttons" }, this.prescribedBtn, this.evaluateBtn),
+      el("div", { class: "buttons" }, this.prescribedBtn, this.trialBtn, this.searchBtn, this.evaluateBtn),
       this.readout,
       el("div", { class: "buttons wizard-nav" }, this.backBtn, this.nextBtn, this.endBtn),
       this.confirmBox,
@@ -191,6 +208,31 @@ class Wizard {
     return this.act("POST", "/wizard/evaluate", { label: `try at t = ${fmt(this.lab.status?.t ?? 0)} s` });
   }
 
+  /** Runs tries in the session (the plots show them); the buttons wait meanwhile. */
+  async running(what, method, rest, body) {
+    const buttons = [this.trialBtn, this.searchBtn, this.evaluateBtn, this.nextBtn, this.backBtn];
+    for (const btn of buttons) btn.disabled = true;
+    this.root.dataset.running = "1";
+    try {
+      const view = await this.act(method, rest, body);
+      this.say(`${what}: ${view.tries?.length ?? 0} tries at this step so far`);
+      return view;
+    } finally {
+      delete this.root.dataset.running;
+      if (this.view) this.render(this.view);
+    }
+  }
+
+  trial() {
+    this.say("running the trial from this step's start…");
+    return this.running("trial run", "POST", "/wizard/trial", {});
+  }
+
+  search() {
+    this.say(`${SEARCHES[this.view?.current] || "searching"}…`);
+    return this.running("search done", "POST", "/wizard/search");
+  }
+
   move(dir) {
     this.confirmBox.hidden = true;
     return this.act("POST", `/wizard/${dir}`);
@@ -247,10 +289,15 @@ class Wizard {
       this.instruction.textContent = view.step.instruction;
       this.metMeans.textContent = view.step.met_means;
       this.prescribedBtn.hidden = Object.keys(view.prescribed || {}).length === 0;
-      this.backBtn.disabled = n <= 1;
+      this.trialBtn.hidden = this.searchBtn.hidden = !view.step.needs_run;
+      this.searchBtn.textContent = SEARCH_LABELS[n] || "Search for me";
+      this.searchBtn.title = SEARCHES[n] || "";
+      const running = !!this.root.dataset.running;
+      this.trialBtn.disabled = this.searchBtn.disabled = this.evaluateBtn.disabled = running;
+      this.backBtn.disabled = n <= 1 || running;
       if (this.confirmBox.dataset.step !== String(n)) this.confirmBox.hidden = true; // another step
       this.confirmBox.dataset.step = String(n);
-      this.nextBtn.disabled = n >= view.steps.length;
+      this.nextBtn.disabled = n >= view.steps.length || running;
       this.renderReadout(view);
       this.updateExport();
     }
@@ -265,6 +312,8 @@ class Wizard {
     this.met.dataset.met = String(met);
     this.met.className = `wizard-met ${met ? "ok" : "no"}`;
     this.readout.dataset.step = String(ro?.step ?? view.current);
+    this.readout.dataset.trial = view.trial ? "1" : "0";
+    this.readoutHead.textContent = view.trial ? `Trial (${view.trial.label}) ` : "Live readout ";
     this.explanation.textContent = ro?.explanation || "";
     const rows = [];
     for (const [k, v] of Object.entries(ro?.values || {})) {
@@ -289,11 +338,11 @@ class Wizard {
     }
     const keys = view.unlocked;
     const cols = ["settling_time", "recovery_time", "ise", "iae", "chattering"];
-    const head = el("tr", {}, el("th", { text: "#" }), ...keys.map((k) => el("th", { text: short(k) })));
+    const head = el("tr", {}, el("th", { text: "#" }), el("th", { text: "run with" }), ...keys.map((k) => el("th", { text: short(k) })));
     if (view.step.needs_run) head.append(...["settling s", "recovery s", "ISE", "IAE", "chatter"].map((t) => el("th", { text: t })));
     head.append(el("th", { text: "met" }));
     const body = tries.map((t, i) => {
-      const tr = el("tr", { "data-testid": "wizard-try" }, el("td", { text: String(i + 1) }), ...keys.map((k) => el("td", { text: num(t.values[k]) })));
+      const tr = el("tr", { "data-testid": "wizard-try" }, el("td", { text: String(i + 1) }), el("td", { text: t.label || "–" }), ...keys.map((k) => el("td", { text: num(t.values[k]) })));
       if (view.step.needs_run) tr.append(...cols.map((c) => el("td", { text: num(t.metrics?.[c]) })));
       tr.append(el("td", { text: t.readout?.met ? "✓" : "✗" }));
       return tr;
