@@ -19,6 +19,7 @@ from iwip_lab.cli.checks import CliError, writable, writing
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header, rows_to_csv
 from sim_core.io.matio import save_log
+from sim_core.model.actuator import command_unit
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
 from sim_core.runlib.damage import (
     SUSPECTS,
@@ -212,7 +213,7 @@ def _export(lib: RunLibrary, run: str, args: argparse.Namespace) -> int:
     with writing(args.out, "--out"):
         if fmt == "csv":
             with open(args.out, "w", newline="") as fh:
-                fh.write(header())
+                fh.write(header(command_unit=command_unit(lib.get_run(run).get("config") or {})))
                 for _step, rows in lib.iter_rows(run):
                     fh.write(rows_to_csv(rows))
         elif fmt == "replay":

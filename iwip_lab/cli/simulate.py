@@ -110,7 +110,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         sim.run()
     if args.out:
         with checks.writing(args.out, "--out"), open(args.out, "w", newline="") as fh:
-            write_csv(sim.log, fh)
+            write_csv(sim.log, fh, command_unit(sim.config))
     if args.mat:
         from sim_core.io.matio import save_log
 

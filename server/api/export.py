@@ -1,8 +1,10 @@
-"""Export: the run as CSV (streamed, optionally a time window) and its replay document."""
+"""Export: the run as CSV (streamed; a time window, one row in ``every``, chosen columns) and its replay document."""
 
 from __future__ import annotations
 
 import itertools
+import re
+import time
 from collections.abc import Iterable, Iterator
 from typing import Annotated, Any, Literal
 
@@ -19,6 +21,7 @@ from server.jobs.readwork import RunSpan
 from server.runs.recorder import missing_rows, session_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
+from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
 
@@ -27,7 +30,63 @@ LostQuery = Annotated[
     Literal["refuse", "skip"],
     Query(description="rows the run library lost: refuse (410 with their range) or skip (export the others)"),
 ]
+EveryQuery = Annotated[
+    int, Query(ge=1, le=1_000_000, description="one row in every this many (decimation), from the first")
+]
+ColumnsQuery = Annotated[
+    str | None,
+    Query(max_length=2000, description="comma-separated columns to export, in the log's order (default: all)"),
+]
 CHUNK_ROWS = 2000
+_UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
+
+
+def export_columns(text: str | None) -> list[str]:
+    """The columns a ``columns`` query names, in the log's order (422 at ``columns`` naming an unknown one)."""
+    if text is None:
+        return list(Lo.COLUMNS)
+    names = [c.strip() for c in text.split(",")]
+    bad = [c for c in names if c not in Lo.COLUMNS]
+    if bad or not names:
+        msg = f"unknown column {bad[0]!r} (docs/csv.md lists them)" if bad else "name at least one column"
+        raise validation_error([{"loc": ("columns",), "msg": msg, "type": "value_error"}], ("query",))
+    return [c for c in Lo.COLUMNS if c in set(names)]
+
+
+def export_name(preset: str | None, controller: str, suffix: str = ".csv") -> str:
+    """A download's file name: ``iwip-<preset>-<controller>-<UTC date and time>`` (safe characters only)."""
+    stamp = time.strftime("%Y-%m-%d_%H%M%S", time.gmtime())
+    parts = [_UNSAFE.sub("-", p).strip("-") or "x" for p in (preset or "custom", controller)]
+    return f"iwip-{parts[0]}-{parts[1]}-{stamp}{suffix}"
+
+
+class Shape:
+    """Keeps one exported row in ``every`` (counted over the whole export) and the columns ``idx``
+    (indices into ``layout.COLUMNS``; None: all) of row arrays and of CSV text of every column."""
+
+    def __init__(self, every: int, idx: list[int] | None) -> None:
+        self.every, self.idx, self.seen = every, idx, 0
+
+    def rows(self, rows: np.ndarray) -> np.ndarray:
+        """The kept rows and columns of ``rows`` (the export's next rows)."""
+        start = (-self.seen) % self.every
+        self.seen += rows.shape[0]
+        kept = rows[start :: self.every]
+        return kept if self.idx is None else kept[:, self.idx]
+
+    def text(self, text: str) -> str:
+        """The kept lines and fields of CSV lines of every column (the export's next rows)."""
+        if self.every == 1 and self.idx is None:
+            self.seen += text.count("\n")
+            return text
+        lines = text.splitlines()
+        start = (-self.seen) % self.every
+        self.seen += len(lines)
+        kept = lines[start :: self.every]
+        if self.idx is not None:
+            idx = self.idx
+            kept = [",".join(fields[i] for i in idx) for fields in (line.split(",") for line in kept)]
+        return "".join(line + "\n" for line in kept)
 
 
 def window(log: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
@@ -46,9 +105,12 @@ def export_csv(
     t0: TimeQuery = None,
     t1: TimeQuery = None,
     lost: LostQuery = "refuse",
+    every: EveryQuery = 1,
+    columns: ColumnsQuery = None,
 ) -> StreamingResponse:
-    """Every control step since the last reset (or those with t0 <= t <= t1), columns of
-    ``sim_core.engine.layout.COLUMNS``, the same bytes as ``iwip-lab simulate --out``; streamed in
+    """Every control step since the last reset (or those with t0 <= t <= t1; one row in
+    ``every``; the ``columns`` named), columns of ``sim_core.engine.layout.COLUMNS`` with their
+    units in the header (``docs/csv.md``), the same bytes as ``iwip-lab simulate --out``; streamed in
     chunks of 2000 rows from a snapshot of the log (the run goes on meanwhile; rows older than
     the session's in-memory window come from the run library), formatted in
     a worker process (``server/jobs/heavy.py``), so exports never hold the server's GIL. A long
@@ -59,8 +121,12 @@ def export_csv(
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
+    names = export_columns(columns)
     with session.lock:
         dt, k, in_memory, rec = session.sim.dt, session.sim.k, session.sim.log_start, session.recorder
+        cfg = session.sim.config
+        unit, preset, controller = command_unit(cfg), session.sim.preset, str(cfg["controller.name"])
+    shape = Shape(every, None if names == list(Lo.COLUMNS) else [Lo.COLUMNS.index(c) for c in names])
     a, b = steps_between(dt, t0, t1, k)
     check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
     missing = missing_rows(session, a, b, skip_lost=lost == "skip")
@@ -76,14 +142,15 @@ def export_csv(
     slot = take_slot(jobs, b - a, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
-        yield header().encode("ascii")
+        yield header(names, unit).encode("ascii")
         for text in older:
-            yield text.encode("ascii")
+            yield shape.text(text).encode("ascii")
         for _step, rows in newer:
-            for text in itertools.islice(iter_csv_offloaded(window(rows, t0, t1), chunk_rows=CHUNK_ROWS), 1, None):
+            kept = shape.rows(window(rows, t0, t1))
+            for text in itertools.islice(iter_csv_offloaded(kept, chunk_rows=CHUNK_ROWS), 1, None):
                 yield text.encode("ascii")
 
-    name = f"iwip-{session.id}.csv"
+    name = export_name(preset, controller)
     return HeldStream(
         chunks(),
         jobs,

@@ -46,6 +46,7 @@ from sim_core.config.values import validate
 from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
 from sim_core.io.logcsv import header
+from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api/sessions", tags=["import"])
 
@@ -249,7 +250,7 @@ def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Streami
             zf.writestr("moment.json", json.dumps(moment, indent=1))
             zf.writestr("replay.json", json.dumps(doc, indent=1))
             with zf.open("run.csv", "w", force_zip64=True) as f:
-                f.write(header().encode("ascii"))
+                f.write(header(command_unit=command_unit(doc["config"])).encode("ascii"))
                 for _first, rows in blocks:
                     for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=2000), 1, None):
                         f.write(text.encode("ascii"))

@@ -64,6 +64,7 @@ from sim_core.config.values import to_json
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import header
+from sim_core.model.actuator import command_unit
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 from sim_core.runlib.damage import (
     DamagedRunError,
@@ -291,7 +292,7 @@ def run_csv(
     verify_rows(library, run_id)  # (streamed: a damage met once it began could only cut it)
     slot = take_slot(jobs, rows, Lo.N_L, "csv")
     span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
-    texts = itertools.chain([header()], run_csv_lines(span))
+    texts = itertools.chain([header(command_unit=command_unit(info.get("config") or {}))], run_csv_lines(span))
     return HeldStream(
         (text.encode("ascii") for text in texts),
         jobs,

@@ -1,4 +1,8 @@
-"""The run's log as CSV: a header row, then one row per control step from t = 0.
+"""The run's log as CSV: a header row naming each column with its unit, then one row per control step.
+
+The header reads ``t [s],theta1 [rad],...`` (``docs/csv.md`` describes every column, its unit
+and its symbol in the paper); :func:`column_names` and :func:`read_csv` read both it and the
+older header of bare names (``t,theta1,...``).
 
 Columns (``layout.COLUMNS``), SI units (:func:`column_units`): t (s); theta1, theta2 (rad);
 theta1_dot, theta2_dot (rad/s); tau (applied), tau_cmd (commanded), disturbance, d_matched
@@ -14,7 +18,8 @@ controller commands the motor voltage (``actuator.command = "voltage"`` with the
 from __future__ import annotations
 
 import io
-from collections.abc import Iterator
+import re
+from collections.abc import Iterator, Sequence
 from typing import IO
 
 import numpy as np
@@ -63,9 +68,37 @@ def column_units(command_unit: str = "N m") -> dict[str, str]:
     return {name: units[name] for name in COLUMNS}
 
 
-def header() -> str:
-    """The CSV header line, with newline."""
-    return ",".join(COLUMNS) + "\n"
+def header(columns: Sequence[str] = COLUMNS, command_unit: str = "N m") -> str:
+    """The CSV header line of ``columns``, each as ``name [unit]`` (``command_unit``: the
+    controller output's, :func:`column_units`), with newline."""
+    units = column_units(command_unit)
+    return ",".join(f"{name} [{units[name]}]" for name in columns) + "\n"
+
+
+_FIELD = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[[^\]]*\])?\s*$")
+
+
+def column_names(line: str) -> list[str]:
+    """The column names of a CSV header line, with units (``theta1 [rad]``) or without
+    (``theta1``, the lab's header before units); raises ValueError naming a field that is neither."""
+    names = []
+    for i, field in enumerate(line.rstrip("\r\n").split(",")):
+        m = _FIELD.match(field)
+        if m is None:
+            raise ValueError(f"CSV header field {i + 1} {field!r}: expected a column name, optionally with [unit]")
+        names.append(m.group(1))
+    return names
+
+
+def read_csv(fh: IO[str]) -> tuple[list[str], np.ndarray]:
+    """(column names, rows) of a CSV the lab wrote (either header, :func:`column_names`)."""
+    names = column_names(fh.readline())
+    rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+    if rows.size == 0:
+        rows = np.empty((0, len(names)))
+    if rows.shape[1] != len(names):
+        raise ValueError(f"CSV rows have {rows.shape[1]} fields, the header names {len(names)}")
+    return names, rows
 
 
 def rows_to_csv(rows: np.ndarray) -> str:
@@ -77,14 +110,15 @@ def rows_to_csv(rows: np.ndarray) -> str:
     return buf.getvalue()
 
 
-def iter_csv(log: np.ndarray, chunk_rows: int = 5000) -> Iterator[str]:
-    """Yield the CSV (header first) in chunks, never holding the whole text in memory."""
-    yield header()
+def iter_csv(log: np.ndarray, chunk_rows: int = 5000, command_unit: str = "N m") -> Iterator[str]:
+    """Yield the CSV (header first, ``command_unit`` as :func:`header`'s) in chunks, never holding
+    the whole text in memory."""
+    yield header(command_unit=command_unit)
     for start in range(0, log.shape[0], chunk_rows):
         yield rows_to_csv(log[start : start + chunk_rows])
 
 
-def write_csv(log: np.ndarray, fh: IO[str]) -> None:
-    """Write the whole log as CSV to an open text file."""
-    for chunk in iter_csv(log):
+def write_csv(log: np.ndarray, fh: IO[str], command_unit: str = "N m") -> None:
+    """Write the whole log as CSV to an open text file (``command_unit``: :func:`header`'s)."""
+    for chunk in iter_csv(log, command_unit=command_unit):
         fh.write(chunk)

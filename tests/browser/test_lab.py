@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import math
+import re
 import time
 import tomllib
 from typing import Any
@@ -20,6 +21,7 @@ from playwright.sync_api import expect as playwright_expect
 
 from sim_core.config.presets import presets_dir
 from sim_core.engine.layout import COLUMNS
+from sim_core.io.logcsv import column_names
 
 from .conftest import (
     CREATED,
@@ -208,7 +210,8 @@ def test_export_csv_has_the_run_s_columns_and_rows(lab: LabServer, open_page: An
         page.get_by_test_id("export-csv").click()
     text = dl.value.path().read_text()
     rows = list(csv.reader(io.StringIO(text)))
-    assert rows[0] == list(COLUMNS)
+    assert column_names(",".join(rows[0])) == list(COLUMNS) and rows[0][1] == "theta1 [rad]"  # units
+    assert re.fullmatch(r"iwip-sim-s1-case1-astw-[\d-]+_\d{6}\.csv", dl.value.suggested_filename)
     body = rows[1:]
     assert len(body) == info["step"] > 0
     dt = info["dt"]
@@ -418,4 +421,34 @@ def test_a_deleted_session_says_so(lab: LabServer, open_page: Any) -> None:
     banner.wait_for(state="visible", timeout=20_000)
     assert "gone" in banner.inner_text()
     assert not page.get_by_test_id("banner-reset").is_visible()
+    assert console.errors == []
+
+
+def test_csv_options_export_a_range_one_row_in_n_and_the_columns_ticked(lab: LabServer, open_page: Any) -> None:
+    """The page offers the API's options: the plots' window or a range, one row in n, columns."""
+    sid = new_session(lab, preset="sim-s1-case1", start=True)
+    page, console = open_page(url(lab, sid))
+    wait_rows(page, 600)
+    page.get_by_test_id("run-pause").click()
+    info = wait_server(lab, sid, lambda i: i["state"] == "paused")
+    page.locator("[data-testid=csv-options] summary").click()
+    page.get_by_test_id("csv-range-range").check()
+    page.get_by_test_id("csv-t0").fill("0.1")
+    page.get_by_test_id("csv-t1").fill("0.5")
+    page.get_by_test_id("csv-every").fill("10")
+    for name in COLUMNS:
+        if name not in ("t", "theta1"):
+            page.get_by_test_id(f"csv-col-{name}").uncheck()
+    with page.expect_download() as dl:
+        page.get_by_test_id("csv-download").click()
+    assert re.fullmatch(r"iwip-sim-s1-case1-astw-[\d-]+_\d{6}\.csv", dl.value.suggested_filename)
+    rows = list(csv.reader(io.StringIO(dl.value.path().read_text())))
+    assert rows[0] == ["t [s]", "theta1 [rad]"]
+    dt = info["dt"]
+    assert [round(float(r[0]) / dt) for r in rows[1:]] == list(range(round(0.1 / dt), round(0.5 / dt) + 1, 10))
+    page.get_by_test_id("csv-range-window").check()  # the plots' window: its last row is the run's last
+    with page.expect_download() as dl2:
+        page.get_by_test_id("csv-download").click()
+    last = list(csv.reader(io.StringIO(dl2.value.path().read_text())))[-1]
+    assert abs(float(last[0]) - (info["step"] - 1) * dt) < 10 * dt
     assert console.errors == []

@@ -14,6 +14,7 @@ import pytest
 from PIL import Image
 
 from bench.web import FIRST_LOAD_TARGET, VIEWPORT, load_counted, wait_3d
+from sim_core.io.logcsv import column_names
 
 from .conftest import LabServer, body_pixels, new_session, session_info, shot
 
@@ -159,7 +160,7 @@ def test_first_load_is_small_and_backfills_the_plot_window(lab: LabServer, brows
             "() => { const r = window.iwipLab.ring; return [r.at('t', 0), r.last('t'), r.length]; }"
         )
         assert t_last == pytest.approx(24.999) and abs(t_first - (25.0 - window)) < 0.02 and 500 < n <= 4001
-        names = csv[0].split(",")
+        names = column_names(csv[0])
         by_t = {round(float(line.split(",")[0]), 6): line.split(",") for line in csv[1:]}
         for i in (0, n // 3, n - 1):
             got = page.evaluate(

@@ -13,6 +13,7 @@ from iwip_lab.cli.main import main
 from sim_core import CONTROLLERS, REGISTRY
 from sim_core.config.presets import PresetError, list_presets, load_preset
 from sim_core.engine.simulation import Simulation
+from sim_core.io.logcsv import column_names
 
 PAPER_PRESETS = {
     "sim-s1-case1",
@@ -93,7 +94,8 @@ def test_cli_simulate_json_and_csv(tmp_path: Path, capsys: pytest.CaptureFixture
     doc = json.loads(capsys.readouterr().out)
     assert doc["status"] == "ok" and doc["steps"] == 200
     lines = out.read_text().splitlines()
-    header = lines[0].split(",")
+    header = column_names(lines[0])
+    assert lines[0].startswith("t [s],theta1 [rad],")  # the units, for a spreadsheet
     assert header[:11] == ["t", "theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "u", "sigma", "k1", "k2", "w"]
     assert "disturbance" in header and "theta1_meas" in header
     assert len(lines) == 201

@@ -123,7 +123,7 @@ def drive(host: str, token: str | None = None, compare: bool = False) -> dict[st
         shown = alice.post(f"/api/sessions/{away}/ghosts", json={"result": r.json()["id"]})
         assert shown.status_code == 200, shown.text
     csv = alice.get(f"/api/sessions/{made[2]}/export.csv")
-    assert csv.status_code == 200 and csv.text.startswith("t,"), csv.text[:80]
+    assert csv.status_code == 200 and csv.text.startswith("t [s],"), csv.text[:80]
     for sid in made:
         assert alice.delete(f"/api/sessions/{sid}").status_code == 204
     assert [s["id"] for s in alice.get("/api/sessions").json()] == ["default"]

@@ -17,6 +17,7 @@ import { initGains } from "./gains.js";
 import { initImports } from "./imports.js";
 import { initLayout } from "./layout.js";
 import { initTimeline } from "./timeline.js";
+import { initCsvExport } from "./csv_export.js";
 import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
 
 const $ = (id) => document.getElementById(id);
@@ -625,7 +626,7 @@ async function main() {
   $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
   // downloads ride on the iwip_token cookie: no token in links that could be copied
   $("export-csv").href = sessionPath(lab.session, "/export.csv");
-  $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
+  $("export-csv").setAttribute("download", ""); // the server's name: iwip-<preset>-<controller>-<date>.csv
   $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
   $("export-recording").href = sessionPath(lab.session, "/recording.html");
@@ -640,6 +641,7 @@ async function main() {
   });
   lab.applyInfo = applyInfo; // for the page's modules (imports.js)
   applyInfo(info);
+  initCsvExport(lab, { getWindow: () => Number($("window").value) }); // before the stream's hello
   startStream();
   setViewer(show3d);
   initShortScreen({ setViewer, viewerShown: () => viewerShown }); // after the first setViewer
