@@ -16,6 +16,7 @@
     web [--quick] [--duration S]       the page in Chromium: plot fps, typed gain -> plots, first load
     fuzz [--requests N] [--time-limit S]   schemathesis against the served lab: answers by status
     revoke [--trials N]                a member's stream closing once its share key is revoked (s)
+    panel [--samples N]                typed alpha1 -> the stability panel redrawn, in Chromium (ms)
 
 Bad input exits with status 2 and a one-line message naming the option.
 """
@@ -145,6 +146,13 @@ def run_revoke(args: argparse.Namespace) -> int:
     return revoke.main(args.trials)
 
 
+def run_panel(args: argparse.Namespace) -> int:
+    from bench import panel
+
+    checks.positive(args.samples, "--samples", maximum=1000)
+    return panel.main(args.samples)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``bench`` parser: one sub-command per benchmark, each with only its own options."""
     parser = OneLineParser(
@@ -216,6 +224,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=1800.0, dest="time_limit", help="stop after this many s (1800)")
     p = add("revoke", run_revoke, "a member's stream closing once its share key is revoked")
     p.add_argument("--trials", type=int, default=10, help="revocations (default 10)")
+    p = add("panel", run_panel, "typed alpha1 -> the stability panel redrawn, in headless Chromium")
+    p.add_argument("--samples", type=int, default=10, help="edits per preset (default 10)")
     return parser
 
 

@@ -109,3 +109,43 @@ def test_panel_turns_red_for_theta_1e_6_and_labels_what_each_figure_assumes(lab:
     page.get_by_test_id("analysis-panel").scroll_into_view_if_needed()
     shot(page, "analysis-panel-theta-1e-6", "analysis-panel")
     assert console.errors == []
+
+
+def test_the_panel_says_what_it_shows_and_cannot_see_ticks_its_planes_and_does_not_apply_once_fallen(
+    lab: LabServer, open_page: Any
+) -> None:
+    """In a student's words: a summary, what it cannot see (local, linearised, equivalent
+    control), ticked planes; after a 40 N push the pendulum falls: "does not apply"."""
+    sid = new_session(lab, preset="exp2-stw", reading="lab-choices", start=True, speed=2.0, params={"push.t": "inf"})
+    page, console = open_page(url(lab, sid))
+    page.wait_for_selector("[data-testid=analysis-panel][data-version]", timeout=15_000)
+    panel = page.get_by_test_id("analysis-panel")
+    summary = page.get_by_test_id("analysis-summary")
+    assert summary.get_attribute("data-applies") == "true" and "upright" in summary.inner_text()
+    assert "Jacobian" not in summary.inner_text()  # the author's words are under the expert's details
+    limits = page.get_by_test_id("analysis-limits").text_content() or ""
+    assert all(word in limits for word in ("Local", "Linearised", "Equivalent control", "chattering")), limits
+    s_ticks = [float(v) for v in (page.get_by_test_id("analysis-s-plane").get_attribute("data-ticks") or "").split(",")]
+    z_ticks = [float(v) for v in (page.get_by_test_id("analysis-z-plane").get_attribute("data-ticks") or "").split(",")]
+    assert z_ticks == [-1.0, 0.0, 1.0] and {-1.0, 1.0} <= set(s_ticks)
+    with lab.client() as client:
+        eig = client.get(f"/api/sessions/{sid}/analysis").json()["eigenvalues"]
+    biggest = max(max(abs(z["re"]), abs(z["im"])) for z in eig)
+    assert max(s_ticks) * 10 > biggest  # the ticks reach the decade of the largest pole
+    page.get_by_test_id("param-k2-value").fill("0.002")
+    page.get_by_test_id("param-k2-value").press("Enter")
+    page.wait_for_function("window.iwipLab.config['controller.stw.k2'] === 0.002", timeout=15_000)
+    page.get_by_test_id("disturbance-force").fill("40")
+    page.get_by_test_id("disturbance-button").click()
+    page.wait_for_function("window.iwipLab.status && window.iwipLab.status.fallen", timeout=60_000)
+    page.wait_for_function(
+        "document.querySelector('[data-testid=analysis-panel]').dataset.state === 'not-applicable'", timeout=15_000
+    )
+    assert summary.inner_text().startswith("Does not apply: the pendulum has fallen")
+    assert "does not apply" in page.get_by_test_id("analysis-verdict").inner_text()
+    page.get_by_test_id("run-reset").click()  # back at the upright: it applies again
+    page.wait_for_function(
+        "document.querySelector('[data-testid=analysis-panel]').dataset.state !== 'not-applicable'", timeout=15_000
+    )
+    assert panel.get_attribute("data-state") in ("stable", "unstable", "not-verified")
+    assert console.errors == []

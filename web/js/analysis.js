@@ -4,14 +4,42 @@
 // (kg m^2 and % of the model's I). Beside that linearisation, which cannot see the switching
 // gains, the gain-dependent check (reaching at x0, state frozen; the sampled chattering band
 // at dt) and a 5 s verification run, each labelled by what it assumes, and the verdict of the
-// whole: the card turns red when it is "not verified" or "unstable". Refreshed, debounced,
-// whenever a setting changes (the stream's "set" events, from any client) and after every reset.
+// whole: the card turns red when it is "not verified" or "unstable". It says, in a student's
+// words, what that means and what the analysis cannot see (local, linearised, equivalent
+// control), and "does not apply" while the pendulum has fallen. Both planes carry ticks.
+// Refreshed at once when this page's edit is answered (PATCH), debounced on the stream's
+// "set" events (another client's edits) and after every reset.
 
 import { api, sessionPath } from "./api.js";
 import { el, fmt } from "./params.js";
 
 const DEBOUNCE_MS = 150;
 const SIZE = 128; // px, each plane (two side by side in the sidebar)
+const TICK_FONT = "10px system-ui, sans-serif";
+
+/** What the analysis cannot see, in plain words (sim_core/analysis: local, linearised, equivalent control). */
+const LIMITS = {
+  local: "Local: it looks only at small motions near the upright. A big push or a large start angle can still make the pendulum fall.",
+  linear: "Linearised: it replaces the equations by their straight-line approximation at the upright.",
+  equivalent:
+    "Equivalent control: for the sliding-mode laws the switching sign(σ) terms are replaced by the control that keeps σ at 0, so it cannot see chattering, the gains' adaptation or the reaching phase; the checks above look at those.",
+  model: "The model: it trusts the plant as configured (with its dI); sensor noise and quantisation are not in it.",
+};
+
+/** The plain-words summary of an analysis `a` (or of a fallen run). */
+function summary(a, fallen) {
+  if (fallen) return "Does not apply: the pendulum has fallen. The analysis is about small motions near the upright; reset the run (or undo the change) and it applies again.";
+  if (a.verdict === "verified") return "Near the upright this setting holds the pendulum: small deviations die out (every pole left of the imaginary axis, and inside the unit circle when sampled), and a short check run from the start stays up.";
+  if (a.verdict === "unstable") return "Near the upright this setting does not hold the pendulum: a small deviation grows (a pole right of the imaginary axis, or outside the unit circle when sampled).";
+  return "Not confirmed: one of the checks above fails (why: the red lines), even if the linearised loop below looks stable.";
+}
+
+/** Tick values of a signed-log axis up to `r` (in slog units): ±1, ±10, ±100... */
+function logTicks(r) {
+  const out = [0];
+  for (let v = 1; slog(v) <= r && v <= 1e6; v *= 10) out.push(-v, v);
+  return out.sort((x, y) => x - y);
+}
 
 /** sign(x) log10(1 + |x|): keeps -100 and -1 apart on one axis. */
 function slog(x) {
@@ -27,6 +55,33 @@ class Plane {
   constructor(parent, title, testid) {
     this.canvas = el("canvas", { width: SIZE, height: SIZE, class: "analysis-plane", "data-testid": testid, title });
     parent.append(el("figure", { class: "analysis-figure" }, this.canvas, el("figcaption", { class: "muted small", text: title })));
+  }
+
+  /** Ticks on both axes at `ticks` (values), labelled, with `map` and the scales `sx`, `sy`. */
+  ticks(ctx, ticks, sx, sy, w, h) {
+    ctx.strokeStyle = "#868e96";
+    ctx.fillStyle = "#495057";
+    ctx.font = TICK_FONT;
+    ctx.lineWidth = 1;
+    const label = (v) => (Math.abs(v) >= 1000 ? `${v / 1000}k` : String(v));
+    ctx.beginPath();
+    for (const v of ticks) {
+      const x = sx(v);
+      const y = sy(v);
+      ctx.moveTo(x, h / 2 - 3);
+      ctx.lineTo(x, h / 2 + 3);
+      ctx.moveTo(w / 2 - 3, y);
+      ctx.lineTo(w / 2 + 3, y);
+    }
+    ctx.stroke();
+    ctx.textAlign = "center";
+    ctx.textBaseline = "top";
+    const room = (v) => Math.abs(sx(v) - w / 2) > 12; // no label crowding the origin
+    for (const v of ticks) if (v !== 0 && room(v)) ctx.fillText(label(v), sx(v), h / 2 + 4);
+    ctx.textAlign = "left";
+    ctx.textBaseline = "middle";
+    for (const v of ticks) if (v > 0 && room(v)) ctx.fillText(`${label(v)}j`, w / 2 + 4, sy(v));
+    this.canvas.dataset.ticks = ticks.join(",");
   }
 
   /** Draw `sets` of points ({points, colour, marker}); `unit`: the unit circle, else the jω axis. */
@@ -56,6 +111,7 @@ class Plane {
       ctx.fillRect(w / 2, 0, w / 2, h);
     }
     ctx.stroke();
+    this.ticks(ctx, unit ? [-1, 0, 1] : logTicks(r), sx, sy, w, h);
     for (const s of sets) {
       ctx.strokeStyle = s.colour;
       ctx.lineWidth = 2;
@@ -95,6 +151,9 @@ class StabilityPanel {
     this.eig = el("dd", { "data-testid": "analysis-eigenvalues", text: "–" });
     this.disc = el("dd", { "data-testid": "analysis-discrete", text: "–" });
     this.note = el("p", { class: "muted small", "data-testid": "analysis-note" });
+    this.summary = el("p", { class: "analysis-summary", "data-testid": "analysis-summary" });
+    this.limits = el("ul", { class: "analysis-limits small", "data-testid": "analysis-limits" });
+    this.fallen = false;
     this.verdict = el("p", { class: "analysis-verdict", "data-testid": "analysis-verdict", text: "–" });
     this.reasons = el("ul", { class: "analysis-reasons small", "data-testid": "analysis-verdict-reasons" });
     this.linearLabel = el("p", { class: "muted small analysis-label", "data-testid": "analysis-linear-label" });
@@ -110,6 +169,7 @@ class StabilityPanel {
     root.replaceChildren(
       el("h2", { text: "Stability about the upright" }),
       this.verdict,
+      this.summary,
       this.reasons,
       el("dl", { class: "analysis-list" }, this.reachRow, this.bandRow, this.runRow),
       this.linearLabel,
@@ -125,10 +185,17 @@ class StabilityPanel {
         row("closed loop", this.eig, "Jacobian eigenvalues, 1/s"),
         row("sampled loop", this.disc, "poles z at the control period"),
       ),
-      this.note,
+      el("details", { class: "analysis-limits-box" }, el("summary", { class: "small", text: "What this cannot see" }), this.limits),
+      el("details", { class: "analysis-expert" }, el("summary", { class: "small", text: "Details for the expert" }), this.note),
     );
     lab.listeners.add((kind, payload) => {
-      if (kind === "reset" || (kind === "event" && payload?.kind === "set")) this.schedule();
+      if (kind === "patching") this.own = { ...(this.own || {}), ...(payload || {}) }; // this page's edit, sent
+      else if (kind === "patched") this.refresh(); // ... answered: in effect now (its "set" event needs no second look)
+      else if (kind === "event" && payload?.kind === "set") {
+        const mine = Object.entries(payload.changes || {}).every(([k, v]) => this.own && k in this.own && this.own[k] === v);
+        if (!mine) this.schedule();
+      } else if (kind === "reset") this.schedule();
+      else if (kind === "batch" || kind === "hello") this.showFallen(!!this.lab.status?.fallen);
     });
     this.schedule();
   }
@@ -183,6 +250,8 @@ class StabilityPanel {
     this.gain.className = typeof g === "number" ? (g > 0 ? "ok" : "bad") : "";
     this.eig.textContent = a.eigenvalues.length ? a.eigenvalues.map(cfmt).join(", ") : "n/a";
     this.note.textContent = `${a.controller}: Jacobian ${a.jacobian_method}; sampled loop: ${a.sampled_law}. ${a.notes.join("; ")}.`;
+    const sliding = !!a.linearisation_assumes;
+    this.limits.replaceChildren(...[LIMITS.local, LIMITS.linear, ...(sliding ? [LIMITS.equivalent] : []), LIMITS.model].map((t) => el("li", { text: t })));
     const sets = [{ points: a.eigenvalues, colour: "#1f6feb", marker: "x" }];
     if (zd) sets.push({ points: zd.eigenvalues, colour: "#e8590c", marker: "o" });
     this.s.draw(sets, false);
@@ -190,7 +259,19 @@ class StabilityPanel {
     this.showGainCheck(a);
     this.version++;
     this.root.dataset.version = String(this.version);
-    this.root.dataset.state = a.verdict === "verified" ? "stable" : a.verdict === "unstable" ? "unstable" : "not-verified";
+    this.showFallen(!!this.lab.status?.fallen, true);
+  }
+
+  /** The state and the summary: "does not apply" while the pendulum has fallen (the stream's status). */
+  showFallen(fallen, force = false) {
+    const a = this.data;
+    if (!a || (fallen === this.fallen && !force)) return;
+    this.fallen = fallen;
+    this.summary.textContent = summary(a, fallen);
+    this.summary.dataset.applies = String(!fallen);
+    this.verdict.textContent = fallen ? "verdict: does not apply (the pendulum has fallen)" : `verdict: ${a.verdict}`;
+    this.verdict.className = `analysis-verdict ${fallen ? "" : a.verdict === "verified" ? "ok" : "bad"}`;
+    this.root.dataset.state = fallen ? "not-applicable" : a.verdict === "verified" ? "stable" : a.verdict === "unstable" ? "unstable" : "not-verified";
   }
 
   /** The verdict, its reasons and the gain-dependent figures, each titled by what it assumes. */

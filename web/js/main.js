@@ -118,7 +118,10 @@ function hideBanner() {
 
 // ------------------------------------------------------------------ parameters
 const patcher = new Patcher(
-  (changes) => api("PATCH", sessionPath(lab.session, "/params"), changes),
+  (changes) => {
+    emit("patching", changes); // (the stability panel then waits for the answer, not for the stream's event)
+    return api("PATCH", sessionPath(lab.session, "/params"), changes);
+  },
   (changes, answer) => {
     for (const key of Object.keys(changes)) {
       gainPanel.clearError(key);
@@ -130,6 +133,7 @@ const patcher = new Patcher(
     gainPanel.update(applied);
     plantPanel.update(applied);
     if ("push.force" in applied) $("push-force").value = applied["push.force"];
+    emit("patched", answer); // in effect now (the stability panel refreshes at once)
   },
   (changes, err) => {
     const msg = err instanceof ApiError ? err.message : String(err);
