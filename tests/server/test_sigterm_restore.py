@@ -30,7 +30,10 @@ def _rows(http: httpx.Client, sid: str) -> list[list[str]]:
 
 
 @pytest.mark.timeout(240)
-def test_sigterm_and_restart_keep_private_sessions_reachable_by_their_owner_with_no_row_lost(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_sigterm_and_restart_keep_private_sessions_reachable_by_their_owner_with_no_row_lost(
+    tmp_path: Path, stop: signal.Signals
+) -> None:
     """A paused private session (its rows compared with the CSV before the stop) and a running
     one, whose rows after its last checkpoint (5 s apart) only the stop's hand-over writes."""
     port, alice, bob, carol = free_port(), new_secret(), new_secret(), new_secret()
@@ -53,7 +56,7 @@ def test_sigterm_and_restart_keep_private_sessions_reachable_by_their_owner_with
             while owner.get(f"/api/sessions/{running}").json()["t"] < 1.0:  # no checkpoint yet (5 s)
                 time.sleep(0.05)
             before = _rows(owner, paused)
-            proc.send_signal(signal.SIGTERM)
+            proc.send_signal(stop)
             proc.wait(timeout=60)
         with served(port, tmp_path, alice, env=CHECKPOINTS):
             info = owner.get(f"/api/sessions/{paused}").json()

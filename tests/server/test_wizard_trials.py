@@ -88,3 +88,27 @@ def test_step_4_s_search_raises_theta_from_step_1_s_until_the_pendulum_moves(cli
     after = wiz(client, sid, "next")
     assert after["current"] == 5 and after["chosen"]["4"][THETA] == thetas[-1]
     assert after["verdicts"]["4"]["met"]
+
+
+def test_the_live_readout_says_when_its_run_cannot_speak_for_the_values_shown(client: TestClient) -> None:
+    """Theta typed during a run: the readout says the run began with another value (run a trial);
+    a run that fell says so; a trial from the step's start speaks for itself."""
+    sid = session(client)
+    view = walk_to_4(client, sid)
+    theta_1 = view["chosen"]["1"][THETA]
+    assert client.post(f"/api/sessions/{sid}/control", json={"action": "reset"}).status_code == 200
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 200})
+    client.patch(f"/api/sessions/{sid}/params", json={THETA: 0.3})
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 200})
+    live = wiz(client, sid, method="GET")
+    assert live["trial"] is None
+    assert live["readout"]["explanation"].startswith(f"This run began with Theta = {theta_1}")
+    sim = manager_of(client).get(sid)
+    client.patch(f"/api/sessions/{sid}/params", json={THETA: theta_1})  # Lemma 1's small Theta: it falls
+    assert client.post(f"/api/sessions/{sid}/control", json={"action": "reset"}).status_code == 200
+    client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 20_000})
+    assert sim is manager_of(client).get(sid) and manager_of(client).get(sid).fallen.fallen  # (the plant's fall)
+    fell = wiz(client, sid, method="GET")["readout"]["explanation"]
+    assert fell.startswith("The pendulum fell at t = ") and "Run a trial" in fell
+    tried = wiz(client, sid, "trial", values={THETA: 0.3})
+    assert not tried["readout"]["explanation"].startswith(("The pendulum fell", "This run began"))
