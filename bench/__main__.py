@@ -17,6 +17,7 @@
     fuzz [--requests N] [--time-limit S]   schemathesis against the served lab: answers by status
     revoke [--trials N]                a member's stream closing once its share key is revoked (s)
     systems [--steps N]                ns per RK4 step of each system (sim_core/systems/) against today's plant
+    panel [--samples N]                typed alpha1 -> the stability panel redrawn, in Chromium (ms)
 
 Bad input exits with status 2 and a one-line message naming the option.
 """
@@ -152,6 +153,11 @@ def run_systems(args: argparse.Namespace) -> int:
 
     checks.positive(args.systems_steps, "--steps", maximum=1_000_000_000)
     return systems.main(args.systems_steps)
+def run_panel(args: argparse.Namespace) -> int:
+    from bench import panel
+
+    checks.positive(args.samples, "--samples", maximum=1000)
+    return panel.main(args.samples)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -231,6 +237,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = add("systems", run_systems, "ns per RK4 step of each system against today's plant")
     p.add_argument("--steps", type=int, default=20_000, dest="systems_steps", help="steps per timing (20000)")
+    p = add("panel", run_panel, "typed alpha1 -> the stability panel redrawn, in headless Chromium")
+    p.add_argument("--samples", type=int, default=10, help="edits per preset (default 10)")
     return parser
 
 

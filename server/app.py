@@ -29,6 +29,7 @@ from server.api import (
     timeline,
     web_mount,
     wizard,
+    wizard_trials,
 )
 from server.api import runs as runs_router
 from server.api.allow import AllowedMethods
@@ -75,7 +76,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         finally:
             jobs.shutdown()
             heavy.shutdown()
-            await schedule.stop()  # archives every session's run ("finished")
+            await schedule.stop(keep_runs=True)  # every run left recording, all its rows written: restorable
             if runs is not None:
                 await asyncio.to_thread(runs.close)  # writes what is queued
 
@@ -108,6 +109,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     for router in (meta.router, sessions.router, export.router, stream.router):
         app.include_router(router)
     app.include_router(wizard.router)
+    app.include_router(wizard_trials.router)
     app.include_router(imports.router)
     app.include_router(preset_shares.router)
     app.include_router(compare.router)

@@ -17,6 +17,7 @@ import { initGains } from "./gains.js";
 import { initImports } from "./imports.js";
 import { initLayout } from "./layout.js";
 import { initTimeline } from "./timeline.js";
+import { initCsvExport } from "./csv_export.js";
 import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
 
 const $ = (id) => document.getElementById(id);
@@ -92,6 +93,8 @@ function control(action, extra = {}) {
 
 /** How a session's reason about its recording begins (server/runs/recorder.py: RECORDING). */
 const RECORDING = "recording ";
+/** How a restored session's reason begins (server/runs/restore.py: NOTE, HANDED_OVER_NOTE). */
+const RESTORED = "restored after ";
 
 /** The banner under the top bar: a diverged or fallen run (with its recovery actions), a
  * recording that stopped (the run library's writes fail) or a session that is gone. */
@@ -115,7 +118,10 @@ function hideBanner() {
 
 // ------------------------------------------------------------------ parameters
 const patcher = new Patcher(
-  (changes) => api("PATCH", sessionPath(lab.session, "/params"), changes),
+  (changes) => {
+    emit("patching", changes); // (the stability panel then waits for the answer, not for the stream's event)
+    return api("PATCH", sessionPath(lab.session, "/params"), changes);
+  },
   (changes, answer) => {
     for (const key of Object.keys(changes)) {
       gainPanel.clearError(key);
@@ -127,6 +133,7 @@ const patcher = new Patcher(
     gainPanel.update(applied);
     plantPanel.update(applied);
     if ("push.force" in applied) $("push-force").value = applied["push.force"];
+    emit("patched", answer); // in effect now (the stability panel refreshes at once)
   },
   (changes, err) => {
     const msg = err instanceof ApiError ? err.message : String(err);
@@ -238,7 +245,11 @@ function applyStatus(st) {
     // the run library's writes fail, or the run lost rows (server/runs/recorder.py: SessionRecorder.problem)
     const title = st.reason.startsWith(`${RECORDING}stopped`) ? "Recording stopped." : "Recording lost rows.";
     if (bannerKind !== "recording" || $("banner-reason").textContent !== st.reason) showBanner(title, st.reason, false, "recording");
-  } else if (bannerKind === "diverged" || bannerKind === "fallen" || bannerKind === "recording") hideBanner();
+  } else if (st.reason?.startsWith(RESTORED) && st.state === "paused") {
+    // the lab restarted and gave the session back (server/runs/restore.py): say it, not only in the badge's title
+    const why = `The session ${st.reason}. It is paused where it was: press Start to go on.`;
+    if (bannerKind !== "restored" || $("banner-reason").textContent !== why) showBanner("The lab restarted; your session is back.", why, false, "restored");
+  } else if (["diverged", "fallen", "recording", "restored"].includes(bannerKind)) hideBanner();
   if (typeof st.speed === "number" && document.activeElement !== $("speed")) {
     const opt = [...$("speed").options].find((o) => Number(o.value) === st.speed);
     if (opt) $("speed").value = opt.value;
@@ -619,7 +630,7 @@ async function main() {
   $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
   // downloads ride on the iwip_token cookie: no token in links that could be copied
   $("export-csv").href = sessionPath(lab.session, "/export.csv");
-  $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
+  $("export-csv").setAttribute("download", ""); // the server's name: iwip-<preset>-<controller>-<date>.csv
   $("export-config").href = sessionPath(lab.session, "/config");
   $("export-config").setAttribute("download", `iwip-${lab.session}-replay.json`);
   $("export-recording").href = sessionPath(lab.session, "/recording.html");
@@ -634,6 +645,7 @@ async function main() {
   });
   lab.applyInfo = applyInfo; // for the page's modules (imports.js)
   applyInfo(info);
+  initCsvExport(lab, { getWindow: () => Number($("window").value) }); // before the stream's hello
   startStream();
   setViewer(show3d);
   initShortScreen({ setViewer, viewerShown: () => viewerShown }); // after the first setViewer
