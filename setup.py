@@ -17,6 +17,7 @@ SHIPPED = {  # data package: (folder, the globs of the files it ships)
         "web",
         [
             "index.html",
+            "guide.html",
             "js/*.js",
             "css/*.css",
             "recording/*",
@@ -25,6 +26,7 @@ SHIPPED = {  # data package: (folder, the globs of the files it ships)
             "node_modules/redoc/bundles/*",
         ],
     ),
+    "server.api.doc_files": ("docs", ["*.md"]),  # the user guide and its siblings, served at /guide
 }
 
 

@@ -225,10 +225,15 @@ def wait_3d(page: Any, timeout: float = 30_000) -> None:
     frame.evaluate("(c) => new Promise((r) => { const t = () => (c.width > 0 ? r() : setTimeout(t, 50)); t(); })")
 
 
+# a browser that has been to the lab before: the Help tool does not open by itself (web/js/help.js)
+RETURNING_VISITOR = "try { localStorage.setItem('iwip-help-seen', '1'); } catch (e) {}"
+
+
 def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
-    """A page (1440x900) on ``session`` with data flowing."""
+    """A page (1440x900) on ``session`` with data flowing (a returning visitor's)."""
     page = browser.new_page(viewport=VIEWPORT)
     page.context.add_cookies([lab.browser_cookie()])
+    page.context.add_init_script(RETURNING_VISITOR)
     page.goto(f"{lab.base}/?session={session}" + ("" if view3d else "&view3d=0"))
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
     page.wait_for_function("window.iwipLab.ring.length > 100", timeout=30_000)

@@ -20,6 +20,7 @@ from server.api import (
     docs_assets,
     export,
     ghosts,
+    guide,
     imports,
     meta,
     recording,
@@ -117,6 +118,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(runs_router.router)
     app.include_router(runs_router.session_router)
     app.include_router(timeline.router)
+    app.include_router(guide.router)
     web_mount.mount_web(app, manager, settings)
     docs_assets.install_docs(app, web_mount.WEB_DIR)
     app.openapi = openapi_with_errors(app.openapi)  # type: ignore[method-assign]

@@ -18,14 +18,14 @@ import pytest
 from PIL import Image
 from playwright import sync_api as playwright_sync
 
-from bench.web import CHROMIUM_ARGS, chromium_path, start_server
+from bench.web import CHROMIUM_ARGS, RETURNING_VISITOR, chromium_path, start_server
 from bench.web import LabProcess as LabServer
 
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "artifacts" / "screenshots"
 EVENT_TIMEOUT_MS = 60_000  # Playwright's waits and expect()s (its defaults: 30 s and 5 s)
 playwright_sync.expect.set_options(timeout=EVENT_TIMEOUT_MS)
-__all__ = ["LabServer", "start_server"]
+__all__ = ["RETURNING_VISITOR", "LabServer", "start_server"]
 
 
 @pytest.fixture(scope="package")
@@ -60,16 +60,24 @@ def open_page(browser: Any, lab: LabServer) -> Iterator[Callable[..., tuple[Any,
     """``open_page(url)``: a fresh browser context and page at ``url``, ready (data loaded).
 
     The context is the same browser as ``lab.client()`` (its ``iwip_owner`` cookie), so that
-    it reaches the private sessions the tests create; ``as_owner=False``: a stranger."""
+    it reaches the private sessions the tests create; ``as_owner=False``: a stranger. A
+    browser that has been to the lab before (the Help tool does not open by itself), but with
+    ``first_visit=True``."""
     contexts: list[Any] = []
 
     def open_(
-        url: str, wait_ready: bool = True, viewport: tuple[int, int] = (1600, 1000), as_owner: bool = True
+        url: str,
+        wait_ready: bool = True,
+        viewport: tuple[int, int] = (1600, 1000),
+        as_owner: bool = True,
+        first_visit: bool = False,
     ) -> tuple[Any, Console]:
         ctx = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]}, accept_downloads=True)
         ctx.set_default_timeout(EVENT_TIMEOUT_MS)  # waits for events: generous on a loaded machine
         if as_owner:
             ctx.add_cookies([lab.browser_cookie()])
+        if not first_visit:
+            ctx.add_init_script(RETURNING_VISITOR)
         contexts.append(ctx)
         page = ctx.new_page()
         console = Console()
@@ -126,6 +134,20 @@ def shot(page: Any, name: str, testid: str | None = None) -> Path:
     clip = page.get_by_test_id(testid).bounding_box() if testid else None
     page.screenshot(path=str(path), clip=clip)
     return path
+
+
+STUB_3D = "<!doctype html><html lang='en'><title>3D</title><body>3D view</body></html>"
+
+
+def stubbed_3d_context(browser: Any, lab: LabServer, width: int, height: int) -> Any:
+    """A returning visitor's browser context (this client's cookie) at ``width`` x ``height``
+    whose 3D frame keeps its place in the layout but draws nothing: software WebGL on a busy
+    2-core machine would slow every check (the 3D's own tests are test_lab's and test_view3d's)."""
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    ctx.add_cookies([lab.browser_cookie()])
+    ctx.add_init_script(RETURNING_VISITOR)
+    ctx.route("**/viser/**", lambda route: route.fulfill(body=STUB_3D, content_type="text/html"))
+    return ctx
 
 
 def open_tool(page: Any, name: str) -> None:

@@ -19,11 +19,10 @@ import pytest
 
 from sim_core.config.values import REGISTRY
 
-from .conftest import ROOT, LabServer, open_tool, shot, wait_rows
+from .conftest import ROOT, LabServer, open_tool, shot, stubbed_3d_context, wait_rows
 
 VIEWPORTS = ((390, 844), (768, 1024), (1100, 800), (1280, 720), (1920, 1080))
 AXE = ROOT / "web" / "node_modules" / "axe-core" / "axe.min.js"
-STUB_3D = "<!doctype html><html lang='en'><title>3D</title><body>3D view</body></html>"
 CONTROL_TAGS = "button, a[href], input, select, textarea, iframe, summary, [tabindex]"
 
 # Controls with a data-testid, in the page: [testid, visible, why-not-rendered]. A control that
@@ -68,11 +67,7 @@ def page(browser: Any, lab: LabServer) -> Iterator[Any]:
         r = client.post("/api/sessions", json={"preset": "sim-s1-case1", "start": True})
         assert r.status_code == 201, r.text
         sid = str(r.json()["id"])
-    ctx = browser.new_context(viewport={"width": VIEWPORTS[0][0], "height": VIEWPORTS[0][1]})
-    ctx.add_cookies([lab.browser_cookie()])
-    # the 3D frame keeps its place in the layout but draws nothing: software WebGL on a busy
-    # 2-core machine would slow every actionability check (the 3D's own tests are test_lab's)
-    ctx.route("**/viser/**", lambda route: route.fulfill(body=STUB_3D, content_type="text/html"))
+    ctx = stubbed_3d_context(browser, lab, *VIEWPORTS[0])
     pg = ctx.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))

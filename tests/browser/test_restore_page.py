@@ -20,6 +20,7 @@ from bench.served import free_port
 from server.auth.privacy import OWNER_COOKIE, new_secret
 from server.runs.restore import NOTE
 
+from .conftest import RETURNING_VISITOR
 from .lab_process import served
 
 STATE = "[data-testid=status-state]"
@@ -31,6 +32,7 @@ def test_the_page_reconnects_by_itself_to_its_session_restored_after_kill_9(brow
     port, owner = free_port(), new_secret()
     base = f"http://127.0.0.1:{port}"
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_init_script(RETURNING_VISITOR)
     ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
     try:
         page = ctx.new_page()

@@ -94,7 +94,8 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     assert 0.0 < t < 3.0
     assert abs(legend_value(st, 0) - t) < 1e-3  # the x readout
     want = log[row(log, t), Lo.L["theta1"]]
-    assert math.isclose(legend_value(st, 1), want, rel_tol=2e-3, abs_tol=1e-6), (st["legend"], want)
+    theta1_row = st["series"].index("θ1")  # θ1 is drawn last, over its reference
+    assert math.isclose(legend_value(st, theta1_row), want, rel_tol=2e-3, abs_tol=1e-6), (st["legend"], want)
     # uPlot's cursor sync: the tau plot reads out the same time, with the torque there
     tau = plot_state(page, "tau")
     assert tau["left"] is not None and abs(tau["t"] - t) < 2 * dt
@@ -125,7 +126,8 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     lo, hi = plot_state(page, "theta1")["x"]
     span = (log[:, 0] >= lo) & (log[:, 0] <= hi)
     d = page.evaluate(
-        "(() => { const d = window.iwipLab.plots.byId.theta1.data; return [Array.from(d[0]), Array.from(d[1])]; })()"
+        "(() => { const p = window.iwipLab.plots.byId.theta1, i = p.u.series.findIndex((s) => s.label === 'θ1');"
+        " return [Array.from(p.data[0]), Array.from(p.data[i])]; })()"
     )
     dx, dy = np.asarray(d[0]), np.asarray(d[1])
     assert dx[0] <= lo + dt and dx[-1] >= hi - dt
@@ -450,7 +452,8 @@ def test_runs_drawer_keeps_a_stored_run_as_reference_at_the_live_time(lab: LabSe
     )
     got = page.evaluate(
         """() => { const u = window.iwipLab.plots.byId.theta1.u, i = u.series.findIndex((s) => s.label === 'θ1 (ref)');
-          return { i, x: Array.from(u.data[0]), live: Array.from(u.data[1], (v) => v ?? null),
+          const own = u.series.findIndex((s) => s.label === 'θ1');
+          return { i, x: Array.from(u.data[0]), live: Array.from(u.data[own], (v) => v ?? null),
                    ref: Array.from(u.data[i], (v) => v ?? null) }; }"""
     )
     assert got["i"] > 0

@@ -44,12 +44,13 @@ def _step(lab: LabServer, sid: str, steps: int) -> None:
 
 
 def _drawn(page: Any, plot: str = "theta1") -> dict[str, Any]:
-    """What a plot draws: its x range, and its first series' points (x, y)."""
+    """What a plot draws: its x range, and its main series' points (x, y): the theta1 plot's
+    θ1 (drawn over its reference), another plot's first series."""
     return dict(
         page.evaluate(
             """(id) => {
-              const p = window.iwipLab.plots.byId[id];
-              return {range: p.xRange, x: Array.from(p.data[0]), y: Array.from(p.data[1])};
+              const p = window.iwipLab.plots.byId[id], i = Math.max(1, p.u.series.findIndex((s) => s.label === 'θ1'));
+              return {range: p.xRange, x: Array.from(p.data[0]), y: Array.from(p.data[i])};
             }""",
             plot,
         )

@@ -16,7 +16,7 @@ from PIL import Image
 from server.auth.privacy import OWNER_COOKIE, new_secret
 from tests.deploy.labs import deployed, session_on
 
-from .conftest import shot, wait_rows
+from .conftest import RETURNING_VISITOR, shot, wait_rows
 
 
 def _red_pixels(png: Path) -> int:
@@ -31,6 +31,7 @@ def _red_pixels(png: Path) -> int:
 def test_a_second_process_s_session_streams_and_draws_through_nginx(browser: Any, tmp_path: Path) -> None:
     owner = new_secret()
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_init_script(RETURNING_VISITOR)
     try:
         with deployed(tmp_path, token=None, env={"IWIP_DEFAULT_AUTOSTART": "false"}) as lab:
             base = f"http://{lab.host}"

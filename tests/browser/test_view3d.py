@@ -15,7 +15,7 @@ from PIL import Image
 
 from bench.web import FIRST_LOAD_TARGET, VIEWPORT, load_counted, wait_3d
 
-from .conftest import LabServer, body_pixels, new_session, session_info, shot
+from .conftest import RETURNING_VISITOR, LabServer, body_pixels, new_session, session_info, shot
 
 # Visible leaves of the frame's document that belong to viser's panel or its notices.
 VISER_UI_SHOWN = """() => {
@@ -149,6 +149,7 @@ def test_first_load_is_small_and_backfills_the_plot_window(lab: LabServer, brows
         assert client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 25_000}).status_code == 200
         csv = client.get(f"/api/sessions/{sid}/export.csv", params={"t0": 4.0, "t1": 25.0}).text.splitlines()
     ctx = browser.new_context(viewport=VIEWPORT)
+    ctx.add_init_script(RETURNING_VISITOR)
     try:
         ctx.add_cookies([lab.browser_cookie()])
         page = ctx.new_page()

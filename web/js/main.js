@@ -7,7 +7,8 @@ import { initScope } from "./scope_page.js";
 import { initRuns } from "./runs.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
-import { loadPast } from "./backfill.js";
+import { BACKFILL_POINTS, loadPast } from "./backfill.js";
+import { initBehind } from "./behind.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initGhosts, PAGE_ID } from "./ghosts.js";
@@ -18,6 +19,8 @@ import { initImports } from "./imports.js";
 import { initLayout } from "./layout.js";
 import { initTimeline } from "./timeline.js";
 import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
+import { initPhoneViews } from "./phone_views.js";
+import { initHelp } from "./help.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -45,6 +48,7 @@ const lab = {
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
   backfilling: false, // the plot window's past is being loaded
+  streamRate: MAX_RATE, // rows per simulated second asked of the stream (thinned on a slow link: behind.js)
 };
 window.iwipLab = lab;
 
@@ -272,7 +276,8 @@ async function backfill(hello) {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
     const names = hello.all_columns || hello.columns;
-    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names });
+    const maxPoints = Math.max(500, Math.round((BACKFILL_POINTS * lab.streamRate) / MAX_RATE)); // a thinned stream: a lighter past
+    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names, maxPoints });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
     if (batch.n) pushBatch(batch);
   } catch (err) {
@@ -373,7 +378,7 @@ function startStream() {
       if (!lab.ring.length) backfill({ dt: lab.config["sim.dt"], first_step: msg.step });
       emit("fork", msg);
     },
-  }, { format: "binary", columns: lab.plots.columns(), maxRate: MAX_RATE });
+  }, { format: "binary", columns: lab.plots.columns(), maxRate: lab.streamRate });
 }
 
 // ------------------------------------------------------------------ drawing loop
@@ -593,6 +598,8 @@ async function main() {
   initScope(lab);
   bindControls();
   initLayout(lab);
+  initPhoneViews(lab);
+  initHelp(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info, readings] = await Promise.all([
@@ -648,6 +655,12 @@ async function main() {
   initCExport(lab);
   initImports(lab, { control, toast });
   initTimeline(lab, { getWindow: () => Number($("window").value), control, toast });
+  lab.restartStream = (rate) => {
+    lab.streamRate = rate;
+    lab.stream?.close(); // the frames piled up in the browser go with it: latest wins
+    startStream();
+  };
+  initBehind(lab, { rate: () => lab.streamRate, restart: lab.restartStream });
 }
 
 main().catch((err) => {

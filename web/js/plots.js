@@ -40,29 +40,20 @@ const PICKS_KEY = "iwip.scope.picks"; // localStorage: {plotId: [column, ...]}
 /**
  * What each plot shows: `col` is a stream column, `scale` a y axis (a secondary axis is
  * drawn only while one of its series is shown and has finite data). Series are drawn in
- * this order, later ones on top: the torque over the voltage.
+ * this order, later ones on top: the torque over the voltage, θ1 over θ1d. `alpha` lightens a
+ * stroke (0-1).
  */
 export const PLOT_SPECS = [
   {
     id: "theta1",
     title: "θ1 and its reference θ1d",
     unit: "rad",
+    // the reference first, so that θ1 is drawn over it; thin and light: on the testbed
+    // presets it is a noisy sensor-fed signal that would otherwise hide θ1 (issue 30)
     series: [
-      { col: "theta1", label: "θ1", stroke: C.blue, width: 1.5 },
-      { col: "theta1d", label: "θ1d", stroke: C.orange, dash: [6, 4] },
+      { col: "theta1d", label: "θ1d", stroke: C.orange, alpha: 0.4, width: 1 },
+      { col: "theta1", label: "θ1", stroke: C.blue, width: 1.75 },
     ],
-  },
-  {
-    id: "theta1-dot",
-    title: "θ1 rate",
-    unit: "rad/s",
-    series: [{ col: "theta1_dot", label: "dθ1/dt", stroke: C.teal }],
-  },
-  {
-    id: "wheel",
-    title: "wheel speed",
-    unit: "rad/s",
-    series: [{ col: "theta2_dot", label: "dθ2/dt", stroke: C.purple }],
   },
   {
     id: "tau",
@@ -78,6 +69,18 @@ export const PLOT_SPECS = [
     title: "sliding variable σ with the ±μ band",
     unit: "rad",
     series: [{ col: "sigma", label: "σ", stroke: C.blue }],
+  },
+  {
+    id: "theta1-dot",
+    title: "θ1 rate",
+    unit: "rad/s",
+    series: [{ col: "theta1_dot", label: "dθ1/dt", stroke: C.teal }],
+  },
+  {
+    id: "wheel",
+    title: "wheel speed",
+    unit: "rad/s",
+    series: [{ col: "theta2_dot", label: "dθ2/dt", stroke: C.purple }],
   },
   {
     id: "gains",
@@ -249,7 +252,7 @@ class Plot {
     if (ref) {
       for (const s of [...list]) {
         if (!ref.ring.names.includes(s.col)) continue;
-        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
+        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), alpha: 0, width: 1, dash: [3, 3], ref: true });
       }
     }
     return list;
@@ -268,7 +271,7 @@ class Plot {
     this.refs = this.series.filter((s) => s.ref);
     const axisBase = { stroke: "#495057", grid: { stroke: "#e9ecef" }, ticks: { stroke: "#dee2e6", size: 5 }, gap: 4, values: axisValues, size: axisSize };
     const scales = { x: { time: false, range: () => this.xRange } };
-    const axes = [{ ...axisBase, label: "t (s)", labelSize: 14, labelGap: 0, labelFont: "11px system-ui, sans-serif" }];
+    const axes = [{ ...axisBase, label: "t (s)", labelSize: 14, labelGap: 0, labelFont: "12px system-ui, sans-serif" }];
     for (const k of this.scalesOf(this.series)) {
       scales[k] = { range: () => this.yRange(k) };
       if (k === "y") axes.push({ ...axisBase });
@@ -279,7 +282,7 @@ class Plot {
     }
     const seriesOpts = this.series.map((s) => ({
       label: s.label,
-      stroke: s.stroke,
+      stroke: s.alpha ? fade(s.stroke, s.alpha) : s.stroke,
       width: s.width || 1,
       dash: s.dash,
       scale: s.scale,
@@ -524,7 +527,7 @@ class Plot {
       ctx.fill();
     }
     if (this.measure) {
-      ctx.font = `${Math.round(10 * pr)}px sans-serif`;
+      ctx.font = `${Math.round(12 * pr)}px sans-serif`;
       for (const [name, t] of [
         ["A", this.measure.a],
         ["B", this.measure.b],

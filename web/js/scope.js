@@ -190,6 +190,7 @@ export function markerOf(ev) {
     const f = ch["push.force"];
     return { color: "#e8590c", text: `push ${Number.isFinite(f) ? fmtValue(f) + " N" : ""} at ${at}`.replace("  ", " ") };
   }
+  if (ev.kind === "gap") return { color: "#868e96", text: ev.text }; // rows skipped by the page (behind.js)
   if (ev.kind === "set") return { color: "#7048e8", text: `set ${kv(ch)} at ${at}` };
   if (ev.kind === "control") {
     if (ch.controller || ch.preset || ch.reading) {
@@ -223,7 +224,7 @@ export function plotPng(u, title) {
   ctx.textBaseline = "middle";
   ctx.fillText(title, 8 * pr, titleH / 2);
   ctx.drawImage(src, 0, titleH);
-  ctx.font = `${Math.round(11 * pr)}px sans-serif`;
+  ctx.font = `${Math.round(12 * pr)}px sans-serif`;
   let x = 8 * pr;
   const y = titleH + src.height + legendH / 2;
   for (const s of shown) {
