@@ -13,7 +13,7 @@
     wakeup [--preset P]                a loop tick's CPU after a sleep and kept busy, and the floor (us)
     codec                              the run library's compression of a checkpoint (ms)
     rss [--sim-time S] [--speed X] [--window S]   the served lab's memory over a long fast run
-    web [--quick] [--duration S]       the page in Chromium: plot fps, typed gain -> plots, first load
+    web [--quick] [--duration S] [--preset P]   the page in Chromium: plot fps, typed gain -> plots, first load
     fuzz [--requests N] [--time-limit S]   schemathesis against the served lab: answers by status
     revoke [--trials N]                a member's stream closing once its share key is revoked (s)
 
@@ -127,7 +127,10 @@ def run_web(args: argparse.Namespace) -> int:
     from bench import web
 
     checks.positive(args.duration, "--duration", maximum=86_400)
-    return web.main(["--quick"] if args.quick else ["--minutes", str(args.duration / 60.0)])
+    _preset(args.preset)
+    return web.main(
+        (["--quick"] if args.quick else ["--minutes", str(args.duration / 60.0)]) + ["--preset", args.preset]
+    )
 
 
 def run_fuzz(args: argparse.Namespace) -> int:
@@ -210,6 +213,9 @@ def make_parser() -> argparse.ArgumentParser:
     p = add("web", run_web, "the page in headless Chromium: plot fps, typed gain -> plots, first load")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--duration", type=float, default=60.0, help="memory run, s (default 60)")
+    p.add_argument(
+        "--preset", default="sim-s1-case1", help="the session's preset (default sim-s1-case1; the testbed's: exp1-stw)"
+    )
 
     p = add("fuzz", run_fuzz, "schemathesis against the served lab's /openapi.json")
     p.add_argument("--requests", type=int, default=10_000, help="requests to send (default 10000)")

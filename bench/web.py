@@ -1,7 +1,7 @@
 """Speed of the browser lab, measured in headless Chromium (issues 4 and 11).
 
     iwip-lab bench --web [--quick] [--duration S]
-    .venv/bin/python -m bench.web [--minutes 10] [--samples 30] [--quick]
+    .venv/bin/python -m bench.web [--minutes 10] [--samples 30] [--quick] [--preset exp1-stw]
 
 Starts the lab server (what ``iwip-lab serve --port 0`` runs) and Debian's Chromium (software
 WebGL, the flags below) with a 1440x900 window, then measures, inside the page
@@ -243,9 +243,12 @@ def open_lab(browser: Any, lab: LabProcess, session: str, view3d: bool) -> Any:
 
 
 def first_load(browser: Any, lab: LabProcess, session: str) -> dict[str, Any]:
-    """What a fresh 1440x900 page with the 3D view on ``session`` transfers (:func:`load_counted`)."""
+    """What a fresh 1440x900 page with the 3D view on ``session`` transfers (:func:`load_counted`);
+    a returning visitor's (a first visit opens the Help tool, and on this short screen the 3D
+    steps aside for it)."""
     page = browser.new_page(viewport=VIEWPORT)
     page.context.add_cookies([lab.browser_cookie()])
+    page.context.add_init_script(RETURNING_VISITOR)
     try:
         return load_counted(page, lab, session)
     finally:
@@ -284,13 +287,25 @@ def load_counted(page: Any, lab: LabProcess, session: str) -> dict[str, Any]:
     }
 
 
-def edit_samples(page: Any, samples: int) -> list[float]:
-    """Typed gain (mu of the ASTW) -> visible in the plots, ``samples`` times (ms)."""
+def gain_of(session: dict[str, Any]) -> tuple[str, float]:
+    """The gain the benchmark edits on a session (its SessionInfo): the ASTW's mu, another
+    controller's k1; with its value now."""
+    controller = str(session["controller"])
+    key = "controller.astw.mu" if controller == "astw" else f"controller.{controller}.k1"
+    return key, float(session["config"][key])
+
+
+def edit_samples(page: Any, samples: int, gain: tuple[str, float]) -> list[float]:
+    """Typed gain (``gain``: its key and first value; typed as that value and 10 % more in
+    turns) -> visible in the plots, ``samples`` times (ms)."""
+    key, first = gain
+    name = key.rsplit(".", 1)[1]
+    values = (repr(first), repr(float(f"{first * 1.1:.6g}")))
     out = []
     for _ in range(samples):
-        current = float(page.get_by_test_id("param-mu-value").input_value())
-        text = "0.00011" if abs(current - 1e-4) < 5e-6 else "0.0001"
-        out.append(float(page.evaluate(EDIT_JS, ["controller.astw.mu", "mu", text])))
+        current = float(page.get_by_test_id(f"param-{name}-value").input_value())
+        text = values[0] if abs(current - float(values[1])) < 1e-9 * max(1.0, abs(current)) else values[1]
+        out.append(float(page.evaluate(EDIT_JS, [key, name, text])))
         page.wait_for_timeout(300)
     return out
 
@@ -329,22 +344,23 @@ def fps_over(page: Any, seconds: float) -> dict[str, float]:
     )
 
 
-def run(minutes: float, samples: int) -> dict[str, Any]:
-    """Run every measurement; returns the figures."""
+def run(minutes: float, samples: int, preset: str = "sim-s1-case1") -> dict[str, Any]:
+    """Run every measurement on a session of ``preset``; returns the figures."""
     from playwright.sync_api import sync_playwright
 
     lab = start_server()
-    out: dict[str, Any] = {"viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}"}
+    out: dict[str, Any] = {"viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}", "preset": preset}
     try:
         with lab.client() as client:
-            sid = client.post("/api/sessions", json={"preset": "sim-s1-case1", "start": True}).json()["id"]
+            made = client.post("/api/sessions", json={"preset": preset, "start": True}).json()
+        sid, gain = made["id"], gain_of(made)
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
             page = open_lab(browser, lab, sid, view3d=False)
             page.wait_for_timeout(1000)
             slider = []
             for _ in range(samples):
-                slider.append(float(page.evaluate(SLIDER_JS, ["controller.astw.mu", "mu"])))
+                slider.append(float(page.evaluate(SLIDER_JS, [gain[0], gain[0].rsplit(".", 1)[1]])))
                 page.wait_for_timeout(120)
             out["slider_to_stream_ms"] = median_ms(slider)
             page.get_by_test_id("disturbance-force").fill("1")
@@ -368,7 +384,7 @@ def run(minutes: float, samples: int) -> dict[str, Any]:
                 for shown in (True, False):
                     show_3d(page, shown)
                     fps[shown].append(fps_over(page, 6))
-                    edits[shown] += edit_samples(page, max(2, samples // ROUNDS))
+                    edits[shown] += edit_samples(page, max(2, samples // ROUNDS), gain)
             for shown, name in ((True, "shown"), (False, "hidden")):
                 out[f"fps_3d_{name}"] = {k: statistics.median(f[k] for f in fps[shown]) for k in fps[shown][0]}
                 out[f"fps_3d_{name}_rounds"] = [f["plot_fps"] for f in fps[shown]]
@@ -419,7 +435,7 @@ def report(fig: dict[str, Any]) -> str:
     heaps = [m["heap_mb"] for m in mem]
     largest = ", ".join(f"{path} {n / 1e3:.0f} kB" for path, n in load["largest"][:4])
     lines = [
-        f"IWIP Lab browser benchmark (headless Chromium, software WebGL, {fig['viewport']})",
+        f"IWIP Lab browser benchmark (headless Chromium, software WebGL, {fig['viewport']}, preset {fig['preset']})",
         f"  slider -> new gain in the stream: median {s['median']:.1f} ms (p10 {s['p10']:.1f}, p90 {s['p90']:.1f}, n={s['n']:.0f})   target < 50 ms",
         f"  push button -> push in the stream: median {p['median']:.1f} ms (p10 {p['p10']:.1f}, p90 {p['p90']:.1f}, n={p['n']:.0f})   target < 50 ms",
         f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (median of {_turns(fig, 'hidden')}; animation frames {h['raf_fps']:.1f}/s)",
@@ -443,10 +459,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=10.0, help="length of the memory run (default 10)")
     ap.add_argument("--samples", type=int, default=30, help="latency samples of each kind (default 30)")
     ap.add_argument("--quick", action="store_true", help="1-minute memory run, 15 samples")
+    ap.add_argument(
+        "--preset", default="sim-s1-case1", help="the session's preset (default sim-s1-case1; the testbed's: exp1-stw)"
+    )
     ap.add_argument("--json", type=Path, help="also write the raw figures to this file")
     args = ap.parse_args(argv)
     minutes, samples = (1.0, 15) if args.quick else (args.minutes, args.samples)
-    fig = run(minutes, samples)
+    fig = run(minutes, samples, preset=args.preset)
     print(report(fig))
     if args.json:
         args.json.write_text(json.dumps(fig, indent=2))

@@ -13,7 +13,7 @@ import viser.transforms as vtf
 
 from server.sessions import perturb
 from server.view3d.geometry import Geometry, torque_arc
-from server.view3d.motion import VISIBLE_TAU, Pose
+from server.view3d.motion import Pose, Redraws
 
 # Colours (RGB 0-255).
 BASE = (73, 80, 87)
@@ -205,6 +205,7 @@ class ClientScene:
         self.page: str | None = None  # the dashboard page this view is in (server/view3d/ghosts.py)
         self.geom: Geometry | None = None
         self.last: Pose | None = None
+        self.redraws = Redraws()  # when a pose is sent (visibly changed, at most at the display rate)
         self.h: dict[str, Any] = {}
         self.lock = threading.Lock()
         self.reframed = 0  # camera re-framings after a size change
@@ -231,6 +232,7 @@ class ClientScene:
                 self.h.update(add(sc, geom))
             self.geom = geom
             self.last = None
+            self.redraws = Redraws()
             self.label_text = ""  # a new, empty label node: its text goes with the next pose
             if self.on_drag is not None:
                 perturb.bind(self, self.on_drag)
@@ -249,14 +251,14 @@ class ClientScene:
 
         Only what shows is sent: nothing while the pose stays within the visible thresholds
         of the last one drawn (a balanced pendulum: then viser's client draws nothing, which
-        under software WebGL costs the page a read-back of the canvas per frame). The label
+        under software WebGL costs the page a read-back of the canvas per frame), and at most
+        DISPLAY_HZ poses a second (:class:`server.view3d.motion.Redraws`). The label
         shows the pose's numbers at their display resolution (not the ever-changing time:
         the page shows it), sent when it changes.
         """
         if geom != self.geom:
             self.build(geom)
-        moved = not pose.close_to(self.last, tau_eps=VISIBLE_TAU * geom.torque_scale)
-        if not moved:
+        if not self.redraws.due(pose, now, geom):
             return
         deg = math.degrees(pose.theta1)
         text = f"θ1 = {deg:+.1f}°   wheel {pose.wheel_speed:+.1f} rad/s   τ = {pose.tau:+.2f} N m"

@@ -20,12 +20,20 @@ WHEEL_SPEED_CAP = 0.45  # rad per displayed frame: faster wheels are drawn turni
 PHI_RAISED = 0.75  # rad: the swinging mass's rod, raised and held, from hanging straight
 MIN_CONTACT = 0.12  # s of wall time the contact is drawn at least, so that it is seen
 # What a redraw must change to be sent (every update keeps viser's client drawing for 250 ms,
-# on the page's main thread): angles in rad (2e-3 rad moves a point 0.5 m out by 1 mm, under a pixel),
-# the wheel's speed in rad/s (the label shows tenths), the torque as a fraction of the
-# geometry's torque scale (the arc's length).
-VISIBLE_ANGLE = 2e-3
-VISIBLE_SPEED = 0.05
-VISIBLE_TAU = 0.005
+# on the page's main thread): angles in rad (3e-3 rad moves a point 0.5 m out by 1.5 mm, under
+# a pixel of the 3D view; the wheel's marks, 0.14 m out, step by 5.6 mm at 4e-2 rad), the
+# wheel's speed in rad/s (the label shows tenths), the torque as a fraction of the geometry's
+# torque scale (the arc's length).
+VISIBLE_ANGLE = 3e-3
+VISIBLE_WHEEL = 4e-2
+VISIBLE_SPEED = 0.1
+VISIBLE_TAU = 0.04
+# The torque and the wheel's speed are drawn as the eye sees them, low-pass filtered over
+# DISPLAY_SMOOTH s of wall time: a testbed's sensor noise (a torque jumping by a tenth of its
+# scale from one control step to the next) would otherwise redraw every frame and show nothing
+# but flicker. At most DISPLAY_HZ poses a second go to a client (its frame renders at 30 fps).
+DISPLAY_SMOOTH = 0.25
+DISPLAY_HZ = 30.0
 
 
 @dataclass(frozen=True)
@@ -88,13 +96,32 @@ class Pose:
             return False
         return (
             abs(self.theta1 - other.theta1) < VISIBLE_ANGLE
-            and abs(self.wheel - other.wheel) < VISIBLE_ANGLE
+            and abs(self.wheel - other.wheel) < VISIBLE_WHEEL
             and abs(self.tau - other.tau) < tau_eps
             and abs(self.hammer_phi - other.hammer_phi) < VISIBLE_ANGLE
             and self.hammer_side == other.hammer_side
             and self.push_force == other.push_force
             and abs(self.wheel_speed - other.wheel_speed) < VISIBLE_SPEED
         )
+
+
+@dataclass
+class Redraws:
+    """When a client's scene is sent a pose: when it differs visibly from the last one sent
+    (:meth:`Pose.close_to`, the torque within VISIBLE_TAU of the torque scale) and at least
+    1 / DISPLAY_HZ s of wall time after it."""
+
+    last: Pose | None = None
+    sent_at: float = -math.inf  # wall time of the last pose sent, s
+
+    def due(self, pose: Pose, now: float, geom: Geometry) -> bool:
+        """Whether to send ``pose`` at wall time ``now`` (s); if so, it counts as sent."""
+        if now - self.sent_at < 1.0 / DISPLAY_HZ - 1e-9:
+            return False
+        if pose.close_to(self.last, tau_eps=VISIBLE_TAU * geom.torque_scale):
+            return False
+        self.last, self.sent_at = pose, now
+        return True
 
 
 @dataclass
@@ -109,6 +136,9 @@ class Track:
     wheel_prev: float | None = None
     swing_in: float = 0.25  # s of wall time the mass takes to swing in
     swing_back: float = 1.2  # s of wall time it takes to swing back up
+    shown_at: float | None = None  # wall time of the last pose, s
+    tau_shown: float = 0.0  # the torque drawn, N m (low-pass filtered: DISPLAY_SMOOTH)
+    speed_shown: float = 0.0  # the wheel's speed written, rad/s (the same)
 
     def observe(self, now: float, inp: SceneInput) -> None:
         """Record the session's state at wall time ``now`` (s, monotonic)."""
@@ -119,6 +149,7 @@ class Track:
             self.last_push_t = None
             self.wheel_prev = None
             self.wheel_shown = 0.0
+            self.shown_at = None
         push_t = config_number(inp.config, "push.t", math.inf)
         if not self.samples and push_t + config_number(inp.config, "push.duration", 0.0) < inp.t:
             self.last_push_t = push_t  # over before this track began (a fork after a push): not drawn again
@@ -178,6 +209,7 @@ class Track:
             d = th2 - self.wheel_prev
             self.wheel_shown += max(-WHEEL_SPEED_CAP, min(WHEEL_SPEED_CAP, d))
         self.wheel_prev = th2
+        tau, th2d = self.smoothed(now, tau, th2d)
         side = -1.0
         amount = 0.0  # 0: raised, 1: in contact with the body
         force = 0.0
@@ -204,6 +236,18 @@ class Track:
         phi_raised = side * PHI_RAISED
         phi = phi_raised + amount * (phi_contact - phi_raised)
         return Pose(t, th1, self.wheel_shown, th2d, tau, side, phi, force)
+
+    def smoothed(self, now: float, tau: float, speed: float) -> tuple[float, float]:
+        """The torque (N m) and the wheel's speed (rad/s) to draw at wall time ``now``: first
+        order low-pass filters of time constant DISPLAY_SMOOTH s (the first pose: as they are)."""
+        if self.shown_at is None or now <= self.shown_at:
+            keep = 0.0 if self.shown_at is None else 1.0
+        else:
+            keep = math.exp(-(now - self.shown_at) / DISPLAY_SMOOTH)
+        self.shown_at = now if self.shown_at is None else max(now, self.shown_at)
+        self.tau_shown = keep * self.tau_shown + (1.0 - keep) * tau
+        self.speed_shown = keep * self.speed_shown + (1.0 - keep) * speed
+        return self.tau_shown, self.speed_shown
 
     @staticmethod
     def contact_angle(geom: Geometry, theta1: float, side: float) -> float:
