@@ -35,7 +35,7 @@ import numpy as np
 log = logging.getLogger("iwip.server")
 
 F_MAX = 1e3  # N, the bound of perturb.force
-DRAG_TORQUES = 2.0  # a drag as long as the pendulum's reach gives this many m0 g of torque at L1
+DRAG_TORQUES = 0.5  # a drag as long as the pendulum's reach gives this many m0 g of torque at L1 (2.0 gave 20 N for an 80 px drag: issue 30)
 HELD = (214, 51, 108)  # the arrow's colour, RGB 0-255 (unlike the swinging mass's orange push)
 
 Apply = Callable[[str, float, float], None]

@@ -9,6 +9,7 @@ go to ``artifacts/screenshots/``.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -148,6 +149,24 @@ def stubbed_3d_context(browser: Any, lab: LabServer, width: int, height: int) ->
     ctx.add_init_script(RETURNING_VISITOR)
     ctx.route("**/viser/**", lambda route: route.fulfill(body=STUB_3D, content_type="text/html"))
     return ctx
+
+
+@contextmanager
+def stubbed_3d_page(browser: Any, lab: LabServer, session: str, width: int, height: int) -> Iterator[Any]:
+    """A page of :func:`stubbed_3d_context` on ``session``, its plots holding rows; fails at
+    the end on an uncaught error in the page."""
+    ctx = stubbed_3d_context(browser, lab, width, height)
+    page = ctx.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.goto(f"{lab.base}/?session={session}")
+        page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+        wait_rows(page, 30)
+        yield page
+        assert errors == []
+    finally:
+        ctx.close()
 
 
 def open_tool(page: Any, name: str) -> None:

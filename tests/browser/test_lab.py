@@ -144,10 +144,11 @@ def test_slider_entry_and_reset_change_the_gain_the_server_reports(lab: LabServe
     wait_rows(page, 50)
     key = "controller.astw.mu"
     slider = page.get_by_test_id("param-mu")
+    decades = float(page.evaluate("import('/js/params.js').then((m) => m.LOG_DECADES)"))  # either side of the value
     slider.focus()
     for _ in range(3):  # three presses, each until the server reports the new value
         before = session_info(lab, sid)["config"][key]
-        slider.press("PageUp")  # a tenth of the log range: x 10^0.6 on six decades
+        slider.press("PageUp")  # a tenth of the log range: x 10^0.2 on two decades (re-centred after each)
         info = wait_server(lab, sid, lambda i, b=before: i["config"][key] != b, timeout=30.0)
         page.wait_for_function(
             "([k, v]) => Number(document.querySelector('[data-testid=param-mu-value]').value) === v",
@@ -156,7 +157,7 @@ def test_slider_entry_and_reset_change_the_gain_the_server_reports(lab: LabServe
         )
         shown = float(page.get_by_test_id("param-mu-value").input_value())
         assert info["config"][key] == pytest.approx(shown, rel=1e-9)
-        assert shown == pytest.approx(before * 10**0.6, rel=0.02)
+        assert shown == pytest.approx(before * 10 ** (2 * decades / 10), rel=0.02)
     # numeric entry, then reset to the schema's default
     entry = page.get_by_test_id("param-mu-value")
     entry.fill("0.002")

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import LabServer, shot, stubbed_3d_context, wait_rows
+from .conftest import LabServer, shot, stubbed_3d_page
 
 # each plot's data area (uPlot's overlay: the area inside the axes), viewport px
 DATA_AREAS_JS = """() => [...document.querySelectorAll('#plots .plot')].map((p) => {
@@ -41,16 +41,8 @@ def page(browser: Any, lab: LabServer) -> Iterator[Any]:
         r = client.post("/api/sessions", json={"preset": "exp1-stw", "start": True})
         assert r.status_code == 201, r.text
         sid = str(r.json()["id"])
-    ctx = stubbed_3d_context(browser, lab, 1280, 720)
-    pg = ctx.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.goto(f"{lab.base}/?session={sid}")
-    pg.wait_for_selector("body[data-ready='1']", timeout=60_000)
-    wait_rows(pg, 30)
-    yield pg
-    assert errors == []
-    ctx.close()
+    with stubbed_3d_page(browser, lab, sid, 1280, 720) as pg:
+        yield pg
     with lab.client() as client:
         client.delete(f"/api/sessions/{sid}")
 

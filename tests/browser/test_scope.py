@@ -149,7 +149,8 @@ def test_readout_follows_the_pointer_on_every_plot_and_drag_zooms_time(lab: LabS
     m = page.evaluate("window.iwipLab.plots.byId.theta1.measurement()")
     assert abs(m["a"] - (zx0 + 0.2 * (zx1 - zx0))) < tol and abs(m["b"] - (zx0 + 0.8 * (zx1 - zx0))) < tol
     d_theta1 = log[row(log, m["b"]), Lo.L["theta1"]] - log[row(log, m["a"]), Lo.L["theta1"]]
-    assert math.isclose(m["series"][0]["dy"], d_theta1, rel_tol=1e-9, abs_tol=1e-12)
+    own = next(s for s in m["series"] if s["col"] == "theta1")
+    assert math.isclose(own["dy"], d_theta1, rel_tol=1e-9, abs_tol=1e-12)
     text = page.get_by_test_id("scope-measure-theta1").inner_text()
     assert "Δt" in text and "Δθ1" in text
     # the cursors are every plot's: the torque plot shows the same A and B with its own Δ

@@ -5,7 +5,8 @@
 // a button `data-testid="tool-NAME"` in #tools-nav (aria-expanded, aria-controls), added also
 // for tools that scripts append later. `openTool(name)` / `closeTool()` are exported and
 // exposed as `window.iwipLab.openTool` / `.closeTool` for other modules and the tests. The open
-// tool is remembered for the tab (sessionStorage), so a reload shows it again.
+// tool is remembered for the tab (sessionStorage), so a reload shows it again. A tool opened by
+// its button takes the keyboard's focus; Escape inside it closes it (the focus back on the button).
 
 const $ = (id) => document.getElementById(id);
 
@@ -34,6 +35,9 @@ function buttonFor(panel) {
     openTool(name);
     // on a phone the drawer is below the 3D and the status: bring it into view
     $("drawer").scrollIntoView({ block: "nearest" });
+    // the keyboard goes with the eyes: into the tool (Escape closes it and comes back here)
+    panel.setAttribute("tabindex", "-1");
+    panel.focus({ preventScroll: true });
   });
   $("tools-nav").append(btn);
   return btn;
@@ -79,6 +83,14 @@ export function closeTool() {
  * reload of this tab) opens that tool at load. */
 export function initLayout(lab) {
   $("drawer-close").addEventListener("click", closeTool);
+  // Escape inside the open tool closes it; the focus goes back to the tool's button
+  $("drawer").addEventListener("keydown", (e) => {
+    if (e.key !== "Escape" || current === null || e.defaultPrevented) return;
+    if (e.target.matches("input, select, textarea") && e.target.closest(".param")) return; // a field's own Escape
+    const btn = $("tools-nav").querySelector(`[data-tool-button="${CSS.escape(current)}"]`);
+    closeTool();
+    btn?.focus();
+  });
   new MutationObserver(() => {
     if (current !== null && !tools().some((p) => p.dataset.tool === current)) current = null;
     sync();

@@ -130,6 +130,7 @@ const patcher = new Patcher(
     if (lab.info) lab.info.pending = { ...(lab.info.pending || {}), ...(answer?.pending || {}) }; // next-reset values
     gainPanel.update(applied);
     plantPanel.update(applied);
+    markPending();
     if ("push.force" in applied) $("push-force").value = applied["push.force"];
   },
   (changes, err) => {
@@ -161,6 +162,22 @@ function buildParamPanels() {
     lab.config,
   );
   gainPanel.name = name;
+  markPending();
+}
+
+/** The rows whose change waits for the next reset: their "at reset" badge says it is pending. */
+function markPending() {
+  const pending = lab.info?.pending || {};
+  for (const panel of [gainPanel, plantPanel]) {
+    for (const [key, row] of panel.rows) {
+      const badge = row.root?.querySelector(".badge.at-reset");
+      const on = key in pending;
+      row.root?.classList.toggle("pending", on);
+      if (!badge) continue;
+      badge.textContent = on ? "at reset: pending" : "at reset";
+      badge.title = on ? `changed to ${fmt(pending[key])}: takes effect at the next reset (↺ Reset)` : "takes effect at the next reset";
+    }
+  }
 }
 
 // ------------------------------------------------------------------ session state
@@ -188,6 +205,7 @@ function applyConfig(config) {
 function applyInfo(info) {
   if (!info) return;
   lab.info = info;
+  markPending();
   if (info.preset) {
     $("preset").value = info.preset;
     const p = lab.presets.find((x) => x.name === info.preset);
@@ -224,7 +242,9 @@ function applyStatus(st) {
   const m = st.metrics || {};
   $("metrics-ise").textContent = num(m.ise);
   $("metrics-iae").textContent = num(m.iae);
-  $("metrics-settling").textContent = m.settling_time === null || m.settling_time === undefined ? "not yet" : num(m.settling_time);
+  const unsettled = m.settling_time === null || m.settling_time === undefined;
+  $("metrics-settling").textContent = unsettled ? "not yet" : num(m.settling_time);
+  $("metrics-settling").nextElementSibling.hidden = unsettled; // "not yet", not "not yet s"
   $("metrics-peak").textContent = num(m.peak_tau);
   $("metrics-chattering").textContent = num(m.chattering);
   $("metrics-chattering-cmd").textContent = num(m.chattering_cmd);
@@ -361,6 +381,8 @@ function startStream() {
       lab.ring.clear();
       lab.tLatest = 0;
       lastEnd = -1; // the time axis starts again
+      if (lab.info) lab.info.pending = {}; // the reset applied them
+      markPending();
       applyConfig(msg.config);
       applyStatus(msg.status);
       emit("reset", msg);
@@ -640,6 +662,7 @@ async function main() {
     keys: () => [...gainPanel.rows.keys(), ...plantPanel.rows.keys()],
   });
   lab.applyInfo = applyInfo; // for the page's modules (imports.js)
+  lab.gainRange = (key) => (gainPanel.rows.get(key) ?? plantPanel.rows.get(key))?.range ?? null; // a slider's {lo, hi, log}
   applyInfo(info);
   startStream();
   setViewer(show3d);

@@ -8,6 +8,9 @@
 // is sent once per edit (Enter and the blur that follows it are one edit).
 
 const STEPS = 1000; // slider resolution
+// a log slider spans LOG_DECADES either side of its value (re-centred after each move): about
+// 3 % per pixel on a 150 px slider (six decades gave 10 %, issue 30)
+export const LOG_DECADES = 1;
 
 function finite(v) {
   return typeof v === "number" && Number.isFinite(v);
@@ -26,7 +29,7 @@ export function fmt(v) {
 
 /**
  * The slider's value range for a spec and its current value: the spec's bounds where they
- * are finite and sensible, else three decades either side of the default (log) or ten times
+ * are finite and sensible, else LOG_DECADES either side of the value (log) or ten times
  * the default's size (linear); always wide enough to hold `current`.
  */
 export function sliderRange(spec, current) {
@@ -35,8 +38,9 @@ export function sliderRange(spec, current) {
   let lo;
   let hi;
   if (spec.log_scale) {
-    lo = finite(spec.minimum) && spec.minimum > 0 ? Math.max(spec.minimum, mag * 1e-3) : mag * 1e-3;
-    hi = finite(spec.maximum) ? Math.min(spec.maximum, mag * 1e3) : mag * 1e3;
+    const span = 10 ** LOG_DECADES;
+    lo = finite(spec.minimum) && spec.minimum > 0 ? Math.max(spec.minimum, mag / span) : mag / span;
+    hi = finite(spec.maximum) ? Math.min(spec.maximum, mag * span) : mag * span;
     if (finite(current) && current > 0) {
       lo = Math.min(lo, current);
       hi = Math.max(hi, current);
@@ -155,7 +159,7 @@ class ParamRow {
       el("span", { class: "param-symbol", text: label }),
       el("span", { class: "param-unit", text: unit }),
     );
-    if (spec.live === false) head.append(el("span", { class: "badge", text: "at reset", title: "takes effect at the next reset" }));
+    if (spec.live === false) head.append(el("span", { class: "badge at-reset", text: "at reset", title: "takes effect at the next reset" }));
     if (spec.tuning_steps?.length) head.append(el("span", { class: "badge muted", text: `step ${spec.tuning_steps.join(",")}` }));
     this.root.append(head);
 
@@ -192,6 +196,20 @@ class ParamRow {
         this.number.value = fmt(v);
         this.onChange(spec.key, spec.kind === "int" ? Math.round(v) : v, "slider"); // a drag: one edit
       });
+      if (this.range.log) {
+        // a move ended (a drag let go, a key): the range centred on the new value again
+        this.input.addEventListener("change", () => {
+          const v = fromSlider(this.range, Number(this.input.value));
+          this.range = sliderRange(spec, v);
+          this.input.value = toSlider(this.range, v);
+        });
+        // Home / End would jump a live gain a decade at once (a running pendulum falls): not on these
+        if (spec.live !== false) {
+          this.input.addEventListener("keydown", (e) => {
+            if (e.key === "Home" || e.key === "End") e.preventDefault();
+          });
+        }
+      }
       this.number.addEventListener("input", () => (this.committed = null));
       this.number.addEventListener("change", () => this.commitNumber());
       this.number.addEventListener("keydown", (e) => {

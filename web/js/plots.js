@@ -60,7 +60,7 @@ export const PLOT_SPECS = [
     title: "motor torque τ (and voltage)",
     unit: "N m",
     series: [
-      { col: "voltage", label: "V (V, right axis)", stroke: C.red, scale: "V", optional: "motor" },
+      { col: "voltage", label: "V (V, right axis)", stroke: C.red, scale: "V", optional: "motor", unit: "V" },
       { col: "tau", label: "τ (N m)", stroke: C.green, width: 1.5 },
     ],
   },
@@ -247,7 +247,7 @@ class Plot {
       if (s.scale && this.hasData[s.scale] === false) return;
       list.push({ ...s, scale: s.scale || "y" });
     });
-    this.picks.forEach((col, i) => list.push({ col, label: col, stroke: PICK_COLOURS[i % PICK_COLOURS.length], scale: "y" }));
+    this.picks.forEach((col, i) => list.push({ col, label: col, stroke: PICK_COLOURS[i % PICK_COLOURS.length], scale: "y", unit: "" }));
     const ref = this.group.reference;
     if (ref) {
       for (const s of [...list]) {
@@ -387,8 +387,8 @@ class Plot {
     if (left !== null && left >= 0) {
       for (const m of this.group.markers) {
         const x = u.valToPos(m.t, "x");
-        if (Math.abs(x - left) <= 4) {
-          hit = hit ? { ...m, text: `${hit.text}\n${m.text}` } : m;
+        if (Math.abs(x - left) <= 4 && !(hit && hit.text.split("\n").includes(m.text))) {
+          hit = hit ? { ...m, text: `${hit.text}\n${m.text}` } : m; // each text once
         }
       }
     }
@@ -445,7 +445,8 @@ class Plot {
     for (const s of this.live) {
       const ya = ia >= 0 && ring.cols[s.col] ? ring.at(s.col, ia) : NaN;
       const yb = ib >= 0 && ring.cols[s.col] ? ring.at(s.col, ib) : NaN;
-      out.series.push({ col: s.col, label: s.label, a: ya, b: yb, dy: yb - ya });
+      const unit = s.unit ?? (s.scale === "y" ? this.spec.unit : ""); // a picked signal's unit is not known
+      out.series.push({ col: s.col, label: s.label, a: ya, b: yb, dy: yb - ya, unit });
     }
     return out;
   }
@@ -455,7 +456,7 @@ class Plot {
     this.readout.hidden = !m;
     if (!m) return;
     const parts = [`A ${m.a.toFixed(3)} s`, `B ${m.b.toFixed(3)} s`, `Δt ${fmtValue(m.dt)} s`];
-    for (const s of m.series) parts.push(`Δ${s.label.split(" ")[0]} ${fmtValue(s.dy)}`);
+    for (const s of m.series) parts.push(`Δ${s.label.split(" ")[0]} ${fmtValue(s.dy)}${s.unit ? ` ${s.unit}` : ""}`);
     this.readout.textContent = parts.join(" · ");
   }
 
@@ -714,13 +715,42 @@ export class Plots {
   /** The run's events as markers (push, parameter change, controller switch, reset). */
   setEvents(events) {
     this.markers = [];
+    this.drag = null;
     for (const ev of events) this.addEvent(ev, false);
     this.dirty = true;
   }
 
+  /** The run resumed from time `t` (s): the markers after it belonged to the discarded future. */
+  forkAt(t) {
+    this.markers = this.markers.filter((m) => m.t <= t + 1e-9);
+    this.dirty = true;
+  }
+
+  /** A push by mouse (perturb.force events, one per drag update): one marker per drag, at its
+   * start, its text the drag's peak force and span once released. */
+  dragEvent(ev) {
+    const f = Number(ev.changes["perturb.force"]);
+    const t = Number(ev.t);
+    const open = this.drag;
+    if (f !== 0 && open) {
+      open.peak = Math.abs(f) > Math.abs(open.peak) ? f : open.peak;
+      open.marker.text = `push by mouse from t = ${open.marker.t.toFixed(3)} s, up to ${fmtValue(open.peak)} N (held)`;
+    } else if (f !== 0) {
+      const marker = { t, kind: "drag", color: "#d6336c", text: `push by mouse from t = ${t.toFixed(3)} s, ${fmtValue(f)} N (held)` };
+      this.drag = { marker, peak: f };
+      this.markers.push(marker);
+    } else if (open) {
+      open.marker.text = `push by mouse, t = ${open.marker.t.toFixed(3)}-${t.toFixed(3)} s, up to ${fmtValue(open.peak)} N`;
+      this.drag = null;
+    }
+    this.dirty = true;
+  }
+
   addEvent(ev, redraw = true) {
+    if (ev.changes && "perturb.force" in ev.changes) return this.dragEvent(ev);
     const m = markerOf(ev);
     if (!m || !Number.isFinite(Number(ev.t))) return;
+    if (this.markers.some((o) => o.kind === ev.kind && o.t === Number(ev.t) && o.text === m.text)) return; // once
     this.markers.push({ t: Number(ev.t), kind: ev.kind, ...m });
     if (this.markers.length > 500) this.markers.shift();
     if (redraw) this.dirty = true;

@@ -191,6 +191,11 @@ export function markerOf(ev) {
     return { color: "#e8590c", text: `push ${Number.isFinite(f) ? fmtValue(f) + " N" : ""} at ${at}`.replace("  ", " ") };
   }
   if (ev.kind === "gap") return { color: "#868e96", text: ev.text }; // rows skipped by the page (behind.js)
+  if (ev.kind === "scheduled") {
+    // the preset's own push (push.t), applied by the kernel without an event (scope_page.js)
+    const f = ch["push.force"];
+    return { color: "#e8590c", text: `scheduled push${Number.isFinite(f) ? ` ${fmtValue(f)} N` : ""} at ${at} (the preset's)` };
+  }
   if (ev.kind === "set") return { color: "#7048e8", text: `set ${kv(ch)} at ${at}` };
   if (ev.kind === "control") {
     if (ch.controller || ch.preset || ch.reading) {

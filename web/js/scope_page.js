@@ -1,5 +1,6 @@
 // The page's side of the scope tools: event markers from the stream (and, for a page that
-// joins a run in progress, from the session's past events: GET .../events), the "live" button while
+// joins a run in progress, from the session's past events: GET .../events; the preset's
+// scheduled push; after a fork, none of the discarded future), the "live" button while
 // the plots are zoomed, and a one-line help of the mouse gestures.
 
 import { api, sessionPath } from "./api.js";
@@ -20,15 +21,27 @@ export function initScope(lab) {
       console.warn("could not load the run's past events:", err);
     }
   }
+  /** The preset's scheduled push (its push.t, applied without an event), as a marker. */
+  function scheduled() {
+    const preset = lab.info?.preset_config || {};
+    const t = Number(preset["push.t"]);
+    if (Number.isFinite(t) && t >= 0) plots.addEvent({ kind: "scheduled", t, changes: { "push.force": Number(preset["push.force"]) } });
+  }
   lab.listeners.add((kind, payload) => {
     if (kind === "event") plots.addEvent(payload);
     else if (kind === "reset") {
       generation++;
       plots.setEvents([]);
+      scheduled();
     } else if (kind === "hello") {
       plots.setEvents([]);
+      scheduled();
       if (payload.first_step > 0) pastEvents();
-    }
+    } else if (kind === "fork") {
+      generation++; // past events being loaded may belong to the discarded future
+      plots.forkAt(Number(payload.t));
+      scheduled();
+    } else if (kind === "info") scheduled(); // a preset switched: its own push
   });
 
   const head = document.querySelector(".plots-head");
