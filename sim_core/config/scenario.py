@@ -147,7 +147,12 @@ def gains_origin(preset: str | None, controller: str, reading: str | None = None
     """Where the scenario's values of ``controller``'s keys come from (see :class:`GainsOrigin`):
     the preset's (``set`` and ``[gains.<controller>]``), then the reading's for this preset."""
     if not controller_keys(controller):
-        return GainsOrigin(controller, "none", f"{controller} has no gains")
+        text = (
+            "no controller (the pendulum left to itself): no gains"
+            if controller == "none"
+            else f"the {controller} controller has no gains"
+        )
+        return GainsOrigin(controller, "none", text)
     if preset is None:
         return GainsOrigin(controller, "untuned", "no preset: untuned defaults")
     try:

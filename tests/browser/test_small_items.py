@@ -158,3 +158,28 @@ def test_exp2_s_scheduled_push_is_marked(browser: Any, lab: LabServer) -> None:
         ctx.close()
         with lab.client() as client:
             client.delete(f"/api/sessions/{session}")
+
+
+def test_a_preset_saved_since_the_page_loaded_is_in_the_menu_without_a_reload(page: Any, lab: LabServer) -> None:
+    """Saved by this browser elsewhere (an import into its other session, as the wizard's save
+    adds one to GET /api/presets): the menu lists it when it is opened."""
+    text = 'title = "saved later"\nextends = "_sim-astw"\n[set]\n"controller.astw.omega1" = 91.0\n[source]\n"controller.astw.omega1" = "assumption: a try"\n'
+    with lab.client() as client:
+        other = client.post("/api/sessions", json={}).json()["id"]
+        try:
+            r = client.post(
+                f"/api/sessions/{other}/import", json={"preset": {"name": "saved-later", "toml": text}, "start": False}
+            )
+            assert r.status_code == 200, r.text
+            name = r.json()["imported"]["name"]
+        finally:
+            client.delete(f"/api/sessions/{other}")
+    menu = page.get_by_test_id("preset-select")
+    assert name not in menu.locator("option").evaluate_all("(os) => os.map((o) => o.value)")
+    chosen = menu.input_value()
+    menu.focus()
+    page.wait_for_function(
+        "(n) => [...document.querySelectorAll('[data-testid=preset-select] option')].some((o) => o.value === n)",
+        arg=name,
+    )
+    assert menu.input_value() == chosen  # the session's preset still selected

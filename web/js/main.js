@@ -180,6 +180,17 @@ function markPending() {
   }
 }
 
+/** The preset menu from GET /api/presets again, keeping the selection, when the list changed. */
+async function refreshPresets() {
+  const presets = await call("GET", "/api/presets");
+  const names = (list) => list.map((p) => `${p.name}\u0000${p.title || ""}`).join("\n");
+  if (!Array.isArray(presets) || names(presets) === names(lab.presets)) return;
+  lab.presets = presets;
+  const chosen = $("preset").value;
+  $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
+  $("preset").value = chosen;
+}
+
 // ------------------------------------------------------------------ session state
 function applyConfig(config) {
   if (!config) return;
@@ -646,6 +657,9 @@ async function main() {
   lab.paramSpecs = Array.isArray(params) ? Object.fromEntries(params.map((p) => [p.key, p])) : params;
   $("controller").replaceChildren(...controllers.map((c) => new Option(`${c.title} (${c.name})`, c.name)));
   $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
+  // a preset saved since (the wizard's save, an import in another tab): in the menu when it opens, no reload
+  lab.refreshPresets = refreshPresets;
+  for (const kind of ["focus", "pointerdown"]) $("preset").addEventListener(kind, () => refreshPresets().catch(() => null));
   // downloads ride on the iwip_token cookie: no token in links that could be copied
   $("export-csv").href = sessionPath(lab.session, "/export.csv");
   $("export-csv").setAttribute("download", `iwip-${lab.session}.csv`);
