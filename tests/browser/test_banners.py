@@ -21,7 +21,7 @@ from bench.served import free_port
 from server.auth.privacy import OWNER_COOKIE, new_secret
 from server.runs.recorder import RECORDING
 
-from .conftest import LabServer, new_session
+from .conftest import RETURNING_VISITOR, LabServer, new_session
 from .lab_process import served
 
 BANNER = "diverged-banner"  # (the page's one banner: its data-kind says which)
@@ -32,6 +32,7 @@ def test_the_page_says_recording_stopped_while_the_run_library_cannot_write(brow
     port, owner = free_port(), new_secret()
     base = f"http://127.0.0.1:{port}"
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_init_script(RETURNING_VISITOR)  # no first-visit help over the page
     ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
     checkpoints = {"IWIP_RUNLIB_CHECKPOINT": "0.5", "IWIP_RUNLIB_RETRY": "0.2"}
     try:

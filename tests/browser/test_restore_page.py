@@ -22,6 +22,7 @@ from bench.served import free_port
 from server.auth.privacy import OWNER_COOKIE, new_secret
 from server.runs.restore import HANDED_OVER_NOTE, NOTE
 
+from .conftest import RETURNING_VISITOR
 from .lab_process import served
 
 STATE = "[data-testid=status-state]"
@@ -31,6 +32,7 @@ CHECKPOINTS = {"IWIP_RUNLIB_CHECKPOINT": "0.5"}  # (s: the rows the run library 
 def _page(browser: Any, base: str, owner: str) -> tuple[Any, Any, list[float]]:
     """A browser context with the ``owner`` cookie, its page and when its 3D frame was loaded."""
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_init_script(RETURNING_VISITOR)  # no first-visit help over the page
     ctx.add_cookies([{"name": OWNER_COOKIE, "value": owner, "url": base, "httpOnly": True, "sameSite": "Strict"}])
     page = ctx.new_page()
     views: list[float] = []  # when the 3D view's frame was loaded

@@ -7,7 +7,8 @@ import { initScope } from "./scope_page.js";
 import { initRuns } from "./runs.js";
 import { Ring } from "./ring.js";
 import { Stream } from "./stream.js";
-import { loadPast } from "./backfill.js";
+import { BACKFILL_POINTS, loadPast } from "./backfill.js";
+import { initBehind } from "./behind.js";
 import { initCExport } from "./cexport.js";
 import { initCompare } from "./compare.js";
 import { initGhosts, PAGE_ID } from "./ghosts.js";
@@ -19,6 +20,8 @@ import { initLayout } from "./layout.js";
 import { initTimeline } from "./timeline.js";
 import { initCsvExport } from "./csv_export.js";
 import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
+import { initPhoneViews } from "./phone_views.js";
+import { initHelp } from "./help.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -46,6 +49,7 @@ const lab = {
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
   backfilling: false, // the plot window's past is being loaded
+  streamRate: MAX_RATE, // rows per simulated second asked of the stream (thinned on a slow link: behind.js)
 };
 window.iwipLab = lab;
 
@@ -132,6 +136,7 @@ const patcher = new Patcher(
     if (lab.info) lab.info.pending = { ...(lab.info.pending || {}), ...(answer?.pending || {}) }; // next-reset values
     gainPanel.update(applied);
     plantPanel.update(applied);
+    markPending();
     if ("push.force" in applied) $("push-force").value = applied["push.force"];
     emit("patched", answer); // in effect now (the stability panel refreshes at once)
   },
@@ -164,6 +169,33 @@ function buildParamPanels() {
     lab.config,
   );
   gainPanel.name = name;
+  markPending();
+}
+
+/** The rows whose change waits for the next reset: their "at reset" badge says it is pending. */
+function markPending() {
+  const pending = lab.info?.pending || {};
+  for (const panel of [gainPanel, plantPanel]) {
+    for (const [key, row] of panel.rows) {
+      const badge = row.root?.querySelector(".badge.at-reset");
+      const on = key in pending;
+      row.root?.classList.toggle("pending", on);
+      if (!badge) continue;
+      badge.textContent = on ? "at reset: pending" : "at reset";
+      badge.title = on ? `changed to ${fmt(pending[key])}: takes effect at the next reset (↺ Reset)` : "takes effect at the next reset";
+    }
+  }
+}
+
+/** The preset menu from GET /api/presets again, keeping the selection, when the list changed. */
+async function refreshPresets() {
+  const presets = await call("GET", "/api/presets");
+  const names = (list) => list.map((p) => `${p.name}\u0000${p.title || ""}`).join("\n");
+  if (!Array.isArray(presets) || names(presets) === names(lab.presets)) return;
+  lab.presets = presets;
+  const chosen = $("preset").value;
+  $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
+  $("preset").value = chosen;
 }
 
 // ------------------------------------------------------------------ session state
@@ -191,6 +223,7 @@ function applyConfig(config) {
 function applyInfo(info) {
   if (!info) return;
   lab.info = info;
+  markPending();
   if (info.preset) {
     $("preset").value = info.preset;
     const p = lab.presets.find((x) => x.name === info.preset);
@@ -227,7 +260,9 @@ function applyStatus(st) {
   const m = st.metrics || {};
   $("metrics-ise").textContent = num(m.ise);
   $("metrics-iae").textContent = num(m.iae);
-  $("metrics-settling").textContent = m.settling_time === null || m.settling_time === undefined ? "not yet" : num(m.settling_time);
+  const unsettled = m.settling_time === null || m.settling_time === undefined;
+  $("metrics-settling").textContent = unsettled ? "not yet" : num(m.settling_time);
+  $("metrics-settling").nextElementSibling.hidden = unsettled; // "not yet", not "not yet s"
   $("metrics-peak").textContent = num(m.peak_tau);
   $("metrics-chattering").textContent = num(m.chattering);
   $("metrics-chattering-cmd").textContent = num(m.chattering_cmd);
@@ -283,7 +318,8 @@ async function backfill(hello) {
     const t1 = (first - 0.5) * dt;
     const t0 = Math.max(0, t1 - Number($("window").value));
     const names = hello.all_columns || hello.columns;
-    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names });
+    const maxPoints = Math.max(500, Math.round((BACKFILL_POINTS * lab.streamRate) / MAX_RATE)); // a thinned stream: a lighter past
+    const batch = await loadPast(lab.session, { t0, t1, columns: lab.plots.columns(), names, maxPoints });
     if (gen !== past.generation) return; // a newer hello or a reset superseded this one
     if (batch.n) pushBatch(batch);
   } catch (err) {
@@ -367,6 +403,8 @@ function startStream() {
       lab.ring.clear();
       lab.tLatest = 0;
       lastEnd = -1; // the time axis starts again
+      if (lab.info) lab.info.pending = {}; // the reset applied them
+      markPending();
       applyConfig(msg.config);
       applyStatus(msg.status);
       emit("reset", msg);
@@ -384,7 +422,7 @@ function startStream() {
       if (!lab.ring.length) backfill({ dt: lab.config["sim.dt"], first_step: msg.step });
       emit("fork", msg);
     },
-  }, { format: "binary", columns: lab.plots.columns(), maxRate: MAX_RATE });
+  }, { format: "binary", columns: lab.plots.columns(), maxRate: lab.streamRate });
 }
 
 // ------------------------------------------------------------------ drawing loop
@@ -604,6 +642,8 @@ async function main() {
   initScope(lab);
   bindControls();
   initLayout(lab);
+  initPhoneViews(lab);
+  initHelp(lab);
   // opened from a share link: become a member first (a wrong or revoked key: "no session")
   await joinShared(lab.session).catch(() => null);
   const [controllers, presets, params, info, readings] = await Promise.all([
@@ -628,6 +668,9 @@ async function main() {
   lab.paramSpecs = Array.isArray(params) ? Object.fromEntries(params.map((p) => [p.key, p])) : params;
   $("controller").replaceChildren(...controllers.map((c) => new Option(`${c.title} (${c.name})`, c.name)));
   $("preset").replaceChildren(...presets.map((p) => new Option(p.title ? `${p.name} — ${p.title}` : p.name, p.name)));
+  // a preset saved since (the wizard's save, an import in another tab): in the menu when it opens, no reload
+  lab.refreshPresets = refreshPresets;
+  for (const kind of ["focus", "pointerdown"]) $("preset").addEventListener(kind, () => refreshPresets().catch(() => null));
   // downloads ride on the iwip_token cookie: no token in links that could be copied
   $("export-csv").href = sessionPath(lab.session, "/export.csv");
   $("export-csv").setAttribute("download", ""); // the server's name: iwip-<preset>-<controller>-<date>.csv
@@ -644,6 +687,7 @@ async function main() {
     keys: () => [...gainPanel.rows.keys(), ...plantPanel.rows.keys()],
   });
   lab.applyInfo = applyInfo; // for the page's modules (imports.js)
+  lab.gainRange = (key) => (gainPanel.rows.get(key) ?? plantPanel.rows.get(key))?.range ?? null; // a slider's {lo, hi, log}
   applyInfo(info);
   initCsvExport(lab, { getWindow: () => Number($("window").value) }); // before the stream's hello
   startStream();
@@ -660,6 +704,12 @@ async function main() {
   initCExport(lab);
   initImports(lab, { control, toast });
   initTimeline(lab, { getWindow: () => Number($("window").value), control, toast });
+  lab.restartStream = (rate) => {
+    lab.streamRate = rate;
+    lab.stream?.close(); // the frames piled up in the browser go with it: latest wins
+    startStream();
+  };
+  initBehind(lab, { rate: () => lab.streamRate, restart: lab.restartStream });
 }
 
 main().catch((err) => {

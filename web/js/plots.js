@@ -40,17 +40,35 @@ const PICKS_KEY = "iwip.scope.picks"; // localStorage: {plotId: [column, ...]}
 /**
  * What each plot shows: `col` is a stream column, `scale` a y axis (a secondary axis is
  * drawn only while one of its series is shown and has finite data). Series are drawn in
- * this order, later ones on top: the torque over the voltage.
+ * this order, later ones on top: the torque over the voltage, θ1 over θ1d. `alpha` lightens a
+ * stroke (0-1).
  */
 export const PLOT_SPECS = [
   {
     id: "theta1",
     title: "θ1 and its reference θ1d",
     unit: "rad",
+    // the reference first, so that θ1 is drawn over it; thin and light: on the testbed
+    // presets it is a noisy sensor-fed signal that would otherwise hide θ1 (issue 30)
     series: [
-      { col: "theta1", label: "θ1", stroke: C.blue, width: 1.5 },
-      { col: "theta1d", label: "θ1d", stroke: C.orange, dash: [6, 4] },
+      { col: "theta1d", label: "θ1d", stroke: C.orange, alpha: 0.4, width: 1 },
+      { col: "theta1", label: "θ1", stroke: C.blue, width: 1.75 },
     ],
+  },
+  {
+    id: "tau",
+    title: "motor torque τ (and voltage)",
+    unit: "N m",
+    series: [
+      { col: "voltage", label: "V (V, right axis)", stroke: C.red, scale: "V", optional: "motor", unit: "V" },
+      { col: "tau", label: "τ (N m)", stroke: C.green, width: 1.5 },
+    ],
+  },
+  {
+    id: "sigma",
+    title: "sliding variable σ with the ±μ band",
+    unit: "rad",
+    series: [{ col: "sigma", label: "σ", stroke: C.blue }],
   },
   {
     id: "theta1-dot",
@@ -63,21 +81,6 @@ export const PLOT_SPECS = [
     title: "wheel speed",
     unit: "rad/s",
     series: [{ col: "theta2_dot", label: "dθ2/dt", stroke: C.purple }],
-  },
-  {
-    id: "tau",
-    title: "motor torque τ (and voltage)",
-    unit: "N m",
-    series: [
-      { col: "voltage", label: "V (V, right axis)", stroke: C.red, scale: "V", optional: "motor" },
-      { col: "tau", label: "τ (N m)", stroke: C.green, width: 1.5 },
-    ],
-  },
-  {
-    id: "sigma",
-    title: "sliding variable σ with the ±μ band",
-    unit: "rad",
-    series: [{ col: "sigma", label: "σ", stroke: C.blue }],
   },
   {
     id: "gains",
@@ -244,12 +247,12 @@ class Plot {
       if (s.scale && this.hasData[s.scale] === false) return;
       list.push({ ...s, scale: s.scale || "y" });
     });
-    this.picks.forEach((col, i) => list.push({ col, label: col, stroke: PICK_COLOURS[i % PICK_COLOURS.length], scale: "y" }));
+    this.picks.forEach((col, i) => list.push({ col, label: col, stroke: PICK_COLOURS[i % PICK_COLOURS.length], scale: "y", unit: "" }));
     const ref = this.group.reference;
     if (ref) {
       for (const s of [...list]) {
         if (!ref.ring.names.includes(s.col)) continue;
-        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), width: 1, dash: [3, 3], ref: true });
+        list.push({ ...s, label: `${s.label.split(" (")[0]} (ref)`, stroke: fade(s.stroke, 0.55), alpha: 0, width: 1, dash: [3, 3], ref: true });
       }
     }
     return list;
@@ -268,7 +271,7 @@ class Plot {
     this.refs = this.series.filter((s) => s.ref);
     const axisBase = { stroke: "#495057", grid: { stroke: "#e9ecef" }, ticks: { stroke: "#dee2e6", size: 5 }, gap: 4, values: axisValues, size: axisSize };
     const scales = { x: { time: false, range: () => this.xRange } };
-    const axes = [{ ...axisBase, label: "t (s)", labelSize: 14, labelGap: 0, labelFont: "11px system-ui, sans-serif" }];
+    const axes = [{ ...axisBase, label: "t (s)", labelSize: 14, labelGap: 0, labelFont: "12px system-ui, sans-serif" }];
     for (const k of this.scalesOf(this.series)) {
       scales[k] = { range: () => this.yRange(k) };
       if (k === "y") axes.push({ ...axisBase });
@@ -279,7 +282,7 @@ class Plot {
     }
     const seriesOpts = this.series.map((s) => ({
       label: s.label,
-      stroke: s.stroke,
+      stroke: s.alpha ? fade(s.stroke, s.alpha) : s.stroke,
       width: s.width || 1,
       dash: s.dash,
       scale: s.scale,
@@ -384,8 +387,8 @@ class Plot {
     if (left !== null && left >= 0) {
       for (const m of this.group.markers) {
         const x = u.valToPos(m.t, "x");
-        if (Math.abs(x - left) <= 4) {
-          hit = hit ? { ...m, text: `${hit.text}\n${m.text}` } : m;
+        if (Math.abs(x - left) <= 4 && !(hit && hit.text.split("\n").includes(m.text))) {
+          hit = hit ? { ...m, text: `${hit.text}\n${m.text}` } : m; // each text once
         }
       }
     }
@@ -442,7 +445,8 @@ class Plot {
     for (const s of this.live) {
       const ya = ia >= 0 && ring.cols[s.col] ? ring.at(s.col, ia) : NaN;
       const yb = ib >= 0 && ring.cols[s.col] ? ring.at(s.col, ib) : NaN;
-      out.series.push({ col: s.col, label: s.label, a: ya, b: yb, dy: yb - ya });
+      const unit = s.unit ?? (s.scale === "y" ? this.spec.unit : ""); // a picked signal's unit is not known
+      out.series.push({ col: s.col, label: s.label, a: ya, b: yb, dy: yb - ya, unit });
     }
     return out;
   }
@@ -452,7 +456,7 @@ class Plot {
     this.readout.hidden = !m;
     if (!m) return;
     const parts = [`A ${m.a.toFixed(3)} s`, `B ${m.b.toFixed(3)} s`, `Δt ${fmtValue(m.dt)} s`];
-    for (const s of m.series) parts.push(`Δ${s.label.split(" ")[0]} ${fmtValue(s.dy)}`);
+    for (const s of m.series) parts.push(`Δ${s.label.split(" ")[0]} ${fmtValue(s.dy)}${s.unit ? ` ${s.unit}` : ""}`);
     this.readout.textContent = parts.join(" · ");
   }
 
@@ -524,7 +528,7 @@ class Plot {
       ctx.fill();
     }
     if (this.measure) {
-      ctx.font = `${Math.round(10 * pr)}px sans-serif`;
+      ctx.font = `${Math.round(12 * pr)}px sans-serif`;
       for (const [name, t] of [
         ["A", this.measure.a],
         ["B", this.measure.b],
@@ -711,13 +715,42 @@ export class Plots {
   /** The run's events as markers (push, parameter change, controller switch, reset). */
   setEvents(events) {
     this.markers = [];
+    this.drag = null;
     for (const ev of events) this.addEvent(ev, false);
     this.dirty = true;
   }
 
+  /** The run resumed from time `t` (s): the markers after it belonged to the discarded future. */
+  forkAt(t) {
+    this.markers = this.markers.filter((m) => m.t <= t + 1e-9);
+    this.dirty = true;
+  }
+
+  /** A push by mouse (perturb.force events, one per drag update): one marker per drag, at its
+   * start, its text the drag's peak force and span once released. */
+  dragEvent(ev) {
+    const f = Number(ev.changes["perturb.force"]);
+    const t = Number(ev.t);
+    const open = this.drag;
+    if (f !== 0 && open) {
+      open.peak = Math.abs(f) > Math.abs(open.peak) ? f : open.peak;
+      open.marker.text = `push by mouse from t = ${open.marker.t.toFixed(3)} s, up to ${fmtValue(open.peak)} N (held)`;
+    } else if (f !== 0) {
+      const marker = { t, kind: "drag", color: "#d6336c", text: `push by mouse from t = ${t.toFixed(3)} s, ${fmtValue(f)} N (held)` };
+      this.drag = { marker, peak: f };
+      this.markers.push(marker);
+    } else if (open) {
+      open.marker.text = `push by mouse, t = ${open.marker.t.toFixed(3)}-${t.toFixed(3)} s, up to ${fmtValue(open.peak)} N`;
+      this.drag = null;
+    }
+    this.dirty = true;
+  }
+
   addEvent(ev, redraw = true) {
+    if (ev.changes && "perturb.force" in ev.changes) return this.dragEvent(ev);
     const m = markerOf(ev);
     if (!m || !Number.isFinite(Number(ev.t))) return;
+    if (this.markers.some((o) => o.kind === ev.kind && o.t === Number(ev.t) && o.text === m.text)) return; // once
     this.markers.push({ t: Number(ev.t), kind: ev.kind, ...m });
     if (this.markers.length > 500) this.markers.shift();
     if (redraw) this.dirty = true;
