@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import fnmatch
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from iwip_lab.cli.main import main
 from iwip_lab.studies.sweep import build_study
 from sim_core import Simulation
 from sim_core.config.presets import list_presets, load_preset, presets_dir
@@ -46,10 +45,15 @@ REQUIRED = {
 }
 
 
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "iwip_lab.cli.main", *args], capture_output=True, text=True, timeout=120, check=False
-    )
+def cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``iwip-lab ARGS`` in this process: its exit status (argparse's ``SystemExit`` too), stdout, stderr."""
+    capsys.readouterr()
+    try:
+        status = main(list(args))
+    except SystemExit as exc:  # argparse
+        status = exc.code if isinstance(exc.code, int) else 2
+    out, err = capsys.readouterr()
+    return status, out, err
 
 
 def test_every_reading_loads_quotes_the_paper_and_targets_real_presets() -> None:
@@ -229,12 +233,11 @@ def test_uncertainty_target_moves_the_error_between_plant_and_model() -> None:
     assert Simulation(load_preset("sim-s2").overrides).plant.I == on_plant.plant.I  # the default target: plant
 
 
-@pytest.mark.integration  # the CLI in subprocesses
-def test_cli_layers_preset_then_reading_then_set() -> None:
+def test_cli_layers_preset_then_reading_then_set(capsys: pytest.CaptureFixture[str]) -> None:
     def cfg(*args: str) -> dict[str, Any]:
-        proc = cli("simulate", "--preset", "sim-s1-case1", "--print-config", *args)
-        assert proc.returncode == 0, proc.stderr
-        return json.loads(proc.stdout)
+        status, out, err = cli(capsys, "simulate", "--preset", "sim-s1-case1", "--print-config", *args)
+        assert status == 0, err
+        return dict(json.loads(out))
 
     doc = cfg("--reading", "paper-alpha1")
     assert doc["reading"] == "paper-alpha1" and doc["config"]["controller.astw.alpha1"] == 0.4
@@ -242,10 +245,11 @@ def test_cli_layers_preset_then_reading_then_set() -> None:
     user = cfg("--reading", "paper-alpha1", "--set", "controller.astw.alpha1=0.2")
     assert user["config"]["controller.astw.alpha1"] == 0.2
     assert cfg()["reading"] == DEFAULT_READING
-    bad = cli("simulate", "--preset", "sim-s2", "--reading", "nope", "--duration", "0.1")
-    assert bad.returncode == 2 and "reading" in bad.stderr and "nope" in bad.stderr
-    listed = cli("readings", "--json")
-    items = json.loads(listed.stdout)
+    status, _, err = cli(capsys, "simulate", "--preset", "sim-s2", "--reading", "nope", "--duration", "0.1")
+    assert status == 2 and "reading" in err and "nope" in err
+    status, out, _ = cli(capsys, "readings", "--json")
+    items = json.loads(out)
+    assert status == 0
     assert [i["name"] for i in items] == reading_names()
     assert [i["name"] for i in items if i["default"]] == [DEFAULT_READING]
 
