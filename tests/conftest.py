@@ -21,6 +21,12 @@ from iwip_lab.entry import prepare
 prepare()  # numba's cache folder for this run and the processes it starts, before anything compiled is imported
 
 TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+# The processes the tests start import this tree whatever their working folder: numba keys its
+# cache by the absolute path of each compiled source, so a process importing another checkout
+# (an editable install's, from a temporary folder) would compile a cache of its own, and test
+# other code.
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
 TIERS = ("unit", "integration", "browser", "deploy")
 FOLDER_TIERS = {"browser": "browser", "deploy": "deploy"}  # first folder under tests/ -> its tier
 # fixtures that start the lab server: a uvicorn on loopback, or the app (its loop thread, its
@@ -40,6 +46,15 @@ def tier_of(item: pytest.Item) -> str:
     if marked:
         return marked[0]
     return "integration" if SERVER_FIXTURES & set(getattr(item, "fixturenames", ())) else "unit"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Fill numba's cache with the kernel once, in the process that starts the others (pytest-xdist's
+    workers, servers, pools): on a cold cache they would each compile it at the same time."""
+    if not hasattr(config, "workerinput"):  # (an xdist worker: its controller has done it)
+        from iwip_lab.studies.sweep import warm_kernel
+
+        warm_kernel()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
