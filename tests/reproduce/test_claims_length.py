@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iwip_lab.cli.main import main
 from iwip_lab.studies.claim_criteria import Claim, Verdict
 from iwip_lab.studies.claims_length import LENGTH_GROUPS, RUN_LENGTH_FACTOR, with_length
 from iwip_lab.studies.reproduce import plan
@@ -69,10 +68,10 @@ def test_a_verdict_that_changes_with_the_length_keeps_its_own_and_is_fragile() -
 
 
 @pytest.mark.integration
-def test_the_reports_long_figures_are_those_of_a_run_twice_as_long(tmp_path: Path) -> None:
+def test_the_reports_long_figures_are_those_of_a_run_twice_as_long(quick_reproduction: tuple[Path, str]) -> None:
     """Claim 1's max |theta1| over the last 2 s at twice the quick length, against its own Simulation."""
-    assert main(["reproduce", "--out", str(tmp_path), "--quick", "--workers", "2"]) == 0
-    stabilises = next(c for c in json.loads((tmp_path / "claims.json").read_text()) if c["key"] == "s1-stabilises")
+    out, _ = quick_reproduction  # iwip-lab reproduce --quick --workers 2 (tests/reproduce/conftest.py)
+    stabilises = next(c for c in json.loads((out / "claims.json").read_text()) if c["key"] == "s1-stabilises")
     (numbers,) = [r["numbers"] for r in stabilises["readings"]]
     sim = Simulation(scenario_overrides("sim-s1-case1", variant=0, overrides={"sim.duration": 12.0}))
     sim.run()

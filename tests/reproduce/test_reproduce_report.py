@@ -13,7 +13,6 @@ from typing import Any
 import matplotlib.image
 import pytest
 
-from iwip_lab.cli.main import main
 from iwip_lab.studies.reproduce import QUICK_DURATION
 
 pytestmark = pytest.mark.integration  # runs the whole quick reproduction (a process pool)
@@ -28,16 +27,10 @@ N_RUNS = (
 )
 
 
-@pytest.fixture(scope="module")
-def repro(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    out = tmp_path_factory.mktemp("repro")
-    import contextlib
-    import io
-
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err):
-        assert main(["reproduce", "--out", str(out), "--quick", "--workers", "2"]) == 0
-    return out, err.getvalue()
+@pytest.fixture
+def repro(quick_reproduction: tuple[Path, str]) -> tuple[Path, str]:
+    """The quick reproduction (tests/reproduce/conftest.py): its folder and its stderr."""
+    return quick_reproduction
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
