@@ -64,6 +64,7 @@ def _load(base: str, paths: list[str], cookie: str) -> list[list[object]]:
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.alone  # its gap and re-syncs are the CPU another worker's test would take
 def test_sixteen_heavy_reads_leave_a_watched_1khz_session_without_resync_or_long_gap(
     live_server: Callable[..., LiveServer], tmp_path: Path
 ) -> None:
