@@ -31,7 +31,7 @@ TIERS = ("unit", "integration", "browser", "deploy")
 FOLDER_TIERS = {"browser": "browser", "deploy": "deploy"}  # first folder under tests/ -> its tier
 # fixtures that start the lab server: a uvicorn on loopback, or the app (its loop thread, its
 # pool) under TestClient (tests/server/conftest.py)
-SERVER_FIXTURES = frozenset({"live_server", "make_client", "client"})
+SERVER_FIXTURES = frozenset({"live_server", "make_client", "client", "module_client"})
 
 
 def tier_of(item: pytest.Item) -> str:

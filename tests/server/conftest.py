@@ -43,6 +43,18 @@ def client(make_client: Callable[..., TestClient]) -> TestClient:
     return make_client()
 
 
+@pytest.fixture(scope="module")
+def module_client() -> Iterator[TestClient]:
+    """A started app with the default test settings, shared by the tests of one module that
+    change nothing in it (requests it refuses): one app's start instead of one per case."""
+    with pytest.MonkeyPatch.context() as env:
+        for name in Settings.model_fields:
+            env.delenv(f"IWIP_{name.upper()}", raising=False)
+        settings = lab_settings()
+    with TestClient(create_app(settings)) as client:
+        yield client
+
+
 @pytest.fixture
 def live_server() -> Iterator[Callable[..., LiveServer]]:
     """``live_server(**settings)``: a started uvicorn on 127.0.0.1 (stopped after the test)."""

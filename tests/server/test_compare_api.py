@@ -99,8 +99,8 @@ def test_decimate_keeps_extremes_and_order() -> None:
         ({"preset": PRESET, "controllers": ["smc"], "bogus": 1}, "bogus"),
     ],
 )
-def test_bad_input_is_4xx_naming_the_field(client: TestClient, body: dict[str, Any], field: str) -> None:
-    r = client.post("/api/compare", json=body)
+def test_bad_input_is_4xx_naming_the_field(module_client: TestClient, body: dict[str, Any], field: str) -> None:
+    r = module_client.post("/api/compare", json=body)
     assert 400 <= r.status_code < 500, r.text
     assert field in str(r.json()["detail"])
 
