@@ -78,6 +78,7 @@ def _replays(url: str, cookie: str, n: int) -> subprocess.Popen[str]:
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.alone  # its gap and re-syncs are the CPU another worker's test would take
 def test_sixteen_heavy_reads_and_history_replays_leave_a_watched_1khz_session_without_resync_or_long_gap(
     live_server: Callable[..., LiveServer], tmp_path: Path
 ) -> None:
