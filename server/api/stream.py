@@ -42,9 +42,10 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
     """Send the past rows as ordinary batches: a heavy history (it holds a job slot) encoded in
     the worker process (``server/jobs/reads.py``), a small one in a thread through the gate."""
     if heavy:
-        frames = encoded_history(past, sub.view, chunk)
-        while (encoded := await asyncio.to_thread(next, frames, None)) is not None:
-            await _send(websocket, sub, sub.render_encoded(encoded))
+        parts = encoded_history(past, sub.view, chunk)
+        while (part := await asyncio.to_thread(next, parts, None)) is not None:  # (one thread hop a part)
+            for encoded in part:
+                await _send(websocket, sub, sub.render_encoded(encoded))
         return
     batches = iter(past.batches(chunk))
 
@@ -157,6 +158,7 @@ async def stream(
         sub, hello, past = session.subscribe(asyncio.get_running_loop(), history, view, owner=owner)
         if access.find(session_id, owner) is not session:  # deleted or revoked since the check: closed at once
             session.unsubscribe(sub)
+            release()
             gone = access.manager.find(session_id) is not session
             reason, code = ("session deleted", WS_GONE) if gone else (REVOKED_REASON, WS_REVOKED)
             await websocket.send_text(Closed(reason).to_json())

@@ -121,12 +121,12 @@ def history_slot(jobs: JobPool, rows: int, view: StreamView, dt: float) -> Slot 
     return take_slot(jobs, -(-rows // view.stride(dt)), len(view.column_ids), view.fmt)
 
 
-def encoded_history(past: History, view: StreamView, chunk: int) -> Iterator[Encoded]:
+def encoded_history(past: History, view: StreamView, chunk: int) -> Iterator[list[Encoded]]:
     """A stream client's history as its batches of at most ``chunk`` rows, encoded in ``view`` by
     the worker process, ``PIECE_ROWS`` rows (rounded to whole batches) per call and ``heavy.AHEAD``
-    calls ahead: the lab holds the history's rows (a copy, at most ``history_rows`` x 29 x 8 B)
-    and at most ``AHEAD + 1`` parts' frames. Iterate off the event loop (it waits for the worker)."""
+    calls ahead, one list of batches per call: the lab holds the history's rows (a copy, at most
+    ``history_rows`` x 29 x 8 B) and at most ``AHEAD + 1`` calls' frames. Iterate off the event
+    loop (it waits for the worker)."""
     part = max(1, PIECE_ROWS // chunk) * chunk
     fields = (view.column_ids, view.max_rate, view.fmt, view.dtype)
-    for frames in iter_offloaded(history_frames, ((group, fields, chunk) for group in past.groups(part))):
-        yield from frames
+    return iter_offloaded(history_frames, ((group, fields, chunk) for group in past.groups(part)))

@@ -291,3 +291,26 @@ def test_a_heavy_history_replay_is_encoded_in_the_worker_holds_a_slot_and_gets_4
         assert jobs.active() == []  # the history sent: its slot given back, the stream goes on
     assert end == 8_000 and same(rows, twin.log)  # every row, exact
     assert [step for step in encoded_here if step < end] == []  # none of it encoded in the lab (live ones are)
+
+
+@pytest.mark.timeout(120)
+def test_a_served_lab_answers_a_history_beyond_the_job_cap_with_http_429_instead_of_the_upgrade(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    srv = live_server(max_jobs=1)
+    with httpx.Client(base_url=srv.http, timeout=60) as http:
+        assert http.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
+    held = srv.app.state.jobs.acquire("compare")  # the cap is taken
+    try:
+        with pytest.raises(InvalidStatus) as refused:
+            connect(f"{srv.ws}/api/sessions/default/stream?history=1", open_timeout=60)
+        answer = refused.value.response
+        assert answer.status_code == 429 and int(answer.headers["retry-after"]) >= 1
+        assert b"IWIP_MAX_JOBS" in answer.body
+    finally:
+        srv.app.state.jobs.release(held)
+    with connect(f"{srv.ws}/api/sessions/default/stream?history=1", open_timeout=60, max_size=None) as ws:
+        assert json.loads(ws.recv(timeout=60))["type"] == "hello"  # admitted once a slot is free
