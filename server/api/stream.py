@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import partial
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
@@ -17,7 +17,7 @@ from server.jobs.pool import BusyError
 from server.jobs.reads import encoded_history, history_slot
 from server.sessions.clients import History
 from server.streaming.messages import WS_GONE, WS_REVOKED, Closed, ErrorMessage, query_error
-from server.streaming.queue import Batch, Subscriber
+from server.streaming.queue import Batch, Encoded, Subscriber
 from server.streaming.stalled import abort_unread_later, drop, watch
 from server.streaming.view import StreamQueryError, StreamView, parse_view
 
@@ -26,6 +26,7 @@ log = logging.getLogger("iwip.server")
 
 WS_UNKNOWN_SESSION = 4404
 WS_BAD_QUERY = 4400
+PROGRESS_WHILE_WAITING = 0.1  # s between a waiting history's notes that its client keeps up (< the stalled timeout)
 WS_TRY_AGAIN = 1013  # RFC 6455 "try again later": a history beyond the job cap (no denial response)
 
 
@@ -43,7 +44,7 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
     the worker process (``server/jobs/reads.py``), a small one in a thread through the gate."""
     if heavy:
         parts = encoded_history(past, sub.view, chunk)
-        while (part := await asyncio.to_thread(next, parts, None)) is not None:  # (one thread hop a part)
+        while (part := await _worker_part(sub, parts)) is not None:
             for encoded in part:
                 await _send(websocket, sub, sub.render_encoded(encoded))
         return
@@ -60,6 +61,17 @@ async def _send_history(websocket: WebSocket, sub: Subscriber, past: History, ch
         if batch is None:
             return
         await _send(websocket, sub, sub.render(batch))
+
+
+async def _worker_part(sub: Subscriber, parts: Iterator[list[Encoded]]) -> list[Encoded] | None:
+    """The next part of a history from the worker process (None: no more), one thread hop; while
+    it is awaited (the worker busy with other reads), the client is noted as keeping up: the
+    server is the one behind, so it is never dropped as stalled for it."""
+    pending = asyncio.ensure_future(asyncio.to_thread(next, parts, None))
+    while not pending.done():
+        await asyncio.wait({pending}, timeout=PROGRESS_WHILE_WAITING)
+        sub.progressed()
+    return pending.result()
 
 
 async def _sender(

@@ -9,6 +9,7 @@ import json
 import math
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +23,7 @@ from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketDenialResponse
 
 from bench.heavy import stored_run
+from server.jobs.heavy import offloaded
 from server.streaming.queue import Batch
 from server.streaming.view import decode_frame
 from sim_core.engine import layout as Lo
@@ -314,3 +316,22 @@ def test_a_served_lab_answers_a_history_beyond_the_job_cap_with_http_429_instead
         srv.app.state.jobs.release(held)
     with connect(f"{srv.ws}/api/sessions/default/stream?history=1", open_timeout=60, max_size=None) as ws:
         assert json.loads(ws.recv(timeout=60))["type"] == "hello"  # admitted once a slot is free
+
+
+def test_a_history_waiting_for_the_busy_worker_is_not_dropped_as_a_stalled_client(
+    make_client: Callable[..., TestClient],
+) -> None:
+    lab = make_client(stalled_client_timeout=0.5, client_queue=2)
+    assert lab.post("/api/sessions/default/control", json={"action": "step", "steps": 8_000}).status_code == 200
+    assert lab.post("/api/sessions/default/control", json={"action": "start"}).status_code == 200  # batches queue up
+    twin = headless()
+    twin.step(8_000)
+    offloaded(time.sleep, 0.1)  # the worker process started
+    busy = threading.Thread(target=offloaded, args=(time.sleep, 3.0))  # the one worker busy with another read
+    busy.start()
+    try:
+        with lab.websocket_connect("/api/sessions/default/stream?history=1") as ws:
+            end, rows = _history(ws)  # waits for the worker, its queue full, longer than the stalled timeout
+        assert end >= 8_000 and same(rows[:8_000], twin.log)  # whole: the server was behind, not the client
+    finally:
+        busy.join()
