@@ -99,6 +99,11 @@ def hold_time(t: np.ndarray, e: np.ndarray, dt: float, band: float, dwell: float
     return float(t[starts[long_enough[0]]]) if long_enough.size else None
 
 
+def ise_iae(e: np.ndarray, dt: float) -> tuple[float, float]:
+    """ISE (51) and IAE (52) of the error samples ``e`` held ``dt`` s each (unit^2 s, unit s)."""
+    return float(np.sum(e * e) * dt), float(np.sum(np.abs(e)) * dt)
+
+
 def total_variation_rate(x: np.ndarray, span: float) -> float:
     """Total variation of ``x`` per second over ``span`` s (unit of x per s); 0 for < 2 samples."""
     if x.size < 2:
@@ -134,12 +139,13 @@ def compute(
     span = log.shape[0] * dt
     k1 = log[:, Lo.L_K1]
     k1_finite = k1[np.isfinite(k1)]
+    ise, iae = ise_iae(e, dt)
     return {
         "samples": int(log.shape[0]),
         "t0": float(t[0]),
         "t1": float(t[-1] + dt),
-        "ise": float(np.sum(e * e) * dt),
-        "iae": float(np.sum(np.abs(e)) * dt),
+        "ise": ise,
+        "iae": iae,
         "settling_time": settling_time(t, e, dt, settling_band, settling_dwell),
         "peak_tau": float(np.max(np.abs(tau))),
         "control_energy": float(np.sum(tau * tau) * dt),

@@ -26,7 +26,14 @@ from numba import njit
 
 from sim_core.config.schema import ParamSpec, fspec
 from sim_core.controllers.base import ControllerInfo
-from sim_core.controllers.common import change_of_control, pfl_specs, resolve_pfl, sign, sliding_variable
+from sim_core.controllers.common import (
+    change_of_control,
+    pfl_specs,
+    resolve_pfl,
+    sign,
+    sliding_variable,
+    twisting_term,
+)
 from sim_core.engine import layout as Lo
 from sim_core.model.plant import PlantParams
 
@@ -124,13 +131,48 @@ SPECS = (
 )
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def adapt(
+    k1: float,
+    w: float,
+    sigma: float,
+    dt: float,
+    sat_hold: float,
+    omega1: float,
+    gamma1: float,
+    eps: float,
+    eta: float,
+    km: float,
+    mu: float,
+    projection: float,
+) -> tuple[float, float]:
+    """The law's state advanced over ``dt`` s: (k1, w) after forward-Euler steps of w (30) and k1 (20).
+
+    System-independent (sigma in rad, the gains as in the module's docstring): k1 is projected
+    onto [km, inf) when ``projection`` != 0; w is held when ``sat_hold`` (the saturation's sign,
+    0 when anti-windup is off) times its step is positive. Used by :func:`update` and by
+    ``sim_core.systems.closed_loop``."""
+    dw = -2.0 * eps * k1 * sign(sigma)
+    w_new = w
+    if not sat_hold * dw > 0.0:
+        w_new = w + dt * dw
+    if k1 > km:
+        k1_dot = omega1 * math.sqrt(0.5 * gamma1) * sign(abs(sigma) - mu)
+        k1_new = k1 + dt * k1_dot
+        if projection != 0.0 and k1_new < km:
+            k1_new = km
+    else:
+        k1_new = k1 + dt * eta
+    return k1_new, w_new
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
     sigma = sliding_variable(p, m, d)
     k1 = c[C_K1]
     w = c[C_W]
-    u = -k1 * math.sqrt(abs(sigma)) * sign(sigma) + w
+    u = twisting_term(k1, sigma) + w
     d[Lo.D_U] = u
     d[Lo.D_K1] = k1
     d[Lo.D_K2] = 2.0 * p[Lo.P_C0 + G_EPS] * k1
@@ -140,22 +182,27 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
-    """Forward-Euler steps of w (30) and k1 (20), k1 projected onto [km, inf)."""
+    """Forward-Euler steps of w (30) and k1 (20), k1 projected onto [km, inf): :func:`adapt`."""
     g = Lo.P_C0
-    sigma = d[Lo.D_SIGMA]
-    k1 = c[C_K1]
-    km = p[g + G_KM]
-    dw = -2.0 * p[g + G_EPS] * k1 * sign(sigma)
-    if not (p[Lo.P_ANTIWINDUP] != 0.0 and sat * dw > 0.0):
-        c[C_W] += dt * dw
-    if k1 > km:
-        k1_dot = p[g + G_OMEGA1] * math.sqrt(0.5 * p[g + G_GAMMA1]) * sign(abs(sigma) - p[g + G_MU])
-        k1_new = k1 + dt * k1_dot
-        if p[g + G_PROJ] != 0.0 and k1_new < km:
-            k1_new = km
-    else:
-        k1_new = k1 + dt * p[g + G_ETA]
-    c[C_K1] = k1_new
+    sat_hold = 0.0
+    if p[Lo.P_ANTIWINDUP] != 0.0:
+        sat_hold = sat
+    k1, w = adapt(
+        c[C_K1],
+        c[C_W],
+        d[Lo.D_SIGMA],
+        dt,
+        sat_hold,
+        p[g + G_OMEGA1],
+        p[g + G_GAMMA1],
+        p[g + G_EPS],
+        p[g + G_ETA],
+        p[g + G_KM],
+        p[g + G_MU],
+        p[g + G_PROJ],
+    )
+    c[C_K1] = k1
+    c[C_W] = w
 
 
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:

@@ -35,6 +35,12 @@ def sign(x: float) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def twisting_term(k1: float, sigma: float) -> float:
+    """-k1 |sigma|^(1/2) sign(sigma): the super-twisting output (6)/(29) is this + w, rad/s^2."""
+    return -k1 * math.sqrt(abs(sigma)) * sign(sigma)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def sliding_variable(p: Any, m: Any, d: Any) -> float:
     """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d``."""
     inertia = p[Lo.P_MI]

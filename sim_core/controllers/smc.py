@@ -71,13 +71,32 @@ SPECS = (
 )
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def law(k: float, sigma: float, phi: float) -> float:
+    """u = -K tanh(sigma/phi), rad/s^2 (sigma and phi in rad)."""
+    return -k * math.tanh(sigma / phi)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def adapt(k: float, sigma: float, dt: float, frozen: float, gamma: float, mu: float, k_max: float) -> float:
+    """K after a forward-Euler step of K_dot = gamma_s |sigma| outside the dead zone mu, K <= K_max.
+
+    System-independent (sigma and mu in rad): ``frozen`` != 0 holds K (anti-windup while
+    saturated). Used by :func:`update` and by ``sim_core.systems.closed_loop``."""
+    s = abs(sigma)
+    if s <= mu:
+        return k
+    if frozen != 0.0:
+        return k
+    return min(k + dt * gamma * s, k_max)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    g = Lo.P_C0
     sigma = sliding_variable(p, m, d)
     k = c[C_K]
-    u = -k * math.tanh(sigma / p[g + G_PHI])
+    u = law(k, sigma, p[Lo.P_C0 + G_PHI])
     d[Lo.D_U] = u
     d[Lo.D_K1] = k
     d[Lo.D_K2] = math.nan
@@ -87,15 +106,12 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
-    """Forward-Euler step of K; frozen while saturated if anti-windup is on."""
+    """Forward-Euler step of K (:func:`adapt`); frozen while saturated if anti-windup is on."""
     g = Lo.P_C0
-    s = abs(d[Lo.D_SIGMA])
-    if s <= p[g + G_MU]:
-        return
+    frozen = 0.0
     if p[Lo.P_ANTIWINDUP] != 0.0 and sat != 0.0:
-        return
-    k = c[C_K] + dt * p[g + G_GAMMA] * s
-    c[C_K] = min(k, p[g + G_KMAX])
+        frozen = 1.0
+    c[C_K] = adapt(c[C_K], d[Lo.D_SIGMA], dt, frozen, p[g + G_GAMMA], p[g + G_MU], p[g + G_KMAX])
 
 
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:

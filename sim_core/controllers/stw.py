@@ -10,7 +10,6 @@ Defaults: scenario 3's gains k1 = 195, k2 = 2.43 (paper, "Scenario 3").
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,14 @@ from numba import njit
 
 from sim_core.config.schema import fspec
 from sim_core.controllers.base import ControllerInfo
-from sim_core.controllers.common import change_of_control, pfl_specs, resolve_pfl, sign, sliding_variable
+from sim_core.controllers.common import (
+    change_of_control,
+    pfl_specs,
+    resolve_pfl,
+    sign,
+    sliding_variable,
+    twisting_term,
+)
 from sim_core.engine import layout as Lo
 from sim_core.model.plant import PlantParams
 
@@ -52,13 +58,26 @@ SPECS = (
 )
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def integrate(w: float, sigma: float, dt: float, sat_hold: float, k2: float) -> float:
+    """w after a forward-Euler step of (7), w_dot = -k2 sign(sigma), over ``dt`` s.
+
+    System-independent (sigma in rad, k2 in 1/s^3): w is held when ``sat_hold`` (the saturation's
+    sign, 0 when anti-windup is off) times its step is positive. Used by :func:`update` and by
+    ``sim_core.systems.closed_loop``."""
+    dw = -k2 * sign(sigma)
+    if sat_hold * dw > 0.0:
+        return w
+    return w + dt * dw
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
     sigma = sliding_variable(p, m, d)
     k1 = p[Lo.P_C0 + G_K1]
     w = c[C_W]
-    u = -k1 * math.sqrt(abs(sigma)) * sign(sigma) + w
+    u = twisting_term(k1, sigma) + w
     d[Lo.D_U] = u
     d[Lo.D_K1] = k1
     d[Lo.D_K2] = p[Lo.P_C0 + G_K2]
@@ -68,11 +87,11 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
-    """Forward-Euler step of w, with conditioned integration when anti-windup is on."""
-    dw = -p[Lo.P_C0 + G_K2] * sign(d[Lo.D_SIGMA])
-    if p[Lo.P_ANTIWINDUP] != 0.0 and sat * dw > 0.0:
-        return
-    c[C_W] += dt * dw
+    """Forward-Euler step of w (:func:`integrate`), conditioned integration when anti-windup is on."""
+    sat_hold = 0.0
+    if p[Lo.P_ANTIWINDUP] != 0.0:
+        sat_hold = sat
+    c[C_W] = integrate(c[C_W], d[Lo.D_SIGMA], dt, sat_hold, p[Lo.P_C0 + G_K2])
 
 
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:

@@ -91,13 +91,19 @@ def total_push_force(p: Any, t: float) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def scenario3_shape(t: float, z2: float) -> float:
+    """Scenario 3's D(z2, t) = 1/(1 + (1500 z2)^2) + 1/(1 + (20 cos t)^2) without its gain (1)."""
+    a = 1500.0 * z2
+    b = 20.0 * math.cos(t)
+    return 1.0 / (1.0 + a * a) + 1.0 / (1.0 + b * b)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def d_scenario3(p: Any, t: float, z2: float) -> float:
     """Scenario 3's D(z2, t) times its gain, N m (0 outside its window or when off)."""
     if p[Lo.P_D_ON] == 0.0 or t < p[Lo.P_D_T0] or t > p[Lo.P_D_T1]:
         return 0.0
-    a = 1500.0 * z2
-    b = 20.0 * math.cos(t)
-    return p[Lo.P_D_GAIN] * (1.0 / (1.0 + a * a) + 1.0 / (1.0 + b * b))
+    return p[Lo.P_D_GAIN] * scenario3_shape(t, z2)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")

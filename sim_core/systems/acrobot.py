@@ -25,8 +25,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
-from sim_core.systems.astw_loop import run_astw
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
+from sim_core.systems.closed_loop import run_law
 
 SPONG = "Spong, The swing up control problem for the Acrobot, IEEE Control Systems 15 (1995)"
 
@@ -140,11 +140,9 @@ def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def astw_closed_loop(
-    p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int
-) -> Any:
-    """The ASTW loop of sim_core/systems/astw_loop.py on the Acrobot."""
-    return run_astw(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
+def closed_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
+    """The sliding-mode loop of sim_core/systems/closed_loop.py on the Acrobot."""
+    return run_law(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
 
 
 class Acrobot(ClassISystem):
@@ -165,7 +163,7 @@ class Acrobot(ClassISystem):
     pack_params = staticmethod(pack)
     compiled_sigma = staticmethod(sigma_of)
     compiled_torque = staticmethod(torque_of)
-    compiled_astw = staticmethod(astw_closed_loop)
+    compiled_loop = staticmethod(closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """M(q), kg m^2."""

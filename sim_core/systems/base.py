@@ -234,10 +234,10 @@ class ClassISystem(ABC):
     compiled_rk4: ClassVar[Any]
     pack_params: ClassVar[Any]  # the module's ``pack(params) -> parameter vector``
     # the module's compiled sigma_of(p, design, q1, q1_dot, q2, q2_dot), torque_of(p, q1, q1_dot,
-    # q2, q2_dot, u) (Lemma 1) and cached astw_closed_loop (sim_core/systems/astw_loop.py)
+    # q2, q2_dot, u) (Lemma 1) and cached closed_loop (sim_core/systems/closed_loop.py)
     compiled_sigma: ClassVar[Any]
     compiled_torque: ClassVar[Any]
-    compiled_astw: ClassVar[Any]
+    compiled_loop: ClassVar[Any]
 
     def design_vector(self) -> Vector:
         """The design's constants as the compiled sigma reads them (from index 1 of its vector)."""

@@ -79,9 +79,13 @@ def sigma_gradient(system: ClassISystem) -> np.ndarray:
     return grad
 
 
-def sliding_loop(system: ClassISystem, lam: float) -> LinearLoop:
-    """tau = -K x with K = c (A + lam I)/(c B): sigma_dot = -lam sigma (lam in 1/s)."""
-    A, B = linearise(system)
+def sliding_loop(system: ClassISystem, lam: float, plant: ClassISystem | None = None) -> LinearLoop:
+    """tau = -K x with K = c (A + lam I)/(c B): sigma_dot = -lam sigma (lam in 1/s).
+
+    ``plant`` (default: ``system``) gives (A, B), ``system`` (the controller's model) gives c =
+    d sigma/dx: the ideal sliding mode on the model's sigma = 0 of a mismatched plant, whose poles
+    are -lam and the plant's zero dynamics on the model's sigma = 0 (the margin's analysis)."""
+    A, B = linearise(plant or system)
     c = sigma_gradient(system)
     K = (c @ (A + lam * np.eye(4))) / float((c @ B)[0, 0])
     return LinearLoop(K.reshape(4), _sorted(np.linalg.eigvals(A - B @ K)))

@@ -1,4 +1,4 @@
-"""The ASTW carried over to each system (standalone compiled loop, sim_core/systems/astw_loop.py): it
+"""The ASTW carried over to each system (standalone compiled loop, sim_core/systems/closed_loop.py): it
 balances the TORA and the Acrobot, the plant it steps is the independent Lagrangian's, its compiled
 sigma and torque are the modules', and TORA runs on both sides of c Delta(m e) < alpha1 agree with the margin."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_core.systems import SYSTEM_NAMES, astw_loop, get_system
+from sim_core.systems import SYSTEM_NAMES, closed_loop, get_system
 from sim_core.systems.base import ClassISystem
 from sim_core.systems.tora import Tora, ToraParams
 from tests.core import lagrange_oracle as lo
@@ -23,26 +23,26 @@ def last_seconds(log: np.ndarray, seconds: float) -> np.ndarray:
 @pytest.mark.parametrize("x0", [(0.02, 0.0, 0.0, 0.0), (-0.01, 0.0, 0.5, 0.0), (0.015, -0.05, 0.0, 0.0)])
 def test_astw_balances_the_rtac(x0: tuple[float, float, float, float]) -> None:
     """|q1| < 1e-3 m over the last 5 s of 30 s from |q1(0)| >= 0.01 m, sigma in a band of the boundary layer."""
-    log = astw_loop.simulate(Tora(), x0, 30.0)
+    log = closed_loop.simulate(Tora(), x0, 30.0)
     assert abs(log[0, 1]) >= 0.01
     tail = last_seconds(log, 5.0)
     assert np.abs(tail[:, 1]).max() < 1e-3
     assert np.abs(tail[:, 3]).max() < 1e-2  # the rotor is back near theta_d ~ 0
-    assert np.abs(tail[:, 6]).max() < 10 * astw_loop.ASTWGains().mu
+    assert np.abs(tail[:, 6]).max() < 10 * closed_loop.ASTWGains().mu
     assert np.isfinite(log).all()
 
 
 @pytest.mark.parametrize("q1_0", [0.01, 0.05, 0.1])
 def test_astw_balances_the_acrobot_near_the_upright(q1_0: float) -> None:
     """From q1(0) = 0.01-0.1 rad (no torque limit) both links end within 2e-4 rad of the upright."""
-    log = astw_loop.simulate(get_system("acrobot"), (q1_0, 0.0, 0.0, 0.0), 30.0)
+    log = closed_loop.simulate(get_system("acrobot"), (q1_0, 0.0, 0.0, 0.0), 30.0)
     tail = last_seconds(log, 5.0)
     assert np.abs(tail[:, 1]).max() < 2e-4 and np.abs(tail[:, 3]).max() < 2e-4
 
 
 def test_the_loop_steps_the_lagrangian_plant() -> None:
     """The loop's states over its first 0.3 s against DOP853 of the bodies' Lagrangian with the loop's torques held."""
-    log = astw_loop.simulate(Tora(), (0.02, 0.0, 0.0, 0.0), 0.3, dt=1e-3, n_sub=4)
+    log = closed_loop.simulate(Tora(), (0.02, 0.0, 0.0, 0.0), 0.3, dt=1e-3, n_sub=4)
     p = ToraParams()
     model = lo.tora_model(p.M, p.m, p.e, p.I, p.k)
     x = log[0, 1:5].copy()
@@ -71,7 +71,7 @@ def _run_at(fraction: float) -> np.ndarray:
     plant = ToraParams()
     d_me = fraction * Tora().me_margin()
     model = Tora(ToraParams(e=(plant.m * plant.e - d_me) / plant.m))
-    return astw_loop.simulate(Tora(plant), (0.02, 0.0, 0.0, 0.0), 30.0, model=model)
+    return closed_loop.simulate(Tora(plant), (0.02, 0.0, 0.0, 0.0), 30.0, model=model)
 
 
 def test_runs_on_both_sides_of_the_margin() -> None:

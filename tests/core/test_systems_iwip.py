@@ -14,7 +14,7 @@ from sim_core.engine import layout as Lo
 from sim_core.engine.layout import L
 from sim_core.engine.simulation import Simulation
 from sim_core.model import plant
-from sim_core.systems import astw_loop
+from sim_core.systems import closed_loop
 from sim_core.systems.iwip import IWIP, IWIPDesign, IWIPParams
 
 FRICTION = {"plant.b_wheel": 0.013, "plant.fc_wheel": 0.021, "plant.fc_speed": 0.07}
@@ -109,7 +109,7 @@ def test_zero_dynamics_poles_match_the_labs_analysis() -> None:
     assert sorted(e.real for e in lab.eigenvalues) == pytest.approx(ours, rel=1e-12)
 
 
-def test_the_standalone_astw_loop_reproduces_the_labs_kernel() -> None:
+def test_the_standalone_closed_loop_reproduces_the_labs_kernel() -> None:
     """The systems' ASTW loop on the IWIP against today's kernel (ideal sensors, 1 ms, one RK4
     substep, no torque limit): to rounding until sliding begins (about 1 s), k1 identical over 2 s."""
     cfg = {
@@ -123,7 +123,7 @@ def test_the_standalone_astw_loop_reproduces_the_labs_kernel() -> None:
     sim = Simulation(cfg)
     sim.run(2.0)
     lab = sim.log
-    mine = astw_loop.simulate(IWIP(), (0.1, 0.0, 0.0, 0.0), 2.0)
+    mine = closed_loop.simulate(IWIP(), (0.1, 0.0, 0.0, 0.0), 2.0)
     n = len(lab)
     assert n == 2000 and mine[:n, 0] == pytest.approx(lab[:, L["t"]], abs=1e-12)
     names = ("theta1", "theta1_dot", "theta2", "theta2_dot", "tau", "sigma")
