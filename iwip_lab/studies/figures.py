@@ -173,6 +173,25 @@ def gains_figure(rows: Sequence[tuple[str, Sequence[Trace]]], title: str, path: 
     return _save(fig, path, dpi)
 
 
+def region_figure(
+    q1: np.ndarray, q2: np.ndarray, grids: dict[str, np.ndarray], title: str, path: Path, dpi: int = 100
+) -> Path:
+    """Converged (filled) and failed (cross) initial angles (q1(0), q2(0)) in rad, one panel per grid."""
+    fig = Figure(figsize=(4.6 * len(grids), 4.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(grids)))
+    a, b = np.meshgrid(q1, q2, indexing="ij")
+    for ax, (label, grid) in zip(axes, grids.items(), strict=True):
+        ax.scatter(a[grid], b[grid], c="tab:green", s=22, label="converged")
+        ax.scatter(a[~grid], b[~grid], c="tab:red", marker="x", s=22, label="did not")
+        ax.set_xlabel("q1(0) (rad)")
+        ax.set_ylabel("q2(0) (rad)")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    fig.suptitle(title, fontsize=11)
+    return _save(fig, path, dpi)
+
+
 # ---------------------------------------------------------------------- sweeps
 
 

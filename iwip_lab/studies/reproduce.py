@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from iwip_lab.studies import claims as claims_mod
+from iwip_lab.studies import remark1
 from iwip_lab.studies.claim_criteria import Claim, Results
 from iwip_lab.studies.claims_length import LENGTH_GROUPS, LONG_LABEL, RUN_LENGTH_FACTOR, with_length
 from iwip_lab.studies.claims_seeds import EXTRA_SEEDS, SEED_GROUPS, experiment_claims, merge_seeds
@@ -367,8 +368,12 @@ def main(args: Any) -> int:
     by_reading = {r: collect(runs.outcomes[r]) for r in names}
     per_seed = seed_claims(names, args.quick, workers, by_reading, quiet=quiet)
     long_by = length_claims(names, args.quick, workers, quiet=quiet)
+    note("Remark 1: the IWIP, the TORA and the Acrobot", quiet)
+    region = remark1.acrobot_region(7 if args.quick else remark1.ROA_Q1.size)
+    r1_claims = remark1.claims(region)  # the systems' standalone loop: the same under every reading
     claims_by = {
-        r: merge_seeds(with_length(claims_mod.evaluate(by_reading[r]), long_by[r]), per_seed[r]) for r in names
+        r: merge_seeds(with_length(claims_mod.evaluate(by_reading[r]), long_by[r]), per_seed[r]) + r1_claims
+        for r in names
     }
     outcomes = runs.outcomes[primary]
     results = collect(outcomes)
@@ -376,6 +381,7 @@ def main(args: Any) -> int:
     table = table1(results)
     note("figures", quiet)
     figs = make_figures(results, out, args.quick)
+    figs.append(remark1.region_figure(region, out))
     command = "iwip-lab reproduce --out " + str(args.out) + (" --quick" if args.quick else "")
     if getattr(args, "reading", None) is not None:
         command += f" --reading {primary}"
