@@ -368,7 +368,6 @@ def main(args: Any) -> int:
     by_reading = {r: collect(runs.outcomes[r]) for r in names}
     per_seed = seed_claims(names, args.quick, workers, by_reading, quiet=quiet)
     long_by = length_claims(names, args.quick, workers, quiet=quiet)
-    note("Remark 1: the IWIP, the TORA and the Acrobot", quiet)
     region = remark1.acrobot_region(7 if args.quick else remark1.ROA_Q1.size)
     r1_claims = remark1.claims(region)  # the systems' standalone loop: the same under every reading
     claims_by = {
