@@ -195,7 +195,10 @@ def criterion_step4(config: Mapping[str, Any], m: Metrics | None, history: Histo
             )
     else:
         why = f"|theta1| never gets below {0.5 * th0:.4g} rad (min {_fmt_num(lo)} rad)"
-    return Readout(4, False, values, f"With Theta = {theta_used:.6g} {why}: increase Theta.")
+    text = f"With Theta = {theta_used:.6g} {why}: increase Theta."
+    if len(trend) >= STEP4_REVISIT_AFTER:  # Theta alone does not do it: the steps before set what it acts on
+        text += f" {len(trend)} tries have not moved it: revisit steps 2-3 (k1(0), km and the small gains)."
+    return Readout(4, False, values, text)
 
 
 def _fmt_num(v: Any) -> str:
@@ -254,6 +257,9 @@ def sweep_kept(tries: Sequence[TryRecord]) -> Kept | None:
     return kept
 
 
+STEP4_REVISIT_AFTER = (
+    12  # step 4: tries without moving (a search's budget: Theta up to 2048x step 1's) before "go back"
+)
 REVISIT_AFTER = 3  # steps 5-7: tries in a row not admissible before any was, after which the readout says go back
 REVISIT = "go back to step 4 and increase Theta until the pendulum moves and stays up (Search for me there)."
 """Steps 5-7's advice when the pendulum does not stay up with the values the step starts from."""

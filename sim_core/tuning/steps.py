@@ -49,7 +49,9 @@ from sim_core.tuning.algorithm import (
     steps_json,
 )
 from sim_core.tuning.criteria import (
+    REVISIT_AFTER,
     SATISFACTORY,
+    STEP4_REVISIT_AFTER,
     Criterion,
     History,
     Kept,
@@ -108,11 +110,13 @@ __all__ = [
     "K_UPSILON",
     "MIN_IMPROVEMENT",
     "PATIENCE",
+    "REVISIT_AFTER",
     "SATISFACTORY",
     "SETTLE_BAND",
     "SMALL",
     "STEP2_K1_0",
     "STEP2_KM",
+    "STEP4_REVISIT_AFTER",
     "STEPS",
     "TAIL",
     "TUNED_KEYS",

@@ -46,3 +46,17 @@ def test_step3_text_names_the_limits_it_checks() -> None:
         name = key.removeprefix(T.A)
         assert f"0 < {name} = {limit / 2:.6g} <= {limit:g}" in ro.explanation
     assert _numbers(ro.explanation)  # numbers, not a fixed sentence
+
+
+def test_a_step_without_a_way_forward_says_which_step_to_revisit() -> None:
+    """Step 4 after a search's worth of Theta that never moved the pendulum: revisit steps 2-3;
+    steps 5-7 whose first tries do not hold it up: back to step 4 (no step left unreachable)."""
+    cfg = T.WizardState.for_preset("exp2-astw").config()
+    still = {"theta1_0": 0.1, "moved": False, "min_abs_theta1_before_push": 0.09, "max_abs_theta1_before_push": 0.1}
+    history = [T.TryRecord(4, {T.K_THETA: 0.001 * 2**k}, dict(still)) for k in range(T.STEP4_REVISIT_AFTER - 2)]
+    assert "revisit" not in T.criterion_step4(cfg, still, history).explanation
+    history.append(T.TryRecord(4, {T.K_THETA: 1.0}, dict(still)))
+    assert "revisit steps 2-3" in T.criterion_step4(cfg, still, history).explanation
+    fallen = {"diverged": False, "balanced": False, "tail_max_abs_theta1": 3.0}
+    first = T.judge(5, cfg, fallen, [])
+    assert not first.met and "go back to step 4" in first.explanation
