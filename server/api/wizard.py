@@ -193,14 +193,20 @@ def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dic
     return ro, metrics
 
 
+def _changed_during_run(state: T.WizardState, session: Session) -> str:
+    """The step's values the session's run began with, where they changed during it ("" if none did)."""
+    with session.lock:
+        start, now = session.sim.reset_config, session.sim.config
+    changed = [k for k in state.step.unlocks if start.get(k) != now.get(k)]
+    return ", ".join(f"{k.removeprefix(T.A)} = {start.get(k)}" for k in changed)
+
+
 def _live_note(state: T.WizardState, session: Session) -> str:
     """What the live readout cannot vouch for: values of the step changed during the run, a fall."""
     with session.lock:
-        start, now = session.sim.reset_config, session.sim.config
         fallen_t = session.fallen.fallen_t if session.fallen.fallen else None
-    changed = [k for k in state.step.unlocks if start.get(k) != now.get(k)]
-    if changed:
-        was = ", ".join(f"{k.removeprefix(T.A)} = {start.get(k)}" for k in changed)
+    was = _changed_during_run(state, session)
+    if was:
         return f"This run began with {was} and the values changed during it: Run a trial judges them from t = 0. "
     if fallen_t is not None:
         return f"The pendulum fell at t = {fallen_t:.3g} s: Run a trial starts again from t = 0 (a reset). "
@@ -367,7 +373,8 @@ def back_step(session: SessionDep) -> dict[str, Any]:
 @serialised
 def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[str, Any]:
     """Record the session's run (every row since the last reset, the older ones from the run
-    library) as a try at the current step;
+    library) as a try at the current step (409 if the step's values changed during the run: a
+    try carries the values it was run with);
     the answer's ``tries`` list every try of the step with its metrics and verdict."""
     state = walk_of(session)
     req = req or EvaluateRequest()
@@ -378,6 +385,9 @@ def evaluate(session: SessionDep, req: EvaluateRequest | None = None) -> dict[st
         log, dt = whole_run(session, session.settings.session_log_budget)
         if log.shape[0] == 0:
             raise SessionError(f"step {state.current} judges a run: start the session first")
+        was = _changed_during_run(state, session)
+        if was:  # a try carries the values it was run with, never ones set halfway through
+            raise SessionError(f"this run began with {was}, changed since: run a trial (POST .../wizard/trial) instead")
         rec = state.evaluate(cfg, log, dt, diverged, req.label)
     else:
         rec = state.evaluate(cfg, None, None, False, req.label)

@@ -103,6 +103,8 @@ def test_the_live_readout_says_when_its_run_cannot_speak_for_the_values_shown(cl
     live = wiz(client, sid, method="GET")
     assert live["trial"] is None
     assert live["readout"]["explanation"].startswith(f"This run began with Theta = {theta_1}")
+    r = client.post(f"/api/sessions/{sid}/wizard/evaluate", json={})  # recording it would mislabel it
+    assert r.status_code == 409 and f"began with Theta = {theta_1}" in r.json()["detail"], r.text
     sim = manager_of(client).get(sid)
     client.patch(f"/api/sessions/{sid}/params", json={THETA: theta_1})  # Lemma 1's small Theta: it falls
     assert client.post(f"/api/sessions/{sid}/control", json={"action": "reset"}).status_code == 200

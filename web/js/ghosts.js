@@ -51,7 +51,7 @@ async function refresh(status) {
     render(status);
     return status;
   }
-  if (!labRef || document.hidden) return null;
+  if (!labRef || document.hidden || labRef.gone || labRef.stream?.ws?.readyState !== WebSocket.OPEN) return null; // (its stream says)
   try {
     const s = await api("GET", sessionPath(labRef.session, "/ghosts"));
     render(s);

@@ -354,6 +354,7 @@ function startStream() {
       emit("batch", msg);
     },
     onGone: (reason, code) => {
+      lab.gone = true; // the page's pollers stop asking about it
       const title = code === 4403 ? `Session ${lab.session} is no longer shared with you.` : `Session ${lab.session} is gone.`;
       showBanner(title, `${reason}: open / for the default session, or create a new one.`, false, "gone");
     },
