@@ -1,6 +1,8 @@
 """``./lab bench NAME [options]``: run one benchmark of the lab (``python -m bench NAME``).
 
     sim [--quick]                      the simulation core's speed, simulated s per wall s
+    sweep [--repeats N] [--runs N] [--rss-runs N]
+                                       bare loop, one run, the batch path, the 10,000-run Monte Carlo
     server [--duration S] [--clients N] [--speed X] [--stalled N] [--format binary] ...
                                        the lab server under WebSocket load
     classroom N [--preset P] [--duration S] [--search] [--profile]
@@ -44,6 +46,16 @@ def run_sim(args: argparse.Namespace) -> int:
     from bench import sim
 
     return sim.main(quick=args.quick)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from bench import sweep
+
+    checks.positive(args.repeats, "--repeats", maximum=100)
+    checks.positive(args.runs, "--runs", maximum=10_000_000)
+    checks.positive(args.rss_runs, "--rss-runs", allow_zero=True, maximum=10_000_000)
+    checks.positive(args.duration, "--duration", maximum=86_400)
+    return sweep.main(repeats=args.repeats, duration=args.duration, runs=args.runs, rss_runs=args.rss_runs)
 
 
 def run_server(args: argparse.Namespace) -> int:
@@ -158,6 +170,14 @@ def make_parser() -> argparse.ArgumentParser:
         return p
 
     add("sim", run_sim, "the simulation core's speed").add_argument("--quick", action="store_true")
+
+    p = add("sweep", run_sweep, "bare loop, one run, the batch path and the Monte Carlo, side by side")
+    p.add_argument("--repeats", type=int, default=3, help="repeats of each figure (median; default 3)")
+    p.add_argument("--duration", type=float, default=60.0, help="simulated s of the bare loop and one run (60)")
+    p.add_argument("--runs", type=int, default=10_000, help="runs of the Monte Carlo (10000)")
+    p.add_argument(
+        "--rss-runs", type=int, default=100_000, dest="rss_runs", help="runs of the 1 s memory study (0: none)"
+    )
 
     p = add("server", run_server, "the lab server under WebSocket load")
     p.add_argument("--duration", type=float, default=60.0, help="measured seconds (default 60)")

@@ -23,7 +23,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,8 +38,10 @@ from sim_core import metrics as metrics_mod
 from sim_core.config.readings import DEFAULT_READING, load_reading
 from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
-from sim_core.config.values import REGISTRY, resolve, validate
+from sim_core.config.values import REGISTRY, pack, resolve, validate
+from sim_core.engine import backends, batch
 from sim_core.engine import layout as Lo
+from sim_core.engine.simulation import STATUS_TEXT
 
 STABLE_BAND = 0.05  # rad
 STABLE_WINDOW = 2.0  # s
@@ -120,16 +122,83 @@ def execute(spec: RunSpec) -> RunOutcome:
 
 
 def execute_chunk(specs: Sequence[RunSpec]) -> list[RunOutcome]:
-    """Run several specs in turn (one task of a pool or of a Dask worker)."""
-    return [execute(s) for s in specs]
+    """Run several specs (one task of a pool or of a Dask worker), in their order: those that keep
+    no log and use the kernel's own law in one call of the batch kernel (``sim_core/engine/batch.py``,
+    the same numbers as :func:`execute`), the others by :func:`execute`."""
+    done: dict[int, RunOutcome] = {}
+    batched: list[tuple[int, RunSpec, dict[str, Any]]] = []
+    for i, spec in enumerate(specs):
+        cfg = resolve(spec.config)
+        if spec.keep_log or cfg["controller.backend"] != backends.KERNEL:
+            done[i] = execute(spec)
+        else:
+            batched.append((i, spec, cfg))
+    if batched:
+        done.update(zip((i for i, _, _ in batched), _execute_batched([(s, c) for _, s, c in batched]), strict=True))
+    return [done[i] for i in range(len(specs))]
+
+
+def _execute_batched(runs: Sequence[tuple[RunSpec, dict[str, Any]]]) -> list[RunOutcome]:
+    """Outcomes of (spec, resolved configuration) pairs run in one call of the batch kernel."""
+    p_rows = np.stack([pack(cfg) for _, cfg in runs])
+    starts = [batch.initial_arrays(cfg) for _, cfg in runs]
+    dts = [float(p[Lo.P_DT]) for p in p_rows]
+    options = [metrics_mod.options(cfg) for _, cfg in runs]
+    out = np.empty((len(runs), batch.N_B))
+    t0 = time.perf_counter()
+    batch.run_rows(
+        p_rows,
+        np.stack([x for x, _, _ in starts]),
+        np.stack([c for _, c, _ in starts]),
+        np.array([seed for _, _, seed in starts], dtype=np.uint64),
+        np.array([round(float(cfg["sim.duration"]) / dt) for (_, cfg), dt in zip(runs, dts, strict=True)]),
+        np.array([max(1, round(STABLE_WINDOW / dt)) for dt in dts]),
+        np.array([o["settling_band"] for o in options]),
+        out,
+    )
+    wall = (time.perf_counter() - t0) / len(runs)
+    outcomes = []
+    for (spec, cfg), dt, opt, row in zip(runs, dts, options, out, strict=True):
+        n, status = int(row[batch.B_DONE]), int(row[batch.B_STATUS])
+        diverged = status != Lo.STATUS_OK
+        tail = float(row[batch.B_TAIL]) if n else math.nan
+        outcomes.append(
+            RunOutcome(
+                index=spec.index,
+                label=spec.label,
+                group=spec.group,
+                preset=spec.preset,
+                controller=str(cfg["controller.name"]),
+                values=dict(spec.values),
+                status="diverged" if diverged else "ok",
+                message=f"diverged at t = {n * dt:.4f} s: {STATUS_TEXT[status]}"
+                if diverged
+                else f"ran to t = {n * dt:.4f} s",
+                t_end=n * dt,
+                dt=dt,
+                metrics=batch.metrics_of(row, dt, opt["settling_dwell"]),
+                tail_max_abs_theta1=tail,
+                stable=(not diverged) and bool(tail < STABLE_BAND),
+                config=dict(cfg),
+                wall=wall,
+            )
+        )
+    return outcomes
 
 
 Progress = Callable[[RunOutcome, int, int], None]
 
 
-def chunked(specs: Sequence[RunSpec], workers: int, per_worker: int = 4) -> list[list[RunSpec]]:
-    """Split ``specs`` into about ``per_worker`` tasks per worker, in order."""
-    size = max(1, math.ceil(len(specs) / max(1, workers * per_worker)))
+CHUNK_RUNS = 2000
+"""Most runs in one task: a task's outcomes are what a worker sends back at once (and what a
+streamed study holds before writing them)."""
+
+
+def chunked(
+    specs: Sequence[RunSpec], workers: int, per_worker: int = 4, max_runs: int = CHUNK_RUNS
+) -> list[list[RunSpec]]:
+    """Split ``specs`` into about ``per_worker`` tasks per worker, of at most ``max_runs``, in order."""
+    size = min(max_runs, max(1, math.ceil(len(specs) / max(1, workers * per_worker))))
     return [list(specs[i : i + size]) for i in range(0, len(specs), size)]
 
 
@@ -139,12 +208,14 @@ def default_workers() -> int:
 
 
 def warm_kernel() -> None:
-    """Compile the kernel here, or load it from numba's cache, before starting workers.
+    """Compile the kernels (one run's and the batch's) here, or load them from numba's cache, before
+    starting workers.
 
-    On a cold cache each worker would otherwise compile it at the same time (tens of s each
+    On a cold cache each worker would otherwise compile them at the same time (tens of s each
     on this 2-core machine); after this they load the cache that this process wrote.
     """
     Simulation({"sim.duration": 0.0}).step(1)
+    execute_chunk([RunSpec(0, "warm", {"sim.duration": 0.001})])
 
 
 def run_batch(
@@ -159,40 +230,55 @@ def run_batch(
     pool of ``workers`` processes (default: all local cores; 1 runs in this process).
     ``progress(outcome, done, total)`` is called as each run completes.
     """
-    workers = workers or default_workers()
-    if scheduler or (workers > 1 and len(specs) > 1):
-        warm_kernel()
-    if scheduler:
-        outcomes = _run_dask(specs, scheduler, progress)
-    elif workers == 1 or len(specs) <= 1:
-        outcomes = []
-        for s in specs:
-            outcomes.append(execute(s))
-            if progress:
-                progress(outcomes[-1], len(outcomes), len(specs))
-    else:
-        outcomes = _run_pool(specs, workers, progress)
+    outcomes = [o for chunk in iter_batch(specs, workers, scheduler, progress) for o in chunk]
     return sorted(outcomes, key=lambda o: o.index)
 
 
-def _run_pool(specs: Sequence[RunSpec], workers: int, progress: Progress | None) -> list[RunOutcome]:
-    chunks = chunked(specs, workers)
+def iter_batch(
+    specs: Sequence[RunSpec],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    max_runs: int = CHUNK_RUNS,
+) -> Iterator[list[RunOutcome]]:
+    """The outcomes of ``specs`` chunk by chunk (tasks of at most ``max_runs``), in the specs' order,
+    each chunk as soon as it and those before it are done (see :func:`run_batch` for the rest)."""
+    workers = workers or default_workers()
+    if scheduler or (workers > 1 and len(specs) > 1):
+        warm_kernel()
+    chunks = chunked(specs, 1 if scheduler else workers, max_runs=max_runs)
+    if scheduler:
+        finished: Iterator[tuple[int, list[RunOutcome]]] = _run_dask(chunks, scheduler)
+    elif workers == 1 or len(specs) <= 1:
+        finished = ((i, execute_chunk(c)) for i, c in enumerate(chunks))
+    else:
+        finished = _run_pool(chunks, workers)
+    held: dict[int, list[RunOutcome]] = {}
+    done = 0
+    nxt = 0
+    for i, outs in finished:
+        for o in outs:
+            done += 1
+            if progress:
+                progress(o, done, len(specs))
+        held[i] = outs
+        while nxt in held:
+            yield held.pop(nxt)
+            nxt += 1
+
+
+def _run_pool(chunks: Sequence[list[RunSpec]], workers: int) -> Iterator[tuple[int, list[RunOutcome]]]:
     ctx = multiprocessing.get_context("forkserver")
     # The fork server loads the compiled core once; each worker forks from it (and not from
     # this process, which may run threads, e.g. a Dask client's event loop).
     ctx.set_forkserver_preload(["iwip_lab.studies._warm"])
-    out: list[RunOutcome] = []
     with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx) as pool:
-        futures = [pool.submit(execute_chunk, c) for c in chunks]
+        futures = {pool.submit(execute_chunk, c): i for i, c in enumerate(chunks)}
         for fut in as_completed(futures):
-            for o in fut.result():
-                out.append(o)
-                if progress:
-                    progress(o, len(out), len(specs))
-    return out
+            yield futures[fut], fut.result()
 
 
-def _run_dask(specs: Sequence[RunSpec], address: str, progress: Progress | None) -> list[RunOutcome]:
+def _run_dask(chunks: Sequence[list[RunSpec]], address: str) -> Iterator[tuple[int, list[RunOutcome]]]:
     try:
         from distributed import Client
         from distributed import as_completed as dask_as_completed
@@ -204,19 +290,15 @@ def _run_dask(specs: Sequence[RunSpec], address: str, progress: Progress | None)
         client = Client(address, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise ConfigError("--scheduler", f"cannot connect to the Dask scheduler at {address}: {exc}") from None
-    out: list[RunOutcome] = []
     try:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-        chunks = chunked(specs, n_workers)
-        futures = client.map(execute_chunk, chunks, pure=False)
+        tasks = chunked([s for c in chunks for s in c], n_workers)
+        futures = client.map(execute_chunk, tasks, pure=False)
+        order = {f.key: i for i, f in enumerate(futures)}
         for fut in dask_as_completed(futures, loop=client.loop):
-            for o in fut.result():
-                out.append(o)
-                if progress:
-                    progress(o, len(out), len(specs))
+            yield order[fut.key], fut.result()
     finally:
         client.close()
-    return out
 
 
 # ---------------------------------------------------------------------- studies
@@ -369,6 +451,35 @@ def write_table_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[A
             w.writerow([csv_cell(v) for v in row])
 
 
+def stream_table_csv(
+    path: Path, header: Sequence[str], value_keys: Sequence[str], chunks: Iterable[Sequence[RunOutcome]]
+) -> list[list[Any]]:
+    """Write ``runs.csv`` as the chunks of outcomes come (each chunk's rows written and flushed
+    before the next is awaited: a long study's finished rows are on disk while it runs); returns
+    every row (the table's values only, not the outcomes, so memory grows by rows, not runs)."""
+    import csv
+
+    rows: list[list[Any]] = []
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        fh.flush()
+        for chunk in chunks:
+            new = table_rows(chunk, value_keys)
+            w.writerows([csv_cell(v) for v in row] for row in new)
+            fh.flush()
+            rows.extend(new)
+    return rows
+
+
+def _keep(chunks: Iterable[list[RunOutcome]], kept: list[RunOutcome] | None) -> Iterator[list[RunOutcome]]:
+    """``chunks`` passed on; each outcome also appended to ``kept`` unless it is None."""
+    for chunk in chunks:
+        if kept is not None:
+            kept.extend(chunk)
+        yield chunk
+
+
 # ---------------------------------------------------------------------- command
 
 
@@ -412,23 +523,23 @@ def main(args: Any) -> int:
         print(f"sweep: {len(specs)} runs of preset {args.preset} on {where}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     progress = RunProgress("sweep", quiet=quiet)
-    outcomes = run_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress)
-    wall = time.perf_counter() - t0
-
     header = table_header(value_keys)
-    rows = table_rows(outcomes, value_keys)
-    write_table_csv(out / "runs.csv", header, rows)
+    kept: list[RunOutcome] = []  # only for the plots
+    chunks = iter_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress)
+    rows = stream_table_csv(out / "runs.csv", header, value_keys, _keep(chunks, kept if not args.no_plots else None))
+    wall = time.perf_counter() - t0
+    outcomes_n, ok = len(rows), sum(int(r[len(value_keys) + 3]) for r in rows)
     study = {
         "preset": args.preset,
         "reading": specs[0].reading if specs else args.reading,
-        "controllers": list(dict.fromkeys(o.controller for o in outcomes)),
+        "controllers": list(dict.fromkeys(str(r[len(value_keys) + 1]) for r in rows)),
         "mode": "monte-carlo" if args.monte_carlo is not None else "grid",
         "grid": {k: v for k, v in grid},
         "uniform": {k: [lo, hi] for k, lo, hi in uniform},
         "n": args.monte_carlo,
         "seed": args.seed,
         "set": fixed,
-        "runs": len(outcomes),
+        "runs": outcomes_n,
         "success_criterion": f"not diverged and |theta1| < {STABLE_BAND} rad over the last {STABLE_WINDOW} s",
     }
     (out / "study.json").write_text(json.dumps(study, indent=2, default=str) + "\n")
@@ -439,10 +550,9 @@ def main(args: Any) -> int:
         meta={"preset": args.preset, "controllers": ",".join(study["controllers"]), "mode": study["mode"]},
     )
     if not args.no_plots:
-        figures.sweep_summary(outcomes, value_keys, out)
-    ok = sum(o.stable for o in outcomes)
+        figures.sweep_summary(kept, value_keys, out)
     print(
-        f"sweep: {len(outcomes)} runs in {wall:.1f} s, {ok} succeeded; wrote {out / 'runs.csv'}, {out / 'runs.mat'}"
+        f"sweep: {outcomes_n} runs in {wall:.1f} s, {ok} succeeded; wrote {out / 'runs.csv'}, {out / 'runs.mat'}"
         + ("" if args.no_plots else f" and plots in {out}"),
     )
     return 0

@@ -30,7 +30,7 @@ from sim_core.model.plant import rk4_interval
 from sim_core.model.sensors import measure
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
     if cid == 1.0:
         return stw.output(p, c, m, d)
@@ -49,7 +49,7 @@ def _controller_output(cid: float, p: Any, c: Any, m: Any, d: Any) -> float:
     return 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
     if cid == 1.0:
         stw.update(p, c, d, sat, dt)
@@ -59,6 +59,46 @@ def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float
         smc.update(p, c, d, sat, dt)
     elif cid == 4.0:
         rise.update(p, c, d, sat, dt)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def sense_and_act(
+    p: Any, x: Any, c: Any, s: Any, rng: Any, cid: float, m: Any, d: Any
+) -> tuple[float, float, float, float]:
+    """Steps 1 of the contract at t_k: fill ``m`` (measurement) and ``d`` (diagnostics); returns
+    (u_cmd, tau N m, voltage V, saturation -1/0/+1). Ideal sensors copy the state here (no call)."""
+    if p[Lo.P_SENSOR_MODE] == 0.0:
+        m[0] = x[Lo.X_TH1]
+        m[1] = x[Lo.X_TH1D]
+        m[2] = x[Lo.X_TH2]
+        m[3] = x[Lo.X_TH2D]
+    else:
+        measure(p, x, s, rng, p[Lo.P_DT], m)
+    u_cmd = _controller_output(cid, p, c, m, d)
+    tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
+    return u_cmd, tau, volt, sat
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def advance(
+    p: Any, x: Any, c: Any, d: Any, cid: float, t: float, n_sub: int, u_cmd: float, tau: float, sat: float
+) -> int:
+    """Steps 2, 4 and 5 of the contract: the controller's states, the plant over [t, t + dt), the
+    checks; returns the step's status (``layout.STATUS_*``)."""
+    dt = p[Lo.P_DT]
+    _controller_update(cid, p, c, d, sat, dt)
+    rk4_interval(p, x, t, dt, n_sub, tau)
+    status = Lo.STATUS_OK
+    for j in range(Lo.N_X):
+        if not math.isfinite(x[j]):
+            status = Lo.STATUS_NONFINITE
+    if not math.isfinite(u_cmd):
+        status = Lo.STATUS_NONFINITE
+    if status == Lo.STATUS_OK and abs(x[Lo.X_TH1]) > p[Lo.P_THETA1_LIMIT]:
+        status = Lo.STATUS_THETA1
+    if status == Lo.STATUS_OK and abs(x[Lo.X_TH2D]) > p[Lo.P_WHEEL_LIMIT]:
+        status = Lo.STATUS_WHEEL
+    return status
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -80,51 +120,37 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
     i2_model = p[Lo.P_MI2]
     for i in range(n):
         t = (k0 + i) * dt
-        measure(p, x, s, rng, dt, m)
-        u_cmd = _controller_output(cid, p, c, m, d)
-        tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
-        row = log[i]
-        row[Lo.L_T] = t
-        row[Lo.L_TH1] = x[Lo.X_TH1]
-        row[Lo.L_TH1D] = x[Lo.X_TH1D]
-        row[Lo.L_TH2] = x[Lo.X_TH2]
-        row[Lo.L_TH2D] = x[Lo.X_TH2D]
-        row[Lo.L_TAU] = tau
-        row[Lo.L_U] = d[Lo.D_U]
-        row[Lo.L_SIGMA] = d[Lo.D_SIGMA]
-        row[Lo.L_K1] = d[Lo.D_K1]
-        row[Lo.L_K2] = d[Lo.D_K2]
-        row[Lo.L_W] = d[Lo.D_W]
-        row[Lo.L_TH1REF] = d[Lo.D_TH1D]
-        row[Lo.L_Z1] = inertia_true * x[Lo.X_TH1D] + i2_true * x[Lo.X_TH2D]
-        row[Lo.L_Z2] = x[Lo.X_TH1]
-        row[Lo.L_Z3] = x[Lo.X_TH2D]
-        row[Lo.L_THETA] = p[Lo.P_THETA]
-        row[Lo.L_UPS] = p[Lo.P_UPS] * math.sin(m[0])
-        row[Lo.L_TAU_CMD] = commanded_torque(p, u_cmd, m[3])
-        row[Lo.L_VOLT] = volt
-        row[Lo.L_SAT] = abs(sat)
-        row[Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
-        row[Lo.L_PUSH] = total_push_force(p, t)
-        row[Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
-        row[Lo.L_M_TH1] = m[0]
-        row[Lo.L_M_TH1D] = m[1]
-        row[Lo.L_M_TH2] = m[2]
-        row[Lo.L_M_TH2D] = m[3]
-        row[Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
-        row[Lo.L_U_CMD] = u_cmd
-        _controller_update(cid, p, c, d, sat, dt)
-        rk4_interval(p, x, t, dt, n_sub, tau)
-        status = Lo.STATUS_OK
-        for j in range(Lo.N_X):
-            if not math.isfinite(x[j]):
-                status = Lo.STATUS_NONFINITE
-        if not math.isfinite(u_cmd):
-            status = Lo.STATUS_NONFINITE
-        if status == Lo.STATUS_OK and abs(x[Lo.X_TH1]) > p[Lo.P_THETA1_LIMIT]:
-            status = Lo.STATUS_THETA1
-        if status == Lo.STATUS_OK and abs(x[Lo.X_TH2D]) > p[Lo.P_WHEEL_LIMIT]:
-            status = Lo.STATUS_WHEEL
+        u_cmd, tau, volt, sat = sense_and_act(p, x, c, s, rng, cid, m, d)
+        log[i, Lo.L_T] = t
+        log[i, Lo.L_TH1] = x[Lo.X_TH1]
+        log[i, Lo.L_TH1D] = x[Lo.X_TH1D]
+        log[i, Lo.L_TH2] = x[Lo.X_TH2]
+        log[i, Lo.L_TH2D] = x[Lo.X_TH2D]
+        log[i, Lo.L_TAU] = tau
+        log[i, Lo.L_U] = d[Lo.D_U]
+        log[i, Lo.L_SIGMA] = d[Lo.D_SIGMA]
+        log[i, Lo.L_K1] = d[Lo.D_K1]
+        log[i, Lo.L_K2] = d[Lo.D_K2]
+        log[i, Lo.L_W] = d[Lo.D_W]
+        log[i, Lo.L_TH1REF] = d[Lo.D_TH1D]
+        log[i, Lo.L_Z1] = inertia_true * x[Lo.X_TH1D] + i2_true * x[Lo.X_TH2D]
+        log[i, Lo.L_Z2] = x[Lo.X_TH1]
+        log[i, Lo.L_Z3] = x[Lo.X_TH2D]
+        log[i, Lo.L_THETA] = p[Lo.P_THETA]
+        log[i, Lo.L_UPS] = p[Lo.P_UPS] * math.sin(m[0])
+        log[i, Lo.L_TAU_CMD] = commanded_torque(p, u_cmd, m[3])
+        log[i, Lo.L_VOLT] = volt
+        log[i, Lo.L_SAT] = abs(sat)
+        log[i, Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
+        log[i, Lo.L_PUSH] = total_push_force(p, t)
+        log[i, Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
+        log[i, Lo.L_M_TH1] = m[0]
+        log[i, Lo.L_M_TH1D] = m[1]
+        log[i, Lo.L_M_TH2] = m[2]
+        log[i, Lo.L_M_TH2D] = m[3]
+        log[i, Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
+        log[i, Lo.L_U_CMD] = u_cmd
+        status = advance(p, x, c, d, cid, t, n_sub, u_cmd, tau, sat)
         if status != Lo.STATUS_OK:
             return i + 1, status
     return n, Lo.STATUS_OK
