@@ -13,7 +13,7 @@ import scipy.io
 from iwip_lab.cli.main import main
 from sim_core import COLUMNS, Simulation
 from sim_core.config.presets import load_preset
-from sim_core.io.logcsv import FLOAT_FORMAT
+from sim_core.io.logcsv import FLOAT_FORMAT, column_names
 from sim_core.io.matio import matlab_name
 
 IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}$")
@@ -26,7 +26,7 @@ def load(path: Path) -> dict:
 def read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
     with open(path, newline="") as fh:
         table = list(csv.reader(fh))
-    return table[0], table[1:]
+    return column_names(",".join(table[0])), table[1:]  # the names, without the header's units
 
 
 @pytest.mark.parametrize("preset", ["sim-s1-case1", "exp2-stw"])  # no motor (voltage NaN); motor, noise, push
