@@ -183,3 +183,11 @@ def test_a_preset_saved_since_the_page_loaded_is_in_the_menu_without_a_reload(pa
         arg=name,
     )
     assert menu.input_value() == chosen  # the session's preset still selected
+
+
+def test_units_beside_the_greek_symbols_are_written_as_in_print(page: Any) -> None:
+    units = page.evaluate(
+        "() => Object.fromEntries([...document.querySelectorAll('#params .param')].map((r) => [r.dataset.key, r.querySelector('.param-unit').textContent]))"
+    )
+    assert units["controller.astw.Theta"] == "kg m²", units
+    assert not any("^" in u or "sqrt" in u for u in units.values()), units

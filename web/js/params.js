@@ -27,6 +27,12 @@ export function fmt(v) {
   return String(+v.toPrecision(4));
 }
 
+/** A schema's ASCII unit as the page writes it beside a Greek symbol: kg m^2 as kg m², sqrt(rad) as √rad. */
+export function prettyUnit(unit) {
+  const sup = { "^2": "²", "^3": "³", "^-1": "⁻¹", "^-2": "⁻²" };
+  return unit.replace(/\^-?\d/g, (m) => sup[m] ?? m).replace(/sqrt\(([^)]+)\)/g, "√$1");
+}
+
 /**
  * The slider's value range for a spec and its current value: the spec's bounds where they
  * are finite and sensible, else LOG_DECADES either side of the value (log) or ten times
@@ -150,7 +156,7 @@ class ParamRow {
     this.dragging = false;
     const name = shortName(spec.key);
     const label = spec.symbol || name;
-    const unit = spec.unit && spec.unit !== "1" ? spec.unit : "";
+    const unit = spec.unit && spec.unit !== "1" ? prettyUnit(spec.unit) : "";
     const title = `${spec.key}: ${spec.description}` + (spec.tuning_steps?.length ? ` (tuning steps ${spec.tuning_steps.join(", ")})` : "");
     this.root = el("div", { class: "param", title, "data-key": spec.key });
     const head = el(
