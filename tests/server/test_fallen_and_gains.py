@@ -126,7 +126,12 @@ def test_controller_switch_loads_the_scenarios_gains_or_says_untuned(client: Tes
     rise = client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "controller": "rise"}).json()
     assert rise["gains"]["origin"] == "untuned"
     off = client.post(f"/api/sessions/{sid}/control", json={"action": "reset", "controller": "none"}).json()
-    assert off["gains"] == {"controller": "none", "origin": "none", "sources": {}, "text": "no controller (the pendulum left to itself): no gains"}
+    assert off["gains"] == {
+        "controller": "none",
+        "origin": "none",
+        "sources": {},
+        "text": "no controller (the pendulum left to itself): no gains",
+    }
 
 
 def test_variants_and_reset_to_the_preset(client: TestClient) -> None:
