@@ -26,7 +26,7 @@ def load(path: Path) -> dict:
 def read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
     with open(path, newline="") as fh:
         table = list(csv.reader(fh))
-    return column_names(",".join(table[0])), table[1:]  # the names, without the header's units
+    return table[0], table[1:]
 
 
 @pytest.mark.parametrize("preset", ["sim-s1-case1", "exp2-stw"])  # no motor (voltage NaN); motor, noise, push
@@ -52,6 +52,7 @@ def test_run_mat_equals_the_csv_and_the_log(tmp_path: Path, preset: str) -> None
     )
     mat = load(mat_path)
     header, body = read_csv(csv_path)
+    header = column_names(",".join(header))  # the log's names, without the header's units
     assert list(mat["columns"]) == header == list(COLUMNS)
     assert list(mat["variables"]) == header  # every column name is already a MATLAB identifier
     sim = Simulation({**load_preset(preset).overrides, "sim.duration": float(duration)})
