@@ -33,7 +33,8 @@ BEYOND_SCHEMA: dict[str, str] = {
     "is outside the run": "outside the run",  # a time or step beyond the run's present (the run's state)
     "variants (0-based)": "variants (0-based",  # a variant beyond the named preset's count (the preset's contents)
     "invalid TOML": "TOML",  # an imported preset's text (its own parser)
-    "the session has no preset": "the session has no preset",  # the wizard on an imported replay (the session's state)
+    "the session has no preset": "the session has no preset",
+    "unknown column": "unknown column",  # a CSV column the log does not have (the log's layout)  # the wizard on an imported replay (the session's state)
     "Input should be a valid integer": "16.0",  # 16.0: an integer to JSON Schema, refused as one by the API
 }
 """What a 422 may refuse in a case valid by the schema: rules JSON Schema cannot state (values

@@ -35,7 +35,10 @@ EveryQuery = Annotated[
 ]
 ColumnsQuery = Annotated[
     str | None,
-    Query(max_length=2000, description="comma-separated columns to export, in the log's order (default: all)"),
+    Query(
+        max_length=2000,
+        description="comma-separated columns to export, in the log's order (default: all); an unknown column: 422",
+    ),
 ]
 CHUNK_ROWS = 2000
 _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
