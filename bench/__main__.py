@@ -211,6 +211,15 @@ def make_parser() -> argparse.ArgumentParser:
 
     add("loop", run_loop, "the server's loop during long requests (~4 min)")
 
+    _add_lab_benches(add)
+    return parser
+
+
+Adder = Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]
+
+
+def _add_lab_benches(add: Adder) -> None:
+    """The benchmarks of a served lab's work (reads, restore, fork, encoding, memory), the page and the systems."""
     p = add("heavy", run_heavy, "a 1 kHz session's stream during 16 heavy reads (rows, exports)")
     p.add_argument("--rows", type=int, default=300_000, dest="heavy_rows", help="rows of each read (300000)")
 
@@ -247,7 +256,6 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = add("systems", run_systems, "ns per RK4 step of each system against today's plant")
     p.add_argument("--steps", type=int, default=20_000, dest="systems_steps", help="steps per timing (20000)")
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
