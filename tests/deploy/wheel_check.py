@@ -66,11 +66,14 @@ def user_env(home: Path) -> dict[str, str]:
 def install(work: Path) -> Path:
     """Build the wheel from a copy of the clone and install it with its ``server`` extra into a new venv."""
     source = copy_of_the_clone(work / "source")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(work), str(source)], check=True)
+    # not this run's PYTHONPATH (the tree, tests/conftest.py): pip would take the tree's metadata for an installed lab
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
+    wheel_cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(work), str(source)]
+    subprocess.run(wheel_cmd, check=True, env=env)
     (wheel,) = work.glob("iwip_lab-*.whl")
     venv = work / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    subprocess.run([str(venv / "bin" / "pip"), "install", "-q", f"{wheel}[server]"], check=True, cwd=work)
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, env=env)
+    subprocess.run([str(venv / "bin" / "pip"), "install", "-q", f"{wheel}[server]"], check=True, cwd=work, env=env)
     return venv
 
 
