@@ -44,7 +44,7 @@ def _alive(pid: int) -> bool:
         return True
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:  # (gone meanwhile)
+    except (FileNotFoundError, ProcessLookupError):  # gone meanwhile (reaped between the open and the read: ESRCH)
         return False
 
 
