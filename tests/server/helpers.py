@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +33,9 @@ PRESET = "sim-s1-case1"
 def lab_settings(**overrides: Any) -> Settings:
     """Settings for tests: default session paused, TestClient's host allowed."""
     values: dict[str, Any] = {"default_autostart": False, "allowed_hosts": ["testserver"], "default_preset": PRESET}
+    # each lab its own run library unless told: a stopped lab leaves its runs recording, and the
+    # next lab on the same library gives their sessions back (server/runs/restore.py)
+    values["runlib_path"] = os.path.join(tempfile.mkdtemp(dir=os.environ.get("IWIP_DATA_DIR")), "runs.sqlite")
     values.update(overrides)
     return Settings(**values)
 

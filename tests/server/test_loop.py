@@ -216,17 +216,25 @@ def test_the_loop_keeps_time_while_ten_clients_fetch_history(live_server: Callab
             assert wait_for(lambda: any(t > t1 for t in watch.arrivals), timeout=30)
         finally:
             watch.close()
-    assert out.stdout.split() == [str(n)] * 10  # every client got every past row
+    assert out.stdout.split() == [str(n)] * 10  # every client got every past row (some after a 429)
     watch.assert_streamed_during(t0, t1, "10 clients fetching history")
 
 
 TEN_HISTORIES = """
-import json, sys, threading
+import json, sys, threading, time
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 url, cookie, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 got = [0] * 10
 def read(i):
-    with connect(url, max_size=None, compression=None, additional_headers={"cookie": cookie}) as ws:
+    while True:  # a heavy history beyond the job cap: 429, then again after its Retry-After (docs/api.md)
+        try:
+            ws = connect(url, max_size=None, compression=None, additional_headers={"cookie": cookie})
+            break
+        except InvalidStatus as busy:
+            assert busy.response.status_code == 429, busy.response.status_code
+            time.sleep(float(busy.response.headers["Retry-After"]))
+    with ws:
         while got[i] < n:
             msg = json.loads(ws.recv(timeout=60))
             got[i] += len(msg.get("rows", []))
