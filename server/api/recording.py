@@ -2,14 +2,18 @@
 
 ``GET /api/sessions/{id}/recording.html?t0=&t1=`` and ``GET /api/runs/{id}/recording.html``
 answer one self-contained HTML file (3D and plots with a time slider, offline), as a
-download. Rows older than a session's in-memory window come from the run library.
+download. Rows older than a session's in-memory window, and a stored run's, are read from the
+run library and decimated in the worker process (``server/jobs/reads.py``): the lab process
+holds at most the recording's ``MAX_POINTS`` rows.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 from fastapi.responses import HTMLResponse
 from starlette.requests import HTTPConnection
@@ -17,11 +21,14 @@ from starlette.requests import HTTPConnection
 from server.api.deps import OwnerDep, SessionDep
 from server.api.export import LostQuery
 from server.api.validation import validation_error
+from server.jobs.reads import run_grid_parts
+from server.jobs.readwork import RunSpan
 from server.runs.recorder import RunStore, refuse_lost, refuse_missing, session_blocks, steps_between
-from server.view3d.recording import RECORD_COLUMNS, RecordingError, build_html, decimate
+from server.sessions.session import Session
+from server.view3d.recording import RECORD_COLUMNS, GridPart, RecordingError, build_html, joined, on_grid, stride_for
 from sim_core.config.values import resolve
 from sim_core.runlib import UnknownRunError
-from sim_core.runlib.damage import guarded, reading
+from sim_core.runlib.damage import reading
 
 router = APIRouter(tags=["recording"])
 
@@ -32,11 +39,26 @@ def _answer(doc: str, filename: str) -> HTMLResponse:
     return HTMLResponse(doc, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
 
-def _make(rows_blocks: Any, first: int, n: int, **kw: Any) -> str:
+def _make(rows: np.ndarray, **kw: Any) -> str:
     try:
-        return build_html(decimate(rows_blocks, first, n), **kw)
+        return build_html(rows, **kw)
     except RecordingError as exc:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(exc)) from None
+
+
+def _session_rows(session: Session, a: int, b: int) -> np.ndarray:
+    """The session's steps ``a..b-1`` on the recording's grid: the rows that left memory read and
+    decimated in the worker process (``server/jobs/readwork.py``), the in-memory ones here."""
+    with session.lock:
+        in_memory, rec = session.sim.log_start, session.recorder
+    stride = stride_for(b - a)
+    split = min(max(a, in_memory), b)
+    older: Iterable[GridPart] = ()
+    if rec is not None and rec.run_id is not None and split > a:
+        rec.store.flush()
+        older = run_grid_parts(RunSpan(str(rec.store.library.path), rec.run_id, a, split, RECORD_COLUMNS), a, stride)
+    newer = on_grid(session_blocks(session, split, b, list(RECORD_COLUMNS)), a, stride)
+    return joined([*older, newer], a, stride)
 
 
 def _stamp() -> str:
@@ -63,11 +85,8 @@ def session_recording(
         )
     a, b = steps_between(dt, t0, t1, k)
     refuse_missing(session, a, b, lost)
-    blocks = session_blocks(session, a, b, list(RECORD_COLUMNS))
     doc = _make(
-        blocks,
-        a,
-        b - a,
+        _session_rows(session, a, b),
         config=config,
         title=f"IWIP Lab recording: session {session.id}",
         meta={**meta, "steps": b - a, "exported": _stamp()},
@@ -94,12 +113,12 @@ def run_recording(run_id: str, conn: HTTPConnection, owner: OwnerDep, lost: Lost
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown run {run_id!r}") from None
     first, steps = int(info["first_step"]), int(info["steps"])
     refuse_lost(info, first, steps, lost)
-    blocks = guarded(run_id, library.iter_rows(run_id, first, steps, list(RECORD_COLUMNS)))
+    stride = stride_for(steps - first)
+    span = RunSpan(str(library.path), run_id, first, steps, RECORD_COLUMNS)
+    rows = joined(run_grid_parts(span, first, stride), first, stride)  # read in the worker process
     name = str(info.get("name") or run_id)
     doc = _make(
-        blocks,
-        first,
-        steps - first,
+        rows,
         config=resolve(info["config"]),
         title=f"IWIP Lab recording: {name}",
         meta={

@@ -22,10 +22,11 @@ from starlette.types import Receive, Scope, Send
 
 from server.jobs.heavy import iter_offloaded
 from server.jobs.pool import JobPool, Slot
-from server.jobs.readwork import Piece, RunSpan, history_frames, json_piece, run_csv_text, run_piece
+from server.jobs.readwork import Piece, RunSpan, history_frames, json_piece, run_csv_text, run_grid, run_piece
 from server.sessions.clients import History
 from server.streaming.queue import Encoded, dumps
 from server.streaming.view import StreamView
+from server.view3d.recording import GridPart
 
 HEAVY_READ_BYTES = 4 * 2**20  # B: a read whose answer may be larger takes a job slot
 TEXT_VALUE_BYTES = 25  # B one value may take in JSON or CSV ("-1.2345678901234567e-308,")
@@ -103,16 +104,24 @@ def session_pieces(parts: Iterable[tuple[int, np.ndarray]]) -> Iterator[Piece]:
 def run_pieces(span: RunSpan, stride: int, t0: float | None, t1: float | None) -> Iterator[Piece]:
     """A stored run's rows over ``span`` as pieces, each of at most ``PIECE_ROWS`` rows read,
     decimated and formatted in the worker process."""
-    step = PIECE_ROWS * stride
-    spans = (span._replace(a=a, b=min(span.b, a + step)) for a in range(span.a, span.b, step))
-    return iter_offloaded(run_piece, ((s, stride, t0, t1) for s in spans))
+    return iter_offloaded(run_piece, ((s, stride, t0, t1) for s in _spans(span, PIECE_ROWS * stride)))
 
 
 def run_csv_lines(span: RunSpan, t0: float | None = None, t1: float | None = None) -> Iterator[str]:
     """A stored run's CSV lines (no header) with t0 <= t <= t1 s, ``PIECE_ROWS`` steps at a time
     read and formatted in the worker process."""
-    spans = (span._replace(a=a, b=min(span.b, a + PIECE_ROWS)) for a in range(span.a, span.b, PIECE_ROWS))
-    return iter_offloaded(run_csv_text, ((s, t0, t1) for s in spans))
+    return iter_offloaded(run_csv_text, ((s, t0, t1) for s in _spans(span, PIECE_ROWS)))
+
+
+def run_grid_parts(span: RunSpan, first_step: int, stride: int) -> Iterator[GridPart]:
+    """A stored run's rows over ``span`` on a recording's grid (``server/view3d/recording.py``),
+    ``PIECE_ROWS`` grid rows read and decimated per call in the worker process."""
+    return iter_offloaded(run_grid, ((s, first_step, stride) for s in _spans(span, PIECE_ROWS * stride)))
+
+
+def _spans(span: RunSpan, steps: int) -> Iterator[RunSpan]:
+    """``span`` in consecutive parts of ``steps`` steps (the last shorter)."""
+    return (span._replace(a=a, b=min(span.b, a + steps)) for a in range(span.a, span.b, steps))
 
 
 def history_slot(jobs: JobPool, rows: int, view: StreamView, dt: float) -> Slot | None:

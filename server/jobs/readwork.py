@@ -20,6 +20,7 @@ from server.runs.recorder import time_slice
 from server.sessions.clients import History
 from server.streaming.queue import Encoded, dumps, rows_json
 from server.streaming.view import StreamView, binary_frame
+from server.view3d.recording import GridPart, on_grid
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import rows_to_csv
 from sim_core.io.matio import save_log
@@ -177,6 +178,13 @@ def run_frame(
     b = span.b if b is None and span is not None else b
     assert a is not None and b is not None
     return frame_of(first, rows, a=a, b=b, stride=stride, names=names, meta=meta)
+
+
+def run_grid(span: RunSpan, first_step: int, stride: int) -> GridPart:
+    """A stored run's rows of ``span`` on a recording's grid (``server/view3d/recording.py``),
+    read and checked here (a damaged run: ``DamagedRunError``)."""
+    with reading(span.run_id):
+        return on_grid(_blocks(span), first_step, stride)
 
 
 def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None) -> str:

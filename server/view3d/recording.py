@@ -24,7 +24,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict
 from functools import lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -58,25 +58,41 @@ def stride_for(n_steps: int, max_points: int = MAX_POINTS) -> int:
     return max(1, math.ceil(n_steps / max(1, max_points - 1)))
 
 
+class GridPart(NamedTuple):
+    """Rows of some blocks on a recording's grid (steps ``first_step + j * stride``, copied) and
+    their last row with its step (None: no row)."""
+
+    rows: np.ndarray
+    last: tuple[int, np.ndarray] | None
+
+
+def on_grid(blocks: Iterable[tuple[int, np.ndarray]], first_step: int, stride: int) -> GridPart:
+    """The rows of ``(first_step, rows)`` blocks (``RECORD_COLUMNS``) on the grid of ``stride`` from ``first_step``."""
+    parts: list[np.ndarray] = []
+    last: tuple[int, np.ndarray] | None = None
+    for a, rows in blocks:
+        if rows.shape[0]:
+            parts.append(rows[(-(a - first_step)) % stride :: stride].copy())  # (a view would keep the block)
+            last = (a + rows.shape[0] - 1, rows[-1].copy())
+    return GridPart(np.concatenate(parts) if parts else np.empty((0, len(RECORD_COLUMNS))), last)
+
+
+def joined(parts: Iterable[GridPart], first_step: int, stride: int) -> np.ndarray:
+    """The rows of consecutive ``parts`` in order, then the last row of all when it is off the grid."""
+    rows: list[np.ndarray] = [np.empty((0, len(RECORD_COLUMNS)))]
+    last: tuple[int, np.ndarray] | None = None
+    for part in parts:
+        rows.append(part.rows)
+        last = part.last if part.last is not None else last
+    out = np.concatenate(rows)
+    return np.vstack([out, last[1]]) if last is not None and (last[0] - first_step) % stride else out
+
+
 def decimate(blocks: Iterable[tuple[int, np.ndarray]], first_step: int, n_steps: int) -> np.ndarray:
     """Rows of steps ``first_step, first_step + k, ...`` and the last, from ``(first_step, rows)``
     blocks (``RECORD_COLUMNS``), k = :func:`stride_for` ``(n_steps)``."""
     k = stride_for(n_steps)
-    parts = []
-    last: np.ndarray | None = None
-    last_step = -1
-    for a, rows in blocks:
-        if rows.shape[0] == 0:
-            continue
-        off = (-(a - first_step)) % k
-        parts.append(rows[off::k])
-        last, last_step = rows[-1], a + rows.shape[0] - 1
-    if not parts:
-        return np.empty((0, len(RECORD_COLUMNS)))
-    out = np.concatenate(parts)
-    if last is not None and (last_step - first_step) % k != 0:
-        out = np.vstack([out, last])
-    return out
+    return joined([on_grid(blocks, first_step, k)], first_step, k)
 
 
 def _b64(col: np.ndarray) -> str:

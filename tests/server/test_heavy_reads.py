@@ -26,11 +26,13 @@ from bench.heavy import stored_run
 from server.jobs.heavy import offloaded
 from server.streaming.queue import Batch
 from server.streaming.view import decode_frame
+from server.view3d.recording import RECORD_COLUMNS, stride_for
 from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
 from sim_core.runlib import RunLibrary
 
-from .helpers import LiveServer, StreamWatch, headless, jobs_of, manager_of, same, wait_for
+from .helpers import LiveServer, StreamWatch, headless, jobs_of, manager_of, runs_of, same, wait_for
+from .test_recording_api import embedded
 
 ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
 
@@ -247,6 +249,37 @@ def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_no
     assert np.array_equal(decode_frame(r.content)["cols"]["t"], expected)
     mat = scipy.io.loadmat(io.BytesIO(lab.get("/api/sessions/w/export.mat").content))
     assert np.array_equal(mat["theta1"].ravel(), twin.log[:, Lo.L_TH1]) and mat["t"].size == 12_000
+    assert decoded == []  # none of it decoded in the lab process
+
+
+def test_recordings_of_a_session_and_a_stored_run_decode_stored_rows_in_the_worker_not_the_lab(
+    make_client: Callable[..., TestClient], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"), log_window=2.0, runlib_checkpoint=1e-6)
+    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+    n = 45_000  # > MAX_POINTS: decimated, the grid across the split between library and memory
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": n}).status_code == 200
+    assert manager_of(lab).get("w").sim.log_start > 40_000  # only the library has its first rows
+    twin = headless()
+    twin.step(n)
+    k = stride_for(n)
+    ids = [Lo.L[c] for c in RECORD_COLUMNS]
+    expected = twin.log[np.append(np.arange(0, n, k), n - 1) if (n - 1) % k else np.arange(0, n, k)][:, ids]
+    decoded: list[tuple[object, ...]] = []  # the lab process's reads of stored rows (the worker is another process)
+    real = RunLibrary.iter_rows
+
+    def counted(self: RunLibrary, *args: Any, **kwargs: Any) -> Any:
+        decoded.append(args)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(RunLibrary, "iter_rows", counted)
+    live = embedded(lab.get("/api/sessions/w/recording.html").text)
+    assert live["stride"] == k and np.array_equal(live["rows"], expected, equal_nan=True)
+    assert lab.post("/api/sessions/w/control", json={"action": "reset"}).status_code == 200
+    runs_of(lab).flush()
+    run = next(r for r in lab.get("/api/runs").json() if r["session"] == "w" and r["steps"] == n)
+    stored = embedded(lab.get(f"/api/runs/{run['id']}/recording.html").text)
+    assert np.array_equal(stored["rows"], expected, equal_nan=True)
     assert decoded == []  # none of it decoded in the lab process
 
 
