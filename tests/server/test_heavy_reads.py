@@ -221,6 +221,19 @@ def test_a_client_that_leaves_mid_answer_gives_its_job_slot_back(live_server: Ca
         assert http.get("/api/sessions/default/export.csv").status_code == 200
 
 
+def lab_reads(monkeypatch: pytest.MonkeyPatch) -> list[tuple[object, ...]]:
+    """The lab process's reads of stored rows from now on (the worker is another process: not seen)."""
+    decoded: list[tuple[object, ...]] = []
+    real = RunLibrary.iter_rows
+
+    def counted(self: RunLibrary, *args: Any, **kwargs: Any) -> Any:
+        decoded.append(args)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(RunLibrary, "iter_rows", counted)
+    return decoded
+
+
 def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_not_the_lab(
     make_client: Callable[..., TestClient], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -230,14 +243,7 @@ def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_no
     assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: only the library has them
     twin = headless()
     twin.step(12_000)
-    decoded: list[tuple[object, ...]] = []  # the lab process's reads of stored rows (the worker is another process)
-    real = RunLibrary.iter_rows
-
-    def counted(self: RunLibrary, *args: Any, **kwargs: Any) -> Any:
-        decoded.append(args)
-        return real(self, *args, **kwargs)
-
-    monkeypatch.setattr(RunLibrary, "iter_rows", counted)
+    decoded = lab_reads(monkeypatch)
     r = lab.get("/api/sessions/w/rows?format=binary&max_points=1000000&columns=theta1,tau")
     assert r.status_code == 200, r.text
     frame = decode_frame(r.content)
@@ -265,14 +271,7 @@ def test_recordings_of_a_session_and_a_stored_run_decode_stored_rows_in_the_work
     k = stride_for(n)
     ids = [Lo.L[c] for c in RECORD_COLUMNS]
     expected = twin.log[np.append(np.arange(0, n, k), n - 1) if (n - 1) % k else np.arange(0, n, k)][:, ids]
-    decoded: list[tuple[object, ...]] = []  # the lab process's reads of stored rows (the worker is another process)
-    real = RunLibrary.iter_rows
-
-    def counted(self: RunLibrary, *args: Any, **kwargs: Any) -> Any:
-        decoded.append(args)
-        return real(self, *args, **kwargs)
-
-    monkeypatch.setattr(RunLibrary, "iter_rows", counted)
+    decoded = lab_reads(monkeypatch)
     live = embedded(lab.get("/api/sessions/w/recording.html").text)
     assert live["stride"] == k and np.array_equal(live["rows"], expected, equal_nan=True)
     assert lab.post("/api/sessions/w/control", json={"action": "reset"}).status_code == 200
