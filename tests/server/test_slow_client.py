@@ -13,7 +13,6 @@ import os
 import socket
 import struct
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -92,7 +91,8 @@ def test_a_stalled_client_does_not_cost_a_fast_client_any_sample(live_server: Ca
     httpx.post(
         f"{server.http}/api/sessions/default/control", json={"action": "start", "speed": 10.0}
     ).raise_for_status()
-    time.sleep(2.5)
+    # until the stalled client's socket buffers are full and its queue has dropped batches (an event, not a time)
+    assert wait_for(lambda: any(s.missed > 0 for s in session.subscribers), timeout=90)
     end = httpx.post(f"{server.http}/api/sessions/default/control", json={"action": "pause"}).json()["step"]
     assert end > 2000  # the loop kept going (no speed claim here: see iwip-lab bench --server)
 
