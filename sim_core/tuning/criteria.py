@@ -18,6 +18,7 @@ from sim_core.tuning.tries import (
     K_UPSILON,
     MIN_IMPROVEMENT,
     PATIENCE,
+    SETTLE_BAND,
     SMALL,
     TAIL,
     A,
@@ -373,8 +374,60 @@ def _fmt_values(values: Mapping[str, Any] | None) -> str:
     )
 
 
+STEP8_NAMES = {
+    "balanced": ("max |theta1| over the last 3 s", "rad"),
+    "settling_time": ("settling time", "s"),
+    "recovery_time": ("recovery after the push", "s"),
+    "ise": ("ISE", "rad^2 s"),
+    "iae": ("IAE", "rad s"),
+    "chattering": ("chattering", "N m/s"),
+}
+"""Step 8's criteria in a student's words: (name, unit); ``saturated_fraction`` is a percentage."""
+GROW_WITH_KM = ("chattering", "saturated_fraction")
+"""Step 8's criteria that a larger km makes worse: the torque's variation and the time at the
+motor's limit grow with km (on exp2-astw chattering is about 19 N m/s per unit of km)."""
+
+
+def _step8_failure(key: str, check: Mapping[str, Any]) -> str:
+    """One failed criterion with its figure and limit, units included."""
+    if key == "diverged":
+        return "the run diverged"
+    if key == "saturated_fraction":
+        return f"saturated {100 * float(check['value']):.3g} % of the time > {100 * float(check['limit']):g} %"
+    name, unit = STEP8_NAMES[key]
+    if check["value"] is None:
+        return f"{name}: never within the {SETTLE_BAND:g} rad band (limit {_fmt_num(check['limit'])} {unit})"
+    return f"{name} {_fmt_num(check['value'])} {unit} > {_fmt_num(check['limit'])} {unit}"
+
+
+def _step8_advice(km: float, failed: Sequence[str], trend: Sequence[Mapping[str, Any]]) -> str:
+    """What to try next at step 8 given the criteria failed at ``km`` and the step's tries so far
+    (``trend`` rows with ``km`` and ``failed``): lower km when chattering or saturation fail (they
+    grow with km), else increase it; between two tried km when one was too low and one too high."""
+    too_high = [r["km"] for r in trend if any(k in GROW_WITH_KM for k in r["failed"])]
+    too_low = [r["km"] for r in trend if r["failed"] and not any(k in GROW_WITH_KM for k in r["failed"])]
+    if any(k in GROW_WITH_KM for k in failed):
+        lower = [k for k in too_low if k < km]
+        if lower:
+            return (
+                f"Try a km between {max(lower):.4g} (too little: {_fmt_values_short(trend, max(lower))}) and {km:.4g}."
+            )
+        return "Lower km: chattering and saturation grow with km."
+    higher = [k for k in too_high if k > km]
+    if higher:
+        return f"Try a km between {km:.4g} and {min(higher):.4g} (too much: {_fmt_values_short(trend, min(higher))})."
+    return "Increase km."
+
+
+def _fmt_values_short(trend: Sequence[Mapping[str, Any]], km: float) -> str:
+    """The criteria the try at ``km`` failed, by name."""
+    row = next(r for r in trend if r["km"] == km)
+    return ", ".join(STEP8_NAMES.get(k, (k.replace("_", " "), ""))[0] for k in row["failed"])
+
+
 def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: History) -> Readout:
-    """Met when every :class:`Satisfactory` criterion holds."""
+    """Met when every :class:`Satisfactory` criterion holds; otherwise names each failed one with
+    its figure and says what to try (:func:`_step8_advice`)."""
     if m is None:
         return Readout(8, False, {}, "Needs a run.")
     checks = SATISFACTORY.check(m)
@@ -386,13 +439,14 @@ def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: Histo
         row = {"km": config[K_KM] if h is None else h.values.get(K_KM)}
         row.update({k: hm.get(k) for k in ("settling_time", "recovery_time", "ise", "iae", "chattering")})
         row["saturated_fraction"] = hm.get("saturated_fraction")
-        row["met"] = all(c["ok"] for c in SATISFACTORY.check(hm).values())
+        row["failed"] = [k for k, c in SATISFACTORY.check(hm).items() if not c["ok"]]
+        row["met"] = not row["failed"]
         trend.append(row)
     values = {"km": config[K_KM], "checks": checks, "trend": trend}
+    km = float(config[K_KM])
     if not failed:
-        return Readout(8, True, values, f"Satisfactory with km = {config[K_KM]:.6g}: every criterion holds.")
-    parts = []
-    for k in failed:
-        c = checks[k]
-        parts.append("diverged" if k == "diverged" else f"{k} = {_fmt_num(c['value'])} (limit {_fmt_num(c['limit'])})")
-    return Readout(8, False, values, "Not satisfactory: " + "; ".join(parts) + ". Increase km.")
+        return Readout(8, True, values, f"Satisfactory with km = {km:.6g}: every criterion holds.")
+    parts = "; ".join(_step8_failure(k, checks[k]) for k in failed)
+    return Readout(
+        8, False, values, f"Not satisfactory with km = {km:.6g}: {parts}. {_step8_advice(km, failed, trend)}"
+    )

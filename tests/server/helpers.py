@@ -35,7 +35,10 @@ def lab_settings(**overrides: Any) -> Settings:
     values: dict[str, Any] = {"default_autostart": False, "allowed_hosts": ["testserver"], "default_preset": PRESET}
     # each lab its own run library unless told: a stopped lab leaves its runs recording, and the
     # next lab on the same library gives their sessions back (server/runs/restore.py)
-    values["runlib_path"] = os.path.join(tempfile.mkdtemp(dir=os.environ.get("IWIP_DATA_DIR")), "runs.sqlite")
+    data_dir = os.environ.get("IWIP_DATA_DIR")
+    if data_dir:  # a test's data folder need not exist yet: the lab creates it
+        os.makedirs(data_dir, exist_ok=True)
+    values["runlib_path"] = os.path.join(tempfile.mkdtemp(dir=data_dir), "runs.sqlite")
     values.update(overrides)
     return Settings(**values)
 
