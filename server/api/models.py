@@ -273,6 +273,9 @@ class RunInfo(BaseModel):
     name: str | None
     tags: list[str]
     session: str | None
+    shared: bool = Field(
+        description="no owner: a run of the shared default session (or made in-process), listed to every browser"
+    )
     state: str = Field(description="recording or stored")
     reason: str | None
     preset: str | None

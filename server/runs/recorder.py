@@ -46,6 +46,7 @@ from server.jobs.libfiles import verify_span
 from server.sessions.errors import BudgetExceededError, RowsMissingError
 from server.settings import Settings
 from server.workers import holds
+from sim_core.controllers import CONTROLLERS
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
 from sim_core.runlib import CheckpointWriter, RunLibrary, UnknownRunError
@@ -55,6 +56,15 @@ from sim_core.runlib.store import new_run_id
 
 if TYPE_CHECKING:
     from server.sessions.session import Session
+
+
+def run_name(preset: str | None, controller: str, created: float) -> str:
+    """A run's name in the library: its preset, its controller's title and when it began (UTC),
+    e.g. ``exp2-stw · Super-twisting (STW) · 2026-12-25 05:40 UTC``."""
+    info = CONTROLLERS.get(controller)
+    title = info.title if info is not None else controller
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(created))
+    return " · ".join(part for part in (preset, title, when) if part)
 
 
 def checkpoint_due(
@@ -276,6 +286,7 @@ class SessionRecorder:
             preset=sim.preset,
             reading=sim.reading,
             controller=str(sim.reset_config["controller.name"]),
+            name=run_name(sim.preset, str(sim.reset_config["controller.name"]), time.time()),
             session=session.id,
             owner=session.owner,
             share_key=session.share_key,

@@ -99,7 +99,7 @@ CREATE TABLE IF NOT EXISTS states(
 
 INFO_FIELDS = (
     "id name tags session state reason preset reading controller dt first_step steps lost_rows lost_ranges bytes "
-    "events created updated finished metrics"
+    "events created updated finished metrics owner"
 ).split()
 
 
@@ -227,8 +227,10 @@ def process_alive(pid: int) -> bool:
 
 
 def run_info(row: Sequence[Any]) -> dict[str, Any]:
-    """A run's description from its :data:`INFO_FIELDS` columns (JSON decoded, t_start and duration in s)."""
+    """A run's description from its :data:`INFO_FIELDS` columns (JSON decoded, t_start and duration in s;
+    ``shared``: it has no owner, e.g. the shared ``default`` session's: everybody's; the owner itself is not told)."""
     info = dict(zip(INFO_FIELDS, row, strict=True))
+    info["shared"] = info.pop("owner") is None
     info["tags"] = json.loads(info["tags"])
     info["metrics"] = json.loads(info["metrics"]) if info["metrics"] else None
     info["lost_ranges"] = json.loads(info["lost_ranges"]) if info["lost_ranges"] else []

@@ -7,6 +7,7 @@ a pending "at reset" change marked, "not yet" settling without a unit."""
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -191,3 +192,33 @@ def test_units_beside_the_greek_symbols_are_written_as_in_print(page: Any) -> No
     )
     assert units["controller.astw.Theta"] == "kg m²", units
     assert not any("^" in u or "sqrt" in u for u in units.values()), units
+
+
+def _stored_run(lab: LabServer, session: str) -> dict[str, Any]:
+    """Step ``session`` a little and reset it: the run it stores (once the library's writer has it)."""
+    with lab.client() as client:
+        for body in ({"action": "pause"}, {"action": "step", "steps": 50}, {"action": "reset"}):
+            assert client.post(f"/api/sessions/{session}/control", json=body).status_code == 200
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            runs = [r for r in client.get("/api/runs").json() if r["session"] == session and r["state"] == "stored"]
+            if runs:
+                return dict(runs[0])
+            time.sleep(0.1)
+    raise AssertionError(f"no stored run of {session}")
+
+
+def test_runs_are_named_readably_and_the_shared_default_s_runs_are_marked(page: Any, lab: LabServer, sid: str) -> None:
+    """Not "sim-s1-case1 astw": the preset, the controller's title, the start time; the default
+    session's run, listed to every browser, says it is shared (this browser's own does not)."""
+    mine, shared = _stored_run(lab, sid), _stored_run(lab, "default")
+    page.get_by_test_id("tool-runs").click()
+    page.get_by_test_id(f"runs-row-{shared['id']}").wait_for()
+    name = page.get_by_test_id(f"runs-name-{mine['id']}").input_value()
+    assert re.fullmatch(
+        r"sim-s1-case1 · Adaptive super-twisting \(ASTW, the paper's\) · \d{4}-\d\d-\d\d \d\d:\d\d UTC", name
+    )
+    assert page.get_by_test_id(f"runs-shared-{mine['id']}").count() == 0
+    badge = page.get_by_test_id(f"runs-shared-{shared['id']}")
+    assert badge.inner_text() == "shared" and "shared default session" in (badge.get_attribute("title") or "")
+    page.keyboard.press("Escape")

@@ -4,6 +4,7 @@ back beyond the session's in-memory window (checked against headless twins), pri
 from __future__ import annotations
 
 import io
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -147,3 +148,23 @@ def test_times_far_beyond_the_run_answer_empty_ranges(lab: TestClient) -> None:
     assert lab.get("/api/sessions/far/rows?t0=1e308").json()["n_rows"] == 0
     assert lab.get("/api/sessions/far/rows?t0=0.01&t1=1e308").json()["n_rows"] == 40
     assert lab.get("/api/sessions/far/export.csv?t0=1e308").text.count("\n") == 1  # the header alone
+
+
+def test_a_run_is_named_after_its_preset_controller_and_time_and_the_shared_default_s_is_marked(
+    lab: TestClient,
+) -> None:
+    """Issue 30 point 10: not "exp2-stw stw" but the preset, the controller's title and the
+    start time; the default session's runs are everybody's, so every browser's list marks them."""
+    assert lab.post("/api/sessions", json={"id": "mine", "preset": "exp2-stw"}).status_code == 201
+    for sid in ("mine", "default"):
+        _step(lab, sid, 50)
+        assert lab.post(f"/api/sessions/{sid}/control", json={"action": "reset"}).status_code == 200
+    runs_of(lab).flush()
+    runs = {r["session"]: r for r in lab.get("/api/runs").json() if r["state"] == "stored"}
+    mine, shared = runs["mine"], runs["default"]
+    title, when = mine["name"].removeprefix("exp2-stw · Super-twisting (STW) · "), mine["created"]
+    assert title in {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t)) for t in (when - 1.0, when)}, mine["name"]
+    assert shared["name"].startswith(f"{shared['preset']} · Adaptive super-twisting (ASTW, the paper's) · ")
+    assert (mine["shared"], shared["shared"]) == (False, True)
+    other = {r["id"]: r for r in TestClient(lab.app).get("/api/runs").json()}  # another browser
+    assert mine["id"] not in other and other[shared["id"]]["shared"] is True

@@ -149,7 +149,7 @@ class RunsDrawer {
     return el(
       "div",
       { class: kept ? "runs-row kept" : "runs-row", "data-testid": tid("row") },
-      el("div", { class: "runs-line" }, pick, name),
+      el("div", { class: "runs-line" }, pick, name, ...(r.shared ? [sharedBadge(tid("shared"))] : [])),
       facts,
       tags,
       el("div", { class: "buttons" }, keep, link("CSV", `${base}/export.csv`, `${stem}.csv`, "csv"), link("replay", `${base}/replay.json`, `${stem}-replay.json`, "replay"), link(".mat", `${base}/export.mat`, `${stem}.mat`, "mat"), del),
@@ -293,6 +293,13 @@ function allColumns(lab) {
 
 function authHeaders() {
   return token ? { Authorization: `Bearer ${token}` } : {};
+}
+
+/** The mark of a run of the shared `default` session: every browser lists it (docs/api.md, "Run library"). */
+function sharedBadge(testid) {
+  const badge = el("span", { class: "runs-shared", text: "shared", "data-testid": testid });
+  badge.title = "a run of the shared default session: every browser that opens the lab lists it, and may rename or delete it";
+  return badge;
 }
 
 /** The reference chip in the plots' head: its name and a button that drops it. */
