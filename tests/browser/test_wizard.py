@@ -250,7 +250,7 @@ def test_the_wizard_completes_all_8_steps_on_exp2_astw_with_the_trials_it_runs_i
 ) -> None:
     """From the paper's values at steps 1-3 (with which the live run falls), every step's tries
     run by the wizard from the step's start: steps 1-7 met, none asks to go on unmet, each try
-    labelled with the values it ran with; step 8 judged on its own trials."""
+    labelled with the values it ran with; step 8 met on its own trials."""
     sid, page, console = start_walk(lab, open_page)
     for n in range(1, 9):
         wait_step(page, n)
@@ -268,8 +268,8 @@ def test_the_wizard_completes_all_8_steps_on_exp2_astw_with_the_trials_it_runs_i
             for t in tries:  # ... which names the values it ran with
                 assert f"{key} = {t['values'][T.A + key]:.4g}" in t["label"] or key not in t["label"], t
             expect(page.get_by_test_id("wizard-readout")).to_contain_text(f"Trial ({tries[-1]['label']})")
+        met(page, True)  # step 8 too: km = 2 is satisfactory (tests/server/test_wizard_walk.py)
         if n < 8:
-            met(page, True)
             assert not go_next(page, n), f"step {n} asked to go on unmet"
     info = session_info(lab, sid)
     assert info["state"] == "paused" and info["t"] == pytest.approx(float(info["config"]["sim.duration"]))
@@ -277,5 +277,5 @@ def test_the_wizard_completes_all_8_steps_on_exp2_astw_with_the_trials_it_runs_i
         wizard = client.get(f"/api/sessions/{sid}/wizard").json()
     assert all(wizard["verdicts"][str(n)]["met"] for n in range(1, 8))
     assert wizard["chosen"]["4"][T.K_THETA] > wizard["chosen"]["1"][T.K_THETA]  # increased until it moved
-    assert wizard["tries"] and wizard["readout"]["explanation"]  # step 8 judged on its trials
+    assert wizard["readout"]["met"], wizard["readout"]["explanation"]  # step 8 met on its own trials
     assert not [e for e in console.errors if "wizard" in e or "pageerror" in e], console.errors
