@@ -30,6 +30,7 @@ import numpy as np
 
 from server.settings import WEB_DIR
 from server.view3d.geometry import Geometry
+from server.view3d.motion import PHI_RAISED
 from sim_core.engine import layout as Lo
 
 RECORD_COLUMNS = ("t", "theta1", "theta2", "theta2_dot", "tau", "push_force", "theta1d")
@@ -94,18 +95,8 @@ def _finite(v: Any) -> Any:
     return v
 
 
-def build_html(
-    rows: np.ndarray,
-    *,
-    config: Mapping[str, Any],
-    title: str,
-    meta: Mapping[str, Any],
-    events: Iterable[Mapping[str, Any]] = (),
-    dt: float,
-) -> str:
-    """The recording of ``rows`` (``RECORD_COLUMNS``; ``dt`` the control period, s) of a run
-    under ``config`` (its resolved configuration) as one HTML document."""
-    uplot_js, uplot_css, player_js, player_css = _assets()
+def _geometry(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The drawn sizes the player needs (m; the rod's raised angle in rad), as the live 3D's."""
     geom = Geometry.from_config(config)
     g = asdict(geom)
     for name in (
@@ -118,8 +109,30 @@ def build_html(
         "pivot_height",
         "wheel_y",
         "post_y",
+        "bob_r",
+        "hammer_len",
+        "hammer_x",
+        "hammer_y",
+        "hammer_z",
     ):
         g[name] = getattr(geom, name)
+    g["hammer_raised"] = PHI_RAISED  # rad: the mass's rod raised and held, as in the live 3D
+    return g
+
+
+def build_html(
+    rows: np.ndarray,
+    *,
+    config: Mapping[str, Any],
+    title: str,
+    meta: Mapping[str, Any],
+    events: Iterable[Mapping[str, Any]] = (),
+    dt: float,
+) -> str:
+    """The recording of ``rows`` (``RECORD_COLUMNS``; ``dt`` the control period, s) of a run
+    under ``config`` (its resolved configuration) as one HTML document."""
+    uplot_js, uplot_css, player_js, player_css = _assets()
+    g = _geometry(config)
     data = {
         "version": 1,
         "title": title,

@@ -45,8 +45,14 @@
   // ------------------------------------------------------------------ 3D drawing
   const canvas = $("rec-view");
   const ctx = canvas.getContext("2d");
-  const cam = { az: Math.atan2(-0.8, -0.6), el: 0.32, dist: 2.3 * (G.pivot_height + G.reach) };
-  const LOOK = [0, 0, 0.55 * (G.pivot_height + G.reach)];
+  // the live 3D's camera (server/view3d/geometry.py's Geometry.camera): the whole testbed, the
+  // swinging mass's gantry included, from the front and the side the mass comes from
+  const cam = { az: Math.atan2(-0.8, -0.6), el: Math.asin(0.2 / Math.hypot(0.6, 0.8, 0.2)), dist: 1.8 * G.hammer_z };
+  const LOOK = [0, 0, 0.5 * G.hammer_z];
+  const STEEL = [173, 181, 189]; // server/view3d/client.py's colours
+  const BOB = [201, 42, 42];
+  const TORQUE = [47, 158, 68];
+  const parts = { mass: null, phi: 0, arc: 0 }; // what the last frame drew: the mass's centre (px), the rod's angle and the torque arc's extent (rad)
   const LIGHT = norm([-1, -2, 3]);
 
   function norm(v) {
@@ -119,6 +125,71 @@
     faces.push({ pts, n: fr.dir([0, side, 0]), rgb, bias });
   }
 
+  /** A ball of radius `r` at `c` in frame `fr`, as latitude-longitude quads. */
+  function ball(faces, fr, c, r, rgb, seg = 10) {
+    const at = (u, v) => [c[0] + r * Math.sin(u) * Math.cos(v), c[1] + r * Math.sin(u) * Math.sin(v), c[2] + r * Math.cos(u)];
+    for (let a = 0; a < seg / 2; a++) {
+      for (let b = 0; b < seg; b++) {
+        const [u0, u1, v0, v1] = [(2 * Math.PI * a) / seg, (2 * Math.PI * (a + 1)) / seg, (2 * Math.PI * b) / seg, (2 * Math.PI * (b + 1)) / seg];
+        const n = norm(sub(at((u0 + u1) / 2, (v0 + v1) / 2), c));
+        faces.push({ pts: [at(u0, v0), at(u1, v0), at(u1, v1), at(u0, v1)].map((p) => fr.pt(p)), n: fr.dir(n), rgb, bias: 0 });
+      }
+    }
+  }
+
+  /** The rod angle (rad from hanging straight) at which the mass touches the body at the push
+   * height, the mass coming from `side` (-1: -x): server/view3d/motion.py's Track.contact_angle. */
+  function contactAngle(th1, side) {
+    const h = G.push_height;
+    const cx = h * Math.sin(th1) + side * (G.body_w / 2 + G.bob_r) * Math.cos(th1);
+    const cz = h * Math.cos(th1) - side * (G.body_w / 2 + G.bob_r) * Math.sin(th1);
+    return Math.atan2(cx - side * G.hammer_x, h + G.hammer_len - cz);
+  }
+
+  /** The swinging mass on its gantry (server/view3d/client.py's _add_hammer), posed as
+   * motion.py's still_pose: against the body while the logged push force is not zero, else
+   * raised and held on the side a positive push comes from. Returns the rod's angle (rad). */
+  function hammer(faces, th1, force) {
+    const side = force >= 0 ? -1 : 1;
+    const phi = force ? contactAngle(th1, side) : side * G.hammer_raised;
+    const root = frame(0, [side * G.hammer_x, G.hammer_y, G.hammer_z], null);
+    const gy = G.post_y + 0.1 - G.hammer_y; // the gantry's post behind the mass's plane
+    box(faces, root, [0, gy, -G.hammer_z / 2], [0.025, 0.025, G.hammer_z], STEEL);
+    box(faces, root, [0, gy / 2, 0], [0.02, gy + 0.01, 0.02], STEEL);
+    const swing = frame(-phi, [0, 0, 0], root);
+    box(faces, swing, [0, 0, -G.hammer_len / 2], [0.008, 0.008, G.hammer_len], STEEL);
+    ball(faces, swing, [0, 0, -G.hammer_len], G.bob_r, BOB);
+    parts.mass = project(camera(), swing.pt([0, 0, -G.hammer_len])).slice(0, 2);
+    return phi;
+  }
+
+  /** The torque arc around the wheel (server/view3d/geometry.py's torque_arc): it turns the way
+   * the torque turns the wheel, its extent 0.85 turn x tanh(|tau| / (2 torque_scale)). */
+  function torqueArc(c, pend, tau) {
+    const extent = 0.85 * 2 * Math.PI * Math.tanh(Math.abs(tau) / (2 * G.torque_scale));
+    parts.arc = Number.isFinite(extent) && extent >= 1e-3 ? Math.sign(tau) * extent : 0;
+    if (!parts.arc) return;
+    const r = 1.15 * G.r_outer;
+    const centre = [0, G.wheel_y - G.wheel_width / 2 - 0.01, G.L1];
+    const at = (a) => project(c, pend.pt([centre[0] + r * Math.sin(a), centre[1], centre[2] + r * Math.cos(a)]));
+    ctx.strokeStyle = `rgb(${TORQUE.join(",")})`;
+    ctx.lineWidth = 3;
+    ctx.beginPath();
+    for (let k = 0; k <= 24; k++) {
+      const p = at((parts.arc * k) / 24);
+      if (k === 0) ctx.moveTo(p[0], p[1]);
+      else ctx.lineTo(p[0], p[1]);
+    }
+    const tip = at(parts.arc);
+    const back = at(parts.arc - Math.sign(tau) * 0.25);
+    const ang = Math.atan2(tip[1] - back[1], tip[0] - back[0]);
+    ctx.moveTo(tip[0] - 10 * Math.cos(ang - 0.5), tip[1] - 10 * Math.sin(ang - 0.5));
+    ctx.lineTo(tip[0], tip[1]);
+    ctx.lineTo(tip[0] - 10 * Math.cos(ang + 0.5), tip[1] - 10 * Math.sin(ang + 0.5));
+    ctx.stroke();
+    ctx.lineWidth = 1;
+  }
+
   function drawScene(i) {
     const c = camera();
     const W = canvas.width;
@@ -168,6 +239,8 @@
       const mark = frame(a, [0.55 * G.r_outer * Math.sin(a), -ww / 2 - 0.003, 0.55 * G.r_outer * Math.cos(a)], wheel);
       box(faces, mark, [0, 0, 0], [0.16 * G.r_outer, 0.002, 0.8 * G.r_outer], m === 0 ? [232, 89, 12] : [248, 249, 250], 0.004);
     }
+    const force = N ? col.push_force[i] : 0;
+    parts.phi = hammer(faces, Number.isFinite(th1) ? th1 : 0, Number.isFinite(force) ? force : 0);
     // painter's algorithm over the faces turned towards the camera
     const drawn = [];
     for (const f of faces) {
@@ -188,8 +261,8 @@
       ctx.strokeStyle = d.fill;
       ctx.stroke();
     }
+    torqueArc(c, pend, N ? col.tau[i] : 0);
     // the push (the swinging mass's or a push by mouse): an arrow at its height, with its value
-    const force = N ? col.push_force[i] : 0;
     if (Number.isFinite(force) && force !== 0) {
       const h = pushHeight(T[i]);
       const y = G.wheel_y - ww / 2 - 0.03;
@@ -383,6 +456,6 @@
     setTime: (t) => setIndex(indexAt(t)),
     setIndex,
     play: () => setPlaying(true),
-    state: () => ({ index, t: N ? T[index] : 0, theta1: N ? col.theta1[index] : 0, playing, frames }),
+    state: () => ({ index, t: N ? T[index] : 0, theta1: N ? col.theta1[index] : 0, playing, frames, parts: { ...parts } }),
   };
 })();
