@@ -16,7 +16,7 @@ the y axis, ``theta1 = 0`` upright, positive towards +x):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -144,6 +144,36 @@ class Geometry:
         # wheel's face and the mass hitting the body are in view; +x is to the right
         pos = (-0.6 * d, -0.8 * d, 0.5 * top + 0.2 * d)
         return pos, look
+
+
+def framing_camera(
+    geom: Geometry, xs: Sequence[float], fov: float, aspect: float, fill: float = 0.9
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """A camera (position, look-at) looking as :meth:`Geometry.camera` does that frames the
+    testbed and pendulums pivoted at x = ``xs`` (m: ghosts beside it), each within ``fill`` of
+    the view's half-width and half-height for a vertical field of view ``fov`` (rad) and a
+    width/height ``aspect``; never closer than :meth:`Geometry.camera`."""
+    pos0, look0 = (np.asarray(v, dtype=float) for v in geom.camera())
+    f = (look0 - pos0) / np.linalg.norm(look0 - pos0)
+    r = np.cross(f, (0.0, 0.0, 1.0))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    reach, h = geom.reach, geom.pivot_height
+    ys = (geom.wheel_y - geom.wheel_width, geom.post_y)
+    pts = [(x + dx, y, z) for x in (0.0, *xs) for dx in (-reach, reach) for y in ys for z in (0.0, h + reach)]
+    pts += [(sx * (geom.hammer_x + geom.bob_r), y, z) for sx in (-1, 1) for y in ys for z in (0.0, geom.hammer_z)]
+    box = np.asarray(pts)
+    look = look0.copy()
+    look[0] = 0.5 * (box[:, 0].min() + box[:, 0].max())
+    rel = box - look
+    tan_v = math.tan(fov / 2) * fill
+    tan_h = tan_v * aspect
+    # a point at offsets (a along r, b along u, c along f) from the look-at point is in view
+    # from distance D when |a| <= tan_h (D + c) and |b| <= tan_v (D + c)
+    need = np.maximum(np.abs(rel @ r) / tan_h, np.abs(rel @ u) / tan_v) - rel @ f
+    dist = max(float(np.linalg.norm(look0 - pos0)), float(need.max()))
+    pos = look - dist * f
+    return (float(pos[0]), float(pos[1]), float(pos[2])), (float(look[0]), float(look[1]), float(look[2]))
 
 
 def torque_arc(tau: float, geom: Geometry, n: int = 24) -> np.ndarray:

@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from server.view3d.geometry import framing_camera
+
 GHOST = (134, 142, 150)  # grey, RGB 0-255 (unlike the live body's blue)
 GHOST_WHEEL = (173, 181, 189)
 REFERENCE = (214, 51, 108)  # a kept reference run: magenta, as the plots' reference trace
@@ -119,6 +121,7 @@ _pages: dict[tuple[str, str], set[int]] = {}  # (session, page) -> connected vis
 _page_seen: dict[tuple[str, str], float] = {}  # (session, page) -> when its last 3D view left
 # per viser client: {(session, page, kind): (version drawn, node handles)}
 _drawn: dict[int, dict[tuple[str, str | None, str], tuple[int, list[dict[str, Any]]]]] = {}
+_framed: dict[int, int] = {}  # per viser client: how many ghosts its camera was last framed for
 
 
 def trace(label: str, t: Iterable[float], theta1: Iterable[float], theta2: Iterable[float] | None) -> dict[str, Any]:
@@ -324,23 +327,45 @@ def draw(
         _remove(drawn.pop(key)[1])
     first = 0
     for key in sorted(wanted, key=lambda k: wanted[k].version):
-        gs = wanted[key]
-        if key not in drawn:
-            drawn[key] = (gs.version, _build(client, geom, gs, first))
-        first += len(gs.runs)
-        t, states = gs.at(t_live)
-        nodes_of = drawn[key][1]
-        if nodes_of and nodes_of[0].get("_states") != states:  # unchanged (paused): nothing sent, nothing redrawn
-            with client.atomic():
-                for nodes, (th1, th2) in zip(nodes_of, states, strict=True):
-                    nodes["frame"].wxyz = _quat_y(th1)
-                    nodes["wheel"].wxyz = _quat_y(th2)
-            nodes_of[0]["_states"] = states
-        with _lock:
-            gs.frames += 1
-            gs.shown_t = t
+        first += _draw_set(client, geom, drawn, key, wanted[key], first, t_live)
+    if _framed.get(cid, 0) != first:  # ghosts came or went: the camera frames them all (none: the testbed)
+        _frame(client, geom, first)
+        _framed[cid] = first
+
+
+def _draw_set(client: Any, geom: Any, drawn: dict[Any, Any], key: Any, gs: GhostSet, first: int, t_live: float) -> int:
+    """Draw ghost set ``gs`` (its pendulums from the ``first``-th place on) at the live time ``t_live``;
+    returns how many pendulums it has."""
+    if key not in drawn:
+        drawn[key] = (gs.version, _build(client, geom, gs, first))
+    t, states = gs.at(t_live)
+    nodes_of = drawn[key][1]
+    if nodes_of and nodes_of[0].get("_states") != states:  # unchanged (paused): nothing sent, nothing redrawn
+        with client.atomic():
+            for nodes, (th1, th2) in zip(nodes_of, states, strict=True):
+                nodes["frame"].wxyz = _quat_y(th1)
+                nodes["wheel"].wxyz = _quat_y(th2)
+        nodes_of[0]["_states"] = states
+    with _lock:
+        gs.frames += 1
+        gs.shown_t = t
+    return len(gs.runs)
+
+
+def _frame(client: Any, geom: Any, count: int) -> None:
+    """Point ``client``'s camera at the testbed and its ``count`` ghosts (:func:`framing_camera`
+    for the client's own field of view and aspect; none: :meth:`Geometry.camera`)."""
+    camera = client.camera
+    if count:
+        pos, look = framing_camera(geom, [_offset(i) for i in range(count)], camera.fov, camera.aspect)
+    else:
+        pos, look = geom.camera()
+    with client.atomic():
+        camera.position = pos  # moves the look-at point along: set it after
+        camera.look_at = look
 
 
 def forget(client_id: int) -> None:
     """Drop what was drawn for a disconnected viser client."""
     _drawn.pop(int(client_id), None)
+    _framed.pop(int(client_id), None)

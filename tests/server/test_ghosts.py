@@ -13,11 +13,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from server.view3d import ghosts
 from server.view3d.client import ClientScene
+from server.view3d.geometry import Geometry
 from server.view3d.motion import SceneInput
 from server.view3d.scene import SceneManager
 from sim_core import resolve
@@ -36,6 +38,7 @@ class FakeHandle:
     text: str
     visible: bool
     points: Any
+    position: tuple[float, float, float]
 
     def __init__(self, name: str) -> None:
         self.name = name
@@ -61,6 +64,7 @@ class FakeScene:
 
         def add(name: str, *args: Any, **kw: Any) -> FakeHandle:
             h = FakeHandle(name)
+            h.position = kw.get("position", (0.0, 0.0, 0.0))
             self.nodes[name] = h
             return h
 
@@ -70,10 +74,21 @@ class FakeScene:
         return {n: h for n, h in self.nodes.items() if n.startswith(prefix) and not h.removed}
 
 
+class FakeCamera:
+    """A viser client's camera: its view as the browser reports it, where the server points it."""
+
+    def __init__(self) -> None:
+        self.fov = math.radians(75.0)  # viser's default vertical field of view
+        self.aspect = 1.25  # width / height of the 3D pane
+        self.position: tuple[float, float, float] | None = None
+        self.look_at: tuple[float, float, float] | None = None
+
+
 class FakeClient:
     def __init__(self, client_id: int) -> None:
         self.client_id = client_id
         self.scene = FakeScene()
+        self.camera = FakeCamera()
 
     @contextmanager
     def atomic(self) -> Iterator[None]:
@@ -324,3 +339,41 @@ def test_a_session_keeps_at_most_max_sets_ghost_sets(clock: Clock) -> None:
         reference(page=f"page{i:06d}")
     pages = [g.page for g in ghosts.sets_of("s1")]
     assert len(pages) == ghosts.MAX_SETS and pages[-1] == f"page{ghosts.MAX_SETS + 4:06d}"  # the newest kept
+
+
+def _in_view(camera: FakeCamera, points: np.ndarray) -> np.ndarray:
+    """Each point's screen coordinates in [-1, 1]^2 when in view (a pinhole camera at the
+    camera's position looking at its look-at point, z up): rows (x, y, depth)."""
+    eye, look = np.asarray(camera.position), np.asarray(camera.look_at)
+    f = (look - eye) / np.linalg.norm(look - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = points - eye
+    depth = d @ f
+    tan_v = math.tan(camera.fov / 2)
+    return np.stack([(d @ r) / (depth * tan_v * camera.aspect), (d @ u) / (depth * tan_v), depth], axis=1)
+
+
+def test_compare_ghosts_are_framed_by_the_camera_not_clipped_at_the_view_s_edge(clock: Clock) -> None:
+    """Issue 30 point 10: four compare ghosts beside the live pendulum (two each side, the -x ones
+    nearer the camera) all inside the view, upright or lying flat; gone, the camera frames the testbed."""
+    geom = Geometry.from_config(CFG)
+    runs = [ghosts.trace(name, [0.0, 1.0], [0.0, 0.0], None) for name in ("stw", "smc", "rise", "lqr")]
+    ghosts.set_ghosts("s1", runs, kind="compare", source="c1", duration=1.0, page=PAGE_A, preset=PRESET)
+    client = FakeClient(7)
+    ghosts.draw(client, "s1", geom, 0.0, page=PAGE_A, preset=PRESET)
+    pivots = [h.position for n, h in client.scene.nodes.items() if n.count("/") == 3 and n.startswith("/ghosts/")]
+    assert len(pivots) == 4
+    corners = []  # each ghost upright and lying either way: its reach around its pivot, both faces
+    for x, _, z in pivots:
+        for dx, dz in ((0.0, geom.reach), (-geom.reach, 0.0), (geom.reach, 0.0)):
+            corners += [(x + dx, y, z + dz) for y in (geom.wheel_y - geom.wheel_width / 2, geom.body_d / 2)]
+    seen = _in_view(client.camera, np.asarray(corners))
+    assert np.all(seen[:, 2] > 0) and np.all(np.abs(seen[:, :2]) <= 1.0), seen
+    default = FakeCamera()
+    default.position, default.look_at = geom.camera()
+    assert np.any(np.abs(_in_view(default, np.asarray(corners))[:, :2]) > 1.0)  # the testbed's framing clips them
+    ghosts.clear_ghosts("s1")
+    ghosts.draw(client, "s1", geom, 0.0, page=PAGE_A, preset=PRESET)
+    assert (client.camera.position, client.camera.look_at) == geom.camera()
