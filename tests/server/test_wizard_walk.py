@@ -86,3 +86,42 @@ def test_the_wizard_completes_all_8_steps_on_exp2_astw_from_the_papers_values(cl
     shown = re.search(r"IAE ([0-9.]+) rad s > 0.2 rad s", text)
     assert shown and float(shown.group(1)) == pytest.approx(_iae(log), rel=0.01), text
     assert "Try a km between" in text, text
+    check_the_documented_figures(view, reading, tries8)
+
+
+def check_the_documented_figures(view: dict[str, Any], reading: str, tries8: list[dict[str, Any]]) -> None:
+    """docs/api.md's figures of this walk and of step 8's window, each computed again here."""
+    doc = " ".join((Path(__file__).resolve().parents[2] / "docs" / "api.md").read_text().split())
+    chosen = {k.removeprefix(T.A): v for n in range(4, 8) for k, v in view["chosen"][str(n)].items()}
+    kept = ", ".join(f"{k} {chosen[k]:.4g}" for k in ("Theta", "omega1", "gamma1", "eps", "eta"))
+    assert (
+        f"all 8 steps are met: {kept}, then km = 1 fails on IAE alone ({tries8[0]['metrics']['iae']:.3g} rad s)" in doc
+    )
+    m = tries8[-1]["metrics"]
+    assert (
+        f"km = {kms_text(tries8[-1])} is satisfactory (IAE {m['iae']:.3g} rad s, chattering {m['chattering']:.3g} N m/s, "
+        f"settling {m['settling_time']:.3g} s, recovery {m['recovery_time']:.3g} s, never saturated)" in doc
+    ) and m["saturated_fraction"] == 0.0
+
+    def run(km: float, seed: int | None = None) -> np.ndarray:
+        extra = {} if seed is None else {"sim.seed": seed}
+        return _kept_run(view, reading, 7, **{T.K_KM: km, T.K_K1_0: km + 1.0}, **extra)
+
+    low = run(1.5)
+    assert _iae(low) <= IAE_LIMIT and _chattering(low) <= CHATTERING_LIMIT and "(km = 1.5 is satisfactory)" in doc
+    assert f"(km = 2.6: {_chattering(run(2.6)):.3g} N m/s; km = 4: {_chattering(run(4.0)):.3g} N m/s)" in doc
+    high = run(8.0)
+    saturated = 100 * float(np.mean(high[:, Lo.L_SAT] != 0.0))
+    assert (
+        f"from km = 8 on the 12 V motor saturates ({saturated:.2g} % of the run, {_chattering(high):.3g} N m/s)" in doc
+    )
+    for seed in range(10):  # km = 1 too little, 2 satisfactory, 3 and 4 too much, on every seed
+        logs = [run(km, seed) for km in (1.0, 2.0, 3.0, 4.0)]
+        assert _iae(logs[0]) > IAE_LIMIT and _chattering(logs[0]) <= CHATTERING_LIMIT, seed
+        assert _iae(logs[1]) <= IAE_LIMIT and _chattering(logs[1]) <= CHATTERING_LIMIT, seed
+        assert all(_chattering(log) > CHATTERING_LIMIT for log in logs[2:]), seed
+
+
+def kms_text(try8: dict[str, Any]) -> str:
+    """``2 (k1(0) = 3)``: a step-8 try's km and k1(0) as the docs write them."""
+    return f"{try8['values'][T.K_KM]:.4g} (k1(0) = {try8['values'][T.K_K1_0]:.4g})"
