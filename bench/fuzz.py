@@ -28,6 +28,7 @@ BEYOND_SCHEMA: dict[str, str] = {
     # the 422's msg says -> the operation's schema (its descriptions) says
     "must be smaller than": "plant.wheel_r_inner must be smaller than plant.wheel_r_outer",  # one key against another
     "must not be before": "disturbance.d_t1 must not be before disturbance.d_t0",  # the same
+    "is before t0": "t1 >= t0",  # a time window's end before its start (two query parameters)
     "Riccati": "Riccati",  # LQR weights whose Riccati equation has no stabilizing solution
     "inertia": "inertia",  # a plant whose inertia about the pivot is 0 (a sum of several keys)
     "is outside the run": "outside the run",  # a time or step beyond the run's present (the run's state)
@@ -176,6 +177,24 @@ FIELD_NAMES = (
 """Field names of the request bodies, so raw bodies reach past 'unknown key'."""
 
 
+def documented(doc: dict[str, Any], method: str, path: str) -> str:
+    """The text of operation ``method path`` of the OpenAPI document ``doc`` with every component
+    it refers to (recursively): where its rules are documented."""
+    import json
+
+    seen: set[str] = set()
+    parts: list[str] = []
+    todo: list[Any] = [doc["paths"][path][method.lower()]]
+    while todo:
+        text = json.dumps(todo.pop())
+        parts.append(text)
+        for ref in re.findall(r'"\$ref": "#/components/schemas/([^"]+)"', text):
+            if ref not in seen:
+                seen.add(ref)
+                todo.append(doc["components"]["schemas"][ref])
+    return "\n".join(parts)
+
+
 class _Sender:
     """Sends cases to the lab on one HTTP session and counts their answers in ``report``, until
     ``requests`` were sent or ``time_limit`` s passed (then it sends nothing more)."""
@@ -190,24 +209,10 @@ class _Sender:
         self.document: dict[str, Any] | None = None  # /openapi.json, read when first needed
 
     def documented(self, method: str, path: str) -> str:
-        """The text of operation ``method path`` of ``/openapi.json`` with every component it
-        refers to (recursively): where its rules are documented."""
-        import json
-
+        """:func:`documented` in the lab's ``/openapi.json`` (read once)."""
         if self.document is None:
             self.document = self.session.get(f"{self.base_url}/openapi.json", timeout=60).json()
-        doc = self.document
-        seen: set[str] = set()
-        parts: list[str] = []
-        todo: list[Any] = [doc["paths"][path][method.lower()]]
-        while todo:
-            text = json.dumps(todo.pop())
-            parts.append(text)
-            for ref in re.findall(r'"\$ref": "#/components/schemas/([^"]+)"', text):
-                if ref not in seen:
-                    seen.add(ref)
-                    todo.append(doc["components"]["schemas"][ref])
-        return "\n".join(parts)
+        return documented(self.document, method, path)
 
     def more(self) -> bool:
         """True while the budget (requests, time) is not spent."""

@@ -25,7 +25,9 @@ from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
 
-TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
+TimeQuery = Annotated[
+    float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s (t1 >= t0: 422 otherwise)")
+]
 LostQuery = Annotated[
     Literal["refuse", "skip"],
     Query(description="rows the run library lost: refuse (410 with their range) or skip (export the others)"),

@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from typing import Annotated, Any
+from typing import Any
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, HTTPException, status
 from fastapi.responses import HTMLResponse
 from starlette.requests import HTTPConnection
 
 from server.api.deps import OwnerDep, SessionDep
-from server.api.export import LostQuery
+from server.api.export import LostQuery, TimeQuery
 from server.api.validation import validation_error
 from server.jobs.reads import run_grid_parts
 from server.jobs.readwork import RunSpan
@@ -31,8 +31,6 @@ from sim_core.runlib import UnknownRunError
 from sim_core.runlib.damage import reading
 
 router = APIRouter(tags=["recording"])
-
-TimeQuery = Annotated[float | None, Query(ge=0.0, allow_inf_nan=False, description="simulation time, s")]
 
 
 def _answer(doc: str, filename: str) -> HTMLResponse:

@@ -9,6 +9,8 @@ from typing import Any
 import jsonschema_rs
 from fastapi.testclient import TestClient
 
+from bench.fuzz import BEYOND_SCHEMA, documented
+
 # (request model in components.schemas, method, path, body)
 REFUSED: list[tuple[str, str, str, Any]] = [
     ("CompareRequest", "POST", "/api/compare", {"preset": "exp2-astw", "controllers": [""]}),
@@ -100,3 +102,54 @@ def test_a_replay_document_s_fields_are_in_the_schema_and_its_rules_beyond_it_in
     text = str(doc["components"]["schemas"])
     for rule in ("plant.wheel_r_inner must be smaller than plant.wheel_r_outer", "Riccati", "16.0", "in order"):
         assert rule in text, rule  # the rules JSON Schema cannot state, said where they apply
+
+
+UNSOLVABLE_LQR = {"controller.lqr.q_theta1": 0.0, "controller.lqr.q_theta1_dot": 0.0, "controller.lqr.q_wheel": 0.0}
+"""LQR weights valid one by one (each >= 0) whose Riccati equation has no stabilising solution."""
+
+
+def _refused_by_a_documented_rule(doc: dict[str, Any], method: str, path: str, answer: Any) -> None:
+    """``answer`` is a 422 by one of bench/fuzz.py's rules beyond JSON Schema, and operation
+    ``method path`` documents that rule (what the fuzz run's positive-data check admits)."""
+    assert answer.status_code == 422, (method, path, answer.text)
+    rule = next((r for r in BEYOND_SCHEMA if r in answer.text), None)
+    assert rule is not None, (method, path, answer.text, "refused by a rule the fuzz run does not know")
+    assert BEYOND_SCHEMA[rule] in documented(doc, method, path), (method, path, rule, "not in its schema")
+
+
+def test_a_time_window_ending_before_it_starts_is_refused_by_a_rule_every_windowed_read_documents(
+    client: TestClient,
+) -> None:
+    doc = client.get("/openapi.json").json()
+    windowed = [
+        (method, path, op)
+        for path, ops in doc["paths"].items()
+        for method, op in ops.items()
+        if {"t0", "t1"} <= {p["name"] for p in op.get("parameters", [])}
+    ]
+    assert {path for _m, path, _op in windowed} >= {
+        "/api/sessions/{session_id}/rows",
+        "/api/sessions/{session_id}/export.csv",
+        "/api/sessions/{session_id}/recording.html",
+    }
+    window = {"t0": 2.0, "t1": 1.0}
+    for method, path, op in windowed:
+        for p in op["parameters"]:
+            if p["name"] in window:  # each bound valid by its own schema
+                assert jsonschema_rs.validator_for(p["schema"]).is_valid(window[p["name"]]), (path, p)
+        if "{run_id}" in path:
+            continue  # an unknown run is 404 first; the stored run's rows use the session rows' parameters
+        url = path.replace("{session_id}", "default")
+        _refused_by_a_documented_rule(doc, method, path, client.request(method.upper(), url, params=window))
+
+
+def test_lqr_weights_without_a_riccati_solution_are_refused_by_a_rule_the_schema_states(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    body = {"controller": "lqr", "params": UNSOLVABLE_LQR}
+    assert _validator(doc, "CreateSessionRequest").is_valid(body)
+    _refused_by_a_documented_rule(doc, "post", "/api/sessions", client.post("/api/sessions", json=body))
+    created = client.post("/api/sessions", json={"controller": "lqr"})
+    assert created.status_code == 201, created.text
+    path = "/api/sessions/{session_id}/params"
+    answer = client.patch(f"/api/sessions/{created.json()['id']}/params", json=UNSOLVABLE_LQR)
+    _refused_by_a_documented_rule(doc, "patch", path, answer)
