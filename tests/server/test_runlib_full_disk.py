@@ -11,9 +11,12 @@ disk is full") and raises it again.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import logging
 import re
+import sqlite3
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -240,6 +243,49 @@ def test_the_writer_holds_a_refused_write_in_order_and_gives_it_up_only_at_close
     writer.close(timeout=10)
     assert writer.dropped_rows == 4096 and writer.queued_bytes == 0 and writer.failures == 2
     library.limit_pages(None)
+    library.close()
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "error",
+    [
+        sqlite3.OperationalError("disk I/O error"),  # SQLITE_IOERR
+        sqlite3.DatabaseError("database disk image is malformed"),  # a damaged file
+        OSError(errno.EIO, "Input/output error"),
+    ],
+    ids=["io-error", "damaged-file", "os-eio"],
+)
+def test_an_io_error_or_a_damaged_file_is_held_said_once_and_written_when_it_works_again(
+    tmp_path: Path, error: Exception, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Not only a full disk: any refusal of the disk holds the rows in order, sets the failure
+    (what the session's reason and the health show) and logs one line for the episode."""
+    library = RunLibrary(tmp_path / "runs.sqlite")
+    writer = CheckpointWriter(library, max_queue_bytes=2**22, retry_interval=0.01)  # 4 MiB: both checkpoints
+    rows = headless_rows(2 * 4096)
+    run_id = library.begin_run(dt=1e-3, config={})
+    append_blocks, broken = library.append_blocks, threading.Event()
+    broken.set()
+
+    def refusing(*args: Any, **kwargs: Any) -> Any:
+        if broken.is_set():
+            raise error
+        return append_blocks(*args, **kwargs)
+
+    monkeypatch.setattr(library, "append_blocks", refusing)
+    with caplog.at_level(logging.WARNING, logger="iwip.runlib"):
+        assert writer.submit_rows(run_id, 0, rows[:4096]) and writer.submit_rows(run_id, 4096, rows[4096:])
+        assert wait_for(lambda: writer.refusals >= 5, timeout=10)
+        assert writer.failure is not None and writer.failure.error == str(error)
+        assert writer.queued_bytes == rows.nbytes and writer.flush(timeout=1) is False  # both held
+        broken.clear()
+        assert writer.flush(timeout=10) and writer.failure is None
+    levels = [r.levelno for r in caplog.records]
+    assert levels == [logging.ERROR, logging.WARNING], [r.getMessage() for r in caplog.records]  # fails, works again
+    assert (writer.errors, writer.failures, writer.dropped_rows) == (0, 1, 0)
+    assert np.array_equal(library.rows(run_id), rows, equal_nan=True)
+    writer.close(timeout=10)
     library.close()
 
 
