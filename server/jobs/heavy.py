@@ -109,9 +109,8 @@ def iter_offloaded(fn: Callable[..., T], calls: Iterable[tuple[Any, ...]]) -> It
         for _ in range(AHEAD + 1):
             submit()
         while pending:
-            out = pending.popleft().result()
-            submit()
-            yield out
+            yield pending.popleft().result()
+            submit()  # after the part is given: never more than AHEAD + 1 held
     finally:
         for future in pending:
             future.cancel()

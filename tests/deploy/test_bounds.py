@@ -1,9 +1,9 @@
 """nginx's bounds in front of a lab process (deploy/nginx/iwip-lab.conf, docs/deployment.md): a
 client address beyond ``limit_conn`` gets 503 and a body beyond ``client_max_body_size`` 413
-before it is sent, each as JSON naming the bound, while another client is served; a body that
-does not come and a head never finished are closed (nginx logs them as 408, sends nothing).
-The shipped file runs with three values lowered so the test is short: 20 connections per
-address, 2 s for a head, 5 s between two reads of a body.
+before it is sent (a chunked one: once it passes the limit), each as JSON naming the bound,
+while another client is served; a body that does not come and a head never finished are
+closed (nginx logs them as 408, sends nothing). The shipped file runs with three values lowered
+so the test is short: 20 connections per address, 2 s for a head, 5 s between two reads of a body.
 """
 
 from __future__ import annotations
@@ -50,6 +50,12 @@ def _answer(sock: socket.socket) -> bytes:
     return got
 
 
+def _chunked(size: int) -> bytes:
+    """A chunked request body of ``size`` bytes (64 KiB chunks) and its last chunk."""
+    chunk = b"x" * 65536
+    return b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(size // len(chunk))) + b"0\r\n\r\n"
+
+
 def _detail(answer: bytes) -> str:
     detail: str = json.loads(answer.split(b"\r\n\r\n", 1)[1])["detail"]
     return detail
@@ -73,6 +79,13 @@ def test_nginx_caps_a_client_times_out_its_bodies_and_refuses_a_large_one(tmp_pa
                 large.sendall(f"{head}Content-Length: {100 * 2**20}\r\n\r\n".encode())  # the body never sent
                 answer = _answer(large)
             assert answer.startswith(b"HTTP/1.1 413 ") and "client_max_body_size" in _detail(answer)
+            with socket.create_connection(("127.0.0.1", front), timeout=60) as streamed:
+                try:  # 2 MiB sent chunked, no Content-Length: refused once the limit is passed
+                    streamed.sendall(f"{head}Transfer-Encoding: chunked\r\n\r\n".encode() + _chunked(2 * 2**20))
+                except OSError:  # closed by nginx after its 413
+                    pass
+                answer = _answer(streamed)
+            assert answer.startswith(b"HTTP/1.1 413 ") and "client_max_body_size" in _detail(answer), answer[:200]
 
             held = [socket.create_connection(("127.0.0.1", front), timeout=60) for _ in range(OPENED)]
             try:

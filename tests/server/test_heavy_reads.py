@@ -11,7 +11,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -368,3 +368,23 @@ def test_a_history_waiting_for_the_busy_worker_is_not_dropped_as_a_stalled_clien
         assert end >= 8_000 and same(rows[:8_000], twin.log)  # whole: the server was behind, not the client
     finally:
         busy.join()
+
+
+def test_a_streamed_read_holds_at_most_three_parts_in_the_lab_at_once() -> None:
+    """docs/api.md's memory per request: JSON rows and CSV hold at most 3 parts in flight (the
+    one being sent and ``AHEAD`` formatted ahead in the worker), however long the read."""
+    from server.jobs import heavy
+
+    drawn = 0
+
+    def parts() -> Iterator[tuple[bytes]]:
+        nonlocal drawn
+        for i in range(1, 21):
+            drawn += 1
+            yield (b"x" * i,)
+
+    sent: list[int] = []
+    for size in heavy.iter_offloaded(len, parts()):
+        assert drawn - len(sent) <= 3, f"{drawn - len(sent)} parts held at once"
+        sent.append(size)
+    assert sent == list(range(1, 21)) and heavy.AHEAD + 1 == 3
