@@ -126,7 +126,7 @@ def test_a_run_on_a_disk_that_fills_and_empties_again_loses_no_row(
         assert missing["lost"] is False and 0 < missing["first_step"] < missing["stop_step"] <= s.sim.log_start
         bundle = lab.client.get("/api/sessions/default/bundle.zip")  # whole or refused, as the CSV
         assert bundle.status_code == 409 and bundle.json()["missing"]["lost"] is False, bundle.text
-        for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html"):  # never a silent gap
+        for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html", "export.mat"):  # no gap
             answer = lab.client.get(f"/api/sessions/default/{read}")
             assert answer.status_code == 409 and answer.json()["missing"] == missing, (read, answer.text)
         newest = lab.client.get("/api/sessions/default/rows", params={"t0": s.sim.t - 0.5})  # in memory: served
@@ -177,7 +177,7 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     assert s.reason is not None and s.reason.startswith(f"{RECORDING}lost steps {first_lost}-")
     start = s.sim.log_start  # (rows the library lost that are still in memory are served from there)
     n_lost = sum(max(0, min(b, start) - a) for a, b in merged(rec.lost_ranges))
-    for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html"):  # the session's reads: 410
+    for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html", "export.mat"):  # 410
         answer = lab.client.get(f"/api/sessions/default/{read}")
         assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == first_lost, (read, answer.text)
     kept = lab.client.get("/api/sessions/default/rows", params={"max_points": 1_000_000, "lost": "skip"}).json()
@@ -207,7 +207,7 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == a, answer.text
     answer = lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "skip"})
     assert answer.status_code == 200 and answer.text.count("\n") == len(steps) + 1
-    for read in ("rows", "rows?format=binary", "recording.html"):  # the stored run's reads: 410 naming the range
+    for read in ("rows", "rows?format=binary", "recording.html", "export.mat"):  # the stored run's: 410, the range
         answer = lab.client.get(f"/api/runs/{run_id}/{read}")
         assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == a, (read, answer.text)
     answer = lab.client.get(f"/api/runs/{run_id}/rows", params={"max_points": 1_000_000, "lost": "skip"})
