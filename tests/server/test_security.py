@@ -201,6 +201,11 @@ def test_host_is_one_exact_host_in_every_mode(client: TestClient, guarded: TestC
         assert r.status_code == 403 and "Host" in r.json()["detail"], bad
         r = fresh(guarded).get("/api/health", params={"token": TOKEN}, headers={"Host": bad})
         assert r.status_code == 403 and "Host" in r.json()["detail"], bad
+        for lab, query in ((client, ""), (fresh(guarded), f"?token={TOKEN}")):  # the stream's handshake too
+            with pytest.raises(WebSocketDenialResponse) as denied:
+                with lab.websocket_connect(f"/api/sessions/default/stream{query}", headers={"Host": bad}):
+                    pass
+            assert denied.value.status_code == 403, bad
     assert client.get("/api/health", headers={"Host": "127.0.0.1:8000"}).status_code == 200
     assert client.get("/api/health", headers={"Host": "[::1]:8000"}).status_code == 200
     # with a token: a name the lab does not know (DNS rebinding) is refused, addresses and known names pass
