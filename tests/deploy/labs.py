@@ -155,8 +155,11 @@ def nginx(
     paths = "\n".join(
         f"    {kind}_temp_path {temp}/{kind};" for kind in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi")
     )
+    # root's workers would run as nobody, unable to write a body beyond 16 KiB under pytest's 0700
+    # folder (a 500): they run as the harness, as Debian's www-data writes /var/lib/nginx
+    user = "user root;\n" if os.geteuid() == 0 else ""
     (tmp_path / "nginx.conf").write_text(
-        f"pid {tmp_path}/nginx.pid;\ndaemon off;\nevents {{ worker_connections 1024; }}\n"
+        f"{user}pid {tmp_path}/nginx.pid;\ndaemon off;\nevents {{ worker_connections 1024; }}\n"
         f"http {{\n    access_log off;\n{paths}\n    include {tmp_path}/iwip-lab.conf;\n}}\n"
     )
     args = [binary, "-p", str(tmp_path), "-e", str(tmp_path / "logs" / "error.log"), "-c", str(tmp_path / "nginx.conf")]
