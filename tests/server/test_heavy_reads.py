@@ -265,7 +265,8 @@ def test_recordings_of_a_session_and_a_stored_run_decode_stored_rows_in_the_work
     assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
     n = 45_000  # > MAX_POINTS: decimated, the grid across the split between library and memory
     assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": n}).status_code == 200
-    assert manager_of(lab).get("w").sim.log_start > 40_000  # only the library has its first rows
+    sim = manager_of(lab).get("w").sim  # only the library has its first rows, once the writer took them:
+    assert wait_for(lambda: sim.log_start > 40_000, timeout=60), sim.log_start  # (at once on an idle machine)
     twin = headless()
     twin.step(n)
     k = stride_for(n)
