@@ -4,12 +4,17 @@ validator), and bodies it accepts are valid there."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jsonschema_rs
 from fastapi.testclient import TestClient
 
 from bench.fuzz import BEYOND_SCHEMA, documented
+from bench.heavy import stored_run
+
+from .helpers import headless
 
 # (request model in components.schemas, method, path, body)
 REFUSED: list[tuple[str, str, str, Any]] = [
@@ -118,8 +123,12 @@ def _refused_by_a_documented_rule(doc: dict[str, Any], method: str, path: str, a
 
 
 def test_a_time_window_ending_before_it_starts_is_refused_by_a_rule_every_windowed_read_documents(
-    client: TestClient,
+    make_client: Callable[..., TestClient], tmp_path: Path
 ) -> None:
+    sim = headless()
+    sim.step(100)
+    run = stored_run(tmp_path / "runs.sqlite", sim)  # a stored run of everybody's
+    client = make_client(runlib_path=str(tmp_path / "runs.sqlite"))
     doc = client.get("/openapi.json").json()
     windowed = [
         (method, path, op)
@@ -131,15 +140,14 @@ def test_a_time_window_ending_before_it_starts_is_refused_by_a_rule_every_window
         "/api/sessions/{session_id}/rows",
         "/api/sessions/{session_id}/export.csv",
         "/api/sessions/{session_id}/recording.html",
+        "/api/runs/{run_id}/rows",
     }
     window = {"t0": 2.0, "t1": 1.0}
     for method, path, op in windowed:
         for p in op["parameters"]:
             if p["name"] in window:  # each bound valid by its own schema
                 assert jsonschema_rs.validator_for(p["schema"]).is_valid(window[p["name"]]), (path, p)
-        if "{run_id}" in path:
-            continue  # an unknown run is 404 first; the stored run's rows use the session rows' parameters
-        url = path.replace("{session_id}", "default")
+        url = path.replace("{session_id}", "default").replace("{run_id}", run)
         _refused_by_a_documented_rule(doc, method, path, client.request(method.upper(), url, params=window))
 
 
