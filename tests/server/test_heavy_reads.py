@@ -11,7 +11,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -265,7 +265,8 @@ def test_recordings_of_a_session_and_a_stored_run_decode_stored_rows_in_the_work
     assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
     n = 45_000  # > MAX_POINTS: decimated, the grid across the split between library and memory
     assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": n}).status_code == 200
-    assert manager_of(lab).get("w").sim.log_start > 40_000  # only the library has its first rows
+    sim = manager_of(lab).get("w").sim  # only the library has its first rows, once the writer took them:
+    assert wait_for(lambda: sim.log_start > 40_000, timeout=60), sim.log_start  # (at once on an idle machine)
     twin = headless()
     twin.step(n)
     k = stride_for(n)
@@ -368,3 +369,23 @@ def test_a_history_waiting_for_the_busy_worker_is_not_dropped_as_a_stalled_clien
         assert end >= 8_000 and same(rows[:8_000], twin.log)  # whole: the server was behind, not the client
     finally:
         busy.join()
+
+
+def test_a_streamed_read_holds_at_most_three_parts_in_the_lab_at_once() -> None:
+    """docs/api.md's memory per request: JSON rows and CSV hold at most 3 parts in flight (the
+    one being sent and ``AHEAD`` formatted ahead in the worker), however long the read."""
+    from server.jobs import heavy
+
+    drawn = 0
+
+    def parts() -> Iterator[tuple[bytes]]:
+        nonlocal drawn
+        for i in range(1, 21):
+            drawn += 1
+            yield (b"x" * i,)
+
+    sent: list[int] = []
+    for size in heavy.iter_offloaded(len, parts()):
+        assert drawn - len(sent) <= 3, f"{drawn - len(sent)} parts held at once"
+        sent.append(size)
+    assert sent == list(range(1, 21)) and heavy.AHEAD + 1 == 3

@@ -11,9 +11,12 @@ disk is full") and raises it again.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import logging
 import re
+import sqlite3
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,7 +126,7 @@ def test_a_run_on_a_disk_that_fills_and_empties_again_loses_no_row(
         assert missing["lost"] is False and 0 < missing["first_step"] < missing["stop_step"] <= s.sim.log_start
         bundle = lab.client.get("/api/sessions/default/bundle.zip")  # whole or refused, as the CSV
         assert bundle.status_code == 409 and bundle.json()["missing"]["lost"] is False, bundle.text
-        for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html"):  # never a silent gap
+        for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html", "export.mat"):  # no gap
             answer = lab.client.get(f"/api/sessions/default/{read}")
             assert answer.status_code == 409 and answer.json()["missing"] == missing, (read, answer.text)
         newest = lab.client.get("/api/sessions/default/rows", params={"t0": s.sim.t - 0.5})  # in memory: served
@@ -174,7 +177,7 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     assert s.reason is not None and s.reason.startswith(f"{RECORDING}lost steps {first_lost}-")
     start = s.sim.log_start  # (rows the library lost that are still in memory are served from there)
     n_lost = sum(max(0, min(b, start) - a) for a, b in merged(rec.lost_ranges))
-    for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html"):  # the session's reads: 410
+    for read in ("rows?max_points=1000000", "rows?format=binary", "recording.html", "export.mat"):  # 410
         answer = lab.client.get(f"/api/sessions/default/{read}")
         assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == first_lost, (read, answer.text)
     kept = lab.client.get("/api/sessions/default/rows", params={"max_points": 1_000_000, "lost": "skip"}).json()
@@ -204,7 +207,7 @@ def test_past_the_budget_the_run_records_exactly_which_rows_it_lost(make_lab: An
     assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == a, answer.text
     answer = lab.client.get(f"/api/runs/{run_id}/export.csv", params={"lost": "skip"})
     assert answer.status_code == 200 and answer.text.count("\n") == len(steps) + 1
-    for read in ("rows", "rows?format=binary", "recording.html"):  # the stored run's reads: 410 naming the range
+    for read in ("rows", "rows?format=binary", "recording.html", "export.mat"):  # the stored run's: 410, the range
         answer = lab.client.get(f"/api/runs/{run_id}/{read}")
         assert answer.status_code == 410 and answer.json()["missing"]["first_step"] == a, (read, answer.text)
     answer = lab.client.get(f"/api/runs/{run_id}/rows", params={"max_points": 1_000_000, "lost": "skip"})
@@ -240,6 +243,49 @@ def test_the_writer_holds_a_refused_write_in_order_and_gives_it_up_only_at_close
     writer.close(timeout=10)
     assert writer.dropped_rows == 4096 and writer.queued_bytes == 0 and writer.failures == 2
     library.limit_pages(None)
+    library.close()
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "error",
+    [
+        sqlite3.OperationalError("disk I/O error"),  # SQLITE_IOERR
+        sqlite3.DatabaseError("database disk image is malformed"),  # a damaged file
+        OSError(errno.EIO, "Input/output error"),
+    ],
+    ids=["io-error", "damaged-file", "os-eio"],
+)
+def test_an_io_error_or_a_damaged_file_is_held_said_once_and_written_when_it_works_again(
+    tmp_path: Path, error: Exception, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Not only a full disk: any refusal of the disk holds the rows in order, sets the failure
+    (what the session's reason and the health show) and logs one line for the episode."""
+    library = RunLibrary(tmp_path / "runs.sqlite")
+    writer = CheckpointWriter(library, max_queue_bytes=2**22, retry_interval=0.01)  # 4 MiB: both checkpoints
+    rows = headless_rows(2 * 4096)
+    run_id = library.begin_run(dt=1e-3, config={})
+    append_blocks, broken = library.append_blocks, threading.Event()
+    broken.set()
+
+    def refusing(*args: Any, **kwargs: Any) -> Any:
+        if broken.is_set():
+            raise error
+        return append_blocks(*args, **kwargs)
+
+    monkeypatch.setattr(library, "append_blocks", refusing)
+    with caplog.at_level(logging.WARNING, logger="iwip.runlib"):
+        assert writer.submit_rows(run_id, 0, rows[:4096]) and writer.submit_rows(run_id, 4096, rows[4096:])
+        assert wait_for(lambda: writer.refusals >= 5, timeout=10)
+        assert writer.failure is not None and writer.failure.error == str(error)
+        assert writer.queued_bytes == rows.nbytes and writer.flush(timeout=1) is False  # both held
+        broken.clear()
+        assert writer.flush(timeout=10) and writer.failure is None
+    levels = [r.levelno for r in caplog.records]
+    assert levels == [logging.ERROR, logging.WARNING], [r.getMessage() for r in caplog.records]  # fails, works again
+    assert (writer.errors, writer.failures, writer.dropped_rows) == (0, 1, 0)
+    assert np.array_equal(library.rows(run_id), rows, equal_nan=True)
+    writer.close(timeout=10)
     library.close()
 
 
