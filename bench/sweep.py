@@ -94,7 +94,7 @@ def one_run_speed(duration: float) -> tuple[float, float]:
     return _timed(go)
 
 
-def _study(n_runs: int, duration: float) -> list[sweep.RunSpec]:
+def _study(n_runs: int, duration: float) -> sweep.Study:
     points = sweep.monte_carlo_points(n_runs, sweep.parse_uniform(["uncertainty.dI=0,300"]), seed=1)
     return sweep.build_study(PRESET, points, fixed={"sim.duration": duration})
 

@@ -23,20 +23,21 @@ import multiprocessing
 import os
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from iwip_lab.cli.checks import check_run
 from iwip_lab.studies.progress import RunProgress
+from iwip_lab.studies.study_specs import MonteCarloPoints, RunSpec, Study
+from iwip_lab.studies.table_columns import TableColumns
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
 from sim_core.config.readings import DEFAULT_READING, load_reading
-from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, pack, resolve, validate
 from sim_core.engine import backends, batch
@@ -47,20 +48,6 @@ STABLE_BAND = 0.05  # rad
 STABLE_WINDOW = 2.0  # s
 METRIC_KEYS: tuple[str, ...] = tuple(metrics_mod.compute(np.zeros((2, Lo.N_L)), 1.0))
 """The keys of :func:`sim_core.metrics.compute`, in its order."""
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of a study: ``config`` are overrides on the defaults (preset, variant, values)."""
-
-    index: int
-    label: str
-    config: dict[str, Any]
-    values: dict[str, Any] = field(default_factory=dict)
-    preset: str | None = None
-    group: str = ""
-    keep_log: bool = False
-    reading: str | None = None
 
 
 @dataclass
@@ -192,14 +179,23 @@ Progress = Callable[[RunOutcome, int, int], None]
 CHUNK_RUNS = 2000
 """Most runs in one task: a task's outcomes are what a worker sends back at once (and what a
 streamed study holds before writing them)."""
+IN_FLIGHT = 2
+"""Tasks submitted ahead per worker: what a study holds at once is this many chunks a worker, its
+specs and outcomes, whatever its number of runs."""
+
+
+def chunk_bounds(n_runs: int, workers: int, per_worker: int = 4, max_runs: int | None = None) -> list[range]:
+    """Runs ``0..n_runs-1`` split into about ``per_worker`` tasks per worker, of at most ``max_runs``
+    (None: :data:`CHUNK_RUNS`), in order."""
+    size = min(max_runs or CHUNK_RUNS, max(1, math.ceil(n_runs / max(1, workers * per_worker))))
+    return [range(i, min(i + size, n_runs)) for i in range(0, n_runs, size)]
 
 
 def chunked(
-    specs: Sequence[RunSpec], workers: int, per_worker: int = 4, max_runs: int = CHUNK_RUNS
+    specs: Sequence[RunSpec], workers: int, per_worker: int = 4, max_runs: int | None = None
 ) -> list[list[RunSpec]]:
-    """Split ``specs`` into about ``per_worker`` tasks per worker, of at most ``max_runs``, in order."""
-    size = min(max_runs, max(1, math.ceil(len(specs) / max(1, workers * per_worker))))
-    return [list(specs[i : i + size]) for i in range(0, len(specs), size)]
+    """``specs`` split as :func:`chunk_bounds` says, each chunk a list."""
+    return [list(specs[r.start : r.stop]) for r in chunk_bounds(len(specs), workers, per_worker, max_runs)]
 
 
 def default_workers() -> int:
@@ -239,49 +235,59 @@ def iter_batch(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Progress | None = None,
-    max_runs: int = CHUNK_RUNS,
+    max_runs: int | None = None,
 ) -> Iterator[list[RunOutcome]]:
-    """The outcomes of ``specs`` chunk by chunk (tasks of at most ``max_runs``), in the specs' order,
-    each chunk as soon as it and those before it are done (see :func:`run_batch` for the rest)."""
+    """The outcomes of ``specs`` chunk by chunk (tasks of at most ``max_runs``, None:
+    :data:`CHUNK_RUNS`), in the specs' order; a chunk's specs are read from ``specs`` when it is
+    submitted, at most :data:`IN_FLIGHT` chunks a worker ahead of the one yielded (see
+    :func:`run_batch` for the rest)."""
     workers = workers or default_workers()
     if scheduler or (workers > 1 and len(specs) > 1):
         warm_kernel()
-    chunks = chunked(specs, 1 if scheduler else workers, max_runs=max_runs)
     if scheduler:
-        finished: Iterator[tuple[int, list[RunOutcome]]] = _run_dask(chunks, scheduler)
+        chunks: Iterator[list[RunOutcome]] = _run_dask(specs, scheduler, max_runs)
     elif workers == 1 or len(specs) <= 1:
-        finished = ((i, execute_chunk(c)) for i, c in enumerate(chunks))
+        chunks = (execute_chunk(list(specs[r.start : r.stop])) for r in chunk_bounds(len(specs), 1, max_runs=max_runs))
     else:
-        finished = _run_pool(chunks, workers)
-    held: dict[int, list[RunOutcome]] = {}
+        chunks = _run_pool(specs, workers, max_runs)
     done = 0
-    nxt = 0
-    for i, outs in finished:
+    for outs in chunks:
         for o in outs:
             done += 1
             if progress:
                 progress(o, done, len(specs))
-        held[i] = outs
-        while nxt in held:
-            yield held.pop(nxt)
-            nxt += 1
+        yield outs
 
 
-def _run_pool(chunks: Sequence[list[RunSpec]], workers: int) -> Iterator[tuple[int, list[RunOutcome]]]:
+def _in_order(
+    specs: Sequence[RunSpec], bounds: Sequence[range], submit: Callable[[list[RunSpec]], Any], ahead: int
+) -> Iterator[list[RunOutcome]]:
+    """Each chunk's outcomes in order (``submit(chunk)`` returns a future), with at most ``ahead``
+    chunks submitted and not yet yielded."""
+    pending: deque[Any] = deque()
+    submitted = 0
+    for i in range(len(bounds)):
+        while submitted < len(bounds) and submitted < i + ahead:
+            r = bounds[submitted]
+            pending.append(submit(list(specs[r.start : r.stop])))
+            submitted += 1
+        yield pending.popleft().result()
+
+
+def _run_pool(specs: Sequence[RunSpec], workers: int, max_runs: int | None) -> Iterator[list[RunOutcome]]:
+    bounds = chunk_bounds(len(specs), workers, max_runs=max_runs)
     ctx = multiprocessing.get_context("forkserver")
     # The fork server loads the compiled core once; each worker forks from it (and not from
     # this process, which may run threads, e.g. a Dask client's event loop).
     ctx.set_forkserver_preload(["iwip_lab.studies._warm"])
-    with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx) as pool:
-        futures = {pool.submit(execute_chunk, c): i for i, c in enumerate(chunks)}
-        for fut in as_completed(futures):
-            yield futures[fut], fut.result()
+    workers = min(workers, len(bounds))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        yield from _in_order(specs, bounds, lambda c: pool.submit(execute_chunk, c), IN_FLIGHT * workers)
 
 
-def _run_dask(chunks: Sequence[list[RunSpec]], address: str) -> Iterator[tuple[int, list[RunOutcome]]]:
+def _run_dask(specs: Sequence[RunSpec], address: str, max_runs: int | None) -> Iterator[list[RunOutcome]]:
     try:
         from distributed import Client
-        from distributed import as_completed as dask_as_completed
     except ImportError as exc:  # pragma: no cover - dev extra not installed
         raise ConfigError(
             "--scheduler", f"Dask distributed is not installed ({exc}); pip install 'dask[distributed]'"
@@ -292,11 +298,10 @@ def _run_dask(chunks: Sequence[list[RunSpec]], address: str) -> Iterator[tuple[i
         raise ConfigError("--scheduler", f"cannot connect to the Dask scheduler at {address}: {exc}") from None
     try:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-        tasks = chunked([s for c in chunks for s in c], n_workers)
-        futures = client.map(execute_chunk, tasks, pure=False)
-        order = {f.key: i for i, f in enumerate(futures)}
-        for fut in dask_as_completed(futures, loop=client.loop):
-            yield order[fut.key], fut.result()
+        bounds = chunk_bounds(len(specs), n_workers, max_runs=max_runs)
+        yield from _in_order(
+            specs, bounds, lambda c: client.submit(execute_chunk, c, pure=False), IN_FLIGHT * n_workers
+        )
     finally:
         client.close()
 
@@ -352,14 +357,9 @@ def grid_points(axes: Sequence[tuple[str, Sequence[Any]]]) -> list[dict[str, Any
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in axes))]
 
 
-def monte_carlo_points(n: int, ranges: Sequence[tuple[str, float, float]], seed: int) -> list[dict[str, Any]]:
-    """``n`` points drawn uniformly in the ranges by NumPy's PCG64 seeded with ``seed``."""
-    rng = np.random.default_rng(seed)
-    draws = rng.uniform(0.0, 1.0, size=(n, len(ranges)))
-    return [
-        {key: validate(key, float(lo + (hi - lo) * draws[i, j])) for j, (key, lo, hi) in enumerate(ranges)}
-        for i in range(n)
-    ]
+def monte_carlo_points(n: int, ranges: Sequence[tuple[str, float, float]], seed: int) -> MonteCarloPoints:
+    """``n`` points drawn uniformly in the ranges by NumPy's PCG64 seeded with ``seed`` (made when read)."""
+    return MonteCarloPoints(n, ranges, seed)
 
 
 def build_study(
@@ -369,37 +369,19 @@ def build_study(
     fixed: Mapping[str, Any] | None = None,
     keep_log: bool = False,
     reading: str | None = None,
-) -> list[RunSpec]:
-    """One spec per (point, controller), point-major; every configuration validated now.
+) -> Study:
+    """One spec per (point, controller), point-major (made when read: :class:`Study`); every
+    configuration validated now.
 
     ``controllers`` empty: the preset's own (or a point's ``controller.name``). Each run is the
     scenario (preset, controller, reading; None: the default reading) by
     :mod:`sim_core.config.scenario`'s rule, with ``fixed`` and then the point on top.
     """
     reading = load_reading(DEFAULT_READING if reading is None else reading).name
-    ctrls = [validate("controller.name", c) for c in controllers] or [None]
-    specs: list[RunSpec] = []
-    bases: dict[str | None, dict[str, Any]] = {}  # controller -> the scenario's overrides (read once)
-    for point in points or [{}]:
-        if "controller.name" in point and controllers:
-            raise ConfigError("controller.name", "vary it with --controller or --grid, not both")
-        for ctrl in ctrls:
-            controller = ctrl if ctrl is not None else point.get("controller.name")
-            if controller not in bases:
-                bases[controller] = Scenario(preset, controller, reading).overrides()
-            config = {**bases[controller], **(fixed or {}), **point}
-            resolved = resolve(config)  # cross-field checks now, naming the key, before any run
-            check_run(float(resolved["sim.duration"]), float(resolved["sim.dt"]))  # each run's log fits
-            desc = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items())
-            label = f"{preset} {resolved['controller.name']}" + (f" [{desc}]" if desc else "")
-            specs.append(
-                RunSpec(len(specs), label, config, dict(point), preset=preset, keep_log=keep_log, reading=reading)
-            )
-    return specs
-
-
-def _fmt(v: Any) -> str:
-    return f"{v:.6g}" if isinstance(v, float) else str(v)
+    ctrls: list[str | None] = [validate("controller.name", c) for c in controllers] or [None]
+    study = Study(preset, points, ctrls, fixed or {}, keep_log, reading)
+    study.check()  # cross-field checks and each run's log budget, naming the key, before any run
+    return study
 
 
 # ---------------------------------------------------------------------- tables
@@ -452,14 +434,18 @@ def write_table_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[A
 
 
 def stream_table_csv(
-    path: Path, header: Sequence[str], value_keys: Sequence[str], chunks: Iterable[Sequence[RunOutcome]]
-) -> list[list[Any]]:
+    path: Path,
+    header: Sequence[str],
+    value_keys: Sequence[str],
+    chunks: Iterable[Sequence[RunOutcome]],
+    capacity: int = 1024,
+) -> TableColumns:
     """Write ``runs.csv`` as the chunks of outcomes come (each chunk's rows written and flushed
     before the next is awaited: a long study's finished rows are on disk while it runs); returns
-    every row (the table's values only, not the outcomes, so memory grows by rows, not runs)."""
+    the table as typed columns (about 0.2 kB a run: no row or outcome is held)."""
     import csv
 
-    rows: list[list[Any]] = []
+    rows = TableColumns(len(header), capacity)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
@@ -468,7 +454,7 @@ def stream_table_csv(
             new = table_rows(chunk, value_keys)
             w.writerows([csv_cell(v) for v in row] for row in new)
             fh.flush()
-            rows.extend(new)
+            rows.add(new)
     return rows
 
 
@@ -506,6 +492,7 @@ def main(args: Any) -> int:
         key, text = _split(item, "--set")
         fixed[key] = validate(key, text)
     controllers = [c.strip() for c in (args.controller or "").split(",") if c.strip()]
+    points: Sequence[Mapping[str, Any]]
     if args.monte_carlo is not None:
         points = monte_carlo_points(args.monte_carlo, uniform, args.seed)
         value_keys = [k for k, _, _ in uniform]
@@ -526,13 +513,14 @@ def main(args: Any) -> int:
     header = table_header(value_keys)
     kept: list[RunOutcome] = []  # only for the plots
     chunks = iter_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress)
-    rows = stream_table_csv(out / "runs.csv", header, value_keys, _keep(chunks, kept if not args.no_plots else None))
+    kept_chunks = _keep(chunks, kept if not args.no_plots else None)
+    table = stream_table_csv(out / "runs.csv", header, value_keys, kept_chunks, capacity=len(specs))
     wall = time.perf_counter() - t0
-    outcomes_n, ok = len(rows), sum(int(r[len(value_keys) + 3]) for r in rows)
+    outcomes_n, ok = table.n, sum(int(v) for v in table.column(len(value_keys) + 3))
     study = {
         "preset": args.preset,
         "reading": specs[0].reading if specs else args.reading,
-        "controllers": list(dict.fromkeys(str(r[len(value_keys) + 1]) for r in rows)),
+        "controllers": list(dict.fromkeys(str(v) for v in table.column(len(value_keys) + 1))),
         "mode": "monte-carlo" if args.monte_carlo is not None else "grid",
         "grid": {k: v for k, v in grid},
         "uniform": {k: [lo, hi] for k, lo, hi in uniform},
@@ -543,10 +531,10 @@ def main(args: Any) -> int:
         "success_criterion": f"not diverged and |theta1| < {STABLE_BAND} rad over the last {STABLE_WINDOW} s",
     }
     (out / "study.json").write_text(json.dumps(study, indent=2, default=str) + "\n")
-    matio.save_table(
+    matio.save_columns(
         out / "runs.mat",
         header,
-        rows,
+        table.data(),
         meta={"preset": args.preset, "controllers": ",".join(study["controllers"]), "mode": study["mode"]},
     )
     if not args.no_plots:

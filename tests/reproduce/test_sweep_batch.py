@@ -56,7 +56,7 @@ def _specs() -> list[sweep.RunSpec]:
     """A sample of rows: scenario 2's Monte Carlo, other laws, testbed sensors with noise and a
     motor, runs that diverge (at once and later) and a run of one step."""
     mc = sweep.monte_carlo_points(12, sweep.parse_uniform(["uncertainty.dI=0,300"]), seed=3)
-    specs = sweep.build_study("sim-s2", mc, fixed={"sim.duration": 3.0})
+    specs = list(sweep.build_study("sim-s2", mc, fixed={"sim.duration": 3.0}))  # a Study: made when read
     specs += sweep.build_study("sim-s2", [{}], ["stw", "smc", "rise", "lqr"], {"sim.duration": 2.0})
     specs += sweep.build_study("exp1-astw", [{"sim.seed": 7}, {"sim.seed": 8}], fixed={"sim.duration": 2.5})
     specs += sweep.build_study(
@@ -107,12 +107,12 @@ def test_a_study_streams_its_rows_to_disk_chunk_by_chunk(tmp_path: Path) -> None
             yield chunk
 
     header = sweep.table_header(keys)
-    rows = sweep.stream_table_csv(path, header, keys, watched(sweep.iter_batch(specs, workers=1, max_runs=2)))
+    table = sweep.stream_table_csv(path, header, keys, watched(sweep.iter_batch(specs, workers=1, max_runs=2)))
     assert on_disk == [0, 2, 4]
     whole = tmp_path / "whole.csv"
     sweep.write_table_csv(whole, header, sweep.table_rows(sweep.run_batch(specs, workers=1), keys))
     assert path.read_text() == whole.read_text()
-    assert [r[0] for r in rows] == list(range(6))
+    assert table.column(0) == list(range(6))
 
 
 def test_the_pool_gives_the_chunks_in_order() -> None:
