@@ -1,14 +1,17 @@
-"""The descriptor every controller module exports."""
+"""The descriptor every controller module exports, and the kernel's law for an id it does not know."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from sim_core.config.schema import ParamSpec
+from sim_core.engine import layout as Lo
 from sim_core.model.plant import PlantParams
 
 
@@ -38,3 +41,16 @@ class ControllerInfo:
             "description": self.description,
             "params": [s.to_json() for s in self.specs],
         }
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def no_law_output(p: Any, c: Any, m: Any, d: Any) -> float:
+    """The kernel's output for a law id it does not know (0: none): no torque, NaN diagnostics."""
+    for i in range(Lo.N_D):
+        d[i] = math.nan
+    return 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def no_law_update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
+    """... and its update: nothing."""

@@ -22,3 +22,8 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     for i in range(Lo.N_D):
         d[i] = p[Lo.P_C0 + 1 + i]
     return p[Lo.P_C0]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
+    """No internal states to advance (the kernel's loop calls every law's update)."""

@@ -70,6 +70,11 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     return tau
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def update(p: Any, c: Any, d: Any, sat: float, dt: float) -> None:
+    """No internal states to advance (the kernel's loop calls every law's update)."""
+
+
 def _pack(cfg: dict[str, Any], model: PlantParams, dt: float) -> tuple[list[float], float, float]:
     k = "controller.lqr."
     q = (cfg[k + "q_theta1"], cfg[k + "q_theta1_dot"], cfg[k + "q_wheel"])

@@ -2,7 +2,7 @@
 
 A row of the batch is one run as :class:`~sim_core.Simulation` would start it (its parameter vector
 ``p``, initial plant and controller states, noise seed) and its length in control steps. Every
-step is the kernel's own (:func:`~sim_core.engine.kernel.sense_and_act` and
+step is the kernel's own (:func:`~sim_core.engine.kernel.run_steps_with`'s and
 :func:`~sim_core.engine.kernel.advance`: the same operations in the same order), and the metrics of
 :func:`sim_core.metrics.compute` over the whole run (and the max |theta1| over its last rows) are
 accumulated as the run goes, so they equal, bit for bit, those computed from the run's log:
@@ -24,9 +24,11 @@ import numpy as np
 from numba import njit
 
 from sim_core import metrics as metrics_mod
-from sim_core.controllers import CONTROLLERS
+from sim_core.controllers import CONTROLLERS, astw, base, external, lqr, rise, smc, stw
 from sim_core.engine import layout as Lo
-from sim_core.engine.kernel import advance, sense_and_act
+from sim_core.engine.kernel import advance
+from sim_core.model.actuator import actuate
+from sim_core.model.sensors import measure
 
 # slots of a run's row of results
 B_ISE = 0  # pairwise sum of theta1^2 over the run's samples
@@ -130,8 +132,11 @@ def _run_arrays(x0: Any, c0: Any, seed: Any) -> tuple[Any, Any, Any, Any, Any, A
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _one_run(p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float, out: Any) -> int:
-    """Run one row for ``n`` steps, its results into ``out``; returns the steps done."""
+def _one_run(
+    output: Any, update: Any, p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float, out: Any
+) -> int:
+    """Run one row for ``n`` steps with its law's ``output`` and ``update``, its results into ``out``;
+    returns the steps done."""
     plan = pairwise_plan(max(n, 1))  # the sums over the n samples
     plan1 = pairwise_plan(max(n - 1, 1))  # ... over the n - 1 differences
     group = np.array([B_ISE, B_IAE, B_ENERGY])
@@ -144,19 +149,22 @@ def _one_run(p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float
     x, c, s, rng, m, d = _run_arrays(x0, c0, seed)
     dt = p[Lo.P_DT]
     n_sub = int(p[Lo.P_SUBSTEPS])
-    cid = p[Lo.P_CTRL]
     peak_tau = max_th1 = tail_max = peak_k1 = -math.inf
     any_k1 = False
     sat_n = tau_prev = u_prev = last_th1 = last_th2d = 0.0
     last_out = -1
-    first_tail = n - tail
-    status = Lo.STATUS_OK
-    done = n
+    status, done = Lo.STATUS_OK, n
     for i in range(n):
         t = i * dt
         th1 = x[Lo.X_TH1]
         th2d = x[Lo.X_TH2D]
-        u_cmd, tau, _volt, sat = sense_and_act(p, x, c, s, rng, cid, m, d)
+        if p[Lo.P_SENSOR_MODE] == 0.0:  # (as in kernel.run_steps_with)
+            for j in range(4):
+                m[j] = x[j]
+        else:
+            measure(p, x, s, rng, dt, m)
+        u_cmd = output(p, c, m, d)
+        tau, _volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
         e_abs = abs(th1)
         leaf[B_ISE, pos] = th1 * th1
         leaf[B_IAE, pos] = e_abs
@@ -175,7 +183,7 @@ def _one_run(p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float
         tau_prev, u_prev = tau, u_cmd
         peak_tau = _max_nan(peak_tau, abs(tau))
         max_th1 = _max_nan(max_th1, e_abs)
-        if i >= first_tail:
+        if i >= n - tail:
             tail_max = _max_nan(tail_max, e_abs)
         k1 = d[Lo.D_K1]
         if math.isfinite(k1):
@@ -185,7 +193,8 @@ def _one_run(p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float
         if not e_abs < band:
             last_out = i
         last_th1, last_th2d = th1, th2d
-        status = advance(p, x, c, d, cid, t, n_sub, u_cmd, tau, sat)
+        update(p, c, d, sat, dt)
+        status = advance(p, x, t, n_sub, u_cmd, tau)
         if status != Lo.STATUS_OK:
             done = i + 1
             break
@@ -205,17 +214,72 @@ def _one_run(p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _rows_with(output: Any, update: Any, rows: Any, idx: Any, out: Any) -> None:
+    """The rows ``idx`` of ``rows`` (run_rows' arrays) run with the law's ``output`` and ``update``,
+    each again to its last step if it diverged."""
+    p_rows, x_rows, c_rows, seeds, n_steps, tail_rows, bands = rows
+    for i in idx:
+        n = n_steps[i]
+        for _ in range(2):
+            done = _one_run(
+                output, update, p_rows[i], x_rows[i], c_rows[i], seeds[i], n, tail_rows[i], bands[i], out[i]
+            )
+            if done == n:
+                break
+            n = done
+
+
+# One loop per law (see sim_core/engine/kernel.py)
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_stw(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(stw.output, stw.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_astw(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(astw.output, astw.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_smc(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(smc.output, smc.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_rise(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(rise.output, rise.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_lqr(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(lqr.output, lqr.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_external(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(external.output, external.update, rows, idx, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_none(rows: Any, idx: Any, out: Any) -> None:
+    _rows_with(base.no_law_output, base.no_law_update, rows, idx, out)
+
+
+_RUN_ROWS = {1.0: _rows_stw, 2.0: _rows_astw, 3.0: _rows_smc, 4.0: _rows_rise, 5.0: _rows_lqr, 6.0: _rows_external}
+
+
 def run_rows(
     p_rows: Any, x_rows: Any, c_rows: Any, seeds: Any, n_steps: Any, tail_rows: Any, bands: Any, out: Any
 ) -> None:
     """Run every row (``p_rows[i]`` a kernel parameter vector, ``x_rows[i]``/``c_rows[i]`` the initial
     plant/controller states, ``seeds[i]`` the noise seed, ``n_steps[i]`` control steps, ``tail_rows[i]``
     rows of the tail maximum, ``bands[i]`` the settling band in rad); results into ``out[i]`` (slots
-    ``B_*``). A row that diverges is run again to its last step (see the module)."""
-    for i in range(p_rows.shape[0]):
-        done = _one_run(p_rows[i], x_rows[i], c_rows[i], seeds[i], n_steps[i], tail_rows[i], bands[i], out[i])
-        if done < n_steps[i]:
-            _one_run(p_rows[i], x_rows[i], c_rows[i], seeds[i], done, tail_rows[i], bands[i], out[i])
+    ``B_*``). A row that diverges is run again to its last step (see the module). The rows of each
+    law run in that law's compiled loop."""
+    rows = (p_rows, x_rows, c_rows, seeds, n_steps, tail_rows, bands)
+    laws = p_rows[:, Lo.P_CTRL]
+    for cid in np.unique(laws):
+        _RUN_ROWS.get(float(cid), _rows_none)(rows, np.flatnonzero(laws == cid), out)
 
 
 def initial_arrays(cfg: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, int]:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from sim_core.controllers import astw, external, lqr, rise, smc, stw
+from sim_core.controllers import astw, base, external, lqr, rise, smc, stw
 from sim_core.engine import layout as Lo
 from sim_core.model.actuator import actuate, commanded_torque
 from sim_core.model.disturbances import matched_disturbance, pendulum_disturbance, total_push_force
@@ -62,31 +62,17 @@ def _controller_update(cid: float, p: Any, c: Any, d: Any, sat: float, dt: float
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def sense_and_act(
-    p: Any, x: Any, c: Any, s: Any, rng: Any, cid: float, m: Any, d: Any
-) -> tuple[float, float, float, float]:
-    """Steps 1 of the contract at t_k: fill ``m`` (measurement) and ``d`` (diagnostics); returns
-    (u_cmd, tau N m, voltage V, saturation -1/0/+1). Ideal sensors copy the state here (no call)."""
-    if p[Lo.P_SENSOR_MODE] == 0.0:
-        m[0] = x[Lo.X_TH1]
-        m[1] = x[Lo.X_TH1D]
-        m[2] = x[Lo.X_TH2]
-        m[3] = x[Lo.X_TH2D]
-    else:
-        measure(p, x, s, rng, p[Lo.P_DT], m)
-    u_cmd = _controller_output(cid, p, c, m, d)
-    tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
-    return u_cmd, tau, volt, sat
+def advance(p: Any, x: Any, t: float, n_sub: int, u_cmd: float, tau: float) -> int:
+    """Steps 4 and 5 of the contract (after the law's ``update``, step 2): the plant over
+    [t, t + dt), the checks; returns the step's status (``layout.STATUS_*``).
 
-
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def advance(
-    p: Any, x: Any, c: Any, d: Any, cid: float, t: float, n_sub: int, u_cmd: float, tau: float, sat: float
-) -> int:
-    """Steps 2, 4 and 5 of the contract: the controller's states, the plant over [t, t + dt), the
-    checks; returns the step's status (``layout.STATUS_*``)."""
+    A loop measures (ideal sensors: the state; else :func:`~sim_core.model.sensors.measure`), calls
+    the law's ``output`` and :func:`~sim_core.model.actuator.actuate` itself, then the law's
+    ``update`` and this: the law's functions given to the loop, one loop compiled per law, not
+    chosen at every step (the sensor branch in a helper, or the law chosen at every step, kept the
+    loop from being specialised: 60 % slower).
+    """
     dt = p[Lo.P_DT]
-    _controller_update(cid, p, c, d, sat, dt)
     rk4_interval(p, x, t, dt, n_sub, tau)
     status = Lo.STATUS_OK
     for j in range(Lo.N_X):
@@ -102,16 +88,13 @@ def advance(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
-
-    ``x`` plant state, ``c`` controller state, ``s`` sensor state, ``rng`` the noise
-    generator's state: all updated in place. Returns (steps done, status); on divergence
-    the diverging step's row is written and counted.
-    """
+def run_steps_with(
+    output: Any, update: Any, p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any
+) -> tuple[int, int]:
+    """:func:`run_steps` with the law's functions given (one loop is compiled per law,
+    :data:`_RUN_STEPS`: the law called directly, not chosen at every step)."""
     dt = p[Lo.P_DT]
     n_sub = int(p[Lo.P_SUBSTEPS])
-    cid = p[Lo.P_CTRL]
     m = np.empty(4)
     d = np.empty(Lo.N_D)
     inertia_true = p[Lo.P_I] + p[Lo.P_I2]
@@ -120,7 +103,13 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
     i2_model = p[Lo.P_MI2]
     for i in range(n):
         t = (k0 + i) * dt
-        u_cmd, tau, volt, sat = sense_and_act(p, x, c, s, rng, cid, m, d)
+        if p[Lo.P_SENSOR_MODE] == 0.0:  # (a branch here, not in a function: the loop is specialised to it)
+            for j in range(4):  # (x and m: theta1, theta1_dot, theta2, theta2_dot)
+                m[j] = x[j]
+        else:
+            measure(p, x, s, rng, dt, m)
+        u_cmd = output(p, c, m, d)
+        tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
         log[i, Lo.L_T] = t
         log[i, Lo.L_TH1] = x[Lo.X_TH1]
         log[i, Lo.L_TH1D] = x[Lo.X_TH1D]
@@ -150,7 +139,59 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
         log[i, Lo.L_M_TH2D] = m[3]
         log[i, Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
         log[i, Lo.L_U_CMD] = u_cmd
-        status = advance(p, x, c, d, cid, t, n_sub, u_cmd, tau, sat)
+        update(p, c, d, sat, dt)
+        status = advance(p, x, t, n_sub, u_cmd, tau)
         if status != Lo.STATUS_OK:
             return i + 1, status
     return n, Lo.STATUS_OK
+
+
+# One loop per law (called directly: a law chosen at every step cost the loop 60 %)
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_stw(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(stw.output, stw.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_astw(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(astw.output, astw.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_smc(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(smc.output, smc.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_rise(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(rise.output, rise.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_lqr(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(lqr.output, lqr.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_external(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(external.output, external.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _steps_none(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    return run_steps_with(base.no_law_output, base.no_law_update, p, x, c, s, rng, k0, n, log)
+
+
+_RUN_STEPS = {1.0: _steps_stw, 2.0: _steps_astw, 3.0: _steps_smc, 4.0: _steps_rise, 5.0: _steps_lqr}
+_RUN_STEPS[6.0] = _steps_external
+
+
+def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
+    """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
+
+    ``x`` plant state, ``c`` controller state, ``s`` sensor state, ``rng`` the noise
+    generator's state: all updated in place. Returns (steps done, status); on divergence
+    the diverging step's row is written and counted. The loop is the compiled one of the law
+    ``p`` names (``p[layout.P_CTRL]``).
+    """
+    return _RUN_STEPS.get(float(p[Lo.P_CTRL]), _steps_none)(p, x, c, s, rng, k0, n, log)
