@@ -214,72 +214,42 @@ def _one_run(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _rows_with(output: Any, update: Any, rows: Any, idx: Any, out: Any) -> None:
-    """The rows ``idx`` of ``rows`` (run_rows' arrays) run with the law's ``output`` and ``update``,
-    each again to its last step if it diverged."""
-    p_rows, x_rows, c_rows, seeds, n_steps, tail_rows, bands = rows
-    for i in idx:
-        n = n_steps[i]
-        for _ in range(2):
-            done = _one_run(
-                output, update, p_rows[i], x_rows[i], c_rows[i], seeds[i], n, tail_rows[i], bands[i], out[i]
-            )
-            if done == n:
-                break
-            n = done
-
-
-# One loop per law (see sim_core/engine/kernel.py)
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_stw(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(stw.output, stw.update, rows, idx, out)
+def _row(
+    output: Any, update: Any, p: Any, x0: Any, c0: Any, seed: Any, n: int, tail: int, band: float, out: Any
+) -> None:
+    """One row run with the law's ``output`` and ``update``, again to its last step if it diverged."""
+    done = _one_run(output, update, p, x0, c0, seed, n, tail, band, out)
+    if done < n:
+        _one_run(output, update, p, x0, c0, seed, done, tail, band, out)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _rows_astw(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(astw.output, astw.update, rows, idx, out)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_smc(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(smc.output, smc.update, rows, idx, out)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_rise(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(rise.output, rise.update, rows, idx, out)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_lqr(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(lqr.output, lqr.update, rows, idx, out)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_external(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(external.output, external.update, rows, idx, out)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_none(rows: Any, idx: Any, out: Any) -> None:
-    _rows_with(base.no_law_output, base.no_law_update, rows, idx, out)
-
-
-_RUN_ROWS = {1.0: _rows_stw, 2.0: _rows_astw, 3.0: _rows_smc, 4.0: _rows_rise, 5.0: _rows_lqr, 6.0: _rows_external}
-
-
 def run_rows(
     p_rows: Any, x_rows: Any, c_rows: Any, seeds: Any, n_steps: Any, tail_rows: Any, bands: Any, out: Any
 ) -> None:
     """Run every row (``p_rows[i]`` a kernel parameter vector, ``x_rows[i]``/``c_rows[i]`` the initial
     plant/controller states, ``seeds[i]`` the noise seed, ``n_steps[i]`` control steps, ``tail_rows[i]``
     rows of the tail maximum, ``bands[i]`` the settling band in rad); results into ``out[i]`` (slots
-    ``B_*``). A row that diverges is run again to its last step (see the module). The rows of each
-    law run in that law's compiled loop."""
-    rows = (p_rows, x_rows, c_rows, seeds, n_steps, tail_rows, bands)
-    laws = p_rows[:, Lo.P_CTRL]
-    for cid in np.unique(laws):
-        _RUN_ROWS.get(float(cid), _rows_none)(rows, np.flatnonzero(laws == cid), out)
+    ``B_*``). A row that diverges is run again to its last step (see the module). Each row runs the
+    loop compiled for its law (chosen once a row, as :func:`~sim_core.engine.kernel.run_steps` does)."""
+    for i in range(p_rows.shape[0]):
+        row = (p_rows[i], x_rows[i], c_rows[i], seeds[i], n_steps[i], tail_rows[i], bands[i], out[i])
+        p, x0, c0, seed, n, tail, band, res = row
+        cid = p[Lo.P_CTRL]
+        if cid == 1.0:
+            _row(stw.output, stw.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 2.0:
+            _row(astw.output, astw.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 3.0:
+            _row(smc.output, smc.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 4.0:
+            _row(rise.output, rise.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 5.0:
+            _row(lqr.output, lqr.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 6.0:
+            _row(external.output, external.update, p, x0, c0, seed, n, tail, band, res)
+        else:
+            _row(base.no_law_output, base.no_law_update, p, x0, c0, seed, n, tail, band, res)
 
 
 def initial_arrays(cfg: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, int]:

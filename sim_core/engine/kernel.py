@@ -92,7 +92,7 @@ def run_steps_with(
     output: Any, update: Any, p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any
 ) -> tuple[int, int]:
     """:func:`run_steps` with the law's functions given (one loop is compiled per law,
-    :data:`_RUN_STEPS`: the law called directly, not chosen at every step)."""
+    :func:`run_steps` chooses: the law called directly, not chosen at every step)."""
     dt = p[Lo.P_DT]
     n_sub = int(p[Lo.P_SUBSTEPS])
     m = np.empty(4)
@@ -146,52 +146,26 @@ def run_steps_with(
     return n, Lo.STATUS_OK
 
 
-# One loop per law (called directly: a law chosen at every step cost the loop 60 %)
 @njit(cache=True, nogil=True, error_model="numpy")
-def _steps_stw(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(stw.output, stw.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_astw(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(astw.output, astw.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_smc(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(smc.output, smc.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_rise(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(rise.output, rise.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_lqr(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(lqr.output, lqr.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_external(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(external.output, external.update, p, x, c, s, rng, k0, n, log)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _steps_none(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
-    return run_steps_with(base.no_law_output, base.no_law_update, p, x, c, s, rng, k0, n, log)
-
-
-_RUN_STEPS = {1.0: _steps_stw, 2.0: _steps_astw, 3.0: _steps_smc, 4.0: _steps_rise, 5.0: _steps_lqr}
-_RUN_STEPS[6.0] = _steps_external
-
-
 def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
     """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
 
     ``x`` plant state, ``c`` controller state, ``s`` sensor state, ``rng`` the noise
     generator's state: all updated in place. Returns (steps done, status); on divergence
-    the diverging step's row is written and counted. The loop is the compiled one of the law
-    ``p`` names (``p[layout.P_CTRL]``).
+    the diverging step's row is written and counted. The loop is the one compiled for the law
+    ``p`` names (``p[layout.P_CTRL]``), chosen here once a call (at every step, it cost the loop 60 %).
     """
-    return _RUN_STEPS.get(float(p[Lo.P_CTRL]), _steps_none)(p, x, c, s, rng, k0, n, log)
+    cid = p[Lo.P_CTRL]
+    if cid == 1.0:
+        return run_steps_with(stw.output, stw.update, p, x, c, s, rng, k0, n, log)
+    elif cid == 2.0:
+        return run_steps_with(astw.output, astw.update, p, x, c, s, rng, k0, n, log)
+    elif cid == 3.0:
+        return run_steps_with(smc.output, smc.update, p, x, c, s, rng, k0, n, log)
+    elif cid == 4.0:
+        return run_steps_with(rise.output, rise.update, p, x, c, s, rng, k0, n, log)
+    elif cid == 5.0:
+        return run_steps_with(lqr.output, lqr.update, p, x, c, s, rng, k0, n, log)
+    elif cid == 6.0:
+        return run_steps_with(external.output, external.update, p, x, c, s, rng, k0, n, log)
+    return run_steps_with(base.no_law_output, base.no_law_update, p, x, c, s, rng, k0, n, log)
