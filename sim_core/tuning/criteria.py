@@ -392,12 +392,17 @@ def _step8_failure(key: str, check: Mapping[str, Any]) -> str:
     """One failed criterion with its figure and limit, units included."""
     if key == "diverged":
         return "the run diverged"
+    value, limit = check["value"], check["limit"]
     if key == "saturated_fraction":
-        return f"saturated {100 * float(check['value']):.3g} % of the time > {100 * float(check['limit']):g} %"
-    name, unit = STEP8_NAMES[key]
-    if check["value"] is None:
-        return f"{name}: never within the {SETTLE_BAND:g} rad band (limit {_fmt_num(check['limit'])} {unit})"
-    return f"{name} {_fmt_num(check['value'])} {unit} > {_fmt_num(check['limit'])} {unit}"
+        if value is None:
+            return f"the time at the motor's limit: not known for this run yet (limit {100 * float(limit):g} %)"
+        return f"saturated {100 * float(value):.3g} % of the time > {100 * float(limit):g} %"
+    name, unit = STEP8_NAMES.get(key, (key.replace("_", " "), ""))
+    if value is None and key in ("settling_time", "recovery_time"):
+        return f"{name}: never within the {SETTLE_BAND:g} rad band (limit {_fmt_num(limit)} {unit})"
+    if value is None:  # (a run too short to measure it, or a live run that has just begun)
+        return f"{name}: not known for this run yet (limit {_fmt_num(limit)} {unit})"
+    return f"{name} {_fmt_num(value)} {unit} > {_fmt_num(limit)} {unit}"
 
 
 def _step8_advice(km: float, failed: Sequence[str], trend: Sequence[Mapping[str, Any]]) -> str:

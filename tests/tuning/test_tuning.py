@@ -19,6 +19,7 @@ from sim_core.config.schema import ConfigError
 from sim_core.config.values import resolve
 from sim_core.engine.layout import L
 from sim_core.tuning import autotune as AT
+from sim_core.tuning import criteria as C
 from sim_core.tuning import steps as T
 
 A = "controller.astw."
@@ -355,3 +356,18 @@ def test_cli_tune_writes_the_preset_and_both_reports(
     assert report.read_text().startswith("# 8-step tuning of the ASTW on preset `exp2-astw`")
     assert load_preset("t", tmp_path).overrides[A + "km"] == quick.tuned[A + "km"]
     assert main(["tune", "--preset", "no-such-preset"]) == 2
+
+
+@pytest.mark.parametrize("key", ["ise", "iae", "chattering", "saturated_fraction", "settling_time"])
+def test_step8_says_which_criterion_is_not_known_yet_instead_of_failing(key: str) -> None:
+    """A live run that has just begun has metrics without a value (None): step 8's readout names
+    the criterion as not known yet (the served wizard answered 500 on it)."""
+    sim = Simulation({**EXP2, "sim.duration": 1.0})
+    sim.run()
+    m = {**T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged), key: None}
+    ro = T.judge(8, sim.config, m)
+    assert not ro.met and not ro.values["checks"][key]["ok"]
+    name = "motor's limit" if key == "saturated_fraction" else C.STEP8_NAMES[key][0]
+    assert name in ro.explanation
+    expected = "never within" if key == "settling_time" else "not known for this run yet"
+    assert expected in ro.explanation
