@@ -264,9 +264,11 @@ def test_recordings_of_a_session_and_a_stored_run_decode_stored_rows_in_the_work
     lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"), log_window=2.0, runlib_checkpoint=1e-6)
     assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
     n = 45_000  # > MAX_POINTS: decimated, the grid across the split between library and memory
-    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": n}).status_code == 200
-    sim = manager_of(lab).get("w").sim  # only the library has its first rows, once the writer took them:
-    assert wait_for(lambda: sim.log_start > 40_000, timeout=60), sim.log_start  # (at once on an idle machine)
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": n - 1_000}).status_code == 200
+    runs_of(lab).flush()  # the rows written: the next steps let the older ones leave memory
+    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 1_000}).status_code == 200
+    sim = manager_of(lab).get("w").sim
+    assert sim.log_start > n // 2, sim.log_start  # only the library has its first rows (trimmed in chunks)
     twin = headless()
     twin.step(n)
     k = stride_for(n)
