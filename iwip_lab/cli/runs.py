@@ -16,8 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from iwip_lab.cli.checks import CliError, writable, writing
-from sim_core.engine import layout as Lo
-from sim_core.io.logcsv import header, rows_to_csv
+from sim_core.io.logcsv import header, rows_to_csv, system_table
 from sim_core.io.matio import save_log
 from sim_core.model.actuator import command_unit
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, default_path, mat_meta
@@ -212,14 +211,17 @@ def _export(lib: RunLibrary, run: str, args: argparse.Namespace) -> int:
     writable(args.out, "--out")
     with writing(args.out, "--out"):
         if fmt == "csv":
+            cfg = lib.get_run(run).get("config") or {}
+            system = str(cfg.get("system.name", "iwip"))  # the columns of `iwip-lab simulate --out`
             with open(args.out, "w", newline="") as fh:
-                fh.write(header(command_unit=command_unit(lib.get_run(run).get("config") or {})))
+                fh.write(header(command_unit=command_unit(cfg), system=system))
                 for _step, rows in lib.iter_rows(run):
-                    fh.write(rows_to_csv(rows))
+                    fh.write(rows_to_csv(rows, system))
         elif fmt == "replay":
             Path(args.out).write_text(json.dumps(lib.replay_document(run), indent=1) + "\n")
         else:
             info = lib.get_run(run)
             meta = mat_meta(run, info)
-            save_log(args.out, lib.rows(run), Lo.COLUMNS, meta)
+            names, table = system_table(lib.rows(run), str((info.get("config") or {}).get("system.name", "iwip")))
+            save_log(args.out, table, names, meta)
     return 0

@@ -17,7 +17,7 @@ from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
 from sim_core.config.values import to_json
 from sim_core.engine.simulation import replay_steps
-from sim_core.io.logcsv import column_units, write_csv
+from sim_core.io.logcsv import column_units, system_table, write_csv
 from sim_core.model.actuator import command_unit
 
 
@@ -110,7 +110,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         sim.run()
     if args.out:
         with checks.writing(args.out, "--out"), open(args.out, "w", newline="") as fh:
-            write_csv(sim.log, fh, command_unit(sim.config))
+            write_csv(sim.log, fh, command_unit(sim.config), system=sim.config["system.name"])
     if args.mat:
         from sim_core.io.matio import save_log
 
@@ -122,7 +122,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "status": sim.status,
         }
         with checks.writing(args.mat, "--mat"):
-            save_log(args.mat, sim.log, sim.columns, {**meta, "config_json": json.dumps(to_json(sim.config))})
+            names, rows = system_table(sim.log, sim.config["system.name"])  # the CSV's columns
+            save_log(args.mat, rows, names, {**meta, "config_json": json.dumps(to_json(sim.config))})
     m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt, **metrics_mod.options(sim.config)))
     cmd_unit = command_unit(sim.config)
     m_units = metrics_mod.units(cmd_unit)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sim_core.codegen.translate import D_NAMES, CodegenError, Naming, Translation
+from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, pack
 from sim_core.controllers import CONTROLLERS
 from sim_core.engine import layout as Lo
@@ -89,6 +90,10 @@ def generate(
     """The C module of the configured controller with the configuration's numbers written in."""
     if real not in ("double", "float"):
         raise CodegenError(f"--real: {real!r} is not double or float")
+    if cfg.get("system.name", "iwip") != "iwip":
+        raise ConfigError(
+            "system.name", f"the C export is of the IWIP's controllers only, not yet of the {cfg['system.name']}'s"
+        )
     name = cfg["controller.name"]
     tr, (out, upd, act) = translate_law(name, real, sources)
     p = pack(cfg)

@@ -218,12 +218,18 @@ def _is_assumption(source: str) -> bool:
     return source.strip().lower().startswith("assumption")
 
 
+def iwip_presets() -> list[str]:
+    """The shipped presets of the IWIP (``system.name``): the readings are readings of the paper's
+    IWIP, so the TORA's and the Acrobot's presets (Remark 1) never move the default reading."""
+    return [n for n in list_presets(presets_dir()) if load_preset(n).overrides.get("system.name", "iwip") == "iwip"]
+
+
 def _invented_by_preset(reading: str | Reading) -> dict[str, dict[str, Any]]:
-    """Per shipped preset (a user's imports never move the default reading): the keys taking an
+    """Per shipped IWIP preset (a user's imports never move the default reading): the keys taking an
     ``assumption:`` source once ``reading`` is applied, with their values."""
     r = resolve_reading(reading)
     out: dict[str, dict[str, Any]] = {}
-    for name in list_presets(presets_dir()):
+    for name in iwip_presets():
         preset = load_preset(name)
         values = {**preset.overrides, **r.overrides_for(name)}
         sources = {**preset.sources, **r.sources_for(name)}
@@ -252,11 +258,11 @@ DEFAULT_COUNTING = "distinct pairs"
 
 
 def remark7_consistent(reading: str | Reading) -> int:
-    """How many shipped presets have a plant whose Theta = i2 I/(I + i2) is Remark 7's 0.0092
+    """How many shipped IWIP presets have a plant whose Theta = i2 I/(I + i2) is Remark 7's 0.0092
     (within 1 %) once ``reading`` is applied."""
     r = resolve_reading(reading)
     count = 0
-    for name in list_presets(presets_dir()):
+    for name in iwip_presets():
         cfg = load_preset(name).config(r.overrides_for(name))
         if abs(physical_plant(cfg).Theta - REMARK7_THETA) <= 0.01 * REMARK7_THETA:
             count += 1

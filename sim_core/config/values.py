@@ -16,6 +16,7 @@ import numpy as np
 
 from sim_core.config import feasibility
 from sim_core.config.schema import ConfigError, ParamSpec, Registry, coerce, fspec
+from sim_core.config.systems import INIT_ALIASES, SYSTEM_SPECS, pack_system
 from sim_core.controllers import CONTROLLER_NAMES, CONTROLLERS
 from sim_core.engine import layout as Lo
 from sim_core.metrics import METRIC_SPECS
@@ -75,14 +76,19 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
 )
 
 REGISTRY = Registry()
-REGISTRY.add(*PLANT_SPECS, *ACTUATOR_SPECS, *SENSOR_SPECS, *DISTURBANCE_SPECS, *SIM_SPECS, *METRIC_SPECS)
+REGISTRY.add(*SYSTEM_SPECS, *PLANT_SPECS, *ACTUATOR_SPECS, *SENSOR_SPECS, *DISTURBANCE_SPECS, *SIM_SPECS, *METRIC_SPECS)
 for _info in CONTROLLERS.values():
     REGISTRY.add(*_info.specs)
 
 
+def canonical_key(key: str) -> str:
+    """``key``, or the key it is another name of (``init.q1`` is ``init.theta1``: q1 for every system)."""
+    return INIT_ALIASES.get(key, key)
+
+
 def validate(key: str, value: Any) -> Any:
     """Validate one key's value; raises :class:`ConfigError` naming the key."""
-    return coerce(REGISTRY.spec(key), value)
+    return coerce(REGISTRY.spec(canonical_key(key)), value)
 
 
 def resolve(*layers: Mapping[str, Any]) -> dict[str, Any]:
@@ -90,7 +96,7 @@ def resolve(*layers: Mapping[str, Any]) -> dict[str, Any]:
     cfg = REGISTRY.defaults()
     for layer in layers:
         for key, value in layer.items():
-            cfg[key] = validate(key, value)
+            cfg[canonical_key(key)] = validate(key, value)
     check_consistency(cfg)
     return cfg
 
@@ -168,6 +174,7 @@ def pack(cfg: Mapping[str, Any]) -> np.ndarray:
     p[Lo.P_UPS] = ups
     if info.uses_pfl:
         p[Lo.P_ANTIWINDUP] = 1.0 if c[f"controller.{info.name}.antiwindup"] else 0.0
+    pack_system(p, c, alpha1=float(p[Lo.P_C0]) if info.uses_pfl else math.nan)
     return p
 
 

@@ -22,6 +22,7 @@ from numba import njit
 
 from sim_core.config.schema import ParamSpec, fspec
 from sim_core.engine import layout as Lo
+from sim_core.model import class_one
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -42,7 +43,10 @@ def twisting_term(k1: float, sigma: float) -> float:
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def sliding_variable(p: Any, m: Any, d: Any) -> float:
-    """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d``."""
+    """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d``
+    (another Class-I system: its design's sigma, :mod:`sim_core.model.class_one`)."""
+    if class_one.other_system(p):
+        return class_one.sigma(p, m, d)
     inertia = p[Lo.P_MI]
     i2 = p[Lo.P_MI2]
     m0g = p[Lo.P_MM0] * p[Lo.P_G]
@@ -58,7 +62,9 @@ def sliding_variable(p: Any, m: Any, d: Any) -> float:
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def change_of_control(p: Any, m: Any, u: float) -> float:
-    """tau = Theta u + Upsilon of Lemma 1, N m."""
+    """tau = Theta u + Upsilon of Lemma 1, N m (another Class-I system: its own, sign(Phi) applied)."""
+    if class_one.other_system(p):
+        return class_one.torque(p, m, u)
     return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(m[0])
 
 

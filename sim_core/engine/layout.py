@@ -64,7 +64,15 @@ P_PERTURB_F = 44  # held horizontal force of a mouse perturbation (drag in 3D), 
 P_PERTURB_H = 45  # its point of application above the pivot along the body, m
 P_C0 = 46  # first of the active controller's gains, in its schema's order
 N_CTRL_SLOTS = 24
-N_P = P_C0 + N_CTRL_SLOTS
+# The Class-I system (sim_core/systems/) the kernel simulates: 0 the IWIP (the slots above),
+# else its index in sim_core.systems.SYSTEM_NAMES, read by sim_core/model/class_one.py.
+P_SYSTEM = P_C0 + N_CTRL_SLOTS
+N_SYS_SLOTS = 8  # room for a system module's pack() vector
+P_SYS0 = P_SYSTEM + 1  # the simulated system's packed parameters
+P_SYSM0 = P_SYS0 + N_SYS_SLOTS  # the controller's model's
+P_SYSD0 = P_SYSM0 + N_SYS_SLOTS  # the design: sign(Phi), alpha1 (s), then the system's design constants
+N_SYSD_SLOTS = 4
+N_P = P_SYSD0 + N_SYSD_SLOTS
 
 # ---------------------------------------------------------------- plant state x
 X_TH1 = 0

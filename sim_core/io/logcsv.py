@@ -24,7 +24,46 @@ from typing import IO
 
 import numpy as np
 
-from sim_core.engine.layout import COLUMNS
+from sim_core.engine.layout import COLUMNS, L
+
+# The Class-I names (issue 27, every system): q1 the unactuated coordinate, q2 the actuated one.
+Q_ALIASES = {"q1": "theta1", "q1_dot": "theta1_dot", "q2": "theta2", "q2_dot": "theta2_dot"}
+# The TORA's and the Acrobot's columns: the IWIP's log columns that mean something for them,
+# the state named q1..q2_dot (in the system's units); the IWIP keeps its columns and adds the q names.
+_OTHER_SYSTEM_COLUMNS = (
+    ("t", "t"),
+    *Q_ALIASES.items(),
+    *((name, name) for name in ("tau", "u", "sigma", "k1", "k2", "w", "tau_cmd", "saturated")),
+    *((name, name) for name in ("disturbance", "push_force", "d_matched")),
+    *((f"{q}_meas", f"{theta}_meas") for q, theta in Q_ALIASES.items()),
+    ("u_cmd", "u_cmd"),
+)
+_COORDINATE_UNITS = {"tora": ("m", "rad"), "acrobot": ("rad", "rad")}  # q1's and q2's
+
+
+def csv_columns(system: str = "iwip") -> tuple[tuple[str, str], ...]:
+    """The CSV's (name, log column) pairs for ``system`` (``system.name``)."""
+    if system == "iwip":
+        return (*((name, name) for name in COLUMNS), *Q_ALIASES.items())
+    return _OTHER_SYSTEM_COLUMNS
+
+
+def system_table(log: np.ndarray, system: str) -> tuple[list[str], np.ndarray]:
+    """(names, rows) of ``log``'s :func:`csv_columns` for ``system``: the CSV's and the .mat's table."""
+    pairs = csv_columns(system)
+    return [name for name, _ in pairs], log[:, [L[source] for _, source in pairs]]
+
+
+def _csv_units(system: str, command_unit: str) -> dict[str, str]:
+    units = column_units(command_unit)
+    named = {name: units[source] for name, source in csv_columns(system)}
+    if system in _COORDINATE_UNITS:
+        for q, unit in zip(("q1", "q2"), _COORDINATE_UNITS[system], strict=True):
+            named[q] = named[f"{q}_meas"] = unit
+            named[f"{q}_dot"] = named[f"{q}_dot_meas"] = f"{unit}/s"
+        named["disturbance"] = "N" if system == "tora" else "N m"
+    return named
+
 
 FLOAT_FORMAT = "%.10g"
 
@@ -68,11 +107,12 @@ def column_units(command_unit: str = "N m") -> dict[str, str]:
     return {name: units[name] for name in COLUMNS}
 
 
-def header(columns: Sequence[str] = COLUMNS, command_unit: str = "N m") -> str:
-    """The CSV header line of ``columns``, each as ``name [unit]`` (``command_unit``: the
-    controller output's, :func:`column_units`), with newline."""
-    units = column_units(command_unit)
-    return ",".join(f"{name} [{units[name]}]" for name in columns) + "\n"
+def header(columns: Sequence[str] = COLUMNS, command_unit: str = "N m", system: str | None = None) -> str:
+    """The CSV header line of ``columns`` (or of :func:`csv_columns` of ``system``), each as
+    ``name [unit]`` (``command_unit``: the controller output's, :func:`column_units`), with newline."""
+    units = _csv_units(system or "iwip", command_unit)
+    names = columns if system is None else [name for name, _ in csv_columns(system)]
+    return ",".join(f"{name} [{units[name]}]" for name in names) + "\n"
 
 
 _FIELD = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[[^\]]*\])?\s*$")
@@ -101,24 +141,27 @@ def read_csv(fh: IO[str]) -> tuple[list[str], np.ndarray]:
     return names, rows
 
 
-def rows_to_csv(rows: np.ndarray) -> str:
-    """Format rows (n x len(COLUMNS)) as CSV lines without header."""
+def rows_to_csv(rows: np.ndarray, system: str | None = None) -> str:
+    """Format log rows (n x len(COLUMNS)) as CSV lines without header: every column as it is,
+    or :func:`csv_columns` of ``system``."""
     if rows.shape[0] == 0:
         return ""
+    if system is not None:
+        rows = system_table(rows, system)[1]
     buf = io.StringIO()
     np.savetxt(buf, rows, fmt=FLOAT_FORMAT, delimiter=",")
     return buf.getvalue()
 
 
-def iter_csv(log: np.ndarray, chunk_rows: int = 5000, command_unit: str = "N m") -> Iterator[str]:
-    """Yield the CSV (header first, ``command_unit`` as :func:`header`'s) in chunks, never holding
-    the whole text in memory."""
-    yield header(command_unit=command_unit)
+def iter_csv(log: np.ndarray, chunk_rows: int = 5000, command_unit: str = "N m", system: str = "iwip") -> Iterator[str]:
+    """Yield the CSV of ``system``'s columns (header first, ``command_unit`` as :func:`header`'s)
+    in chunks, never holding the whole text in memory."""
+    yield header(command_unit=command_unit, system=system)
     for start in range(0, log.shape[0], chunk_rows):
-        yield rows_to_csv(log[start : start + chunk_rows])
+        yield rows_to_csv(log[start : start + chunk_rows], system)
 
 
-def write_csv(log: np.ndarray, fh: IO[str], command_unit: str = "N m") -> None:
+def write_csv(log: np.ndarray, fh: IO[str], command_unit: str = "N m", system: str = "iwip") -> None:
     """Write the whole log as CSV to an open text file (``command_unit``: :func:`header`'s)."""
-    for chunk in iter_csv(log, command_unit=command_unit):
+    for chunk in iter_csv(log, command_unit=command_unit, system=system):
         fh.write(chunk)

@@ -26,6 +26,7 @@ from numba import njit
 
 from sim_core.config.schema import ParamSpec, fspec
 from sim_core.engine import layout as Lo
+from sim_core.model import class_one
 from sim_core.model.disturbances import matched_disturbance, pendulum_disturbance
 
 UNCERTAINTY_TARGETS = ("plant", "model")
@@ -225,7 +226,10 @@ def needs_full_dynamics(p: Any, t0: float, t1: float) -> bool:
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def rk4_interval(p: Any, x: Any, t0: float, dt: float, n_sub: int, tau: float) -> None:
     """Advance the plant state ``x`` in place over [t0, t0 + dt) with ``tau`` held,
-    by ``n_sub`` classical RK4 steps."""
+    by ``n_sub`` classical RK4 steps (another Class-I system: :mod:`sim_core.model.class_one`)."""
+    if class_one.other_system(p):
+        class_one.rk4_interval(p, x, t0, dt, n_sub, tau)
+        return
     h = dt / n_sub
     full = needs_full_dynamics(p, t0, t0 + dt)
     a1 = x[0]

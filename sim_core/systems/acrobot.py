@@ -19,14 +19,13 @@ k_z > G/(-B) and k_p > 0 (docs/systems.md); sigma on q2 (31), sigma_dot = Psi - 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
 
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
-from sim_core.systems.closed_loop import run_law
 
 SPONG = "Spong, The swing up control problem for the Acrobot, IEEE Control Systems 15 (1995)"
 
@@ -61,9 +60,9 @@ class AcrobotParams:
 class AcrobotDesign:
     """xi1_d = arctan(k_z z1 + k_p z2): k_z (1), k_p (s/(kg m^2)); sigma (31) with alpha1 (s)."""
 
-    alpha1: float = 0.05
-    k_z: float = 20.0
-    k_p: float = 2.0
+    alpha1: float = field(default=0.05, metadata={"unit": "s"})
+    k_z: float = field(default=20.0, metadata={"unit": "1"})
+    k_p: float = field(default=2.0, metadata={"unit": "s/(kg m^2)"})
 
 
 P_A = 0
@@ -82,24 +81,24 @@ def pack(params: AcrobotParams) -> Vector:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float) -> tuple[float, float]:
-    """(q1_ddot, q2_ddot) of the Acrobot in rad/s^2, tau in N m."""
+def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float, f1: float) -> tuple[float, float]:
+    """(q1_ddot, q2_ddot) of the Acrobot in rad/s^2, tau in N m, f1 an external torque on the base joint (N m)."""
     s1, c1 = math.sin(q1), math.cos(q1)
     s2, c2 = math.sin(q2), math.cos(q2)
     s12 = s1 * c2 + c1 * s2  # sin(q1 + q2) from the two pairs (two sin/cos pairs, not four calls)
     hb = 0.5 * p[P_B] * s2  # m2 l1 lc2 sin q2
     m11 = p[P_A] + p[P_B] * c2
     m12 = p[P_D] + 0.5 * p[P_B] * c2
-    r1 = hb * (2.0 * q1d * q2d + q2d * q2d) + p[P_G1] * s1 + p[P_G2] * s12 - p[P_B1] * q1d
+    r1 = hb * (2.0 * q1d * q2d + q2d * q2d) + p[P_G1] * s1 + p[P_G2] * s12 - p[P_B1] * q1d + f1
     r2 = tau - hb * q1d * q1d + p[P_G2] * s12 - p[P_B2] * q2d
     inv_det = 1.0 / (m11 * p[P_D] - m12 * m12)
     return (p[P_D] * r1 - m12 * r2) * inv_det, (m11 * r2 - m12 * r1) * inv_det
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
+def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float, f1: float) -> None:
     """Advance ``x`` = [q1, q1_dot, q2, q2_dot] in place over ``dt`` s by ``n_sub`` RK4 steps."""
-    rk4_advance(accelerations, p, x, dt, n_sub, tau)
+    rk4_advance(accelerations, p, x, dt, n_sub, tau, f1)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -139,12 +138,6 @@ def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -
     return (pm[P_D] - m12 * m12 / m11) * u + h2 - m12 * h1 / m11
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def closed_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
-    """The sliding-mode loop of sim_core/systems/closed_loop.py on the Acrobot."""
-    return run_law(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
-
-
 class Acrobot(ClassISystem):
     """Spong's Acrobot with the paper's design carried over (locally): the elbow angle as virtual input."""
 
@@ -163,7 +156,6 @@ class Acrobot(ClassISystem):
     pack_params = staticmethod(pack)
     compiled_sigma = staticmethod(sigma_of)
     compiled_torque = staticmethod(torque_of)
-    compiled_loop = staticmethod(closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """M(q), kg m^2."""

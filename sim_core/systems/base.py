@@ -73,9 +73,9 @@ def describe(params: Any) -> tuple[ParameterInfo, ...]:
 
 # ------------------------------------------------------------------ compiled RK4
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _derivative(accelerations: Any, p: Any, s: State4, tau: float) -> State4:
+def _derivative(accelerations: Any, p: Any, s: State4, tau: float, f1: float) -> State4:
     """d/dt of the state (q1, q1_dot, q2, q2_dot) under ``accelerations``."""
-    a1, a2 = accelerations(p, s[0], s[1], s[2], s[3], tau)
+    a1, a2 = accelerations(p, s[0], s[1], s[2], s[3], tau, f1)
     return (s[1], a1, s[3], a2)
 
 
@@ -98,19 +98,20 @@ def _combine(s: State4, k1: State4, k2: State4, k3: State4, k4: State4, h: float
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def rk4_advance(accelerations: Any, p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
+def rk4_advance(accelerations: Any, p: Any, x: Any, dt: float, n_sub: int, tau: float, f1: float) -> None:
     """Advance ``x`` = [q1, q1_dot, q2, q2_dot] in place over ``dt`` s by ``n_sub`` classical RK4
-    steps of the compiled ``accelerations(p, q1, q1_dot, q2, q2_dot, tau)``, ``tau`` (N m) held.
+    steps of the compiled ``accelerations(p, q1, q1_dot, q2, q2_dot, tau, f1)``, ``tau`` (N m) and
+    ``f1`` (the external generalised force on q1, in N or N m per q1's unit) held.
 
     Inlined into each system's own cached ``rk4_interval`` (a compiled function passed as an
     argument from Python would not be cached by numba)."""
     h = dt / n_sub
     s = (x[0], x[1], x[2], x[3])
     for _ in range(n_sub):
-        k1 = _derivative(accelerations, p, s, tau)
-        k2 = _derivative(accelerations, p, _stage(s, k1, 0.5 * h), tau)
-        k3 = _derivative(accelerations, p, _stage(s, k2, 0.5 * h), tau)
-        s = _combine(s, k1, k2, k3, _derivative(accelerations, p, _stage(s, k3, h), tau), h)
+        k1 = _derivative(accelerations, p, s, tau, f1)
+        k2 = _derivative(accelerations, p, _stage(s, k1, 0.5 * h), tau, f1)
+        k3 = _derivative(accelerations, p, _stage(s, k2, 0.5 * h), tau, f1)
+        s = _combine(s, k1, k2, k3, _derivative(accelerations, p, _stage(s, k3, h), tau, f1), h)
     x[0], x[1], x[2], x[3] = s
 
 
@@ -228,16 +229,16 @@ class ClassISystem(ABC):
         """The equilibrium the design stabilises, [q1, q1_dot, q2, q2_dot]."""
         return np.zeros(4)
 
-    # -- compiled dynamics: each module gives ``accelerations(p, q1, q1_dot, q2, q2_dot, tau)``
-    # and ``rk4_interval(p, x, dt, n_sub, tau)`` (numba), set here as static methods
+    # -- compiled dynamics: each module gives ``accelerations(p, q1, q1_dot, q2, q2_dot, tau, f1)``
+    # and ``rk4_interval(p, x, dt, n_sub, tau, f1)`` (numba; f1 the external force on q1), set
+    # here as static methods
     compiled_accelerations: ClassVar[Any]
     compiled_rk4: ClassVar[Any]
     pack_params: ClassVar[Any]  # the module's ``pack(params) -> parameter vector``
     # the module's compiled sigma_of(p, design, q1, q1_dot, q2, q2_dot), torque_of(p, q1, q1_dot,
-    # q2, q2_dot, u) (Lemma 1) and cached closed_loop (sim_core/systems/closed_loop.py)
+    # q2, q2_dot, u) (Lemma 1); the lab's kernel reads them from sim_core/model/systems.py
     compiled_sigma: ClassVar[Any]
     compiled_torque: ClassVar[Any]
-    compiled_loop: ClassVar[Any]
 
     def design_vector(self) -> Vector:
         """The design's constants as the compiled sigma reads them (from index 1 of its vector)."""
@@ -249,11 +250,11 @@ class ClassISystem(ABC):
 
     def accelerations(self, q: Vector, qd: Vector, tau: float) -> Vector:
         """(q1_ddot, q2_ddot) from the compiled dynamics, tau in N m."""
-        a = self.compiled_accelerations(self.packed(), float(q[0]), float(qd[0]), float(q[1]), float(qd[1]), tau)
+        a = self.compiled_accelerations(self.packed(), float(q[0]), float(qd[0]), float(q[1]), float(qd[1]), tau, 0.0)
         return np.array(a)
 
     def step(self, x: Vector, dt: float, tau: float, n_sub: int = 1) -> Vector:
         """``x`` advanced over ``dt`` s by ``n_sub`` compiled RK4 steps with ``tau`` held (a copy)."""
         out = np.array(x, dtype=float)
-        self.compiled_rk4(self.packed(), out, dt, n_sub, tau)
+        self.compiled_rk4(self.packed(), out, dt, n_sub, tau, 0.0)
         return out

@@ -11,9 +11,10 @@ tau = Theta u + Upsilon (Lemma 1) with the controller's model, clipped to +/- ta
 optional matched disturbance, scenario 3's D(q1, t) times a gain (N m, D's z2 read as q1 in
 q1's unit), is added to the actuator's torque, evaluated at the period's start and held.
 
-Each system module defines its cached ``closed_loop`` by calling :func:`run_law` with its own
+Each system's cached loop is defined here by calling :func:`run_law` with the system module's
 compiled accelerations, sigma and Lemma 1 torque (inlined: numba does not cache a compiled
-function passed as an argument from Python).
+function passed as an argument from Python); the system modules import nothing of the
+controllers, so the lab's kernel can read them.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from numba import njit
 from sim_core.controllers import astw, smc, stw
 from sim_core.controllers.common import twisting_term
 from sim_core.model.disturbances import scenario3_shape
+from sim_core.systems import acrobot, iwip, tora
 from sim_core.systems.base import ClassISystem
 
 COLUMNS = ("t", "q1", "q1_dot", "q2", "q2_dot", "tau", "sigma", "k1")  # k1: the law's (adapted) gain
@@ -151,7 +153,7 @@ def run_law(
         log[i, 7] = k
         if i == n_steps:
             break
-        rk4(p_plant, x, dt, n_sub, tau + g[V_D_GAIN] * scenario3_shape(i * dt, x[0]))
+        rk4(p_plant, x, dt, n_sub, tau + g[V_D_GAIN] * scenario3_shape(i * dt, x[0]), 0.0)
         if law == LAW_ASTW:
             k, w = astw.adapt(
                 k,
@@ -172,6 +174,33 @@ def run_law(
         else:
             k = smc.adapt(k, sigma, dt, 0.0, g[V_OFF + smc.G_GAMMA], g[V_OFF + smc.G_MU], g[V_OFF + smc.G_KMAX])
     return log
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _iwip_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
+    """:func:`run_law` on the IWIP (the lab's kernel is the real one)."""
+    return run_law(
+        iwip.rk4_interval, iwip.sigma_of, iwip.torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tora_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
+    """:func:`run_law` on the TORA."""
+    return run_law(
+        tora.rk4_interval, tora.sigma_of, tora.torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _acrobot_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
+    """:func:`run_law` on the Acrobot."""
+    return run_law(
+        acrobot.rk4_interval, acrobot.sigma_of, acrobot.torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps
+    )
+
+
+_LOOPS = {"iwip": _iwip_loop, "tora": _tora_loop, "acrobot": _acrobot_loop}
 
 
 def simulate(
@@ -196,7 +225,7 @@ def simulate(
     sign = 1.0 if model.sigma_input_gain(model.upright()[[0, 2]]) > 0 else -1.0
     design = np.array([sign, *model.design_vector()])
     return np.asarray(
-        type(plant).compiled_loop(
+        _LOOPS[plant.name](
             plant.packed(),
             model.packed(),
             design,

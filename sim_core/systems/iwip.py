@@ -24,7 +24,6 @@ from numba import njit
 
 from sim_core.model.plant import PLANT_SPECS, physical_plant
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
-from sim_core.systems.closed_loop import run_law
 
 _TODAY = physical_plant({spec.key: spec.default for spec in PLANT_SPECS})
 _FRICTION = {spec.key: spec.default for spec in PLANT_SPECS}
@@ -73,20 +72,20 @@ def pack(params: IWIPParams) -> Vector:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float) -> tuple[float, float]:
-    """(q1_ddot, q2_ddot) of (22) in rad/s^2 with the wheel's friction, tau in N m."""
+def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float, f1: float) -> tuple[float, float]:
+    """(q1_ddot, q2_ddot) of (22) in rad/s^2 with the wheel's friction, tau in N m, f1 an external torque on the pendulum (N m)."""
     f = p[P_B] * q2d
     if p[P_FC] != 0.0:
         f += p[P_FC] * math.tanh(q2d / p[P_VC])
     tau_w = tau - f
-    q1dd = (p[P_M0G] * math.sin(q1) - tau_w) * p[P_INV_I]
+    q1dd = (p[P_M0G] * math.sin(q1) + f1 - tau_w) * p[P_INV_I]
     return q1dd, tau_w * p[P_INV_I2] - q1dd
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
+def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float, f1: float) -> None:
     """Advance ``x`` = [q1, q1_dot, q2, q2_dot] in place over ``dt`` s by ``n_sub`` RK4 steps."""
-    rk4_advance(accelerations, p, x, dt, n_sub, tau)
+    rk4_advance(accelerations, p, x, dt, n_sub, tau, f1)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -107,12 +106,6 @@ def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -
     return (i2 * inertia * u + i2 * pm[P_M0G] * math.sin(q1)) / (inertia + i2)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def closed_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
-    """The sliding-mode loop of sim_core/systems/closed_loop.py on the IWIP (the lab's kernel is the real one)."""
-    return run_law(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
-
-
 class IWIP(ClassISystem):
     """The IWIP (22) with the paper's design (26)-(31)."""
 
@@ -131,7 +124,6 @@ class IWIP(ClassISystem):
     pack_params = staticmethod(pack)
     compiled_sigma = staticmethod(sigma_of)
     compiled_torque = staticmethod(torque_of)
-    compiled_loop = staticmethod(closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """[[I + i2, i2], [i2, i2]], kg m^2."""

@@ -20,14 +20,13 @@ theta_d_dot = c k x/(1 + c^2 p^2) (p_dot = -k x), sigma on q2 (31), sigma_dot = 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
 
 from sim_core.systems.base import ClassISystem, Coordinate, Vector, parameter, rk4_advance
-from sim_core.systems.closed_loop import run_law
 
 BUPP = "Bupp, Bernstein and Coppola, Int. J. Robust Nonlinear Control 8 (1998), the RTAC benchmark"
 
@@ -56,8 +55,8 @@ class ToraParams:
 class ToraDesign:
     """theta_d = -arctan(c p) with c in s/(kg m), sigma (31) on the rotor angle with alpha1 (s)."""
 
-    alpha1: float = 0.02
-    c: float = 10.0
+    alpha1: float = field(default=0.02, metadata={"unit": "s"})
+    c: float = field(default=10.0, metadata={"unit": "s/(kg m)"})
 
 
 P_MM = 0  # M + m, kg
@@ -76,19 +75,19 @@ def pack(params: ToraParams) -> Vector:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float) -> tuple[float, float]:
-    """(x_ddot m/s^2, theta_ddot rad/s^2) of the TORA, tau in N m."""
+def accelerations(p: Any, q1: float, q1d: float, q2: float, q2d: float, tau: float, f1: float) -> tuple[float, float]:
+    """(x_ddot m/s^2, theta_ddot rad/s^2) of the TORA, tau in N m, f1 an external force on the cart (N)."""
     c = p[P_ME] * math.cos(q2)
-    r1 = p[P_ME] * math.sin(q2) * q2d * q2d - p[P_K] * q1 - p[P_B1] * q1d
+    r1 = p[P_ME] * math.sin(q2) * q2d * q2d - p[P_K] * q1 - p[P_B1] * q1d + f1
     r2 = tau - p[P_B2] * q2d
     inv_det = 1.0 / (p[P_MM] * p[P_J] - c * c)
     return (p[P_J] * r1 - c * r2) * inv_det, (p[P_MM] * r2 - c * r1) * inv_det
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float) -> None:
+def rk4_interval(p: Any, x: Any, dt: float, n_sub: int, tau: float, f1: float) -> None:
     """Advance ``x`` = [x, x_dot, theta, theta_dot] in place over ``dt`` s by ``n_sub`` RK4 steps."""
-    rk4_advance(accelerations, p, x, dt, n_sub, tau)
+    rk4_advance(accelerations, p, x, dt, n_sub, tau, f1)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -109,12 +108,6 @@ def torque_of(pm: Any, q1: float, q1d: float, q2: float, q2d: float, u: float) -
     return theta * u - (c / pm[P_MM]) * (pm[P_K] * q1 - pm[P_ME] * math.sin(q2) * q2d * q2d)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def closed_loop(p_plant: Any, p_model: Any, design: Any, g: Any, x0: Any, dt: float, n_sub: int, n_steps: int) -> Any:
-    """The sliding-mode loop of sim_core/systems/closed_loop.py on the TORA."""
-    return run_law(rk4_interval, sigma_of, torque_of, p_plant, p_model, design, g, x0, dt, n_sub, n_steps)
-
-
 class Tora(ClassISystem):
     """The TORA with the paper's design carried over: the rotor angle as virtual input."""
 
@@ -133,7 +126,6 @@ class Tora(ClassISystem):
     pack_params = staticmethod(pack)
     compiled_sigma = staticmethod(sigma_of)
     compiled_torque = staticmethod(torque_of)
-    compiled_loop = staticmethod(closed_loop)
 
     def inertia(self, q: Vector) -> Vector:
         """[[M + m, m e cos q2], [m e cos q2, I + m e^2]] (kg, kg m, kg m^2)."""

@@ -13,7 +13,7 @@ import scipy.io
 from iwip_lab.cli.main import main
 from sim_core import COLUMNS, Simulation
 from sim_core.config.presets import load_preset
-from sim_core.io.logcsv import FLOAT_FORMAT, column_names
+from sim_core.io.logcsv import FLOAT_FORMAT, Q_ALIASES, column_names
 from sim_core.io.matio import matlab_name
 
 IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}$")
@@ -53,7 +53,7 @@ def test_run_mat_equals_the_csv_and_the_log(tmp_path: Path, preset: str) -> None
     mat = load(mat_path)
     header, body = read_csv(csv_path)
     header = column_names(",".join(header))  # the log's names, without the header's units
-    assert list(mat["columns"]) == header == list(COLUMNS)
+    assert list(mat["columns"]) == header == [*COLUMNS, *Q_ALIASES]  # the IWIP's, then the Class-I names
     assert list(mat["variables"]) == header  # every column name is already a MATLAB identifier
     sim = Simulation({**load_preset(preset).overrides, "sim.duration": float(duration)})
     sim.run()
@@ -61,7 +61,8 @@ def test_run_mat_equals_the_csv_and_the_log(tmp_path: Path, preset: str) -> None
         col = mat[name]
         assert col.shape == (len(body),) and col.dtype == np.float64
         assert [FLOAT_FORMAT % v for v in col] == [row[j] for row in body], name  # the CSV's printed precision
-        assert np.array_equal(col, sim.log[:, j], equal_nan=True), name  # exact against the in-memory log
+        source = COLUMNS.index(Q_ALIASES.get(name, name))
+        assert np.array_equal(col, sim.log[:, source], equal_nan=True), name  # exact against the in-memory log
     assert mat["meta"]["preset"] == preset
     assert mat["meta"]["controller"] == load_preset(preset).overrides["controller.name"]
     assert mat["meta"]["dt"] == sim.dt

@@ -54,7 +54,7 @@ def test_open_loop_matches_an_independent_lagrangian(system: ClassISystem) -> No
     expected = lo.integrate(oracle(system), x0, 3.0, tau, times)
     x, got = x0.copy(), [x0.copy()]
     for _ in times[1:]:
-        system.compiled_rk4(system.packed(), x, 0.25, 2500, tau)
+        system.compiled_rk4(system.packed(), x, 0.25, 2500, tau, 0.0)
         got.append(x.copy())
     err = np.abs(np.array(got) - expected).max(axis=0)
     assert err[0] <= 1e-9, err
@@ -71,7 +71,7 @@ def test_energy_is_kept_without_input_and_friction(system: ClassISystem) -> None
     h = ENERGY_STEP[system.name]
     x, drift = x0.copy(), 0.0
     for _ in range(10):
-        system.compiled_rk4(system.packed(), x, 1.0, round(1.0 / h), 0.0)
+        system.compiled_rk4(system.packed(), x, 1.0, round(1.0 / h), 0.0, 0.0)
         drift = max(drift, abs(lo.energy(model, x[[0, 2]], x[[1, 3]]) - e0) / abs(e0))
     assert drift <= 1e-9
     assert np.abs(x - x0).max() > 0.01

@@ -55,7 +55,7 @@ def test_dynamics_equal_todays_plant_to_1e_15(overrides: dict[str, float]) -> No
     p_sys = iwip.packed()
     rng = np.random.default_rng(17)
     for th1, th1d, th2, th2d, tau in rng.uniform(-4.0, 4.0, size=(500, 5)):
-        got = iwip.compiled_accelerations(p_sys, th1, th1d, th2, th2d, tau)
+        got = iwip.compiled_accelerations(p_sys, th1, th1d, th2, th2d, tau, 0.0)
         for full in (False, True):
             if overrides and not full:
                 continue  # the fast path leaves friction out by design
@@ -72,7 +72,7 @@ def test_rk4_equals_todays_plant_interval(overrides: dict[str, float]) -> None:
     for x0 in rng.uniform(-2.0, 2.0, size=(50, 4)):
         a, b = x0.copy(), x0.copy()
         plant.rk4_interval(p_lab, a, 0.0, 0.01, 4, 0.05)
-        iwip.compiled_rk4(iwip.packed(), b, 0.01, 4, 0.05)
+        iwip.compiled_rk4(iwip.packed(), b, 0.01, 4, 0.05, 0.0)
         assert np.abs(a - b).max() <= 1e-15 * max(1.0, np.abs(a).max())
 
 
