@@ -9,6 +9,7 @@ from typing import Any
 
 from iwip_lab.cli import checks
 from sim_core.analysis import Analysis, analyse
+from sim_core.analysis.class_one import analyse_system, render
 from sim_core.analysis.report import LINEARISATION_ASSUMES, SLIDING_LAWS
 from sim_core.analysis.verdict import REACHING_ASSUMES, band_assumes, verification_assumes
 from sim_core.analysis.verify import VERIFY_SECONDS
@@ -149,6 +150,10 @@ def gain_check_text(a: Analysis) -> list[str]:
 def main(args: argparse.Namespace, parse_sets: Callable[[Sequence[str]], dict[str, str]]) -> int:
     """Run ``iwip-lab analyze``; returns the exit status."""
     cfg, reading = configuration(args, parse_sets)
+    if cfg["system.name"] != "iwip":  # the TORA, the Acrobot: their linear analysis (sim_core/analysis/class_one.py)
+        sa = analyse_system(cfg)
+        print(json.dumps({"preset": args.preset, **sa.to_json()}, indent=2) if args.json else render(sa, args.preset))
+        return 0
     a = analyse(cfg, verify_seconds=None if args.no_verify else args.verify_seconds)
     if args.json:
         print(json.dumps({"preset": args.preset, "reading": reading, **a.to_json()}, indent=2))

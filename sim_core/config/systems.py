@@ -95,6 +95,9 @@ def _system(name: str, cfg: Mapping[str, Any], scale: float) -> ClassISystem:
         field_name = key.split(".", 1)[1]
         params = replace(params, **{field_name: getattr(params, field_name) * scale})
     design_values = {f.name: cfg[f"{name}.design.{f.name}"] for f in fields(cls.design_type) if f.name != "alpha1"}
+    alpha1_key = f"controller.{cfg['controller.name']}.alpha1"  # the active law's, if it has one
+    if alpha1_key in cfg:
+        design_values["alpha1"] = cfg[alpha1_key]
     return cls(params, cls.design_type(**design_values))
 
 
