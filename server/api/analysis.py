@@ -21,6 +21,7 @@ from fastapi import APIRouter
 
 from server.api.deps import SessionDep
 from server.api.tool_models import Analysis
+from server.sessions.errors import SessionError
 from sim_core.analysis import analyse
 
 router = APIRouter(prefix="/api/sessions", tags=["analysis"])
@@ -34,4 +35,9 @@ def session_analysis(session: SessionDep) -> dict[str, Any]:
         state = np.array(session.sim.c, dtype=np.float64)
         preset = session.sim.preset
         t = session.sim.t
+    if cfg["system.name"] != "iwip":  # the panel's analysis is the IWIP's; the others': iwip-lab analyze
+        raise SessionError(
+            f"session {session.id!r} simulates the {cfg['system.name']}: the stability panel is the IWIP's"
+            f" (iwip-lab analyze --preset {preset} gives the {cfg['system.name']}'s, docs/systems.md)"
+        )
     return {"session": session.id, "preset": preset, "t": t, **analyse(cfg, controller_state=state).to_json()}

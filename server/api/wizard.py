@@ -487,6 +487,10 @@ def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = Non
     preset = session.sim.preset
     if preset is None:
         raise SessionError(f"session {session.id!r} runs no preset: load one to tune it")
+    if session.sim.config["system.name"] != "iwip":
+        raise SessionError(
+            f"session {session.id!r} simulates the {session.sim.config['system.name']}: the tuner is the IWIP's"
+        )
     with _lock:
         job = _jobs.get(_key(session))
         if job is not None and job.active:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_core.config.presets import load_preset
+from sim_core.config.presets import PresetError, load_preset
 from sim_core.config.readings import BASELINE_READING, resolve_reading
 from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
@@ -43,6 +43,12 @@ class WizardState:
         None: the default reading) with the ASTW in force: the scenario of
         :mod:`sim_core.config.scenario`'s rule, each value with its source."""
         p = load_preset(name)
+        system = p.overrides.get("system.name", "iwip")
+        if system != "iwip":
+            raise PresetError(
+                "system.name",
+                f"preset {name} simulates the {system}: the 8-step procedure is the IWIP's (docs/systems.md)",
+            )
         r = resolve_reading(reading)
         base = Scenario(name, "astw", r.name).overrides()
         sources = dict(p.sources)
