@@ -233,6 +233,8 @@ def test_the_writer_holds_a_refused_write_in_order_and_gives_it_up_only_at_close
     assert writer.flush(timeout=10) is False  # at once: a reader does not wait for a full disk
     assert library.get_run(run_id)["events"] == 0  # the event waits behind the refused rows
     library.limit_pages(None)
+    # flush() answers False at once until the writer's next retry has cleared the failure (on a busy machine, later)
+    assert wait_for(lambda: writer.failure is None, timeout=30)
     assert writer.flush(timeout=10) and writer.failure is None and writer.failures == 1
     info = library.get_run(run_id)
     assert (info["steps"], info["events"], writer.errors) == (8192, 1, 0)
@@ -280,6 +282,9 @@ def test_an_io_error_or_a_damaged_file_is_held_said_once_and_written_when_it_wor
         assert writer.failure is not None and writer.failure.error == str(error)
         assert writer.queued_bytes == rows.nbytes and writer.flush(timeout=1) is False  # both held
         broken.clear()
+        assert wait_for(
+            lambda: writer.failure is None, timeout=30
+        )  # the writer's next retry (flush answers False before it)
         assert writer.flush(timeout=10) and writer.failure is None
     levels = [r.levelno for r in caplog.records]
     assert levels == [logging.ERROR, logging.WARNING], [r.getMessage() for r in caplog.records]  # fails, works again
