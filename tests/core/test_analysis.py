@@ -335,6 +335,7 @@ def test_at_the_boundary_there_is_no_equivalent_control_and_no_crash(capsys: pyt
     assert "boundary (dI = alpha1)" in capsys.readouterr().out
 
 
+@pytest.mark.integration  # every preset x reading: about 2 s
 def test_every_preset_under_every_reading_analyses_to_strict_json() -> None:
     from sim_core.config.presets import list_presets
     from sim_core.config.readings import reading_names, reading_overrides

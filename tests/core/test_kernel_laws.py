@@ -46,6 +46,7 @@ def _reference(sim: Simulation) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.integration  # a compiled loop per law: several s in all
 @pytest.mark.parametrize("preset", ["sim-s2", "exp1-astw"])
 @pytest.mark.parametrize("law", sorted(CONTROLLERS))
 def test_each_laws_loop_is_the_contract_with_the_law_chosen_at_every_step(preset: str, law: str) -> None:

@@ -79,6 +79,7 @@ def test_importing_sim_core_has_no_side_effects() -> None:
     assert out.strip() == "False False ['sim_core']"
 
 
+@pytest.mark.integration  # a subprocess
 def test_the_entry_point_sets_the_folder_before_numba_is_imported() -> None:
     """``iwip_lab.entry.prepare`` names the folder after the sources of sim_core and server, and
     a compiled function decorated afterwards caches there."""

@@ -181,6 +181,7 @@ def test_the_two_counting_rules_count_as_counted_by_hand(tmp_path: Path, monkeyp
     assert inertia_of("cite", "p-c") == (0.02, {"plant.I": "paper, Table 9"}) and not invents_inertia("cite", "p-c")
 
 
+@pytest.mark.integration  # every reading's study: about 1 s
 def test_the_real_readings_pick_differently_under_the_two_counts() -> None:
     """The issue's finding: counting per preset picks astw-theta-remark7, distinct pairs remark7-plant."""
     per = {n: invented_per_preset(n) for n in reading_names()}
@@ -263,6 +264,7 @@ def test_sweep_applies_the_reading_under_the_fixed_values() -> None:
         build_study("sim-s2", [{}], reading="nope")
 
 
+@pytest.mark.integration  # every reading's study: about 1 s
 def test_a_users_imported_presets_never_move_the_counts_or_the_default(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -132,6 +132,7 @@ def _simulate(capsys: pytest.CaptureFixture[str], *args: str) -> dict[str, Any]:
     return doc
 
 
+@pytest.mark.integration  # the lab's app and its pool
 @pytest.mark.parametrize(("preset", "controller"), [("sim-s1-case1", "stw"), ("sim-layering", "astw")])
 def test_the_server_simulate_sweep_compare_and_tuner_run_the_same_scenario(
     presets: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], preset: str, controller: str

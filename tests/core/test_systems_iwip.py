@@ -109,6 +109,7 @@ def test_zero_dynamics_poles_match_the_labs_analysis() -> None:
     assert sorted(e.real for e in lab.eigenvalues) == pytest.approx(ours, rel=1e-12)
 
 
+@pytest.mark.integration  # compiles the systems' loop: several s
 def test_the_standalone_closed_loop_reproduces_the_labs_kernel() -> None:
     """The systems' ASTW loop on the IWIP against today's kernel (ideal sensors, 1 ms, one RK4
     substep, no torque limit): to rounding until sliding begins (about 1 s), k1 identical over 2 s."""

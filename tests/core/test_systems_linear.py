@@ -67,6 +67,7 @@ def test_sliding_loop_poles_are_the_zero_dynamics_and_the_reaching_pole(system: 
     assert helpers.matched(np.array(loop.poles), expected, tol=1e-5), loop.poles
 
 
+@pytest.mark.integration  # long closed-loop runs: several s
 def test_lqr_balances_the_nonlinear_plant(system: ClassISystem) -> None:
     """LQR on the linearisation: Hurwitz, and tau = -K x on the compiled nonlinear dynamics (RK4, 1 ms) settles."""
     loop = lin.lqr(system, LQR_WEIGHTS[system.name], 1.0)

@@ -123,6 +123,7 @@ def test_the_default_readings_wins_name_the_invented_inertia(block: str) -> None
     )
 
 
+@pytest.mark.integration  # three renders: several s
 def test_an_older_claims_file_without_margins_or_fragile_renders_unmarked(tmp_path: Path) -> None:
     old = synthetic(with_fragile=False)
     path = tmp_path / "claims.json"

@@ -115,6 +115,7 @@ def test_a_study_streams_its_rows_to_disk_chunk_by_chunk(tmp_path: Path) -> None
     assert table.column(0) == list(range(6))
 
 
+@pytest.mark.integration  # a pool of two processes
 def test_the_pool_gives_the_chunks_in_order() -> None:
     points = sweep.monte_carlo_points(9, sweep.parse_uniform(["uncertainty.dI=0,300"]), seed=6)
     specs = sweep.build_study("sim-s2", points, fixed={"sim.duration": 0.3})

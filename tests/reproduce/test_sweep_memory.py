@@ -16,6 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = r"""
 import resource, sys, tempfile
 from iwip_lab.cli.main import main
@@ -47,6 +49,7 @@ def _peak_increase_kib(n_runs: int, tmp: Path) -> int:
     return int(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.integration  # a study in a subprocess
 def test_a_run_of_a_large_study_adds_under_a_kib_to_its_peak_memory(tmp_path: Path) -> None:
     small = _peak_increase_kib(N, tmp_path)
     large = _peak_increase_kib(4 * N, tmp_path)

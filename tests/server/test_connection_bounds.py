@@ -13,6 +13,7 @@ import pytest
 
 from bench.served import served_lab
 
+pytestmark = pytest.mark.integration  # a lab in a subprocess
 BOUND = 10
 
 
