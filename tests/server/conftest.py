@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.settings import Settings
 
-from .helpers import LiveServer, lab_settings
+from .helpers import LiveServer, isolated_settings, lab_settings
 
 
 @pytest.fixture(autouse=True)
@@ -47,11 +47,7 @@ def client(make_client: Callable[..., TestClient]) -> TestClient:
 def module_client() -> Iterator[TestClient]:
     """A started app with the default test settings, shared by the tests of one module that
     change nothing in it (requests it refuses): one app's start instead of one per case."""
-    with pytest.MonkeyPatch.context() as env:
-        for name in Settings.model_fields:
-            env.delenv(f"IWIP_{name.upper()}", raising=False)
-        settings = lab_settings()
-    with TestClient(create_app(settings)) as client:
+    with TestClient(create_app(isolated_settings())) as client:
         yield client
 
 

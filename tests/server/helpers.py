@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 from websockets.sync.client import connect
@@ -41,6 +42,14 @@ def lab_settings(**overrides: Any) -> Settings:
     values["runlib_path"] = os.path.join(tempfile.mkdtemp(dir=data_dir), "runs.sqlite")
     values.update(overrides)
     return Settings(**values)
+
+
+def isolated_settings(**overrides: Any) -> Settings:
+    """:func:`lab_settings` read with no ``IWIP_*`` variable of the machine (for a fixture wider than one test)."""
+    with pytest.MonkeyPatch.context() as env:
+        for name in Settings.model_fields:
+            env.delenv(f"IWIP_{name.upper()}", raising=False)
+        return lab_settings(**overrides)
 
 
 def manager_of(client: TestClient) -> SessionManager:

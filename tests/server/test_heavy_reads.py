@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketDenialResponse
 
 from bench.heavy import stored_run
+from server.app import create_app
 from server.jobs.heavy import offloaded
 from server.streaming.queue import Batch
 from server.streaming.view import decode_frame
@@ -31,7 +33,17 @@ from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import iter_csv
 from sim_core.runlib import RunLibrary
 
-from .helpers import LiveServer, StreamWatch, headless, jobs_of, manager_of, runs_of, same, wait_for
+from .helpers import (
+    LiveServer,
+    StreamWatch,
+    headless,
+    isolated_settings,
+    jobs_of,
+    manager_of,
+    runs_of,
+    same,
+    wait_for,
+)
 from .test_recording_api import embedded
 
 ROWS = 100_000  # control steps of the busy session and of the stored run (100 s at 1 kHz)
@@ -175,24 +187,43 @@ def _decimated(log: np.ndarray, stride: int) -> np.ndarray:
     return rows if (log.shape[0] - 1) % stride == 0 else np.concatenate([rows, log[-1:]])
 
 
-def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_reaching_into_the_library(
-    make_client: Callable[..., TestClient], tmp_path: Path
-) -> None:
-    db = tmp_path / "runs.sqlite"
+@dataclass(frozen=True)
+class SplitLab:
+    """A lab whose session ``w`` ran 12,000 steps, its first rows only in the run library (2 s
+    log window, a checkpoint every step), and a stored run of 20,000 steps; with their twins' logs."""
+
+    lab: TestClient
+    run: str
+    stored: np.ndarray  # the stored run's headless twin's log
+    live: np.ndarray  # session w's headless twin's log
+
+
+@pytest.fixture(scope="module")
+def split_lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SplitLab]:
+    """One :class:`SplitLab` for the tests that only read it (one lab's start and 12,000 steps instead of one each)."""
+    db = tmp_path_factory.mktemp("split") / "runs.sqlite"
     run = _stored_run(db, 20_000)  # 5 pieces of at most 4096 rows
-    lab = make_client(runlib_path=str(db), log_window=2.0, runlib_checkpoint=1e-6)
-    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
-    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
-    assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: they come from the library
-    stored, live = headless(), headless()
-    stored.step(20_000)
-    live.step(12_000)
+    with TestClient(create_app(isolated_settings(runlib_path=str(db), log_window=2.0, runlib_checkpoint=1e-6))) as lab:
+        assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
+        assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
+        assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: only the library has them
+        stored, live = headless(), headless()
+        stored.step(20_000)
+        live.step(12_000)
+        yield SplitLab(lab, run, stored.log, live.log)
+
+
+@pytest.mark.integration  # the app (split_lab)
+def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_reaching_into_the_library(
+    split_lab: SplitLab,
+) -> None:
+    lab, run = split_lab.lab, split_lab.run
     cols = [Lo.L_TH1, Lo.L_TAU]
     cases = [  # (path, log, max_points): many pieces, off-grid last rows, columns without t
-        (f"/api/runs/{run}/rows?max_points=1000000", stored.log, 1_000_000),
-        (f"/api/runs/{run}/rows?max_points=1000&columns=theta1,tau", stored.log[:, cols], 1000),
-        ("/api/sessions/w/rows?max_points=1000000", live.log, 1_000_000),
-        ("/api/sessions/w/rows?max_points=7000&columns=theta1,tau", live.log[:, cols], 7000),
+        (f"/api/runs/{run}/rows?max_points=1000000", split_lab.stored, 1_000_000),
+        (f"/api/runs/{run}/rows?max_points=1000&columns=theta1,tau", split_lab.stored[:, cols], 1000),
+        ("/api/sessions/w/rows?max_points=1000000", split_lab.live, 1_000_000),
+        ("/api/sessions/w/rows?max_points=7000&columns=theta1,tau", split_lab.live[:, cols], 7000),
     ]
     for path, log, max_points in cases:
         r = lab.get(path).json()
@@ -201,9 +232,9 @@ def test_rows_made_in_pieces_are_the_log_decimated_for_stored_runs_and_sessions_
         assert (r["stride"], r["first_step"], r["n_rows"]) == (stride, 0, expected.shape[0]), path
         assert same(np.array(r["rows"], dtype=float), expected), path
     window = lab.get(f"/api/runs/{run}/rows?t0=5&t1=15.0005&columns=t&max_points=3000").json()  # stride 4
-    t = stored.log[5_000:15_001, Lo.L_T]
+    t = split_lab.stored[5_000:15_001, Lo.L_T]
     assert window["first_step"] == 5_000 and np.array_equal(np.array(window["rows"])[:, 0], _decimated(t, 4))
-    assert lab.get(f"/api/runs/{run}/export.csv").text == "".join(iter_csv(stored.log))
+    assert lab.get(f"/api/runs/{run}/export.csv").text == "".join(iter_csv(split_lab.stored))
 
 
 @pytest.mark.timeout(120)
@@ -234,27 +265,23 @@ def lab_reads(monkeypatch: pytest.MonkeyPatch) -> list[tuple[object, ...]]:
     return decoded
 
 
+@pytest.mark.integration  # the app (split_lab)
 def test_binary_rows_and_mat_of_a_session_decode_its_older_rows_in_the_worker_not_the_lab(
-    make_client: Callable[..., TestClient], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    split_lab: SplitLab, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    lab = make_client(runlib_path=str(tmp_path / "runs.sqlite"), log_window=2.0, runlib_checkpoint=1e-6)
-    assert lab.post("/api/sessions", json={"id": "w"}).status_code == 201
-    assert lab.post("/api/sessions/w/control", json={"action": "step", "steps": 12_000}).status_code == 200
-    assert manager_of(lab).get("w").sim.log_start > 4_000  # its first rows left memory: only the library has them
-    twin = headless()
-    twin.step(12_000)
+    lab, log = split_lab.lab, split_lab.live
     decoded = lab_reads(monkeypatch)
     r = lab.get("/api/sessions/w/rows?format=binary&max_points=1000000&columns=theta1,tau")
     assert r.status_code == 200, r.text
     frame = decode_frame(r.content)
     assert (frame["first_step"], frame["steps"], frame["stride"]) == (0, 12_000, 1)
-    assert np.array_equal(frame["cols"]["theta1"], twin.log[:, Lo.L_TH1])  # every row, the stored ones first
-    assert np.array_equal(frame["cols"]["tau"], twin.log[:, Lo.L_TAU])
+    assert np.array_equal(frame["cols"]["theta1"], log[:, Lo.L_TH1])  # every row, the stored ones first
+    assert np.array_equal(frame["cols"]["tau"], log[:, Lo.L_TAU])
     r = lab.get("/api/sessions/w/rows?format=binary&max_points=1000&columns=t")  # decimated across the split
-    expected = _decimated(twin.log[:, Lo.L_T], math.ceil(12_000 / 999))
+    expected = _decimated(log[:, Lo.L_T], math.ceil(12_000 / 999))
     assert np.array_equal(decode_frame(r.content)["cols"]["t"], expected)
     mat = scipy.io.loadmat(io.BytesIO(lab.get("/api/sessions/w/export.mat").content))
-    assert np.array_equal(mat["theta1"].ravel(), twin.log[:, Lo.L_TH1]) and mat["t"].size == 12_000
+    assert np.array_equal(mat["theta1"].ravel(), log[:, Lo.L_TH1]) and mat["t"].size == 12_000
     assert decoded == []  # none of it decoded in the lab process
 
 
