@@ -3,7 +3,7 @@
 A row of the batch is one run as :class:`~sim_core.Simulation` would start it (its parameter vector
 ``p``, initial plant and controller states, noise seed) and its length in control steps. Every
 step is the kernel's own (:func:`~sim_core.engine.kernel.run_steps_with`'s and
-:func:`~sim_core.engine.kernel.advance`: the same operations in the same order), and the metrics of
+:func:`~sim_core.engine.kernel.advance`'s: the same operations in the same order), and the metrics of
 :func:`sim_core.metrics.compute` over the whole run (and the max |theta1| over its last rows) are
 accumulated as the run goes, so they equal, bit for bit, those computed from the run's log:
 
@@ -26,8 +26,9 @@ from numba import njit
 from sim_core import metrics as metrics_mod
 from sim_core.controllers import CONTROLLERS, astw, base, external, lqr, rise, smc, stw
 from sim_core.engine import layout as Lo
-from sim_core.engine.kernel import advance
+from sim_core.engine.kernel import in_bounds, step_status
 from sim_core.model.actuator import actuate
+from sim_core.model.plant import rk4_interval
 from sim_core.model.sensors import measure
 
 # slots of a run's row of results
@@ -147,12 +148,11 @@ def _one_run(
     at, pos, size = 0, 0, plan[0]
     at1, pos1, size1 = 0, 0, plan1[0]
     x, c, s, rng, m, d = _run_arrays(x0, c0, seed)
-    dt = p[Lo.P_DT]
-    n_sub = int(p[Lo.P_SUBSTEPS])
+    dt, n_sub = p[Lo.P_DT], int(p[Lo.P_SUBSTEPS])
+    theta1_limit, wheel_limit = p[Lo.P_THETA1_LIMIT], p[Lo.P_WHEEL_LIMIT]
     peak_tau = max_th1 = tail_max = peak_k1 = -math.inf
-    any_k1 = False
+    any_k1, last_out = False, -1
     sat_n = tau_prev = u_prev = last_th1 = last_th2d = 0.0
-    last_out = -1
     status, done = Lo.STATUS_OK, n
     for i in range(n):
         t = i * dt
@@ -194,10 +194,12 @@ def _one_run(
             last_out = i
         last_th1, last_th2d = th1, th2d
         update(p, c, d, sat, dt)
-        status = advance(p, x, t, n_sub, u_cmd, tau)
-        if status != Lo.STATUS_OK:
-            done = i + 1
-            break
+        rk4_interval(p, x, t, dt, n_sub, tau)  # (kernel.advance, as kernel.run_steps_with writes it)
+        if not in_bounds(x, u_cmd, theta1_limit, wheel_limit):
+            status = step_status(p, x, u_cmd)
+            if status != Lo.STATUS_OK:
+                done = i + 1
+                break
     for j in range(N_SUMS):
         out[j] = stack[j, 0]
     out[B_PEAK_TAU] = peak_tau

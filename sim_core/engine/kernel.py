@@ -74,6 +74,24 @@ def advance(p: Any, x: Any, t: float, n_sub: int, u_cmd: float, tau: float) -> i
     """
     dt = p[Lo.P_DT]
     rk4_interval(p, x, t, dt, n_sub, tau)
+    return step_status(p, x, u_cmd)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def in_bounds(x: Any, u_cmd: float, theta1_limit: float, wheel_limit: float) -> bool:
+    """True when :func:`step_status` is OK for sure: a finite sum means every term finite (an inf or a NaN
+    makes it inf or NaN), and both bounds hold (False: :func:`step_status` decides)."""
+    finite = math.isfinite(x[0] + x[1] + x[2] + x[3] + u_cmd)
+    return abs(x[Lo.X_TH1]) <= theta1_limit and abs(x[Lo.X_TH2D]) <= wheel_limit and finite
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def step_status(p: Any, x: Any, u_cmd: float) -> int:
+    """Step 5 of the contract: the status (``layout.STATUS_*``) of the state ``x`` reached with the command
+    ``u_cmd``: non-finite first, then |theta1| beyond its limit, then |theta2_dot| beyond its limit.
+
+    The loops call it only when :func:`in_bounds` does not hold (the usual case then costs one test:
+    these checks run at every step cost a loop 20 %)."""
     status = Lo.STATUS_OK
     for j in range(Lo.N_X):
         if not math.isfinite(x[j]):
@@ -85,6 +103,27 @@ def advance(p: Any, x: Any, t: float, n_sub: int, u_cmd: float, tau: float) -> i
     if status == Lo.STATUS_OK and abs(x[Lo.X_TH2D]) > p[Lo.P_WHEEL_LIMIT]:
         status = Lo.STATUS_WHEEL
     return status
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def quiet_span(p: Any, t0: float, t1: float) -> bool:
+    """True when no push (punctual or held) and no D(z2, t) acts at any time in [t0, t1] (s): the
+    log's three disturbance columns are then :func:`quiet_disturbances` at every step there."""
+    if p[Lo.P_PERTURB_F] != 0.0:
+        return False
+    if t1 >= p[Lo.P_PUSH_T] and t0 < p[Lo.P_PUSH_T] + p[Lo.P_PUSH_DUR]:
+        return False
+    return not (p[Lo.P_D_ON] != 0.0 and t1 >= p[Lo.P_D_T0] and t0 <= p[Lo.P_D_T1])
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def quiet_disturbances(p: Any) -> tuple[float, float, float]:
+    """(pendulum_disturbance, total_push_force, matched_disturbance) where :func:`quiet_span` holds:
+    the same operations as those functions do there (no push, D off or outside its window)."""
+    q = p[Lo.P_EXT_TORQUE]
+    if p[Lo.P_D_CHANNEL] == 1.0:
+        q += 0.0  # (d_scenario3's 0 added, as pendulum_disturbance does: -0.0 becomes 0.0)
+    return q, 0.0 + p[Lo.P_PERTURB_F], 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -101,6 +140,10 @@ def run_steps_with(
     i2_true = p[Lo.P_I2]
     inertia_model = p[Lo.P_MI] + p[Lo.P_MI2]
     i2_model = p[Lo.P_MI2]
+    # the disturbance columns: constants over a call in which none acts (not evaluated again per step)
+    quiet = quiet_span(p, k0 * dt, (k0 + n) * dt)
+    theta1_limit, wheel_limit = p[Lo.P_THETA1_LIMIT], p[Lo.P_WHEEL_LIMIT]
+    dist_q, push_q, dm_q = quiet_disturbances(p)
     for i in range(n):
         t = (k0 + i) * dt
         if p[Lo.P_SENSOR_MODE] == 0.0:  # (a branch here, not in a function: the loop is specialised to it)
@@ -108,6 +151,7 @@ def run_steps_with(
                 m[j] = x[j]
         else:
             measure(p, x, s, rng, dt, m)
+        th1_meas = m[0]  # (read before the law: the same value, so its sin is the law's own, computed once)
         u_cmd = output(p, c, m, d)
         tau, volt, sat = actuate(p, u_cmd, x[Lo.X_TH2D], m[3])
         log[i, Lo.L_T] = t
@@ -126,13 +170,18 @@ def run_steps_with(
         log[i, Lo.L_Z2] = x[Lo.X_TH1]
         log[i, Lo.L_Z3] = x[Lo.X_TH2D]
         log[i, Lo.L_THETA] = p[Lo.P_THETA]
-        log[i, Lo.L_UPS] = p[Lo.P_UPS] * math.sin(m[0])
+        log[i, Lo.L_UPS] = p[Lo.P_UPS] * math.sin(th1_meas)
         log[i, Lo.L_TAU_CMD] = commanded_torque(p, u_cmd, m[3])
         log[i, Lo.L_VOLT] = volt
         log[i, Lo.L_SAT] = abs(sat)
-        log[i, Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
-        log[i, Lo.L_PUSH] = total_push_force(p, t)
-        log[i, Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
+        if quiet:
+            log[i, Lo.L_DIST] = dist_q
+            log[i, Lo.L_PUSH] = push_q
+            log[i, Lo.L_DM] = dm_q
+        else:
+            log[i, Lo.L_DIST] = pendulum_disturbance(p, t, x[Lo.X_TH1])
+            log[i, Lo.L_PUSH] = total_push_force(p, t)
+            log[i, Lo.L_DM] = matched_disturbance(p, t, x[Lo.X_TH1])
         log[i, Lo.L_M_TH1] = m[0]
         log[i, Lo.L_M_TH1D] = m[1]
         log[i, Lo.L_M_TH2] = m[2]
@@ -140,9 +189,11 @@ def run_steps_with(
         log[i, Lo.L_Z1_MODEL] = inertia_model * m[1] + i2_model * m[3]
         log[i, Lo.L_U_CMD] = u_cmd
         update(p, c, d, sat, dt)
-        status = advance(p, x, t, n_sub, u_cmd, tau)
-        if status != Lo.STATUS_OK:
-            return i + 1, status
+        rk4_interval(p, x, t, dt, n_sub, tau)  # (advance, written in the loop: through a helper, 20 % slower)
+        if not in_bounds(x, u_cmd, theta1_limit, wheel_limit):
+            status = step_status(p, x, u_cmd)
+            if status != Lo.STATUS_OK:
+                return i + 1, status
     return n, Lo.STATUS_OK
 
 
