@@ -122,3 +122,31 @@ class Study(Sequence[RunSpec]):
 
 def _fmt(v: Any) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+class ChunkResolver:
+    """``resolve(spec.config)`` of a task's specs, the part of each configuration outside the spec's
+    ``values`` resolved once for all the specs that share it, its ``values`` validated on top.
+
+    The same dict as :func:`~sim_core.config.values.resolve` of the whole (the defaults, each key
+    validated on its own onto them, then the cross-field checks), without validating a study's 30
+    fixed keys again for each of its runs (0.4 of a worker's Python time per run)."""
+
+    def __init__(self) -> None:
+        self._bases: dict[tuple[tuple[str, type, Any], ...], dict[str, Any]] = {}
+
+    def __call__(self, spec: RunSpec) -> dict[str, Any]:
+        varied = spec.values
+        fixed = tuple((k, type(v), v) for k, v in spec.config.items() if k not in varied)
+        try:
+            base = self._bases.get(fixed)
+        except TypeError:  # a value that is not hashable: resolved whole
+            return resolve(spec.config)
+        if base is None:
+            base = self._bases[fixed] = resolve({k: v for k, _, v in fixed})
+        cfg = dict(base)
+        for key, value in spec.config.items():
+            if key in varied:
+                cfg[key] = validate(key, value)
+        check_consistency(cfg)
+        return cfg

@@ -16,30 +16,30 @@ A run *succeeds* (is *stable*) when it did not diverge and |theta1| stayed below
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from iwip_lab.studies.local_pool import LocalPool
 from iwip_lab.studies.progress import RunProgress
-from iwip_lab.studies.study_specs import MonteCarloPoints, RunSpec, Study
+from iwip_lab.studies.study_specs import ChunkResolver, MonteCarloPoints, RunSpec, Study
 from iwip_lab.studies.table_columns import TableColumns
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
 from sim_core.config.readings import DEFAULT_READING, load_reading
 from sim_core.config.schema import ConfigError
-from sim_core.config.values import REGISTRY, pack, resolve, validate
+from sim_core.config.values import REGISTRY, pack, validate
 from sim_core.engine import backends, batch
 from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import STATUS_TEXT
@@ -114,8 +114,9 @@ def execute_chunk(specs: Sequence[RunSpec]) -> list[RunOutcome]:
     the same numbers as :func:`execute`), the others by :func:`execute`."""
     done: dict[int, RunOutcome] = {}
     batched: list[tuple[int, RunSpec, dict[str, Any]]] = []
+    resolved = ChunkResolver()
     for i, spec in enumerate(specs):
-        cfg = resolve(spec.config)
+        cfg = resolved(spec)
         if spec.keep_log or cfg["controller.backend"] != backends.KERNEL:
             done[i] = execute(spec)
         else:
@@ -236,20 +237,21 @@ def iter_batch(
     scheduler: str | None = None,
     progress: Progress | None = None,
     max_runs: int | None = None,
+    pool: LocalPool | None = None,
 ) -> Iterator[list[RunOutcome]]:
     """The outcomes of ``specs`` chunk by chunk (tasks of at most ``max_runs``, None:
     :data:`CHUNK_RUNS`), in the specs' order; a chunk's specs are read from ``specs`` when it is
     submitted, at most :data:`IN_FLIGHT` chunks a worker ahead of the one yielded (see
-    :func:`run_batch` for the rest)."""
-    workers = workers or default_workers()
-    if scheduler or (workers > 1 and len(specs) > 1):
-        warm_kernel()
+    :func:`run_batch` for the rest). ``pool``: a pool already started to use (its workers), else
+    one of ``workers`` is started here when more than one is asked for."""
+    workers = pool.workers if pool is not None else workers or default_workers()
     if scheduler:
+        warm_kernel()  # (a pool's workers load the kernels in its fork server: nothing to do here)
         chunks: Iterator[list[RunOutcome]] = _run_dask(specs, scheduler, max_runs)
     elif workers == 1 or len(specs) <= 1:
         chunks = (execute_chunk(list(specs[r.start : r.stop])) for r in chunk_bounds(len(specs), 1, max_runs=max_runs))
     else:
-        chunks = _run_pool(specs, workers, max_runs)
+        chunks = _run_pool(specs, workers, max_runs, pool)
     done = 0
     for outs in chunks:
         for o in outs:
@@ -274,15 +276,15 @@ def _in_order(
         yield pending.popleft().result()
 
 
-def _run_pool(specs: Sequence[RunSpec], workers: int, max_runs: int | None) -> Iterator[list[RunOutcome]]:
+def _run_pool(
+    specs: Sequence[RunSpec], workers: int, max_runs: int | None, pool: LocalPool | None
+) -> Iterator[list[RunOutcome]]:
     bounds = chunk_bounds(len(specs), workers, max_runs=max_runs)
-    ctx = multiprocessing.get_context("forkserver")
-    # The fork server loads the compiled core once; each worker forks from it (and not from
-    # this process, which may run threads, e.g. a Dask client's event loop).
-    ctx.set_forkserver_preload(["iwip_lab.studies._warm"])
-    workers = min(workers, len(bounds))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    if pool is not None:
         yield from _in_order(specs, bounds, lambda c: pool.submit(execute_chunk, c), IN_FLIGHT * workers)
+        return
+    with LocalPool(min(workers, len(bounds))) as own:
+        yield from _in_order(specs, bounds, lambda c: own.submit(execute_chunk, c), IN_FLIGHT * own.workers)
 
 
 def _run_dask(specs: Sequence[RunSpec], address: str, max_runs: int | None) -> Iterator[list[RunOutcome]]:
@@ -469,11 +471,8 @@ def _keep(chunks: Iterable[list[RunOutcome]], kept: list[RunOutcome] | None) -> 
 # ---------------------------------------------------------------------- command
 
 
-def main(args: Any) -> int:
-    """``iwip-lab sweep``: see the module docstring; ``args`` from the CLI parser."""
-    from iwip_lab.studies import figures
-    from sim_core.io import matio
-
+def _study_args(args: Any) -> tuple[list[tuple[str, list[Any]]], list[tuple[str, float, float]], dict[str, Any]]:
+    """The command's grid axes, uniform ranges and fixed values, validated (ConfigError naming the option)."""
     grid = parse_grid(args.grid or [])
     uniform = parse_uniform(args.uniform or [])
     if args.monte_carlo is not None and grid:
@@ -491,6 +490,29 @@ def main(args: Any) -> int:
     for item in args.set or []:
         key, text = _split(item, "--set")
         fixed[key] = validate(key, text)
+    return grid, uniform, fixed
+
+
+def main(args: Any) -> int:
+    """``iwip-lab sweep``: see the module docstring; ``args`` from the CLI parser."""
+    grid, uniform, fixed = _study_args(args)
+    workers = args.workers or default_workers()
+    # the local pool started first: its fork server loads the kernels while the study is built and checked
+    with LocalPool(workers) if workers > 1 and not args.scheduler else contextlib.nullcontext() as pool:
+        return _sweep(args, grid, uniform, fixed, workers, pool)
+
+
+def _sweep(
+    args: Any,
+    grid: list[tuple[str, list[Any]]],
+    uniform: list[tuple[str, float, float]],
+    fixed: dict[str, Any],
+    workers: int,
+    pool: LocalPool | None,
+) -> int:
+    """The study of :func:`main`'s validated options, run on ``pool`` (None: as ``iter_batch`` decides)."""
+    from sim_core.io import matio
+
     controllers = [c.strip() for c in (args.controller or "").split(",") if c.strip()]
     points: Sequence[Mapping[str, Any]]
     if args.monte_carlo is not None:
@@ -503,7 +525,6 @@ def main(args: Any) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    workers = args.workers or default_workers()
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local process(es)"
     quiet = bool(getattr(args, "quiet", False))
     if not quiet:
@@ -512,7 +533,7 @@ def main(args: Any) -> int:
     progress = RunProgress("sweep", quiet=quiet)
     header = table_header(value_keys)
     kept: list[RunOutcome] = []  # only for the plots
-    chunks = iter_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress)
+    chunks = iter_batch(specs, workers=workers, scheduler=args.scheduler, progress=progress, pool=pool)
     kept_chunks = _keep(chunks, kept if not args.no_plots else None)
     table = stream_table_csv(out / "runs.csv", header, value_keys, kept_chunks, capacity=len(specs))
     wall = time.perf_counter() - t0
@@ -538,6 +559,8 @@ def main(args: Any) -> int:
         meta={"preset": args.preset, "controllers": ",".join(study["controllers"]), "mode": study["mode"]},
     )
     if not args.no_plots:
+        from iwip_lab.studies import figures  # (matplotlib: 1.3 s of imports, only for the plots)
+
         figures.sweep_summary(kept, value_keys, out)
     print(
         f"sweep: {outcomes_n} runs in {wall:.1f} s, {ok} succeeded; wrote {out / 'runs.csv'}, {out / 'runs.mat'}"
