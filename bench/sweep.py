@@ -6,7 +6,9 @@ figures are given beside wall-time ones: a loaded machine moves the wall far mor
 
 1. the bare loop: the plant (22), the ASTW law and RK4 only (no sensors, no log, no checks), a
    small compiled function here calling the lab's own law and integrator;
-2. one :class:`~sim_core.Simulation` of ``--duration`` s (its log written, its checks done);
+2. one :class:`~sim_core.Simulation` of ``--duration`` s (its log written, its checks done): the median
+   of the runs after the process's first, whose log goes to the first's recycled buffer, and that first
+   run alone (its log on fresh pages);
 3. the sweep's batch path (:func:`iwip_lab.studies.sweep.run_batch`) on one core, in this process;
 4. the same on every core (local processes), steps per wall s and per core;
 5. ``iwip-lab sweep --preset sim-s2 --monte-carlo N --uniform uncertainty.dI=0,300 --set
@@ -130,37 +132,52 @@ def _median(samples: Sequence[tuple[float, ...]], i: int) -> float:
     return statistics.median(s[i] for s in samples)
 
 
+def _load() -> str:
+    """The 1-minute load average now (``uptime``'s first figure)."""
+    return f"{os.getloadavg()[0]:.2f}"
+
+
 def main(repeats: int = 3, duration: float = 60.0, runs: int = 10_000, rss_runs: int = 100_000) -> int:
-    """Print the figures side by side; returns 0."""
+    """Print the figures side by side, each with the load average after it was measured; returns 0."""
     cores = os.cpu_count() or 1
     print(f"IWIP Lab sweep benchmark: {PRESET} (ASTW, ideal sensors, dt 1 ms, 1 RK4 substep), {cores} cores")
     print(f"  load average before: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     bare_speed(0.1), one_run_speed(0.1), batch_speed(4, 1, 0.1)  # compile / load the caches
     bare = [bare_speed(duration) for _ in range(repeats)]
-    one = [one_run_speed(duration) for _ in range(repeats)]
+    loads = [_load()]
+    # the process's first run writes its log to fresh pages; the next ones to the recycled buffer
+    first, *one = [one_run_speed(duration) for _ in range(repeats + 1)]
+    loads.append(_load())
     batch1 = [batch_speed(200, 1) for _ in range(repeats)]
+    loads.append(_load())
     batch_all = [batch_speed(2000, cores) for _ in range(repeats)]
+    loads.append(_load())
     ref = _median(bare, 0)  # (all cores: no CPU figure, the workers' CPU is not this thread's)
     rows = [
-        ("bare loop (plant + law + RK4), 1 core", _median(bare, 0), _median(bare, 1)),
-        (f"one Simulation run of {duration:g} s", _median(one, 0), _median(one, 1)),
-        ("batch path, 1 core (200 runs x 10 s)", _median(batch1, 0), _median(batch1, 1)),
-        (f"batch path, {cores} cores (2,000 x 10 s), per core", math.nan, _median(batch_all, 1) / cores),
+        ("bare loop (plant + law + RK4), 1 core", _median(bare, 0), _median(bare, 1), loads[0]),
+        (f"one Simulation run of {duration:g} s", _median(one, 0), _median(one, 1), loads[1]),
+        ("  the process's first (fresh log pages)", first[0], first[1], loads[1]),
+        ("batch path, 1 core (200 runs x 10 s)", _median(batch1, 0), _median(batch1, 1), loads[2]),
+        (f"batch path, {cores} cores (2,000 x 10 s), per core", math.nan, _median(batch_all, 1) / cores, loads[3]),
     ]
-    print(f"  {'':46s} {'steps/CPU s':>12s} {'steps/wall s':>13s} {'/ bare (CPU)':>13s} {'/ bare (wall)':>13s}")
-    for name, cpu, wall in rows:
-        print(
-            f"  {name:46s} {cpu / 1e6:10.2f} M {wall / 1e6:11.2f} M {cpu / ref:13.2f} {wall / _median(bare, 1):13.2f}"
-        )
+    head = f"{'steps/CPU s':>12s} {'steps/wall s':>13s} {'/ bare (CPU)':>13s} {'/ bare (wall)':>13s} {'load':>6s}"
+    print(f"  {'':46s} {head}")
+    for name, cpu, wall, load in rows:
+        ratios = f"{cpu / ref:13.2f} {wall / _median(bare, 1):13.2f}"
+        print(f"  {name:46s} {cpu / 1e6:10.2f} M {wall / 1e6:11.2f} M {ratios} {load:>6s}")
     print(f"    (batch path on {cores} cores: {_median(batch_all, 1) / 1e6:.2f} M steps per wall s in all)")
-    mc = [monte_carlo(runs) for _ in range(repeats)]
-    walls = ", ".join(f"{w:.1f}" for w, _ in mc)
-    print(f"  Monte Carlo {runs:,} x 10 s (CLI, {cores} processes): median {_median(mc, 0):.1f} s wall ({walls});")
+    mc, mc_loads = [], []
+    for _ in range(repeats):
+        mc.append(monte_carlo(runs))
+        mc_loads.append(_load())
+    walls = ", ".join(f"{w:.1f} (load {ld})" for (w, _), ld in zip(mc, mc_loads, strict=True))
+    print(f"  Monte Carlo {runs:,} x 10 s (CLI, {cores} processes): median {_median(mc, 0):.1f} s wall: {walls};")
     print(f"    peak RSS {_median(mc, 1):.0f} MiB; target <= 10 s")
     if rss_runs:
         big = monte_carlo(rss_runs, duration=1.0)
         print(
-            f"  {rss_runs:,} x 1 s (CLI): {big[0]:.1f} s wall, peak RSS {big[1]:.0f} MiB (flat memory: about the above)"
+            f"  {rss_runs:,} x 1 s (CLI): {big[0]:.1f} s wall, peak RSS {big[1]:.0f} MiB (flat memory: about the above),"
+            f" load {_load()}"
         )
     print(f"  load average after: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
