@@ -497,8 +497,11 @@ def main(args: Any) -> int:
     """``iwip-lab sweep``: see the module docstring; ``args`` from the CLI parser."""
     grid, uniform, fixed = _study_args(args)
     workers = args.workers or default_workers()
+    points = args.monte_carlo if args.monte_carlo is not None else math.prod(len(v) for _, v in grid)
+    runs = points * max(1, len([c for c in (args.controller or "").split(",") if c.strip()]))
     # the local pool started first: its fork server loads the kernels while the study is built and checked
-    with LocalPool(workers) if workers > 1 and not args.scheduler else contextlib.nullcontext() as pool:
+    early = workers > 1 and runs > 1 and not args.scheduler
+    with LocalPool(min(workers, runs)) if early else contextlib.nullcontext() as pool:
         return _sweep(args, grid, uniform, fixed, workers, pool)
 
 
