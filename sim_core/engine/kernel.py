@@ -68,9 +68,10 @@ def advance(p: Any, x: Any, t: float, n_sub: int, u_cmd: float, tau: float) -> i
 
     A loop measures (ideal sensors: the state; else :func:`~sim_core.model.sensors.measure`), calls
     the law's ``output`` and :func:`~sim_core.model.actuator.actuate` itself, then the law's
-    ``update`` and this: the law's functions given to the loop, one loop compiled per law, not
-    chosen at every step (the sensor branch in a helper, or the law chosen at every step, kept the
-    loop from being specialised: 60 % slower).
+    ``update`` and these steps, written out (RK4, then :func:`step_status` only when :func:`in_bounds`
+    fails: this helper inlined cost the loop 20 %): the law's functions given to the loop, one loop
+    compiled per law, not chosen at every step (the sensor branch in a helper, or the law chosen at
+    every step, kept the loop from being specialised: 60 % slower).
     """
     dt = p[Lo.P_DT]
     rk4_interval(p, x, t, dt, n_sub, tau)
