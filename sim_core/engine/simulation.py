@@ -503,6 +503,8 @@ def _start(doc: Mapping[str, Any]) -> Simulation:
 def replay_steps(doc: Mapping[str, Any]) -> int:
     """The control steps a replay document asks for (a whole number >= 0); raises ConfigError."""
     steps = doc.get("steps", 0)
+    if isinstance(steps, float) and steps.is_integer():  # JSON's 2565.0 is a whole number (as for int keys)
+        steps = int(steps)
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
         raise ConfigError("steps", f"expected a whole number of control steps >= 0, got {steps!r}")
     return steps
