@@ -35,6 +35,11 @@ class Readout(BaseModel):
     met: bool
     values: dict[str, Any] = Field(description="quantity name -> value (Theta, settling time in s, ISE...)")
     explanation: str
+    units: dict[str, str] = Field(
+        default_factory=dict,
+        description='quantity name -> its unit ("s", "rad^2 s"; "1": a pure number), step 8\'s checks and trend '
+        "columns included; a name without one (a flag, a text) is absent",
+    )
 
 
 class Try(BaseModel):
@@ -45,6 +50,9 @@ class Try(BaseModel):
     values: ConfigMap
     metrics: dict[str, Any] | None
     readout: Readout | None
+    units: dict[str, str] = Field(
+        default_factory=dict, description="value key or metric name -> its unit (absent: none)"
+    )
 
 
 class WizardRun(BaseModel):

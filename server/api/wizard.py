@@ -224,9 +224,11 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
         ro, metrics = recorded.readout.to_json(), recorded.metrics
     else:
         ro, metrics = readout(state, session)
+    ro = {**ro, "units": T.units_of(ro["values"])}
     shown = shown_trial(state, session)
     trial = recorded or (shown.record if shown is not None else None)
     cfg = live_config(session)
+    tries = [_with_units(h.to_json()) for h in state.history if h.step == state.current]
     return T.jsonable(
         {
             "active": True,
@@ -241,7 +243,7 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
             "values": {k: cfg.get(k) for k in T.TUNED_KEYS},
             "prescribed": to_json(T.prescribed_values(state.current, cfg)),
             "chosen": {str(n): to_json(v) for n, v in sorted(state.chosen.items())},
-            "tries": [h.to_json() for h in state.history if h.step == state.current],
+            "tries": tries,
             "history_length": len(state.history),
             "readout": ro,
             "verdicts": {str(n): v for n, v in sorted(_verdicts.get(_key(session), {}).items())},
@@ -250,6 +252,16 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
             "trial": None if trial is None else {"label": trial.label, "values": to_json(trial.values)},
         }
     )
+
+
+def _with_units(try_json: dict[str, Any]) -> dict[str, Any]:
+    """A try's JSON with ``units``: the unit of each of its values (dotted keys) and metrics, and
+    its readout's (:func:`sim_core.tuning.units.units_of`)."""
+    ro = try_json["readout"]
+    if ro is not None:
+        ro = {**ro, "units": T.units_of(ro["values"])}
+    units = T.units_of({**try_json["values"], **(try_json["metrics"] or {})})
+    return {**try_json, "readout": ro, "units": units}
 
 
 def _apply(session: Session, values: dict[str, Any]) -> None:

@@ -26,6 +26,7 @@ from sim_core.tuning.tries import (
     Readout,
     TryRecord,
 )
+from sim_core.tuning.units import CHECK_UNITS
 
 
 # ---------------------------------------------------------------- step 8's criteria
@@ -375,14 +376,15 @@ def _fmt_values(values: Mapping[str, Any] | None) -> str:
 
 
 STEP8_NAMES = {
-    "balanced": ("max |theta1| over the last 3 s", "rad"),
-    "settling_time": ("settling time", "s"),
-    "recovery_time": ("recovery after the push", "s"),
-    "ise": ("ISE", "rad^2 s"),
-    "iae": ("IAE", "rad s"),
-    "chattering": ("chattering", "N m/s"),
+    "balanced": "max |theta1| over the last 3 s",
+    "settling_time": "settling time",
+    "recovery_time": "recovery after the push",
+    "ise": "ISE",
+    "iae": "IAE",
+    "chattering": "chattering",
 }
-"""Step 8's criteria in a student's words: (name, unit); ``saturated_fraction`` is a percentage."""
+"""Step 8's criteria in a student's words (their units: :data:`~sim_core.tuning.units.CHECK_UNITS`;
+``saturated_fraction`` is written as a percentage)."""
 GROW_WITH_KM = ("chattering", "saturated_fraction")
 """Step 8's criteria that a larger km makes worse: the torque's variation and the time at the
 motor's limit grow with km (on exp2-astw chattering is about 19 N m/s per unit of km)."""
@@ -397,7 +399,7 @@ def _step8_failure(key: str, check: Mapping[str, Any]) -> str:
         if value is None:
             return f"the time at the motor's limit: not known for this run yet (limit {100 * float(limit):g} %)"
         return f"saturated {100 * float(value):.3g} % of the time > {100 * float(limit):g} %"
-    name, unit = STEP8_NAMES.get(key, (key.replace("_", " "), ""))
+    name, unit = STEP8_NAMES.get(key, key.replace("_", " ")), CHECK_UNITS.get(key, "")
     if value is None and key in ("settling_time", "recovery_time"):
         return f"{name}: never within the {SETTLE_BAND:g} rad band (limit {_fmt_num(limit)} {unit})"
     if value is None:  # (a run too short to measure it, or a live run that has just begun)
@@ -427,7 +429,7 @@ def _step8_advice(km: float, failed: Sequence[str], trend: Sequence[Mapping[str,
 def _fmt_values_short(trend: Sequence[Mapping[str, Any]], km: float) -> str:
     """The criteria the try at ``km`` failed, by name."""
     row = next(r for r in trend if r["km"] == km)
-    return ", ".join(STEP8_NAMES.get(k, (k.replace("_", " "), ""))[0] for k in row["failed"])
+    return ", ".join(STEP8_NAMES.get(k, k.replace("_", " ")) for k in row["failed"])
 
 
 def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: History) -> Readout:

@@ -33,7 +33,8 @@ What "met" means, step by step (the thresholds are module constants or
 This module is the algorithm's one namespace: it re-exports the public names of
 :mod:`~sim_core.tuning.tries` (keys, thresholds, a try's metrics and record),
 :mod:`~sim_core.tuning.criteria` (what "met" means), :mod:`~sim_core.tuning.algorithm`
-(the steps as data) and :mod:`~sim_core.tuning.wizard` (the wizard's state, the preset export).
+(the steps as data), :mod:`~sim_core.tuning.units` (the unit of each figure a readout or a try
+reports) and :mod:`~sim_core.tuning.wizard` (the wizard's state, the preset export).
 """
 
 from __future__ import annotations
@@ -92,6 +93,7 @@ from sim_core.tuning.tries import (
     jsonable,
     run_metrics,
 )
+from sim_core.tuning.units import units_of
 from sim_core.tuning.wizard import (
     WIZARD_VERSION,
     WizardState,
@@ -150,4 +152,5 @@ __all__ = [
     "steps_json",
     "sweep_criterion",
     "sweep_kept",
+    "units_of",
 ]

@@ -279,3 +279,47 @@ def test_the_wizard_completes_all_8_steps_on_exp2_astw_with_the_trials_it_runs_i
     assert wizard["chosen"]["4"][T.K_THETA] > wizard["chosen"]["1"][T.K_THETA]  # increased until it moved
     assert wizard["readout"]["met"], wizard["readout"]["explanation"]  # step 8 met on its own trials
     assert not [e for e in console.errors if "wizard" in e or "pageerror" in e], console.errors
+
+
+# each figure's unit as the page writes it (web/js/params.js prettyUnit): ISE = int theta1^2 dt,
+# IAE = int |theta1| dt, chattering the torque's total variation per second, km the paper's gain
+# on sqrt(|sigma|) (an acceleration per sqrt(rad)); a share of the run ("1") is written bare
+CHECK_TEXT_UNITS = {"balanced": "rad", "settling_time": "s", "ise": "rad² s", "iae": "rad s", "chattering": "N m/s"}
+
+
+def test_step_8_s_criteria_and_tries_are_shown_with_their_units(lab: LabServer, open_page: Any) -> None:
+    """Step 8's checks give value and limit in the criterion's unit, km its gain's, and the tries'
+    columns name theirs (issue 30: the wizard's criteria table showed bare numbers)."""
+    sid = new_session(lab, preset=PRESET)
+    with lab.client() as client:
+        for action, body in [("", None), *[("choose", {"prescribed": True}), ("next", None)] * 3]:
+            method = "PUT" if not action else "POST"
+            path = f"/api/sessions/{sid}/wizard" + (f"/{action}" if action else "")
+            assert client.request(method, path, json=body if action else {}).status_code == 200
+        for _ in range(4):
+            assert client.post(f"/api/sessions/{sid}/wizard/next").status_code == 200
+        ran = client.post(f"/api/sessions/{sid}/wizard/trial", json={})
+        assert ran.status_code == 200 and ran.json()["current"] == 8, ran.text
+    checks = ran.json()["readout"]["values"]["checks"]
+    page, console = open_page(page_url(lab, sid))
+    open_tool(page, "wizard")
+    page.wait_for_selector("#wizard[data-ready='1']", timeout=TIMEOUT)
+    wait_step(page, 8)
+    rows = dict(
+        page.evaluate(
+            """() => [...document.querySelectorAll("[data-testid=wizard-readout] .wizard-values > div")]
+              .map((row) => [row.querySelector("dt").textContent, row.querySelector("dd").textContent])"""
+        )
+    )
+    for key, unit in CHECK_TEXT_UNITS.items():
+        if key not in checks or checks[key]["value"] is None:
+            continue
+        text = rows[key]
+        assert text.count(f" {unit} ") + text.count(f" {unit})") == 2, (key, text)  # the value's and the limit's
+    assert rows["km"].endswith(" 1/s² per √rad"), rows["km"]
+    head = page.evaluate(
+        "() => [...document.querySelectorAll('[data-testid=wizard-tries] th')].map((th) => th.textContent)"
+    )
+    for column in ("km (1/s² per √rad)", "settling (s)", "ISE (rad² s)", "IAE (rad s)", "chatter (N m/s)"):
+        assert column in head, head
+    assert not [e for e in console.errors if "wizard" in e or "pageerror" in e], console.errors

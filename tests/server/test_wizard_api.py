@@ -144,6 +144,50 @@ def test_steps_5_to_7_keep_the_trend_of_earlier_tries(client: TestClient) -> Non
     assert len(view["tries"]) == 2
 
 
+# the units of the figures the readouts give, from their definitions: the plant's lumped
+# parameters of (22) and Lemma 1 (I, i2, Theta = i2 I/(I + i2) in kg m^2; m0 = m l + M L1 in kg m;
+# Upsilon = i2 m0 g sin(theta1)/(I + i2) a torque); ISE = int theta1^2 dt, IAE = int |theta1| dt;
+# chattering: the torque's total variation per second; the paper's km, k1(0) multiply sqrt(|sigma|)
+# with sigma in rad/s and give an acceleration (tau = Theta u)
+STEP1_UNITS = {"I": "kg m^2", "i2": "kg m^2", "m0": "kg m", "g": "m/s^2", "Theta": "kg m^2", "Upsilon": "N m"}
+STEP8_CHECK_UNITS = {
+    "balanced": "rad",
+    "settling_time": "s",
+    "ise": "rad^2 s",
+    "iae": "rad s",
+    "chattering": "N m/s",
+    "saturated_fraction": "1",
+}
+
+
+def _numbers(values: dict[str, Any]) -> set[str]:
+    return {k for k, v in values.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+
+
+def test_every_figure_of_a_readout_and_a_try_comes_with_its_unit(client: TestClient) -> None:
+    """Step 1's readout and step 8's checks, values and tries name each figure's unit (issue 30:
+    the wizard's criteria were shown without units)."""
+    sid = session(client)
+    one = wiz(client, sid, method="PUT")["readout"]
+    assert STEP1_UNITS.items() <= one["units"].items()
+    assert _numbers(one["values"]) <= set(one["units"]), one["units"]
+    walk_to_4(client, sid)
+    for _ in range(4):
+        view = wiz(client, sid, "next")
+    assert view["current"] == 8
+    view = wiz(client, sid, "trial")
+    ro = view["readout"]
+    assert STEP8_CHECK_UNITS.items() <= ro["units"].items()
+    assert set(ro["values"]["checks"]) - {"diverged"} <= set(ro["units"])  # a flag has none
+    assert ro["units"]["km"] == "1/s^2 per sqrt(rad)"
+    last = view["tries"][-1]
+    assert last["units"][A + "km"] == "1/s^2 per sqrt(rad)"
+    for key in ("settling_time", "ise", "iae", "chattering"):
+        assert last["units"][key] == STEP8_CHECK_UNITS[key]
+    assert _numbers(last["metrics"]) - {"samples", "seeds"} <= set(last["units"]), last["units"]
+    assert last["readout"]["units"] == ro["units"]  # the trial's verdict is that try's
+
+
 def test_evaluate_needs_a_run_and_unknown_wizard_is_409(client: TestClient) -> None:
     sid = session(client)
     assert client.post(f"/api/sessions/{sid}/wizard/next").status_code == 409

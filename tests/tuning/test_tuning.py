@@ -367,7 +367,7 @@ def test_step8_says_which_criterion_is_not_known_yet_instead_of_failing(key: str
     m = {**T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged), key: None}
     ro = T.judge(8, sim.config, m)
     assert not ro.met and not ro.values["checks"][key]["ok"]
-    name = "motor's limit" if key == "saturated_fraction" else C.STEP8_NAMES[key][0]
+    name = "motor's limit" if key == "saturated_fraction" else C.STEP8_NAMES[key]
     assert name in ro.explanation
     expected = "never within" if key == "settling_time" else "not known for this run yet"
     assert expected in ro.explanation

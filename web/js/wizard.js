@@ -13,7 +13,7 @@
 // never the repository) and replaces an earlier save only with "replace" ticked.
 
 import { api, ApiError, sessionPath } from "./api.js";
-import { el, fmt, shortName } from "./params.js";
+import { el, fmt, prettyUnit, shortName } from "./params.js";
 
 const POLL_MS = 1000; // live readout refresh
 const TUNE_POLL_MS = 250; // tuner progress refresh
@@ -36,6 +36,11 @@ function num(v) {
   if (typeof v === "boolean") return v ? "yes" : "no";
   if (typeof v === "number") return fmt(v);
   return String(v);
+}
+
+/** `text` followed by `unit` (the server's, from sim_core/tuning/units.py) as the page writes units; a pure number ("1") or a figure without one: `text` alone. */
+function withUnit(text, unit) {
+  return unit && unit !== "1" && text !== "–" ? `${text} ${prettyUnit(unit)}` : text;
 }
 
 /** The wizard panel of the page `lab` (window.iwipLab), mounted in `root`. */
@@ -315,15 +320,17 @@ class Wizard {
     this.readout.dataset.trial = view.trial ? "1" : "0";
     this.readoutHead.textContent = view.trial ? `Trial (${view.trial.label}) ` : "Live readout ";
     this.explanation.textContent = ro?.explanation || "";
+    const units = ro?.units || {};
     const rows = [];
     for (const [k, v] of Object.entries(ro?.values || {})) {
       if (v !== null && typeof v === "object") continue; // trend, checks, keep: shown below
-      rows.push(el("div", {}, el("dt", { text: k }), el("dd", { text: num(v) })));
+      rows.push(el("div", { "data-key": k }, el("dt", { text: k }), el("dd", { text: withUnit(num(v), units[k]) })));
     }
     const checks = ro?.values?.checks;
     if (checks) {
       for (const [k, c] of Object.entries(checks)) {
-        rows.push(el("div", { class: c.ok ? "ok" : "no" }, el("dt", { text: k }), el("dd", { text: `${num(c.value)} (limit ${num(c.limit)}) ${c.ok ? "✓" : "✗"}` })));
+        const text = `${withUnit(num(c.value), units[k])} (limit ${withUnit(num(c.limit), units[k])}) ${c.ok ? "✓" : "✗"}`;
+        rows.push(el("div", { class: c.ok ? "ok" : "no", "data-key": k }, el("dt", { text: k }), el("dd", { text })));
       }
     }
     this.values.replaceChildren(...rows);
@@ -338,8 +345,10 @@ class Wizard {
     }
     const keys = view.unlocked;
     const cols = ["settling_time", "recovery_time", "ise", "iae", "chattering"];
-    const head = el("tr", {}, el("th", { text: "#" }), el("th", { text: "run with" }), ...keys.map((k) => el("th", { text: short(k) })));
-    if (view.step.needs_run) head.append(...["settling s", "recovery s", "ISE", "IAE", "chatter"].map((t) => el("th", { text: t })));
+    const units = Object.assign({}, ...tries.map((t) => t.units || {}));
+    const th = (text, unit) => el("th", { text: unit && unit !== "1" ? `${text} (${prettyUnit(unit)})` : text });
+    const head = el("tr", {}, el("th", { text: "#" }), el("th", { text: "run with" }), ...keys.map((k) => th(short(k), units[k])));
+    if (view.step.needs_run) head.append(...["settling", "recovery", "ISE", "IAE", "chatter"].map((t, i) => th(t, units[cols[i]])));
     head.append(el("th", { text: "met" }));
     const body = tries.map((t, i) => {
       const tr = el("tr", { "data-testid": "wizard-try" }, el("td", { text: String(i + 1) }), el("td", { text: t.label || "–" }), ...keys.map((k) => el("td", { text: num(t.values[k]) })));
