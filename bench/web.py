@@ -322,26 +322,38 @@ def show_3d(page: Any, shown: bool) -> None:
         page.wait_for_timeout(1000)
 
 
+FPS_JS = """async (ms) => {
+  const lab = window.iwipLab;
+  const view3d = () => document.querySelector("[data-testid=viewer-3d]")?.contentWindow?.iwipView3d?.stats;
+  const s0 = { ...lab.stats };
+  const v0 = { frames: 0, renderMs: 0, messages: 0, ...view3d() };
+  let raf = 0;
+  let on = true;
+  const tick = () => { raf++; if (on) requestAnimationFrame(tick); };
+  requestAnimationFrame(tick);
+  const t0 = performance.now();
+  await new Promise((r) => setTimeout(r, ms));
+  on = false;
+  const dt = (performance.now() - t0) / 1000;
+  const v1 = { frames: 0, renderMs: 0, messages: 0, ...view3d() };
+  return {
+    plot_fps: (lab.stats.frames - s0.frames) / dt,
+    raf_fps: raf / dt,
+    draw_ms: lab.stats.drawMs,
+    plot_draw_ms_per_s: (lab.stats.drawTotalMs - s0.drawTotalMs) / dt,
+    view3d_fps: (v1.frames - v0.frames) / dt,
+    view3d_messages_per_s: (v1.messages - v0.messages) / dt,
+    view3d_render_ms_per_s: (v1.renderMs - v0.renderMs) / dt,
+  };
+}"""
+
+
 def fps_over(page: Any, seconds: float) -> dict[str, float]:
-    """Plot frames redrawn per second over ``seconds``, and the page's animation-frame rate."""
-    return dict(
-        page.evaluate(
-            """async (ms) => {
-              const lab = window.iwipLab;
-              const f0 = lab.stats.frames;
-              let raf = 0;
-              let on = true;
-              const tick = () => { raf++; if (on) requestAnimationFrame(tick); };
-              requestAnimationFrame(tick);
-              const t0 = performance.now();
-              await new Promise((r) => setTimeout(r, ms));
-              on = false;
-              const dt = (performance.now() - t0) / 1000;
-              return { plot_fps: (lab.stats.frames - f0) / dt, raf_fps: raf / dt, draw_ms: lab.stats.drawMs };
-            }""",
-            seconds * 1000,
-        )
-    )
+    """Over ``seconds``: plot frames redrawn per second, the page's animation-frame rate, the
+    JavaScript time of the plots' draws and of viser's 3D frame callbacks (ms per s; the canvases'
+    paint and the WebGL read-back come after, in Chromium's commit), the 3D's frames and scene
+    messages per second."""
+    return dict(page.evaluate(FPS_JS, seconds * 1000))
 
 
 def run(minutes: float, samples: int, preset: str = "sim-s1-case1") -> dict[str, Any]:
@@ -441,6 +453,9 @@ def report(fig: dict[str, Any]) -> str:
         f"  plot frame rate, 3D view hidden: {h['plot_fps']:.1f} fps (median of {_turns(fig, 'hidden')}; animation frames {h['raf_fps']:.1f}/s)",
         f"  plot frame rate, 3D view shown:  {v['plot_fps']:.1f} fps (median of {_turns(fig, 'shown')}; animation frames {v['raf_fps']:.1f}/s)"
         f"   target >= {FPS_TARGET:.0f}: {_verdict(v['plot_fps'] >= FPS_TARGET)}",
+        f"    main thread, ms per s, 3D hidden / shown: plot draws {h['plot_draw_ms_per_s']:.0f} / {v['plot_draw_ms_per_s']:.0f},"
+        f" 3D frames' callbacks {v['view3d_render_ms_per_s']:.0f} ({v['view3d_fps']:.1f} frames/s for"
+        f" {v['view3d_messages_per_s']:.1f} scene messages/s)",
         f"  typed gain -> visible in the plots, 3D hidden: median {eh['median']:.0f} ms (p10 {eh['p10']:.0f}, p90 {eh['p90']:.0f}, n={eh['n']:.0f})",
         f"  typed gain -> visible in the plots, 3D shown:  median {ev['median']:.0f} ms (p10 {ev['p10']:.0f}, p90 {ev['p90']:.0f}, n={ev['n']:.0f})"
         f"   target <= {EDIT_TARGET_MS:.0f} ms: {_verdict(ev['median'] <= EDIT_TARGET_MS)}",

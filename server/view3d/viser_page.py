@@ -26,17 +26,35 @@ HEAD = b"<head>"
 
 @dataclass(frozen=True)
 class FrameSettings:
-    """How the 3D frame renders: at most ``fps`` frames per second (Hz), at a device pixel
-    ratio of ``min(devicePixelRatio, max_dpr) * scale`` (unless the URL gives ``fixedDpr``)."""
+    """How the 3D frame renders: at most ``fps`` frames per second (Hz) after a scene message,
+    ``idle_fps`` otherwise, at a device pixel ratio of ``min(devicePixelRatio, max_dpr) * scale``
+    (unless the URL gives ``fixedDpr``).
+
+    With software WebGL each frame the 3D draws stalls the page's main thread on reading the
+    canvas back (Chromium's trace: ``GLES2::ReadPixels`` in the commit), in proportion to its
+    pixels: one frame per scene message (a message keeps the rate up for one frame slot,
+    :attr:`active_ms`), and 0.6 of the CSS pixel size (0.36 of the pixels)."""
 
     fps: float = 30.0
     max_dpr: float = 1.0
-    scale: float = 0.75
+    scale: float = 0.6
+    idle_fps: float = 2.0
+
+    @property
+    def active_ms(self) -> float:
+        """ms after a scene message during which frames may come at ``fps``: one frame slot and 8 ms of slack."""
+        return 1000.0 / self.fps + 8.0
 
     def script_config(self) -> dict[str, float]:
         """The settings as the frame script reads them (``window.IWIP_VIEW3D``)."""
         d = asdict(self)
-        return {"fps": d["fps"], "maxDpr": d["max_dpr"], "scale": d["scale"]}
+        return {
+            "fps": d["fps"],
+            "maxDpr": d["max_dpr"],
+            "scale": d["scale"],
+            "idleFps": d["idle_fps"],
+            "activeMs": round(self.active_ms, 1),
+        }
 
 
 def inject(page: bytes, css: str, js: str, settings: FrameSettings) -> bytes:

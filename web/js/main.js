@@ -45,7 +45,7 @@ const lab = {
   stream: null,
   events: [], // last events seen in the stream (bounded)
   listeners: new Set(), // (kind, payload) callbacks: "event", "batch", "reset"
-  stats: { frames: 0, fps: 0, drawMs: 0, batches: 0, rows: 0, missed: 0 },
+  stats: { frames: 0, fps: 0, drawMs: 0, drawTotalMs: 0, batches: 0, rows: 0, missed: 0 }, // drawTotalMs: the plots' draws, total
   tLatest: 0,
   receivedAt: 0, // performance.now() of the last batch with rows
   backfilling: false, // the plot window's past is being loaded
@@ -458,6 +458,7 @@ function frame(now) {
     lastEnd = tEnd;
     lab.plots.draw(moment ? moment.ring : lab.ring, tEnd);
     lab.stats.drawMs = performance.now() - t0;
+    lab.stats.drawTotalMs += lab.stats.drawMs;
     lab.stats.frames++;
     fpsFrames++;
   }

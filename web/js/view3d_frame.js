@@ -9,7 +9,7 @@
 //   and every frame it draws costs the page's main thread (same origin: same renderer; with
 //   software WebGL the compositor also reads each frame back, a stall of tens of ms). The
 //   frame's requestAnimationFrame runs at most at `fps` (the stream's rate) for `activeMs`
-//   after something happened (a message from the server, reaching viser through its
+//   (one frame slot: one frame per scene message) after something happened (a message from the server, reaching viser through its
 //   socket worker, or the user's pointer, wheel or keys in the frame), and at `idleFps`
 //   otherwise: what viser draws after an update comes at once, its idle tail costs little.
 // - Keys: a key pressed while the 3D view has the focus is handed to the page first (a copy
@@ -17,7 +17,7 @@
 //   handles it (preventDefault), viser does not also see it (its WASD camera keys).
 (function () {
   "use strict";
-  const cfg = Object.assign({ fps: 30, idleFps: 4, activeMs: 60, inputMs: 600, maxDpr: 1, scale: 1 }, window.IWIP_VIEW3D || {});
+  const cfg = Object.assign({ fps: 30, idleFps: 2, activeMs: 41, inputMs: 600, maxDpr: 1, scale: 1 }, window.IWIP_VIEW3D || {});
   // ---------------------------------------------------------------- device pixel ratio
   const url = new URL(window.location.href);
   if (!url.searchParams.has("fixedDpr")) {
@@ -33,7 +33,7 @@
   let scheduled = false;
   let last = -Infinity;
   let activeUntil = 0; // performance.now() until which frames may come at `fps`
-  const stats = { frames: 0, idleFrames: 0, messages: 0 };
+  const stats = { frames: 0, idleFrames: 0, messages: 0, renderMs: 0 }; // renderMs: viser's frame callbacks, total
   window.iwipView3d = { config: cfg, stats };
   let timer = 0; // a wait for the next idle frame's slot
   let rafPending = false;
@@ -93,6 +93,7 @@
     stats.frames++;
     const due = queue;
     queue = new Map();
+    const t0 = performance.now();
     for (const cb of due.values()) {
       try {
         cb(now);
@@ -100,6 +101,7 @@
         window.reportError(err); // as an uncaught error in a frame callback would be
       }
     }
+    stats.renderMs += performance.now() - t0;
   }
   window.requestAnimationFrame = function (cb) {
     const id = nextId++;
