@@ -9,6 +9,7 @@ from iwip_lab.cli.main import main
 from sim_core.analysis.class_one import analyse_system
 from sim_core.config.presets import load_preset
 from sim_core.systems import get_system
+from sim_core.systems.tora import Tora
 
 
 def _sorted(zs: tuple[complex, ...]) -> list[complex]:
@@ -19,7 +20,7 @@ def test_tora_sliding_poles_are_the_zero_dynamics_closed_form() -> None:
     """Nominal: the sliding mode's poles are -1/alpha1 (reaching) and the roots of the zero
     dynamics' cubic a3 s^3 + a2 s^2 + a1 s + a0 (Tora.zero_dynamics_coefficients, docs/systems.md)."""
     a = analyse_system(load_preset("tora-rtac").config())
-    tora = get_system("tora")
+    tora = Tora()
     want = [complex(-50.0), *(complex(z) for z in np.roots(tora.zero_dynamics_coefficients()))]
     got = _sorted(a.closed_loop)
     for g, w in zip(got, _sorted(tuple(want)), strict=True):
