@@ -148,17 +148,6 @@ class Translation:
         return "\n".join([*pre, *(f.text for f in self.functions.values())])
 
 
-def _is_other_system_test(test: ast.expr) -> bool:
-    """``class_one.other_system(p)``: the kernel's branch for the systems other than the IWIP."""
-    return (
-        isinstance(test, ast.Call)
-        and isinstance(test.func, ast.Attribute)
-        and test.func.attr == "other_system"
-        and isinstance(test.func.value, ast.Name)
-        and test.func.value.id == "class_one"
-    )
-
-
 def _c_ident(name: str) -> str:
     return name + "_" if name in C_KEYWORDS else name
 
@@ -408,8 +397,6 @@ class _FunctionTranslator:
                 else:
                     raise self.fail(st, "unsupported augmented assignment target")
                 out.append(f"{pad}{lhs} {op} {self.expr(st.value)};")
-            elif isinstance(st, ast.If) and _is_other_system_test(st.test):
-                out += self.stmts(st.orelse, depth)  # the C module is the IWIP's: the other systems' branch is dropped
             elif isinstance(st, ast.If):
                 out.append(f"{pad}if ({self.expr(st.test)}) {{")
                 out += self.stmts(st.body, depth + 1)

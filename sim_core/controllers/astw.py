@@ -169,7 +169,12 @@ def adapt(
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    sigma = sliding_variable(p, m, d)
+    return change_of_control(p, m, command(p, c, sliding_variable(p, m, d), d))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def command(p: Any, c: Any, sigma: float, d: Any) -> float:
+    """The law's u (rad/s^2) from sigma (rad); fills the diagnostics ``d`` (every system's)."""
     k1 = c[C_K1]
     w = c[C_W]
     u = twisting_term(k1, sigma) + w
@@ -177,7 +182,7 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     d[Lo.D_K1] = k1
     d[Lo.D_K2] = 2.0 * p[Lo.P_C0 + G_EPS] * k1
     d[Lo.D_W] = w
-    return change_of_control(p, m, u)
+    return u
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

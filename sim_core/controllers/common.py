@@ -22,7 +22,6 @@ from numba import njit
 
 from sim_core.config.schema import ParamSpec, fspec
 from sim_core.engine import layout as Lo
-from sim_core.model import class_one
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -43,10 +42,9 @@ def twisting_term(k1: float, sigma: float) -> float:
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def sliding_variable(p: Any, m: Any, d: Any) -> float:
-    """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d``
-    (another Class-I system: its design's sigma, :mod:`sim_core.model.class_one`)."""
-    if class_one.other_system(p):
-        return class_one.sigma(p, m, d)
+    """Compute sigma of (31) from measurement ``m``; store sigma and theta1d in ``d`` (the IWIP's;
+    another system's: :mod:`sim_core.controllers.class_one_laws`, chosen by the kernel per run,
+    not here: a branch here halved the IWIP loop's speed)."""
     inertia = p[Lo.P_MI]
     i2 = p[Lo.P_MI2]
     m0g = p[Lo.P_MM0] * p[Lo.P_G]
@@ -62,9 +60,7 @@ def sliding_variable(p: Any, m: Any, d: Any) -> float:
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def change_of_control(p: Any, m: Any, u: float) -> float:
-    """tau = Theta u + Upsilon of Lemma 1, N m (another Class-I system: its own, sign(Phi) applied)."""
-    if class_one.other_system(p):
-        return class_one.torque(p, m, u)
+    """tau = Theta u + Upsilon of Lemma 1, N m (the IWIP's; another system's: sim_core.model.class_one)."""
     return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(m[0])
 
 

@@ -61,7 +61,12 @@ SPECS = (
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    sigma = sliding_variable(p, m, d)
+    return change_of_control(p, m, command(p, c, sliding_variable(p, m, d), d))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def command(p: Any, c: Any, sigma: float, d: Any) -> float:
+    """The law's u (rad/s^2) from sigma (rad); fills the diagnostics ``d`` (every system's)."""
     if c[C_STARTED] == 0.0:
         c[C_SIGMA0] = sigma
         c[C_STARTED] = 1.0
@@ -70,7 +75,7 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     d[Lo.D_K1] = p[Lo.P_C0 + G_KS]
     d[Lo.D_K2] = p[Lo.P_C0 + G_BETA]
     d[Lo.D_W] = -c[C_NU]
-    return change_of_control(p, m, u)
+    return u
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

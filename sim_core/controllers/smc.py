@@ -94,14 +94,19 @@ def adapt(k: float, sigma: float, dt: float, frozen: float, gamma: float, mu: fl
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    sigma = sliding_variable(p, m, d)
+    return change_of_control(p, m, command(p, c, sliding_variable(p, m, d), d))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def command(p: Any, c: Any, sigma: float, d: Any) -> float:
+    """The law's u (rad/s^2) from sigma (rad); fills the diagnostics ``d`` (every system's)."""
     k = c[C_K]
     u = law(k, sigma, p[Lo.P_C0 + G_PHI])
     d[Lo.D_U] = u
     d[Lo.D_K1] = k
     d[Lo.D_K2] = math.nan
     d[Lo.D_W] = math.nan
-    return change_of_control(p, m, u)
+    return u
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -74,7 +74,12 @@ def integrate(w: float, sigma: float, dt: float, sat_hold: float, k2: float) -> 
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    sigma = sliding_variable(p, m, d)
+    return change_of_control(p, m, command(p, c, sliding_variable(p, m, d), d))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def command(p: Any, c: Any, sigma: float, d: Any) -> float:
+    """The law's u (rad/s^2) from sigma (rad); fills the diagnostics ``d`` (every system's)."""
     k1 = p[Lo.P_C0 + G_K1]
     w = c[C_W]
     u = twisting_term(k1, sigma) + w
@@ -82,7 +87,7 @@ def output(p: Any, c: Any, m: Any, d: Any) -> float:
     d[Lo.D_K1] = k1
     d[Lo.D_K2] = p[Lo.P_C0 + G_K2]
     d[Lo.D_W] = w
-    return change_of_control(p, m, u)
+    return u
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -25,6 +25,7 @@ from numba import njit
 
 from sim_core import metrics as metrics_mod
 from sim_core.controllers import CONTROLLERS, astw, base, external, lqr, rise, smc, stw
+from sim_core.controllers import class_one_laws as laws
 from sim_core.engine import layout as Lo
 from sim_core.engine.kernel import in_bounds, step_status
 from sim_core.model.actuator import actuate
@@ -238,7 +239,15 @@ def run_rows(
         row = (p_rows[i], x_rows[i], c_rows[i], seeds[i], n_steps[i], tail_rows[i], bands[i], out[i])
         p, x0, c0, seed, n, tail, band, res = row
         cid = p[Lo.P_CTRL]
-        if cid == 1.0:
+        if p[Lo.P_SYSTEM] != 0.0 and cid == 1.0:  # the TORA, the Acrobot: the laws on their sigma
+            _row(laws.stw_output, stw.update, p, x0, c0, seed, n, tail, band, res)
+        elif p[Lo.P_SYSTEM] != 0.0 and cid == 2.0:
+            _row(laws.astw_output, astw.update, p, x0, c0, seed, n, tail, band, res)
+        elif p[Lo.P_SYSTEM] != 0.0 and cid == 3.0:
+            _row(laws.smc_output, smc.update, p, x0, c0, seed, n, tail, band, res)
+        elif p[Lo.P_SYSTEM] != 0.0 and cid == 4.0:
+            _row(laws.rise_output, rise.update, p, x0, c0, seed, n, tail, band, res)
+        elif cid == 1.0:
             _row(stw.output, stw.update, p, x0, c0, seed, n, tail, band, res)
         elif cid == 2.0:
             _row(astw.output, astw.update, p, x0, c0, seed, n, tail, band, res)

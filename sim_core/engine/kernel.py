@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from sim_core.controllers import astw, base, external, lqr, rise, smc, stw
+from sim_core.controllers import class_one_laws as laws
 from sim_core.engine import layout as Lo
 from sim_core.model.actuator import actuate, commanded_torque
 from sim_core.model.disturbances import matched_disturbance, pendulum_disturbance, total_push_force
@@ -199,6 +200,20 @@ def run_steps_with(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _run_other_system(
+    cid: float, p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any
+) -> tuple[int, int]:
+    """:func:`run_steps` for a sliding-mode law (``cid`` 1-4) on another Class-I system."""
+    if cid == 1.0:
+        return run_steps_with(laws.stw_output, stw.update, p, x, c, s, rng, k0, n, log)
+    if cid == 2.0:
+        return run_steps_with(laws.astw_output, astw.update, p, x, c, s, rng, k0, n, log)
+    if cid == 3.0:
+        return run_steps_with(laws.smc_output, smc.update, p, x, c, s, rng, k0, n, log)
+    return run_steps_with(laws.rise_output, rise.update, p, x, c, s, rng, k0, n, log)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: Any) -> tuple[int, int]:
     """Run ``n`` control steps from step index ``k0``; write rows ``log[0:n]``.
 
@@ -208,6 +223,8 @@ def run_steps(p: Any, x: Any, c: Any, s: Any, rng: Any, k0: int, n: int, log: An
     ``p`` names (``p[layout.P_CTRL]``), chosen here once a call (at every step, it cost the loop 60 %).
     """
     cid = p[Lo.P_CTRL]
+    if p[Lo.P_SYSTEM] != 0.0 and 1.0 <= cid <= 4.0:  # the TORA, the Acrobot: the laws on their sigma
+        return _run_other_system(cid, p, x, c, s, rng, k0, n, log)
     if cid == 1.0:
         return run_steps_with(stw.output, stw.update, p, x, c, s, rng, k0, n, log)
     elif cid == 2.0:

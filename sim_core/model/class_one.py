@@ -47,7 +47,7 @@ def q1_force(p: Any, t: float, q1: float) -> float:
     return f
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # (a call, not inlined: inlined, it cost the IWIP loop 20 %)
 def rk4_interval(p: Any, x: Any, t0: float, dt: float, n_sub: int, tau: float) -> None:
     """Advance the system's state ``x`` = [q1, q1_dot, q2, q2_dot] over [t0, t0 + dt) with ``tau`` (N m) held."""
     f1 = q1_force(p, t0, x[0])
