@@ -18,9 +18,9 @@ from server.api.validation import validation_error
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, run_csv_lines, take_slot
 from server.jobs.readwork import RunSpan
+from server.jobs.systemcsv import table_header, table_name, table_names, table_rows, table_system
 from server.runs.recorder import refuse_missing, session_blocks, steps_between, time_slice, verify_session_rows
 from sim_core.engine import layout as Lo
-from sim_core.io.logcsv import header
 from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api/sessions", tags=["export"])
@@ -46,16 +46,21 @@ CHUNK_ROWS = 2000
 _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
 
 
-def export_columns(text: str | None) -> list[str]:
-    """The columns a ``columns`` query names, in the log's order (422 at ``columns`` naming an unknown one)."""
+def export_columns(text: str | None, system: str | None = None) -> list[str]:
+    """The columns a ``columns`` query names, in the export's order for ``system``
+    (``server/jobs/systemcsv.py``): a log column of another system's names its export column
+    (theta1: q1) or, without one (z1), none; 422 at ``columns`` naming an unknown one or none exported."""
+    every = table_names(system)
     if text is None:
-        return list(Lo.COLUMNS)
+        return every
     names = [c.strip() for c in text.split(",")]
-    bad = [c for c in names if c not in Lo.COLUMNS]
-    if bad or not names:
-        msg = f"unknown column {bad[0]!r} (docs/csv.md lists them)" if bad else "name at least one column"
+    bad = [c for c in names if c not in every and c not in Lo.COLUMNS]
+    wanted = {table_name(c, system) for c in names}  # (a log column of another system's: its q name)
+    kept = [c for c in every if c in wanted]
+    if bad or not kept:
+        msg = f"unknown column {bad[0]!r} (docs/csv.md lists them)" if bad else "name at least one exported column"
         raise validation_error([{"loc": ("columns",), "msg": msg, "type": "value_error"}], ("query",))
-    return [c for c in Lo.COLUMNS if c in set(names)]
+    return kept
 
 
 def export_name(preset: str | None, controller: str, suffix: str = ".csv") -> str:
@@ -67,7 +72,7 @@ def export_name(preset: str | None, controller: str, suffix: str = ".csv") -> st
 
 class Shape:
     """Keeps one exported row in ``every`` (counted over the whole export) and the columns ``idx``
-    (indices into ``layout.COLUMNS``; None: all) of row arrays and of CSV text of every column."""
+    (indices into the export's columns, ``server/jobs/systemcsv.py``; None: all) of row arrays and of CSV text of every column."""
 
     def __init__(self, every: int, idx: list[int] | None) -> None:
         self.every, self.idx, self.seen = every, idx, 0
@@ -126,12 +131,13 @@ def export_csv(
         raise validation_error(
             [{"loc": ("t1",), "msg": f"t1 = {t1} is before t0 = {t0}", "type": "value_error"}], ("query",)
         )
-    names = export_columns(columns)
     with session.lock:
         dt, k, in_memory, rec = session.sim.dt, session.sim.k, session.sim.log_start, session.recorder
         cfg = session.sim.config
         unit, preset, controller = command_unit(cfg), session.sim.preset, str(cfg["controller.name"])
-    shape = Shape(every, None if names == list(Lo.COLUMNS) else [Lo.COLUMNS.index(c) for c in names])
+    system = table_system(cfg)
+    names, every_name = export_columns(columns, system), table_names(system)
+    shape = Shape(every, None if names == every_name else [every_name.index(c) for c in names])
     a, b = steps_between(dt, t0, t1, k)
     check_rows(b - a, settings.max_read_rows, f"session {session.id}'s export")
     refuse_missing(session, a, b, lost)
@@ -140,16 +146,17 @@ def export_csv(
     older: Iterable[str] = ()
     if rec is not None and rec.run_id is not None and split > a:  # rows that left memory: read by the worker
         rec.store.flush()
-        older = run_csv_lines(RunSpan(str(rec.store.library.path), rec.run_id, a, split, Lo.COLUMNS), t0, t1)
+        span = RunSpan(str(rec.store.library.path), rec.run_id, a, split, Lo.COLUMNS)
+        older = run_csv_lines(span, t0, t1, system)
     newer = session_blocks(session, split, b)  # a snapshot of the in-memory rows
     slot = take_slot(jobs, b - a, Lo.N_L, "csv")
 
     def chunks() -> Iterator[bytes]:
-        yield header(names, unit).encode("ascii")
+        yield table_header(system, unit, names).encode("ascii")
         for text in older:
             yield shape.text(text).encode("ascii")
         for _step, rows in newer:
-            kept = shape.rows(window(rows, t0, t1))
+            kept = shape.rows(table_rows(window(rows, t0, t1), system))
             for text in itertools.islice(iter_csv_offloaded(kept, chunk_rows=CHUNK_ROWS), 1, None):
                 yield text.encode("ascii")
 

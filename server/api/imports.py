@@ -36,6 +36,7 @@ from server.api.validation import (
 from server.auth import owned_presets
 from server.jobs.heavy import iter_csv_offloaded
 from server.jobs.reads import HeldStream, check_rows, take_slot
+from server.jobs.systemcsv import table_header, table_system
 from server.runs.recorder import refuse_missing, session_blocks, verify_session_rows
 from server.sessions import budget, scenario
 from server.sessions.session import Session
@@ -52,7 +53,6 @@ from sim_core.config.presets import (
 from sim_core.config.values import validate
 from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import REPLAY_VERSION, Event, replay_steps
-from sim_core.io.logcsv import header
 from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api/sessions", tags=["import"])
@@ -284,7 +284,7 @@ def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Streami
         step = int(doc["steps"])
     refuse_missing(session, 0, step)
     with session.lock:
-        dt = session.sim.dt
+        dt, system = session.sim.dt, table_system(doc["config"])
         blocks = session_blocks(session, 0, step)  # rows older than the window: from the run library
     verify_session_rows(session, 0, step)  # a damaged stored part: 409 before the first byte
     moment = {"session": session.id, "step": step, "t": step * dt, "dt": dt}
@@ -297,9 +297,9 @@ def bundle(session: SessionDep, settings: SettingsDep, jobs: JobsDep) -> Streami
             zf.writestr("moment.json", json.dumps(moment, indent=1))
             zf.writestr("replay.json", json.dumps(doc, indent=1))
             with zf.open("run.csv", "w", force_zip64=True) as f:
-                f.write(header(command_unit=command_unit(doc["config"])).encode("ascii"))
+                f.write(table_header(system, command_unit(doc["config"])).encode("ascii"))
                 for _first, rows in blocks:
-                    for text in itertools.islice(iter_csv_offloaded(rows, chunk_rows=2000), 1, None):
+                    for text in itertools.islice(iter_csv_offloaded(rows, 2000, system), 1, None):
                         f.write(text.encode("ascii"))
                         if sink.size > 1 << 20:  # hand over what is compressed so far
                             yield sink.take()

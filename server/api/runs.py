@@ -48,6 +48,7 @@ from server.jobs.readwork import (
     run_mat_bytes,
     run_replay_text,
 )
+from server.jobs.systemcsv import table_header, table_system
 from server.runs.recorder import (
     RunStore,
     info_public,
@@ -61,7 +62,6 @@ from server.settings import Settings
 from sim_core.config.values import to_json
 from sim_core.engine import budget as B
 from sim_core.engine import layout as Lo
-from sim_core.io.logcsv import header
 from sim_core.model.actuator import command_unit
 from sim_core.runlib import RunLibrary, RunLibraryError, UnknownRunError, mat_meta
 from sim_core.runlib.damage import (
@@ -289,7 +289,9 @@ def run_csv(
     verify_rows(library, run_id)  # (streamed: a damage met once it began could only cut it)
     slot = take_slot(jobs, rows, Lo.N_L, "csv")
     span = RunSpan(str(library.path), run_id, info["first_step"], info["steps"], Lo.COLUMNS)
-    texts = itertools.chain([header(command_unit=command_unit(info.get("config") or {}))], run_csv_lines(span))
+    cfg = info.get("config") or {}
+    system = table_system(cfg)
+    texts = itertools.chain([table_header(system, command_unit(cfg))], run_csv_lines(span, system=system))
     return HeldStream(
         (text.encode("ascii") for text in texts),
         jobs,
@@ -334,7 +336,8 @@ def run_mat(
     _check_mat_size(rows, settings)
     slot = take_slot(jobs, rows, Lo.N_L, "mat")  # (a damaged run: the worker's DamagedRunError, 409)
     try:
-        data = offloaded(run_mat_bytes, str(library.path), run_id, mat_meta(run_id, info))
+        system = table_system(info.get("config") or {})
+        data = offloaded(run_mat_bytes, str(library.path), run_id, mat_meta(run_id, info), None, None, system)
         return _mat_response(data, f"iwip-run-{run_id}.mat")
     finally:
         if slot is not None:
@@ -469,6 +472,7 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
             "dt": dt,
             "config_json": json.dumps(to_json(sim.reset_config)),
         }
+        system = table_system(sim.config)
     slot = take_slot(jobs, k, Lo.N_L, "mat")
     try:
         parts = [rows for _step, rows in newer]
@@ -476,9 +480,9 @@ def session_mat(session: SessionDep, settings: SettingsDep, jobs: JobsDep, lost:
         if split > 0:
             assert rec is not None and rec.run_id is not None
             rec.store.flush()  # (the worker reads the library file: every row handed over written)
-            data = offloaded(run_mat_bytes, str(rec.store.library.path), rec.run_id, meta, log, split)
+            data = offloaded(run_mat_bytes, str(rec.store.library.path), rec.run_id, meta, log, split, system)
         else:
-            data = offloaded(mat_bytes, log, meta)
+            data = offloaded(mat_bytes, log, meta, system)
         return _mat_response(data, f"iwip-{session.id}.mat")
     finally:
         if slot is not None:

@@ -122,12 +122,13 @@ def offloaded(fn: Callable[..., T], *args: Any) -> T:
     return _formatter().submit(fn, *args).result()
 
 
-def iter_csv_offloaded(log: np.ndarray, chunk_rows: int) -> Iterator[str]:
-    """The CSV of ``log`` (header first; the bytes of ``sim_core.io.logcsv.iter_csv``), each chunk
-    of ``chunk_rows`` rows formatted in the worker process, ``AHEAD`` chunks in flight."""
-    yield header()
+def iter_csv_offloaded(log: np.ndarray, chunk_rows: int, system: str | None = None) -> Iterator[str]:
+    """The CSV of ``log`` (header first; every column, or ``system``'s columns as
+    ``sim_core.io.logcsv.iter_csv``'s), each chunk of ``chunk_rows`` rows formatted in the worker
+    process, ``AHEAD`` chunks in flight."""
+    yield header(system=system)
     chunks = (np.ascontiguousarray(log[a : a + chunk_rows]) for a in range(0, log.shape[0], chunk_rows))
-    yield from iter_offloaded(rows_to_csv, ((rows,) for rows in chunks))
+    yield from iter_offloaded(rows_to_csv, ((rows, system) for rows in chunks))
 
 
 def shutdown() -> None:

@@ -107,10 +107,13 @@ def run_pieces(span: RunSpan, stride: int, t0: float | None, t1: float | None) -
     return iter_offloaded(run_piece, ((s, stride, t0, t1) for s in _spans(span, PIECE_ROWS * stride)))
 
 
-def run_csv_lines(span: RunSpan, t0: float | None = None, t1: float | None = None) -> Iterator[str]:
-    """A stored run's CSV lines (no header) with t0 <= t <= t1 s, ``PIECE_ROWS`` steps at a time
-    read and formatted in the worker process."""
-    return iter_offloaded(run_csv_text, ((s, t0, t1) for s in _spans(span, PIECE_ROWS)))
+def run_csv_lines(
+    span: RunSpan, t0: float | None = None, t1: float | None = None, system: str | None = None
+) -> Iterator[str]:
+    """A stored run's CSV lines (no header) with t0 <= t <= t1 s in the export's columns for
+    ``system`` (``server/jobs/systemcsv.py``), ``PIECE_ROWS`` steps at a time read and formatted
+    in the worker process."""
+    return iter_offloaded(run_csv_text, ((s, t0, t1, system) for s in _spans(span, PIECE_ROWS)))
 
 
 def run_grid_parts(span: RunSpan, first_step: int, stride: int) -> Iterator[GridPart]:

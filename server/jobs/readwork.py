@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from server.jobs.libfiles import library
+from server.jobs.systemcsv import table_names, table_rows
 from server.runs.recorder import time_slice
 from server.sessions.clients import History
 from server.streaming.queue import Encoded, dumps, rows_json
@@ -187,10 +188,11 @@ def run_grid(span: RunSpan, first_step: int, stride: int) -> GridPart:
         return on_grid(_blocks(span), first_step, stride)
 
 
-def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None) -> str:
-    """A stored run's rows of ``span`` (every column) with t0 <= t <= t1 s as CSV lines without header."""
+def run_csv_text(span: RunSpan, t0: float | None = None, t1: float | None = None, system: str | None = None) -> str:
+    """A stored run's rows of ``span`` (every column) with t0 <= t <= t1 s as CSV lines without
+    header, in the export's columns for ``system`` (``server/jobs/systemcsv.py``; None: the IWIP's)."""
     parts = [rows[slice(*time_slice(rows, Lo.L_T, t0, t1))] for _s, rows in _blocks(span)]
-    return rows_to_csv(np.concatenate(parts)) if parts else ""
+    return rows_to_csv(table_rows(np.concatenate(parts), system)) if parts else ""
 
 
 def run_replay_text(path: str, run_id: str) -> str:
@@ -200,22 +202,29 @@ def run_replay_text(path: str, run_id: str) -> str:
         return json.dumps(library(path).replay_document(run_id), indent=1)
 
 
-def mat_bytes(log: np.ndarray, meta: dict[str, Any]) -> bytes:
-    """The .mat file of ``log`` (every column of ``layout.COLUMNS``) with ``meta``."""
+def mat_bytes(log: np.ndarray, meta: dict[str, Any], system: str | None = None) -> bytes:
+    """The .mat file of ``log`` (rows of every log column) with ``meta``, one variable per export
+    column for ``system`` (``server/jobs/systemcsv.py``: the CSV's columns; None: the IWIP's)."""
     buf = io.BytesIO()
-    save_log(buf, log, Lo.COLUMNS, meta)
+    save_log(buf, table_rows(log, system), table_names(system), meta)
     return buf.getvalue()
 
 
 def run_mat_bytes(
-    path: str, run_id: str, meta: dict[str, Any], newer: np.ndarray | None = None, stop_step: int | None = None
+    path: str,
+    run_id: str,
+    meta: dict[str, Any],
+    newer: np.ndarray | None = None,
+    stop_step: int | None = None,
+    system: str | None = None,
 ) -> bytes:
     """A stored run's .mat file (its stored rows before ``stop_step``, default all, then ``newer``:
-    a session's in-memory rows after them, every column), the stored rows decoded here; a damaged
-    run raises :class:`~sim_core.runlib.damage.DamagedRunError` (409 in the lab)."""
+    a session's in-memory rows after them, every column; ``system``: :func:`mat_bytes`'s), the
+    stored rows decoded here; a damaged run raises :class:`~sim_core.runlib.damage.DamagedRunError`
+    (409 in the lab)."""
     with reading(run_id):
         log = library(path).rows(run_id, 0, stop_step)
-    return mat_bytes(log if newer is None else np.concatenate([log, newer]), meta)
+    return mat_bytes(log if newer is None else np.concatenate([log, newer]), meta, system)
 
 
 def history_frames(past: History, view: tuple[tuple[int, ...], float | None, str, str], chunk: int) -> list[Encoded]:

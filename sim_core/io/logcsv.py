@@ -107,12 +107,14 @@ def column_units(command_unit: str = "N m") -> dict[str, str]:
     return {name: units[name] for name in COLUMNS}
 
 
-def header(columns: Sequence[str] = COLUMNS, command_unit: str = "N m", system: str | None = None) -> str:
-    """The CSV header line of ``columns`` (or of :func:`csv_columns` of ``system``), each as
-    ``name [unit]`` (``command_unit``: the controller output's, :func:`column_units`), with newline."""
+def header(columns: Sequence[str] | None = None, command_unit: str = "N m", system: str | None = None) -> str:
+    """The CSV header line of ``columns`` (default: ``layout.COLUMNS``, or :func:`csv_columns` of
+    ``system``), each as ``name [unit]`` in ``system``'s units (``command_unit``: the controller
+    output's, :func:`column_units`), with newline."""
     units = _csv_units(system or "iwip", command_unit)
-    names = columns if system is None else [name for name, _ in csv_columns(system)]
-    return ",".join(f"{name} [{units[name]}]" for name in names) + "\n"
+    if columns is None:
+        columns = COLUMNS if system is None else [name for name, _ in csv_columns(system)]
+    return ",".join(f"{name} [{units[name]}]" for name in columns) + "\n"
 
 
 _FIELD = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[[^\]]*\])?\s*$")
