@@ -27,6 +27,7 @@ from server.api import (
     recording,
     sessions,
     stream,
+    systems,
     timeline,
     web_mount,
     wizard,
@@ -107,7 +108,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
 
     _install_error_handlers(app, settings)
 
-    for router in (meta.router, sessions.router, export.router, stream.router):
+    for router in (meta.router, systems.router, sessions.router, export.router, stream.router):
         app.include_router(router)
     app.include_router(wizard.router)
     app.include_router(wizard_trials.router)

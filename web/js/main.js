@@ -22,6 +22,7 @@ import { initCsvExport } from "./csv_export.js";
 import { initRevealUnlocked, initShortScreen } from "./short_screen.js";
 import { initPhoneViews } from "./phone_views.js";
 import { initHelp } from "./help.js";
+import { initSystemSelect } from "./system_names.js";
 
 const $ = (id) => document.getElementById(id);
 const MAX_WINDOW = 30; // s, the longest plot window
@@ -695,6 +696,7 @@ async function main() {
   setViewer(show3d);
   initShortScreen({ setViewer, viewerShown: () => viewerShown }); // after the first setViewer
   requestAnimationFrame(frame);
+  await initSystemSelect(lab, { call, control }).catch((err) => console.warn("the system menu:", err));
   document.body.dataset.ready = "1";
   initWizard(lab);
   initRevealUnlocked();

@@ -168,7 +168,8 @@ class Plot {
     head.className = "plot-head";
     const title = document.createElement("span");
     title.className = "plot-title";
-    title.textContent = spec.unit ? `${spec.title} (${spec.unit})` : spec.title;
+    this.title = title;
+    this.rename(spec, false);
     head.append(title, this.toolbar());
     this.readout = document.createElement("div");
     this.readout.className = "scope-readout";
@@ -186,6 +187,13 @@ class Plot {
     this.tip.hidden = true;
     this.build();
     new ResizeObserver(() => this.resize()).observe(body);
+  }
+
+  /** Show `spec` (the same series, other titles and labels: system_names.js); `rebuild`: redraw its legend. */
+  rename(spec, rebuild = true) {
+    this.spec = spec;
+    this.title.textContent = spec.unit ? `${spec.title} (${spec.unit})` : spec.title;
+    if (rebuild) this.build();
   }
 
   /** The tool buttons of the plot's head. */

@@ -1,0 +1,47 @@
+"""The Class-I systems the lab simulates (``system.name``): their coordinates and the preset that starts each."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from pydantic import BaseModel, Field
+
+from server.api.deps import SettingsDep
+from sim_core.systems import SYSTEM_NAMES, get_system
+
+router = APIRouter(prefix="/api", tags=["meta"])
+
+# the shipped preset each system starts from (issue 27); the IWIP's: the server's default preset
+SYSTEM_PRESETS = {"tora": "tora-rtac", "acrobot": "acrobot-spong"}
+
+
+class CoordinateInfo(BaseModel):
+    """A generalised coordinate of a system: q1 (unactuated) or q2 (actuated)."""
+
+    name: str = Field(description="its name in the system's own terms (theta1, x, q1, ...)")
+    unit: str = Field(description="its SI unit (m or rad); its rate's is this unit per s")
+    meaning: str
+
+
+class SystemInfo(BaseModel):
+    """One system of ``system.name``."""
+
+    name: str = Field(description="the value of system.name")
+    coordinates: list[CoordinateInfo] = Field(description="q1 then q2 (the log's theta1, theta2 columns hold them)")
+    preset: str = Field(description="the shipped preset that starts it (the IWIP: the server's default preset)")
+
+
+@router.get("/systems", response_model=list[SystemInfo])
+def systems(settings: SettingsDep) -> list[dict[str, Any]]:
+    """Every system the lab simulates, in ``iwip-lab systems``' order, with its coordinates and preset."""
+    return [
+        {
+            "name": name,
+            "coordinates": [
+                {"name": c.name, "unit": c.unit, "meaning": c.meaning} for c in get_system(name).coordinates
+            ],
+            "preset": SYSTEM_PRESETS.get(name, settings.default_preset),
+        }
+        for name in SYSTEM_NAMES
+    ]
