@@ -9,11 +9,12 @@ from typing import Any
 
 import numpy as np
 import viser
-import viser.transforms as vtf
 
 from server.sessions import perturb
+from server.view3d import systems3d
 from server.view3d.geometry import Geometry, torque_arc
 from server.view3d.motion import Pose, Redraws
+from server.view3d.systems3d import Y_AXIS_CYLINDER
 
 # Colours (RGB 0-255).
 BASE = (73, 80, 87)
@@ -28,12 +29,7 @@ BOB = (201, 42, 42)
 PUSH = (232, 89, 12)
 TORQUE = (47, 158, 68)
 
-Y_AXIS_CYLINDER = tuple(vtf.SO3.from_x_radians(-math.pi / 2).wxyz)  # a cylinder's +z turned onto +y
-
-
-def _quat_y(angle: float) -> tuple[float, float, float, float]:
-    """Quaternion (w, x, y, z) of a rotation by ``angle`` rad about +y."""
-    return (math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0)
+_quat_y = systems3d.quat_y
 
 
 def _add_stand(sc: viser.SceneApi, g: Geometry) -> dict[str, Any]:
@@ -228,8 +224,12 @@ class ClientScene:
                 with contextlib.suppress(Exception):
                     handle.remove()
             self.h.clear()
-            for add in (_add_stand, _add_pendulum, _add_wheel, _add_hammer, _add_markers):
-                self.h.update(add(sc, geom))
+            if geom.shape is not None:  # the TORA or the Acrobot (server/view3d/systems3d.py)
+                self.h.update(systems3d.add_nodes(sc, geom.shape))
+                self.h.update(_add_markers(sc, geom))
+            else:
+                for add in (_add_stand, _add_pendulum, _add_wheel, _add_hammer, _add_markers):
+                    self.h.update(add(sc, geom))
             self.geom = geom
             self.last = None
             self.redraws = Redraws()
@@ -260,6 +260,9 @@ class ClientScene:
             self.build(geom)
         if not self.redraws.due(pose, now, geom):
             return
+        if geom.shape is not None:
+            self.apply_system(geom, geom.shape, pose)
+            return
         deg = math.degrees(pose.theta1)
         text = f"θ1 = {deg:+.1f}°   wheel {pose.wheel_speed:+.1f} rad/s   τ = {pose.tau:+.2f} N m"
         g = geom
@@ -270,21 +273,44 @@ class ClientScene:
             h["torque"].points = torque_arc(pose.tau, g)
             h["hammer_root"].position = (pose.hammer_side * g.hammer_x, g.hammer_y, g.hammer_z)
             h["hammer"].wxyz = _quat_y(-pose.hammer_phi)
+            arrow = None
             if pose.push_force:
                 # arrow ending at the impact point, along the push
                 th = pose.theta1
                 px = g.push_height * math.sin(th) + pose.hammer_side * (g.body_w / 2) * math.cos(th)
                 pz = g.pivot_height + g.push_height * math.cos(th) - pose.hammer_side * (g.body_w / 2) * math.sin(th)
-                length = min(0.35, 0.015 * abs(pose.push_force) + 0.06)
                 y = g.wheel_y - g.wheel_width / 2 - 0.02
-                start = (px + pose.hammer_side * length, y, pz)
-                end = (px, y, pz)
-                h["push"].points = np.array([[start, end]], dtype=np.float32)
-                h["push"].visible = True
-            elif self.last is None or self.last.push_force:
-                h["push"].visible = False
-            if text != self.label_text:
-                self.label_text = text
-                h["label"].text = text
+                arrow = push_arrow(px, y, pz, pose.hammer_side, pose.push_force)
+            self._show(arrow, text, pose)
+
+    def _show(self, arrow: np.ndarray | None, text: str, pose: Pose) -> None:
+        """(Under the lock, in an atomic update) the push's ``arrow`` (None: hidden) and the label's ``text``; ``pose`` drawn."""
+        h = self.h
+        if arrow is not None:
+            h["push"].points = arrow
+            h["push"].visible = True
+        elif self.last is None or self.last.push_force:
+            h["push"].visible = False
+        if text != self.label_text:
+            self.label_text = text
+            h["label"].text = text
         self.last = pose
         self.updates += 1
+
+    def apply_system(self, geom: Geometry, shape: systems3d.SystemShape, pose: Pose) -> None:
+        """Move the TORA's or the Acrobot's nodes to ``pose`` (its theta1 is q1, its wheel q2) and draw the push."""
+        text = systems3d.label_text(shape, pose.theta1, pose.wheel, pose.tau)
+        with self.lock, self.client.atomic():
+            systems3d.pose_nodes(self.h, shape, pose.theta1, pose.wheel)
+            arrow = None
+            if pose.push_force:
+                px, pz = systems3d.push_point(shape, pose.theta1, geom.push_height)
+                side = -1.0 if pose.push_force >= 0 else 1.0  # the arrow comes from the side it pushes from
+                arrow = push_arrow(px, -0.05, pz, side, pose.push_force)
+            self._show(arrow, text, pose)
+
+
+def push_arrow(x: float, y: float, z: float, side: float, force: float) -> np.ndarray:
+    """The push's arrow (1, 2, 3), float32, ending at (x, y, z) m, coming from ``side`` (-1: -x), longer with |force| (N)."""
+    length = min(0.35, 0.015 * abs(force) + 0.06)
+    return np.array([[(x + side * length, y, z), (x, y, z)]], dtype=np.float32)

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+
+from server.view3d.systems3d import SystemShape
 
 
 def config_number(cfg: Mapping[str, Any], key: str, default: float) -> float:
@@ -43,6 +45,7 @@ class Geometry:
     wheel_width: float
     push_height: float
     torque_scale: float  # N m: |tau| at which the torque arc is about 3/4 of a turn
+    shape: SystemShape | None = None  # a system not the IWIP (system.name): drawn instead (systems3d.py)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> Geometry:
@@ -54,7 +57,7 @@ class Geometry:
         m0 = cfg.get("plant.m0")
         m0v = config_number(cfg, "plant.m0", m * l_com + big_m * L1) if m0 is not None else m * l_com + big_m * L1
         g = config_number(cfg, "plant.g", 9.81)
-        return cls(
+        geom = cls(
             L1=L1,
             l=l_com,
             r_outer=max(1e-3, config_number(cfg, "plant.wheel_r_outer", 0.14)),
@@ -63,6 +66,7 @@ class Geometry:
             push_height=max(0.0, config_number(cfg, "push.height", 0.25)),
             torque_scale=max(0.05, abs(m0v * g)),
         )
+        return replace(geom, shape=SystemShape.from_config(cfg, geom.pivot_height, config_number))
 
     # Derived sizes --------------------------------------------------------------------
     @property
@@ -137,6 +141,8 @@ class Geometry:
 
     def camera(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """A camera (position, look-at) in world coordinates framing the whole testbed."""
+        if self.shape is not None:
+            return self.shape.camera()
         top = self.hammer_z
         look = (0.0, 0.0, 0.5 * top)
         d = 1.25 * top
