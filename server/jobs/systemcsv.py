@@ -1,4 +1,4 @@
-"""The columns of the lab's CSV and .mat of a run: every log column for the IWIP, the CLI's q1..q2_dot table for another system."""
+"""The columns of the lab's CSV and .mat of a run: the CLI's (``logcsv.csv_columns``): the IWIP's log columns and q1..q2_dot, another system's q1..q2_dot table."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from sim_core.engine import layout as Lo
 from sim_core.io.logcsv import csv_columns, header, system_table
 
 
-def table_system(config: Mapping[str, Any]) -> str | None:
-    """The system whose CSV columns (``logcsv.csv_columns``) a run of ``config`` exports; None for
-    the IWIP, whose export keeps every column of ``layout.COLUMNS`` (``docs/csv.md``)."""
-    name = str(config.get("system.name", "iwip"))
-    return None if name == "iwip" else name
+def table_system(config: Mapping[str, Any]) -> str:
+    """The system whose CSV columns (``logcsv.csv_columns``) a run of ``config`` exports, as
+    ``iwip-lab simulate --out`` does: the IWIP's every column of ``layout.COLUMNS`` then its q
+    names (``docs/csv.md``); None given to the functions below: the log's columns only."""
+    return str(config.get("system.name", "iwip"))
 
 
 def table_names(system: str | None) -> list[str]:
@@ -25,7 +25,7 @@ def table_names(system: str | None) -> list[str]:
 
 def table_name(column: str, system: str | None) -> str:
     """The export's name for log column ``column`` (theta1 is q1 for a system not the IWIP), else ``column``."""
-    if system is not None:
+    if system is not None:  # (the IWIP's log columns come first under their own names)
         return next((name for name, source in csv_columns(system) if source == column), column)
     return column
 

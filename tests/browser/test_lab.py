@@ -21,7 +21,7 @@ from playwright.sync_api import expect as playwright_expect
 
 from sim_core.config.presets import presets_dir
 from sim_core.engine.layout import COLUMNS
-from sim_core.io.logcsv import column_names
+from sim_core.io.logcsv import Q_ALIASES, column_names
 
 from .conftest import (
     CREATED,
@@ -211,7 +211,7 @@ def test_export_csv_has_the_run_s_columns_and_rows(lab: LabServer, open_page: An
         page.get_by_test_id("export-csv").click()
     text = dl.value.path().read_text()
     rows = list(csv.reader(io.StringIO(text)))
-    assert column_names(",".join(rows[0])) == list(COLUMNS) and rows[0][1] == "theta1 [rad]"  # units
+    assert column_names(",".join(rows[0])) == [*COLUMNS, *Q_ALIASES] and rows[0][1] == "theta1 [rad]"  # units
     assert re.fullmatch(r"iwip-sim-s1-case1-astw-[\d-]+_\d{6}\.csv", dl.value.suggested_filename)
     body = rows[1:]
     assert len(body) == info["step"] > 0

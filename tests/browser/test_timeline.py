@@ -16,7 +16,7 @@ import numpy as np
 from iwip_lab.cli import main as cli
 from server.sessions.manager import build_simulation
 from sim_core.engine.layout import COLUMNS, L
-from sim_core.io.logcsv import column_names
+from sim_core.io.logcsv import Q_ALIASES, column_names
 
 from .conftest import LabServer, body_angle, new_session, session_info, shot
 from .test_lab import url, wait_body, wait_server
@@ -26,7 +26,7 @@ def _csv_rows(lab: LabServer, sid: str) -> np.ndarray:
     with lab.client() as client:
         text = client.get(f"/api/sessions/{sid}/export.csv").text
     rows = list(csv.reader(io.StringIO(text)))
-    assert column_names(",".join(rows[0])) == list(COLUMNS)
+    assert column_names(",".join(rows[0])) == [*COLUMNS, *Q_ALIASES]
     return np.array([[float(x) for x in r] for r in rows[1:]])
 
 

@@ -15,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from sim_core.engine import layout as Lo
-from sim_core.io.logcsv import column_names, column_units, read_csv, rows_to_csv
+from sim_core.io.logcsv import Q_ALIASES, column_names, column_units, read_csv, rows_to_csv
 
 from .helpers import PRESET, headless
 
@@ -42,7 +42,8 @@ def test_the_header_names_each_column_with_its_unit_and_the_file_its_preset_cont
     first = r.text.splitlines()[0].split(",")
     units = column_units("N m")
     assert first[:3] == ["t [s]", "theta1 [rad]", "theta1_dot [rad/s]"]
-    assert first == [f"{c} [{units[c]}]" for c in Lo.COLUMNS]
+    # the CLI's columns (simulate --out): the log's, then the Class-I names q1..q2_dot of theta1..theta2_dot
+    assert first == [f"{c} [{units[c]}]" for c in Lo.COLUMNS] + [f"{q} [{units[s]}]" for q, s in Q_ALIASES.items()]
     m = NAME.search(r.headers["content-disposition"])
     assert m is not None and m["preset"] == PRESET and m["controller"] == "astw", r.headers["content-disposition"]
 
@@ -61,7 +62,8 @@ def test_a_range_one_row_in_n_and_chosen_columns_are_the_headless_run_s_rows(
     assert rows.shape == want.shape
     assert np.allclose(rows, want, rtol=1e-9, atol=1e-15)  # 10 significant digits
     names, rows, _ = _export(client, every=1000)
-    assert names == list(Lo.COLUMNS) and np.allclose(rows, twin.log[::1000], rtol=1e-9, atol=1e-15, equal_nan=True)
+    want = np.hstack([twin.log, twin.log[:, [Lo.L[s] for s in Q_ALIASES.values()]]])[::1000]
+    assert names == [*Lo.COLUMNS, *Q_ALIASES] and np.allclose(rows, want, rtol=1e-9, atol=1e-15, equal_nan=True)
 
 
 @pytest.mark.parametrize(

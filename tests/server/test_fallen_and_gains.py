@@ -217,7 +217,7 @@ def test_the_bundle_holds_the_csv_and_replay_of_one_step(client: TestClient) -> 
     doc = json.loads(zf.read("replay.json"))
     csv = zf.read("run.csv").decode()
     assert moment["step"] == doc["steps"] == int(r.headers["X-IWIP-Step"]) == csv.count("\n") - 1
-    assert rows_to_csv(replay(doc).log) == csv.split("\n", 1)[1]  # the replay repeats the CSV exactly
+    assert rows_to_csv(replay(doc).log, "iwip") == csv.split("\n", 1)[1]  # the replay repeats the CSV exactly
 
 
 def test_a_session_adopting_a_run_with_rows_knows_whether_it_has_fallen(client: TestClient) -> None:

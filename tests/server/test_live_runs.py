@@ -109,9 +109,9 @@ def test_export_has_one_row_per_control_step_and_the_core_csv_bytes(client: Test
     r = client.get("/api/sessions/default/export.csv")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
     text = r.text
-    assert text.startswith(header())
+    assert text.startswith(header(system="iwip"))
     rows = parse_csv(text)
-    assert rows.shape == (1234, len(Lo.COLUMNS))
+    assert rows.shape == (1234, len(Lo.COLUMNS) + 4)  # the log's columns, then q1, q1_dot, q2, q2_dot
     assert np.allclose(rows[:, Lo.L_T], np.arange(1234) * 1e-3, rtol=0, atol=1e-12)
     twin = headless()
     twin.step(1234)
@@ -122,7 +122,7 @@ def test_export_has_one_row_per_control_step_and_the_core_csv_bytes(client: Test
     tail = client.get("/api/sessions/default/export.csv", params={"t0": 1.2}).text
     assert parse_csv(tail).shape[0] == 34
     empty = client.get("/api/sessions/default/export.csv", params={"t0": 5.0}).text
-    assert empty == header()
+    assert empty == header(system="iwip")
 
 
 def test_export_while_running_is_a_gapless_snapshot(client: TestClient) -> None:
