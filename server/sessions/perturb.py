@@ -161,9 +161,13 @@ def draw(client: Any, geom: Any, theta1: float, config: Mapping[str, Any]) -> No
     length = force / drag_gain(geom)
     if abs(length) < 0.03:
         length = math.copysign(0.03, force)
-    y = geom.wheel_y - geom.wheel_width / 2 - 0.03  # in front of the wheel, towards the camera
-    px = height * math.sin(theta1)
-    pz = geom.pivot_height + height * math.cos(theta1)
+    shape = getattr(geom, "shape", None)  # the TORA's or the Acrobot's (server/view3d/systems3d.py): theta1 is q1
+    if shape is not None:
+        y, (px, pz) = -0.06, shape.push_point(theta1, height)
+    else:
+        y = geom.wheel_y - geom.wheel_width / 2 - 0.03  # in front of the wheel, towards the camera
+        px = height * math.sin(theta1)
+        pz = geom.pivot_height + height * math.cos(theta1)
     end = (px + length, y, pz)
     with client.atomic():
         nodes["arrow"].points = np.array([[(px, y, pz), end]], dtype=np.float32)

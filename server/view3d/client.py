@@ -304,7 +304,7 @@ class ClientScene:
             systems3d.pose_nodes(self.h, shape, pose.theta1, pose.wheel)
             arrow = None
             if pose.push_force:
-                px, pz = systems3d.push_point(shape, pose.theta1, geom.push_height)
+                px, pz = shape.push_point(pose.theta1, geom.push_height)
                 side = -1.0 if pose.push_force >= 0 else 1.0  # the arrow comes from the side it pushes from
                 arrow = push_arrow(px, -0.05, pz, side, pose.push_force)
             self._show(arrow, text, pose)

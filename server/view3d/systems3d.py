@@ -76,10 +76,16 @@ class SystemShape:
         """x of the TORA's wall (the spring's fixed end), m."""
         return -4.0 * self.cart_w
 
+    def push_point(self, q1: float, push_height: float) -> tuple[float, float]:
+        """(x, z) in m where a push acts: the cart (TORA), ``push_height`` up the first link (Acrobot)."""
+        if self.name == "tora":
+            return q1, self.axle_z
+        return push_height * math.sin(q1), self.base_height + push_height * math.cos(q1)
+
     def camera(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """A camera (position, look-at) in world coordinates framing the system in motion."""
         if self.name == "tora":
-            look, d = (0.5 * self.wall_x, 0.0, self.axle_z), 2.2 * abs(self.wall_x)
+            look, d = (0.5 * self.wall_x, 0.0, self.axle_z), 1.5 * abs(self.wall_x)
         else:
             reach = self.l1 + self.l2
             look, d = (0.0, 0.0, self.base_height), 2.6 * reach
@@ -156,13 +162,6 @@ def add_acrobot(sc: viser.SceneApi, s: SystemShape) -> dict[str, Any]:
 def add_nodes(sc: viser.SceneApi, s: SystemShape) -> dict[str, Any]:
     """Every node of ``s``'s scene, keyed as :func:`pose_nodes` moves them."""
     return add_tora(sc, s) if s.name == "tora" else add_acrobot(sc, s)
-
-
-def push_point(s: SystemShape, q1: float, push_height: float) -> tuple[float, float]:
-    """(x, z) in m where a push acts: the cart's side (TORA), ``push_height`` up the first link (Acrobot)."""
-    if s.name == "tora":
-        return q1, s.axle_z
-    return push_height * math.sin(q1), s.base_height + push_height * math.cos(q1)
 
 
 def pose_nodes(h: dict[str, Any], s: SystemShape, q1: float, q2: float) -> None:

@@ -1,0 +1,61 @@
+"""The TORA in the page (issue 27), in Debian's Chromium: chosen in the system menu it loads
+tora-rtac, the plots name its coordinates (x in m, theta), the 3D view draws its cart, a push
+by the button shows in the log's push_force, and the page's CSV has t, q1, q1_dot, q2, q2_dot, tau."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+import numpy as np
+
+from .conftest import LabServer, body_pixels, new_session
+from .test_lab import url, wait_body, wait_server
+
+TORA_HEAD = ["t [s]", "q1 [m]", "q1_dot [m/s]", "q2 [rad]", "q2_dot [rad/s]", "tau [N m]"]
+
+
+def _pushes(lab: LabServer, sid: str) -> list[dict[str, Any]]:
+    with lab.client() as client:
+        doc = client.get(f"/api/sessions/{sid}/config").json()
+    return [e for e in doc["events"] if e["kind"] == "push"]
+
+
+def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_page: Any) -> None:
+    sid = new_session(lab, preset="sim-s1-case1", reading="lab-choices", params={"init.theta1": 0.0})
+    page, console = open_page(url(lab, sid, view3d=True))
+    iwip_shot = wait_body(page, "systems-iwip")
+    assert "θ1" in page.get_by_test_id("plot-theta1").locator(".plot-title").inner_text()
+    page.get_by_test_id("system-select").select_option("tora")
+    info = wait_server(lab, sid, lambda i: i["preset"] == "tora-rtac")
+    assert info["config"]["system.name"] == "tora"
+    # the plots name the TORA's coordinates and their units
+    title = page.get_by_test_id("plot-theta1").locator(".plot-title")
+    title.filter(has_text="x").wait_for()
+    assert title.inner_text().endswith("(m)") and "θ1" not in title.inner_text()
+    assert page.get_by_test_id("plot-wheel").locator(".plot-title").inner_text() == "theta rate (rad/s)"
+    assert page.get_by_test_id("plot-theta1-dot").locator(".plot-title").inner_text().endswith("(m/s)")
+    # the 3D view draws the cart (the IWIP's body blue) where the pendulum was: another picture
+    tora_shot = wait_body(page, "systems-tora", min_pixels=100)
+    assert body_pixels(tora_shot).shape[0] != body_pixels(iwip_shot).shape[0]
+
+    page.get_by_test_id("run-start").click()
+    wait_server(lab, sid, lambda i: i["state"] == "running" and i["t"] > 0.3)
+    page.get_by_test_id("disturbance-force").fill("3")
+    page.get_by_test_id("disturbance-button").click()
+    wait_server(lab, sid, lambda i: bool(_pushes(lab, sid)) and i["t"] > _pushes(lab, sid)[0]["t"] + 0.2)
+    page.get_by_test_id("run-pause").click()
+    info = wait_server(lab, sid, lambda i: i["state"] == "paused")
+    with page.expect_download() as dl:
+        page.get_by_test_id("export-csv").click()
+    rows = list(csv.reader(io.StringIO(dl.value.path().read_text())))
+    assert rows[0][:6] == TORA_HEAD, rows[0]
+    assert len(rows) - 1 == info["step"]
+    push = np.array([float(r[rows[0].index("push_force [N]")]) for r in rows[1:]])
+    first = _pushes(lab, sid)[0]["step"]
+    # the button's force, N, on the cart: the push's smooth pulse peaks at it (sampled at 1 ms)
+    assert push[:first].max() == 0.0 and 0.99 * 3.0 < push[first:].max() <= 3.0
+    cart = np.array([float(r[1]) for r in rows[1:]])
+    assert abs(cart[0] - 0.02) < 1e-12  # tora-rtac's init.q1: the cart 2 cm out
+    assert console.errors == []
