@@ -27,7 +27,7 @@ def _csv_rows(lab: LabServer, sid: str) -> np.ndarray:
         text = client.get(f"/api/sessions/{sid}/export.csv").text
     rows = list(csv.reader(io.StringIO(text)))
     assert column_names(",".join(rows[0])) == [*COLUMNS, *Q_ALIASES]
-    return np.array([[float(x) for x in r] for r in rows[1:]])
+    return np.array([[float(x) for x in r[: len(COLUMNS)]] for r in rows[1:]])  # the log's columns
 
 
 def _twin(preset: str, reading: str | None, steps: int) -> np.ndarray:
@@ -175,7 +175,9 @@ def test_resume_from_here_continues_from_the_past_with_a_new_gain(lab: LabServer
     assert [(e["step"], e["kind"], e["changes"]) for e in doc["events"]] == [
         (3000, "set", {"controller.astw.mu": 0.02})
     ]
-    rows = np.array([[float(x) for x in r] for r in list(csv.reader(io.StringIO(exported.decode())))[1:]])
+    rows = np.array(
+        [[float(x) for x in r[: len(COLUMNS)]] for r in list(csv.reader(io.StringIO(exported.decode())))[1:]]
+    )
     assert np.array_equal(rows[:3000], original[:3000], equal_nan=True)
     assert not np.array_equal(rows[3000:3200], original[3000:3200], equal_nan=True)  # the new mu acts from the fork
     with tempfile.TemporaryDirectory() as tmp:
