@@ -16,7 +16,7 @@ import numpy as np
 from iwip_lab.cli import main as cli
 from server.sessions.manager import build_simulation
 from sim_core.engine.layout import COLUMNS, L
-from sim_core.io.logcsv import column_names
+from sim_core.io.logcsv import Q_ALIASES, column_names
 
 from .conftest import LabServer, body_angle, new_session, session_info, shot
 from .test_lab import url, wait_body, wait_server
@@ -26,8 +26,8 @@ def _csv_rows(lab: LabServer, sid: str) -> np.ndarray:
     with lab.client() as client:
         text = client.get(f"/api/sessions/{sid}/export.csv").text
     rows = list(csv.reader(io.StringIO(text)))
-    assert column_names(",".join(rows[0])) == list(COLUMNS)
-    return np.array([[float(x) for x in r] for r in rows[1:]])
+    assert column_names(",".join(rows[0])) == [*COLUMNS, *Q_ALIASES]
+    return np.array([[float(x) for x in r[: len(COLUMNS)]] for r in rows[1:]])  # the log's columns
 
 
 def _twin(preset: str, reading: str | None, steps: int) -> np.ndarray:
@@ -175,7 +175,9 @@ def test_resume_from_here_continues_from_the_past_with_a_new_gain(lab: LabServer
     assert [(e["step"], e["kind"], e["changes"]) for e in doc["events"]] == [
         (3000, "set", {"controller.astw.mu": 0.02})
     ]
-    rows = np.array([[float(x) for x in r] for r in list(csv.reader(io.StringIO(exported.decode())))[1:]])
+    rows = np.array(
+        [[float(x) for x in r[: len(COLUMNS)]] for r in list(csv.reader(io.StringIO(exported.decode())))[1:]]
+    )
     assert np.array_equal(rows[:3000], original[:3000], equal_nan=True)
     assert not np.array_equal(rows[3000:3200], original[3000:3200], equal_nan=True)  # the new mu acts from the fork
     with tempfile.TemporaryDirectory() as tmp:
