@@ -107,9 +107,11 @@ def test_float_build_reports_error_and_closed_loop(tmp_path: Path) -> None:
 
 
 def _mutated_stw_output() -> str:
+    """stw.output with the law's command halved (the law's body is stw.command, translated in turn)."""
     src = textwrap.dedent(inspect.getsource(stw.output.py_func))
-    assert "+ w\n" in src
-    return src.replace("+ w\n", "+ 0.5 * w\n")
+    call = "command(p, c, sliding_variable(p, m, d), d)"
+    assert call in src
+    return src.replace(call, "0.5 * " + call)
 
 
 def test_changing_a_law_changes_the_c_and_the_vectors_catch_it() -> None:
@@ -117,7 +119,7 @@ def test_changing_a_law_changes_the_c_and_the_vectors_catch_it() -> None:
     plain = generate(cfg)
     mutated = generate(cfg, sources={"output": _mutated_stw_output()})
     assert plain.source != mutated.source
-    assert "(0.5 * w)" in mutated.source and "(0.5 * w)" not in plain.source
+    assert mutated.source.count("0.5 *") > plain.source.count("0.5 *")
     vec, _ = kernel_vectors(cfg)
     good = load(plain).replay(vec[:, 1:5])
     bad = load(mutated).replay(vec[:, 1:5])

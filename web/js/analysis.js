@@ -206,6 +206,13 @@ class StabilityPanel {
   }
 
   async refresh() {
+    const system = document.body.dataset.system ?? "iwip"; // set by system_names.js from system.name
+    if (system !== "iwip") {
+      // the panel's analysis is the IWIP's (the server answers 409): say where the system's is
+      this.note.textContent = `the stability panel is the IWIP's; the ${system}'s analysis: iwip-lab analyze (docs/systems.md)`;
+      this.root.dataset.state = "other-system";
+      return;
+    }
     if (this.busy) {
       this.again = true;
       return;
