@@ -37,6 +37,7 @@ BEYOND_SCHEMA: dict[str, str] = {
     "the session has no preset": "the session has no preset",
     "unknown column": "unknown column",  # a CSV column the log does not have (the log's layout)  # the wizard on an imported replay (the session's state)
     "Input should be a valid integer": "16.0",  # 16.0: an integer to JSON Schema, refused as one by the API
+    "(events in order)": "none after steps",  # a replay's event step against the document's steps
 }
 """What a 422 may refuse in a case valid by the schema: rules JSON Schema cannot state (values
 compared with each other, with the run's state or with a named document's contents), each said
