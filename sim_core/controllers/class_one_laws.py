@@ -20,22 +20,26 @@ from sim_core.model.class_one import sigma, torque
 @njit(cache=True, nogil=True, error_model="numpy")
 def stw_output(p: Any, c: Any, m: Any, d: Any) -> float:
     """The STW's torque (N m) on the system of ``p``."""
-    return torque(p, m, stw.command(p, c, sigma(p, m, d), d))
+    q1, q1_dot, q2, q2_dot = m[0], m[1], m[2], m[3]
+    return torque(p, q1, q1_dot, q2, q2_dot, stw.command(p, c, sigma(p, q1, q1_dot, q2, q2_dot, d), d))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def astw_output(p: Any, c: Any, m: Any, d: Any) -> float:
     """The ASTW's torque (N m) on the system of ``p``."""
-    return torque(p, m, astw.command(p, c, sigma(p, m, d), d))
+    q1, q1_dot, q2, q2_dot = m[0], m[1], m[2], m[3]
+    return torque(p, q1, q1_dot, q2, q2_dot, astw.command(p, c, sigma(p, q1, q1_dot, q2, q2_dot, d), d))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def smc_output(p: Any, c: Any, m: Any, d: Any) -> float:
     """The first-order SMC's torque (N m) on the system of ``p``."""
-    return torque(p, m, smc.command(p, c, sigma(p, m, d), d))
+    q1, q1_dot, q2, q2_dot = m[0], m[1], m[2], m[3]
+    return torque(p, q1, q1_dot, q2, q2_dot, smc.command(p, c, sigma(p, q1, q1_dot, q2, q2_dot, d), d))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def rise_output(p: Any, c: Any, m: Any, d: Any) -> float:
     """RISE's torque (N m) on the system of ``p``."""
-    return torque(p, m, rise.command(p, c, sigma(p, m, d), d))
+    q1, q1_dot, q2, q2_dot = m[0], m[1], m[2], m[3]
+    return torque(p, q1, q1_dot, q2, q2_dot, rise.command(p, c, sigma(p, q1, q1_dot, q2, q2_dot, d), d))

@@ -59,9 +59,11 @@ def sliding_variable(p: Any, m: Any, d: Any) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def change_of_control(p: Any, m: Any, u: float) -> float:
-    """tau = Theta u + Upsilon of Lemma 1, N m (the IWIP's; another system's: sim_core.model.class_one)."""
-    return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(m[0])
+def change_of_control(p: Any, theta1: float, u: float) -> float:
+    """tau = Theta u + Upsilon sin(theta1) of Lemma 1, N m, theta1 the measured angle (rad) (the IWIP's;
+    another system's: sim_core.model.class_one). The laws pass ``m[0]`` read before they write their
+    diagnostics ``d``: read after, it could alias them, so its sine was computed again (8 % of a step)."""
+    return p[Lo.P_THETA] * u + p[Lo.P_UPS] * math.sin(theta1)
 
 
 def pfl_specs(

@@ -94,7 +94,7 @@ def adapt(k: float, sigma: float, dt: float, frozen: float, gamma: float, mu: fl
 @njit(cache=True, nogil=True, error_model="numpy")
 def output(p: Any, c: Any, m: Any, d: Any) -> float:
     """tau_cmd at t_k; fills the diagnostics ``d``."""
-    return change_of_control(p, m, command(p, c, sliding_variable(p, m, d), d))
+    return change_of_control(p, m[0], command(p, c, sliding_variable(p, m, d), d))
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")

@@ -60,24 +60,27 @@ def rk4_interval(p: Any, x: Any, t0: float, dt: float, n_sub: int, tau: float) -
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def sigma(p: Any, m: Any, d: Any) -> float:
-    """sigma (31) of the system's design from measurement ``m``, rad; stores it in ``d`` (y_d: nan)."""
+def sigma(p: Any, q1: float, q1_dot: float, q2: float, q2_dot: float, d: Any) -> float:
+    """sigma (31) of the system's design from the measured state, rad; stores it in ``d`` (y_d: nan).
+
+    The laws pass the measurement as four values read once, before they write ``d``: read from the
+    array after, they could alias ``d``, so the sines :func:`torque` shares with this were computed twice."""
     pm = p[Lo.P_SYSM0 : Lo.P_SYSM0 + Lo.N_SYS_SLOTS]
     dv = p[Lo.P_SYSD0 : Lo.P_SYSD0 + Lo.N_SYSD_SLOTS]
     if p[Lo.P_SYSTEM] == SYSTEM_TORA:
-        s = tora.sigma_of(pm, dv, m[0], m[1], m[2], m[3])
+        s = tora.sigma_of(pm, dv, q1, q1_dot, q2, q2_dot)
     else:
-        s = acrobot.sigma_of(pm, dv, m[0], m[1], m[2], m[3])
+        s = acrobot.sigma_of(pm, dv, q1, q1_dot, q2, q2_dot)
     d[Lo.D_SIGMA] = s
     d[Lo.D_TH1D] = math.nan
     return s
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def torque(p: Any, m: Any, u: float) -> float:
+def torque(p: Any, q1: float, q1_dot: float, q2: float, q2_dot: float, u: float) -> float:
     """tau = Theta u' + Upsilon of Lemma 1 with u' = sign(Phi) u (the law's output u, rad/s^2), N m."""
     pm = p[Lo.P_SYSM0 : Lo.P_SYSM0 + Lo.N_SYS_SLOTS]
     v = p[Lo.P_SYSD0] * u
     if p[Lo.P_SYSTEM] == SYSTEM_TORA:
-        return tora.torque_of(pm, m[0], m[1], m[2], m[3], v)
-    return acrobot.torque_of(pm, m[0], m[1], m[2], m[3], v)
+        return tora.torque_of(pm, q1, q1_dot, q2, q2_dot, v)
+    return acrobot.torque_of(pm, q1, q1_dot, q2, q2_dot, v)
