@@ -13,7 +13,7 @@ from iwip_lab.cli.simulate import build_simulation
 from sim_core.codegen import CodegenError
 from sim_core.codegen.cmodule import EXPORTABLE
 from sim_core.codegen.export import ExportError, export
-from sim_core.codegen.templates import float_seeds_text
+from sim_core.codegen.templates import float_seeds_text, tail_text
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -80,10 +80,11 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
 def print_report(report: dict[str, Any], out: Path) -> str:
     """The human summary of a verification report."""
+    on = "" if report.get("system", "iwip") == "iwip" else f" on the {report['system']}"
     lines = [
         f"wrote {out}/iwip_controller.h, .c, test_vectors.csv ({report['steps']} steps), check_vectors.c, "
         "iwip_example.ino, README.md",
-        f"  {report['controller']} ({report['real']}), command = {report['command']}",
+        f"  {report['controller']}{on} ({report['real']}), command = {report['command']}",
         f"  largest difference from the kernel: {report['max_rel_error']:.3g} relative, "
         f"{report['max_abs_error']:.3g} absolute"
         + (f" (allowed {report['tolerance']:g}): verified" if report["tolerance"] else ""),
@@ -94,8 +95,7 @@ def print_report(report: dict[str, Any], out: Path) -> str:
         f = report["float_run"]
         k = report["kernel_run"]
         lines.append(
-            f"  closed loop with the float build: {f['status']}, max |theta1| over the last 2 s "
-            f"{f['tail_max_abs_theta1']:.3g} rad (kernel {k['tail_max_abs_theta1']:.3g}): criteria "
+            f"  closed loop with the float build: {f['status']}, {tail_text(f, k)}: criteria "
             + ("met" if f["meets_criteria"] else "NOT met")
         )
         fm, km = f["metrics"], k["metrics"]

@@ -1,7 +1,8 @@
 """Download C: the session's current controller as a verified C99 module, zipped.
 
 ``GET /api/sessions/{id}/export-c.zip?real=double|float`` generates the module from the
-session's configuration as it is now (live gains included), with test vectors from a fresh
+session's configuration as it is now (live gains included; the IWIP's, the TORA's or the
+Acrobot's controller, ``system.name``), with test vectors from a fresh
 headless run of that configuration (at most ``MAX_VECTOR_SECONDS`` s), verifies it with the
 system compiler (``sim_core.codegen.export``) and answers the folder as a zip. The work runs
 in FastAPI's thread pool, never on the event loop, and at most ``MAX_CONCURRENT`` at once.
@@ -98,8 +99,10 @@ def export_c(
             body = _zip(out)
     finally:
         _slots.release()
+    system = cfg.get("system.name", "iwip")
+    label = name if system == "iwip" else f"{system}-{name}"  # the IWIP's name as before; tora-astw, ...
     headers = {
-        "Content-Disposition": f'attachment; filename="iwip-{name}-{real}.zip"',
+        "Content-Disposition": f'attachment; filename="iwip-{label}-{real}.zip"',
         "X-IWIP-Max-Rel-Error": repr(report["max_rel_error"]),
         "X-IWIP-Verified": "1" if report["passed"] else "0",
     }

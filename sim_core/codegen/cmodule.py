@@ -14,8 +14,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from sim_core.codegen.systems import fixed_slots, measurement_text, output_function, slot_fields, system_of
 from sim_core.codegen.translate import D_NAMES, CodegenError, Naming, Translation
-from sim_core.config.schema import ConfigError
 from sim_core.config.values import REGISTRY, pack
 from sim_core.controllers import CONTROLLERS
 from sim_core.engine import layout as Lo
@@ -53,6 +53,7 @@ class CModule:
     gains: tuple[Field, ...]
     state: tuple[Field, ...]
     command: str  # "torque" (N m) or "voltage" (V)
+    system: str = "iwip"  # system.name: the Class-I system whose sigma and torque the module computes
 
 
 def _layout_comments() -> dict[str, str]:
@@ -67,13 +68,20 @@ def law_module(name: str) -> Any:
     return importlib.import_module(f"sim_core.controllers.{name}")
 
 
-def translate_law(name: str, real: str = "double", sources: Mapping[str, str] | None = None) -> tuple[Translation, Any]:
-    """Translate controller ``name``'s output/update and the actuator; ``sources`` may replace
-    a function's source text (by ``output``/``update``), which the tests use to change a law."""
+def translate_law(
+    name: str, real: str = "double", sources: Mapping[str, str] | None = None, system: str = "iwip"
+) -> tuple[Translation, Any]:
+    """Translate controller ``name``'s output on ``system`` (:func:`.systems.output_function`), its
+    update and the actuator; ``sources`` may replace a function's source text (by ``output``/``update``:
+    the law module's), which the tests use to change a law."""
     mod = law_module(name)
-    tr = Translation(real=real, naming=Naming.of_module(mod))
+    naming = Naming.of_module(mod)
+    naming.gains.update({slot: f[0] for slot, f in slot_fields(system).items()})
+    tr = Translation(real=real, naming=naming, fixed=fixed_slots(system))
     src = dict(sources or {})
-    out = tr.translate(mod.output, source=src.get("output"))
+    if system != "iwip" and "output" in src:
+        raise CodegenError("sources: the output of another system than the IWIP is not the law module's")
+    out = tr.translate(output_function(name, mod, system), source=src.get("output"))
     upd = tr.translate(mod.update, source=src.get("update")) if hasattr(mod, "update") else None
     act = tr.translate(actuator.actuate)
     if out.n_returns != 1 or (upd is not None and upd.n_returns != 0) or act.n_returns != 3:
@@ -90,20 +98,18 @@ def generate(
     """The C module of the configured controller with the configuration's numbers written in."""
     if real not in ("double", "float"):
         raise CodegenError(f"--real: {real!r} is not double or float")
-    if cfg.get("system.name", "iwip") != "iwip":
-        raise ConfigError(
-            "system.name", f"the C export is of the IWIP's controllers only, not yet of the {cfg['system.name']}'s"
-        )
+    system = system_of(cfg)
     name = cfg["controller.name"]
-    tr, (out, upd, act) = translate_law(name, real, sources)
+    tr, (out, upd, act) = translate_law(name, real, sources, system)
     p = pack(cfg)
     c0 = CONTROLLERS[name].initial_state(dict(cfg))
     comments = _layout_comments()
+    comments.update({f"P_{f[0].upper()}": f[1] for f in slot_fields(system).values()})
     gains = []
     for slot in sorted(tr.p_slots | {Lo.P_DT}):
         fname = tr.gain_name(slot)
         key = f"controller.{name}.{KEY_ALIASES.get(fname, fname)}"
-        if key in REGISTRY.specs:
+        if key in REGISTRY.specs and (system == "iwip" or fname != "alpha1"):
             spec = REGISTRY.spec(key)
             head = ", ".join(x for x in (spec.symbol or fname, spec.unit) if x)
             note = f"{head}: {spec.description}" + (" (1 on, 0 off)" if spec.kind == "bool" else "")
@@ -118,9 +124,9 @@ def generate(
         for s in sorted(tr.c_slots)
     )
     command = "voltage" if p[Lo.P_MOTOR_ON] != 0.0 else "torque"
-    header = _header(name, real, provenance, tuple(gains), state, command)
-    source = _source(tr, name, tuple(gains), state, out.c_name, upd.c_name if upd else None, act.c_name)
-    return CModule(name, real, header, source, tuple(gains), state, command)
+    header = _header(name, real, provenance, tuple(gains), state, command, system)
+    source = _source(tr, name, tuple(gains), state, out.c_name, upd.c_name if upd else None, act.c_name, system)
+    return CModule(name, real, header, source, tuple(gains), state, command, system)
 
 
 def _members(fields: tuple[Field, ...], empty: str) -> str:
@@ -130,20 +136,29 @@ def _members(fields: tuple[Field, ...], empty: str) -> str:
 
 
 def _header(
-    name: str, real: str, provenance: str, gains: tuple[Field, ...], state: tuple[Field, ...], command: str
+    name: str,
+    real: str,
+    provenance: str,
+    gains: tuple[Field, ...],
+    state: tuple[Field, ...],
+    command: str,
+    system: str = "iwip",
 ) -> str:
     info = CONTROLLERS[name]
+    on = "" if system == "iwip" else f" on the {system} (system.name), its sigma (31) and Lemma 1's torque"
+    system_macro = "" if system == "iwip" else f'#define IWIP_SYSTEM "{system}"\n'
+    wheel = "wheel" if system == "iwip" else "q2"
     unit = "motor voltage, V" if command == "voltage" else "torque, N m"
     prov = "".join(f" * {line}\n" for line in provenance.splitlines())
     setters = "".join(f"void iwip_controller_set_{g.name}(iwip_controller *c, iwip_real value);\n" for g in gains)
     diag = "".join(f"    iwip_real {f};\n" for f in DIAG_FIELDS)
-    return f"""/* iwip_controller.h: {info.title}, exported from IWIP Lab as portable C99.
+    return f"""/* iwip_controller.h: {info.title}{on}, exported from IWIP Lab as portable C99.
  *
 {prov} *
  * No heap, no globals, only <math.h>. The step follows the lab's contract: at t_k the
  * command is computed from the measurement and saturated as the lab's actuator does, then
  * the controller's states advance by forward Euler over dt. The command is the {unit}.
- * The actuator's saturation flag is computed from the measured wheel speed.
+ * The actuator's saturation flag is computed from the measured {wheel} speed.
  */
 #ifndef IWIP_CONTROLLER_H
 #define IWIP_CONTROLLER_H
@@ -151,7 +166,7 @@ def _header(
 typedef {real} iwip_real;
 
 #define IWIP_CONTROLLER_LAW "{name}"
-#define IWIP_COMMAND_IS_VOLTAGE {1 if command == "voltage" else 0}
+{system_macro}#define IWIP_COMMAND_IS_VOLTAGE {1 if command == "voltage" else 0}
 
 /* Gains and parameters (live: change them with the setters between two steps). */
 typedef struct iwip_gains {{
@@ -178,7 +193,7 @@ typedef struct iwip_controller iwip_controller;
 void iwip_controller_init(iwip_controller *c);
 /* State back to t = 0; the gains are kept. */
 void iwip_controller_reset(iwip_controller *c);
-/* meas: theta1, theta1_dot, theta2, theta2_dot (rad, rad/s) at t_k; returns the command
+/* meas: {measurement_text(system)} at t_k; returns the command
    held over [t_k, t_k + dt) and advances the state. */
 iwip_real iwip_controller_step(iwip_controller *c, const iwip_real meas[4]);
 /* Bytes of one iwip_controller and of its internal state. */
@@ -197,8 +212,12 @@ def _source(
     out_fn: str,
     upd_fn: str | None,
     act_fn: str,
+    system: str = "iwip",
 ) -> str:
     lit = tr.literal
+    origin = f"sim_core/controllers/{name}.py"
+    if system != "iwip":
+        origin += f", class_one_laws.py, sim_core/model/class_one.py, sim_core/systems/{system}.py"
     reset_lines = "".join(f"    c->state.{s.name} = {lit(s.value)};\n" for s in state) or "    c->state.unused = 0;\n"
     reset_lines += "".join(f"    c->diag.{f} = 0;\n" for f in DIAG_FIELDS)
     init_lines = "".join(f"    c->gains.{g.name} = {lit(g.value)};\n" for g in gains)
@@ -207,7 +226,7 @@ def _source(
         for g in gains
     )
     update = f"    {upd_fn}(&c->gains, &c->state, &c->diag, sat, c->gains.dt);\n" if upd_fn else ""
-    return f"""/* iwip_controller.c: generated by IWIP Lab from sim_core/controllers/{name}.py and
+    return f"""/* iwip_controller.c: generated by IWIP Lab from {origin} and
  * sim_core/model/actuator.py (the kernel's own law functions, translated); do not edit by hand. */
 #include <math.h>
 

@@ -23,17 +23,24 @@ import numpy as np
 from sim_core import metrics as metrics_mod
 from sim_core.codegen.build import CFLAGS, compiler, load, object_code_bytes
 from sim_core.codegen.cmodule import CModule, generate
+from sim_core.codegen.systems import measurement_names, system_of
 from sim_core.codegen.templates import check_program, example_sketch, readme
 from sim_core.codegen.translate import CodegenError
 from sim_core.config.schema import ConfigError
 from sim_core.engine import layout as Lo
 from sim_core.engine.simulation import Simulation
+from sim_core.systems import system_class
 
 DOUBLE_RTOL = 1e-12
 MAX_VECTOR_STEPS = 1_000_000  # rows of test_vectors.csv (about 100 MB)
-STABLE_BAND = 0.05  # rad: the closed loop "meets the criteria" if |theta1| stays below this ...
+STABLE_BAND = 0.05  # rad: the IWIP's closed loop "meets the criteria" if |theta1| stays below this ...
 STABLE_WINDOW = 2.0  # s: ... over the run's last seconds, without diverging
-VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")
+# The TORA's and the Acrobot's criterion is Remark 1's "converged" (docs/systems.md, issue 27's bar,
+# iwip_lab/studies/remark1.py): |q1| < 1e-3 in q1's unit (m, rad) and |q2| < 1e-2 rad over the last 5 s.
+CONVERGED_Q1_BAND = 1e-3  # q1's unit: m on the TORA, rad on the Acrobot
+CONVERGED_Q2_BAND = 1e-2  # rad
+CONVERGED_WINDOW = 5.0  # s
+VECTOR_COLUMNS = ("t", "theta1", "theta1_dot", "theta2", "theta2_dot", "command")  # the IWIP's
 FLOAT_SEEDS = tuple(range(1, 11))
 """Noise seeds (``sim.seed``) on which a float build's closed loop is run beside the double kernel's:
 on one seed their ISEs differ by a few per cent either way, so one seed cannot rank them."""
@@ -76,10 +83,15 @@ def kernel_vectors(cfg: Mapping[str, Any], duration: float | None = None) -> tup
     return vec, sim
 
 
-def write_vectors(path: Path, vec: np.ndarray) -> None:
+def vector_columns(system: str = "iwip") -> tuple[str, ...]:
+    """The columns of ``test_vectors.csv``: t, the system's measurement names, command."""
+    return ("t", *measurement_names(system), "command")
+
+
+def write_vectors(path: Path, vec: np.ndarray, system: str = "iwip") -> None:
     """``test_vectors.csv``: a header, then one row per step, every number exact (17 digits)."""
     with path.open("w") as fh:
-        fh.write(",".join(VECTOR_COLUMNS) + "\n")
+        fh.write(",".join(vector_columns(system)) + "\n")
         for row in vec:
             fh.write(",".join(f"{v:.17g}" for v in row) + "\n")
 
@@ -94,18 +106,38 @@ def relative_errors(got: np.ndarray, want: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(rel), math.inf, rel)
 
 
-def closed_loop_summary(sim: Simulation) -> dict[str, Any]:
-    """Status, the stability criterion and the main metrics of a run."""
+def _tail_max_abs(sim: Simulation, column: int, seconds: float) -> float:
     log = sim.log
-    n_tail = max(1, round(STABLE_WINDOW / sim.dt))
-    tail = float(np.max(np.abs(log[-n_tail:, Lo.L_TH1]))) if log.shape[0] else math.nan
-    m = metrics_mod.json_safe(metrics_mod.compute(log, sim.dt))
-    return {
-        "status": sim.status,
-        "tail_max_abs_theta1": tail,
-        "meets_criteria": (not sim.diverged) and tail < STABLE_BAND,
-        "metrics": {k: m.get(k) for k in ("ise", "iae", "settling_time", "chattering", "peak_tau") if k in m},
-    }
+    n_tail = max(1, round(seconds / sim.dt))
+    return float(np.max(np.abs(log[-n_tail:, column]))) if log.shape[0] else math.nan
+
+
+def criterion_text(system: str = "iwip") -> str:
+    """The closed loop's "meets the criteria", in words."""
+    if system == "iwip":
+        return f"not diverged and |theta1| < {STABLE_BAND:g} rad over the last {STABLE_WINDOW:g} s"
+    unit = system_class(system).coordinates[0].unit
+    return (
+        f"not diverged, |q1| < {CONVERGED_Q1_BAND:g} {unit} and |q2| < {CONVERGED_Q2_BAND:g} rad over the last "
+        f"{CONVERGED_WINDOW:g} s (Remark 1's converged, docs/systems.md)"
+    )
+
+
+def closed_loop_summary(sim: Simulation) -> dict[str, Any]:
+    """Status, the stability criterion (:func:`criterion_text`: the IWIP's, or the system's) and the main metrics."""
+    m = metrics_mod.json_safe(metrics_mod.compute(sim.log, sim.dt))
+    system = system_of(sim.config)
+    out: dict[str, Any] = {"status": sim.status, "criterion": criterion_text(system)}
+    if system == "iwip":
+        tail = _tail_max_abs(sim, Lo.L_TH1, STABLE_WINDOW)
+        out |= {"tail_max_abs_theta1": tail, "meets_criteria": (not sim.diverged) and tail < STABLE_BAND}
+    else:
+        q1 = _tail_max_abs(sim, Lo.L_TH1, CONVERGED_WINDOW)
+        q2 = _tail_max_abs(sim, Lo.L_TH2, CONVERGED_WINDOW)
+        met = (not sim.diverged) and q1 < CONVERGED_Q1_BAND and q2 < CONVERGED_Q2_BAND
+        out |= {"tail_max_abs_q1": q1, "tail_max_abs_q2": q2, "meets_criteria": met}
+    out["metrics"] = {k: m.get(k) for k in ("ise", "iae", "settling_time", "chattering", "peak_tau") if k in m}
+    return out
 
 
 def float_seed_runs(module: CModule, cfg: Mapping[str, Any], duration: float | None) -> dict[str, Any]:
@@ -183,11 +215,12 @@ def export(
     out.mkdir(parents=True, exist_ok=True)
     (out / "iwip_controller.h").write_text(module.header)
     (out / "iwip_controller.c").write_text(module.source)
-    write_vectors(out / "test_vectors.csv", vec)
+    write_vectors(out / "test_vectors.csv", vec, module.system)
     (out / "check_vectors.c").write_text(check_program())
     (out / "iwip_example.ino").write_text(example_sketch(cfg, module))
     report: dict[str, Any] = {
         "controller": module.controller,
+        "system": module.system,
         "real": real,
         "command": module.command,
         "commit": commit,

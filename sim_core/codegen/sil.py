@@ -44,14 +44,14 @@ def check_exportable(cfg: Mapping[str, Any]) -> None:
 class CBackend:
     """The compiled module of a configuration's law, with its gains and state kept in step.
 
-    One module per law and real type (built from the law's defaults, cached by its text);
+    One module per law, system and real type (built from their defaults, cached by its text);
     the configuration's numbers are written through the module's struct after ``init``.
     """
 
     def __init__(self, cfg: Mapping[str, Any], p: np.ndarray, real: str = "double") -> None:
         check_exportable(cfg)
         self.name = cfg["controller.name"]
-        module = generate(resolve({"controller.name": self.name}), real=real)
+        module = generate(resolve({"controller.name": self.name, "system.name": cfg["system.name"]}), real=real)
         self.ctrl = load(module)
         self.reset(cfg, p)
 

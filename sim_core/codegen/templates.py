@@ -7,6 +7,8 @@ from typing import Any
 
 from sim_core.codegen.build import CFLAGS
 from sim_core.codegen.cmodule import CModule
+from sim_core.codegen.systems import measurement_names
+from sim_core.systems import system_class
 
 
 def check_program() -> str:
@@ -25,7 +27,7 @@ CHECK_PROGRAM = r"""/* check_vectors.c: replays test_vectors.csv (measurements i
 
 #include "iwip_controller.h"
 
-#define COLS 6 /* t, theta1, theta1_dot, theta2, theta2_dot (measured), command */
+#define COLS 6 /* t, the measurement (theta1 ... theta2_dot, or q1 ... q2_dot), command */
 
 static double rel_error(double got, double want)
 {
@@ -125,6 +127,20 @@ int main(int argc, char **argv)
 """
 
 
+def _sensor_notes(system: str, res: float, cpr: float) -> tuple[str, str]:
+    """What the sketch's two position reads return, on ``system`` (the lab's sensor model's numbers)."""
+    if system == "iwip":
+        return (
+            f"inclinometer, rad (resolution {res:g} rad in the model): e.g. degrees * PI / 180",
+            f"wheel encoder relative to the body: counts * 2 PI / {cpr:g}",
+        )
+    c1, c2 = system_class(system).coordinates
+    return (
+        f"q1 = {c1.name}, {c1.unit}: {c1.meaning} (the lab's model: resolution {res:g})",
+        f"q2 = {c2.name}, {c2.unit}: {c2.meaning} (the lab's model: encoder of {cpr:g} counts per turn)",
+    )
+
+
 def example_sketch(cfg: Mapping[str, Any], module: CModule) -> str:
     """``iwip_example.ino``: the control loop at the configuration's period with the testbed
     model's sensor conversions as comments to adapt."""
@@ -138,6 +154,8 @@ def example_sketch(cfg: Mapping[str, Any], module: CModule) -> str:
         if module.command == "voltage"
         else "torque in N m: current = cmd / Kt for a current-controlled drive"
     )
+    q1, _, q2, _ = measurement_names(module.system)
+    q1_note, q2_note = _sensor_notes(module.system, res, cpr)
     return f"""// iwip_example.ino: the exported controller in a {dt_us} us loop (Arduino-style).
 // Copy iwip_controller.h and iwip_controller.c next to this sketch. Everything marked
 // ADAPT is the lab's testbed model, not your rig: replace it with your sensors and drive.
@@ -152,17 +170,17 @@ extern "C" {{
 static iwip_controller ctl;              // the whole controller: {{gains, state, diagnostics}}
 static const unsigned long PERIOD_US = {dt_us}UL;  // the exported dt (gains.dt)
 static unsigned long next_us;
-static iwip_real prev_theta1, prev_theta2, prev_v1, prev_v2;
+static iwip_real prev_{q1}, prev_{q2}, prev_v1, prev_v2;
 static const iwip_real VEL_TAU = {tau_f!r};  // ADAPT: sensors.velocity_tau of the export, s
 static int started = 0;  /* the sketch is valid C99 and C++ */
 
 // ADAPT: the lab's testbed sensors (sensors.mode = "{cfg["sensors.mode"]}").
-static iwip_real read_theta1(void) {{
-  // inclinometer, rad (resolution {res:g} rad in the model): e.g. degrees * PI / 180
+static iwip_real read_{q1}(void) {{
+  // {q1_note}
   return 0;
 }}
-static iwip_real read_theta2(void) {{
-  // wheel encoder relative to the body: counts * 2 PI / {cpr:g}
+static iwip_real read_{q2}(void) {{
+  // {q2_note}
   return 0;
 }}
 static void drive(iwip_real cmd) {{
@@ -179,14 +197,14 @@ void loop(void) {{
   if ((long)(micros() - next_us) < 0) return;
   next_us += PERIOD_US;
   iwip_real meas[4];
-  meas[0] = read_theta1();
-  meas[2] = read_theta2();
+  meas[0] = read_{q1}();
+  meas[2] = read_{q2}();
   // Rates by backward difference over dt, then the lab's first-order filter
   // (time constant VEL_TAU s; 0: none), as the lab's sensor model does.
   if (!started) {{ meas[1] = 0; meas[3] = 0; started = 1; }}
   else {{
-    iwip_real v1 = (meas[0] - prev_theta1) / ctl.gains.dt;
-    iwip_real v2 = (meas[2] - prev_theta2) / ctl.gains.dt;
+    iwip_real v1 = (meas[0] - prev_{q1}) / ctl.gains.dt;
+    iwip_real v2 = (meas[2] - prev_{q2}) / ctl.gains.dt;
     if (VEL_TAU > 0) {{
       iwip_real a = ctl.gains.dt / (VEL_TAU + ctl.gains.dt);
       v1 = prev_v1 + a * (v1 - prev_v1);
@@ -195,8 +213,8 @@ void loop(void) {{
     meas[1] = v1;
     meas[3] = v2;
   }}
-  prev_theta1 = meas[0];
-  prev_theta2 = meas[2];
+  prev_{q1} = meas[0];
+  prev_{q2} = meas[2];
   prev_v1 = meas[1];
   prev_v2 = meas[3];
   drive(iwip_controller_step(&ctl, meas));
@@ -234,7 +252,7 @@ def readme(module: CModule, report: Mapping[str, Any]) -> str:
         "",
         "    iwip_controller c;",
         "    iwip_controller_init(&c);                  /* exported gains, state at t = 0 */",
-        "    iwip_real u = iwip_controller_step(&c, meas); /* meas: theta1, theta1_dot, theta2, theta2_dot */",
+        f"    iwip_real u = iwip_controller_step(&c, meas); /* meas: {', '.join(measurement_names(module.system))} */",
         "    iwip_controller_set_<gain>(&c, value);     /* live gains, between two steps */",
         "    iwip_controller_reset(&c);                 /* state back to t = 0 */",
         "",
@@ -257,13 +275,25 @@ def readme(module: CModule, report: Mapping[str, Any]) -> str:
     if "float_run" in report:
         f, k = report["float_run"], report["kernel_run"]
         lines.append(
-            f"- closed loop with this float build: {f['status']}, max |theta1| over the last 2 s "
-            f"{f['tail_max_abs_theta1']:.3g} rad (double kernel: {k['tail_max_abs_theta1']:.3g}); "
-            f"criteria {'met' if f['meets_criteria'] else 'NOT met'}; metrics {f['metrics']} "
+            f"- closed loop with this float build: {f['status']}, {tail_text(f, k)}; "
+            f"criteria ({f['criterion']}) {'met' if f['meets_criteria'] else 'NOT met'}; metrics {f['metrics']} "
             f"(kernel: {k['metrics']})"
         )
         lines.append(f"- {float_seeds_text(report['float_seeds'])}")
     return "\n".join(lines) + "\n"
+
+
+def tail_text(run: Mapping[str, Any], kernel: Mapping[str, Any]) -> str:
+    """The tail of a closed loop (:func:`.export.closed_loop_summary`) beside the double kernel's."""
+    if "tail_max_abs_theta1" in run:
+        return (
+            f"max |theta1| over the last 2 s {run['tail_max_abs_theta1']:.3g} rad "
+            f"(double kernel: {kernel['tail_max_abs_theta1']:.3g})"
+        )
+    return (
+        f"max |q1| {run['tail_max_abs_q1']:.3g}, |q2| {run['tail_max_abs_q2']:.3g} rad over the last 5 s "
+        f"(double kernel: {kernel['tail_max_abs_q1']:.3g}, {kernel['tail_max_abs_q2']:.3g})"
+    )
 
 
 def float_seeds_text(seeds: dict[str, Any]) -> str:

@@ -24,7 +24,7 @@ from sim_core.controllers import CONTROLLERS
 
 pytestmark = pytest.mark.integration  # builds C with the system compiler
 
-PRESETS = list(iwip_presets())  # the C export is the IWIP's (the TORA's and the Acrobot's are refused, below)
+PRESETS = list(iwip_presets())  # the IWIP's (the TORA's and the Acrobot's: test_cexport_systems.py)
 EVERY_LAW_ON = ("exp1-astw", "exp2-astw", "sim-s1-case1", "sim-s2", "sim-s3-astw")
 
 
@@ -119,14 +119,3 @@ def test_saturation_and_command_options(backends: dict[str, CBackend], law: str,
         assert np.any(sim.log[:, sim.columns.index("saturated")] != 0.0), "the limit never bound"
     got = replay(backends[law], cfg, vec)
     assert relative_errors(got, vec[:, 5]).max() <= DOUBLE_RTOL
-
-
-@pytest.mark.parametrize("preset", ["tora-rtac", "acrobot-spong"])
-def test_other_systems_are_refused_naming_the_key(preset: str) -> None:
-    """The C module is the IWIP's: another system's configuration gets a ConfigError on system.name."""
-    from sim_core.codegen.cmodule import generate
-    from sim_core.config.schema import ConfigError
-
-    with pytest.raises(ConfigError) as err:
-        generate(load_preset(preset).config())
-    assert err.value.key == "system.name"

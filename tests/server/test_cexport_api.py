@@ -93,3 +93,22 @@ def test_download_c_bad_input(client: TestClient) -> None:
     # backend c refuses a law it cannot export; the session is untouched
     r = client.patch(f"/api/sessions/{sid}/params", json={"controller.backend": "c"})
     assert r.status_code == 422 and "controller.backend" in r.text
+
+
+def test_download_c_of_a_tora_and_an_acrobot_session(client: TestClient) -> None:
+    """Issue 27: the TORA's and the Acrobot's controllers download verified, with their live gains."""
+    for system, preset in (("tora", "tora-rtac"), ("acrobot", "acrobot-spong")):
+        r = client.post("/api/sessions", json={"id": f"c-{system}", "preset": preset})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        client.post(f"/api/sessions/{sid}/control", json={"action": "step", "steps": 50})
+        assert client.patch(f"/api/sessions/{sid}/params", json={"controller.astw.mu": 0.002}).status_code == 200
+        r = client.get(f"/api/sessions/{sid}/export-c.zip")
+        assert r.status_code == 200, r.text
+        assert r.headers["x-iwip-verified"] == "1" and float(r.headers["x-iwip-max-rel-error"]) <= DOUBLE_RTOL
+        assert f'filename="iwip-{system}-astw-double.zip"' in r.headers["content-disposition"]
+        zf = zipfile.ZipFile(io.BytesIO(r.content))
+        source = zf.read("iwip_controller/iwip_controller.c").decode()
+        assert f"iwip_{system}_sigma_of" in source and "c->gains.mu = 0.002;" in source
+        header = zf.read("iwip_controller/test_vectors.csv").decode().splitlines()[0]
+        assert header == "t,q1,q1_dot,q2,q2_dot,command"
