@@ -23,7 +23,7 @@ from iwip_lab.cli.main import main
 from sim_core import Simulation
 from sim_core import metrics as metrics_mod
 from sim_core.codegen import export as export_mod
-from sim_core.codegen.build import load
+from sim_core.codegen.build import CFLAGS, load
 from sim_core.codegen.cmodule import EXPORTABLE, CModule, generate
 from sim_core.codegen.export import (
     DOUBLE_RTOL,
@@ -204,3 +204,15 @@ def test_the_band_is_the_systems_not_the_iwips_theta1() -> None:
     assert sim.status == "ok" and q1[-2000:].max() < 0.05 and q1[-5000:].max() > 1e-3
     summary = closed_loop_summary(sim)
     assert summary["meets_criteria"] is False and summary["tail_max_abs_q1"] == q1[-5000:].max()
+
+
+@pytest.mark.parametrize("system", sorted(PRESETS))
+def test_float_builds_compile_strictly_for_every_law(system: str, tmp_path: Path) -> None:
+    for law in EXPORTABLE:
+        mod = generate(config(system, **{"controller.name": law}), real="float")
+        (tmp_path / "iwip_controller.h").write_text(mod.header)
+        (tmp_path / "iwip_controller.c").write_text(mod.source)
+        cmd = ["cc", *CFLAGS, "-c", "iwip_controller.c"]
+        proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+        assert proc.returncode == 0, f"{law}: {proc.stderr}"
+        assert "sinf(" in mod.source or law == "lqr"  # the float math functions, not double's
