@@ -31,12 +31,13 @@ INIT_ALIASES["init.q2_dot"] = "init.theta2_dot"  # the Class-I names of the init
 def _param_specs(name: str) -> list[ParamSpec]:
     cls = system_class(name)
     specs = []
+    defaults, design = cls.params_type(), cls.design_type()
     for f in fields(cls.params_type):
         meta = f.metadata
         specs.append(
             fspec(
                 f"{name}.{f.name}",
-                float(f.default),  # type: ignore[arg-type]
+                float(getattr(defaults, f.name)),
                 f"{meta['meaning']} ({meta['source']})",
                 meta["unit"],
                 f.name,
@@ -50,7 +51,7 @@ def _param_specs(name: str) -> list[ParamSpec]:
             specs.append(
                 fspec(
                     f"{name}.design.{f.name}",
-                    float(f.default),  # type: ignore[arg-type]
+                    float(getattr(design, f.name)),
                     f"design constant of {name}'s desired trajectory (docs/systems.md)",
                     f.metadata.get("unit", ""),
                     f.name,
