@@ -26,6 +26,8 @@ class WizardStep(BaseModel):
     derived: list[str]
     met_means: str
     needs_run: bool
+    applies: bool | None = Field(None, description="false for a step that does not apply on the system (else absent)")
+    skipped: str | None = Field(None, description="why the step does not apply (with applies: false)")
 
 
 class Readout(BaseModel):
@@ -75,9 +77,13 @@ class Wizard(BaseModel):
     active: bool
     session: str
     preset: str | None = None
+    system: str | None = Field(None, description="system.name of the walk's scenario (iwip, tora, acrobot)")
     current: int | None = Field(None, description="the step, 1-8")
     step: WizardStep | None = None
     steps: list[WizardStep]
+    skipped: dict[str, str] | None = Field(
+        None, description="step number -> why it does not apply on the system (the walk passes over it)"
+    )
     unlocked: list[str] | None = None
     derived: list[str] | None = None
     locked: list[str] | None = None

@@ -8,7 +8,8 @@ records that run as a try, so that steps 5-7 show the trend of settling time, IS
 chattering over the tries. "Tune for me" runs ``sim_core.tuning.autotune`` in a child process
 (``server/jobs/tuner.py``) so the live loop never stalls.
 
-Times in s, angles in rad, torques in N m (see ``docs/api.md``).
+Times in s, angles in rad, torques in N m, q1 in its system's unit (the TORA's in m; see ``docs/api.md``).
+On the TORA and the Acrobot the walk passes over the steps that do not apply (``skipped``: step 4).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from sim_core.config.presets import PresetError, is_builtin_preset, list_presets
 from sim_core.config.readings import BASELINE_READING
 from sim_core.config.values import to_json
 from sim_core.tuning import steps as T
+from sim_core.tuning.class_one import steps_json_for
 
 router = APIRouter(prefix="/api/sessions", tags=["wizard"])
 
@@ -191,7 +193,7 @@ def readout(state: T.WizardState, session: Session) -> tuple[dict[str, Any], dic
         with session.lock:
             diverged = bool(session.sim.diverged)
         metrics = T.run_metrics(log, dt, cfg, diverged)
-    ro = T.judge(state.current, cfg, metrics, state.history).to_json()
+    ro = state.step.criterion(cfg, metrics, state.history).to_json()
     if state.step.needs_run:
         ro["explanation"] = _live_note(state, session) + ro["explanation"]
     return ro, metrics
@@ -224,19 +226,21 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
         ro, metrics = recorded.readout.to_json(), recorded.metrics
     else:
         ro, metrics = readout(state, session)
-    ro = {**ro, "units": T.units_of(ro["values"])}
+    ro = {**ro, "units": T.units_of(ro["values"], state.system)}
     shown = shown_trial(state, session)
     trial = recorded or (shown.record if shown is not None else None)
     cfg = live_config(session)
-    tries = [_with_units(h.to_json()) for h in state.history if h.step == state.current]
+    tries = [_with_units(h.to_json(), state.system) for h in state.history if h.step == state.current]
     return T.jsonable(
         {
             "active": True,
             "session": session.id,
             "preset": state.preset,
+            "system": state.system,
             "current": state.current,
             "step": st.to_json(),
-            "steps": T.steps_json(),
+            "steps": steps_json_for(state.system),
+            "skipped": {str(n): why for n, why in state.skipped().items()},
             "unlocked": list(st.unlocks),
             "derived": list(st.derived),
             "locked": list(state.locked()),
@@ -254,13 +258,13 @@ def view(state: T.WizardState, session: Session, recorded: T.TryRecord | None = 
     )
 
 
-def _with_units(try_json: dict[str, Any]) -> dict[str, Any]:
+def _with_units(try_json: dict[str, Any], system: str = "iwip") -> dict[str, Any]:
     """A try's JSON with ``units``: the unit of each of its values (dotted keys) and metrics, and
-    its readout's (:func:`sim_core.tuning.units.units_of`)."""
+    its readout's (:func:`sim_core.tuning.units.units_of`; q1's in ``system``'s unit)."""
     ro = try_json["readout"]
     if ro is not None:
-        ro = {**ro, "units": T.units_of(ro["values"])}
-    units = T.units_of({**try_json["values"], **(try_json["metrics"] or {})})
+        ro = {**ro, "units": T.units_of(ro["values"], system)}
+    units = T.units_of({**try_json["values"], **(try_json["metrics"] or {})}, system)
     return {**try_json, "readout": ro, "units": units}
 
 
@@ -295,7 +299,8 @@ def get_wizard(session: SessionDep) -> dict[str, Any]:
     ``{"active": false, "steps": [...]}`` before a walk was started."""
     state = _walks.get(_key(session))
     if state is None:
-        return {"active": False, "session": session.id, "steps": T.jsonable(T.steps_json())}
+        system = str(session.sim.config["system.name"])
+        return {"active": False, "session": session.id, "steps": T.jsonable(steps_json_for(system))}
     return view(state, session)
 
 
@@ -499,10 +504,6 @@ def start_tune(session: SessionDep, jobs: JobsDep, req: TuneRequest | None = Non
     preset = session.sim.preset
     if preset is None:
         raise SessionError(f"session {session.id!r} runs no preset: load one to tune it")
-    if session.sim.config["system.name"] != "iwip":
-        raise SessionError(
-            f"session {session.id!r} simulates the {session.sim.config['system.name']}: the tuner is the IWIP's"
-        )
     with _lock:
         job = _jobs.get(_key(session))
         if job is not None and job.active:

@@ -71,6 +71,7 @@ def child() -> int:
         report = result.to_json()
         steps = [
             {"number": s["number"], "met": s["met"], "kept": s["kept"], "note": s["note"], "tries": len(s["tries"])}
+            | {k: s[k] for k in ("applies", "skipped") if k in s}  # a step that does not apply on the system
             for s in report["steps"]
         ]
         _send(

@@ -20,7 +20,7 @@ from sim_core.tuning.criteria import (
     sweep_criterion,
 )
 from sim_core.tuning.tries import (
-    BALANCED,
+    IWIP_FRAME,
     K_K1_0,
     K_KM,
     K_THETA,
@@ -31,6 +31,7 @@ from sim_core.tuning.tries import (
     STEP2_K1_0,
     STEP2_KM,
     TAIL,
+    Frame,
     Metrics,
     Readout,
 )
@@ -43,7 +44,9 @@ class TuningStep:
 
     ``unlocks``: the keys a user (or the tuner) may change at this step; ``derived``: keys
     that follow them by a stated rule (step 8 keeps (20)'s k1(0) > km: k1(0) = km + the
-    margin k1(0) - km of step 2); ``needs_run``: whether the criterion reads a run.
+    margin k1(0) - km of step 2); ``needs_run``: whether the criterion reads a run; ``applies``
+    False with the reason ``skipped`` for a step that does not apply on a system
+    (:mod:`sim_core.tuning.class_one`).
     """
 
     number: int
@@ -54,10 +57,12 @@ class TuningStep:
     met_means: str
     needs_run: bool
     derived: tuple[str, ...] = ()
+    applies: bool = True
+    skipped: str = ""
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-ready form for a wizard panel."""
-        return {
+        """JSON-ready form for a wizard panel (``applies`` and ``skipped`` only for a step that does not apply)."""
+        out = {
             "number": self.number,
             "instruction": self.instruction,
             "instruction_tex": self.instruction_tex,
@@ -66,6 +71,9 @@ class TuningStep:
             "met_means": self.met_means,
             "needs_run": self.needs_run,
         }
+        if not self.applies:
+            out.update(applies=False, skipped=self.skipped)
+        return out
 
 
 def _schema_keys(step: int, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -109,6 +117,32 @@ _TEXT = (
     ),
 )
 
+
+def sweep_met_means(names: str, frame: Frame = IWIP_FRAME) -> str:
+    """What "met" means at steps 5-7 (raising ``names``), on ``frame``'s q1 and unit."""
+    return (
+        f"Raising {names} no longer pays. A raise pays if it lowers J = ISE/ISE_f + IAE/IAE_f + T_c/T_c,f "
+        f"(T_c: settling plus recovery time in a {frame.settle_band:g} {frame.unit} band; f: the step's first try) "
+        f"by {100 * MIN_IMPROVEMENT:g} % below the kept try's (the first admissible try, then each raise that "
+        "paid). Met when a raise is not admissible (diverged, "
+        f"|{frame.q1}| >= {frame.balanced:g} {frame.unit} over the last {TAIL:g} s, over step 8's chattering or "
+        "saturation limit) after an admissible try, when a raise does not pay after one has paid, or after "
+        f"{PATIENCE} raises in a row that do not pay before any has. The kept try's values are kept."
+    )
+
+
+def step8_met_means(frame: Frame = IWIP_FRAME) -> str:
+    """What "met" means at step 8, on ``frame``'s q1 and unit."""
+    q, u = frame.q1, frame.unit
+    return (
+        f"Satisfactory: not diverged, |{q}| < {frame.balanced:g} {u} over the last 3 s, settling time <= 5 s and "
+        f"recovery after the push <= 3 s (in a {frame.settle_band:g} {u} band), ISE <= {q}(0)^2 t_ref/2 and "
+        f"IAE <= |{q}(0)| t_ref (t_ref = 2 s), chattering <= 50 N m/s, saturated <= 1 % of the time."
+    )
+
+
+SWEEP_NAMES = ("omega1", "gamma1", "eps and eta")  # what steps 5, 6 and 7 raise
+
 _MET = (
     "The controller's Theta and Upsilon equal Lemma 1's Theta = i2 I/(I + i2) and "
     "Upsilon = i2 m0 g sin(theta1)/(I + i2), computed from the plant.",
@@ -116,21 +150,8 @@ _MET = (
     "0 < omega1 <= 1 s^-3, 0 < gamma1 <= 1, 0 < eps <= 1e-3 s^-1, 0 < eta <= 1e-3 s^-3.",
     "The pendulum moves from its initial condition to the upright and stays there: before any push, |theta1| "
     "reaches half of |theta1(0)| and never exceeds twice |theta1(0)|.",
-    *(
-        [
-            f"Raising {names} no longer pays. A raise pays if it lowers J = ISE/ISE_f + IAE/IAE_f + T_c/T_c,f "
-            "(T_c: settling plus recovery time in a 0.02 rad band; f: the step's first try) by "
-            f"{100 * MIN_IMPROVEMENT:g} % below the kept try's (the first admissible try, then each raise that "
-            "paid). Met when a raise is not admissible (diverged, "
-            f"|theta1| >= {BALANCED:g} rad over the last {TAIL:g} s, over step 8's chattering or saturation limit) "
-            f"after an admissible try, when a raise does not pay after one has paid, or after {PATIENCE} raises in "
-            "a row that do not pay before any has. The kept try's values are kept."
-            for names in ("omega1", "gamma1", "eps and eta")
-        ]
-    ),
-    "Satisfactory: not diverged, |theta1| < 0.05 rad over the last 3 s, settling time <= 5 s and recovery after "
-    "the push <= 3 s (in a 0.02 rad band), ISE <= theta1(0)^2 t_ref/2 and IAE <= |theta1(0)| t_ref (t_ref = 2 s), "
-    "chattering <= 50 N m/s, saturated <= 1 % of the time.",
+    *(sweep_met_means(names) for names in SWEEP_NAMES),
+    step8_met_means(),
 )
 
 _CRITERIA: tuple[Criterion, ...] = (
@@ -179,9 +200,11 @@ def judge(number: int, config: Mapping[str, Any], m: Metrics | None, history: Hi
 
 
 def prescribed_values(number: int, config: Mapping[str, Any]) -> dict[str, Any]:
-    """The values steps 1-3 prescribe (step 1: Lemma 1's; 2: k1(0) = 2, km = 1; 3: the
+    """The values steps 1-3 prescribe (step 1: Lemma 1's, on the IWIP; 2: k1(0) = 2, km = 1; 3: the
     :data:`SMALL` values); empty for the steps that are searched."""
     if number == 1:
+        if config.get("system.name", "iwip") != "iwip":
+            return {}  # the TORA's and the Acrobot's Theta(q), Upsilon(q) are the model's: nothing to set
         v = lemma1_values(config)
         return {K_THETA: v["Theta"], K_UPSILON: v["Upsilon"]}
     if number == 2:

@@ -38,15 +38,14 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from sim_core.config.presets import load_preset
 from sim_core.config.readings import BASELINE_READING
 from sim_core.config.values import resolve, validate
 from sim_core.engine.simulation import Simulation
-from sim_core.metrics import compute
 from sim_core.tuning import steps as T
+from sim_core.tuning.class_one import step_for
 from sim_core.tuning.tries import Trials
+from sim_core.tuning.tune_report import COMPARED, compare_gains, comparison_summary, label_of, markdown
 
 REPORT_VERSION = 1
 
@@ -95,11 +94,13 @@ class StepReport:
     kept: dict[str, Any]
     note: str
     tries: list[T.TryRecord] = field(default_factory=list)
+    system: str = "iwip"
+    applies: bool = True
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        st = T.step(self.number)
-        return {
+        """JSON-ready form (``applies`` and ``skipped`` only for a step that does not apply)."""
+        st = step_for(self.number, self.system)
+        out = {
             "number": self.number,
             "instruction": st.instruction,
             "met_means": st.met_means,
@@ -109,6 +110,9 @@ class StepReport:
             "note": self.note,
             "tries": [_without_trend(t.to_json()) for t in self.tries],
         }
+        if not self.applies:
+            out.update(applies=False, skipped=st.skipped)
+        return out
 
 
 def _without_trend(d: dict[str, Any]) -> dict[str, Any]:
@@ -140,7 +144,7 @@ class TuneResult:
     @property
     def all_met(self) -> bool:
         """True if every step's criterion was met."""
-        return self.completed and all(s.met for s in self.steps)
+        return self.completed and all(s.met for s in self.steps if s.applies)
 
     @property
     def tuned(self) -> dict[str, Any]:
@@ -153,8 +157,8 @@ class TuneResult:
         sources = {}
         for n in sorted(self.state.chosen):
             for key in self.state.chosen[n]:
-                how = T.step(n).instruction
-                if key in T.step(n).derived:
+                how = step_for(n, self.state.system).instruction
+                if key in step_for(n, self.state.system).derived:
                     how = "derived: k1(0) = km + step 2's margin k1(0) - km, so that (20)'s k1(0) > km holds"
                 sources[key] = f"tuned by the 8-step wizard, step {n} ({how}); {run}"
         kept = self.tuned
@@ -193,7 +197,7 @@ class TuneResult:
 
     def report_markdown(self) -> str:
         """The report as Markdown."""
-        return _markdown(self)
+        return markdown(self)
 
 
 # ---------------------------------------------------------------- running tries
@@ -265,12 +269,12 @@ def autotune(
     reports = walk.prescribed()
     step4 = walk.step4()
     reports.append(step4)
-    if not step4.met:
-        return TuneResult(preset, seed, b, state, reports, completed=False)
+    if not step4.met and step4.applies:
+        return TuneResult(preset, seed, b, state, _on(state, reports), completed=False)
     for number, keys in ((5, (T.K_OMEGA1,)), (6, (T.K_GAMMA1,)), (7, (T.K_EPS, T.K_ETA))):
         reports.append(walk.sweep(number, keys))
     reports.append(walk.step8())
-    result = TuneResult(preset, seed, b, state, reports, completed=True)
+    result = TuneResult(preset, seed, b, state, _on(state, reports), completed=True)
     if compare:
         result.comparison = compare_gains(
             state.base, result.tuned, [seed + COMPARE_SEED_OFFSET + i for i in range(b.compare_seeds)]
@@ -320,7 +324,7 @@ class Walk:
             self.state.current = number
             values = T.prescribed_values(number, self.state.config())
             self.state.choose(values, number)
-            rec = self.run_try(number, {}, _label(values))
+            rec = self.run_try(number, {}, label_of(values) or "the model's Theta(q), Upsilon(q)")
             met, text = bool(rec.readout and rec.readout.met), rec.readout.explanation if rec.readout else ""
             reports.append(StepReport(number, met, values, text, [rec]))
         return reports
@@ -329,6 +333,8 @@ class Walk:
         """Step 4: raise Theta until the pendulum moves from its initial condition."""
         b, state = self.b, self.state
         state.current = 4
+        if 4 in state.skipped():  # the TORA's and the Acrobot's Theta(q) is the model's (class_one.py)
+            return StepReport(4, False, {}, state.skipped()[4], [], state.system, applies=False)
         theta_1 = float(state.chosen.get(1, {}).get(T.K_THETA) or T.lemma1_values(state.config(3))["Theta"])
         for k in range(b.max_tries):
             theta = _sig(theta_1 * b.ratio**k)
@@ -409,8 +415,11 @@ class Walk:
         return StepReport(8, met8, dict(chosen8), note, tries8)
 
 
-def _label(values: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k.removeprefix(T.A)} = {v:.4g}" for k, v in values.items())
+def _on(state: T.WizardState, reports: list[StepReport]) -> list[StepReport]:
+    """``reports`` marked with the walk's system (their JSON states the steps as they stand on it)."""
+    for r in reports:
+        r.system = state.system
+    return reports
 
 
 def _last_text(tries: Sequence[T.TryRecord]) -> str:
@@ -420,7 +429,7 @@ def _last_text(tries: Sequence[T.TryRecord]) -> str:
 
 def _sweep_note(tries: Sequence[T.TryRecord], kept: Mapping[str, Any]) -> str:
     texts = [t.readout.explanation for t in tries if t.readout and t.readout.met]
-    return " ".join(texts) if texts else f"No stop reached within the budget; kept {_label(kept)}."
+    return " ".join(texts) if texts else f"No stop reached within the budget; kept {label_of(kept)}."
 
 
 def _step8_rank(t: T.TryRecord) -> tuple[int, float]:
@@ -430,166 +439,4 @@ def _step8_rank(t: T.TryRecord) -> tuple[int, float]:
     return failed, float(m.get("ise", math.inf)) + float(m.get("iae", math.inf))
 
 
-# ---------------------------------------------------------------- the comparison
-def compare_gains(base: Mapping[str, Any], tuned: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, Any]:
-    """ISE and IAE (whole run, and from the push on if there is one) of the scenario
-    ``base`` with its own ASTW gains and with ``tuned`` on top, on the same ``seeds``:
-    per seed and medians."""
-    cfg_preset = {**base, "controller.name": "astw"}
-    cfg_tuned = {**cfg_preset, **tuned}
-    push_t = float(resolve(cfg_preset)["push.t"])
-    out: dict[str, Any] = {"seeds": list(seeds), "push_t": None if math.isinf(push_t) else push_t}
-    for name, cfg in (("preset", cfg_preset), ("tuned", cfg_tuned)):
-        rows = []
-        for s in seeds:
-            sim = Simulation({**cfg, "sim.seed": s})
-            sim.run()
-            m = T.run_metrics(sim.log, sim.dt, sim.config, sim.diverged)
-            row = {"seed": s, "ise": m["ise"], "iae": m["iae"], "diverged": m["diverged"], "balanced": m["balanced"]}
-            row.update(
-                chattering=m["chattering"],
-                saturated_fraction=m["saturated_fraction"],
-                settling_time=m["settling_time"],
-                recovery_time=m["recovery_time"],
-            )
-            if math.isfinite(push_t):
-                after = compute(sim.log, sim.dt, (push_t, sim.t))
-                row["ise_after_push"] = after.get("ise")
-                row["iae_after_push"] = after.get("iae")
-            rows.append(row)
-        med = {}
-        for key in COMPARED:
-            vals = [r[key] for r in rows if r.get(key) is not None]
-            if vals:
-                med[key] = float(np.median(vals))
-        out[name] = {"runs": rows, "median": med, "diverged": sum(bool(r["diverged"]) for r in rows)}
-    lower = {}
-    for key in ("ise", "iae"):
-        p, t = out["preset"]["median"][key], out["tuned"]["median"][key]
-        lower[key] = "tuned" if t < p else ("preset" if p < t else "equal")
-    out["lower"] = lower
-    out["summary"] = comparison_summary(out)
-    return out
-
-
-# ---------------------------------------------------------------- Markdown
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def _cell(text: Any) -> str:
-    return _fmt(text).replace("|", "\\|")
-
-
-def _markdown(r: TuneResult) -> str:
-    verdict = "satisfactory" if r.satisfactory else "NOT satisfactory"
-    not_met = [str(s.number) for s in r.steps if not s.met]
-    lines = [
-        f"# 8-step tuning of the ASTW on preset `{r.preset}`",
-        "",
-        f"Seed {r.seed}: every try runs the preset's scenario on the noise seeds "
-        f"{r.seed}..{r.seed + r.budget.seeds - 1} and is judged on their medians. Budget `{r.budget.name}`: "
-        f"geometric ratio {r.budget.ratio:g}, at most {r.budget.max_tries} tries per sweep. Result: {verdict}"
-        f"{'' if r.completed else ' (stopped early)'}; steps not met: {', '.join(not_met) or 'none'}. "
-        "alpha1 and mu are not part of the algorithm and keep the preset's values.",
-        "",
-        "## Tuned values",
-        "",
-        "| key | preset | tuned | kept at step |",
-        "| --- | --- | --- | --- |",
-    ]
-    where = {k: n for n in sorted(r.state.chosen) for k in r.state.chosen[n]}
-    for k, v in r.tuned.items():
-        lines.append(f"| `{k}` | {_fmt(r.state.base.get(k))} | {_fmt(v)} | {where[k]} |")
-    if r.comparison:
-        lines += ["", *_comparison_md(r.comparison)]
-    cols = (
-        "settling_time",
-        "recovery_time",
-        "convergence_time",
-        "ise",
-        "iae",
-        "chattering",
-        "saturated_fraction",
-        "peak_voltage",
-    )
-    heads = ("settling s", "recovery s", "T_c s", "ISE rad^2 s", "IAE rad s", "chattering N m/s", "saturated", "peak V")
-    lines += [
-        "",
-        f"Settling and recovery times are in a {T.SETTLE_BAND:g} rad band; T_c is their sum (a part that never "
-        "settles counts as its whole length); saturated is the share of control steps at the supply voltage; J is "
-        "steps 5-7's cost.",
-    ]
-    for s in r.steps:
-        st = T.step(s.number)
-        lines += [
-            "",
-            f"## Step {s.number}: {st.instruction}",
-            "",
-            f"Unlocks: {', '.join(f'`{k}`' for k in st.unlocks)}. Met means: {st.met_means}",
-            "",
-            "| try | " + " | ".join(heads) + " | balanced | J | met | readout |",
-            "| --- | " + " | ".join("---" for _ in heads) + " | --- | --- | --- | --- |",
-        ]
-        for t in s.tries:
-            m = t.metrics or {}
-            ro = t.readout
-            cells = [t.label, *(m.get(c) for c in cols), m.get("balanced")]
-            cells += [ro.values.get("cost") if ro else None, bool(ro and ro.met), ro.explanation if ro else ""]
-            lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
-        kept = _label(s.kept) if s.kept else "nothing"
-        lines += ["", f"Kept: {kept}; step {'met' if s.met else 'NOT met'}. {s.note}"]
-    return "\n".join(lines) + "\n"
-
-
-COMPARED = {
-    "ise": "ISE (rad^2 s)",
-    "iae": "IAE (rad s)",
-    "ise_after_push": "ISE from the push on (rad^2 s)",
-    "iae_after_push": "IAE from the push on (rad s)",
-    "chattering": "chattering (N m/s)",
-    "saturated_fraction": "saturated share of the run",
-}
-
-
-def comparison_summary(c: Mapping[str, Any]) -> str:
-    """One sentence: which gains have the lower median ISE and IAE, by how much."""
-    parts = []
-    for key, name in (("ise", "ISE"), ("iae", "IAE")):
-        p, t = c["preset"]["median"][key], c["tuned"]["median"][key]
-        if t < p:
-            parts.append(
-                f"the tuned gains have the lower median {name} ({t:.4g} vs {p:.4g}, {100 * (1 - t / p):.0f} % lower)"
-            )
-        elif p < t:
-            parts.append(
-                f"the preset's gains have the lower median {name} ({p:.4g} vs {t:.4g}, {100 * (1 - p / t):.0f} % lower)"
-            )
-        else:
-            parts.append(f"both have the same median {name} ({p:.4g})")
-    return "On the same runs, " + "; ".join(parts) + "."
-
-
-def _comparison_md(c: Mapping[str, Any]) -> list[str]:
-    p, t = c["preset"]["median"], c["tuned"]["median"]
-    rows = [
-        "## Tuned gains vs the preset's own gains (same runs, held-out seeds)",
-        "",
-        f"Noise seeds {c['seeds'][0]}..{c['seeds'][-1]} ({len(c['seeds'])} runs per gain set, none used by the tries), "
-        f"medians. Diverged runs: preset {c['preset']['diverged']}, tuned {c['tuned']['diverged']}. "
-        + comparison_summary(c),
-        "",
-        "| median | preset's gains | tuned gains | lower |",
-        "| --- | --- | --- | --- |",
-    ]
-    for key, name in COMPARED.items():
-        if key in p and key in t:
-            lower = "tuned" if t[key] < p[key] else ("preset" if p[key] < t[key] else "equal")
-            rows.append(f"| {name} | {p[key]:.4g} | {t[key]:.4g} | {lower} |")
-    return rows
+__all__ = ["COMPARED", "compare_gains", "comparison_summary"]  # (the report, sim_core.tuning.tune_report)

@@ -11,22 +11,23 @@ from typing import Any
 
 from sim_core.model.plant import derive_plant
 from sim_core.tuning.tries import (
-    BALANCED,
+    IWIP_FRAME,
     K_K1_0,
     K_KM,
     K_THETA,
     K_UPSILON,
     MIN_IMPROVEMENT,
     PATIENCE,
-    SETTLE_BAND,
     SMALL,
     TAIL,
     A,
+    Frame,
     Metrics,
     Readout,
     TryRecord,
+    frame_of,
 )
-from sim_core.tuning.units import CHECK_UNITS
+from sim_core.tuning.units import CHECK_UNITS, Q1_CHECKS, q1_unit
 
 
 # ---------------------------------------------------------------- step 8's criteria
@@ -60,14 +61,14 @@ class Satisfactory:
             "saturated_fraction": self.saturated_fraction,
         }
 
-    def check(self, m: Metrics) -> dict[str, dict[str, Any]]:
-        """Each criterion: ``{value, limit, ok}``."""
+    def check(self, m: Metrics, frame: Frame = IWIP_FRAME) -> dict[str, dict[str, Any]]:
+        """Each criterion: ``{value, limit, ok}`` (q1's limits in ``frame``'s unit)."""
         lim = self.limits(float(m.get("theta1_0", 0.0)))
         out: dict[str, dict[str, Any]] = {
             "diverged": {"value": bool(m.get("diverged")), "limit": False, "ok": not m.get("diverged")},
             "balanced": {
                 "value": m.get("tail_max_abs_theta1"),
-                "limit": BALANCED,
+                "limit": frame.balanced,
                 "ok": bool(m.get("balanced")),
             },
         }
@@ -207,13 +208,13 @@ def _fmt_num(v: Any) -> str:
     return "-" if v is None else f"{float(v):.4g}"
 
 
-def admissible(m: Metrics, sat: Satisfactory = SATISFACTORY) -> tuple[bool, str]:
+def admissible(m: Metrics, sat: Satisfactory = SATISFACTORY, frame: Frame = IWIP_FRAME) -> tuple[bool, str]:
     """Steps 5-7: a try counts only if balanced at the end (not diverged), within the
-    chattering and saturation limits of step 8."""
+    chattering and saturation limits of step 8 (``frame``: the system's q1, for the text)."""
     if m.get("diverged"):
         return False, "diverged"
     if not m.get("balanced"):
-        return False, f"not balanced over the last {TAIL:g} s (max |theta1| {m.get('tail_max_abs_theta1')})"
+        return False, f"not balanced over the last {TAIL:g} s (max |{frame.q1}| {m.get('tail_max_abs_theta1')})"
     if float(m.get("chattering", math.inf)) > sat.chattering:
         return False, f"chattering {m['chattering']:.4g} N m/s > {sat.chattering:g}"
     if float(m.get("saturated_fraction", 1.0)) > sat.saturated_fraction:
@@ -286,7 +287,7 @@ def sweep_criterion(step: int, keys: tuple[str, ...]) -> Criterion:
             return Readout(step, False, {}, "Needs a run.")
         earlier = _step_tries(history, step)
         first = earlier[0].metrics if earlier and earlier[0].metrics is not None else m
-        ok, why = admissible(m)
+        ok, why = admissible(m, frame=frame_of(config))
         j = cost(m, first) if ok else None
         trend = []
         for h in earlier:
@@ -376,7 +377,7 @@ def _fmt_values(values: Mapping[str, Any] | None) -> str:
 
 
 STEP8_NAMES = {
-    "balanced": "max |theta1| over the last 3 s",
+    "balanced": "max |theta1| over the last 3 s",  # (another system's q1: :func:`_step8_name`)
     "settling_time": "settling time",
     "recovery_time": "recovery after the push",
     "ise": "ISE",
@@ -390,7 +391,18 @@ GROW_WITH_KM = ("chattering", "saturated_fraction")
 motor's limit grow with km (on exp2-astw chattering is about 19 N m/s per unit of km)."""
 
 
-def _step8_failure(key: str, check: Mapping[str, Any]) -> str:
+def _step8_name(key: str, frame: Frame) -> str:
+    """Step 8's criterion ``key`` in a student's words, on ``frame``'s q1."""
+    name = STEP8_NAMES.get(key, key.replace("_", " "))
+    return name.replace("theta1", frame.q1) if key == "balanced" else name
+
+
+def _step8_unit(key: str, frame: Frame) -> str:
+    """The unit of step 8's criterion ``key``, q1's in ``frame``'s unit (:func:`units.q1_unit`)."""
+    return q1_unit(CHECK_UNITS.get(key, ""), frame.unit) if key in Q1_CHECKS else CHECK_UNITS.get(key, "")
+
+
+def _step8_failure(key: str, check: Mapping[str, Any], frame: Frame = IWIP_FRAME) -> str:
     """One failed criterion with its figure and limit, units included."""
     if key == "diverged":
         return "the run diverged"
@@ -399,9 +411,9 @@ def _step8_failure(key: str, check: Mapping[str, Any]) -> str:
         if value is None:
             return f"the time at the motor's limit: not known for this run yet (limit {100 * float(limit):g} %)"
         return f"saturated {100 * float(value):.3g} % of the time > {100 * float(limit):g} %"
-    name, unit = STEP8_NAMES.get(key, key.replace("_", " ")), CHECK_UNITS.get(key, "")
+    name, unit = _step8_name(key, frame), _step8_unit(key, frame)
     if value is None and key in ("settling_time", "recovery_time"):
-        return f"{name}: never within the {SETTLE_BAND:g} rad band (limit {_fmt_num(limit)} {unit})"
+        return f"{name}: never within the {frame.settle_band:g} {frame.unit} band (limit {_fmt_num(limit)} {unit})"
     if value is None:  # (a run too short to measure it, or a live run that has just begun)
         return f"{name}: not known for this run yet (limit {_fmt_num(limit)} {unit})"
     return f"{name} {_fmt_num(value)} {unit} > {_fmt_num(limit)} {unit}"
@@ -437,7 +449,8 @@ def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: Histo
     its figure and says what to try (:func:`_step8_advice`)."""
     if m is None:
         return Readout(8, False, {}, "Needs a run.")
-    checks = SATISFACTORY.check(m)
+    frame = frame_of(config)
+    checks = SATISFACTORY.check(m, frame)
     failed = [k for k, c in checks.items() if not c["ok"]]
     trend = []
     for h in [*_step_tries(history, 8), None]:
@@ -446,14 +459,14 @@ def criterion_step8(config: Mapping[str, Any], m: Metrics | None, history: Histo
         row = {"km": config[K_KM] if h is None else h.values.get(K_KM)}
         row.update({k: hm.get(k) for k in ("settling_time", "recovery_time", "ise", "iae", "chattering")})
         row["saturated_fraction"] = hm.get("saturated_fraction")
-        row["failed"] = [k for k, c in SATISFACTORY.check(hm).items() if not c["ok"]]
+        row["failed"] = [k for k, c in SATISFACTORY.check(hm, frame).items() if not c["ok"]]
         row["met"] = not row["failed"]
         trend.append(row)
     values = {"km": config[K_KM], "checks": checks, "trend": trend}
     km = float(config[K_KM])
     if not failed:
         return Readout(8, True, values, f"Satisfactory with km = {km:.6g}: every criterion holds.")
-    parts = "; ".join(_step8_failure(k, checks[k]) for k in failed)
+    parts = "; ".join(_step8_failure(k, checks[k], frame) for k in failed)
     return Readout(
         8, False, values, f"Not satisfactory with km = {km:.6g}: {parts}. {_step8_advice(km, failed, trend)}"
     )

@@ -70,6 +70,7 @@ from sim_core.tuning.criteria import (
 )
 from sim_core.tuning.tries import (
     BALANCED,
+    IWIP_FRAME,
     K_EPS,
     K_ETA,
     K_GAMMA1,
@@ -86,10 +87,13 @@ from sim_core.tuning.tries import (
     STEP2_KM,
     TAIL,
     A,
+    Frame,
     Metrics,
     Readout,
     TryRecord,
     aggregate,
+    frame_for,
+    frame_of,
     jsonable,
     run_metrics,
 )
@@ -102,6 +106,7 @@ from sim_core.tuning.wizard import (
 
 __all__ = [
     "BALANCED",
+    "IWIP_FRAME",
     "K_EPS",
     "K_ETA",
     "K_GAMMA1",
@@ -125,6 +130,7 @@ __all__ = [
     "WIZARD_VERSION",
     "A",
     "Criterion",
+    "Frame",
     "History",
     "Kept",
     "Metrics",
@@ -141,6 +147,8 @@ __all__ = [
     "criterion_step3",
     "criterion_step4",
     "criterion_step8",
+    "frame_for",
+    "frame_of",
     "jsonable",
     "judge",
     "k1_0_for_km",

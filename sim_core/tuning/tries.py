@@ -14,6 +14,7 @@ import numpy as np
 from sim_core import metrics as metrics_mod
 from sim_core.config.values import to_json_value
 from sim_core.engine import layout as Lo
+from sim_core.systems import system_class
 
 A = "controller.astw."
 K_THETA = A + "Theta"
@@ -37,8 +38,40 @@ BALANCED = 0.05  # rad: |theta1| must stay below this over the last TAIL seconds
 # between noise seeds of the same gains.
 SETTLE_BAND = 2 * metrics_mod.SETTLING_BAND
 PATIENCE = 8  # steps 5-7: this many raises in a row that do not pay, before any has paid, stop a sweep
+# in q1's unit: the TORA's and the Acrobot's settling band, the "converged" |q1| of their Remark 1 claims
+# (docs/systems.md: |q1| < 1e-3 in q1's unit); the balance limit keeps the IWIP's ratio BALANCED/SETTLE_BAND
+CLASS_ONE_BAND = 1e-3
+CLASS_ONE_BALANCED = CLASS_ONE_BAND * BALANCED / SETTLE_BAND
 
 Metrics = Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """The tracked coordinate q1 the criteria read (the log's first column): its name in the
+    readouts, its unit, the settling band and the balance limit (in that unit)."""
+
+    system: str
+    q1: str
+    unit: str
+    settle_band: float
+    balanced: float
+
+
+IWIP_FRAME = Frame("iwip", "theta1", "rad", SETTLE_BAND, BALANCED)
+
+
+def frame_of(config: Mapping[str, Any]) -> Frame:
+    """The :class:`Frame` of a configuration's ``system.name`` (the IWIP's without one)."""
+    return frame_for(str(config.get("system.name", "iwip")))
+
+
+def frame_for(system: str) -> Frame:
+    """The :class:`Frame` of ``system``: q1's name and unit from its module's first coordinate."""
+    if system == "iwip":
+        return IWIP_FRAME
+    q1 = system_class(system).coordinates[0]
+    return Frame(system, q1.name, q1.unit, CLASS_ONE_BAND, CLASS_ONE_BALANCED)
 
 
 # ---------------------------------------------------------------- the metrics of a try
@@ -55,7 +88,8 @@ def _settle(log: np.ndarray, dt: float, t0: float, t_push: float, t_end: float, 
 
 
 def run_metrics(log: np.ndarray, dt: float, config: Mapping[str, Any], diverged: bool = False) -> dict[str, Any]:
-    """What the criteria read from a run's log (rows x ``layout.COLUMNS``), JSON-safe.
+    """What the criteria read from a run's log (rows x ``layout.COLUMNS``), JSON-safe; the
+    angles below are q1 in its unit and the bands the system's (:func:`frame_of`).
 
     Besides :func:`sim_core.metrics.compute`'s ISE (rad^2 s), IAE (rad s), chattering
     (N m/s), peak |tau| (N m): ``settling_time`` (s from the log's start until |theta1|
@@ -73,13 +107,14 @@ def run_metrics(log: np.ndarray, dt: float, config: Mapping[str, Any], diverged:
         return {"samples": 0, "diverged": bool(diverged), "balanced": False, "moved": False}
     t = log[:, Lo.L_T]
     t0, t_end = float(t[0]), float(t[-1] + dt)
+    frame = frame_of(config)
     out = metrics_mod.json_safe(metrics_mod.compute(log, dt))
     push_t = float(config["push.t"])
     has_push = math.isfinite(push_t) and t0 < push_t < t_end
     t_push = push_t if has_push else t_end
     out["push_in_log"] = has_push
-    settling, recovery = _settle(log, dt, t0, t_push, t_end, SETTLE_BAND)
-    out["settle_band"] = SETTLE_BAND
+    settling, recovery = _settle(log, dt, t0, t_push, t_end, frame.settle_band)
+    out["settle_band"] = frame.settle_band
     out["settling_time"], out["recovery_time"] = settling, recovery
     out["convergence_time"] = (t_push - t0 if settling is None else settling) + (
         (t_end - t_push if recovery is None else recovery) if has_push else 0.0
@@ -90,7 +125,7 @@ def run_metrics(log: np.ndarray, dt: float, config: Mapping[str, Any], diverged:
     th = np.abs(log[:, Lo.L_TH1])
     out["tail_max_abs_theta1"] = float(np.max(th[t >= t_end - TAIL - 1e-12]))
     out["diverged"] = bool(diverged)
-    out["balanced"] = bool(not diverged and t_end - t0 >= TAIL and out["tail_max_abs_theta1"] < BALANCED)
+    out["balanced"] = bool(not diverged and t_end - t0 >= TAIL and out["tail_max_abs_theta1"] < frame.balanced)
     theta0 = float(th[0])
     out["theta1_0"] = float(log[0, Lo.L_TH1])
     before_push = th[t < t_push - 1e-12]

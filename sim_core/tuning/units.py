@@ -1,4 +1,5 @@
-"""The unit of each quantity a tuning step's readout or a try reports (rad, s, N m/s...)."""
+"""The unit of each quantity a tuning step's readout or a try reports (rad, s, N m/s...); the
+figures of q1 in its system's unit (the TORA's in m: :func:`units_of`'s ``system``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Any
 
 from sim_core import metrics as metrics_mod
 from sim_core.config.values import REGISTRY
-from sim_core.tuning.tries import A
+from sim_core.tuning.tries import A, frame_for
 
 DIMENSIONLESS = "1"  # the schema's unit of a pure number (a ratio, the cost J); the page writes none
 
@@ -56,6 +57,30 @@ CHECK_UNITS = {
 }
 
 
+# the figures of q1 (the log's first column), written above in the IWIP's rad: another system's
+# are in its q1's unit (the TORA's m); step 8's checks of q1 likewise
+Q1_FIGURES = frozenset(
+    {
+        "ise",
+        "iae",
+        "ise_after_push",
+        "iae_after_push",
+        "final_theta1",
+        "settle_band",
+        "tail_max_abs_theta1",
+        "theta1_0",
+        "min_abs_theta1_before_push",
+        "max_abs_theta1_before_push",
+    }
+)
+Q1_CHECKS = frozenset({"balanced", "ise", "iae"})
+
+
+def q1_unit(unit: str, unit_q1: str) -> str:
+    """``unit`` (one written with the IWIP's rad for q1, as "rad^2 s") with q1's ``unit_q1`` instead."""
+    return " ".join(unit_q1 + part.removeprefix("rad") if part.startswith("rad") else part for part in unit.split())
+
+
 def unit_of(name: str) -> str | None:
     """The unit of the readout or metric ``name`` (a dotted configuration key, a short gain name
     such as ``omega1`` or a metric's name); None for what has none (a flag, a text, a count)."""
@@ -76,10 +101,10 @@ def unit_of(name: str) -> str | None:
     return None
 
 
-def units_of(values: Mapping[str, Any]) -> dict[str, str]:
+def units_of(values: Mapping[str, Any], system: str = "iwip") -> dict[str, str]:
     """``{name: unit}`` for each number in ``values`` that has a unit (a readout's values or a
     try's values and metrics); step 8's ``checks`` by :data:`CHECK_UNITS`, a ``trend``'s rows
-    by their names."""
+    by their names; the figures of q1 in ``system``'s unit of q1."""
     out = _named(k for k, v in values.items() if _numeric(v))
     checks = values.get("checks")
     if isinstance(checks, Mapping):
@@ -87,6 +112,10 @@ def units_of(values: Mapping[str, Any]) -> dict[str, str]:
     trend = values.get("trend")
     if isinstance(trend, list):
         out.update(_named(k for row in trend if isinstance(row, Mapping) for k in row if k not in out))
+    unit_q1 = frame_for(system).unit
+    if unit_q1 != "rad":
+        q1_names = Q1_CHECKS if isinstance(checks, Mapping) else frozenset()
+        out = {k: q1_unit(u, unit_q1) if k in Q1_FIGURES or k in q1_names else u for k, u in out.items()}
     return out
 
 

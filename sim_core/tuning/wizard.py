@@ -11,12 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from sim_core.config.presets import PresetError, load_preset
+from sim_core.config.presets import load_preset
 from sim_core.config.readings import BASELINE_READING, resolve_reading
 from sim_core.config.scenario import Scenario
 from sim_core.config.schema import ConfigError
-from sim_core.config.values import REGISTRY, resolve, to_json, validate
+from sim_core.config.values import REGISTRY, canonical_key, resolve, to_json, validate
 from sim_core.tuning.algorithm import STEPS, TUNED_KEYS, TuningStep, k1_0_for_km, step
+from sim_core.tuning.class_one import skipped, step_for
 from sim_core.tuning.tries import K_K1_0, K_KM, Metrics, TryRecord, run_metrics
 
 # ---------------------------------------------------------------- the wizard's state
@@ -43,12 +44,6 @@ class WizardState:
         None: the default reading) with the ASTW in force: the scenario of
         :mod:`sim_core.config.scenario`'s rule, each value with its source."""
         p = load_preset(name)
-        system = p.overrides.get("system.name", "iwip")
-        if system != "iwip":
-            raise PresetError(
-                "system.name",
-                f"preset {name} simulates the {system}: the 8-step procedure is the IWIP's (docs/systems.md)",
-            )
         r = resolve_reading(reading)
         base = Scenario(name, "astw", r.name).overrides()
         sources = dict(p.sources)
@@ -60,18 +55,33 @@ class WizardState:
 
     # -------------------------------------------------------------- navigation
     @property
+    def system(self) -> str:
+        """The scenario's ``system.name`` (iwip, tora, acrobot)."""
+        return str(self.base.get("system.name", "iwip"))
+
+    @property
     def step(self) -> TuningStep:
-        """The current :class:`TuningStep`."""
-        return step(self.current)
+        """The current :class:`TuningStep`, as it stands on :attr:`system`."""
+        return step_for(self.current, self.system)
+
+    def skipped(self) -> dict[int, str]:
+        """``{step: why it does not apply}`` on :attr:`system` (the walk passes over these)."""
+        return skipped(self.system)
 
     def next(self) -> int:
-        """Go to the next step (stays at 8); returns the current step number."""
-        self.current = min(self.current + 1, len(STEPS))
+        """Go to the next step that applies (stays at 8); returns the current step number."""
+        n = self.current + 1
+        while n in self.skipped():
+            n += 1
+        self.current = min(n, len(STEPS))
         return self.current
 
     def back(self) -> int:
-        """Go to the previous step (stays at 1); the values kept later stay recorded."""
-        self.current = max(self.current - 1, 1)
+        """Go to the previous step that applies (stays at 1); the values kept later stay recorded."""
+        n = self.current - 1
+        while n in self.skipped():
+            n -= 1
+        self.current = max(n, 1)
         return self.current
 
     def locked(self) -> tuple[str, ...]:
@@ -98,11 +108,12 @@ class WizardState:
     def clean(self, values: Mapping[str, Any], number: int) -> dict[str, Any]:
         """``values`` validated for step ``number``: only its unlocked and derived keys (else
         :class:`ConfigError`); at step 8 a km without k1(0) also sets k1(0) by :func:`k1_0_for_km`."""
-        st = step(number)
+        st = step_for(number, self.system)
         clean: dict[str, Any] = {}
         for key, value in values.items():
             if key not in st.unlocks and key not in st.derived:
-                raise ConfigError(key, f"locked at step {number} (it unlocks {', '.join(st.unlocks)})")
+                why = f"it unlocks {', '.join(st.unlocks)}" if st.unlocks else "it sets no key here"
+                raise ConfigError(key, f"locked at step {number} ({why})")
             clean[key] = validate(key, value)
         if number == 8 and K_KM in clean and K_K1_0 not in clean:
             clean[K_K1_0] = k1_0_for_km(clean[K_KM], self.chosen.get(2, {}))
@@ -231,7 +242,7 @@ def preset_toml(
         merged[key] = value
         sources[key] = kept_sources.get(key, "")
     for key in merged:
-        REGISTRY.spec(key)
+        REGISTRY.spec(canonical_key(key))  # (init.q1 is another name of init.theta1: the TORA's presets use it)
         if not str(sources.get(key, "")).strip():
             raise ConfigError(key, "has no source")
     lines = [f"title = {_toml_str(title)}", f"description = {_toml_str(description)}", "", "[set]"]

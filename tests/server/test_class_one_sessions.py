@@ -1,4 +1,5 @@
-"""Sessions of the TORA and the Acrobot (issue 27): they run in the lab's kernel; what is the IWIP's only answers 4xx."""
+"""Sessions of the TORA and the Acrobot (issue 27): they run in the lab's kernel; what is the IWIP's only answers 4xx
+(the wizard and the tuner run on them: tests/server/test_wizard_systems.py)."""
 
 from __future__ import annotations
 
@@ -26,8 +27,6 @@ def test_a_session_runs_the_system_and_refuses_the_iwip_only_tools(client: TestC
     assert live["final_theta1"] == pytest.approx(want["final_theta1"], rel=1e-12, abs=1e-15)
     analysis = client.get(f"/api/sessions/{sid}/analysis")
     assert analysis.status_code == 409 and "iwip-lab analyze" in analysis.text
-    wizard = client.put(f"/api/sessions/{sid}/wizard", json={"preset": preset})
-    assert wizard.status_code == 422 and wizard.json()["detail"][0]["loc"][-1] == "preset"
-    assert "the 8-step procedure is the IWIP's" in wizard.text
-    tune = client.post(f"/api/sessions/{sid}/tune")
-    assert tune.status_code == 409 and "the tuner is the IWIP's" in tune.text
+    # the wizard and the tuner run on them (tests/server/test_wizard_systems.py walks and tunes)
+    wizard = client.put(f"/api/sessions/{sid}/wizard", json={"preset": preset, "apply": False})
+    assert wizard.status_code == 200 and wizard.json()["system"] == cfg["system.name"], wizard.text

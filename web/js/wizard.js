@@ -282,14 +282,18 @@ class Wizard {
           const verdict = view.verdicts?.[String(s.number)];
           let cls = "";
           let state = "todo";
-          if (s.number === n) [cls, state] = ["current", "current"];
+          if (s.applies === false) [cls, state] = ["skipped", "skipped"];
+          else if (s.number === n) [cls, state] = ["current", "current"];
           else if (verdict) [cls, state] = verdict.met ? ["done", "met"] : ["unmet", "unmet"];
           const li = el("li", { class: cls, "data-step": String(s.number), "data-state": state, text: s.instruction });
           if (verdict && !verdict.met) li.title = `left unmet: ${verdict.explanation}`;
+          // a step that does not apply on this system (the TORA's, the Acrobot's step 4): its reason, and Next passes over it
+          if (s.applies === false) li.append(el("p", { class: "wizard-skipped muted", "data-testid": "wizard-skipped", text: s.skipped }));
           return li;
         }),
       );
-      this.stepTitle.textContent = `Step ${n} of ${view.steps.length} · unlocks ${view.unlocked.map(short).join(", ")}`;
+      const unlocks = view.unlocked.length ? `unlocks ${view.unlocked.map(short).join(", ")}` : "sets no key (the model's values)";
+      this.stepTitle.textContent = `Step ${n} of ${view.steps.length} · ${unlocks}`;
       this.stepTitle.dataset.step = String(n);
       this.instruction.textContent = view.step.instruction;
       this.metMeans.textContent = view.step.met_means;
@@ -428,7 +432,9 @@ class Wizard {
     apply.addEventListener("click", () => this.applyTuned(r.tuned).catch(() => null));
     const blob = new Blob([r.preset_toml], { type: "application/toml" });
     const exp = el("a", { class: "button small", text: "Export tuned preset", "data-testid": "tune-export", download: "tuned.toml", href: URL.createObjectURL(blob) });
+    const skipped = (r.steps || []).filter((s) => s.applies === false).map((s) => el("p", { class: "muted", "data-testid": "tune-skipped", text: `Step ${s.number}: ${s.skipped}` }));
     this.tuneResult.replaceChildren(
+      ...skipped,
       el("p", { "data-testid": "tune-verdict", "data-satisfactory": String(!!r.satisfactory), text: r.satisfactory ? "Satisfactory by step 8's criteria." : "Not satisfactory by step 8's criteria." }),
       el("table", {}, el("thead", {}, el("tr", {}, el("th", { text: "gain" }), el("th", { text: "tuned" }), el("th", { text: "preset" }))), el("tbody", {}, ...rows)),
       el("div", { class: "buttons" }, apply, exp),
