@@ -23,6 +23,9 @@ step's criterion of :mod:`sim_core.tuning.steps` on the seeds' median metrics. S
    satisfactory km is kept. If none is, the try failing the fewest criteria is kept
    (lowest ISE + IAE among those) and the step is reported not met.
 
+On the TORA and the Acrobot step 1 keeps nothing (Theta(q), Upsilon(q) are the model's) and step 4
+does not apply: its report says why (:mod:`sim_core.tuning.class_one`) and steps 5-7 start from step 3.
+
 The budgets: ``quick`` (3 seeds per try, for tests and a first look) and ``full`` (9
 seeds: a raise's 5 % must stand out of the seed-to-seed spread of J, about 2 % with 9
 seeds and 6 % with 5 on the testbed model). Each try is a few milliseconds per seed.

@@ -30,6 +30,10 @@ What "met" means, step by step (the thresholds are module constants or
    raises in a row that do not pay before any has (the parameter does not matter);
 8. the behaviour is satisfactory by every :class:`Satisfactory` criterion.
 
+On the TORA and the Acrobot (:mod:`sim_core.tuning.class_one`) step 1 reads the model's Theta(q)
+and Upsilon(q), step 4 does not apply (the walk passes over it, saying why), and the criteria
+read q1 in its own unit with a 1e-3 settling band (:class:`~sim_core.tuning.tries.Frame`).
+
 This module is the algorithm's one namespace: it re-exports the public names of
 :mod:`~sim_core.tuning.tries` (keys, thresholds, a try's metrics and record),
 :mod:`~sim_core.tuning.criteria` (what "met" means), :mod:`~sim_core.tuning.algorithm`
