@@ -30,6 +30,10 @@ What "met" means, step by step (the thresholds are module constants or
    raises in a row that do not pay before any has (the parameter does not matter);
 8. the behaviour is satisfactory by every :class:`Satisfactory` criterion.
 
+On the TORA and the Acrobot (:mod:`sim_core.tuning.class_one`) step 1 reads the model's Theta(q)
+and Upsilon(q), step 4 does not apply (the walk passes over it, saying why), and the criteria
+read q1 in its own unit with a 1e-3 settling band (:class:`~sim_core.tuning.tries.Frame`).
+
 This module is the algorithm's one namespace: it re-exports the public names of
 :mod:`~sim_core.tuning.tries` (keys, thresholds, a try's metrics and record),
 :mod:`~sim_core.tuning.criteria` (what "met" means), :mod:`~sim_core.tuning.algorithm`
@@ -70,6 +74,7 @@ from sim_core.tuning.criteria import (
 )
 from sim_core.tuning.tries import (
     BALANCED,
+    IWIP_FRAME,
     K_EPS,
     K_ETA,
     K_GAMMA1,
@@ -86,10 +91,13 @@ from sim_core.tuning.tries import (
     STEP2_KM,
     TAIL,
     A,
+    Frame,
     Metrics,
     Readout,
     TryRecord,
     aggregate,
+    frame_for,
+    frame_of,
     jsonable,
     run_metrics,
 )
@@ -102,6 +110,7 @@ from sim_core.tuning.wizard import (
 
 __all__ = [
     "BALANCED",
+    "IWIP_FRAME",
     "K_EPS",
     "K_ETA",
     "K_GAMMA1",
@@ -125,6 +134,7 @@ __all__ = [
     "WIZARD_VERSION",
     "A",
     "Criterion",
+    "Frame",
     "History",
     "Kept",
     "Metrics",
@@ -141,6 +151,8 @@ __all__ = [
     "criterion_step3",
     "criterion_step4",
     "criterion_step8",
+    "frame_for",
+    "frame_of",
     "jsonable",
     "judge",
     "k1_0_for_km",
