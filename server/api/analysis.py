@@ -9,7 +9,8 @@ laws, the gain-dependent check (reaching at x0, the sampled chattering band) and
 law, a 5 s headless verification run of a new Simulation from the configuration's initial
 condition (``sim_core.analysis.verify``): its compiled kernel releases the GIL, so it runs in
 the same thread pool without holding the event loop (about 1-3 ms at dt = 1-6 ms, at most
-``MAX_STEPS`` steps), and the verdict with its reasons.
+``MAX_STEPS`` steps), and the verdict with its reasons. A session of the TORA or the Acrobot
+answers their linear analysis instead (``server/api/system_analysis.py``).
 """
 
 from __future__ import annotations
@@ -20,24 +21,22 @@ import numpy as np
 from fastapi import APIRouter
 
 from server.api.deps import SessionDep
-from server.api.tool_models import Analysis
-from server.sessions.errors import SessionError
+from server.api.system_analysis import system_analysis
+from server.api.tool_models import Analysis, SystemAnalysis
 from sim_core.analysis import analyse
 
 router = APIRouter(prefix="/api/sessions", tags=["analysis"])
 
 
-@router.get("/{session_id}/analysis", response_model=Analysis, response_model_exclude_unset=True)
+@router.get("/{session_id}/analysis", response_model=Analysis | SystemAnalysis, response_model_exclude_unset=True)
 def session_analysis(session: SessionDep) -> dict[str, Any]:
-    """The analysis of the session's configuration in effect (gains as the sliders set them)."""
+    """The analysis of the session's configuration in effect (gains as the sliders set them); a
+    TORA or Acrobot session: its linear analysis (:class:`SystemAnalysis`)."""
     with session.lock:
         cfg = dict(session.sim.config)
         state = np.array(session.sim.c, dtype=np.float64)
         preset = session.sim.preset
         t = session.sim.t
-    if cfg["system.name"] != "iwip":  # the panel's analysis is the IWIP's; the others': iwip-lab analyze
-        raise SessionError(
-            f"session {session.id!r} simulates the {cfg['system.name']}: the stability panel is the IWIP's"
-            f" (iwip-lab analyze --preset {preset} gives the {cfg['system.name']}'s, docs/systems.md)"
-        )
+    if cfg["system.name"] != "iwip":  # the TORA, the Acrobot: their linear analysis (sim_core/analysis/class_one.py)
+        return {"session": session.id, "preset": preset, "t": t, **system_analysis(cfg)}
     return {"session": session.id, "preset": preset, "t": t, **analyse(cfg, controller_state=state).to_json()}

@@ -286,3 +286,36 @@ class Analysis(BaseModel):
     discrete_poles: list[Complex]
     discrete_stable: bool
     notes: list[str]
+
+
+class MeMargin(BaseModel):
+    """The TORA's margin to model error: its zero dynamics are Hurwitz iff c Delta(m e) < alpha1."""
+
+    me_delta: float = Field(description="kg m, (m e)_plant - (m e)_model")
+    me_margin: float = Field(description="kg m, alpha1 / c: the largest Delta(m e) tolerated")
+    c: float = Field(description="s/(kg m), tora.design.c")
+    alpha1: float = Field(description="s")
+    inside: bool = Field(description="Delta(m e) < alpha1 / c")
+
+
+class SystemAnalysis(BaseModel):
+    """``GET .../analysis`` of a TORA or Acrobot session: its linear analysis about the upright
+    (``sim_core/analysis/class_one.py``, ``iwip-lab analyze --preset tora-rtac``)."""
+
+    session: str
+    preset: str | None
+    t: float = Field(description="s")
+    system: str = Field(description="tora or acrobot")
+    controller: str
+    how: str = Field(description="which closed loop: the ideal sliding mode, the sampled LQR or the open loop")
+    alpha1: float | None = Field(description="s; sliding-mode laws")
+    open_loop: list[Complex] = Field(description="1/s")
+    closed_loop: list[Complex] = Field(description="1/s")
+    reaching_pole: float | None = Field(description="1/s, -1/alpha1: sigma's own decay (sliding-mode laws)")
+    zero_dynamics: list[Complex] | None = Field(description="1/s, the closed loop without the reaching pole")
+    dt: float = Field(description="s")
+    discrete_poles: list[Complex] = Field(description="z = exp(s dt) of the sampled LQR loop; empty otherwise")
+    stable: bool = Field(description="every closed-loop pole strictly left of the imaginary axis")
+    margin: MeMargin | None = Field(description="the TORA's; null on the Acrobot")
+    local_only: bool = Field(description="the Acrobot: the result is local only (its core a saddle)")
+    note: str

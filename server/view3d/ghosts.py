@@ -1,5 +1,9 @@
 """Ghost pendulums: other runs drawn faintly beside a session's live pendulum in the 3D view.
 
+On the TORA and the Acrobot the ghosts are drawn as the system (``server/view3d/systems3d.py``:
+the cart, spring and rotor; the two links), in the ghosts' colour and opacity, each on a
+parallel track behind the live one; their traces' theta1, theta2 are the system's q1, q2.
+
 Two kinds, both set with ``POST /api/sessions/{id}/ghosts`` (``server/api/ghosts.py``):
 
 - ``compare``: a compare result's runs (``POST /api/compare``), one ghost per controller,
@@ -41,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from server.view3d import systems3d
 from server.view3d.geometry import framing_camera
 
 GHOST = (134, 142, 150)  # grey, RGB 0-255 (unlike the live body's blue)
@@ -259,7 +264,27 @@ def _remove(nodes: list[dict[str, Any]]) -> None:
                     handle.remove()
 
 
+def _build_system(client: Any, shape: systems3d.SystemShape, gs: GhostSet, first: int) -> list[dict[str, Any]]:
+    """``gs``'s ghosts as the TORA or the Acrobot of ``shape`` (server/view3d/systems3d.py), faded
+    as the IWIP's ghosts, each on its own track behind the live one (``systems3d.ghost_spacing``)."""
+    sc = client.scene
+    colour = REFERENCE if gs.kind == "reference" else GHOST
+    nodes = []
+    for j, run in enumerate(gs.runs):
+        y = systems3d.ghost_spacing(shape) * (first + j + 1)
+        base = f"/ghosts/{gs.version}/{j}"
+        frame = sc.add_frame(base, show_axes=False, position=(0.0, y, 0.0))
+        look = systems3d.Look(root=base, colour=colour, opacity=OPACITY, grid=False)
+        parts = systems3d.add_nodes(sc, shape, look)
+        text = f"reference: {run['label']}" if gs.kind == "reference" else str(run["label"])
+        label = sc.add_label(f"/ghosts/label{gs.version}-{j}", text, position=(0.0, y, 0.02), anchor="bottom-center")
+        nodes.append({"frame": frame, **parts, "label": label, "_shape": shape})
+    return nodes
+
+
 def _build(client: Any, geom: Any, gs: GhostSet, first: int) -> list[dict[str, Any]]:
+    if geom.shape is not None:  # the TORA or the Acrobot: drawn as the system, not as a pendulum
+        return _build_system(client, geom.shape, gs, first)
     sc = client.scene
     cyl = _y_cylinder()
     color = REFERENCE if gs.kind == "reference" else GHOST
@@ -343,6 +368,9 @@ def _draw_set(client: Any, geom: Any, drawn: dict[Any, Any], key: Any, gs: Ghost
     if nodes_of and nodes_of[0].get("_states") != states:  # unchanged (paused): nothing sent, nothing redrawn
         with client.atomic():
             for nodes, (th1, th2) in zip(nodes_of, states, strict=True):
+                if "_shape" in nodes:  # the TORA's (q1 the cart's x, m) or the Acrobot's (q1, q2 rad)
+                    systems3d.pose_nodes(nodes, nodes["_shape"], th1, th2)
+                    continue
                 nodes["frame"].wxyz = _quat_y(th1)
                 nodes["wheel"].wxyz = _quat_y(th2)
         nodes_of[0]["_states"] = states
@@ -354,9 +382,10 @@ def _draw_set(client: Any, geom: Any, drawn: dict[Any, Any], key: Any, gs: Ghost
 
 def _frame(client: Any, geom: Any, count: int) -> None:
     """Point ``client``'s camera at the testbed and its ``count`` ghosts (:func:`framing_camera`
-    for the client's own field of view and aspect; none: :meth:`Geometry.camera`)."""
+    for the client's own field of view and aspect; none, or the TORA's and the Acrobot's ghosts
+    behind the live system: :meth:`Geometry.camera`)."""
     camera = client.camera
-    if count:
+    if count and geom.shape is None:
         pos, look = framing_camera(geom, [_offset(i) for i in range(count)], camera.fov, camera.aspect)
     else:
         pos, look = geom.camera()

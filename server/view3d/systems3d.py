@@ -102,66 +102,98 @@ def spring_points(wall_x: float, end_x: float, z: float, amplitude: float) -> np
     return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
 
 
-def add_tora(sc: viser.SceneApi, s: SystemShape) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Look:
+    """How :func:`add_nodes` draws a system: under ``root`` (a node name; "" the scene's), every
+    part in its own colour or all in ``colour`` with ``opacity`` (a ghost), the floor's grid or not."""
+
+    root: str = ""
+    colour: tuple[int, int, int] | None = None
+    opacity: float | None = None
+    grid: bool = True
+
+    def paint(self, own: tuple[int, int, int]) -> dict[str, Any]:
+        """The colour (and opacity) keywords of a solid part whose own colour is ``own``."""
+        kw: dict[str, Any] = {"color": self.colour or own}
+        if self.opacity is not None:
+            kw.update(opacity=self.opacity, cast_shadow=False)
+        return kw
+
+
+LIVE = Look()
+
+
+def add_tora(sc: viser.SceneApi, s: SystemShape, look: Look = LIVE) -> dict[str, Any]:
     """The TORA's rail, wall, spring, cart (``body``: grabbed to push), rotor (``hub``) and proof mass."""
     h: dict[str, Any] = {}
     w = s.cart_w
     span = 2.0 * abs(s.wall_x)
-    h["grid"] = sc.add_grid("/tora/grid", width=1.5 * span, height=0.6, cell_size=0.05, section_size=0.25)
-    h["rail"] = sc.add_box("/tora/rail", color=RAIL, dimensions=(span, 0.04, 0.01), position=(0.0, 0.0, 0.005))
+    r, p = f"{look.root}/tora", look.paint
+    if look.grid:
+        h["grid"] = sc.add_grid(f"{r}/grid", width=1.5 * span, height=0.6, cell_size=0.05, section_size=0.25)
+    h["rail"] = sc.add_box(f"{r}/rail", **p(RAIL), dimensions=(span, 0.04, 0.01), position=(0.0, 0.0, 0.005))
     h["wall"] = sc.add_box(
-        "/tora/wall", color=RAIL, dimensions=(0.01, 0.06, 2 * s.axle_z), position=(s.wall_x, 0.0, s.axle_z)
+        f"{r}/wall", **p(RAIL), dimensions=(0.01, 0.06, 2 * s.axle_z), position=(s.wall_x, 0.0, s.axle_z)
     )
     h["spring"] = sc.add_line_segments(
-        "/tora/spring", points=spring_points(s.wall_x, -w / 2, s.axle_z, 0.15 * w), colors=SPRING, thickness=0.004
+        f"{r}/spring",
+        points=spring_points(s.wall_x, -w / 2, s.axle_z, 0.15 * w),
+        colors=look.colour or SPRING,
+        thickness=0.004,
     )
-    h["cart"] = sc.add_frame("/tora/cart", show_axes=False, position=(0.0, 0.0, s.axle_z))
-    h["body"] = sc.add_box("/tora/cart/body", color=CART, dimensions=(w, 0.03, w), position=(0.0, 0.0, 0.0))
-    h["rotor"] = sc.add_frame("/tora/cart/rotor", show_axes=False, position=(0.0, -0.025, 0.0))
+    h["cart"] = sc.add_frame(f"{r}/cart", show_axes=False, position=(0.0, 0.0, s.axle_z))
+    h["body"] = sc.add_box(f"{r}/cart/body", **p(CART), dimensions=(w, 0.03, w), position=(0.0, 0.0, 0.0))
+    h["rotor"] = sc.add_frame(f"{r}/cart/rotor", show_axes=False, position=(0.0, -0.025, 0.0))
     h["hub"] = sc.add_cylinder(
-        "/tora/cart/rotor/disc", radius=1.15 * s.e, height=0.006, color=ROTOR, wxyz=Y_AXIS_CYLINDER
+        f"{r}/cart/rotor/disc", radius=1.15 * s.e, height=0.006, **p(ROTOR), wxyz=Y_AXIS_CYLINDER
     )
     h["arm"] = sc.add_box(
-        "/tora/cart/rotor/arm", color=PROOF, dimensions=(0.1 * s.e, 0.008, s.e), position=(0.0, -0.004, s.e / 2)
+        f"{r}/cart/rotor/arm", **p(PROOF), dimensions=(0.1 * s.e, 0.008, s.e), position=(0.0, -0.004, s.e / 2)
     )
     h["proof"] = sc.add_icosphere(
-        "/tora/cart/rotor/proof-mass", radius=0.22 * s.e, color=PROOF, subdivisions=2, position=(0.0, -0.008, s.e)
+        f"{r}/cart/rotor/proof-mass", radius=0.22 * s.e, **p(PROOF), subdivisions=2, position=(0.0, -0.008, s.e)
     )
     return h
 
 
-def add_acrobot(sc: viser.SceneApi, s: SystemShape) -> dict[str, Any]:
+def add_acrobot(sc: viser.SceneApi, s: SystemShape, look: Look = LIVE) -> dict[str, Any]:
     """The Acrobot's base joint, first link (``body``: grabbed to push) and second link."""
     h: dict[str, Any] = {}
     reach = s.l1 + s.l2
     width = 0.04 * reach
-    h["grid"] = sc.add_grid("/acrobot/grid", width=3 * reach, height=1.0, cell_size=0.25, section_size=1.0)
+    r, p = f"{look.root}/acrobot", look.paint
+    if look.grid:
+        h["grid"] = sc.add_grid(f"{r}/grid", width=3 * reach, height=1.0, cell_size=0.25, section_size=1.0)
     h["post"] = sc.add_box(
-        "/acrobot/post",
-        color=RAIL,
+        f"{r}/post",
+        **p(RAIL),
         dimensions=(width, width, s.base_height),
         position=(0.0, 1.5 * width, s.base_height / 2),
     )
-    h["link1"] = sc.add_frame("/acrobot/link1", show_axes=False, position=(0.0, 0.0, s.base_height))
-    h["body"] = sc.add_box(
-        "/acrobot/link1/bar", color=LINK1, dimensions=(width, width, s.l1), position=(0.0, 0.0, s.l1 / 2)
-    )
+    h["link1"] = sc.add_frame(f"{r}/link1", show_axes=False, position=(0.0, 0.0, s.base_height))
+    h["body"] = sc.add_box(f"{r}/link1/bar", **p(LINK1), dimensions=(width, width, s.l1), position=(0.0, 0.0, s.l1 / 2))
     h["joint"] = sc.add_cylinder(
-        "/acrobot/link1/joint", radius=0.8 * width, height=1.2 * width, color=ROTOR, wxyz=Y_AXIS_CYLINDER
+        f"{r}/link1/joint", radius=0.8 * width, height=1.2 * width, **p(ROTOR), wxyz=Y_AXIS_CYLINDER
     )
-    h["link2"] = sc.add_frame("/acrobot/link1/link2", show_axes=False, position=(0.0, -width, s.l1))
+    h["link2"] = sc.add_frame(f"{r}/link1/link2", show_axes=False, position=(0.0, -width, s.l1))
     h["link2_bar"] = sc.add_box(
-        "/acrobot/link1/link2/bar", color=LINK2, dimensions=(width, width, s.l2), position=(0.0, 0.0, s.l2 / 2)
+        f"{r}/link1/link2/bar", **p(LINK2), dimensions=(width, width, s.l2), position=(0.0, 0.0, s.l2 / 2)
     )
     h["elbow"] = sc.add_cylinder(
-        "/acrobot/link1/link2/joint", radius=0.8 * width, height=2.2 * width, color=ROTOR, wxyz=Y_AXIS_CYLINDER
+        f"{r}/link1/link2/joint", radius=0.8 * width, height=2.2 * width, **p(ROTOR), wxyz=Y_AXIS_CYLINDER
     )
     return h
 
 
-def add_nodes(sc: viser.SceneApi, s: SystemShape) -> dict[str, Any]:
-    """Every node of ``s``'s scene, keyed as :func:`pose_nodes` moves them."""
-    return add_tora(sc, s) if s.name == "tora" else add_acrobot(sc, s)
+def add_nodes(sc: viser.SceneApi, s: SystemShape, look: Look = LIVE) -> dict[str, Any]:
+    """Every node of ``s``'s scene drawn with ``look``, keyed as :func:`pose_nodes` moves them."""
+    return add_tora(sc, s, look) if s.name == "tora" else add_acrobot(sc, s, look)
+
+
+def ghost_spacing(s: SystemShape) -> float:
+    """y (m) between the live system and its ghosts, behind it on parallel tracks: the TORA's
+    cart, 3 e wide and 3 cm deep, 1.5 cart widths apart; the Acrobot's links 0.4 of its reach."""
+    return 1.5 * s.cart_w if s.name == "tora" else 0.4 * (s.l1 + s.l2)
 
 
 def pose_nodes(h: dict[str, Any], s: SystemShape, q1: float, q2: float) -> None:

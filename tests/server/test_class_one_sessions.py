@@ -1,4 +1,5 @@
-"""Sessions of the TORA and the Acrobot (issue 27): they run in the lab's kernel; what is the IWIP's only answers 4xx."""
+"""Sessions of the TORA and the Acrobot (issue 27): they run in the lab's kernel; what is the IWIP's only answers 4xx;
+the stability analysis is theirs."""
 
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def test_a_session_runs_the_system_and_refuses_the_iwip_only_tools(client: TestC
     want = metrics.compute(sim.log, sim.dt)
     assert live["ise"] == pytest.approx(want["ise"], rel=1e-12) and live["ise"] > 0.0
     assert live["final_theta1"] == pytest.approx(want["final_theta1"], rel=1e-12, abs=1e-15)
-    analysis = client.get(f"/api/sessions/{sid}/analysis")
-    assert analysis.status_code == 409 and "iwip-lab analyze" in analysis.text
+    analysis = client.get(f"/api/sessions/{sid}/analysis")  # the system's own (test_system_analysis_api.py)
+    assert analysis.status_code == 200 and analysis.json()["system"] == cfg["system.name"]
     wizard = client.put(f"/api/sessions/{sid}/wizard", json={"preset": preset})
     assert wizard.status_code == 422 and wizard.json()["detail"][0]["loc"][-1] == "preset"
     assert "the 8-step procedure is the IWIP's" in wizard.text

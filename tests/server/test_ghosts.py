@@ -45,6 +45,7 @@ class FakeHandle:
         self.removed = False
         self.wxyz = (1.0, 0.0, 0.0, 0.0)
         self.drag_callbacks: list[Any] = []
+        self.kw: dict[str, Any] = {}
 
     def remove(self) -> None:
         self.removed = True
@@ -65,6 +66,7 @@ class FakeScene:
         def add(name: str, *args: Any, **kw: Any) -> FakeHandle:
             h = FakeHandle(name)
             h.position = kw.get("position", (0.0, 0.0, 0.0))
+            h.kw = kw  # what it was made with (colour, opacity)
             self.nodes[name] = h
             return h
 

@@ -33,10 +33,12 @@ def test_every_json_answer_of_the_openapi_names_its_model(client: TestClient) ->
     assert len(answers) >= 40
     models = doc["components"]["schemas"]
     for op, schema in answers.items():
-        ref = schema.get("$ref") or schema.get("items", {}).get("$ref")  # a model, or a list of one
-        assert ref is not None, f"{op} answers JSON without a model: {json.dumps(schema)[:120]}"
-        model = models[ref.split("/")[-1]]
-        assert model.get("properties"), (op, ref)  # a model with named fields, not an open object
+        # a model, a list of one, or one of several models (the analysis: the IWIP's or another system's)
+        refs = [schema.get("$ref") or schema.get("items", {}).get("$ref")]
+        refs = [s.get("$ref") for s in schema["anyOf"]] if "anyOf" in schema else refs
+        assert None not in refs, f"{op} answers JSON without a model: {json.dumps(schema)[:120]}"
+        for ref in refs:
+            assert models[ref.split("/")[-1]].get("properties"), (op, ref)  # named fields, not an open object
     assert answers["GET /api/sessions/{session_id}"] == {"$ref": "#/components/schemas/SessionInfo"}
     assert answers["GET /api/runs/{run_id}/rows"] == {"$ref": "#/components/schemas/Rows"}
 

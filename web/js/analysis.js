@@ -8,14 +8,16 @@
 // words, what that means and what the analysis cannot see (local, linearised, equivalent
 // control), and "does not apply" while the pendulum has fallen. Both planes carry ticks.
 // Refreshed at once when this page's edit is answered (PATCH), debounced on the stream's
-// "set" events (another client's edits) and after every reset.
+// "set" events (another client's edits) and after every reset. A TORA or Acrobot session's
+// analysis (their linear analysis, SystemAnalysis) is drawn by web/js/analysis_systems.js in
+// the same planes; "does not apply" there while the run has fallen or diverged.
 
 import { api, sessionPath } from "./api.js";
 import { el, fmt } from "./params.js";
+import { Plane, cfmt } from "./planes.js";
+import { SystemSection, systemSummary } from "./analysis_systems.js";
 
 const DEBOUNCE_MS = 150;
-const SIZE = 128; // px, each plane (two side by side in the sidebar)
-const TICK_FONT = "10px system-ui, sans-serif";
 
 /** What the analysis cannot see, in plain words (sim_core/analysis: local, linearised, equivalent control). */
 const LIMITS = {
@@ -32,104 +34,6 @@ function summary(a, fallen) {
   if (a.verdict === "verified") return "Near the upright this setting holds the pendulum: small deviations die out (every pole left of the imaginary axis, and inside the unit circle when sampled), and a short check run from the start stays up.";
   if (a.verdict === "unstable") return "Near the upright this setting does not hold the pendulum: a small deviation grows (a pole right of the imaginary axis, or outside the unit circle when sampled).";
   return "Not confirmed: one of the checks above fails (why: the red lines), even if the linearised loop below looks stable.";
-}
-
-/** Tick values of a signed-log axis up to `r` (in slog units): ±1, ±10, ±100... */
-function logTicks(r) {
-  const out = [0];
-  for (let v = 1; slog(v) <= r && v <= 1e6; v *= 10) out.push(-v, v);
-  return out.sort((x, y) => x - y);
-}
-
-/** sign(x) log10(1 + |x|): keeps -100 and -1 apart on one axis. */
-function slog(x) {
-  return Math.sign(x) * Math.log10(1 + Math.abs(x));
-}
-
-function cfmt(z) {
-  if (Math.abs(z.im) < 1e-9 * Math.max(1, Math.abs(z.re))) return fmt(Math.abs(z.re) < 1e-9 ? 0 : z.re);
-  return `${fmt(z.re)} ${z.im < 0 ? "−" : "+"} ${fmt(Math.abs(z.im))}j`;
-}
-
-class Plane {
-  constructor(parent, title, testid) {
-    this.canvas = el("canvas", { width: SIZE, height: SIZE, class: "analysis-plane", "data-testid": testid, title });
-    parent.append(el("figure", { class: "analysis-figure" }, this.canvas, el("figcaption", { class: "muted small", text: title })));
-  }
-
-  /** Ticks on both axes at `ticks` (values), labelled, with `map` and the scales `sx`, `sy`. */
-  ticks(ctx, ticks, sx, sy, w, h) {
-    ctx.strokeStyle = "#868e96";
-    ctx.fillStyle = "#495057";
-    ctx.font = TICK_FONT;
-    ctx.lineWidth = 1;
-    const label = (v) => (Math.abs(v) >= 1000 ? `${v / 1000}k` : String(v));
-    ctx.beginPath();
-    for (const v of ticks) {
-      const x = sx(v);
-      const y = sy(v);
-      ctx.moveTo(x, h / 2 - 3);
-      ctx.lineTo(x, h / 2 + 3);
-      ctx.moveTo(w / 2 - 3, y);
-      ctx.lineTo(w / 2 + 3, y);
-    }
-    ctx.stroke();
-    ctx.textAlign = "center";
-    ctx.textBaseline = "top";
-    const room = (v) => Math.abs(sx(v) - w / 2) > 12; // no label crowding the origin
-    for (const v of ticks) if (v !== 0 && room(v)) ctx.fillText(label(v), sx(v), h / 2 + 4);
-    ctx.textAlign = "left";
-    ctx.textBaseline = "middle";
-    for (const v of ticks) if (v > 0 && room(v)) ctx.fillText(`${label(v)}j`, w / 2 + 4, sy(v));
-    this.canvas.dataset.ticks = ticks.join(",");
-  }
-
-  /** Draw `sets` of points ({points, colour, marker}); `unit`: the unit circle, else the jω axis. */
-  draw(sets, unit) {
-    const ctx = this.canvas.getContext("2d");
-    const w = this.canvas.width;
-    const h = this.canvas.height;
-    ctx.clearRect(0, 0, w, h);
-    const map = unit ? (v) => v : slog;
-    let r = unit ? 1.2 : 0.5;
-    for (const s of sets) for (const z of s.points) r = Math.max(r, 1.1 * Math.abs(map(z.re)), 1.1 * Math.abs(map(z.im)));
-    const sx = (x) => w / 2 + (map(x) / r) * (w / 2 - 4);
-    const sy = (y) => h / 2 - (map(y) / r) * (h / 2 - 4);
-    ctx.strokeStyle = "#ced4da";
-    ctx.lineWidth = 1;
-    ctx.beginPath();
-    ctx.moveTo(0, h / 2);
-    ctx.lineTo(w, h / 2);
-    ctx.moveTo(w / 2, 0);
-    ctx.lineTo(w / 2, h);
-    ctx.stroke();
-    ctx.strokeStyle = "#868e96";
-    ctx.beginPath();
-    if (unit) ctx.arc(w / 2, h / 2, (1 / r) * (w / 2 - 4), 0, 2 * Math.PI);
-    else {
-      ctx.fillStyle = "rgba(201, 42, 42, 0.06)"; // right half-plane: unstable
-      ctx.fillRect(w / 2, 0, w / 2, h);
-    }
-    ctx.stroke();
-    this.ticks(ctx, unit ? [-1, 0, 1] : logTicks(r), sx, sy, w, h);
-    for (const s of sets) {
-      ctx.strokeStyle = s.colour;
-      ctx.lineWidth = 2;
-      for (const z of s.points) {
-        const x = sx(z.re);
-        const y = sy(z.im);
-        ctx.beginPath();
-        if (s.marker === "o") ctx.arc(x, y, 4, 0, 2 * Math.PI);
-        else {
-          ctx.moveTo(x - 4, y - 4);
-          ctx.lineTo(x + 4, y + 4);
-          ctx.moveTo(x + 4, y - 4);
-          ctx.lineTo(x - 4, y + 4);
-        }
-        ctx.stroke();
-      }
-    }
-  }
 }
 
 class StabilityPanel {
@@ -166,10 +70,10 @@ class StabilityPanel {
     this.bandRow = el("div", {}, this.bandLabel, this.band);
     this.runRow = el("div", {}, this.runLabel, this.run);
     const row = (label, dd, title) => el("div", { title }, el("dt", { text: label }), dd);
-    root.replaceChildren(
-      el("h2", { text: "Stability about the upright" }),
-      this.verdict,
-      this.summary,
+    this.system = new SystemSection(); // the TORA's and the Acrobot's (web/js/analysis_systems.js)
+    this.iwip = el(
+      "div",
+      { class: "analysis-iwip", "data-testid": "analysis-iwip" },
       this.reasons,
       el("dl", { class: "analysis-list" }, this.reachRow, this.bandRow, this.runRow),
       this.linearLabel,
@@ -186,6 +90,13 @@ class StabilityPanel {
         row("sampled loop", this.disc, "poles z at the control period"),
       ),
       el("details", { class: "analysis-limits-box" }, el("summary", { class: "small", text: "What this cannot see" }), this.limits),
+    );
+    root.replaceChildren(
+      el("h2", { text: "Stability about the upright" }),
+      this.verdict,
+      this.summary,
+      this.iwip,
+      this.system.root,
       el("details", { class: "analysis-expert" }, el("summary", { class: "small", text: "Details for the expert" }), this.note),
     );
     lab.listeners.add((kind, payload) => {
@@ -195,7 +106,7 @@ class StabilityPanel {
         const mine = Object.entries(payload.changes || {}).every(([k, v]) => this.own && k in this.own && this.own[k] === v);
         if (!mine) this.schedule();
       } else if (kind === "reset") this.schedule();
-      else if (kind === "batch" || kind === "hello") this.showFallen(!!this.lab.status?.fallen);
+      else if (kind === "batch" || kind === "hello") this.showFallen(this.gone());
     });
     this.schedule();
   }
@@ -205,14 +116,13 @@ class StabilityPanel {
     this.timer = setTimeout(() => this.refresh(), DEBOUNCE_MS);
   }
 
+  /** Whether the run has fallen or diverged (the stream's status): the analysis does not apply. */
+  gone() {
+    const st = this.lab.status;
+    return !!st?.fallen || st?.state === "diverged";
+  }
+
   async refresh() {
-    const system = document.body.dataset.system ?? "iwip"; // set by system_names.js from system.name
-    if (system !== "iwip") {
-      // the panel's analysis is the IWIP's (the server answers 409): say where the system's is
-      this.note.textContent = `the stability panel is the IWIP's; the ${system}'s analysis: iwip-lab analyze (docs/systems.md)`;
-      this.root.dataset.state = "other-system";
-      return;
-    }
     if (this.busy) {
       this.again = true;
       return;
@@ -234,6 +144,9 @@ class StabilityPanel {
 
   show(a) {
     this.data = a;
+    if (typeof a.system === "string") return this.showSystem(a); // a TORA or Acrobot session
+    this.system.hide();
+    this.iwip.hidden = false;
     const m = a.margin;
     const zd = a.zero_dynamics;
     if (m && typeof m.dI_max === "number") {
@@ -266,7 +179,18 @@ class StabilityPanel {
     this.showGainCheck(a);
     this.version++;
     this.root.dataset.version = String(this.version);
-    this.showFallen(!!this.lab.status?.fallen, true);
+    this.showFallen(this.gone(), true);
+  }
+
+  /** A TORA's or Acrobot's analysis `a` (SystemAnalysis): its own part of the panel. */
+  showSystem(a) {
+    this.iwip.hidden = true;
+    this.system.show(a);
+    this.note.textContent = `${a.system}, ${a.controller}: ${a.how}.${a.note ? ` ${a.note}.` : ""} iwip-lab analyze --preset ${a.preset ?? "…"} prints the same.`;
+    this.verdict.dataset.verdict = a.stable ? "stable" : "unstable";
+    this.version++;
+    this.root.dataset.version = String(this.version);
+    this.showFallen(this.gone(), true);
   }
 
   /** The state and the summary: "does not apply" while the pendulum has fallen (the stream's status). */
@@ -274,11 +198,16 @@ class StabilityPanel {
     const a = this.data;
     if (!a || (fallen === this.fallen && !force)) return;
     this.fallen = fallen;
-    this.summary.textContent = summary(a, fallen);
+    const other = typeof a.system === "string";
+    const verdict = other ? (a.stable ? "stable (linearised)" : "unstable (linearised)") : a.verdict;
+    const ok = other ? a.stable : a.verdict === "verified";
+    this.summary.textContent = other ? systemSummary(a, fallen) : summary(a, fallen);
     this.summary.dataset.applies = String(!fallen);
-    this.verdict.textContent = fallen ? "verdict: does not apply (the pendulum has fallen)" : `verdict: ${a.verdict}`;
-    this.verdict.className = `analysis-verdict ${fallen ? "" : a.verdict === "verified" ? "ok" : "bad"}`;
-    this.root.dataset.state = fallen ? "not-applicable" : a.verdict === "verified" ? "stable" : a.verdict === "unstable" ? "unstable" : "not-verified";
+    const down = other ? "the run has fallen or diverged" : "the pendulum has fallen";
+    this.verdict.textContent = fallen ? `verdict: does not apply (${down})` : `verdict: ${verdict}`;
+    this.verdict.className = `analysis-verdict ${fallen ? "" : ok ? "ok" : "bad"}`;
+    const state = other ? (ok ? "stable" : "unstable") : ok ? "stable" : a.verdict === "unstable" ? "unstable" : "not-verified";
+    this.root.dataset.state = fallen ? "not-applicable" : state;
   }
 
   /** The verdict, its reasons and the gain-dependent figures, each titled by what it assumes. */
