@@ -36,6 +36,9 @@ log = logging.getLogger("iwip.server")
 
 F_MAX = 1e3  # N, the bound of perturb.force
 DRAG_TORQUES = 0.5  # a drag as long as the pendulum's reach gives this many m0 g of torque at L1 (2.0 gave 20 N for an 80 px drag: issue 30)
+DRAG_SPRING = (
+    0.5  # the TORA: the held force moves the cart's rest point on its spring (F/k) by this fraction of the drag
+)
 HELD = (214, 51, 108)  # the arrow's colour, RGB 0-255 (unlike the swinging mass's orange push)
 
 Apply = Callable[[str, float, float], None]
@@ -43,8 +46,21 @@ Apply = Callable[[str, float, float], None]
 
 
 def drag_gain(geom: Any) -> float:
-    """N per m of horizontal drag for a pendulum of :class:`server.view3d.scene.Geometry` ``geom``:
-    a drag of its whole reach gives ``DRAG_TORQUES`` x |m0 g| of torque when grabbed at L1."""
+    """N per m of horizontal drag on the system of :class:`server.view3d.geometry.Geometry` ``geom``
+    (the one place the mouse's push scale is chosen, per system):
+
+    - the IWIP: a drag of the pendulum's whole reach gives ``DRAG_TORQUES`` x |m0 g| of torque
+      when grabbed at L1 (m0 g: gravity's torque on the body lying flat);
+    - the Acrobot: the same rule on its links: a drag of l1 + l2 gives ``DRAG_TORQUES`` x
+      (m1 lc1 + m2 (l1 + lc2)) g when grabbed at the elbow, l1 (Spong's: 4.1 N/m);
+    - the TORA, pushed on its cart: the held force moves the cart's rest point on its spring
+      (F/k) by ``DRAG_SPRING`` x the drag, i.e. ``DRAG_SPRING`` x k (RTAC's: 93 N/m).
+    """
+    shape = getattr(geom, "shape", None)
+    if shape is not None and shape.name == "tora":
+        return DRAG_SPRING * shape.spring_k
+    if shape is not None and shape.name == "acrobot":
+        return DRAG_TORQUES * shape.gravity_torque / (shape.l1 * (shape.l1 + shape.l2))
     return DRAG_TORQUES * geom.torque_scale / (geom.L1 * geom.reach)
 
 

@@ -48,6 +48,8 @@ class SystemShape:
     l1: float = 0.0
     l2: float = 0.0
     base_height: float = 0.0
+    spring_k: float = 0.0  # the TORA's spring, N/m (the mouse's push scale, server/sessions/perturb.py)
+    gravity_torque: float = 0.0  # the Acrobot's (m1 lc1 + m2 (l1 + lc2)) g, N m: gravity's torque lying flat
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], base_height: float, number: Number) -> SystemShape | None:
@@ -55,10 +57,14 @@ class SystemShape:
         ``number(cfg, key, default)`` reads a finite float (``geometry.config_number``)."""
         name = str(cfg.get("system.name", "iwip"))
         if name == "tora":
-            return cls(name, e=max(1e-3, number(cfg, "tora.e", 0.0592)))
+            return cls(name, e=max(1e-3, number(cfg, "tora.e", 0.0592)), spring_k=abs(number(cfg, "tora.k", 186.3)))
         if name == "acrobot":
             l1 = max(1e-3, number(cfg, "acrobot.l1", 1.0))
-            return cls(name, l1=l1, l2=max(1e-3, number(cfg, "acrobot.l2", 2.0)), base_height=base_height)
+            m1, m2 = number(cfg, "acrobot.m1", 1.0), number(cfg, "acrobot.m2", 1.0)
+            lc1, lc2 = number(cfg, "acrobot.lc1", 0.5), number(cfg, "acrobot.lc2", 1.0)
+            torque = abs((m1 * lc1 + m2 * (l1 + lc2)) * number(cfg, "acrobot.g", 9.81))
+            l2 = max(1e-3, number(cfg, "acrobot.l2", 2.0))
+            return cls(name, l1=l1, l2=l2, base_height=base_height, gravity_torque=torque)
         return None
 
     @property

@@ -86,3 +86,43 @@ def test_the_button_push_takes_height_and_duration(client: TestClient) -> None:
     bad = client.post("/api/sessions/default/disturbance", json={"height": -1.0})
     assert bad.status_code == 422 and "height" in bad.text
     assert manager_of(client).get("default").sim.config["push.height"] == 0.12
+
+
+def _spec_gain(preset: str) -> float:
+    """The stated scale (server/sessions/perturb.py), N/m, from the preset's own numbers."""
+    p = {
+        k.split(".", 1)[1]: float(v)
+        for k, v in load_preset(preset).overrides.items()
+        if k.count(".") == 1 and k.split(".")[0] in ("tora", "acrobot")
+    }
+    if preset == "tora-rtac":  # the held force moves the cart's rest point F/k by half the drag
+        return 0.5 * p["k"]
+    gravity = (p["m1"] * p["lc1"] + p["m2"] * (p["l1"] + p["lc2"])) * p["g"]  # lying flat, N m
+    return 0.5 * gravity / (p["l1"] * (p["l1"] + p["l2"]))  # a drag of l1 + l2 at the elbow: half of it
+
+
+@pytest.mark.parametrize(
+    ("preset", "node"), [("tora-rtac", "/tora/cart/body"), ("acrobot-spong", "/acrobot/link1/bar")]
+)
+def test_a_drag_on_the_tora_or_the_acrobot_pushes_at_its_own_scale(client: TestClient, preset: str, node: str) -> None:
+    made = client.post("/api/sessions", json={"preset": preset})
+    assert made.status_code == 201, made.text
+    sid = made.json()["id"]
+    session = manager_of(client).get(sid)
+
+    def hold(s: str, f: float, h: float) -> None:
+        manager_of(client).get(s).hold_push(f, h)
+
+    controller = perturb.PerturbController(hold)
+    cfg = resolve(load_preset(preset).overrides)
+    scenes = SceneManager(lambda s: SceneInput(0.0, 0.0, 0.0, 0.0, 0.0, cfg), on_drag=controller.drag)
+    fake = FakeClient(7)
+    view = ClientScene(fake, sid, on_drag=scenes.on_drag)  # type: ignore[arg-type]
+    view.build(Geometry.from_config(cfg))
+    cb = fake.scene.nodes[node].drag_callbacks[0]
+    grab = (0.0, 0.0, 1.0)
+    drag(cb, "start", grab, grab)
+    drag(cb, "update", grab, (0.05, 0.0, 1.0))  # 5 cm to the right
+    assert controller.flush()
+    held = [e.changes["perturb.force"] for e in session.sim.events if "perturb.force" in e.changes]
+    assert held == [pytest.approx(round(_spec_gain(preset) * 0.05, 2))]
