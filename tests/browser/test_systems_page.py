@@ -1,6 +1,7 @@
 """The TORA in the page (issue 27), in Debian's Chromium: chosen in the system menu it loads
 tora-rtac, the plots name its coordinates (x in m, theta), the 3D view draws its cart, a push
-by the button shows in the log's push_force, and the page's CSV has t, q1, q1_dot, q2, q2_dot, tau."""
+by the button shows in the log's push_force, and the page's CSV has t, q1, q1_dot, q2, q2_dot, tau;
+its stability panel is the TORA's. :func:`run_push_export` is the Acrobot's test's too."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import io
 from typing import Any
 
 import numpy as np
+from playwright import sync_api as playwright_sync
 
 from .conftest import LabServer, body_pixels, new_session
 from .test_lab import url, wait_body, wait_server
@@ -20,6 +22,25 @@ def _pushes(lab: LabServer, sid: str) -> list[dict[str, Any]]:
     with lab.client() as client:
         doc = client.get(f"/api/sessions/{sid}/config").json()
     return [e for e in doc["events"] if e["kind"] == "push"]
+
+
+def run_push_export(lab: LabServer, page: Any, sid: str, force: float) -> tuple[list[list[str]], np.ndarray, int]:
+    """In ``page`` (session ``sid``): run, push by the button with ``force`` N, pause and export
+    the CSV; returns its rows (the header first, one row a step), its push_force column (N) and
+    the push's step."""
+    page.get_by_test_id("run-start").click()
+    wait_server(lab, sid, lambda i: i["state"] == "running" and i["t"] > 0.3)
+    page.get_by_test_id("disturbance-force").fill(f"{force:g}")
+    page.get_by_test_id("disturbance-button").click()
+    wait_server(lab, sid, lambda i: bool(_pushes(lab, sid)) and i["t"] > _pushes(lab, sid)[0]["t"] + 0.2)
+    page.get_by_test_id("run-pause").click()
+    info = wait_server(lab, sid, lambda i: i["state"] == "paused")
+    with page.expect_download() as dl:
+        page.get_by_test_id("export-csv").click()
+    rows = list(csv.reader(io.StringIO(dl.value.path().read_text())))
+    assert len(rows) - 1 == info["step"]
+    push = np.array([float(r[rows[0].index("push_force [N]")]) for r in rows[1:]])
+    return rows, push, int(_pushes(lab, sid)[0]["step"])
 
 
 def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_page: Any) -> None:
@@ -40,20 +61,15 @@ def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_
     tora_shot = wait_body(page, "systems-tora", min_pixels=100)
     assert body_pixels(tora_shot).shape[0] != body_pixels(iwip_shot).shape[0]
 
-    page.get_by_test_id("run-start").click()
-    wait_server(lab, sid, lambda i: i["state"] == "running" and i["t"] > 0.3)
-    page.get_by_test_id("disturbance-force").fill("3")
-    page.get_by_test_id("disturbance-button").click()
-    wait_server(lab, sid, lambda i: bool(_pushes(lab, sid)) and i["t"] > _pushes(lab, sid)[0]["t"] + 0.2)
-    page.get_by_test_id("run-pause").click()
-    info = wait_server(lab, sid, lambda i: i["state"] == "paused")
-    with page.expect_download() as dl:
-        page.get_by_test_id("export-csv").click()
-    rows = list(csv.reader(io.StringIO(dl.value.path().read_text())))
+    # the stability panel: the TORA's linear analysis, its margin alpha1/c = 0.02 s / 10 s/(kg m)
+    panel = page.get_by_test_id("analysis-panel")
+    playwright_sync.expect(panel).to_have_attribute("data-state", "stable")
+    assert page.get_by_test_id("analysis-system-margin").get_attribute("data-value") == "0.002"
+    assert "0.002 kg m" in page.get_by_test_id("analysis-system-margin").inner_text()
+    assert page.get_by_test_id("analysis-iwip").is_hidden()
+
+    rows, push, first = run_push_export(lab, page, sid, 3.0)
     assert rows[0][:6] == TORA_HEAD, rows[0]
-    assert len(rows) - 1 == info["step"]
-    push = np.array([float(r[rows[0].index("push_force [N]")]) for r in rows[1:]])
-    first = _pushes(lab, sid)[0]["step"]
     # the button's force, N, on the cart: the push's smooth pulse peaks at it (sampled at 1 ms)
     assert push[:first].max() == 0.0 and 0.99 * 3.0 < push[first:].max() <= 3.0
     cart = np.array([float(r[1]) for r in rows[1:]])

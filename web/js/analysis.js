@@ -106,7 +106,7 @@ class StabilityPanel {
         const mine = Object.entries(payload.changes || {}).every(([k, v]) => this.own && k in this.own && this.own[k] === v);
         if (!mine) this.schedule();
       } else if (kind === "reset") this.schedule();
-      else if (kind === "batch" || kind === "hello") this.showFallen(this.gone());
+      else if (kind === "batch" || kind === "hello" || kind === "info") this.showFallen(this.gone());
     });
     this.schedule();
   }

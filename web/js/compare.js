@@ -1,6 +1,6 @@
 // Compare controllers: run several controllers headless on the session's scenario and push
 // (POST /api/compare), overlay their theta1 and tau in uPlot plots, show their metrics side
-// by side, and optionally draw the runs as faint ghost pendulums in the 3D view
+// by side, and optionally draw the runs as faint ghosts in the 3D view (as the session's system)
 // (POST/DELETE /api/sessions/{id}/ghosts). The traces come decimated by the server
 // (min/max preserving, <= 2000 points per series); the metrics are of the full-rate runs.
 
