@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from playwright import sync_api as playwright_sync
 
-from .conftest import LabServer, body_pixels, new_session
+from .conftest import SHOTS, LabServer, body_pixels, new_session
 from .test_lab import url, wait_body, wait_server
 from .test_systems_page import run_push_export
 
@@ -40,6 +40,7 @@ def test_the_acrobot_chosen_is_analysed_pushed_exported_and_toppled(lab: LabServ
     assert "saddle" in page.get_by_test_id("analysis-system-limits").text_content()
     assert page.get_by_test_id("analysis-system-margin").is_hidden()  # the margin is the TORA's
     assert page.get_by_test_id("analysis-system-s-plane").get_attribute("data-ticks")  # ticks as the IWIP's
+    panel.screenshot(path=str(SHOTS / "acrobot-analysis.png"))
 
     rows, push, first = run_push_export(lab, page, sid, 3.0)
     assert rows[0][:6] == ACROBOT_HEAD, rows[0]
@@ -55,4 +56,5 @@ def test_the_acrobot_chosen_is_analysed_pushed_exported_and_toppled(lab: LabServ
     wait_server(lab, sid, lambda i: i["state"] == "diverged" or bool(i.get("fallen")), timeout=60)
     playwright_sync.expect(panel).to_have_attribute("data-state", "not-applicable")
     assert page.get_by_test_id("analysis-summary").inner_text().startswith("Does not apply")
+    panel.screenshot(path=str(SHOTS / "acrobot-analysis-toppled.png"))
     assert console.errors == []

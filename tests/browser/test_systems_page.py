@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from playwright import sync_api as playwright_sync
 
-from .conftest import LabServer, body_pixels, new_session
+from .conftest import SHOTS, LabServer, body_pixels, new_session
 from .test_lab import url, wait_body, wait_server
 
 TORA_HEAD = ["t [s]", "q1 [m]", "q1_dot [m/s]", "q2 [rad]", "q2_dot [rad/s]", "tau [N m]"]
@@ -67,6 +67,7 @@ def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_
     assert page.get_by_test_id("analysis-system-margin").get_attribute("data-value") == "0.002"
     assert "0.002 kg m" in page.get_by_test_id("analysis-system-margin").inner_text()
     assert page.get_by_test_id("analysis-iwip").is_hidden()
+    panel.screenshot(path=str(SHOTS / "tora-analysis.png"))
 
     rows, push, first = run_push_export(lab, page, sid, 3.0)
     assert rows[0][:6] == TORA_HEAD, rows[0]

@@ -29,8 +29,9 @@ export function systemSummary(a, gone) {
   const who = NAMES[a.system] || a.system;
   if (gone)
     return `Does not apply: the run has fallen or diverged. The analysis is about small motions near ${REST[a.system] || "the upright"}; reset the run (or undo the change) and it applies again.`;
+  const local = a.local_only ? " Only near it: the Acrobot left alone is a saddle (open-loop poles right of the axis), so a larger start or push can still topple it." : "";
   if (a.stable)
-    return `Near ${REST[a.system] || "the upright"} this setting holds ${who}: small deviations die out (every pole of the linearised closed loop is left of the imaginary axis).`;
+    return `Near ${REST[a.system] || "the upright"} this setting holds ${who}: small deviations die out (every pole of the linearised closed loop is left of the imaginary axis).${local}`;
   return `Near ${REST[a.system] || "the upright"} this setting does not hold ${who}: a small deviation grows (a pole of the linearised closed loop is right of the imaginary axis).`;
 }
 
@@ -78,7 +79,8 @@ export class SystemSection {
   show(a) {
     this.root.hidden = false;
     this.root.dataset.system = a.system;
-    this.how.textContent = `below: ${a.how}, linearised about ${REST[a.system] || "the upright"}${a.local_only ? " (local only)" : ""}`;
+    const about = a.system === "tora" ? "its rest point" : "the upright";
+    this.how.textContent = `below: ${a.how}, linearised about ${about}${a.local_only ? " (local only)" : ""}`;
     this.open.textContent = a.open_loop.map(cfmt).join(", ");
     this.closed.textContent = `${a.closed_loop.map(cfmt).join(", ")} (${a.stable ? "stable" : "unstable"})`;
     this.closed.className = a.stable ? "ok" : "bad";
