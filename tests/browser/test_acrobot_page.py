@@ -1,8 +1,8 @@
 """The Acrobot in the page (issue 27), in Debian's Chromium, as test_systems_page.py the TORA:
 chosen in the system menu it loads acrobot-spong, the 3D view draws its links, its stability
 panel gives its linear analysis (local only: the saddle's poles), a push by the button shows in
-the CSV's push_force, the CSV has t, q1, q1_dot, q2, q2_dot, tau in rad, and after a push that
-topples it the panel says the analysis does not apply."""
+the CSV's push_force, the CSV has t, q1, q1_dot, q2, q2_dot, tau in rad, a mouse drag on its
+first link pushes it, and after a push that topples it the panel says the analysis does not apply."""
 
 from __future__ import annotations
 
@@ -17,6 +17,30 @@ from .test_systems_page import run_push_export
 
 ACROBOT_HEAD = ["t [s]", "q1 [rad]", "q1_dot [rad/s]", "q2 [rad]", "q2_dot [rad/s]", "tau [N m]"]
 TOPPLE = 300.0  # N by the button: acrobot-spong's ASTW, local only, lets go (headless: diverged 2.3 s after)
+
+
+def _drag_first_link(lab: LabServer, page: Any, sid: str, shot_path: Any) -> list[float]:
+    """Grab the first link (the blue in ``shot_path``) in the 3D view, drag it 72 px to the right
+    and let go; returns the held forces (N) of the drag's push events, the release's 0 last."""
+    pts = body_pixels(shot_path)
+    box = page.get_by_test_id("viewer-3d").bounding_box()
+    upper = pts[pts[:, 1] <= np.percentile(pts[:, 1], 30)]  # the link's upper part
+    gx, gy = np.median(upper, axis=0)
+    x0, y0 = box["x"] + float(gx), box["y"] + float(gy)
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    for i in range(1, 5):
+        page.mouse.move(x0 + 6 * i, y0)
+        page.wait_for_timeout(40)
+    page.wait_for_timeout(200)  # hold
+    page.mouse.up()
+
+    def held(info: dict[str, Any]) -> list[float]:
+        with lab.client() as client:
+            doc = client.get(f"/api/sessions/{sid}/config").json()
+        return [e["changes"]["perturb.force"] for e in doc["events"] if "perturb.force" in e["changes"]]
+
+    return held(wait_server(lab, sid, lambda i: 0.0 in held(i)[1:], timeout=20))
 
 
 def test_the_acrobot_chosen_is_analysed_pushed_exported_and_toppled(lab: LabServer, open_page: Any) -> None:
@@ -51,10 +75,13 @@ def test_the_acrobot_chosen_is_analysed_pushed_exported_and_toppled(lab: LabServ
 
     page.get_by_test_id("run-start").click()
     wait_server(lab, sid, lambda i: i["state"] == "running")
+    held = _drag_first_link(lab, page, sid, acrobot_shot)
+    assert held[-1] == 0.0 and max(held) > 0.0, held  # to the right: a positive push, released to 0
     page.get_by_test_id("disturbance-force").fill(f"{TOPPLE:g}")  # (after the run's start: it shows the config's)
     page.get_by_test_id("disturbance-button").click()
     wait_server(lab, sid, lambda i: i["state"] == "diverged" or bool(i.get("fallen")), timeout=60)
     playwright_sync.expect(panel).to_have_attribute("data-state", "not-applicable")
     assert page.get_by_test_id("analysis-summary").inner_text().startswith("Does not apply")
     panel.screenshot(path=str(SHOTS / "acrobot-analysis-toppled.png"))
-    assert console.errors == []
+    viser_drag_note = "Unable to preventDefault inside passive event listener invocation."  # as test_perturb.py
+    assert [e for e in console.errors if viser_drag_note not in e] == []
