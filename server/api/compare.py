@@ -12,7 +12,8 @@ the event loop and the live sessions never stall. Results are kept in memory (th
 pendulums (``server/view3d/ghosts.py``); a result is reachable only through its own session (or,
 without one, the browser that asked for it), see ``server/auth/privacy.py``.
 
-Times in s, angles in rad, angular rates in rad/s, torques in N m, forces in N.
+Times in s, q1 and q2 and the metrics in the system's units (the answer's ``system``: its
+coordinates and metric units, as ``GET /api/systems``), torques in N m, forces in N.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from server.api.deps import AccessDep, JobsDep, OwnerDep, SettingsDep
+from server.api.systems import system_frame
 from server.api.tool_models import CompareResult
 from server.api.validation import (
     SESSION_ID_SCHEMA,
@@ -45,6 +47,7 @@ from sim_core import CONTROLLERS, ConfigError, Simulation
 from sim_core.config.presets import PresetError, list_presets
 from sim_core.config.scenario import scenario_overrides
 from sim_core.config.values import resolve
+from sim_core.model.actuator import command_unit
 
 router = APIRouter(prefix="/api", tags=["compare"])
 
@@ -161,9 +164,12 @@ def _base_configs(req: CompareRequest, manager: Any) -> tuple[str, dict[str, dic
         raise config_error(ConfigError("preset", exc.message)) from None
 
 
-def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, dict[str, dict[str, Any]]]:
-    """(preset, each controller's configuration) of the runs, each checked (422), and the
-    runs' budget (409 with the estimate)."""
+def _scenario(
+    req: CompareRequest, manager: Any, settings: Any
+) -> tuple[str, dict[str, dict[str, Any]], dict[str, Any]]:
+    """(preset, each controller's configuration, the system's names and units:
+    :func:`server.api.systems.system_frame`) of the runs, each checked (422), and the runs'
+    budget (409 with the estimate)."""
     preset, configs = _base_configs(req, manager)
     extra: dict[str, Any] = parse_params(req.params, ("body", "params")) if req.params else {}
     if req.push is not None:
@@ -180,7 +186,7 @@ def _scenario(req: CompareRequest, manager: Any, settings: Any) -> tuple[str, di
         except ConfigError as exc:
             raise config_error(exc, ("body", "params")) from None
         budget.check_run(settings, resolved, req.duration, f"each run ({len(req.controllers)} controllers)")
-    return preset, configs
+    return preset, configs, system_frame(str(resolved["system.name"]), command_unit(resolved))
 
 
 @router.post("/compare", response_model=CompareResult, response_model_exclude_unset=True)
@@ -192,7 +198,7 @@ async def compare(
     The checks run in a thread, the runs in the server's process pool (429 with
     ``Retry-After`` when it is full, 409 while this session has a compare running).
     """
-    preset, configs = await asyncio.to_thread(_scenario, req, access.scoped(owner), settings)
+    preset, configs, system = await asyncio.to_thread(_scenario, req, access.scoped(owner), settings)
     slot = jobs.acquire("compare", req.session)
     answer = await jobs.run(slot, run_all, preset, configs, req.duration)
     if "error" in answer:
@@ -205,6 +211,7 @@ async def compare(
         result = {
             "id": rid,
             "preset": preset,
+            "system": system,
             "duration": req.duration,
             "max_points": MAX_POINTS,
             "push": req.push.model_dump() if req.push else None,

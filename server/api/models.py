@@ -294,6 +294,9 @@ class RunInfo(BaseModel):
     created: float = Field(description="Unix s")
     updated: float | None = Field(description="Unix s")
     finished: float | None = Field(description="Unix s")
+    system: str = Field(
+        description="its system.name: its metrics in that system's units (GET /api/systems' metric_units)"
+    )
     metrics: dict[str, Number | None] | None
     t_start: float = Field(description="s")
     duration: float = Field(description="s")

@@ -14,6 +14,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from server.api.models import ConfigMap
+from server.api.systems import SystemFrame
 
 
 class WizardStep(BaseModel):
@@ -151,6 +152,7 @@ class CompareResult(BaseModel):
 
     id: str
     preset: str
+    system: SystemFrame = Field(description="the runs' system: the names and units of their traces and metrics")
     duration: float = Field(description="s")
     max_points: int
     push: dict[str, Any] | None = Field(description="t (s), force (N), duration (s)")

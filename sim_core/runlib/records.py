@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_core.config.values import REGISTRY
 from sim_core.io.userdata import data_dir
 
 BLOCK_ROWS = 4096  # rows per stored block (about 0.95 MB before compression)
@@ -101,6 +102,8 @@ INFO_FIELDS = (
     "id name tags session state reason preset reading controller dt first_step steps lost_rows lost_ranges bytes "
     "events created updated finished metrics owner"
 ).split()
+# what a run's listing selects: the columns of INFO_FIELDS, then the system.name of its configuration
+INFO_SELECT = ", ".join(INFO_FIELDS) + ", json_extract(config, '$.\"system.name\"')"
 
 
 class RunLibraryError(ValueError):
@@ -227,9 +230,11 @@ def process_alive(pid: int) -> bool:
 
 
 def run_info(row: Sequence[Any]) -> dict[str, Any]:
-    """A run's description from its :data:`INFO_FIELDS` columns (JSON decoded, t_start and duration in s;
+    """A run's description from its :data:`INFO_SELECT` columns (JSON decoded, ``system`` its
+    system.name, t_start and duration in s;
     ``shared``: it has no owner, e.g. the shared ``default`` session's: everybody's; the owner itself is not told)."""
-    info = dict(zip(INFO_FIELDS, row, strict=True))
+    info = dict(zip(INFO_FIELDS, row[:-1], strict=True))
+    info["system"] = row[-1] or REGISTRY.spec("system.name").default  # a configuration without it: the default
     info["shared"] = info.pop("owner") is None
     info["tags"] = json.loads(info["tags"])
     info["metrics"] = json.loads(info["metrics"]) if info["metrics"] else None

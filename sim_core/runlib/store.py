@@ -43,7 +43,7 @@ from sim_core.runlib.losses import RowLosses
 from sim_core.runlib.records import (
     ADDED,
     BLOCK_ROWS,
-    INFO_FIELDS,
+    INFO_SELECT,
     REASONS,
     SCHEMA_SQL,
     SCHEMA_VERSION,
@@ -490,7 +490,7 @@ class RunLibrary(RowLosses):
     def list_runs(self, visible_to: str | None = None) -> list[dict[str, Any]]:
         """Every run, newest first, as :meth:`get_run` gives it; ``visible_to``: only the runs of
         that browser identity and the public ones (no owner: the shared ``default`` session's)."""
-        sql = f"SELECT {', '.join(INFO_FIELDS)} FROM runs"
+        sql = f"SELECT {INFO_SELECT} FROM runs"
         args: tuple[Any, ...] = ()
         if visible_to is not None:
             sql += " WHERE owner IS NULL OR owner = ?"
@@ -503,7 +503,7 @@ class RunLibrary(RowLosses):
         reason, preset, reading, controller, dt (s), first_step and steps (rows first_step..
         steps-1 are stored), t_start and duration (s), lost_rows, bytes (compressed), events
         (count), created/updated/finished (Unix s), metrics, config (at the run's start)."""
-        row = self._row(run_id, visible_to, f"{', '.join(INFO_FIELDS)}, config")
+        row = self._row(run_id, visible_to, f"{INFO_SELECT}, config")
         info = run_info(row[:-1])
         info["config"] = json.loads(row[-1])
         return info

@@ -66,6 +66,8 @@ Q1_FIGURES = frozenset(
         "ise_after_push",
         "iae_after_push",
         "final_theta1",
+        "max_abs_theta1",
+        "min_abs_theta1",
         "settle_band",
         "tail_max_abs_theta1",
         "theta1_0",
@@ -79,6 +81,13 @@ Q1_CHECKS = frozenset({"balanced", "ise", "iae"})
 def q1_unit(unit: str, unit_q1: str) -> str:
     """``unit`` (one written with the IWIP's rad for q1, as "rad^2 s") with q1's ``unit_q1`` instead."""
     return " ".join(unit_q1 + part.removeprefix("rad") if part.startswith("rad") else part for part in unit.split())
+
+
+def metric_units(system: str = "iwip", command_unit: str = "N m") -> dict[str, str]:
+    """:func:`sim_core.metrics.units` (``command_unit``: u_cmd's, "N m" or "V") with the figures
+    of q1 in ``system``'s unit of q1 (the TORA's ISE in m^2 s): what a run's metrics are in."""
+    unit_q1 = frame_for(system).unit
+    return {k: q1_unit(u, unit_q1) if k in Q1_FIGURES else u for k, u in metrics_mod.units(command_unit).items()}
 
 
 def unit_of(name: str) -> str | None:

@@ -12,7 +12,8 @@ PICK = ("smc", "astw")
 METRIC_KEYS = ("ise", "iae", "settling_time", "peak_tau", "chattering")
 
 
-def _pick(page: Any, names: tuple[str, ...]) -> None:
+def pick_controllers(page: Any, names: tuple[str, ...]) -> None:
+    """Open the compare panel and tick exactly the controllers ``names``."""
     open_tool(page, "compare")
     boxes = page.locator("[data-testid^=compare-pick-]")
     for i in range(boxes.count()):
@@ -21,7 +22,8 @@ def _pick(page: Any, names: tuple[str, ...]) -> None:
         box.set_checked(name in names)
 
 
-def _run(page: Any) -> None:
+def run_compare(page: Any) -> None:
+    """Run a 6 s comparison and wait for its answer to be shown."""
     page.get_by_test_id("compare-duration").fill("6")
     page.get_by_test_id("compare-run").click()
     page.wait_for_selector("[data-testid=compare-panel][data-state=done]", timeout=60_000)  # a loaded machine
@@ -30,8 +32,8 @@ def _run(page: Any) -> None:
 def test_compare_overlays_the_runs_and_shows_the_api_s_metrics(lab: LabServer, open_page: Any) -> None:
     sid = new_session(lab, preset="sim-s1-case1")
     page, console = open_page(url(lab, sid))
-    _pick(page, PICK)
-    _run(page)
+    pick_controllers(page, PICK)
+    run_compare(page)
     # one series per controller, with data
     series = page.evaluate(
         """() => {
@@ -44,6 +46,9 @@ def test_compare_overlays_the_runs_and_shows_the_api_s_metrics(lab: LabServer, o
     assert sorted(series["labels"]) == sorted(PICK)
     assert series["t"] > 100 and all(n == series["t"] for n in series["lengths"])
     assert page.get_by_test_id("compare-plot-theta1").locator("canvas").count() >= 1
+    # the IWIP's names and units (the TORA's: test_systems_page.py)
+    assert page.get_by_test_id("compare-plot-theta1-title").inner_text() == "θ1 [rad]"
+    assert page.get_by_test_id("compare-metrics").locator("th", has_text="ISE").get_attribute("title") == "ISE [rad² s]"
     # the table's numbers are the API's for the same request
     body = page.evaluate("() => window.iwipLab.compare.request()")
     assert body["session"] == sid and sorted(body["controllers"]) == sorted(PICK)
@@ -70,11 +75,11 @@ def test_ghosts_toggle_is_accepted_and_the_3d_view_still_draws(lab: LabServer, o
     sid = new_session(lab, preset="sim-s1-case1", start=True, reading="lab-choices")  # a visible body (test_lab)
     page, console = open_page(url(lab, sid, view3d=True))
     wait_body(page, "compare-before-ghosts")
-    _pick(page, PICK)
+    pick_controllers(page, PICK)
     with page.expect_response(
         lambda r: r.url.endswith("/ghosts") and r.request.method == "POST", timeout=180_000
     ) as posted:
-        _run(page)
+        run_compare(page)
         page.get_by_test_id("compare-ghosts").check()
     assert posted.value.status == 200
     with lab.client() as client:

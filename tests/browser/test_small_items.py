@@ -194,7 +194,7 @@ def test_units_beside_the_greek_symbols_are_written_as_in_print(page: Any) -> No
     assert not any("^" in u or "sqrt" in u for u in units.values()), units
 
 
-def _stored_run(lab: LabServer, session: str) -> dict[str, Any]:
+def stored_run(lab: LabServer, session: str) -> dict[str, Any]:
     """Step ``session`` a little and reset it: the run it stores (once the library's writer has it)."""
     with lab.client() as client:
         for body in ({"action": "pause"}, {"action": "step", "steps": 50}, {"action": "reset"}):
@@ -211,7 +211,7 @@ def _stored_run(lab: LabServer, session: str) -> dict[str, Any]:
 def test_runs_are_named_readably_and_the_shared_default_s_runs_are_marked(page: Any, lab: LabServer, sid: str) -> None:
     """Not "sim-s1-case1 astw": the preset, the controller's title, the start time; the default
     session's run, listed to every browser, says it is shared (this browser's own does not)."""
-    mine, shared = _stored_run(lab, sid), _stored_run(lab, "default")
+    mine, shared = stored_run(lab, sid), stored_run(lab, "default")
     page.get_by_test_id("tool-runs").click()
     page.get_by_test_id(f"runs-row-{shared['id']}").wait_for()
     name = page.get_by_test_id(f"runs-name-{mine['id']}").input_value()

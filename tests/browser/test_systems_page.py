@@ -1,7 +1,8 @@
 """The TORA in the page (issue 27), in Debian's Chromium: chosen in the system menu it loads
 tora-rtac, the plots name its coordinates (x in m, theta), the 3D view draws its cart, a push
 by the button shows in the log's push_force, and the page's CSV has t, q1, q1_dot, q2, q2_dot, tau;
-its stability panel is the TORA's. :func:`run_push_export` is the Acrobot's test's too."""
+its stability panel is the TORA's; its compare panel and runs drawer name the cart's x in m.
+:func:`run_push_export` is the Acrobot's test's too."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ from typing import Any
 import numpy as np
 from playwright import sync_api as playwright_sync
 
-from .conftest import SHOTS, LabServer, body_pixels, new_session
+from .conftest import SHOTS, LabServer, body_pixels, new_session, open_tool
+from .test_compare import PICK, pick_controllers, run_compare
 from .test_lab import url, wait_body, wait_server
+from .test_small_items import stored_run
 
 TORA_HEAD = ["t [s]", "q1 [m]", "q1_dot [m/s]", "q2 [rad]", "q2_dot [rad/s]", "tau [N m]"]
 
@@ -75,4 +78,31 @@ def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_
     assert push[:first].max() == 0.0 and 0.99 * 3.0 < push[first:].max() <= 3.0
     cart = np.array([float(r[1]) for r in rows[1:]])
     assert abs(cart[0] - 0.02) < 1e-12  # tora-rtac's init.q1: the cart 2 cm out
+    assert console.errors == []
+
+
+def test_the_tora_s_compare_panel_and_runs_drawer_name_its_cart_in_m(lab: LabServer, open_page: Any) -> None:
+    """The issue: on the TORA q1 is the cart's position x in m, so its ISE (51) is in m^2 s; the
+    compare panel and the runs drawer say so (GET /api/systems' and the answer's units), not θ1 in rad."""
+    sid = new_session(lab, preset="tora-rtac")
+    run = stored_run(lab, sid)
+    assert run["system"] == "tora"
+    page, console = open_page(url(lab, sid))
+    pick_controllers(page, PICK)
+    title = page.get_by_test_id("compare-plot-theta1-title")
+    assert title.inner_text() == "x [m]"  # before a comparison: the session's system
+    run_compare(page)
+    assert title.inner_text() == "x [m]"  # the answer's system
+    heads = page.get_by_test_id("compare-metrics").locator("th")
+    titles = [heads.nth(i).get_attribute("title") for i in range(heads.count())]
+    assert "ISE [m² s]" in titles and "IAE [m s]" in titles, titles
+    assert not any("rad" in str(t) for t in titles), titles
+    assert "θ1" not in page.get_by_test_id("compare-panel").inner_text()
+
+    open_tool(page, "runs")
+    page.get_by_test_id(f"runs-select-{run['id']}").check()
+    page.get_by_test_id("runs-compare").click()
+    assert page.get_by_test_id("runs-metric-ise").locator("th").get_attribute("title") == "m² s"
+    peak = page.get_by_test_id("runs-metric-max_abs_theta1").locator("th")
+    assert (peak.inner_text(), peak.get_attribute("title")) == ("max |x|", "m")
     assert console.errors == []

@@ -184,3 +184,30 @@ def test_ghosts_set_read_and_clear(client: TestClient) -> None:
     assert client.post("/api/sessions/nobody/ghosts", json={"result": rid}).status_code == 404
     assert client.delete("/api/sessions/default/ghosts").json()["result"] is None
     assert client.get("/api/sessions/default/ghosts").json()["result"] is None
+
+
+@pytest.mark.parametrize(
+    ("preset", "system", "q1", "ise", "iae"),
+    [
+        ("tora-rtac", "tora", {"name": "x", "unit": "m"}, "m^2 s", "m s"),  # the issue: the cart's x in m
+        ("acrobot-spong", "acrobot", {"name": "q1", "unit": "rad"}, "rad^2 s", "rad s"),
+        (PRESET, "iwip", {"name": "theta1", "unit": "rad"}, "rad^2 s", "rad s"),  # the IWIP's unchanged
+    ],
+)
+def test_the_answer_names_the_system_s_coordinates_and_metric_units(
+    module_client: TestClient, preset: str, system: str, q1: dict[str, str], ise: str, iae: str
+) -> None:
+    """ISE = integral of q1^2 dt and IAE of |q1| dt (51)-(52): in q1's unit squared times s, q1's times s;
+    the page labels the compare panel with these (web/js/compare.js)."""
+    r = module_client.post("/api/compare", json={"preset": preset, "controllers": ["astw"], "duration": 1.0})
+    assert r.status_code == 200, r.text
+    frame = r.json()["system"]
+    assert frame["name"] == system
+    assert {k: frame["coordinates"][0][k] for k in ("name", "unit")} == q1
+    assert frame["coordinates"][1]["unit"] == "rad"  # q2: the TORA's rotor, the Acrobot's elbow, the wheel
+    units = frame["metric_units"]
+    assert (units["ise"], units["iae"]) == (ise, iae)
+    assert units["max_abs_theta1"] == units["final_theta1"] == q1["unit"]
+    assert (units["settling_time"], units["peak_tau"], units["chattering"]) == ("s", "N m", "N m/s")
+    systems = {s["name"]: s for s in module_client.get("/api/systems").json()}
+    assert systems[system]["coordinates"] == frame["coordinates"]  # one source: the system's module

@@ -1,6 +1,6 @@
 // Compare controllers: run several controllers headless on the session's scenario and push
-// (POST /api/compare), overlay their theta1 and tau in uPlot plots, show their metrics side
-// by side, and optionally draw the runs as faint ghosts in the 3D view (as the session's system)
+// (POST /api/compare), overlay their q1 (the IWIP's θ1, the TORA's x in m) and tau in uPlot plots, show
+// their metrics side by side (names and units: the system's, as the answer or GET /api/systems gives them), and optionally draw the runs as faint ghosts in the 3D view (as the session's system)
 // (POST/DELETE /api/sessions/{id}/ghosts). The traces come decimated by the server
 // (min/max preserving, <= 2000 points per series); the metrics are of the full-rate runs.
 
@@ -8,29 +8,48 @@ import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { api, sessionPath } from "./api.js";
 import { compareGhosts } from "./ghosts.js";
 import { el, fmt } from "./params.js";
+import { shownUnit } from "./scope.js";
 
 const COLOURS = ["#1f6feb", "#e8590c", "#2f9e44", "#7048e8", "#c92a2a", "#0c8599"];
 const DEFAULT_PICK = ["smc", "stw", "rise", "astw"];
+/** The metrics of the table: [key, label]; their units are the system's (its `metric_units`). */
 const METRICS = [
-  ["ise", "ISE", "rad² s"],
-  ["iae", "IAE", "rad s"],
-  ["settling_time", "settling", "s"],
-  ["peak_tau", "peak |τ|", "N m"],
-  ["chattering", "chattering", "N m/s"],
+  ["ise", "ISE"],
+  ["iae", "IAE"],
+  ["settling_time", "settling"],
+  ["peak_tau", "peak |τ|"],
+  ["chattering", "chattering"],
 ];
+
+/**
+ * [name, unit] of q1 for `system` ({name, coordinates: [{name, unit}, ...]}: GET /api/systems' or
+ * the compare answer's): the system's own (the TORA's x, m); the IWIP keeps its θ1.
+ */
+function q1Names(system) {
+  const q1 = system?.coordinates?.[0];
+  if (!q1) return ["θ1", "rad"]; // no system known (GET /api/systems failed): the IWIP's
+  return [system.name === "iwip" ? "θ1" : q1.name, q1.unit];
+}
 
 /** One overlay plot of column `col` for every run (a shared time axis, s). */
 class Overlay {
   constructor(parent, title, unit, testid) {
     this.body = el("div", { class: "compare-plot", "data-testid": testid });
-    parent.append(el("h3", { class: "small", text: `${title} [${unit}]` }), this.body);
-    this.title = title;
+    this.heading = el("h3", { class: "small", "data-testid": `${testid}-title` });
+    parent.append(this.heading, this.body);
+    this.rename(title, unit);
     this.u = null;
     // follow the panel's width (the drawer changes with the window): never wider than the panel
     new ResizeObserver(() => {
       const w = Math.max(240, Math.floor(this.body.clientWidth));
       if (this.u && w !== this.u.width) this.u.setSize({ width: w, height: this.u.height });
     }).observe(this.body);
+  }
+
+  /** Name the plot `title` [`unit`]. */
+  rename(title, unit) {
+    this.title = title;
+    this.heading.textContent = `${title} [${unit}]`;
   }
 
   /** Redraw with `runs` (each `{controller, trace}`), column `col`. */
@@ -104,10 +123,14 @@ class Compare {
       plots,
       this.table,
     );
-    this.theta1 = new Overlay(plots, "θ1", "rad", "compare-plot-theta1");
+    this.theta1 = new Overlay(plots, ...q1Names(lab.system), "compare-plot-theta1");
     this.tau = new Overlay(plots, "τ", "N m", "compare-plot-tau");
     this.runBtn.addEventListener("click", () => this.run());
     this.ghosts.addEventListener("change", () => this.setGhosts(this.ghosts.checked));
+    // before a result, the plot is named in the session's system (system_names.js keeps lab.system)
+    lab.listeners.add((kind) => {
+      if ((kind === "info" || kind === "reset") && !this.result) this.theta1.rename(...q1Names(lab.system));
+    });
   }
 
   picked() {
@@ -149,10 +172,14 @@ class Compare {
     }
   }
 
+  /** Show `result` (POST /api/compare's answer), named and in the units of its `system`. */
   show(result) {
+    this.theta1.rename(...q1Names(result.system));
     this.theta1.show(result.runs, "theta1");
     this.tau.show(result.runs, "tau");
-    const head = el("tr", {}, el("th", { text: "run" }), ...METRICS.map(([, label, unit]) => el("th", { text: label, title: `${label} [${unit}]` })));
+    const units = result.system?.metric_units ?? {};
+    const th = ([key, label]) => el("th", { text: label, title: `${label} [${shownUnit(units[key])}]`, "data-unit": units[key] ?? "" });
+    const head = el("tr", {}, el("th", { text: "run" }), ...METRICS.map(th));
     const rows = result.runs.map((r, i) => {
       const cells = METRICS.map(([key]) => {
         const v = r.metrics[key];

@@ -9,23 +9,24 @@ import { api, ApiError, token } from "./api.js";
 import { decodeBinary } from "./stream.js";
 import { referenceGhost } from "./ghosts.js";
 import { el } from "./params.js";
-import { fmtValue } from "./scope.js";
+import { fmtValue, shownUnit } from "./scope.js";
 
 const MAX_POINTS = 50_000; // rows of a reference run fetched (a longer run comes every k-th step)
 const DETAIL_POINTS = 60_000; // rows of a full-rate segment of it around the window shown
-/** Metrics compared side by side: [key, label, unit]. */
+/** Metrics compared side by side: [key, label]; each run's units are its system's (GET /api/systems' metric_units). */
 const METRICS = [
-  ["ise", "ISE", "rad² s"],
-  ["iae", "IAE", "rad s"],
-  ["settling_time", "settling", "s"],
-  ["peak_tau", "peak |τ|", "N m"],
-  ["chattering", "chattering τ", "N m/s"],
-  ["chattering_cmd", "chattering u", "N m/s or V/s"],
-  ["control_energy", "control energy", "N² m² s"],
-  ["max_abs_theta1", "max |θ1|", "rad"],
-  ["saturated_time", "saturated", "s"],
-  ["final_wheel_speed", "final wheel speed", "rad/s"],
+  ["ise", "ISE"],
+  ["iae", "IAE"],
+  ["settling_time", "settling"],
+  ["peak_tau", "peak |τ|"],
+  ["chattering", "chattering τ"],
+  ["chattering_cmd", "chattering u"],
+  ["control_energy", "control energy"],
+  ["max_abs_theta1", "max |θ1|"],
+  ["saturated_time", "saturated"],
+  ["final_wheel_speed", "final wheel speed"],
 ];
+const COMMAND_RATE = "N m/s or V/s"; // chattering u: the run's actuator's (torque or voltage command), not in its listing
 const TAG_RE = /^[A-Za-z0-9_.:-]{1,40}$/;
 
 function when(unix) {
@@ -232,13 +233,17 @@ class RunsDrawer {
       return;
     }
     const head = el("tr", {}, el("th", { text: "metric" }), ...runs.map((r) => el("th", { text: r.name || r.id, title: `${r.preset} · ${r.controller}` })));
-    const rows = METRICS.map(([key, label, unit]) => {
+    const systems = runs.map((r) => (this.lab.systems || []).find((sys) => sys.name === (r.system ?? "iwip")));
+    const q1 = new Set(systems.map((sys) => (sys && sys.name !== "iwip" ? sys.coordinates[0].name : "θ1")));
+    const rows = METRICS.map(([key, label]) => {
       const vals = runs.map((r) => (r.metrics ? r.metrics[key] : undefined));
+      const units = systems.map((sys) => (key === "chattering_cmd" ? COMMAND_RATE : shownUnit(sys?.metric_units?.[key])));
+      const named = q1.size === 1 ? label.replace("θ1", [...q1][0]) : label; // one system: its q1's name
       return el(
         "tr",
         { "data-testid": `runs-metric-${key}` },
-        el("th", { text: `${label}`, title: unit }),
-        ...vals.map((v) => el("td", { text: v === null ? "never" : fmtValue(v), "data-value": v === null || v === undefined ? "" : String(v) })),
+        el("th", { text: named, title: [...new Set(units)].join(" / ") }),
+        ...vals.map((v, i) => el("td", { text: v === null ? "never" : fmtValue(v), title: units[i], "data-value": v === null || v === undefined ? "" : String(v) })),
       );
     });
     const facts = el(

@@ -113,6 +113,9 @@ export function paddedRange(ext) {
   return [lo - pad, hi + pad];
 }
 
+/** A unit as the page writes it: "rad^2 s" (as the API gives it) as "rad² s"; "" when missing. */
+export const shownUnit = (unit) => (unit ?? "").replaceAll("^2", "²");
+
 /** A number for readouts: 4 significant digits, "–" when missing. */
 export function fmtValue(v) {
   if (v === null || v === undefined || !Number.isFinite(v)) return "–";

@@ -27,6 +27,7 @@ export async function initSystemSelect(lab, { call, control }) {
   const menu = document.getElementById("system");
   if (!menu) return;
   const systems = await call("GET", "/api/systems");
+  lab.systems = systems;
   menu.replaceChildren(...systems.map((s) => new Option(s.name, s.name)));
   menu.addEventListener("change", () => {
     const chosen = systems.find((s) => s.name === menu.value);
@@ -38,6 +39,7 @@ export async function initSystemSelect(lab, { call, control }) {
     const system = systems.find((s) => s.name === name);
     menu.value = name;
     document.body.dataset.system = name;
+    lab.system = system; // the session's system ({name, coordinates, metric_units}): the panels' names and units
     if (!system || name === shown || !lab.plots) return;
     shown = name;
     for (const plot of lab.plots.list) {
