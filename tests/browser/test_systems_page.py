@@ -89,7 +89,7 @@ def test_the_tora_s_compare_panel_and_runs_drawer_name_its_cart_in_m(lab: LabSer
     assert run["system"] == "tora"
     page, console = open_page(url(lab, sid))
     pick_controllers(page, PICK)
-    title = page.get_by_test_id("compare-plot-theta1-title")
+    title = page.get_by_test_id("compare-panel").locator(".compare-plots h3").first  # q1's plot
     assert title.inner_text() == "x [m]"  # before a comparison: the session's system
     run_compare(page)
     assert title.inner_text() == "x [m]"  # the answer's system
