@@ -83,11 +83,18 @@ def test_the_tora_chosen_runs_is_pushed_named_and_exported(lab: LabServer, open_
 
 def test_the_tora_s_compare_panel_and_runs_drawer_name_its_cart_in_m(lab: LabServer, open_page: Any) -> None:
     """The issue: on the TORA q1 is the cart's position x in m, so its ISE (51) is in m^2 s; the
-    compare panel and the runs drawer say so (GET /api/systems' and the answer's units), not θ1 in rad."""
+    scope's A|B read-out, the compare panel and the runs drawer say so (GET /api/systems' and the answer's units), not θ1 in rad."""
     sid = new_session(lab, preset="tora-rtac")
     run = stored_run(lab, sid)
     assert run["system"] == "tora"
     page, console = open_page(url(lab, sid))
+    # the scope's A|B read-out: Δx in m, its rate in m/s (the plots' names: system_names.js)
+    page.get_by_test_id("plot-theta1").locator(".plot-title").filter(has_text="x").wait_for()
+    page.get_by_test_id("scope-measure-toggle-theta1").click()
+    readout = page.get_by_test_id("scope-measure-theta1").inner_text()
+    assert "Δx " in readout and readout.endswith(" m") and "rad" not in readout, readout
+    assert page.get_by_test_id("scope-measure-theta1-dot").inner_text().endswith(" m/s")
+    page.get_by_test_id("scope-measure-toggle-theta1").click()
     pick_controllers(page, PICK)
     title = page.get_by_test_id("compare-panel").locator(".compare-plots h3").first  # q1's plot
     assert title.inner_text() == "x [m]"  # before a comparison: the session's system
