@@ -45,18 +45,22 @@ class SystemAnalysis:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready: poles as [re, im] pairs."""
-        pairs = lambda zs: [[z.real, z.imag] for z in zs]  # noqa: E731
         return {
             "system": self.system,
             "controller": self.controller,
-            "open_loop": pairs(self.open_loop),
-            "closed_loop": pairs(self.closed_loop),
+            "open_loop": _pairs(self.open_loop),
+            "closed_loop": _pairs(self.closed_loop),
             "how": self.how,
             "stable": self.stable,
             "me_delta": self.me_delta,
             "me_margin": self.me_margin,
             "note": self.note,
         }
+
+
+def _pairs(poles: tuple[complex, ...]) -> list[list[float]]:
+    """Poles as JSON-ready [re, im] pairs."""
+    return [[z.real, z.imag] for z in poles]
 
 
 def _lqr_poles(cfg: dict[str, Any], plant: Any) -> tuple[complex, ...]:
