@@ -19,7 +19,7 @@ from .helpers import headless, manager_of, same
 
 
 @pytest.mark.parametrize("preset", ["tora-rtac", "acrobot-spong"])
-def test_a_session_runs_the_system_and_refuses_the_iwip_only_tools(client: TestClient, preset: str) -> None:
+def test_a_session_runs_the_system_with_its_own_analysis_and_wizard(client: TestClient, preset: str) -> None:
     made = client.post("/api/sessions", json={"id": f"s-{preset}", "preset": preset})
     assert made.status_code == 201, made.text
     sid = made.json()["id"]
