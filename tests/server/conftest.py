@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.settings import Settings
 
-from .helpers import LiveServer, isolated_settings, lab_settings
+from .helpers import Clock, LiveServer, isolated_settings, lab_settings
 
 
 @pytest.fixture(autouse=True)
@@ -49,6 +49,22 @@ def module_client() -> Iterator[TestClient]:
     change nothing in it (requests it refuses): one app's start instead of one per case."""
     with TestClient(create_app(isolated_settings())) as client:
         yield client
+
+
+@pytest.fixture
+def clock() -> Iterator[Clock]:
+    """The 3D ghosts on a fake clock; their registry emptied after (tests/server/test_ghosts.py)."""
+    from server.view3d import ghosts
+
+    c = Clock()
+    ghosts.set_clock(c)
+    yield c
+    ghosts.set_clock(__import__("time").monotonic)
+    for session in ("s1", "s2"):
+        ghosts.clear_ghosts(session)
+    ghosts._pages.clear()  # the fake 3D views of this test are gone
+    ghosts._page_seen.clear()
+    ghosts._drawn.clear()
 
 
 @pytest.fixture

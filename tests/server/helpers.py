@@ -250,3 +250,13 @@ def status_snapshot(
     values = [float(numbers.pop(name, 0.0)) for name in STATUS_NUMBERS]
     assert not numbers, f"not status numbers: {sorted(numbers)}"
     return StatusSnapshot.of(values, metrics.state, dt=metrics.dt, dwell_n=metrics.dwell_n, state=state, reason=reason)
+
+
+class Clock:
+    """A settable clock (s) for the 3D ghosts (the ``clock`` fixture of conftest.py installs it)."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now

@@ -25,7 +25,7 @@ from server.view3d.scene import SceneManager
 from sim_core import resolve
 from sim_core.config.presets import load_preset
 
-from .helpers import PRESET
+from .helpers import PRESET, Clock
 
 PAGE_A, PAGE_B = "pageAAAA01", "pageBBBB02"
 
@@ -97,28 +97,7 @@ class FakeClient:
         yield
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.now = 1000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
 CFG = resolve(load_preset(PRESET).overrides)
-
-
-@pytest.fixture
-def clock() -> Iterator[Clock]:
-    c = Clock()
-    ghosts.set_clock(c)
-    yield c
-    ghosts.set_clock(__import__("time").monotonic)
-    for session in ("s1", "s2"):
-        ghosts.clear_ghosts(session)
-    ghosts._pages.clear()  # the fake 3D views of this test are gone
-    ghosts._page_seen.clear()
-    ghosts._drawn.clear()
 
 
 class Live:

@@ -14,9 +14,8 @@ from sim_core import resolve
 from sim_core.config.presets import load_preset
 
 from .test_ghosts import PAGE_A, FakeClient, connect
-from .test_ghosts import clock as ghost_clock  # noqa: F401 (the fixture)
 
-pytestmark = pytest.mark.usefixtures("ghost_clock")  # a fake clock for the pages; the registry emptied after
+pytestmark = pytest.mark.usefixtures("clock")  # a fake clock for the pages; the registry emptied after
 
 
 def _angle(wxyz: tuple[float, float, float, float]) -> float:
