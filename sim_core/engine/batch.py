@@ -120,9 +120,7 @@ def _flush(group: Any, leaf: Any, plan: Any, at: int, stack: Any, depth: Any) ->
 @njit(cache=True, nogil=True, error_model="numpy")
 def _max_nan(cur: float, v: float) -> float:
     """np.max's rule: NaN once any value is NaN."""
-    if math.isnan(cur) or math.isnan(v):
-        return math.nan
-    return v if v > cur else cur
+    return cur if (cur != cur) | (v <= cur) else v  # (a NaN cur kept; a NaN v fails v <= cur)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

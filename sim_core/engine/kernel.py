@@ -82,9 +82,10 @@ def advance(p: Any, x: Any, t: float, n_sub: int, u_cmd: float, tau: float) -> i
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def in_bounds(x: Any, u_cmd: float, theta1_limit: float, wheel_limit: float) -> bool:
     """True when :func:`step_status` is OK for sure: a finite sum means every term finite (an inf or a NaN
-    makes it inf or NaN), and both bounds hold (False: :func:`step_status` decides)."""
+    makes it inf or NaN), and both bounds hold (False: :func:`step_status` decides). The tests are
+    joined by ``&``, not ``and``: with its short-circuit branches the loop took 136 ns a step, not 123."""
     finite = math.isfinite(x[0] + x[1] + x[2] + x[3] + u_cmd)
-    return abs(x[Lo.X_TH1]) <= theta1_limit and abs(x[Lo.X_TH2D]) <= wheel_limit and finite
+    return (abs(x[Lo.X_TH1]) <= theta1_limit) & (abs(x[Lo.X_TH2D]) <= wheel_limit) & finite
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
