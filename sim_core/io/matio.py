@@ -12,6 +12,7 @@ empty); text columns are cell arrays of char. In MATLAB::
 
 from __future__ import annotations
 
+import io
 import keyword
 import re
 from collections.abc import Mapping, Sequence
@@ -20,6 +21,8 @@ from typing import IO, Any
 
 import numpy as np
 import scipy.io
+
+from sim_core.io import mat_cells
 
 RESERVED = ("columns", "variables", "meta")
 MAX_NAME = 63  # MATLAB's namelengthmax
@@ -72,8 +75,33 @@ def save_columns(
     mdict["columns"] = _cell(list(columns))
     mdict["variables"] = _cell(names)
     mdict["meta"] = _meta(meta)
-    target = str(path) if isinstance(path, str | Path) else path
-    scipy.io.savemat(target, mdict, oned_as="column", do_compression=True)
+    parts = [_savemat_bytes({})]  # the file's 128-byte header, then each variable in order
+    for name, value in mdict.items():
+        if _is_text_cell(value):  # (scipy's own bytes for these, 10x faster: sim_core/io/mat_cells.py)
+            parts.append(mat_cells.cell_variable(name, value[:, 0]))
+        else:
+            parts.append(_savemat_bytes({name: value})[HEADER_BYTES:])
+    if isinstance(path, str | Path):
+        Path(path).write_bytes(b"".join(parts))
+    else:
+        path.write(b"".join(parts))
+
+
+HEADER_BYTES = 128  # a format-5 MAT-file's header: text, subsystem offset, version, endianness
+
+
+def _savemat_bytes(mdict: Mapping[str, Any]) -> bytes:
+    """The file ``scipy.io.savemat`` writes of ``mdict`` (compressed, 1-D as columns)."""
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, dict(mdict), oned_as="column", do_compression=True)
+    return buf.getvalue()
+
+
+def _is_text_cell(value: Any) -> bool:
+    """True for an n x 1 object array of str (as :func:`_cell` makes)."""
+    if not (isinstance(value, np.ndarray) and value.dtype == object and value.ndim == 2 and value.shape[1] == 1):
+        return False
+    return all(isinstance(v, str) for v in value[:, 0])
 
 
 def save_log(path: str | Path | IO[bytes], log: np.ndarray, columns: Sequence[str], meta: Mapping[str, Any]) -> None:
