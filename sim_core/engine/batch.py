@@ -87,12 +87,12 @@ def _leaf_sum(v: Any, size: int) -> float:
         for i in range(size):
             total += v[i]
         return total
-    r = v[:8].copy()
+    r0, r1, r2, r3, r4, r5, r6, r7 = v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]  # (locals: no array a leaf)
     body = size - size % 8
     for i in range(8, body, 8):
-        for k in range(8):
-            r[k] += v[i + k]
-    total = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        r0, r1, r2, r3 = r0 + v[i], r1 + v[i + 1], r2 + v[i + 2], r3 + v[i + 3]
+        r4, r5, r6, r7 = r4 + v[i + 4], r5 + v[i + 5], r6 + v[i + 6], r7 + v[i + 7]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
     for i in range(body, size):
         total += v[i]
     return total
