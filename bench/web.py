@@ -34,6 +34,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -74,6 +75,7 @@ class LabProcess:
     token: str | None = None
     output: list[str] = field(default_factory=list)
     owner: str = field(default_factory=new_secret)  # one browser identity for the clients and pages
+    scratch: str | None = None  # its own data folder (no IWIP_DATA_DIR given), removed by :meth:`stop`
 
     def client(self) -> httpx.Client:
         """An HTTP client on the server (with the token when there is one), as the browser ``owner``."""
@@ -93,13 +95,22 @@ class LabProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
+        if self.scratch is not None:
+            shutil.rmtree(self.scratch, ignore_errors=True)
 
 
 def start_server(token: str | None = None, timeout: float = 180.0) -> LabProcess:
-    """Start what ``iwip-lab serve --port 0 [--token T]`` runs; wait until it answers."""
+    """Start what ``iwip-lab serve --port 0 [--token T]`` runs; wait until it answers.
+
+    Its data folder is ``IWIP_DATA_DIR`` when set (the tests point it at a temporary folder), else
+    a new temporary one: a benchmark neither reads the user's saved sessions (16 restored ones fill
+    the session limit) nor leaves runs in their library."""
     code = f"import sys; from server.main import serve; sys.exit(serve(host='127.0.0.1', port=0, token={token!r}))"
-    keep = ("IWIP_CHROMIUM", "IWIP_DATA_DIR")  # the data dir: the tests point it at a temporary folder
+    keep = ("IWIP_CHROMIUM", "IWIP_DATA_DIR")
     env = {k: v for k, v in os.environ.items() if not k.startswith("IWIP_") or k in keep}
+    scratch = None if "IWIP_DATA_DIR" in env else tempfile.mkdtemp(prefix="iwip-bench-")
+    if scratch is not None:
+        env["IWIP_DATA_DIR"] = scratch
     env["PYTHONUNBUFFERED"] = "1"
     proc = subprocess.Popen(
         [sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -121,8 +132,10 @@ def start_server(token: str | None = None, timeout: float = 180.0) -> LabProcess
     threading.Thread(target=pump, daemon=True).start()
     if not seen.wait(timeout) or not port:
         proc.kill()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
         raise RuntimeError("the lab server did not start:\n" + "\n".join(lines[-40:]))
-    lab = LabProcess(proc, f"http://127.0.0.1:{port[0]}", token, lines)
+    lab = LabProcess(proc, f"http://127.0.0.1:{port[0]}", token, lines, scratch=scratch)
     deadline = time.monotonic() + timeout
     with lab.client() as client:
         while True:
@@ -364,7 +377,10 @@ def run(minutes: float, samples: int, preset: str = "sim-s1-case1") -> dict[str,
     out: dict[str, Any] = {"viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}", "preset": preset}
     try:
         with lab.client() as client:
-            made = client.post("/api/sessions", json={"preset": preset, "start": True}).json()
+            answer = client.post("/api/sessions", json={"preset": preset, "start": True})
+            if not answer.is_success:
+                raise RuntimeError(f"the lab refused a session of {preset!r}: {answer.status_code} {answer.text}")
+            made = answer.json()
         sid, gain = made["id"], gain_of(made)
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
