@@ -39,8 +39,8 @@ METRIC_SPECS: tuple[ParamSpec, ...] = (
     fspec(
         "metrics.settling_band",
         SETTLING_BAND,
-        "settling time: |theta1| must stay below this band",
-        "rad",
+        "settling time: |q1| (the IWIP's theta1) must stay below this band, in q1's unit (the TORA's m)",
+        "rad (TORA: m)",
         "",
         1e-9,
         10.0,

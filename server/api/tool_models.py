@@ -251,7 +251,7 @@ class Verification(BaseModel):
     diverged: bool
     fallen: bool
     settled: bool
-    band: float = Field(description="rad, metrics.settling_band")
+    band: float = Field(description="q1's unit (rad; the TORA's m), metrics.settling_band")
     final_theta1: float | None = Field(description="rad")
     max_abs_theta1: float | None = Field(description="rad")
     final_window_max_abs_theta1: float | None = Field(description="rad, over the run's last second")
