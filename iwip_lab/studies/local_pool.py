@@ -10,6 +10,10 @@ from typing import Any
 
 PRELOAD = "iwip_lab.studies._warm"
 """What the fork server imports before it forks a worker (the compiled kernels, loaded once)."""
+BATCH_PRELOAD = "iwip_lab.studies._warm_batch"
+"""... the batch kernel only, for a study whose runs keep no log (one run's kernel, 0.3 s to load,
+is then loaded by a worker only if a run needs it). A process has one fork server: the preload of
+its first pool holds for the later ones (a worker loads what else it needs itself)."""
 
 
 def _ready() -> bool:
@@ -18,7 +22,7 @@ def _ready() -> bool:
 
 
 class LocalPool:
-    """``workers`` local processes forked from a fork server that preloads :data:`PRELOAD`.
+    """``workers`` local processes forked from a fork server that preloads ``preload`` (a module).
 
     The fork server and the workers start in a thread at once (starting a worker waits for the
     fork server's preload, 1-2 s of loading the compiled kernels): whatever the caller does next
@@ -26,11 +30,11 @@ class LocalPool:
     manager; :meth:`submit` as :class:`~concurrent.futures.ProcessPoolExecutor`'s.
     """
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, preload: str = PRELOAD) -> None:
         ctx = multiprocessing.get_context("forkserver")
         # The fork server loads the compiled core once; each worker forks from it (and not from
         # this process, which may run threads, e.g. a Dask client's event loop).
-        ctx.set_forkserver_preload([PRELOAD])
+        ctx.set_forkserver_preload([preload])
         self.workers = workers
         self._executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         self._started: list[Future[bool]] = []

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from iwip_lab.studies.local_pool import LocalPool
+from iwip_lab.studies.local_pool import BATCH_PRELOAD, LocalPool
 from iwip_lab.studies.progress import RunProgress
 from iwip_lab.studies.study_specs import ChunkResolver, MonteCarloPoints, RunSpec, Study
 from iwip_lab.studies.table_columns import TableColumns
@@ -212,6 +212,11 @@ def warm_kernel() -> None:
     on this 2-core machine); after this they load the cache that this process wrote.
     """
     Simulation({"sim.duration": 0.0}).step(1)
+    warm_batch()
+
+
+def warm_batch() -> None:
+    """:func:`warm_kernel` for the batch kernel only (what a study whose runs keep no log runs)."""
     execute_chunk([RunSpec(0, "warm", {"sim.duration": 0.001})])
 
 
@@ -501,7 +506,8 @@ def main(args: Any) -> int:
     runs = points * max(1, len([c for c in (args.controller or "").split(",") if c.strip()]))
     # the local pool started first: its fork server loads the kernels while the study is built and checked
     early = workers > 1 and runs > 1 and not args.scheduler
-    with LocalPool(min(workers, runs)) if early else contextlib.nullcontext() as pool:
+    # (its workers preload the batch kernel only: a sweep keeps no log; 0.5 s sooner at work)
+    with LocalPool(min(workers, runs), preload=BATCH_PRELOAD) if early else contextlib.nullcontext() as pool:
         return _sweep(args, grid, uniform, fixed, workers, pool)
 
 
