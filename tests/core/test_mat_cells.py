@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,7 +39,7 @@ def test_a_cell_variable_is_scipys_bytes(name: str, texts: list[str]) -> None:
     assert mat_cells.cell_variable(name, texts) == _scipy({name: _cell(texts)})[matio.HEADER_BYTES :]
 
 
-def test_save_columns_writes_scipys_file(tmp_path) -> None:
+def test_save_columns_writes_scipys_file(tmp_path: Path) -> None:
     """A table of numbers and text: the file equals scipy's of the same variables (after the header's
     creation time) and loads back to the same values."""
     rng = np.random.default_rng(3)
@@ -47,7 +49,7 @@ def test_save_columns_writes_scipys_file(tmp_path) -> None:
     matio.save_columns(tmp_path / "t.mat", columns, data, meta={"preset": "sim-s2", "n": 500})
     got = (tmp_path / "t.mat").read_bytes()
     names = ["run", "uncertainty_dI", "status", "message"]
-    mdict = dict(zip(names, data, strict=True))
+    mdict: dict[str, Any] = dict(zip(names, data, strict=True))
     mdict |= {"columns": _cell(columns), "variables": _cell(names), "meta": {"preset": "sim-s2", "n": 500}}
     want = _scipy(mdict)
     assert got[116:] == want[116:] and got[:40] == want[:40]  # (bytes 40-116: "Created on: <time>")
