@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -59,7 +60,7 @@ def clock() -> Iterator[Clock]:
     c = Clock()
     ghosts.set_clock(c)
     yield c
-    ghosts.set_clock(__import__("time").monotonic)
+    ghosts.set_clock(time.monotonic)
     for session in ("s1", "s2"):
         ghosts.clear_ghosts(session)
     ghosts._pages.clear()  # the fake 3D views of this test are gone
