@@ -57,7 +57,8 @@ def test_the_acrobot_chosen_is_analysed_pushed_exported_and_toppled(lab: LabServ
     # the stability panel: the Acrobot's, its open loop the saddle's +-2.24 and +-6.10 1/s, local only
     panel = page.get_by_test_id("analysis-panel")
     playwright_sync.expect(panel).to_have_attribute("data-state", "stable")
-    assert page.get_by_test_id("analysis-system").get_attribute("data-system") == "acrobot"
+    # (waited for: "stable" may still be the IWIP's panel until the Acrobot's answer comes)
+    playwright_sync.expect(page.get_by_test_id("analysis-system")).to_have_attribute("data-system", "acrobot")
     open_loop = page.get_by_test_id("analysis-system-open-loop").inner_text()
     assert "2.24" in open_loop and "6.101" in open_loop, open_loop
     assert "-20" in page.get_by_test_id("analysis-system-reaching-pole").inner_text()  # -1/alpha1, alpha1 = 0.05 s
